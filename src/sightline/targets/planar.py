@@ -1,0 +1,116 @@
+"""Planar calibration targets: checkerboards and dot grids.
+
+Target frame: origin at the first feature (inner corner / dot center with id 0), x along the
+columns, y along the rows, z = 0 on the target plane, z pointing *into* the target (away from a
+camera that sees the printed side, so poses have t_z > 0). Lengths in the target's unit.
+Feature ids are row-major: ``id = row * cols + col``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Checkerboard:
+    """A checkerboard with ``cols × rows`` inner corners and square side ``square``."""
+
+    cols: int
+    rows: int
+    square: float
+    unit: str = "mm"
+
+    kind = "checkerboard"
+
+    @property
+    def n_features(self) -> int:
+        return self.cols * self.rows
+
+    @property
+    def ids(self) -> np.ndarray:
+        return np.arange(self.n_features)
+
+    def points(self, ids=None) -> np.ndarray:
+        """3D target-frame points of the inner corners, shape (N, 3)."""
+        ids = self.ids if ids is None else np.asarray(ids, dtype=int)
+        r, c = np.divmod(ids, self.cols)
+        return np.stack([c * self.square, r * self.square, np.zeros(len(ids))], axis=-1).astype(float)
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """(xmin, xmax, ymin, ymax) of the printed area including the outer squares."""
+        s = self.square
+        return (-s, self.cols * s, -s, self.rows * s)
+
+    def color(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Reflectance (0 black, 1 white) at target-frame (x, y); white outside the pattern.
+
+        The square whose corner nearest the origin is (-square, -square) is black, so the
+        pattern has (cols+1) × (rows+1) squares around the inner-corner grid.
+        """
+        s = self.square
+        i = np.floor(x / s)
+        j = np.floor(y / s)
+        inside = (x >= -s) & (x < self.cols * s) & (y >= -s) & (y < self.rows * s)
+        black = ((i + j) % 2 == 0) & inside
+        return np.where(black, 0.0, 1.0)
+
+    def to_dict(self) -> dict:
+        return {"kind": "checkerboard", "cols": self.cols, "rows": self.rows,
+                "square": float(self.square), "unit": self.unit}
+
+    def spec(self) -> str:
+        return f"checkerboard:{self.cols}x{self.rows}:{self.square:g}{self.unit}"
+
+
+@dataclass(frozen=True)
+class DotGrid:
+    """A grid of ``cols × rows`` circular dots at ``pitch``, of diameter ``diameter``."""
+
+    cols: int
+    rows: int
+    pitch: float
+    diameter: float | None = None
+    unit: str = "mm"
+
+    kind = "dots"
+
+    @property
+    def dot_diameter(self) -> float:
+        return self.diameter if self.diameter is not None else 0.5 * self.pitch
+
+    @property
+    def n_features(self) -> int:
+        return self.cols * self.rows
+
+    @property
+    def ids(self) -> np.ndarray:
+        return np.arange(self.n_features)
+
+    def points(self, ids=None) -> np.ndarray:
+        """3D target-frame dot centers, shape (N, 3)."""
+        ids = self.ids if ids is None else np.asarray(ids, dtype=int)
+        r, c = np.divmod(ids, self.cols)
+        return np.stack([c * self.pitch, r * self.pitch, np.zeros(len(ids))], axis=-1).astype(float)
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        p = self.pitch
+        return (-p, self.cols * p, -p, self.rows * p)
+
+    def color(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Reflectance: black dots (0) on white (1)."""
+        p = self.pitch
+        c = np.clip(np.round(x / p), 0, self.cols - 1)
+        r = np.clip(np.round(y / p), 0, self.rows - 1)
+        d2 = (x - c * p) ** 2 + (y - r * p) ** 2
+        return np.where(d2 <= (0.5 * self.dot_diameter) ** 2, 0.0, 1.0)
+
+    def to_dict(self) -> dict:
+        return {"kind": "dots", "cols": self.cols, "rows": self.rows, "pitch": float(self.pitch),
+                "diameter": float(self.dot_diameter), "unit": self.unit}
+
+    def spec(self) -> str:
+        return f"dots:{self.cols}x{self.rows}:{self.pitch:g}:{self.dot_diameter:g}{self.unit}"

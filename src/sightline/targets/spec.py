@@ -1,0 +1,73 @@
+"""Parse target spec strings (CLI.md, "Target specs") and target dicts from files."""
+
+from __future__ import annotations
+
+import re
+
+from sightline.errors import TargetSpecError
+from sightline.targets.planar import Checkerboard, DotGrid
+
+_UNITS = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "um": 1e-3, "µm": 1e-3}
+_LENGTH = re.compile(r"^\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*(mm|cm|m|um|µm)?\s*$")
+
+
+def parse_length(text: str, what: str) -> float:
+    """Parse a length such as ``30``, ``30mm`` or ``0.03m`` into millimetres."""
+    m = _LENGTH.match(text)
+    if not m:
+        raise TargetSpecError(f"{what} must be a positive length like 30, 30mm or 0.03m, got {text!r}")
+    value = float(m.group(1)) * _UNITS[m.group(2) or "mm"]
+    if value <= 0:
+        raise TargetSpecError(f"{what} must be positive, got {text!r}")
+    return value
+
+
+def _grid(text: str, spec: str) -> tuple[int, int]:
+    m = re.fullmatch(r"\s*(\d+)\s*[xX×]\s*(\d+)\s*", text)
+    if not m:
+        raise TargetSpecError(f"expected COLSxROWS like 9x6 in target spec {spec!r}, got {text!r}")
+    cols, rows = int(m.group(1)), int(m.group(2))
+    if cols < 2 or rows < 2:
+        raise TargetSpecError(f"a grid target needs at least 2x2 features, got {cols}x{rows} in {spec!r}")
+    return cols, rows
+
+
+def parse_target(spec: str):
+    """Parse a target spec string, e.g. ``checkerboard:9x6:30`` or ``dots:5x5:5:2.5``.
+
+    Lengths are returned in millimetres (the ``unit`` of the target is ``"mm"``).
+    """
+    if not isinstance(spec, str) or ":" not in spec:
+        raise TargetSpecError(
+            f"target spec {spec!r} is not of the form KIND:..., e.g. checkerboard:9x6:30 or dots:5x5:5:2.5")
+    kind, *rest = spec.strip().split(":")
+    kind = kind.lower()
+    if kind in ("checkerboard", "chessboard"):
+        if len(rest) != 2:
+            raise TargetSpecError(f"checkerboard spec is checkerboard:COLSxROWS:SQUARE, got {spec!r}")
+        cols, rows = _grid(rest[0], spec)
+        return Checkerboard(cols, rows, parse_length(rest[1], "square size"))
+    if kind == "dots":
+        if len(rest) not in (2, 3):
+            raise TargetSpecError(f"dot grid spec is dots:COLSxROWS:PITCH[:DIAMETER], got {spec!r}")
+        cols, rows = _grid(rest[0], spec)
+        pitch = parse_length(rest[1], "pitch")
+        diameter = parse_length(rest[2], "diameter") if len(rest) == 3 else None
+        if diameter is not None and diameter >= pitch:
+            raise TargetSpecError(f"dot diameter {diameter:g} must be smaller than the pitch {pitch:g}")
+        return DotGrid(cols, rows, pitch, diameter)
+    raise TargetSpecError(f"unknown target kind {kind!r} in {spec!r}; known: checkerboard, dots")
+
+
+def target_from_dict(d: dict):
+    """Rebuild a target from its ``to_dict()`` form (as stored in observation files)."""
+    try:
+        kind = d["kind"]
+        if kind == "checkerboard":
+            return Checkerboard(int(d["cols"]), int(d["rows"]), float(d["square"]), d.get("unit", "mm"))
+        if kind == "dots":
+            return DotGrid(int(d["cols"]), int(d["rows"]), float(d["pitch"]),
+                           float(d["diameter"]) if d.get("diameter") is not None else None, d.get("unit", "mm"))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise TargetSpecError(f"malformed target description {d!r}: {exc}") from None
+    raise TargetSpecError(f"unknown target kind {d.get('kind')!r}")
