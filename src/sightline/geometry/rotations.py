@@ -1,0 +1,124 @@
+"""Rotations and poses over :class:`scipy.spatial.transform.Rotation`.
+
+Poses map target/world points into the camera frame: ``p_cam = R_cam_world @ P + t_cam_world``.
+In parameter vectors a rotation is a rotation vector (axis × angle, radians).
+
+Named Euler conventions used by the papers (all checked against scipy in the tests):
+
+==================  ==============  ====================================================================
+name                scipy sequence  meaning
+==================  ==============  ====================================================================
+``echigo``          ``"ZYZ"``       Echigo 1990 Eq. 4: ``R_world_cam = Rz(phi) Ry(theta) Rz(psi)``, angles
+                                    given as (phi, theta, psi); the matrix's columns are the camera axes in
+                                    world coordinates.
+``tomasi-zhang``    ``"XYZ"``       Tomasi & Zhang: ``R = Rx(a) Ry(b) Rz(c)``, recovered as
+                                    ``[-atan2(R23, R33), asin(R13), -atan2(R12, R11)]``.
+``tsai``            ``"xyz"``       Tsai / Willson roll-pitch-yaw: ``R_cam_world = Rz(Rz) Ry(Ry) Rx(Rx)``
+                                    (``r7 = -sin(Ry)``), angles given as (Rx, Ry, Rz).
+==================  ==============  ====================================================================
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from sightline.geometry.errors import SightlineError
+
+EULER_CONVENTIONS = {"echigo": "ZYZ", "tomasi-zhang": "XYZ", "tsai": "xyz"}
+
+
+def _seq(convention: str) -> str:
+    try:
+        return EULER_CONVENTIONS[convention]
+    except KeyError:
+        raise SightlineError(f"unknown Euler convention {convention!r}; known: {sorted(EULER_CONVENTIONS)}") from None
+
+
+def matrix_from_euler(angles, convention: str, degrees: bool = False) -> np.ndarray:
+    """Rotation matrix (..., 3, 3) from Euler angles (..., 3) in a named convention."""
+    return Rotation.from_euler(_seq(convention), np.asarray(angles, float), degrees=degrees).as_matrix()
+
+
+def euler_from_matrix(R, convention: str, degrees: bool = False) -> np.ndarray:
+    """Euler angles (..., 3) of rotation matrices (..., 3, 3) in a named convention."""
+    return Rotation.from_matrix(np.asarray(R, float)).as_euler(_seq(convention), degrees=degrees)
+
+
+def matrix_from_rotvec(rvec) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) from rotation vectors (..., 3)."""
+    return Rotation.from_rotvec(np.ascontiguousarray(rvec, dtype=float)).as_matrix()
+
+
+def rotvec_from_matrix(R) -> np.ndarray:
+    """Rotation vectors (..., 3) from rotation matrices (..., 3, 3) (projected onto SO(3))."""
+    return Rotation.from_matrix(np.asarray(R, float)).as_rotvec()
+
+
+def skew(v) -> np.ndarray:
+    """Cross-product matrices (..., 3, 3) with ``skew(v) @ w == cross(v, w)``."""
+    v = np.asarray(v, float)
+    z = np.zeros(v.shape[:-1])
+    return np.stack([
+        np.stack([z, -v[..., 2], v[..., 1]], -1),
+        np.stack([v[..., 2], z, -v[..., 0]], -1),
+        np.stack([-v[..., 1], v[..., 0], z], -1),
+    ], -2)
+
+
+def so3_left_jacobian(rvec) -> np.ndarray:
+    """Left Jacobian of SO(3), (..., 3, 3).
+
+    For ``R = exp([r]x)``, a change ``dr`` of the rotation vector moves a rotated point ``q = R p``
+    by ``dq = -[q]x J_l(r) dr``.
+    """
+    r = np.asarray(rvec, float)
+    th2 = np.sum(r * r, axis=-1)[..., None, None]
+    th = np.sqrt(th2)
+    K = skew(r)
+    small = th2 < 1e-10
+    safe = np.where(small, 1.0, th)
+    a = np.where(small, 0.5 - th2 / 24.0, (1 - np.cos(safe)) / safe**2)
+    b = np.where(small, 1.0 / 6.0 - th2 / 120.0, (safe - np.sin(safe)) / safe**3)
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+def rotate_with_jacobian(rvec, points):
+    """Rotate points and return the Jacobian w.r.t. the rotation vector.
+
+    Parameters
+    ----------
+    rvec : (..., 3) rotation vectors (broadcast against ``points``).
+    points : (..., 3)
+
+    Returns
+    -------
+    q : (..., 3) rotated points ``R(rvec) @ p``.
+    dq_dr : (..., 3, 3)
+    R : (..., 3, 3) the rotation matrices (broadcast shape of ``rvec``).
+    """
+    rvec = np.asarray(rvec, float)
+    points = np.asarray(points, float)
+    R = matrix_from_rotvec(rvec.reshape(-1, 3)).reshape(rvec.shape[:-1] + (3, 3))
+    q = np.einsum("...ij,...j->...i", R, points)
+    J = -skew(q) @ so3_left_jacobian(rvec)
+    return q, J, R
+
+
+def camera_center(R_cam_world, t_cam_world) -> np.ndarray:
+    """Camera center in the world, ``C = -R^T t``, (..., 3)."""
+    R = np.asarray(R_cam_world, float)
+    t = np.asarray(t_cam_world, float)
+    return -np.einsum("...ji,...j->...i", R, t)
+
+
+def compose(R_a_b, t_a_b, R_b_c, t_b_c):
+    """Compose poses: ``a_from_c = a_from_b ∘ b_from_c``; returns (R_a_c, t_a_c)."""
+    R_a_b = np.asarray(R_a_b, float)
+    return R_a_b @ np.asarray(R_b_c, float), np.einsum("...ij,...j->...i", R_a_b, t_b_c) + t_a_b
+
+
+def invert(R_a_b, t_a_b):
+    """Inverse pose: returns (R_b_a, t_b_a)."""
+    R_b_a = np.swapaxes(np.asarray(R_a_b, float), -1, -2)
+    return R_b_a, -np.einsum("...ij,...j->...i", R_b_a, t_a_b)

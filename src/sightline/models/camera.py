@@ -1,0 +1,225 @@
+"""Immutable camera models: ``project`` (with analytic Jacobians) and ``unproject``.
+
+A :class:`CameraModel` is a value: a registered model name, its parameter vector (named by the
+registry) and the image size. Change it with :meth:`CameraModel.replace`, which returns a copy.
+
+Jacobian layout (docs/conventions.md): for N points the pixel Jacobians have shape (N, 2, k), rows
+(u, v); pose columns are ``(r_x, r_y, r_z, t_x, t_y, t_z)`` with ``r`` the rotation vector of
+``R_cam_world``; intrinsic columns follow ``param_names``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sightline.errors import ModelError, ShapeError
+from sightline.geometry.rotations import matrix_from_rotvec, rotate_with_jacobian
+from sightline.models.registry import ModelSpec, get_spec
+from sightline.models.stages import OPENCV_DISTORTION_ORDER, pinhole_project
+
+
+@dataclass(frozen=True)
+class ProjectionJacobians:
+    """Jacobians of projected pixels (N, 2, ·)."""
+
+    points: np.ndarray      #: (..., 2, 3) w.r.t. the 3D points (world if a pose is given, else camera)
+    pose: np.ndarray | None  #: (..., 2, 6) w.r.t. (rvec, t); None without a pose
+    intrinsics: np.ndarray  #: (..., 2, P) w.r.t. the model parameters in ``param_names`` order
+
+
+@dataclass(frozen=True, eq=False)
+class CameraModel:
+    """A camera model value.
+
+    Parameters
+    ----------
+    name : registered model name (see :data:`sightline.models.MODELS`).
+    params : (P,) parameter vector in the order of ``param_names``.
+    image_size : (width, height) in pixels.
+    """
+
+    name: str
+    params: np.ndarray
+    image_size: tuple[int, int]
+
+    def __post_init__(self):
+        spec = get_spec(self.name)
+        p = np.array(self.params, dtype=float).reshape(-1)
+        if p.shape[0] != spec.n_params:
+            raise ModelError(f"model {self.name!r} has {spec.n_params} parameters "
+                             f"({' '.join(spec.param_names)}), got {p.shape[0]}")
+        if not np.all(np.isfinite(p)):
+            raise ModelError(f"model {self.name!r}: parameters must be finite, got {p}")
+        p.setflags(write=False)
+        object.__setattr__(self, "params", p)
+        w, h = self.image_size
+        object.__setattr__(self, "image_size", (int(w), int(h)))
+
+    # ---------------------------------------------------------------- construction
+    @classmethod
+    def create(cls, name: str, image_size, **values) -> "CameraModel":
+        """Build a model from named values; unnamed parameters are 0 (fx, fy must be given)."""
+        spec = get_spec(name)
+        unknown = set(values) - set(spec.param_names)
+        if unknown:
+            raise ModelError(f"model {name!r} has no parameter(s) {sorted(unknown)}; it has {' '.join(spec.param_names)}")
+        if "cx" not in values:
+            values["cx"] = (image_size[0] - 1) / 2
+        if "cy" not in values:
+            values["cy"] = (image_size[1] - 1) / 2
+        return cls(name, np.array([float(values.get(n, 0.0)) for n in spec.param_names]), tuple(image_size))
+
+    @property
+    def spec(self) -> ModelSpec:
+        return get_spec(self.name)
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return self.spec.param_names
+
+    def get(self, name: str) -> float:
+        try:
+            return float(self.params[self.param_names.index(name)])
+        except ValueError:
+            raise ModelError(f"model {self.name!r} has no parameter {name!r}") from None
+
+    def as_dict(self) -> dict[str, float]:
+        return dict(zip(self.param_names, map(float, self.params)))
+
+    def replace(self, params=None, image_size=None, **values) -> "CameraModel":
+        """A copy with a new parameter vector and/or some named parameters changed."""
+        p = np.array(self.params if params is None else params, float)
+        names = self.param_names
+        for k, v in values.items():
+            if k not in names:
+                raise ModelError(f"model {self.name!r} has no parameter {k!r}")
+            p[names.index(k)] = v
+        return CameraModel(self.name, p, self.image_size if image_size is None else image_size)
+
+    def convert(self, name: str) -> "CameraModel":
+        """The same camera in another registered model, keeping shared parameters (others 0)."""
+        spec = get_spec(name)
+        d = self.as_dict()
+        return CameraModel(name, np.array([d.get(n, 0.0) for n in spec.param_names]), self.image_size)
+
+    # ---------------------------------------------------------------- conveniences
+    @property
+    def K(self) -> np.ndarray:
+        """The 3×3 camera matrix [[fx, skew, cx], [0, fy, cy], [0, 0, 1]]."""
+        fx, fy, cx, cy, s = self.params[:5]
+        return np.array([[fx, s, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+    def opencv_distortion(self) -> np.ndarray:
+        """Distortion coefficients in OpenCV's order (k1 k2 p1 p2 k3 [k4 k5 k6]), zeros where inactive."""
+        d = self.as_dict()
+        n = 8 if any(k in self.param_names for k in ("k4", "k5", "k6")) else 5
+        return np.array([d.get(k, 0.0) for k in OPENCV_DISTORTION_ORDER[:n]])
+
+    def _stage_params(self):
+        si, sd, ss = self.spec.slices
+        return self.params[si], self.params[sd], self.params[ss]
+
+    # ---------------------------------------------------------------- projection
+    def project(self, points, rvec=None, tvec=None, jacobians: bool = False):
+        """Project 3D points to pixels.
+
+        Parameters
+        ----------
+        points : (..., 3) points in the world/target frame if a pose is given, else in the camera frame.
+        rvec, tvec : (..., 3) optional pose ``R_cam_world`` (rotation vector) and ``t_cam_world``,
+            broadcast against ``points``.
+        jacobians : also return :class:`ProjectionJacobians`.
+
+        Returns
+        -------
+        pixels : (..., 2); points at or behind the camera (z ≤ 0) give NaN.
+        """
+        P = np.asarray(points, float)
+        if P.shape[-1] != 3:
+            raise ShapeError(f"points must be (..., 3), got {P.shape}")
+        has_pose = rvec is not None
+        if has_pose:
+            rvec = np.asarray(rvec, float)
+            tvec = np.zeros(3) if tvec is None else np.asarray(tvec, float)
+            shape = np.broadcast_shapes(P.shape, rvec.shape, tvec.shape)
+            P = np.broadcast_to(P, shape)
+            if jacobians:
+                q, dq_dr, R = rotate_with_jacobian(rvec, P)
+            else:
+                R = matrix_from_rotvec(rvec.reshape(-1, 3)).reshape(rvec.shape[:-1] + (3, 3))
+                q = np.einsum("...ij,...j->...i", R, P)
+            q = q + tvec
+        else:
+            q = P
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x, Jn = pinhole_project(q)
+        pi, pd, ps = self._stage_params()
+        spec = self.spec
+        xd, Jd_x, Jd_p = spec.distortion.forward(x, pd)
+        xs, Js_x, Js_p = spec.sensor.forward(xd, ps)
+        uv, Ji_x, Ji_p = spec.intrinsics.forward(xs, pi)
+        behind = ~(q[..., 2] > 0)
+        if np.any(behind):
+            uv = np.where(behind[..., None], np.nan, uv)
+        if not jacobians:
+            return uv
+        A = Ji_x @ Js_x                      # d uv / d xd
+        B = A @ Jd_x                         # d uv / d x
+        dq = B @ Jn                          # d uv / d q  (..., 2, 3)
+        J_intr = np.concatenate([Ji_p, A @ Jd_p, Ji_x @ Js_p], axis=-1)
+        if has_pose:
+            J_pts = dq @ R
+            J_pose = np.concatenate([dq @ dq_dr, dq], axis=-1)
+        else:
+            J_pts, J_pose = dq, None
+        return uv, ProjectionJacobians(J_pts, J_pose, J_intr)
+
+    def unproject(self, pixels) -> np.ndarray:
+        """Unit rays (..., 3) in the camera frame through pixels (..., 2); NaN where undistortion fails."""
+        uv = np.asarray(pixels, float)
+        if uv.shape[-1] != 2:
+            raise ShapeError(f"pixels must be (..., 2), got {uv.shape}")
+        pi, pd, ps = self._stage_params()
+        spec = self.spec
+        xs = spec.intrinsics.inverse(uv, pi)
+        xd = spec.sensor.inverse(xs, ps)
+        x = spec.distortion.inverse(xd, pd)
+        ray = np.concatenate([x, np.ones(x.shape[:-1] + (1,))], axis=-1)
+        return ray / np.linalg.norm(ray, axis=-1, keepdims=True)
+
+    def undistort_points(self, pixels) -> np.ndarray:
+        """Normalized undistorted coordinates (..., 2) of pixels (like ``cv2.undistortPoints``)."""
+        r = self.unproject(pixels)
+        return r[..., :2] / r[..., 2:]
+
+    # ---------------------------------------------------------------- files
+    def to_dict(self) -> dict:
+        return {"model": self.name, "image_size": list(self.image_size), "parameters": self.as_dict()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "CameraModel":
+        try:
+            spec = get_spec(d["model"])
+            params = d["parameters"]
+            missing = [n for n in spec.param_names if n not in params]
+            if missing:
+                raise ModelError(f"model {spec.name!r}: missing parameter(s) {missing}")
+            extra = set(params) - set(spec.param_names)
+            if extra:
+                raise ModelError(f"model {spec.name!r}: unknown parameter(s) {sorted(extra)}")
+            return cls(spec.name, np.array([float(params[n]) for n in spec.param_names]), tuple(d["image_size"]))
+        except (KeyError, TypeError) as exc:
+            raise ModelError(f"malformed camera model: missing or bad {exc}") from None
+
+    def __eq__(self, other):
+        return (isinstance(other, CameraModel) and self.name == other.name and self.image_size == other.image_size
+                and np.array_equal(self.params, other.params))
+
+    def __hash__(self):
+        return hash((self.name, self.image_size, self.params.tobytes()))
+
+    def __repr__(self):
+        vals = ", ".join(f"{k}={v:.6g}" for k, v in self.as_dict().items())
+        return f"CameraModel({self.name!r}, {self.image_size}, {vals})"

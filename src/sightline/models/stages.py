@@ -1,0 +1,160 @@
+"""The stages a camera model is built from.
+
+A pixel is made from a camera-frame point ``q`` in four steps::
+
+    q (3) --projection--> x (2) --distortion--> x_d (2) --sensor--> x_s (2) --intrinsics--> (u, v)
+
+* projection: the pinhole ``x = (q_x / q_z, q_y / q_z)`` (normalized image coordinates);
+* distortion: OpenCV's radial–tangential (and rational) model on normalized coordinates;
+* sensor: identity here; the tilted-sensor (Scheimpflug) stage plugs in at this point, as in
+  OpenCV's ``CALIB_TILTED_MODEL`` which tilts after distortion;
+* intrinsics: ``u = fx x_s + skew y_s + cx``, ``v = fy y_s + cy``.
+
+Each parametrised stage maps (..., 2) → (..., 2) and returns its Jacobians with respect to its input
+(..., 2, 2) and its own parameters (..., 2, k), in the order of ``names``. A stage also inverts
+itself (``inverse``), exactly or iteratively.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: every distortion coefficient the OpenCV-compatible stage knows, in OpenCV's order
+OPENCV_DISTORTION_ORDER = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
+
+
+def pinhole_project(q):
+    """Normalized coordinates (..., 2) and their Jacobian (..., 2, 3) w.r.t. camera points q (..., 3)."""
+    q = np.asarray(q, float)
+    z = q[..., 2]
+    iz = 1.0 / z
+    x = q[..., 0] * iz
+    y = q[..., 1] * iz
+    zero = np.zeros_like(z)
+    J = np.stack([np.stack([iz, zero, -x * iz], -1), np.stack([zero, iz, -y * iz], -1)], -2)
+    return np.stack([x, y], -1), J
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Affine pixel mapping: ``u = fx x + skew y + cx``, ``v = fy y + cy``."""
+
+    names: tuple[str, ...] = ("fx", "fy", "cx", "cy", "skew")
+
+    def forward(self, x, p):
+        fx, fy, cx, cy, s = p
+        u = fx * x[..., 0] + s * x[..., 1] + cx
+        v = fy * x[..., 1] + cy
+        shape = x.shape[:-1]
+        Jx = np.zeros(shape + (2, 2))
+        Jx[..., 0, 0] = fx
+        Jx[..., 0, 1] = s
+        Jx[..., 1, 1] = fy
+        Jp = np.zeros(shape + (2, 5))
+        Jp[..., 0, 0] = x[..., 0]
+        Jp[..., 1, 1] = x[..., 1]
+        Jp[..., 0, 2] = 1.0
+        Jp[..., 1, 3] = 1.0
+        Jp[..., 0, 4] = x[..., 1]
+        return np.stack([u, v], -1), Jx, Jp
+
+    def inverse(self, uv, p):
+        fx, fy, cx, cy, s = p
+        y = (uv[..., 1] - cy) / fy
+        x = (uv[..., 0] - cx - s * y) / fx
+        return np.stack([x, y], -1)
+
+
+@dataclass(frozen=True)
+class RadTanDistortion:
+    """OpenCV's distortion with a chosen subset of ``k1 k2 p1 p2 k3 k4 k5 k6`` active.
+
+    ``x_d = x (1 + k1 r² + k2 r⁴ + k3 r⁶) / (1 + k4 r² + k5 r⁴ + k6 r⁶) + 2 p1 x y + p2 (r² + 2x²)``,
+    ``y_d = y (…) + p1 (r² + 2y²) + 2 p2 x y``, with ``r² = x² + y²`` — exactly ``cv::projectPoints``.
+    Inactive coefficients are zero.
+    """
+
+    names: tuple[str, ...] = ("k1", "k2", "p1", "p2", "k3")
+
+    def _full(self, p):
+        c = dict.fromkeys(OPENCV_DISTORTION_ORDER, 0.0)
+        c.update(zip(self.names, p))
+        return c
+
+    def forward(self, x, p):
+        c = self._full(p)
+        k1, k2, p1, p2, k3, k4, k5, k6 = (c[n] for n in OPENCV_DISTORTION_ORDER)
+        X, Y = x[..., 0], x[..., 1]
+        r2 = X * X + Y * Y
+        r4 = r2 * r2
+        r6 = r4 * r2
+        num = 1 + k1 * r2 + k2 * r4 + k3 * r6
+        den = 1 + k4 * r2 + k5 * r4 + k6 * r6
+        rad = num / den
+        xd = X * rad + 2 * p1 * X * Y + p2 * (r2 + 2 * X * X)
+        yd = Y * rad + p1 * (r2 + 2 * Y * Y) + 2 * p2 * X * Y
+        # d rad / d r2
+        dnum = k1 + 2 * k2 * r2 + 3 * k3 * r4
+        dden = k4 + 2 * k5 * r2 + 3 * k6 * r4
+        drad = (dnum * den - num * dden) / (den * den)
+        Jx = np.empty(x.shape[:-1] + (2, 2))
+        Jx[..., 0, 0] = rad + X * drad * 2 * X + 2 * p1 * Y + p2 * 6 * X
+        Jx[..., 0, 1] = X * drad * 2 * Y + 2 * p1 * X + p2 * 2 * Y
+        Jx[..., 1, 0] = Y * drad * 2 * X + p1 * 2 * X + 2 * p2 * Y
+        Jx[..., 1, 1] = rad + Y * drad * 2 * Y + p1 * 6 * Y + 2 * p2 * X
+        cols = {
+            "k1": (X * r2 / den, Y * r2 / den),
+            "k2": (X * r4 / den, Y * r4 / den),
+            "k3": (X * r6 / den, Y * r6 / den),
+            "k4": (-X * rad * r2 / den, -Y * rad * r2 / den),
+            "k5": (-X * rad * r4 / den, -Y * rad * r4 / den),
+            "k6": (-X * rad * r6 / den, -Y * rad * r6 / den),
+            "p1": (2 * X * Y, r2 + 2 * Y * Y),
+            "p2": (r2 + 2 * X * X, 2 * X * Y),
+        }
+        Jp = np.empty(x.shape[:-1] + (2, len(self.names)))
+        for i, n in enumerate(self.names):
+            Jp[..., 0, i], Jp[..., 1, i] = cols[n]
+        return np.stack([xd, yd], -1), Jx, Jp
+
+    def inverse(self, xd, p, iterations: int = 50, tol: float = 1e-15):
+        """Undistort by Newton's method on the 2×2 system; NaN where it does not converge."""
+        xd = np.asarray(xd, float)
+        if not self.names or not np.any(np.asarray(p) != 0):
+            return xd.copy()
+        x = xd.copy()
+        done = np.zeros(xd.shape[:-1], bool)
+        for _ in range(iterations):
+            f, J, _ = self.forward(x, p)
+            r = f - xd
+            det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                dx0 = (J[..., 1, 1] * r[..., 0] - J[..., 0, 1] * r[..., 1]) / det
+                dx1 = (-J[..., 1, 0] * r[..., 0] + J[..., 0, 0] * r[..., 1]) / det
+            step = np.stack([dx0, dx1], -1)
+            step = np.where(done[..., None], 0.0, step)
+            x = x - step
+            done |= np.abs(step).max(-1) <= tol * (1 + np.abs(x).max(-1))
+            if done.all():
+                break
+        f, J, _ = self.forward(x, p)
+        det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
+        bad = ~np.isfinite(x).all(-1) | (np.abs(f - xd).max(-1) > 1e-9 * (1 + np.abs(xd).max(-1))) | (det <= 0)
+        x[bad] = np.nan
+        return x
+
+
+@dataclass(frozen=True)
+class IdentitySensor:
+    """An untilted sensor: the stage the Scheimpflug (tilted-sensor) model replaces."""
+
+    names: tuple[str, ...] = ()
+
+    def forward(self, x, p):
+        J = np.broadcast_to(np.eye(2), x.shape[:-1] + (2, 2))
+        return x, J, np.zeros(x.shape[:-1] + (2, 0))
+
+    def inverse(self, x, p):
+        return np.asarray(x, float).copy()
