@@ -1,0 +1,160 @@
+"""Intrinsic calibration of one camera from views of a planar target.
+
+The route: per-view homographies → Zhang's closed form (K, poses; distortion 0) → the engine,
+first with the distortion frozen, then with every free parameter of the chosen model. Parameters
+in ``fix`` (plus the model's defaults, e.g. ``skew``) stay at their initial values.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sightline.calibrate.engine import Block, EngineResult, Problem
+from sightline.calibrate.zhang import homography, pose_from_homography, zhang_intrinsics
+from sightline.errors import DegenerateGeometryError, ModelError, TooFewViewsError
+from sightline.geometry.rotations import rotvec_from_matrix
+from sightline.models import CameraModel, get_spec
+from sightline.observations import Observations
+
+POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
+#: a view needs this many features to take part in a calibration
+MIN_POINTS_PER_VIEW = 6
+
+
+@dataclass(frozen=True)
+class CameraCalibration:
+    """The result of :func:`calibrate_camera`."""
+
+    model: CameraModel            #: the calibrated model
+    std: dict                     #: parameter name -> standard deviation (0 for fixed ones)
+    covariance: np.ndarray        #: covariance of the free intrinsic parameters
+    covariance_names: tuple       #: their names
+    rvecs: np.ndarray             #: (V, 3) R_cam_target of each used view, as rotation vectors
+    tvecs: np.ndarray             #: (V, 3) t_cam_target
+    pose_std: np.ndarray          #: (V, 6) standard deviations of (rvec, tvec)
+    view_names: tuple             #: names of the used views
+    rms: float                    #: sqrt(mean over points of |residual|²), px (cv2.calibrateCamera's rms)
+    per_view_rms: np.ndarray      #: (V,) px
+    residuals: np.ndarray         #: (N, 2) projected − observed, px
+    view_index: np.ndarray        #: (N,) view of each residual
+    pixels: np.ndarray            #: (N, 2) the observations
+    fixed: tuple                  #: parameters held fixed
+    rejected: tuple               #: (name, reason) of views not used
+    sigma: float                  #: σ̂ per residual coordinate, px
+    iterations: int
+    converged: bool
+    initial: CameraModel          #: the closed-form starting model
+    engine: EngineResult = field(repr=False, default=None)
+
+    def summary(self) -> dict:
+        """A JSON-ready summary (parameters with std, rms, per-view rms)."""
+        return {
+            "model": self.model.name,
+            "image_size": list(self.model.image_size),
+            "parameters": self.model.as_dict(),
+            "std": {k: float(v) for k, v in self.std.items()},
+            "fixed": list(self.fixed),
+            "rms_px": self.rms,
+            "views": [{"name": n, "rms_px": float(r)} for n, r in zip(self.view_names, self.per_view_rms)],
+            "rejected": [{"name": n, "reason": r} for n, r in self.rejected],
+            "converged": self.converged,
+            "iterations": self.iterations,
+        }
+
+
+def _usable_views(obs: Observations):
+    used, rejected = [], list(obs.rejected)
+    for v in obs.views:
+        if len(v) < MIN_POINTS_PER_VIEW:
+            rejected.append((v.name, f"only {len(v)} features (need {MIN_POINTS_PER_VIEW})"))
+            continue
+        used.append(v)
+    return used, rejected
+
+
+def initial_model(obs: Observations, model: str = "opencv5", views=None):
+    """Closed-form starting values: Zhang's K (distortion 0) and per-view poses."""
+    views = obs.views if views is None else views
+    Hs = []
+    for v in views:
+        pts = obs.target.points(v.ids)
+        Hs.append(homography(pts[:, :2], v.pixels))
+    K = zhang_intrinsics(Hs, obs.image_size, zero_skew=True)
+    poses = [pose_from_homography(K, H) for H in Hs]
+    cam = CameraModel.create(model, obs.image_size, fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2])
+    rvecs = np.array([rotvec_from_matrix(R) for R, _ in poses])
+    tvecs = np.array([t for _, t in poses])
+    return cam, rvecs, tvecs
+
+
+def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, tvecs) -> Problem:
+    rows = np.repeat(view_index, 2)
+    names = cam.param_names
+    P = len(names)
+
+    def residuals(vals):
+        m = cam.replace(vals["camera"])
+        pose = vals["pose"]
+        uv, J = m.project(target_points, pose[view_index, :3], pose[view_index, 3:], jacobians=True)
+        return (uv - pixels).reshape(-1), {"camera": J.intrinsics.reshape(-1, P), "pose": J.pose.reshape(-1, 6)}
+
+    blocks = [Block("camera", cam.params, names), Block("pose", np.c_[rvecs, tvecs], POSE_COLUMNS, per_item=True)]
+    return Problem(blocks, residuals, row_items={"pose": rows}, row_dim=2, groups=view_index)
+
+
+def calibrate_camera(obs: Observations, model: str = "opencv5", fix=(), free=(), loss: str = "linear",
+                     loss_scale: float = 1.0, initial: CameraModel | None = None,
+                     solver: str = "lm") -> CameraCalibration:
+    """Calibrate one camera from planar-target observations.
+
+    Parameters
+    ----------
+    obs : detections of a planar target in several views.
+    model : registered model name (``pinhole``, ``opencv5``, ...).
+    fix : parameter names held at their initial value (in addition to the model's defaults).
+    free : model defaults to release (e.g. ``("skew",)``).
+    loss : ``linear`` or a robust loss (``huber``, ``cauchy``, ``soft_l1``) with scale ``loss_scale`` px.
+    initial : optional starting model (else Zhang's closed form).
+
+    Raises
+    ------
+    TooFewViewsError : fewer than 3 usable views.
+    DegenerateGeometryError : views that do not determine the intrinsics (all parallel, ...).
+    """
+    spec = get_spec(model)
+    bad = [p for p in list(fix) + list(free) if p not in spec.param_names]
+    if bad:
+        raise ModelError(f"model {model!r} has no parameter(s) {', '.join(bad)}; it has {' '.join(spec.param_names)}")
+    fixed = tuple(p for p in spec.param_names if (p in fix) or (p in spec.default_fixed and p not in free))
+    views, rejected = _usable_views(obs)
+    if len(views) < 3:
+        raise TooFewViewsError(f"calibration needs at least 3 usable views, got {len(views)}"
+                               + (f" ({len(rejected)} rejected)" if rejected else ""))
+    cam0, rvecs, tvecs = initial_model(obs, model, views)
+    if initial is not None:
+        cam0 = initial.convert(model) if initial.name != model else initial
+    sub = Observations(obs.target, obs.image_size, tuple(views))
+    vidx, pts, px = sub.stacked()
+    problem = _camera_problem(cam0, pts, px, vidx, rvecs, tvecs)
+    distortion = spec.distortion.names + spec.sensor.names
+    # step 1: pinhole part only (distortion held at its initial value)
+    step1 = problem.solve(fix=[f"camera.{p}" for p in set(fixed) | set(distortion)], loss=loss,
+                          loss_scale=loss_scale, solver=solver)
+    # step 2: everything free that is not fixed
+    res = problem.solve(fix=[f"camera.{p}" for p in fixed], values=step1.values, loss=loss,
+                        loss_scale=loss_scale, solver=solver)
+    cam = cam0.replace(res.values["camera"])
+    if not np.all(np.isfinite(res.covariance)) or (res.n_free and res.sigma != res.sigma):
+        raise DegenerateGeometryError("the calibration is undetermined (too few points for the free parameters)")
+    std = dict(zip(cam.param_names, map(float, res.std["camera"])))
+    pose = res.values["pose"]
+    return CameraCalibration(
+        model=cam, std=std, covariance=res.covariance,
+        covariance_names=tuple(n.split(".", 1)[1] for n in res.covariance_names),
+        rvecs=pose[:, :3].copy(), tvecs=pose[:, 3:].copy(), pose_std=res.std["pose"].copy(),
+        view_names=tuple(v.name for v in views), rms=res.rms, per_view_rms=res.group_rms,
+        residuals=res.residuals.reshape(-1, 2), view_index=vidx, pixels=px, fixed=fixed,
+        rejected=tuple(rejected), sigma=res.sigma, iterations=step1.iterations + res.iterations,
+        converged=res.converged, initial=cam0, engine=res)

@@ -1,0 +1,115 @@
+"""Zhang's closed-form calibration from plane-to-image homographies (initial values).
+
+Z. Zhang, "A flexible new technique for camera calibration", PAMI 2000: each view's homography
+``H ≃ K [r1 r2 t]`` gives two linear constraints on ``B = K⁻ᵀ K⁻¹``; three or more views in
+general position determine ``K``. Distortion is ignored here (0); the engine refines everything.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sightline.errors import DegenerateGeometryError, TooFewViewsError
+
+
+def _normalizer(p):
+    c = p.mean(0)
+    s = np.sqrt(2) / max(np.sqrt(((p - c) ** 2).sum(1)).mean(), 1e-12)
+    return np.array([[s, 0, -s * c[0]], [0, s, -s * c[1]], [0, 0, 1.0]])
+
+
+def homography(src, dst) -> np.ndarray:
+    """The homography ``dst ≃ H src`` from n ≥ 4 point pairs (n, 2), by normalized DLT.
+
+    Raises :class:`DegenerateGeometryError` for fewer than 4 points or (nearly) collinear points.
+    """
+    src = np.asarray(src, float)
+    dst = np.asarray(dst, float)
+    if len(src) < 4:
+        raise DegenerateGeometryError(f"a homography needs at least 4 points, got {len(src)}")
+    Ts, Td = _normalizer(src), _normalizer(dst)
+    s = (np.c_[src, np.ones(len(src))] @ Ts.T)
+    d = (np.c_[dst, np.ones(len(dst))] @ Td.T)
+    sv = np.linalg.svd(s - s.mean(0), compute_uv=False)
+    if sv[1] < 1e-6 * sv[0]:
+        raise DegenerateGeometryError("the target points are collinear; a homography is undetermined")
+    z = np.zeros((len(s), 3))
+    A = np.concatenate([
+        np.concatenate([s, z, -d[:, :1] * s], 1),
+        np.concatenate([z, s, -d[:, 1:2] * s], 1),
+    ])
+    _, _, vt = np.linalg.svd(A)
+    Hn = vt[-1].reshape(3, 3)
+    H = np.linalg.solve(Td, Hn @ Ts)
+    return H / H[2, 2]
+
+
+def _v(H, i, j):
+    h_i, h_j = H[:, i], H[:, j]
+    return np.array([h_i[0] * h_j[0], h_i[0] * h_j[1] + h_i[1] * h_j[0], h_i[1] * h_j[1],
+                     h_i[2] * h_j[0] + h_i[0] * h_j[2], h_i[2] * h_j[1] + h_i[1] * h_j[2], h_i[2] * h_j[2]])
+
+
+def zhang_intrinsics(homographies, image_size, zero_skew: bool = True) -> np.ndarray:
+    """Camera matrix K (3×3) from ≥ 3 homographies (≥ 2 with ``zero_skew``).
+
+    The homographies are first expressed in normalized pixel coordinates (centred on the image,
+    unit scale) so the linear system is well conditioned.
+    """
+    Hs = [np.asarray(H, float) for H in homographies]
+    need = 2 if zero_skew else 3
+    if len(Hs) < need:
+        raise TooFewViewsError(f"Zhang's method needs at least {need} views, got {len(Hs)}")
+    w, h = image_size
+    s = 2.0 / (w + h)
+    T = np.array([[s, 0, -s * (w - 1) / 2], [0, s, -s * (h - 1) / 2], [0, 0, 1.0]])
+    rows = []
+    for H in Hs:
+        Hn = T @ H
+        Hn = Hn / np.linalg.norm(Hn[:, :2])
+        rows += [_v(Hn, 0, 1), _v(Hn, 0, 0) - _v(Hn, 1, 1)]
+    if zero_skew:
+        rows.append(np.array([0, 1.0, 0, 0, 0, 0]) * np.sqrt(len(Hs)))
+    V = np.array(rows)
+    _, sv, vt = np.linalg.svd(V)
+    # the smallest singular value should be alone near zero; a second small one means the views
+    # do not determine B (e.g. all targets parallel to each other)
+    if sv[-2] < 1e-3 * sv[0]:
+        raise DegenerateGeometryError(
+            "the views do not determine the intrinsics: the target planes are (nearly) parallel to each other; "
+            "tilt the target differently between images")
+    b = vt[-1]
+    B11, B12, B22, B13, B23, B33 = b
+    den = B11 * B22 - B12**2
+    if abs(den) < 1e-300 or B11 == 0:
+        raise DegenerateGeometryError("Zhang's system is degenerate (views too similar)")
+    v0 = (B12 * B13 - B11 * B23) / den
+    lam = B33 - (B13**2 + v0 * (B12 * B13 - B11 * B23)) / B11
+    alpha2 = lam / B11
+    beta2 = lam * B11 / den
+    if not (alpha2 > 0 and beta2 > 0):
+        raise DegenerateGeometryError(
+            "Zhang's closed form gave no valid camera (views nearly parallel or too few points)")
+    alpha, beta = np.sqrt(alpha2), np.sqrt(beta2)
+    gamma = -B12 * alpha2 * beta / lam
+    u0 = gamma * v0 / beta - B13 * alpha2 / lam
+    Kn = np.array([[alpha, gamma, u0], [0, beta, v0], [0, 0, 1.0]])
+    K = np.linalg.solve(T, Kn)
+    return K / K[2, 2]
+
+
+def pose_from_homography(K, H):
+    """Target→camera pose (R (3×3), t (3,)) of a planar target from its homography and K.
+
+    ``R`` is the closest rotation to ``[r1 r2 r1×r2]``; the sign is chosen so the target is in
+    front of the camera (t_z > 0).
+    """
+    A = np.linalg.solve(K, H)
+    lam = 1.0 / np.linalg.norm(A[:, 0])
+    if A[2, 2] * lam < 0:
+        lam = -lam
+    r1, r2, t = lam * A[:, 0], lam * A[:, 1], lam * A[:, 2]
+    R = np.stack([r1, r2, np.cross(r1, r2)], 1)
+    U, _, Vt = np.linalg.svd(R)
+    R = U @ np.diag([1, 1, np.linalg.det(U @ Vt)]) @ Vt
+    return R, t
