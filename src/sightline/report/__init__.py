@@ -1,1 +1,1 @@
-"""report."""
+"""Reports: residual plots and per-view errors."""
