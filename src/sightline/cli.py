@@ -35,7 +35,7 @@ def _warn(msg: str):
 
 
 def _progress(total: int, label: str):
-    """A progress callback (i, n, name) drawing a bar on stderr when stderr is a terminal."""
+    """A progress callback ``cb(done, total[, name])`` drawing a bar on stderr when stderr is a terminal."""
     if not sys.stderr.isatty() or total <= 1:
         return None, (lambda: None)
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -45,8 +45,8 @@ def _progress(total: int, label: str):
     prog.start()
     task = prog.add_task("", total=total)
 
-    def cb(i, n, name):
-        prog.update(task, completed=i + 1, description=str(name))
+    def cb(done, n, name=""):
+        prog.update(task, completed=done, description=str(name))
 
     return cb, prog.stop
 
