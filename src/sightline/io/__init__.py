@@ -1,1 +1,46 @@
-"""io."""
+"""Files: native camera and observation files, exports for other tools, point clouds.
+
+* :func:`write_camera` / :func:`read_camera` — ``sightline.camera/1`` JSON;
+* :func:`write_observations` / :func:`read_observations` — ``sightline.observations/1`` JSON;
+* :func:`export_camera` — OpenCV FileStorage YAML, ROS camera_info YAML, COLMAP ``cameras.txt``
+  (:data:`EXPORT_FORMATS`); :func:`import_opencv_yaml` reads OpenCV files back;
+* :func:`write_ply` / :func:`read_ply` — ASCII PLY point clouds.
+
+Every writer is atomic (temporary file in the same folder + rename, see :mod:`sightline.io.atomic`)
+and records provenance. Readers raise :class:`sightline.errors.FileFormatError` with the file
+name and the problem; exporters raise :class:`ExportError` for what a format cannot express.
+``cv2`` is imported only by the OpenCV functions.
+"""
+
+from sightline.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text, provenance
+from sightline.io.camera_file import (
+    SCHEMA as CAMERA_SCHEMA,
+    CameraFile,
+    CameraView,
+    camera_document,
+    camera_from_document,
+    read_camera,
+    write_camera,
+)
+from sightline.io.exports import (
+    EXPORT_FORMATS,
+    ExportError,
+    colmap_camera_line,
+    colmap_cameras_text,
+    export_camera,
+    import_opencv_yaml,
+    opencv_yaml_text,
+    ros_yaml_text,
+)
+from sightline.io.observations_file import read_observations, write_observations
+from sightline.io.ply import read_ply, write_ply
+
+__all__ = [
+    "CAMERA_SCHEMA", "CameraFile", "CameraView", "camera_document", "camera_from_document", "read_camera",
+    "write_camera",
+    "read_observations", "write_observations",
+    "EXPORT_FORMATS", "ExportError", "export_camera", "import_opencv_yaml", "opencv_yaml_text", "ros_yaml_text",
+    "colmap_camera_line", "colmap_cameras_text",
+    "write_ply", "read_ply",
+    "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "provenance",
+]

@@ -1,0 +1,55 @@
+"""Shared helpers for reading sightline's JSON files with clear errors."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from sightline.errors import FileFormatError
+
+
+def load_json(path, what: str) -> dict:
+    """Read a JSON object from ``path``; :class:`FileFormatError` with a clear message otherwise.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to read.
+    what : str
+        What the file should be ("camera file", "observations file"), for the messages.
+
+    Returns
+    -------
+    dict
+        The decoded top-level JSON object.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise FileFormatError(f"{what} {path} not found") from None
+    except IsADirectoryError:
+        raise FileFormatError(f"{what} {path} is a folder, not a file") from None
+    except UnicodeDecodeError:
+        raise FileFormatError(f"{path} is not a text (UTF-8 JSON) file") from None
+    except OSError as exc:
+        raise FileFormatError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise FileFormatError(f"{path} is not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+    if not isinstance(d, dict):
+        raise FileFormatError(f"{path}: expected a JSON object at the top level, got a {type(d).__name__}")
+    return d
+
+
+def finite_or_none(x):
+    """``float(x)`` where finite, else ``None`` (JSON has no NaN or infinity)."""
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def none_to_nan(x) -> float:
+    """Inverse of :func:`finite_or_none`: ``None`` reads back as NaN."""
+    return math.nan if x is None else float(x)

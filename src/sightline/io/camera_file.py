@@ -1,0 +1,396 @@
+"""The native camera file, ``"schema": "sightline.camera/1"``.
+
+Layout (keys in this order; optional ones are left out when there is nothing to say)::
+
+    {"schema": "sightline.camera/1",
+     "model": "opencv5",
+     "image_size": [640, 480],
+     "parameters": {"fx": 800.0, "fy": 800.0, "cx": 319.5, ...},     # in the model's order
+     "std": {"fx": 0.21, ...},                                        # 1-sigma, same units
+     "rms_px": 0.12,
+     "views": [{"name": "view_000.png", "R_cam_target": [rx, ry, rz],
+                "t_cam_target": [tx, ty, tz], "rms_px": 0.11}, ...],
+     "covariance": {"names": ["fx", ...], "matrix": [[...], ...]},
+     ...extra keys (target, fixed parameters, settings)...,
+     "provenance": {"software": "sightline 0.1.0", "command": "...", "time": "..."}}
+
+Conventions: pixel (0, 0) is the center of the top-left pixel; a view's pose maps target
+points into the camera, ``X_cam = R(R_cam_target) X_target + t_cam_target``, with the rotation
+stored as a rotation vector (radians) and ``t`` in the target's length unit (mm by default).
+JSON has no NaN: a non-finite standard deviation, rms or covariance entry (an unobservable
+parameter) is written as ``null`` and read back as NaN.
+
+The writer is canonical (fixed key order, parameters in the model's order, floats written
+exactly, indented, atomic). The reader is tolerant: it ignores keys it does not know, accepts a
+bare :meth:`sightline.models.CameraModel.to_dict` (no ``schema``), accepts ``rvec``/``tvec``/``rms``
+as spellings of the pose and rms keys, and lets a missing ``skew`` default to 0. Anything else
+that is wrong raises :class:`sightline.errors.FileFormatError` with the file name and what to fix.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from sightline.errors import FileFormatError, ModelError, ShapeError
+from sightline.io._jsonfile import finite_or_none, load_json, none_to_nan
+from sightline.io.atomic import atomic_write_json
+from sightline.io.atomic import provenance as _provenance
+from sightline.models import MODELS, CameraModel
+
+SCHEMA = "sightline.camera/1"
+
+#: top-level keys the writer owns; ``extra`` may not override them
+RESERVED_KEYS = ("schema", "model", "image_size", "parameters", "std", "rms_px", "views", "covariance",
+                 "provenance")
+
+#: parameters a file may leave out, with the value they then take
+_OPTIONAL_PARAMS = {"skew": 0.0}
+
+
+@dataclass(frozen=True, eq=False)
+class CameraView:
+    """The pose of the target in one calibration view, and that view's rms.
+
+    Parameters
+    ----------
+    name : str
+        The view's (image) name.
+    R_cam_target : (3,) ndarray
+        Rotation vector (radians) of the rotation from the target frame to the camera frame.
+    t_cam_target : (3,) ndarray
+        Position of the target origin in the camera frame, in the target's unit (mm).
+    rms_px : float or None
+        Root-mean-square reprojection error of the view in pixels (None if unknown).
+    """
+
+    name: str
+    R_cam_target: np.ndarray
+    t_cam_target: np.ndarray
+    rms_px: float | None = None
+
+    def __post_init__(self):
+        for key in ("R_cam_target", "t_cam_target"):
+            a = np.array(getattr(self, key), dtype=float).reshape(-1)
+            if a.shape != (3,):
+                raise ShapeError(f"view {self.name!r}: {key} must have 3 values, got {a.size}")
+            a.setflags(write=False)
+            object.__setattr__(self, key, a)
+        object.__setattr__(self, "name", str(self.name))
+        if self.rms_px is not None:
+            object.__setattr__(self, "rms_px", float(self.rms_px))
+
+    @property
+    def rvec(self) -> np.ndarray:
+        """Alias of :attr:`R_cam_target` (a rotation vector)."""
+        return self.R_cam_target
+
+    @property
+    def tvec(self) -> np.ndarray:
+        """Alias of :attr:`t_cam_target`."""
+        return self.t_cam_target
+
+    @property
+    def rms(self) -> float | None:
+        """Alias of :attr:`rms_px`."""
+        return self.rms_px
+
+    def to_dict(self) -> dict:
+        """The file form of the view."""
+        d = {"name": self.name, "R_cam_target": self.R_cam_target.tolist(), "t_cam_target": self.t_cam_target.tolist()}
+        if self.rms_px is not None:
+            d["rms_px"] = finite_or_none(self.rms_px)
+        return d
+
+
+@dataclass(frozen=True, eq=False)
+class CameraFile:
+    """What :func:`read_camera` returns.
+
+    Attributes
+    ----------
+    model : CameraModel
+        The camera model.
+    std : dict[str, float]
+        Standard deviations by parameter name (NaN where the file says ``null``); empty if none.
+    rms : float or None
+        Overall rms reprojection error in pixels.
+    views : tuple[CameraView, ...]
+        Per-view poses and rms; empty if none.
+    covariance : dict or None
+        ``{"names": tuple[str, ...], "matrix": (n, n) ndarray}`` or None.
+    provenance : dict or None
+        The file's provenance entry.
+    extra : dict
+        Top-level keys other than those above (target, fixed parameters, settings, ...).
+    raw : dict
+        The whole decoded JSON document.
+    path : Path or None
+        The file that was read.
+    """
+
+    model: CameraModel
+    std: dict = field(default_factory=dict)
+    rms: float | None = None
+    views: tuple = ()
+    covariance: dict | None = None
+    provenance: dict | None = None
+    extra: dict = field(default_factory=dict)
+    raw: dict = field(default_factory=dict)
+    path: Path | None = None
+
+
+# ------------------------------------------------------------------------------------------ writing
+def _as_view(v) -> CameraView:
+    if isinstance(v, CameraView):
+        return v
+    if not isinstance(v, dict):
+        raise ShapeError(f"per_view entries must be dicts with name, rvec, tvec[, rms]; got {type(v).__name__}")
+
+    def pick(*keys, required=True):
+        for k in keys:
+            if k in v and v[k] is not None:
+                return v[k]
+        if required:
+            raise ShapeError(f"per_view entry {v.get('name', '?')!r} lacks {' / '.join(keys)}")
+        return None
+
+    return CameraView(str(pick("name")), pick("rvec", "R_cam_target"), pick("tvec", "t_cam_target"),
+                      pick("rms", "rms_px", required=False))
+
+
+def camera_document(model: CameraModel, *, std=None, rms=None, per_view=None, covariance=None, extra=None,
+                    provenance=True) -> dict:
+    """The canonical JSON document :func:`write_camera` writes (see the module docs for the layout).
+
+    Parameters are those of :func:`write_camera`.
+
+    Returns
+    -------
+    dict
+        A JSON-serialisable dict (only Python floats, ints, strings, lists, dicts and None).
+    """
+    if not isinstance(model, CameraModel):
+        raise ModelError(f"expected a CameraModel, got {type(model).__name__}")
+    names = model.param_names
+    doc = {"schema": SCHEMA, "model": model.name, "image_size": [int(s) for s in model.image_size],
+           "parameters": model.as_dict()}
+    if std:
+        unknown = [k for k in std if k not in names]
+        if unknown:
+            raise ModelError(f"std names parameter(s) {unknown} that model {model.name!r} lacks; "
+                             f"it has {' '.join(names)}")
+        doc["std"] = {k: finite_or_none(std[k]) for k in names if k in std}
+    if rms is not None:
+        doc["rms_px"] = finite_or_none(rms)
+    if per_view is not None:
+        doc["views"] = [_as_view(v).to_dict() for v in per_view]
+    if covariance is not None:
+        try:
+            cnames = [str(n) for n in covariance["names"]]
+            mat = np.asarray(covariance["matrix"], dtype=float)
+        except (KeyError, TypeError) as exc:
+            raise ShapeError(f"covariance must be {{'names': [...], 'matrix': [[...]]}}: missing {exc}") from None
+        if mat.shape != (len(cnames), len(cnames)):
+            raise ShapeError(f"covariance matrix must be {len(cnames)}x{len(cnames)} for its {len(cnames)} names, "
+                             f"got shape {mat.shape}")
+        doc["covariance"] = {"names": cnames,
+                             "matrix": [[finite_or_none(x) for x in row] for row in mat]}
+    if extra:
+        clash = [k for k in extra if k in RESERVED_KEYS]
+        if clash:
+            raise ValueError(f"extra may not set the camera file's own key(s) {clash}")
+        doc.update(extra)
+    if provenance is True:
+        doc["provenance"] = _provenance()
+    elif isinstance(provenance, dict):
+        doc["provenance"] = dict(provenance)
+    return doc
+
+
+def write_camera(path, model: CameraModel, *, std=None, rms=None, per_view=None, covariance=None, extra=None,
+                 provenance=True) -> Path:
+    """Write a ``sightline.camera/1`` file, atomically (temporary file + rename).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Where to write; missing folders are created.
+    model : CameraModel
+        The camera model.
+    std : dict[str, float], optional
+        1-sigma standard deviations by parameter name (a subset of ``model.param_names``).
+    rms : float, optional
+        Overall rms reprojection error in pixels.
+    per_view : sequence, optional
+        One entry per view: a dict ``{"name", "rvec", "tvec", "rms"}`` (``rvec`` the rotation
+        vector of ``R_cam_target``, ``tvec`` = ``t_cam_target``; ``rms`` optional; the spellings
+        ``R_cam_target``/``t_cam_target``/``rms_px`` work too) or a :class:`CameraView`.
+    covariance : dict, optional
+        ``{"names": [...], "matrix": [[...]]}``, an (n, n) matrix over the named parameters.
+    extra : dict, optional
+        More top-level keys (target, fixed parameters, calibration settings); JSON-serialisable
+        (numpy arrays are fine). They may not override the file's own keys.
+    provenance : bool or dict, default True
+        True adds a fresh provenance entry (version, command line, time); a dict is written as
+        given; False writes none.
+
+    Returns
+    -------
+    Path
+        The path written.
+
+    Examples
+    --------
+    >>> import tempfile, os
+    >>> from sightline.models import CameraModel
+    >>> cam = CameraModel.create("pinhole", (640, 480), fx=800.0, fy=800.0)
+    >>> p = os.path.join(tempfile.mkdtemp(), "camera.json")
+    >>> _ = write_camera(p, cam, rms=0.1)
+    >>> read_camera(p).model == cam
+    True
+    """
+    doc = camera_document(model, std=std, rms=rms, per_view=per_view, covariance=covariance, extra=extra,
+                          provenance=provenance)
+    return atomic_write_json(path, doc)
+
+
+# ------------------------------------------------------------------------------------------ reading
+def _number(x, where: str, path) -> float:
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        raise FileFormatError(f"{path}: {where} must be a number, got {x!r}")
+    return float(x)
+
+
+def _vector3(x, where: str, path) -> np.ndarray:
+    if not isinstance(x, (list, tuple)) or len(x) != 3:
+        raise FileFormatError(f"{path}: {where} must be a list of 3 numbers, got {x!r}")
+    return np.array([_number(v, where, path) for v in x])
+
+
+def _model_from(d: dict, path) -> CameraModel:
+    name = d.get("model")
+    if not isinstance(name, str):
+        raise FileFormatError(f"{path}: \"model\" must be a model name such as \"opencv5\", got {name!r}")
+    if name not in MODELS:
+        raise FileFormatError(f"{path}: unknown camera model {name!r}; known: {', '.join(MODELS)}")
+    names = MODELS[name].param_names
+    size = d.get("image_size")
+    if (not isinstance(size, (list, tuple)) or len(size) != 2
+            or not all(isinstance(s, (int, float)) and not isinstance(s, bool) and s > 0 and float(s).is_integer()
+                       for s in size)):
+        raise FileFormatError(f"{path}: \"image_size\" must be [width, height] in pixels, got {size!r}")
+    params = d.get("parameters")
+    if not isinstance(params, dict):
+        raise FileFormatError(f"{path}: \"parameters\" must be an object of name: value pairs, got {params!r}")
+    unknown = [k for k in params if k not in names]
+    if unknown:
+        raise FileFormatError(f"{path}: model {name} has no parameter(s) {', '.join(unknown)} "
+                              f"(it has {' '.join(names)}); is \"model\" right?")
+    values = []
+    for n in names:
+        if n not in params:
+            if n in _OPTIONAL_PARAMS:
+                values.append(_OPTIONAL_PARAMS[n])
+                continue
+            raise FileFormatError(f"{path}: model {name} needs parameter {n}")
+        values.append(_number(params[n], f"parameter {n}", path))
+    try:
+        return CameraModel(name, np.array(values), (int(size[0]), int(size[1])))
+    except ModelError as exc:
+        raise FileFormatError(f"{path}: {exc}") from None
+
+
+def _views_from(views, path) -> tuple:
+    if not isinstance(views, list):
+        raise FileFormatError(f"{path}: \"views\" must be a list, got {type(views).__name__}")
+    out = []
+    for i, v in enumerate(views):
+        if not isinstance(v, dict):
+            raise FileFormatError(f"{path}: views[{i}] must be an object, got {v!r}")
+        name = str(v.get("name", f"view {i}"))
+        r = v.get("R_cam_target", v.get("rvec"))
+        t = v.get("t_cam_target", v.get("tvec"))
+        if r is None or t is None:
+            raise FileFormatError(f"{path}: view {name!r} needs R_cam_target and t_cam_target")
+        rms_key = "rms_px" if "rms_px" in v else "rms" if "rms" in v else None
+        if rms_key is None:
+            rms = None                                   # not given
+        elif v[rms_key] is None:
+            rms = float("nan")                           # written as null: not finite
+        else:
+            rms = _number(v[rms_key], f"view {name!r} rms_px", path)
+        out.append(CameraView(name, _vector3(r, f"view {name!r} R_cam_target", path),
+                              _vector3(t, f"view {name!r} t_cam_target", path), rms))
+    return tuple(out)
+
+
+def _covariance_from(c, path) -> dict:
+    if not isinstance(c, dict) or "names" not in c or "matrix" not in c:
+        raise FileFormatError(f"{path}: \"covariance\" must be {{\"names\": [...], \"matrix\": [[...]]}}")
+    names = tuple(str(n) for n in c["names"])
+    try:
+        mat = np.array([[none_to_nan(x) for x in row] for row in c["matrix"]], dtype=float)
+    except (TypeError, ValueError):
+        raise FileFormatError(f"{path}: covariance matrix must be a list of rows of numbers") from None
+    if mat.shape != (len(names), len(names)):
+        raise FileFormatError(f"{path}: covariance matrix must be {len(names)}x{len(names)} for its names, "
+                              f"got {'x'.join(map(str, mat.shape))}")
+    return {"names": names, "matrix": mat}
+
+
+def camera_from_document(d: dict, path="<camera>") -> CameraFile:
+    """Decode a camera document (the parsed JSON of a camera file); see :func:`read_camera`."""
+    if "schema" in d:
+        schema = d["schema"]
+        if schema != SCHEMA:
+            if isinstance(schema, str) and schema.startswith("sightline.observations"):
+                raise FileFormatError(f"{path} is an observations file ({schema}), not a camera file")
+            if isinstance(schema, str) and schema.startswith("sightline.camera/"):
+                raise FileFormatError(f"{path}: unknown schema {schema!r}; this sightline reads {SCHEMA} "
+                                      f"(a newer sightline wrote it?)")
+            raise FileFormatError(f"{path}: unknown schema {schema!r}; expected {SCHEMA}")
+    elif "model" not in d or "parameters" not in d:
+        raise FileFormatError(f"{path} is not a sightline camera file (no \"schema\": \"{SCHEMA}\", "
+                              f"and no \"model\" with \"parameters\")")
+    model = _model_from(d, path)
+    std = d.get("std") or {}
+    if not isinstance(std, dict):
+        raise FileFormatError(f"{path}: \"std\" must be an object of name: value pairs")
+    std = {str(k): none_to_nan(None if v is None else _number(v, f"std of {k}", path)) for k, v in std.items()}
+    rms_key = "rms_px" if "rms_px" in d else "rms" if "rms" in d else None
+    if rms_key is None:
+        rms = None
+    else:
+        rms = none_to_nan(None if d[rms_key] is None else _number(d[rms_key], "rms_px", path))
+    views = _views_from(d["views"], path) if d.get("views") is not None else ()
+    cov = _covariance_from(d["covariance"], path) if d.get("covariance") is not None else None
+    prov = d.get("provenance") if isinstance(d.get("provenance"), dict) else None
+    extra = {k: v for k, v in d.items() if k not in RESERVED_KEYS and k != "rms"}
+    return CameraFile(model=model, std=std, rms=rms, views=views, covariance=cov, provenance=prov, extra=extra,
+                      raw=d, path=Path(path) if not str(path).startswith("<") else None)
+
+
+def read_camera(path) -> CameraFile:
+    """Read a camera file (``sightline.camera/1``, or a bare ``CameraModel.to_dict()``).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The JSON file.
+
+    Returns
+    -------
+    CameraFile
+        The model with its standard deviations, rms, per-view poses, covariance, provenance and
+        any other keys (``extra``).
+
+    Raises
+    ------
+    FileFormatError
+        The file is missing, not JSON, of another schema, names an unknown model, lacks a
+        parameter, or has a malformed entry; the message names the file and the problem.
+    """
+    return camera_from_document(load_json(path, "camera file"), path)

@@ -1,0 +1,75 @@
+"""Observation files, ``"schema": "sightline.observations/1"`` (layout in CLI.md, "Files").
+
+The document is :meth:`sightline.observations.Observations.to_dict` plus a ``provenance`` entry;
+pixels follow the pixel-center convention ((0, 0) is the center of the top-left pixel).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from sightline.errors import FileFormatError, SightlineError
+from sightline.io._jsonfile import load_json
+from sightline.io.atomic import atomic_write_json
+from sightline.io.atomic import provenance as _provenance
+from sightline.observations import SCHEMA, Observations
+
+
+def write_observations(path, obs: Observations, *, provenance=True) -> Path:
+    """Write observations as a ``sightline.observations/1`` file, atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Where to write; missing folders are created.
+    obs : Observations
+        The detections.
+    provenance : bool or dict, default True
+        True adds a fresh provenance entry; a dict is written as given; False writes none.
+
+    Returns
+    -------
+    Path
+        The path written.
+    """
+    if not isinstance(obs, Observations):
+        raise TypeError(f"write_observations needs an Observations, got {type(obs).__name__}")
+    doc = obs.to_dict()
+    if provenance is True:
+        doc["provenance"] = _provenance()
+    elif isinstance(provenance, dict):
+        doc["provenance"] = dict(provenance)
+    return atomic_write_json(path, doc)
+
+
+def read_observations(path) -> Observations:
+    """Read a ``sightline.observations/1`` file.
+
+    Unknown keys (``provenance`` among them) are ignored.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The JSON file.
+
+    Returns
+    -------
+    Observations
+
+    Raises
+    ------
+    FileFormatError
+        The file is missing, not JSON, of another schema or malformed; the message names the file.
+    """
+    d = load_json(path, "observations file")
+    schema = d.get("schema")
+    if schema != SCHEMA:
+        if isinstance(schema, str) and schema.startswith("sightline.camera"):
+            raise FileFormatError(f"{path} is a camera file ({schema}), not an observations file")
+        if schema is None:
+            raise FileFormatError(f"{path} is not a sightline observations file (no \"schema\": \"{SCHEMA}\")")
+        raise FileFormatError(f"{path}: unknown schema {schema!r}; expected {SCHEMA}")
+    try:
+        return Observations.from_dict(d)
+    except SightlineError as exc:
+        raise FileFormatError(f"{path}: {exc}") from None
