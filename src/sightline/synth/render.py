@@ -1,0 +1,320 @@
+"""Render planar targets through any camera model, with exact ground truth.
+
+The renderer works backwards, from pixels to the target: every pixel is split into
+``supersample × supersample`` sub-samples (pixel centers at integer coordinates; by default a
+rotated "n-rooks" grid, or the plain regular grid at offsets ``(k + 0.5) / s − 0.5``, see
+:func:`sample_offsets`), each sub-sample is unprojected through the model
+into a ray, the ray is intersected with the target plane ``z = 0`` (target frame) and the target's
+reflectance ``target.color(x, y)`` is read there. The mean over the sub-samples is the pixel's
+anti-aliased coverage (a box filter over the pixel area, centered on the pixel center, so it shifts
+no edge). Because it only uses :meth:`CameraModel.unproject`, any registered model renders,
+distortion and sensor stages included.
+
+Speed: Newton undistortion of every sub-sample (4.9 M rays for 640×480 at ``supersample=4``) takes
+~15 s in numpy. The rays do not depend on the pose, and the undistortion map is smooth, so we
+unproject *exactly* on a coarse pixel grid (every :data:`COARSE_STEP` px, plus a border) and
+evaluate an interpolating bicubic spline of the normalized coordinates on the sub-sample grid.
+The spline is checked against exact ``unproject`` on random sub-samples; if it is off by more
+than :data:`SPLINE_TOLERANCE_PX` anywhere (a wild model), or where the coarse unprojection failed
+(NaN) nearby, the exact per-ray ``unproject`` is used instead. The spline is cached per model.
+
+Photometry, in order: coverage ``c`` (0 black .. 1 white) → gray ``255 · illum · (black + (white −
+black) · c)`` with a linear illumination ramp → Gaussian blur (optics) → additive Gaussian noise →
+clip → quantize.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import cv2
+import numpy as np
+from scipy.interpolate import RectBivariateSpline
+
+from sightline.errors import ShapeError, SightlineError
+from sightline.geometry.rotations import matrix_from_rotvec
+
+#: spacing (px) of the grid on which rays are unprojected exactly before spline interpolation
+COARSE_STEP = 4
+#: largest accepted spline error (px, measured as normalized error × fx) before falling back to exact rays
+SPLINE_TOLERANCE_PX = 1e-4
+#: rays processed at once (bounds memory: a few float64 arrays of this many elements)
+_CHUNK_SAMPLES = 1 << 18
+
+
+def _pose(rvec, tvec):
+    rvec = np.asarray(rvec, float).reshape(-1)
+    tvec = np.asarray(tvec, float).reshape(-1)
+    if rvec.shape != (3,) or tvec.shape != (3,):
+        raise ShapeError(f"rvec and tvec must each have 3 elements, got {rvec.shape} and {tvec.shape}")
+    if not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
+        raise SightlineError(f"pose must be finite, got rvec={rvec}, tvec={tvec}")
+    return matrix_from_rotvec(rvec), tvec
+
+
+def _rng(seed) -> np.random.Generator:
+    return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+
+
+SAMPLING_PATTERNS = ("rotated", "regular")
+
+
+def sample_offsets(supersample: int, pattern: str = "rotated") -> np.ndarray:
+    """Sub-sample offsets (s², 2) as (dx, dy) px from the pixel center.
+
+    ``"regular"``: the s × s grid ``((k + 0.5) / s − 0.5, (l + 0.5) / s − 0.5)``.
+    ``"rotated"`` (default): the same grid sheared so that every sub-sample has its own column
+    and its own row (an "n-rooks" lattice), ``dx = (k + (l + 0.5) / s) / s − 0.5``,
+    ``dy = (l + (k + 0.5) / s) / s − 0.5``. Both are point-symmetric about the pixel center (no
+    shift of edges), but the regular grid quantizes the position of an axis-aligned edge to
+    1/s px (up to 1/(2s) px error: 0.125 px at s = 4, seen by corner detectors on fronto-parallel
+    boards), the rotated one to 1/s² px.
+    """
+    s = int(supersample)
+    if s < 1:
+        raise SightlineError(f"supersample must be a positive integer, got {supersample!r}")
+    k, l = np.meshgrid(np.arange(s), np.arange(s), indexing="ij")
+    k, l = k.ravel().astype(float), l.ravel().astype(float)
+    if pattern == "regular":
+        return np.stack([(k + 0.5) / s - 0.5, (l + 0.5) / s - 0.5], -1)
+    if pattern == "rotated":
+        return np.stack([(k + (l + 0.5) / s) / s - 0.5, (l + (k + 0.5) / s) / s - 0.5], -1)
+    raise SightlineError(f"unknown sampling pattern {pattern!r}; known: {', '.join(SAMPLING_PATTERNS)}")
+
+
+class _RayField:
+    """Normalized undistorted coordinates of pixels, for one model (exact or spline)."""
+
+    def __init__(self, model):
+        self.model = model
+        w, h = model.image_size
+        g = COARSE_STEP
+        cu = np.arange(-0.5 - 2 * g, w - 0.5 + 3 * g, g, dtype=float)
+        cv = np.arange(-0.5 - 2 * g, h - 0.5 + 3 * g, g, dtype=float)
+        U, V = np.meshgrid(cu, cv)
+        r = model.unproject(np.stack([U, V], -1))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = r[..., 0] / r[..., 2]
+            y = r[..., 1] / r[..., 2]
+        bad = ~(np.isfinite(x) & np.isfinite(y) & (r[..., 2] > 0))
+        self.cu, self.cv = cu, cv
+        self.spline = None
+        self.bad = None
+        if bad.all():
+            return
+        if bad.any():
+            # fill for the spline fit; sub-samples near a bad node are unprojected exactly
+            from scipy.ndimage import binary_dilation, distance_transform_edt
+
+            _, (iy, ix) = distance_transform_edt(bad, return_indices=True)
+            x, y = x[iy, ix], y[iy, ix]
+            self.bad = binary_dilation(bad, iterations=3)
+        sx = RectBivariateSpline(cv, cu, x, kx=3, ky=3, s=0)
+        sy = RectBivariateSpline(cv, cu, y, kx=3, ky=3, s=0)
+        self.spline = (sx, sy)
+        # verify on random sub-sample positions against exact unprojection
+        rng = np.random.default_rng(12345)
+        pts = rng.uniform([-0.5, -0.5], [w - 0.5, h - 0.5], size=(2048, 2))
+        if self.bad is not None:
+            pts = pts[~self._near_bad(pts[:, 0], pts[:, 1])]
+        if len(pts):
+            ex = model.undistort_points(pts)
+            ap = np.stack([sx.ev(pts[:, 1], pts[:, 0]), sy.ev(pts[:, 1], pts[:, 0])], -1)
+            ok = np.isfinite(ex).all(-1)
+            scale = max(abs(model.get("fx")), abs(model.get("fy")))
+            err = np.abs(ap[ok] - ex[ok]).max(initial=0.0) * scale
+            if not ok.all() or err > SPLINE_TOLERANCE_PX:
+                self.spline = None
+
+    def _near_bad(self, u, v):
+        g = COARSE_STEP
+        iu = np.clip(np.rint((u - self.cu[0]) / g).astype(int), 0, len(self.cu) - 1)
+        iv = np.clip(np.rint((v - self.cv[0]) / g).astype(int), 0, len(self.cv) - 1)
+        return self.bad[iv, iu]
+
+    def grid(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Normalized (x, y), each (len(v), len(u)), at the tensor grid of pixel columns u and rows v."""
+        if self.spline is None:
+            U, V = np.meshgrid(u, v)
+            r = self.model.unproject(np.stack([U, V], -1))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                x, y = r[..., 0] / r[..., 2], r[..., 1] / r[..., 2]
+            miss = ~(r[..., 2] > 0)
+            x[miss] = np.nan
+            y[miss] = np.nan
+            return x, y
+        sx, sy = self.spline
+        x = sx(v, u)
+        y = sy(v, u)
+        if self.bad is not None:
+            U, V = np.meshgrid(u, v)
+            near = self._near_bad(U, V)
+            if near.any():
+                exact = self.model.undistort_points(np.stack([U[near], V[near]], -1))
+                x[near], y[near] = exact[:, 0], exact[:, 1]
+        return x, y
+
+
+@lru_cache(maxsize=8)
+def _ray_field(model) -> _RayField:
+    return _RayField(model)
+
+
+def render_coverage(model, rvec, tvec, target, *, supersample: int = 4, background: float = 1.0,
+                    sampling: str = "rotated") -> np.ndarray:
+    """Anti-aliased reflectance of the target seen through the model, before photometry.
+
+    Parameters
+    ----------
+    model : CameraModel
+    rvec, tvec : (3,) pose ``R_cam_target`` (rotation vector, rad) and ``t_cam_target`` (target unit).
+    target : a planar target with ``color(x, y)`` (0 black .. 1 white) on its plane z = 0.
+    supersample : sub-samples per pixel along each axis (≥ 1); supersample² rays per pixel.
+    background : reflectance where a ray misses the plane, fails to unproject, or sees the
+        target's back side.
+    sampling : ``"rotated"`` or ``"regular"`` sub-sample pattern (:func:`sample_offsets`).
+
+    Returns
+    -------
+    (H, W) float64 in [0, 1] (or ``background``).
+    """
+    offsets = sample_offsets(supersample, sampling)
+    R, t = _pose(rvec, tvec)
+    w, h = model.image_size
+    C = -R.T @ t                                     # camera center in the target frame
+    if not C[2] < 0:                                 # camera behind (or on) the printed side
+        return np.full((h, w), float(background))
+    field = _ray_field(model)
+    out = np.zeros((h, w))
+    cols = np.arange(w, dtype=float)
+    rows_per_chunk = max(1, _CHUNK_SAMPLES // w)
+    for r0 in range(0, h, rows_per_chunk):
+        r1 = min(h, r0 + rows_per_chunk)
+        rows = np.arange(r0, r1, dtype=float)
+        acc = out[r0:r1]
+        for dx, dy in offsets:                       # each sub-sample position is a tensor grid
+            x, y = field.grid(cols + dx, rows + dy)
+            # ray direction in the target frame: D = R^T (x, y, 1)
+            Dx = R[0, 0] * x + R[1, 0] * y + R[2, 0]
+            Dy = R[0, 1] * x + R[1, 1] * y + R[2, 1]
+            Dz = R[0, 2] * x + R[1, 2] * y + R[2, 2]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lam = -C[2] / Dz
+                hit = np.isfinite(lam) & (lam > 0)
+                X = np.where(hit, C[0] + lam * Dx, 0.0)
+                Y = np.where(hit, C[1] + lam * Dy, 0.0)
+            col = np.asarray(target.color(X, Y), float)
+            acc += np.where(hit, col, background)
+    out /= len(offsets)
+    return out
+
+
+def render_target(model, rvec, tvec, target, *, supersample: int = 4, blur: float = 0.0, noise: float = 0.0,
+                  gradient: float = 0.0, black: float = 0.1, white: float = 0.9, seed=None,
+                  dtype=np.uint8, background: float = 1.0, sampling: str = "rotated") -> np.ndarray:
+    """Render a planar target as a camera image.
+
+    Parameters
+    ----------
+    model : CameraModel
+        Any registered model; only ``unproject`` is used.
+    rvec, tvec : (3,)
+        Pose ``R_cam_target`` (rotation vector, rad) and ``t_cam_target`` (target unit), so that
+        ``p_cam = R P + t``; the camera sees the printed side when ``t_z > 0`` (target z into it).
+    target : Checkerboard, DotGrid, or anything with ``color(x, y) -> reflectance``.
+    supersample : int
+        Sub-samples per pixel and axis (the pixel is averaged over ``supersample²`` rays).
+    blur : float
+        Standard deviation (px) of a Gaussian blur (kernel ``2·ceil(4σ)+1``, reflected borders); 0: none.
+    noise : float
+        Standard deviation of additive Gaussian noise, in gray levels of 255.
+    gradient : float
+        Relative amplitude of a linear illumination ramp across the image (0.2: from 0.9 to 1.1
+        of nominal, corner to corner along a direction drawn from ``seed``).
+    black, white : float
+        Gray of reflectance 0 and 1 as fractions of 255.
+    seed : int, numpy Generator or None
+        Seeds the gradient direction and the noise (the direction is always drawn first, so the
+        noise does not depend on ``gradient``).
+    dtype : numpy dtype
+        ``uint8`` (0..255), ``uint16`` (0..65535, the 0..255 scale times 257) or a float type
+        (0..255, not quantized).
+    background : float
+        Reflectance where a ray misses the plane or cannot be unprojected.
+    sampling : str
+        Sub-sample pattern, ``"rotated"`` (default, 1/s² px edge quantization) or ``"regular"``
+        (the plain s × s grid); see :func:`sample_offsets`.
+
+    Returns
+    -------
+    image : (H, W) array of ``dtype``.
+    """
+    for name, val in (("blur", blur), ("noise", noise), ("gradient", gradient)):
+        if not (np.isfinite(val) and val >= 0):
+            raise SightlineError(f"{name} must be a finite number ≥ 0, got {val!r}")
+    rng = _rng(seed)
+    c = render_coverage(model, rvec, tvec, target, supersample=supersample, background=background,
+                        sampling=sampling)
+    h, w = c.shape
+    img = 255.0 * (black + (white - black) * c)
+    theta = rng.uniform(0.0, 2 * np.pi)
+    if gradient > 0:
+        du, dv = np.cos(theta), np.sin(theta)
+        uu = np.arange(w) - (w - 1) / 2
+        vv = np.arange(h) - (h - 1) / 2
+        proj = vv[:, None] * dv + uu[None, :] * du
+        span = abs(du) * (w - 1) + abs(dv) * (h - 1)
+        img *= 1.0 + gradient * proj / max(span, 1e-12)
+    if blur > 0:
+        k = 2 * int(np.ceil(4 * blur)) + 1
+        img = cv2.GaussianBlur(img, (k, k), sigmaX=blur, sigmaY=blur, borderType=cv2.BORDER_REFLECT)
+    if noise > 0:
+        img = img + rng.normal(0.0, noise, img.shape)
+    dtype = np.dtype(dtype)
+    if dtype == np.uint8:
+        return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    if dtype == np.uint16:
+        return np.clip(np.rint(img * 257.0), 0, 65535).astype(np.uint16)
+    if dtype.kind == "f":
+        return np.clip(img, 0, 255).astype(dtype)
+    raise SightlineError(f"dtype must be uint8, uint16 or a float type, got {dtype}")
+
+
+def true_pixels(model, rvec, tvec, target, *, margin: float = 0.0):
+    """Exact pixel positions of the target features visible in the image.
+
+    A feature is visible when it is in front of the camera, the camera sees the printed side, its
+    projection lies inside the image (the pixel area ``[-0.5, W − 0.5] × [-0.5, H − 0.5]`` shrunk by
+    ``margin`` px) and unprojecting that pixel gives back the feature's ray (which rejects
+    points that strong distortion folds back into the image).
+
+    Parameters
+    ----------
+    model : CameraModel
+    rvec, tvec : (3,) pose ``R_cam_target``, ``t_cam_target``.
+    target : planar target with ``ids`` and ``points(ids)``.
+    margin : float, px.
+
+    Returns
+    -------
+    ids : (n,) int
+    pixels : (n, 2) float, (u, v) with (0, 0) the center of the top-left pixel.
+    """
+    R, t = _pose(rvec, tvec)
+    ids = np.asarray(target.ids, int)
+    P = target.points(ids)
+    q = P @ R.T + t
+    if not (-R.T @ t)[2] < 0 or len(ids) == 0:
+        return np.zeros(0, int), np.zeros((0, 2))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = model.project(q)
+    w, h = model.image_size
+    ok = (q[:, 2] > 0) & np.isfinite(uv).all(-1)
+    ok &= (uv[:, 0] >= -0.5 + margin) & (uv[:, 0] <= w - 0.5 - margin)
+    ok &= (uv[:, 1] >= -0.5 + margin) & (uv[:, 1] <= h - 0.5 - margin)
+    if ok.any():
+        ray = model.unproject(np.where(ok[:, None], uv, 0.0))
+        qn = q / np.linalg.norm(q, axis=1, keepdims=True)
+        with np.errstate(invalid="ignore"):
+            ok &= np.nan_to_num(np.sum(ray * qn, axis=1), nan=-1.0) > 1 - 1e-12
+    return ids[ok], uv[ok]
