@@ -56,7 +56,13 @@ def parse_target(spec: str):
         if diameter is not None and diameter >= pitch:
             raise TargetSpecError(f"dot diameter {diameter:g} must be smaller than the pitch {pitch:g}")
         return DotGrid(cols, rows, pitch, diameter)
-    raise TargetSpecError(f"unknown target kind {kind!r} in {spec!r}; known: checkerboard, dots")
+    # --- linegrid (Echigo's three-face line-grid object; grammar in sightline.targets.linegrid) ---
+    if kind == "linegrid":
+        from sightline.targets.linegrid import parse_linegrid
+
+        return parse_linegrid(spec, rest)
+    # --- end linegrid ---
+    raise TargetSpecError(f"unknown target kind {kind!r} in {spec!r}; known: checkerboard, dots, linegrid")
 
 
 def target_from_dict(d: dict):
