@@ -300,7 +300,10 @@ class Problem:
         if L.n_free:
             NE = L.normal_equations(J, rw, w)
             cov_g, diag_items, item_full = NE.covariance()
-            cov_g = cov_g * sigma**2
+            # inv() of the (Schur-reduced) normal matrix is symmetric only to rounding (1e-10 relative when
+            # ill-conditioned); report an exactly symmetric covariance
+            cov_g = 0.5 * (cov_g + cov_g.T) * sigma**2
+            item_full = [0.5 * (c + np.swapaxes(c, -1, -2)) for c in item_full]
             L.scatter_std(std, np.sqrt(np.maximum(np.diag(cov_g), 0)), diag_items, sigma)
             for (bn, _, _), c in zip(L.item_blocks, item_full):
                 item_cov[bn] = c * sigma**2

@@ -72,12 +72,15 @@ def zhang_intrinsics(homographies, image_size, zero_skew: bool = True) -> np.nda
         rows.append(np.array([0, 1.0, 0, 0, 0, 0]) * np.sqrt(len(Hs)))
     V = np.array(rows)
     _, sv, vt = np.linalg.svd(V)
+    # with fewer rows than the 6 unknowns (2 views, zero skew: 5 rows) svd returns only 5 singular values;
+    # the 6th is 0 (the null vector vt[-1]), so pad it, or sv[-2] would test the wrong one
+    sv = np.r_[sv, np.zeros(V.shape[1] - len(sv))]
     # the smallest singular value should be alone near zero; a second small one means the views
     # do not determine B (e.g. all targets parallel to each other)
     if sv[-2] < 1e-3 * sv[0]:
         raise DegenerateGeometryError(
-            "the views do not determine the intrinsics: the target planes are (nearly) parallel to each other; "
-            "tilt the target differently between images")
+            "the views do not determine the intrinsics: the target planes are (nearly) parallel to each other "
+            "(or all tilted about one axis); tilt the target differently between images")
     b = vt[-1]
     B11, B12, B22, B13, B23, B33 = b
     den = B11 * B22 - B12**2

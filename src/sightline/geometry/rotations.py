@@ -78,7 +78,9 @@ def so3_left_jacobian(rvec) -> np.ndarray:
     K = skew(r)
     small = th2 < 1e-10
     safe = np.where(small, 1.0, th)
-    a = np.where(small, 0.5 - th2 / 24.0, (1 - np.cos(safe)) / safe**2)
+    # (1 - cos θ)/θ² written as ½ (sin(θ/2)/(θ/2))²: no cancellation for small θ (the direct form loses
+    # ~eps/θ² relative accuracy, 3e-7 just above the series switch)
+    a = np.where(small, 0.5 - th2 / 24.0, 0.5 * (np.sin(safe / 2) / (safe / 2)) ** 2)
     b = np.where(small, 1.0 / 6.0 - th2 / 120.0, (safe - np.sin(safe)) / safe**3)
     return np.eye(3) + a * K + b * (K @ K)
 

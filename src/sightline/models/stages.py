@@ -141,7 +141,21 @@ class RadTanDistortion:
                 break
         f, J, _ = self.forward(x, p)
         det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
-        bad = ~np.isfinite(x).all(-1) | (np.abs(f - xd).max(-1) > 1e-9 * (1 + np.abs(xd).max(-1))) | (det <= 0)
+        # A root past the fold of the radial map r·rad(r²) is not a preimage of the ray: where rad < 0 the point
+        # is mirrored through the center, and there det J can still be > 0 (two negative factors). Keep only
+        # roots where the radial factor and the radial map's slope d(r·rad)/dr = rad + 2 r² rad' are positive.
+        c = self._full(p)
+        r2 = (x * x).sum(-1)
+        num = 1 + c["k1"] * r2 + c["k2"] * r2**2 + c["k3"] * r2**3
+        den = 1 + c["k4"] * r2 + c["k5"] * r2**2 + c["k6"] * r2**3
+        dnum = c["k1"] + 2 * c["k2"] * r2 + 3 * c["k3"] * r2**2
+        dden = c["k4"] + 2 * c["k5"] * r2 + 3 * c["k6"] * r2**2
+        with np.errstate(invalid="ignore"):
+            rad = num / den
+            slope = rad + 2 * r2 * (dnum * den - num * dden) / (den * den)
+            folded = ~((den > 0) & (rad > 0) & (slope > 0))
+        bad = (~np.isfinite(x).all(-1) | (np.abs(f - xd).max(-1) > 1e-9 * (1 + np.abs(xd).max(-1))) | (det <= 0)
+               | folded)
         x[bad] = np.nan
         return x
 
