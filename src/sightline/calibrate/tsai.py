@@ -36,7 +36,7 @@ import numpy as np
 
 from sightline.calibrate.engine import Block, Problem
 from sightline.errors import DegenerateGeometryError, ShapeError, SightlineError
-from sightline.geometry import euler_from_matrix, matrix_from_euler
+from sightline.geometry import euler_from_matrix
 
 PARAMS = ("Rx", "Ry", "Rz", "Tx", "Ty", "Tz", "kappa1", "f", "Cx", "Cy", "sx")
 OPTIMIZE = ("none", "basic", "full")
@@ -383,4 +383,4 @@ def camera_from_parameters(d: dict, sensor: TsaiSensor) -> TsaiCamera:
 
 
 __all__ = ["TsaiSensor", "TsaiCamera", "TsaiResult", "calibrate_tsai", "pixel_errors", "camera_from_parameters",
-           "PARAMS", "matrix_from_euler"]
+           "PARAMS"]

@@ -1,0 +1,94 @@
+"""Render the multi-plane line-grid object (:class:`sightline.targets.linegrid.LineGrid`).
+
+Like :mod:`sightline.synth.render`, the renderer works backwards from pixels: every pixel is split
+into ``supersample²`` sub-samples on a regular grid centered on the pixel center, each sub-sample is
+unprojected through the camera model (so any registered model renders), the ray is intersected
+with the plane of every face (:func:`sightline.geometry.ray_plane_intersection`), and the *nearest*
+hit inside a plate gives the reflectance there (plates occlude one another; both sides are
+printed). Rays that hit no plate see ``background``. The mean over the sub-samples is the pixel's
+coverage.
+
+Photometry follows render.py's order (coverage → gray ``255·(black + (white − black)·c)`` →
+Gaussian blur → additive Gaussian noise → clip → quantize). render.py does not (yet) expose its
+photometry as a function of a coverage image, and it is being reworked, so the few lines are
+written here against cv2 directly; fold them into a shared helper once render.py has one.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from sightline.errors import SightlineError
+from sightline.geometry import matrix_from_rotvec, ray_plane_intersection
+
+_CHUNK_RAYS = 1 << 19
+
+
+def _offsets(s: int) -> np.ndarray:
+    return (np.arange(s) + 0.5) / s - 0.5
+
+
+def linegrid_coverage(model, rvec, tvec, grid, *, supersample: int = 3, background: float = 0.5) -> np.ndarray:
+    """Anti-aliased reflectance (H, W) in [0, 1] of the line grid seen through ``model``.
+
+    rvec, tvec : pose ``R_cam_world`` (rotation vector) and ``t_cam_world`` (mm).
+    """
+    s = int(supersample)
+    if s < 1:
+        raise SightlineError(f"supersample must be a positive integer, got {supersample!r}")
+    R = matrix_from_rotvec(np.asarray(rvec, float).reshape(3))
+    t = np.asarray(tvec, float).reshape(3)
+    C = -R.T @ t
+    w, h = model.image_size
+    off = _offsets(s)
+    u = (np.arange(w)[:, None] + off[None, :]).ravel()
+    out = np.empty((h, w))
+    rows = max(1, _CHUNK_RAYS // (w * s * s))
+    for r0 in range(0, h, rows):
+        r1 = min(h, r0 + rows)
+        v = (np.arange(r0, r1)[:, None] + off[None, :]).ravel()
+        U, V = np.meshgrid(u, v)
+        d = model.unproject(np.stack([U, V], -1)).reshape(-1, 3) @ R     # world directions (R^T d)
+        best = np.full(len(d), np.inf)
+        col = np.full(len(d), float(background))
+        for face in grid.faces:
+            X, lam = ray_plane_intersection(C[None, :], d, face.normal, 0.0)
+            ia, ib = ("xyz".index(k) for k in face.axes)
+            with np.errstate(invalid="ignore"):
+                c = grid.color_on_face(face.name, X[:, ia], X[:, ib])
+                hit = np.isfinite(lam) & (lam > 0) & np.isfinite(c) & (lam < best)
+            best = np.where(hit, lam, best)
+            col = np.where(hit, c, col)
+        out[r0:r1] = col.reshape(r1 - r0, s, w, s).mean(axis=(1, 3))
+    return out
+
+
+def render_linegrid(model, rvec, tvec, grid, *, supersample: int = 3, blur: float = 0.0, noise: float = 0.0,
+                    black: float = 0.1, white: float = 0.9, background: float = 0.5, seed=None) -> np.ndarray:
+    """Render the line grid as a uint8 camera image (see the module docstring for the photometry)."""
+    for name, val in (("blur", blur), ("noise", noise)):
+        if not (np.isfinite(val) and val >= 0):
+            raise SightlineError(f"{name} must be a finite number ≥ 0, got {val!r}")
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    c = linegrid_coverage(model, rvec, tvec, grid, supersample=supersample, background=background)
+    img = 255.0 * (black + (white - black) * c)
+    if blur > 0:
+        k = 2 * int(np.ceil(4 * blur)) + 1
+        img = cv2.GaussianBlur(img, (k, k), sigmaX=blur, sigmaY=blur, borderType=cv2.BORDER_REFLECT)
+    if noise > 0:
+        img = img + rng.normal(0.0, noise, img.shape)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def true_lines(model, rvec, tvec, grid):
+    """Exact image lines (pinhole models) of every grid line: dict id -> normalised (a, b, c)."""
+    from sightline.geometry import line_through
+
+    R = matrix_from_rotvec(np.asarray(rvec, float).reshape(3))
+    t = np.asarray(tvec, float).reshape(3)
+    out = {}
+    for ln in grid.lines():
+        uv = model.project(np.stack([ln.p0, ln.p1]) @ R.T + t)
+        out[ln.id] = line_through(uv[0], uv[1])
+    return out
