@@ -1,0 +1,159 @@
+"""Chessboard detection over image files → :class:`sightline.observations.Observations`."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections import Counter
+from pathlib import Path
+from typing import Callable, Iterable
+
+import cv2
+import numpy as np
+
+from sightline.errors import ImageReadError, SightlineError, TargetNotFoundError
+from sightline.observations import Observations
+from sightline.targets import Checkerboard
+
+from sightline.detect.chessboard import detect_chessboard
+
+REASON_MISSING = "file not found"
+REASON_UNREADABLE = "unreadable or corrupt image"
+REASON_NOT_FOUND = "target not found"
+
+
+@contextlib.contextmanager
+def _quiet_opencv():
+    """Silence OpenCV's own log lines (imread warnings on corrupt files) for the block."""
+    log = getattr(getattr(cv2, "utils", None), "logging", None)
+    if log is None:
+        yield
+        return
+    old = log.getLogLevel()
+    log.setLogLevel(log.LOG_LEVEL_SILENT)
+    try:
+        yield
+    finally:
+        log.setLogLevel(old)
+
+
+def read_gray(path) -> np.ndarray:
+    """Read an image file as grey, keeping 16-bit depth where the file has it.
+
+    Returns
+    -------
+    ndarray (H, W)
+        uint8 or uint16.
+
+    Raises
+    ------
+    ImageReadError
+        The file does not exist, cannot be read, or does not decode as an image.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise ImageReadError(f"{p}: {REASON_MISSING}")
+    try:
+        data = np.fromfile(p, dtype=np.uint8)
+    except OSError as exc:
+        raise ImageReadError(f"{p}: cannot read file ({exc.strerror or exc})") from None
+    img = None
+    if data.size:
+        with _quiet_opencv():
+            img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH)
+    if img is None or img.ndim != 2 or img.size == 0:
+        raise ImageReadError(f"{p}: {REASON_UNREADABLE}")
+    return img
+
+
+def _names(paths: list[Path]) -> list[str]:
+    """View names: the file names, or the paths as given where file names repeat."""
+    base = [p.name for p in paths]
+    counts = Counter(base)
+    return [b if counts[b] == 1 else str(p) for b, p in zip(base, paths)]
+
+
+def detect_images(paths: Iterable[str | os.PathLike], target: Checkerboard, refine: str = "sightline",
+                  progress: Callable[[int, int, str], None] | None = None, **options) -> Observations:
+    """Detect a chessboard in every image file.
+
+    Images that cannot be used are skipped and listed in ``Observations.rejected`` with the
+    reason: ``"file not found"``, ``"unreadable or corrupt image"``, ``"target not found"``
+    (with OpenCV's partial count where it has one), or an image size that differs from the
+    others. The image size is the most common size among the images where the board was found
+    (ties: the first such image).
+
+    Parameters
+    ----------
+    paths : iterable of path-like
+        Image files (anything OpenCV decodes; read as grey, 8 or 16 bit).
+    target : Checkerboard
+        The board.
+    refine : {"sightline", "opencv", "none"}
+        Sub-pixel method, see :func:`sightline.detect.detect_chessboard`.
+    progress : callable(i, n, name), optional
+        Called after each image with ``i`` images done out of ``n`` (``1 ≤ i ≤ n``) and the
+        image's name, e.g. to advance a progress bar.
+    **options
+        Passed to :func:`detect_chessboard` (``window``, ``finder``).
+
+    Returns
+    -------
+    Observations
+        One view per usable image (named by file name), in the order given.
+
+    Raises
+    ------
+    ImageReadError
+        No paths were given, or none of the images could be read.
+    TargetNotFoundError
+        Images were read but the board was found in none of them.
+    """
+    paths = [Path(p) for p in paths]
+    if not paths:
+        raise ImageReadError("no images given")
+    names = _names(paths)
+    results: list[tuple[str, object]] = []  # (name, detection or rejection reason)
+    sizes: dict[str, tuple[int, int]] = {}
+    n_read = 0
+    for i, (p, name) in enumerate(zip(paths, names), start=1):
+        try:
+            img = read_gray(p)
+        except ImageReadError as exc:
+            results.append((name, REASON_MISSING if not p.is_file() else
+                            REASON_UNREADABLE if REASON_UNREADABLE in str(exc) else str(exc)))
+        else:
+            n_read += 1
+            try:
+                det = detect_chessboard(img, target, refine, **options)
+            except TargetNotFoundError as exc:
+                msg = str(exc)
+                detail = msg.split("; ", 1)[1] if "; " in msg else ""
+                results.append((name, REASON_NOT_FOUND + (f" ({detail})" if detail else "")))
+            except SightlineError as exc:
+                results.append((name, str(exc)))
+            else:
+                results.append((name, det))
+                sizes[name] = (int(img.shape[1]), int(img.shape[0]))
+        if progress is not None:
+            progress(i, len(paths), name)
+
+    if not sizes:
+        if n_read == 0:
+            raise ImageReadError(f"none of the {len(paths)} images could be read "
+                                 f"(first: {results[0][0]}: {results[0][1]})")
+        raise TargetNotFoundError(f"chessboard with {target.cols}x{target.rows} inner corners not found in any "
+                                  f"of the {n_read} readable images; check the target spec (inner corners, not squares)")
+    counts = Counter(sizes.values())
+    top = max(counts.values())
+    size = next(s for s in sizes.values() if counts[s] == top)
+    views, rejected = [], []
+    for name, r in results:
+        if isinstance(r, str):
+            rejected.append((name, r))
+        elif sizes[name] != size:
+            w, h = sizes[name]
+            rejected.append((name, f"image size {w}x{h} differs from {size[0]}x{size[1]} of the other images"))
+        else:
+            views.append(r.to_view(name))
+    return Observations(target, size, tuple(views), tuple(rejected))

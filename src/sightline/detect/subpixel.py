@@ -1,0 +1,313 @@
+"""Sub-pixel chessboard corner location.
+
+Our refinement (:func:`refine_saddle`) fits, around every corner at once, a model of the image of
+an X-junction: two straight edges through the corner ``c`` with unit normals ``n1``, ``n2`` (angles
+``phi1``, ``phi2``), blurred by a Gaussian of width ``sigma`` (optics + pixel integration), with
+offset ``a`` and contrast ``b``::
+
+    I(x) = a + b * erf(n1 . (x - c) / s) * erf(n2 . (x - c) / s),     s = sqrt(2) * sigma
+
+The fit is a batched Levenberg–Marquardt over all corners (vectorised numpy: one (n, p, 7)
+Jacobian per iteration, no Python loop over pixels or corners). Why this model: a homography maps
+the two edges of a checkerboard corner to two straight lines, and the blurred XOR of two
+half-planes is point-symmetric about their crossing whatever the angle between them; so the
+product-of-erf model, though not the exact blurred image for non-orthogonal edges, has its misfit
+point-symmetric too, and that misfit does not move the least-squares centre. Noise averages over
+every pixel in the window, not only the high-gradient ones.
+
+:func:`refine_opencv` wraps ``cv2.cornerSubPix`` for comparison.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+_TWO_OVER_SQRT_PI = 2.0 / np.sqrt(np.pi)
+
+# Abramowitz & Stegun 7.1.26: erf(x) = 1 - t P(t) exp(-x^2), t = 1 / (1 + p x), |error| < 1.5e-7.
+_AS_P = 0.3275911
+_AS_A = (1.061405429, -1.453152027, 1.421413741, -0.284496736, 0.254829592)
+
+
+def _erf_gauss(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``erf(d)`` (absolute error < 1.5e-7) and ``exp(-d**2)``, sharing one exponential.
+
+    About three times faster than ``scipy.special.erf`` plus ``np.exp``; the error is far
+    below any image noise (it is relative to the corner contrast).
+    """
+    gauss = np.exp(-d * d)
+    t = 1.0 / (1.0 + _AS_P * np.abs(d))
+    poly = _AS_A[0]
+    for a in _AS_A[1:]:
+        poly = poly * t + a
+    e = 1.0 - (t * poly) * gauss
+    return np.copysign(e, d), gauss
+
+
+def _window_offsets(half: int) -> tuple[np.ndarray, np.ndarray]:
+    """Integer offsets (dx, dy), each (p,), of the pixels within ``half + 0.5`` of the centre."""
+    r = np.arange(-half, half + 1)
+    dy, dx = np.meshgrid(r, r, indexing="ij")
+    disc = dx * dx + dy * dy <= (half + 0.5) ** 2
+    return dx[disc], dy[disc]
+
+
+def _model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, jac: bool):
+    """Model intensities (n, p) and optionally the Jacobian (n, 7, p).
+
+    ``params`` (n, 7): cx, cy, phi1, phi2, log s, a, b. ``X``, ``Y`` (n, p): pixel coordinates.
+    The Jacobian is laid out parameter-major (one contiguous row of p pixels per parameter).
+    """
+    cx, cy, p1, p2, ls, a, b = (params[:, k:k + 1] for k in range(7))
+    inv_s = np.exp(-ls)
+    c1, s1, c2, s2 = np.cos(p1), np.sin(p1), np.cos(p2), np.sin(p2)
+    dx = X - cx
+    dy = Y - cy
+    d1 = (c1 * inv_s) * dx + (s1 * inv_s) * dy
+    d2 = (c2 * inv_s) * dx + (s2 * inv_s) * dy
+    e1, g1 = _erf_gauss(d1)
+    e2, g2 = _erf_gauss(d2)
+    e12 = e1 * e2
+    m = a + b * e12
+    if not jac:
+        return m, None
+    k = _TWO_OVER_SQRT_PI * b * inv_s
+    h1 = (k * g1) * e2  # dm / d(n1 . (x - c))
+    h2 = (k * g2) * e1
+    J = np.empty((X.shape[0], 7, X.shape[1]))
+    J[:, 0] = -(h1 * c1 + h2 * c2)
+    J[:, 1] = -(h1 * s1 + h2 * s2)
+    J[:, 2] = h1 * (c1 * dy - s1 * dx)
+    J[:, 3] = h2 * (c2 * dy - s2 * dx)
+    J[:, 4] = -(h1 * d1 + h2 * d2) / inv_s  # d / d log s
+    J[:, 5] = 1.0
+    J[:, 6] = e12
+    return m, J
+
+
+def _gather(img: np.ndarray, centers: np.ndarray, halves: np.ndarray):
+    """Window samples around ``centers`` (n, 2), with weights symmetric about each centre.
+
+    The weight of a pixel falls linearly from 1 to 0 as its distance from the (fractional)
+    centre goes from ``R - 0.5`` to ``R + 0.5``: the window is, to sub-pixel precision, a disc
+    centred on the current estimate, not on the nearest pixel. That matters: the model's misfit
+    (pixel integration is not quite a Gaussian; non-orthogonal edges are not quite a product
+    of erfs) is point-symmetric about the corner and only cancels in a window that is too.
+    ``R`` is ``halves`` (n,) shrunk so that the disc stays inside the image.
+
+    Returns pixel coordinates X, Y (n, p), values (n, p), weights (n, p) and ``R`` (n,).
+    """
+    h, w = img.shape
+    half = int(halves.max()) if len(halves) else 1
+    dx, dy = _window_offsets(half + 1)
+    ic = np.rint(centers).astype(int)
+    border = np.minimum(np.minimum(centers[:, 0], w - 1 - centers[:, 0]),
+                        np.minimum(centers[:, 1], h - 1 - centers[:, 1]))
+    radius = np.clip(np.minimum(halves, np.floor(border)), 0, None)
+    X = ic[:, :1] + dx[None, :]
+    Y = ic[:, 1:] + dy[None, :]
+    dist = np.hypot(X - centers[:, :1], Y - centers[:, 1:])
+    wts = np.clip(radius[:, None] + 0.5 - dist, 0.0, 1.0)
+    wts[(X < 0) | (X >= w) | (Y < 0) | (Y >= h)] = 0.0
+    vals = img[np.clip(Y, 0, h - 1), np.clip(X, 0, w - 1)]
+    return X.astype(float), Y.astype(float), vals, wts, radius
+
+
+def _initial_params(centers, dir_u, dir_v, X, Y, vals, wts, sigma0):
+    """Start values (n, 7): edges along the grid directions, a and b from a linear fit."""
+    n = len(centers)
+    params = np.empty((n, 7))
+    params[:, :2] = centers
+    # an edge along u has its normal perpendicular to u
+    params[:, 2] = np.arctan2(dir_u[:, 0], -dir_u[:, 1])
+    params[:, 3] = np.arctan2(dir_v[:, 0], -dir_v[:, 1])
+    params[:, 4] = np.log(np.sqrt(2.0) * sigma0)
+    params[:, 5] = 0.0
+    params[:, 6] = 1.0
+    # a, b enter linearly: weighted least squares with the basis (1, e1 e2)
+    _, J = _model(params, X, Y, jac=True)
+    BtB, Btv = _normal_equations(J[:, 5:7], vals, wts)
+    BtB += 1e-9 * np.eye(2)
+    params[:, 5:7] = _solve(BtB, Btv)
+    return params
+
+
+def _normal_equations(J, r, wts):
+    """Weighted normal equations: A = J W J^T (n, 7, 7) and g = J W r (n, 7), for J (n, 7, p)."""
+    Jw = J * wts[:, None, :]
+    A = np.matmul(Jw, J.transpose(0, 2, 1))
+    g = np.matmul(Jw, r[..., None])[..., 0]
+    return A, g
+
+
+def _solve(A: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """Batched solve of A x = g (n, k, k), (n, k); least squares where a system is singular."""
+    try:
+        return np.linalg.solve(A, g[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        return np.einsum("nij,nj->ni", np.linalg.pinv(A), g)
+
+
+def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi):
+    """Batched Levenberg–Marquardt on the corner model, within box bounds ``lo``, ``hi`` (n, 7).
+
+    Every corner has its own damping and stops on its own (centre step below ``tol`` px); only
+    the corners still active are evaluated. Steps are clipped to the bounds (which keep the
+    centre near its start and the blur in a sane range, so that a neighbourhood that is no
+    corner cannot run off to overflow). Returns params (n, 7) and the weighted cost (n,).
+    """
+    params = params.copy()
+    m, J = _model(params, X, Y, jac=True)
+    r = vals - m
+    cost = np.einsum("np,np->n", wts, r * r)
+    lam = np.full(len(params), 1e-3)
+    act = np.arange(len(params))
+    eye = np.eye(7)
+    Ja, ra = J.copy(), r.copy()
+    for _ in range(iterations):
+        if act.size == 0:
+            break
+        A, g = _normal_equations(Ja, ra, wts[act])
+        diag = np.maximum(np.einsum("nii->ni", A), 1e-12)
+        A += (lam[act, None] * diag)[:, :, None] * eye
+        step = _solve(A, g)
+        trial = np.clip(params[act] + step, lo[act], hi[act])
+        step = trial - params[act]
+        m_t, J_t = _model(trial, X[act], Y[act], jac=True)
+        r_t = vals[act] - m_t
+        cost_t = np.einsum("np,np->n", wts[act], r_t * r_t)
+        better = cost_t <= cost[act]
+        good = act[better]
+        params[good] = trial[better]
+        cost[good] = cost_t[better]
+        lam[act] = np.where(better, lam[act] * 0.3, lam[act] * 10.0)
+        # keep the accepted residuals/Jacobians; rejected corners keep their old ones
+        Ja[better] = J_t[better]
+        ra[better] = r_t[better]
+        done = (better & (np.abs(step[:, :2]).max(axis=1) < tol)) | (lam[act] > 1e8)
+        keep = ~done
+        act, Ja, ra = act[keep], Ja[keep], ra[keep]
+    return params, cost
+
+
+def refine_saddle(image, corners, dir_u, dir_v, half=7, iterations=30, passes=4, sigma0=1.0,
+                  tol=1e-4, recentre_tol=0.02):
+    """Refine chessboard corners by fitting the blurred X-junction model (module docstring).
+
+    Parameters
+    ----------
+    image : ndarray (H, W)
+        Grey image, any numeric dtype and scale (the fit has free offset and contrast).
+    corners : ndarray (n, 2)
+        Initial corner positions (x, y) in pixels, pixel-center origin; within about 1.5 px.
+    dir_u, dir_v : ndarray (n, 2)
+        Directions (any length) of the two edges through each corner, e.g. towards the
+        neighbouring corners along the row and along the column of the grid.
+    half : int or ndarray (n,)
+        Half-width in pixels of the (circular) fitting window; per corner if an array. Near the
+        image border the window shrinks to stay inside the image.
+    iterations : int
+        Levenberg–Marquardt iterations per pass.
+    passes : int
+        Fits with the window re-centred on the latest estimate (at most; a corner whose
+        estimate moved less than ``recentre_tol`` px since its window was placed stops).
+    sigma0 : float
+        Starting blur (px).
+    tol : float
+        Convergence threshold on the centre step (px).
+    recentre_tol : float
+        Centre movement (px) that triggers another pass with a re-centred window.
+
+    Returns
+    -------
+    refined : ndarray (n, 2)
+        Refined corners (x, y) in pixels; the initial position where ``ok`` is False.
+    ok : ndarray (n,) bool
+        The fit converged to a plausible corner (moved < half/2 + 1 px, window radius >= 2 px,
+        positive blur below the window size, nonzero contrast).
+    info : dict of ndarray (n,)
+        ``contrast`` (|b|, image units: half the black-white difference), ``sigma`` (fitted
+        Gaussian edge width, px), ``rms`` (residual RMS, image units), ``radius`` (window radius
+        used, px).
+    """
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        return _refine_saddle(np.asarray(image, dtype=np.float64), corners, dir_u, dir_v, half, iterations,
+                              passes, sigma0, tol, recentre_tol)
+
+
+def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0, tol, recentre_tol):
+    """:func:`refine_saddle` without the floating-point error state."""
+    c0 = np.asarray(corners, dtype=np.float64).reshape(-1, 2)
+    n = len(c0)
+    du = np.asarray(dir_u, dtype=np.float64).reshape(-1, 2)
+    dv = np.asarray(dir_v, dtype=np.float64).reshape(-1, 2)
+    halves = np.broadcast_to(np.asarray(half, dtype=int), (n,))
+    X, Y, vals, wts, radius = _gather(img, c0, halves)
+    params = _initial_params(c0, du, dv, X, Y, vals, wts, sigma0)
+    lo = np.full((n, 7), -np.inf)
+    hi = np.full((n, 7), np.inf)
+    lo[:, :2] = c0 - halves[:, None]
+    hi[:, :2] = c0 + halves[:, None]
+    lo[:, 4] = np.log(np.sqrt(2.0) * 0.1)
+    hi[:, 4] = np.log(np.sqrt(2.0) * np.maximum(halves, 1))
+    params[:, 4] = np.clip(params[:, 4], lo[:, 4], hi[:, 4])
+    params, cost = _lm(params, X, Y, vals, wts, iterations, tol, lo, hi)
+    window_centre = c0.copy()
+    # re-centre: corners that moved get a window centred on their new estimate and another fit
+    for _ in range(passes - 1):
+        moved = np.flatnonzero((np.abs(params[:, :2] - window_centre).max(axis=1) > recentre_tol)
+                               & np.isfinite(params[:, :2]).all(axis=1))
+        if moved.size == 0:
+            break
+        window_centre[moved] = params[moved, :2]
+        Xm, Ym, vm, wm, radius[moved] = _gather(img, params[moved, :2], halves[moved])
+        pad = X.shape[1] - Xm.shape[1]  # _gather sizes the window by the largest half among `moved`
+        if pad:
+            Xm, Ym, vm = (np.pad(a, ((0, 0), (0, pad)), mode="edge") for a in (Xm, Ym, vm))
+            wm = np.pad(wm, ((0, 0), (0, pad)))
+        X[moved], Y[moved], vals[moved], wts[moved] = Xm, Ym, vm, wm
+        params[moved], cost[moved] = _lm(params[moved], Xm, Ym, vm, wm, iterations, tol, lo[moved], hi[moved])
+    refined = params[:, :2].copy()
+    refined = params[:, :2].copy()
+    sigma = np.exp(params[:, 4]) / np.sqrt(2.0)
+    npix = np.maximum(wts.sum(axis=1), 1.0)
+    rms = np.sqrt(cost / npix)
+    contrast = np.abs(params[:, 6])
+    ok = (
+        (np.linalg.norm(refined - c0, axis=1) < 0.5 * halves + 1.0)
+        & (radius >= 2)
+        & np.isfinite(refined).all(axis=1)
+        & (sigma > 0.1001) & (sigma < 0.999 * np.maximum(halves, 1))
+        & (contrast > 1e-6 * (np.abs(params[:, 5]) + 1e-12))
+    )
+    refined[~ok] = c0[~ok]
+    return refined, ok, {"contrast": contrast, "sigma": sigma, "rms": rms, "radius": radius}
+
+
+def refine_opencv(image, corners, half=5, max_iter=30, eps=1e-3):
+    """``cv2.cornerSubPix`` with window ``(2 half + 1)²`` and EPS+COUNT criteria.
+
+    Parameters
+    ----------
+    image : ndarray (H, W)
+        Grey image; converted to float32 (cornerSubPix is scale-invariant).
+    corners : ndarray (n, 2)
+        Initial corners (x, y), pixels.
+    half : int
+        Half window size (``winSize=(half, half)``); OpenCV's window is ``2 half + 1`` wide.
+    max_iter, eps : int, float
+        Termination criteria.
+
+    Returns
+    -------
+    ndarray (n, 2)
+        Refined corners (x, y), pixels.
+    """
+    img = np.ascontiguousarray(image, dtype=np.float32)
+    pts = np.ascontiguousarray(np.asarray(corners, dtype=np.float32).reshape(-1, 1, 2))
+    if len(pts) == 0:
+        return np.zeros((0, 2))
+    crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, int(max_iter), float(eps))
+    out = cv2.cornerSubPix(img, pts, (int(half), int(half)), (-1, -1), crit)
+    return out.reshape(-1, 2).astype(np.float64)
