@@ -124,7 +124,7 @@ def ridge_points(image, sigma: float = 1.5, strength: float = 0.25):
     cand = (l1 > thr) & (np.abs(l2) < 0.5 * l1)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = -(gx * nx + gy * ny) / l1
-    ox, oy = t * nx, t * ny
+        ox, oy = t * nx, t * ny
     cand &= (np.abs(ox) <= 0.5) & (np.abs(oy) <= 0.5)
     ys, xs = np.nonzero(cand)
     h, w = img.shape
