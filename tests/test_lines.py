@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from sightline.calibrate.echigo import calibrate_echigo, pinhole_model
+from sightline.calibrate.echigo import calibrate_echigo, families_from_dicts, hypothesis_score, pinhole_model
 from sightline.cli import main
 from sightline.detect.lines import detect_linegrid, fit_grid_lines, ridge_points
 from sightline.errors import DegenerateGeometryError, TargetSpecError
@@ -76,10 +76,10 @@ def test_image_pipeline_recovers_rotation_and_f(rendered):
     """Acceptance: rotation within 0.1° and f within 0.5 % from rendered, noisy, blurred images."""
     R, t, f, a, cam, g, imgs = rendered
     for img in imgs:
-        det = detect_linegrid(img, g, CENTER, a)
+        det = detect_linegrid(img, g, hypothesis_score(CENTER, a))
         assert len(det.lines) == 20 and len(det.pixels) == 50
         assert {det.family_of[l.id] for l in det.lines} == {"x", "y", "z"}
-        res = calibrate_echigo(det.families(g), det.points_world, det.pixels, CENTER, a, refine=True)
+        res = calibrate_echigo(families_from_dicts(det.family_data(g)), det.points_world, det.pixels, CENTER, a, refine=True)
         rot_err = np.degrees(Rotation.from_matrix(res.R_cam_world.T @ R).magnitude())
         assert rot_err < 0.1, rot_err
         assert abs(res.f - f) / f < 0.005, (res.f, f)
@@ -98,7 +98,7 @@ def test_symmetric_object_is_an_error(rendered):
     g = parse_target("linegrid:xy=10x5,yz=10x5")
     img = render_linegrid(cam, rotvec_from_matrix(R), t, g, supersample=2)
     with pytest.raises(DegenerateGeometryError, match="symmetric"):
-        detect_linegrid(img, g, CENTER, a)
+        detect_linegrid(img, g, hypothesis_score(CENTER, a))
 
 
 def test_cli_calibrate_lines_from_image(rendered, tmp_path, capsys):

@@ -347,8 +347,10 @@ def calibrate_lines(source, target_spec, center_text, aspect, threshold_deg, rou
         image_size = (w, h)
         center = _i3_pair(center_text, "--center") if center_text else ((w - 1) / 2, (h - 1) / 2)
         aspect = aspect or 1.0
-        det = detect_linegrid(img, target, center, aspect, sigma=sigma)
-        fams = det.families(target)
+        from sightline.calibrate.echigo import families_from_dicts, hypothesis_score
+
+        det = detect_linegrid(img, target, hypothesis_score(center, aspect), sigma=sigma)
+        fams = families_from_dicts(det.family_data(target))
         Pw, px = det.points_world, det.pixels
         rejected_detect = [{"line": n, "reason": r, "stage": "detection"} for n, r in det.rejected]
     res = calibrate_echigo(fams, Pw, px, center, aspect, reject_threshold_deg=threshold_deg, max_rounds=rounds,

@@ -515,3 +515,18 @@ def refine_echigo(result: EchigoResult, families, points_world, pixels, image_si
     return EchigoRefinement(R, pose[3:].copy(), float(res.values["camera"][0]), std, res.rms,
                             float(np.sqrt(np.mean(np.sum(rp**2, 1)))) if n_pts else float("nan"),
                             res.iterations, res.converged)
+
+
+def families_from_dicts(dicts) -> list:
+    """:class:`LineFamily` objects from dicts (direction, lines, optional names, midpoints, world, label)."""
+    return [LineFamily(d["direction"], d["lines"], tuple(d.get("names") or ()), d.get("midpoints"), d.get("world"),
+                       d.get("label", "")) for d in dicts]
+
+
+def hypothesis_score(center, aspect):
+    """A scorer for :func:`sightline.detect.lines.detect_linegrid`: Echigo without rejection,
+    returning (rms of the known points, R_cam_world)."""
+    def score(dicts, points_world, pixels):
+        res = calibrate_echigo(families_from_dicts(dicts), points_world, pixels, center, aspect, max_rounds=0)
+        return res.rms, res.R_cam_world
+    return score

@@ -73,18 +73,18 @@ class LineGridDetection:
     hypothesis_rms: float      #: reprojection rms of the chosen hypothesis (Echigo, px)
     runner_up_rms: float       #: best rms of a hypothesis with a different rotation (inf if none)
 
-    def families(self, target):
-        """Echigo :class:`LineFamily` objects (with world segments for the refinement)."""
-        from sightline.calibrate.echigo import LineFamily
-
+    def family_data(self, target):
+        """One dict per family (direction, lines, names, midpoints, world segments, label) — what
+        :func:`sightline.calibrate.echigo.families_from_dicts` turns into Echigo's families."""
         gl = {g.id: g for g in target.lines()}
         out = []
         for ax in target.families:
             ls = [l for l in self.lines if self.family_of.get(l.id) == ax]
-            out.append(LineFamily(np.eye(3)[_AX.index(ax)], [l.line for l in ls], tuple(f"line{l.id}" for l in ls),
-                                  np.array([l.midpoint for l in ls]).reshape(-1, 2),
-                                  tuple((gl[self.grid_line_of[l.id]].p0, gl[self.grid_line_of[l.id]].p1)
-                                        for l in ls), ax))
+            out.append({"direction": np.eye(3)[_AX.index(ax)], "lines": np.array([l.line for l in ls]),
+                        "names": tuple(f"line{l.id}" for l in ls),
+                        "midpoints": np.array([l.midpoint for l in ls]).reshape(-1, 2),
+                        "world": tuple((gl[self.grid_line_of[l.id]].p0, gl[self.grid_line_of[l.id]].p1) for l in ls),
+                        "label": ax})
         return out
 
 
@@ -291,9 +291,14 @@ def _crosses(a: DetectedLine, b: DetectedLine, margin=2.0):
     return True, p
 
 
-def detect_linegrid(image, target, center, aspect=1.0, *, sigma: float = 1.5) -> LineGridDetection:
-    """Find the line grid in an image and match its lines to the target (see the module docstring)."""
-    from sightline.calibrate.echigo import LineFamily, calibrate_echigo
+def detect_linegrid(image, target, score, *, sigma: float = 1.5) -> LineGridDetection:
+    """Find the line grid in an image and match its lines to the target (see the module docstring).
+
+    score : callable ``score(families, points_world, pixels) -> (rms px, R_cam_world)`` rating one
+        match hypothesis (``families`` as in :meth:`LineGridDetection.family_data`; raise
+        DegenerateGeometryError for an impossible one) — e.g.
+        :func:`sightline.calibrate.echigo.hypothesis_score` (detect does not import calibrate).
+    """
 
     pts, nrm, pix = ridge_points(image, sigma)
     lines = fit_grid_lines(pts, nrm, pix)
@@ -372,13 +377,13 @@ def detect_linegrid(image, target, center, aspect=1.0, *, sigma: float = 1.5) ->
                         Pw.append(f.to_world(assign[lb].position, assign[la].position))
                         px.append(h[:2] / h[2])
                         pf.append(f.name)
-            fams = [LineFamily(np.eye(3)[_AX.index(perm[j])], [l.line for l in fam_lines[j]], label=perm[j])
-                    for j in range(k)]
+            fams = [{"direction": np.eye(3)[_AX.index(perm[j])], "lines": np.array([l.line for l in fam_lines[j]]),
+                     "label": perm[j]} for j in range(k)]
             try:
-                res = calibrate_echigo(fams, np.array(Pw), np.array(px), center, aspect, max_rounds=0)
+                rms, Rh = score(fams, np.array(Pw), np.array(px))
             except DegenerateGeometryError:
                 continue
-            results.append((res.rms, res.R_cam_world, perm, assign, np.array(Pw), np.array(px), tuple(pf)))
+            results.append((rms, Rh, perm, assign, np.array(Pw), np.array(px), tuple(pf)))
     if not results:
         raise TargetNotFoundError(
             f"could not match the {len(lines)} detected lines to {target.spec() if hasattr(target, 'spec') else 'the target'}"
