@@ -456,6 +456,16 @@ def reproduce_cmd(experiment, trials, seed, json_out):
 # ======================================================================================== end issue 3
 
 
+# ---------------------------------------------------------------------------------------- more verbs
+def _register_verbs():
+    from sightline.verbs import register_all
+
+    register_all(cli)
+
+
+_register_verbs()
+
+
 # ---------------------------------------------------------------------------------------- main
 def main(argv=None) -> int:
     """Entry point of the ``sightline`` console script."""
