@@ -14,7 +14,7 @@ import numpy as np
 from sightline.calibrate.engine import Block, EngineResult, Problem
 from sightline.calibrate.zhang import homography, pose_from_homography, zhang_intrinsics
 from sightline.errors import DegenerateGeometryError, ModelError, TooFewViewsError
-from sightline.geometry.rotations import rotvec_from_matrix
+from sightline.geometry.rotations import matrix_from_rotvec, rotvec_from_matrix, so3_left_jacobian
 from sightline.models import CameraModel, get_spec
 from sightline.observations import Observations
 
@@ -84,7 +84,7 @@ def initial_model(obs: Observations, model: str = "opencv5", views=None):
     K = zhang_intrinsics(Hs, obs.image_size, zero_skew=True)
     poses = [pose_from_homography(K, H) for H in Hs]
     cam = CameraModel.create(model, obs.image_size, fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2])
-    rvecs = np.array([rotvec_from_matrix(R) for R, _ in poses])
+    rvecs = rotvec_from_matrix(np.array([R for R, _ in poses]))    # one batched call, not one per view
     tvecs = np.array([t for _, t in poses])
     return cam, rvecs, tvecs
 
@@ -97,8 +97,19 @@ def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, 
     def residuals(vals):
         m = cam.replace(vals["camera"])
         pose = vals["pose"]
-        uv, J = m.project(target_points, pose[view_index, :3], pose[view_index, 3:], jacobians=True)
-        return (uv - pixels).reshape(-1), {"camera": J.intrinsics.reshape(-1, P), "pose": J.pose.reshape(-1, 6)}
+        # rotation matrices and SO(3) left Jacobians once per view (not once per point, which is what
+        # passing per-point rvecs to ``project`` costs); the pose Jacobian is chained here:
+        # dq/dr = -[R p]x J_l(r), and a row g of d uv/dq gives g (-[R p]x) = (R p) × g.
+        R = matrix_from_rotvec(pose[:, :3])
+        Jl = so3_left_jacobian(pose[:, :3])
+        Rp = (R[view_index] @ target_points[:, :, None])[:, :, 0]
+        uv, J = m.project(Rp + pose[view_index, 3:], jacobians=True)
+        dq = J.points                                            # (N, 2, 3)
+        a = Rp[:, None, :]
+        c = np.stack([a[..., 1] * dq[..., 2] - a[..., 2] * dq[..., 1], a[..., 2] * dq[..., 0] - a[..., 0] * dq[..., 2],
+                      a[..., 0] * dq[..., 1] - a[..., 1] * dq[..., 0]], axis=-1)  # (R p) × g, row by row
+        J_pose = np.concatenate([c @ Jl[view_index], dq], axis=-1)
+        return (uv - pixels).reshape(-1), {"camera": J.intrinsics.reshape(-1, P), "pose": J_pose.reshape(-1, 6)}
 
     blocks = [Block("camera", cam.params, names), Block("pose", np.c_[rvecs, tvecs], POSE_COLUMNS, per_item=True)]
     return Problem(blocks, residuals, row_items={"pose": rows}, row_dim=2, groups=view_index)
@@ -141,7 +152,7 @@ def calibrate_camera(obs: Observations, model: str = "opencv5", fix=(), free=(),
     distortion = spec.distortion.names + spec.sensor.names
     # step 1: pinhole part only (distortion held at its initial value)
     step1 = problem.solve(fix=[f"camera.{p}" for p in set(fixed) | set(distortion)], loss=loss,
-                          loss_scale=loss_scale, solver=solver)
+                          loss_scale=loss_scale, solver=solver, ftol=1e-6)
     # step 2: everything free that is not fixed
     res = problem.solve(fix=[f"camera.{p}" for p in fixed], values=step1.values, loss=loss,
                         loss_scale=loss_scale, solver=solver)

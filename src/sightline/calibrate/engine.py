@@ -233,7 +233,9 @@ class Problem:
                 if step is not None and np.all(np.isfinite(step)):
                     trial = L.apply(vals, step)
                     try:
-                        r_t, _ = self._eval(trial, with_jac=False)
+                        # the residual function returns its Jacobian anyway; keep it for the next
+                        # iteration if the step is accepted (one evaluation per iteration, not two)
+                        r_t, J_t = self._eval(trial)
                         cost_t = _robust_cost(r_t, self.row_dim, loss, scale)
                     except DegenerateGeometryError:
                         cost_t = np.inf
@@ -253,7 +255,7 @@ class Problem:
             vals = trial
             dcost = cost - cost_t
             cost = cost_t
-            r, J = self._eval(vals)
+            r, J = r_t, J_t
             w = self._weights(r, loss, scale)
             if loss != "linear":
                 cost = _robust_cost(r, self.row_dim, loss, scale)
@@ -489,19 +491,47 @@ class _SchurNE:
         self.d = d
         self.U = G.T @ G
         self.gG = G.T @ r
-        Lk, Gk, rk, ik = Lj[keep], G[keep], r[keep], items[keep]
-        order = np.argsort(ik, kind="stable")
-        ik = ik[order]
-        Lk, Gk, rk = Lk[order], Gk[order], rk[order]
+        # rows of the free items, grouped by item (the residual functions usually deliver them
+        # so already: then nothing is copied)
+        idx = None if keep.all() else np.flatnonzero(keep)
+        ik = items if idx is None else items[idx]
+        if len(ik) > 1 and np.any(ik[1:] < ik[:-1]):
+            order = np.argsort(ik, kind="stable")
+            idx = order if idx is None else idx[order]
+            ik = ik[order]
+
+        def take(a):
+            return a if idx is None else a[idx]
+
         starts = np.searchsorted(ik, np.arange(self.K))
-        nonempty = np.bincount(ik, minlength=self.K) > 0
+        counts = np.bincount(ik, minlength=self.K)
+        nonempty = counts > 0
+        nG = G.shape[1]
         self.V = np.zeros((self.K, d, d))
-        self.W = np.zeros((self.K, G.shape[1], d))
+        self.W = np.zeros((self.K, nG, d))
         self.gL = np.zeros((self.K, d))
-        if len(ik):
+        if len(ik) and self.K * counts.max() <= 2 * len(ik) + 64:
+            # each item's rows of [G L r] in one (K, max rows, ·) array (zero-padded where an item
+            # has fewer rows), so V, W and gL come from one batched matmul instead of (m, ·, ·)
+            # outer products summed by reduceat (several times faster for hundreds of views)
+            c = int(counts.max())
+            if idx is None and np.all(counts == c):
+                A = np.concatenate([G, Lj, r[:, None]], axis=1).reshape(self.K, c, nG + d + 1)
+            else:
+                slot = np.arange(len(ik)) - starts[ik]
+                A = np.zeros((self.K, c, nG + d + 1))
+                A[ik, slot, :nG] = take(G)
+                A[ik, slot, nG:nG + d] = take(Lj)
+                A[ik, slot, -1] = take(r)
+            M = np.swapaxes(A, 1, 2)[:, nG:, :] @ A              # (K, d + 1, nG + d + 1)
+            self.V[:] = M[:, :d, nG:nG + d]
+            self.W[:] = np.swapaxes(M[:, :d, :nG], 1, 2)
+            self.gL[:] = M[:, :d, -1]
+        elif len(ik):
+            Lk, Gk, rk = take(Lj), take(G), take(r)
             st = starts[nonempty]
             self.V[nonempty] = np.add.reduceat(Lk[:, :, None] * Lk[:, None, :], st, axis=0)
-            if G.shape[1]:
+            if nG:
                 self.W[nonempty] = np.add.reduceat(Gk[:, :, None] * Lk[:, None, :], st, axis=0)
             self.gL[nonempty] = np.add.reduceat(Lk * rk[:, None], st, axis=0)
         # items without any residual: keep them fixed (identity system, zero gradient)
