@@ -15,7 +15,7 @@
     corner of every view in the cell.
 
 Images come from :mod:`sightline.synth` (the default demo camera: 640×480 ``opencv5`` with
-barrel distortion, 9×6 board, random poses, supersample 4, gray 0.1–0.9 of 255): one noise-free
+barrel distortion, 9×6 board, random poses, supersample 8, gray 0.1–0.9 of 255): one noise-free
 render per (view, blur), then per noise level Gaussian noise, clipping and 8-bit rounding (the
 same photometry as ``render_target`` does).
 
@@ -29,6 +29,7 @@ import json
 import platform
 import sys
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -37,6 +38,9 @@ from sightline.detect import detect_chessboard, order_grid
 from sightline.detect.subpixel import refine_opencv
 from sightline.errors import TargetNotFoundError
 from sightline.synth import default_camera, default_target, random_views, render_target, true_pixels
+from sightline.targets import Checkerboard
+
+REAL_DEFAULT = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "opencv-stereo-chessboard"
 
 BLURS = (0.0, 0.5, 1.0, 1.5, 2.0)
 NOISES = (0.0, 0.5, 1.0, 2.0, 4.0)
@@ -146,11 +150,36 @@ def timing(target, renders, repeats: int, seed: int):
             "median_of_ratios": float(np.median(t_ours / t_ref))}
 
 
+def timing_real(directory: Path, target, repeats: int):
+    """As :func:`timing`, on real images (``*.jpg``/``*.png`` in ``directory``); None if there are none."""
+    files = sorted(directory.glob("*.jpg")) + sorted(directory.glob("*.png"))
+    images = [g for g in (cv2.imread(str(f), cv2.IMREAD_GRAYSCALE) for f in files) if g is not None]
+    if not images:
+        return None
+    t_ours, t_ref, found = [], [], 0
+    for _ in range(repeats):
+        for g in images:
+            t0 = time.perf_counter()
+            try:
+                detect_chessboard(g, target)
+                found += 1
+            except TargetNotFoundError:
+                pass
+            t1 = time.perf_counter()
+            _reference_pipeline(g, target)
+            t_ref.append(time.perf_counter() - t1)
+            t_ours.append(t1 - t0)
+    t_ours, t_ref = np.array(t_ours), np.array(t_ref)
+    return {"directory": str(directory), "n_images": len(images), "found": found // repeats,
+            "ours_median_s": float(np.median(t_ours)), "reference_median_s": float(np.median(t_ref)),
+            "ratio_of_medians": float(np.median(t_ours) / np.median(t_ref))}
+
+
 def _fmt(x, digits=4):
     return "—" if x is None else f"{x:.{digits}f}"
 
 
-def markdown(table, times, args) -> str:
+def markdown(table, times, args, real=None) -> str:
     lines = [f"Chessboard corners: {args.views} views × {len(BLURS)} blurs × {len(NOISES)} noise levels, "
              f"supersample {args.supersample}, seed {args.seed}; OpenCV {cv2.__version__}, numpy {np.__version__}, "
              f"{platform.processor() or platform.machine()}, cv2 threads {cv2.getNumThreads()}.", ""]
@@ -158,6 +187,10 @@ def markdown(table, times, args) -> str:
               f"sightline {1e3 * times['ours_median_s']:.1f} ms, "
               f"findChessboardCornersSB + cornerSubPix {1e3 * times['reference_median_s']:.1f} ms, "
               f"ratio {times['ratio_of_medians']:.2f} (median of per-image ratios {times['median_of_ratios']:.2f}).", ""]
+    if real:
+        lines += [f"On the {real['n_images']} real 640×480 images in `{Path(real['directory']).name}` "
+                  f"(board found in {real['found']}): sightline {1e3 * real['ours_median_s']:.1f} ms, "
+                  f"reference {1e3 * real['reference_median_s']:.1f} ms, ratio {real['ratio_of_medians']:.2f}.", ""]
     for metric, title in (("rms", "RMS error (px)"), ("bias", "Bias: norm of the mean error vector (px)")):
         lines += [f"**{title}**", ""]
         lines.append("| blur σ (px) | noise σ (gray) | " + " | ".join(METHODS) + " |")
@@ -184,9 +217,12 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="2 views, 1 timing repeat (about a minute)")
     ap.add_argument("--views", type=int, default=None, help="views per cell (default 6, quick 2)")
     ap.add_argument("--repeats", type=int, default=None, help="timing repeats (default 3, quick 1)")
-    ap.add_argument("--supersample", type=int, default=4, help="renderer sub-samples per pixel and axis")
+    ap.add_argument("--supersample", type=int, default=8,
+                    help="renderer sub-samples per pixel and axis (4 leaves ~0.02 px of rendering error)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", metavar="OUT", help="also write the results as JSON")
+    ap.add_argument("--real", metavar="DIR", default=str(REAL_DEFAULT) if REAL_DEFAULT.is_dir() else None,
+                    help="also time on the real 9x6 board images in DIR (default: the shared OpenCV stereo set)")
     args = ap.parse_args(argv)
     args.views = args.views or (2 if args.quick else 6)
     args.repeats = args.repeats or (1 if args.quick else 3)
@@ -196,11 +232,12 @@ def main(argv=None) -> int:
     print(f"rendered {args.views * len(BLURS)} images in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     table = accuracy(target, renders, args.seed)
     times = timing(target, renders, args.repeats, args.seed)
-    print(markdown(table, times, args))
+    real = timing_real(Path(args.real), Checkerboard(9, 6, 30.0), args.repeats) if args.real else None
+    print(markdown(table, times, args, real))
     if args.json:
         data = {"settings": {"views": args.views, "repeats": args.repeats, "supersample": args.supersample,
                              "seed": args.seed, "blurs": BLURS, "noises": NOISES, "opencv": cv2.__version__},
-                "timing": times,
+                "timing": times, "timing_real": real,
                 "accuracy": [{"blur": b, "noise": s, **{m: cell[m] for m in METHODS}} for (b, s), cell in table.items()]}
         with open(args.json, "w") as f:
             json.dump(data, f, indent=1)

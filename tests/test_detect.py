@@ -299,6 +299,10 @@ def test_detect_images_rejections_and_progress(tmp_path):
 
 def test_detect_images_when_nothing_is_usable(tmp_path):
     target = Checkerboard(9, 6, 30.0)
+    with pytest.raises(SightlineError, match="refine must be one of"):
+        detect_images([tmp_path / "a.png"], target, refine="bogus")
+    with pytest.raises(SightlineError, match="unknown detection option"):
+        detect_images([tmp_path / "a.png"], target, windw=3)
     with pytest.raises(ImageReadError, match="no images given"):
         detect_images([], target)
     with pytest.raises(ImageReadError, match="none of the 2 images could be read"):
@@ -318,3 +322,39 @@ def test_detect_images_names_repeated_file_names_by_path(tmp_path, scene):
     obs = detect_images([tmp_path / "a" / "view.png", tmp_path / "b" / "view.png"], BOARD, refine="none")
     assert [v.name for v in obs.views] == [str(tmp_path / "a" / "view.png"), str(tmp_path / "b" / "view.png")]
     assert obs.image_size == CAMERA.image_size
+
+
+def test_refine_saddle_model_jacobian_matches_central_differences():
+    from sightline.detect.subpixel import PARAMS, _model
+
+    rng = np.random.default_rng(1)
+    n, p = 4, 60
+    params = np.column_stack([rng.uniform(-0.5, 0.5, (n, 2)), rng.uniform(0, 3, (n, 2)), rng.uniform(-0.03, 0.03, (n, 2)),
+                              rng.uniform(-0.3, 0.3, n), np.full(n, 120.0), np.full(n, 60.0)])
+    X, Y = rng.uniform(-6, 6, (n, p)), rng.uniform(-6, 6, (n, p))
+    _, J = _model(params, X, Y, jac=True)
+    for k, name in enumerate(PARAMS):
+        dp = np.zeros(len(PARAMS))
+        dp[k] = 1e-6
+        num = (_model(params + dp, X, Y, False)[0] - _model(params - dp, X, Y, False)[0]) / 2e-6
+        # the erf approximation (1.5e-7) limits the agreement, not the algebra
+        assert np.abs(num - J[:, k]).max() <= 1e-4 * np.abs(J[:, k]).max() + 1e-9, name
+
+
+def test_refine_saddle_with_curvature_on_a_bent_corner():
+    c = np.array([20.2, 19.7])
+    h = w = 40
+    ss = 8
+    off = (np.arange(ss) + 0.5) / ss - 0.5
+    X, Y = np.meshgrid((np.arange(w)[:, None] + off).reshape(-1) - c[0], (np.arange(h)[:, None] + off).reshape(-1) - c[1])
+    th = 0.3  # edges off the pixel axes (axis-aligned edges would be quantized by the supersampling)
+    U, V = np.cos(th) * X + np.sin(th) * Y, -np.sin(th) * X + np.cos(th) * Y
+    kappa = 0.02  # both edges bent (radius 50 px)
+    s = np.sign(V + 0.5 * kappa * U ** 2) * np.sign(U + 0.5 * kappa * V ** 2)
+    img = cv2.GaussianBlur((40.0 + 170.0 * (s > 0)).reshape(h, ss, w, ss).mean(axis=(1, 3)), (0, 0), 1.0)
+    u, v = np.array([[np.cos(th), np.sin(th)]]), np.array([[-np.sin(th), np.cos(th)]])
+    straight, ok0, _ = refine_saddle(img, c[None] + 0.4, u, v, half=7)
+    bent, ok1, _ = refine_saddle(img, c[None] + 0.4, u, v, half=7, curvature=True)
+    assert ok0[0] and ok1[0]
+    assert np.linalg.norm(bent[0] - c) < 0.02
+    assert np.linalg.norm(bent[0] - c) < 0.2 * np.linalg.norm(straight[0] - c)

@@ -1,6 +1,6 @@
 """Chessboard detection: find the board, order its corners, locate them to sub-pixel accuracy.
 
-Three steps:
+Four steps:
 
 1. **Find** the board with OpenCV: ``cv2.findChessboardCorners`` (adaptive threshold + image
    normalisation; about 2–4 ms on a 640×480 image) and, only if that fails, the slower but
@@ -19,9 +19,17 @@ Three steps:
    of the physical board. When the board is colour-symmetric (``cols + rows`` even) the grid
    point set is symmetric too, so either choice gives the same calibration; we then take the one
    whose corner 0 is nearest the image's top-left (smallest ``x + y``), deterministically.
-3. **Refine** (``refine=``): ``"sightline"`` (default) fits a blurred X-junction model to every
-   corner at once (:func:`sightline.detect.subpixel.refine_saddle`); ``"opencv"`` runs
-   ``cv2.cornerSubPix``; ``"none"`` keeps the finder's positions.
+3. **Check** what OpenCV found, because a wrong grid gives wrong ids and silently poisons a
+   calibration: ``findChessboardCornersSB`` in particular matches a smaller pattern inside a
+   larger board, skips a row of squares or runs a row off the board. We reject the image when
+   the grid is irregular (step length ratio > 1.6 or a turn > 25° between consecutive steps),
+   when fewer than 3/4 of its corners fit as X-junctions, when more than 10 % of its cells are
+   not single squares of alternating colour, or when X-junctions continue beyond a side (the
+   pattern sits inside a larger board; the true border has none).
+4. **Refine** (``refine=``): ``"sightline"`` (default) fits a blurred X-junction model to every
+   corner at once (:func:`sightline.detect.subpixel.refine_saddle`) and drops the corners that do
+   not fit as X-junctions (listed in ``dropped_ids``); ``"opencv"`` runs ``cv2.cornerSubPix``;
+   ``"none"`` keeps the finder's positions. The checks of step 3 use our fit in every mode.
 
 Pixel convention: (0, 0) is the centre of the top-left pixel, x right, y down.
 """
@@ -354,6 +362,21 @@ def _corner_like(ok: np.ndarray, info: dict) -> np.ndarray:
     return ok & (info["rms"] < 0.25 * info["contrast"]) & (info["contrast"] > 0.25 * ref)
 
 
+def check_options(target, refine: str = "sightline", window: int | None = None, finder: str = "auto") -> None:
+    """Validate :func:`detect_chessboard`'s target and options (raises as it documents)."""
+    if refine not in REFINE_METHODS:
+        raise SightlineError(f"refine must be one of {', '.join(REFINE_METHODS)}, got {refine!r}")
+    if finder not in FINDERS:
+        raise SightlineError(f"finder must be one of {', '.join(FINDERS)}, got {finder!r}")
+    if window is not None and not (isinstance(window, (int, np.integer)) and 2 <= window <= 50):
+        raise SightlineError(f"window must be a half-width of 2 to 50 pixels, got {window!r}")
+    if not isinstance(target, Checkerboard):
+        raise TargetSpecError(f"chessboard detection needs a Checkerboard target, got {type(target).__name__}")
+    if target.cols < 3 or target.rows < 3:
+        raise TargetSpecError(f"OpenCV's chessboard finders need at least 3x3 inner corners, "
+                              f"got {target.cols}x{target.rows}")
+
+
 def detect_chessboard(image, target: Checkerboard, refine: str = "sightline", *, window: int | None = None,
                       finder: str = "auto") -> ChessboardDetection:
     """Find a chessboard in an image and locate its inner corners to sub-pixel accuracy.
@@ -393,17 +416,8 @@ def detect_chessboard(image, target: Checkerboard, refine: str = "sightline", *,
     SightlineError
         Unknown ``refine`` or ``finder``, or a window outside 2–50 px.
     """
-    if refine not in REFINE_METHODS:
-        raise SightlineError(f"refine must be one of {', '.join(REFINE_METHODS)}, got {refine!r}")
-    if finder not in FINDERS:
-        raise SightlineError(f"finder must be one of {', '.join(FINDERS)}, got {finder!r}")
-    if window is not None and not (isinstance(window, (int, np.integer)) and 2 <= window <= 50):
-        raise SightlineError(f"window must be a half-width of 2 to 50 pixels, got {window!r}")
-    if not isinstance(target, Checkerboard):
-        raise TargetSpecError(f"detect_chessboard needs a Checkerboard target, got {type(target).__name__}")
+    check_options(target, refine, window, finder)
     cols, rows = int(target.cols), int(target.rows)
-    if cols < 3 or rows < 3:
-        raise TargetSpecError(f"OpenCV's chessboard finders need at least 3x3 inner corners, got {cols}x{rows}")
     gray = as_gray(image)
     corners, found_by, partial = _find(_to_uint8(image, gray), cols, rows, finder)
     if corners is None:

@@ -15,7 +15,7 @@ from sightline.errors import ImageReadError, SightlineError, TargetNotFoundError
 from sightline.observations import Observations
 from sightline.targets import Checkerboard
 
-from sightline.detect.chessboard import detect_chessboard
+from sightline.detect.chessboard import check_options, detect_chessboard
 
 REASON_MISSING = "file not found"
 REASON_UNREADABLE = "unreadable or corrupt image"
@@ -106,9 +106,15 @@ def detect_images(paths: Iterable[str | os.PathLike], target: Checkerboard, refi
     ------
     ImageReadError
         No paths were given, or none of the images could be read.
+    SightlineError, TargetSpecError
+        Bad options or target (before any image is read).
     TargetNotFoundError
         Images were read but the board was found in none of them.
     """
+    check_options(target, refine, options.get("window"), options.get("finder", "auto"))
+    unknown = set(options) - {"window", "finder"}
+    if unknown:
+        raise SightlineError(f"unknown detection option(s): {', '.join(sorted(unknown))}")
     paths = [Path(p) for p in paths]
     if not paths:
         raise ImageReadError("no images given")

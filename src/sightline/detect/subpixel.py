@@ -7,13 +7,18 @@ offset ``a`` and contrast ``b``::
 
     I(x) = a + b * erf(n1 . (x - c) / s) * erf(n2 . (x - c) / s),     s = sqrt(2) * sigma
 
-The fit is a batched Levenberg–Marquardt over all corners (vectorised numpy: one (n, p, 7)
-Jacobian per iteration, no Python loop over pixels or corners). Why this model: a homography maps
-the two edges of a checkerboard corner to two straight lines, and the blurred XOR of two
-half-planes is point-symmetric about their crossing whatever the angle between them; so the
-product-of-erf model, though not the exact blurred image for non-orthogonal edges, has its misfit
-point-symmetric too, and that misfit does not move the least-squares centre. Noise averages over
-every pixel in the window, not only the high-gradient ones.
+The fit is a batched Levenberg–Marquardt over all corners (vectorised numpy: one (n, k, p)
+Jacobian per iteration for n corners, k free parameters and p window pixels; no Python loop over
+pixels or corners). Why this model: a homography maps the two edges of a checkerboard corner to
+two straight lines, and the blurred XOR of two half-planes is point-symmetric about their
+crossing whatever the angle between them; the product-of-erf model is point-symmetric too, so
+its misfit (exact only for orthogonal edges and a Gaussian blur; pixel integration is a box)
+is symmetric and, in a window that is symmetric about the estimate, hardly moves the
+least-squares centre. The window is a disc with a one-pixel linear edge taper, re-centred on the
+latest estimate between passes. What remains is the window's sampling on the pixel grid
+(0.002–0.01 px on ideal corners) and, on distorted images, the bend of the edges, which is not
+point-symmetric (about −0.003 px radially at k1 = −0.25; ``curvature=True`` models it, at a cost
+in noise). Noise averages over every pixel of the window, not only the high-gradient ones.
 
 :func:`refine_opencv` wraps ``cv2.cornerSubPix`` for comparison.
 """
@@ -24,6 +29,8 @@ import cv2
 import numpy as np
 
 _TWO_OVER_SQRT_PI = 2.0 / np.sqrt(np.pi)
+#: largest edge curvature fitted (1/px): a radius of curvature of 20 px
+MAX_CURVATURE = 0.05
 
 # Abramowitz & Stegun 7.1.26: erf(x) = 1 - t P(t) exp(-x^2), t = 1 / (1 + p x), |error| < 1.5e-7.
 _AS_P = 0.3275911
@@ -53,36 +60,52 @@ def _window_offsets(half: int) -> tuple[np.ndarray, np.ndarray]:
     return dx[disc], dy[disc]
 
 
-def _model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, jac: bool):
-    """Model intensities (n, p) and optionally the Jacobian (n, 7, p).
+#: parameter vector of one corner: centre, edge-normal angles, edge curvatures, log blur, offset, contrast
+PARAMS = ("cx", "cy", "phi1", "phi2", "kappa1", "kappa2", "log_s", "a", "b")
+_NP = len(PARAMS)
 
-    ``params`` (n, 7): cx, cy, phi1, phi2, log s, a, b. ``X``, ``Y`` (n, p): pixel coordinates.
-    The Jacobian is laid out parameter-major (one contiguous row of p pixels per parameter).
+
+def _model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, jac: bool):
+    """Model intensities (n, p) and optionally the Jacobian (n, 9, p).
+
+    ``params`` (n, 9) in the order of :data:`PARAMS`; ``X``, ``Y`` (n, p) pixel coordinates.
+    Edge k is the parabola ``u_k + kappa_k v_k² / 2 = 0`` in its own frame (``u_k`` along the
+    normal ``(cos phi_k, sin phi_k)``, ``v_k`` along the tangent ``(-sin phi_k, cos phi_k)``):
+    a straight line bent by lens distortion, to second order. The Jacobian is laid out
+    parameter-major (one contiguous row of p pixels per parameter).
     """
-    cx, cy, p1, p2, ls, a, b = (params[:, k:k + 1] for k in range(7))
+    cx, cy, p1, p2, k1, k2, ls, a, b = (params[:, k:k + 1] for k in range(_NP))
     inv_s = np.exp(-ls)
     c1, s1, c2, s2 = np.cos(p1), np.sin(p1), np.cos(p2), np.sin(p2)
     dx = X - cx
     dy = Y - cy
-    d1 = (c1 * inv_s) * dx + (s1 * inv_s) * dy
-    d2 = (c2 * inv_s) * dx + (s2 * inv_s) * dy
-    e1, g1 = _erf_gauss(d1)
-    e2, g2 = _erf_gauss(d2)
+    u1 = c1 * dx + s1 * dy
+    v1 = c1 * dy - s1 * dx
+    u2 = c2 * dx + s2 * dy
+    v2 = c2 * dy - s2 * dx
+    D1 = (u1 + (0.5 * k1) * v1 * v1) * inv_s
+    D2 = (u2 + (0.5 * k2) * v2 * v2) * inv_s
+    e1, g1 = _erf_gauss(D1)
+    e2, g2 = _erf_gauss(D2)
     e12 = e1 * e2
     m = a + b * e12
     if not jac:
         return m, None
     k = _TWO_OVER_SQRT_PI * b * inv_s
-    h1 = (k * g1) * e2  # dm / d(n1 . (x - c))
+    h1 = (k * g1) * e2  # dm / d(signed distance to edge 1)
     h2 = (k * g2) * e1
-    J = np.empty((X.shape[0], 7, X.shape[1]))
-    J[:, 0] = -(h1 * c1 + h2 * c2)
-    J[:, 1] = -(h1 * s1 + h2 * s2)
-    J[:, 2] = h1 * (c1 * dy - s1 * dx)
-    J[:, 3] = h2 * (c2 * dy - s2 * dx)
-    J[:, 4] = -(h1 * d1 + h2 * d2) / inv_s  # d / d log s
-    J[:, 5] = 1.0
-    J[:, 6] = e12
+    kv1 = k1 * v1
+    kv2 = k2 * v2
+    J = np.empty((X.shape[0], _NP, X.shape[1]))
+    J[:, 0] = h1 * (kv1 * s1 - c1) + h2 * (kv2 * s2 - c2)
+    J[:, 1] = -(h1 * (s1 + kv1 * c1) + h2 * (s2 + kv2 * c2))
+    J[:, 2] = h1 * (v1 - kv1 * u1)
+    J[:, 3] = h2 * (v2 - kv2 * u2)
+    J[:, 4] = (0.5 * h1) * v1 * v1
+    J[:, 5] = (0.5 * h2) * v2 * v2
+    J[:, 6] = -(h1 * D1 + h2 * D2) / inv_s  # d / d log s
+    J[:, 7] = 1.0
+    J[:, 8] = e12
     return m, J
 
 
@@ -115,26 +138,25 @@ def _gather(img: np.ndarray, centers: np.ndarray, halves: np.ndarray):
 
 
 def _initial_params(centers, dir_u, dir_v, X, Y, vals, wts, sigma0):
-    """Start values (n, 7): edges along the grid directions, a and b from a linear fit."""
+    """Start values (n, 9): straight edges along the grid directions, a and b from a linear fit."""
     n = len(centers)
-    params = np.empty((n, 7))
+    params = np.zeros((n, _NP))
     params[:, :2] = centers
     # an edge along u has its normal perpendicular to u
     params[:, 2] = np.arctan2(dir_u[:, 0], -dir_u[:, 1])
     params[:, 3] = np.arctan2(dir_v[:, 0], -dir_v[:, 1])
-    params[:, 4] = np.log(np.sqrt(2.0) * sigma0)
-    params[:, 5] = 0.0
-    params[:, 6] = 1.0
+    params[:, 6] = np.log(np.sqrt(2.0) * sigma0)
+    params[:, 8] = 1.0
     # a, b enter linearly: weighted least squares with the basis (1, e1 e2)
     _, J = _model(params, X, Y, jac=True)
-    BtB, Btv = _normal_equations(J[:, 5:7], vals, wts)
+    BtB, Btv = _normal_equations(J[:, 7:9], vals, wts)
     BtB += 1e-9 * np.eye(2)
-    params[:, 5:7] = _solve(BtB, Btv)
+    params[:, 7:9] = _solve(BtB, Btv)
     return params
 
 
 def _normal_equations(J, r, wts):
-    """Weighted normal equations: A = J W J^T (n, 7, 7) and g = J W r (n, 7), for J (n, 7, p)."""
+    """Weighted normal equations: A = J W J^T (n, k, k) and g = J W r (n, k), for J (n, k, p)."""
     Jw = J * wts[:, None, :]
     A = np.matmul(Jw, J.transpose(0, 2, 1))
     g = np.matmul(Jw, r[..., None])[..., 0]
@@ -149,13 +171,14 @@ def _solve(A: np.ndarray, g: np.ndarray) -> np.ndarray:
         return np.einsum("nij,nj->ni", np.linalg.pinv(A), g)
 
 
-def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi):
-    """Batched Levenberg–Marquardt on the corner model, within box bounds ``lo``, ``hi`` (n, 7).
+def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free):
+    """Batched Levenberg–Marquardt on the corner model, within box bounds ``lo``, ``hi`` (n, 9).
 
-    Every corner has its own damping and stops on its own (centre step below ``tol`` px); only
-    the corners still active are evaluated. Steps are clipped to the bounds (which keep the
-    centre near its start and the blur in a sane range, so that a neighbourhood that is no
-    corner cannot run off to overflow). Returns params (n, 7) and the weighted cost (n,).
+    Only the parameters indexed by ``free`` move. Every corner has its own damping and stops on
+    its own (centre step below ``tol`` px); only the corners still active are evaluated. Steps
+    are clipped to the bounds (which keep the centre near its start and blur and curvature in a
+    sane range, so that a neighbourhood that is no corner cannot run off to overflow). Returns
+    params (n, 9) and the weighted cost (n,).
     """
     params = params.copy()
     m, J = _model(params, X, Y, jac=True)
@@ -163,16 +186,17 @@ def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi):
     cost = np.einsum("np,np->n", wts, r * r)
     lam = np.full(len(params), 1e-3)
     act = np.arange(len(params))
-    eye = np.eye(7)
-    Ja, ra = J.copy(), r.copy()
+    eye = np.eye(len(free))
+    Ja, ra = J[:, free].copy(), r.copy()
     for _ in range(iterations):
         if act.size == 0:
             break
         A, g = _normal_equations(Ja, ra, wts[act])
         diag = np.maximum(np.einsum("nii->ni", A), 1e-12)
         A += (lam[act, None] * diag)[:, :, None] * eye
-        step = _solve(A, g)
-        trial = np.clip(params[act] + step, lo[act], hi[act])
+        trial = params[act].copy()
+        trial[:, free] += _solve(A, g)
+        trial = np.clip(trial, lo[act], hi[act])
         step = trial - params[act]
         m_t, J_t = _model(trial, X[act], Y[act], jac=True)
         r_t = vals[act] - m_t
@@ -183,7 +207,7 @@ def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi):
         cost[good] = cost_t[better]
         lam[act] = np.where(better, lam[act] * 0.3, lam[act] * 10.0)
         # keep the accepted residuals/Jacobians; rejected corners keep their old ones
-        Ja[better] = J_t[better]
+        Ja[better] = J_t[better][:, free]
         ra[better] = r_t[better]
         done = (better & (np.abs(step[:, :2]).max(axis=1) < tol)) | (lam[act] > 1e8)
         keep = ~done
@@ -192,7 +216,7 @@ def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi):
 
 
 def refine_saddle(image, corners, dir_u, dir_v, half=7, iterations=30, passes=4, sigma0=1.0,
-                  tol=1e-4, recentre_tol=0.02):
+                  tol=1e-4, recentre_tol=0.02, curvature=False):
     """Refine chessboard corners by fitting the blurred X-junction model (module docstring).
 
     Parameters
@@ -218,6 +242,12 @@ def refine_saddle(image, corners, dir_u, dir_v, half=7, iterations=30, passes=4,
         Convergence threshold on the centre step (px).
     recentre_tol : float
         Centre movement (px) that triggers another pass with a re-centred window.
+    curvature : bool
+        Also fit a curvature per edge (edges bent by lens distortion; bounded to a radius of
+        curvature of at least 20 px). Off by default: on the benchmark renders (opencv5 camera,
+        k1 = -0.25, blur 2 px) it halves the small radial pull of a bent edge on the straight-edge
+        model (mean radial error -0.0031 → -0.0016 px) but raises the RMS error by ~60 %
+        (0.009 → 0.015 px), because the bends soak up sampling error.
 
     Returns
     -------
@@ -233,10 +263,10 @@ def refine_saddle(image, corners, dir_u, dir_v, half=7, iterations=30, passes=4,
     """
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         return _refine_saddle(np.asarray(image, dtype=np.float64), corners, dir_u, dir_v, half, iterations,
-                              passes, sigma0, tol, recentre_tol)
+                              passes, sigma0, tol, recentre_tol, curvature)
 
 
-def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0, tol, recentre_tol):
+def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0, tol, recentre_tol, curvature):
     """:func:`refine_saddle` without the floating-point error state."""
     c0 = np.asarray(corners, dtype=np.float64).reshape(-1, 2)
     n = len(c0)
@@ -245,14 +275,16 @@ def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0,
     halves = np.broadcast_to(np.asarray(half, dtype=int), (n,))
     X, Y, vals, wts, radius = _gather(img, c0, halves)
     params = _initial_params(c0, du, dv, X, Y, vals, wts, sigma0)
-    lo = np.full((n, 7), -np.inf)
-    hi = np.full((n, 7), np.inf)
+    lo = np.full((n, _NP), -np.inf)
+    hi = np.full((n, _NP), np.inf)
     lo[:, :2] = c0 - halves[:, None]
     hi[:, :2] = c0 + halves[:, None]
-    lo[:, 4] = np.log(np.sqrt(2.0) * 0.1)
-    hi[:, 4] = np.log(np.sqrt(2.0) * np.maximum(halves, 1))
-    params[:, 4] = np.clip(params[:, 4], lo[:, 4], hi[:, 4])
-    params, cost = _lm(params, X, Y, vals, wts, iterations, tol, lo, hi)
+    lo[:, 4:6], hi[:, 4:6] = -MAX_CURVATURE, MAX_CURVATURE
+    lo[:, 6] = np.log(np.sqrt(2.0) * 0.1)
+    hi[:, 6] = np.log(np.sqrt(2.0) * np.maximum(halves, 1))
+    params[:, 6] = np.clip(params[:, 6], lo[:, 6], hi[:, 6])
+    free = np.arange(_NP) if curvature else np.array([0, 1, 2, 3, 6, 7, 8])
+    params, cost = _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free)
     window_centre = c0.copy()
     # re-centre: corners that moved get a window centred on their new estimate and another fit
     for _ in range(passes - 1):
@@ -267,19 +299,20 @@ def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0,
             Xm, Ym, vm = (np.pad(a, ((0, 0), (0, pad)), mode="edge") for a in (Xm, Ym, vm))
             wm = np.pad(wm, ((0, 0), (0, pad)))
         X[moved], Y[moved], vals[moved], wts[moved] = Xm, Ym, vm, wm
-        params[moved], cost[moved] = _lm(params[moved], Xm, Ym, vm, wm, iterations, tol, lo[moved], hi[moved])
+        params[moved], cost[moved] = _lm(params[moved], Xm, Ym, vm, wm, iterations, tol, lo[moved], hi[moved],
+                                         free)
     refined = params[:, :2].copy()
     refined = params[:, :2].copy()
-    sigma = np.exp(params[:, 4]) / np.sqrt(2.0)
+    sigma = np.exp(params[:, 6]) / np.sqrt(2.0)
     npix = np.maximum(wts.sum(axis=1), 1.0)
     rms = np.sqrt(cost / npix)
-    contrast = np.abs(params[:, 6])
+    contrast = np.abs(params[:, 8])
     ok = (
         (np.linalg.norm(refined - c0, axis=1) < 0.5 * halves + 1.0)
         & (radius >= 2)
         & np.isfinite(refined).all(axis=1)
         & (sigma > 0.1001) & (sigma < 0.999 * np.maximum(halves, 1))
-        & (contrast > 1e-6 * (np.abs(params[:, 5]) + 1e-12))
+        & (contrast > 1e-6 * (np.abs(params[:, 7]) + 1e-12))
     )
     refined[~ok] = c0[~ok]
     return refined, ok, {"contrast": contrast, "sigma": sigma, "rms": rms, "radius": radius}
