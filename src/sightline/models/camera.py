@@ -16,6 +16,7 @@ import numpy as np
 
 from sightline.errors import ModelError, ShapeError
 from sightline.geometry.rotations import matrix_from_rotvec, rotate_with_jacobian
+from sightline.models import fused
 from sightline.models.registry import ModelSpec, get_spec
 from sightline.models.stages import OPENCV_DISTORTION_ORDER, pinhole_project
 
@@ -153,6 +154,29 @@ class CameraModel:
             q = q + tvec
         else:
             q = P
+        spec = self.spec
+        if fused.supports(spec):
+            # element-wise kernel for untilted radial-tangential models (same numbers, much faster)
+            lead = q.shape[:-1]
+            uv, dq, J_intr = fused.project_camera_points(spec, self.params, q.reshape(-1, 3), jacobians)
+            uv = uv.reshape(lead + (2,))
+            if not jacobians:
+                return uv
+            dq = dq.reshape(lead + (2, 3))
+            J_intr = J_intr.reshape(lead + (2, -1))
+        else:
+            uv, dq, J_intr = self._project_staged(q, jacobians)
+            if not jacobians:
+                return uv
+        if has_pose:
+            J_pts = dq @ R
+            J_pose = np.concatenate([dq @ dq_dr, dq], axis=-1)
+        else:
+            J_pts, J_pose = dq, None
+        return uv, ProjectionJacobians(J_pts, J_pose, J_intr)
+
+    def _project_staged(self, q, jacobians: bool):
+        """The stage-by-stage composition: pixels, d uv/dq (..., 2, 3), d uv/dparams (..., 2, P)."""
         with np.errstate(divide="ignore", invalid="ignore"):
             x, Jn = pinhole_project(q)
         pi, pd, ps = self._stage_params()
@@ -164,17 +188,12 @@ class CameraModel:
         if np.any(behind):
             uv = np.where(behind[..., None], np.nan, uv)
         if not jacobians:
-            return uv
+            return uv, None, None
         A = Ji_x @ Js_x                      # d uv / d xd
         B = A @ Jd_x                         # d uv / d x
         dq = B @ Jn                          # d uv / d q  (..., 2, 3)
         J_intr = np.concatenate([Ji_p, A @ Jd_p, Ji_x @ Js_p], axis=-1)
-        if has_pose:
-            J_pts = dq @ R
-            J_pose = np.concatenate([dq @ dq_dr, dq], axis=-1)
-        else:
-            J_pts, J_pose = dq, None
-        return uv, ProjectionJacobians(J_pts, J_pose, J_intr)
+        return uv, dq, J_intr
 
     def unproject(self, pixels) -> np.ndarray:
         """Unit rays (..., 3) in the camera frame through pixels (..., 2); NaN where undistortion fails."""

@@ -1,0 +1,101 @@
+"""A fused, element-wise projection kernel for the untilted radial–tangential models.
+
+:meth:`CameraModel.project` composes its stages with small stacked matrix products, which is
+general (any stage order, tilted sensors) but spends most of its time in numpy's per-matrix
+overhead. For the models whose sensor stage is the identity and whose distortion is OpenCV's
+polynomial/rational model — the common case in calibration's inner loop — this module computes the
+same pixels and Jacobians with element-wise formulas over (N,) arrays, several times faster.
+``tests/test_models.py`` checks it against the staged composition for every model it serves.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sightline.models.stages import OPENCV_DISTORTION_ORDER, IdentitySensor, RadTanDistortion
+
+
+def supports(spec) -> bool:
+    """Whether the fused kernel computes this model."""
+    return isinstance(spec.sensor, IdentitySensor) and isinstance(spec.distortion, RadTanDistortion)
+
+
+def project_camera_points(spec, params, q, jacobians: bool):
+    """Pixels (N, 2) of camera-frame points q (N, 3), and optionally d uv/dq (N, 2, 3), d uv/dparams (N, 2, P)."""
+    fx, fy, cx, cy, s = params[:5]
+    dist = dict.fromkeys(OPENCV_DISTORTION_ORDER, 0.0)
+    names = spec.distortion.names
+    dist.update(zip(names, params[5:5 + len(names)]))
+    k1, k2, p1, p2, k3, k4, k5, k6 = (dist[n] for n in OPENCV_DISTORTION_ORDER)
+    rational = bool(k4 or k5 or k6) or any(n in names for n in ("k4", "k5", "k6"))
+    X, Y, Z = q[:, 0], q[:, 1], q[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        iz = 1.0 / Z
+    x = X * iz
+    y = Y * iz
+    xx, yy, xy = x * x, y * y, x * y
+    r2 = xx + yy
+    r4 = r2 * r2
+    r6 = r4 * r2
+    num = 1 + k1 * r2 + k2 * r4 + k3 * r6
+    if rational:
+        den = 1 + k4 * r2 + k5 * r4 + k6 * r6
+        iden = 1.0 / den
+        rad = num * iden
+    else:
+        rad = num
+    xd = x * rad + 2 * p1 * xy + p2 * (r2 + 2 * xx)
+    yd = y * rad + p1 * (r2 + 2 * yy) + 2 * p2 * xy
+    N = len(q)
+    uv = np.empty((N, 2))
+    uv[:, 0] = fx * xd + s * yd + cx
+    uv[:, 1] = fy * yd + cy
+    behind = ~(Z > 0)
+    if behind.any():
+        uv[behind] = np.nan
+    if not jacobians:
+        return uv, None, None
+    dnum = k1 + 2 * k2 * r2 + 3 * k3 * r4
+    if rational:
+        dden = k4 + 2 * k5 * r2 + 3 * k6 * r4
+        drad = (dnum * den - num * dden) * iden * iden
+    else:
+        drad = dnum
+    a00 = rad + 2 * xx * drad + 2 * p1 * y + 6 * p2 * x
+    a01 = 2 * xy * drad + 2 * p1 * x + 2 * p2 * y
+    a10 = 2 * xy * drad + 2 * p1 * x + 2 * p2 * y
+    a11 = rad + 2 * yy * drad + 6 * p1 * y + 2 * p2 * x
+    b00 = fx * a00 + s * a10
+    b01 = fx * a01 + s * a11
+    b10 = fy * a10
+    b11 = fy * a11
+    Jq = np.empty((N, 2, 3))
+    Jq[:, 0, 0] = b00 * iz
+    Jq[:, 0, 1] = b01 * iz
+    Jq[:, 0, 2] = -(b00 * x + b01 * y) * iz
+    Jq[:, 1, 0] = b10 * iz
+    Jq[:, 1, 1] = b11 * iz
+    Jq[:, 1, 2] = -(b10 * x + b11 * y) * iz
+    P = len(params)
+    Jp = np.zeros((N, 2, P))
+    Jp[:, 0, 0] = xd
+    Jp[:, 1, 1] = yd
+    Jp[:, 0, 2] = 1.0
+    Jp[:, 1, 3] = 1.0
+    Jp[:, 0, 4] = yd
+    if names:
+        scale = iden if rational else 1.0
+        cols = {
+            "k1": (x * r2, y * r2), "k2": (x * r4, y * r4), "k3": (x * r6, y * r6),
+            "p1": (2 * xy, r2 + 2 * yy), "p2": (r2 + 2 * xx, 2 * xy),
+        }
+        if rational:
+            cols.update({"k4": (-x * rad * r2, -y * rad * r2), "k5": (-x * rad * r4, -y * rad * r4),
+                         "k6": (-x * rad * r6, -y * rad * r6)})
+        for i, n in enumerate(names):
+            gx, gy = cols[n]
+            if n[0] == "k":
+                gx, gy = gx * scale, gy * scale
+            Jp[:, 0, 5 + i] = fx * gx + s * gy
+            Jp[:, 1, 5 + i] = fy * gy
+    return uv, Jq, Jp
