@@ -62,7 +62,14 @@ def parse_target(spec: str):
 
         return parse_linegrid(spec, rest)
     # --- end linegrid ---
-    raise TargetSpecError(f"unknown target kind {kind!r} in {spec!r}; known: checkerboard, dots, linegrid")
+    # --- concentric (Liu et al.'s concentric circles with orthogonal diameters; sightline.targets.concentric) ---
+    if kind == "concentric":
+        from sightline.targets.concentric import parse_concentric
+
+        return parse_concentric(spec, rest)
+    # --- end concentric ---
+    raise TargetSpecError(f"unknown target kind {kind!r} in {spec!r}; known: checkerboard, dots, linegrid, "
+                          "concentric")
 
 
 def target_from_dict(d: dict):
@@ -74,6 +81,11 @@ def target_from_dict(d: dict):
         if kind == "dots":
             return DotGrid(int(d["cols"]), int(d["rows"]), float(d["pitch"]),
                            float(d["diameter"]) if d.get("diameter") is not None else None, d.get("unit", "mm"))
+        if kind == "concentric":
+            from sightline.targets.concentric import ConcentricTarget
+
+            return ConcentricTarget(tuple(float(r) for r in d["radii"]), d.get("width"), d.get("diameters"),
+                                    d.get("unit", "mm"))
     except (KeyError, TypeError, ValueError) as exc:
         raise TargetSpecError(f"malformed target description {d!r}: {exc}") from None
     raise TargetSpecError(f"unknown target kind {d.get('kind')!r}")
