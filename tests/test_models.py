@@ -11,14 +11,15 @@ import pytest
 
 from sightline.errors import ModelError, ShapeError
 from sightline.models import MODELS, CameraModel, get_spec
-from sightline.models.stages import OPENCV_DISTORTION_ORDER
+from sightline.models.stages import OPENCV_DISTORTION_ORDER, OPENCV_TILTED_ORDER, RadTanDistortion
 
 MODEL_NAMES = sorted(MODELS)
 SIZE = (1280, 960)
 SEEDS = range(4)
 
 # realistic ranges of the parameters (uniform draws)
-RANGES = {"k1": 0.4, "k2": 0.2, "p1": 0.003, "p2": 0.003, "k3": 0.1, "k4": 0.05, "k5": 0.02, "k6": 0.01}
+RANGES = {"k1": 0.4, "k2": 0.2, "p1": 0.003, "p2": 0.003, "k3": 0.1, "k4": 0.05, "k5": 0.02, "k6": 0.01,
+          "tau_x": 0.1, "tau_y": 0.1, "alpha_s": 0.1, "beta_s": 0.1}   # tilts in radians
 
 
 def random_model(name, rng, skew=0.0):
@@ -26,8 +27,10 @@ def random_model(name, rng, skew=0.0):
     vals = {"fx": rng.uniform(300, 1500), "fy": rng.uniform(300, 1500),
             "cx": (SIZE[0] - 1) / 2 + rng.uniform(-30, 30), "cy": (SIZE[1] - 1) / 2 + rng.uniform(-30, 30),
             "skew": skew}
-    for n in spec.distortion.names:
-        vals[n] = rng.uniform(-RANGES[n], RANGES[n])
+    # the perpendicular-plane polynomial (measured -> ideal) folds near r = 0.8 at the full ranges: use a third
+    scale = 1.0 if isinstance(spec.distortion, RadTanDistortion) else 0.3
+    for n in spec.distortion.names + spec.sensor.names:
+        vals[n] = scale * rng.uniform(-RANGES[n], RANGES[n])
     return CameraModel.create(name, SIZE, **{k: v for k, v in vals.items() if k in spec.param_names})
 
 
@@ -152,6 +155,8 @@ def test_skew_against_hand_formula(name):
 @pytest.mark.parametrize("name", MODEL_NAMES)
 def test_distortion_formula_by_hand(name):
     """The radial-tangential (rational) formula written out, independent of OpenCV."""
+    if get_spec(name).has_tilt or not isinstance(get_spec(name).distortion, RadTanDistortion):
+        pytest.skip("tilted models have their own hand formulas in tests/test_scheimpflug_model.py")
     rng = np.random.default_rng(11)
     m = random_model(name, rng)
     c = dict.fromkeys(OPENCV_DISTORTION_ORDER, 0.0)
@@ -188,7 +193,8 @@ def test_unproject_inverts_project(name, seed):
     np.testing.assert_allclose(xn, q[inside, :2] / q[inside, 2:], atol=1e-10)
 
 
-@pytest.mark.parametrize("name", [n for n in MODEL_NAMES if "k1" in MODELS[n].param_names])
+@pytest.mark.parametrize("name", [n for n in MODEL_NAMES if "k1" in MODELS[n].param_names
+                                  and isinstance(MODELS[n].distortion, RadTanDistortion)])
 def test_unproject_beyond_the_fold_is_nan(name):
     """Strong barrel distortion: r(1 + k1 r²) peaks at r = 1/√(3|k1|); distorted radii beyond its maximum
     have no preimage, and unproject says so with NaN rather than a wrong ray."""
@@ -284,7 +290,7 @@ def test_jacobians_match_opencv(name):
     names = m.param_names
     for j, n in enumerate(("fx", "fy", "cx", "cy")):
         assert_jacobian_close(J.intrinsics[..., [names.index(n)]], Jcv[..., [6 + j]], rtol=1e-9, what=n)
-    for j, n in enumerate(OPENCV_DISTORTION_ORDER[:len(dist)]):
+    for j, n in enumerate(OPENCV_TILTED_ORDER[:len(dist)]):
         if n in names:
             assert_jacobian_close(J.intrinsics[..., [names.index(n)]], Jcv[..., [10 + j]], rtol=1e-7, what=n)
 
@@ -361,6 +367,11 @@ def test_replace(name):
 @pytest.mark.parametrize("other", MODEL_NAMES)
 def test_convert(name, other):
     m = random_model(name, np.random.default_rng(16))
+    if type(m.spec.distortion) is not type(get_spec(other).distortion) and \
+            set(m.spec.distortion.names) & set(get_spec(other).param_names):
+        with pytest.raises(ModelError, match="distortion models differ; fit one to the other"):
+            m.convert(other)
+        return
     c = m.convert(other)
     assert c.name == other and c.image_size == m.image_size
     for n in c.param_names:
@@ -379,7 +390,8 @@ def test_create_defaults_and_errors(name):
     m = CameraModel.create(name, (640, 480), fx=500, fy=510)
     assert m.get("cx") == 319.5 and m.get("cy") == 239.5
     assert all(m.get(n) == 0.0 for n in m.param_names[4:])
-    assert m.opencv_distortion().shape == ((8,) if "k4" in m.param_names else (5,))
+    assert m.opencv_distortion().shape == ((14,) if "tau_x" in m.param_names else (8,) if "k4" in m.param_names
+                                           else (5,))
     with pytest.raises(ModelError, match=r"has no parameter\(s\) \['q1'\]"):
         CameraModel.create(name, (640, 480), fx=500, fy=500, q1=1.0)
     with pytest.raises(ModelError, match=r"has \d+ parameters \(fx fy cx cy skew.*\), got 3"):

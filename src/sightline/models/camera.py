@@ -18,7 +18,7 @@ from sightline.errors import ModelError, ShapeError
 from sightline.geometry.rotations import matrix_from_rotvec, rotate_with_jacobian
 from sightline.models import fused
 from sightline.models.registry import ModelSpec, get_spec
-from sightline.models.stages import OPENCV_DISTORTION_ORDER, pinhole_project
+from sightline.models.stages import OPENCV_DISTORTION_ORDER, OPENCV_TILTED_ORDER, pinhole_project
 
 
 @dataclass(frozen=True)
@@ -100,9 +100,22 @@ class CameraModel:
         return CameraModel(self.name, p, self.image_size if image_size is None else image_size)
 
     def convert(self, name: str) -> "CameraModel":
-        """The same camera in another registered model, keeping shared parameters (others 0)."""
+        """The same camera in another registered model, keeping shared parameters (others 0).
+
+        Distortion coefficients keep their values only between models whose distortion stages mean
+        the same thing: a non-zero coefficient of the Scheimpflug model's perpendicular-plane
+        polynomial (measured → ideal) is not an OpenCV coefficient (ideal → distorted) of the same
+        name, and such a conversion raises :class:`ModelError` (fit one model to the other instead:
+        :func:`sightline.calibrate.scheimpflug.fit_model`).
+        """
         spec = get_spec(name)
         d = self.as_dict()
+        src = self.spec.distortion
+        if type(src) is not type(spec.distortion):
+            clash = [n for n in src.names if n in spec.param_names and d[n] != 0.0]
+            if clash:
+                raise ModelError(f"cannot convert {self.name!r} to {name!r} by copying {' '.join(clash)}: the two "
+                                 f"distortion models differ; fit one to the other (calibrate.scheimpflug.fit_model)")
         return CameraModel(name, np.array([d.get(n, 0.0) for n in spec.param_names]), self.image_size)
 
     # ---------------------------------------------------------------- conveniences
@@ -113,8 +126,14 @@ class CameraModel:
         return np.array([[fx, s, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
     def opencv_distortion(self) -> np.ndarray:
-        """Distortion coefficients in OpenCV's order (k1 k2 p1 p2 k3 [k4 k5 k6]), zeros where inactive."""
+        """Distortion coefficients in OpenCV's order (k1 k2 p1 p2 k3 [k4 k5 k6]), zeros where inactive.
+
+        A model with OpenCV's tilt (``tau_x``, ``tau_y``) gives the full 14-vector
+        ``k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4 τx τy`` that ``cv2.projectPoints`` reads as CALIB_TILTED_MODEL.
+        """
         d = self.as_dict()
+        if "tau_x" in d:
+            return np.array([d.get(k, 0.0) for k in OPENCV_TILTED_ORDER])
         n = 8 if any(k in self.param_names for k in ("k4", "k5", "k6")) else 5
         return np.array([d.get(k, 0.0) for k in OPENCV_DISTORTION_ORDER[:n]])
 

@@ -15,7 +15,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from sightline.errors import ModelError
-from sightline.models.stages import IdentitySensor, Intrinsics, RadTanDistortion
+from sightline.models.stages import (IdentitySensor, Intrinsics, OpenCVTilt, PerpendicularPlaneDistortion,
+                                     RadTanDistortion, ScheimpflugTilt)
 
 
 @dataclass(frozen=True)
@@ -24,7 +25,7 @@ class ModelSpec:
 
     name: str
     description: str
-    distortion: RadTanDistortion
+    distortion: RadTanDistortion | PerpendicularPlaneDistortion
     sensor: object = field(default_factory=IdentitySensor)
     intrinsics: Intrinsics = field(default_factory=Intrinsics)
     has_tilt: bool = False
@@ -74,3 +75,11 @@ register(ModelSpec("opencv5", "OpenCV's default: k1 k2 p1 p2 k3 (cv2.calibrateCa
                    RadTanDistortion(("k1", "k2", "p1", "p2", "k3"))))
 register(ModelSpec("opencv8", "OpenCV's rational model: k1 k2 p1 p2 k3 k4 k5 k6 (CALIB_RATIONAL_MODEL)",
                    RadTanDistortion(("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"))))
+register(ModelSpec("opencv-tilted", "OpenCV's tilted sensor (CALIB_TILTED_MODEL): k1 k2 p1 p2 k3, then tau_x tau_y "
+                   "after distortion (radians); its 14-coefficient vector has k4-k6 s1-s4 = 0",
+                   RadTanDistortion(("k1", "k2", "p1", "p2", "k3")), sensor=OpenCVTilt(), has_tilt=True))
+register(ModelSpec("scheimpflug", "paper 003's Scheimpflug camera: tilted sensor R_x(alpha_s) R_y(beta_s) (radians) "
+                   "about the principal point, distortion k1 k2 k3 p1 p2 on the perpendicular plane "
+                   "(measured -> ideal, normalized r^2)",
+                   PerpendicularPlaneDistortion(), sensor=ScheimpflugTilt(), has_tilt=True,
+                   opencv_compatible=False))

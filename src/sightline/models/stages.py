@@ -172,3 +172,156 @@ class IdentitySensor:
 
     def inverse(self, x, p):
         return np.asarray(x, float).copy()
+
+
+# ---------------------------------------------------------------------------------------------- tilted sensors
+#: OpenCV's full 14-coefficient vector (``CALIB_TILTED_MODEL``): k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4 τx τy
+OPENCV_TILTED_ORDER = OPENCV_DISTORTION_ORDER + ("s1", "s2", "s3", "s4", "tau_x", "tau_y")
+
+
+def _rot_x(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]]), np.array([[0.0, 0, 0], [0, -s, -c], [0, c, -s]])
+
+
+def _rot_y(b):
+    c, s = np.cos(b), np.sin(b)
+    return np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]]), np.array([[-s, 0, c], [0, 0.0, 0], [-c, 0, -s]])
+
+
+def _apply_homography(x, H, dH):
+    """``x_s = dehom(H [x, y, 1])`` (..., 2) with Jacobians w.r.t. x (..., 2, 2) and the k parameters of dH (k, 3, 3)."""
+    xh = np.concatenate([x, np.ones(x.shape[:-1] + (1,))], axis=-1)
+    v = xh @ H.T
+    iw = 1.0 / v[..., 2]
+    out = v[..., :2] * iw[..., None]
+    # d out / d v  (..., 2, 3)
+    D = np.zeros(x.shape[:-1] + (2, 3))
+    D[..., 0, 0] = iw
+    D[..., 1, 1] = iw
+    D[..., :, 2] = -out * iw[..., None]
+    Jx = D @ H[:, :2]
+    Jp = np.stack([np.einsum("...ij,...j->...i", D, xh @ d.T) for d in dH], axis=-1) if len(dH) else \
+        np.zeros(x.shape[:-1] + (2, 0))
+    return out, Jx, Jp
+
+
+@dataclass(frozen=True)
+class OpenCVTilt:
+    """OpenCV's tilted sensor (``CALIB_TILTED_MODEL``), applied after distortion, before the camera matrix.
+
+    ``x_s = dehom(T(τx, τy) [x_d, y_d, 1])`` with ``T = P_z R``, ``R = R_y(τy) R_x(τx)`` in OpenCV's
+    sign convention (``R_x = [[1,0,0],[0,c,s],[0,-s,c]]``, ``R_y = [[c,0,-s],[0,1,0],[s,0,c]]``) and
+    ``P_z = [[R22, 0, -R02], [0, R22, -R12], [0, 0, 1]]`` — ``computeTiltProjectionMatrix`` of OpenCV.
+    Angles in radians.
+    """
+
+    names: tuple[str, ...] = ("tau_x", "tau_y")
+
+    @staticmethod
+    def matrices(p):
+        """T (3, 3) and dT/dτx, dT/dτy (2, 3, 3)."""
+        tx, ty = p
+        Rx, dRx = _rot_x(tx)
+        Ry, dRy = _rot_y(ty)
+        # OpenCV's rotations are the transposes (inverse sense) of the active ones above
+        Rx, dRx, Ry, dRy = Rx.T, dRx.T, Ry.T, dRy.T
+        R = Ry @ Rx
+        dR = (Ry @ dRx, dRy @ Rx)
+
+        def pz(M):
+            return np.array([[M[2, 2], 0, -M[0, 2]], [0, M[2, 2], -M[1, 2]], [0, 0, 0.0]])
+
+        P = pz(R)
+        P[2, 2] = 1.0
+        T = P @ R
+        dT = np.stack([pz(d) @ R + P @ d for d in dR])
+        return T, dT
+
+    def forward(self, x, p):
+        T, dT = self.matrices(p)
+        return _apply_homography(np.asarray(x, float), T, dT)
+
+    def inverse(self, xs, p):
+        T, _ = self.matrices(p)
+        out, _, _ = _apply_homography(np.asarray(xs, float), np.linalg.inv(T), ())
+        return out
+
+
+@dataclass(frozen=True)
+class ScheimpflugTilt:
+    """The Scheimpflug sensor of Steger/Walch et al. (paper 003 §3.2), in normalized units.
+
+    A sensor point ``(a, b)`` (pixels, relative to the principal point ``(cx, cy)``) lies at
+    ``R_S [a, b, 0]ᵀ + (0, 0, f)ᵀ`` in the camera frame, ``R_S = R_x(αS) R_y(βS)`` (active rotations
+    about the tilted sensor's x then y axis, radians). Its ray meets the perpendicular plane ``z = f``
+    at ``f · dehom(M [a/f, b/f, 1])`` with ``M = [r1 r2 e3]`` (the first two columns of ``R_S`` and the
+    optical axis). So, on normalized coordinates, the stage is the homography
+    ``x_s = dehom(M⁻¹ [x, y, 1])``, followed by ``u = f x_s + cx`` (the intrinsics stage).
+    """
+
+    names: tuple[str, ...] = ("alpha_s", "beta_s")
+
+    @staticmethod
+    def matrices(p):
+        """M (3, 3) and dM/dαS, dM/dβS (2, 3, 3)."""
+        a, b = p
+        Rx, dRx = _rot_x(a)
+        Ry, dRy = _rot_y(b)
+        R = Rx @ Ry
+        M = R.copy()
+        M[:, 2] = (0.0, 0.0, 1.0)
+        dM = np.stack([dRx @ Ry, Rx @ dRy])
+        dM[:, :, 2] = 0.0
+        return M, dM
+
+    def forward(self, x, p):
+        M, dM = self.matrices(p)
+        Mi = np.linalg.inv(M)
+        dMi = np.stack([-Mi @ d @ Mi for d in dM])
+        return _apply_homography(np.asarray(x, float), Mi, dMi)
+
+    def inverse(self, xs, p):
+        M, _ = self.matrices(p)
+        out, _, _ = _apply_homography(np.asarray(xs, float), M, ())
+        return out
+
+
+@dataclass(frozen=True)
+class PerpendicularPlaneDistortion:
+    """Paper 003's distortion on the perpendicular plane, which maps the *measured* point to the ideal one.
+
+    The paper back-projects a pixel through the tilted sensor to the perpendicular plane (``x̃``) and
+    corrects it there: ``x = x̃ (1 + k1 r² + k2 r⁴ + k3 r⁶) + 2 p1 x̃ ỹ + p2 (r² + 2x̃²)``,
+    ``y = ỹ (…) + p1 (r² + 2ỹ²) + 2 p2 x̃ ỹ`` (OpenCV's tangential convention), here on *normalized*
+    coordinates: ``r² = (x̃² + ỹ²) / f²`` with ``x̃`` in pixels (the paper prints ``/f``, which is not
+    dimensionless). The polynomial is the undistortion map, so :meth:`inverse` evaluates it and
+    :meth:`forward` (ideal → measured, needed to project) inverts it by Newton's method, with Jacobians
+    from the implicit function theorem: ``dx̃/dx = J⁻¹``, ``dx̃/dk = −J⁻¹ ∂D/∂k`` (J = ∂D/∂x̃ at x̃).
+    NaN where the polynomial has no admissible preimage (past its fold).
+    """
+
+    names: tuple[str, ...] = ("k1", "k2", "k3", "p1", "p2")
+
+    @property
+    def _poly(self):
+        return RadTanDistortion(self.names)
+
+    def forward(self, x, p):
+        x = np.asarray(x, float)
+        poly = self._poly
+        xt = poly.inverse(x, p)
+        _, J, Jp = poly.forward(xt, p)
+        det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            Ji = np.stack([np.stack([J[..., 1, 1], -J[..., 0, 1]], -1),
+                           np.stack([-J[..., 1, 0], J[..., 0, 0]], -1)], -2) / det[..., None, None]
+        return xt, Ji, -(Ji @ Jp)
+
+    def inverse(self, xt, p):
+        xt = np.asarray(xt, float)
+        x, J, _ = self._poly.forward(xt, p)
+        det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
+        x = x.copy()
+        x[~(det > 0)] = np.nan
+        return x
