@@ -11,8 +11,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from threadpoolctl import threadpool_limits
+
+from sightline.calibrate import engine
 from sightline.calibrate.engine import Block, EngineResult, Problem
-from sightline.calibrate.zhang import homography, pose_from_homography, zhang_intrinsics
+from sightline.calibrate.zhang import homographies, poses_from_homographies, zhang_intrinsics
 from sightline.errors import DegenerateGeometryError, ModelError, TooFewViewsError
 from sightline.geometry.rotations import matrix_from_rotvec, rotvec_from_matrix, so3_left_jacobian
 from sightline.models import CameraModel, get_spec
@@ -21,6 +24,8 @@ from sightline.observations import Observations
 POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
 #: a view needs this many features to take part in a calibration
 MIN_POINTS_PER_VIEW = 6
+#: iterations of the first, distortion-free refinement
+STEP1_ITERATIONS = 2
 
 
 @dataclass(frozen=True)
@@ -77,15 +82,11 @@ def _usable_views(obs: Observations):
 def initial_model(obs: Observations, model: str = "opencv5", views=None):
     """Closed-form starting values: Zhang's K (distortion 0) and per-view poses."""
     views = obs.views if views is None else views
-    Hs = []
-    for v in views:
-        pts = obs.target.points(v.ids)
-        Hs.append(homography(pts[:, :2], v.pixels))
+    Hs = homographies([obs.target.points(v.ids)[:, :2] for v in views], [v.pixels for v in views])
     K = zhang_intrinsics(Hs, obs.image_size, zero_skew=True)
-    poses = [pose_from_homography(K, H) for H in Hs]
+    Rs, tvecs = poses_from_homographies(K, Hs)
     cam = CameraModel.create(model, obs.image_size, fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2])
-    rvecs = rotvec_from_matrix(np.array([R for R, _ in poses]))    # one batched call, not one per view
-    tvecs = np.array([t for _, t in poses])
+    rvecs = rotvec_from_matrix(Rs)
     return cam, rvecs, tvecs
 
 
@@ -93,22 +94,36 @@ def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, 
     rows = np.repeat(view_index, 2)
     names = cam.param_names
     P = len(names)
+    N = len(view_index)
+    V = len(rvecs)
+    counts = np.bincount(view_index, minlength=V)
+    # points grouped by view with equal counts (the usual case): per-view products by reshaping,
+    # otherwise by gathering each point's view
+    grouped = N > 0 and np.all(counts == counts[0]) and np.all(np.diff(view_index) >= 0)
+    c = int(counts[0]) if grouped else 0
 
     def residuals(vals):
         m = cam.replace(vals["camera"])
         pose = vals["pose"]
-        # rotation matrices and SO(3) left Jacobians once per view (not once per point, which is what
-        # passing per-point rvecs to ``project`` costs); the pose Jacobian is chained here:
-        # dq/dr = -[R p]x J_l(r), and a row g of d uv/dq gives g (-[R p]x) = (R p) × g.
+        # rotation matrices and SO(3) left Jacobians once per view (not once per point); the pose
+        # Jacobian is chained here: dq/dr = -[R p]x J_l(r), and a row g of d uv/dq gives
+        # g (-[R p]x) = (R p) x g.
         R = matrix_from_rotvec(pose[:, :3])
         Jl = so3_left_jacobian(pose[:, :3])
-        Rp = (R[view_index] @ target_points[:, :, None])[:, :, 0]
-        uv, J = m.project(Rp + pose[view_index, 3:], jacobians=True)
+        if grouped:
+            Rp = (target_points.reshape(V, c, 3) @ np.swapaxes(R, 1, 2)).reshape(N, 3)
+            q = (Rp.reshape(V, c, 3) + pose[:, None, 3:]).reshape(N, 3)
+        else:
+            Rp = np.einsum("nij,nj->ni", R[view_index], target_points)
+            q = Rp + pose[view_index, 3:]
+        uv, J = m.project(q, jacobians=True)
         dq = J.points                                            # (N, 2, 3)
         a = Rp[:, None, :]
-        c = np.stack([a[..., 1] * dq[..., 2] - a[..., 2] * dq[..., 1], a[..., 2] * dq[..., 0] - a[..., 0] * dq[..., 2],
-                      a[..., 0] * dq[..., 1] - a[..., 1] * dq[..., 0]], axis=-1)  # (R p) × g, row by row
-        J_pose = np.concatenate([c @ Jl[view_index], dq], axis=-1)
+        cr = np.stack([a[..., 1] * dq[..., 2] - a[..., 2] * dq[..., 1], a[..., 2] * dq[..., 0] - a[..., 0] * dq[..., 2],
+                       a[..., 0] * dq[..., 1] - a[..., 1] * dq[..., 0]], axis=-1)  # (R p) x g, row by row
+        J_pose = np.empty((N, 2, 6))
+        J_pose[:, :, :3] = (cr.reshape(V, 2 * c, 3) @ Jl).reshape(N, 2, 3) if grouped else cr @ Jl[view_index]
+        J_pose[:, :, 3:] = dq
         return (uv - pixels).reshape(-1), {"camera": J.intrinsics.reshape(-1, P), "pose": J_pose.reshape(-1, 6)}
 
     blocks = [Block("camera", cam.params, names), Block("pose", np.c_[rvecs, tvecs], POSE_COLUMNS, per_item=True)]
@@ -134,6 +149,11 @@ def calibrate_camera(obs: Observations, model: str = "opencv5", fix=(), free=(),
     TooFewViewsError : fewer than 3 usable views.
     DegenerateGeometryError : views that do not determine the intrinsics (all parallel, ...).
     """
+    with threadpool_limits(limits=engine.BLAS_THREADS, user_api="blas"):
+        return _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver)
+
+
+def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver):
     spec = get_spec(model)
     bad = [p for p in list(fix) + list(free) if p not in spec.param_names]
     if bad:
@@ -151,8 +171,10 @@ def calibrate_camera(obs: Observations, model: str = "opencv5", fix=(), free=(),
     problem = _camera_problem(cam0, pts, px, vidx, rvecs, tvecs)
     distortion = spec.distortion.names + spec.sensor.names
     # step 1: pinhole part only (distortion held at its initial value)
+    # a few iterations suffice to pull the closed-form start in; converging this wrong (distortion-free)
+    # model fully costs dozens of slow iterations and buys nothing
     step1 = problem.solve(fix=[f"camera.{p}" for p in set(fixed) | set(distortion)], loss=loss,
-                          loss_scale=loss_scale, solver=solver, ftol=1e-6)
+                          loss_scale=loss_scale, solver=solver, ftol=1e-4, max_iterations=STEP1_ITERATIONS)
     # step 2: everything free that is not fixed
     res = problem.solve(fix=[f"camera.{p}" for p in fixed], values=step1.values, loss=loss,
                         loss_scale=loss_scale, solver=solver)

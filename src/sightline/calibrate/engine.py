@@ -37,6 +37,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import least_squares
 from scipy.sparse.linalg import spsolve
+from threadpoolctl import threadpool_limits
 
 from sightline.errors import DegenerateGeometryError, SightlineError
 
@@ -96,6 +97,9 @@ class EngineResult:
         """The standard deviation of one named column of a block."""
         return self.std[block][..., self.columns[block].index(column)]
 
+
+#: BLAS threads while the engine solves (None: leave the library's setting)
+BLAS_THREADS = 1
 
 _LOSSES = ("linear", "huber", "soft_l1", "cauchy")
 
@@ -173,7 +177,16 @@ class Problem:
     def solve(self, fix=(), values: dict | None = None, fixed_items: dict | None = None, loss: str = "linear",
               loss_scale: float = 1.0, solver: str = "lm", max_iterations: int = 100, ftol: float = 1e-12,
               xtol: float = 1e-12, gtol: float = 1e-12) -> EngineResult:
-        """Minimise ½ Σ r² over the free parameters; returns an :class:`EngineResult`."""
+        """Minimise ½ Σ r² over the free parameters; returns an :class:`EngineResult`.
+
+        BLAS runs single-threaded during the solve (:data:`BLAS_THREADS`): the work is many small
+        matrix products, where threads cost far more than they give — several times slower on a
+        loaded two-core machine.
+        """
+        with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
+            return self._solve(fix, values, fixed_items, loss, loss_scale, solver, max_iterations, ftol, xtol, gtol)
+
+    def _solve(self, fix, values, fixed_items, loss, loss_scale, solver, max_iterations, ftol, xtol, gtol):
         if loss not in _LOSSES:
             raise SightlineError(f"unknown loss {loss!r}; known: {', '.join(_LOSSES)}")
         vals = {n: np.array(b.value, float) for n, b in self.blocks.items()}

@@ -116,3 +116,68 @@ def pose_from_homography(K, H):
     U, _, Vt = np.linalg.svd(R)
     R = U @ np.diag([1, 1, np.linalg.det(U @ Vt)]) @ Vt
     return R, t
+
+
+def _normalizers(p):
+    """Hartley normalizations (V, 3, 3) of point sets (V, n, 2)."""
+    c = p.mean(1)
+    d = np.sqrt(((p - c[:, None, :]) ** 2).sum(-1)).mean(1)
+    s = np.sqrt(2) / np.maximum(d, 1e-12)
+    T = np.zeros((len(p), 3, 3))
+    T[:, 0, 0] = s
+    T[:, 1, 1] = s
+    T[:, 0, 2] = -s * c[:, 0]
+    T[:, 1, 2] = -s * c[:, 1]
+    T[:, 2, 2] = 1.0
+    return T
+
+
+def homographies(src, dst) -> np.ndarray:
+    """Homographies (V, 3, 3) of V point sets at once (normalized DLT, like :func:`homography`).
+
+    ``src`` and ``dst`` are sequences of (n_v, 2) arrays. Sets of equal size are solved together
+    (the 9×9 normal matrices and their smallest eigenvectors, batched); degenerate sets raise as in
+    :func:`homography`.
+    """
+    src = [np.asarray(a, float) for a in src]
+    dst = [np.asarray(a, float) for a in dst]
+    out = np.empty((len(src), 3, 3))
+    sizes = np.array([len(a) for a in src])
+    for n in np.unique(sizes):
+        idx = np.flatnonzero(sizes == n)
+        if n < 4:
+            raise DegenerateGeometryError(f"a homography needs at least 4 points, got {n}")
+        S = np.stack([src[i] for i in idx])
+        D = np.stack([dst[i] for i in idx])
+        Ts, Td = _normalizers(S), _normalizers(D)
+        s = S @ Ts[:, :2, :2].transpose(0, 2, 1) + Ts[:, None, :2, 2]
+        d = D @ Td[:, :2, :2].transpose(0, 2, 1) + Td[:, None, :2, 2]
+        sv = np.linalg.svd(s - s.mean(1, keepdims=True), compute_uv=False)
+        if np.any(sv[:, 1] < 1e-6 * sv[:, 0]):
+            raise DegenerateGeometryError("the target points are collinear; a homography is undetermined")
+        sh = np.concatenate([s, np.ones(s.shape[:2] + (1,))], axis=-1)
+        z = np.zeros_like(sh)
+        A = np.concatenate([
+            np.concatenate([sh, z, -d[..., :1] * sh], -1),
+            np.concatenate([z, sh, -d[..., 1:2] * sh], -1),
+        ], axis=1)                                              # (k, 2n, 9)
+        _, vecs = np.linalg.eigh(np.swapaxes(A, 1, 2) @ A)
+        Hn = vecs[:, :, 0].reshape(-1, 3, 3)
+        H = np.linalg.solve(Td, Hn @ Ts)
+        out[idx] = H / H[:, 2:3, 2:3]
+    return out
+
+
+def poses_from_homographies(K, Hs):
+    """Batched :func:`pose_from_homography`: rotations (V, 3, 3) and translations (V, 3)."""
+    A = np.linalg.solve(K[None], np.asarray(Hs, float))
+    lam = 1.0 / np.linalg.norm(A[:, :, 0], axis=1)
+    lam = np.where(A[:, 2, 2] * lam < 0, -lam, lam)
+    r1 = lam[:, None] * A[:, :, 0]
+    r2 = lam[:, None] * A[:, :, 1]
+    t = lam[:, None] * A[:, :, 2]
+    R = np.stack([r1, r2, np.cross(r1, r2)], axis=2)
+    U, _, Vt = np.linalg.svd(R)
+    D = np.ones((len(R), 3))
+    D[:, 2] = np.linalg.det(U @ Vt)
+    return (U * D[:, None, :]) @ Vt, t
