@@ -1,0 +1,426 @@
+"""Fringe patterns for a projector and their decoding into projector coordinates per camera pixel.
+
+Patterns (:class:`PatternSet`)
+------------------------------
+For each projector direction ``d`` in ``("x", "y")``:
+
+* ``phase_d_KK`` — N-step phase shifting (N ≥ 3), ``I_k = ½ + ½ cos(θ − δ_k)`` with
+  ``θ = 2π (c + ½) / P``, ``δ_k = 2π k / N``, ``c`` the projector coordinate (px, pixel-center origin,
+  so θ = 0 on the left/top edge of the projector image) and ``P`` the fringe period (px);
+* ``gray_d_BB`` — complementary Gray code: ``n + 1`` bits (MSB first) of the Gray code of the
+  half-period stripe index ``j = ⌊2 (c + ½) / P⌋``, ``n = ⌈log2 ⌈size / P⌉⌉``. The first ``n`` bits
+  are the Gray code of the period index ``k1 = j >> 1``; all ``n + 1`` give ``k2 = (j + 1) >> 1``,
+  whose stripe edges fall in the middle of the periods. Unwrapping takes ``k2`` where the wrapped
+  phase is within a quarter period of a period edge and ``k1`` elsewhere, so a Gray bit that is
+  misread within ±P/4 of its edge (blur, defocus) never causes a period jump.
+
+plus ``white`` and ``black`` (full on / off: the capture checks and the response normalisation) and
+optionally ``gamma``: ``gamma_levels`` vertical bands of constant grey levels
+``0 … 1`` across the projector width (the response check, :func:`response_curve`).
+
+Decoding (:func:`decode`)
+-------------------------
+Per camera pixel, vectorised in float32 (frames are consumed one at a time; no loops over pixels):
+wrapped phase ``φ = atan2(Σ I_k sin δ_k, Σ I_k cos δ_k)``, offset ``A = mean I_k``, modulation
+``B = (2/N) |Σ I_k e^{iδ_k}|``; the Gray bits are thresholded against ``A``; the mask drops pixels
+with low modulation (shadows, dark surface), low contrast ``B/A``, saturation in any phase frame,
+and a Gray/phase disagreement of more than ¾ period. Quality per pixel: ``sigma_px``, the predicted
+standard deviation of the projector coordinate, ``P/(2π) · √(2/N) · σ_I / B`` for an image noise
+``σ_I`` (grey levels).
+
+Multi-frequency heterodyne unwrapping is not implemented (the Gray code does the unwrapping).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sightline.errors import ImageReadError, SightlineError
+
+SCHEMA = "sightline.patterns/1"
+DIRECTIONS = ("x", "y")
+
+
+class CaptureError(ImageReadError):
+    """A capture set is incomplete or unusable (missing frames, mismatched sizes, saturated or black)."""
+
+
+def gray_encode(j):
+    """Gray code of non-negative integers ``j`` (array_like)."""
+    j = np.asarray(j, dtype=np.int64)
+    return j ^ (j >> 1)
+
+
+def gray_decode_bits(bits):
+    """Integers from their Gray-code bits (MSB first), ``bits`` a sequence of equal-shape bool arrays."""
+    b = None
+    value = None
+    for g in bits:
+        g = np.asarray(g, dtype=bool)
+        b = g if b is None else (b ^ g)
+        value = b.astype(np.int32) if value is None else (value << 1) | b
+    return value
+
+
+@dataclass(frozen=True)
+class PatternSet:
+    """The frames to project: phase shifting + complementary Gray code in both directions.
+
+    Parameters
+    ----------
+    width, height : projector image size (px).
+    steps : phase steps N (≥ 3).
+    period : fringe period P (projector px, ≥ 4) — the same in both directions.
+    directions : which projector coordinates to code, a subset of ``("x", "y")``.
+    gamma_levels : number of grey bands of the response-check frame ``gamma`` (0: none).
+    """
+
+    width: int
+    height: int
+    steps: int = 4
+    period: float = 16.0
+    directions: tuple[str, ...] = DIRECTIONS
+    gamma_levels: int = 16
+
+    def __post_init__(self):
+        if int(self.steps) < 3:
+            raise SightlineError(f"phase shifting needs at least 3 steps, got {self.steps}")
+        if not (self.width >= 8 and self.height >= 8):
+            raise SightlineError(f"projector size must be at least 8x8, got {self.width}x{self.height}")
+        if not self.period >= 4:
+            raise SightlineError(f"fringe period must be at least 4 px, got {self.period}")
+        dirs = tuple(self.directions)
+        if not dirs or any(d not in DIRECTIONS for d in dirs) or len(set(dirs)) != len(dirs):
+            raise SightlineError(f"directions must be a non-empty subset of x, y; got {dirs}")
+        if self.gamma_levels < 0 or self.gamma_levels == 1:
+            raise SightlineError(f"gamma_levels must be 0 or ≥ 2, got {self.gamma_levels}")
+        object.__setattr__(self, "directions", dirs)
+        object.__setattr__(self, "width", int(self.width))
+        object.__setattr__(self, "height", int(self.height))
+        object.__setattr__(self, "steps", int(self.steps))
+        object.__setattr__(self, "period", float(self.period))
+
+    # ------------------------------------------------------------------ layout
+    def size(self, d: str) -> int:
+        return self.width if d == "x" else self.height
+
+    def gray_bits(self, d: str) -> int:
+        """Number of Gray frames in direction ``d`` (n + 1: n for the period index, one complementary)."""
+        n_periods = int(np.ceil(self.size(d) / self.period))
+        return max(1, int(np.ceil(np.log2(max(n_periods, 2))))) + 1
+
+    def deltas(self) -> np.ndarray:
+        return 2 * np.pi * np.arange(self.steps) / self.steps
+
+    @property
+    def frame_names(self) -> tuple[str, ...]:
+        names = ["white", "black"]
+        for d in self.directions:
+            names += [f"phase_{d}_{k:02d}" for k in range(self.steps)]
+            names += [f"gray_{d}_{b:02d}" for b in range(self.gray_bits(d))]
+        if self.gamma_levels:
+            names.append("gamma")
+        return tuple(names)
+
+    def gamma_values(self) -> np.ndarray:
+        """The grey levels (0..1) of the response-check bands, left to right."""
+        return np.linspace(0.0, 1.0, self.gamma_levels) if self.gamma_levels else np.zeros(0)
+
+    # ------------------------------------------------------------------ the patterns as functions
+    def value(self, name: str, u, v) -> np.ndarray:
+        """Projected intensity (0..1) of frame ``name`` at continuous projector coordinates ``(u, v)`` (px).
+
+        This is the pattern itself (an ideal projector); :meth:`image` samples it at the pixel centers.
+        """
+        u = np.asarray(u, dtype=np.float64)
+        v = np.asarray(v, dtype=np.float64)
+        shape = np.broadcast_shapes(u.shape, v.shape)
+        if name == "white":
+            return np.ones(shape)
+        if name == "black":
+            return np.zeros(shape)
+        if name == "gamma":
+            if not self.gamma_levels:
+                raise SightlineError("this pattern set has no gamma frame")
+            band = np.clip(np.floor((u + 0.5) / self.width * self.gamma_levels), 0, self.gamma_levels - 1)
+            return np.broadcast_to(self.gamma_values()[band.astype(int)], shape).copy()
+        try:
+            kind, d, idx = name.split("_")
+            idx = int(idx)
+        except ValueError:
+            raise SightlineError(f"unknown pattern frame {name!r}; known: {', '.join(self.frame_names)}") from None
+        if d not in self.directions or kind not in ("phase", "gray"):
+            raise SightlineError(f"unknown pattern frame {name!r}; known: {', '.join(self.frame_names)}")
+        c = np.broadcast_to(u if d == "x" else v, shape)
+        if kind == "phase":
+            if not 0 <= idx < self.steps:
+                raise SightlineError(f"unknown pattern frame {name!r}")
+            theta = 2 * np.pi * (c + 0.5) / self.period
+            return 0.5 + 0.5 * np.cos(theta - self.deltas()[idx])
+        nb = self.gray_bits(d)
+        if not 0 <= idx < nb:
+            raise SightlineError(f"unknown pattern frame {name!r}")
+        j = np.floor(2.0 * (c + 0.5) / self.period).astype(np.int64)
+        g = gray_encode(np.maximum(j, 0))
+        return ((g >> (nb - 1 - idx)) & 1).astype(float)
+
+    def image(self, name: str, dtype=np.uint8) -> np.ndarray:
+        """Frame ``name`` as a (height, width) image sampled at the projector pixel centers."""
+        u = np.arange(self.width, dtype=float)[None, :]
+        v = np.arange(self.height, dtype=float)[:, None]
+        val = self.value(name, u, v)
+        dtype = np.dtype(dtype)
+        if dtype == np.uint8:
+            return np.rint(255 * val).astype(np.uint8)
+        if dtype == np.uint16:
+            return np.rint(65535 * val).astype(np.uint16)
+        return val.astype(dtype)
+
+    # ------------------------------------------------------------------ files
+    def to_dict(self) -> dict:
+        return {"schema": SCHEMA, "width": self.width, "height": self.height, "steps": self.steps,
+                "period": self.period, "directions": list(self.directions), "gamma_levels": self.gamma_levels,
+                "gray_bits": {d: self.gray_bits(d) for d in self.directions}, "frames": list(self.frame_names),
+                "coding": "phase I_k = 1/2 + 1/2 cos(2 pi (c + 1/2)/period - 2 pi k/steps); complementary Gray "
+                          "code of j = floor(2 (c + 1/2)/period), MSB first; pixel-center origin"}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PatternSet":
+        from sightline.errors import FileFormatError
+
+        if d.get("schema") != SCHEMA:
+            raise FileFormatError(f"not a pattern manifest (schema {d.get('schema')!r}, expected {SCHEMA!r})")
+        try:
+            return cls(int(d["width"]), int(d["height"]), int(d["steps"]), float(d["period"]),
+                       tuple(d.get("directions", DIRECTIONS)), int(d.get("gamma_levels", 0)))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise FileFormatError(f"malformed pattern manifest: {exc}") from None
+
+
+# ====================================================================== capture validation
+def full_scale(dtype) -> float:
+    """The largest grey value of an image dtype (255, 65535; 255 for floats, our float convention)."""
+    dtype = np.dtype(dtype)
+    return float(np.iinfo(dtype).max) if dtype.kind in "ui" else 255.0
+
+
+def validate_frames(frames: dict, patterns: PatternSet, *, labels: dict | None = None, camera: str = "",
+                    saturated_fraction: float = 0.05, black_level: float = 0.03) -> tuple[int, int]:
+    """Check one camera's frames before decoding; raise :class:`CaptureError` naming the file.
+
+    Parameters
+    ----------
+    frames : frame name -> (H, W) image.
+    patterns : the pattern set the frames should cover.
+    labels : frame name -> what to call it in messages (its file path); default the frame name.
+    camera : camera name for messages.
+    saturated_fraction : a frame with more than this fraction of pixels at full scale is refused.
+    black_level : a frame (other than ``black``) whose 99.5th percentile is below this fraction of
+        full scale is refused as black (projector off, lens cap, wrong exposure).
+
+    Returns
+    -------
+    (height, width) of the frames.
+    """
+    labels = labels or {}
+    who = f"camera {camera}: " if camera else ""
+    missing = [n for n in patterns.frame_names if n not in frames]
+    if missing:
+        shown = ", ".join(str(labels.get(n, n)) for n in missing[:6]) + (" …" if len(missing) > 6 else "")
+        raise CaptureError(f"{who}{len(missing)} pattern image(s) missing: {shown}")
+    ref = patterns.frame_names[0]
+    shape = np.shape(frames[ref])
+    if len(shape) != 2:
+        raise CaptureError(f"{who}{labels.get(ref, ref)}: expected a single-channel image, got shape {shape}")
+    for n in patterns.frame_names:
+        img = frames[n]
+        lab = labels.get(n, n)
+        if np.shape(img) != shape:
+            raise CaptureError(f"{who}{lab}: size {np.shape(img)[1::-1]} differs from {labels.get(ref, ref)} "
+                               f"{shape[::-1]} (all pattern images of a camera must have one size)")
+        fs = full_scale(np.asarray(img).dtype)
+        sub = np.asarray(img)[::4, ::4]
+        sat = float(np.mean(sub >= fs))
+        if sat > saturated_fraction:
+            raise CaptureError(f"{who}{lab}: saturated ({100 * sat:.0f}% of pixels at {fs:g}); reduce the exposure "
+                               f"or the projector brightness")
+        if n != "black" and float(np.percentile(sub, 99.5)) < black_level * fs:
+            raise CaptureError(f"{who}{lab}: frame is black (99.5th percentile {np.percentile(sub, 99.5):.1f} < "
+                               f"{black_level * fs:.1f}); is the projector on and the exposure right?")
+    return shape
+
+
+# ====================================================================== decoding
+@dataclass
+class FringeDecoding:
+    """Projector coordinates per camera pixel.
+
+    All maps are (H, W) float32 (``mask`` bool); coordinates are NaN where ``mask`` is False.
+    """
+
+    u: np.ndarray            #: projector x (px, pixel-center origin)
+    v: np.ndarray            #: projector y (px)
+    mask: np.ndarray         #: valid pixels
+    offset: np.ndarray       #: A, mean of the phase frames (grey levels)
+    modulation: np.ndarray   #: B, the smaller of the two directions' modulations (grey levels)
+    sigma_px: np.ndarray     #: predicted std of the projector coordinate (px), larger of the two directions
+    reasons: dict = field(default_factory=dict)  #: why pixels were masked: reason -> count
+
+    @property
+    def coords(self) -> np.ndarray:
+        """(H, W, 2) projector coordinates (u, v)."""
+        return np.stack([self.u, self.v], axis=-1)
+
+
+def _accumulate(acc, I, w):
+    """acc + w·I without multiplications for the weights 0 and ±1 (4-step: all of them)."""
+    if abs(w) < 1e-9:
+        return np.zeros_like(I) if acc is None else acc
+    if abs(abs(w) - 1) < 1e-9:
+        if acc is None:
+            return I.copy() if w > 0 else -I
+        return acc + I if w > 0 else acc - I
+    return np.float32(w) * I if acc is None else acc + np.float32(w) * I
+
+
+def _decode_direction(frames, patterns: PatternSet, d: str):
+    N = patterns.steps
+    deltas = patterns.deltas()
+    S = C = A = None
+    sat = None
+    for k in range(N):
+        img = frames[f"phase_{d}_{k:02d}"]
+        fs = full_scale(np.asarray(img).dtype)
+        I = np.asarray(img, dtype=np.float32)
+        s, c = np.sin(deltas[k]), np.cos(deltas[k])
+        A = I.copy() if A is None else A + I
+        S = _accumulate(S, I, s)
+        C = _accumulate(C, I, c)
+        s_k = I >= fs
+        sat = s_k if sat is None else (sat | s_k)
+    A *= np.float32(1.0 / N)
+    B = np.hypot(S, C) * np.float32(2.0 / N)
+    phi = np.arctan2(S, C)
+    phi = np.where(phi < 0, phi + np.float32(2 * np.pi), phi).astype(np.float32)
+    nb = patterns.gray_bits(d)
+    bits = [np.asarray(frames[f"gray_{d}_{b:02d}"], dtype=np.float32) > A for b in range(nb)]
+    k1 = gray_decode_bits(bits[:-1])
+    j = gray_decode_bits(bits)
+    k2 = (j + 1) >> 1
+    q = np.float32(0.5 * np.pi)
+    k = np.where(phi < q, k2, np.where(phi > 3 * q, k2 - 1, k1))
+    P = np.float32(patterns.period)
+    c = (phi * np.float32(1 / (2 * np.pi)) + k.astype(np.float32)) * P - np.float32(0.5)
+    # Gray / phase agreement: c must lie within ¾ period of the Gray stripe's center
+    gray_center = (j.astype(np.float32) + np.float32(0.5)) * (P * np.float32(0.5)) - np.float32(0.5)
+    consistent = np.abs(c - gray_center) <= np.float32(0.75) * P
+    inside = (c >= -0.5) & (c <= patterns.size(d) - 0.5)
+    return c, A, B, sat, consistent & inside
+
+
+def decode(frames: dict, patterns: PatternSet, *, min_modulation: float = 0.03, min_contrast: float = 0.1,
+           noise_sigma: float = 1.0) -> FringeDecoding:
+    """Decode one camera's frames into projector coordinates per pixel.
+
+    Parameters
+    ----------
+    frames : frame name -> (H, W) image (uint8, uint16 or float on the 0..255 scale); at least the
+        phase and Gray frames of ``patterns`` (``white``/``black``/``gamma`` are not needed here).
+    patterns : the projected :class:`PatternSet`.
+    min_modulation : mask pixels whose modulation B is below this fraction of full scale (shadows,
+        dark or absorbing surface).
+    min_contrast : mask pixels with ``B / A`` below this (ambient light swamping the fringes).
+    noise_sigma : image noise (grey levels) used for ``sigma_px``.
+
+    Returns
+    -------
+    :class:`FringeDecoding`.
+    """
+    need = [n for n in patterns.frame_names if n.startswith(("phase_", "gray_"))]
+    missing = [n for n in need if n not in frames]
+    if missing:
+        raise CaptureError(f"{len(missing)} pattern frame(s) missing for decoding: {', '.join(missing[:6])}")
+    fs = full_scale(np.asarray(frames[need[0]]).dtype)
+    coords = {}
+    mask = None
+    Bmin = None
+    reasons = {}
+    A0 = None
+    for d in patterns.directions:
+        c, A, B, sat, ok = _decode_direction(frames, patterns, d)
+        low = B < np.float32(min_modulation * fs)
+        weak = B < np.float32(min_contrast) * A
+        reasons[f"low_modulation_{d}"] = int(low.sum())
+        reasons[f"low_contrast_{d}"] = int((weak & ~low).sum())
+        reasons[f"saturated_{d}"] = int(sat.sum())
+        reasons[f"unwrap_{d}"] = int((~ok & ~low & ~weak).sum())
+        good = ~low & ~weak & ~sat & ok
+        mask = good if mask is None else (mask & good)
+        Bmin = B if Bmin is None else np.minimum(Bmin, B)
+        A0 = A if A0 is None else A0
+        coords[d] = c
+    H, W = mask.shape
+    nan = np.float32(np.nan)
+    u = np.where(mask, coords["x"], nan).astype(np.float32) if "x" in coords else np.full((H, W), nan, np.float32)
+    v = np.where(mask, coords["y"], nan).astype(np.float32) if "y" in coords else np.full((H, W), nan, np.float32)
+    with np.errstate(divide="ignore"):
+        sig = (np.float32(patterns.period / (2 * np.pi) * np.sqrt(2.0 / patterns.steps) * noise_sigma)
+               / np.maximum(Bmin, np.float32(1e-6))).astype(np.float32)
+    reasons["valid"] = int(mask.sum())
+    return FringeDecoding(u=u, v=v, mask=mask, offset=A0.astype(np.float32), modulation=Bmin.astype(np.float32),
+                          sigma_px=sig, reasons=reasons)
+
+
+# ====================================================================== response (gamma) check
+@dataclass(frozen=True)
+class ResponseCurve:
+    """Camera response to the projector's grey levels, measured with the ``gamma`` frame."""
+
+    levels: np.ndarray      #: (L,) projected grey levels 0..1
+    response: np.ndarray    #: (L,) mean normalised response (I − black)/(white − black); NaN where unseen
+    counts: np.ndarray      #: (L,) pixels per band
+    gamma: float            #: fitted exponent of response = level^gamma (1 = linear)
+    max_deviation: float    #: largest |response − level| (0: perfectly linear)
+
+
+def response_curve(gamma_frame, white, black, u, patterns: PatternSet, *, min_range: float = 10.0) -> ResponseCurve:
+    """The projector→camera response from the ``gamma`` frame and a decoded projector x map.
+
+    Parameters
+    ----------
+    gamma_frame, white, black : (H, W) images of the ``gamma``, ``white`` and ``black`` frames.
+    u : (H, W) decoded projector x (NaN where invalid), e.g. ``FringeDecoding.u``.
+    patterns : the pattern set (its ``gamma_levels`` bands).
+    min_range : pixels with ``white − black`` below this (grey levels) are not used.
+    """
+    if not patterns.gamma_levels:
+        raise SightlineError("the pattern set has no gamma frame")
+    g = np.asarray(gamma_frame, np.float32)
+    w = np.asarray(white, np.float32)
+    b = np.asarray(black, np.float32)
+    rng_ = w - b
+    ok = np.isfinite(u) & (rng_ > min_range)
+    L = patterns.gamma_levels
+    band = np.clip(np.floor((u[ok] + 0.5) / patterns.width * L), 0, L - 1).astype(np.int64)
+    # stay away from band edges (blur, decoding noise): the central 60 % of each band
+    frac = (u[ok] + 0.5) / patterns.width * L - band
+    keep = (frac > 0.2) & (frac < 0.8)
+    band = band[keep]
+    resp = ((g - b)[ok] / rng_[ok])[keep]
+    cnt = np.bincount(band, minlength=L)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.bincount(band, weights=resp, minlength=L) / cnt
+    mean = np.where(cnt > 0, mean, np.nan)
+    levels = patterns.gamma_values()
+    use = (cnt > 0) & (levels > 0.05) & (levels < 0.95) & (mean > 1e-3)
+    if use.sum() < 2:
+        raise SightlineError("too few grey bands seen to fit the response (is the gamma frame in view?)")
+    gamma = float(np.polyfit(np.log(levels[use]), np.log(mean[use]), 1)[0]) if use.sum() >= 2 else float("nan")
+    dev = float(np.nanmax(np.abs(mean - levels)))
+    return ResponseCurve(levels=levels, response=mean, counts=cnt, gamma=gamma, max_deviation=dev)
+
+
+__all__ = ["SCHEMA", "PatternSet", "FringeDecoding", "CaptureError", "decode", "validate_frames", "gray_encode",
+           "gray_decode_bits", "full_scale", "ResponseCurve", "response_curve"]
