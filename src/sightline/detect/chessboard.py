@@ -23,7 +23,8 @@ Four steps:
    calibration: ``findChessboardCornersSB`` in particular matches a smaller pattern inside a
    larger board, skips a row of squares or runs a row off the board. We reject the image when
    the grid is irregular (step length ratio > 1.6 or a turn > 25° between consecutive steps),
-   when fewer than 3/4 of its corners fit as X-junctions, when more than 10 % of its cells are
+   when its squares are under 6 px (median), when fewer than 3/4 of its corners fit as
+   X-junctions, when more than 10 % of its cells are
    not single squares of alternating colour, or when X-junctions continue beyond a side (the
    pattern sits inside a larger board; the true border has none).
 4. **Refine** (``refine=``): ``"sightline"`` (default) fits a blurred X-junction model to every
@@ -49,6 +50,9 @@ from sightline.detect.subpixel import refine_opencv, refine_saddle
 
 REFINE_METHODS = ("sightline", "opencv", "none")
 FINDERS = ("auto", "classic", "sb")
+
+#: smallest median square size (px) accepted: below it a corner window holds too few pixels
+MIN_SQUARE_PX = 6.0
 
 _CLASSIC_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
 _SB_FLAG_SETS = (0, cv2.CALIB_CB_NORMALIZE_IMAGE)
@@ -315,14 +319,22 @@ def _outer_x_junctions(gray: np.ndarray, grid: np.ndarray, half: np.ndarray, boa
     halves = np.concatenate([v[2] for v in sides.values()])
     inside = ((pts[:, 0] >= halves) & (pts[:, 0] <= w - 1 - halves)
               & (pts[:, 1] >= halves) & (pts[:, 1] <= h - 1 - halves))
-    if not inside.any():
-        return []
-    # a few iterations tell an X-junction from a border: no need to converge non-corners
-    fit, ok, info = refine_saddle(gray, pts[inside], out_dir[inside], along[inside], half=np.minimum(halves[inside], 5),
-                                  iterations=5, passes=1)
+    # cheap screen: the four would-be squares around the point (3x3-pixel means at their
+    # centres) have a diagonal-minus-antidiagonal difference of about 4b at an X-junction,
+    # about 2b at the board's true border (2 outer squares + margin), b the board contrast
+    spread = np.clip(0.1 * np.linalg.norm(out_dir, axis=1), 0.0, 1.0)[:, None]  # within the square
+    block = np.stack(np.meshgrid([-1, 0, 1], [-1, 0, 1]), axis=-1).reshape(-1, 1, 2) * spread
+    def square(su, sv):
+        return _sample(gray, pts + 0.5 * (su * out_dir + sv * along) + block).mean(axis=0)
+    diag = square(1, 1) + square(-1, -1) - square(1, -1) - square(-1, 1)
+    cand = inside & (np.abs(diag) > 2.5 * board_contrast)
     is_x = np.zeros(len(pts), bool)
-    is_x[inside] = (ok & (np.linalg.norm(fit - pts[inside], axis=1) < 2.0)
-                    & (info["rms"] < 0.25 * info["contrast"]) & (info["contrast"] > 0.5 * board_contrast))
+    if cand.any():
+        # a few iterations tell an X-junction from a border: no need to converge non-corners
+        fit, ok, info = refine_saddle(gray, pts[cand], out_dir[cand], along[cand], half=np.minimum(halves[cand], 5),
+                                      iterations=5, passes=1)
+        is_x[cand] = (ok & (np.linalg.norm(fit - pts[cand], axis=1) < 2.0)
+                      & (info["rms"] < 0.25 * info["contrast"]) & (info["contrast"] > 0.5 * board_contrast))
     bad, k = [], 0
     for name, (p, _, _) in sides.items():
         n = len(p)
@@ -429,6 +441,10 @@ def detect_chessboard(image, target: Checkerboard, refine: str = "sightline", *,
     if _irregular(grid):
         raise TargetNotFoundError(f"chessboard with {cols}x{rows} inner corners not found; OpenCV's corner grid is "
                                   "irregular (skipped or invented squares): check the inner-corner count")
+    spacing = float(np.median(np.linalg.norm(np.diff(grid, axis=1), axis=-1)))
+    if spacing < MIN_SQUARE_PX:
+        raise TargetNotFoundError(f"chessboard with {cols}x{rows} inner corners not found; what OpenCV found has "
+                                  f"squares {spacing:.1f} px wide, below the {MIN_SQUARE_PX} px needed to locate corners")
     auto_half = _auto_half(grid, 7)
     # our fit on every corner: the "sightline" positions, and a check that OpenCV's corners are
     # X-junctions at all (a mis-matched grid is rejected whatever the refine method)

@@ -63,16 +63,20 @@ def _window_offsets(half: int) -> tuple[np.ndarray, np.ndarray]:
 #: parameter vector of one corner: centre, edge-normal angles, edge curvatures, log blur, offset, contrast
 PARAMS = ("cx", "cy", "phi1", "phi2", "kappa1", "kappa2", "log_s", "a", "b")
 _NP = len(PARAMS)
+#: indices of the parameters fitted without curvature
+STRAIGHT = np.array([0, 1, 2, 3, 6, 7, 8])
 
 
-def _model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, jac: bool):
-    """Model intensities (n, p) and optionally the Jacobian (n, 9, p).
+def _model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, jac: bool, curvature: bool = True):
+    """Model intensities (n, p) and optionally the Jacobian (n, 9, p) (n, 7, p without curvature).
 
     ``params`` (n, 9) in the order of :data:`PARAMS`; ``X``, ``Y`` (n, p) pixel coordinates.
     Edge k is the parabola ``u_k + kappa_k v_k² / 2 = 0`` in its own frame (``u_k`` along the
     normal ``(cos phi_k, sin phi_k)``, ``v_k`` along the tangent ``(-sin phi_k, cos phi_k)``):
-    a straight line bent by lens distortion, to second order. The Jacobian is laid out
-    parameter-major (one contiguous row of p pixels per parameter).
+    a straight line bent by lens distortion, to second order. With ``curvature=False`` the
+    kappas are taken as 0 and their Jacobian rows are left out (rows then follow
+    :data:`STRAIGHT`). The Jacobian is parameter-major (a contiguous row of p pixels per
+    parameter).
     """
     cx, cy, p1, p2, k1, k2, ls, a, b = (params[:, k:k + 1] for k in range(_NP))
     inv_s = np.exp(-ls)
@@ -80,11 +84,15 @@ def _model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, jac: bool):
     dx = X - cx
     dy = Y - cy
     u1 = c1 * dx + s1 * dy
-    v1 = c1 * dy - s1 * dx
     u2 = c2 * dx + s2 * dy
-    v2 = c2 * dy - s2 * dx
-    D1 = (u1 + (0.5 * k1) * v1 * v1) * inv_s
-    D2 = (u2 + (0.5 * k2) * v2 * v2) * inv_s
+    if curvature:
+        v1 = c1 * dy - s1 * dx
+        v2 = c2 * dy - s2 * dx
+        D1 = (u1 + (0.5 * k1) * v1 * v1) * inv_s
+        D2 = (u2 + (0.5 * k2) * v2 * v2) * inv_s
+    else:
+        D1 = u1 * inv_s
+        D2 = u2 * inv_s
     e1, g1 = _erf_gauss(D1)
     e2, g2 = _erf_gauss(D2)
     e12 = e1 * e2
@@ -94,18 +102,24 @@ def _model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, jac: bool):
     k = _TWO_OVER_SQRT_PI * b * inv_s
     h1 = (k * g1) * e2  # dm / d(signed distance to edge 1)
     h2 = (k * g2) * e1
-    kv1 = k1 * v1
-    kv2 = k2 * v2
-    J = np.empty((X.shape[0], _NP, X.shape[1]))
-    J[:, 0] = h1 * (kv1 * s1 - c1) + h2 * (kv2 * s2 - c2)
-    J[:, 1] = -(h1 * (s1 + kv1 * c1) + h2 * (s2 + kv2 * c2))
-    J[:, 2] = h1 * (v1 - kv1 * u1)
-    J[:, 3] = h2 * (v2 - kv2 * u2)
-    J[:, 4] = (0.5 * h1) * v1 * v1
-    J[:, 5] = (0.5 * h2) * v2 * v2
-    J[:, 6] = -(h1 * D1 + h2 * D2) / inv_s  # d / d log s
-    J[:, 7] = 1.0
-    J[:, 8] = e12
+    J = np.empty((X.shape[0], _NP if curvature else len(STRAIGHT), X.shape[1]))
+    if curvature:
+        kv1 = k1 * v1
+        kv2 = k2 * v2
+        J[:, 0] = h1 * (kv1 * s1 - c1) + h2 * (kv2 * s2 - c2)
+        J[:, 1] = -(h1 * (s1 + kv1 * c1) + h2 * (s2 + kv2 * c2))
+        J[:, 2] = h1 * (v1 - kv1 * u1)
+        J[:, 3] = h2 * (v2 - kv2 * u2)
+        J[:, 4] = (0.5 * h1) * v1 * v1
+        J[:, 5] = (0.5 * h2) * v2 * v2
+    else:
+        J[:, 0] = -(h1 * c1 + h2 * c2)
+        J[:, 1] = -(h1 * s1 + h2 * s2)
+        J[:, 2] = h1 * (c1 * dy - s1 * dx)
+        J[:, 3] = h2 * (c2 * dy - s2 * dx)
+    J[:, -3] = -(h1 * D1 + h2 * D2) / inv_s  # d / d log s
+    J[:, -2] = 1.0
+    J[:, -1] = e12
     return m, J
 
 
@@ -147,9 +161,10 @@ def _initial_params(centers, dir_u, dir_v, X, Y, vals, wts, sigma0):
     params[:, 3] = np.arctan2(dir_v[:, 0], -dir_v[:, 1])
     params[:, 6] = np.log(np.sqrt(2.0) * sigma0)
     params[:, 8] = 1.0
-    # a, b enter linearly: weighted least squares with the basis (1, e1 e2)
-    _, J = _model(params, X, Y, jac=True)
-    BtB, Btv = _normal_equations(J[:, 7:9], vals, wts)
+    # a, b enter linearly: weighted least squares with the basis (1, e1 e2); with a = 0, b = 1
+    # the model is e1 e2
+    e12, _ = _model(params, X, Y, jac=False, curvature=False)
+    BtB, Btv = _normal_equations(np.stack([np.ones_like(e12), e12], axis=1), vals, wts)
     BtB += 1e-9 * np.eye(2)
     params[:, 7:9] = _solve(BtB, Btv)
     return params
@@ -174,20 +189,21 @@ def _solve(A: np.ndarray, g: np.ndarray) -> np.ndarray:
 def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free):
     """Batched Levenberg–Marquardt on the corner model, within box bounds ``lo``, ``hi`` (n, 9).
 
-    Only the parameters indexed by ``free`` move. Every corner has its own damping and stops on
+    Only the parameters indexed by ``free`` move: all (:data:`PARAMS`) or :data:`STRAIGHT`. Every corner has its own damping and stops on
     its own (centre step below ``tol`` px); only the corners still active are evaluated. Steps
     are clipped to the bounds (which keep the centre near its start and blur and curvature in a
     sane range, so that a neighbourhood that is no corner cannot run off to overflow). Returns
     params (n, 9) and the weighted cost (n,).
     """
     params = params.copy()
-    m, J = _model(params, X, Y, jac=True)
+    curv = len(free) == _NP
+    m, J = _model(params, X, Y, jac=True, curvature=curv)
     r = vals - m
     cost = np.einsum("np,np->n", wts, r * r)
     lam = np.full(len(params), 1e-3)
     act = np.arange(len(params))
     eye = np.eye(len(free))
-    Ja, ra = J[:, free].copy(), r.copy()
+    Ja, ra = J, r.copy()
     for _ in range(iterations):
         if act.size == 0:
             break
@@ -198,7 +214,7 @@ def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free):
         trial[:, free] += _solve(A, g)
         trial = np.clip(trial, lo[act], hi[act])
         step = trial - params[act]
-        m_t, J_t = _model(trial, X[act], Y[act], jac=True)
+        m_t, J_t = _model(trial, X[act], Y[act], jac=True, curvature=curv)
         r_t = vals[act] - m_t
         cost_t = np.einsum("np,np->n", wts[act], r_t * r_t)
         better = cost_t <= cost[act]
@@ -207,7 +223,7 @@ def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free):
         cost[good] = cost_t[better]
         lam[act] = np.where(better, lam[act] * 0.3, lam[act] * 10.0)
         # keep the accepted residuals/Jacobians; rejected corners keep their old ones
-        Ja[better] = J_t[better][:, free]
+        Ja[better] = J_t[better]
         ra[better] = r_t[better]
         done = (better & (np.abs(step[:, :2]).max(axis=1) < tol)) | (lam[act] > 1e8)
         keep = ~done
@@ -216,7 +232,7 @@ def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free):
 
 
 def refine_saddle(image, corners, dir_u, dir_v, half=7, iterations=30, passes=4, sigma0=1.0,
-                  tol=1e-4, recentre_tol=0.02, curvature=False):
+                  tol=1e-4, recentre_tol=0.25, curvature=False):
     """Refine chessboard corners by fitting the blurred X-junction model (module docstring).
 
     Parameters
@@ -283,7 +299,7 @@ def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0,
     lo[:, 6] = np.log(np.sqrt(2.0) * 0.1)
     hi[:, 6] = np.log(np.sqrt(2.0) * np.maximum(halves, 1))
     params[:, 6] = np.clip(params[:, 6], lo[:, 6], hi[:, 6])
-    free = np.arange(_NP) if curvature else np.array([0, 1, 2, 3, 6, 7, 8])
+    free = np.arange(_NP) if curvature else STRAIGHT
     params, cost = _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free)
     window_centre = c0.copy()
     # re-centre: corners that moved get a window centred on their new estimate and another fit
