@@ -11,8 +11,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from threadpoolctl import threadpool_limits
-
 from sightline.calibrate import engine
 from sightline.calibrate.engine import Block, EngineResult, Problem
 from sightline.calibrate.zhang import homographies, poses_from_homographies, zhang_intrinsics
@@ -25,7 +23,7 @@ POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
 #: a view needs this many features to take part in a calibration
 MIN_POINTS_PER_VIEW = 6
 #: iterations of the first, distortion-free refinement
-STEP1_ITERATIONS = 2
+STEP1_ITERATIONS = 0
 
 
 @dataclass(frozen=True)
@@ -149,7 +147,7 @@ def calibrate_camera(obs: Observations, model: str = "opencv5", fix=(), free=(),
     TooFewViewsError : fewer than 3 usable views.
     DegenerateGeometryError : views that do not determine the intrinsics (all parallel, ...).
     """
-    with threadpool_limits(limits=engine.BLAS_THREADS, user_api="blas"):
+    with engine.blas_threads():
         return _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver)
 
 
@@ -169,15 +167,18 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver):
     sub = Observations(obs.target, obs.image_size, tuple(views))
     vidx, pts, px = sub.stacked()
     problem = _camera_problem(cam0, pts, px, vidx, rvecs, tvecs)
-    distortion = spec.distortion.names + spec.sensor.names
-    # step 1: pinhole part only (distortion held at its initial value)
-    # a few iterations suffice to pull the closed-form start in; converging this wrong (distortion-free)
-    # model fully costs dozens of slow iterations and buys nothing
-    step1 = problem.solve(fix=[f"camera.{p}" for p in set(fixed) | set(distortion)], loss=loss,
-                          loss_scale=loss_scale, solver=solver, ftol=1e-4, max_iterations=STEP1_ITERATIONS)
-    # step 2: everything free that is not fixed
-    res = problem.solve(fix=[f"camera.{p}" for p in fixed], values=step1.values, loss=loss,
-                        loss_scale=loss_scale, solver=solver)
+    values = None
+    if STEP1_ITERATIONS:
+        # optional warm-up on the pinhole part only (distortion held at its initial value). Off by
+        # default: from Zhang's start the full model converges directly (as OpenCV's does), and
+        # iterating the wrong, distortion-free model only costs time.
+        distortion = spec.distortion.names + spec.sensor.names
+        values = problem.solve(fix=[f"camera.{p}" for p in set(fixed) | set(distortion)], loss=loss,
+                               loss_scale=loss_scale, solver=solver, ftol=1e-4, max_iterations=STEP1_ITERATIONS,
+                               uncertainty=False).values
+    # everything free that is not fixed; ftol 1e-10 converges the parameters to ~1e-5 of their std
+    res = problem.solve(fix=[f"camera.{p}" for p in fixed], values=values, loss=loss,
+                        loss_scale=loss_scale, solver=solver, ftol=1e-10)
     cam = cam0.replace(res.values["camera"])
     if not np.all(np.isfinite(res.covariance)) or (res.n_free and res.sigma != res.sigma):
         raise DegenerateGeometryError("the calibration is undetermined (too few points for the free parameters)")
@@ -189,5 +190,5 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver):
         rvecs=pose[:, :3].copy(), tvecs=pose[:, 3:].copy(), pose_std=res.std["pose"].copy(),
         view_names=tuple(v.name for v in views), rms=res.rms, per_view_rms=res.group_rms,
         residuals=res.residuals.reshape(-1, 2), view_index=vidx, pixels=px, fixed=fixed,
-        rejected=tuple(rejected), sigma=res.sigma, iterations=step1.iterations + res.iterations,
+        rejected=tuple(rejected), sigma=res.sigma, iterations=res.iterations,
         converged=res.converged, initial=cam0, engine=res)

@@ -37,7 +37,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import least_squares
 from scipy.sparse.linalg import spsolve
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from sightline.errors import DegenerateGeometryError, SightlineError
 
@@ -100,6 +100,19 @@ class EngineResult:
 
 #: BLAS threads while the engine solves (None: leave the library's setting)
 BLAS_THREADS = 1
+_CONTROLLER = None
+
+
+def blas_threads():
+    """A context limiting BLAS to :data:`BLAS_THREADS` threads (the library scan is done once)."""
+    global _CONTROLLER
+    if _CONTROLLER is None:
+        _CONTROLLER = ThreadpoolController()
+    if BLAS_THREADS is None:
+        import contextlib
+
+        return contextlib.nullcontext()
+    return _CONTROLLER.limit(limits=BLAS_THREADS, user_api="blas")
 
 _LOSSES = ("linear", "huber", "soft_l1", "cauchy")
 
@@ -176,17 +189,21 @@ class Problem:
     # ------------------------------------------------------------------ solve
     def solve(self, fix=(), values: dict | None = None, fixed_items: dict | None = None, loss: str = "linear",
               loss_scale: float = 1.0, solver: str = "lm", max_iterations: int = 100, ftol: float = 1e-12,
-              xtol: float = 1e-12, gtol: float = 1e-12) -> EngineResult:
+              xtol: float = 1e-12, gtol: float = 1e-12, uncertainty: bool = True) -> EngineResult:
         """Minimise ½ Σ r² over the free parameters; returns an :class:`EngineResult`.
+
+        ``uncertainty=False`` skips the covariance (std 0, empty covariance), for intermediate steps.
 
         BLAS runs single-threaded during the solve (:data:`BLAS_THREADS`): the work is many small
         matrix products, where threads cost far more than they give — several times slower on a
         loaded two-core machine.
         """
-        with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
-            return self._solve(fix, values, fixed_items, loss, loss_scale, solver, max_iterations, ftol, xtol, gtol)
+        with blas_threads():
+            return self._solve(fix, values, fixed_items, loss, loss_scale, solver, max_iterations, ftol, xtol, gtol,
+                               uncertainty)
 
-    def _solve(self, fix, values, fixed_items, loss, loss_scale, solver, max_iterations, ftol, xtol, gtol):
+    def _solve(self, fix, values, fixed_items, loss, loss_scale, solver, max_iterations, ftol, xtol, gtol,
+               uncertainty):
         if loss not in _LOSSES:
             raise SightlineError(f"unknown loss {loss!r}; known: {', '.join(_LOSSES)}")
         vals = {n: np.array(b.value, float) for n, b in self.blocks.items()}
@@ -197,13 +214,14 @@ class Problem:
                 vals[k] = np.array(v, float).reshape(vals[k].shape)
         masks, item_masks = self._resolve_fixed(fix, fixed_items)
         layout = _Layout(self, masks, item_masks)
+        rJ = None
         if solver == "scipy":
             vals, it, ok, msg = self._solve_scipy(layout, vals, loss, loss_scale, max_iterations, ftol, xtol, gtol)
         elif solver == "lm":
-            vals, it, ok, msg = self._solve_lm(layout, vals, loss, loss_scale, max_iterations, ftol, xtol, gtol)
+            vals, it, ok, msg, rJ = self._solve_lm(layout, vals, loss, loss_scale, max_iterations, ftol, xtol, gtol)
         else:
             raise SightlineError(f"unknown solver {solver!r}; known: lm, scipy")
-        return self._finish(layout, vals, it, ok, msg, loss, loss_scale)
+        return self._finish(layout, vals, it, ok, msg, loss, loss_scale, rJ, uncertainty)
 
     # ------------------------------------------------------------------ helpers
     def _eval(self, vals, with_jac=True):
@@ -230,7 +248,7 @@ class Problem:
         msg = "maximum number of iterations reached"
         converged = False
         if L.n_free == 0:
-            return vals, 0, True, "nothing to optimise"
+            return vals, 0, True, "nothing to optimise", (r, J)
         while it < max_it:
             it += 1
             rw = r if w is None else r * w
@@ -263,7 +281,7 @@ class Problem:
                 lam *= nu
                 nu *= 2
                 if lam > 1e16:
-                    return vals, it, True, "no further decrease possible"
+                    return vals, it, True, "no further decrease possible", (r, J)
             x_norm = L.norm(vals)
             vals = trial
             dcost = cost - cost_t
@@ -278,7 +296,7 @@ class Problem:
             if np.linalg.norm(step) <= xtol * (xtol + x_norm):
                 converged, msg = True, "step below tolerance"
                 break
-        return vals, it, converged, msg
+        return vals, it, converged, msg, (r, J)
 
     def _solve_scipy(self, L, vals, loss, scale, max_it, ftol, xtol, gtol):
         x0 = L.pack(vals)
@@ -300,8 +318,8 @@ class Problem:
                             max_nfev=max_it * 10, tr_solver="exact" if dense else "lsmr")
         return L.unpack(vals, res.x), int(res.nfev), bool(res.status > 0), str(res.message)
 
-    def _finish(self, L, vals, it, ok, msg, loss, scale):
-        r, J = self._eval(vals)
+    def _finish(self, L, vals, it, ok, msg, loss, scale, rJ=None, uncertainty=True):
+        r, J = self._eval(vals) if rJ is None else rJ
         m = r.size
         n_obs = m // self.row_dim
         rms = float(np.sqrt(np.sum(r**2) / max(n_obs, 1)))
@@ -312,7 +330,7 @@ class Problem:
         std = {n: np.zeros_like(v) for n, v in vals.items()}
         cov_g = np.zeros((0, 0))
         item_cov = {}
-        if L.n_free:
+        if L.n_free and uncertainty:
             NE = L.normal_equations(J, rw, w)
             cov_g, diag_items, item_full = NE.covariance()
             # inv() of the (Schur-reduced) normal matrix is symmetric only to rounding (1e-10 relative when
