@@ -479,12 +479,13 @@ class _SparseNE:
 
     def solve(self, lam):
         d = self.A.diagonal()
-        D = sp.diags(lam * np.maximum(d, 1e-12 * max(d.max(), 1e-300)))
-        x = spsolve((self.A + D).tocsc(), -self.g)
+        self.damping = lam * np.maximum(d, 1e-12 * max(d.max(), 1e-300))
+        x = spsolve((self.A + sp.diags(self.damping)).tocsc(), -self.g)
         return np.atleast_1d(x)
 
     def predicted_decrease(self, step, lam):
-        return float(-step @ self.g - 0.5 * step @ (self.A @ step))
+        # with (A + D) δ = −g:  −gᵀδ − ½ δᵀAδ = ½ (−gᵀδ + δᵀDδ)
+        return float(0.5 * (-step @ self.g + step @ (self.damping * step)))
 
     def covariance(self):
         n = self.A.shape[0]
@@ -572,8 +573,9 @@ class _SchurNE:
         return np.concatenate([self.gG, self.gL.reshape(-1)])
 
     def _solve(self, lam):
-        dV = np.einsum("kii->ki", self.V)
-        Vd = self.V + lam * np.einsum("ki,ij->kij", np.maximum(dV, 1e-300), np.eye(self.d))
+        dV = lam * np.maximum(np.einsum("kii->ki", self.V), 1e-300)
+        self.damping_items = dV
+        Vd = self.V + dV[:, :, None] * np.eye(self.d)
         Vinv = np.linalg.inv(Vd)
         return Vinv
 
@@ -581,9 +583,10 @@ class _SchurNE:
         Vinv = self._solve(lam)
         nG = self.U.shape[0]
         WVi = self.W @ Vinv                                   # (K, nG, d)
+        self.damping_global = np.zeros(0)
         if nG:
-            dU = np.diag(self.U)
-            S = self.U + lam * np.diag(np.maximum(dU, 1e-300)) - np.einsum("kij,klj->il", WVi, self.W)
+            self.damping_global = lam * np.maximum(np.diag(self.U), 1e-300)
+            S = self.U + np.diag(self.damping_global) - np.einsum("kij,klj->il", WVi, self.W)
             rhs = -self.gG + np.einsum("kij,kj->i", WVi, self.gL)
             dG = np.linalg.solve(S, rhs)
         else:
@@ -592,12 +595,12 @@ class _SchurNE:
         return np.concatenate([dG, dL.reshape(-1)])
 
     def predicted_decrease(self, step, lam):
+        # with (A + D) δ = −g:  −gᵀδ − ½ δᵀAδ = ½ (−gᵀδ + δᵀDδ)
         nG = self.U.shape[0]
         dG, dL = step[:nG], step[nG:].reshape(self.K, self.d)
-        Ad = self.U @ dG + np.einsum("kij,kj->i", self.W, dL)
-        AdL = np.einsum("kij,i->kj", self.W, dG) + np.einsum("kij,kj->ki", self.V, dL)
-        quad = dG @ Ad + np.sum(dL * AdL)
-        return float(-(dG @ self.gG + np.sum(dL * self.gL)) - 0.5 * quad)
+        gd = dG @ self.gG + np.sum(dL * self.gL)
+        dd = dG @ (self.damping_global * dG) + np.sum(self.damping_items * dL * dL)
+        return float(0.5 * (-gd + dd))
 
     def covariance(self):
         Vinv = np.linalg.inv(self.V)
