@@ -111,6 +111,10 @@ def detect_images(paths: Iterable[str | os.PathLike], target: Checkerboard, refi
     TargetNotFoundError
         Images were read but the board was found in none of them.
     """
+    if getattr(target, "kind", None) == "dots":      # circular dot grids: sightline.detect.dots
+        from sightline.detect.dots import detect_dot_images
+
+        return detect_dot_images(paths, target, progress=progress, **options)
     check_options(target, refine, options.get("window"), options.get("finder", "auto"))
     unknown = set(options) - {"window", "finder"}
     if unknown:

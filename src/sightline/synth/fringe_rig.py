@@ -199,18 +199,19 @@ def four_camera_rig(optics: Optics | None = None, *, n_cameras: int = 4, rolls_d
 
 
 def calibration_poses(rig: FringeRig, camera: int | str, n: int = 40, seed=0, *, tilt_range_deg=(5.0, 40.0),
-                      depth_range=(0.9, 1.1), margin: float = 20.0):
+                      depth_range=(0.9, 1.1), margin: float = 20.0, spread=(0.2, 0.4)):
     """Poses ``R_cam_target``, ``t_cam_target`` of the hand-held target for one camera's calibration.
 
     The target is placed around the working distance (``depth_range`` × it, along the optical axis)
-    and tilted by ``tilt_range_deg`` against the optical axis, the whole target in view.
+    and tilted by ``tilt_range_deg`` against the optical axis, the whole target in view; ``spread``
+    (the ``fill`` of :func:`random_views`, small = far from the image center) spreads the views over the image.
     """
     from sightline.synth.views import random_views
 
     cam = rig.cameras[camera] if isinstance(camera, int) else rig.camera(camera)
     d = rig.optics.working_distance_mm
     return random_views(cam.model, rig.target, n, seed, distance=(depth_range[0] * d, depth_range[1] * d),
-                        tilt_range_deg=tilt_range_deg, margin=margin)
+                        tilt_range_deg=tilt_range_deg, margin=margin, fill=spread)
 
 
 def render_views(model: CameraModel, poses, target, *, noise: float = 1.0, blur: float = 0.8, supersample: int = 3,

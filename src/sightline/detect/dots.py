@@ -1,0 +1,285 @@
+"""Circular dot grids: dot centers with the perspective bias of the ellipse center corrected.
+
+A dot of a planar target images (through a pinhole) as an ellipse, but the image of the dot's
+center is *not* the ellipse's center: the perspective bias grows with the dot's size, the tilt and
+the closeness of the camera (about 0.1 px for 2.5 mm dots at 200 mm and 40° tilt with f = 3500 px).
+
+Detection (:func:`detect_dots`):
+
+1. Otsu threshold, dark connected components, kept by area and fill (the dots);
+2. each dot's center as the first moment of its darkness ``w = (bg − I)/(bg − fg)`` clipped to
+   [0, 1] in a window around the blob, ``bg`` and ``fg`` from the window (the grey-level moments of an
+   anti-aliased, blurred dot are those of the ideal ellipse: a symmetric blur keeps the centroid);
+   the area centroid of an ellipse is its center — the *raw* center;
+3. row-major ids: the four outer corners of the grid's convex hull give a homography from the
+   grid, which assigns every dot; the id of dot 0 is the corner nearest the image's top-left, the
+   ids run toward the neighbouring corner that keeps the target's frame right-handed (its z axis
+   away from the camera). A square symmetric grid is ambiguous by quarter turns: :func:`turn_ids`
+   relabels (a multi-camera rig needs the same labelling in every camera).
+
+Bias correction (:func:`correct_dot_centers`): the homography ``H`` of the raw centers maps the
+dot circle ``C`` (a conic in the target plane) to the image conic ``H⁻ᵀ C H⁻¹``; its center minus
+``H`` (dot center) is the bias, subtracted from the raw center. With a camera model and the pose,
+:func:`correct_dot_centers_model` does the same through the full model (distortion and tilt
+included): the projected outline's area centroid minus the projected center. Both can be iterated
+(the homography from corrected centers).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from sightline.errors import SightlineError, TargetNotFoundError
+from sightline.observations import View
+
+
+@dataclass(frozen=True)
+class DotDetection:
+    """Dot centers of one image: ``ids`` (N,), raw ellipse centers and corrected centers (N, 2) px."""
+
+    ids: np.ndarray
+    raw: np.ndarray
+    pixels: np.ndarray
+    homography: np.ndarray      #: target (x, y) → pixels, from the corrected centers
+
+    def to_view(self, name: str, corrected: bool = True) -> View:
+        return View(name, self.ids, self.pixels if corrected else self.raw)
+
+
+def _to_float(image) -> np.ndarray:
+    img = np.asarray(image)
+    if img.ndim == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    if img.ndim != 2:
+        raise SightlineError(f"expected a grey image (H, W), got shape {img.shape}")
+    scale = 257.0 if img.dtype == np.uint16 else 1.0
+    return img.astype(float) / scale
+
+
+def _blobs(img, target_n: int):
+    u8 = np.clip(img, 0, 255).astype(np.uint8)
+    _, bw = cv2.threshold(u8, 0, 255, cv2.THRESH_BINARY_INV + cv2.THRESH_OTSU)
+    n, lab, stats, cent = cv2.connectedComponentsWithStats(bw, connectivity=8)
+    h, w = img.shape
+    keep = []
+    for i in range(1, n):
+        x, y, bw_, bh, area = stats[i]
+        if area < 12 or x == 0 or y == 0 or x + bw_ >= w or y + bh >= h:
+            continue
+        if area < 0.5 * bw_ * bh:           # a dot fills ~π/4 of its box
+            continue
+        keep.append(i)
+    if len(keep) > target_n:                 # keep the target_n most typical areas
+        areas = stats[keep, cv2.CC_STAT_AREA]
+        med = np.median(areas)
+        keep = [keep[i] for i in np.argsort(np.abs(np.log(areas / med)))[:target_n]]
+    return stats[keep], cent[keep]
+
+
+def _moment_center(img, stat):
+    x, y, bw, bh, _ = stat
+    # the gap to the neighbours is about a dot size (pitch = 2 diameters by default): stay well inside it
+    px, py = int(0.3 * bw) + 3, int(0.3 * bh) + 3
+    h, w = img.shape
+    x0, y0, x1, y1 = max(x - px, 0), max(y - py, 0), min(x + bw + px, w), min(y + bh + py, h)
+    win = img[y0:y1, x0:x1]
+    border = np.concatenate([win[0], win[-1], win[:, 0], win[:, -1]])
+    bg = np.median(border)
+    fg = np.percentile(win, 2)
+    if bg - fg <= 1e-9:
+        return np.array([np.nan, np.nan])
+    wgt = np.clip((bg - win) / (bg - fg), 0.0, 1.0)
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    m = wgt.sum()
+    return np.array([(wgt * xx).sum() / m, (wgt * yy).sum() / m])
+
+
+def _order(centers, target):
+    """Row-major ids of detected centers (all cols × rows dots must be present)."""
+    cols, rows = target.cols, target.rows
+    hull = cv2.convexHull(centers.astype(np.float32)).reshape(-1, 2).astype(float)
+    approx = cv2.approxPolyDP(hull.astype(np.float32), 0.02 * cv2.arcLength(hull.astype(np.float32), True),
+                              True).reshape(-1, 2)
+    if len(approx) != 4:
+        raise TargetNotFoundError(f"the dots do not form a {cols}x{rows} grid (hull has {len(approx)} corners)")
+    corners = []
+    for a in approx:                            # snap to the nearest detected centers
+        corners.append(centers[np.argmin(np.linalg.norm(centers - a, axis=1))])
+    corners = np.array(corners)
+    # start at the corner nearest the image's top-left; orientation: keep the hull's winding such that the
+    # target frame (x along columns, y along rows, z into the target) is right-handed as seen by the camera
+    start = int(np.argmin(corners.sum(1)))
+    corners = np.roll(corners, -start, axis=0)
+    area = 0.5 * np.sum(corners[:, 0] * np.roll(corners[:, 1], -1) - np.roll(corners[:, 0], -1) * corners[:, 1])
+    if area < 0:                                 # image y is down: clockwise on screen has positive area
+        corners = np.r_[corners[:1], corners[1:][::-1]]
+    grid = np.array([[0, 0], [cols - 1, 0], [cols - 1, rows - 1], [0, rows - 1]], float)
+    if cols != rows:
+        # the long side of the grid goes along the long side of the image quadrilateral
+        d01 = np.linalg.norm(corners[1] - corners[0])
+        d03 = np.linalg.norm(corners[3] - corners[0])
+        if (d01 < d03) != (cols < rows):
+            raise TargetNotFoundError("the grid's orientation is ambiguous in this view (rectangular grid turned "
+                                      "by 90°); use a square grid or turn the target")
+    H, _ = cv2.findHomography(grid, corners)
+    g = np.stack(np.meshgrid(np.arange(cols), np.arange(rows)), -1).reshape(-1, 2).astype(float)
+    pred = cv2.perspectiveTransform(g[None], H)[0]
+    d = np.linalg.norm(pred[:, None, :] - centers[None], axis=-1)
+    assign = d.argmin(1)
+    spacing = np.linalg.norm(pred[1] - pred[0])
+    if len(set(assign)) != len(g) or d[np.arange(len(g)), assign].max() > 0.3 * spacing:
+        raise TargetNotFoundError(f"the dots do not form a {cols}x{rows} grid")
+    return centers[assign]
+
+
+def turn_ids(target, ids, quarter_turns: int):
+    """Relabel row-major ids of a square grid by quarter turns (the grid's symmetry), counter-clockwise
+    in the target frame: id ``(r, c)`` becomes ``(c, n − 1 − r)`` per turn."""
+    if target.cols != target.rows:
+        raise SightlineError("only a square grid can be turned by a quarter turn")
+    n = target.cols
+    r, c = np.divmod(np.asarray(ids, int), n)
+    for _ in range(int(quarter_turns) % 4):
+        r, c = c, n - 1 - r
+    return r * n + c
+
+
+def _circle_conic(cx, cy, rad):
+    return np.array([[1.0, 0, -cx], [0, 1.0, -cy], [-cx, -cy, cx * cx + cy * cy - rad * rad]])
+
+
+def conic_center(C) -> np.ndarray:
+    """Center (2,) of a conic given as a symmetric 3×3 matrix."""
+    return np.linalg.solve(C[:2, :2], -C[:2, 2])
+
+
+def correct_dot_centers(target, ids, raw, iterations: int = 2):
+    """Perspective-bias correction by the target homography (no camera model needed).
+
+    Returns
+    -------
+    corrected : (N, 2) px; H : (3, 3) target (x, y) → pixels from the corrected centers.
+    """
+    P = target.points(ids)[:, :2]
+    rad = 0.5 * target.dot_diameter
+    pix = np.asarray(raw, float).copy()
+    for _ in range(iterations):
+        H, _ = cv2.findHomography(P, pix, 0)
+        if H is None:
+            raise TargetNotFoundError("the dot centers do not determine a homography")
+        Hi = np.linalg.inv(H)
+        bias = []
+        for (x, y) in P:
+            Cimg = Hi.T @ _circle_conic(x, y, rad) @ Hi
+            c = H @ np.array([x, y, 1.0])
+            bias.append(conic_center(Cimg) - c[:2] / c[2])
+        pix = np.asarray(raw, float) - np.array(bias)
+    H, _ = cv2.findHomography(P, pix, 0)
+    return pix, H
+
+
+def _polygon_centroid(poly):
+    x, y = poly[..., 0], poly[..., 1]
+    xn, yn = np.roll(x, -1, -1), np.roll(y, -1, -1)
+    cr = x * yn - xn * y
+    a = cr.sum(-1) / 2
+    return np.stack([((x + xn) * cr).sum(-1), ((y + yn) * cr).sum(-1)], -1) / (6 * a[..., None])
+
+
+def correct_dot_centers_model(target, ids, raw, model, rvec, tvec, n_outline: int = 256):
+    """Perspective-bias correction through a camera model and the target pose (distortion, tilt included):
+    ``raw − (centroid of the projected dot outline − projected dot center)``."""
+    P = target.points(ids)
+    rad = 0.5 * target.dot_diameter
+    t = np.linspace(0, 2 * np.pi, n_outline, endpoint=False)
+    ring = np.stack([rad * np.cos(t), rad * np.sin(t), np.zeros_like(t)], -1)
+    outline = model.project(P[:, None, :] + ring[None], rvec, tvec)
+    center = model.project(P, rvec, tvec)
+    return np.asarray(raw, float) - (_polygon_centroid(outline) - center)
+
+
+def detect_dots(image, target, correct: bool = True) -> DotDetection:
+    """Detect a dot grid's centers in one image.
+
+    Parameters
+    ----------
+    image : (H, W) grey (uint8, uint16 or float 0..255).
+    target : DotGrid.
+    correct : apply the homography bias correction (else ``pixels`` = raw centers).
+
+    Raises
+    ------
+    TargetNotFoundError : fewer dots than the grid has, or no grid order.
+    """
+    img = _to_float(image)
+    n = target.cols * target.rows
+    stats, _ = _blobs(img, n)
+    if len(stats) < n:
+        raise TargetNotFoundError(f"dot grid {target.cols}x{target.rows} not found; {len(stats)} dots of {n}")
+    centers = np.array([_moment_center(img, s) for s in stats])
+    if not np.all(np.isfinite(centers)):
+        raise TargetNotFoundError("a dot has no contrast")
+    raw = _order(centers, target)
+    ids = np.arange(n)
+    if correct:
+        pix, H = correct_dot_centers(target, ids, raw)
+    else:
+        pix = raw
+        H, _ = cv2.findHomography(target.points(ids)[:, :2], raw, 0)
+    return DotDetection(ids, raw, pix, H)
+
+
+def detect_dot_images(paths, target, progress=None, correct: bool = True) -> "Observations":
+    """:func:`detect_dots` over image files → :class:`Observations` (rejections named as for chessboards).
+
+    Raises
+    ------
+    ImageReadError : no paths, or none readable.
+    TargetNotFoundError : the grid was found in none of the readable images.
+    """
+    from collections import Counter
+    from pathlib import Path
+
+    from sightline.detect.images import REASON_MISSING, REASON_NOT_FOUND, _names, read_gray
+    from sightline.errors import ImageReadError
+    from sightline.observations import Observations
+
+    paths = [Path(p) for p in paths]
+    if not paths:
+        raise ImageReadError("no images given")
+    names = _names(paths)
+    views, rejected, sizes, n_read = [], [], {}, 0
+    for i, (p, name) in enumerate(zip(paths, names), start=1):
+        try:
+            img = read_gray(p)
+        except ImageReadError as exc:
+            rejected.append((name, REASON_MISSING if not p.is_file() else str(exc)))
+        else:
+            n_read += 1
+            try:
+                det = detect_dots(img, target, correct=correct)
+            except TargetNotFoundError as exc:
+                rejected.append((name, f"{REASON_NOT_FOUND} ({exc})"))
+            else:
+                views.append(det.to_view(name))
+                sizes[name] = (int(img.shape[1]), int(img.shape[0]))
+        if progress is not None:
+            progress(i, len(paths), name)
+    if not views:
+        if n_read == 0:
+            raise ImageReadError(f"none of the {len(paths)} images could be read (first: {rejected[0][0]}: "
+                                 f"{rejected[0][1]})")
+        raise TargetNotFoundError(f"dot grid {target.cols}x{target.rows} not found in any of the {n_read} readable "
+                                  f"images")
+    size = Counter(sizes.values()).most_common(1)[0][0]
+    keep = []
+    for v in views:
+        if sizes[v.name] != size:
+            w, h = sizes[v.name]
+            rejected.append((v.name, f"image size {w}x{h} differs from {size[0]}x{size[1]} of the other images"))
+        else:
+            keep.append(v)
+    return Observations(target, size, tuple(keep), tuple(rejected))
