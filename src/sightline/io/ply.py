@@ -15,7 +15,8 @@ from sightline.errors import FileFormatError, ShapeError
 from sightline.io.atomic import atomic_write_text, provenance
 
 
-def write_ply(path, points, colors=None, *, comment: str | None = None, skip_nonfinite: bool = False) -> Path:
+def write_ply(path, points, colors=None, *, comment: str | None = None, skip_nonfinite: bool = False,
+              properties: dict | None = None) -> Path:
     """Write points (and colors) as an ASCII PLY file, atomically.
 
     Parameters
@@ -31,6 +32,9 @@ def write_ply(path, points, colors=None, *, comment: str | None = None, skip_non
     skip_nonfinite : bool, default False
         Leave out points with a NaN or infinite coordinate (e.g. rays that missed the light
         plane) instead of refusing them.
+    properties : dict of str -> (N,) array_like, optional
+        Extra per-vertex scalar properties (e.g. ``{"residual": r, "n_cameras": n}``), written after
+        x y z (and the colors) as ``int`` for integer arrays and ``double`` otherwise.
 
     Returns
     -------
@@ -60,6 +64,12 @@ def write_ply(path, points, colors=None, *, comment: str | None = None, skip_non
         if C.size and (C.min() < 0 or C.max() > 255):
             raise ShapeError("integer colors must lie in 0..255")
         C = C.astype(np.uint8)
+    extra = {}
+    for name, vals in (properties or {}).items():
+        a = np.asarray(vals)
+        if a.shape != (len(P),) or not str(name).isidentifier():
+            raise ShapeError(f"property {name!r} must be a valid name with one value per point ({len(P)},), got {a.shape}")
+        extra[str(name)] = a
     good = np.isfinite(P).all(axis=1)
     if not good.all():
         if not skip_nonfinite:
@@ -67,6 +77,7 @@ def write_ply(path, points, colors=None, *, comment: str | None = None, skip_non
                              f"skip_nonfinite=True")
         P = P[good]
         C = None if C is None else C[good]
+        extra = {k: v[good] for k, v in extra.items()}
     p = provenance()
     header = ["ply", "format ascii 1.0", f"comment {p['software']} {p['time']}".replace("\n", " ")]
     if comment:
@@ -74,13 +85,19 @@ def write_ply(path, points, colors=None, *, comment: str | None = None, skip_non
     header += [f"element vertex {len(P)}", "property double x", "property double y", "property double z"]
     if C is not None:
         header += ["property uchar red", "property uchar green", "property uchar blue"]
+    for k, v in extra.items():
+        header.append(f"property {'int' if np.issubdtype(v.dtype, np.integer) else 'double'} {k}")
     header.append("end_header")
     buf = _io.StringIO()
     if len(P):
-        if C is None:
-            np.savetxt(buf, P, fmt="%.17g")
-        else:
-            np.savetxt(buf, np.column_stack([P, C.astype(float)]), fmt=["%.17g"] * 3 + ["%d"] * 3)
+        cols, fmts = [P], ["%.17g"] * 3
+        if C is not None:
+            cols.append(C.astype(float))
+            fmts += ["%d"] * 3
+        for v in extra.values():
+            cols.append(v.astype(float)[:, None])
+            fmts.append("%d" if np.issubdtype(v.dtype, np.integer) else "%.9g")
+        np.savetxt(buf, np.column_stack(cols), fmt=fmts)
     return atomic_write_text(path, "\n".join(header) + "\n" + buf.getvalue())
 
 
