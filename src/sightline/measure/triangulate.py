@@ -96,8 +96,15 @@ def closest_points_to_rays(origins, directions, weights=None, *, min_rays: int =
 
 
 # ====================================================================== rays of posed cameras
+def posed(cam):
+    """``(model, rvec, tvec)`` of a posed camera: a 3-tuple or an object with ``model``, ``rvec``, ``tvec``."""
+    if hasattr(cam, "model") and hasattr(cam, "rvec"):
+        return cam.model, np.asarray(cam.rvec, float), np.asarray(cam.tvec, float)
+    return cam[0], np.asarray(cam[1], float), np.asarray(cam[2], float)
+
+
 def _pose(cam):
-    model, rvec, tvec = cam[0], np.asarray(cam[1], float), np.asarray(cam[2], float)
+    model, rvec, tvec = posed(cam)
     R = matrix_from_rotvec(rvec)
     return model, R, tvec, -R.T @ tvec
 
@@ -351,7 +358,8 @@ def triangulate(corr: Correspondences, cameras, *, projector=None, table: bool =
     X, dist, n = closest_points_to_rays(origins, D, w)
     ok = np.isfinite(X).all(1)
     ncam = np.isfinite(D[:, :len(cameras), 0]).sum(1)
-    res = np.nanmean(dist, axis=1) if dist.size else np.zeros(0)
+    cnt = np.isfinite(dist).sum(1)
+    res = np.where(cnt > 0, np.nansum(dist, axis=1) / np.maximum(cnt, 1), np.nan)
     return PointCloud(X[ok], res[ok], ncam[ok], dist[ok], corr.proj[ok], projector is not None)
 
 
@@ -372,5 +380,5 @@ def scan_cloud(maps, cameras, projector_size, *, cell: float = 1.0, min_cameras:
     return cloud, corr
 
 
-__all__ = ["closest_points_to_rays", "RayTable", "camera_rays", "world_rays", "Correspondences", "correspondences",
+__all__ = ["posed", "closest_points_to_rays", "RayTable", "camera_rays", "world_rays", "Correspondences", "correspondences",
            "PointCloud", "triangulate", "scan_cloud"]

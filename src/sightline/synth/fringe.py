@@ -59,6 +59,38 @@ class PosedCamera(NamedTuple):
 Projector = PosedCamera
 
 
+def as_posed(c) -> PosedCamera:
+    """A :class:`PosedCamera` from a 3-tuple or anything with ``model``, ``rvec``, ``tvec`` (e.g. a RigCamera)."""
+    if hasattr(c, "model") and hasattr(c, "rvec"):
+        return PosedCamera(c.model, np.asarray(c.rvec, float).copy(), np.asarray(c.tvec, float).copy())
+    return PosedCamera(c[0], np.asarray(c[1], float).copy(), np.asarray(c[2], float).copy())
+
+
+def unit_from_rig(rig, projector_size=(1280, 800), *, distance: float | None = None,
+                  projector_field_mm: float | None = None, distortion: bool = True) -> FringeUnit:
+    """Add a projector to a camera rig (e.g. :class:`sightline.synth.fringe_rig.FringeRig`).
+
+    The projector stands above the rig's ``look_at`` point (default: the world origin) at
+    ``distance`` (default: the cameras' mean distance to it), looking straight down (+z), covering
+    ``projector_field_mm`` across (default: 1.2 × the cameras' footprint estimated from the first
+    camera's field of view).
+    """
+    cams = [as_posed(c) for c in rig.cameras]
+    look = np.asarray(getattr(rig, "look_at", np.zeros(3)), float)
+    if distance is None:
+        distance = float(np.mean([np.linalg.norm(c.center - look) for c in cams]))
+    if projector_field_mm is None:
+        m = cams[0].model
+        projector_field_mm = 1.2 * m.image_size[0] * distance / m.get("fx")
+    pw, ph = projector_size
+    fp = pw * distance / projector_field_mm
+    pd = dict(k1=0.03, k2=-0.01, p1=1e-4, p2=2e-4, k3=0.0) if distortion else {}
+    pm = CameraModel.create("opencv5", (pw, ph), fx=fp, fy=fp, cx=(pw - 1) / 2 + 5.0, cy=(ph - 1) / 2 + 20.0, **pd)
+    prv, ptv = look_at(look + [0.0, 0.0, -distance], look, up=(0.0, -1.0, 0.0))
+    names = tuple(getattr(c, "name", f"cam{i}") for i, c in enumerate(rig.cameras))
+    return FringeUnit(tuple(cams), PosedCamera(pm, prv, ptv), names)
+
+
 @dataclass(frozen=True)
 class FringeUnit:
     """Cameras and one projector, all posed in the world frame."""
@@ -68,11 +100,10 @@ class FringeUnit:
     names: tuple = ()
 
     def __post_init__(self):
-        cams = tuple(PosedCamera(c[0], np.asarray(c[1], float), np.asarray(c[2], float)) for c in self.cameras)
+        cams = tuple(as_posed(c) for c in self.cameras)
         object.__setattr__(self, "cameras", cams)
-        p = self.projector
-        object.__setattr__(self, "projector", PosedCamera(p[0], np.asarray(p[1], float), np.asarray(p[2], float)))
-        names = tuple(self.names) or tuple(f"cam{i}" for i in range(len(cams)))
+        object.__setattr__(self, "projector", as_posed(self.projector))
+        names = tuple(self.names) or tuple(getattr(c, "name", f"cam{i}") for i, c in enumerate(self.cameras))
         if len(names) != len(cams):
             raise SightlineError(f"{len(names)} names for {len(cams)} cameras")
         object.__setattr__(self, "names", names)
@@ -396,6 +427,6 @@ def render_fringe(unit: FringeUnit, scene: Scene, patterns, *, frames: Sequence[
     return FringeRender(images, truths, settings)
 
 
-__all__ = ["PosedCamera", "Projector", "FringeUnit", "look_at", "demo_unit", "Plane", "Sphere", "Box", "Scene",
+__all__ = ["PosedCamera", "Projector", "FringeUnit", "as_posed", "unit_from_rig", "look_at", "demo_unit", "Plane", "Sphere", "Box", "Scene",
            "plane_scene", "sphere_scene", "step_scene", "dot_grid_scene", "PixelTruth", "FringeRender",
            "render_fringe"]

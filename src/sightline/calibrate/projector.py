@@ -1,0 +1,181 @@
+"""Projector calibration as an inverse camera (paper 003 §6).
+
+Inputs: 3D points measured by the cameras (world frame, mm) and their projector coordinates from the
+fringe mapping (the cell centers, px). Steps:
+
+1. **DLT** — the 3×4 projection matrix ``P ≃ K [R | t]`` from ≥ 6 non-coplanar point pairs, by SVD of
+   the Hartley-normalised (centred, isotropically scaled) linear system;
+2. **decomposition** — RQ of ``P[:, :3]`` (``scipy.linalg.rq``) into an upper-triangular ``K`` with a
+   positive diagonal and a proper rotation ``R``, ``t = K⁻¹ P[:, 3]`` (the scale sign chosen so the
+   points lie in front): initial ``fx, fy, skew, cx, cy`` and extrinsics, distortion 0;
+3. **engine** (:mod:`sightline.calibrate.engine`), residual = projected − observed projector px,
+   global blocks ``projector`` (the model's parameters) and ``pose`` (rvec, t of ``R_proj_world``):
+   step A intrinsics + skew + pose with the distortion frozen, step B everything including
+   ``k1 k2 k3 p1 p2`` (the paper's ρ7; ``opencv5`` semantics: distortion on normalised coordinates).
+
+The paper's skew ``c`` is free by default (its ρ7 contains it); ``fix_skew=True`` holds it at 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from sightline.calibrate.engine import Block, EngineResult, Problem
+from sightline.errors import DegenerateGeometryError, ShapeError
+from sightline.geometry import rotvec_from_matrix
+from sightline.models import CameraModel
+
+
+def _normalize(pts):
+    c = pts.mean(0)
+    s = np.sqrt(pts.shape[1]) / max(np.sqrt(((pts - c) ** 2).sum(1)).mean(), 1e-300)
+    n = pts.shape[1]
+    T = np.eye(n + 1)
+    T[:n, :n] *= s
+    T[:n, n] = -s * c
+    return T
+
+
+def dlt(points, pixels) -> np.ndarray:
+    """The 3×4 projection matrix from 3D points (N, 3) and their pixels (N, 2), N ≥ 6 non-coplanar.
+
+    Returns ``P`` with ``‖P‖_F = 1``; raises :class:`DegenerateGeometryError` for too few or
+    (nearly) coplanar points.
+    """
+    X = np.asarray(points, float)
+    x = np.asarray(pixels, float)
+    if X.ndim != 2 or X.shape[1] != 3 or x.shape != (len(X), 2):
+        raise ShapeError(f"points must be (N, 3) and pixels (N, 2), got {X.shape} and {x.shape}")
+    ok = np.isfinite(X).all(1) & np.isfinite(x).all(1)
+    X, x = X[ok], x[ok]
+    if len(X) < 6:
+        raise DegenerateGeometryError(f"the DLT needs at least 6 point pairs, got {len(X)}")
+    sv = np.linalg.svd(X - X.mean(0), compute_uv=False)
+    if sv[2] < 1e-6 * sv[0]:
+        raise DegenerateGeometryError("the 3D points are (nearly) coplanar: a projector (inverse camera) cannot be "
+                                      "calibrated from one plane by the DLT; scan an object with depth (step block, "
+                                      "sphere) or several plane positions")
+    T3 = _normalize(X)
+    T2 = _normalize(x)
+    Xh = np.c_[X, np.ones(len(X))] @ T3.T
+    xh = np.c_[x, np.ones(len(x))] @ T2.T
+    n = len(X)
+    A = np.zeros((2 * n, 12))
+    A[0::2, 0:4] = Xh
+    A[0::2, 8:12] = -xh[:, 0:1] * Xh
+    A[1::2, 4:8] = Xh
+    A[1::2, 8:12] = -xh[:, 1:2] * Xh
+    _, s, Vt = np.linalg.svd(A, full_matrices=False)
+    Pn = Vt[-1].reshape(3, 4)
+    P = np.linalg.inv(T2) @ Pn @ T3
+    return P / np.linalg.norm(P)
+
+
+def decompose_projection(P, points=None):
+    """``K, R, t`` of ``P ≃ K [R | t]``: K upper-triangular with positive diagonal, R a rotation.
+
+    ``points`` (N, 3), if given, fix the overall sign so that they lie in front (positive depth).
+    """
+    P = np.asarray(P, float)
+    M = P[:, :3]
+    if abs(np.linalg.det(M)) < 1e-300:
+        raise DegenerateGeometryError("the projection matrix is singular")
+    if np.linalg.det(M) < 0:
+        P = -P
+        M = P[:, :3]
+    Kq, R = scipy.linalg.rq(M)
+    S = np.diag(np.sign(np.diag(Kq)))
+    Kq = Kq @ S
+    R = S @ R
+    t = np.linalg.solve(Kq, P[:, 3])
+    scale = Kq[2, 2]
+    Kq = Kq / scale
+    if np.linalg.det(R) < 0:            # cannot happen after the det(M) > 0 sign fix, but keep R proper
+        R, t = -R, -t
+    if points is not None:
+        depth = (np.asarray(points, float) @ R.T + t)[:, 2]
+        if np.median(depth) < 0:
+            # P and −P are the same projective map; the rotation must then turn by π about z … not a
+            # proper solution: flip R's first two rows' signs via K and R together
+            raise DegenerateGeometryError("the DLT solution puts the points behind the projector")
+    return Kq, R, t
+
+
+@dataclass
+class ProjectorCalibration:
+    """A calibrated projector: its model (``opencv5`` by default) and pose ``R_proj_world``."""
+
+    model: CameraModel
+    rvec: np.ndarray
+    tvec: np.ndarray
+    rms: float                   #: reprojection rms of the final step (projector px)
+    rms_steps: dict              #: rms after DLT, step A, step B
+    std: dict                    #: parameter name -> standard deviation
+    result: EngineResult
+    n_points: int
+    dlt_K: np.ndarray            #: the DLT's intrinsic matrix (initial values)
+
+    def to_dict(self) -> dict:
+        return {"model": self.model.to_dict(), "rvec": list(map(float, self.rvec)),
+                "tvec": list(map(float, self.tvec)), "rms_px": self.rms, "rms_steps_px": self.rms_steps,
+                "std": self.std, "n_points": self.n_points, "dlt_K": self.dlt_K.tolist()}
+
+
+def calibrate_projector(points, proj_coords, image_size, *, model: str = "opencv5", fix_skew: bool = False,
+                        loss: str = "linear", loss_scale: float = 1.0, max_points: int = 20000,
+                        seed=0) -> ProjectorCalibration:
+    """Calibrate a projector from measured 3D points and their projector coordinates (paper §6).
+
+    Parameters
+    ----------
+    points : (N, 3) world points (mm), e.g. a scan's :class:`sightline.measure.triangulate.PointCloud`.
+    proj_coords : (N, 2) their projector coordinates (px).
+    image_size : projector (width, height).
+    model : registered model to fit (``opencv5``: k1 k2 p1 p2 k3, the paper's distortion).
+    fix_skew : hold the skew at 0 (the paper frees it).
+    loss, loss_scale : robust loss (scale in projector px).
+    max_points : use at most this many points (a seeded random subset).
+    """
+    X = np.asarray(points, float)
+    q = np.asarray(proj_coords, float)
+    ok = np.isfinite(X).all(1) & np.isfinite(q).all(1)
+    X, q = X[ok], q[ok]
+    if len(X) > max_points:
+        sel = np.sort(np.random.default_rng(seed).choice(len(X), max_points, replace=False))
+        X, q = X[sel], q[sel]
+    P = dlt(X, q)
+    K, R, t = decompose_projection(P, X)
+    init = CameraModel.create(model, tuple(image_size), fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2],
+                              skew=K[0, 1])
+    rvec = rotvec_from_matrix(R)
+    proj = X @ R.T + t
+    pred = proj[:, :2] / proj[:, 2:] @ K[:2, :2].T + K[:2, 2]
+    rms_dlt = float(np.sqrt(np.mean(np.sum((pred - q) ** 2, 1))))
+    names = init.param_names
+
+    def residuals(vals):
+        m = init.replace(params=vals["projector"])
+        uv, J = m.project(X, vals["pose"][:3], vals["pose"][3:], jacobians=True)
+        r = (uv - q).reshape(-1)
+        return r, {"projector": J.intrinsics.reshape(-1, len(names)), "pose": J.pose.reshape(-1, 6)}
+
+    problem = Problem([Block("projector", init.params, names), Block("pose", np.r_[rvec, t],
+                                                                      ("rx", "ry", "rz", "tx", "ty", "tz"))],
+                      residuals, row_dim=2)
+    dist = [n for n in names if n[0] in "kp" and n[1:].isdigit()]
+    base_fix = ["projector.skew"] if fix_skew else []
+    resA = problem.solve(fix=base_fix + [f"projector.{n}" for n in dist], loss=loss, loss_scale=loss_scale)
+    resB = problem.solve(fix=base_fix, values=resA.values, loss=loss, loss_scale=loss_scale)
+    final = init.replace(params=resB.values["projector"])
+    std = {n: float(s) for n, s in zip(names, resB.std["projector"])}
+    std.update({f"pose.{c}": float(s) for c, s in zip(("rx", "ry", "rz", "tx", "ty", "tz"), resB.std["pose"])})
+    return ProjectorCalibration(model=final, rvec=resB.values["pose"][:3].copy(), tvec=resB.values["pose"][3:].copy(),
+                                rms=resB.rms, rms_steps={"dlt": rms_dlt, "intrinsics_pose": resA.rms,
+                                                         "with_distortion": resB.rms},
+                                std=std, result=resB, n_points=len(X), dlt_K=K)
+
+
+__all__ = ["dlt", "decompose_projection", "ProjectorCalibration", "calibrate_projector"]
