@@ -12,6 +12,7 @@ from importlib import import_module
 
 EXPERIMENTS = {
     "echigo": "sightline.experiments.echigo:reproduce",
+    "fringe": "sightline.experiments.fringe:reproduce",
 }
 
 
