@@ -220,7 +220,12 @@ def _write_calibration(path, cal, target):
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Camera JSON to write.")
 @click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None, help="Write PNG plots here.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
-def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refine, output, report_dir, as_json):
+@click.option("--strategy", type=click.Choice(["stepwise", "joint"]), default=None,
+              help="With --model scheimpflug: paper 003's stepwise solves (default) or one joint solve.")
+@click.option("--tilt-guess-deg", nargs=2, type=float, default=(0.0, 0.0), show_default=True,
+              help="With --model scheimpflug: data-sheet sensor tilt alpha_s beta_s, degrees.")
+def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refine, output, report_dir, as_json,
+              strategy=None, tilt_guess_deg=(0.0, 0.0)):
     """Calibrate a camera from IMAGES... or one OBSERVATIONS.json."""
     from sightline.calibrate import calibrate_camera
     from sightline.errors import SightlineError
@@ -243,6 +248,12 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
         if not target_spec:
             raise SightlineError("--target is required when calibrating from images (e.g. --target checkerboard:9x6:30)")
         obs = _detect(inputs, parse_target(target_spec), refine)
+    if model_name == "scheimpflug":                 # paper 003's strategies (sightline.verbs.scheimpflug)
+        from sightline.verbs.scheimpflug import calibrate_scheimpflug_verb
+
+        return calibrate_scheimpflug_verb(obs, strategy, tilt_guess_deg, output, as_json)
+    if strategy is not None:
+        raise SightlineError("--strategy applies to --model scheimpflug only")
     cal = calibrate_camera(obs, model_name, fix=_parse_list(fix), free=_parse_list(free), loss=loss,
                            loss_scale=loss_scale)
     for name, reason in cal.rejected:
