@@ -10,79 +10,57 @@ import click
 
 # ---------------------------------------------------------------------------------------- rig files
 def read_rig(path):
-    """(names, cameras [(model, rvec, tvec)], projector or None) from a rig file.
+    """(names, cameras [(model, rvec, tvec)], projector or None) from a ``sightline.rig/1`` file.
 
-    Uses :mod:`sightline.io.rig_file` (``sightline.rig/1``, issue 6) when it is installed; otherwise
-    reads the same layout directly: ``{"cameras": [{"name", "camera": <camera model dict>, "rvec",
-    "tvec"}], "projector": {"camera", "rvec", "tvec"}?}`` (poses ``R_cam_world``, ``t_cam_world``).
+    The cameras come through :func:`sightline.io.rig_file.read_rig`; a calibrated projector is the
+    optional top-level ``"projector"`` entry (``camera``, ``R_cam_world``, ``t_cam_world``: the pose
+    ``R_proj_world``, ``t_proj_world``) that ``calibrate-projector`` adds.
     """
     import json
-    from pathlib import Path
 
     import numpy as np
 
     from sightline.errors import FileFormatError
+    from sightline.geometry import rotvec_from_matrix
+    from sightline.io.rig_file import read_rig as _read
     from sightline.models import CameraModel
 
-    try:
-        from sightline.io import rig_file as _rf   # issue 6
-    except ImportError:
-        _rf = None
-    if _rf is not None and hasattr(_rf, "read_rig"):
-        rig = _rf.read_rig(path)
-        cams = getattr(rig, "cameras", rig)
-        names = [getattr(c, "name", f"cam{i}") for i, c in enumerate(cams)]
-        tuples = [(c.model, np.asarray(c.rvec, float), np.asarray(c.tvec, float)) for c in cams]
-        proj = getattr(rig, "projector", None)
-        if proj is None and hasattr(rig, "extras"):
-            proj = rig.extras.get("projector")
-        if proj is not None and not isinstance(proj, tuple):
-            proj = (proj.model, np.asarray(proj.rvec, float), np.asarray(proj.tvec, float))
-        return names, tuples, proj
-    p = Path(path)
-    try:
-        d = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise FileFormatError(f"rig file {p} not found") from None
-    except (OSError, json.JSONDecodeError) as exc:
-        raise FileFormatError(f"cannot read rig file {p}: {exc}") from None
-
-    def one(c, what):
+    cams = _read(path)
+    names = [c.name for c in cams]
+    tuples = [(c.model, rotvec_from_matrix(c.R_cam_world), np.asarray(c.t_cam_world, float)) for c in cams]
+    with open(path, encoding="utf-8") as fh:
+        doc = json.load(fh)
+    proj = None
+    if doc.get("projector"):
         try:
-            m = CameraModel.from_dict(c["camera"] if "camera" in c else c["model"])
-            return m, np.asarray(c["rvec"], float).reshape(3), np.asarray(c["tvec"], float).reshape(3)
+            p = doc["projector"]
+            proj = (CameraModel.from_dict(p["camera"]), rotvec_from_matrix(np.array(p["R_cam_world"], float)),
+                    np.array(p["t_cam_world"], float).reshape(3))
         except (KeyError, TypeError, ValueError) as exc:
-            raise FileFormatError(f"{p}: malformed {what}: {exc}") from None
-
-    if not isinstance(d, dict) or not isinstance(d.get("cameras"), list) or len(d["cameras"]) < 1:
-        raise FileFormatError(f"{p} is not a rig file (no 'cameras' list)")
-    names = [c.get("name", f"cam{i}") for i, c in enumerate(d["cameras"])]
-    cams = [one(c, f"camera {n}") for n, c in zip(names, d["cameras"])]
-    proj = one(d["projector"], "projector") if d.get("projector") else None
-    return names, cams, proj
+            raise FileFormatError(f"{path}: malformed projector entry ({exc})") from None
+    return names, tuples, proj
 
 
 def write_rig(path, names, cameras, projector=None, extra=None):
-    """Write a rig file (``sightline.rig/1`` layout, see :func:`read_rig`), atomically with provenance."""
+    """Write cameras ``(model, rvec, tvec)`` (and a projector) with :func:`sightline.io.rig_file.write_rig`."""
+    from types import SimpleNamespace
+
     import numpy as np
 
-    from sightline.io import atomic_write_json, provenance
+    from sightline.geometry import matrix_from_rotvec
+    from sightline.io.rig_file import write_rig as _write
 
-    def one(m, rv, tv, name=None):
-        d = {"camera": m.to_dict(), "rvec": list(map(float, rv)), "tvec": list(map(float, tv))}
-        if name is not None:
-            d = {"name": name, **d}
-        R = __import__("sightline.geometry", fromlist=["matrix_from_rotvec"]).matrix_from_rotvec(np.asarray(rv))
-        d["center_mm"] = list(map(float, -R.T @ np.asarray(tv)))
-        return d
-
-    doc = {"schema": "sightline.rig/1", "cameras": [one(*c, name=n) for n, c in zip(names, cameras)]}
+    cams = [SimpleNamespace(name=n, model=m, R_cam_world=matrix_from_rotvec(np.asarray(rv, float)),
+                            tvec=np.asarray(tv, float)) for n, (m, rv, tv) in zip(names, cameras)]
+    extra = dict(extra or {})
     if projector is not None:
-        doc["projector"] = one(*projector)
-    if extra:
-        doc.update(extra)
-    doc["provenance"] = provenance()
-    atomic_write_json(path, doc)
+        m, rv, tv = projector
+        R = matrix_from_rotvec(np.asarray(rv, float))
+        extra["projector"] = {"camera": m.to_dict(), "R_cam_world": R.tolist(),
+                              "t_cam_world": np.asarray(tv, float).tolist(),
+                              "center_world": (-R.T @ np.asarray(tv, float)).tolist(),
+                              "note": "the projector as an inverse camera (pose R_proj_world, t_proj_world)"}
+    return _write(path, SimpleNamespace(cameras=cams, target=None), extra=extra)
 
 
 # ---------------------------------------------------------------------------------------- helpers
