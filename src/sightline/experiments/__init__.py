@@ -13,6 +13,7 @@ from importlib import import_module
 EXPERIMENTS = {
     "echigo": "sightline.experiments.echigo:reproduce",
     "fringe": "sightline.experiments.fringe:reproduce",
+    "tomasi-zhang": "sightline.experiments.tomasi_zhang:reproduce",
 }
 
 

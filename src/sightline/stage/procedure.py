@@ -212,7 +212,8 @@ def center_least_squares(rig: Rig, meter, near_distance: float, far_distance: fl
                          angles=np.radians([-35.0, -17.5, 0.0, 17.5, 35.0]), tolerance: float = 0.05,
                          max_moves: int = 4) -> CenteringRun:
     """Least-squares centering: fit ``ê`` to misalignments at several angles, move by ``−ê``, repeat
-    until ``|ê|`` is below ``tolerance`` (mm) (or ``max_moves`` moves)."""
+    until ``|ê|`` is below ``tolerance`` (mm) or no component is significant (within 2σ of zero), or
+    after ``max_moves`` moves."""
     run = CenteringRun("least_squares")
     angles = np.asarray(angles, float)
     for _ in range(max_moves + 1):
@@ -223,7 +224,9 @@ def center_least_squares(rig: Rig, meter, near_distance: float, far_distance: fl
         rnd = {"alpha_deg": np.degrees(al).tolist(), "fit": fit.to_dict()}
         run.rounds.append(rnd)
         run.estimate = fit.eccentricity
-        if fit.magnitude < tolerance or run.moves >= max_moves:
+        insignificant = bool(np.all(np.abs(fit.eccentricity) < 2 * fit.std))
+        rnd["significant"] = not insignificant
+        if fit.magnitude < tolerance or insignificant or run.moves >= max_moves:
             rnd["move_mm"] = [0.0, 0.0]
             break
         rig.move(*fit.move)
