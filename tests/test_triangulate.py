@@ -1,0 +1,120 @@
+"""Batched closed-form ray triangulation against the single-point geometry version; Jacobians of rig refinement."""
+
+import numpy as np
+import pytest
+
+from sightline.geometry import closest_point_to_rays
+from sightline.measure.triangulate import RayTable, closest_points_to_rays
+from sightline.models import CameraModel
+
+
+def test_batch_matches_single_point_version():
+    rng = np.random.default_rng(0)
+    M, K = 200, 4
+    C = rng.normal(0, 100, (M, K, 3))
+    X = rng.normal(0, 10, (M, 3))
+    D = X[:, None, :] - C + rng.normal(0, 0.05, (M, K, 3))
+    D[::7, 3] = np.nan                                      # some bundles with 3 rays
+    Xb, dist, n = closest_points_to_rays(C, D)
+    for m in range(0, M, 13):
+        ok = np.isfinite(D[m, :, 0])
+        Xs, ds = closest_point_to_rays(C[m, ok], D[m, ok])
+        np.testing.assert_allclose(Xb[m], Xs, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(dist[m, ok], ds, rtol=0, atol=1e-9)
+        assert n[m] == ok.sum()
+    assert np.isnan(dist[::7, 3]).all()
+
+
+def test_exact_rays_meet_at_the_point_and_weights():
+    rng = np.random.default_rng(1)
+    X = rng.normal(0, 5, (50, 3))
+    C = np.array([[100.0, 0, -300], [-100, 0, -300], [0, 100, -300]])
+    D = X[:, None, :] - C[None]
+    Xb, dist, _ = closest_points_to_rays(C, D)
+    np.testing.assert_allclose(Xb, X, atol=1e-9)
+    assert np.nanmax(dist) < 1e-9
+    w = np.ones((50, 3))
+    w[:, 2] = 0
+    Xw, dw, _ = closest_points_to_rays(C, D + rng.normal(0, 1e-3, D.shape), w)
+    assert np.isnan(dw[:, 2]).all()
+    Xs, _ = closest_point_to_rays(C[:2], (D + 0)[0, :2])
+    assert np.isfinite(Xw).all()
+
+
+def test_degenerate_bundles_give_nan():
+    C = np.zeros((3, 2, 3))
+    C[:, 1, 0] = 1.0
+    D = np.tile([0.0, 0.0, 1.0], (3, 2, 1))                 # parallel rays
+    D[1, 1] = [np.nan] * 3                                    # a single ray
+    X, dist, n = closest_points_to_rays(C, D)
+    assert np.isnan(X).all() and (n == 0).all()
+
+
+def test_shape_errors():
+    from sightline.errors import ShapeError
+
+    with pytest.raises(ShapeError, match="directions must be"):
+        closest_points_to_rays(np.zeros((2, 3)), np.zeros((2, 3)))
+    with pytest.raises(ShapeError, match="do not match"):
+        closest_points_to_rays(np.zeros((4, 3, 3)), np.zeros((2, 3, 3)))
+
+
+def test_ray_table_matches_exact_unprojection():
+    m = CameraModel.create("opencv5", (200, 160), fx=800, fy=800, k1=-0.2, k2=0.1, p1=1e-3, p2=-5e-4)
+    t = RayTable(m)
+    rng = np.random.default_rng(3)
+    px = rng.uniform([0, 0], [199, 159], (500, 2))
+    r_exact = m.unproject(px)
+    r_tab = t.rays(px)
+    ang_px = np.linalg.norm(r_exact - r_tab, axis=1) * 800
+    assert ang_px.max() < 1e-3
+    assert np.isnan(t.rays(np.array([[-1.0, 5.0]]))).all()
+
+
+def test_rig_refine_jacobian_matches_central_differences():
+    """The analytic residual Jacobian of refine_rig's problem (through the engine's residual function)."""
+    from sightline.calibrate import rig_refine as rr
+    from sightline.calibrate.engine import Problem
+
+    captured = {}
+    orig = Problem.__init__
+
+    def spy(self, blocks, residuals, **kw):
+        captured["blocks"], captured["fn"] = blocks, residuals
+        orig(self, blocks, residuals, **kw)
+
+    rng = np.random.default_rng(4)
+    cams = []
+    for k in range(3):
+        m = CameraModel.create("pinhole", (400, 400), fx=1000, fy=1000)
+        C = np.array([80.0 * np.cos(2 * k), 80.0 * np.sin(2 * k), -300.0])
+        from sightline.synth.fringe import look_at
+
+        rv, tv = look_at(C, (0, 0, 0))
+        cams.append((m, rv, tv))
+    X = rng.normal(0, 10, (120, 3)) * [1, 1, 0.2]
+    pix = np.stack([m.project(X, rv, tv) for m, rv, tv in cams], 1) + rng.normal(0, 0.1, (120, 3, 2))
+    Problem.__init__ = spy
+    try:
+        rr.refine_rig(cams, pix, min_points=100)
+    finally:
+        Problem.__init__ = orig
+    vals = {b.name: b.value.copy() for b in captured["blocks"]}
+    vals["extrinsics"] = vals["extrinsics"] + rng.normal(0, 1e-3, vals["extrinsics"].shape)
+    r0, J = captured["fn"](vals)
+    h = 1e-6
+    for name in ("extrinsics", "points"):
+        v = vals[name]
+        for j in range(v.shape[-1]):
+            if name == "points":
+                dv = np.zeros_like(v)
+                dv[:, j] = h
+                rp, _ = captured["fn"]({**vals, name: v + dv})
+                rm, _ = captured["fn"]({**vals, name: v - dv})
+                np.testing.assert_allclose((rp - rm) / (2 * h), J[name][:, j], atol=1e-6)
+            else:
+                dv = np.zeros_like(v)
+                dv[j] = h
+                rp, _ = captured["fn"]({**vals, name: v + dv})
+                rm, _ = captured["fn"]({**vals, name: v - dv})
+                np.testing.assert_allclose((rp - rm) / (2 * h), J[name][:, j], atol=1e-5)
