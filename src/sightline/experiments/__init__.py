@@ -14,6 +14,7 @@ EXPERIMENTS = {
     "echigo": "sightline.experiments.echigo:reproduce",
     "fringe": "sightline.experiments.fringe:reproduce",
     "tomasi-zhang": "sightline.experiments.tomasi_zhang:reproduce",
+    "scheimpflug": "sightline.experiments.scheimpflug:reproduce",
 }
 
 
