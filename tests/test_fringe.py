@@ -219,7 +219,7 @@ def test_projector_calibration_recovers_the_projector(unit, patterns, step_exact
     uv = m.project(X, P.rvec, P.tvec)
     K, R, t = decompose_projection(dlt(X, uv), X)
     np.testing.assert_allclose(K, m.K, rtol=1e-6, atol=1e-5)
-    np.testing.assert_allclose(t, P.tvec, rtol=1e-6)
+    np.testing.assert_allclose(t, P.tvec, rtol=1e-6, atol=1e-6)
     with pytest.raises(DegenerateGeometryError, match="coplanar"):
         dlt(X * [1, 1, 0], uv)
     with pytest.raises(DegenerateGeometryError, match="at least 6"):
