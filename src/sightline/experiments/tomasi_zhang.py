@@ -66,7 +66,7 @@ CHOICES = {
     "binary": "rounds of three images at −35°, 0, +35°; per axis a move of ±step by the response's sign; first "
               "step 4 mm, halved per round; stop when the step is below 0.03 mm",
     "least_squares": "five images at −35, −17.5, 0, 17.5, 35°; exact model fitted by the engine; move by −ê; "
-                     "stop when |ê| < 0.05 mm",
+                     "stop when |ê| < 0.05 mm or no component is significant (2σ)",
 }
 
 
@@ -252,4 +252,5 @@ def format_table(res: TomasiZhangResult) -> str:
         lines += ["", f"Eccentric mount {e['true_eccentricity_mm']:g} mm: estimated {e['estimated_eccentricity_mm']:.3f} "
                   f"mm (error {100 * e['relative_error']:.1f} %), center spread {e['center_spread_mm']:.3f} mm, "
                   f"pan error {e['pan_error_deg']:.4f} deg"]
+    lines += ["", "choices the paper leaves open:"] + [f"  {k}: {v}" for k, v in res.choices.items()]
     return "\n".join(lines)
