@@ -179,3 +179,50 @@ def stripe_circle_points(line, conics, center, direction=None):
             raise DegenerateGeometryError(f"the stripe misses circle {k}") from None
         out.append(pq[::-1])
     return np.array(out)
+
+
+@dataclass(frozen=True)
+class StripeView:
+    """A calibration image with the laser on: the target's features and the stripe on it."""
+
+    name: str
+    target: object           #: :class:`sightline.observations.View` of the concentric target's features
+    center: np.ndarray       #: (2,) image ``o`` of the circle center
+    conics: np.ndarray       #: (n, 3, 3) circle conics
+    stripe: np.ndarray       #: (m, 2) stripe centers on the target (inliers of the line fit)
+    line: np.ndarray         #: (3,) stripe line
+    line_rms: float          #: rms of the stripe centers about the line, px
+    crossings: np.ndarray    #: (n, 2, 2) ``a1, b1`` per circle (a1 on the +u side of o)
+    center_offset: float     #: distance of ``o`` from the stripe line, px
+    diameter_angle: float    #: smallest image angle between the stripe line and a diameter line, degrees
+
+
+def detect_stripe_view(image, target, name: str = "image", *, background=None, sigma: float = 2.0,
+                       **stripe_options) -> StripeView:
+    """Target features, stripe centers and ``a1, b1`` of one laser-on calibration image.
+
+    Stripe centers are kept within the outermost circle's image (the target's printed area) and
+    outside 2σ + 1 px of the dark lines' image, then fitted by :func:`fit_stripe_line`.
+    """
+    from sightline.detect.concentric import detect_concentric, sampson_distance
+
+    det = detect_concentric(image, target, sigma=sigma)
+    sd = stripe_centers(image, background=background, **stripe_options)
+    P = sd.points
+    Couter = det.conics[-1]
+    # inside the outer circle: the conic's sign at the center
+    x = np.c_[P, np.ones(len(P))]
+    sgn0 = np.sign(np.array([*det.center, 1.0]) @ Couter @ np.array([*det.center, 1.0]))
+    inside = np.sign(np.sum(x * (x @ Couter.T), 1)) == sgn0
+    away = np.ones(len(P), bool)
+    for C in det.conics:
+        away &= np.abs(sampson_distance(C, P)) > 2 * sigma + 1
+    for l in det.lines:
+        away &= np.abs(P @ l[:2] + l[2]) > 2 * sigma + 1
+    # a stripe that runs along a diameter keeps the points on the dark line (the robust fit copes)
+    P = P[inside & away] if (inside & away).sum() >= 50 else P[inside]
+    line, keep, rms = fit_stripe_line(P)
+    off = float(abs(line[:2] @ det.center + line[2]))
+    cross = stripe_circle_points(line, det.conics, det.center)
+    ang = min(np.degrees(np.arccos(min(1.0, abs(line[:2] @ l[:2])))) for l in det.lines)
+    return StripeView(name, det.view(name), det.center, det.conics, P[keep], line, rms, cross, off, float(ang))

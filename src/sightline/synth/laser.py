@@ -333,6 +333,13 @@ def poses_with_stripe_through_center(model, target, normal, offset, n: int, seed
             rot = Rotation.from_rotvec(theta * np.array([np.cos(phi), np.sin(phi), 0.0])) * \
                 Rotation.from_rotvec([0.0, 0.0, psi])
             rvec = rot.as_rotvec()
+            # keep the stripe at least 15° (in the target plane) away from both diameters
+            Rm = rot.as_matrix()
+            g = np.cross(nn, Rm[:, 2])
+            g = Rm.T @ (g / max(np.linalg.norm(g), 1e-12))
+            a = np.degrees(np.arctan2(abs(g[1]), abs(g[0])))
+            if min(a, 90 - a) < 15:
+                continue
             if board_in_view(model, rvec, O, target, margin):
                 out.append((rvec, O.copy()))
                 break

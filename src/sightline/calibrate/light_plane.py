@@ -1,0 +1,309 @@
+"""Light-plane calibration of a line-laser sensor (Liu et al. 2018, METHODS.md §3), and the standard fit.
+
+The light plane is ``n · X + d = 0`` in the camera frame (``|n| = 1``, ``d > 0`` mm: the camera
+center is on the positive side). Two routes, both from :class:`~sightline.detect.stripe.StripeView`
+calibration images (the stripe on the concentric target) whose target poses are known:
+
+**Vanishing** (the paper's). In each pose the stripe passes through the circle center ``O`` and meets
+circle ``k`` at ``A1, B1`` with ``O`` their midpoint, so the vanishing point of the stripe's
+direction is the harmonic conjugate of ``o`` w.r.t. ``a1, b1`` (least squares over all circles,
+:func:`sightline.calibrate.vanishing.line_vanishing_point`). The stripe directions of all poses lie
+in the light plane, so their vanishing points lie on its vanishing line ``l`` and ``n ∝ Kᵀ l``.
+We fit in direction space: ``g_i = K⁻¹ p_i`` (unit), ``n`` the unit vector minimising ``Σ (g_i · n)²``
+— the smallest right singular vector, then refined by the engine (two tangent-plane coordinates of
+``n``) for its standard deviation. Equivalent to fitting ``l`` through the ``p_i`` and ``n = Kᵀ l``,
+but well conditioned when a vanishing point is near infinity. Offset: every stripe center on the
+target is intersected (its ray) with the posed target plane, giving points ``X``; ``d = −n · X``
+averaged per view, then over views (standard deviation from the spread of the views).
+
+**Fit** (the standard alternative): a plane fitted by the engine to all the stripe points ``X`` of
+all poses (orthogonal distances, mm), initialised by total least squares.
+
+Degenerate input, named per view: a stripe within 5° of a diameter in the image (it runs on the dark
+line; left out), a stripe that misses the center by more than ``max_center_px``
+(the harmonic relation does not hold; the view is left out of the normal, kept for the offset and
+the fit), a light plane within ``min_plane_angle_deg`` of the target plane (the stripe is then a
+broad smear and its line ill-defined; the view is left out), all stripe vanishing points (nearly)
+coincident (the light plane is undetermined: error).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sightline.calibrate.engine import Block, Problem
+from sightline.calibrate.vanishing import line_vanishing_point
+from sightline.errors import DegenerateGeometryError, TooFewViewsError
+from sightline.geometry import ray_plane_intersection
+from sightline.geometry.rotations import matrix_from_rotvec
+
+#: a stripe farther than this from the image of the center does not pass through it (px)
+MAX_CENTER_PX = 2.0
+#: views whose target plane is within this angle of the light plane are left out (degrees)
+MIN_PLANE_ANGLE_DEG = 10.0
+#: a stripe within this image angle of a diameter runs on the dark line: its centers are unreliable (degrees)
+MIN_DIAMETER_ANGLE_DEG = 5.0
+#: stripe directions spread less than this (degrees) do not determine the plane
+MIN_DIRECTION_SPREAD_DEG = 2.0
+
+
+@dataclass(frozen=True)
+class LightPlane:
+    """A light plane ``n · X + d = 0`` (camera frame, mm) with its uncertainty."""
+
+    normal: np.ndarray                 #: (3,) unit normal
+    offset: float                      #: d, mm (> 0)
+    normal_std: np.ndarray             #: (3,) standard deviation of each normal component
+    normal_std_deg: float              #: angular standard deviation of the normal (cone radius), degrees
+    offset_std: float                  #: mm
+    method: str = "vanishing"
+
+    def signed_distance(self, X) -> np.ndarray:
+        """n · X + d for points (..., 3), mm."""
+        return np.asarray(X, float) @ self.normal + self.offset
+
+    def angle_deg(self, normal) -> float:
+        """Angle (degrees) between this plane's normal and another normal (sign-free)."""
+        m = np.asarray(normal, float)
+        c = abs(self.normal @ m) / np.linalg.norm(m)
+        return float(np.degrees(np.arccos(np.clip(c, -1, 1))))
+
+    def to_dict(self) -> dict:
+        return {"normal": [float(x) for x in self.normal], "offset": float(self.offset),
+                "normal_std": [float(x) for x in self.normal_std], "normal_std_deg": float(self.normal_std_deg),
+                "offset_std": float(self.offset_std), "method": self.method, "frame": "camera",
+                "equation": "normal . X + offset = 0, X in the camera frame (mm)"}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "LightPlane":
+        n = np.asarray(d["normal"], float)
+        return cls(n / np.linalg.norm(n), float(d["offset"]), np.asarray(d.get("normal_std", [0, 0, 0]), float),
+                   float(d.get("normal_std_deg", 0.0)), float(d.get("offset_std", 0.0)), d.get("method", "?"))
+
+
+def canonical_plane(normal, offset):
+    """(n, d) scaled to |n| = 1 and d ≥ 0."""
+    n = np.asarray(normal, float)
+    k = np.linalg.norm(n)
+    n, d = n / k, float(offset) / k
+    return (-n, -d) if d < 0 else (n, d)
+
+
+def _tangent_basis(n):
+    a = np.eye(3)[np.argmin(np.abs(n))]
+    e1 = np.cross(n, a)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(n, e1)
+
+
+def _normal_of(n0, e1, e2, ab):
+    """n(a, b) = normalize(n0 + a e1 + b e2) and its (3, 2) Jacobian."""
+    v = n0 + ab[0] * e1 + ab[1] * e2
+    k = np.linalg.norm(v)
+    n = v / k
+    P = (np.eye(3) - np.outer(n, n)) / k
+    return n, np.stack([P @ e1, P @ e2], -1)
+
+
+def _std_from_tangent(n, e1, e2, cov2):
+    """Component std (3,) and cone radius (deg) of a normal from the covariance of (a, b)."""
+    B = np.stack([e1, e2], -1)
+    C3 = B @ cov2 @ B.T
+    return np.sqrt(np.maximum(np.diag(C3), 0)), float(np.degrees(np.sqrt(max(np.trace(cov2), 0))))
+
+
+def normal_from_directions(directions):
+    """Unit normal (3,) ⊥ to unit directions (m, 3), m ≥ 2, with its engine std.
+
+    Returns (n, normal_std (3,), normal_std_deg, rms) — rms of ``g · n`` (radians).
+
+    Raises
+    ------
+    DegenerateGeometryError : the directions spread less than :data:`MIN_DIRECTION_SPREAD_DEG`.
+    """
+    G = np.asarray(directions, float).reshape(-1, 3)
+    G = G / np.linalg.norm(G, axis=1, keepdims=True)
+    if len(G) < 2:
+        raise TooFewViewsError(f"the light-plane normal needs stripe directions from at least 2 poses, got {len(G)}")
+    Gs = G * np.sign(G @ G[0])[:, None]
+    spread = np.degrees(np.arccos(np.clip(np.abs(Gs @ Gs.T), 0, 1))).max()
+    if spread < MIN_DIRECTION_SPREAD_DEG:
+        raise DegenerateGeometryError(
+            f"all stripe vanishing points coincide (stripe directions within {spread:.2g}° of each other): the "
+            "light plane is undetermined; turn the target about an axis across the stripe between poses")
+    _, _, vt = np.linalg.svd(G)
+    n0 = vt[-1]
+    e1, e2 = _tangent_basis(n0)
+
+    def res(vals):
+        n, J = _normal_of(n0, e1, e2, vals["normal"])
+        return G @ n, {"normal": G @ J}
+
+    if len(G) == 2:                                   # exact: no residual dof for a std
+        return n0, np.zeros(3), 0.0, 0.0
+    r = Problem([Block("normal", np.zeros(2), ("a", "b"))], res).solve()
+    n, _ = _normal_of(n0, e1, e2, r.values["normal"])
+    std3, cone = _std_from_tangent(n, e1, e2, r.covariance)
+    return n, std3, cone, float(np.sqrt(np.mean(r.residuals**2)))
+
+
+def fit_plane(points, weights=None):
+    """Plane (n, d, normal_std (3,), normal_std_deg, offset_std, rms mm) through points (m, 3), by the engine.
+
+    Orthogonal distances; initialised by total least squares (centroid + smallest singular vector).
+    """
+    X = np.asarray(points, float).reshape(-1, 3)
+    if len(X) < 3:
+        raise DegenerateGeometryError(f"a plane needs at least 3 points, got {len(X)}")
+    c = X.mean(0)
+    _, sv, vt = np.linalg.svd(X - c, full_matrices=False)
+    if sv[1] < 1e-9 * sv[0]:
+        raise DegenerateGeometryError("the stripe points are collinear (one pose only, or all poses put the "
+                                      "stripe on the same line): the plane is undetermined")
+    n0, d0 = canonical_plane(vt[-1], -vt[-1] @ c)
+    e1, e2 = _tangent_basis(n0)
+
+    def res(vals):
+        ab, d = vals["plane"][:2], vals["plane"][2]
+        n, J = _normal_of(n0, e1, e2, ab)
+        return X @ n + d, {"plane": np.c_[X @ J, np.ones(len(X))]}
+
+    r = Problem([Block("plane", np.array([0.0, 0.0, d0]), ("a", "b", "d"))], res).solve()
+    n, _ = _normal_of(n0, e1, e2, r.values["plane"][:2])
+    std3, cone = _std_from_tangent(n, e1, e2, r.covariance[:2, :2])
+    d = float(r.values["plane"][2])
+    n, d = canonical_plane(n, d)
+    return n, d, std3, cone, float(r.std["plane"][2]), float(np.sqrt(np.mean(r.residuals**2)))
+
+
+@dataclass(frozen=True)
+class LightPlaneCalibration:
+    """Result of :func:`calibrate_light_plane`."""
+
+    plane: LightPlane
+    view_names: tuple                  #: views used for the normal (vanishing) / the points (fit)
+    vanishing_points: np.ndarray       #: (V, 3) stripe vanishing points of the normal's views (vanishing)
+    per_view_offset: np.ndarray        #: (V',) d from each view's stripe points, mm
+    points: np.ndarray                 #: (M, 3) the stripe points on the posed target planes, mm
+    rms_mm: float                      #: rms of the stripe points about the plane, mm
+    rejected: tuple = field(default_factory=tuple)    #: (name, reason)
+    warnings: tuple = field(default_factory=tuple)
+
+    def summary(self) -> dict:
+        return {"plane": self.plane.to_dict(), "views": list(self.view_names), "rms_mm": self.rms_mm,
+                "per_view_offset_mm": [float(x) for x in self.per_view_offset],
+                "rejected": [{"name": n, "reason": r} for n, r in self.rejected], "warnings": list(self.warnings)}
+
+
+def stripe_points_on_target(camera, view, rvec, tvec):
+    """3D camera-frame points (m, 3) of a view's stripe centers on its posed target plane (mm)."""
+    R = matrix_from_rotvec(np.asarray(rvec, float))
+    m = R[:, 2]
+    rays = camera.unproject(view.stripe)
+    X, s = ray_plane_intersection(np.zeros(3), rays, m, -m @ np.asarray(tvec, float))
+    return X[np.isfinite(s) & (s > 0)]
+
+
+def stripe_vanishing_point(view, target, image_size) -> np.ndarray:
+    """Unit homogeneous (3,) vanishing point of the stripe's direction in one view (harmonic, LSQ)."""
+    cr = view.crossings
+    return line_vanishing_point(view.center, cr[:, 1], cr[:, 0], np.asarray(target.radii), image_size)
+
+
+def calibrate_light_plane(camera, views, poses, target, *, method: str = "vanishing",
+                          max_center_px: float = MAX_CENTER_PX,
+                          min_plane_angle_deg: float = MIN_PLANE_ANGLE_DEG) -> LightPlaneCalibration:
+    """The light plane from laser-on views of the concentric target with known poses.
+
+    Parameters
+    ----------
+    camera : CameraModel (calibrated; its K maps vanishing points to directions).
+    views : list of :class:`~sightline.detect.stripe.StripeView`.
+    poses : list of (rvec, tvec) ``R_cam_target``, ``t_cam_target`` of the views.
+    target : the concentric target.
+    method : ``"vanishing"`` (normal from the vanishing line, offset from target points) or ``"fit"``
+        (plane fitted to the stripe points of all poses).
+
+    Raises
+    ------
+    TooFewViewsError, DegenerateGeometryError.
+    """
+    views = list(views)
+    poses = list(poses)
+    if len(views) != len(poses):
+        raise DegenerateGeometryError(f"{len(views)} stripe views but {len(poses)} poses")
+    rejected, warnings = [], []
+    usable, pts_per_view, usable_poses = [], [], []
+    for v, (rv, tv) in zip(views, poses):
+        if v.diameter_angle < MIN_DIAMETER_ANGLE_DEG:
+            msg = (f"the stripe runs along a diameter ({v.diameter_angle:.1f}° < {MIN_DIAMETER_ANGLE_DEG:g}°), on the "
+                   "dark line: stripe centers unreliable")
+            rejected.append((v.name, msg))
+            warnings.append(f"{v.name}: {msg}; view left out")
+            continue
+        X = stripe_points_on_target(camera, v, rv, tv)
+        if len(X) < 10:
+            rejected.append((v.name, f"only {len(X)} stripe points on the target"))
+            continue
+        usable.append(v)
+        pts_per_view.append(X)
+        usable_poses.append((rv, tv))
+    # the angle between the light plane and each target plane needs a plane: take a first fit
+    if len(usable) >= 2:
+        try:
+            n_fit = fit_plane(np.concatenate(pts_per_view))[0]
+        except DegenerateGeometryError:
+            n_fit = None
+        if n_fit is not None:
+            keep_v, keep_x = [], []
+            for v, X, (rv, tv) in zip(usable, pts_per_view, usable_poses):
+                m = matrix_from_rotvec(np.asarray(rv, float))[:, 2]
+                ang = np.degrees(np.arccos(min(1.0, abs(m @ n_fit))))
+                if ang < min_plane_angle_deg:
+                    msg = (f"the light plane is within {ang:.1f}° of the target plane (< {min_plane_angle_deg:g}°): "
+                           "stripe line ill-defined")
+                    rejected.append((v.name, msg))
+                    warnings.append(f"{v.name}: {msg}; view left out")
+                    continue
+                keep_v.append(v)
+                keep_x.append(X)
+            usable, pts_per_view = keep_v, keep_x
+    if len(usable) < 2:
+        raise TooFewViewsError(f"the light plane needs at least 2 usable stripe views, got {len(usable)}"
+                               + (" (" + "; ".join(f"{n}: {r}" for n, r in rejected) + ")" if rejected else ""))
+    allX = np.concatenate(pts_per_view)
+    if method == "fit":
+        n, d, std3, cone, dstd, rms = fit_plane(allX)
+        plane = LightPlane(n, d, std3, cone, dstd, "fit")
+        per_view = np.array([-(X @ n).mean() for X in pts_per_view])
+        return LightPlaneCalibration(plane, tuple(v.name for v in usable), np.zeros((0, 3)), per_view, allX, rms,
+                                     tuple(rejected), tuple(warnings))
+    if method != "vanishing":
+        raise DegenerateGeometryError(f"unknown light-plane method {method!r}; known: vanishing, fit")
+    Ki = np.linalg.inv(camera.K)
+    vps, dirs, names = [], [], []
+    for v in usable:
+        if v.center_offset > max_center_px:
+            msg = (f"the stripe misses the circle center by {v.center_offset:.2f} px (> {max_center_px:g} px): "
+                   "no harmonic vanishing point")
+            warnings.append(f"{v.name}: {msg}; view used for the offset only")
+            continue
+        p = stripe_vanishing_point(v, target, camera.image_size)
+        vps.append(p)
+        dirs.append(Ki @ p)
+        names.append(v.name)
+    if len(dirs) < 2:
+        raise TooFewViewsError(f"the light-plane normal needs at least 2 views with the stripe through the center, "
+                               f"got {len(dirs)}" + ("; " + "; ".join(warnings) if warnings else ""))
+    n, std3, cone, _ = normal_from_directions(dirs)
+    per_view = np.array([-(X @ n).mean() for X in pts_per_view])
+    d = float(per_view.mean())
+    if d < 0:
+        n, per_view, d = -n, -per_view, -d
+    dstd = float(per_view.std(ddof=1) / np.sqrt(len(per_view))) if len(per_view) > 1 else 0.0
+    rms = float(np.sqrt(np.mean((allX @ n + d) ** 2)))
+    plane = LightPlane(n, d, std3, cone, dstd, "vanishing")
+    return LightPlaneCalibration(plane, tuple(names), np.array(vps), per_view, allX, rms, tuple(rejected),
+                                 tuple(warnings))

@@ -1,0 +1,143 @@
+"""Measuring with a calibrated line-laser sensor: stripe pixel → ray ∩ light plane.
+
+A :class:`LaserSensor` is a calibrated camera and a light plane ``n · X + d = 0`` in its frame.
+:func:`triangulate` turns stripe centers into 3D points (camera frame, mm);
+:func:`mark_positions` / :func:`mark_distance` find dark marks that interrupt the stripe on a flat
+object and measure the distance between two of them along the stripe.
+
+Marks: the stripe's peak height (background removed, as in
+:func:`sightline.detect.stripe.stripe_centers`) is sampled per column along the stripe line; a
+mark is a run of columns whose height falls below half-way between the bright level (median of the
+stripe) and the mark's lowest value. Its two edges are located to sub-pixel by linear
+interpolation of the half-level crossing, each edge pixel (on the stripe line) is triangulated, and
+the mark's 3D position is the mean of its two edge points (symmetric, so blur and the perspective of
+the mark's width cancel to first order).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from sightline.errors import DegenerateGeometryError, TargetNotFoundError
+from sightline.geometry import ray_plane_intersection
+
+
+@dataclass(frozen=True)
+class LaserSensor:
+    """A calibrated line-laser sensor: camera model + light plane (camera frame)."""
+
+    camera: object                      #: CameraModel
+    normal: np.ndarray                  #: (3,) unit light-plane normal
+    offset: float                       #: d (mm): n · X + d = 0
+    camera_std: dict = field(default_factory=dict)
+    plane_std: dict = field(default_factory=dict)   #: {"normal": (3,), "normal_deg": float, "offset": float}
+    method: str = "vanishing"
+
+
+def triangulate(sensor: LaserSensor, pixels) -> np.ndarray:
+    """3D points (n, 3), camera frame (mm), of stripe pixels (n, 2): ray ∩ light plane (NaN if parallel/behind)."""
+    px = np.asarray(pixels, float).reshape(-1, 2)
+    rays = sensor.camera.unproject(px)
+    X, s = ray_plane_intersection(np.zeros(3), rays, sensor.normal, sensor.offset)
+    X[~(s > 0)] = np.nan
+    return X
+
+
+def _stripe_height(image, *, background=None, tophat: int = 31):
+    img = np.asarray(image, np.float64)
+    if img.ndim == 3:
+        img = cv2.cvtColor(img.astype(np.float32), cv2.COLOR_BGR2GRAY).astype(np.float64)
+    if background is not None:
+        return img - np.asarray(background, np.float64)
+    k = int(tophat) | 1
+    return cv2.morphologyEx(img.astype(np.float32), cv2.MORPH_TOPHAT, np.ones((k, 1), np.uint8)).astype(np.float64)
+
+
+def mark_positions(sensor: LaserSensor, image, *, line=None, background=None, tophat: int = 31,
+                   band: int = 3, min_width_px: float = 3.0):
+    """3D positions (k, 3) of the dark marks crossed by the stripe, in order of increasing u.
+
+    Parameters
+    ----------
+    sensor : the calibrated sensor.
+    image : laser-on image of a flat object carrying dark marks across the stripe.
+    line : optional (3,) image stripe line; default fitted to the stripe centers.
+    background, tophat : background removal (see :func:`sightline.detect.stripe.stripe_centers`).
+    band : half-height (px) of the band around the line searched for the stripe's peak.
+    min_width_px : shorter dark runs are noise.
+
+    Returns
+    -------
+    marks : (k, 3) mm; edges_px : (k, 2, 2) the two edge pixels of each mark.
+    """
+    from sightline.detect.stripe import fit_stripe_line, stripe_centers
+
+    if line is None:
+        sd = stripe_centers(image, background=background, tophat=tophat)
+        line, _, _ = fit_stripe_line(sd.points)
+        u_lo, u_hi = sd.points[:, 0].min(), sd.points[:, 0].max()
+    else:
+        u_lo, u_hi = 0, np.asarray(image).shape[1] - 1
+    if abs(line[1]) < 0.5:
+        raise DegenerateGeometryError("the stripe is steeper than 60° to the image rows; marks are found per column")
+    T = _stripe_height(image, background=background, tophat=tophat)
+    h, w = T.shape
+    u = np.arange(int(np.ceil(u_lo)), int(np.floor(u_hi)) + 1)
+    v = -(line[0] * u + line[2]) / line[1]
+    rows = np.clip(np.rint(v)[:, None].astype(int) + np.arange(-band, band + 1)[None, :], 0, h - 1)
+    hgt = T[rows, u[:, None]].max(1)
+    hi = np.median(hgt[hgt > np.percentile(hgt, 30)])
+    low = hgt < 0.5 * hi
+    # runs of low columns
+    marks, edges = [], []
+    i = 0
+    while i < len(u):
+        if not low[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < len(u) and low[j + 1]:
+            j += 1
+        if i == 0 or j == len(u) - 1 or (j - i + 1) < min_width_px:
+            i = j + 1
+            continue
+        lvl = 0.5 * (hi + hgt[i:j + 1].min())
+        # left edge between i-1 (above) and the first column below lvl
+        a = i
+        while a <= j and hgt[a] >= lvl:
+            a += 1
+        b = j
+        while b >= i and hgt[b] >= lvl:
+            b -= 1
+        if a > b:
+            i = j + 1
+            continue
+        uL = u[a - 1] + (hgt[a - 1] - lvl) / (hgt[a - 1] - hgt[a])
+        uR = u[b] + (hgt[b] - lvl) / (hgt[b] - hgt[b + 1])
+        e = np.array([[uL, -(line[0] * uL + line[2]) / line[1]], [uR, -(line[0] * uR + line[2]) / line[1]]])
+        X = triangulate(sensor, e)
+        marks.append(X.mean(0))
+        edges.append(e)
+        i = j + 1
+    if not marks:
+        raise TargetNotFoundError("no dark mark interrupts the stripe")
+    return np.array(marks), np.array(edges)
+
+
+def mark_distance(sensor: LaserSensor, image, first: int = 0, second: int = -1, **options) -> float:
+    """Distance (mm) along the stripe between two marks (indices in order of u; default first and last)."""
+    marks, _ = mark_positions(sensor, image, **options)
+    if len(marks) < 2:
+        raise TargetNotFoundError(f"found {len(marks)} mark(s) on the stripe; a distance needs two")
+    return float(np.linalg.norm(marks[second] - marks[first]))
+
+
+def profile(sensor: LaserSensor, image, *, background=None, **options):
+    """Stripe centers (n, 2) px and their 3D points (n, 3) mm of one image."""
+    from sightline.detect.stripe import stripe_centers
+
+    sd = stripe_centers(image, background=background, **options)
+    return sd.points, triangulate(sensor, sd.points)
