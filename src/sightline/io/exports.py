@@ -49,7 +49,11 @@ def _camera_model(model) -> CameraModel:
 def _check_exportable(model: CameraModel, fmt: str) -> None:
     spec = model.spec
     other = [n for n in model.param_names if n not in _INTRINSIC_NAMES and n not in OPENCV_DISTORTION_ORDER]
-    if other or not spec.opencv_compatible or spec.has_tilt:
+    if fmt == "opencv-yaml" and model.name == "opencv-tilted":   # OpenCV's own tilt: the 14-coefficient vector
+        other, tilt_ok = [], True
+    else:
+        tilt_ok = False
+    if other or not spec.opencv_compatible or (spec.has_tilt and not tilt_ok):
         what = f"parameter(s) {' '.join(other)}" if other else "a projection OpenCV does not compute"
         raise ExportError(f"model {model.name} has {what}, which {fmt} cannot express; "
                           f"export an OpenCV-compatible model (e.g. opencv5 or opencv8)")
