@@ -156,7 +156,7 @@ def test_skew_against_hand_formula(name):
 def test_distortion_formula_by_hand(name):
     """The radial-tangential (rational) formula written out, independent of OpenCV."""
     if get_spec(name).has_tilt or not isinstance(get_spec(name).distortion, RadTanDistortion):
-        pytest.skip("tilted models have their own hand formulas in tests/test_scheimpflug_model.py")
+        pytest.skip("tilted models have their own hand formulas in tests/test_scheimpflug.py")
     rng = np.random.default_rng(11)
     m = random_model(name, rng)
     c = dict.fromkeys(OPENCV_DISTORTION_ORDER, 0.0)
