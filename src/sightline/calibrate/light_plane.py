@@ -307,3 +307,64 @@ def calibrate_light_plane(camera, views, poses, target, *, method: str = "vanish
     plane = LightPlane(n, d, std3, cone, dstd, "vanishing")
     return LightPlaneCalibration(plane, tuple(names), np.array(vps), per_view, allX, rms, tuple(rejected),
                                  tuple(warnings))
+
+
+@dataclass(frozen=True)
+class SensorCalibration:
+    """Camera + light plane of a line-laser sensor (:func:`calibrate_sensor`)."""
+
+    camera: object                    #: CameraModel
+    camera_std: dict
+    camera_method: str                #: "vanishing-linear", "vanishing" (BA) or "zhang"
+    camera_rms: float                 #: reprojection rms of the target views, px
+    target_names: tuple
+    target_rvecs: np.ndarray
+    target_tvecs: np.ndarray
+    stripe_rvecs: np.ndarray          #: poses of the stripe views (refined with the camera fixed)
+    stripe_tvecs: np.ndarray
+    light: LightPlaneCalibration
+    camera_result: object = field(repr=False, default=None)
+
+    def summary(self) -> dict:
+        return {"camera": {"method": self.camera_method, "parameters": self.camera.as_dict(),
+                           "std": {k: float(v) for k, v in self.camera_std.items()}, "rms_px": self.camera_rms},
+                "light_plane": self.light.summary()}
+
+
+def calibrate_sensor(target_views, stripe_views, target, image_size, *, camera: str = "vanishing",
+                     plane: str = "vanishing", model: str = "pinhole", **options) -> SensorCalibration:
+    """Calibrate camera and light plane from target views and laser-on stripe views.
+
+    Parameters
+    ----------
+    target_views : list of :class:`~sightline.observations.View` of the concentric target.
+    stripe_views : list of :class:`~sightline.detect.stripe.StripeView`.
+    target : the concentric target; image_size : (W, H).
+    camera : ``"vanishing"`` (Liu's linear solution + bundle adjustment), ``"vanishing-linear"`` (the
+        linear solution alone) or ``"zhang"`` (:func:`sightline.calibrate.calibrate_camera`).
+    plane : ``"vanishing"`` or ``"fit"`` (:func:`calibrate_light_plane`).
+    model : camera model name (``pinhole``).
+    options : passed to :func:`calibrate_light_plane`.
+    """
+    from sightline.calibrate.camera import calibrate_camera
+    from sightline.calibrate.vanishing import calibrate_vanishing, poses_from_vanishing_points, refine_poses
+    from sightline.observations import Observations
+
+    target_views = list(target_views)
+    if camera in ("vanishing", "vanishing-linear"):
+        vc = calibrate_vanishing(target_views, target, image_size, model=model, refine=(camera == "vanishing"))
+        cam, std, rms = vc.model, vc.std, vc.rms
+        names, rv, tv = vc.view_names, vc.rvecs, vc.tvecs
+        res = vc
+    elif camera == "zhang":
+        cc = calibrate_camera(Observations(target, image_size, tuple(target_views)), model)
+        cam, std, rms = cc.model, cc.std, cc.rms
+        names, rv, tv = cc.view_names, cc.rvecs, cc.tvecs
+        res = cc
+    else:
+        raise DegenerateGeometryError(f"unknown camera method {camera!r}; known: vanishing, vanishing-linear, zhang")
+    svs = list(stripe_views)
+    srv, stv = poses_from_vanishing_points(cam, [s.target for s in svs], target)
+    srv, stv, _ = refine_poses(cam, [s.target for s in svs], target, srv, stv)
+    light = calibrate_light_plane(cam, svs, list(zip(srv, stv)), target, method=plane, **options)
+    return SensorCalibration(cam, std, camera, rms, tuple(names), rv, tv, srv, stv, light, res)

@@ -12,6 +12,7 @@ from importlib import import_module
 
 EXPERIMENTS = {
     "echigo": "sightline.experiments.echigo:reproduce",
+    "liu": "sightline.experiments.liu:reproduce",
     "fringe": "sightline.experiments.fringe:reproduce",
     "tomasi-zhang": "sightline.experiments.tomasi_zhang:reproduce",
     "scheimpflug": "sightline.experiments.scheimpflug:reproduce",

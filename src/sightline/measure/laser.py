@@ -56,13 +56,26 @@ def _stripe_height(image, *, background=None, tophat: int = 31):
     return cv2.morphologyEx(img.astype(np.float32), cv2.MORPH_TOPHAT, np.ones((k, 1), np.uint8)).astype(np.float64)
 
 
-def mark_positions(sensor: LaserSensor, image, *, line=None, background=None, tophat: int = 31,
-                   band: int = 3, min_width_px: float = 3.0):
+def mark_positions(sensor: LaserSensor, image, **options):
     """3D positions (k, 3) of the dark marks crossed by the stripe, in order of increasing u.
+
+    ``options`` as in :func:`mark_edges`. Returns (marks (k, 3) mm, edges_px (k, 2, 2)).
+    """
+    edges = mark_edges(image, **options)
+    return marks_from_edges(sensor, edges), edges
+
+
+def marks_from_edges(sensor: LaserSensor, edges) -> np.ndarray:
+    """3D mark positions (k, 3) mm: the mean of the triangulated edge pixels (k, 2, 2) of each mark."""
+    e = np.asarray(edges, float).reshape(-1, 2, 2)
+    return triangulate(sensor, e.reshape(-1, 2)).reshape(-1, 2, 3).mean(1)
+
+
+def mark_edges(image, *, line=None, background=None, tophat: int = 31, band: int = 3, min_width_px: float = 3.0):
+    """Sub-pixel edge pixels (k, 2, 2) of the dark marks that interrupt the stripe, in order of u.
 
     Parameters
     ----------
-    sensor : the calibrated sensor.
     image : laser-on image of a flat object carrying dark marks across the stripe.
     line : optional (3,) image stripe line; default fitted to the stripe centers.
     background, tophat : background removal (see :func:`sightline.detect.stripe.stripe_centers`).
@@ -71,7 +84,7 @@ def mark_positions(sensor: LaserSensor, image, *, line=None, background=None, to
 
     Returns
     -------
-    marks : (k, 3) mm; edges_px : (k, 2, 2) the two edge pixels of each mark.
+    (k, 2, 2) the two edge pixels (u, v) of each mark (on the stripe line).
     """
     from sightline.detect.stripe import fit_stripe_line, stripe_centers
 
@@ -92,7 +105,7 @@ def mark_positions(sensor: LaserSensor, image, *, line=None, background=None, to
     hi = np.median(hgt[hgt > np.percentile(hgt, 30)])
     low = hgt < 0.5 * hi
     # runs of low columns
-    marks, edges = [], []
+    edges = []
     i = 0
     while i < len(u):
         if not low[i]:
@@ -117,14 +130,11 @@ def mark_positions(sensor: LaserSensor, image, *, line=None, background=None, to
             continue
         uL = u[a - 1] + (hgt[a - 1] - lvl) / (hgt[a - 1] - hgt[a])
         uR = u[b] + (hgt[b] - lvl) / (hgt[b] - hgt[b + 1])
-        e = np.array([[uL, -(line[0] * uL + line[2]) / line[1]], [uR, -(line[0] * uR + line[2]) / line[1]]])
-        X = triangulate(sensor, e)
-        marks.append(X.mean(0))
-        edges.append(e)
+        edges.append([[uL, -(line[0] * uL + line[2]) / line[1]], [uR, -(line[0] * uR + line[2]) / line[1]]])
         i = j + 1
-    if not marks:
+    if not edges:
         raise TargetNotFoundError("no dark mark interrupts the stripe")
-    return np.array(marks), np.array(edges)
+    return np.array(edges, float)
 
 
 def mark_distance(sensor: LaserSensor, image, first: int = 0, second: int = -1, **options) -> float:

@@ -1,0 +1,209 @@
+"""Liu et al. 2018, Table 2 in simulation: known 100 mm and 200 mm segments measured with the sensor.
+
+The paper calibrates a camera + line laser from 20 images of its concentric-circle target and 20
+images with the stripe through the circle center, then measures two known segments (100 mm and
+200 mm) ten times in all and reports the relative length errors: mean 0.17 % with its vanishing-point
+calibration, 0.34 % with Zhang's intrinsics and the same light-plane method. (Its own table is not
+self-consistent: 99.60 → 0.4 % and 100.88 → 0.12 % cannot both hold; we quote its averages.)
+
+Here every image is rendered (:mod:`sightline.synth`, anti-aliased, blurred, noisy, 8-bit) and the
+full pipeline runs: detection of the target and the stripe, calibration, measurement of the marks on
+the stripe. Every choice the paper leaves open is in :data:`CHOICES` and printed by ``sightline
+reproduce liu``. Nothing is tuned to the paper's figures.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sightline.errors import SightlineError
+
+PAPER = {"vanishing": {"mean_relative_error_pct": 0.17}, "zhang": {"mean_relative_error_pct": 0.34},
+         "segments_mm": [100.0] * 5 + [200.0] * 5,
+         "vanishing_mm": [99.60, 99.86, 100.88, 100.23, 100.11, 199.89, 200.21, 199.90, 199.89, 200.12],
+         "zhang_mm": [100.40, 99.36, 99.48, 100.32, 100.15, 200.15, 199.12, 199.42, 199.89, 200.16],
+         "note": "the paper's per-row errors do not all match its lengths (e.g. 100.88 mm listed as 0.12 %)"}
+
+CAMERA = {"model": "pinhole", "image_size": (1280, 1024), "fx": 2000.0, "fy": 2004.0, "cx": 645.3, "cy": 508.7}
+TARGET_SPEC = "concentric:25,50,75,100:width=2"
+LASER_ORIGIN = (0.0, -200.0, 0.0)
+LASER_NORMAL = (0.02, 0.948, -0.317)
+SHEET_SIGMA_MM = 0.3
+RENDER = {"supersample": 4, "blur": 0.8, "noise": 1.0}
+N_TARGET, N_STRIPE, N_SEGMENTS = 20, 20, 10
+MAX_TRIALS = 3
+
+CHOICES = {
+    "camera": "pinhole 1280x1024 px, fx 2000, fy 2004, (cx, cy) = (645.3, 508.7) px, no distortion (the paper assumes "
+              "negligible distortion; its intrinsics are not legible in the text)",
+    "target": f"{TARGET_SPEC}: circles of radius 25, 50, 75, 100 mm and the two diameters, lines 2 mm wide, black "
+              "(0.1) on white (0.9)",
+    "laser": "light plane through (0, -200, 0) mm in the camera frame (200 mm above the lens), normal ∝ (0.02, 0.948, "
+             "-0.317): it crosses the optical axis at ≈ 600 mm; Gaussian sheet σ = 0.3 mm",
+    "target_views": f"{N_TARGET} laser-off images, target tilted 25–50° about golden-angle-spread axes, rolled ±30°, "
+                    "filling 50–70 % of the image diagonal (≈ 0.5–0.7 m away)",
+    "stripe_views": f"{N_STRIPE} laser-on images with the circle center on the light sheet (as the paper requires), "
+                    "0.45–0.65 m deep, tilt 20–45°, any roll but ≥ 15° between the stripe and a diameter; ambient 0.35, "
+                    "laser peak 0.6 of full scale",
+    "render": "4×4 anti-aliasing, Gaussian blur σ 0.8 px, Gaussian noise σ 1 gray level, 8-bit",
+    "segments": f"{N_SEGMENTS} segments of 100 mm and {N_SEGMENTS} of 200 mm: a white bar with two dark 4 mm marks "
+                "L apart, the laser running along it, its center at a random point of the sheet 0.5–0.6 m deep and "
+                "±40 mm across, tilted ±30° about the bar; length = distance between the mark centers, each the "
+                "mean of its two triangulated edge points (half-level crossings of the stripe height)",
+    "vanishing": "the paper's method: linear vanishing-point intrinsics (LSQ vanishing points over all circles, "
+                 "homogeneous linear system) and extrinsics, light-plane normal from the stripe vanishing points, "
+                 "offset from the stripe points on the posed target (stripe-view poses from the vanishing points, "
+                 "refined with the camera fixed)",
+    "vanishing_refined": "the same after bundle adjustment of intrinsics and poses (engine)",
+    "zhang_vanishing_plane": "the paper's comparison: Zhang's intrinsics (sightline calibrate_camera, pinhole) and the "
+                             "same vanishing light-plane method",
+    "standard": "the issue's standard route: Zhang's intrinsics and a plane fitted to the stripe points of all poses",
+    "trials": f"each trial is a full simulation (≈ 60 renders); at most {MAX_TRIALS} are run whatever --trials asks; "
+              "the table shows trial 0, the summary the mean over trials",
+}
+
+METHODS = {"vanishing": ("vanishing-linear", "vanishing"), "vanishing_refined": ("vanishing", "vanishing"),
+           "zhang_vanishing_plane": ("zhang", "vanishing"), "standard": ("zhang", "fit")}
+
+
+@dataclass
+class LiuResult:
+    setup: dict
+    trials: list = field(default_factory=list)   #: per trial: {method: {...}}
+
+    def to_dict(self) -> dict:
+        t0 = self.trials[0]
+        out = {k: t0[k] for k in METHODS}
+        for k in METHODS:
+            out[k]["mean_over_trials_pct"] = float(np.mean([t[k]["mean_relative_error_pct"] for t in self.trials]))
+        out["paper"] = PAPER
+        out["trials_run"] = len(self.trials)
+        out["setup"] = self.setup
+        return out
+
+
+def _camera():
+    from sightline.models import CameraModel
+
+    c = CAMERA
+    return CameraModel.create(c["model"], c["image_size"], fx=c["fx"], fy=c["fy"], cx=c["cx"], cy=c["cy"])
+
+
+def _laser():
+    n = np.asarray(LASER_NORMAL, float)
+    n = n / np.linalg.norm(n)
+    return n, float(-n @ np.asarray(LASER_ORIGIN))
+
+
+def _trial(seed: int, progress, base: int, total: int):
+    from sightline.calibrate.light_plane import calibrate_sensor
+    from sightline.detect.concentric import detect_concentric
+    from sightline.detect.stripe import detect_stripe_view
+    from sightline.measure.laser import LaserSensor, mark_edges, marks_from_edges
+    from sightline.synth import random_views, render_target
+    from sightline.synth.laser import gauge_bar, poses_with_stripe_through_center, render_scene_stripe, \
+        render_target_stripe
+    from sightline.targets import parse_target
+
+    cam = _camera()
+    target = parse_target(TARGET_SPEC)
+    n, d = _laser()
+    rng = np.random.default_rng(seed)
+    k = base
+
+    def tick(label):
+        nonlocal k
+        k += 1
+        if progress:
+            progress(k, total, label)
+
+    tviews = []
+    for i, (rv, tv) in enumerate(random_views(cam, target, N_TARGET, rng, tilt_range_deg=(25, 50), fill=(0.5, 0.7))):
+        img = render_target(cam, rv, tv, target, seed=rng, **RENDER)
+        tviews.append(detect_concentric(img, target).view(f"target_{i:02d}"))
+        tick("target images")
+    sviews = []
+    for i, (rv, tv) in enumerate(poses_with_stripe_through_center(cam, target, n, d, N_STRIPE, rng,
+                                                                   depth=(450, 650), tilt_deg=(20, 45))):
+        img = render_target_stripe(cam, rv, tv, target, n, d, sheet_sigma=SHEET_SIGMA_MM, seed=rng, **RENDER)
+        sviews.append(detect_stripe_view(img, target, f"stripe_{i:02d}"))
+        tick("stripe images")
+    segs = []
+    for L in [100.0] * N_SEGMENTS + [200.0] * N_SEGMENTS:
+        c = np.array([rng.uniform(-40, 40), 0.0, rng.uniform(500, 600)])
+        face, truth = gauge_bar(n, d, c, L, tilt_deg=rng.uniform(-30, 30))
+        img = render_scene_stripe(cam, [face], n, d, sheet_sigma=SHEET_SIGMA_MM, seed=rng, **RENDER)
+        e = mark_edges(img)
+        if len(e) != 2:
+            raise SightlineError(f"segment image shows {len(e)} marks instead of 2")
+        segs.append((L, e))
+        tick("segment images")
+    out = {}
+    truth_params = cam.as_dict()
+    for name, (cm, pm) in METHODS.items():
+        sc = calibrate_sensor(tviews, sviews, target, cam.image_size, camera=cm, plane=pm)
+        sensor = LaserSensor(sc.camera, sc.light.plane.normal, sc.light.plane.offset)
+        rows = []
+        for L, e in segs:
+            M = marks_from_edges(sensor, e)
+            m = float(np.linalg.norm(M[1] - M[0]))
+            rows.append({"standard_mm": L, "measured_mm": m, "relative_error_pct": 100 * abs(m - L) / L})
+        p = sc.camera.as_dict()
+        out[name] = {
+            "camera": cm, "plane": pm,
+            "mean_relative_error_pct": float(np.mean([r["relative_error_pct"] for r in rows])),
+            "segments": rows,
+            "intrinsics": {k2: float(p[k2]) for k2 in ("fx", "fy", "cx", "cy")},
+            "intrinsics_error": {k2: float(p[k2] - truth_params[k2]) for k2 in ("fx", "fy", "cx", "cy")},
+            "intrinsics_std": {k2: float(sc.camera_std.get(k2, 0.0)) for k2 in ("fx", "fy", "cx", "cy")},
+            "light_plane": sc.light.plane.to_dict(),
+            "normal_error_deg": sc.light.plane.angle_deg(n),
+            "offset_error_mm": float(sc.light.plane.offset - d),
+            "warnings": list(sc.light.warnings),
+        }
+        tick(name)
+    return out
+
+
+def reproduce(trials: int = 1, seed: int = 0, progress=None) -> LiuResult:
+    """Run the simulation (at most :data:`MAX_TRIALS` trials); see the module docstring."""
+    n_trials = max(1, min(int(trials), MAX_TRIALS))
+    per = N_TARGET + N_STRIPE + 2 * N_SEGMENTS + len(METHODS)
+    n, d = _laser()
+    setup = {"choices": CHOICES, "camera": dict(CAMERA, image_size=list(CAMERA["image_size"])),
+             "target": TARGET_SPEC, "light_plane_truth": {"normal": n.tolist(), "offset": d},
+             "trials_requested": int(trials), "seed": int(seed)}
+    res = LiuResult(setup)
+    for t in range(n_trials):
+        res.trials.append(_trial(seed + 1000 * t, progress, t * per, n_trials * per))
+    return res
+
+
+def format_table(result: LiuResult) -> str:
+    d = result.to_dict()
+    v, s = d["vanishing"], d["standard"]
+    vr, z = d["vanishing_refined"], d["zhang_vanishing_plane"]
+    lines = ["Liu et al. 2018, Table 2 in simulation (trial 0): measured length (mm) and relative error",
+             f"{'L':>5} | {'vanishing':>17} | {'vanishing+BA':>17} | {'zhang+vp plane':>17} | {'standard (fit)':>17}"]
+    for i in range(len(v["segments"])):
+        row = [f"{v['segments'][i]['standard_mm']:5.0f}"]
+        for m in (v, vr, z, s):
+            r = m["segments"][i]
+            row.append(f"{r['measured_mm']:9.3f} {r['relative_error_pct']:6.3f} %")
+        lines.append(" | ".join(row))
+    lines.append(f"{'mean':>5} | " + " | ".join(f"{m['mean_relative_error_pct']:15.3f} %" for m in (v, vr, z, s)))
+    lines.append(f"paper: vanishing {PAPER['vanishing']['mean_relative_error_pct']} %, Zhang "
+                 f"{PAPER['zhang']['mean_relative_error_pct']} %")
+    if d["trials_run"] > 1:
+        lines.append(f"mean over {d['trials_run']} trials: " + ", ".join(
+            f"{k} {d[k]['mean_over_trials_pct']:.3f} %" for k in METHODS))
+    lines.append("calibration vs truth (trial 0):")
+    for k in METHODS:
+        e, sd = d[k]["intrinsics_error"], d[k]["intrinsics_std"]
+        lines.append(f"  {k:>22}: dfx {e['fx']:+.2f} dfy {e['fy']:+.2f} dcx {e['cx']:+.2f} dcy {e['cy']:+.2f} px "
+                     f"(std {sd['fx']:.2f} {sd['fy']:.2f} {sd['cx']:.2f} {sd['cy']:.2f}); normal "
+                     f"{d[k]['normal_error_deg']:.4f}° (std {d[k]['light_plane']['normal_std_deg']:.4f}°), offset "
+                     f"{d[k]['offset_error_mm']:+.3f} mm")
+    return "\n".join(lines)
