@@ -110,7 +110,8 @@ def refine_rig(cameras, pixels, *, max_points: int = 5000, seed=0, gauge_camera:
     X0, dist0 = bundle_residuals(cams, rays)
     usable = np.isfinite(X0).all(1) & (np.isfinite(dist0).sum(1) >= 2)
     if max_residual is not None:
-        usable &= np.nanmean(dist0, axis=1) <= max_residual
+        cnt = np.isfinite(dist0).sum(1)
+        usable &= np.nansum(dist0, axis=1) / np.maximum(cnt, 1) <= max_residual
     idx = np.flatnonzero(usable)
     if len(idx) < min_points:
         raise DegenerateGeometryError(f"refine-rig needs at least {min_points} correspondences seen by ≥ 2 cameras "

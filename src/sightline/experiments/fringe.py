@@ -1,0 +1,306 @@
+"""Paper 003 §4–7 on the simulated four-camera Scheimpflug unit: measurement residual before/after the
+extrinsic optimisation, the 1 mm dot grid (spacing, flatness), a sphere, the projector calibration.
+
+Pipeline (every number from rendered images through the full pipeline, nothing tuned to the paper):
+
+1. the unit: :func:`sightline.synth.fringe_rig.four_camera_rig` (issue 6: four Scheimpflug cameras,
+   1024 × 768, 200 mm working distance, 30° views) plus a 1280 × 800 projector above the target
+   center (:func:`sightline.synth.fringe.unit_from_rig`);
+2. the common world frame (§3.4) *as a user would get it*: the 5 × 5 dot target imaged once by all
+   cameras, dots detected (:func:`sightline.detect.dots.detect_dots`), each camera's extrinsics by
+   :func:`sightline.calibrate.rig.calibrate_rig` with the true intrinsics (the intrinsic calibration
+   itself is issue 6's study, reported under ``calibration``);
+3. fringe scans (Gray + N-step, both directions) of a step block and of a sphere, decoded
+   (:mod:`sightline.detect.fringe`), related pixel regions, closed-form ray bundles
+   (:mod:`sightline.measure.triangulate`);
+4. §5: refine-rig on the step-block scan; residuals before/after on that scan and on the held-out
+   sphere scan;
+5. §7: the 1 mm dot grid (21 × 21, 0.5 mm dots) imaged by all cameras under uniform light, dot
+   centers detected, labelled by the nearest projection through the rig, triangulated; neighbour
+   distances vs 1 mm and distances to the fitted plane;
+6. the sphere: points 1 mm or more above the table, algebraic sphere fit with 3σ rejection;
+7. §6: the projector from the refined rig's step + sphere points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+PAPER = {"residual_um": {"before": 20.0, "after": 15.0, "before_std": 12.0, "after_std": 9.0},
+         "dot_spacing_um": {"mean": 3.1, "std": 1.5}, "flatness_um": {"mean": 1.6, "std": 1.2}}
+
+SETTINGS = {
+    "fringe_noise_grey": 1.0, "fringe_blur_px": 0.8, "ambient": 0.08, "gain": 0.8, "image_dtype": "uint8",
+    "phase_steps": 4, "period_px": 16.0, "projector": "1280x800 opencv5 (k1 0.03, k2 -0.01, p1 1e-4, p2 2e-4), ideal "
+    "continuous patterns, straight above the target center at the cameras' mean distance",
+    "dot_image_noise_grey": 1.0, "dot_image_blur_px": 0.8, "dot_supersample": 3,
+    "world_view": "5x5 dots pitch 5 mm, one simultaneous image, noise 1 grey level, blur 0.8 px; the dot "
+                  "coordinates are known only to ±20 µm (uniform, x and y, seeded): the target uncertainty §5 "
+                  "compensates. residual_um.exact_target repeats the residuals with an exact target",
+    "target_error_um": 20.0,
+    "step_block": "16 x 16 x 5 mm block on the table at the target center",
+    "sphere": "radius 8 mm standing on the table at the target center",
+    "dot_grid": "21 x 21 dots, pitch 1 mm, diameter 0.5 mm, exact (the paper's target: ±3 µm)",
+    "refine_rig": "5000 random correspondences of the step scan, gauge: cam1 fixed + baseline component of the "
+                  "farthest camera",
+    "residual": "per point: mean distance to its camera rays; reported: mean and std over points with residual "
+                "< 100 µm (outliers at depth edges are counted in n_outliers)",
+    "correspondence_cell_px": 1.0,
+}
+
+
+@dataclass
+class FringeResult:
+    data: dict
+
+    def to_dict(self) -> dict:
+        return self.data
+
+
+class _UncertainTarget:
+    """The world-view target as the user knows it: nominal dot coordinates off by ±``err`` mm (uniform, x and y)."""
+
+    def __init__(self, target, err, seed):
+        self._t = target
+        self._d = np.random.default_rng(seed).uniform(-err, err, (target.n_features, 2))
+
+    def points(self, ids=None):
+        ids = self._t.ids if ids is None else np.asarray(ids, int)
+        p = self._t.points(ids)
+        p[:, :2] += self._d[ids]
+        return p
+
+    def __getattr__(self, name):
+        return getattr(self._t, name)
+
+
+def _world_rig(rig, seed, target_error_mm=0.0):
+    """§3.4: extrinsics from one simultaneous image of the 5×5 target (detected dots, true intrinsics).
+
+    ``target_error_mm``: the target's dot coordinates are known only to ± this (the uncertainty §5 is
+    meant to compensate); 0: exact."""
+    from sightline.calibrate.rig import calibrate_rig
+    from sightline.detect.dots import detect_dots, turn_ids
+    from sightline.observations import View
+    from sightline.synth import true_pixels
+    from sightline.synth.fringe_rig import world_images
+
+    imgs = world_images(rig, noise=1.0, blur=0.8, supersample=3, seed=seed)
+    views = []
+    for cam, img in zip(rig.cameras, imgs):
+        det = detect_dots(img, rig.target)
+        _, tp = true_pixels(cam.model, cam.rvec, cam.tvec, rig.target)
+        # the quarter turn of the symmetric grid that matches the rig drawing (known layout)
+        best = min(range(4), key=lambda k: np.abs(det.pixels[np.argsort(turn_ids(rig.target, det.ids, k))] - tp).max())
+        views.append(View(cam.name, turn_ids(rig.target, det.ids, best), det.pixels))
+    tgt = _UncertainTarget(rig.target, target_error_mm, seed + 1000) if target_error_mm else rig.target
+    res = calibrate_rig([c.model for c in rig.cameras], views, tgt, [c.name for c in rig.cameras])
+    return [(c.model, np.asarray(c.rvec, float), np.asarray(c.tvec, float)) for c in res.cameras]
+
+
+def _scan(unit, scene, patterns, cameras, seed):
+    from sightline.detect.fringe import decode
+    from sightline.measure.triangulate import correspondences
+    from sightline.synth.fringe import render_fringe
+
+    r = render_fringe(unit, scene, patterns, noise=SETTINGS["fringe_noise_grey"], blur=SETTINGS["fringe_blur_px"],
+                      ambient=SETTINGS["ambient"], gain=SETTINGS["gain"], seed=seed)
+    decs = [decode(img, patterns) for img in r.images]
+    return correspondences(decs, (patterns.width, patterns.height)), r
+
+
+def _residual_stats(cameras, corr, limit=0.1):
+    from sightline.measure.triangulate import triangulate
+
+    c = triangulate(corr, cameras)
+    ok = c.residual < limit
+    return {"mean": 1000 * float(c.residual[ok].mean()), "std": 1000 * float(c.residual[ok].std()),
+            "n": int(ok.sum()), "n_outliers": int((~ok).sum())}, c
+
+
+def _fit_sphere(P):
+    A = np.c_[2 * P, np.ones(len(P))]
+    b = (P ** 2).sum(1)
+    keep = np.ones(len(P), bool)
+    for _ in range(5):
+        sol, *_ = np.linalg.lstsq(A[keep], b[keep], rcond=None)
+        c = sol[:3]
+        r = np.sqrt(sol[3] + c @ c)
+        d = np.linalg.norm(P - c, axis=1) - r
+        s = d[keep].std()
+        new = np.abs(d) < 3 * s
+        if new.sum() == keep.sum():
+            break
+        keep = new
+    return c, r, d[keep]
+
+
+def _dot_grid(unit, cameras, seed):
+    """§7: 1 mm dot grid seen by all cameras; neighbour spacing and flatness of the triangulated centers."""
+    from sightline.detect.dots import detect_dots
+    from sightline.measure.triangulate import world_rays, closest_points_to_rays
+    from sightline.synth.render import render_target
+    from sightline.targets import DotGrid
+
+    target = DotGrid(21, 21, 1.0, 0.5)
+    rng = np.random.default_rng(seed)
+    K = len(cameras)
+    pix = np.full((target.n_features, K, 2), np.nan)
+    for k, (cam_true, cam) in enumerate(zip(unit.cameras, cameras)):
+        img = render_target(cam_true.model, cam_true.rvec, cam_true.tvec, target, supersample=SETTINGS["dot_supersample"],
+                            blur=SETTINGS["dot_image_blur_px"], noise=SETTINGS["dot_image_noise_grey"], seed=rng)
+        det = detect_dots(img, target)
+        # label: nearest projection of the nominal grid through the (calibrated) rig, grid on the table at z = 0
+        pred = cam[0].project(target.points(), cam[1], cam[2])
+        d = np.linalg.norm(pred[:, None, :] - det.pixels[None], axis=-1)
+        j = d.argmin(1)
+        ok = d[np.arange(len(j)), j] < 4.0
+        pix[ok, k] = det.pixels[j[ok]]
+    C, D = world_rays(cameras, pix, table=False)
+    X, dist, n = closest_points_to_rays(C, D)
+    ids = np.arange(target.n_features)
+    r, c = np.divmod(ids, target.cols)
+    devs = []
+    for a, b in ((ids[c < target.cols - 1], ids[c < target.cols - 1] + 1),
+                 (ids[r < target.rows - 1], ids[r < target.rows - 1] + target.cols)):
+        dd = np.linalg.norm(X[a] - X[b], axis=1) - target.pitch
+        devs.append(dd[np.isfinite(dd)])
+    dev = np.concatenate(devs) * 1000
+    good = np.isfinite(X).all(1)
+    Q = X[good]
+    cen = Q.mean(0)
+    nrm = np.linalg.svd(Q - cen)[2][2]
+    flat = np.abs((Q - cen) @ nrm) * 1000
+    return {"dot_spacing_um": {"mean": float(np.mean(np.abs(dev))), "std": float(np.std(dev)),
+                               "bias": float(np.mean(dev)), "max": float(np.max(np.abs(dev))), "n": int(len(dev))},
+            "flatness_um": {"mean": float(np.mean(flat)), "std": float(np.std(flat)), "max": float(flat.max()),
+                            "n": int(len(flat))},
+            "dot_residual_um": float(np.nanmean(dist) * 1000), "dots_seen_by_all": int((n == K).sum())}
+
+
+def reproduce(trials: int = 1, seed: int = 0, progress=None, calibration: bool = True) -> FringeResult:
+    """``sightline reproduce fringe`` (``trials`` is unused: one full run at the stated noise levels)."""
+    from sightline.calibrate.projector import calibrate_projector
+    from sightline.calibrate.rig_refine import refine_rig
+    from sightline.detect.fringe import PatternSet
+    from sightline.measure.triangulate import triangulate
+    from sightline.synth import fringe as sf
+    from sightline.synth.fringe_rig import four_camera_rig
+
+    steps = 7 if calibration else 6
+
+    def tick(i, label):
+        if progress:
+            progress(i, steps, label)
+
+    rig = four_camera_rig()
+    unit = sf.unit_from_rig(rig)
+    ps = PatternSet(unit.projector.model.image_size[0], unit.projector.model.image_size[1],
+                    SETTINGS["phase_steps"], SETTINGS["period_px"])
+    look = np.asarray(rig.look_at, float)
+    cams0 = _world_rig(rig, seed + 1, SETTINGS["target_error_um"] / 1000)
+    cams_exact = _world_rig(rig, seed + 1, 0.0)
+    tick(1, "world frame")
+    step_scene = sf.step_scene(5.0, center_xy=look[:2])
+    sphere = sf.sphere_scene(8.0, center_xy=look[:2])
+    corr_step, _ = _scan(unit, step_scene, ps, cams0, seed + 2)
+    tick(2, "step scan")
+    corr_sph, _ = _scan(unit, sphere, ps, cams0, seed + 3)
+    tick(3, "sphere scan")
+    before_step, _ = _residual_stats(cams0, corr_step)
+    before_sph, _ = _residual_stats(cams0, corr_sph)
+    rr = refine_rig(cams0, corr_step.pixels, max_points=5000, seed=seed, max_residual=0.1)
+    cams1 = rr.cameras
+    after_step, _ = _residual_stats(cams1, corr_step)
+    after_sph, cloud_sph = _residual_stats(cams1, corr_sph)
+    true_step, _ = _residual_stats(unit.cameras, corr_step)
+    exact_before, _ = _residual_stats(cams_exact, corr_step)
+    rr_exact = refine_rig(cams_exact, corr_step.pixels, max_points=5000, seed=seed, max_residual=0.1)
+    exact_after, _ = _residual_stats(rr_exact.cameras, corr_step)
+    tick(4, "refine-rig")
+    # extrinsic errors before / after
+    ext = []
+    for k, (t, a, b) in enumerate(zip(unit.cameras, cams0, cams1)):
+        Ct = t.center
+        ext.append({"camera": unit.names[k],
+                    "center_error_um_before": 1000 * float(np.linalg.norm(-sf.PosedCamera(*a).R.T @ a[2] - Ct)),
+                    "center_error_um_after": 1000 * float(np.linalg.norm(-sf.PosedCamera(*b).R.T @ b[2] - Ct))})
+    dots = _dot_grid(unit, cams1, seed + 4)
+    dots_before = _dot_grid(unit, cams0, seed + 4)
+    tick(5, "dot grid")
+    # sphere fit: points at least 1 mm above the table
+    P = cloud_sph.points[(cloud_sph.points[:, 2] < -1.0) & (cloud_sph.residual < 0.1)]
+    c, r, d = _fit_sphere(P)
+    truth_c = np.asarray(sphere.truth["center"])
+    sph = {"radius_error_um": 1000 * float(r - sphere.truth["radius"]),
+           "center_error_um": 1000 * float(np.linalg.norm(c - truth_c)),
+           "center_error_xyz_um": list(map(float, 1000 * (c - truth_c))),
+           "fit_rms_um": 1000 * float(np.sqrt(np.mean(d ** 2))), "points": int(len(d))}
+    # projector from the refined rig's step + sphere points
+    cs = triangulate(corr_step, cams1)
+    keep_s = cs.residual < 0.05
+    keep_p = cloud_sph.residual < 0.05
+    pc = calibrate_projector(np.r_[cs.points[keep_s], cloud_sph.points[keep_p]],
+                             np.r_[cs.proj[keep_s], cloud_sph.proj[keep_p]], (ps.width, ps.height))
+    with_proj = triangulate(corr_sph, cams1, projector=(pc.model, pc.rvec, pc.tvec))
+    tick(6, "projector")
+    data = {
+        "residual_um": {"before": before_step["mean"], "after": after_step["mean"], "before_std": before_step["std"],
+                        "after_std": after_step["std"], "true_extrinsics": true_step["mean"],
+                        "held_out_sphere": {"before": before_sph["mean"], "after": after_sph["mean"]},
+                        "exact_target": {"before": exact_before["mean"], "after": exact_after["mean"]},
+                        "n_points": before_step["n"], "n_outliers": before_step["n_outliers"]},
+        "dot_spacing_um": dots["dot_spacing_um"], "flatness_um": dots["flatness_um"],
+        "dot_grid_before_refine": {"dot_spacing_um": dots_before["dot_spacing_um"],
+                                   "flatness_um": dots_before["flatness_um"]},
+        "sphere": sph,
+        "projector_rms_px": pc.rms,
+        "projector": {"rms_steps_px": pc.rms_steps, "n_points": pc.n_points, "model": pc.model.as_dict(),
+                      "truth": unit.projector.model.as_dict(),
+                      "sphere_residual_with_projector_um": 1000 * with_proj.mean_residual},
+        "refine_rig": rr.to_dict(), "extrinsic_errors": ext,
+        "paper": PAPER,
+        "setup": {"choices": SETTINGS, "seed": seed, "correspondences_step": len(corr_step),
+                  "correspondences_sphere": len(corr_sph)},
+    }
+    if calibration:
+        try:
+            from sightline.experiments.scheimpflug import calibration_study
+        except ImportError:
+            data["calibration"] = None
+        else:
+            data["calibration"] = calibration_study(seed=seed).to_dict()
+        tick(7, "calibration study")
+    return FringeResult(data)
+
+
+def format_table(result) -> str:
+    d = result.to_dict()
+    p = PAPER
+    rows = [
+        ("mean point-to-ray residual before refine-rig (µm)", f"{d['residual_um']['before']:.2f} ± "
+         f"{d['residual_um']['before_std']:.2f}", f"{p['residual_um']['before']} ± {p['residual_um']['before_std']}"),
+        ("mean point-to-ray residual after refine-rig (µm)", f"{d['residual_um']['after']:.2f} ± "
+         f"{d['residual_um']['after_std']:.2f}", f"{p['residual_um']['after']} ± {p['residual_um']['after_std']}"),
+        ("  … with the true extrinsics (µm)", f"{d['residual_um']['true_extrinsics']:.2f}", "—"),
+        ("  exact world-view target: before → after (µm)", f"{d['residual_um']['exact_target']['before']:.2f} → "
+         f"{d['residual_um']['exact_target']['after']:.2f}", "—"),
+        ("  held-out sphere scan before → after (µm)", f"{d['residual_um']['held_out_sphere']['before']:.2f} → "
+         f"{d['residual_um']['held_out_sphere']['after']:.2f}", "—"),
+        ("1 mm dot grid: neighbour distance |deviation| mean, std (µm)",
+         f"{d['dot_spacing_um']['mean']:.2f}, {d['dot_spacing_um']['std']:.2f}", "3.1, 1.5"),
+        ("1 mm dot grid: distance to fitted plane mean, std (µm)",
+         f"{d['flatness_um']['mean']:.2f}, {d['flatness_um']['std']:.2f}", "1.6, 1.2"),
+        ("sphere r = 8 mm: radius error, center error (µm)",
+         f"{d['sphere']['radius_error_um']:.2f}, {d['sphere']['center_error_um']:.2f}", "—"),
+        ("projector reprojection rms (px)", f"{d['projector_rms_px']:.4f}", "—"),
+    ]
+    w = max(len(r[0]) for r in rows)
+    out = [f"{'quantity':<{w}}  {'sightline':>18}  {'paper':>12}"]
+    out += [f"{a:<{w}}  {b:>18}  {c:>12}" for a, b, c in rows]
+    return "\n".join(out)
+
+
+__all__ = ["reproduce", "format_table", "FringeResult", "SETTINGS", "PAPER"]
