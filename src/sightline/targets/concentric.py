@@ -60,6 +60,9 @@ class ConcentricTarget:
                                   f"{gaps.min():g}")
         if self.diameters is not None and self.diameters < r[-1]:
             raise TargetSpecError(f"the diameters ({self.diameters:g}) must reach the largest circle ({r[-1]:g})")
+        # store the resolved defaults, so equal targets compare equal however they were written
+        object.__setattr__(self, "width", float(w))
+        object.__setattr__(self, "diameters", float(self.diameters if self.diameters is not None else r[-1]))
 
     # ------------------------------------------------------------------ geometry
     @property

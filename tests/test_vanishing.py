@@ -1,0 +1,100 @@
+"""Liu's vanishing-point camera calibration: exactness, degenerate input, accuracy from rendered images."""
+
+import numpy as np
+import pytest
+
+from sightline.calibrate.vanishing import (calibrate_vanishing, harmonic_vanishing_point, intrinsics_from_vanishing_points,
+                                           line_vanishing_point, orthonormalize, pose_from_vanishing_points,
+                                           view_vanishing_points)
+from sightline.errors import DegenerateGeometryError, TooFewViewsError
+from sightline.geometry import matrix_from_rotvec
+from sightline.synth import fronto_parallel_views, random_views, synthetic_observations
+from test_laser_fixtures import CAM, TARGET, target_data
+
+
+def _true_vp(R, axis):
+    v = CAM.K @ R[:, axis]
+    return v / np.linalg.norm(v)
+
+
+def _rel(a, b):
+    """Relative distance of two homogeneous points (sign-free)."""
+    a = a / np.linalg.norm(a)
+    b = b / np.linalg.norm(b)
+    return min(np.linalg.norm(a - b), np.linalg.norm(a + b))
+
+
+def test_harmonic_conjugate_vanishing_point_is_exact():
+    poses = random_views(CAM, TARGET, 6, 3, tilt_range_deg=(10, 60))
+    for rv, tv in poses:
+        R = matrix_from_rotvec(rv)
+        for axis in (0, 1):
+            for Rk in TARGET.radii:
+                e = np.eye(3)[axis] * Rk
+                a, b, o = CAM.project(np.stack([e, -e, np.zeros(3)]) @ R.T + tv)
+                p = harmonic_vanishing_point(o, a, b)
+                assert _rel(p, _true_vp(R, axis)) < 1e-9
+            # the all-circle least-squares estimate reduces to it on exact data
+            pts = CAM.project(np.array([[0, 0, 0]] + [np.eye(3)[axis] * s * r for s in (1, -1) for r in TARGET.radii])
+                              @ R.T + tv)
+            n = len(TARGET.radii)
+            p2 = line_vanishing_point(pts[0], pts[1 + n:], pts[1:1 + n], np.array(TARGET.radii), CAM.image_size)
+            assert _rel(p2, _true_vp(R, axis)) < 1e-9
+
+
+@pytest.mark.parametrize("variant", ["homogeneous", "paper"])
+def test_linear_intrinsics_and_poses_exact_without_noise(variant):
+    poses = random_views(CAM, TARGET, 5, 4, tilt_range_deg=(20, 50))
+    obs, truth = synthetic_observations(CAM, TARGET, poses)
+    P, Q = zip(*(view_vanishing_points(v, TARGET, CAM.image_size) for v in obs.views))
+    K = intrinsics_from_vanishing_points(P, Q, CAM.image_size, variant)
+    assert np.allclose(K, CAM.K, rtol=1e-9, atol=1e-7)
+    for v, (rv, tv), p, q in zip(obs.views, poses, P, Q):
+        R, t = pose_from_vanishing_points(K, p, q, v, TARGET)
+        # equal up to the target's quarter-turn symmetry: same plane normal and center
+        Rt = matrix_from_rotvec(rv)
+        assert np.allclose(R[:, 2], Rt[:, 2], atol=1e-9) and np.allclose(t, tv, rtol=1e-9)
+
+
+def test_orthonormalize_gives_a_rotation():
+    M = matrix_from_rotvec([0.3, -0.2, 0.5]) + 1e-3 * np.arange(9).reshape(3, 3)
+    R = orthonormalize(M)
+    assert np.allclose(R.T @ R, np.eye(3), atol=1e-12) and np.isclose(np.linalg.det(R), 1)
+
+
+def test_fronto_parallel_views_are_rejected_by_name():
+    fp = fronto_parallel_views(CAM, TARGET, 2, distance=420)
+    tilted = random_views(CAM, TARGET, 4, 6, tilt_range_deg=(25, 45))
+    obs, _ = synthetic_observations(CAM, TARGET, fp + tilted, noise=0.02, seed=1)
+    cal = calibrate_vanishing(obs.views, TARGET, CAM.image_size)
+    names = [n for n, r in cal.rejected if "fronto-parallel" in r]
+    assert names == ["view_000.png", "view_001.png"]
+    obs2, _ = synthetic_observations(CAM, TARGET, fp + tilted[:3], noise=0.02, seed=1)
+    with pytest.raises(TooFewViewsError, match=r"at least 4 tilted views, got 3.*view_000.png: fronto-parallel"):
+        calibrate_vanishing(obs2.views, TARGET, CAM.image_size)
+
+
+def test_degenerate_system_is_named():
+    # the same orientation 4 times: one equation repeated
+    rv = np.array([0.5, 0.1, 0.2])
+    obs, _ = synthetic_observations(CAM, TARGET, [(rv, np.array([0, 0, 400.0 + 10 * k])) for k in range(4)])
+    P, Q = zip(*(view_vanishing_points(v, TARGET, CAM.image_size) for v in obs.views))
+    with pytest.raises(DegenerateGeometryError, match="degenerate"):
+        intrinsics_from_vanishing_points(P, Q, CAM.image_size)
+
+
+def test_intrinsics_from_rendered_images():
+    """Acceptance: linear solution within 1 % (fx, fy) and 2 px (cx, cy); refined within 3 std."""
+    _, _, views = target_data()
+    cal = calibrate_vanishing(views, TARGET, CAM.image_size)
+    assert not cal.rejected
+    lin, ref, std = cal.linear.as_dict(), cal.model.as_dict(), cal.std
+    truth = CAM.as_dict()
+    for k in ("fx", "fy"):
+        assert abs(lin[k] / truth[k] - 1) < 0.01, (k, lin[k])
+    for k in ("cx", "cy"):
+        assert abs(lin[k] - truth[k]) < 2.0, (k, lin[k])
+    for k in ("fx", "fy", "cx", "cy"):
+        assert std[k] > 0
+        assert abs(ref[k] - truth[k]) < 3 * std[k], (k, ref[k], std[k])
+    assert cal.rms < cal.rms_linear and cal.rms < 0.1
