@@ -178,11 +178,17 @@ class Problem:
             else:
                 raise SightlineError(f"cannot fix {name!r}: ambiguous between blocks {owners}; use block.column")
         items = {}
+        for bn in fixed_items or {}:
+            if bn not in self.blocks or not self.blocks[bn].per_item:
+                raise SightlineError(f"fixed_items names {bn!r}, which is not a per-item block")
         for bn, b in self.blocks.items():
             if b.per_item:
                 m = np.zeros(len(b.value), bool)
                 if fixed_items and bn in fixed_items:
-                    m[np.asarray(fixed_items[bn], dtype=int)] = True
+                    k = np.asarray(fixed_items[bn], dtype=int).reshape(-1)
+                    if k.size and (k.min() < -len(m) or k.max() >= len(m)):
+                        raise SightlineError(f"fixed_items[{bn!r}]: item index out of range 0..{len(m) - 1}")
+                    m[k] = True
                 items[bn] = m
         return masks, items
 
