@@ -159,6 +159,8 @@ class CameraModel:
         P = np.asarray(points, float)
         if P.shape[-1] != 3:
             raise ShapeError(f"points must be (..., 3), got {P.shape}")
+        if rvec is None and tvec is not None:
+            rvec = np.zeros(3)
         has_pose = rvec is not None
         if has_pose:
             rvec = np.asarray(rvec, float)
