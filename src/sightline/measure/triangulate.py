@@ -64,15 +64,20 @@ def closest_points_to_rays(origins, directions, weights=None, *, min_rays: int =
     Dz = np.where(finite[..., None], D, 0.0)
     Cz = np.where(finite[..., None], C, 0.0)
     sw = w.sum(1)
-    # A = Σ w (I − d dᵀ), b = Σ w (C − d (d·C))
-    wd = w[..., None] * Dz
-    S = np.einsum("mki,mkj->mij", wd, Dz)
-    A = sw[:, None, None] * np.eye(3) - S
-    dc = np.einsum("mki,mki->mk", Dz, Cz)
-    b = np.einsum("mk,mki->mi", w, Cz) - np.einsum("mki,mk->mi", wd, dc)
+    # A = Σ w (I − d dᵀ), b = Σ w (C − d (d·C)), by components (elementwise over (M, K): fast)
+    dx, dy, dz = Dz[..., 0], Dz[..., 1], Dz[..., 2]
+    wx, wy, wz = w * dx, w * dy, w * dz
+    a = sw - (wx * dx).sum(1)
+    bb = -(wx * dy).sum(1)
+    c = -(wx * dz).sum(1)
+    d = sw - (wy * dy).sum(1)
+    e = -(wy * dz).sum(1)
+    f = sw - (wz * dz).sum(1)
+    cx, cy, cz = Cz[..., 0], Cz[..., 1], Cz[..., 2]
+    dc = dx * cx + dy * cy + dz * cz
+    b = np.stack([(w * cx).sum(1) - (wx * dc).sum(1), (w * cy).sum(1) - (wy * dc).sum(1),
+                  (w * cz).sum(1) - (wz * dc).sum(1)], -1)
     # symmetric 3x3 inverse by cofactors (exact, and far faster than a batched LAPACK call)
-    a, bb, c = A[:, 0, 0], A[:, 0, 1], A[:, 0, 2]
-    d, e, f = A[:, 1, 1], A[:, 1, 2], A[:, 2, 2]
     c00 = d * f - e * e
     c01 = c * e - bb * f
     c02 = bb * e - c * d
@@ -89,8 +94,9 @@ def closest_points_to_rays(origins, directions, weights=None, *, min_rays: int =
         ok = (det > (tr / 3) ** 3 / cond_max) & (finite.sum(1) >= min_rays) & (sw > 0)
     X = np.where(ok[:, None], X, np.nan)
     r = X[:, None, :] - C
-    along = np.einsum("mki,mki->mk", r, D)
-    dist = np.linalg.norm(r - along[..., None] * D, axis=-1)
+    along = (r * D).sum(-1)
+    perp = r - along[..., None] * D
+    dist = np.sqrt((perp * perp).sum(-1))
     dist = np.where((w > 0) & ok[:, None], dist, np.nan)
     return X, dist, finite.sum(1) * ok
 

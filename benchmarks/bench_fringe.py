@@ -1,0 +1,78 @@
+"""Benchmark: decode + triangulate a four-camera 1 MP fringe scan (Gray + 4-step, both directions), one core.
+
+Run with one BLAS/OpenMP thread::
+
+    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 MKL_NUM_THREADS=1 python benchmarks/bench_fringe.py
+
+Set-up: :func:`sightline.synth.fringe.demo_unit` with four 1024 × 1024 opencv5 cameras and a
+1280 × 800 projector, a step block (16 × 16 × 5 mm) on a plane, noise 1 grey level, blur 0.8 px,
+uint8 images; 4 steps + 8 / 7 Gray frames in x / y (no white/black/gamma frames: 23 frames per
+camera). Rendering is not timed. Timed, best of 3: decoding of all cameras, correspondences (related
+pixel regions), triangulation. The per-model ray tables (built once per rig) are timed separately.
+Peak memory: ``tracemalloc`` peak of numpy allocations over one decode + triangulate pass.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import tracemalloc
+
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(var, "1")
+
+import numpy as np  # noqa: E402
+
+from sightline.detect.fringe import PatternSet, decode  # noqa: E402
+from sightline.measure.triangulate import RayTable, _TABLES, correspondences, triangulate  # noqa: E402
+from sightline.synth import fringe as sf  # noqa: E402
+
+
+def main():
+    unit = sf.demo_unit((1024, 1024), (1280, 800))
+    ps = PatternSet(1280, 800, 4, 16.0, gamma_levels=0)
+    frames = [n for n in ps.frame_names if n.startswith(("phase_", "gray_"))]
+    t0 = time.perf_counter()
+    r = sf.render_fringe(unit, sf.step_scene(5.0), ps, frames=frames, noise=1.0, blur=0.8, seed=0)
+    t_render = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for c in unit.cameras:
+        _TABLES[hash(c.model)] = RayTable(c.model)
+    t_table = time.perf_counter() - t0
+
+    def run():
+        t = [time.perf_counter()]
+        decs = [decode(img, ps) for img in r.images]
+        t.append(time.perf_counter())
+        corr = correspondences(decs, (ps.width, ps.height))
+        t.append(time.perf_counter())
+        cloud = triangulate(corr, unit.cameras)
+        t.append(time.perf_counter())
+        return np.diff(t), cloud, decs
+
+    best = None
+    for _ in range(3):
+        dt, cloud, decs = run()
+        best = dt if best is None else np.minimum(best, dt)
+    tracemalloc.start()
+    run()
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    input_mb = sum(a.nbytes for img in r.images for a in img.values()) / 2**20
+    rows = [("cameras × pixels", f"4 × {1024 * 1024:,}"), ("frames per camera", str(len(frames))),
+            ("input images (MiB)", f"{input_mb:.0f}"),
+            ("decode, 4 cameras (s)", f"{best[0]:.3f}"), ("correspondences (s)", f"{best[1]:.3f}"),
+            ("triangulation (s)", f"{best[2]:.3f}"), ("decode + triangulate total (s)", f"{best.sum():.3f}"),
+            ("target (s)", "≤ 1.0"), ("ray tables, once per rig (s)", f"{t_table:.3f}"),
+            ("rendering, not timed (s)", f"{t_render:.1f}"), ("points", f"{len(cloud):,}"),
+            ("valid pixels", f"{sum(int(d.mask.sum()) for d in decs):,}"),
+            ("mean residual (µm)", f"{1000 * cloud.mean_residual:.2f}"),
+            ("peak memory, tracemalloc (MiB)", f"{peak / 2**20:.0f}")]
+    w = max(len(a) for a, _ in rows)
+    print("| quantity | value |\n|---|---|")
+    for a, b in rows:
+        print(f"| {a:<{w}} | {b} |")
+
+
+if __name__ == "__main__":
+    main()
