@@ -296,7 +296,7 @@ def export(camera, fmt, output):
 
 # ======================================================================================== issue 3
 # Echigo's line calibration, Tsai's method, paper reproductions (added as one block; see
-# docs/cli_additions.md). Helpers are prefixed _i3_ to stay out of the way of other sections.
+# docs/cli.md). Helpers are prefixed _i3_ to stay out of the way of other sections.
 def _i3_pair(text: str, what: str):
     try:
         a, b = (float(x) for x in text.split(","))
