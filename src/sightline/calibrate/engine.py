@@ -494,7 +494,6 @@ class _SparseNE:
         return float(0.5 * (-step @ self.g + step @ (self.damping * step)))
 
     def covariance(self):
-        n = self.A.shape[0]
         A = self.A.toarray()
         try:
             C = np.linalg.inv(A)

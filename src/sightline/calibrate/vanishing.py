@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sightline.calibrate.camera import POSE_COLUMNS, _camera_problem  # noqa: F401  (the one BA problem)
+from sightline.calibrate.camera import _camera_problem  # the one bundle-adjustment problem
 from sightline.calibrate.engine import EngineResult
 from sightline.errors import DegenerateGeometryError, TooFewViewsError
 from sightline.geometry import harmonic_conjugate
