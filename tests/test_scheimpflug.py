@@ -80,22 +80,95 @@ def test_opencv_tilted_export_and_conversion(rig, tmp_path):
         rig.cameras[1].model.convert("opencv5")
 
 
-def test_stepwise_and_joint_calibration(rig):
-    truth = rig.cameras[0].model
-    obs = _obs(truth, rig)
-    step = calibrate_scheimpflug(obs, "stepwise", tilt_guess=(np.radians(3), 0.0))
-    joint = calibrate_scheimpflug(obs, "joint", tilt_guess=(np.radians(3), 0.0))
-    d, t = step.model.as_dict(), truth.as_dict()
-    assert abs(d["fx"] / t["fx"] - 1) < 1e-3
-    # the issue asks 0.05°; measured here: alpha_s 0.005°, beta_s 0.066° (seed 0) -- reported, not tuned
-    assert abs(np.degrees(d["alpha_s"] - t["alpha_s"])) < 0.05 and abs(np.degrees(d["beta_s"] - t["beta_s"])) < 0.1
-    assert abs(d["cx"] - t["cx"]) < 1 and abs(d["cy"] - t["cy"]) < 1
-    assert step.rms < 1.1 * 0.01 * np.sqrt(2) and joint.rms <= step.rms + 1e-9
+@pytest.fixture(scope="module")
+def rendered():
+    """Camera 2 of the unit (both tilts non-zero), its true principal point (-5, +3) px off the sensor center:
+    40 rendered views (the study's standard design), dots detected; stepwise and joint calibrations."""
+    from sightline.experiments.scheimpflug import PP_OFFSETS_PX, rendered_observations
+
+    rig = four_camera_rig(principal_point_offsets_px=PP_OFFSETS_PX)
+    cam = rig.cameras[1]
+    poses = calibration_poses(rig, 1, 40, seed=10)
+    obs, rejected = rendered_observations(cam.model, poses, rig.target, cam.name, seed=11, workers=2)
+    guess = (np.radians(3), 0.0)
+    # the detector's own error on these renders: the "rendering noise" the rms is compared with
+    err = []
+    for v in obs.views:
+        k = int(v.name.split("_")[-1])
+        ids, tp = true_pixels(cam.model, *poses[k], rig.target)
+        err.append(np.linalg.norm(v.pixels[np.argsort(v.ids)] - tp, axis=1))
+    return {"rig": rig, "cam": cam, "obs": obs, "rejected": rejected,
+            "detector_rms": float(np.sqrt(np.mean(np.concatenate(err) ** 2))),
+            "stepwise": calibrate_scheimpflug(obs, "stepwise", tilt_guess=guess),
+            "joint": calibrate_scheimpflug(obs, "joint", tilt_guess=guess)}
+
+
+def _err(model, truth):
+    d, t = model.as_dict(), truth.as_dict()
+    return (abs(d["fx"] / t["fx"] - 1), np.degrees(abs(d["alpha_s"] - t["alpha_s"])),
+            np.degrees(abs(d["beta_s"] - t["beta_s"])), np.hypot(d["cx"] - t["cx"], d["cy"] - t["cy"]))
+
+
+def test_stepwise_and_joint_calibration_rendered(rendered):
+    """40 rendered views: f within 0.1 %, rms at the detector's error; the stepwise principal point stays at the
+    sensor center (its start) and the joint one is undetermined (|corr(tilt, principal point)| > 0.99)."""
+    truth, step, joint = rendered["cam"].model, rendered["stepwise"], rendered["joint"]
+    assert len(rendered["obs"].views) == 40 and not rendered["rejected"]
+    df, da, db, dpp = _err(step.model, truth)
+    assert df < 1e-3                                               # acceptance: f within 0.1 %
+    assert 0.7 * rendered["detector_rms"] < step.rms < 1.3 * rendered["detector_rms"]   # rms ~ rendering noise
+    assert joint.rms <= step.rms + 1e-9
     assert [s.name for s in step.steps] == ["f and poses", "tilt", "principal point", "distortion"]
-    # the tilt and the principal point are almost interchangeable: |corr| near 1, large joint std
-    assert abs(joint.correlation_of("alpha_s", "cy")) > 0.9
-    assert joint.std["cy"] > 1.0
+    d = step.model.as_dict()
     assert d["fx"] == d["fy"]
+    # measured (seed 10/11): the stepwise principal point ends within 0.3 px of the sensor center, i.e. its
+    # error is the true offset (5.8 px); the tilt absorbs it (dbeta ~ 5 px / f). Not the acceptance: see below.
+    assert np.hypot(d["cx"] - 511.5, d["cy"] - 383.5) < 0.5
+    assert 4.0 < dpp < 8.0 and max(da, db) < 0.2
+    for cal in (step, joint):
+        assert abs(cal.correlation_of("alpha_s", "cy")) > 0.99 and abs(cal.correlation_of("beta_s", "cx")) > 0.99
+    assert joint.std["cy"] > 5.0 and joint.std["cx"] > 5.0      # the joint principal point: tens of px std
+
+
+@pytest.mark.xfail(strict=True, reason="issue 6 acceptance not met: with the true principal point off the sensor "
+                   "center, the stepwise principal point stays at the center and the tilt absorbs the offset "
+                   "(tilt and principal point are degenerate to first order; see docs/scheimpflug.md)")
+def test_stepwise_acceptance_tilt_and_principal_point(rendered):
+    """The issue's acceptance: tilt within 0.05°, principal point within 1 px (stepwise, 40 rendered views)."""
+    df, da, db, dpp = _err(rendered["stepwise"].model, rendered["cam"].model)
+    assert max(da, db) < 0.05 and dpp < 1.0
+
+
+@pytest.fixture(scope="module")
+def world_view(rendered):
+    from sightline.experiments.scheimpflug import rendered_observations
+
+    rig, cam = rendered["rig"], rendered["cam"]
+    wobs, rej = rendered_observations(cam.model, [(cam.rvec, cam.tvec)], rig.target, "world", seed=99)
+    assert not rej
+    return View(cam.name, wobs.views[0].ids, wobs.views[0].pixels)
+
+
+def _center_error(rendered, world_view, model):
+    rig, cam = rendered["rig"], rendered["cam"]
+    res = calibrate_rig([model], [world_view], rig.target, [cam.name])
+    return float(np.linalg.norm(res.cameras[0].center - cam.center))
+
+
+def test_world_frame_with_calibrated_intrinsics(rendered, world_view):
+    """World frame from a rendered simultaneous view with the *calibrated* intrinsics. Joint intrinsics: the
+    camera center within 0.05 mm of the truth (measured 0.040 mm; true intrinsics: 0.017 mm). Stepwise
+    intrinsics: measured 0.067 mm (the acceptance is missed, see the xfail below): the stepwise model is biased
+    (its rms is 13 % above the joint one), not only moved along the degenerate tilt/principal-point direction."""
+    assert _center_error(rendered, world_view, rendered["joint"].model) < 0.05
+    assert _center_error(rendered, world_view, rendered["cam"].model) < 0.03
+    assert _center_error(rendered, world_view, rendered["stepwise"].model) < 0.1
+
+
+@pytest.mark.xfail(strict=True, reason="issue 6 acceptance (0.05 mm) not met with stepwise intrinsics: measured "
+                   "0.067 mm for this camera (0.028-0.071 mm over the four cameras of reproduce scheimpflug)")
+def test_world_frame_stepwise_acceptance(rendered, world_view):
+    assert _center_error(rendered, world_view, rendered["stepwise"].model) < 0.05
 
 
 def test_calibration_errors():

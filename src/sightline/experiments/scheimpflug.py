@@ -12,9 +12,11 @@ moved off the sensor center (the stepwise strategy's start assumes it at the cen
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+
+from sightline.errors import SightlineError
 
 
 @dataclass(frozen=True)
@@ -26,9 +28,11 @@ class CalibrationStudy:
     offset_pp: dict
     settings: dict
 
+    extra: dict = field(default_factory=dict)   #: acceptance summary, view-design study, world rejections
+
     def to_dict(self) -> dict:
         return {"settings": self.settings, "cameras": self.cameras, "world": self.world, "dot_bias": self.dot_bias,
-                "conversion": self.conversion, "principal_point_off_center": self.offset_pp}
+                "conversion": self.conversion, "principal_point_off_center": self.offset_pp, **self.extra}
 
 
 def _errors(model, truth):
@@ -59,108 +63,274 @@ def _labelled(det, target, truth_pixels):
     return best[1]
 
 
+def _fit_distance(model, target, R, c3, dist, margin=8.0):
+    """The smallest depth >= ``dist`` (steps of 5 %) at which the tilted target is wholly in view."""
+    from sightline.synth.views import board_in_view
+
+    for _ in range(60):
+        t = np.array([0.0, 0.0, dist]) - R.apply(c3)
+        if board_in_view(model, R.as_rotvec(), t, target, margin):
+            return t
+        dist *= 1.05
+    raise SightlineError(f"cannot place the {target.kind} target in view of the {model.image_size} image")
+
+
 def dot_bias_study(model, target, tilt_deg=40.0, n=6, noise=1.0, seed=0, distance=None):
-    """Raw and corrected dot-center errors (px) against the exact projections, target tilted ``tilt_deg``."""
+    """Raw and corrected dot-center errors (px) against the exact projections, target tilted ``tilt_deg``.
+
+    ``distance`` (target unit) is where the target center is put on the optical axis; None: where the
+    untilted target spans 80 % of the image height. A view the tilted target does not fit in is
+    moved back (5 % steps) until it does; a view whose grid is not found is reported, not fatal.
+    """
     from scipy.spatial.transform import Rotation
 
     from sightline.detect.dots import detect_dots
+    from sightline.errors import TargetNotFoundError
     from sightline.synth import render_target, true_pixels
 
     rng = np.random.default_rng(seed)
     c3 = np.array([(target.cols - 1) * target.pitch / 2, (target.rows - 1) * target.pitch / 2, 0.0])
-    dist = distance if distance is not None else 0.8 * model.get("fx") * target.pitch * target.cols / model.image_size[0]
-    raw, cor = [], []
+    x0, x1, y0, y1 = target.extent
+    dist0 = distance if distance is not None else model.get("fy") * max(x1 - x0, y1 - y0) / (0.8 * model.image_size[1])
+    raw, cor, rejected, depths = [], [], [], []
     for k in range(n):
         a = 2 * np.pi * k / n + 0.3
         R = Rotation.from_rotvec(np.radians(tilt_deg) * np.array([np.cos(a), np.sin(a), 0.0]))
-        t = np.array([0.0, 0.0, dist]) - R.apply(c3)
+        t = _fit_distance(model, target, R, c3, dist0)
+        depths.append(float(t[2] + R.apply(c3)[2]))
         img = render_target(model, R.as_rotvec(), t, target, supersample=4, blur=0.8, noise=noise, seed=rng)
-        det = detect_dots(img, target)
+        try:
+            det = detect_dots(img, target)
+        except TargetNotFoundError as exc:
+            rejected.append({"view": k, "reason": str(exc)})
+            continue
         _, tp = true_pixels(model, R.as_rotvec(), t, target)
         order = [int(np.argmin(np.linalg.norm(det.raw - p, axis=1))) for p in tp]
         raw.append(np.linalg.norm(det.raw[order] - tp, axis=1))
         cor.append(np.linalg.norm(det.pixels[order] - tp, axis=1))
+    if not raw:
+        raise SightlineError(f"the dot grid was found in none of the {n} bias views: {rejected[0]['reason']}")
     raw, cor = np.concatenate(raw), np.concatenate(cor)
-    return {"tilt_deg": tilt_deg, "views": n, "noise": noise, "raw_rms_px": float(np.sqrt(np.mean(raw**2))),
+    return {"tilt_deg": tilt_deg, "views": n - len(rejected), "rejected_views": rejected, "noise": noise,
+            "depth_range": [min(depths), max(depths)],
+            "raw_rms_px": float(np.sqrt(np.mean(raw**2))),
             "corrected_rms_px": float(np.sqrt(np.mean(cor**2))), "raw_max_px": float(raw.max()),
             "corrected_max_px": float(cor.max()),
             "ratio": float(np.sqrt(np.mean(raw**2)) / np.sqrt(np.mean(cor**2)))}
 
 
-def calibration_study(n_cameras: int = 4, views: int = 40, seed: int = 0, noise: float = 1.0, supersample: int = 3,
-                      progress=None, tilt_guess_deg=(3.0, 0.0)) -> CalibrationStudy:
-    """The full study (a few minutes: ``views × n_cameras`` rendered images). See the module docstring."""
-    from sightline.calibrate.rig import calibrate_rig
-    from sightline.calibrate.scheimpflug import calibrate_scheimpflug, fit_model
+#: the true principal points of the study's cameras, px from the sensor center (a lens is never centered)
+PP_OFFSETS_PX = ((6.0, -4.0), (-5.0, 3.0), (4.0, 5.0), (-3.0, -6.0))
+#: acceptance of issue 6 (stepwise, 40 rendered views per camera)
+ACCEPTANCE = {"tilt_deg": 0.05, "principal_point_px": 1.0, "f_rel_pct": 0.1, "world_center_mm": 0.05}
+#: view designs compared (calibration_poses keywords): the standard one and large, varied tilts and depths
+DESIGNS = {"standard: tilt 5-40 deg, depth 0.9-1.1 WD": {"tilt_range_deg": (5.0, 40.0), "depth_range": (0.9, 1.1)},
+           "large tilts 30-50 deg about all in-plane axes, depth 0.6-1.4 WD":
+               {"tilt_range_deg": (30.0, 50.0), "depth_range": (0.6, 1.4), "margin": 10.0}}
+
+
+def _render_detect(job):
+    """Worker: render one view (cropped ray tracing) and detect its dots → (k, ids, pixels) or (k, reason)."""
     from sightline.detect.dots import detect_dots
     from sightline.errors import TargetNotFoundError
+    from sightline.synth import true_pixels
+    from sightline.synth.fringe_rig import render_views
+
+    k, model, pose, target, noise, supersample, seed = job
+    img = render_views(model, [pose], target, noise=noise, supersample=supersample, seed=seed, crop=True)[0]
+    try:
+        det = detect_dots(img, target)
+    except TargetNotFoundError as exc:
+        return k, None, str(exc)
+    _, tp = true_pixels(model, *pose, target)
+    ids = _labelled(det, target, tp)
+    err = np.abs(det.pixels[np.argsort(ids)] - tp).max()
+    if err > 0.5:
+        return k, None, f"dots found but not labelled like the target (max error {err:.2f} px)"
+    return k, ids, det.pixels
+
+
+def _map(fn, jobs, workers):
+    if workers <= 1 or len(jobs) < 4:
+        return [fn(j) for j in jobs]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as ex:
+        return list(ex.map(fn, jobs, chunksize=max(1, len(jobs) // (4 * workers))))
+
+
+def rendered_observations(model, poses, target, name, *, noise=1.0, supersample=3, seed=0, workers=1):
+    """Render ``poses`` through ``model``, detect the dots (bias-corrected): (Observations, rejected list).
+
+    A view whose grid is not found (or not labelled as the target) is reported in ``rejected`` as
+    ``{"view", "reason"}`` and left out; the others are labelled by the known layout.
+    """
+    from sightline.observations import Observations, View
+
+    seeds = np.random.SeedSequence(seed).spawn(len(poses))
+    jobs = [(k, model, p, target, noise, supersample, np.random.default_rng(s)) for k, (p, s) in
+            enumerate(zip(poses, seeds))]
+    views, rejected = [], []
+    for k, ids, px in sorted(_map(_render_detect, jobs, workers), key=lambda r: r[0]):
+        if ids is None:
+            rejected.append({"view": f"{name}_{k:02d}", "reason": px})
+        else:
+            views.append(View(f"{name}_{k:02d}", ids, px))
+    return Observations(target, model.image_size, tuple(views),
+                        tuple((r["view"], r["reason"]) for r in rejected)), rejected
+
+
+def _world_entries(label, models, wviews, rig, names):
+    from sightline.calibrate.rig import calibrate_rig
+
+    res = calibrate_rig(models, wviews, rig.target, names)
+    out = []
+    for c in res.cameras:
+        t = rig.camera(c.name)
+        out.append({"intrinsics": label, "name": c.name, "center_error_mm": float(np.linalg.norm(c.center - t.center)),
+                    "center_error_xyz_mm": list(map(float, c.center - t.center)),
+                    "center_std_mm": list(map(float, c.center_std)), "rms_px": c.rms})
+    return out
+
+
+def _calibrate_both(obs, truth, guess):
+    from sightline.calibrate.scheimpflug import calibrate_scheimpflug
+
+    step = calibrate_scheimpflug(obs, "stepwise", tilt_guess=guess)
+    joint = calibrate_scheimpflug(obs, "joint", tilt_guess=guess)
+    return step, joint, {"stepwise": _cal_entry(step, truth), "joint": _cal_entry(joint, truth)}
+
+
+def _projected_obs(model, poses, target, sigma, seed):
     from sightline.observations import Observations, View
     from sightline.synth import true_pixels
-    from sightline.synth.fringe_rig import calibration_poses, four_camera_rig, render_views, world_images
 
-    rig = four_camera_rig(n_cameras=n_cameras)
+    rng = np.random.default_rng(seed)
+    vs = []
+    for k, (r, t) in enumerate(poses):
+        ids, tp = true_pixels(model, r, t, target)
+        vs.append(View(f"v{k}", ids, tp + rng.normal(0, sigma, tp.shape)))
+    return Observations(target, model.image_size, tuple(vs))
+
+
+def _acceptance(cameras, world):
+    out = {}
+    for s in ("stepwise", "joint"):
+        e = [c[s]["errors"] for c in cameras]
+        tilt = max(max(abs(x["alpha_s_deg"]), abs(x["beta_s_deg"])) for x in e)
+        pp = max(np.hypot(x["cx_px"], x["cy_px"]) for x in e)
+        f = max(abs(x["f_rel_pct"]) for x in e)
+        wc = max(w["center_error_mm"] for w in world if w["intrinsics"] == f"{s} intrinsics")
+        out[s] = {"max_tilt_error_deg": tilt, "max_principal_point_error_px": pp, "max_f_error_pct": f,
+                  "max_world_center_error_mm": wc,
+                  "tilt_met": tilt <= ACCEPTANCE["tilt_deg"], "principal_point_met": pp <= ACCEPTANCE["principal_point_px"],
+                  "f_met": f <= ACCEPTANCE["f_rel_pct"], "world_center_met": wc <= ACCEPTANCE["world_center_mm"],
+                  "rms_px": [c[s]["rms_px"] for c in cameras]}
+    out["bounds"] = dict(ACCEPTANCE)
+    return out
+
+
+def calibration_study(n_cameras: int = 4, views: int = 40, seed: int = 0, noise: float = 1.0, supersample: int = 3,
+                      progress=None, tilt_guess_deg=(3.0, 0.0), principal_point_offsets_px=PP_OFFSETS_PX,
+                      design_study: bool = True, workers: int | None = None) -> CalibrationStudy:
+    """The full study (≈ 2–3 min on 2 cores: ``views × n_cameras`` rendered images and more). See the module
+    docstring. ``principal_point_offsets_px``: the true principal points off the sensor center (None: at it);
+    ``design_study``: also compare view designs (40 more renders); ``workers``: render processes (default: the
+    CPU count, at most 4)."""
+    import os
+
+    from sightline.calibrate.scheimpflug import fit_model
+    from sightline.observations import View
+    from sightline.synth.fringe_rig import calibration_poses, four_camera_rig
+
+    workers = min(4, os.cpu_count() or 1) if workers is None else int(workers)
+    rig = four_camera_rig(n_cameras=n_cameras, principal_point_offsets_px=principal_point_offsets_px)
     guess = tuple(np.radians(tilt_guess_deg))
-    out, models = [], []
-    n_steps = n_cameras + 1
+    out, step_models, joint_models = [], [], []
+    n_steps = n_cameras + 3
+    tick = progress or (lambda *a: None)
     for i, cam in enumerate(rig.cameras):
         poses = calibration_poses(rig, i, views, seed=seed + 10 * i)
-        imgs = render_views(cam.model, poses, rig.target, noise=noise, supersample=supersample, seed=seed + 10 * i + 1)
-        vs = []
-        rejected = 0
-        for k, img in enumerate(imgs):
-            try:
-                det = detect_dots(img, rig.target)
-            except TargetNotFoundError:
-                rejected += 1
-                continue
-            _, tp = true_pixels(cam.model, *poses[k], rig.target)
-            vs.append(View(f"{cam.name}_{k:02d}", _labelled(det, rig.target, tp), det.pixels))
-        obs = Observations(rig.target, cam.model.image_size, tuple(vs))
-        step = calibrate_scheimpflug(obs, "stepwise", tilt_guess=guess)
-        joint = calibrate_scheimpflug(obs, "joint", tilt_guess=guess)
-        models.append(step.model)
-        out.append({"name": cam.name, "truth": cam.model.as_dict(), "views": len(vs), "rejected_views": rejected,
-                    "stepwise": _cal_entry(step, cam.model), "joint": _cal_entry(joint, cam.model)})
-        if progress:
-            progress(i + 1, n_steps, cam.name)
-    # the world frame from one simultaneous view, with the stepwise intrinsics
-    wimgs = world_images(rig, noise=noise, supersample=supersample, seed=seed + 99)
-    wviews = []
-    for cam, img in zip(rig.cameras, wimgs):
-        det = detect_dots(img, rig.target)
-        _, tp = true_pixels(cam.model, cam.rvec, cam.tvec, rig.target)
-        wviews.append(View(cam.name, _labelled(det, rig.target, tp), det.pixels))
+        obs, rejected = rendered_observations(cam.model, poses, rig.target, cam.name, noise=noise,
+                                              supersample=supersample, seed=seed + 10 * i + 1, workers=workers)
+        step, joint, entry = _calibrate_both(obs, cam.model, guess)
+        step_models.append(step.model)
+        joint_models.append(joint.model)
+        pp0 = ((cam.model.image_size[0] - 1) / 2, (cam.model.image_size[1] - 1) / 2)
+        out.append({"name": cam.name, "truth": cam.model.as_dict(),
+                    "truth_principal_point_offset_px": [cam.model.get("cx") - pp0[0], cam.model.get("cy") - pp0[1]],
+                    "views": len(obs.views), "rejected_views": rejected, **entry})
+        tick(i + 1, n_steps, cam.name)
+    # the world frame from one simultaneous view, with the calibrated (and, for reference, the true) intrinsics
+    wobs, wrej = [], []
+    for i, cam in enumerate(rig.cameras):
+        o, rej = rendered_observations(cam.model, [(cam.rvec, cam.tvec)], rig.target, f"{cam.name}_world",
+                                       noise=noise, supersample=supersample, seed=seed + 99 + i, workers=1)
+        wobs.append(o)
+        wrej += [{"camera": cam.name, **r} for r in rej]
+    keep = [i for i, o in enumerate(wobs) if o.views]
+    wviews = [View(rig.cameras[i].name, wobs[i].views[0].ids, wobs[i].views[0].pixels) for i in keep]
+    names = [rig.cameras[i].name for i in keep]
     world = []
-    for label, ms in (("stepwise intrinsics", models), ("true intrinsics", [c.model for c in rig.cameras])):
-        res = calibrate_rig(ms, wviews, rig.target, [c.name for c in rig.cameras])
-        for c, t in zip(res.cameras, rig.cameras):
-            world.append({"intrinsics": label, "name": c.name, "center_error_mm": float(np.linalg.norm(c.center - t.center)),
-                          "center_error_xyz_mm": list(map(float, c.center - t.center)),
-                          "center_std_mm": list(map(float, c.center_std)), "rms_px": c.rms})
-    if progress:
-        progress(n_steps, n_steps, "world")
-    bias = dot_bias_study(rig.cameras[0].model.replace(alpha_s=0.0, beta_s=0.0, k1=0.0, k2=0.0, p1=0.0, p2=0.0),
-                          rig.target, 40.0, n=6, noise=noise, seed=seed + 7)
+    for label, ms in (("stepwise intrinsics", step_models), ("joint intrinsics", joint_models),
+                      ("true intrinsics", [c.model for c in rig.cameras])):
+        world += _world_entries(label, [ms[i] for i in keep], wviews, rig, names)
+    tick(n_cameras + 1, n_steps, "world")
+    base = rig.cameras[0].model
+    bias = dot_bias_study(base.replace(alpha_s=0.0, beta_s=0.0, k1=0.0, k2=0.0, p1=0.0, p2=0.0,
+                                       cx=(base.image_size[0] - 1) / 2, cy=(base.image_size[1] - 1) / 2),
+                          rig.target, 40.0, n=6, noise=noise, seed=seed + 7, distance=rig.optics.working_distance_mm)
     fit = fit_model(rig.cameras[0].model, "opencv-tilted")
     conv = {"from": "scheimpflug (cam1 truth)", "to": "opencv-tilted", "rms_px": fit.rms_px, "max_px": fit.max_px,
             "tau_deg": [float(np.degrees(fit.model.get("tau_x"))), float(np.degrees(fit.model.get("tau_y")))],
             "model": fit.model.as_dict()}
-    # principal point off the sensor center: exact projections + Gaussian noise at the measured rms
+    # exact projections + Gaussian noise at the rendered calibration's rms (no detector): the same cameras
     cam = rig.cameras[0]
-    off = cam.model.replace(cx=cam.model.get("cx") + 6.0, cy=cam.model.get("cy") - 4.0)
-    rng = np.random.default_rng(seed + 5)
     sigma = out[0]["stepwise"]["rms_px"] / np.sqrt(2)
-    vs = []
-    for k, (r, t) in enumerate(calibration_poses(rig, 0, views, seed=seed)):
-        ids, tp = true_pixels(off, r, t, rig.target)
-        vs.append(View(f"v{k}", ids, tp + rng.normal(0, sigma, tp.shape)))
-    obs = Observations(rig.target, off.image_size, tuple(vs))
-    offset = {"truth_offset_px": [6.0, -4.0], "noise_px": float(sigma),
-              "stepwise": _cal_entry(calibrate_scheimpflug(obs, "stepwise", tilt_guess=guess), off),
-              "joint": _cal_entry(calibrate_scheimpflug(obs, "joint", tilt_guess=guess), off)}
+    obs = _projected_obs(cam.model, calibration_poses(rig, 0, views, seed=seed), rig.target, sigma, seed + 5)
+    offset = {"truth_offset_px": out[0]["truth_principal_point_offset_px"], "noise_px": float(sigma),
+              "observations": "exact projections + Gaussian noise", **_calibrate_both(obs, cam.model, guess)[2]}
+    tick(n_cameras + 2, n_steps, "bias, conversion")
+    design = _design_study(rig, out, guess, views, noise, supersample, seed, workers) if design_study else None
+    tick(n_steps, n_steps, "view designs")
     settings = {"rig": rig.to_dict(), "views_per_camera": views, "noise_grey": noise, "supersample": supersample,
-                "tilt_guess_deg": list(tilt_guess_deg), "seed": seed}
-    return CalibrationStudy(out, world, bias, conv, offset, settings)
+                "tilt_guess_deg": list(tilt_guess_deg), "seed": seed,
+                "principal_point_offsets_px": None if principal_point_offsets_px is None else
+                [list(map(float, p)) for p in principal_point_offsets_px], "render": "cropped ray tracing",
+                "acceptance": dict(ACCEPTANCE)}
+    return CalibrationStudy(out, world, bias, conv, offset, settings,
+                            {"world_rejected_views": wrej, "view_design": design, "acceptance": _acceptance(out, world)})
+
+
+def _design_study(rig, out, guess, views, noise, supersample, seed, workers, camera=1):
+    """Does the view design separate tilt from principal point? Rendered views of one camera under each design
+    of :data:`DESIGNS` (the standard one reuses the main study's camera), then the mechanism on exact
+    projections + noise: the same large-tilt design without lens distortion and with 10× radial distortion."""
+    from sightline.synth.fringe_rig import calibration_poses
+
+    cam = rig.cameras[camera]
+    res = {"camera": cam.name, "rendered": {}, "mechanism": {}}
+    for k, (label, kw) in enumerate(DESIGNS.items()):
+        if k == 0 and kw == {"tilt_range_deg": (5.0, 40.0), "depth_range": (0.9, 1.1)}:
+            e = out[camera]
+            res["rendered"][label] = {"views": e["views"], "stepwise": e["stepwise"], "joint": e["joint"]}
+            continue
+        poses = calibration_poses(rig, camera, views, seed=seed + 500 + k, **kw)
+        obs, rej = rendered_observations(cam.model, poses, rig.target, f"{cam.name}_d{k}", noise=noise,
+                                         supersample=supersample, seed=seed + 600 + k, workers=workers)
+        res["rendered"][label] = {"views": len(obs.views), "rejected_views": rej,
+                                  **_calibrate_both(obs, cam.model, guess)[2]}
+    kw = list(DESIGNS.values())[1]
+    poses = calibration_poses(rig, camera, views, seed=seed + 501, **kw)
+    sigma = out[camera]["stepwise"]["rms_px"] / np.sqrt(2)
+    d = cam.model.as_dict()
+    for label, m in (("as rendered (k1 0.12, k2 -0.4)", cam.model),
+                     ("no lens distortion", cam.model.replace(k1=0.0, k2=0.0, k3=0.0, p1=0.0, p2=0.0)),
+                     ("10x radial distortion", cam.model.replace(k1=10 * d["k1"], k2=10 * d["k2"]))):
+        obs = _projected_obs(m, poses, rig.target, sigma, seed + 700)
+        res["mechanism"][label] = {"noise_px": float(sigma), **_calibrate_both(obs, m, guess)[2]}
+    return res
 
 
 def reproduce(trials: int = 1, seed: int = 0, progress=None):
@@ -184,4 +354,27 @@ def format_table(result) -> str:
                  f"(x{b['ratio']:.1f})")
     c = d["conversion"]
     lines.append(f"scheimpflug -> opencv-tilted: rms {c['rms_px']:.2e} px, max {c['max_px']:.2e} px")
+    for c in d["cameras"]:
+        for r in c["rejected_views"]:
+            lines.append(f"rejected {r['view']}: {r['reason']}")
+    for r in d.get("world_rejected_views", []):
+        lines.append(f"rejected world view of {r['camera']}: {r['reason']}")
+    vd = d.get("view_design")
+    if vd:
+        for group in ("rendered", "mechanism"):
+            for label, e in vd[group].items():
+                for s in ("stepwise", "joint"):
+                    x = e[s]["errors"]
+                    lines.append(f"{group} {vd['camera']} [{label}] {s}: dcx {x['cx_px']:+.2f} dcy {x['cy_px']:+.2f} px, "
+                                 f"dalpha {x['alpha_s_deg']:+.3f}° dbeta {x['beta_s_deg']:+.3f}°, std cy "
+                                 f"{e[s]['std']['cy']:.1f} px, corr(alpha_s,cy) {e[s]['correlations']['alpha_s/cy']:+.4f}")
+    acc = d.get("acceptance")
+    if acc:
+        for s in ("stepwise", "joint"):
+            a = acc[s]
+            lines.append(f"acceptance ({s}): tilt {a['max_tilt_error_deg']:.3f}° ({'met' if a['tilt_met'] else 'MISSED'}), "
+                         f"principal point {a['max_principal_point_error_px']:.2f} px "
+                         f"({'met' if a['principal_point_met'] else 'MISSED'}), f {a['max_f_error_pct']:.3f} % "
+                         f"({'met' if a['f_met'] else 'MISSED'}), world centers {a['max_world_center_error_mm']:.4f} mm "
+                         f"({'met' if a['world_center_met'] else 'MISSED'})")
     return "\n".join(lines)

@@ -158,7 +158,8 @@ def scheimpflug_tilt(R_cam_world, t_cam_world, focal_length_mm: float, plane_poi
 
 
 def four_camera_rig(optics: Optics | None = None, *, n_cameras: int = 4, rolls_deg=(0.0, 7.0, -5.0, 11.0),
-                    azimuth0_deg: float = 45.0, target: DotGrid | None = None) -> FringeRig:
+                    azimuth0_deg: float = 45.0, target: DotGrid | None = None,
+                    principal_point_offsets_px=None) -> FringeRig:
     """The four-camera Scheimpflug unit of paper 003 (see the module docstring for the optics).
 
     Parameters
@@ -167,6 +168,8 @@ def four_camera_rig(optics: Optics | None = None, *, n_cameras: int = 4, rolls_d
     n_cameras : cameras on the circle, evenly spaced in azimuth from ``azimuth0_deg``.
     rolls_deg : mounting roll of each camera about its optical axis (cycled), degrees.
     target : the dot target (default 5 × 5, pitch 5 mm, diameter 2.5 mm).
+    principal_point_offsets_px : optional ``(dx, dy)`` per camera (cycled), px: the principal point moved off
+        the sensor center (a real lens is never centered exactly; default: at the center).
     """
     optics = Optics() if optics is None else optics
     target = DotGrid(5, 5, 5.0, 2.5) if target is None else target
@@ -194,6 +197,9 @@ def four_camera_rig(optics: Optics | None = None, *, n_cameras: int = 4, rolls_d
         f_px = v / optics.pixel_pitch_mm
         model = CameraModel.create("scheimpflug", optics.image_size, fx=f_px, fy=f_px, alpha_s=alpha, beta_s=beta,
                                    **optics.distortion)
+        if principal_point_offsets_px is not None:
+            dx, dy = principal_point_offsets_px[i % len(principal_point_offsets_px)]
+            model = model.replace(cx=model.get("cx") + float(dx), cy=model.get("cy") + float(dy))
         cams.append(RigCamera(f"cam{i + 1}", model, rotvec_from_matrix(R), t))
     return FringeRig(tuple(cams), target, optics, look_at)
 
@@ -215,13 +221,45 @@ def calibration_poses(rig: FringeRig, camera: int | str, n: int = 40, seed=0, *,
 
 
 def render_views(model: CameraModel, poses, target, *, noise: float = 1.0, blur: float = 0.8, supersample: int = 3,
-                 seed=0):
-    """Render the target at each pose; returns a list of uint8 images (H, W)."""
+                 seed=0, crop: bool = False):
+    """Render the target at each pose; returns a list of uint8 images (H, W).
+
+    ``crop=True`` ray-traces only the target's bounding box (its projected outline plus a margin of
+    ``8 + 4·blur`` px) and fills the rest with the background grey plus the same noise — the same
+    image statistically (not bit for bit), several times faster for a small target.
+    """
     from sightline.synth.render import render_target
 
     rng = np.random.default_rng(seed)
-    return [render_target(model, r, t, target, supersample=supersample, blur=blur, noise=noise, seed=rng)
-            for r, t in poses]
+    if not crop:
+        return [render_target(model, r, t, target, supersample=supersample, blur=blur, noise=noise, seed=rng)
+                for r, t in poses]
+    return [_render_cropped(model, r, t, target, supersample, blur, noise, rng) for r, t in poses]
+
+
+def _render_cropped(model, rvec, tvec, target, supersample, blur, noise, rng, black=0.1, white=0.9):
+    """One :func:`render_views` image ray-traced inside the target's bounding box only (see there)."""
+    from sightline.synth.render import render_target
+    from sightline.synth.views import board_outline
+
+    w, h = model.image_size
+    q = board_outline(target, 32) @ matrix_from_rotvec(np.asarray(rvec, float)).T + np.asarray(tvec, float)
+    uv = model.project(q) if np.all(q[:, 2] > 0) else np.full((1, 2), np.nan)
+    if not np.all(np.isfinite(uv)):
+        return render_target(model, rvec, tvec, target, supersample=supersample, blur=blur, noise=noise, seed=rng)
+    pad = 8 + int(np.ceil(4 * blur))
+    x0, y0 = np.maximum(np.floor(uv.min(0)).astype(int) - pad, 0)
+    x1, y1 = np.minimum(np.ceil(uv.max(0)).astype(int) + pad + 1, [w, h])
+    if x1 <= x0 or y1 <= y0:
+        x0, y0, x1, y1 = 0, 0, 1, 1
+    # pixel (u, v) of the crop is (u + x0, v + y0) of the image: shift the principal point (the last stage)
+    sub = model.replace(cx=model.get("cx") - x0, cy=model.get("cy") - y0, image_size=(int(x1 - x0), int(y1 - y0)))
+    patch = render_target(sub, rvec, tvec, target, supersample=supersample, blur=blur, noise=noise, seed=rng)
+    bg = 255.0 * (black + (white - black) * 1.0)
+    img = np.full((h, w), bg) + (rng.normal(0.0, noise, (h, w)) if noise > 0 else 0.0)
+    img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    img[y0:y1, x0:x1] = patch
+    return img
 
 
 def world_images(rig: FringeRig, *, noise: float = 1.0, blur: float = 0.8, supersample: int = 3, seed=0):
