@@ -21,7 +21,15 @@ def supports(spec) -> bool:
 
 
 def project_camera_points(spec, params, q, jacobians: bool):
-    """Pixels (N, 2) of camera-frame points q (N, 3), and optionally d uv/dq (N, 2, 3), d uv/dparams (N, 2, P)."""
+    """Pixels (N, 2) of camera-frame points q (N, 3), and optionally d uv/dq (N, 2, 3), d uv/dparams (N, 2, P).
+
+    Points at or behind the camera (z ≤ 0) give NaN pixels (and meaningless Jacobians), silently.
+    """
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        return _project(spec, params, q, jacobians)
+
+
+def _project(spec, params, q, jacobians):
     fx, fy, cx, cy, s = params[:5]
     dist = dict.fromkeys(OPENCV_DISTORTION_ORDER, 0.0)
     names = spec.distortion.names
@@ -29,8 +37,7 @@ def project_camera_points(spec, params, q, jacobians: bool):
     k1, k2, p1, p2, k3, k4, k5, k6 = (dist[n] for n in OPENCV_DISTORTION_ORDER)
     rational = bool(k4 or k5 or k6) or any(n in names for n in ("k4", "k5", "k6"))
     X, Y, Z = q[:, 0], q[:, 1], q[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        iz = 1.0 / Z
+    iz = 1.0 / Z
     x = X * iz
     y = Y * iz
     xx, yy, xy = x * x, y * y, x * y
