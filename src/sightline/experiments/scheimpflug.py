@@ -1,13 +1,17 @@
 """Paper 003 §3 on the simulated four-camera unit: stepwise vs joint Scheimpflug calibration, world frame,
 dot-center bias and model conversion.
 
-:func:`calibration_study` renders ``views`` dot-target images per camera (synth.fringe_rig), detects
-the dots (bias-corrected), calibrates each camera stepwise and jointly, then puts the cameras in
-the world frame from one simultaneous view, with the stepwise intrinsics. It also measures the
-dot-center bias at 40° tilt with and without correction, fits OpenCV's tilted model to the paper's
-model, and repeats the calibration on exact-projection observations with the principal point
-moved off the sensor center (the stepwise strategy's start assumes it at the center).
-``sightline reproduce scheimpflug``; the fringe experiment reports it under ``calibration``.
+:func:`calibration_study` renders ``views`` dot-target images per camera (synth.fringe_rig; the true
+principal points :data:`PP_OFFSETS_PX` off the sensor center, as real lenses are), detects the dots
+(bias-corrected; a view whose grid is not found is reported under ``rejected_views`` and left out),
+calibrates each camera stepwise and jointly, then puts the cameras in the world frame from one
+rendered simultaneous view with the stepwise, the joint and the true intrinsics. It also measures
+the dot-center bias at 40° tilt with and without correction, fits OpenCV's tilted model to the
+paper's model, repeats camera 1 on exact projections + noise, compares view designs on rendered
+images (``view_design``: does a design separate tilt from principal point?) and the mechanism
+(the same design without and with 10× lens distortion), and sums up the issue's acceptance
+(``acceptance``). ``sightline reproduce scheimpflug``; the fringe experiment reports it under
+``calibration``.
 """
 
 from __future__ import annotations
@@ -222,11 +226,13 @@ def _acceptance(cameras, world):
         pp = max(np.hypot(x["cx_px"], x["cy_px"]) for x in e)
         f = max(abs(x["f_rel_pct"]) for x in e)
         wc = max(w["center_error_mm"] for w in world if w["intrinsics"] == f"{s} intrinsics")
+        tilt, pp, f, wc = float(tilt), float(pp), float(f), float(wc)
         out[s] = {"max_tilt_error_deg": tilt, "max_principal_point_error_px": pp, "max_f_error_pct": f,
                   "max_world_center_error_mm": wc,
-                  "tilt_met": tilt <= ACCEPTANCE["tilt_deg"], "principal_point_met": pp <= ACCEPTANCE["principal_point_px"],
-                  "f_met": f <= ACCEPTANCE["f_rel_pct"], "world_center_met": wc <= ACCEPTANCE["world_center_mm"],
-                  "rms_px": [c[s]["rms_px"] for c in cameras]}
+                  "tilt_met": bool(tilt <= ACCEPTANCE["tilt_deg"]),
+                  "principal_point_met": bool(pp <= ACCEPTANCE["principal_point_px"]),
+                  "f_met": bool(f <= ACCEPTANCE["f_rel_pct"]), "world_center_met": bool(wc <= ACCEPTANCE["world_center_mm"]),
+                  "rms_px": [float(c[s]["rms_px"]) for c in cameras]}
     out["bounds"] = dict(ACCEPTANCE)
     return out
 
