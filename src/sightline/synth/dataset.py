@@ -17,8 +17,6 @@ exact projections of the visible features (pixel-center origin).
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,7 +24,7 @@ import cv2
 import numpy as np
 
 from sightline.errors import FileFormatError, SightlineError
-from sightline.io.atomic import atomic_write_json, provenance
+from sightline.io.atomic import atomic_write_bytes, atomic_write_json, provenance
 from sightline.models import CameraModel
 from sightline.observations import Observations, View
 from sightline.synth.render import render_target, true_pixels
@@ -100,17 +98,7 @@ def _imwrite_atomic(path: Path, image: np.ndarray) -> None:
     ok, buf = cv2.imencode(path.suffix, image)
     if not ok:
         raise SightlineError(f"could not encode image {path}")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix + ".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(buf.tobytes())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    atomic_write_bytes(path, buf.tobytes())
 
 
 def render_dataset(out_dir, model: CameraModel, target, n_views: int, seed: int, *, noise: float, blur: float,
