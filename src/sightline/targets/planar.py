@@ -13,16 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass(frozen=True)
-class Checkerboard:
-    """A checkerboard with ``cols × rows`` inner corners and square side ``square``."""
-
-    cols: int
-    rows: int
-    square: float
-    unit: str = "mm"
-
-    kind = "checkerboard"
+class _Grid:
+    """Shared by the planar grids: ``cols × rows`` features at ``spacing``, row-major ids."""
 
     @property
     def n_features(self) -> int:
@@ -33,10 +25,27 @@ class Checkerboard:
         return np.arange(self.n_features)
 
     def points(self, ids=None) -> np.ndarray:
-        """3D target-frame points of the inner corners, shape (N, 3)."""
+        """3D target-frame feature points (inner corners / dot centers), shape (N, 3)."""
         ids = self.ids if ids is None else np.asarray(ids, dtype=int)
         r, c = np.divmod(ids, self.cols)
-        return np.stack([c * self.square, r * self.square, np.zeros(len(ids))], axis=-1).astype(float)
+        return np.stack([c * self.spacing, r * self.spacing, np.zeros(len(ids))], axis=-1).astype(float)
+
+
+@dataclass(frozen=True)
+class Checkerboard(_Grid):
+    """A checkerboard with ``cols × rows`` inner corners and square side ``square``."""
+
+    cols: int
+    rows: int
+    square: float
+    unit: str = "mm"
+
+    kind = "checkerboard"
+
+    @property
+    def spacing(self) -> float:
+        """Distance between neighbouring features (the square side)."""
+        return self.square
 
     @property
     def extent(self) -> tuple[float, float, float, float]:
@@ -66,7 +75,7 @@ class Checkerboard:
 
 
 @dataclass(frozen=True)
-class DotGrid:
+class DotGrid(_Grid):
     """A grid of ``cols × rows`` circular dots at ``pitch``, of diameter ``diameter``."""
 
     cols: int
@@ -82,18 +91,9 @@ class DotGrid:
         return self.diameter if self.diameter is not None else 0.5 * self.pitch
 
     @property
-    def n_features(self) -> int:
-        return self.cols * self.rows
-
-    @property
-    def ids(self) -> np.ndarray:
-        return np.arange(self.n_features)
-
-    def points(self, ids=None) -> np.ndarray:
-        """3D target-frame dot centers, shape (N, 3)."""
-        ids = self.ids if ids is None else np.asarray(ids, dtype=int)
-        r, c = np.divmod(ids, self.cols)
-        return np.stack([c * self.pitch, r * self.pitch, np.zeros(len(ids))], axis=-1).astype(float)
+    def spacing(self) -> float:
+        """Distance between neighbouring features (the pitch)."""
+        return self.pitch
 
     @property
     def extent(self) -> tuple[float, float, float, float]:
