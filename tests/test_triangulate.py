@@ -118,3 +118,45 @@ def test_rig_refine_jacobian_matches_central_differences():
                 rp, _ = captured["fn"]({**vals, name: v + dv})
                 rm, _ = captured["fn"]({**vals, name: v - dv})
                 np.testing.assert_allclose((rp - rm) / (2 * h), J[name][:, j], atol=1e-5)
+
+
+def test_phase_polynomial_matches_arctan2():
+    from sightline.detect.fringe import phase_2pi
+
+    rng = np.random.default_rng(5)
+    S = rng.normal(0, 50, 20000).astype(np.float32)
+    C = rng.normal(0, 50, 20000).astype(np.float32)
+    S[:4], C[:4] = [0, 0, 1, -1], [1, -1, 0, 0]
+    ref = np.mod(np.arctan2(S.astype(float), C.astype(float)), 2 * np.pi)
+    err = np.abs(np.angle(np.exp(1j * (phase_2pi(S, C) - ref))))
+    assert err.max() < 1e-6
+    assert ((phase_2pi(S, C) >= 0) & (phase_2pi(S, C) < 2 * np.pi + 1e-6)).all()
+
+
+def test_fast_bundle_matches_general_path_and_float32_close():
+    """Chunked table path (float64 and float32) vs closest_points_to_rays on exact rays."""
+    from sightline.measure.triangulate import Correspondences, triangulate
+    from sightline.synth.fringe import demo_unit
+
+    unit = demo_unit((160, 120), (320, 200))
+    rng = np.random.default_rng(2)
+    X = rng.uniform([-5, -5, -3], [5, 5, 3], (400, 3))
+    pix = np.stack([np.asarray(c.model.project(X, c.rvec, c.tvec)) for c in unit.cameras], 1)
+    pix[::7, 1] = np.nan                                        # a missing ray now and then
+    corr = Correspondences(np.arange(len(X)), np.zeros((len(X), 2)), pix, np.ones(pix.shape[:2], np.int32), 1.0)
+    exact = triangulate(corr, unit.cameras, table=False)
+    fast = triangulate(corr, unit.cameras)
+    f32 = triangulate(corr, unit.cameras, dtype=np.float32)
+    assert len(fast) == len(exact) == len(f32)
+    assert np.abs(fast.points - exact.points).max() < 1e-5      # table (1e-4 px) vs exact rays
+    assert np.abs(f32.points - fast.points).max() < 1e-3
+    assert np.array_equal(fast.n_cameras, exact.n_cameras)
+    assert np.nanmax(np.abs(fast.distances - exact.distances)) < 1e-5
+
+
+def test_ray_table_from_coarse_spline_is_checked():
+    mild = RayTable(CameraModel.create("opencv5", (300, 200), fx=2000, fy=2000, k1=-0.05, k2=0.01))
+    assert mild.method == "spline" and mild.max_error_px < 1e-4
+    # strong distortion at a short focal length: the spline misses 1e-4 px somewhere -> exact table, still checked
+    wild = RayTable(CameraModel.create("opencv5", (300, 200), fx=700, fy=700, k1=-0.3, k2=0.1))
+    assert wild.max_error_px < 1e-4

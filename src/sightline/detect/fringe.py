@@ -34,6 +34,7 @@ Multi-frequency heterodyne unwrapping is not implemented (the Gray code does the
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -281,8 +282,60 @@ def _accumulate(acc, I, w):
     if abs(abs(w) - 1) < 1e-9:
         if acc is None:
             return I.copy() if w > 0 else -I
-        return acc + I if w > 0 else acc - I
-    return np.float32(w) * I if acc is None else acc + np.float32(w) * I
+        if w > 0:
+            acc += I
+        else:
+            acc -= I
+        return acc
+    if acc is None:
+        return np.float32(w) * I
+    acc += np.float32(w) * I
+    return acc
+
+
+#: pixels decoded at once (row blocks): block temporaries stay in the CPU cache (≈ 2× faster than whole frames)
+BLOCK_PIXELS = 1 << 16
+
+#: odd least-squares polynomial for atan(t), t in [0, 1]: max error 2.7e-7 rad (7e-7 px at P = 16)
+_ATAN_COEFFS = tuple(np.float32(c) for c in (0.99999663, -0.33318301, 0.198132, -0.13247467, 0.07981017,
+                                              -0.03372501, 0.00684231))
+
+
+def phase_2pi(S, C) -> np.ndarray:
+    """``atan2(S, C)`` mapped to [0, 2π), float32, by an octant-reduced polynomial (max error 3e-7 rad).
+
+    numpy's float32 ``arctan2`` is scalar (~40–90 ns per element here); this is ~15 vectorised
+    operations, in place.
+    """
+    S = np.asarray(S, np.float32)
+    C = np.asarray(C, np.float32)
+    ax = np.abs(C)
+    ay = np.abs(S)
+    swap = ay > ax
+    t = np.minimum(ax, ay)
+    np.maximum(ax, ay, out=ax)
+    np.maximum(ax, np.float32(1e-30), out=ax)
+    t /= ax                                     # t in [0, 1]
+    s = t * t
+    p = np.full_like(t, _ATAN_COEFFS[-1])
+    for c in _ATAN_COEFFS[-2::-1]:
+        p *= s
+        p += c
+    p *= t                                      # atan(t) in [0, π/4]
+    half = np.float32(0.5 * np.pi)
+    np.subtract(half, p, out=p, where=swap)     # octant → [0, π/2]
+    np.subtract(np.float32(np.pi), p, out=p, where=C < 0)
+    np.subtract(np.float32(2 * np.pi), p, out=p, where=S < 0)
+    return p
+
+
+@lru_cache(maxsize=32)
+def _gray_tables(nb: int):
+    """Lookup tables packed Gray code (nb bits, MSB first) → stripe index j, and → period index k1 (first nb − 1 bits)."""
+    g = np.arange(1 << nb, dtype=np.int64)
+    jt = gray_decode_bits([(g >> (nb - 1 - i)) & 1 for i in range(nb)]).astype(np.int32)
+    k1t = gray_decode_bits([(g >> (nb - 1 - i)) & 1 for i in range(nb - 1)]).astype(np.int32)
+    return jt, k1t
 
 
 def _decode_direction(frames, patterns: PatternSet, d: str):
@@ -290,32 +343,60 @@ def _decode_direction(frames, patterns: PatternSet, d: str):
     deltas = patterns.deltas()
     S = C = A = None
     sat = None
+    isum = None
+    first = np.asarray(frames[f"phase_{d}_00"])
+    integer = first.dtype.kind in "ui"
     for k in range(N):
-        img = frames[f"phase_{d}_{k:02d}"]
-        fs = full_scale(np.asarray(img).dtype)
-        I = np.asarray(img, dtype=np.float32)
+        img = np.asarray(frames[f"phase_{d}_{k:02d}"])
+        fs = full_scale(img.dtype)
+        I = img.astype(np.float32)
         s, c = np.sin(deltas[k]), np.cos(deltas[k])
-        A = I.copy() if A is None else A + I
+        if A is None:
+            A = I.copy()
+        else:
+            A += I
         S = _accumulate(S, I, s)
         C = _accumulate(C, I, c)
-        s_k = I >= fs
-        sat = s_k if sat is None else (sat | s_k)
+        s_k = (img >= fs) if integer else (I >= fs)
+        sat = s_k if sat is None else np.logical_or(sat, s_k, out=sat)
+        if integer:
+            isum = img.astype(np.int32) if isum is None else (isum + img)
     A *= np.float32(1.0 / N)
-    B = np.hypot(S, C) * np.float32(2.0 / N)
-    phi = np.arctan2(S, C)
-    phi = np.where(phi < 0, phi + np.float32(2 * np.pi), phi).astype(np.float32)
+    B = np.sqrt(S * S + C * C)
+    B *= np.float32(2.0 / N)
+    phi = phase_2pi(S, C)
+    del S, C
     nb = patterns.gray_bits(d)
-    bits = [np.asarray(frames[f"gray_{d}_{b:02d}"], dtype=np.float32) > A for b in range(nb)]
-    k1 = gray_decode_bits(bits[:-1])
-    j = gray_decode_bits(bits)
+    # Gray bit = frame > A. For integer images, I > Σ/N  ⇔  I > ⌊Σ/N⌋ exactly: compare in the image dtype
+    if integer:
+        thr = (isum // N).astype(first.dtype)
+        del isum
+        bits = [np.asarray(frames[f"gray_{d}_{b:02d}"]) > thr for b in range(nb)]
+    else:
+        bits = [np.asarray(frames[f"gray_{d}_{b:02d}"], dtype=np.float32) > A for b in range(nb)]
+    # Gray → binary via a lookup table on the packed code (n + 1 ≤ 16 bits)
+    code = np.zeros(A.shape, np.uint16 if nb <= 16 else np.int64)
+    for b in bits:
+        code <<= 1
+        code |= b
+    del bits
+    jt, k1t = _gray_tables(nb)
+    j = jt[code]
+    k1 = k1t[code]
+    del code
     k2 = (j + 1) >> 1
     q = np.float32(0.5 * np.pi)
     k = np.where(phi < q, k2, np.where(phi > 3 * q, k2 - 1, k1))
     P = np.float32(patterns.period)
-    c = (phi * np.float32(1 / (2 * np.pi)) + k.astype(np.float32)) * P - np.float32(0.5)
+    c = phi
+    c *= np.float32(1 / (2 * np.pi))
+    c += k
+    c *= P
+    c -= np.float32(0.5)
     # Gray / phase agreement: c must lie within ¾ period of the Gray stripe's center
     gray_center = (j.astype(np.float32) + np.float32(0.5)) * (P * np.float32(0.5)) - np.float32(0.5)
-    consistent = np.abs(c - gray_center) <= np.float32(0.75) * P
+    gray_center -= c
+    consistent = np.abs(gray_center) <= np.float32(0.75) * P
     inside = (c >= -0.5) & (c <= patterns.size(d) - 0.5)
     return c, A, B, sat, consistent & inside
 
@@ -343,34 +424,50 @@ def decode(frames: dict, patterns: PatternSet, *, min_modulation: float = 0.03, 
     if missing:
         raise CaptureError(f"{len(missing)} pattern frame(s) missing for decoding: {', '.join(missing[:6])}")
     fs = full_scale(np.asarray(frames[need[0]]).dtype)
-    coords = {}
-    mask = None
-    Bmin = None
-    reasons = {}
-    A0 = None
-    for d in patterns.directions:
-        c, A, B, sat, ok = _decode_direction(frames, patterns, d)
-        low = B < np.float32(min_modulation * fs)
-        weak = B < np.float32(min_contrast) * A
-        reasons[f"low_modulation_{d}"] = int(low.sum())
-        reasons[f"low_contrast_{d}"] = int((weak & ~low).sum())
-        reasons[f"saturated_{d}"] = int(sat.sum())
-        reasons[f"unwrap_{d}"] = int((~ok & ~low & ~weak).sum())
-        good = ~low & ~weak & ~sat & ok
-        mask = good if mask is None else (mask & good)
-        Bmin = B if Bmin is None else np.minimum(Bmin, B)
-        A0 = A if A0 is None else A0
-        coords[d] = c
-    H, W = mask.shape
+    shape = np.shape(frames[need[0]])
+    if len(shape) != 2:
+        raise CaptureError(f"expected single-channel (H, W) frames, got shape {shape}")
+    H, W = shape
+    for n in need:
+        if np.shape(frames[n]) != shape:
+            raise CaptureError(f"frame {n}: size {np.shape(frames[n])[1::-1]} differs from {need[0]} {shape[::-1]}")
     nan = np.float32(np.nan)
-    u = np.where(mask, coords["x"], nan).astype(np.float32) if "x" in coords else np.full((H, W), nan, np.float32)
-    v = np.where(mask, coords["y"], nan).astype(np.float32) if "y" in coords else np.full((H, W), nan, np.float32)
-    with np.errstate(divide="ignore"):
-        sig = (np.float32(patterns.period / (2 * np.pi) * np.sqrt(2.0 / patterns.steps) * noise_sigma)
-               / np.maximum(Bmin, np.float32(1e-6))).astype(np.float32)
-    reasons["valid"] = int(mask.sum())
-    return FringeDecoding(u=u, v=v, mask=mask, offset=A0.astype(np.float32), modulation=Bmin.astype(np.float32),
-                          sigma_px=sig, reasons=reasons)
+    u = np.full((H, W), nan, np.float32)
+    v = np.full((H, W), nan, np.float32)
+    mask = np.empty((H, W), bool)
+    A0 = np.empty((H, W), np.float32)
+    Bmin = np.empty((H, W), np.float32)
+    reasons = {}
+    out = {"x": u, "y": v}
+    # row blocks of ~BLOCK_PIXELS: every operation is per pixel, and block-sized temporaries stay in cache
+    rows = max(1, BLOCK_PIXELS // max(W, 1))
+    for r0 in range(0, H, rows):
+        sl = slice(r0, min(H, r0 + rows))
+        blk = {n: frames[n][sl] for n in need}
+        m_blk = None
+        for i, d in enumerate(patterns.directions):
+            c, A, B, sat, ok = _decode_direction(blk, patterns, d)
+            low = B < np.float32(min_modulation * fs)
+            weak = B < np.float32(min_contrast) * A
+            good = ~(low | weak | sat) & ok
+            for key, val in ((f"low_modulation_{d}", low), (f"low_contrast_{d}", weak & ~low),
+                             (f"saturated_{d}", sat), (f"unwrap_{d}", ~ok & ~low & ~weak)):
+                reasons[key] = reasons.get(key, 0) + int(np.count_nonzero(val))
+            if i == 0:
+                m_blk = good
+                A0[sl] = A
+                Bmin[sl] = B
+            else:
+                m_blk &= good
+                np.minimum(Bmin[sl], B, out=Bmin[sl])
+            out[d][sl] = c
+        mask[sl] = m_blk
+        for d in patterns.directions:
+            out[d][sl][~m_blk] = nan
+    sig = np.maximum(Bmin, np.float32(1e-6))
+    np.divide(np.float32(patterns.period / (2 * np.pi) * np.sqrt(2.0 / patterns.steps) * noise_sigma), sig, out=sig)
+    reasons["valid"] = int(np.count_nonzero(mask))
+    return FringeDecoding(u=u, v=v, mask=mask, offset=A0, modulation=Bmin, sigma_px=sig, reasons=reasons)
 
 
 # ====================================================================== response (gamma) check
@@ -423,4 +520,4 @@ def response_curve(gamma_frame, white, black, u, patterns: PatternSet, *, min_ra
 
 
 __all__ = ["SCHEMA", "PatternSet", "FringeDecoding", "CaptureError", "decode", "validate_frames", "gray_encode",
-           "gray_decode_bits", "full_scale", "ResponseCurve", "response_curve"]
+           "gray_decode_bits", "full_scale", "phase_2pi", "ResponseCurve", "response_curve"]

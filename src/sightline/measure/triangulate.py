@@ -116,37 +116,112 @@ def _pose(cam):
 
 
 class RayTable:
-    """Undistorted normalised coordinates of every pixel of a model, for fast sub-pixel rays.
+    """Undistorted normalised coordinates ``(x/z, y/z)`` of every pixel of a model, for fast sub-pixel rays.
 
-    ``rays(pixels)`` interpolates the table bilinearly (the map is smooth: the interpolation error is
-    far below 1e-4 px for lens distortion) instead of undistorting each point iteratively. Build it
-    once per camera model; :func:`camera_rays` caches one per model.
+    Built once per model (:func:`camera_rays` caches one per model): the model is unprojected exactly
+    on a coarse grid (every :data:`TABLE_COARSE_STEP` px, plus a border) and an interpolating bicubic
+    spline of the normalised coordinates is evaluated at every pixel center (as ``synth/render.py``
+    does). The result, *bilinearly* interpolated at sub-pixel positions, is checked against exact
+    ``unproject`` at 2048 random sub-pixel positions; above :data:`TABLE_TOLERANCE_PX` (normalised
+    error × focal length), or where the coarse unprojection fails, every pixel is unprojected
+    exactly instead. ``max_error_px`` records the check.
+
+    Storage: two flat float32 tables (H·W) — 8 MiB per megapixel; float32 normalised coordinates are
+    good to ~3e-8, i.e. a few nm at a 200 mm working distance.
     """
 
     def __init__(self, model):
         self.model = model
         w, h = model.image_size
-        U, V = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
-        self.xy = model.undistort_points(np.stack([U, V], -1)).astype(np.float64)   # (H, W, 2)
+        self.width, self.height = int(w), int(h)
+        g = TABLE_COARSE_STEP
+        cu = np.arange(-2 * g, w - 1 + 3 * g, g, dtype=float)
+        cv = np.arange(-2 * g, h - 1 + 3 * g, g, dtype=float)
+        U, V = np.meshgrid(cu, cv)
+        r = model.unproject(np.stack([U, V], -1))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = r[..., 0] / r[..., 2]
+            y = r[..., 1] / r[..., 2]
+        self.method = "spline"
+        if np.isfinite(x).all() and np.isfinite(y).all() and (r[..., 2] > 0).all():
+            from scipy.interpolate import RectBivariateSpline
+
+            rows, cols = np.arange(h, dtype=float), np.arange(w, dtype=float)
+            self.x = RectBivariateSpline(cv, cu, x, kx=3, ky=3, s=0)(rows, cols).astype(np.float32).ravel()
+            self.y = RectBivariateSpline(cv, cu, y, kx=3, ky=3, s=0)(rows, cols).astype(np.float32).ravel()
+            self.max_error_px = self._check()
+            if not self.max_error_px <= TABLE_TOLERANCE_PX:
+                self._exact()
+        else:
+            self._exact()
+
+    def _exact(self):
+        self.method = "exact"
+        U, V = np.meshgrid(np.arange(self.width, dtype=float), np.arange(self.height, dtype=float))
+        r = self.model.unproject(np.stack([U, V], -1))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            self.x = (r[..., 0] / r[..., 2]).astype(np.float32).ravel()
+            self.y = (r[..., 1] / r[..., 2]).astype(np.float32).ravel()
+        self.max_error_px = self._check()
+
+    def _check(self) -> float:
+        """Largest error (px) of the bilinearly interpolated table against exact unprojection."""
+        rng = np.random.default_rng(12345)
+        pts = rng.uniform([0, 0], [self.width - 1, self.height - 1], size=(2048, 2))
+        ex = self.model.unproject(pts)
+        ap = self.rays(pts)
+        scale = max(abs(float(self.model.get("fx"))), abs(float(self.model.get("fy"))))
+        ok = np.isfinite(ex).all(-1)
+        with np.errstate(invalid="ignore"):
+            err = float(np.max(np.linalg.norm(ap[ok] - ex[ok], axis=-1), initial=0.0)) * scale
+        return err if ok.all() and np.isfinite(err) else float("inf")
+
+    @property
+    def xy(self) -> np.ndarray:
+        """(H, W, 2) normalised coordinates of the pixel centers (a float64 copy)."""
+        return np.stack([self.x, self.y], -1).reshape(self.height, self.width, 2).astype(np.float64)
+
+    def normalized(self, px, py, dtype=np.float32):
+        """Bilinear normalised coordinates at sub-pixel ``(px, py)`` (arrays of one shape, float64 px).
+
+        Returns ``(x, y, inside)``; ``x``, ``y`` are 0 where ``inside`` is False (outside the image, NaN).
+        """
+        w, h = self.width, self.height
+        px = np.asarray(px, float)
+        py = np.asarray(py, float)
+        with np.errstate(invalid="ignore"):
+            inside = (px >= 0) & (py >= 0) & (px <= w - 1) & (py <= h - 1)
+        xs = np.where(inside, px, 0.0)
+        ys = np.where(inside, py, 0.0)
+        x0 = np.minimum(xs.astype(np.int64), w - 2)
+        y0 = np.minimum(ys.astype(np.int64), h - 2)
+        fx = (xs - x0).astype(dtype)
+        fy = (ys - y0).astype(dtype)
+        i = y0 * w + x0
+        out = []
+        for T in (self.x, self.y):
+            a = T.take(i).astype(dtype, copy=False)
+            b = T.take(i + 1).astype(dtype, copy=False)
+            c = T.take(i + w).astype(dtype, copy=False)
+            d = T.take(i + w + 1).astype(dtype, copy=False)
+            top = a + fx * (b - a)
+            top += fy * ((c + fx * (d - c)) - top)
+            out.append(top)
+        return out[0], out[1], inside
 
     def rays(self, pixels) -> np.ndarray:
         """Unit camera-frame rays (..., 3) through sub-pixel ``pixels`` (..., 2); NaN outside the image."""
         p = np.asarray(pixels, float)
-        h, w = self.xy.shape[:2]
-        x, y = p[..., 0], p[..., 1]
-        inside = np.isfinite(x) & np.isfinite(y) & (x >= 0) & (y >= 0) & (x <= w - 1) & (y <= h - 1)
-        xs = np.where(inside, x, 0)
-        ys = np.where(inside, y, 0)
-        x0 = np.minimum(np.floor(xs).astype(np.int64), w - 2)
-        y0 = np.minimum(np.floor(ys).astype(np.int64), h - 2)
-        fx = (xs - x0)[..., None]
-        fy = (ys - y0)[..., None]
-        T = self.xy
-        n = (T[y0, x0] * (1 - fx) * (1 - fy) + T[y0, x0 + 1] * fx * (1 - fy) + T[y0 + 1, x0] * (1 - fx) * fy
-             + T[y0 + 1, x0 + 1] * fx * fy)
-        r = np.concatenate([n, np.ones(n.shape[:-1] + (1,))], -1)
+        x, y, inside = self.normalized(p[..., 0], p[..., 1], np.float64)
+        r = np.stack([x, y, np.ones_like(x)], -1)
         r /= np.linalg.norm(r, axis=-1, keepdims=True)
         return np.where(inside[..., None], r, np.nan)
+
+
+#: coarse grid step (px) of the exact unprojection behind a :class:`RayTable`
+TABLE_COARSE_STEP = 8
+#: largest accepted error (px) of a :class:`RayTable` against exact unprojection
+TABLE_TOLERANCE_PX = 1e-4
 
 
 _TABLES: dict = {}
@@ -159,10 +234,19 @@ def camera_rays(model, pixels, *, table: bool = True) -> np.ndarray:
     key = hash(model)
     t = _TABLES.get(key)
     if t is None or t.model != model:
+        t = ray_table(model)
+    return t.rays(pixels)
+
+
+def ray_table(model) -> RayTable:
+    """The cached :class:`RayTable` of ``model`` (built on first use: once per rig)."""
+    key = hash(model)
+    t = _TABLES.get(key)
+    if t is None or t.model != model:
         if len(_TABLES) > 16:
             _TABLES.clear()
         t = _TABLES[key] = RayTable(model)
-    return t.rays(pixels)
+    return t
 
 
 def world_rays(cameras, pixels, *, table: bool = True):
@@ -223,23 +307,37 @@ class Correspondences:
 
 
 def _map_gradient(m):
-    """∂m/∂x, ∂m/∂y of a (H, W) float32 map with NaN holes: central differences, one-sided at holes."""
-    gx = np.full(m.shape, np.nan, np.float32)
-    gy = np.full(m.shape, np.nan, np.float32)
-    fwd = m[:, 1:] - m[:, :-1]                                  # at x + ½
-    c = 0.5 * (fwd[:, 1:] + fwd[:, :-1])
-    gx[:, 1:-1] = np.where(np.isfinite(c), c, np.where(np.isfinite(fwd[:, 1:]), fwd[:, 1:], fwd[:, :-1]))
-    gx[:, 0], gx[:, -1] = fwd[:, 0], fwd[:, -1]
-    fwd = m[1:] - m[:-1]
-    c = 0.5 * (fwd[1:] + fwd[:-1])
-    gy[1:-1] = np.where(np.isfinite(c), c, np.where(np.isfinite(fwd[1:]), fwd[1:], fwd[:-1]))
-    gy[0], gy[-1] = fwd[0], fwd[-1]
-    return gx, gy
+    """∂m/∂x, ∂m/∂y of a (H, W) float32 map with NaN holes: central differences, one-sided at holes.
+
+    NaN where both neighbours along the axis are holes. ``fmin`` picks the finite one-sided
+    difference where the central one is NaN (it is NaN as soon as one side is).
+    """
+    out = []
+    for axis in (1, 0):
+        fwd = np.diff(m, axis=axis)                              # at x + ½
+        g = np.empty(m.shape, np.float32)
+        lo, hi = (fwd[:, :-1], fwd[:, 1:]) if axis == 1 else (fwd[:-1], fwd[1:])
+        mid = (slice(None), slice(1, -1)) if axis == 1 else (slice(1, -1), slice(None))
+        c = lo + hi
+        c *= np.float32(0.5)
+        np.copyto(c, np.fmin(lo, hi), where=np.isnan(c))
+        g[mid] = c
+        if axis == 1:
+            g[:, 0], g[:, -1] = fwd[:, 0], fwd[:, -1]
+        else:
+            g[0], g[-1] = fwd[0], fwd[-1]
+        out.append(g)
+    return out[0], out[1]
 
 
 def correspondences(maps, projector_size, *, cell: float = 1.0, min_cameras: int = 2,
                     min_pixels: int = 1, max_gradient: float = 8.0) -> Correspondences:
     """Group camera pixels by projector cell into sub-pixel related-pixel regions across cameras.
+
+    Every valid pixel ``x`` with decoded projector coordinate ``u`` and local Jacobian
+    ``J = ∂(u, v)/∂(x, y)`` (central differences of the decoded maps) estimates the camera location
+    of its cell center ``q`` as ``x + J⁻¹ (q − u)`` (exact for a locally affine map); a camera's
+    location of the cell is the mean of its pixels' estimates. Three ``np.bincount`` per camera.
 
     Parameters
     ----------
@@ -250,7 +348,8 @@ def correspondences(maps, projector_size, *, cell: float = 1.0, min_cameras: int
     min_cameras : keep cells seen by at least this many cameras.
     min_pixels : a camera sees a cell when at least this many of its pixels fall in it.
     max_gradient : a pixel whose projector-map gradient (projector px per camera px, any entry)
-        exceeds this is left out (depth edges, decoding glitches).
+        exceeds this is left out (depth edges, decoding glitches); so is a pixel whose correction
+        ``J⁻¹ (q − u)`` exceeds 4 px.
 
     Returns
     -------
@@ -265,53 +364,58 @@ def correspondences(maps, projector_size, *, cell: float = 1.0, min_cameras: int
     K = len(maps)
     sums = []
     seen = np.zeros(ncell, np.int32)
+    lim = np.float32(max_gradient)
+    f32 = np.float32
+    inv_cell = f32(1.0 / cell)
     for m in maps:
         u, v = (m.u, m.v) if hasattr(m, "u") else (m[0], m[1])
         u = np.asarray(u, np.float32)
         v = np.asarray(v, np.float32)
+        if u.ndim != 2 or u.shape != v.shape:
+            raise ShapeError(f"u and v maps must be equal (H, W) arrays, got {u.shape} and {v.shape}")
+        W = u.shape[1]
         ux, uy = _map_gradient(u)
         vx, vy = _map_gradient(v)
-        lim = np.float32(max_gradient)
-        good = np.isfinite(u) & np.isfinite(v) & np.isfinite(ux) & np.isfinite(uy) & np.isfinite(vx) & \
-            np.isfinite(vy) & (np.abs(ux) < lim) & (np.abs(uy) < lim) & (np.abs(vx) < lim) & (np.abs(vy) < lim)
+        # NaN compares False: a NaN gradient (hole on both sides, or u/v NaN) drops the pixel
+        good = np.abs(ux) < lim
+        good &= np.abs(uy) < lim
+        good &= np.abs(vx) < lim
+        good &= np.abs(vy) < lim
         iy, ix = np.nonzero(good)
-        uu, vv = u[good], v[good]
-        cx = np.floor(uu / np.float32(cell) + np.float32(0.5)).astype(np.int64)
-        cy = np.floor(vv / np.float32(cell) + np.float32(0.5)).astype(np.int64)
-        inb = (cx >= 0) & (cx < ncx) & (cy >= 0) & (cy < ncy)
-        key = (cy * ncx + cx)[inb]
-        f64 = np.float64
-        cols = [ix[inb].astype(f64), iy[inb].astype(f64), uu[inb].astype(f64), vv[inb].astype(f64),
-                ux[good][inb], uy[good][inb], vx[good][inb], vy[good][inb]]
+        del good
+        idx = iy * W + ix
+        a, b, c, d = ux.ravel()[idx], uy.ravel()[idx], vx.ravel()[idx], vy.ravel()[idx]
+        del ux, uy, vx, vy
+        uu, vv = u.ravel()[idx], v.ravel()[idx]
+        cx = np.floor(uu * inv_cell + f32(0.5)).astype(np.int32)
+        cy = np.floor(vv * inv_cell + f32(0.5)).astype(np.int32)
+        du = cx * f32(cell) - uu                                  # q − u
+        dv = cy * f32(cell) - vv
+        det = a * d - b * c
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ox = (d * du - b * dv) / det                          # J⁻¹ (q − u)
+            oy = (a * dv - c * du) / det
+        ok = (cx >= 0) & (cx < ncx) & (cy >= 0) & (cy < ncy) & (np.abs(ox) < 4) & (np.abs(oy) < 4)
+        key = (cy * ncx + cx)[ok]
+        px = ix[ok] + ox[ok].astype(np.float64)
+        py = iy[ok] + oy[ok].astype(np.float64)
         n = np.bincount(key, minlength=ncell)
-        s = [np.bincount(key, weights=c, minlength=ncell) for c in cols]
-        sums.append((n, s))
-        seen += (n >= min_pixels)
+        sums.append((n, np.bincount(key, weights=px, minlength=ncell), np.bincount(key, weights=py, minlength=ncell)))
+        seen += n >= min_pixels
     keep = np.flatnonzero(seen >= min_cameras)
     M = len(keep)
     qx = (keep % ncx) * cell
     qy = (keep // ncx) * cell
     pixels = np.full((M, K, 2), np.nan)
     counts = np.zeros((M, K), np.int32)
-    for k, (n, s) in enumerate(sums):
+    for k, (n, sx, sy) in enumerate(sums):
         nk = n[keep]
         has = nk >= min_pixels
         with np.errstate(invalid="ignore", divide="ignore"):
-            mean = [si[keep] / nk for si in s]
-        xm, ym, um, vm, a, b, c, d = mean
-        det = a * d - b * c
-        du, dv = qx - um, qy - vm
-        with np.errstate(invalid="ignore", divide="ignore"):
-            px = xm + (d * du - b * dv) / det
-            py = ym + (-c * du + a * dv) / det
-        # the correction must stay within the region's reach (a few pixels)
-        ok = has & np.isfinite(px) & np.isfinite(py) & (np.abs(px - xm) < 4) & (np.abs(py - ym) < 4)
-        pixels[ok, k, 0] = px[ok]
-        pixels[ok, k, 1] = py[ok]
-        counts[:, k] = np.where(ok, nk, 0)
-    final = np.isfinite(pixels[..., 0]).sum(1) >= min_cameras
-    return Correspondences(keep[final], np.stack([qx, qy], -1)[final].astype(float), pixels[final], counts[final],
-                           float(cell))
+            pixels[has, k, 0] = sx[keep][has] / nk[has]
+            pixels[has, k, 1] = sy[keep][has] / nk[has]
+        counts[:, k] = np.where(has, nk, 0)
+    return Correspondences(keep, np.stack([qx, qy], -1).astype(float), pixels, counts, float(cell))
 
 
 # ====================================================================== bundle → cloud
@@ -334,8 +438,103 @@ class PointCloud:
         return float(np.nanmean(self.residual)) if len(self) else float("nan")
 
 
+#: correspondences triangulated at once by the fast path (bounds temporaries; they stay in cache)
+TRIANGULATE_CHUNK = 1 << 15
+
+
+def _bundle_fast(pixels, cameras, dtype=np.float32, chunk: int | None = None, cond_max: float = 1e10):
+    """Closed-form LSQ points of camera-ray bundles from cached ray tables, chunked, in ``dtype``.
+
+    The adjugate of the symmetric 3 × 3 normal matrix is written out element-wise; origins are taken
+    relative to a reference point ``X0`` near the scene (the LSQ point of the cameras' optical axes)
+    so that float32 keeps the sums' cancellation small. Returns ``X (M, 3)`` float64 world points
+    (NaN where undetermined) and ``dist (M, K)`` float64 point-to-ray distances (NaN: ray not used).
+    """
+    from sightline.geometry import closest_point_to_rays
+
+    M, K = pixels.shape[:2]
+    chunk = chunk or TRIANGULATE_CHUNK
+    poses = [_pose(c) for c in cameras]
+    tables = [ray_table(m) for m, _, _, _ in poses]
+    Rs = [R for _, R, _, _ in poses]
+    Cs = np.array([C for _, _, _, C in poses])
+    axes = np.array([R[2] for R in Rs])                       # optical axes in the world (Rᵀ e_z)
+    try:
+        X0 = np.asarray(closest_point_to_rays(Cs, axes)[0], float).reshape(3)
+        if not np.isfinite(X0).all():
+            raise ValueError
+    except Exception:
+        X0 = Cs.mean(0)
+    Cr = Cs - X0                                              # (K, 3) origins relative to X0, float64
+    X = np.full((M, 3), np.nan)
+    dist = np.full((M, K), np.nan)
+    one = dtype(1)
+    for s0 in range(0, M, chunk):
+        sl = slice(s0, min(M, s0 + chunk))
+        n = sl.stop - sl.start
+        dxs, dys, dzs, ws = [], [], [], []
+        sw = np.zeros(n, dtype)
+        A = [np.zeros(n, dtype) for _ in range(6)]            # a b c / d e / f of Σ w (I − ddᵀ)
+        # b = Σ w (I − ddᵀ) C' cancels ~200 mm terms down to the ray's offset from X0: float64
+        bx = np.zeros(n)
+        by = np.zeros(n)
+        bz = np.zeros(n)
+        for k in range(K):
+            nx, ny, inside = tables[k].normalized(pixels[sl, k, 0], pixels[sl, k, 1], dtype)
+            R = Rs[k].astype(dtype)
+            dx = R[0, 0] * nx + R[1, 0] * ny + R[2, 0]
+            dy = R[0, 1] * nx + R[1, 1] * ny + R[2, 1]
+            dz = R[0, 2] * nx + R[1, 2] * ny + R[2, 2]
+            w = inside.astype(dtype)
+            inv = w / np.sqrt(dx * dx + dy * dy + dz * dz)
+            dx *= inv
+            dy *= inv
+            dz *= inv                                          # unit, or 0 for a missing ray
+            sw += w
+            A[0] -= dx * dx
+            A[1] -= dx * dy
+            A[2] -= dx * dz
+            A[3] -= dy * dy
+            A[4] -= dy * dz
+            A[5] -= dz * dz
+            cx, cy, cz = (np.float64(v) for v in Cr[k])
+            dc = dx * cx + dy * cy + dz * cz                   # float64
+            bx += w * cx - dx * dc
+            by += w * cy - dy * dc
+            bz += w * cz - dz * dc
+            dxs.append(dx), dys.append(dy), dzs.append(dz), ws.append(inside)
+        a, bb, c, d, e, f = A[0] + sw, A[1], A[2], A[3] + sw, A[4], A[5] + sw
+        c00 = d * f - e * e
+        c01 = c * e - bb * f
+        c02 = bb * e - c * d
+        c11 = a * f - c * c
+        c12 = bb * c - a * e
+        c22 = a * d - bb * bb
+        det = a * c00 + bb * c01 + c * c02
+        tr = a + d + f
+        ok = (det > tr * tr * tr / dtype(27 * cond_max)) & (sw >= 2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            idet = np.where(ok, one / det, np.nan).astype(dtype)
+        x = (c00 * bx + c01 * by + c02 * bz) * idet           # X − X0
+        y = (c01 * bx + c11 * by + c12 * bz) * idet
+        z = (c02 * bx + c12 * by + c22 * bz) * idet
+        for k in range(K):
+            rx, ry, rz = x - Cr[k, 0], y - Cr[k, 1], z - Cr[k, 2]
+            al = rx * dxs[k] + ry * dys[k] + rz * dzs[k]
+            rx -= al * dxs[k]
+            ry -= al * dys[k]
+            rz -= al * dzs[k]
+            dk = np.sqrt(rx * rx + ry * ry + rz * rz)
+            dist[sl, k] = np.where(ws[k], dk, np.nan)
+        X[sl, 0] = x
+        X[sl, 1] = y
+        X[sl, 2] = z
+    X += X0
+    return X, dist
+
+
 def triangulate(corr: Correspondences, cameras, *, projector=None, table: bool = True,
-                projector_weight: float = 1.0) -> PointCloud:
+                projector_weight: float = 1.0, dtype=np.float64) -> PointCloud:
     """Triangulate every correspondence from its camera rays (and optionally the projector's ray).
 
     Parameters
@@ -346,11 +545,24 @@ def triangulate(corr: Correspondences, cameras, *, projector=None, table: bool =
         cell center joins the bundle (paper §6).
     table : interpolate rays from a per-model :class:`RayTable` (fast) instead of exact unprojection.
     projector_weight : weight of the projector ray relative to a camera ray.
+    dtype : arithmetic of the fast path (camera rays from tables, no projector): float64 (default) or
+        float32 (≈ 15 % faster; median 37 nm, 99th percentile 0.14 µm, max 0.6 µm from float64 on the
+        benchmark scan: float32 unit directions limit it, see docs/benchmarks_fringe.md).
 
     Returns
     -------
     :class:`PointCloud` (only the correspondences whose bundle is well conditioned).
     """
+    if projector is None and table:
+        pix = np.asarray(corr.pixels, float)
+        K = len(cameras)
+        if pix.ndim != 3 or pix.shape[1:] != (K, 2):
+            raise ShapeError(f"pixels must be (M, {K}, 2) for {K} cameras, got {pix.shape}")
+        X, dist = _bundle_fast(pix, cameras, np.dtype(dtype).type)
+        ok = np.isfinite(X).all(1)
+        cnt = np.isfinite(dist).sum(1)
+        res = np.nansum(dist, axis=1) / np.maximum(cnt, 1)
+        return PointCloud(X[ok], res[ok], cnt[ok], dist[ok], corr.proj[ok], False)
     Cs, D = world_rays(cameras, corr.pixels, table=table)
     origins = np.broadcast_to(Cs, D.shape)
     w = None
@@ -386,5 +598,5 @@ def scan_cloud(maps, cameras, projector_size, *, cell: float = 1.0, min_cameras:
     return cloud, corr
 
 
-__all__ = ["posed", "closest_points_to_rays", "RayTable", "camera_rays", "world_rays", "Correspondences", "correspondences",
+__all__ = ["posed", "closest_points_to_rays", "RayTable", "ray_table", "camera_rays", "world_rays", "Correspondences", "correspondences",
            "PointCloud", "triangulate", "scan_cloud"]
