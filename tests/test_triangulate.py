@@ -157,6 +157,7 @@ def test_fast_bundle_matches_general_path_and_float32_close():
 def test_ray_table_from_coarse_spline_is_checked():
     mild = RayTable(CameraModel.create("opencv5", (300, 200), fx=2000, fy=2000, k1=-0.05, k2=0.01))
     assert mild.method == "spline" and mild.max_error_px < 1e-4
-    # strong distortion at a short focal length: the spline misses 1e-4 px somewhere -> exact table, still checked
+    # strong distortion at a short focal length: the spline misses 1e-4 px -> exact per-pixel table (bilinear
+    # between pixel centers is then the only error, recorded)
     wild = RayTable(CameraModel.create("opencv5", (300, 200), fx=700, fy=700, k1=-0.3, k2=0.1))
-    assert wild.max_error_px < 1e-4
+    assert wild.method == "exact" and wild.max_error_px < 1e-3
