@@ -181,7 +181,13 @@ def _dot_grid(unit, cameras, seed):
 
 
 def reproduce(trials: int = 1, seed: int = 0, progress=None, calibration: bool = True) -> FringeResult:
-    """``sightline reproduce fringe`` (``trials`` is unused: one full run at the stated noise levels)."""
+    """``sightline reproduce fringe``.
+
+    ``trials`` is ignored (documented in docs/fringe.md): the experiment is one full simulated session
+    at the stated noise levels, and its spreads are over points / dots, not over repeated trials.
+    ``calibration``: run issue 6's ``calibration_study`` and report it under ``calibration``; if it
+    raises, ``calibration`` is ``{"error": "..."}`` and the fringe results are still returned.
+    """
     from sightline.calibrate.projector import calibrate_projector
     from sightline.calibrate.rig_refine import refine_rig
     from sightline.detect.fringe import PatternSet
@@ -271,7 +277,14 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, calibration: bool =
         except ImportError:
             data["calibration"] = None
         else:
-            data["calibration"] = calibration_study(seed=seed).to_dict()
+            import time as _time
+
+            t0 = _time.perf_counter()
+            try:
+                data["calibration"] = calibration_study(seed=seed).to_dict()
+            except Exception as exc:  # issue 6's study: report its failure here instead of losing the fringe result
+                data["calibration"] = {"error": f"issue 6 calibration_study failed after "
+                                                f"{_time.perf_counter() - t0:.0f} s: {type(exc).__name__}: {exc}"}
         tick(7, "calibration study")
     return FringeResult(data)
 
