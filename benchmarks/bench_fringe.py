@@ -24,7 +24,7 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import numpy as np  # noqa: E402
 
 from sightline.detect.fringe import PatternSet, decode  # noqa: E402
-from sightline.measure.triangulate import RayTable, _TABLES, correspondences, triangulate  # noqa: E402
+from sightline.measure.triangulate import _TABLES, RayTable, correspondences, triangulate  # noqa: E402
 from sightline.synth import fringe as sf  # noqa: E402
 
 
@@ -40,13 +40,13 @@ def main():
         _TABLES[hash(c.model)] = RayTable(c.model)
     t_table = time.perf_counter() - t0
 
-    def run():
+    def run(dtype=np.float64):
         t = [time.perf_counter()]
         decs = [decode(img, ps) for img in r.images]
         t.append(time.perf_counter())
         corr = correspondences(decs, (ps.width, ps.height))
         t.append(time.perf_counter())
-        cloud = triangulate(corr, unit.cameras)
+        cloud = triangulate(corr, unit.cameras, dtype=dtype)
         t.append(time.perf_counter())
         return np.diff(t), cloud, decs
 
@@ -54,6 +54,12 @@ def main():
     for _ in range(3):
         dt, cloud, decs = run()
         best = dt if best is None else np.minimum(best, dt)
+    best32 = None
+    for _ in range(3):
+        dt32, cloud32, _ = run(np.float32)
+        best32 = dt32 if best32 is None else np.minimum(best32, dt32)
+    dev = np.linalg.norm(cloud32.points - cloud.points, axis=1) * 1000 if len(cloud32) == len(cloud) else None
+    exact_err = max(t.max_error_px for t in _TABLES.values())
     tracemalloc.start()
     run()
     _, peak = tracemalloc.get_traced_memory()
@@ -63,7 +69,12 @@ def main():
             ("input images (MiB)", f"{input_mb:.0f}"),
             ("decode, 4 cameras (s)", f"{best[0]:.3f}"), ("correspondences (s)", f"{best[1]:.3f}"),
             ("triangulation (s)", f"{best[2]:.3f}"), ("decode + triangulate total (s)", f"{best.sum():.3f}"),
-            ("target (s)", "≤ 1.0"), ("ray tables, once per rig (s)", f"{t_table:.3f}"),
+            ("target (s)", "≤ 1.0"),
+            ("triangulation, float32 arithmetic (s)", f"{best32[2]:.3f}"),
+            ("float32 − float64 points: median / p99 / max (µm)",
+             "n/a" if dev is None else f"{np.median(dev):.3f} / {np.percentile(dev, 99):.3f} / {dev.max():.3f}"),
+            ("ray tables, once per rig (s)", f"{t_table:.3f}"),
+            ("ray table vs exact unproject, max (px)", f"{exact_err:.1e}"),
             ("rendering, not timed (s)", f"{t_render:.1f}"), ("points", f"{len(cloud):,}"),
             ("valid pixels", f"{sum(int(d.mask.sum()) for d in decs):,}"),
             ("mean residual (µm)", f"{1000 * cloud.mean_residual:.2f}"),
