@@ -83,9 +83,24 @@ def test_degenerate_system_is_named():
         intrinsics_from_vanishing_points(P, Q, CAM.image_size)
 
 
-def test_intrinsics_from_rendered_images():
-    """Acceptance: linear solution within 1 % (fx, fy) and 2 px (cx, cy); refined within 3 std."""
-    _, _, views = target_data()
+def _rendered_views(n, seed):
+    from sightline.detect.concentric import detect_concentric
+    from sightline.synth import render_target
+    from test_laser_fixtures import RENDER
+
+    poses = random_views(CAM, TARGET, n, seed, tilt_range_deg=(30, 50), fill=(0.55, 0.7))
+    return [detect_concentric(render_target(CAM, rv, tv, TARGET, seed=1000 * seed + i, **RENDER), TARGET,
+                              sigma=1.5).view(f"target_{i}.png") for i, (rv, tv) in enumerate(poses)]
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_intrinsics_from_rendered_images(seed):
+    """Acceptance: linear solution within 1 % (fx, fy) and 2 px (cx, cy); refined within 3 std (16 views).
+
+    Seed 5 is the worst of the six seeds of the study in docs/laser.md (fx at −2.6 std after the
+    detection corrections; −8.4 std before them).
+    """
+    views = _rendered_views(16, seed)
     cal = calibrate_vanishing(views, TARGET, CAM.image_size)
     assert not cal.rejected
     lin, ref, std = cal.linear.as_dict(), cal.model.as_dict(), cal.std
@@ -98,3 +113,33 @@ def test_intrinsics_from_rendered_images():
         assert std[k] > 0
         assert abs(ref[k] - truth[k]) < 3 * std[k], (k, ref[k], std[k])
     assert cal.rms < cal.rms_linear and cal.rms < 0.1
+
+
+def test_detection_bias_is_removed():
+    """Per-feature error against the exact projection: no radial bias per circle (it was −0.8/R px)."""
+    from scipy.spatial.transform import Rotation
+
+    from sightline.detect.concentric import detect_concentric
+    from sightline.synth import render_target
+    from test_laser_fixtures import RENDER
+
+    poses = random_views(CAM, TARGET, 6, 11, tilt_range_deg=(30, 50), fill=(0.55, 0.7))
+    rad = {k: [] for k in range(TARGET.n_circles)}
+    raw = {k: [] for k in range(TARGET.n_circles)}
+    for i, (rv, tv) in enumerate(poses):
+        img = render_target(CAM, rv, tv, TARGET, seed=i, **RENDER)
+        for store, kw in ((rad, {}), (raw, dict(curvature_bias=None, band_correction=False))):
+            det = detect_concentric(img, TARGET, sigma=1.5, **kw)
+            R = matrix_from_rotvec(rv)
+            uvs = [CAM.project(TARGET.points(det.ids) @ Rotation.from_rotvec([0, 0, q * np.pi / 2]).as_matrix().T
+                               @ R.T + tv) for q in range(4)]
+            uv = min(uvs, key=lambda u: np.abs(u - det.pixels).max())
+            r = uv - uv[0]
+            r[0] = 1
+            r /= np.linalg.norm(r, axis=1, keepdims=True)
+            er = np.sum((det.pixels - uv) * r, 1)
+            for k in range(TARGET.n_circles):
+                store[k] += list(er[1 + 4 * k:5 + 4 * k])
+    for k in range(TARGET.n_circles):
+        assert abs(np.mean(rad[k])) < 0.004, (k, np.mean(rad[k]))
+        assert np.mean(raw[k]) < -0.01      # the uncorrected ridge is biased inward

@@ -50,6 +50,7 @@ class ConcentricDetection:
     conic_rms: np.ndarray     #: (n,) Sampson rms of each conic fit, px
     line_rms: np.ndarray      #: (2,) rms distance of the diameter points to their lines, px
     n_points: np.ndarray      #: (n,) ridge points used per circle
+    curvature_bias: float = 0.0  #: β (px²) of the ridge-curvature correction applied (points moved by β κ outward)
 
     def view(self, name: str) -> View:
         return View(name, self.ids, self.pixels)
@@ -105,6 +106,95 @@ def line_conic_intersections(line, C, origin, direction):
     r = np.sqrt(disc)
     t = np.sort([(-b - r) / (2 * a), (-b + r) / (2 * a)])
     return o[None, :] + t[:, None] * d[None, :]
+
+
+def conic_curvature_shift(C, points) -> np.ndarray:
+    """Per point (m, 2): ``κ n`` — the conic's curvature (1/px) times its outward unit normal there.
+
+    Outward: away from the conic's center (the side where ``xᵀ C x`` has the sign opposite to its
+    value at the center). A ridge detector with effective Gaussian scale ``s`` finds the center line
+    of a curved dark line displaced by about ``s² κ / 2`` toward the center of curvature; adding
+    ``β κ n`` (``β ≈ s² / 2``, px²) to the ridge points undoes it.
+    """
+    x = np.c_[np.asarray(points, float), np.ones(len(points))]
+    g = 2 * (x @ C.T)[:, :2]
+    A = C[:2, :2]
+    t = np.stack([-g[:, 1], g[:, 0]], -1)
+    gn = np.maximum(np.linalg.norm(g, axis=1), 1e-300)
+    kappa = np.abs(2 * np.einsum("ij,jk,ik->i", t, A, t)) / gn**3
+    try:
+        c = -np.linalg.solve(A, C[:2, 2])
+        side = np.sign(np.r_[c, 1.0] @ C @ np.r_[c, 1.0]) or 1.0
+    except np.linalg.LinAlgError:
+        side = 1.0
+    return (-side * kappa / gn)[:, None] * g
+
+
+def _chord_params(P, N, M):
+    """Parameters t (m,) with P + t N on the curve(s) M: lines (m, 3) or conics (m, 3, 3); root nearest 0."""
+    x = np.c_[P, np.ones(len(P))]
+    d = np.c_[N, np.zeros(len(N))]
+    if M.ndim == 2:
+        return -np.sum(M * x, 1) / np.sum(M * d, 1)
+    a = np.einsum("mi,mij,mj->m", d, M, d)
+    b = 2 * np.einsum("mi,mij,mj->m", x, M, d)
+    c = np.einsum("mi,mij,mj->m", x, M, x)
+    r = np.sqrt(np.maximum(b * b - 4 * a * c, 0.0))
+    t1 = (-b + r) / (2 * a)
+    t2 = (-b - r) / (2 * a)
+    return np.where(np.abs(t1) < np.abs(t2), t1, t2)
+
+
+def band_midline_offset(H, P, N, half_width, radius=None, axis=None) -> np.ndarray:
+    """Offsets (m,) along the normals N of the imaged band's midpoint from the image of its axis.
+
+    A dark line of constant printed width ``2 half_width`` around a target curve (a circle of
+    ``radius`` (m,) about the origin, or the diameter along target ``axis`` 0 = x, 1 = y): a
+    symmetric ridge detector finds the midpoint of the band's cross-section perpendicular to the
+    image line, which under perspective is not on the image of the axis (it is off by about
+    ``h² / L``, ``h`` the image half-width, ``L`` the distance to the vanishing line). For each
+    ridge point ``P`` (m, 2) with unit image normal ``N`` (m, 2), the line ``P + t N`` is
+    intersected with the images (through the target-to-image homography ``H``) of the two edges
+    and of the axis; returns ``(t₊ + t₋) / 2 − t₀`` (px).
+    """
+    Hi = np.linalg.inv(H)
+    m = len(P)
+    ts = []
+    for s in (-half_width, 0.0, half_width):
+        if radius is not None:
+            r = np.asarray(radius, float) + s
+            Ct = np.zeros((m, 3, 3))
+            Ct[:, 0, 0] = Ct[:, 1, 1] = 1.0
+            Ct[:, 2, 2] = -r * r
+            M = np.einsum("ji,mjk,kl->mil", Hi, Ct, Hi)
+        else:
+            lt = np.zeros(3)
+            lt[1 - axis] = 1.0
+            lt[2] = -s
+            M = np.broadcast_to(Hi.T @ lt, (m, 3))
+        ts.append(_chord_params(P, N, M))
+    return 0.5 * (ts[0] + ts[2]) - ts[1]
+
+
+def _estimate_curvature_bias(features, target, b1: float = 1.0) -> float:
+    """β (px², ≥ 0) making the features most consistent with one homography of the target plane.
+
+    ``features(β)`` gives ``(conics, ids, pixels)`` with the ridge points moved by ``β κ n``. The
+    curvature shift moves the points of circle ``k`` by about ``β / r_k`` (``r_k`` its image radius),
+    which no homography reproduces when there are two or more circles; the sum of squared residuals
+    of the DLT homography is (to first order) quadratic in β, and its minimum is taken from three
+    evaluations.
+    """
+    def ssq(b):
+        _, ids, px = features(b)
+        X = target.points(ids)[:, :2]
+        return float(np.sum((px - _apply(_dlt(X, px), X)) ** 2))
+    f0, f1, f2 = ssq(0.0), ssq(b1), ssq(2 * b1)
+    a = (f2 - 2 * f1 + f0) / (2 * b1 * b1)
+    if not a > 0:
+        return 0.0
+    slope0 = (4 * f1 - 3 * f0 - f2) / (2 * b1)
+    return float(max(0.0, -slope0 / (2 * a)))
 
 
 # ------------------------------------------------------------------------------------------ lines
@@ -166,7 +256,8 @@ def _apply(H, p):
 
 # ------------------------------------------------------------------------------------------ main
 def detect_concentric(image, target, *, sigma: float = 2.0, tol: float = 1.0, seed: int = 0,
-                      ridge=None) -> ConcentricDetection:
+                      ridge=None, curvature_bias="auto", band_correction: bool = True,
+                      junction_margin: float = 5.0) -> ConcentricDetection:
     """Find the concentric-circle target's features in one image.
 
     Parameters
@@ -177,6 +268,13 @@ def detect_concentric(image, target, *, sigma: float = 2.0, tol: float = 1.0, se
     tol : inlier distance (px) for the diameter RANSAC.
     seed : RANSAC seed (the result is deterministic for a given image).
     ridge : optional precomputed ``(points, normals)`` of the dark lines.
+    curvature_bias : ``"auto"`` (default): the ridge-curvature shift ``β`` (px²) is estimated from
+        the image (step 5 of the module docstring; needs ≥ 2 circles, else no correction); a number:
+        that ``β``; ``None``: no correction (the ridge points as detected).
+    band_correction : move the ridge points of the second pass from the midpoint of the imaged band
+        onto the image of the band's axis (:func:`band_midline_offset`, step 5), and refit the
+        diameters without their points within ``junction_margin·sigma`` px (plus the half line
+        width) of a crossing with a ring or the other diameter.
 
     Returns
     -------
@@ -237,14 +335,35 @@ def detect_concentric(image, target, *, sigma: float = 2.0, tol: float = 1.0, se
     radii = np.asarray(target.radii)
     gap = np.diff(np.r_[0.0, radii]).min()
     conics = rms = npts = None
+    beta = 0.0
+    Pc = P
+    hw = 0.5 * target.line_width
     for _round in range(2):
         Q = _apply(np.linalg.inv(H), P)
         rho = np.hypot(Q[:, 0], Q[:, 1])
         k = np.argmin(np.abs(rho[:, None] - radii[None, :]), axis=1)
         near = off & (np.abs(rho - radii[k]) < 0.3 * gap)
-        conics, rms, npts = [], [], []
+        if _round == 1 and band_correction:
+            # ridge points back onto the images of the band axes (through the round-0 homography),
+            # then the diameters refitted
+            Pc = P.copy()
+            Pc[near] -= band_midline_offset(H, P[near], N[near], hw, radius=radii[k[near]])[:, None] * N[near]
+            # bar points away from the junctions with the rings and the other bar (the crossing
+            # lines pull the ridge, asymmetrically under perspective)
+            scale = np.linalg.norm(ends[0][0] - ends[0][1]) / (2 * L)        # px per target unit
+            margin = hw + junction_margin * sigma / scale
+            stops = np.r_[0.0, radii, -radii]
+            fit_in = []
+            for inl, ax in ((in1, 0), (in2, 1)):
+                Pc[inl] -= band_midline_offset(H, P[inl], N[inl], hw, axis=ax)[:, None] * N[inl]
+                clear = np.abs(Q[inl, ax][:, None] - stops[None, :]).min(1) > margin
+                fit_in.append(inl[clear] if clear.sum() >= 10 else inl)
+            lines = np.stack([normalize_line(fit_line(Pc[fit_in[0]])), normalize_line(fit_line(Pc[fit_in[1]]))])
+            oh = np.cross(lines[0], lines[1])
+            o = oh[:2] / oh[2]
+        conics, rms, npts, circle_pts = [], [], [], []
         for kk in range(len(radii)):
-            pts = P[near & (k == kk)]
+            pts = Pc[near & (k == kk)]
             if len(pts) < 12:
                 raise TargetNotFoundError(f"circle {kk} (R = {radii[kk]:g}) has only {len(pts)} line points")
             C = fit_conic(pts)
@@ -257,19 +376,31 @@ def detect_concentric(image, target, *, sigma: float = 2.0, tol: float = 1.0, se
                 pts = pts[keep]
                 C = fit_conic(pts)
             conics.append(C)
-            rms.append(np.sqrt(np.mean(sampson_distance(C, pts) ** 2)))
+            circle_pts.append(pts)
+        shifts = [conic_curvature_shift(C, pts) for C, pts in zip(conics, circle_pts)]
+
+        def features(b):
+            cs = [C if b == 0 else fit_conic(pts + b * sh) for C, pts, sh in zip(conics, circle_pts, shifts)]
+            ids, px = [0], [o]
+            for kk, C in enumerate(cs):
+                try:
+                    ab = line_conic_intersections(lines[0], C, o, dx)
+                    cd = line_conic_intersections(lines[1], C, o, dy)
+                except DegenerateGeometryError:
+                    raise TargetNotFoundError(f"a diameter misses circle {kk} in the image") from None
+                px += [ab[1], ab[0], cd[1], cd[0]]
+                ids += [1 + 4 * kk + j for j in range(4)]
+            return cs, np.array(ids), np.array(px)
+
+        if _round == 1 and curvature_bias is not None and (curvature_bias != "auto" or len(radii) >= 2):
+            if curvature_bias == "auto":
+                beta = _estimate_curvature_bias(features, target)
+            else:
+                beta = float(curvature_bias)
+        conics, ids, px = features(beta)
+        for C, pts, sh in zip(conics, circle_pts, shifts):
+            rms.append(np.sqrt(np.mean(sampson_distance(C, pts + beta * sh) ** 2)))
             npts.append(len(pts))
-        ids, px = [0], [o]
-        for kk, C in enumerate(conics):
-            try:
-                ab = line_conic_intersections(lines[0], C, o, dx)
-                cd = line_conic_intersections(lines[1], C, o, dy)
-            except DegenerateGeometryError:
-                raise TargetNotFoundError(f"a diameter misses circle {kk} in the image") from None
-            px += [ab[1], ab[0], cd[1], cd[0]]
-            ids += [1 + 4 * kk + j for j in range(4)]
-        ids = np.array(ids)
-        px = np.array(px)
         H = _dlt(target.points(ids)[:, :2], px)
     return ConcentricDetection(o, lines, np.stack([dx, dy]), np.array(conics), ids, px, np.array(rms), line_rms,
-                               np.array(npts))
+                               np.array(npts), float(beta))
