@@ -51,6 +51,18 @@ def _progress(total: int, label: str):
     return cb, prog.stop
 
 
+def _make_output_dir(path) -> Path:
+    """Create an output folder now (so an unwritable place fails before any work): ``OutputWriteError``."""
+    from sightline.errors import OutputWriteError
+
+    p = Path(path)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputWriteError(f"cannot create folder {p}: {exc.strerror or exc}") from None
+    return p
+
+
 def _parse_list(text: str | None) -> list[str]:
     return [s.strip() for s in text.split(",") if s.strip()] if text else []
 
@@ -232,6 +244,8 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
     from sightline.targets import parse_target
 
     get_spec(model_name)
+    if report_dir:                                  # fail before the work, not after the camera file is written
+        _make_output_dir(report_dir)
     if len(inputs) == 1 and inputs[0].lower().endswith(".json"):
         from sightline.io import read_observations
 
@@ -361,6 +375,12 @@ def main(argv=None) -> int:
         if _State.debug:
             raise
         click.echo(f"error: {e}", err=True)
+        return EXIT_BAD_INPUT
+    except OSError as e:  # a file or folder that cannot be read or written (e.g. -o /proc/x.json): bad input
+        if _State.debug:
+            raise
+        where = f"{e.filename}: " if e.filename else ""
+        click.echo(f"error: {where}{e.strerror or e}", err=True)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         click.echo("error: interrupted", err=True)

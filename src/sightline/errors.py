@@ -31,6 +31,13 @@ class ModelError(SightlineError):
     """Unknown camera model, parameter name, or inconsistent parameter vector."""
 
 
+class OutputWriteError(SightlineError, OSError):
+    """An output file or folder cannot be written (missing permission, read-only place, a file in the way).
+
+    Also an ``OSError``, so code that caught the underlying error keeps working.
+    """
+
+
 __all__ = [
     "SightlineError",
     "ShapeError",
@@ -41,4 +48,5 @@ __all__ = [
     "FileFormatError",
     "TooFewViewsError",
     "ModelError",
+    "OutputWriteError",
 ]

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sightline.errors import OutputWriteError
+
 
 def provenance() -> dict:
     """A provenance entry: sightline version, command line and UTC time."""
@@ -24,21 +26,38 @@ def provenance() -> dict:
 
 
 def atomic_write_bytes(path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename."""
+    """Write ``data`` to ``path`` through a temporary file in the same folder and a rename.
+
+    Raises
+    ------
+    OutputWriteError
+        The folder cannot be created or the file cannot be written (the message names ``path``,
+        not the temporary file); nothing is left behind.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise OutputWriteError(f"cannot write {path}: a file is in the way of its folder") from None
+    except OSError as exc:
+        raise OutputWriteError(f"cannot write {path}: cannot create its folder ({exc.strerror or exc})") from None
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise OutputWriteError(f"cannot write {path}: {exc.strerror or exc}") from None
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except OSError:
             pass
+        if isinstance(exc, OSError):
+            raise OutputWriteError(f"cannot write {path}: {exc.strerror or exc}") from None
         raise
     return path
 

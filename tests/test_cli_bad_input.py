@@ -1,0 +1,139 @@
+"""Bad input never gives a traceback: one ``error:`` line, exit code 2, no partial output (CLI.md).
+
+Fast: observations come straight from projection (no rendering), images are tiny synthetic files.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from sightline.cli import main
+from sightline.errors import FileFormatError, OutputWriteError, ShapeError, TargetSpecError
+from sightline.io import atomic_write_json, read_camera, read_observations, write_camera, write_observations
+from sightline.observations import Observations, View
+from sightline.synth import default_camera, default_target, synthetic_observations
+from sightline.synth.views import random_views
+from sightline.targets import Checkerboard, target_from_dict
+
+UNWRITABLE = "/proc/sightline-test/x.json"     # /proc refuses new entries even for root
+
+
+def run(argv, capsys):
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err
+    return rc, out, err
+
+
+def one_error_line(err: str) -> str:
+    lines = [l for l in err.splitlines() if l.strip()]
+    assert len(lines) >= 1 and lines[-1].startswith("error: "), err
+    assert not any(l.startswith("error: ") for l in lines[:-1]), err
+    return lines[-1]
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("bad_input")
+    cam, target = default_camera(), default_target()
+    obs, _ = synthetic_observations(cam, target, random_views(cam, target, 5, seed=3), noise=0.1, seed=3)
+    write_observations(d / "obs.json", obs)
+    write_camera(d / "cam.json", cam)
+    return d
+
+
+# ------------------------------------------------------------------------------ unwritable output
+@pytest.mark.parametrize("verb", ["calibrate", "export", "convert-model"])
+def test_unwritable_output_is_exit_2(files, tmp_path, capsys, verb):
+    argv = {"calibrate": ["calibrate", files / "obs.json", "--fix", "k3", "-o", UNWRITABLE],
+            "export": ["export", files / "cam.json", "--format", "opencv-yaml", "-o", UNWRITABLE],
+            "convert-model": ["convert-model", files / "cam.json", "--to", "radial2", "--grid", "5",
+                              "-o", UNWRITABLE]}[verb]
+    rc, _, err = run(argv, capsys)
+    assert rc == 2
+    assert one_error_line(err) .startswith(f"error: cannot write {UNWRITABLE}")   # the path asked for, not a temp file
+
+
+def test_output_below_a_file(files, tmp_path, capsys):
+    (tmp_path / "afile").write_text("x")
+    rc, _, err = run(["export", files / "cam.json", "--format", "ros", "-o", tmp_path / "afile" / "x.yaml"], capsys)
+    assert rc == 2 and "a file is in the way" in one_error_line(err)
+
+
+def test_unwritable_output_folder_is_exit_2(capsys):
+    rc, _, err = run(["synth", "checkerboard", "--out", "/proc/sightline-test", "--views", "1"], capsys)
+    assert rc == 2
+    one_error_line(err)
+
+
+def test_atomic_write_names_the_target_and_stays_an_oserror(tmp_path):
+    with pytest.raises(OutputWriteError, match="cannot write /proc/") as exc:
+        atomic_write_json(UNWRITABLE, {"a": 1})
+    assert isinstance(exc.value, OSError)       # callers catching OSError keep working
+
+
+def test_report_folder_checked_before_the_camera_file(files, tmp_path, capsys):
+    out = tmp_path / "cam.json"
+    rc, _, err = run(["calibrate", files / "obs.json", "--fix", "k3", "-o", out, "--report", "/proc/sightline-rep"],
+                     capsys)
+    assert rc == 2 and "cannot create folder /proc/sightline-rep" in one_error_line(err)
+    assert not out.exists()
+
+
+# ------------------------------------------------------------------------------ calibrate
+def test_every_intrinsic_fixed_writes_a_readable_file(files, tmp_path, capsys):
+    """Poses only: the covariance over the (zero) free intrinsics is 0x0, written as [] and read back."""
+    out = tmp_path / "cam.json"
+    rc, _, err = run(["calibrate", files / "obs.json", "--model", "pinhole", "--fix", "fx,fy,cx,cy,skew", "-o", out],
+                     capsys)
+    assert rc == 0, err
+    cf = read_camera(out)
+    assert cf.covariance["matrix"].shape == (0, 0)
+    assert len(cf.views) == 5
+
+
+def _obs_doc(files):
+    return json.loads((files / "obs.json").read_text())
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d.__setitem__("image_size", [640]), "image_size must be"),
+    (lambda d: d.__setitem__("image_size", [-640, 0]), "image_size must be"),
+    (lambda d: d.__setitem__("image_size", None), "image_size must be"),
+    (lambda d: d["views"][0]["pixels"][0].__setitem__(0, float("nan")), "finite"),
+    (lambda d: d["views"][0]["ids"].__setitem__(0, 1000), r"outside the target's 0\.\.53"),
+    (lambda d: d["views"][0]["ids"].__setitem__(0, -5), "outside the target"),
+    (lambda d: d["views"][0]["ids"].__setitem__(0, 0.5), "whole numbers"),
+    (lambda d: d.__delitem__("target"), "missing key 'target'"),
+    (lambda d: d["target"].__setitem__("square", -3), "positive length"),
+    (lambda d: d["target"].__setitem__("cols", 1), "at least 2x2"),
+])
+def test_malformed_observations(files, tmp_path, capsys, change, message):
+    d = _obs_doc(files)
+    d["views"][0]["ids"] = list(d["views"][0]["ids"])
+    change(d)
+    p = tmp_path / "obs.json"
+    p.write_text(json.dumps(d))
+    with pytest.raises(FileFormatError, match=message):
+        read_observations(p)
+    out = tmp_path / "cam.json"
+    rc, _, err = run(["calibrate", p, "-o", out], capsys)
+    assert rc == 2 and str(p) in one_error_line(err)
+    assert not out.exists()
+
+
+def test_targets_and_views_validate_themselves():
+    with pytest.raises(TargetSpecError, match="at least 2x2"):
+        Checkerboard(1, 6, 30.0)
+    with pytest.raises(TargetSpecError, match="positive length"):
+        target_from_dict({"kind": "dots", "cols": 5, "rows": 5, "pitch": 0.0})
+    with pytest.raises(ShapeError, match="finite"):
+        View("v", [0, 1], [[0.0, 1.0], [np.inf, 2.0]])
+    with pytest.raises(ShapeError, match="outside the target"):
+        Observations(Checkerboard(3, 3, 1.0), (64, 48), [View("v", [0, 9], [[0.0, 1.0], [1.0, 2.0]])])
+    assert len(View("v", [], []).pixels) == 0          # a view with no features is still a view
