@@ -29,10 +29,14 @@ class View:
     def __post_init__(self):
         ids = np.asarray(self.ids, dtype=int).reshape(-1)
         px = np.asarray(self.pixels, dtype=float)
+        if px.size == 0:
+            px = px.reshape(0, 2)
         if px.ndim != 2 or px.shape[1] != 2 or px.shape[0] != ids.shape[0]:
             raise ShapeError(f"view {self.name!r}: pixels must be (n, 2) for {ids.shape[0]} ids, got {px.shape}")
         if len(np.unique(ids)) != len(ids):
             raise ShapeError(f"view {self.name!r}: feature ids repeat")
+        if not np.all(np.isfinite(px)):
+            raise ShapeError(f"view {self.name!r}: pixels must be finite numbers (NaN or infinity found)")
         ids.setflags(write=False)
         px = px.copy()
         px.setflags(write=False)
@@ -53,7 +57,19 @@ class Observations:
     rejected: tuple[tuple[str, str], ...] = field(default_factory=tuple)
 
     def __post_init__(self):
-        object.__setattr__(self, "image_size", (int(self.image_size[0]), int(self.image_size[1])))
+        size = tuple(self.image_size) if isinstance(self.image_size, (tuple, list, np.ndarray)) else ()
+        if (len(size) != 2 or not all(isinstance(s, (int, float, np.integer, np.floating)) and not isinstance(s, bool)
+                                      and float(s).is_integer() and s > 0 for s in size)):
+            raise ShapeError(f"image_size must be [width, height], two positive whole numbers of pixels, "
+                             f"got {self.image_size!r}")
+        object.__setattr__(self, "image_size", (int(size[0]), int(size[1])))
+        n = getattr(self.target, "n_features", None)
+        if n is not None:
+            for v in self.views:
+                bad = v.ids[(v.ids < 0) | (v.ids >= n)]
+                if bad.size:
+                    raise ShapeError(f"view {v.name!r}: feature id(s) {bad[:5].tolist()} outside the target's "
+                                     f"0..{n - 1} (is the target right?)")
         object.__setattr__(self, "views", tuple(self.views))
         object.__setattr__(self, "rejected", tuple((str(n), str(r)) for n, r in self.rejected))
 
@@ -84,10 +100,21 @@ class Observations:
             raise FileFormatError(f"not a {SCHEMA} file (schema: {got!r})")
         try:
             target = target_from_dict(d["target"])
-            views = [View(v["name"], v["ids"], np.asarray(v["pixels"], float).reshape(-1, 2)) for v in d["views"]]
+            views = [View(v["name"], _whole_numbers(v["ids"], f"view {v['name']!r} ids"), np.asarray(v["pixels"], float))
+                     for v in d["views"]]
             rejected = [(r["name"], r["reason"]) for r in d.get("rejected", [])]
-            return cls(target, tuple(d["image_size"]), tuple(views), tuple(rejected))
-        except (KeyError, TypeError, ValueError) as exc:
+            return cls(target, d["image_size"], tuple(views), tuple(rejected))
+        except KeyError as exc:
+            raise FileFormatError(f"malformed observations file: missing key {exc}") from None
+        except (TypeError, ValueError, IndexError) as exc:
             if isinstance(exc, FileFormatError):
                 raise
             raise FileFormatError(f"malformed observations file: {exc}") from None
+
+
+def _whole_numbers(x, what: str) -> np.ndarray:
+    """``x`` as an int array, refusing fractional values (``int(0.5)`` would silently be feature 0)."""
+    a = np.asarray(x, dtype=float).reshape(-1)
+    if not np.all(np.isfinite(a) & (a == np.round(a))):
+        raise ShapeError(f"{what} must be whole numbers")
+    return a.astype(int)

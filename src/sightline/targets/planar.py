@@ -12,9 +12,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sightline.errors import TargetSpecError
+
 
 class _Grid:
     """Shared by the planar grids: ``cols × rows`` features at ``spacing``, row-major ids."""
+
+    def __post_init__(self):
+        # the same rules as the spec parser (targets/spec.py), so a target read from a file is checked too
+        if not all(isinstance(n, (int, np.integer)) and not isinstance(n, bool) for n in (self.cols, self.rows)):
+            raise TargetSpecError(f"{self.kind} cols and rows must be integers, got {self.cols!r}x{self.rows!r}")
+        if self.cols < 2 or self.rows < 2:
+            raise TargetSpecError(f"a grid target needs at least 2x2 features, got {self.cols}x{self.rows}")
+        if not (np.isfinite(self.spacing) and self.spacing > 0):
+            raise TargetSpecError(f"{self.kind} spacing must be a positive length, got {self.spacing!r}")
 
     @property
     def n_features(self) -> int:
