@@ -193,6 +193,8 @@ def camera_document(model: CameraModel, *, std=None, rms=None, per_view=None, co
             mat = np.asarray(covariance["matrix"], dtype=float)
         except (KeyError, TypeError) as exc:
             raise ShapeError(f"covariance must be {{'names': [...], 'matrix': [[...]]}}: missing {exc}") from None
+        if not cnames and mat.size == 0:            # every intrinsic fixed: [] is the 0x0 matrix
+            mat = mat.reshape(0, 0)
         if mat.shape != (len(cnames), len(cnames)):
             raise ShapeError(f"covariance matrix must be {len(cnames)}x{len(cnames)} for its {len(cnames)} names, "
                              f"got shape {mat.shape}")
@@ -335,6 +337,8 @@ def _covariance_from(c, path) -> dict:
         mat = np.array([[none_to_nan(x) for x in row] for row in c["matrix"]], dtype=float)
     except (TypeError, ValueError):
         raise FileFormatError(f"{path}: covariance matrix must be a list of rows of numbers") from None
+    if not names and mat.size == 0:                  # written by a calibration with every intrinsic fixed
+        mat = mat.reshape(0, 0)
     if mat.shape != (len(names), len(names)):
         raise FileFormatError(f"{path}: covariance matrix must be {len(names)}x{len(names)} for its names, "
                               f"got {'x'.join(map(str, mat.shape))}")
