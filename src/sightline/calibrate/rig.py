@@ -121,13 +121,19 @@ def calibrate_rig(cameras, views, target, names=None) -> RigCalibration:
 
     Raises
     ------
-    SightlineError : different numbers of cameras and views.
+    SightlineError : no cameras, different numbers of cameras and views (or names), repeated names.
     DegenerateGeometryError : a view with too few points.
     """
     cameras, views = list(cameras), list(views)
     if len(cameras) != len(views):
         raise SightlineError(f"{len(cameras)} cameras but {len(views)} world views; give one view per camera")
-    names = [f"cam{i + 1}" for i in range(len(cameras))] if names is None else list(names)
+    if not cameras:
+        raise SightlineError("a rig needs at least one camera")
+    names = [f"cam{i + 1}" for i in range(len(cameras))] if names is None else [str(n) for n in names]
+    if len(names) != len(cameras):
+        raise SightlineError(f"{len(names)} names for {len(cameras)} cameras; give one name per camera")
+    if len(set(names)) != len(names):
+        raise SightlineError(f"camera names repeat ({', '.join(names)}); each camera needs its own name")
     out = []
     for name, model, view in zip(names, cameras, views):
         r, t, ps, cs, rms = world_pose(model, target.points(view.ids), view.pixels)

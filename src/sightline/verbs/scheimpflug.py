@@ -64,12 +64,21 @@ def register(cli):
         from sightline.targets import parse_target
 
         cams, imgs = _parse_list(cameras), _parse_list(world_images)
+        if not cams:
+            raise SightlineError("--cameras names no camera file; give one camera JSON per camera, comma-separated")
         if len(cams) != len(imgs):
             raise SightlineError(f"{len(cams)} cameras but {len(imgs)} world images; give one image per camera")
-        turns = [int(t) for t in _parse_list(quarter_turns)] or [0] * len(cams)
+        try:
+            turns = [int(t) for t in _parse_list(quarter_turns)] or [0] * len(cams)
+        except ValueError:
+            raise SightlineError(f"--quarter-turns takes whole numbers, one per camera, got {quarter_turns!r}") from None
         if len(turns) != len(cams):
             raise SightlineError(f"--quarter-turns has {len(turns)} entries for {len(cams)} cameras")
         nm = _parse_list(names) or [Path(c).stem for c in cams]
+        if len(nm) != len(cams):
+            raise SightlineError(f"--names has {len(nm)} entries for {len(cams)} cameras")
+        if len(set(nm)) != len(nm):                 # file stems alike (a/cam.json, b/cam.json): say how to fix it
+            raise SightlineError(f"camera names repeat ({', '.join(nm)}); pass distinct --names")
         target = parse_target(target_spec)
         if target.kind != "dots":
             raise SightlineError(f"calibrate-rig needs a dot grid target, got {target_spec}")
@@ -77,7 +86,11 @@ def register(cli):
         for c, im, k, n in zip(cams, imgs, turns, nm):
             cf = read_camera(c)
             model = getattr(cf, "model", cf)
-            det = detect_dots(read_gray(im), target)
+            img = read_gray(im)
+            if (img.shape[1], img.shape[0]) != tuple(model.image_size):
+                raise SightlineError(f"{im} is {img.shape[1]}x{img.shape[0]} but camera {c} was calibrated at "
+                                     f"{model.image_size[0]}x{model.image_size[1]}; give that camera's own image")
+            det = detect_dots(img, target)
             models.append(model)
             views.append(View(n, turn_ids(target, det.ids, k) if k else det.ids, det.pixels))
         rig = calibrate_rig(models, views, target, nm)
