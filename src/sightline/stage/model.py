@@ -30,12 +30,12 @@ from sightline.errors import SightlineError
 def _check_distances(d, D=None):
     d = np.asarray(d, float)
     if not np.all(np.isfinite(d)) or np.any(d <= 0):
-        raise SightlineError(f"the near distance d must be a positive finite length (mm), got {d!r}")
+        raise SightlineError(f"the near distance d must be a positive finite length (mm), got {d.tolist()}")
     if D is not None:
         D = np.asarray(D, float)
         if not np.all(np.isfinite(D)) or np.any(D <= d):
             raise SightlineError(f"the far distance D must be finite and larger than the near distance d, "
-                                 f"got D={D!r}, d={d!r}")
+                                 f"got D={D.tolist()}, d={d.tolist()}")
     return d, D
 
 

@@ -33,21 +33,37 @@ def register(cli) -> None:
         from sightline.errors import SightlineError
         from sightline.stage import MisalignmentMeter, fit_eccentricity, focal_from_far_edge
 
-        ang = [float(a) for a in _parse_list(angles)]
+        try:
+            ang = [float(a) for a in _parse_list(angles)]
+        except ValueError:
+            raise SightlineError(f"--angles takes numbers (degrees), comma-separated, got {angles!r}") from None
+        if not np.all(np.isfinite(ang)):
+            raise SightlineError(f"--angles must be finite, got {angles!r}")
         if len(ang) != len(images):
             raise SightlineError(f"got {len(images)} images but {len(ang)} angles (one angle per image)")
         try:
             nr = tuple(float(x) for x in near_rows.split(","))
             fr = tuple(float(x) for x in far_rows.split(","))
-            assert len(nr) == 2 and len(fr) == 2
-        except (ValueError, AssertionError):
-            raise SightlineError("--near-rows and --far-rows take two fractions LO,HI, e.g. 0.65,0.95") from None
+            ok = len(nr) == 2 and len(fr) == 2 and all(0.0 <= b[0] < b[1] <= 1.0 for b in (nr, fr))
+        except ValueError:
+            ok = False
+        if not ok:
+            raise SightlineError("--near-rows and --far-rows take two fractions 0 <= LO < HI <= 1 of the image "
+                                 "height, e.g. 0.65,0.95")
         imgs = [read_gray(p) for p in images]
+        sizes = {(g.shape[1], g.shape[0]) for g in imgs}
+        if len(sizes) > 1:
+            raise SightlineError(f"the images differ in size ({', '.join(f'{w}x{h}' for w, h in sorted(sizes))}); "
+                                 "give images from one camera")
         cam = None
         if camera_path is not None:
             from sightline.io import read_camera
 
             cam = read_camera(camera_path).model
+            if tuple(cam.image_size) not in sizes:
+                w, h = next(iter(sizes))
+                raise SightlineError(f"the images are {w}x{h} but camera {camera_path} was calibrated at "
+                                     f"{cam.image_size[0]}x{cam.image_size[1]}")
         phi = np.radians(ang)
         focal_source = "camera" if cam is not None else "given"
         if cam is None and focal_px is None:
