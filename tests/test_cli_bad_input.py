@@ -137,3 +137,64 @@ def test_targets_and_views_validate_themselves():
     with pytest.raises(ShapeError, match="outside the target"):
         Observations(Checkerboard(3, 3, 1.0), (64, 48), [View("v", [0, 9], [[0.0, 1.0], [1.0, 2.0]])])
     assert len(View("v", [], []).pixels) == 0          # a view with no features is still a view
+
+
+# ------------------------------------------------------------------------------ calibrate-rig, center
+@pytest.fixture(scope="module")
+def small_images(tmp_path_factory):
+    d = tmp_path_factory.mktemp("small_images")
+    for name, (w, h) in {"a.png": (640, 480), "b.png": (640, 480), "c.png": (320, 240)}.items():
+        cv2.imwrite(str(d / name), np.full((h, w), 128, np.uint8))
+    return d
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--cameras", "", "--world-images", ""], "names no camera file"),
+    (["--quarter-turns", "x,1"], "--quarter-turns takes whole numbers"),
+    (["--names", "left"], "--names has 1 entries for 2 cameras"),
+    (["--names", "left,left"], "camera names repeat"),
+])
+def test_calibrate_rig_bad_lists(files, small_images, tmp_path, capsys, extra, message):
+    argv = ["calibrate-rig", "--cameras", f"{files / 'cam.json'},{files / 'cam.json'}",
+            "--world-images", f"{small_images / 'a.png'},{small_images / 'b.png'}", "-o", tmp_path / "rig.json"]
+    for i in range(0, len(extra), 2):                     # later options override earlier ones
+        argv += extra[i:i + 2]
+    rc, _, err = run(argv, capsys)
+    assert rc == 2 and message in one_error_line(err)
+    assert not (tmp_path / "rig.json").exists()
+
+
+def test_calibrate_rig_image_of_another_size(files, small_images, tmp_path, capsys):
+    rc, _, err = run(["calibrate-rig", "--cameras", files / "cam.json", "--world-images", small_images / "c.png",
+                      "-o", tmp_path / "rig.json"], capsys)
+    assert rc == 2 and "is 320x240 but camera" in one_error_line(err)
+
+
+def test_calibrate_rig_library_checks_names():
+    from sightline.calibrate.rig import calibrate_rig
+    from sightline.errors import SightlineError
+
+    with pytest.raises(SightlineError, match="at least one camera"):
+        calibrate_rig([], [], default_target())
+    cam = default_camera()
+    v = View("v", [0, 1], [[1.0, 2.0], [3.0, 4.0]])
+    with pytest.raises(SightlineError, match="1 names for 2 cameras"):
+        calibrate_rig([cam, cam], [v, v], default_target(), names=["a"])
+
+
+CENTER = ["--near-distance", "175", "--far-distance", "4500"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["a.png", "b.png", "b.png", "--angles", "x,1,2"], "--angles takes numbers"),
+    (["a.png", "b.png", "b.png", "--angles", "0,10,20", "--near-rows", "1.5,3"], "0 <= LO < HI <= 1"),
+    (["a.png", "b.png", "b.png", "--angles", "0,10,20", "--far-rows", "0.4,0.1"], "0 <= LO < HI <= 1"),
+    (["a.png", "b.png", "c.png", "--angles", "0,10,20"], "the images differ in size"),
+    (["a.png", "b.png", "b.png", "--angles", "0,10,20", "--camera", "BIG"], "calibrated at 1280x960"),
+])
+def test_center_bad_input(files, small_images, tmp_path, capsys, args, message):
+    big = tmp_path / "big.json"
+    write_camera(big, default_camera().replace(image_size=(1280, 960)))
+    argv = ["center"] + [small_images / a if a.endswith(".png") else (big if a == "BIG" else a) for a in args] + CENTER
+    rc, _, err = run(argv, capsys)
+    assert rc == 2 and message in one_error_line(err)
