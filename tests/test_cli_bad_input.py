@@ -198,3 +198,12 @@ def test_center_bad_input(files, small_images, tmp_path, capsys, args, message):
     argv = ["center"] + [small_images / a if a.endswith(".png") else (big if a == "BIG" else a) for a in args] + CENTER
     rc, _, err = run(argv, capsys)
     assert rc == 2 and message in one_error_line(err)
+
+
+# ------------------------------------------------------------------------------ detect
+def test_detect_folder_among_images_is_a_warning(small_images, tmp_path, capsys):
+    (tmp_path / "folder.png").mkdir()
+    out = tmp_path / "obs.json"
+    rc, _, err = run(["detect", tmp_path / "folder.png", "--target", "checkerboard:9x6:30", "-o", out], capsys)
+    assert rc == 2 and "a folder, not an image file" in one_error_line(err)
+    assert not out.exists()

@@ -18,6 +18,7 @@ from sightline.targets import Checkerboard
 from sightline.detect.chessboard import check_options, detect_chessboard
 
 REASON_MISSING = "file not found"
+REASON_FOLDER = "a folder, not an image file"
 REASON_UNREADABLE = "unreadable or corrupt image"
 REASON_NOT_FOUND = "target not found"
 
@@ -51,6 +52,8 @@ def read_gray(path) -> np.ndarray:
         The file does not exist, cannot be read, or does not decode as an image.
     """
     p = Path(path)
+    if p.is_dir():
+        raise ImageReadError(f"{p}: {REASON_FOLDER}")
     if not p.is_file():
         raise ImageReadError(f"{p}: {REASON_MISSING}")
     try:
@@ -130,7 +133,7 @@ def detect_images(paths: Iterable[str | os.PathLike], target: Checkerboard, refi
         try:
             img = read_gray(p)
         except ImageReadError as exc:
-            results.append((name, REASON_MISSING if not p.is_file() else
+            results.append((name, REASON_FOLDER if p.is_dir() else REASON_MISSING if not p.is_file() else
                             REASON_UNREADABLE if REASON_UNREADABLE in str(exc) else str(exc)))
         else:
             n_read += 1
