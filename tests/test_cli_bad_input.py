@@ -201,7 +201,7 @@ def test_center_bad_input(files, small_images, tmp_path, capsys, args, message):
 
 
 # ------------------------------------------------------------------------------ detect
-def test_detect_folder_among_images_is_a_warning(small_images, tmp_path, capsys):
+def test_detect_folder_as_image_is_named(small_images, tmp_path, capsys):
     (tmp_path / "folder.png").mkdir()
     out = tmp_path / "obs.json"
     rc, _, err = run(["detect", tmp_path / "folder.png", "--target", "checkerboard:9x6:30", "-o", out], capsys)
