@@ -207,3 +207,13 @@ def test_detect_folder_as_image_is_named(small_images, tmp_path, capsys):
     rc, _, err = run(["detect", tmp_path / "folder.png", "--target", "checkerboard:9x6:30", "-o", out], capsys)
     assert rc == 2 and "a folder, not an image file" in one_error_line(err)
     assert not out.exists()
+
+
+def test_options_scheimpflug_would_ignore_are_errors(files, tmp_path, capsys):
+    out = tmp_path / "cam.json"
+    rc, _, err = run(["calibrate", files / "obs.json", "--model", "scheimpflug", "--fix", "k3", "--loss", "huber",
+                      "-o", out], capsys)
+    assert rc == 2 and "--fix, --loss do not apply to --model scheimpflug" in one_error_line(err)
+    rc, _, err = run(["calibrate", files / "obs.json", "--tilt-guess-deg", "2", "0", "-o", out], capsys)
+    assert rc == 2 and "--tilt-guess-deg applies to --model scheimpflug only" in one_error_line(err)
+    assert not out.exists()

@@ -264,9 +264,18 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
     if model_name == "scheimpflug":                 # paper 003's strategies (sightline.verbs.scheimpflug)
         from sightline.verbs.scheimpflug import calibrate_scheimpflug_verb
 
+        ignored = [o for o, given in (("--fix", fix), ("--free", free), ("--loss", loss != "linear"),
+                                      ("--report", report_dir)) if given]
+        if ignored:                                 # the strategies choose their own steps: say so, don't ignore
+            raise SightlineError(f"{', '.join(ignored)} {'does' if len(ignored) == 1 else 'do'} not apply to --model "
+                                 "scheimpflug (its --strategy "
+                                 "sets which parameters each step frees); drop them")
+
         return calibrate_scheimpflug_verb(obs, strategy, tilt_guess_deg, output, as_json)
     if strategy is not None:
         raise SightlineError("--strategy applies to --model scheimpflug only")
+    if tuple(tilt_guess_deg) != (0.0, 0.0):
+        raise SightlineError("--tilt-guess-deg applies to --model scheimpflug only")
     cal = calibrate_camera(obs, model_name, fix=_parse_list(fix), free=_parse_list(free), loss=loss,
                            loss_scale=loss_scale)
     for name, reason in cal.rejected:
