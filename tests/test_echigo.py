@@ -176,7 +176,8 @@ def test_lines_file_round_trip_and_cli(tmp_path, capsys):
         assert abs(d["euler_deg"][k] - direct.euler_deg[k]) < 1e-9
     assert {"lens_center_world", "t_cam_world", "rejected", "point_residuals_px", "refined"} <= set(d)
     cam = json.loads((tmp_path / "cam.json").read_text())
-    assert cam["model"] == "pinhole" if "model" in cam else True
+    assert cam["model"] == "pinhole"
+    assert cam["rms_px"] == pytest.approx(d["refined"]["point_rms_px"])   # the rms of the (refined) model written
     rc = main(["calibrate-lines", str(path), "--center", "1,2,3"])
     assert rc == 2
 

@@ -93,7 +93,9 @@ def calibrate_lines(source, target_spec, center_text, aspect, threshold_deg, rou
 
         best = res.refined if res.refined is not None else res
         model = res.model(image_size).replace(fx=aspect * best.f, fy=best.f)
-        write_camera(output, model, rms=float(res.rms),
+        # the rms of the model written: the refined one's (known points only, as res.rms) when refined
+        rms = best.point_rms if res.refined is not None else res.rms
+        write_camera(output, model, rms=float(rms),
                      per_view=[{"name": Path(source).name, "rvec": rotvec_from_matrix(best.R_cam_world).tolist(),
                                 "tvec": np.asarray(best.t_cam_world).tolist()}],
                      extra={"method": "echigo1990", "echigo": d})
