@@ -330,6 +330,103 @@ def _map_gradient(m):
     return out[0], out[1]
 
 
+def _map_gradient_cv(m):
+    """:func:`_map_gradient` with OpenCV passes: central differences everywhere (one ``addWeighted``),
+    then the few NaN results (a hole on one side) replaced by the finite one-sided difference, on
+    their flat indices only. Same values as :func:`_map_gradient` up to float32 rounding.
+    """
+    import cv2
+
+    H, W = m.shape
+    flat = m.ravel()
+    out = []
+    for axis in (1, 0):
+        g = np.empty((H, W), np.float32)
+        gf = g.ravel()
+        if axis == 1:
+            cv2.addWeighted(m[:, 2:], 0.5, m[:, :-2], -0.5, 0.0, dst=g[:, 1:-1])
+            step = 1
+        else:
+            cv2.addWeighted(m[2:], 0.5, m[:-2], -0.5, 0.0, dst=g[1:-1])
+            step = W
+        # borders: one-sided (written over whatever the interior pass left there)
+        if axis == 1:
+            b0 = np.arange(0, H * W, W)
+            b1 = b0 + (W - 1)
+            gf[b0] = flat[b0 + 1] - flat[b0]
+            gf[b1] = flat[b1] - flat[b1 - 1]
+            idx = np.flatnonzero(np.isnan(g))
+            col = idx % W
+            idx = idx[(col > 0) & (col < W - 1)]
+        else:
+            g[0] = m[1] - m[0]
+            g[-1] = m[-1] - m[-2]
+            idx = np.flatnonzero(np.isnan(g[1:-1])) + W
+        if len(idx):
+            lo = flat[idx] - flat[idx - step]
+            hi = flat[idx + step] - flat[idx]
+            gf[idx] = np.fmin(lo, hi)
+        out.append(g)
+    return out[0], out[1]
+
+
+def _camera_cell_sums(u, v, cell, ncx, ncy, lim):
+    """Per-pixel cell index and sub-pixel cell-center estimate of one camera, OpenCV passes, no compress.
+
+    Returns ``key`` (H·W,) int64 — the cell, or ``ncx·ncy`` (a dump bin) for a rejected pixel — and
+    ``px``, ``py`` (H·W,) float64 estimates ``x + J⁻¹(q − u)`` (any value in the dump bin).
+    """
+    import cv2
+
+    H, W = u.shape
+    ux, uy = _map_gradient_cv(u)
+    vx, vy = _map_gradient_cv(v)
+    b = float(np.nextafter(np.float32(lim), np.float32(0)))   # |g| < lim, strict (inRange is inclusive)
+    good = cv2.inRange(ux, -b, b)
+    for g in (uy, vx, vy):
+        cv2.bitwise_and(good, cv2.inRange(g, -b, b), dst=good)
+    f32 = np.float32
+    if cell == 1:
+        cxf = np.add(u, f32(0.5))
+        cyf = np.add(v, f32(0.5))
+    else:
+        inv = f32(1.0 / cell)
+        cxf = u * inv
+        cxf += f32(0.5)
+        cyf = v * inv
+        cyf += f32(0.5)
+    with np.errstate(invalid="ignore"):
+        np.floor(cxf, out=cxf)
+        np.floor(cyf, out=cyf)
+    du = cv2.scaleAdd(cxf, float(cell), -u) if cell != 1 else cv2.subtract(cxf, u)   # q − u
+    dv = cv2.scaleAdd(cyf, float(cell), -v) if cell != 1 else cv2.subtract(cyf, v)
+    det = cv2.multiply(ux, vy)
+    cv2.subtract(det, cv2.multiply(uy, vx), dst=det)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ox = cv2.multiply(vy, du)
+        cv2.subtract(ox, cv2.multiply(uy, dv), dst=ox)
+        np.divide(ox, det, out=ox)                              # J⁻¹ (q − u), x
+        oy = cv2.multiply(ux, dv, dst=vy)
+        cv2.subtract(oy, cv2.multiply(vx, du, dst=uy), dst=oy)
+        np.divide(oy, det, out=oy)
+    b4 = float(np.nextafter(np.float32(4), np.float32(0)))
+    cv2.bitwise_and(good, cv2.inRange(ox, -b4, b4), dst=good)
+    cv2.bitwise_and(good, cv2.inRange(oy, -b4, b4), dst=good)
+    cv2.bitwise_and(good, cv2.inRange(cxf, 0, ncx - 1), dst=good)
+    cv2.bitwise_and(good, cv2.inRange(cyf, 0, ncy - 1), dst=good)
+    key = cv2.scaleAdd(cyf, float(ncx), cxf)                    # exact in float32 below 2**24 cells
+    cv2.bitwise_not(good, dst=good)
+    np.copyto(key, f32(ncx * ncy), where=good.astype(bool))   # rejected pixels → the dump bin
+    key = key.astype(np.int64).ravel()
+    px = np.add(np.arange(W, dtype=np.float64)[None, :], ox).ravel()
+    py = np.add(np.arange(H, dtype=np.float64)[:, None], oy).ravel()
+    return key, px, py
+
+
+#: use the OpenCV per-pixel kernel (:func:`_camera_cell_sums`) in :func:`correspondences`; False: the numpy path
+FAST_CORRESPONDENCES = True
+
+
 def correspondences(maps, projector_size, *, cell: float = 1.0, min_cameras: int = 2,
                     min_pixels: int = 1, max_gradient: float = 8.0) -> Correspondences:
     """Group camera pixels by projector cell into sub-pixel related-pixel regions across cameras.
@@ -369,10 +466,17 @@ def correspondences(maps, projector_size, *, cell: float = 1.0, min_cameras: int
     inv_cell = f32(1.0 / cell)
     for m in maps:
         u, v = (m.u, m.v) if hasattr(m, "u") else (m[0], m[1])
-        u = np.asarray(u, np.float32)
-        v = np.asarray(v, np.float32)
+        u = np.ascontiguousarray(u, np.float32)
+        v = np.ascontiguousarray(v, np.float32)
         if u.ndim != 2 or u.shape != v.shape:
             raise ShapeError(f"u and v maps must be equal (H, W) arrays, got {u.shape} and {v.shape}")
+        if FAST_CORRESPONDENCES and min(u.shape) >= 3:
+            key, px, py = _camera_cell_sums(u, v, cell, ncx, ncy, max_gradient)
+            n = np.bincount(key, minlength=ncell + 1)[:ncell]
+            sums.append((n, np.bincount(key, weights=px, minlength=ncell + 1)[:ncell],
+                         np.bincount(key, weights=py, minlength=ncell + 1)[:ncell]))
+            seen += n >= min_pixels
+            continue
         W = u.shape[1]
         ux, uy = _map_gradient(u)
         vx, vy = _map_gradient(v)
@@ -406,14 +510,15 @@ def correspondences(maps, projector_size, *, cell: float = 1.0, min_cameras: int
     M = len(keep)
     qx = (keep % ncx) * cell
     qy = (keep // ncx) * cell
-    pixels = np.full((M, K, 2), np.nan)
-    counts = np.zeros((M, K), np.int32)
+    pixels = np.empty((M, K, 2))
+    counts = np.empty((M, K), np.int32)
+    nan = np.float64(np.nan)
     for k, (n, sx, sy) in enumerate(sums):
-        nk = n[keep]
+        nk = n.take(keep)
         has = nk >= min_pixels
-        with np.errstate(invalid="ignore", divide="ignore"):
-            pixels[has, k, 0] = sx[keep][has] / nk[has]
-            pixels[has, k, 1] = sy[keep][has] / nk[has]
+        inv = np.divide(1.0, nk, out=np.full(M, nan), where=has)   # NaN where the camera misses the cell
+        np.multiply(sx.take(keep), inv, out=pixels[:, k, 0])
+        np.multiply(sy.take(keep), inv, out=pixels[:, k, 1])
         counts[:, k] = np.where(has, nk, 0)
     return Correspondences(keep, np.stack([qx, qy], -1).astype(float), pixels, counts, float(cell))
 
