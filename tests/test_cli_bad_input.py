@@ -217,3 +217,15 @@ def test_options_scheimpflug_would_ignore_are_errors(files, tmp_path, capsys):
     rc, _, err = run(["calibrate", files / "obs.json", "--tilt-guess-deg", "2", "0", "-o", out], capsys)
     assert rc == 2 and "--tilt-guess-deg applies to --model scheimpflug only" in one_error_line(err)
     assert not out.exists()
+
+
+@pytest.mark.parametrize("fx", [0.0, -600.0])
+def test_camera_file_with_a_non_positive_focal_length(files, tmp_path, capsys, fx):
+    d = json.loads((files / "cam.json").read_text())
+    d["parameters"]["fx"] = fx
+    p = tmp_path / "cam.json"
+    p.write_text(json.dumps(d))
+    with pytest.raises(FileFormatError, match="fx must be a positive focal length"):
+        read_camera(p)
+    rc, _, err = run(["convert-model", p, "--to", "radial2", "-o", tmp_path / "out.json"], capsys)
+    assert rc == 2 and err.count("\n") == 1            # one line, no RuntimeWarning spam

@@ -299,6 +299,10 @@ def _model_from(d: dict, path) -> CameraModel:
                 continue
             raise FileFormatError(f"{path}: model {name} needs parameter {n}")
         values.append(_number(params[n], f"parameter {n}", path))
+    for n in ("fx", "fy"):                           # a zero or negative focal length projects nothing sensible
+        if n in names and not values[names.index(n)] > 0:
+            raise FileFormatError(f"{path}: {n} must be a positive focal length in pixels, "
+                                  f"got {values[names.index(n)]:g}")
     try:
         return CameraModel(name, np.array(values), (int(size[0]), int(size[1])))
     except ModelError as exc:
