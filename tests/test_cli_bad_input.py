@@ -229,3 +229,8 @@ def test_camera_file_with_a_non_positive_focal_length(files, tmp_path, capsys, f
         read_camera(p)
     rc, _, err = run(["convert-model", p, "--to", "radial2", "-o", tmp_path / "out.json"], capsys)
     assert rc == 2 and err.count("\n") == 1            # one line, no RuntimeWarning spam
+
+
+def test_calibrate_several_json_inputs(files, tmp_path, capsys):
+    rc, _, err = run(["calibrate", files / "obs.json", files / "obs.json", "-o", tmp_path / "c.json"], capsys)
+    assert rc == 2 and "one observations file (.json) or images" in one_error_line(err)

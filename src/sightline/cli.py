@@ -246,6 +246,9 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
     get_spec(model_name)
     if report_dir:                                  # fail before the work, not after the camera file is written
         _make_output_dir(report_dir)
+    if len(inputs) > 1 and any(p.lower().endswith(".json") for p in inputs):
+        raise SightlineError("calibrate takes one observations file (.json) or images, not several files with "
+                             "a .json among them; merge the observations with 'sightline detect' over all images")
     if len(inputs) == 1 and inputs[0].lower().endswith(".json"):
         from sightline.io import read_observations
 
