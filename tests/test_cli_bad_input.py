@@ -234,3 +234,22 @@ def test_camera_file_with_a_non_positive_focal_length(files, tmp_path, capsys, f
 def test_calibrate_several_json_inputs(files, tmp_path, capsys):
     rc, _, err = run(["calibrate", files / "obs.json", files / "obs.json", "-o", tmp_path / "c.json"], capsys)
     assert rc == 2 and "one observations file (.json) or images" in one_error_line(err)
+
+
+def test_unreadable_images_among_good_ones_give_one_clean_warning_each(tmp_path, capsys):
+    """Chessboard and dot-grid detection list the same reasons, without the path twice."""
+    from sightline.detect import detect_images
+    from sightline.targets import parse_target
+
+    (tmp_path / "junk.png").write_text("not an image")
+    (tmp_path / "folder.png").mkdir()
+    paths = [tmp_path / "junk.png", tmp_path / "folder.png", tmp_path / "missing.png"]
+    for spec in ("checkerboard:9x6:30", "dots:5x5:5:2.5"):
+        with pytest.raises(Exception, match=r"none of the 3 images could be read \(first: junk.png: unreadable or "
+                                            r"corrupt image\)$"):
+            detect_images(paths, parse_target(spec))
+    from sightline.detect.images import rejection_reason
+    from sightline.errors import ImageReadError
+
+    reasons = [rejection_reason(p, ImageReadError(f"{p}: unreadable or corrupt image")) for p in paths]
+    assert reasons == ["unreadable or corrupt image", "a folder, not an image file", "file not found"]

@@ -243,7 +243,7 @@ def detect_dot_images(paths, target, progress=None, correct: bool = True) -> "Ob
     from collections import Counter
     from pathlib import Path
 
-    from sightline.detect.images import REASON_MISSING, REASON_NOT_FOUND, _names, read_gray
+    from sightline.detect.images import REASON_NOT_FOUND, _names, read_gray, rejection_reason
     from sightline.errors import ImageReadError
     from sightline.observations import Observations
 
@@ -256,7 +256,7 @@ def detect_dot_images(paths, target, progress=None, correct: bool = True) -> "Ob
         try:
             img = read_gray(p)
         except ImageReadError as exc:
-            rejected.append((name, REASON_MISSING if not p.is_file() else str(exc)))
+            rejected.append((name, rejection_reason(p, exc)))
         else:
             n_read += 1
             try:

@@ -69,6 +69,15 @@ def read_gray(path) -> np.ndarray:
     return img
 
 
+def rejection_reason(path: Path, exc: ImageReadError) -> str:
+    """The reason listed in ``Observations.rejected`` for an image :func:`read_gray` refused (no path prefix)."""
+    if path.is_dir():
+        return REASON_FOLDER
+    if not path.is_file():
+        return REASON_MISSING
+    return REASON_UNREADABLE if REASON_UNREADABLE in str(exc) else str(exc)
+
+
 def _names(paths: list[Path]) -> list[str]:
     """View names: the file names, or the paths as given where file names repeat."""
     base = [p.name for p in paths]
@@ -133,8 +142,7 @@ def detect_images(paths: Iterable[str | os.PathLike], target: Checkerboard, refi
         try:
             img = read_gray(p)
         except ImageReadError as exc:
-            results.append((name, REASON_FOLDER if p.is_dir() else REASON_MISSING if not p.is_file() else
-                            REASON_UNREADABLE if REASON_UNREADABLE in str(exc) else str(exc)))
+            results.append((name, rejection_reason(p, exc)))
         else:
             n_read += 1
             try:
