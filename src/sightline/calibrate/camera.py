@@ -22,8 +22,6 @@ from sightline.observations import Observations
 POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
 #: a view needs this many features to take part in a calibration
 MIN_POINTS_PER_VIEW = 6
-#: iterations of the first, distortion-free refinement
-STEP1_ITERATIONS = 0
 
 
 @dataclass(frozen=True)
@@ -167,17 +165,10 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver):
     sub = Observations(obs.target, obs.image_size, tuple(views))
     vidx, pts, px = sub.stacked()
     problem = _camera_problem(cam0, pts, px, vidx, rvecs, tvecs)
-    values = None
-    if STEP1_ITERATIONS:
-        # optional warm-up on the pinhole part only (distortion held at its initial value). Off by
-        # default: from Zhang's start the full model converges directly (as OpenCV's does), and
-        # iterating the wrong, distortion-free model only costs time.
-        distortion = spec.distortion.names + spec.sensor.names
-        values = problem.solve(fix=[f"camera.{p}" for p in set(fixed) | set(distortion)], loss=loss,
-                               loss_scale=loss_scale, solver=solver, ftol=1e-4, max_iterations=STEP1_ITERATIONS,
-                               uncertainty=False).values
-    # everything free that is not fixed; ftol 1e-10 converges the parameters to ~1e-5 of their std
-    res = problem.solve(fix=[f"camera.{p}" for p in fixed], values=values, loss=loss,
+    # from Zhang's start the full model converges directly (as OpenCV's does); a distortion-free
+    # warm-up solve was tried and only cost iterations. Everything free that is not fixed; ftol 1e-10
+    # converges the parameters to ~1e-5 of their std.
+    res = problem.solve(fix=[f"camera.{p}" for p in fixed], loss=loss,
                         loss_scale=loss_scale, solver=solver, ftol=1e-10)
     cam = cam0.replace(res.values["camera"])
     if not np.all(np.isfinite(res.covariance)) or (res.n_free and res.sigma != res.sigma):

@@ -12,36 +12,13 @@ import numpy as np
 from sightline.errors import DegenerateGeometryError, TooFewViewsError
 
 
-def _normalizer(p):
-    c = p.mean(0)
-    s = np.sqrt(2) / max(np.sqrt(((p - c) ** 2).sum(1)).mean(), 1e-12)
-    return np.array([[s, 0, -s * c[0]], [0, s, -s * c[1]], [0, 0, 1.0]])
-
-
 def homography(src, dst) -> np.ndarray:
     """The homography ``dst ≃ H src`` from n ≥ 4 point pairs (n, 2), by normalized DLT.
 
     Raises :class:`DegenerateGeometryError` for fewer than 4 points or (nearly) collinear points.
+    One set of :func:`homographies`.
     """
-    src = np.asarray(src, float)
-    dst = np.asarray(dst, float)
-    if len(src) < 4:
-        raise DegenerateGeometryError(f"a homography needs at least 4 points, got {len(src)}")
-    Ts, Td = _normalizer(src), _normalizer(dst)
-    s = (np.c_[src, np.ones(len(src))] @ Ts.T)
-    d = (np.c_[dst, np.ones(len(dst))] @ Td.T)
-    sv = np.linalg.svd(s - s.mean(0), compute_uv=False)
-    if sv[1] < 1e-6 * sv[0]:
-        raise DegenerateGeometryError("the target points are collinear; a homography is undetermined")
-    z = np.zeros((len(s), 3))
-    A = np.concatenate([
-        np.concatenate([s, z, -d[:, :1] * s], 1),
-        np.concatenate([z, s, -d[:, 1:2] * s], 1),
-    ])
-    _, _, vt = np.linalg.svd(A)
-    Hn = vt[-1].reshape(3, 3)
-    H = np.linalg.solve(Td, Hn @ Ts)
-    return H / H[2, 2]
+    return homographies([src], [dst])[0]
 
 
 def _v(H, i, j):
@@ -107,15 +84,8 @@ def pose_from_homography(K, H):
     ``R`` is the closest rotation to ``[r1 r2 r1×r2]``; the sign is chosen so the target is in
     front of the camera (t_z > 0).
     """
-    A = np.linalg.solve(K, H)
-    lam = 1.0 / np.linalg.norm(A[:, 0])
-    if A[2, 2] * lam < 0:
-        lam = -lam
-    r1, r2, t = lam * A[:, 0], lam * A[:, 1], lam * A[:, 2]
-    R = np.stack([r1, r2, np.cross(r1, r2)], 1)
-    U, _, Vt = np.linalg.svd(R)
-    R = U @ np.diag([1, 1, np.linalg.det(U @ Vt)]) @ Vt
-    return R, t
+    R, t = poses_from_homographies(K, [H])
+    return R[0], t[0]
 
 
 def _normalizers(p):

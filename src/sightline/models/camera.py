@@ -63,6 +63,9 @@ class CameraModel:
     def create(cls, name: str, image_size, **values) -> "CameraModel":
         """Build a model from named values; unnamed parameters are 0 (fx, fy must be given)."""
         spec = get_spec(name)
+        missing = [n for n in ("fx", "fy") if n not in values]
+        if missing:
+            raise ModelError(f"CameraModel.create({name!r}) needs {' and '.join(missing)}")
         unknown = set(values) - set(spec.param_names)
         if unknown:
             raise ModelError(f"model {name!r} has no parameter(s) {sorted(unknown)}; it has {' '.join(spec.param_names)}")
