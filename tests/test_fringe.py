@@ -265,3 +265,56 @@ def test_cli_bad_capture_one_line_error(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error:") and "cam2/gray_x_01.png" in err[0]
     assert main(["patterns", "--projector", "12", "--out", str(tmp_path / "p")]) == 2
+
+
+# ------------------------------------------------------------------------------------------ fast kernels
+@pytest.mark.parametrize("steps, period", [(3, 16.0), (4, 16.0), (6, 20.0)])
+def test_opencv_decode_matches_numpy_path(unit, steps, period, monkeypatch):
+    """The OpenCV kernel (uint8 frames) against the numpy path, which is exact on noise-free renders."""
+    import sightline.detect.fringe as fr
+
+    ps = PatternSet(*PROJ, steps=steps, period=period, gamma_levels=0)
+    r = sf.render_fringe(unit, sf.sphere_scene(8.0), ps, noise=1.0, blur=0.8, seed=1, cameras=[0, 1])
+    for img, tr in zip(r.images, r.truth):
+        fast = decode(img, ps)
+        monkeypatch.setattr(fr, "FAST_DECODE", False)
+        ref = decode(img, ps)
+        monkeypatch.setattr(fr, "FAST_DECODE", True)
+        assert np.array_equal(fast.mask, ref.mask) and fast.reasons == ref.reasons
+        assert fast.mask.sum() > 0.9 * tr.lit.sum()
+        m = fast.mask
+        assert np.abs(fast.u[m] - ref.u[m]).max() < 1e-3 and np.abs(fast.v[m] - ref.v[m]).max() < 1e-3
+        assert np.isnan(fast.u[~m]).all() and np.isnan(fast.v[~m]).all()
+        np.testing.assert_allclose(fast.sigma_px[m], ref.sigma_px[m], rtol=1e-5)
+
+
+def test_opencv_phase_matches_arctan2():
+    from sightline.detect.fringe import phase_cv
+
+    rng = np.random.default_rng(5)
+    S = rng.normal(0, 50, (200, 100)).astype(np.float32)
+    C = rng.normal(0, 50, (200, 100)).astype(np.float32)
+    S[0, :4], C[0, :4] = [0, 0, 1, -1], [1, -1, 0, 0]
+    ref = np.arctan2(S.astype(float), C.astype(float))
+    err = np.abs(np.angle(np.exp(1j * (phase_cv(S, C) - ref))))
+    assert err.max() < 1e-6
+
+
+def test_opencv_correspondences_match_numpy_path(unit, patterns, step_noisy, monkeypatch):
+    import sightline.measure.triangulate as tri
+
+    decs = [decode(img, patterns) for img in step_noisy.images]
+    fast = correspondences(decs, PROJ)
+    monkeypatch.setattr(tri, "FAST_CORRESPONDENCES", False)
+    ref = correspondences(decs, PROJ)
+    assert np.array_equal(fast.cells, ref.cells) and np.array_equal(fast.counts, ref.counts)
+    assert np.array_equal(np.isnan(fast.pixels), np.isnan(ref.pixels))
+    assert np.nanmax(np.abs(fast.pixels - ref.pixels)) < 1e-5
+    monkeypatch.setattr(tri, "FAST_CORRESPONDENCES", True)
+    a = triangulate(fast, unit.cameras)
+    monkeypatch.setattr(tri, "FAST_BUNDLE", False)
+    b = triangulate(fast, unit.cameras)
+    assert len(a) == len(b) and np.array_equal(a.n_cameras, b.n_cameras)
+    assert np.abs(a.points - b.points).max() < 1e-5                      # 10 nm
+    assert np.nanmax(np.abs(a.distances - b.distances)) < 1e-5                # 10 nm
+    np.testing.assert_allclose(a.residual, b.residual, atol=1e-5)

@@ -442,7 +442,7 @@ def _fast_path(frames, patterns: PatternSet, need) -> bool:
         import cv2  # noqa: F401
     except ImportError:  # pragma: no cover - opencv is a dependency
         return False
-    return (all(np.asarray(frames[n]).dtype == np.uint8 for n in need)
+    return (FAST_DECODE and all(np.asarray(frames[n]).dtype == np.uint8 for n in need)
             and all(patterns.gray_bits(d) <= 8 for d in patterns.directions))
 
 
@@ -563,6 +563,9 @@ def _decode_cv(frames, patterns: PatternSet, need, H, W, min_modulation, min_con
     return FringeDecoding(u=out.get("x", nanmap), v=out.get("y", nanmap), mask=mask, offset=A0, modulation=Bmin,
                           sigma_px=sig, reasons=reasons)
 
+
+#: decode uint8 frames with the OpenCV kernel (:func:`_decode_cv`); False: always the numpy path
+FAST_DECODE = True
 
 #: pixels per row block of the OpenCV kernel
 CV_BLOCK_PIXELS = 1 << 17

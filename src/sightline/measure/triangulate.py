@@ -209,6 +209,30 @@ class RayTable:
             out.append(top)
         return out[0], out[1], inside
 
+    @property
+    def bilinear(self) -> np.ndarray:
+        """(H·W, 8) float32 bilinear coefficients per pixel cell, built on first use (32 MiB per megapixel).
+
+        Row ``i = y0·W + x0`` holds ``a, p, q, r`` for x then for y, with the value at
+        ``(x0 + fx, y0 + fy)`` equal to ``a + fx p + fy (q + fx r)`` (``a`` the corner, ``p, q`` the
+        edge differences, ``r`` the twist: the same bilinear interpolant as :meth:`normalized`). The
+        differences of neighbouring float32 table values are exact in float32 (Sterbenz). The last
+        row/column repeat their neighbour (lookups clamp ``x0 ≤ W − 2``, ``y0 ≤ H − 2``).
+        """
+        t = getattr(self, "_bilinear", None)
+        if t is None:
+            w, h = self.width, self.height
+            t = np.zeros((h, w, 8), np.float32)
+            for j, T in enumerate((self.x, self.y)):
+                T = T.reshape(h, w).astype(np.float64)
+                a, b, c, d = T[:-1, :-1], T[:-1, 1:], T[1:, :-1], T[1:, 1:]
+                t[:-1, :-1, 4 * j] = a
+                t[:-1, :-1, 4 * j + 1] = b - a
+                t[:-1, :-1, 4 * j + 2] = c - a
+                t[:-1, :-1, 4 * j + 3] = (d - c) - (b - a)
+            t = self._bilinear = t.reshape(h * w, 8)
+        return t
+
     def rays(self, pixels) -> np.ndarray:
         """Unit camera-frame rays (..., 3) through sub-pixel ``pixels`` (..., 2); NaN outside the image."""
         p = np.asarray(pixels, float)
@@ -543,6 +567,9 @@ class PointCloud:
         return float(np.nanmean(self.residual)) if len(self) else float("nan")
 
 
+#: float64 triangulation by :func:`_bundle_cv` (False: the numpy :func:`_bundle_fast`)
+FAST_BUNDLE = True
+
 #: correspondences triangulated at once by the fast path (bounds temporaries; they stay in cache)
 TRIANGULATE_CHUNK = 1 << 15
 
@@ -638,6 +665,168 @@ def _bundle_fast(pixels, cameras, dtype=np.float32, chunk: int | None = None, co
     return X, dist
 
 
+def _bundle_cv(pixels, cameras, chunk: int | None = None, cond_max: float = 1e10):
+    """Float64 :func:`_bundle_fast` in fewer passes (OpenCV fused kernels where they fuse).
+
+    Per camera and chunk: one 32-byte gather of the bilinear coefficients (:attr:`RayTable.bilinear`),
+    the rotation ``Rᵀ (x, y, 1)`` by three ``addWeighted``, no normalisation — the normal matrix
+    uses ``s = 1/|d|² = 1/(x² + y² + 1)`` (rotations keep the norm): ``A = Σ w I − Σ s d dᵀ``,
+    ``b = Σ w C' − Σ s d (d·C')``, the products accumulated by ``cv2.accumulateProduct``.
+    Distances ``|r × d| √s`` (cross product: no cancellation). Same arithmetic (float64) as
+    :func:`_bundle_fast`; results agree to float64 rounding.
+    """
+    import cv2
+
+    from sightline.geometry import closest_point_to_rays
+
+    M, K = pixels.shape[:2]
+    chunk = chunk or TRIANGULATE_CHUNK
+    poses = [_pose(c) for c in cameras]
+    tables = [ray_table(m) for m, _, _, _ in poses]
+    coefs = [t.bilinear for t in tables]
+    Rs = [R for _, R, _, _ in poses]
+    Cs = np.array([C for _, _, _, C in poses])
+    axes = np.array([R[2] for R in Rs])
+    try:
+        X0 = np.asarray(closest_point_to_rays(Cs, axes)[0], float).reshape(3)
+        if not np.isfinite(X0).all():
+            raise ValueError
+    except Exception:
+        X0 = Cs.mean(0)
+    Cr = Cs - X0
+    X = np.empty((M, 3))
+    dist = np.empty((M, K))
+    res = np.empty(M)
+    cnt = np.empty(M, np.int64)
+    f64, f32 = np.float64, np.float32
+    for s0 in range(0, M, chunk):
+        sl = slice(s0, min(M, s0 + chunk))
+        n = sl.stop - sl.start
+        S = [np.zeros((n, 1)) for _ in range(6)]               # Σ s d dᵀ: xx xy xz yy yz zz
+        Bp = [np.zeros((n, 1)) for _ in range(3)]              # Σ s d (d·C')
+        Wk = np.empty((K, n))                                  # ray used (1) or not (0)
+        keep = []
+        xs, ys = np.empty((n, 1)), np.empty((n, 1))
+        fx, fy = np.empty((n, 1)), np.empty((n, 1))
+        fx32, fy32 = np.empty((n, 1), f32), np.empty((n, 1), f32)
+        t1, t2 = np.empty((n, 1), f32), np.empty((n, 1), f32)
+        tmp = np.empty((n, 1))
+        for k in range(K):
+            T = tables[k]
+            w_, h_ = T.width, T.height
+            pxv = pixels[sl, k, 0:1]                           # (n, 1) strided views, no copy
+            pyv = pixels[sl, k, 1:2]
+            np.copyto(xs, pxv)                                 # contiguous (OpenCV is slow on strided rows)
+            np.copyto(ys, pyv)
+            ins = cv2.inRange(xs, 0, w_ - 1)                   # NaN: outside
+            cv2.bitwise_and(ins, cv2.inRange(ys, 0, h_ - 1), dst=ins)
+            cv2.bitwise_and(ins, 1, dst=ins)
+            out = ~ins.view(bool)
+            np.fmax(xs, 0.0, out=xs)                           # NaN → 0; clamped (outside rays get weight 0)
+            np.fmin(xs, w_ - 1, out=xs)
+            np.fmax(ys, 0.0, out=ys)
+            np.fmin(ys, h_ - 1, out=ys)
+            np.floor(xs, out=fx)
+            np.floor(ys, out=fy)
+            np.minimum(fx, w_ - 2, out=fx)
+            np.minimum(fy, h_ - 2, out=fy)
+            idx = cv2.addWeighted(fy, float(w_), fx, 1.0, 0.0).astype(np.intp).ravel()
+            np.subtract(xs, fx, out=fx32, casting="same_kind")   # fractions in [0, 1]: float32 is plenty
+            np.subtract(ys, fy, out=fy32, casting="same_kind")
+            G = cv2.transpose(coefs[k].take(idx, axis=0)).reshape(8, n, 1)  # one 32-byte gather per ray
+            nxy = []
+            for j in (0, 4):
+                # δ = fy (q + fx r) + fx p in float32 (|δ| ≲ 1e-3: ~1e-10 error), then a + δ in float64
+                cv2.multiply(G[j + 3], fx32, dst=t1)
+                cv2.add(t1, G[j + 2], dst=t1)
+                cv2.multiply(t1, fy32, dst=t1)
+                cv2.multiply(G[j + 1], fx32, dst=t2)
+                cv2.add(t1, t2, dst=t1)
+                nxy.append(cv2.add(G[j], t1, dtype=cv2.CV_64F))
+            nx, ny = nxy
+            R = Rs[k]
+            dx = cv2.addWeighted(nx, R[0, 0], ny, R[1, 0], R[2, 0])
+            dy = cv2.addWeighted(nx, R[0, 1], ny, R[1, 1], R[2, 1])
+            dz = cv2.addWeighted(nx, R[0, 2], ny, R[1, 2], R[2, 2])
+            sk = np.square(nx, out=nx)
+            cv2.accumulateSquare(ny, sk)
+            sk += 1.0
+            cv2.divide(1.0, sk, dst=sk)                        # 1/|d|², rotations keep the norm
+            wk = Wk[k].reshape(n, 1)
+            np.copyto(wk, ins, casting="unsafe")
+            sk *= wk                                           # 0 for a missing ray
+            tx = cv2.multiply(dx, sk, dst=ny)
+            ty = cv2.multiply(dy, sk)
+            tz = cv2.multiply(dz, sk)
+            cv2.accumulateProduct(tx, dx, S[0])
+            cv2.accumulateProduct(tx, dy, S[1])
+            cv2.accumulateProduct(tx, dz, S[2])
+            cv2.accumulateProduct(ty, dy, S[3])
+            cv2.accumulateProduct(ty, dz, S[4])
+            cv2.accumulateProduct(tz, dz, S[5])
+            cx, cy, cz = (float(c) for c in Cr[k])
+            dc = cv2.addWeighted(dx, cx, dy, cy, 0.0)
+            cv2.scaleAdd(dz, cz, dc, dst=dc)
+            cv2.accumulateProduct(tx, dc, Bp[0])
+            cv2.accumulateProduct(ty, dc, Bp[1])
+            cv2.accumulateProduct(tz, dc, Bp[2])
+            keep.append((dx, dy, dz, sk, out))
+        sw = Wk.sum(0).reshape(n, 1)
+        WC = (Cr.T @ Wk).reshape(3, n, 1)                      # Σ w C'
+
+        a = sw - S[0]
+        bb = -S[1]
+        c = -S[2]
+        d = sw - S[3]
+        e_ = -S[4]
+        f = sw - S[5]
+        bx = WC[0] - Bp[0]
+        by = WC[1] - Bp[1]
+        bz = WC[2] - Bp[2]
+        c00 = d * f - e_ * e_
+        c01 = c * e_ - bb * f
+        c02 = bb * e_ - c * d
+        c11 = a * f - c * c
+        c12 = bb * c - a * e_
+        c22 = a * d - bb * bb
+        det = a * c00 + bb * c01 + c * c02
+        tr = a + d + f
+        ok = (det > tr * tr * tr / (27 * cond_max)) & (sw >= 2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            idet = np.where(ok, 1.0 / det, np.nan)
+        x = (c00 * bx + c01 * by + c02 * bz) * idet            # X − X0
+        y = (c01 * bx + c11 * by + c12 * bz) * idet
+        zz = (c02 * bx + c12 * by + c22 * bz) * idet
+        rsum = np.zeros((n, 1))
+        for k, (dx, dy, dz, sk, out) in enumerate(keep):
+            rx = x - Cr[k, 0]
+            ry = y - Cr[k, 1]
+            rz = zz - Cr[k, 2]
+            # |r × d|² = (ry dz − rz dy)² + (rz dx − rx dz)² + (rx dy − ry dx)²; no cancellation
+            q = cv2.multiply(ry, dz)
+            cv2.subtract(q, cv2.multiply(rz, dy, dst=tmp), dst=q)
+            n2 = np.square(q, out=q)
+            p2 = cv2.multiply(rz, dx, dst=rz)
+            cv2.subtract(p2, cv2.multiply(rx, dz, dst=tmp), dst=p2)
+            cv2.accumulateSquare(p2, n2)
+            cv2.multiply(rx, dy, dst=rx)
+            cv2.subtract(rx, cv2.multiply(ry, dx, dst=tmp), dst=rx)
+            cv2.accumulateSquare(rx, n2)
+            n2 *= sk
+            np.sqrt(n2, out=n2)
+            np.copyto(n2, 0.0, where=out)
+            rsum += n2                                         # NaN where the bundle failed
+            np.copyto(n2, np.nan, where=out)
+            dist[sl, k] = n2[:, 0]
+        cnt[sl] = sw[:, 0]
+        res[sl] = np.where(ok[:, 0], rsum[:, 0] / np.maximum(sw[:, 0], 1), np.nan)
+        X[sl, 0] = x[:, 0]
+        X[sl, 1] = y[:, 0]
+        X[sl, 2] = zz[:, 0]
+    X += X0
+    return X, dist, cnt, res
+
+
 def triangulate(corr: Correspondences, cameras, *, projector=None, table: bool = True,
                 projector_weight: float = 1.0, dtype=np.float64) -> PointCloud:
     """Triangulate every correspondence from its camera rays (and optionally the projector's ray).
@@ -663,10 +852,16 @@ def triangulate(corr: Correspondences, cameras, *, projector=None, table: bool =
         K = len(cameras)
         if pix.ndim != 3 or pix.shape[1:] != (K, 2):
             raise ShapeError(f"pixels must be (M, {K}, 2) for {K} cameras, got {pix.shape}")
-        X, dist = _bundle_fast(pix, cameras, np.dtype(dtype).type)
-        ok = np.isfinite(X).all(1)
-        cnt = np.isfinite(dist).sum(1)
-        res = np.nansum(dist, axis=1) / np.maximum(cnt, 1)
+        if np.dtype(dtype) == np.float64 and FAST_BUNDLE:
+            X, dist, cnt, res = _bundle_cv(pix, cameras)
+            ok = np.isfinite(res)                              # NaN exactly where the bundle failed
+        else:
+            X, dist = _bundle_fast(pix, cameras, np.dtype(dtype).type)
+            ok = np.isfinite(X).all(1)
+            cnt = np.isfinite(dist).sum(1)
+            res = np.nansum(dist, axis=1) / np.maximum(cnt, 1)
+        if ok.all():
+            return PointCloud(X, res, cnt, dist, np.asarray(corr.proj), False)
         return PointCloud(X[ok], res[ok], cnt[ok], dist[ok], corr.proj[ok], False)
     Cs, D = world_rays(cameras, corr.pixels, table=table)
     origins = np.broadcast_to(Cs, D.shape)
