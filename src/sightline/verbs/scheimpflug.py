@@ -21,8 +21,12 @@ def calibrate_scheimpflug_verb(obs, strategy, tilt_guess_deg, output, as_json):
     for name, reason in cal.rejected:
         _warn(f"{name}: {reason}; skipped")
     summary = cal.summary()
-    write_camera(output, cal.model, std=cal.std, rms=cal.rms,
-                 extra={"scheimpflug": {k: summary[k] for k in ("strategy", "correlations", "steps", "initial")}})
+    per_view = [{"name": n, "rvec": r.tolist(), "tvec": t.tolist(), "rms": float(e)}
+                for n, r, t, e in zip(cal.view_names, cal.rvecs, cal.tvecs, cal.per_view_rms)]
+    write_camera(output, cal.model, std=cal.std, rms=cal.rms, per_view=per_view,
+                 extra={"target": obs.target.to_dict(), "sigma_px": cal.sigma,
+                        "rejected": [{"name": n, "reason": r} for n, r in cal.rejected],
+                        "scheimpflug": {k: summary[k] for k in ("strategy", "correlations", "steps", "initial")}})
     if as_json:
         summary["output"] = output
         click.echo(json.dumps(summary, indent=2))
