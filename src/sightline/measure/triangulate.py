@@ -406,46 +406,62 @@ def _camera_cell_sums(u, v, cell, ncx, ncy, lim):
     ux, uy = _map_gradient_cv(u)
     vx, vy = _map_gradient_cv(v)
     b = float(np.nextafter(np.float32(lim), np.float32(0)))   # |g| < lim, strict (inRange is inclusive)
-    good = cv2.inRange(ux, -b, b)
-    for g in (uy, vx, vy):
-        cv2.bitwise_and(good, cv2.inRange(g, -b, b), dst=good)
-    f32 = np.float32
-    if cell == 1:
-        cxf = np.add(u, f32(0.5))
-        cyf = np.add(v, f32(0.5))
-    else:
-        inv = f32(1.0 / cell)
-        cxf = u * inv
-        cxf += f32(0.5)
-        cyf = v * inv
-        cyf += f32(0.5)
-    with np.errstate(invalid="ignore"):
-        np.floor(cxf, out=cxf)
-        np.floor(cyf, out=cyf)
-    du = cv2.scaleAdd(cxf, float(cell), -u) if cell != 1 else cv2.subtract(cxf, u)   # q − u
-    dv = cv2.scaleAdd(cyf, float(cell), -v) if cell != 1 else cv2.subtract(cyf, v)
-    det = cv2.multiply(ux, vy)
-    cv2.subtract(det, cv2.multiply(uy, vx), dst=det)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ox = cv2.multiply(vy, du)
-        cv2.subtract(ox, cv2.multiply(uy, dv), dst=ox)
-        np.divide(ox, det, out=ox)                              # J⁻¹ (q − u), x
-        oy = cv2.multiply(ux, dv, dst=vy)
-        cv2.subtract(oy, cv2.multiply(vx, du, dst=uy), dst=oy)
-        np.divide(oy, det, out=oy)
     b4 = float(np.nextafter(np.float32(4), np.float32(0)))
-    cv2.bitwise_and(good, cv2.inRange(ox, -b4, b4), dst=good)
-    cv2.bitwise_and(good, cv2.inRange(oy, -b4, b4), dst=good)
-    cv2.bitwise_and(good, cv2.inRange(cxf, 0, ncx - 1), dst=good)
-    cv2.bitwise_and(good, cv2.inRange(cyf, 0, ncy - 1), dst=good)
-    key = cv2.scaleAdd(cyf, float(ncx), cxf)                    # exact in float32 below 2**24 cells
-    cv2.bitwise_not(good, dst=good)
-    np.copyto(key, f32(ncx * ncy), where=good.astype(bool))   # rejected pixels → the dump bin
-    key = key.astype(np.int64).ravel()
-    px = np.add(np.arange(W, dtype=np.float64)[None, :], ox).ravel()
-    py = np.add(np.arange(H, dtype=np.float64)[:, None], oy).ravel()
-    return key, px, py
+    f32 = np.float32
+    key = np.empty((H, W), np.int64)
+    px = np.empty((H, W))
+    py = np.empty((H, W))
+    xs = np.arange(W, dtype=np.float64)[None, :]
+    ys = np.arange(H, dtype=np.float64)[:, None]
+    rows = max(1, CELL_BLOCK_PIXELS // W)
+    for r0 in range(0, H, rows):                               # row blocks: temporaries stay in cache
+        r = slice(r0, min(H, r0 + rows))
+        ub, vb, uxb, uyb, vxb, vyb = u[r], v[r], ux[r], uy[r], vx[r], vy[r]
+        good = cv2.inRange(uxb, -b, b)
+        for g in (uyb, vxb, vyb):
+            cv2.bitwise_and(good, cv2.inRange(g, -b, b), dst=good)
+        if cell == 1:
+            cxf = np.add(ub, f32(0.5))
+            cyf = np.add(vb, f32(0.5))
+        else:
+            inv = f32(1.0 / cell)
+            cxf = ub * inv
+            cxf += f32(0.5)
+            cyf = vb * inv
+            cyf += f32(0.5)
+        with np.errstate(invalid="ignore"):
+            np.floor(cxf, out=cxf)
+            np.floor(cyf, out=cyf)
+        if cell == 1:
+            du = cv2.subtract(cxf, ub)                         # q − u
+            dv = cv2.subtract(cyf, vb)
+        else:
+            du = cv2.scaleAdd(cxf, float(cell), -ub)
+            dv = cv2.scaleAdd(cyf, float(cell), -vb)
+        det = cv2.multiply(uxb, vyb)
+        cv2.subtract(det, cv2.multiply(uyb, vxb), dst=det)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ox = cv2.multiply(vyb, du)
+            cv2.subtract(ox, cv2.multiply(uyb, dv), dst=ox)
+            np.divide(ox, det, out=ox)                          # J⁻¹ (q − u), x
+            oy = cv2.multiply(uxb, dv)
+            cv2.subtract(oy, cv2.multiply(vxb, du), dst=oy)
+            np.divide(oy, det, out=oy)
+        cv2.bitwise_and(good, cv2.inRange(ox, -b4, b4), dst=good)
+        cv2.bitwise_and(good, cv2.inRange(oy, -b4, b4), dst=good)
+        cv2.bitwise_and(good, cv2.inRange(cxf, 0, ncx - 1), dst=good)
+        cv2.bitwise_and(good, cv2.inRange(cyf, 0, ncy - 1), dst=good)
+        kf = cv2.scaleAdd(cyf, float(ncx), cxf)                # exact in float32 below 2**24 cells
+        cv2.bitwise_not(good, dst=good)
+        np.copyto(kf, f32(ncx * ncy), where=good.astype(bool))  # rejected pixels → the dump bin
+        np.copyto(key[r], kf, casting="unsafe")
+        np.add(xs, ox, out=px[r])
+        np.add(ys[r], oy, out=py[r])
+    return key.ravel(), px.ravel(), py.ravel()
 
+
+#: pixels per row block of :func:`_camera_cell_sums`
+CELL_BLOCK_PIXELS = 1 << 15
 
 #: use the OpenCV per-pixel kernel (:func:`_camera_cell_sums`) in :func:`correspondences`; False: the numpy path
 FAST_CORRESPONDENCES = True
@@ -536,15 +552,22 @@ def correspondences(maps, projector_size, *, cell: float = 1.0, min_cameras: int
     qy = (keep // ncx) * cell
     pixels = np.empty((M, K, 2))
     counts = np.empty((M, K), np.int32)
+    proj = np.empty((M, 2))
     nan = np.float64(np.nan)
-    for k, (n, sx, sy) in enumerate(sums):
-        nk = n.take(keep)
-        has = nk >= min_pixels
-        inv = np.divide(1.0, nk, out=np.full(M, nan), where=has)   # NaN where the camera misses the cell
-        np.multiply(sx.take(keep), inv, out=pixels[:, k, 0])
-        np.multiply(sy.take(keep), inv, out=pixels[:, k, 1])
-        counts[:, k] = np.where(has, nk, 0)
-    return Correspondences(keep, np.stack([qx, qy], -1).astype(float), pixels, counts, float(cell))
+    B = 1 << 14                                  # blocks of cells: the interleaved outputs stay in cache
+    for b0 in range(0, M, B):
+        kb = keep[b0:b0 + B]
+        ob = slice(b0, b0 + len(kb))
+        proj[ob, 0] = qx[ob]
+        proj[ob, 1] = qy[ob]
+        for k, (n, sx, sy) in enumerate(sums):
+            nk = n.take(kb)
+            has = nk >= min_pixels
+            inv = np.divide(1.0, nk, out=np.full(len(kb), nan), where=has)   # NaN: the camera misses the cell
+            np.multiply(sx.take(kb), inv, out=pixels[ob, k, 0])
+            np.multiply(sy.take(kb), inv, out=pixels[ob, k, 1])
+            np.multiply(nk, has, out=counts[ob, k], casting="unsafe")
+    return Correspondences(keep, proj, pixels, counts, float(cell))
 
 
 # ====================================================================== bundle → cloud
