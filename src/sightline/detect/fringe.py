@@ -559,9 +559,11 @@ def _decode_cv(frames, patterns: PatternSet, need, H, W, min_modulation, min_con
     sig = np.maximum(Bmin, np.float32(1e-6))
     np.divide(np.float32(patterns.period / (2 * np.pi) * np.sqrt(2.0 / patterns.steps) * noise_sigma), sig, out=sig)
     reasons["valid"] = int(np.count_nonzero(mask))
-    nanmap = np.full((H, W), nan, np.float32)
-    return FringeDecoding(u=out.get("x", nanmap), v=out.get("y", nanmap), mask=mask, offset=A0, modulation=Bmin,
-                          sigma_px=sig, reasons=reasons)
+    for d in DIRECTIONS:
+        if d not in out:
+            out[d] = np.full((H, W), nan, np.float32)
+    return FringeDecoding(u=out["x"], v=out["y"], mask=mask, offset=A0, modulation=Bmin, sigma_px=sig,
+                          reasons=reasons)
 
 
 #: decode uint8 frames with the OpenCV kernel (:func:`_decode_cv`); False: always the numpy path
