@@ -595,6 +595,8 @@ FAST_BUNDLE = True
 
 #: correspondences triangulated at once by the fast path (bounds temporaries; they stay in cache)
 TRIANGULATE_CHUNK = 1 << 15
+#: bundles per chunk of :func:`_bundle_cv` (16 k: ~10 % faster than 32 k here, 128 KiB float64 temporaries)
+CV_TRIANGULATE_CHUNK = 1 << 14
 
 
 def _bundle_fast(pixels, cameras, dtype=np.float32, chunk: int | None = None, cond_max: float = 1e10):
@@ -703,7 +705,7 @@ def _bundle_cv(pixels, cameras, chunk: int | None = None, cond_max: float = 1e10
     from sightline.geometry import closest_point_to_rays
 
     M, K = pixels.shape[:2]
-    chunk = chunk or TRIANGULATE_CHUNK
+    chunk = chunk or CV_TRIANGULATE_CHUNK
     poses = [_pose(c) for c in cameras]
     tables = [ray_table(m) for m, _, _, _ in poses]
     coefs = [t.bilinear for t in tables]
