@@ -24,9 +24,14 @@ Per camera pixel, vectorised in float32 (frames are consumed one at a time; no l
 wrapped phase ``φ = atan2(Σ I_k sin δ_k, Σ I_k cos δ_k)``, offset ``A = mean I_k``, modulation
 ``B = (2/N) |Σ I_k e^{iδ_k}|``; the Gray bits are thresholded against ``A``; the mask drops pixels
 with low modulation (shadows, dark surface), low contrast ``B/A``, saturation in any phase frame,
-and a Gray/phase disagreement of more than ¾ period. Quality per pixel: ``sigma_px``, the predicted
+and projector coordinates outside the projector (``unwrap_*``; a Gray/phase disagreement of more than
+¾ period, also tested, cannot occur: the unwrapping keeps it ≤ P/2). Quality per pixel: ``sigma_px``, the predicted
 standard deviation of the projector coordinate, ``P/(2π) · √(2/N) · σ_I / B`` for an image noise
 ``σ_I`` (grey levels).
+
+uint8 frames with ≤ 8 Gray bits per direction go through an OpenCV kernel (:func:`_decode_cv`: the
+same quantities, masks identical, coordinates within ~1e-4 px of the numpy path, ≈ 2.5× faster; see
+docs/benchmarks_fringe.md); ``FAST_DECODE = False`` forces the numpy path.
 
 Multi-frequency heterodyne unwrapping is not implemented (the Gray code does the unwrapping).
 """

@@ -865,7 +865,8 @@ def triangulate(corr: Correspondences, cameras, *, projector=None, table: bool =
     table : interpolate rays from a per-model :class:`RayTable` (fast) instead of exact unprojection.
     projector_weight : weight of the projector ray relative to a camera ray.
     dtype : arithmetic of the fast path (camera rays from tables, no projector): float64 (default) or
-        float32 (≈ 15 % faster; median 37 nm, 99th percentile 0.14 µm, max 0.6 µm from float64 on the
+        float32 (the older numpy kernel, now slower than the float64 OpenCV kernel :func:`_bundle_cv`;
+        median 37 nm, 99th percentile 0.14 µm, max 0.6 µm from float64 on the
         benchmark scan: float32 unit directions limit it, see docs/benchmarks_fringe.md).
 
     Returns
@@ -886,7 +887,7 @@ def triangulate(corr: Correspondences, cameras, *, projector=None, table: bool =
             cnt = np.isfinite(dist).sum(1)
             res = np.nansum(dist, axis=1) / np.maximum(cnt, 1)
         if ok.all():
-            return PointCloud(X, res, cnt, dist, np.asarray(corr.proj), False)
+            return PointCloud(X, res, cnt, dist, np.array(corr.proj, float), False)   # a copy, as X[ok] would be
         return PointCloud(X[ok], res[ok], cnt[ok], dist[ok], corr.proj[ok], False)
     Cs, D = world_rays(cameras, corr.pixels, table=table)
     origins = np.broadcast_to(Cs, D.shape)
