@@ -202,7 +202,7 @@ def _ransac_line(P, N, tol, rng, iters=600, mask=None):
     idx = np.arange(len(P)) if mask is None else np.nonzero(mask)[0]
     if len(idx) < 10:
         return None, None
-    best, best_in = None, None
+    best_in = None
     for _ in range(iters):
         i, j = rng.choice(idx, 2, replace=False)
         d = P[j] - P[i]
@@ -215,7 +215,7 @@ def _ransac_line(P, N, tol, rng, iters=600, mask=None):
         dist = np.abs((P[idx] - P[i]) @ nrm)
         inl = idx[(dist < tol) & (np.abs(N[idx] @ nrm) > 0.95)]
         if best_in is None or len(inl) > len(best_in):
-            best, best_in = nrm, inl
+            best_in = inl
     if best_in is None:
         return None, None
     return _refit_line(P, best_in)

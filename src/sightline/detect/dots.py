@@ -232,7 +232,7 @@ def detect_dots(image, target, correct: bool = True) -> DotDetection:
     return DotDetection(ids, raw, pix, H)
 
 
-def detect_dot_images(paths, target, progress=None, correct: bool = True) -> "Observations":
+def detect_dot_images(paths, target, progress=None, correct: bool = True):
     """:func:`detect_dots` over image files → :class:`Observations` (rejections named as for chessboards).
 
     Raises
@@ -240,46 +240,7 @@ def detect_dot_images(paths, target, progress=None, correct: bool = True) -> "Ob
     ImageReadError : no paths, or none readable.
     TargetNotFoundError : the grid was found in none of the readable images.
     """
-    from collections import Counter
-    from pathlib import Path
+    from sightline.detect.images import detect_each
 
-    from sightline.detect.images import REASON_NOT_FOUND, _names, read_gray, rejection_reason
-    from sightline.errors import ImageReadError
-    from sightline.observations import Observations
-
-    paths = [Path(p) for p in paths]
-    if not paths:
-        raise ImageReadError("no images given")
-    names = _names(paths)
-    views, rejected, sizes, n_read = [], [], {}, 0
-    for i, (p, name) in enumerate(zip(paths, names), start=1):
-        try:
-            img = read_gray(p)
-        except ImageReadError as exc:
-            rejected.append((name, rejection_reason(p, exc)))
-        else:
-            n_read += 1
-            try:
-                det = detect_dots(img, target, correct=correct)
-            except TargetNotFoundError as exc:
-                rejected.append((name, f"{REASON_NOT_FOUND} ({exc})"))
-            else:
-                views.append(det.to_view(name))
-                sizes[name] = (int(img.shape[1]), int(img.shape[0]))
-        if progress is not None:
-            progress(i, len(paths), name)
-    if not views:
-        if n_read == 0:
-            raise ImageReadError(f"none of the {len(paths)} images could be read (first: {rejected[0][0]}: "
-                                 f"{rejected[0][1]})")
-        raise TargetNotFoundError(f"dot grid {target.cols}x{target.rows} not found in any of the {n_read} readable "
-                                  f"images")
-    size = Counter(sizes.values()).most_common(1)[0][0]
-    keep = []
-    for v in views:
-        if sizes[v.name] != size:
-            w, h = sizes[v.name]
-            rejected.append((v.name, f"image size {w}x{h} differs from {size[0]}x{size[1]} of the other images"))
-        else:
-            keep.append(v)
-    return Observations(target, size, tuple(keep), tuple(rejected))
+    return detect_each(paths, target, lambda img: detect_dots(img, target, correct=correct), progress,
+                       f"dot grid {target.cols}x{target.rows} not found in any of the {{n_read}} readable images")

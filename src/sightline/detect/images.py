@@ -131,6 +131,21 @@ def detect_images(paths: Iterable[str | os.PathLike], target: Checkerboard, refi
     unknown = set(options) - {"window", "finder"}
     if unknown:
         raise SightlineError(f"unknown detection option(s): {', '.join(sorted(unknown))}")
+    return detect_each(paths, target, lambda img: detect_chessboard(img, target, refine, **options), progress,
+                       f"chessboard with {target.cols}x{target.rows} inner corners not found in any of the "
+                       "{n_read} readable images; check the target spec (inner corners, not squares)")
+
+
+def detect_each(paths, target, detect_one, progress=None,
+                not_found: str = "target not found in any of the {n_read} readable images") -> Observations:
+    """Run a one-image detector over image files, collecting views and named rejections.
+
+    ``detect_one(gray_image)`` returns a detection with ``to_view(name)`` or raises
+    :class:`TargetNotFoundError` / :class:`SightlineError` (that image is then rejected with the
+    reason). The image size is the most common size among the images where the target was found;
+    images of another size are rejected. ``not_found`` is the message when no image has the target
+    (``{n_read}`` is filled in).
+    """
     paths = [Path(p) for p in paths]
     if not paths:
         raise ImageReadError("no images given")
@@ -146,7 +161,7 @@ def detect_images(paths: Iterable[str | os.PathLike], target: Checkerboard, refi
         else:
             n_read += 1
             try:
-                det = detect_chessboard(img, target, refine, **options)
+                det = detect_one(img)
             except TargetNotFoundError as exc:
                 msg = str(exc)
                 detail = msg.split("; ", 1)[1] if "; " in msg else ""
@@ -163,8 +178,7 @@ def detect_images(paths: Iterable[str | os.PathLike], target: Checkerboard, refi
         if n_read == 0:
             raise ImageReadError(f"none of the {len(paths)} images could be read "
                                  f"(first: {results[0][0]}: {results[0][1]})")
-        raise TargetNotFoundError(f"chessboard with {target.cols}x{target.rows} inner corners not found in any "
-                                  f"of the {n_read} readable images; check the target spec (inner corners, not squares)")
+        raise TargetNotFoundError(not_found.format(n_read=n_read))
     counts = Counter(sizes.values())
     top = max(counts.values())
     size = next(s for s in sizes.values() if counts[s] == top)

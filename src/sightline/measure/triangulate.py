@@ -723,7 +723,7 @@ def _bundle_cv(pixels, cameras, chunk: int | None = None, cond_max: float = 1e10
     dist = np.empty((M, K))
     res = np.empty(M)
     cnt = np.empty(M, np.int64)
-    f64, f32 = np.float64, np.float32
+    f32 = np.float32
     for s0 in range(0, M, chunk):
         sl = slice(s0, min(M, s0 + chunk))
         n = sl.stop - sl.start
