@@ -112,3 +112,14 @@ def test_center_cli_on_rendered_images(tmp_path, capsys):
     rc = main(["center", *paths[:2], "--angles", "1", "--near-distance", "175", "--far-distance", "4500"])
     assert rc == 2
     assert "one angle per image" in capsys.readouterr().err
+    # one unreadable image among good ones: a warning, that image and its angle dropped, the rest fitted
+    bad = tmp_path / "corrupt.png"
+    bad.write_bytes(b"\x89PNG\r\n\x1a\n" + b"garbage" * 20)
+    rc = main(["center", paths[0], str(bad), *paths[1:], "--angles", ",".join(map(str, [-35, 99] + angles[1:])),
+               "--near-distance", "175", "--far-distance", "4500", "--camera", str(tmp_path / "cam.json"), "--json"])
+    out = capsys.readouterr()
+    assert rc == 0, out.err
+    assert "warning:" in out.err and "corrupt.png" in out.err
+    d = json.loads(out.out)
+    assert len(d["images"]) == 5 and all(im["angle_deg"] != 99 for im in d["images"])
+    assert d["eccentricity_mm"]["fore_aft"] == pytest.approx(-2.0, abs=0.05)

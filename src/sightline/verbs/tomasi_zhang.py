@@ -50,7 +50,21 @@ def register(cli) -> None:
         if not ok:
             raise SightlineError("--near-rows and --far-rows take two fractions 0 <= LO < HI <= 1 of the image "
                                  "height, e.g. 0.65,0.95")
-        imgs = [read_gray(p) for p in images]
+        from sightline.cli import _warn
+        from sightline.errors import ImageReadError
+
+        kept_paths, kept_ang, imgs = [], [], []
+        for p, a in zip(images, ang):                      # an unreadable image is dropped, with its angle
+            try:
+                imgs.append(read_gray(p))
+            except ImageReadError as exc:
+                _warn(f"{p}: {exc}; skipped")
+                continue
+            kept_paths.append(p)
+            kept_ang.append(a)
+        if len(imgs) < 3:
+            raise SightlineError(f"the eccentricity fit needs at least 3 readable images, got {len(imgs)}")
+        images, ang = kept_paths, kept_ang
         sizes = {(g.shape[1], g.shape[0]) for g in imgs}
         if len(sizes) > 1:
             raise SightlineError(f"the images differ in size ({', '.join(f'{w}x{h}' for w, h in sorted(sizes))}); "
