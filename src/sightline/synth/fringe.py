@@ -36,6 +36,7 @@ import numpy as np
 from sightline.errors import SightlineError
 from sightline.geometry import matrix_from_rotvec, rotvec_from_matrix
 from sightline.models import CameraModel
+from sightline.synth.render import sensor_response
 
 
 class PosedCamera(NamedTuple):
@@ -403,23 +404,7 @@ def render_fringe(unit: FringeUnit, scene: Scene, patterns, *, frames: Sequence[
                 if gamma != 1.0:
                     pat = pat ** gamma
                 acc = acc + np.where(hs, alb * (ambient + gain * cs * pat), 0.0)
-            img = 255.0 * acc / len(subs)
-            if blur > 0:
-                import cv2
-
-                k = 2 * int(np.ceil(4 * blur)) + 1
-                img = cv2.GaussianBlur(img, (k, k), sigmaX=blur, sigmaY=blur, borderType=cv2.BORDER_REFLECT)
-            if noise > 0:
-                img = img + rng.normal(0.0, noise, img.shape)
-            if dtype == np.uint8:
-                img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
-            elif dtype == np.uint16:
-                img = np.clip(np.rint(img * 257.0), 0, 65535).astype(np.uint16)
-            elif dtype.kind == "f":
-                img = np.clip(img, 0, 255).astype(dtype)
-            else:
-                raise SightlineError(f"dtype must be uint8, uint16 or a float type, got {dtype}")
-            out[fname] = img
+            out[fname] = sensor_response(255.0 * acc / len(subs), blur=blur, noise=noise, rng=rng, dtype=dtype)
         images.append(out)
     settings = {"ambient": ambient, "gain": gain, "gamma": gamma, "blur_px": blur, "noise_grey": noise,
                 "dtype": str(dtype), "supersample": supersample, "scene": scene.name,

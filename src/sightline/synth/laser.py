@@ -22,12 +22,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable
 
-import cv2
 import numpy as np
 
 from sightline.errors import SightlineError
 from sightline.geometry.rotations import matrix_from_rotvec, rotvec_from_matrix
-from sightline.synth.render import render_coverage, sample_offsets
+from sightline.synth.render import render_coverage, sample_offsets, sensor_response
 
 
 @dataclass(frozen=True)
@@ -142,17 +141,7 @@ def laser_term(model, faces, normal, offset, *, sheet_sigma: float = 0.3, supers
 
 def _photometry(c_ambient, laser, *, ambient, power, black, white, blur, noise, rng, dtype):
     img = 255.0 * (ambient * (black + (white - black) * c_ambient) + power * laser)
-    if blur > 0:
-        k = 2 * int(np.ceil(4 * blur)) + 1
-        img = cv2.GaussianBlur(img, (k, k), sigmaX=blur, sigmaY=blur, borderType=cv2.BORDER_REFLECT)
-    if noise > 0:
-        img = img + rng.normal(0.0, noise, img.shape)
-    dtype = np.dtype(dtype)
-    if dtype == np.uint8:
-        return np.clip(np.rint(img), 0, 255).astype(np.uint8)
-    if dtype.kind == "f":
-        return np.clip(img, 0, 255).astype(dtype)
-    raise SightlineError(f"dtype must be uint8 or a float type, got {dtype}")
+    return sensor_response(img, blur=blur, noise=noise, rng=rng, dtype=dtype)
 
 
 def render_target_stripe(model, rvec, tvec, target, normal, offset, *, sheet_sigma: float = 0.3,

@@ -8,19 +8,17 @@ hit inside a plate gives the reflectance there (plates occlude one another; both
 printed). Rays that hit no plate see ``background``. The mean over the sub-samples is the pixel's
 coverage.
 
-Photometry follows render.py's order (coverage → gray ``255·(black + (white − black)·c)`` →
-Gaussian blur → additive Gaussian noise → clip → quantize). render.py does not (yet) expose its
-photometry as a function of a coverage image, and it is being reworked, so the few lines are
-written here against cv2 directly; fold them into a shared helper once render.py has one.
+Photometry as render.py: coverage → grey ``255·(black + (white − black)·c)``, then the shared
+:func:`sightline.synth.render.sensor_response` (blur, noise, clip, quantize).
 """
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from sightline.errors import SightlineError
 from sightline.geometry import matrix_from_rotvec, ray_plane_intersection
+from sightline.synth.render import sensor_response
 
 _CHUNK_RAYS = 1 << 19
 
@@ -73,12 +71,7 @@ def render_linegrid(model, rvec, tvec, grid, *, supersample: int = 3, blur: floa
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     c = linegrid_coverage(model, rvec, tvec, grid, supersample=supersample, background=background)
     img = 255.0 * (black + (white - black) * c)
-    if blur > 0:
-        k = 2 * int(np.ceil(4 * blur)) + 1
-        img = cv2.GaussianBlur(img, (k, k), sigmaX=blur, sigmaY=blur, borderType=cv2.BORDER_REFLECT)
-    if noise > 0:
-        img = img + rng.normal(0.0, noise, img.shape)
-    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    return sensor_response(img, blur=blur, noise=noise, rng=rng, dtype=np.uint8)
 
 
 def true_lines(model, rvec, tvec, grid):

@@ -265,6 +265,16 @@ def render_target(model, rvec, tvec, target, *, supersample: int = 4, blur: floa
         proj = vv[:, None] * dv + uu[None, :] * du
         span = abs(du) * (w - 1) + abs(dv) * (h - 1)
         img *= 1.0 + gradient * proj / max(span, 1e-12)
+    return sensor_response(img, blur=blur, noise=noise, rng=rng, dtype=dtype)
+
+
+def sensor_response(img, *, blur: float, noise: float, rng, dtype=np.uint8) -> np.ndarray:
+    """The camera's optics and sensor applied to an ideal image on the 0..255 scale.
+
+    Gaussian blur of std ``blur`` px (kernel 2·⌈4σ⌉+1, reflected borders), additive Gaussian noise of
+    std ``noise`` grey levels drawn from ``rng``, then clipping and quantisation to ``dtype`` (uint8;
+    uint16 scaled by 257; float types clipped only). Every renderer in synth ends with this.
+    """
     if blur > 0:
         k = 2 * int(np.ceil(4 * blur)) + 1
         img = cv2.GaussianBlur(img, (k, k), sigmaX=blur, sigmaY=blur, borderType=cv2.BORDER_REFLECT)
