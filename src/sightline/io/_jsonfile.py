@@ -1,4 +1,4 @@
-"""Shared helpers for reading sightline's JSON files with clear errors."""
+"""Shared helpers for reading sightline's text and JSON files with clear errors."""
 
 from __future__ import annotations
 
@@ -7,6 +7,21 @@ import math
 from pathlib import Path
 
 from sightline.errors import FileFormatError
+
+
+def read_text(path, what: str) -> str:
+    """The UTF-8 text of ``path``; :class:`FileFormatError` naming ``what`` and the file otherwise."""
+    path = Path(path)
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise FileFormatError(f"{what} {path} not found") from None
+    except IsADirectoryError:
+        raise FileFormatError(f"{what} {path} is a folder, not a file") from None
+    except UnicodeDecodeError:
+        raise FileFormatError(f"{what} {path} is not a UTF-8 text file") from None
+    except OSError as exc:
+        raise FileFormatError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
 
 
 def load_json(path, what: str) -> dict:
@@ -25,16 +40,7 @@ def load_json(path, what: str) -> dict:
         The decoded top-level JSON object.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FileFormatError(f"{what} {path} not found") from None
-    except IsADirectoryError:
-        raise FileFormatError(f"{what} {path} is a folder, not a file") from None
-    except UnicodeDecodeError:
-        raise FileFormatError(f"{path} is not a text (UTF-8 JSON) file") from None
-    except OSError as exc:
-        raise FileFormatError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
+    text = read_text(path, what)
     try:
         d = json.loads(text)
     except json.JSONDecodeError as exc:

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from sightline.errors import FileFormatError, SightlineError
+from sightline.io._jsonfile import read_text
 from sightline.io.atomic import atomic_write_text, provenance
 from sightline.models import MODELS, CameraModel
 from sightline.models.stages import OPENCV_DISTORTION_ORDER
@@ -144,12 +145,7 @@ def import_opencv_yaml(path) -> CameraModel:
     import cv2
 
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FileFormatError(f"OpenCV camera file {path} not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise FileFormatError(f"cannot read OpenCV camera file {path}: {exc}") from None
+    text = read_text(path, "OpenCV camera file")
     try:
         # in memory: OpenCV neither prints parse errors for files it cannot open nor sees odd paths
         fs = cv2.FileStorage(text, cv2.FILE_STORAGE_READ | cv2.FILE_STORAGE_MEMORY)

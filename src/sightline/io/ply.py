@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from sightline.errors import FileFormatError, ShapeError
+from sightline.io._jsonfile import read_text
 from sightline.io.atomic import atomic_write_text, provenance
 
 
@@ -120,12 +121,7 @@ def read_ply(path):
         Missing file, binary PLY, or no x/y/z vertex properties.
     """
     path = Path(path)
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except FileNotFoundError:
-        raise FileFormatError(f"PLY file {path} not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise FileFormatError(f"cannot read {path} as an ASCII PLY file: {exc}") from None
+    lines = read_text(path, "PLY file").splitlines()
     if not lines or lines[0].strip() != "ply":
         raise FileFormatError(f"{path} is not a PLY file (no 'ply' on the first line)")
     n, props, element, end = None, [], None, None

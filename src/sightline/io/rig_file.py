@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sightline.errors import FileFormatError, ModelError
+from sightline.io._jsonfile import load_json
 from sightline.io.atomic import atomic_write_json, provenance
 from sightline.models import CameraModel
 
@@ -65,17 +66,9 @@ def read_rig(path) -> list[RigFileCamera]:
     ------
     FileFormatError : not a sightline.rig/1 file, or malformed.
     """
-    import json
-
-    try:
-        with open(path, encoding="utf-8") as fh:
-            doc = json.load(fh)
-    except FileNotFoundError:
-        raise FileFormatError(f"{path}: file not found") from None
-    except (OSError, ValueError) as exc:
-        raise FileFormatError(f"{path}: not a JSON file ({exc})") from None
-    if not isinstance(doc, dict) or doc.get("schema") != SCHEMA:
-        raise FileFormatError(f"{path}: not a {SCHEMA} file (schema {doc.get('schema') if isinstance(doc, dict) else None!r})")
+    doc = load_json(path, "rig file")
+    if doc.get("schema") != SCHEMA:
+        raise FileFormatError(f"{path}: not a {SCHEMA} file (schema {doc.get('schema')!r})")
     out = []
     try:
         for c in doc["cameras"]:

@@ -30,13 +30,12 @@ support points, else the foot of the perpendicular from the image center.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from sightline.errors import FileFormatError
 from sightline.geometry import fit_line, line_through, normalize_line
-from sightline.io._jsonfile import load_json
+from sightline.io._jsonfile import load_json, read_text
 from sightline.io.atomic import atomic_write_json, provenance
 
 LINES_SCHEMA = "sightline.lines/1"
@@ -44,22 +43,10 @@ TSAI_PARAMETER_NAMES = ("Ncx", "Nfx", "dx", "dy", "dpx", "dpy", "Cx", "Cy", "sx"
                         "Rx", "Ry", "Rz", "p1", "p2")
 
 
-def _read_text(path, what):
-    p = Path(path)
-    try:
-        return p.read_text(encoding="utf-8", errors="strict")
-    except FileNotFoundError:
-        raise FileFormatError(f"{what} {p} not found") from None
-    except IsADirectoryError:
-        raise FileFormatError(f"{what} {p} is a folder, not a file") from None
-    except (UnicodeDecodeError, OSError) as exc:
-        raise FileFormatError(f"cannot read {what} {p}: {exc}") from None
-
-
 def read_tsai_points(path):
     """Read Willson's ``xw yw zw Xf Yf`` file; returns (world (N, 3), pixels (N, 2))."""
     rows = []
-    for k, line in enumerate(_read_text(path, "point file").splitlines(), 1):
+    for k, line in enumerate(read_text(path, "point file").splitlines(), 1):
         s = line.split("#", 1)[0].strip()
         if not s:
             continue
@@ -82,7 +69,7 @@ def read_tsai_points(path):
 def read_tsai_parameters(path) -> dict:
     """Read Willson's 19-number camera parameter file (a leading text line is skipped)."""
     nums = []
-    for line in _read_text(path, "parameter file").splitlines():
+    for line in read_text(path, "parameter file").splitlines():
         s = line.strip()
         if not s:
             continue
