@@ -599,6 +599,27 @@ TRIANGULATE_CHUNK = 1 << 15
 CV_TRIANGULATE_CHUNK = 1 << 14
 
 
+def _solve_sym3(a, b, c, d, e, f, bx, by, bz, sw, cond_max, dtype):
+    """Element-wise solve of the symmetric systems [[a b c] [b d e] [c e f]] x = (bx, by, bz) by the adjugate.
+
+    NaN where the system is ill-conditioned (det below (trace/3)³ / cond_max) or fewer than two rays
+    (``sw`` < 2) contribute; returns x, y, z and that validity mask.
+    """
+    c00 = d * f - e * e
+    c01 = c * e - b * f
+    c02 = b * e - c * d
+    c11 = a * f - c * c
+    c12 = b * c - a * e
+    c22 = a * d - b * b
+    det = a * c00 + b * c01 + c * c02
+    tr = a + d + f
+    ok = (det > tr * tr * tr / dtype(27 * cond_max)) & (sw >= 2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        idet = np.where(ok, dtype(1) / det, np.nan).astype(dtype)
+    return ((c00 * bx + c01 * by + c02 * bz) * idet, (c01 * bx + c11 * by + c12 * bz) * idet,
+            (c02 * bx + c12 * by + c22 * bz) * idet, ok)
+
+
 def _bundle_fast(pixels, cameras, dtype=np.float32, chunk: int | None = None, cond_max: float = 1e10):
     """Closed-form LSQ points of camera-ray bundles from cached ray tables, chunked, in ``dtype``.
 
@@ -625,7 +646,6 @@ def _bundle_fast(pixels, cameras, dtype=np.float32, chunk: int | None = None, co
     Cr = Cs - X0                                              # (K, 3) origins relative to X0, float64
     X = np.full((M, 3), np.nan)
     dist = np.full((M, K), np.nan)
-    one = dtype(1)
     for s0 in range(0, M, chunk):
         sl = slice(s0, min(M, s0 + chunk))
         n = sl.stop - sl.start
@@ -660,21 +680,8 @@ def _bundle_fast(pixels, cameras, dtype=np.float32, chunk: int | None = None, co
             by += w * cy - dy * dc
             bz += w * cz - dz * dc
             dxs.append(dx), dys.append(dy), dzs.append(dz), ws.append(inside)
-        a, bb, c, d, e, f = A[0] + sw, A[1], A[2], A[3] + sw, A[4], A[5] + sw
-        c00 = d * f - e * e
-        c01 = c * e - bb * f
-        c02 = bb * e - c * d
-        c11 = a * f - c * c
-        c12 = bb * c - a * e
-        c22 = a * d - bb * bb
-        det = a * c00 + bb * c01 + c * c02
-        tr = a + d + f
-        ok = (det > tr * tr * tr / dtype(27 * cond_max)) & (sw >= 2)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            idet = np.where(ok, one / det, np.nan).astype(dtype)
-        x = (c00 * bx + c01 * by + c02 * bz) * idet           # X − X0
-        y = (c01 * bx + c11 * by + c12 * bz) * idet
-        z = (c02 * bx + c12 * by + c22 * bz) * idet
+        x, y, z, _ = _solve_sym3(A[0] + sw, A[1], A[2], A[3] + sw, A[4], A[5] + sw, bx, by, bz, sw, cond_max,
+                              dtype)                               # X − X0
         for k in range(K):
             rx, ry, rz = x - Cr[k, 0], y - Cr[k, 1], z - Cr[k, 2]
             al = rx * dxs[k] + ry * dys[k] + rz * dzs[k]
@@ -808,20 +815,7 @@ def _bundle_cv(pixels, cameras, chunk: int | None = None, cond_max: float = 1e10
         bx = WC[0] - Bp[0]
         by = WC[1] - Bp[1]
         bz = WC[2] - Bp[2]
-        c00 = d * f - e_ * e_
-        c01 = c * e_ - bb * f
-        c02 = bb * e_ - c * d
-        c11 = a * f - c * c
-        c12 = bb * c - a * e_
-        c22 = a * d - bb * bb
-        det = a * c00 + bb * c01 + c * c02
-        tr = a + d + f
-        ok = (det > tr * tr * tr / (27 * cond_max)) & (sw >= 2)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            idet = np.where(ok, 1.0 / det, np.nan)
-        x = (c00 * bx + c01 * by + c02 * bz) * idet            # X − X0
-        y = (c01 * bx + c11 * by + c12 * bz) * idet
-        zz = (c02 * bx + c12 * by + c22 * bz) * idet
+        x, y, zz, ok = _solve_sym3(a, bb, c, d, e_, f, bx, by, bz, sw, cond_max, np.float64)   # X − X0
         rsum = np.zeros((n, 1))
         for k, (dx, dy, dz, sk, out) in enumerate(keep):
             rx = x - Cr[k, 0]
