@@ -41,6 +41,30 @@ def test_scheimpflug_tilt_hand_formula():
     np.testing.assert_allclose(m.project(q), [a + m.get("cx"), b + m.get("cy")], atol=1e-9)
 
 
+@pytest.mark.parametrize("fx,fy,alpha,beta", [(3000.0, 3000.0, 0.05, -0.03), (3478.0, 3478.0, 0.0502, 0.0),
+                                                (2500.0, 2600.0, -0.12, 0.2), (4000.0, 4000.0, 0.0, 0.35)])
+def test_tilt_without_distortion_is_exactly_a_rotated_pinhole(fx, fy, alpha, beta):
+    """Without distortion the tilted sensor projects *exactly* like an untilted pinhole (fx R33, fy R33,
+    cx - fx R31, cy - fy R32) in the camera frame rotated by R_S^T: the tilt alone is not observable (the
+    poses absorb the rotation); this is why tilt and principal point are inseparable without distortion."""
+    from sightline.models.stages import ScheimpflugTilt
+
+    m = CameraModel.create("scheimpflug", (1024, 768), fx=fx, fy=fy, cx=530.0, cy=370.0, alpha_s=alpha, beta_s=beta)
+    (fxe, fye, cxe, cye), R, J = ScheimpflugTilt.equivalent_pinhole(fx, fy, 530.0, 370.0, alpha, beta)
+    pin = CameraModel.create("pinhole", (1024, 768), fx=fxe, fy=fye, cx=cxe, cy=cye)
+    P = np.random.default_rng(1).uniform([-40, -30, 150], [40, 30, 260], (500, 3))
+    np.testing.assert_allclose(m.project(P), pin.project(P @ R), atol=1e-9)   # rows: R_S^T P
+    # the Jacobian of (fx', fy', cx', cy') w.r.t. (fx, fy, cx, cy, alpha_s, beta_s) against central differences
+    x0 = np.array([fx, fy, 530.0, 370.0, alpha, beta])
+    for k in range(6):
+        h = 1e-6 * max(1.0, abs(x0[k]))
+        up, dn = x0.copy(), x0.copy()
+        up[k] += h
+        dn[k] -= h
+        fd = (ScheimpflugTilt.equivalent_pinhole(*up)[0] - ScheimpflugTilt.equivalent_pinhole(*dn)[0]) / (2 * h)
+        np.testing.assert_allclose(J[:, k], fd, rtol=1e-6, atol=1e-6 * max(fx, fy))
+
+
 def test_perpendicular_plane_distortion_is_the_correction():
     """Unproject: pixel -> tilt -> perpendicular plane x~ -> ideal x = x~(1 + k1 r^2 ...) + tangential."""
     m = CameraModel.create("scheimpflug", (1024, 768), fx=3000, fy=3000, k1=0.2, p1=1e-3, p2=-2e-3)
@@ -80,16 +104,19 @@ def test_opencv_tilted_export_and_conversion(rig, tmp_path):
         rig.cameras[1].model.convert("opencv5")
 
 
-@pytest.fixture(scope="module")
-def rendered():
-    """Camera 2 of the unit (both tilts non-zero), its true principal point (-5, +3) px off the sensor center:
-    40 rendered views (the study's standard design), dots detected; stepwise and joint calibrations."""
-    from sightline.experiments.scheimpflug import PP_OFFSETS_PX, rendered_observations
+def _render_case(principal_point_offsets_px):
+    """Camera 2 of the unit (both tilts non-zero): 40 rendered views (the study's standard design and
+    supersampling), dots detected; every strategy's calibration; the rendered simultaneous (world) view."""
+    from sightline.experiments.scheimpflug import SUPERSAMPLE, rendered_observations
 
-    rig = four_camera_rig(principal_point_offsets_px=PP_OFFSETS_PX)
+    rig = four_camera_rig(principal_point_offsets_px=principal_point_offsets_px)
     cam = rig.cameras[1]
     poses = calibration_poses(rig, 1, 40, seed=10)
-    obs, rejected = rendered_observations(cam.model, poses, rig.target, cam.name, seed=11, workers=2)
+    obs, rejected = rendered_observations(cam.model, poses, rig.target, cam.name, seed=11, workers=2,
+                                          supersample=SUPERSAMPLE)
+    wobs, wrej = rendered_observations(cam.model, [(cam.rvec, cam.tvec)], rig.target, "world", seed=99,
+                                       supersample=SUPERSAMPLE)
+    assert not wrej
     guess = (np.radians(3), 0.0)
     # the detector's own error on these renders: the "rendering noise" the rms is compared with
     err = []
@@ -98,9 +125,23 @@ def rendered():
         ids, tp = true_pixels(cam.model, *poses[k], rig.target)
         err.append(np.linalg.norm(v.pixels[np.argsort(v.ids)] - tp, axis=1))
     return {"rig": rig, "cam": cam, "obs": obs, "rejected": rejected,
+            "world_view": View(cam.name, wobs.views[0].ids, wobs.views[0].pixels),
             "detector_rms": float(np.sqrt(np.mean(np.concatenate(err) ** 2))),
-            "stepwise": calibrate_scheimpflug(obs, "stepwise", tilt_guess=guess),
-            "joint": calibrate_scheimpflug(obs, "joint", tilt_guess=guess)}
+            **{s: calibrate_scheimpflug(obs, s, tilt_guess=guess) for s in ("stepwise", "paper", "joint")}}
+
+
+@pytest.fixture(scope="module")
+def rendered():
+    """The true principal point (-5, +3) px off the sensor center, as a real lens's."""
+    from sightline.experiments.scheimpflug import PP_OFFSETS_PX
+
+    return _render_case(PP_OFFSETS_PX)
+
+
+@pytest.fixture(scope="module")
+def rendered_centered():
+    """The true principal point at the sensor center: the paper's assumption holds."""
+    return _render_case(None)
 
 
 def _err(model, truth):
@@ -109,66 +150,87 @@ def _err(model, truth):
             np.degrees(abs(d["beta_s"] - t["beta_s"])), np.hypot(d["cx"] - t["cx"], d["cy"] - t["cy"]))
 
 
+def _equivalent_err(cal, truth):
+    """(|df'|/f', |dc'| px) of the equivalent untilted pinhole, the part of the model the data determine."""
+    from sightline.models.stages import ScheimpflugTilt
+
+    t = truth.as_dict()
+    e = np.array(list(cal.equivalent_pinhole()["parameters"].values()))
+    et = ScheimpflugTilt.equivalent_pinhole(t["fx"], t["fy"], t["cx"], t["cy"], t["alpha_s"], t["beta_s"])[0]
+    return abs(e[0] / et[0] - 1), float(np.hypot(*(e[2:] - et[2:])))
+
+
+def _center_error(case, model):
+    rig, cam = case["rig"], case["cam"]
+    res = calibrate_rig([model], [case["world_view"]], rig.target, [cam.name])
+    return float(np.linalg.norm(res.cameras[0].center - cam.center))
+
+
 def test_stepwise_and_joint_calibration_rendered(rendered):
-    """40 rendered views: f within 0.1 %, rms at the detector's error; the stepwise principal point stays at the
-    sensor center (its start) and the joint one is undetermined (|corr(tilt, principal point)| > 0.99)."""
-    truth, step, joint = rendered["cam"].model, rendered["stepwise"], rendered["joint"]
+    """40 rendered views, true principal point 5.8 px off center: f within 0.1 %, rms at the detector's error;
+    the stepwise principal point stays at the sensor center (where it is held) and the joint one is
+    undetermined (|corr(tilt, principal point)| > 0.99); the equivalent pinhole is determined by all."""
+    truth, step, paper, joint = rendered["cam"].model, rendered["stepwise"], rendered["paper"], rendered["joint"]
     assert len(rendered["obs"].views) == 40 and not rendered["rejected"]
-    df, da, db, dpp = _err(step.model, truth)
-    assert df < 1e-3                                               # acceptance: f within 0.1 %
+    for cal in (step, paper, joint):
+        assert _err(cal.model, truth)[0] < 1e-3                          # acceptance: f within 0.1 %
+        assert abs(cal.correlation_of("alpha_s", "cy")) > 0.99 and abs(cal.correlation_of("beta_s", "cx")) > 0.99
     assert 0.7 * rendered["detector_rms"] < step.rms < 1.3 * rendered["detector_rms"]   # rms ~ rendering noise
-    assert joint.rms <= step.rms + 1e-9
-    assert [s.name for s in step.steps] == ["f and poses", "tilt", "principal point", "distortion"]
+    assert joint.rms <= step.rms + 1e-9 and step.rms < 1.01 * joint.rms  # step 6 reaches the optimum
+    assert paper.rms > 1.03 * step.rms                                   # the paper's steps alone stop short
+    assert [s.name for s in step.steps] == ["f and poses", "tilt", "principal point", "distortion",
+                                            "all but principal point"]
+    assert [s.name for s in paper.steps] == ["f and poses", "tilt", "principal point", "distortion"]
     d = step.model.as_dict()
     assert d["fx"] == d["fy"]
-    # measured (seed 10/11): the stepwise principal point ends within 0.3 px of the sensor center, i.e. its
-    # error is the true offset (5.8 px); the tilt absorbs it (dbeta ~ 5 px / f). Not the acceptance: see below.
+    # the stepwise principal point stays at the sensor center (steps 4-6 do not move it along the invariance),
+    # so its error is the true offset (5.8 px) and the tilt absorbs it (offset / f ~ 0.1 deg)
     assert np.hypot(d["cx"] - 511.5, d["cy"] - 383.5) < 0.5
-    assert 4.0 < dpp < 8.0 and max(da, db) < 0.2
+    dpp = _err(step.model, truth)[3]
+    assert 4.0 < dpp < 8.0 and max(_err(step.model, truth)[1:3]) < 0.2
+    assert joint.std["cy"] > 5.0 and joint.std["cx"] > 5.0      # the joint principal point: ~10 px std
+    # what the data do determine: the equivalent pinhole, within 1.5 px / 0.02 % (the paper's steps: biased)
     for cal in (step, joint):
-        assert abs(cal.correlation_of("alpha_s", "cy")) > 0.99 and abs(cal.correlation_of("beta_s", "cx")) > 0.99
-    assert joint.std["cy"] > 5.0 and joint.std["cx"] > 5.0      # the joint principal point: tens of px std
+        df, dc = _equivalent_err(cal, truth)
+        assert df < 2e-4 and dc < 1.5, (cal.strategy, df, dc)
+        eq = cal.equivalent_pinhole()
+        assert eq["std"]["cx"] < 1.0 < joint.std["cx"]          # well determined, unlike cx itself
+    assert _equivalent_err(paper, truth)[1] > 3.0
 
 
-@pytest.mark.xfail(strict=True, reason="issue 6 acceptance not met: with the true principal point off the sensor "
-                   "center, the stepwise principal point stays at the center and the tilt absorbs the offset "
-                   "(tilt and principal point are degenerate to first order; see docs/scheimpflug.md)")
+def test_stepwise_acceptance_principal_point_at_center(rendered_centered):
+    """The issue's acceptance where the paper's assumption holds (true principal point at the sensor center):
+    stepwise tilt within 0.05 deg, principal point within 1 px, f within 0.1 %, rms at the detector's error; the
+    camera center in the world frame within 0.05 mm. The paper's steps alone miss the tilt (~0.15 deg)."""
+    case = rendered_centered
+    truth, step = case["cam"].model, case["stepwise"]
+    assert len(case["obs"].views) == 40 and not case["rejected"]
+    df, da, db, dpp = _err(step.model, truth)
+    assert df < 1e-3 and max(da, db) < 0.05 and dpp < 1.0
+    assert 0.7 * case["detector_rms"] < step.rms < 1.3 * case["detector_rms"]
+    assert _center_error(case, step.model) < 0.05
+    assert max(_err(case["paper"].model, truth)[1:3]) > 0.05
+
+
+@pytest.mark.xfail(strict=True, reason="issue 6 acceptance not reachable when the true principal point is off the "
+                   "sensor center: without distortion tilt + principal point is exactly a rotated pinhole "
+                   "(test_tilt_without_distortion_is_exactly_a_rotated_pinhole), so only the weak distortion center "
+                   "separates them; the stepwise error is the offset (5.8 px), the joint std ~10 px")
 def test_stepwise_acceptance_tilt_and_principal_point(rendered):
     """The issue's acceptance: tilt within 0.05°, principal point within 1 px (stepwise, 40 rendered views)."""
     df, da, db, dpp = _err(rendered["stepwise"].model, rendered["cam"].model)
     assert max(da, db) < 0.05 and dpp < 1.0
 
 
-@pytest.fixture(scope="module")
-def world_view(rendered):
-    from sightline.experiments.scheimpflug import rendered_observations
-
-    rig, cam = rendered["rig"], rendered["cam"]
-    wobs, rej = rendered_observations(cam.model, [(cam.rvec, cam.tvec)], rig.target, "world", seed=99)
-    assert not rej
-    return View(cam.name, wobs.views[0].ids, wobs.views[0].pixels)
-
-
-def _center_error(rendered, world_view, model):
-    rig, cam = rendered["rig"], rendered["cam"]
-    res = calibrate_rig([model], [world_view], rig.target, [cam.name])
-    return float(np.linalg.norm(res.cameras[0].center - cam.center))
-
-
-def test_world_frame_with_calibrated_intrinsics(rendered, world_view):
-    """World frame from a rendered simultaneous view with the *calibrated* intrinsics. Joint intrinsics: the
-    camera center within 0.05 mm of the truth (measured 0.040 mm; true intrinsics: 0.017 mm). Stepwise
-    intrinsics: measured 0.067 mm (the acceptance is missed, see the xfail below): the stepwise model is biased
-    (its rms is 13 % above the joint one), not only moved along the degenerate tilt/principal-point direction."""
-    assert _center_error(rendered, world_view, rendered["joint"].model) < 0.05
-    assert _center_error(rendered, world_view, rendered["cam"].model) < 0.03
-    assert _center_error(rendered, world_view, rendered["stepwise"].model) < 0.1
-
-
-@pytest.mark.xfail(strict=True, reason="issue 6 acceptance (0.05 mm) not met with stepwise intrinsics: measured "
-                   "0.067 mm for this camera (0.028-0.071 mm over the four cameras of reproduce scheimpflug)")
-def test_world_frame_stepwise_acceptance(rendered, world_view):
-    assert _center_error(rendered, world_view, rendered["stepwise"].model) < 0.05
+def test_world_frame_with_calibrated_intrinsics(rendered):
+    """World frame from a rendered simultaneous view with the *calibrated* intrinsics, true principal point off
+    center: the camera center within 0.05 mm of the truth with the stepwise and the joint intrinsics (the
+    invariance is a rotation about the center of projection, which the world pose absorbs); true intrinsics
+    0.03 mm. The paper's steps alone: within 0.1 mm."""
+    assert _center_error(rendered, rendered["stepwise"].model) < 0.05
+    assert _center_error(rendered, rendered["joint"].model) < 0.05
+    assert _center_error(rendered, rendered["cam"].model) < 0.03
+    assert _center_error(rendered, rendered["paper"].model) < 0.1
 
 
 def test_calibration_errors():
@@ -236,6 +298,12 @@ def test_cli_calibrate_and_rig(rig, tmp_path):
                                  "joint", "--tilt-guess-deg", "3", "0", "-o", str(tmp_path / "c.json"), "--json"])
     assert r.exit_code == 0, r.output
     assert json.loads(r.stdout)["strategy"] == "joint"
+    r = CliRunner().invoke(cli, ["calibrate", str(tmp_path / "obs.json"), "--model", "scheimpflug", "--strategy",
+                                 "paper", "-o", str(tmp_path / "p.json")])
+    assert r.exit_code == 0, r.output
+    assert "scheimpflug (paper)" in r.stdout and "equivalent untilted pinhole" in r.stdout
+    saved = json.loads((tmp_path / "p.json").read_text())
+    assert set(saved["scheimpflug"]["equivalent_pinhole"]["parameters"]) == {"fx", "fy", "cx", "cy"}
     r = CliRunner().invoke(cli, ["calibrate", str(tmp_path / "obs.json"), "--strategy", "joint", "-o",
                                  str(tmp_path / "d.json")])
     assert r.exit_code != 0 and "--strategy applies to --model scheimpflug only" in (r.output + str(r.exception))

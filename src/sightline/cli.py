@@ -231,8 +231,9 @@ def _write_calibration(path, cal, target):
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Camera JSON to write.")
 @click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None, help="Write PNG plots here.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
-@click.option("--strategy", type=click.Choice(["stepwise", "joint"]), default=None,
-              help="With --model scheimpflug: paper 003's stepwise solves (default) or one joint solve.")
+@click.option("--strategy", type=click.Choice(["stepwise", "paper", "joint"]), default=None,
+              help="With --model scheimpflug: paper 003's stepwise solves then all but the principal point "
+                   "(stepwise, default), the paper's steps only (paper), or one joint solve.")
 @click.option("--tilt-guess-deg", nargs=2, type=float, default=(0.0, 0.0), show_default=True,
               help="With --model scheimpflug: data-sheet sensor tilt alpha_s beta_s, degrees.")
 def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refine, output, report_dir, as_json,
@@ -326,7 +327,11 @@ def export(camera, fmt, output):
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="Also write the result here.")
 def reproduce_cmd(experiment, trials, seed, json_out):
-    """Re-run a paper's experiment (echigo) and print its table beside the paper's figures."""
+    """Re-run a paper's experiment and print its table beside the paper's figures.
+
+    EXPERIMENT: echigo, tomasi-zhang, liu, scheimpflug or fringe. --trials is the number of Monte
+    Carlo trials for echigo; liu runs at most 3 simulations (it prints how many); tomasi-zhang,
+    scheimpflug and fringe run one simulated session and ignore it."""
     from sightline.experiments import get_experiment
 
     run, mod = get_experiment(experiment)

@@ -16,7 +16,25 @@ different ``fix`` list:
    (``tilt_guess``);
 3. free ``f, αS, βS`` and all poses;
 4. free ``f, cx, cy`` and all poses;
-5. free ``f, k1, k2, k3, p1, p2`` and all poses.
+5. free ``f, k1, k2, k3, p1, p2`` and all poses;
+6. (ours, ``strategy="stepwise"``) free everything but the principal point: ``f``, the tilt, the
+   distortion and all poses, the principal point held at its step-4 value.
+
+``strategy="paper"`` stops after step 5, as the paper prints it. Step 3 fits the tilt with the
+distortion still at zero, so the tilt absorbs part of the lens's (tangential) distortion and steps
+4–5 cannot give it back: measured on the simulated unit, the effective principal point (below) ends
+3–10 px off, the tilt up to 0.15° off where the held principal point is the true one, and the rms
+5–32 % above the optimum (docs/scheimpflug.md). Step 6 is the maximum-likelihood model *given* the
+held principal point: it keeps the paper's separation (tilt and principal point are never free
+together) and reaches the joint solve's rms.
+
+Why the separation (:meth:`sightline.models.stages.ScheimpflugTilt.equivalent_pinhole`): without
+distortion a tilted sensor projects *exactly* like an untilted pinhole with
+``f' = f R33``, ``c' = c − f (R31, R32)`` in a rotated camera frame, which the poses absorb. The
+data determine ``(f', c')`` well; how ``c'`` splits into tilt and principal point is fixed only by
+the distortion center. The stepwise strategies hold the principal point at the sensor center (the
+paper's assumption); where the true one is elsewhere the tilt error is the offset over ``f``.
+:meth:`ScheimpflugCalibration.equivalent_pinhole` reports ``(f', c')`` with their std.
 
 ``strategy="joint"`` runs one solve with every parameter free from the same starting values.
 Both report the parameters' standard deviations and correlations from the covariance
@@ -49,7 +67,7 @@ from sightline.observations import Observations
 POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
 TILT = ("alpha_s", "beta_s")
 DISTORTION = ("k1", "k2", "k3", "p1", "p2")
-STRATEGIES = ("stepwise", "joint")
+STRATEGIES = ("stepwise", "paper", "joint")
 MIN_POINTS_PER_VIEW = 6
 
 
@@ -59,6 +77,8 @@ def _columns(square_pixels: bool):
 
 #: the paper's steps 3-5: (name, free camera columns besides f/fx/fy)
 STEPS = (("tilt", TILT), ("principal point", ("cx", "cy")), ("distortion", DISTORTION))
+#: our step 6 (strategy "stepwise"): everything but the principal point
+REFINE_STEP = ("all but principal point", DISTORTION + TILT)
 
 
 @dataclass(frozen=True)
@@ -103,13 +123,38 @@ class ScheimpflugCalibration:
         n = self.correlation_names
         return float(self.correlation[n.index(a), n.index(b)])
 
+    def equivalent_pinhole(self) -> dict:
+        """The identifiable part of the model: the untilted pinhole ``(fx', fy', cx', cy')`` that projects
+        exactly like the tilted sensor without distortion (:meth:`ScheimpflugTilt.equivalent_pinhole`),
+        with its std from the full covariance at the solution."""
+        from sightline.models.stages import ScheimpflugTilt
+
+        d = self.model.as_dict()
+        vals, _, J = ScheimpflugTilt.equivalent_pinhole(d["fx"], d["fy"], d["cx"], d["cy"], d["alpha_s"], d["beta_s"])
+        n = self.correlation_names
+        C = self.engine.covariance if self.engine is not None else None
+        std = [float("nan")] * 4
+        if C is not None and C.shape[0] == len(n):
+            if "f" in n:       # square pixels: fx = fy = f
+                A = np.zeros((6, len(n)))
+                A[0, n.index("f")] = A[1, n.index("f")] = 1.0
+            else:
+                A = np.zeros((6, len(n)))
+                A[0, n.index("fx")] = A[1, n.index("fy")] = 1.0
+            for r, c in ((2, "cx"), (3, "cy"), (4, "alpha_s"), (5, "beta_s")):
+                A[r, n.index(c)] = 1.0
+            G = J @ A
+            std = list(map(float, np.sqrt(np.maximum(np.diag(G @ C @ G.T), 0.0))))
+        keys = ("fx", "fy", "cx", "cy")
+        return {"parameters": dict(zip(keys, map(float, vals))), "std": dict(zip(keys, std))}
+
     def summary(self) -> dict:
         pairs = [("alpha_s", "cx"), ("alpha_s", "cy"), ("beta_s", "cx"), ("beta_s", "cy"), ("alpha_s", "beta_s")]
         fcol = self.correlation_names[0]
         pairs += [(fcol, "alpha_s"), (fcol, "cx"), (fcol, "k1")]
         return {
             "model": self.model.name, "strategy": self.strategy, "image_size": list(self.model.image_size),
-            "parameters": self.model.as_dict(), "std": self.std,
+            "parameters": self.model.as_dict(), "std": self.std, "equivalent_pinhole": self.equivalent_pinhole(),
             "correlations": {f"{a}/{b}": self.correlation_of(a, b) for a, b in pairs},
             "rms_px": self.rms, "sigma_px": self.sigma, "steps": [s.to_dict() for s in self.steps],
             "initial": self.initial.as_dict(),
@@ -228,7 +273,8 @@ def calibrate_scheimpflug(obs: Observations, strategy: str = "stepwise", tilt_gu
     Parameters
     ----------
     obs : dot centers (or corners) of a planar target in several views.
-    strategy : ``"stepwise"`` (paper 003's steps 3–5) or ``"joint"`` (one solve, all free).
+    strategy : ``"stepwise"`` (paper 003's steps 3–5, then everything but the principal point),
+        ``"paper"`` (steps 3–5 only) or ``"joint"`` (one solve, all free).
     tilt_guess : (αS, βS) from the data sheet, radians (the starting tilt).
     square_pixels : one focal length ``f`` (the paper's model) or ``fx``, ``fy``.
     initial : optional starting model (instead of step 2's closed form; poses still from Zhang).
@@ -262,8 +308,8 @@ def calibrate_scheimpflug(obs: Observations, strategy: str = "stepwise", tilt_gu
     # always start by refining f and the poses from the closed form (the shared start of both strategies)
     res = problem.solve(fix=[f"camera.{c}" for c in cols if c not in fcols], **kw)
     steps.append(_step_result("f and poses", fcols, res, cam0, square_pixels))
-    if strategy == "stepwise":
-        for name, free in STEPS:
+    if strategy in ("stepwise", "paper"):
+        for name, free in STEPS + ((REFINE_STEP,) if strategy == "stepwise" else ()):
             free_cols = fcols + free
             res = problem.solve(fix=[f"camera.{c}" for c in cols if c not in free_cols], values=res.values, **kw)
             steps.append(_step_result(name, free_cols, res, cam0, square_pixels))
@@ -274,11 +320,12 @@ def calibrate_scheimpflug(obs: Observations, strategy: str = "stepwise", tilt_gu
         steps.append(_step_result("joint", cols, final, cam0, square_pixels))
     if not np.all(np.isfinite(final.covariance)):
         raise DegenerateGeometryError("the calibration is undetermined (the covariance is not finite)")
-    cam = _to_model(cam0, (res if strategy == "stepwise" else final).values["camera"], square_pixels)
+    last = final if strategy == "joint" else res
+    cam = _to_model(cam0, last.values["camera"], square_pixels)
     names, R, _ = _correlations(final)
     std_cols = dict(zip(cols, map(float, final.std["camera"])))
     std = {n: std_cols.get(n, std_cols.get("f", 0.0) if n in ("fx", "fy") else 0.0) for n in cam.param_names}
-    pose = (res if strategy == "stepwise" else final).values["pose"]
+    pose = last.values["pose"]
     return ScheimpflugCalibration(
         model=cam, strategy=strategy, steps=tuple(steps), std=std, correlation=R, correlation_names=tuple(names),
         rvecs=pose[:, :3].copy(), tvecs=pose[:, 3:].copy(), rms=float(final.rms), per_view_rms=final.group_rms,

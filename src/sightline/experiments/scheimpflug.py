@@ -39,19 +39,36 @@ class CalibrationStudy:
                 "conversion": self.conversion, "principal_point_off_center": self.offset_pp, **self.extra}
 
 
+def _equivalent(model):
+    from sightline.models.stages import ScheimpflugTilt
+
+    d = model.as_dict()
+    return ScheimpflugTilt.equivalent_pinhole(d["fx"], d["fy"], d["cx"], d["cy"], d["alpha_s"], d["beta_s"])[0]
+
+
 def _errors(model, truth):
     d, t = model.as_dict(), truth.as_dict()
+    e, et = _equivalent(model), _equivalent(truth)
     return {"f_rel_pct": 100 * (0.5 * (d["fx"] + d["fy"]) / t["fx"] - 1), "cx_px": d["cx"] - t["cx"],
             "cy_px": d["cy"] - t["cy"], "alpha_s_deg": float(np.degrees(d["alpha_s"] - t["alpha_s"])),
-            "beta_s_deg": float(np.degrees(d["beta_s"] - t["beta_s"]))}
+            "beta_s_deg": float(np.degrees(d["beta_s"] - t["beta_s"])),
+            # the identifiable part: the equivalent untilted pinhole (ScheimpflugTilt.equivalent_pinhole)
+            "equivalent_f_rel_pct": float(100 * (0.5 * (e[0] + e[1]) / et[0] - 1)),
+            "equivalent_cx_px": float(e[2] - et[2]), "equivalent_cy_px": float(e[3] - et[3])}
 
 
 def _cal_entry(cal, truth):
     s = cal.summary()
-    std = {k: (float(np.degrees(v)) if k in ("alpha_s", "beta_s") else float(v)) for k, v in cal.std.items()}
+
+    def deg(d):
+        return {k: (float(np.degrees(v)) if k in ("alpha_s", "beta_s") else float(v)) for k, v in d.items()}
+
+    std = deg(cal.std)
     return {"errors": _errors(cal.model, truth), "rms_px": cal.rms, "std": std, "std_units": "deg for tilts",
+            "equivalent_pinhole": s["equivalent_pinhole"],
             "correlations": s["correlations"], "parameters": cal.model.as_dict(),
-            "steps": [{"name": st.name, "rms_px": st.rms, "iterations": st.iterations} for st in cal.steps]}
+            "steps": [{"name": st.name, "rms_px": st.rms, "iterations": st.iterations,
+                       "std_given_frozen": deg(st.std)} for st in cal.steps]}
 
 
 def _labelled(det, target, truth_pixels):
@@ -125,6 +142,12 @@ def dot_bias_study(model, target, tilt_deg=40.0, n=6, noise=1.0, seed=0, distanc
 
 #: the true principal points of the study's cameras, px from the sensor center (a lens is never centered)
 PP_OFFSETS_PX = ((6.0, -4.0), (-5.0, 3.0), (4.0, 5.0), (-3.0, -6.0))
+#: the strategies compared (calibrate.scheimpflug.STRATEGIES)
+STRATEGIES = ("stepwise", "paper", "joint")
+#: sub-samples per pixel and axis of the study's renders. At 3 the renderer's own edge quantization
+#: (0.02 px on noise-free dots) biased the calibrated focal length by 0.02-0.03 % (0.05 mm of camera
+#: center in the world frame); at 6 it is 0.008 px (tests/test_dots.py) and the bias is gone.
+SUPERSAMPLE = 6
 #: acceptance of issue 6 (stepwise, 40 rendered views per camera)
 ACCEPTANCE = {"tilt_deg": 0.05, "principal_point_px": 1.0, "f_rel_pct": 0.1, "world_center_mm": 0.05}
 #: view designs compared (calibration_poses keywords): the standard one and large, varied tilts and depths
@@ -198,12 +221,12 @@ def _world_entries(label, models, wviews, rig, names):
     return out
 
 
-def _calibrate_both(obs, truth, guess):
+def _calibrate_all(obs, truth, guess):
+    """Every strategy on the same observations: ({strategy: ScheimpflugCalibration}, {strategy: entry})."""
     from sightline.calibrate.scheimpflug import calibrate_scheimpflug
 
-    step = calibrate_scheimpflug(obs, "stepwise", tilt_guess=guess)
-    joint = calibrate_scheimpflug(obs, "joint", tilt_guess=guess)
-    return step, joint, {"stepwise": _cal_entry(step, truth), "joint": _cal_entry(joint, truth)}
+    cals = {s: calibrate_scheimpflug(obs, s, tilt_guess=guess) for s in STRATEGIES}
+    return cals, {s: _cal_entry(c, truth) for s, c in cals.items()}
 
 
 def _projected_obs(model, poses, target, sigma, seed):
@@ -220,7 +243,7 @@ def _projected_obs(model, poses, target, sigma, seed):
 
 def _acceptance(cameras, world):
     out = {}
-    for s in ("stepwise", "joint"):
+    for s in STRATEGIES:
         e = [c[s]["errors"] for c in cameras]
         tilt = max(max(abs(x["alpha_s_deg"]), abs(x["beta_s_deg"])) for x in e)
         pp = max(np.hypot(x["cx_px"], x["cy_px"]) for x in e)
@@ -237,38 +260,26 @@ def _acceptance(cameras, world):
     return out
 
 
-def calibration_study(n_cameras: int = 4, views: int = 40, seed: int = 0, noise: float = 1.0, supersample: int = 3,
-                      progress=None, tilt_guess_deg=(3.0, 0.0), principal_point_offsets_px=PP_OFFSETS_PX,
-                      design_study: bool = True, workers: int | None = None) -> CalibrationStudy:
-    """The full study (≈ 2–3 min on 2 cores: ``views × n_cameras`` rendered images and more). See the module
-    docstring. ``principal_point_offsets_px``: the true principal points off the sensor center (None: at it);
-    ``design_study``: also compare view designs (40 more renders); ``workers``: render processes (default: the
-    CPU count, at most 4)."""
-    import os
-
-    from sightline.calibrate.scheimpflug import fit_model
+def _camera_pass(rig, views, seed, noise, supersample, guess, workers, tick=None, tick0=0, n_steps=1):
+    """Render, detect and calibrate every camera of ``rig`` with every strategy; the world frame from one
+    rendered simultaneous view with each strategy's and the true intrinsics: (cameras, world, world_rejected)."""
     from sightline.observations import View
-    from sightline.synth.fringe_rig import calibration_poses, four_camera_rig
+    from sightline.synth.fringe_rig import calibration_poses
 
-    workers = min(4, os.cpu_count() or 1) if workers is None else int(workers)
-    rig = four_camera_rig(n_cameras=n_cameras, principal_point_offsets_px=principal_point_offsets_px)
-    guess = tuple(np.radians(tilt_guess_deg))
-    out, step_models, joint_models = [], [], []
-    n_steps = n_cameras + 3
-    tick = progress or (lambda *a: None)
+    out, models = [], {s: [] for s in STRATEGIES}
     for i, cam in enumerate(rig.cameras):
         poses = calibration_poses(rig, i, views, seed=seed + 10 * i)
         obs, rejected = rendered_observations(cam.model, poses, rig.target, cam.name, noise=noise,
                                               supersample=supersample, seed=seed + 10 * i + 1, workers=workers)
-        step, joint, entry = _calibrate_both(obs, cam.model, guess)
-        step_models.append(step.model)
-        joint_models.append(joint.model)
+        cals, entry = _calibrate_all(obs, cam.model, guess)
+        for st, c in cals.items():
+            models[st].append(c.model)
         pp0 = ((cam.model.image_size[0] - 1) / 2, (cam.model.image_size[1] - 1) / 2)
         out.append({"name": cam.name, "truth": cam.model.as_dict(),
                     "truth_principal_point_offset_px": [cam.model.get("cx") - pp0[0], cam.model.get("cy") - pp0[1]],
                     "views": len(obs.views), "rejected_views": rejected, **entry})
-        tick(i + 1, n_steps, cam.name)
-    # the world frame from one simultaneous view, with the calibrated (and, for reference, the true) intrinsics
+        if tick:
+            tick(tick0 + i + 1, n_steps, cam.name)
     wobs, wrej = [], []
     for i, cam in enumerate(rig.cameras):
         o, rej = rendered_observations(cam.model, [(cam.rvec, cam.tvec)], rig.target, f"{cam.name}_world",
@@ -279,10 +290,40 @@ def calibration_study(n_cameras: int = 4, views: int = 40, seed: int = 0, noise:
     wviews = [View(rig.cameras[i].name, wobs[i].views[0].ids, wobs[i].views[0].pixels) for i in keep]
     names = [rig.cameras[i].name for i in keep]
     world = []
-    for label, ms in (("stepwise intrinsics", step_models), ("joint intrinsics", joint_models),
-                      ("true intrinsics", [c.model for c in rig.cameras])):
+    for label, ms in [(f"{st} intrinsics", models[st]) for st in STRATEGIES] + \
+            [("true intrinsics", [c.model for c in rig.cameras])]:
         world += _world_entries(label, [ms[i] for i in keep], wviews, rig, names)
-    tick(n_cameras + 1, n_steps, "world")
+    return out, world, wrej
+
+
+def calibration_study(n_cameras: int = 4, views: int = 40, seed: int = 0, noise: float = 1.0,
+                      supersample: int = SUPERSAMPLE, progress=None, tilt_guess_deg=(3.0, 0.0),
+                      principal_point_offsets_px=PP_OFFSETS_PX, design_study: bool = True, centered_pass: bool = True,
+                      workers: int | None = None) -> CalibrationStudy:
+    """The full study (≈ 4–5 min on 2 cores: ``2 × views × n_cameras`` rendered images and more). See the
+    module docstring. ``principal_point_offsets_px``: the true principal points off the sensor center (None: at
+    it); ``centered_pass``: repeat the cameras with the principal points at the sensor center (the paper's
+    assumption; JSON ``centered``); ``design_study``: also compare view designs (40 more renders);
+    ``workers``: render processes (default: the CPU count, at most 4)."""
+    import os
+
+    from sightline.calibrate.scheimpflug import fit_model
+    from sightline.synth.fringe_rig import calibration_poses, four_camera_rig
+
+    workers = min(4, os.cpu_count() or 1) if workers is None else int(workers)
+    rig = four_camera_rig(n_cameras=n_cameras, principal_point_offsets_px=principal_point_offsets_px)
+    guess = tuple(np.radians(tilt_guess_deg))
+    n_steps = 2 * n_cameras + 3
+    tick = progress or (lambda *a: None)
+    out, world, wrej = _camera_pass(rig, views, seed, noise, supersample, guess, workers, tick, 0, n_steps)
+    centered = None
+    if centered_pass and principal_point_offsets_px is not None:
+        crig = four_camera_rig(n_cameras=n_cameras, principal_point_offsets_px=None)
+        c_out, c_world, c_wrej = _camera_pass(crig, views, seed, noise, supersample, guess, workers, tick,
+                                              n_cameras, n_steps)
+        centered = {"cameras": c_out, "world": c_world, "world_rejected_views": c_wrej,
+                    "acceptance": _acceptance(c_out, c_world)}
+    tick(2 * n_cameras + 1, n_steps, "world")
     base = rig.cameras[0].model
     bias = dot_bias_study(base.replace(alpha_s=0.0, beta_s=0.0, k1=0.0, k2=0.0, p1=0.0, p2=0.0,
                                        cx=(base.image_size[0] - 1) / 2, cy=(base.image_size[1] - 1) / 2),
@@ -296,17 +337,18 @@ def calibration_study(n_cameras: int = 4, views: int = 40, seed: int = 0, noise:
     sigma = out[0]["stepwise"]["rms_px"] / np.sqrt(2)
     obs = _projected_obs(cam.model, calibration_poses(rig, 0, views, seed=seed), rig.target, sigma, seed + 5)
     offset = {"truth_offset_px": out[0]["truth_principal_point_offset_px"], "noise_px": float(sigma),
-              "observations": "exact projections + Gaussian noise", **_calibrate_both(obs, cam.model, guess)[2]}
-    tick(n_cameras + 2, n_steps, "bias, conversion")
+              "observations": "exact projections + Gaussian noise", **_calibrate_all(obs, cam.model, guess)[1]}
+    tick(2 * n_cameras + 2, n_steps, "bias, conversion")
     design = _design_study(rig, out, guess, views, noise, supersample, seed, workers) if design_study else None
     tick(n_steps, n_steps, "view designs")
     settings = {"rig": rig.to_dict(), "views_per_camera": views, "noise_grey": noise, "supersample": supersample,
-                "tilt_guess_deg": list(tilt_guess_deg), "seed": seed,
+                "tilt_guess_deg": list(tilt_guess_deg), "seed": seed, "strategies": list(STRATEGIES),
                 "principal_point_offsets_px": None if principal_point_offsets_px is None else
                 [list(map(float, p)) for p in principal_point_offsets_px], "render": "cropped ray tracing",
                 "acceptance": dict(ACCEPTANCE)}
     return CalibrationStudy(out, world, bias, conv, offset, settings,
-                            {"world_rejected_views": wrej, "view_design": design, "acceptance": _acceptance(out, world)})
+                            {"world_rejected_views": wrej, "view_design": design, "acceptance": _acceptance(out, world),
+                             "centered": centered})
 
 
 def _design_study(rig, out, guess, views, noise, supersample, seed, workers, camera=1):
@@ -320,13 +362,13 @@ def _design_study(rig, out, guess, views, noise, supersample, seed, workers, cam
     for k, (label, kw) in enumerate(DESIGNS.items()):
         if k == 0 and kw == {"tilt_range_deg": (5.0, 40.0), "depth_range": (0.9, 1.1)}:
             e = out[camera]
-            res["rendered"][label] = {"views": e["views"], "stepwise": e["stepwise"], "joint": e["joint"]}
+            res["rendered"][label] = {"views": e["views"], **{st: e[st] for st in STRATEGIES}}
             continue
         poses = calibration_poses(rig, camera, views, seed=seed + 500 + k, **kw)
         obs, rej = rendered_observations(cam.model, poses, rig.target, f"{cam.name}_d{k}", noise=noise,
                                          supersample=supersample, seed=seed + 600 + k, workers=workers)
         res["rendered"][label] = {"views": len(obs.views), "rejected_views": rej,
-                                  **_calibrate_both(obs, cam.model, guess)[2]}
+                                  **_calibrate_all(obs, cam.model, guess)[1]}
     kw = list(DESIGNS.values())[1]
     poses = calibration_poses(rig, camera, views, seed=seed + 501, **kw)
     sigma = out[camera]["stepwise"]["rms_px"] / np.sqrt(2)
@@ -335,7 +377,7 @@ def _design_study(rig, out, guess, views, noise, supersample, seed, workers, cam
                      ("no lens distortion", cam.model.replace(k1=0.0, k2=0.0, k3=0.0, p1=0.0, p2=0.0)),
                      ("10x radial distortion", cam.model.replace(k1=10 * d["k1"], k2=10 * d["k2"]))):
         obs = _projected_obs(m, poses, rig.target, sigma, seed + 700)
-        res["mechanism"][label] = {"noise_px": float(sigma), **_calibrate_both(obs, m, guess)[2]}
+        res["mechanism"][label] = {"noise_px": float(sigma), **_calibrate_all(obs, m, guess)[1]}
     return res
 
 
@@ -346,41 +388,49 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None):
 
 def format_table(result) -> str:
     d = result.to_dict()
-    lines = ["camera  strategy   df%      dcx px   dcy px   dalpha°   dbeta°    rms px   corr(alpha_s,cy)"]
-    for c in d["cameras"]:
-        for s in ("stepwise", "joint"):
-            e = c[s]["errors"]
-            lines.append(f"{c['name']:<7} {s:<9} {e['f_rel_pct']:+.4f} {e['cx_px']:+8.3f} {e['cy_px']:+8.3f} "
-                         f"{e['alpha_s_deg']:+.4f} {e['beta_s_deg']:+.4f} {c[s]['rms_px']:.4f} "
-                         f"{c[s]['correlations']['alpha_s/cy']:+.4f}")
-    for w in d["world"]:
-        lines.append(f"world ({w['intrinsics']}) {w['name']}: center error {w['center_error_mm']:.4f} mm")
+    lines = []
+    passes = [("principal points off center", d)]
+    if d.get("centered"):
+        passes.append(("principal points at the sensor center", d["centered"]))
+    for title, p in passes:
+        lines += [f"[{title}]", "camera  strategy   df%      dcx px   dcy px   dalpha°   dbeta°    rms px   "
+                  "corr(alpha_s,cy)  equivalent pinhole: df%  dcx' dcy' px"]
+        for c in p["cameras"]:
+            for s in STRATEGIES:
+                e = c[s]["errors"]
+                lines.append(f"{c['name']:<7} {s:<9} {e['f_rel_pct']:+.4f} {e['cx_px']:+8.3f} {e['cy_px']:+8.3f} "
+                             f"{e['alpha_s_deg']:+.4f} {e['beta_s_deg']:+.4f} {c[s]['rms_px']:.4f} "
+                             f"{c[s]['correlations']['alpha_s/cy']:+.4f}           {e['equivalent_f_rel_pct']:+.4f} "
+                             f"{e['equivalent_cx_px']:+.2f} {e['equivalent_cy_px']:+.2f}")
+        for w in p["world"]:
+            lines.append(f"world ({w['intrinsics']}) {w['name']}: center error {w['center_error_mm']:.4f} mm")
+        acc = p.get("acceptance")
+        if acc:
+            for s in STRATEGIES:
+                a = acc[s]
+                lines.append(f"acceptance ({s}): tilt {a['max_tilt_error_deg']:.3f}° "
+                             f"({'met' if a['tilt_met'] else 'MISSED'}), principal point "
+                             f"{a['max_principal_point_error_px']:.2f} px ({'met' if a['principal_point_met'] else 'MISSED'}),"
+                             f" f {a['max_f_error_pct']:.3f} % ({'met' if a['f_met'] else 'MISSED'}), world centers "
+                             f"{a['max_world_center_error_mm']:.4f} mm ({'met' if a['world_center_met'] else 'MISSED'})")
     b = d["dot_bias"]
     lines.append(f"dot bias at {b['tilt_deg']}°: raw {b['raw_rms_px']:.4f} px, corrected {b['corrected_rms_px']:.4f} px "
                  f"(x{b['ratio']:.1f})")
     c = d["conversion"]
     lines.append(f"scheimpflug -> opencv-tilted: rms {c['rms_px']:.2e} px, max {c['max_px']:.2e} px")
-    for c in d["cameras"]:
-        for r in c["rejected_views"]:
-            lines.append(f"rejected {r['view']}: {r['reason']}")
-    for r in d.get("world_rejected_views", []):
-        lines.append(f"rejected world view of {r['camera']}: {r['reason']}")
+    for _, p in passes:
+        for c in p["cameras"]:
+            for r in c["rejected_views"]:
+                lines.append(f"rejected {r['view']}: {r['reason']}")
+        for r in p.get("world_rejected_views", []):
+            lines.append(f"rejected world view of {r['camera']}: {r['reason']}")
     vd = d.get("view_design")
     if vd:
         for group in ("rendered", "mechanism"):
             for label, e in vd[group].items():
-                for s in ("stepwise", "joint"):
+                for s in STRATEGIES:
                     x = e[s]["errors"]
                     lines.append(f"{group} {vd['camera']} [{label}] {s}: dcx {x['cx_px']:+.2f} dcy {x['cy_px']:+.2f} px, "
                                  f"dalpha {x['alpha_s_deg']:+.3f}° dbeta {x['beta_s_deg']:+.3f}°, std cy "
                                  f"{e[s]['std']['cy']:.1f} px, corr(alpha_s,cy) {e[s]['correlations']['alpha_s/cy']:+.4f}")
-    acc = d.get("acceptance")
-    if acc:
-        for s in ("stepwise", "joint"):
-            a = acc[s]
-            lines.append(f"acceptance ({s}): tilt {a['max_tilt_error_deg']:.3f}° ({'met' if a['tilt_met'] else 'MISSED'}), "
-                         f"principal point {a['max_principal_point_error_px']:.2f} px "
-                         f"({'met' if a['principal_point_met'] else 'MISSED'}), f {a['max_f_error_pct']:.3f} % "
-                         f"({'met' if a['f_met'] else 'MISSED'}), world centers {a['max_world_center_error_mm']:.4f} mm "
-                         f"({'met' if a['world_center_met'] else 'MISSED'})")
     return "\n".join(lines)

@@ -286,6 +286,36 @@ class ScheimpflugTilt:
         out, _, _ = _apply_homography(np.asarray(xs, float), M, ())
         return out
 
+    @staticmethod
+    def equivalent_pinhole(fx, fy, cx, cy, alpha_s, beta_s):
+        """The untilted pinhole that projects exactly like the tilted sensor when there is no distortion.
+
+        The sensor plane through ``(0, 0, f)`` with normal ``n = R_S e3`` is a plane at distance
+        ``f n_z`` from the center of projection whose pixel axes are ``R_S e1, R_S e2``; so
+        ``K M⁻¹ = K' R_Sᵀ`` exactly, with ``K'`` zero-skew: ``fx' = fx R33``, ``fy' = fy R33``,
+        ``cx' = cx − fx R31``, ``cy' = cy − fy R32`` (``R3j`` the last row of ``R_S``), in a camera
+        frame rotated by ``R_Sᵀ``. A camera rotation is absorbed by every view's pose, so without
+        distortion the tilt is not observable at all: only ``(fx', fy', cx', cy')`` are, and the
+        tilt is fixed only through the distortion, which is centered on ``(cx, cy)``.
+
+        Returns ``(fx', fy', cx', cy')``, ``R_S`` (3, 3) and the Jacobian (4, 6) of the four w.r.t.
+        ``(fx, fy, cx, cy, αS, βS)``.
+        """
+        Rx, dRx = _rot_x(alpha_s)
+        Ry, dRy = _rot_y(beta_s)
+        R = Rx @ Ry
+        r3, da, db = R[2], (dRx @ Ry)[2], (Rx @ dRy)[2]
+        out = np.array([fx * r3[2], fy * r3[2], cx - fx * r3[0], cy - fy * r3[1]])
+        J = np.zeros((4, 6))
+        J[0, 0], J[1, 1] = r3[2], r3[2]
+        J[2, 0], J[3, 1] = -r3[0], -r3[1]
+        J[2, 2], J[3, 3] = 1.0, 1.0
+        J[0, 4:] = fx * np.array([da[2], db[2]])
+        J[1, 4:] = fy * np.array([da[2], db[2]])
+        J[2, 4:] = -fx * np.array([da[0], db[0]])
+        J[3, 4:] = -fy * np.array([da[1], db[1]])
+        return out, R, J
+
 
 @dataclass(frozen=True)
 class PerpendicularPlaneDistortion:

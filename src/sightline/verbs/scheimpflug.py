@@ -26,7 +26,8 @@ def calibrate_scheimpflug_verb(obs, strategy, tilt_guess_deg, output, as_json):
     write_camera(output, cal.model, std=cal.std, rms=cal.rms, per_view=per_view,
                  extra={"target": obs.target.to_dict(), "sigma_px": cal.sigma,
                         "rejected": [{"name": n, "reason": r} for n, r in cal.rejected],
-                        "scheimpflug": {k: summary[k] for k in ("strategy", "correlations", "steps", "initial")}})
+                        "scheimpflug": {k: summary[k] for k in ("strategy", "correlations", "equivalent_pinhole",
+                                                                  "steps", "initial")}})
     if as_json:
         summary["output"] = output
         click.echo(json.dumps(summary, indent=2))
@@ -40,6 +41,10 @@ def calibrate_scheimpflug_verb(obs, strategy, tilt_guess_deg, output, as_json):
             click.echo(f"  {n:>7} = {v:.6g} ± {cal.std[n]:.2g}")
     for k, v in summary["correlations"].items():
         click.echo(f"  corr {k} = {v:+.4f}")
+    eq = summary["equivalent_pinhole"]
+    click.echo("  equivalent untilted pinhole (what the data determine; tilt vs principal point is fixed only by "
+               "the distortion center):")
+    click.echo("   " + ", ".join(f"{k}' = {v:.6g} ± {eq['std'][k]:.2g}" for k, v in eq["parameters"].items()))
     click.echo(f"wrote {output}", err=True)
 
 
