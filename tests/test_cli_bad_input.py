@@ -109,6 +109,8 @@ def _obs_doc(files):
     (lambda d: d["views"][0]["ids"].__setitem__(0, 1000), r"outside the target's 0\.\.53"),
     (lambda d: d["views"][0]["ids"].__setitem__(0, -5), "outside the target"),
     (lambda d: d["views"][0]["ids"].__setitem__(0, 0.5), "whole numbers"),
+    (lambda d: d.__setitem__("image_size", [64, 48]), r"pixel\(s\) outside the 64x48 image"),
+    (lambda d: d["views"][0]["pixels"][0].__setitem__(1, -20.0), r"1 pixel\(s\) outside the"),
     (lambda d: d.__delitem__("target"), "missing key 'target'"),
     (lambda d: d["target"].__setitem__("square", -3), "positive length"),
     (lambda d: d["target"].__setitem__("cols", 1), "at least 2x2"),

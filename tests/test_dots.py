@@ -44,6 +44,23 @@ def test_detect_order_and_exact_bias():
     assert np.isfinite(corr).all()
 
 
+def test_dense_small_dots_are_not_pulled_by_their_neighbours():
+    """The fringe experiment's 1 mm grid of 0.5 mm dots (≈ 8 px dots 15 px apart) seen by a unit camera, noise
+    free: centers within 0.04 px rms of the truth (measured 0.024; the renderer's own quantization is ~0.02).
+    A window fixed to each blob's pixel box was off by 0.23 px rms here (asymmetric, reaching the neighbours)."""
+    from sightline.synth import render_target, true_pixels
+    from sightline.synth.fringe_rig import four_camera_rig
+
+    cam = four_camera_rig().cameras[0]
+    tg = DotGrid(21, 21, 1.0, 0.5)
+    det = detect_dots(render_target(cam.model, cam.rvec, cam.tvec, tg, supersample=3, blur=0.8), tg)
+    _, tp = true_pixels(cam.model, cam.rvec, cam.tvec, tg)
+    j = np.linalg.norm(tp[:, None] - det.pixels[None], axis=-1).argmin(1)
+    err = np.linalg.norm(det.pixels[j] - tp, axis=1)
+    assert len(set(j)) == tg.n_features
+    assert np.sqrt(np.mean(err ** 2)) < 0.04 and err.max() < 0.12
+
+
 def test_turns_and_errors():
     tg = DotGrid(5, 5, 5.0)
     ids = np.arange(25)

@@ -232,8 +232,8 @@ def test_camera_write_is_atomic(tmp_path, monkeypatch):
 def sample_observations() -> Observations:
     target = Checkerboard(4, 3, 25.0)
     rng = np.random.default_rng(0)
-    views = [View("left01.png", [0, 1, 2, 5], rng.uniform(0, 600, (4, 2))),
-             View("left02.png", np.arange(12), rng.uniform(0, 600, (12, 2)))]
+    views = [View("left01.png", [0, 1, 2, 5], rng.uniform(0, [630, 470], (4, 2))),
+             View("left02.png", np.arange(12), rng.uniform(0, [630, 470], (12, 2)))]
     return Observations(target, (640, 480), views, [("left03.png", "target not found")])
 
 

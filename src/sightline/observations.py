@@ -70,6 +70,14 @@ class Observations:
                 if bad.size:
                     raise ShapeError(f"view {v.name!r}: feature id(s) {bad[:5].tolist()} outside the target's "
                                      f"0..{n - 1} (is the target right?)")
+        w, h = self.image_size
+        for v in self.views:        # pixel centers are at integer coordinates: the image spans [-0.5, w - 0.5]
+            px = np.asarray(v.pixels, float)
+            out = (px[:, 0] < -1.0) | (px[:, 0] > w) | (px[:, 1] < -1.0) | (px[:, 1] > h)
+            if out.any():
+                u, q = px[np.argmax(out)]
+                raise ShapeError(f"view {v.name!r}: {int(out.sum())} pixel(s) outside the {w}x{h} image, e.g. "
+                                 f"({u:.1f}, {q:.1f}) (is image_size right?)")
         object.__setattr__(self, "views", tuple(self.views))
         object.__setattr__(self, "rejected", tuple((str(n), str(r)) for n, r in self.rejected))
 

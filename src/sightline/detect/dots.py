@@ -8,9 +8,14 @@ Detection (:func:`detect_dots`):
 
 1. Otsu threshold, dark connected components, kept by area and fill (the dots);
 2. each dot's center as the first moment of its darkness ``w = (bg − I)/(bg − fg)`` clipped to
-   [0, 1] in a window around the blob, ``bg`` and ``fg`` from the window (the grey-level moments of an
-   anti-aliased, blurred dot are those of the ideal ellipse: a symmetric blur keeps the centroid);
-   the area centroid of an ellipse is its center — the *raw* center;
+   [0, 1] in a *circular* window re-centered on the estimate (3 passes), radius the blob's half
+   extent + 3 px (its blurred rim) but at most half the distance to the nearest dot; ``bg`` is the
+   median of a 1.5 px ring outside the window, ``fg`` the window's 2nd percentile (the grey-level
+   moments of an anti-aliased, blurred dot are those of the ideal ellipse: a symmetric blur keeps
+   the centroid); the area centroid of an ellipse is its center — the *raw* center. A window fixed
+   to the blob's pixel box instead is neither symmetric about the dot nor clear of its neighbours:
+   on a 1 mm grid of 0.5 mm dots (≈ 8 px dots 15 px apart) it was off by 0.12–0.23 px rms, the
+   circular one by 0.023 px (the renderer's own quantization is 0.02 px at supersample 3);
 3. row-major ids: the four outer corners of the grid's convex hull give a homography from the
    grid, which assigns every dot; the id of dot 0 is the corner nearest the image's top-left, the
    ids run toward the neighbouring corner that keeps the target's frame right-handed (its z axis
@@ -79,22 +84,42 @@ def _blobs(img, target_n: int):
     return stats[keep], cent[keep]
 
 
-def _moment_center(img, stat):
-    x, y, bw, bh, _ = stat
-    # the gap to the neighbours is about a dot size (pitch = 2 diameters by default): stay well inside it
-    px, py = int(0.3 * bw) + 3, int(0.3 * bh) + 3
+def _moment_center(img, center, radius, passes: int = 3):
+    """Darkness centroid in a circular window of ``radius`` px, re-centered ``passes`` times (see step 2)."""
     h, w = img.shape
-    x0, y0, x1, y1 = max(x - px, 0), max(y - py, 0), min(x + bw + px, w), min(y + bh + py, h)
-    win = img[y0:y1, x0:x1]
-    border = np.concatenate([win[0], win[-1], win[:, 0], win[:, -1]])
-    bg = np.median(border)
-    fg = np.percentile(win, 2)
-    if bg - fg <= 1e-9:
-        return np.array([np.nan, np.nan])
-    wgt = np.clip((bg - win) / (bg - fg), 0.0, 1.0)
-    yy, xx = np.mgrid[y0:y1, x0:x1]
-    m = wgt.sum()
-    return np.array([(wgt * xx).sum() / m, (wgt * yy).sum() / m])
+    c = np.asarray(center, float).copy()
+    outer = radius + 1.5
+    for _ in range(passes):
+        x0, y0 = max(int(np.floor(c[0] - outer)), 0), max(int(np.floor(c[1] - outer)), 0)
+        x1, y1 = min(int(np.ceil(c[0] + outer)) + 1, w), min(int(np.ceil(c[1] + outer)) + 1, h)
+        win = img[y0:y1, x0:x1]
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        d2 = (xx - c[0]) ** 2 + (yy - c[1]) ** 2
+        inside = d2 <= radius * radius
+        ring = ~inside & (d2 <= outer * outer)
+        if not inside.any() or not ring.any():
+            return np.array([np.nan, np.nan])
+        bg = np.median(win[ring])
+        fg = np.percentile(win[inside], 2)
+        if bg - fg <= 1e-9:
+            return np.array([np.nan, np.nan])
+        wgt = np.clip((bg - win) / (bg - fg), 0.0, 1.0) * inside
+        m = wgt.sum()
+        c = np.array([(wgt * xx).sum() / m, (wgt * yy).sum() / m])
+    return c
+
+
+def _dot_centers(img, stats, blob_centroids):
+    """Raw centers of the blobs (step 2): window radius from each blob's extent and its nearest neighbour."""
+    from scipy.spatial import cKDTree
+
+    cent = np.asarray(blob_centroids, float)
+    nn = cKDTree(cent).query(cent, 2)[0][:, 1] if len(cent) > 1 else np.full(len(cent), np.inf)
+    out = []
+    for s, c, d in zip(stats, cent, nn):
+        radius = min(0.5 * max(s[2], s[3]) + 3.0, 0.5 * d)
+        out.append(_moment_center(img, c, radius))
+    return np.array(out).reshape(-1, 2)
 
 
 def _order(centers, target):
@@ -216,10 +241,10 @@ def detect_dots(image, target, correct: bool = True) -> DotDetection:
     """
     img = _to_float(image)
     n = target.cols * target.rows
-    stats, _ = _blobs(img, n)
+    stats, blob_centroids = _blobs(img, n)
     if len(stats) < n:
         raise TargetNotFoundError(f"dot grid {target.cols}x{target.rows} not found; {len(stats)} dots of {n}")
-    centers = np.array([_moment_center(img, s) for s in stats])
+    centers = _dot_centers(img, stats, blob_centroids)
     if not np.all(np.isfinite(centers)):
         raise TargetNotFoundError("a dot has no contrast")
     raw = _order(centers, target)
