@@ -188,7 +188,7 @@ def test_stepwise_and_joint_calibration_rendered(rendered):
     assert np.hypot(d["cx"] - 511.5, d["cy"] - 383.5) < 0.5
     dpp = _err(step.model, truth)[3]
     assert 4.0 < dpp < 8.0 and max(_err(step.model, truth)[1:3]) < 0.2
-    assert joint.std["cy"] > 5.0 and joint.std["cx"] > 5.0      # the joint principal point: ~10 px std
+    assert joint.std["cy"] > 5.0 and joint.std["cx"] > 5.0      # the joint principal point: 6-7 px std
     # what the data do determine: the equivalent pinhole, within 1.5 px / 0.02 % (the paper's steps: biased)
     for cal in (step, joint):
         df, dc = _equivalent_err(cal, truth)
@@ -215,7 +215,7 @@ def test_stepwise_acceptance_principal_point_at_center(rendered_centered):
 @pytest.mark.xfail(strict=True, reason="issue 6 acceptance not reachable when the true principal point is off the "
                    "sensor center: without distortion tilt + principal point is exactly a rotated pinhole "
                    "(test_tilt_without_distortion_is_exactly_a_rotated_pinhole), so only the weak distortion center "
-                   "separates them; the stepwise error is the offset (5.8 px), the joint std ~10 px")
+                   "separates them; the stepwise error is the offset (5.8 px), the joint std 6-7 px")
 def test_stepwise_acceptance_tilt_and_principal_point(rendered):
     """The issue's acceptance: tilt within 0.05°, principal point within 1 px (stepwise, 40 rendered views)."""
     df, da, db, dpp = _err(rendered["stepwise"].model, rendered["cam"].model)
@@ -225,8 +225,8 @@ def test_stepwise_acceptance_tilt_and_principal_point(rendered):
 def test_world_frame_with_calibrated_intrinsics(rendered):
     """World frame from a rendered simultaneous view with the *calibrated* intrinsics, true principal point off
     center: the camera center within 0.05 mm of the truth with the stepwise and the joint intrinsics (the
-    invariance is a rotation about the center of projection, which the world pose absorbs); true intrinsics
-    0.03 mm. The paper's steps alone: within 0.1 mm."""
+    invariance is a rotation about the center of projection, which the world pose absorbs). Measured: 0.017 mm
+    for both, 0.004 mm with the true intrinsics, 0.056 mm with the paper's steps alone (bound 0.1)."""
     assert _center_error(rendered, rendered["stepwise"].model) < 0.05
     assert _center_error(rendered, rendered["joint"].model) < 0.05
     assert _center_error(rendered, rendered["cam"].model) < 0.03

@@ -23,8 +23,8 @@ different ``fix`` list:
 ``strategy="paper"`` stops after step 5, as the paper prints it. Step 3 fits the tilt with the
 distortion still at zero, so the tilt absorbs part of the lens's (tangential) distortion and steps
 4–5 cannot give it back: measured on the simulated unit, the effective principal point (below) ends
-3–10 px off, the tilt up to 0.15° off where the held principal point is the true one, and the rms
-5–32 % above the optimum (docs/scheimpflug.md). Step 6 is the maximum-likelihood model *given* the
+3.7–10.3 px off, the tilt up to 0.15° off where the held principal point is the true one, and the
+rms 12–68 % above the optimum (docs/scheimpflug.md). Step 6 is the maximum-likelihood model *given* the
 held principal point: it keeps the paper's separation (tilt and principal point are never free
 together) and reaches the joint solve's rms.
 
@@ -37,7 +37,7 @@ paper's assumption); where the true one is elsewhere the tilt error is the offse
 :meth:`ScheimpflugCalibration.equivalent_pinhole` reports ``(f', c')`` with their std.
 
 ``strategy="joint"`` runs one solve with every parameter free from the same starting values.
-Both report the parameters' standard deviations and correlations from the covariance
+All report the parameters' standard deviations and correlations from the covariance
 ``σ̂² (JᵀJ)⁻¹`` of the *full* parameter set at the final solution (for the stepwise result this is
 the covariance the joint problem has there; the per-step covariances are kept as well, they are
 smaller because they condition on the frozen parameters).
@@ -135,13 +135,9 @@ class ScheimpflugCalibration:
         C = self.engine.covariance if self.engine is not None else None
         std = [float("nan")] * 4
         if C is not None and C.shape[0] == len(n):
-            if "f" in n:       # square pixels: fx = fy = f
-                A = np.zeros((6, len(n)))
-                A[0, n.index("f")] = A[1, n.index("f")] = 1.0
-            else:
-                A = np.zeros((6, len(n)))
-                A[0, n.index("fx")] = A[1, n.index("fy")] = 1.0
-            for r, c in ((2, "cx"), (3, "cy"), (4, "alpha_s"), (5, "beta_s")):
+            A = np.zeros((6, len(n)))      # (fx, fy, cx, cy, αS, βS) from the solved columns
+            fcols = ("f", "f") if "f" in n else ("fx", "fy")    # square pixels: fx = fy = f
+            for r, c in enumerate(fcols + ("cx", "cy", "alpha_s", "beta_s")):
                 A[r, n.index(c)] = 1.0
             G = J @ A
             std = list(map(float, np.sqrt(np.maximum(np.diag(G @ C @ G.T), 0.0))))
