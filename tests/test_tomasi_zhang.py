@@ -85,6 +85,19 @@ def test_fig2_json_and_png_cli(tmp_path):
     assert abs(d["alpha_deg_at_120_r0.1"] - 0.049) < 0.002 and "provenance" in d
 
 
+def test_fig2_cli_writes_both_files_or_neither(tmp_path, capsys):
+    from sightline.cli import main
+
+    bad = "/proc/sightline-test/x"              # /proc refuses new entries even for root
+    png, js = tmp_path / "a.png", tmp_path / "a.json"
+    assert main(["misalignment-curves", "--out", str(png), "--json", bad + ".json"]) == 2
+    assert not png.exists()
+    assert main(["misalignment-curves", "--out", bad + ".png", "--json", str(js)]) == 2
+    assert not js.exists()
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.count("error: ") == 2
+
+
 def test_center_cli_on_rendered_images(tmp_path, capsys):
     import cv2
 

@@ -116,12 +116,23 @@ def register(cli) -> None:
     @click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="also write the curves")
     def misalignment_curves(out_png, json_out):
         """Tomasi & Zhang's Fig. 2: misalignment vs stage angle (r = 0.01 … 1 mm, d = 175, D = 4500 mm)."""
+        import io
+        from pathlib import Path
+
         from sightline.experiments.tomasi_zhang import fig2_curves, plot_fig2
-        from sightline.io import atomic_write_json, provenance
+        from sightline.io import atomic_write_bytes, atomic_write_json, provenance
 
         f = fig2_curves()
-        plot_fig2(f, out_png)
+        png = io.BytesIO()
+        plot_fig2(f, png)                       # rendered first; then both files, or neither
+        json_existed = bool(json_out) and Path(json_out).exists()
         if json_out:
             atomic_write_json(json_out, dict(f, provenance=provenance()))
+        try:
+            atomic_write_bytes(out_png, png.getvalue())
+        except Exception:
+            if json_out and not json_existed:
+                Path(json_out).unlink(missing_ok=True)
+            raise
         click.echo(f"alpha at 120 deg, r = 0.1 mm: {f['alpha_deg_at_120_r0.1']:.4f} deg (law of cosines), "
                    f"{f['alpha_deg_at_120_r0.1_exact']:.4f} deg (exact, D = 4500 mm); wrote {out_png}")
