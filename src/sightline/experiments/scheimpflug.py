@@ -4,8 +4,9 @@ dot-center bias and model conversion.
 :func:`calibration_study` renders ``views`` dot-target images per camera (synth.fringe_rig; the true
 principal points :data:`PP_OFFSETS_PX` off the sensor center, as real lenses are), detects the dots
 (bias-corrected; a view whose grid is not found is reported under ``rejected_views`` and left out),
-calibrates each camera stepwise and jointly, then puts the cameras in the world frame from one
-rendered simultaneous view with the stepwise, the joint and the true intrinsics. It also measures
+calibrates each camera with every strategy (stepwise, paper, joint), then puts the cameras in the
+world frame from one rendered simultaneous view with each strategy's and the true intrinsics; the
+same again with the principal points at the sensor center (``centered``, the paper's assumption). It also measures
 the dot-center bias at 40° tilt with and without correction, fits OpenCV's tilted model to the
 paper's model, repeats camera 1 on exact projections + noise, compares view designs on rendered
 images (``view_design``: does a design separate tilt from principal point?) and the mechanism
@@ -145,8 +146,8 @@ PP_OFFSETS_PX = ((6.0, -4.0), (-5.0, 3.0), (4.0, 5.0), (-3.0, -6.0))
 #: the strategies compared (calibrate.scheimpflug.STRATEGIES)
 STRATEGIES = ("stepwise", "paper", "joint")
 #: sub-samples per pixel and axis of the study's renders. At 3 the renderer's own edge quantization
-#: (0.02 px on noise-free dots) biased the calibrated focal length by 0.02-0.03 % (0.05 mm of camera
-#: center in the world frame); at 6 it is 0.008 px (tests/test_dots.py) and the bias is gone.
+#: (0.02 px on noise-free dots) biases the calibrated equivalent focal length by 0.014-0.019 % (about
+#: 0.04 mm of camera center in the world frame); at 6 it is 0.008 px (tests/test_dots.py).
 SUPERSAMPLE = 6
 #: acceptance of issue 6 (stepwise, 40 rendered views per camera)
 ACCEPTANCE = {"tilt_deg": 0.05, "principal_point_px": 1.0, "f_rel_pct": 0.1, "world_center_mm": 0.05}
