@@ -152,11 +152,10 @@ def _err(model, truth):
 
 def _equivalent_err(cal, truth):
     """(|df'|/f', |dc'| px) of the equivalent untilted pinhole, the part of the model the data determine."""
-    from sightline.models.stages import ScheimpflugTilt
+    from sightline.calibrate.scheimpflug import equivalent_pinhole
 
-    t = truth.as_dict()
     e = np.array(list(cal.equivalent_pinhole()["parameters"].values()))
-    et = ScheimpflugTilt.equivalent_pinhole(t["fx"], t["fy"], t["cx"], t["cy"], t["alpha_s"], t["beta_s"])[0]
+    et = equivalent_pinhole(truth)[0]
     return abs(e[0] / et[0] - 1), float(np.hypot(*(e[2:] - et[2:])))
 
 

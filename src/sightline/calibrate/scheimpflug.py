@@ -127,10 +127,7 @@ class ScheimpflugCalibration:
         """The identifiable part of the model: the untilted pinhole ``(fx', fy', cx', cy')`` that projects
         exactly like the tilted sensor without distortion (:meth:`ScheimpflugTilt.equivalent_pinhole`),
         with its std from the full covariance at the solution."""
-        from sightline.models.stages import ScheimpflugTilt
-
-        d = self.model.as_dict()
-        vals, _, J = ScheimpflugTilt.equivalent_pinhole(d["fx"], d["fy"], d["cx"], d["cy"], d["alpha_s"], d["beta_s"])
+        vals, _, J = equivalent_pinhole(self.model)
         n = self.correlation_names
         C = self.engine.covariance if self.engine is not None else None
         std = [float("nan")] * 4
@@ -157,6 +154,15 @@ class ScheimpflugCalibration:
             "views": [{"name": n, "rms_px": float(r)} for n, r in zip(self.view_names, self.per_view_rms)],
             "rejected": [{"name": n, "reason": r} for n, r in self.rejected],
         }
+
+
+def equivalent_pinhole(model: CameraModel):
+    """``(fx', fy', cx', cy')``, ``R_S`` and the Jacobian w.r.t. ``(fx, fy, cx, cy, αS, βS)`` of a ``scheimpflug``
+    model's equivalent untilted pinhole (:meth:`sightline.models.stages.ScheimpflugTilt.equivalent_pinhole`)."""
+    from sightline.models.stages import ScheimpflugTilt
+
+    d = model.as_dict()
+    return ScheimpflugTilt.equivalent_pinhole(d["fx"], d["fy"], d["cx"], d["cy"], d["alpha_s"], d["beta_s"])
 
 
 # ---------------------------------------------------------------------------------------------- initial values

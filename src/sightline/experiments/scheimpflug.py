@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sightline.calibrate.scheimpflug import STRATEGIES, equivalent_pinhole
 from sightline.errors import SightlineError
 
 
@@ -40,16 +41,9 @@ class CalibrationStudy:
                 "conversion": self.conversion, "principal_point_off_center": self.offset_pp, **self.extra}
 
 
-def _equivalent(model):
-    from sightline.models.stages import ScheimpflugTilt
-
-    d = model.as_dict()
-    return ScheimpflugTilt.equivalent_pinhole(d["fx"], d["fy"], d["cx"], d["cy"], d["alpha_s"], d["beta_s"])[0]
-
-
 def _errors(model, truth):
     d, t = model.as_dict(), truth.as_dict()
-    e, et = _equivalent(model), _equivalent(truth)
+    e, et = equivalent_pinhole(model)[0], equivalent_pinhole(truth)[0]
     return {"f_rel_pct": 100 * (0.5 * (d["fx"] + d["fy"]) / t["fx"] - 1), "cx_px": d["cx"] - t["cx"],
             "cy_px": d["cy"] - t["cy"], "alpha_s_deg": float(np.degrees(d["alpha_s"] - t["alpha_s"])),
             "beta_s_deg": float(np.degrees(d["beta_s"] - t["beta_s"])),
@@ -143,8 +137,6 @@ def dot_bias_study(model, target, tilt_deg=40.0, n=6, noise=1.0, seed=0, distanc
 
 #: the true principal points of the study's cameras, px from the sensor center (a lens is never centered)
 PP_OFFSETS_PX = ((6.0, -4.0), (-5.0, 3.0), (4.0, 5.0), (-3.0, -6.0))
-#: the strategies compared (calibrate.scheimpflug.STRATEGIES)
-STRATEGIES = ("stepwise", "paper", "joint")
 #: sub-samples per pixel and axis of the study's renders. At 3 the renderer's own edge quantization
 #: (0.02 px on noise-free dots) biases the calibrated equivalent focal length by 0.014-0.019 % (about
 #: 0.04 mm of camera center in the world frame); at 6 it is 0.008 px (tests/test_dots.py).

@@ -23,13 +23,13 @@ reports missing files and unreadable images (:class:`sightline.errors.ImageReadE
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from sightline.errors import FileFormatError, ImageReadError
+from sightline.io._jsonfile import load_json
 from sightline.io.atomic import atomic_write_bytes, atomic_write_json, provenance
 
 MANIFEST = "patterns.json"
@@ -51,14 +51,11 @@ def read_manifest(path) -> dict:
     p = Path(path)
     if p.is_dir():
         p = p / MANIFEST
-    try:
-        d = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
+    if not p.exists():
         raise FileFormatError(f"pattern manifest {p} not found (write it with 'sightline patterns' and copy it into "
-                              f"the capture folder, or pass --patterns)") from None
-    except (OSError, json.JSONDecodeError) as exc:
-        raise FileFormatError(f"cannot read the pattern manifest {p}: {exc}") from None
-    if not isinstance(d, dict) or "frames" not in d:
+                              f"the capture folder, or pass --patterns)")
+    d = load_json(p, "pattern manifest")
+    if "frames" not in d:
         raise FileFormatError(f"{p} is not a pattern manifest (no 'frames' list)")
     return d
 

@@ -33,6 +33,28 @@ from sightline.geometry import matrix_from_rotvec
 
 
 # ====================================================================== closed-form LSQ point, batched
+def _solve_sym3(a, b, c, d, e, f, bx, by, bz, valid, cond_max, dtype):
+    """Element-wise solve of the symmetric systems [[a b c] [b d e] [c e f]] x = (bx, by, bz) by the adjugate
+    (exact, and far faster than a batched LAPACK call).
+
+    NaN where the system is ill-conditioned (det below (trace/3)³ / cond_max; the eigenvalues of a ray
+    bundle's normal matrix lie in [0, Σw]) or ``valid`` is False; returns x, y, z and the validity mask.
+    """
+    c00 = d * f - e * e
+    c01 = c * e - b * f
+    c02 = b * e - c * d
+    c11 = a * f - c * c
+    c12 = b * c - a * e
+    c22 = a * d - b * b
+    det = a * c00 + b * c01 + c * c02
+    tr = a + d + f
+    ok = (det > tr * tr * tr / dtype(27 * cond_max)) & valid
+    with np.errstate(invalid="ignore", divide="ignore"):
+        idet = np.where(ok, dtype(1) / det, np.nan).astype(dtype)
+    return ((c00 * bx + c01 * by + c02 * bz) * idet, (c01 * bx + c11 * by + c12 * bz) * idet,
+            (c02 * bx + c12 * by + c22 * bz) * idet, ok)
+
+
 def closest_points_to_rays(origins, directions, weights=None, *, min_rays: int = 2, cond_max: float = 1e10):
     """The LSQ point of each of M bundles of up to K rays, vectorised.
 
@@ -75,24 +97,12 @@ def closest_points_to_rays(origins, directions, weights=None, *, min_rays: int =
     f = sw - (wz * dz).sum(1)
     cx, cy, cz = Cz[..., 0], Cz[..., 1], Cz[..., 2]
     dc = dx * cx + dy * cy + dz * cz
-    b = np.stack([(w * cx).sum(1) - (wx * dc).sum(1), (w * cy).sum(1) - (wy * dc).sum(1),
-                  (w * cz).sum(1) - (wz * dc).sum(1)], -1)
-    # symmetric 3x3 inverse by cofactors (exact, and far faster than a batched LAPACK call)
-    c00 = d * f - e * e
-    c01 = c * e - bb * f
-    c02 = bb * e - c * d
-    c11 = a * f - c * c
-    c12 = bb * c - a * e
-    c22 = a * d - bb * bb
-    det = a * c00 + bb * c01 + c * c02
-    with np.errstate(invalid="ignore", divide="ignore"):
-        X = np.stack([c00 * b[:, 0] + c01 * b[:, 1] + c02 * b[:, 2],
-                      c01 * b[:, 0] + c11 * b[:, 1] + c12 * b[:, 2],
-                      c02 * b[:, 0] + c12 * b[:, 1] + c22 * b[:, 2]], -1) / det[:, None]
-        # conditioning from the trace (eigenvalues of A lie in [0, Σw]): det / (tr/3)^3 small = degenerate
-        tr = a + d + f
-        ok = (det > (tr / 3) ** 3 / cond_max) & (finite.sum(1) >= min_rays) & (sw > 0)
-    X = np.where(ok[:, None], X, np.nan)
+    bx = (w * cx).sum(1) - (wx * dc).sum(1)
+    by = (w * cy).sum(1) - (wy * dc).sum(1)
+    bz = (w * cz).sum(1) - (wz * dc).sum(1)
+    x, y, z, ok = _solve_sym3(a, bb, c, d, e, f, bx, by, bz, (finite.sum(1) >= min_rays) & (sw > 0), cond_max,
+                              np.float64)
+    X = np.stack([x, y, z], -1)
     r = X[:, None, :] - C
     along = (r * D).sum(-1)
     perp = r - along[..., None] * D
@@ -599,27 +609,6 @@ TRIANGULATE_CHUNK = 1 << 15
 CV_TRIANGULATE_CHUNK = 1 << 14
 
 
-def _solve_sym3(a, b, c, d, e, f, bx, by, bz, sw, cond_max, dtype):
-    """Element-wise solve of the symmetric systems [[a b c] [b d e] [c e f]] x = (bx, by, bz) by the adjugate.
-
-    NaN where the system is ill-conditioned (det below (trace/3)³ / cond_max) or fewer than two rays
-    (``sw`` < 2) contribute; returns x, y, z and that validity mask.
-    """
-    c00 = d * f - e * e
-    c01 = c * e - b * f
-    c02 = b * e - c * d
-    c11 = a * f - c * c
-    c12 = b * c - a * e
-    c22 = a * d - b * b
-    det = a * c00 + b * c01 + c * c02
-    tr = a + d + f
-    ok = (det > tr * tr * tr / dtype(27 * cond_max)) & (sw >= 2)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        idet = np.where(ok, dtype(1) / det, np.nan).astype(dtype)
-    return ((c00 * bx + c01 * by + c02 * bz) * idet, (c01 * bx + c11 * by + c12 * bz) * idet,
-            (c02 * bx + c12 * by + c22 * bz) * idet, ok)
-
-
 def _bundle_fast(pixels, cameras, dtype=np.float32, chunk: int | None = None, cond_max: float = 1e10):
     """Closed-form LSQ points of camera-ray bundles from cached ray tables, chunked, in ``dtype``.
 
@@ -680,7 +669,7 @@ def _bundle_fast(pixels, cameras, dtype=np.float32, chunk: int | None = None, co
             by += w * cy - dy * dc
             bz += w * cz - dz * dc
             dxs.append(dx), dys.append(dy), dzs.append(dz), ws.append(inside)
-        x, y, z, _ = _solve_sym3(A[0] + sw, A[1], A[2], A[3] + sw, A[4], A[5] + sw, bx, by, bz, sw, cond_max,
+        x, y, z, _ = _solve_sym3(A[0] + sw, A[1], A[2], A[3] + sw, A[4], A[5] + sw, bx, by, bz, sw >= 2, cond_max,
                               dtype)                               # X − X0
         for k in range(K):
             rx, ry, rz = x - Cr[k, 0], y - Cr[k, 1], z - Cr[k, 2]
@@ -815,7 +804,7 @@ def _bundle_cv(pixels, cameras, chunk: int | None = None, cond_max: float = 1e10
         bx = WC[0] - Bp[0]
         by = WC[1] - Bp[1]
         bz = WC[2] - Bp[2]
-        x, y, zz, ok = _solve_sym3(a, bb, c, d, e_, f, bx, by, bz, sw, cond_max, np.float64)   # X − X0
+        x, y, zz, ok = _solve_sym3(a, bb, c, d, e_, f, bx, by, bz, sw >= 2, cond_max, np.float64)   # X − X0
         rsum = np.zeros((n, 1))
         for k, (dx, dy, dz, sk, out) in enumerate(keep):
             rx = x - Cr[k, 0]

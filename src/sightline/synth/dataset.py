@@ -16,7 +16,6 @@ exact projections of the visible features (pixel-center origin).
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +23,7 @@ import cv2
 import numpy as np
 
 from sightline.errors import FileFormatError, SightlineError
+from sightline.io._jsonfile import load_json
 from sightline.io.atomic import atomic_write_bytes, atomic_write_json, provenance
 from sightline.models import CameraModel
 from sightline.observations import Observations, View
@@ -169,14 +169,11 @@ def load_truth(path):
     p = Path(path)
     if p.is_dir():
         p = p / TRUTH_NAME
-    try:
-        d = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise FileFormatError(f"no ground-truth file at {p}") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FileFormatError(f"cannot read ground truth {p}: {exc}") from None
-    if not isinstance(d, dict) or d.get("schema") != SCHEMA:
-        got = d.get("schema") if isinstance(d, dict) else type(d).__name__
+    if not p.exists():
+        raise FileFormatError(f"no ground-truth file at {p}")
+    d = load_json(p, "ground-truth file")
+    if d.get("schema") != SCHEMA:
+        got = d.get("schema")
         raise FileFormatError(f"{p} is not a {SCHEMA} file (schema: {got!r})")
     try:
         model = CameraModel.from_dict(d["camera"])
