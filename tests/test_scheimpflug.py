@@ -90,7 +90,7 @@ def test_rig_satisfies_the_scheimpflug_condition(rig):
 
 
 def test_opencv_tilted_export_and_conversion(rig, tmp_path):
-    from sightline.io.exports import export_camera, import_opencv_yaml
+    from sightline.io.exports import export_camera
 
     fit = fit_model(rig.cameras[1].model, "opencv-tilted")
     assert fit.rms_px < 0.05 and fit.n_points == 625
