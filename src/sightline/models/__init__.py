@@ -1,6 +1,7 @@
 """Camera models built from stages (projection → distortion → sensor → intrinsics), and their registry."""
 
 from sightline.models.camera import CameraModel, ProjectionJacobians
+from sightline.models.posed import PosedCamera
 from sightline.models.registry import MODELS, ModelSpec, get_spec, register
 
-__all__ = ["CameraModel", "ProjectionJacobians", "MODELS", "ModelSpec", "get_spec", "register"]
+__all__ = ["CameraModel", "ProjectionJacobians", "PosedCamera", "MODELS", "ModelSpec", "get_spec", "register"]

@@ -1,0 +1,203 @@
+"""Rigid poses: one immutable value type, named target ← source.
+
+A :class:`Pose` is the rigid transform that maps points of a *source* frame into a *target* frame,
+``p_target = R @ p_source + t``. A variable holding one is named ``target_from_source`` (COLMAP's
+``cam_from_world``), so composition reads like a chain of frame names::
+
+    cam_from_world = cam_from_rig @ rig_from_world     # (a ← b) @ (b ← c) = (a ← c)
+    world_from_cam = cam_from_world.inverse()
+
+In files and parameter vectors the rotation is a rotation vector (axis × angle, radians) and the
+translation is in the target spec's unit (mm by default); see docs/conventions.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sightline.geometry.errors import ShapeError, SightlineError
+
+#: how far from orthonormal (max |RᵀR − I|, |det R − 1|) a rotation matrix read from outside may be
+ROTATION_TOLERANCE = 1e-6
+
+
+def _frozen(a, shape, what: str) -> np.ndarray:
+    arr = np.array(a, dtype=float)
+    if arr.shape != shape:
+        try:
+            arr = arr.reshape(shape)
+        except ValueError:
+            raise ShapeError(f"Pose: {what} must have shape {shape}, got {np.shape(a)}") from None
+    if not np.all(np.isfinite(arr)):
+        raise SightlineError(f"Pose: {what} must be finite")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class Pose:
+    """The rigid transform ``p_target = R @ p_source + t`` (a value; name it ``target_from_source``).
+
+    Parameters
+    ----------
+    R : (3, 3) rotation matrix (orthonormal, det +1; checked to :data:`ROTATION_TOLERANCE`).
+    t : (3,) translation, in the target frame's unit.
+    """
+
+    R: np.ndarray
+    t: np.ndarray
+
+    def __post_init__(self):
+        R = _frozen(self.R, (3, 3), "R")
+        if np.abs(R.T @ R - np.eye(3)).max() > ROTATION_TOLERANCE or abs(np.linalg.det(R) - 1) > ROTATION_TOLERANCE:
+            raise SightlineError("Pose: R is not a rotation matrix (orthonormal with determinant +1)")
+        object.__setattr__(self, "R", R)
+        object.__setattr__(self, "t", _frozen(self.t, (3,), "t"))
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def identity(cls) -> "Pose":
+        """The identity transform."""
+        return cls(np.eye(3), np.zeros(3))
+
+    @classmethod
+    def from_rvec(cls, rvec, t) -> "Pose":
+        """A pose from a rotation vector (3,) (radians) and a translation (3,)."""
+        from sightline.geometry.rotations import matrix_from_rotvec
+
+        return cls(matrix_from_rotvec(np.array(_frozen(rvec, (3,), "rvec"))), t)
+
+    @classmethod
+    def from_vector(cls, v) -> "Pose":
+        """A pose from the 6-vector ``(r_x, r_y, r_z, t_x, t_y, t_z)`` used in parameter vectors."""
+        v = _frozen(v, (6,), "pose vector")
+        return cls.from_rvec(v[:3], v[3:])
+
+    @classmethod
+    def from_matrix(cls, T) -> "Pose":
+        """A pose from a 4×4 (or 3×4) homogeneous matrix ``[R | t]``."""
+        T = np.asarray(T, float)
+        if T.shape not in ((4, 4), (3, 4)):
+            raise ShapeError(f"Pose.from_matrix: need a 4x4 or 3x4 matrix, got {T.shape}")
+        return cls(T[:3, :3], T[:3, 3])
+
+    @classmethod
+    def from_center(cls, R, center) -> "Pose":
+        """The pose ``target_from_source`` whose inverse puts the target origin at ``center`` (source frame).
+
+        For a camera: ``Pose.from_center(R_cam_world, C_world)`` is ``cam_from_world`` with ``t = −R C``.
+        """
+        R = np.asarray(R, float)
+        return cls(R, -R @ _frozen(center, (3,), "center"))
+
+    # ------------------------------------------------------------------ views
+    @property
+    def rvec(self) -> np.ndarray:
+        """The rotation as a rotation vector (3,), radians."""
+        from sightline.geometry.rotations import rotvec_from_matrix
+
+        return rotvec_from_matrix(np.array(self.R))
+
+    @property
+    def vector(self) -> np.ndarray:
+        """``(r_x, r_y, r_z, t_x, t_y, t_z)``: the 6-vector of parameter vectors and Jacobian columns."""
+        return np.concatenate([self.rvec, self.t])
+
+    @property
+    def center(self) -> np.ndarray:
+        """Where the target frame's origin lies in the source frame, ``−Rᵀ t`` (a camera's center in the world)."""
+        return -self.R.T @ self.t
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """The 4×4 homogeneous matrix."""
+        T = np.eye(4)
+        T[:3, :3] = self.R
+        T[:3, 3] = self.t
+        return T
+
+    # ------------------------------------------------------------------ algebra
+    def compose(self, other: "Pose") -> "Pose":
+        """``self ∘ other``: for ``a_from_b.compose(b_from_c)`` the pose ``a_from_c``; also ``a_from_b @ b_from_c``."""
+        if not isinstance(other, Pose):
+            raise SightlineError(f"Pose.compose needs a Pose, got {type(other).__name__}")
+        return Pose(self.R @ other.R, self.R @ other.t + self.t)
+
+    def __matmul__(self, other):
+        if isinstance(other, Pose):
+            return self.compose(other)
+        return NotImplemented
+
+    def inverse(self) -> "Pose":
+        """``source_from_target``."""
+        return Pose(self.R.T, -self.R.T @ self.t)
+
+    def apply(self, points) -> np.ndarray:
+        """Map points (..., 3) of the source frame into the target frame."""
+        P = np.asarray(points, float)
+        if P.shape[-1:] != (3,):
+            raise ShapeError(f"Pose.apply: points must be (..., 3), got {P.shape}")
+        return P @ self.R.T + self.t
+
+    def rotate(self, vectors) -> np.ndarray:
+        """Rotate direction vectors (..., 3) of the source frame into the target frame (no translation)."""
+        V = np.asarray(vectors, float)
+        if V.shape[-1:] != (3,):
+            raise ShapeError(f"Pose.rotate: vectors must be (..., 3), got {V.shape}")
+        return V @ self.R.T
+
+    def angle_to(self, other: "Pose") -> float:
+        """The rotation angle (radians) between this pose's rotation and ``other``'s."""
+        c = (np.trace(self.R.T @ other.R) - 1.0) / 2.0
+        return float(np.arccos(np.clip(c, -1.0, 1.0)))
+
+    # ------------------------------------------------------------------ file forms
+    def to_dict(self, rotation: str = "rvec") -> dict:
+        """``{"rvec": [3], "t": [3]}`` (``rotation="rvec"``) or ``{"R": [[3]×3], "t": [3]}`` (``"matrix"``)."""
+        if rotation == "rvec":
+            return {"rvec": [float(x) for x in self.rvec], "t": [float(x) for x in self.t]}
+        if rotation == "matrix":
+            return {"R": self.R.tolist(), "t": [float(x) for x in self.t]}
+        raise SightlineError(f"Pose.to_dict: rotation must be 'rvec' or 'matrix', got {rotation!r}")
+
+    @classmethod
+    def from_dict(cls, d: dict, *, rotation_keys=("rvec", "R"), translation_keys=("t", "tvec")) -> "Pose":
+        """Read a pose written by :meth:`to_dict`, or under other key names (older files).
+
+        The first of ``rotation_keys`` present is used: a 3-vector is a rotation vector, a 3×3
+        nested list a matrix. The first of ``translation_keys`` present is the translation.
+        """
+        if not isinstance(d, dict):
+            raise SightlineError(f"a pose must be an object with a rotation and a translation, got {type(d).__name__}")
+        rk = next((k for k in rotation_keys if k in d), None)
+        tk = next((k for k in translation_keys if k in d), None)
+        if rk is None or tk is None:
+            raise SightlineError(f"a pose needs one of {list(rotation_keys)} and one of {list(translation_keys)}; "
+                                 f"it has {sorted(d)}")
+        try:
+            r = np.asarray(d[rk], dtype=float)
+        except (TypeError, ValueError):
+            raise SightlineError(f"pose {rk!r} is not numeric") from None
+        if r.shape == (3,):
+            return cls.from_rvec(r, d[tk])
+        if r.shape == (3, 3):
+            return cls(r, d[tk])
+        raise ShapeError(f"pose {rk!r} must be a rotation vector (3) or a 3x3 matrix, got shape {r.shape}")
+
+    # ------------------------------------------------------------------ value semantics
+    def allclose(self, other: "Pose", atol: float = 1e-9) -> bool:
+        """Whether both R and t agree to ``atol``."""
+        return bool(np.allclose(self.R, other.R, atol=atol) and np.allclose(self.t, other.t, atol=atol))
+
+    def __eq__(self, other):
+        return isinstance(other, Pose) and np.array_equal(self.R, other.R) and np.array_equal(self.t, other.t)
+
+    def __hash__(self):
+        return hash((self.R.tobytes(), self.t.tobytes()))
+
+    def __repr__(self):
+        r = ", ".join(f"{x:.6g}" for x in self.rvec)
+        t = ", ".join(f"{x:.6g}" for x in self.t)
+        return f"Pose(rvec=[{r}], t=[{t}])"
