@@ -2,9 +2,22 @@
 
 Every error for bad input subclasses :class:`SightlineError`, itself a ``ValueError``; the
 command line turns them into one ``error: ...`` line and exit code 2.
+
+This module imports nothing (``sightline --help`` and every layer may import it at no cost);
+:mod:`sightline.geometry.errors` re-exports the geometry layer's three.
 """
 
-from sightline.geometry.errors import DegenerateGeometryError, ShapeError, SightlineError
+
+class SightlineError(ValueError):
+    """Base of every error sightline raises for bad input; a ``ValueError``."""
+
+
+class ShapeError(SightlineError):
+    """An array came with the wrong shape."""
+
+
+class DegenerateGeometryError(SightlineError):
+    """The data do not determine the quantity asked for (parallel lines, coplanar points, ...)."""
 
 
 class TargetSpecError(SightlineError):

@@ -255,17 +255,3 @@ def detect_dots(image, target, correct: bool = True) -> DotDetection:
         pix = raw
         H, _ = cv2.findHomography(target.points(ids)[:, :2], raw, 0)
     return DotDetection(ids, raw, pix, H)
-
-
-def detect_dot_images(paths, target, progress=None, correct: bool = True):
-    """:func:`detect_dots` over image files → :class:`Observations` (rejections named as for chessboards).
-
-    Raises
-    ------
-    ImageReadError : no paths, or none readable.
-    TargetNotFoundError : the grid was found in none of the readable images.
-    """
-    from sightline.detect.images import detect_each
-
-    return detect_each(paths, target, lambda img: detect_dots(img, target, correct=correct), progress,
-                       f"dot grid {target.cols}x{target.rows} not found in any of the {{n_read}} readable images")

@@ -124,8 +124,6 @@ def detect_images(paths: Iterable[str | os.PathLike], target: Checkerboard, refi
         Images were read but the board was found in none of them.
     """
     if getattr(target, "kind", None) == "dots":      # circular dot grids: sightline.detect.dots
-        from sightline.detect.dots import detect_dot_images
-
         return detect_dot_images(paths, target, progress=progress, **options)
     check_options(target, refine, options.get("window"), options.get("finder", "auto"))
     unknown = set(options) - {"window", "finder"}
@@ -192,3 +190,35 @@ def detect_each(paths, target, detect_one, progress=None,
         else:
             views.append(r.to_view(name))
     return Observations(target, size, tuple(views), tuple(rejected))
+
+
+def detect_dot_images(paths, target, progress=None, correct: bool = True):
+    """:func:`sightline.detect.dots.detect_dots` over image files (rejections named as for chessboards).
+
+    Parameters
+    ----------
+    paths : iterable of path-like
+        Image files.
+    target : DotGrid
+        The dot grid.
+    progress : callable(i, n, name), optional
+        Called after each image, as for :func:`detect_images`.
+    correct : bool
+        Correct the perspective bias of the dot centers.
+
+    Returns
+    -------
+    Observations
+        One view per usable image, in the order given.
+
+    Raises
+    ------
+    ImageReadError
+        No paths, or none readable.
+    TargetNotFoundError
+        The grid was found in none of the readable images.
+    """
+    from sightline.detect.dots import detect_dots
+
+    return detect_each(paths, target, lambda img: detect_dots(img, target, correct=correct), progress,
+                       f"dot grid {target.cols}x{target.rows} not found in any of the {{n_read}} readable images")

@@ -134,7 +134,7 @@ class ConcentricTarget:
 def parse_concentric(spec: str, rest: list[str]) -> ConcentricTarget:
     """Parse the part after ``concentric:`` (module docstring); raises TargetSpecError."""
     from sightline.errors import TargetSpecError
-    from sightline.targets.spec import parse_length
+    from sightline.targets.units import parse_length
 
     usage = "concentric:R1,R2,...[:DIAMETERS][:width=W], e.g. concentric:20,40,60,80"
     if not rest or not rest[0].strip() or len(rest) > 3:

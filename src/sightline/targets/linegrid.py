@@ -200,7 +200,7 @@ def parse_linegrid(spec: str, rest: list[str]) -> LineGrid:
     import re
 
     from sightline.errors import TargetSpecError
-    from sightline.targets.spec import parse_length
+    from sightline.targets.units import parse_length
 
     usage = "linegrid:FACE=PITCHxN[+OFFSET][,FACE=...][:SIZE][:WIDTH], e.g. linegrid:xy=10x5,yz=10x5"
     if not rest or not rest[0].strip() or len(rest) > 3:

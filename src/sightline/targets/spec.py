@@ -6,20 +6,9 @@ import re
 
 from sightline.errors import TargetSpecError
 from sightline.targets.planar import Checkerboard, DotGrid
+from sightline.targets.units import parse_length
 
-_UNITS = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "um": 1e-3, "µm": 1e-3}
-_LENGTH = re.compile(r"^\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*(mm|cm|m|um|µm)?\s*$")
-
-
-def parse_length(text: str, what: str) -> float:
-    """Parse a length such as ``30``, ``30mm`` or ``0.03m`` into millimetres."""
-    m = _LENGTH.match(text)
-    if not m:
-        raise TargetSpecError(f"{what} must be a positive length like 30, 30mm or 0.03m, got {text!r}")
-    value = float(m.group(1)) * _UNITS[m.group(2) or "mm"]
-    if value <= 0:
-        raise TargetSpecError(f"{what} must be positive, got {text!r}")
-    return value
+__all__ = ["parse_length", "parse_target", "target_from_dict"]
 
 
 def _grid(text: str, spec: str) -> tuple[int, int]:
