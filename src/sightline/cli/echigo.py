@@ -8,12 +8,6 @@ from pathlib import Path
 import click
 
 
-def register(cli) -> None:
-    """Add ``calibrate-lines`` and ``tsai`` to the ``sightline`` group."""
-    cli.add_command(calibrate_lines)
-    cli.add_command(tsai_cmd)
-
-
 def _i3_pair(text: str, what: str):
     try:
         a, b = (float(x) for x in text.split(","))
@@ -150,3 +144,6 @@ def tsai_cmd(points, sensor_text, center_text, sx, optimize, coplanar, as_json):
                f"rms {res.rms:.6f} px (mean {res.mean:.4f}, max {res.max:.4f})")
     for k in ("f", "kappa1", "Tx", "Ty", "Tz", "Rx", "Ry", "Rz", "Cx", "Cy", "sx"):
         click.echo(f"  {k:>6} = {d[k]:.10g}" + (f" ± {d['std'][k]:.2g}" if d["std"].get(k) else ""))
+
+
+COMMANDS = (calibrate_lines, tsai_cmd)

@@ -1,0 +1,125 @@
+"""``sightline <verb>``: the command line (CLI.md is the contract).
+
+Thin: parses arguments, calls the library, prints and writes. Bad input raises a
+:class:`sightline.errors.SightlineError`, which :func:`main` turns into one ``error: …`` line on
+stderr and exit code 2; an internal error is one line and exit code 1; ``--debug`` shows the
+traceback instead; Ctrl-C is ``error: interrupted`` and exit code 130, also while the CLI loads.
+
+The package:
+
+- ``sightline.cli`` (this module): the click group :data:`cli`, :func:`main` and the error contract;
+- :mod:`sightline.cli._helpers`: what the verbs share (``warn``, ``progress``, ``parse_list``,
+  ``wxh``, ``make_output_dir``, ``write_calibration``, ``read_rig``, ``write_rig``);
+- one module per verb group, each listing its click commands in ``COMMANDS``:
+  :mod:`~sightline.cli.demo` (``demo``), :mod:`~sightline.cli.synth` (``synth checkerboard``,
+  ``synth fringe``), :mod:`~sightline.cli.calibration` (``detect``, ``calibrate``, ``export``),
+  :mod:`~sightline.cli.reproduce` (``reproduce``), :mod:`~sightline.cli.echigo`
+  (``calibrate-lines``, ``tsai``), :mod:`~sightline.cli.fringe` (``patterns``, ``scan``,
+  ``refine-rig``, ``calibrate-projector``), :mod:`~sightline.cli.scheimpflug` (``calibrate-rig``,
+  ``convert-model``, the ``calibrate --model scheimpflug`` route), :mod:`~sightline.cli.tomasi_zhang`
+  (``center``, ``misalignment-curves``), :mod:`~sightline.cli.laser` (``calibrate-laser``,
+  ``measure-laser``).
+
+A new verb: a click command in the module of its group (or a new module added to
+:data:`VERB_MODULES`), listed in that module's ``COMMANDS``. Verb modules import only click, the
+standard library and :mod:`sightline.cli._helpers` at module level, and the library inside the
+command functions, so ``sightline --help`` and ``--version`` load neither numpy nor scipy
+(tests/test_architecture.py checks it; the start-up time is in docs/benchmarks.md).
+"""
+
+from __future__ import annotations
+
+import sys
+
+EXIT_BAD_INPUT = 2
+EXIT_INTERNAL = 1
+EXIT_INTERRUPTED = 130
+
+
+def _interrupted() -> int:
+    sys.stderr.write("error: interrupted\n")
+    return EXIT_INTERRUPTED
+
+
+try:                                    # Ctrl-C while the CLI loads: the same one line and exit code
+    import click
+
+    from sightline import __version__
+    from sightline.cli import (calibration, demo, echigo, fringe, laser, reproduce, scheimpflug, synth,
+                               tomasi_zhang)
+except KeyboardInterrupt:
+    raise SystemExit(_interrupted()) from None
+
+#: the verb modules whose ``COMMANDS`` make up the ``sightline`` group
+VERB_MODULES = (demo, synth, calibration, reproduce, echigo, fringe, scheimpflug, tomasi_zhang, laser)
+
+
+class _State:
+    debug = False
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="sightline")
+@click.option("--debug", is_flag=True, help="Show tracebacks instead of one-line errors.")
+def cli(debug):
+    """Geometric calibration of cameras, projectors and line-laser sensors, and 3D measurement."""
+    _State.debug = debug
+
+
+for _module in VERB_MODULES:
+    for _command in _module.COMMANDS:
+        cli.add_command(_command)
+del _module, _command
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``sightline`` console script.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit code: 0 success, 2 bad input, 1 internal error, 130 interrupted.
+    """
+    from sightline.errors import SightlineError
+
+    try:
+        cli.main(args=argv, prog_name="sightline", standalone_mode=False)
+        return 0
+    except click.exceptions.Exit as e:
+        return e.exit_code
+    except click.exceptions.Abort as e:
+        if isinstance(e.__cause__, KeyboardInterrupt):  # click turns Ctrl-C into Abort
+            return _interrupted()
+        click.echo("error: aborted", err=True)
+        return EXIT_BAD_INPUT
+    except click.UsageError as e:
+        hint = f" (see '{e.ctx.command_path} --help')" if e.ctx else ""
+        click.echo(f"error: {e.format_message()}{hint}", err=True)
+        return EXIT_BAD_INPUT
+    except click.ClickException as e:
+        click.echo(f"error: {e.format_message()}", err=True)
+        return EXIT_BAD_INPUT
+    except SightlineError as e:
+        if _State.debug:
+            raise
+        click.echo(f"error: {e}", err=True)
+        return EXIT_BAD_INPUT
+    except OSError as e:  # a file or folder that cannot be read or written (e.g. -o /proc/x.json): bad input
+        if _State.debug:
+            raise
+        where = f"{e.filename}: " if e.filename else ""
+        click.echo(f"error: {where}{e.strerror or e}", err=True)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        return _interrupted()
+    except Exception as e:  # an internal error: still one line unless --debug
+        if _State.debug:
+            raise
+        click.echo(f"error: internal error: {type(e).__name__}: {e} (rerun with --debug for a traceback; "
+                   "please report it)", err=True)
+        return EXIT_INTERNAL

@@ -1,0 +1,155 @@
+"""Camera calibration verbs: ``detect``, ``calibrate`` and ``export``.
+
+``calibrate --model scheimpflug`` hands over to :func:`sightline.cli.scheimpflug.calibrate_scheimpflug_verb`.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from sightline.cli._helpers import make_output_dir, parse_list, progress, warn, write_calibration
+
+
+def _detect(images, target, refine):
+    from sightline.detect import detect_images
+
+    cb, stop = progress(len(images), "detect")
+    try:
+        obs = detect_images([Path(p) for p in images], target, refine=refine, progress=cb)
+    finally:
+        stop()
+    for name, reason in obs.rejected:
+        warn(f"{name}: {reason}; skipped")
+    return obs
+
+
+@click.command()
+@click.argument("images", nargs=-1, required=True)
+@click.option("--target", "target_spec", required=True, help="Target spec, e.g. checkerboard:9x6:30.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Observations JSON.")
+@click.option("--refine", type=click.Choice(["sightline", "opencv", "none"]), default="sightline", show_default=True,
+              help="Sub-pixel corner refinement.")
+@click.option("--json", "as_json", is_flag=True)
+def detect(images, target_spec, output, refine, as_json):
+    """Find the target in IMAGES and write the observations."""
+    from sightline.io import write_observations
+    from sightline.targets import parse_target
+
+    target = parse_target(target_spec)
+    obs = _detect(images, target, refine)
+    write_observations(output, obs)
+    summary = {"observations": output, "views": len(obs.views), "features": sum(len(v) for v in obs.views),
+               "rejected": [{"name": n, "reason": r} for n, r in obs.rejected]}
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+    else:
+        click.echo(f"{len(obs.views)} views, {summary['features']} features -> {output}", err=True)
+
+
+@click.command()
+@click.argument("inputs", nargs=-1, required=True)
+@click.option("--target", "target_spec", default=None, help="Target spec (not needed with an observations file).")
+@click.option("--model", "model_name", default="opencv5", show_default=True,
+              help="Camera model: pinhole, radial1, radial2, radtan4, opencv5, opencv8.")
+@click.option("--fix", "fix", default="", help="Comma-separated parameters to hold fixed, e.g. k3 or k3,p1,p2.")
+@click.option("--free", "free", default="", help="Model defaults to release, e.g. skew.")
+@click.option("--loss", type=click.Choice(["linear", "huber", "cauchy", "soft_l1"]), default="linear", show_default=True)
+@click.option("--loss-scale", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
+              help="Robust loss scale, px.")
+@click.option("--refine", type=click.Choice(["sightline", "opencv", "none"]), default="sightline", show_default=True)
+@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Camera JSON to write.")
+@click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None, help="Write PNG plots here.")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
+@click.option("--strategy", type=click.Choice(["stepwise", "paper", "joint"]), default=None,
+              help="With --model scheimpflug: paper 003's stepwise solves then all but the principal point "
+                   "(stepwise, default), the paper's steps only (paper), or one joint solve.")
+@click.option("--tilt-guess-deg", nargs=2, type=float, default=(0.0, 0.0), show_default=True,
+              help="With --model scheimpflug: data-sheet sensor tilt alpha_s beta_s, degrees.")
+def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refine, output, report_dir, as_json,
+              strategy=None, tilt_guess_deg=(0.0, 0.0)):
+    """Calibrate a camera from IMAGES... or one OBSERVATIONS.json."""
+    from sightline.calibrate import calibrate_camera
+    from sightline.errors import SightlineError
+    from sightline.models import get_spec
+    from sightline.targets import parse_target
+
+    get_spec(model_name)
+    if report_dir:                                  # fail before the work, not after the camera file is written
+        make_output_dir(report_dir)
+    if len(inputs) > 1 and any(p.lower().endswith(".json") for p in inputs):
+        raise SightlineError("calibrate takes one observations file (.json) or images, not several files with "
+                             "a .json among them; merge the observations with 'sightline detect' over all images")
+    if len(inputs) == 1 and inputs[0].lower().endswith(".json"):
+        from sightline.io import read_observations
+
+        obs = read_observations(inputs[0])
+        if target_spec:
+            t = parse_target(target_spec)
+            if t.to_dict() != obs.target.to_dict():
+                raise SightlineError(f"--target {target_spec} differs from the observation file's target "
+                                     f"{obs.target.spec()}; drop --target or use matching observations")
+        for name, reason in obs.rejected:
+            warn(f"{name}: {reason}; skipped")
+    else:
+        if not target_spec:
+            raise SightlineError("--target is required when calibrating from images (e.g. --target checkerboard:9x6:30)")
+        obs = _detect(inputs, parse_target(target_spec), refine)
+    if model_name == "scheimpflug":                 # paper 003's strategies (sightline.cli.scheimpflug)
+        from sightline.cli.scheimpflug import calibrate_scheimpflug_verb
+
+        ignored = [o for o, given in (("--fix", fix), ("--free", free), ("--loss", loss != "linear"),
+                                      ("--report", report_dir)) if given]
+        if ignored:                                 # the strategies choose their own steps: say so, don't ignore
+            raise SightlineError(f"{', '.join(ignored)} {'does' if len(ignored) == 1 else 'do'} not apply to --model "
+                                 "scheimpflug (its --strategy "
+                                 "sets which parameters each step frees); drop them")
+
+        return calibrate_scheimpflug_verb(obs, strategy, tilt_guess_deg, output, as_json)
+    if strategy is not None:
+        raise SightlineError("--strategy applies to --model scheimpflug only")
+    if tuple(tilt_guess_deg) != (0.0, 0.0):
+        raise SightlineError("--tilt-guess-deg applies to --model scheimpflug only")
+    cal = calibrate_camera(obs, model_name, fix=parse_list(fix), free=parse_list(free), loss=loss,
+                           loss_scale=loss_scale)
+    for name, reason in cal.rejected:
+        if (name, reason) not in obs.rejected:
+            warn(f"{name}: {reason}; skipped")
+    write_calibration(output, cal, obs.target)
+    plots = []
+    if report_dir:
+        from sightline.report.plots import write_calibration_report
+
+        plots = [str(p) for p in write_calibration_report(cal, report_dir)]
+    if as_json:
+        d = cal.summary()
+        d["output"] = output
+        d["report"] = plots
+        click.echo(json.dumps(d, indent=2))
+        return
+    click.echo(f"{cal.model.name}: rms {cal.rms:.4f} px over {len(cal.view_names)} views"
+               f" ({len(cal.rejected)} rejected)")
+    for name in cal.model.param_names:
+        if name in cal.fixed:
+            click.echo(f"  {name:>5} = {cal.model.get(name):.6g}  (fixed)")
+        else:
+            click.echo(f"  {name:>5} = {cal.model.get(name):.6g} ± {cal.std[name]:.2g}")
+    click.echo(f"wrote {output}" + (f" and {len(plots)} plots in {report_dir}" if plots else ""), err=True)
+
+
+# ---------------------------------------------------------------------------------------- export
+@click.command()
+@click.argument("camera", type=click.Path(dir_okay=False))
+@click.option("--format", "fmt", type=click.Choice(["opencv-yaml", "ros", "colmap"]), required=True)
+@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True)
+def export(camera, fmt, output):
+    """Export a camera JSON to a format other tools read."""
+    from sightline.io import export_camera, read_camera
+
+    export_camera(read_camera(camera).model, fmt, output)
+    click.echo(f"wrote {output} ({fmt})", err=True)
+
+
+COMMANDS = (detect, calibrate, export)

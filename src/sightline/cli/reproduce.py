@@ -1,0 +1,45 @@
+"""``sightline reproduce EXPERIMENT``: re-run a paper's experiment (the registry: :data:`sightline.experiments.EXPERIMENTS`)."""
+
+from __future__ import annotations
+
+import click
+
+from sightline.cli._helpers import progress
+
+
+@click.command("reproduce")
+@click.argument("experiment")
+@click.option("--trials", type=click.IntRange(1, 100000), default=100, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="Also write the result here.")
+def reproduce_cmd(experiment, trials, seed, json_out):
+    """Re-run a paper's experiment and print its table beside the paper's figures.
+
+    EXPERIMENT: echigo, tomasi-zhang, liu, scheimpflug or fringe. --trials is the number of Monte
+    Carlo trials for echigo; liu runs at most 3 simulations (it prints how many); tomasi-zhang,
+    scheimpflug and fringe run one simulated session and ignore it."""
+    from sightline.experiments import get_experiment
+
+    run, mod = get_experiment(experiment)
+    cb, stop = progress(trials * 3, f"reproduce {experiment}")
+    try:
+        result = run(trials=trials, seed=seed, progress=cb)
+    finally:
+        stop()
+    d = result.to_dict()
+    if hasattr(mod, "format_table"):
+        click.echo(mod.format_table(result))
+    choices = d.get("setup", {}).get("choices", {})
+    if choices:
+        click.echo("choices the paper leaves open:")
+        for k, v in choices.items():
+            click.echo(f"  {k}: {v}")
+    if json_out:
+        from sightline.io import atomic_write_json, provenance
+
+        d["provenance"] = provenance()
+        atomic_write_json(json_out, d)
+        click.echo(f"wrote {json_out}", err=True)
+
+
+COMMANDS = (reproduce_cmd,)
