@@ -209,6 +209,19 @@ def test_help_and_version_import_neither_numpy_nor_scipy(flag):
     assert ("Usage: sightline" in proc.stdout) if flag == "--help" else ("sightline, version" in proc.stdout)
 
 
+def test_the_layers_below_calibrate_load_scipy_only_when_used():
+    # `sightline detect` and `export` need numpy and OpenCV, not scipy (docs/benchmarks.md, "Start-up")
+    code = ("import sys\n"
+            "import sightline.geometry, sightline.models, sightline.targets, sightline.io, sightline.detect\n"
+            "from sightline.geometry import matrix_from_rotvec\n"
+            "print(sorted(m for m in ('scipy', 'matplotlib') if m in sys.modules))\n"
+            "matrix_from_rotvec([0.1, 0.2, 0.3])\n"
+            "print('scipy.spatial.transform' in sys.modules)\n")
+    env = {"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
+    assert out.split("\n")[:2] == ["[]", "True"], out
+
+
 def test_python_m_sightline_cli_runs():
     env = {"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"}
     for argv in (["-m", "sightline.cli", "--version"], ["-m", "sightline", "--version"]):

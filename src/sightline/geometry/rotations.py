@@ -21,11 +21,30 @@ name                scipy sequence  meaning
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from sightline.geometry.errors import SightlineError
 
 EULER_CONVENTIONS = {"echigo": "ZYZ", "tomasi-zhang": "XYZ", "tsai": "xyz"}
+_ROTATION = None
+
+
+def _rotation():
+    """scipy's ``Rotation``, imported on first use.
+
+    Importing it loads scipy.spatial and scipy.sparse (docs/benchmarks.md, "Start-up"), which a
+    verb that never rotates anything (``detect``, ``export``) need not pay for.
+
+    Returns
+    -------
+    type
+        :class:`scipy.spatial.transform.Rotation`.
+    """
+    global _ROTATION
+    if _ROTATION is None:
+        from scipy.spatial.transform import Rotation
+
+        _ROTATION = Rotation
+    return _ROTATION
 
 
 def _seq(convention: str) -> str:
@@ -37,22 +56,22 @@ def _seq(convention: str) -> str:
 
 def matrix_from_euler(angles, convention: str, degrees: bool = False) -> np.ndarray:
     """Rotation matrix (..., 3, 3) from Euler angles (..., 3) in a named convention."""
-    return Rotation.from_euler(_seq(convention), np.asarray(angles, float), degrees=degrees).as_matrix()
+    return _rotation().from_euler(_seq(convention), np.asarray(angles, float), degrees=degrees).as_matrix()
 
 
 def euler_from_matrix(R, convention: str, degrees: bool = False) -> np.ndarray:
     """Euler angles (..., 3) of rotation matrices (..., 3, 3) in a named convention."""
-    return Rotation.from_matrix(np.asarray(R, float)).as_euler(_seq(convention), degrees=degrees)
+    return _rotation().from_matrix(np.asarray(R, float)).as_euler(_seq(convention), degrees=degrees)
 
 
 def matrix_from_rotvec(rvec) -> np.ndarray:
     """Rotation matrices (..., 3, 3) from rotation vectors (..., 3)."""
-    return Rotation.from_rotvec(np.ascontiguousarray(rvec, dtype=float)).as_matrix()
+    return _rotation().from_rotvec(np.ascontiguousarray(rvec, dtype=float)).as_matrix()
 
 
 def rotvec_from_matrix(R) -> np.ndarray:
     """Rotation vectors (..., 3) from rotation matrices (..., 3, 3) (projected onto SO(3))."""
-    return Rotation.from_matrix(np.asarray(R, float)).as_rotvec()
+    return _rotation().from_matrix(np.asarray(R, float)).as_rotvec()
 
 
 def skew(v) -> np.ndarray:
