@@ -1,11 +1,15 @@
 """Start-up: whole-process time of ``sightline --help`` / ``--version`` and what heavy imports cost.
 
+Also two light verbs as whole processes, ``detect`` (two rendered 640×480 chessboard views) and
+``export --format opencv-yaml``, whose work is small beside what they import.
+
 Each figure is the median of ``--runs`` fresh interpreters (default 5), run round-robin so that the
-load of a shared machine falls on every row alike. ``python -c pass`` is the floor every process
-pays. With ``--before COMMIT`` the same two commands are timed on that commit's ``src/`` (exported
-with ``git archive`` to a temporary folder) in the same rounds. Import costs are measured in a
-fresh process each: ``time.perf_counter()`` around the one import, numpy already loaded where the
-row says so (``scipy.*`` rows need it anyway). No timed unit tests: this is a script.
+load of a shared machine falls on every row alike; ``python -c pass`` is the floor every process
+pays. Beside the wall time each row gives the process's CPU time (user + system, from
+``getrusage``), which the load of a shared machine disturbs far less. With ``--before COMMIT``
+the same commands also run on that commit's ``src/`` (exported with ``git archive`` to a
+temporary folder) in the same rounds. Import costs: wall and CPU time around one import in a
+fresh process, numpy already loaded where the row says so. No timed unit tests: this is a script.
 
     python benchmarks/bench_startup.py
     python benchmarks/bench_startup.py --before 4077699 --runs 7
@@ -14,6 +18,7 @@ row says so (``scipy.*`` rows need it anyway). No timed unit tests: this is a sc
 from __future__ import annotations
 
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -49,22 +54,29 @@ def _export(commit: str) -> Path:
     return dest / "src"
 
 
-def _run(argv: list[str], src: Path) -> float:
+def _run(argv: list[str], src: Path) -> tuple[float, float]:
+    """(wall, CPU = user + system) seconds of one process."""
     env = dict(os.environ, PYTHONPATH=str(src))
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run([sys.executable, *argv], env=env, capture_output=True, check=True)
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
-def _import_cost(setup: str, stmt: str, src: Path) -> float:
-    code = f"{setup}\nimport time\nt0 = time.perf_counter()\n{stmt}\nprint(time.perf_counter() - t0)"
+def _import_cost(setup: str, stmt: str, src: Path) -> tuple[float, float]:
+    """(wall, CPU) seconds of one import statement in a fresh process, after ``setup``."""
+    code = (f"{setup}\nimport time\nt0, c0 = time.perf_counter(), time.process_time()\n{stmt}\n"
+            "print(time.perf_counter() - t0, time.process_time() - c0)")
     env = dict(os.environ, PYTHONPATH=str(src))
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
-    return float(out.strip().splitlines()[-1])
+    wall, cpu = out.strip().splitlines()[-1].split()
+    return float(wall), float(cpu)
 
 
-def _heavy(src: Path, flag: str) -> str:
-    code = (f"import sys\nfrom sightline.cli import main\nmain([{flag!r}])\n"
+def _heavy(src: Path, argv: list[str]) -> str:
+    code = (f"import sys\nfrom sightline.cli import main\nmain({argv!r})\n"
             "print(','.join(m for m in ('numpy', 'scipy', 'cv2', 'matplotlib') if m in sys.modules) or '-')")
     env = dict(os.environ, PYTHONPATH=str(src))
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
@@ -77,23 +89,41 @@ def main() -> None:
     if "--before" in sys.argv:
         commit = sys.argv[sys.argv.index("--before") + 1]
         trees[f"before ({commit})"] = _export(commit)
+    work = Path(tempfile.mkdtemp(prefix="sightline-startup-"))
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
+    cli = [sys.executable, "-m", "sightline.cli"]
+    subprocess.run(cli + ["synth", "checkerboard", "--out", str(work / "img"), "--views", "2", "--supersample", "1"],
+                   env=env, capture_output=True, check=True)
+    sys.path.insert(0, str(ROOT / "src"))
+    from sightline.io import write_camera                    # the truth camera: a file to export
+    from sightline.synth import default_camera
+
+    write_camera(work / "cam.json", default_camera())
+    verbs = {"--help": ["--help"], "--version": ["--version"],
+             "detect": ["detect", str(work / "img" / "view_000.png"), str(work / "img" / "view_001.png"),
+                        "--target", "checkerboard:9x6:30", "-o", str(work / "obs.json")],
+             "export": ["export", str(work / "cam.json"), "--format", "opencv-yaml", "-o", str(work / "cam.yaml")]}
     rows = {("python -c pass", "-"): (["-c", "pass"], ROOT / "src")}
     for label, src in trees.items():
-        for flag in ("--help", "--version"):
-            rows[(f"sightline {flag}", label)] = (["-m", "sightline.cli", flag], src)
+        for name, argv in verbs.items():
+            rows[(f"sightline {name}", label)] = (["-m", "sightline.cli", *argv], src)
     times: dict = {k: [] for k in rows}
     for _ in range(runs):                                    # round-robin: the machine's load hits every row
         for k, (argv, src) in rows.items():
             times[k].append(_run(argv, src))
     print(f"whole process, median of {runs} (min-max), s; load average {os.getloadavg()[0]:.2f}")
-    print(f"{'command':<22} {'tree':<20} {'median':>8} {'range':>15}  heavy modules loaded")
+    print(f"{'command':<22} {'tree':<20} {'wall':>7} {'range':>13} {'CPU':>7} {'range':>13}  heavy modules loaded")
     for (cmd, label), xs in times.items():
-        heavy = _heavy(rows[(cmd, label)][1], cmd.split()[-1]) if cmd.startswith("sightline") else ""
-        print(f"{cmd:<22} {label:<20} {statistics.median(xs):8.3f} {min(xs):7.3f}-{max(xs):.3f}  {heavy}")
+        argv = rows[(cmd, label)][0][2:]
+        heavy = _heavy(rows[(cmd, label)][1], argv) if cmd.startswith("sightline") else ""
+        w, c = [x[0] for x in xs], [x[1] for x in xs]
+        print(f"{cmd:<22} {label:<20} {statistics.median(w):7.3f} {min(w):6.3f}-{max(w):.3f} "
+              f"{statistics.median(c):7.3f} {min(c):6.3f}-{max(c):.3f}  {heavy}")
     print(f"\nimport cost in a fresh process, median of {runs}, s")
+    print(f"{'import':<50} {'wall':>7} {'CPU':>7}")
     for label, setup, stmt in IMPORTS:
         xs = [_import_cost(setup, stmt, ROOT / "src") for _ in range(runs)]
-        print(f"{label:<50} {statistics.median(xs):8.3f}")
+        print(f"{label:<50} {statistics.median(x[0] for x in xs):7.3f} {statistics.median(x[1] for x in xs):7.3f}")
 
 
 if __name__ == "__main__":
