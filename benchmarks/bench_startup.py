@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import os
 import resource
+import shutil
 import statistics
 import subprocess
 import sys
@@ -84,12 +85,23 @@ def _heavy(src: Path, argv: list[str]) -> str:
 
 
 def main() -> None:
+    temps: list[Path] = []
+    try:
+        _main(temps)
+    finally:
+        for t in temps:
+            shutil.rmtree(t, ignore_errors=True)
+
+
+def _main(temps: list[Path]) -> None:
     runs = int(sys.argv[sys.argv.index("--runs") + 1]) if "--runs" in sys.argv else 5
     trees = {"this tree": ROOT / "src"}
     if "--before" in sys.argv:
         commit = sys.argv[sys.argv.index("--before") + 1]
         trees[f"before ({commit})"] = _export(commit)
+        temps.append(trees[f"before ({commit})"].parent)
     work = Path(tempfile.mkdtemp(prefix="sightline-startup-"))
+    temps.append(work)
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
     cli = [sys.executable, "-m", "sightline.cli"]
     subprocess.run(cli + ["synth", "checkerboard", "--out", str(work / "img"), "--views", "2", "--supersample", "1"],
