@@ -5,7 +5,11 @@ registry) and the image size. Change it with :meth:`CameraModel.replace`, which 
 
 Jacobian layout (docs/conventions.md): for N points the pixel Jacobians have shape (N, 2, k), rows
 (u, v); pose columns are ``(r_x, r_y, r_z, t_x, t_y, t_z)`` with ``r`` the rotation vector of
-``R_cam_world``; intrinsic columns follow ``param_names``.
+``R_cam_world``; intrinsic columns follow ``param_names`` (intrinsics, projection, distortion, sensor).
+
+Every model is the composition of its registered stages (:mod:`sightline.models.protocols`); the
+untilted pinhole radial–tangential models take a fused element-wise kernel
+(:mod:`sightline.models.fused`) that computes the same numbers faster.
 """
 
 from __future__ import annotations
@@ -18,7 +22,6 @@ from sightline.errors import ModelError, ShapeError
 from sightline.geometry.rotations import matrix_from_rotvec, rotate_with_jacobian
 from sightline.models import fused
 from sightline.models.registry import ModelSpec, get_spec
-from sightline.models.stages import OPENCV_DISTORTION_ORDER, OPENCV_TILTED_ORDER, pinhole_project
 
 
 @dataclass(frozen=True)
@@ -108,8 +111,23 @@ class CameraModel:
         Distortion coefficients keep their values only between models whose distortion stages mean
         the same thing: a non-zero coefficient of the Scheimpflug model's perpendicular-plane
         polynomial (measured → ideal) is not an OpenCV coefficient (ideal → distorted) of the same
-        name, and such a conversion raises :class:`ModelError` (fit one model to the other instead:
+        name, nor is a fisheye ``k1`` (a polynomial in the angle) OpenCV's ``k1``; such a conversion
+        raises :class:`ModelError` (fit one model to the other instead:
         :func:`sightline.calibrate.scheimpflug.fit_model`).
+
+        Between projections the conversion keeps ``fx fy cx cy skew``, so both models agree to first
+        order at the principal point: a pinhole becomes a ``ds`` camera exactly (ξ = α = 0 is the
+        pinhole), and an equidistant ``fisheye`` with k1..k4 = 0 (θ for tan θ) — the first-order
+        start from which calibration refines a fisheye after Zhang's pinhole initialisation.
+
+        Parameters
+        ----------
+        name : str
+            The registered model to convert to.
+
+        Returns
+        -------
+        CameraModel
         """
         spec = get_spec(name)
         d = self.as_dict()
@@ -129,20 +147,32 @@ class CameraModel:
         return np.array([[fx, s, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
     def opencv_distortion(self) -> np.ndarray:
-        """Distortion coefficients in OpenCV's order (k1 k2 p1 p2 k3 [k4 k5 k6]), zeros where inactive.
+        """The model's OpenCV distortion-coefficient vector, as its registry entry lays it out.
 
-        A model with OpenCV's tilt (``tau_x``, ``tau_y``) gives the full 14-vector
-        ``k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4 τx τy`` that ``cv2.projectPoints`` reads as CALIB_TILTED_MODEL.
+        ``ModelSpec.opencv_layout`` names the entries: ``k1 k2 p1 p2 k3`` (5, every untilted
+        pinhole model up to ``opencv5``), ``k1 k2 p1 p2 k3 k4 k5 k6`` (8, ``opencv8``), the
+        14-vector ``k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4 τx τy`` that ``cv2.projectPoints`` reads as
+        CALIB_TILTED_MODEL (``opencv-tilted``), or the 4-vector ``k1 k2 k3 k4`` of ``cv2.fisheye``
+        (``fisheye``); coefficients the model lacks are 0.
+
+        Returns
+        -------
+        (n,) array
+
+        Raises
+        ------
+        ModelError
+            OpenCV has no coefficient vector for this model (``scheimpflug``, ``ds``).
         """
+        layout = self.spec.opencv_layout
+        if not layout:
+            raise ModelError(f"model {self.name!r} has no OpenCV distortion-coefficient vector")
         d = self.as_dict()
-        if "tau_x" in d:
-            return np.array([d.get(k, 0.0) for k in OPENCV_TILTED_ORDER])
-        n = 8 if any(k in self.param_names for k in ("k4", "k5", "k6")) else 5
-        return np.array([d.get(k, 0.0) for k in OPENCV_DISTORTION_ORDER[:n]])
+        return np.array([d.get(k, 0.0) for k in layout])
 
     def _stage_params(self):
-        si, sd, ss = self.spec.slices
-        return self.params[si], self.params[sd], self.params[ss]
+        si, sp, sd, ss = self.spec.slices
+        return self.params[si], self.params[sp], self.params[sd], self.params[ss]
 
     # ---------------------------------------------------------------- projection
     def project(self, points, rvec=None, tvec=None, jacobians: bool = False):
@@ -157,7 +187,8 @@ class CameraModel:
 
         Returns
         -------
-        pixels : (..., 2); points at or behind the camera (z ≤ 0) give NaN.
+        pixels : (..., 2); points the projection does not see give NaN (for the pinhole: at or behind
+            the camera, z ≤ 0; see each projection's ``visible``).
         """
         P = np.asarray(points, float)
         if P.shape[-1] != 3:
@@ -201,41 +232,66 @@ class CameraModel:
 
     def _project_staged(self, q, jacobians: bool):
         """The stage-by-stage composition: pixels, d uv/dq (..., 2, 3), d uv/dparams (..., 2, P)."""
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x, Jn = pinhole_project(q)
-        pi, pd, ps = self._stage_params()
+        pi, pp, pd, ps = self._stage_params()
         spec = self.spec
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x, Jn, Jn_p = spec.projection.forward(q, pp)
         xd, Jd_x, Jd_p = spec.distortion.forward(x, pd)
         xs, Js_x, Js_p = spec.sensor.forward(xd, ps)
         uv, Ji_x, Ji_p = spec.intrinsics.forward(xs, pi)
-        behind = ~(q[..., 2] > 0)
-        if np.any(behind):
-            uv = np.where(behind[..., None], np.nan, uv)
+        hidden = ~spec.projection.visible(q, pp)
+        if np.any(hidden):
+            uv = np.where(hidden[..., None], np.nan, uv)
         if not jacobians:
             return uv, None, None
         A = Ji_x @ Js_x                      # d uv / d xd
         B = A @ Jd_x                         # d uv / d x
         dq = B @ Jn                          # d uv / d q  (..., 2, 3)
-        J_intr = np.concatenate([Ji_p, A @ Jd_p, Ji_x @ Js_p], axis=-1)
+        blocks = [Ji_p, B @ Jn_p] if pp.size else [Ji_p]
+        J_intr = np.concatenate(blocks + [A @ Jd_p, Ji_x @ Js_p], axis=-1)
         return uv, dq, J_intr
 
     def unproject(self, pixels) -> np.ndarray:
-        """Unit rays (..., 3) in the camera frame through pixels (..., 2); NaN where undistortion fails."""
+        """Unit rays in the camera frame through pixels.
+
+        Parameters
+        ----------
+        pixels : (..., 2) array
+
+        Returns
+        -------
+        (..., 3) array
+            Unit rays (for wide projections also with ``z ≤ 0``); NaN where undistortion fails or the
+            pixel is the image of no ray.
+        """
         uv = np.asarray(pixels, float)
         if uv.shape[-1] != 2:
             raise ShapeError(f"pixels must be (..., 2), got {uv.shape}")
-        pi, pd, ps = self._stage_params()
+        pi, pp, pd, ps = self._stage_params()
         spec = self.spec
         xs = spec.intrinsics.inverse(uv, pi)
         xd = spec.sensor.inverse(xs, ps)
         x = spec.distortion.inverse(xd, pd)
-        ray = np.concatenate([x, np.ones(x.shape[:-1] + (1,))], axis=-1)
-        return ray / np.linalg.norm(ray, axis=-1, keepdims=True)
+        return spec.projection.inverse(x, pp)
 
     def undistort_points(self, pixels) -> np.ndarray:
-        """Normalized undistorted coordinates (..., 2) of pixels (like ``cv2.undistortPoints``)."""
+        """Normalized undistorted pinhole coordinates (..., 2) of pixels (like ``cv2.undistortPoints``).
+
+        Parameters
+        ----------
+        pixels : (..., 2) array
+
+        Returns
+        -------
+        (..., 2) array
+            ``(r_x / r_z, r_y / r_z)`` of the rays; NaN for rays at or beyond 90° (``r_z ≤ 0``).
+        """
         r = self.unproject(pixels)
-        return r[..., :2] / r[..., 2:]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out = r[..., :2] / r[..., 2:]
+        if np.any(r[..., 2] <= 0):
+            out[r[..., 2] <= 0] = np.nan
+        return out
 
     # ---------------------------------------------------------------- files
     def to_dict(self) -> dict:

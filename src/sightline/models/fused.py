@@ -12,12 +12,23 @@ from __future__ import annotations
 
 import numpy as np
 
-from sightline.models.stages import OPENCV_DISTORTION_ORDER, IdentitySensor, RadTanDistortion
+from sightline.models.stages import OPENCV_DISTORTION_ORDER, IdentitySensor, Pinhole, RadTanDistortion
 
 
 def supports(spec) -> bool:
-    """Whether the fused kernel computes this model."""
-    return isinstance(spec.sensor, IdentitySensor) and isinstance(spec.distortion, RadTanDistortion)
+    """Whether the fused kernel computes this model (pinhole projection, radial–tangential, no tilt).
+
+    Parameters
+    ----------
+    spec : ModelSpec
+        A registered model.
+
+    Returns
+    -------
+    bool
+    """
+    return (isinstance(spec.projection, Pinhole) and isinstance(spec.sensor, IdentitySensor)
+            and isinstance(spec.distortion, RadTanDistortion))
 
 
 def project_camera_points(spec, params, q, jacobians: bool):

@@ -4,7 +4,8 @@ A pixel is made from a camera-frame point ``q`` in four steps::
 
     q (3) --projection--> x (2) --distortion--> x_d (2) --sensor--> x_s (2) --intrinsics--> (u, v)
 
-* projection: the pinhole ``x = (q_x / q_z, q_y / q_z)`` (normalized image coordinates);
+* projection: the pinhole ``x = (q_x / q_z, q_y / q_z)`` (normalized image coordinates), or any
+  :class:`~sightline.models.protocols.Projection` (the fisheyes of :mod:`sightline.models.fisheye`);
 * distortion: OpenCV's radial–tangential (and rational) model on normalized coordinates;
 * sensor: identity here; the tilted-sensor (Scheimpflug) stage plugs in at this point, as in
   OpenCV's ``CALIB_TILTED_MODEL`` which tilts after distortion;
@@ -12,7 +13,9 @@ A pixel is made from a camera-frame point ``q`` in four steps::
 
 Each parametrised stage maps (..., 2) → (..., 2) and returns its Jacobians with respect to its input
 (..., 2, 2) and its own parameters (..., 2, k), in the order of ``names``. A stage also inverts
-itself (``inverse``), exactly or iteratively.
+itself (``inverse``), exactly or iteratively. The projection maps (..., 3) → (..., 2) with
+Jacobians (..., 2, 3) and (..., 2, k), and inverts to unit rays (..., 3). The protocols are in
+:mod:`sightline.models.protocols`.
 """
 
 from __future__ import annotations
@@ -35,6 +38,99 @@ def pinhole_project(q):
     zero = np.zeros_like(z)
     J = np.stack([np.stack([iz, zero, -x * iz], -1), np.stack([zero, iz, -y * iz], -1)], -2)
     return np.stack([x, y], -1), J
+
+
+@dataclass(frozen=True)
+class Pinhole:
+    """The perspective projection ``x = (q_x / q_z, q_y / q_z)``, no parameters; visible where ``q_z > 0``."""
+
+    names: tuple[str, ...] = ()
+
+    def forward(self, q, p):
+        """Normalized coordinates (..., 2), d x/dq (..., 2, 3) and d x/dp (..., 2, 0) (see :func:`pinhole_project`).
+
+        Parameters
+        ----------
+        q : (..., 3) array
+            Camera-frame points.
+        p : (0,) array
+            No parameters.
+
+        Returns
+        -------
+        x, J_q, J_p : arrays (..., 2), (..., 2, 3), (..., 2, 0)
+        """
+        x, J = pinhole_project(q)
+        return x, J, np.zeros(x.shape[:-1] + (2, 0))
+
+    def visible(self, q, p):
+        """``q_z > 0``.
+
+        Parameters
+        ----------
+        q : (..., 3) array
+            Camera-frame points.
+        p : (0,) array
+            No parameters.
+
+        Returns
+        -------
+        (...) bool array
+        """
+        return np.asarray(q)[..., 2] > 0
+
+    def inverse(self, x, p):
+        """Unit rays ``(x, y, 1) / |(x, y, 1)|`` (..., 3).
+
+        Parameters
+        ----------
+        x : (..., 2) array
+            Normalized coordinates.
+        p : (0,) array
+            No parameters.
+
+        Returns
+        -------
+        (..., 3) array
+        """
+        ray = np.concatenate([x, np.ones(x.shape[:-1] + (1,))], axis=-1)
+        return ray / np.linalg.norm(ray, axis=-1, keepdims=True)
+
+
+@dataclass(frozen=True)
+class NoDistortion:
+    """The identity distortion stage (no coefficients), for projections that model the lens themselves."""
+
+    names: tuple[str, ...] = ()
+
+    def forward(self, x, p):
+        """The identity: ``x``, the unit Jacobian (..., 2, 2) and an empty (..., 2, 0).
+
+        Parameters
+        ----------
+        x : (..., 2) array
+        p : (0,) array
+
+        Returns
+        -------
+        x, J_x, J_p : arrays
+        """
+        x = np.asarray(x, float)
+        return x, np.broadcast_to(np.eye(2), x.shape[:-1] + (2, 2)), np.zeros(x.shape[:-1] + (2, 0))
+
+    def inverse(self, xd, p):
+        """The identity (a copy).
+
+        Parameters
+        ----------
+        xd : (..., 2) array
+        p : (0,) array
+
+        Returns
+        -------
+        (..., 2) array
+        """
+        return np.asarray(xd, float).copy()
 
 
 @dataclass(frozen=True)
