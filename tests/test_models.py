@@ -11,7 +11,7 @@ import pytest
 
 from sightline.errors import ModelError, ShapeError
 from sightline.models import MODELS, CameraModel, get_spec
-from sightline.models.stages import OPENCV_DISTORTION_ORDER, OPENCV_TILTED_ORDER, RadTanDistortion
+from sightline.models.stages import OPENCV_DISTORTION_ORDER, OPENCV_TILTED_ORDER, Pinhole, RadTanDistortion
 
 MODEL_NAMES = sorted(MODELS)
 SIZE = (1280, 960)
@@ -20,6 +20,20 @@ SEEDS = range(4)
 # realistic ranges of the parameters (uniform draws)
 RANGES = {"k1": 0.4, "k2": 0.2, "p1": 0.003, "p2": 0.003, "k3": 0.1, "k4": 0.05, "k5": 0.02, "k6": 0.01,
           "tau_x": 0.1, "tau_y": 0.1, "alpha_s": 0.1, "beta_s": 0.1}   # tilts in radians
+# models whose parameters of the same name mean something else: (low, high) per parameter
+MODEL_RANGES = {
+    # Kannala-Brandt coefficients of theta (radians), typical of fitted fisheye lenses
+    "fisheye": {"k1": (-0.1, 0.1), "k2": (-0.03, 0.03), "k3": (-0.01, 0.01), "k4": (-0.003, 0.003)},
+    # double sphere: EuRoC/TUM-VI lenses have xi ~ -0.2..0, alpha ~ 0.5..0.65
+    "ds": {"xi": (-0.3, 0.6), "alpha": (0.3, 0.7)},
+}
+
+
+def draw_range(name, param):
+    """(low, high) of a parameter's uniform draw."""
+    if param in MODEL_RANGES.get(name, {}):
+        return MODEL_RANGES[name][param]
+    return -RANGES[param], RANGES[param]
 
 
 def random_model(name, rng, skew=0.0):
@@ -29,8 +43,9 @@ def random_model(name, rng, skew=0.0):
             "skew": skew}
     # the perpendicular-plane polynomial (measured -> ideal) folds near r = 0.8 at the full ranges: use a third
     scale = 1.0 if isinstance(spec.distortion, RadTanDistortion) else 0.3
-    for n in spec.distortion.names + spec.sensor.names:
-        vals[n] = scale * rng.uniform(-RANGES[n], RANGES[n])
+    for n in spec.projection.names + spec.distortion.names + spec.sensor.names:
+        lo, hi = draw_range(name, n)
+        vals[n] = scale * rng.uniform(lo, hi) if n not in MODEL_RANGES.get(name, {}) else rng.uniform(lo, hi)
     return CameraModel.create(name, SIZE, **{k: v for k, v in vals.items() if k in spec.param_names})
 
 
@@ -54,7 +69,11 @@ def world_points_in_front(rng, rvec, tvec, n, max_radius):
 
 
 def monotonic_radius(model, r_max=3.0, n=30001):
-    """Normalized radius where the radial map r·(1+k1r²+k2r⁴+k3r⁶)/(1+k4r²+k5r⁴+k6r⁶) stops increasing."""
+    """Normalized radius where the radial map r·(1+k1r²+k2r⁴+k3r⁶)/(1+k4r²+k5r⁴+k6r⁶) stops increasing.
+
+    Other distortion stages (fisheye, none) are monotonic over the ranges drawn here: ``r_max``."""
+    if not isinstance(model.spec.distortion, RadTanDistortion):
+        return r_max
     c = dict.fromkeys(OPENCV_DISTORTION_ORDER, 0.0)
     c.update({k: v for k, v in model.as_dict().items() if k in c})
     r = np.linspace(0, r_max, n)
@@ -102,8 +121,15 @@ def test_registry_is_consistent():
         assert spec.name == name
         assert spec.param_names[:5] == ("fx", "fy", "cx", "cy", "skew")
         assert len(set(spec.param_names)) == spec.n_params
-        assert set(spec.distortion.names) <= set(OPENCV_DISTORTION_ORDER)
         assert set(spec.default_fixed) <= set(spec.param_names)
+        if spec.opencv_compatible:       # cv2.projectPoints reads the whole lens from the layout
+            assert spec.opencv_layout in (OPENCV_DISTORTION_ORDER[:5], OPENCV_DISTORTION_ORDER, OPENCV_TILTED_ORDER)
+            assert set(spec.distortion.names + spec.sensor.names) <= set(spec.opencv_layout)
+            assert isinstance(spec.projection, Pinhole)
+        # every parameter has a draw range, so the parametrised suite below covers the model
+        for n in spec.projection.names + spec.distortion.names + spec.sensor.names:
+            lo, hi = draw_range(name, n)
+            assert lo < hi
 
 
 def test_unknown_model_is_named():
@@ -155,8 +181,10 @@ def test_skew_against_hand_formula(name):
 @pytest.mark.parametrize("name", MODEL_NAMES)
 def test_distortion_formula_by_hand(name):
     """The radial-tangential (rational) formula written out, independent of OpenCV."""
-    if get_spec(name).has_tilt or not isinstance(get_spec(name).distortion, RadTanDistortion):
-        pytest.skip("tilted models have their own hand formulas in tests/test_scheimpflug.py")
+    spec = get_spec(name)
+    if spec.has_tilt or not isinstance(spec.distortion, RadTanDistortion) or not isinstance(spec.projection, Pinhole):
+        pytest.skip("tilted models and other projections have their own hand formulas (test_scheimpflug.py, "
+                    "test_fisheye.py)")
     rng = np.random.default_rng(11)
     m = random_model(name, rng)
     c = dict.fromkeys(OPENCV_DISTORTION_ORDER, 0.0)
@@ -210,15 +238,23 @@ def test_unproject_beyond_the_fold_is_nan(name):
 
 @pytest.mark.parametrize("name", MODEL_NAMES)
 def test_points_behind_the_camera_are_nan(name):
+    """Pinhole projections see nothing at z <= 0; every projection sees neither the center nor the
+    point straight behind it (wide projections see the rest of the half-space behind)."""
     m = random_model(name, np.random.default_rng(3))
-    q = np.array([[0.1, 0.2, 1.0], [0.1, 0.2, -1.0], [0.0, 0.0, 0.0], [1.0, -1.0, -1e-9]])
+    pinhole = isinstance(m.spec.projection, Pinhole)
+    q = np.array([[0.1, 0.2, 1.0], [0.0, 0.0, -1.0], [0.0, 0.0, 0.0]]
+                 + ([[0.1, 0.2, -1.0], [1.0, -1.0, -1e-9]] if pinhole else []))
     uv = m.project(q)
     assert np.all(np.isfinite(uv[0]))
     assert np.all(np.isnan(uv[1:]))
     uv2, J = m.project(q, jacobians=True)
     np.testing.assert_array_equal(np.isnan(uv2), np.isnan(uv))
-    # with a pose: a camera turned around sees nothing of the same points
-    uv3 = m.project(q[:1], rvec=[0.0, np.pi, 0.0], tvec=[0.0, 0.0, 0.0])
+    # with a pose: a camera turned around sees nothing of the same points (a wide one: not the point moved
+    # straight behind it)
+    if pinhole:
+        uv3 = m.project(q[:1], rvec=[0.0, np.pi, 0.0], tvec=[0.0, 0.0, 0.0])
+    else:
+        uv3 = m.project([0.0, 0.0, 1.0], rvec=[0.0, 0.0, 0.0], tvec=[0.0, 0.0, -2.0])
     assert np.all(np.isnan(uv3))
 
 
@@ -376,8 +412,8 @@ def test_convert(name, other):
     assert c.name == other and c.image_size == m.image_size
     for n in c.param_names:
         assert c.get(n) == (m.get(n) if n in m.param_names else 0.0)
-    # converting to a superset and back is lossless, and projects identically
-    if set(m.param_names) <= set(c.param_names):
+    # converting to a superset with the same projection and back is lossless, and projects identically
+    if set(m.param_names) <= set(c.param_names) and m.spec.projection == c.spec.projection:
         assert c.convert(name) == m
         q = world_points_in_front(np.random.default_rng(1), np.zeros(3), np.zeros(3), 20, 0.6)
         np.testing.assert_allclose(c.project(q), m.project(q), atol=1e-12)
@@ -390,8 +426,12 @@ def test_create_defaults_and_errors(name):
     m = CameraModel.create(name, (640, 480), fx=500, fy=510)
     assert m.get("cx") == 319.5 and m.get("cy") == 239.5
     assert all(m.get(n) == 0.0 for n in m.param_names[4:])
-    assert m.opencv_distortion().shape == ((14,) if "tau_x" in m.param_names else (8,) if "k4" in m.param_names
-                                           else (5,))
+    if m.spec.opencv_layout:
+        assert m.opencv_distortion().shape == ((14,) if "tau_x" in m.param_names else (4,) if name == "fisheye"
+                                               else (8,) if "k4" in m.param_names else (5,))
+    else:
+        with pytest.raises(ModelError, match="no OpenCV distortion-coefficient vector"):
+            m.opencv_distortion()
     with pytest.raises(ModelError, match=r"has no parameter\(s\) \['q1'\]"):
         CameraModel.create(name, (640, 480), fx=500, fy=500, q1=1.0)
     with pytest.raises(ModelError, match=r"has \d+ parameters \(fx fy cx cy skew.*\), got 3"):
