@@ -231,8 +231,8 @@ def test_calibrate_camera_fix_and_free():
         calibrate_camera(obs, fix=("k9",))
     with pytest.raises(ModelError, match="has no parameter\\(s\\) k4"):
         calibrate_camera(obs, free=("k4",))
-    with pytest.raises(ModelError, match="unknown camera model 'fisheye'"):
-        calibrate_camera(obs, model="fisheye")
+    with pytest.raises(ModelError, match="unknown camera model 'fisheye9'"):
+        calibrate_camera(obs, model="fisheye9")
 
 
 def test_calibrate_camera_too_few_views():
