@@ -119,7 +119,8 @@ def _check(spec: ModelSpec) -> None:
                                ("sensor", spec.sensor, Sensor)):
         if not isinstance(stage, proto):
             raise ModelError(f"model {spec.name!r}: its {what} stage {type(stage).__name__} lacks the "
-                             f"{proto.__name__} protocol (names, forward, inverse{', visible' if proto is Projection else ''})")
+                             f"{proto.__name__} protocol (names, forward, inverse"
+                             f"{', visible' if proto is Projection else ''})")
     names = spec.param_names
     if len(set(names)) != len(names):
         raise ModelError(f"model {spec.name!r}: parameter names repeat: {' '.join(names)}")
@@ -129,9 +130,11 @@ def _check(spec: ModelSpec) -> None:
     known = set(OPENCV14) | set(OPENCV_FISHEYE)
     unknown = [n for n in spec.opencv_layout if n not in names and n not in known]
     if unknown:
-        raise ModelError(f"model {spec.name!r}: opencv_layout names {unknown}, neither parameters nor OpenCV coefficients")
+        raise ModelError(f"model {spec.name!r}: opencv_layout names {unknown}, "
+                         f"neither parameters nor OpenCV coefficients")
     if spec.opencv_compatible or spec.opencv_fisheye_compatible:
-        lens = [n for n in spec.projection.names + spec.distortion.names + spec.sensor.names if n not in spec.opencv_layout]
+        lens = [n for n in spec.projection.names + spec.distortion.names + spec.sensor.names
+                if n not in spec.opencv_layout]
         if lens:
             raise ModelError(f"model {spec.name!r} is flagged OpenCV-compatible but its opencv_layout lacks {lens}")
 
@@ -224,7 +227,8 @@ def get_spec(name: str) -> ModelSpec:
 
 register(ModelSpec("pinhole", "pinhole, no distortion: fx fy cx cy skew", RadTanDistortion(()), opencv_layout=OPENCV5))
 register(ModelSpec("radial1", "pinhole + one radial term k1", RadTanDistortion(("k1",)), opencv_layout=OPENCV5))
-register(ModelSpec("radial2", "pinhole + radial k1 k2 (Heikkilä–Silvén's radial model)", RadTanDistortion(("k1", "k2")), opencv_layout=OPENCV5))
+register(ModelSpec("radial2", "pinhole + radial k1 k2 (Heikkilä–Silvén's radial model)", RadTanDistortion(("k1", "k2")),
+                   opencv_layout=OPENCV5))
 register(ModelSpec("radtan4", "pinhole + radial k1 k2 + tangential p1 p2 (Bouguet's kc with k3 = 0)",
                    RadTanDistortion(("k1", "k2", "p1", "p2")), opencv_layout=OPENCV5))
 register(ModelSpec("opencv5", "OpenCV's default: k1 k2 p1 p2 k3 (cv2.calibrateCamera semantics)",
