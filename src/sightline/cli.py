@@ -206,12 +206,14 @@ def detect(images, target_spec, output, refine, as_json):
 
 # ---------------------------------------------------------------------------------------- calibrate
 def _write_calibration(path, cal, target):
+    from sightline.calibrate.uncertainty import pose_covariance_block
     from sightline.io import write_camera
 
     per_view = [{"name": n, "rvec": r.tolist(), "tvec": t.tolist(), "rms": float(e)}
                 for n, r, t, e in zip(cal.view_names, cal.rvecs, cal.tvecs, cal.per_view_rms)]
     write_camera(path, cal.model, std=cal.std, rms=cal.rms, per_view=per_view,
                  covariance={"names": list(cal.covariance_names), "matrix": cal.covariance.tolist()},
+                 pose_covariance=pose_covariance_block(cal, target),
                  extra={"target": target.to_dict(), "fixed": list(cal.fixed), "sigma_px": cal.sigma,
                         "rejected": [{"name": n, "reason": r} for n, r in cal.rejected],
                         "converged": cal.converged, "iterations": cal.iterations})

@@ -48,6 +48,7 @@ class CameraCalibration:
     converged: bool
     initial: CameraModel          #: the closed-form starting model
     engine: EngineResult = field(repr=False, default=None)
+    feature_ids: np.ndarray = field(repr=False, default=None)  #: (N,) target feature id of each residual
 
     def summary(self) -> dict:
         """A JSON-ready summary (parameters with std, rms, per-view rms)."""
@@ -182,4 +183,5 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver):
         view_names=tuple(v.name for v in views), rms=res.rms, per_view_rms=res.group_rms,
         residuals=res.residuals.reshape(-1, 2), view_index=vidx, pixels=px, fixed=fixed,
         rejected=tuple(rejected), sigma=res.sigma, iterations=res.iterations,
-        converged=res.converged, initial=cam0, engine=res)
+        converged=res.converged, initial=cam0, engine=res,
+        feature_ids=np.concatenate([v.ids for v in views]))

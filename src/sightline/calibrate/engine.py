@@ -88,6 +88,11 @@ class EngineResult:
     n_free: int
     item_covariance: dict = field(default_factory=dict)  #: per-item block -> (K_free, d_free, d_free) covariances
     columns: dict = field(default_factory=dict)          #: block name -> column names
+    #: per-item block -> (K_free, d_free, n_global) gains X_k = V_k⁻¹ W_kᵀ (Schur path only): to first
+    #: order item k moves as δL_k = −X_k δg + e_k, the e_k independent of δg and of each other
+    item_gain: dict = field(default_factory=dict)
+    #: per-item block -> (K_free, d_free, d_free) covariance of e_k, σ̂² V_k⁻¹ (Schur path only)
+    item_conditional: dict = field(default_factory=dict)
 
     def value_of(self, block: str, column: str):
         """The value of one named column of a block (an array for a per-item block)."""
@@ -336,6 +341,7 @@ class Problem:
         std = {n: np.zeros_like(v) for n, v in vals.items()}
         cov_g = np.zeros((0, 0))
         item_cov = {}
+        item_gain, item_cond = {}, {}
         if L.n_free and uncertainty:
             NE = L.normal_equations(J, rw, w)
             cov_g, diag_items, item_full = NE.covariance()
@@ -346,6 +352,10 @@ class Problem:
             L.scatter_std(std, np.sqrt(np.maximum(np.diag(cov_g), 0)), diag_items, sigma)
             for (bn, _, _), c in zip(L.item_blocks, item_full):
                 item_cov[bn] = c * sigma**2
+            if isinstance(NE, _SchurNE):          # the exact factorisation of the joint covariance
+                bn = L.item_blocks[0][0]
+                item_gain[bn] = np.swapaxes(NE.gain, 1, 2).copy()
+                item_cond[bn] = 0.5 * (NE.Vinv + np.swapaxes(NE.Vinv, 1, 2)) * sigma**2
         group_rms = None
         if self.groups is not None:
             e2 = (r.reshape(-1, self.row_dim) ** 2).sum(1)
@@ -356,7 +366,8 @@ class Problem:
                            residuals=r, rms=rms, group_rms=group_rms, sigma=sigma, cost=0.5 * float(np.sum(r**2)),
                            iterations=it, converged=ok, message=msg, free=tuple(L.free_names()),
                            n_free=L.n_free, item_covariance=item_cov,
-                           columns={n: b.columns for n, b in self.blocks.items()})
+                           columns={n: b.columns for n, b in self.blocks.items()},
+                           item_gain=item_gain, item_conditional=item_cond)
         return res
 
 
@@ -611,6 +622,7 @@ class _SchurNE:
         Vinv = np.linalg.inv(self.V)
         nG = self.U.shape[0]
         WVi = self.W @ Vinv
+        self.Vinv, self.gain = Vinv, WVi              # kept for EngineResult.item_gain / item_conditional
         if nG:
             S = self.U - np.einsum("kij,klj->il", WVi, self.W)
             try:

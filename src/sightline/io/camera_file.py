@@ -11,12 +11,19 @@ Layout (keys in this order; optional ones are left out when there is nothing to 
      "views": [{"name": "view_000.png", "R_cam_target": [rx, ry, rz],
                 "t_cam_target": [tx, ty, tz], "rms_px": 0.11}, ...],
      "covariance": {"names": ["fx", ...], "matrix": [[...], ...]},
+     "pose_covariance": {"form": "gain-conditional/1", "names": ["rx", ..., "tz"],
+                         "intrinsics": ["fx", ...], "sigma_px": 0.11, "noise_px": 0.05,
+                         "views": [{"gain": [[...6 x n]], "conditional": [[...6 x 6]]}, ...]},
      ...extra keys (target, fixed parameters, settings)...,
      "provenance": {"software": "sightline 0.1.0", "command": "...", "time": "..."}}
 
 Conventions: pixel (0, 0) is the center of the top-left pixel; a view's pose maps target
 points into the camera, ``X_cam = R(R_cam_target) X_target + t_cam_target``, with the rotation
 stored as a rotation vector (radians) and ``t`` in the target's length unit (mm by default).
+``pose_covariance`` (optional; files of older versions lack it) is how the poses' uncertainty is
+coupled to the intrinsics, per view, as :mod:`sightline.calibrate.uncertainty` defines it: to
+first order ``δpose_k = −gain_k δintrinsics + e_k`` with ``Cov(e_k) = conditional_k`` (6×6; mm and
+rad), the ``e_k`` independent; with ``covariance`` it is the full covariance of intrinsics and poses.
 JSON has no NaN: a non-finite standard deviation, rms or covariance entry (an unobservable
 parameter) is written as ``null`` and read back as NaN.
 
@@ -44,7 +51,7 @@ SCHEMA = "sightline.camera/1"
 
 #: top-level keys the writer owns; ``extra`` may not override them
 RESERVED_KEYS = ("schema", "model", "image_size", "parameters", "std", "rms_px", "views", "covariance",
-                 "provenance")
+                 "provenance", "pose_covariance")
 
 #: parameters a file may leave out, with the value they then take
 _OPTIONAL_PARAMS = {"skew": 0.0}
@@ -129,6 +136,9 @@ class CameraFile:
         The whole decoded JSON document.
     path : Path or None
         The file that was read.
+    pose_covariance : dict or None
+        ``{"form", "names", "intrinsics": tuple, "sigma_px": float, "noise_px": float or None,
+        "gain": (V, 6, n) ndarray, "conditional": (V, 6, 6) ndarray}`` or None (an older file).
     """
 
     model: CameraModel
@@ -140,6 +150,7 @@ class CameraFile:
     extra: dict = field(default_factory=dict)
     raw: dict = field(default_factory=dict)
     path: Path | None = None
+    pose_covariance: dict | None = None
 
 
 # ------------------------------------------------------------------------------------------ writing
@@ -162,7 +173,7 @@ def _as_view(v) -> CameraView:
 
 
 def camera_document(model: CameraModel, *, std=None, rms=None, per_view=None, covariance=None, extra=None,
-                    provenance=True) -> dict:
+                    provenance=True, pose_covariance=None) -> dict:
     """The canonical JSON document :func:`write_camera` writes (see the module docs for the layout).
 
     Parameters are those of :func:`write_camera`.
@@ -200,6 +211,8 @@ def camera_document(model: CameraModel, *, std=None, rms=None, per_view=None, co
                              f"got shape {mat.shape}")
         doc["covariance"] = {"names": cnames,
                              "matrix": [[finite_or_none(x) for x in row] for row in mat]}
+    if pose_covariance is not None:
+        doc["pose_covariance"] = _pose_covariance_document(pose_covariance, doc.get("views"), doc.get("covariance"))
     if extra:
         clash = [k for k in extra if k in RESERVED_KEYS]
         if clash:
@@ -213,7 +226,7 @@ def camera_document(model: CameraModel, *, std=None, rms=None, per_view=None, co
 
 
 def write_camera(path, model: CameraModel, *, std=None, rms=None, per_view=None, covariance=None, extra=None,
-                 provenance=True) -> Path:
+                 provenance=True, pose_covariance=None) -> Path:
     """Write a ``sightline.camera/1`` file, atomically (temporary file + rename).
 
     Parameters
@@ -238,6 +251,10 @@ def write_camera(path, model: CameraModel, *, std=None, rms=None, per_view=None,
     provenance : bool or dict, default True
         True adds a fresh provenance entry (version, command line, time); a dict is written as
         given; False writes none.
+    pose_covariance : dict, optional
+        ``{"names": 6 pose columns, "intrinsics": [...], "sigma_px", "noise_px", "views": [{"gain": 6×n,
+        "conditional": 6×6}, ...]}`` (:meth:`sightline.calibrate.uncertainty.SolveCovariance.to_dict`),
+        one entry per view of ``per_view`` and over the names of ``covariance``.
 
     Returns
     -------
@@ -255,8 +272,40 @@ def write_camera(path, model: CameraModel, *, std=None, rms=None, per_view=None,
     True
     """
     doc = camera_document(model, std=std, rms=rms, per_view=per_view, covariance=covariance, extra=extra,
-                          provenance=provenance)
+                          provenance=provenance, pose_covariance=pose_covariance)
     return atomic_write_json(path, doc)
+
+
+_POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
+
+
+def _pose_covariance_document(pc, views, covariance) -> dict:
+    """Check and normalise a ``pose_covariance`` block for writing."""
+    try:
+        inames = [str(n) for n in pc["intrinsics"]]
+        entries = list(pc["views"])
+        sigma = pc["sigma_px"]
+    except (KeyError, TypeError) as exc:
+        raise ShapeError(f"pose_covariance must have intrinsics, sigma_px and views: missing {exc}") from None
+    if covariance is None or list(covariance["names"]) != inames:
+        raise ShapeError("pose_covariance needs the covariance of the same intrinsics "
+                         f"({inames}) in the file")
+    if views is None or len(views) != len(entries):
+        raise ShapeError(f"pose_covariance has {len(entries)} views; the file must have as many poses "
+                         f"(got {0 if views is None else len(views)})")
+    n = len(inames)
+    out = []
+    for i, e in enumerate(entries):
+        g = np.asarray(e["gain"], float).reshape(6, n) if n else np.zeros((6, 0))
+        c = np.asarray(e["conditional"], float)
+        if c.shape != (6, 6):
+            raise ShapeError(f"pose_covariance view {i}: conditional must be 6x6, got {c.shape}")
+        out.append({"gain": [[finite_or_none(x) for x in row] for row in g],
+                    "conditional": [[finite_or_none(x) for x in row] for row in c]})
+    noise = pc.get("noise_px")
+    return {"form": str(pc.get("form", "gain-conditional/1")), "names": list(_POSE_COLUMNS), "intrinsics": inames,
+            "sigma_px": finite_or_none(float(sigma)), "noise_px": None if noise is None else finite_or_none(float(noise)),
+            "views": out}
 
 
 # ------------------------------------------------------------------------------------------ reading
@@ -349,6 +398,31 @@ def _covariance_from(c, path) -> dict:
     return {"names": names, "matrix": mat}
 
 
+def _pose_covariance_from(c, n_views, path) -> dict:
+    bad = FileFormatError(f"{path}: \"pose_covariance\" must be {{\"intrinsics\": [...], \"sigma_px\": s, "
+                          f"\"views\": [{{\"gain\": 6 x n, \"conditional\": 6 x 6}}, ...]}}")
+    if not isinstance(c, dict) or not isinstance(c.get("views"), list) or not isinstance(c.get("intrinsics"), list):
+        raise bad
+    names = tuple(str(n) for n in c["intrinsics"])
+    n = len(names)
+    if len(c["views"]) != n_views:
+        raise FileFormatError(f"{path}: \"pose_covariance\" has {len(c['views'])} views but \"views\" has {n_views}")
+    try:
+        gain = np.array([[[none_to_nan(x) for x in row] for row in v["gain"]] for v in c["views"]], dtype=float)
+        cond = np.array([[[none_to_nan(x) for x in row] for row in v["conditional"]] for v in c["views"]], dtype=float)
+    except (KeyError, TypeError, ValueError):
+        raise bad from None
+    gain = gain.reshape(n_views, 6, n) if gain.size == 6 * n * n_views else gain
+    if gain.shape != (n_views, 6, n) or cond.shape != (n_views, 6, 6):
+        raise FileFormatError(f"{path}: \"pose_covariance\": each view needs a 6x{n} gain and a 6x6 conditional")
+    sigma = c.get("sigma_px")
+    noise = c.get("noise_px")
+    return {"form": str(c.get("form", "")), "names": tuple(str(x) for x in c.get("names", _POSE_COLUMNS)),
+            "intrinsics": names, "sigma_px": none_to_nan(None if sigma is None else _number(sigma, "sigma_px", path)),
+            "noise_px": None if noise is None else _number(noise, "noise_px", path), "gain": gain,
+            "conditional": cond}
+
+
 def camera_from_document(d: dict, path="<camera>") -> CameraFile:
     """Decode a camera document (the parsed JSON of a camera file); see :func:`read_camera`."""
     if "schema" in d:
@@ -376,9 +450,11 @@ def camera_from_document(d: dict, path="<camera>") -> CameraFile:
     views = _views_from(d["views"], path) if d.get("views") is not None else ()
     cov = _covariance_from(d["covariance"], path) if d.get("covariance") is not None else None
     prov = d.get("provenance") if isinstance(d.get("provenance"), dict) else None
+    pose_cov = (_pose_covariance_from(d["pose_covariance"], len(views), path)
+                if d.get("pose_covariance") is not None else None)
     extra = {k: v for k, v in d.items() if k not in RESERVED_KEYS and k != "rms"}
     return CameraFile(model=model, std=std, rms=rms, views=views, covariance=cov, provenance=prov, extra=extra,
-                      raw=d, path=Path(path) if not str(path).startswith("<") else None)
+                      raw=d, path=Path(path) if not str(path).startswith("<") else None, pose_covariance=pose_cov)
 
 
 def read_camera(path) -> CameraFile:
