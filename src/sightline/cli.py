@@ -238,8 +238,11 @@ def _write_calibration(path, cal, target):
                    "(stepwise, default), the paper's steps only (paper), or one joint solve.")
 @click.option("--tilt-guess-deg", nargs=2, type=float, default=(0.0, 0.0), show_default=True,
               help="With --model scheimpflug: data-sheet sensor tilt alpha_s beta_s, degrees.")
+@click.option("--cross-validate", "cross_validate", is_flag=True,
+              help="Also calibrate two interleaved halves of the views and test their difference against the "
+                   "measured corner noise (verdict consistent / model-error / too-few-views).")
 def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refine, output, report_dir, as_json,
-              strategy=None, tilt_guess_deg=(0.0, 0.0)):
+              strategy=None, tilt_guess_deg=(0.0, 0.0), cross_validate=False):
     """Calibrate a camera from IMAGES... or one OBSERVATIONS.json."""
     from sightline.calibrate import calibrate_camera
     from sightline.errors import SightlineError
@@ -271,7 +274,7 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
         from sightline.verbs.scheimpflug import calibrate_scheimpflug_verb
 
         ignored = [o for o, given in (("--fix", fix), ("--free", free), ("--loss", loss != "linear"),
-                                      ("--report", report_dir)) if given]
+                                      ("--report", report_dir), ("--cross-validate", cross_validate)) if given]
         if ignored:                                 # the strategies choose their own steps: say so, don't ignore
             raise SightlineError(f"{', '.join(ignored)} {'does' if len(ignored) == 1 else 'do'} not apply to --model "
                                  "scheimpflug (its --strategy "
@@ -288,6 +291,11 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
         if (name, reason) not in obs.rejected:
             _warn(f"{name}: {reason}; skipped")
     _write_calibration(output, cal, obs.target)
+    xval = None
+    if cross_validate:                              # sightline.verbs.quality (issue 16)
+        from sightline.verbs.quality import cross_validation_summary, format_cross_validation
+
+        xval = cross_validation_summary(obs, cal, model_name, _parse_list(fix), _parse_list(free), loss, loss_scale)
     plots = []
     if report_dir:
         from sightline.report.plots import write_calibration_report
@@ -297,6 +305,8 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
         d = cal.summary()
         d["output"] = output
         d["report"] = plots
+        if xval is not None:
+            d["cross_validation"] = xval
         click.echo(json.dumps(d, indent=2))
         return
     click.echo(f"{cal.model.name}: rms {cal.rms:.4f} px over {len(cal.view_names)} views"
@@ -306,6 +316,8 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
             click.echo(f"  {name:>5} = {cal.model.get(name):.6g}  (fixed)")
         else:
             click.echo(f"  {name:>5} = {cal.model.get(name):.6g} ± {cal.std[name]:.2g}")
+    if xval is not None:
+        click.echo(format_cross_validation(xval))
     click.echo(f"wrote {output}" + (f" and {len(plots)} plots in {report_dir}" if plots else ""), err=True)
 
 

@@ -1,0 +1,198 @@
+"""Verbs on the quality of a calibration: ``sightline uncertainty`` and ``sightline diff``, and the
+``calibrate --cross-validate`` summary (:func:`cross_validation_summary`, called from ``calibrate``).
+
+Heavy imports happen inside the commands (``sightline --help`` stays fast).
+"""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+
+def _grid(text: str):
+    from sightline.errors import SightlineError
+
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise SightlineError(f"--grid takes WxH cells, e.g. 16x12, got {text!r}") from None
+    if w < 1 or h < 1 or w * h > 100000:
+        raise SightlineError(f"--grid cells must be between 1 and 100000 in all, got {text!r}")
+    return w, h
+
+
+def _distance(text):
+    """None (infinity) for 'inf', else a float; <= 0 is refused by the library with a named error."""
+    if text is None or str(text).lower() in ("inf", "infinity"):
+        return None
+    from sightline.calibrate.uncertainty import UncertaintyInputError
+
+    try:
+        d = float(text)
+    except ValueError:
+        raise UncertaintyInputError(f"--distance takes a range in target units (e.g. 1000) or inf, got {text!r}") \
+            from None
+    if not d > 0:
+        raise UncertaintyInputError(f"--distance must be > 0 (target units, e.g. mm), got {text}")
+    return d
+
+
+def _noise(text, solve):
+    """The pixel noise for the covariance: 'fit' (σ̂), 'measured' (model-free, from the file) or a number."""
+    from sightline.calibrate.uncertainty import MissingCovarianceError, UncertaintyInputError
+
+    t = str(text).lower()
+    if t == "fit":
+        return None
+    if t == "measured":
+        if solve.noise_px is None:
+            raise MissingCovarianceError("the camera file holds no measured pixel noise (noise_px); use --noise fit "
+                                         "or a number of px")
+        return solve.noise_px
+    try:
+        v = float(text)
+    except ValueError:
+        raise UncertaintyInputError(f"--noise takes fit, measured or a number of px, got {text!r}") from None
+    if not v > 0:
+        raise UncertaintyInputError(f"--noise must be > 0 px, got {text}")
+    return v
+
+
+def cross_validation_summary(obs, cal, model_name, fix, free, loss, loss_scale) -> dict:
+    """Run :func:`sightline.calibrate.crossval.cross_validate` for ``calibrate --cross-validate``.
+
+    Parameters
+    ----------
+    obs : Observations
+    cal : CameraCalibration on all views
+    model_name, fix, free, loss, loss_scale : the calibration settings
+
+    Returns
+    -------
+    dict
+        The ``cross_validation`` JSON entry.
+    """
+    from sightline.calibrate.crossval import cross_validate
+
+    return cross_validate(obs, model_name, fix=fix, free=free, loss=loss, loss_scale=loss_scale, full=cal).to_dict()
+
+
+def format_cross_validation(d: dict) -> str:
+    """One or two lines for the terminal.
+
+    Parameters
+    ----------
+    d : dict from :func:`cross_validation_summary`
+
+    Returns
+    -------
+    str
+    """
+    lines = [f"cross-validation: {d['verdict']} — {d['reason']}"]
+    for w in d.get("warnings", []):
+        lines.append(f"  warning: {w}")
+    return "\n".join(lines)
+
+
+def register(cli) -> None:
+    """Add ``uncertainty`` and ``diff``."""
+
+    @cli.command("uncertainty")
+    @click.argument("camera", type=click.Path(dir_okay=False))
+    @click.option("--distance", default=None,
+                  help="Range of the projected points along their rays, target units (mm); default: infinity.")
+    @click.option("--grid", "grid_text", default="16x12", show_default=True, help="Cells over the image, WxH.")
+    @click.option("--how", type=click.Choice(["worst", "rms"]), default="worst", show_default=True,
+                  help="worst: std in the worst direction; rms: sqrt of half the 2x2 covariance's trace.")
+    @click.option("--noise", "noise_text", default="fit", show_default=True,
+                  help="Pixel noise to scale the covariance with: fit (the fit's sigma), measured (model-free, "
+                       "kept in the camera file) or a number of px.")
+    @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
+                  help="Write a PNG heat map here.")
+    @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
+    def uncertainty(camera, distance, grid_text, how, noise_text, plot_path, as_json):
+        """Projection uncertainty of CAMERA.json over the image: the std (px) of where a point fixed
+        relative to the calibration boards projects, from the covariance of intrinsics and poses."""
+        from sightline.calibrate.uncertainty import projection_uncertainty, solve_covariance
+        from sightline.io import read_camera
+
+        d = _distance(distance)
+        grid = _grid(grid_text)
+        solve = solve_covariance(read_camera(camera))
+        std, stats = projection_uncertainty(solve, d, grid, how=how, sigma=_noise(noise_text, solve))
+        out = {"camera": camera, "model": solve.model.name, **stats, "views": solve.n_views,
+               "noise": str(noise_text).lower()}
+        if plot_path:
+            from sightline.report.quality_plots import write_heatmap
+
+            where = "infinity" if d is None else f"{d:g}"
+            write_heatmap(plot_path, std, solve.model.image_size,
+                          f"{solve.model.name}: projection std ({how}) at distance {where}, "
+                          f"noise {stats['sigma_px']:.3g} px", "std (px)")
+            out["plot"] = plot_path
+        if as_json:
+            out["std_px"] = std.tolist()
+            click.echo(json.dumps(out, indent=2))
+            return
+        where = "infinity" if d is None else f"{d:g}"
+        click.echo(f"{solve.model.name}: projection uncertainty at distance {where} ({how}, noise "
+                   f"{stats['sigma_px']:.3g} px, {grid[0]}x{grid[1]} cells): median {stats['median_px']:.3g} px, "
+                   f"95th percentile {stats['p95_px']:.3g} px, max {stats['max_px']:.3g} px")
+        if plot_path:
+            click.echo(f"wrote {plot_path}", err=True)
+
+    @cli.command("diff")
+    @click.argument("camera_a", type=click.Path(dir_okay=False))
+    @click.argument("camera_b", type=click.Path(dir_okay=False))
+    @click.option("--distance", default=None,
+                  help="Range of the compared points, target units (mm); default: infinity (rotation-only fit).")
+    @click.option("--grid", "grid_text", default="16x12", show_default=True, help="Cells over the image, WxH.")
+    @click.option("--noise", "noise_text", default=None,
+                  help="Pixel noise for the expected difference, px (default: each file's measured noise, else "
+                       "its fit's sigma).")
+    @click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
+                  help="Write a PNG heat map of |difference| here.")
+    @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
+    def diff_cmd(camera_a, camera_b, distance, grid_text, noise_text, plot_path, as_json):
+        """Difference of two calibrations of one camera over the image (drift of a deployed camera),
+        after the rotation (and translation at a finite distance) that best aligns them, against what
+        their covariances predict."""
+        from sightline.calibrate.crossval import diff
+        from sightline.calibrate.uncertainty import UncertaintyInputError
+        from sightline.io import read_camera
+
+        d = _distance(distance)
+        grid = _grid(grid_text)
+        noise = None
+        if noise_text is not None:
+            try:
+                noise = float(noise_text)
+            except ValueError:
+                raise UncertaintyInputError(f"--noise takes a number of px, got {noise_text!r}") from None
+            if not noise > 0:
+                raise UncertaintyInputError(f"--noise must be > 0 px, got {noise_text}")
+        a, b = read_camera(camera_a), read_camera(camera_b)
+        r = diff(a, b, d, grid, noise_px=noise)
+        out = {"a": camera_a, "b": camera_b, **r.to_dict()}
+        if plot_path:
+            from sightline.report.quality_plots import write_heatmap
+
+            where = "infinity" if d is None else f"{d:g}"
+            write_heatmap(plot_path, r.diff, a.model.image_size,
+                          f"|{a.model.name} A − {b.model.name} B| at distance {where}: rms {r.diff_rms_px:.3g} px",
+                          "difference (px)")
+            out["plot"] = plot_path
+        if as_json:
+            click.echo(json.dumps(out, indent=2))
+            return
+        line = f"difference: rms {r.diff_rms_px:.3g} px, max {out['diff_max_px']:.3g} px"
+        if r.expected_rms_px is not None:
+            line += (f"; the covariances predict {r.expected_rms_px:.3g} px (ratio {r.ratio:.2f}, p = "
+                     f"{r.p_value:.2g})")
+        else:
+            line += " (no covariance in the files: no prediction)"
+        click.echo(line + f"; aligning rotation {out['rotation_deg']:.3g} deg")
+        if plot_path:
+            click.echo(f"wrote {plot_path}", err=True)
