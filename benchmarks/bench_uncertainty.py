@@ -24,6 +24,8 @@ Usage::
     python benchmarks/bench_uncertainty.py                          # 1000 trials, at infinity and 1000 mm
     python benchmarks/bench_uncertainty.py --trials 200 --quick
     python benchmarks/bench_uncertainty.py --crossval --seeds 20 --noises 0.1,0.25
+    python benchmarks/bench_uncertainty.py --crossval --truth opencv5 --seeds 40 --noises 0.2
+    python benchmarks/bench_uncertainty.py --next-view
     python benchmarks/bench_uncertainty.py --json out.json
 """
 
@@ -122,8 +124,12 @@ def ratio_table(grid_ratio) -> str:
     return "\n".join([head, sep] + rows)
 
 
-def crossval_seeds(seeds=20, noise=0.1, views=20, fits=("radial1", "opencv8"), log=print):
-    """Cross-validation verdicts over seeds (module docstring); returns a dict."""
+def crossval_seeds(seeds=20, noise=0.1, views=20, fits=("radial1", "opencv8"), truth_name="opencv8", log=print):
+    """Cross-validation verdicts over seeds (module docstring); returns a dict.
+
+    ``truth_name="opencv5"``: the benchmark's opencv5 camera instead, fitted with opencv5 (k3 fixed,
+    the right model: the false-alarm rate and mean(ratio²) of the null).
+    """
     from sightline.calibrate.crossval import cross_validate
     from sightline.models import CameraModel
     from sightline.synth import random_views, synthetic_observations
@@ -131,14 +137,16 @@ def crossval_seeds(seeds=20, noise=0.1, views=20, fits=("radial1", "opencv8"), l
 
     truth = CameraModel.create("opencv8", (640, 480), fx=520.0, fy=522.0, cx=322.5, cy=236.0, k1=-0.3, k2=0.12,
                                p1=0.001, p2=-0.0008, k3=-0.02, k4=0.05, k5=0.0, k6=0.0)
-    tgt = Checkerboard(9, 6, 30.0)
     expect = {"radial1": "model-error", "opencv8": "consistent"}
+    if truth_name == "opencv5":
+        truth, expect = true_camera(), {"radial1": "model-error", "opencv5": "consistent"}
+    tgt = Checkerboard(9, 6, 30.0)
     rows = []
     t0 = time.perf_counter()
     for s in range(seeds):
         obs, _ = synthetic_observations(truth, tgt, random_views(truth, tgt, views, s), noise=noise, seed=1000 + s)
         for m in fits:
-            cv = cross_validate(obs, m)
+            cv = cross_validate(obs, m, fix=("k3",) if m == "opencv5" else ())
             rows.append({"seed": s, "model": m, "verdict": cv.verdict, "ratio": cv.ratio, "p_value": cv.p_value,
                          "diff_rms_px": cv.diff_rms_px, "expected_rms_px": cv.expected_rms_px,
                          "noise_px": cv.noise_px, "residual_sigma_ratio": cv.residual_sigma_ratio,
@@ -149,11 +157,56 @@ def crossval_seeds(seeds=20, noise=0.1, views=20, fits=("radial1", "opencv8"), l
         rs = [r for r in rows if r["model"] == m]
         summary[m] = {"right": sum(r["verdict"] == r["expected"] for r in rs), "of": len(rs),
                       "verdicts": {v: sum(r["verdict"] == v for r in rs) for v in {r["verdict"] for r in rs}},
-                      "median_ratio": float(np.median([r["ratio"] for r in rs if r["ratio"] is not None]))}
+                      "median_ratio": float(np.median([r["ratio"] for r in rs if r["ratio"] is not None])),
+                      "mean_ratio_sq": float(np.mean([r["ratio"] ** 2 for r in rs if r["ratio"] is not None]))}
         log(f"noise {noise} px, {m}: {summary[m]['right']}/{summary[m]['of']} as expected ({expect.get(m)}); "
-            f"verdicts {summary[m]['verdicts']}, median ratio {summary[m]['median_ratio']:.2f}")
-    return {"noise_px": noise, "views": views, "seeds": seeds, "rows": rows, "summary": summary,
+            f"verdicts {summary[m]['verdicts']}, median ratio {summary[m]['median_ratio']:.2f}, "
+            f"mean ratio² {summary[m]['mean_ratio_sq']:.2f}")
+    return {"truth": truth_name, "noise_px": noise, "views": views, "seeds": seeds, "rows": rows, "summary": summary,
             "seconds": elapsed}
+
+
+def next_view_benchmark(n_new=3, sigma=0.2, n_random=10, seed=7, log=print):
+    """Suggested views vs random well-spread views (``--next-view``).
+
+    Start: the 5 of 40 random views (:func:`sightline.synth.random_views`) whose boards are nearest
+    the image centre, calibrated from noisy corners. Add ``n_new`` views suggested by
+    :func:`sightline.calibrate.nextview.next_views`, or ``n_new`` random well-spread views
+    (``n_random`` draws); simulate their noisy corners through the truth, recalibrate on all views
+    and measure the worst-cell projection std at infinity (16 × 12 cells, noise ``sigma``).
+    """
+    from sightline.calibrate.nextview import next_views
+    from sightline.synth import random_views, synthetic_observations
+    from sightline.targets import Checkerboard
+
+    cam, tgt = true_camera(), Checkerboard(9, 6, 30.0)
+    pool = random_views(cam, tgt, 40, seed)
+    centre = np.array([(cam.image_size[0] - 1) / 2, (cam.image_size[1] - 1) / 2])
+    dist = [np.linalg.norm(cam.project(tgt.points().mean(0), r, t) - centre) for r, t in pool]
+    start = [pool[i] for i in np.argsort(dist)[:5]]
+    rng = np.random.default_rng(seed + 1)
+
+    def worst(poses):
+        obs, _ = synthetic_observations(cam, tgt, poses, noise=sigma, seed=rng)
+        cal = calibrate_camera(obs, "opencv5", fix=("k3",))
+        _, st = U.projection_uncertainty(cal, None, (16, 12), sigma=sigma)
+        return st["max_px"], st["median_px"], cal
+
+    w0, m0, cal0 = worst(start)
+    t0 = time.perf_counter()
+    cur, sug = next_views(cal0, tgt, n_new)
+    t_suggest = time.perf_counter() - t0
+    ws, ms, _ = worst(start + [(s.candidate.rvec, s.candidate.tvec) for s in sug])
+    rand = [worst(start + random_views(cam, tgt, n_new, 100 + k))[:2] for k in range(n_random)]
+    rw = [r[0] for r in rand]
+    out = {"start_views": 5, "new_views": n_new, "sigma_px": sigma, "start_max_px": w0, "start_median_px": m0,
+           "predicted_max_px_after": sug[-1].max_px, "suggested_max_px": ws, "suggested_median_px": ms,
+           "random_max_px": rw, "random_max_px_median": float(np.median(rw)), "random_max_px_best": float(min(rw)),
+           "suggest_seconds": t_suggest, "suggestions": [s.to_dict() for s in sug]}
+    log(f"worst-cell std at infinity: start {w0:.3f} px; +{n_new} suggested {ws:.3f} px (predicted "
+        f"{sug[-1].max_px:.3f}); +{n_new} random: median {np.median(rw):.3f}, best {min(rw):.3f} of {n_random} "
+        f"draws; suggesting took {t_suggest:.1f} s")
+    return out
 
 
 def main(argv=None):
@@ -167,11 +220,16 @@ def main(argv=None):
     ap.add_argument("--crossval", action="store_true", help="run the cross-validation seeds instead")
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--noises", default="0.1,0.25")
+    ap.add_argument("--truth", choices=["opencv8", "opencv5"], default="opencv8")
+    ap.add_argument("--next-view", action="store_true", help="suggested vs random views instead")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     out = {"machine": machine()}
-    if a.crossval:
-        out["crossval"] = [crossval_seeds(a.seeds, float(n)) for n in a.noises.split(",")]
+    if a.next_view:
+        out["next_view"] = [next_view_benchmark(seed=s) for s in (7, 8, 9)]
+    elif a.crossval:
+        fits = ("radial1", "opencv5") if a.truth == "opencv5" else ("radial1", "opencv8")
+        out["crossval"] = [crossval_seeds(a.seeds, float(n), fits=fits, truth_name=a.truth) for n in a.noises.split(",")]
     else:
         ds = ["inf"] if a.quick else a.distances.split(",")
         out["monte_carlo"] = []
