@@ -175,3 +175,61 @@ def test_cli_uncertainty_bad_input(tmp_path, capsys):
         assert main(args) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("error: ")
+
+
+# ------------------------------------------------------------------------------------------ next view
+def test_augmented_solve_is_the_solve_with_the_view_added():
+    from sightline.calibrate.nextview import Candidate, augmented
+
+    obs, rv, tv, clean = _scene(12, 4)
+
+    def solve(n):
+        sc = U.solve_covariance(calibrate_camera(_obs(clean[:n]), "opencv5", fix=("k3",)))
+        return U.SolveCovariance(sc.model, sc.names, sc.covariance, sc.rvecs, sc.tvecs, sc.gain, sc.conditional,
+                                 max(sc.sigma, 1e-300)).scaled(0.2)
+
+    s8, s12 = solve(8), solve(12)
+    aug = augmented(s8, TARGET, [Candidate(rv[k], tv[k], np.zeros(2), 0.0, 0.0, 0.0) for k in range(8, 12)])
+    np.testing.assert_allclose(aug.covariance, s12.covariance, rtol=1e-6, atol=1e-9 * np.abs(s12.covariance).max())
+    a, _ = U.projection_uncertainty(aug, None, (6, 4))
+    b, _ = U.projection_uncertainty(s12, None, (6, 4))
+    np.testing.assert_allclose(a, b, rtol=1e-6)
+
+
+def test_next_views_beat_random_views():
+    from sightline.calibrate.nextview import next_views
+
+    pool = random_views(CAM, TARGET, 30, 7)
+    centre = np.array([319.5, 239.5])
+    near = np.argsort([np.linalg.norm(CAM.project(TARGET.points().mean(0), r, t) - centre) for r, t in pool])[:5]
+    start = [pool[i] for i in near]
+    o, _ = synthetic_observations(CAM, TARGET, start, noise=0.2, seed=8)
+    cal = calibrate_camera(o, "opencv5", fix=("k3",))
+    current, sug = next_views(cal, TARGET, 2, grid=(8, 6))
+    assert len(sug) == 2 and sug[1].max_px < sug[0].max_px < current[0]
+
+    def worst_after(extra, seed):
+        oo, _ = synthetic_observations(CAM, TARGET, start + extra, noise=0.2, seed=seed)
+        return U.projection_uncertainty(calibrate_camera(oo, "opencv5", fix=("k3",)), None, (8, 6), sigma=0.2)[1][
+            "max_px"]
+
+    suggested = worst_after([(s.candidate.rvec, s.candidate.tvec) for s in sug], 9)
+    randoms = [worst_after(random_views(CAM, TARGET, 2, 50 + k), 9) for k in range(4)]
+    assert suggested < min(randoms), (suggested, randoms)
+
+
+def test_cli_next_view(tmp_path, capsys):
+    obs_path, cam = _calibrated_file(tmp_path)
+    capsys.readouterr()
+    assert main(["next-view", str(cam), str(obs_path), "-n", "1", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert len(d["suggestions"]) == 1 and d["suggestions"][0]["max_px_after"] < d["current_max_px"]
+    # observations of another image size: mismatched
+    o, _ = synthetic_observations(CAM.replace(image_size=(800, 600)), TARGET,
+                                  random_views(CAM.replace(image_size=(800, 600)), TARGET, 4, 1), seed=1)
+    from sightline.io import write_observations
+
+    other = write_observations(tmp_path / "other.json", o) or tmp_path / "other.json"
+    assert main(["next-view", str(cam), str(other)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ")

@@ -1,4 +1,5 @@
-"""Verbs on the quality of a calibration: ``sightline uncertainty`` and ``sightline diff``, and the
+"""Verbs on the quality of a calibration: ``sightline uncertainty``, ``sightline diff`` and
+``sightline next-view``, and the
 ``calibrate --cross-validate`` summary (:func:`cross_validation_summary`, called from ``calibrate``).
 
 Heavy imports happen inside the commands (``sightline --help`` stays fast).
@@ -97,7 +98,7 @@ def format_cross_validation(d: dict) -> str:
 
 
 def register(cli) -> None:
-    """Add ``uncertainty`` and ``diff``."""
+    """Add ``uncertainty``, ``diff`` and ``next-view``."""
 
     @cli.command("uncertainty")
     @click.argument("camera", type=click.Path(dir_okay=False))
@@ -196,3 +197,49 @@ def register(cli) -> None:
         click.echo(line + f"; aligning rotation {out['rotation_deg']:.3g} deg")
         if plot_path:
             click.echo(f"wrote {plot_path}", err=True)
+
+    @cli.command("next-view")
+    @click.argument("camera", type=click.Path(dir_okay=False))
+    @click.argument("observations", type=click.Path(dir_okay=False))
+    @click.option("-n", "--views", "n_views", type=click.IntRange(1, 20), default=3, show_default=True,
+                  help="How many board placements to suggest.")
+    @click.option("--distance", default=None,
+                  help="Range of the points of the uncertainty, target units (mm); default: infinity.")
+    @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
+    def next_view(camera, observations, n_views, distance, as_json):
+        """Board placements (where in the image, which tilt, which distance) that most lower the worst
+        projection uncertainty of CAMERA.json, simulated through its solve; OBSERVATIONS.json is what it
+        was calibrated from (the board, and a check that the two belong together)."""
+        from sightline.calibrate.crossval import CalibrationMismatchError
+        from sightline.calibrate.nextview import next_views
+        from sightline.io import read_camera, read_observations
+
+        d = _distance(distance)
+        cf = read_camera(camera)
+        obs = read_observations(observations)
+        if tuple(obs.image_size) != tuple(cf.model.image_size):
+            raise CalibrationMismatchError(f"{observations} is of {obs.image_size[0]}x{obs.image_size[1]} images but "
+                                           f"{camera} of {cf.model.image_size[0]}x{cf.model.image_size[1]}")
+        names = {v.name for v in obs.views}
+        missing = [v.name for v in cf.views if v.name not in names]
+        if missing:
+            raise CalibrationMismatchError(f"{camera} was calibrated from views not in {observations} (e.g. "
+                                           f"{missing[0]!r}); give the observations it was calibrated from")
+        tgt = cf.extra.get("target")
+        if isinstance(tgt, dict) and tgt != obs.target.to_dict():
+            raise CalibrationMismatchError(f"{camera} was calibrated with target {tgt} but {observations} has "
+                                           f"{obs.target.to_dict()}")
+        current, sug = next_views(cf, obs.target, n_views, d)
+        out = {"camera": camera, "distance": d, "current_max_px": current[0], "current_median_px": current[1],
+               "suggestions": [s.to_dict() for s in sug]}
+        if as_json:
+            click.echo(json.dumps(out, indent=2))
+            return
+        w, h = cf.model.image_size
+        click.echo(f"worst projection std now {current[0]:.3g} px (median {current[1]:.3g} px); capture next:")
+        for i, s in enumerate(sug, 1):
+            c = s.candidate
+            where = f"board centre at ({c.pixel[0]:.0f}, {c.pixel[1]:.0f}) px of {w}x{h}"
+            tilt = "facing the camera" if c.tilt_deg == 0 else f"tilted {c.tilt_deg:g} deg about axis {c.axis_deg:g} deg"
+            click.echo(f"  {i}. {where}, {tilt}, at depth {c.depth:.0f} -> worst {s.max_px:.3g} px, median "
+                       f"{s.median_px:.3g} px")
