@@ -292,21 +292,23 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
             _warn(f"{name}: {reason}; skipped")
     _write_calibration(output, cal, obs.target)
     xval = None
-    if cross_validate:                              # sightline.verbs.quality (issue 16)
-        from sightline.verbs.quality import cross_validation_summary, format_cross_validation
+    if cross_validate or report_dir:                # sightline.verbs.quality (issue 16); the report shows it too
+        from sightline.verbs.quality import cross_validation_result, format_cross_validation
 
-        xval = cross_validation_summary(obs, cal, model_name, _parse_list(fix), _parse_list(free), loss, loss_scale)
+        xval = cross_validation_result(obs, cal, model_name, _parse_list(fix), _parse_list(free), loss, loss_scale)
     plots = []
     if report_dir:
+        from sightline.report.html import write_html_report
         from sightline.report.plots import write_calibration_report
 
         plots = [str(p) for p in write_calibration_report(cal, report_dir)]
+        plots.append(str(write_html_report(report_dir, cal, xval)))
     if as_json:
         d = cal.summary()
         d["output"] = output
         d["report"] = plots
-        if xval is not None:
-            d["cross_validation"] = xval
+        if cross_validate:
+            d["cross_validation"] = xval.to_dict()
         click.echo(json.dumps(d, indent=2))
         return
     click.echo(f"{cal.model.name}: rms {cal.rms:.4f} px over {len(cal.view_names)} views"
@@ -316,8 +318,8 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
             click.echo(f"  {name:>5} = {cal.model.get(name):.6g}  (fixed)")
         else:
             click.echo(f"  {name:>5} = {cal.model.get(name):.6g} ± {cal.std[name]:.2g}")
-    if xval is not None:
-        click.echo(format_cross_validation(xval))
+    if cross_validate:
+        click.echo(format_cross_validation(xval.to_dict()))
     click.echo(f"wrote {output}" + (f" and {len(plots)} plots in {report_dir}" if plots else ""), err=True)
 
 

@@ -1,6 +1,7 @@
 """Verbs on the quality of a calibration: ``sightline uncertainty``, ``sightline diff`` and
 ``sightline next-view``, and the
-``calibrate --cross-validate`` summary (:func:`cross_validation_summary`, called from ``calibrate``).
+``calibrate --cross-validate`` / ``--report`` cross-validation (:func:`cross_validation_result`, called from
+``calibrate``).
 
 Heavy imports happen inside the commands (``sightline --help`` stays fast).
 """
@@ -61,8 +62,8 @@ def _noise(text, solve):
     return v
 
 
-def cross_validation_summary(obs, cal, model_name, fix, free, loss, loss_scale) -> dict:
-    """Run :func:`sightline.calibrate.crossval.cross_validate` for ``calibrate --cross-validate``.
+def cross_validation_result(obs, cal, model_name, fix, free, loss, loss_scale):
+    """Run :func:`sightline.calibrate.crossval.cross_validate` for ``calibrate --cross-validate`` / ``--report``.
 
     Parameters
     ----------
@@ -72,12 +73,12 @@ def cross_validation_summary(obs, cal, model_name, fix, free, loss, loss_scale) 
 
     Returns
     -------
-    dict
-        The ``cross_validation`` JSON entry.
+    CrossValidation
+        ``.to_dict()`` is the ``cross_validation`` JSON entry.
     """
     from sightline.calibrate.crossval import cross_validate
 
-    return cross_validate(obs, model_name, fix=fix, free=free, loss=loss, loss_scale=loss_scale, full=cal).to_dict()
+    return cross_validate(obs, model_name, fix=fix, free=free, loss=loss, loss_scale=loss_scale, full=cal)
 
 
 def format_cross_validation(d: dict) -> str:
@@ -85,7 +86,7 @@ def format_cross_validation(d: dict) -> str:
 
     Parameters
     ----------
-    d : dict from :func:`cross_validation_summary`
+    d : dict, ``CrossValidation.to_dict()``
 
     Returns
     -------
