@@ -108,3 +108,19 @@ def test_page_in_a_real_browser(tmp_path, calibrated):
     res, console = _load(browser, tmp_path, "bad.html")
     assert res["images"] == 1 and res["loaded"] == 0
     assert any("undefined_function" in ln for ln in console), console
+
+
+def test_cli_report_writes_index_html(tmp_path, capsys):
+    from sightline.cli import main
+    from sightline.io import write_observations
+
+    obs, _ = synthetic_observations(CAM, TARGET, random_views(CAM, TARGET, 10, 4), noise=0.2, seed=5)
+    p = write_observations(tmp_path / "obs.json", obs) or tmp_path / "obs.json"
+    rep = tmp_path / "rep"
+    assert main(["calibrate", str(p), "--fix", "k3", "-o", str(tmp_path / "c.json"), "--report", str(rep),
+                 "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert str(rep / "index.html") in d["report"] and "cross_validation" not in d
+    page = (rep / "index.html").read_text()
+    assert "Verdict: <span" in page and page.count("data:image/png;base64,") == 7
+    assert np.all([(rep / n).exists() for n in ("residual_scatter.png", "per_view_rms.png", "residual_vectors.png")])
