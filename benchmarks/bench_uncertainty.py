@@ -95,7 +95,8 @@ def monte_carlo(views=12, sigma=0.3, trials=1000, distance=None, grid=(8, 6), se
         mc = U.std_of_covariance(C_mc, how)
         ratio = (mc / pred).reshape(grid[1], grid[0])
         ratio_first = (mc / U.std_of_covariance(first, how)).reshape(grid[1], grid[0])
-        out[how] = {"predicted_px": pred.reshape(grid[1], grid[0]).tolist(), "mc_px": mc.reshape(grid[1], grid[0]).tolist(),
+        out[how] = {"predicted_px": pred.reshape(grid[1], grid[0]).tolist(),
+                    "mc_px": mc.reshape(grid[1], grid[0]).tolist(),
                     "ratio": ratio.tolist(), "ratio_min": float(ratio.min()), "ratio_median": float(np.median(ratio)),
                     "ratio_max": float(ratio.max()), "within_10pct": bool(np.all(np.abs(ratio - 1) <= 0.10)),
                     "ratio_first_trial_min": float(ratio_first.min()),
@@ -229,7 +230,8 @@ def main(argv=None):
         out["next_view"] = [next_view_benchmark(seed=s) for s in (7, 8, 9)]
     elif a.crossval:
         fits = ("radial1", "opencv5") if a.truth == "opencv5" else ("radial1", "opencv8")
-        out["crossval"] = [crossval_seeds(a.seeds, float(n), fits=fits, truth_name=a.truth) for n in a.noises.split(",")]
+        out["crossval"] = [crossval_seeds(a.seeds, float(n), fits=fits, truth_name=a.truth)
+                           for n in a.noises.split(",")]
     else:
         ds = ["inf"] if a.quick else a.distances.split(",")
         out["monte_carlo"] = []

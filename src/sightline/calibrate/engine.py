@@ -25,7 +25,10 @@ observation (``row_dim`` rows form one observation, e.g. the u and v of a point)
 
 Uncertainty: with ``σ̂² = Σ r² / (m − n_free)`` the covariance of the free parameters is
 ``σ̂² (JᵀJ)⁻¹`` at the solution; the result holds the covariance of the free global parameters
-and the standard deviations of every parameter (0 for frozen ones).
+and the standard deviations of every parameter (0 for frozen ones). On the Schur path it also
+keeps the exact factors of the joint covariance (``item_gain``, ``item_conditional``): with them
+and the global covariance, the covariance of any function of globals and items follows without
+forming the full matrix (:mod:`sightline.calibrate.uncertainty`).
 """
 
 from __future__ import annotations

@@ -26,7 +26,7 @@ patch of neighbouring corners of one view it fits a bivariate quartic in the gri
 image of a smooth lens and a flat board is smooth at the scale of a few squares) and takes the
 residual variance per degree of freedom. Noise-free projections through a strongly distorted
 opencv5 camera (k1 = −0.28) give 0.002 px; the OpenCV left set gives 0.047 px where the opencv5
-fit's σ̂ is 0.11 px.
+fit's σ̂ is 0.117 px.
 """
 
 from __future__ import annotations

@@ -242,6 +242,7 @@ def register(cli) -> None:
             c = s.candidate
             again = any(o.candidate is c for o in sug[:i - 1])
             where = f"board centre at ({c.pixel[0]:.0f}, {c.pixel[1]:.0f}) px of {w}x{h}"
-            tilt = "facing the camera" if c.tilt_deg == 0 else f"tilted {c.tilt_deg:g} deg about axis {c.axis_deg:g} deg"
+            tilt = ("facing the camera" if c.tilt_deg == 0
+                    else f"tilted {c.tilt_deg:g} deg about axis {c.axis_deg:g} deg")
             click.echo(f"  {i}. {where}, {tilt}, at depth {c.depth:.0f}{' (the same placement again)' if again else ''}"
                        f" -> worst {s.max_px:.3g} px, median {s.median_px:.3g} px")
