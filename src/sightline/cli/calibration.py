@@ -68,8 +68,11 @@ def detect(images, target_spec, output, refine, as_json):
                    "(stepwise, default), the paper's steps only (paper), or one joint solve.")
 @click.option("--tilt-guess-deg", nargs=2, type=float, default=(0.0, 0.0), show_default=True,
               help="With --model scheimpflug: data-sheet sensor tilt alpha_s beta_s, degrees.")
+@click.option("--cross-validate", "cross_validate", is_flag=True,
+              help="Also calibrate two interleaved halves of the views and test their difference against the "
+                   "measured corner noise (verdict consistent / model-error / too-few-views).")
 def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refine, output, report_dir, as_json,
-              strategy=None, tilt_guess_deg=(0.0, 0.0)):
+              strategy=None, tilt_guess_deg=(0.0, 0.0), cross_validate=False):
     """Calibrate a camera from IMAGES... or one OBSERVATIONS.json."""
     from sightline.calibrate import calibrate_camera
     from sightline.errors import SightlineError
@@ -101,7 +104,7 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
         from sightline.cli.scheimpflug import calibrate_scheimpflug_verb
 
         ignored = [o for o, given in (("--fix", fix), ("--free", free), ("--loss", loss != "linear"),
-                                      ("--report", report_dir)) if given]
+                                      ("--report", report_dir), ("--cross-validate", cross_validate)) if given]
         if ignored:                                 # the strategies choose their own steps: say so, don't ignore
             raise SightlineError(f"{', '.join(ignored)} {'does' if len(ignored) == 1 else 'do'} not apply to --model "
                                  "scheimpflug (its --strategy "
@@ -118,15 +121,24 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
         if (name, reason) not in obs.rejected:
             warn(f"{name}: {reason}; skipped")
     write_calibration(output, cal, obs.target)
+    xval = None
+    if cross_validate or report_dir:                # sightline.cli.quality (issue 16); the report shows it too
+        from sightline.cli.quality import cross_validation_result
+
+        xval = cross_validation_result(obs, cal, model_name, parse_list(fix), parse_list(free), loss, loss_scale)
     plots = []
     if report_dir:
+        from sightline.report.html import write_html_report
         from sightline.report.plots import write_calibration_report
 
         plots = [str(p) for p in write_calibration_report(cal, report_dir)]
+        plots.append(str(write_html_report(report_dir, cal, xval)))
     if as_json:
         d = cal.summary()
         d["output"] = output
         d["report"] = plots
+        if cross_validate:
+            d["cross_validation"] = xval.to_dict()
         click.echo(json.dumps(d, indent=2))
         return
     click.echo(f"{cal.model.name}: rms {cal.rms:.4f} px over {len(cal.view_names)} views"
@@ -136,6 +148,10 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
             click.echo(f"  {name:>5} = {cal.model.get(name):.6g}  (fixed)")
         else:
             click.echo(f"  {name:>5} = {cal.model.get(name):.6g} ± {cal.std[name]:.2g}")
+    if cross_validate:
+        from sightline.cli.quality import format_cross_validation
+
+        click.echo(format_cross_validation(xval.to_dict()))
     click.echo(f"wrote {output}" + (f" and {len(plots)} plots in {report_dir}" if plots else ""), err=True)
 
 
