@@ -53,8 +53,8 @@ def test_dense_small_dots_are_not_pulled_by_their_neighbours():
 
     cam = four_camera_rig().cameras[0]
     tg = DotGrid(21, 21, 1.0, 0.5)
-    det = detect_dots(render_target(cam.model, cam.rvec, cam.tvec, tg, supersample=3, blur=0.8), tg)
-    _, tp = true_pixels(cam.model, cam.rvec, cam.tvec, tg)
+    det = detect_dots(render_target(cam.model, cam.cam_from_world.rvec, cam.cam_from_world.t, tg, supersample=3, blur=0.8), tg)
+    _, tp = true_pixels(cam.model, cam.cam_from_world.rvec, cam.cam_from_world.t, tg)
     j = np.linalg.norm(tp[:, None] - det.pixels[None], axis=-1).argmin(1)
     err = np.linalg.norm(det.pixels[j] - tp, axis=1)
     assert len(set(j)) == tg.n_features

@@ -9,6 +9,7 @@ import pytest
 from sightline.detect.fringe import (CaptureError, PatternSet, decode, gray_decode_bits, gray_encode, response_curve,
                                      validate_frames)
 from sightline.errors import DegenerateGeometryError, ImageReadError, SightlineError
+from sightline.geometry import Pose
 from sightline.measure.triangulate import correspondences, scan_cloud, triangulate
 from sightline.synth import fringe as sf
 
@@ -169,7 +170,7 @@ def test_noise_free_plane_triangulates_exactly(unit, patterns):
     assert cloud.mean_residual < 1e-4                             # < 0.1 µm
     # the triangulated point is the projector ray's point: its projection is the cell center
     P = unit.projector
-    q = P.model.project(cloud.points, P.rvec, P.tvec)
+    q = P.project(cloud.points)
     assert np.abs(q - cloud.proj).max() < 0.01
 
 
@@ -188,7 +189,8 @@ def test_refine_rig_recovers_perturbed_extrinsics(unit, patterns, step_noisy):
     decs = [decode(i, patterns) for i in step_noisy.images]
     corr = correspondences(decs, PROJ)
     rng = np.random.default_rng(0)
-    bad = [(c.model, c.rvec + (rng.normal(0, 3e-4, 3) if k else 0), c.tvec + (rng.normal(0, 0.03, 3) if k else 0))
+    bad = [c.with_pose(Pose.from_rvec(c.cam_from_world.rvec + (rng.normal(0, 3e-4, 3) if k else 0),
+                                      c.cam_from_world.t + (rng.normal(0, 0.03, 3) if k else 0)))
            for k, c in enumerate(unit.cameras)]
     res = refine_rig(bad, corr.pixels, max_points=2000)
     truth = refine_rig(unit.cameras, corr.pixels, max_points=2000)
@@ -208,24 +210,24 @@ def test_projector_calibration_recovers_the_projector(unit, patterns, step_exact
     pc = calibrate_projector(cloud.points, cloud.proj, PROJ)
     assert pc.rms < 0.01
     P = unit.projector
-    q = pc.model.project(cloud.points, pc.rvec, pc.tvec)
-    q_true = P.model.project(cloud.points, P.rvec, P.tvec)
+    q = pc.projector.project(cloud.points)
+    q_true = P.project(cloud.points)
     assert np.abs(q - q_true).max() < 0.05
     # DLT + RQ on exact pinhole data give the camera back
     from sightline.models import CameraModel
 
     m = CameraModel.create("pinhole", PROJ, fx=1000, fy=990, cx=250, cy=150, skew=2.0)
     X = np.random.default_rng(1).uniform([-20, -20, -10], [20, 20, 10], (60, 3))
-    uv = m.project(X, P.rvec, P.tvec)
+    uv = m.project(X, P.cam_from_world.rvec, P.cam_from_world.t)
     K, R, t = decompose_projection(dlt(X, uv), X)
     np.testing.assert_allclose(K, m.K, rtol=1e-6, atol=1e-5)
-    np.testing.assert_allclose(t, P.tvec, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(t, P.cam_from_world.t, rtol=1e-6, atol=1e-6)
     with pytest.raises(DegenerateGeometryError, match="coplanar"):
         dlt(X * [1, 1, 0], uv)
     with pytest.raises(DegenerateGeometryError, match="at least 6"):
         dlt(X[:5], uv[:5])
     # the projector ray joins the bundle
-    c2 = triangulate(corr, unit.cameras, projector=(pc.model, pc.rvec, pc.tvec))
+    c2 = triangulate(corr, unit.cameras, projector=pc.projector)
     assert c2.uses_projector and c2.distances.shape[1] == 5 and c2.mean_residual < 1e-3
 
 

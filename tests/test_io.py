@@ -559,3 +559,30 @@ def test_exports_refuse_models_outside_opencv(tmp_path, monkeypatch):
         with pytest.raises(ExportError, match=f"x-nocv has a projection OpenCV does not compute.*{fmt}"):
             export_camera(nocv, fmt, tmp_path / "out")
     assert not (tmp_path / "out").exists()
+
+
+def test_rig_file_projector_key_written_right_and_old_key_read(tmp_path):
+    """The projector's pose is projector <- world: written as R_proj_world / t_proj_world; the older
+    R_cam_world / t_cam_world spelling of the projector entry is still read."""
+    from sightline.geometry import Pose
+    from sightline.io.rig_file import read_projector, read_rig, write_rig
+    from sightline.models import CameraModel, PosedCamera
+
+    m = CameraModel.create("pinhole", (64, 48), fx=100, fy=100)
+    cam = PosedCamera(m, Pose.from_rvec([0.1, -0.2, 0.05], [1.0, 2.0, 300.0]), "camA")
+    proj = PosedCamera(m, Pose.from_rvec([0.0, 0.3, 0.0], [-5.0, 0.0, 250.0]), "projector")
+    path = write_rig(tmp_path / "r.json", [cam], projector=proj)
+    doc = json.loads(path.read_text())
+    assert set(doc["projector"]) >= {"R_proj_world", "t_proj_world"} and "R_cam_world" not in doc["projector"]
+    assert doc["cameras"][0]["R_cam_world"] == cam.cam_from_world.R.tolist()
+    (back,) = read_rig(path)
+    assert back.name == "camA" and back.cam_from_world.allclose(cam.cam_from_world, atol=1e-15)
+    assert read_projector(path).cam_from_world.allclose(proj.cam_from_world, atol=1e-15)
+    p = doc["projector"]
+    p["R_cam_world"], p["t_cam_world"] = p.pop("R_proj_world"), p.pop("t_proj_world")
+    (tmp_path / "old.json").write_text(json.dumps(doc))
+    old = read_projector(tmp_path / "old.json")
+    assert old.name == "projector" and old.cam_from_world.allclose(proj.cam_from_world, atol=1e-15)
+    del doc["projector"]
+    (tmp_path / "none.json").write_text(json.dumps(doc))
+    assert read_projector(tmp_path / "none.json") is None

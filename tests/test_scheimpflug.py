@@ -79,7 +79,7 @@ def test_perpendicular_plane_distortion_is_the_correction():
 def test_rig_satisfies_the_scheimpflug_condition(rig):
     """Table points imaged by the thin lens land on the model's sensor plane."""
     c = rig.cameras[1]
-    R, t = c.R_cam_world, c.tvec
+    R, t = c.cam_from_world.R, c.cam_from_world.t
     a, b, v = scheimpflug_tilt(R, t, 16.0, rig.look_at, [0, 0, 1.0])
     assert abs(np.degrees(np.hypot(a, b)) - np.degrees(np.arctan(0.087 * np.tan(np.radians(30))))) < 0.05
     n = np.array([np.sin(b), -np.sin(a) * np.cos(b), np.cos(a) * np.cos(b)])
@@ -114,7 +114,7 @@ def _render_case(principal_point_offsets_px):
     poses = calibration_poses(rig, 1, 40, seed=10)
     obs, rejected = rendered_observations(cam.model, poses, rig.target, cam.name, seed=11, workers=2,
                                           supersample=SUPERSAMPLE)
-    wobs, wrej = rendered_observations(cam.model, [(cam.rvec, cam.tvec)], rig.target, "world", seed=99,
+    wobs, wrej = rendered_observations(cam.model, [(cam.cam_from_world.rvec, cam.cam_from_world.t)], rig.target, "world", seed=99,
                                        supersample=SUPERSAMPLE)
     assert not wrej
     guess = (np.radians(3), 0.0)
@@ -251,12 +251,12 @@ def test_world_frame(rig):
     rng = np.random.default_rng(4)
     views = []
     for c in rig.cameras:
-        ids, tp = true_pixels(c.model, c.rvec, c.tvec, rig.target)
+        ids, tp = true_pixels(c.model, c.cam_from_world.rvec, c.cam_from_world.t, rig.target)
         views.append(View(c.name, ids, tp + rng.normal(0, 0.02, tp.shape)))
     res = calibrate_rig([c.model for c in rig.cameras], views, rig.target, [c.name for c in rig.cameras])
     for c, t in zip(res.cameras, rig.cameras):
         assert np.linalg.norm(c.center - t.center) < 0.05
-        np.testing.assert_allclose(c.R_world_cam @ c.R_cam_world, np.eye(3), atol=1e-12)
+        np.testing.assert_allclose(c.world_from_cam.R @ c.cam_from_world.R, np.eye(3), atol=1e-12)
     with pytest.raises(SightlineError, match="4 cameras but 3 world views"):
         calibrate_rig([c.model for c in rig.cameras], views[:3], rig.target)
     with pytest.raises(DegenerateGeometryError, match="at least 4 target points"):
@@ -267,7 +267,7 @@ def test_rig_file_round_trip(rig, tmp_path):
     from sightline.errors import FileFormatError
     from sightline.io.rig_file import read_rig, write_rig
 
-    views = [View(c.name, *true_pixels(c.model, c.rvec, c.tvec, rig.target)) for c in rig.cameras]
+    views = [View(c.name, *true_pixels(c.model, c.cam_from_world.rvec, c.cam_from_world.t, rig.target)) for c in rig.cameras]
     res = calibrate_rig([c.model for c in rig.cameras], views, rig.target, [c.name for c in rig.cameras])
     p = write_rig(tmp_path / "rig.json", res)
     back = read_rig(p)
@@ -313,7 +313,7 @@ def test_cli_calibrate_and_rig(rig, tmp_path):
         write_camera(tmp_path / f"{c.name}.json", c.model)
         cv2.imwrite(str(tmp_path / f"{c.name}.png"), img)
         det = detect_dots(img, rig.target)
-        _, tp = true_pixels(c.model, c.rvec, c.tvec, rig.target)
+        _, tp = true_pixels(c.model, c.cam_from_world.rvec, c.cam_from_world.t, rig.target)
         turns.append(min(range(4), key=lambda k: np.abs(det.pixels[np.argsort(turn_ids(rig.target, det.ids, k))]
                                                         - tp).max()))
         cams.append(str(tmp_path / f"{c.name}.json"))

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from sightline.geometry import closest_point_to_rays
+from sightline.geometry import Pose, closest_point_to_rays
 from sightline.measure.triangulate import RayTable, closest_points_to_rays
-from sightline.models import CameraModel
+from sightline.models import CameraModel, PosedCamera
 
 
 def test_batch_matches_single_point_version():
@@ -91,9 +91,9 @@ def test_rig_refine_jacobian_matches_central_differences():
         from sightline.synth.fringe import look_at
 
         rv, tv = look_at(C, (0, 0, 0))
-        cams.append((m, rv, tv))
+        cams.append(PosedCamera(m, Pose.from_rvec(rv, tv)))
     X = rng.normal(0, 10, (120, 3)) * [1, 1, 0.2]
-    pix = np.stack([m.project(X, rv, tv) for m, rv, tv in cams], 1) + rng.normal(0, 0.1, (120, 3, 2))
+    pix = np.stack([c.project(X) for c in cams], 1) + rng.normal(0, 0.1, (120, 3, 2))
     Problem.__init__ = spy
     try:
         rr.refine_rig(cams, pix, min_points=100)
@@ -141,7 +141,7 @@ def test_fast_bundle_matches_general_path_and_float32_close():
     unit = demo_unit((160, 120), (320, 200))
     rng = np.random.default_rng(2)
     X = rng.uniform([-5, -5, -3], [5, 5, 3], (400, 3))
-    pix = np.stack([np.asarray(c.model.project(X, c.rvec, c.tvec)) for c in unit.cameras], 1)
+    pix = np.stack([np.asarray(c.project(X)) for c in unit.cameras], 1)
     pix[::7, 1] = np.nan                                        # a missing ray now and then
     corr = Correspondences(np.arange(len(X)), np.zeros((len(X), 2)), pix, np.ones(pix.shape[:2], np.int32), 1.0)
     exact = triangulate(corr, unit.cameras, table=False)

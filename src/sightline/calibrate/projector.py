@@ -25,8 +25,8 @@ import scipy.linalg
 
 from sightline.calibrate.engine import Block, EngineResult, Problem
 from sightline.errors import DegenerateGeometryError, ShapeError
-from sightline.geometry import rotvec_from_matrix
-from sightline.models import CameraModel
+from sightline.geometry import Pose, rotvec_from_matrix
+from sightline.models import CameraModel, PosedCamera
 
 
 def _normalize(pts):
@@ -106,11 +106,16 @@ def decompose_projection(P, points=None):
 
 @dataclass
 class ProjectorCalibration:
-    """A calibrated projector: its model (``opencv5`` by default) and pose ``R_proj_world``."""
+    """A calibrated projector: its model (``opencv5`` by default) and pose projector ← world.
 
-    model: CameraModel
-    rvec: np.ndarray
-    tvec: np.ndarray
+    Parameters
+    ----------
+    projector : :class:`sightline.models.PosedCamera` named ``"projector"`` (``cam_from_world`` is
+        ``R_proj_world``, ``t_proj_world``).
+    rms, rms_steps, std, result, n_points, dlt_K : see the fields.
+    """
+
+    projector: PosedCamera
     rms: float                   #: reprojection rms of the final step (projector px)
     rms_steps: dict              #: rms after DLT, step A, step B
     std: dict                    #: parameter name -> standard deviation
@@ -118,9 +123,21 @@ class ProjectorCalibration:
     n_points: int
     dlt_K: np.ndarray            #: the DLT's intrinsic matrix (initial values)
 
+    @property
+    def model(self) -> CameraModel:
+        """The projector's model (``self.projector.model``)."""
+        return self.projector.model
+
     def to_dict(self) -> dict:
-        return {"model": self.model.to_dict(), "rvec": list(map(float, self.rvec)),
-                "tvec": list(map(float, self.tvec)), "rms_px": self.rms, "rms_steps_px": self.rms_steps,
+        """JSON-ready: model, pose (``rvec``, ``tvec`` of projector ← world), rms, per-step rms, std, DLT K.
+
+        Returns
+        -------
+        dict
+        """
+        pose = self.projector.cam_from_world
+        return {"model": self.model.to_dict(), "rvec": list(map(float, pose.rvec)),
+                "tvec": list(map(float, pose.t)), "rms_px": self.rms, "rms_steps_px": self.rms_steps,
                 "std": self.std, "n_points": self.n_points, "dlt_K": self.dlt_K.tolist()}
 
 
@@ -138,6 +155,11 @@ def calibrate_projector(points, proj_coords, image_size, *, model: str = "opencv
     fix_skew : hold the skew at 0 (the paper frees it).
     loss, loss_scale : robust loss (scale in projector px).
     max_points : use at most this many points (a seeded random subset).
+    seed : seed of that subset.
+
+    Returns
+    -------
+    :class:`ProjectorCalibration`
     """
     X = np.asarray(points, float)
     q = np.asarray(proj_coords, float)
@@ -172,7 +194,8 @@ def calibrate_projector(points, proj_coords, image_size, *, model: str = "opencv
     final = init.replace(params=resB.values["projector"])
     std = {n: float(s) for n, s in zip(names, resB.std["projector"])}
     std.update({f"pose.{c}": float(s) for c, s in zip(("rx", "ry", "rz", "tx", "ty", "tz"), resB.std["pose"])})
-    return ProjectorCalibration(model=final, rvec=resB.values["pose"][:3].copy(), tvec=resB.values["pose"][3:].copy(),
+    pose = Pose.from_rvec(resB.values["pose"][:3], resB.values["pose"][3:])
+    return ProjectorCalibration(projector=PosedCamera(final, pose, "projector"),
                                 rms=resB.rms, rms_steps={"dlt": rms_dlt, "intrinsics_pose": resA.rms,
                                                          "with_distortion": resB.rms},
                                 std=std, result=resB, n_points=len(X), dlt_K=K)

@@ -18,60 +18,96 @@ import numpy as np
 from sightline.calibrate.engine import Block, Problem
 from sightline.calibrate.zhang import homography, pose_from_homography
 from sightline.errors import DegenerateGeometryError, SightlineError
+from sightline.geometry.pose import Pose
 from sightline.geometry.rotations import matrix_from_rotvec, rotvec_from_matrix
-from sightline.models import CameraModel
-
-
-@dataclass(frozen=True)
-class RigCameraPose:
-    """One camera in the world frame."""
-
-    name: str
-    model: CameraModel
-    rvec: np.ndarray            #: R_cam_world as a rotation vector
-    tvec: np.ndarray            #: t_cam_world, mm
-    pose_std: np.ndarray        #: (6,) std of (rvec, tvec)
-    center_std: np.ndarray      #: (3,) std of the camera center, mm
-    rms: float                  #: px, on the world view
-    n_points: int
-
-    @property
-    def R_cam_world(self) -> np.ndarray:
-        return matrix_from_rotvec(self.rvec)
-
-    @property
-    def R_world_cam(self) -> np.ndarray:
-        return self.R_cam_world.T
-
-    @property
-    def center(self) -> np.ndarray:
-        """Camera center in the world, mm."""
-        return -self.R_world_cam @ self.tvec
+from sightline.models import CameraModel, PosedCamera
 
 
 @dataclass(frozen=True)
 class RigCalibration:
-    """Every camera of the unit in the common world frame (the target frame of the world view)."""
+    """Every camera of the unit in the common world frame (the target frame of the world view).
+
+    Parameters
+    ----------
+    cameras : tuple of :class:`sightline.models.PosedCamera`, one per camera (``cam_from_world``, named).
+    target : the target whose frame is the world frame.
+    pose_std : per camera, the (6,) std of ``(rvec, t)`` of ``cam_from_world``.
+    center_std : per camera, the (3,) std of the camera center (mm).
+    rms : per camera, the reprojection rms on the world view (px).
+    n_points : per camera, the target points used.
+    """
 
     cameras: tuple
     target: object
+    pose_std: tuple = ()
+    center_std: tuple = ()
+    rms: tuple = ()
+    n_points: tuple = ()
 
-    def camera(self, name: str) -> RigCameraPose:
-        for c in self.cameras:
+    def index(self, name: str) -> int:
+        """Position of the camera called ``name``.
+
+        Parameters
+        ----------
+        name : a camera name.
+
+        Returns
+        -------
+        int
+
+        Raises
+        ------
+        SightlineError : no such camera.
+        """
+        for i, c in enumerate(self.cameras):
             if c.name == name:
-                return c
+                return i
         raise SightlineError(f"no camera {name!r} in the rig; it has {', '.join(c.name for c in self.cameras)}")
 
+    def camera(self, name: str) -> PosedCamera:
+        """The posed camera called ``name``.
+
+        Parameters
+        ----------
+        name : a camera name.
+
+        Returns
+        -------
+        :class:`sightline.models.PosedCamera`
+        """
+        return self.cameras[self.index(name)]
+
     def summary(self) -> dict:
+        """A JSON-ready summary: per camera the model name, rms, points, center (and its std) and pose.
+
+        Returns
+        -------
+        dict
+        """
         return {"world": "target frame of the simultaneous view", "target": self.target.spec(),
-                "cameras": [{"name": c.name, "model": c.model.name, "rms_px": c.rms, "points": c.n_points,
-                             "center_mm": list(map(float, c.center)), "center_std_mm": list(map(float, c.center_std)),
-                             "rvec": list(map(float, c.rvec)), "tvec_mm": list(map(float, c.tvec))}
-                            for c in self.cameras]}
+                "cameras": [{"name": c.name, "model": c.model.name, "rms_px": rms, "points": n,
+                             "center_mm": list(map(float, c.center)), "center_std_mm": list(map(float, cs)),
+                             "rvec": list(map(float, c.cam_from_world.rvec)),
+                             "tvec_mm": list(map(float, c.cam_from_world.t))}
+                            for c, rms, n, cs in zip(self.cameras, self.rms, self.n_points, self.center_std)]}
 
 
 def world_pose(model: CameraModel, target_points, pixels):
-    """Extrinsics of one calibrated camera from one view: (rvec, tvec, pose_std (6,), center_std (3,), rms).
+    """Extrinsics of one calibrated camera from one view of the target.
+
+    Parameters
+    ----------
+    model : the calibrated camera model (held fixed).
+    target_points : (N, 3) target points (mm, target frame = world).
+    pixels : (N, 2) their detected pixels.
+
+    Returns
+    -------
+    rvec : (3,) rotation vector of ``R_cam_world``.
+    tvec : (3,) ``t_cam_world`` (mm).
+    pose_std : (6,) std of ``(rvec, tvec)``.
+    center_std : (3,) std of the camera center (mm).
+    rms : reprojection rms (px).
 
     Raises
     ------
@@ -119,6 +155,10 @@ def calibrate_rig(cameras, views, target, names=None) -> RigCalibration:
     target : the planar target (its frame becomes the world frame).
     names : camera names (default ``cam1, cam2, …``).
 
+    Returns
+    -------
+    :class:`RigCalibration`
+
     Raises
     ------
     SightlineError : no cameras, different numbers of cameras and views (or names), repeated names.
@@ -134,8 +174,12 @@ def calibrate_rig(cameras, views, target, names=None) -> RigCalibration:
         raise SightlineError(f"{len(names)} names for {len(cameras)} cameras; give one name per camera")
     if len(set(names)) != len(names):
         raise SightlineError(f"camera names repeat ({', '.join(names)}); each camera needs its own name")
-    out = []
+    out, pstd, cstd, rmss, npts = [], [], [], [], []
     for name, model, view in zip(names, cameras, views):
         r, t, ps, cs, rms = world_pose(model, target.points(view.ids), view.pixels)
-        out.append(RigCameraPose(name, model, r, t, ps, cs, rms, len(view)))
-    return RigCalibration(tuple(out), target)
+        out.append(PosedCamera(model, Pose.from_rvec(r, t), name))
+        pstd.append(ps)
+        cstd.append(cs)
+        rmss.append(rms)
+        npts.append(len(view))
+    return RigCalibration(tuple(out), target, tuple(pstd), tuple(cstd), tuple(rmss), tuple(npts))

@@ -28,8 +28,9 @@ import numpy as np
 
 from sightline.calibrate.engine import Block, EngineResult, Problem
 from sightline.errors import DegenerateGeometryError, SightlineError
-from sightline.geometry import matrix_from_rotvec, rotate_with_jacobian, rotvec_from_matrix
-from sightline.measure.triangulate import camera_rays, closest_points_to_rays, posed
+from sightline.geometry import Pose, rotate_with_jacobian, rotvec_from_matrix
+from sightline.measure.triangulate import camera_rays, closest_points_to_rays
+from sightline.models import PosedCamera
 
 POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
 MIN_CORRESPONDENCES = 100
@@ -37,9 +38,14 @@ MIN_CORRESPONDENCES = 100
 
 @dataclass
 class RigRefinement:
-    """The outcome of :func:`refine_rig`."""
+    """The outcome of :func:`refine_rig`.
 
-    cameras: list            #: refined ``(model, rvec, tvec)`` per camera (models unchanged)
+    Parameters
+    ----------
+    cameras, points, before_mm, after_mm, result, gauge, changes : see the fields.
+    """
+
+    cameras: list            #: refined :class:`~sightline.models.PosedCamera` per camera (models, names unchanged)
     points: np.ndarray       #: (N, 3) refined points of the correspondences used (mm)
     before_mm: dict          #: point-to-ray residual of the initial rig: mean, std, median (mm), n
     after_mm: dict           #: … of the refined rig
@@ -48,6 +54,12 @@ class RigRefinement:
     changes: list            #: per camera: rotation change (deg), center shift (mm)
 
     def to_dict(self) -> dict:
+        """JSON-ready summary (residuals in µm, gauge, per-camera changes, engine rms and convergence).
+
+        Returns
+        -------
+        dict
+        """
         return {"before_um": {k: (v * 1000 if k != "n" else v) for k, v in self.before_mm.items()},
                 "after_um": {k: (v * 1000 if k != "n" else v) for k, v in self.after_mm.items()},
                 "gauge": self.gauge, "changes": self.changes, "engine_rms_um": 1000 * self.result.rms,
@@ -63,15 +75,25 @@ def _stats(dist) -> dict:
 
 
 def bundle_residuals(cameras, rays_cam) -> tuple[np.ndarray, np.ndarray]:
-    """Triangulate camera-frame rays (M, K, 3) with the given extrinsics: points (M, 3), distances (M, K)."""
+    """Triangulate camera-frame rays with the given extrinsics.
+
+    Parameters
+    ----------
+    cameras : K :class:`~sightline.models.PosedCamera`.
+    rays_cam : (M, K, 3) rays in each camera's frame (NaN: unseen).
+
+    Returns
+    -------
+    points : (M, 3) closest points of the world rays (NaN where undetermined).
+    distances : (M, K) point-to-ray distances (mm).
+    """
     K = len(cameras)
     D = np.empty_like(rays_cam)
     C = np.empty((K, 3))
     for k, cam in enumerate(cameras):
-        _, rv, tv = posed(cam)
-        R = matrix_from_rotvec(rv)
+        R = cam.cam_from_world.R
         D[:, k] = rays_cam[:, k] @ R
-        C[k] = -R.T @ tv
+        C[k] = cam.center
     X, dist, _ = closest_points_to_rays(C, D)
     return X, dist
 
@@ -83,7 +105,7 @@ def refine_rig(cameras, pixels, *, max_points: int = 5000, seed=0, gauge_camera:
 
     Parameters
     ----------
-    cameras : K posed cameras ``(model, rvec, tvec)`` (intrinsics are kept).
+    cameras : K :class:`~sightline.models.PosedCamera` (intrinsics are kept).
     pixels : (M, K, 2) sub-pixel locations of M correspondences (NaN: unseen), e.g.
         ``Correspondences.pixels`` of one or several scans.
     max_points : use at most this many correspondences (a seeded random subset, spread over all).
@@ -99,14 +121,17 @@ def refine_rig(cameras, pixels, *, max_points: int = 5000, seed=0, gauge_camera:
     -------
     :class:`RigRefinement`; ``before_mm`` / ``after_mm`` are measured on *all* M correspondences.
     """
-    cams = [posed(c) for c in cameras]
+    cams = list(cameras)
+    for c in cams:
+        if not isinstance(c, PosedCamera):
+            raise SightlineError(f"refine-rig needs PosedCamera objects, got {type(c).__name__}")
     K = len(cams)
     if K < 2:
         raise DegenerateGeometryError(f"refine-rig needs at least 2 cameras, got {K}")
     if not 0 <= gauge_camera < K:
         raise SightlineError(f"gauge camera {gauge_camera} out of range 0..{K - 1}")
     pixels = np.asarray(pixels, float)
-    rays = np.stack([camera_rays(m, pixels[:, k]) for k, (m, _, _) in enumerate(cams)], axis=1)
+    rays = np.stack([camera_rays(c.model, pixels[:, k]) for k, c in enumerate(cams)], axis=1)
     X0, dist0 = bundle_residuals(cams, rays)
     usable = np.isfinite(X0).all(1) & (np.isfinite(dist0).sum(1) >= 2)
     if max_residual is not None:
@@ -124,7 +149,7 @@ def refine_rig(cameras, pixels, *, max_points: int = 5000, seed=0, gauge_camera:
     obs_n, obs_k = np.nonzero(np.isfinite(r[..., 0]))          # point-major order (rows grouped by item)
     rv = r[obs_n, obs_k]                                        # (n_obs, 3)
     Pm = np.eye(3) - rv[:, :, None] * rv[:, None, :]            # projector off the ray
-    ext0 = np.concatenate([np.concatenate([c[1], c[2]]) for c in cams])
+    ext0 = np.concatenate([c.cam_from_world.vector for c in cams])
     cols = tuple(f"cam{k}_{c}" for k in range(K) for c in POSE_COLUMNS)
     n_obs = len(obs_n)
 
@@ -149,23 +174,23 @@ def refine_rig(cameras, pixels, *, max_points: int = 5000, seed=0, gauge_camera:
     fix = [f"extrinsics.cam{gauge_camera}_{c}" for c in POSE_COLUMNS]
     gauge = f"cam{gauge_camera} extrinsics fixed"
     if fix_scale:
-        C = [-matrix_from_rotvec(c[1]).T @ c[2] for c in cams]
+        C = [c.center for c in cams]
         far = int(np.argmax([np.linalg.norm(C[k] - C[gauge_camera]) if k != gauge_camera else -1 for k in range(K)]))
-        base = matrix_from_rotvec(cams[far][1]) @ (C[far] - C[gauge_camera])
+        base = cams[far].cam_from_world.R @ (C[far] - C[gauge_camera])
         axis = "xyz"[int(np.argmax(np.abs(base)))]
         fix.append(f"extrinsics.cam{far}_t{axis}")
         gauge += f"; scale: cam{far}_t{axis} fixed (baseline component)"
     res = problem.solve(fix=fix, loss=loss, loss_scale=loss_scale)
     ext = res.values["extrinsics"].reshape(K, 6)
-    new = [(cams[k][0], ext[k, :3].copy(), ext[k, 3:].copy()) for k in range(K)]
+    new = [cams[k].with_pose(Pose.from_rvec(ext[k, :3], ext[k, 3:])) for k in range(K)]
     _, dist1 = bundle_residuals(new, rays)
     keep = usable
     changes = []
     for k in range(K):
-        R0 = matrix_from_rotvec(cams[k][1])
-        R1 = matrix_from_rotvec(new[k][1])
+        R0 = cams[k].cam_from_world.R
+        R1 = new[k].cam_from_world.R
         dR = np.degrees(np.linalg.norm(rotvec_from_matrix(R1 @ R0.T)))
-        dC = np.linalg.norm(-R1.T @ new[k][2] + R0.T @ cams[k][2])
+        dC = np.linalg.norm(-R1.T @ new[k].cam_from_world.t + R0.T @ cams[k].cam_from_world.t)
         changes.append({"camera": k, "rotation_deg": float(dR), "center_mm": float(dC)})
     return RigRefinement(cameras=new, points=res.values["points"], before_mm=_stats(dist0[keep]),
                          after_mm=_stats(dist1[keep]), result=res, gauge=gauge, changes=changes)

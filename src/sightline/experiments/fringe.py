@@ -91,13 +91,13 @@ def _world_rig(rig, seed, target_error_mm=0.0):
     views = []
     for cam, img in zip(rig.cameras, imgs):
         det = detect_dots(img, rig.target)
-        _, tp = true_pixels(cam.model, cam.rvec, cam.tvec, rig.target)
+        _, tp = true_pixels(cam.model, cam.cam_from_world.rvec, cam.cam_from_world.t, rig.target)
         # the quarter turn of the symmetric grid that matches the rig drawing (known layout)
         best = min(range(4), key=lambda k: np.abs(det.pixels[np.argsort(turn_ids(rig.target, det.ids, k))] - tp).max())
         views.append(View(cam.name, turn_ids(rig.target, det.ids, best), det.pixels))
     tgt = _UncertainTarget(rig.target, target_error_mm, seed + 1000) if target_error_mm else rig.target
     res = calibrate_rig([c.model for c in rig.cameras], views, tgt, [c.name for c in rig.cameras])
-    return [(c.model, np.asarray(c.rvec, float), np.asarray(c.tvec, float)) for c in res.cameras]
+    return list(res.cameras)
 
 
 def _scan(unit, scene, patterns, cameras, seed):
@@ -149,11 +149,11 @@ def _dot_grid(unit, cameras, seed):
     K = len(cameras)
     pix = np.full((target.n_features, K, 2), np.nan)
     for k, (cam_true, cam) in enumerate(zip(unit.cameras, cameras)):
-        img = render_target(cam_true.model, cam_true.rvec, cam_true.tvec, target, supersample=SETTINGS["dot_supersample"],
+        img = render_target(cam_true.model, cam_true.cam_from_world.rvec, cam_true.cam_from_world.t, target, supersample=SETTINGS["dot_supersample"],
                             blur=SETTINGS["dot_image_blur_px"], noise=SETTINGS["dot_image_noise_grey"], seed=rng)
         det = detect_dots(img, target)
         # label: nearest projection of the nominal grid through the (calibrated) rig, grid on the table at z = 0
-        pred = cam[0].project(target.points(), cam[1], cam[2])
+        pred = cam.project(target.points())
         d = np.linalg.norm(pred[:, None, :] - det.pixels[None], axis=-1)
         j = d.argmin(1)
         ok = d[np.arange(len(j)), j] < 4.0
@@ -231,8 +231,8 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, calibration: bool =
     for k, (t, a, b) in enumerate(zip(unit.cameras, cams0, cams1)):
         Ct = t.center
         ext.append({"camera": unit.names[k],
-                    "center_error_um_before": 1000 * float(np.linalg.norm(-sf.PosedCamera(*a).R.T @ a[2] - Ct)),
-                    "center_error_um_after": 1000 * float(np.linalg.norm(-sf.PosedCamera(*b).R.T @ b[2] - Ct))})
+                    "center_error_um_before": 1000 * float(np.linalg.norm(a.center - Ct)),
+                    "center_error_um_after": 1000 * float(np.linalg.norm(b.center - Ct))})
     dots = _dot_grid(unit, cams1, seed + 4)
     dots_before = _dot_grid(unit, cams0, seed + 4)
     tick(5, "dot grid")
@@ -250,7 +250,7 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, calibration: bool =
     keep_p = cloud_sph.residual < 0.05
     pc = calibrate_projector(np.r_[cs.points[keep_s], cloud_sph.points[keep_p]],
                              np.r_[cs.proj[keep_s], cloud_sph.proj[keep_p]], (ps.width, ps.height))
-    with_proj = triangulate(corr_sph, cams1, projector=(pc.model, pc.rvec, pc.tvec))
+    with_proj = triangulate(corr_sph, cams1, projector=pc.projector)
     tick(6, "projector")
     data = {
         "residual_um": {"before": before_step["mean"], "after": after_step["mean"], "before_std": before_step["std"],

@@ -206,11 +206,11 @@ def _world_entries(label, models, wviews, rig, names):
 
     res = calibrate_rig(models, wviews, rig.target, names)
     out = []
-    for c in res.cameras:
+    for c, cstd, rms in zip(res.cameras, res.center_std, res.rms):
         t = rig.camera(c.name)
         out.append({"intrinsics": label, "name": c.name, "center_error_mm": float(np.linalg.norm(c.center - t.center)),
                     "center_error_xyz_mm": list(map(float, c.center - t.center)),
-                    "center_std_mm": list(map(float, c.center_std)), "rms_px": c.rms})
+                    "center_std_mm": list(map(float, cstd)), "rms_px": rms})
     return out
 
 

@@ -64,10 +64,17 @@ class Pose:
 
     @classmethod
     def from_rvec(cls, rvec, t) -> "Pose":
-        """A pose from a rotation vector (3,) (radians) and a translation (3,)."""
+        """A pose from a rotation vector (3,) (radians) and a translation (3,).
+
+        The rotation vector is kept: :attr:`rvec` returns it exactly (not re-derived from ``R``), so
+        code that passes ``(rvec, t)`` on to a model's ``project`` sees the numbers it was given.
+        """
         from sightline.geometry.rotations import matrix_from_rotvec
 
-        return cls(matrix_from_rotvec(np.array(_frozen(rvec, (3,), "rvec"))), t)
+        r = _frozen(rvec, (3,), "rvec")
+        pose = cls(matrix_from_rotvec(np.array(r)), t)
+        object.__setattr__(pose, "_rvec", r)
+        return pose
 
     @classmethod
     def from_vector(cls, v) -> "Pose":
@@ -95,10 +102,11 @@ class Pose:
     # ------------------------------------------------------------------ views
     @property
     def rvec(self) -> np.ndarray:
-        """The rotation as a rotation vector (3,), radians."""
+        """The rotation as a rotation vector (3,), radians (the one given to :meth:`from_rvec`, if so built)."""
         from sightline.geometry.rotations import rotvec_from_matrix
 
-        return rotvec_from_matrix(np.array(self.R))
+        r = self.__dict__.get("_rvec")
+        return np.array(r) if r is not None else rotvec_from_matrix(np.array(self.R))
 
     @property
     def vector(self) -> np.ndarray:

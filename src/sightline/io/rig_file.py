@@ -5,62 +5,101 @@ Layout (JSON)::
     {"schema": "sightline.rig/1", "provenance": {...}, "world": "...", "target": "dots:5x5:5:2.5mm",
      "cameras": [{"name": "cam1", "camera": {model, image_size, parameters},
                   "R_cam_world": [[...]], "t_cam_world": [...], "R_world_cam": [[...]], "center_world": [...],
-                  "center_std": [...], "rms_px": ...}, ...]}
+                  "center_std": [...], "rms_px": ...}, ...],
+     "projector": {"camera": {...}, "R_proj_world": [[...]], "t_proj_world": [...], "center_world": [...]}}
 
 ``R_cam_world``, ``t_cam_world`` map world points into the camera (docs/conventions.md);
 ``R_world_cam`` and ``center_world`` are the camera-to-world transform (redundant, for readers).
+The optional ``projector`` entry (added by ``calibrate-projector`` and ``synth fringe``) holds the
+projector ← world pose under ``R_proj_world``, ``t_proj_world``; files written before that key
+existed hold it under ``R_cam_world``, ``t_cam_world``, which is still read.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from sightline.errors import FileFormatError, ModelError
+from sightline.errors import FileFormatError, ModelError, SightlineError
+from sightline.geometry.pose import Pose
 from sightline.io._jsonfile import load_json
 from sightline.io.atomic import atomic_write_json, provenance
-from sightline.models import CameraModel
+from sightline.models import CameraModel, PosedCamera
 
 SCHEMA = "sightline.rig/1"
 
 
-@dataclass(frozen=True)
-class RigFileCamera:
-    name: str
-    model: CameraModel
-    R_cam_world: np.ndarray
-    t_cam_world: np.ndarray
-
-    @property
-    def center(self) -> np.ndarray:
-        return -self.R_cam_world.T @ self.t_cam_world
+def _pose_entry(pc: PosedCamera, rkey: str, tkey: str) -> dict:
+    R = np.asarray(pc.cam_from_world.R, float)
+    t = np.asarray(pc.cam_from_world.t, float)
+    return {rkey: R.tolist(), tkey: t.tolist()}
 
 
-def write_rig(path, rig, extra: dict | None = None):
-    """Write a :class:`sightline.calibrate.rig.RigCalibration` (or anything with ``cameras`` of
-    ``name, model, R_cam_world, tvec``) atomically, with provenance."""
+def write_rig(path, rig, extra: dict | None = None, *, projector: PosedCamera | None = None):
+    """Write a rig file atomically, with provenance.
+
+    Parameters
+    ----------
+    path : output file.
+    rig : a :class:`sightline.calibrate.rig.RigCalibration` (its per-camera ``center_std`` and ``rms``
+        are written too), anything with ``cameras`` (and optionally ``target``), or a sequence of
+        :class:`sightline.models.PosedCamera`.
+    extra : more top-level entries.
+    projector : a calibrated (or true) projector, written as the top-level ``projector`` entry
+        (``R_proj_world``, ``t_proj_world``).
+
+    Returns
+    -------
+    pathlib.Path : the written file.
+    """
+    cameras = list(getattr(rig, "cameras", rig))
+    center_std = tuple(getattr(rig, "center_std", ()) or ())
+    rms = tuple(getattr(rig, "rms", ()) or ())
     cams = []
-    for c in rig.cameras:
-        R = np.asarray(c.R_cam_world, float)
-        t = np.asarray(getattr(c, "tvec", getattr(c, "t_cam_world", None)), float)
-        d = {"name": c.name, "camera": c.model.to_dict(), "R_cam_world": R.tolist(), "t_cam_world": t.tolist(),
-             "R_world_cam": R.T.tolist(), "center_world": (-R.T @ t).tolist()}
-        if hasattr(c, "center_std"):
-            d["center_std"] = list(map(float, c.center_std))
-        if hasattr(c, "rms"):
-            d["rms_px"] = float(c.rms)
+    for i, c in enumerate(cameras):
+        if not isinstance(c, PosedCamera):
+            raise SightlineError(f"write_rig: camera {i} is a {type(c).__name__}, not a PosedCamera")
+        R = np.asarray(c.cam_from_world.R, float)
+        d = {"name": c.name, "camera": c.model.to_dict(), **_pose_entry(c, "R_cam_world", "t_cam_world"),
+             "R_world_cam": R.T.tolist(), "center_world": c.center.tolist()}
+        if i < len(center_std):
+            d["center_std"] = list(map(float, center_std[i]))
+        if i < len(rms):
+            d["rms_px"] = float(rms[i])
         cams.append(d)
     target = getattr(rig, "target", None)
     doc = {"schema": SCHEMA, "provenance": provenance(), "world": "target frame of the simultaneous view",
            "target": target.spec() if target is not None else None, "cameras": cams}
     if extra:
         doc.update(extra)
+    if projector is not None:
+        doc["projector"] = {"camera": projector.model.to_dict(),
+                            **_pose_entry(projector, "R_proj_world", "t_proj_world"),
+                            "center_world": projector.center.tolist(),
+                            "note": "the projector as an inverse camera (pose projector <- world)"}
     return atomic_write_json(path, doc)
 
 
-def read_rig(path) -> list[RigFileCamera]:
-    """Read a rig file → cameras (name, model, R_cam_world, t_cam_world).
+def _read_pose(path, entry: dict, what: str, keys) -> Pose:
+    rk, tk = next(((r, t) for r, t in keys if r in entry), keys[0])
+    R = np.array(entry[rk], float).reshape(3, 3)
+    t = np.array(entry[tk], float).reshape(3)
+    if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
+        raise FileFormatError(f"{path}: {what} has a non-finite pose")
+    if abs(np.linalg.det(R) - 1) > 1e-6 or np.abs(R.T @ R - np.eye(3)).max() > 1e-6:
+        raise FileFormatError(f"{path}: {what}: {rk} is not a rotation")
+    return Pose(R, t)
+
+
+def read_rig(path) -> list[PosedCamera]:
+    """Read the cameras of a rig file.
+
+    Parameters
+    ----------
+    path : a ``sightline.rig/1`` file.
+
+    Returns
+    -------
+    list of :class:`sightline.models.PosedCamera` (named; pose ``cam_from_world``).
 
     Raises
     ------
@@ -72,15 +111,39 @@ def read_rig(path) -> list[RigFileCamera]:
     out = []
     try:
         for c in doc["cameras"]:
-            R = np.array(c["R_cam_world"], float).reshape(3, 3)
-            t = np.array(c["t_cam_world"], float).reshape(3)
-            if not (np.all(np.isfinite(R)) and np.all(np.isfinite(t))):
-                raise FileFormatError(f"{path}: camera {c.get('name')!r} has a non-finite pose")
-            if abs(np.linalg.det(R) - 1) > 1e-6 or np.abs(R.T @ R - np.eye(3)).max() > 1e-6:
-                raise FileFormatError(f"{path}: camera {c.get('name')!r}: R_cam_world is not a rotation")
-            out.append(RigFileCamera(str(c["name"]), CameraModel.from_dict(c["camera"]), R, t))
-    except (KeyError, TypeError, ValueError, ModelError) as exc:
+            pose = _read_pose(path, c, f"camera {c.get('name')!r}", (("R_cam_world", "t_cam_world"),))
+            out.append(PosedCamera(CameraModel.from_dict(c["camera"]), pose, str(c["name"])))
+    except (KeyError, TypeError, ValueError, ModelError, SightlineError) as exc:
         if isinstance(exc, FileFormatError):
             raise
         raise FileFormatError(f"{path}: malformed rig file ({exc})") from None
     return out
+
+
+def read_projector(path) -> PosedCamera | None:
+    """Read the optional projector entry of a rig file.
+
+    Parameters
+    ----------
+    path : a ``sightline.rig/1`` file.
+
+    Returns
+    -------
+    :class:`sightline.models.PosedCamera` named ``"projector"`` (pose projector ← world, read from
+    ``R_proj_world``/``t_proj_world`` or, in older files, ``R_cam_world``/``t_cam_world``), or None.
+
+    Raises
+    ------
+    FileFormatError : a malformed projector entry.
+    """
+    doc = load_json(path, "rig file")
+    p = doc.get("projector")
+    if not p:
+        return None
+    try:
+        pose = _read_pose(path, p, "the projector", (("R_proj_world", "t_proj_world"), ("R_cam_world", "t_cam_world")))
+        return PosedCamera(CameraModel.from_dict(p["camera"]), pose, "projector")
+    except (KeyError, TypeError, ValueError, ModelError, SightlineError) as exc:
+        if isinstance(exc, FileFormatError):
+            raise
+        raise FileFormatError(f"{path}: malformed projector entry ({exc})") from None

@@ -18,8 +18,7 @@ over the region) from the region's mean projector coordinate ``ū`` to ``q``. It
 locally affine map, so every camera's ray aims at the same projector ray, to first order. All
 sums are ``np.bincount`` over the cell index: no Python loop over pixels or cells.
 
-Cameras are anything unpacking to ``(model, rvec, tvec)`` with the pose ``R_cam_world`` /
-``t_cam_world`` (e.g. :class:`sightline.synth.fringe.PosedCamera`).
+Cameras (and the projector) are :class:`sightline.models.PosedCamera` objects (pose ``cam_from_world``).
 """
 
 from __future__ import annotations
@@ -29,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sightline.errors import DegenerateGeometryError, ShapeError, SightlineError
-from sightline.geometry import matrix_from_rotvec
+from sightline.models import PosedCamera
 
 
 # ====================================================================== closed-form LSQ point, batched
@@ -112,17 +111,12 @@ def closest_points_to_rays(origins, directions, weights=None, *, min_rays: int =
 
 
 # ====================================================================== rays of posed cameras
-def posed(cam):
-    """``(model, rvec, tvec)`` of a posed camera: a 3-tuple or an object with ``model``, ``rvec``, ``tvec``."""
-    if hasattr(cam, "model") and hasattr(cam, "rvec"):
-        return cam.model, np.asarray(cam.rvec, float), np.asarray(cam.tvec, float)
-    return cam[0], np.asarray(cam[1], float), np.asarray(cam[2], float)
-
-
 def _pose(cam):
-    model, rvec, tvec = posed(cam)
-    R = matrix_from_rotvec(rvec)
-    return model, R, tvec, -R.T @ tvec
+    """``(model, R_cam_world, t_cam_world, center)`` of a :class:`~sightline.models.PosedCamera`."""
+    if not isinstance(cam, PosedCamera):
+        raise SightlineError(f"a posed camera must be a sightline.models.PosedCamera, got {type(cam).__name__}")
+    p = cam.cam_from_world
+    return cam.model, p.R, p.t, cam.center
 
 
 class RayTable:
@@ -288,7 +282,7 @@ def world_rays(cameras, pixels, *, table: bool = True):
 
     Parameters
     ----------
-    cameras : K posed cameras ``(model, rvec, tvec)``.
+    cameras : K :class:`~sightline.models.PosedCamera`.
     pixels : (M, K, 2) sub-pixel locations (NaN: camera does not see the point).
 
     Returns
@@ -842,8 +836,8 @@ def triangulate(corr: Correspondences, cameras, *, projector=None, table: bool =
     Parameters
     ----------
     corr : :class:`Correspondences` for these K cameras.
-    cameras : K posed cameras ``(model, rvec, tvec)``.
-    projector : optional calibrated posed projector ``(model, rvec, tvec)``: its ray through each
+    cameras : K :class:`~sightline.models.PosedCamera`.
+    projector : optional calibrated projector (:class:`~sightline.models.PosedCamera`): its ray through each
         cell center joins the bundle (paper §6).
     table : interpolate rays from a per-model :class:`RayTable` (fast) instead of exact unprojection.
     projector_weight : weight of the projector ray relative to a camera ray.
@@ -907,5 +901,5 @@ def scan_cloud(maps, cameras, projector_size, *, cell: float = 1.0, min_cameras:
     return cloud, corr
 
 
-__all__ = ["posed", "closest_points_to_rays", "RayTable", "ray_table", "camera_rays", "world_rays", "Correspondences", "correspondences",
+__all__ = ["closest_points_to_rays", "RayTable", "ray_table", "camera_rays", "world_rays", "Correspondences", "correspondences",
            "PointCloud", "triangulate", "scan_cloud"]

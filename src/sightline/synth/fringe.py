@@ -2,8 +2,9 @@
 
 A **projector** is a :class:`~sightline.models.CameraModel` with a pose (``R_proj_world``,
 ``t_proj_world``) used backwards: a scene point ``X`` is lit by the projector pixel
-``model.project(X, rvec, tvec)``. A **unit** (:class:`FringeUnit`) is a list of posed cameras plus
-one projector. Scenes are analytic (:class:`Plane`, :class:`Sphere`, :class:`Box`, combined in a
+``PosedCamera.project(X)``. A **unit** (:class:`FringeUnit`) is a list of posed cameras plus one
+projector, all :class:`sightline.models.PosedCamera` (the projector's ``cam_from_world`` is
+projector ← world). Scenes are analytic (:class:`Plane`, :class:`Sphere`, :class:`Box`, combined in a
 :class:`Scene` with a reflectance function), ray-cast from every camera pixel center:
 
 1. the camera ray through the pixel (``unproject``) hits the nearest surface (camera occlusion);
@@ -29,42 +30,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Callable, NamedTuple, Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
 from sightline.errors import SightlineError
-from sightline.geometry import matrix_from_rotvec, rotvec_from_matrix
-from sightline.models import CameraModel
+from sightline.geometry import Pose, rotvec_from_matrix
+from sightline.models import CameraModel, PosedCamera
 from sightline.synth.render import sensor_response
-
-
-class PosedCamera(NamedTuple):
-    """A camera model with its pose ``R_cam_world`` (rotation vector) and ``t_cam_world`` (mm)."""
-
-    model: CameraModel
-    rvec: np.ndarray
-    tvec: np.ndarray
-
-    @property
-    def R(self) -> np.ndarray:
-        return matrix_from_rotvec(np.asarray(self.rvec, float))
-
-    @property
-    def center(self) -> np.ndarray:
-        """Center of projection in the world (mm)."""
-        return -self.R.T @ np.asarray(self.tvec, float)
-
-
-#: a projector is a posed camera model used backwards
-Projector = PosedCamera
-
-
-def as_posed(c) -> PosedCamera:
-    """A :class:`PosedCamera` from a 3-tuple or anything with ``model``, ``rvec``, ``tvec`` (e.g. a RigCamera)."""
-    if hasattr(c, "model") and hasattr(c, "rvec"):
-        return PosedCamera(c.model, np.asarray(c.rvec, float).copy(), np.asarray(c.tvec, float).copy())
-    return PosedCamera(c[0], np.asarray(c[1], float).copy(), np.asarray(c[2], float).copy())
 
 
 def unit_from_rig(rig, projector_size=(1280, 800), *, distance: float | None = None,
@@ -76,7 +49,7 @@ def unit_from_rig(rig, projector_size=(1280, 800), *, distance: float | None = N
     ``projector_field_mm`` across (default: 1.2 × the cameras' footprint estimated from the first
     camera's field of view).
     """
-    cams = [as_posed(c) for c in rig.cameras]
+    cams = [_posed(c, f"cam{i}") for i, c in enumerate(rig.cameras)]
     look = np.asarray(getattr(rig, "look_at", np.zeros(3)), float)
     if distance is None:
         distance = float(np.mean([np.linalg.norm(c.center - look) for c in cams]))
@@ -88,23 +61,37 @@ def unit_from_rig(rig, projector_size=(1280, 800), *, distance: float | None = N
     pd = dict(k1=0.03, k2=-0.01, p1=1e-4, p2=2e-4, k3=0.0) if distortion else {}
     pm = CameraModel.create("opencv5", (pw, ph), fx=fp, fy=fp, cx=(pw - 1) / 2 + 5.0, cy=(ph - 1) / 2 + 20.0, **pd)
     prv, ptv = look_at(look + [0.0, 0.0, -distance], look, up=(0.0, -1.0, 0.0))
-    names = tuple(getattr(c, "name", f"cam{i}") for i, c in enumerate(rig.cameras))
-    return FringeUnit(tuple(cams), PosedCamera(pm, prv, ptv), names)
+    names = tuple(c.name for c in cams)
+    return FringeUnit(tuple(cams), PosedCamera(pm, Pose.from_rvec(prv, ptv), "projector"), names)
+
+
+def _posed(c, default_name: str) -> PosedCamera:
+    """``c`` (a :class:`PosedCamera`) named ``default_name`` when it has no name."""
+    if not isinstance(c, PosedCamera):
+        raise SightlineError(f"a fringe unit holds PosedCamera objects, got {type(c).__name__}")
+    return c if c.name else PosedCamera(c.model, c.cam_from_world, default_name)
 
 
 @dataclass(frozen=True)
 class FringeUnit:
-    """Cameras and one projector, all posed in the world frame."""
+    """Cameras and one projector, all posed in the world frame.
+
+    Parameters
+    ----------
+    cameras : :class:`sightline.models.PosedCamera` per camera (``cam_from_world``).
+    projector : :class:`sightline.models.PosedCamera` whose pose is projector ← world.
+    names : camera names (default: the cameras' names, else ``cam0, cam1, …``).
+    """
 
     cameras: tuple
     projector: PosedCamera
     names: tuple = ()
 
     def __post_init__(self):
-        cams = tuple(as_posed(c) for c in self.cameras)
+        cams = tuple(_posed(c, f"cam{i}") for i, c in enumerate(self.cameras))
         object.__setattr__(self, "cameras", cams)
-        object.__setattr__(self, "projector", as_posed(self.projector))
-        names = tuple(self.names) or tuple(getattr(c, "name", f"cam{i}") for i, c in enumerate(self.cameras))
+        object.__setattr__(self, "projector", _posed(self.projector, "projector"))
+        names = tuple(self.names) or tuple(c.name for c in cams)
         if len(names) != len(cams):
             raise SightlineError(f"{len(names)} names for {len(cams)} cameras")
         object.__setattr__(self, "names", names)
@@ -143,13 +130,13 @@ def demo_unit(camera_size=(1024, 1024), projector_size=(1280, 800), *, distance:
         d = dict(k1=-0.08 + 0.01 * i, k2=0.05, p1=2e-4, p2=-1e-4, k3=0.0) if distortion else {}
         m = CameraModel.create("opencv5", (w, h), fx=f * (1 + 0.002 * i), fy=f * (1 + 0.002 * i),
                                cx=(w - 1) / 2 + 3.0 * i, cy=(h - 1) / 2 - 2.0 * i, **d)
-        cams.append(PosedCamera(m, rv, tv))
+        cams.append(PosedCamera(m, Pose.from_rvec(rv, tv), f"cam{i}"))
     pw, ph = projector_size
     fp = pw * distance / projector_field_mm
     pd = dict(k1=0.03, k2=-0.01, p1=1e-4, p2=2e-4, k3=0.0) if distortion else {}
     pm = CameraModel.create("opencv5", (pw, ph), fx=fp, fy=fp, cx=(pw - 1) / 2 + 5.0, cy=(ph - 1) / 2 + 20.0, **pd)
     prv, ptv = look_at((0.0, 0.0, -distance), (0.0, 0.0, 0.0), up=(0.0, -1.0, 0.0))
-    return FringeUnit(tuple(cams), PosedCamera(pm, prv, ptv))
+    return FringeUnit(tuple(cams), PosedCamera(pm, Pose.from_rvec(prv, ptv), "projector"))
 
 
 # ====================================================================== scenes
@@ -317,7 +304,7 @@ class PixelTruth:
 
 
 def _surface(cam: PosedCamera, scene: Scene, unit: FringeUnit, rays_cam):
-    R = cam.R
+    R = cam.cam_from_world.R
     C = cam.center
     D = rays_cam @ R                                   # world directions (R^T r)
     O = np.broadcast_to(C, D.shape)
@@ -335,7 +322,7 @@ def _surface(cam: PosedCamera, scene: Scene, unit: FringeUnit, rays_cam):
     start = np.where(hit[..., None], X, 0) + 1e-6 * Ld
     ts, _, _ = scene.intersect(start, Ld)
     free = ~(ts < dist - 2e-6)
-    uvp = P.model.project(np.where(hit[..., None], X, 0), P.rvec, P.tvec)
+    uvp = P.project(np.where(hit[..., None], X, 0))
     pw, ph = P.model.image_size
     inside = np.isfinite(uvp).all(-1) & (uvp[..., 0] >= -0.5) & (uvp[..., 0] <= pw - 0.5) & \
         (uvp[..., 1] >= -0.5) & (uvp[..., 1] <= ph - 0.5)
@@ -412,6 +399,6 @@ def render_fringe(unit: FringeUnit, scene: Scene, patterns, *, frames: Sequence[
     return FringeRender(images, truths, settings)
 
 
-__all__ = ["PosedCamera", "Projector", "FringeUnit", "as_posed", "unit_from_rig", "look_at", "demo_unit", "Plane", "Sphere", "Box", "Scene",
+__all__ = ["PosedCamera", "FringeUnit", "unit_from_rig", "look_at", "demo_unit", "Plane", "Sphere", "Box", "Scene",
            "plane_scene", "sphere_scene", "step_scene", "dot_grid_scene", "PixelTruth", "FringeRender",
            "render_fringe"]

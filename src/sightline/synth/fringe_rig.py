@@ -8,7 +8,8 @@ Scheimpflug condition. The truth (camera models and poses) is a plain value,
 Frames (docs/conventions.md). The world frame is the frame of the dot target lying on the table in
 the simultaneous "world" view (paper §3.4): origin at dot 0, ``x`` along the dot columns, ``y``
 along the rows, ``z`` *into* the table, so the cameras are at ``z < 0`` (``up = −z``). A camera's
-pose is ``R_cam_world``, ``t_cam_world``.
+pose is ``cam_from_world`` (``R_cam_world``, ``t_cam_world``): the cameras are
+:class:`sightline.models.PosedCamera` objects.
 
 Optics (the defaults, chosen to be like the paper's unit; the paper does not print its lenses):
 
@@ -34,8 +35,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from sightline.geometry.pose import Pose
 from sightline.geometry.rotations import matrix_from_rotvec, rotvec_from_matrix
-from sightline.models import CameraModel
+from sightline.models import CameraModel, PosedCamera
 from sightline.targets import DotGrid
 
 
@@ -69,29 +71,6 @@ class Optics:
 
 
 @dataclass(frozen=True)
-class RigCamera:
-    """One camera of the unit: its model and its pose ``R_cam_world`` (rvec), ``t_cam_world`` (mm)."""
-
-    name: str
-    model: CameraModel
-    rvec: np.ndarray
-    tvec: np.ndarray
-
-    @property
-    def R_cam_world(self) -> np.ndarray:
-        return matrix_from_rotvec(self.rvec)
-
-    @property
-    def center(self) -> np.ndarray:
-        """Camera center in the world frame, mm."""
-        return -self.R_cam_world.T @ self.tvec
-
-    def to_dict(self) -> dict:
-        return {"name": self.name, "camera": self.model.to_dict(), "rvec": list(map(float, self.rvec)),
-                "tvec": list(map(float, self.tvec)), "center_mm": list(map(float, self.center))}
-
-
-@dataclass(frozen=True)
 class FringeRig:
     """The truth of a simulated unit: cameras (models, poses), the target, the optics and the scene.
 
@@ -100,13 +79,13 @@ class FringeRig:
     keeps the rest).
     """
 
-    cameras: tuple[RigCamera, ...]
+    cameras: tuple[PosedCamera, ...]
     target: DotGrid
     optics: Optics
     look_at: np.ndarray
     extras: dict = field(default_factory=dict)
 
-    def camera(self, name: str) -> RigCamera:
+    def camera(self, name: str) -> PosedCamera:
         for c in self.cameras:
             if c.name == name:
                 return c
@@ -117,8 +96,15 @@ class FringeRig:
         return replace(self, extras={**self.extras, **extras})
 
     def to_dict(self) -> dict:
-        return {"cameras": [c.to_dict() for c in self.cameras], "target": self.target.to_dict(),
+        return {"cameras": [_camera_dict(c) for c in self.cameras], "target": self.target.to_dict(),
                 "optics": self.optics.to_dict(), "look_at_mm": list(map(float, self.look_at))}
+
+
+def _camera_dict(c: PosedCamera) -> dict:
+    """One camera of :meth:`FringeRig.to_dict`: name, model, ``rvec``/``tvec`` of ``cam_from_world``, center."""
+    p = c.cam_from_world
+    return {"name": c.name, "camera": c.model.to_dict(), "rvec": list(map(float, p.rvec)),
+            "tvec": list(map(float, p.t)), "center_mm": list(map(float, c.center))}
 
 
 def scheimpflug_tilt(R_cam_world, t_cam_world, focal_length_mm: float, plane_point, plane_normal):
@@ -200,7 +186,7 @@ def four_camera_rig(optics: Optics | None = None, *, n_cameras: int = 4, rolls_d
         if principal_point_offsets_px is not None:
             dx, dy = principal_point_offsets_px[i % len(principal_point_offsets_px)]
             model = model.replace(cx=model.get("cx") + float(dx), cy=model.get("cy") + float(dy))
-        cams.append(RigCamera(f"cam{i + 1}", model, rotvec_from_matrix(R), t))
+        cams.append(PosedCamera(model, Pose.from_rvec(rotvec_from_matrix(R), t), f"cam{i + 1}"))
     return FringeRig(tuple(cams), target, optics, look_at)
 
 
@@ -265,5 +251,5 @@ def _render_cropped(model, rvec, tvec, target, supersample, blur, noise, rng, bl
 def world_images(rig: FringeRig, *, noise: float = 1.0, blur: float = 0.8, supersample: int = 3, seed=0):
     """The simultaneous view (paper §3.4): the target on the table seen by every camera, one image each."""
     rng = np.random.default_rng(seed)
-    return [render_views(c.model, [(c.rvec, c.tvec)], rig.target, noise=noise, blur=blur, supersample=supersample,
+    return [render_views(c.model, [(c.cam_from_world.rvec, c.cam_from_world.t)], rig.target, noise=noise, blur=blur, supersample=supersample,
                          seed=rng)[0] for c in rig.cameras]

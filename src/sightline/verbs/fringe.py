@@ -10,57 +10,24 @@ import click
 
 # ---------------------------------------------------------------------------------------- rig files
 def read_rig(path):
-    """(names, cameras [(model, rvec, tvec)], projector or None) from a ``sightline.rig/1`` file.
+    """(names, cameras [PosedCamera], projector PosedCamera or None) from a ``sightline.rig/1`` file.
 
-    The cameras come through :func:`sightline.io.rig_file.read_rig`; a calibrated projector is the
-    optional top-level ``"projector"`` entry (``camera``, ``R_cam_world``, ``t_cam_world``: the pose
-    ``R_proj_world``, ``t_proj_world``) that ``calibrate-projector`` adds.
+    The cameras come through :func:`sightline.io.rig_file.read_rig`, the optional calibrated
+    projector through :func:`sightline.io.rig_file.read_projector`.
     """
-    import json
-
-    import numpy as np
-
-    from sightline.errors import FileFormatError
-    from sightline.geometry import rotvec_from_matrix
-    from sightline.io.rig_file import read_rig as _read
-    from sightline.models import CameraModel
+    from sightline.io.rig_file import read_projector, read_rig as _read
 
     cams = _read(path)
-    names = [c.name for c in cams]
-    tuples = [(c.model, rotvec_from_matrix(c.R_cam_world), np.asarray(c.t_cam_world, float)) for c in cams]
-    with open(path, encoding="utf-8") as fh:
-        doc = json.load(fh)
-    proj = None
-    if doc.get("projector"):
-        try:
-            p = doc["projector"]
-            proj = (CameraModel.from_dict(p["camera"]), rotvec_from_matrix(np.array(p["R_cam_world"], float)),
-                    np.array(p["t_cam_world"], float).reshape(3))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise FileFormatError(f"{path}: malformed projector entry ({exc})") from None
-    return names, tuples, proj
+    return [c.name for c in cams], cams, read_projector(path)
 
 
 def write_rig(path, names, cameras, projector=None, extra=None):
-    """Write cameras ``(model, rvec, tvec)`` (and a projector) with :func:`sightline.io.rig_file.write_rig`."""
-    from types import SimpleNamespace
-
-    import numpy as np
-
-    from sightline.geometry import matrix_from_rotvec
+    """Write PosedCameras (renamed to ``names``) and a projector with :func:`sightline.io.rig_file.write_rig`."""
     from sightline.io.rig_file import write_rig as _write
+    from sightline.models import PosedCamera
 
-    cams = [SimpleNamespace(name=n, model=m, R_cam_world=matrix_from_rotvec(np.asarray(rv, float)),
-                            tvec=np.asarray(tv, float)) for n, (m, rv, tv) in zip(names, cameras)]
-    extra = dict(extra or {})
-    if projector is not None:
-        m, rv, tv = projector
-        R = matrix_from_rotvec(np.asarray(rv, float))
-        extra["projector"] = {"camera": m.to_dict(), "R_cam_world": R.tolist(),
-                              "t_cam_world": np.asarray(tv, float).tolist(),
-                              "center_world": (-R.T @ np.asarray(tv, float)).tolist(),
-                              "note": "the projector as an inverse camera (pose R_proj_world, t_proj_world)"}
-    return _write(path, SimpleNamespace(cameras=cams, target=None), extra=extra)
+    cams = [PosedCamera(c.model, c.cam_from_world, n) for n, c in zip(names, cameras)]
+    return _write(path, cams, extra=extra, projector=projector)
 
 
 # ---------------------------------------------------------------------------------------- helpers
@@ -92,7 +59,7 @@ def _load_and_decode(rig_path, capture_dirs, patterns_path=None, min_modulation=
             raise SightlineError(f"{cd}: pattern set differs from the first capture's")
         patterns = ps
         decs = []
-        for n, (m, _, _) in zip(names, cams):
+        for n, m in zip(names, (c.model for c in cams)):
             frames = cap.frames[n]
             labels = {k: str(v) for k, v in cap.paths[n].items()}
             h, w = validate_frames(frames, ps, labels=labels, camera=n)
@@ -248,7 +215,7 @@ def register(cli):
             q.append(cloud.proj)
         pc = calibrate_projector(np.concatenate(pts), np.concatenate(q), (ps.width, ps.height), fix_skew=fix_skew)
         d = pc.to_dict()
-        write_rig(output, names, cams, (pc.model, pc.rvec, pc.tvec), extra={"projector_calibration": d})
+        write_rig(output, names, cams, pc.projector, extra={"projector_calibration": d})
         if as_json:
             click.echo(json.dumps(d))
         else:
