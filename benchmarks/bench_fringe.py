@@ -12,17 +12,20 @@ pixel regions), triangulation. The per-model ray tables (built once per rig, wit
 coefficient tables) are timed separately. Peak memory: ``tracemalloc`` peak of numpy allocations over
 one decode + triangulate pass.
 
-``--before COMMIT`` also times that commit's ``detect/fringe.py`` and ``measure/triangulate.py``
-(loaded from git into a temporary directory) on the same renders, the two alternating round by
-round, so both columns see the same machine load::
+``--before COMMIT`` also times that commit's decoding, correspondences and triangulation on the same
+renders, the two alternating round by round, so both columns see the same machine load. The
+commit's whole ``src/sightline`` is written by ``git archive`` into a temporary directory and
+imported under the package name ``before_sightline``; cameras are handed to it as the
+``(model, rvec, tvec)`` tuples that code before the ``PosedCamera`` type read::
 
     python benchmarks/bench_fringe.py --before 8a37615
 """
 
 from __future__ import annotations
 
-import importlib.util
+import importlib
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -36,26 +39,35 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import numpy as np  # noqa: E402
 
 from sightline.detect.fringe import PatternSet, decode  # noqa: E402
-from sightline.measure.triangulate import _TABLES, RayTable, correspondences, triangulate  # noqa: E402
+from sightline.measure.correspondences import correspondences  # noqa: E402
+from sightline.measure.triangulate import triangulate  # noqa: E402
+from sightline.models.raytable import _TABLES, RayTable  # noqa: E402
 from sightline.synth import fringe as sf  # noqa: E402
 
 
 def _load_commit(commit):
-    """``(fringe, triangulate)`` modules of ``commit``, imported from files written by ``git show``."""
+    """``(fringe, triangulate)`` modules of ``commit``'s package, imported as ``before_sightline``."""
     root = Path(__file__).resolve().parents[1]
     tmp = Path(tempfile.mkdtemp(prefix="bench_fringe_"))
-    mods = []
-    for name, rel in (("before_fringe", "src/sightline/detect/fringe.py"),
-                      ("before_triangulate", "src/sightline/measure/triangulate.py")):
-        f = tmp / f"{name}.py"
-        f.write_text(subprocess.run(["git", "-C", str(root), "show", f"{commit}:{rel}"], check=True,
-                                    capture_output=True, text=True).stdout)
-        spec = importlib.util.spec_from_file_location(name, f)
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[name] = mod
-        spec.loader.exec_module(mod)
-        mods.append(mod)
-    return mods
+    tar = subprocess.run(["git", "-C", str(root), "archive", commit, "src/sightline"], check=True,
+                         capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(tmp)], input=tar, check=True)
+    pkg = tmp / "before_sightline"
+    (tmp / "src" / "sightline").rename(pkg)
+    for f in pkg.rglob("*.py"):
+        text = f.read_text(encoding="utf-8")
+        text = re.sub(r"\bsightline\.", "before_sightline.", text)
+        text = re.sub(r"^(\s*)import sightline\b", r"\1import before_sightline", text, flags=re.M)
+        text = re.sub(r"\bfrom sightline import\b", "from before_sightline import", text)
+        f.write_text(text, encoding="utf-8")
+    sys.path.insert(0, str(tmp))
+    return [importlib.import_module("before_sightline.detect.fringe"),
+            importlib.import_module("before_sightline.measure.triangulate")]
+
+
+def _as_tuples(cameras):
+    """``(model, rvec, tvec)`` per camera: what triangulation code before ``PosedCamera`` read."""
+    return [(c.model, c.cam_from_world.rvec, c.cam_from_world.t) for c in cameras]
 
 
 def main():
@@ -76,16 +88,17 @@ def main():
     if before is not None:
         for c in unit.cameras:
             before[1].ray_table(c.model)
+    cams_before = _as_tuples(unit.cameras)
 
-    def run(dtype=np.float64, mods=None):
-        dec, corr_fn, tri = (decode, correspondences, triangulate) if mods is None else \
-            (mods[0].decode, mods[1].correspondences, mods[1].triangulate)
+    def run(mods=None):
+        dec, corr_fn, tri, cams = (decode, correspondences, triangulate, unit.cameras) if mods is None else \
+            (mods[0].decode, mods[1].correspondences, mods[1].triangulate, cams_before)
         t = [time.perf_counter()]
         decs = [dec(img, ps) for img in r.images]
         t.append(time.perf_counter())
         corr = corr_fn(decs, (ps.width, ps.height))
         t.append(time.perf_counter())
-        cloud = tri(corr, unit.cameras, dtype=dtype)
+        cloud = tri(corr, cams)
         t.append(time.perf_counter())
         return np.diff(t), cloud, decs, corr
 
@@ -96,11 +109,6 @@ def main():
             best_b = dt_b if best_b is None else np.minimum(best_b, dt_b)
         dt, cloud, decs, corr = run()
         best = dt if best is None else np.minimum(best, dt)
-    best32 = None
-    for _ in range(3):
-        dt32, cloud32, _, _ = run(np.float32)
-        best32 = dt32 if best32 is None else np.minimum(best32, dt32)
-    dev = np.linalg.norm(cloud32.points - cloud.points, axis=1) * 1000 if len(cloud32) == len(cloud) else None
     exact_err = max(t.max_error_px for t in _TABLES.values())
     tracemalloc.start()
     run()
@@ -112,9 +120,6 @@ def main():
             ("decode, 4 cameras (s)", f"{best[0]:.3f}"), ("correspondences (s)", f"{best[1]:.3f}"),
             ("triangulation (s)", f"{best[2]:.3f}"), ("decode + triangulate total (s)", f"{best.sum():.3f}"),
             ("target (s)", "≤ 1.0"),
-            ("triangulation, float32 arithmetic (s)", f"{best32[2]:.3f}"),
-            ("float32 − float64 points: median / p99 / max (µm)",
-             "n/a" if dev is None else f"{np.median(dev):.3f} / {np.percentile(dev, 99):.3f} / {dev.max():.3f}"),
             ("ray tables, once per rig (s)", f"{t_table:.3f}"),
             ("ray table vs exact unproject, max (px)", f"{exact_err:.1e}"),
             ("rendering, not timed (s)", f"{t_render:.1f}"), ("points", f"{len(cloud):,}"),
@@ -123,7 +128,7 @@ def main():
             ("peak memory, tracemalloc (MiB)", f"{peak / 2**20:.0f}")]
     if before is not None:
         # the before code's float64 triangulation of *these* correspondences is the reference
-        ref = before[1].triangulate(corr, unit.cameras)
+        ref = before[1].triangulate(corr, cams_before)
         dref = np.linalg.norm(ref.points - cloud.points, axis=1) * 1000 if len(ref) == len(cloud) else None
         rows += [("before: decode / correspondences / triangulation (s)",
                   f"{best_b[0]:.3f} / {best_b[1]:.3f} / {best_b[2]:.3f}"),

@@ -302,20 +302,17 @@ def test_opencv_phase_matches_arctan2():
     assert err.max() < 1e-6
 
 
-def test_opencv_correspondences_match_numpy_path(unit, patterns, step_noisy, monkeypatch):
-    import sightline.measure.triangulate as tri
+def test_opencv_correspondences_match_numpy_path(unit, patterns, step_noisy):
+    from fringe_reference import correspondences_reference, triangulate_reference
 
     decs = [decode(img, patterns) for img in step_noisy.images]
     fast = correspondences(decs, PROJ)
-    monkeypatch.setattr(tri, "FAST_CORRESPONDENCES", False)
-    ref = correspondences(decs, PROJ)
+    ref = correspondences_reference(decs, PROJ)
     assert np.array_equal(fast.cells, ref.cells) and np.array_equal(fast.counts, ref.counts)
     assert np.array_equal(np.isnan(fast.pixels), np.isnan(ref.pixels))
     assert np.nanmax(np.abs(fast.pixels - ref.pixels)) < 1e-5
-    monkeypatch.setattr(tri, "FAST_CORRESPONDENCES", True)
     a = triangulate(fast, unit.cameras)
-    monkeypatch.setattr(tri, "FAST_BUNDLE", False)
-    b = triangulate(fast, unit.cameras)
+    b = triangulate_reference(fast, unit.cameras)
     assert len(a) == len(b) and np.array_equal(a.n_cameras, b.n_cameras)
     assert np.abs(a.points - b.points).max() < 1e-5                      # 10 nm
     assert np.nanmax(np.abs(a.distances - b.distances)) < 1e-5                # 10 nm

@@ -14,7 +14,6 @@ from sightline.models import MODELS, CameraModel
 from sightline.synth import (board_in_view, default_camera, default_target, fronto_parallel_views, load_truth,
                              random_views, render_coverage, render_dataset, render_target, sample_offsets,
                              synthetic_observations, true_pixels)
-from sightline.synth import render as render_mod
 from sightline.targets import Checkerboard, DotGrid
 
 
@@ -197,14 +196,16 @@ def test_spline_rays_match_exact_unprojection(monkeypatch):
     cam = _distorted("opencv8", (96, 72))
     board = Checkerboard(7, 5, 8.0)
     rvec, tvec = np.array([0.3, 0.2, 0.1]), np.array([-25.0, -18.0, 90.0])
-    render_mod._ray_field.cache_clear()
+    from sightline.models import raytable
+
+    raytable.clear_cache()
     fast = render_coverage(cam, rvec, tvec, board, supersample=3)
-    assert render_mod._ray_field(cam).spline is not None
-    render_mod._ray_field.cache_clear()
-    monkeypatch.setattr(render_mod, "SPLINE_TOLERANCE_PX", -1.0)   # forces exact per-ray unproject
+    assert raytable.ray_table(cam).field.spline is not None
+    raytable.clear_cache()
+    monkeypatch.setattr(raytable, "FIELD_TOLERANCE_PX", -1.0)   # forces exact per-ray unproject
     exact = render_coverage(cam, rvec, tvec, board, supersample=3)
-    assert render_mod._ray_field(cam).spline is None
-    render_mod._ray_field.cache_clear()
+    assert raytable.ray_table(cam).field.spline is None
+    raytable.clear_cache()
     assert np.abs(fast - exact).max() <= 1 / 9 + 1e-12     # at most one sub-sample flips at an edge
     assert np.mean(fast != exact) < 1e-3
 

@@ -134,7 +134,9 @@ def test_phase_polynomial_matches_arctan2():
 
 
 def test_fast_bundle_matches_general_path_and_float32_close():
-    """Chunked table path (float64 and float32) vs closest_points_to_rays on exact rays."""
+    """Chunked table path (and the float32 numpy reference) vs closest_points_to_rays on exact rays."""
+    from fringe_reference import triangulate_reference
+
     from sightline.measure.triangulate import Correspondences, triangulate
     from sightline.synth.fringe import demo_unit
 
@@ -146,7 +148,7 @@ def test_fast_bundle_matches_general_path_and_float32_close():
     corr = Correspondences(np.arange(len(X)), np.zeros((len(X), 2)), pix, np.ones(pix.shape[:2], np.int32), 1.0)
     exact = triangulate(corr, unit.cameras, table=False)
     fast = triangulate(corr, unit.cameras)
-    f32 = triangulate(corr, unit.cameras, dtype=np.float32)
+    f32 = triangulate_reference(corr, unit.cameras, np.float32)         # the numpy kernel in float32
     assert len(fast) == len(exact) == len(f32)
     assert np.abs(fast.points - exact.points).max() < 1e-5      # table (1e-4 px) vs exact rays
     assert np.abs(f32.points - fast.points).max() < 1e-3
@@ -161,3 +163,34 @@ def test_ray_table_from_coarse_spline_is_checked():
     # between pixel centers is then the only error, recorded)
     wild = RayTable(CameraModel.create("opencv5", (300, 200), fx=700, fy=700, k1=-0.3, k2=0.1))
     assert wild.method == "exact" and wild.max_error_px < 1e-3
+
+
+def test_ray_table_serves_the_renderers_and_is_cached():
+    """One cached table per model: exact pixel rays (fringe simulator), the spline field (target renderer)."""
+    from sightline.models.raytable import camera_rays, clear_cache, ray_table
+
+    clear_cache()
+    m = CameraModel.create("opencv5", (40, 30), fx=60, fy=60, k1=-0.1, k2=0.02)
+    t = ray_table(m)
+    assert ray_table(CameraModel.create("opencv5", (40, 30), fx=60, fy=60, k1=-0.1, k2=0.02)) is t
+    r = t.pixel_rays(2)
+    assert r.shape == (4, 30, 40, 3) and not r.flags.writeable and t.pixel_rays(2) is r
+    U, V = np.meshgrid(np.arange(40.0) + 0.25, np.arange(30.0) - 0.25)
+    np.testing.assert_array_equal(r[1], m.unproject(np.stack([U, V], -1)))        # dy = -1/4, dx = +1/4
+    x, y = t.grid(np.arange(40.0), np.arange(30.0))
+    ex = m.undistort_points(np.stack(np.meshgrid(np.arange(40.0), np.arange(30.0)), -1))
+    assert np.abs(x - ex[..., 0]).max() * 60 < 1e-4 and np.abs(y - ex[..., 1]).max() * 60 < 1e-4
+    px = np.array([[3.3, 4.7], [20.5, 10.25], [39.5, 1.0]])            # the last one is off the image
+    r = camera_rays(m, px)
+    np.testing.assert_allclose(r[:2], m.unproject(px[:2]), atol=10 * t.max_error_px / 60)
+    assert np.isnan(r[2]).all()
+    clear_cache()
+
+
+def test_correspondences_refuse_maps_too_small_for_gradients():
+    from sightline.errors import ShapeError
+    from sightline.measure.correspondences import correspondences
+
+    u = np.zeros((2, 10), np.float32)
+    with pytest.raises(ShapeError, match="at least 3 x 3"):
+        correspondences([(u, u), (u, u)], (16, 16))

@@ -102,7 +102,7 @@ def _world_rig(rig, seed, target_error_mm=0.0):
 
 def _scan(unit, scene, patterns, cameras, seed):
     from sightline.detect.fringe import decode
-    from sightline.measure.triangulate import correspondences
+    from sightline.measure.correspondences import correspondences
     from sightline.synth.fringe import render_fringe
 
     r = render_fringe(unit, scene, patterns, noise=SETTINGS["fringe_noise_grey"], blur=SETTINGS["fringe_blur_px"],
@@ -140,7 +140,8 @@ def _fit_sphere(P):
 def _dot_grid(unit, cameras, seed):
     """§7: 1 mm dot grid seen by all cameras; neighbour spacing and flatness of the triangulated centers."""
     from sightline.detect.dots import detect_dots
-    from sightline.measure.triangulate import world_rays, closest_points_to_rays
+    from sightline.geometry.rays import closest_points_to_rays
+    from sightline.measure.triangulate import world_rays
     from sightline.synth.render import render_target
     from sightline.targets import DotGrid
 

@@ -1,10 +1,10 @@
-"""Rays in 3D: intersection with planes, closest point to a bundle of rays."""
+"""Rays in 3D: intersection with planes, the closest point of bundles of rays (one batched solver)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from sightline.geometry.errors import DegenerateGeometryError
+from sightline.geometry.errors import DegenerateGeometryError, ShapeError
 
 
 def ray_plane_intersection(origins, directions, normal, offset):
@@ -30,27 +30,123 @@ def ray_plane_intersection(origins, directions, normal, offset):
     return o + s[..., None] * d, s
 
 
+def solve_symmetric_3x3(a, b, c, d, e, f, bx, by, bz, valid, cond_max, dtype=np.float64):
+    """Element-wise solve of the symmetric systems ``[[a b c] [b d e] [c e f]] x = (bx, by, bz)`` by the
+    adjugate (exact, and far faster than a batched LAPACK call).
+
+    Parameters
+    ----------
+    a, b, c, d, e, f : arrays of one shape, the six distinct matrix entries.
+    bx, by, bz : the right-hand sides.
+    valid : boolean array; False gives NaN.
+    cond_max : systems with ``det`` below ``(trace/3)³ / cond_max`` give NaN (the eigenvalues of a ray
+        bundle's normal matrix lie in [0, Σw]: nearly parallel rays).
+    dtype : the arithmetic type (``np.float64`` or ``np.float32``).
+
+    Returns
+    -------
+    x, y, z : the solution components (NaN where not solved).
+    ok : the mask of solved systems.
+    """
+    c00 = d * f - e * e
+    c01 = c * e - b * f
+    c02 = b * e - c * d
+    c11 = a * f - c * c
+    c12 = b * c - a * e
+    c22 = a * d - b * b
+    det = a * c00 + b * c01 + c * c02
+    tr = a + d + f
+    ok = (det > tr * tr * tr / dtype(27 * cond_max)) & valid
+    with np.errstate(invalid="ignore", divide="ignore"):
+        idet = np.where(ok, dtype(1) / det, np.nan).astype(dtype)
+    return ((c00 * bx + c01 * by + c02 * bz) * idet, (c01 * bx + c11 * by + c12 * bz) * idet,
+            (c02 * bx + c12 * by + c22 * bz) * idet, ok)
+
+
+def closest_points_to_rays(origins, directions, weights=None, *, min_rays: int = 2, cond_max: float = 1e10):
+    """The LSQ point of each of M bundles of up to K rays, vectorised.
+
+    Solves ``(Σ_k w_k (I − d_k d_kᵀ)) X = Σ_k w_k (I − d_k d_kᵀ) C_k`` per bundle, element-wise
+    (:func:`solve_symmetric_3x3`).
+
+    Parameters
+    ----------
+    origins : (M, K, 3) or (K, 3) ray origins ``C`` (mm); (K, 3) is shared by every bundle.
+    directions : (M, K, 3) ray directions (normalised here); NaN rows are missing rays.
+    weights : (M, K) optional non-negative weights (0: ray not used); default 1 where the ray is finite.
+    min_rays : bundles with fewer usable rays give NaN.
+    cond_max : bundles whose normal matrix is worse conditioned (nearly parallel rays) give NaN.
+
+    Returns
+    -------
+    X : (M, 3) points (NaN where undetermined).
+    distances : (M, K) distance of X to each ray (NaN for unused rays).
+    n_rays : (M,) number of rays used.
+    """
+    D = np.asarray(directions, float)
+    if D.ndim != 3 or D.shape[-1] != 3:
+        raise ShapeError(f"directions must be (M, K, 3), got {D.shape}")
+    C = np.asarray(origins, float)
+    C = np.broadcast_to(C, D.shape) if C.ndim == 2 else C
+    if C.shape != D.shape:
+        raise ShapeError(f"origins {C.shape} do not match directions {D.shape}")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        D = D / np.linalg.norm(D, axis=-1, keepdims=True)
+    finite = np.isfinite(D).all(-1) & np.isfinite(C).all(-1)
+    w = finite.astype(float) if weights is None else np.where(finite, np.asarray(weights, float), 0.0)
+    Dz = np.where(finite[..., None], D, 0.0)
+    Cz = np.where(finite[..., None], C, 0.0)
+    sw = w.sum(1)
+    # A = Σ w (I − d dᵀ), b = Σ w (C − d (d·C)), by components (elementwise over (M, K): fast)
+    dx, dy, dz = Dz[..., 0], Dz[..., 1], Dz[..., 2]
+    wx, wy, wz = w * dx, w * dy, w * dz
+    a = sw - (wx * dx).sum(1)
+    bb = -(wx * dy).sum(1)
+    c = -(wx * dz).sum(1)
+    d = sw - (wy * dy).sum(1)
+    e = -(wy * dz).sum(1)
+    f = sw - (wz * dz).sum(1)
+    cx, cy, cz = Cz[..., 0], Cz[..., 1], Cz[..., 2]
+    dc = dx * cx + dy * cy + dz * cz
+    bx = (w * cx).sum(1) - (wx * dc).sum(1)
+    by = (w * cy).sum(1) - (wy * dc).sum(1)
+    bz = (w * cz).sum(1) - (wz * dc).sum(1)
+    x, y, z, ok = solve_symmetric_3x3(a, bb, c, d, e, f, bx, by, bz, (finite.sum(1) >= min_rays) & (sw > 0), cond_max,
+                              np.float64)
+    X = np.stack([x, y, z], -1)
+    r = X[:, None, :] - C
+    along = (r * D).sum(-1)
+    perp = r - along[..., None] * D
+    dist = np.sqrt((perp * perp).sum(-1))
+    dist = np.where((w > 0) & ok[:, None], dist, np.nan)
+    return X, dist, finite.sum(1) * ok
+
+
 def closest_point_to_rays(origins, directions, weights=None):
     """The point minimising the (weighted) sum of squared distances to rays ``C_i + l d_i``.
 
-    Solves ``(Σ w_i (I − d_i d_iᵀ)) X = Σ w_i (I − d_i d_iᵀ) C_i`` (directions normalised first).
+    One bundle of :func:`closest_points_to_rays` (directions normalised first).
+
+    Parameters
+    ----------
+    origins : (n, 3) ray origins.
+    directions : (n, 3) ray directions.
+    weights : (n,) optional non-negative weights.
 
     Returns
     -------
     X : (3,) the point; distances : (n,) its distance to each ray.
+
+    Raises
+    ------
+    DegenerateGeometryError : fewer than 2 rays, or (nearly) parallel rays.
     """
     C = np.asarray(origins, float).reshape(-1, 3)
     d = np.asarray(directions, float).reshape(-1, 3)
-    d = d / np.linalg.norm(d, axis=1, keepdims=True)
-    w = np.ones(len(C)) if weights is None else np.asarray(weights, float)
     if len(C) < 2:
         raise DegenerateGeometryError(f"triangulation needs at least 2 rays, got {len(C)}")
-    P = np.eye(3) - d[:, :, None] * d[:, None, :]
-    A = np.einsum("i,ijk->jk", w, P)
-    b = np.einsum("i,ijk,ik->j", w, P, C)
-    if np.linalg.cond(A) > 1e12:
+    w = None if weights is None else np.asarray(weights, float).reshape(1, -1)
+    X, dist, _ = closest_points_to_rays(C[None], d[None], w, cond_max=1e12)
+    if not np.isfinite(X).all():
         raise DegenerateGeometryError("the rays are (nearly) parallel; their closest point is undetermined")
-    X = np.linalg.solve(A, b)
-    r = X - C
-    dist = np.linalg.norm(r - (r * d).sum(1, keepdims=True) * d, axis=1)
-    return X, dist
+    return X[0], dist[0]

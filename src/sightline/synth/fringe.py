@@ -29,7 +29,6 @@ is used by ``reproduce fringe`` when present.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 from typing import Callable, Sequence
 
 import numpy as np
@@ -37,6 +36,7 @@ import numpy as np
 from sightline.errors import SightlineError
 from sightline.geometry import Pose, rotvec_from_matrix
 from sightline.models import CameraModel, PosedCamera
+from sightline.models.raytable import ray_table
 from sightline.synth.render import sensor_response
 
 
@@ -274,19 +274,6 @@ def dot_grid_scene(target, origin_xy=None) -> Scene:
 
 
 # ====================================================================== rendering
-@lru_cache(maxsize=16)
-def _pixel_rays(model: CameraModel, supersample: int = 1):
-    """Unit camera-frame rays through every pixel center (and sub-samples): (s², H, W, 3)."""
-    w, h = model.image_size
-    offs = (np.arange(supersample) + 0.5) / supersample - 0.5
-    out = []
-    for dy in offs:
-        for dx in offs:
-            U, V = np.meshgrid(np.arange(w, dtype=float) + dx, np.arange(h, dtype=float) + dy)
-            out.append(model.unproject(np.stack([U, V], -1)))
-    return np.stack(out)
-
-
 @dataclass
 class PixelTruth:
     """Exact truth for one camera, per pixel center (H, W)."""
@@ -375,10 +362,10 @@ def render_fringe(unit: FringeUnit, scene: Scene, patterns, *, frames: Sequence[
     dtype = np.dtype(dtype)
     for ci in idx:
         cam = unit.cameras[ci]
-        rays = _pixel_rays(cam.model, int(supersample))
+        rays = ray_table(cam.model).pixel_rays(int(supersample))
         subs = [_surface(cam, scene, unit, rays[s]) for s in range(rays.shape[0])]
         X, hit, lit, uvp, _, _ = subs[len(subs) // 2] if supersample % 2 else _surface(
-            cam, scene, unit, _pixel_rays(cam.model, 1)[0])
+            cam, scene, unit, ray_table(cam.model).pixel_rays(1)[0])
         tu = np.where(lit, uvp[..., 0], np.nan)
         tv = np.where(lit, uvp[..., 1], np.nan)
         truths.append(PixelTruth(tu, tv, X, hit, lit))

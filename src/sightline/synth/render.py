@@ -12,11 +12,13 @@ distortion and sensor stages included.
 
 Speed: Newton undistortion of every sub-sample (4.9 M rays for 640×480 at ``supersample=4``) takes
 ~15 s in numpy. The rays do not depend on the pose, and the undistortion map is smooth, so we
-unproject *exactly* on a coarse pixel grid (every :data:`COARSE_STEP` px, plus a border) and
-evaluate an interpolating bicubic spline of the normalized coordinates on the sub-sample grid.
-The spline is checked against exact ``unproject`` on random sub-samples; if it is off by more
-than :data:`SPLINE_TOLERANCE_PX` anywhere (a wild model), or where the coarse unprojection failed
-(NaN) nearby, the exact per-ray ``unproject`` is used instead. The spline is cached per model.
+unproject *exactly* on a coarse pixel grid (every
+:data:`sightline.models.raytable.FIELD_COARSE_STEP` px, plus a border) and evaluate an
+interpolating bicubic spline of the normalized coordinates on the sub-sample grid. The spline is
+checked against exact ``unproject`` on random sub-samples; if it is off by more than
+:data:`sightline.models.raytable.FIELD_TOLERANCE_PX` anywhere (a wild model), or where the coarse
+unprojection failed (NaN) nearby, the exact per-ray ``unproject`` is used instead. The spline lives
+in the model's cached ray table (:meth:`sightline.models.raytable.RayTable.grid`).
 
 Photometry, in order: coverage ``c`` (0 black .. 1 white) → gray ``255 · illum · (black + (white −
 black) · c)`` with a linear illumination ramp → Gaussian blur (optics) → additive Gaussian noise →
@@ -25,19 +27,14 @@ clip → quantize.
 
 from __future__ import annotations
 
-from functools import lru_cache
 
 import cv2
 import numpy as np
-from scipy.interpolate import RectBivariateSpline
 
 from sightline.errors import ShapeError, SightlineError
 from sightline.geometry.rotations import matrix_from_rotvec
+from sightline.models.raytable import ray_table
 
-#: spacing (px) of the grid on which rays are unprojected exactly before spline interpolation
-COARSE_STEP = 4
-#: largest accepted spline error (px, measured as normalized error × fx) before falling back to exact rays
-SPLINE_TOLERANCE_PX = 1e-4
 #: rays processed at once (bounds memory: a few float64 arrays of this many elements)
 _CHUNK_SAMPLES = 1 << 18
 
@@ -82,84 +79,6 @@ def sample_offsets(supersample: int, pattern: str = "rotated") -> np.ndarray:
     raise SightlineError(f"unknown sampling pattern {pattern!r}; known: {', '.join(SAMPLING_PATTERNS)}")
 
 
-class _RayField:
-    """Normalized undistorted coordinates of pixels, for one model (exact or spline)."""
-
-    def __init__(self, model):
-        self.model = model
-        w, h = model.image_size
-        g = COARSE_STEP
-        cu = np.arange(-0.5 - 2 * g, w - 0.5 + 3 * g, g, dtype=float)
-        cv = np.arange(-0.5 - 2 * g, h - 0.5 + 3 * g, g, dtype=float)
-        U, V = np.meshgrid(cu, cv)
-        r = model.unproject(np.stack([U, V], -1))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x = r[..., 0] / r[..., 2]
-            y = r[..., 1] / r[..., 2]
-        bad = ~(np.isfinite(x) & np.isfinite(y) & (r[..., 2] > 0))
-        self.cu, self.cv = cu, cv
-        self.spline = None
-        self.bad = None
-        if bad.all():
-            return
-        if bad.any():
-            # fill for the spline fit; sub-samples near a bad node are unprojected exactly
-            from scipy.ndimage import binary_dilation, distance_transform_edt
-
-            _, (iy, ix) = distance_transform_edt(bad, return_indices=True)
-            x, y = x[iy, ix], y[iy, ix]
-            self.bad = binary_dilation(bad, iterations=3)
-        sx = RectBivariateSpline(cv, cu, x, kx=3, ky=3, s=0)
-        sy = RectBivariateSpline(cv, cu, y, kx=3, ky=3, s=0)
-        self.spline = (sx, sy)
-        # verify on random sub-sample positions against exact unprojection
-        rng = np.random.default_rng(12345)
-        pts = rng.uniform([-0.5, -0.5], [w - 0.5, h - 0.5], size=(2048, 2))
-        if self.bad is not None:
-            pts = pts[~self._near_bad(pts[:, 0], pts[:, 1])]
-        if len(pts):
-            ex = model.undistort_points(pts)
-            ap = np.stack([sx.ev(pts[:, 1], pts[:, 0]), sy.ev(pts[:, 1], pts[:, 0])], -1)
-            ok = np.isfinite(ex).all(-1)
-            scale = max(abs(model.get("fx")), abs(model.get("fy")))
-            err = np.abs(ap[ok] - ex[ok]).max(initial=0.0) * scale
-            if not ok.all() or err > SPLINE_TOLERANCE_PX:
-                self.spline = None
-
-    def _near_bad(self, u, v):
-        g = COARSE_STEP
-        iu = np.clip(np.rint((u - self.cu[0]) / g).astype(int), 0, len(self.cu) - 1)
-        iv = np.clip(np.rint((v - self.cv[0]) / g).astype(int), 0, len(self.cv) - 1)
-        return self.bad[iv, iu]
-
-    def grid(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Normalized (x, y), each (len(v), len(u)), at the tensor grid of pixel columns u and rows v."""
-        if self.spline is None:
-            U, V = np.meshgrid(u, v)
-            r = self.model.unproject(np.stack([U, V], -1))
-            with np.errstate(divide="ignore", invalid="ignore"):
-                x, y = r[..., 0] / r[..., 2], r[..., 1] / r[..., 2]
-            miss = ~(r[..., 2] > 0)
-            x[miss] = np.nan
-            y[miss] = np.nan
-            return x, y
-        sx, sy = self.spline
-        x = sx(v, u)
-        y = sy(v, u)
-        if self.bad is not None:
-            U, V = np.meshgrid(u, v)
-            near = self._near_bad(U, V)
-            if near.any():
-                exact = self.model.undistort_points(np.stack([U[near], V[near]], -1))
-                x[near], y[near] = exact[:, 0], exact[:, 1]
-        return x, y
-
-
-@lru_cache(maxsize=8)
-def _ray_field(model) -> _RayField:
-    return _RayField(model)
-
-
 def render_coverage(model, rvec, tvec, target, *, supersample: int = 4, background: float = 1.0,
                     sampling: str = "rotated") -> np.ndarray:
     """Anti-aliased reflectance of the target seen through the model, before photometry.
@@ -184,7 +103,7 @@ def render_coverage(model, rvec, tvec, target, *, supersample: int = 4, backgrou
     C = -R.T @ t                                     # camera center in the target frame
     if not C[2] < 0:                                 # camera behind (or on) the printed side
         return np.full((h, w), float(background))
-    field = _ray_field(model)
+    field = ray_table(model)
     out = np.zeros((h, w))
     cols = np.arange(w, dtype=float)
     rows_per_chunk = max(1, _CHUNK_SAMPLES // w)

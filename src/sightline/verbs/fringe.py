@@ -170,7 +170,7 @@ def register(cli):
 
         from sightline.calibrate.rig_refine import refine_rig
         from sightline.errors import SightlineError
-        from sightline.measure.triangulate import Correspondences, correspondences
+        from sightline.measure.correspondences import Correspondences, correspondences
 
         names, cams, proj, ps, all_decs = _load_and_decode(rig, capture_dirs, patterns_path)
         corr = Correspondences.concatenate([correspondences(d, (ps.width, ps.height)) for d in all_decs])

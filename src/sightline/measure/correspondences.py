@@ -1,0 +1,277 @@
+"""Fringe correspondences: decoded projector maps of K cameras → related pixel regions (paper 003 §4).
+
+Related pixel regions (:func:`correspondences`): the projector image is cut into square cells of
+``cell`` projector px centred on the integer coordinates; every valid camera pixel falls in the cell
+of its decoded projector coordinate. Per camera and cell the sub-pixel location of the cell center
+``q`` is ``x̄ + J⁻¹ (q − ū)``: the region's mean pixel ``x̄`` moved by the local inverse Jacobian of
+the projector map (``J = ∂(u, v)/∂(x, y)`` from finite differences of the decoded maps, averaged
+over the region) from the region's mean projector coordinate ``ū`` to ``q``. It is exact for a
+locally affine map, so every camera's ray aims at the same projector ray, to first order. All
+sums are ``np.bincount`` over the cell index: no Python loop over pixels or cells.
+
+The rays of these locations are triangulated by :mod:`sightline.measure.triangulate`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sightline.errors import ShapeError, SightlineError
+
+
+@dataclass
+class Correspondences:
+    """Projector cells seen by several cameras, with each camera's sub-pixel location.
+
+    Parameters
+    ----------
+    cells : (M,) cell index (row-major over the projector's cell grid).
+    proj : (M, 2) projector coordinate of the cell center (px).
+    pixels : (M, K, 2) sub-pixel camera location of the cell center; NaN where unseen.
+    counts : (M, K) camera pixels in each related pixel region.
+    cell : cell size (projector px).
+    """
+
+    cells: np.ndarray      #: (M,) cell index (row-major over the projector's cell grid)
+    proj: np.ndarray       #: (M, 2) projector coordinate of the cell center (px)
+    pixels: np.ndarray     #: (M, K, 2) sub-pixel camera location of the cell center; NaN where unseen
+    counts: np.ndarray     #: (M, K) camera pixels in each related pixel region
+    cell: float            #: cell size (projector px)
+
+    @property
+    def n_cameras(self) -> np.ndarray:
+        """(M,) cameras that see each cell."""
+        return np.isfinite(self.pixels[..., 0]).sum(1)
+
+    def __len__(self):
+        return len(self.cells)
+
+    def subset(self, idx) -> "Correspondences":
+        """The correspondences selected by ``idx``.
+
+        Parameters
+        ----------
+        idx : an index or boolean mask over the M correspondences.
+
+        Returns
+        -------
+        :class:`Correspondences`
+        """
+        return Correspondences(self.cells[idx], self.proj[idx], self.pixels[idx], self.counts[idx], self.cell)
+
+    @staticmethod
+    def concatenate(parts) -> "Correspondences":
+        """Correspondences of several scans of the same cameras, one after the other.
+
+        Parameters
+        ----------
+        parts : iterable of :class:`Correspondences` (same cameras and cell size).
+
+        Returns
+        -------
+        :class:`Correspondences`
+
+        Raises
+        ------
+        SightlineError : no parts.
+        """
+        parts = list(parts)
+        if not parts:
+            raise SightlineError("no correspondences to concatenate")
+        return Correspondences(np.concatenate([p.cells for p in parts]), np.concatenate([p.proj for p in parts]),
+                               np.concatenate([p.pixels for p in parts]), np.concatenate([p.counts for p in parts]),
+                               parts[0].cell)
+
+
+def _map_gradient_cv(m):
+    """∂m/∂x, ∂m/∂y of a (H, W) float32 map with NaN holes: central differences, one-sided at holes.
+
+    OpenCV passes: central differences everywhere (one ``addWeighted``), then the few NaN results (a
+    hole on one side) replaced by the finite one-sided difference (``fmin`` of the two, NaN where both
+    neighbours are holes), on their flat indices only; one-sided at the borders. The numpy reference
+    of the tests (tests/fringe_reference.py) agrees up to float32 rounding.
+    """
+    import cv2
+
+    H, W = m.shape
+    flat = m.ravel()
+    out = []
+    for axis in (1, 0):
+        g = np.empty((H, W), np.float32)
+        gf = g.ravel()
+        if axis == 1:
+            cv2.addWeighted(m[:, 2:], 0.5, m[:, :-2], -0.5, 0.0, dst=g[:, 1:-1])
+            step = 1
+        else:
+            cv2.addWeighted(m[2:], 0.5, m[:-2], -0.5, 0.0, dst=g[1:-1])
+            step = W
+        # borders: one-sided (written over whatever the interior pass left there)
+        if axis == 1:
+            b0 = np.arange(0, H * W, W)
+            b1 = b0 + (W - 1)
+            gf[b0] = flat[b0 + 1] - flat[b0]
+            gf[b1] = flat[b1] - flat[b1 - 1]
+            idx = np.flatnonzero(np.isnan(g))
+            col = idx % W
+            idx = idx[(col > 0) & (col < W - 1)]
+        else:
+            g[0] = m[1] - m[0]
+            g[-1] = m[-1] - m[-2]
+            idx = np.flatnonzero(np.isnan(g[1:-1])) + W
+        if len(idx):
+            lo = flat[idx] - flat[idx - step]
+            hi = flat[idx + step] - flat[idx]
+            gf[idx] = np.fmin(lo, hi)
+        out.append(g)
+    return out[0], out[1]
+
+
+def _camera_cell_sums(u, v, cell, ncx, ncy, lim):
+    """Per-pixel cell index and sub-pixel cell-center estimate of one camera, OpenCV passes, no compress.
+
+    Returns ``key`` (H·W,) int64 — the cell, or ``ncx·ncy`` (a dump bin) for a rejected pixel — and
+    ``px``, ``py`` (H·W,) float64 estimates ``x + J⁻¹(q − u)`` (any value in the dump bin).
+    """
+    import cv2
+
+    H, W = u.shape
+    ux, uy = _map_gradient_cv(u)
+    vx, vy = _map_gradient_cv(v)
+    b = float(np.nextafter(np.float32(lim), np.float32(0)))   # |g| < lim, strict (inRange is inclusive)
+    b4 = float(np.nextafter(np.float32(4), np.float32(0)))
+    f32 = np.float32
+    key = np.empty((H, W), np.int64)
+    px = np.empty((H, W))
+    py = np.empty((H, W))
+    xs = np.arange(W, dtype=np.float64)[None, :]
+    ys = np.arange(H, dtype=np.float64)[:, None]
+    rows = max(1, CELL_BLOCK_PIXELS // W)
+    for r0 in range(0, H, rows):                               # row blocks: temporaries stay in cache
+        r = slice(r0, min(H, r0 + rows))
+        ub, vb, uxb, uyb, vxb, vyb = u[r], v[r], ux[r], uy[r], vx[r], vy[r]
+        good = cv2.inRange(uxb, -b, b)
+        for g in (uyb, vxb, vyb):
+            cv2.bitwise_and(good, cv2.inRange(g, -b, b), dst=good)
+        if cell == 1:
+            cxf = np.add(ub, f32(0.5))
+            cyf = np.add(vb, f32(0.5))
+        else:
+            inv = f32(1.0 / cell)
+            cxf = ub * inv
+            cxf += f32(0.5)
+            cyf = vb * inv
+            cyf += f32(0.5)
+        with np.errstate(invalid="ignore"):
+            np.floor(cxf, out=cxf)
+            np.floor(cyf, out=cyf)
+        if cell == 1:
+            du = cv2.subtract(cxf, ub)                         # q − u
+            dv = cv2.subtract(cyf, vb)
+        else:
+            du = cv2.scaleAdd(cxf, float(cell), -ub)
+            dv = cv2.scaleAdd(cyf, float(cell), -vb)
+        det = cv2.multiply(uxb, vyb)
+        cv2.subtract(det, cv2.multiply(uyb, vxb), dst=det)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ox = cv2.multiply(vyb, du)
+            cv2.subtract(ox, cv2.multiply(uyb, dv), dst=ox)
+            np.divide(ox, det, out=ox)                          # J⁻¹ (q − u), x
+            oy = cv2.multiply(uxb, dv)
+            cv2.subtract(oy, cv2.multiply(vxb, du), dst=oy)
+            np.divide(oy, det, out=oy)
+        cv2.bitwise_and(good, cv2.inRange(ox, -b4, b4), dst=good)
+        cv2.bitwise_and(good, cv2.inRange(oy, -b4, b4), dst=good)
+        cv2.bitwise_and(good, cv2.inRange(cxf, 0, ncx - 1), dst=good)
+        cv2.bitwise_and(good, cv2.inRange(cyf, 0, ncy - 1), dst=good)
+        kf = cv2.scaleAdd(cyf, float(ncx), cxf)                # exact in float32 below 2**24 cells
+        cv2.bitwise_not(good, dst=good)
+        np.copyto(kf, f32(ncx * ncy), where=good.astype(bool))  # rejected pixels → the dump bin
+        np.copyto(key[r], kf, casting="unsafe")
+        np.add(xs, ox, out=px[r])
+        np.add(ys[r], oy, out=py[r])
+    return key.ravel(), px.ravel(), py.ravel()
+
+
+#: pixels per row block of :func:`_camera_cell_sums`
+CELL_BLOCK_PIXELS = 1 << 15
+
+def correspondences(maps, projector_size, *, cell: float = 1.0, min_cameras: int = 2,
+                    min_pixels: int = 1, max_gradient: float = 8.0) -> Correspondences:
+    """Group camera pixels by projector cell into sub-pixel related-pixel regions across cameras.
+
+    Every valid pixel ``x`` with decoded projector coordinate ``u`` and local Jacobian
+    ``J = ∂(u, v)/∂(x, y)`` (central differences of the decoded maps) estimates the camera location
+    of its cell center ``q`` as ``x + J⁻¹ (q − u)`` (exact for a locally affine map); a camera's
+    location of the cell is the mean of its pixels' estimates. Three ``np.bincount`` per camera; the
+    per-pixel work is the OpenCV kernel :func:`_camera_cell_sums`.
+
+    Parameters
+    ----------
+    maps : K per-camera decodings (anything with ``u``, ``v`` (H, W) maps, NaN where invalid, e.g.
+        :class:`sightline.detect.fringe.FringeDecoding`), or K ``(u, v)`` pairs.
+    projector_size : (width, height) of the projector (px).
+    cell : cell size in projector px (1: one correspondence per projector pixel).
+    min_cameras : keep cells seen by at least this many cameras.
+    min_pixels : a camera sees a cell when at least this many of its pixels fall in it.
+    max_gradient : a pixel whose projector-map gradient (projector px per camera px, any entry)
+        exceeds this is left out (depth edges, decoding glitches); so is a pixel whose correction
+        ``J⁻¹ (q − u)`` exceeds 4 px.
+
+    Returns
+    -------
+    :class:`Correspondences`.
+
+    Raises
+    ------
+    SightlineError : a cell size ≤ 0.
+    ShapeError : u and v maps of different shapes, or smaller than 3 × 3 px.
+    """
+    if not cell > 0:
+        raise SightlineError(f"cell size must be > 0, got {cell}")
+    pw, ph = projector_size
+    ncx = int(np.floor((pw - 0.5) / cell + 0.5)) + 1
+    ncy = int(np.floor((ph - 0.5) / cell + 0.5)) + 1
+    ncell = ncx * ncy
+    K = len(maps)
+    sums = []
+    seen = np.zeros(ncell, np.int32)
+    for m in maps:
+        u, v = (m.u, m.v) if hasattr(m, "u") else (m[0], m[1])
+        u = np.ascontiguousarray(u, np.float32)
+        v = np.ascontiguousarray(v, np.float32)
+        if u.ndim != 2 or u.shape != v.shape:
+            raise ShapeError(f"u and v maps must be equal (H, W) arrays, got {u.shape} and {v.shape}")
+        if min(u.shape) < 3:
+            raise ShapeError(f"decoded maps must be at least 3 x 3 px (central differences), got {u.shape}")
+        key, px, py = _camera_cell_sums(u, v, cell, ncx, ncy, max_gradient)
+        n = np.bincount(key, minlength=ncell + 1)[:ncell]
+        sums.append((n, np.bincount(key, weights=px, minlength=ncell + 1)[:ncell],
+                     np.bincount(key, weights=py, minlength=ncell + 1)[:ncell]))
+        seen += n >= min_pixels
+    keep = np.flatnonzero(seen >= min_cameras)
+    M = len(keep)
+    qx = (keep % ncx) * cell
+    qy = (keep // ncx) * cell
+    pixels = np.empty((M, K, 2))
+    counts = np.empty((M, K), np.int32)
+    proj = np.empty((M, 2))
+    nan = np.float64(np.nan)
+    B = 1 << 14                                  # blocks of cells: the interleaved outputs stay in cache
+    for b0 in range(0, M, B):
+        kb = keep[b0:b0 + B]
+        ob = slice(b0, b0 + len(kb))
+        proj[ob, 0] = qx[ob]
+        proj[ob, 1] = qy[ob]
+        for k, (n, sx, sy) in enumerate(sums):
+            nk = n.take(kb)
+            has = nk >= min_pixels
+            inv = np.divide(1.0, nk, out=np.full(len(kb), nan), where=has)   # NaN: the camera misses the cell
+            np.multiply(sx.take(kb), inv, out=pixels[ob, k, 0])
+            np.multiply(sy.take(kb), inv, out=pixels[ob, k, 1])
+            np.multiply(nk, has, out=counts[ob, k], casting="unsafe")
+    return Correspondences(keep, proj, pixels, counts, float(cell))
+
+
+__all__ = ["Correspondences", "correspondences", "CELL_BLOCK_PIXELS"]

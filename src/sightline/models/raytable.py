@@ -1,0 +1,383 @@
+"""Cached ray tables: the undistorted normalised coordinates of every pixel of a camera model.
+
+A :class:`RayTable` turns sub-pixel locations into camera-frame rays by bilinear interpolation of a
+per-pixel table (built once per model, checked against exact ``unproject``); :func:`ray_table`
+caches one per model (up to 17 models), :func:`camera_rays` uses it. Triangulation
+(:mod:`sightline.measure.triangulate`), rig refinement (:mod:`sightline.calibrate.rig_refine`) and
+the renderers of :mod:`sightline.synth` (pixel-center and sub-sample rays, :meth:`RayTable.grid_rays`)
+all take their rays from here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class RayTable:
+    """Undistorted normalised coordinates ``(x/z, y/z)`` of every pixel of a model, for fast sub-pixel rays.
+
+    Built once per model (:func:`camera_rays` caches one per model): the model is unprojected exactly
+    on a coarse grid (every :data:`TABLE_COARSE_STEP` px, plus a border) and an interpolating bicubic
+    spline of the normalised coordinates is evaluated at every pixel center (as ``synth/render.py``
+    does). The result, *bilinearly* interpolated at sub-pixel positions, is checked against exact
+    ``unproject`` at 2048 random sub-pixel positions; above :data:`TABLE_TOLERANCE_PX` (normalised
+    error × focal length), or where the coarse unprojection fails, every pixel is unprojected
+    exactly instead. ``max_error_px`` records the check.
+
+    Storage: two flat float32 tables (H·W) — 8 MiB per megapixel; float32 normalised coordinates are
+    good to ~3e-8, i.e. a few nm at a 200 mm working distance.
+
+    The same object serves the renderers, each part built on first use:
+
+    * :meth:`grid` — normalised coordinates on a tensor grid of sub-pixel columns and rows, from a
+      bicubic spline on a coarse grid of pixel *corners* (every :data:`FIELD_COARSE_STEP` px, from
+      −0.5, plus a border; exact ``undistort_points`` near nodes where unprojection fails; exact
+      unprojection everywhere if the spline is off by more than :data:`FIELD_TOLERANCE_PX` at 2048
+      random sub-pixel positions) — :func:`sightline.synth.render.render_coverage`;
+    * :meth:`pixel_rays` — exact unit rays through every pixel center and its sub-samples —
+      the fringe simulator :func:`sightline.synth.fringe.render_fringe`.
+
+    The two splines have different nodes (pixel centers / pixel corners) because the renders and the
+    triangulation numbers were built on them; sharing one would move every rendered image and every
+    triangulated point by amounts below the tolerances.
+
+    Parameters
+    ----------
+    model : the :class:`~sightline.models.CameraModel`.
+    """
+
+    def __init__(self, model):
+        self.model = model
+        w, h = model.image_size
+        self.width, self.height = int(w), int(h)
+        self._field = None
+        self._grids = {}
+
+    def __getattr__(self, name):
+        # the pixel tables (x, y, method, max_error_px) are built on first use
+        if name in ("x", "y", "method", "max_error_px"):
+            self._build_tables()
+            return self.__dict__[name]
+        raise AttributeError(name)
+
+    def _build_tables(self):
+        model = self.model
+        w, h = self.width, self.height
+        g = TABLE_COARSE_STEP
+        cu = np.arange(-2 * g, w - 1 + 3 * g, g, dtype=float)
+        cv = np.arange(-2 * g, h - 1 + 3 * g, g, dtype=float)
+        U, V = np.meshgrid(cu, cv)
+        r = model.unproject(np.stack([U, V], -1))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = r[..., 0] / r[..., 2]
+            y = r[..., 1] / r[..., 2]
+        self.method = "spline"
+        if np.isfinite(x).all() and np.isfinite(y).all() and (r[..., 2] > 0).all():
+            from scipy.interpolate import RectBivariateSpline
+
+            rows, cols = np.arange(h, dtype=float), np.arange(w, dtype=float)
+            self.x = RectBivariateSpline(cv, cu, x, kx=3, ky=3, s=0)(rows, cols).astype(np.float32).ravel()
+            self.y = RectBivariateSpline(cv, cu, y, kx=3, ky=3, s=0)(rows, cols).astype(np.float32).ravel()
+            self.max_error_px = self._check()
+            if not self.max_error_px <= TABLE_TOLERANCE_PX:
+                self._exact()
+        else:
+            self._exact()
+
+    def _exact(self):
+        """Every pixel of the tables unprojected exactly."""
+        self.method = "exact"
+        U, V = np.meshgrid(np.arange(self.width, dtype=float), np.arange(self.height, dtype=float))
+        r = self.model.unproject(np.stack([U, V], -1))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            self.x = (r[..., 0] / r[..., 2]).astype(np.float32).ravel()
+            self.y = (r[..., 1] / r[..., 2]).astype(np.float32).ravel()
+        self.max_error_px = self._check()
+
+    def _check(self) -> float:
+        """Largest error (px) of the bilinearly interpolated table against exact unprojection."""
+        rng = np.random.default_rng(12345)
+        pts = rng.uniform([0, 0], [self.width - 1, self.height - 1], size=(2048, 2))
+        ex = self.model.unproject(pts)
+        ap = self.rays(pts)
+        scale = max(abs(float(self.model.get("fx"))), abs(float(self.model.get("fy"))))
+        ok = np.isfinite(ex).all(-1)
+        with np.errstate(invalid="ignore"):
+            err = float(np.max(np.linalg.norm(ap[ok] - ex[ok], axis=-1), initial=0.0)) * scale
+        return err if ok.all() and np.isfinite(err) else float("inf")
+
+    @property
+    def xy(self) -> np.ndarray:
+        """(H, W, 2) normalised coordinates of the pixel centers (a float64 copy)."""
+        return np.stack([self.x, self.y], -1).reshape(self.height, self.width, 2).astype(np.float64)
+
+    def normalized(self, px, py, dtype=np.float32):
+        """Bilinear normalised coordinates at sub-pixel positions.
+
+        Parameters
+        ----------
+        px, py : arrays of one shape, float64 pixel coordinates.
+        dtype : arithmetic of the interpolation.
+
+        Returns
+        -------
+        x, y : normalised coordinates (0 where ``inside`` is False).
+        inside : inside the image (False outside and for NaN).
+        """
+        w, h = self.width, self.height
+        px = np.asarray(px, float)
+        py = np.asarray(py, float)
+        with np.errstate(invalid="ignore"):
+            inside = (px >= 0) & (py >= 0) & (px <= w - 1) & (py <= h - 1)
+        xs = np.where(inside, px, 0.0)
+        ys = np.where(inside, py, 0.0)
+        x0 = np.minimum(xs.astype(np.int64), w - 2)
+        y0 = np.minimum(ys.astype(np.int64), h - 2)
+        fx = (xs - x0).astype(dtype)
+        fy = (ys - y0).astype(dtype)
+        i = y0 * w + x0
+        out = []
+        for T in (self.x, self.y):
+            a = T.take(i).astype(dtype, copy=False)
+            b = T.take(i + 1).astype(dtype, copy=False)
+            c = T.take(i + w).astype(dtype, copy=False)
+            d = T.take(i + w + 1).astype(dtype, copy=False)
+            top = a + fx * (b - a)
+            top += fy * ((c + fx * (d - c)) - top)
+            out.append(top)
+        return out[0], out[1], inside
+
+    @property
+    def bilinear(self) -> np.ndarray:
+        """(H·W, 8) float32 bilinear coefficients per pixel cell, built on first use (32 MiB per megapixel).
+
+        Row ``i = y0·W + x0`` holds ``a, p, q, r`` for x then for y, with the value at
+        ``(x0 + fx, y0 + fy)`` equal to ``a + fx p + fy (q + fx r)`` (``a`` the corner, ``p, q`` the
+        edge differences, ``r`` the twist: the same bilinear interpolant as :meth:`normalized`). The
+        differences of neighbouring float32 table values are exact in float32 (Sterbenz). The last
+        row/column repeat their neighbour (lookups clamp ``x0 ≤ W − 2``, ``y0 ≤ H − 2``).
+        """
+        t = getattr(self, "_bilinear", None)
+        if t is None:
+            w, h = self.width, self.height
+            t = np.zeros((h, w, 8), np.float32)
+            for j, T in enumerate((self.x, self.y)):
+                T = T.reshape(h, w).astype(np.float64)
+                a, b, c, d = T[:-1, :-1], T[:-1, 1:], T[1:, :-1], T[1:, 1:]
+                t[:-1, :-1, 4 * j] = a
+                t[:-1, :-1, 4 * j + 1] = b - a
+                t[:-1, :-1, 4 * j + 2] = c - a
+                t[:-1, :-1, 4 * j + 3] = (d - c) - (b - a)
+            t = self._bilinear = t.reshape(h * w, 8)
+        return t
+
+    def rays(self, pixels) -> np.ndarray:
+        """Unit camera-frame rays through sub-pixel locations, bilinear in the tables.
+
+        Parameters
+        ----------
+        pixels : (..., 2) sub-pixel locations.
+
+        Returns
+        -------
+        (..., 3) unit rays; NaN outside the image.
+        """
+        p = np.asarray(pixels, float)
+        x, y, inside = self.normalized(p[..., 0], p[..., 1], np.float64)
+        r = np.stack([x, y, np.ones_like(x)], -1)
+        r /= np.linalg.norm(r, axis=-1, keepdims=True)
+        return np.where(inside[..., None], r, np.nan)
+
+
+    # ------------------------------------------------------------------ the renderer's spline field
+    @property
+    def field(self) -> "_SplineField":
+        """The spline field behind :meth:`grid` (built on first use)."""
+        if self._field is None:
+            self._field = _SplineField(self.model)
+        return self._field
+
+    def grid(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Normalised coordinates on the tensor grid of pixel columns ``u`` and rows ``v``.
+
+        Parameters
+        ----------
+        u : (n,) sub-pixel columns.
+        v : (m,) sub-pixel rows.
+
+        Returns
+        -------
+        x, y : (m, n) normalised coordinates (NaN where the model cannot unproject).
+        """
+        return self.field.grid(u, v)
+
+    # ------------------------------------------------------------------ exact rays of every pixel
+    def pixel_rays(self, supersample: int = 1) -> np.ndarray:
+        """Exact unit camera-frame rays through every pixel center and its sub-samples (cached, read-only).
+
+        Parameters
+        ----------
+        supersample : sub-samples per pixel and axis, at offsets ``(k + 0.5) / s − 0.5``.
+
+        Returns
+        -------
+        (s², H, W, 3) rays, sub-samples row-major (``dy`` outer, ``dx`` inner).
+        """
+        s = int(supersample)
+        r = self._grids.get(s)
+        if r is None:
+            w, h = self.width, self.height
+            offs = (np.arange(s) + 0.5) / s - 0.5
+            out = []
+            for dy in offs:
+                for dx in offs:
+                    U, V = np.meshgrid(np.arange(w, dtype=float) + dx, np.arange(h, dtype=float) + dy)
+                    out.append(self.model.unproject(np.stack([U, V], -1)))
+            r = np.stack(out)
+            r.setflags(write=False)
+            if len(self._grids) >= 4:
+                self._grids.clear()
+            self._grids[s] = r
+        return r
+
+
+class _SplineField:
+    """Normalised undistorted coordinates of sub-pixel positions for one model: a bicubic spline on a
+    coarse grid of pixel corners, checked against exact unprojection (or exact unprojection)."""
+
+    def __init__(self, model):
+        from scipy.interpolate import RectBivariateSpline
+
+        self.model = model
+        w, h = model.image_size
+        g = FIELD_COARSE_STEP
+        cu = np.arange(-0.5 - 2 * g, w - 0.5 + 3 * g, g, dtype=float)
+        cv = np.arange(-0.5 - 2 * g, h - 0.5 + 3 * g, g, dtype=float)
+        U, V = np.meshgrid(cu, cv)
+        r = model.unproject(np.stack([U, V], -1))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = r[..., 0] / r[..., 2]
+            y = r[..., 1] / r[..., 2]
+        bad = ~(np.isfinite(x) & np.isfinite(y) & (r[..., 2] > 0))
+        self.cu, self.cv = cu, cv
+        self.spline = None
+        self.bad = None
+        if bad.all():
+            return
+        if bad.any():
+            # fill for the spline fit; sub-samples near a bad node are unprojected exactly
+            from scipy.ndimage import binary_dilation, distance_transform_edt
+
+            _, (iy, ix) = distance_transform_edt(bad, return_indices=True)
+            x, y = x[iy, ix], y[iy, ix]
+            self.bad = binary_dilation(bad, iterations=3)
+        sx = RectBivariateSpline(cv, cu, x, kx=3, ky=3, s=0)
+        sy = RectBivariateSpline(cv, cu, y, kx=3, ky=3, s=0)
+        self.spline = (sx, sy)
+        # verify on random sub-sample positions against exact unprojection
+        rng = np.random.default_rng(12345)
+        pts = rng.uniform([-0.5, -0.5], [w - 0.5, h - 0.5], size=(2048, 2))
+        if self.bad is not None:
+            pts = pts[~self._near_bad(pts[:, 0], pts[:, 1])]
+        if len(pts):
+            ex = model.undistort_points(pts)
+            ap = np.stack([sx.ev(pts[:, 1], pts[:, 0]), sy.ev(pts[:, 1], pts[:, 0])], -1)
+            ok = np.isfinite(ex).all(-1)
+            scale = max(abs(model.get("fx")), abs(model.get("fy")))
+            err = np.abs(ap[ok] - ex[ok]).max(initial=0.0) * scale
+            if not ok.all() or err > FIELD_TOLERANCE_PX:
+                self.spline = None
+
+    def _near_bad(self, u, v):
+        g = FIELD_COARSE_STEP
+        iu = np.clip(np.rint((u - self.cu[0]) / g).astype(int), 0, len(self.cu) - 1)
+        iv = np.clip(np.rint((v - self.cv[0]) / g).astype(int), 0, len(self.cv) - 1)
+        return self.bad[iv, iu]
+
+    def grid(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Normalized (x, y), each (len(v), len(u)), at the tensor grid of pixel columns u and rows v."""
+        if self.spline is None:
+            U, V = np.meshgrid(u, v)
+            r = self.model.unproject(np.stack([U, V], -1))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                x, y = r[..., 0] / r[..., 2], r[..., 1] / r[..., 2]
+            miss = ~(r[..., 2] > 0)
+            x[miss] = np.nan
+            y[miss] = np.nan
+            return x, y
+        sx, sy = self.spline
+        x = sx(v, u)
+        y = sy(v, u)
+        if self.bad is not None:
+            U, V = np.meshgrid(u, v)
+            near = self._near_bad(U, V)
+            if near.any():
+                exact = self.model.undistort_points(np.stack([U[near], V[near]], -1))
+                x[near], y[near] = exact[:, 0], exact[:, 1]
+        return x, y
+
+
+#: coarse grid step (px) of the exact unprojection behind a :class:`RayTable`
+TABLE_COARSE_STEP = 8
+#: largest accepted error (px) of a :class:`RayTable` against exact unprojection
+TABLE_TOLERANCE_PX = 1e-4
+#: spacing (px) of the pixel-corner grid of the renderer's spline field (:meth:`RayTable.grid`)
+FIELD_COARSE_STEP = 4
+#: largest accepted spline error of the field (px, normalised error × fx) before exact rays are used
+FIELD_TOLERANCE_PX = 1e-4
+
+
+_TABLES: dict = {}
+
+
+def camera_rays(model, pixels, *, table: bool = True) -> np.ndarray:
+    """Unit camera-frame rays through sub-pixel locations.
+
+    Parameters
+    ----------
+    model : a :class:`~sightline.models.CameraModel`.
+    pixels : (..., 2) sub-pixel locations.
+    table : bilinear in the model's cached :class:`RayTable` (default) or exact ``unproject``.
+
+    Returns
+    -------
+    (..., 3) unit rays (NaN outside the image / where unprojection fails).
+    """
+    if not table:
+        return model.unproject(pixels)
+    key = hash(model)
+    t = _TABLES.get(key)
+    if t is None or t.model != model:
+        t = ray_table(model)
+    return t.rays(pixels)
+
+
+def ray_table(model) -> RayTable:
+    """The cached :class:`RayTable` of ``model`` (one per model; up to 17 models are kept).
+
+    Parameters
+    ----------
+    model : a :class:`~sightline.models.CameraModel`.
+
+    Returns
+    -------
+    :class:`RayTable`
+    """
+    key = hash(model)
+    t = _TABLES.get(key)
+    if t is None or t.model != model:
+        if len(_TABLES) > 16:
+            _TABLES.clear()
+        t = _TABLES[key] = RayTable(model)
+    return t
+
+
+
+
+def clear_cache() -> None:
+    """Forget every cached :class:`RayTable` (tests; after changing a tolerance)."""
+    _TABLES.clear()
+
+
+__all__ = ["RayTable", "ray_table", "camera_rays", "clear_cache", "TABLE_COARSE_STEP", "TABLE_TOLERANCE_PX",
+           "FIELD_COARSE_STEP", "FIELD_TOLERANCE_PX"]
