@@ -271,17 +271,17 @@ def test_cli_bad_capture_one_line_error(tmp_path, capsys):
 
 # ------------------------------------------------------------------------------------------ fast kernels
 @pytest.mark.parametrize("steps, period", [(3, 16.0), (4, 16.0), (6, 20.0)])
-def test_opencv_decode_matches_numpy_path(unit, steps, period, monkeypatch):
+def test_opencv_decode_matches_numpy_path(unit, steps, period):
     """The OpenCV kernel (uint8 frames) against the numpy path, which is exact on noise-free renders."""
     import sightline.detect.fringe as fr
 
     ps = PatternSet(*PROJ, steps=steps, period=period, gamma_levels=0)
     r = sf.render_fringe(unit, sf.sphere_scene(8.0), ps, noise=1.0, blur=0.8, seed=1, cameras=[0, 1])
+    need = [n for n in ps.frame_names if n.startswith(("phase_", "gray_"))]
     for img, tr in zip(r.images, r.truth):
         fast = decode(img, ps)
-        monkeypatch.setattr(fr, "FAST_DECODE", False)
-        ref = decode(img, ps)
-        monkeypatch.setattr(fr, "FAST_DECODE", True)
+        H, W = img[need[0]].shape
+        ref = fr._decode_numpy(img, ps, need, H, W, 255.0, 0.03, 0.1, 1.0)     # decode's defaults
         assert np.array_equal(fast.mask, ref.mask) and fast.reasons == ref.reasons
         assert fast.mask.sum() > 0.9 * tr.lit.sum()
         m = fast.mask

@@ -191,7 +191,7 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, calibration: bool =
     """
     from sightline.calibrate.projector import calibrate_projector
     from sightline.calibrate.rig_refine import refine_rig
-    from sightline.detect.fringe import PatternSet
+    from sightline.targets.fringe_patterns import PatternSet
     from sightline.measure.triangulate import triangulate
     from sightline.synth import fringe as sf
     from sightline.synth.fringe_rig import four_camera_rig

@@ -11,7 +11,7 @@ projector ← world). Scenes are analytic (:class:`Plane`, :class:`Sphere`, :cla
 2. the hit point is lit only if the segment to the projector center is free (projector shadow), the
    surface faces the projector, and the point projects inside the projector image;
 3. the frame's pattern is looked up at the point's projector coordinate — as a continuous function
-   (an ideal projector, see :meth:`sightline.detect.fringe.PatternSet.value`) so the truth is exact;
+   (an ideal projector, see :meth:`sightline.targets.fringe_patterns.PatternSet.value`) so the truth is exact;
 4. photometry ``255 · albedo · (ambient + gain · cos(incidence) · pattern^γ)``, then defocus blur
    (Gaussian, px), additive Gaussian noise (grey levels), clipping and quantisation.
 
@@ -37,6 +37,7 @@ from sightline.errors import SightlineError
 from sightline.geometry import Pose, rotvec_from_matrix
 from sightline.models import CameraModel, PosedCamera
 from sightline.models.raytable import ray_table
+from sightline.targets.fringe_patterns import PatternSet
 from sightline.synth.render import sensor_response
 
 
@@ -326,7 +327,7 @@ class FringeRender:
     settings: dict
 
 
-def render_fringe(unit: FringeUnit, scene: Scene, patterns, *, frames: Sequence[str] | None = None,
+def render_fringe(unit: FringeUnit, scene: Scene, patterns: PatternSet, *, frames: Sequence[str] | None = None,
                   ambient: float = 0.08, gain: float = 0.8, gamma: float = 1.0, blur: float = 0.0,
                   noise: float = 0.0, seed=None, dtype=np.uint8, supersample: int = 1,
                   cameras: Sequence[int] | None = None) -> FringeRender:
@@ -336,8 +337,8 @@ def render_fringe(unit: FringeUnit, scene: Scene, patterns, *, frames: Sequence[
     ----------
     unit : the cameras and the projector.
     scene : what they look at.
-    patterns : anything with ``frame_names`` and ``value(name, u, v) -> 0..1`` (a
-        :class:`sightline.detect.fringe.PatternSet`).
+    patterns : the projected :class:`~sightline.targets.fringe_patterns.PatternSet` (its
+        ``frame_names`` and ``value(name, u, v) -> 0..1``).
     frames : which frames (default all of ``patterns.frame_names``).
     ambient, gain : photometry, fractions of 255: ``albedo · (ambient + gain · cos i · pattern^γ)``.
     gamma : the projector's response exponent γ (1: linear).

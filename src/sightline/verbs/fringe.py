@@ -43,7 +43,8 @@ def _wxh(text):
 
 def _load_and_decode(rig_path, capture_dirs, patterns_path=None, min_modulation=0.03):
     """Rig + capture folders → (names, cameras, projector, patterns, [per-capture list of decodings])."""
-    from sightline.detect.fringe import PatternSet, decode, validate_frames
+    from sightline.detect.fringe import decode, validate_frames
+    from sightline.targets.fringe_patterns import PatternSet
     from sightline.io.capture import load_capture, read_manifest
 
     names, cams, proj = read_rig(rig_path)
@@ -93,7 +94,7 @@ def register(cli):
         import cv2
         import numpy as np
 
-        from sightline.detect.fringe import PatternSet
+        from sightline.targets.fringe_patterns import PatternSet
         from sightline.io import atomic_write_bytes, atomic_write_json, provenance
 
         w, h = _wxh(size)
@@ -237,7 +238,7 @@ def register(cli):
             """Render a fringe capture of the stand-in four-camera unit: OUT/rig.json, OUT/capture/…, truth."""
             from pathlib import Path
 
-            from sightline.detect.fringe import PatternSet
+            from sightline.targets.fringe_patterns import PatternSet
             from sightline.io.capture import write_capture
             from sightline.synth import fringe as sf
             from sightline.targets import DotGrid
