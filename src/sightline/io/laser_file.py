@@ -24,7 +24,7 @@ import numpy as np
 from sightline.errors import FileFormatError
 from sightline.io._jsonfile import load_json
 from sightline.io.atomic import atomic_write_json, provenance
-from sightline.measure.laser import LaserSensor
+from sightline.models.laser import LaserSensor
 from sightline.models import CameraModel
 
 SCHEMA = "sightline.laser-sensor/1"

@@ -1,6 +1,7 @@
 """Measuring with a calibrated line-laser sensor: stripe pixel → ray ∩ light plane.
 
-A :class:`LaserSensor` is a calibrated camera and a light plane ``n · X + d = 0`` in its frame.
+The sensor model (:class:`sightline.models.laser.LaserSensor`: a calibrated camera and a light
+plane ``n · X + d = 0`` in its frame) lives in models and is re-exported here.
 :func:`triangulate` turns stripe centers into 3D points (camera frame, mm);
 :func:`mark_positions` / :func:`mark_distance` find dark marks that interrupt the stripe on a flat
 object and measure the distance between two of them along the stripe.
@@ -16,34 +17,26 @@ the mark's width cancel to first order).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import cv2
 import numpy as np
 
 from sightline.errors import DegenerateGeometryError, TargetNotFoundError
-from sightline.geometry import ray_plane_intersection
-
-
-@dataclass(frozen=True)
-class LaserSensor:
-    """A calibrated line-laser sensor: camera model + light plane (camera frame)."""
-
-    camera: object                      #: CameraModel
-    normal: np.ndarray                  #: (3,) unit light-plane normal
-    offset: float                       #: d (mm): n · X + d = 0
-    camera_std: dict = field(default_factory=dict)
-    plane_std: dict = field(default_factory=dict)   #: {"normal": (3,), "normal_deg": float, "offset": float}
-    method: str = "vanishing"
+from sightline.models.laser import LaserSensor
 
 
 def triangulate(sensor: LaserSensor, pixels) -> np.ndarray:
-    """3D points (n, 3), camera frame (mm), of stripe pixels (n, 2): ray ∩ light plane (NaN if parallel/behind)."""
-    px = np.asarray(pixels, float).reshape(-1, 2)
-    rays = sensor.camera.unproject(px)
-    X, s = ray_plane_intersection(np.zeros(3), rays, sensor.normal, sensor.offset)
-    X[~(s > 0)] = np.nan
-    return X
+    """3D points of stripe pixels: ray ∩ light plane (:meth:`sightline.models.laser.LaserSensor.points`).
+
+    Parameters
+    ----------
+    sensor : the calibrated :class:`~sightline.models.laser.LaserSensor`.
+    pixels : (n, 2) stripe pixels.
+
+    Returns
+    -------
+    (n, 3) points, camera frame (mm); NaN where the ray is parallel to the plane or meets it behind.
+    """
+    return sensor.points(pixels)
 
 
 def _stripe_height(image, *, background=None, tophat: int = 31):
@@ -57,16 +50,35 @@ def _stripe_height(image, *, background=None, tophat: int = 31):
 
 
 def mark_positions(sensor: LaserSensor, image, **options):
-    """3D positions (k, 3) of the dark marks crossed by the stripe, in order of increasing u.
+    """3D positions of the dark marks crossed by the stripe, in order of increasing u.
 
-    ``options`` as in :func:`mark_edges`. Returns (marks (k, 3) mm, edges_px (k, 2, 2)).
+    Parameters
+    ----------
+    sensor : the calibrated sensor.
+    image : laser-on image of a flat object carrying dark marks.
+    **options : as in :func:`mark_edges`.
+
+    Returns
+    -------
+    marks : (k, 3) mark positions (mm, camera frame).
+    edges_px : (k, 2, 2) the edge pixels of each mark.
     """
     edges = mark_edges(image, **options)
     return marks_from_edges(sensor, edges), edges
 
 
 def marks_from_edges(sensor: LaserSensor, edges) -> np.ndarray:
-    """3D mark positions (k, 3) mm: the mean of the triangulated edge pixels (k, 2, 2) of each mark."""
+    """3D mark positions: the mean of the triangulated edge pixels of each mark.
+
+    Parameters
+    ----------
+    sensor : the calibrated sensor.
+    edges : (k, 2, 2) edge pixels (from :func:`mark_edges`).
+
+    Returns
+    -------
+    (k, 3) positions (mm, camera frame).
+    """
     e = np.asarray(edges, float).reshape(-1, 2, 2)
     return triangulate(sensor, e.reshape(-1, 2)).reshape(-1, 2, 3).mean(1)
 
@@ -138,7 +150,23 @@ def mark_edges(image, *, line=None, background=None, tophat: int = 31, band: int
 
 
 def mark_distance(sensor: LaserSensor, image, first: int = 0, second: int = -1, **options) -> float:
-    """Distance (mm) along the stripe between two marks (indices in order of u; default first and last)."""
+    """Distance along the stripe between two marks.
+
+    Parameters
+    ----------
+    sensor : the calibrated sensor.
+    image : laser-on image of a flat object carrying dark marks.
+    first, second : mark indices in order of u (default the first and the last).
+    **options : as in :func:`mark_edges`.
+
+    Returns
+    -------
+    float : the distance (mm).
+
+    Raises
+    ------
+    TargetNotFoundError : fewer than two marks.
+    """
     marks, _ = mark_positions(sensor, image, **options)
     if len(marks) < 2:
         raise TargetNotFoundError(f"found {len(marks)} mark(s) on the stripe; a distance needs two")
@@ -146,8 +174,25 @@ def mark_distance(sensor: LaserSensor, image, first: int = 0, second: int = -1, 
 
 
 def profile(sensor: LaserSensor, image, *, background=None, **options):
-    """Stripe centers (n, 2) px and their 3D points (n, 3) mm of one image."""
+    """The stripe of one image as pixels and 3D points.
+
+    Parameters
+    ----------
+    sensor : the calibrated sensor.
+    image : laser-on image.
+    background : optional laser-off image (subtracted).
+    **options : as in :func:`sightline.detect.stripe.stripe_centers`.
+
+    Returns
+    -------
+    pixels : (n, 2) stripe centers (px).
+    points : (n, 3) their 3D points (mm, camera frame).
+    """
     from sightline.detect.stripe import stripe_centers
 
     sd = stripe_centers(image, background=background, **options)
     return sd.points, triangulate(sensor, sd.points)
+
+
+__all__ = ["LaserSensor", "triangulate", "mark_positions", "marks_from_edges", "mark_edges", "mark_distance",
+           "profile"]

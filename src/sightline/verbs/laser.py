@@ -37,7 +37,7 @@ def register(cli) -> None:
         from sightline.detect.stripe import detect_stripe_view
         from sightline.errors import SightlineError, TargetSpecError, TooFewViewsError
         from sightline.io.laser_file import write_laser_sensor
-        from sightline.measure.laser import LaserSensor
+        from sightline.models.laser import LaserSensor
         from sightline.targets import parse_target
 
         target = parse_target(target_spec)
