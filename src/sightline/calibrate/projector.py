@@ -40,10 +40,20 @@ def _normalize(pts):
 
 
 def dlt(points, pixels) -> np.ndarray:
-    """The 3×4 projection matrix from 3D points (N, 3) and their pixels (N, 2), N ≥ 6 non-coplanar.
+    """The 3×4 projection matrix from 3D points and their pixels (Hartley-normalised DLT).
 
-    Returns ``P`` with ``‖P‖_F = 1``; raises :class:`DegenerateGeometryError` for too few or
-    (nearly) coplanar points.
+    Parameters
+    ----------
+    points : (N, 3) world points, N ≥ 6, not coplanar.
+    pixels : (N, 2) their pixels.
+
+    Returns
+    -------
+    (3, 4) ``P`` with ``‖P‖_F = 1``.
+
+    Raises
+    ------
+    DegenerateGeometryError : too few or (nearly) coplanar points.
     """
     X = np.asarray(points, float)
     x = np.asarray(pixels, float)
@@ -77,7 +87,20 @@ def dlt(points, pixels) -> np.ndarray:
 def decompose_projection(P, points=None):
     """``K, R, t`` of ``P ≃ K [R | t]``: K upper-triangular with positive diagonal, R a rotation.
 
-    ``points`` (N, 3), if given, fix the overall sign so that they lie in front (positive depth).
+    Parameters
+    ----------
+    P : (3, 4) projection matrix.
+    points : optional (N, 3) points that fix the overall sign (they lie in front: positive depth).
+
+    Returns
+    -------
+    K : (3, 3) intrinsic matrix (``K[2, 2] = 1``).
+    R : (3, 3) rotation (``R_proj_world``).
+    t : (3,) translation.
+
+    Raises
+    ------
+    DegenerateGeometryError : a singular P, or the points behind the projector.
     """
     P = np.asarray(P, float)
     M = P[:, :3]

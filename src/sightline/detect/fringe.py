@@ -58,6 +58,15 @@ class FringeDecoding:
     """Projector coordinates per camera pixel.
 
     All maps are (H, W) float32 (``mask`` bool); coordinates are NaN where ``mask`` is False.
+
+    Parameters
+    ----------
+    u, v : projector x, y (px, pixel-center origin).
+    mask : valid pixels.
+    offset : A, the mean of the phase frames (grey levels).
+    modulation : B, the smaller of the directions' modulations (grey levels).
+    sigma_px : predicted std of the projector coordinate (px), the larger of the directions.
+    reasons : why pixels were masked: reason -> count (and ``valid``).
     """
 
     u: np.ndarray            #: projector x (px, pixel-center origin)
@@ -105,6 +114,14 @@ def phase_2pi(S, C) -> np.ndarray:
 
     numpy's float32 ``arctan2`` is scalar (~40–90 ns per element here); this is ~15 vectorised
     operations, in place.
+
+    Parameters
+    ----------
+    S, C : arrays of one shape (the sine and cosine sums).
+
+    Returns
+    -------
+    float32 array of phases in [0, 2π).
     """
     S = np.asarray(S, np.float32)
     C = np.asarray(C, np.float32)

@@ -15,11 +15,25 @@ from sightline.targets.fringe_patterns import PatternSet
 
 
 class CaptureError(ImageReadError):
-    """A capture set is incomplete or unusable (missing frames, mismatched sizes, saturated or black)."""
+    """A capture set is incomplete or unusable (missing frames, mismatched sizes, saturated or black).
+
+    Parameters
+    ----------
+    message : one line naming the file and what is wrong with it.
+    """
 
 
 def full_scale(dtype) -> float:
-    """The largest grey value of an image dtype (255, 65535; 255 for floats, our float convention)."""
+    """The largest grey value of an image dtype.
+
+    Parameters
+    ----------
+    dtype : a numpy dtype (or array dtype).
+
+    Returns
+    -------
+    float : 255, 65535 … for integer types; 255 for floats (our float convention).
+    """
     dtype = np.dtype(dtype)
     return float(np.iinfo(dtype).max) if dtype.kind in "ui" else 255.0
 
@@ -72,7 +86,16 @@ def validate_frames(frames: dict, patterns: PatternSet, *, labels: dict | None =
 
 @dataclass(frozen=True)
 class ResponseCurve:
-    """Camera response to the projector's grey levels, measured with the ``gamma`` frame."""
+    """Camera response to the projector's grey levels, measured with the ``gamma`` frame.
+
+    Parameters
+    ----------
+    levels : (L,) projected grey levels 0..1.
+    response : (L,) mean normalised response ``(I − black)/(white − black)``; NaN where unseen.
+    counts : (L,) pixels per band.
+    gamma : fitted exponent of ``response = level^gamma`` (1: linear).
+    max_deviation : largest ``|response − level|`` (0: perfectly linear).
+    """
 
     levels: np.ndarray      #: (L,) projected grey levels 0..1
     response: np.ndarray    #: (L,) mean normalised response (I − black)/(white − black); NaN where unseen
@@ -90,6 +113,14 @@ def response_curve(gamma_frame, white, black, u, patterns: PatternSet, *, min_ra
     u : (H, W) decoded projector x (NaN where invalid), e.g. ``FringeDecoding.u``.
     patterns : the pattern set (its ``gamma_levels`` bands).
     min_range : pixels with ``white − black`` below this (grey levels) are not used.
+
+    Returns
+    -------
+    :class:`ResponseCurve`
+
+    Raises
+    ------
+    SightlineError : no gamma frame, or too few grey bands seen.
     """
     if not patterns.gamma_levels:
         raise SightlineError("the pattern set has no gamma frame")

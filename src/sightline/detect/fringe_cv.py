@@ -22,7 +22,16 @@ def phase_cv(S, C, M=None) -> np.ndarray:
     ``cv2.phase`` alone is off by up to 1.7e-4 rad (4e-4 px at P = 16); the step adds
     ``ε = (S cos φ − C sin φ) / |(S, C)|`` with ``cos φ, sin φ`` from ``cv2.polarToCart``, so the
     error is ``ε³/3`` plus float32 rounding. The result may leave [0, 2π) by ~2e-4 rad (harmless for
-    the unwrapping below). ``M``: ``|(S, C)|`` if already computed. NaN where ``S = C = 0``.
+    the unwrapping below). NaN where ``S = C = 0``.
+
+    Parameters
+    ----------
+    S, C : float32 arrays of one shape.
+    M : ``|(S, C)|`` if already computed.
+
+    Returns
+    -------
+    float32 array of phases.
     """
     import cv2
 

@@ -38,7 +38,15 @@ EXTENSIONS = (".png", ".tif", ".tiff", ".bmp", ".pgm")
 
 @dataclass
 class Capture:
-    """One capture set: the manifest and every camera's frames (name -> image) with their paths."""
+    """One capture set: the manifest and every camera's frames (name -> image) with their paths.
+
+    Parameters
+    ----------
+    root : the capture folder.
+    manifest : the pattern manifest.
+    frames : camera -> {frame name -> (H, W) image}.
+    paths : camera -> {frame name -> Path}.
+    """
 
     root: Path
     manifest: dict
@@ -47,7 +55,20 @@ class Capture:
 
 
 def read_manifest(path) -> dict:
-    """The pattern manifest (a dict) from ``patterns.json`` or a folder holding one."""
+    """The pattern manifest from ``patterns.json`` or a folder holding one.
+
+    Parameters
+    ----------
+    path : the manifest file or its folder.
+
+    Returns
+    -------
+    dict
+
+    Raises
+    ------
+    FileFormatError : no manifest there, or not a manifest.
+    """
     p = Path(path)
     if p.is_dir():
         p = p / MANIFEST
@@ -72,6 +93,17 @@ def _read_image(path: Path) -> np.ndarray:
 
 
 def find_frame(folder: Path, name: str) -> Path | None:
+    """The image file of a frame in a camera folder (the first of :data:`EXTENSIONS` present).
+
+    Parameters
+    ----------
+    folder : a camera's folder.
+    name : the frame name.
+
+    Returns
+    -------
+    Path or None
+    """
     for ext in EXTENSIONS:
         p = folder / f"{name}{ext}"
         if p.exists():
@@ -88,6 +120,10 @@ def load_capture(root, cameras, *, manifest=None, frames=None) -> Capture:
     cameras : camera names (sub-folders) to load.
     manifest : a manifest dict or path (default ``root/patterns.json``).
     frames : frame names to load (default all the manifest lists).
+
+    Returns
+    -------
+    :class:`Capture`
 
     Raises
     ------
@@ -117,7 +153,22 @@ def load_capture(root, cameras, *, manifest=None, frames=None) -> Capture:
 
 
 def write_capture(root, frames_by_camera: dict, manifest: dict) -> Path:
-    """Write a capture set: ``root/patterns.json`` and ``root/<camera>/<frame>.png`` (8/16-bit PNG)."""
+    """Write a capture set: ``root/patterns.json`` and ``root/<camera>/<frame>.png`` (8/16-bit PNG), atomically.
+
+    Parameters
+    ----------
+    root : the capture folder.
+    frames_by_camera : camera -> {frame name -> image} (float images are rounded to uint8).
+    manifest : the pattern manifest (provenance added if absent).
+
+    Returns
+    -------
+    Path : ``root``.
+
+    Raises
+    ------
+    ImageReadError : an image that cannot be encoded.
+    """
     import cv2
 
     root = Path(root)

@@ -31,7 +31,18 @@ SCHEMA = "sightline.laser-sensor/1"
 
 
 def laser_sensor_document(sensor: LaserSensor, *, views=(), extra=None) -> dict:
-    """The JSON document of a sensor (see the module docstring)."""
+    """The JSON document of a sensor (see the module docstring).
+
+    Parameters
+    ----------
+    sensor : the :class:`~sightline.models.laser.LaserSensor`.
+    views : per-view entries to record.
+    extra : more top-level entries.
+
+    Returns
+    -------
+    dict
+    """
     pstd = sensor.plane_std or {}
     doc = {
         "schema": SCHEMA,
@@ -51,12 +62,35 @@ def laser_sensor_document(sensor: LaserSensor, *, views=(), extra=None) -> dict:
 
 
 def write_laser_sensor(path, sensor: LaserSensor, *, views=(), extra=None):
-    """Write ``sensor`` as a ``sightline.laser-sensor/1`` file, atomically."""
+    """Write a sensor as a ``sightline.laser-sensor/1`` file, atomically.
+
+    Parameters
+    ----------
+    path : output file.
+    sensor, views, extra : see :func:`laser_sensor_document`.
+
+    Returns
+    -------
+    pathlib.Path : the written file.
+    """
     return atomic_write_json(path, laser_sensor_document(sensor, views=views, extra=extra))
 
 
 def read_laser_sensor(path) -> LaserSensor:
-    """Read a ``sightline.laser-sensor/1`` file."""
+    """Read a ``sightline.laser-sensor/1`` file.
+
+    Parameters
+    ----------
+    path : the file.
+
+    Returns
+    -------
+    :class:`~sightline.models.laser.LaserSensor` (plane normal normalised).
+
+    Raises
+    ------
+    FileFormatError : not a laser sensor file, malformed, or a degenerate plane.
+    """
     d = load_json(path, "laser sensor")
     if d.get("schema") != SCHEMA:
         raise FileFormatError(f"{path}: not a laser sensor file (schema {d.get('schema')!r}, expected {SCHEMA!r})")

@@ -375,7 +375,12 @@ def ray_table(model) -> RayTable:
 
 
 def clear_cache() -> None:
-    """Forget every cached :class:`RayTable` (tests; after changing a tolerance)."""
+    """Forget every cached :class:`RayTable` (tests; after changing a tolerance).
+
+    Returns
+    -------
+    None
+    """
     _TABLES.clear()
 
 

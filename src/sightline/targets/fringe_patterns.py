@@ -121,16 +121,39 @@ class PatternSet:
 
     # ------------------------------------------------------------------ layout
     def size(self, d: str) -> int:
-        """Projector size (px) along direction ``d`` (``"x"``: width, ``"y"``: height)."""
+        """Projector size along a direction.
+
+        Parameters
+        ----------
+        d : ``"x"`` (width) or ``"y"`` (height).
+
+        Returns
+        -------
+        int : px.
+        """
         return self.width if d == "x" else self.height
 
     def gray_bits(self, d: str) -> int:
-        """Number of Gray frames in direction ``d`` (n + 1: n for the period index, one complementary)."""
+        """Number of Gray frames in a direction.
+
+        Parameters
+        ----------
+        d : ``"x"`` or ``"y"``.
+
+        Returns
+        -------
+        int : n + 1 (n for the period index, one complementary).
+        """
         n_periods = int(np.ceil(self.size(d) / self.period))
         return max(1, int(np.ceil(np.log2(max(n_periods, 2))))) + 1
 
     def deltas(self) -> np.ndarray:
-        """The phase shifts ``δ_k = 2π k / N`` (N,)."""
+        """The phase shifts.
+
+        Returns
+        -------
+        (N,) ``δ_k = 2π k / N``.
+        """
         return 2 * np.pi * np.arange(self.steps) / self.steps
 
     @property
@@ -145,7 +168,12 @@ class PatternSet:
         return tuple(names)
 
     def gamma_values(self) -> np.ndarray:
-        """The grey levels (0..1) of the response-check bands, left to right."""
+        """The grey levels of the response-check bands.
+
+        Returns
+        -------
+        (gamma_levels,) levels 0..1, left to right.
+        """
         return np.linspace(0.0, 1.0, self.gamma_levels) if self.gamma_levels else np.zeros(0)
 
     # ------------------------------------------------------------------ the patterns as functions
