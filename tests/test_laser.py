@@ -123,8 +123,8 @@ def test_step_block_profile_has_its_steps():
     img = render_scene_stripe(CAM, faces, NORMAL, OFFSET, sheet_sigma=0.25, seed=4, supersample=2)
     sd = stripe_centers(img)
     X = triangulate(LaserSensor(CAM, NORMAL, OFFSET), sd.points)
-    R = matrix_from_rotvec(faces[0].rvec)
-    h = -(X - faces[0].tvec) @ R[:, 2]            # height above the lowest tread
+    R = faces[0].cam_from_face.R
+    h = -(X - faces[0].cam_from_face.t) @ R[:, 2]            # height above the lowest tread
     for level in (0.0, 8.0, 16.0):
         assert np.sum(np.abs(h - level) < 0.1) > 20
 

@@ -25,20 +25,24 @@ from typing import Callable
 import numpy as np
 
 from sightline.errors import SightlineError
+from sightline.geometry.pose import Pose
 from sightline.geometry.rotations import matrix_from_rotvec, rotvec_from_matrix
 from sightline.synth.render import render_coverage, sample_offsets, sensor_response
 
 
 @dataclass(frozen=True)
 class Face:
-    """A planar patch: face frame ``(x, y, 0)``, pose ``p_cam = R(rvec) P + tvec``.
+    """A planar patch: face frame ``(x, y, 0)``, pose ``p_cam = cam_from_face.R P + cam_from_face.t``.
 
+    Parameters
+    ----------
+    cam_from_face : :class:`~sightline.geometry.Pose`, camera ← face.
     bounds : (xmin, xmax, ymin, ymax) in the face frame (mm); ``None`` = unbounded plane.
     color : reflectance function ``color(x, y) -> [0, 1]`` on the face (default white).
+    name : a label.
     """
 
-    rvec: np.ndarray
-    tvec: np.ndarray
+    cam_from_face: Pose
     bounds: tuple | None = None
     color: Callable | None = field(default=None, compare=False)
     name: str = "face"
@@ -66,8 +70,8 @@ def _cast(model, faces, pixels_u, pixels_v):
     X = np.full((n, 3), np.nan)
     refl = np.ones(n)
     for f in faces:
-        R = matrix_from_rotvec(np.asarray(f.rvec, float))
-        t = np.asarray(f.tvec, float)
+        R = f.cam_from_face.R
+        t = f.cam_from_face.t
         m = R[:, 2]                                  # face normal in the camera frame
         den = rays @ m
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -168,7 +172,7 @@ def render_target_stripe(model, rvec, tvec, target, normal, offset, *, sheet_sig
     """
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     c = render_coverage(model, rvec, tvec, target, supersample=supersample)
-    face = Face(np.asarray(rvec, float), np.asarray(tvec, float), None, target.color, "target")
+    face = Face(Pose.from_rvec(rvec, tvec), None, target.color, "target")
     las = laser_term(model, [face], normal, offset, sheet_sigma=sheet_sigma, supersample=supersample,
                      black=black, white=white)
     return _photometry(c, las, ambient=ambient, power=power, black=black, white=white, blur=blur, noise=noise,
@@ -243,7 +247,7 @@ def gauge_bar(normal, offset, center, length: float, *, tilt_deg: float = 20.0, 
         return np.where(dark, 0.0, 1.0)
 
     m = 20.0 + mark_width
-    face = Face(rvec, tvec, (-m, length + m, -0.5 * bar_width, 0.5 * bar_width), color, name)
+    face = Face(Pose.from_rvec(rvec, tvec), (-m, length + m, -0.5 * bar_width, 0.5 * bar_width), color, name)
     return face, np.stack([p, p + length * a])
 
 
@@ -270,12 +274,14 @@ def step_block(normal, offset, center, steps=(20.0, 30.0, 25.0), heights=(0.0, 1
     edges = np.concatenate([[0.0], np.cumsum(steps)])
     for k, (L, hk) in enumerate(zip(steps, heights)):
         t_k = tvec - hk * R[:, 2]                    # raised toward the camera (−z of the face)
-        faces.append(Face(rvec, t_k, (edges[k], edges[k + 1], -0.5 * depth, 0.5 * depth), None, f"tread{k}"))
+        faces.append(Face(Pose.from_rvec(rvec, t_k), (edges[k], edges[k + 1], -0.5 * depth, 0.5 * depth), None,
+                          f"tread{k}"))
     for k in range(len(steps) - 1):                  # risers: planes x = edges[k+1] between the two heights
         lo, hi = sorted((heights[k], heights[k + 1]))
         Rr = R @ np.array([[0, 0, 1.0], [0, 1.0, 0], [-1.0, 0, 0]])   # riser frame: x = −face z, z = face x
         origin = tvec + edges[k + 1] * R[:, 0]
-        faces.append(Face(rotvec_from_matrix(Rr), origin, (lo, hi, -0.5 * depth, 0.5 * depth), None, f"riser{k}"))
+        faces.append(Face(Pose.from_rvec(rotvec_from_matrix(Rr), origin), (lo, hi, -0.5 * depth, 0.5 * depth), None,
+                          f"riser{k}"))
     return faces, edges
 
 
