@@ -9,6 +9,7 @@ import pytest
 from sightline.detect.fringe import (CaptureError, PatternSet, decode, gray_decode_bits, gray_encode, response_curve,
                                      validate_frames)
 from sightline.errors import DegenerateGeometryError, ImageReadError, SightlineError
+from sightline.geometry import Pose
 from sightline.measure.triangulate import correspondences, scan_cloud, triangulate
 from sightline.synth import fringe as sf
 
@@ -169,7 +170,7 @@ def test_noise_free_plane_triangulates_exactly(unit, patterns):
     assert cloud.mean_residual < 1e-4                             # < 0.1 µm
     # the triangulated point is the projector ray's point: its projection is the cell center
     P = unit.projector
-    q = P.model.project(cloud.points, P.rvec, P.tvec)
+    q = P.project(cloud.points)
     assert np.abs(q - cloud.proj).max() < 0.01
 
 
@@ -188,7 +189,8 @@ def test_refine_rig_recovers_perturbed_extrinsics(unit, patterns, step_noisy):
     decs = [decode(i, patterns) for i in step_noisy.images]
     corr = correspondences(decs, PROJ)
     rng = np.random.default_rng(0)
-    bad = [(c.model, c.rvec + (rng.normal(0, 3e-4, 3) if k else 0), c.tvec + (rng.normal(0, 0.03, 3) if k else 0))
+    bad = [c.with_pose(Pose.from_rvec(c.cam_from_world.rvec + (rng.normal(0, 3e-4, 3) if k else 0),
+                                      c.cam_from_world.t + (rng.normal(0, 0.03, 3) if k else 0)))
            for k, c in enumerate(unit.cameras)]
     res = refine_rig(bad, corr.pixels, max_points=2000)
     truth = refine_rig(unit.cameras, corr.pixels, max_points=2000)
@@ -208,24 +210,24 @@ def test_projector_calibration_recovers_the_projector(unit, patterns, step_exact
     pc = calibrate_projector(cloud.points, cloud.proj, PROJ)
     assert pc.rms < 0.01
     P = unit.projector
-    q = pc.model.project(cloud.points, pc.rvec, pc.tvec)
-    q_true = P.model.project(cloud.points, P.rvec, P.tvec)
+    q = pc.projector.project(cloud.points)
+    q_true = P.project(cloud.points)
     assert np.abs(q - q_true).max() < 0.05
     # DLT + RQ on exact pinhole data give the camera back
     from sightline.models import CameraModel
 
     m = CameraModel.create("pinhole", PROJ, fx=1000, fy=990, cx=250, cy=150, skew=2.0)
     X = np.random.default_rng(1).uniform([-20, -20, -10], [20, 20, 10], (60, 3))
-    uv = m.project(X, P.rvec, P.tvec)
+    uv = m.project(X, P.cam_from_world.rvec, P.cam_from_world.t)
     K, R, t = decompose_projection(dlt(X, uv), X)
     np.testing.assert_allclose(K, m.K, rtol=1e-6, atol=1e-5)
-    np.testing.assert_allclose(t, P.tvec, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(t, P.cam_from_world.t, rtol=1e-6, atol=1e-6)
     with pytest.raises(DegenerateGeometryError, match="coplanar"):
         dlt(X * [1, 1, 0], uv)
     with pytest.raises(DegenerateGeometryError, match="at least 6"):
         dlt(X[:5], uv[:5])
     # the projector ray joins the bundle
-    c2 = triangulate(corr, unit.cameras, projector=(pc.model, pc.rvec, pc.tvec))
+    c2 = triangulate(corr, unit.cameras, projector=pc.projector)
     assert c2.uses_projector and c2.distances.shape[1] == 5 and c2.mean_residual < 1e-3
 
 
@@ -269,17 +271,17 @@ def test_cli_bad_capture_one_line_error(tmp_path, capsys):
 
 # ------------------------------------------------------------------------------------------ fast kernels
 @pytest.mark.parametrize("steps, period", [(3, 16.0), (4, 16.0), (6, 20.0)])
-def test_opencv_decode_matches_numpy_path(unit, steps, period, monkeypatch):
+def test_opencv_decode_matches_numpy_path(unit, steps, period):
     """The OpenCV kernel (uint8 frames) against the numpy path, which is exact on noise-free renders."""
     import sightline.detect.fringe as fr
 
     ps = PatternSet(*PROJ, steps=steps, period=period, gamma_levels=0)
     r = sf.render_fringe(unit, sf.sphere_scene(8.0), ps, noise=1.0, blur=0.8, seed=1, cameras=[0, 1])
+    need = [n for n in ps.frame_names if n.startswith(("phase_", "gray_"))]
     for img, tr in zip(r.images, r.truth):
         fast = decode(img, ps)
-        monkeypatch.setattr(fr, "FAST_DECODE", False)
-        ref = decode(img, ps)
-        monkeypatch.setattr(fr, "FAST_DECODE", True)
+        H, W = img[need[0]].shape
+        ref = fr._decode_numpy(img, ps, need, H, W, 255.0, 0.03, 0.1, 1.0)     # decode's defaults
         assert np.array_equal(fast.mask, ref.mask) and fast.reasons == ref.reasons
         assert fast.mask.sum() > 0.9 * tr.lit.sum()
         m = fast.mask
@@ -300,20 +302,17 @@ def test_opencv_phase_matches_arctan2():
     assert err.max() < 1e-6
 
 
-def test_opencv_correspondences_match_numpy_path(unit, patterns, step_noisy, monkeypatch):
-    import sightline.measure.triangulate as tri
+def test_opencv_correspondences_match_numpy_path(unit, patterns, step_noisy):
+    from fringe_reference import correspondences_reference, triangulate_reference
 
     decs = [decode(img, patterns) for img in step_noisy.images]
     fast = correspondences(decs, PROJ)
-    monkeypatch.setattr(tri, "FAST_CORRESPONDENCES", False)
-    ref = correspondences(decs, PROJ)
+    ref = correspondences_reference(decs, PROJ)
     assert np.array_equal(fast.cells, ref.cells) and np.array_equal(fast.counts, ref.counts)
     assert np.array_equal(np.isnan(fast.pixels), np.isnan(ref.pixels))
     assert np.nanmax(np.abs(fast.pixels - ref.pixels)) < 1e-5
-    monkeypatch.setattr(tri, "FAST_CORRESPONDENCES", True)
     a = triangulate(fast, unit.cameras)
-    monkeypatch.setattr(tri, "FAST_BUNDLE", False)
-    b = triangulate(fast, unit.cameras)
+    b = triangulate_reference(fast, unit.cameras)
     assert len(a) == len(b) and np.array_equal(a.n_cameras, b.n_cameras)
     assert np.abs(a.points - b.points).max() < 1e-5                      # 10 nm
     assert np.nanmax(np.abs(a.distances - b.distances)) < 1e-5                # 10 nm

@@ -163,11 +163,10 @@ def write_calibration(path, cal, target):
 
 
 def read_rig(path):
-    """(names, cameras [(model, rvec, tvec)], projector or None) from a ``sightline.rig/1`` file.
+    """Names, cameras and the optional projector of a ``sightline.rig/1`` file.
 
-    The cameras come through :func:`sightline.io.rig_file.read_rig`; a calibrated projector is the
-    optional top-level ``"projector"`` entry (``camera``, ``R_cam_world``, ``t_cam_world``: the pose
-    ``R_proj_world``, ``t_proj_world``) that ``calibrate-projector`` adds.
+    The cameras come through :func:`sightline.io.rig_file.read_rig`, the optional calibrated
+    projector through :func:`sightline.io.rig_file.read_projector`.
 
     Parameters
     ----------
@@ -178,43 +177,24 @@ def read_rig(path):
     -------
     names : list of str
         The camera names.
-    cameras : list of tuple
-        ``(CameraModel, rvec (3,), tvec (3,))`` per camera, ``cam_from_world``.
-    projector : tuple or None
-        ``(CameraModel, rvec, tvec)`` of the projector (``proj_from_world``), if the file has one.
+    cameras : list of PosedCamera
+        Every camera with its ``cam_from_world`` pose.
+    projector : PosedCamera or None
+        The projector (pose ``proj_from_world``), if the file has one.
 
     Raises
     ------
     FileFormatError
         The file or its projector entry is malformed.
     """
-    import json
-
-    import numpy as np
-
-    from sightline.errors import FileFormatError
-    from sightline.geometry import rotvec_from_matrix
-    from sightline.io.rig_file import read_rig as _read
-    from sightline.models import CameraModel
+    from sightline.io.rig_file import read_projector, read_rig as _read
 
     cams = _read(path)
-    names = [c.name for c in cams]
-    tuples = [(c.model, rotvec_from_matrix(c.R_cam_world), np.asarray(c.t_cam_world, float)) for c in cams]
-    with open(path, encoding="utf-8") as fh:
-        doc = json.load(fh)
-    proj = None
-    if doc.get("projector"):
-        try:
-            p = doc["projector"]
-            proj = (CameraModel.from_dict(p["camera"]), rotvec_from_matrix(np.array(p["R_cam_world"], float)),
-                    np.array(p["t_cam_world"], float).reshape(3))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise FileFormatError(f"{path}: malformed projector entry ({exc})") from None
-    return names, tuples, proj
+    return [c.name for c in cams], cams, read_projector(path)
 
 
 def write_rig(path, names, cameras, projector=None, extra=None):
-    """Write cameras ``(model, rvec, tvec)`` (and a projector) with :func:`sightline.io.rig_file.write_rig`.
+    """Write posed cameras (renamed to ``names``) and a projector with :func:`sightline.io.rig_file.write_rig`.
 
     Parameters
     ----------
@@ -222,10 +202,10 @@ def write_rig(path, names, cameras, projector=None, extra=None):
         The rig file to write.
     names : list of str
         Camera names.
-    cameras : list of tuple
-        ``(CameraModel, rvec, tvec)`` per camera, ``cam_from_world``.
-    projector : tuple, optional
-        ``(CameraModel, rvec, tvec)`` of the projector (``proj_from_world``).
+    cameras : list of PosedCamera
+        The cameras, ``cam_from_world``.
+    projector : PosedCamera, optional
+        The projector (``proj_from_world``).
     extra : dict, optional
         More top-level entries of the file.
 
@@ -234,21 +214,8 @@ def write_rig(path, names, cameras, projector=None, extra=None):
     Path
         The file written.
     """
-    from types import SimpleNamespace
-
-    import numpy as np
-
-    from sightline.geometry import matrix_from_rotvec
     from sightline.io.rig_file import write_rig as _write
+    from sightline.models import PosedCamera
 
-    cams = [SimpleNamespace(name=n, model=m, R_cam_world=matrix_from_rotvec(np.asarray(rv, float)),
-                            tvec=np.asarray(tv, float)) for n, (m, rv, tv) in zip(names, cameras)]
-    extra = dict(extra or {})
-    if projector is not None:
-        m, rv, tv = projector
-        R = matrix_from_rotvec(np.asarray(rv, float))
-        extra["projector"] = {"camera": m.to_dict(), "R_cam_world": R.tolist(),
-                              "t_cam_world": np.asarray(tv, float).tolist(),
-                              "center_world": (-R.T @ np.asarray(tv, float)).tolist(),
-                              "note": "the projector as an inverse camera (pose R_proj_world, t_proj_world)"}
-    return _write(path, SimpleNamespace(cameras=cams, target=None), extra=extra)
+    cams = [PosedCamera(c.model, c.cam_from_world, n) for n, c in zip(names, cameras)]
+    return _write(path, cams, extra=extra, projector=projector)

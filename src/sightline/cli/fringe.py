@@ -14,7 +14,8 @@ from sightline.cli._helpers import read_rig, write_rig, wxh
 # ---------------------------------------------------------------------------------------- helpers
 def _load_and_decode(rig_path, capture_dirs, patterns_path=None, min_modulation=0.03):
     """Rig + capture folders → (names, cameras, projector, patterns, [per-capture list of decodings])."""
-    from sightline.detect.fringe import PatternSet, decode, validate_frames
+    from sightline.detect.fringe import decode, validate_frames
+    from sightline.targets.fringe_patterns import PatternSet
     from sightline.io.capture import load_capture, read_manifest
 
     names, cams, proj = read_rig(rig_path)
@@ -30,7 +31,7 @@ def _load_and_decode(rig_path, capture_dirs, patterns_path=None, min_modulation=
             raise SightlineError(f"{cd}: pattern set differs from the first capture's")
         patterns = ps
         decs = []
-        for n, (m, _, _) in zip(names, cams):
+        for n, m in zip(names, (c.model for c in cams)):
             frames = cap.frames[n]
             labels = {k: str(v) for k, v in cap.paths[n].items()}
             h, w = validate_frames(frames, ps, labels=labels, camera=n)
@@ -63,7 +64,7 @@ def patterns_cmd(size, phase_steps, period, directions, gamma_levels, bits, out_
     import cv2
     import numpy as np
 
-    from sightline.detect.fringe import PatternSet
+    from sightline.targets.fringe_patterns import PatternSet
     from sightline.io import atomic_write_bytes, atomic_write_json, provenance
 
     w, h = wxh(size)
@@ -142,7 +143,7 @@ def refine_rig_cmd(rig, capture_dirs, output, max_points, gauge, patterns_path, 
 
     from sightline.calibrate.rig_refine import refine_rig
     from sightline.errors import SightlineError
-    from sightline.measure.triangulate import Correspondences, correspondences
+    from sightline.measure.correspondences import Correspondences, correspondences
 
     names, cams, proj, ps, all_decs = _load_and_decode(rig, capture_dirs, patterns_path)
     corr = Correspondences.concatenate([correspondences(d, (ps.width, ps.height)) for d in all_decs])
@@ -188,7 +189,7 @@ def calibrate_projector_cmd(rig, capture_dirs, output, fix_skew, max_residual, p
         q.append(cloud.proj)
     pc = calibrate_projector(np.concatenate(pts), np.concatenate(q), (ps.width, ps.height), fix_skew=fix_skew)
     d = pc.to_dict()
-    write_rig(output, names, cams, (pc.model, pc.rvec, pc.tvec), extra={"projector_calibration": d})
+    write_rig(output, names, cams, pc.projector, extra={"projector_calibration": d})
     if as_json:
         click.echo(json.dumps(d))
     else:

@@ -53,7 +53,7 @@ def synth_fringe(out_dir, scene, camera_size, psize, noise, blur, seed):
     """Render a fringe capture of the stand-in four-camera unit: OUT/rig.json, OUT/capture/…, truth."""
     from pathlib import Path
 
-    from sightline.detect.fringe import PatternSet
+    from sightline.targets.fringe_patterns import PatternSet
     from sightline.io.capture import write_capture
     from sightline.synth import fringe as sf
     from sightline.targets import DotGrid
