@@ -91,7 +91,7 @@ def test_missing_files(tmp_path, capsys):
     out = tmp_path / "cam.json"
     rc, _, err = run(["calibrate", tmp_path / "nope1.jpg", tmp_path / "nope2.jpg", "--target",
                       "checkerboard:9x6:30", "-o", out], capsys)
-    _assert_bad(rc, err, out, "error:")
+    _assert_bad(rc, err, out, "none of the 2 images could be read (first: nope1.jpg: file not found)")
 
 
 def test_missing_camera_file_for_export(tmp_path, capsys):
@@ -137,7 +137,7 @@ def test_no_board_anywhere(tmp_path, capsys):
     out = tmp_path / "cam.json"
     rc, _, err = run(["calibrate", *sorted(tmp_path.glob("b*.png")), "--target", "checkerboard:9x6:30", "-o", out],
                      capsys)
-    _assert_bad(rc, err, out, "error:")
+    _assert_bad(rc, err, out, "chessboard with 9x6 inner corners not found in any of the 3 readable images")
 
 
 def test_fewer_than_three_views(rendered, tmp_path, capsys):
@@ -163,7 +163,7 @@ def test_malformed_observations_file(tmp_path, capsys):
     bad.write_text('{"schema": "sightline.observations/1", "views": [')
     out = tmp_path / "cam.json"
     rc, _, err = run(["calibrate", bad, "-o", out], capsys)
-    _assert_bad(rc, err, out, "error:")
+    _assert_bad(rc, err, out, "obs.json is not valid JSON")
 
 
 def test_usage_error_is_one_line(capsys, tmp_path):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from sightline.errors import DegenerateGeometryError, ShapeError, SightlineError
@@ -303,8 +303,7 @@ def test_cross_ratio_known_value_and_projective_invariance(seed):
     assert cr == pytest.approx(expected, rel=1e-9)
     H = random_homography(rng)
     w = to_homogeneous(P) @ H.T
-    if np.any(w[:, 2] <= 0.05):      # the image would split the points across infinity; skip
-        return
+    assume(np.all(w[:, 2] > 0.05))   # else the image would split the points across infinity
     assert cross_ratio(*apply_h(H, P)) == pytest.approx(expected, rel=1e-7)
 
 
@@ -327,15 +326,13 @@ def test_harmonic_conjugate_is_projective(seed):
     o, d = rng.uniform(0, 500, 2), rng.normal(size=2)
     d /= np.linalg.norm(d)
     ta, tb, tc = rng.uniform(-200, 200, 3)
-    if min(abs(ta - tb), abs(tc - (ta + tb) / 2), abs(tc - ta), abs(tc - tb)) < 5:
-        return
+    assume(min(abs(ta - tb), abs(tc - (ta + tb) / 2), abs(tc - ta), abs(tc - tb)) >= 5)
     A, B, C = (o + t * d for t in (ta, tb, tc))
     D = from_homogeneous(harmonic_conjugate(A, B, C))
     assert cross_ratio(A, B, C, D) == pytest.approx(-1.0, rel=1e-8)
     H = random_homography(rng)
     pts = np.stack([A, B, C, D])
-    if np.any(to_homogeneous(pts) @ H.T[:, 2] <= 0.05):
-        return
+    assume(np.all(to_homogeneous(pts) @ H.T[:, 2] > 0.05))
     A2, B2, C2, D2 = apply_h(H, pts)
     D2h = harmonic_conjugate(A2, B2, C2)
     np.testing.assert_allclose(from_homogeneous(D2h), D2, rtol=1e-6, atol=1e-6 * np.abs(D2).max())

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from sightline.errors import FileFormatError, SightlineError
+from sightline.errors import FileFormatError, ModelError, ShapeError, SightlineError
 from sightline.models import MODELS, CameraModel
 from sightline.synth import (board_in_view, default_camera, default_target, fronto_parallel_views, load_truth,
                              random_views, render_coverage, render_dataset, render_target, sample_offsets,
@@ -258,7 +258,7 @@ def test_bad_render_arguments(cam, board):
         render_target(cam, np.zeros(3), np.array([0, 0, 500.0]), board, noise=-1)
     with pytest.raises(SightlineError, match="supersample"):
         render_target(cam, np.zeros(3), np.array([0, 0, 500.0]), board, supersample=0)
-    with pytest.raises(ValueError, match="3 elements"):
+    with pytest.raises(ShapeError, match="3 elements"):
         render_target(cam, np.zeros(2), np.array([0, 0, 500.0]), board)
 
 
@@ -297,10 +297,10 @@ def test_load_truth_rejects_bad_files(tmp_path):
     with pytest.raises(FileFormatError, match="sightline.truth/1"):
         load_truth(p)
     p.write_text('{"schema": "sightline.truth/1", "camera": {}}')
-    with pytest.raises(ValueError):
+    with pytest.raises(ModelError, match="malformed camera model"):
         load_truth(p)
     p.write_text("not json")
-    with pytest.raises(FileFormatError):
+    with pytest.raises(FileFormatError, match="not valid JSON"):
         load_truth(p)
 
 

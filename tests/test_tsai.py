@@ -30,15 +30,16 @@ def test_full_optimisation_matches_published(points, params):
     res = calibrate_tsai(P, px, SENSOR, (ref["Cx_nominal"], ref["Cy_nominal"]), 1.0, optimize="full")
     pub_cam = camera_from_parameters(pub, SENSOR)
     _, pub_rms, _, _ = pixel_errors(pub_cam, P, px)
-    rel = {k: abs(v - pub[k]) / abs(pub[k]) for k, v in res.camera.as_dict().items() if pub[k]}
-    # acceptance: parameters to 1e-6 relative, or an rms no worse than the published one + 1e-4 px
-    assert max(rel.values()) < 1e-6 or res.rms <= pub_rms + 1e-4, (rel, res.rms, pub_rms)
-    assert res.rms <= pub_rms + 1e-4
+    # acceptance: an rms no worse than the published parameters' (ours is lower by 4e-6 / 3e-5 px) ...
+    assert res.rms <= pub_rms + 1e-9, (res.rms, pub_rms)
+    # ... and every free parameter within half its own std of the published value (measured: at most 0.19 std
+    # on cc_cd, 0.43 std on ncc_cd, both for f and Tz; the f–Tz valley), not merely close in relative terms
+    z = {k: abs(v - pub[k]) / res.std[k] for k, v in res.camera.as_dict().items() if res.std.get(k, 0) > 0}
+    assert set(z) >= {"f", "kappa1", "Tx", "Ty", "Tz", "Rx", "Ry", "Rz", "Cx", "Cy"}, z
+    assert max(z.values()) < 0.5, z
     # the published point is not at the minimum of Willson's own objective: ours is lower
     r_pub, _ = _problem(pub_cam, P, px).residuals({"tsai": pub_cam.vector()})
     assert res.rms_undistorted_mm <= np.sqrt(np.sum(r_pub**2) / len(P)) + 1e-12
-    # and the difference is well inside the parameters' own uncertainty (f–Tz valley)
-    assert abs(res.camera.f - pub["f"]) < 0.5 * res.std["f"]
     assert res.converged
 
 

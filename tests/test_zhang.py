@@ -174,8 +174,9 @@ def observations(scene, noise_free=True, names=None):
 
 
 def truth_for(name, rng):
+    # every parameter of every model non-zero (but skew, held at 0): tilts of 2.9° / 1.7° move pixels by 8-10 px
     vals = dict(fx=900.0, fy=905.0, cx=645.0, cy=478.0, k1=-0.25, k2=0.08, p1=1e-3, p2=-5e-4, k3=-0.01,
-                k4=0.02, k5=-0.005, k6=0.001)
+                k4=0.02, k5=-0.005, k6=0.001, tau_x=0.05, tau_y=-0.03, alpha_s=0.05, beta_s=-0.03)
     names = MODELS[name].param_names
     return CameraModel.create(name, IMAGE_SIZE, **{k: v for k, v in vals.items() if k in names})
 
@@ -184,7 +185,14 @@ def truth_for(name, rng):
 def test_calibrate_camera_recovers_noise_free_model(name):
     """Recovery of a seeded synthetic calibration for every registered model (DESIGN.md, example 8)."""
     truth = truth_for(name, None)
+    free = [k for k in truth.param_names if k != "skew"]
+    assert all(truth.get(k) != 0 for k in free), truth      # nothing recovered for free by starting at zero
     sc = make_scene(7, n_views=12, noise=0.0, camera=truth)
+    tilt = [k for k in ("tau_x", "tau_y", "alpha_s", "beta_s") if k in truth.param_names]
+    if tilt:                                                 # the premise: the tilt is visible in the data
+        untilted = truth.replace(**{k: 0.0 for k in tilt})
+        moved = untilted.project(sc.points, sc.rvecs[sc.view_index], sc.tvecs[sc.view_index]) - sc.exact
+        assert np.abs(moved).max() > 5.0
     cal = calibrate_camera(observations(sc), model=name)
     assert cal.converged
     assert cal.model.name == name and cal.model.image_size == IMAGE_SIZE
@@ -199,6 +207,8 @@ def test_calibrate_camera_recovers_noise_free_model(name):
         np.testing.assert_allclose(uv, sc.exact, atol=1e-6)
     else:
         np.testing.assert_allclose(cal.model.params, truth.params, rtol=1e-6, atol=1e-9)
+    for k in tilt:                                           # 0.05 ± 5e-8 rad: far from the zero start
+        assert abs(cal.model.get(k) - truth.get(k)) < 1e-6 * abs(truth.get(k)), (k, cal.model.get(k))
     assert cal.fixed == ("skew",) and cal.std["skew"] == 0.0
     np.testing.assert_allclose(cal.rvecs, sc.rvecs, atol=1e-7)
     np.testing.assert_allclose(cal.tvecs, sc.tvecs, rtol=1e-7, atol=1e-6)
