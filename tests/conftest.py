@@ -1,13 +1,22 @@
-"""Shared test helpers: a seeded planar calibration scene (kept small on purpose).
+"""Shared test helpers: a seeded planar calibration scene (kept small on purpose), a cache for renders.
 
 ``planar_scene`` is a factory fixture: ``planar_scene(seed, n_views=15, noise=0.2)`` projects the
 corners of a 9×6, 30 mm checkerboard through a known ``opencv5`` camera in random, well-spread poses
 (the whole board inside the image) and returns a :class:`Scene`.
+
+``render_cache`` (session) memoises the expensive rendered-and-detected data sets on disk, see
+:class:`RenderCache`.
 """
 
 from __future__ import annotations
 
+import hashlib
+import inspect
+import os
+import pickle
+import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -70,3 +79,106 @@ def make_scene(seed, n_views=15, noise=0.2, camera=TRUE_CAMERA, target=None, par
 @pytest.fixture
 def planar_scene():
     return make_scene
+
+
+class RenderCache:
+    """Results of deterministic (seeded) render-and-detect functions, kept as pickles in a folder.
+
+    An entry's key is the SHA-256 of its name, its keyword arguments, the source of the function that
+    computes it, every file of the ``sightline`` package in use, and the versions of Python, numpy, scipy
+    and OpenCV: any change to the code that renders or detects (or to the test's own function) computes it
+    afresh, so a hit returns exactly what the function would return now. Only pure functions of their
+    arguments belong here; what a test asserts on (calibrations, statistics) is computed from the result on
+    every run.
+
+    The folder is pytest's cache (``.pytest_cache/d/sightline-renders``, kept between runs) when the
+    cache provider is on, otherwise a fresh temporary folder (nothing kept: ``-p no:cacheprovider`` or
+    ``SIGHTLINE_TEST_CACHE=0`` measure a cold run).
+
+    Parameters
+    ----------
+    root : Path
+        The folder holding the entries.
+    """
+
+    def __init__(self, root: Path):
+        self.root = Path(root)
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.hits: list[str] = []
+
+    @staticmethod
+    def code_digest() -> str:
+        """SHA-256 over the ``sightline`` package's files and the numeric libraries' versions.
+
+        Returns
+        -------
+        str
+            Hex digest.
+        """
+        import cv2
+        import scipy
+
+        import sightline
+
+        h = hashlib.sha256(repr((sys.version, np.__version__, scipy.__version__, cv2.__version__)).encode())
+        pkg = Path(sightline.__file__).resolve().parent
+        for f in sorted(pkg.rglob("*.py")):
+            h.update(f.relative_to(pkg).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+        return h.hexdigest()
+
+    def __call__(self, name: str, compute, **kwargs):
+        """``compute(**kwargs)``, from the cache when an entry with the same key exists.
+
+        Parameters
+        ----------
+        name : str
+            Entry name (a file-name stem); older entries of the same name are replaced.
+        compute : callable
+            A deterministic function of ``kwargs`` whose result pickles.
+        **kwargs
+            Its arguments (their ``repr`` is part of the key).
+
+        Returns
+        -------
+        object
+            ``compute(**kwargs)``.
+        """
+        h = hashlib.sha256()
+        for part in (name, repr(sorted(kwargs.items())), inspect.getsource(compute), _CODE_DIGEST()):
+            h.update(part.encode() + b"\0")
+        path = self.root / f"{name}-{h.hexdigest()[:20]}.pkl"
+        if path.is_file():
+            try:
+                with open(path, "rb") as f:
+                    value = pickle.load(f)
+                self.hits.append(name)
+                return value
+            except Exception:                       # a truncated or foreign file: compute afresh
+                pass
+        value = compute(**kwargs)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        with open(tmp, "wb") as f:
+            pickle.dump(value, f, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(tmp, path)
+        for old in self.root.glob(f"{name}-*.pkl"):
+            if old != path:
+                old.unlink(missing_ok=True)
+        return value
+
+
+_DIGEST: list[str] = []
+
+
+def _CODE_DIGEST() -> str:
+    if not _DIGEST:
+        _DIGEST.append(RenderCache.code_digest())
+    return _DIGEST[0]
+
+
+@pytest.fixture(scope="session")
+def render_cache(request, tmp_path_factory):
+    """The session's :class:`RenderCache` (on disk between runs when pytest's cache provider is on)."""
+    cache = getattr(request.config, "cache", None)
+    if cache is not None and os.environ.get("SIGHTLINE_TEST_CACHE", "1") != "0":
+        return RenderCache(Path(cache.mkdir("sightline-renders")))
+    return RenderCache(tmp_path_factory.mktemp("sightline-renders"))

@@ -10,7 +10,8 @@ import pytest
 
 from sightline.calibrate import calibrate_camera
 from sightline.detect import detect_images
-from sightline.synth import default_camera, default_target, render_dataset
+from sightline.synth import default_camera, default_target, random_views
+from sightline.synth.fringe_rig import render_views
 from sightline.targets import Checkerboard
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "opencv-stereo-chessboard"
@@ -18,16 +19,33 @@ N_SEEDS = 20
 VIEWS = 8
 
 
+def _detected_seed(seed, n_views):
+    """One synthetic image set as ``render_dataset(…, seed=seed, noise=0.5, blur=0.7, supersample=3)`` makes it (its
+    poses, its per-view noise seeds), each view ray-traced inside the board's bounding box only (``render_views``
+    with ``crop=True``: the same rendering, background plus noise elsewhere; 2.4 times faster), written as PNG
+    and detected with ``detect_images``: the observations."""
+    import tempfile
+
+    import cv2
+
+    truth, target = default_camera(), default_target()
+    poses = random_views(truth, target, n_views, np.random.default_rng([seed, 0]))
+    noise_seeds = np.random.SeedSequence([seed, 1]).spawn(len(poses))
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, pose in enumerate(poses):
+            img = render_views(truth, [pose], target, noise=0.5, blur=0.7, supersample=3,
+                               seed=np.random.default_rng(noise_seeds[i]), crop=True)[0]
+            assert cv2.imwrite(str(Path(tmp) / f"view_{i:03d}.png"), img)
+        return detect_images(sorted(Path(tmp).glob("view_*.png")), target)
+
+
 @pytest.fixture(scope="module")
-def synthetic_runs(tmp_path_factory):
+def synthetic_runs(render_cache):
     """Render N_SEEDS image sets (noise 0.5 grey levels, blur 0.7 px), detect, calibrate."""
     truth = default_camera()
-    target = default_target()
     runs = []
     for seed in range(N_SEEDS):
-        d = tmp_path_factory.mktemp(f"seed{seed}")
-        render_dataset(d, truth, target, VIEWS, seed=100 + seed, noise=0.5, blur=0.7, supersample=3)
-        obs = detect_images(sorted(d.glob("view_*.png")), target)
+        obs = render_cache(f"acceptance-seed{seed}", _detected_seed, seed=100 + seed, n_views=VIEWS)
         runs.append(calibrate_camera(obs, "opencv5", fix=("k3",)))
     return truth, runs
 

@@ -104,9 +104,9 @@ def test_opencv_tilted_export_and_conversion(rig, tmp_path):
         rig.cameras[1].model.convert("opencv5")
 
 
-def _render_case(principal_point_offsets_px):
-    """Camera 2 of the unit (both tilts non-zero): 40 rendered views (the study's standard design and
-    supersampling), dots detected; every strategy's calibration; the rendered simultaneous (world) view."""
+def _render_views(principal_point_offsets_px):
+    """Camera 2 of the unit (both tilts non-zero, principal point offset ``principal_point_offsets_px``): 40
+    rendered views (the study's standard design and supersampling), dots detected; the poses rendered."""
     from sightline.experiments.scheimpflug import SUPERSAMPLE, rendered_observations
 
     rig = four_camera_rig(principal_point_offsets_px=principal_point_offsets_px)
@@ -114,34 +114,93 @@ def _render_case(principal_point_offsets_px):
     poses = calibration_poses(rig, 1, 40, seed=10)
     obs, rejected = rendered_observations(cam.model, poses, rig.target, cam.name, seed=11, workers=2,
                                           supersample=SUPERSAMPLE)
-    wobs, wrej = rendered_observations(cam.model, [(cam.rvec, cam.tvec)], rig.target, "world", seed=99,
+    return {"poses": poses, "obs": obs, "rejected": rejected}
+
+
+def _render_world_view(principal_point_offsets_px):
+    """The rendered simultaneous (world) view of camera 2, dots detected."""
+    from sightline.experiments.scheimpflug import SUPERSAMPLE, rendered_observations
+
+    cam = four_camera_rig(principal_point_offsets_px=principal_point_offsets_px).cameras[1]
+    wobs, wrej = rendered_observations(cam.model, [(cam.rvec, cam.tvec)], cam_target(), "world", seed=99,
                                        supersample=SUPERSAMPLE)
     assert not wrej
+    return View(cam.name, wobs.views[0].ids, wobs.views[0].pixels)
+
+
+def cam_target():
+    return four_camera_rig().target
+
+
+def _shifted(obs, shift):
+    """``obs`` with every pixel moved by ``shift`` (px): the views of a camera whose principal point is moved by
+    ``shift``, the principal point being the model's last stage (test_principal_point_move_is_an_image_shift)."""
+    views = tuple(View(v.name, v.ids, v.pixels + shift) for v in obs.views)
+    return Observations(obs.target, obs.image_size, views, obs.rejected)
+
+
+def _case(rig, views, world_view):
+    """Every strategy's calibration of camera 2 of ``rig`` from ``views`` (rendered through the camera of
+    ``views["rig"]`` at ``views["poses"]``; moved to this camera's principal point when it differs)."""
+    cam, src = rig.cameras[1], views["rig"].cameras[1]
+    shift = np.array([cam.model.get("cx") - src.model.get("cx"), cam.model.get("cy") - src.model.get("cy")])
+    obs, poses = _shifted(views["obs"], shift), views["poses"]
     guess = (np.radians(3), 0.0)
     # the detector's own error on these renders: the "rendering noise" the rms is compared with
     err = []
     for v in obs.views:
         k = int(v.name.split("_")[-1])
         ids, tp = true_pixels(cam.model, *poses[k], rig.target)
+        assert len(ids) == 25                                       # the whole target in view of this camera too
         err.append(np.linalg.norm(v.pixels[np.argsort(v.ids)] - tp, axis=1))
-    return {"rig": rig, "cam": cam, "obs": obs, "rejected": rejected,
-            "world_view": View(cam.name, wobs.views[0].ids, wobs.views[0].pixels),
+    return {"rig": rig, "cam": cam, "obs": obs, "rejected": views["rejected"], "world_view": world_view,
             "detector_rms": float(np.sqrt(np.mean(np.concatenate(err) ** 2))),
             **{s: calibrate_scheimpflug(obs, s, tilt_guess=guess) for s in ("stepwise", "paper", "joint")}}
 
 
 @pytest.fixture(scope="module")
-def rendered():
-    """The true principal point (-5, +3) px off the sensor center, as a real lens's."""
+def rendered_views(render_cache):
+    """The 40 calibration views, rendered once for both cases below (true principal point (-5, +3) px off)."""
     from sightline.experiments.scheimpflug import PP_OFFSETS_PX
 
-    return _render_case(PP_OFFSETS_PX)
+    views = render_cache("scheimpflug-cam2-views", _render_views, principal_point_offsets_px=PP_OFFSETS_PX)
+    return {**views, "rig": four_camera_rig(principal_point_offsets_px=PP_OFFSETS_PX)}
 
 
 @pytest.fixture(scope="module")
-def rendered_centered():
-    """The true principal point at the sensor center: the paper's assumption holds."""
-    return _render_case(None)
+def rendered(rendered_views, render_cache):
+    """The true principal point (-5, +3) px off the sensor center, as a real lens's."""
+    from sightline.experiments.scheimpflug import PP_OFFSETS_PX
+
+    world = render_cache("scheimpflug-cam2-world", _render_world_view, principal_point_offsets_px=PP_OFFSETS_PX)
+    return _case(four_camera_rig(principal_point_offsets_px=PP_OFFSETS_PX), rendered_views, world)
+
+
+@pytest.fixture(scope="module")
+def rendered_centered(rendered_views, render_cache):
+    """The true principal point at the sensor center: the paper's assumption holds. The same 40 poses and
+    images as ``rendered``, seen by this camera (each image 5 px right, 3 px up)."""
+    world = render_cache("scheimpflug-cam2-world-centered", _render_world_view, principal_point_offsets_px=None)
+    return _case(four_camera_rig(), rendered_views, world)
+
+
+def test_principal_point_move_is_an_image_shift():
+    """The premise of ``rendered_centered``: moving the principal point by (5, -3) px renders the same view
+    5 px right and 3 px up, and the detector finds its dots moved by just that (measured: < 1e-7 px)."""
+    from sightline.experiments.scheimpflug import PP_OFFSETS_PX, rendered_observations
+
+    rig = four_camera_rig(principal_point_offsets_px=PP_OFFSETS_PX)
+    pose, tg, off = calibration_poses(rig, 1, 40, seed=10)[0], rig.target, rig.cameras[1].model
+    cen = four_camera_rig().cameras[1].model
+    shift = np.array([cen.get("cx") - off.get("cx"), cen.get("cy") - off.get("cy")])
+    assert np.abs(shift).max() > 2
+    (ia, pa), (ib, pb) = true_pixels(off, *pose, tg), true_pixels(cen, *pose, tg)
+    np.testing.assert_array_equal(ia, ib)
+    np.testing.assert_allclose(pb, pa + shift, atol=1e-9)
+    a = rendered_observations(off, [pose], tg, "a", seed=3, supersample=2)[0].views[0]
+    b = rendered_observations(cen, [pose], tg, "b", seed=3, supersample=2)[0].views[0]
+    np.testing.assert_array_equal(a.ids, b.ids)
+    np.testing.assert_allclose(b.pixels, a.pixels + shift, atol=1e-6)
 
 
 def _err(model, truth):

@@ -83,24 +83,25 @@ def test_degenerate_system_is_named():
         intrinsics_from_vanishing_points(P, Q, CAM.image_size)
 
 
-def _rendered_views(n, seed):
+def _rendered_views(n, seed, render):
     from sightline.detect.concentric import detect_concentric
     from sightline.synth import render_target
-    from test_laser_fixtures import RENDER
 
     poses = random_views(CAM, TARGET, n, seed, tilt_range_deg=(30, 50), fill=(0.55, 0.7))
-    return [detect_concentric(render_target(CAM, rv, tv, TARGET, seed=1000 * seed + i, **RENDER), TARGET,
+    return [detect_concentric(render_target(CAM, rv, tv, TARGET, seed=1000 * seed + i, **render), TARGET,
                               sigma=1.5).view(f"target_{i}.png") for i, (rv, tv) in enumerate(poses)]
 
 
 @pytest.mark.parametrize("seed", [5, 6])
-def test_intrinsics_from_rendered_images(seed):
+def test_intrinsics_from_rendered_images(seed, render_cache):
     """Acceptance: linear solution within 1 % (fx, fy) and 2 px (cx, cy); refined within 3 std (16 views).
 
     Seed 5 is the worst of the six seeds of the study in docs/laser.md (fx at −2.6 std after the
     detection corrections; −8.4 std before them).
     """
-    views = _rendered_views(16, seed)
+    from test_laser_fixtures import RENDER
+
+    views = render_cache(f"vanishing-seed{seed}", _rendered_views, n=16, seed=seed, render=RENDER)
     cal = calibrate_vanishing(views, TARGET, CAM.image_size)
     assert not cal.rejected
     lin, ref, std = cal.linear.as_dict(), cal.model.as_dict(), cal.std
@@ -115,19 +116,23 @@ def test_intrinsics_from_rendered_images(seed):
     assert cal.rms < cal.rms_linear and cal.rms < 0.1
 
 
-def test_detection_bias_is_removed():
+def _bias_images(render):
+    from sightline.synth import render_target
+
+    poses = random_views(CAM, TARGET, 6, 11, tilt_range_deg=(30, 50), fill=(0.55, 0.7))
+    return [(rv, tv, render_target(CAM, rv, tv, TARGET, seed=i, **render)) for i, (rv, tv) in enumerate(poses)]
+
+
+def test_detection_bias_is_removed(render_cache):
     """Per-feature error against the exact projection: no radial bias per circle (it was −0.8/R px)."""
     from scipy.spatial.transform import Rotation
 
     from sightline.detect.concentric import detect_concentric
-    from sightline.synth import render_target
     from test_laser_fixtures import RENDER
 
-    poses = random_views(CAM, TARGET, 6, 11, tilt_range_deg=(30, 50), fill=(0.55, 0.7))
     rad = {k: [] for k in range(TARGET.n_circles)}
     raw = {k: [] for k in range(TARGET.n_circles)}
-    for i, (rv, tv) in enumerate(poses):
-        img = render_target(CAM, rv, tv, TARGET, seed=i, **RENDER)
+    for rv, tv, img in render_cache("vanishing-bias-images", _bias_images, render=RENDER):
         for store, kw in ((rad, {}), (raw, dict(curvature_bias=None, band_correction=False))):
             det = detect_concentric(img, TARGET, sigma=1.5, **kw)
             R = matrix_from_rotvec(rv)
