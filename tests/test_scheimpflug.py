@@ -121,15 +121,12 @@ def _render_world_view(principal_point_offsets_px):
     """The rendered simultaneous (world) view of camera 2, dots detected."""
     from sightline.experiments.scheimpflug import SUPERSAMPLE, rendered_observations
 
-    cam = four_camera_rig(principal_point_offsets_px=principal_point_offsets_px).cameras[1]
-    wobs, wrej = rendered_observations(cam.model, [(cam.rvec, cam.tvec)], cam_target(), "world", seed=99,
+    rig = four_camera_rig(principal_point_offsets_px=principal_point_offsets_px)
+    cam = rig.cameras[1]
+    wobs, wrej = rendered_observations(cam.model, [(cam.rvec, cam.tvec)], rig.target, "world", seed=99,
                                        supersample=SUPERSAMPLE)
     assert not wrej
     return View(cam.name, wobs.views[0].ids, wobs.views[0].pixels)
-
-
-def cam_target():
-    return four_camera_rig().target
 
 
 def _shifted(obs, shift):
