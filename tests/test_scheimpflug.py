@@ -256,7 +256,8 @@ def test_stepwise_and_joint_calibration_rendered(rendered):
 def test_stepwise_acceptance_principal_point_at_center(rendered_centered):
     """The issue's acceptance where the paper's assumption holds (true principal point at the sensor center):
     stepwise tilt within 0.05 deg, principal point within 1 px, f within 0.1 %, rms at the detector's error; the
-    camera center in the world frame within 0.05 mm. The paper's steps alone miss the tilt (0.17 deg; 0.15 with its own poses before)."""
+    camera center in the world frame within 0.05 mm. The paper's steps alone miss the tilt (~0.17 deg). Measured:
+    tilt 0.005 / 0.002 deg, f 8e-5, rms 0.84 x the detector's error, world center 0.017 mm."""
     case = rendered_centered
     truth, step = case["cam"].model, case["stepwise"]
     assert len(case["obs"].views) == 40 and not case["rejected"]
