@@ -238,7 +238,8 @@ def _invert_vec(a):
 
 # ------------------------------------------------------------------------------------------ solve
 def calibrate_stereo(observations, names=None, model="opencv5", fix=(), free=(), intrinsics=None, point_std=None,
-                     loss: str = "linear", loss_scale: float = 1.0, solver: str = "lm") -> StereoCalibration:
+                     loss: str = "linear", loss_scale: float = 1.0, solver: str = "lm",
+                     initial=None) -> StereoCalibration:
     """Calibrate N ≥ 2 devices jointly from views of one planar board.
 
     Parameters
@@ -254,6 +255,8 @@ def calibrate_stereo(observations, names=None, model="opencv5", fix=(), free=(),
         (px) of that view's points; residuals are divided by them.
     loss, loss_scale : robust loss, as in :func:`calibrate_camera`.
     solver : ``"lm"`` (the engine's) or ``"scipy"``.
+    initial : optional sequence (one per device) of starting models or ``None`` (parameters in ``fix`` hold
+        their values, e.g. a projector's focal length for a profile).
 
     Returns
     -------
@@ -267,7 +270,7 @@ def calibrate_stereo(observations, names=None, model="opencv5", fix=(), free=(),
     """
     with engine.blas_threads():
         return _calibrate_stereo(observations, names, model, fix, free, intrinsics, point_std, loss, loss_scale,
-                                 solver)
+                                 solver, initial)
 
 
 def _per_device(x, n, what, is_scalar):
@@ -279,7 +282,8 @@ def _per_device(x, n, what, is_scalar):
     return x
 
 
-def _calibrate_stereo(observations, names, model, fix, free, intrinsics, point_std, loss, loss_scale, solver):
+def _calibrate_stereo(observations, names, model, fix, free, intrinsics, point_std, loss, loss_scale, solver,
+                      initial=None):
     obs = list(observations)
     D = len(obs)
     if D < 2:
@@ -295,6 +299,7 @@ def _calibrate_stereo(observations, names, model, fix, free, intrinsics, point_s
     models = _per_device(model, D, "model", lambda v: isinstance(v, str))
     fixes = _per_device(fix, D, "fix", lambda v: len(v) == 0 or isinstance(next(iter(v)), str))
     given = [None] * D if intrinsics is None else _per_device(intrinsics, D, "intrinsics", lambda v: False)
+    starts = [None] * D if initial is None else _per_device(initial, D, "initial", lambda v: False)
     stds = [None] * D if point_std is None else _per_device(point_std, D, "point_std", lambda v: False)
     for i in range(D):
         if given[i] is not None:
@@ -326,7 +331,8 @@ def _calibrate_stereo(observations, names, model, fix, free, intrinsics, point_s
             if len(per[i]) < 3:
                 raise TooFewViewsError(f"device {names[i]!r}: calibrating its intrinsics needs at least 3 usable "
                                        f"views, got {len(per[i])} (give its intrinsics to hold them fixed)")
-            cal = calibrate_camera(usable[i], models[i], fix=fixes[i], free=free, loss=loss, loss_scale=loss_scale)
+            cal = calibrate_camera(usable[i], models[i], fix=fixes[i], free=free, loss=loss, loss_scale=loss_scale,
+                                   initial=starts[i])
             cam = cal.model
             fixed_names.append(tuple(cal.fixed))
             inv = {v.name: k for k, v in per[i].items()}
