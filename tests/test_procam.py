@@ -1,0 +1,84 @@
+"""Camera–projector calibration: local homographies against truth, skipped poses, the real procam-graycode set."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sightline.calibrate.procam import calibrate_procam, local_homography, procam_observations
+from sightline.detect.graycode import GrayCodeMaps, decode_capture
+from sightline.errors import TargetNotFoundError
+from sightline.targets import Checkerboard
+
+DATA = Path("/work/shared/data/procam-graycode")
+PROJ = (1024, 768)
+
+
+def _h_apply(H, p):
+    q = np.c_[p, np.ones(len(p))] @ H.T
+    return q[:, :2] / q[:, 2:]
+
+
+def test_local_homography_recovers_the_corner_within_its_std():
+    rng = np.random.default_rng(0)
+    z = []
+    for _ in range(40):
+        H = np.array([[0.55 + 0.05 * rng.standard_normal(), 0.05 * rng.standard_normal(), 400.0],
+                      [0.05 * rng.standard_normal(), 0.55 + 0.05 * rng.standard_normal(), 300.0],
+                      [1e-5 * rng.standard_normal(), 1e-5 * rng.standard_normal(), 1.0]])
+        corner = rng.uniform(300, 700, 2)
+        yy, xx = np.mgrid[-20:21, -20:21]
+        cam = np.c_[xx.ravel(), yy.ravel()] + np.round(corner)
+        proj = np.round(_h_apply(H, cam) + 0.3 * rng.standard_normal(cam.shape))   # integer codes, noisy edges
+        bad = rng.random(len(cam)) < 0.03
+        proj[bad] += rng.uniform(-50, 50, (bad.sum(), 2))                           # misdecoded pixels
+        p, cov, rms, scale, n = local_homography(cam, proj, corner)
+        truth = _h_apply(H, corner[None])[0]
+        assert n < len(cam) and n > 0.9 * len(cam)          # the outliers were dropped
+        assert scale == pytest.approx(np.sqrt(abs(np.linalg.det(H[:2, :2]))), rel=0.05)
+        z.append((p - truth) / np.sqrt(np.diag(cov)))
+    z = np.concatenate(z)
+    assert np.abs(z).max() < 4.5 and 0.5 < np.std(z) < 1.6
+
+
+def _blank_pose(maps):
+    return GrayCodeMaps(maps.column, maps.row, maps.reason, np.full_like(maps.white, 128), maps.black,
+                        maps.projector_size)
+
+
+@pytest.fixture(scope="module")
+def captures():
+    if not DATA.exists():
+        pytest.skip("procam-graycode data not present")
+    return [(f"capture_{i}", decode_capture(DATA / f"capture_{i}", "opencv-graycode", PROJ)) for i in range(5)]
+
+
+def test_pose_without_board_is_skipped_and_named(captures):
+    target = Checkerboard(9, 7, 75.0)
+    caps = list(captures[:2]) + [("blank", _blank_pose(captures[0][1]))]
+    obs = procam_observations(caps, target, PROJ)
+    assert [n for n, _ in obs.skipped] == ["blank"] and "no board" in obs.skipped[0][1]
+    assert obs.camera.n_views == 2 and obs.projector.image_size == PROJ
+    with pytest.raises(TargetNotFoundError):
+        procam_observations(caps[2:], target, PROJ)
+
+
+def test_real_captures_calibrate(captures):
+    target = Checkerboard(9, 7, 75.0)
+    warned = []
+    res = calibrate_procam(captures, target, PROJ, warn=warned.append)
+    assert not warned and len(res.observations.poses) == 5
+    for p in res.observations.poses:
+        assert p.n_projector == p.n_corners == 63 and p.board_decoded_fraction > 0.25
+    cam, proj = res.stereo.devices
+    assert res.rms < 0.3 and res.stereo.sigma == pytest.approx(1.0, abs=0.3)
+    assert abs(proj.model.get("fx") - 1890) < 5 * proj.std["fx"] + 10
+    assert abs(proj.model.get("cy") - 857) < 5 * proj.std["cy"] + 10
+    assert proj.std["fx"] < 20 and cam.std["fx"] < 20
+    # the fx the data support: holding the projector's fx at the published 3953 px costs several times the rms
+    start = proj.model.replace(fx=3953.7, fy=3953.7 * proj.model.get("fy") / proj.model.get("fx"))
+    held = calibrate_procam(captures, target, PROJ, observations=res.observations.with_camera_sigma(0.0),
+                            initial=(None, start), projector_fix=("k3", "fx", "fy"))
+    assert held.rms > 4 * res.rms
