@@ -13,7 +13,7 @@ from __future__ import annotations
 from importlib import import_module
 
 #: modules under sightline.verbs whose ``register(cli)`` is called at start-up, in this order
-VERB_MODULES: tuple[str, ...] = ("echigo", "fringe", "scheimpflug", "tomasi_zhang", "laser")
+VERB_MODULES: tuple[str, ...] = ("echigo", "fringe", "scheimpflug", "tomasi_zhang", "laser", "stereo")
 
 
 def register_all(cli) -> None:
