@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -82,3 +83,81 @@ def test_real_captures_calibrate(captures):
     held = calibrate_procam(captures, target, PROJ, observations=res.observations.with_camera_sigma(0.0),
                             initial=(None, start), projector_fix=("k3", "fx", "fy"))
     assert held.rms > 4 * res.rms
+
+
+# ------------------------------------------------------------------------------------------ command line
+def _run(argv, capsys):
+    from sightline.cli import main
+
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err
+    return rc, out, err
+
+
+def _error(err):
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert lines and lines[-1].startswith("error: "), err
+    return lines[-1]
+
+
+def _small_capture(folder, proj=(100, 60), shape=(50, 70), n_extra=0, odd_size=False):
+    import cv2
+
+    from sightline.detect.graycode import graycode_patterns
+
+    folder.mkdir(parents=True, exist_ok=True)
+    pats = graycode_patterns(proj)
+    frames = [cv2.resize(p, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST) for p in pats]
+    frames += frames[:n_extra]
+    for i, f in enumerate(frames):
+        if odd_size and i == 3:
+            f = f[:-2]
+        cv2.imwrite(str(folder / f"graycode_{i:02d}.png"), f // 2 + 20)
+    return folder
+
+
+def test_cli_decode_and_bad_input(tmp_path, capsys):
+    cap = _small_capture(tmp_path / "cap")
+    rc, out, err = _run(["decode", cap, "--layout", "opencv-graycode", "--projector", "100x60", "-o",
+                         tmp_path / "m.npz", "--json"], capsys)
+    assert rc == 0, err
+    d = json.loads(out)
+    assert d["decoded_fraction"] > 0.5 and len(d["quicklook"]) == 3
+    z = np.load(tmp_path / "m.npz")
+    assert z["column"].shape == (50, 70) and set(np.unique(z["reason"])) <= {0, 1, 2, 3, 4}
+    bad = [
+        (["--projector", "100x60"], _small_capture(tmp_path / "extra", n_extra=1), "28"),
+        (["--projector", "100x60"], _small_capture(tmp_path / "odd", odd_size=True), "differ in size"),
+        (["--projector", "300x60"], cap, "needs 32"),                        # codes that cannot cover 300 columns
+        (["--projector", "100x60", "--black-threshold", "-3"], cap, "threshold"),
+        (["--projector", "100x60", "--white-threshold", "1e6"], cap, "threshold"),
+        (["--projector", "100"], cap, "WIDTHxHEIGHT"),
+    ]
+    for opts, folder, msg in bad:
+        rc, out, err = _run(["decode", folder, "--layout", "opencv-graycode", "-o", tmp_path / "x.npz"] + opts, capsys)
+        assert rc == 2 and msg in _error(err), (opts, err)
+    assert not (tmp_path / "x.npz").exists()
+
+
+def test_cli_calibrate_stereo_views_that_match_nothing(tmp_path, capsys):
+    from sightline.io import write_observations
+    from sightline.observations import Observations, View
+
+    t = Checkerboard(9, 6, 30.0)
+    v = lambda n: View(n, np.arange(6), np.full((6, 2), 10.0))          # noqa: E731
+    write_observations(tmp_path / "a.json", Observations(t, (640, 480), (v("x.png"), v("y.png"), v("z.png"))))
+    write_observations(tmp_path / "b.json", Observations(t, (640, 480), (v("p.png"), v("q.png"), v("r.png"))))
+    rc, _, err = _run(["calibrate-stereo", tmp_path / "a.json", tmp_path / "b.json", "-o", tmp_path / "s.json"], capsys)
+    assert rc == 2 and "match nothing" in _error(err)
+    rc, _, err = _run(["calibrate-stereo", tmp_path / "a.json", "-o", tmp_path / "s.json"], capsys)
+    assert rc == 2 and "at least 2" in _error(err)
+    assert not (tmp_path / "s.json").exists()
+
+
+def test_cli_calibrate_procam_no_board_is_an_error(tmp_path, capsys):
+    cap = _small_capture(tmp_path / "cap")
+    rc, _, err = _run(["calibrate-procam", cap, "--target", "checkerboard:9x7:75", "--projector", "100x60",
+                       "-o", tmp_path / "p.json"], capsys)
+    assert rc == 2 and "cap" in _error(err) and "no board" in _error(err)
+    assert not (tmp_path / "p.json").exists()

@@ -127,7 +127,9 @@ def rectify(model1: CameraModel, model2: CameraModel, second_from_first: Pose, a
 
     Parameters
     ----------
-    model1, model2 : OpenCV-compatible models (pinhole … opencv8) of the two cameras, same image size.
+    model1, model2 : OpenCV-compatible models (pinhole … opencv8) of the two devices. ``cv2.stereoRectify``
+        takes one image size: the first device's is used (for a camera and a projector of different sizes the
+        rectified views are laid out for the camera's image).
     second_from_first : the second camera's pose relative to the first (``x2 = R x1 + T``).
     alpha : ``cv2.stereoRectify``'s free scaling (−1: OpenCV's default).
 
@@ -137,15 +139,12 @@ def rectify(model1: CameraModel, model2: CameraModel, second_from_first: Pose, a
 
     Raises
     ------
-    ExportError : a model OpenCV cannot express, or image sizes that differ.
+    ExportError : a model OpenCV cannot express.
     """
     import cv2
 
     for m in (model1, model2):
         _check_exportable(m, "opencv-stereo")
-    if tuple(model1.image_size) != tuple(model2.image_size):
-        raise ExportError(f"cv2.stereoRectify needs cameras of one image size, got {model1.image_size} and "
-                          f"{model2.image_size}")
     K1, K2 = np.array(model1.K, float), np.array(model2.K, float)
     D1, D2 = model1.opencv_distortion().reshape(1, -1), model2.opencv_distortion().reshape(1, -1)
     R = np.array(second_from_first.R, float)
@@ -157,7 +156,8 @@ def rectify(model1: CameraModel, model2: CameraModel, second_from_first: Pose, a
     size = (int(model1.image_size[0]), int(model1.image_size[1]))
     R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(K1, D1, K2, D2, size, R, T, alpha=alpha)
     return {"K1": K1, "D1": D1, "K2": K2, "D2": D2, "R": R, "T": T, "E": E, "F": F, "R1": R1, "R2": R2,
-            "P1": P1, "P2": P2, "Q": Q, "image_size": size}
+            "P1": P1, "P2": P2, "Q": Q, "image_size": size,
+            "image_size2": (int(model2.image_size[0]), int(model2.image_size[1]))}
 
 
 def _pair(sf: StereoFile, first: int, second: int):
@@ -188,6 +188,9 @@ def opencv_stereo_yaml_text(sf: StereoFile, first: int = 0, second: int = 1) -> 
     fs.write("image_height", m["image_size"][1])
     for k in ("K1", "D1", "K2", "D2", "R", "T", "E", "F", "R1", "R2", "P1", "P2", "Q"):
         fs.write(k, np.ascontiguousarray(m[k], np.float64))
+    if m["image_size2"] != m["image_size"]:
+        fs.write("image_width2", m["image_size2"][0])
+        fs.write("image_height2", m["image_size2"][1])
     fs.write("name1", str(sf.names[first]))
     fs.write("name2", str(sf.names[second]))
     p = provenance()
@@ -215,6 +218,7 @@ def ros_stereo_texts(sf: StereoFile, first: int = 0, second: int = 1) -> tuple[s
 
     def doc(i, K, D, R, P):
         name = sf.names[i]
+        size = tuple(int(s) for s in sf.models[i].image_size)
         name = name if _PLAIN_NAME.match(name) else '"' + name.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
         def matrix(key, a):
@@ -223,7 +227,7 @@ def ros_stereo_texts(sf: StereoFile, first: int = 0, second: int = 1) -> tuple[s
 
         D = np.asarray(D).reshape(1, -1)
         return (f"# {_provenance_line()}\n"
-                f"image_width: {m['image_size'][0]}\nimage_height: {m['image_size'][1]}\ncamera_name: {name}\n"
+                f"image_width: {size[0]}\nimage_height: {size[1]}\ncamera_name: {name}\n"
                 + matrix("camera_matrix", K)
                 + f"distortion_model: {'plumb_bob' if D.size <= 5 else 'rational_polynomial'}\n"
                 + matrix("distortion_coefficients", D) + matrix("rectification_matrix", R)
