@@ -80,7 +80,7 @@ def test_simulation_z_scores_over_seeds():
         zs.append(z_scores(res))
     z = np.concatenate(zs)
     assert z.size == 10 * (2 * 8 + 6)
-    assert np.mean(np.abs(z) <= 3) >= 0.99 and np.abs(z).max() < 4
+    assert np.abs(z).max() <= 3                     # every parameter of every seed (measured max 2.66)
     assert 0.7 < np.std(z) < 1.3                    # the std are neither too small nor too large
 
 
@@ -92,7 +92,8 @@ def test_weighted_points_follow_their_std():
         zs.append(z_scores(res))
         assert res.sigma == pytest.approx(1.0, rel=0.1)     # the std given are the noise's: σ̂ ≈ 1
     z = np.concatenate(zs)
-    assert np.mean(np.abs(z) <= 3) >= 0.97
+    assert np.abs(z).max() <= 3                     # measured max 2.55
+    assert 0.7 < np.std(z) < 1.3
 
 
 def test_views_seen_by_one_device_count():
