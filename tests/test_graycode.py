@@ -105,3 +105,20 @@ def test_real_capture_decodes_smoothly():
     d = np.abs(np.diff(m.column, axis=1))
     assert np.nanmedian(d) <= 1.0 and np.nanmean(d > 5) < 0.01
     assert m.reason.max() <= OUT_OF_RANGE and (m.reason == VALID).sum() == ok.sum()
+
+
+def test_sightline_layout(tmp_path):
+    from sightline.detect.fringe import PatternSet
+    from sightline.io.capture import write_capture
+
+    ps = PatternSet(64, 48, steps=4, period=16.0, gamma_levels=0)
+    # the camera sees the projector image itself at 1:1, dimmed and offset (column = x, row = y)
+    frames = {n: (ps.image(n).astype(float) * 0.7 + 20) for n in ps.frame_names}
+    write_capture(tmp_path, {"cam0": frames}, ps.to_dict())
+    m = decode_capture(tmp_path, "sightline", (64, 48))
+    yy, xx = np.mgrid[0:48, 0:64]
+    ok = m.mask
+    assert ok.mean() > 0.9 and m.layout == "sightline"
+    assert np.abs(m.column[ok] - xx[ok]).max() < 0.3 and np.abs(m.row[ok] - yy[ok]).max() < 0.3
+    with pytest.raises(CaptureLayoutError, match="64x48"):
+        decode_capture(tmp_path, "sightline", (100, 48))
