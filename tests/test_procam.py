@@ -161,3 +161,16 @@ def test_cli_calibrate_procam_no_board_is_an_error(tmp_path, capsys):
                        "-o", tmp_path / "p.json"], capsys)
     assert rc == 2 and "cap" in _error(err) and "no board" in _error(err)
     assert not (tmp_path / "p.json").exists()
+
+
+def test_simulated_unit_against_truth():
+    """calibrate-procam on a simulated camera + projector unit (tests/_procam_sim.py): every parameter within
+    3 sigma of the truth and σ̂ ≈ 1 (the corner std are right). 3 seeds here; the 10-seed study is
+    ``python tests/_procam_sim.py 10`` (docs/stereo.md)."""
+    import _procam_sim as S
+
+    rows, z = S.study(range(3))
+    assert z.size == 3 * (2 * 8 + 6)
+    assert np.abs(z).max() <= 3
+    for r in rows:
+        assert r["sigma"] == pytest.approx(1.0, abs=0.25) and r["rms_px"] < 0.05
