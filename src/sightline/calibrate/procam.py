@@ -325,7 +325,8 @@ def calibrate_procam(captures, target, projector_size, model: str = "opencv5", p
     projector_fix : parameters held fixed for the projector.
     window : local homography window, px (odd).
     refine : camera corner refinement.
-    intrinsics : optional (camera model or None, projector model or None) held fixed.
+    intrinsics : optional (camera model or None, projector model or None) held fixed (with the camera's given,
+        its corners are weighted with a std of 0.1 px, there being no camera-only fit to take σ̂ from).
     initial : optional (camera, projector) starting models (fixed parameters keep their values).
     weighted : weight the corners by their std (else every corner weighs the same).
     warn : optional callable(str) told about every skipped pose.
