@@ -201,7 +201,7 @@ def register(cli) -> None:
         from sightline.targets import parse_target
 
         target = parse_target(target_spec)
-        if getattr(target, "kind", None) not in (None, "checkerboard") or not hasattr(target, "square"):
+        if getattr(target, "kind", None) != "checkerboard":
             raise TargetSpecError(f"calibrate-procam needs a checkerboard target, got {target_spec!r}")
         size = _projector_size(projector)
         get_spec(model_name)
