@@ -297,6 +297,7 @@ def _calibrate_stereo(observations, names, model, fix, free, intrinsics, point_s
             raise SightlineError(f"device {names[i]!r} observed target {o.target.spec()}, device {names[0]!r} "
                                  f"{obs[0].target.spec()}: all devices must observe the same board")
     models = _per_device(model, D, "model", lambda v: isinstance(v, str))
+    fix = (fix,) if isinstance(fix, str) else fix
     fixes = _per_device(fix, D, "fix", lambda v: len(v) == 0 or isinstance(next(iter(v)), str))
     given = [None] * D if intrinsics is None else _per_device(intrinsics, D, "intrinsics", lambda v: False)
     starts = [None] * D if initial is None else _per_device(initial, D, "initial", lambda v: False)
