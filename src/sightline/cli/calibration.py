@@ -156,12 +156,28 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
 
 
 # ---------------------------------------------------------------------------------------- export
+#: formats of a stereo JSON (calibrate-stereo, calibrate-procam); the others are camera formats
+STEREO_EXPORT_FORMATS = ("opencv-stereo", "ros-stereo")
+
+
 @click.command()
 @click.argument("camera", type=click.Path(dir_okay=False))
-@click.option("--format", "fmt", type=click.Choice(["opencv-yaml", "ros", "colmap"]), required=True)
-@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True)
+@click.option("--format", "fmt", type=click.Choice(["opencv-yaml", "ros", "colmap", *STEREO_EXPORT_FORMATS]),
+              required=True)
+@click.option("-o", "--output", type=click.Path(), required=True,
+              help="The file written (ros-stereo: a folder for left.yaml and right.yaml).")
 def export(camera, fmt, output):
-    """Export a camera JSON to a format other tools read."""
+    """Export a camera JSON to a format other tools read.
+
+    A stereo JSON (calibrate-stereo, calibrate-procam) exports as opencv-stereo (one YAML) or
+    ros-stereo (left.yaml, right.yaml in the folder OUTPUT).
+    """
+    if fmt in STEREO_EXPORT_FORMATS:
+        from sightline.io.stereo_file import export_stereo, read_stereo
+
+        paths = export_stereo(read_stereo(camera), fmt, output)
+        click.echo(f"wrote {', '.join(str(p) for p in paths)} ({fmt})", err=True)
+        return
     from sightline.io import export_camera, read_camera
 
     export_camera(read_camera(camera).model, fmt, output)

@@ -1,0 +1,176 @@
+"""Camera–projector calibration: local homographies against truth, skipped poses, the real procam-graycode set."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sightline.calibrate.procam import calibrate_procam, local_homography, procam_observations
+from sightline.detect.graycode import GrayCodeMaps, decode_capture
+from sightline.errors import TargetNotFoundError
+from sightline.targets import Checkerboard
+
+DATA = Path("/work/shared/data/procam-graycode")
+PROJ = (1024, 768)
+
+
+def _h_apply(H, p):
+    q = np.c_[p, np.ones(len(p))] @ H.T
+    return q[:, :2] / q[:, 2:]
+
+
+def test_local_homography_recovers_the_corner_within_its_std():
+    rng = np.random.default_rng(0)
+    z = []
+    for _ in range(40):
+        H = np.array([[0.55 + 0.05 * rng.standard_normal(), 0.05 * rng.standard_normal(), 400.0],
+                      [0.05 * rng.standard_normal(), 0.55 + 0.05 * rng.standard_normal(), 300.0],
+                      [1e-5 * rng.standard_normal(), 1e-5 * rng.standard_normal(), 1.0]])
+        corner = rng.uniform(300, 700, 2)
+        yy, xx = np.mgrid[-20:21, -20:21]
+        cam = np.c_[xx.ravel(), yy.ravel()] + np.round(corner)
+        proj = np.round(_h_apply(H, cam) + 0.3 * rng.standard_normal(cam.shape))   # integer codes, noisy edges
+        bad = rng.random(len(cam)) < 0.03
+        proj[bad] += rng.uniform(-50, 50, (bad.sum(), 2))                           # misdecoded pixels
+        p, cov, rms, scale, n = local_homography(cam, proj, corner)
+        truth = _h_apply(H, corner[None])[0]
+        assert n < len(cam) and n > 0.9 * len(cam)          # the outliers were dropped
+        assert scale == pytest.approx(np.sqrt(abs(np.linalg.det(H[:2, :2]))), rel=0.05)
+        z.append((p - truth) / np.sqrt(np.diag(cov)))
+    z = np.concatenate(z)
+    assert np.abs(z).max() < 4.5 and 0.5 < np.std(z) < 1.6
+
+
+def _blank_pose(maps):
+    return GrayCodeMaps(maps.column, maps.row, maps.reason, np.full_like(maps.white, 128), maps.black,
+                        maps.projector_size)
+
+
+@pytest.fixture(scope="module")
+def captures():
+    if not DATA.exists():
+        pytest.skip("procam-graycode data not present")
+    return [(f"capture_{i}", decode_capture(DATA / f"capture_{i}", "opencv-graycode", PROJ)) for i in range(5)]
+
+
+def test_pose_without_board_is_skipped_and_named(captures):
+    target = Checkerboard(9, 7, 75.0)
+    caps = list(captures[:2]) + [("blank", _blank_pose(captures[0][1]))]
+    obs = procam_observations(caps, target, PROJ)
+    assert [n for n, _ in obs.skipped] == ["blank"] and "no board" in obs.skipped[0][1]
+    assert obs.camera.n_views == 2 and obs.projector.image_size == PROJ
+    with pytest.raises(TargetNotFoundError):
+        procam_observations(caps[2:], target, PROJ)
+
+
+def test_real_captures_calibrate(captures):
+    target = Checkerboard(9, 7, 75.0)
+    warned = []
+    res = calibrate_procam(captures, target, PROJ, warn=warned.append)
+    assert not warned and len(res.observations.poses) == 5
+    for p in res.observations.poses:
+        assert p.n_projector == p.n_corners == 63 and p.board_decoded_fraction > 0.25
+    cam, proj = res.stereo.devices
+    assert res.rms < 0.3 and res.stereo.sigma == pytest.approx(1.0, abs=0.3)
+    assert abs(proj.model.get("fx") - 1890) < 5 * proj.std["fx"] + 10
+    assert abs(proj.model.get("cy") - 857) < 5 * proj.std["cy"] + 10
+    assert proj.std["fx"] < 20 and cam.std["fx"] < 20
+    # the fx the data support: holding the projector's fx at the published 3953 px costs several times the rms
+    start = proj.model.replace(fx=3953.7, fy=3953.7 * proj.model.get("fy") / proj.model.get("fx"))
+    held = calibrate_procam(captures, target, PROJ, observations=res.observations.with_camera_sigma(0.0),
+                            initial=(None, start), projector_fix=("k3", "fx", "fy"))
+    assert held.rms > 4 * res.rms
+
+
+# ------------------------------------------------------------------------------------------ command line
+def _run(argv, capsys):
+    from sightline.cli import main
+
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err
+    return rc, out, err
+
+
+def _error(err):
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert lines and lines[-1].startswith("error: "), err
+    return lines[-1]
+
+
+def _small_capture(folder, proj=(100, 60), shape=(50, 70), n_extra=0, odd_size=False):
+    import cv2
+
+    from sightline.detect.graycode import graycode_patterns
+
+    folder.mkdir(parents=True, exist_ok=True)
+    pats = graycode_patterns(proj)
+    frames = [cv2.resize(p, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST) for p in pats]
+    frames += frames[:n_extra]
+    for i, f in enumerate(frames):
+        if odd_size and i == 3:
+            f = f[:-2]
+        cv2.imwrite(str(folder / f"graycode_{i:02d}.png"), f // 2 + 20)
+    return folder
+
+
+def test_cli_decode_and_bad_input(tmp_path, capsys):
+    cap = _small_capture(tmp_path / "cap")
+    rc, out, err = _run(["decode", cap, "--layout", "opencv-graycode", "--projector", "100x60", "-o",
+                         tmp_path / "m.npz", "--json"], capsys)
+    assert rc == 0, err
+    d = json.loads(out)
+    assert d["decoded_fraction"] > 0.5 and len(d["quicklook"]) == 3
+    z = np.load(tmp_path / "m.npz")
+    assert z["column"].shape == (50, 70) and set(np.unique(z["reason"])) <= {0, 1, 2, 3, 4}
+    bad = [
+        (["--projector", "100x60"], _small_capture(tmp_path / "extra", n_extra=1), "28"),
+        (["--projector", "100x60"], _small_capture(tmp_path / "odd", odd_size=True), "differ in size"),
+        (["--projector", "300x60"], cap, "needs 32"),                        # codes that cannot cover 300 columns
+        (["--projector", "100x60", "--black-threshold", "-3"], cap, "threshold"),
+        (["--projector", "100x60", "--white-threshold", "1e6"], cap, "threshold"),
+        (["--projector", "100"], cap, "WIDTHxHEIGHT"),
+    ]
+    for opts, folder, msg in bad:
+        rc, out, err = _run(["decode", folder, "--layout", "opencv-graycode", "-o", tmp_path / "x.npz"] + opts, capsys)
+        assert rc == 2 and msg in _error(err), (opts, err)
+    assert not (tmp_path / "x.npz").exists()
+
+
+def test_cli_calibrate_stereo_views_that_match_nothing(tmp_path, capsys):
+    from sightline.io import write_observations
+    from sightline.observations import Observations, View
+
+    t = Checkerboard(9, 6, 30.0)
+    v = lambda n: View(n, np.arange(6), np.full((6, 2), 10.0))          # noqa: E731
+    write_observations(tmp_path / "a.json", Observations(t, (640, 480), (v("x.png"), v("y.png"), v("z.png"))))
+    write_observations(tmp_path / "b.json", Observations(t, (640, 480), (v("p.png"), v("q.png"), v("r.png"))))
+    rc, _, err = _run(["calibrate-stereo", tmp_path / "a.json", tmp_path / "b.json", "-o", tmp_path / "s.json"], capsys)
+    assert rc == 2 and "match nothing" in _error(err)
+    rc, _, err = _run(["calibrate-stereo", tmp_path / "a.json", "-o", tmp_path / "s.json"], capsys)
+    assert rc == 2 and "at least 2" in _error(err)
+    assert not (tmp_path / "s.json").exists()
+
+
+def test_cli_calibrate_procam_no_board_is_an_error(tmp_path, capsys):
+    cap = _small_capture(tmp_path / "cap")
+    rc, _, err = _run(["calibrate-procam", cap, "--target", "checkerboard:9x7:75", "--projector", "100x60",
+                       "-o", tmp_path / "p.json"], capsys)
+    assert rc == 2 and "cap" in _error(err) and "no board" in _error(err)
+    assert not (tmp_path / "p.json").exists()
+
+
+def test_simulated_unit_against_truth():
+    """calibrate-procam on a simulated camera + projector unit (tests/_procam_sim.py): every parameter within
+    3 sigma of the truth and σ̂ ≈ 1 (the corner std are right). 3 seeds here; the 10-seed study is
+    ``python tests/_procam_sim.py 10`` (docs/stereo.md)."""
+    import _procam_sim as S
+
+    rows, z = S.study(range(3))
+    assert z.size == 3 * (2 * 8 + 6)
+    assert np.abs(z).max() <= 3
+    for r in rows:
+        assert r["sigma"] == pytest.approx(1.0, abs=0.25) and r["rms_px"] < 0.05
