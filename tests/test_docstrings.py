@@ -1,0 +1,396 @@
+"""Every public function and class of models, calibrate, measure, detect and io has a numpydoc docstring.
+
+The check reads the source with :mod:`ast` (nothing is imported). In each public module of a package (a module
+whose name does not start with ``_``, ``__init__`` included):
+
+- a public module-level function (name not starting with ``_``) has a docstring; a ``Parameters`` section
+  naming each of its parameters if it takes any; a ``Returns`` (or ``Yields``) section if its body returns a value
+  (``return <value>`` other than ``None``) or it is a stub (``...`` / ``raise NotImplementedError``) annotated to
+  return something other than ``None``;
+- a public class has a docstring and, if its constructor takes arguments (the parameters of an ``__init__`` it
+  defines, else the fields of a dataclass or NamedTuple), a ``Parameters`` section naming each of them;
+- a public method of a public class has a docstring; one taking parameters besides ``self`` / ``cls`` is checked
+  like a function (``Parameters`` and ``Returns``); a property needs only its docstring.
+
+A parameter counts as named when an entry line of the section (a line at the section's indentation) lists it
+before its `` : `` (``x, y : float`` names both; ``*args`` may be written with or without the stars).
+"""
+
+from __future__ import annotations
+
+import ast
+import inspect
+import re
+import sys
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parent.parent / "src" / "sightline"
+PACKAGES = ("models", "calibrate", "measure", "detect", "io", "geometry")
+
+_SECTION = re.compile(r"^(?P<name>[A-Z][A-Za-z ]*)\n-{3,}\s*$", re.MULTILINE)
+_PROPERTY_DECORATORS = {"property", "cached_property"}
+
+
+def _sections(doc: str) -> dict[str, str]:
+    """The numpydoc sections of a docstring.
+
+    Parameters
+    ----------
+    doc : str
+        The docstring, already passed through :func:`inspect.cleandoc`.
+
+    Returns
+    -------
+    dict of str to str
+        Section title (``"Parameters"``, ``"Returns"`` ...) to the text below its underline, up to the next section.
+    """
+    heads = list(_SECTION.finditer(doc))
+    out = {}
+    for i, m in enumerate(heads):
+        end = heads[i + 1].start() if i + 1 < len(heads) else len(doc)
+        out[m.group("name").strip()] = doc[m.end():end]
+    return out
+
+
+def _documented_names(section: str) -> set[str]:
+    """The parameter names a ``Parameters`` section lists.
+
+    Parameters
+    ----------
+    section : str
+        The text of the section (below its underline).
+
+    Returns
+    -------
+    set of str
+        Every name listed on an entry line (one that does not start with white space), stars stripped.
+    """
+    names = set()
+    for line in section.splitlines():
+        if not line.strip() or line[0].isspace():
+            continue
+        head = line.split(" : ", 1)[0] if " : " in line else line.split(":", 1)[0]
+        for name in head.split(","):
+            names.add(name.strip().lstrip("*").strip())
+    return names
+
+
+def _decorator_names(node) -> set[str]:
+    """The bare names of a definition's decorators (``dataclasses.dataclass(frozen=True)`` -> ``dataclass``).
+
+    Parameters
+    ----------
+    node : ast.FunctionDef or ast.ClassDef
+        The definition.
+
+    Returns
+    -------
+    set of str
+        The last dotted component of each decorator, calls unwrapped.
+    """
+    out = set()
+    for d in node.decorator_list:
+        if isinstance(d, ast.Call):
+            d = d.func
+        if isinstance(d, ast.Attribute):
+            out.add(d.attr)
+        elif isinstance(d, ast.Name):
+            out.add(d.id)
+    return out
+
+
+def _arg_names(fn, method: bool) -> list[str]:
+    """The parameters a function's docstring must name.
+
+    Parameters
+    ----------
+    fn : ast.FunctionDef or ast.AsyncFunctionDef
+        The function.
+    method : bool
+        True for a method: its first positional parameter (``self`` / ``cls``) is not listed, unless it is a
+        static method.
+
+    Returns
+    -------
+    list of str
+        Positional-only, positional, ``*args``, keyword-only and ``**kwargs`` names, in that order.
+    """
+    a = fn.args
+    names = [x.arg for x in a.posonlyargs + a.args]
+    if method and "staticmethod" not in _decorator_names(fn) and names:
+        names = names[1:]
+    if a.vararg:
+        names.append(a.vararg.arg)
+    names += [x.arg for x in a.kwonlyargs]
+    if a.kwarg:
+        names.append(a.kwarg.arg)
+    return [n for n in names if not n.startswith("_")]
+
+
+def _own_nodes(body):
+    """The nodes of a function body, not descending into nested functions, lambdas or classes.
+
+    Parameters
+    ----------
+    body : list of ast.stmt
+        The function's statements.
+
+    Yields
+    ------
+    ast.AST
+        Each node that belongs to the function itself.
+    """
+    stack = list(body)
+    while stack:
+        node = stack.pop()
+        yield node
+        for child in ast.iter_child_nodes(node):
+            if not isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda, ast.ClassDef)):
+                stack.append(child)
+
+
+def _is_stub(fn) -> bool:
+    """Whether a function body only declares (docstring, ``...``, ``pass``, ``raise NotImplementedError``).
+
+    Parameters
+    ----------
+    fn : ast.FunctionDef or ast.AsyncFunctionDef
+        The function.
+
+    Returns
+    -------
+    bool
+        True for a protocol / abstract declaration.
+    """
+    for stmt in fn.body:
+        if isinstance(stmt, ast.Expr) and isinstance(stmt.value, ast.Constant):
+            continue
+        if isinstance(stmt, ast.Pass):
+            continue
+        if isinstance(stmt, ast.Raise):
+            exc = stmt.exc.func if isinstance(stmt.exc, ast.Call) else stmt.exc
+            if isinstance(exc, ast.Name) and exc.id == "NotImplementedError":
+                continue
+        return False
+    return True
+
+
+def _returns_value(fn) -> bool:
+    """Whether a function gives back a value (so its docstring needs a ``Returns`` / ``Yields`` section).
+
+    Parameters
+    ----------
+    fn : ast.FunctionDef or ast.AsyncFunctionDef
+        The function.
+
+    Returns
+    -------
+    bool
+        True if it has a ``return <value>`` (not ``None``), a ``yield``, or is a stub annotated to return
+        something other than ``None``.
+    """
+    for node in _own_nodes(fn.body):
+        if isinstance(node, ast.Return) and node.value is not None:
+            if not (isinstance(node.value, ast.Constant) and node.value.value is None):
+                return True
+        if isinstance(node, (ast.Yield, ast.YieldFrom)):
+            return True
+    if _is_stub(fn) and fn.returns is not None:
+        r = fn.returns
+        return not (isinstance(r, ast.Constant) and r.value in (None, "None"))
+    return False
+
+
+def _check_function(fn, where: str, method: bool) -> list[str]:
+    """The docstring faults of one function or method.
+
+    Parameters
+    ----------
+    fn : ast.FunctionDef or ast.AsyncFunctionDef
+        The function.
+    where : str
+        ``file:line name`` prefix of each fault.
+    method : bool
+        True for a method of a class.
+
+    Returns
+    -------
+    list of str
+        One line a fault; empty if the docstring is complete.
+    """
+    doc = ast.get_docstring(fn)
+    if not doc:
+        return [f"{where}: no docstring"]
+    if method and _decorator_names(fn) & _PROPERTY_DECORATORS:
+        return []
+    args = _arg_names(fn, method)
+    if method and not args:
+        return []
+    sections = _sections(inspect.cleandoc(doc))
+    faults = []
+    if args:
+        if "Parameters" not in sections:
+            faults.append(f"{where}: no Parameters section (takes {', '.join(args)})")
+        else:
+            missing = [a for a in args if a not in _documented_names(sections["Parameters"])]
+            if missing:
+                faults.append(f"{where}: Parameters does not name {', '.join(missing)}")
+    if _returns_value(fn) and "Returns" not in sections and "Yields" not in sections:
+        faults.append(f"{where}: no Returns section")
+    return faults
+
+
+def _constructor_args(cls) -> list[str]:
+    """The arguments a class's constructor takes, as far as its own body says.
+
+    Parameters
+    ----------
+    cls : ast.ClassDef
+        The class.
+
+    Returns
+    -------
+    list of str
+        The parameters of the ``__init__`` it defines; else the init fields of a dataclass or NamedTuple;
+        else none.
+    """
+    for stmt in cls.body:
+        if isinstance(stmt, ast.FunctionDef) and stmt.name == "__init__":
+            return _arg_names(stmt, method=True)
+    bases = {b.id if isinstance(b, ast.Name) else getattr(b, "attr", "") for b in cls.bases}
+    if "dataclass" not in _decorator_names(cls) and "NamedTuple" not in bases:
+        return []
+    fields = []
+    for stmt in cls.body:
+        if not (isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name)):
+            continue
+        if "ClassVar" in ast.unparse(stmt.annotation):
+            continue
+        v = stmt.value
+        if isinstance(v, ast.Call) and any(
+            k.arg == "init" and isinstance(k.value, ast.Constant) and k.value.value is False for k in v.keywords
+        ):
+            continue
+        if not stmt.target.id.startswith("_"):
+            fields.append(stmt.target.id)
+    return fields
+
+
+def _check_class(cls, rel: str) -> list[str]:
+    """The docstring faults of a class and its public methods.
+
+    Parameters
+    ----------
+    cls : ast.ClassDef
+        The class.
+    rel : str
+        The module's path relative to ``src/``.
+
+    Returns
+    -------
+    list of str
+        One line a fault.
+    """
+    where = f"{rel}:{cls.lineno} {cls.name}"
+    doc = ast.get_docstring(cls)
+    faults = []
+    if not doc:
+        faults.append(f"{where}: no docstring")
+    else:
+        args = _constructor_args(cls)
+        if args:
+            sections = _sections(inspect.cleandoc(doc))
+            if "Parameters" not in sections:
+                faults.append(f"{where}: no Parameters section (constructor takes {', '.join(args)})")
+            else:
+                missing = [a for a in args if a not in _documented_names(sections["Parameters"])]
+                if missing:
+                    faults.append(f"{where}: Parameters does not name {', '.join(missing)}")
+    for stmt in cls.body:
+        if isinstance(stmt, (ast.FunctionDef, ast.AsyncFunctionDef)) and not stmt.name.startswith("_"):
+            if "overload" in _decorator_names(stmt) or "setter" in _decorator_names(stmt):
+                continue
+            faults += _check_function(stmt, f"{rel}:{stmt.lineno} {cls.name}.{stmt.name}", method=True)
+    return faults
+
+
+def offenders(package: str) -> list[str]:
+    """Every docstring fault in one package of ``sightline``.
+
+    Parameters
+    ----------
+    package : str
+        The sub-package's name (``"models"``, ``"io"`` ...).
+
+    Returns
+    -------
+    list of str
+        ``path:line name: fault`` lines, in file order.
+    """
+    faults = []
+    root = SRC / package
+    for path in sorted(root.rglob("*.py")):
+        if path.stem.startswith("_") and path.stem != "__init__":
+            continue
+        rel = str(path.relative_to(SRC.parent))
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        for node in tree.body:
+            if node.__class__.__name__ in ("FunctionDef", "AsyncFunctionDef") and not node.name.startswith("_"):
+                if "overload" in _decorator_names(node):
+                    continue
+                faults += _check_function(node, f"{rel}:{node.lineno} {node.name}", method=False)
+            elif isinstance(node, ast.ClassDef) and not node.name.startswith("_"):
+                faults += _check_class(node, rel)
+    return faults
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_public_api_has_numpydoc_docstrings(package):
+    faults = offenders(package)
+    assert not faults, f"{len(faults)} docstring faults in sightline.{package}:\n" + "\n".join(faults)
+
+
+def test_checker_finds_faults(tmp_path, monkeypatch):
+    """The checker reports a missing section, an unnamed parameter and a missing Returns; passes a good one."""
+    pkg = tmp_path / "sightline" / "toy"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "mod.py").write_text(
+        '"""Toy."""\n'
+        "from dataclasses import dataclass\n"
+        "def good(x, *, y=1):\n"
+        '    """Good.\n\n    Parameters\n    ----------\n    x, y : int\n        Numbers.\n\n'
+        '    Returns\n    -------\n    int\n        Their sum.\n    """\n'
+        "    return x + y\n"
+        "def no_params(x):\n"
+        '    """Nothing."""\n'
+        "def no_returns(x):\n"
+        '    """Half.\n\n    Parameters\n    ----------\n    x : int\n        A number.\n    """\n'
+        "    return x\n"
+        "def unnamed(x, y):\n"
+        '    """Half.\n\n    Parameters\n    ----------\n    x : int\n        y is mentioned only here.\n    """\n'
+        "@dataclass\n"
+        "class Box:\n"
+        '    """A box."""\n'
+        "    size: float\n"
+        "    def grow(self, k):\n"
+        '        """Grow."""\n'
+        "    @property\n"
+        "    def area(self):\n"
+        '        """Area."""\n'
+        "        return self.size ** 2\n"
+        "def _private(x):\n"
+        "    return x\n"
+    )
+    monkeypatch.setattr(sys.modules[__name__], "SRC", tmp_path / "sightline")
+    faults = offenders("toy")
+    text = "\n".join(faults)
+    assert "good" not in text and "area" not in text and "_private" not in text
+    assert "no_params: no Parameters section" in text
+    assert "no_returns: no Returns section" in text
+    assert "unnamed: Parameters does not name y" in text
+    assert "Box: no Parameters section (constructor takes size)" in text
+    assert "Box.grow: no Parameters section" in text
+    assert len(faults) == 5
