@@ -12,20 +12,58 @@ from sightline.geometry.errors import DegenerateGeometryError, ShapeError
 
 
 def to_homogeneous(x) -> np.ndarray:
-    """(..., n) -> (..., n+1) by appending 1."""
+    """(..., n) -> (..., n+1) by appending 1.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., n)
+        Points in affine coordinates (pixels for image points).
+
+    Returns
+    -------
+    ndarray, shape (..., n + 1)
+        The same points with a last coordinate of 1.
+    """
     x = np.asarray(x, float)
     return np.concatenate([x, np.ones(x.shape[:-1] + (1,))], axis=-1)
 
 
 def from_homogeneous(x) -> np.ndarray:
-    """(..., n+1) -> (..., n) by dividing by the last coordinate (inf for points at infinity)."""
+    """(..., n+1) -> (..., n) by dividing by the last coordinate (inf for points at infinity).
+
+    Parameters
+    ----------
+    x : array_like, shape (..., n + 1)
+        Points in homogeneous coordinates.
+
+    Returns
+    -------
+    ndarray, shape (..., n)
+        The affine points (same unit as ``x``); ±inf or NaN where the last coordinate is 0.
+    """
     x = np.asarray(x, float)
     with np.errstate(divide="ignore", invalid="ignore"):
         return x[..., :-1] / x[..., -1:]
 
 
 def normalize_line(l) -> np.ndarray:
-    """Scale lines (..., 3) so that a² + b² = 1."""
+    """Scale lines (..., 3) so that a² + b² = 1.
+
+    Parameters
+    ----------
+    l : array_like, shape (..., 3)
+        Lines ``(a, b, c)`` with ``a u + b v + c = 0``.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        The lines scaled so that ``l · (u, v, 1)`` is a signed distance in pixels.
+
+    Raises
+    ------
+    DegenerateGeometryError
+        If a line is the line at infinity (``a = b = 0``).
+    """
     l = np.asarray(l, float)
     n = np.hypot(l[..., 0], l[..., 1])[..., None]
     if np.any(n < 1e-300):
@@ -34,17 +72,62 @@ def normalize_line(l) -> np.ndarray:
 
 
 def line_through(p, q) -> np.ndarray:
-    """Normalized line through image points p and q (..., 2)."""
+    """Normalized line through image points p and q (..., 2).
+
+    Parameters
+    ----------
+    p, q : array_like, shape (..., 2)
+        Two image points each (pixels).
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        The normalized lines (``a² + b² = 1``).
+
+    Raises
+    ------
+    DegenerateGeometryError
+        If ``p`` and ``q`` coincide.
+    """
     return normalize_line(np.cross(to_homogeneous(p), to_homogeneous(q)))
 
 
 def intersect_lines(l1, l2) -> np.ndarray:
-    """Homogeneous intersection (..., 3) of two lines (a point at infinity if they are parallel)."""
+    """Homogeneous intersection (..., 3) of two lines (a point at infinity if they are parallel).
+
+    Parameters
+    ----------
+    l1, l2 : array_like, shape (..., 3)
+        Homogeneous lines.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        The homogeneous intersection points (not normalized; last coordinate 0 for parallel lines).
+    """
     return np.cross(np.asarray(l1, float), np.asarray(l2, float))
 
 
 def point_line_distance(points, line) -> np.ndarray:
-    """Signed distances (...,) of points (..., 2) to a line (3,) (normalized internally)."""
+    """Signed distances (...,) of points (..., 2) to a line (3,) (normalized internally).
+
+    Parameters
+    ----------
+    points : array_like, shape (..., 2)
+        Image points (pixels).
+    line : array_like, shape (3,)
+        A homogeneous line, any scale.
+
+    Returns
+    -------
+    ndarray, shape (...,)
+        Signed orthogonal distances in pixels (positive on the side ``(a, b)`` points to).
+
+    Raises
+    ------
+    DegenerateGeometryError
+        If ``line`` is the line at infinity.
+    """
     l = normalize_line(line)
     return to_homogeneous(points) @ l
 
@@ -53,6 +136,25 @@ def fit_line(points, weights=None) -> np.ndarray:
     """Total-least-squares line through points (n, 2), n ≥ 2; returns the normalized line (3,).
 
     Minimises the sum of squared orthogonal distances (optionally weighted).
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 2)
+        Image points (pixels), n ≥ 2.
+    weights : array_like, shape (n,), optional
+        Non-negative weight of each point's squared distance; all 1 by default.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        The normalized line ``(a, b, c)``, ``a² + b² = 1``.
+
+    Raises
+    ------
+    ShapeError
+        If ``points`` is not (n, 2).
+    DegenerateGeometryError
+        If there are fewer than 2 points or all points coincide.
     """
     p = np.asarray(points, float)
     if p.ndim != 2 or p.shape[1] != 2:
@@ -74,6 +176,21 @@ def vanishing_point(lines) -> np.ndarray:
 
     The unit vector ``V`` minimising ``Σ (l_i · V)²`` over the normalized lines: the smallest right
     singular vector. Works for vanishing points at infinity (``V[2] ≈ 0``).
+
+    Parameters
+    ----------
+    lines : array_like, shape (n, 3)
+        Homogeneous image lines, n ≥ 2 (any scale; normalized here).
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        The vanishing point, a unit homogeneous vector (sign arbitrary).
+
+    Raises
+    ------
+    DegenerateGeometryError
+        If fewer than 2 lines are given or one is the line at infinity.
     """
     L = normalize_line(np.asarray(lines, float).reshape(-1, 3))
     if len(L) < 2:
@@ -99,7 +216,23 @@ def _collinear_params(points):
 
 
 def cross_ratio(a, b, c, d) -> np.ndarray:
-    """Cross ratio ``(A, B; C, D) = (AC · BD) / (BC · AD)`` of four collinear image points (..., 2)."""
+    """Cross ratio ``(A, B; C, D) = (AC · BD) / (BC · AD)`` of four collinear image points (..., 2).
+
+    Parameters
+    ----------
+    a, b, c, d : array_like, shape (..., 2)
+        The four collinear image points (pixels).
+
+    Returns
+    -------
+    ndarray, shape (...,)
+        The cross ratio (dimensionless).
+
+    Raises
+    ------
+    DegenerateGeometryError
+        If ``a`` and ``b`` coincide.
+    """
     t = _collinear_params(np.stack([a, b, c, d], axis=-2))
     ta, tb, tc, td = np.moveaxis(t, -1, 0)
     return ((tc - ta) * (td - tb)) / ((tc - tb) * (td - ta))
@@ -111,6 +244,21 @@ def harmonic_conjugate(a, b, c) -> np.ndarray:
     Returned homogeneous so that D at infinity (C the midpoint of AB) is representable. Uses the
     1D projective form: with positions ``t`` along the line, ``t_D = (2 t_A t_B - t_C (t_A + t_B)) /
     (t_A + t_B - 2 t_C)``.
+
+    Parameters
+    ----------
+    a, b, c : array_like, shape (..., 2)
+        Collinear image points A, B, C (pixels).
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        The homogeneous point D (last coordinate 0 when D is at infinity).
+
+    Raises
+    ------
+    DegenerateGeometryError
+        If ``a`` and ``b`` coincide.
     """
     a = np.asarray(a, float)
     b = np.asarray(b, float)

@@ -68,6 +68,22 @@ class Pose:
 
         The rotation vector is kept: :attr:`rvec` returns it exactly (not re-derived from ``R``), so
         code that passes ``(rvec, t)`` on to a model's ``project`` sees the numbers it was given.
+
+        Parameters
+        ----------
+        rvec : array_like, shape (3,)
+            Rotation vector target ← source (radians).
+        t : array_like, shape (3,)
+            Translation target ← source (the unit of the points it maps).
+
+        Returns
+        -------
+        Pose
+
+        Raises
+        ------
+        ShapeError
+            If ``rvec`` or ``t`` is not a 3-vector.
         """
         from sightline.geometry.rotations import matrix_from_rotvec
 
@@ -78,13 +94,45 @@ class Pose:
 
     @classmethod
     def from_vector(cls, v) -> "Pose":
-        """A pose from the 6-vector ``(r_x, r_y, r_z, t_x, t_y, t_z)`` used in parameter vectors."""
+        """A pose from the 6-vector ``(r_x, r_y, r_z, t_x, t_y, t_z)`` used in parameter vectors.
+
+        Parameters
+        ----------
+        v : array_like, shape (6,)
+            Rotation vector (radians) then translation.
+
+        Returns
+        -------
+        Pose
+
+        Raises
+        ------
+        ShapeError
+            If ``v`` is not a 6-vector.
+        """
         v = _frozen(v, (6,), "pose vector")
         return cls.from_rvec(v[:3], v[3:])
 
     @classmethod
     def from_matrix(cls, T) -> "Pose":
-        """A pose from a 4×4 (or 3×4) homogeneous matrix ``[R | t]``."""
+        """A pose from a 4×4 (or 3×4) homogeneous matrix ``[R | t]``.
+
+        Parameters
+        ----------
+        T : array_like, shape (4, 4) or (3, 4)
+            Homogeneous transform target ← source; the last row of a 4×4 is not read.
+
+        Returns
+        -------
+        Pose
+
+        Raises
+        ------
+        ShapeError
+            If ``T`` is neither 4×4 nor 3×4.
+        SightlineError
+            If its 3×3 block is not a rotation.
+        """
         T = np.asarray(T, float)
         if T.shape not in ((4, 4), (3, 4)):
             raise ShapeError(f"Pose.from_matrix: need a 4x4 or 3x4 matrix, got {T.shape}")
@@ -95,6 +143,17 @@ class Pose:
         """The pose ``target_from_source`` whose inverse puts the target origin at ``center`` (source frame).
 
         For a camera: ``Pose.from_center(R_cam_world, C_world)`` is ``cam_from_world`` with ``t = −R C``.
+
+        Parameters
+        ----------
+        R : array_like, shape (3, 3)
+            Rotation target ← source.
+        center : array_like, shape (3,)
+            The target frame's origin in source coordinates (a camera center in world units).
+
+        Returns
+        -------
+        Pose
         """
         R = np.asarray(R, float)
         return cls(R, -R @ _frozen(center, (3,), "center"))
@@ -128,7 +187,23 @@ class Pose:
 
     # ------------------------------------------------------------------ algebra
     def compose(self, other: "Pose") -> "Pose":
-        """``self ∘ other``: for ``a_from_b.compose(b_from_c)`` the pose ``a_from_c``; also ``a_from_b @ b_from_c``."""
+        """``self ∘ other``: for ``a_from_b.compose(b_from_c)`` the pose ``a_from_c``; also ``a_from_b @ b_from_c``.
+
+        Parameters
+        ----------
+        other : Pose
+            The pose applied first (``b_from_c``).
+
+        Returns
+        -------
+        Pose
+            ``a_from_c``.
+
+        Raises
+        ------
+        SightlineError
+            If ``other`` is not a :class:`Pose`.
+        """
         if not isinstance(other, Pose):
             raise SightlineError(f"Pose.compose needs a Pose, got {type(other).__name__}")
         return Pose(self.R @ other.R, self.R @ other.t + self.t)
@@ -143,27 +218,86 @@ class Pose:
         return Pose(self.R.T, -self.R.T @ self.t)
 
     def apply(self, points) -> np.ndarray:
-        """Map points (..., 3) of the source frame into the target frame."""
+        """Map points (..., 3) of the source frame into the target frame.
+
+        Parameters
+        ----------
+        points : array_like, shape (..., 3)
+            Points in the source frame.
+
+        Returns
+        -------
+        ndarray, shape (..., 3)
+            ``R p + t``, in the target frame (same unit).
+
+        Raises
+        ------
+        ShapeError
+            If the last axis of ``points`` is not 3.
+        """
         P = np.asarray(points, float)
         if P.shape[-1:] != (3,):
             raise ShapeError(f"Pose.apply: points must be (..., 3), got {P.shape}")
         return P @ self.R.T + self.t
 
     def rotate(self, vectors) -> np.ndarray:
-        """Rotate direction vectors (..., 3) of the source frame into the target frame (no translation)."""
+        """Rotate direction vectors (..., 3) of the source frame into the target frame (no translation).
+
+        Parameters
+        ----------
+        vectors : array_like, shape (..., 3)
+            Directions in the source frame.
+
+        Returns
+        -------
+        ndarray, shape (..., 3)
+            ``R v``, in the target frame.
+
+        Raises
+        ------
+        ShapeError
+            If the last axis of ``vectors`` is not 3.
+        """
         V = np.asarray(vectors, float)
         if V.shape[-1:] != (3,):
             raise ShapeError(f"Pose.rotate: vectors must be (..., 3), got {V.shape}")
         return V @ self.R.T
 
     def angle_to(self, other: "Pose") -> float:
-        """The rotation angle (radians) between this pose's rotation and ``other``'s."""
+        """The rotation angle (radians) between this pose's rotation and ``other``'s.
+
+        Parameters
+        ----------
+        other : Pose
+            The pose to compare with.
+
+        Returns
+        -------
+        float
+            The angle of ``Rᵀ R_other``, in radians, in [0, π].
+        """
         c = (np.trace(self.R.T @ other.R) - 1.0) / 2.0
         return float(np.arccos(np.clip(c, -1.0, 1.0)))
 
     # ------------------------------------------------------------------ file forms
     def to_dict(self, rotation: str = "rvec") -> dict:
-        """``{"rvec": [3], "t": [3]}`` (``rotation="rvec"``) or ``{"R": [[3]×3], "t": [3]}`` (``"matrix"``)."""
+        """``{"rvec": [3], "t": [3]}`` (``rotation="rvec"``) or ``{"R": [[3]×3], "t": [3]}`` (``"matrix"``).
+
+        Parameters
+        ----------
+        rotation : {"rvec", "matrix"}, optional
+            How the rotation is written.
+
+        Returns
+        -------
+        dict
+            JSON-ready plain floats.
+
+        Raises
+        ------
+        SightlineError
+            If ``rotation`` is neither ``"rvec"`` nor ``"matrix"``.
+        """
         if rotation == "rvec":
             return {"rvec": [float(x) for x in self.rvec], "t": [float(x) for x in self.t]}
         if rotation == "matrix":
@@ -176,6 +310,26 @@ class Pose:
 
         The first of ``rotation_keys`` present is used: a 3-vector is a rotation vector, a 3×3
         nested list a matrix. The first of ``translation_keys`` present is the translation.
+
+        Parameters
+        ----------
+        d : dict
+            The file form.
+        rotation_keys : tuple of str, optional
+            Keys tried in order for the rotation (rotation vector in radians, or 3×3 matrix).
+        translation_keys : tuple of str, optional
+            Keys tried in order for the translation.
+
+        Returns
+        -------
+        Pose
+
+        Raises
+        ------
+        SightlineError
+            If ``d`` is not a dict, lacks a rotation or translation key, or the rotation is not numeric.
+        ShapeError
+            If the rotation is neither a 3-vector nor 3×3.
         """
         if not isinstance(d, dict):
             raise SightlineError(f"a pose must be an object with a rotation and a translation, got {type(d).__name__}")
@@ -196,7 +350,19 @@ class Pose:
 
     # ------------------------------------------------------------------ value semantics
     def allclose(self, other: "Pose", atol: float = 1e-9) -> bool:
-        """Whether both R and t agree to ``atol``."""
+        """Whether both R and t agree to ``atol``.
+
+        Parameters
+        ----------
+        other : Pose
+            The pose to compare with.
+        atol : float, optional
+            Absolute tolerance on every element of R and t (t in its own unit).
+
+        Returns
+        -------
+        bool
+        """
         return bool(np.allclose(self.R, other.R, atol=atol) and np.allclose(self.t, other.t, atol=atol))
 
     def __eq__(self, other):

@@ -13,7 +13,8 @@ def ray_plane_intersection(origins, directions, normal, offset):
     Parameters
     ----------
     origins, directions : (..., 3)
-    normal : (3,) plane normal; offset : scalar.
+    normal : (3,) plane normal.
+    offset : scalar, the plane's offset (``n · X + offset = 0``).
 
     Returns
     -------

@@ -55,27 +55,100 @@ def _seq(convention: str) -> str:
 
 
 def matrix_from_euler(angles, convention: str, degrees: bool = False) -> np.ndarray:
-    """Rotation matrix (..., 3, 3) from Euler angles (..., 3) in a named convention."""
+    """Rotation matrix (..., 3, 3) from Euler angles (..., 3) in a named convention.
+
+    Parameters
+    ----------
+    angles : array_like, shape (..., 3)
+        Euler angles, in radians (degrees if ``degrees``).
+    convention : str
+        A key of ``EULER_CONVENTIONS``.
+    degrees : bool, optional
+        Whether ``angles`` are in degrees.
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        Rotation matrices.
+
+    Raises
+    ------
+    SightlineError
+        If ``convention`` is unknown.
+    """
     return _rotation().from_euler(_seq(convention), np.asarray(angles, float), degrees=degrees).as_matrix()
 
 
 def euler_from_matrix(R, convention: str, degrees: bool = False) -> np.ndarray:
-    """Euler angles (..., 3) of rotation matrices (..., 3, 3) in a named convention."""
+    """Euler angles (..., 3) of rotation matrices (..., 3, 3) in a named convention.
+
+    Parameters
+    ----------
+    R : array_like, shape (..., 3, 3)
+        Rotation matrices.
+    convention : str
+        A key of ``EULER_CONVENTIONS``.
+    degrees : bool, optional
+        Whether to return degrees instead of radians.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        Euler angles, in radians (degrees if ``degrees``).
+
+    Raises
+    ------
+    SightlineError
+        If ``convention`` is unknown.
+    """
     return _rotation().from_matrix(np.asarray(R, float)).as_euler(_seq(convention), degrees=degrees)
 
 
 def matrix_from_rotvec(rvec) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) from rotation vectors (..., 3)."""
+    """Rotation matrices (..., 3, 3) from rotation vectors (..., 3).
+
+    Parameters
+    ----------
+    rvec : array_like, shape (..., 3)
+        Rotation vectors (axis times angle in radians).
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        Rotation matrices.
+    """
     return _rotation().from_rotvec(np.ascontiguousarray(rvec, dtype=float)).as_matrix()
 
 
 def rotvec_from_matrix(R) -> np.ndarray:
-    """Rotation vectors (..., 3) from rotation matrices (..., 3, 3) (projected onto SO(3))."""
+    """Rotation vectors (..., 3) from rotation matrices (..., 3, 3) (projected onto SO(3)).
+
+    Parameters
+    ----------
+    R : array_like, shape (..., 3, 3)
+        Rotation matrices.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        Rotation vectors (axis times angle in radians, angle in [0, π]).
+    """
     return _rotation().from_matrix(np.asarray(R, float)).as_rotvec()
 
 
 def skew(v) -> np.ndarray:
-    """Cross-product matrices (..., 3, 3) with ``skew(v) @ w == cross(v, w)``."""
+    """Cross-product matrices (..., 3, 3) with ``skew(v) @ w == cross(v, w)``.
+
+    Parameters
+    ----------
+    v : array_like, shape (..., 3)
+        Vectors.
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        The skew-symmetric matrices ``[v]x``.
+    """
     v = np.asarray(v, float)
     z = np.zeros(v.shape[:-1])
     return np.stack([
@@ -90,6 +163,16 @@ def so3_left_jacobian(rvec) -> np.ndarray:
 
     For ``R = exp([r]x)``, a change ``dr`` of the rotation vector moves a rotated point ``q = R p``
     by ``dq = -[q]x J_l(r) dr``.
+
+    Parameters
+    ----------
+    rvec : array_like, shape (..., 3)
+        Rotation vectors ``r`` (radians).
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        ``J_l(r)``.
     """
     r = np.asarray(rvec, float)
     th2 = np.sum(r * r, axis=-1)[..., None, None]
@@ -127,19 +210,66 @@ def rotate_with_jacobian(rvec, points):
 
 
 def camera_center(R_cam_world, t_cam_world) -> np.ndarray:
-    """Camera center in the world, ``C = -R^T t``, (..., 3)."""
+    """Camera center in the world, ``C = -R^T t``, (..., 3).
+
+    Parameters
+    ----------
+    R_cam_world : array_like, shape (..., 3, 3)
+        Rotations camera ← world.
+    t_cam_world : array_like, shape (..., 3)
+        Translations camera ← world (world units).
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+        The camera centers in world coordinates (world units).
+    """
     R = np.asarray(R_cam_world, float)
     t = np.asarray(t_cam_world, float)
     return -np.einsum("...ji,...j->...i", R, t)
 
 
 def compose(R_a_b, t_a_b, R_b_c, t_b_c):
-    """Compose poses: ``a_from_c = a_from_b ∘ b_from_c``; returns (R_a_c, t_a_c)."""
+    """Compose poses: ``a_from_c = a_from_b ∘ b_from_c``; returns (R_a_c, t_a_c).
+
+    Parameters
+    ----------
+    R_a_b : array_like, shape (..., 3, 3)
+        Rotation a ← b.
+    t_a_b : array_like, shape (..., 3)
+        Translation a ← b.
+    R_b_c : array_like, shape (..., 3, 3)
+        Rotation b ← c.
+    t_b_c : array_like, shape (..., 3)
+        Translation b ← c.
+
+    Returns
+    -------
+    R_a_c : ndarray, shape (..., 3, 3)
+        Rotation a ← c.
+    t_a_c : ndarray, shape (..., 3)
+        Translation a ← c.
+    """
     R_a_b = np.asarray(R_a_b, float)
     return R_a_b @ np.asarray(R_b_c, float), np.einsum("...ij,...j->...i", R_a_b, t_b_c) + t_a_b
 
 
 def invert(R_a_b, t_a_b):
-    """Inverse pose: returns (R_b_a, t_b_a)."""
+    """Inverse pose: returns (R_b_a, t_b_a).
+
+    Parameters
+    ----------
+    R_a_b : array_like, shape (..., 3, 3)
+        Rotation a ← b.
+    t_a_b : array_like, shape (..., 3)
+        Translation a ← b.
+
+    Returns
+    -------
+    R_b_a : ndarray, shape (..., 3, 3)
+        Rotation b ← a.
+    t_b_a : ndarray, shape (..., 3)
+        Translation b ← a.
+    """
     R_b_a = np.swapaxes(np.asarray(R_a_b, float), -1, -2)
     return R_b_a, -np.einsum("...ij,...j->...i", R_b_a, t_a_b)
