@@ -26,7 +26,17 @@ from sightline.models.registry import ModelSpec, get_spec
 
 @dataclass(frozen=True)
 class ProjectionJacobians:
-    """Jacobians of projected pixels (N, 2, ·)."""
+    """Jacobians of projected pixels (N, 2, ·).
+
+    Parameters
+    ----------
+    points : ndarray, shape (..., 2, 3)
+        d pixels / d points (pixels per unit of length), w.r.t. world points if a pose was given, else camera points.
+    pose : ndarray, shape (..., 2, 6), or None
+        d pixels / d (rvec, t) (pixels per radian, per unit of length); None without a pose.
+    intrinsics : ndarray, shape (..., 2, P)
+        d pixels / d model parameters, in ``param_names`` order.
+    """
 
     points: np.ndarray      #: (..., 2, 3) w.r.t. the 3D points (world if a pose is given, else camera)
     pose: np.ndarray | None  #: (..., 2, 6) w.r.t. (rvec, t); None without a pose
@@ -64,7 +74,27 @@ class CameraModel:
     # ---------------------------------------------------------------- construction
     @classmethod
     def create(cls, name: str, image_size, **values) -> "CameraModel":
-        """Build a model from named values; unnamed parameters are 0 (fx, fy must be given)."""
+        """Build a model from named values; unnamed parameters are 0 (fx, fy must be given).
+
+        Parameters
+        ----------
+        name : str
+            A registered model name.
+        image_size : (int, int)
+            ``(width, height)`` in pixels.
+        **values : float
+            Named parameters (``fx``, ``fy`` required, pixels); ``cx``, ``cy`` default to the image center
+            ``((w - 1) / 2, (h - 1) / 2)``.
+
+        Returns
+        -------
+        CameraModel
+
+        Raises
+        ------
+        ModelError
+            If ``name`` is not registered, ``fx`` or ``fy`` is missing, or a value names no parameter of the model.
+        """
         spec = get_spec(name)
         missing = [n for n in ("fx", "fy") if n not in values]
         if missing:
@@ -80,23 +110,62 @@ class CameraModel:
 
     @property
     def spec(self) -> ModelSpec:
+        """The model's registered :class:`~sightline.models.registry.ModelSpec`."""
         return get_spec(self.name)
 
     @property
     def param_names(self) -> tuple[str, ...]:
+        """The parameter names, in the order of ``params``."""
         return self.spec.param_names
 
     def get(self, name: str) -> float:
+        """The value of one named parameter.
+
+        Parameters
+        ----------
+        name : str
+            A parameter name of the model.
+
+        Returns
+        -------
+        float
+            Its value (pixels for fx fy cx cy skew, radians for tilt angles, dimensionless coefficients).
+
+        Raises
+        ------
+        ModelError
+            If the model has no such parameter.
+        """
         try:
             return float(self.params[self.param_names.index(name)])
         except ValueError:
             raise ModelError(f"model {self.name!r} has no parameter {name!r}") from None
 
     def as_dict(self) -> dict[str, float]:
+        """The parameters as ``{name: value}``, in the order of ``params``."""
         return dict(zip(self.param_names, map(float, self.params)))
 
     def replace(self, params=None, image_size=None, **values) -> "CameraModel":
-        """A copy with a new parameter vector and/or some named parameters changed."""
+        """A copy with a new parameter vector and/or some named parameters changed.
+
+        Parameters
+        ----------
+        params : array_like, shape (P,), optional
+            A new parameter vector (default: this model's).
+        image_size : (int, int), optional
+            A new ``(width, height)`` in pixels.
+        **values : float
+            Named parameters to set, applied after ``params``.
+
+        Returns
+        -------
+        CameraModel
+
+        Raises
+        ------
+        ModelError
+            If a value names no parameter of the model, or the vector has the wrong length.
+        """
         p = np.array(self.params if params is None else params, float)
         names = self.param_names
         for k, v in values.items():
@@ -295,10 +364,27 @@ class CameraModel:
 
     # ---------------------------------------------------------------- files
     def to_dict(self) -> dict:
+        """The file form ``{"model", "image_size", "parameters": {name: value}}``."""
         return {"model": self.name, "image_size": list(self.image_size), "parameters": self.as_dict()}
 
     @classmethod
     def from_dict(cls, d: dict) -> "CameraModel":
+        """Read the file form :meth:`to_dict` writes.
+
+        Parameters
+        ----------
+        d : dict
+            The form :meth:`to_dict` writes.
+
+        Returns
+        -------
+        CameraModel
+
+        Raises
+        ------
+        ModelError
+            If the model is unknown, a parameter is missing or unknown, or a key is missing or malformed.
+        """
         try:
             spec = get_spec(d["model"])
             params = d["parameters"]

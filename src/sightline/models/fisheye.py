@@ -26,6 +26,11 @@ class Equidistant:
 
     Visible everywhere except on the negative optical axis (``θ = π``, where the direction is
     undefined) and at the center of projection.
+
+    Parameters
+    ----------
+    names : tuple of str, optional
+        The projection's parameter names: none.
     """
 
     names: tuple[str, ...] = ()
@@ -116,6 +121,11 @@ class KannalaBrandtDistortion:
     ``θ = |x|`` is the angle from the optical axis (the :class:`Equidistant` projection comes first).
     Invertible for ``θ ≤ θ_max``, the first angle where ``dθ_d/dθ = 1 + 3 k1 θ² + … + 9 k4 θ⁸``
     reaches 0 (capped at π); :meth:`inverse` is NaN beyond ``θ_d(θ_max)``.
+
+    Parameters
+    ----------
+    names : tuple of str, optional
+        The active coefficients, ``k1 k2 k3 k4`` (dimensionless, per power of θ in radians), the order of ``p``.
     """
 
     names: tuple[str, ...] = ("k1", "k2", "k3", "k4")
@@ -245,6 +255,11 @@ class DoubleSphere:
     ``w1 = α / (1 − α)`` if α ≤ ½ else ``(1 − α) / α`` and ``w2 = (w1 + ξ) / √(2 w1 ξ + ξ² + 1)``
     (eq. 44–45); the closed-form inverse (eq. 46–50) is valid for ``r² ≤ 1 / (2α − 1)`` when α > ½.
     ξ = α = 0 is the pinhole.
+
+    Parameters
+    ----------
+    names : tuple of str, optional
+        The parameter names, ``xi alpha`` (dimensionless), the order of ``p``.
     """
 
     names: tuple[str, ...] = ("xi", "alpha")

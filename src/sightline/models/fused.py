@@ -35,6 +35,26 @@ def project_camera_points(spec, params, q, jacobians: bool):
     """Pixels (N, 2) of camera-frame points q (N, 3), and optionally d uv/dq (N, 2, 3), d uv/dparams (N, 2, P).
 
     Points at or behind the camera (z ≤ 0) give NaN pixels (and meaningless Jacobians), silently.
+
+    Parameters
+    ----------
+    spec : ModelSpec
+        A spec for which :func:`supports` holds (pinhole, OpenCV radial–tangential distortion, no sensor tilt).
+    params : ndarray, shape (P,)
+        The model parameters in the spec's order (``fx fy cx cy skew`` then the active distortion coefficients).
+    q : ndarray, shape (N, 3)
+        Camera-frame points.
+    jacobians : bool
+        Whether to compute the Jacobians.
+
+    Returns
+    -------
+    uv : ndarray, shape (N, 2)
+        Pixels.
+    J_q : ndarray, shape (N, 2, 3)
+        d uv / dq; None unless ``jacobians``.
+    J_p : ndarray, shape (N, 2, P)
+        d uv / d params; None unless ``jacobians``.
     """
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         return _project(spec, params, q, jacobians)

@@ -43,27 +43,89 @@ class PosedCamera:
 
     @property
     def world_from_cam(self) -> Pose:
+        """The inverse pose, world ← camera."""
         return self.cam_from_world.inverse()
 
     def with_pose(self, cam_from_world: Pose) -> "PosedCamera":
-        """A copy with another pose."""
+        """A copy with another pose.
+
+        Parameters
+        ----------
+        cam_from_world : Pose
+            The new pose camera ← world.
+
+        Returns
+        -------
+        PosedCamera
+        """
         return replace(self, cam_from_world=cam_from_world)
 
     def with_model(self, model: CameraModel) -> "PosedCamera":
-        """A copy with another model."""
+        """A copy with another model.
+
+        Parameters
+        ----------
+        model : CameraModel
+            The new model.
+
+        Returns
+        -------
+        PosedCamera
+        """
         return replace(self, model=model)
 
     def project(self, points_world, jacobians: bool = False):
-        """Pixels (..., 2) of world points (..., 3); see :meth:`CameraModel.project` (pose columns = rvec, t)."""
+        """Pixels (..., 2) of world points (..., 3); see :meth:`CameraModel.project` (pose columns = rvec, t).
+
+        Parameters
+        ----------
+        points_world : array_like, shape (..., 3)
+            World points (the pose's length unit).
+        jacobians : bool, optional
+            Also return :class:`~sightline.models.camera.ProjectionJacobians` (pose columns w.r.t. rvec, t).
+
+        Returns
+        -------
+        pixels : ndarray, shape (..., 2)
+            NaN where the projection does not see a point.
+        jac : ProjectionJacobians
+            Only if ``jacobians``.
+        """
         p = self.cam_from_world
         return self.model.project(points_world, p.rvec, p.t, jacobians=jacobians)
 
     def to_camera(self, points_world) -> np.ndarray:
-        """World points (..., 3) in the camera frame."""
+        """World points (..., 3) in the camera frame.
+
+        Parameters
+        ----------
+        points_world : array_like, shape (..., 3)
+            World points.
+
+        Returns
+        -------
+        ndarray, shape (..., 3)
+            The points in the camera frame (same unit).
+        """
         return self.cam_from_world.apply(points_world)
 
     def rays(self, pixels):
-        """World rays through pixels (..., 2): ``(origin (3,), unit directions (..., 3))``; NaN where unprojection fails."""
+        """World rays through pixels (..., 2): ``(origin (3,), unit directions (..., 3))``.
+
+        NaN where unprojection fails.
+
+        Parameters
+        ----------
+        pixels : array_like, shape (..., 2)
+            Pixel coordinates.
+
+        Returns
+        -------
+        origin : ndarray, shape (3,)
+            The center of projection in the world frame.
+        directions : ndarray, shape (..., 3)
+            Unit ray directions in the world frame; NaN where the model cannot unproject.
+        """
         d_cam = self.model.unproject(pixels)
         return self.center, self.cam_from_world.inverse().rotate(d_cam)
 

@@ -29,7 +29,20 @@ OPENCV_DISTORTION_ORDER = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
 
 
 def pinhole_project(q):
-    """Normalized coordinates (..., 2) and their Jacobian (..., 2, 3) w.r.t. camera points q (..., 3)."""
+    """Normalized coordinates (..., 2) and their Jacobian (..., 2, 3) w.r.t. camera points q (..., 3).
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 3)
+        Camera-frame points (any length unit); ``q_z = 0`` gives inf / NaN.
+
+    Returns
+    -------
+    x : ndarray, shape (..., 2)
+        Normalized image coordinates ``(q_x / q_z, q_y / q_z)`` (dimensionless).
+    J : ndarray, shape (..., 2, 3)
+        ``dx/dq`` (per unit of ``q``).
+    """
     q = np.asarray(q, float)
     z = q[..., 2]
     iz = 1.0 / z
@@ -42,7 +55,13 @@ def pinhole_project(q):
 
 @dataclass(frozen=True)
 class Pinhole:
-    """The perspective projection ``x = (q_x / q_z, q_y / q_z)``, no parameters; visible where ``q_z > 0``."""
+    """The perspective projection ``x = (q_x / q_z, q_y / q_z)``, no parameters; visible where ``q_z > 0``.
+
+    Parameters
+    ----------
+    names : tuple of str, optional
+        The projection's parameter names: none.
+    """
 
     names: tuple[str, ...] = ()
 
@@ -99,7 +118,13 @@ class Pinhole:
 
 @dataclass(frozen=True)
 class NoDistortion:
-    """The identity distortion stage (no coefficients), for projections that model the lens themselves."""
+    """The identity distortion stage (no coefficients), for projections that model the lens themselves.
+
+    Parameters
+    ----------
+    names : tuple of str, optional
+        The stage's coefficient names: none.
+    """
 
     names: tuple[str, ...] = ()
 
@@ -135,11 +160,35 @@ class NoDistortion:
 
 @dataclass(frozen=True)
 class Intrinsics:
-    """Affine pixel mapping: ``u = fx x + skew y + cx``, ``v = fy y + cy``."""
+    """Affine pixel mapping: ``u = fx x + skew y + cx``, ``v = fy y + cy``.
+
+    Parameters
+    ----------
+    names : tuple of str, optional
+        The parameter names, in the order of ``p``: ``fx fy cx cy skew`` (pixels).
+    """
 
     names: tuple[str, ...] = ("fx", "fy", "cx", "cy", "skew")
 
     def forward(self, x, p):
+        """Pixels from sensor-plane normalized coordinates, with Jacobians.
+
+        Parameters
+        ----------
+        x : array_like, shape (..., 2)
+            Sensor-plane normalized coordinates (dimensionless).
+        p : array_like, shape (5,)
+            The stage's parameters, in the order of ``names``.
+
+        Returns
+        -------
+        uv : ndarray, shape (..., 2)
+            Pixels.
+        J_x : ndarray, shape (..., 2, 2)
+            Jacobian w.r.t. ``x`` (pixels per normalized unit).
+        J_p : ndarray, shape (..., 2, 5)
+            Jacobian of the output w.r.t. ``p``.
+        """
         fx, fy, cx, cy, s = p
         u = fx * x[..., 0] + s * x[..., 1] + cx
         v = fy * x[..., 1] + cy
@@ -157,6 +206,20 @@ class Intrinsics:
         return np.stack([u, v], -1), Jx, Jp
 
     def inverse(self, uv, p):
+        """Sensor-plane normalized coordinates of pixels (exact).
+
+        Parameters
+        ----------
+        uv : array_like, shape (..., 2)
+            Pixels.
+        p : array_like, shape (5,)
+            The stage's parameters, in the order of ``names``.
+
+        Returns
+        -------
+        ndarray, shape (..., 2)
+            Sensor-plane normalized coordinates (dimensionless).
+        """
         fx, fy, cx, cy, s = p
         y = (uv[..., 1] - cy) / fy
         x = (uv[..., 0] - cx - s * y) / fx
@@ -170,6 +233,11 @@ class RadTanDistortion:
     ``x_d = x (1 + k1 r² + k2 r⁴ + k3 r⁶) / (1 + k4 r² + k5 r⁴ + k6 r⁶) + 2 p1 x y + p2 (r² + 2x²)``,
     ``y_d = y (…) + p1 (r² + 2y²) + 2 p2 x y``, with ``r² = x² + y²`` — exactly ``cv::projectPoints``.
     Inactive coefficients are zero.
+
+    Parameters
+    ----------
+    names : tuple of str, optional
+        The active coefficients, a subset of ``OPENCV_DISTORTION_ORDER`` in any order (the order of ``p``).
     """
 
     names: tuple[str, ...] = ("k1", "k2", "p1", "p2", "k3")
@@ -180,6 +248,24 @@ class RadTanDistortion:
         return c
 
     def forward(self, x, p):
+        """Distort normalized coordinates, with Jacobians.
+
+        Parameters
+        ----------
+        x : array_like, shape (..., 2)
+            Undistorted normalized coordinates (dimensionless).
+        p : array_like, shape (k,)
+            The stage's parameters, in the order of ``names``.
+
+        Returns
+        -------
+        x_d : ndarray, shape (..., 2)
+            Distorted normalized coordinates.
+        J_x : ndarray, shape (..., 2, 2)
+            Jacobian of the output w.r.t. the input.
+        J_p : ndarray, shape (..., 2, k)
+            Jacobian of the output w.r.t. ``p``.
+        """
         c = self._full(p)
         k1, k2, p1, p2, k3, k4, k5, k6 = (c[n] for n in OPENCV_DISTORTION_ORDER)
         X, Y = x[..., 0], x[..., 1]
@@ -216,7 +302,25 @@ class RadTanDistortion:
         return np.stack([xd, yd], -1), Jx, Jp
 
     def inverse(self, xd, p, iterations: int = 50, tol: float = 1e-15):
-        """Undistort by Newton's method on the 2×2 system; NaN where it does not converge."""
+        """Undistort by Newton's method on the 2×2 system; NaN where it does not converge.
+
+        Parameters
+        ----------
+        xd : array_like, shape (..., 2)
+            Distorted normalized coordinates (dimensionless).
+        p : array_like, shape (k,)
+            The active coefficients, in the order of ``names``.
+        iterations : int, optional
+            Most Newton steps.
+        tol : float, optional
+            Relative step size at which a point counts as converged.
+
+        Returns
+        -------
+        ndarray, shape (..., 2)
+            Undistorted normalized coordinates; NaN where Newton's method did not converge, the Jacobian is not
+            positive or the root lies past the fold of the radial map.
+        """
         xd = np.asarray(xd, float)
         if not self.names or not np.any(np.asarray(p) != 0):
             return xd.copy()
@@ -258,15 +362,53 @@ class RadTanDistortion:
 
 @dataclass(frozen=True)
 class IdentitySensor:
-    """An untilted sensor: the stage the Scheimpflug (tilted-sensor) model replaces."""
+    """An untilted sensor: the stage the Scheimpflug (tilted-sensor) model replaces.
+
+    Parameters
+    ----------
+    names : tuple of str, optional
+        The stage's parameter names: none.
+    """
 
     names: tuple[str, ...] = ()
 
     def forward(self, x, p):
+        """The identity, with the unit Jacobian and an empty parameter Jacobian.
+
+        Parameters
+        ----------
+        x : array_like, shape (..., 2)
+            Distorted normalized coordinates (dimensionless).
+        p : array_like, shape (0,)
+            The stage's parameters, in the order of ``names``.
+
+        Returns
+        -------
+        x_s : ndarray, shape (..., 2)
+            Sensor-plane normalized coordinates (dimensionless). Equal to ``x``.
+        J_x : ndarray, shape (..., 2, 2)
+            Jacobian of the output w.r.t. the input.
+        J_p : ndarray, shape (..., 2, 0)
+            Jacobian of the output w.r.t. ``p``.
+        """
         J = np.broadcast_to(np.eye(2), x.shape[:-1] + (2, 2))
         return x, J, np.zeros(x.shape[:-1] + (2, 0))
 
     def inverse(self, x, p):
+        """The identity (a copy).
+
+        Parameters
+        ----------
+        x : array_like, shape (..., 2)
+            Sensor-plane normalized coordinates (dimensionless).
+        p : array_like, shape (0,)
+            The stage's parameters, in the order of ``names``.
+
+        Returns
+        -------
+        ndarray, shape (..., 2)
+            Distorted normalized coordinates (dimensionless). A copy of ``x``.
+        """
         return np.asarray(x, float).copy()
 
 
@@ -310,13 +452,31 @@ class OpenCVTilt:
     sign convention (``R_x = [[1,0,0],[0,c,s],[0,-s,c]]``, ``R_y = [[c,0,-s],[0,1,0],[s,0,c]]``) and
     ``P_z = [[R22, 0, -R02], [0, R22, -R12], [0, 0, 1]]`` — ``computeTiltProjectionMatrix`` of OpenCV.
     Angles in radians.
+
+    Parameters
+    ----------
+    names : tuple of str, optional
+        The parameter names, ``tau_x tau_y`` (radians).
     """
 
     names: tuple[str, ...] = ("tau_x", "tau_y")
 
     @staticmethod
     def matrices(p):
-        """T (3, 3) and dT/dτx, dT/dτy (2, 3, 3)."""
+        """T (3, 3) and dT/dτx, dT/dτy (2, 3, 3).
+
+        Parameters
+        ----------
+        p : array_like, shape (2,)
+            ``(τx, τy)`` in radians.
+
+        Returns
+        -------
+        T : ndarray, shape (3, 3)
+            The tilt homography.
+        dT : ndarray, shape (2, 3, 3)
+            Its derivatives w.r.t. τx and τy (per radian).
+        """
         tx, ty = p
         Rx, dRx = _rot_x(tx)
         Ry, dRy = _rot_y(ty)
@@ -335,10 +495,42 @@ class OpenCVTilt:
         return T, dT
 
     def forward(self, x, p):
+        """Apply the tilt homography ``T``, with Jacobians.
+
+        Parameters
+        ----------
+        x : array_like, shape (..., 2)
+            Distorted normalized coordinates (dimensionless).
+        p : array_like, shape (2,)
+            The stage's parameters, in the order of ``names``.
+
+        Returns
+        -------
+        x_s : ndarray, shape (..., 2)
+            Sensor-plane normalized coordinates (dimensionless).
+        J_x : ndarray, shape (..., 2, 2)
+            Jacobian of the output w.r.t. the input.
+        J_p : ndarray, shape (..., 2, 2)
+            Jacobian of the output w.r.t. ``p``.
+        """
         T, dT = self.matrices(p)
         return _apply_homography(np.asarray(x, float), T, dT)
 
     def inverse(self, xs, p):
+        """Apply ``T⁻¹`` (exact).
+
+        Parameters
+        ----------
+        xs : array_like, shape (..., 2)
+            Sensor-plane normalized coordinates (dimensionless).
+        p : array_like, shape (2,)
+            The stage's parameters, in the order of ``names``.
+
+        Returns
+        -------
+        ndarray, shape (..., 2)
+            Distorted normalized coordinates (dimensionless).
+        """
         T, _ = self.matrices(p)
         out, _, _ = _apply_homography(np.asarray(xs, float), np.linalg.inv(T), ())
         return out
@@ -354,13 +546,31 @@ class ScheimpflugTilt:
     at ``f · dehom(M [a/f, b/f, 1])`` with ``M = [r1 r2 e3]`` (the first two columns of ``R_S`` and the
     optical axis). So, on normalized coordinates, the stage is the homography
     ``x_s = dehom(M⁻¹ [x, y, 1])``, followed by ``u = f x_s + cx`` (the intrinsics stage).
+
+    Parameters
+    ----------
+    names : tuple of str, optional
+        The parameter names, ``alpha_s beta_s`` (radians).
     """
 
     names: tuple[str, ...] = ("alpha_s", "beta_s")
 
     @staticmethod
     def matrices(p):
-        """M (3, 3) and dM/dαS, dM/dβS (2, 3, 3)."""
+        """M (3, 3) and dM/dαS, dM/dβS (2, 3, 3).
+
+        Parameters
+        ----------
+        p : array_like, shape (2,)
+            ``(αS, βS)`` in radians.
+
+        Returns
+        -------
+        M : ndarray, shape (3, 3)
+            ``[r1 r2 e3]``.
+        dM : ndarray, shape (2, 3, 3)
+            Its derivatives w.r.t. αS and βS (per radian).
+        """
         a, b = p
         Rx, dRx = _rot_x(a)
         Ry, dRy = _rot_y(b)
@@ -372,12 +582,44 @@ class ScheimpflugTilt:
         return M, dM
 
     def forward(self, x, p):
+        """Apply ``M⁻¹``, with Jacobians.
+
+        Parameters
+        ----------
+        x : array_like, shape (..., 2)
+            Normalized coordinates on the perpendicular plane (dimensionless).
+        p : array_like, shape (2,)
+            The stage's parameters, in the order of ``names``.
+
+        Returns
+        -------
+        x_s : ndarray, shape (..., 2)
+            Normalized coordinates on the tilted sensor.
+        J_x : ndarray, shape (..., 2, 2)
+            Jacobian of the output w.r.t. the input.
+        J_p : ndarray, shape (..., 2, 2)
+            Jacobian of the output w.r.t. ``p``.
+        """
         M, dM = self.matrices(p)
         Mi = np.linalg.inv(M)
         dMi = np.stack([-Mi @ d @ Mi for d in dM])
         return _apply_homography(np.asarray(x, float), Mi, dMi)
 
     def inverse(self, xs, p):
+        """Apply ``M`` (exact).
+
+        Parameters
+        ----------
+        xs : array_like, shape (..., 2)
+            Normalized coordinates on the tilted sensor.
+        p : array_like, shape (2,)
+            The stage's parameters, in the order of ``names``.
+
+        Returns
+        -------
+        ndarray, shape (..., 2)
+            Normalized coordinates on the perpendicular plane.
+        """
         M, _ = self.matrices(p)
         out, _, _ = _apply_homography(np.asarray(xs, float), M, ())
         return out
@@ -396,6 +638,22 @@ class ScheimpflugTilt:
 
         Returns ``(fx', fy', cx', cy')``, ``R_S`` (3, 3) and the Jacobian (4, 6) of the four w.r.t.
         ``(fx, fy, cx, cy, αS, βS)``.
+
+        Parameters
+        ----------
+        fx, fy, cx, cy : float
+            The tilted camera's focal lengths and principal point (pixels).
+        alpha_s, beta_s : float
+            The sensor tilt angles (radians).
+
+        Returns
+        -------
+        pinhole : ndarray, shape (4,)
+            ``(fx', fy', cx', cy')`` in pixels.
+        R_S : ndarray, shape (3, 3)
+            The sensor rotation.
+        J : ndarray, shape (4, 6)
+            ``d pinhole / d (fx, fy, cx, cy, αS, βS)`` (angles per radian).
         """
         Rx, dRx = _rot_x(alpha_s)
         Ry, dRy = _rot_y(beta_s)
@@ -425,6 +683,11 @@ class PerpendicularPlaneDistortion:
     :meth:`forward` (ideal → measured, needed to project) inverts it by Newton's method, with Jacobians
     from the implicit function theorem: ``dx̃/dx = J⁻¹``, ``dx̃/dk = −J⁻¹ ∂D/∂k`` (J = ∂D/∂x̃ at x̃).
     NaN where the polynomial has no admissible preimage (past its fold).
+
+    Parameters
+    ----------
+    names : tuple of str, optional
+        The active coefficients, a subset of ``k1 k2 k3 p1 p2`` (the order of ``p``).
     """
 
     names: tuple[str, ...] = ("k1", "k2", "k3", "p1", "p2")
@@ -434,6 +697,24 @@ class PerpendicularPlaneDistortion:
         return RadTanDistortion(self.names)
 
     def forward(self, x, p):
+        """Measured from ideal coordinates by Newton's method, with implicit-function Jacobians.
+
+        Parameters
+        ----------
+        x : array_like, shape (..., 2)
+            Ideal normalized coordinates (dimensionless).
+        p : array_like, shape (k,)
+            The stage's parameters, in the order of ``names``.
+
+        Returns
+        -------
+        x_t : ndarray, shape (..., 2)
+            Measured normalized coordinates on the perpendicular plane; NaN past the fold.
+        J_x : ndarray, shape (..., 2, 2)
+            Jacobian of the output w.r.t. the input.
+        J_p : ndarray, shape (..., 2, k)
+            Jacobian of the output w.r.t. ``p``.
+        """
         x = np.asarray(x, float)
         poly = self._poly
         xt = poly.inverse(x, p)
@@ -445,6 +726,20 @@ class PerpendicularPlaneDistortion:
         return xt, Ji, -(Ji @ Jp)
 
     def inverse(self, xt, p):
+        """Ideal from measured coordinates: the paper's polynomial, evaluated.
+
+        Parameters
+        ----------
+        xt : array_like, shape (..., 2)
+            Measured normalized coordinates on the perpendicular plane.
+        p : array_like, shape (k,)
+            The stage's parameters, in the order of ``names``.
+
+        Returns
+        -------
+        ndarray, shape (..., 2)
+            Ideal normalized coordinates; NaN where the polynomial's Jacobian is not positive.
+        """
         xt = np.asarray(xt, float)
         x, J, _ = self._poly.forward(xt, p)
         det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
