@@ -36,6 +36,14 @@ def _frozen(a, shape, what: str) -> np.ndarray:
     return arr
 
 
+def _three_vectors(a, what: str) -> np.ndarray:
+    """``a`` as a float array (..., 3); ShapeError naming ``what`` if its last axis is not 3."""
+    arr = np.asarray(a, float)
+    if arr.shape[-1:] != (3,):
+        raise ShapeError(f"{what} must be (..., 3), got {arr.shape}")
+    return arr
+
+
 @dataclass(frozen=True, eq=False)
 class Pose:
     """The rigid transform ``p_target = R @ p_source + t`` (a value; name it ``target_from_source``).
@@ -104,6 +112,7 @@ class Pose:
         Returns
         -------
         Pose
+            Built by :meth:`from_rvec`, so its :attr:`rvec` is ``v[:3]`` exactly and :attr:`vector` is ``v``.
 
         Raises
         ------
@@ -235,10 +244,7 @@ class Pose:
         ShapeError
             If the last axis of ``points`` is not 3.
         """
-        P = np.asarray(points, float)
-        if P.shape[-1:] != (3,):
-            raise ShapeError(f"Pose.apply: points must be (..., 3), got {P.shape}")
-        return P @ self.R.T + self.t
+        return _three_vectors(points, "Pose.apply: points") @ self.R.T + self.t
 
     def rotate(self, vectors) -> np.ndarray:
         """Rotate direction vectors (..., 3) of the source frame into the target frame (no translation).
@@ -246,22 +252,19 @@ class Pose:
         Parameters
         ----------
         vectors : array_like, shape (..., 3)
-            Directions in the source frame.
+            Directions (or normals, or ray directions) in the source frame; lengths are kept.
 
         Returns
         -------
         ndarray, shape (..., 3)
-            ``R v``, in the target frame.
+            ``R v``: the same directions in the target frame, without ``t``.
 
         Raises
         ------
         ShapeError
             If the last axis of ``vectors`` is not 3.
         """
-        V = np.asarray(vectors, float)
-        if V.shape[-1:] != (3,):
-            raise ShapeError(f"Pose.rotate: vectors must be (..., 3), got {V.shape}")
-        return V @ self.R.T
+        return _three_vectors(vectors, "Pose.rotate: vectors") @ self.R.T
 
     def angle_to(self, other: "Pose") -> float:
         """The rotation angle (radians) between this pose's rotation and ``other``'s.

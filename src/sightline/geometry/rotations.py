@@ -259,17 +259,13 @@ def invert(R_a_b, t_a_b):
 
     Parameters
     ----------
-    R_a_b : array_like, shape (..., 3, 3)
-        Rotation a ← b.
-    t_a_b : array_like, shape (..., 3)
-        Translation a ← b.
+    R_a_b, t_a_b : array_like, shapes (..., 3, 3) and (..., 3)
+        The pose a ← b (translation in its own length unit).
 
     Returns
     -------
-    R_b_a : ndarray, shape (..., 3, 3)
-        Rotation b ← a.
-    t_b_a : ndarray, shape (..., 3)
-        Translation b ← a.
+    R_b_a, t_b_a : ndarray, shapes (..., 3, 3) and (..., 3)
+        The pose b ← a, ``(Rᵀ, −Rᵀ t)``.
     """
     R_b_a = np.swapaxes(np.asarray(R_a_b, float), -1, -2)
     return R_b_a, -np.einsum("...ij,...j->...i", R_b_a, t_a_b)

@@ -100,12 +100,12 @@ class PosedCamera:
         Parameters
         ----------
         points_world : array_like, shape (..., 3)
-            World points.
+            World points (any length unit, the pose's).
 
         Returns
         -------
         ndarray, shape (..., 3)
-            The points in the camera frame (same unit).
+            ``R p + t``: the points in the camera frame, in the same unit; ``z > 0`` in front of the camera.
         """
         return self.cam_from_world.apply(points_world)
 
