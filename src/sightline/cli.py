@@ -168,12 +168,13 @@ def synth_checkerboard(out_dir, views, seed, noise, blur, target_spec, model_pat
 
 
 # ---------------------------------------------------------------------------------------- detect
-def _detect(images, target, refine):
+def _detect(images, target, refine, finder="auto", jobs=None):
     from sightline.detect import detect_images
 
     cb, stop = _progress(len(images), "detect")
     try:
-        obs = detect_images([Path(p) for p in images], target, refine=refine, progress=cb)
+        opts = {} if getattr(target, "kind", None) != "checkerboard" else {"finder": finder}
+        obs = detect_images([Path(p) for p in images], target, refine=refine, progress=cb, jobs=jobs, **opts)
     finally:
         stop()
     for name, reason in obs.rejected:
@@ -187,14 +188,17 @@ def _detect(images, target, refine):
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Observations JSON.")
 @click.option("--refine", type=click.Choice(["sightline", "opencv", "none"]), default="sightline", show_default=True,
               help="Sub-pixel corner refinement.")
+@click.option("--finder", type=click.Choice(["auto", "classic", "sb"]), default="auto", show_default=True,
+              help="Chessboard finder: classic findChessboardCorners, then the SB variants (auto), or one.")
+@click.option("--jobs", type=click.IntRange(min=1), default=None, help="Detection processes (default: core count).")
 @click.option("--json", "as_json", is_flag=True)
-def detect(images, target_spec, output, refine, as_json):
+def detect(images, target_spec, output, refine, as_json, finder="auto", jobs=None):
     """Find the target in IMAGES and write the observations."""
     from sightline.io import write_observations
     from sightline.targets import parse_target
 
     target = parse_target(target_spec)
-    obs = _detect(images, target, refine)
+    obs = _detect(images, target, refine, finder, jobs)
     write_observations(output, obs)
     summary = {"observations": output, "views": len(obs.views), "features": sum(len(v) for v in obs.views),
                "rejected": [{"name": n, "reason": r} for n, r in obs.rejected]}
@@ -228,6 +232,9 @@ def _write_calibration(path, cal, target):
 @click.option("--loss-scale", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
               help="Robust loss scale, px.")
 @click.option("--refine", type=click.Choice(["sightline", "opencv", "none"]), default="sightline", show_default=True)
+@click.option("--finder", type=click.Choice(["auto", "classic", "sb"]), default="auto", show_default=True,
+              help="Chessboard finder: classic findChessboardCorners, then the SB variants (auto), or one.")
+@click.option("--jobs", type=click.IntRange(min=1), default=None, help="Detection processes (default: core count).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Camera JSON to write.")
 @click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None, help="Write PNG plots here.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
@@ -237,7 +244,7 @@ def _write_calibration(path, cal, target):
 @click.option("--tilt-guess-deg", nargs=2, type=float, default=(0.0, 0.0), show_default=True,
               help="With --model scheimpflug: data-sheet sensor tilt alpha_s beta_s, degrees.")
 def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refine, output, report_dir, as_json,
-              strategy=None, tilt_guess_deg=(0.0, 0.0)):
+              strategy=None, tilt_guess_deg=(0.0, 0.0), finder="auto", jobs=None):
     """Calibrate a camera from IMAGES... or one OBSERVATIONS.json."""
     from sightline.calibrate import calibrate_camera
     from sightline.errors import SightlineError
@@ -264,7 +271,7 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
     else:
         if not target_spec:
             raise SightlineError("--target is required when calibrating from images (e.g. --target checkerboard:9x6:30)")
-        obs = _detect(inputs, parse_target(target_spec), refine)
+        obs = _detect(inputs, parse_target(target_spec), refine, finder, jobs)
     if model_name == "scheimpflug":                 # paper 003's strategies (sightline.verbs.scheimpflug)
         from sightline.verbs.scheimpflug import calibrate_scheimpflug_verb
 

@@ -20,11 +20,17 @@ SCHEMA = "sightline.observations/1"
 
 @dataclass(frozen=True)
 class View:
-    """Features found in one image: ``ids`` (n,) int and ``pixels`` (n, 2) float."""
+    """Features found in one image: ``ids`` (n,) int and ``pixels`` (n, 2) float.
+
+    ``detection`` (optional, not compared): how the detector found the target in this image, e.g.
+    ``{"finder": "sb", "refine": "sightline", "finder_rejections": [{"finder": "classic",
+    "reason": ...}]}``; written to and read from the file's view entry as is.
+    """
 
     name: str
     ids: np.ndarray
     pixels: np.ndarray
+    detection: dict | None = field(default=None, compare=False)
 
     def __post_init__(self):
         ids = np.asarray(self.ids, dtype=int).reshape(-1)
@@ -97,7 +103,8 @@ class Observations:
             "schema": SCHEMA,
             "target": self.target.to_dict(),
             "image_size": list(self.image_size),
-            "views": [{"name": v.name, "ids": v.ids.tolist(), "pixels": v.pixels.tolist()} for v in self.views],
+            "views": [{"name": v.name, "ids": v.ids.tolist(), "pixels": v.pixels.tolist(),
+                       **({"detection": v.detection} if v.detection else {})} for v in self.views],
             "rejected": [{"name": n, "reason": r} for n, r in self.rejected],
         }
 
@@ -108,7 +115,8 @@ class Observations:
             raise FileFormatError(f"not a {SCHEMA} file (schema: {got!r})")
         try:
             target = target_from_dict(d["target"])
-            views = [View(v["name"], _whole_numbers(v["ids"], f"view {v['name']!r} ids"), np.asarray(v["pixels"], float))
+            views = [View(v["name"], _whole_numbers(v["ids"], f"view {v['name']!r} ids"), np.asarray(v["pixels"], float),
+                          v.get("detection") if isinstance(v.get("detection"), dict) else None)
                      for v in d["views"]]
             rejected = [(r["name"], r["reason"]) for r in d.get("rejected", [])]
             return cls(target, d["image_size"], tuple(views), tuple(rejected))

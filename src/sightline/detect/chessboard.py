@@ -37,6 +37,7 @@ Pixel convention: (0, 0) is the centre of the top-left pixel, x right, y down.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -55,7 +56,10 @@ FINDERS = ("auto", "classic", "sb")
 MIN_SQUARE_PX = 6.0
 
 _CLASSIC_FLAGS = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
-_SB_FLAG_SETS = (0, cv2.CALIB_CB_NORMALIZE_IMAGE)
+#: the ``findChessboardCornersSB`` variants tried in turn (name, flags) after the classic finder
+SB_CHAIN = (("sb", 0), ("sb+normalize", cv2.CALIB_CB_NORMALIZE_IMAGE),
+            ("sb+accuracy", cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_NORMALIZE_IMAGE),
+            ("sb+exhaustive", cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_NORMALIZE_IMAGE))
 
 
 @dataclass(frozen=True)
@@ -71,7 +75,9 @@ class ChessboardDetection:
     refine : str
         The sub-pixel method used: ``"sightline"``, ``"opencv"`` or ``"none"``.
     finder : str
-        The OpenCV finder that located the board: ``"classic"`` or ``"sb"``.
+        The OpenCV finder that located the board: ``"classic"`` (``findChessboardCorners``) or
+        a ``findChessboardCornersSB`` variant of :data:`SB_CHAIN` (``"sb"``, ``"sb+normalize"``,
+        ``"sb+accuracy"``, ``"sb+exhaustive"``).
     contrast : ndarray (n,) float
         ``"sightline"`` only (NaN otherwise): fitted half black-to-white difference, in the
         input image's units.
@@ -84,6 +90,9 @@ class ChessboardDetection:
     dropped_ids : ndarray (m,) int
         Corners that the board finder reported but whose sub-pixel fit failed (too close to
         the image border for a 2-pixel window, or not corner-like): not in ``ids``.
+    finder_rejections : tuple of (str, str)
+        The finders tried before ``finder``, in order, each with why its result was not used
+        (``"no board found"``, a partial count, or the check its grid failed).
     """
 
     ids: np.ndarray
@@ -94,6 +103,7 @@ class ChessboardDetection:
     blur: np.ndarray
     residual: np.ndarray
     dropped_ids: np.ndarray
+    finder_rejections: tuple = ()
 
     def __post_init__(self):
         for name, dtype in (("ids", int), ("pixels", float), ("contrast", float), ("blur", float),
@@ -101,6 +111,7 @@ class ChessboardDetection:
             a = np.array(getattr(self, name), dtype=dtype)
             a.setflags(write=False)
             object.__setattr__(self, name, a)
+        object.__setattr__(self, "finder_rejections", tuple((str(f), str(r)) for f, r in self.finder_rejections))
         n = len(self.ids)
         if self.pixels.shape != (n, 2) or any(getattr(self, k).shape != (n,) for k in ("contrast", "blur", "residual")):
             raise ShapeError(f"detection arrays disagree: {n} ids, pixels {self.pixels.shape}")
@@ -110,7 +121,18 @@ class ChessboardDetection:
 
     def to_view(self, name: str) -> View:
         """This detection as an observations :class:`~sightline.observations.View`."""
-        return View(name, self.ids, self.pixels)
+        return View(name, self.ids, self.pixels, detection=self.detection_info())
+
+    def detection_info(self) -> dict:
+        """How the board was found, as stored per view in observation files.
+
+        Returns
+        -------
+        dict
+            ``{"finder": ..., "refine": ..., "finder_rejections": [{"finder": ..., "reason": ...}]}``.
+        """
+        return {"finder": self.finder, "refine": self.refine,
+                "finder_rejections": [{"finder": f, "reason": r} for f, r in self.finder_rejections]}
 
 
 def as_gray(image) -> np.ndarray:
@@ -148,20 +170,33 @@ def _to_uint8(image, gray: np.ndarray) -> np.ndarray:
     return np.clip(np.rint((gray - lo) * scale), 0, 255).astype(np.uint8)
 
 
-def _find(u8: np.ndarray, cols: int, rows: int, finder: str):
-    """Run OpenCV's finders; returns (corners (n, 2) or None, finder name, partial count)."""
-    partial = 0
+def _find_attempts(u8: np.ndarray, cols: int, rows: int, finder: str):
+    """OpenCV's finders in chain order; yields ``(name, corners (n, 2) or None, partial count)``.
+
+    ``"classic"`` is ``findChessboardCorners``; the SB variants are ``findChessboardCornersSB``
+    with the flags of :data:`SB_CHAIN`. A variant that returns the same grid as one already
+    yielded (all corners within 0.5 px) is skipped: its checks would give the same answer.
+    """
+    seen = []
     if finder in ("auto", "classic"):
         ok, c = cv2.findChessboardCorners(u8, (cols, rows), flags=_CLASSIC_FLAGS)
         if ok and c is not None and len(c) == cols * rows:
-            return c.reshape(-1, 2).astype(np.float64), "classic", 0
-        partial = 0 if c is None else len(c)
+            c = c.reshape(-1, 2).astype(np.float64)
+            seen.append(c)
+            yield "classic", c, 0
+        else:
+            yield "classic", None, 0 if c is None else len(c)
     if finder in ("auto", "sb"):
-        for flags in _SB_FLAG_SETS:
+        for name, flags in SB_CHAIN:
             ok, c = cv2.findChessboardCornersSB(u8, (cols, rows), flags=flags)
-            if ok and c is not None and len(c) == cols * rows:
-                return c.reshape(-1, 2).astype(np.float64), "sb", 0
-    return None, None, partial
+            if not (ok and c is not None and len(c) == cols * rows):
+                yield name, None, 0
+                continue
+            c = c.reshape(-1, 2).astype(np.float64)
+            if any(np.abs(c - s).max() < 0.5 for s in seen):
+                continue
+            seen.append(c)
+            yield name, c, 0
 
 
 def _orientation(grid: np.ndarray) -> float:
@@ -332,8 +367,11 @@ def _outer_x_junctions(gray: np.ndarray, grid: np.ndarray, half: np.ndarray, boa
     if cand.any():
         # a few iterations tell an X-junction from a border: no need to converge non-corners
         fit, ok, info = refine_saddle(gray, pts[cand], out_dir[cand], along[cand], half=np.minimum(halves[cand], 5),
-                                      iterations=5, passes=1)
-        is_x[cand] = (ok & (np.linalg.norm(fit - pts[cand], axis=1) < 2.0)
+                                      iterations=10, passes=2)
+        # the extrapolated point misses the true corner by the grid's curvature (and a coarse
+        # finder's error): allow a third of a step
+        reach = np.maximum(2.0, 0.3 * np.linalg.norm(out_dir[cand], axis=1))
+        is_x[cand] = (ok & (np.linalg.norm(fit - pts[cand], axis=1) < reach)
                       & (info["rms"] < 0.25 * info["contrast"]) & (info["contrast"] > 0.5 * board_contrast))
     bad, k = [], 0
     for name, (p, _, _) in sides.items():
@@ -431,20 +469,45 @@ def detect_chessboard(image, target: Checkerboard, refine: str = "sightline", *,
     check_options(target, refine, window, finder)
     cols, rows = int(target.cols), int(target.rows)
     gray = as_gray(image)
-    corners, found_by, partial = _find(_to_uint8(image, gray), cols, rows, finder)
-    if corners is None:
-        why = (f"; OpenCV located only {partial} of {cols * rows} corners and a partial board's ids are "
-               "ambiguous" if partial else "")
-        raise TargetNotFoundError(f"chessboard with {cols}x{rows} inner corners not found{why}")
+    rejections: list[tuple[str, str]] = []
+    for name, corners, partial in _find_attempts(_to_uint8(image, gray), cols, rows, finder):
+        if corners is None:
+            rejections.append((name, f"located only {partial} of {cols * rows} corners (a partial board's ids are "
+                                     "ambiguous)" if partial else "no board found"))
+            continue
+        try:
+            det = _checked_detection(gray, corners, cols, rows, refine, window, name)
+        except _GridRejected as exc:
+            rejections.append((name, str(exc)))
+            continue
+        return dataclasses.replace(det, finder_rejections=tuple(rejections))
+    found = [r for n, r in rejections if r != "no board found"]
+    why = "; ".join(f"{n}: {r}" for n, r in rejections if r != "no board found")
+    hint = ": check the inner-corner count" if found else ""
+    raise TargetNotFoundError(f"chessboard with {cols}x{rows} inner corners not found"
+                              + (f"; {why}{hint}" if why else ""))
+
+
+class _GridRejected(Exception):
+    """A finder's grid failed one of the checks (message: the reason)."""
+
+
+def _side_not_x(grid_ok: np.ndarray) -> list[str]:
+    """Sides of the grid (rows, cols) bool on which more than a third of the corners are not X-junctions."""
+    sides = {"first row": grid_ok[0], "last row": grid_ok[-1], "first column": grid_ok[:, 0],
+             "last column": grid_ok[:, -1]}
+    return [k for k, v in sides.items() if (~v).sum() * 3 > len(v)]
+
+
+def _checked_detection(gray, corners, cols, rows, refine, window, found_by) -> ChessboardDetection:
+    """Order, check and refine one finder's grid (module docstring, steps 2–4); raises _GridRejected."""
     ordered = order_grid(corners, cols, rows, gray)
     grid = ordered.reshape(rows, cols, 2)
     if _irregular(grid):
-        raise TargetNotFoundError(f"chessboard with {cols}x{rows} inner corners not found; OpenCV's corner grid is "
-                                  "irregular (skipped or invented squares): check the inner-corner count")
+        raise _GridRejected("corner grid is irregular (skipped or invented squares)")
     spacing = float(np.median(np.linalg.norm(np.diff(grid, axis=1), axis=-1)))
     if spacing < MIN_SQUARE_PX:
-        raise TargetNotFoundError(f"chessboard with {cols}x{rows} inner corners not found; what OpenCV found has "
-                                  f"squares {spacing:.1f} px wide, below the {MIN_SQUARE_PX} px needed to locate corners")
+        raise _GridRejected(f"squares {spacing:.1f} px wide, below the {MIN_SQUARE_PX} px needed to locate corners")
     auto_half = _auto_half(grid, 7)
     # our fit on every corner: the "sightline" positions, and a check that OpenCV's corners are
     # X-junctions at all (a mis-matched grid is rejected whatever the refine method)
@@ -454,19 +517,21 @@ def detect_chessboard(image, target: Checkerboard, refine: str = "sightline", *,
     corner_like = _corner_like(ok, info)
     n = cols * rows
     if corner_like.sum() < 0.75 * n:
-        raise TargetNotFoundError(
-            f"chessboard with {cols}x{rows} inner corners not found; OpenCV's grid does not sit on chessboard "
-            f"corners ({n - int(corner_like.sum())} of {n} are not X-junctions)")
-    n_bad = _bad_cells(gray, grid, float(np.median(info["contrast"][corner_like])))
+        raise _GridRejected(f"grid does not sit on chessboard corners ({n - int(corner_like.sum())} of {n} are "
+                            "not X-junctions)")
+    no_x = _side_not_x(corner_like.reshape(rows, cols))
+    if no_x:
+        raise _GridRejected(f"the corners along its {' and '.join(no_x)} are not X-junctions (the board is smaller "
+                            "than the spec, or the grid runs along its border)")
+    contrast = float(np.median(info["contrast"][corner_like]))
+    n_bad = _bad_cells(gray, grid, contrast)
     if n_bad > 0.1 * (rows - 1) * (cols - 1):
-        raise TargetNotFoundError(
-            f"chessboard with {cols}x{rows} inner corners not found; OpenCV's grid does not follow the squares "
-            f"({n_bad} of {(rows - 1) * (cols - 1)} cells are not single alternating squares)")
-    larger = _outer_x_junctions(gray, grid, auto_half, float(np.median(info["contrast"][corner_like])))
+        raise _GridRejected(f"grid does not follow the squares ({n_bad} of {(rows - 1) * (cols - 1)} cells are not "
+                            "single alternating squares)")
+    larger = _outer_x_junctions(gray, grid, auto_half, contrast)
     if larger:
-        raise TargetNotFoundError(
-            f"chessboard with {cols}x{rows} inner corners not found; OpenCV matched it inside a larger board "
-            f"(more corners beyond its {' and '.join(larger)}), so its ids would be wrong: check the inner-corner count")
+        raise _GridRejected(f"matched inside a larger board (more corners beyond its {' and '.join(larger)}), so "
+                            "its ids would be wrong")
     ids = np.arange(n)
     nan = np.full(n, np.nan)
     none = np.zeros(0, int)

@@ -257,7 +257,7 @@ def detect_dots(image, target, correct: bool = True) -> DotDetection:
     return DotDetection(ids, raw, pix, H)
 
 
-def detect_dot_images(paths, target, progress=None, correct: bool = True):
+def detect_dot_images(paths, target, progress=None, correct: bool = True, jobs: int | None = 1):
     """:func:`detect_dots` over image files → :class:`Observations` (rejections named as for chessboards).
 
     Raises
@@ -265,7 +265,10 @@ def detect_dot_images(paths, target, progress=None, correct: bool = True):
     ImageReadError : no paths, or none readable.
     TargetNotFoundError : the grid was found in none of the readable images.
     """
+    import functools
+
     from sightline.detect.images import detect_each
 
-    return detect_each(paths, target, lambda img: detect_dots(img, target, correct=correct), progress,
-                       f"dot grid {target.cols}x{target.rows} not found in any of the {{n_read}} readable images")
+    return detect_each(paths, target, functools.partial(detect_dots, target=target, correct=correct), progress,
+                       f"dot grid {target.cols}x{target.rows} not found in any of the {{n_read}} readable images",
+                       jobs=jobs)

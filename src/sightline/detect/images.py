@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import contextlib
+import functools
+import multiprocessing
 import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from collections import Counter
 from pathlib import Path
 from typing import Callable, Iterable
@@ -86,7 +89,8 @@ def _names(paths: list[Path]) -> list[str]:
 
 
 def detect_images(paths: Iterable[str | os.PathLike], target: Checkerboard, refine: str = "sightline",
-                  progress: Callable[[int, int, str], None] | None = None, **options) -> Observations:
+                  progress: Callable[[int, int, str], None] | None = None, jobs: int | None = 1,
+                  **options) -> Observations:
     """Detect a chessboard in every image file.
 
     Images that cannot be used are skipped and listed in ``Observations.rejected`` with the
@@ -105,7 +109,11 @@ def detect_images(paths: Iterable[str | os.PathLike], target: Checkerboard, refi
         Sub-pixel method, see :func:`sightline.detect.detect_chessboard`.
     progress : callable(i, n, name), optional
         Called after each image with ``i`` images done out of ``n`` (``1 ≤ i ≤ n``) and the
-        image's name, e.g. to advance a progress bar.
+        image's name, e.g. to advance a progress bar. With ``jobs > 1`` the calls come in the
+        order the images finish (``i`` still counts up).
+    jobs : int or None, default 1
+        Worker processes; ``None`` = the machine's core count. The result is the same as with
+        one (each image is detected on its own; views keep the order of ``paths``).
     **options
         Passed to :func:`detect_chessboard` (``window``, ``finder``).
 
@@ -126,53 +134,99 @@ def detect_images(paths: Iterable[str | os.PathLike], target: Checkerboard, refi
     if getattr(target, "kind", None) == "dots":      # circular dot grids: sightline.detect.dots
         from sightline.detect.dots import detect_dot_images
 
-        return detect_dot_images(paths, target, progress=progress, **options)
+        return detect_dot_images(paths, target, progress=progress, jobs=jobs, **options)
+    if getattr(target, "kind", None) == "charuco":   # ChArUco boards: sightline.detect.charuco
+        from sightline.detect.charuco import detect_charuco_images
+
+        return detect_charuco_images(paths, target, refine=refine, progress=progress, jobs=jobs, **options)
     check_options(target, refine, options.get("window"), options.get("finder", "auto"))
     unknown = set(options) - {"window", "finder"}
     if unknown:
         raise SightlineError(f"unknown detection option(s): {', '.join(sorted(unknown))}")
-    return detect_each(paths, target, lambda img: detect_chessboard(img, target, refine, **options), progress,
-                       f"chessboard with {target.cols}x{target.rows} inner corners not found in any of the "
-                       "{n_read} readable images; check the target spec (inner corners, not squares)")
+    return detect_each(paths, target, functools.partial(detect_chessboard, target=target, refine=refine, **options),
+                       progress, f"chessboard with {target.cols}x{target.rows} inner corners not found in any of the "
+                       "{n_read} readable images; check the target spec (inner corners, not squares)", jobs=jobs)
+
+
+def _detect_file(path: Path, detect_one):
+    """One image: ``(detection or rejection reason, (w, h) or None, whether it was read)``."""
+    try:
+        img = read_gray(path)
+    except ImageReadError as exc:
+        return rejection_reason(path, exc), None, False
+    try:
+        det = detect_one(img)
+    except TargetNotFoundError as exc:
+        msg = str(exc)
+        detail = msg.split("; ", 1)[1] if "; " in msg else ""
+        return REASON_NOT_FOUND + (f" ({detail})" if detail else ""), None, True
+    except SightlineError as exc:
+        return str(exc), None, True
+    return det, (int(img.shape[1]), int(img.shape[0])), True
+
+
+def _worker_init():
+    """Worker processes run one OpenCV thread each (the processes are the parallelism)."""
+    cv2.setNumThreads(1)
+
+
+def resolve_jobs(jobs, n_images: int) -> int:
+    """Worker count for ``n_images``: ``jobs`` (``None`` = core count), at most one per image.
+
+    Raises
+    ------
+    SightlineError
+        ``jobs`` is not a positive whole number or None.
+    """
+    if jobs is None:
+        jobs = os.cpu_count() or 1
+    if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
+        raise SightlineError(f"jobs must be a positive whole number of processes, got {jobs!r}")
+    return int(max(1, min(jobs, n_images)))
 
 
 def detect_each(paths, target, detect_one, progress=None,
-                not_found: str = "target not found in any of the {n_read} readable images") -> Observations:
+                not_found: str = "target not found in any of the {n_read} readable images",
+                jobs: int | None = 1) -> Observations:
     """Run a one-image detector over image files, collecting views and named rejections.
 
     ``detect_one(gray_image)`` returns a detection with ``to_view(name)`` or raises
     :class:`TargetNotFoundError` / :class:`SightlineError` (that image is then rejected with the
     reason). The image size is the most common size among the images where the target was found;
     images of another size are rejected. ``not_found`` is the message when no image has the target
-    (``{n_read}`` is filled in).
+    (``{n_read}`` is filled in). With ``jobs`` > 1 (``None``: the core count) the images are
+    detected in that many processes (``detect_one`` must then pickle: a module-level function or
+    a ``functools.partial`` of one); the result is the same as serial.
     """
     paths = [Path(p) for p in paths]
     if not paths:
         raise ImageReadError("no images given")
     names = _names(paths)
+    n_jobs = resolve_jobs(jobs, len(paths))
+    outcomes: list = [None] * len(paths)
+    if n_jobs == 1:
+        for i, (p, name) in enumerate(zip(paths, names), start=1):
+            outcomes[i - 1] = _detect_file(p, detect_one)
+            if progress is not None:
+                progress(i, len(paths), name)
+    else:
+        ctx = multiprocessing.get_context("forkserver" if "forkserver" in multiprocessing.get_all_start_methods()
+                                          else "spawn")
+        with ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx, initializer=_worker_init) as pool:
+            futures = {pool.submit(_detect_file, p, detect_one): k for k, p in enumerate(paths)}
+            for i, fut in enumerate(as_completed(futures), start=1):
+                k = futures[fut]
+                outcomes[k] = fut.result()
+                if progress is not None:
+                    progress(i, len(paths), names[k])
     results: list[tuple[str, object]] = []  # (name, detection or rejection reason)
     sizes: dict[str, tuple[int, int]] = {}
     n_read = 0
-    for i, (p, name) in enumerate(zip(paths, names), start=1):
-        try:
-            img = read_gray(p)
-        except ImageReadError as exc:
-            results.append((name, rejection_reason(p, exc)))
-        else:
-            n_read += 1
-            try:
-                det = detect_one(img)
-            except TargetNotFoundError as exc:
-                msg = str(exc)
-                detail = msg.split("; ", 1)[1] if "; " in msg else ""
-                results.append((name, REASON_NOT_FOUND + (f" ({detail})" if detail else "")))
-            except SightlineError as exc:
-                results.append((name, str(exc)))
-            else:
-                results.append((name, det))
-                sizes[name] = (int(img.shape[1]), int(img.shape[0]))
-        if progress is not None:
-            progress(i, len(paths), name)
+    for name, (r, size, was_read) in zip(names, outcomes):
+        n_read += was_read
+        results.append((name, r))
+        if size is not None:
+            sizes[name] = size
 
     if not sizes:
         if n_read == 0:
