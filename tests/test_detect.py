@@ -330,13 +330,14 @@ def test_refine_saddle_model_jacobian_matches_central_differences():
     rng = np.random.default_rng(1)
     n, p = 4, 60
     params = np.column_stack([rng.uniform(-0.5, 0.5, (n, 2)), rng.uniform(0, 3, (n, 2)), rng.uniform(-0.03, 0.03, (n, 2)),
-                              rng.uniform(-0.3, 0.3, n), np.full(n, 120.0), np.full(n, 60.0)])
+                              rng.uniform(-0.3, 0.3, n), np.full(n, 120.0), np.full(n, 60.0),
+                              rng.uniform(-0.15, 0.15, (n, 2))])
     X, Y = rng.uniform(-6, 6, (n, p)), rng.uniform(-6, 6, (n, p))
-    _, J = _model(params, X, Y, jac=True)
+    _, J = _model(params, X, Y, jac=True, skew=True)
     for k, name in enumerate(PARAMS):
         dp = np.zeros(len(PARAMS))
         dp[k] = 1e-6
-        num = (_model(params + dp, X, Y, False)[0] - _model(params - dp, X, Y, False)[0]) / 2e-6
+        num = (_model(params + dp, X, Y, False, skew=True)[0] - _model(params - dp, X, Y, False, skew=True)[0]) / 2e-6
         # the erf approximation (1.5e-7) limits the agreement, not the algebra
         assert np.abs(num - J[:, k]).max() <= 1e-4 * np.abs(J[:, k]).max() + 1e-9, name
 

@@ -52,6 +52,9 @@ from sightline.detect.subpixel import refine_opencv, refine_saddle
 REFINE_METHODS = ("sightline", "opencv", "none")
 FINDERS = ("auto", "classic", "sb")
 
+#: the sub-pixel fit's window holds at least this many fitted blur widths (sigma) where the grid allows
+SUPPORT_SIGMAS = 4.0
+
 #: smallest median square size (px) accepted: below it a corner window holds too few pixels
 MIN_SQUARE_PX = 6.0
 
@@ -443,7 +446,10 @@ def detect_chessboard(image, target: Checkerboard, refine: str = "sightline", *,
     window : int, optional
         Half-width of the refinement window (px). Default: for ``"sightline"`` 0.4 × the
         distance to the nearest neighbouring corner, between 2 and 7 px, per corner; for
-        ``"opencv"`` 5 (an 11×11 window).
+        ``"opencv"`` 5 (an 11×11 window). For ``"sightline"`` a window narrower than
+        :data:`SUPPORT_SIGMAS` × the corner's fitted blur is widened to it (up to 0.4 × the
+        distance to the nearest corner): a window that cuts the edge spread sees only the blur's
+        core, and with an asymmetric (off-axis) blur the corner would move with the window.
     finder : {"auto", "classic", "sb"}
         OpenCV finder(s) to try: ``"auto"`` tries ``findChessboardCorners`` then
         ``findChessboardCornersSB``.
@@ -492,6 +498,28 @@ class _GridRejected(Exception):
     """A finder's grid failed one of the checks (message: the reason)."""
 
 
+def _widen_to_blur(gray, start, du, dv, half, cap, fitted, ok, info):
+    """Refit the corners whose window is narrower than :data:`SUPPORT_SIGMAS` × their fitted blur.
+
+    A window that does not hold the whole edge spread sees only the core of the blur; where the
+    lens's blur is asymmetric (off-axis coma: a core displaced inwards, a tail outwards, measured
+    on the shared real sets) the corner then moves with the window. Widening to the blur's
+    support, at most to ``cap`` (0.4 × the distance to the nearest corner), removes that.
+    """
+    half = np.broadcast_to(np.asarray(half, dtype=int), (len(start),))
+    need = np.minimum(np.ceil(SUPPORT_SIGMAS * info["sigma"]).astype(int), cap)
+    grow = np.flatnonzero(ok & (need > half))
+    if grow.size == 0:
+        return fitted, ok, info
+    f2, ok2, info2 = refine_saddle(gray, start[grow], du[grow], dv[grow], half=need[grow])
+    fitted, ok = fitted.copy(), ok.copy()
+    info = {k: v.copy() for k, v in info.items()}
+    fitted[grow], ok[grow] = f2, ok2
+    for k in info:
+        info[k][grow] = info2[k]
+    return fitted, ok, info
+
+
 def _side_not_x(grid_ok: np.ndarray) -> list[str]:
     """Sides of the grid (rows, cols) bool on which more than a third of the corners are not X-junctions."""
     sides = {"first row": grid_ok[0], "last row": grid_ok[-1], "first column": grid_ok[:, 0],
@@ -514,6 +542,7 @@ def _checked_detection(gray, corners, cols, rows, refine, window, found_by) -> C
     du, dv = _edge_directions(grid)
     half = int(window) if (window is not None and refine == "sightline") else auto_half
     fitted, ok, info = refine_saddle(gray, ordered, du, dv, half=half)
+    fitted, ok, info = _widen_to_blur(gray, ordered, du, dv, half, _auto_half(grid, 50), fitted, ok, info)
     corner_like = _corner_like(ok, info)
     n = cols * rows
     if corner_like.sum() < 0.75 * n:

@@ -60,25 +60,53 @@ def _window_offsets(half: int) -> tuple[np.ndarray, np.ndarray]:
     return dx[disc], dy[disc]
 
 
-#: parameter vector of one corner: centre, edge-normal angles, edge curvatures, log blur, offset, contrast
-PARAMS = ("cx", "cy", "phi1", "phi2", "kappa1", "kappa2", "log_s", "a", "b")
+#: parameter vector of one corner: centre, edge-normal angles, edge curvatures, log blur, offset,
+#: contrast, edge-profile skews
+PARAMS = ("cx", "cy", "phi1", "phi2", "kappa1", "kappa2", "log_s", "a", "b", "g1", "g2")
 _NP = len(PARAMS)
-#: indices of the parameters fitted without curvature
+#: indices of the parameters fitted without curvature or skew
 STRAIGHT = np.array([0, 1, 2, 3, 6, 7, 8])
+#: largest edge-profile skew coefficient fitted (|g|; 0.2 is a line-spread skewness of about 1.5)
+MAX_SKEW = 0.2
 
 
-def _model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, jac: bool, curvature: bool = True):
-    """Model intensities (n, p) and optionally the Jacobian (n, 9, p) (n, 7, p without curvature).
+def free_parameters(curvature: bool, skew: bool) -> np.ndarray:
+    """Indices into :data:`PARAMS` of the parameters fitted with these model options."""
+    idx = [0, 1, 2, 3] + ([4, 5] if curvature else []) + [6, 7, 8] + ([9, 10] if skew else [])
+    return np.array(idx)
 
-    ``params`` (n, 9) in the order of :data:`PARAMS`; ``X``, ``Y`` (n, p) pixel coordinates.
+
+def _edge_profile(D: np.ndarray, g, skew: bool):
+    """Edge profile ``E(D)`` in -1..1 and ``dE/dD``, for ``D`` = signed distance / s.
+
+    Without skew ``E = erf(D)`` (a Gaussian line-spread function). With skew ``g`` it is the
+    first Gram–Charlier correction of a skewed line spread, ``E = erf(D) + g exp(-D²)(2D² - 1)``:
+    the line-spread function keeps its centroid and variance and gains a third moment
+    (skewness ``-3 sqrt(2 pi) g``), so the edge position stays the centroid of the blur.
+    Also returns ``exp(-D²)`` (the row of dE/dg is ``exp(-D²)(2D² - 1)``).
+    """
+    e, gauss = _erf_gauss(D)
+    if not skew:
+        return e, _TWO_OVER_SQRT_PI * gauss, gauss
+    D2 = D * D
+    e = e + g * gauss * (2.0 * D2 - 1.0)
+    de = gauss * (_TWO_OVER_SQRT_PI + g * D * (6.0 - 4.0 * D2))
+    return e, de, gauss
+
+
+def _model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, jac: bool, curvature: bool = True,
+           skew: bool = False):
+    """Model intensities (n, p) and optionally the Jacobian (n, k, p).
+
+    ``params`` (n, 11) in the order of :data:`PARAMS`; ``X``, ``Y`` (n, p) pixel coordinates.
     Edge k is the parabola ``u_k + kappa_k v_k² / 2 = 0`` in its own frame (``u_k`` along the
     normal ``(cos phi_k, sin phi_k)``, ``v_k`` along the tangent ``(-sin phi_k, cos phi_k)``):
-    a straight line bent by lens distortion, to second order. With ``curvature=False`` the
-    kappas are taken as 0 and their Jacobian rows are left out (rows then follow
-    :data:`STRAIGHT`). The Jacobian is parameter-major (a contiguous row of p pixels per
-    parameter).
+    a straight line bent by lens distortion, to second order. Its profile across is
+    :func:`_edge_profile` with skew ``g_k``. With ``curvature=False`` the kappas are taken as 0,
+    with ``skew=False`` the skews; the Jacobian has the rows of :func:`free_parameters` only.
+    It is parameter-major (a contiguous row of p pixels per parameter).
     """
-    cx, cy, p1, p2, k1, k2, ls, a, b = (params[:, k:k + 1] for k in range(_NP))
+    cx, cy, p1, p2, k1, k2, ls, a, b, g1, g2 = (params[:, k:k + 1] for k in range(_NP))
     inv_s = np.exp(-ls)
     c1, s1, c2, s2 = np.cos(p1), np.sin(p1), np.cos(p2), np.sin(p2)
     dx = X - cx
@@ -93,16 +121,17 @@ def _model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, jac: bool, curvatur
     else:
         D1 = u1 * inv_s
         D2 = u2 * inv_s
-    e1, g1 = _erf_gauss(D1)
-    e2, g2 = _erf_gauss(D2)
+    e1, de1, g1e = _edge_profile(D1, g1, skew)
+    e2, de2, g2e = _edge_profile(D2, g2, skew)
     e12 = e1 * e2
     m = a + b * e12
     if not jac:
         return m, None
-    k = _TWO_OVER_SQRT_PI * b * inv_s
-    h1 = (k * g1) * e2  # dm / d(signed distance to edge 1)
-    h2 = (k * g2) * e1
-    J = np.empty((X.shape[0], _NP if curvature else len(STRAIGHT), X.shape[1]))
+    k = b * inv_s
+    h1 = (k * de1) * e2  # dm / d(signed distance to edge 1)
+    h2 = (k * de2) * e1
+    free = free_parameters(curvature, skew)
+    J = np.empty((X.shape[0], len(free), X.shape[1]))
     if curvature:
         kv1 = k1 * v1
         kv2 = k2 * v2
@@ -112,14 +141,19 @@ def _model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, jac: bool, curvatur
         J[:, 3] = h2 * (v2 - kv2 * u2)
         J[:, 4] = (0.5 * h1) * v1 * v1
         J[:, 5] = (0.5 * h2) * v2 * v2
+        j = 6
     else:
         J[:, 0] = -(h1 * c1 + h2 * c2)
         J[:, 1] = -(h1 * s1 + h2 * s2)
         J[:, 2] = h1 * (c1 * dy - s1 * dx)
         J[:, 3] = h2 * (c2 * dy - s2 * dx)
-    J[:, -3] = -(h1 * D1 + h2 * D2) / inv_s  # d / d log s
-    J[:, -2] = 1.0
-    J[:, -1] = e12
+        j = 4
+    J[:, j] = -(h1 * D1 + h2 * D2) / inv_s  # d / d log s
+    J[:, j + 1] = 1.0
+    J[:, j + 2] = e12
+    if skew:
+        J[:, j + 3] = b * e2 * g1e * (2.0 * D1 * D1 - 1.0)
+        J[:, j + 4] = b * e1 * g2e * (2.0 * D2 * D2 - 1.0)
     return m, J
 
 
@@ -189,15 +223,16 @@ def _solve(A: np.ndarray, g: np.ndarray) -> np.ndarray:
 def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free):
     """Batched Levenberg–Marquardt on the corner model, within box bounds ``lo``, ``hi`` (n, 9).
 
-    Only the parameters indexed by ``free`` move: all (:data:`PARAMS`) or :data:`STRAIGHT`. Every corner has its own damping and stops on
+    Only the parameters indexed by ``free`` (:func:`free_parameters`) move. Every corner has its own damping and stops on
     its own (centre step below ``tol`` px); only the corners still active are evaluated. Steps
     are clipped to the bounds (which keep the centre near its start and blur and curvature in a
     sane range, so that a neighbourhood that is no corner cannot run off to overflow). Returns
     params (n, 9) and the weighted cost (n,).
     """
     params = params.copy()
-    curv = len(free) == _NP
-    m, J = _model(params, X, Y, jac=True, curvature=curv)
+    curv = 4 in free
+    skew = 9 in free
+    m, J = _model(params, X, Y, jac=True, curvature=curv, skew=skew)
     r = vals - m
     cost = np.einsum("np,np->n", wts, r * r)
     lam = np.full(len(params), 1e-3)
@@ -214,7 +249,7 @@ def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free):
         trial[:, free] += _solve(A, g)
         trial = np.clip(trial, lo[act], hi[act])
         step = trial - params[act]
-        m_t, J_t = _model(trial, X[act], Y[act], jac=True, curvature=curv)
+        m_t, J_t = _model(trial, X[act], Y[act], jac=True, curvature=curv, skew=skew)
         r_t = vals[act] - m_t
         cost_t = np.einsum("np,np->n", wts[act], r_t * r_t)
         better = cost_t <= cost[act]
@@ -232,7 +267,7 @@ def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free):
 
 
 def refine_saddle(image, corners, dir_u, dir_v, half=7, iterations=30, passes=4, sigma0=1.0,
-                  tol=1e-4, recentre_tol=0.25, curvature=False):
+                  tol=1e-4, recentre_tol=0.25, curvature=False, skew=False):
     """Refine chessboard corners by fitting the blurred X-junction model (module docstring).
 
     Parameters
@@ -264,6 +299,9 @@ def refine_saddle(image, corners, dir_u, dir_v, half=7, iterations=30, passes=4,
         k1 = -0.25, blur 2 px) it halves the small radial pull of a bent edge on the straight-edge
         model (mean radial error -0.0031 → -0.0016 px) but raises the RMS error by ~60 %
         (0.009 → 0.015 px), because the bends soak up sampling error.
+    skew : bool
+        Also fit a skew of each edge's profile (:func:`_edge_profile`): a blur whose line-spread
+        function is asymmetric, as off-axis lens aberrations (coma) make it.
 
     Returns
     -------
@@ -275,14 +313,15 @@ def refine_saddle(image, corners, dir_u, dir_v, half=7, iterations=30, passes=4,
     info : dict of ndarray (n,)
         ``contrast`` (|b|, image units: half the black-white difference), ``sigma`` (fitted
         Gaussian edge width, px), ``rms`` (residual RMS, image units), ``radius`` (window radius
-        used, px).
+        used, px); ``params`` (n, 9): the fitted model parameters in the order of :data:`PARAMS`.
     """
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         return _refine_saddle(np.asarray(image, dtype=np.float64), corners, dir_u, dir_v, half, iterations,
-                              passes, sigma0, tol, recentre_tol, curvature)
+                              passes, sigma0, tol, recentre_tol, curvature, skew)
 
 
-def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0, tol, recentre_tol, curvature):
+def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0, tol, recentre_tol, curvature,
+                   skew):
     """:func:`refine_saddle` without the floating-point error state."""
     c0 = np.asarray(corners, dtype=np.float64).reshape(-1, 2)
     n = len(c0)
@@ -296,10 +335,11 @@ def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0,
     lo[:, :2] = c0 - halves[:, None]
     hi[:, :2] = c0 + halves[:, None]
     lo[:, 4:6], hi[:, 4:6] = -MAX_CURVATURE, MAX_CURVATURE
+    lo[:, 9:11], hi[:, 9:11] = -MAX_SKEW, MAX_SKEW
     lo[:, 6] = np.log(np.sqrt(2.0) * 0.1)
     hi[:, 6] = np.log(np.sqrt(2.0) * np.maximum(halves, 1))
     params[:, 6] = np.clip(params[:, 6], lo[:, 6], hi[:, 6])
-    free = np.arange(_NP) if curvature else STRAIGHT
+    free = free_parameters(curvature, skew)
     params, cost = _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free)
     window_centre = c0.copy()
     # re-centre: corners that moved get a window centred on their new estimate and another fit
@@ -318,7 +358,6 @@ def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0,
         params[moved], cost[moved] = _lm(params[moved], Xm, Ym, vm, wm, iterations, tol, lo[moved], hi[moved],
                                          free)
     refined = params[:, :2].copy()
-    refined = params[:, :2].copy()
     sigma = np.exp(params[:, 6]) / np.sqrt(2.0)
     npix = np.maximum(wts.sum(axis=1), 1.0)
     rms = np.sqrt(cost / npix)
@@ -331,7 +370,7 @@ def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0,
         & (contrast > 1e-6 * (np.abs(params[:, 7]) + 1e-12))
     )
     refined[~ok] = c0[~ok]
-    return refined, ok, {"contrast": contrast, "sigma": sigma, "rms": rms, "radius": radius}
+    return refined, ok, {"contrast": contrast, "sigma": sigma, "rms": rms, "radius": radius, "params": params}
 
 
 def refine_opencv(image, corners, half=5, max_iter=30, eps=1e-3):
