@@ -53,7 +53,7 @@ REFINE_METHODS = ("sightline", "opencv", "none")
 FINDERS = ("auto", "classic", "sb")
 
 #: the sub-pixel fit's window holds at least this many fitted blur widths (sigma) where the grid allows
-SUPPORT_SIGMAS = 4.0
+SUPPORT_SIGMAS = 5.0
 
 #: smallest median square size (px) accepted: below it a corner window holds too few pixels
 MIN_SQUARE_PX = 6.0
@@ -499,24 +499,28 @@ class _GridRejected(Exception):
 
 
 def _widen_to_blur(gray, start, du, dv, half, cap, fitted, ok, info):
-    """Refit the corners whose window is narrower than :data:`SUPPORT_SIGMAS` × their fitted blur.
+    """Refit the corners whose window is narrower than :data:`SUPPORT_SIGMAS` × the fitted blur.
 
     A window that does not hold the whole edge spread sees only the core of the blur; where the
     lens's blur is asymmetric (off-axis coma: a core displaced inwards, a tail outwards, measured
     on the shared real sets) the corner then moves with the window. Widening to the blur's
     support, at most to ``cap`` (0.4 × the distance to the nearest corner), removes that.
     """
-    half = np.broadcast_to(np.asarray(half, dtype=int), (len(start),))
-    need = np.minimum(np.ceil(SUPPORT_SIGMAS * info["sigma"]).astype(int), cap)
-    grow = np.flatnonzero(ok & (need > half))
-    if grow.size == 0:
-        return fitted, ok, info
-    f2, ok2, info2 = refine_saddle(gray, start[grow], du[grow], dv[grow], half=need[grow])
-    fitted, ok = fitted.copy(), ok.copy()
-    info = {k: v.copy() for k, v in info.items()}
-    fitted[grow], ok[grow] = f2, ok2
-    for k in info:
-        info[k][grow] = info2[k]
+    half = np.array(np.broadcast_to(np.asarray(half, dtype=int), (len(start),)))
+    for _ in range(2):    # a narrow window underestimates the blur: a second round widens further
+        # the image's blur (median over the board: per corner it is noisy) sets one support for all
+        sigma = float(np.median(info["sigma"][ok])) if ok.any() else 0.0
+        need = np.minimum(int(np.ceil(SUPPORT_SIGMAS * sigma)), cap)
+        grow = np.flatnonzero(ok & (need > half))
+        if grow.size == 0:
+            break
+        f2, ok2, info2 = refine_saddle(gray, start[grow], du[grow], dv[grow], half=need[grow])
+        fitted, ok = fitted.copy(), ok.copy()
+        info = {k: v.copy() for k, v in info.items()}
+        fitted[grow], ok[grow] = f2, ok2
+        for k in info:
+            info[k][grow] = info2[k]
+        half[grow] = need[grow]
     return fitted, ok, info
 
 

@@ -178,6 +178,9 @@ def render_coverage(model, rvec, tvec, target, *, supersample: int = 4, backgrou
     -------
     (H, W) float64 in [0, 1] (or ``background``).
     """
+    from sightline.synth.board_texture import renderable
+
+    target = renderable(target)                      # ChArUco boards: OpenCV's board image as texture
     offsets = sample_offsets(supersample, sampling)
     R, t = _pose(rvec, tvec)
     w, h = model.image_size

@@ -68,8 +68,14 @@ def parse_target(spec: str):
 
         return parse_concentric(spec, rest)
     # --- end concentric ---
+    # --- charuco (chessboard with ArUco markers; sightline.targets.charuco) ---
+    if kind == "charuco":
+        from sightline.targets.charuco import parse_charuco
+
+        return parse_charuco(spec, rest, parse_length, _grid)
+    # --- end charuco ---
     raise TargetSpecError(f"unknown target kind {kind!r} in {spec!r}; known: checkerboard, dots, linegrid, "
-                          "concentric")
+                          "concentric, charuco")
 
 
 def target_from_dict(d: dict):
@@ -81,6 +87,10 @@ def target_from_dict(d: dict):
         if kind == "dots":
             return DotGrid(int(d["cols"]), int(d["rows"]), float(d["pitch"]),
                            float(d["diameter"]) if d.get("diameter") is not None else None, d.get("unit", "mm"))
+        if kind == "charuco":
+            from sightline.targets.charuco import charuco_from_dict
+
+            return charuco_from_dict(d)
         if kind == "concentric":
             from sightline.targets.concentric import ConcentricTarget
 
