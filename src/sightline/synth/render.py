@@ -214,7 +214,7 @@ def render_coverage(model, rvec, tvec, target, *, supersample: int = 4, backgrou
 
 def render_target(model, rvec, tvec, target, *, supersample: int = 4, blur: float = 0.0, noise: float = 0.0,
                   gradient: float = 0.0, black: float = 0.1, white: float = 0.9, seed=None,
-                  dtype=np.uint8, background: float = 1.0, sampling: str = "rotated") -> np.ndarray:
+                  dtype=np.uint8, background: float = 1.0, sampling: str = "rotated", coma: float = 0.0) -> np.ndarray:
     """Render a planar target as a camera image.
 
     Parameters
@@ -247,6 +247,9 @@ def render_target(model, rvec, tvec, target, *, supersample: int = 4, blur: floa
     sampling : str
         Sub-sample pattern, ``"rotated"`` (default, 1/s² px edge quantization) or ``"regular"``
         (the plain s × s grid); see :func:`sample_offsets`.
+    coma : float
+        Off-axis asymmetric lens spread (:func:`sightline.synth.psf.apply_coma`): inward shift
+        (px) of the PSF core at the image corner, centroid kept on the true point; 0: none.
 
     Returns
     -------
@@ -268,6 +271,10 @@ def render_target(model, rvec, tvec, target, *, supersample: int = 4, blur: floa
         proj = vv[:, None] * dv + uu[None, :] * du
         span = abs(du) * (w - 1) + abs(dv) * (h - 1)
         img *= 1.0 + gradient * proj / max(span, 1e-12)
+    if coma:
+        from sightline.synth.psf import apply_coma
+
+        img = apply_coma(img, coma)
     return sensor_response(img, blur=blur, noise=noise, rng=rng, dtype=dtype)
 
 

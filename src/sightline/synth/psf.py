@@ -1,0 +1,67 @@
+"""Lens blur that is not a centred Gaussian: an off-axis, radially asymmetric spread (coma-like).
+
+Measured on the shared real sets (docs/benchmarks.md, "Real images"): on the OpenCV stereo
+images the line-spread function of edges facing the image centre is symmetric near the centre
+but, 200–300 px out, has its core displaced inwards and a tail outwards (skewness +0.22 ± 0.03,
+width 1.18 → 1.41 px). :func:`apply_coma` gives a render that spread, with the centroid of the
+spread left on the geometric image point (so the renderer's truth stays the centroid):
+
+    PSF(x) = (1 - w) δ(x + d_core û) + w G_tail(x - d_tail û),   (1 - w) d_core = w d_tail
+
+``û`` is the outward radial unit vector from the image centre and ``d_core`` grows linearly
+with the distance from it, reaching ``coma`` px at the image corner. The Gaussian core blur of
+:func:`sightline.synth.render.sensor_response` is applied on top.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from sightline.errors import SightlineError
+
+#: fraction of the light in the tail and the tail's own Gaussian spread (px)
+TAIL_WEIGHT = 0.3
+TAIL_SIGMA = 1.2
+
+
+def apply_coma(img: np.ndarray, coma: float, tail_weight: float = TAIL_WEIGHT,
+               tail_sigma: float = TAIL_SIGMA) -> np.ndarray:
+    """Spread an ideal (float) image by the field-dependent asymmetric PSF of the module docstring.
+
+    Parameters
+    ----------
+    img : ndarray (H, W) float
+        Ideal image (before the sensor's Gaussian blur and noise).
+    coma : float
+        Inward displacement (px) of the PSF core at the image corner; 0 returns ``img``.
+    tail_weight : float
+        Fraction of the light in the outward tail (0 < w < 1).
+    tail_sigma : float
+        Gaussian spread (px) of the tail.
+
+    Returns
+    -------
+    ndarray (H, W) float64
+    """
+    if not (np.isfinite(coma) and coma >= 0):
+        raise SightlineError(f"coma must be a finite number ≥ 0 (px), got {coma!r}")
+    if not 0 < tail_weight < 1:
+        raise SightlineError(f"tail_weight must be between 0 and 1, got {tail_weight!r}")
+    img = np.asarray(img, np.float64)
+    if coma == 0:
+        return img
+    h, w = img.shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float64)
+    cx, cy = (w - 1) / 2, (h - 1) / 2
+    rx, ry = xx - cx, yy - cy
+    scale = coma / np.hypot(cx, cy)               # d_core / r
+    d_tail = (1 - tail_weight) / tail_weight      # d_tail / d_core
+    # a PSF displaced by +d at x: out(x) = in(x - d); core displaced inwards (-), tail outwards (+)
+    core = cv2.remap(img.astype(np.float32), (xx + scale * rx).astype(np.float32),
+                     (yy + scale * ry).astype(np.float32), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    k = 2 * int(np.ceil(4 * tail_sigma)) + 1
+    wide = cv2.GaussianBlur(img, (k, k), tail_sigma, borderType=cv2.BORDER_REFLECT).astype(np.float32)
+    tail = cv2.remap(wide, (xx - d_tail * scale * rx).astype(np.float32), (yy - d_tail * scale * ry).astype(np.float32),
+                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    return (1 - tail_weight) * core.astype(np.float64) + tail_weight * tail.astype(np.float64)
