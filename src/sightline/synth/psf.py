@@ -57,11 +57,14 @@ def apply_coma(img: np.ndarray, coma: float, tail_weight: float = TAIL_WEIGHT,
     rx, ry = xx - cx, yy - cy
     scale = coma / np.hypot(cx, cy)               # d_core / r
     d_tail = (1 - tail_weight) / tail_weight      # d_tail / d_core
-    # a PSF displaced by +d at x: out(x) = in(x - d); core displaced inwards (-), tail outwards (+)
-    core = cv2.remap(img.astype(np.float32), (xx + scale * rx).astype(np.float32),
-                     (yy + scale * ry).astype(np.float32), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    # a source point p (relative to the centre) lands at p (1 + a) for a radial displacement a·p:
+    # out(x) = in(x / (1 + a)); core displaced inwards (a = -scale), tail outwards
+    def radial(src, a):
+        return cv2.remap(src, (cx + rx / (1 + a)).astype(np.float32), (cy + ry / (1 + a)).astype(np.float32),
+                         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+
+    core = radial(img.astype(np.float32), -scale)
     k = 2 * int(np.ceil(4 * tail_sigma)) + 1
     wide = cv2.GaussianBlur(img, (k, k), tail_sigma, borderType=cv2.BORDER_REFLECT).astype(np.float32)
-    tail = cv2.remap(wide, (xx - d_tail * scale * rx).astype(np.float32), (yy - d_tail * scale * ry).astype(np.float32),
-                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    tail = radial(wide, d_tail * scale)
     return (1 - tail_weight) * core.astype(np.float64) + tail_weight * tail.astype(np.float64)

@@ -1,0 +1,106 @@
+"""The real-image corner bias (issue 12): an off-axis asymmetric lens spread, reproduced by the
+renderer (``render_target(coma=...)``) and measured on the shared real images.
+
+On the real OpenCV stereo images, and on renders with the same coma, both sub-pixel methods sit
+inwards of the blur's centroid, cornerSubPix about twice as far as ours, and a window too narrow
+for the blur's tail moves the corner. The default fit widens its window to the blur's support
+(``chessboard.SUPPORT_SIGMAS``), which makes it window-invariant.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from sightline.calibrate import calibrate_camera
+from sightline.detect import detect_chessboard
+from sightline.detect.chessboard import _edge_directions
+from sightline.detect.subpixel import refine_opencv, refine_saddle
+from sightline.errors import SightlineError
+from sightline.models import CameraModel
+from sightline.observations import Observations
+from sightline.synth import random_views, render_target, true_pixels
+from sightline.synth.psf import apply_coma
+from sightline.targets import Checkerboard
+
+DATA = Path(__file__).parents[1] / ".." / "shared" / "data" / "opencv-stereo-chessboard"
+LEFT = sorted(DATA.glob("left*.jpg"))
+needs_real = pytest.mark.skipif(len(LEFT) != 13, reason=f"real stereo chessboard images not found in {DATA}")
+
+CAMERA = CameraModel.create("opencv5", (640, 480), fx=533.0, fy=533.0, cx=320.0, cy=240.0, k1=-0.29, k2=0.1)
+BOARD = Checkerboard(9, 6, 30.0)
+CENTRE = np.array([319.5, 239.5])
+
+
+def _radial(err, px):
+    u = px - CENTRE
+    r = np.linalg.norm(u, axis=1)
+    return np.sum(err * u / r[:, None], axis=1), r
+
+
+@pytest.fixture(scope="module")
+def coma_views():
+    """Four renders with 0.6 px of coma at the image corner (the magnitude that matches the real set)."""
+    out = []
+    for k, (rvec, tvec) in enumerate(random_views(CAMERA, BOARD, 4, seed=5, fill=(0.6, 0.8), margin=10.0)):
+        img = render_target(CAMERA, rvec, tvec, BOARD, supersample=6, blur=0.8, noise=1.0, seed=k, coma=0.6)
+        out.append((img, *true_pixels(CAMERA, rvec, tvec, BOARD)))
+    return out
+
+
+def test_apply_coma_keeps_the_centroid_and_rejects_bad_values():
+    img = np.zeros((101, 141))
+    img[90, 130] = 1.0                                   # a point far off-axis
+    out = apply_coma(img, 0.8)
+    yy, xx = np.mgrid[0:101, 0:141]
+    c = np.array([(out * xx).sum(), (out * yy).sum()]) / out.sum()
+    np.testing.assert_allclose(c, [130, 90], atol=0.03)
+    peak = np.unravel_index(np.argmax(out), out.shape)
+    assert peak[1] < 130 or peak[0] < 90                # the core sits inwards
+    assert apply_coma(img, 0.0) is not None and np.array_equal(apply_coma(img, 0.0), img)
+    with pytest.raises(SightlineError):
+        apply_coma(img, -1.0)
+
+
+def test_renderer_reproduces_the_real_effect_and_the_default_fit_is_window_invariant(coma_views):
+    far, shift_raw, shift_default, ours, cv = [], [], [], [], []
+    for img, ids, px in coma_views:
+        grid = detect_chessboard(img, BOARD, refine="none").pixels
+        du, dv = _edge_directions(grid.reshape(6, 9, 2))
+        raw3 = refine_saddle(img, grid, du, dv, half=3)[0]
+        raw10 = refine_saddle(img, grid, du, dv, half=10)[0]
+        d3 = detect_chessboard(img, BOARD, window=3).pixels
+        d10 = detect_chessboard(img, BOARD, window=10).pixels
+        r_raw, r = _radial(raw3 - raw10, px)
+        shift_raw.append(r_raw)
+        shift_default.append(_radial(d3 - d10, px)[0])
+        ours.append(_radial(detect_chessboard(img, BOARD).pixels - px, px)[0])
+        cv.append(_radial(refine_opencv(img, grid, half=7) - px, px)[0])
+        far.append(r > 200)
+    far = np.concatenate(far)
+    raw, default = np.concatenate(shift_raw)[far].mean(), np.concatenate(shift_default)[far].mean()
+    ours, cv = np.concatenate(ours)[far].mean(), np.concatenate(cv)[far].mean()
+    assert raw < -0.02                # the effect: a 3 px window sees only the core, inwards
+    assert abs(default) < 0.4 * abs(raw) and abs(default) < 0.01
+    assert cv < ours < 0              # both inwards of the centroid, cornerSubPix about twice as far
+    assert abs(cv) > 1.5 * abs(ours)
+
+
+@needs_real
+def test_real_left_images_default_fit_is_window_invariant_and_near_cornersubpix():
+    imgs = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in LEFT]
+
+    def calib(refine, window):
+        views = [detect_chessboard(g, BOARD, refine, window=window).to_view(p.name) for g, p in zip(imgs, LEFT)]
+        return calibrate_camera(Observations(BOARD, (640, 480), tuple(views)), "opencv5", fix=("k3",))
+
+    cals = [calib("sightline", w) for w in (3, 5, 10)]
+    ref = calib("opencv", 7)
+    for k in ("k1", "cx", "cy"):
+        vals = [c.model.get(k) for c in cals]
+        sigma = cals[-1].std[k]
+        assert max(vals) - min(vals) < 0.5 * sigma, (k, vals, sigma)
+        assert abs(cals[-1].model.get(k) - ref.model.get(k)) < 1.0 * sigma, k
