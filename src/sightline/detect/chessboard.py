@@ -2,11 +2,15 @@
 
 Four steps:
 
-1. **Find** the board with OpenCV: ``cv2.findChessboardCorners`` (adaptive threshold + image
-   normalisation; about 2–4 ms on a 640×480 image) and, only if that fails, the slower but
-   differently-robust ``cv2.findChessboardCornersSB`` (default flags, then with
-   ``CALIB_CB_NORMALIZE_IMAGE``). OpenCV only reports whole boards; when it finds part of one,
-   the ids of that part are ambiguous and the image is rejected.
+1. **Find** the board with OpenCV, a chain of finders (``finder="auto"``): ``cv2.findChessboardCorners``
+   (adaptive threshold + image normalisation; about 2–4 ms on a 640×480 image), then the
+   slower but differently-robust ``cv2.findChessboardCornersSB`` with the flag sets of
+   :data:`SB_CHAIN` (default, ``NORMALIZE_IMAGE``, ``+ACCURACY``, ``+EXHAUSTIVE``). A finder's
+   grid that fails the checks of step 3 falls through to the next finder; every rejection
+   reason is kept (``ChessboardDetection.finder_rejections``, and all of them in the error
+   when none passes). ``finder="classic"`` / ``"sb"`` run only that part of the chain.
+   OpenCV only reports whole boards; when it finds part of one, the ids of that part are
+   ambiguous and the finder's result is rejected.
 2. **Order** the corners so that ``id = row * cols + col`` matches
    :class:`sightline.targets.Checkerboard`: ``cols`` along the target's first dimension
    (OpenCV's ``patternSize = (cols, rows)``), and the target → image map orientation-preserving
@@ -24,7 +28,8 @@ Four steps:
    larger board, skips a row of squares or runs a row off the board. We reject the image when
    the grid is irregular (step length ratio > 1.6 or a turn > 25° between consecutive steps),
    when its squares are under 6 px (median), when fewer than 3/4 of its corners fit as
-   X-junctions, when more than 10 % of its cells are
+   X-junctions or more than a third of one border row/column do not (a grid run along the
+   board's printed border: the spec is bigger than the board), when more than 10 % of its cells are
    not single squares of alternating colour, or when X-junctions continue beyond a side (the
    pattern sits inside a larger board; the true border has none).
 4. **Refine** (``refine=``): ``"sightline"`` (default) fits a blurred X-junction model to every
