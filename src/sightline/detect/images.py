@@ -210,8 +210,9 @@ def detect_each(paths, target, detect_one, progress=None,
             if progress is not None:
                 progress(i, len(paths), name)
     else:
-        ctx = multiprocessing.get_context("forkserver" if "forkserver" in multiprocessing.get_all_start_methods()
-                                          else "spawn")
+        # fork where there is one: workers start in milliseconds and need no importable __main__
+        # (a script run from stdin or without a main guard still works); spawn elsewhere
+        ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
         with ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx, initializer=_worker_init) as pool:
             futures = {pool.submit(_detect_file, p, detect_one): k for k, p in enumerate(paths)}
             for i, fut in enumerate(as_completed(futures), start=1):
