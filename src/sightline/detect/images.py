@@ -135,6 +135,10 @@ def detect_images(paths: Iterable[str | os.PathLike], target: Checkerboard, refi
         from sightline.detect.dots import detect_dot_images
 
         return detect_dot_images(paths, target, progress=progress, jobs=jobs, **options)
+    if getattr(target, "kind", None) == "circlegrid":   # OpenCV circle grids: sightline.detect.circlegrid
+        from sightline.detect.circlegrid import detect_circle_grid_images
+
+        return detect_circle_grid_images(paths, target, progress=progress, jobs=jobs, **options)
     if getattr(target, "kind", None) == "charuco":   # ChArUco boards: sightline.detect.charuco
         from sightline.detect.charuco import detect_charuco_images
 

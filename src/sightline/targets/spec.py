@@ -74,8 +74,14 @@ def parse_target(spec: str):
 
         return parse_charuco(spec, rest, parse_length, _grid)
     # --- end charuco ---
+    # --- circle grids (OpenCV's findCirclesGrid layouts; sightline.targets.circlegrid) ---
+    if kind in ("circles", "acircles"):
+        from sightline.targets.circlegrid import parse_circle_grid
+
+        return parse_circle_grid(spec, kind, rest, parse_length, _grid)
+    # --- end circle grids ---
     raise TargetSpecError(f"unknown target kind {kind!r} in {spec!r}; known: checkerboard, dots, linegrid, "
-                          "concentric, charuco")
+                          "concentric, charuco, circles, acircles")
 
 
 def target_from_dict(d: dict):
@@ -91,6 +97,10 @@ def target_from_dict(d: dict):
             from sightline.targets.charuco import charuco_from_dict
 
             return charuco_from_dict(d)
+        if kind == "circlegrid":
+            from sightline.targets.circlegrid import circle_grid_from_dict
+
+            return circle_grid_from_dict(d)
         if kind == "concentric":
             from sightline.targets.concentric import ConcentricTarget
 
