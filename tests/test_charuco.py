@@ -71,7 +71,7 @@ def test_occluded_views_give_right_ids_and_beat_cornersubpix():
     for img, ids, px, vis in _occluded_views():
         truth = dict(zip(ids.tolist(), px))
         det = detect_charuco(img, BOARD)
-        cv = detect_charuco(img, BOARD, refine="opencv")
+        cv = detect_charuco(img, BOARD, refine="opencv", window=4)   # cornerSubPix's best window here (3-5)
         e = det.pixels - np.array([truth[i] for i in det.ids])
         assert np.abs(e).max() < 0.5, "a wrong id (or a corner far off)"
         found += np.isin(vis, det.ids).sum()
