@@ -103,10 +103,12 @@ def detect_images(paths: Iterable[str | os.PathLike], target: Checkerboard, refi
     ----------
     paths : iterable of path-like
         Image files (anything OpenCV decodes; read as grey, 8 or 16 bit).
-    target : Checkerboard
-        The board.
+    target : Checkerboard, Charuco, CircleGrid or DotGrid
+        The board; ChArUco boards go to :func:`sightline.detect.charuco.detect_charuco`, OpenCV
+        circle grids to :func:`sightline.detect.circlegrid.detect_circle_grid`, dot grids to
+        :mod:`sightline.detect.dots`.
     refine : {"sightline", "opencv", "none"}
-        Sub-pixel method, see :func:`sightline.detect.detect_chessboard`.
+        Sub-pixel method, see :func:`sightline.detect.detect_chessboard` (chessboards, ChArUco).
     progress : callable(i, n, name), optional
         Called after each image with ``i`` images done out of ``n`` (``1 ≤ i ≤ n``) and the
         image's name, e.g. to advance a progress bar. With ``jobs > 1`` the calls come in the
@@ -214,9 +216,11 @@ def detect_each(paths, target, detect_one, progress=None,
             if progress is not None:
                 progress(i, len(paths), name)
     else:
-        # fork where there is one: workers start in milliseconds and need no importable __main__
-        # (a script run from stdin or without a main guard still works); spawn elsewhere
-        ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+        # spawn, not fork: a forked child inherits OpenCV's thread pool mid-use and can deadlock
+        # in it (seen: cv2.setNumThreads hanging in pthread_cond_destroy). Spawned workers import
+        # the caller's main module (``python -m`` and console scripts are fine; a script needs
+        # the usual ``if __name__ == "__main__"`` guard)
+        ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx, initializer=_worker_init) as pool:
             futures = {pool.submit(_detect_file, p, detect_one): k for k, p in enumerate(paths)}
             for i, fut in enumerate(as_completed(futures), start=1):
