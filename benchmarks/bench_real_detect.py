@@ -10,6 +10,7 @@ JPEG) and the procam-graycode white-lit views (``capture_*/graycode_40.png``, 9�
     ours (default) from cornerSubPix (half 7) in std.
 (c) Time per image: ``detect_chessboard`` (default) vs ``findChessboardCornersSB`` +
     ``cornerSubPix`` (11×11) on the same images in the same run (medians of 3 repeats).
+(e) Line-spread functions of the real edges facing the image centre, per radius (:func:`lsf_study`).
 (d) Coma renders (``render_target(coma=0.6)``, the magnitude that reproduces (b)'s left-set
     difference): mean radial error at > 200 px from the centre for our fit (windows 3, 10,
     default) and cornerSubPix.
@@ -97,6 +98,57 @@ def study_set(name: str) -> dict:
             "timing": timing}
 
 
+def lsf_study(name: str = "left") -> list[dict]:
+    """Line-spread function of the real edges whose normal is within 37° of the radial direction.
+
+    For every corner (our fit), each edge is sampled across (±6 px, 0.25 px steps, bilinear)
+    at 4 … 0.45 × spacing px along it on both sides of the corner, differentiated, oriented so
+    that + points away from the image centre and averaged per edge; reported per radius bin:
+    the mean LSF centroid offset from our edge, its width (std) and skewness (+ = tail outwards).
+    """
+    files_fn, target = SETS[name]
+    u = np.arange(-6, 6.01, 0.25)
+    rows = []
+    for p in files_fn():
+        g = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE).astype(np.float32)
+        h, w = g.shape
+        centre = np.array([(w - 1) / 2, (h - 1) / 2])
+        grid = detect_chessboard(g.astype(np.uint8), target, refine="none").pixels
+        du, dv = _edge_directions(grid.reshape(target.rows, target.cols, 2))
+        spacing = float(np.median(np.linalg.norm(np.diff(grid.reshape(target.rows, target.cols, 2), axis=1), axis=-1)))
+        fit, ok, info = refine_saddle(g, grid, du, dv, half=7)
+        for k in np.flatnonzero(ok):
+            rv = fit[k] - centre
+            rad = float(np.linalg.norm(rv))
+            ur = rv / max(rad, 1e-9)
+            for phi in info["params"][k, 2:4]:
+                n = np.array([np.cos(phi), np.sin(phi)])
+                if abs(n @ ur) < 0.8:
+                    continue
+                n = n if n @ ur > 0 else -n
+                t = np.array([-n[1], n[0]])
+                prof = []
+                for v in np.r_[-np.arange(4, 0.45 * spacing, 1.0), np.arange(4, 0.45 * spacing, 1.0)]:
+                    pts = fit[k] + v * t + u[:, None] * n
+                    val = cv2.remap(g, pts[:, 0].astype(np.float32)[None], pts[:, 1].astype(np.float32)[None],
+                                    cv2.INTER_LINEAR)[0]
+                    prof.append(np.gradient(val * np.sign(val[-4:].mean() - val[:4].mean()), u))
+                lsf = np.clip(np.mean(prof, axis=0), 0, None)
+                m0 = lsf.sum()
+                mu = (lsf * u).sum() / m0
+                var = (lsf * (u - mu) ** 2).sum() / m0
+                rows.append((rad, mu, np.sqrt(var), (lsf * (u - mu) ** 3).sum() / m0 / var ** 1.5))
+    a = np.array(rows)
+    out = []
+    for lo, hi in ((0, 100), (100, 200), (200, 300), (300, 450), (450, 900)):
+        m = (a[:, 0] >= lo) & (a[:, 0] < hi)
+        if m.sum():
+            out.append({"r": [lo, hi], "n": int(m.sum()), "centroid_px": float(a[m, 1].mean()),
+                        "width_px": float(a[m, 2].mean()), "skew": float(a[m, 3].mean()),
+                        "skew_err": float(a[m, 3].std() / np.sqrt(m.sum()))})
+    return out
+
+
 def coma_study(coma: float = 0.6, n_views: int = 6) -> dict:
     cam = CameraModel.create("opencv5", (640, 480), fx=533.0, fy=533.0, cx=320.0, cy=240.0, k1=-0.29, k2=0.1)
     target = Checkerboard(9, 6, 30.0)
@@ -146,6 +198,12 @@ def main(argv=None):
         t = res["timing"]
         print(f"  time/image: sightline {t['sightline_ms']:.1f} ms, SB+cornerSubPix {t['sb_cornersubpix_ms']:.1f} ms, "
               f"ratio {t['ratio']:.2f}")
+    for name in ("left", "procam"):
+        out[f"lsf_{name}"] = lsf_study(name)
+        print(f"\n== line-spread function of radial edges, {name}")
+        for b in out[f"lsf_{name}"]:
+            print(f"  r {b['r'][0]}-{b['r'][1]} px: n {b['n']}, centroid {b['centroid_px']:+.3f} px, width "
+                  f"{b['width_px']:.3f} px, skew {b['skew']:+.3f} ± {b['skew_err']:.3f}")
     print("\n== coma renders (0.6 px at the corner): mean radial error beyond 200 px, rms")
     out["coma"] = coma_study()
     for name, v in out["coma"].items():
