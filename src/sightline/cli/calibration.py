@@ -13,12 +13,19 @@ import click
 from sightline.cli._helpers import make_output_dir, parse_list, progress, warn, write_calibration
 
 
-def _detect(images, target, refine):
+#: with --jobs not given, fewer images than this are detected in this process (starting workers costs more)
+PARALLEL_FROM_IMAGES = 8
+
+
+def _detect(images, target, refine, finder="auto", jobs=None):
     from sightline.detect import detect_images
 
+    if jobs is None and len(images) < PARALLEL_FROM_IMAGES:
+        jobs = 1
     cb, stop = progress(len(images), "detect")
     try:
-        obs = detect_images([Path(p) for p in images], target, refine=refine, progress=cb)
+        opts = {} if getattr(target, "kind", None) != "checkerboard" else {"finder": finder}
+        obs = detect_images([Path(p) for p in images], target, refine=refine, progress=cb, jobs=jobs, **opts)
     finally:
         stop()
     for name, reason in obs.rejected:
@@ -32,14 +39,18 @@ def _detect(images, target, refine):
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Observations JSON.")
 @click.option("--refine", type=click.Choice(["sightline", "opencv", "none"]), default="sightline", show_default=True,
               help="Sub-pixel corner refinement.")
+@click.option("--finder", type=click.Choice(["auto", "classic", "sb"]), default="auto", show_default=True,
+              help="Chessboard finder: classic findChessboardCorners, then the SB variants (auto), or one.")
+@click.option("--jobs", type=click.IntRange(min=1), default=None,
+              help="Detection processes (default: the core count, from 8 images on).")
 @click.option("--json", "as_json", is_flag=True)
-def detect(images, target_spec, output, refine, as_json):
+def detect(images, target_spec, output, refine, as_json, finder="auto", jobs=None):
     """Find the target in IMAGES and write the observations."""
     from sightline.io import write_observations
     from sightline.targets import parse_target
 
     target = parse_target(target_spec)
-    obs = _detect(images, target, refine)
+    obs = _detect(images, target, refine, finder, jobs)
     write_observations(output, obs)
     summary = {"observations": output, "views": len(obs.views), "features": sum(len(v) for v in obs.views),
                "rejected": [{"name": n, "reason": r} for n, r in obs.rejected]}
@@ -60,6 +71,10 @@ def detect(images, target_spec, output, refine, as_json):
 @click.option("--loss-scale", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
               help="Robust loss scale, px.")
 @click.option("--refine", type=click.Choice(["sightline", "opencv", "none"]), default="sightline", show_default=True)
+@click.option("--finder", type=click.Choice(["auto", "classic", "sb"]), default="auto", show_default=True,
+              help="Chessboard finder: classic findChessboardCorners, then the SB variants (auto), or one.")
+@click.option("--jobs", type=click.IntRange(min=1), default=None,
+              help="Detection processes (default: the core count, from 8 images on).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Camera JSON to write.")
 @click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None, help="Write PNG plots here.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
@@ -72,7 +87,7 @@ def detect(images, target_spec, output, refine, as_json):
               help="Also calibrate two interleaved halves of the views and test their difference against the "
                    "measured corner noise (verdict consistent / model-error / too-few-views).")
 def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refine, output, report_dir, as_json,
-              strategy=None, tilt_guess_deg=(0.0, 0.0), cross_validate=False):
+              strategy=None, tilt_guess_deg=(0.0, 0.0), cross_validate=False, finder="auto", jobs=None):
     """Calibrate a camera from IMAGES... or one OBSERVATIONS.json."""
     from sightline.calibrate import calibrate_camera
     from sightline.errors import SightlineError
@@ -99,7 +114,7 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
     else:
         if not target_spec:
             raise SightlineError("--target is required when calibrating from images (e.g. --target checkerboard:9x6:30)")
-        obs = _detect(inputs, parse_target(target_spec), refine)
+        obs = _detect(inputs, parse_target(target_spec), refine, finder, jobs)
     if model_name == "scheimpflug":                 # paper 003's strategies (sightline.cli.scheimpflug)
         from sightline.cli.scheimpflug import calibrate_scheimpflug_verb
 
