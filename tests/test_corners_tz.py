@@ -32,8 +32,8 @@ def _board(blur):
     rig = StageRig(supersample=3, seed=0)
     Rb, Tb = board_facing_camera(tg, 290.0)
     img = rig.render_board(tg, Rb, Tb, angle=np.radians(5), blur=blur)
-    rv, tv = rig.board_pose(Rb, Tb, np.radians(5))
-    ids, px = true_pixels(rig.camera, rv, tv, tg)
+    cam_from_board = rig.board_pose(Rb, Tb, np.radians(5))
+    ids, px = true_pixels(rig.camera, cam_from_board.rvec, cam_from_board.t, tg)
     return img, tg, dict(zip(ids, px))
 
 

@@ -51,7 +51,7 @@ def test_noise_free_recovery_at_paper_geometry():
     fams, Pw, px = _data(R, t, f, a)
     res = calibrate_echigo(fams, Pw, px, CENTER, a, refine=True)
     assert res.rotation_method == "closed-form"
-    assert _angle_deg(res.R_cam_world, R) < 1e-7
+    assert _angle_deg(res.cam_from_world.R, R) < 1e-7
     assert abs(res.f - f) / f < 1e-8
     np.testing.assert_allclose(res.lens_center, PAPER_CAMERA["T_mm"], atol=1e-6)
     e = res.euler_deg
@@ -72,7 +72,7 @@ def test_rotation_independent_of_f_and_translation():
             fams, Pw, px = _data(R, t2, f_true, a)
             cands, method, *_ = rotation_candidates(fams, CENTER, a)       # never given f
             res = calibrate_echigo(fams, Pw, px, CENTER, a)
-            assert _angle_deg(res.R_cam_world, R) < 1e-7
+            assert _angle_deg(res.cam_from_world.R, R) < 1e-7
             assert abs(res.f - f_true) / f_true < 1e-7
             if ref is None:
                 ref = cands
@@ -88,9 +88,9 @@ def test_rotation_does_not_depend_on_f_guess_or_translation_with_noise():
     r0 = calibrate_echigo(fams, Pw, px, CENTER, a)
     # the same lines with fewer/other known points: translation/f change, rotation does not
     r1 = calibrate_echigo(fams, Pw[::3], px[::3], CENTER, a)
-    assert _angle_deg(r0.R_cam_world, r1.R_cam_world) < 1e-12
+    assert _angle_deg(r0.cam_from_world.R, r1.cam_from_world.R) < 1e-12
     assert abs(r0.f - r1.f) > 1e-6
-    assert _angle_deg(r0.R_cam_world, R) < 0.05
+    assert _angle_deg(r0.cam_from_world.R, R) < 0.05
 
 
 def test_non_axis_directions_and_more_families():
@@ -100,7 +100,7 @@ def test_non_axis_directions_and_more_families():
     fams, Pw, px = _data(R_obj, t, f, a, world=Q)
     res = calibrate_echigo(fams, Pw, px, CENTER, a)
     assert res.rotation_method == "closed-form"
-    assert _angle_deg(res.R_cam_world, R_obj) < 1e-7
+    assert _angle_deg(res.cam_from_world.R, R_obj) < 1e-7
     # a fourth family (diagonal in the X–Y plane): least squares on SO(3)
     fams, Pw, px = _data(R, t, f, a)
     d = np.array([1.0, 1.0, 0.0]) / np.sqrt(2)
@@ -111,11 +111,11 @@ def test_non_axis_directions_and_more_families():
         lines.append(line_through(uv[0], uv[1]))
     res = calibrate_echigo(fams + [LineFamily(d, lines, label="diag")], Pw, px, CENTER, a)
     assert res.rotation_method == "least-squares"
-    assert _angle_deg(res.R_cam_world, R) < 1e-6
+    assert _angle_deg(res.cam_from_world.R, R) < 1e-6
     # non-orthogonal directions only (no closed form): multi-start least squares
     fams2 = [fams[0], fams[1], LineFamily(d, lines, label="diag"), fams[2]]
     res2 = calibrate_echigo(fams2[1:], Pw, px, CENTER, a)
-    assert _angle_deg(res2.R_cam_world, R) < 1e-6
+    assert _angle_deg(res2.cam_from_world.R, R) < 1e-6
 
 
 def test_rejection_of_a_line_in_gross_error():
@@ -132,9 +132,9 @@ def test_rejection_of_a_line_in_gross_error():
     res = calibrate_echigo([bad] + fams[1:], Pw, px, CENTER, a)
     assert [r.line for r in res.rejected] == [x.names[2]]
     assert res.rejected[0].score_deg > 2.0 and res.rejected[0].round == 1
-    assert _angle_deg(res.R_cam_world, clean.R_cam_world) < 0.02
+    assert _angle_deg(res.cam_from_world.R, clean.cam_from_world.R) < 0.02
     off = calibrate_echigo([bad] + fams[1:], Pw, px, CENTER, a, max_rounds=0)
-    assert _angle_deg(off.R_cam_world, R) > _angle_deg(res.R_cam_world, R)
+    assert _angle_deg(off.cam_from_world.R, R) > _angle_deg(res.cam_from_world.R, R)
 
 
 def test_degenerate_inputs_have_clear_errors():

@@ -8,6 +8,7 @@ import pytest
 from sightline.calibrate.camera import _camera_problem
 from sightline.calibrate.engine import Block, Problem, _Layout
 from sightline.errors import DegenerateGeometryError, SightlineError
+from sightline.geometry import Pose
 
 SKEW = ("camera.skew",)
 INTRINSIC = ("fx", "fy", "cx", "cy")
@@ -59,7 +60,16 @@ def test_lm_converges_near_the_truth(scene, lm_result):
     z = (est - truth)[free] / std[free]
     assert np.all(np.abs(z) < 5), z
     assert r.std["camera"][4] == 0.0 and r.values["camera"][4] == 0.0
-    np.testing.assert_allclose(r.values["pose"], np.c_[scene.rvecs, scene.tvecs], atol=0.05 * 30)
+    # every pose component within 5 of its own std of the truth (measured: max |z| 1.8) ...
+    zp = (r.values["pose"] - np.c_[scene.rvecs, scene.tvecs]) / r.std["pose"]
+    assert np.all(np.abs(zp) < 5), np.abs(zp).max()
+    # ... and, as rigid motions, each pose within 0.3° and 2.5 mm of the truth (measured: 0.12°, 1.0 mm),
+    # closer than the start was (the start is ≥ 0.8° and ≥ 3.6 mm off for every view)
+    _, rv0, tv0 = start_values(scene, np.random.default_rng(1000))
+    for v, rt, tt, r0, t0 in zip(r.values["pose"], scene.rvecs, scene.tvecs, rv0, tv0):
+        pe, truth, start = Pose.from_vector(v), Pose.from_rvec(rt, tt), Pose.from_rvec(r0, t0)
+        assert np.degrees(pe.angle_to(truth)) < 0.3 < np.degrees(start.angle_to(truth))
+        assert np.linalg.norm(pe.t - truth.t) < 2.5 < np.linalg.norm(start.t - truth.t)
     assert r.value_of("camera", "fx") == est[0] and r.std_of("camera", "fx") == std[0]
 
 

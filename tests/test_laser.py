@@ -12,7 +12,7 @@ from sightline.calibrate.vanishing import calibrate_vanishing, poses_from_vanish
 from sightline.cli import main
 from sightline.detect.stripe import fit_stripe_line, stripe_centers
 from sightline.errors import DegenerateGeometryError, FileFormatError, TargetNotFoundError, TooFewViewsError
-from sightline.geometry import line_through, matrix_from_rotvec
+from sightline.geometry import Pose, line_through, matrix_from_rotvec
 from sightline.io.laser_file import read_laser_sensor, write_laser_sensor
 from sightline.measure.laser import LaserSensor, mark_distance, triangulate
 from sightline.synth.laser import gauge_bar, render_scene_stripe, step_block
@@ -45,10 +45,10 @@ def test_light_plane_from_rendered_images():
     _, _, tviews = target_data()
     _, _, sviews = stripe_data()
     cam = calibrate_vanishing(tviews, TARGET, CAM.image_size).model
-    rv, tv = poses_from_vanishing_points(cam, [s.target for s in sviews], TARGET)
-    rv, tv, _ = refine_poses(cam, [s.target for s in sviews], TARGET, rv, tv)
+    poses = poses_from_vanishing_points(cam, [s.target for s in sviews], TARGET)
+    poses, _ = refine_poses(cam, [s.target for s in sviews], TARGET, poses)
     for method in ("vanishing", "fit"):
-        lp = calibrate_light_plane(cam, sviews, list(zip(rv, tv)), TARGET, method=method)
+        lp = calibrate_light_plane(cam, sviews, poses, TARGET, method=method)
         assert lp.plane.angle_deg(NORMAL) < 0.1, (method, lp.plane.angle_deg(NORMAL))
         assert abs(lp.plane.offset - OFFSET) < 0.01 * OFFSET
         assert lp.plane.normal_std_deg > 0 and lp.plane.offset_std > 0
@@ -88,6 +88,7 @@ def test_coincident_stripe_vanishing_points_are_an_error():
 
 def test_stripe_missing_center_and_plane_parallel_to_target_are_named():
     poses, _, views = stripe_data()
+    poses = [Pose.from_rvec(r, t) for r, t in poses]
     off = dataclasses.replace(views[0], center_offset=7.5)
     lp = calibrate_light_plane(CAM, [off] + list(views[1:]), poses, TARGET)
     assert any(w.startswith("stripe_0.png: the stripe misses the circle center by 7.50 px") for w in lp.warnings)
@@ -101,7 +102,7 @@ def test_stripe_missing_center_and_plane_parallel_to_target_are_named():
     x /= np.linalg.norm(x)
     rv_bad = rotvec_from_matrix(np.stack([x, np.cross(z, x), z], 1))
     bad = list(poses)
-    bad[1] = (rv_bad, poses[1][1])
+    bad[1] = Pose.from_rvec(rv_bad, poses[1].t)
     lp2 = calibrate_light_plane(CAM, views, bad, TARGET)
     assert any(n == "stripe_1.png" and "within" in r for n, r in lp2.rejected)
 

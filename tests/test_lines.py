@@ -80,10 +80,10 @@ def test_image_pipeline_recovers_rotation_and_f(rendered):
         assert len(det.lines) == 20 and len(det.pixels) == 50
         assert {det.family_of[l.id] for l in det.lines} == {"x", "y", "z"}
         res = calibrate_echigo(families_from_dicts(det.family_data(g)), det.points_world, det.pixels, CENTER, a, refine=True)
-        rot_err = np.degrees(Rotation.from_matrix(res.R_cam_world.T @ R).magnitude())
+        rot_err = np.degrees(Rotation.from_matrix(res.cam_from_world.R.T @ R).magnitude())
         assert rot_err < 0.1, rot_err
         assert abs(res.f - f) / f < 0.005, (res.f, f)
-        assert np.degrees(Rotation.from_matrix(res.refined.R_cam_world.T @ R).magnitude()) < 0.1
+        assert np.degrees(Rotation.from_matrix(res.refined.cam_from_world.R.T @ R).magnitude()) < 0.1
         # intersections for Tsai: close to the true projections
         truth = cam.project(det.points_world @ R.T + t)
         assert np.max(np.hypot(*(det.pixels - truth).T)) < 0.15

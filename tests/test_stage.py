@@ -105,17 +105,14 @@ def test_both_centering_procedures_end_below_0p1_mm():
 
 
 def test_axis_from_poses_exact():
-    from sightline.geometry import matrix_from_rotvec
-
     rig = StageRig(mount_offset=(0.8, 0.0, 4.0))
     R_wb, T_wb = np.eye(3), np.array([-100.0, -80.0, 300.0])
-    Rs, ts = [], []
+    Rs = []
     for deg in (0, 5, 15, -5, -15):
-        rv, tv = rig.board_pose(R_wb, T_wb, np.radians(deg))
-        Rs.append(matrix_from_rotvec(rv)); ts.append(tv)
-    ax = axis_from_poses(np.array(Rs), np.array(ts))
+        Rs.append(rig.board_pose(R_wb, T_wb, np.radians(deg)))
+    ax = axis_from_poses(Rs)
     assert ax.magnitude == pytest.approx(np.hypot(0.8, 4.0), abs=1e-6)
     np.testing.assert_allclose(ax.eccentricity_camera[[0, 2]], [0.8, 4.0], atol=1e-6)
     assert abs(abs(ax.axis_direction[1]) - 1) < 1e-9
     with pytest.raises(DegenerateGeometryError, match="less than 1°"):
-        axis_from_poses(np.array([Rs[0]] * 3), np.array([ts[0]] * 3))
+        axis_from_poses([Rs[0]] * 3)

@@ -27,8 +27,8 @@ def test_paper_euler_is_the_tomasi_zhang_convention():
 
 def test_rotation_validation_on_exact_poses():
     rig = StageRig(mount_offset=(0.0, 0.0, 0.0))
-    rv, tv = zip(*[rig.board_pose(np.eye(3), [-135.0, -90.0, 290.0], np.radians(p)) for p in PANS_DEG])
-    v = rotation_validation(np.array(rv), np.array(tv), PANS_DEG)
+    poses = [rig.board_pose(np.eye(3), [-135.0, -90.0, 290.0], np.radians(p)) for p in PANS_DEG]
+    v = rotation_validation(poses, PANS_DEG)
     assert v.center_spread < 1e-9 and v.pan_error < 1e-9
     np.testing.assert_allclose(v.euler_deg[:, [0, 2]], 0, atol=1e-9)
 

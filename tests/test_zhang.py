@@ -8,7 +8,7 @@ from conftest import IMAGE_SIZE, TRUE_CAMERA, make_scene, random_board_poses
 
 from sightline.calibrate import calibrate_camera, homography, initial_model, pose_from_homography, zhang_intrinsics
 from sightline.errors import DegenerateGeometryError, ModelError, TooFewViewsError
-from sightline.geometry import matrix_from_rotvec
+from sightline.geometry import Pose, matrix_from_rotvec
 from sightline.models import MODELS, CameraModel
 from sightline.observations import Observations, View
 from sightline.targets import Checkerboard
@@ -195,16 +195,19 @@ def test_calibrate_camera_recovers_noise_free_model(name):
         # Check what is determined: the pinhole part, the tangential terms and the projection of the data.
         idx = [truth.param_names.index(k) for k in ("fx", "fy", "cx", "cy", "skew", "p1", "p2")]
         np.testing.assert_allclose(cal.model.params[idx], truth.params[idx], rtol=1e-6, atol=1e-9)
-        uv = cal.model.project(sc.points, cal.rvecs[sc.view_index], cal.tvecs[sc.view_index])
+        P = np.array([p.vector for p in cal.poses])[sc.view_index]
+        uv = cal.model.project(sc.points, P[:, :3], P[:, 3:])
         np.testing.assert_allclose(uv, sc.exact, atol=1e-6)
     else:
         np.testing.assert_allclose(cal.model.params, truth.params, rtol=1e-6, atol=1e-9)
     assert cal.fixed == ("skew",) and cal.std["skew"] == 0.0
-    np.testing.assert_allclose(cal.rvecs, sc.rvecs, atol=1e-7)
-    np.testing.assert_allclose(cal.tvecs, sc.tvecs, rtol=1e-7, atol=1e-6)
+    assert len(cal.poses) == 12
+    for p, r, t in zip(cal.poses, sc.rvecs, sc.tvecs):
+        assert p.angle_to(Pose.from_rvec(r, t)) < 1e-7
+        np.testing.assert_allclose(p.t, t, rtol=1e-7, atol=1e-6)
     assert cal.per_view_rms.shape == (12,) and cal.residuals.shape == (12 * 54, 2)
     assert len(cal.view_names) == 12 and cal.rejected == ()
-    s = cal.summary()
+    s = cal.to_dict()
     assert s["model"] == name and set(s["parameters"]) == set(truth.param_names)
 
 

@@ -110,7 +110,9 @@ def demo(out_dir, views, seed, as_json):
         stop()
     cal = calibrate_camera(obs, truth.name, fix=("k3",))
     cam_path = out / "camera.json"
-    _write_calibration(cam_path, cal, target)
+    from sightline.io.results import write_calibration
+
+    write_calibration(cam_path, cal, target)
     plots = write_calibration_report(cal, out / "report")
     rows = []
     for name in truth.param_names:
@@ -205,18 +207,6 @@ def detect(images, target_spec, output, refine, as_json):
 
 
 # ---------------------------------------------------------------------------------------- calibrate
-def _write_calibration(path, cal, target):
-    from sightline.io import write_camera
-
-    per_view = [{"name": n, "rvec": r.tolist(), "tvec": t.tolist(), "rms": float(e)}
-                for n, r, t, e in zip(cal.view_names, cal.rvecs, cal.tvecs, cal.per_view_rms)]
-    write_camera(path, cal.model, std=cal.std, rms=cal.rms, per_view=per_view,
-                 covariance={"names": list(cal.covariance_names), "matrix": cal.covariance.tolist()},
-                 extra={"target": target.to_dict(), "fixed": list(cal.fixed), "sigma_px": cal.sigma,
-                        "rejected": [{"name": n, "reason": r} for n, r in cal.rejected],
-                        "converged": cal.converged, "iterations": cal.iterations})
-
-
 @cli.command()
 @click.argument("inputs", nargs=-1, required=True)
 @click.option("--target", "target_spec", default=None, help="Target spec (not needed with an observations file).")
@@ -285,14 +275,16 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
     for name, reason in cal.rejected:
         if (name, reason) not in obs.rejected:
             _warn(f"{name}: {reason}; skipped")
-    _write_calibration(output, cal, obs.target)
+    from sightline.io.results import write_calibration
+
+    write_calibration(output, cal, obs.target)
     plots = []
     if report_dir:
         from sightline.report.plots import write_calibration_report
 
         plots = [str(p) for p in write_calibration_report(cal, report_dir)]
     if as_json:
-        d = cal.summary()
+        d = cal.to_dict()
         d["output"] = output
         d["report"] = plots
         click.echo(json.dumps(d, indent=2))

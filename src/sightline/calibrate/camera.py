@@ -13,6 +13,7 @@ import numpy as np
 
 from sightline.calibrate import engine
 from sightline.calibrate.engine import Block, EngineResult, Problem
+from sightline.calibrate.result import poses_from_vectors
 from sightline.calibrate.zhang import homographies, poses_from_homographies, zhang_intrinsics
 from sightline.errors import DegenerateGeometryError, ModelError, TooFewViewsError
 from sightline.geometry.rotations import matrix_from_rotvec, rotvec_from_matrix, so3_left_jacobian
@@ -26,14 +27,46 @@ MIN_POINTS_PER_VIEW = 6
 
 @dataclass(frozen=True)
 class CameraCalibration:
-    """The result of :func:`calibrate_camera`."""
+    """The result of :func:`calibrate_camera` (a :class:`sightline.calibrate.result.CalibrationResult`).
+
+    Parameters
+    ----------
+    model : CameraModel
+        The calibrated model.
+    std : dict
+        Parameter name -> standard deviation (0 for fixed ones).
+    covariance : ndarray
+        Covariance of the free intrinsic parameters, named by ``covariance_names``.
+    covariance_names : tuple of str
+    poses : tuple of Pose
+        ``cam_from_target`` of each used view.
+    pose_std : ndarray
+        (V, 6) standard deviations of each pose's ``(rvec, t)``.
+    view_names : tuple of str
+    rms : float
+        sqrt(mean over points of |residual|²), px (cv2.calibrateCamera's rms).
+    per_view_rms : ndarray
+        (V,) px.
+    residuals, view_index, pixels : ndarray
+        (N, 2) projected − observed px, (N,) view of each residual, (N, 2) the observations.
+    fixed : tuple of str
+    rejected : tuple
+        (name, reason) of views not used.
+    sigma : float
+        σ̂ per residual coordinate, px.
+    iterations : int
+    converged : bool
+    initial : CameraModel
+        The closed-form starting model.
+    engine : EngineResult
+        The engine's result of the solve.
+    """
 
     model: CameraModel            #: the calibrated model
     std: dict                     #: parameter name -> standard deviation (0 for fixed ones)
     covariance: np.ndarray        #: covariance of the free intrinsic parameters
     covariance_names: tuple       #: their names
-    rvecs: np.ndarray             #: (V, 3) R_cam_target of each used view, as rotation vectors
-    tvecs: np.ndarray             #: (V, 3) t_cam_target
+    poses: tuple                  #: Pose cam_from_target of each used view
     pose_std: np.ndarray          #: (V, 6) standard deviations of (rvec, tvec)
     view_names: tuple             #: names of the used views
     rms: float                    #: sqrt(mean over points of |residual|²), px (cv2.calibrateCamera's rms)
@@ -49,8 +82,15 @@ class CameraCalibration:
     initial: CameraModel          #: the closed-form starting model
     engine: EngineResult = field(repr=False, default=None)
 
-    def summary(self) -> dict:
-        """A JSON-ready summary (parameters with std, rms, per-view rms)."""
+    def to_dict(self) -> dict:
+        """A JSON-ready summary.
+
+        Returns
+        -------
+        dict
+            Model name, image size, parameters with std, fixed ones, rms, per-view rms, rejected
+            views, convergence.
+        """
         return {
             "model": self.model.name,
             "image_size": list(self.model.image_size),
@@ -76,7 +116,23 @@ def _usable_views(obs: Observations):
 
 
 def initial_model(obs: Observations, model: str = "opencv5", views=None):
-    """Closed-form starting values: Zhang's K (distortion 0) and per-view poses."""
+    """Closed-form starting values: Zhang's K (distortion 0) and per-view poses.
+
+    Parameters
+    ----------
+    obs : Observations
+        Planar-target detections.
+    model : str
+        Registered model name of the starting model.
+    views : sequence of views, optional
+        The views to use (default: all of ``obs``).
+
+    Returns
+    -------
+    (CameraModel, ndarray, ndarray)
+        The starting model and the (V, 3) rotation vectors and (V, 3) translations of
+        ``cam_from_target`` (the engine's pose block columns).
+    """
     views = obs.views if views is None else views
     Hs = homographies([obs.target.points(v.ids)[:, :2] for v in views], [v.pixels for v in views])
     K = zhang_intrinsics(Hs, obs.image_size, zero_skew=True)
@@ -139,6 +195,12 @@ def calibrate_camera(obs: Observations, model: str = "opencv5", fix=(), free=(),
     free : model defaults to release (e.g. ``("skew",)``).
     loss : ``linear`` or a robust loss (``huber``, ``cauchy``, ``soft_l1``) with scale ``loss_scale`` px.
     initial : optional starting model (else Zhang's closed form).
+    solver : the engine's solver (``lm`` or ``scipy``).
+
+    Returns
+    -------
+    CameraCalibration
+        The model, its uncertainty, the per-view poses and the fit.
 
     Raises
     ------
@@ -178,7 +240,7 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver):
     return CameraCalibration(
         model=cam, std=std, covariance=res.covariance,
         covariance_names=tuple(n.split(".", 1)[1] for n in res.covariance_names),
-        rvecs=pose[:, :3].copy(), tvecs=pose[:, 3:].copy(), pose_std=res.std["pose"].copy(),
+        poses=poses_from_vectors(pose), pose_std=res.std["pose"].copy(),
         view_names=tuple(v.name for v in views), rms=res.rms, per_view_rms=res.group_rms,
         residuals=res.residuals.reshape(-1, 2), view_index=vidx, pixels=px, fixed=fixed,
         rejected=tuple(rejected), sigma=res.sigma, iterations=res.iterations,

@@ -46,7 +46,7 @@ import numpy as np
 
 from sightline.calibrate.engine import Block, Problem
 from sightline.errors import DegenerateGeometryError, ShapeError
-from sightline.geometry import (camera_center, euler_from_matrix, matrix_from_rotvec, normalize_line,
+from sightline.geometry import (Pose, camera_center, euler_from_matrix, matrix_from_rotvec, normalize_line,
                                 rotate_with_jacobian, rotvec_from_matrix, vanishing_point)
 from sightline.models import CameraModel
 
@@ -112,24 +112,69 @@ class Rejection:
 
 @dataclass(frozen=True)
 class EchigoRefinement:
-    """The joint refinement through the engine."""
+    """The joint refinement through the engine.
 
-    R_cam_world: np.ndarray
-    t_cam_world: np.ndarray
+    Parameters
+    ----------
+    cam_from_world : Pose
+        The refined pose.
+    f : float
+        Refined imaging distance, px.
+    std : dict
+        Name -> standard deviation (rx ry rz tx ty tz f).
+    rms : float
+        Over all residual pairs (points and line endpoints), px.
+    point_rms : float
+        Over the known points only, px.
+    iterations : int
+    converged : bool
+    engine : EngineResult
+        The engine's result.
+    """
+
+    cam_from_world: Pose
     f: float
     std: dict              #: name -> standard deviation (rx ry rz tx ty tz f)
     rms: float             #: over all residual pairs (points and line endpoints), px
     point_rms: float       #: over the known points only, px
     iterations: int
     converged: bool
+    engine: object = field(repr=False, default=None)
 
 
 @dataclass(frozen=True)
 class EchigoResult:
-    """Echigo's calibration. Pose: ``p_cam = R_cam_world @ P + t_cam_world``."""
+    """Echigo's calibration (a :class:`sightline.calibrate.result.CalibrationResult`, one view).
 
-    R_cam_world: np.ndarray
-    t_cam_world: np.ndarray
+    Parameters
+    ----------
+    cam_from_world : Pose
+        ``p_cam = R @ P + t`` (the closed form's).
+    f : float
+        Imaging distance, px (fy = f, fx = aspect·f).
+    center : tuple
+        (u0, v0), px.
+    aspect : float
+        fx / fy.
+    rotation_method : str
+        ``"closed-form"`` or ``"least-squares"``.
+    virtual_angles_deg, vanishing_points : dict
+        Per family label: the virtual line's angle (deg, centred coords), the vanishing point.
+    w : ndarray or None
+        The w_k of the closed form (None for least squares).
+    rejected : tuple of Rejection
+        Lines rejected, in order.
+    point_residuals : ndarray
+        (N, 2) projected − observed, px.
+    rms : float
+        Of the known points, px.
+    sign_candidates : int
+        Candidates that passed f > 0 and cheirality.
+    refined : EchigoRefinement or None
+        The engine's joint refinement.
+    """
+
+    cam_from_world: Pose
     f: float                          #: imaging distance, px (fy = f, fx = aspect·f)
     center: tuple                     #: (u0, v0), px
     aspect: float                     #: fx / fy
@@ -146,21 +191,65 @@ class EchigoResult:
     @property
     def lens_center(self) -> np.ndarray:
         """The paper's T: the lens center in world coordinates."""
-        return camera_center(self.R_cam_world, self.t_cam_world)
+        return camera_center(self.cam_from_world.R, self.cam_from_world.t)
 
     @property
     def euler_deg(self) -> dict:
         """The paper's Euler angles θ (yaw), φ (pitch), ψ (tilt), degrees."""
-        phi, theta, psi = euler_from_matrix(self.R_cam_world.T, "echigo", degrees=True)
+        phi, theta, psi = euler_from_matrix(self.cam_from_world.R.T, "echigo", degrees=True)
         return {"theta": float(theta), "phi": float(phi), "psi": float(psi)}
 
-    def model(self, image_size=(512, 480)) -> CameraModel:
+    def camera_model(self, image_size=(512, 480)) -> CameraModel:
+        """The pinhole model of the result.
+
+        Parameters
+        ----------
+        image_size : (W, H), px.
+
+        Returns
+        -------
+        CameraModel
+        """
         return pinhole_model(self.f, self.aspect, self.center, image_size)
 
-    def summary(self) -> dict:
+    @property
+    def model(self) -> CameraModel:
+        """The pinhole model at the paper's image size (512 × 480); :meth:`camera_model` for another."""
+        return self.camera_model()
+
+    @property
+    def std(self) -> dict:
+        """The refinement's standard deviations (empty without it)."""
+        return dict(self.refined.std) if self.refined is not None else {}
+
+    @property
+    def covariance(self):
+        """The refinement's covariance (None without it)."""
+        return self.refined.engine.covariance if self.refined is not None and self.refined.engine else None
+
+    @property
+    def per_view_rms(self) -> np.ndarray:
+        """(1,) the rms of the known points, px (one view)."""
+        return np.array([self.rms])
+
+    @property
+    def engine(self):
+        """The refinement's engine result (None without it)."""
+        return self.refined.engine if self.refined is not None else None
+
+    def to_dict(self) -> dict:
+        """A JSON-ready summary.
+
+        Returns
+        -------
+        dict
+            Pose (matrix, rotation vector, translation), lens center, Euler angles, f, center,
+            aspect, rms, virtual-line angles, w, rejected lines, point residuals, the refinement.
+        """
+        R = self.cam_from_world.R
         d = {"method": "echigo1990", "rotation_method": self.rotation_method,
-             "R_cam_world": self.R_cam_world.tolist(), "rvec": rotvec_from_matrix(self.R_cam_world).tolist(),
-             "t_cam_world": self.t_cam_world.tolist(), "lens_center_world": self.lens_center.tolist(),
+             "R_cam_world": R.tolist(), "rvec": rotvec_from_matrix(R).tolist(),
+             "t_cam_world": self.cam_from_world.t.tolist(), "lens_center_world": self.lens_center.tolist(),
              "euler_deg": self.euler_deg, "f_px": self.f, "fx": self.aspect * self.f, "fy": self.f,
              "center": list(self.center), "aspect": self.aspect, "rms_px": self.rms,
              "virtual_line_angles_deg": self.virtual_angles_deg,
@@ -169,10 +258,11 @@ class EchigoResult:
              "point_residuals_px": self.point_residuals.tolist()}
         if self.refined is not None:
             r = self.refined
-            C = camera_center(r.R_cam_world, r.t_cam_world)
-            phi, theta, psi = euler_from_matrix(r.R_cam_world.T, "echigo", degrees=True)
-            d["refined"] = {"R_cam_world": r.R_cam_world.tolist(), "rvec": rotvec_from_matrix(r.R_cam_world).tolist(),
-                            "t_cam_world": r.t_cam_world.tolist(), "lens_center_world": C.tolist(),
+            Rr, tr = r.cam_from_world.R, r.cam_from_world.t
+            C = camera_center(Rr, tr)
+            phi, theta, psi = euler_from_matrix(Rr.T, "echigo", degrees=True)
+            d["refined"] = {"R_cam_world": Rr.tolist(), "rvec": rotvec_from_matrix(Rr).tolist(),
+                            "t_cam_world": tr.tolist(), "lens_center_world": C.tolist(),
                             "euler_deg": {"theta": float(theta), "phi": float(phi), "psi": float(psi)},
                             "f_px": r.f, "std": r.std, "rms_px": r.rms, "point_rms_px": r.point_rms,
                             "iterations": r.iterations, "converged": r.converged}
@@ -450,7 +540,7 @@ def calibrate_echigo(families, points_world, pixels, center, aspect=1.0, *,
             "no rotation candidate puts the known points in front of the camera with f > 0; check the family "
             "directions and the point correspondences")
     rms, R, t, f, res = best
-    result = EchigoResult(R_cam_world=R, t_cam_world=t, f=f, center=tuple(map(float, center)), aspect=float(aspect),
+    result = EchigoResult(cam_from_world=Pose(R, t), f=f, center=tuple(map(float, center)), aspect=float(aspect),
                           rotation_method=method,
                           virtual_angles_deg={fam.label: float(np.degrees(b)) for fam, b in zip(families, betas)},
                           vanishing_points={fam.label: v.tolist() for fam, v in zip(families, V)},
@@ -502,7 +592,7 @@ def refine_echigo(result: EchigoResult, families, points_world, pixels, image_si
         r = np.concatenate([r_pts, r_lin])
         return r, {"pose": np.concatenate([Jp_pts, Jp_lin]), "camera": np.concatenate([Jf_pts, Jf_lin])}
 
-    x0 = np.r_[rotvec_from_matrix(result.R_cam_world), result.t_cam_world]
+    x0 = np.r_[rotvec_from_matrix(result.cam_from_world.R), result.cam_from_world.t]
     prob = Problem([Block("pose", x0, ("rx", "ry", "rz", "tx", "ty", "tz")), Block("camera", [result.f], ("f",))],
                    residuals, row_dim=2)
     res = prob.solve()
@@ -512,9 +602,9 @@ def refine_echigo(result: EchigoResult, families, points_world, pixels, image_si
     rp = res.residuals[:2 * n_pts].reshape(-1, 2)
     std = dict(zip(("rx", "ry", "rz", "tx", "ty", "tz"), map(float, res.std["pose"])))
     std["f"] = float(res.std["camera"][0])
-    return EchigoRefinement(R, pose[3:].copy(), float(res.values["camera"][0]), std, res.rms,
+    return EchigoRefinement(Pose(R, pose[3:]), float(res.values["camera"][0]), std, res.rms,
                             float(np.sqrt(np.mean(np.sum(rp**2, 1)))) if n_pts else float("nan"),
-                            res.iterations, res.converged)
+                            res.iterations, res.converged, res)
 
 
 def families_from_dicts(dicts) -> list:
@@ -528,5 +618,5 @@ def hypothesis_score(center, aspect):
     returning (rms of the known points, R_cam_world)."""
     def score(dicts, points_world, pixels):
         res = calibrate_echigo(families_from_dicts(dicts), points_world, pixels, center, aspect, max_rounds=0)
-        return res.rms, res.R_cam_world
+        return res.rms, res.cam_from_world.R
     return score

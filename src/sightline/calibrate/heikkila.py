@@ -19,13 +19,14 @@ middle XYZ Euler angle (:func:`euler_from_matrix(..., "tomasi-zhang")`, the pape
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from sightline.calibrate.camera import (CameraCalibration, _camera_problem, calibrate_camera)
 from sightline.errors import DegenerateGeometryError, ModelError, SightlineError, TooFewViewsError
-from sightline.geometry import camera_center, euler_from_matrix, matrix_from_rotvec, rotvec_from_matrix
+from sightline.calibrate.result import poses_from_vectors
+from sightline.geometry import Pose, camera_center, euler_from_matrix, matrix_from_rotvec, rotvec_from_matrix
 from sightline.models import CameraModel, get_spec
 
 HEIKKILA_MODELS = ("radial2", "radtan4")
@@ -96,17 +97,59 @@ def decompose_projection(P):
 
 @dataclass(frozen=True)
 class Calibration3D:
-    """Result of :func:`calibrate_heikkila_3d` (non-coplanar points, one or more views)."""
+    """Result of :func:`calibrate_heikkila_3d` (non-coplanar points, one or more views).
+
+    Parameters
+    ----------
+    model : CameraModel
+        The calibrated model.
+    std : dict
+        Parameter name -> standard deviation (0 for fixed ones).
+    poses : tuple of Pose
+        ``cam_from_target`` (target = the control points' frame) of each view.
+    rms : float
+        Reprojection rms, px.
+    per_view_rms : ndarray
+        (V,) px.
+    initial : CameraModel
+        The DLT starting model.
+    iterations : int
+    converged : bool
+    engine : EngineResult
+        The engine's result of the final solve.
+    rejected : tuple
+        Always empty (every view is used).
+    """
 
     model: CameraModel
     std: dict
-    rvecs: np.ndarray
-    tvecs: np.ndarray
+    poses: tuple
     rms: float
     per_view_rms: np.ndarray
     initial: CameraModel
     iterations: int
     converged: bool
+    engine: object = field(repr=False, default=None)
+    rejected: tuple = ()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """Covariance of the free intrinsic parameters (the engine's)."""
+        return self.engine.covariance
+
+    def to_dict(self) -> dict:
+        """A JSON-ready summary.
+
+        Returns
+        -------
+        dict
+            Model, parameters with std, rms, per-view rms and poses.
+        """
+        return {"model": self.model.name, "image_size": list(self.model.image_size),
+                "parameters": self.model.as_dict(), "std": {k: float(v) for k, v in self.std.items()},
+                "rms_px": self.rms, "views": [{"rms_px": float(r), **p.to_dict()}
+                                              for r, p in zip(self.per_view_rms, self.poses)],
+                "converged": self.converged, "iterations": self.iterations}
 
 
 def calibrate_heikkila_3d(views, image_size, model: str = "radtan4", fix=()) -> Calibration3D:
@@ -118,6 +161,11 @@ def calibrate_heikkila_3d(views, image_size, model: str = "radtan4", fix=()) -> 
     image_size : (W, H).
     model : ``radial2`` or ``radtan4`` (or any registered model).
     fix : parameter names held fixed (``skew`` is by default).
+
+    Returns
+    -------
+    Calibration3D
+        The model, its std and the per-view poses.
     """
     spec = get_spec(model)
     bad = [p for p in fix if p not in spec.param_names]
@@ -144,9 +192,9 @@ def calibrate_heikkila_3d(views, image_size, model: str = "radtan4", fix=()) -> 
     cam = cam0.replace(res.values["camera"])
     pose = res.values["pose"]
     return Calibration3D(model=cam, std=dict(zip(cam.param_names, map(float, res.std["camera"]))),
-                         rvecs=pose[:, :3].copy(), tvecs=pose[:, 3:].copy(), rms=res.rms,
+                         poses=poses_from_vectors(pose), rms=res.rms,
                          per_view_rms=res.group_rms, initial=cam0, iterations=s1.iterations + res.iterations,
-                         converged=res.converged)
+                         converged=res.converged, engine=res)
 
 
 def calibrate_heikkila(obs, model: str = "radial2", fix=(), free=(), initial: CameraModel | None = None,
@@ -196,20 +244,26 @@ class RotationValidation:
                 "pan_errors_deg": self.pan_errors_deg.tolist(), "pan_error_deg": self.pan_error}
 
 
-def rotation_validation(rvecs, tvecs, commanded_deg=None, reference: int = 0) -> RotationValidation:
+def rotation_validation(poses, commanded_deg=None, reference: int = 0) -> RotationValidation:
     """Camera centers and relative rotations of views taken by a rotating camera (the paper's Section 3).
 
     Parameters
     ----------
-    rvecs, tvecs : (n, 3) poses ``R_cam_target`` (rotation vectors) and ``t_cam_target`` (mm).
+    poses : sequence of Pose
+        ``cam_from_target`` of each view (t in mm).
     commanded_deg : (n,) commanded pans (deg) relative to the reference view, optional.
     reference : index of "camera 1".
+
+    Returns
+    -------
+    RotationValidation
+        Centers, their spread, relative rotations and pan errors.
     """
-    rvecs = np.asarray(rvecs, float).reshape(-1, 3)
-    tvecs = np.asarray(tvecs, float).reshape(-1, 3)
-    if len(rvecs) < 2 or len(tvecs) != len(rvecs):
-        raise SightlineError(f"the validation needs ≥ 2 poses, got {len(rvecs)} rotations and {len(tvecs)} translations")
-    R = matrix_from_rotvec(rvecs)
+    poses = list(poses)
+    if len(poses) < 2 or not all(isinstance(p, Pose) for p in poses):
+        raise SightlineError(f"the validation needs ≥ 2 poses (Pose values), got {len(poses)}")
+    R = np.array([p.R for p in poses])
+    tvecs = np.array([p.t for p in poses])
     C = camera_center(R, tvecs)
     centroid = C.mean(0)
     disp = C - centroid

@@ -37,7 +37,7 @@ from sightline.calibrate.engine import Block, Problem
 from sightline.calibrate.vanishing import line_vanishing_point
 from sightline.errors import DegenerateGeometryError, TooFewViewsError
 from sightline.geometry import ray_plane_intersection
-from sightline.geometry.rotations import matrix_from_rotvec
+from sightline.geometry import Pose
 
 #: a stripe farther than this from the image of the center does not pass through it (px)
 MAX_CENTER_PX = 2.0
@@ -180,7 +180,26 @@ def fit_plane(points, weights=None):
 
 @dataclass(frozen=True)
 class LightPlaneCalibration:
-    """Result of :func:`calibrate_light_plane`."""
+    """Result of :func:`calibrate_light_plane` (a :class:`sightline.calibrate.result.CalibrationResult`).
+
+    Parameters
+    ----------
+    plane : LightPlane
+        The light plane (also :attr:`model`).
+    view_names : tuple of str
+        Views used for the normal (vanishing) / the points (fit).
+    vanishing_points : ndarray
+        (V, 3) stripe vanishing points of the normal's views (vanishing; empty for fit).
+    per_view_offset : ndarray
+        (V',) d from each view's stripe points, mm.
+    points : ndarray
+        (M, 3) the stripe points on the posed target planes, mm.
+    rms_mm : float
+        Rms of the stripe points about the plane, mm (also :attr:`rms`).
+    rejected : tuple
+        (name, reason) of views left out.
+    warnings : tuple of str
+    """
 
     plane: LightPlane
     view_names: tuple                  #: views used for the normal (vanishing) / the points (fit)
@@ -191,18 +210,62 @@ class LightPlaneCalibration:
     rejected: tuple = field(default_factory=tuple)    #: (name, reason)
     warnings: tuple = field(default_factory=tuple)
 
-    def summary(self) -> dict:
+    engine = None                      #: no engine result is kept (the plane's std is in :attr:`plane`)
+    covariance = None
+
+    @property
+    def model(self) -> LightPlane:
+        """The light plane."""
+        return self.plane
+
+    @property
+    def std(self) -> dict:
+        """``{"normal_deg", "offset"}``: the plane's angular std (deg) and the offset's (mm)."""
+        return {"normal_deg": float(self.plane.normal_std_deg), "offset": float(self.plane.offset_std)}
+
+    @property
+    def rms(self) -> float:
+        """Rms of the stripe points about the plane, mm."""
+        return self.rms_mm
+
+    @property
+    def per_view_rms(self) -> np.ndarray:
+        """(V',) the per-view residual of the offset, ``|d_k − d|``, mm."""
+        return np.abs(np.asarray(self.per_view_offset, float) - self.plane.offset)
+
+    def to_dict(self) -> dict:
+        """A JSON-ready summary.
+
+        Returns
+        -------
+        dict
+            The plane, views used, rms, per-view offsets, rejected views and warnings.
+        """
         return {"plane": self.plane.to_dict(), "views": list(self.view_names), "rms_mm": self.rms_mm,
                 "per_view_offset_mm": [float(x) for x in self.per_view_offset],
                 "rejected": [{"name": n, "reason": r} for n, r in self.rejected], "warnings": list(self.warnings)}
 
 
-def stripe_points_on_target(camera, view, rvec, tvec):
-    """3D camera-frame points (m, 3) of a view's stripe centers on its posed target plane (mm)."""
-    R = matrix_from_rotvec(np.asarray(rvec, float))
-    m = R[:, 2]
+def stripe_points_on_target(camera, view, cam_from_target: Pose):
+    """3D camera-frame points of a view's stripe centers on its posed target plane.
+
+    Parameters
+    ----------
+    camera : CameraModel
+        The calibrated camera.
+    view : StripeView
+        The stripe view (its ``stripe`` centers, px).
+    cam_from_target : Pose
+        The target's pose in that view.
+
+    Returns
+    -------
+    ndarray
+        (m, 3) points in the camera frame, mm (rays that miss the plane or hit it behind are left out).
+    """
+    m = cam_from_target.R[:, 2]
     rays = camera.unproject(view.stripe)
-    X, s = ray_plane_intersection(np.zeros(3), rays, m, -m @ np.asarray(tvec, float))
+    X, s = ray_plane_intersection(np.zeros(3), rays, m, -m @ cam_from_target.t)
     return X[np.isfinite(s) & (s > 0)]
 
 
@@ -221,10 +284,15 @@ def calibrate_light_plane(camera, views, poses, target, *, method: str = "vanish
     ----------
     camera : CameraModel (calibrated; its K maps vanishing points to directions).
     views : list of :class:`~sightline.detect.stripe.StripeView`.
-    poses : list of (rvec, tvec) ``R_cam_target``, ``t_cam_target`` of the views.
+    poses : list of Pose, ``cam_from_target`` of each view.
     target : the concentric target.
     method : ``"vanishing"`` (normal from the vanishing line, offset from target points) or ``"fit"``
         (plane fitted to the stripe points of all poses).
+
+    Returns
+    -------
+    LightPlaneCalibration
+        The plane, the views used, the stripe points and the fit.
 
     Raises
     ------
@@ -232,24 +300,26 @@ def calibrate_light_plane(camera, views, poses, target, *, method: str = "vanish
     """
     views = list(views)
     poses = list(poses)
+    if not all(isinstance(p, Pose) for p in poses):
+        raise DegenerateGeometryError("calibrate_light_plane: poses must be Pose values (cam_from_target)")
     if len(views) != len(poses):
         raise DegenerateGeometryError(f"{len(views)} stripe views but {len(poses)} poses")
     rejected, warnings = [], []
     usable, pts_per_view, usable_poses = [], [], []
-    for v, (rv, tv) in zip(views, poses):
+    for v, pose in zip(views, poses):
         if v.diameter_angle < MIN_DIAMETER_ANGLE_DEG:
             msg = (f"the stripe runs along a diameter ({v.diameter_angle:.1f}° < {MIN_DIAMETER_ANGLE_DEG:g}°), on the "
                    "dark line: stripe centers unreliable")
             rejected.append((v.name, msg))
             warnings.append(f"{v.name}: {msg}; view left out")
             continue
-        X = stripe_points_on_target(camera, v, rv, tv)
+        X = stripe_points_on_target(camera, v, pose)
         if len(X) < 10:
             rejected.append((v.name, f"only {len(X)} stripe points on the target"))
             continue
         usable.append(v)
         pts_per_view.append(X)
-        usable_poses.append((rv, tv))
+        usable_poses.append(pose)
     # the angle between the light plane and each target plane needs a plane: take a first fit
     if len(usable) >= 2:
         try:
@@ -258,8 +328,8 @@ def calibrate_light_plane(camera, views, poses, target, *, method: str = "vanish
             n_fit = None
         if n_fit is not None:
             keep_v, keep_x = [], []
-            for v, X, (rv, tv) in zip(usable, pts_per_view, usable_poses):
-                m = matrix_from_rotvec(np.asarray(rv, float))[:, 2]
+            for v, X, pose in zip(usable, pts_per_view, usable_poses):
+                m = pose.R[:, 2]
                 ang = np.degrees(np.arccos(min(1.0, abs(m @ n_fit))))
                 if ang < min_plane_angle_deg:
                     msg = (f"the light plane is within {ang:.1f}° of the target plane (< {min_plane_angle_deg:g}°): "
@@ -311,24 +381,85 @@ def calibrate_light_plane(camera, views, poses, target, *, method: str = "vanish
 
 @dataclass(frozen=True)
 class SensorCalibration:
-    """Camera + light plane of a line-laser sensor (:func:`calibrate_sensor`)."""
+    """Camera + light plane of a line-laser sensor (:func:`calibrate_sensor`).
+
+    Parameters
+    ----------
+    camera : CameraModel
+        The calibrated camera (also :attr:`model`).
+    camera_std : dict
+        Its parameters' standard deviations (also :attr:`std`).
+    camera_method : str
+        ``"vanishing-linear"``, ``"vanishing"`` (BA) or ``"zhang"``.
+    camera_rms : float
+        Reprojection rms of the target views, px (also :attr:`rms`).
+    target_names : tuple of str
+    target_poses : tuple of Pose
+        ``cam_from_target`` of each target view.
+    stripe_poses : tuple of Pose
+        ``cam_from_target`` of each stripe view (refined with the camera fixed).
+    light : LightPlaneCalibration
+    camera_result : VanishingCalibration or CameraCalibration
+        The camera calibration's own result.
+    """
 
     camera: object                    #: CameraModel
     camera_std: dict
     camera_method: str                #: "vanishing-linear", "vanishing" (BA) or "zhang"
     camera_rms: float                 #: reprojection rms of the target views, px
     target_names: tuple
-    target_rvecs: np.ndarray
-    target_tvecs: np.ndarray
-    stripe_rvecs: np.ndarray          #: poses of the stripe views (refined with the camera fixed)
-    stripe_tvecs: np.ndarray
+    target_poses: tuple               #: Pose cam_from_target of each target view
+    stripe_poses: tuple               #: Pose cam_from_target of each stripe view (refined with the camera fixed)
     light: LightPlaneCalibration
     camera_result: object = field(repr=False, default=None)
 
-    def summary(self) -> dict:
+    @property
+    def model(self):
+        """The calibrated camera."""
+        return self.camera
+
+    @property
+    def std(self) -> dict:
+        """The camera parameters' standard deviations."""
+        return self.camera_std
+
+    @property
+    def rms(self) -> float:
+        """Reprojection rms of the target views, px."""
+        return self.camera_rms
+
+    @property
+    def covariance(self):
+        """Covariance of the camera's free parameters (None without a bundle adjustment)."""
+        c = getattr(self.camera_result, "covariance", None)
+        return c if c is not None and np.size(c) else None
+
+    @property
+    def per_view_rms(self) -> np.ndarray:
+        """(V,) reprojection rms of each target view, px."""
+        return getattr(self.camera_result, "per_view_rms", np.zeros(0))
+
+    @property
+    def rejected(self) -> tuple:
+        """Views left out by the camera calibration, then by the light plane: (name, reason)."""
+        return tuple(getattr(self.camera_result, "rejected", ())) + tuple(self.light.rejected)
+
+    @property
+    def engine(self):
+        """The camera calibration's engine result (None for the linear solution)."""
+        return getattr(self.camera_result, "engine", None)
+
+    def to_dict(self) -> dict:
+        """A JSON-ready summary.
+
+        Returns
+        -------
+        dict
+            ``{"camera": {method, parameters, std, rms_px}, "light_plane": ...}``.
+        """
         return {"camera": {"method": self.camera_method, "parameters": self.camera.as_dict(),
                            "std": {k: float(v) for k, v in self.camera_std.items()}, "rms_px": self.camera_rms},
-                "light_plane": self.light.summary()}
+                "light_plane": self.light.to_dict()}
 
 
 def calibrate_sensor(target_views, stripe_views, target, image_size, *, camera: str = "vanishing",
@@ -345,6 +476,11 @@ def calibrate_sensor(target_views, stripe_views, target, image_size, *, camera: 
     plane : ``"vanishing"`` or ``"fit"`` (:func:`calibrate_light_plane`).
     model : camera model name (``pinhole``).
     options : passed to :func:`calibrate_light_plane`.
+
+    Returns
+    -------
+    SensorCalibration
+        The camera, the light plane and the per-view poses.
     """
     from sightline.calibrate.camera import calibrate_camera
     from sightline.calibrate.vanishing import calibrate_vanishing, poses_from_vanishing_points, refine_poses
@@ -354,17 +490,17 @@ def calibrate_sensor(target_views, stripe_views, target, image_size, *, camera: 
     if camera in ("vanishing", "vanishing-linear"):
         vc = calibrate_vanishing(target_views, target, image_size, model=model, refine=(camera == "vanishing"))
         cam, std, rms = vc.model, vc.std, vc.rms
-        names, rv, tv = vc.view_names, vc.rvecs, vc.tvecs
+        names, tposes = vc.view_names, vc.poses
         res = vc
     elif camera == "zhang":
         cc = calibrate_camera(Observations(target, image_size, tuple(target_views)), model)
         cam, std, rms = cc.model, cc.std, cc.rms
-        names, rv, tv = cc.view_names, cc.rvecs, cc.tvecs
+        names, tposes = cc.view_names, cc.poses
         res = cc
     else:
         raise DegenerateGeometryError(f"unknown camera method {camera!r}; known: vanishing, vanishing-linear, zhang")
     svs = list(stripe_views)
-    srv, stv = poses_from_vanishing_points(cam, [s.target for s in svs], target)
-    srv, stv, _ = refine_poses(cam, [s.target for s in svs], target, srv, stv)
-    light = calibrate_light_plane(cam, svs, list(zip(srv, stv)), target, method=plane, **options)
-    return SensorCalibration(cam, std, camera, rms, tuple(names), rv, tv, srv, stv, light, res)
+    sposes = poses_from_vanishing_points(cam, [s.target for s in svs], target)
+    sposes, _ = refine_poses(cam, [s.target for s in svs], target, sposes)
+    light = calibrate_light_plane(cam, svs, sposes, target, method=plane, **options)
+    return SensorCalibration(cam, std, camera, rms, tuple(names), tuple(tposes), sposes, light, res)

@@ -58,6 +58,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sightline.calibrate.engine import Block, EngineResult, Problem
+from sightline.calibrate.result import poses_from_vectors
 from sightline.calibrate.zhang import homography, pose_from_homography
 from sightline.errors import DegenerateGeometryError, ModelError, SightlineError, TooFewViewsError
 from sightline.geometry.rotations import rotvec_from_matrix
@@ -100,7 +101,36 @@ class StepResult:
 
 @dataclass(frozen=True)
 class ScheimpflugCalibration:
-    """The result of :func:`calibrate_scheimpflug`."""
+    """The result of :func:`calibrate_scheimpflug` (a :class:`sightline.calibrate.result.CalibrationResult`).
+
+    Parameters
+    ----------
+    model : CameraModel
+        The calibrated ``scheimpflug`` model.
+    strategy : str
+    steps : tuple of StepResult
+        Each engine solve of the strategy.
+    std : dict
+        Std of every model parameter, from the full covariance at the solution.
+    correlation : ndarray
+        Correlation matrix of the camera columns, named by ``correlation_names``.
+    correlation_names : tuple of str
+    poses : tuple of Pose
+        ``cam_from_target`` of each used view.
+    rms : float
+        px.
+    per_view_rms : ndarray
+        (V,) px.
+    sigma : float
+        σ̂ per residual coordinate, px.
+    view_names : tuple of str
+    rejected : tuple
+        (name, reason) of views not used.
+    initial : CameraModel
+        The starting model (step 2).
+    engine : EngineResult
+        The engine's result of the full problem at the solution.
+    """
 
     model: CameraModel
     strategy: str
@@ -108,8 +138,7 @@ class ScheimpflugCalibration:
     std: dict                   #: std of every model parameter, from the full covariance at the solution
     correlation: np.ndarray     #: correlation matrix of the camera columns (full covariance at the solution)
     correlation_names: tuple
-    rvecs: np.ndarray           #: (V, 3) R_cam_target
-    tvecs: np.ndarray           #: (V, 3) t_cam_target, target unit
+    poses: tuple                #: Pose cam_from_target of each used view (t in the target unit)
     rms: float                  #: px
     per_view_rms: np.ndarray
     sigma: float
@@ -141,7 +170,20 @@ class ScheimpflugCalibration:
         keys = ("fx", "fy", "cx", "cy")
         return {"parameters": dict(zip(keys, map(float, vals))), "std": dict(zip(keys, std))}
 
-    def summary(self) -> dict:
+    @property
+    def covariance(self) -> np.ndarray:
+        """Covariance of the camera columns at the solution (the engine's)."""
+        return self.engine.covariance
+
+    def to_dict(self) -> dict:
+        """A JSON-ready summary.
+
+        Returns
+        -------
+        dict
+            Model, strategy, parameters with std, the equivalent pinhole, correlations, rms, the
+            steps, the initial model, per-view rms and rejected views.
+        """
         pairs = [("alpha_s", "cx"), ("alpha_s", "cy"), ("beta_s", "cx"), ("beta_s", "cy"), ("alpha_s", "beta_s")]
         fcol = self.correlation_names[0]
         pairs += [(fcol, "alpha_s"), (fcol, "cx"), (fcol, "k1")]
@@ -330,7 +372,7 @@ def calibrate_scheimpflug(obs: Observations, strategy: str = "stepwise", tilt_gu
     pose = last.values["pose"]
     return ScheimpflugCalibration(
         model=cam, strategy=strategy, steps=tuple(steps), std=std, correlation=R, correlation_names=tuple(names),
-        rvecs=pose[:, :3].copy(), tvecs=pose[:, 3:].copy(), rms=float(final.rms), per_view_rms=final.group_rms,
+        poses=poses_from_vectors(pose), rms=float(final.rms), per_view_rms=final.group_rms,
         sigma=float(final.sigma), view_names=tuple(v.name for v in views), rejected=tuple(rejected),
         initial=cam0, engine=final)
 

@@ -36,7 +36,7 @@ import numpy as np
 
 from sightline.calibrate.engine import Block, Problem
 from sightline.errors import DegenerateGeometryError, ShapeError, SightlineError
-from sightline.geometry import euler_from_matrix
+from sightline.geometry import Pose, euler_from_matrix
 
 PARAMS = ("Rx", "Ry", "Rz", "Tx", "Ty", "Tz", "kappa1", "f", "Cx", "Cy", "sx")
 OPTIMIZE = ("none", "basic", "full")
@@ -103,7 +103,13 @@ class TsaiCamera:
 
     @property
     def T(self) -> np.ndarray:
+        """T_cam_world (Tx, Ty, Tz), mm."""
         return np.array([self.Tx, self.Ty, self.Tz])
+
+    @property
+    def cam_from_world(self) -> Pose:
+        """The pose ``p_cam = R p_world + T``."""
+        return Pose(self.R, self.T)
 
     def vector(self) -> np.ndarray:
         return np.array([getattr(self, k) for k in PARAMS], float)
@@ -140,6 +146,31 @@ class TsaiCamera:
 
 @dataclass(frozen=True)
 class TsaiResult:
+    """The result of :func:`calibrate_tsai` (a :class:`sightline.calibrate.result.CalibrationResult`, one view).
+
+    Parameters
+    ----------
+    camera : TsaiCamera
+        The calibrated camera (also :attr:`model`; its pose :attr:`TsaiCamera.cam_from_world`).
+    coplanar : bool
+    optimize : str
+        ``none``, ``basic`` or ``full``.
+    rms, mean, max : float
+        Pixel errors of the distorted image: sqrt(mean |r|²), mean and max distance, px.
+    rms_undistorted_mm : float
+        The quantity the nonlinear steps minimise (rms over points, mm).
+    residuals : ndarray
+        (N, 2) projected − observed, px.
+    std : dict
+        Parameter -> standard deviation (0 for fixed), from the last engine step.
+    iterations : int
+    converged : bool
+    initial : TsaiCamera
+        After the linear stages.
+    engine : EngineResult or None
+        The last engine step's result (None with ``optimize="none"``).
+    """
+
     camera: TsaiCamera
     coplanar: bool
     optimize: str
@@ -152,8 +183,32 @@ class TsaiResult:
     iterations: int
     converged: bool
     initial: TsaiCamera = field(repr=False, default=None)   #: after the linear stages
+    engine: object = field(repr=False, default=None)
 
-    def summary(self) -> dict:
+    rejected = ()                  #: Tsai's method rejects nothing
+
+    @property
+    def model(self) -> TsaiCamera:
+        """The calibrated camera."""
+        return self.camera
+
+    @property
+    def covariance(self):
+        """Covariance of the free parameters of the last engine step (None without one)."""
+        return None if self.engine is None else self.engine.covariance
+
+    @property
+    def per_view_rms(self) -> np.ndarray:
+        """(1,) the pixel rms (one view)."""
+        return np.array([self.rms])
+
+    def to_dict(self) -> dict:
+        """A JSON-ready summary: Willson's parameters, the errors, std, the sensor.
+
+        Returns
+        -------
+        dict
+        """
         d = self.camera.as_dict()
         d.update({"rms": self.rms, "mean_error_px": self.mean, "max_error_px": self.max,
                   "rms_undistorted_mm": self.rms_undistorted_mm, "coplanar": self.coplanar,
@@ -370,7 +425,7 @@ def calibrate_tsai(points_world, pixels, sensor: TsaiSensor, center, sx: float =
     if not (cam.f > 0 and np.all(P @ cam.R[2] + cam.Tz > 0)):
         raise DegenerateGeometryError("Tsai: the solution puts points behind the camera (f or Tz ≤ 0)")
     r, rms, mean, mx = pixel_errors(cam, P, px)
-    return TsaiResult(cam, coplanar, optimize, rms, mean, mx, rms_mm, r, std, it, ok, initial)
+    return TsaiResult(cam, coplanar, optimize, rms, mean, mx, rms_mm, r, std, it, ok, initial, res)
 
 
 def camera_from_parameters(d: dict, sensor: TsaiSensor) -> TsaiCamera:

@@ -46,8 +46,9 @@ import numpy as np
 
 from sightline.calibrate.camera import _camera_problem  # the one bundle-adjustment problem
 from sightline.calibrate.engine import EngineResult
+from sightline.calibrate.result import pose_vectors, poses_from_vectors
 from sightline.errors import DegenerateGeometryError, TooFewViewsError
-from sightline.geometry import harmonic_conjugate
+from sightline.geometry import Pose, harmonic_conjugate
 from sightline.geometry.rotations import rotvec_from_matrix
 from sightline.models import CameraModel
 from sightline.observations import View
@@ -280,17 +281,46 @@ def pose_from_vanishing_points(K, p, q, view: View, target):
 
 @dataclass(frozen=True)
 class VanishingCalibration:
-    """The result of :func:`calibrate_vanishing`."""
+    """The result of :func:`calibrate_vanishing` (a :class:`sightline.calibrate.result.CalibrationResult`).
+
+    Parameters
+    ----------
+    linear : CameraModel
+        Intrinsics of the linear vanishing-point solution.
+    model : CameraModel
+        After bundle adjustment (the engine); ``linear`` without refinement.
+    std : dict
+        Parameter -> standard deviation after BA (0 for fixed; empty without refinement).
+    covariance : ndarray
+        Covariance of the free intrinsics after BA, named by ``covariance_names``.
+    covariance_names : tuple of str
+    poses_linear : tuple of Pose
+        ``cam_from_target`` of each used view from the vanishing points (with the linear K).
+    poses : tuple of Pose
+        ``cam_from_target`` after BA.
+    pose_std : ndarray
+        (V, 6) standard deviations of each pose's ``(rvec, t)``.
+    view_names : tuple of str
+    vanishing_points : ndarray
+        (V, 2, 3) p, q per used view (unit homogeneous, px).
+    rms_linear, rms : float
+        Reprojection rms of the linear solution and after BA, px.
+    per_view_rms : ndarray
+        (V,) px after BA (NaN without refinement).
+    sigma : float
+    rejected : tuple
+        (name, reason) of views not used.
+    engine : EngineResult or None
+        The bundle adjustment's engine result.
+    """
 
     linear: CameraModel               #: intrinsics of the linear vanishing-point solution
     model: CameraModel                #: after bundle adjustment (engine)
     std: dict                         #: parameter -> standard deviation after BA (0 for fixed)
     covariance: np.ndarray            #: covariance of the free intrinsics after BA
     covariance_names: tuple
-    rvecs_linear: np.ndarray          #: (V, 3) poses from the vanishing points (with the linear K)
-    tvecs_linear: np.ndarray          #: (V, 3)
-    rvecs: np.ndarray                 #: (V, 3) after BA
-    tvecs: np.ndarray                 #: (V, 3)
+    poses_linear: tuple               #: Pose cam_from_target per view from the vanishing points (linear K)
+    poses: tuple                      #: Pose cam_from_target per view after BA
     pose_std: np.ndarray              #: (V, 6)
     view_names: tuple
     vanishing_points: np.ndarray      #: (V, 2, 3) p, q per used view (unit homogeneous, px)
@@ -301,7 +331,14 @@ class VanishingCalibration:
     rejected: tuple                   #: (name, reason)
     engine: EngineResult = field(repr=False, default=None)
 
-    def summary(self) -> dict:
+    def to_dict(self) -> dict:
+        """A JSON-ready summary.
+
+        Returns
+        -------
+        dict
+            Linear and refined parameters, std, rms before and after BA, per-view rms, rejected views.
+        """
         return {
             "linear": self.linear.as_dict(), "refined": self.model.as_dict(),
             "std": {k: float(v) for k, v in self.std.items()},
@@ -311,10 +348,10 @@ class VanishingCalibration:
         }
 
 
-def _reprojection_rms(cam, views, target, rvecs, tvecs):
+def _reprojection_rms(cam, views, target, poses):
     err = []
-    for v, r, t in zip(views, rvecs, tvecs):
-        uv = cam.project(target.points(v.ids), r, t)
+    for v, p in zip(views, poses):
+        uv = cam.project(target.points(v.ids), p.rvec, p.t)
         err.append(np.sum((uv - v.pixels) ** 2, 1))
     return float(np.sqrt(np.mean(np.concatenate(err))))
 
@@ -335,6 +372,11 @@ def calibrate_vanishing(views, target, image_size, *, model: str = "pinhole", va
     min_tilt_deg : views tilted less than this are rejected as fronto-parallel.
     refine : run the bundle adjustment (else ``model`` = ``linear``, std empty).
     fix : parameters held fixed in the bundle adjustment (besides the model's defaults, e.g. skew).
+
+    Returns
+    -------
+    VanishingCalibration
+        The linear and refined intrinsics, the per-view poses and the fit.
 
     Raises
     ------
@@ -368,11 +410,12 @@ def calibrate_vanishing(views, target, image_size, *, model: str = "pinhole", va
         ts.append(t)
     rv = rotvec_from_matrix(np.array(Rs))
     tv = np.array(ts)
-    rms_lin = _reprojection_rms(lin, used, target, rv, tv)
+    poses_lin = poses_from_vectors(np.c_[rv, tv])
+    rms_lin = _reprojection_rms(lin, used, target, poses_lin)
     names = tuple(v.name for v in used)
     vps = np.stack([np.array(P), np.array(Q)], 1)
     if not refine:
-        return VanishingCalibration(lin, lin, {}, np.zeros((0, 0)), (), rv, tv, rv, tv, np.zeros((len(used), 6)),
+        return VanishingCalibration(lin, lin, {}, np.zeros((0, 0)), (), poses_lin, poses_lin, np.zeros((len(used), 6)),
                                     names, vps, rms_lin, rms_lin, np.full(len(used), np.nan), np.nan,
                                     tuple(rejected))
     vidx = np.concatenate([np.full(len(v), i) for i, v in enumerate(used)])
@@ -387,30 +430,59 @@ def calibrate_vanishing(views, target, image_size, *, model: str = "pinhole", va
     return VanishingCalibration(
         linear=lin, model=cam, std=dict(zip(cam.param_names, map(float, res.std["camera"]))),
         covariance=res.covariance, covariance_names=tuple(n.split(".", 1)[1] for n in res.covariance_names),
-        rvecs_linear=rv, tvecs_linear=tv, rvecs=pose[:, :3].copy(), tvecs=pose[:, 3:].copy(),
+        poses_linear=poses_lin, poses=poses_from_vectors(pose),
         pose_std=res.std["pose"].copy(), view_names=names, vanishing_points=vps, rms_linear=rms_lin,
         rms=res.rms, per_view_rms=res.group_rms, sigma=res.sigma, rejected=tuple(rejected), engine=res)
 
 
-def refine_poses(camera: CameraModel, views, target, rvecs, tvecs):
-    """Poses (rvecs (V, 3), tvecs (V, 3), std (V, 6)) refined with the camera held fixed (engine)."""
+def refine_poses(camera: CameraModel, views, target, poses):
+    """Per-view poses refined with the camera held fixed (engine).
+
+    Parameters
+    ----------
+    camera : CameraModel
+        The (fixed) camera.
+    views : sequence of View
+        Detections of ``target``.
+    target : target
+        The planar target.
+    poses : sequence of Pose
+        Starting ``cam_from_target`` of each view.
+
+    Returns
+    -------
+    (tuple of Pose, ndarray)
+        The refined poses and the (V, 6) standard deviations of their ``(rvec, t)``.
+    """
     views = list(views)
     vidx = np.concatenate([np.full(len(v), i) for i, v in enumerate(views)])
     pts = np.concatenate([target.points(v.ids) for v in views])
     px = np.concatenate([v.pixels for v in views])
-    res = _camera_problem(camera, pts, px, vidx, np.asarray(rvecs, float), np.asarray(tvecs, float)).solve(
-        fix=["camera"])
-    pose = res.values["pose"]
-    return pose[:, :3].copy(), pose[:, 3:].copy(), res.std["pose"].copy()
+    P = pose_vectors(poses)
+    res = _camera_problem(camera, pts, px, vidx, P[:, :3], P[:, 3:]).solve(fix=["camera"])
+    return poses_from_vectors(res.values["pose"]), res.std["pose"].copy()
 
 
-def poses_from_vanishing_points(camera: CameraModel, views, target):
-    """Linear poses (rvecs, tvecs) of views with a known camera (zero skew, no distortion assumed)."""
+def poses_from_vanishing_points(camera: CameraModel, views, target) -> tuple:
+    """Linear poses of views with a known camera (zero skew, no distortion assumed).
+
+    Parameters
+    ----------
+    camera : CameraModel
+        The calibrated camera (its K).
+    views : sequence of View
+        Detections of the concentric target.
+    target : ConcentricTarget
+
+    Returns
+    -------
+    tuple of Pose
+        ``cam_from_target`` of each view.
+    """
     K = camera.K
-    rv, tv = [], []
+    out = []
     for v in views:
         p, q = view_vanishing_points(v, target, camera.image_size)
         R, t = pose_from_vanishing_points(K, p, q, v, target)
-        rv.append(rotvec_from_matrix(R))
-        tv.append(t)
-    return np.array(rv), np.array(tv)
+        out.append(Pose.from_rvec(rotvec_from_matrix(R), t))
+    return tuple(out)

@@ -123,11 +123,11 @@ def simulate_trial(noise: float, rng, target=None, pose=None, center=CENTER, *, 
     px_lines = h[:, :2] / h[:, 2:3]
     ech = calibrate_echigo(families, Pw, px_lines, center, a, refine=refine, image_size=IMAGE_SIZE)
     true_eval = _project(R, t, f, a, center, Pw)
-    out = {"echigo": np.hypot(*(ech.model(IMAGE_SIZE).project(Pw @ ech.R_cam_world.T + ech.t_cam_world)
+    out = {"echigo": np.hypot(*(ech.camera_model(IMAGE_SIZE).project(ech.cam_from_world.apply(Pw))
                                - true_eval).T)}
     if refine:
         m = pinhole_model(ech.refined.f, a, center, IMAGE_SIZE)
-        out["echigo_refined"] = np.hypot(*(m.project(Pw @ ech.refined.R_cam_world.T + ech.refined.t_cam_world)
+        out["echigo_refined"] = np.hypot(*(m.project(ech.refined.cam_from_world.apply(Pw))
                                           - true_eval).T)
     # Tsai on noisy intersection points
     px_pts = true_eval + rng.uniform(-noise, noise, true_eval.shape)

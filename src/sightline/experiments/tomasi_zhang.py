@@ -27,7 +27,6 @@ import numpy as np
 
 from sightline.calibrate.heikkila import calibrate_heikkila, rotation_validation
 from sightline.detect.corners_tz import detect_chessboard_tz
-from sightline.geometry import matrix_from_rotvec
 from sightline.observations import Observations, View
 from sightline.stage import (MisalignmentMeter, axis_from_poses, center_binary, center_least_squares,
                              paper_misalignment)
@@ -70,8 +69,28 @@ CHOICES = {
 }
 
 
-@dataclass
+@dataclass(frozen=True)
 class TomasiZhangResult:
+    """The reproduction's figures (:func:`reproduce`).
+
+    Parameters
+    ----------
+    fig2 : dict
+        Fig. 2's curves (:func:`fig2_curves`).
+    calibration : dict
+        The intrinsic calibration from tilted views (views, rms, camera, std, true camera).
+    centering : dict
+        Per procedure (``binary``, ``least_squares``) the centering run and final eccentricity.
+    validation : dict
+        Tables 2–3 at the centered position (:class:`RotationValidation` plus the axis fit).
+    eccentric : dict
+        The eccentric-mount case (empty with ``fast``).
+    corners : dict
+        Spread, pan error and rms per corner refinement.
+    choices, paper : dict
+        The choices the paper leaves open, and its figures.
+    """
+
     fig2: dict = field(default_factory=dict)
     calibration: dict = field(default_factory=dict)
     centering: dict = field(default_factory=dict)
@@ -82,6 +101,12 @@ class TomasiZhangResult:
     paper: dict = field(default_factory=lambda: dict(PAPER))
 
     def to_dict(self) -> dict:
+        """The JSON form (``sightline reproduce tomasi-zhang --json``).
+
+        Returns
+        -------
+        dict
+        """
         return {"fig2": self.fig2, "calibration": self.calibration, "centering": self.centering,
                 "validation": self.validation, "eccentric": self.eccentric, "corners": self.corners,
                 "choices": self.choices, "paper": self.paper}
@@ -135,8 +160,8 @@ def _validate(rig, target, refine, extra_views=(), model="radial2"):
     obs = Observations(target, rig.camera.image_size, tuple(views) + tuple(extra_views))
     cal = calibrate_heikkila(obs, model)
     n = len(PANS_DEG)
-    val = rotation_validation(cal.rvecs[:n], cal.tvecs[:n], PANS_DEG)
-    ax = axis_from_poses(matrix_from_rotvec(cal.rvecs[:n]), cal.tvecs[:n])
+    val = rotation_validation(cal.poses[:n], PANS_DEG)
+    ax = axis_from_poses(cal.poses[:n])
     truth = rig.eccentricity
     out = val.to_dict()
     out.update({"rms_px": cal.rms, "camera": cal.model.as_dict(), "views": len(obs.views),
@@ -152,16 +177,16 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, refine: str = "sigh
               fig2_png=None) -> TomasiZhangResult:
     """Run the whole reproduction (about a minute). ``fast`` skips the eccentric-mount case and the
     extra-views variant (for tests)."""
-    res = TomasiZhangResult()
     steps = 5 if fast else 7
+    centering, eccentric = {}, {}
 
     def tick(i, label):
         if progress is not None:
             progress(i, steps, label)
 
-    res.fig2 = fig2_curves()
+    fig2 = fig2_curves()
     if fig2_png is not None:
-        plot_fig2(res.fig2, fig2_png)
+        plot_fig2(fig2, fig2_png)
     target = Checkerboard(*BOARD)
     tick(0, "calibration")
     # 1. intrinsic calibration from tilted-board views (camera on the stage at angle 0)
@@ -176,7 +201,7 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, refine: str = "sigh
             continue
     cal = calibrate_heikkila(Observations(target, rig0.camera.image_size, tuple(cal_views)), "radial2")
     true = paper_camera()
-    res.calibration = {"views": len(cal_views), "rms_px": cal.rms, "camera": cal.model.as_dict(),
+    calibration = {"views": len(cal_views), "rms_px": cal.rms, "camera": cal.model.as_dict(),
                        "std": cal.std, "true_camera": true.as_dict()}
     meter = MisalignmentMeter(cal.model)
     # 2. centering, both procedures from the same start
@@ -189,32 +214,33 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, refine: str = "sigh
         d = run.to_dict()
         d.update({"initial_eccentricity_mm": e0, "final_eccentricity_mm": float(np.hypot(*rig.eccentricity)),
                   "final_eccentricity_vector_mm": rig.eccentricity.tolist()})
-        res.centering[name] = d
+        centering[name] = d
         if name == "least_squares":
             centered = rig
     # 3. validation at the centered position
     tick(3, "validation")
     val, _ = _validate(centered, target, refine)
-    res.validation = val
+    validation = val
     tick(4, "validation (tz corners)")
     val_tz, _ = _validate(centered, target, "tz")
-    res.corners = {"tz": {k: val_tz[k] for k in ("center_spread_mm", "pan_error_deg", "rms_px", "pans_deg")},
+    corners = {"tz": {k: val_tz[k] for k in ("center_spread_mm", "pan_error_deg", "rms_px", "pans_deg")},
                    refine: {k: val[k] for k in ("center_spread_mm", "pan_error_deg", "rms_px", "pans_deg")}}
     if not fast:
         tick(5, "validation (+ tilted views)")
         val_x, _ = _validate(centered, target, refine, extra_views=cal_views)
-        res.validation["with_extra_views"] = {k: val_x[k] for k in ("center_spread_mm", "pan_error_deg", "rms_px",
+        validation["with_extra_views"] = {k: val_x[k] for k in ("center_spread_mm", "pan_error_deg", "rms_px",
                                                                      "pans_deg", "views")}
         tick(6, "eccentric mount")
         rig_e = StageRig(paper_camera(), mount_offset=(0.0, 0.0, ECCENTRIC_MOUNT_MM), seed=seed + 7)
         ve, _ = _validate(rig_e, target, refine)
         est = ve["axis_fit"]["magnitude_mm"]
-        res.eccentric = {"true_eccentricity_mm": ECCENTRIC_MOUNT_MM, "estimated_eccentricity_mm": est,
+        eccentric = {"true_eccentricity_mm": ECCENTRIC_MOUNT_MM, "estimated_eccentricity_mm": est,
                          "relative_error": abs(est - ECCENTRIC_MOUNT_MM) / ECCENTRIC_MOUNT_MM,
                          "center_spread_mm": ve["center_spread_mm"], "pan_error_deg": ve["pan_error_deg"],
                          "axis_fit": ve["axis_fit"], "centers_mm": ve["centers_mm"], "pans_deg": ve["pans_deg"]}
     tick(steps, "done")
-    return res
+    return TomasiZhangResult(fig2=fig2, calibration=calibration, centering=centering, validation=validation,
+                             eccentric=eccentric, corners=corners)
 
 
 def format_table(res: TomasiZhangResult) -> str:

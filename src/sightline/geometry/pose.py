@@ -67,7 +67,13 @@ class Pose:
         """A pose from a rotation vector (3,) (radians) and a translation (3,)."""
         from sightline.geometry.rotations import matrix_from_rotvec
 
-        return cls(matrix_from_rotvec(np.array(_frozen(rvec, (3,), "rvec"))), t)
+        r = _frozen(rvec, (3,), "rvec")
+        pose = cls(matrix_from_rotvec(np.array(r)), t)
+        if np.linalg.norm(r) <= np.pi:
+            # the canonical rotation vector of R is this one: keep it exactly, so that a pose read from
+            # (or solved as) a rotation vector writes the same bytes back (R -> rvec is not bit-exact)
+            object.__setattr__(pose, "_rvec", r)
+        return pose
 
     @classmethod
     def from_vector(cls, v) -> "Pose":
@@ -98,6 +104,9 @@ class Pose:
         """The rotation as a rotation vector (3,), radians."""
         from sightline.geometry.rotations import rotvec_from_matrix
 
+        cached = self.__dict__.get("_rvec")
+        if cached is not None:
+            return np.array(cached)
         return rotvec_from_matrix(np.array(self.R))
 
     @property

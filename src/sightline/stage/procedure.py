@@ -260,7 +260,7 @@ class AxisFromPoses:
                 "std_mm": self.std, "residual_rms_mm": self.residual_rms}
 
 
-def axis_from_poses(R_cam_target, t_cam_target) -> AxisFromPoses:
+def axis_from_poses(poses) -> AxisFromPoses:
     """Fit the rotation axis to camera poses taken at several stage angles about a fixed axis.
 
     Camera k's center is ``C_k = −R_kᵀ t_k`` and its orientation in the target frame changes by
@@ -270,14 +270,21 @@ def axis_from_poses(R_cam_target, t_cam_target) -> AxisFromPoses:
 
     Parameters
     ----------
-    R_cam_target : (n, 3, 3). t_cam_target : (n, 3) mm. n ≥ 3, the first is the reference.
-    """
-    from sightline.geometry import rotvec_from_matrix
+    poses : sequence of Pose
+        ``cam_from_target`` of each view (t in mm); n ≥ 3, the first is the reference.
 
-    R = np.asarray(R_cam_target, float)
-    t = np.asarray(t_cam_target, float)
-    if R.ndim != 3 or len(R) < 3 or t.shape != (len(R), 3):
-        raise SightlineError(f"the axis fit needs ≥ 3 poses (R (n,3,3), t (n,3)), got {R.shape} and {t.shape}")
+    Returns
+    -------
+    AxisFromPoses
+        The axis and the eccentricity of the center of projection.
+    """
+    from sightline.geometry import Pose, rotvec_from_matrix
+
+    poses = list(poses)
+    if len(poses) < 3 or not all(isinstance(p, Pose) for p in poses):
+        raise SightlineError(f"the axis fit needs ≥ 3 poses (Pose values), got {len(poses)}")
+    R = np.array([p.R for p in poses])
+    t = np.array([p.t for p in poses])
     C = -np.einsum("nji,nj->ni", R, t)
     S = np.einsum("nji,jk->nik", R, R[0])                  # R_kᵀ R_1
     rv = rotvec_from_matrix(S[1:])

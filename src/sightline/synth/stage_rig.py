@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sightline.errors import SightlineError
-from sightline.geometry import matrix_from_rotvec, rotvec_from_matrix
+from sightline.geometry import Pose, matrix_from_rotvec, rotvec_from_matrix
 from sightline.models import CameraModel
 from sightline.synth.render import render_target
 
@@ -169,18 +169,31 @@ class StageRig:
         R_wc = _ry(phi) @ self.R_stage_cam
         return R_wc.T, self.center_world(phi)
 
-    def board_pose(self, R_world_board, T_world_board, angle: float | None = None):
-        """``(rvec, tvec)`` of ``R_cam_board``, ``t_cam_board`` for a board fixed in the world."""
+    def board_pose(self, R_world_board, T_world_board, angle: float | None = None) -> Pose:
+        """The pose ``cam_from_board`` of a board fixed in the world, seen from the camera at ``angle``.
+
+        Parameters
+        ----------
+        R_world_board : (3, 3) rotation; T_world_board : (3,) mm
+            The board's pose in the world (``world_from_board``).
+        angle : float, optional
+            Stage angle, rad (default: the current one).
+
+        Returns
+        -------
+        Pose
+            ``cam_from_board`` (built from its rotation vector, which it keeps exactly).
+        """
         R_cw, C = self.pose_cam_world(angle)
         R_wb = np.asarray(R_world_board, float)
-        return rotvec_from_matrix(R_cw @ R_wb), R_cw @ (np.asarray(T_world_board, float) - C)
+        return Pose.from_rvec(rotvec_from_matrix(R_cw @ R_wb), R_cw @ (np.asarray(T_world_board, float) - C))
 
     def render_board(self, target, R_world_board, T_world_board, angle: float | None = None, **photometry):
         """Image of a planar target fixed in the world, seen from the camera at ``angle``."""
-        rvec, tvec = self.board_pose(R_world_board, T_world_board, angle)
+        cam_from_board = self.board_pose(R_world_board, T_world_board, angle)
         kw = dict(supersample=self.supersample, blur=self.blur, noise=self.noise, seed=self.rng)
         kw.update(photometry)
-        return render_target(self.camera, rvec, tvec, target, **kw)
+        return render_target(self.camera, cam_from_board.rvec, cam_from_board.t, target, **kw)
 
 
 def board_facing_camera(target, distance: float, tilt=(0.0, 0.0, 0.0)):

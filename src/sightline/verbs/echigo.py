@@ -83,7 +83,7 @@ def calibrate_lines(source, target_spec, center_text, aspect, threshold_deg, rou
         rejected_detect = [{"line": n, "reason": r, "stage": "detection"} for n, r in det.rejected]
     res = calibrate_echigo(fams, Pw, px, center, aspect, reject_threshold_deg=threshold_deg, max_rounds=rounds,
                            refine=not no_refine, image_size=image_size)
-    d = res.summary()
+    d = res.to_dict()
     d["rejected"] = rejected_detect + [dict(r.__dict__, stage="echigo") for r in res.rejected]
     d["points"] = len(Pw)
     d["lines"] = int(sum(len(f.lines) for f in fams))
@@ -92,12 +92,12 @@ def calibrate_lines(source, target_spec, center_text, aspect, threshold_deg, rou
         from sightline.io import write_camera
 
         best = res.refined if res.refined is not None else res
-        model = res.model(image_size).replace(fx=aspect * best.f, fy=best.f)
+        model = res.camera_model(image_size).replace(fx=aspect * best.f, fy=best.f)
         # the rms of the model written: the refined one's (known points only, as res.rms) when refined
         rms = best.point_rms if res.refined is not None else res.rms
         write_camera(output, model, rms=float(rms),
-                     per_view=[{"name": Path(source).name, "rvec": rotvec_from_matrix(best.R_cam_world).tolist(),
-                                "tvec": np.asarray(best.t_cam_world).tolist()}],
+                     per_view=[{"name": Path(source).name, "rvec": rotvec_from_matrix(best.cam_from_world.R).tolist(),
+                                "tvec": best.cam_from_world.t.tolist()}],
                      extra={"method": "echigo1990", "echigo": d})
         d["output"] = output
     if as_json:
@@ -108,7 +108,7 @@ def calibrate_lines(source, target_spec, center_text, aspect, threshold_deg, rou
     click.echo(f"Echigo ({res.rotation_method}): {d['lines']} lines, {len(Pw)} points, rms {res.rms:.4f} px")
     click.echo(f"  theta {e['theta']:.4f}°  phi {e['phi']:.4f}°  psi {e['psi']:.4f}°  f {res.f:.2f} px")
     click.echo(f"  lens center (world) {C[0]:.3f} {C[1]:.3f} {C[2]:.3f} mm   t_cam_world "
-               + " ".join(f"{x:.3f}" for x in res.t_cam_world))
+               + " ".join(f"{x:.3f}" for x in res.cam_from_world.t))
     if res.refined is not None:
         r = d["refined"]
         click.echo(f"  refined: theta {r['euler_deg']['theta']:.4f}°  phi {r['euler_deg']['phi']:.4f}°  "
@@ -142,7 +142,7 @@ def tsai_cmd(points, sensor_text, center_text, sx, optimize, coplanar, as_json):
     sensor = TsaiSensor(*vals)
     Pw, px = read_tsai_points(points)
     res = calibrate_tsai(Pw, px, sensor, _i3_pair(center_text, "--center"), sx, optimize=optimize, coplanar=coplanar)
-    d = res.summary()
+    d = res.to_dict()
     if as_json:
         click.echo(json.dumps(d, indent=2))
         return

@@ -84,11 +84,11 @@ def register(cli) -> None:
         sensor = LaserSensor(sc.camera, lp.normal, lp.offset, sc.camera_std,
                              {"normal": lp.normal_std, "normal_deg": lp.normal_std_deg, "offset": lp.offset_std,
                               "method": lp.method}, method)
-        views = [{"name": n, "rvec": r.tolist(), "tvec": t.tolist(), "kind": "target"}
-                 for n, r, t in zip(sc.target_names, sc.target_rvecs, sc.target_tvecs)]
-        views += [{"name": v.name, "rvec": r.tolist(), "tvec": t.tolist(), "kind": "stripe",
+        views = [{"name": n, "rvec": p.rvec.tolist(), "tvec": p.t.tolist(), "kind": "target"}
+                 for n, p in zip(sc.target_names, sc.target_poses)]
+        views += [{"name": v.name, "rvec": p.rvec.tolist(), "tvec": p.t.tolist(), "kind": "stripe",
                    "stripe_center_offset_px": v.center_offset}
-                  for v, r, t in zip(sviews, sc.stripe_rvecs, sc.stripe_tvecs)]
+                  for v, p in zip(sviews, sc.stripe_poses)]
         extra = {"target": target.to_dict(), "camera_method": camera, "camera_rms_px": sc.camera_rms,
                  "light_plane_rms_mm": sc.light.rms_mm,
                  "rejected": [{"name": n, "reason": r} for n, r in list(failed) + list(sc.light.rejected)
@@ -98,7 +98,7 @@ def register(cli) -> None:
             extra["camera_linear"] = cres.linear.as_dict()
             extra["camera_rms_linear_px"] = cres.rms_linear
         write_laser_sensor(output, sensor, views=views, extra=extra)
-        summary = {"output": str(output), **sc.summary(), **{k: extra[k] for k in ("rejected", "warnings")}}
+        summary = {"output": str(output), **sc.to_dict(), **{k: extra[k] for k in ("rejected", "warnings")}}
         if camera == "vanishing":
             summary["camera"]["linear"] = cres.linear.as_dict()
         if as_json:

@@ -14,20 +14,14 @@ def calibrate_scheimpflug_verb(obs, strategy, tilt_guess_deg, output, as_json):
 
     from sightline.calibrate.scheimpflug import calibrate_scheimpflug
     from sightline.cli import _warn
-    from sightline.io import write_camera
+    from sightline.io.results import write_scheimpflug_calibration
 
     a, b = (np.radians(float(x)) for x in tilt_guess_deg)
     cal = calibrate_scheimpflug(obs, strategy or "stepwise", tilt_guess=(a, b))
     for name, reason in cal.rejected:
         _warn(f"{name}: {reason}; skipped")
-    summary = cal.summary()
-    per_view = [{"name": n, "rvec": r.tolist(), "tvec": t.tolist(), "rms": float(e)}
-                for n, r, t, e in zip(cal.view_names, cal.rvecs, cal.tvecs, cal.per_view_rms)]
-    write_camera(output, cal.model, std=cal.std, rms=cal.rms, per_view=per_view,
-                 extra={"target": obs.target.to_dict(), "sigma_px": cal.sigma,
-                        "rejected": [{"name": n, "reason": r} for n, r in cal.rejected],
-                        "scheimpflug": {k: summary[k] for k in ("strategy", "correlations", "equivalent_pinhole",
-                                                                  "steps", "initial")}})
+    summary = cal.to_dict()
+    write_scheimpflug_calibration(output, cal, obs.target)
     if as_json:
         summary["output"] = output
         click.echo(json.dumps(summary, indent=2))
