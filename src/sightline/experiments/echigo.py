@@ -87,20 +87,115 @@ class _Acc:
         self.maxs.append(float(np.max(e)))
         self.means.append(float(np.mean(e)))
 
-    def summary(self):
-        return {"max": float(np.mean(self.maxs)), "mean": float(np.mean(self.means)),
-                "trial0": {"max": self.maxs[0], "mean": self.means[0]},
-                "max_std": float(np.std(self.maxs)), "mean_std": float(np.std(self.means))}
+    def stats(self) -> "ErrorStats":
+        return ErrorStats(max=float(np.mean(self.maxs)), mean=float(np.mean(self.means)), trial0_max=self.maxs[0],
+                          trial0_mean=self.means[0], max_std=float(np.std(self.maxs)),
+                          mean_std=float(np.std(self.means)))
+
+
+@dataclass(frozen=True)
+class ErrorStats:
+    """One method's errors at one noise level, px.
+
+    Parameters
+    ----------
+    max, mean : float
+        Mean over trials of each trial's max and mean error.
+    trial0_max, trial0_mean : float
+        Trial 0 alone.
+    max_std, mean_std : float
+        Standard deviation over trials of the max and of the mean error.
+    """
+
+    max: float
+    mean: float
+    trial0_max: float
+    trial0_mean: float
+    max_std: float
+    mean_std: float
+
+    def to_dict(self) -> dict:
+        """The JSON form.
+
+        Returns
+        -------
+        dict
+            ``{"max", "mean", "trial0": {"max", "mean"}, "max_std", "mean_std"}``.
+        """
+        return {"max": self.max, "mean": self.mean, "trial0": {"max": self.trial0_max, "mean": self.trial0_mean},
+                "max_std": self.max_std, "mean_std": self.mean_std}
+
+
+#: the methods of a Table 1 row, in order
+METHODS = ("echigo", "echigo_refined", "tsai", "tsai_noncoplanar")
+
+
+@dataclass(frozen=True)
+class EchigoRow:
+    """One noise level of Table 1.
+
+    Parameters
+    ----------
+    noise : float
+        Half-width of the uniform pixel noise, px.
+    trials : int
+        Trials that ran to the end.
+    echigo, echigo_refined, tsai, tsai_noncoplanar : ErrorStats
+        Each method's errors.
+    paper : dict
+        The paper's figures for this noise level (empty if none).
+    echigo_lines_rejected_per_trial : float
+    """
+
+    noise: float
+    trials: int
+    echigo: ErrorStats
+    echigo_refined: ErrorStats
+    tsai: ErrorStats
+    tsai_noncoplanar: ErrorStats
+    paper: dict
+    echigo_lines_rejected_per_trial: float
+
+    def to_dict(self) -> dict:
+        """The JSON form (the keys of ``sightline reproduce echigo --json``'s rows).
+
+        Returns
+        -------
+        dict
+        """
+        d = {"noise": self.noise, "trials": self.trials}
+        d.update({m: getattr(self, m).to_dict() for m in METHODS})
+        d["paper"] = self.paper
+        d["echigo_lines_rejected_per_trial"] = self.echigo_lines_rejected_per_trial
+        return d
 
 
 @dataclass(frozen=True)
 class EchigoReproduction:
-    rows: list
+    """The Table 1 simulation (:func:`reproduce`).
+
+    Parameters
+    ----------
+    rows : tuple of EchigoRow
+        One per noise level.
+    setup : dict
+        The camera, pose, image size, center, target, trials, seed and choices.
+    failures : dict
+        Noise level -> messages of the trials that failed.
+    """
+
+    rows: tuple
     setup: dict
     failures: dict
 
     def to_dict(self) -> dict:
-        return {"rows": self.rows, "setup": self.setup, "failures": self.failures}
+        """The JSON form (``sightline reproduce echigo --json``).
+
+        Returns
+        -------
+        dict
+        """
+        return {"rows": [r.to_dict() for r in self.rows], "setup": self.setup, "failures": self.failures}
 
 
 def simulate_trial(noise: float, rng, target=None, pose=None, center=CENTER, *, refine=True):
@@ -153,7 +248,7 @@ def reproduce(trials: int = 100, seed: int = 0, noises=(1, 2, 3), progress=None)
     total = len(noises) * trials
     k = 0
     for n in noises:
-        accs = {m: _Acc() for m in ("echigo", "echigo_refined", "tsai", "tsai_noncoplanar")}
+        accs = {m: _Acc() for m in METHODS}
         fails = 0
         rej = 0
         for tr in range(trials):
@@ -171,17 +266,14 @@ def reproduce(trials: int = 100, seed: int = 0, noises=(1, 2, 3), progress=None)
             rej += len(e["_echigo_result"].rejected)
             for m, acc in accs.items():
                 acc.add(e[m])
-        row = {"noise": n, "trials": trials - fails}
-        for m, acc in accs.items():
-            row[m] = acc.summary()
-        row["paper"] = PAPER_TABLE.get(n, {})
-        row["echigo_lines_rejected_per_trial"] = rej / max(trials - fails, 1)
-        rows.append(row)
+        rows.append(EchigoRow(noise=n, trials=trials - fails, **{m: acc.stats() for m, acc in accs.items()},
+                              paper=PAPER_TABLE.get(n, {}),
+                              echigo_lines_rejected_per_trial=rej / max(trials - fails, 1)))
     R, t, f, a = pose
     setup = {"camera": dict(PAPER_CAMERA), "R_cam_world": R.tolist(), "t_cam_world": t.tolist(),
              "image_size": list(IMAGE_SIZE), "center": list(CENTER), "target": TARGET_SPEC,
              "trials": trials, "seed": seed, "choices": CHOICES}
-    return EchigoReproduction(rows, setup, failures)
+    return EchigoReproduction(tuple(rows), setup, failures)
 
 
 def format_table(rep: EchigoReproduction) -> str:
@@ -190,10 +282,10 @@ def format_table(rep: EchigoReproduction) -> str:
              f"{'noise':>6} {'method':<17} {'max':>7} {'mean':>7}   {'trial0 max':>10} {'mean':>6}   "
              f"{'paper max':>9} {'mean':>6}"]
     for r in rep.rows:
-        for m in ("echigo", "echigo_refined", "tsai", "tsai_noncoplanar"):
-            s = r[m]
-            p = r["paper"].get(m)
+        for m in METHODS:
+            s = getattr(r, m)
+            p = r.paper.get(m)
             ptxt = f"{p['max']:>9.3f} {p['mean']:>6.3f}" if p else f"{'':>9} {'':>6}"
-            lines.append(f"{'±' + str(r['noise']):>6} {m:<17} {s['max']:>7.3f} {s['mean']:>7.3f}   "
-                         f"{s['trial0']['max']:>10.3f} {s['trial0']['mean']:>6.3f}   {ptxt}")
+            lines.append(f"{'±' + str(r.noise):>6} {m:<17} {s.max:>7.3f} {s.mean:>7.3f}   "
+                         f"{s.trial0_max:>10.3f} {s.trial0_mean:>6.3f}   {ptxt}")
     return "\n".join(lines)

@@ -14,7 +14,7 @@ reproduce liu``. Nothing is tuned to the paper's figures.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -68,16 +68,107 @@ METHODS = {"vanishing": ("vanishing-linear", "vanishing"), "vanishing_refined": 
            "zhang_vanishing_plane": ("zhang", "vanishing"), "standard": ("zhang", "fit")}
 
 
-@dataclass
-class LiuResult:
-    setup: dict
-    trials: list = field(default_factory=list)   #: per trial: {method: {...}}
+@dataclass(frozen=True)
+class SegmentMeasurement:
+    """One known segment measured with a calibrated sensor.
+
+    Parameters
+    ----------
+    standard_mm : float
+        The true length.
+    measured_mm : float
+        The distance between the triangulated mark centers.
+    relative_error_pct : float
+        ``100 |measured − standard| / standard``.
+    """
+
+    standard_mm: float
+    measured_mm: float
+    relative_error_pct: float
 
     def to_dict(self) -> dict:
+        """The JSON form.
+
+        Returns
+        -------
+        dict
+        """
+        return {"standard_mm": self.standard_mm, "measured_mm": self.measured_mm,
+                "relative_error_pct": self.relative_error_pct}
+
+
+@dataclass(frozen=True)
+class LiuMethodResult:
+    """One calibration route of one trial (a key of :data:`METHODS`).
+
+    Parameters
+    ----------
+    camera, plane : str
+        The camera and light-plane methods (:func:`sightline.calibrate.light_plane.calibrate_sensor`).
+    mean_relative_error_pct : float
+        Mean over the segments.
+    segments : tuple of SegmentMeasurement
+    intrinsics, intrinsics_error, intrinsics_std : dict
+        fx, fy, cx, cy: estimated, minus the truth, standard deviation (px).
+    light_plane : dict
+        The calibrated plane (:meth:`LightPlane.to_dict`).
+    normal_error_deg, offset_error_mm : float
+        The plane against the truth.
+    warnings : tuple of str
+    """
+
+    camera: str
+    plane: str
+    mean_relative_error_pct: float
+    segments: tuple
+    intrinsics: dict
+    intrinsics_error: dict
+    intrinsics_std: dict
+    light_plane: dict
+    normal_error_deg: float
+    offset_error_mm: float
+    warnings: tuple
+
+    def to_dict(self) -> dict:
+        """The JSON form.
+
+        Returns
+        -------
+        dict
+        """
+        return {"camera": self.camera, "plane": self.plane, "mean_relative_error_pct": self.mean_relative_error_pct,
+                "segments": [r.to_dict() for r in self.segments], "intrinsics": dict(self.intrinsics),
+                "intrinsics_error": dict(self.intrinsics_error), "intrinsics_std": dict(self.intrinsics_std),
+                "light_plane": dict(self.light_plane), "normal_error_deg": self.normal_error_deg,
+                "offset_error_mm": self.offset_error_mm, "warnings": list(self.warnings)}
+
+
+@dataclass(frozen=True)
+class LiuResult:
+    """The simulation (:func:`reproduce`).
+
+    Parameters
+    ----------
+    setup : dict
+        Choices, camera, target, the true light plane, trials requested, seed.
+    trials : tuple of dict
+        Per trial: method name -> :class:`LiuMethodResult`.
+    """
+
+    setup: dict
+    trials: tuple = ()
+
+    def to_dict(self) -> dict:
+        """The JSON form (``sightline reproduce liu --json``): trial 0 per method, means over trials.
+
+        Returns
+        -------
+        dict
+        """
         t0 = self.trials[0]
-        out = {k: t0[k] for k in METHODS}
+        out = {k: t0[k].to_dict() for k in METHODS}
         for k in METHODS:
-            out[k]["mean_over_trials_pct"] = float(np.mean([t[k]["mean_relative_error_pct"] for t in self.trials]))
+            out[k]["mean_over_trials_pct"] = float(np.mean([t[k].mean_relative_error_pct for t in self.trials]))
         out["paper"] = PAPER
         out["trials_run"] = len(self.trials)
         out["setup"] = self.setup
@@ -149,20 +240,20 @@ def _trial(seed: int, progress, base: int, total: int):
         for L, e in segs:
             M = marks_from_edges(sensor, e)
             m = float(np.linalg.norm(M[1] - M[0]))
-            rows.append({"standard_mm": L, "measured_mm": m, "relative_error_pct": 100 * abs(m - L) / L})
+            rows.append(SegmentMeasurement(L, m, 100 * abs(m - L) / L))
         p = sc.camera.as_dict()
-        out[name] = {
-            "camera": cm, "plane": pm,
-            "mean_relative_error_pct": float(np.mean([r["relative_error_pct"] for r in rows])),
-            "segments": rows,
-            "intrinsics": {k2: float(p[k2]) for k2 in ("fx", "fy", "cx", "cy")},
-            "intrinsics_error": {k2: float(p[k2] - truth_params[k2]) for k2 in ("fx", "fy", "cx", "cy")},
-            "intrinsics_std": {k2: float(sc.camera_std.get(k2, 0.0)) for k2 in ("fx", "fy", "cx", "cy")},
-            "light_plane": sc.light.plane.to_dict(),
-            "normal_error_deg": sc.light.plane.angle_deg(n),
-            "offset_error_mm": float(sc.light.plane.offset - d),
-            "warnings": list(sc.light.warnings),
-        }
+        out[name] = LiuMethodResult(
+            camera=cm, plane=pm,
+            mean_relative_error_pct=float(np.mean([r.relative_error_pct for r in rows])),
+            segments=tuple(rows),
+            intrinsics={k2: float(p[k2]) for k2 in ("fx", "fy", "cx", "cy")},
+            intrinsics_error={k2: float(p[k2] - truth_params[k2]) for k2 in ("fx", "fy", "cx", "cy")},
+            intrinsics_std={k2: float(sc.camera_std.get(k2, 0.0)) for k2 in ("fx", "fy", "cx", "cy")},
+            light_plane=sc.light.plane.to_dict(),
+            normal_error_deg=sc.light.plane.angle_deg(n),
+            offset_error_mm=float(sc.light.plane.offset - d),
+            warnings=tuple(sc.light.warnings),
+        )
         tick(name)
     return out
 
@@ -175,10 +266,8 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None) -> LiuResult:
     setup = {"choices": CHOICES, "camera": dict(CAMERA, image_size=list(CAMERA["image_size"])),
              "target": TARGET_SPEC, "light_plane_truth": {"normal": n.tolist(), "offset": d},
              "trials_requested": int(trials), "seed": int(seed)}
-    res = LiuResult(setup)
-    for t in range(n_trials):
-        res.trials.append(_trial(seed + 1000 * t, progress, t * per, n_trials * per))
-    return res
+    return LiuResult(setup, tuple(_trial(seed + 1000 * t, progress, t * per, n_trials * per)
+                                  for t in range(n_trials)))
 
 
 def format_table(result: LiuResult) -> str:

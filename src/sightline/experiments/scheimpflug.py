@@ -27,6 +27,20 @@ from sightline.errors import SightlineError
 
 @dataclass(frozen=True)
 class CalibrationStudy:
+    """Paper 003's study in the simulator (:func:`calibration_study`).
+
+    Parameters
+    ----------
+    cameras : list of dict
+        Per camera: the strategies' calibrations against the truth.
+    world : list of dict
+        The rig's world poses against the truth.
+    dot_bias, conversion, offset_pp, settings : dict
+        The dot-center bias, the model conversion, the off-center principal point case, the settings.
+    extra : dict
+        Acceptance summary, view-design study, world rejections (top-level keys of the JSON).
+    """
+
     cameras: list
     world: list
     dot_bias: dict
@@ -37,6 +51,12 @@ class CalibrationStudy:
     extra: dict = field(default_factory=dict)   #: acceptance summary, view-design study, world rejections
 
     def to_dict(self) -> dict:
+        """The JSON form (``sightline reproduce scheimpflug --json``).
+
+        Returns
+        -------
+        dict
+        """
         return {"settings": self.settings, "cameras": self.cameras, "world": self.world, "dot_bias": self.dot_bias,
                 "conversion": self.conversion, "principal_point_off_center": self.offset_pp, **self.extra}
 
@@ -53,7 +73,7 @@ def _errors(model, truth):
 
 
 def _cal_entry(cal, truth):
-    s = cal.summary()
+    s = cal.to_dict()
 
     def deg(d):
         return {k: (float(np.degrees(v)) if k in ("alpha_s", "beta_s") else float(v)) for k, v in d.items()}
