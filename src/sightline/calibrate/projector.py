@@ -114,7 +114,7 @@ class ProjectorCalibration:
     rms: float                   #: reprojection rms of the final step (projector px)
     rms_steps: dict              #: rms after DLT, step A, step B
     std: dict                    #: parameter name -> standard deviation
-    result: EngineResult
+    engine: EngineResult         #: the engine's result of the final step
     n_points: int
     dlt_K: np.ndarray            #: the DLT's intrinsic matrix (initial values)
 
@@ -175,7 +175,7 @@ def calibrate_projector(points, proj_coords, image_size, *, model: str = "opencv
     return ProjectorCalibration(model=final, rvec=resB.values["pose"][:3].copy(), tvec=resB.values["pose"][3:].copy(),
                                 rms=resB.rms, rms_steps={"dlt": rms_dlt, "intrinsics_pose": resA.rms,
                                                          "with_distortion": resB.rms},
-                                std=std, result=resB, n_points=len(X), dlt_K=K)
+                                std=std, engine=resB, n_points=len(X), dlt_K=K)
 
 
 __all__ = ["dlt", "decompose_projection", "ProjectorCalibration", "calibrate_projector"]

@@ -69,6 +69,15 @@ class RigCalibration:
                              "rvec": list(map(float, c.rvec)), "tvec_mm": list(map(float, c.tvec))}
                             for c in self.cameras]}
 
+    def to_dict(self) -> dict:
+        """The JSON form (the common result protocol's name for :meth:`summary`).
+
+        Returns
+        -------
+        dict
+        """
+        return self.summary()
+
 
 def world_pose(model: CameraModel, target_points, pixels):
     """Extrinsics of one calibrated camera from one view: (rvec, tvec, pose_std (6,), center_std (3,), rms).

@@ -43,15 +43,15 @@ class RigRefinement:
     points: np.ndarray       #: (N, 3) refined points of the correspondences used (mm)
     before_mm: dict          #: point-to-ray residual of the initial rig: mean, std, median (mm), n
     after_mm: dict           #: … of the refined rig
-    result: EngineResult     #: the engine's result (std of every extrinsic, covariance, rms)
+    engine: EngineResult     #: the engine's result (std of every extrinsic, covariance, rms)
     gauge: str               #: what was held fixed
     changes: list            #: per camera: rotation change (deg), center shift (mm)
 
     def to_dict(self) -> dict:
         return {"before_um": {k: (v * 1000 if k != "n" else v) for k, v in self.before_mm.items()},
                 "after_um": {k: (v * 1000 if k != "n" else v) for k, v in self.after_mm.items()},
-                "gauge": self.gauge, "changes": self.changes, "engine_rms_um": 1000 * self.result.rms,
-                "iterations": self.result.iterations, "converged": self.result.converged,
+                "gauge": self.gauge, "changes": self.changes, "engine_rms_um": 1000 * self.engine.rms,
+                "iterations": self.engine.iterations, "converged": self.engine.converged,
                 "n_points": int(len(self.points))}
 
 
@@ -168,7 +168,7 @@ def refine_rig(cameras, pixels, *, max_points: int = 5000, seed=0, gauge_camera:
         dC = np.linalg.norm(-R1.T @ new[k][2] + R0.T @ cams[k][2])
         changes.append({"camera": k, "rotation_deg": float(dR), "center_mm": float(dC)})
     return RigRefinement(cameras=new, points=res.values["points"], before_mm=_stats(dist0[keep]),
-                         after_mm=_stats(dist1[keep]), result=res, gauge=gauge, changes=changes)
+                         after_mm=_stats(dist1[keep]), engine=res, gauge=gauge, changes=changes)
 
 
 __all__ = ["RigRefinement", "refine_rig", "bundle_residuals", "MIN_CORRESPONDENCES"]

@@ -134,15 +134,8 @@ def fit_eccentricity(angles, alphas, near_distance: float, far_distance: float |
 
 
 @dataclass
-class CenteringRun:
-    """What a centering procedure did.
-
-    procedure : "binary" or "least_squares".
-    moves : translation-stage moves made (a move may change both axes).
-    images : images taken.
-    rounds : list of per-round dicts (angles, misalignments, the move made, fitted e where any).
-    estimate : final estimate of the remaining eccentricity (mm) where the procedure gives one.
-    """
+class _RunLog:
+    """The mutable record a procedure keeps while it runs; :meth:`freeze` gives the result."""
 
     procedure: str
     moves: int = 0
@@ -150,13 +143,47 @@ class CenteringRun:
     rounds: list = field(default_factory=list)
     estimate: np.ndarray | None = None
 
+    def freeze(self) -> "CenteringRun":
+        return CenteringRun(self.procedure, self.moves, self.images, tuple(self.rounds), self.estimate)
+
+
+@dataclass(frozen=True)
+class CenteringRun:
+    """What a centering procedure did.
+
+    Parameters
+    ----------
+    procedure : str
+        ``"binary"`` or ``"least_squares"``.
+    moves : int
+        Translation-stage moves made (a move may change both axes).
+    images : int
+        Images taken.
+    rounds : tuple of dict
+        Per round: angles, misalignments, the move made, fitted e where any.
+    estimate : ndarray or None
+        Final estimate of the remaining eccentricity (mm) where the procedure gives one.
+    """
+
+    procedure: str
+    moves: int = 0
+    images: int = 0
+    rounds: tuple = ()
+    estimate: np.ndarray | None = None
+
     def to_dict(self) -> dict:
+        """The JSON form.
+
+        Returns
+        -------
+        dict
+        """
         return {"procedure": self.procedure, "moves": self.moves, "images": self.images,
                 "estimate_mm": None if self.estimate is None else np.asarray(self.estimate).tolist(),
-                "rounds": self.rounds}
+                "rounds": list(self.rounds)}
 
 
-def _shoot(rig: Rig, meter, angles, run: CenteringRun):
+def _shoot(rig: Rig, meter, angles, run: _RunLog):
     out = []
     for phi in angles:
         rig.rotate_to(float(phi))
@@ -182,10 +209,15 @@ def center_binary(rig: Rig, meter, near_distance: float, far_distance: float | N
     tolerance : mm, stop once the step is below it.
     threshold : rad, a response smaller than this counts as zero (that axis is left alone).
     max_rounds : int.
+
+    Returns
+    -------
+    CenteringRun
+        The moves, images and rounds.
     """
     if not (initial_step > 0 and tolerance > 0):
         raise SightlineError("initial_step and tolerance must be positive lengths (mm)")
-    run = CenteringRun("binary")
+    run = _RunLog("binary")
     step = float(initial_step)
     for _ in range(max_rounds):
         m_minus, m0, m_plus = _shoot(rig, meter, [-angle, 0.0, angle], run)
@@ -205,7 +237,7 @@ def center_binary(rig: Rig, meter, near_distance: float, far_distance: float | N
         step /= 2
         if step < tolerance:
             break
-    return run
+    return run.freeze()
 
 
 def center_least_squares(rig: Rig, meter, near_distance: float, far_distance: float | None, *,
@@ -213,8 +245,23 @@ def center_least_squares(rig: Rig, meter, near_distance: float, far_distance: fl
                          max_moves: int = 4) -> CenteringRun:
     """Least-squares centering: fit ``ê`` to misalignments at several angles, move by ``−ê``, repeat
     until ``|ê|`` is below ``tolerance`` (mm) or no component is significant (within 2σ of zero), or
-    after ``max_moves`` moves."""
-    run = CenteringRun("least_squares")
+    after ``max_moves`` moves.
+
+    Parameters
+    ----------
+    rig : :class:`Rig`.
+    meter : :class:`sightline.stage.measure.MisalignmentMeter`.
+    near_distance, far_distance : mm.
+    angles : rad, the stage angles of each round.
+    tolerance : mm.
+    max_moves : int.
+
+    Returns
+    -------
+    CenteringRun
+        The moves, images and rounds (with the final estimate).
+    """
+    run = _RunLog("least_squares")
     angles = np.asarray(angles, float)
     for _ in range(max_moves + 1):
         ms = _shoot(rig, meter, angles, run)
@@ -232,7 +279,7 @@ def center_least_squares(rig: Rig, meter, near_distance: float, far_distance: fl
         rig.move(*fit.move)
         rnd["move_mm"] = fit.move.tolist()
         run.moves += 1
-    return run
+    return run.freeze()
 
 
 @dataclass(frozen=True)
