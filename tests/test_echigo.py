@@ -59,6 +59,10 @@ def test_noise_free_recovery_at_paper_geometry():
                                [PAPER_CAMERA["theta_deg"], PAPER_CAMERA["phi_deg"], PAPER_CAMERA["psi_deg"]], atol=1e-8)
     assert res.rms < 1e-6 and res.refined.rms < 1e-6 and res.rejected == ()
     assert np.all(res.w > 0)
+    from sightline.calibrate.result import conforms
+
+    assert conforms(res) and res.engine is res.refined.engine and set(res.std) >= {"f", "rx", "tz"}
+    assert res.refined.cam_from_world.angle_to(res.cam_from_world) < 1e-7
 
 
 def test_rotation_independent_of_f_and_translation():

@@ -9,6 +9,7 @@ import pytest
 from sightline.calibrate.light_plane import (_normal_of, _tangent_basis, calibrate_light_plane, calibrate_sensor,
                                              fit_plane, normal_from_directions)
 from sightline.calibrate.vanishing import calibrate_vanishing, poses_from_vanishing_points, refine_poses
+from sightline.calibrate.result import conforms
 from sightline.cli import main
 from sightline.detect.stripe import fit_stripe_line, stripe_centers
 from sightline.errors import DegenerateGeometryError, FileFormatError, TargetNotFoundError, TooFewViewsError
@@ -53,6 +54,7 @@ def test_light_plane_from_rendered_images():
         assert abs(lp.plane.offset - OFFSET) < 0.01 * OFFSET
         assert lp.plane.normal_std_deg > 0 and lp.plane.offset_std > 0
         assert not lp.warnings
+        assert conforms(lp) and lp.model is lp.plane and lp.rms == lp.rms_mm
 
 
 def test_plane_jacobian_matches_central_differences():

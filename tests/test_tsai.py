@@ -12,6 +12,7 @@ from sightline.calibrate.tsai import (PARAMS, TsaiCamera, TsaiSensor, _problem, 
                                       camera_from_parameters, pixel_errors)
 from sightline.cli import main
 from sightline.errors import DegenerateGeometryError, FileFormatError
+from sightline.geometry import Pose
 from sightline.io.tsai_file import read_tsai_parameters, read_tsai_points
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "tsai-willson"
@@ -30,6 +31,10 @@ def test_full_optimisation_matches_published(points, params):
     res = calibrate_tsai(P, px, SENSOR, (ref["Cx_nominal"], ref["Cy_nominal"]), 1.0, optimize="full")
     pub_cam = camera_from_parameters(pub, SENSOR)
     _, pub_rms, _, _ = pixel_errors(pub_cam, P, px)
+    from sightline.calibrate.result import conforms
+
+    assert conforms(res) and res.model is res.camera and res.engine is not None and res.rejected == ()
+    assert res.camera.cam_from_world.allclose(Pose(res.camera.R, res.camera.T), atol=0)
     rel = {k: abs(v - pub[k]) / abs(pub[k]) for k, v in res.camera.as_dict().items() if pub[k]}
     # acceptance: parameters to 1e-6 relative, or an rms no worse than the published one + 1e-4 px
     assert max(rel.values()) < 1e-6 or res.rms <= pub_rms + 1e-4, (rel, res.rms, pub_rms)

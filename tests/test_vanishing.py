@@ -67,6 +67,9 @@ def test_fronto_parallel_views_are_rejected_by_name():
     tilted = random_views(CAM, TARGET, 4, 6, tilt_range_deg=(25, 45))
     obs, _ = synthetic_observations(CAM, TARGET, fp + tilted, noise=0.02, seed=1)
     cal = calibrate_vanishing(obs.views, TARGET, CAM.image_size)
+    from sightline.calibrate.result import conforms
+
+    assert conforms(cal) and len(cal.poses) == len(cal.poses_linear) == len(cal.view_names) == 4
     names = [n for n, r in cal.rejected if "fronto-parallel" in r]
     assert names == ["view_000.png", "view_001.png"]
     obs2, _ = synthetic_observations(CAM, TARGET, fp + tilted[:3], noise=0.02, seed=1)
