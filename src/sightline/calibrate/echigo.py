@@ -62,12 +62,16 @@ MIN_VIRTUAL_ANGLE_DEG = 2.0
 class LineFamily:
     """A family of image lines parallel in the world.
 
+    Parameters
+    ----------
     direction : (3,) world direction G_k of the family (normalised internally).
     lines : (n, 3) pixel lines ``a u + b v + c = 0``.
     names : n labels (for reports).
     midpoints : (n, 2) a pixel on each line's measured support (for the rejection score); default
         the foot of the perpendicular from the image center.
     world : optional per line (n,) world segments ``(p0, p1)`` (each (3,)) or None (joint refinement).
+    label : str
+        The family's label (e.g. ``X``).
     """
 
     direction: np.ndarray
@@ -94,6 +98,18 @@ class LineFamily:
             raise ShapeError(f"{len(self.world)} world segments for {len(L)} lines")
 
     def subset(self, keep) -> "LineFamily":
+        """The family with only some of its lines.
+
+        Parameters
+        ----------
+        keep : (n,) bool array_like
+            Which lines to keep.
+
+        Returns
+        -------
+        LineFamily
+            The family with the kept lines (and their names, midpoints, world segments).
+        """
         keep = np.asarray(keep, bool)
         return LineFamily(self.direction, self.lines[keep], tuple(n for n, k in zip(self.names, keep) if k),
                           None if self.midpoints is None else self.midpoints[keep],
@@ -103,6 +119,22 @@ class LineFamily:
 
 @dataclass(frozen=True)
 class Rejection:
+    """A line rejected as in gross error.
+
+    Parameters
+    ----------
+    family : str
+        The family's label.
+    line : str
+        The line's name.
+    score_deg : float
+        Its rejection score (the angle of its virtual-line inconsistency), degrees.
+    round : int
+        The rejection round.
+    reason : str
+        Why, in words.
+    """
+
     family: str
     line: str
     score_deg: float
@@ -270,13 +302,41 @@ class EchigoResult:
 
 
 def pinhole_model(f, aspect, center, image_size=(512, 480)) -> CameraModel:
-    """The pinhole model of an Echigo camera: fx = aspect·f, fy = f, (cx, cy) = center."""
+    """The pinhole model of an Echigo camera: fx = aspect·f, fy = f, (cx, cy) = center.
+
+    Parameters
+    ----------
+    f : float
+        Imaging distance, px.
+    aspect : float
+        fx / fy.
+    center : (u0, v0), px.
+    image_size : (W, H), px.
+
+    Returns
+    -------
+    CameraModel
+        A ``pinhole`` model.
+    """
     return CameraModel.create("pinhole", image_size, fx=aspect * f, fy=f, cx=center[0], cy=center[1])
 
 
 # ------------------------------------------------------------------------------------------ pieces
 def centred_lines(lines, center, aspect) -> np.ndarray:
-    """Pixel lines (n, 3) → normalised lines in centred coordinates x = (u−u0)/a, y = v−v0."""
+    """Pixel lines (n, 3) → normalised lines in centred coordinates x = (u−u0)/a, y = v−v0.
+
+    Parameters
+    ----------
+    lines : (n, 3) pixel lines ``a u + b v + c = 0``.
+    center : (u0, v0), px.
+    aspect : float
+        fx / fy.
+
+    Returns
+    -------
+    ndarray
+        (n, 3) normalised lines in centred coordinates.
+    """
     L = np.asarray(lines, float).reshape(-1, 3)
     u0, v0 = center
     out = np.stack([L[:, 0] * aspect, L[:, 1], L[:, 0] * u0 + L[:, 1] * v0 + L[:, 2]], -1)
@@ -284,12 +344,38 @@ def centred_lines(lines, center, aspect) -> np.ndarray:
 
 
 def centred_points(pixels, center, aspect) -> np.ndarray:
+    """Pixels → centred coordinates ``x = (u − u0)/a``, ``y = v − v0``.
+
+    Parameters
+    ----------
+    pixels : (n, 2) px.
+    center : (u0, v0), px.
+    aspect : float
+        fx / fy.
+
+    Returns
+    -------
+    ndarray
+        (n, 2) centred coordinates.
+    """
     p = np.asarray(pixels, float).reshape(-1, 2)
     return np.stack([(p[:, 0] - center[0]) / aspect, p[:, 1] - center[1]], -1)
 
 
 def virtual_line(family: LineFamily, center, aspect):
-    """The family's vanishing point V (centred, unit) and its virtual-line angle β (rad)."""
+    """The family's vanishing point V (centred, unit) and its virtual-line angle β (rad).
+
+    Parameters
+    ----------
+    family : LineFamily
+    center : (u0, v0), px.
+    aspect : float
+
+    Returns
+    -------
+    (ndarray, float)
+        The vanishing point (3,) and β.
+    """
     if len(family.lines) < 2:
         raise DegenerateGeometryError(
             f"family {family.label or family.direction.tolist()} has {len(family.lines)} line(s); "
@@ -328,6 +414,17 @@ def closed_form_rotations(betas, check=True):
     """The 8 sign candidates R_cam_world (for G_k = e_k) from virtual-line angles β_k (rad), and w.
 
     Raises DegenerateGeometryError for nearly parallel virtual lines or a negative w_k.
+
+    Parameters
+    ----------
+    betas : (3,) virtual-line angles, rad.
+    check : bool
+        Raise on degenerate input (else return what the formulas give).
+
+    Returns
+    -------
+    (list of ndarray, ndarray)
+        The candidate rotations (3, 3) and w (3,).
     """
     b = np.asarray(betas, float)
     c, s = np.cos(b), np.sin(b)
@@ -385,6 +482,12 @@ def rotation_candidates(families, center, aspect):
     """Rotation candidates from the families' virtual lines (translation and f play no part).
 
     Returns (candidates [R_cam_world], method, w or None, betas (rad), vanishing points).
+
+    Parameters
+    ----------
+    families : sequence of LineFamily
+    center : (u0, v0), px.
+    aspect : float
     """
     _check_families(families)
     vb = [virtual_line(f, center, aspect) for f in families]
@@ -419,7 +522,21 @@ def rotation_candidates(families, center, aspect):
 
 
 def translation_and_f(R, points_world, pixels, center, aspect):
-    """Eqs. 10–15: (t_cam_world, f) for a given rotation by the ratio and the radial linear forms."""
+    """Eqs. 10–15: (t_cam_world, f) for a given rotation by the ratio and the radial linear forms.
+
+    Parameters
+    ----------
+    R : (3, 3) ``R_cam_world``.
+    points_world : (N, 3) mm.
+    pixels : (N, 2) px.
+    center : (u0, v0), px.
+    aspect : float
+
+    Returns
+    -------
+    (ndarray, float)
+        ``t_cam_world`` (3,) and f (px).
+    """
     P = np.asarray(points_world, float).reshape(-1, 3)
     xy = centred_points(pixels, center, aspect)
     if len(P) != len(xy):
@@ -447,6 +564,20 @@ def translation_and_f(R, points_world, pixels, center, aspect):
 
 
 def project_centred(R, t, f, points_world):
+    """Centred image coordinates and depths of world points through ``(R, t, f)``.
+
+    Parameters
+    ----------
+    R : (3, 3) ``R_cam_world``; t : (3,) ``t_cam_world``.
+    f : float
+        Imaging distance, px.
+    points_world : (N, 3) mm.
+
+    Returns
+    -------
+    (ndarray, ndarray)
+        (N, 2) centred coordinates and (N,) depths.
+    """
     q = np.asarray(points_world, float).reshape(-1, 3) @ np.asarray(R).T + t
     with np.errstate(divide="ignore", invalid="ignore"):
         return f * q[:, :2] / q[:, 2:3], q[:, 2]
@@ -490,6 +621,11 @@ def calibrate_echigo(families, points_world, pixels, center, aspect=1.0, *,
     DegenerateGeometryError : fewer than three families, a family with fewer than two lines, nearly
         parallel virtual lines, negative w_k, points collinear with the image center, no candidate
         with f > 0 and every point in front.
+
+    Returns
+    -------
+    EchigoResult
+        The pose, f, the rejected lines and the fit (and the refinement with ``refine``).
     """
     families = [f if f.label else LineFamily(f.direction, f.lines, f.names, f.midpoints, f.world, f"family{i}")
                 for i, f in enumerate(families)]
@@ -557,7 +693,22 @@ def _replace(obj, **kw):
 
 
 def refine_echigo(result: EchigoResult, families, points_world, pixels, image_size=(512, 480)) -> EchigoRefinement:
-    """Joint refinement of (rotation, translation, f) through the engine (center and aspect fixed)."""
+    """Joint refinement of (rotation, translation, f) through the engine (center and aspect fixed).
+
+    Parameters
+    ----------
+    result : EchigoResult
+        The closed-form solution (the start).
+    families : sequence of LineFamily
+        The lines (those with world segments contribute endpoint residuals).
+    points_world : (N, 3) mm; pixels : (N, 2) px
+        The known points.
+    image_size : (W, H), px.
+
+    Returns
+    -------
+    EchigoRefinement
+    """
     P = np.asarray(points_world, float).reshape(-1, 3)
     px = np.asarray(pixels, float).reshape(-1, 2)
     lines, ends = [], []
@@ -608,14 +759,34 @@ def refine_echigo(result: EchigoResult, families, points_world, pixels, image_si
 
 
 def families_from_dicts(dicts) -> list:
-    """:class:`LineFamily` objects from dicts (direction, lines, optional names, midpoints, world, label)."""
+    """:class:`LineFamily` objects from dicts (direction, lines, optional names, midpoints, world, label).
+
+    Parameters
+    ----------
+    dicts : sequence of dict
+
+    Returns
+    -------
+    list of LineFamily
+    """
     return [LineFamily(d["direction"], d["lines"], tuple(d.get("names") or ()), d.get("midpoints"), d.get("world"),
                        d.get("label", "")) for d in dicts]
 
 
 def hypothesis_score(center, aspect):
     """A scorer for :func:`sightline.detect.lines.detect_linegrid`: Echigo without rejection,
-    returning (rms of the known points, R_cam_world)."""
+    returning (rms of the known points, R_cam_world).
+
+    Parameters
+    ----------
+    center : (u0, v0), px.
+    aspect : float
+
+    Returns
+    -------
+    callable
+        ``score(dicts, points_world, pixels) -> (rms, R)``.
+    """
     def score(dicts, points_world, pixels):
         res = calibrate_echigo(families_from_dicts(dicts), points_world, pixels, center, aspect, max_rounds=0)
         return res.rms, res.cam_from_world.R

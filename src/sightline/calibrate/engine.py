@@ -46,9 +46,13 @@ from sightline.errors import DegenerateGeometryError, SightlineError
 class Block:
     """A named parameter block.
 
+    Parameters
+    ----------
     value : (n,) for a global block, (K, d) for a per-item block.
     columns : names of the n (or d) columns.
     per_item : whether the block is per-item.
+    name : str
+        The block's name (``camera``, ``pose``, ...).
     """
 
     name: str
@@ -70,7 +74,38 @@ class Block:
 
 @dataclass(frozen=True)
 class EngineResult:
-    """The outcome of one solve."""
+    """The outcome of one solve.
+
+    Parameters
+    ----------
+    values : dict
+        Block name -> value (fixed parts included).
+    std : dict
+        Block name -> standard deviations (same shapes; 0 where fixed).
+    covariance : ndarray
+        Covariance of the free global parameters, named by ``covariance_names`` ("block.column").
+    covariance_names : tuple of str
+    residuals : ndarray
+        (m,) at the solution (unweighted).
+    rms : float
+        sqrt(Σ r² / number of observations).
+    group_rms : ndarray or None
+        Per-group rms (e.g. per view), if groups were given.
+    sigma : float
+        σ̂, residual standard deviation per scalar residual.
+    cost : float
+        ½ Σ r².
+    iterations : int
+    converged : bool
+    message : str
+    free : tuple of str
+        Names of the free parameters ("block.column" or "block[k].column").
+    n_free : int
+    item_covariance : dict
+        Per-item block -> (K_free, d_free, d_free) covariances.
+    columns : dict
+        Block name -> column names.
+    """
 
     values: dict                  #: block name -> value (fixed parts included)
     std: dict                     #: block name -> standard deviations (same shapes; 0 where fixed)
@@ -90,11 +125,29 @@ class EngineResult:
     columns: dict = field(default_factory=dict)          #: block name -> column names
 
     def value_of(self, block: str, column: str):
-        """The value of one named column of a block (an array for a per-item block)."""
+        """The value of one named column of a block (an array for a per-item block).
+
+        Parameters
+        ----------
+        block, column : str
+
+        Returns
+        -------
+        float or ndarray
+        """
         return self.values[block][..., self.columns[block].index(column)]
 
     def std_of(self, block: str, column: str):
-        """The standard deviation of one named column of a block."""
+        """The standard deviation of one named column of a block.
+
+        Parameters
+        ----------
+        block, column : str
+
+        Returns
+        -------
+        float or ndarray
+        """
         return self.std[block][..., self.columns[block].index(column)]
 
 
@@ -104,7 +157,12 @@ _CONTROLLER = None
 
 
 def blas_threads():
-    """A context limiting BLAS to :data:`BLAS_THREADS` threads (the library scan is done once)."""
+    """A context limiting BLAS to :data:`BLAS_THREADS` threads (the library scan is done once).
+
+    Returns
+    -------
+    context manager
+    """
     global _CONTROLLER
     if _CONTROLLER is None:
         _CONTROLLER = ThreadpoolController()
@@ -203,6 +261,28 @@ class Problem:
         BLAS runs single-threaded during the solve (:data:`BLAS_THREADS`): the work is many small
         matrix products, where threads cost far more than they give — several times slower on a
         loaded two-core machine.
+
+        Parameters
+        ----------
+        fix : sequence of str
+            Parameters held at their value: ``block``, ``block.column`` or ``block[k].column``.
+        values : dict, optional
+            Starting values by block (default: the blocks' own).
+        fixed_items : dict, optional
+            Per-item block -> items held fixed.
+        loss, loss_scale : str, float
+            ``linear`` or a robust loss (``huber``, ``cauchy``, ``soft_l1``) and its scale.
+        solver : str
+            ``lm`` (the engine's sparse Levenberg–Marquardt) or ``scipy``.
+        max_iterations : int
+        ftol, xtol, gtol : float
+            Convergence tolerances.
+        uncertainty : bool
+            Compute the covariance and standard deviations.
+
+        Returns
+        -------
+        EngineResult
         """
         with blas_threads():
             return self._solve(fix, values, fixed_items, loss, loss_scale, solver, max_iterations, ftol, xtol, gtol,

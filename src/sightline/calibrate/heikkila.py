@@ -51,6 +51,11 @@ def dlt(points, pixels) -> np.ndarray:
     Raises
     ------
     DegenerateGeometryError : fewer than 6 points, or (nearly) coplanar ones (use Zhang's method).
+
+    Returns
+    -------
+    ndarray
+        (3, 4) projection matrix.
     """
     X = np.asarray(points, float)
     u = np.asarray(pixels, float)
@@ -78,7 +83,17 @@ def dlt(points, pixels) -> np.ndarray:
 
 
 def decompose_projection(P):
-    """``(K, R_cam_world, t_cam_world)`` of a projection matrix (RQ decomposition, ``K`` with positive diagonal)."""
+    """``(K, R_cam_world, t_cam_world)`` of a projection matrix (RQ decomposition, ``K`` with positive diagonal).
+
+    Parameters
+    ----------
+    P : (3, 4) projection matrix.
+
+    Returns
+    -------
+    (ndarray, ndarray, ndarray)
+        K (3, 3), R (3, 3), t (3,).
+    """
     from scipy.linalg import rq
 
     P = np.asarray(P, float)
@@ -203,6 +218,18 @@ def calibrate_heikkila(obs, model: str = "radial2", fix=(), free=(), initial: Ca
 
     ``model``: ``radial2`` (k1 k2, the paper's) or ``radtan4`` (+ p1 p2, Heikkilä's full model).
     Everything else is :func:`sightline.calibrate.calibrate_camera`'s.
+
+    Parameters
+    ----------
+    obs : Observations
+    model : str
+    fix, free : sequence of str
+    initial : CameraModel, optional
+    loss : str
+
+    Returns
+    -------
+    CameraCalibration
     """
     if model not in HEIKKILA_MODELS:
         get_spec(model)          # unknown names raise ModelError; other registered models are allowed
@@ -210,7 +237,17 @@ def calibrate_heikkila(obs, model: str = "radial2", fix=(), free=(), initial: Ca
 
 
 def paper_euler(R) -> np.ndarray:
-    """The paper's XYZ Euler angles (rad) ``[−atan2(R23, R33), asin(R13), −atan2(R12, R11)]`` of (..., 3, 3)."""
+    """The paper's XYZ Euler angles (rad) ``[−atan2(R23, R33), asin(R13), −atan2(R12, R11)]`` of (..., 3, 3).
+
+    Parameters
+    ----------
+    R : (..., 3, 3) rotation matrices.
+
+    Returns
+    -------
+    ndarray
+        (..., 3) angles, rad.
+    """
     R = np.asarray(R, float)
     return np.stack([-np.arctan2(R[..., 1, 2], R[..., 2, 2]), np.arcsin(np.clip(R[..., 0, 2], -1, 1)),
                      -np.arctan2(R[..., 0, 1], R[..., 0, 0])], -1)
@@ -220,6 +257,8 @@ def paper_euler(R) -> np.ndarray:
 class RotationValidation:
     """The paper's Tables 2–3 for views taken at several stage angles.
 
+    Parameters
+    ----------
     centers : (n, 3) ``C_k = −R_kᵀ t_k``, target frame, mm. centroid : (3,).
     displacements : (n, 3) ``C_k − centroid``. center_spread : mm, max ``|C_k − centroid|``.
     relative : (n, 3, 3) ``R_1 R_kᵀ`` (camera k → camera 1). euler_deg : (n, 3) their XYZ Euler
@@ -238,6 +277,12 @@ class RotationValidation:
     pan_error: float
 
     def to_dict(self) -> dict:
+        """The JSON form.
+
+        Returns
+        -------
+        dict
+        """
         return {"centers_mm": self.centers.tolist(), "centroid_mm": self.centroid.tolist(),
                 "displacements_mm": self.displacements.tolist(), "center_spread_mm": self.center_spread,
                 "euler_deg": self.euler_deg.tolist(), "pans_deg": self.pans_deg.tolist(),

@@ -15,8 +15,21 @@ from sightline.errors import DegenerateGeometryError, TooFewViewsError
 def homography(src, dst) -> np.ndarray:
     """The homography ``dst ≃ H src`` from n ≥ 4 point pairs (n, 2), by normalized DLT.
 
-    Raises :class:`DegenerateGeometryError` for fewer than 4 points or (nearly) collinear points.
     One set of :func:`homographies`.
+
+    Parameters
+    ----------
+    src, dst : (n, 2) array_like
+        Corresponding points (e.g. target x, y in mm and pixels).
+
+    Returns
+    -------
+    ndarray
+        (3, 3) homography, ``H[2, 2] = 1``.
+
+    Raises
+    ------
+    DegenerateGeometryError : fewer than 4 points or (nearly) collinear points.
     """
     return homographies([src], [dst])[0]
 
@@ -32,6 +45,25 @@ def zhang_intrinsics(homographies, image_size, zero_skew: bool = True) -> np.nda
 
     The homographies are first expressed in normalized pixel coordinates (centred on the image,
     unit scale) so the linear system is well conditioned.
+
+    Parameters
+    ----------
+    homographies : sequence of (3, 3) array_like
+        Target-plane → image homographies, one per view.
+    image_size : (W, H)
+        Image size in pixels (for the normalization).
+    zero_skew : bool
+        Add the constraint ``skew = 0`` (then 2 views suffice).
+
+    Returns
+    -------
+    ndarray
+        (3, 3) camera matrix, ``K[2, 2] = 1``.
+
+    Raises
+    ------
+    TooFewViewsError : too few homographies.
+    DegenerateGeometryError : the views do not determine K (parallel target planes, ...).
     """
     Hs = [np.asarray(H, float) for H in homographies]
     need = 2 if zero_skew else 3
@@ -83,6 +115,16 @@ def pose_from_homography(K, H):
 
     ``R`` is the closest rotation to ``[r1 r2 r1×r2]``; the sign is chosen so the target is in
     front of the camera (t_z > 0).
+
+    Parameters
+    ----------
+    K : (3, 3) camera matrix.
+    H : (3, 3) target-plane → image homography.
+
+    Returns
+    -------
+    (ndarray, ndarray)
+        ``R`` (3, 3) and ``t`` (3,) of ``cam_from_target`` (``Pose(R, t)``).
     """
     R, t = poses_from_homographies(K, [H])
     return R[0], t[0]
@@ -105,9 +147,18 @@ def _normalizers(p):
 def homographies(src, dst) -> np.ndarray:
     """Homographies (V, 3, 3) of V point sets at once (normalized DLT, like :func:`homography`).
 
-    ``src`` and ``dst`` are sequences of (n_v, 2) arrays. Sets of equal size are solved together
-    (the 9×9 normal matrices and their smallest eigenvectors, batched); degenerate sets raise as in
-    :func:`homography`.
+    Sets of equal size are solved together (the 9×9 normal matrices and their smallest
+    eigenvectors, batched); degenerate sets raise as in :func:`homography`.
+
+    Parameters
+    ----------
+    src, dst : sequences of (n_v, 2) array_like
+        Corresponding point sets, one pair per view.
+
+    Returns
+    -------
+    ndarray
+        (V, 3, 3) homographies, each with ``H[2, 2] = 1``.
     """
     src = [np.asarray(a, float) for a in src]
     dst = [np.asarray(a, float) for a in dst]
@@ -139,7 +190,18 @@ def homographies(src, dst) -> np.ndarray:
 
 
 def poses_from_homographies(K, Hs):
-    """Batched :func:`pose_from_homography`: rotations (V, 3, 3) and translations (V, 3)."""
+    """Batched :func:`pose_from_homography`.
+
+    Parameters
+    ----------
+    K : (3, 3) camera matrix.
+    Hs : (V, 3, 3) homographies.
+
+    Returns
+    -------
+    (ndarray, ndarray)
+        Rotations (V, 3, 3) and translations (V, 3) of each view's ``cam_from_target``.
+    """
     A = np.linalg.solve(K[None], np.asarray(Hs, float))
     lam = 1.0 / np.linalg.norm(A[:, :, 0], axis=1)
     lam = np.where(A[:, 2, 2] * lam < 0, -lam, lam)
