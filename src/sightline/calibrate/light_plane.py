@@ -51,7 +51,21 @@ MIN_DIRECTION_SPREAD_DEG = 2.0
 
 @dataclass(frozen=True)
 class LightPlane:
-    """A light plane ``n · X + d = 0`` (camera frame, mm) with its uncertainty."""
+    """A light plane ``n · X + d = 0`` (camera frame, mm) with its uncertainty.
+
+    Parameters
+    ----------
+    normal : (3,) unit normal.
+    offset : float
+        d, mm (> 0).
+    normal_std : (3,) standard deviation of each normal component.
+    normal_std_deg : float
+        Angular standard deviation of the normal (cone radius), degrees.
+    offset_std : float
+        mm.
+    method : str
+        ``vanishing`` or ``fit``.
+    """
 
     normal: np.ndarray                 #: (3,) unit normal
     offset: float                      #: d, mm (> 0)
@@ -61,16 +75,42 @@ class LightPlane:
     method: str = "vanishing"
 
     def signed_distance(self, X) -> np.ndarray:
-        """n · X + d for points (..., 3), mm."""
+        """n · X + d for points (..., 3), mm.
+
+        Parameters
+        ----------
+        X : (..., 3) points, camera frame, mm.
+
+        Returns
+        -------
+        ndarray
+            (...,) signed distances, mm.
+        """
         return np.asarray(X, float) @ self.normal + self.offset
 
     def angle_deg(self, normal) -> float:
-        """Angle (degrees) between this plane's normal and another normal (sign-free)."""
+        """Angle (degrees) between this plane's normal and another normal (sign-free).
+
+        Parameters
+        ----------
+        normal : (3,) another normal.
+
+        Returns
+        -------
+        float
+            Degrees, in [0, 90].
+        """
         m = np.asarray(normal, float)
         c = abs(self.normal @ m) / np.linalg.norm(m)
         return float(np.degrees(np.arccos(np.clip(c, -1, 1))))
 
     def to_dict(self) -> dict:
+        """The JSON form (also the laser sensor file's ``light_plane``).
+
+        Returns
+        -------
+        dict
+        """
         return {"normal": [float(x) for x in self.normal], "offset": float(self.offset),
                 "normal_std": [float(x) for x in self.normal_std], "normal_std_deg": float(self.normal_std_deg),
                 "offset_std": float(self.offset_std), "method": self.method, "frame": "camera",
@@ -78,13 +118,32 @@ class LightPlane:
 
     @classmethod
     def from_dict(cls, d: dict) -> "LightPlane":
+        """Read :meth:`to_dict`'s form back.
+
+        Parameters
+        ----------
+        d : dict
+
+        Returns
+        -------
+        LightPlane
+        """
         n = np.asarray(d["normal"], float)
         return cls(n / np.linalg.norm(n), float(d["offset"]), np.asarray(d.get("normal_std", [0, 0, 0]), float),
                    float(d.get("normal_std_deg", 0.0)), float(d.get("offset_std", 0.0)), d.get("method", "?"))
 
 
 def canonical_plane(normal, offset):
-    """(n, d) scaled to |n| = 1 and d ≥ 0."""
+    """(n, d) scaled to |n| = 1 and d ≥ 0.
+
+    Parameters
+    ----------
+    normal : (3,) array_like; offset : float
+
+    Returns
+    -------
+    (ndarray, float)
+    """
     n = np.asarray(normal, float)
     k = np.linalg.norm(n)
     n, d = n / k, float(offset) / k
@@ -122,6 +181,10 @@ def normal_from_directions(directions):
     Raises
     ------
     DegenerateGeometryError : the directions spread less than :data:`MIN_DIRECTION_SPREAD_DEG`.
+
+    Parameters
+    ----------
+    directions : (m, 3) unit directions in the plane.
     """
     G = np.asarray(directions, float).reshape(-1, 3)
     G = G / np.linalg.norm(G, axis=1, keepdims=True)
@@ -153,6 +216,17 @@ def fit_plane(points, weights=None):
     """Plane (n, d, normal_std (3,), normal_std_deg, offset_std, rms mm) through points (m, 3), by the engine.
 
     Orthogonal distances; initialised by total least squares (centroid + smallest singular vector).
+
+    Parameters
+    ----------
+    points : (m, 3) mm.
+    weights : (m,), optional
+        Per-point weights of the orthogonal distances.
+
+    Returns
+    -------
+    tuple
+        ``(n, d, normal_std, normal_std_deg, offset_std, rms)``.
     """
     X = np.asarray(points, float).reshape(-1, 3)
     if len(X) < 3:
@@ -270,7 +344,19 @@ def stripe_points_on_target(camera, view, cam_from_target: Pose):
 
 
 def stripe_vanishing_point(view, target, image_size) -> np.ndarray:
-    """Unit homogeneous (3,) vanishing point of the stripe's direction in one view (harmonic, LSQ)."""
+    """Unit homogeneous (3,) vanishing point of the stripe's direction in one view (harmonic, LSQ).
+
+    Parameters
+    ----------
+    view : StripeView
+    target : ConcentricTarget
+    image_size : (W, H), px.
+
+    Returns
+    -------
+    ndarray
+        (3,) unit homogeneous, px.
+    """
     cr = view.crossings
     return line_vanishing_point(view.center, cr[:, 1], cr[:, 0], np.asarray(target.radii), image_size)
 

@@ -84,7 +84,23 @@ REFINE_STEP = ("all but principal point", DISTORTION + TILT)
 
 @dataclass(frozen=True)
 class StepResult:
-    """One engine solve of a strategy."""
+    """One engine solve of a strategy.
+
+    Parameters
+    ----------
+    name : str
+    free : tuple of str
+        Free camera columns (poses are always free).
+    parameters : dict
+        Model parameters after the step.
+    std : dict
+        Their standard deviations within the step (0 where frozen).
+    correlations : dict
+        ``"a/b"`` -> correlation of free camera columns within the step.
+    rms : float
+        px.
+    iterations : int
+    """
 
     name: str
     free: tuple                 #: free camera columns (poses are always free)
@@ -95,6 +111,12 @@ class StepResult:
     iterations: int
 
     def to_dict(self) -> dict:
+        """The JSON form.
+
+        Returns
+        -------
+        dict
+        """
         return {"name": self.name, "free": list(self.free), "parameters": self.parameters, "std": self.std,
                 "correlations": self.correlations, "rms_px": self.rms, "iterations": self.iterations}
 
@@ -148,14 +170,30 @@ class ScheimpflugCalibration:
     engine: EngineResult = field(repr=False, default=None)
 
     def correlation_of(self, a: str, b: str) -> float:
-        """Correlation of two camera columns (``f``/``fx``, ``cx``, ``alpha_s`` …) at the solution."""
+        """Correlation of two camera columns (``f``/``fx``, ``cx``, ``alpha_s`` …) at the solution.
+
+        Parameters
+        ----------
+        a, b : str
+            Column names.
+
+        Returns
+        -------
+        float
+        """
         n = self.correlation_names
         return float(self.correlation[n.index(a), n.index(b)])
 
     def equivalent_pinhole(self) -> dict:
         """The identifiable part of the model: the untilted pinhole ``(fx', fy', cx', cy')`` that projects
         exactly like the tilted sensor without distortion (:meth:`ScheimpflugTilt.equivalent_pinhole`),
-        with its std from the full covariance at the solution."""
+        with its std from the full covariance at the solution.
+
+        Returns
+        -------
+        dict
+            ``{"parameters": {fx, fy, cx, cy}, "std": {...}}``.
+        """
         vals, _, J = equivalent_pinhole(self.model)
         n = self.correlation_names
         C = self.engine.covariance if self.engine is not None else None
@@ -200,7 +238,18 @@ class ScheimpflugCalibration:
 
 def equivalent_pinhole(model: CameraModel):
     """``(fx', fy', cx', cy')``, ``R_S`` and the Jacobian w.r.t. ``(fx, fy, cx, cy, αS, βS)`` of a ``scheimpflug``
-    model's equivalent untilted pinhole (:meth:`sightline.models.stages.ScheimpflugTilt.equivalent_pinhole`)."""
+    model's equivalent untilted pinhole (:meth:`sightline.models.stages.ScheimpflugTilt.equivalent_pinhole`).
+
+    Parameters
+    ----------
+    model : CameraModel
+        A ``scheimpflug`` model.
+
+    Returns
+    -------
+    tuple
+        ``(values (4,), R_S (3, 3), J (4, 6))``.
+    """
     from sightline.models.stages import ScheimpflugTilt
 
     d = model.as_dict()
@@ -218,6 +267,16 @@ def zhang_known_principal_point(homographies, principal_point) -> float:
     Raises
     ------
     DegenerateGeometryError : the views do not determine ``f`` (all fronto-parallel).
+
+    Parameters
+    ----------
+    homographies : sequence of (3, 3)
+    principal_point : (cx, cy), px.
+
+    Returns
+    -------
+    float
+        f, px.
     """
     cx, cy = principal_point
     T = np.array([[1.0, 0, -cx], [0, 1.0, -cy], [0, 0, 1.0]])
@@ -237,7 +296,21 @@ def zhang_known_principal_point(homographies, principal_point) -> float:
 
 def initial_values(obs: Observations, views, tilt_guess=(0.0, 0.0)):
     """Step 2: (model, rvecs, tvecs) — f by Zhang with the principal point at the sensor center, poses
-    from the homographies, distortion 0, the tilt from the data sheet (radians)."""
+    from the homographies, distortion 0, the tilt from the data sheet (radians).
+
+    Parameters
+    ----------
+    obs : Observations
+    views : sequence of View
+        The usable views.
+    tilt_guess : (αS, βS), rad.
+
+    Returns
+    -------
+    (CameraModel, ndarray, ndarray)
+        The start model and the (V, 3) rotation vectors and (V, 3) translations of ``cam_from_target``
+        (the engine's pose block).
+    """
     w, h = obs.image_size
     pp = ((w - 1) / 2, (h - 1) / 2)
     Hs = [homography(obs.target.points(v.ids)[:, :2], v.pixels) for v in views]
@@ -329,6 +402,10 @@ def calibrate_scheimpflug(obs: Observations, strategy: str = "stepwise", tilt_gu
     SightlineError : unknown strategy.
     TooFewViewsError : fewer than 3 usable views.
     DegenerateGeometryError : the views do not determine the parameters.
+
+    Returns
+    -------
+    ScheimpflugCalibration
     """
     if strategy not in STRATEGIES:
         raise SightlineError(f"unknown strategy {strategy!r}; known: {', '.join(STRATEGIES)}")
@@ -380,7 +457,19 @@ def calibrate_scheimpflug(obs: Observations, strategy: str = "stepwise", tilt_gu
 # ---------------------------------------------------------------------------------------------- model conversion
 @dataclass(frozen=True)
 class ModelFit:
-    """The result of :func:`fit_model`: ``model`` reproduces ``source`` over the image to ``rms_px``."""
+    """The result of :func:`fit_model`: ``model`` reproduces ``source`` over the image to ``rms_px``.
+
+    Parameters
+    ----------
+    model : CameraModel
+        The fitted model.
+    source : CameraModel
+        The model it reproduces.
+    rms_px, max_px : float
+        Rms and max pixel difference over the lattice.
+    n_points : int
+        Lattice points used.
+    """
 
     model: CameraModel
     source: CameraModel
@@ -389,6 +478,12 @@ class ModelFit:
     n_points: int
 
     def to_dict(self) -> dict:
+        """The JSON form.
+
+        Returns
+        -------
+        dict
+        """
         return {"source": self.source.to_dict(), "model": self.model.to_dict(), "rms_px": self.rms_px,
                 "max_px": self.max_px, "n_points": self.n_points}
 
@@ -404,6 +499,20 @@ def fit_model(source: CameraModel, name: str, grid: int = 25, fix=("skew",), mar
     Raises
     ------
     ModelError : unknown model or parameter names in ``fix``.
+
+    Parameters
+    ----------
+    source : CameraModel
+    name : str
+        Registered model name of the fit.
+    grid : int
+    fix : sequence of str
+    margin : float
+        px.
+
+    Returns
+    -------
+    ModelFit
     """
     spec = get_spec(name)
     bad = [p for p in fix if p not in spec.param_names]

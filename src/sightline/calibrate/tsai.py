@@ -44,7 +44,19 @@ OPTIMIZE = ("none", "basic", "full")
 
 @dataclass(frozen=True)
 class TsaiSensor:
-    """Willson's camera constants: sensor elements and pitch; ``dpx = dx Ncx / Nfx`` unless given."""
+    """Willson's camera constants: sensor elements and pitch; ``dpx = dx Ncx / Nfx`` unless given.
+
+    Parameters
+    ----------
+    Ncx : float
+        Sensor elements in x.
+    Nfx : float
+        Pixels in a frame row.
+    dx, dy : float
+        Element pitch, mm.
+    dpx, dpy : float, optional
+        Effective pixel pitch, mm.
+    """
 
     Ncx: float
     Nfx: float
@@ -64,6 +76,12 @@ class TsaiSensor:
             object.__setattr__(self, "dpy", self.dy)
 
     def as_dict(self):
+        """The constants as a dict.
+
+        Returns
+        -------
+        dict
+        """
         return {"Ncx": self.Ncx, "Nfx": self.Nfx, "dx": self.dx, "dy": self.dy, "dpx": self.dpx, "dpy": self.dpy}
 
 
@@ -81,7 +99,24 @@ def _rot_and_derivatives(Rx, Ry, Rz):
 
 @dataclass(frozen=True)
 class TsaiCamera:
-    """A camera in Willson's model (see the module docstring)."""
+    """A camera in Willson's model (see the module docstring).
+
+    Parameters
+    ----------
+    sensor : TsaiSensor
+    Cx, Cy : float
+        Image center, px.
+    sx : float
+        Horizontal scale factor.
+    f : float
+        Effective focal length, mm.
+    kappa1 : float
+        Radial distortion, 1/mm².
+    Tx, Ty, Tz : float
+        ``T_cam_world``, mm.
+    Rx, Ry, Rz : float
+        Willson's rotation angles, rad.
+    """
 
     sensor: TsaiSensor
     Cx: float
@@ -112,21 +147,63 @@ class TsaiCamera:
         return Pose(self.R, self.T)
 
     def vector(self) -> np.ndarray:
+        """The parameters in :data:`PARAMS` order.
+
+        Returns
+        -------
+        ndarray
+            (11,)
+        """
         return np.array([getattr(self, k) for k in PARAMS], float)
 
     def with_vector(self, x) -> "TsaiCamera":
+        """A copy with the parameters of a :meth:`vector`.
+
+        Parameters
+        ----------
+        x : (11,) array_like
+
+        Returns
+        -------
+        TsaiCamera
+        """
         return replace(self, **dict(zip(PARAMS, map(float, x))))
 
     def as_dict(self) -> dict:
+        """Willson's parameters by name.
+
+        Returns
+        -------
+        dict
+        """
         return {k: float(getattr(self, k)) for k in ("f", "kappa1", "Tx", "Ty", "Tz", "Rx", "Ry", "Rz", "Cx", "Cy", "sx")}
 
     def undistorted_sensor(self, points_world) -> np.ndarray:
-        """(Xu, Yu) (N, 2), mm, of world points."""
+        """(Xu, Yu) (N, 2), mm, of world points.
+
+        Parameters
+        ----------
+        points_world : (N, 3) mm.
+
+        Returns
+        -------
+        ndarray
+        """
         q = np.asarray(points_world, float).reshape(-1, 3) @ self.R.T + self.T
         return self.f * q[:, :2] / q[:, 2:3]
 
     def project(self, points_world) -> np.ndarray:
-        """Pixels (Xf, Yf) (N, 2) of world points: the distortion inverted by Newton on the radius."""
+        """Pixels (Xf, Yf) (N, 2) of world points: the distortion inverted by Newton on the radius.
+
+        Parameters
+        ----------
+        points_world : (N, 3) mm.
+
+        Returns
+        -------
+        ndarray
+            (N, 2) px.
+        """
         U = self.undistorted_sensor(points_world)
         Ru = np.hypot(U[:, 0], U[:, 1])
         Rd = Ru.copy()
@@ -218,7 +295,18 @@ class TsaiResult:
 
 
 def pixel_errors(camera: TsaiCamera, points_world, pixels):
-    """(residuals (N, 2), rms, mean, max) of the forward model in pixels."""
+    """(residuals (N, 2), rms, mean, max) of the forward model in pixels.
+
+    Parameters
+    ----------
+    camera : TsaiCamera
+    points_world : (N, 3) mm.
+    pixels : (N, 2) px.
+
+    Returns
+    -------
+    tuple
+    """
     r = camera.project(points_world) - np.asarray(pixels, float)
     e = np.hypot(r[:, 0], r[:, 1])
     return r, float(np.sqrt(np.mean(e**2))), float(e.mean()), float(e.max())
@@ -372,6 +460,10 @@ def calibrate_tsai(points_world, pixels, sensor: TsaiSensor, center, sx: float =
     sx : horizontal scale factor (fixed for coplanar data; the non-coplanar linear stage estimates it).
     optimize : ``none`` (linear stages only), ``basic`` (f, Tz, κ1) or ``full`` (everything).
     coplanar : force the variant; default: coplanar when every ``zw`` is 0.
+
+    Returns
+    -------
+    TsaiResult
     """
     P = np.asarray(points_world, float)
     px = np.asarray(pixels, float)
@@ -429,7 +521,17 @@ def calibrate_tsai(points_world, pixels, sensor: TsaiSensor, center, sx: float =
 
 
 def camera_from_parameters(d: dict, sensor: TsaiSensor) -> TsaiCamera:
-    """A :class:`TsaiCamera` from a dict with Willson's names (Cx Cy sx f kappa1 Tx Ty Tz Rx Ry Rz)."""
+    """A :class:`TsaiCamera` from a dict with Willson's names (Cx Cy sx f kappa1 Tx Ty Tz Rx Ry Rz).
+
+    Parameters
+    ----------
+    d : dict
+    sensor : TsaiSensor
+
+    Returns
+    -------
+    TsaiCamera
+    """
     try:
         return TsaiCamera(sensor, *(float(d[k]) for k in ("Cx", "Cy", "sx", "f", "kappa1", "Tx", "Ty", "Tz",
                                                             "Rx", "Ry", "Rz")))

@@ -70,6 +70,16 @@ def combine_points(points_h, image_size) -> np.ndarray:
 
     The dominant right singular vector of the unit vectors in conditioned coordinates (signs
     aligned), mapped back; works for points at or near infinity.
+
+    Parameters
+    ----------
+    points_h : (m, 3) homogeneous estimates.
+    image_size : (W, H), px (conditioning).
+
+    Returns
+    -------
+    ndarray
+        (3,) unit.
     """
     T, _, _ = _conditioner(image_size)
     X = np.asarray(points_h, float).reshape(-1, 3) @ T.T
@@ -98,7 +108,17 @@ def _features(view: View, n_circles: int):
 
 
 def harmonic_vanishing_point(o, a, b) -> np.ndarray:
-    """Homogeneous (3,) vanishing point of line ``ab`` whose midpoint images to ``o`` (``(a, b; o, p) = −1``)."""
+    """Homogeneous (3,) vanishing point of line ``ab`` whose midpoint images to ``o`` (``(a, b; o, p) = −1``).
+
+    Parameters
+    ----------
+    o, a, b : (2,) pixels.
+
+    Returns
+    -------
+    ndarray
+        (3,).
+    """
     return harmonic_conjugate(np.asarray(a, float), np.asarray(b, float), np.asarray(o, float))
 
 
@@ -110,6 +130,18 @@ def line_vanishing_point(o, lows, highs, radii, image_size) -> np.ndarray:
     position along the fitted image line); the map is fitted by DLT to all ``2n + 1`` points
     (conditioned) and the vanishing point is the image of ``x = ∞``, ``t = α / γ``. With one circle
     (three points) the map is exact and this is the harmonic conjugate of ``o`` w.r.t. ``a, b``.
+
+    Parameters
+    ----------
+    o : (2,) image of the center.
+    lows, highs : (n, 2) images of the points at −R_k and +R_k.
+    radii : (n,) R_k, mm.
+    image_size : (W, H), px.
+
+    Returns
+    -------
+    ndarray
+        (3,) unit homogeneous.
     """
     from sightline.geometry import fit_line
 
@@ -135,6 +167,17 @@ def view_vanishing_points(view: View, target, image_size, method: str = "lsq"):
 
     ``method="lsq"`` (default): :func:`line_vanishing_point` over all circles at once; ``"harmonic"``:
     the per-circle harmonic conjugates combined by :func:`combine_points`.
+
+    Parameters
+    ----------
+    view : View
+    target : ConcentricTarget
+    image_size : (W, H), px.
+    method : str
+
+    Returns
+    -------
+    (ndarray, ndarray)
     """
     o, quads, ks = _features(view, target.n_circles)
     if method == "harmonic":
@@ -152,6 +195,16 @@ def is_fronto_parallel(p, q, image_size, min_tilt_deg: float = MIN_TILT_DEG) -> 
     A direction tilted by θ out of the image plane vanishes about ``f / tan θ`` from the principal
     point; with ``f`` unknown we take ``f ≈`` the image diagonal (a generous upper bound for most
     lenses), so a view is rejected when both points are beyond ``diag / tan(min_tilt_deg)``.
+
+    Parameters
+    ----------
+    p, q : (3,) homogeneous vanishing points.
+    image_size : (W, H), px.
+    min_tilt_deg : float
+
+    Returns
+    -------
+    bool
     """
     T, _, s = _conditioner(image_size)
     lim = 2.0 / np.tan(np.radians(min_tilt_deg))      # diag / tan θ in units of the half-diagonal s
@@ -175,6 +228,11 @@ def intrinsics_from_vanishing_points(P, Q, image_size, variant: str = "homogeneo
     ------
     TooFewViewsError : fewer than 4 views.
     DegenerateGeometryError : ill-conditioned system or a non-positive fx² / λ.
+
+    Returns
+    -------
+    ndarray
+        (3, 3) K.
     """
     P = np.asarray(P, float).reshape(-1, 3)
     Q = np.asarray(Q, float).reshape(-1, 3)
@@ -226,7 +284,17 @@ def intrinsics_from_vanishing_points(P, Q, image_size, variant: str = "homogeneo
 
 
 def orthonormalize(M) -> np.ndarray:
-    """The rotation closest to M (Frobenius), by SVD."""
+    """The rotation closest to M (Frobenius), by SVD.
+
+    Parameters
+    ----------
+    M : (3, 3)
+
+    Returns
+    -------
+    ndarray
+        (3, 3) rotation.
+    """
     U, _, Vt = np.linalg.svd(np.asarray(M, float))
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
     return U @ D @ Vt
@@ -243,6 +311,18 @@ def pose_from_vanishing_points(K, p, q, view: View, target):
 
     See step 3 of the module docstring. Raises :class:`DegenerateGeometryError` when the result has
     the target behind the camera or seen from its back (a mirrored labelling).
+
+    Parameters
+    ----------
+    K : (3, 3)
+    p, q : (3,) vanishing points of the target's x and y directions.
+    view : View
+    target : ConcentricTarget
+
+    Returns
+    -------
+    (ndarray, ndarray)
+        R (3, 3) and t (3,) of ``cam_from_target``.
     """
     Ki = np.linalg.inv(K)
     o, quads, ks = _features(view, target.n_circles)
