@@ -10,7 +10,18 @@ from sightline.errors import FileFormatError
 
 
 def read_text(path, what: str) -> str:
-    """The UTF-8 text of ``path``; :class:`FileFormatError` naming ``what`` and the file otherwise."""
+    """The UTF-8 text of ``path``; :class:`FileFormatError` naming ``what`` and the file otherwise.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    what : str
+        What the file is (for the message).
+
+    Returns
+    -------
+    str
+    """
     path = Path(path)
     try:
         return path.read_text(encoding="utf-8")
@@ -51,11 +62,29 @@ def load_json(path, what: str) -> dict:
 
 
 def finite_or_none(x):
-    """``float(x)`` where finite, else ``None`` (JSON has no NaN or infinity)."""
+    """``float(x)`` where finite, else ``None`` (JSON has no NaN or infinity).
+
+    Parameters
+    ----------
+    x : float
+
+    Returns
+    -------
+    float or None
+    """
     x = float(x)
     return x if math.isfinite(x) else None
 
 
 def none_to_nan(x) -> float:
-    """Inverse of :func:`finite_or_none`: ``None`` reads back as NaN."""
+    """Inverse of :func:`finite_or_none`: ``None`` reads back as NaN.
+
+    Parameters
+    ----------
+    x : float or None
+
+    Returns
+    -------
+    float
+    """
     return math.nan if x is None else float(x)

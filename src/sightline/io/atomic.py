@@ -15,7 +15,13 @@ from sightline.errors import OutputWriteError
 
 
 def provenance() -> dict:
-    """A provenance entry: sightline version, command line and UTC time."""
+    """A provenance entry: sightline version, command line and UTC time.
+
+    Returns
+    -------
+    dict
+        ``{"software", "command", "time"}``.
+    """
     from sightline import __version__
 
     return {
@@ -33,6 +39,17 @@ def atomic_write_bytes(path, data: bytes) -> Path:
     OutputWriteError
         The folder cannot be created or the file cannot be written (the message names ``path``,
         not the temporary file); nothing is left behind.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Missing folders are created.
+    data : bytes
+
+    Returns
+    -------
+    Path
+        The path written.
     """
     path = Path(path)
     try:
@@ -63,6 +80,18 @@ def atomic_write_bytes(path, data: bytes) -> Path:
 
 
 def atomic_write_text(path, text: str) -> Path:
+    """Write UTF-8 ``text`` to ``path`` atomically (:func:`atomic_write_bytes`).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    text : str
+
+    Returns
+    -------
+    Path
+        The path written.
+    """
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
@@ -75,5 +104,16 @@ def _default(o):
 
 
 def atomic_write_json(path, obj) -> Path:
-    """Write ``obj`` as indented JSON (numpy arrays become lists), atomically."""
+    """Write ``obj`` as indented JSON (numpy arrays become lists), atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    obj : JSON-serialisable object
+
+    Returns
+    -------
+    Path
+        The path written.
+    """
     return atomic_write_text(path, json.dumps(obj, indent=2, default=_default) + "\n")

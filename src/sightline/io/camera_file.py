@@ -98,7 +98,13 @@ class CameraView:
         return self.rms_px
 
     def to_dict(self) -> dict:
-        """The file form of the view."""
+        """The file form of the view.
+
+        Returns
+        -------
+        dict
+            ``{"name", "R_cam_target", "t_cam_target"[, "rms_px"]}``.
+        """
         d = {"name": self.name, "R_cam_target": self.R_cam_target.tolist(), "t_cam_target": self.t_cam_target.tolist()}
         if self.rms_px is not None:
             d["rms_px"] = finite_or_none(self.rms_px)
@@ -350,7 +356,19 @@ def _covariance_from(c, path) -> dict:
 
 
 def camera_from_document(d: dict, path="<camera>") -> CameraFile:
-    """Decode a camera document (the parsed JSON of a camera file); see :func:`read_camera`."""
+    """Decode a camera document (the parsed JSON of a camera file); see :func:`read_camera`.
+
+    Parameters
+    ----------
+    d : dict
+        The parsed document.
+    path : str
+        The file's name, for messages.
+
+    Returns
+    -------
+    CameraFile
+    """
     if "schema" in d:
         schema = d["schema"]
         if schema != SCHEMA:

@@ -98,6 +98,14 @@ def opencv_yaml_text(model: CameraModel) -> str:
     (1×N, OpenCV order ``k1 k2 p1 p2 k3 [k4 k5 k6]``; N = 5, or 8 for rational models), then
     ``model`` (the sightline model name, so :func:`import_opencv_yaml` restores it exactly) and a
     ``provenance`` map.
+
+    Parameters
+    ----------
+    model : CameraModel
+
+    Returns
+    -------
+    str
     """
     import cv2
 
@@ -220,6 +228,15 @@ def ros_yaml_text(model: CameraModel, camera_name: str = "camera") -> str:
     ``projection_matrix`` ``[K | 0]`` (a monocular camera whose rectified image keeps ``K``).
     Matrices are ``{rows, cols, data}`` maps with ``data`` a flow list in row-major order. ROS
     shares OpenCV's pixel convention, so no shift is applied. A provenance comment comes first.
+
+    Parameters
+    ----------
+    model : CameraModel
+    camera_name : str
+
+    Returns
+    -------
+    str
     """
     model = _camera_model(model)
     _check_exportable(model, "ros")
@@ -304,7 +321,17 @@ def colmap_camera_line(model: CameraModel, camera_id: int = 1) -> str:
 
 
 def colmap_cameras_text(model: CameraModel, camera_id: int = 1) -> str:
-    """A complete COLMAP ``cameras.txt`` with one camera (header comments, then the line)."""
+    """A complete COLMAP ``cameras.txt`` with one camera (header comments, then the line).
+
+    Parameters
+    ----------
+    model : CameraModel
+    camera_id : int
+
+    Returns
+    -------
+    str
+    """
     return ("# Camera list with one line of data per camera:\n"
             "#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n"
             "# Number of cameras: 1\n"

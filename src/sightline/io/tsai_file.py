@@ -44,7 +44,17 @@ TSAI_PARAMETER_NAMES = ("Ncx", "Nfx", "dx", "dy", "dpx", "dpy", "Cx", "Cy", "sx"
 
 
 def read_tsai_points(path):
-    """Read Willson's ``xw yw zw Xf Yf`` file; returns (world (N, 3), pixels (N, 2))."""
+    """Read Willson's ``xw yw zw Xf Yf`` file; returns (world (N, 3), pixels (N, 2)).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+
+    Returns
+    -------
+    (ndarray, ndarray)
+        World points (N, 3) and pixels (N, 2).
+    """
     rows = []
     for k, line in enumerate(read_text(path, "point file").splitlines(), 1):
         s = line.split("#", 1)[0].strip()
@@ -67,7 +77,17 @@ def read_tsai_points(path):
 
 
 def read_tsai_parameters(path) -> dict:
-    """Read Willson's 19-number camera parameter file (a leading text line is skipped)."""
+    """Read Willson's 19-number camera parameter file (a leading text line is skipped).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+
+    Returns
+    -------
+    dict
+        Willson's names -> values.
+    """
     nums = []
     for line in read_text(path, "parameter file").splitlines():
         s = line.strip()
@@ -86,6 +106,18 @@ def read_tsai_parameters(path) -> dict:
 
 @dataclass(frozen=True)
 class LinesFamilyData:
+    """One family of a ``sightline.lines/1`` file.
+
+    Parameters
+    ----------
+    name : str
+    direction : (3,) world direction.
+    lines : (n, 3) pixel lines.
+    names : tuple of str
+    midpoints : (n, 2) or None
+    world : tuple or None
+        Per line a world segment ``(p0, p1)`` or None.
+    """
     name: str
     direction: np.ndarray
     lines: np.ndarray            #: (n, 3) normalised pixel lines
@@ -96,6 +128,18 @@ class LinesFamilyData:
 
 @dataclass(frozen=True)
 class LinesFile:
+    """What :func:`read_lines_file` returns.
+
+    Parameters
+    ----------
+    families : tuple of LinesFamilyData
+    points_world : (N, 3) mm.
+    pixels : (N, 2) px.
+    point_names : tuple of str
+    center : (u0, v0) or None
+    aspect : float or None
+    image_size : (W, H) or None
+    """
     families: tuple
     points_world: np.ndarray     #: (N, 3)
     pixels: np.ndarray           #: (N, 2)
@@ -116,7 +160,16 @@ def _vec(x, n, where, path):
 
 
 def read_lines_file(path) -> LinesFile:
-    """Read a ``sightline.lines/1`` file (see the module docstring)."""
+    """Read a ``sightline.lines/1`` file (see the module docstring).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+
+    Returns
+    -------
+    LinesFile
+    """
     d = load_json(path, "lines file")
     if d.get("schema") != LINES_SCHEMA:
         raise FileFormatError(f"{path}: not a lines file (schema {d.get('schema')!r}, expected {LINES_SCHEMA!r})")
@@ -175,7 +228,23 @@ def read_lines_file(path) -> LinesFile:
 def write_lines_file(path, families, points_world, pixels, *, center=None, aspect=None, image_size=None,
                      point_names=None, extra=None):
     """Write a ``sightline.lines/1`` file. ``families``: dicts with name, direction, lines [(3,)],
-    optional names, midpoints (n, 2), world [((3,), (3,)) or None]."""
+    optional names, midpoints (n, 2), world [((3,), (3,)) or None].
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    families : sequence of dict
+    points_world : (N, 3) mm; pixels : (N, 2) px
+    center, aspect, image_size : optional
+    point_names : sequence of str, optional
+    extra : dict, optional
+        More top-level keys.
+
+    Returns
+    -------
+    Path
+        The path written.
+    """
     fam_out = []
     for fam in families:
         lines = []
