@@ -104,7 +104,7 @@ def decompose_projection(P, points=None):
     return Kq, R, t
 
 
-@dataclass
+@dataclass(frozen=True)
 class ProjectorCalibration:
     """A calibrated projector: its model (``opencv5`` by default) and pose ``R_proj_world``."""
 

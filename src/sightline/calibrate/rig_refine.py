@@ -35,7 +35,7 @@ POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
 MIN_CORRESPONDENCES = 100
 
 
-@dataclass
+@dataclass(frozen=True)
 class RigRefinement:
     """The outcome of :func:`refine_rig`."""
 

@@ -23,6 +23,7 @@ import cv2
 import numpy as np
 
 from sightline.errors import FileFormatError, SightlineError
+from sightline.geometry import Pose
 from sightline.io._jsonfile import load_json
 from sightline.io.atomic import atomic_write_bytes, atomic_write_json, provenance
 from sightline.models import CameraModel
@@ -56,6 +57,11 @@ class TruthView:
     tvec: np.ndarray    #: (3,) t_cam_target, target unit
     ids: np.ndarray     #: (n,) int feature ids
     pixels: np.ndarray  #: (n, 2) exact (u, v) pixels
+
+    @property
+    def cam_from_target(self) -> Pose:
+        """The view's true pose as a :class:`~sightline.geometry.Pose` (``p_cam = R p_target + t``)."""
+        return Pose.from_rvec(self.rvec, self.tvec)
 
     def to_view(self) -> View:
         """As an observation :class:`~sightline.observations.View` (noise-free detections)."""
