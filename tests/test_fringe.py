@@ -194,7 +194,7 @@ def test_refine_rig_recovers_perturbed_extrinsics(unit, patterns, step_noisy):
     truth = refine_rig(unit.cameras, corr.pixels, max_points=2000)
     assert res.before_mm["mean"] > 2 * res.after_mm["mean"]
     assert res.after_mm["mean"] < 1.05 * truth.before_mm["mean"]  # as good as the true extrinsics
-    assert res.result.converged and "cam0 extrinsics fixed" in res.gauge and "fixed (baseline" in res.gauge
+    assert res.engine.converged and "cam0 extrinsics fixed" in res.gauge and "fixed (baseline" in res.gauge
     with pytest.raises(DegenerateGeometryError, match="at least 100 correspondences"):
         refine_rig(bad, corr.pixels[:50])
 
