@@ -46,7 +46,7 @@ import numpy as np
 
 from sightline.calibrate.engine import Block, Problem
 from sightline.errors import DegenerateGeometryError, ShapeError
-from sightline.geometry import (camera_center, euler_from_matrix, matrix_from_rotvec, normalize_line,
+from sightline.geometry import (Pose, camera_center, euler_from_matrix, matrix_from_rotvec, normalize_line,
                                 rotate_with_jacobian, rotvec_from_matrix, vanishing_point)
 from sightline.models import CameraModel
 
@@ -62,12 +62,16 @@ MIN_VIRTUAL_ANGLE_DEG = 2.0
 class LineFamily:
     """A family of image lines parallel in the world.
 
+    Parameters
+    ----------
     direction : (3,) world direction G_k of the family (normalised internally).
     lines : (n, 3) pixel lines ``a u + b v + c = 0``.
     names : n labels (for reports).
     midpoints : (n, 2) a pixel on each line's measured support (for the rejection score); default
         the foot of the perpendicular from the image center.
     world : optional per line (n,) world segments ``(p0, p1)`` (each (3,)) or None (joint refinement).
+    label : str
+        The family's label (e.g. ``X``).
     """
 
     direction: np.ndarray
@@ -94,6 +98,18 @@ class LineFamily:
             raise ShapeError(f"{len(self.world)} world segments for {len(L)} lines")
 
     def subset(self, keep) -> "LineFamily":
+        """The family with only some of its lines.
+
+        Parameters
+        ----------
+        keep : (n,) bool array_like
+            Which lines to keep.
+
+        Returns
+        -------
+        LineFamily
+            The family with the kept lines (and their names, midpoints, world segments).
+        """
         keep = np.asarray(keep, bool)
         return LineFamily(self.direction, self.lines[keep], tuple(n for n, k in zip(self.names, keep) if k),
                           None if self.midpoints is None else self.midpoints[keep],
@@ -103,6 +119,22 @@ class LineFamily:
 
 @dataclass(frozen=True)
 class Rejection:
+    """A line rejected as in gross error.
+
+    Parameters
+    ----------
+    family : str
+        The family's label.
+    line : str
+        The line's name.
+    score_deg : float
+        Its rejection score (the angle of its virtual-line inconsistency), degrees.
+    round : int
+        The rejection round.
+    reason : str
+        Why, in words.
+    """
+
     family: str
     line: str
     score_deg: float
@@ -112,24 +144,69 @@ class Rejection:
 
 @dataclass(frozen=True)
 class EchigoRefinement:
-    """The joint refinement through the engine."""
+    """The joint refinement through the engine.
 
-    R_cam_world: np.ndarray
-    t_cam_world: np.ndarray
+    Parameters
+    ----------
+    cam_from_world : Pose
+        The refined pose.
+    f : float
+        Refined imaging distance, px.
+    std : dict
+        Name -> standard deviation (rx ry rz tx ty tz f).
+    rms : float
+        Over all residual pairs (points and line endpoints), px.
+    point_rms : float
+        Over the known points only, px.
+    iterations : int
+    converged : bool
+    engine : EngineResult
+        The engine's result.
+    """
+
+    cam_from_world: Pose
     f: float
     std: dict              #: name -> standard deviation (rx ry rz tx ty tz f)
     rms: float             #: over all residual pairs (points and line endpoints), px
     point_rms: float       #: over the known points only, px
     iterations: int
     converged: bool
+    engine: object = field(repr=False, default=None)
 
 
 @dataclass(frozen=True)
 class EchigoResult:
-    """Echigo's calibration. Pose: ``p_cam = R_cam_world @ P + t_cam_world``."""
+    """Echigo's calibration (a :class:`sightline.calibrate.result.CalibrationResult`, one view).
 
-    R_cam_world: np.ndarray
-    t_cam_world: np.ndarray
+    Parameters
+    ----------
+    cam_from_world : Pose
+        ``p_cam = R @ P + t`` (the closed form's).
+    f : float
+        Imaging distance, px (fy = f, fx = aspect·f).
+    center : tuple
+        (u0, v0), px.
+    aspect : float
+        fx / fy.
+    rotation_method : str
+        ``"closed-form"`` or ``"least-squares"``.
+    virtual_angles_deg, vanishing_points : dict
+        Per family label: the virtual line's angle (deg, centred coords), the vanishing point.
+    w : ndarray or None
+        The w_k of the closed form (None for least squares).
+    rejected : tuple of Rejection
+        Lines rejected, in order.
+    point_residuals : ndarray
+        (N, 2) projected − observed, px.
+    rms : float
+        Of the known points, px.
+    sign_candidates : int
+        Candidates that passed f > 0 and cheirality.
+    refined : EchigoRefinement or None
+        The engine's joint refinement.
+    """
+
+    cam_from_world: Pose
     f: float                          #: imaging distance, px (fy = f, fx = aspect·f)
     center: tuple                     #: (u0, v0), px
     aspect: float                     #: fx / fy
@@ -146,21 +223,65 @@ class EchigoResult:
     @property
     def lens_center(self) -> np.ndarray:
         """The paper's T: the lens center in world coordinates."""
-        return camera_center(self.R_cam_world, self.t_cam_world)
+        return camera_center(self.cam_from_world.R, self.cam_from_world.t)
 
     @property
     def euler_deg(self) -> dict:
         """The paper's Euler angles θ (yaw), φ (pitch), ψ (tilt), degrees."""
-        phi, theta, psi = euler_from_matrix(self.R_cam_world.T, "echigo", degrees=True)
+        phi, theta, psi = euler_from_matrix(self.cam_from_world.R.T, "echigo", degrees=True)
         return {"theta": float(theta), "phi": float(phi), "psi": float(psi)}
 
-    def model(self, image_size=(512, 480)) -> CameraModel:
+    def camera_model(self, image_size=(512, 480)) -> CameraModel:
+        """The pinhole model of the result.
+
+        Parameters
+        ----------
+        image_size : (W, H), px.
+
+        Returns
+        -------
+        CameraModel
+        """
         return pinhole_model(self.f, self.aspect, self.center, image_size)
 
-    def summary(self) -> dict:
+    @property
+    def model(self) -> CameraModel:
+        """The pinhole model at the paper's image size (512 × 480); :meth:`camera_model` for another."""
+        return self.camera_model()
+
+    @property
+    def std(self) -> dict:
+        """The refinement's standard deviations (empty without it)."""
+        return dict(self.refined.std) if self.refined is not None else {}
+
+    @property
+    def covariance(self):
+        """The refinement's covariance (None without it)."""
+        return self.refined.engine.covariance if self.refined is not None and self.refined.engine else None
+
+    @property
+    def per_view_rms(self) -> np.ndarray:
+        """(1,) the rms of the known points, px (one view)."""
+        return np.array([self.rms])
+
+    @property
+    def engine(self):
+        """The refinement's engine result (None without it)."""
+        return self.refined.engine if self.refined is not None else None
+
+    def to_dict(self) -> dict:
+        """A JSON-ready summary.
+
+        Returns
+        -------
+        dict
+            Pose (matrix, rotation vector, translation), lens center, Euler angles, f, center,
+            aspect, rms, virtual-line angles, w, rejected lines, point residuals, the refinement.
+        """
+        R = self.cam_from_world.R
         d = {"method": "echigo1990", "rotation_method": self.rotation_method,
-             "R_cam_world": self.R_cam_world.tolist(), "rvec": rotvec_from_matrix(self.R_cam_world).tolist(),
-             "t_cam_world": self.t_cam_world.tolist(), "lens_center_world": self.lens_center.tolist(),
+             "R_cam_world": R.tolist(), "rvec": rotvec_from_matrix(R).tolist(),
+             "t_cam_world": self.cam_from_world.t.tolist(), "lens_center_world": self.lens_center.tolist(),
              "euler_deg": self.euler_deg, "f_px": self.f, "fx": self.aspect * self.f, "fy": self.f,
              "center": list(self.center), "aspect": self.aspect, "rms_px": self.rms,
              "virtual_line_angles_deg": self.virtual_angles_deg,
@@ -169,10 +290,11 @@ class EchigoResult:
              "point_residuals_px": self.point_residuals.tolist()}
         if self.refined is not None:
             r = self.refined
-            C = camera_center(r.R_cam_world, r.t_cam_world)
-            phi, theta, psi = euler_from_matrix(r.R_cam_world.T, "echigo", degrees=True)
-            d["refined"] = {"R_cam_world": r.R_cam_world.tolist(), "rvec": rotvec_from_matrix(r.R_cam_world).tolist(),
-                            "t_cam_world": r.t_cam_world.tolist(), "lens_center_world": C.tolist(),
+            Rr, tr = r.cam_from_world.R, r.cam_from_world.t
+            C = camera_center(Rr, tr)
+            phi, theta, psi = euler_from_matrix(Rr.T, "echigo", degrees=True)
+            d["refined"] = {"R_cam_world": Rr.tolist(), "rvec": rotvec_from_matrix(Rr).tolist(),
+                            "t_cam_world": tr.tolist(), "lens_center_world": C.tolist(),
                             "euler_deg": {"theta": float(theta), "phi": float(phi), "psi": float(psi)},
                             "f_px": r.f, "std": r.std, "rms_px": r.rms, "point_rms_px": r.point_rms,
                             "iterations": r.iterations, "converged": r.converged}
@@ -180,13 +302,41 @@ class EchigoResult:
 
 
 def pinhole_model(f, aspect, center, image_size=(512, 480)) -> CameraModel:
-    """The pinhole model of an Echigo camera: fx = aspect·f, fy = f, (cx, cy) = center."""
+    """The pinhole model of an Echigo camera: fx = aspect·f, fy = f, (cx, cy) = center.
+
+    Parameters
+    ----------
+    f : float
+        Imaging distance, px.
+    aspect : float
+        fx / fy.
+    center : (u0, v0), px.
+    image_size : (W, H), px.
+
+    Returns
+    -------
+    CameraModel
+        A ``pinhole`` model.
+    """
     return CameraModel.create("pinhole", image_size, fx=aspect * f, fy=f, cx=center[0], cy=center[1])
 
 
 # ------------------------------------------------------------------------------------------ pieces
 def centred_lines(lines, center, aspect) -> np.ndarray:
-    """Pixel lines (n, 3) → normalised lines in centred coordinates x = (u−u0)/a, y = v−v0."""
+    """Pixel lines (n, 3) → normalised lines in centred coordinates x = (u−u0)/a, y = v−v0.
+
+    Parameters
+    ----------
+    lines : (n, 3) pixel lines ``a u + b v + c = 0``.
+    center : (u0, v0), px.
+    aspect : float
+        fx / fy.
+
+    Returns
+    -------
+    ndarray
+        (n, 3) normalised lines in centred coordinates.
+    """
     L = np.asarray(lines, float).reshape(-1, 3)
     u0, v0 = center
     out = np.stack([L[:, 0] * aspect, L[:, 1], L[:, 0] * u0 + L[:, 1] * v0 + L[:, 2]], -1)
@@ -194,12 +344,38 @@ def centred_lines(lines, center, aspect) -> np.ndarray:
 
 
 def centred_points(pixels, center, aspect) -> np.ndarray:
+    """Pixels → centred coordinates ``x = (u − u0)/a``, ``y = v − v0``.
+
+    Parameters
+    ----------
+    pixels : (n, 2) px.
+    center : (u0, v0), px.
+    aspect : float
+        fx / fy.
+
+    Returns
+    -------
+    ndarray
+        (n, 2) centred coordinates.
+    """
     p = np.asarray(pixels, float).reshape(-1, 2)
     return np.stack([(p[:, 0] - center[0]) / aspect, p[:, 1] - center[1]], -1)
 
 
 def virtual_line(family: LineFamily, center, aspect):
-    """The family's vanishing point V (centred, unit) and its virtual-line angle β (rad)."""
+    """The family's vanishing point V (centred, unit) and its virtual-line angle β (rad).
+
+    Parameters
+    ----------
+    family : LineFamily
+    center : (u0, v0), px.
+    aspect : float
+
+    Returns
+    -------
+    (ndarray, float)
+        The vanishing point (3,) and β.
+    """
     if len(family.lines) < 2:
         raise DegenerateGeometryError(
             f"family {family.label or family.direction.tolist()} has {len(family.lines)} line(s); "
@@ -238,6 +414,17 @@ def closed_form_rotations(betas, check=True):
     """The 8 sign candidates R_cam_world (for G_k = e_k) from virtual-line angles β_k (rad), and w.
 
     Raises DegenerateGeometryError for nearly parallel virtual lines or a negative w_k.
+
+    Parameters
+    ----------
+    betas : (3,) virtual-line angles, rad.
+    check : bool
+        Raise on degenerate input (else return what the formulas give).
+
+    Returns
+    -------
+    (list of ndarray, ndarray)
+        The candidate rotations (3, 3) and w (3,).
     """
     b = np.asarray(betas, float)
     c, s = np.cos(b), np.sin(b)
@@ -295,6 +482,12 @@ def rotation_candidates(families, center, aspect):
     """Rotation candidates from the families' virtual lines (translation and f play no part).
 
     Returns (candidates [R_cam_world], method, w or None, betas (rad), vanishing points).
+
+    Parameters
+    ----------
+    families : sequence of LineFamily
+    center : (u0, v0), px.
+    aspect : float
     """
     _check_families(families)
     vb = [virtual_line(f, center, aspect) for f in families]
@@ -329,7 +522,21 @@ def rotation_candidates(families, center, aspect):
 
 
 def translation_and_f(R, points_world, pixels, center, aspect):
-    """Eqs. 10–15: (t_cam_world, f) for a given rotation by the ratio and the radial linear forms."""
+    """Eqs. 10–15: (t_cam_world, f) for a given rotation by the ratio and the radial linear forms.
+
+    Parameters
+    ----------
+    R : (3, 3) ``R_cam_world``.
+    points_world : (N, 3) mm.
+    pixels : (N, 2) px.
+    center : (u0, v0), px.
+    aspect : float
+
+    Returns
+    -------
+    (ndarray, float)
+        ``t_cam_world`` (3,) and f (px).
+    """
     P = np.asarray(points_world, float).reshape(-1, 3)
     xy = centred_points(pixels, center, aspect)
     if len(P) != len(xy):
@@ -357,6 +564,20 @@ def translation_and_f(R, points_world, pixels, center, aspect):
 
 
 def project_centred(R, t, f, points_world):
+    """Centred image coordinates and depths of world points through ``(R, t, f)``.
+
+    Parameters
+    ----------
+    R : (3, 3) ``R_cam_world``; t : (3,) ``t_cam_world``.
+    f : float
+        Imaging distance, px.
+    points_world : (N, 3) mm.
+
+    Returns
+    -------
+    (ndarray, ndarray)
+        (N, 2) centred coordinates and (N,) depths.
+    """
     q = np.asarray(points_world, float).reshape(-1, 3) @ np.asarray(R).T + t
     with np.errstate(divide="ignore", invalid="ignore"):
         return f * q[:, :2] / q[:, 2:3], q[:, 2]
@@ -400,6 +621,11 @@ def calibrate_echigo(families, points_world, pixels, center, aspect=1.0, *,
     DegenerateGeometryError : fewer than three families, a family with fewer than two lines, nearly
         parallel virtual lines, negative w_k, points collinear with the image center, no candidate
         with f > 0 and every point in front.
+
+    Returns
+    -------
+    EchigoResult
+        The pose, f, the rejected lines and the fit (and the refinement with ``refine``).
     """
     families = [f if f.label else LineFamily(f.direction, f.lines, f.names, f.midpoints, f.world, f"family{i}")
                 for i, f in enumerate(families)]
@@ -450,7 +676,7 @@ def calibrate_echigo(families, points_world, pixels, center, aspect=1.0, *,
             "no rotation candidate puts the known points in front of the camera with f > 0; check the family "
             "directions and the point correspondences")
     rms, R, t, f, res = best
-    result = EchigoResult(R_cam_world=R, t_cam_world=t, f=f, center=tuple(map(float, center)), aspect=float(aspect),
+    result = EchigoResult(cam_from_world=Pose(R, t), f=f, center=tuple(map(float, center)), aspect=float(aspect),
                           rotation_method=method,
                           virtual_angles_deg={fam.label: float(np.degrees(b)) for fam, b in zip(families, betas)},
                           vanishing_points={fam.label: v.tolist() for fam, v in zip(families, V)},
@@ -467,7 +693,22 @@ def _replace(obj, **kw):
 
 
 def refine_echigo(result: EchigoResult, families, points_world, pixels, image_size=(512, 480)) -> EchigoRefinement:
-    """Joint refinement of (rotation, translation, f) through the engine (center and aspect fixed)."""
+    """Joint refinement of (rotation, translation, f) through the engine (center and aspect fixed).
+
+    Parameters
+    ----------
+    result : EchigoResult
+        The closed-form solution (the start).
+    families : sequence of LineFamily
+        The lines (those with world segments contribute endpoint residuals).
+    points_world : (N, 3) mm; pixels : (N, 2) px
+        The known points.
+    image_size : (W, H), px.
+
+    Returns
+    -------
+    EchigoRefinement
+    """
     P = np.asarray(points_world, float).reshape(-1, 3)
     px = np.asarray(pixels, float).reshape(-1, 2)
     lines, ends = [], []
@@ -502,7 +743,7 @@ def refine_echigo(result: EchigoResult, families, points_world, pixels, image_si
         r = np.concatenate([r_pts, r_lin])
         return r, {"pose": np.concatenate([Jp_pts, Jp_lin]), "camera": np.concatenate([Jf_pts, Jf_lin])}
 
-    x0 = np.r_[rotvec_from_matrix(result.R_cam_world), result.t_cam_world]
+    x0 = np.r_[rotvec_from_matrix(result.cam_from_world.R), result.cam_from_world.t]
     prob = Problem([Block("pose", x0, ("rx", "ry", "rz", "tx", "ty", "tz")), Block("camera", [result.f], ("f",))],
                    residuals, row_dim=2)
     res = prob.solve()
@@ -512,21 +753,41 @@ def refine_echigo(result: EchigoResult, families, points_world, pixels, image_si
     rp = res.residuals[:2 * n_pts].reshape(-1, 2)
     std = dict(zip(("rx", "ry", "rz", "tx", "ty", "tz"), map(float, res.std["pose"])))
     std["f"] = float(res.std["camera"][0])
-    return EchigoRefinement(R, pose[3:].copy(), float(res.values["camera"][0]), std, res.rms,
+    return EchigoRefinement(Pose(R, pose[3:]), float(res.values["camera"][0]), std, res.rms,
                             float(np.sqrt(np.mean(np.sum(rp**2, 1)))) if n_pts else float("nan"),
-                            res.iterations, res.converged)
+                            res.iterations, res.converged, res)
 
 
 def families_from_dicts(dicts) -> list:
-    """:class:`LineFamily` objects from dicts (direction, lines, optional names, midpoints, world, label)."""
+    """:class:`LineFamily` objects from dicts (direction, lines, optional names, midpoints, world, label).
+
+    Parameters
+    ----------
+    dicts : sequence of dict
+
+    Returns
+    -------
+    list of LineFamily
+    """
     return [LineFamily(d["direction"], d["lines"], tuple(d.get("names") or ()), d.get("midpoints"), d.get("world"),
                        d.get("label", "")) for d in dicts]
 
 
 def hypothesis_score(center, aspect):
     """A scorer for :func:`sightline.detect.lines.detect_linegrid`: Echigo without rejection,
-    returning (rms of the known points, R_cam_world)."""
+    returning (rms of the known points, R_cam_world).
+
+    Parameters
+    ----------
+    center : (u0, v0), px.
+    aspect : float
+
+    Returns
+    -------
+    callable
+        ``score(dicts, points_world, pixels) -> (rms, R)``.
+    """
     def score(dicts, points_world, pixels):
         res = calibrate_echigo(families_from_dicts(dicts), points_world, pixels, center, aspect, max_rounds=0)
-        return res.rms, res.R_cam_world
+        return res.rms, res.cam_from_world.R
     return score

@@ -91,6 +91,15 @@ class RigCalibration:
                              "tvec_mm": list(map(float, c.cam_from_world.t))}
                             for c, rms, n, cs in zip(self.cameras, self.rms, self.n_points, self.center_std)]}
 
+    def to_dict(self) -> dict:
+        """The JSON form (the common result protocol's name for :meth:`summary`).
+
+        Returns
+        -------
+        dict
+        """
+        return self.summary()
+
 
 def world_pose(model: CameraModel, target_points, pixels):
     """Extrinsics of one calibrated camera from one view of the target.

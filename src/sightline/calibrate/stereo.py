@@ -337,7 +337,7 @@ def _calibrate_stereo(observations, names, model, fix, free, intrinsics, point_s
             cam = cal.model
             fixed_names.append(tuple(cal.fixed))
             inv = {v.name: k for k, v in per[i].items()}
-            vp = {inv[n]: np.r_[r, t] for n, r, t in zip(cal.view_names, cal.rvecs, cal.tvecs)}
+            vp = {inv[n]: p.vector for n, p in zip(cal.view_names, cal.poses)}
         cams.append(cam)
         dev_poses.append(vp)
     rel = [np.zeros(6)]

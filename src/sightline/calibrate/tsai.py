@@ -36,7 +36,7 @@ import numpy as np
 
 from sightline.calibrate.engine import Block, Problem
 from sightline.errors import DegenerateGeometryError, ShapeError, SightlineError
-from sightline.geometry import euler_from_matrix
+from sightline.geometry import Pose, euler_from_matrix
 
 PARAMS = ("Rx", "Ry", "Rz", "Tx", "Ty", "Tz", "kappa1", "f", "Cx", "Cy", "sx")
 OPTIMIZE = ("none", "basic", "full")
@@ -44,7 +44,19 @@ OPTIMIZE = ("none", "basic", "full")
 
 @dataclass(frozen=True)
 class TsaiSensor:
-    """Willson's camera constants: sensor elements and pitch; ``dpx = dx Ncx / Nfx`` unless given."""
+    """Willson's camera constants: sensor elements and pitch; ``dpx = dx Ncx / Nfx`` unless given.
+
+    Parameters
+    ----------
+    Ncx : float
+        Sensor elements in x.
+    Nfx : float
+        Pixels in a frame row.
+    dx, dy : float
+        Element pitch, mm.
+    dpx, dpy : float, optional
+        Effective pixel pitch, mm.
+    """
 
     Ncx: float
     Nfx: float
@@ -64,6 +76,12 @@ class TsaiSensor:
             object.__setattr__(self, "dpy", self.dy)
 
     def as_dict(self):
+        """The constants as a dict.
+
+        Returns
+        -------
+        dict
+        """
         return {"Ncx": self.Ncx, "Nfx": self.Nfx, "dx": self.dx, "dy": self.dy, "dpx": self.dpx, "dpy": self.dpy}
 
 
@@ -81,7 +99,24 @@ def _rot_and_derivatives(Rx, Ry, Rz):
 
 @dataclass(frozen=True)
 class TsaiCamera:
-    """A camera in Willson's model (see the module docstring)."""
+    """A camera in Willson's model (see the module docstring).
+
+    Parameters
+    ----------
+    sensor : TsaiSensor
+    Cx, Cy : float
+        Image center, px.
+    sx : float
+        Horizontal scale factor.
+    f : float
+        Effective focal length, mm.
+    kappa1 : float
+        Radial distortion, 1/mm².
+    Tx, Ty, Tz : float
+        ``T_cam_world``, mm.
+    Rx, Ry, Rz : float
+        Willson's rotation angles, rad.
+    """
 
     sensor: TsaiSensor
     Cx: float
@@ -103,24 +138,72 @@ class TsaiCamera:
 
     @property
     def T(self) -> np.ndarray:
+        """T_cam_world (Tx, Ty, Tz), mm."""
         return np.array([self.Tx, self.Ty, self.Tz])
 
+    @property
+    def cam_from_world(self) -> Pose:
+        """The pose ``p_cam = R p_world + T``."""
+        return Pose(self.R, self.T)
+
     def vector(self) -> np.ndarray:
+        """The parameters in :data:`PARAMS` order.
+
+        Returns
+        -------
+        ndarray
+            (11,)
+        """
         return np.array([getattr(self, k) for k in PARAMS], float)
 
     def with_vector(self, x) -> "TsaiCamera":
+        """A copy with the parameters of a :meth:`vector`.
+
+        Parameters
+        ----------
+        x : (11,) array_like
+
+        Returns
+        -------
+        TsaiCamera
+        """
         return replace(self, **dict(zip(PARAMS, map(float, x))))
 
     def as_dict(self) -> dict:
+        """Willson's parameters by name.
+
+        Returns
+        -------
+        dict
+        """
         return {k: float(getattr(self, k)) for k in ("f", "kappa1", "Tx", "Ty", "Tz", "Rx", "Ry", "Rz", "Cx", "Cy", "sx")}
 
     def undistorted_sensor(self, points_world) -> np.ndarray:
-        """(Xu, Yu) (N, 2), mm, of world points."""
+        """(Xu, Yu) (N, 2), mm, of world points.
+
+        Parameters
+        ----------
+        points_world : (N, 3) mm.
+
+        Returns
+        -------
+        ndarray
+        """
         q = np.asarray(points_world, float).reshape(-1, 3) @ self.R.T + self.T
         return self.f * q[:, :2] / q[:, 2:3]
 
     def project(self, points_world) -> np.ndarray:
-        """Pixels (Xf, Yf) (N, 2) of world points: the distortion inverted by Newton on the radius."""
+        """Pixels (Xf, Yf) (N, 2) of world points: the distortion inverted by Newton on the radius.
+
+        Parameters
+        ----------
+        points_world : (N, 3) mm.
+
+        Returns
+        -------
+        ndarray
+            (N, 2) px.
+        """
         U = self.undistorted_sensor(points_world)
         Ru = np.hypot(U[:, 0], U[:, 1])
         Rd = Ru.copy()
@@ -140,6 +223,31 @@ class TsaiCamera:
 
 @dataclass(frozen=True)
 class TsaiResult:
+    """The result of :func:`calibrate_tsai` (a :class:`sightline.calibrate.result.CalibrationResult`, one view).
+
+    Parameters
+    ----------
+    camera : TsaiCamera
+        The calibrated camera (also :attr:`model`; its pose :attr:`TsaiCamera.cam_from_world`).
+    coplanar : bool
+    optimize : str
+        ``none``, ``basic`` or ``full``.
+    rms, mean, max : float
+        Pixel errors of the distorted image: sqrt(mean |r|²), mean and max distance, px.
+    rms_undistorted_mm : float
+        The quantity the nonlinear steps minimise (rms over points, mm).
+    residuals : ndarray
+        (N, 2) projected − observed, px.
+    std : dict
+        Parameter -> standard deviation (0 for fixed), from the last engine step.
+    iterations : int
+    converged : bool
+    initial : TsaiCamera
+        After the linear stages.
+    engine : EngineResult or None
+        The last engine step's result (None with ``optimize="none"``).
+    """
+
     camera: TsaiCamera
     coplanar: bool
     optimize: str
@@ -152,8 +260,32 @@ class TsaiResult:
     iterations: int
     converged: bool
     initial: TsaiCamera = field(repr=False, default=None)   #: after the linear stages
+    engine: object = field(repr=False, default=None)
 
-    def summary(self) -> dict:
+    rejected = ()                  #: Tsai's method rejects nothing
+
+    @property
+    def model(self) -> TsaiCamera:
+        """The calibrated camera."""
+        return self.camera
+
+    @property
+    def covariance(self):
+        """Covariance of the free parameters of the last engine step (None without one)."""
+        return None if self.engine is None else self.engine.covariance
+
+    @property
+    def per_view_rms(self) -> np.ndarray:
+        """(1,) the pixel rms (one view)."""
+        return np.array([self.rms])
+
+    def to_dict(self) -> dict:
+        """A JSON-ready summary: Willson's parameters, the errors, std, the sensor.
+
+        Returns
+        -------
+        dict
+        """
         d = self.camera.as_dict()
         d.update({"rms": self.rms, "mean_error_px": self.mean, "max_error_px": self.max,
                   "rms_undistorted_mm": self.rms_undistorted_mm, "coplanar": self.coplanar,
@@ -163,7 +295,18 @@ class TsaiResult:
 
 
 def pixel_errors(camera: TsaiCamera, points_world, pixels):
-    """(residuals (N, 2), rms, mean, max) of the forward model in pixels."""
+    """(residuals (N, 2), rms, mean, max) of the forward model in pixels.
+
+    Parameters
+    ----------
+    camera : TsaiCamera
+    points_world : (N, 3) mm.
+    pixels : (N, 2) px.
+
+    Returns
+    -------
+    tuple
+    """
     r = camera.project(points_world) - np.asarray(pixels, float)
     e = np.hypot(r[:, 0], r[:, 1])
     return r, float(np.sqrt(np.mean(e**2))), float(e.mean()), float(e.max())
@@ -317,6 +460,10 @@ def calibrate_tsai(points_world, pixels, sensor: TsaiSensor, center, sx: float =
     sx : horizontal scale factor (fixed for coplanar data; the non-coplanar linear stage estimates it).
     optimize : ``none`` (linear stages only), ``basic`` (f, Tz, κ1) or ``full`` (everything).
     coplanar : force the variant; default: coplanar when every ``zw`` is 0.
+
+    Returns
+    -------
+    TsaiResult
     """
     P = np.asarray(points_world, float)
     px = np.asarray(pixels, float)
@@ -370,11 +517,21 @@ def calibrate_tsai(points_world, pixels, sensor: TsaiSensor, center, sx: float =
     if not (cam.f > 0 and np.all(P @ cam.R[2] + cam.Tz > 0)):
         raise DegenerateGeometryError("Tsai: the solution puts points behind the camera (f or Tz ≤ 0)")
     r, rms, mean, mx = pixel_errors(cam, P, px)
-    return TsaiResult(cam, coplanar, optimize, rms, mean, mx, rms_mm, r, std, it, ok, initial)
+    return TsaiResult(cam, coplanar, optimize, rms, mean, mx, rms_mm, r, std, it, ok, initial, res)
 
 
 def camera_from_parameters(d: dict, sensor: TsaiSensor) -> TsaiCamera:
-    """A :class:`TsaiCamera` from a dict with Willson's names (Cx Cy sx f kappa1 Tx Ty Tz Rx Ry Rz)."""
+    """A :class:`TsaiCamera` from a dict with Willson's names (Cx Cy sx f kappa1 Tx Ty Tz Rx Ry Rz).
+
+    Parameters
+    ----------
+    d : dict
+    sensor : TsaiSensor
+
+    Returns
+    -------
+    TsaiCamera
+    """
     try:
         return TsaiCamera(sensor, *(float(d[k]) for k in ("Cx", "Cy", "sx", "f", "kappa1", "Tx", "Ty", "Tz",
                                                             "Rx", "Ry", "Rz")))

@@ -149,7 +149,7 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
         plots = [str(p) for p in write_calibration_report(cal, report_dir)]
         plots.append(str(write_html_report(report_dir, cal, xval)))
     if as_json:
-        d = cal.summary()
+        d = cal.to_dict()
         d["output"] = output
         d["report"] = plots
         if cross_validate:
