@@ -372,7 +372,7 @@ def test_export_unknown_format(tmp_path):
     with pytest.raises(ExportError, match="unknown export format 'matlab'; choose one of opencv-yaml, ros, colmap"):
         export_camera(sample_model("opencv5"), "matlab", tmp_path / "x")
     assert issubclass(ExportError, SightlineError) and issubclass(ExportError, ValueError)
-    assert EXPORT_FORMATS == ("opencv-yaml", "ros", "colmap")
+    assert EXPORT_FORMATS == ("opencv-yaml", "ros", "colmap", "mrcal", "kalibr")
 
 
 def test_export_accepts_camera_file(tmp_path):
@@ -553,9 +553,13 @@ def test_exports_refuse_models_outside_opencv(tmp_path, monkeypatch):
     monkeypatch.setitem(MODELS, "x-nocv", dataclasses.replace(base, name="x-nocv", opencv_compatible=False))
     tilt = CameraModel("x-tilt", np.r_[sample_model("opencv5").params, 0.01, 0.02], (640, 480))
     nocv = CameraModel("x-nocv", sample_model("opencv5").params, (640, 480))
-    for fmt in EXPORT_FORMATS:
+    for fmt in ("opencv-yaml", "ros", "colmap"):
         with pytest.raises(ExportError, match=f"x-tilt has parameter.* tau_x tau_y, which {fmt} cannot express"):
             export_camera(tilt, fmt, tmp_path / "out")
         with pytest.raises(ExportError, match=f"x-nocv has a projection OpenCV does not compute.*{fmt}"):
             export_camera(nocv, fmt, tmp_path / "out")
+    for fmt in ("mrcal", "kalibr"):                  # they map model names: an unknown one is refused by name
+        for m in (tilt, nocv):
+            with pytest.raises(ExportError, match=f"model {m.name} cannot be written as"):
+                export_camera(m, fmt, tmp_path / "out")
     assert not (tmp_path / "out").exists()

@@ -142,13 +142,20 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
 # ---------------------------------------------------------------------------------------- export
 @click.command()
 @click.argument("camera", type=click.Path(dir_okay=False))
-@click.option("--format", "fmt", type=click.Choice(["opencv-yaml", "ros", "colmap"]), required=True)
+@click.option("--format", "fmt", type=click.Choice(["opencv-yaml", "ros", "colmap", "mrcal", "kalibr"]), required=True)
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True)
-def export(camera, fmt, output):
-    """Export a camera JSON to a format other tools read."""
+@click.option("--camera-name", default="camera", show_default=True, help="ROS camera_name.")
+@click.option("--alpha", type=click.FloatRange(0, 1), default=None,
+              help="ROS: projection matrix from cv2.getOptimalNewCameraMatrix with this free scaling "
+                   "(0 valid pixels only .. 1 all source pixels); default [K|0].")
+def export(camera, fmt, output, camera_name, alpha):
+    """Export a camera file (JSON, .cameramodel, camchain/ROS/OpenCV YAML) to a format other tools read."""
+    from sightline.errors import SightlineError
     from sightline.io import export_camera, read_camera
 
-    export_camera(read_camera(camera).model, fmt, output)
+    if alpha is not None and fmt != "ros":
+        raise SightlineError("--alpha applies to --format ros only")
+    export_camera(read_camera(camera).model, fmt, output, camera_name=camera_name, alpha=alpha)
     click.echo(f"wrote {output} ({fmt})", err=True)
 
 

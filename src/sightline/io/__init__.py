@@ -2,8 +2,10 @@
 
 * :func:`write_camera` / :func:`read_camera` — ``sightline.camera/1`` JSON;
 * :func:`write_observations` / :func:`read_observations` — ``sightline.observations/1`` JSON;
-* :func:`export_camera` — OpenCV FileStorage YAML, ROS camera_info YAML, COLMAP ``cameras.txt``
-  (:data:`EXPORT_FORMATS`); :func:`import_opencv_yaml` reads OpenCV files back;
+* :func:`export_camera` — OpenCV FileStorage YAML, ROS camera_info YAML, COLMAP ``cameras.txt``,
+  mrcal ``.cameramodel``, Kalibr camchain (:data:`EXPORT_FORMATS`); :func:`read_camera` reads
+  every one of them but COLMAP back (by suffix: ``.cameramodel``, ``.yaml``); mrcal and Kalibr
+  in :mod:`sightline.io.mrcal_file` and :mod:`sightline.io.kalibr_file`;
 * :func:`write_ply` / :func:`read_ply` — ASCII PLY point clouds.
 
 Every writer is atomic (temporary file in the same folder + rename, see :mod:`sightline.io.atomic`)
@@ -25,10 +27,12 @@ from sightline.io.camera_file import (
 from sightline.io.exports import (
     EXPORT_FORMATS,
     ExportError,
+    UnsupportedLensModelError,
     colmap_camera_line,
     colmap_cameras_text,
     export_camera,
     import_opencv_yaml,
+    import_ros_yaml,
     opencv_yaml_text,
     ros_yaml_text,
 )
@@ -39,7 +43,8 @@ __all__ = [
     "CAMERA_SCHEMA", "CameraFile", "CameraView", "camera_document", "camera_from_document", "read_camera",
     "write_camera",
     "read_observations", "write_observations",
-    "EXPORT_FORMATS", "ExportError", "export_camera", "import_opencv_yaml", "opencv_yaml_text", "ros_yaml_text",
+    "EXPORT_FORMATS", "ExportError", "UnsupportedLensModelError", "export_camera", "import_opencv_yaml",
+    "import_ros_yaml", "opencv_yaml_text", "ros_yaml_text",
     "colmap_camera_line", "colmap_cameras_text",
     "write_ply", "read_ply",
     "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "provenance",

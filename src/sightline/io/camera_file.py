@@ -382,12 +382,22 @@ def camera_from_document(d: dict, path="<camera>") -> CameraFile:
 
 
 def read_camera(path) -> CameraFile:
-    """Read a camera file (``sightline.camera/1``, or a bare ``CameraModel.to_dict()``).
+    """Read a camera file (``sightline.camera/1``, or a bare ``CameraModel.to_dict()``), or another tool's.
+
+    The file's suffix decides (this is the one place camera files are read, so every verb that
+    takes one accepts them all): ``.cameramodel`` is an mrcal model
+    (:func:`sightline.io.mrcal_file.read_mrcal`); ``.yaml``/``.yml``/``.xml`` is an OpenCV
+    FileStorage file (``%YAML:1.0`` header or ``!!opencv-matrix`` nodes, or XML:
+    :func:`sightline.io.exports.import_opencv_yaml`), a Kalibr camchain (a ``cam0`` map: its
+    first camera, :mod:`sightline.io.kalibr_file`) or a ROS ``camera_info``
+    (:func:`sightline.io.exports.ros_from_document`); anything else is sightline JSON. A foreign
+    file gives a :class:`CameraFile` with only ``model``, ``path``, ``raw`` and ``extra``
+    (``{"format": ...}`` and what the format adds, such as ROS's ``camera_name``).
 
     Parameters
     ----------
     path : str or os.PathLike
-        The JSON file.
+        The camera file.
 
     Returns
     -------
@@ -401,4 +411,34 @@ def read_camera(path) -> CameraFile:
         The file is missing, not JSON, of another schema, names an unknown model, lacks a
         parameter, or has a malformed entry; the message names the file and the problem.
     """
+    suffix = Path(path).suffix.lower()
+    if suffix == ".cameramodel":
+        from sightline.io.mrcal_file import mrcal_from_document, read_mrcal_document
+
+        raw = read_mrcal_document(path)
+        return CameraFile(model=mrcal_from_document(raw, path), raw=raw, extra={"format": "mrcal"}, path=Path(path))
+    if suffix in (".yaml", ".yml", ".xml"):
+        return _read_yaml_camera(path)
     return camera_from_document(load_json(path, "camera file"), path)
+
+
+def _read_yaml_camera(path) -> CameraFile:
+    from sightline.io._jsonfile import read_text
+    from sightline.io._yaml_subset import loads
+    from sightline.io.exports import import_opencv_yaml, is_ros_document, ros_from_document
+    from sightline.io.kalibr_file import is_kalibr_document, kalibr_from_document
+
+    path = Path(path)
+    text = read_text(path, "camera file")
+    if path.suffix.lower() == ".xml" or text.lstrip().startswith("%YAML:1.0") or "!!opencv-matrix" in text:
+        return CameraFile(model=import_opencv_yaml(path), extra={"format": "opencv-yaml"}, path=path)
+    doc = loads(text, str(path))
+    if is_kalibr_document(doc):
+        cams = kalibr_from_document(doc, path)
+        return CameraFile(model=cams[0].model, raw=doc, path=path,
+                          extra={"format": "kalibr", "cameras": [c.name for c in cams]})
+    if is_ros_document(doc):
+        model, info = ros_from_document(doc, path)
+        return CameraFile(model=model, raw=doc, path=path, extra={"format": "ros", **info})
+    raise FileFormatError(f"{path} is neither an OpenCV FileStorage file, a Kalibr camchain (cam0 with "
+                          f"camera_model) nor a ROS camera_info (camera_matrix, distortion_model)")

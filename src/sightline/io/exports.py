@@ -1,4 +1,4 @@
-"""Camera-model files for other tools: OpenCV FileStorage YAML, ROS camera_info YAML, COLMAP.
+"""Camera-model files for other tools: OpenCV FileStorage YAML, ROS camera_info YAML, COLMAP, mrcal, Kalibr.
 
 Every exporter keeps OpenCV's parameter meaning and order (``k1 k2 p1 p2 k3 [k4 k5 k6]``) and is
 exact: numbers are written with enough digits to read back bit for bit. A model the format
@@ -8,6 +8,11 @@ cannot express is refused with an :class:`ExportError` rather than approximated:
   or lack it): calibrate with ``skew`` fixed at 0 (the default);
 * a model with parameters outside the OpenCV radial–tangential–rational set (a tilted sensor,
   say) or flagged as not OpenCV-compatible.
+
+OpenCV's fisheye model (sightline ``fisheye``) is written to OpenCV YAML (4 coefficients and a
+``distortion_model: fisheye`` node) and ROS (``distortion_model: equidistant``); mrcal
+``.cameramodel`` files are in :mod:`sightline.io.mrcal_file`, Kalibr camchains in
+:mod:`sightline.io.kalibr_file` (docs/interop.md has every mapping).
 
 ``cv2`` is imported only when an OpenCV file is written or read, so ``import sightline.io`` stays
 light (the CLI's ``--help`` must not pay for it).
@@ -21,34 +26,27 @@ from pathlib import Path
 import numpy as np
 
 from sightline.errors import FileFormatError, SightlineError
+from sightline.io._interop import (ExportError, UnsupportedLensModelError, _camera_model, _num,  # noqa: F401
+                                   _provenance_line)
 from sightline.io._jsonfile import read_text
 from sightline.io.atomic import atomic_write_text, provenance
 from sightline.models import MODELS, CameraModel
 from sightline.models.stages import OPENCV_DISTORTION_ORDER
 
 #: the formats :func:`export_camera` writes
-EXPORT_FORMATS = ("opencv-yaml", "ros", "colmap")
+EXPORT_FORMATS = ("opencv-yaml", "ros", "colmap", "mrcal", "kalibr")
 
 _INTRINSIC_NAMES = ("fx", "fy", "cx", "cy", "skew")
 
 
-class ExportError(SightlineError):
-    """A camera model cannot be written in the format asked for (or the format is unknown)."""
-
-
 # ------------------------------------------------------------------------------------------ helpers
-def _camera_model(model) -> CameraModel:
-    # a CameraFile (from read_camera) is accepted for convenience
-    inner = getattr(model, "model", None)
-    if isinstance(inner, CameraModel):
-        model = inner
-    if not isinstance(model, CameraModel):
-        raise ExportError(f"expected a CameraModel, got {type(model).__name__}")
-    return model
-
-
 def _check_exportable(model: CameraModel, fmt: str) -> None:
     spec = model.spec
+    if spec.opencv_fisheye_compatible and fmt in ("opencv-yaml", "ros"):     # cv2.fisheye's 4-vector
+        if model.get("skew") != 0.0:
+            raise ExportError(f"model has skew = {model.get('skew'):g}, which {fmt} cannot express for a fisheye; "
+                              f"calibrate with skew fixed at 0 (the default)")
+        return
     other = [n for n in model.param_names if n not in _INTRINSIC_NAMES and n not in OPENCV_DISTORTION_ORDER]
     if fmt == "opencv-yaml" and model.name == "opencv-tilted":   # OpenCV's own tilt: the 14-coefficient vector
         other, tilt_ok = [], True
@@ -64,31 +62,6 @@ def _check_exportable(model: CameraModel, fmt: str) -> None:
                           f"ignore or lack it); calibrate with skew fixed at 0 (the default)")
 
 
-def _num(x: float) -> str:
-    """Shortest exact decimal of a float, as both YAML 1.1 (PyYAML) and YAML 1.2 read it.
-
-    PyYAML reads ``1e-05`` as a *string*: its floats need a dot and a signed exponent
-    (``1.0e-05``), which every other reader also accepts.
-    """
-    r = repr(float(x))
-    if r in ("nan", "inf", "-inf"):
-        raise ExportError(f"cannot export a non-finite value {r}")
-    if "e" in r:
-        mant, exp = r.split("e")
-        if "." not in mant:
-            mant += ".0"
-        if exp[0] not in "+-":
-            exp = "+" + exp
-        return f"{mant}e{exp}"
-    return r if "." in r else r + ".0"
-
-
-def _provenance_line() -> str:
-    p = provenance()
-    cmd = f", command: {p['command']}" if p.get("command") else ""
-    return f"written by {p['software']} at {p['time']}{cmd}".replace("\n", " ")
-
-
 # ------------------------------------------------------------------------------------------ OpenCV
 def opencv_yaml_text(model: CameraModel) -> str:
     """The OpenCV FileStorage YAML document :func:`export_camera` writes for ``"opencv-yaml"``.
@@ -97,7 +70,18 @@ def opencv_yaml_text(model: CameraModel) -> str:
     ``image_width``, ``image_height``, ``camera_matrix`` (3×3), ``distortion_coefficients``
     (1×N, OpenCV order ``k1 k2 p1 p2 k3 [k4 k5 k6]``; N = 5, or 8 for rational models), then
     ``model`` (the sightline model name, so :func:`import_opencv_yaml` restores it exactly) and a
-    ``provenance`` map.
+    ``provenance`` map. The ``fisheye`` model writes ``cv2.fisheye``'s 1×4 ``k1 k2 k3 k4`` and a
+    ``distortion_model: fisheye`` node (read back as ``fisheye``).
+
+    Parameters
+    ----------
+    model : CameraModel
+        An OpenCV-compatible model (or ``fisheye``) with ``skew == 0``.
+
+    Returns
+    -------
+    str
+        The YAML text.
     """
     import cv2
 
@@ -108,6 +92,8 @@ def opencv_yaml_text(model: CameraModel) -> str:
     fs.write("image_height", int(model.image_size[1]))
     fs.write("camera_matrix", np.ascontiguousarray(model.K, dtype=np.float64))
     fs.write("distortion_coefficients", np.ascontiguousarray(model.opencv_distortion().reshape(1, -1), np.float64))
+    if model.spec.opencv_fisheye_compatible:
+        fs.write("distortion_model", "fisheye")
     fs.write("model", model.name)
     p = provenance()
     fs.startWriteStruct("provenance", cv2.FileNode_MAP)
@@ -125,7 +111,8 @@ def import_opencv_yaml(path) -> CameraModel:
     :func:`export_camera`. If a ``model`` node names a registered sightline model that holds every
     non-zero coefficient, that model is used; otherwise the coefficient count decides: 0 →
     ``pinhole``, 4 → ``radtan4``, 5 → ``opencv5``, 8 → ``opencv8``. A non-zero ``K[0, 1]`` becomes
-    ``skew``.
+    ``skew``. A ``distortion_model`` node ``fisheye`` (or ``equidistant``), or ``model: fisheye``,
+    makes 4 coefficients ``cv2.fisheye``'s ``k1 k2 k3 k4`` (sightline ``fisheye``).
 
     Parameters
     ----------
@@ -181,10 +168,17 @@ def import_opencv_yaml(path) -> CameraModel:
             sizes.append(int(n.real()))
         name_node = node("model")
         named = name_node.string() if name_node is not None and name_node.isString() else None
+        dm_node = node("distortion_model")
+        dmodel = dm_node.string() if dm_node is not None and dm_node.isString() else None
     finally:
         fs.release()
 
     n = D.size
+    if dmodel in ("fisheye", "equidistant") or named == "fisheye":
+        return _fisheye_model(K, D, sizes, path)
+    if dmodel is not None and dmodel not in ("plumb_bob", "rational_polynomial", "radtan", "opencv"):
+        raise UnsupportedLensModelError(f"{path}: distortion_model {dmodel!r} is not one sightline reads "
+                                        f"(fisheye, equidistant, plumb_bob, rational_polynomial)")
     if n == 12:
         raise FileFormatError(f"{path}: 12 distortion coefficients (OpenCV's thin-prism model) are not supported yet")
     if n == 14:
@@ -207,26 +201,93 @@ def import_opencv_yaml(path) -> CameraModel:
         raise FileFormatError(f"{path}: {exc}") from None
 
 
+def _fisheye_model(K, D, size, path) -> CameraModel:
+    if D.size != 4:
+        raise FileFormatError(f"{path}: a fisheye (equidistant) camera has 4 distortion coefficients k1 k2 k3 k4, "
+                              f"got {D.size}")
+    values = {"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2], "skew": K[0, 1]}
+    values.update(zip(("k1", "k2", "k3", "k4"), D))
+    try:
+        return CameraModel("fisheye", np.array([float(values[p]) for p in MODELS["fisheye"].param_names]),
+                           (int(size[0]), int(size[1])))
+    except SightlineError as exc:
+        raise FileFormatError(f"{path}: {exc}") from None
+
+
 # ------------------------------------------------------------------------------------------ ROS
 _PLAIN_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_./-]*$")
 
 
-def ros_yaml_text(model: CameraModel, camera_name: str = "camera") -> str:
+def ros_projection_matrix(model: CameraModel, alpha: float | None = None) -> np.ndarray:
+    """The 3×4 ``projection_matrix`` of a monocular ROS ``camera_info``.
+
+    Parameters
+    ----------
+    model : CameraModel
+        An OpenCV-compatible model or ``fisheye``.
+    alpha : float or None
+        None: ``[K | 0]`` (the rectified image keeps ``K``). A number in [0, 1]: ``[K' | 0]`` with
+        ``K' = cv2.getOptimalNewCameraMatrix(K, D, size, alpha)`` as ROS's own calibrator
+        (``camera_calibration``) computes it — 0 keeps only valid pixels, 1 keeps every source
+        pixel; for ``fisheye`` ``K' = cv2.fisheye.estimateNewCameraMatrixForUndistortRectify(K,
+        D, size, I, balance=alpha)``.
+
+    Returns
+    -------
+    (3, 4) ndarray
+    """
+    model = _camera_model(model)
+    K = model.K
+    if alpha is None:
+        return np.hstack([K, np.zeros((3, 1))])
+    alpha = float(alpha)
+    if not 0.0 <= alpha <= 1.0:
+        raise ExportError(f"alpha must be in [0, 1] (0: only valid pixels, 1: every source pixel), got {alpha:g}")
+    import cv2
+
+    D = model.opencv_distortion().astype(np.float64)
+    size = tuple(int(s) for s in model.image_size)
+    if model.spec.opencv_fisheye_compatible:
+        Kn = cv2.fisheye.estimateNewCameraMatrixForUndistortRectify(K, D.reshape(4, 1), size, np.eye(3),
+                                                                    balance=alpha)
+    else:
+        Kn, _ = cv2.getOptimalNewCameraMatrix(K, D, size, alpha)
+    return np.hstack([np.asarray(Kn, float), np.zeros((3, 1))])
+
+
+def ros_yaml_text(model: CameraModel, camera_name: str = "camera", alpha: float | None = None) -> str:
     """The ROS ``camera_info`` YAML of ``model``, laid out as ``camera_calibration_parsers`` writes it.
 
     Keys in ROS's order: ``image_width``, ``image_height``, ``camera_name``, ``camera_matrix``,
-    ``distortion_model`` (``plumb_bob`` with 5 coefficients, ``rational_polynomial`` with 8),
-    ``distortion_coefficients`` (1×N), ``rectification_matrix`` (identity) and
-    ``projection_matrix`` ``[K | 0]`` (a monocular camera whose rectified image keeps ``K``).
+    ``distortion_model`` (``plumb_bob`` with 5 coefficients, ``rational_polynomial`` with 8,
+    ``equidistant`` with ``cv2.fisheye``'s 4 for ``fisheye``), ``distortion_coefficients`` (1×N),
+    ``rectification_matrix`` (identity) and ``projection_matrix`` (see
+    :func:`ros_projection_matrix`: ``[K | 0]`` by default, or from ``alpha``).
     Matrices are ``{rows, cols, data}`` maps with ``data`` a flow list in row-major order. ROS
     shares OpenCV's pixel convention, so no shift is applied. A provenance comment comes first.
+
+    Parameters
+    ----------
+    model : CameraModel
+        An OpenCV-compatible model (or ``fisheye``) with ``skew == 0``.
+    camera_name : str, default "camera"
+        ROS's ``camera_name``.
+    alpha : float or None
+        The free scaling of the projection matrix (None: ``[K | 0]``).
+
+    Returns
+    -------
+    str
     """
     model = _camera_model(model)
     _check_exportable(model, "ros")
     D = model.opencv_distortion()
-    dmodel = "plumb_bob" if D.size <= 5 else "rational_polynomial"
+    if model.spec.opencv_fisheye_compatible:
+        dmodel = "equidistant"
+    else:
+        dmodel = "plumb_bob" if D.size <= 5 else "rational_polynomial"
     K = model.K
-    P = np.hstack([K, np.zeros((3, 1))])
+    P = ros_projection_matrix(model, alpha)
     name = camera_name if _PLAIN_NAME.match(camera_name) else '"' + camera_name.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
     def matrix(key, m):
@@ -243,6 +304,120 @@ def ros_yaml_text(model: CameraModel, camera_name: str = "camera") -> str:
             + matrix("distortion_coefficients", D.reshape(1, -1))
             + matrix("rectification_matrix", np.eye(3))
             + matrix("projection_matrix", P))
+
+
+#: ROS distortion_model -> (sightline model, coefficient names in the file's order)
+ROS_DISTORTION_MODELS = {"plumb_bob": ("opencv5", OPENCV_DISTORTION_ORDER[:5]),
+                         "rational_polynomial": ("opencv8", OPENCV_DISTORTION_ORDER),
+                         "equidistant": ("fisheye", ("k1", "k2", "k3", "k4"))}
+
+
+def is_ros_document(doc) -> bool:
+    """Whether a decoded YAML document looks like a ROS ``camera_info`` file.
+
+    Parameters
+    ----------
+    doc : object
+        The decoded YAML.
+
+    Returns
+    -------
+    bool
+    """
+    return isinstance(doc, dict) and "camera_matrix" in doc and "distortion_model" in doc
+
+
+def ros_from_document(doc, path="<camera_info>") -> tuple[CameraModel, dict]:
+    """The camera model of a decoded ROS ``camera_info`` YAML, and its other entries.
+
+    ``plumb_bob`` (5 coefficients; ROS also writes 4 or 0) reads as ``opencv5``,
+    ``rational_polynomial`` (8) as ``opencv8``, ``equidistant`` (4) as ``fisheye``.
+
+    Parameters
+    ----------
+    doc : dict
+        The decoded YAML.
+    path : str
+        The file name for messages.
+
+    Returns
+    -------
+    model : CameraModel
+    info : dict
+        ``camera_name`` (str or None), ``projection_matrix`` and ``rectification_matrix`` (arrays).
+
+    Raises
+    ------
+    UnsupportedLensModelError
+        An unknown ``distortion_model``.
+    FileFormatError
+        A key is missing or malformed.
+    """
+    if not isinstance(doc, dict):
+        raise FileFormatError(f"{path} is not a ROS camera_info YAML")
+    for key in ("image_width", "image_height", "camera_matrix", "distortion_model", "distortion_coefficients"):
+        if key not in doc:
+            raise FileFormatError(f"{path}: ROS camera_info lacks '{key}'")
+
+    def matrix(key, rows, cols=None):
+        m = doc.get(key)
+        data = m.get("data") if isinstance(m, dict) else None
+        if not isinstance(data, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                 for x in data):
+            raise FileFormatError(f"{path}: '{key}' must be a map with rows, cols and a list of numbers 'data'")
+        a = np.array(data, float)
+        if cols is not None and a.size != rows * cols:
+            raise FileFormatError(f"{path}: '{key}' must have {rows * cols} numbers, got {a.size}")
+        return a if cols is None else a.reshape(rows, cols)
+
+    dmodel = doc["distortion_model"]
+    if dmodel not in ROS_DISTORTION_MODELS:
+        raise UnsupportedLensModelError(f"{path}: ROS distortion_model {dmodel!r} is not one sightline reads "
+                                        f"({', '.join(ROS_DISTORTION_MODELS)})")
+    name, order = ROS_DISTORTION_MODELS[dmodel]
+    K = matrix("camera_matrix", 3, 3)
+    D = matrix("distortion_coefficients", 1)
+    if name == "opencv5" and D.size in (0, 4):
+        D = np.concatenate([D, np.zeros(5 - D.size)])
+    if D.size != len(order):
+        raise FileFormatError(f"{path}: distortion_model {dmodel} takes {len(order)} coefficients, got {D.size}")
+    sizes = []
+    for key in ("image_width", "image_height"):
+        v = doc[key]
+        if not isinstance(v, int) or isinstance(v, bool) or v <= 0:
+            raise FileFormatError(f"{path}: '{key}' must be a positive integer, got {v!r}")
+        sizes.append(v)
+    if not (K[1, 0] == 0 and K[2, 0] == 0 and K[2, 1] == 0 and K[2, 2] == 1 and K[0, 0] > 0 and K[1, 1] > 0):
+        raise FileFormatError(f"{path}: camera_matrix must be [fx, s, cx, 0, fy, cy, 0, 0, 1], got {K.ravel().tolist()}")
+    values = {"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2], "skew": K[0, 1]}
+    values.update(zip(order, D))
+    try:
+        model = CameraModel(name, np.array([float(values.get(p, 0.0)) for p in MODELS[name].param_names]),
+                            (sizes[0], sizes[1]))
+    except SightlineError as exc:
+        raise FileFormatError(f"{path}: {exc}") from None
+    cname = doc.get("camera_name")
+    info = {"camera_name": None if cname is None else str(cname),
+            "projection_matrix": matrix("projection_matrix", 3, 4) if "projection_matrix" in doc else None,
+            "rectification_matrix": matrix("rectification_matrix", 3, 3) if "rectification_matrix" in doc else None}
+    return model, info
+
+
+def import_ros_yaml(path) -> CameraModel:
+    """Read the camera model of a ROS ``camera_info`` YAML file (see :func:`ros_from_document`).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file.
+
+    Returns
+    -------
+    CameraModel
+    """
+    from sightline.io._yaml_subset import loads
+
+    return ros_from_document(loads(read_text(path, "ROS camera_info file"), str(path)), path)[0]
 
 
 # ------------------------------------------------------------------------------------------ COLMAP
@@ -313,7 +488,8 @@ def colmap_cameras_text(model: CameraModel, camera_id: int = 1) -> str:
 
 
 # ------------------------------------------------------------------------------------------ entry
-def export_camera(model: CameraModel, fmt: str, path, *, camera_name: str = "camera", camera_id: int = 1) -> Path:
+def export_camera(model: CameraModel, fmt: str, path, *, camera_name: str = "camera", camera_id: int = 1,
+                  alpha: float | None = None) -> Path:
     """Write ``model`` in another tool's format, atomically.
 
     Parameters
@@ -321,17 +497,22 @@ def export_camera(model: CameraModel, fmt: str, path, *, camera_name: str = "cam
     model : CameraModel
         The model (a :class:`sightline.io.CameraFile` works too). It must be OpenCV-compatible
         and have ``skew == 0``.
-    fmt : {"opencv-yaml", "ros", "colmap"}
+    fmt : {"opencv-yaml", "ros", "colmap", "mrcal", "kalibr"}
         ``opencv-yaml``: OpenCV FileStorage YAML (see :func:`opencv_yaml_text`);
         ``ros``: ROS camera_info YAML (see :func:`ros_yaml_text`);
         ``colmap``: COLMAP ``cameras.txt`` (see :func:`colmap_camera_line` for the model mapping
-        and the +0.5 px principal-point shift to COLMAP's pixel convention).
+        and the +0.5 px principal-point shift to COLMAP's pixel convention);
+        ``mrcal``: an mrcal ``.cameramodel`` (:mod:`sightline.io.mrcal_file`);
+        ``kalibr``: a Kalibr camchain YAML with one camera (:mod:`sightline.io.kalibr_file`).
     path : str or os.PathLike
         Where to write; missing folders are created.
     camera_name : str, default "camera"
         ROS ``camera_name``.
     camera_id : int, default 1
         COLMAP camera id.
+    alpha : float, optional
+        ROS: the projection matrix from ``cv2.getOptimalNewCameraMatrix`` with this free scaling
+        (see :func:`ros_projection_matrix`); default ``[K | 0]``.
 
     Returns
     -------
@@ -343,10 +524,21 @@ def export_camera(model: CameraModel, fmt: str, path, *, camera_name: str = "cam
     ExportError
         Unknown format, or a model the format cannot express (non-zero skew, tilt, ...).
     """
+    model = _camera_model(model)
+    if alpha is not None and fmt != "ros":
+        raise ExportError(f"alpha applies to the ros format only, not {fmt}")
     if fmt == "opencv-yaml":
         text = opencv_yaml_text(model)
     elif fmt == "ros":
-        text = ros_yaml_text(model, camera_name)
+        text = ros_yaml_text(model, camera_name, alpha)
+    elif fmt == "mrcal":
+        from sightline.io.mrcal_file import mrcal_text
+
+        text = mrcal_text(model)
+    elif fmt == "kalibr":
+        from sightline.io.kalibr_file import kalibr_text
+
+        text = kalibr_text(model)
     elif fmt == "colmap":
         text = colmap_cameras_text(model, camera_id)
     else:
