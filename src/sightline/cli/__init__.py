@@ -18,7 +18,7 @@ The package:
   ``refine-rig``, ``calibrate-projector``), :mod:`~sightline.cli.scheimpflug` (``calibrate-rig``,
   ``convert-model``, the ``calibrate --model scheimpflug`` route), :mod:`~sightline.cli.tomasi_zhang`
   (``center``, ``misalignment-curves``), :mod:`~sightline.cli.laser` (``calibrate-laser``,
-  ``measure-laser``).
+  ``measure-laser``), :mod:`~sightline.cli.lens` (``undistort``, ``rectify``).
 
 A new verb: a click command in the module of its group (or a new module added to
 :data:`VERB_MODULES`), listed in that module's ``COMMANDS``. Verb modules import only click, the
@@ -45,13 +45,13 @@ try:                                    # Ctrl-C while the CLI loads: the same o
     import click
 
     from sightline import __version__
-    from sightline.cli import (calibration, demo, echigo, fringe, laser, reproduce, scheimpflug, synth,
+    from sightline.cli import (calibration, demo, echigo, fringe, laser, lens, reproduce, scheimpflug, synth,
                                tomasi_zhang)
 except KeyboardInterrupt:
     raise SystemExit(_interrupted()) from None
 
 #: the verb modules whose ``COMMANDS`` make up the ``sightline`` group
-VERB_MODULES = (demo, synth, calibration, reproduce, echigo, fringe, scheimpflug, tomasi_zhang, laser)
+VERB_MODULES = (demo, synth, calibration, reproduce, echigo, fringe, scheimpflug, tomasi_zhang, laser, lens)
 
 
 class _State:
