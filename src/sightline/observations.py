@@ -20,11 +20,17 @@ SCHEMA = "sightline.observations/1"
 
 @dataclass(frozen=True)
 class View:
-    """Features found in one image: ``ids`` (n,) int and ``pixels`` (n, 2) float."""
+    """Features found in one image: ``ids`` (n,) int and ``pixels`` (n, 2) float.
+
+    ``weights`` (n,) > 0, optional: the relative weight of each feature in calibration (e.g. a
+    detector's confidence, or 1 / σ² of its position; its residual counts ``sqrt(w)`` times);
+    None means every feature weighs 1.
+    """
 
     name: str
     ids: np.ndarray
     pixels: np.ndarray
+    weights: np.ndarray | None = None
 
     def __post_init__(self):
         ids = np.asarray(self.ids, dtype=int).reshape(-1)
@@ -42,6 +48,17 @@ class View:
         px.setflags(write=False)
         object.__setattr__(self, "ids", ids)
         object.__setattr__(self, "pixels", px)
+        if self.weights is not None:
+            try:
+                w = np.array(self.weights, dtype=float).reshape(-1)
+            except (TypeError, ValueError):
+                raise ShapeError(f"view {self.name!r}: weights must be numbers") from None
+            if w.shape != ids.shape:
+                raise ShapeError(f"view {self.name!r}: {w.size} weights for {ids.size} features (need one each)")
+            if not np.all(np.isfinite(w) & (w > 0)):
+                raise ShapeError(f"view {self.name!r}: weights must be finite and > 0")
+            w.setflags(write=False)
+            object.__setattr__(self, "weights", w)
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -92,12 +109,19 @@ class Observations:
         px = np.concatenate([v.pixels for v in self.views]) if self.views else np.zeros((0, 2))
         return idx.astype(int), pts, px
 
+    def stacked_weights(self):
+        """The per-feature weights (N,) in :meth:`stacked` order, or None when no view has weights."""
+        if not any(v.weights is not None for v in self.views):
+            return None
+        return np.concatenate([np.ones(len(v)) if v.weights is None else v.weights for v in self.views])
+
     def to_dict(self) -> dict:
         return {
             "schema": SCHEMA,
             "target": self.target.to_dict(),
             "image_size": list(self.image_size),
-            "views": [{"name": v.name, "ids": v.ids.tolist(), "pixels": v.pixels.tolist()} for v in self.views],
+            "views": [{"name": v.name, "ids": v.ids.tolist(), "pixels": v.pixels.tolist(),
+                       **({} if v.weights is None else {"weights": v.weights.tolist()})} for v in self.views],
             "rejected": [{"name": n, "reason": r} for n, r in self.rejected],
         }
 
@@ -108,7 +132,8 @@ class Observations:
             raise FileFormatError(f"not a {SCHEMA} file (schema: {got!r})")
         try:
             target = target_from_dict(d["target"])
-            views = [View(v["name"], _whole_numbers(v["ids"], f"view {v['name']!r} ids"), np.asarray(v["pixels"], float))
+            views = [View(v["name"], _whole_numbers(v["ids"], f"view {v['name']!r} ids"), np.asarray(v["pixels"], float),
+                          v.get("weights"))
                      for v in d["views"]]
             rejected = [(r["name"], r["reason"]) for r in d.get("rejected", [])]
             return cls(target, d["image_size"], tuple(views), tuple(rejected))

@@ -43,7 +43,7 @@ class CameraCalibration:
     pixels: np.ndarray            #: (N, 2) the observations
     fixed: tuple                  #: parameters held fixed
     rejected: tuple               #: (name, reason) of views not used
-    sigma: float                  #: σ̂ per residual coordinate, px
+    sigma: float                  #: σ̂ per residual coordinate, px (of sqrt(w)-weighted residuals with weights)
     iterations: int
     converged: bool
     initial: CameraModel          #: the closed-form starting model
@@ -86,8 +86,9 @@ def initial_model(obs: Observations, model: str = "opencv5", views=None):
     return cam, rvecs, tvecs
 
 
-def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, tvecs) -> Problem:
+def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, tvecs, weights=None) -> Problem:
     rows = np.repeat(view_index, 2)
+    sw = None if weights is None else np.repeat(np.sqrt(np.asarray(weights, float)), 2)   # per residual row
     names = cam.param_names
     P = len(names)
     N = len(view_index)
@@ -120,7 +121,10 @@ def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, 
         J_pose = np.empty((N, 2, 6))
         J_pose[:, :, :3] = (cr.reshape(V, 2 * c, 3) @ Jl).reshape(N, 2, 3) if grouped else cr @ Jl[view_index]
         J_pose[:, :, 3:] = dq
-        return (uv - pixels).reshape(-1), {"camera": J.intrinsics.reshape(-1, P), "pose": J_pose.reshape(-1, 6)}
+        r, Jc, Jp = (uv - pixels).reshape(-1), J.intrinsics.reshape(-1, P), J_pose.reshape(-1, 6)
+        if sw is not None:                                     # weighted least squares: rows times sqrt(w)
+            r, Jc, Jp = r * sw, Jc * sw[:, None], Jp * sw[:, None]
+        return r, {"camera": Jc, "pose": Jp}
 
     blocks = [Block("camera", cam.params, names), Block("pose", np.c_[rvecs, tvecs], POSE_COLUMNS, per_item=True)]
     return Problem(blocks, residuals, row_items={"pose": rows}, row_dim=2, groups=view_index)
@@ -139,6 +143,10 @@ def calibrate_camera(obs: Observations, model: str = "opencv5", fix=(), free=(),
     free : model defaults to release (e.g. ``("skew",)``).
     loss : ``linear`` or a robust loss (``huber``, ``cauchy``, ``soft_l1``) with scale ``loss_scale`` px.
     initial : optional starting model (else Zhang's closed form).
+
+    Per-feature weights of the views (``View.weights``) scale each residual by ``sqrt(w)``: the
+    estimate is the weighted least-squares one and the covariance ``σ̂² (Jᵀ W J)⁻¹``; residuals
+    and rms stay in pixels.
 
     Raises
     ------
@@ -164,7 +172,8 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver):
         cam0 = initial.convert(model) if initial.name != model else initial
     sub = Observations(obs.target, obs.image_size, tuple(views))
     vidx, pts, px = sub.stacked()
-    problem = _camera_problem(cam0, pts, px, vidx, rvecs, tvecs)
+    weights = sub.stacked_weights()
+    problem = _camera_problem(cam0, pts, px, vidx, rvecs, tvecs, weights)
     # from Zhang's start the full model converges directly (as OpenCV's does); a distortion-free
     # warm-up solve was tried and only cost iterations. Everything free that is not fixed; ftol 1e-10
     # converges the parameters to ~1e-5 of their std.
@@ -175,11 +184,16 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver):
         raise DegenerateGeometryError("the calibration is undetermined (too few points for the free parameters)")
     std = dict(zip(cam.param_names, map(float, res.std["camera"])))
     pose = res.values["pose"]
+    resid, rms, per_view_rms = res.residuals.reshape(-1, 2), res.rms, res.group_rms
+    if weights is not None:                           # report pixels, not weighted residuals
+        resid = resid / np.sqrt(weights)[:, None]
+        rms = float(np.sqrt(np.mean(np.sum(resid**2, axis=1))))
+        per_view_rms = np.array([np.sqrt(np.mean(np.sum(resid[vidx == i]**2, axis=1))) for i in range(len(views))])
     return CameraCalibration(
         model=cam, std=std, covariance=res.covariance,
         covariance_names=tuple(n.split(".", 1)[1] for n in res.covariance_names),
         rvecs=pose[:, :3].copy(), tvecs=pose[:, 3:].copy(), pose_std=res.std["pose"].copy(),
-        view_names=tuple(v.name for v in views), rms=res.rms, per_view_rms=res.group_rms,
-        residuals=res.residuals.reshape(-1, 2), view_index=vidx, pixels=px, fixed=fixed,
+        view_names=tuple(v.name for v in views), rms=rms, per_view_rms=per_view_rms,
+        residuals=resid, view_index=vidx, pixels=px, fixed=fixed,
         rejected=tuple(rejected), sigma=res.sigma, iterations=res.iterations,
         converged=res.converged, initial=cam0, engine=res)
