@@ -96,3 +96,32 @@ def test_fisheye_beside_cv2_fisheye_calibrate(setting):
     ran, within, _ = _summary(out["opencv"])
     if setting == "hard":
         assert within < 20                   # OpenCV's fisheye calibration does fail here
+
+
+def test_renders_past_90_degrees():
+    """A ~200° fisheye sees a board 100-115° off its axis: rendered, and its corners are true_pixels."""
+    from sightline.geometry import Pose
+    from sightline.synth.render import true_pixels
+
+    cam = CameraModel.create("fisheye", (480, 480), fx=70, fy=70)
+    board = Checkerboard(6, 4, 30.0)
+    ang = np.radians(115)
+    c = 300 * np.array([np.sin(ang), 0, np.cos(ang)])
+    z = c / np.linalg.norm(c)                                   # board normal away from the camera
+    x = np.cross([0, 1, 0], z)
+    x /= np.linalg.norm(x)
+    pose = Pose(np.stack([x, np.cross(z, x), z], 1), c - np.stack([x, np.cross(z, x), z], 1) @ [75.0, 45.0, 0])
+    q = pose.apply(board.points())
+    assert np.degrees(np.arccos(q[:, 2] / np.linalg.norm(q, axis=1))).min() > 100
+    ids, px = true_pixels(cam, pose.rvec, pose.t, board)
+    assert len(ids) == board.n_features
+    img = render_target(cam, pose.rvec, pose.t, board, supersample=3, dtype=np.float32)
+    # square centers: dark where the pattern is black, bright where white
+    s = board.square
+    cx, cy = np.meshgrid(np.arange(-0.5, board.cols) * s, np.arange(-0.5, board.rows) * s)
+    centers = np.c_[cx.ravel(), cy.ravel(), np.zeros(cx.size)]
+    uv = cam.project(pose.apply(centers))
+    grey = img[np.rint(uv[:, 1]).astype(int), np.rint(uv[:, 0]).astype(int)]
+    black = board.color(centers[:, 0], centers[:, 1]) < 0.5
+    assert black.any() and (~black).any()
+    assert grey[black].max() < 0.35 * 255 and grey[~black].min() > 0.65 * 255

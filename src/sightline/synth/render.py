@@ -100,7 +100,9 @@ class _RayField:
         self.cu, self.cv = cu, cv
         self.spline = None
         self.bad = None
-        if bad.all():
+        # a lens seeing past 90 degrees (wide fisheye): exact unit rays, which x/z cannot carry
+        self.wide = bool(np.any(np.isfinite(r).all(-1) & (r[..., 2] <= 0)))
+        if bad.all() or self.wide:
             return
         if bad.any():
             # fill for the spline fit; sub-samples near a bad node are unprojected exactly
@@ -132,8 +134,16 @@ class _RayField:
         iv = np.clip(np.rint((v - self.cv[0]) / g).astype(int), 0, len(self.cv) - 1)
         return self.bad[iv, iu]
 
-    def grid(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Normalized (x, y), each (len(v), len(u)), at the tensor grid of pixel columns u and rows v."""
+    def grid(self, u: np.ndarray, v: np.ndarray):
+        """Ray directions (x, y, z) at the tensor grid of pixel columns u and rows v.
+
+        Normalized ``x, y`` (each (len(v), len(u))) and ``z = 1.0``; for a lens that sees past 90°
+        the unit rays' three components (NaN where a pixel is the image of no ray).
+        """
+        if self.wide:
+            U, V = np.meshgrid(u, v)
+            r = self.model.unproject(np.stack([U, V], -1))
+            return r[..., 0], r[..., 1], r[..., 2]
         if self.spline is None:
             U, V = np.meshgrid(u, v)
             r = self.model.unproject(np.stack([U, V], -1))
@@ -142,7 +152,7 @@ class _RayField:
             miss = ~(r[..., 2] > 0)
             x[miss] = np.nan
             y[miss] = np.nan
-            return x, y
+            return x, y, 1.0
         sx, sy = self.spline
         x = sx(v, u)
         y = sy(v, u)
@@ -152,7 +162,7 @@ class _RayField:
             if near.any():
                 exact = self.model.undistort_points(np.stack([U[near], V[near]], -1))
                 x[near], y[near] = exact[:, 0], exact[:, 1]
-        return x, y
+        return x, y, 1.0
 
 
 @lru_cache(maxsize=8)
@@ -193,11 +203,11 @@ def render_coverage(model, rvec, tvec, target, *, supersample: int = 4, backgrou
         rows = np.arange(r0, r1, dtype=float)
         acc = out[r0:r1]
         for dx, dy in offsets:                       # each sub-sample position is a tensor grid
-            x, y = field.grid(cols + dx, rows + dy)
-            # ray direction in the target frame: D = R^T (x, y, 1)
-            Dx = R[0, 0] * x + R[1, 0] * y + R[2, 0]
-            Dy = R[0, 1] * x + R[1, 1] * y + R[2, 1]
-            Dz = R[0, 2] * x + R[1, 2] * y + R[2, 2]
+            x, y, z = field.grid(cols + dx, rows + dy)
+            # ray direction in the target frame: D = R^T (x, y, z), z = 1 but past 90 degrees
+            Dx = R[0, 0] * x + R[1, 0] * y + R[2, 0] * z
+            Dy = R[0, 1] * x + R[1, 1] * y + R[2, 1] * z
+            Dz = R[0, 2] * x + R[1, 2] * y + R[2, 2] * z
             with np.errstate(divide="ignore", invalid="ignore"):
                 lam = -C[2] / Dz
                 hit = np.isfinite(lam) & (lam > 0)
@@ -319,7 +329,10 @@ def true_pixels(model, rvec, tvec, target, *, margin: float = 0.0):
     with np.errstate(divide="ignore", invalid="ignore"):
         uv = model.project(q)
     w, h = model.image_size
-    ok = (q[:, 2] > 0) & np.isfinite(uv).all(-1)
+    from sightline.models.stages import Pinhole
+
+    front = q[:, 2] > 0 if isinstance(model.spec.projection, Pinhole) else True    # wide lenses: their visible()
+    ok = front & np.isfinite(uv).all(-1)
     ok &= (uv[:, 0] >= -0.5 + margin) & (uv[:, 0] <= w - 0.5 - margin)
     ok &= (uv[:, 1] >= -0.5 + margin) & (uv[:, 1] <= h - 0.5 - margin)
     if ok.any():
