@@ -48,6 +48,8 @@ class CameraCalibration:
     converged: bool
     initial: CameraModel          #: the closed-form starting model
     engine: EngineResult = field(repr=False, default=None)
+    board_warp: np.ndarray | None = None       #: (2,) mrcal's parabolic warp (x, y), target unit; None if not solved
+    board_warp_std: np.ndarray | None = None   #: (2,) its standard deviations
 
     def summary(self) -> dict:
         """A JSON-ready summary (parameters with std, rms, per-view rms)."""
@@ -86,7 +88,32 @@ def initial_model(obs: Observations, model: str = "opencv5", views=None):
     return cam, rvecs, tvecs
 
 
-def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, tvecs, weights=None) -> Problem:
+def board_warp_basis(target, ids) -> np.ndarray:
+    """mrcal's two-parameter parabolic board warp: ``z = w_x 4 x_r (1 − x_r) + w_y 4 y_r (1 − y_r)``.
+
+    ``x_r, y_r`` run from 0 to 1 across the target's features (``i / (W − 1)`` on a grid), so
+    ``w_x``, ``w_y`` are the deflections at the middle of the board (mrcal's ``calobject_warp``).
+
+    Parameters
+    ----------
+    target : planar target
+        Its ``points(ids)``.
+    ids : (N,) int
+        Feature ids.
+
+    Returns
+    -------
+    (N, 2) ndarray
+        The z offset of each feature per unit of ``w_x`` and ``w_y``.
+    """
+    allp = target.points(np.asarray(target.ids, int))
+    lo, span = allp[:, :2].min(0), np.ptp(allp[:, :2], axis=0)
+    r = (target.points(np.asarray(ids, int))[:, :2] - lo) / np.where(span > 0, span, 1.0)
+    return 4.0 * r * (1.0 - r)
+
+
+def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, tvecs, weights=None,
+                    warp_basis=None) -> Problem:
     rows = np.repeat(view_index, 2)
     sw = None if weights is None else np.repeat(np.sqrt(np.asarray(weights, float)), 2)   # per residual row
     names = cam.param_names
@@ -99,9 +126,15 @@ def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, 
     grouped = N > 0 and np.all(counts == counts[0]) and np.all(np.diff(view_index) >= 0)
     c = int(counts[0]) if grouped else 0
 
+    flat_points = target_points
+
     def residuals(vals):
         m = cam.replace(vals["camera"])
         pose = vals["pose"]
+        target_points = flat_points
+        if warp_basis is not None:                             # the board bowed along z (mrcal's warp)
+            target_points = flat_points.copy()
+            target_points[:, 2] += warp_basis @ vals["warp"]
         # rotation matrices and SO(3) left Jacobians once per view (not once per point); the pose
         # Jacobian is chained here: dq/dr = -[R p]x J_l(r), and a row g of d uv/dq gives
         # g (-[R p]x) = (R p) x g.
@@ -122,17 +155,24 @@ def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, 
         J_pose[:, :, :3] = (cr.reshape(V, 2 * c, 3) @ Jl).reshape(N, 2, 3) if grouped else cr @ Jl[view_index]
         J_pose[:, :, 3:] = dq
         r, Jc, Jp = (uv - pixels).reshape(-1), J.intrinsics.reshape(-1, P), J_pose.reshape(-1, 6)
+        jac = {"camera": Jc, "pose": Jp}
+        if warp_basis is not None:                             # d uv / d w = (d uv/dq) R e_z basis
+            Rz = R[:, :, 2][view_index]                        # (N, 3)
+            jac["warp"] = (np.einsum("nij,nj->ni", dq, Rz)[:, :, None] * warp_basis[:, None, :]).reshape(-1, 2)
         if sw is not None:                                     # weighted least squares: rows times sqrt(w)
-            r, Jc, Jp = r * sw, Jc * sw[:, None], Jp * sw[:, None]
-        return r, {"camera": Jc, "pose": Jp}
+            r = r * sw
+            jac = {k: v * sw[:, None] for k, v in jac.items()}
+        return r, jac
 
     blocks = [Block("camera", cam.params, names), Block("pose", np.c_[rvecs, tvecs], POSE_COLUMNS, per_item=True)]
+    if warp_basis is not None:
+        blocks.append(Block("warp", np.zeros(2), ("warp_x", "warp_y")))
     return Problem(blocks, residuals, row_items={"pose": rows}, row_dim=2, groups=view_index)
 
 
 def calibrate_camera(obs: Observations, model: str = "opencv5", fix=(), free=(), loss: str = "linear",
                      loss_scale: float = 1.0, initial: CameraModel | None = None,
-                     solver: str = "lm") -> CameraCalibration:
+                     solver: str = "lm", board_warp: bool = False) -> CameraCalibration:
     """Calibrate one camera from planar-target observations.
 
     Parameters
@@ -143,6 +183,8 @@ def calibrate_camera(obs: Observations, model: str = "opencv5", fix=(), free=(),
     free : model defaults to release (e.g. ``("skew",)``).
     loss : ``linear`` or a robust loss (``huber``, ``cauchy``, ``soft_l1``) with scale ``loss_scale`` px.
     initial : optional starting model (else Zhang's closed form).
+    board_warp : also solve mrcal's two-parameter parabolic warp of the board (:func:`board_warp_basis`),
+        jointly with everything else; off by default. The result's ``board_warp`` and ``board_warp_std``.
 
     Per-feature weights of the views (``View.weights``) scale each residual by ``sqrt(w)``: the
     estimate is the weighted least-squares one and the covariance ``σ̂² (Jᵀ W J)⁻¹``; residuals
@@ -154,10 +196,10 @@ def calibrate_camera(obs: Observations, model: str = "opencv5", fix=(), free=(),
     DegenerateGeometryError : views that do not determine the intrinsics (all parallel, ...).
     """
     with engine.blas_threads():
-        return _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver)
+        return _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver, board_warp)
 
 
-def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver):
+def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver, board_warp=False):
     spec = get_spec(model)
     bad = [p for p in list(fix) + list(free) if p not in spec.param_names]
     if bad:
@@ -173,7 +215,8 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver):
     sub = Observations(obs.target, obs.image_size, tuple(views))
     vidx, pts, px = sub.stacked()
     weights = sub.stacked_weights()
-    problem = _camera_problem(cam0, pts, px, vidx, rvecs, tvecs, weights)
+    basis = board_warp_basis(obs.target, np.concatenate([v.ids for v in views])) if board_warp else None
+    problem = _camera_problem(cam0, pts, px, vidx, rvecs, tvecs, weights, basis)
     # from Zhang's start the full model converges directly (as OpenCV's does); a distortion-free
     # warm-up solve was tried and only cost iterations. Everything free that is not fixed; ftol 1e-10
     # converges the parameters to ~1e-5 of their std.
@@ -189,11 +232,17 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver):
         resid = resid / np.sqrt(weights)[:, None]
         rms = float(np.sqrt(np.mean(np.sum(resid**2, axis=1))))
         per_view_rms = np.array([np.sqrt(np.mean(np.sum(resid[vidx == i]**2, axis=1))) for i in range(len(views))])
+    cov, cov_names = res.covariance, res.covariance_names
+    if board_warp:                                    # the camera file's covariance is over intrinsics only
+        keep = [i for i, n in enumerate(cov_names) if n.startswith("camera.")]
+        cov, cov_names = cov[np.ix_(keep, keep)], tuple(cov_names[i] for i in keep)
     return CameraCalibration(
-        model=cam, std=std, covariance=res.covariance,
-        covariance_names=tuple(n.split(".", 1)[1] for n in res.covariance_names),
+        model=cam, std=std, covariance=cov,
+        covariance_names=tuple(n.split(".", 1)[1] for n in cov_names),
         rvecs=pose[:, :3].copy(), tvecs=pose[:, 3:].copy(), pose_std=res.std["pose"].copy(),
         view_names=tuple(v.name for v in views), rms=rms, per_view_rms=per_view_rms,
         residuals=resid, view_index=vidx, pixels=px, fixed=fixed,
         rejected=tuple(rejected), sigma=res.sigma, iterations=res.iterations,
-        converged=res.converged, initial=cam0, engine=res)
+        converged=res.converged, initial=cam0, engine=res,
+        board_warp=res.values["warp"].copy() if board_warp else None,
+        board_warp_std=res.std["warp"].copy() if board_warp else None)
