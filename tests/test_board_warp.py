@@ -54,3 +54,66 @@ def test_board_warp_is_recovered_within_3_sigma(warp):
     else:                                                  # off by default: the flat fit is the same camera
         assert flat.board_warp is None
         assert all(abs(flat.model.get(n) - cal.model.get(n)) < cal.std[n] for n in NAMES)
+
+
+# ---------------------------------------------------------------------------------------- beside mrcal
+MRCAL_SOLVE = r"""
+import json, sys
+import numpy as np
+import mrcal
+d = json.load(open(sys.argv[1]))
+obs = np.array(d["pixels"])                                  # (Nframes, H, W, 2)
+obs = np.concatenate([obs, np.ones(obs.shape[:-1] + (1,))], -1)
+Nf = obs.shape[0]
+intr = np.array([d["intrinsics"]], float)
+frames = np.array(d["frames_rt_toref"], float)
+warp = np.zeros(2)
+idx = np.zeros((Nf, 3), np.int32)
+idx[:, 0] = np.arange(Nf)
+idx[:, 2] = -1
+stats = mrcal.optimize(intr, np.zeros((0, 6)), frames, None, obs, idx, None, None, "LENSMODEL_OPENCV4",
+                       np.array([d["image_size"]], np.int32), calobject_warp=warp,
+                       do_optimize_intrinsics_core=True, do_optimize_intrinsics_distortions=True,
+                       do_optimize_extrinsics=False, do_optimize_frames=True, do_optimize_calobject_warp=True,
+                       calibration_object_spacing=d["spacing"], do_apply_outlier_rejection=False,
+                       do_apply_regularization=False, verbose=False)
+print(json.dumps({"warp": warp.tolist(), "intrinsics": intr[0].tolist(), "rms": float(stats["rms_reproj_error__pixels"])}))
+"""
+
+
+def test_board_warp_agrees_with_mrcal(tmp_path):
+    import json
+    import subprocess
+    from pathlib import Path
+
+    py = "/usr/bin/python3"
+    if not Path(py).exists():
+        pytest.skip(f"{py} not found (mrcal comes as Debian's python3-mrcal for the system Python)")
+    r = subprocess.run([py, "-c", "import mrcal"], capture_output=True, text=True, timeout=120)
+    if r.returncode != 0:
+        pytest.skip(f"mrcal does not import under {py} (apt-get install python3-mrcal)")
+    cam = default_camera().convert("radtan4")               # k3 = 0: mrcal's LENSMODEL_OPENCV4 exactly
+    target = default_target()
+    warp = (1.5, -0.8)
+    obs = warped_observations(cam, target, warp)
+    cal = calibrate_camera(obs, "radtan4", board_warp=True)
+    # the same observations, as mrcal's (Nframes, H, W, 2) grid; sightline's start (its flat fit) for mrcal
+    flat = calibrate_camera(obs, "radtan4")
+    grid = np.array([v.pixels.reshape(target.rows, target.cols, 2) for v in obs.views])
+    assert all(np.array_equal(v.ids, np.arange(target.n_features)) for v in obs.views)
+    doc = {"pixels": grid.tolist(), "image_size": list(cam.image_size), "spacing": target.square,
+           "intrinsics": [flat.model.get(n) for n in ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2")],
+           "frames_rt_toref": np.c_[flat.rvecs, flat.tvecs].tolist()}
+    (tmp_path / "in.json").write_text(json.dumps(doc))
+    r = subprocess.run([py, "-c", MRCAL_SOLVE, str(tmp_path / "in.json")], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    dw = (np.array(out["warp"]) - cal.board_warp) / cal.board_warp_std
+    print(f"mrcal warp {np.round(out['warp'], 5).tolist()}, sightline {cal.board_warp.round(5).tolist()} "
+          f"+- {cal.board_warp_std.round(4).tolist()}: difference {np.abs(dw).max():.2g} sigma; "
+          f"rms mrcal {out['rms']:.5f} sightline {cal.rms:.5f}")
+    assert np.all(np.abs(dw) < 1)
+    names = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2")
+    di = [(a - cal.model.get(n)) / cal.std[n] for a, n in zip(out["intrinsics"], names)]
+    print(f"intrinsics: largest difference {max(abs(x) for x in di):.2g} sigma")
+    assert max(abs(x) for x in di) < 1
