@@ -264,3 +264,26 @@ def test_cli_undistort_and_rectify(tmp_path, capsys):
     rc = main(["undistort", str(tmp_path / "cam.json"), str(tmp_path / "small.png"), "--out", str(tmp_path / "u")])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and err[-1].startswith("error: ") and "10x10" in err[-1]
+
+
+def test_models_with_an_image_circle_undistort():
+    """Pixels outside a model's valid circle (a fisheye polynomial that folds back) are left out, not fatal."""
+    m = CameraModel.create("fisheye", (640, 480), fx=150, fy=150, k1=-0.12)   # theta_d peaks at 1.11 rad: 167 px
+    assert np.isnan(m.unproject(np.array([[319.5, 0.0], [0.0, 0.0]]))).all()
+    for alpha in (0.0, 1.0):
+        u = undistortion(m, alpha)
+        assert np.isfinite(u.K).all() and u.K[0, 0] > 0 and u.K[1, 1] > 0
+        c = u.points(np.array([[319.5, 239.5]]))
+        np.testing.assert_allclose(c[0], u.K[:2, 2], atol=1e-9)           # the axis lands on the principal point
+    mx, my = u.map_x, u.map_y
+    center = (int(round(u.K[1, 2])), int(round(u.K[0, 2])))
+    assert abs(mx[center] - 319.5) < 1 and abs(my[center] - 239.5) < 1
+
+
+def test_cli_image_errors_are_one_line(tmp_path, capsys):
+    write_camera(tmp_path / "cam.json", CAMERAS["opencv5"][0])
+    (tmp_path / "bad.png").write_text("not an image")
+    for name, msg in (("missing.png", "file not found"), ("bad.png", "unreadable or corrupt image")):
+        rc = main(["undistort", str(tmp_path / "cam.json"), str(tmp_path / name), "--out", str(tmp_path / "u")])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and len(err) == 1 and err[0].startswith("error: ") and msg in err[0], err

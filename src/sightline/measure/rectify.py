@@ -51,9 +51,8 @@ def _normalized_grid(model, R=None, fov_deg: float = DEFAULT_FOV_DEG, grid: int 
     g = np.arange(grid) / (grid - 1)
     U, V = np.meshgrid(g * (w - 1), g * (h - 1))             # pixel centers 0 .. w - 1, as OpenCV 5's grid
     rays = model.unproject(np.stack([U, V], -1))          # NaN outside a model's image circle: ignored
-    fin = np.isfinite(rays).all(-1)
-    if not (fin[0].any() and fin[-1].any() and fin[:, 0].any() and fin[:, -1].any()):
-        raise SightlineError(f"model {model.name}: a whole image border unprojects to no ray; "
+    if not np.isfinite(rays).all(-1).any():
+        raise SightlineError(f"model {model.name}: no pixel of the image unprojects to a ray; "
                              f"cannot bound an undistorted image")
     if R is not None:
         rays = rays @ np.asarray(R, float).T
@@ -71,10 +70,22 @@ def _normalized_grid(model, R=None, fov_deg: float = DEFAULT_FOV_DEG, grid: int 
 
 
 def _rectangles(m):
-    """OpenCV's inner and outer rectangles (x0, y0, x1, y1) of a (grid, grid, 2) array."""
-    with np.errstate(invalid="ignore"):
-        inner = (np.nanmax(m[:, 0, 0]), np.nanmax(m[0, :, 1]), np.nanmin(m[:, -1, 0]), np.nanmin(m[-1, :, 1]))
-        outer = (np.nanmin(m[..., 0]), np.nanmin(m[..., 1]), np.nanmax(m[..., 0]), np.nanmax(m[..., 1]))
+    """OpenCV's inner and outer rectangles (x0, y0, x1, y1) of a (grid, grid, 2) array.
+
+    Grid points that are the image of no ray (NaN: outside a model's valid image circle) are left
+    out: the inner rectangle comes from the border of the largest centred sub-grid whose border
+    is valid (the whole grid, as OpenCV, when every point is), the outer one from every valid point.
+    """
+    fin = np.isfinite(m).all(-1)
+    n = min(m.shape[:2])
+    for k in range((n + 1) // 2):
+        sub, ok = m[k:m.shape[0] - k, k:m.shape[1] - k], fin[k:m.shape[0] - k, k:m.shape[1] - k]
+        if ok[0].all() and ok[-1].all() and ok[:, 0].all() and ok[:, -1].all():
+            break
+    else:
+        raise SightlineError("no valid ring of image pixels around the center; cannot bound an undistorted image")
+    inner = (sub[:, 0, 0].max(), sub[0, :, 1].max(), sub[:, -1, 0].min(), sub[-1, :, 1].min())
+    outer = (m[fin][:, 0].min(), m[fin][:, 1].min(), m[fin][:, 0].max(), m[fin][:, 1].max())
     return inner, outer
 
 
