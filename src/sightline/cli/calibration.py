@@ -177,16 +177,23 @@ STEREO_EXPORT_FORMATS = ("opencv-stereo", "ros-stereo")
 
 @click.command()
 @click.argument("camera", type=click.Path(dir_okay=False))
-@click.option("--format", "fmt", type=click.Choice(["opencv-yaml", "ros", "colmap", *STEREO_EXPORT_FORMATS]),
+@click.option("--format", "fmt",
+              type=click.Choice(["opencv-yaml", "ros", "colmap", "mrcal", "kalibr", *STEREO_EXPORT_FORMATS]),
               required=True)
 @click.option("-o", "--output", type=click.Path(), required=True,
               help="The file written (ros-stereo: a folder for left.yaml and right.yaml).")
-def export(camera, fmt, output):
-    """Export a camera JSON to a format other tools read.
+@click.option("--camera-name", default="camera", show_default=True, help="ROS camera_name.")
+@click.option("--alpha", type=click.FloatRange(0, 1), default=None,
+              help="ROS: projection matrix from cv2.getOptimalNewCameraMatrix with this free scaling "
+                   "(0 valid pixels only .. 1 all source pixels); default [K|0].")
+def export(camera, fmt, output, camera_name, alpha):
+    """Export a camera file (JSON, .cameramodel, camchain/ROS/OpenCV YAML) to a format other tools read.
 
     A stereo JSON (calibrate-stereo, calibrate-procam) exports as opencv-stereo (one YAML) or
     ros-stereo (left.yaml, right.yaml in the folder OUTPUT).
     """
+    from sightline.errors import SightlineError
+
     if fmt in STEREO_EXPORT_FORMATS:
         from sightline.io.stereo_file import export_stereo, read_stereo
 
@@ -195,7 +202,9 @@ def export(camera, fmt, output):
         return
     from sightline.io import export_camera, read_camera
 
-    export_camera(read_camera(camera).model, fmt, output)
+    if alpha is not None and fmt != "ros":
+        raise SightlineError("--alpha applies to --format ros only")
+    export_camera(read_camera(camera).model, fmt, output, camera_name=camera_name, alpha=alpha)
     click.echo(f"wrote {output} ({fmt})", err=True)
 
 

@@ -197,8 +197,8 @@ class RayTable:
             self._field = _SplineField(self.model)
         return self._field
 
-    def grid(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Normalised coordinates on the tensor grid of pixel columns ``u`` and rows ``v``.
+    def grid(self, u: np.ndarray, v: np.ndarray):
+        """Ray directions on the tensor grid of pixel columns ``u`` and rows ``v``.
 
         Parameters
         ----------
@@ -208,6 +208,8 @@ class RayTable:
         Returns
         -------
         x, y : (m, n) normalised coordinates (NaN where the model cannot unproject).
+        z : 1.0, or for a lens that sees past 90° (m, n) — then ``(x, y, z)`` are the unit rays
+            themselves, which ``x/z`` cannot carry.
         """
         return self.field.grid(u, v)
 
@@ -262,7 +264,9 @@ class _SplineField:
         self.cu, self.cv = cu, cv
         self.spline = None
         self.bad = None
-        if bad.all():
+        # a lens seeing past 90 degrees (a wide fisheye): exact unit rays, which x/z cannot carry
+        self.wide = bool(np.any(np.isfinite(r).all(-1) & (r[..., 2] <= 0)))
+        if bad.all() or self.wide:
             return
         if bad.any():
             # fill for the spline fit; sub-samples near a bad node are unprojected exactly
@@ -294,8 +298,16 @@ class _SplineField:
         iv = np.clip(np.rint((v - self.cv[0]) / g).astype(int), 0, len(self.cv) - 1)
         return self.bad[iv, iu]
 
-    def grid(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Normalized (x, y), each (len(v), len(u)), at the tensor grid of pixel columns u and rows v."""
+    def grid(self, u: np.ndarray, v: np.ndarray):
+        """Ray directions ``(x, y, z)`` at the tensor grid of pixel columns u and rows v.
+
+        Normalized ``x, y`` (each (len(v), len(u))) and ``z = 1.0``; for a lens that sees past 90°
+        the unit rays' three components (NaN where a pixel is the image of no ray).
+        """
+        if self.wide:
+            U, V = np.meshgrid(u, v)
+            r = self.model.unproject(np.stack([U, V], -1))
+            return r[..., 0], r[..., 1], r[..., 2]
         if self.spline is None:
             U, V = np.meshgrid(u, v)
             r = self.model.unproject(np.stack([U, V], -1))
@@ -304,7 +316,7 @@ class _SplineField:
             miss = ~(r[..., 2] > 0)
             x[miss] = np.nan
             y[miss] = np.nan
-            return x, y
+            return x, y, 1.0
         sx, sy = self.spline
         x = sx(v, u)
         y = sy(v, u)
@@ -314,7 +326,7 @@ class _SplineField:
             if near.any():
                 exact = self.model.undistort_points(np.stack([U[near], V[near]], -1))
                 x[near], y[near] = exact[:, 0], exact[:, 1]
-        return x, y
+        return x, y, 1.0
 
 
 #: coarse grid step (px) of the exact unprojection behind a :class:`RayTable`

@@ -115,11 +115,11 @@ def render_coverage(model, rvec, tvec, target, *, supersample: int = 4, backgrou
         rows = np.arange(r0, r1, dtype=float)
         acc = out[r0:r1]
         for dx, dy in offsets:                       # each sub-sample position is a tensor grid
-            x, y = field.grid(cols + dx, rows + dy)
-            # ray direction in the target frame: D = R^T (x, y, 1)
-            Dx = R[0, 0] * x + R[1, 0] * y + R[2, 0]
-            Dy = R[0, 1] * x + R[1, 1] * y + R[2, 1]
-            Dz = R[0, 2] * x + R[1, 2] * y + R[2, 2]
+            x, y, z = field.grid(cols + dx, rows + dy)
+            # ray direction in the target frame: D = R^T (x, y, z), z = 1 but past 90 degrees
+            Dx = R[0, 0] * x + R[1, 0] * y + R[2, 0] * z
+            Dy = R[0, 1] * x + R[1, 1] * y + R[2, 1] * z
+            Dz = R[0, 2] * x + R[1, 2] * y + R[2, 2] * z
             with np.errstate(divide="ignore", invalid="ignore"):
                 lam = -C[2] / Dz
                 hit = np.isfinite(lam) & (lam > 0)
@@ -248,7 +248,10 @@ def true_pixels(model, rvec, tvec, target, *, margin: float = 0.0):
     with np.errstate(divide="ignore", invalid="ignore"):
         uv = model.project(q)
     w, h = model.image_size
-    ok = (q[:, 2] > 0) & np.isfinite(uv).all(-1)
+    from sightline.models.stages import Pinhole
+
+    front = q[:, 2] > 0 if isinstance(model.spec.projection, Pinhole) else True    # wide lenses: their visible()
+    ok = front & np.isfinite(uv).all(-1)
     ok &= (uv[:, 0] >= -0.5 + margin) & (uv[:, 0] <= w - 0.5 - margin)
     ok &= (uv[:, 1] >= -0.5 + margin) & (uv[:, 1] <= h - 0.5 - margin)
     if ok.any():
