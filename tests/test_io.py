@@ -559,3 +559,64 @@ def test_exports_refuse_models_outside_opencv(tmp_path, monkeypatch):
         with pytest.raises(ExportError, match=f"x-nocv has a projection OpenCV does not compute.*{fmt}"):
             export_camera(nocv, fmt, tmp_path / "out")
     assert not (tmp_path / "out").exists()
+
+
+# ================================================================================ the vectorised observations reader
+def _per_view(d):
+    """Observations.from_dict with the vectorised path switched off (its per-view path for every view)."""
+    import sightline.observations as so
+
+    fast = so._views_fast
+    so._views_fast = lambda vs: None
+    try:
+        return Observations.from_dict(d)
+    finally:
+        so._views_fast = fast
+
+
+def _outcome(f, d):
+    try:
+        o = f(d)
+    except SightlineError as exc:
+        return type(exc).__name__, str(exc)
+    return [(v.name, v.ids.tolist(), v.ids.dtype.str, v.pixels.tolist(), v.pixels.shape) for v in o.views]
+
+
+@pytest.mark.parametrize("edit", [
+    None,
+    lambda d: d["views"][0].update(ids=[0, 1, 1, 5]),                     # repeated id
+    lambda d: d["views"][0].update(ids=[0, 1, 2.5, 5]),                   # fractional id
+    lambda d: d["views"][0].update(ids=[0, 1, 2, 99]),                    # outside the target
+    lambda d: d["views"][1]["pixels"].__setitem__(3, [1.0, None]),        # null pixel
+    lambda d: d["views"][1]["pixels"].__setitem__(3, "12"),               # a string, not a pair
+    lambda d: d["views"][1]["pixels"].__setitem__(3, [1.0, 2.0, 3.0]),    # not a pair
+    lambda d: d["views"][1]["pixels"].__setitem__(3, [1.0, "2.5"]),       # a number as text
+    lambda d: d["views"][1]["pixels"].__setitem__(3, [True, 2.0]),        # a bool
+    lambda d: d["views"][1]["pixels"].__setitem__(3, [5000.0, 2.0]),      # outside the image
+    lambda d: d["views"][1]["pixels"].pop(),                              # one pixel short
+    lambda d: d["views"][0].update(ids=[[0, 1], [2, 5]]),                 # nested ids (the per-view path flattens)
+    lambda d: d["views"][0].update(ids=[], pixels=[]),                    # an empty view
+])
+def test_vectorised_views_match_the_per_view_path(edit):
+    """Observations.from_dict gives the per-view path's views, or its error, on ordinary and odd documents."""
+    d = json.loads(json.dumps(sample_observations().to_dict()))
+    if edit is not None:
+        edit(d)
+    fast = _outcome(Observations.from_dict, d)
+    slow = _outcome(_per_view, d)
+    assert fast == slow
+    if edit is None:            # the ordinary document takes the vectorised path
+        from sightline.observations import _views_fast
+
+        assert isinstance(fast, list) and len(fast) == 2 and _views_fast(d["views"]) is not None
+
+
+def test_read_observations_json_fallback(tmp_path):
+    """What orjson refuses but json reads (a NaN literal) still reads, and is then refused by validation as before."""
+    d = sample_observations().to_dict()
+    text = json.dumps(d).replace("[0, 1, 2, 5]", "[0, 1, 2, NaN]", 1)
+    assert "NaN" in text
+    p = tmp_path / "obs.json"
+    p.write_text(text)
+    with pytest.raises(FileFormatError, match="whole numbers"):
+        read_observations(p)

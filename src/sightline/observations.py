@@ -9,6 +9,7 @@ the image size and the images that were rejected (with the reason). The file for
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import chain
 
 import numpy as np
 
@@ -46,6 +47,15 @@ class View:
     def __len__(self) -> int:
         return len(self.ids)
 
+    @classmethod
+    def _checked(cls, name, ids: np.ndarray, pixels: np.ndarray) -> "View":
+        """A view from arrays already checked as ``__post_init__`` checks them (read-only int ids, (n, 2) float)."""
+        v = object.__new__(cls)
+        object.__setattr__(v, "name", name)
+        object.__setattr__(v, "ids", ids)
+        object.__setattr__(v, "pixels", pixels)
+        return v
+
 
 @dataclass(frozen=True)
 class Observations:
@@ -63,22 +73,30 @@ class Observations:
             raise ShapeError(f"image_size must be [width, height], two positive whole numbers of pixels, "
                              f"got {self.image_size!r}")
         object.__setattr__(self, "image_size", (int(size[0]), int(size[1])))
+        views = tuple(self.views)
         n = getattr(self.target, "n_features", None)
-        if n is not None:
-            for v in self.views:
+        w, h = self.image_size
+        # one vectorised check over all views; the per-view loop below runs only to name the first bad view
+        ids = np.concatenate([v.ids for v in views]) if views else np.zeros(0, int)
+        px = np.concatenate([v.pixels for v in views]).astype(float, copy=False) if views else np.zeros((0, 2))
+        bad_id = ((ids < 0) | (ids >= n)).any() if n is not None else False
+        # pixel centers are at integer coordinates: the image spans [-0.5, w - 0.5]
+        bad_px = ((px[:, 0] < -1.0) | (px[:, 0] > w) | (px[:, 1] < -1.0) | (px[:, 1] > h)).any()
+        if bad_id:
+            for v in views:
                 bad = v.ids[(v.ids < 0) | (v.ids >= n)]
                 if bad.size:
                     raise ShapeError(f"view {v.name!r}: feature id(s) {bad[:5].tolist()} outside the target's "
                                      f"0..{n - 1} (is the target right?)")
-        w, h = self.image_size
-        for v in self.views:        # pixel centers are at integer coordinates: the image spans [-0.5, w - 0.5]
-            px = np.asarray(v.pixels, float)
-            out = (px[:, 0] < -1.0) | (px[:, 0] > w) | (px[:, 1] < -1.0) | (px[:, 1] > h)
-            if out.any():
-                u, q = px[np.argmax(out)]
-                raise ShapeError(f"view {v.name!r}: {int(out.sum())} pixel(s) outside the {w}x{h} image, e.g. "
-                                 f"({u:.1f}, {q:.1f}) (is image_size right?)")
-        object.__setattr__(self, "views", tuple(self.views))
+        if bad_px:
+            for v in views:
+                px = np.asarray(v.pixels, float)
+                out = (px[:, 0] < -1.0) | (px[:, 0] > w) | (px[:, 1] < -1.0) | (px[:, 1] > h)
+                if out.any():
+                    u, q = px[np.argmax(out)]
+                    raise ShapeError(f"view {v.name!r}: {int(out.sum())} pixel(s) outside the {w}x{h} image, e.g. "
+                                     f"({u:.1f}, {q:.1f}) (is image_size right?)")
+        object.__setattr__(self, "views", views)
         object.__setattr__(self, "rejected", tuple((str(n), str(r)) for n, r in self.rejected))
 
     @property
@@ -103,13 +121,34 @@ class Observations:
 
     @classmethod
     def from_dict(cls, d: dict) -> "Observations":
+        """Observations from their ``sightline.observations/1`` document (:meth:`to_dict`'s form).
+
+        Parameters
+        ----------
+        d : dict
+            The decoded document.
+
+        Returns
+        -------
+        Observations
+
+        Raises
+        ------
+        FileFormatError
+            Another schema, a missing key or a malformed value.
+        ShapeError
+            Ids or pixels that do not fit the target or the image (as :class:`View` and the
+            constructor check them).
+        """
         if not isinstance(d, dict) or d.get("schema") != SCHEMA:
             got = d.get("schema") if isinstance(d, dict) else type(d).__name__
             raise FileFormatError(f"not a {SCHEMA} file (schema: {got!r})")
         try:
             target = target_from_dict(d["target"])
-            views = [View(v["name"], _whole_numbers(v["ids"], f"view {v['name']!r} ids"), np.asarray(v["pixels"], float))
-                     for v in d["views"]]
+            views = _views_fast(d["views"])
+            if views is None:       # something unusual: the per-view path gives the same views or the same error
+                views = [View(v["name"], _whole_numbers(v["ids"], f"view {v['name']!r} ids"),
+                              np.asarray(v["pixels"], float)) for v in d["views"]]
             rejected = [(r["name"], r["reason"]) for r in d.get("rejected", [])]
             return cls(target, d["image_size"], tuple(views), tuple(rejected))
         except KeyError as exc:
@@ -118,6 +157,59 @@ class Observations:
             if isinstance(exc, FileFormatError):
                 raise
             raise FileFormatError(f"malformed observations file: {exc}") from None
+
+
+def _views_fast(vs) -> list | None:
+    """The views of a decoded document, checked with one numpy pass over all of them.
+
+    Handles the ordinary form only: a list of ``{"name", "ids", "pixels"}`` objects whose ids are
+    a flat list of numbers and whose pixels a list of ``[x, y]`` number pairs, one per id. For
+    that form the result equals what :class:`View` builds view by view; anything else (and any
+    bad value: fractional or repeated ids, non-finite pixels) returns None, so that the per-view
+    path builds the views or raises its usual error.
+
+    Parameters
+    ----------
+    vs : object
+        The document's ``"views"`` entry.
+
+    Returns
+    -------
+    list of View or None
+    """
+    if type(vs) is not list or not vs or not all(type(v) is dict for v in vs):
+        return None
+    try:
+        names = [v["name"] for v in vs]
+        id_lists = [v["ids"] for v in vs]
+        px_lists = [v["pixels"] for v in vs]
+    except KeyError:
+        return None
+    if not all(type(x) is list for x in chain(id_lists, px_lists)):
+        return None
+    counts = np.fromiter(map(len, id_lists), dtype=np.int64, count=len(vs))
+    if not np.array_equal(counts, np.fromiter(map(len, px_lists), dtype=np.int64, count=len(vs))):
+        return None
+    pairs = list(chain.from_iterable(px_lists))
+    if not set(map(type, pairs)) <= {list} or not set(map(len, pairs)) <= {2}:
+        return None
+    total = int(counts.sum())
+    try:        # numpy converts each number as np.asarray(..., float) does (the same conversion, value by value)
+        a = np.fromiter(chain.from_iterable(id_lists), dtype=float, count=total)
+        px = np.fromiter(chain.from_iterable(pairs), dtype=float, count=2 * total).reshape(total, 2)
+    except (TypeError, ValueError):
+        return None
+    if not (np.all(np.isfinite(a) & (a == np.round(a))) and np.all(np.isfinite(px))):
+        return None
+    ids = a.astype(int)
+    view_of = np.repeat(np.arange(len(vs)), counts)
+    order = np.lexsort((ids, view_of))
+    if np.any((np.diff(ids[order]) == 0) & (np.diff(view_of[order]) == 0)):
+        return None                                     # an id repeats within a view
+    ids.setflags(write=False)
+    px.setflags(write=False)
+    ends = np.cumsum(counts)
+    return [View._checked(name, ids[e - c:e], px[e - c:e]) for name, c, e in zip(names, counts.tolist(), ends.tolist())]
 
 
 def _whole_numbers(x, what: str) -> np.ndarray:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 from pathlib import Path
@@ -41,13 +42,52 @@ def load_json(path, what: str) -> dict:
     """
     path = Path(path)
     text = read_text(path, what)
+    # a decoded document holds no reference cycles: the cycle collector, which would otherwise run
+    # over and over while 100 k small lists are made (0.1 s at 100 k points), is paused meanwhile
+    collecting = gc.isenabled()
+    gc.disable()
     try:
-        d = json.loads(text)
+        try:
+            d = _fast_loads(text)
+        except ValueError:  # orjson refuses what json reads (NaN, 1e400), or the text is bad: json decides, as before
+            d = None
+        if d is None:
+            d = json.loads(text)
     except json.JSONDecodeError as exc:
         raise FileFormatError(f"{path} is not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+    finally:
+        if collecting:
+            gc.enable()
     if not isinstance(d, dict):
         raise FileFormatError(f"{path}: expected a JSON object at the top level, got a {type(d).__name__}")
     return d
+
+
+def _orjson_loads():
+    """``orjson.loads`` where orjson is installed, else None (it parses 100 k points in half json's time)."""
+    global _ORJSON
+    if _ORJSON is False:
+        try:
+            import orjson
+        except ImportError:
+            _ORJSON = None
+        else:
+            _ORJSON = orjson.loads
+    return _ORJSON
+
+
+_ORJSON = False
+
+
+def _fast_loads(text: str):
+    """Decode ``text`` with orjson where installed, else return None (the caller then uses json).
+
+    orjson gives the same objects as :func:`json.loads` for every document json and orjson both
+    accept, except integers beyond 64 bits, which orjson reads as floats. What orjson refuses
+    (``NaN``, ``Infinity``, ``1e400``, invalid JSON) raises ``ValueError`` here, so that json decides.
+    """
+    loads = _orjson_loads()
+    return None if loads is None else loads(text)
 
 
 def finite_or_none(x):
