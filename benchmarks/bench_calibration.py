@@ -44,6 +44,7 @@ import cv2  # noqa: E402
 from _common import (IMAGE_SIZE, REPORTED, TRUE_PARAMS, machine, opencv_inputs, opencv_params,  # noqa: E402
                      synthetic_observations)
 from sightline.calibrate import calibrate_camera  # noqa: E402
+from sightline.targets import Checkerboard  # noqa: E402
 
 
 def _ours(obs, fix):
@@ -60,16 +61,23 @@ def _opencv(objp, imgp, flags):
     return time.perf_counter() - t0, time.process_time() - c0, (rms, K, dist)
 
 
-def run(sizes, repeats, seed, sigma, k3, opencv_cap, big_repeats, log=print):
+def _board(spec):
+    """A checkerboard from ``CxR`` inner corners: 9x6 (30 mm squares, the default) or e.g. 13x12 (20 mm)."""
+    c, r = (int(x) for x in spec.lower().split("x"))
+    return Checkerboard(c, r, 30.0 if (c, r) == (9, 6) else 20.0)
+
+
+def run(sizes, repeats, seed, sigma, k3, opencv_cap, big_repeats, log=print, board="9x6"):
     fix = ("k3",) if k3 == "fixed" else ()
     flags = cv2.CALIB_FIX_K3 if k3 == "fixed" else 0
+    target = _board(board)
     # warm-up: imports, first-call allocations
-    obs, *_ = synthetic_observations(seed, 10, sigma)
+    obs, *_ = synthetic_observations(seed, 10, sigma, target=target)
     _ours(obs, fix)
     _opencv(*opencv_inputs(obs), flags)
     rows = []
     for n in sizes:
-        obs, *_ = synthetic_observations(seed + n, n, sigma)
+        obs, *_ = synthetic_observations(seed + n, n, sigma, target=target)
         objp, imgp = opencv_inputs(obs)
         reps = repeats if n < 640 else min(repeats, big_repeats)
         t_ours, c_ours, t_cv, c_cv = [], [], [], []
@@ -88,7 +96,7 @@ def run(sizes, repeats, seed, sigma, k3, opencv_cap, big_repeats, log=print):
         p_ours = r.model.as_dict()
         p_cv = opencv_params(cvres[1], cvres[2])
         row = {
-            "views": n, "points": int(sum(len(v) for v in obs.views)),
+            "views": n, "board": board, "points": int(sum(len(v) for v in obs.views)),
             "repeats_ours": len(t_ours), "repeats_opencv": len(t_cv), "opencv_capped": capped,
             "ours_s": statistics.median(t_ours), "opencv_s": statistics.median(t_cv),
             "ours_cpu_s": statistics.median(c_ours), "opencv_cpu_s": statistics.median(c_cv),
@@ -110,14 +118,121 @@ def run(sizes, repeats, seed, sigma, k3, opencv_cap, big_repeats, log=print):
     return rows
 
 
+# ------------------------------------------------------------------------------- whole processes
+#: the OpenCV peer as a whole process: read the same observations file, call cv2.calibrateCamera, write the camera
+OPENCV_SCRIPT = r"""
+import json, sys
+import numpy as np
+import cv2
+d = json.load(open(sys.argv[1]))
+t = d["target"]
+cols, rows, sq = t["cols"], t["rows"], t["square"]
+grid = np.stack(np.meshgrid(np.arange(cols), np.arange(rows)), -1).reshape(-1, 2) * sq
+board = np.concatenate([grid, np.zeros((len(grid), 1))], 1).astype(np.float32)
+objp = [board[np.asarray(v["ids"])].reshape(-1, 1, 3) for v in d["views"]]
+imgp = [np.asarray(v["pixels"], np.float32).reshape(-1, 1, 2) for v in d["views"]]
+flags = cv2.CALIB_FIX_K3 if sys.argv[3] == "fixed" else 0
+rms, K, dist, _, _ = cv2.calibrateCamera(objp, imgp, tuple(d["image_size"]), None, None, flags=flags)
+json.dump({"rms": rms, "K": K.tolist(), "dist": dist.ravel().tolist()}, open(sys.argv[2], "w"))
+"""
+
+
+#: runs a module or script as ``python -m``/``python script`` would, and writes the process's peak resident size
+#: (VmHWM, reset at exec, unlike ru_maxrss, which Linux carries over from the forking parent) to $HWM_FILE at exit
+HWM_WRAPPER = r"""
+import atexit, os, runpy, sys
+def _hwm():
+    with open("/proc/self/status") as f:
+        kb = next(int(l.split()[1]) for l in f if l.startswith("VmHWM"))
+    with open(os.environ["HWM_FILE"], "w") as f:
+        f.write(str(kb))
+atexit.register(_hwm)
+kind, target = sys.argv[1], sys.argv[2]
+sys.argv = [target] + sys.argv[3:]
+runpy.run_module(target, run_name="__main__", alter_sys=True) if kind == "-m" else runpy.run_path(target, run_name="__main__")
+"""
+
+
+def _hwm_run(cmd, hwm_file):
+    """(wall s, peak resident MB) of ``cmd`` (``[python, wrapper, -m|script, ...]``) as a subprocess."""
+    import subprocess
+
+    t0 = time.perf_counter()
+    r = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ, "HWM_FILE": hwm_file})
+    wall = time.perf_counter() - t0
+    if r.returncode != 0:
+        raise RuntimeError(f"{cmd[2:5]} failed: {r.stderr.decode()}")
+    with open(hwm_file) as f:
+        return wall, int(f.read()) / 1024
+
+
+def run_process(boards, n_views, repeats, seed, sigma, k3, log=print):
+    """Whole-process rows: ``sightline calibrate obs.json -o cam.json`` vs the OpenCV script, same file."""
+    import tempfile
+
+    from sightline.io import read_camera, write_observations
+
+    fix = "k3" if k3 == "fixed" else ""
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        script = os.path.join(tmp, "cv_calibrate.py")
+        with open(script, "w") as f:
+            f.write(OPENCV_SCRIPT)
+        wrapper = os.path.join(tmp, "hwm.py")
+        with open(wrapper, "w") as f:
+            f.write(HWM_WRAPPER)
+        hwm = os.path.join(tmp, "hwm.txt")
+        for board in boards:
+            obs, *_ = synthetic_observations(seed + n_views, n_views, sigma, target=_board(board))
+            path = os.path.join(tmp, f"obs_{board}.json")
+            write_observations(path, obs)
+            ours = [sys.executable, wrapper, "-m", "sightline", "calibrate", path, "-o", os.path.join(tmp, "cam.json"),
+                    "--model", "opencv5"] + (["--fix", fix] if fix else [])
+            theirs = [sys.executable, wrapper, "script", script, path, os.path.join(tmp, "cv.json"), k3]
+            t_ours, t_cv, m_ours, m_cv = [], [], [], []
+            for _ in range(repeats):        # alternated, so that a load change hits both
+                t, m = _hwm_run(ours, hwm)
+                t_ours.append(t)
+                m_ours.append(m)
+                t, m = _hwm_run(theirs, hwm)
+                t_cv.append(t)
+                m_cv.append(m)
+            cam = read_camera(os.path.join(tmp, "cam.json")).model
+            with open(os.path.join(tmp, "cv.json")) as f:
+                cv = json.load(f)
+            p_cv = opencv_params(np.array(cv["K"]), np.array(cv["dist"]))
+            row = {"board": board, "views": n_views, "points": int(sum(len(v) for v in obs.views)),
+                   "file_mb": os.path.getsize(path) / 1e6, "repeats": repeats,
+                   "ours_s": statistics.median(t_ours), "opencv_s": statistics.median(t_cv),
+                   "ours_all_s": t_ours, "opencv_all_s": t_cv,
+                   "ours_peak_mb": max(m_ours), "opencv_peak_mb": max(m_cv),
+                   "fx_ours_minus_opencv": float(cam.get("fx") - p_cv["fx"]), "opencv_rms": cv["rms"]}
+            row["ratio"] = row["ours_s"] / row["opencv_s"]
+            rows.append(row)
+            log(f"  {board} x {n_views} views, whole process: ours {row['ours_s']:.3f} s, OpenCV script "
+                f"{row['opencv_s']:.3f} s (ratio {row['ratio']:.2f})")
+    return rows
+
+
+def process_table(rows) -> str:
+    out = ["| board | views | points | file MB | sightline calibrate s | OpenCV script s | ours/OpenCV "
+           "| peak RSS ours MB | peak RSS OpenCV MB | fx ours − OpenCV px | runs |",
+           "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        out.append(f"| {r['board']} | {r['views']} | {r['points']} | {r['file_mb']:.1f} | {r['ours_s']:.3f} "
+                   f"| {r['opencv_s']:.3f} | **{r['ratio']:.2f}** | {r['ours_peak_mb']:.0f} | {r['opencv_peak_mb']:.0f} "
+                   f"| {r['fx_ours_minus_opencv']:+.2e} | {r['repeats']} |")
+    return "\n".join(out)
+
+
 def table(rows) -> str:
-    out = ["| views | ours s | ours ms/view | OpenCV s | OpenCV ms/view | ours/OpenCV | rms ours px | rms OpenCV px "
+    out = ["| board | views | ours s | ours ms/view | OpenCV s | OpenCV ms/view | ours/OpenCV | rms ours px | rms OpenCV px "
            "| fx err ours px | fx err OpenCV px | fx std (ours) px | max |Δ|/std ours−OpenCV | ours iterations | repeats (ours/OpenCV) |",
-           "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+           "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         zmax = max(abs(v) for v in r["ours_vs_opencv_z"].values())
         cap = " (capped)" if r["opencv_capped"] else ""
-        out.append(f"| {r['views']} | {r['ours_s']:.3f} | {1e3 * r['ours_s_per_view']:.2f} | {r['opencv_s']:.3f} "
+        out.append(f"| {r['board']} | {r['views']} | {r['ours_s']:.3f} | {1e3 * r['ours_s_per_view']:.2f} | {r['opencv_s']:.3f} "
                    f"| {1e3 * r['opencv_s_per_view']:.2f} | **{r['ratio']:.2f}** | {r['ours_rms']:.5f} "
                    f"| {r['opencv_rms']:.5f} | {r['ours_err']['fx']:+.4f} | {r['opencv_err']['fx']:+.4f} "
                    f"| {r['ours_std']['fx']:.4f} | {zmax:.1e} | {r['ours_iterations']} | {r['repeats_ours']}/{r['repeats_opencv']}{cap} |")
@@ -147,6 +262,13 @@ def main(argv=None):
                     help="after an OpenCV run longer than this (s), skip its further repeats at that size")
     ap.add_argument("--quick", action="store_true", help="10, 40, 160 views, 2 repeats (< 1 minute)")
     ap.add_argument("--json", metavar="OUT", help="write the full results as JSON")
+    ap.add_argument("--boards", default="9x6", help="comma-separated boards for the in-process table, e.g. 9x6,13x12")
+    ap.add_argument("--process", action="store_true",
+                    help="also the whole-process table: sightline calibrate vs an OpenCV script, 640 views, "
+                         "9x6 and 13x12 boards, median of --process-repeats")
+    ap.add_argument("--process-only", action="store_true", help="the whole-process table only")
+    ap.add_argument("--process-views", type=int, default=640)
+    ap.add_argument("--process-repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=None,
                     help="BLAS threads for numpy and cv2.setNumThreads for OpenCV (default: both libraries' defaults)")
     a = ap.parse_args(argv)
@@ -155,28 +277,43 @@ def main(argv=None):
     sizes = [10, 40, 160] if a.quick else [int(s) for s in a.sizes.split(",") if s.strip()]
     repeats = 2 if a.quick else a.repeats
     info = machine()
-    print(f"# calibration benchmark: opencv5 (k3 {a.k3}), 9x6 board, sigma {a.sigma} px, seed {a.seed}")
+    print(f"# calibration benchmark: opencv5 (k3 {a.k3}), boards {a.boards}, sigma {a.sigma} px, seed {a.seed}")
     print(f"# {info['cpu']}, nproc {info['nproc']}, numpy {info['numpy']}, scipy {info['scipy']}, "
           f"opencv {info['opencv']} ({info['cv2_threads']} threads), load avg {os.getloadavg()[0]:.2f}")
     t0 = time.perf_counter()
-    rows = run(sizes, repeats, a.seed, a.sigma, a.k3, a.opencv_cap, a.big_repeats)
+    rows, prows = [], []
+    if not a.process_only:
+        for b in a.boards.split(","):
+            rows += run(sizes, repeats, a.seed, a.sigma, a.k3, a.opencv_cap, a.big_repeats, board=b.strip())
+    if a.process or a.process_only:
+        prows = run_process(("9x6", "13x12"), a.process_views, a.process_repeats, a.seed, a.sigma, a.k3)
     total = time.perf_counter() - t0
+    if prows:
+        print()
+        print("Whole processes (wall, median; peak RSS the largest of the runs):")
+        print()
+        print(process_table(prows))
+    if not rows:
+        print(f"load avg after: {os.getloadavg()[0]:.2f}; total {total:.1f} s")
+        return prows
     print()
     print(table(rows))
     print()
     print("Parameter error vs truth (ours / OpenCV), with our reported std:")
     print()
     print(error_table(rows))
-    if len(rows) > 1:
-        a0, a1 = rows[0], rows[-1]
-        growth = (a1["ours_s"] / a0["ours_s"]) / (a1["views"] / a0["views"])
-        print(f"\nours: time grows {a1['ours_s'] / a0['ours_s']:.1f}x for {a1['views'] / a0['views']:.0f}x views "
-              f"(per-view cost ratio {growth:.2f}; 1 = linear)")
+    for b in dict.fromkeys(r["board"] for r in rows):
+        br = [r for r in rows if r["board"] == b]
+        if len(br) > 1:
+            a0, a1 = br[0], br[-1]
+            growth = (a1["ours_s"] / a0["ours_s"]) / (a1["views"] / a0["views"])
+            print(f"\nours ({b}): time grows {a1['ours_s'] / a0['ours_s']:.1f}x for {a1['views'] / a0['views']:.0f}x "
+                  f"views (per-view cost ratio {growth:.2f}; 1 = linear)")
     print(f"load avg after: {os.getloadavg()[0]:.2f}; total {total:.1f} s")
     if a.json:
         with open(a.json, "w") as f:
             json.dump({"benchmark": "calibration", "args": vars(a), "machine": info, "total_s": total,
-                       "rows": rows}, f, indent=1, default=float)
+                       "rows": rows, "process_rows": prows}, f, indent=1, default=float)
     return rows
 
 

@@ -34,9 +34,6 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.optimize import least_squares
-from scipy.sparse.linalg import spsolve
 from threadpoolctl import ThreadpoolController
 
 from sightline.errors import DegenerateGeometryError, SightlineError
@@ -319,6 +316,8 @@ class Problem:
             Js = L.sparse_jacobian(J)
             return Js.toarray() if dense else Js
 
+        from scipy.optimize import least_squares     # on first use: the Schur LM path needs no scipy (0.4 s CPU)
+
         res = least_squares(fun, x0, jac=jac, method="trf", loss=loss, f_scale=scale, x_scale="jac",
                             ftol=max(ftol, 1e-15), xtol=max(xtol, 1e-15), gtol=max(gtol, 1e-15),
                             max_nfev=max_it * 10, tr_solver="exact" if dense else "lsmr")
@@ -438,6 +437,8 @@ class _Layout:
         return np.concatenate(cols, axis=1) if cols else np.zeros((m, 0))
 
     def sparse_jacobian(self, J):
+        import scipy.sparse as sp
+
         G = self._global_jac(J)
         m = G.shape[0]
         mats = [sp.csr_matrix(G)]
@@ -484,6 +485,9 @@ class _SparseNE:
         return self.g
 
     def solve(self, lam):
+        import scipy.sparse as sp
+        from scipy.sparse.linalg import spsolve
+
         d = self.A.diagonal()
         self.damping = lam * np.maximum(d, 1e-12 * max(d.max(), 1e-300))
         x = spsolve((self.A + sp.diags(self.damping)).tocsc(), -self.g)
