@@ -10,17 +10,82 @@ from pathlib import Path
 
 import click
 
+from sightline.cli._batch import report_failures, run_items, scheduler_option, workers_option
 from sightline.cli._helpers import make_output_dir, parse_list, progress, warn, write_calibration
 
 
-def _detect(images, target, refine):
+def detect_image_task(path, target, refine):
+    """One image's chessboard detection for a batch: ``("ok", detection)``, ``("error", exc)`` or ``("unread", None)``.
+
+    Parameters
+    ----------
+    path : str
+        The image file.
+    target : Checkerboard
+        The board.
+    refine : str
+        Sub-pixel method.
+
+    Returns
+    -------
+    tuple
+        What :func:`sightline.detect.images.detect_each` needs to reproduce the serial result.
+    """
+    from sightline.detect.chessboard import detect_chessboard
+    from sightline.detect.images import read_gray
+    from sightline.errors import ImageReadError, SightlineError
+
+    try:
+        img = read_gray(Path(path))
+    except ImageReadError:
+        return "unread", None
+    try:
+        return "ok", detect_chessboard(img, target, refine)
+    except SightlineError as exc:
+        return "error", exc
+
+
+def _detect_batch(images, target, refine, workers, scheduler):
+    """detect_images' result, with each image's detection run as a Dask task (same views, same rejections)."""
+    from sightline.detect.chessboard import check_options
+    from sightline.detect.images import detect_each
+    from sightline.errors import SightlineError
+
+    check_options(target, refine, None, "auto")
+    outcomes = run_items(detect_image_task, [(str(p), target, refine) for p in images], images,
+                         workers=workers, scheduler=scheduler, label="detect")
+    results = [o.value if o.ok else ("error", SightlineError(o.error)) for o in outcomes]
+    done = [0]                          # images detect_each has finished (its progress callback counts them)
+
+    def detect_one(img):                # detect_each reads the image again (cheap) and merges as in the serial run
+        kind, value = results[done[0]]
+        if kind == "unread":
+            raise SightlineError("a Dask worker could not read this image (does it see the same files?)")
+        if kind == "error":
+            raise value
+        return value
+
+    def count(i, n, name):
+        done[0] = i
+
+    return detect_each([Path(p) for p in images], target, detect_one, count,
+                       f"chessboard with {target.cols}x{target.rows} inner corners not found in any of the "
+                       "{n_read} readable images; check the target spec (inner corners, not squares)")
+
+
+def _detect(images, target, refine, workers=None, scheduler=None):
     from sightline.detect import detect_images
 
-    cb, stop = progress(len(images), "detect")
-    try:
-        obs = detect_images([Path(p) for p in images], target, refine=refine, progress=cb)
-    finally:
-        stop()
+    if (workers is not None or scheduler is not None) and getattr(target, "kind", None) != "dots":
+        obs = _detect_batch(images, target, refine, workers, scheduler)
+    else:
+        if workers is not None or scheduler is not None:
+            warn("--workers/--scheduler: dot-grid detection runs here, in this process")
+        cb, stop = progress(len(images), "detect")
+        try:
+            obs = detect_images([Path(p) for p in images], target, refine=refine, progress=cb)
+        finally:
+            stop()
     for name, reason in obs.rejected:
         warn(f"{name}: {reason}; skipped")
     return obs
@@ -32,14 +97,16 @@ def _detect(images, target, refine):
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Observations JSON.")
 @click.option("--refine", type=click.Choice(["sightline", "opencv", "none"]), default="sightline", show_default=True,
               help="Sub-pixel corner refinement.")
+@workers_option
+@scheduler_option
 @click.option("--json", "as_json", is_flag=True)
-def detect(images, target_spec, output, refine, as_json):
+def detect(images, target_spec, output, refine, workers, scheduler, as_json):
     """Find the target in IMAGES and write the observations."""
     from sightline.io import write_observations
     from sightline.targets import parse_target
 
     target = parse_target(target_spec)
-    obs = _detect(images, target, refine)
+    obs = _detect(images, target, refine, workers, scheduler)
     write_observations(output, obs)
     summary = {"observations": output, "views": len(obs.views), "features": sum(len(v) for v in obs.views),
                "rejected": [{"name": n, "reason": r} for n, r in obs.rejected]}
@@ -68,20 +135,25 @@ def detect(images, target_spec, output, refine, as_json):
                    "(stepwise, default), the paper's steps only (paper), or one joint solve.")
 @click.option("--tilt-guess-deg", nargs=2, type=float, default=(0.0, 0.0), show_default=True,
               help="With --model scheimpflug: data-sheet sensor tilt alpha_s beta_s, degrees.")
+@workers_option
+@scheduler_option
 def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refine, output, report_dir, as_json,
-              strategy=None, tilt_guess_deg=(0.0, 0.0)):
-    """Calibrate a camera from IMAGES... or one OBSERVATIONS.json."""
+              strategy=None, tilt_guess_deg=(0.0, 0.0), workers=None, scheduler=None):
+    """Calibrate a camera from IMAGES... or OBSERVATIONS.json (several: one camera each, -o a folder)."""
     from sightline.calibrate import calibrate_camera
     from sightline.errors import SightlineError
     from sightline.models import get_spec
     from sightline.targets import parse_target
 
     get_spec(model_name)
+    if len(inputs) > 1 and all(p.lower().endswith(".json") for p in inputs):
+        return _calibrate_batch(inputs, target_spec, model_name, fix, free, loss, loss_scale, output, report_dir,
+                                as_json, strategy, workers, scheduler)
     if report_dir:                                  # fail before the work, not after the camera file is written
         make_output_dir(report_dir)
     if len(inputs) > 1 and any(p.lower().endswith(".json") for p in inputs):
-        raise SightlineError("calibrate takes one observations file (.json) or images, not several files with "
-                             "a .json among them; merge the observations with 'sightline detect' over all images")
+        raise SightlineError("calibrate takes observations files (.json) or images, not both; merge the "
+                             "observations with 'sightline detect' over all images")
     if len(inputs) == 1 and inputs[0].lower().endswith(".json"):
         from sightline.io import read_observations
 
@@ -96,7 +168,7 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
     else:
         if not target_spec:
             raise SightlineError("--target is required when calibrating from images (e.g. --target checkerboard:9x6:30)")
-        obs = _detect(inputs, parse_target(target_spec), refine)
+        obs = _detect(inputs, parse_target(target_spec), refine, workers, scheduler)
     if model_name == "scheimpflug":                 # paper 003's strategies (sightline.cli.scheimpflug)
         from sightline.cli.scheimpflug import calibrate_scheimpflug_verb
 
@@ -137,6 +209,70 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
         else:
             click.echo(f"  {name:>5} = {cal.model.get(name):.6g} ± {cal.std[name]:.2g}")
     click.echo(f"wrote {output}" + (f" and {len(plots)} plots in {report_dir}" if plots else ""), err=True)
+
+
+def calibrate_file_task(obs_path, output, target_spec, model_name, fix, free, loss, loss_scale) -> dict:
+    """Calibrate one observations file and write its camera file; the result's summary.
+
+    Module-level so that a Dask worker can run it (``sightline calibrate A.json B.json --workers``).
+
+    Parameters
+    ----------
+    obs_path, output : str
+        The observations file to read and the camera file to write.
+    target_spec : str or None
+        ``--target``: must then match the file's target.
+    model_name, fix, free, loss, loss_scale
+        As the ``calibrate`` options (``fix`` and ``free`` comma-separated).
+
+    Returns
+    -------
+    dict
+        :meth:`CalibrationResult.summary` plus ``output``, ``input`` and the file's rejected images.
+    """
+    from sightline.calibrate import calibrate_camera
+    from sightline.errors import SightlineError
+    from sightline.io import read_observations
+    from sightline.targets import parse_target
+
+    obs = read_observations(obs_path)
+    if target_spec and parse_target(target_spec).to_dict() != obs.target.to_dict():
+        raise SightlineError(f"--target {target_spec} differs from the observation file's target {obs.target.spec()}")
+    cal = calibrate_camera(obs, model_name, fix=parse_list(fix), free=parse_list(free), loss=loss,
+                           loss_scale=loss_scale)
+    write_calibration(output, cal, obs.target)
+    d = cal.summary()
+    d.update(input=obs_path, output=output)
+    return d
+
+
+def _calibrate_batch(inputs, target_spec, model_name, fix, free, loss, loss_scale, output, report_dir, as_json,
+                     strategy, workers, scheduler):
+    """``calibrate A.json B.json ... -o FOLDER``: one camera file each, FOLDER/<A's stem>.json, ..."""
+    from sightline.errors import SightlineError
+
+    if model_name == "scheimpflug" or strategy is not None or report_dir:
+        raise SightlineError("several observations files: --model scheimpflug, --strategy and --report are for one "
+                             "file at a time")
+    stems = [Path(p).stem for p in inputs]
+    if len(set(stems)) != len(stems):
+        raise SightlineError("the observations files' names repeat; each gives <name>.json in the output folder")
+    out_dir = make_output_dir(output)
+    outputs = [str(out_dir / f"{s}.json") for s in stems]
+    for i, o in zip(inputs, outputs):
+        if Path(i).resolve() == Path(o).resolve():
+            raise SightlineError(f"{o} would overwrite its own observations file; choose another -o folder")
+    outcomes = run_items(calibrate_file_task,
+                         [(i, o, target_spec, model_name, fix, free, loss, loss_scale) for i, o in zip(inputs, outputs)],
+                         inputs, workers=workers, scheduler=scheduler, label="calibrate")
+    if as_json:
+        click.echo(json.dumps({"cameras": [o.value if o.ok else {"input": o.name, "error": o.error}
+                                           for o in outcomes]}, indent=2))
+    else:
+        for o in outcomes:
+            if o.ok:
+                click.echo(f"{o.name}: {model_name}: rms {o.value['rms_px']:.4f} px → {o.value['output']}")
+    report_failures(outcomes, "observations files")
 
 
 # ---------------------------------------------------------------------------------------- export

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import click
 
-from sightline.cli._helpers import read_rig, write_rig, wxh
+from sightline.cli._batch import report_failures, run_items, scheduler_option, workers_option
+from sightline.cli._helpers import make_output_dir, read_rig, write_rig, wxh
 
 
 # ---------------------------------------------------------------------------------------- helpers
@@ -82,26 +83,24 @@ def patterns_cmd(size, phase_steps, period, directions, gamma_levels, bits, out_
         click.echo(f"wrote {len(ps.frame_names)} pattern images ({w}x{h}) and patterns.json to {out}")
 
 
-@click.command("scan")
-@click.argument("rig", type=click.Path(dir_okay=False))
-@click.argument("capture_dir", type=click.Path(file_okay=False))
-@click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="PLY point cloud.")
-@click.option("--patterns", "patterns_path", type=click.Path(), default=None,
-              help="Pattern manifest if CAPTURE_DIR has no patterns.json.")
-@click.option("--cell", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
-              help="Correspondence cell size (projector px).")
-@click.option("--min-cameras", type=click.IntRange(2, 64), default=2, show_default=True)
-@click.option("--max-residual", type=click.FloatRange(min=0), default=None,
-              help="Drop points whose mean ray distance exceeds this (mm).")
-@click.option("--with-projector", is_flag=True, help="Add the rig's calibrated projector ray to each bundle.")
-@click.option("--min-modulation", type=click.FloatRange(0, 1), default=0.03, show_default=True,
-              help="Mask pixels with fringe modulation below this fraction of full scale.")
-@click.option("--json", "as_json", is_flag=True)
-def scan_cmd(rig, capture_dir, output, patterns_path, cell, min_cameras, max_residual, with_projector,
-             min_modulation, as_json):
-    """Decode a capture set and triangulate it into a PLY cloud (residual, n_cameras per vertex)."""
-    import json
+def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_residual, with_projector,
+             min_modulation) -> dict:
+    """Decode one capture set, triangulate it and write its PLY; the summary ``scan`` prints.
 
+    Module-level so that a Dask worker can run it (``sightline scan --workers``).
+
+    Parameters
+    ----------
+    rig, capture_dir, output : str
+        The rig file, the capture folder and the PLY to write.
+    patterns_path, cell, min_cameras, max_residual, with_projector, min_modulation
+        As the ``scan`` options.
+
+    Returns
+    -------
+    dict
+        points, mean/std residual (µm), cameras per point, valid pixels per camera, output.
+    """
     import numpy as np
 
     from sightline.errors import SightlineError
@@ -115,16 +114,69 @@ def scan_cmd(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
                              projector=proj if with_projector else None, max_residual=max_residual)
     write_ply(output, cloud.points, properties={"residual": cloud.residual, "n_cameras": cloud.n_cameras},
               comment="fringe scan: residual = mean point-to-ray distance (mm); n_cameras = camera rays")
-    summary = {"points": len(cloud), "mean_residual_um": 1000 * cloud.mean_residual,
-               "std_residual_um": 1000 * float(np.std(cloud.residual)) if len(cloud) else None,
-               "cameras_per_point": {str(k): int(v) for k, v in
-                                     enumerate(np.bincount(cloud.n_cameras)) if v},
-               "valid_pixels": {n: int(d.mask.sum()) for n, d in zip(names, decs)},
-               "output": output}
-    if as_json:
-        click.echo(json.dumps(summary))
+    return {"points": len(cloud), "mean_residual_um": 1000 * cloud.mean_residual,
+            "std_residual_um": 1000 * float(np.std(cloud.residual)) if len(cloud) else None,
+            "cameras_per_point": {str(k): int(v) for k, v in
+                                  enumerate(np.bincount(cloud.n_cameras)) if v},
+            "valid_pixels": {n: int(d.mask.sum()) for n, d in zip(names, decs)},
+            "output": output}
+
+
+@click.command("scan")
+@click.argument("rig", type=click.Path(dir_okay=False))
+@click.argument("capture_dirs", nargs=-1, required=True, type=click.Path(file_okay=False))
+@click.option("-o", "--output", type=click.Path(), required=True,
+              help="PLY point cloud; with several CAPTURE_DIRs a folder, one <capture folder name>.ply each.")
+@click.option("--patterns", "patterns_path", type=click.Path(), default=None,
+              help="Pattern manifest if CAPTURE_DIR has no patterns.json.")
+@click.option("--cell", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
+              help="Correspondence cell size (projector px).")
+@click.option("--min-cameras", type=click.IntRange(2, 64), default=2, show_default=True)
+@click.option("--max-residual", type=click.FloatRange(min=0), default=None,
+              help="Drop points whose mean ray distance exceeds this (mm).")
+@click.option("--with-projector", is_flag=True, help="Add the rig's calibrated projector ray to each bundle.")
+@click.option("--min-modulation", type=click.FloatRange(0, 1), default=0.03, show_default=True,
+              help="Mask pixels with fringe modulation below this fraction of full scale.")
+@workers_option
+@scheduler_option
+@click.option("--json", "as_json", is_flag=True)
+def scan_cmd(rig, capture_dirs, output, patterns_path, cell, min_cameras, max_residual, with_projector,
+             min_modulation, workers, scheduler, as_json):
+    """Decode capture sets and triangulate each into a PLY cloud (residual, n_cameras per vertex)."""
+    import json
+    from pathlib import Path
+
+    from sightline.errors import SightlineError
+
+    opts = (patterns_path, cell, min_cameras, max_residual, with_projector, min_modulation)
+    if len(capture_dirs) == 1 and workers is None and scheduler is None:
+        summary = scan_one(rig, capture_dirs[0], output, *opts)
+        if as_json:
+            click.echo(json.dumps(summary))
+        else:
+            click.echo(f"{summary['points']} points, mean residual {summary['mean_residual_um']:.2f} µm → {output}")
+        return
+    if len(capture_dirs) > 1:
+        out_dir = make_output_dir(output)
+        stems = [Path(c).resolve().name for c in capture_dirs]
+        if len(set(stems)) != len(stems):
+            raise SightlineError("the capture folders' names repeat; each gives <name>.ply in the output folder")
+        outputs = [str(out_dir / f"{s}.ply") for s in stems]
     else:
-        click.echo(f"{len(cloud)} points, mean residual {summary['mean_residual_um']:.2f} µm → {output}")
+        outputs = [output]
+    outcomes = run_items(scan_one, [(rig, c, o, *opts) for c, o in zip(capture_dirs, outputs)], capture_dirs,
+                         workers=workers, scheduler=scheduler, label="scan")
+    done = [o.value for o in outcomes if o.ok]
+    if as_json:
+        click.echo(json.dumps(done[0] if len(capture_dirs) == 1 and done else
+                              {"scans": [{"capture": o.name, **o.value} if o.ok else {"capture": o.name, "error": o.error}
+                                         for o in outcomes]}))
+    else:
+        for o in outcomes:
+            if o.ok:
+                click.echo(f"{o.name}: {o.value['points']} points, mean residual "
+                           f"{o.value['mean_residual_um']:.2f} µm → {o.value['output']}")
+    report_failures(outcomes, "capture sets")
 
 
 @click.command("refine-rig")
