@@ -66,7 +66,8 @@ def _project(spec, params, q, jacobians):
     yd = y * rad + p1 * (r2 + 2 * yy) + 2 * p2 * xy
     N = len(q)
     uv = np.empty((N, 2))
-    uv[:, 0] = fx * xd + s * yd + cx
+    # with skew 0 (the usual case) its products are skipped: fx * xd + 0 * yd is fx * xd (up to the sign of a zero)
+    uv[:, 0] = (fx * xd + s * yd + cx) if s else (fx * xd + cx)
     uv[:, 1] = fy * yd + cy
     behind = ~(Z > 0)
     if behind.any():
@@ -83,8 +84,8 @@ def _project(spec, params, q, jacobians):
     a01 = 2 * xy * drad + 2 * p1 * x + 2 * p2 * y
     a10 = 2 * xy * drad + 2 * p1 * x + 2 * p2 * y
     a11 = rad + 2 * yy * drad + 6 * p1 * y + 2 * p2 * x
-    b00 = fx * a00 + s * a10
-    b01 = fx * a01 + s * a11
+    b00 = (fx * a00 + s * a10) if s else fx * a00
+    b01 = (fx * a01 + s * a11) if s else fx * a01
     b10 = fy * a10
     b11 = fy * a11
     Jq = np.empty((N, 2, 3))
@@ -112,8 +113,8 @@ def _project(spec, params, q, jacobians):
                          "k6": (-x * rad * r6, -y * rad * r6)})
         for i, n in enumerate(names):
             gx, gy = cols[n]
-            if n[0] == "k":
+            if n[0] == "k" and rational:        # (scale is 1 otherwise)
                 gx, gy = gx * scale, gy * scale
-            Jp[:, 0, 5 + i] = fx * gx + s * gy
+            Jp[:, 0, 5 + i] = (fx * gx + s * gy) if s else fx * gx
             Jp[:, 1, 5 + i] = fy * gy
     return uv, Jq, Jp
