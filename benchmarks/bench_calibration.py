@@ -93,6 +93,14 @@ def run(sizes, repeats, seed, sigma, k3, opencv_cap, big_repeats, log=print, boa
                 # OpenCV's dense LM grows fast with the number of views: once one run passes the cap,
                 # later repeats at this size are skipped (its median is then over fewer runs)
                 capped = t > opencv_cap
+        # peak Python-side memory of one more (untimed) solve: tracemalloc sees numpy's arrays,
+        # not OpenCV's C++ allocations, so there is no OpenCV column (the whole-process table has both)
+        import tracemalloc
+
+        tracemalloc.start()
+        _ours(obs, fix)
+        peak_ours = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
         p_ours = r.model.as_dict()
         p_cv = opencv_params(cvres[1], cvres[2])
         row = {
@@ -101,7 +109,7 @@ def run(sizes, repeats, seed, sigma, k3, opencv_cap, big_repeats, log=print, boa
             "ours_s": statistics.median(t_ours), "opencv_s": statistics.median(t_cv),
             "ours_cpu_s": statistics.median(c_ours), "opencv_cpu_s": statistics.median(c_cv),
             "ours_all_s": t_ours, "opencv_all_s": t_cv,
-            "ours_rms": float(r.rms), "opencv_rms": float(cvres[0]),
+            "ours_rms": float(r.rms), "opencv_rms": float(cvres[0]), "ours_peak_mb": peak_ours / 1e6,
             "ours_iterations": int(r.iterations), "ours_converged": bool(r.converged),
             "ours_err": {k: p_ours[k] - TRUE_PARAMS[k] for k in REPORTED + ("k3",)},
             "opencv_err": {k: float(p_cv[k] - TRUE_PARAMS[k]) for k in REPORTED + ("k3",)},
@@ -154,16 +162,23 @@ runpy.run_module(target, run_name="__main__", alter_sys=True) if kind == "-m" el
 
 
 def _hwm_run(cmd, hwm_file):
-    """(wall s, peak resident MB) of ``cmd`` (``[python, wrapper, -m|script, ...]``) as a subprocess."""
+    """(wall s, CPU s, peak resident MB) of ``cmd`` (``[python, wrapper, -m|script, ...]``) as a subprocess.
+
+    CPU: user + system time of the child, all its threads (what a loaded machine disturbs least).
+    """
+    import resource
     import subprocess
 
+    ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     r = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ, "HWM_FILE": hwm_file})
     wall = time.perf_counter() - t0
+    ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
     if r.returncode != 0:
         raise RuntimeError(f"{cmd[2:5]} failed: {r.stderr.decode()}")
     with open(hwm_file) as f:
-        return wall, int(f.read()) / 1024
+        return wall, cpu, int(f.read()) / 1024
 
 
 def run_process(boards, n_views, repeats, seed, sigma, k3, log=print):
@@ -189,13 +204,15 @@ def run_process(boards, n_views, repeats, seed, sigma, k3, log=print):
             ours = [sys.executable, wrapper, "-m", "sightline", "calibrate", path, "-o", os.path.join(tmp, "cam.json"),
                     "--model", "opencv5"] + (["--fix", fix] if fix else [])
             theirs = [sys.executable, wrapper, "script", script, path, os.path.join(tmp, "cv.json"), k3]
-            t_ours, t_cv, m_ours, m_cv = [], [], [], []
+            t_ours, t_cv, m_ours, m_cv, c_ours, c_cv = [], [], [], [], [], []
             for _ in range(repeats):        # alternated, so that a load change hits both
-                t, m = _hwm_run(ours, hwm)
+                t, c, m = _hwm_run(ours, hwm)
                 t_ours.append(t)
+                c_ours.append(c)
                 m_ours.append(m)
-                t, m = _hwm_run(theirs, hwm)
+                t, c, m = _hwm_run(theirs, hwm)
                 t_cv.append(t)
+                c_cv.append(c)
                 m_cv.append(m)
             cam = read_camera(os.path.join(tmp, "cam.json")).model
             with open(os.path.join(tmp, "cv.json")) as f:
@@ -205,9 +222,11 @@ def run_process(boards, n_views, repeats, seed, sigma, k3, log=print):
                    "file_mb": os.path.getsize(path) / 1e6, "repeats": repeats,
                    "ours_s": statistics.median(t_ours), "opencv_s": statistics.median(t_cv),
                    "ours_all_s": t_ours, "opencv_all_s": t_cv,
+                   "ours_cpu_s": statistics.median(c_ours), "opencv_cpu_s": statistics.median(c_cv),
                    "ours_peak_mb": max(m_ours), "opencv_peak_mb": max(m_cv),
                    "fx_ours_minus_opencv": float(cam.get("fx") - p_cv["fx"]), "opencv_rms": cv["rms"]}
             row["ratio"] = row["ours_s"] / row["opencv_s"]
+            row["cpu_ratio"] = row["ours_cpu_s"] / row["opencv_cpu_s"]
             rows.append(row)
             log(f"  {board} x {n_views} views, whole process: ours {row['ours_s']:.3f} s, OpenCV script "
                 f"{row['opencv_s']:.3f} s (ratio {row['ratio']:.2f})")
@@ -216,26 +235,30 @@ def run_process(boards, n_views, repeats, seed, sigma, k3, log=print):
 
 def process_table(rows) -> str:
     out = ["| board | views | points | file MB | sightline calibrate s | OpenCV script s | ours/OpenCV "
-           "| peak RSS ours MB | peak RSS OpenCV MB | fx ours − OpenCV px | runs |",
-           "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+           "| CPU ours s | CPU OpenCV s | CPU ours/OpenCV | peak RSS ours MB | peak RSS OpenCV MB "
+           "| fx ours − OpenCV px | runs |",
+           "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         out.append(f"| {r['board']} | {r['views']} | {r['points']} | {r['file_mb']:.1f} | {r['ours_s']:.3f} "
-                   f"| {r['opencv_s']:.3f} | **{r['ratio']:.2f}** | {r['ours_peak_mb']:.0f} | {r['opencv_peak_mb']:.0f} "
+                   f"| {r['opencv_s']:.3f} | **{r['ratio']:.2f}** | {r['ours_cpu_s']:.3f} | {r['opencv_cpu_s']:.3f} "
+                   f"| {r['cpu_ratio']:.2f} | {r['ours_peak_mb']:.0f} | {r['opencv_peak_mb']:.0f} "
                    f"| {r['fx_ours_minus_opencv']:+.2e} | {r['repeats']} |")
     return "\n".join(out)
 
 
 def table(rows) -> str:
     out = ["| board | views | ours s | ours ms/view | OpenCV s | OpenCV ms/view | ours/OpenCV | rms ours px | rms OpenCV px "
-           "| fx err ours px | fx err OpenCV px | fx std (ours) px | max |Δ|/std ours−OpenCV | ours iterations | repeats (ours/OpenCV) |",
-           "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+           "| fx err ours px | fx err OpenCV px | fx std (ours) px | max |Δ|/std ours−OpenCV | ours iterations | repeats (ours/OpenCV) "
+           "| ours peak MB (tracemalloc) |",
+           "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         zmax = max(abs(v) for v in r["ours_vs_opencv_z"].values())
         cap = " (capped)" if r["opencv_capped"] else ""
         out.append(f"| {r['board']} | {r['views']} | {r['ours_s']:.3f} | {1e3 * r['ours_s_per_view']:.2f} | {r['opencv_s']:.3f} "
                    f"| {1e3 * r['opencv_s_per_view']:.2f} | **{r['ratio']:.2f}** | {r['ours_rms']:.5f} "
                    f"| {r['opencv_rms']:.5f} | {r['ours_err']['fx']:+.4f} | {r['opencv_err']['fx']:+.4f} "
-                   f"| {r['ours_std']['fx']:.4f} | {zmax:.1e} | {r['ours_iterations']} | {r['repeats_ours']}/{r['repeats_opencv']}{cap} |")
+                   f"| {r['ours_std']['fx']:.4f} | {zmax:.1e} | {r['ours_iterations']} | {r['repeats_ours']}/{r['repeats_opencv']}{cap} "
+                   f"| {r['ours_peak_mb']:.0f} |")
     return "\n".join(out)
 
 
