@@ -36,6 +36,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from _common import TRUE_PARAMS, machine, synthetic_observations, true_camera  # noqa: E402
 from sightline.calibrate import calibrate_camera  # noqa: E402
 from sightline.errors import SightlineError  # noqa: E402
+from _peak import peak_rss_mb  # noqa: E402
 
 FREE = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2")
 REPORT = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2")
@@ -134,6 +135,7 @@ def main(argv=None):
     total = time.perf_counter() - t0
     print()
     print(table(out))
+    print(f"\npeak RSS of this run: {peak_rss_mb():.0f} MB")
     print()
     print(f"{out['n_ok']} trials calibrated ({len(out['failed'])} failed); sigma-hat mean {out['sigma_hat_mean']:.4f} px "
           f"(true {a.sigma}); median iterations {out['iterations_median']:.0f}; "

@@ -40,6 +40,8 @@ from sightline.errors import TargetNotFoundError
 from sightline.synth import default_camera, default_target, random_views, render_target, true_pixels
 from sightline.targets import Checkerboard
 
+from _peak import peak_rss_mb  # noqa: E402 (benchmarks/_peak.py, beside this script)
+
 REAL_DEFAULT = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "opencv-stereo-chessboard"
 
 BLURS = (0.0, 0.5, 1.0, 1.5, 2.0)
@@ -234,6 +236,7 @@ def main(argv=None) -> int:
     times = timing(target, renders, args.repeats, args.seed)
     real = timing_real(Path(args.real), Checkerboard(9, 6, 30.0), args.repeats) if args.real else None
     print(markdown(table, times, args, real))
+    print(f"\npeak RSS of this run (rendering included): {peak_rss_mb():.0f} MB")
     if args.json:
         data = {"settings": {"views": args.views, "repeats": args.repeats, "supersample": args.supersample,
                              "seed": args.seed, "blurs": BLURS, "noises": NOISES, "opencv": cv2.__version__},

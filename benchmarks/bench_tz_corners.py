@@ -19,6 +19,8 @@ from sightline.synth import true_pixels
 from sightline.synth.stage_rig import StageRig, board_facing_camera
 from sightline.targets import Checkerboard
 
+from _peak import peak_rss_mb  # noqa: E402 (benchmarks/_peak.py, beside this script)
+
 BLURS = (0.5, 1.0, 1.5, 2.0, 3.0)
 METHODS = ("tz", "sightline", "opencv")
 
@@ -65,6 +67,7 @@ def main():
     for b, row in res.items():
         cells = [("—" if row[m] is None else f"{row[m]['bias_px']:.3f} / {row[m]['rms_px']:.3f}") for m in METHODS]
         print(f"| {b} | " + " | ".join(cells) + " |")
+    print(f"\npeak RSS of this run: {peak_rss_mb():.0f} MB")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(res, f, indent=2)
