@@ -234,8 +234,12 @@ def test_camera_file_with_a_non_positive_focal_length(files, tmp_path, capsys, f
 
 
 def test_calibrate_several_json_inputs(files, tmp_path, capsys):
+    # several observations files are a batch now (one camera each, docs/dask.md): the same file twice
+    # would write one camera file twice; a .json among images is still refused
     rc, _, err = run(["calibrate", files / "obs.json", files / "obs.json", "-o", tmp_path / "c.json"], capsys)
-    assert rc == 2 and "one observations file (.json) or images" in one_error_line(err)
+    assert rc == 2 and "observations files' names repeat" in one_error_line(err)
+    rc, _, err = run(["calibrate", files / "obs.json", tmp_path / "a.png", "-o", tmp_path / "c.json"], capsys)
+    assert rc == 2 and "observations files (.json) or images, not both" in one_error_line(err)
 
 
 def test_unreadable_images_among_good_ones_give_one_clean_warning_each(tmp_path, capsys):
