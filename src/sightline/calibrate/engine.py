@@ -433,6 +433,8 @@ class _Layout:
 
     def _global_jac(self, J):
         cols = [np.asarray(J[n], float)[:, c] for n, c in self.global_blocks]
+        if len(cols) == 1:          # one global block (a camera's intrinsics): its columns are already a new array
+            return cols[0]
         m = len(next(iter(J.values())))
         return np.concatenate(cols, axis=1) if cols else np.zeros((m, 0))
 
