@@ -144,8 +144,11 @@ def run_items(fn, items, names, *, workers: int | None = None, scheduler: str | 
         with (contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler)) as c:
             from dask.distributed import as_completed
 
-            futures = [c.submit(_call, fn, args, key=f"sightline-{label}-{i}-{name}", pure=False)
-                       for i, (args, name) in enumerate(zip(items, names))]
+            import uuid
+
+            run = uuid.uuid4().hex      # keys unique to this command: two commands on one scheduler never share a task
+            futures = [c.submit(_call, fn, args, key=f"sightline-{label}-{run}-{i}", pure=False)
+                       for i, args in enumerate(items)]
             index = {f.key: i for i, f in enumerate(futures)}
             for done, fut in enumerate(as_completed(futures), 1):
                 i = index[fut.key]
