@@ -122,7 +122,7 @@ class CameraView:
 class CameraFile:
     """What :func:`read_camera` returns.
 
-    Attributes
+    Parameters
     ----------
     model : CameraModel
         The camera model.
@@ -183,6 +183,23 @@ def camera_document(model: CameraModel, *, std=None, rms=None, per_view=None, co
     """The canonical JSON document :func:`write_camera` writes (see the module docs for the layout).
 
     Parameters are those of :func:`write_camera`.
+
+    Parameters
+    ----------
+    model : CameraModel
+        The model whose name, image size and parameter values head the document.
+    std, rms, per_view, covariance, extra, provenance, pose_covariance
+        As in :func:`write_camera` (``std`` keys must be parameters of ``model``; ``covariance`` must be
+        square over its names; ``extra`` may not reuse a reserved key).
+
+    Raises
+    ------
+    ModelError
+        ``model`` is not a :class:`CameraModel`, or ``std`` names a parameter it lacks.
+    ShapeError
+        A malformed ``per_view`` entry, ``covariance`` or ``pose_covariance``.
+    ValueError
+        ``extra`` sets one of the file's own keys.
 
     Returns
     -------

@@ -83,6 +83,18 @@ def write_stereo(path, result: dict) -> Path:
 def stereo_from_document(d: dict, path="<stereo>") -> StereoFile:
     """A :class:`StereoFile` from a parsed document.
 
+    Parameters
+    ----------
+    d : dict
+        The decoded JSON of a ``sightline.stereo/1`` file (``schema``, ``devices``, ``poses``[, ``rms_px``]).
+    path : str or os.PathLike, default ``"<stereo>"``
+        Where the document came from; used only to name it in error messages.
+
+    Returns
+    -------
+    StereoFile
+        One entry per device (at least two), poses as ``device_from_first``; ``rms`` NaN if the file has none.
+
     Raises
     ------
     FileFormatError : wrong schema or malformed entries.
@@ -114,6 +126,16 @@ def stereo_from_document(d: dict, path="<stereo>") -> StereoFile:
 
 def read_stereo(path) -> StereoFile:
     """Read a ``sightline.stereo/1`` file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The JSON file written by :func:`write_stereo`.
+
+    Returns
+    -------
+    StereoFile
+        The devices' models, their std, the poses relative to the first device and the whole document.
 
     Raises
     ------

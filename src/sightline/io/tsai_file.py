@@ -235,6 +235,8 @@ def write_lines_file(path, families, points_world, pixels, *, center=None, aspec
     path : str or os.PathLike
     families : sequence of dict
     points_world : (N, 3) mm; pixels : (N, 2) px
+    pixels : (N, 2) array_like
+        Image position of each world point, px (same order as ``points_world``).
     center, aspect, image_size : optional
     point_names : sequence of str, optional
     extra : dict, optional
