@@ -60,6 +60,11 @@ class CameraCalibration:
         The closed-form starting model.
     engine : EngineResult
         The engine's result of the solve.
+    feature_ids : ndarray
+        (N,) the target feature id behind each row of ``residuals``.
+    board_warp, board_warp_std : ndarray or None
+        (2,) mrcal's parabolic board warp (x, y) in the target's unit and its 1-sigma std; None unless
+        :func:`calibrate_camera` was asked for ``board_warp``.
     """
 
     model: CameraModel            #: the calibrated model
@@ -239,6 +244,8 @@ def calibrate_camera(obs: Observations, model: str = "opencv5", fix=(), free=(),
     fix : parameter names held at their initial value (in addition to the model's defaults).
     free : model defaults to release (e.g. ``("skew",)``).
     loss : ``linear`` or a robust loss (``huber``, ``cauchy``, ``soft_l1``) with scale ``loss_scale`` px.
+    loss_scale : float, default 1.0
+        Residual size (px) where the robust loss starts to down-weight a point; no effect with ``linear``.
     initial : optional starting model (else Zhang's closed form).
     solver : the engine's solver (``lm`` or ``scipy``).
     board_warp : also solve mrcal's two-parameter parabolic warp of the board (:func:`board_warp_basis`),

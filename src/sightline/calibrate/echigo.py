@@ -488,6 +488,24 @@ def rotation_candidates(families, center, aspect):
     families : sequence of LineFamily
     center : (u0, v0), px.
     aspect : float
+
+    Returns
+    -------
+    candidates : list of ndarray
+        (3, 3) ``R_cam_world`` rotations still to be told apart by the known points.
+    method : str
+        ``"closed-form"`` (exactly three axis families), else ``"least-squares"``.
+    w : ndarray or None
+        The closed form's ``w_k`` (None when the least-squares search over cube rotations was used).
+    betas : ndarray
+        (F,) angle of each family's virtual line, rad.
+    vanishing points : list of ndarray
+        (3,) homogeneous vanishing point of each family, centred coordinates.
+
+    Raises
+    ------
+    DegenerateGeometryError
+        Fewer than three families, or family directions that do not span 3D.
     """
     _check_families(families)
     vb = [virtual_line(f, center, aspect) for f in families]
@@ -569,6 +587,8 @@ def project_centred(R, t, f, points_world):
     Parameters
     ----------
     R : (3, 3) ``R_cam_world``; t : (3,) ``t_cam_world``.
+    t : (3,) array_like
+        Translation of the world origin in camera coordinates, mm.
     f : float
         Imaging distance, px.
     points_world : (N, 3) mm.
@@ -613,8 +633,12 @@ def calibrate_echigo(families, points_world, pixels, center, aspect=1.0, *,
     points_world : (N, 3) known world points (mm), N ≥ 2, not collinear with the image center in the image.
     pixels : (N, 2) their pixels.
     center : (u0, v0) image center, px. aspect : fx / fy.
+    aspect : float, default 1.0
+        Pixel aspect ratio fx / fy (must be positive); held fixed by the solve.
     reject_threshold_deg, max_rounds : the rejection of lines in gross error (max_rounds = 0: none).
     refine : also run the joint refinement through the engine (``result.refined``).
+    image_size : (W, H), default (512, 480)
+        Image size in px given to the refinement's model; used only with ``refine``.
 
     Raises
     ------
@@ -703,6 +727,8 @@ def refine_echigo(result: EchigoResult, families, points_world, pixels, image_si
         The lines (those with world segments contribute endpoint residuals).
     points_world : (N, 3) mm; pixels : (N, 2) px
         The known points.
+    pixels : (N, 2) array_like
+        Observed image positions of ``points_world``, px; each adds a reprojection residual.
     image_size : (W, H), px.
 
     Returns

@@ -108,6 +108,11 @@ class EngineResult:
         Per-item block -> (K_free, d_free, d_free) covariances.
     columns : dict
         Block name -> column names.
+    item_gain : dict
+        Per-item block -> (K_free, d_free, n_global) gains ``X_k = V_k⁻¹ W_kᵀ`` (Schur path only; else empty):
+        to first order item k moves as ``δL_k = −X_k δg + e_k``.
+    item_conditional : dict
+        Per-item block -> (K_free, d_free, d_free) covariance of ``e_k``, ``σ̂² V_k⁻¹`` (Schur path only).
     """
 
     values: dict                  #: block name -> value (fixed parts included)

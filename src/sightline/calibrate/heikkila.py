@@ -47,6 +47,8 @@ def dlt(points, pixels) -> np.ndarray:
     Parameters
     ----------
     points : (n, 3) world points. pixels : (n, 2) their images, px.
+    pixels : (n, 2) array_like
+        Image of each of ``points``, px, in the same order.
 
     Raises
     ------
@@ -260,10 +262,22 @@ class RotationValidation:
     Parameters
     ----------
     centers : (n, 3) ``C_k = −R_kᵀ t_k``, target frame, mm. centroid : (3,).
+    centroid : (3,) ndarray
+        Mean of the camera centers, target frame, mm.
     displacements : (n, 3) ``C_k − centroid``. center_spread : mm, max ``|C_k − centroid|``.
+    center_spread : float
+        mm, max ``|C_k − centroid|``: how far the camera center wanders while the stage turns.
     relative : (n, 3, 3) ``R_1 R_kᵀ`` (camera k → camera 1). euler_deg : (n, 3) their XYZ Euler
     angles (tomasi-zhang), deg. pans_deg : (n,) the middle angle. pan_errors_deg : (n,) pans minus
     commanded (NaN without ``commanded_deg``). pan_error : deg, max |pan error|.
+    euler_deg : (n, 3) ndarray
+        XYZ Euler angles (tomasi-zhang convention) of each ``relative`` rotation, deg.
+    pans_deg : (n,) ndarray
+        The middle Euler angle of each view: the measured pan.
+    pan_errors_deg : (n,) ndarray
+        Measured minus commanded pan, deg (NaN without ``commanded_deg``).
+    pan_error : float
+        deg, the largest ``|pan_errors_deg|``.
     """
 
     centers: np.ndarray

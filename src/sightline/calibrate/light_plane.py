@@ -139,10 +139,13 @@ def canonical_plane(normal, offset):
     Parameters
     ----------
     normal : (3,) array_like; offset : float
+    offset : float
+        ``d`` of the plane ``n · X + d = 0`` in the unit of ``normal``'s scale (divided by ``|normal|``).
 
     Returns
     -------
     (ndarray, float)
+        The unit normal and offset, both negated when needed so that the offset is not negative.
     """
     n = np.asarray(normal, float)
     k = np.linalg.norm(n)
@@ -185,6 +188,17 @@ def normal_from_directions(directions):
     Parameters
     ----------
     directions : (m, 3) unit directions in the plane.
+
+    Returns
+    -------
+    n : (3,) ndarray
+        Unit normal, least-squares perpendicular to every direction.
+    normal_std : (3,) ndarray
+        Engine std of each component of ``n``.
+    normal_std_deg : float
+        Radius of the normal's uncertainty cone, deg.
+    rms : float
+        rms of ``g · n`` over the directions, rad.
     """
     G = np.asarray(directions, float).reshape(-1, 3)
     G = G / np.linalg.norm(G, axis=1, keepdims=True)
@@ -374,6 +388,11 @@ def calibrate_light_plane(camera, views, poses, target, *, method: str = "vanish
     target : the concentric target.
     method : ``"vanishing"`` (normal from the vanishing line, offset from target points) or ``"fit"``
         (plane fitted to the stripe points of all poses).
+    max_center_px : float, default :data:`MAX_CENTER_PX`
+        A stripe passing farther than this (px) from the circle center is left out of the normal
+        (kept for the offset and the fit), with a warning.
+    min_plane_angle_deg : float, default :data:`MIN_PLANE_ANGLE_DEG`
+        A view whose light plane lies within this angle of the target plane is left out.
 
     Returns
     -------
@@ -557,6 +576,8 @@ def calibrate_sensor(target_views, stripe_views, target, image_size, *, camera: 
     target_views : list of :class:`~sightline.observations.View` of the concentric target.
     stripe_views : list of :class:`~sightline.detect.stripe.StripeView`.
     target : the concentric target; image_size : (W, H).
+    image_size : (W, H)
+        Camera image size, px, of the model to calibrate.
     camera : ``"vanishing"`` (Liu's linear solution + bundle adjustment), ``"vanishing-linear"`` (the
         linear solution alone) or ``"zhang"`` (:func:`sightline.calibrate.calibrate_camera`).
     plane : ``"vanishing"`` or ``"fit"`` (:func:`calibrate_light_plane`).

@@ -40,6 +40,8 @@ class ProcamPose:
     name : the pose (capture folder) name.
     board_decoded_fraction : fraction of the board's pixels (the inner corners' outline) that decoded.
     n_corners : camera corners found; ``n_projector`` of them got a projector point.
+    n_projector : int
+        How many of the ``n_corners`` camera corners were given a decoded projector position.
     median_std_px : median projector-corner std, px.
     fit_rms_px : median rms of the local homography fits, projector px.
     """
@@ -108,6 +110,9 @@ class ProcamCalibration:
     observations : the :class:`ProcamObservations` it was solved from.
     camera_sigma_px : std given to the camera corners (σ̂ of the camera-only calibration).
     rms : plain rms over every camera and projector corner, px.
+    settings : dict
+        The options of the run (``window_px``, ``refine``, ``weighted``, ``projector_size``), written with
+        the result.
     """
 
     stereo: StereoCalibration

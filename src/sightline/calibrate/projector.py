@@ -136,6 +136,8 @@ class ProjectorCalibration:
     projector : :class:`sightline.models.PosedCamera` named ``"projector"`` (``cam_from_world`` is
         ``R_proj_world``, ``t_proj_world``).
     rms, rms_steps, std, result, n_points, dlt_K : see the fields.
+    engine : EngineResult
+        The engine's solve of the final step (covariance, iterations, convergence).
     """
 
     projector: PosedCamera

@@ -44,6 +44,8 @@ class RigRefinement:
     Parameters
     ----------
     cameras, points, before_mm, after_mm, result, gauge, changes : see the fields.
+    engine : EngineResult
+        The joint solve: std of every extrinsic, covariance, rms (mm) and convergence.
     """
 
     cameras: list            #: refined :class:`~sightline.models.PosedCamera` per camera (models, names unchanged)

@@ -108,6 +108,18 @@ class StereoCalibration:
     per_view_rms : (V,) px, over every device's points of that view.
     sigma : σ̂ of the (weighted) residuals; with stds given it is the factor the stds were off by.
     residuals : (N, 2) unweighted residuals, px; ``device_index``, ``view_index`` say whose.
+    device_index, view_index : (N,) ndarray of int
+        Device (position in ``devices``) and matched view (position in ``view_names``) of each residual.
+    iterations : int
+        Engine iterations of the joint solve.
+    converged : bool
+        Whether the engine met its tolerance.
+    covariance : ndarray
+        Covariance of the free parameters of every device and pose, named by ``covariance_names``.
+    covariance_names : tuple of str
+        ``"<device>.<parameter>"`` for intrinsics, ``"<device>.pose.<component>"`` for the relative poses.
+    engine : EngineResult
+        The engine's raw result.
     """
 
     devices: tuple
@@ -128,7 +140,23 @@ class StereoCalibration:
     engine: EngineResult = field(repr=False, default=None)
 
     def device(self, name: str) -> DeviceCalibration:
-        """The device called ``name``."""
+        """The device called ``name``.
+
+        Parameters
+        ----------
+        name : str
+            A device name given to :func:`calibrate_stereo` (``names``).
+
+        Returns
+        -------
+        DeviceCalibration
+            That device's model, std and rms.
+
+        Raises
+        ------
+        SightlineError
+            No device has that name (the message lists those there are).
+        """
         for d in self.devices:
             if d.name == name:
                 return d

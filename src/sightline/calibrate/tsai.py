@@ -457,9 +457,13 @@ def calibrate_tsai(points_world, pixels, sensor: TsaiSensor, center, sx: float =
     points_world : (N, 3) mm. For coplanar data every ``zw`` must be 0 (Willson's requirement).
     pixels : (N, 2) ``(Xf, Yf)``.
     sensor : the camera constants. center : ``(Cx, Cy)`` initial (and, below ``full``, fixed) image center.
+    center : (Cx, Cy)
+        Image center in frame-buffer px: the start of the ``full`` optimisation, held fixed otherwise.
     sx : horizontal scale factor (fixed for coplanar data; the non-coplanar linear stage estimates it).
     optimize : ``none`` (linear stages only), ``basic`` (f, Tz, κ1) or ``full`` (everything).
     coplanar : force the variant; default: coplanar when every ``zw`` is 0.
+    solver : str, default ``"lm"``
+        The engine's solver for the nonlinear stages (``lm`` or ``scipy``).
 
     Returns
     -------
