@@ -140,7 +140,7 @@ def canonical_plane(normal, offset):
     ----------
     normal : (3,) array_like; offset : float
     offset : float
-        ``d`` of the plane ``n · X + d = 0`` in the unit of ``normal``'s scale (divided by ``|normal|``).
+        ``d`` of the plane ``normal · X + d = 0`` for the normal as given; divided by ``|normal|`` on return.
 
     Returns
     -------

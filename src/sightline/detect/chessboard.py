@@ -74,7 +74,7 @@ SB_CHAIN = (("sb", 0), ("sb+normalize", cv2.CALIB_CB_NORMALIZE_IMAGE),
 class ChessboardDetection:
     """The corners of one chessboard found in one image.
 
-    Attributes
+    Parameters
     ----------
     ids : ndarray (n,) int
         Corner ids, ``row * cols + col``, increasing.
@@ -128,7 +128,18 @@ class ChessboardDetection:
         return len(self.ids)
 
     def to_view(self, name: str) -> View:
-        """This detection as an observations :class:`~sightline.observations.View`."""
+        """This detection as an observations :class:`~sightline.observations.View`.
+
+        Parameters
+        ----------
+        name : str
+            The view's name (usually the image file name), its key when views are matched.
+
+        Returns
+        -------
+        View
+            The corner ids and pixels, with :meth:`detection_info` as its ``detection`` record.
+        """
         return View(name, self.ids, self.pixels, detection=self.detection_info())
 
     def detection_info(self) -> dict:
@@ -148,6 +159,22 @@ def as_gray(image) -> np.ndarray:
 
     Any numeric dtype; values keep their scale. Colour uses OpenCV's BGR→grey weights
     (0.114 B + 0.587 G + 0.299 R).
+
+    Parameters
+    ----------
+    image : array_like
+        (H, W) or (H, W, 1) grey, or (H, W, 3) BGR / (H, W, 4) BGRA (alpha ignored); integer or float.
+
+    Returns
+    -------
+    ndarray
+        (H, W) float64; the input itself (not a copy) when it already is a float64 grey array.
+
+    Raises
+    ------
+    ShapeError
+        A boolean or non-numeric dtype, a shape other than those above, fewer than 8 pixels along a side,
+        or NaN / infinite values.
     """
     a = np.asarray(image)
     if a.dtype == bool or not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)):
@@ -421,7 +448,26 @@ def _corner_like(ok: np.ndarray, info: dict) -> np.ndarray:
 
 
 def check_options(target, refine: str = "sightline", window: int | None = None, finder: str = "auto") -> None:
-    """Validate :func:`detect_chessboard`'s target and options (raises as it documents)."""
+    """Validate :func:`detect_chessboard`'s target and options (raises as it documents).
+
+    Parameters
+    ----------
+    target : Checkerboard
+        Must be a :class:`~sightline.targets.Checkerboard` of at least 3 × 3 inner corners.
+    refine : str, default ``"sightline"``
+        One of :data:`REFINE_METHODS`.
+    window : int or None
+        Half-width of the sub-pixel window, 2 to 50 px; None lets the detector choose.
+    finder : str, default ``"auto"``
+        One of :data:`FINDERS`.
+
+    Raises
+    ------
+    SightlineError
+        An unknown ``refine`` or ``finder``, or a ``window`` out of range.
+    TargetSpecError
+        ``target`` is not a Checkerboard, or has fewer than 3 inner corners along a side.
+    """
     if refine not in REFINE_METHODS:
         raise SightlineError(f"refine must be one of {', '.join(REFINE_METHODS)}, got {refine!r}")
     if finder not in FINDERS:

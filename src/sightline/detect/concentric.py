@@ -39,7 +39,29 @@ from sightline.observations import View
 
 @dataclass(frozen=True)
 class ConcentricDetection:
-    """Features of a concentric-circle target found in one image (pixel-center origin, px)."""
+    """Features of a concentric-circle target found in one image (pixel-center origin, px).
+
+    Parameters
+    ----------
+    center : (2,) ndarray
+        Image ``o`` of the target's center.
+    lines : (2, 3) ndarray
+        Normalized image lines of the diameters AB (x) and CD (y).
+    directions : (2, 2) ndarray
+        Unit image directions of the target's +x and +y at ``o``.
+    conics : (n, 3, 3) ndarray
+        Conic matrix of each circle's image (``xᵀ C x = 0``, ``x = (u, v, 1)``).
+    ids, pixels : (N,) int and (N, 2) float ndarray
+        Feature ids (see :mod:`sightline.targets.concentric`) and their pixels.
+    conic_rms : (n,) ndarray
+        Sampson rms of each conic fit, px.
+    line_rms : (2,) ndarray
+        rms distance of the diameter points to their lines, px.
+    n_points : (n,) ndarray
+        Ridge points used per circle.
+    curvature_bias : float, default 0.0
+        β (px²) of the ridge-curvature correction applied (points moved by β κ outward).
+    """
 
     center: np.ndarray        #: (2,) image ``o`` of the center
     lines: np.ndarray         #: (2, 3) normalized image lines of the diameters AB (x) and CD (y)
@@ -53,12 +75,40 @@ class ConcentricDetection:
     curvature_bias: float = 0.0  #: β (px²) of the ridge-curvature correction applied (points moved by β κ outward)
 
     def view(self, name: str) -> View:
+        """The features as an observations view.
+
+        Parameters
+        ----------
+        name : str
+            The view's name (the image it came from).
+
+        Returns
+        -------
+        View
+            ``ids`` and ``pixels`` of this detection under ``name``.
+        """
         return View(name, self.ids, self.pixels)
 
 
 # ------------------------------------------------------------------------------------------ conics
 def fit_conic(points) -> np.ndarray:
-    """Algebraic conic (3, 3) through points (m, 2), m ≥ 5, in normalized coordinates."""
+    """Algebraic conic (3, 3) through points (m, 2), m ≥ 5, in normalized coordinates.
+
+    Parameters
+    ----------
+    points : (m, 2) array_like
+        Points on the curve, px; m ≥ 5 (least squares when more).
+
+    Returns
+    -------
+    ndarray
+        (3, 3) symmetric conic matrix in pixel coordinates, scaled to unit Frobenius norm.
+
+    Raises
+    ------
+    DegenerateGeometryError
+        Fewer than 5 points.
+    """
     p = np.asarray(points, float)
     if len(p) < 5:
         raise DegenerateGeometryError(f"a conic needs at least 5 points, got {len(p)}")
@@ -75,7 +125,20 @@ def fit_conic(points) -> np.ndarray:
 
 
 def sampson_distance(C, points) -> np.ndarray:
-    """First-order geometric distance (px) of points (m, 2) to the conic C."""
+    """First-order geometric distance (px) of points (m, 2) to the conic C.
+
+    Parameters
+    ----------
+    C : (3, 3) ndarray
+        The conic (any scale).
+    points : (m, 2) array_like
+        Pixels to measure.
+
+    Returns
+    -------
+    ndarray
+        (m,) signed Sampson distances, px (the sign says which side of the conic).
+    """
     x = np.c_[np.asarray(points, float), np.ones(len(points))]
     Cx = x @ C.T
     alg = np.sum(x * Cx, 1)
@@ -88,6 +151,22 @@ def line_conic_intersections(line, C, origin, direction):
 
     Returns (2, 2) pixels (first: negative side, second: positive side of ``origin``) or raises
     :class:`DegenerateGeometryError` when the line misses the conic.
+
+    Parameters
+    ----------
+    line : (3,) array_like
+        Homogeneous image line ``(a, b, c)``.
+    C : (3, 3) ndarray
+        The conic.
+    origin : (2,) array_like
+        A pixel whose foot on the line splits the two intersections.
+    direction : (2,) array_like
+        Which way along the line counts as positive.
+
+    Returns
+    -------
+    ndarray
+        (2, 2): the intersection on the negative side of ``origin``, then the one on the positive side.
     """
     l = normalize_line(line)
     o = np.asarray(origin, float)
@@ -115,6 +194,18 @@ def conic_curvature_shift(C, points) -> np.ndarray:
     value at the center). A ridge detector with effective Gaussian scale ``s`` finds the center line
     of a curved dark line displaced by about ``s² κ / 2`` toward the center of curvature; adding
     ``β κ n`` (``β ≈ s² / 2``, px²) to the ridge points undoes it.
+
+    Parameters
+    ----------
+    C : (3, 3) ndarray
+        An ellipse's conic matrix.
+    points : (m, 2) array_like
+        Pixels on (or near) the conic where the curvature is evaluated.
+
+    Returns
+    -------
+    ndarray
+        (m, 2) ``κ n``, 1/px: multiply by ``β`` (px²) for the shift in px.
     """
     x = np.c_[np.asarray(points, float), np.ones(len(points))]
     g = 2 * (x @ C.T)[:, :2]
@@ -156,6 +247,26 @@ def band_midline_offset(H, P, N, half_width, radius=None, axis=None) -> np.ndarr
     ridge point ``P`` (m, 2) with unit image normal ``N`` (m, 2), the line ``P + t N`` is
     intersected with the images (through the target-to-image homography ``H``) of the two edges
     and of the axis; returns ``(t₊ + t₋) / 2 − t₀`` (px).
+
+    Parameters
+    ----------
+    H : (3, 3) ndarray
+        Target-to-image homography (target plane in the target's unit, image in px).
+    P : (m, 2) ndarray
+        Ridge points, px.
+    N : (m, 2) ndarray
+        Unit image normal of the ridge at each point.
+    half_width : float
+        Half the printed line width, target unit.
+    radius : (m,) array_like, optional
+        The circle each point belongs to (target unit); give it or ``axis``.
+    axis : {0, 1}, optional
+        For diameter points: the target axis (0 = x, 1 = y) the line is drawn along.
+
+    Returns
+    -------
+    ndarray
+        (m,) offset of the band's imaged midpoint from the imaged axis, px, along ``N``.
     """
     Hi = np.linalg.inv(H)
     m = len(P)
@@ -275,6 +386,8 @@ def detect_concentric(image, target, *, sigma: float = 2.0, tol: float = 1.0, se
         onto the image of the band's axis (:func:`band_midline_offset`, step 5), and refit the
         diameters without their points within ``junction_margin·sigma`` px (plus the half line
         width) of a crossing with a ring or the other diameter.
+    junction_margin : float, default 5.0
+        Size of those left-out zones around crossings, in units of ``sigma``.
 
     Returns
     -------

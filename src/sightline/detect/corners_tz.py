@@ -30,7 +30,14 @@ REFINE_METHODS_TZ = ("tz", "sightline", "opencv", "none")
 
 
 def tz_kernel() -> np.ndarray:
-    """The paper's 5 × 5 corner filter (float32)."""
+    """The paper's 5 × 5 corner filter (float32).
+
+    Returns
+    -------
+    ndarray
+        (5, 5) float32: +1 in the top-left and bottom-right 2 × 2 blocks, −1 in the other two, 0 on the
+        middle row and column.
+    """
     k = np.zeros((5, 5), np.float32)
     k[:2, :2] = 1
     k[3:, 3:] = 1
@@ -46,7 +53,18 @@ def _gray(image) -> np.ndarray:
 
 
 def tz_response(image) -> np.ndarray:
-    """Correlation of the image with :func:`tz_kernel` (H, W) float32 (reflected borders)."""
+    """Correlation of the image with :func:`tz_kernel` (H, W) float32 (reflected borders).
+
+    Parameters
+    ----------
+    image : array_like
+        Grey or BGR image (see :func:`~sightline.detect.chessboard.as_gray`).
+
+    Returns
+    -------
+    ndarray
+        (H, W) float32 response; its sign tells the two corner polarities apart.
+    """
     g = _gray(image)
     return cv2.filter2D(g, cv2.CV_32F, tz_kernel(), borderType=cv2.BORDER_REFLECT)
 
@@ -60,6 +78,21 @@ def quadratic_peak(window) -> tuple[float, float]:
     """``(cx, cy)`` offsets (px) from the center of a 5 × 5 window by the paper's 24 × 4 fit.
 
     NaN where the fit has no extremum (``A`` or ``B`` zero, or of different signs).
+
+    Parameters
+    ----------
+    window : (5, 5) array_like
+        Filter response around an integer extremum, the extremum at ``[2, 2]``.
+
+    Returns
+    -------
+    (float, float)
+        Sub-pixel offsets ``(cx, cy)`` of the extremum, px, or ``(nan, nan)``.
+
+    Raises
+    ------
+    ShapeError
+        ``window`` is not 5 × 5.
     """
     w = np.asarray(window, float)
     if w.shape != (5, 5):
@@ -79,6 +112,20 @@ def refine_corners_tz(image, corners, search: int = 2) -> np.ndarray:
     The integer extremum of ``|response|`` is searched within ``±search`` px of each rounded
     corner, then the 24 × 4 quadratic fit of the 5 × 5 window around it gives the sub-pixel
     position (accepted only within 1.5 px of that extremum).
+
+    Parameters
+    ----------
+    image : array_like
+        Grey or BGR image.
+    corners : (n, 2) array_like
+        Approximate corner pixels (rows with NaN are passed through as NaN).
+    search : int, default 2
+        Half-size of the square searched for the integer extremum, px.
+
+    Returns
+    -------
+    ndarray
+        (n, 2) refined corners, px; NaN rows where no fit was accepted.
     """
     resp = np.abs(tz_response(image)).astype(float)
     h, w = resp.shape
@@ -103,7 +150,22 @@ def refine_corners_tz(image, corners, search: int = 2) -> np.ndarray:
 
 def detect_corners_tz(image, threshold: float = 0.3, min_distance: int = 4) -> np.ndarray:
     """All corners (n, 2) in an image: local maxima of ``|response|`` above ``threshold`` × its maximum,
-    at least ``min_distance`` px apart, refined by :func:`quadratic_peak`."""
+    at least ``min_distance`` px apart, refined by :func:`quadratic_peak`.
+
+    Parameters
+    ----------
+    image : array_like
+        Grey or BGR image.
+    threshold : float, default 0.3
+        Fraction of the strongest ``|response|`` a peak must exceed.
+    min_distance : int, default 4
+        Non-maximum suppression radius, px.
+
+    Returns
+    -------
+    ndarray
+        (n, 2) corner pixels (NaN rows where the quadratic fit failed); (0, 2) for a flat image.
+    """
     resp = np.abs(tz_response(image))
     if not resp.max() > 0:
         return np.zeros((0, 2))
@@ -121,6 +183,15 @@ def detect_chessboard_tz(image, target, refine: str = "tz"):
 
     ``refine``: ``"tz"`` (the paper's filter and quadratic fit), ``"sightline"`` (our X-junction
     fit), ``"opencv"`` (``cv2.cornerSubPix``) or ``"none"``. Corners whose ``tz`` fit fails are dropped.
+
+    Parameters
+    ----------
+    image : array_like
+        Grey or BGR image of the board.
+    target : Checkerboard
+        The board's inner-corner grid.
+    refine : str, default ``"tz"``
+        One of :data:`REFINE_METHODS_TZ`, as above.
 
     Returns
     -------

@@ -43,7 +43,19 @@ from sightline.observations import View
 
 @dataclass(frozen=True)
 class DotDetection:
-    """Dot centers of one image: ``ids`` (N,), raw ellipse centers and corrected centers (N, 2) px."""
+    """Dot centers of one image: ``ids`` (N,), raw ellipse centers and corrected centers (N, 2) px.
+
+    Parameters
+    ----------
+    ids : (N,) ndarray of int
+        Row-major dot ids of the grid.
+    raw : (N, 2) ndarray
+        Centers of the fitted dot ellipses, px (biased by perspective).
+    pixels : (N, 2) ndarray
+        The centers after the bias correction (equal to ``raw`` when none was applied), px.
+    homography : (3, 3) ndarray
+        Target (x, y) → pixels, from the corrected centers.
+    """
 
     ids: np.ndarray
     raw: np.ndarray
@@ -51,6 +63,20 @@ class DotDetection:
     homography: np.ndarray      #: target (x, y) → pixels, from the corrected centers
 
     def to_view(self, name: str, corrected: bool = True) -> View:
+        """The dots as an observations view.
+
+        Parameters
+        ----------
+        name : str
+            The view's name.
+        corrected : bool, default True
+            Use the bias-corrected centers (False: the raw ellipse centers).
+
+        Returns
+        -------
+        View
+            ``ids`` with the chosen centers.
+        """
         return View(name, self.ids, self.pixels if corrected else self.raw)
 
 
@@ -162,7 +188,27 @@ def _order(centers, target):
 
 def turn_ids(target, ids, quarter_turns: int):
     """Relabel row-major ids of a square grid by quarter turns (the grid's symmetry), counter-clockwise
-    in the target frame: id ``(r, c)`` becomes ``(c, n − 1 − r)`` per turn."""
+    in the target frame: id ``(r, c)`` becomes ``(c, n − 1 − r)`` per turn.
+
+    Parameters
+    ----------
+    target : DotGrid
+        A square grid (``cols == rows``).
+    ids : array_like of int
+        Row-major ids to relabel.
+    quarter_turns : int
+        Number of counter-clockwise quarter turns (taken modulo 4).
+
+    Returns
+    -------
+    ndarray
+        The relabelled ids, same shape as ``ids``.
+
+    Raises
+    ------
+    SightlineError
+        The grid is not square.
+    """
     if target.cols != target.rows:
         raise SightlineError("only a square grid can be turned by a quarter turn")
     n = target.cols
@@ -177,12 +223,39 @@ def _circle_conic(cx, cy, rad):
 
 
 def conic_center(C) -> np.ndarray:
-    """Center (2,) of a conic given as a symmetric 3×3 matrix."""
+    """Center (2,) of a conic given as a symmetric 3×3 matrix.
+
+    Parameters
+    ----------
+    C : (3, 3) ndarray
+        A central conic (ellipse or hyperbola); its upper-left 2 × 2 block must be invertible.
+
+    Returns
+    -------
+    ndarray
+        (2,) the point where the conic's gradient vanishes, in the conic's coordinates.
+    """
     return np.linalg.solve(C[:2, :2], -C[:2, 2])
 
 
 def correct_dot_centers(target, ids, raw, iterations: int = 2):
     """Perspective-bias correction by the target homography (no camera model needed).
+
+    Parameters
+    ----------
+    target : DotGrid
+        The grid (dot positions and ``dot_diameter``).
+    ids : (N,) array_like of int
+        Ids of the dots in ``raw``.
+    raw : (N, 2) array_like
+        Measured ellipse centers, px.
+    iterations : int, default 2
+        Rounds of homography fit and bias update.
+
+    Raises
+    ------
+    TargetNotFoundError
+        The centers do not determine a homography.
 
     Returns
     -------
@@ -216,7 +289,28 @@ def _polygon_centroid(poly):
 
 def correct_dot_centers_model(target, ids, raw, model, rvec, tvec, n_outline: int = 256):
     """Perspective-bias correction through a camera model and the target pose (distortion, tilt included):
-    ``raw − (centroid of the projected dot outline − projected dot center)``."""
+    ``raw − (centroid of the projected dot outline − projected dot center)``.
+
+    Parameters
+    ----------
+    target : DotGrid
+        The grid whose dots were measured.
+    ids : (N,) array_like of int
+        Dot ids, in the order of ``raw``.
+    raw : (N, 2) array_like
+        Measured dot centers, px.
+    model : CameraModel
+        The camera (its distortion is part of the correction).
+    rvec, tvec : (3,) array_like
+        Pose ``cam_from_target`` of the grid (rotation vector, translation in the target unit).
+    n_outline : int, default 256
+        Points sampled around each dot's rim to form its projected outline.
+
+    Returns
+    -------
+    ndarray
+        (N, 2) corrected centers, px.
+    """
     P = target.points(ids)
     rad = 0.5 * target.dot_diameter
     t = np.linspace(0, 2 * np.pi, n_outline, endpoint=False)
@@ -234,6 +328,11 @@ def detect_dots(image, target, correct: bool = True) -> DotDetection:
     image : (H, W) grey (uint8, uint16 or float 0..255).
     target : DotGrid.
     correct : apply the homography bias correction (else ``pixels`` = raw centers).
+
+    Returns
+    -------
+    DotDetection
+        Every dot of the grid, in id order, with the homography of the centers.
 
     Raises
     ------

@@ -43,6 +43,11 @@ def _quiet_opencv():
 def read_gray(path) -> np.ndarray:
     """Read an image file as grey, keeping 16-bit depth where the file has it.
 
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The image file (any format OpenCV decodes).
+
     Returns
     -------
     ndarray (H, W)
@@ -72,7 +77,20 @@ def read_gray(path) -> np.ndarray:
 
 
 def rejection_reason(path: Path, exc: ImageReadError) -> str:
-    """The reason listed in ``Observations.rejected`` for an image :func:`read_gray` refused (no path prefix)."""
+    """The reason listed in ``Observations.rejected`` for an image :func:`read_gray` refused (no path prefix).
+
+    Parameters
+    ----------
+    path : Path
+        The image that was refused (looked at again to tell a folder or missing file apart).
+    exc : ImageReadError
+        What :func:`read_gray` raised.
+
+    Returns
+    -------
+    str
+        A folder / missing / unreadable reason, else the exception's own message.
+    """
     if path.is_dir():
         return REASON_FOLDER
     if not path.is_file():
@@ -112,6 +130,18 @@ def _worker_init():
 def resolve_jobs(jobs, n_images: int) -> int:
     """Worker count for ``n_images``: ``jobs`` (``None`` = core count), at most one per image.
 
+    Parameters
+    ----------
+    jobs : int or None
+        Requested number of processes.
+    n_images : int
+        How many images there are to detect.
+
+    Returns
+    -------
+    int
+        At least 1, and no more than ``n_images`` when there are any.
+
     Raises
     ------
     SightlineError
@@ -136,6 +166,35 @@ def detect_each(paths, target, detect_one, progress=None,
     (``{n_read}`` is filled in). With ``jobs`` > 1 (``None``: the core count) the images are
     detected in that many processes (``detect_one`` must then pickle: a module-level function or
     a ``functools.partial`` of one); the result is the same as serial.
+
+    Parameters
+    ----------
+    paths : sequence of str or os.PathLike
+        The image files, in view order.
+    target : Target
+        Stored as the observations' target.
+    detect_one : callable
+        ``gray_image -> detection`` as described above.
+    progress : callable, optional
+        Called as ``progress(i, n, name)`` after each image (in completion order when parallel).
+    not_found : str
+        Message of the error when the target is found nowhere.
+    jobs : int or None, default 1
+        Worker processes (see :func:`resolve_jobs`).
+
+    Returns
+    -------
+    Observations
+        One view per image where the target was found at the common size; the rest in ``rejected``.
+
+    Raises
+    ------
+    ImageReadError
+        No paths, or none of the images could be read.
+    TargetNotFoundError
+        Images were read but the target was found in none.
+    SightlineError
+        A bad ``jobs``.
     """
     paths = [Path(p) for p in paths]
     if not paths:

@@ -124,6 +124,9 @@ class GrayCodeMaps:
     projector_size : (width, height).
     layout : the capture layout.
     source : the capture folder.
+    settings : dict
+        The decoding options: ``black_threshold``, ``white_threshold`` (and ``camera`` for the ``sightline``
+        layout), saved with the maps.
     """
 
     column: np.ndarray
@@ -221,6 +224,15 @@ def capture_images(folder) -> list[Path]:
 
 def check_thresholds(black_threshold, white_threshold, full_scale: float = 255.0) -> None:
     """Refuse thresholds outside ``0 ≤ t < full scale``.
+
+    Parameters
+    ----------
+    black_threshold : float
+        Minimum ``white − black`` (grey levels) for a pixel to count as lit.
+    white_threshold : float
+        Minimum ``|pattern − inverse|`` (grey levels) for a bit to count as reliable.
+    full_scale : float, default 255.0
+        The images' full scale (255 for 8-bit, 65535 for 16-bit).
 
     Raises
     ------

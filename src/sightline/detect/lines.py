@@ -45,6 +45,20 @@ _AX = "xyz"
 
 @dataclass(frozen=True)
 class DetectedLine:
+    """One straight dark line found in the image.
+
+    Parameters
+    ----------
+    id : int
+        Index of the line in the detection (``line{id}`` in names and rejections).
+    line : (3,) ndarray
+        Normalised homogeneous line ``(a, b, c)`` in pixels (``a² + b² = 1``).
+    points : (n, 2) ndarray
+        The ridge points the line was fitted to, px.
+    rms : float
+        rms distance of those points to the line, px.
+    """
+
     id: int
     line: np.ndarray           #: normalised (a, b, c), pixels
     points: np.ndarray         #: (n, 2) support points
@@ -52,10 +66,12 @@ class DetectedLine:
 
     @property
     def midpoint(self) -> np.ndarray:
+        """(2,) mean of the support points, px."""
         return self.points.mean(0)
 
     @property
     def extent(self) -> tuple[float, float]:
+        """``(min, max)`` position of the support points along the line's direction ``(−b, a)``, px."""
         d = np.array([-self.line[1], self.line[0]])
         s = self.points @ d
         return float(s.min()), float(s.max())
@@ -63,6 +79,30 @@ class DetectedLine:
 
 @dataclass(frozen=True)
 class LineGridDetection:
+    """The lines of a line-grid target found in one image and matched to the target's grid lines.
+
+    Parameters
+    ----------
+    lines : tuple of DetectedLine
+        Every accepted line.
+    family_of : dict
+        Line id -> world axis ``"x"``, ``"y"`` or ``"z"`` of its family.
+    grid_line_of : dict
+        Line id -> id of the target's :class:`GridLine` it was matched to.
+    points_world : (N, 3) ndarray
+        Matched grid intersections, target frame.
+    pixels : (N, 2) ndarray
+        Their pixels: intersections of the fitted image lines.
+    point_faces : tuple of str
+        (N,) face name of each intersection.
+    rejected : tuple of (str, str)
+        ``(line name, reason)`` of lines left out.
+    hypothesis_rms : float
+        Reprojection rms of the chosen match hypothesis (Echigo), px.
+    runner_up_rms : float
+        Best rms of a hypothesis with a different rotation (inf if none), px.
+    """
+
     lines: tuple               #: DetectedLine, every accepted line
     family_of: dict            #: line id -> world axis "x"/"y"/"z"
     grid_line_of: dict         #: line id -> id of the target's GridLine
@@ -75,7 +115,18 @@ class LineGridDetection:
 
     def family_data(self, target):
         """One dict per family (direction, lines, names, midpoints, world segments, label) — what
-        :func:`sightline.calibrate.echigo.families_from_dicts` turns into Echigo's families."""
+        :func:`sightline.calibrate.echigo.families_from_dicts` turns into Echigo's families.
+
+        Parameters
+        ----------
+        target : LineGrid
+            The target the detection was matched to (gives the world segment of each grid line).
+
+        Returns
+        -------
+        list of dict
+            One per family of ``target``, in ``target.families`` order.
+        """
         gl = {g.id: g for g in target.lines()}
         out = []
         for ax in target.families:
@@ -90,7 +141,31 @@ class LineGridDetection:
 
 # ------------------------------------------------------------------------------------------ 1. ridge points
 def ridge_points(image, sigma: float = 1.5, strength: float = 0.25):
-    """Sub-pixel centers of dark lines: (points (n, 2), normals (n, 2), pixel indices (n, 2) [x, y])."""
+    """Sub-pixel centers of dark lines: (points (n, 2), normals (n, 2), pixel indices (n, 2) [x, y]).
+
+    Parameters
+    ----------
+    image : array_like
+        (H, W) grey or (H, W, 3) BGR image.
+    sigma : float, default 1.5
+        Gaussian scale of the Hessian, px (about half the drawn line width).
+    strength : float, default 0.25
+        Keep pixels whose ridge strength exceeds this fraction of its 99.5th percentile.
+
+    Returns
+    -------
+    points : (n, 2) ndarray
+        Sub-pixel ridge centers, px.
+    normals : (n, 2) ndarray
+        Unit normal across the line at each point.
+    pixel indices : (n, 2) ndarray of int
+        The integer pixel ``[x, y]`` each point came from.
+
+    Raises
+    ------
+    TargetNotFoundError
+        The image has no dark lines.
+    """
     img = np.asarray(image, np.float64)
     if img.ndim == 3:
         img = cv2.cvtColor(img.astype(np.float32), cv2.COLOR_BGR2GRAY).astype(np.float64)
@@ -183,7 +258,26 @@ def _fit(points, iterations=3):
 
 def fit_grid_lines(points, normals, pix, *, min_segment=8, min_length=30.0, merge_angle_deg=1.5,
                    merge_dist=1.5):
-    """Lines from ridge points: segments → fits → merged collinear segments → refits."""
+    """Lines from ridge points: segments → fits → merged collinear segments → refits.
+
+    Parameters
+    ----------
+    points, normals, pix : (n, 2) ndarray
+        What :func:`ridge_points` returns.
+    min_segment : int, default 8
+        Fewest ridge points of a connected segment that is fitted.
+    min_length : float, default 30.0
+        Shortest extent (px) of a merged line that is kept.
+    merge_angle_deg : float, default 1.5
+        Segments whose directions differ by less than this may merge.
+    merge_dist : float, default 1.5
+        ... when each one's centroid lies within this distance (px) of the other's line.
+
+    Returns
+    -------
+    list of DetectedLine
+        The kept lines, numbered from 0.
+    """
     segs = []
     for idx in _segments(points, normals, pix):
         if len(idx) < min_segment:
@@ -241,7 +335,33 @@ def _score(line: DetectedLine, V):
 def group_families(lines, k: int, max_score_deg: float = 2.0, iterations: int = 10):
     """Assign lines to k families by direction then by common vanishing point.
 
-    Returns (labels (n,) in 0..k-1 or -1 for rejected, vanishing points [V], rejected [(id, reason)])."""
+    Returns (labels (n,) in 0..k-1 or -1 for rejected, vanishing points [V], rejected [(id, reason)]).
+
+    Parameters
+    ----------
+    lines : sequence of DetectedLine
+        The lines to group.
+    k : int
+        Number of families (world axes) the target has.
+    max_score_deg : float, default 2.0
+        A line pointing more than this far from its family's vanishing point is rejected.
+    iterations : int, default 10
+        Rounds of vanishing-point fit and re-assignment.
+
+    Returns
+    -------
+    labels : (n,) ndarray of int
+        Family of each line, or −1.
+    vanishing points : list of ndarray
+        (3,) homogeneous vanishing point per family.
+    rejected : list of (int, str)
+        Line id and reason.
+
+    Raises
+    ------
+    TargetNotFoundError
+        Fewer than ``2 k`` lines.
+    """
     n = len(lines)
     if n < 2 * k:
         raise TargetNotFoundError(f"found {n} straight lines; {k} families of at least 2 lines are needed")
@@ -298,6 +418,27 @@ def detect_linegrid(image, target, score, *, sigma: float = 1.5) -> LineGridDete
         match hypothesis (``families`` as in :meth:`LineGridDetection.family_data`; raise
         DegenerateGeometryError for an impossible one) — e.g.
         :func:`sightline.calibrate.echigo.hypothesis_score` (detect does not import calibrate).
+
+    Parameters
+    ----------
+    image : array_like
+        Grey or BGR image of the target.
+    target : LineGrid
+        Faces and grid lines to match.
+    score : callable
+        The hypothesis rating described above.
+    sigma : float, default 1.5
+        Ridge scale passed to :func:`ridge_points`, px.
+
+    Returns
+    -------
+    LineGridDetection
+        The lines, their families and grid lines, and the matched intersections.
+
+    Raises
+    ------
+    TargetNotFoundError
+        Too few lines, no consistent match, or a best match that reprojects worse than 3 px.
     """
 
     pts, nrm, pix = ridge_points(image, sigma)

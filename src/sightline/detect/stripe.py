@@ -37,7 +37,21 @@ from sightline.geometry import fit_line
 
 @dataclass(frozen=True)
 class StripeDetection:
-    """Sub-pixel stripe centers of one image."""
+    """Sub-pixel stripe centers of one image.
+
+    Parameters
+    ----------
+    points : (n, 2) ndarray
+        Stripe centers (u, v), px, one per accepted column.
+    amplitude : (n,) ndarray
+        Peak height above background, gray levels.
+    width : (n,) ndarray
+        Gaussian σ across the stripe, px.
+    rejected : int
+        Number of columns without an accepted stripe.
+    noise : float
+        Robust noise level of the background-free image, gray levels.
+    """
 
     points: np.ndarray      #: (n, 2) stripe centers (u, v) px, one per accepted column
     amplitude: np.ndarray   #: (n,) peak height above background, gray levels
@@ -134,6 +148,21 @@ def stripe_centers(image, *, background=None, tophat: int = 31, half_window: int
 def fit_stripe_line(points, *, threshold: float = 3.0, min_points: int = 10):
     """Robust straight line through stripe centers (n, 2): TLS, dropping points beyond ``threshold`` rms.
 
+    Parameters
+    ----------
+    points : (n, 2) array_like
+        Stripe centers, px.
+    threshold : float, default 3.0
+        Points farther from the line than this many times the rms (or the MAD-based spread, if smaller)
+        are dropped and the line refitted, until the inlier set settles.
+    min_points : int, default 10
+        Fewest points (before and during the rejection) a line may rest on.
+
+    Raises
+    ------
+    TargetNotFoundError
+        Too few points, or the rejection leaves fewer than ``min_points``.
+
     Returns
     -------
     line : (3,) normalized; inliers : (n,) bool; rms : float px.
@@ -163,6 +192,10 @@ def stripe_circle_points(line, conics, center, direction=None):
     Parameters
     ----------
     line : (3,) stripe line; conics : (n, 3, 3); center : (2,) image ``o``.
+    conics : (n, 3, 3) array_like
+        The circles' image conics, innermost first (as :class:`ConcentricDetection` gives them).
+    center : (2,) array_like
+        Image ``o`` of the circle center; it splits each circle's two crossings.
     direction : (2,) image direction that orders the two points (default +u).
 
     Returns
@@ -183,7 +216,31 @@ def stripe_circle_points(line, conics, center, direction=None):
 
 @dataclass(frozen=True)
 class StripeView:
-    """A calibration image with the laser on: the target's features and the stripe on it."""
+    """A calibration image with the laser on: the target's features and the stripe on it.
+
+    Parameters
+    ----------
+    name : str
+        The image's name.
+    target : View
+        :class:`sightline.observations.View` of the concentric target's features.
+    center : (2,) ndarray
+        Image ``o`` of the circle center.
+    conics : (n, 3, 3) ndarray
+        Circle conics.
+    stripe : (m, 2) ndarray
+        Stripe centers on the target (inliers of the line fit), px.
+    line : (3,) ndarray
+        The fitted stripe line.
+    line_rms : float
+        rms of the stripe centers about the line, px.
+    crossings : (n, 2, 2) ndarray
+        ``a1, b1`` per circle (a1 on the +u side of o).
+    center_offset : float
+        Distance of ``o`` from the stripe line, px.
+    diameter_angle : float
+        Smallest image angle between the stripe line and a diameter line, degrees.
+    """
 
     name: str
     target: object           #: :class:`sightline.observations.View` of the concentric target's features
@@ -203,6 +260,33 @@ def detect_stripe_view(image, target, name: str = "image", *, background=None, s
 
     Stripe centers are kept within the outermost circle's image (the target's printed area) and
     outside 2σ + 1 px of the dark lines' image, then fitted by :func:`fit_stripe_line`.
+
+    Parameters
+    ----------
+    image : array_like
+        (H, W) gray (or BGR) image with the laser on.
+    target : ConcentricTarget
+        The concentric-circle target in view.
+    name : str, default ``"image"``
+        Name given to the view.
+    background : array_like, optional
+        Laser-off image of the same scene (see :func:`stripe_centers`).
+    sigma : float, default 2.0
+        Ridge scale of the target detection, px; also sets the margin kept from the dark lines.
+    stripe_options
+        More keywords for :func:`stripe_centers` (``tophat``, ``half_window``, ``min_contrast``, ``snr``).
+
+    Returns
+    -------
+    StripeView
+        The features, the stripe and its crossings with every circle.
+
+    Raises
+    ------
+    TargetNotFoundError
+        No target, no stripe, or too few stripe points for a line.
+    DegenerateGeometryError
+        The stripe line misses a circle.
     """
     from sightline.detect.concentric import detect_concentric, sampson_distance
 

@@ -71,7 +71,20 @@ MAX_SKEW = 0.2
 
 
 def free_parameters(curvature: bool, skew: bool) -> np.ndarray:
-    """Indices into :data:`PARAMS` of the parameters fitted with these model options."""
+    """Indices into :data:`PARAMS` of the parameters fitted with these model options.
+
+    Parameters
+    ----------
+    curvature : bool
+        Fit the two edge curvatures ``kappa1``, ``kappa2``.
+    skew : bool
+        Fit the edge-profile skews ``g1``, ``g2``.
+
+    Returns
+    -------
+    ndarray
+        Sorted int indices: always centre, edge angles, log blur, offset and contrast, plus the options.
+    """
     idx = [0, 1, 2, 3] + ([4, 5] if curvature else []) + [6, 7, 8] + ([9, 10] if skew else [])
     return np.array(idx)
 
