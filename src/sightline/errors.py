@@ -51,6 +51,10 @@ class OutputWriteError(SightlineError, OSError):
     """
 
 
+class OutputIsInputError(SightlineError):
+    """An output path resolves to one of the command's inputs (it would destroy it)."""
+
+
 __all__ = [
     "SightlineError",
     "ShapeError",
@@ -62,4 +66,5 @@ __all__ = [
     "TooFewViewsError",
     "ModelError",
     "OutputWriteError",
+    "OutputIsInputError",
 ]

@@ -45,6 +45,7 @@ try:                                    # Ctrl-C while the CLI loads: the same o
     import click
 
     from sightline import __version__
+    from sightline.cli._helpers import guard_command
     from sightline.cli import (calibration, demo, echigo, fringe, laser, quality, reproduce, scheimpflug, synth,
                                tomasi_zhang)
 except KeyboardInterrupt:
@@ -61,15 +62,26 @@ class _State:
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="sightline")
 @click.option("--debug", is_flag=True, help="Show tracebacks instead of one-line errors.")
-def cli(debug):
+@click.option("-v", "--verbose", is_flag=True, help="Also print verbose messages (the logging module's INFO).")
+@click.option("-q", "--quiet", is_flag=True, help="Print errors only: no warnings, no progress.")
+def cli(debug, verbose=False, quiet=False):
     """Geometric calibration of cameras, projectors and line-laser sensors, and 3D measurement."""
+    from sightline.cli._helpers import set_verbosity
+
     _State.debug = debug
+    set_verbosity(-1 if quiet else 1 if verbose else 0)
 
 
 for _module in VERB_MODULES:
     for _command in _module.COMMANDS:
-        cli.add_command(_command)
+        cli.add_command(guard_command(_command))     # the output guard (sightline.cli._helpers)
 del _module, _command
+
+
+def _label(param) -> str:
+    from sightline.cli._helpers import _label as label
+
+    return label(param)
 
 
 def main(argv=None) -> int:
@@ -96,6 +108,10 @@ def main(argv=None) -> int:
         if isinstance(e.__cause__, KeyboardInterrupt):  # click turns Ctrl-C into Abort
             return _interrupted()
         click.echo("error: aborted", err=True)
+        return EXIT_BAD_INPUT
+    except click.BadParameter as e:             # an option's value: "--opt: expected ..., got ..."
+        where = f"{_label(e.param)}: " if e.param is not None else ""
+        click.echo(f"error: {where}{e.message}", err=True)
         return EXIT_BAD_INPUT
     except click.UsageError as e:
         hint = f" (see '{e.ctx.command_path} --help')" if e.ctx else ""

@@ -1,17 +1,56 @@
 """Helpers shared by the verb modules of :mod:`sightline.cli`.
 
-Messages (:func:`warn`), progress bars (:func:`progress`), option parsing (:func:`parse_list`,
-:func:`wxh`), output folders (:func:`make_output_dir`) and the files several verbs write or read
-(:func:`write_calibration`, :func:`read_rig`, :func:`write_rig`). Only click and the standard
-library are imported here at module level; the library is imported inside the functions.
+Messages (:func:`warn`, :func:`info`, ``-v/--quiet``), progress (:func:`progress`), option types
+that reject NaN, infinity and out-of-range values (:class:`Number`, :class:`Integer`, :data:`SEED`,
+:class:`Numbers`, :class:`Size`), option parsing (:func:`parse_list`, :func:`wxh`), the output
+guard of every verb (:func:`guard_command`, over :mod:`sightline.io.outputs`), output folders
+(:func:`make_output_dir`) and the files several verbs write or read (:func:`write_calibration`,
+:func:`read_rig`, :func:`write_rig`). Only click and the standard library are imported here at
+module level; the library is imported inside the functions.
 """
 
 from __future__ import annotations
 
+import functools
+import logging
+import math
+import os
 import sys
+import time
 from pathlib import Path
 
 import click
+
+#: the logger of the command line (``-v`` shows its INFO messages, ``--quiet`` only errors)
+log = logging.getLogger("sightline")
+
+
+class _Verbosity:
+    level = 0                           # -1 quiet, 0 normal, 1 verbose
+
+
+def set_verbosity(level: int):
+    """Set the verbosity of the messages (``sightline -v`` / ``--quiet``).
+
+    Parameters
+    ----------
+    level : int
+        -1: errors only (no warnings, no progress); 0: warnings and progress; 1: also :func:`info`.
+    """
+    _Verbosity.level = level
+    logging.basicConfig(format="%(message)s", stream=sys.stderr)
+    log.setLevel(logging.INFO if level > 0 else logging.WARNING if level == 0 else logging.ERROR)
+
+
+def info(msg: str):
+    """A verbose message (shown with ``sightline -v``), through the ``logging`` module.
+
+    Parameters
+    ----------
+    msg : str
+        The message.
+    """
+    log.info(msg)
 
 
 # ---------------------------------------------------------------------------------------- messages
@@ -29,11 +68,15 @@ def warn(msg: str):
     msg : str
         The warning, e.g. ``"view_003.png: target not found; skipped"``.
     """
-    click.echo(f"warning: {msg}", err=True)
+    if _Verbosity.level >= 0:
+        click.echo(f"warning: {msg}", err=True)
 
 
 def progress(total: int, label: str):
-    """A progress callback ``cb(done, total[, name])`` drawing a bar on stderr when stderr is a terminal.
+    """A progress callback ``cb(done, total[, name])``: a bar on a terminal, else a line per item.
+
+    When stderr is not a terminal (a log file, a pipe) each step prints one line
+    ``LABEL DONE/TOTAL NAME`` at most every half second (and the last); ``--quiet`` prints nothing.
 
     Parameters
     ----------
@@ -45,12 +88,22 @@ def progress(total: int, label: str):
     Returns
     -------
     cb : callable or None
-        The callback to pass to the library (None when stderr is not a terminal or ``total <= 1``).
+        The callback to pass to the library (None with ``--quiet`` or ``total <= 1``).
     stop : callable
         Call it when the work ends (it removes the bar).
     """
-    if not sys.stderr.isatty() or total <= 1:
+    if _Verbosity.level < 0 or total <= 1:
         return None, (lambda: None)
+    if not sys.stderr.isatty():
+        last = [0.0]
+
+        def line(done, n, name=""):
+            now = time.monotonic()
+            if done >= (n or total) or now - last[0] >= 0.5:
+                last[0] = now
+                click.echo(f"{label} {done}/{n or total}" + (f" {name}" if name else ""), err=True)
+
+        return line, (lambda: None)
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     prog = Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
@@ -62,6 +115,264 @@ def progress(total: int, label: str):
         prog.update(task, completed=done, description=str(name))
 
     return cb, prog.stop
+
+
+# ---------------------------------------------------------------------------------------- option types
+def _bounds_text(lo, hi, lo_open, hi_open) -> str:
+    def fmt(v):
+        return str(v) if isinstance(v, int) else f"{v:g}"
+
+    parts = []
+    if lo is not None:
+        parts.append(f"{'>' if lo_open else '>='} {fmt(lo)}")
+    if hi is not None:
+        parts.append(f"{'<' if hi_open else '<='} {fmt(hi)}")
+    return " and ".join(parts)
+
+
+class Number(click.ParamType):
+    """A finite float option (NaN and infinity refused), optionally bounded.
+
+    Parameters
+    ----------
+    min, max : float, optional
+        Bounds.
+    min_open, max_open : bool
+        Exclude the bound itself.
+    """
+
+    name = "number"
+
+    def __init__(self, min=None, max=None, min_open=False, max_open=False):
+        self.min, self.max, self.min_open, self.max_open = min, max, min_open, max_open
+
+    def describe(self) -> str:
+        """``"a finite number > 0"`` and the like (the messages' 'expected ...')."""
+        b = _bounds_text(self.min, self.max, self.min_open, self.max_open)
+        return "a finite number" + (f" {b}" if b else "")
+
+    def check(self, v: float) -> bool:
+        """Whether the float ``v`` is finite and within the bounds."""
+        if not math.isfinite(v):
+            return False
+        if self.min is not None and (v <= self.min if self.min_open else v < self.min):
+            return False
+        if self.max is not None and (v >= self.max if self.max_open else v > self.max):
+            return False
+        return True
+
+    def convert(self, value, param, ctx):
+        """The float, or click's usage error ``expected ..., got ...``."""
+        if isinstance(value, bool):
+            self.fail(f"expected {self.describe()}, got {value!r}", param, ctx)
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            self.fail(f"expected {self.describe()}, got {value!r}", param, ctx)
+        if not self.check(v):
+            self.fail(f"expected {self.describe()}, got {value}", param, ctx)
+        return v
+
+    def get_metavar(self, param, *args):                 # click 8.1 and 8.2 signatures
+        return "FLOAT"
+
+
+class Integer(click.ParamType):
+    """An integer option within bounds (``--seed -1`` refused by :data:`SEED`).
+
+    Parameters
+    ----------
+    min, max : int, optional
+        Inclusive bounds.
+    """
+
+    name = "integer"
+
+    def __init__(self, min=None, max=None):
+        self.min, self.max = min, max
+
+    def describe(self) -> str:
+        """``"an integer >= 0 and <= 4294967295"`` and the like."""
+        b = _bounds_text(self.min, self.max, False, False)
+        return "an integer" + (f" {b}" if b else "")
+
+    def convert(self, value, param, ctx):
+        """The int, or click's usage error ``expected ..., got ...``."""
+        if isinstance(value, int) and not isinstance(value, bool):
+            v = value
+        else:
+            try:
+                v = int(str(value).strip())
+            except ValueError:
+                self.fail(f"expected {self.describe()}, got {value!r}", param, ctx)
+        if (self.min is not None and v < self.min) or (self.max is not None and v > self.max):
+            self.fail(f"expected {self.describe()}, got {v}", param, ctx)
+        return v
+
+    def get_metavar(self, param, *args):
+        return "INTEGER"
+
+
+#: random seeds: numpy's range, 0 .. 2**32 - 1
+SEED = Integer(0, 2 ** 32 - 1)
+
+
+class Numbers(click.ParamType):
+    """``A,B[,...]``: a fixed count of finite numbers, each a :class:`Number`.
+
+    Parameters
+    ----------
+    count : int or tuple of int
+        How many numbers (or the allowed counts).
+    item : Number, optional
+        Bounds of each number.
+    what : str
+        The metavar and the message's name, e.g. ``"U0,V0"``.
+    """
+
+    name = "numbers"
+
+    def __init__(self, count, item: Number | None = None, what: str = "A,B"):
+        self.counts = (count,) if isinstance(count, int) else tuple(count)
+        self.item = item or Number()
+        self.what = what
+
+    def convert(self, value, param, ctx):
+        """A tuple of floats, or click's usage error."""
+        if isinstance(value, tuple):
+            return value
+        n = " or ".join(str(c) for c in self.counts)
+        expect = f"{n} comma-separated numbers {self.what}, each {self.item.describe()}"
+        try:
+            vals = tuple(float(x) for x in str(value).split(","))
+        except ValueError:
+            self.fail(f"expected {expect}, got {value!r}", param, ctx)
+        if len(vals) not in self.counts or not all(self.item.check(v) for v in vals):
+            self.fail(f"expected {expect}, got {value!r}", param, ctx)
+        return vals
+
+    def get_metavar(self, param, *args):
+        return self.what
+
+
+class Size(click.ParamType):
+    """``WIDTHxHEIGHT`` in pixels, each side in ``[min, max]``.
+
+    Parameters
+    ----------
+    min, max : int
+        Bounds of each side.
+    """
+
+    name = "size"
+
+    def __init__(self, min=8, max=16384):
+        self.min, self.max = min, max
+
+    def convert(self, value, param, ctx):
+        """``(width, height)``, or click's usage error."""
+        if isinstance(value, tuple):
+            return value
+        expect = f"WIDTHxHEIGHT, e.g. 1280x800, each side an integer from {self.min} to {self.max}"
+        try:
+            w, h = (int(v) for v in str(value).lower().split("x"))
+        except ValueError:
+            self.fail(f"expected {expect}, got {value!r}", param, ctx)
+        if not (self.min <= w <= self.max and self.min <= h <= self.max):
+            self.fail(f"expected {expect}, got {value!r}", param, ctx)
+        return w, h
+
+    def get_metavar(self, param, *args):
+        return "WxH"
+
+
+# ---------------------------------------------------------------------------------------- the output guard
+#: names of the click parameters that are outputs (files or folders); every other path is an input
+OUTPUT_PARAMS = frozenset({"output", "out_dir", "report_dir", "json_out", "plot_path", "out_png"})
+
+
+def _label(param) -> str:
+    opts = [o for o in param.opts if o.startswith("--")] or list(param.opts)
+    return max(opts, key=len) if param.param_type_name == "option" else param.human_readable_name
+
+
+def _input_paths(value, limit=20000):
+    """Existing paths named by a parameter value (comma-separated lists split; folders: their files)."""
+    items = value if isinstance(value, (tuple, list)) else (value,)
+    out = []
+    for it in items:
+        if not isinstance(it, str) or not it:
+            continue
+        for p in {it, *(s.strip() for s in it.split(",") if s.strip())}:
+            if os.path.isfile(p):
+                out.append(p)
+            elif os.path.isdir(p):
+                out.append(p)
+                for root, dirs, files in os.walk(p):
+                    out.extend(os.path.join(root, f) for f in files)
+                    if root.count(os.sep) - p.count(os.sep) >= 2 or len(out) > limit:
+                        dirs[:] = []
+    return out
+
+
+def guard_command(command: click.Command) -> click.Command:
+    """Wrap a verb in the output guard (applied to every verb by :mod:`sightline.cli`).
+
+    Before the verb runs: an output parameter (:data:`OUTPUT_PARAMS`) that resolves to one of its
+    input paths, or two output parameters naming the same file, are refused
+    (``--output: output X is also an input``). While it runs, every path argument that exists is
+    protected: any file write that would replace it (a file in an output folder, a report) is
+    refused by :mod:`sightline.io.outputs`.
+
+    Parameters
+    ----------
+    command : click.Command
+        A verb (a group's commands are wrapped in turn).
+
+    Returns
+    -------
+    click.Command
+        ``command``, its callback wrapped.
+    """
+    if isinstance(command, click.Group):
+        for sub in command.commands.values():
+            guard_command(sub)
+        return command
+    callback = command.callback
+    if callback is None or getattr(callback, "_guarded", False):
+        return command
+
+    @functools.wraps(callback)
+    def guarded(*args, **kwargs):
+        from sightline.errors import OutputIsInputError
+        from sightline.io.outputs import check_output, protect_inputs
+
+        params = {p.name: p for p in command.params}
+        outputs, inputs = [], []
+        for name, value in kwargs.items():
+            p = params.get(name)
+            if p is None or value is None or isinstance(value, bool):
+                continue
+            if name in OUTPUT_PARAMS:
+                if isinstance(value, str) and value != "-":
+                    outputs.append((_label(p), value))
+            else:
+                inputs.extend(_input_paths(value))
+        seen = {}
+        for label, value in outputs:
+            real = os.path.realpath(value)
+            if real in seen:
+                raise OutputIsInputError(f"{label}: output {value} is also the output of {seen[real]}; "
+                                         "give each output its own path")
+            seen[real] = label
+        with protect_inputs(inputs):
+            for label, value in outputs:
+                check_output(value, label)
+            return callback(*args, **kwargs)
+
+    guarded._guarded = True
+    command.callback = guarded
+    return command
 
 
 # ---------------------------------------------------------------------------------------- options, folders
@@ -129,6 +440,8 @@ def wxh(text):
     """
     from sightline.errors import SightlineError
 
+    if isinstance(text, tuple):                     # already parsed by the option type (Size)
+        return text
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:

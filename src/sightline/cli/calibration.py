@@ -10,7 +10,7 @@ from pathlib import Path
 
 import click
 
-from sightline.cli._helpers import make_output_dir, parse_list, progress, warn, write_calibration
+from sightline.cli._helpers import Number, make_output_dir, parse_list, progress, warn, write_calibration
 
 
 def _detect(images, target, refine):
@@ -57,7 +57,7 @@ def detect(images, target_spec, output, refine, as_json):
 @click.option("--fix", "fix", default="", help="Comma-separated parameters to hold fixed, e.g. k3 or k3,p1,p2.")
 @click.option("--free", "free", default="", help="Model defaults to release, e.g. skew.")
 @click.option("--loss", type=click.Choice(["linear", "huber", "cauchy", "soft_l1"]), default="linear", show_default=True)
-@click.option("--loss-scale", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
+@click.option("--loss-scale", type=Number(min=0, max=1e6, min_open=True), default=1.0, show_default=True,
               help="Robust loss scale, px.")
 @click.option("--refine", type=click.Choice(["sightline", "opencv", "none"]), default="sightline", show_default=True)
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Camera JSON to write.")
@@ -66,7 +66,7 @@ def detect(images, target_spec, output, refine, as_json):
 @click.option("--strategy", type=click.Choice(["stepwise", "paper", "joint"]), default=None,
               help="With --model scheimpflug: paper 003's stepwise solves then all but the principal point "
                    "(stepwise, default), the paper's steps only (paper), or one joint solve.")
-@click.option("--tilt-guess-deg", nargs=2, type=float, default=(0.0, 0.0), show_default=True,
+@click.option("--tilt-guess-deg", nargs=2, type=Number(-60, 60), default=(0.0, 0.0), show_default=True,
               help="With --model scheimpflug: data-sheet sensor tilt alpha_s beta_s, degrees.")
 @click.option("--cross-validate", "cross_validate", is_flag=True,
               help="Also calibrate two interleaved halves of the views and test their difference against the "
@@ -120,19 +120,23 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
     for name, reason in cal.rejected:
         if (name, reason) not in obs.rejected:
             warn(f"{name}: {reason}; skipped")
-    write_calibration(output, cal, obs.target)
-    xval = None
-    if cross_validate or report_dir:                # sightline.cli.quality (issue 16); the report shows it too
-        from sightline.cli.quality import cross_validation_result
+    from sightline.io.outputs import deferred
 
-        xval = cross_validation_result(obs, cal, model_name, parse_list(fix), parse_list(free), loss, loss_scale)
-    plots = []
-    if report_dir:
-        from sightline.report.html import write_html_report
-        from sightline.report.plots import write_calibration_report
+    with deferred():                                # all or nothing: the camera file and the report replace
+        write_calibration(output, cal, obs.target)  # their old versions together, after all is rendered
+        xval = None
+        if cross_validate or report_dir:            # sightline.cli.quality (issue 16); the report shows it too
+            from sightline.cli.quality import cross_validation_result
 
-        plots = [str(p) for p in write_calibration_report(cal, report_dir)]
-        plots.append(str(write_html_report(report_dir, cal, xval)))
+            xval = cross_validation_result(obs, cal, model_name, parse_list(fix), parse_list(free), loss,
+                                           loss_scale)
+        plots = []
+        if report_dir:
+            from sightline.report.html import write_html_report
+            from sightline.report.plots import write_calibration_report
+
+            plots = [str(p) for p in write_calibration_report(cal, report_dir)]
+            plots.append(str(write_html_report(report_dir, cal, xval)))
     if as_json:
         d = cal.summary()
         d["output"] = output

@@ -7,14 +7,14 @@ from pathlib import Path
 
 import click
 
-from sightline.cli._helpers import progress, write_calibration
+from sightline.cli._helpers import SEED, progress, write_calibration
 
 
 @click.command()
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default="sightline-demo", show_default=True,
               help="Folder for the images, the model and the plots.")
 @click.option("--views", type=click.IntRange(3, 200), default=15, show_default=True)
-@click.option("--seed", type=int, default=1, show_default=True)
+@click.option("--seed", type=SEED, default=1, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 def demo(out_dir, views, seed, as_json):
     """Render a synthetic chessboard set through a known camera, calibrate it, compare with the truth."""

@@ -7,8 +7,12 @@ from pathlib import Path
 
 import click
 
+from sightline.cli._helpers import Number, Numbers
 
-def _i3_pair(text: str, what: str):
+
+def _i3_pair(text, what: str):
+    if isinstance(text, tuple):                     # already parsed by the option type (Numbers)
+        return text
     try:
         a, b = (float(x) for x in text.split(","))
         return a, b
@@ -20,16 +24,16 @@ def _i3_pair(text: str, what: str):
 @click.argument("source", type=click.Path(dir_okay=False))
 @click.option("--target", "target_spec", default=None, help="linegrid spec (required for an image), e.g. "
               "linegrid:xy=10x5,yz=10x5+5.")
-@click.option("--center", "center_text", default=None, help="Image center U0,V0 in px (default: the lines file's, "
+@click.option("--center", "center_text", type=Numbers(2, what="U0,V0"), default=None, help="Image center U0,V0 in px (default: the lines file's, "
               "else the image's middle).")
-@click.option("--aspect", type=click.FloatRange(min=0, min_open=True), default=None,
+@click.option("--aspect", type=Number(min=0, max=1e3, min_open=True), default=None,
               help="Aspect ratio fx/fy (default: the lines file's, else 1).")
-@click.option("--threshold", "threshold_deg", type=click.FloatRange(min=0), default=0.5, show_default=True,
+@click.option("--threshold", "threshold_deg", type=Number(min=0, max=90), default=0.5, show_default=True,
               help="Rejection threshold, degrees off the family's vanishing point.")
 @click.option("--rounds", type=click.IntRange(0, 1000), default=9, show_default=True,
               help="Most rejection rounds (the paper: 9).")
 @click.option("--no-refine", is_flag=True, help="Skip the joint refinement.")
-@click.option("--sigma", type=click.FloatRange(min=0.3), default=1.5, show_default=True,
+@click.option("--sigma", type=Number(min=0.3, max=100), default=1.5, show_default=True,
               help="Line detector smoothing, px (images only).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), default=None, help="Camera JSON to write.")
 @click.option("--json", "as_json", is_flag=True)
@@ -116,9 +120,9 @@ def calibrate_lines(source, target_spec, center_text, aspect, threshold_deg, rou
 
 @click.command("tsai")
 @click.argument("points", type=click.Path(dir_okay=False))
-@click.option("--sensor", "sensor_text", required=True, help="NCX,NFX,DX,DY[,DPX,DPY] (sensor elements, mm).")
-@click.option("--center", "center_text", required=True, help="Image center CX,CY in px (initial for --optimize full).")
-@click.option("--sx", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True)
+@click.option("--sensor", "sensor_text", type=Numbers((4, 6), Number(min=0, min_open=True), "NCX,NFX,DX,DY[,DPX,DPY]"), required=True, help="NCX,NFX,DX,DY[,DPX,DPY] (sensor elements, mm).")
+@click.option("--center", "center_text", type=Numbers(2, what="CX,CY"), required=True, help="Image center CX,CY in px (initial for --optimize full).")
+@click.option("--sx", type=Number(min=0, max=100, min_open=True), default=1.0, show_default=True)
 @click.option("--optimize", type=click.Choice(["none", "basic", "full"]), default="full", show_default=True)
 @click.option("--coplanar/--noncoplanar", "coplanar", default=None, help="Default: coplanar when every zw is 0.")
 @click.option("--json", "as_json", is_flag=True)
@@ -127,10 +131,7 @@ def tsai_cmd(points, sensor_text, center_text, sx, optimize, coplanar, as_json):
     from sightline.calibrate.tsai import TsaiSensor, calibrate_tsai
     from sightline.io.tsai_file import read_tsai_points
 
-    try:
-        vals = [float(x) for x in sensor_text.split(",")]
-    except ValueError:
-        raise click.BadParameter(f"--sensor must be numbers NCX,NFX,DX,DY[,DPX,DPY], got {sensor_text!r}") from None
+    vals = list(sensor_text)                        # 4 or 6 finite positive numbers (the option type)
     if len(vals) not in (4, 6):
         raise click.BadParameter(f"--sensor takes 4 or 6 numbers NCX,NFX,DX,DY[,DPX,DPY], got {len(vals)}")
     sensor = TsaiSensor(*vals)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import click
 
-from sightline.cli._helpers import read_rig, write_rig, wxh
+from sightline.cli._helpers import SEED, Number, Size, read_rig, write_rig, wxh
 
 
 # ---------------------------------------------------------------------------------------- helpers
@@ -47,9 +47,9 @@ def _load_and_decode(rig_path, capture_dirs, patterns_path=None, min_modulation=
 
 # ---------------------------------------------------------------------------------------- verbs
 @click.command("patterns")
-@click.option("--projector", "size", default="1280x800", show_default=True, help="Projector WIDTHxHEIGHT (px).")
+@click.option("--projector", "size", type=Size(), default="1280x800", show_default=True, help="Projector WIDTHxHEIGHT (px).")
 @click.option("--phase-steps", type=click.IntRange(3, 64), default=4, show_default=True)
-@click.option("--period", type=click.FloatRange(4), default=16.0, show_default=True, help="Fringe period (px).")
+@click.option("--period", type=Number(4, 1e5), default=16.0, show_default=True, help="Fringe period (px).")
 @click.option("--directions", type=click.Choice(["xy", "x", "y"]), default="xy", show_default=True)
 @click.option("--gamma-levels", type=click.IntRange(0, 256), default=16, show_default=True,
               help="Grey bands of the response-check frame (0: none).")
@@ -89,13 +89,13 @@ def patterns_cmd(size, phase_steps, period, directions, gamma_levels, bits, out_
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="PLY point cloud.")
 @click.option("--patterns", "patterns_path", type=click.Path(), default=None,
               help="Pattern manifest if CAPTURE_DIR has no patterns.json.")
-@click.option("--cell", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
+@click.option("--cell", type=Number(min=0, max=1e4, min_open=True), default=1.0, show_default=True,
               help="Correspondence cell size (projector px).")
 @click.option("--min-cameras", type=click.IntRange(2, 64), default=2, show_default=True)
-@click.option("--max-residual", type=click.FloatRange(min=0), default=None,
+@click.option("--max-residual", type=Number(min=0, max=1e6), default=None,
               help="Drop points whose mean ray distance exceeds this (mm).")
 @click.option("--with-projector", is_flag=True, help="Add the rig's calibrated projector ray to each bundle.")
-@click.option("--min-modulation", type=click.FloatRange(0, 1), default=0.03, show_default=True,
+@click.option("--min-modulation", type=Number(0, 1), default=0.03, show_default=True,
               help="Mask pixels with fringe modulation below this fraction of full scale.")
 @click.option("--json", "as_json", is_flag=True)
 def scan_cmd(rig, capture_dir, output, patterns_path, cell, min_cameras, max_residual, with_projector,
@@ -135,7 +135,7 @@ def scan_cmd(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
 @click.option("--max-points", type=click.IntRange(100), default=5000, show_default=True)
 @click.option("--gauge", "gauge", default=None, help="Camera whose extrinsics stay fixed (default: the first).")
 @click.option("--patterns", "patterns_path", type=click.Path(), default=None)
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True)
 def refine_rig_cmd(rig, capture_dirs, output, max_points, gauge, patterns_path, seed, as_json):
     """Jointly refine all cameras' extrinsics and the points over the scans' correspondences (§5)."""
@@ -168,7 +168,7 @@ def refine_rig_cmd(rig, capture_dirs, output, max_points, gauge, patterns_path, 
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True,
               help="Projector JSON (a rig file with the projector added).")
 @click.option("--fix-skew", is_flag=True, help="Hold the projector skew at 0 (the paper frees it).")
-@click.option("--max-residual", type=click.FloatRange(min=0), default=0.05, show_default=True,
+@click.option("--max-residual", type=Number(min=0, max=1e6), default=0.05, show_default=True,
               help="Use points whose mean ray distance is at most this (mm).")
 @click.option("--patterns", "patterns_path", type=click.Path(), default=None)
 @click.option("--json", "as_json", is_flag=True)

@@ -10,7 +10,7 @@ import json
 
 import click
 
-from sightline.cli._helpers import parse_list, progress, warn
+from sightline.cli._helpers import Number, parse_list, progress, warn
 
 
 @click.command("calibrate-laser")
@@ -23,7 +23,7 @@ from sightline.cli._helpers import parse_list, progress, warn
               help="vanishing: Liu's vanishing-point camera (+ bundle adjustment) and light plane; standard: "
                    "Zhang's camera and a plane fitted to the stripe points.")
 @click.option("--no-refine", is_flag=True, help="vanishing: keep the linear camera (no bundle adjustment).")
-@click.option("--sigma", type=click.FloatRange(min=0.5), default=2.0, show_default=True,
+@click.option("--sigma", type=Number(min=0.5, max=100), default=2.0, show_default=True,
               help="Ridge-detector scale, px (about half the drawn line width in px).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Sensor JSON to write.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")

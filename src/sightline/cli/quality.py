@@ -57,8 +57,8 @@ def _noise(text, solve):
         v = float(text)
     except ValueError:
         raise UncertaintyInputError(f"--noise takes fit, measured or a number of px, got {text!r}") from None
-    if not v > 0:
-        raise UncertaintyInputError(f"--noise must be > 0 px, got {text}")
+    if not 0 < v < float("inf"):
+        raise UncertaintyInputError(f"--noise must be a finite number > 0 px, got {text}")
     return v
 
 

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import click
 
-from sightline.cli._helpers import progress
+from sightline.cli._helpers import SEED, progress
 
 
 @click.command("reproduce")
 @click.argument("experiment")
 @click.option("--trials", type=click.IntRange(1, 100000), default=100, show_default=True)
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="Also write the result here.")
 def reproduce_cmd(experiment, trials, seed, json_out):
     """Re-run a paper's experiment and print its table beside the paper's figures.

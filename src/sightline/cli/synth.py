@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from sightline.cli._helpers import progress, write_rig, wxh
+from sightline.cli._helpers import SEED, Number, Size, progress, write_rig, wxh
 
 
 @click.group()
@@ -17,9 +17,9 @@ def synth():
 @synth.command("checkerboard")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True)
 @click.option("--views", type=click.IntRange(1, 10000), default=15, show_default=True)
-@click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--noise", type=click.FloatRange(0), default=0.5, show_default=True, help="Noise std, grey levels of 255.")
-@click.option("--blur", type=click.FloatRange(0), default=0.7, show_default=True, help="Gaussian blur std, px.")
+@click.option("--seed", type=SEED, default=0, show_default=True)
+@click.option("--noise", type=Number(0, 255), default=0.5, show_default=True, help="Noise std, grey levels of 255.")
+@click.option("--blur", type=Number(0, 100), default=0.7, show_default=True, help="Gaussian blur std, px.")
 @click.option("--target", "target_spec", default="checkerboard:9x6:30", show_default=True)
 @click.option("--model", "model_path", type=click.Path(), default=None, help="Camera JSON to render through.")
 @click.option("--supersample", type=click.IntRange(1, 16), default=4, show_default=True)
@@ -44,11 +44,11 @@ def synth_checkerboard(out_dir, views, seed, noise, blur, target_spec, model_pat
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True)
 @click.option("--scene", type=click.Choice(["plane", "sphere", "step", "dots"]), default="step",
               show_default=True)
-@click.option("--camera-size", default="640x512", show_default=True)
-@click.option("--projector", "psize", default="1280x800", show_default=True)
-@click.option("--noise", type=click.FloatRange(0), default=1.0, show_default=True)
-@click.option("--blur", type=click.FloatRange(0), default=0.8, show_default=True)
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--camera-size", type=Size(16, 4096), default="640x512", show_default=True)
+@click.option("--projector", "psize", type=Size(16, 4096), default="1280x800", show_default=True)
+@click.option("--noise", type=Number(0, 255), default=1.0, show_default=True)
+@click.option("--blur", type=Number(0, 100), default=0.8, show_default=True)
+@click.option("--seed", type=SEED, default=0, show_default=True)
 def synth_fringe(out_dir, scene, camera_size, psize, noise, blur, seed):
     """Render a fringe capture of the stand-in four-camera unit: OUT/rig.json, OUT/capture/…, truth."""
     from pathlib import Path

@@ -5,17 +5,17 @@ from __future__ import annotations
 
 import click
 
-from sightline.cli._helpers import parse_list, warn
+from sightline.cli._helpers import Number, parse_list, warn
 
 
 @click.command("center")
 @click.argument("images", nargs=-1, required=True, type=click.Path())
 @click.option("--angles", required=True, help="stage angle of each image, degrees, comma-separated (same order)")
-@click.option("--near-distance", required=True, type=float, help="near edge's distance from the axis, mm")
-@click.option("--far-distance", required=True, type=float, help="far edge's distance from the axis, mm")
+@click.option("--near-distance", required=True, type=Number(0, 1e5, min_open=True), help="near edge's distance from the axis, mm")
+@click.option("--far-distance", required=True, type=Number(0, 1e5, min_open=True), help="far edge's distance from the axis, mm")
 @click.option("--camera", "camera_path", type=click.Path(), default=None,
               help="calibrated camera (sightline.camera/1 JSON): exact rays under distortion (recommended)")
-@click.option("--focal-px", type=float, default=None,
+@click.option("--focal-px", type=Number(0, 1e6, min_open=True), default=None,
               help="without --camera: pinhole focal length in px (default: estimated from the far edge's motion)")
 @click.option("--near-rows", default="0.65,0.95", show_default=True,
               help="band of image rows holding the near edge, fractions of the height")

@@ -1,79 +1,150 @@
-"""Atomic file writes and provenance entries."""
+"""Atomic file writes and provenance entries.
+
+Every write goes through :func:`sightline.io.outputs.write_bytes` (the output guard: inputs are
+never overwritten, symlinks are written through, permissions follow the umask, temporary files
+are cleaned up). JSON is written strictly: a non-finite float is written as ``null`` (the
+convention of :func:`sightline.io._jsonfile.finite_or_none`), never as ``NaN`` or ``Infinity``.
+"""
 
 from __future__ import annotations
 
 import datetime as _dt
 import json
+import math
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from sightline.errors import OutputWriteError
+from sightline.io.outputs import write_bytes
 
 
 def provenance() -> dict:
-    """A provenance entry: sightline version, command line and UTC time."""
+    """A provenance entry: sightline version, command line and UTC time.
+
+    The time is ``SOURCE_DATE_EPOCH`` (seconds since 1970, UTC) when that environment variable
+    is set to an integer (https://reproducible-builds.org/specs/source-date-epoch/), so that
+    identical runs write identical bytes; the command line is recorded as given (two runs that
+    differ only in their output path differ only there).
+
+    Returns
+    -------
+    dict
+        ``{"software", "command", "time"}``.
+    """
     from sightline import __version__
 
+    epoch = os.environ.get("SOURCE_DATE_EPOCH", "").strip()
+    when = None
+    if epoch:
+        try:
+            when = _dt.datetime.fromtimestamp(int(epoch), _dt.timezone.utc)
+        except (ValueError, OverflowError, OSError):
+            when = None
+    if when is None:
+        when = _dt.datetime.now(_dt.timezone.utc)
     return {
         "software": f"sightline {__version__}",
         "command": " ".join([Path(sys.argv[0]).name] + sys.argv[1:]) if sys.argv and sys.argv[0] else "",
-        "time": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "time": when.isoformat(timespec="seconds"),
     }
 
 
 def atomic_write_bytes(path, data: bytes) -> Path:
     """Write ``data`` to ``path`` through a temporary file in the same folder and a rename.
 
+    Parameters
+    ----------
+    path : path-like
+        The output (a symlink is written through to its target).
+    data : bytes
+        The content.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
     Raises
     ------
     OutputWriteError
         The folder cannot be created or the file cannot be written (the message names ``path``,
         not the temporary file); nothing is left behind.
+    OutputIsInputError
+        ``path`` is an input of the running command (:mod:`sightline.io.outputs`).
     """
-    path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except FileExistsError:
-        raise OutputWriteError(f"cannot write {path}: a file is in the way of its folder") from None
-    except OSError as exc:
-        raise OutputWriteError(f"cannot write {path}: cannot create its folder ({exc.strerror or exc})") from None
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    except OSError as exc:
-        raise OutputWriteError(f"cannot write {path}: {exc.strerror or exc}") from None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException as exc:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        if isinstance(exc, OSError):
-            raise OutputWriteError(f"cannot write {path}: {exc.strerror or exc}") from None
-        raise
-    return path
+    return write_bytes(path, data)
 
 
 def atomic_write_text(path, text: str) -> Path:
+    """:func:`atomic_write_bytes` of ``text`` in UTF-8.
+
+    Parameters
+    ----------
+    path : path-like
+        The output.
+    text : str
+        The content.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def _default(o):
     if isinstance(o, np.ndarray):
-        return o.tolist()
+        return _finite(o.tolist())
+    if isinstance(o, np.bool_):
+        return bool(o)
     if isinstance(o, (np.floating, np.integer)):
-        return o.item()
+        return _finite(o.item())
     raise TypeError(f"cannot write {type(o).__name__} to JSON")
 
 
+def _finite(o):
+    """``o`` with every non-finite float replaced by None (JSON has no NaN or infinity)."""
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_finite(v) for v in o]
+    return o
+
+
+def json_text(obj) -> str:
+    """Indented, strict JSON of ``obj`` (numpy values converted, non-finite floats as ``null``).
+
+    Parameters
+    ----------
+    obj : object
+        Dicts, lists, numbers, strings, numpy arrays and scalars.
+
+    Returns
+    -------
+    str
+        The text, ending with a newline.
+    """
+    return json.dumps(_finite(obj), indent=2, default=_default, allow_nan=False) + "\n"
+
+
 def atomic_write_json(path, obj) -> Path:
-    """Write ``obj`` as indented JSON (numpy arrays become lists), atomically."""
-    return atomic_write_text(path, json.dumps(obj, indent=2, default=_default) + "\n")
+    """Write ``obj`` as indented JSON (numpy arrays become lists, NaN/inf ``null``), atomically.
+
+    Parameters
+    ----------
+    path : path-like
+        The output.
+    obj : object
+        What to write (see :func:`json_text`).
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    return atomic_write_text(path, json_text(obj))
