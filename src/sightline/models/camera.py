@@ -55,11 +55,23 @@ class CameraModel:
             raise ModelError(f"model {self.name!r} has {spec.n_params} parameters "
                              f"({' '.join(spec.param_names)}), got {p.shape[0]}")
         if not np.all(np.isfinite(p)):
-            raise ModelError(f"model {self.name!r}: parameters must be finite, got {p}")
+            bad = ", ".join(f"{n} = {v}" for n, v in zip(spec.param_names, p.tolist()) if not np.isfinite(v))
+            raise ModelError(f"model {self.name!r}: parameters must be finite, got {bad}")
+        for n in ("fx", "fy"):                      # the one place a focal length is checked
+            if n in spec.param_names and not p[spec.param_names.index(n)] > 0:
+                raise ModelError(f"model {self.name!r}: {n} must be > 0 px, got {p[spec.param_names.index(n)]:g}")
         p.setflags(write=False)
         object.__setattr__(self, "params", p)
-        w, h = self.image_size
-        object.__setattr__(self, "image_size", (int(w), int(h)))
+        try:
+            w, h = self.image_size
+            wh = (int(w), int(h))
+            ok = all(float(v) == i for v, i in zip((w, h), wh)) and min(wh) >= 1
+        except (TypeError, ValueError, OverflowError):
+            ok = False
+        if not ok:
+            raise ModelError(f"model {self.name!r}: image_size must be two integers >= 1 (width, height), got "
+                             f"{self.image_size!r}")
+        object.__setattr__(self, "image_size", wh)
 
     # ---------------------------------------------------------------- construction
     @classmethod
@@ -308,8 +320,19 @@ class CameraModel:
             extra = set(params) - set(spec.param_names)
             if extra:
                 raise ModelError(f"model {spec.name!r}: unknown parameter(s) {sorted(extra)}")
-            return cls(spec.name, np.array([float(params[n]) for n in spec.param_names]), tuple(d["image_size"]))
-        except (KeyError, TypeError) as exc:
+            vals = []
+            for n in spec.param_names:
+                v = params[n]
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise ModelError(f"model {spec.name!r}: parameter {n} must be a number, got {v!r}")
+                vals.append(float(v))
+            size = d["image_size"]
+            if not isinstance(size, (list, tuple)) or len(size) != 2:
+                raise ModelError(f"model {spec.name!r}: image_size must be [width, height], got {size!r}")
+            if any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in size):
+                raise ModelError(f"model {spec.name!r}: image_size must be two integers, got {size!r}")
+            return cls(spec.name, np.array(vals), tuple(size))
+        except (KeyError, TypeError, AttributeError) as exc:
             raise ModelError(f"malformed camera model: missing or bad {exc}") from None
 
     def __eq__(self, other):
