@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import click
 
-from sightline.cli._helpers import SEED, Number, Size, read_rig, write_rig, wxh
+from sightline.cli._helpers import SEED, Number, Size, read_rig, warn, write_rig, wxh
 
 
 # ---------------------------------------------------------------------------------------- helpers
@@ -41,6 +41,9 @@ def _load_and_decode(rig_path, capture_dirs, patterns_path=None, min_modulation=
                 raise CaptureError(f"camera {n}: images are {w}x{h} but the rig's model is "
                                    f"{m.image_size[0]}x{m.image_size[1]} ({labels[ps.frame_names[0]]})")
             decs.append(decode(frames, ps, min_modulation=min_modulation))
+            if not decs[-1].mask.any():             # reported, not silently dropped from the scan
+                warn(f"{cd}: camera {n}: no fringes decoded (no pixel above --min-modulation "
+                     f"{min_modulation:g}); it adds no rays")
         out.append(decs)
     return names, cams, proj, patterns, out
 

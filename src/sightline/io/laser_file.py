@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sightline.errors import FileFormatError
+from sightline.errors import FileFormatError, ModelError
 from sightline.io._jsonfile import load_json
 from sightline.io.atomic import atomic_write_json, provenance
 from sightline.models.laser import LaserSensor
@@ -97,15 +97,35 @@ def read_laser_sensor(path) -> LaserSensor:
     try:
         cam = CameraModel.from_dict(d["camera"])
         lp = d["light_plane"]
+        if not isinstance(lp, dict):
+            raise TypeError(f"light_plane must be an object, got {type(lp).__name__}")
+        if not (isinstance(lp["normal"], list) and all(_is_number(v) for v in lp["normal"])):
+            raise TypeError(f"light_plane.normal must be 3 finite numbers, got {lp['normal']!r:.60}")
+        if not _is_number(lp["offset"]):
+            raise TypeError(f"light_plane.offset must be a finite number, got {lp['offset']!r:.60}")
         n = np.asarray(lp["normal"], float).reshape(3)
         off = float(lp["offset"])
-    except (KeyError, TypeError, ValueError) as e:
+    except (KeyError, TypeError, ValueError, ModelError) as e:
         raise FileFormatError(f"{path}: malformed laser sensor file: {e}") from None
     if not (np.all(np.isfinite(n)) and np.linalg.norm(n) > 0 and np.isfinite(off)):
         raise FileFormatError(f"{path}: the light plane must have a finite non-zero normal and a finite offset")
     k = np.linalg.norm(n)
-    return LaserSensor(cam, n / k, off / k, dict(d.get("camera_std", {})),
-                       {"normal": np.asarray(lp.get("normal_std", [0, 0, 0]), float),
+    cstd = d.get("camera_std", {})
+    if not isinstance(cstd, dict) or not all(_is_number(v) or v is None for v in cstd.values()):
+        raise FileFormatError(f"{path}: \"camera_std\" must be an object of numbers (parameter -> std), "
+                              f"got {cstd!r:.60}")
+    nstd = lp.get("normal_std", [0, 0, 0])
+    if not (isinstance(nstd, list) and len(nstd) == 3 and all(_is_number(v) for v in nstd)):
+        raise FileFormatError(f"{path}: light_plane.normal_std must be a list of 3 numbers, got {nstd!r:.60}")
+    for key in ("normal_std_deg", "offset_std"):
+        if key in lp and not _is_number(lp[key]):
+            raise FileFormatError(f"{path}: light_plane.{key} must be a number, got {lp[key]!r:.60}")
+    return LaserSensor(cam, n / k, off / k, dict(cstd),
+                       {"normal": np.asarray(nstd, float),
                         "normal_deg": float(lp.get("normal_std_deg", 0.0)),
-                        "offset": float(lp.get("offset_std", 0.0)), "method": lp.get("method", "?")},
-                       d.get("method", "?"))
+                        "offset": float(lp.get("offset_std", 0.0)), "method": str(lp.get("method", "?"))},
+                       str(d.get("method", "?")))
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)

@@ -109,14 +109,26 @@ def read_rig(path) -> list[PosedCamera]:
     if doc.get("schema") != SCHEMA:
         raise FileFormatError(f"{path}: not a {SCHEMA} file (schema {doc.get('schema')!r})")
     out = []
-    try:
-        for c in doc["cameras"]:
-            pose = _read_pose(path, c, f"camera {c.get('name')!r}", (("R_cam_world", "t_cam_world"),))
-            out.append(PosedCamera(CameraModel.from_dict(c["camera"]), pose, str(c["name"])))
-    except (KeyError, TypeError, ValueError, ModelError, SightlineError) as exc:
-        if isinstance(exc, FileFormatError):
-            raise
-        raise FileFormatError(f"{path}: malformed rig file ({exc})") from None
+    cams = doc.get("cameras")
+    if not isinstance(cams, list) or not cams:
+        raise FileFormatError(f"{path}: \"cameras\" must be a non-empty list of cameras, got {cams!r:.60}")
+    seen = set()
+    for i, c in enumerate(cams):
+        if not isinstance(c, dict):
+            raise FileFormatError(f"{path}: cameras[{i}] must be an object, got {type(c).__name__}")
+        name = c.get("name")
+        if not isinstance(name, str) or not name:
+            raise FileFormatError(f"{path}: cameras[{i}].name must be a non-empty string, got {name!r}")
+        if name in seen:
+            raise FileFormatError(f"{path}: camera name {name!r} appears twice; names must be unique")
+        seen.add(name)
+        try:
+            pose = _read_pose(path, c, f"camera {name!r}", (("R_cam_world", "t_cam_world"),))
+            out.append(PosedCamera(CameraModel.from_dict(c["camera"]), pose, name))
+        except (KeyError, TypeError, ValueError, ModelError, SightlineError) as exc:
+            if isinstance(exc, FileFormatError):
+                raise
+            raise FileFormatError(f"{path}: camera {name!r}: malformed entry ({exc})") from None
     return out
 
 

@@ -105,26 +105,59 @@ class LinesFile:
     image_size: tuple | None
 
 
-def _vec(x, n, where, path):
+def _is_numbers(x) -> bool:
+    if isinstance(x, (list, tuple)):
+        return all(_is_numbers(v) for v in x)
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
+
+
+def _array(x, shape, where, path, what):
+    """``x`` as a finite float array of ``shape`` (-1: any length >= 1); FileFormatError naming ``where`` otherwise."""
+    if not isinstance(x, (list, tuple)) or not _is_numbers(x):
+        raise FileFormatError(f"{path}: {where} must be {what}, got {x!r:.80}")
     try:
-        a = np.asarray(x, float).reshape(-1)
-    except (TypeError, ValueError):
-        raise FileFormatError(f"{path}: {where} must be {n} numbers, got {x!r}") from None
-    if a.shape != (n,) or not np.all(np.isfinite(a)):
-        raise FileFormatError(f"{path}: {where} must be {n} finite numbers, got {x!r}")
+        a = np.asarray(x, float).reshape(shape)
+    except ValueError:
+        raise FileFormatError(f"{path}: {where} must be {what}, got {x!r:.80}") from None
+    if a.size == 0 or not np.all(np.isfinite(a)):
+        raise FileFormatError(f"{path}: {where} must be {what} (finite), got {x!r:.80}")
     return a
 
 
+def _vec(x, n, where, path):
+    return _array(x, (n,), where, path, f"{n} numbers")
+
+
 def read_lines_file(path) -> LinesFile:
-    """Read a ``sightline.lines/1`` file (see the module docstring)."""
+    """Read a ``sightline.lines/1`` file (see the module docstring).
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+
+    Returns
+    -------
+    LinesFile
+
+    Raises
+    ------
+    FileFormatError
+        Not a lines file, or an entry of the wrong type or shape (the message names the key).
+    """
     d = load_json(path, "lines file")
     if d.get("schema") != LINES_SCHEMA:
         raise FileFormatError(f"{path}: not a lines file (schema {d.get('schema')!r}, expected {LINES_SCHEMA!r})")
     fams = []
-    for i, fam in enumerate(d.get("families") or []):
+    families = d.get("families") or []
+    if not isinstance(families, list):
+        raise FileFormatError(f"{path}: families must be a list, got {type(families).__name__}")
+    for i, fam in enumerate(families):
         where = f"families[{i}]"
         if not isinstance(fam, dict) or "direction" not in fam or "lines" not in fam:
             raise FileFormatError(f"{path}: {where} needs 'direction' and 'lines'")
+        if not isinstance(fam["lines"], list):
+            raise FileFormatError(f"{path}: {where}.lines must be a list of lines, got {fam['lines']!r:.60}")
         G = _vec(fam["direction"], 3, f"{where}.direction", path)
         if not np.linalg.norm(G) > 0:
             raise FileFormatError(f"{path}: {where}.direction is zero")
@@ -138,11 +171,11 @@ def read_lines_file(path) -> LinesFile:
                     l = normalize_line(_vec(ln["line"], 3, f"{w}.line", path))
                     m = None
                 elif "segment" in ln:
-                    s = np.asarray(ln["segment"], float).reshape(2, 2)
+                    s = _array(ln["segment"], (2, 2), f"{w}.segment", path, "two points [[u, v], [u, v]]")
                     l = line_through(s[0], s[1])
                     m = s.mean(0)
                 elif "points" in ln:
-                    p = np.asarray(ln["points"], float).reshape(-1, 2)
+                    p = _array(ln["points"], (-1, 2), f"{w}.points", path, "a list of points [u, v]")
                     l = fit_line(p)
                     m = p.mean(0)
                 else:
@@ -151,23 +184,35 @@ def read_lines_file(path) -> LinesFile:
                 if isinstance(exc, FileFormatError):
                     raise
                 raise FileFormatError(f"{path}: {w}: {exc}") from None
+            if not np.all(np.isfinite(l)):
+                raise FileFormatError(f"{path}: {w} does not define a line (coincident points?)")
             lines.append(l)
             names.append(str(ln.get("name", f"{fam.get('name', i)}{j}")))
             mids.append(m)
-            world.append(None if "world" not in ln else np.asarray(ln["world"], float).reshape(2, 3))
+            world.append(None if "world" not in ln else
+                         _array(ln["world"], (2, 3), f"{w}.world", path, "two points [[X, Y, Z], [X, Y, Z]]"))
         have_mid = all(m is not None for m in mids)
         fams.append(LinesFamilyData(str(fam.get("name", f"family{i}")), G, np.array(lines).reshape(-1, 3),
                                     tuple(names), np.array(mids) if have_mid and mids else None,
                                     tuple(world) if any(w is not None for w in world) else None))
     pts = d.get("points") or []
-    try:
-        Pw = np.array([p["world"] for p in pts], float).reshape(-1, 3)
-        px = np.array([p["pixel"] for p in pts], float).reshape(-1, 2)
-    except (KeyError, TypeError, ValueError):
-        raise FileFormatError(f"{path}: every entry of 'points' needs 'world' [X, Y, Z] and 'pixel' [u, v]") from None
+    if not isinstance(pts, list) or not all(isinstance(p, dict) and "world" in p and "pixel" in p for p in pts):
+        raise FileFormatError(f"{path}: every entry of 'points' needs 'world' [X, Y, Z] and 'pixel' [u, v]")
+    Pw = np.array([_vec(p["world"], 3, f"points[{k}].world", path) for k, p in enumerate(pts)]).reshape(-1, 3)
+    px = np.array([_vec(p["pixel"], 2, f"points[{k}].pixel", path) for k, p in enumerate(pts)]).reshape(-1, 2)
     center = tuple(_vec(d["center"], 2, "center", path)) if d.get("center") is not None else None
-    aspect = float(d["aspect"]) if d.get("aspect") is not None else None
-    size = tuple(int(x) for x in d["image_size"]) if d.get("image_size") else None
+    aspect = d.get("aspect")
+    if aspect is not None:
+        if not _is_numbers(aspect) or isinstance(aspect, (list, tuple)) or not 0 < float(aspect) < np.inf:
+            raise FileFormatError(f"{path}: aspect must be a finite number > 0 (fx/fy), got {aspect!r:.60}")
+        aspect = float(aspect)
+    size = d.get("image_size")
+    if size is not None:
+        ok = (isinstance(size, list) and len(size) == 2 and _is_numbers(size)
+              and all(float(v).is_integer() and 1 <= v <= 1e6 for v in size))
+        if not ok:
+            raise FileFormatError(f"{path}: image_size must be [width, height], two integers >= 1, got {size!r:.60}")
+        size = tuple(int(v) for v in size)
     return LinesFile(tuple(fams), Pw, px, tuple(str(p.get("name", f"p{k}")) for k, p in enumerate(pts)),
                      center, aspect, size)
 
