@@ -13,6 +13,20 @@ import click
 from sightline.cli._helpers import Number, parse_list, progress, warn
 
 
+def _read_or_warn(read, path, failed):
+    """The image at ``path``, or None after a warning (one bad image among good ones does not abort)."""
+    from pathlib import Path
+
+    from sightline.errors import ImageReadError
+
+    try:
+        return read(path)
+    except ImageReadError as e:
+        failed.append((Path(path).name, str(e)))
+        warn(f"{e}; skipped")
+        return None
+
+
 @click.command("calibrate-laser")
 @click.argument("target_images", nargs=-1, required=True)
 @click.option("--target", "target_spec", required=True, help="Target spec, e.g. concentric:25,50,75,100:width=2.")
@@ -49,7 +63,9 @@ def calibrate_laser(target_images, target_spec, stripe_images, method, no_refine
     cb, stop = progress(len(target_images) + len(stripes), "detect")
     try:
         for i, path in enumerate(target_images):
-            img = read_gray(path)
+            img = _read_or_warn(read_gray, path, failed)
+            if img is None:
+                continue
             size = (img.shape[1], img.shape[0])
             try:
                 tviews.append(detect_concentric(img, target, sigma=sigma).view(Path(path).name))
@@ -60,7 +76,9 @@ def calibrate_laser(target_images, target_spec, stripe_images, method, no_refine
                 cb(i + 1, None, Path(path).name)
         sviews = []
         for j, path in enumerate(stripes):
-            img = read_gray(path)
+            img = _read_or_warn(read_gray, path, failed)
+            if img is None:
+                continue
             try:
                 sviews.append(detect_stripe_view(img, target, Path(path).name, sigma=sigma))
             except SightlineError as e:
@@ -137,8 +155,11 @@ def measure_laser(sensor_file, images, output, marks, as_json):
     sensor = read_laser_sensor(sensor_file)
     allX, per = [], []
     for path in images:
-        img = read_gray(path)
         name = Path(path).name
+        img = _read_or_warn(read_gray, path, [])
+        if img is None:
+            per.append({"name": name, "points": 0, "error": "unreadable or corrupt image"})
+            continue
         try:
             px, X = profile(sensor, img)
         except SightlineError as e:

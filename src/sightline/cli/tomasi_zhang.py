@@ -57,7 +57,7 @@ def center(images, angles, near_distance, far_distance, camera_path, focal_px, n
         try:
             imgs.append(read_gray(p))
         except ImageReadError as exc:
-            warn(f"{p}: {exc}; skipped")
+            warn(f"{exc}; skipped")                  # the message names the file already
             continue
         kept_paths.append(p)
         kept_ang.append(a)

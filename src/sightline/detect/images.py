@@ -25,17 +25,34 @@ REASON_NOT_FOUND = "target not found"
 
 @contextlib.contextmanager
 def _quiet_opencv():
-    """Silence OpenCV's own log lines (imread warnings on corrupt files) for the block."""
+    """Silence OpenCV's own log lines and the image libraries' stderr (``libpng error: ...``) for the block.
+
+    The codecs write to file descriptor 2 directly, so it is pointed at ``/dev/null`` for the
+    block; sightline reports the failure in its own one line.
+    """
     log = getattr(getattr(cv2, "utils", None), "logging", None)
-    if log is None:
-        yield
-        return
-    old = log.getLogLevel()
-    log.setLogLevel(log.LOG_LEVEL_SILENT)
+    old = log.getLogLevel() if log is not None else None
+    if log is not None:
+        log.setLogLevel(log.LOG_LEVEL_SILENT)
+    saved = None
+    try:
+        import sys
+
+        sys.stderr.flush()
+        saved = os.dup(2)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 2)
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        saved = None
     try:
         yield
     finally:
-        log.setLogLevel(old)
+        if saved is not None:
+            os.dup2(saved, 2)
+            os.close(saved)
+        if log is not None:
+            log.setLogLevel(old)
 
 
 def read_gray(path) -> np.ndarray:

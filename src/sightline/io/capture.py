@@ -23,6 +23,9 @@ reports missing files and unreadable images (:class:`sightline.errors.ImageReadE
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -81,10 +84,37 @@ def read_manifest(path) -> dict:
     return d
 
 
+@contextlib.contextmanager
+def _quiet_codecs():
+    """File descriptor 2 pointed at /dev/null for the block (the image codecs print to it directly)."""
+    saved = None
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 2)
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        saved = None
+    try:
+        yield
+    finally:
+        if saved is not None:
+            os.dup2(saved, 2)
+            os.close(saved)
+
+
 def _read_image(path: Path) -> np.ndarray:
     import cv2
 
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    try:
+        data = np.fromfile(path, dtype=np.uint8)
+    except OSError as exc:
+        raise ImageReadError(f"cannot read image {path} ({exc.strerror or exc})") from None
+    img = None
+    if data.size:
+        with _quiet_codecs():                       # no "libpng error:" lines of our own reads on stderr
+            img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
     if img is None:
         raise ImageReadError(f"cannot read image {path} (corrupt or unsupported format)")
     if img.ndim == 3:
