@@ -146,8 +146,32 @@ def calibrate_camera(obs: Observations, model: str = "opencv5", fix=(), free=(),
     TooFewViewsError : fewer than 3 usable views.
     DegenerateGeometryError : views that do not determine the intrinsics (all parallel, ...).
     """
+    _check_arguments(obs, model, fix, free, loss, loss_scale, initial)
     with engine.blas_threads():
         return _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver)
+
+
+def _check_arguments(obs, model, fix, free, loss, loss_scale, initial):
+    """The public edge of :func:`calibrate_camera`: sightline's named errors for bad arguments."""
+    import math
+
+    from sightline.errors import SightlineError
+
+    if not isinstance(obs, Observations):
+        raise SightlineError(f"calibrate_camera needs an Observations (sightline.io.read_observations or "
+                             f"sightline.detect.detect_images), got {type(obs).__name__}")
+    if not isinstance(model, str):
+        raise ModelError(f"model must be a model name (str), got {type(model).__name__}")
+    for what, names in (("fix", fix), ("free", free)):
+        if isinstance(names, str) or not all(isinstance(n, str) for n in (names or ())):
+            raise ModelError(f"{what} must be a list of parameter names, e.g. ['k3'], got {names!r:.60}")
+    if not isinstance(loss, str):
+        raise SightlineError(f"loss must be a name (linear, huber, cauchy, soft_l1), got {loss!r:.40}")
+    if isinstance(loss_scale, bool) or not isinstance(loss_scale, (int, float, np.integer, np.floating)) \
+            or not (math.isfinite(loss_scale) and loss_scale > 0):
+        raise SightlineError(f"loss_scale must be a finite number > 0 (px), got {loss_scale!r}")
+    if initial is not None and not isinstance(initial, CameraModel):
+        raise ModelError(f"initial must be a CameraModel, got {type(initial).__name__}")
 
 
 def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver):

@@ -140,6 +140,8 @@ def detect_images(paths: Iterable[str | os.PathLike], target: Checkerboard, refi
     TargetNotFoundError
         Images were read but the board was found in none of them.
     """
+    if isinstance(paths, (str, bytes, os.PathLike)):  # one path, not its characters
+        paths = [paths]
     if getattr(target, "kind", None) == "dots":      # circular dot grids: sightline.detect.dots
         return detect_dot_images(paths, target, progress=progress, **options)
     check_options(target, refine, options.get("window"), options.get("finder", "auto"))
@@ -161,7 +163,11 @@ def detect_each(paths, target, detect_one, progress=None,
     images of another size are rejected. ``not_found`` is the message when no image has the target
     (``{n_read}`` is filled in).
     """
-    paths = [Path(p) for p in paths]
+    if isinstance(paths, (str, bytes, os.PathLike)):  # one path, not its characters
+        paths = [paths]
+    if paths is None:
+        raise ImageReadError("no images given")
+    paths = [Path(os.fsdecode(p)) for p in paths]
     if not paths:
         raise ImageReadError("no images given")
     names = _names(paths)

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sightline.errors import ModelError, ShapeError
+from sightline.geometry.arrays import real_array
 from sightline.geometry.rotations import matrix_from_rotvec, rotate_with_jacobian
 from sightline.models import fused
 from sightline.models.registry import ModelSpec, get_spec
@@ -202,16 +203,18 @@ class CameraModel:
         pixels : (..., 2); points the projection does not see give NaN (for the pinhole: at or behind
             the camera, z ≤ 0; see each projection's ``visible``).
         """
-        P = np.asarray(points, float)
-        if P.shape[-1] != 3:
-            raise ShapeError(f"points must be (..., 3), got {P.shape}")
+        P = real_array(points, "points", last=3)
         if rvec is None and tvec is not None:
             rvec = np.zeros(3)
         has_pose = rvec is not None
         if has_pose:
-            rvec = np.asarray(rvec, float)
-            tvec = np.zeros(3) if tvec is None else np.asarray(tvec, float)
-            shape = np.broadcast_shapes(P.shape, rvec.shape, tvec.shape)
+            rvec = real_array(rvec, "rvec", last=3)
+            tvec = np.zeros(3) if tvec is None else real_array(tvec, "tvec", last=3)
+            try:
+                shape = np.broadcast_shapes(P.shape, rvec.shape, tvec.shape)
+            except ValueError:
+                raise ShapeError(f"points {P.shape}, rvec {rvec.shape} and tvec {tvec.shape} do not broadcast "
+                                 "(one pose (3,) or one per point (..., 3))") from None
             P = np.broadcast_to(P, shape)
             if jacobians:
                 q, dq_dr, R = rotate_with_jacobian(rvec, P)
@@ -276,7 +279,7 @@ class CameraModel:
             Unit rays (for wide projections also with ``z ≤ 0``); NaN where undistortion fails or the
             pixel is the image of no ray.
         """
-        uv = np.asarray(pixels, float)
+        uv = real_array(pixels, "pixels")
         if uv.shape[-1] != 2:
             raise ShapeError(f"pixels must be (..., 2), got {uv.shape}")
         pi, pp, pd, ps = self._stage_params()
