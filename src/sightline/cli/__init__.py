@@ -55,6 +55,44 @@ except KeyboardInterrupt:
 VERB_MODULES = (demo, synth, calibration, reproduce, echigo, fringe, scheimpflug, tomasi_zhang, laser, quality)
 
 
+#: the one-line summaries ``sightline --help`` lists (complete sentences that fit its column; a verb
+#: not listed here shows the first sentence of its docstring, which should then be short)
+SUMMARIES = {
+    "demo": "Calibrate a rendered chessboard set; compare.",
+    "synth": "Render synthetic images with exact ground truth.",
+    "synth checkerboard": "Render chessboard views and their truth.",
+    "synth fringe": "Render a four-camera fringe capture.",
+    "detect": "Find the target in images; write observations.",
+    "calibrate": "Calibrate a camera from images or observations.",
+    "export": "Export a camera JSON for other tools.",
+    "reproduce": "Re-run a paper's experiment beside its table.",
+    "calibrate-lines": "Echigo 1990: pose and f from a line grid.",
+    "tsai": "Tsai 1987 from Willson's point file.",
+    "patterns": "Write the projector fringe images.",
+    "scan": "Triangulate a fringe capture into a PLY cloud.",
+    "refine-rig": "Refine the rig's extrinsics over scans.",
+    "calibrate-projector": "Calibrate the projector from scanned points.",
+    "calibrate-rig": "Put calibrated cameras in one world frame.",
+    "convert-model": "Fit one camera model to another.",
+    "center": "Tomasi-Zhang: eccentricity from the stage axis.",
+    "misalignment-curves": "Tomasi & Zhang's figure 2 curves.",
+    "calibrate-laser": "Calibrate a camera + line-laser sensor.",
+    "measure-laser": "3D points of laser stripes, as a PLY cloud.",
+    "uncertainty": "Projection uncertainty over the image.",
+    "diff": "Difference of two calibrations of one camera.",
+    "next-view": "Board placements that lower the uncertainty most.",
+}
+
+
+def _summarize(command, path=""):
+    name = f"{path}{command.name}"
+    if command.short_help is None and name in SUMMARIES:
+        command.short_help = SUMMARIES[name]
+    for sub in getattr(command, "commands", {}).values():
+        _summarize(sub, f"{name} ")
+    return command
+
+
 class _State:
     debug = False
 
@@ -74,7 +112,7 @@ def cli(debug, verbose=False, quiet=False):
 
 for _module in VERB_MODULES:
     for _command in _module.COMMANDS:
-        cli.add_command(guard_command(_command))     # the output guard (sightline.cli._helpers)
+        cli.add_command(_summarize(guard_command(_command)))  # the output guard (sightline.cli._helpers)
 del _module, _command
 
 

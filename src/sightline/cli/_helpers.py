@@ -101,7 +101,7 @@ def progress(total: int, label: str):
             now = time.monotonic()
             if done >= (n or total) or now - last[0] >= 0.5:
                 last[0] = now
-                click.echo(f"{label} {done}/{n or total}" + (f" {name}" if name else ""), err=True)
+                click.echo(f"{label} {done}/{n or total}" + (f" done: {name}" if name else ""), err=True)
 
         return line, (lambda: None)
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -111,8 +111,8 @@ def progress(total: int, label: str):
     prog.start()
     task = prog.add_task("", total=total)
 
-    def cb(done, n, name=""):
-        prog.update(task, completed=done, description=str(name))
+    def cb(done, n, name=""):                       # the library's own total wins over the guess
+        prog.update(task, completed=done, total=n or total, description=f"done: {name}" if name else "")
 
     return cb, prog.stop
 
@@ -173,7 +173,7 @@ class Number(click.ParamType):
             self.fail(f"expected {self.describe()}, got {value}", param, ctx)
         return v
 
-    def get_metavar(self, param, *args):                 # click 8.1 and 8.2 signatures
+    def get_metavar(self, param, *args, **kwargs):       # click 8.1 and 8.2 signatures
         return "FLOAT"
 
 
@@ -209,7 +209,7 @@ class Integer(click.ParamType):
             self.fail(f"expected {self.describe()}, got {v}", param, ctx)
         return v
 
-    def get_metavar(self, param, *args):
+    def get_metavar(self, param, *args, **kwargs):
         return "INTEGER"
 
 
@@ -251,7 +251,7 @@ class Numbers(click.ParamType):
             self.fail(f"expected {expect}, got {value!r}", param, ctx)
         return vals
 
-    def get_metavar(self, param, *args):
+    def get_metavar(self, param, *args, **kwargs):
         return self.what
 
 
@@ -282,8 +282,27 @@ class Size(click.ParamType):
             self.fail(f"expected {expect}, got {value!r}", param, ctx)
         return w, h
 
-    def get_metavar(self, param, *args):
+    def get_metavar(self, param, *args, **kwargs):
         return "WxH"
+
+
+class RegistryHelpOption(click.Option):
+    """An option whose help ends with the registered camera models, read from the registry at help time.
+
+    ``sightline --help`` and the verbs stay free of numpy: the registry is imported only when the
+    help is shown. ``help`` may hold ``{models}``, replaced by the comma-separated names.
+    """
+
+    def get_help_record(self, ctx):
+        """The help line with ``{models}`` filled in from :data:`sightline.models.MODELS`."""
+        from sightline.models import MODELS
+
+        saved = self.help
+        try:
+            self.help = (saved or "").replace("{models}", ", ".join(MODELS))
+            return super().get_help_record(ctx)
+        finally:
+            self.help = saved
 
 
 # ---------------------------------------------------------------------------------------- the output guard

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import click
 
-from sightline.cli._helpers import Number, make_output_dir, parse_list, progress, warn, write_calibration
+from sightline.cli._helpers import Number, RegistryHelpOption, make_output_dir, parse_list, progress, warn, write_calibration
 
 
 def _detect(images, target, refine):
@@ -52,8 +52,8 @@ def detect(images, target_spec, output, refine, as_json):
 @click.command()
 @click.argument("inputs", nargs=-1, required=True)
 @click.option("--target", "target_spec", default=None, help="Target spec (not needed with an observations file).")
-@click.option("--model", "model_name", default="opencv5", show_default=True,
-              help="Camera model: pinhole, radial1, radial2, radtan4, opencv5, opencv8.")
+@click.option("--model", "model_name", default="opencv5", show_default=True, cls=RegistryHelpOption,
+              help="Camera model: {models}.")
 @click.option("--fix", "fix", default="", help="Comma-separated parameters to hold fixed, e.g. k3 or k3,p1,p2.")
 @click.option("--free", "free", default="", help="Model defaults to release, e.g. skew.")
 @click.option("--loss", type=click.Choice(["linear", "huber", "cauchy", "soft_l1"]), default="linear", show_default=True)

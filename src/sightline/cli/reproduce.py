@@ -11,7 +11,8 @@ from sightline.cli._helpers import SEED, progress
 @click.argument("experiment")
 @click.option("--trials", type=click.IntRange(1, 100000), default=100, show_default=True)
 @click.option("--seed", type=SEED, default=0, show_default=True)
-@click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="Also write the result here.")
+@click.option("--json", "json_out", type=click.Path(dir_okay=False, allow_dash=True), default=None,
+              help="Also write the result as JSON to this file ('-': print it on stdout instead of the table).")
 def reproduce_cmd(experiment, trials, seed, json_out):
     """Re-run a paper's experiment and print its table beside the paper's figures.
 
@@ -21,12 +22,18 @@ def reproduce_cmd(experiment, trials, seed, json_out):
     from sightline.experiments import get_experiment
 
     run, mod = get_experiment(experiment)
-    cb, stop = progress(trials * 3, f"reproduce {experiment}")
+    cb, stop = progress(trials * 3, f"reproduce {experiment}")   # a first guess: each experiment sends its total
     try:
         result = run(trials=trials, seed=seed, progress=cb)
     finally:
         stop()
     d = result.to_dict()
+    if json_out == "-":                             # the stdout form, like the other verbs' --json
+        from sightline.io.atomic import json_text, provenance
+
+        d["provenance"] = provenance()
+        click.echo(json_text(d), nl=False)
+        return
     if hasattr(mod, "format_table"):
         click.echo(mod.format_table(result))
     choices = d.get("setup", {}).get("choices", {})
