@@ -239,7 +239,7 @@ def test_cli_scan_refine_calibrate(tmp_path):
     assert main(["synth", "fringe", "--out", str(out), "--camera-size", "200x160", "--projector", "400x256",
                  "--scene", "step"]) == 0
     ply = tmp_path / "cloud.ply"
-    assert main(["scan", str(out / "rig.json"), str(out / "capture"), "-o", str(ply)]) == 0
+    assert main(["scan", str(out / "rig.json"), str(out / "capture"), "-o", str(ply), "--ascii"]) == 0
     lines = ply.read_text().splitlines()
     end = lines.index("end_header")
     assert "property double residual" in lines and "property int n_cameras" in lines

@@ -474,7 +474,7 @@ def test_colmap_file(tmp_path):
 def test_ply_round_trip(tmp_path):
     rng = np.random.default_rng(2)
     pts = rng.normal(0, 100, (20, 3))
-    p = write_ply(tmp_path / "cloud.ply", pts, comment="scan 1")
+    p = write_ply(tmp_path / "cloud.ply", pts, comment="scan 1", binary=False)
     text = p.read_text()
     assert text.startswith("ply\nformat ascii 1.0\ncomment sightline")
     assert "comment scan 1\nelement vertex 20\nproperty double x\n" in text
@@ -511,7 +511,7 @@ def test_ply_errors(tmp_path):
     with pytest.raises(FileFormatError, match="not found"):
         read_ply(tmp_path / "none.ply")
     (tmp_path / "b.ply").write_text("ply\nformat binary_little_endian 1.0\nend_header\n")
-    with pytest.raises(FileFormatError, match="only ASCII"):
+    with pytest.raises(FileFormatError, match="lacks a vertex element"):
         read_ply(tmp_path / "b.ply")
 
 

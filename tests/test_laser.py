@@ -165,7 +165,7 @@ def test_cli_calibrate_and_measure(tmp_path, capsys):
     assert rc == 0
     m = json.loads(capsys.readouterr().out)
     assert m["points"] > 100 and abs(m["images"][0]["mark_distance_mm"] - 100) < 0.15
-    assert (tmp_path / "p.ply").read_text().startswith("ply")
+    assert (tmp_path / "p.ply").read_bytes().startswith(b"ply\nformat binary_little_endian 1.0\n")
     # bad input: one line, exit 2
     rc = main(["calibrate-laser", tp[0], "--target", "checkerboard:9x6:30", "--stripe-images", sp[0], "-o",
                str(out)])

@@ -101,8 +101,9 @@ def patterns_cmd(size, phase_steps, period, directions, gamma_levels, bits, out_
 @click.option("--min-modulation", type=Number(0, 1), default=0.03, show_default=True,
               help="Mask pixels with fringe modulation below this fraction of full scale.")
 @click.option("--json", "as_json", is_flag=True)
+@click.option("--ascii", "ascii_ply", is_flag=True, help="Write an ASCII PLY (default: binary little-endian).")
 def scan_cmd(rig, capture_dir, output, patterns_path, cell, min_cameras, max_residual, with_projector,
-             min_modulation, as_json):
+             min_modulation, as_json, ascii_ply=False):
     """Decode a capture set and triangulate it into a PLY cloud (residual, n_cameras per vertex)."""
     import json
 
@@ -118,7 +119,8 @@ def scan_cmd(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
     cloud, corr = scan_cloud(decs, cams, (ps.width, ps.height), cell=cell, min_cameras=min_cameras,
                              projector=proj if with_projector else None, max_residual=max_residual)
     write_ply(output, cloud.points, properties={"residual": cloud.residual, "n_cameras": cloud.n_cameras},
-              comment="fringe scan: residual = mean point-to-ray distance (mm); n_cameras = camera rays")
+              comment="fringe scan: residual = mean point-to-ray distance (mm); n_cameras = camera rays",
+              binary=not ascii_ply)
     summary = {"points": len(cloud), "mean_residual_um": 1000 * cloud.mean_residual,
                "std_residual_um": 1000 * float(np.std(cloud.residual)) if len(cloud) else None,
                "cameras_per_point": {str(k): int(v) for k, v in

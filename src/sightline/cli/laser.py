@@ -140,7 +140,8 @@ def calibrate_laser(target_images, target_spec, stripe_images, method, no_refine
 @click.option("--marks", is_flag=True, help="Also measure the distance between the first and the last dark "
                                             "mark on the stripe of each image.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
-def measure_laser(sensor_file, images, output, marks, as_json):
+@click.option("--ascii", "ascii_ply", is_flag=True, help="Write an ASCII PLY (default: binary little-endian).")
+def measure_laser(sensor_file, images, output, marks, as_json, ascii_ply=False):
     """3D stripe points (ray ∩ light plane) of laser images, as a PLY point cloud."""
     from pathlib import Path
 
@@ -179,7 +180,7 @@ def measure_laser(sensor_file, images, output, marks, as_json):
     if not allX:
         raise TargetNotFoundError("no laser stripe found in any image")
     X = np.concatenate(allX)
-    write_ply(output, X, comment=f"sightline measure-laser {Path(sensor_file).name}")
+    write_ply(output, X, comment=f"sightline measure-laser {Path(sensor_file).name}", binary=not ascii_ply)
     result = {"output": str(output), "points": int(len(X)), "images": per}
     if as_json:
         click.echo(json.dumps(result, indent=2))

@@ -4,7 +4,7 @@
 * :func:`write_observations` / :func:`read_observations` — ``sightline.observations/1`` JSON;
 * :func:`export_camera` — OpenCV FileStorage YAML, ROS camera_info YAML, COLMAP ``cameras.txt``
   (:data:`EXPORT_FORMATS`); :func:`import_opencv_yaml` reads OpenCV files back;
-* :func:`write_ply` / :func:`read_ply` — ASCII PLY point clouds.
+* :func:`write_ply` / :func:`read_ply` — PLY point clouds (binary little-endian or ASCII; reads both).
 
 Every writer is atomic (temporary file in the same folder + rename, see :mod:`sightline.io.atomic`)
 and records provenance. Readers raise :class:`sightline.errors.FileFormatError` with the file
