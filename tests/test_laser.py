@@ -151,19 +151,25 @@ def test_cli_calibrate_and_measure(tmp_path, capsys):
     for p, im in zip(tp + sp, list(timgs) + list(simgs)):
         cv2.imwrite(p, im)
     out = tmp_path / "sensor.json"
-    rc = main(["calibrate-laser", *tp, "--target", "concentric:20,40,60:width=1.5", "--sigma", "1.5",
-               "--stripe-images", ",".join(sp), "-o", str(out), "--json"])
+    bad = tmp_path / "corrupt.png"                  # one corrupt image among good ones: warned, skipped (issue 15)
+    bad.write_bytes(b"\x89PNG\r\n\x1a\n" + b"x" * 40)
+    rc = main(["calibrate-laser", *tp, str(bad), "--target", "concentric:20,40,60:width=1.5", "--sigma", "1.5",
+               "--stripe-images", ",".join(sp + [str(bad)]), "-o", str(out), "--json"])
     assert rc == 0
-    res = json.loads(capsys.readouterr().out)
+    cap = capsys.readouterr()
+    assert cap.err.count("corrupt.png") == 2 and "skipped" in cap.err
+    res = json.loads(cap.out)
     assert res["camera"]["method"] == "vanishing" and "linear" in res["camera"]
     sensor = read_laser_sensor(out)
     assert np.degrees(np.arccos(abs(sensor.normal @ NORMAL))) < 0.1
     face, _ = gauge_bar(NORMAL, OFFSET, [0, 0, 420.0], 100.0)
     g = tmp_path / "gauge.png"
     cv2.imwrite(str(g), render_scene_stripe(CAM, [face], NORMAL, OFFSET, sheet_sigma=0.25, seed=9, **RENDER))
-    rc = main(["measure-laser", str(out), str(g), "-o", str(tmp_path / "p.ply"), "--marks", "--json"])
+    rc = main(["measure-laser", str(out), str(g), str(bad), "-o", str(tmp_path / "p.ply"), "--marks", "--json"])
     assert rc == 0
-    m = json.loads(capsys.readouterr().out)
+    cap = capsys.readouterr()
+    assert "corrupt.png" in cap.err
+    m = json.loads(cap.out)
     assert m["points"] > 100 and abs(m["images"][0]["mark_distance_mm"] - 100) < 0.15
     assert (tmp_path / "p.ply").read_bytes().startswith(b"ply\nformat binary_little_endian 1.0\n")
     # bad input: one line, exit 2

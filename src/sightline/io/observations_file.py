@@ -73,3 +73,6 @@ def read_observations(path) -> Observations:
         return Observations.from_dict(d)
     except SightlineError as exc:
         raise FileFormatError(f"{path}: {exc}") from None
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError, OverflowError) as exc:
+        # a value of the wrong type or size deep in the file (found by tests/test_hygiene.py)
+        raise FileFormatError(f"{path}: malformed observations file ({type(exc).__name__}: {exc})") from None
