@@ -30,6 +30,11 @@ def synth_checkerboard(out_dir, views, seed, noise, blur, target_spec, model_pat
     from sightline.targets import parse_target
 
     target = parse_target(target_spec)
+    if not hasattr(target, "extent"):               # e.g. a 3D line grid: not a planar board to render
+        from sightline.errors import TargetSpecError
+
+        raise TargetSpecError(f"--target: synth checkerboard renders planar boards (checkerboard, dots, "
+                              f"concentric), got {target_spec!r}")
     model = read_camera(model_path).model if model_path else default_camera()
     cb, stop = progress(views, "render")
     try:
