@@ -534,3 +534,40 @@ def test_public_api_named_errors(good):
     except SightlineError as exc:
         assert "missing.png" in str(exc) and "1 images" in str(exc) or "no images" not in str(exc)
     assert res is None
+
+
+# ---------------------------------------------------------------------------------------- malformed files, per verb
+VERB_FILES = [   # (the file mutated, argv with FILE and OUT in place)
+    ("cam.json", ["export", "FILE", "--format", "opencv-yaml", "-o", "OUT"]),
+    ("cam.json", ["synth", "checkerboard", "--model", "FILE", "--views", "1", "--supersample", "1", "--out", "OUT"]),
+    ("sensor.json", ["measure-laser", "FILE", "missing.png", "-o", "OUT"]),
+    ("rig.json", ["scan", "FILE", "missing-capture", "-o", "OUT"]),
+    ("lines.json", ["calibrate-lines", "FILE", "--no-refine", "-o", "OUT"]),
+    ("obs.json", ["calibrate", "FILE", "--model", "radial2", "-o", "OUT"]),
+    ("patterns.json", ["scan", "RIG", "missing-capture", "--patterns", "FILE", "-o", "OUT"]),
+]
+
+
+@pytest.mark.parametrize("kind,argv", VERB_FILES, ids=[f"{a[0]}-{k}" for k, a in VERB_FILES])
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                 HealthCheck.too_slow])
+@given(data=st.data())
+def test_verbs_on_malformed_files_keep_the_contract(good, tmp_path, kind, argv, data):
+    """Exit 0, or exit 2 with one ``error:`` line and no output; never exit 1 or a traceback; the input intact."""
+    bad = data.draw(mutated(json.loads((good / kind).read_text())))
+    f = tmp_path / f"in-{kind}"
+    f.write_text(json.dumps(bad))
+    out = tmp_path / "out"
+    if out.is_dir():
+        import shutil
+
+        shutil.rmtree(out)
+    elif out.exists():
+        out.unlink()
+    before = digest([f])
+    sub = {"FILE": str(f), "OUT": str(out), "RIG": str(good / "rig.json")}
+    rc, _, err = invoke([sub.get(a, a) for a in argv])
+    assert digest([f]) == before
+    if rc != 0:
+        assert_bad_input(rc, err)
+        assert not out.exists() or (out.is_dir() and not any(p.is_file() for p in out.rglob("*"))), err

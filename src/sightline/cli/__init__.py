@@ -20,8 +20,18 @@ The package:
   (``center``, ``misalignment-curves``), :mod:`~sightline.cli.laser` (``calibrate-laser``,
   ``measure-laser``), :mod:`~sightline.cli.quality` (``uncertainty``, ``diff``, ``next-view``).
 
+Every verb is registered through :func:`sightline.cli._helpers.guard_command` (the output guard:
+an output parameter named in :data:`sightline.cli._helpers.OUTPUT_PARAMS` -- ``output``,
+``out_dir``, ``report_dir``, ``json_out``, ``plot_path``, ``out_png`` -- that resolves to an input
+is refused, and no write may replace an input while the verb runs) and gets its one-line summary
+from :data:`SUMMARIES`. Numeric options use the types of :mod:`sightline.cli._helpers`
+(:class:`~sightline.cli._helpers.Number`, ``Integer``, ``SEED``, ``Numbers``, ``Size``), whose
+refusals print ``error: --option: expected ..., got ...``. ``-v`` / ``-q`` on the group set the
+verbosity of warnings, progress and the ``logging`` messages.
+
 A new verb: a click command in the module of its group (or a new module added to
-:data:`VERB_MODULES`), listed in that module's ``COMMANDS``. Verb modules import only click, the
+:data:`VERB_MODULES`), listed in that module's ``COMMANDS``; name its output parameters from
+``OUTPUT_PARAMS`` (or add the name there) and give it a line in :data:`SUMMARIES`. Verb modules import only click, the
 standard library and :mod:`sightline.cli._helpers` at module level, and the library inside the
 command functions, so ``sightline --help`` and ``--version`` load neither numpy nor scipy
 (tests/test_architecture.py checks it; the start-up time is in docs/benchmarks.md).
