@@ -571,3 +571,20 @@ def test_verbs_on_malformed_files_keep_the_contract(good, tmp_path, kind, argv, 
     if rc != 0:
         assert_bad_input(rc, err)
         assert not out.exists() or (out.is_dir() and not any(p.is_file() for p in out.rglob("*"))), err
+
+
+def test_quiet_verbose_and_progress_lines_off_a_terminal(tmp_path):
+    imgs = [tmp_path / "a.png", tmp_path / "b.png"]
+    argv = ["detect", *imgs, "--target", "checkerboard:9x6:30", "-o", tmp_path / "o.json"]
+    try:
+        rc, _, err = invoke(argv)
+        assert rc == 2 and "detect 2/2 done: b.png" in err               # a line per step, not a bar
+        rc, _, err = invoke(["-q", *argv])
+        assert rc == 2 and [l for l in err.splitlines() if l] == [err.strip()] and err.startswith("error:")
+        rc, _, err = invoke(["-v", *argv])
+        assert rc == 2 and "input path(s) protected" in err
+    finally:
+        invoke(["detect", "--help"])                         # back to the default verbosity
+        from sightline.cli._helpers import set_verbosity
+
+        set_verbosity(0)

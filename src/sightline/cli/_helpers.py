@@ -29,6 +29,16 @@ class _Verbosity:
     level = 0                           # -1 quiet, 0 normal, 1 verbose
 
 
+class _EchoHandler(logging.Handler):
+    """Log records as lines on the stderr of the moment (``click.echo``), like the warnings."""
+
+    def emit(self, record):
+        try:
+            click.echo(self.format(record), err=True)
+        except Exception:                           # a logging failure never stops a verb
+            self.handleError(record)
+
+
 def set_verbosity(level: int):
     """Set the verbosity of the messages (``sightline -v`` / ``--quiet``).
 
@@ -38,7 +48,9 @@ def set_verbosity(level: int):
         -1: errors only (no warnings, no progress); 0: warnings and progress; 1: also :func:`info`.
     """
     _Verbosity.level = level
-    logging.basicConfig(format="%(message)s", stream=sys.stderr)
+    if not any(isinstance(h, _EchoHandler) for h in log.handlers):
+        log.addHandler(_EchoHandler())
+        log.propagate = False
     log.setLevel(logging.INFO if level > 0 else logging.WARNING if level == 0 else logging.ERROR)
 
 
@@ -387,6 +399,8 @@ def guard_command(command: click.Command) -> click.Command:
         with protect_inputs(inputs):
             for label, value in outputs:
                 check_output(value, label)
+            info(f"{command.name}: {len(inputs)} input path(s) protected; output(s): "
+                 + (", ".join(f"{label} {value}" for label, value in outputs) or "none"))
             return callback(*args, **kwargs)
 
     guarded._guarded = True
