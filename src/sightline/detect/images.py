@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
+import threading
 from collections import Counter
 from pathlib import Path
 from typing import Callable, Iterable
@@ -23,6 +25,35 @@ REASON_UNREADABLE = "unreadable or corrupt image"
 REASON_NOT_FOUND = "target not found"
 
 
+_STDERR = {"lock": threading.Lock(), "depth": 0, "saved": None}
+
+
+def _stderr_off():
+    """Point file descriptor 2 at /dev/null (nested and thread-safe: the first in saves, the last out restores)."""
+    with _STDERR["lock"]:
+        _STDERR["depth"] += 1
+        if _STDERR["depth"] > 1:
+            return
+        try:
+            sys.stderr.flush()
+            saved = os.dup(2)
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, 2)
+            os.close(devnull)
+            _STDERR["saved"] = saved
+        except (OSError, ValueError, AttributeError):
+            _STDERR["saved"] = None
+
+
+def _stderr_on():
+    with _STDERR["lock"]:
+        _STDERR["depth"] -= 1
+        if _STDERR["depth"] == 0 and _STDERR["saved"] is not None:
+            os.dup2(_STDERR["saved"], 2)
+            os.close(_STDERR["saved"])
+            _STDERR["saved"] = None
+
+
 @contextlib.contextmanager
 def _quiet_opencv():
     """Silence OpenCV's own log lines and the image libraries' stderr (``libpng error: ...``) for the block.
@@ -34,23 +65,11 @@ def _quiet_opencv():
     old = log.getLogLevel() if log is not None else None
     if log is not None:
         log.setLogLevel(log.LOG_LEVEL_SILENT)
-    saved = None
-    try:
-        import sys
-
-        sys.stderr.flush()
-        saved = os.dup(2)
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, 2)
-        os.close(devnull)
-    except (OSError, ValueError, AttributeError):
-        saved = None
+    _stderr_off()
     try:
         yield
     finally:
-        if saved is not None:
-            os.dup2(saved, 2)
-            os.close(saved)
+        _stderr_on()
         if log is not None:
             log.setLogLevel(old)
 

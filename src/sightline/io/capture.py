@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -84,24 +85,43 @@ def read_manifest(path) -> dict:
     return d
 
 
+_STDERR = {"lock": threading.Lock(), "depth": 0, "saved": None}
+
+
+def _stderr_off():
+    """Point file descriptor 2 at /dev/null (nested and thread-safe: the first in saves, the last out restores)."""
+    with _STDERR["lock"]:
+        _STDERR["depth"] += 1
+        if _STDERR["depth"] > 1:
+            return
+        try:
+            sys.stderr.flush()
+            saved = os.dup(2)
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, 2)
+            os.close(devnull)
+            _STDERR["saved"] = saved
+        except (OSError, ValueError, AttributeError):
+            _STDERR["saved"] = None
+
+
+def _stderr_on():
+    with _STDERR["lock"]:
+        _STDERR["depth"] -= 1
+        if _STDERR["depth"] == 0 and _STDERR["saved"] is not None:
+            os.dup2(_STDERR["saved"], 2)
+            os.close(_STDERR["saved"])
+            _STDERR["saved"] = None
+
+
 @contextlib.contextmanager
 def _quiet_codecs():
     """File descriptor 2 pointed at /dev/null for the block (the image codecs print to it directly)."""
-    saved = None
-    try:
-        sys.stderr.flush()
-        saved = os.dup(2)
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, 2)
-        os.close(devnull)
-    except (OSError, ValueError, AttributeError):
-        saved = None
+    _stderr_off()
     try:
         yield
     finally:
-        if saved is not None:
-            os.dup2(saved, 2)
-            os.close(saved)
+        _stderr_on()
 
 
 def _read_image(path: Path) -> np.ndarray:
