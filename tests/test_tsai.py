@@ -12,6 +12,7 @@ from sightline.calibrate.tsai import (PARAMS, TsaiCamera, TsaiSensor, _problem, 
                                       camera_from_parameters, pixel_errors)
 from sightline.cli import main
 from sightline.errors import DegenerateGeometryError, FileFormatError
+from sightline.geometry import Pose
 from sightline.io.tsai_file import read_tsai_parameters, read_tsai_points
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "tsai-willson"
@@ -30,15 +31,20 @@ def test_full_optimisation_matches_published(points, params):
     res = calibrate_tsai(P, px, SENSOR, (ref["Cx_nominal"], ref["Cy_nominal"]), 1.0, optimize="full")
     pub_cam = camera_from_parameters(pub, SENSOR)
     _, pub_rms, _, _ = pixel_errors(pub_cam, P, px)
-    rel = {k: abs(v - pub[k]) / abs(pub[k]) for k, v in res.camera.as_dict().items() if pub[k]}
-    # acceptance: parameters to 1e-6 relative, or an rms no worse than the published one + 1e-4 px
-    assert max(rel.values()) < 1e-6 or res.rms <= pub_rms + 1e-4, (rel, res.rms, pub_rms)
-    assert res.rms <= pub_rms + 1e-4
+    from sightline.calibrate.result import conforms
+
+    assert conforms(res) and res.model is res.camera and res.engine is not None and res.rejected == ()
+    assert res.camera.cam_from_world.allclose(Pose(res.camera.R, res.camera.T), atol=0)
+    # acceptance: an rms no worse than the published parameters' (ours is lower by 4e-6 / 3e-5 px) ...
+    assert res.rms <= pub_rms + 1e-9, (res.rms, pub_rms)
+    # ... and every free parameter within half its own std of the published value (measured: at most 0.19 std
+    # on cc_cd, 0.43 std on ncc_cd, both for f and Tz; the f–Tz valley), not merely close in relative terms
+    z = {k: abs(v - pub[k]) / res.std[k] for k, v in res.camera.as_dict().items() if res.std.get(k, 0) > 0}
+    assert set(z) >= {"f", "kappa1", "Tx", "Ty", "Tz", "Rx", "Ry", "Rz", "Cx", "Cy"}, z
+    assert max(z.values()) < 0.5, z
     # the published point is not at the minimum of Willson's own objective: ours is lower
     r_pub, _ = _problem(pub_cam, P, px).residuals({"tsai": pub_cam.vector()})
     assert res.rms_undistorted_mm <= np.sqrt(np.sum(r_pub**2) / len(P)) + 1e-12
-    # and the difference is well inside the parameters' own uncertainty (f–Tz valley)
-    assert abs(res.camera.f - pub["f"]) < 0.5 * res.std["f"]
     assert res.converged
 
 

@@ -127,7 +127,7 @@ def decompose_projection(P, points=None):
     return Kq, R, t
 
 
-@dataclass
+@dataclass(frozen=True)
 class ProjectorCalibration:
     """A calibrated projector: its model (``opencv5`` by default) and pose projector ← world.
 
@@ -142,7 +142,7 @@ class ProjectorCalibration:
     rms: float                   #: reprojection rms of the final step (projector px)
     rms_steps: dict              #: rms after DLT, step A, step B
     std: dict                    #: parameter name -> standard deviation
-    result: EngineResult
+    engine: EngineResult         #: the engine's result of the final step
     n_points: int
     dlt_K: np.ndarray            #: the DLT's intrinsic matrix (initial values)
 
@@ -221,7 +221,7 @@ def calibrate_projector(points, proj_coords, image_size, *, model: str = "opencv
     return ProjectorCalibration(projector=PosedCamera(final, pose, "projector"),
                                 rms=resB.rms, rms_steps={"dlt": rms_dlt, "intrinsics_pose": resA.rms,
                                                          "with_distortion": resB.rms},
-                                std=std, result=resB, n_points=len(X), dlt_K=K)
+                                std=std, engine=resB, n_points=len(X), dlt_K=K)
 
 
 __all__ = ["dlt", "decompose_projection", "ProjectorCalibration", "calibrate_projector"]

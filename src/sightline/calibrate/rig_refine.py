@@ -37,7 +37,7 @@ POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
 MIN_CORRESPONDENCES = 100
 
 
-@dataclass
+@dataclass(frozen=True)
 class RigRefinement:
     """The outcome of :func:`refine_rig`.
 
@@ -50,7 +50,7 @@ class RigRefinement:
     points: np.ndarray       #: (N, 3) refined points of the correspondences used (mm)
     before_mm: dict          #: point-to-ray residual of the initial rig: mean, std, median (mm), n
     after_mm: dict           #: … of the refined rig
-    result: EngineResult     #: the engine's result (std of every extrinsic, covariance, rms)
+    engine: EngineResult     #: the engine's result (std of every extrinsic, covariance, rms)
     gauge: str               #: what was held fixed
     changes: list            #: per camera: rotation change (deg), center shift (mm)
 
@@ -63,8 +63,8 @@ class RigRefinement:
         """
         return {"before_um": {k: (v * 1000 if k != "n" else v) for k, v in self.before_mm.items()},
                 "after_um": {k: (v * 1000 if k != "n" else v) for k, v in self.after_mm.items()},
-                "gauge": self.gauge, "changes": self.changes, "engine_rms_um": 1000 * self.result.rms,
-                "iterations": self.result.iterations, "converged": self.result.converged,
+                "gauge": self.gauge, "changes": self.changes, "engine_rms_um": 1000 * self.engine.rms,
+                "iterations": self.engine.iterations, "converged": self.engine.converged,
                 "n_points": int(len(self.points))}
 
 
@@ -194,7 +194,7 @@ def refine_rig(cameras, pixels, *, max_points: int = 5000, seed=0, gauge_camera:
         dC = np.linalg.norm(-R1.T @ new[k].cam_from_world.t + R0.T @ cams[k].cam_from_world.t)
         changes.append({"camera": k, "rotation_deg": float(dR), "center_mm": float(dC)})
     return RigRefinement(cameras=new, points=res.values["points"], before_mm=_stats(dist0[keep]),
-                         after_mm=_stats(dist1[keep]), result=res, gauge=gauge, changes=changes)
+                         after_mm=_stats(dist1[keep]), engine=res, gauge=gauge, changes=changes)
 
 
 __all__ = ["RigRefinement", "refine_rig", "bundle_residuals", "MIN_CORRESPONDENCES"]

@@ -18,7 +18,8 @@ The package:
   ``refine-rig``, ``calibrate-projector``), :mod:`~sightline.cli.scheimpflug` (``calibrate-rig``,
   ``convert-model``, the ``calibrate --model scheimpflug`` route), :mod:`~sightline.cli.tomasi_zhang`
   (``center``, ``misalignment-curves``), :mod:`~sightline.cli.laser` (``calibrate-laser``,
-  ``measure-laser``), :mod:`~sightline.cli.quality` (``uncertainty``, ``diff``, ``next-view``).
+  ``measure-laser``), :mod:`~sightline.cli.quality` (``uncertainty``, ``diff``, ``next-view``),
+  :mod:`~sightline.cli.stereo` (``calibrate-stereo``, ``decode``, ``calibrate-procam``).
 
 Every verb is registered through :func:`sightline.cli._helpers.guard_command` (the output guard:
 an output parameter named in :data:`sightline.cli._helpers.OUTPUT_PARAMS` -- ``output``,
@@ -56,13 +57,13 @@ try:                                    # Ctrl-C while the CLI loads: the same o
 
     from sightline import __version__
     from sightline.cli._helpers import guard_command
-    from sightline.cli import (calibration, demo, echigo, fringe, laser, quality, reproduce, scheimpflug, synth,
-                               tomasi_zhang)
+    from sightline.cli import (calibration, demo, echigo, fringe, laser, quality, reproduce, scheimpflug, stereo,
+                               synth, tomasi_zhang)
 except KeyboardInterrupt:
     raise SystemExit(_interrupted()) from None
 
 #: the verb modules whose ``COMMANDS`` make up the ``sightline`` group
-VERB_MODULES = (demo, synth, calibration, reproduce, echigo, fringe, scheimpflug, tomasi_zhang, laser, quality)
+VERB_MODULES = (demo, synth, calibration, reproduce, echigo, fringe, scheimpflug, tomasi_zhang, laser, quality, stereo)
 
 
 #: the one-line summaries ``sightline --help`` lists (complete sentences that fit its column; a verb
@@ -91,6 +92,9 @@ SUMMARIES = {
     "uncertainty": "Projection uncertainty over the image.",
     "diff": "Difference of two calibrations of one camera.",
     "next-view": "Board placements that lower the uncertainty most.",
+    "calibrate-stereo": "Calibrate N >= 2 devices jointly from one board.",
+    "decode": "Decode a structured-light capture per pixel.",
+    "calibrate-procam": "Calibrate a camera and a projector (Gray code).",
 }
 
 

@@ -496,16 +496,9 @@ def write_calibration(path, cal, target):
         The target the views saw (recorded in the file).
     """
     from sightline.calibrate.uncertainty import pose_covariance_block
-    from sightline.io import write_camera
+    from sightline.io.results import write_calibration as _write
 
-    per_view = [{"name": n, "rvec": r.tolist(), "tvec": t.tolist(), "rms": float(e)}
-                for n, r, t, e in zip(cal.view_names, cal.rvecs, cal.tvecs, cal.per_view_rms)]
-    write_camera(path, cal.model, std=cal.std, rms=cal.rms, per_view=per_view,
-                 covariance={"names": list(cal.covariance_names), "matrix": cal.covariance.tolist()},
-                 pose_covariance=pose_covariance_block(cal, target),
-                 extra={"target": target.to_dict(), "fixed": list(cal.fixed), "sigma_px": cal.sigma,
-                        "rejected": [{"name": n, "reason": r} for n, r in cal.rejected],
-                        "converged": cal.converged, "iterations": cal.iterations})
+    return _write(path, cal, target, pose_covariance=pose_covariance_block(cal, target))
 
 
 def read_rig(path):

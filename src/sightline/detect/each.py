@@ -1,0 +1,230 @@
+"""Reading image files and running a one-image detector over many of them (in processes if asked).
+
+Partial failure is the rule: an unreadable image or one without the target is a named rejection and
+the rest goes on; only when no image is usable is it an error.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import os
+import sys
+import threading
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections import Counter
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from sightline.errors import ImageReadError, SightlineError, TargetNotFoundError
+from sightline.observations import Observations
+
+REASON_MISSING = "file not found"
+REASON_FOLDER = "a folder, not an image file"
+REASON_UNREADABLE = "unreadable or corrupt image"
+REASON_NOT_FOUND = "target not found"
+
+
+_STDERR = {"lock": threading.Lock(), "depth": 0, "saved": None}
+
+
+def _stderr_off():
+    """Point file descriptor 2 at /dev/null (nested and thread-safe: the first in saves, the last out restores)."""
+    with _STDERR["lock"]:
+        _STDERR["depth"] += 1
+        if _STDERR["depth"] > 1:
+            return
+        try:
+            sys.stderr.flush()
+            saved = os.dup(2)
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, 2)
+            os.close(devnull)
+            _STDERR["saved"] = saved
+        except (OSError, ValueError, AttributeError):
+            _STDERR["saved"] = None
+
+
+def _stderr_on():
+    with _STDERR["lock"]:
+        _STDERR["depth"] -= 1
+        if _STDERR["depth"] == 0 and _STDERR["saved"] is not None:
+            os.dup2(_STDERR["saved"], 2)
+            os.close(_STDERR["saved"])
+            _STDERR["saved"] = None
+
+
+@contextlib.contextmanager
+def _quiet_opencv():
+    """Silence OpenCV's own log lines and the image libraries' stderr (``libpng error: ...``) for the block.
+
+    The codecs write to file descriptor 2 directly, so it points at ``/dev/null`` for the block;
+    sightline reports the failure in its own one line.
+    """
+    log = getattr(getattr(cv2, "utils", None), "logging", None)
+    old = log.getLogLevel() if log is not None else None
+    if log is not None:
+        log.setLogLevel(log.LOG_LEVEL_SILENT)
+    _stderr_off()
+    try:
+        yield
+    finally:
+        _stderr_on()
+        if log is not None:
+            log.setLogLevel(old)
+
+
+def read_gray(path) -> np.ndarray:
+    """Read an image file as grey, keeping 16-bit depth where the file has it.
+
+    Returns
+    -------
+    ndarray (H, W)
+        uint8 or uint16.
+
+    Raises
+    ------
+    ImageReadError
+        The file does not exist, cannot be read, or does not decode as an image.
+    """
+    p = Path(path)
+    if p.is_dir():
+        raise ImageReadError(f"{p}: {REASON_FOLDER}")
+    if not p.is_file():
+        raise ImageReadError(f"{p}: {REASON_MISSING}")
+    try:
+        data = np.fromfile(p, dtype=np.uint8)
+    except OSError as exc:
+        raise ImageReadError(f"{p}: cannot read file ({exc.strerror or exc})") from None
+    img = None
+    if data.size:
+        with _quiet_opencv():
+            img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH)
+    if img is None or img.ndim != 2 or img.size == 0:
+        raise ImageReadError(f"{p}: {REASON_UNREADABLE}")
+    return img
+
+
+def rejection_reason(path: Path, exc: ImageReadError) -> str:
+    """The reason listed in ``Observations.rejected`` for an image :func:`read_gray` refused (no path prefix)."""
+    if path.is_dir():
+        return REASON_FOLDER
+    if not path.is_file():
+        return REASON_MISSING
+    return REASON_UNREADABLE if REASON_UNREADABLE in str(exc) else str(exc)
+
+
+def _names(paths: list[Path]) -> list[str]:
+    """View names: the file names, or the paths as given where file names repeat."""
+    base = [p.name for p in paths]
+    counts = Counter(base)
+    return [b if counts[b] == 1 else str(p) for b, p in zip(base, paths)]
+
+
+def _detect_file(path: Path, detect_one):
+    """One image: ``(detection or rejection reason, (w, h) or None, whether it was read)``."""
+    try:
+        img = read_gray(path)
+    except ImageReadError as exc:
+        return rejection_reason(path, exc), None, False
+    try:
+        det = detect_one(img)
+    except TargetNotFoundError as exc:
+        msg = str(exc)
+        detail = msg.split("; ", 1)[1] if "; " in msg else ""
+        return REASON_NOT_FOUND + (f" ({detail})" if detail else ""), None, True
+    except SightlineError as exc:
+        return str(exc), None, True
+    return det, (int(img.shape[1]), int(img.shape[0])), True
+
+
+def _worker_init():
+    """Worker processes run one OpenCV thread each (the processes are the parallelism)."""
+    cv2.setNumThreads(1)
+
+
+def resolve_jobs(jobs, n_images: int) -> int:
+    """Worker count for ``n_images``: ``jobs`` (``None`` = core count), at most one per image.
+
+    Raises
+    ------
+    SightlineError
+        ``jobs`` is not a positive whole number or None.
+    """
+    if jobs is None:
+        jobs = os.cpu_count() or 1
+    if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
+        raise SightlineError(f"jobs must be a positive whole number of processes, got {jobs!r}")
+    return int(max(1, min(jobs, n_images)))
+
+
+def detect_each(paths, target, detect_one, progress=None,
+                not_found: str = "target not found in any of the {n_read} readable images",
+                jobs: int | None = 1) -> Observations:
+    """Run a one-image detector over image files, collecting views and named rejections.
+
+    ``detect_one(gray_image)`` returns a detection with ``to_view(name)`` or raises
+    :class:`TargetNotFoundError` / :class:`SightlineError` (that image is then rejected with the
+    reason). The image size is the most common size among the images where the target was found;
+    images of another size are rejected. ``not_found`` is the message when no image has the target
+    (``{n_read}`` is filled in). With ``jobs`` > 1 (``None``: the core count) the images are
+    detected in that many processes (``detect_one`` must then pickle: a module-level function or
+    a ``functools.partial`` of one); the result is the same as serial.
+    """
+    if isinstance(paths, (str, bytes, os.PathLike)):  # one path, not its characters
+        paths = [paths]
+    if paths is None:
+        raise ImageReadError("no images given")
+    paths = [Path(os.fsdecode(p)) for p in paths]
+    if not paths:
+        raise ImageReadError("no images given")
+    names = _names(paths)
+    n_jobs = resolve_jobs(jobs, len(paths))
+    outcomes: list = [None] * len(paths)
+    if n_jobs == 1:
+        for i, (p, name) in enumerate(zip(paths, names), start=1):
+            outcomes[i - 1] = _detect_file(p, detect_one)
+            if progress is not None:
+                progress(i, len(paths), name)
+    else:
+        # spawn, not fork: a forked child inherits OpenCV's thread pool mid-use and can deadlock
+        # in it (seen: cv2.setNumThreads hanging in pthread_cond_destroy). Spawned workers import
+        # the caller's main module (``python -m`` and console scripts are fine; a script needs
+        # the usual ``if __name__ == "__main__"`` guard)
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx, initializer=_worker_init) as pool:
+            futures = {pool.submit(_detect_file, p, detect_one): k for k, p in enumerate(paths)}
+            for i, fut in enumerate(as_completed(futures), start=1):
+                k = futures[fut]
+                outcomes[k] = fut.result()
+                if progress is not None:
+                    progress(i, len(paths), names[k])
+    results: list[tuple[str, object]] = []  # (name, detection or rejection reason)
+    sizes: dict[str, tuple[int, int]] = {}
+    n_read = 0
+    for name, (r, size, was_read) in zip(names, outcomes):
+        n_read += was_read
+        results.append((name, r))
+        if size is not None:
+            sizes[name] = size
+
+    if not sizes:
+        if n_read == 0:
+            raise ImageReadError(f"none of the {len(paths)} images could be read "
+                                 f"(first: {results[0][0]}: {results[0][1]})")
+        raise TargetNotFoundError(not_found.format(n_read=n_read))
+    counts = Counter(sizes.values())
+    top = max(counts.values())
+    size = next(s for s in sizes.values() if counts[s] == top)
+    views, rejected = [], []
+    for name, r in results:
+        if isinstance(r, str):
+            rejected.append((name, r))
+        elif sizes[name] != size:
+            w, h = sizes[name]
+            rejected.append((name, f"image size {w}x{h} differs from {size[0]}x{size[1]} of the other images"))
+        else:
+            views.append(r.to_view(name))
+    return Observations(target, size, tuple(views), tuple(rejected))
