@@ -141,7 +141,14 @@ def _detect_file(path: Path, detect_one):
 
 
 def _worker_init():
-    """Worker processes run one OpenCV thread each (the processes are the parallelism)."""
+    """Worker processes run one OpenCV thread each (the processes are the parallelism) and ignore Ctrl-C.
+
+    The parent alone handles the interrupt (``error: interrupted``, exit 130), so the workers
+    print no KeyboardInterrupt tracebacks of their own.
+    """
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     cv2.setNumThreads(1)
 
 

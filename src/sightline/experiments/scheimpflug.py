@@ -196,7 +196,10 @@ def _map(fn, jobs, workers):
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
-    with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as ex:
+    import signal
+
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"),      # Ctrl-C: the parent alone
+                             initializer=signal.signal, initargs=(signal.SIGINT, signal.SIG_IGN)) as ex:
         return list(ex.map(fn, jobs, chunksize=max(1, len(jobs) // (4 * workers))))
 
 
