@@ -101,10 +101,12 @@ def test_scan_several_capture_sets(tmp_path, capsys):
     scans = json.loads(cap.out)["scans"]
     assert [("error" in s) for s in scans] == [False, False, True]
     def body(p):                # the PLY without its comment lines (they hold the time written)
-        return [ln for ln in Path(p).read_text().splitlines() if not ln.startswith("comment")]
+        data = Path(p).read_bytes()                       # binary PLY: the header (less comments) and the body
+        head, _, rest = data.partition(b"end_header\n")
+        return [ln for ln in head.split(b"\n") if not ln.startswith(b"comment")], rest
 
     one = body(tmp_path / "one.ply")
-    assert len(one) > 100
+    assert len(one[1]) > 100 * 32
     assert body(tmp_path / "clouds" / "capture.ply") == one
     assert body(tmp_path / "clouds" / "second.ply") == one
     # the same capture sets on a 2-worker cluster: the same clouds, the same failure

@@ -22,8 +22,18 @@ The package:
   :mod:`~sightline.cli.stereo` (``calibrate-stereo``, ``decode``, ``calibrate-procam``),
   :mod:`~sightline.cli.lens` (``undistort``, ``rectify``).
 
+Every verb is registered through :func:`sightline.cli._helpers.guard_command` (the output guard:
+an output parameter named in :data:`sightline.cli._helpers.OUTPUT_PARAMS` -- ``output``,
+``out_dir``, ``report_dir``, ``json_out``, ``plot_path``, ``out_png`` -- that resolves to an input
+is refused, and no write may replace an input while the verb runs) and gets its one-line summary
+from :data:`SUMMARIES`. Numeric options use the types of :mod:`sightline.cli._helpers`
+(:class:`~sightline.cli._helpers.Number`, ``Integer``, ``SEED``, ``Numbers``, ``Size``), whose
+refusals print ``error: --option: expected ..., got ...``. ``-v`` / ``-q`` on the group set the
+verbosity of warnings, progress and the ``logging`` messages.
+
 A new verb: a click command in the module of its group (or a new module added to
-:data:`VERB_MODULES`), listed in that module's ``COMMANDS``. Verb modules import only click, the
+:data:`VERB_MODULES`), listed in that module's ``COMMANDS``; name its output parameters from
+``OUTPUT_PARAMS`` (or add the name there) and give it a line in :data:`SUMMARIES`. Verb modules import only click, the
 standard library and :mod:`sightline.cli._helpers` at module level, and the library inside the
 command functions, so ``sightline --help`` and ``--version`` load neither numpy nor scipy
 (tests/test_architecture.py checks it; the start-up time is in docs/benchmarks.md).
@@ -47,6 +57,7 @@ try:                                    # Ctrl-C while the CLI loads: the same o
     import click
 
     from sightline import __version__
+    from sightline.cli._helpers import guard_command
     from sightline.cli import (calibration, demo, echigo, fringe, laser, lens, quality, reproduce, scheimpflug,
                                stereo, synth, tomasi_zhang)
 except KeyboardInterrupt:
@@ -56,6 +67,49 @@ except KeyboardInterrupt:
 VERB_MODULES = (demo, synth, calibration, reproduce, echigo, fringe, scheimpflug, tomasi_zhang, laser, quality, stereo, lens)
 
 
+#: the one-line summaries ``sightline --help`` lists (complete sentences that fit its column; a verb
+#: not listed here shows the first sentence of its docstring, which should then be short)
+SUMMARIES = {
+    "demo": "Calibrate a rendered chessboard set; compare.",
+    "synth": "Render synthetic images with exact ground truth.",
+    "synth checkerboard": "Render chessboard views and their truth.",
+    "synth fringe": "Render a four-camera fringe capture.",
+    "detect": "Find the target in images; write observations.",
+    "calibrate": "Calibrate a camera from images or observations.",
+    "export": "Export a camera JSON for other tools.",
+    "reproduce": "Re-run a paper's experiment beside its table.",
+    "calibrate-lines": "Echigo 1990: pose and f from a line grid.",
+    "tsai": "Tsai 1987 from Willson's point file.",
+    "patterns": "Write the projector fringe images.",
+    "scan": "Triangulate a fringe capture into a PLY cloud.",
+    "refine-rig": "Refine the rig's extrinsics over scans.",
+    "calibrate-projector": "Calibrate the projector from scanned points.",
+    "calibrate-rig": "Put calibrated cameras in one world frame.",
+    "convert-model": "Fit one camera model to another.",
+    "center": "Tomasi-Zhang: eccentricity from the stage axis.",
+    "misalignment-curves": "Tomasi & Zhang's figure 2 curves.",
+    "calibrate-laser": "Calibrate a camera + line-laser sensor.",
+    "measure-laser": "3D points of laser stripes, as a PLY cloud.",
+    "uncertainty": "Projection uncertainty over the image.",
+    "diff": "Difference of two calibrations of one camera.",
+    "next-view": "Board placements that lower the uncertainty most.",
+    "calibrate-stereo": "Calibrate N >= 2 devices jointly from one board.",
+    "decode": "Decode a structured-light capture per pixel.",
+    "calibrate-procam": "Calibrate a camera and a projector (Gray code).",
+    "undistort": "Undistort images through a camera model.",
+    "rectify": "Rectify a stereo pair of images.",
+}
+
+
+def _summarize(command, path=""):
+    name = f"{path}{command.name}"
+    if command.short_help is None and name in SUMMARIES:
+        command.short_help = SUMMARIES[name]
+    for sub in getattr(command, "commands", {}).values():
+        _summarize(sub, f"{name} ")
+    return command
+
+
 class _State:
     debug = False
 
@@ -63,15 +117,26 @@ class _State:
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="sightline")
 @click.option("--debug", is_flag=True, help="Show tracebacks instead of one-line errors.")
-def cli(debug):
+@click.option("-v", "--verbose", is_flag=True, help="Also print verbose messages (the logging module's INFO).")
+@click.option("-q", "--quiet", is_flag=True, help="Print errors only: no warnings, no progress.")
+def cli(debug, verbose=False, quiet=False):
     """Geometric calibration of cameras, projectors and line-laser sensors, and 3D measurement."""
+    from sightline.cli._helpers import set_verbosity
+
     _State.debug = debug
+    set_verbosity(-1 if quiet else 1 if verbose else 0)
 
 
 for _module in VERB_MODULES:
     for _command in _module.COMMANDS:
-        cli.add_command(_command)
+        cli.add_command(_summarize(guard_command(_command)))  # the output guard (sightline.cli._helpers)
 del _module, _command
+
+
+def _label(param) -> str:
+    from sightline.cli._helpers import _label as label
+
+    return label(param)
 
 
 def main(argv=None) -> int:
@@ -98,6 +163,10 @@ def main(argv=None) -> int:
         if isinstance(e.__cause__, KeyboardInterrupt):  # click turns Ctrl-C into Abort
             return _interrupted()
         click.echo("error: aborted", err=True)
+        return EXIT_BAD_INPUT
+    except click.BadParameter as e:             # an option's value: "--opt: expected ..., got ..."
+        where = f"{_label(e.param)}: " if e.param is not None else ""
+        click.echo(f"error: {where}{e.message}", err=True)
         return EXIT_BAD_INPUT
     except click.UsageError as e:
         hint = f" (see '{e.ctx.command_path} --help')" if e.ctx else ""

@@ -11,7 +11,8 @@ from pathlib import Path
 import click
 
 from sightline.cli._batch import report_failures, run_items, scheduler_option, workers_option
-from sightline.cli._helpers import make_output_dir, parse_list, progress, warn, write_calibration
+from sightline.cli._helpers import (Number, RegistryHelpOption, make_output_dir, parse_list, progress, warn,
+                                    write_calibration)
 
 
 def detect_image_task(path, target, refine, finder="auto"):
@@ -133,12 +134,12 @@ def detect(images, target_spec, output, refine, workers, scheduler, as_json, fin
 @click.command()
 @click.argument("inputs", nargs=-1, required=True)
 @click.option("--target", "target_spec", default=None, help="Target spec (not needed with an observations file).")
-@click.option("--model", "model_name", default="opencv5", show_default=True,
-              help="Camera model: pinhole, radial1, radial2, radtan4, opencv5, opencv8.")
+@click.option("--model", "model_name", default="opencv5", show_default=True, cls=RegistryHelpOption,
+              help="Camera model: {models}.")
 @click.option("--fix", "fix", default="", help="Comma-separated parameters to hold fixed, e.g. k3 or k3,p1,p2.")
 @click.option("--free", "free", default="", help="Model defaults to release, e.g. skew.")
 @click.option("--loss", type=click.Choice(["linear", "huber", "cauchy", "soft_l1"]), default="linear", show_default=True)
-@click.option("--loss-scale", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
+@click.option("--loss-scale", type=Number(min=0, max=1e6, min_open=True), default=1.0, show_default=True,
               help="Robust loss scale, px.")
 @click.option("--refine", type=click.Choice(["sightline", "opencv", "none"]), default="sightline", show_default=True)
 @click.option("--finder", type=click.Choice(["auto", "classic", "sb"]), default="auto", show_default=True,
@@ -151,7 +152,7 @@ def detect(images, target_spec, output, refine, workers, scheduler, as_json, fin
 @click.option("--strategy", type=click.Choice(["stepwise", "paper", "joint"]), default=None,
               help="With --model scheimpflug: paper 003's stepwise solves then all but the principal point "
                    "(stepwise, default), the paper's steps only (paper), or one joint solve.")
-@click.option("--tilt-guess-deg", nargs=2, type=float, default=(0.0, 0.0), show_default=True,
+@click.option("--tilt-guess-deg", nargs=2, type=Number(-60, 60), default=(0.0, 0.0), show_default=True,
               help="With --model scheimpflug: data-sheet sensor tilt alpha_s beta_s, degrees.")
 @click.option("--cross-validate", "cross_validate", is_flag=True,
               help="Also calibrate two interleaved halves of the views and test their difference against the "
@@ -211,19 +212,23 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
     for name, reason in cal.rejected:
         if (name, reason) not in obs.rejected:
             warn(f"{name}: {reason}; skipped")
-    write_calibration(output, cal, obs.target)
-    xval = None
-    if cross_validate or report_dir:                # sightline.cli.quality (issue 16); the report shows it too
-        from sightline.cli.quality import cross_validation_result
+    from sightline.io.outputs import deferred
 
-        xval = cross_validation_result(obs, cal, model_name, parse_list(fix), parse_list(free), loss, loss_scale)
-    plots = []
-    if report_dir:
-        from sightline.report.html import write_html_report
-        from sightline.report.plots import write_calibration_report
+    with deferred():                                # all or nothing: the camera file and the report replace
+        write_calibration(output, cal, obs.target)  # their old versions together, after all is rendered
+        xval = None
+        if cross_validate or report_dir:            # sightline.cli.quality (issue 16); the report shows it too
+            from sightline.cli.quality import cross_validation_result
 
-        plots = [str(p) for p in write_calibration_report(cal, report_dir)]
-        plots.append(str(write_html_report(report_dir, cal, xval)))
+            xval = cross_validation_result(obs, cal, model_name, parse_list(fix), parse_list(free), loss,
+                                           loss_scale)
+        plots = []
+        if report_dir:
+            from sightline.report.html import write_html_report
+            from sightline.report.plots import write_calibration_report
+
+            plots = [str(p) for p in write_calibration_report(cal, report_dir)]
+            plots.append(str(write_html_report(report_dir, cal, xval)))
     if as_json:
         d = cal.to_dict()
         d["output"] = output
@@ -323,7 +328,7 @@ STEREO_EXPORT_FORMATS = ("opencv-stereo", "ros-stereo")
 @click.option("-o", "--output", type=click.Path(), required=True,
               help="The file written (ros-stereo: a folder for left.yaml and right.yaml).")
 @click.option("--camera-name", default="camera", show_default=True, help="ROS camera_name.")
-@click.option("--alpha", type=click.FloatRange(0, 1), default=None,
+@click.option("--alpha", type=Number(0, 1), default=None,
               help="ROS: projection matrix from cv2.getOptimalNewCameraMatrix with this free scaling "
                    "(0 valid pixels only .. 1 all source pixels); default [K|0].")
 def export(camera, fmt, output, camera_name, alpha):

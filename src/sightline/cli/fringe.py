@@ -9,7 +9,7 @@ from __future__ import annotations
 import click
 
 from sightline.cli._batch import report_failures, run_items, scheduler_option, workers_option
-from sightline.cli._helpers import make_output_dir, read_rig, write_rig, wxh
+from sightline.cli._helpers import SEED, Number, Size, make_output_dir, read_rig, warn, write_rig, wxh
 
 
 # ---------------------------------------------------------------------------------------- helpers
@@ -42,15 +42,18 @@ def _load_and_decode(rig_path, capture_dirs, patterns_path=None, min_modulation=
                 raise CaptureError(f"camera {n}: images are {w}x{h} but the rig's model is "
                                    f"{m.image_size[0]}x{m.image_size[1]} ({labels[ps.frame_names[0]]})")
             decs.append(decode(frames, ps, min_modulation=min_modulation))
+            if not decs[-1].mask.any():             # reported, not silently dropped from the scan
+                warn(f"{cd}: camera {n}: no fringes decoded (no pixel above --min-modulation "
+                     f"{min_modulation:g}); it adds no rays")
         out.append(decs)
     return names, cams, proj, patterns, out
 
 
 # ---------------------------------------------------------------------------------------- verbs
 @click.command("patterns")
-@click.option("--projector", "size", default="1280x800", show_default=True, help="Projector WIDTHxHEIGHT (px).")
+@click.option("--projector", "size", type=Size(), default="1280x800", show_default=True, help="Projector WIDTHxHEIGHT (px).")
 @click.option("--phase-steps", type=click.IntRange(3, 64), default=4, show_default=True)
-@click.option("--period", type=click.FloatRange(4), default=16.0, show_default=True, help="Fringe period (px).")
+@click.option("--period", type=Number(4, 1e5), default=16.0, show_default=True, help="Fringe period (px).")
 @click.option("--directions", type=click.Choice(["xy", "x", "y"]), default="xy", show_default=True)
 @click.option("--gamma-levels", type=click.IntRange(0, 256), default=16, show_default=True,
               help="Grey bands of the response-check frame (0: none).")
@@ -85,7 +88,7 @@ def patterns_cmd(size, phase_steps, period, directions, gamma_levels, bits, out_
 
 
 def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_residual, with_projector,
-             min_modulation) -> dict:
+             min_modulation, ascii_ply=False) -> dict:
     """Decode one capture set, triangulate it and write its PLY; the summary ``scan`` prints.
 
     Module-level so that a Dask worker can run it (``sightline scan --workers``).
@@ -114,7 +117,8 @@ def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
     cloud, corr = scan_cloud(decs, cams, (ps.width, ps.height), cell=cell, min_cameras=min_cameras,
                              projector=proj if with_projector else None, max_residual=max_residual)
     write_ply(output, cloud.points, properties={"residual": cloud.residual, "n_cameras": cloud.n_cameras},
-              comment="fringe scan: residual = mean point-to-ray distance (mm); n_cameras = camera rays")
+              comment="fringe scan: residual = mean point-to-ray distance (mm); n_cameras = camera rays",
+              binary=not ascii_ply)
     return {"points": len(cloud), "mean_residual_um": 1000 * cloud.mean_residual,
             "std_residual_um": 1000 * float(np.std(cloud.residual)) if len(cloud) else None,
             "cameras_per_point": {str(k): int(v) for k, v in
@@ -130,26 +134,27 @@ def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
               help="PLY point cloud; with several CAPTURE_DIRs a folder, one <capture folder name>.ply each.")
 @click.option("--patterns", "patterns_path", type=click.Path(), default=None,
               help="Pattern manifest if CAPTURE_DIR has no patterns.json.")
-@click.option("--cell", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
+@click.option("--cell", type=Number(min=0, max=1e4, min_open=True), default=1.0, show_default=True,
               help="Correspondence cell size (projector px).")
 @click.option("--min-cameras", type=click.IntRange(2, 64), default=2, show_default=True)
-@click.option("--max-residual", type=click.FloatRange(min=0), default=None,
+@click.option("--max-residual", type=Number(min=0, max=1e6), default=None,
               help="Drop points whose mean ray distance exceeds this (mm).")
 @click.option("--with-projector", is_flag=True, help="Add the rig's calibrated projector ray to each bundle.")
-@click.option("--min-modulation", type=click.FloatRange(0, 1), default=0.03, show_default=True,
+@click.option("--min-modulation", type=Number(0, 1), default=0.03, show_default=True,
               help="Mask pixels with fringe modulation below this fraction of full scale.")
 @workers_option
 @scheduler_option
 @click.option("--json", "as_json", is_flag=True)
+@click.option("--ascii", "ascii_ply", is_flag=True, help="Write an ASCII PLY (default: binary little-endian).")
 def scan_cmd(rig, capture_dirs, output, patterns_path, cell, min_cameras, max_residual, with_projector,
-             min_modulation, workers, scheduler, as_json):
+             min_modulation, workers, scheduler, as_json, ascii_ply=False):
     """Decode capture sets and triangulate each into a PLY cloud (residual, n_cameras per vertex)."""
     import json
     from pathlib import Path
 
     from sightline.errors import SightlineError
 
-    opts = (patterns_path, cell, min_cameras, max_residual, with_projector, min_modulation)
+    opts = (patterns_path, cell, min_cameras, max_residual, with_projector, min_modulation, ascii_ply)
     if len(capture_dirs) == 1 and workers is None and scheduler is None:
         summary = scan_one(rig, capture_dirs[0], output, *opts)
         if as_json:
@@ -187,7 +192,7 @@ def scan_cmd(rig, capture_dirs, output, patterns_path, cell, min_cameras, max_re
 @click.option("--max-points", type=click.IntRange(100), default=5000, show_default=True)
 @click.option("--gauge", "gauge", default=None, help="Camera whose extrinsics stay fixed (default: the first).")
 @click.option("--patterns", "patterns_path", type=click.Path(), default=None)
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True)
 def refine_rig_cmd(rig, capture_dirs, output, max_points, gauge, patterns_path, seed, as_json):
     """Jointly refine all cameras' extrinsics and the points over the scans' correspondences (§5)."""
@@ -220,7 +225,7 @@ def refine_rig_cmd(rig, capture_dirs, output, max_points, gauge, patterns_path, 
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True,
               help="Projector JSON (a rig file with the projector added).")
 @click.option("--fix-skew", is_flag=True, help="Hold the projector skew at 0 (the paper frees it).")
-@click.option("--max-residual", type=click.FloatRange(min=0), default=0.05, show_default=True,
+@click.option("--max-residual", type=Number(min=0, max=1e6), default=0.05, show_default=True,
               help="Use points whose mean ray distance is at most this (mm).")
 @click.option("--patterns", "patterns_path", type=click.Path(), default=None)
 @click.option("--json", "as_json", is_flag=True)

@@ -10,7 +10,21 @@ import json
 
 import click
 
-from sightline.cli._helpers import parse_list, progress, warn
+from sightline.cli._helpers import Number, parse_list, progress, warn
+
+
+def _read_or_warn(read, path, failed):
+    """The image at ``path``, or None after a warning (one bad image among good ones does not abort)."""
+    from pathlib import Path
+
+    from sightline.errors import ImageReadError
+
+    try:
+        return read(path)
+    except ImageReadError as e:
+        failed.append((Path(path).name, str(e)))
+        warn(f"{e}; skipped")
+        return None
 
 
 @click.command("calibrate-laser")
@@ -23,7 +37,7 @@ from sightline.cli._helpers import parse_list, progress, warn
               help="vanishing: Liu's vanishing-point camera (+ bundle adjustment) and light plane; standard: "
                    "Zhang's camera and a plane fitted to the stripe points.")
 @click.option("--no-refine", is_flag=True, help="vanishing: keep the linear camera (no bundle adjustment).")
-@click.option("--sigma", type=click.FloatRange(min=0.5), default=2.0, show_default=True,
+@click.option("--sigma", type=Number(min=0.5, max=100), default=2.0, show_default=True,
               help="Ridge-detector scale, px (about half the drawn line width in px).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Sensor JSON to write.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
@@ -49,7 +63,9 @@ def calibrate_laser(target_images, target_spec, stripe_images, method, no_refine
     cb, stop = progress(len(target_images) + len(stripes), "detect")
     try:
         for i, path in enumerate(target_images):
-            img = read_gray(path)
+            img = _read_or_warn(read_gray, path, failed)
+            if img is None:
+                continue
             size = (img.shape[1], img.shape[0])
             try:
                 tviews.append(detect_concentric(img, target, sigma=sigma).view(Path(path).name))
@@ -60,7 +76,9 @@ def calibrate_laser(target_images, target_spec, stripe_images, method, no_refine
                 cb(i + 1, None, Path(path).name)
         sviews = []
         for j, path in enumerate(stripes):
-            img = read_gray(path)
+            img = _read_or_warn(read_gray, path, failed)
+            if img is None:
+                continue
             try:
                 sviews.append(detect_stripe_view(img, target, Path(path).name, sigma=sigma))
             except SightlineError as e:
@@ -122,7 +140,8 @@ def calibrate_laser(target_images, target_spec, stripe_images, method, no_refine
 @click.option("--marks", is_flag=True, help="Also measure the distance between the first and the last dark "
                                             "mark on the stripe of each image.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
-def measure_laser(sensor_file, images, output, marks, as_json):
+@click.option("--ascii", "ascii_ply", is_flag=True, help="Write an ASCII PLY (default: binary little-endian).")
+def measure_laser(sensor_file, images, output, marks, as_json, ascii_ply=False):
     """3D stripe points (ray ∩ light plane) of laser images, as a PLY point cloud."""
     from pathlib import Path
 
@@ -137,8 +156,11 @@ def measure_laser(sensor_file, images, output, marks, as_json):
     sensor = read_laser_sensor(sensor_file)
     allX, per = [], []
     for path in images:
-        img = read_gray(path)
         name = Path(path).name
+        img = _read_or_warn(read_gray, path, [])
+        if img is None:
+            per.append({"name": name, "points": 0, "error": "unreadable or corrupt image"})
+            continue
         try:
             px, X = profile(sensor, img)
         except SightlineError as e:
@@ -158,7 +180,7 @@ def measure_laser(sensor_file, images, output, marks, as_json):
     if not allX:
         raise TargetNotFoundError("no laser stripe found in any image")
     X = np.concatenate(allX)
-    write_ply(output, X, comment=f"sightline measure-laser {Path(sensor_file).name}")
+    write_ply(output, X, comment=f"sightline measure-laser {Path(sensor_file).name}", binary=not ascii_ply)
     result = {"output": str(output), "points": int(len(X)), "images": per}
     if as_json:
         click.echo(json.dumps(result, indent=2))

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import click
 
-from sightline.cli._helpers import make_output_dir, warn
+from sightline.cli._helpers import Number, make_output_dir, warn
 
 
 def _read_image(path):
@@ -61,9 +61,9 @@ def _fit(img, size, what):
 @click.argument("camera", type=click.Path(dir_okay=False))
 @click.argument("images", nargs=-1, required=True)
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True, help="Folder for the images.")
-@click.option("--alpha", type=click.FloatRange(0, 1), default=0.0, show_default=True,
+@click.option("--alpha", type=Number(0, 1), default=0.0, show_default=True,
               help="Free scaling: 0 keeps only valid pixels, 1 every source pixel (cv2.getOptimalNewCameraMatrix).")
-@click.option("--fov", "fov_deg", type=click.FloatRange(0, 180, min_open=True, max_open=True), default=None,
+@click.option("--fov", "fov_deg", type=Number(0, 180, min_open=True, max_open=True), default=None,
               help="Widest field (degrees) of the ideal pinhole image, for wide lenses (default 120).")
 @click.option("--json", "as_json", is_flag=True)
 def undistort(camera, images, out_dir, alpha, fov_deg, as_json):
@@ -98,9 +98,9 @@ def undistort(camera, images, out_dir, alpha, fov_deg, as_json):
 @click.argument("left", type=click.Path(dir_okay=False))
 @click.argument("right", type=click.Path(dir_okay=False))
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True, help="Folder for the images.")
-@click.option("--alpha", type=click.FloatRange(0, 1), default=0.0, show_default=True,
+@click.option("--alpha", type=Number(0, 1), default=0.0, show_default=True,
               help="Free scaling: 0 keeps only valid pixels, 1 every source pixel (cv2.stereoRectify).")
-@click.option("--fov", "fov_deg", type=click.FloatRange(0, 180, min_open=True, max_open=True), default=None,
+@click.option("--fov", "fov_deg", type=Number(0, 180, min_open=True, max_open=True), default=None,
               help="Widest field (degrees) of the rectified images, for wide lenses (default 120).")
 @click.option("--json", "as_json", is_flag=True)
 def rectify(stereo, left, right, out_dir, alpha, fov_deg, as_json):

@@ -10,7 +10,7 @@ import json
 
 import click
 
-from sightline.cli._helpers import parse_list, progress, warn
+from sightline.cli._helpers import Integer, Number, parse_list, progress, warn
 
 
 def _projector_size(text: str):
@@ -128,9 +128,9 @@ def calibrate_stereo_cmd(observations, output, model_name, fix, fix_intrinsics, 
               help="opencv-graycode: OpenCV structured_light's Gray code (patterns, inverses, then white, black); "
                    "sightline: our own 'sightline patterns' capture (patterns.json + <camera>/<frame>.png).")
 @click.option("--projector", "projector", required=True, help="Projector size WIDTHxHEIGHT, e.g. 1024x768.")
-@click.option("--black-threshold", type=float, default=40.0, show_default=True,
+@click.option("--black-threshold", type=Number(0, 65535), default=40.0, show_default=True,
               help="A pixel is lit when white - black exceeds this (grey levels).")
-@click.option("--white-threshold", type=float, default=5.0, show_default=True,
+@click.option("--white-threshold", type=Number(0, 65535), default=5.0, show_default=True,
               help="A bit is reliable when |pattern - inverse| is at least this (grey levels).")
 @click.option("--camera", default=None, help="sightline layout: the camera sub-folder (default: the only one).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True,
@@ -172,9 +172,9 @@ def decode_cmd(capture_dir, layout, projector, black_threshold, white_threshold,
 @click.option("--projector", "projector", required=True, help="Projector size WIDTHxHEIGHT, e.g. 1024x768.")
 @click.option("--layout", type=click.Choice(["opencv-graycode", "sightline"]), default="opencv-graycode",
               show_default=True, help="Capture layout (see 'sightline decode --help').")
-@click.option("--black-threshold", type=float, default=40.0, show_default=True)
-@click.option("--white-threshold", type=float, default=5.0, show_default=True)
-@click.option("--window", type=int, default=41, show_default=True,
+@click.option("--black-threshold", type=Number(0, 65535), default=40.0, show_default=True)
+@click.option("--white-threshold", type=Number(0, 65535), default=5.0, show_default=True)
+@click.option("--window", type=Integer(3, 1001), default=41, show_default=True,
               help="Side of the square window of decoded pixels for each corner's local homography, px (odd).")
 @click.option("--model", "model_name", default="opencv5", show_default=True, help="Model of both devices.")
 @click.option("--fix", "fix", default="k3", show_default=True, help="Parameters held fixed for both devices.")

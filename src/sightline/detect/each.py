@@ -9,6 +9,8 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import sys
+import threading
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from collections import Counter
 from pathlib import Path
@@ -25,19 +27,53 @@ REASON_UNREADABLE = "unreadable or corrupt image"
 REASON_NOT_FOUND = "target not found"
 
 
+_STDERR = {"lock": threading.Lock(), "depth": 0, "saved": None}
+
+
+def _stderr_off():
+    """Point file descriptor 2 at /dev/null (nested and thread-safe: the first in saves, the last out restores)."""
+    with _STDERR["lock"]:
+        _STDERR["depth"] += 1
+        if _STDERR["depth"] > 1:
+            return
+        try:
+            sys.stderr.flush()
+            saved = os.dup(2)
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, 2)
+            os.close(devnull)
+            _STDERR["saved"] = saved
+        except (OSError, ValueError, AttributeError):
+            _STDERR["saved"] = None
+
+
+def _stderr_on():
+    with _STDERR["lock"]:
+        _STDERR["depth"] -= 1
+        if _STDERR["depth"] == 0 and _STDERR["saved"] is not None:
+            os.dup2(_STDERR["saved"], 2)
+            os.close(_STDERR["saved"])
+            _STDERR["saved"] = None
+
+
 @contextlib.contextmanager
 def _quiet_opencv():
-    """Silence OpenCV's own log lines (imread warnings on corrupt files) for the block."""
+    """Silence OpenCV's own log lines and the image libraries' stderr (``libpng error: ...``) for the block.
+
+    The codecs write to file descriptor 2 directly, so it points at ``/dev/null`` for the block;
+    sightline reports the failure in its own one line.
+    """
     log = getattr(getattr(cv2, "utils", None), "logging", None)
-    if log is None:
-        yield
-        return
-    old = log.getLogLevel()
-    log.setLogLevel(log.LOG_LEVEL_SILENT)
+    old = log.getLogLevel() if log is not None else None
+    if log is not None:
+        log.setLogLevel(log.LOG_LEVEL_SILENT)
+    _stderr_off()
     try:
         yield
     finally:
-        log.setLogLevel(old)
+        _stderr_on()
+        if log is not None:
+            log.setLogLevel(old)
 
 
 def read_gray(path) -> np.ndarray:
@@ -123,7 +159,14 @@ def _detect_file(path: Path, detect_one):
 
 
 def _worker_init():
-    """Worker processes run one OpenCV thread each (the processes are the parallelism)."""
+    """Worker processes run one OpenCV thread each (the processes are the parallelism) and ignore Ctrl-C.
+
+    The parent alone handles the interrupt (``error: interrupted``, exit 130), so the workers
+    print no KeyboardInterrupt tracebacks of their own.
+    """
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     cv2.setNumThreads(1)
 
 
@@ -196,7 +239,11 @@ def detect_each(paths, target, detect_one, progress=None,
     SightlineError
         A bad ``jobs``.
     """
-    paths = [Path(p) for p in paths]
+    if isinstance(paths, (str, bytes, os.PathLike)):  # one path, not its characters
+        paths = [paths]
+    if paths is None:
+        raise ImageReadError("no images given")
+    paths = [Path(os.fsdecode(p)) for p in paths]
     if not paths:
         raise ImageReadError("no images given")
     names = _names(paths)

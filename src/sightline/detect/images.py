@@ -59,6 +59,8 @@ def detect_images(paths: Iterable[str | os.PathLike], target: Checkerboard, refi
     TargetNotFoundError
         Images were read but the board was found in none of them.
     """
+    if isinstance(paths, (str, bytes, os.PathLike)):  # one path, not its characters
+        paths = [paths]
     if getattr(target, "kind", None) == "dots":      # circular dot grids: sightline.detect.dots
         return detect_dot_images(paths, target, progress=progress, jobs=jobs, **options)
     if getattr(target, "kind", None) == "circlegrid":   # OpenCV circle grids: sightline.detect.circlegrid

@@ -6,7 +6,7 @@
   mrcal ``.cameramodel``, Kalibr camchain (:data:`EXPORT_FORMATS`); :func:`read_camera` reads
   every one of them but COLMAP back (by suffix: ``.cameramodel``, ``.yaml``); mrcal and Kalibr
   in :mod:`sightline.io.mrcal_file` and :mod:`sightline.io.kalibr_file`;
-* :func:`write_ply` / :func:`read_ply` — ASCII PLY point clouds.
+* :func:`write_ply` / :func:`read_ply` — PLY point clouds (binary little-endian or ASCII; reads both).
 
 Every writer is atomic (temporary file in the same folder + rename, see :mod:`sightline.io.atomic`)
 and records provenance. Readers raise :class:`sightline.errors.FileFormatError` with the file

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sightline.errors import ModelError, ShapeError
+from sightline.geometry.arrays import real_array
 from sightline.geometry.rotations import matrix_from_rotvec, rotate_with_jacobian
 from sightline.models import fused
 from sightline.models.registry import ModelSpec, get_spec
@@ -65,11 +66,23 @@ class CameraModel:
             raise ModelError(f"model {self.name!r} has {spec.n_params} parameters "
                              f"({' '.join(spec.param_names)}), got {p.shape[0]}")
         if not np.all(np.isfinite(p)):
-            raise ModelError(f"model {self.name!r}: parameters must be finite, got {p}")
+            bad = ", ".join(f"{n} = {v}" for n, v in zip(spec.param_names, p.tolist()) if not np.isfinite(v))
+            raise ModelError(f"model {self.name!r}: parameters must be finite, got {bad}")
+        for n in ("fx", "fy"):                      # the one place a focal length is checked
+            if n in spec.param_names and not p[spec.param_names.index(n)] > 0:
+                raise ModelError(f"model {self.name!r}: {n} must be > 0 px, got {p[spec.param_names.index(n)]:g}")
         p.setflags(write=False)
         object.__setattr__(self, "params", p)
-        w, h = self.image_size
-        object.__setattr__(self, "image_size", (int(w), int(h)))
+        try:
+            w, h = self.image_size
+            wh = (int(w), int(h))
+            ok = all(float(v) == i for v, i in zip((w, h), wh)) and min(wh) >= 1
+        except (TypeError, ValueError, OverflowError):
+            ok = False
+        if not ok:
+            raise ModelError(f"model {self.name!r}: image_size must be two integers >= 1 (width, height), got "
+                             f"{self.image_size!r}")
+        object.__setattr__(self, "image_size", wh)
 
     # ---------------------------------------------------------------- construction
     @classmethod
@@ -259,16 +272,18 @@ class CameraModel:
         pixels : (..., 2); points the projection does not see give NaN (for the pinhole: at or behind
             the camera, z ≤ 0; see each projection's ``visible``).
         """
-        P = np.asarray(points, float)
-        if P.shape[-1] != 3:
-            raise ShapeError(f"points must be (..., 3), got {P.shape}")
+        P = real_array(points, "points", last=3)
         if rvec is None and tvec is not None:
             rvec = np.zeros(3)
         has_pose = rvec is not None
         if has_pose:
-            rvec = np.asarray(rvec, float)
-            tvec = np.zeros(3) if tvec is None else np.asarray(tvec, float)
-            shape = np.broadcast_shapes(P.shape, rvec.shape, tvec.shape)
+            rvec = real_array(rvec, "rvec", last=3)
+            tvec = np.zeros(3) if tvec is None else real_array(tvec, "tvec", last=3)
+            try:
+                shape = np.broadcast_shapes(P.shape, rvec.shape, tvec.shape)
+            except ValueError:
+                raise ShapeError(f"points {P.shape}, rvec {rvec.shape} and tvec {tvec.shape} do not broadcast "
+                                 "(one pose (3,) or one per point (..., 3))") from None
             P = np.broadcast_to(P, shape)
             if jacobians:
                 q, dq_dr, R = rotate_with_jacobian(rvec, P)
@@ -333,7 +348,7 @@ class CameraModel:
             Unit rays (for wide projections also with ``z ≤ 0``); NaN where undistortion fails or the
             pixel is the image of no ray.
         """
-        uv = np.asarray(pixels, float)
+        uv = real_array(pixels, "pixels")
         if uv.shape[-1] != 2:
             raise ShapeError(f"pixels must be (..., 2), got {uv.shape}")
         pi, pp, pd, ps = self._stage_params()
@@ -394,8 +409,19 @@ class CameraModel:
             extra = set(params) - set(spec.param_names)
             if extra:
                 raise ModelError(f"model {spec.name!r}: unknown parameter(s) {sorted(extra)}")
-            return cls(spec.name, np.array([float(params[n]) for n in spec.param_names]), tuple(d["image_size"]))
-        except (KeyError, TypeError) as exc:
+            vals = []
+            for n in spec.param_names:
+                v = params[n]
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise ModelError(f"model {spec.name!r}: parameter {n} must be a number, got {v!r}")
+                vals.append(float(v))
+            size = d["image_size"]
+            if not isinstance(size, (list, tuple)) or len(size) != 2:
+                raise ModelError(f"model {spec.name!r}: image_size must be [width, height], got {size!r}")
+            if any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in size):
+                raise ModelError(f"model {spec.name!r}: image_size must be two integers, got {size!r}")
+            return cls(spec.name, np.array(vals), tuple(size))
+        except (KeyError, TypeError, AttributeError) as exc:
             raise ModelError(f"malformed camera model: missing or bad {exc}") from None
 
     def __eq__(self, other):
