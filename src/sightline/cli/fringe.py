@@ -45,6 +45,60 @@ def _load_and_decode(rig_path, capture_dirs, patterns_path=None, min_modulation=
     return names, cams, proj, patterns, out
 
 
+def _one_camera_scan(rig, capture_dir, output, min_cameras, max_residual, layout, columns_only, patterns_path,
+                     black_threshold, white_threshold, as_json) -> bool:
+    """``scan`` of one camera + projector (a stereo/procam file, or a Gray-code capture): done → True."""
+    import json
+    from pathlib import Path
+
+    from sightline.io._jsonfile import load_json
+
+    stereo = str(load_json(rig, "rig file").get("schema", "")) == "sightline.stereo/1"
+    if layout == "auto":
+        has_manifest = patterns_path is not None or (Path(capture_dir) / "patterns.json").is_file()
+        layout = "sightline" if has_manifest or not stereo and min_cameras > 1 else "opencv-graycode"
+    if not stereo and layout == "sightline" and not columns_only:
+        return False                                           # the rig route (min_cameras 1: + projector ray)
+    import numpy as np
+
+    from sightline.detect.graycode import decode_capture
+    from sightline.errors import SightlineError
+    from sightline.io import write_ply
+    from sightline.io.rig_file import read_scan_rig
+    from sightline.measure.triangulate import procam_cloud
+
+    names, cams, proj = read_scan_rig(rig)
+    if proj is None:
+        raise SightlineError(f"{rig} has no projector; run 'sightline calibrate-procam' (or calibrate-projector)")
+    if len(cams) != 1 or min_cameras != 1:
+        raise SightlineError(f"a one-camera scan ({layout} layout or a procam file) needs --min-cameras 1 and a "
+                             f"rig of one camera and a projector; {rig} has {len(cams)} camera(s)")
+    cam = cams[0]
+    maps = decode_capture(capture_dir, layout, tuple(proj.model.image_size), black_threshold, white_threshold)
+    if maps.column.shape[::-1] != tuple(cam.model.image_size):
+        from sightline.detect.fringe import CaptureError
+
+        raise CaptureError(f"camera {cam.name}: images are {maps.column.shape[1]}x{maps.column.shape[0]} but the "
+                           f"rig's model is {cam.model.image_size[0]}x{cam.model.image_size[1]}")
+    cloud, _ = procam_cloud((maps.column, None if columns_only else maps.row), cam, proj, max_residual=max_residual)
+    mode = "column-surface" if columns_only or not np.isfinite(maps.row).any() else "two-ray"
+    write_ply(output, cloud.points, properties={"residual": cloud.residual, "n_cameras": cloud.n_cameras,
+                                                "n_rays": cloud.n_cameras + 1},
+              comment=f"one camera + projector scan ({mode}): residual = mean point-to-ray distance "
+                      "(world units); n_rays = camera + projector rays")
+    summary = {"points": len(cloud), "mode": mode, "mean_residual": cloud.mean_residual,
+               "mean_residual_um": 1000 * cloud.mean_residual,
+               "std_residual_um": 1000 * float(np.std(cloud.residual)) if len(cloud) else None,
+               "cameras_per_point": {"1": len(cloud)}, "valid_pixels": {cam.name: int(maps.mask.sum())},
+               "output": output}
+    if as_json:
+        click.echo(json.dumps(summary))
+    else:
+        click.echo(f"{len(cloud)} points ({mode}), mean residual {cloud.mean_residual:.4g} (rig units: mm if the "
+                   f"board's were) → {output}")
+    return True
+
+
 # ---------------------------------------------------------------------------------------- verbs
 @click.command("patterns")
 @click.option("--projector", "size", default="1280x800", show_default=True, help="Projector WIDTHxHEIGHT (px).")
@@ -91,16 +145,26 @@ def patterns_cmd(size, phase_steps, period, directions, gamma_levels, bits, out_
               help="Pattern manifest if CAPTURE_DIR has no patterns.json.")
 @click.option("--cell", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
               help="Correspondence cell size (projector px).")
-@click.option("--min-cameras", type=click.IntRange(2, 64), default=2, show_default=True)
+@click.option("--min-cameras", type=click.IntRange(1, 64), default=2, show_default=True,
+              help="Cameras per point; 1: one camera + the calibrated projector as the second ray.")
 @click.option("--max-residual", type=click.FloatRange(min=0), default=None,
               help="Drop points whose mean ray distance exceeds this (mm).")
 @click.option("--with-projector", is_flag=True, help="Add the rig's calibrated projector ray to each bundle.")
 @click.option("--min-modulation", type=click.FloatRange(0, 1), default=0.03, show_default=True,
               help="Mask pixels with fringe modulation below this fraction of full scale.")
+@click.option("--layout", type=click.Choice(["auto", "sightline", "opencv-graycode"]), default="auto",
+              show_default=True, help="Capture layout (auto: sightline if CAPTURE_DIR has patterns.json).")
+@click.option("--columns-only", is_flag=True, help="One camera + projector: camera ray ∩ projector column surface.")
+@click.option("--black-threshold", type=float, default=40.0, show_default=True, help="opencv-graycode: not lit below.")
+@click.option("--white-threshold", type=float, default=5.0, show_default=True, help="opencv-graycode: unreliable bit.")
 @click.option("--json", "as_json", is_flag=True)
 def scan_cmd(rig, capture_dir, output, patterns_path, cell, min_cameras, max_residual, with_projector,
-             min_modulation, as_json):
-    """Decode a capture set and triangulate it into a PLY cloud (residual, n_cameras per vertex)."""
+             min_modulation, layout, columns_only, black_threshold, white_threshold, as_json):
+    """Decode a capture set and triangulate it into a PLY cloud (residual, n_cameras per vertex).
+
+    RIG is a rig file, or a camera–projector calibration (``calibrate-procam`` / ``calibrate-stereo``
+    output): then one camera and the projector are triangulated (``--min-cameras 1``).
+    """
     import json
 
     import numpy as np
@@ -109,7 +173,11 @@ def scan_cmd(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
     from sightline.io import write_ply
     from sightline.measure.triangulate import scan_cloud
 
+    if _one_camera_scan(rig, capture_dir, output, min_cameras, max_residual, layout, columns_only, patterns_path,
+                        black_threshold, white_threshold, as_json):
+        return
     names, cams, proj, ps, (decs,) = _load_and_decode(rig, [capture_dir], patterns_path, min_modulation)
+    with_projector = with_projector or min_cameras == 1
     if with_projector and proj is None:
         raise SightlineError(f"{rig} has no projector; run 'sightline calibrate-projector' first")
     cloud, corr = scan_cloud(decs, cams, (ps.width, ps.height), cell=cell, min_cameras=min_cameras,

@@ -147,3 +147,44 @@ def read_projector(path) -> PosedCamera | None:
         if isinstance(exc, FileFormatError):
             raise
         raise FileFormatError(f"{path}: malformed projector entry ({exc})") from None
+
+
+def read_scan_rig(path):
+    """The cameras and projector of a rig file or of a ``sightline.stereo/1`` file (``calibrate-stereo`` /
+    ``calibrate-procam`` output), as a rig.
+
+    A stereo file's devices become posed cameras in the first device's frame (its ``poses`` are
+    ``device_from_first``); a device named ``projector`` (``calibrate-procam`` names its devices
+    ``camera`` and ``projector``) is the projector, the others are cameras. World units are the
+    board's (the target's square size).
+
+    Parameters
+    ----------
+    path : a ``sightline.rig/1`` or ``sightline.stereo/1`` file.
+
+    Returns
+    -------
+    names : list of camera names; cameras : list of :class:`~sightline.models.PosedCamera`;
+    projector : :class:`~sightline.models.PosedCamera` named ``"projector"``, or None.
+
+    Raises
+    ------
+    FileFormatError : neither schema, or malformed.
+    """
+    doc = load_json(path, "rig file")
+    if isinstance(doc, dict) and doc.get("schema") == "sightline.stereo/1":
+        from sightline.io.stereo_file import stereo_from_document
+
+        sf = stereo_from_document(doc, path)
+        cams, proj = [], None
+        for name, model, pose in zip(sf.names, sf.models, sf.poses):
+            pc = PosedCamera(model, pose, str(name))
+            if str(name) == "projector" and proj is None:
+                proj = pc
+            else:
+                cams.append(pc)
+        if not cams:
+            raise FileFormatError(f"{path}: the stereo file has no camera besides the projector")
+        return [c.name for c in cams], cams, proj
+    cams = read_rig(path)
+    return [c.name for c in cams], cams, read_projector(path)

@@ -274,4 +274,47 @@ def correspondences(maps, projector_size, *, cell: float = 1.0, min_cameras: int
     return Correspondences(keep, proj, pixels, counts, float(cell))
 
 
-__all__ = ["Correspondences", "correspondences", "CELL_BLOCK_PIXELS"]
+def cell_centroids(u, v, projector_size, *, min_pixels: int = 1) -> Correspondences:
+    """One camera's integer projector codes → the centroid of the camera pixels of each projector pixel.
+
+    For a Gray code with one code per projector pixel (``opencv-graycode``), the decoded column and row
+    are integers and the camera pixels that carry one code form a small patch; its centroid is the
+    sub-pixel camera location of that projector pixel's center (the pixel-center origin of the decode),
+    where :func:`correspondences`' finite-difference Jacobian would be zero on the patch's plateau.
+
+    Parameters
+    ----------
+    u, v : (H, W) projector column and row per camera pixel (rounded to integers here), NaN where masked.
+    projector_size : (width, height) of the projector (px).
+    min_pixels : keep projector pixels covered by at least this many camera pixels.
+
+    Returns
+    -------
+    :class:`Correspondences` for one camera (``pixels`` (M, 1, 2)), cell size 1.
+
+    Raises
+    ------
+    ShapeError : u and v of different shapes or not 2-D.
+    """
+    u = np.asarray(u, float)
+    v = np.asarray(v, float)
+    if u.ndim != 2 or u.shape != v.shape:
+        raise ShapeError(f"u and v maps must be equal (H, W) arrays, got {u.shape} and {v.shape}")
+    pw, ph = (int(s) for s in projector_size)
+    with np.errstate(invalid="ignore"):
+        cu = np.rint(u)
+        cv_ = np.rint(v)
+        ok = np.isfinite(cu) & np.isfinite(cv_) & (cu >= 0) & (cu < pw) & (cv_ >= 0) & (cv_ < ph)
+    ys, xs = np.nonzero(ok)
+    key = cv_[ok].astype(np.int64) * pw + cu[ok].astype(np.int64)
+    n = np.bincount(key, minlength=pw * ph)
+    keep = np.flatnonzero(n >= max(int(min_pixels), 1))
+    sx = np.bincount(key, weights=xs, minlength=pw * ph)[keep]
+    sy = np.bincount(key, weights=ys, minlength=pw * ph)[keep]
+    nk = n[keep]
+    pixels = np.stack([sx / nk, sy / nk], axis=1)[:, None, :]
+    proj = np.stack([keep % pw, keep // pw], axis=1).astype(float)
+    return Correspondences(keep, proj, pixels, nk[:, None].astype(np.int32), 1.0)
+
+
+__all__ = ["Correspondences", "correspondences", "cell_centroids", "CELL_BLOCK_PIXELS"]

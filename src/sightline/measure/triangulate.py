@@ -346,7 +346,169 @@ def scan_cloud(maps, cameras, projector_size, *, cell: float = 1.0, min_cameras:
     return cloud, corr
 
 
-__all__ = ["world_rays", "PointCloud", "triangulate", "scan_cloud",
+# ====================================================================== one camera + projector
+def _uv(m):
+    """``(u, v)`` maps of a decoding: ``.u/.v`` (fringe), ``.column/.row`` (Gray code) or a pair."""
+    if hasattr(m, "column"):
+        return np.asarray(m.column, float), np.asarray(m.row, float)
+    if hasattr(m, "u"):
+        return np.asarray(m.u, float), np.asarray(m.v, float)
+    u, v = m
+    return np.asarray(u, float), (None if v is None else np.asarray(v, float))
+
+
+def column_surface_points(camera, projector, pixels, columns, *, iterations: int = 6):
+    """Camera rays ∩ the projector's column surfaces: the point of each ray that the projector sees at its column.
+
+    With only columns coded, a decoded column ``c`` says the point lies on the surface of projector
+    rays of column ``c`` (a plane through the projector's center for an undistorted projector). The
+    start is the ray's intersection with the plane through the projector center and the rays of
+    ``(c, 0)`` and ``(c, H − 1)``; then secant steps on the ray's parameter ``l`` solve
+    ``u_proj(C + l d) = c`` exactly, distortion included.
+
+    Parameters
+    ----------
+    camera, projector : :class:`~sightline.models.PosedCamera` (same world).
+    pixels : (M, 2) camera pixels.
+    columns : (M,) projector columns (px).
+    iterations : secant steps.
+
+    Returns
+    -------
+    (M, 3) world points (NaN where the ray misses the surface: parallel, or behind a device).
+    """
+    model, R, _, C = _pose(camera)
+    pm, Rp, _, Cp = _pose(projector)
+    pixels = np.asarray(pixels, float).reshape(-1, 2)
+    columns = np.asarray(columns, float).reshape(-1)
+    d = model.unproject(pixels) @ R
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    h = float(pm.image_size[1])
+    top = pm.unproject(np.stack([columns, np.zeros_like(columns)], 1)) @ Rp
+    bot = pm.unproject(np.stack([columns, np.full_like(columns, h - 1)], 1)) @ Rp
+    n = np.cross(top, bot)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        l0 = (n @ (Cp - C)) / (n * d).sum(1)
+
+        def f(lam):
+            return projector.project(C + lam[:, None] * d)[:, 0] - columns
+
+        l1 = l0 * 1.001 + 1e-6
+        f0, f1 = f(l0), f(l1)
+        for _ in range(iterations):
+            den = f1 - f0
+            step = np.where(den != 0, f1 * (l1 - l0) / den, 0.0)
+            l0, f0 = l1, f1
+            l1 = l1 - step
+            f1 = f(l1)
+    bad = ~np.isfinite(l1) | (l1 <= 0) | ~(np.abs(f1) < 1e-3)
+    X = C + l1[:, None] * d
+    X[bad] = np.nan
+    return X
+
+
+def procam_cloud(maps, camera, projector, *, columns_only: bool | None = None, max_residual: float | None = None,
+                 min_pixels: int = 1) -> tuple[PointCloud, Correspondences]:
+    """One camera + a calibrated projector: the decoded maps → a point cloud.
+
+    With columns and rows decoded, every projector pixel seen by the camera is a correspondence:
+    for integer codes (Gray code, one code per projector pixel) at the centroid of the camera pixels
+    carrying it (:func:`~sightline.measure.correspondences.cell_centroids`), for sub-pixel maps
+    (phase shifting) at the related-pixel-region location of
+    :func:`~sightline.measure.correspondences.correspondences`; the camera's ray and the projector's
+    ray through the pixel's center are intersected in the least-squares sense (:func:`triangulate`;
+    the residual is the mean distance to the two rays, half their gap). With only columns
+    (``columns_only``, or a row map with nothing decoded) every decoded camera pixel's ray meets its
+    column's surface (:func:`column_surface_points`): an exact intersection, residual 0.
+
+    Parameters
+    ----------
+    maps : the camera's decoding (:class:`sightline.detect.graycode.GrayCodeMaps`,
+        :class:`sightline.detect.fringe.FringeDecoding` or a ``(u, v)`` pair; ``v`` may be None).
+    camera, projector : :class:`~sightline.models.PosedCamera` in one world frame.
+    columns_only : use the columns only (default: when no row is decoded).
+    max_residual : keep points whose mean ray distance is at most this (world units).
+    min_pixels : a projector pixel needs this many camera pixels (two-ray mode).
+
+    Returns
+    -------
+    cloud : :class:`PointCloud` (``n_cameras`` 1, ``uses_projector`` True).
+    correspondences : the one-camera :class:`Correspondences` (column mode: every decoded pixel,
+        ``proj`` (column, NaN)).
+
+    Raises
+    ------
+    DegenerateGeometryError : nothing decoded.
+    """
+    from sightline.measure.correspondences import cell_centroids
+
+    u, v = _uv(maps)
+    if columns_only is None:
+        columns_only = v is None or not np.isfinite(v).any()
+    psize = tuple(int(s) for s in projector.model.image_size)
+    if columns_only:
+        ys, xs = np.nonzero(np.isfinite(u))
+        if not len(xs):
+            raise DegenerateGeometryError("no camera pixel has a decoded projector column: nothing to triangulate")
+        pix = np.stack([xs, ys], 1).astype(float)
+        X = column_surface_points(camera, projector, pix, u[ys, xs])
+        ok = np.isfinite(X).all(1)
+        M = int(ok.sum())
+        proj = np.stack([u[ys, xs], np.full(len(xs), np.nan)], 1)
+        corr = Correspondences(ys * u.shape[1] + xs, proj, pix[:, None, :], np.ones((len(xs), 1), np.int32), 1.0)
+        corr = corr.subset(ok)
+        cloud = PointCloud(X[ok], np.zeros(M), np.ones(M, np.int64), np.zeros((M, 2)), proj[ok], True)
+    else:
+        finite = np.isfinite(u) & np.isfinite(v)
+        with np.errstate(invalid="ignore"):
+            integer = bool(finite.any()) and bool(np.all(u[finite] == np.rint(u[finite]))
+                                                  and np.all(v[finite] == np.rint(v[finite])))
+        if integer:
+            corr = cell_centroids(u, v, psize, min_pixels=min_pixels)
+        else:
+            corr = correspondences([(u, v)], psize, min_cameras=1, min_pixels=min_pixels)
+        if len(corr) == 0:
+            raise DegenerateGeometryError("no projector pixel is seen by the camera: nothing to triangulate")
+        cloud = triangulate(corr, [camera], projector=projector)
+        if len(cloud) != len(corr):                            # triangulate drops ill-conditioned bundles
+            key = corr.proj[:, 1] * 1e7 + corr.proj[:, 0]
+            corr = corr.subset(np.isin(key, cloud.proj[:, 1] * 1e7 + cloud.proj[:, 0]))
+    if max_residual is not None:
+        keep = cloud.residual <= max_residual
+        cloud = PointCloud(cloud.points[keep], cloud.residual[keep], cloud.n_cameras[keep], cloud.distances[keep],
+                           cloud.proj[keep], cloud.uses_projector)
+    return cloud, corr
+
+
+def fit_plane(points):
+    """Least-squares plane of a point set (total least squares, SVD).
+
+    Parameters
+    ----------
+    points : (N, 3), N ≥ 3.
+
+    Returns
+    -------
+    normal : (3,) unit normal; offset : float, the plane is ``normal · X = offset``;
+    distances : (N,) signed distances of the points to it; rms : their rms.
+
+    Raises
+    ------
+    DegenerateGeometryError : fewer than 3 finite points.
+    """
+    P = np.asarray(points, float).reshape(-1, 3)
+    P = P[np.isfinite(P).all(1)]
+    if len(P) < 3:
+        raise DegenerateGeometryError(f"a plane needs at least 3 points, got {len(P)}")
+    c = P.mean(0)
+    _, _, Vt = np.linalg.svd(P - c, full_matrices=False)
+    nrm = Vt[2]
+    dist = (P - c) @ nrm
+    return nrm, float(nrm @ c), dist, float(np.sqrt(np.mean(dist ** 2)))
+
+
+__all__ = ["world_rays", "PointCloud", "triangulate", "scan_cloud", "procam_cloud", "column_surface_points",
+           "fit_plane",
            # re-exported from geometry.rays, models.raytable and measure.correspondences (older import paths)
            "closest_point_to_rays", "closest_points_to_rays", "RayTable", "ray_table", "camera_rays",
            "Correspondences", "correspondences"]
