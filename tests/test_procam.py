@@ -164,13 +164,24 @@ def test_cli_calibrate_procam_no_board_is_an_error(tmp_path, capsys):
 
 
 def test_simulated_unit_against_truth():
-    """calibrate-procam on a simulated camera + projector unit (tests/_procam_sim.py): every parameter within
+    """calibrate-procam on the simulated camera + projector unit (sightline.synth.procam): every parameter within
     3 sigma of the truth and σ̂ ≈ 1 (the corner std are right). 3 seeds here; the 10-seed study is
-    ``python tests/_procam_sim.py 10`` (docs/stereo.md)."""
-    import _procam_sim as S
+    ``python benchmarks/bench_procam_sim.py 10`` (docs/stereo.md)."""
+    from sightline.detect.graycode import decode_graycode
+    from sightline.synth.procam import ProcamUnit, simulate_procam
 
-    rows, z = S.study(range(3))
+    unit = ProcamUnit()
+    zs = []
+    for seed in range(3):
+        caps, truth = simulate_procam(unit, seed=seed)
+        assert len(caps) == len(truth) == 6 and len(caps[0][1]) == 2 * (9 + 9) + 2
+        dec = [(n, decode_graycode(f, unit.projector_size, source=n)) for n, f in caps]
+        res = calibrate_procam(dec, unit.board, unit.projector_size)
+        assert res.stereo.sigma == pytest.approx(1.0, abs=0.25) and res.rms < 0.05
+        for d, t in zip(res.stereo.devices, (unit.camera, unit.projector)):
+            zs += [(d.model.get(k) - t.get(k)) / d.std[k] for k in t.param_names if d.std[k] > 0]
+        p = res.stereo.poses[1]
+        zs += list((p.pose.vector - unit.projector_from_camera.vector) / p.std)
+    z = np.array(zs)
     assert z.size == 3 * (2 * 8 + 6)
     assert np.abs(z).max() <= 3
-    for r in rows:
-        assert r["sigma"] == pytest.approx(1.0, abs=0.25) and r["rms_px"] < 0.05
