@@ -244,7 +244,7 @@ def test_cli_scan_refine_calibrate(tmp_path):
     end = lines.index("end_header")
     assert "property double residual" in lines and "property int n_cameras" in lines
     data = np.loadtxt(lines[end + 1:])
-    assert data.shape[1] == 5 and data[:, 4].min() >= 2 and np.median(data[:, 3]) < 0.01
+    assert data.shape[1] == 6 and data[:, 4].min() >= 2 and np.median(data[:, 3]) < 0.01 and data[:, 5].min() > 0
     assert main(["refine-rig", str(out / "rig.json"), str(out / "capture"), "-o", str(tmp_path / "r.json")]) == 0
     assert json.loads((tmp_path / "r.json").read_text())["schema"] == "sightline.rig/1"
     assert main(["calibrate-projector", str(out / "rig.json"), str(out / "capture"), "-o",

@@ -46,7 +46,7 @@ def _load_and_decode(rig_path, capture_dirs, patterns_path=None, min_modulation=
 
 
 def _one_camera_scan(rig, capture_dir, output, min_cameras, max_residual, layout, columns_only, patterns_path,
-                     black_threshold, white_threshold, as_json) -> bool:
+                     black_threshold, white_threshold, pixel_sigma, as_json) -> bool:
     """``scan`` of one camera + projector (a stereo/procam file, or a Gray-code capture): done → True."""
     import json
     from pathlib import Path
@@ -82,14 +82,17 @@ def _one_camera_scan(rig, capture_dir, output, min_cameras, max_residual, layout
                            f"rig's model is {cam.model.image_size[0]}x{cam.model.image_size[1]}")
     cloud, _ = procam_cloud((maps.column, None if columns_only else maps.row), cam, proj, max_residual=max_residual)
     mode = "column-surface" if columns_only or not np.isfinite(maps.row).any() else "two-ray"
-    write_ply(output, cloud.points, properties={"residual": cloud.residual, "n_cameras": cloud.n_cameras,
-                                                "n_rays": cloud.n_cameras + 1},
+    props = {"residual": cloud.residual, "n_cameras": cloud.n_cameras, "n_rays": cloud.n_cameras + 1}
+    if mode == "two-ray" and len(cloud):
+        pixel_sigma, props["sigma"] = _sigma(cloud, [cam], proj, pixel_sigma)
+    write_ply(output, cloud.points, properties=props,
               comment=f"one camera + projector scan ({mode}): residual = mean point-to-ray distance "
-                      "(world units); n_rays = camera + projector rays")
+                      "(world units); n_rays = camera + projector rays; sigma = std of the point from pixel noise")
     summary = {"points": len(cloud), "mode": mode, "mean_residual": cloud.mean_residual,
                "mean_residual_um": 1000 * cloud.mean_residual,
                "std_residual_um": 1000 * float(np.std(cloud.residual)) if len(cloud) else None,
                "cameras_per_point": {"1": len(cloud)}, "valid_pixels": {cam.name: int(maps.mask.sum())},
+               "pixel_sigma": pixel_sigma if mode == "two-ray" else None,
                "output": output}
     if as_json:
         click.echo(json.dumps(summary))
@@ -97,6 +100,15 @@ def _one_camera_scan(rig, capture_dir, output, min_cameras, max_residual, layout
         click.echo(f"{len(cloud)} points ({mode}), mean residual {cloud.mean_residual:.4g} (rig units: mm if the "
                    f"board's were) → {output}")
     return True
+
+
+def _sigma(cloud, cams, proj, pixel_sigma):
+    """(pixel std used, per-point std) of a cloud: pixel noise only (rig files hold no calibration covariance)."""
+    from sightline.measure.triangulate import cloud_sigma, estimate_pixel_std
+
+    if pixel_sigma is None:
+        pixel_sigma = estimate_pixel_std(cloud, cams, projector=proj)
+    return float(pixel_sigma), cloud_sigma(cloud, cams, pixel_sigma, projector=proj)[0]
 
 
 # ---------------------------------------------------------------------------------------- verbs
@@ -157,9 +169,11 @@ def patterns_cmd(size, phase_steps, period, directions, gamma_levels, bits, out_
 @click.option("--columns-only", is_flag=True, help="One camera + projector: camera ray ∩ projector column surface.")
 @click.option("--black-threshold", type=float, default=40.0, show_default=True, help="opencv-graycode: not lit below.")
 @click.option("--white-threshold", type=float, default=5.0, show_default=True, help="opencv-graycode: unreliable bit.")
+@click.option("--pixel-sigma", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Std of a camera correspondence (px) for the PLY's per-point sigma (default: from the residuals).")
 @click.option("--json", "as_json", is_flag=True)
 def scan_cmd(rig, capture_dir, output, patterns_path, cell, min_cameras, max_residual, with_projector,
-             min_modulation, layout, columns_only, black_threshold, white_threshold, as_json):
+             min_modulation, layout, columns_only, black_threshold, white_threshold, pixel_sigma, as_json):
     """Decode a capture set and triangulate it into a PLY cloud (residual, n_cameras per vertex).
 
     RIG is a rig file, or a camera–projector calibration (``calibrate-procam`` / ``calibrate-stereo``
@@ -174,7 +188,7 @@ def scan_cmd(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
     from sightline.measure.triangulate import scan_cloud
 
     if _one_camera_scan(rig, capture_dir, output, min_cameras, max_residual, layout, columns_only, patterns_path,
-                        black_threshold, white_threshold, as_json):
+                        black_threshold, white_threshold, pixel_sigma, as_json):
         return
     names, cams, proj, ps, (decs,) = _load_and_decode(rig, [capture_dir], patterns_path, min_modulation)
     with_projector = with_projector or min_cameras == 1
@@ -182,13 +196,17 @@ def scan_cmd(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
         raise SightlineError(f"{rig} has no projector; run 'sightline calibrate-projector' first")
     cloud, corr = scan_cloud(decs, cams, (ps.width, ps.height), cell=cell, min_cameras=min_cameras,
                              projector=proj if with_projector else None, max_residual=max_residual)
-    write_ply(output, cloud.points, properties={"residual": cloud.residual, "n_cameras": cloud.n_cameras},
-              comment="fringe scan: residual = mean point-to-ray distance (mm); n_cameras = camera rays")
+    pixel_sigma, sigma = _sigma(cloud, cams, proj if with_projector else None, pixel_sigma)
+    write_ply(output, cloud.points, properties={"residual": cloud.residual, "n_cameras": cloud.n_cameras,
+                                                "sigma": sigma},
+              comment="fringe scan: residual = mean point-to-ray distance (mm); n_cameras = camera rays; "
+                      "sigma = std of the point from pixel noise (mm)")
     summary = {"points": len(cloud), "mean_residual_um": 1000 * cloud.mean_residual,
                "std_residual_um": 1000 * float(np.std(cloud.residual)) if len(cloud) else None,
                "cameras_per_point": {str(k): int(v) for k, v in
                                      enumerate(np.bincount(cloud.n_cameras)) if v},
                "valid_pixels": {n: int(d.mask.sum()) for n, d in zip(names, decs)},
+               "pixel_sigma": pixel_sigma, "median_sigma_um": 1000 * float(np.nanmedian(sigma)) if len(cloud) else None,
                "output": output}
     if as_json:
         click.echo(json.dumps(summary))

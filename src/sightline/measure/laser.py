@@ -194,5 +194,38 @@ def profile(sensor: LaserSensor, image, *, background=None, **options):
     return sd.points, triangulate(sensor, sd.points)
 
 
+def point_sigma(sensor: LaserSensor, points, pixel_std: float):
+    """Each stripe point's std from the stripe center's pixel noise, to first order (camera frame, mm).
+
+    A pixel error of std ``σ`` moves the camera ray at the point ``X`` (depth ``z``) laterally by
+    ``e ⊥ d`` of std ``s = σ z / f``; the intersection with the light plane ``n · X + d = 0`` then moves
+    by ``P e``, ``P = I − d nᵀ / (n · d)`` (along the ray onto the plane), so
+    ``Cov X = s² P (I − d dᵀ) Pᵀ``. The light plane's and the camera's calibration uncertainty are not
+    included (the sensor file holds no covariance).
+
+    Parameters
+    ----------
+    sensor : the calibrated :class:`~sightline.models.laser.LaserSensor`.
+    points : (n, 3) stripe points (camera frame, mm), e.g. from :func:`profile`.
+    pixel_std : std of a stripe center, px.
+
+    Returns
+    -------
+    sigma : (n,) ``sqrt(trace Cov X)``, mm; cov : (n, 3, 3).
+    """
+    X = np.asarray(points, float).reshape(-1, 3)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d = X / np.linalg.norm(X, axis=1, keepdims=True)
+    n = np.asarray(sensor.normal, float).reshape(3)
+    K = np.asarray(sensor.camera.K, float)
+    f = float(np.sqrt(abs(K[0, 0] * K[1, 1])))
+    s = float(pixel_std) * X[:, 2] / f
+    with np.errstate(invalid="ignore", divide="ignore"):
+        P = np.eye(3) - d[:, :, None] * n[None, None, :] / (d @ n)[:, None, None]
+    A = np.eye(3) - d[:, :, None] * d[:, None, :]
+    cov = (s ** 2)[:, None, None] * (P @ A @ np.swapaxes(P, 1, 2))
+    return np.sqrt(np.trace(cov, axis1=1, axis2=2)), cov
+
+
 __all__ = ["LaserSensor", "triangulate", "mark_positions", "marks_from_edges", "mark_edges", "mark_distance",
-           "profile"]
+           "profile", "point_sigma"]

@@ -507,8 +507,131 @@ def fit_plane(points):
     return nrm, float(nrm @ c), dist, float(np.sqrt(np.mean(dist ** 2)))
 
 
+# ====================================================================== point uncertainty
+def _focal(model) -> float:
+    K = np.asarray(model.K, float)
+    return float(np.sqrt(abs(K[0, 0] * K[1, 1])))
+
+
+def point_covariance(points, centers, directions, lateral_std, weights=None):
+    """First-order covariance of least-squares ray intersections from each ray's lateral std at the point.
+
+    The point of rays ``C_i + l d_i`` (unit ``d_i``, weights ``w_i``) solves ``M X = Σ w_i A_i C_i`` with
+    ``A_i = I − d_i d_iᵀ`` and ``M = Σ w_i A_i``. A ray displaced at the point by ``e_i ⊥ d_i`` (a pixel
+    error ``δ`` moves camera ray ``i`` by ``δ z_i / f_i`` there: depth ``z_i``, focal length ``f_i``; a
+    rotation about the center moves ``C_i + l d_i`` near ``X`` by the same amount) moves the point by
+    ``δX = M⁻¹ Σ w_i A_i e_i``, so with independent isotropic ``e_i`` of std ``s_i``
+    (``Cov e_i = s_i² A_i``, ``A_i³ = A_i``)
+
+        Cov X = M⁻¹ (Σ w_i² s_i² A_i) M⁻¹,
+
+    which for ``w_i = 1/s_i²`` is ``(Σ A_i / s_i²)⁻¹``.
+
+    Parameters
+    ----------
+    points : (M, 3) the intersections (used only for the count; the formula is evaluated at the rays).
+    centers : (K, 3) or (M, K, 3) ray origins.
+    directions : (M, K, 3) ray directions (NaN: ray not used).
+    lateral_std : (M, K) each ray's lateral std at its point (world units).
+    weights : (M, K) the weights the intersection used (default 1).
+
+    Returns
+    -------
+    (M, 3, 3) covariances (NaN where fewer than 2 rays or singular).
+    """
+    D = np.asarray(directions, float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        D = D / np.linalg.norm(D, axis=-1, keepdims=True)
+    fin = np.isfinite(D).all(-1)
+    w = fin.astype(float) if weights is None else np.where(fin, np.asarray(weights, float), 0.0)
+    s = np.where(fin, np.asarray(lateral_std, float), 0.0)
+    D0 = np.where(fin[..., None], D, 0.0)
+    A = np.eye(3) - D0[..., :, None] * D0[..., None, :]                       # (M, K, 3, 3)
+    M = np.einsum("mk,mkij->mij", w, A)
+    S = np.einsum("mk,mkij->mij", (w * s) ** 2, A)
+    ok = (fin.sum(1) >= 2) & np.isfinite(M).all((1, 2))
+    out = np.full(M.shape, np.nan)
+    if ok.any():
+        Mi = np.linalg.inv(M[ok])
+        out[ok] = Mi @ S[ok] @ Mi
+    return out
+
+
+def cloud_sigma(cloud: PointCloud, cameras, pixel_std, *, projector=None, projector_std: float = 0.0):
+    """Each point's std (world units): ``sqrt(trace Cov X)`` of :func:`point_covariance` from pixel noise.
+
+    Parameters
+    ----------
+    cloud : a :class:`PointCloud` of :func:`triangulate` (its ``distances`` say which rays were used).
+    cameras : the K :class:`~sightline.models.PosedCamera` it was triangulated from.
+    pixel_std : std of a camera correspondence location, px (scalar or (K,)).
+    projector : the projector, when its ray joined the bundles (``cloud.uses_projector``).
+    projector_std : std of the projector coordinate, projector px (0: the cell center is exact).
+
+    Returns
+    -------
+    sigma : (M,) ``sqrt(trace Cov X)``; cov : (M, 3, 3).
+    """
+    devs = list(cameras) + ([projector] if cloud.uses_projector and projector is not None else [])
+    stds = list(np.broadcast_to(np.asarray(pixel_std, float), (len(cameras),)))
+    if len(devs) > len(cameras):
+        stds.append(float(projector_std))
+    X, Cs, D, lat = _ray_geometry(cloud, devs, stds)
+    cov = point_covariance(X, Cs, D, lat)
+    return np.sqrt(np.trace(cov, axis1=1, axis2=2)), cov
+
+
+def _ray_geometry(cloud: PointCloud, devices, stds):
+    X = np.asarray(cloud.points, float)
+    used = np.isfinite(np.asarray(cloud.distances, float)[:, :len(devices)])
+    Cs = np.array([_pose(c)[3] for c in devices])
+    D = X[:, None, :] - Cs[None]                                              # rays through the point
+    g = np.empty(used.shape)
+    for k, c in enumerate(devices):
+        g[:, k] = stds[k] * c.to_camera(X)[:, 2] / _focal(c.model)
+    D[~used] = np.nan
+    return X, Cs, D, np.where(used, g, 0.0)
+
+
+def estimate_pixel_std(cloud: PointCloud, cameras, *, projector=None) -> float:
+    """Pixel std of the camera correspondences from the scan's own ray residuals (unweighted bundles).
+
+    With camera rays of lateral std ``s_i = σ g_i`` (``g_i = z_i / f_i``) and, when it joined the
+    bundles, an exact projector ray (``g = 0``), the residual rays of the unweighted least-squares
+    point satisfy ``E[Σ_i dist_i²] = σ² (2 Σ_i g_i² − tr(M⁻¹ Σ_i g_i² A_i))`` (``A_i = I − d_i d_iᵀ``,
+    ``M = Σ A_i``; ``(2K − 3) σ² g²`` for K equal rays), so ``σ̂² = Σ_points Σ_i dist_i² / Σ_points (…)``.
+
+    Parameters
+    ----------
+    cloud : a :class:`PointCloud` of :func:`triangulate`.
+    cameras : the K :class:`~sightline.models.PosedCamera`.
+    projector : the projector when ``cloud.uses_projector``.
+
+    Returns
+    -------
+    float : σ̂, px (NaN where the bundles have no redundancy).
+    """
+    devs = list(cameras) + ([projector] if cloud.uses_projector and projector is not None else [])
+    stds = [1.0] * len(cameras) + [0.0] * (len(devs) - len(cameras))
+    X, Cs, D, g = _ray_geometry(cloud, devs, stds)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        Dn = D / np.linalg.norm(D, axis=-1, keepdims=True)
+    fin = np.isfinite(Dn).all(-1)
+    D0 = np.where(fin[..., None], Dn, 0.0)
+    A = np.eye(3) - D0[..., :, None] * D0[..., None, :]
+    M = np.einsum("mk,mkij->mij", fin.astype(float), A)
+    G = np.einsum("mk,mkij->mij", g ** 2, A)
+    ok = fin.sum(1) >= 2
+    if not ok.any():
+        return float("nan")
+    expect = 2 * (g[ok] ** 2).sum(1) - np.trace(np.linalg.solve(M[ok], G[ok]), axis1=1, axis2=2)
+    d2 = np.nansum(np.asarray(cloud.distances, float)[ok, :len(devs)] ** 2, axis=1)
+    den = float(expect.sum())
+    return float(np.sqrt(d2.sum() / den)) if den > 0 else float("nan")
+
+
 __all__ = ["world_rays", "PointCloud", "triangulate", "scan_cloud", "procam_cloud", "column_surface_points",
-           "fit_plane",
+           "fit_plane", "point_covariance", "cloud_sigma", "estimate_pixel_std",
            # re-exported from geometry.rays, models.raytable and measure.correspondences (older import paths)
            "closest_point_to_rays", "closest_points_to_rays", "RayTable", "ray_table", "camera_rays",
            "Correspondences", "correspondences"]
