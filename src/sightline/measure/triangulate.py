@@ -593,7 +593,7 @@ def _ray_geometry(cloud: PointCloud, devices, stds):
     return X, Cs, D, np.where(used, g, 0.0)
 
 
-def estimate_pixel_std(cloud: PointCloud, cameras, *, projector=None) -> float:
+def estimate_pixel_std(cloud: PointCloud, cameras, *, projector=None, robust: bool = True) -> float:
     """Pixel std of the camera correspondences from the scan's own ray residuals (unweighted bundles).
 
     With camera rays of lateral std ``s_i = σ g_i`` (``g_i = z_i / f_i``) and, when it joined the
@@ -606,6 +606,9 @@ def estimate_pixel_std(cloud: PointCloud, cameras, *, projector=None) -> float:
     cloud : a :class:`PointCloud` of :func:`triangulate`.
     cameras : the K :class:`~sightline.models.PosedCamera`.
     projector : the projector when ``cloud.uses_projector``.
+    robust : per point ``q = Σ dist² / (…)`` is ``σ² χ²_ν / ν`` (``ν = 2 n − 3`` for ``n`` rays); take
+        ``σ̂² = median(q) / (median(χ²_ν) / ν)`` per ``ν`` (pooled by count), so edges, glitches and
+        surfaces that break the noise model do not inflate it; False: the plain ratio of sums.
 
     Returns
     -------
@@ -626,6 +629,18 @@ def estimate_pixel_std(cloud: PointCloud, cameras, *, projector=None) -> float:
         return float("nan")
     expect = 2 * (g[ok] ** 2).sum(1) - np.trace(np.linalg.solve(M[ok], G[ok]), axis1=1, axis2=2)
     d2 = np.nansum(np.asarray(cloud.distances, float)[ok, :len(devs)] ** 2, axis=1)
+    if robust:
+        from scipy.stats import chi2
+
+        good = expect > 0
+        q = d2[good] / expect[good]
+        nu = 2 * fin[ok].sum(1)[good] - 3
+        est, cnt = 0.0, 0
+        for v in np.unique(nu):
+            sel = nu == v
+            est += sel.sum() * np.median(q[sel]) / (chi2.ppf(0.5, v) / v)
+            cnt += int(sel.sum())
+        return float(np.sqrt(est / cnt)) if cnt else float("nan")
     den = float(expect.sum())
     return float(np.sqrt(d2.sum() / den)) if den > 0 else float("nan")
 
