@@ -86,7 +86,7 @@ def test_real_pose_scans_as_a_plane(tmp_path, capsys):
     assert rc == 0, err
     s = json.loads(out)
     assert s["mode"] == "two-ray" and s["points"] > 100000
-    assert 0.1 < s["pixel_sigma"] < 1.0                  # measured 0.46 px (from the two-ray gaps of the whole scan)
+    assert 0.1 < s["pixel_sigma"] < 1.0                  # measured 0.36 px (robust, from the two-ray gaps of the whole scan)
     assert "property double sigma" in (tmp_path / "s.ply").read_text()[:1000]
     ply = read_ply(tmp_path / "s.ply")
     pts = ply[0] if isinstance(ply, tuple) else ply.points
