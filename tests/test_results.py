@@ -75,9 +75,12 @@ def test_pose_vectors_round_trip_exactly():
     r *= rng.uniform(0, np.pi, (50, 1)) / np.linalg.norm(r, axis=1, keepdims=True)      # canonical: |r| ≤ π
     V = np.c_[r, rng.normal(0, 100, (50, 3))]
     np.testing.assert_array_equal(pose_vectors(poses_from_vectors(V)), V)
-    # beyond π the canonical rotation vector of the same rotation comes back
+    # beyond π too the rotation vector given is kept (the engine's parameters, as they were solved), and
+    # the rotation is the same as the canonical vector's
     p = poses_from_vectors([[0, 0, 4.0, 1, 2, 3]])[0]
-    np.testing.assert_allclose(p.rvec, [0, 0, 4.0 - 2 * np.pi], atol=1e-12)
+    np.testing.assert_array_equal(p.rvec, [0, 0, 4.0])
+    q = poses_from_vectors([[0, 0, 4.0 - 2 * np.pi, 1, 2, 3]])[0]
+    np.testing.assert_allclose(p.R, q.R, atol=1e-12)
 
 
 def test_write_calibration_writes_the_poses_exactly(tmp_path, obs, cal):

@@ -47,10 +47,11 @@ def test_factored_covariance_is_the_full_inverse(noisy_cal):
     """gain/conditional rebuild σ̂² (JᵀJ)⁻¹ over intrinsics and every pose, cross terms included."""
     cal = noisy_cal
     vidx = cal.view_index
-    problem = _camera_problem(cal.model, TARGET.points(cal.feature_ids), cal.pixels, vidx, cal.rvecs, cal.tvecs)
+    P = np.array([p.vector for p in cal.poses])
+    problem = _camera_problem(cal.model, TARGET.points(cal.feature_ids), cal.pixels, vidx, P[:, :3], P[:, 3:])
     masks, items = problem._resolve_fixed([f"camera.{p}" for p in cal.fixed], None)
     L = _Layout(problem, masks, items)
-    _, J = problem.residuals({"camera": cal.model.params, "pose": np.c_[cal.rvecs, cal.tvecs]})
+    _, J = problem.residuals({"camera": cal.model.params, "pose": P})
     Jd = L.sparse_jacobian(J).toarray()
     C = np.linalg.inv(Jd.T @ Jd) * cal.sigma**2
     sc = U.solve_covariance(cal)
@@ -114,7 +115,7 @@ def test_camera_file_keeps_it(tmp_path, noisy_cal):
     cal = noisy_cal
     block = U.pose_covariance_block(cal, TARGET)
     assert block is not None and block["noise_px"] > 0
-    per_view = [{"name": n, "rvec": r, "tvec": t} for n, r, t in zip(cal.view_names, cal.rvecs, cal.tvecs)]
+    per_view = [{"name": n, "rvec": p.rvec, "tvec": p.t} for n, p in zip(cal.view_names, cal.poses)]
     cov = {"names": list(cal.covariance_names), "matrix": cal.covariance}
     p = write_camera(tmp_path / "cam.json", cal.model, std=cal.std, per_view=per_view, covariance=cov,
                      pose_covariance=block)

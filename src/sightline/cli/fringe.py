@@ -49,6 +49,68 @@ def _load_and_decode(rig_path, capture_dirs, patterns_path=None, min_modulation=
     return names, cams, proj, patterns, out
 
 
+def _one_camera_scan(rig, capture_dir, output, min_cameras, max_residual, layout, columns_only, patterns_path,
+                     black_threshold, white_threshold, pixel_sigma, ascii_ply=False):
+    """``scan`` of one camera + projector (a stereo/procam file, or a Gray-code capture): its summary, or None
+    when the capture is for the rig route."""
+    from pathlib import Path
+
+    from sightline.io._jsonfile import load_json
+
+    stereo = str(load_json(rig, "rig file").get("schema", "")) == "sightline.stereo/1"
+    if layout == "auto":
+        has_manifest = patterns_path is not None or (Path(capture_dir) / "patterns.json").is_file()
+        layout = "sightline" if has_manifest or not stereo and min_cameras > 1 else "opencv-graycode"
+    if not stereo and layout == "sightline" and not columns_only:
+        return None                                            # the rig route (min_cameras 1: + projector ray)
+    import numpy as np
+
+    from sightline.detect.graycode import decode_capture
+    from sightline.errors import SightlineError
+    from sightline.io import write_ply
+    from sightline.io.rig_file import read_scan_rig
+    from sightline.measure.triangulate import procam_cloud
+
+    names, cams, proj = read_scan_rig(rig)
+    if proj is None:
+        raise SightlineError(f"{rig} has no projector; run 'sightline calibrate-procam' (or calibrate-projector)")
+    if len(cams) != 1 or min_cameras != 1:
+        raise SightlineError(f"a one-camera scan ({layout} layout or a procam file) needs --min-cameras 1 and a "
+                             f"rig of one camera and a projector; {rig} has {len(cams)} camera(s)")
+    cam = cams[0]
+    maps = decode_capture(capture_dir, layout, tuple(proj.model.image_size), black_threshold, white_threshold)
+    if maps.column.shape[::-1] != tuple(cam.model.image_size):
+        from sightline.detect.fringe import CaptureError
+
+        raise CaptureError(f"camera {cam.name}: images are {maps.column.shape[1]}x{maps.column.shape[0]} but the "
+                           f"rig's model is {cam.model.image_size[0]}x{cam.model.image_size[1]}")
+    cloud, _ = procam_cloud((maps.column, None if columns_only else maps.row), cam, proj, max_residual=max_residual)
+    mode = "column-surface" if columns_only or not np.isfinite(maps.row).any() else "two-ray"
+    props = {"residual": cloud.residual, "n_cameras": cloud.n_cameras, "n_rays": cloud.n_cameras + 1}
+    if mode == "two-ray" and len(cloud):
+        pixel_sigma, props["sigma"] = _sigma(cloud, [cam], proj, pixel_sigma)
+    write_ply(output, cloud.points, properties=props,
+              comment=f"one camera + projector scan ({mode}): residual = mean point-to-ray distance "
+                      "(world units); n_rays = camera + projector rays; sigma = std of the point from pixel noise",
+              binary=not ascii_ply)
+    summary = {"points": len(cloud), "mode": mode, "mean_residual": cloud.mean_residual,
+               "mean_residual_um": 1000 * cloud.mean_residual,
+               "std_residual_um": 1000 * float(np.std(cloud.residual)) if len(cloud) else None,
+               "cameras_per_point": {"1": len(cloud)}, "valid_pixels": {cam.name: int(maps.mask.sum())},
+               "pixel_sigma": pixel_sigma if mode == "two-ray" else None,
+               "output": output}
+    return summary
+
+
+def _sigma(cloud, cams, proj, pixel_sigma):
+    """(pixel std used, per-point std) of a cloud: pixel noise only (rig files hold no calibration covariance)."""
+    from sightline.measure.triangulate import cloud_sigma, estimate_pixel_std
+
+    if pixel_sigma is None:
+        pixel_sigma = estimate_pixel_std(cloud, cams, projector=proj)
+    return float(pixel_sigma), cloud_sigma(cloud, cams, pixel_sigma, projector=proj)[0]
+
+
 # ---------------------------------------------------------------------------------------- verbs
 @click.command("patterns")
 @click.option("--projector", "size", type=Size(), default="1280x800", show_default=True, help="Projector WIDTHxHEIGHT (px).")
@@ -88,7 +150,8 @@ def patterns_cmd(size, phase_steps, period, directions, gamma_levels, bits, out_
 
 
 def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_residual, with_projector,
-             min_modulation, ascii_ply=False) -> dict:
+             min_modulation, ascii_ply=False, layout="auto", columns_only=False, black_threshold=40.0,
+             white_threshold=5.0, pixel_sigma=None) -> dict:
     """Decode one capture set, triangulate it and write its PLY; the summary ``scan`` prints.
 
     Module-level so that a Dask worker can run it (``sightline scan --workers``).
@@ -97,7 +160,8 @@ def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
     ----------
     rig, capture_dir, output : str
         The rig file, the capture folder and the PLY to write.
-    patterns_path, cell, min_cameras, max_residual, with_projector, min_modulation
+    patterns_path, cell, min_cameras, max_residual, with_projector, min_modulation, ascii_ply, layout,
+    columns_only, black_threshold, white_threshold, pixel_sigma
         As the ``scan`` options.
 
     Returns
@@ -111,21 +175,30 @@ def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
     from sightline.io import write_ply
     from sightline.measure.triangulate import scan_cloud
 
+    one = _one_camera_scan(rig, capture_dir, output, min_cameras, max_residual, layout, columns_only, patterns_path,
+                           black_threshold, white_threshold, pixel_sigma, ascii_ply)
+    if one is not None:
+        return one
     names, cams, proj, ps, (decs,) = _load_and_decode(rig, [capture_dir], patterns_path, min_modulation)
+    with_projector = with_projector or min_cameras == 1
     if with_projector and proj is None:
         raise SightlineError(f"{rig} has no projector; run 'sightline calibrate-projector' first")
     cloud, corr = scan_cloud(decs, cams, (ps.width, ps.height), cell=cell, min_cameras=min_cameras,
                              projector=proj if with_projector else None, max_residual=max_residual)
-    write_ply(output, cloud.points, properties={"residual": cloud.residual, "n_cameras": cloud.n_cameras},
-              comment="fringe scan: residual = mean point-to-ray distance (mm); n_cameras = camera rays",
+    pixel_sigma, sigma = _sigma(cloud, cams, proj if with_projector else None, pixel_sigma)
+    write_ply(output, cloud.points, properties={"residual": cloud.residual, "n_cameras": cloud.n_cameras,
+                                                "sigma": sigma},
+              comment="fringe scan: residual = mean point-to-ray distance (mm); n_cameras = camera rays; "
+                      "sigma = std of the point from pixel noise (mm)",
               binary=not ascii_ply)
     return {"points": len(cloud), "mean_residual_um": 1000 * cloud.mean_residual,
             "std_residual_um": 1000 * float(np.std(cloud.residual)) if len(cloud) else None,
             "cameras_per_point": {str(k): int(v) for k, v in
                                   enumerate(np.bincount(cloud.n_cameras)) if v},
             "valid_pixels": {n: int(d.mask.sum()) for n, d in zip(names, decs)},
+            "pixel_sigma": pixel_sigma,
+            "median_sigma_um": 1000 * float(np.nanmedian(sigma)) if len(cloud) else None,
             "output": output}
-
 
 @click.command("scan")
 @click.argument("rig", type=click.Path(dir_okay=False))
@@ -136,29 +209,48 @@ def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
               help="Pattern manifest if CAPTURE_DIR has no patterns.json.")
 @click.option("--cell", type=Number(min=0, max=1e4, min_open=True), default=1.0, show_default=True,
               help="Correspondence cell size (projector px).")
-@click.option("--min-cameras", type=click.IntRange(2, 64), default=2, show_default=True)
+@click.option("--min-cameras", type=click.IntRange(1, 64), default=2, show_default=True,
+              help="Cameras per point; 1: one camera + the calibrated projector as the second ray.")
 @click.option("--max-residual", type=Number(min=0, max=1e6), default=None,
               help="Drop points whose mean ray distance exceeds this (mm).")
 @click.option("--with-projector", is_flag=True, help="Add the rig's calibrated projector ray to each bundle.")
 @click.option("--min-modulation", type=Number(0, 1), default=0.03, show_default=True,
               help="Mask pixels with fringe modulation below this fraction of full scale.")
+@click.option("--layout", type=click.Choice(["auto", "sightline", "opencv-graycode"]), default="auto",
+              show_default=True, help="Capture layout (auto: sightline if CAPTURE_DIR has patterns.json).")
+@click.option("--columns-only", is_flag=True, help="One camera + projector: camera ray ∩ projector column surface.")
+@click.option("--black-threshold", type=Number(0, 255), default=40.0, show_default=True,
+              help="opencv-graycode: not lit below.")
+@click.option("--white-threshold", type=Number(0, 255), default=5.0, show_default=True,
+              help="opencv-graycode: unreliable bit.")
+@click.option("--pixel-sigma", type=Number(min=0, max=1e3, min_open=True), default=None,
+              help="Std of a camera correspondence (px) for the PLY's per-point sigma (default: from the residuals).")
 @workers_option
 @scheduler_option
 @click.option("--json", "as_json", is_flag=True)
 @click.option("--ascii", "ascii_ply", is_flag=True, help="Write an ASCII PLY (default: binary little-endian).")
 def scan_cmd(rig, capture_dirs, output, patterns_path, cell, min_cameras, max_residual, with_projector,
-             min_modulation, workers, scheduler, as_json, ascii_ply=False):
-    """Decode capture sets and triangulate each into a PLY cloud (residual, n_cameras per vertex)."""
+             min_modulation, layout, columns_only, black_threshold, white_threshold, pixel_sigma, workers, scheduler,
+             as_json, ascii_ply=False):
+    """Decode capture sets and triangulate each into a PLY cloud (residual, n_cameras, sigma per vertex).
+
+    RIG is a rig file, or a camera–projector calibration (``calibrate-procam`` / ``calibrate-stereo``
+    output): then one camera and the projector are triangulated (``--min-cameras 1``).
+    """
     import json
     from pathlib import Path
 
     from sightline.errors import SightlineError
 
-    opts = (patterns_path, cell, min_cameras, max_residual, with_projector, min_modulation, ascii_ply)
+    opts = (patterns_path, cell, min_cameras, max_residual, with_projector, min_modulation, ascii_ply, layout,
+            columns_only, black_threshold, white_threshold, pixel_sigma)
     if len(capture_dirs) == 1 and workers is None and scheduler is None:
         summary = scan_one(rig, capture_dirs[0], output, *opts)
         if as_json:
             click.echo(json.dumps(summary))
+        elif "mode" in summary:                     # one camera + projector
+            click.echo(f"{summary['points']} points ({summary['mode']}), mean residual {summary['mean_residual']:.4g} "
+                       f"(rig units: mm if the board's were) → {output}")
         else:
             click.echo(f"{summary['points']} points, mean residual {summary['mean_residual_um']:.2f} µm → {output}")
         return

@@ -346,7 +346,307 @@ def scan_cloud(maps, cameras, projector_size, *, cell: float = 1.0, min_cameras:
     return cloud, corr
 
 
-__all__ = ["world_rays", "PointCloud", "triangulate", "scan_cloud",
+# ====================================================================== one camera + projector
+def _uv(m):
+    """``(u, v)`` maps of a decoding: ``.u/.v`` (fringe), ``.column/.row`` (Gray code) or a pair."""
+    if hasattr(m, "column"):
+        return np.asarray(m.column, float), np.asarray(m.row, float)
+    if hasattr(m, "u"):
+        return np.asarray(m.u, float), np.asarray(m.v, float)
+    u, v = m
+    return np.asarray(u, float), (None if v is None else np.asarray(v, float))
+
+
+def column_surface_points(camera, projector, pixels, columns, *, iterations: int = 6):
+    """Camera rays ∩ the projector's column surfaces: the point of each ray that the projector sees at its column.
+
+    With only columns coded, a decoded column ``c`` says the point lies on the surface of projector
+    rays of column ``c`` (a plane through the projector's center for an undistorted projector). The
+    start is the ray's intersection with the plane through the projector center and the rays of
+    ``(c, 0)`` and ``(c, H − 1)``; then secant steps on the ray's parameter ``l`` solve
+    ``u_proj(C + l d) = c`` exactly, distortion included.
+
+    Parameters
+    ----------
+    camera, projector : :class:`~sightline.models.PosedCamera` (same world).
+    pixels : (M, 2) camera pixels.
+    columns : (M,) projector columns (px).
+    iterations : secant steps.
+
+    Returns
+    -------
+    (M, 3) world points (NaN where the ray misses the surface: parallel, or behind a device).
+    """
+    model, R, _, C = _pose(camera)
+    pm, Rp, _, Cp = _pose(projector)
+    pixels = np.asarray(pixels, float).reshape(-1, 2)
+    columns = np.asarray(columns, float).reshape(-1)
+    d = model.unproject(pixels) @ R
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    h = float(pm.image_size[1])
+    top = pm.unproject(np.stack([columns, np.zeros_like(columns)], 1)) @ Rp
+    bot = pm.unproject(np.stack([columns, np.full_like(columns, h - 1)], 1)) @ Rp
+    n = np.cross(top, bot)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        l0 = (n @ (Cp - C)) / (n * d).sum(1)
+
+        def f(lam):
+            return projector.project(C + lam[:, None] * d)[:, 0] - columns
+
+        l1 = l0 * 1.001 + 1e-6
+        f0, f1 = f(l0), f(l1)
+        for _ in range(iterations):
+            den = f1 - f0
+            step = np.where(den != 0, f1 * (l1 - l0) / den, 0.0)
+            l0, f0 = l1, f1
+            l1 = l1 - step
+            f1 = f(l1)
+    bad = ~np.isfinite(l1) | (l1 <= 0) | ~(np.abs(f1) < 1e-3)
+    X = C + l1[:, None] * d
+    X[bad] = np.nan
+    return X
+
+
+def procam_cloud(maps, camera, projector, *, columns_only: bool | None = None, max_residual: float | None = None,
+                 min_pixels: int = 1) -> tuple[PointCloud, Correspondences]:
+    """One camera + a calibrated projector: the decoded maps → a point cloud.
+
+    With columns and rows decoded, every projector pixel seen by the camera is a correspondence:
+    for integer codes (Gray code, one code per projector pixel) at the centroid of the camera pixels
+    carrying it (:func:`~sightline.measure.correspondences.cell_centroids`), for sub-pixel maps
+    (phase shifting) at the related-pixel-region location of
+    :func:`~sightline.measure.correspondences.correspondences`; the camera's ray and the projector's
+    ray through the pixel's center are intersected in the least-squares sense (:func:`triangulate`;
+    the residual is the mean distance to the two rays, half their gap). With only columns
+    (``columns_only``, or a row map with nothing decoded) every decoded camera pixel's ray meets its
+    column's surface (:func:`column_surface_points`): an exact intersection, residual 0.
+
+    Parameters
+    ----------
+    maps : the camera's decoding (:class:`sightline.detect.graycode.GrayCodeMaps`,
+        :class:`sightline.detect.fringe.FringeDecoding` or a ``(u, v)`` pair; ``v`` may be None).
+    camera, projector : :class:`~sightline.models.PosedCamera` in one world frame.
+    columns_only : use the columns only (default: when no row is decoded).
+    max_residual : keep points whose mean ray distance is at most this (world units).
+    min_pixels : a projector pixel needs this many camera pixels (two-ray mode).
+
+    Returns
+    -------
+    cloud : :class:`PointCloud` (``n_cameras`` 1, ``uses_projector`` True).
+    correspondences : the one-camera :class:`Correspondences` (column mode: every decoded pixel,
+        ``proj`` (column, NaN)).
+
+    Raises
+    ------
+    DegenerateGeometryError : nothing decoded.
+    """
+    from sightline.measure.correspondences import cell_centroids
+
+    u, v = _uv(maps)
+    if columns_only is None:
+        columns_only = v is None or not np.isfinite(v).any()
+    psize = tuple(int(s) for s in projector.model.image_size)
+    if columns_only:
+        ys, xs = np.nonzero(np.isfinite(u))
+        if not len(xs):
+            raise DegenerateGeometryError("no camera pixel has a decoded projector column: nothing to triangulate")
+        pix = np.stack([xs, ys], 1).astype(float)
+        X = column_surface_points(camera, projector, pix, u[ys, xs])
+        ok = np.isfinite(X).all(1)
+        M = int(ok.sum())
+        proj = np.stack([u[ys, xs], np.full(len(xs), np.nan)], 1)
+        corr = Correspondences(ys * u.shape[1] + xs, proj, pix[:, None, :], np.ones((len(xs), 1), np.int32), 1.0)
+        corr = corr.subset(ok)
+        cloud = PointCloud(X[ok], np.zeros(M), np.ones(M, np.int64), np.zeros((M, 2)), proj[ok], True)
+    else:
+        finite = np.isfinite(u) & np.isfinite(v)
+        with np.errstate(invalid="ignore"):
+            integer = bool(finite.any()) and bool(np.all(u[finite] == np.rint(u[finite]))
+                                                  and np.all(v[finite] == np.rint(v[finite])))
+        if integer:
+            corr = cell_centroids(u, v, psize, min_pixels=min_pixels)
+        else:
+            corr = correspondences([(u, v)], psize, min_cameras=1, min_pixels=min_pixels)
+        if len(corr) == 0:
+            raise DegenerateGeometryError("no projector pixel is seen by the camera: nothing to triangulate")
+        cloud = triangulate(corr, [camera], projector=projector)
+        if len(cloud) != len(corr):                            # triangulate drops ill-conditioned bundles
+            key = corr.proj[:, 1] * 1e7 + corr.proj[:, 0]
+            corr = corr.subset(np.isin(key, cloud.proj[:, 1] * 1e7 + cloud.proj[:, 0]))
+    if max_residual is not None:
+        keep = cloud.residual <= max_residual
+        cloud = PointCloud(cloud.points[keep], cloud.residual[keep], cloud.n_cameras[keep], cloud.distances[keep],
+                           cloud.proj[keep], cloud.uses_projector)
+    return cloud, corr
+
+
+def fit_plane(points):
+    """Least-squares plane of a point set (total least squares, SVD).
+
+    Parameters
+    ----------
+    points : (N, 3), N ≥ 3.
+
+    Returns
+    -------
+    normal : (3,) unit normal; offset : float, the plane is ``normal · X = offset``;
+    distances : (N,) signed distances of the points to it; rms : their rms.
+
+    Raises
+    ------
+    DegenerateGeometryError : fewer than 3 finite points.
+    """
+    P = np.asarray(points, float).reshape(-1, 3)
+    P = P[np.isfinite(P).all(1)]
+    if len(P) < 3:
+        raise DegenerateGeometryError(f"a plane needs at least 3 points, got {len(P)}")
+    c = P.mean(0)
+    _, _, Vt = np.linalg.svd(P - c, full_matrices=False)
+    nrm = Vt[2]
+    dist = (P - c) @ nrm
+    return nrm, float(nrm @ c), dist, float(np.sqrt(np.mean(dist ** 2)))
+
+
+# ====================================================================== point uncertainty
+def _focal(model) -> float:
+    K = np.asarray(model.K, float)
+    return float(np.sqrt(abs(K[0, 0] * K[1, 1])))
+
+
+def point_covariance(points, centers, directions, lateral_std, weights=None):
+    """First-order covariance of least-squares ray intersections from each ray's lateral std at the point.
+
+    The point of rays ``C_i + l d_i`` (unit ``d_i``, weights ``w_i``) solves ``M X = Σ w_i A_i C_i`` with
+    ``A_i = I − d_i d_iᵀ`` and ``M = Σ w_i A_i``. A ray displaced at the point by ``e_i ⊥ d_i`` (a pixel
+    error ``δ`` moves camera ray ``i`` by ``δ z_i / f_i`` there: depth ``z_i``, focal length ``f_i``; a
+    rotation about the center moves ``C_i + l d_i`` near ``X`` by the same amount) moves the point by
+    ``δX = M⁻¹ Σ w_i A_i e_i``, so with independent isotropic ``e_i`` of std ``s_i``
+    (``Cov e_i = s_i² A_i``, ``A_i³ = A_i``)
+
+        Cov X = M⁻¹ (Σ w_i² s_i² A_i) M⁻¹,
+
+    which for ``w_i = 1/s_i²`` is ``(Σ A_i / s_i²)⁻¹``.
+
+    Parameters
+    ----------
+    points : (M, 3) the intersections (used only for the count; the formula is evaluated at the rays).
+    centers : (K, 3) or (M, K, 3) ray origins.
+    directions : (M, K, 3) ray directions (NaN: ray not used).
+    lateral_std : (M, K) each ray's lateral std at its point (world units).
+    weights : (M, K) the weights the intersection used (default 1).
+
+    Returns
+    -------
+    (M, 3, 3) covariances (NaN where fewer than 2 rays or singular).
+    """
+    D = np.asarray(directions, float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        D = D / np.linalg.norm(D, axis=-1, keepdims=True)
+    fin = np.isfinite(D).all(-1)
+    w = fin.astype(float) if weights is None else np.where(fin, np.asarray(weights, float), 0.0)
+    s = np.where(fin, np.asarray(lateral_std, float), 0.0)
+    D0 = np.where(fin[..., None], D, 0.0)
+    A = np.eye(3) - D0[..., :, None] * D0[..., None, :]                       # (M, K, 3, 3)
+    M = np.einsum("mk,mkij->mij", w, A)
+    S = np.einsum("mk,mkij->mij", (w * s) ** 2, A)
+    ok = (fin.sum(1) >= 2) & np.isfinite(M).all((1, 2))
+    out = np.full(M.shape, np.nan)
+    if ok.any():
+        Mi = np.linalg.inv(M[ok])
+        out[ok] = Mi @ S[ok] @ Mi
+    return out
+
+
+def cloud_sigma(cloud: PointCloud, cameras, pixel_std, *, projector=None, projector_std: float = 0.0):
+    """Each point's std (world units): ``sqrt(trace Cov X)`` of :func:`point_covariance` from pixel noise.
+
+    Parameters
+    ----------
+    cloud : a :class:`PointCloud` of :func:`triangulate` (its ``distances`` say which rays were used).
+    cameras : the K :class:`~sightline.models.PosedCamera` it was triangulated from.
+    pixel_std : std of a camera correspondence location, px (scalar or (K,)).
+    projector : the projector, when its ray joined the bundles (``cloud.uses_projector``).
+    projector_std : std of the projector coordinate, projector px (0: the cell center is exact).
+
+    Returns
+    -------
+    sigma : (M,) ``sqrt(trace Cov X)``; cov : (M, 3, 3).
+    """
+    devs = list(cameras) + ([projector] if cloud.uses_projector and projector is not None else [])
+    stds = list(np.broadcast_to(np.asarray(pixel_std, float), (len(cameras),)))
+    if len(devs) > len(cameras):
+        stds.append(float(projector_std))
+    X, Cs, D, lat = _ray_geometry(cloud, devs, stds)
+    cov = point_covariance(X, Cs, D, lat)
+    return np.sqrt(np.trace(cov, axis1=1, axis2=2)), cov
+
+
+def _ray_geometry(cloud: PointCloud, devices, stds):
+    X = np.asarray(cloud.points, float)
+    used = np.isfinite(np.asarray(cloud.distances, float)[:, :len(devices)])
+    Cs = np.array([_pose(c)[3] for c in devices])
+    D = X[:, None, :] - Cs[None]                                              # rays through the point
+    g = np.empty(used.shape)
+    for k, c in enumerate(devices):
+        g[:, k] = stds[k] * c.to_camera(X)[:, 2] / _focal(c.model)
+    D[~used] = np.nan
+    return X, Cs, D, np.where(used, g, 0.0)
+
+
+def estimate_pixel_std(cloud: PointCloud, cameras, *, projector=None, robust: bool = True) -> float:
+    """Pixel std of the camera correspondences from the scan's own ray residuals (unweighted bundles).
+
+    With camera rays of lateral std ``s_i = σ g_i`` (``g_i = z_i / f_i``) and, when it joined the
+    bundles, an exact projector ray (``g = 0``), the residual rays of the unweighted least-squares
+    point satisfy ``E[Σ_i dist_i²] = σ² (2 Σ_i g_i² − tr(M⁻¹ Σ_i g_i² A_i))`` (``A_i = I − d_i d_iᵀ``,
+    ``M = Σ A_i``; ``(2K − 3) σ² g²`` for K equal rays), so ``σ̂² = Σ_points Σ_i dist_i² / Σ_points (…)``.
+
+    Parameters
+    ----------
+    cloud : a :class:`PointCloud` of :func:`triangulate`.
+    cameras : the K :class:`~sightline.models.PosedCamera`.
+    projector : the projector when ``cloud.uses_projector``.
+    robust : per point ``q = Σ dist² / (…)`` is ``σ² χ²_ν / ν`` (``ν = 2 n − 3`` for ``n`` rays); take
+        ``σ̂² = median(q) / (median(χ²_ν) / ν)`` per ``ν`` (pooled by count), so edges, glitches and
+        surfaces that break the noise model do not inflate it; False: the plain ratio of sums.
+
+    Returns
+    -------
+    float : σ̂, px (NaN where the bundles have no redundancy).
+    """
+    devs = list(cameras) + ([projector] if cloud.uses_projector and projector is not None else [])
+    stds = [1.0] * len(cameras) + [0.0] * (len(devs) - len(cameras))
+    X, Cs, D, g = _ray_geometry(cloud, devs, stds)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        Dn = D / np.linalg.norm(D, axis=-1, keepdims=True)
+    fin = np.isfinite(Dn).all(-1)
+    D0 = np.where(fin[..., None], Dn, 0.0)
+    A = np.eye(3) - D0[..., :, None] * D0[..., None, :]
+    M = np.einsum("mk,mkij->mij", fin.astype(float), A)
+    G = np.einsum("mk,mkij->mij", g ** 2, A)
+    ok = fin.sum(1) >= 2
+    if not ok.any():
+        return float("nan")
+    expect = 2 * (g[ok] ** 2).sum(1) - np.trace(np.linalg.solve(M[ok], G[ok]), axis1=1, axis2=2)
+    d2 = np.nansum(np.asarray(cloud.distances, float)[ok, :len(devs)] ** 2, axis=1)
+    if robust:
+        from scipy.stats import chi2
+
+        good = expect > 0
+        q = d2[good] / expect[good]
+        nu = 2 * fin[ok].sum(1)[good] - 3
+        est, cnt = 0.0, 0
+        for v in np.unique(nu):
+            sel = nu == v
+            est += sel.sum() * np.median(q[sel]) / (chi2.ppf(0.5, v) / v)
+            cnt += int(sel.sum())
+        return float(np.sqrt(est / cnt)) if cnt else float("nan")
+    den = float(expect.sum())
+    return float(np.sqrt(d2.sum() / den)) if den > 0 else float("nan")
+
+
+__all__ = ["world_rays", "PointCloud", "triangulate", "scan_cloud", "procam_cloud", "column_surface_points",
+           "fit_plane", "point_covariance", "cloud_sigma", "estimate_pixel_std",
            # re-exported from geometry.rays, models.raytable and measure.correspondences (older import paths)
            "closest_point_to_rays", "closest_points_to_rays", "RayTable", "ray_table", "camera_rays",
            "Correspondences", "correspondences"]
