@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sightline.errors import TargetSpecError
+from sightline.targets.planar import _Grid
 
 #: OpenCV's predefined ArUco dictionaries, by name (``cv2.aruco.DICT_*``)
 DICTIONARIES = ("DICT_4X4_50", "DICT_4X4_100", "DICT_4X4_250", "DICT_4X4_1000", "DICT_5X5_50", "DICT_5X5_100",
@@ -52,7 +53,7 @@ def _dictionary_size(name: str) -> int:
 
 
 @dataclass(frozen=True)
-class Charuco:
+class Charuco(_Grid):
     """A ChArUco board of ``squares_x × squares_y`` squares (module docstring).
 
     Parameters
@@ -112,20 +113,6 @@ class Charuco:
     def spacing(self) -> float:
         """Distance between neighbouring corners (the square side)."""
         return float(self.square)
-
-    @property
-    def n_features(self) -> int:
-        return self.cols * self.rows
-
-    @property
-    def ids(self) -> np.ndarray:
-        return np.arange(self.n_features)
-
-    def points(self, ids=None) -> np.ndarray:
-        """3D target-frame corner points (N, 3) for ``ids`` (default all)."""
-        ids = self.ids if ids is None else np.asarray(ids, dtype=int)
-        r, c = np.divmod(ids, self.cols)
-        return np.stack([c * self.square, r * self.square, np.zeros(len(ids))], axis=-1).astype(float)
 
     @property
     def extent(self) -> tuple[float, float, float, float]:

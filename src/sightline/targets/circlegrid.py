@@ -16,10 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from sightline.errors import TargetSpecError
+from sightline.targets.planar import _Grid
 
 
 @dataclass(frozen=True)
-class CircleGrid:
+class CircleGrid(_Grid):
     """A symmetric or asymmetric grid of ``cols × rows`` circles (module docstring)."""
 
     cols: int
@@ -56,20 +57,9 @@ class CircleGrid:
     def spacing(self) -> float:
         return float(self.pitch)
 
-    @property
-    def n_features(self) -> int:
-        return self.cols * self.rows
-
-    @property
-    def ids(self) -> np.ndarray:
-        return np.arange(self.n_features)
-
-    def points(self, ids=None) -> np.ndarray:
-        """3D target-frame circle centres (N, 3)."""
-        ids = self.ids if ids is None else np.asarray(ids, dtype=int)
-        r, c = np.divmod(ids, self.cols)
-        x = (2 * c + r % 2) * self.pitch if self.asymmetric else c * self.pitch
-        return np.stack([x, r * self.pitch, np.zeros(len(ids))], axis=-1).astype(float)
+    def _column_x(self, r, c):
+        """Circle centre x: ``(2 col + row mod 2) · pitch`` on the asymmetric grid (module docstring)."""
+        return (2 * c + r % 2) * self.pitch if self.asymmetric else c * self.pitch
 
     @property
     def extent(self) -> tuple[float, float, float, float]:

@@ -16,7 +16,12 @@ from sightline.errors import TargetSpecError
 
 
 class _Grid:
-    """Shared by the planar grids: ``cols × rows`` features at ``spacing``, row-major ids."""
+    """Shared by the planar grids: ``cols × rows`` features at ``spacing``, row-major ids.
+
+    Also the base of :class:`~sightline.targets.charuco.Charuco` and
+    :class:`~sightline.targets.circlegrid.CircleGrid` (which bring their own ``__post_init__``); a grid whose
+    rows are shifted overrides :meth:`_column_x`.
+    """
 
     def __post_init__(self):
         # the same rules as the spec parser (targets/spec.py), so a target read from a file is checked too
@@ -39,7 +44,11 @@ class _Grid:
         """3D target-frame feature points (inner corners / dot centers), shape (N, 3)."""
         ids = self.ids if ids is None else np.asarray(ids, dtype=int)
         r, c = np.divmod(ids, self.cols)
-        return np.stack([c * self.spacing, r * self.spacing, np.zeros(len(ids))], axis=-1).astype(float)
+        return np.stack([self._column_x(r, c), r * self.spacing, np.zeros(len(ids))], axis=-1).astype(float)
+
+    def _column_x(self, r: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """Target-frame x of the features at rows ``r``, columns ``c`` (``c * spacing`` on a square grid)."""
+        return c * self.spacing
 
 
 @dataclass(frozen=True)
