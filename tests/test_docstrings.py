@@ -10,7 +10,13 @@ whose name does not start with ``_``, ``__init__`` included):
 - a public class has a docstring and, if its constructor takes arguments (the parameters of an ``__init__`` it
   defines, else the fields of a dataclass or NamedTuple), a ``Parameters`` section naming each of them;
 - a public method of a public class has a docstring; one taking parameters besides ``self`` / ``cls`` is checked
-  like a function (``Parameters`` and ``Returns``); a property needs only its docstring.
+  like a function (``Parameters`` and ``Returns``); a property needs only its docstring;
+- except that a method implementing a documented base method needs only a (one-line) docstring: the class names
+  the base among its bases (resolved through the module's own classes and its ``from sightline... import``
+  lines, also through the bases' bases, e.g. a protocol of :mod:`sightline.models.protocols`), the base class
+  defines a method of the same name whose docstring passes the full check, and both take the same number of
+  parameters, all positional-or-keyword without defaults (names may differ: a protocol method is called
+  positionally). A method with extra or optional parameters documents them itself, in full.
 
 A parameter counts as named when an entry line of the section (a line at the section's indentation) lists it
 before its `` : `` (``x, y : float`` names both; ``*args`` may be written with or without the stars).
@@ -278,7 +284,114 @@ def _constructor_args(cls) -> list[str]:
     return fields
 
 
-def _check_class(cls, rel: str) -> list[str]:
+def _plain_arity(fn) -> int | None:
+    """The number of parameters besides ``self`` when all are positional-or-keyword without defaults.
+
+    Parameters
+    ----------
+    fn : ast.FunctionDef or ast.AsyncFunctionDef
+        A method.
+
+    Returns
+    -------
+    int or None
+        None for a method with defaults, ``*args``, keyword-only, positional-only or ``**kwargs`` parameters, or
+        a static / class method.
+    """
+    a = fn.args
+    if a.posonlyargs or a.vararg or a.kwonlyargs or a.kwarg or a.defaults or not a.args:
+        return None
+    if _decorator_names(fn) & {"staticmethod", "classmethod"}:
+        return None
+    return len(a.args) - 1
+
+
+def _module_tree(module: str):
+    """The parsed source of a ``sightline`` module, or None if it is not a file below :data:`SRC`.
+
+    Parameters
+    ----------
+    module : str
+        Dotted module name (``"sightline.models.protocols"``).
+
+    Returns
+    -------
+    ast.Module or None
+    """
+    parts = module.split(".")
+    if parts[0] != "sightline":
+        return None
+    path = SRC.joinpath(*parts[1:]).with_suffix(".py")
+    if not path.is_file():
+        path = SRC.joinpath(*parts[1:], "__init__.py")
+    if not path.is_file():
+        return None
+    return ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+
+
+def _base_classes(cls, tree):
+    """The base classes of a class that can be found in ``sightline``'s source, with the module holding each.
+
+    Parameters
+    ----------
+    cls : ast.ClassDef
+        The class.
+    tree : ast.Module
+        The module that defines it.
+
+    Yields
+    ------
+    (ast.ClassDef, ast.Module)
+        Each base (defined in ``tree`` or imported into it with ``from sightline... import``), then its bases.
+    """
+    for b in cls.bases:
+        if not isinstance(b, ast.Name):
+            continue
+        found = None
+        for node in tree.body:
+            if isinstance(node, ast.ClassDef) and node.name == b.id and node is not cls:
+                found = (node, tree)
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                for alias in node.names:
+                    if (alias.asname or alias.name) == b.id:
+                        other = _module_tree(node.module)
+                        if other is not None:
+                            for c in other.body:
+                                if isinstance(c, ast.ClassDef) and c.name == alias.name:
+                                    found = (c, other)
+        if found is not None:
+            yield found
+            yield from _base_classes(*found)
+
+
+def _documented_in_base(fn, cls, tree) -> bool:
+    """Whether a method implements a base-class method whose docstring passes the full check (module docstring).
+
+    Parameters
+    ----------
+    fn : ast.FunctionDef or ast.AsyncFunctionDef
+        The method.
+    cls : ast.ClassDef
+        Its class.
+    tree : ast.Module
+        The module that defines the class.
+
+    Returns
+    -------
+    bool
+    """
+    arity = _plain_arity(fn)
+    if arity is None or tree is None:
+        return False
+    for base, _ in _base_classes(cls, tree):
+        for stmt in base.body:
+            if isinstance(stmt, (ast.FunctionDef, ast.AsyncFunctionDef)) and stmt.name == fn.name:
+                if _plain_arity(stmt) == arity and not _check_function(stmt, "", method=True):
+                    return True
+    return False
+
+
+def _check_class(cls, rel: str, tree=None) -> list[str]:
     """The docstring faults of a class and its public methods.
 
     Parameters
@@ -287,6 +400,8 @@ def _check_class(cls, rel: str) -> list[str]:
         The class.
     rel : str
         The module's path relative to ``src/``.
+    tree : ast.Module, optional
+        The module that defines the class, to find documented base methods (without it none are).
 
     Returns
     -------
@@ -312,7 +427,10 @@ def _check_class(cls, rel: str) -> list[str]:
         if isinstance(stmt, (ast.FunctionDef, ast.AsyncFunctionDef)) and not stmt.name.startswith("_"):
             if "overload" in _decorator_names(stmt) or "setter" in _decorator_names(stmt):
                 continue
-            faults += _check_function(stmt, f"{rel}:{stmt.lineno} {cls.name}.{stmt.name}", method=True)
+            where_m = f"{rel}:{stmt.lineno} {cls.name}.{stmt.name}"
+            if ast.get_docstring(stmt) and _documented_in_base(stmt, cls, tree):
+                continue
+            faults += _check_function(stmt, where_m, method=True)
     return faults
 
 
@@ -342,7 +460,7 @@ def offenders(package: str) -> list[str]:
                     continue
                 faults += _check_function(node, f"{rel}:{node.lineno} {node.name}", method=False)
             elif isinstance(node, ast.ClassDef) and not node.name.startswith("_"):
-                faults += _check_class(node, rel)
+                faults += _check_class(node, rel, tree)
     return faults
 
 
@@ -383,6 +501,21 @@ def test_checker_finds_faults(tmp_path, monkeypatch):
         "        return self.size ** 2\n"
         "def _private(x):\n"
         "    return x\n"
+        "class Base:\n"
+        '    """A base."""\n'
+        "    def step(self, x):\n"
+        '        """Step.\n\n        Parameters\n        ----------\n        x : int\n            A number.\n\n'
+        '        Returns\n        -------\n        int\n        """\n'
+        "class Impl(Base):\n"
+        '    """An implementation."""\n'
+        "    def step(self, y):\n"
+        '        """Step by one (see Base.step)."""\n'
+        "        return y + 1\n"
+        "class Wider(Base):\n"
+        '    """Takes more."""\n'
+        "    def step(self, x, k=1):\n"
+        '        """Step by k."""\n'
+        "        return x + k\n"
     )
     monkeypatch.setattr(sys.modules[__name__], "SRC", tmp_path / "sightline")
     faults = offenders("toy")
@@ -393,4 +526,7 @@ def test_checker_finds_faults(tmp_path, monkeypatch):
     assert "unnamed: Parameters does not name y" in text
     assert "Box: no Parameters section (constructor takes size)" in text
     assert "Box.grow: no Parameters section" in text
-    assert len(faults) == 5
+    assert "Impl.step" not in text and "Base.step" not in text
+    assert "Wider.step: no Parameters section" in text
+    assert "Wider.step: no Returns section" in text
+    assert len(faults) == 7

@@ -18,10 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sightline.models.protocols import Distortion, Projection
+
 
 # ---------------------------------------------------------------------------------------------- equidistant
 @dataclass(frozen=True)
-class Equidistant:
+class Equidistant(Projection):
     """The equidistant projection ``x = θ (q_x, q_y) / ρ``, ``θ = atan2(ρ, q_z)``; no parameters.
 
     Visible everywhere except on the negative optical axis (``θ = π``, where the direction is
@@ -36,23 +38,8 @@ class Equidistant:
     names: tuple[str, ...] = ()
 
     def forward(self, q, p):
-        """Normalized equidistant coordinates and their Jacobians.
-
-        Parameters
-        ----------
-        q : (..., 3) array
-            Camera-frame points.
-        p : (0,) array
-            No parameters.
-
-        Returns
-        -------
-        x : (..., 2) array
-            ``θ (q_x, q_y) / ρ``.
-        J_q : (..., 2, 3) array
-            d x / d q.
-        J_p : (..., 2, 0) array
-        """
+        """Normalized equidistant coordinates ``θ (q_x, q_y) / ρ`` and their Jacobians; see
+        :meth:`.Projection.forward`."""
         q = np.asarray(q, float)
         X, Y, Z = q[..., 0], q[..., 1], q[..., 2]
         rho2 = X * X + Y * Y
@@ -75,36 +62,12 @@ class Equidistant:
         return np.stack([s * X, s * Y], -1), J, np.zeros(q.shape[:-1] + (2, 0))
 
     def visible(self, q, p):
-        """Points off the negative optical axis and off the center.
-
-        Parameters
-        ----------
-        q : (..., 3) array
-            Camera-frame points.
-        p : (0,) array
-            No parameters.
-
-        Returns
-        -------
-        (...) bool array
-        """
+        """Points off the negative optical axis and off the center; see :meth:`.Projection.visible`."""
         q = np.asarray(q, float)
         return (q[..., 0] * q[..., 0] + q[..., 1] * q[..., 1] > 0) | (q[..., 2] > 0)
 
     def inverse(self, x, p):
-        """Unit rays ``(sin θ · x / θ, cos θ)`` with ``θ = |x|``; NaN for ``θ > π``.
-
-        Parameters
-        ----------
-        x : (..., 2) array
-            Normalized equidistant coordinates.
-        p : (0,) array
-            No parameters.
-
-        Returns
-        -------
-        (..., 3) array
-        """
+        """Unit rays ``(sin θ · x / θ, cos θ)`` with ``θ = |x|``; NaN for ``θ > π``; see :meth:`.Projection.inverse`."""
         x = np.asarray(x, float)
         theta = np.sqrt((x * x).sum(-1))
         sinc = np.sinc(theta / np.pi)                   # sin θ / θ, 1 at θ = 0
@@ -115,7 +78,7 @@ class Equidistant:
 
 # ---------------------------------------------------------------------------------------------- Kannala–Brandt
 @dataclass(frozen=True)
-class KannalaBrandtDistortion:
+class KannalaBrandtDistortion(Distortion):
     """OpenCV's fisheye polynomial on equidistant coordinates: ``x_d = x (1 + k1 θ² + k2 θ⁴ + k3 θ⁶ + k4 θ⁸)``.
 
     ``θ = |x|`` is the angle from the optical axis (the :class:`Equidistant` projection comes first).
@@ -149,23 +112,8 @@ class KannalaBrandtDistortion:
         return float(min([np.pi] + [np.sqrt(v) for v in s]))
 
     def forward(self, x, p):
-        """Distorted coordinates and their Jacobians.
-
-        Parameters
-        ----------
-        x : (..., 2) array
-            Equidistant coordinates (``|x| = θ``).
-        p : (4,) array
-            k1 k2 k3 k4.
-
-        Returns
-        -------
-        x_d : (..., 2) array
-        J_x : (..., 2, 2) array
-            ``g I + 2 g' x xᵀ`` with ``g = 1 + k1 θ² + …``, ``g' = dg/dθ²``.
-        J_p : (..., 2, 4) array
-            ``x θ^{2i}``, i = 1..4.
-        """
+        """Distorted coordinates and their Jacobians: ``J_x = g I + 2 g' x xᵀ`` with ``g = 1 + k1 θ² + …``,
+        ``g' = dg/dθ²``; ``J_p`` columns ``x θ^{2i}``, i = 1..4; see :meth:`.PlaneStage.forward`."""
         k1, k2, k3, k4 = p
         x = np.asarray(x, float)
         X, Y = x[..., 0], x[..., 1]
@@ -247,7 +195,7 @@ class KannalaBrandtDistortion:
 
 # ---------------------------------------------------------------------------------------------- double sphere
 @dataclass(frozen=True)
-class DoubleSphere:
+class DoubleSphere(Projection):
     """Usenko et al.'s double-sphere projection (parameters ``xi`` = ξ, ``alpha`` = α).
 
     ``d1 = |q|``, ``k = ξ d1 + q_z``, ``d2 = √(q_x² + q_y² + k²)``, ``x = (q_x, q_y) / (α d2 + (1 − α) k)``
@@ -265,22 +213,7 @@ class DoubleSphere:
     names: tuple[str, ...] = ("xi", "alpha")
 
     def forward(self, q, p):
-        """Normalized coordinates and their Jacobians.
-
-        Parameters
-        ----------
-        q : (..., 3) array
-            Camera-frame points.
-        p : (2,) array
-            ξ, α.
-
-        Returns
-        -------
-        x : (..., 2) array
-        J_q : (..., 2, 3) array
-        J_p : (..., 2, 2) array
-            Columns d/dξ, d/dα.
-        """
+        """Normalized coordinates and their Jacobians (``J_p`` columns d/dξ, d/dα); see :meth:`.Projection.forward`."""
         xi, al = p
         q = np.asarray(q, float)
         X, Y, Z = q[..., 0], q[..., 1], q[..., 2]
@@ -317,38 +250,15 @@ class DoubleSphere:
         return (w1 + xi) / np.sqrt(2 * w1 * xi + xi * xi + 1)
 
     def visible(self, q, p):
-        """``q_z > −w2 |q|`` (paper eq. 44–45), and not the center.
-
-        Parameters
-        ----------
-        q : (..., 3) array
-            Camera-frame points.
-        p : (2,) array
-            ξ, α.
-
-        Returns
-        -------
-        (...) bool array
-        """
+        """``q_z > −w2 |q|`` (paper eq. 44–45), and not the center; see :meth:`.Projection.visible`."""
         xi, al = (float(v) for v in p)
         q = np.asarray(q, float)
         d1 = np.sqrt((q * q).sum(-1))
         return (q[..., 2] > -self._w2(xi, al) * d1) & (d1 > 0)
 
     def inverse(self, x, p):
-        """Unit rays through normalized coordinates (paper eq. 46–50); NaN where undefined or not visible.
-
-        Parameters
-        ----------
-        x : (..., 2) array
-            Normalized coordinates.
-        p : (2,) array
-            ξ, α.
-
-        Returns
-        -------
-        (..., 3) array
-        """
+        """Unit rays through normalized coordinates (paper eq. 46–50); NaN where undefined or not visible;
+        see :meth:`.Projection.inverse`."""
         xi, al = (float(v) for v in p)
         x = np.asarray(x, float)
         mx, my = x[..., 0], x[..., 1]

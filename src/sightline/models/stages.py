@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sightline.models.protocols import Distortion, PlaneStage, Projection, Sensor
+
 #: every distortion coefficient the OpenCV-compatible stage knows, in OpenCV's order
 OPENCV_DISTORTION_ORDER = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
 
@@ -54,7 +56,7 @@ def pinhole_project(q):
 
 
 @dataclass(frozen=True)
-class Pinhole:
+class Pinhole(Projection):
     """The perspective projection ``x = (q_x / q_z, q_y / q_z)``, no parameters; visible where ``q_z > 0``.
 
     Parameters
@@ -66,58 +68,23 @@ class Pinhole:
     names: tuple[str, ...] = ()
 
     def forward(self, q, p):
-        """Normalized coordinates (..., 2), d x/dq (..., 2, 3) and d x/dp (..., 2, 0) (see :func:`pinhole_project`).
-
-        Parameters
-        ----------
-        q : (..., 3) array
-            Camera-frame points.
-        p : (0,) array
-            No parameters.
-
-        Returns
-        -------
-        x, J_q, J_p : arrays (..., 2), (..., 2, 3), (..., 2, 0)
-        """
+        """Normalized coordinates ``(q_x / q_z, q_y / q_z)`` and Jacobians (:func:`pinhole_project`); see
+        :meth:`.Projection.forward`."""
         x, J = pinhole_project(q)
         return x, J, np.zeros(x.shape[:-1] + (2, 0))
 
     def visible(self, q, p):
-        """``q_z > 0``.
-
-        Parameters
-        ----------
-        q : (..., 3) array
-            Camera-frame points.
-        p : (0,) array
-            No parameters.
-
-        Returns
-        -------
-        (...) bool array
-        """
+        """``q_z > 0``; see :meth:`.Projection.visible`."""
         return np.asarray(q)[..., 2] > 0
 
     def inverse(self, x, p):
-        """Unit rays ``(x, y, 1) / |(x, y, 1)|`` (..., 3).
-
-        Parameters
-        ----------
-        x : (..., 2) array
-            Normalized coordinates.
-        p : (0,) array
-            No parameters.
-
-        Returns
-        -------
-        (..., 3) array
-        """
+        """Unit rays ``(x, y, 1) / |(x, y, 1)|``; see :meth:`.Projection.inverse`."""
         ray = np.concatenate([x, np.ones(x.shape[:-1] + (1,))], axis=-1)
         return ray / np.linalg.norm(ray, axis=-1, keepdims=True)
 
 
 @dataclass(frozen=True)
-class NoDistortion:
+class NoDistortion(Distortion):
     """The identity distortion stage (no coefficients), for projections that model the lens themselves.
 
     Parameters
@@ -129,37 +96,17 @@ class NoDistortion:
     names: tuple[str, ...] = ()
 
     def forward(self, x, p):
-        """The identity: ``x``, the unit Jacobian (..., 2, 2) and an empty (..., 2, 0).
-
-        Parameters
-        ----------
-        x : (..., 2) array
-        p : (0,) array
-
-        Returns
-        -------
-        x, J_x, J_p : arrays
-        """
+        """The identity: ``x``, the unit Jacobian and an empty (..., 2, 0); see :meth:`.PlaneStage.forward`."""
         x = np.asarray(x, float)
         return x, np.broadcast_to(np.eye(2), x.shape[:-1] + (2, 2)), np.zeros(x.shape[:-1] + (2, 0))
 
     def inverse(self, xd, p):
-        """The identity (a copy).
-
-        Parameters
-        ----------
-        xd : (..., 2) array
-        p : (0,) array
-
-        Returns
-        -------
-        (..., 2) array
-        """
+        """The identity (a copy); see :meth:`.PlaneStage.inverse`."""
         return np.asarray(xd, float).copy()
 
 
 @dataclass(frozen=True)
-class Intrinsics:
+class Intrinsics(PlaneStage):
     """Affine pixel mapping: ``u = fx x + skew y + cx``, ``v = fy y + cy``.
 
     Parameters
@@ -171,24 +118,8 @@ class Intrinsics:
     names: tuple[str, ...] = ("fx", "fy", "cx", "cy", "skew")
 
     def forward(self, x, p):
-        """Pixels from sensor-plane normalized coordinates, with Jacobians.
-
-        Parameters
-        ----------
-        x : array_like, shape (..., 2)
-            Sensor-plane normalized coordinates (dimensionless).
-        p : array_like, shape (5,)
-            The stage's parameters, in the order of ``names``.
-
-        Returns
-        -------
-        uv : ndarray, shape (..., 2)
-            Pixels.
-        J_x : ndarray, shape (..., 2, 2)
-            Jacobian w.r.t. ``x`` (pixels per normalized unit).
-        J_p : ndarray, shape (..., 2, 5)
-            Jacobian of the output w.r.t. ``p``.
-        """
+        """Pixels from sensor-plane normalized coordinates; J_x in pixels per normalized unit; see
+        :meth:`.PlaneStage.forward`."""
         fx, fy, cx, cy, s = p
         u = fx * x[..., 0] + s * x[..., 1] + cx
         v = fy * x[..., 1] + cy
@@ -206,20 +137,7 @@ class Intrinsics:
         return np.stack([u, v], -1), Jx, Jp
 
     def inverse(self, uv, p):
-        """Sensor-plane normalized coordinates of pixels (exact).
-
-        Parameters
-        ----------
-        uv : array_like, shape (..., 2)
-            Pixels.
-        p : array_like, shape (5,)
-            The stage's parameters, in the order of ``names``.
-
-        Returns
-        -------
-        ndarray, shape (..., 2)
-            Sensor-plane normalized coordinates (dimensionless).
-        """
+        """Sensor-plane normalized coordinates of pixels (exact); see :meth:`.PlaneStage.inverse`."""
         fx, fy, cx, cy, s = p
         y = (uv[..., 1] - cy) / fy
         x = (uv[..., 0] - cx - s * y) / fx
@@ -227,7 +145,7 @@ class Intrinsics:
 
 
 @dataclass(frozen=True)
-class RadTanDistortion:
+class RadTanDistortion(Distortion):
     """OpenCV's distortion with a chosen subset of ``k1 k2 p1 p2 k3 k4 k5 k6`` active.
 
     ``x_d = x (1 + k1 r² + k2 r⁴ + k3 r⁶) / (1 + k4 r² + k5 r⁴ + k6 r⁶) + 2 p1 x y + p2 (r² + 2x²)``,
@@ -248,24 +166,7 @@ class RadTanDistortion:
         return c
 
     def forward(self, x, p):
-        """Distort normalized coordinates, with Jacobians.
-
-        Parameters
-        ----------
-        x : array_like, shape (..., 2)
-            Undistorted normalized coordinates (dimensionless).
-        p : array_like, shape (k,)
-            The stage's parameters, in the order of ``names``.
-
-        Returns
-        -------
-        x_d : ndarray, shape (..., 2)
-            Distorted normalized coordinates.
-        J_x : ndarray, shape (..., 2, 2)
-            Jacobian of the output w.r.t. the input.
-        J_p : ndarray, shape (..., 2, k)
-            Jacobian of the output w.r.t. ``p``.
-        """
+        """Distort normalized coordinates, with Jacobians; see :meth:`.PlaneStage.forward`."""
         c = self._full(p)
         k1, k2, p1, p2, k3, k4, k5, k6 = (c[n] for n in OPENCV_DISTORTION_ORDER)
         X, Y = x[..., 0], x[..., 1]
@@ -361,7 +262,7 @@ class RadTanDistortion:
 
 
 @dataclass(frozen=True)
-class IdentitySensor:
+class IdentitySensor(Sensor):
     """An untilted sensor: the stage the Scheimpflug (tilted-sensor) model replaces.
 
     Parameters
@@ -373,42 +274,12 @@ class IdentitySensor:
     names: tuple[str, ...] = ()
 
     def forward(self, x, p):
-        """The identity, with the unit Jacobian and an empty parameter Jacobian.
-
-        Parameters
-        ----------
-        x : array_like, shape (..., 2)
-            Distorted normalized coordinates (dimensionless).
-        p : array_like, shape (0,)
-            The stage's parameters, in the order of ``names``.
-
-        Returns
-        -------
-        x_s : ndarray, shape (..., 2)
-            Sensor-plane normalized coordinates (dimensionless). Equal to ``x``.
-        J_x : ndarray, shape (..., 2, 2)
-            Jacobian of the output w.r.t. the input.
-        J_p : ndarray, shape (..., 2, 0)
-            Jacobian of the output w.r.t. ``p``.
-        """
+        """The identity, with the unit Jacobian and an empty parameter Jacobian; see :meth:`.PlaneStage.forward`."""
         J = np.broadcast_to(np.eye(2), x.shape[:-1] + (2, 2))
         return x, J, np.zeros(x.shape[:-1] + (2, 0))
 
     def inverse(self, x, p):
-        """The identity (a copy).
-
-        Parameters
-        ----------
-        x : array_like, shape (..., 2)
-            Sensor-plane normalized coordinates (dimensionless).
-        p : array_like, shape (0,)
-            The stage's parameters, in the order of ``names``.
-
-        Returns
-        -------
-        ndarray, shape (..., 2)
-            Distorted normalized coordinates (dimensionless). A copy of ``x``.
-        """
+        """The identity (a copy); see :meth:`.PlaneStage.inverse`."""
         return np.asarray(x, float).copy()
 
 
@@ -445,7 +316,7 @@ def _apply_homography(x, H, dH):
 
 
 @dataclass(frozen=True)
-class OpenCVTilt:
+class OpenCVTilt(Sensor):
     """OpenCV's tilted sensor (``CALIB_TILTED_MODEL``), applied after distortion, before the camera matrix.
 
     ``x_s = dehom(T(τx, τy) [x_d, y_d, 1])`` with ``T = P_z R``, ``R = R_y(τy) R_x(τx)`` in OpenCV's
@@ -495,49 +366,20 @@ class OpenCVTilt:
         return T, dT
 
     def forward(self, x, p):
-        """Apply the tilt homography ``T``, with Jacobians.
-
-        Parameters
-        ----------
-        x : array_like, shape (..., 2)
-            Distorted normalized coordinates (dimensionless).
-        p : array_like, shape (2,)
-            The stage's parameters, in the order of ``names``.
-
-        Returns
-        -------
-        x_s : ndarray, shape (..., 2)
-            Sensor-plane normalized coordinates (dimensionless).
-        J_x : ndarray, shape (..., 2, 2)
-            Jacobian of the output w.r.t. the input.
-        J_p : ndarray, shape (..., 2, 2)
-            Jacobian of the output w.r.t. ``p``.
-        """
+        """Apply the tilt homography ``T``, with Jacobians (``J_p`` columns ``tau_x tau_y``); see
+        :meth:`.PlaneStage.forward`."""
         T, dT = self.matrices(p)
         return _apply_homography(np.asarray(x, float), T, dT)
 
     def inverse(self, xs, p):
-        """Apply ``T⁻¹`` (exact).
-
-        Parameters
-        ----------
-        xs : array_like, shape (..., 2)
-            Sensor-plane normalized coordinates (dimensionless).
-        p : array_like, shape (2,)
-            The stage's parameters, in the order of ``names``.
-
-        Returns
-        -------
-        ndarray, shape (..., 2)
-            Distorted normalized coordinates (dimensionless).
-        """
+        """Apply ``T⁻¹`` (exact); see :meth:`.PlaneStage.inverse`."""
         T, _ = self.matrices(p)
         out, _, _ = _apply_homography(np.asarray(xs, float), np.linalg.inv(T), ())
         return out
 
 
 @dataclass(frozen=True)
-class ScheimpflugTilt:
+class ScheimpflugTilt(Sensor):
     """The Scheimpflug sensor of Steger/Walch et al. (paper 003 §3.2), in normalized units.
 
     A sensor point ``(a, b)`` (pixels, relative to the principal point ``(cx, cy)``) lies at
@@ -582,44 +424,14 @@ class ScheimpflugTilt:
         return M, dM
 
     def forward(self, x, p):
-        """Apply ``M⁻¹``, with Jacobians.
-
-        Parameters
-        ----------
-        x : array_like, shape (..., 2)
-            Normalized coordinates on the perpendicular plane (dimensionless).
-        p : array_like, shape (2,)
-            The stage's parameters, in the order of ``names``.
-
-        Returns
-        -------
-        x_s : ndarray, shape (..., 2)
-            Normalized coordinates on the tilted sensor.
-        J_x : ndarray, shape (..., 2, 2)
-            Jacobian of the output w.r.t. the input.
-        J_p : ndarray, shape (..., 2, 2)
-            Jacobian of the output w.r.t. ``p``.
-        """
+        """Apply ``M⁻¹``: perpendicular plane → tilted sensor, with Jacobians; see :meth:`.PlaneStage.forward`."""
         M, dM = self.matrices(p)
         Mi = np.linalg.inv(M)
         dMi = np.stack([-Mi @ d @ Mi for d in dM])
         return _apply_homography(np.asarray(x, float), Mi, dMi)
 
     def inverse(self, xs, p):
-        """Apply ``M`` (exact).
-
-        Parameters
-        ----------
-        xs : array_like, shape (..., 2)
-            Normalized coordinates on the tilted sensor.
-        p : array_like, shape (2,)
-            The stage's parameters, in the order of ``names``.
-
-        Returns
-        -------
-        ndarray, shape (..., 2)
-            Normalized coordinates on the perpendicular plane.
-        """
+        """Apply ``M`` (exact): tilted sensor → perpendicular plane; see :meth:`.PlaneStage.inverse`."""
         M, _ = self.matrices(p)
         out, _, _ = _apply_homography(np.asarray(xs, float), M, ())
         return out
@@ -672,7 +484,7 @@ class ScheimpflugTilt:
 
 
 @dataclass(frozen=True)
-class PerpendicularPlaneDistortion:
+class PerpendicularPlaneDistortion(Distortion):
     """Paper 003's distortion on the perpendicular plane, which maps the *measured* point to the ideal one.
 
     The paper back-projects a pixel through the tilted sensor to the perpendicular plane (``x̃``) and
@@ -697,24 +509,8 @@ class PerpendicularPlaneDistortion:
         return RadTanDistortion(self.names)
 
     def forward(self, x, p):
-        """Measured from ideal coordinates by Newton's method, with implicit-function Jacobians.
-
-        Parameters
-        ----------
-        x : array_like, shape (..., 2)
-            Ideal normalized coordinates (dimensionless).
-        p : array_like, shape (k,)
-            The stage's parameters, in the order of ``names``.
-
-        Returns
-        -------
-        x_t : ndarray, shape (..., 2)
-            Measured normalized coordinates on the perpendicular plane; NaN past the fold.
-        J_x : ndarray, shape (..., 2, 2)
-            Jacobian of the output w.r.t. the input.
-        J_p : ndarray, shape (..., 2, k)
-            Jacobian of the output w.r.t. ``p``.
-        """
+        """Measured from ideal coordinates by Newton's method, with implicit-function Jacobians; NaN past
+        the fold; see :meth:`.PlaneStage.forward`."""
         x = np.asarray(x, float)
         poly = self._poly
         xt = poly.inverse(x, p)
@@ -726,20 +522,8 @@ class PerpendicularPlaneDistortion:
         return xt, Ji, -(Ji @ Jp)
 
     def inverse(self, xt, p):
-        """Ideal from measured coordinates: the paper's polynomial, evaluated.
-
-        Parameters
-        ----------
-        xt : array_like, shape (..., 2)
-            Measured normalized coordinates on the perpendicular plane.
-        p : array_like, shape (k,)
-            The stage's parameters, in the order of ``names``.
-
-        Returns
-        -------
-        ndarray, shape (..., 2)
-            Ideal normalized coordinates; NaN where the polynomial's Jacobian is not positive.
-        """
+        """Ideal from measured coordinates: the paper's polynomial, evaluated; NaN where its Jacobian is not
+        positive; see :meth:`.PlaneStage.inverse`."""
         xt = np.asarray(xt, float)
         x, J, _ = self._poly.forward(xt, p)
         det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
