@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from sightline.io.atomic import atomic_write_text
+from sightline.report.plots import per_view_rms_bars, residual_quiver
 from sightline.report.quality_plots import heatmap_png
 
 
@@ -45,15 +46,8 @@ def _img(png: bytes, alt: str) -> str:
 def _residual_vectors(cal) -> bytes:
     plt = _plt()
     w, h = cal.model.image_size
-    res = cal.residuals
-    mag = np.hypot(res[:, 0], res[:, 1])
-    scale = 0.05 * w / max(float(np.nanpercentile(mag, 95)), 1e-6)
     fig, ax = plt.subplots(figsize=(6.4, 6.4 * h / w + 0.5))
-    q = ax.quiver(cal.pixels[:, 0], cal.pixels[:, 1], res[:, 0] * scale, res[:, 1] * scale, mag, angles="xy",
-                  scale_units="xy", scale=1, cmap="viridis", width=0.003)
-    ax.set_xlim(-0.5, w - 0.5)
-    ax.set_ylim(h - 0.5, -0.5)
-    ax.set_aspect("equal")
+    q, scale = residual_quiver(ax, cal)
     ax.set_title(f"residual vectors (x{scale:.0f})")
     fig.colorbar(q, ax=ax, label="|residual| (px)", fraction=0.035)
     fig.tight_layout()
@@ -63,13 +57,7 @@ def _residual_vectors(cal) -> bytes:
 def _per_view(cal) -> bytes:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(max(5.0, 0.35 * len(cal.view_names) + 2), 3.6))
-    x = np.arange(len(cal.view_names))
-    ax.bar(x, cal.per_view_rms, color="tab:blue")
-    ax.axhline(cal.rms, color="tab:red", lw=1, label=f"overall {cal.rms:.3f} px")
-    ax.set_xticks(x)
-    ax.set_xticklabels(cal.view_names, rotation=70, fontsize=7)
-    ax.set_ylabel("rms (px)")
-    ax.legend()
+    per_view_rms_bars(ax, cal)
     fig.tight_layout()
     return _png(fig)
 

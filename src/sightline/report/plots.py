@@ -31,6 +31,55 @@ def _save(fig, path: Path):
             os.unlink(tmp)
 
 
+def per_view_rms_bars(ax, cal) -> None:
+    """Draw each view's rms as a bar, the overall rms as a line, with view names below and a legend.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+        The axes to draw on (per_view_rms.png here, the HTML report's per-view figure).
+    cal : sightline.calibrate.CameraCalibration
+        Its ``view_names``, ``per_view_rms`` and ``rms``.
+    """
+    x = np.arange(len(cal.view_names))
+    ax.bar(x, cal.per_view_rms, color="tab:blue")
+    ax.axhline(cal.rms, color="tab:red", lw=1, label=f"overall {cal.rms:.3f} px")
+    ax.set_xticks(x)
+    ax.set_xticklabels(cal.view_names, rotation=70, fontsize=7)
+    ax.set_ylabel("rms (px)")
+    ax.legend()
+
+
+def residual_quiver(ax, cal):
+    """Draw the residuals as arrows at their pixels over the image area, scaled so the 95th percentile is 5 % of
+    the image width.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+        The axes to draw on (image coordinates, v downwards).
+    cal : sightline.calibrate.CameraCalibration
+        Its ``pixels``, ``residuals`` and ``model.image_size``.
+
+    Returns
+    -------
+    quiver : matplotlib.quiver.Quiver
+        The arrows, coloured by ``|residual|`` (for a colour bar).
+    scale : float
+        The arrow length per pixel of residual.
+    """
+    w, h = cal.model.image_size
+    res = cal.residuals
+    mag = np.hypot(res[:, 0], res[:, 1])
+    scale = 0.05 * w / max(float(np.nanpercentile(mag, 95)), 1e-6)
+    q = ax.quiver(cal.pixels[:, 0], cal.pixels[:, 1], res[:, 0] * scale, res[:, 1] * scale, mag,
+                  angles="xy", scale_units="xy", scale=1, cmap="viridis", width=0.003)
+    ax.set_xlim(-0.5, w - 0.5)
+    ax.set_ylim(h - 0.5, -0.5)
+    ax.set_aspect("equal")
+    return q, scale
+
+
 def write_calibration_report(cal, out_dir) -> list[Path]:
     """Write residual_scatter.png, per_view_rms.png and residual_vectors.png into ``out_dir``.
 
@@ -60,14 +109,8 @@ def write_calibration_report(cal, out_dir) -> list[Path]:
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(max(5, 0.35 * len(cal.view_names) + 2), 4))
-    x = np.arange(len(cal.view_names))
-    ax.bar(x, cal.per_view_rms, color="tab:blue")
-    ax.axhline(cal.rms, color="tab:red", lw=1, label=f"overall {cal.rms:.3f} px")
-    ax.set_xticks(x)
-    ax.set_xticklabels(cal.view_names, rotation=70, fontsize=7)
-    ax.set_ylabel("rms (px)")
+    per_view_rms_bars(ax, cal)
     ax.set_title("per-view rms")
-    ax.legend()
     fig.tight_layout()
     paths.append(out / "per_view_rms.png")
     _save(fig, paths[-1])
@@ -75,13 +118,7 @@ def write_calibration_report(cal, out_dir) -> list[Path]:
 
     w, h = cal.model.image_size
     fig, ax = plt.subplots(figsize=(7, 7 * h / w + 0.6))
-    mag = np.hypot(res[:, 0], res[:, 1])
-    scale = 0.05 * w / max(float(np.nanpercentile(mag, 95)), 1e-6)
-    q = ax.quiver(cal.pixels[:, 0], cal.pixels[:, 1], res[:, 0] * scale, res[:, 1] * scale, mag,
-                  angles="xy", scale_units="xy", scale=1, cmap="viridis", width=0.003)
-    ax.set_xlim(-0.5, w - 0.5)
-    ax.set_ylim(h - 0.5, -0.5)
-    ax.set_aspect("equal")
+    q, scale = residual_quiver(ax, cal)
     ax.set_title(f"residual vectors (×{scale:.0f})")
     fig.colorbar(q, ax=ax, label="|residual| (px)", fraction=0.035)
     fig.tight_layout()
