@@ -52,3 +52,16 @@ def _provenance_line() -> str:
     p = provenance()
     cmd = f", command: {p['command']}" if p.get("command") else ""
     return f"written by {p['software']} at {p['time']}{cmd}".replace("\n", " ")
+
+
+def _release_with_provenance(fs) -> str:
+    """Write the ``provenance`` map (software, command, time) into an OpenCV FileStorage, release it, and return
+    the text (the memory-backed ``cv2.FileStorage`` of the OpenCV YAML writers)."""
+    import cv2
+
+    p = provenance()
+    fs.startWriteStruct("provenance", cv2.FileNode_MAP)
+    for k in ("software", "command", "time"):
+        fs.write(k, str(p.get(k, "")))
+    fs.endWriteStruct()
+    return fs.releaseAndGetString()

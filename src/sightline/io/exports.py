@@ -27,9 +27,9 @@ import numpy as np
 
 from sightline.errors import FileFormatError, SightlineError
 from sightline.io._interop import (ExportError, UnsupportedLensModelError, _camera_model, _num,  # noqa: F401
-                                   _provenance_line)
+                                   _provenance_line, _release_with_provenance)
 from sightline.io._jsonfile import read_text
-from sightline.io.atomic import atomic_write_text, provenance
+from sightline.io.atomic import atomic_write_text
 from sightline.models import MODELS, CameraModel
 from sightline.models.stages import OPENCV_DISTORTION_ORDER
 
@@ -95,12 +95,7 @@ def opencv_yaml_text(model: CameraModel) -> str:
     if model.spec.opencv_fisheye_compatible:
         fs.write("distortion_model", "fisheye")
     fs.write("model", model.name)
-    p = provenance()
-    fs.startWriteStruct("provenance", cv2.FileNode_MAP)
-    for k in ("software", "command", "time"):
-        fs.write(k, str(p.get(k, "")))
-    fs.endWriteStruct()
-    return fs.releaseAndGetString()
+    return _release_with_provenance(fs)
 
 
 def import_opencv_yaml(path) -> CameraModel:

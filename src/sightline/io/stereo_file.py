@@ -29,6 +29,7 @@ import numpy as np
 
 from sightline.errors import FileFormatError, SightlineError
 from sightline.geometry import Pose
+from sightline.io._interop import _release_with_provenance
 from sightline.io._jsonfile import load_json
 from sightline.io.atomic import atomic_write_json, atomic_write_text, provenance
 from sightline.io.exports import ExportError, _check_exportable, _num, _PLAIN_NAME, _provenance_line
@@ -215,12 +216,7 @@ def opencv_stereo_yaml_text(sf: StereoFile, first: int = 0, second: int = 1) -> 
         fs.write("image_height2", m["image_size2"][1])
     fs.write("name1", str(sf.names[first]))
     fs.write("name2", str(sf.names[second]))
-    p = provenance()
-    fs.startWriteStruct("provenance", cv2.FileNode_MAP)
-    for k in ("software", "command", "time"):
-        fs.write(k, str(p.get(k, "")))
-    fs.endWriteStruct()
-    return fs.releaseAndGetString()
+    return _release_with_provenance(fs)
 
 
 def ros_stereo_texts(sf: StereoFile, first: int = 0, second: int = 1) -> tuple[str, str]:
