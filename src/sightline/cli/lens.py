@@ -57,15 +57,43 @@ def _fit(img, size, what):
         raise SightlineError(f"{what} is {img.shape[1]}x{img.shape[0]}, the camera {size[0]}x{size[1]}")
 
 
+def _view_options(alpha_like: str, field_of: str):
+    """The ``--out``, ``--alpha``, ``--fov`` and ``--json`` options of ``undistort`` and ``rectify``.
+
+    Parameters
+    ----------
+    alpha_like : str
+        The OpenCV function whose free scaling ``--alpha`` follows (named in its help).
+    field_of : str
+        What ``--fov`` bounds (named in its help).
+
+    Returns
+    -------
+    callable
+        A decorator adding the four options, in that order, to a click command.
+    """
+    options = [
+        click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True,
+                     help="Folder for the images."),
+        click.option("--alpha", type=click.FloatRange(0, 1), default=0.0, show_default=True,
+                     help=f"Free scaling: 0 keeps only valid pixels, 1 every source pixel ({alpha_like})."),
+        click.option("--fov", "fov_deg", type=click.FloatRange(0, 180, min_open=True, max_open=True), default=None,
+                     help=f"Widest field (degrees) of {field_of}, for wide lenses (default 120)."),
+        click.option("--json", "as_json", is_flag=True),
+    ]
+
+    def add(command):
+        for option in reversed(options):
+            command = option(command)
+        return command
+
+    return add
+
+
 @click.command()
 @click.argument("camera", type=click.Path(dir_okay=False))
 @click.argument("images", nargs=-1, required=True)
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True, help="Folder for the images.")
-@click.option("--alpha", type=click.FloatRange(0, 1), default=0.0, show_default=True,
-              help="Free scaling: 0 keeps only valid pixels, 1 every source pixel (cv2.getOptimalNewCameraMatrix).")
-@click.option("--fov", "fov_deg", type=click.FloatRange(0, 180, min_open=True, max_open=True), default=None,
-              help="Widest field (degrees) of the ideal pinhole image, for wide lenses (default 120).")
-@click.option("--json", "as_json", is_flag=True)
+@_view_options("cv2.getOptimalNewCameraMatrix", "the ideal pinhole image")
 def undistort(camera, images, out_dir, alpha, fov_deg, as_json):
     """Undistort IMAGES of CAMERA onto an ideal pinhole (any model; writes OUT/NAME and OUT/camera_undistorted.json)."""
     from sightline.io import read_camera, write_camera
@@ -97,12 +125,7 @@ def undistort(camera, images, out_dir, alpha, fov_deg, as_json):
 @click.argument("stereo", type=click.Path(dir_okay=False))
 @click.argument("left", type=click.Path(dir_okay=False))
 @click.argument("right", type=click.Path(dir_okay=False))
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True, help="Folder for the images.")
-@click.option("--alpha", type=click.FloatRange(0, 1), default=0.0, show_default=True,
-              help="Free scaling: 0 keeps only valid pixels, 1 every source pixel (cv2.stereoRectify).")
-@click.option("--fov", "fov_deg", type=click.FloatRange(0, 180, min_open=True, max_open=True), default=None,
-              help="Widest field (degrees) of the rectified images, for wide lenses (default 120).")
-@click.option("--json", "as_json", is_flag=True)
+@_view_options("cv2.stereoRectify", "the rectified images")
 def rectify(stereo, left, right, out_dir, alpha, fov_deg, as_json):
     """Rectify a stereo pair LEFT RIGHT with STEREO.json (devices + poses) so rows correspond."""
     from sightline.io import atomic_write_json
