@@ -16,7 +16,9 @@ whose name does not start with ``_``, ``__init__`` included):
   lines, also through the bases' bases, e.g. a protocol of :mod:`sightline.models.protocols`), the base class
   defines a method of the same name whose docstring passes the full check, and both take the same number of
   parameters, all positional-or-keyword without defaults (names may differ: a protocol method is called
-  positionally). A method with extra or optional parameters documents them itself, in full.
+  positionally). A method with extra or optional parameters documents them itself, in full. Likewise a
+  dataclass field that such a base declares (annotated in its body) and names in its ``Attributes`` section
+  (a protocol's ``names``) need not be listed again in the class's ``Parameters``.
 
 A parameter counts as named when an entry line of the section (a line at the section's indentation) lists it
 before its `` : `` (``x, y : float`` names both; ``*args`` may be written with or without the stars).
@@ -391,6 +393,35 @@ def _documented_in_base(fn, cls, tree) -> bool:
     return False
 
 
+def _field_documented_in_base(name: str, cls, tree) -> bool:
+    """Whether a base of a class declares a field and names it in its docstring's ``Attributes`` section.
+
+    Parameters
+    ----------
+    name : str
+        The dataclass field.
+    cls : ast.ClassDef
+        The class.
+    tree : ast.Module or None
+        The module that defines the class (None: no base is found).
+
+    Returns
+    -------
+    bool
+    """
+    if tree is None:
+        return False
+    for base, _ in _base_classes(cls, tree):
+        declared = any(isinstance(st, ast.AnnAssign) and isinstance(st.target, ast.Name) and st.target.id == name
+                       for st in base.body)
+        doc = ast.get_docstring(base)
+        if declared and doc:
+            attributes = _sections(inspect.cleandoc(doc)).get("Attributes", "")
+            if name in _documented_names(attributes):
+                return True
+    return False
+
+
 def _check_class(cls, rel: str, tree=None) -> list[str]:
     """The docstring faults of a class and its public methods.
 
@@ -415,6 +446,8 @@ def _check_class(cls, rel: str, tree=None) -> list[str]:
         faults.append(f"{where}: no docstring")
     else:
         args = _constructor_args(cls)
+        if args and not any(isinstance(st, ast.FunctionDef) and st.name == "__init__" for st in cls.body):
+            args = [a for a in args if not _field_documented_in_base(a, cls, tree)]
         if args:
             sections = _sections(inspect.cleandoc(doc))
             if "Parameters" not in sections:
@@ -511,6 +544,18 @@ def test_checker_finds_faults(tmp_path, monkeypatch):
         "    def step(self, y):\n"
         '        """Step by one (see Base.step)."""\n'
         "        return y + 1\n"
+        "class Proto:\n"
+        '    """A protocol.\n\n    Attributes\n    ----------\n    names : tuple\n        Names.\n    """\n'
+        "    names: tuple\n"
+        "@dataclass\n"
+        "class Stage(Proto):\n"
+        '    """A stage (names documented by Proto)."""\n'
+        "    names: tuple = ()\n"
+        "@dataclass\n"
+        "class Stage2(Proto):\n"
+        '    """A stage with a field of its own."""\n'
+        "    names: tuple = ()\n"
+        "    size: int = 1\n"
         "class Wider(Base):\n"
         '    """Takes more."""\n'
         "    def step(self, x, k=1):\n"
@@ -529,4 +574,6 @@ def test_checker_finds_faults(tmp_path, monkeypatch):
     assert "Impl.step" not in text and "Base.step" not in text
     assert "Wider.step: no Parameters section" in text
     assert "Wider.step: no Returns section" in text
-    assert len(faults) == 7
+    assert "Stage:" not in text and "Proto" not in text
+    assert "Stage2: no Parameters section (constructor takes size)" in text
+    assert len(faults) == 8

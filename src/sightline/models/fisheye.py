@@ -28,11 +28,6 @@ class Equidistant(Projection):
 
     Visible everywhere except on the negative optical axis (``θ = π``, where the direction is
     undefined) and at the center of projection.
-
-    Parameters
-    ----------
-    names : tuple of str, optional
-        The projection's parameter names: none.
     """
 
     names: tuple[str, ...] = ()

@@ -57,13 +57,7 @@ def pinhole_project(q):
 
 @dataclass(frozen=True)
 class Pinhole(Projection):
-    """The perspective projection ``x = (q_x / q_z, q_y / q_z)``, no parameters; visible where ``q_z > 0``.
-
-    Parameters
-    ----------
-    names : tuple of str, optional
-        The projection's parameter names: none.
-    """
+    """The perspective projection ``x = (q_x / q_z, q_y / q_z)``, no parameters; visible where ``q_z > 0``."""
 
     names: tuple[str, ...] = ()
 
@@ -85,13 +79,7 @@ class Pinhole(Projection):
 
 @dataclass(frozen=True)
 class NoDistortion(Distortion):
-    """The identity distortion stage (no coefficients), for projections that model the lens themselves.
-
-    Parameters
-    ----------
-    names : tuple of str, optional
-        The stage's coefficient names: none.
-    """
+    """The identity distortion stage (no coefficients), for projections that model the lens themselves."""
 
     names: tuple[str, ...] = ()
 
@@ -263,13 +251,7 @@ class RadTanDistortion(Distortion):
 
 @dataclass(frozen=True)
 class IdentitySensor(Sensor):
-    """An untilted sensor: the stage the Scheimpflug (tilted-sensor) model replaces.
-
-    Parameters
-    ----------
-    names : tuple of str, optional
-        The stage's parameter names: none.
-    """
+    """An untilted sensor: the stage the Scheimpflug (tilted-sensor) model replaces; no parameters."""
 
     names: tuple[str, ...] = ()
 
