@@ -47,9 +47,8 @@ def _residual_vectors(cal) -> bytes:
     plt = _plt()
     w, h = cal.model.image_size
     fig, ax = plt.subplots(figsize=(6.4, 6.4 * h / w + 0.5))
-    q, scale = residual_quiver(ax, cal)
+    scale = residual_quiver(fig, ax, cal)
     ax.set_title(f"residual vectors (x{scale:.0f})")
-    fig.colorbar(q, ax=ax, label="|residual| (px)", fraction=0.035)
     fig.tight_layout()
     return _png(fig)
 

@@ -50,12 +50,14 @@ def per_view_rms_bars(ax, cal) -> None:
     ax.legend()
 
 
-def residual_quiver(ax, cal):
+def residual_quiver(fig, ax, cal) -> float:
     """Draw the residuals as arrows at their pixels over the image area, scaled so the 95th percentile is 5 % of
-    the image width.
+    the image width, coloured by ``|residual|`` with a colour bar.
 
     Parameters
     ----------
+    fig : matplotlib.figure.Figure
+        The figure of ``ax`` (for the colour bar).
     ax : matplotlib.axes.Axes
         The axes to draw on (image coordinates, v downwards).
     cal : sightline.calibrate.CameraCalibration
@@ -63,9 +65,7 @@ def residual_quiver(ax, cal):
 
     Returns
     -------
-    quiver : matplotlib.quiver.Quiver
-        The arrows, coloured by ``|residual|`` (for a colour bar).
-    scale : float
+    float
         The arrow length per pixel of residual.
     """
     w, h = cal.model.image_size
@@ -77,7 +77,8 @@ def residual_quiver(ax, cal):
     ax.set_xlim(-0.5, w - 0.5)
     ax.set_ylim(h - 0.5, -0.5)
     ax.set_aspect("equal")
-    return q, scale
+    fig.colorbar(q, ax=ax, label="|residual| (px)", fraction=0.035)
+    return scale
 
 
 def write_calibration_report(cal, out_dir) -> list[Path]:
@@ -118,9 +119,8 @@ def write_calibration_report(cal, out_dir) -> list[Path]:
 
     w, h = cal.model.image_size
     fig, ax = plt.subplots(figsize=(7, 7 * h / w + 0.6))
-    q, scale = residual_quiver(ax, cal)
+    scale = residual_quiver(fig, ax, cal)
     ax.set_title(f"residual vectors (×{scale:.0f})")
-    fig.colorbar(q, ax=ax, label="|residual| (px)", fraction=0.035)
     fig.tight_layout()
     paths.append(out / "residual_vectors.png")
     _save(fig, paths[-1])
