@@ -43,7 +43,7 @@ def _distance(text):
 
 def _noise(text, solve):
     """The pixel noise for the covariance: 'fit' (σ̂), 'measured' (model-free, from the file) or a number."""
-    from sightline.calibrate.uncertainty import MissingCovarianceError, UncertaintyInputError
+    from sightline.calibrate.uncertainty import MissingCovarianceError
 
     t = str(text).lower()
     if t == "fit":
@@ -53,10 +53,17 @@ def _noise(text, solve):
             raise MissingCovarianceError("the camera file holds no measured pixel noise (noise_px); use --noise fit "
                                          "or a number of px")
         return solve.noise_px
+    return _noise_px(text, "fit, measured or a number of px")
+
+
+def _noise_px(text, takes="a number of px") -> float:
+    """A positive ``--noise`` in px; ``takes`` says what the option accepts in the error message."""
+    from sightline.calibrate.uncertainty import UncertaintyInputError
+
     try:
         v = float(text)
     except ValueError:
-        raise UncertaintyInputError(f"--noise takes fit, measured or a number of px, got {text!r}") from None
+        raise UncertaintyInputError(f"--noise takes {takes}, got {text!r}") from None
     if not v > 0:
         raise UncertaintyInputError(f"--noise must be > 0 px, got {text}")
     return v
@@ -160,19 +167,11 @@ def diff_cmd(camera_a, camera_b, distance, grid_text, noise_text, plot_path, as_
     after the rotation (and translation at a finite distance) that best aligns them, against what
     their covariances predict."""
     from sightline.calibrate.crossval import diff
-    from sightline.calibrate.uncertainty import UncertaintyInputError
     from sightline.io import read_camera
 
     d = _distance(distance)
     grid = _grid(grid_text)
-    noise = None
-    if noise_text is not None:
-        try:
-            noise = float(noise_text)
-        except ValueError:
-            raise UncertaintyInputError(f"--noise takes a number of px, got {noise_text!r}") from None
-        if not noise > 0:
-            raise UncertaintyInputError(f"--noise must be > 0 px, got {noise_text}")
+    noise = None if noise_text is None else _noise_px(noise_text)
     a, b = read_camera(camera_a), read_camera(camera_b)
     r = diff(a, b, d, grid, noise_px=noise)
     out = {"a": camera_a, "b": camera_b, **r.to_dict()}
