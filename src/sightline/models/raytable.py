@@ -180,9 +180,14 @@ class RayTable:
 
         Returns
         -------
-        (..., 3) unit rays; NaN outside the image.
+        (..., 3) unit rays; NaN outside the image. A wide (non-pinhole) projection's rays may point
+            beyond 90°, where normalised coordinates do not exist: they are unprojected exactly.
         """
         p = np.asarray(pixels, float)
+        if not is_pinhole(self.model):
+            with np.errstate(invalid="ignore"):
+                inside = (p[..., 0] >= 0) & (p[..., 1] >= 0) & (p[..., 0] <= self.width - 1) & (p[..., 1] <= self.height - 1)
+            return np.where(inside[..., None], self.model.unproject(np.where(inside[..., None], p, 0.0)), np.nan)
         x, y, inside = self.normalized(p[..., 0], p[..., 1], np.float64)
         r = np.stack([x, y, np.ones_like(x)], -1)
         r /= np.linalg.norm(r, axis=-1, keepdims=True)
@@ -194,7 +199,7 @@ class RayTable:
     def field(self) -> "_SplineField":
         """The spline field behind :meth:`grid` (built on first use)."""
         if self._field is None:
-            self._field = _SplineField(self.model)
+            self._field = _SplineField(self.model) if is_pinhole(self.model) else _RayField(self.model)
         return self._field
 
     def grid(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -207,7 +212,9 @@ class RayTable:
 
         Returns
         -------
-        x, y : (m, n) normalised coordinates (NaN where the model cannot unproject).
+        x, y : (m, n) normalised coordinates (NaN where the model cannot unproject); for a wide
+            (non-pinhole) projection, ``x, y, z``: the (unnormalised) ray direction instead
+            (``self.field.unit_rays`` is True).
         """
         return self.field.grid(u, v)
 
@@ -241,9 +248,31 @@ class RayTable:
         return r
 
 
+def is_pinhole(model) -> bool:
+    """Whether ``model``'s projection stage is the pinhole (rays ``(x, y, 1)`` through normalised coordinates).
+
+    Parameters
+    ----------
+    model : a :class:`~sightline.models.CameraModel`.
+
+    Returns
+    -------
+    bool
+        False for wide projections (``fisheye``, ``ds``, …), whose rays may point beyond 90° and
+        are kept as unit rays rather than normalised coordinates.
+    """
+    from sightline.models.stages import Pinhole
+
+    return isinstance(model.spec.projection, Pinhole)
+
+
 class _SplineField:
     """Normalised undistorted coordinates of sub-pixel positions for one model: a bicubic spline on a
-    coarse grid of pixel corners, checked against exact unprojection (or exact unprojection)."""
+    coarse grid of pixel corners, checked against exact unprojection (or exact unprojection).
+
+    Pinhole projections only; wide projections get a :class:`_RayField` (unit rays)."""
+
+    unit_rays = False
 
     def __init__(self, model):
         from scipy.interpolate import RectBivariateSpline
@@ -317,6 +346,87 @@ class _SplineField:
         return x, y
 
 
+class _RayField:
+    """Unit camera-frame rays of sub-pixel positions for a wide (non-pinhole) projection.
+
+    The pinhole field's normalised coordinates ``x / z`` are undefined at 90° and fold back beyond
+    it, so a fisheye or double-sphere model is interpolated in its unit rays instead: a bicubic
+    spline of each ray component on the coarse grid of pixel corners (every :data:`FIELD_COARSE_STEP`
+    px), exact :meth:`CameraModel.unproject` near nodes where unprojection fails (outside the image
+    circle), exact unprojection everywhere if the spline is off by more than
+    :data:`FIELD_TOLERANCE_PX` (angle × focal length) at 2048 random sub-pixel positions.
+
+    Parameters
+    ----------
+    model : a :class:`~sightline.models.CameraModel` with a wide projection.
+    """
+
+    unit_rays = True
+
+    def __init__(self, model):
+        from scipy.interpolate import RectBivariateSpline
+
+        self.model = model
+        w, h = model.image_size
+        g = FIELD_COARSE_STEP
+        cu = np.arange(-0.5 - 2 * g, w - 0.5 + 3 * g, g, dtype=float)
+        cv = np.arange(-0.5 - 2 * g, h - 0.5 + 3 * g, g, dtype=float)
+        U, V = np.meshgrid(cu, cv)
+        r = model.unproject(np.stack([U, V], -1))
+        bad = ~np.isfinite(r).all(-1)
+        self.cu, self.cv = cu, cv
+        self.spline = None
+        self.bad = None
+        if bad.all():
+            return
+        if bad.any():
+            from scipy.ndimage import binary_dilation, distance_transform_edt
+
+            _, (iy, ix) = distance_transform_edt(bad, return_indices=True)
+            r = r[iy, ix]
+            self.bad = binary_dilation(bad, iterations=3)
+        self.spline = tuple(RectBivariateSpline(cv, cu, r[..., k], kx=3, ky=3, s=0) for k in range(3))
+        rng = np.random.default_rng(12345)
+        pts = rng.uniform([-0.5, -0.5], [w - 0.5, h - 0.5], size=(2048, 2))
+        if self.bad is not None:
+            pts = pts[~self._near_bad(pts[:, 0], pts[:, 1])]
+        if len(pts):
+            ex = model.unproject(pts)
+            ap = np.stack([s.ev(pts[:, 1], pts[:, 0]) for s in self.spline], -1)
+            ap /= np.linalg.norm(ap, axis=-1, keepdims=True)
+            ok = np.isfinite(ex).all(-1)
+            scale = max(abs(model.get("fx")), abs(model.get("fy")))
+            err = np.linalg.norm(ap[ok] - ex[ok], axis=-1).max(initial=0.0) * scale
+            if not ok.all() or err > FIELD_TOLERANCE_PX:
+                self.spline = None
+
+    _near_bad = _SplineField._near_bad
+
+    def grid(self, u: np.ndarray, v: np.ndarray):
+        """Ray components ``(x, y, z)``, each (len(v), len(u)), not normalised (NaN where unprojection fails).
+
+        Parameters
+        ----------
+        u : (n,) sub-pixel columns.
+        v : (m,) sub-pixel rows.
+
+        Returns
+        -------
+        x, y, z : (m, n) arrays, a ray direction per sub-pixel position.
+        """
+        U, V = np.meshgrid(u, v)
+        if self.spline is None:
+            r = self.model.unproject(np.stack([U, V], -1))
+            return r[..., 0], r[..., 1], r[..., 2]
+        x, y, z = (s(v, u) for s in self.spline)
+        if self.bad is not None:
+            near = self._near_bad(U, V)
+            if near.any():
+                exact = self.model.unproject(np.stack([U[near], V[near]], -1))
+                x[near], y[near], z[near] = exact[:, 0], exact[:, 1], exact[:, 2]
+        return x, y, z
+
+
 #: coarse grid step (px) of the exact unprojection behind a :class:`RayTable`
 TABLE_COARSE_STEP = 8
 #: largest accepted error (px) of a :class:`RayTable` against exact unprojection
@@ -384,5 +494,5 @@ def clear_cache() -> None:
     _TABLES.clear()
 
 
-__all__ = ["RayTable", "ray_table", "camera_rays", "clear_cache", "TABLE_COARSE_STEP", "TABLE_TOLERANCE_PX",
+__all__ = ["RayTable", "ray_table", "camera_rays", "clear_cache", "is_pinhole", "TABLE_COARSE_STEP", "TABLE_TOLERANCE_PX",
            "FIELD_COARSE_STEP", "FIELD_TOLERANCE_PX"]

@@ -8,7 +8,8 @@ into a ray, the ray is intersected with the target plane ``z = 0`` (target frame
 reflectance ``target.color(x, y)`` is read there. The mean over the sub-samples is the pixel's
 anti-aliased coverage (a box filter over the pixel area, centered on the pixel center, so it shifts
 no edge). Because it only uses :meth:`CameraModel.unproject`, any registered model renders,
-distortion and sensor stages included.
+distortion and sensor stages included. Wide projections (``fisheye``, ``ds``: fields of view of 180°
+and more) are interpolated in unit rays rather than normalised coordinates, which end at 90°.
 
 Speed: Newton undistortion of every sub-sample (4.9 M rays for 640×480 at ``supersample=4``) takes
 ~15 s in numpy. The rays do not depend on the pose, and the undistortion map is smooth, so we
@@ -33,7 +34,7 @@ import numpy as np
 
 from sightline.errors import ShapeError, SightlineError
 from sightline.geometry.rotations import matrix_from_rotvec
-from sightline.models.raytable import ray_table
+from sightline.models.raytable import is_pinhole, ray_table
 
 #: rays processed at once (bounds memory: a few float64 arrays of this many elements)
 _CHUNK_SAMPLES = 1 << 18
@@ -104,6 +105,7 @@ def render_coverage(model, rvec, tvec, target, *, supersample: int = 4, backgrou
     if not C[2] < 0:                                 # camera behind (or on) the printed side
         return np.full((h, w), float(background))
     field = ray_table(model)
+    wide = field.field.unit_rays                     # fisheye / ds: unit rays, fields of view ≥ 180°
     out = np.zeros((h, w))
     cols = np.arange(w, dtype=float)
     rows_per_chunk = max(1, _CHUNK_SAMPLES // w)
@@ -112,11 +114,18 @@ def render_coverage(model, rvec, tvec, target, *, supersample: int = 4, backgrou
         rows = np.arange(r0, r1, dtype=float)
         acc = out[r0:r1]
         for dx, dy in offsets:                       # each sub-sample position is a tensor grid
-            x, y = field.grid(cols + dx, rows + dy)
-            # ray direction in the target frame: D = R^T (x, y, 1)
-            Dx = R[0, 0] * x + R[1, 0] * y + R[2, 0]
-            Dy = R[0, 1] * x + R[1, 1] * y + R[2, 1]
-            Dz = R[0, 2] * x + R[1, 2] * y + R[2, 2]
+            if wide:
+                # ray direction in the target frame: D = R^T r (r may point beyond 90°)
+                x, y, z = field.grid(cols + dx, rows + dy)
+                Dx = R[0, 0] * x + R[1, 0] * y + R[2, 0] * z
+                Dy = R[0, 1] * x + R[1, 1] * y + R[2, 1] * z
+                Dz = R[0, 2] * x + R[1, 2] * y + R[2, 2] * z
+            else:
+                x, y = field.grid(cols + dx, rows + dy)
+                # ray direction in the target frame: D = R^T (x, y, 1)
+                Dx = R[0, 0] * x + R[1, 0] * y + R[2, 0]
+                Dy = R[0, 1] * x + R[1, 1] * y + R[2, 1]
+                Dz = R[0, 2] * x + R[1, 2] * y + R[2, 2]
             with np.errstate(divide="ignore", invalid="ignore"):
                 lam = -C[2] / Dz
                 hit = np.isfinite(lam) & (lam > 0)
@@ -212,7 +221,8 @@ def sensor_response(img, *, blur: float, noise: float, rng, dtype=np.uint8) -> n
 def true_pixels(model, rvec, tvec, target, *, margin: float = 0.0):
     """Exact pixel positions of the target features visible in the image.
 
-    A feature is visible when it is in front of the camera, the camera sees the printed side, its
+    A feature is visible when it is in front of the camera (for wide projections: where the model
+    projects it, also beyond 90°), the camera sees the printed side, its
     projection lies inside the image (the pixel area ``[-0.5, W − 0.5] × [-0.5, H − 0.5]`` shrunk by
     ``margin`` px) and unprojecting that pixel gives back the feature's ray (which rejects
     points that strong distortion folds back into the image).
@@ -238,7 +248,8 @@ def true_pixels(model, rvec, tvec, target, *, margin: float = 0.0):
     with np.errstate(divide="ignore", invalid="ignore"):
         uv = model.project(q)
     w, h = model.image_size
-    ok = (q[:, 2] > 0) & np.isfinite(uv).all(-1)
+    wide = not is_pinhole(model)                     # fisheye / ds see points beyond 90° (q_z ≤ 0)
+    ok = ((q[:, 2] > 0) | wide) & np.isfinite(uv).all(-1)
     ok &= (uv[:, 0] >= -0.5 + margin) & (uv[:, 0] <= w - 0.5 - margin)
     ok &= (uv[:, 1] >= -0.5 + margin) & (uv[:, 1] <= h - 0.5 - margin)
     if ok.any():
