@@ -13,10 +13,11 @@ import numpy as np
 
 from sightline.calibrate import engine
 from sightline.calibrate.engine import Block, EngineResult, Problem
-from sightline.calibrate.zhang import homographies, poses_from_homographies, zhang_intrinsics
+from sightline.calibrate.zhang import homographies, poses_from_homographies, wide_angle_start, zhang_intrinsics
 from sightline.errors import DegenerateGeometryError, ModelError, TooFewViewsError
 from sightline.geometry.rotations import matrix_from_rotvec, rotvec_from_matrix, so3_left_jacobian
 from sightline.models import CameraModel, get_spec
+from sightline.models.raytable import is_pinhole
 from sightline.observations import Observations
 
 POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
@@ -76,9 +77,45 @@ def _usable_views(obs: Observations):
     return used, rejected
 
 
+#: the guess a wide-angle model starts from (before the 1-D focal search): parameter values
+WIDE_GUESS = {"fisheye": {}, "ds": {"xi": 0.0, "alpha": 0.5}}
+
+
 def initial_model(obs: Observations, model: str = "opencv5", views=None):
-    """Closed-form starting values: Zhang's K (distortion 0) and per-view poses."""
+    """Closed-form starting values: Zhang's K (distortion 0) and per-view poses.
+
+    Wide projections (``fisheye``, ``ds``: any model whose projection is not the pinhole) start
+    from :func:`sightline.calibrate.zhang.wide_angle_start`: the pixels unwarped with an equidistant
+    (``fisheye``) or ξ = 0, α = ½ (``ds``) guess centred in the image, its focal length found by a
+    1-D search.
+
+    Parameters
+    ----------
+    obs : Observations
+        The detections.
+    model : str
+        A registered model name.
+    views : sequence of View, optional
+        The views to use (default all).
+
+    Returns
+    -------
+    cam : CameraModel
+        The starting model (distortion 0 / the wide guess).
+    rvecs, tvecs : (V, 3) arrays
+        Per-view ``R_cam_target`` (rotation vectors) and ``t_cam_target``.
+    """
     views = obs.views if views is None else views
+    if not is_pinhole(CameraModel.create(model, obs.image_size, fx=1.0, fy=1.0, cx=0.0, cy=0.0)):
+        w, h = obs.image_size
+        extra = WIDE_GUESS.get(model, {})
+
+        def guess(f):
+            return CameraModel.create(model, obs.image_size, fx=f, fy=f, cx=(w - 1) / 2, cy=(h - 1) / 2, **extra)
+
+        f, Rs, tvecs = wide_angle_start(guess, [obs.target.points(v.ids)[:, :2] for v in views],
+                                        [v.pixels for v in views])
+        return guess(f), rotvec_from_matrix(Rs), tvecs
     Hs = homographies([obs.target.points(v.ids)[:, :2] for v in views], [v.pixels for v in views])
     K = zhang_intrinsics(Hs, obs.image_size, zero_skew=True)
     Rs, tvecs = poses_from_homographies(K, Hs)

@@ -151,3 +151,103 @@ def poses_from_homographies(K, Hs):
     D = np.ones((len(R), 3))
     D[:, 2] = np.linalg.det(U @ Vt)
     return (U * D[:, None, :]) @ Vt, t
+
+
+#: widest ray (degrees off the optical axis) a wide-angle start uses for its homographies
+WIDE_START_MAX_ANGLE_DEG = 75.0
+
+
+def wide_angle_start(guess, board_points, pixels, focals=None):
+    """Closed-form start of a wide-angle (fisheye, double-sphere) camera: a 1-D search over the focal length.
+
+    Zhang's method needs pinhole images of the plane. A wide lens's pixels are unwarped with a
+    *guess* model (an equidistant ``fisheye`` with k1–k4 = 0, or a ``ds`` with ξ = 0, α = ½; the
+    principal point at the image center, ``fx = fy = f``) into pinhole coordinates ``tan θ`` (rays
+    within :data:`WIDE_START_MAX_ANGLE_DEG` of the axis), where each view's homography gives its pose
+    (``K = I``); the pose's board points are projected back through the guess and ``f`` is the
+    value that minimises the median over views of the rms reprojection error: a log-spaced scan of
+    ``focals``, then a golden-section search around the best node.
+
+    Parameters
+    ----------
+    guess : callable
+        ``guess(f) -> CameraModel``, the guess model at focal length ``f`` px.
+    board_points : sequence of (n_v, 2) arrays
+        Board coordinates of each view's features.
+    pixels : sequence of (n_v, 2) arrays
+        Their detected pixels.
+    focals : (k,) array, optional
+        Candidate focal lengths (px); default 40 values log-spaced over ``[0.1, 3] × `` the
+        image half-diagonal.
+
+    Returns
+    -------
+    f : float
+        The best focal length (px).
+    Rs : (V, 3, 3) array
+        Rotations ``R_cam_board`` at ``f``.
+    ts : (V, 3) array
+        Translations at ``f``.
+
+    Raises
+    ------
+    DegenerateGeometryError
+        No focal length leaves 4 features per view within the angle limit.
+    """
+    board_points = [np.asarray(p, float) for p in board_points]
+    pixels = [np.asarray(p, float) for p in pixels]
+    m0 = guess(1.0)
+    w, h = m0.image_size
+    if focals is None:
+        focals = 0.5 * np.hypot(w, h) * np.geomspace(0.1, 3.0, 40)
+    cos_max = np.cos(np.deg2rad(WIDE_START_MAX_ANGLE_DEG))
+
+    def fit(f):
+        m = guess(f)
+        src, dst, keep = [], [], []
+        for P, uv in zip(board_points, pixels):
+            r = m.unproject(uv)
+            with np.errstate(invalid="ignore"):
+                ok = np.isfinite(r).all(-1) & (r[:, 2] > cos_max)
+            if ok.sum() < 4:
+                return np.inf, None, None
+            src.append(P[ok])
+            dst.append(r[ok, :2] / r[ok, 2:])
+            keep.append(ok)
+        try:
+            Hs = homographies(src, dst)
+        except DegenerateGeometryError:
+            return np.inf, None, None
+        Rs, ts = poses_from_homographies(np.eye(3), Hs)
+        rms = []
+        for P, uv, R, t in zip(board_points, pixels, Rs, ts):
+            q = np.c_[P, np.zeros(len(P))] @ R.T + t
+            with np.errstate(invalid="ignore", divide="ignore"):
+                e = np.nan_to_num(np.sum((m.project(q) - uv) ** 2, -1), nan=1e12)
+            rms.append(np.sqrt(np.mean(e)))
+        return float(np.median(rms)), Rs, ts
+
+    costs = np.array([fit(f)[0] for f in focals])
+    if not np.isfinite(costs).any():
+        raise DegenerateGeometryError("no focal length of the wide-angle guess leaves 4 features per view "
+                                      f"within {WIDE_START_MAX_ANGLE_DEG}° of the axis")
+    k = int(np.argmin(costs))
+    lo, hi = np.log(focals[max(k - 1, 0)]), np.log(focals[min(k + 1, len(focals) - 1)])
+    g = (np.sqrt(5) - 1) / 2
+    a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+    fa, fb = fit(np.exp(a))[0], fit(np.exp(b))[0]
+    for _ in range(40):
+        if fa < fb:
+            hi, b, fb = b, a, fa
+            a = hi - g * (hi - lo)
+            fa = fit(np.exp(a))[0]
+        else:
+            lo, a, fa = a, b, fb
+            b = lo + g * (hi - lo)
+            fb = fit(np.exp(b))[0]
+    f = float(np.exp(0.5 * (lo + hi)))
+    cost, Rs, ts = fit(f)
+    if Rs is None or cost > costs[k]:
+        f = float(focals[k])
+        cost, Rs, ts = fit(f)
+    return f, Rs, ts
