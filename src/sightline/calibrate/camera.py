@@ -50,6 +50,9 @@ class CameraCalibration:
     initial: CameraModel          #: the closed-form starting model
     engine: EngineResult = field(repr=False, default=None)
     feature_ids: np.ndarray = field(repr=False, default=None)  #: (N,) target feature id of each residual
+    #: (2,) the board's parabolic warp ``(w_x, w_y)`` (target unit) when solved (``board_warp=True``), else None
+    board_warp: np.ndarray = field(repr=False, default=None)
+    board_warp_std: np.ndarray = field(repr=False, default=None)  #: (2,) its standard deviations
 
     def summary(self) -> dict:
         """A JSON-ready summary (parameters with std, rms, per-view rms)."""
@@ -64,7 +67,9 @@ class CameraCalibration:
             "rejected": [{"name": n, "reason": r} for n, r in self.rejected],
             "converged": self.converged,
             "iterations": self.iterations,
-        }
+        } | ({} if self.board_warp is None else {
+            "board_warp": {"x": float(self.board_warp[0]), "y": float(self.board_warp[1]),
+                           "std": {"x": float(self.board_warp_std[0]), "y": float(self.board_warp_std[1])}}})
 
 
 def _usable_views(obs: Observations):
@@ -124,7 +129,11 @@ def initial_model(obs: Observations, model: str = "opencv5", views=None):
     return cam, rvecs, tvecs
 
 
-def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, tvecs) -> Problem:
+#: columns of the board-warp block (:meth:`sightline.targets.planar.Checkerboard.warp_basis`)
+WARP_COLUMNS = ("x", "y")
+
+
+def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, tvecs, warp_basis=None) -> Problem:
     rows = np.repeat(view_index, 2)
     names = cam.param_names
     P = len(names)
@@ -136,9 +145,15 @@ def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, 
     grouped = N > 0 and np.all(counts == counts[0]) and np.all(np.diff(view_index) >= 0)
     c = int(counts[0]) if grouped else 0
 
+    flat_points = target_points
+
     def residuals(vals):
         m = cam.replace(vals["camera"])
         pose = vals["pose"]
+        target_points = flat_points
+        if warp_basis is not None:                               # the board's parabolic warp, along z
+            target_points = flat_points.copy()
+            target_points[:, 2] += warp_basis @ vals["warp"]
         # rotation matrices and SO(3) left Jacobians once per view (not once per point); the pose
         # Jacobian is chained here: dq/dr = -[R p]x J_l(r), and a row g of d uv/dq gives
         # g (-[R p]x) = (R p) x g.
@@ -158,15 +173,21 @@ def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, 
         J_pose = np.empty((N, 2, 6))
         J_pose[:, :, :3] = (cr.reshape(V, 2 * c, 3) @ Jl).reshape(N, 2, 3) if grouped else cr @ Jl[view_index]
         J_pose[:, :, 3:] = dq
-        return (uv - pixels).reshape(-1), {"camera": J.intrinsics.reshape(-1, P), "pose": J_pose.reshape(-1, 6)}
+        jac = {"camera": J.intrinsics.reshape(-1, P), "pose": J_pose.reshape(-1, 6)}
+        if warp_basis is not None:                               # d uv / d z_board = dq R e_z
+            dz = np.einsum("nij,nj->ni", dq, R[view_index][:, :, 2])
+            jac["warp"] = (dz[:, :, None] * warp_basis[:, None, :]).reshape(-1, 2)
+        return (uv - pixels).reshape(-1), jac
 
     blocks = [Block("camera", cam.params, names), Block("pose", np.c_[rvecs, tvecs], POSE_COLUMNS, per_item=True)]
+    if warp_basis is not None:
+        blocks.append(Block("warp", np.zeros(2), WARP_COLUMNS))
     return Problem(blocks, residuals, row_items={"pose": rows}, row_dim=2, groups=view_index)
 
 
 def calibrate_camera(obs: Observations, model: str = "opencv5", fix=(), free=(), loss: str = "linear",
                      loss_scale: float = 1.0, initial: CameraModel | None = None,
-                     solver: str = "lm") -> CameraCalibration:
+                     solver: str = "lm", board_warp: bool = False) -> CameraCalibration:
     """Calibrate one camera from planar-target observations.
 
     Parameters
@@ -177,6 +198,14 @@ def calibrate_camera(obs: Observations, model: str = "opencv5", fix=(), free=(),
     free : model defaults to release (e.g. ``("skew",)``).
     loss : ``linear`` or a robust loss (``huber``, ``cauchy``, ``soft_l1``) with scale ``loss_scale`` px.
     initial : optional starting model (else Zhang's closed form).
+    solver : the engine's solver (``lm``).
+    board_warp : also solve mrcal's two-parameter parabolic board warp (``z = w_x (1 − x_n²) +
+        w_y (1 − y_n²)``, :meth:`~sightline.targets.planar.Checkerboard.warp_basis`), jointly, from
+        zero; reported in ``board_warp`` / ``board_warp_std``. Off by default (a flat board).
+
+    Returns
+    -------
+    CameraCalibration
 
     Raises
     ------
@@ -184,10 +213,10 @@ def calibrate_camera(obs: Observations, model: str = "opencv5", fix=(), free=(),
     DegenerateGeometryError : views that do not determine the intrinsics (all parallel, ...).
     """
     with engine.blas_threads():
-        return _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver)
+        return _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver, board_warp)
 
 
-def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver):
+def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver, board_warp=False):
     spec = get_spec(model)
     bad = [p for p in list(fix) + list(free) if p not in spec.param_names]
     if bad:
@@ -202,7 +231,12 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver):
         cam0 = initial.convert(model) if initial.name != model else initial
     sub = Observations(obs.target, obs.image_size, tuple(views))
     vidx, pts, px = sub.stacked()
-    problem = _camera_problem(cam0, pts, px, vidx, rvecs, tvecs)
+    basis = None
+    if board_warp:
+        if not hasattr(obs.target, "warp_basis"):
+            raise ModelError(f"--board-warp needs a grid target, not {type(obs.target).__name__}")
+        basis = obs.target.warp_basis(np.concatenate([v.ids for v in views]))
+    problem = _camera_problem(cam0, pts, px, vidx, rvecs, tvecs, basis)
     # from Zhang's start the full model converges directly (as OpenCV's does); a distortion-free
     # warm-up solve was tried and only cost iterations. Everything free that is not fixed; ftol 1e-10
     # converges the parameters to ~1e-5 of their std.
@@ -213,12 +247,15 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver):
         raise DegenerateGeometryError("the calibration is undetermined (too few points for the free parameters)")
     std = dict(zip(cam.param_names, map(float, res.std["camera"])))
     pose = res.values["pose"]
+    keep = [i for i, n in enumerate(res.covariance_names) if n.startswith("camera.")]  # the intrinsics' marginal
     return CameraCalibration(
-        model=cam, std=std, covariance=res.covariance,
-        covariance_names=tuple(n.split(".", 1)[1] for n in res.covariance_names),
+        model=cam, std=std, covariance=res.covariance[np.ix_(keep, keep)],
+        covariance_names=tuple(res.covariance_names[i].split(".", 1)[1] for i in keep),
         rvecs=pose[:, :3].copy(), tvecs=pose[:, 3:].copy(), pose_std=res.std["pose"].copy(),
         view_names=tuple(v.name for v in views), rms=res.rms, per_view_rms=res.group_rms,
         residuals=res.residuals.reshape(-1, 2), view_index=vidx, pixels=px, fixed=fixed,
         rejected=tuple(rejected), sigma=res.sigma, iterations=res.iterations,
         converged=res.converged, initial=cam0, engine=res,
-        feature_ids=np.concatenate([v.ids for v in views]))
+        feature_ids=np.concatenate([v.ids for v in views]),
+        board_warp=None if basis is None else res.values["warp"].copy(),
+        board_warp_std=None if basis is None else res.std["warp"].copy())

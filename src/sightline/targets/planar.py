@@ -41,6 +41,48 @@ class _Grid:
         r, c = np.divmod(ids, self.cols)
         return np.stack([c * self.spacing, r * self.spacing, np.zeros(len(ids))], axis=-1).astype(float)
 
+    def warp_basis(self, ids=None) -> np.ndarray:
+        """The two shapes of the board warp (mrcal's ``calobject_warp``) at each feature, shape (N, 2).
+
+        Columns ``1 − x_n²`` and ``1 − y_n²``, with ``x_n = 2 col / (cols − 1) − 1`` and
+        ``y_n = 2 row / (rows − 1) − 1`` the feature's position normalised to [-1, 1] over the
+        feature grid (first to last feature, as mrcal's ``ref_calibration_object``): 0 on the outer
+        features, 1 in the middle.
+
+        Parameters
+        ----------
+        ids : (N,) int array, optional
+            Feature ids (default all).
+
+        Returns
+        -------
+        (N, 2) float array
+        """
+        ids = self.ids if ids is None else np.asarray(ids, dtype=int)
+        r, c = np.divmod(ids, self.cols)
+        xn = 2.0 * c / (self.cols - 1) - 1.0
+        yn = 2.0 * r / (self.rows - 1) - 1.0
+        return np.stack([1.0 - xn * xn, 1.0 - yn * yn], axis=-1)
+
+    def warped_points(self, warp, ids=None) -> np.ndarray:
+        """Feature points of a warped board: ``z = w_x (1 − x_n²) + w_y (1 − y_n²)`` (:meth:`warp_basis`).
+
+        Parameters
+        ----------
+        warp : (2,) array
+            ``(w_x, w_y)``, the deflection at the middle of the board along x and along y (target unit;
+            positive into the target, away from the camera).
+        ids : (N,) int array, optional
+            Feature ids (default all).
+
+        Returns
+        -------
+        (N, 3) float array
+        """
+        P = self.points(ids)
+        P[:, 2] += self.warp_basis(ids) @ np.asarray(warp, float).reshape(2)
+        return P
+
 
 @dataclass(frozen=True)
 class Checkerboard(_Grid):
