@@ -185,6 +185,31 @@ def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, 
     return Problem(blocks, residuals, row_items={"pose": rows}, row_dim=2, groups=view_index)
 
 
+def _warp_folded(res: EngineResult, keep) -> EngineResult:
+    """The engine result with the board warp folded into the pose gains (for the pose covariance).
+
+    Each pose moves as ``δL_k = −X_c δc − X_w δw + e_k``. Writing the warp as its regression on the
+    intrinsics plus an independent part, ``δw = A δc + η`` (``A = Σ_wc Σ_cc⁻¹``, ``Cov η = Σ_ww −
+    A Σ_cw``), gives the gain ``X_c + X_w A`` on the intrinsics alone and adds ``X_w Cov(η) X_wᵀ`` to
+    each pose's conditional covariance: exact per view; the correlation that η induces between
+    views is not kept.
+    """
+    import dataclasses
+
+    if "pose" not in res.item_gain:
+        return res
+    drop = [i for i in range(len(res.covariance_names)) if i not in keep]
+    S = res.covariance
+    Scc, Swc, Sww = S[np.ix_(keep, keep)], S[np.ix_(drop, keep)], S[np.ix_(drop, drop)]
+    A = np.linalg.lstsq(Scc, Swc.T, rcond=None)[0].T                     # (w, c)
+    Seta = Sww - A @ Swc.T
+    X = res.item_gain["pose"]
+    Xc, Xw = X[..., keep], X[..., drop]
+    gain = dict(res.item_gain, pose=Xc + Xw @ A)
+    cond = dict(res.item_conditional, pose=res.item_conditional["pose"] + Xw @ Seta @ np.swapaxes(Xw, -1, -2))
+    return dataclasses.replace(res, item_gain=gain, item_conditional=cond)
+
+
 def calibrate_camera(obs: Observations, model: str = "opencv5", fix=(), free=(), loss: str = "linear",
                      loss_scale: float = 1.0, initial: CameraModel | None = None,
                      solver: str = "lm", board_warp: bool = False) -> CameraCalibration:
@@ -248,6 +273,8 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver, 
     std = dict(zip(cam.param_names, map(float, res.std["camera"])))
     pose = res.values["pose"]
     keep = [i for i, n in enumerate(res.covariance_names) if n.startswith("camera.")]  # the intrinsics' marginal
+    if basis is not None:
+        res = _warp_folded(res, keep)
     return CameraCalibration(
         model=cam, std=std, covariance=res.covariance[np.ix_(keep, keep)],
         covariance_names=tuple(res.covariance_names[i].split(".", 1)[1] for i in keep),

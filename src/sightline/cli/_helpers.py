@@ -159,7 +159,8 @@ def write_calibration(path, cal, target):
                  pose_covariance=pose_covariance_block(cal, target),
                  extra={"target": target.to_dict(), "fixed": list(cal.fixed), "sigma_px": cal.sigma,
                         "rejected": [{"name": n, "reason": r} for n, r in cal.rejected],
-                        "converged": cal.converged, "iterations": cal.iterations})
+                        "converged": cal.converged, "iterations": cal.iterations}
+                 | ({} if getattr(cal, "board_warp", None) is None else {"board_warp": cal.summary()["board_warp"]}))
 
 
 def read_rig(path):

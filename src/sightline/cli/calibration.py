@@ -71,8 +71,11 @@ def detect(images, target_spec, output, refine, as_json):
 @click.option("--cross-validate", "cross_validate", is_flag=True,
               help="Also calibrate two interleaved halves of the views and test their difference against the "
                    "measured corner noise (verdict consistent / model-error / too-few-views).")
+@click.option("--board-warp", "board_warp", is_flag=True,
+              help="Also solve the board's parabolic warp (mrcal's calobject_warp: z = wx (1 - xn^2) + wy (1 - yn^2), "
+                   "target unit), reported with its std and written as \"board_warp\" in the camera file.")
 def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refine, output, report_dir, as_json,
-              strategy=None, tilt_guess_deg=(0.0, 0.0), cross_validate=False):
+              strategy=None, tilt_guess_deg=(0.0, 0.0), cross_validate=False, board_warp=False):
     """Calibrate a camera from IMAGES... or one OBSERVATIONS.json."""
     from sightline.calibrate import calibrate_camera
     from sightline.errors import SightlineError
@@ -104,7 +107,8 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
         from sightline.cli.scheimpflug import calibrate_scheimpflug_verb
 
         ignored = [o for o, given in (("--fix", fix), ("--free", free), ("--loss", loss != "linear"),
-                                      ("--report", report_dir), ("--cross-validate", cross_validate)) if given]
+                                      ("--report", report_dir), ("--cross-validate", cross_validate),
+                                      ("--board-warp", board_warp)) if given]
         if ignored:                                 # the strategies choose their own steps: say so, don't ignore
             raise SightlineError(f"{', '.join(ignored)} {'does' if len(ignored) == 1 else 'do'} not apply to --model "
                                  "scheimpflug (its --strategy "
@@ -116,7 +120,7 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
     if tuple(tilt_guess_deg) != (0.0, 0.0):
         raise SightlineError("--tilt-guess-deg applies to --model scheimpflug only")
     cal = calibrate_camera(obs, model_name, fix=parse_list(fix), free=parse_list(free), loss=loss,
-                           loss_scale=loss_scale)
+                           loss_scale=loss_scale, board_warp=board_warp)
     for name, reason in cal.rejected:
         if (name, reason) not in obs.rejected:
             warn(f"{name}: {reason}; skipped")
@@ -148,6 +152,9 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
             click.echo(f"  {name:>5} = {cal.model.get(name):.6g}  (fixed)")
         else:
             click.echo(f"  {name:>5} = {cal.model.get(name):.6g} ± {cal.std[name]:.2g}")
+    if cal.board_warp is not None:
+        click.echo(f"  board warp x = {cal.board_warp[0]:.4g} ± {cal.board_warp_std[0]:.2g}, "
+                   f"y = {cal.board_warp[1]:.4g} ± {cal.board_warp_std[1]:.2g} ({obs.target.unit})")
     if cross_validate:
         from sightline.cli.quality import format_cross_validation
 
