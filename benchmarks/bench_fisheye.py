@@ -5,7 +5,9 @@ image, tilt 10–50°) of a 9 × 6 checkerboard (25 mm) through a known Kannala�
 640 × 480, f = 210 px (image corners 109° off the axis: a 218° diagonal field), rendered with
 ``render_target`` (supersample 3, blur 0.7 px, noise 1 grey level), written as PNG and detected
 with ``sightline.detect.detect_images`` (OpenCV's chessboard finder + sightline's sub-pixel
-refinement). Both calibrators get the same detected corners:
+refinement). ``--scenario periphery`` puts every board's middle 50–95° off the optical axis instead
+(facing the camera within 30°, all corners in the image), where a fisheye calibration earns its
+keep and where part of a board may lie beyond 90°. Both calibrators get the same detected corners:
 
 * sightline: ``calibrate_camera(obs, "fisheye")`` (closed-form wide-angle start, then the engine);
 * OpenCV: ``cv2.fisheye.calibrate`` with ``CALIB_RECOMPUTE_EXTRINSIC | CALIB_FIX_SKEW`` and
@@ -20,6 +22,7 @@ focal-length and principal-point errors. Failures are counted by OpenCV's error 
 Usage::
 
     python benchmarks/bench_fisheye.py                   # 20 seeds (~6 minutes on 1 core)
+    python benchmarks/bench_fisheye.py --scenario periphery   # boards 50–95° off the axis
     python benchmarks/bench_fisheye.py --seeds 3 --json out.json
 """
 
@@ -52,6 +55,31 @@ TARGET = Checkerboard(9, 6, 25.0)
 TRUTH = dict(fx=210.0, fy=211.0, cx=322.0, cy=238.0, k1=-0.02, k2=0.004, k3=-0.001, k4=0.0002)
 
 
+def periphery_views(model, target, n, seed, angle_deg=(50.0, 95.0), distance=(200.0, 350.0), tilt_deg=30.0):
+    """Views with the board's middle 50–95° off the optical axis (the lens's periphery), facing the
+    camera within ``tilt_deg``, rolled at random; kept when every corner is in the image."""
+    from sightline.geometry import rotvec_from_matrix
+    from sightline.geometry.rotations import matrix_from_rotvec
+
+    rng = np.random.default_rng(seed)
+    mid = np.array([(target.cols - 1) * target.spacing / 2, (target.rows - 1) * target.spacing / 2, 0.0])
+    out = []
+    while len(out) < n:
+        a, phi = np.deg2rad(rng.uniform(*angle_deg)), rng.uniform(0, 2 * np.pi)
+        c = rng.uniform(*distance) * np.array([np.sin(a) * np.cos(phi), np.sin(a) * np.sin(phi), np.cos(a)])
+        z = c / np.linalg.norm(c)
+        x = np.cross([0.0, 0.0, 1.0], z) if abs(z[2]) < 0.99 else np.array([1.0, 0.0, 0.0])
+        x /= np.linalg.norm(x)
+        R = np.stack([x, np.cross(z, x), z], 1) @ matrix_from_rotvec(np.array([0.0, 0.0, rng.uniform(-np.pi, np.pi)]))
+        axis = rng.normal(size=3)
+        axis -= axis @ z * z
+        R = matrix_from_rotvec(np.deg2rad(rng.uniform(0, tilt_deg)) * axis / np.linalg.norm(axis)) @ R
+        rv, tv = rotvec_from_matrix(R), c - R @ mid
+        if len(true_pixels(model, rv, tv, target, margin=8.0)[0]) == target.n_features:
+            out.append((rv, tv))
+    return out
+
+
 def model_error(est: CameraModel, truth: CameraModel, theta_max: float) -> float:
     """Rms pixel distance of true and estimated projections over rays up to ``theta_max`` rad."""
     th = np.arange(0.0, theta_max + 1e-9, np.deg2rad(2.0))
@@ -61,6 +89,18 @@ def model_error(est: CameraModel, truth: CameraModel, theta_max: float) -> float
     d = est.project(rays) - truth.project(rays)
     e = np.sqrt(np.mean(np.sum(d * d, -1)))
     return float(e) if np.isfinite(e) else float("inf")
+
+
+def _cv_message(exc) -> str:
+    """OpenCV's error, shortened: the function and the first line of the explanation (view numbers as N)."""
+    import re
+
+    text = str(exc)
+    fn = re.search(r"in function '(?:[^']*::)?([A-Za-z_]+)\(", text)
+    lines = [ln.lstrip("> ").strip() for ln in text.splitlines()[1:] if ln.strip()]
+    head = lines[0] if lines else text.split("error:", 1)[-1].strip()
+    head = re.sub(r"\d+", "N", head)
+    return (fn.group(1) + ": " if fn else "") + head
 
 
 def opencv(obs, check_cond: bool):
@@ -75,8 +115,7 @@ def opencv(obs, check_cond: bool):
     try:
         rms, K, D, _, _ = cv2.fisheye.calibrate(objp, imgp, SIZE, np.eye(3), np.zeros(4), flags=flags, criteria=crit)
     except cv2.error as exc:
-        msg = str(exc).strip().splitlines()[-1]
-        return None, msg, time.perf_counter() - t0
+        return None, _cv_message(exc), time.perf_counter() - t0
     dt = time.perf_counter() - t0
     d = D.ravel()
     est = CameraModel.create("fisheye", SIZE, fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2], skew=K[0, 1],
@@ -102,6 +141,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--views", type=int, default=14)
+    ap.add_argument("--scenario", choices=("spread", "periphery"), default="spread",
+                    help="spread: random_views over the image; periphery: boards 50-95° off the axis")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     truth = CameraModel.create("fisheye", SIZE, **TRUTH)
@@ -110,7 +151,10 @@ def main(argv=None):
     rows = {k: [] for k in methods}
     detected = []
     for seed in range(a.seeds):
-        views = random_views(truth, TARGET, a.views, seed=seed, fill=(0.2, 0.5), tilt_range_deg=(10, 50))
+        if a.scenario == "spread":
+            views = random_views(truth, TARGET, a.views, seed=seed, fill=(0.2, 0.5), tilt_range_deg=(10, 50))
+        else:
+            views = periphery_views(truth, TARGET, a.views, seed)
         with tempfile.TemporaryDirectory() as d:
             paths = []
             for i, (rv, tv) in enumerate(views):

@@ -219,6 +219,12 @@ def wide_angle_start(guess, board_points, pixels, focals=None):
         except DegenerateGeometryError:
             return np.inf, None, None
         Rs, ts = poses_from_homographies(np.eye(3), Hs)
+        # the homography's sign puts the board origin in front (t_z > 0); a board seen near 90° may
+        # have its origin beyond 90° (t_z < 0) while the features used are in front: flip those
+        for k, (P, ok) in enumerate(zip(src, keep)):
+            if np.median(P @ Rs[k][2, :2] + ts[k][2]) < 0:
+                Rs[k][:, :2] *= -1.0
+                ts[k] *= -1.0
         rms = []
         for P, uv, R, t in zip(board_points, pixels, Rs, ts):
             q = np.c_[P, np.zeros(len(P))] @ R.T + t
