@@ -222,6 +222,7 @@ def calibrate_camera(obs: Observations, model: str = "opencv5", fix=(), free=(),
     fix : parameter names held at their initial value (in addition to the model's defaults).
     free : model defaults to release (e.g. ``("skew",)``).
     loss : ``linear`` or a robust loss (``huber``, ``cauchy``, ``soft_l1``) with scale ``loss_scale`` px.
+    loss_scale : the robust loss's scale, px.
     initial : optional starting model (else Zhang's closed form).
     solver : the engine's solver (``lm``).
     board_warp : also solve mrcal's two-parameter parabolic board warp (``z = w_x (1 − x_n²) +

@@ -17,6 +17,16 @@ def homography(src, dst) -> np.ndarray:
 
     Raises :class:`DegenerateGeometryError` for fewer than 4 points or (nearly) collinear points.
     One set of :func:`homographies`.
+
+    Parameters
+    ----------
+    src, dst : (n, 2) arrays
+        Corresponding points.
+
+    Returns
+    -------
+    (3, 3) array
+        ``H`` normalised to ``H[2, 2] = 1``.
     """
     return homographies([src], [dst])[0]
 
@@ -83,6 +93,18 @@ def pose_from_homography(K, H):
 
     ``R`` is the closest rotation to ``[r1 r2 r1×r2]``; the sign is chosen so the target is in
     front of the camera (t_z > 0).
+
+    Parameters
+    ----------
+    K : (3, 3) array
+        Camera matrix.
+    H : (3, 3) array
+        Target-plane → pixel homography.
+
+    Returns
+    -------
+    R : (3, 3) array
+    t : (3,) array
     """
     R, t = poses_from_homographies(K, [H])
     return R[0], t[0]
@@ -108,6 +130,16 @@ def homographies(src, dst) -> np.ndarray:
     ``src`` and ``dst`` are sequences of (n_v, 2) arrays. Sets of equal size are solved together
     (the 9×9 normal matrices and their smallest eigenvectors, batched); degenerate sets raise as in
     :func:`homography`.
+
+    Parameters
+    ----------
+    src, dst : sequences of (n_v, 2) arrays
+        Corresponding point sets, one per view.
+
+    Returns
+    -------
+    (V, 3, 3) array
+        Homographies normalised to ``H[2, 2] = 1``.
     """
     src = [np.asarray(a, float) for a in src]
     dst = [np.asarray(a, float) for a in dst]
@@ -139,7 +171,20 @@ def homographies(src, dst) -> np.ndarray:
 
 
 def poses_from_homographies(K, Hs):
-    """Batched :func:`pose_from_homography`: rotations (V, 3, 3) and translations (V, 3)."""
+    """Batched :func:`pose_from_homography`: rotations (V, 3, 3) and translations (V, 3).
+
+    Parameters
+    ----------
+    K : (3, 3) array
+        Camera matrix.
+    Hs : (V, 3, 3) array
+        Homographies.
+
+    Returns
+    -------
+    R : (V, 3, 3) array
+    t : (V, 3) array
+    """
     A = np.linalg.solve(K[None], np.asarray(Hs, float))
     lam = 1.0 / np.linalg.norm(A[:, :, 0], axis=1)
     lam = np.where(A[:, 2, 2] * lam < 0, -lam, lam)
