@@ -42,6 +42,20 @@ def zhang_intrinsics(homographies, image_size, zero_skew: bool = True) -> np.nda
 
     The homographies are first expressed in normalized pixel coordinates (centred on the image,
     unit scale) so the linear system is well conditioned.
+
+    Parameters
+    ----------
+    homographies : sequence of (3, 3) arrays
+        Target-plane → pixel homographies, one per view.
+    image_size : (width, height)
+        Pixels.
+    zero_skew : bool
+        Constrain the skew to 0 (then 2 views suffice).
+
+    Returns
+    -------
+    (3, 3) array
+        ``K``.
     """
     Hs = [np.asarray(H, float) for H in homographies]
     need = 2 if zero_skew else 3
