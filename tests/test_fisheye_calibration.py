@@ -61,3 +61,27 @@ def test_calibration_from_rendered_wide_images_recovers_truth(name, tmp_path):
     for k in m.param_names:
         if cal.std[k] > 0:
             assert abs(cal.model.get(k) - m.get(k)) <= 3 * cal.std[k], (k, cal.model.get(k), m.get(k), cal.std[k])
+
+
+def test_boards_near_90_degrees_start_on_the_right_side():
+    """Boards whose middle is 60–100° off the axis, some with their origin corner behind the camera, calibrate."""
+    from sightline.geometry import matrix_from_rotvec, rotvec_from_matrix
+
+    m = truth("fisheye")
+    rng = np.random.default_rng(7)
+    mid = np.array([100.0, 62.5, 0.0])
+    poses = []
+    while len(poses) < 12:
+        a, phi = np.deg2rad(rng.uniform(60, 100)), rng.uniform(0, 2 * np.pi)
+        c = rng.uniform(200, 350) * np.array([np.sin(a) * np.cos(phi), np.sin(a) * np.sin(phi), np.cos(a)])
+        z = c / np.linalg.norm(c)
+        x = np.cross([0.0, 0.0, 1.0], z)
+        x /= np.linalg.norm(x)
+        R = np.stack([x, np.cross(z, x), z], 1) @ matrix_from_rotvec(np.array([0, 0, rng.uniform(-np.pi, np.pi)]))
+        rv, tv = rotvec_from_matrix(R), c - R @ mid
+        if (len(poses) % 3 or tv[2] < 0) and len(true_pixels(m, rv, tv, TARGET, margin=8)[0]) == TARGET.n_features:
+            poses.append((rv, tv))                           # every third view: the board origin beyond 90°
+    obs, _ = synthetic_observations(m, TARGET, poses, noise=0.1, seed=8)
+    cal = calibrate_camera(obs, "fisheye")
+    assert cal.converged and cal.rms < 0.2
+    assert abs(cal.model.get("fx") - m.get("fx")) <= 3 * cal.std["fx"] + 1e-9
