@@ -38,6 +38,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from _common import machine  # noqa: E402
 from sightline.calibrate import calibrate_camera  # noqa: E402
+from sightline.calibrate.camera import board_warp_basis  # noqa: E402
 from sightline.models import CameraModel  # noqa: E402
 from sightline.observations import Observations, View  # noqa: E402
 from sightline.synth.views import random_views  # noqa: E402
@@ -76,7 +77,9 @@ def observations(seed, warp, n, noise):
     rng = np.random.default_rng(1000 + seed)
     views = []
     for i, (rv, tv) in enumerate(random_views(cam, TARGET, n, seed=seed)):
-        uv = cam.project(TARGET.warped_points(warp), rv, tv)
+        P = TARGET.points()
+        P[:, 2] += board_warp_basis(TARGET, TARGET.ids) @ warp
+        uv = cam.project(P, rv, tv)
         views.append(View(f"v{i:02d}", TARGET.ids, uv + rng.normal(0, noise, uv.shape)))
     return cam, Observations(TARGET, cam.image_size, tuple(views))
 
@@ -88,7 +91,7 @@ def run_mrcal(flat, obs):
         o[k].reshape(-1, 3)[v.ids, :2] = v.pixels          # row-major ids = mrcal's (H, W) grid
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "in.npz")
-        np.savez(path, intrinsics=np.array([flat.model.get(k) for k in NAMES]), frames=np.c_[flat.rvecs, flat.tvecs],
+        np.savez(path, intrinsics=np.array([flat.model.get(k) for k in NAMES]), frames=np.array([np.r_[p.rvec, p.t] for p in flat.poses]),
                  observations=o, imagersize=np.array(obs.image_size), spacing=TARGET.square)
         out = subprocess.run([MRCAL_PYTHON, "-c", MRCAL_SCRIPT, path], capture_output=True, text=True, timeout=300)
     if out.returncode:

@@ -13,6 +13,7 @@ import numpy as np
 
 from sightline.calibrate import engine
 from sightline.calibrate.engine import Block, EngineResult, Problem
+from sightline.calibrate.result import poses_from_vectors
 from sightline.calibrate.zhang import homographies, poses_from_homographies, wide_angle_start, zhang_intrinsics
 from sightline.errors import DegenerateGeometryError, ModelError, TooFewViewsError
 from sightline.geometry.rotations import matrix_from_rotvec, rotvec_from_matrix, so3_left_jacobian
@@ -27,14 +28,46 @@ MIN_POINTS_PER_VIEW = 6
 
 @dataclass(frozen=True)
 class CameraCalibration:
-    """The result of :func:`calibrate_camera`."""
+    """The result of :func:`calibrate_camera` (a :class:`sightline.calibrate.result.CalibrationResult`).
+
+    Parameters
+    ----------
+    model : CameraModel
+        The calibrated model.
+    std : dict
+        Parameter name -> standard deviation (0 for fixed ones).
+    covariance : ndarray
+        Covariance of the free intrinsic parameters, named by ``covariance_names``.
+    covariance_names : tuple of str
+    poses : tuple of Pose
+        ``cam_from_target`` of each used view.
+    pose_std : ndarray
+        (V, 6) standard deviations of each pose's ``(rvec, t)``.
+    view_names : tuple of str
+    rms : float
+        sqrt(mean over points of |residual|²), px (cv2.calibrateCamera's rms).
+    per_view_rms : ndarray
+        (V,) px.
+    residuals, view_index, pixels : ndarray
+        (N, 2) projected − observed px, (N,) view of each residual, (N, 2) the observations.
+    fixed : tuple of str
+    rejected : tuple
+        (name, reason) of views not used.
+    sigma : float
+        σ̂ per residual coordinate, px.
+    iterations : int
+    converged : bool
+    initial : CameraModel
+        The closed-form starting model.
+    engine : EngineResult
+        The engine's result of the solve.
+    """
 
     model: CameraModel            #: the calibrated model
     std: dict                     #: parameter name -> standard deviation (0 for fixed ones)
     covariance: np.ndarray        #: covariance of the free intrinsic parameters
     covariance_names: tuple       #: their names
-    rvecs: np.ndarray             #: (V, 3) R_cam_target of each used view, as rotation vectors
-    tvecs: np.ndarray             #: (V, 3) t_cam_target
+    poses: tuple                  #: Pose cam_from_target of each used view
     pose_std: np.ndarray          #: (V, 6) standard deviations of (rvec, tvec)
     view_names: tuple             #: names of the used views
     rms: float                    #: sqrt(mean over points of |residual|²), px (cv2.calibrateCamera's rms)
@@ -44,18 +77,24 @@ class CameraCalibration:
     pixels: np.ndarray            #: (N, 2) the observations
     fixed: tuple                  #: parameters held fixed
     rejected: tuple               #: (name, reason) of views not used
-    sigma: float                  #: σ̂ per residual coordinate, px
+    sigma: float                  #: σ̂ per residual coordinate, px (of sqrt(w)-weighted residuals with weights)
     iterations: int
     converged: bool
     initial: CameraModel          #: the closed-form starting model
     engine: EngineResult = field(repr=False, default=None)
     feature_ids: np.ndarray = field(repr=False, default=None)  #: (N,) target feature id of each residual
-    #: (2,) the board's parabolic warp ``(w_x, w_y)`` (target unit) when solved (``board_warp=True``), else None
-    board_warp: np.ndarray = field(repr=False, default=None)
-    board_warp_std: np.ndarray = field(repr=False, default=None)  #: (2,) its standard deviations
+    board_warp: np.ndarray | None = None       #: (2,) mrcal's parabolic warp (x, y), target unit; None if not solved
+    board_warp_std: np.ndarray | None = None   #: (2,) its standard deviations
 
-    def summary(self) -> dict:
-        """A JSON-ready summary (parameters with std, rms, per-view rms)."""
+    def to_dict(self) -> dict:
+        """A JSON-ready summary.
+
+        Returns
+        -------
+        dict
+            Model name, image size, parameters with std, fixed ones, rms, per-view rms, rejected
+            views, convergence.
+        """
         return {
             "model": self.model.name,
             "image_size": list(self.model.image_size),
@@ -67,9 +106,7 @@ class CameraCalibration:
             "rejected": [{"name": n, "reason": r} for n, r in self.rejected],
             "converged": self.converged,
             "iterations": self.iterations,
-        } | ({} if self.board_warp is None else {
-            "board_warp": {"x": float(self.board_warp[0]), "y": float(self.board_warp[1]),
-                           "std": {"x": float(self.board_warp_std[0]), "y": float(self.board_warp_std[1])}}})
+        }
 
 
 def _usable_views(obs: Observations):
@@ -97,18 +134,17 @@ def initial_model(obs: Observations, model: str = "opencv5", views=None):
     Parameters
     ----------
     obs : Observations
-        The detections.
+        Planar-target detections.
     model : str
-        A registered model name.
-    views : sequence of View, optional
-        The views to use (default all).
+        Registered model name of the starting model.
+    views : sequence of views, optional
+        The views to use (default: all of ``obs``).
 
     Returns
     -------
-    cam : CameraModel
-        The starting model (distortion 0 / the wide guess).
-    rvecs, tvecs : (V, 3) arrays
-        Per-view ``R_cam_target`` (rotation vectors) and ``t_cam_target``.
+    (CameraModel, ndarray, ndarray)
+        The starting model and the (V, 3) rotation vectors and (V, 3) translations of
+        ``cam_from_target`` (the engine's pose block columns).
     """
     views = obs.views if views is None else views
     if not is_pinhole(CameraModel.create(model, obs.image_size, fx=1.0, fy=1.0, cx=0.0, cy=0.0)):
@@ -129,12 +165,34 @@ def initial_model(obs: Observations, model: str = "opencv5", views=None):
     return cam, rvecs, tvecs
 
 
-#: columns of the board-warp block (:meth:`sightline.targets.planar.Checkerboard.warp_basis`)
-WARP_COLUMNS = ("x", "y")
+def board_warp_basis(target, ids) -> np.ndarray:
+    """mrcal's two-parameter parabolic board warp: ``z = w_x 4 x_r (1 − x_r) + w_y 4 y_r (1 − y_r)``.
+
+    ``x_r, y_r`` run from 0 to 1 across the target's features (``i / (W − 1)`` on a grid), so
+    ``w_x``, ``w_y`` are the deflections at the middle of the board (mrcal's ``calobject_warp``).
+
+    Parameters
+    ----------
+    target : planar target
+        Its ``points(ids)``.
+    ids : (N,) int
+        Feature ids.
+
+    Returns
+    -------
+    (N, 2) ndarray
+        The z offset of each feature per unit of ``w_x`` and ``w_y``.
+    """
+    allp = target.points(np.asarray(target.ids, int))
+    lo, span = allp[:, :2].min(0), np.ptp(allp[:, :2], axis=0)
+    r = (target.points(np.asarray(ids, int))[:, :2] - lo) / np.where(span > 0, span, 1.0)
+    return 4.0 * r * (1.0 - r)
 
 
-def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, tvecs, warp_basis=None) -> Problem:
+def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, tvecs, weights=None,
+                    warp_basis=None) -> Problem:
     rows = np.repeat(view_index, 2)
+    sw = None if weights is None else np.repeat(np.sqrt(np.asarray(weights, float)), 2)   # per residual row
     names = cam.param_names
     P = len(names)
     N = len(view_index)
@@ -151,7 +209,7 @@ def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, 
         m = cam.replace(vals["camera"])
         pose = vals["pose"]
         target_points = flat_points
-        if warp_basis is not None:                               # the board's parabolic warp, along z
+        if warp_basis is not None:                             # the board bowed along z (mrcal's warp)
             target_points = flat_points.copy()
             target_points[:, 2] += warp_basis @ vals["warp"]
         # rotation matrices and SO(3) left Jacobians once per view (not once per point); the pose
@@ -173,15 +231,19 @@ def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, 
         J_pose = np.empty((N, 2, 6))
         J_pose[:, :, :3] = (cr.reshape(V, 2 * c, 3) @ Jl).reshape(N, 2, 3) if grouped else cr @ Jl[view_index]
         J_pose[:, :, 3:] = dq
-        jac = {"camera": J.intrinsics.reshape(-1, P), "pose": J_pose.reshape(-1, 6)}
-        if warp_basis is not None:                               # d uv / d z_board = dq R e_z
-            dz = np.einsum("nij,nj->ni", dq, R[view_index][:, :, 2])
-            jac["warp"] = (dz[:, :, None] * warp_basis[:, None, :]).reshape(-1, 2)
-        return (uv - pixels).reshape(-1), jac
+        r, Jc, Jp = (uv - pixels).reshape(-1), J.intrinsics.reshape(-1, P), J_pose.reshape(-1, 6)
+        jac = {"camera": Jc, "pose": Jp}
+        if warp_basis is not None:                             # d uv / d w = (d uv/dq) R e_z basis
+            Rz = R[:, :, 2][view_index]                        # (N, 3)
+            jac["warp"] = (np.einsum("nij,nj->ni", dq, Rz)[:, :, None] * warp_basis[:, None, :]).reshape(-1, 2)
+        if sw is not None:                                     # weighted least squares: rows times sqrt(w)
+            r = r * sw
+            jac = {k: v * sw[:, None] for k, v in jac.items()}
+        return r, jac
 
     blocks = [Block("camera", cam.params, names), Block("pose", np.c_[rvecs, tvecs], POSE_COLUMNS, per_item=True)]
     if warp_basis is not None:
-        blocks.append(Block("warp", np.zeros(2), WARP_COLUMNS))
+        blocks.append(Block("warp", np.zeros(2), ("warp_x", "warp_y")))
     return Problem(blocks, residuals, row_items={"pose": rows}, row_dim=2, groups=view_index)
 
 
@@ -193,6 +255,17 @@ def _warp_folded(res: EngineResult, keep) -> EngineResult:
     A Σ_cw``), gives the gain ``X_c + X_w A`` on the intrinsics alone and adds ``X_w Cov(η) X_wᵀ`` to
     each pose's conditional covariance: exact per view; the correlation that η induces between
     views is not kept.
+
+    Parameters
+    ----------
+    res : EngineResult
+        The joint solve (intrinsics, poses, warp).
+    keep : list of int
+        Indices of the intrinsics in ``res.covariance_names``.
+
+    Returns
+    -------
+    EngineResult
     """
     import dataclasses
 
@@ -222,16 +295,19 @@ def calibrate_camera(obs: Observations, model: str = "opencv5", fix=(), free=(),
     fix : parameter names held at their initial value (in addition to the model's defaults).
     free : model defaults to release (e.g. ``("skew",)``).
     loss : ``linear`` or a robust loss (``huber``, ``cauchy``, ``soft_l1``) with scale ``loss_scale`` px.
-    loss_scale : the robust loss's scale, px.
     initial : optional starting model (else Zhang's closed form).
-    solver : the engine's solver (``lm``).
-    board_warp : also solve mrcal's two-parameter parabolic board warp (``z = w_x (1 − x_n²) +
-        w_y (1 − y_n²)``, :meth:`~sightline.targets.planar.Checkerboard.warp_basis`), jointly, from
-        zero; reported in ``board_warp`` / ``board_warp_std``. Off by default (a flat board).
+    solver : the engine's solver (``lm`` or ``scipy``).
+    board_warp : also solve mrcal's two-parameter parabolic warp of the board (:func:`board_warp_basis`),
+        jointly with everything else; off by default. The result's ``board_warp`` and ``board_warp_std``.
+
+    Per-feature weights of the views (``View.weights``) scale each residual by ``sqrt(w)``: the
+    estimate is the weighted least-squares one and the covariance ``σ̂² (Jᵀ W J)⁻¹``; residuals
+    and rms stay in pixels.
 
     Returns
     -------
     CameraCalibration
+        The model, its uncertainty, the per-view poses and the fit.
 
     Raises
     ------
@@ -257,12 +333,9 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver, 
         cam0 = initial.convert(model) if initial.name != model else initial
     sub = Observations(obs.target, obs.image_size, tuple(views))
     vidx, pts, px = sub.stacked()
-    basis = None
-    if board_warp:
-        if not hasattr(obs.target, "warp_basis"):
-            raise ModelError(f"--board-warp needs a grid target, not {type(obs.target).__name__}")
-        basis = obs.target.warp_basis(np.concatenate([v.ids for v in views]))
-    problem = _camera_problem(cam0, pts, px, vidx, rvecs, tvecs, basis)
+    weights = sub.stacked_weights()
+    basis = board_warp_basis(obs.target, np.concatenate([v.ids for v in views])) if board_warp else None
+    problem = _camera_problem(cam0, pts, px, vidx, rvecs, tvecs, weights, basis)
     # from Zhang's start the full model converges directly (as OpenCV's does); a distortion-free
     # warm-up solve was tried and only cost iterations. Everything free that is not fixed; ftol 1e-10
     # converges the parameters to ~1e-5 of their std.
@@ -273,17 +346,24 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver, 
         raise DegenerateGeometryError("the calibration is undetermined (too few points for the free parameters)")
     std = dict(zip(cam.param_names, map(float, res.std["camera"])))
     pose = res.values["pose"]
-    keep = [i for i, n in enumerate(res.covariance_names) if n.startswith("camera.")]  # the intrinsics' marginal
-    if basis is not None:
-        res = _warp_folded(res, keep)
+    resid, rms, per_view_rms = res.residuals.reshape(-1, 2), res.rms, res.group_rms
+    if weights is not None:                           # report pixels, not weighted residuals
+        resid = resid / np.sqrt(weights)[:, None]
+        rms = float(np.sqrt(np.mean(np.sum(resid**2, axis=1))))
+        per_view_rms = np.array([np.sqrt(np.mean(np.sum(resid[vidx == i]**2, axis=1))) for i in range(len(views))])
+    cov, cov_names = res.covariance, res.covariance_names
+    if board_warp:                                    # the camera file's covariance is over intrinsics only
+        keep = [i for i, n in enumerate(cov_names) if n.startswith("camera.")]
+        cov, cov_names = cov[np.ix_(keep, keep)], tuple(cov_names[i] for i in keep)
+        res = _warp_folded(res, keep)                # pose gains over the intrinsics alone, like the covariance
     return CameraCalibration(
-        model=cam, std=std, covariance=res.covariance[np.ix_(keep, keep)],
-        covariance_names=tuple(res.covariance_names[i].split(".", 1)[1] for i in keep),
-        rvecs=pose[:, :3].copy(), tvecs=pose[:, 3:].copy(), pose_std=res.std["pose"].copy(),
-        view_names=tuple(v.name for v in views), rms=res.rms, per_view_rms=res.group_rms,
-        residuals=res.residuals.reshape(-1, 2), view_index=vidx, pixels=px, fixed=fixed,
+        model=cam, std=std, covariance=cov,
+        covariance_names=tuple(n.split(".", 1)[1] for n in cov_names),
+        poses=poses_from_vectors(pose), pose_std=res.std["pose"].copy(),
+        view_names=tuple(v.name for v in views), rms=rms, per_view_rms=per_view_rms,
+        residuals=resid, view_index=vidx, pixels=px, fixed=fixed,
         rejected=tuple(rejected), sigma=res.sigma, iterations=res.iterations,
         converged=res.converged, initial=cam0, engine=res,
         feature_ids=np.concatenate([v.ids for v in views]),
-        board_warp=None if basis is None else res.values["warp"].copy(),
-        board_warp_std=None if basis is None else res.std["warp"].copy())
+        board_warp=res.values["warp"].copy() if board_warp else None,
+        board_warp_std=res.std["warp"].copy() if board_warp else None)

@@ -19,7 +19,8 @@ The package:
   ``convert-model``, the ``calibrate --model scheimpflug`` route), :mod:`~sightline.cli.tomasi_zhang`
   (``center``, ``misalignment-curves``), :mod:`~sightline.cli.laser` (``calibrate-laser``,
   ``measure-laser``), :mod:`~sightline.cli.quality` (``uncertainty``, ``diff``, ``next-view``),
-  :mod:`~sightline.cli.stereo` (``calibrate-stereo``, ``decode``, ``calibrate-procam``).
+  :mod:`~sightline.cli.stereo` (``calibrate-stereo``, ``decode``, ``calibrate-procam``),
+  :mod:`~sightline.cli.lens` (``undistort``, ``rectify``).
 
 A new verb: a click command in the module of its group (or a new module added to
 :data:`VERB_MODULES`), listed in that module's ``COMMANDS``. Verb modules import only click, the
@@ -46,13 +47,13 @@ try:                                    # Ctrl-C while the CLI loads: the same o
     import click
 
     from sightline import __version__
-    from sightline.cli import (calibration, demo, echigo, fringe, laser, quality, reproduce, scheimpflug, stereo,
-                               synth, tomasi_zhang)
+    from sightline.cli import (calibration, demo, echigo, fringe, laser, lens, quality, reproduce, scheimpflug,
+                               stereo, synth, tomasi_zhang)
 except KeyboardInterrupt:
     raise SystemExit(_interrupted()) from None
 
 #: the verb modules whose ``COMMANDS`` make up the ``sightline`` group
-VERB_MODULES = (demo, synth, calibration, reproduce, echigo, fringe, scheimpflug, tomasi_zhang, laser, quality, stereo)
+VERB_MODULES = (demo, synth, calibration, reproduce, echigo, fringe, scheimpflug, tomasi_zhang, laser, quality, stereo, lens)
 
 
 class _State:

@@ -199,11 +199,13 @@ class RayTable:
     def field(self) -> "_SplineField":
         """The spline field behind :meth:`grid` (built on first use)."""
         if self._field is None:
-            self._field = _SplineField(self.model) if is_pinhole(self.model) else _RayField(self.model)
+            f = _SplineField(self.model)
+            # a lens that sees past 90°: a spline of its unit rays (exact unprojection if that fails its check)
+            self._field = _RayField(self.model) if f.wide else f
         return self._field
 
-    def grid(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Normalised coordinates on the tensor grid of pixel columns ``u`` and rows ``v``.
+    def grid(self, u: np.ndarray, v: np.ndarray):
+        """Ray directions on the tensor grid of pixel columns ``u`` and rows ``v``.
 
         Parameters
         ----------
@@ -212,9 +214,9 @@ class RayTable:
 
         Returns
         -------
-        x, y : (m, n) normalised coordinates (NaN where the model cannot unproject); for a wide
-            (non-pinhole) projection, ``x, y, z``: the (unnormalised) ray direction instead
-            (``self.field.unit_rays`` is True).
+        x, y : (m, n) normalised coordinates (NaN where the model cannot unproject).
+        z : 1.0, or for a lens that sees past 90° (m, n) — then ``(x, y, z)`` are the unit rays
+            themselves, which ``x/z`` cannot carry.
         """
         return self.field.grid(u, v)
 
@@ -270,7 +272,7 @@ class _SplineField:
     """Normalised undistorted coordinates of sub-pixel positions for one model: a bicubic spline on a
     coarse grid of pixel corners, checked against exact unprojection (or exact unprojection).
 
-    Pinhole projections only; wide projections get a :class:`_RayField` (unit rays)."""
+    Lenses that see past 90° (``wide``) get a :class:`_RayField` (unit rays) instead."""
 
     unit_rays = False
 
@@ -291,7 +293,9 @@ class _SplineField:
         self.cu, self.cv = cu, cv
         self.spline = None
         self.bad = None
-        if bad.all():
+        # a lens seeing past 90 degrees (a wide fisheye): exact unit rays, which x/z cannot carry
+        self.wide = bool(np.any(np.isfinite(r).all(-1) & (r[..., 2] <= 0)))
+        if bad.all() or self.wide:
             return
         if bad.any():
             # fill for the spline fit; sub-samples near a bad node are unprojected exactly
@@ -323,8 +327,16 @@ class _SplineField:
         iv = np.clip(np.rint((v - self.cv[0]) / g).astype(int), 0, len(self.cv) - 1)
         return self.bad[iv, iu]
 
-    def grid(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Normalized (x, y), each (len(v), len(u)), at the tensor grid of pixel columns u and rows v."""
+    def grid(self, u: np.ndarray, v: np.ndarray):
+        """Ray directions ``(x, y, z)`` at the tensor grid of pixel columns u and rows v.
+
+        Normalized ``x, y`` (each (len(v), len(u))) and ``z = 1.0``; for a lens that sees past 90°
+        the unit rays' three components (NaN where a pixel is the image of no ray).
+        """
+        if self.wide:
+            U, V = np.meshgrid(u, v)
+            r = self.model.unproject(np.stack([U, V], -1))
+            return r[..., 0], r[..., 1], r[..., 2]
         if self.spline is None:
             U, V = np.meshgrid(u, v)
             r = self.model.unproject(np.stack([U, V], -1))
@@ -333,7 +345,7 @@ class _SplineField:
             miss = ~(r[..., 2] > 0)
             x[miss] = np.nan
             y[miss] = np.nan
-            return x, y
+            return x, y, 1.0
         sx, sy = self.spline
         x = sx(v, u)
         y = sy(v, u)
@@ -343,7 +355,7 @@ class _SplineField:
             if near.any():
                 exact = self.model.undistort_points(np.stack([U[near], V[near]], -1))
                 x[near], y[near] = exact[:, 0], exact[:, 1]
-        return x, y
+        return x, y, 1.0
 
 
 class _RayField:

@@ -34,7 +34,7 @@ import numpy as np
 
 from sightline.errors import ShapeError, SightlineError
 from sightline.geometry.rotations import matrix_from_rotvec
-from sightline.models.raytable import is_pinhole, ray_table
+from sightline.models.raytable import ray_table
 
 #: rays processed at once (bounds memory: a few float64 arrays of this many elements)
 _CHUNK_SAMPLES = 1 << 18
@@ -98,6 +98,9 @@ def render_coverage(model, rvec, tvec, target, *, supersample: int = 4, backgrou
     -------
     (H, W) float64 in [0, 1] (or ``background``).
     """
+    from sightline.synth.board_texture import renderable
+
+    target = renderable(target)                      # ChArUco boards: OpenCV's board image as texture
     offsets = sample_offsets(supersample, sampling)
     R, t = _pose(rvec, tvec)
     w, h = model.image_size
@@ -105,7 +108,6 @@ def render_coverage(model, rvec, tvec, target, *, supersample: int = 4, backgrou
     if not C[2] < 0:                                 # camera behind (or on) the printed side
         return np.full((h, w), float(background))
     field = ray_table(model)
-    wide = field.field.unit_rays                     # fisheye / ds: unit rays, fields of view ≥ 180°
     out = np.zeros((h, w))
     cols = np.arange(w, dtype=float)
     rows_per_chunk = max(1, _CHUNK_SAMPLES // w)
@@ -114,18 +116,11 @@ def render_coverage(model, rvec, tvec, target, *, supersample: int = 4, backgrou
         rows = np.arange(r0, r1, dtype=float)
         acc = out[r0:r1]
         for dx, dy in offsets:                       # each sub-sample position is a tensor grid
-            if wide:
-                # ray direction in the target frame: D = R^T r (r may point beyond 90°)
-                x, y, z = field.grid(cols + dx, rows + dy)
-                Dx = R[0, 0] * x + R[1, 0] * y + R[2, 0] * z
-                Dy = R[0, 1] * x + R[1, 1] * y + R[2, 1] * z
-                Dz = R[0, 2] * x + R[1, 2] * y + R[2, 2] * z
-            else:
-                x, y = field.grid(cols + dx, rows + dy)
-                # ray direction in the target frame: D = R^T (x, y, 1)
-                Dx = R[0, 0] * x + R[1, 0] * y + R[2, 0]
-                Dy = R[0, 1] * x + R[1, 1] * y + R[2, 1]
-                Dz = R[0, 2] * x + R[1, 2] * y + R[2, 2]
+            x, y, z = field.grid(cols + dx, rows + dy)
+            # ray direction in the target frame: D = R^T (x, y, z), z = 1 but past 90 degrees
+            Dx = R[0, 0] * x + R[1, 0] * y + R[2, 0] * z
+            Dy = R[0, 1] * x + R[1, 1] * y + R[2, 1] * z
+            Dz = R[0, 2] * x + R[1, 2] * y + R[2, 2] * z
             with np.errstate(divide="ignore", invalid="ignore"):
                 lam = -C[2] / Dz
                 hit = np.isfinite(lam) & (lam > 0)
@@ -139,7 +134,7 @@ def render_coverage(model, rvec, tvec, target, *, supersample: int = 4, backgrou
 
 def render_target(model, rvec, tvec, target, *, supersample: int = 4, blur: float = 0.0, noise: float = 0.0,
                   gradient: float = 0.0, black: float = 0.1, white: float = 0.9, seed=None,
-                  dtype=np.uint8, background: float = 1.0, sampling: str = "rotated") -> np.ndarray:
+                  dtype=np.uint8, background: float = 1.0, sampling: str = "rotated", coma: float = 0.0) -> np.ndarray:
     """Render a planar target as a camera image.
 
     Parameters
@@ -172,6 +167,9 @@ def render_target(model, rvec, tvec, target, *, supersample: int = 4, blur: floa
     sampling : str
         Sub-sample pattern, ``"rotated"`` (default, 1/s² px edge quantization) or ``"regular"``
         (the plain s × s grid); see :func:`sample_offsets`.
+    coma : float
+        Off-axis asymmetric lens spread (:func:`sightline.synth.psf.apply_coma`): inward shift
+        (px) of the PSF core at the image corner, centroid kept on the true point; 0: none.
 
     Returns
     -------
@@ -193,6 +191,10 @@ def render_target(model, rvec, tvec, target, *, supersample: int = 4, blur: floa
         proj = vv[:, None] * dv + uu[None, :] * du
         span = abs(du) * (w - 1) + abs(dv) * (h - 1)
         img *= 1.0 + gradient * proj / max(span, 1e-12)
+    if coma:
+        from sightline.synth.psf import apply_coma
+
+        img = apply_coma(img, coma)
     return sensor_response(img, blur=blur, noise=noise, rng=rng, dtype=dtype)
 
 
@@ -248,8 +250,10 @@ def true_pixels(model, rvec, tvec, target, *, margin: float = 0.0):
     with np.errstate(divide="ignore", invalid="ignore"):
         uv = model.project(q)
     w, h = model.image_size
-    wide = not is_pinhole(model)                     # fisheye / ds see points beyond 90° (q_z ≤ 0)
-    ok = ((q[:, 2] > 0) | wide) & np.isfinite(uv).all(-1)
+    from sightline.models.stages import Pinhole
+
+    front = q[:, 2] > 0 if isinstance(model.spec.projection, Pinhole) else True    # wide lenses: their visible()
+    ok = front & np.isfinite(uv).all(-1)
     ok &= (uv[:, 0] >= -0.5 + margin) & (uv[:, 0] <= w - 0.5 - margin)
     ok &= (uv[:, 1] >= -0.5 + margin) & (uv[:, 1] <= h - 0.5 - margin)
     if ok.any():
