@@ -177,7 +177,7 @@ def test_ray_table_serves_the_renderers_and_is_cached():
     assert r.shape == (4, 30, 40, 3) and not r.flags.writeable and t.pixel_rays(2) is r
     U, V = np.meshgrid(np.arange(40.0) + 0.25, np.arange(30.0) - 0.25)
     np.testing.assert_array_equal(r[1], m.unproject(np.stack([U, V], -1)))        # dy = -1/4, dx = +1/4
-    x, y = t.grid(np.arange(40.0), np.arange(30.0))
+    x, y, _ = t.grid(np.arange(40.0), np.arange(30.0))
     ex = m.undistort_points(np.stack(np.meshgrid(np.arange(40.0), np.arange(30.0)), -1))
     assert np.abs(x - ex[..., 0]).max() * 60 < 1e-4 and np.abs(y - ex[..., 1]).max() * 60 < 1e-4
     px = np.array([[3.3, 4.7], [20.5, 10.25], [39.5, 1.0]])            # the last one is off the image

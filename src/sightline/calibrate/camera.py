@@ -61,6 +61,11 @@ class CameraCalibration:
         The closed-form starting model.
     engine : EngineResult
         The engine's result of the solve.
+    feature_ids : ndarray
+        (N,) target feature id of each residual.
+    board_warp, board_warp_std : ndarray or None
+        (2,) the board's parabolic warp ``(w_x, w_y)`` (target unit) and its std when solved
+        (``board_warp=True``), else None.
     """
 
     model: CameraModel            #: the calibrated model
@@ -295,6 +300,7 @@ def calibrate_camera(obs: Observations, model: str = "opencv5", fix=(), free=(),
     fix : parameter names held at their initial value (in addition to the model's defaults).
     free : model defaults to release (e.g. ``("skew",)``).
     loss : ``linear`` or a robust loss (``huber``, ``cauchy``, ``soft_l1``) with scale ``loss_scale`` px.
+    loss_scale : the robust loss's scale, px.
     initial : optional starting model (else Zhang's closed form).
     solver : the engine's solver (``lm`` or ``scipy``).
     board_warp : also solve mrcal's two-parameter parabolic warp of the board (:func:`board_warp_basis`),
