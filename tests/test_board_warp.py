@@ -117,3 +117,36 @@ def test_board_warp_agrees_with_mrcal(tmp_path):
     di = [(a - cal.model.get(n)) / cal.std[n] for a, n in zip(out["intrinsics"], names)]
     print(f"intrinsics: largest difference {max(abs(x) for x in di):.2g} sigma")
     assert max(abs(x) for x in di) < 1
+
+
+def test_cli_board_warp_writes_the_camera_file_key(tmp_path, capsys):
+    """``calibrate --board-warp``: the warp with its std on stdout and as an additive camera-file key."""
+    import json
+
+    from sightline.cli import main
+    from sightline.io import write_observations
+
+    cam, target = default_camera(), default_target()
+    warp = np.array([0.8, -0.5])
+    obs_path = tmp_path / "obs.json"
+    write_observations(obs_path, warped_observations(cam, target, warp, noise=0.2))
+    out = tmp_path / "cam.json"
+    assert main(["calibrate", str(obs_path), "--board-warp", "-o", str(out)]) == 0
+    assert "board warp x =" in capsys.readouterr().out
+    doc = json.loads(out.read_text())
+    assert set(doc["board_warp"]) == {"x", "y", "std"}
+    for k, w in zip("xy", warp):
+        assert abs(doc["board_warp"][k] - w) <= 3 * doc["board_warp"]["std"][k]
+    assert main(["calibrate", str(obs_path), "-o", str(tmp_path / "flat.json")]) == 0
+    assert "board_warp" not in json.loads((tmp_path / "flat.json").read_text())
+
+
+def test_pose_covariance_with_board_warp_is_over_the_intrinsics():
+    """The warp is folded into the pose gains, so the pose covariance matches the intrinsics' covariance."""
+    from sightline.calibrate.uncertainty import pose_covariance_block, solve_covariance
+
+    cam, target = default_camera(), default_target()
+    cal = calibrate_camera(warped_observations(cam, target, np.array([0.8, -0.5])), "opencv5", board_warp=True)
+    sc = solve_covariance(cal)
+    assert sc.gain.shape[-1] == len(cal.covariance_names) == sc.covariance.shape[0]
+    assert pose_covariance_block(cal, target) is not None

@@ -14,10 +14,11 @@ import numpy as np
 from sightline.calibrate import engine
 from sightline.calibrate.engine import Block, EngineResult, Problem
 from sightline.calibrate.result import poses_from_vectors
-from sightline.calibrate.zhang import homographies, poses_from_homographies, zhang_intrinsics
+from sightline.calibrate.zhang import homographies, poses_from_homographies, wide_angle_start, zhang_intrinsics
 from sightline.errors import DegenerateGeometryError, ModelError, TooFewViewsError
 from sightline.geometry.rotations import matrix_from_rotvec, rotvec_from_matrix, so3_left_jacobian
 from sightline.models import CameraModel, get_spec
+from sightline.models.raytable import is_pinhole
 from sightline.observations import Observations
 
 POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
@@ -123,8 +124,17 @@ def _usable_views(obs: Observations):
     return used, rejected
 
 
+#: the guess a wide-angle model starts from (before the 1-D focal search): parameter values
+WIDE_GUESS = {"fisheye": {}, "ds": {"xi": 0.0, "alpha": 0.5}}
+
+
 def initial_model(obs: Observations, model: str = "opencv5", views=None):
     """Closed-form starting values: Zhang's K (distortion 0) and per-view poses.
+
+    Wide projections (``fisheye``, ``ds``: any model whose projection is not the pinhole) start
+    from :func:`sightline.calibrate.zhang.wide_angle_start`: the pixels unwarped with an equidistant
+    (``fisheye``) or ξ = 0, α = ½ (``ds``) guess centred in the image, its focal length found by a
+    1-D search.
 
     Parameters
     ----------
@@ -142,6 +152,16 @@ def initial_model(obs: Observations, model: str = "opencv5", views=None):
         ``cam_from_target`` (the engine's pose block columns).
     """
     views = obs.views if views is None else views
+    if not is_pinhole(CameraModel.create(model, obs.image_size, fx=1.0, fy=1.0, cx=0.0, cy=0.0)):
+        w, h = obs.image_size
+        extra = WIDE_GUESS.get(model, {})
+
+        def guess(f):
+            return CameraModel.create(model, obs.image_size, fx=f, fy=f, cx=(w - 1) / 2, cy=(h - 1) / 2, **extra)
+
+        f, Rs, tvecs = wide_angle_start(guess, [obs.target.points(v.ids)[:, :2] for v in views],
+                                        [v.pixels for v in views])
+        return guess(f), rotvec_from_matrix(Rs), tvecs
     Hs = homographies([obs.target.points(v.ids)[:, :2] for v in views], [v.pixels for v in views])
     K = zhang_intrinsics(Hs, obs.image_size, zero_skew=True)
     Rs, tvecs = poses_from_homographies(K, Hs)
@@ -230,6 +250,42 @@ def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, 
     if warp_basis is not None:
         blocks.append(Block("warp", np.zeros(2), ("warp_x", "warp_y")))
     return Problem(blocks, residuals, row_items={"pose": rows}, row_dim=2, groups=view_index)
+
+
+def _warp_folded(res: EngineResult, keep) -> EngineResult:
+    """The engine result with the board warp folded into the pose gains (for the pose covariance).
+
+    Each pose moves as ``δL_k = −X_c δc − X_w δw + e_k``. Writing the warp as its regression on the
+    intrinsics plus an independent part, ``δw = A δc + η`` (``A = Σ_wc Σ_cc⁻¹``, ``Cov η = Σ_ww −
+    A Σ_cw``), gives the gain ``X_c + X_w A`` on the intrinsics alone and adds ``X_w Cov(η) X_wᵀ`` to
+    each pose's conditional covariance: exact per view; the correlation that η induces between
+    views is not kept.
+
+    Parameters
+    ----------
+    res : EngineResult
+        The joint solve (intrinsics, poses, warp).
+    keep : list of int
+        Indices of the intrinsics in ``res.covariance_names``.
+
+    Returns
+    -------
+    EngineResult
+    """
+    import dataclasses
+
+    if "pose" not in res.item_gain:
+        return res
+    drop = [i for i in range(len(res.covariance_names)) if i not in keep]
+    S = res.covariance
+    Scc, Swc, Sww = S[np.ix_(keep, keep)], S[np.ix_(drop, keep)], S[np.ix_(drop, drop)]
+    A = np.linalg.lstsq(Scc, Swc.T, rcond=None)[0].T                     # (w, c)
+    Seta = Sww - A @ Swc.T
+    X = res.item_gain["pose"]
+    Xc, Xw = X[..., keep], X[..., drop]
+    gain = dict(res.item_gain, pose=Xc + Xw @ A)
+    cond = dict(res.item_conditional, pose=res.item_conditional["pose"] + Xw @ Seta @ np.swapaxes(Xw, -1, -2))
+    return dataclasses.replace(res, item_gain=gain, item_conditional=cond)
 
 
 def calibrate_camera(obs: Observations, model: str = "opencv5", fix=(), free=(), loss: str = "linear",
@@ -330,6 +386,7 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver, 
     if board_warp:                                    # the camera file's covariance is over intrinsics only
         keep = [i for i, n in enumerate(cov_names) if n.startswith("camera.")]
         cov, cov_names = cov[np.ix_(keep, keep)], tuple(cov_names[i] for i in keep)
+        res = _warp_folded(res, keep)                # pose gains over the intrinsics alone, like the covariance
     return CameraCalibration(
         model=cam, std=std, covariance=cov,
         covariance_names=tuple(n.split(".", 1)[1] for n in cov_names),

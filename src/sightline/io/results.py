@@ -60,8 +60,17 @@ def write_calibration(path, result, target, provenance=True, pose_covariance=Non
                         pose_covariance=pose_covariance,
                         extra={"target": target.to_dict(), "fixed": list(result.fixed), "sigma_px": result.sigma,
                                "rejected": _rejected(result),
-                               "converged": result.converged, "iterations": result.iterations},
+                               "converged": result.converged, "iterations": result.iterations}
+                        | _board_warp(result),
                         provenance=provenance)
+
+
+def _board_warp(result) -> dict:
+    """The additive ``board_warp`` key of a camera file (``calibrate --board-warp``), or nothing."""
+    w, s = getattr(result, "board_warp", None), getattr(result, "board_warp_std", None)
+    if w is None:
+        return {}
+    return {"board_warp": {"x": float(w[0]), "y": float(w[1]), "std": {"x": float(s[0]), "y": float(s[1])}}}
 
 
 #: the keys of a Scheimpflug result's ``to_dict()`` stored under ``"scheimpflug"`` in its camera file

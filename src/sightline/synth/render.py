@@ -8,7 +8,8 @@ into a ray, the ray is intersected with the target plane ``z = 0`` (target frame
 reflectance ``target.color(x, y)`` is read there. The mean over the sub-samples is the pixel's
 anti-aliased coverage (a box filter over the pixel area, centered on the pixel center, so it shifts
 no edge). Because it only uses :meth:`CameraModel.unproject`, any registered model renders,
-distortion and sensor stages included.
+distortion and sensor stages included. Wide projections (``fisheye``, ``ds``: fields of view of 180°
+and more) are interpolated in unit rays rather than normalised coordinates, which end at 90°.
 
 Speed: Newton undistortion of every sub-sample (4.9 M rays for 640×480 at ``supersample=4``) takes
 ~15 s in numpy. The rays do not depend on the pose, and the undistortion map is smooth, so we
@@ -222,7 +223,8 @@ def sensor_response(img, *, blur: float, noise: float, rng, dtype=np.uint8) -> n
 def true_pixels(model, rvec, tvec, target, *, margin: float = 0.0):
     """Exact pixel positions of the target features visible in the image.
 
-    A feature is visible when it is in front of the camera, the camera sees the printed side, its
+    A feature is visible when it is in front of the camera (for wide projections: where the model
+    projects it, also beyond 90°), the camera sees the printed side, its
     projection lies inside the image (the pixel area ``[-0.5, W − 0.5] × [-0.5, H − 0.5]`` shrunk by
     ``margin`` px) and unprojecting that pixel gives back the feature's ray (which rejects
     points that strong distortion folds back into the image).
