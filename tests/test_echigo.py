@@ -189,6 +189,7 @@ def test_reproduction_echigo_beats_tsai(tmp_path, capsys):
     for r in d["rows"]:
         assert set(r["echigo"]) >= {"max", "mean", "trial0"} and set(r["tsai"]) >= {"max", "mean"}
         assert r["echigo"]["mean"] < r["tsai"]["mean"]
+        assert {"mean", "median_mean", "median_max"} <= set(r["tsai_full"])
         assert r["paper"]["echigo"]["mean"] > 0
     assert "choices" in d["setup"] and d["setup"]["camera"]["f_px"] == 4154.09
     out = tmp_path / "rep.json"

@@ -88,6 +88,15 @@ def test_noise_free_recovery(coplanar):
     assert res.rms < 1e-6
 
 
+def test_full_with_fixed_center_keeps_the_center_and_fits_the_rest():
+    cam, P, px = _synthetic(True, noise=0.2, seed=3)
+    basic = calibrate_tsai(P, px, SENSOR, (262.0, 212.0), 1.0, optimize="basic")
+    full = calibrate_tsai(P, px, SENSOR, (262.0, 212.0), 1.0, optimize="full", fix_center=True)
+    assert (full.camera.Cx, full.camera.Cy) == (262.0, 212.0)
+    assert full.std["Cx"] == 0.0 and full.std["Rx"] > 0
+    assert full.rms < basic.rms
+
+
 def test_jacobian_against_central_differences():
     cam, P, px = _synthetic(False, noise=0.05)
     cam = cam.with_vector(cam.vector() * (1 + 1e-3))

@@ -306,7 +306,7 @@ def _problem(cam0: TsaiCamera, P, pixels):
 
 
 def calibrate_tsai(points_world, pixels, sensor: TsaiSensor, center, sx: float = 1.0, *, optimize: str = "full",
-                   coplanar: bool | None = None, solver: str = "lm") -> TsaiResult:
+                   coplanar: bool | None = None, solver: str = "lm", fix_center: bool = False) -> TsaiResult:
     """Tsai's calibration from point correspondences.
 
     Parameters
@@ -317,6 +317,14 @@ def calibrate_tsai(points_world, pixels, sensor: TsaiSensor, center, sx: float =
     sx : horizontal scale factor (fixed for coplanar data; the non-coplanar linear stage estimates it).
     optimize : ``none`` (linear stages only), ``basic`` (f, Tz, κ1) or ``full`` (everything).
     coplanar : force the variant; default: coplanar when every ``zw`` is 0.
+    solver : the refinement engine's solver name.
+    fix_center : hold ``Cx, Cy`` at ``center`` in the ``full`` step too (every other parameter free): the fair
+        full optimisation when the image center is known, as in Echigo's simulation.
+
+    Returns
+    -------
+    TsaiResult
+        The camera, its residuals and the parameter standard deviations.
     """
     P = np.asarray(points_world, float)
     px = np.asarray(pixels, float)
@@ -357,6 +365,8 @@ def calibrate_tsai(points_world, pixels, sensor: TsaiSensor, center, sx: float =
         it += res.iterations
     if optimize == "full":
         fix = ["sx"] if coplanar else []
+        if fix_center:
+            fix += ["Cx", "Cy"]
         res = prob.solve(fix=fix, values={"tsai": cam.vector()}, solver=solver)
         cam = cam.with_vector(res.values["tsai"])
         it += res.iterations

@@ -36,6 +36,8 @@ TARGET_SPEC = "linegrid:xy=10x5,yz=10x5"
 IMAGE_SIZE = (512, 480)
 CENTER = ((IMAGE_SIZE[0] - 1) / 2, (IMAGE_SIZE[1] - 1) / 2)
 POINT_STEP_MM = 1.0
+#: the methods of each row, in table order
+METHODS = ("echigo", "echigo_refined", "tsai", "tsai_full", "tsai_noncoplanar")
 
 CHOICES = {
     "aspect": "aspect ratio a = fx/fy = 0.975757 (the paper's x:y), fx = a·f, fy = f = 4154.09 px",
@@ -56,6 +58,10 @@ CHOICES = {
             "(Z = 0), each projected with its own uniform noise in [-n, n] (same noise model as the line points); "
             "known image center, sx = aspect, dpx = dpy = 1 (so f in px); Willson's stages with the basic "
             "nonlinear step (f, Tz, kappa1 free); evaluated with its kappa1",
+    "tsai_full": "Tsai's single-plane method as 'tsai' followed by Willson's full nonlinear optimisation (Rx Ry Rz "
+                 "Tx Ty Tz kappa1 f free) with the image center held at its known value and sx fixed (freeing "
+                 "Cx, Cy on one plane is ill-conditioned: tens of px); the paper's text describes the two-stage "
+                 "method (5-unknown linear stage, then f, Tz by 2-unknown linear + nonlinear), i.e. 'tsai'",
     "tsai_noncoplanar": "for reference: Tsai's non-coplanar method on all 50 noisy intersections (basic step; sx "
                         "from its linear stage)",
     "evaluation": "the 50 intersections of the 10 mm grid at 10…50 mm on the X–Y and Y–Z planes (the noise-free "
@@ -89,6 +95,7 @@ class _Acc:
 
     def summary(self):
         return {"max": float(np.mean(self.maxs)), "mean": float(np.mean(self.means)),
+                "median_max": float(np.median(self.maxs)), "median_mean": float(np.median(self.means)),
                 "trial0": {"max": self.maxs[0], "mean": self.means[0]},
                 "max_std": float(np.std(self.maxs)), "mean_std": float(np.std(self.means))}
 
@@ -137,6 +144,8 @@ def simulate_trial(noise: float, rng, target=None, pose=None, center=CENTER, *, 
     Pt[:, 2] = 0.0
     ts = calibrate_tsai(Pt, px_pts[xy], sensor, center, a, optimize="basic")
     out["tsai"] = np.hypot(*(ts.camera.project(Pw) - true_eval).T)
+    tf = calibrate_tsai(Pt, px_pts[xy], sensor, center, a, optimize="full", fix_center=True)
+    out["tsai_full"] = np.hypot(*(tf.camera.project(Pw) - true_eval).T)
     tn = calibrate_tsai(Pw, px_pts, sensor, center, a, optimize="basic")
     out["tsai_noncoplanar"] = np.hypot(*(tn.camera.project(Pw) - true_eval).T)
     out["_echigo_result"] = ech
@@ -153,7 +162,7 @@ def reproduce(trials: int = 100, seed: int = 0, noises=(1, 2, 3), progress=None)
     total = len(noises) * trials
     k = 0
     for n in noises:
-        accs = {m: _Acc() for m in ("echigo", "echigo_refined", "tsai", "tsai_noncoplanar")}
+        accs = {m: _Acc() for m in METHODS}
         fails = 0
         rej = 0
         for tr in range(trials):
@@ -190,7 +199,9 @@ def format_table(rep: EchigoReproduction) -> str:
              f"{'noise':>6} {'method':<17} {'max':>7} {'mean':>7}   {'trial0 max':>10} {'mean':>6}   "
              f"{'paper max':>9} {'mean':>6}"]
     for r in rep.rows:
-        for m in ("echigo", "echigo_refined", "tsai", "tsai_noncoplanar"):
+        for m in METHODS:
+            if m not in r:
+                continue
             s = r[m]
             p = r["paper"].get(m)
             ptxt = f"{p['max']:>9.3f} {p['mean']:>6.3f}" if p else f"{'':>9} {'':>6}"
