@@ -18,7 +18,8 @@ The package:
   ``refine-rig``, ``calibrate-projector``), :mod:`~sightline.cli.scheimpflug` (``calibrate-rig``,
   ``convert-model``, the ``calibrate --model scheimpflug`` route), :mod:`~sightline.cli.tomasi_zhang`
   (``center``, ``misalignment-curves``), :mod:`~sightline.cli.laser` (``calibrate-laser``,
-  ``measure-laser``), :mod:`~sightline.cli.quality` (``uncertainty``, ``diff``, ``next-view``).
+  ``measure-laser``), :mod:`~sightline.cli.quality` (``uncertainty``, ``diff``, ``next-view``),
+  :mod:`~sightline.cli.response` (``calibrate-response``).
 
 A new verb: a click command in the module of its group (or a new module added to
 :data:`VERB_MODULES`), listed in that module's ``COMMANDS``. Verb modules import only click, the
@@ -45,13 +46,14 @@ try:                                    # Ctrl-C while the CLI loads: the same o
     import click
 
     from sightline import __version__
-    from sightline.cli import (calibration, demo, echigo, fringe, laser, quality, reproduce, scheimpflug, synth,
-                               tomasi_zhang)
+    from sightline.cli import (calibration, demo, echigo, fringe, laser, quality, reproduce, response, scheimpflug,
+                               synth, tomasi_zhang)
 except KeyboardInterrupt:
     raise SystemExit(_interrupted()) from None
 
 #: the verb modules whose ``COMMANDS`` make up the ``sightline`` group
-VERB_MODULES = (demo, synth, calibration, reproduce, echigo, fringe, scheimpflug, tomasi_zhang, laser, quality)
+VERB_MODULES = (demo, synth, calibration, reproduce, echigo, fringe, scheimpflug, tomasi_zhang, laser, quality,
+                response)
 
 
 class _State:

@@ -12,8 +12,20 @@ from sightline.cli._helpers import read_rig, write_rig, wxh
 
 
 # ---------------------------------------------------------------------------------------- helpers
-def _load_and_decode(rig_path, capture_dirs, patterns_path=None, min_modulation=0.03):
-    """Rig + capture folders → (names, cameras, projector, patterns, [per-capture list of decodings])."""
+def _read_response(path):
+    """A ``sightline.response/1`` file (``calibrate-response -o``) as a ProjectorResponse, or None."""
+    if path is None:
+        return None
+    from sightline.io._jsonfile import load_json
+    from sightline.models.response import ProjectorResponse
+
+    return ProjectorResponse.from_dict(load_json(path, "response file"))
+
+
+def _load_and_decode(rig_path, capture_dirs, patterns_path=None, min_modulation=0.03, response=None):
+    """Rig + capture folders → (names, cameras, projector, patterns, [per-capture list of decodings]).
+
+    ``response`` (a ProjectorResponse) removes its phase error from every decoding (look-up table)."""
     from sightline.detect.fringe import decode, validate_frames
     from sightline.targets.fringe_patterns import PatternSet
     from sightline.io.capture import load_capture, read_manifest
@@ -40,7 +52,12 @@ def _load_and_decode(rig_path, capture_dirs, patterns_path=None, min_modulation=
 
                 raise CaptureError(f"camera {n}: images are {w}x{h} but the rig's model is "
                                    f"{m.image_size[0]}x{m.image_size[1]} ({labels[ps.frame_names[0]]})")
-            decs.append(decode(frames, ps, min_modulation=min_modulation))
+            dec = decode(frames, ps, min_modulation=min_modulation)
+            if response is not None:
+                from sightline.detect.fringe_response import compensate_decoding
+
+                dec = compensate_decoding(dec, response, ps)
+            decs.append(dec)
         out.append(decs)
     return names, cams, proj, patterns, out
 
@@ -55,8 +72,10 @@ def _load_and_decode(rig_path, capture_dirs, patterns_path=None, min_modulation=
               help="Grey bands of the response-check frame (0: none).")
 @click.option("--bits", type=click.Choice(["8", "16"]), default="8", show_default=True)
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True)
+@click.option("--response", "response_path", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="Projector response (calibrate-response -o): pre-distort every frame with its inverse.")
 @click.option("--json", "as_json", is_flag=True)
-def patterns_cmd(size, phase_steps, period, directions, gamma_levels, bits, out_dir, as_json):
+def patterns_cmd(size, phase_steps, period, directions, gamma_levels, bits, out_dir, response_path, as_json):
     """Write the projector images (phase shifting + complementary Gray code) and patterns.json."""
     import json
     from pathlib import Path
@@ -71,10 +90,17 @@ def patterns_cmd(size, phase_steps, period, directions, gamma_levels, bits, out_
     ps = PatternSet(w, h, phase_steps, period, tuple(directions), gamma_levels if gamma_levels != 1 else 2)
     out = Path(out_dir)
     dtype = np.uint8 if bits == "8" else np.uint16
+    resp = _read_response(response_path)
+    full = 255 if dtype == np.uint8 else 65535
     for name in ps.frame_names:
-        ok, buf = cv2.imencode(".png", ps.image(name, dtype))
+        img = ps.image(name, dtype) if resp is None else \
+            np.rint(full * resp.inverse(ps.image(name, np.float64))).astype(dtype)
+        ok, buf = cv2.imencode(".png", img)
         atomic_write_bytes(out / f"{name}.png", buf.tobytes())
     man = ps.to_dict()
+    if resp is not None:
+        man["predistorted"] = {"response": resp.to_dict(), "note": "every frame is g^-1(pattern); decode as usual, "
+                               "without scan --response"}
     man["provenance"] = provenance()
     atomic_write_json(out / "patterns.json", man)
     if as_json:
@@ -97,9 +123,12 @@ def patterns_cmd(size, phase_steps, period, directions, gamma_levels, bits, out_
 @click.option("--with-projector", is_flag=True, help="Add the rig's calibrated projector ray to each bundle.")
 @click.option("--min-modulation", type=click.FloatRange(0, 1), default=0.03, show_default=True,
               help="Mask pixels with fringe modulation below this fraction of full scale.")
+@click.option("--response", "response_path", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="Projector response (calibrate-response -o): remove its phase error (look-up table). Not for "
+                   "patterns already pre-distorted with patterns --response.")
 @click.option("--json", "as_json", is_flag=True)
 def scan_cmd(rig, capture_dir, output, patterns_path, cell, min_cameras, max_residual, with_projector,
-             min_modulation, as_json):
+             min_modulation, response_path, as_json):
     """Decode a capture set and triangulate it into a PLY cloud (residual, n_cameras per vertex)."""
     import json
 
@@ -109,7 +138,8 @@ def scan_cmd(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
     from sightline.io import write_ply
     from sightline.measure.triangulate import scan_cloud
 
-    names, cams, proj, ps, (decs,) = _load_and_decode(rig, [capture_dir], patterns_path, min_modulation)
+    names, cams, proj, ps, (decs,) = _load_and_decode(rig, [capture_dir], patterns_path, min_modulation,
+                                                      _read_response(response_path))
     if with_projector and proj is None:
         raise SightlineError(f"{rig} has no projector; run 'sightline calibrate-projector' first")
     cloud, corr = scan_cloud(decs, cams, (ps.width, ps.height), cell=cell, min_cameras=min_cameras,

@@ -49,7 +49,9 @@ def synth_checkerboard(out_dir, views, seed, noise, blur, target_spec, model_pat
 @click.option("--noise", type=click.FloatRange(0), default=1.0, show_default=True)
 @click.option("--blur", type=click.FloatRange(0), default=0.8, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
-def synth_fringe(out_dir, scene, camera_size, psize, noise, blur, seed):
+@click.option("--gamma", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
+              help="Projector response exponent (pattern^gamma; 1: linear).")
+def synth_fringe(out_dir, scene, camera_size, psize, noise, blur, seed, gamma):
     """Render a fringe capture of the stand-in four-camera unit: OUT/rig.json, OUT/capture/…, truth."""
     from pathlib import Path
 
@@ -64,7 +66,7 @@ def synth_fringe(out_dir, scene, camera_size, psize, noise, blur, seed):
     scenes = {"plane": sf.plane_scene, "sphere": lambda: sf.sphere_scene(8.0), "step": sf.step_scene,
               "dots": lambda: sf.dot_grid_scene(DotGrid(21, 21, 1.0, 0.5))}
     ps = PatternSet(pw, ph)
-    r = sf.render_fringe(unit, scenes[scene](), ps, noise=noise, blur=blur, seed=seed)
+    r = sf.render_fringe(unit, scenes[scene](), ps, noise=noise, blur=blur, seed=seed, gamma=gamma)
     out = Path(out_dir)
     write_rig(out / "rig.json", unit.names, unit.cameras)
     write_rig(out / "rig-truth.json", unit.names, unit.cameras, unit.projector)

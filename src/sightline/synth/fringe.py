@@ -330,7 +330,8 @@ class FringeRender:
 def render_fringe(unit: FringeUnit, scene: Scene, patterns: PatternSet, *, frames: Sequence[str] | None = None,
                   ambient: float = 0.08, gain: float = 0.8, gamma: float = 1.0, blur: float = 0.0,
                   noise: float = 0.0, seed=None, dtype=np.uint8, supersample: int = 1,
-                  cameras: Sequence[int] | None = None) -> FringeRender:
+                  cameras: Sequence[int] | None = None, response: Callable | None = None,
+                  drive: Callable | None = None) -> FringeRender:
     """Render the fringe frames of ``patterns`` on ``scene`` as seen by the unit's cameras.
 
     Parameters
@@ -348,6 +349,10 @@ def render_fringe(unit: FringeUnit, scene: Scene, patterns: PatternSet, *, frame
     dtype : ``uint8``, ``uint16`` (×257) or a float type (0..255, not quantised).
     supersample : sub-samples per pixel and axis for the intensities (truth is at the pixel center).
     cameras : indices of the cameras to render (default all).
+    response : the projector's response ``g`` (0..1 → 0..1, e.g. a
+        :class:`~sightline.models.response.ProjectorResponse`), used instead of ``pattern^γ``.
+    drive : what the projector is driven with for a pattern value (0..1 → 0..1), before ``response``
+        or γ: e.g. the pre-distortion ``g⁻¹`` quantised to 8 bits. Default: the pattern itself.
 
     Returns
     -------
@@ -376,12 +381,18 @@ def render_fringe(unit: FringeUnit, scene: Scene, patterns: PatternSet, *, frame
             for Xs, hs, ls, uvs, cs, alb in subs:
                 pat = np.where(ls, patterns.value(fname, np.where(ls, uvs[..., 0], 0), np.where(ls, uvs[..., 1], 0)),
                                0.0)
-                if gamma != 1.0:
+                if drive is not None:
+                    pat = drive(pat)
+                if response is not None:
+                    pat = response(pat)
+                elif gamma != 1.0:
                     pat = pat ** gamma
                 acc = acc + np.where(hs, alb * (ambient + gain * cs * pat), 0.0)
             out[fname] = sensor_response(255.0 * acc / len(subs), blur=blur, noise=noise, rng=rng, dtype=dtype)
         images.append(out)
-    settings = {"ambient": ambient, "gain": gain, "gamma": gamma, "blur_px": blur, "noise_grey": noise,
+    settings = {"ambient": ambient, "gain": gain, "gamma": gamma if response is None else None,
+                "response": getattr(response, "source", None) if response is not None else None,
+                "predistorted": drive is not None, "blur_px": blur, "noise_grey": noise,
                 "dtype": str(dtype), "supersample": supersample, "scene": scene.name,
                 "projector": "ideal: the continuous pattern function at the lit point's projector coordinate"}
     return FringeRender(images, truths, settings)
