@@ -12,7 +12,9 @@ from sightline.cli._helpers import progress
 @click.option("--trials", type=click.IntRange(1, 100000), default=100, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="Also write the result here.")
-def reproduce_cmd(experiment, trials, seed, json_out):
+@click.option("--realistic", is_flag=True, help="fringe only: a real unit's error sources and the error budget.")
+@click.option("--quick", is_flag=True, help="with --realistic: 512x384 cameras (minutes instead of ~10).")
+def reproduce_cmd(experiment, trials, seed, json_out, realistic, quick):
     """Re-run a paper's experiment and print its table beside the paper's figures.
 
     EXPERIMENT: echigo, tomasi-zhang, liu, scheimpflug or fringe. --trials is the number of Monte
@@ -21,6 +23,16 @@ def reproduce_cmd(experiment, trials, seed, json_out):
     from sightline.experiments import get_experiment
 
     run, mod = get_experiment(experiment)
+    if realistic or quick:
+        from sightline.errors import SightlineError
+
+        if experiment != "fringe" or not realistic:
+            raise SightlineError("--realistic (and --quick with it) apply to 'reproduce fringe' only")
+        import functools
+
+        from sightline.experiments import fringe_realistic as mod
+
+        run = functools.partial(mod.reproduce, quick=quick)
     cb, stop = progress(trials * 3, f"reproduce {experiment}")
     try:
         result = run(trials=trials, seed=seed, progress=cb)

@@ -1,0 +1,257 @@
+"""``sightline reproduce fringe --realistic``: paper 003 §5's residual with a real unit's error sources.
+
+The unit and the pipeline are those of :mod:`sightline.experiments.fringe` (four Scheimpflug cameras,
+the world frame from one detected image of the 5 × 5 dot target, a step-block scan, refine-rig), but
+the scan is rendered by :func:`sightline.synth.fringe_realism.render_realistic` with the error
+sources of :data:`sightline.synth.fringe_realism.REALISTIC` (projector γ, camera and projector
+defocus over depth, vignetting, subsurface scattering) and the world-view target's printing error
+(``target_error_um``, uniform ±, x and y), and the error of calibrated intrinsics (``intrinsics``:
+each camera's principal point :data:`INTRINSICS_PP_PX` px off in a random direction, f off by
+:data:`INTRINSICS_F_REL`; the world frame and the scan use these models, the images the true ones).
+
+Error budget: the residual (mean point-to-ray distance, µm, points < 100 µm) before and after
+refine-rig with *no* source (noise 1 grey level and 0.8 px blur only, exact target), with each source
+alone, and with all of them; ``excess`` is the quadrature excess over no source,
+``sqrt(max(r² − r0², 0))``. Then what the response compensation recovers: the same "all" scan decoded
+with the phase-error look-up table of the response calibrated from the scan's own gamma frame, and
+re-rendered with patterns pre-distorted by that response.
+
+``quick`` renders the same unit at a quarter of the pixels (512 × 384, 10 µm pixels, the same
+field): a few minutes instead of ≈ 10; its figures are for a coarser sensor and are labelled so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from sightline.experiments.fringe import PAPER, _residual_stats, _UncertainTarget
+
+TARGET_ERROR_UM = 20.0
+#: calibrated-intrinsics error of the "intrinsics" source: principal point off by this (px, random
+#: direction) and f by this fraction; docs/scheimpflug.md: the stepwise calibration's principal point is
+#: 3.7–10.3 px off when the true one is off-center, the joint solve's has 6–9 px std
+INTRINSICS_PP_PX = 3.0
+INTRINSICS_F_REL = 3e-4
+
+
+def _perturbed_models(rig, seed, pp_px=INTRINSICS_PP_PX, f_rel=INTRINSICS_F_REL):
+    """The rig's camera models as a calibration would leave them: principal point and f slightly off."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for c in rig.cameras:
+        m = c.model
+        a = rng.uniform(0, 2 * np.pi)
+        s = 1 + f_rel * rng.choice([-1.0, 1.0])
+        out.append(m.replace(cx=m.get("cx") + pp_px * np.cos(a), cy=m.get("cy") + pp_px * np.sin(a),
+                             fx=m.get("fx") * s, fy=m.get("fy") * s))
+    return out
+
+
+def _world_rig(rig, seed, target_error_mm=0.0, models=None, images=None):
+    """§3.4 as in :mod:`sightline.experiments.fringe`, with the images of the true rig and the world
+    frame calibrated with ``models`` (default the true intrinsics)."""
+    from sightline.calibrate.rig import calibrate_rig
+    from sightline.detect.dots import detect_dots, turn_ids
+    from sightline.observations import View
+    from sightline.synth import true_pixels
+    from sightline.synth.fringe_rig import world_images
+
+    imgs = world_images(rig, noise=1.0, blur=0.8, supersample=3, seed=seed) if images is None else images
+    views = []
+    for cam, img in zip(rig.cameras, imgs):
+        det = detect_dots(img, rig.target)
+        _, tp = true_pixels(cam.model, cam.cam_from_world.rvec, cam.cam_from_world.t, rig.target)
+        best = min(range(4), key=lambda k: np.abs(det.pixels[np.argsort(turn_ids(rig.target, det.ids, k))] - tp).max())
+        views.append(View(cam.name, turn_ids(rig.target, det.ids, best), det.pixels))
+    tgt = _UncertainTarget(rig.target, target_error_mm, seed + 1000) if target_error_mm else rig.target
+    models = [c.model for c in rig.cameras] if models is None else models
+    return list(calibrate_rig(models, views, tgt, [c.name for c in rig.cameras]).cameras)
+
+
+@dataclass
+class RealisticResult:
+    """The result dict (``residual_um``, ``error_budget_um``, ``compensation_um``, ``setup``)."""
+
+    data: dict
+
+    def to_dict(self) -> dict:
+        """The result as a dict.
+
+        Returns
+        -------
+        dict
+        """
+        return self.data
+
+
+_CACHE: dict = {}
+
+
+def _scan_residuals(unit, scene, ps, sources, cams, seed, *, drive=None, response=None, refine=True):
+    from sightline.calibrate.rig_refine import refine_rig
+    from sightline.detect.fringe import decode
+    from sightline.detect.fringe_response import compensate_decoding, response_from_gamma_frame
+    from sightline.measure.correspondences import correspondences
+    from sightline.synth.fringe_realism import render_realistic
+
+    key = (id(unit), id(scene), sources, seed) if drive is None else None
+    if key is not None and key in _CACHE:
+        r, decs = _CACHE[key]
+    else:
+        r = render_realistic(unit, scene, ps, sources, seed=seed, drive=drive)
+        decs = [decode(img, ps) for img in r.images]
+        if key is not None:
+            _CACHE.clear()
+            _CACHE[key] = (r, decs)
+    fitted = None
+    if response == "lut":
+        fitted = response_from_gamma_frame(r.images[0], ps, decs[0])
+        decs = [compensate_decoding(d, fitted, ps) for d in decs]
+    corr = correspondences(decs, (ps.width, ps.height))
+    before, _ = _residual_stats(cams, corr)
+    out = {"before": before["mean"], "before_std": before["std"], "n_points": before["n"]}
+    if refine:
+        rr = refine_rig(cams, corr.pixels, max_points=5000, seed=seed, max_residual=0.1)
+        after, _ = _residual_stats(rr.cameras, corr)
+        out.update(after=after["mean"], after_std=after["std"])
+    true, _ = _residual_stats(unit.cameras, corr)
+    out["true_extrinsics"] = true["mean"]
+    return out, r, fitted
+
+
+def reproduce(trials: int = 1, seed: int = 0, progress=None, *, quick: bool = False, optics=None,
+              budget: bool = True, compensation: bool = True,
+              target_error_um: float = TARGET_ERROR_UM) -> RealisticResult:
+    """Run the realistic fringe experiment.
+
+    Parameters
+    ----------
+    trials : ignored (one simulated session, as ``reproduce fringe``).
+    seed : the seed of every render and of the target error.
+    progress : ``cb(done, total, label)`` or None.
+    quick : 512 × 384 cameras with 10 µm pixels (same field) instead of 1024 × 768, 5 µm.
+    optics : a :class:`sightline.synth.fringe_rig.Optics` to use instead (tests: a tiny unit).
+    budget : also run each source alone (the error budget); False: only "none" and "all".
+    compensation : also run the response compensations (look-up table, pre-distortion, γ = 1).
+    target_error_um : the world-view target's printing error (uniform ±, µm).
+
+    Returns
+    -------
+    RealisticResult
+    """
+    from sightline.models.response import ProjectorResponse
+    from sightline.synth import fringe as sf
+    from sightline.synth.fringe_realism import IDEAL, REALISTIC, SOURCE_FIELDS, one_source
+    from sightline.synth.fringe_rig import Optics, four_camera_rig
+    from sightline.targets.fringe_patterns import PatternSet
+
+    if optics is None:
+        optics = Optics(image_size=(512, 384), pixel_pitch_mm=0.010) if quick else Optics()
+    rig = four_camera_rig(optics)
+    unit = sf.unit_from_rig(rig)
+    ps = PatternSet(unit.projector.model.image_size[0], unit.projector.model.image_size[1], 4, 16.0)
+    look = np.asarray(rig.look_at, float)
+    scene = sf.step_scene(5.0, center_xy=look[:2])
+    names = (list(SOURCE_FIELDS) if budget else [])
+    total = 2 + len(names) + (2 if budget else 0) + 2 + (3 if compensation else 0)
+    done = [0]
+
+    def tick(label):
+        done[0] += 1
+        if progress:
+            progress(done[0], total, label)
+
+    from sightline.synth.fringe_rig import world_images
+
+    imgs = world_images(rig, noise=1.0, blur=0.8, supersample=3, seed=seed + 1)
+    cams_exact = _world_rig(rig, seed + 1, 0.0, images=imgs)
+    cams_err = _world_rig(rig, seed + 1, target_error_um / 1000, images=imgs) if target_error_um > 0 else cams_exact
+    models = _perturbed_models(rig, seed + 7)
+    cams_intr = _world_rig(rig, seed + 1, 0.0, models, images=imgs) if budget else None
+    cams_all = _world_rig(rig, seed + 1, target_error_um / 1000, models, images=imgs)
+    tick("world frame")
+    rows = {}
+    rows["none"], _, _ = _scan_residuals(unit, scene, ps, IDEAL, cams_exact, seed + 2)
+    tick("no source")
+    if budget:
+        rows["target_printing"], _, _ = _scan_residuals(unit, scene, ps, IDEAL, cams_err, seed + 2)
+        tick("target printing")
+        rows["intrinsics"], _, _ = _scan_residuals(unit, scene, ps, IDEAL, cams_intr, seed + 2)
+        tick("intrinsics")
+    for n in names:
+        rows[n], _, _ = _scan_residuals(unit, scene, ps, one_source(n), cams_exact, seed + 2)
+        tick(n)
+    rows["all_but_intrinsics"], _, _ = _scan_residuals(unit, scene, ps, REALISTIC, cams_err, seed + 2)
+    tick("all sources but intrinsics")
+    rows["all"], r_all, _ = _scan_residuals(unit, scene, ps, REALISTIC, cams_all, seed + 2)
+    tick("all sources")
+    comp = {}
+    fitted = None
+    if compensation:
+        comp["lut"], _, fitted = _scan_residuals(unit, scene, ps, REALISTIC, cams_all, seed + 2, response="lut")
+        tick("all + look-up table")
+
+        def drive(p, resp=fitted):
+            return np.rint(255.0 * resp.inverse(p)) / 255.0
+
+        comp["predistorted"], _, _ = _scan_residuals(unit, scene, ps, REALISTIC, cams_all, seed + 2, drive=drive)
+        tick("all + pre-distortion")
+        no_gamma = replace(REALISTIC, projector_gamma=1.0)
+        comp["linear_projector"], _, _ = _scan_residuals(unit, scene, ps, no_gamma, cams_all, seed + 2)
+        tick("all but gamma")
+    _CACHE.clear()
+    r0 = rows["none"]
+    budget_um = {}
+    for k, v in rows.items():
+        e = {"before": v["before"], "after": v["after"]}
+        if k != "none":
+            e["excess_before"] = float(np.sqrt(max(v["before"] ** 2 - r0["before"] ** 2, 0.0)))
+            e["excess_after"] = float(np.sqrt(max(v["after"] ** 2 - r0["after"] ** 2, 0.0)))
+        budget_um[k] = e
+    a = rows["all"]
+    data = {
+        "residual_um": {"before": a["before"], "after": a["after"], "before_std": a["before_std"],
+                        "after_std": a["after_std"], "true_extrinsics": a["true_extrinsics"],
+                        "n_points": a["n_points"]},
+        "error_budget_um": budget_um,
+        "compensation_um": {k: {"before": v["before"], "after": v["after"]} for k, v in comp.items()},
+        "fitted_gamma": fitted.gamma if isinstance(fitted, ProjectorResponse) else None,
+        "paper": {"residual_um": PAPER["residual_um"]},
+        "setup": {"sources": REALISTIC.to_dict(), "target_error_um": target_error_um, "seed": seed,
+                  "intrinsics_error": {"principal_point_px": INTRINSICS_PP_PX, "f_rel": INTRINSICS_F_REL},
+                  "quick": bool(quick), "optics": optics.to_dict(), "scene": "16 x 16 x 5 mm step block",
+                  "choices": {"realistic": "error sources of sightline.synth.fringe_realism.REALISTIC (docstring: "
+                                           "each one's physical magnitude); world-view target printing error "
+                                           f"±{target_error_um:g} µm; budget = each source alone, exact target"}},
+    }
+    return RealisticResult(data)
+
+
+def format_table(result) -> str:
+    """The error budget as text.
+
+    Parameters
+    ----------
+    result : a :class:`RealisticResult`.
+
+    Returns
+    -------
+    str
+    """
+    d = result.to_dict()
+    p = d["paper"]["residual_um"]
+    lines = [f"realistic fringe unit{' (quick: 512x384, 10 um pixels)' if d['setup']['quick'] else ''}: "
+             f"point-to-ray residual (um) before -> after refine-rig",
+             f"{'source':<22} {'before':>8} {'after':>8} {'excess before':>14} {'excess after':>13}"]
+    for k, v in d["error_budget_um"].items():
+        lines.append(f"{k:<22} {v['before']:>8.2f} {v['after']:>8.2f} {v.get('excess_before', 0):>14.2f} "
+                     f"{v.get('excess_after', 0):>13.2f}")
+    for k, v in d["compensation_um"].items():
+        lines.append(f"{'all + ' + k:<22} {v['before']:>8.2f} {v['after']:>8.2f}")
+    lines.append(f"{'paper':<22} {p['before']:>8.2f} {p['after']:>8.2f}")
+    return "\n".join(lines)
+
+
+__all__ = ["reproduce", "format_table", "RealisticResult", "TARGET_ERROR_UM"]

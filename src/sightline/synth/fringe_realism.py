@@ -1,0 +1,269 @@
+"""A fringe renderer with the error sources of a real unit, each a named option with a physical magnitude.
+
+:func:`sightline.synth.fringe.render_fringe` is an ideal projector seen through a uniformly blurred
+camera. :func:`render_realistic` adds, each switched by one field of :class:`ErrorSources`:
+
+``projector_gamma``
+    the projector's intensity response ``x^γ`` (consumer DLP/LCD: γ ≈ 2.2); applied to the drive
+    level before the projector optics, so projector blur acts on the light.
+``camera_defocus_px_per_mm``
+    depth-dependent camera defocus: the Gaussian blur std grows by this many px per mm between the
+    seen point and the focus plane (the table ``z = 0``, which the Scheimpflug cameras focus on).
+    Thin lens: blur-circle diameter ``b = (f/N) v |Δ| / u²`` on the sensor; f = 16 mm, N = 8, u =
+    200 mm, v = 17.4 mm, 5 µm pixels → 0.17 px diameter per mm, std ≈ b/4 ≈ 0.045 px/mm.
+``projector_blur_px`` / ``projector_defocus_px_per_mm``
+    projector lens blur (std, projector px) at its focus (the table) and its growth per mm away
+    from it (a projector lens is fast: f/2, 20 mm, 200 mm → ≈ 0.1 px/mm). Exact for the fringes
+    (each harmonic ``n`` of the projected light damped by ``exp(−2π² σ² n² / P²)``) and the Gray
+    stripes (Gaussian-blurred edges).
+``vignetting``
+    relative fall-off of the light at the corners of the camera image and of the projector image
+    (``1 − v r²``, r = 1 at the corner): a real lens loses 20–40 %.
+``scatter_um``
+    subsurface scattering: the light entering the surface re-emerges spread by a Gaussian of this
+    std (µm) on the surface (matte plastic, paper 30–100 µm; bare metal 0), rendered as projector
+    blur of ``scatter / (projector pixel footprint)`` px.
+``noise_grey``, ``camera_blur_px``
+    the ideal renderer's additive noise and in-focus camera blur.
+
+Target printing error (the world-view dot target's coordinates known only to ± a few tens of µm)
+is an option of the experiment (:mod:`sightline.experiments.fringe_realistic`), not of the renderer.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+
+from sightline.errors import SightlineError
+from sightline.models.raytable import ray_table
+from sightline.synth.fringe import FringeRender, PixelTruth, _surface
+from sightline.synth.render import sensor_response
+from sightline.targets.fringe_patterns import PatternSet
+
+#: harmonics of the projected fringe kept in the exact projector-blur model
+HARMONICS = 12
+
+
+@dataclass(frozen=True)
+class ErrorSources:
+    """The error sources of :func:`render_realistic` (module docstring: meaning and magnitudes).
+
+    Parameters
+    ----------
+    projector_gamma : response exponent γ (1: linear).
+    camera_blur_px : in-focus camera blur std (px).
+    camera_defocus_px_per_mm : growth of the camera blur std per mm from the table plane.
+    projector_blur_px : in-focus projector blur std (projector px).
+    projector_defocus_px_per_mm : growth of the projector blur std per mm from the table plane.
+    vignetting : relative light fall-off at the image corners (camera and projector), 0..1.
+    scatter_um : subsurface-scattering std on the surface (µm).
+    noise_grey : additive Gaussian noise std (grey levels).
+    """
+
+    projector_gamma: float = 1.0
+    camera_blur_px: float = 0.8
+    camera_defocus_px_per_mm: float = 0.0
+    projector_blur_px: float = 0.0
+    projector_defocus_px_per_mm: float = 0.0
+    vignetting: float = 0.0
+    scatter_um: float = 0.0
+    noise_grey: float = 1.0
+
+    def __post_init__(self):
+        for k, v in asdict(self).items():
+            if not (np.isfinite(v) and v >= 0):
+                raise SightlineError(f"error source {k} must be a finite number ≥ 0, got {v!r}")
+        if self.projector_gamma <= 0 or self.vignetting >= 1:
+            raise SightlineError("projector_gamma must be > 0 and vignetting < 1")
+
+    def to_dict(self) -> dict:
+        """The options as a dict.
+
+        Returns
+        -------
+        dict
+        """
+        return asdict(self)
+
+
+#: the ideal renderer's settings of ``reproduce fringe`` (noise 1, blur 0.8, nothing else)
+IDEAL = ErrorSources()
+#: magnitudes of a real unit (module docstring)
+REALISTIC = ErrorSources(projector_gamma=2.2, camera_blur_px=0.8, camera_defocus_px_per_mm=0.045,
+                         projector_blur_px=0.5, projector_defocus_px_per_mm=0.1, vignetting=0.3, scatter_um=50.0,
+                         noise_grey=1.0)
+#: one source at a time, for the error budget: name -> the ideal settings with that source at its REALISTIC value
+SOURCE_FIELDS = {"projector_gamma": ("projector_gamma",),
+                 "camera_defocus": ("camera_defocus_px_per_mm",),
+                 "projector_defocus": ("projector_blur_px", "projector_defocus_px_per_mm"),
+                 "vignetting": ("vignetting",),
+                 "scatter": ("scatter_um",)}
+
+
+def one_source(name: str, base: ErrorSources = IDEAL, full: ErrorSources = REALISTIC) -> ErrorSources:
+    """``base`` with one named source of :data:`SOURCE_FIELDS` switched to its value in ``full``.
+
+    Parameters
+    ----------
+    name : a key of :data:`SOURCE_FIELDS`.
+    base, full : the settings without and with every source.
+
+    Returns
+    -------
+    ErrorSources
+    """
+    if name not in SOURCE_FIELDS:
+        raise SightlineError(f"unknown error source {name!r}; known: {', '.join(SOURCE_FIELDS)}")
+    return replace(base, **{f: getattr(full, f) for f in SOURCE_FIELDS[name]})
+
+
+def _fringe_harmonics(light, steps):
+    """Cosine-series coefficients a_n of ``light(½ + ½ cos θ)`` (even in θ), n = 0..HARMONICS."""
+    n = 1024
+    th = 2 * np.pi * np.arange(n) / n
+    f = light(0.5 + 0.5 * np.cos(th))
+    c = np.fft.rfft(f) / n
+    a = np.real(c[:HARMONICS + 1]) * 2
+    a[0] /= 2
+    return a
+
+
+def _phi(x):
+    from scipy.special import ndtr
+
+    return ndtr(x)
+
+
+def _pattern_light(patterns: PatternSet, name, u, v, sigma, light, harm):
+    """The light of frame ``name`` at projector coordinates (u, v) with projector blur std ``sigma`` (px)."""
+    if name in ("white", "black") or name == "gamma":
+        return light(patterns.value(name, u, v))
+    kind, d, idx = name.split("_")
+    idx = int(idx)
+    c = u if d == "x" else v
+    P = patterns.period
+    if kind == "phase":
+        th = 2 * np.pi * (c + 0.5) / P - patterns.deltas()[idx]
+        out = np.full(c.shape, harm[0])
+        for k in range(1, len(harm)):
+            out += harm[k] * np.exp(-2 * np.pi ** 2 * (sigma * k / P) ** 2) * np.cos(k * th)
+        return out
+    # Gray stripe j spans c + ½ in [j P/2, (j+1) P/2); the bits are 0/1 so the response leaves them alone
+    half = P / 2
+    j = np.floor((c + 0.5) / half)
+    s = np.maximum(sigma, 1e-6)
+    out = np.zeros(c.shape)
+    for dj in (-2, -1, 0, 1, 2):
+        jj = j + dj
+        lo, hi = jj * half - 0.5, (jj + 1) * half - 0.5
+        w = _phi((hi - c) / s) - _phi((lo - c) / s)
+        cc = np.clip((jj + 0.5) * half - 0.5, -0.5, None)
+        bit = patterns.value(name, cc if d == "x" else u, cc if d == "y" else v)
+        out += w * bit
+    return out
+
+
+def _vignette(pix, size, v):
+    if v == 0:
+        return 1.0
+    w, h = size
+    x = (pix[..., 0] - (w - 1) / 2) / ((w - 1) / 2)
+    y = (pix[..., 1] - (h - 1) / 2) / ((h - 1) / 2)
+    return 1.0 - v * (x * x + y * y) / 2.0
+
+
+def _variable_blur(img, sigma_map, base):
+    """Gaussian blur with a per-pixel std: the image blurred at a few stds, interpolated per pixel."""
+    import cv2
+
+    smax = float(np.nanmax(sigma_map)) if np.isfinite(sigma_map).any() else base
+    if smax - base < 1e-3:
+        k = 2 * int(np.ceil(4 * base)) + 1
+        return cv2.GaussianBlur(img, (k, k), base, borderType=cv2.BORDER_REFLECT) if base > 0 else img
+    levels = np.linspace(base, smax, 5)
+    stack = []
+    for s in levels:
+        k = 2 * int(np.ceil(4 * s)) + 1
+        stack.append(cv2.GaussianBlur(img, (k, k), s, borderType=cv2.BORDER_REFLECT) if s > 0 else img)
+    sm = np.clip(np.nan_to_num(sigma_map, nan=base), base, smax)
+    t = (sm - base) / (smax - base) * (len(levels) - 1)
+    i0 = np.minimum(t.astype(int), len(levels) - 2)
+    f = t - i0
+    out = np.zeros_like(img)
+    for i in range(len(levels) - 1):
+        m = i0 == i
+        out[m] = (1 - f[m]) * stack[i][m] + f[m] * stack[i + 1][m]
+    return out
+
+
+def render_realistic(unit, scene, patterns: PatternSet, sources: ErrorSources = REALISTIC, *, seed=None,
+                     drive=None, ambient: float = 0.08, gain: float = 0.8, dtype=np.uint8, cameras=None,
+                     frames=None) -> FringeRender:
+    """Render fringe frames with the error sources of ``sources``.
+
+    Parameters
+    ----------
+    unit : the cameras and the projector (:class:`sightline.synth.fringe.FringeUnit`).
+    scene : what they look at.
+    patterns : the projected pattern set.
+    sources : the error sources and their magnitudes.
+    seed : noise seed (int or Generator).
+    drive : the projector's drive for a pattern value (0..1 → 0..1) before its response, e.g. the
+        pre-distortion ``g⁻¹`` quantised to 8 bits; default the pattern itself.
+    ambient, gain : photometry as :func:`~sightline.synth.fringe.render_fringe`.
+    dtype : image dtype.
+    cameras : indices of the cameras to render (default all).
+    frames : frame names (default all of the pattern set).
+
+    Returns
+    -------
+    FringeRender (images, exact truth per camera pixel, settings).
+    """
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    g = float(sources.projector_gamma)
+
+    def light(x):
+        x = np.asarray(x, float)
+        if drive is not None:
+            x = drive(x)
+        return x ** g if g != 1.0 else x
+
+    harm = _fringe_harmonics(light, patterns.steps)
+    names = tuple(frames) if frames is not None else tuple(patterns.frame_names)
+    idx = range(len(unit.cameras)) if cameras is None else cameras
+    P = unit.projector
+    pw, ph = P.model.image_size
+    # projector pixel footprint on the table (mm): distance / f
+    foot_mm = float(np.linalg.norm(P.center[2])) / float(P.model.get("fx"))
+    images, truths = [], []
+    for ci in idx:
+        cam = unit.cameras[ci]
+        rays = ray_table(cam.model).pixel_rays(1)[0]
+        X, hit, lit, uvp, cosi, alb = _surface(cam, scene, unit, rays)
+        truths.append(PixelTruth(np.where(lit, uvp[..., 0], np.nan), np.where(lit, uvp[..., 1], np.nan), X, hit, lit))
+        dz = np.abs(np.where(hit, X[..., 2], 0.0))                # mm from the table (the focus plane)
+        sig_p = sources.projector_blur_px + sources.projector_defocus_px_per_mm * dz
+        if sources.scatter_um > 0:
+            sig_p = np.sqrt(sig_p ** 2 + (sources.scatter_um / 1000.0 / foot_mm) ** 2)
+        sig_c = sources.camera_blur_px + sources.camera_defocus_px_per_mm * dz
+        H, W = hit.shape
+        pix = np.stack(np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float)), -1)
+        vig_c = _vignette(pix, (W, H), sources.vignetting)                  # the camera lens: all light
+        vig_p = _vignette(np.nan_to_num(uvp), (pw, ph), sources.vignetting)  # the projector lens: its light
+        uu = np.where(lit, uvp[..., 0], 0.0)
+        vv = np.where(lit, uvp[..., 1], 0.0)
+        out = {}
+        for fname in names:
+            pat = np.where(lit, _pattern_light(patterns, fname, uu, vv, sig_p, light, harm), 0.0)
+            img = np.where(hit, 255.0 * alb * vig_c * (ambient + gain * cosi * vig_p * pat), 0.0)
+            img = _variable_blur(img.astype(np.float32), sig_c, sources.camera_blur_px)
+            out[fname] = sensor_response(img, blur=0.0, noise=sources.noise_grey, rng=rng, dtype=dtype)
+        images.append(out)
+    settings = {"sources": sources.to_dict(), "ambient": ambient, "gain": gain, "predistorted": drive is not None,
+                "projector_footprint_mm": foot_mm, "scene": scene.name}
+    return FringeRender(images, truths, settings)
+
+
+__all__ = ["ErrorSources", "IDEAL", "REALISTIC", "SOURCE_FIELDS", "one_source", "render_realistic", "HARMONICS"]
