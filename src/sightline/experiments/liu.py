@@ -97,7 +97,9 @@ def _laser():
     return n, float(-n @ np.asarray(LASER_ORIGIN))
 
 
-def _trial(seed: int, progress, base: int, total: int):
+def _trial(seed: int, progress, base: int, total: int, cam=None, methods=None):
+    """One full simulation; ``cam`` (default :func:`_camera`) renders, ``methods`` (default :data:`METHODS`,
+    values ``(camera, plane)`` or ``(camera, plane, model)``) calibrate."""
     from sightline.calibrate.light_plane import calibrate_sensor
     from sightline.detect.concentric import detect_concentric
     from sightline.detect.stripe import detect_stripe_view
@@ -107,7 +109,8 @@ def _trial(seed: int, progress, base: int, total: int):
         render_target_stripe
     from sightline.targets import parse_target
 
-    cam = _camera()
+    cam = _camera() if cam is None else cam
+    methods = METHODS if methods is None else methods
     target = parse_target(TARGET_SPEC)
     n, d = _laser()
     rng = np.random.default_rng(seed)
@@ -142,8 +145,9 @@ def _trial(seed: int, progress, base: int, total: int):
         tick("segment images")
     out = {}
     truth_params = cam.as_dict()
-    for name, (cm, pm) in METHODS.items():
-        sc = calibrate_sensor(tviews, sviews, target, cam.image_size, camera=cm, plane=pm)
+    for name, (cm, pm, *mm) in methods.items():
+        sc = calibrate_sensor(tviews, sviews, target, cam.image_size, camera=cm, plane=pm,
+                              model=mm[0] if mm else "pinhole")
         sensor = LaserSensor(sc.camera, sc.light.plane.normal, sc.light.plane.offset)
         rows = []
         for L, e in segs:
@@ -157,6 +161,7 @@ def _trial(seed: int, progress, base: int, total: int):
             "segments": rows,
             "intrinsics": {k2: float(p[k2]) for k2 in ("fx", "fy", "cx", "cy")},
             "intrinsics_error": {k2: float(p[k2] - truth_params[k2]) for k2 in ("fx", "fy", "cx", "cy")},
+            "model": mm[0] if mm else "pinhole",
             "intrinsics_std": {k2: float(sc.camera_std.get(k2, 0.0)) for k2 in ("fx", "fy", "cx", "cy")},
             "light_plane": sc.light.plane.to_dict(),
             "normal_error_deg": sc.light.plane.angle_deg(n),
