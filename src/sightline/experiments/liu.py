@@ -72,6 +72,7 @@ METHODS = {"vanishing": ("vanishing-linear", "vanishing"), "vanishing_refined": 
 class LiuResult:
     setup: dict
     trials: list = field(default_factory=list)   #: per trial: {method: {...}}
+    lens: dict | None = None                      #: one trial through a real lens (experiments.liu_lens)
 
     def to_dict(self) -> dict:
         t0 = self.trials[0]
@@ -81,6 +82,8 @@ class LiuResult:
         out["paper"] = PAPER
         out["trials_run"] = len(self.trials)
         out["setup"] = self.setup
+        if self.lens is not None:
+            out["lens"] = self.lens
         return out
 
 
@@ -97,9 +100,10 @@ def _laser():
     return n, float(-n @ np.asarray(LASER_ORIGIN))
 
 
-def _trial(seed: int, progress, base: int, total: int, cam=None, methods=None):
+def _trial(seed: int, progress, base: int, total: int, cam=None, methods=None, render=None):
     """One full simulation; ``cam`` (default :func:`_camera`) renders, ``methods`` (default :data:`METHODS`,
-    values ``(camera, plane)`` or ``(camera, plane, model)``) calibrate."""
+    values ``(camera, plane)`` or ``(camera, plane, model)``) calibrate; ``render`` overrides :data:`RENDER`."""
+    rset = RENDER if render is None else {**RENDER, **render}
     from sightline.calibrate.light_plane import calibrate_sensor
     from sightline.detect.concentric import detect_concentric
     from sightline.detect.stripe import detect_stripe_view
@@ -124,20 +128,20 @@ def _trial(seed: int, progress, base: int, total: int, cam=None, methods=None):
 
     tviews = []
     for i, (rv, tv) in enumerate(random_views(cam, target, N_TARGET, rng, tilt_range_deg=(25, 50), fill=(0.5, 0.7))):
-        img = render_target(cam, rv, tv, target, seed=rng, **RENDER)
+        img = render_target(cam, rv, tv, target, seed=rng, **rset)
         tviews.append(detect_concentric(img, target).view(f"target_{i:02d}"))
         tick("target images")
     sviews = []
     for i, (rv, tv) in enumerate(poses_with_stripe_through_center(cam, target, n, d, N_STRIPE, rng,
                                                                    depth=(450, 650), tilt_deg=(20, 45))):
-        img = render_target_stripe(cam, rv, tv, target, n, d, sheet_sigma=SHEET_SIGMA_MM, seed=rng, **RENDER)
+        img = render_target_stripe(cam, rv, tv, target, n, d, sheet_sigma=SHEET_SIGMA_MM, seed=rng, **rset)
         sviews.append(detect_stripe_view(img, target, f"stripe_{i:02d}"))
         tick("stripe images")
     segs = []
     for L in [100.0] * N_SEGMENTS + [200.0] * N_SEGMENTS:
         c = np.array([rng.uniform(-40, 40), 0.0, rng.uniform(500, 600)])
         face, truth = gauge_bar(n, d, c, L, tilt_deg=rng.uniform(-30, 30))
-        img = render_scene_stripe(cam, [face], n, d, sheet_sigma=SHEET_SIGMA_MM, seed=rng, **RENDER)
+        img = render_scene_stripe(cam, [face], n, d, sheet_sigma=SHEET_SIGMA_MM, seed=rng, **rset)
         e = mark_edges(img)
         if len(e) != 2:
             raise SightlineError(f"segment image shows {len(e)} marks instead of 2")
@@ -172,8 +176,11 @@ def _trial(seed: int, progress, base: int, total: int, cam=None, methods=None):
     return out
 
 
-def reproduce(trials: int = 1, seed: int = 0, progress=None) -> LiuResult:
-    """Run the simulation (at most :data:`MAX_TRIALS` trials); see the module docstring."""
+def reproduce(trials: int = 1, seed: int = 0, progress=None, lens: bool = True) -> LiuResult:
+    """Run the simulation (at most :data:`MAX_TRIALS` trials); see the module docstring.
+
+    ``lens``: also one trial (seed ``seed``) through the real lens of :mod:`sightline.experiments.liu_lens`,
+    every route, under the key ``lens`` (the study over seeds is ``liu_lens.lens_study``, docs/laser.md)."""
     n_trials = max(1, min(int(trials), MAX_TRIALS))
     per = N_TARGET + N_STRIPE + 2 * N_SEGMENTS + len(METHODS)
     n, d = _laser()
@@ -183,6 +190,15 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None) -> LiuResult:
     res = LiuResult(setup)
     for t in range(n_trials):
         res.trials.append(_trial(seed + 1000 * t, progress, t * per, n_trials * per))
+    if lens:
+        from sightline.experiments.liu_lens import LENS, corner_distortion_px, lens_trial
+
+        tr = lens_trial(seed, progress, n_trials * per, n_trials * per + per)
+        res.lens = {"lens": dict(LENS), "corner_distortion_px": corner_distortion_px(),
+                    "routes": {k: {"mean_relative_error_pct": v["mean_relative_error_pct"], "model": v["model"],
+                                   "intrinsics_error": v["intrinsics_error"],
+                                   "normal_error_deg": v["normal_error_deg"], "offset_error_mm": v["offset_error_mm"]}
+                               for k, v in tr.items()}}
     return res
 
 
@@ -204,6 +220,10 @@ def format_table(result: LiuResult) -> str:
     if d["trials_run"] > 1:
         lines.append(f"mean over {d['trials_run']} trials: " + ", ".join(
             f"{k} {d[k]['mean_over_trials_pct']:.3f} %" for k in METHODS))
+    if d.get("lens"):
+        lines.append(f"through a real lens (opencv5, {d['lens']['corner_distortion_px']:.1f} px at the corners), "
+                     "mean relative error: " + ", ".join(f"{k} {v['mean_relative_error_pct']:.3f} %"
+                                                         for k, v in d["lens"]["routes"].items()))
     lines.append("calibration vs truth (trial 0):")
     for k in METHODS:
         e, sd = d[k]["intrinsics_error"], d[k]["intrinsics_std"]

@@ -65,7 +65,7 @@ def corner_distortion_px() -> float:
     return float(np.max(np.linalg.norm(cam.project(ray) - pin.project(ray), axis=-1)))
 
 
-def lens_trial(seed: int, progress=None, base: int = 0, total: int = 0) -> dict:
+def lens_trial(seed: int, progress=None, base: int = 0, total: int = 0, render=None) -> dict:
     """One simulation through the lens, every route of :data:`LENS_METHODS`.
 
     Parameters
@@ -73,12 +73,13 @@ def lens_trial(seed: int, progress=None, base: int = 0, total: int = 0) -> dict:
     seed : the trial's seed.
     progress : ``cb(done, total, label)`` or None.
     base, total : progress offset and total.
+    render : overrides of :data:`sightline.experiments.liu.RENDER` (e.g. ``{"supersample": 2}``).
 
     Returns
     -------
     dict : route -> the per-route result of :func:`sightline.experiments.liu._trial`.
     """
-    return _trial(seed, progress, base, total, cam=lens_camera(), methods=LENS_METHODS)
+    return _trial(seed, progress, base, total, cam=lens_camera(), methods=LENS_METHODS, render=render)
 
 
 def summarize(trials: list) -> dict:
@@ -109,7 +110,7 @@ def summarize(trials: list) -> dict:
     return {"routes": routes, "gap_pct": gaps, "seeds": n}
 
 
-def lens_study(seeds: int = 10, seed: int = 0, progress=None) -> dict:
+def lens_study(seeds: int = 10, seed: int = 0, progress=None, render=None) -> dict:
     """:func:`lens_trial` over ``seeds`` seeds (``seed + 1000 k``), summarised.
 
     Parameters
@@ -117,13 +118,14 @@ def lens_study(seeds: int = 10, seed: int = 0, progress=None) -> dict:
     seeds : number of simulations (≥ 1).
     seed : base seed.
     progress : ``cb(done, total, label)`` or None.
+    render : overrides of the rendering settings (:func:`lens_trial`).
 
     Returns
     -------
     dict : :func:`summarize` plus ``lens``, ``corner_distortion_px`` and the trials' routes (trial 0 in full).
     """
     per = N_TARGET + N_STRIPE + 2 * N_SEGMENTS + len(LENS_METHODS)
-    trials = [lens_trial(seed + 1000 * k, progress, k * per, seeds * per) for k in range(int(seeds))]
+    trials = [lens_trial(seed + 1000 * k, progress, k * per, seeds * per, render) for k in range(int(seeds))]
     out = summarize(trials)
     out.update(lens=dict(LENS), corner_distortion_px=corner_distortion_px(), trial0=trials[0],
                note="pinhole routes cannot model the lens; *_distortion routes fit opencv5")
