@@ -94,6 +94,46 @@ def _camera():
     return CameraModel.create(c["model"], c["image_size"], fx=c["fx"], fy=c["fy"], cx=c["cx"], cy=c["cy"])
 
 
+#: issue 14: a real lens for the Liu simulation (experiments.liu_lens), opencv5 coefficients (normalised coordinates)
+LENS = {"k1": -0.12, "k2": 0.10, "p1": 3e-4, "p2": -2e-4, "k3": 0.0}
+LENS_METHODS = {"vanishing": ("vanishing-linear", "vanishing"),
+                "vanishing_refined": ("vanishing", "vanishing"),
+                "vanishing_refined_distortion": ("vanishing", "vanishing", "opencv5"),
+                "zhang_vanishing_plane": ("zhang", "vanishing"),
+                "standard": ("zhang", "fit"),
+                "standard_distortion": ("zhang", "fit", "opencv5")}
+
+
+def lens_camera():
+    """The experiment's camera with :data:`LENS` distortion.
+
+    Returns
+    -------
+    CameraModel (``opencv5``)
+    """
+    from sightline.models import CameraModel
+
+    c = CAMERA
+    return CameraModel.create("opencv5", c["image_size"], fx=c["fx"], fy=c["fy"], cx=c["cx"], cy=c["cy"], **LENS)
+
+
+def corner_distortion_px() -> float:
+    """How far the lens moves the image corner (px).
+
+    Returns
+    -------
+    float
+    """
+    from sightline.models import CameraModel
+
+    c = CAMERA
+    pin = CameraModel.create("pinhole", c["image_size"], fx=c["fx"], fy=c["fy"], cx=c["cx"], cy=c["cy"])
+    cam = lens_camera()
+    w, h = c["image_size"]
+    ray = pin.unproject(np.array([[0.0, 0.0], [w - 1.0, h - 1.0]]))
+    return float(np.max(np.linalg.norm(cam.project(ray) - pin.project(ray), axis=-1)))
+
+
 def _laser():
     n = np.asarray(LASER_NORMAL, float)
     n = n / np.linalg.norm(n)
@@ -191,9 +231,7 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, lens: bool = True) 
     for t in range(n_trials):
         res.trials.append(_trial(seed + 1000 * t, progress, t * per, n_trials * per))
     if lens:
-        from sightline.experiments.liu_lens import LENS, corner_distortion_px, lens_trial
-
-        tr = lens_trial(seed, progress, n_trials * per, n_trials * per + per)
+        tr = _trial(seed, progress, n_trials * per, n_trials * per + per, cam=lens_camera(), methods=LENS_METHODS)
         res.lens = {"lens": dict(LENS), "corner_distortion_px": corner_distortion_px(),
                     "routes": {k: {"mean_relative_error_pct": v["mean_relative_error_pct"], "model": v["model"],
                                    "intrinsics_error": v["intrinsics_error"],

@@ -23,46 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from sightline.experiments.liu import CAMERA, MAX_TRIALS, N_SEGMENTS, N_STRIPE, N_TARGET, _trial
-
-#: the lens: opencv5 coefficients (normalised coordinates)
-LENS = {"k1": -0.12, "k2": 0.10, "p1": 3e-4, "p2": -2e-4, "k3": 0.0}
-LENS_METHODS = {"vanishing": ("vanishing-linear", "vanishing"),
-                "vanishing_refined": ("vanishing", "vanishing"),
-                "vanishing_refined_distortion": ("vanishing", "vanishing", "opencv5"),
-                "zhang_vanishing_plane": ("zhang", "vanishing"),
-                "standard": ("zhang", "fit"),
-                "standard_distortion": ("zhang", "fit", "opencv5")}
-
-
-def lens_camera():
-    """The experiment's camera with :data:`LENS` distortion.
-
-    Returns
-    -------
-    CameraModel (``opencv5``)
-    """
-    from sightline.models import CameraModel
-
-    c = CAMERA
-    return CameraModel.create("opencv5", c["image_size"], fx=c["fx"], fy=c["fy"], cx=c["cx"], cy=c["cy"], **LENS)
-
-
-def corner_distortion_px() -> float:
-    """How far the lens moves the image corner (px).
-
-    Returns
-    -------
-    float
-    """
-    from sightline.models import CameraModel
-
-    c = CAMERA
-    pin = CameraModel.create("pinhole", c["image_size"], fx=c["fx"], fy=c["fy"], cx=c["cx"], cy=c["cy"])
-    cam = lens_camera()
-    w, h = c["image_size"]
-    ray = pin.unproject(np.array([[0.0, 0.0], [w - 1.0, h - 1.0]]))
-    return float(np.max(np.linalg.norm(cam.project(ray) - pin.project(ray), axis=-1)))
+from sightline.experiments.liu import (LENS, LENS_METHODS, MAX_TRIALS, N_SEGMENTS, N_STRIPE, N_TARGET, _trial,
+                                       corner_distortion_px, lens_camera)
 
 
 def lens_trial(seed: int, progress=None, base: int = 0, total: int = 0, render=None) -> dict:
