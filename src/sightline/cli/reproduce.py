@@ -13,7 +13,7 @@ from sightline.cli._helpers import progress
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--json", "json_out", type=click.Path(dir_okay=False), default=None, help="Also write the result here.")
 @click.option("--realistic", is_flag=True, help="fringe only: a real unit's error sources and the error budget.")
-@click.option("--quick", is_flag=True, help="with --realistic: 512x384 cameras (minutes instead of ~10).")
+@click.option("--quick", is_flag=True, help="with --realistic: 512x384 cameras (about 4x faster).")
 def reproduce_cmd(experiment, trials, seed, json_out, realistic, quick):
     """Re-run a paper's experiment and print its table beside the paper's figures.
 

@@ -17,7 +17,7 @@ with the phase-error look-up table of the response calibrated from the scan's ow
 re-rendered with patterns pre-distorted by that response.
 
 ``quick`` renders the same unit at a quarter of the pixels (512 × 384, 10 µm pixels, the same
-field): a few minutes instead of ≈ 10; its figures are for a coarser sensor and are labelled so.
+field): about 6 minutes on a loaded 2-core machine instead of ≈ 25; its figures are for a coarser sensor and are labelled so.
 """
 
 from __future__ import annotations
