@@ -449,7 +449,7 @@ def _problem(cam0: TsaiCamera, P, pixels):
 
 
 def calibrate_tsai(points_world, pixels, sensor: TsaiSensor, center, sx: float = 1.0, *, optimize: str = "full",
-                   coplanar: bool | None = None, solver: str = "lm") -> TsaiResult:
+                   coplanar: bool | None = None, solver: str = "lm", fix_center: bool = False) -> TsaiResult:
     """Tsai's calibration from point correspondences.
 
     Parameters
@@ -464,6 +464,9 @@ def calibrate_tsai(points_world, pixels, sensor: TsaiSensor, center, sx: float =
     coplanar : force the variant; default: coplanar when every ``zw`` is 0.
     solver : str, default ``"lm"``
         The engine's solver for the nonlinear stages (``lm`` or ``scipy``).
+    fix_center : bool, default False
+        Hold ``Cx, Cy`` at ``center`` in the ``full`` step too (every other parameter free): the fair
+        full optimisation when the image center is known, as in Echigo's simulation.
 
     Returns
     -------
@@ -508,6 +511,8 @@ def calibrate_tsai(points_world, pixels, sensor: TsaiSensor, center, sx: float =
         it += res.iterations
     if optimize == "full":
         fix = ["sx"] if coplanar else []
+        if fix_center:
+            fix += ["Cx", "Cy"]
         res = prob.solve(fix=fix, values={"tsai": cam.vector()}, solver=solver)
         cam = cam.with_vector(res.values["tsai"])
         it += res.iterations

@@ -20,7 +20,8 @@ The package:
   (``center``, ``misalignment-curves``), :mod:`~sightline.cli.laser` (``calibrate-laser``,
   ``measure-laser``), :mod:`~sightline.cli.quality` (``uncertainty``, ``diff``, ``next-view``),
   :mod:`~sightline.cli.stereo` (``calibrate-stereo``, ``decode``, ``calibrate-procam``),
-  :mod:`~sightline.cli.lens` (``undistort``, ``rectify``).
+  :mod:`~sightline.cli.lens` (``undistort``, ``rectify``),
+  :mod:`~sightline.cli.response` (``calibrate-response``).
 
 Every verb is registered through :func:`sightline.cli._helpers.guard_command` (the output guard:
 an output parameter named in :data:`sightline.cli._helpers.OUTPUT_PARAMS` -- ``output``,
@@ -58,13 +59,14 @@ try:                                    # Ctrl-C while the CLI loads: the same o
 
     from sightline import __version__
     from sightline.cli._helpers import guard_command
-    from sightline.cli import (calibration, demo, echigo, fringe, laser, lens, quality, reproduce, scheimpflug,
-                               stereo, synth, tomasi_zhang)
+    from sightline.cli import (calibration, demo, echigo, fringe, laser, lens, quality, reproduce, response,
+                               scheimpflug, stereo, synth, tomasi_zhang)
 except KeyboardInterrupt:
     raise SystemExit(_interrupted()) from None
 
 #: the verb modules whose ``COMMANDS`` make up the ``sightline`` group
-VERB_MODULES = (demo, synth, calibration, reproduce, echigo, fringe, scheimpflug, tomasi_zhang, laser, quality, stereo, lens)
+VERB_MODULES = (demo, synth, calibration, reproduce, echigo, fringe, scheimpflug, tomasi_zhang, laser, quality, stereo,
+                lens, response)
 
 
 #: the one-line summaries ``sightline --help`` lists (complete sentences that fit its column; a verb
@@ -98,6 +100,7 @@ SUMMARIES = {
     "calibrate-procam": "Calibrate a camera and a projector (Gray code).",
     "undistort": "Undistort images through a camera model.",
     "rectify": "Rectify a stereo pair of images.",
+    "calibrate-response": "Fit the projector-camera intensity response.",
 }
 
 

@@ -13,8 +13,20 @@ from sightline.cli._helpers import SEED, Number, Size, make_output_dir, read_rig
 
 
 # ---------------------------------------------------------------------------------------- helpers
-def _load_and_decode(rig_path, capture_dirs, patterns_path=None, min_modulation=0.03):
-    """Rig + capture folders → (names, cameras, projector, patterns, [per-capture list of decodings])."""
+def _read_response(path):
+    """A ``sightline.response/1`` file (``calibrate-response -o``) as a ProjectorResponse, or None."""
+    if path is None:
+        return None
+    from sightline.io._jsonfile import load_json
+    from sightline.models.response import ProjectorResponse
+
+    return ProjectorResponse.from_dict(load_json(path, "response file"))
+
+
+def _load_and_decode(rig_path, capture_dirs, patterns_path=None, min_modulation=0.03, response=None):
+    """Rig + capture folders → (names, cameras, projector, patterns, [per-capture list of decodings]).
+
+    ``response`` (a ProjectorResponse) removes its phase error from every decoding (look-up table)."""
     from sightline.detect.fringe import decode, validate_frames
     from sightline.targets.fringe_patterns import PatternSet
     from sightline.io.capture import load_capture, read_manifest
@@ -41,7 +53,12 @@ def _load_and_decode(rig_path, capture_dirs, patterns_path=None, min_modulation=
 
                 raise CaptureError(f"camera {n}: images are {w}x{h} but the rig's model is "
                                    f"{m.image_size[0]}x{m.image_size[1]} ({labels[ps.frame_names[0]]})")
-            decs.append(decode(frames, ps, min_modulation=min_modulation))
+            dec = decode(frames, ps, min_modulation=min_modulation)
+            if response is not None:
+                from sightline.detect.fringe_response import compensate_decoding
+
+                dec = compensate_decoding(dec, response, ps)
+            decs.append(dec)
             if not decs[-1].mask.any():             # reported, not silently dropped from the scan
                 warn(f"{cd}: camera {n}: no fringes decoded (no pixel above --min-modulation "
                      f"{min_modulation:g}); it adds no rays")
@@ -121,8 +138,10 @@ def _sigma(cloud, cams, proj, pixel_sigma):
               help="Grey bands of the response-check frame (0: none).")
 @click.option("--bits", type=click.Choice(["8", "16"]), default="8", show_default=True)
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), required=True)
+@click.option("--response", "response_path", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="Projector response (calibrate-response -o): pre-distort every frame with its inverse.")
 @click.option("--json", "as_json", is_flag=True)
-def patterns_cmd(size, phase_steps, period, directions, gamma_levels, bits, out_dir, as_json):
+def patterns_cmd(size, phase_steps, period, directions, gamma_levels, bits, out_dir, response_path, as_json):
     """Write the projector images (phase shifting + complementary Gray code) and patterns.json."""
     import json
     from pathlib import Path
@@ -137,10 +156,17 @@ def patterns_cmd(size, phase_steps, period, directions, gamma_levels, bits, out_
     ps = PatternSet(w, h, phase_steps, period, tuple(directions), gamma_levels if gamma_levels != 1 else 2)
     out = Path(out_dir)
     dtype = np.uint8 if bits == "8" else np.uint16
+    resp = _read_response(response_path)
+    full = 255 if dtype == np.uint8 else 65535
     for name in ps.frame_names:
-        ok, buf = cv2.imencode(".png", ps.image(name, dtype))
+        img = ps.image(name, dtype) if resp is None else \
+            np.rint(full * resp.inverse(ps.image(name, np.float64))).astype(dtype)
+        ok, buf = cv2.imencode(".png", img)
         atomic_write_bytes(out / f"{name}.png", buf.tobytes())
     man = ps.to_dict()
+    if resp is not None:
+        man["predistorted"] = {"response": resp.to_dict(), "note": "every frame is g^-1(pattern); decode as usual, "
+                               "without scan --response"}
     man["provenance"] = provenance()
     atomic_write_json(out / "patterns.json", man)
     if as_json:
@@ -151,7 +177,7 @@ def patterns_cmd(size, phase_steps, period, directions, gamma_levels, bits, out_
 
 def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_residual, with_projector,
              min_modulation, ascii_ply=False, layout="auto", columns_only=False, black_threshold=40.0,
-             white_threshold=5.0, pixel_sigma=None) -> dict:
+             white_threshold=5.0, pixel_sigma=None, response_path=None) -> dict:
     """Decode one capture set, triangulate it and write its PLY; the summary ``scan`` prints.
 
     Module-level so that a Dask worker can run it (``sightline scan --workers``).
@@ -161,7 +187,7 @@ def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
     rig, capture_dir, output : str
         The rig file, the capture folder and the PLY to write.
     patterns_path, cell, min_cameras, max_residual, with_projector, min_modulation, ascii_ply, layout,
-    columns_only, black_threshold, white_threshold, pixel_sigma
+    columns_only, black_threshold, white_threshold, pixel_sigma, response_path
         As the ``scan`` options.
 
     Returns
@@ -179,7 +205,8 @@ def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
                            black_threshold, white_threshold, pixel_sigma, ascii_ply)
     if one is not None:
         return one
-    names, cams, proj, ps, (decs,) = _load_and_decode(rig, [capture_dir], patterns_path, min_modulation)
+    names, cams, proj, ps, (decs,) = _load_and_decode(rig, [capture_dir], patterns_path, min_modulation,
+                                                      _read_response(response_path))
     with_projector = with_projector or min_cameras == 1
     if with_projector and proj is None:
         raise SightlineError(f"{rig} has no projector; run 'sightline calibrate-projector' first")
@@ -225,13 +252,16 @@ def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
               help="opencv-graycode: unreliable bit.")
 @click.option("--pixel-sigma", type=Number(min=0, max=1e3, min_open=True), default=None,
               help="Std of a camera correspondence (px) for the PLY's per-point sigma (default: from the residuals).")
+@click.option("--response", "response_path", type=click.Path(dir_okay=False, exists=True), default=None,
+              help="Projector response (calibrate-response -o): remove its phase error (look-up table). Not for "
+                   "patterns already pre-distorted with patterns --response.")
 @workers_option
 @scheduler_option
 @click.option("--json", "as_json", is_flag=True)
 @click.option("--ascii", "ascii_ply", is_flag=True, help="Write an ASCII PLY (default: binary little-endian).")
 def scan_cmd(rig, capture_dirs, output, patterns_path, cell, min_cameras, max_residual, with_projector,
-             min_modulation, layout, columns_only, black_threshold, white_threshold, pixel_sigma, workers, scheduler,
-             as_json, ascii_ply=False):
+             min_modulation, layout, columns_only, black_threshold, white_threshold, pixel_sigma, response_path,
+             workers, scheduler, as_json, ascii_ply=False):
     """Decode capture sets and triangulate each into a PLY cloud (residual, n_cameras, sigma per vertex).
 
     RIG is a rig file, or a camera–projector calibration (``calibrate-procam`` / ``calibrate-stereo``
@@ -243,7 +273,7 @@ def scan_cmd(rig, capture_dirs, output, patterns_path, cell, min_cameras, max_re
     from sightline.errors import SightlineError
 
     opts = (patterns_path, cell, min_cameras, max_residual, with_projector, min_modulation, ascii_ply, layout,
-            columns_only, black_threshold, white_threshold, pixel_sigma)
+            columns_only, black_threshold, white_threshold, pixel_sigma, response_path)
     if len(capture_dirs) == 1 and workers is None and scheduler is None:
         summary = scan_one(rig, capture_dirs[0], output, *opts)
         if as_json:

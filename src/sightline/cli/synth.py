@@ -54,7 +54,9 @@ def synth_checkerboard(out_dir, views, seed, noise, blur, target_spec, model_pat
 @click.option("--noise", type=Number(0, 255), default=1.0, show_default=True)
 @click.option("--blur", type=Number(0, 100), default=0.8, show_default=True)
 @click.option("--seed", type=SEED, default=0, show_default=True)
-def synth_fringe(out_dir, scene, camera_size, psize, noise, blur, seed):
+@click.option("--gamma", type=Number(0, 10, min_open=True), default=1.0, show_default=True,
+              help="Projector response exponent (pattern^gamma; 1: linear).")
+def synth_fringe(out_dir, scene, camera_size, psize, noise, blur, seed, gamma):
     """Render a fringe capture of the stand-in four-camera unit: OUT/rig.json, OUT/capture/…, truth."""
     from pathlib import Path
 
@@ -69,7 +71,7 @@ def synth_fringe(out_dir, scene, camera_size, psize, noise, blur, seed):
     scenes = {"plane": sf.plane_scene, "sphere": lambda: sf.sphere_scene(8.0), "step": sf.step_scene,
               "dots": lambda: sf.dot_grid_scene(DotGrid(21, 21, 1.0, 0.5))}
     ps = PatternSet(pw, ph)
-    r = sf.render_fringe(unit, scenes[scene](), ps, noise=noise, blur=blur, seed=seed)
+    r = sf.render_fringe(unit, scenes[scene](), ps, noise=noise, blur=blur, seed=seed, gamma=gamma)
     out = Path(out_dir)
     write_rig(out / "rig.json", unit.names, unit.cameras)
     write_rig(out / "rig-truth.json", unit.names, unit.cameras, unit.projector)

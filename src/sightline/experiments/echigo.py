@@ -56,6 +56,10 @@ CHOICES = {
             "(Z = 0), each projected with its own uniform noise in [-n, n] (same noise model as the line points); "
             "known image center, sx = aspect, dpx = dpy = 1 (so f in px); Willson's stages with the basic "
             "nonlinear step (f, Tz, kappa1 free); evaluated with its kappa1",
+    "tsai_full": "Tsai's single-plane method as 'tsai' followed by Willson's full nonlinear optimisation (Rx Ry Rz "
+                 "Tx Ty Tz kappa1 f free) with the image center held at its known value and sx fixed (freeing "
+                 "Cx, Cy on one plane is ill-conditioned: tens of px); the paper's text describes the two-stage "
+                 "method (5-unknown linear stage, then f, Tz by 2-unknown linear + nonlinear), i.e. 'tsai'",
     "tsai_noncoplanar": "for reference: Tsai's non-coplanar method on all 50 noisy intersections (basic step; sx "
                         "from its linear stage)",
     "evaluation": "the 50 intersections of the 10 mm grid at 10…50 mm on the X–Y and Y–Z planes (the noise-free "
@@ -90,7 +94,8 @@ class _Acc:
     def stats(self) -> "ErrorStats":
         return ErrorStats(max=float(np.mean(self.maxs)), mean=float(np.mean(self.means)), trial0_max=self.maxs[0],
                           trial0_mean=self.means[0], max_std=float(np.std(self.maxs)),
-                          mean_std=float(np.std(self.means)))
+                          mean_std=float(np.std(self.means)), median_max=float(np.median(self.maxs)),
+                          median_mean=float(np.median(self.means)))
 
 
 @dataclass(frozen=True)
@@ -105,6 +110,8 @@ class ErrorStats:
         Trial 0 alone.
     max_std, mean_std : float
         Standard deviation over trials of the max and of the mean error.
+    median_max, median_mean : float
+        Median over trials of each trial's max and mean error (robust to the few diverging trials).
     """
 
     max: float
@@ -113,6 +120,8 @@ class ErrorStats:
     trial0_mean: float
     max_std: float
     mean_std: float
+    median_max: float = float("nan")
+    median_mean: float = float("nan")
 
     def to_dict(self) -> dict:
         """The JSON form.
@@ -120,14 +129,15 @@ class ErrorStats:
         Returns
         -------
         dict
-            ``{"max", "mean", "trial0": {"max", "mean"}, "max_std", "mean_std"}``.
+            ``{"max", "mean", "median_max", "median_mean", "trial0": {"max", "mean"}, "max_std", "mean_std"}``.
         """
-        return {"max": self.max, "mean": self.mean, "trial0": {"max": self.trial0_max, "mean": self.trial0_mean},
+        return {"max": self.max, "mean": self.mean, "median_max": self.median_max, "median_mean": self.median_mean,
+                "trial0": {"max": self.trial0_max, "mean": self.trial0_mean},
                 "max_std": self.max_std, "mean_std": self.mean_std}
 
 
 #: the methods of a Table 1 row, in order
-METHODS = ("echigo", "echigo_refined", "tsai", "tsai_noncoplanar")
+METHODS = ("echigo", "echigo_refined", "tsai", "tsai_full", "tsai_noncoplanar")
 
 
 @dataclass(frozen=True)
@@ -140,8 +150,8 @@ class EchigoRow:
         Half-width of the uniform pixel noise, px.
     trials : int
         Trials that ran to the end.
-    echigo, echigo_refined, tsai, tsai_noncoplanar : ErrorStats
-        Each method's errors.
+    echigo, echigo_refined, tsai, tsai_full, tsai_noncoplanar : ErrorStats
+        Each method's errors (``tsai_full``: Willson's full optimisation with the image center known).
     paper : dict
         The paper's figures for this noise level (empty if none).
     echigo_lines_rejected_per_trial : float
@@ -152,6 +162,7 @@ class EchigoRow:
     echigo: ErrorStats
     echigo_refined: ErrorStats
     tsai: ErrorStats
+    tsai_full: ErrorStats
     tsai_noncoplanar: ErrorStats
     paper: dict
     echigo_lines_rejected_per_trial: float
@@ -232,6 +243,8 @@ def simulate_trial(noise: float, rng, target=None, pose=None, center=CENTER, *, 
     Pt[:, 2] = 0.0
     ts = calibrate_tsai(Pt, px_pts[xy], sensor, center, a, optimize="basic")
     out["tsai"] = np.hypot(*(ts.camera.project(Pw) - true_eval).T)
+    tf = calibrate_tsai(Pt, px_pts[xy], sensor, center, a, optimize="full", fix_center=True)
+    out["tsai_full"] = np.hypot(*(tf.camera.project(Pw) - true_eval).T)
     tn = calibrate_tsai(Pw, px_pts, sensor, center, a, optimize="basic")
     out["tsai_noncoplanar"] = np.hypot(*(tn.camera.project(Pw) - true_eval).T)
     out["_echigo_result"] = ech

@@ -115,6 +115,8 @@ class LiuMethodResult:
     normal_error_deg, offset_error_mm : float
         The plane against the truth.
     warnings : tuple of str
+    model : str
+        The camera model fitted (``pinhole``, or ``opencv5`` for the distortion routes).
     """
 
     camera: str
@@ -128,6 +130,7 @@ class LiuMethodResult:
     normal_error_deg: float
     offset_error_mm: float
     warnings: tuple
+    model: str = "pinhole"
 
     def to_dict(self) -> dict:
         """The JSON form.
@@ -140,7 +143,7 @@ class LiuMethodResult:
                 "segments": [r.to_dict() for r in self.segments], "intrinsics": dict(self.intrinsics),
                 "intrinsics_error": dict(self.intrinsics_error), "intrinsics_std": dict(self.intrinsics_std),
                 "light_plane": dict(self.light_plane), "normal_error_deg": self.normal_error_deg,
-                "offset_error_mm": self.offset_error_mm, "warnings": list(self.warnings)}
+                "offset_error_mm": self.offset_error_mm, "warnings": list(self.warnings), "model": self.model}
 
 
 @dataclass(frozen=True)
@@ -153,10 +156,13 @@ class LiuResult:
         Choices, camera, target, the true light plane, trials requested, seed.
     trials : tuple of dict
         Per trial: method name -> :class:`LiuMethodResult`.
+    lens : dict or None
+        One trial through a real lens (:mod:`sightline.experiments.liu_lens`): every route's error.
     """
 
     setup: dict
     trials: tuple = ()
+    lens: dict | None = None
 
     def to_dict(self) -> dict:
         """The JSON form (``sightline reproduce liu --json``): trial 0 per method, means over trials.
@@ -172,6 +178,8 @@ class LiuResult:
         out["paper"] = PAPER
         out["trials_run"] = len(self.trials)
         out["setup"] = self.setup
+        if self.lens is not None:
+            out["lens"] = self.lens
         return out
 
 
@@ -182,13 +190,56 @@ def _camera():
     return CameraModel.create(c["model"], c["image_size"], fx=c["fx"], fy=c["fy"], cx=c["cx"], cy=c["cy"])
 
 
+#: issue 14: a real lens for the Liu simulation (experiments.liu_lens), opencv5 coefficients (normalised coordinates)
+LENS = {"k1": -0.12, "k2": 0.10, "p1": 3e-4, "p2": -2e-4, "k3": 0.0}
+LENS_METHODS = {"vanishing": ("vanishing-linear", "vanishing"),
+                "vanishing_refined": ("vanishing", "vanishing"),
+                "vanishing_refined_distortion": ("vanishing", "vanishing", "opencv5"),
+                "zhang_vanishing_plane": ("zhang", "vanishing"),
+                "standard": ("zhang", "fit"),
+                "standard_distortion": ("zhang", "fit", "opencv5")}
+
+
+def lens_camera():
+    """The experiment's camera with :data:`LENS` distortion.
+
+    Returns
+    -------
+    CameraModel (``opencv5``)
+    """
+    from sightline.models import CameraModel
+
+    c = CAMERA
+    return CameraModel.create("opencv5", c["image_size"], fx=c["fx"], fy=c["fy"], cx=c["cx"], cy=c["cy"], **LENS)
+
+
+def corner_distortion_px() -> float:
+    """How far the lens moves the image corner (px).
+
+    Returns
+    -------
+    float
+    """
+    from sightline.models import CameraModel
+
+    c = CAMERA
+    pin = CameraModel.create("pinhole", c["image_size"], fx=c["fx"], fy=c["fy"], cx=c["cx"], cy=c["cy"])
+    cam = lens_camera()
+    w, h = c["image_size"]
+    ray = pin.unproject(np.array([[0.0, 0.0], [w - 1.0, h - 1.0]]))
+    return float(np.max(np.linalg.norm(cam.project(ray) - pin.project(ray), axis=-1)))
+
+
 def _laser():
     n = np.asarray(LASER_NORMAL, float)
     n = n / np.linalg.norm(n)
     return n, float(-n @ np.asarray(LASER_ORIGIN))
 
 
-def _trial(seed: int, progress, base: int, total: int):
+def _trial(seed: int, progress, base: int, total: int, cam=None, methods=None, render=None):
+    """One full simulation; ``cam`` (default :func:`_camera`) renders, ``methods`` (default :data:`METHODS`,
+    values ``(camera, plane)`` or ``(camera, plane, model)``) calibrate; ``render`` overrides :data:`RENDER`."""
+    rset = RENDER if render is None else {**RENDER, **render}
     from sightline.calibrate.light_plane import calibrate_sensor
     from sightline.detect.concentric import detect_concentric
     from sightline.detect.stripe import detect_stripe_view
@@ -198,7 +249,8 @@ def _trial(seed: int, progress, base: int, total: int):
         render_target_stripe
     from sightline.targets import parse_target
 
-    cam = _camera()
+    cam = _camera() if cam is None else cam
+    methods = METHODS if methods is None else methods
     target = parse_target(TARGET_SPEC)
     n, d = _laser()
     rng = np.random.default_rng(seed)
@@ -212,20 +264,20 @@ def _trial(seed: int, progress, base: int, total: int):
 
     tviews = []
     for i, (rv, tv) in enumerate(random_views(cam, target, N_TARGET, rng, tilt_range_deg=(25, 50), fill=(0.5, 0.7))):
-        img = render_target(cam, rv, tv, target, seed=rng, **RENDER)
+        img = render_target(cam, rv, tv, target, seed=rng, **rset)
         tviews.append(detect_concentric(img, target).view(f"target_{i:02d}"))
         tick("target images")
     sviews = []
     for i, (rv, tv) in enumerate(poses_with_stripe_through_center(cam, target, n, d, N_STRIPE, rng,
                                                                    depth=(450, 650), tilt_deg=(20, 45))):
-        img = render_target_stripe(cam, rv, tv, target, n, d, sheet_sigma=SHEET_SIGMA_MM, seed=rng, **RENDER)
+        img = render_target_stripe(cam, rv, tv, target, n, d, sheet_sigma=SHEET_SIGMA_MM, seed=rng, **rset)
         sviews.append(detect_stripe_view(img, target, f"stripe_{i:02d}"))
         tick("stripe images")
     segs = []
     for L in [100.0] * N_SEGMENTS + [200.0] * N_SEGMENTS:
         c = np.array([rng.uniform(-40, 40), 0.0, rng.uniform(500, 600)])
         face, truth = gauge_bar(n, d, c, L, tilt_deg=rng.uniform(-30, 30))
-        img = render_scene_stripe(cam, [face], n, d, sheet_sigma=SHEET_SIGMA_MM, seed=rng, **RENDER)
+        img = render_scene_stripe(cam, [face], n, d, sheet_sigma=SHEET_SIGMA_MM, seed=rng, **rset)
         e = mark_edges(img)
         if len(e) != 2:
             raise SightlineError(f"segment image shows {len(e)} marks instead of 2")
@@ -233,8 +285,9 @@ def _trial(seed: int, progress, base: int, total: int):
         tick("segment images")
     out = {}
     truth_params = cam.as_dict()
-    for name, (cm, pm) in METHODS.items():
-        sc = calibrate_sensor(tviews, sviews, target, cam.image_size, camera=cm, plane=pm)
+    for name, (cm, pm, *mm) in methods.items():
+        sc = calibrate_sensor(tviews, sviews, target, cam.image_size, camera=cm, plane=pm,
+                              model=mm[0] if mm else "pinhole")
         sensor = LaserSensor(sc.camera, sc.light.plane.normal, sc.light.plane.offset)
         rows = []
         for L, e in segs:
@@ -253,21 +306,33 @@ def _trial(seed: int, progress, base: int, total: int):
             normal_error_deg=sc.light.plane.angle_deg(n),
             offset_error_mm=float(sc.light.plane.offset - d),
             warnings=tuple(sc.light.warnings),
+            model=mm[0] if mm else "pinhole",
         )
         tick(name)
     return out
 
 
-def reproduce(trials: int = 1, seed: int = 0, progress=None) -> LiuResult:
-    """Run the simulation (at most :data:`MAX_TRIALS` trials); see the module docstring."""
+def reproduce(trials: int = 1, seed: int = 0, progress=None, lens: bool = True) -> LiuResult:
+    """Run the simulation (at most :data:`MAX_TRIALS` trials); see the module docstring.
+
+    ``lens``: also one trial (seed ``seed``) through the real lens of :mod:`sightline.experiments.liu_lens`,
+    every route, under the key ``lens`` (the study over seeds is ``liu_lens.lens_study``, docs/laser.md)."""
     n_trials = max(1, min(int(trials), MAX_TRIALS))
     per = N_TARGET + N_STRIPE + 2 * N_SEGMENTS + len(METHODS)
     n, d = _laser()
     setup = {"choices": CHOICES, "camera": dict(CAMERA, image_size=list(CAMERA["image_size"])),
              "target": TARGET_SPEC, "light_plane_truth": {"normal": n.tolist(), "offset": d},
              "trials_requested": int(trials), "seed": int(seed)}
-    return LiuResult(setup, tuple(_trial(seed + 1000 * t, progress, t * per, n_trials * per)
-                                  for t in range(n_trials)))
+    trials = tuple(_trial(seed + 1000 * t, progress, t * per, n_trials * per) for t in range(n_trials))
+    lens_result = None
+    if lens:
+        tr = _trial(seed, progress, n_trials * per, n_trials * per + per, cam=lens_camera(), methods=LENS_METHODS)
+        lens_result = {"lens": dict(LENS), "corner_distortion_px": corner_distortion_px(),
+                       "routes": {k: {"mean_relative_error_pct": v.mean_relative_error_pct, "model": v.model,
+                                      "intrinsics_error": v.intrinsics_error,
+                                      "normal_error_deg": v.normal_error_deg, "offset_error_mm": v.offset_error_mm}
+                                  for k, v in tr.items()}}
+    return LiuResult(setup, trials, lens_result)
 
 
 def format_table(result: LiuResult) -> str:
@@ -288,6 +353,10 @@ def format_table(result: LiuResult) -> str:
     if d["trials_run"] > 1:
         lines.append(f"mean over {d['trials_run']} trials: " + ", ".join(
             f"{k} {d[k]['mean_over_trials_pct']:.3f} %" for k in METHODS))
+    if d.get("lens"):
+        lines.append(f"through a real lens (opencv5, {d['lens']['corner_distortion_px']:.1f} px at the corners), "
+                     "mean relative error: " + ", ".join(f"{k} {v['mean_relative_error_pct']:.3f} %"
+                                                         for k, v in d["lens"]["routes"].items()))
     lines.append("calibration vs truth (trial 0):")
     for k in METHODS:
         e, sd = d[k]["intrinsics_error"], d[k]["intrinsics_std"]
