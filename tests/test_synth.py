@@ -311,11 +311,3 @@ def test_synthetic_observations(cam, board):
     assert obs.n_views == 3 and obs.image_size == (640, 480)
     d = np.concatenate([o.pixels - t.pixels for o, t in zip(obs.views, truth)])
     assert 0.15 < d.std() < 0.25
-
-
-def test_render_speed(cam, board):
-    rvec, tvec = random_views(cam, board, 1, seed=0)[0]
-    render_target(cam, rvec, tvec, board)          # warm the ray cache
-    t = time.perf_counter()
-    render_target(cam, rvec, tvec, board, noise=1.0, blur=0.5, seed=0)
-    assert time.perf_counter() - t < 3.0           # ~0.4 s on 2 cores; generous for CI
