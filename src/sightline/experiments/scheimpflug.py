@@ -298,7 +298,8 @@ def _camera_pass(rig, views, seed, noise, supersample, guess, workers, tick=None
             tick(tick0 + i + 1, n_steps, cam.name)
     wobs, wrej = [], []
     for i, cam in enumerate(rig.cameras):
-        o, rej = rendered_observations(cam.model, [(cam.rvec, cam.tvec)], rig.target, f"{cam.name}_world",
+        o, rej = rendered_observations(cam.model, [(cam.cam_from_world.rvec, cam.cam_from_world.t)], rig.target,
+                                       f"{cam.name}_world",
                                        noise=noise, supersample=supersample, seed=seed + 99 + i, workers=1)
         wobs.append(o)
         wrej += [{"camera": cam.name, **r} for r in rej]
