@@ -175,6 +175,28 @@ def test_opencv_pair_matches_cv2_stereo_calibrate_and_rectifies():
     assert np.sqrt(np.mean(np.concatenate(dy) ** 2)) <= 0.3
 
 
+@pytest.mark.skipif(not DATA.exists(), reason="shared OpenCV stereo images not present")
+def test_cli_rectify_reads_calibrate_stereo_output_on_the_real_pair(tmp_path):
+    """issue 13 + 18 end to end on real images: detect -> calibrate-stereo -> rectify; the rectified
+    images' corners lie on the same rows (row disparity <= 0.3 px rms)."""
+    from sightline.cli import main
+    from sightline.detect import detect_images
+    from sightline.io import write_observations
+
+    L, R = _opencv_pair()
+    write_observations(tmp_path / "L.json", L)
+    write_observations(tmp_path / "R.json", R)
+    assert main(["calibrate-stereo", str(tmp_path / "L.json"), str(tmp_path / "R.json"), "--fix", "k3",
+                 "-o", str(tmp_path / "stereo.json")]) == 0
+    assert main(["rectify", str(tmp_path / "stereo.json"), str(DATA / "left01.jpg"), str(DATA / "right01.jpg"),
+                 "--out", str(tmp_path / "rect")]) == 0
+    t = Checkerboard(9, 6, 30.0)
+    (a,), (b,) = (detect_images([tmp_path / "rect" / f], t).views for f in ("left01.jpg", "right01.jpg"))
+    _, ia, ib = np.intersect1d(a.ids, b.ids, return_indices=True)
+    dy = a.pixels[ia, 1] - b.pixels[ib, 1]
+    assert len(ia) == 54 and np.sqrt(np.mean(dy ** 2)) <= 0.3, np.sqrt(np.mean(dy ** 2))
+
+
 def test_stereo_file_roundtrip_and_exports(tmp_path):
     import re
 
