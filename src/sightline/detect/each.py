@@ -9,8 +9,6 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
-import sys
-import threading
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from collections import Counter
 from pathlib import Path
@@ -19,41 +17,13 @@ import cv2
 import numpy as np
 
 from sightline.errors import ImageReadError, SightlineError, TargetNotFoundError
+from sightline.io.quiet import stderr_silenced
 from sightline.observations import Observations
 
 REASON_MISSING = "file not found"
 REASON_FOLDER = "a folder, not an image file"
 REASON_UNREADABLE = "unreadable or corrupt image"
 REASON_NOT_FOUND = "target not found"
-
-
-_STDERR = {"lock": threading.Lock(), "depth": 0, "saved": None}
-
-
-def _stderr_off():
-    """Point file descriptor 2 at /dev/null (nested and thread-safe: the first in saves, the last out restores)."""
-    with _STDERR["lock"]:
-        _STDERR["depth"] += 1
-        if _STDERR["depth"] > 1:
-            return
-        try:
-            sys.stderr.flush()
-            saved = os.dup(2)
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, 2)
-            os.close(devnull)
-            _STDERR["saved"] = saved
-        except (OSError, ValueError, AttributeError):
-            _STDERR["saved"] = None
-
-
-def _stderr_on():
-    with _STDERR["lock"]:
-        _STDERR["depth"] -= 1
-        if _STDERR["depth"] == 0 and _STDERR["saved"] is not None:
-            os.dup2(_STDERR["saved"], 2)
-            os.close(_STDERR["saved"])
-            _STDERR["saved"] = None
 
 
 @contextlib.contextmanager
@@ -67,11 +37,10 @@ def _quiet_opencv():
     old = log.getLogLevel() if log is not None else None
     if log is not None:
         log.setLogLevel(log.LOG_LEVEL_SILENT)
-    _stderr_off()
     try:
-        yield
+        with stderr_silenced():
+            yield
     finally:
-        _stderr_on()
         if log is not None:
             log.setLogLevel(old)
 

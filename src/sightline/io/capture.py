@@ -24,9 +24,6 @@ reports missing files and unreadable images (:class:`sightline.errors.ImageReadE
 from __future__ import annotations
 
 import contextlib
-import os
-import sys
-import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,6 +32,7 @@ import numpy as np
 from sightline.errors import FileFormatError, ImageReadError
 from sightline.io._jsonfile import load_json
 from sightline.io.atomic import atomic_write_bytes, atomic_write_json, provenance
+from sightline.io.quiet import stderr_silenced
 
 MANIFEST = "patterns.json"
 EXTENSIONS = (".png", ".tif", ".tiff", ".bmp", ".pgm")
@@ -85,43 +83,11 @@ def read_manifest(path) -> dict:
     return d
 
 
-_STDERR = {"lock": threading.Lock(), "depth": 0, "saved": None}
-
-
-def _stderr_off():
-    """Point file descriptor 2 at /dev/null (nested and thread-safe: the first in saves, the last out restores)."""
-    with _STDERR["lock"]:
-        _STDERR["depth"] += 1
-        if _STDERR["depth"] > 1:
-            return
-        try:
-            sys.stderr.flush()
-            saved = os.dup(2)
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, 2)
-            os.close(devnull)
-            _STDERR["saved"] = saved
-        except (OSError, ValueError, AttributeError):
-            _STDERR["saved"] = None
-
-
-def _stderr_on():
-    with _STDERR["lock"]:
-        _STDERR["depth"] -= 1
-        if _STDERR["depth"] == 0 and _STDERR["saved"] is not None:
-            os.dup2(_STDERR["saved"], 2)
-            os.close(_STDERR["saved"])
-            _STDERR["saved"] = None
-
-
 @contextlib.contextmanager
 def _quiet_codecs():
     """File descriptor 2 pointed at /dev/null for the block (the image codecs print to it directly)."""
-    _stderr_off()
-    try:
+    with stderr_silenced():
         yield
-    finally:
-        _stderr_on()
 
 
 def _read_image(path: Path) -> np.ndarray:
