@@ -199,9 +199,11 @@ class RayTable:
     def field(self) -> "_SplineField":
         """The spline field behind :meth:`grid` (built on first use)."""
         if self._field is None:
-            f = _SplineField(self.model)
+            nodes = _coarse_nodes(self.model)
+            r = nodes[2]
             # a lens that sees past 90°: a spline of its unit rays (exact unprojection if that fails its check)
-            self._field = _RayField(self.model) if f.wide else f
+            wide = bool(np.any(np.isfinite(r).all(-1) & (r[..., 2] <= 0)))
+            self._field = (_RayField if wide else _SplineField)(self.model, nodes)
         return self._field
 
     def grid(self, u: np.ndarray, v: np.ndarray):
@@ -268,24 +270,58 @@ def is_pinhole(model) -> bool:
     return isinstance(model.spec.projection, Pinhole)
 
 
-class _SplineField:
+def _coarse_nodes(model):
+    """The renderer fields' coarse grid of pixel corners (every :data:`FIELD_COARSE_STEP` px, with a
+    border): columns ``cu``, rows ``cv`` and the exact unit rays ``r`` (len(cv), len(cu), 3) there."""
+    w, h = model.image_size
+    g = FIELD_COARSE_STEP
+    cu = np.arange(-0.5 - 2 * g, w - 0.5 + 3 * g, g, dtype=float)
+    cv = np.arange(-0.5 - 2 * g, h - 0.5 + 3 * g, g, dtype=float)
+    U, V = np.meshgrid(cu, cv)
+    return cu, cv, model.unproject(np.stack([U, V], -1))
+
+
+class _CoarseField:
+    """What the two renderer fields share: the coarse nodes, the nodes where unprojection fails
+    (``bad``, dilated), and the random sub-pixel positions their spline is checked at."""
+
+    def _fill_bad(self, bad):
+        """Indices of the nearest good node for every node (to fill the spline fit), and ``self.bad``."""
+        from scipy.ndimage import binary_dilation, distance_transform_edt
+
+        _, (iy, ix) = distance_transform_edt(bad, return_indices=True)
+        self.bad = binary_dilation(bad, iterations=3)
+        return iy, ix
+
+    def _check_positions(self):
+        """2048 seeded sub-pixel positions away from bad nodes (sub-samples near those are exact anyway)."""
+        w, h = self.model.image_size
+        rng = np.random.default_rng(12345)
+        pts = rng.uniform([-0.5, -0.5], [w - 0.5, h - 0.5], size=(2048, 2))
+        if self.bad is not None:
+            pts = pts[~self._near_bad(pts[:, 0], pts[:, 1])]
+        return pts
+
+    def _near_bad(self, u, v):
+        g = FIELD_COARSE_STEP
+        iu = np.clip(np.rint((u - self.cu[0]) / g).astype(int), 0, len(self.cu) - 1)
+        iv = np.clip(np.rint((v - self.cv[0]) / g).astype(int), 0, len(self.cv) - 1)
+        return self.bad[iv, iu]
+
+
+class _SplineField(_CoarseField):
     """Normalised undistorted coordinates of sub-pixel positions for one model: a bicubic spline on a
     coarse grid of pixel corners, checked against exact unprojection (or exact unprojection).
 
-    Lenses that see past 90° (``wide``) get a :class:`_RayField` (unit rays) instead."""
+    Lenses that see past 90° get a :class:`_RayField` (unit rays) instead (:attr:`RayTable.field`)."""
 
     unit_rays = False
 
-    def __init__(self, model):
+    def __init__(self, model, nodes=None):
         from scipy.interpolate import RectBivariateSpline
 
         self.model = model
-        w, h = model.image_size
-        g = FIELD_COARSE_STEP
-        cu = np.arange(-0.5 - 2 * g, w - 0.5 + 3 * g, g, dtype=float)
-        cv = np.arange(-0.5 - 2 * g, h - 0.5 + 3 * g, g, dtype=float)
-        U, V = np.meshgrid(cu, cv)
-        r = model.unproject(np.stack([U, V], -1))
+        cu, cv, r = _coarse_nodes(model) if nodes is None else nodes
         with np.errstate(divide="ignore", invalid="ignore"):
             x = r[..., 0] / r[..., 2]
             y = r[..., 1] / r[..., 2]
@@ -293,25 +329,17 @@ class _SplineField:
         self.cu, self.cv = cu, cv
         self.spline = None
         self.bad = None
-        # a lens seeing past 90 degrees (a wide fisheye): exact unit rays, which x/z cannot carry
-        self.wide = bool(np.any(np.isfinite(r).all(-1) & (r[..., 2] <= 0)))
-        if bad.all() or self.wide:
+        if bad.all():
             return
         if bad.any():
             # fill for the spline fit; sub-samples near a bad node are unprojected exactly
-            from scipy.ndimage import binary_dilation, distance_transform_edt
-
-            _, (iy, ix) = distance_transform_edt(bad, return_indices=True)
+            iy, ix = self._fill_bad(bad)
             x, y = x[iy, ix], y[iy, ix]
-            self.bad = binary_dilation(bad, iterations=3)
         sx = RectBivariateSpline(cv, cu, x, kx=3, ky=3, s=0)
         sy = RectBivariateSpline(cv, cu, y, kx=3, ky=3, s=0)
         self.spline = (sx, sy)
         # verify on random sub-sample positions against exact unprojection
-        rng = np.random.default_rng(12345)
-        pts = rng.uniform([-0.5, -0.5], [w - 0.5, h - 0.5], size=(2048, 2))
-        if self.bad is not None:
-            pts = pts[~self._near_bad(pts[:, 0], pts[:, 1])]
+        pts = self._check_positions()
         if len(pts):
             ex = model.undistort_points(pts)
             ap = np.stack([sx.ev(pts[:, 1], pts[:, 0]), sy.ev(pts[:, 1], pts[:, 0])], -1)
@@ -321,22 +349,11 @@ class _SplineField:
             if not ok.all() or err > FIELD_TOLERANCE_PX:
                 self.spline = None
 
-    def _near_bad(self, u, v):
-        g = FIELD_COARSE_STEP
-        iu = np.clip(np.rint((u - self.cu[0]) / g).astype(int), 0, len(self.cu) - 1)
-        iv = np.clip(np.rint((v - self.cv[0]) / g).astype(int), 0, len(self.cv) - 1)
-        return self.bad[iv, iu]
-
     def grid(self, u: np.ndarray, v: np.ndarray):
-        """Ray directions ``(x, y, z)`` at the tensor grid of pixel columns u and rows v.
+        """Ray directions ``(x, y, 1.0)`` at the tensor grid of pixel columns u and rows v.
 
-        Normalized ``x, y`` (each (len(v), len(u))) and ``z = 1.0``; for a lens that sees past 90°
-        the unit rays' three components (NaN where a pixel is the image of no ray).
+        Normalized ``x, y`` (each (len(v), len(u)); NaN where a pixel is the image of no ray in front).
         """
-        if self.wide:
-            U, V = np.meshgrid(u, v)
-            r = self.model.unproject(np.stack([U, V], -1))
-            return r[..., 0], r[..., 1], r[..., 2]
         if self.spline is None:
             U, V = np.meshgrid(u, v)
             r = self.model.unproject(np.stack([U, V], -1))
@@ -358,7 +375,7 @@ class _SplineField:
         return x, y, 1.0
 
 
-class _RayField:
+class _RayField(_CoarseField):
     """Unit camera-frame rays of sub-pixel positions for a wide (non-pinhole) projection.
 
     The pinhole field's normalised coordinates ``x / z`` are undefined at 90° and fold back beyond
@@ -375,16 +392,11 @@ class _RayField:
 
     unit_rays = True
 
-    def __init__(self, model):
+    def __init__(self, model, nodes=None):
         from scipy.interpolate import RectBivariateSpline
 
         self.model = model
-        w, h = model.image_size
-        g = FIELD_COARSE_STEP
-        cu = np.arange(-0.5 - 2 * g, w - 0.5 + 3 * g, g, dtype=float)
-        cv = np.arange(-0.5 - 2 * g, h - 0.5 + 3 * g, g, dtype=float)
-        U, V = np.meshgrid(cu, cv)
-        r = model.unproject(np.stack([U, V], -1))
+        cu, cv, r = _coarse_nodes(model) if nodes is None else nodes
         bad = ~np.isfinite(r).all(-1)
         self.cu, self.cv = cu, cv
         self.spline = None
@@ -392,16 +404,10 @@ class _RayField:
         if bad.all():
             return
         if bad.any():
-            from scipy.ndimage import binary_dilation, distance_transform_edt
-
-            _, (iy, ix) = distance_transform_edt(bad, return_indices=True)
+            iy, ix = self._fill_bad(bad)
             r = r[iy, ix]
-            self.bad = binary_dilation(bad, iterations=3)
         self.spline = tuple(RectBivariateSpline(cv, cu, r[..., k], kx=3, ky=3, s=0) for k in range(3))
-        rng = np.random.default_rng(12345)
-        pts = rng.uniform([-0.5, -0.5], [w - 0.5, h - 0.5], size=(2048, 2))
-        if self.bad is not None:
-            pts = pts[~self._near_bad(pts[:, 0], pts[:, 1])]
+        pts = self._check_positions()
         if len(pts):
             ex = model.unproject(pts)
             ap = np.stack([s.ev(pts[:, 1], pts[:, 0]) for s in self.spline], -1)
@@ -411,8 +417,6 @@ class _RayField:
             err = np.linalg.norm(ap[ok] - ex[ok], axis=-1).max(initial=0.0) * scale
             if not ok.all() or err > FIELD_TOLERANCE_PX:
                 self.spline = None
-
-    _near_bad = _SplineField._near_bad
 
     def grid(self, u: np.ndarray, v: np.ndarray):
         """Ray components ``(x, y, z)``, each (len(v), len(u)), not normalised (NaN where unprojection fails).
