@@ -23,8 +23,6 @@ OPENCV5 = CameraModel.create("opencv5", (640, 480), fx=520.0, fy=522.0, cx=322.5
                              p1=0.0012, p2=-0.0008, k3=0.0)
 LEFT = sorted((Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "opencv-stereo-chessboard")
               .glob("left*.jpg"))
-if not LEFT:
-    LEFT = sorted(Path("/work/shared/data/opencv-stereo-chessboard").glob("left*.jpg"))
 
 
 def _obs(truth, n, seed, noise):

@@ -12,7 +12,7 @@ from sightline.detect.graycode import (NOT_LIT, OUT_OF_RANGE, SATURATED, UNRELIA
                                        graycode_patterns)
 from sightline.errors import ImageReadError, SightlineError
 
-DATA = Path("/work/shared/data/procam-graycode")
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "procam-graycode"
 PROJ = (100, 60)
 
 

@@ -13,7 +13,7 @@ from sightline.detect.graycode import GrayCodeMaps, decode_capture
 from sightline.errors import TargetNotFoundError
 from sightline.targets import Checkerboard
 
-DATA = Path("/work/shared/data/procam-graycode")
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "procam-graycode"
 PROJ = (1024, 768)
 
 

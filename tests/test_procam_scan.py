@@ -13,7 +13,7 @@ from sightline.measure.correspondences import cell_centroids
 from sightline.measure.triangulate import column_surface_points, fit_plane, procam_cloud
 from sightline.models import CameraModel, PosedCamera
 
-DATA = Path("/work/shared/data/procam-graycode")
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "procam-graycode"
 PROJ = (1024, 768)
 
 

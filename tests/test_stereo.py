@@ -23,8 +23,6 @@ CAM_B = CameraModel.create("opencv5", SIZE, fx=1100.0, fy=1098.0, cx=630.0, cy=4
 B_FROM_A = Pose.from_rvec([0.02, 0.22, 0.01], [-150.0, 3.0, 20.0])
 BOARD = Checkerboard(9, 6, 30.0)
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "opencv-stereo-chessboard"
-if not DATA.exists():
-    DATA = Path("/work/shared/data/opencv-stereo-chessboard")
 
 
 def simulate(seed, n_views=14, noise=0.2, weights=False):

@@ -16,8 +16,6 @@ from sightline.geometry import Pose
 from sightline.io.tsai_file import read_tsai_parameters, read_tsai_points
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "tsai-willson"
-if not DATA.is_dir():
-    DATA = Path("/work/shared/data/tsai-willson")
 SENSOR = TsaiSensor(576, 576, 0.023, 0.023, 0.023, 0.023)
 needs_data = pytest.mark.skipif(not (DATA / "cc_cd.dat").is_file(), reason="Willson's test data not available")
 
