@@ -164,13 +164,18 @@ class StereoCalibration:
 
     def to_dict(self) -> dict:
         """JSON-ready: ``devices[].{name,model,parameters,std,rms_px}``, ``poses[].{name,R,t,std}``, ``rms_px``,
-        per-view rms and the board poses."""
-        return {"devices": [d.to_dict() for d in self.devices], "poses": [p.to_dict() for p in self.poses],
+        per-view rms, the board poses and, when finite, ``covariance: {names, matrix}`` (the joint covariance of
+        every device's free intrinsics and relative pose; names as :attr:`covariance_names`)."""
+        d = {"devices": [d.to_dict() for d in self.devices], "poses": [p.to_dict() for p in self.poses],
                 "rms_px": float(self.rms), "sigma": float(self.sigma),
                 "views": [{"name": n, "rms_px": float(r), "first_from_board": {"rvec": b.rvec.tolist(),
                                                                                "t": b.t.tolist()}}
                           for n, r, b in zip(self.view_names, self.per_view_rms, self.board_poses)],
                 "converged": bool(self.converged), "iterations": int(self.iterations)}
+        cov = np.asarray(self.covariance if self.covariance is not None else np.zeros((0, 0)), float)
+        if cov.size and cov.shape == (len(self.covariance_names),) * 2 and np.all(np.isfinite(cov)):
+            d["covariance"] = {"names": list(self.covariance_names), "matrix": cov.tolist()}
+        return d
 
 
 # ------------------------------------------------------------------------------------------ matching

@@ -88,7 +88,10 @@ def _one_camera_scan(rig, capture_dir, output, min_cameras, max_residual, layout
     from sightline.io.rig_file import read_scan_rig
     from sightline.measure.triangulate import procam_cloud
 
+    from sightline.io.rig_file import read_scan_covariance
+
     names, cams, proj = read_scan_rig(rig)
+    calibration = read_scan_covariance(rig)
     if proj is None:
         raise SightlineError(f"{rig} has no projector; run 'sightline calibrate-procam' (or calibrate-projector)")
     if len(cams) != 1 or min_cameras != 1:
@@ -104,28 +107,54 @@ def _one_camera_scan(rig, capture_dir, output, min_cameras, max_residual, layout
     cloud, _ = procam_cloud((maps.column, None if columns_only else maps.row), cam, proj, max_residual=max_residual)
     mode = "column-surface" if columns_only or not np.isfinite(maps.row).any() else "two-ray"
     props = {"residual": cloud.residual, "n_cameras": cloud.n_cameras, "n_rays": cloud.n_cameras + 1}
+    sigma_cal = None
     if mode == "two-ray" and len(cloud):
-        pixel_sigma, props["sigma"] = _sigma(cloud, [cam], proj, pixel_sigma)
+        pixel_sigma, props["sigma"], sigma_cal = _sigma(cloud, [cam], proj, pixel_sigma, calibration)
+    what = "pixel noise and the calibration's covariance" if sigma_cal is not None else "pixel noise"
     write_ply(output, cloud.points, properties=props,
               comment=f"one camera + projector scan ({mode}): residual = mean point-to-ray distance "
-                      "(world units); n_rays = camera + projector rays; sigma = std of the point from pixel noise",
+                      f"(world units); n_rays = camera + projector rays; sigma = std of the point from {what}",
               binary=not ascii_ply)
     summary = {"points": len(cloud), "mode": mode, "mean_residual": cloud.mean_residual,
                "mean_residual_um": 1000 * cloud.mean_residual,
                "std_residual_um": 1000 * float(np.std(cloud.residual)) if len(cloud) else None,
                "cameras_per_point": {"1": len(cloud)}, "valid_pixels": {cam.name: int(maps.mask.sum())},
                "pixel_sigma": pixel_sigma if mode == "two-ray" else None,
+               **_sigma_summary(props.get("sigma"), sigma_cal),
                "output": output}
     return summary
 
 
-def _sigma(cloud, cams, proj, pixel_sigma):
-    """(pixel std used, per-point std) of a cloud: pixel noise only (rig files hold no calibration covariance)."""
-    from sightline.measure.triangulate import cloud_sigma, estimate_pixel_std
+def _sigma(cloud, cams, proj, pixel_sigma, calibration=None):
+    """(pixel std used, per-point std, per-point std of the calibration's share or None) of a cloud.
+
+    The std is from pixel noise plus, when the rig file holds one (``calibrate-procam`` /
+    ``calibrate-stereo`` files), the calibration's covariance; rig files hold none."""
+    import numpy as np
+
+    from sightline.measure.triangulate import calibration_point_covariance, cloud_sigma, estimate_pixel_std
 
     if pixel_sigma is None:
         pixel_sigma = estimate_pixel_std(cloud, cams, projector=proj)
-    return float(pixel_sigma), cloud_sigma(cloud, cams, pixel_sigma, projector=proj)[0]
+    sigma = cloud_sigma(cloud, cams, pixel_sigma, projector=proj, calibration=calibration)[0]
+    cal = None
+    if calibration is not None:
+        devs = list(cams) + ([proj] if cloud.uses_projector and proj is not None else [])
+        cal = np.sqrt(np.trace(calibration_point_covariance(cloud, devs, *calibration), axis1=1, axis2=2))
+    return float(pixel_sigma), sigma, cal
+
+
+def _sigma_summary(sigma, sigma_cal) -> dict:
+    """``sigma_includes`` and median sigma (µm) of the scan summary."""
+    import numpy as np
+
+    if sigma is None or not len(sigma):
+        return {}
+    out = {"sigma_includes": ["pixel"] + (["calibration"] if sigma_cal is not None else []),
+           "median_sigma_um": 1000 * float(np.nanmedian(sigma))}
+    if sigma_cal is not None:
+        out["median_sigma_calibration_um"] = 1000 * float(np.nanmedian(sigma_cal))
+    return out
 
 
 # ---------------------------------------------------------------------------------------- verbs
@@ -212,7 +241,7 @@ def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
         raise SightlineError(f"{rig} has no projector; run 'sightline calibrate-projector' first")
     cloud, corr = scan_cloud(decs, cams, (ps.width, ps.height), cell=cell, min_cameras=min_cameras,
                              projector=proj if with_projector else None, max_residual=max_residual)
-    pixel_sigma, sigma = _sigma(cloud, cams, proj if with_projector else None, pixel_sigma)
+    pixel_sigma, sigma, _ = _sigma(cloud, cams, proj if with_projector else None, pixel_sigma)
     write_ply(output, cloud.points, properties={"residual": cloud.residual, "n_cameras": cloud.n_cameras,
                                                 "sigma": sigma},
               comment="fringe scan: residual = mean point-to-ray distance (mm); n_cameras = camera rays; "
@@ -225,6 +254,7 @@ def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
             "valid_pixels": {n: int(d.mask.sum()) for n, d in zip(names, decs)},
             "pixel_sigma": pixel_sigma,
             "median_sigma_um": 1000 * float(np.nanmedian(sigma)) if len(cloud) else None,
+            "sigma_includes": ["pixel"],
             "output": output}
 
 @click.command("scan")

@@ -200,3 +200,34 @@ def read_scan_rig(path):
         return [c.name for c in cams], cams, proj
     cams = read_rig(path)
     return [c.name for c in cams], cams, read_projector(path)
+
+
+def read_scan_covariance(path):
+    """The calibration covariance a scan's rig file holds, for the per-point sigma of ``scan``.
+
+    A ``sightline.stereo/1`` file (``calibrate-procam`` / ``calibrate-stereo``) written since the
+    ``covariance`` entry exists holds the joint covariance of every device's intrinsics and pose
+    (:mod:`sightline.io.stereo_file`); its names are ``"<device>.<parameter>"`` and
+    ``"<device>.pose.<component>"``, the devices named as :func:`read_scan_rig` names them. Rig files
+    (``sightline.rig/1``) hold none: each camera's pose there is solved with its intrinsics held fixed,
+    from separately calibrated camera files (docs/uncertainty.md).
+
+    Parameters
+    ----------
+    path : a ``sightline.rig/1`` or ``sightline.stereo/1`` file.
+
+    Returns
+    -------
+    ``(names, matrix)`` or None (no covariance in the file).
+
+    Raises
+    ------
+    FileFormatError : a malformed file or covariance entry.
+    """
+    doc = load_json(path, "rig file")
+    if isinstance(doc, dict) and doc.get("schema") == "sightline.stereo/1":
+        from sightline.io.stereo_file import stereo_from_document
+
+        sf = stereo_from_document(doc, path)
+        return None if sf.covariance is None else (sf.covariance_names, sf.covariance)
+    return None

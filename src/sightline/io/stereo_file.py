@@ -8,7 +8,13 @@ provenance)::
                   "parameters": {...}, "std": {...}, "fixed": [...], "rms_px": 0.17, ...}, ...],
      "poses": [{"name": "left", "R": [[...]], "t": [...], "rvec": [...], "std": [6 numbers]}, ...],
      "rms_px": 0.18, "views": [...], ...,
+     "covariance": {"names": ["left.fx", ..., "right.pose.rx", ...], "matrix": [[...], ...]},
      "provenance": {...}}
+
+``covariance`` (optional; files written before it existed, or whose solve gave a non-finite
+covariance, lack it) is the joint solve's covariance of every device's free intrinsics
+(``"<device>.<parameter>"``) and relative pose (``"<device>.pose.<rx|ry|rz|tx|ty|tz>"``, the rotation
+vector and translation of ``poses[i]``), scaled by the fit's σ̂; parameters held fixed are absent.
 
 ``poses[i]`` is ``device_i_from_first`` (``x_i = R x_first + t``; for two cameras OpenCV's
 ``stereoCalibrate`` ``R, T``), translation in the board's unit.
@@ -52,6 +58,8 @@ class StereoFile:
     pose_std : (D, 6) standard deviations of the poses' (rvec, t).
     rms : overall rms, px.
     document : the whole JSON document.
+    covariance_names : names of the parameters of ``covariance`` (empty when the file has none).
+    covariance : (P, P) the joint calibration covariance, or None.
     """
 
     names: tuple
@@ -61,6 +69,8 @@ class StereoFile:
     pose_std: np.ndarray
     rms: float
     document: dict
+    covariance_names: tuple = ()
+    covariance: np.ndarray | None = None
 
 
 def write_stereo(path, result: dict) -> Path:
@@ -121,8 +131,31 @@ def stereo_from_document(d: dict, path="<stereo>") -> StereoFile:
         raise FileFormatError(f"{path}: malformed stereo file: {exc}") from None
     if len(names) < 2:
         raise FileFormatError(f"{path}: a stereo file needs at least 2 devices, has {len(names)}")
+    cov_names, cov = _covariance_entry(d.get("covariance"), path)
     return StereoFile(tuple(names), tuple(models), tuple(stds), tuple(ps), np.array(pstd),
-                      float(d.get("rms_px", float("nan"))), d)
+                      float(d.get("rms_px", float("nan"))), d, cov_names, cov)
+
+
+def _covariance_entry(entry, path):
+    """``(names, matrix)`` of a stereo file's optional ``covariance`` entry (``((), None)`` without one)."""
+    if entry is None:
+        return (), None
+    if not isinstance(entry, dict):
+        raise FileFormatError(f"{path}: \"covariance\" must be an object {{names, matrix}}, got {type(entry).__name__}")
+    names = entry.get("names")
+    if not (isinstance(names, list) and names and all(isinstance(n, str) for n in names)
+            and len(set(names)) == len(names)):
+        raise FileFormatError(f"{path}: covariance.names must be a non-empty list of distinct strings")
+    try:
+        C = np.array(entry.get("matrix"), float)
+    except (TypeError, ValueError):
+        raise FileFormatError(f"{path}: covariance.matrix must be a {len(names)}x{len(names)} list of numbers") from None
+    if C.shape != (len(names), len(names)) or not np.all(np.isfinite(C)):
+        raise FileFormatError(f"{path}: covariance.matrix must be {len(names)}x{len(names)} finite numbers, "
+                              f"got shape {C.shape}")
+    if np.abs(C - C.T).max() > 1e-9 * max(np.abs(C).max(), 1e-300) or np.any(np.diag(C) < 0):
+        raise FileFormatError(f"{path}: covariance.matrix is not a covariance (not symmetric, or a negative variance)")
+    return tuple(names), C
 
 
 def read_stereo(path) -> StereoFile:

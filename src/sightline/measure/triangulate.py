@@ -557,8 +557,13 @@ def point_covariance(points, centers, directions, lateral_std, weights=None):
     return out
 
 
-def cloud_sigma(cloud: PointCloud, cameras, pixel_std, *, projector=None, projector_std: float = 0.0):
-    """Each point's std (world units): ``sqrt(trace Cov X)`` of :func:`point_covariance` from pixel noise.
+def cloud_sigma(cloud: PointCloud, cameras, pixel_std, *, projector=None, projector_std: float = 0.0,
+                calibration=None):
+    """Each point's std (world units): ``sqrt(trace Cov X)`` from pixel noise (and the calibration's covariance).
+
+    ``Cov X`` is :func:`point_covariance` of the pixel noise plus, with ``calibration``,
+    :func:`calibration_point_covariance` of the calibration's parameters (independent of the scan's
+    pixel noise).
 
     Parameters
     ----------
@@ -567,6 +572,9 @@ def cloud_sigma(cloud: PointCloud, cameras, pixel_std, *, projector=None, projec
     pixel_std : std of a camera correspondence location, px (scalar or (K,)).
     projector : the projector, when its ray joined the bundles (``cloud.uses_projector``).
     projector_std : std of the projector coordinate, projector px (0: the cell center is exact).
+    calibration : optional ``(names, covariance)`` of the devices' parameters (e.g.
+        :func:`sightline.io.rig_file.read_scan_covariance`); parameters of devices not in the bundle are
+        ignored.
 
     Returns
     -------
@@ -578,7 +586,122 @@ def cloud_sigma(cloud: PointCloud, cameras, pixel_std, *, projector=None, projec
         stds.append(float(projector_std))
     X, Cs, D, lat = _ray_geometry(cloud, devs, stds)
     cov = point_covariance(X, Cs, D, lat)
+    if calibration is not None:
+        cov = cov + calibration_point_covariance(cloud, devs, *calibration)
     return np.sqrt(np.trace(cov, axis1=1, axis2=2)), cov
+
+
+#: order of a device pose's components in a calibration covariance (``<device>.pose.<component>``)
+POSE_COMPONENTS = ("rx", "ry", "rz", "tx", "ty", "tz")
+
+
+def ray_displacement_jacobian(device, points, names):
+    """How a device's parameters move its ray through a fixed pixel, at a point: ``e = G δθ`` (world frame).
+
+    The pixel ``q = π(R X + t; θ)`` of the point ``X`` is held fixed; a change ``δθ`` of the intrinsics
+    or of the pose ``cam_from_world`` (rotation vector and translation, as the calibration solves them)
+    moves the ray of ``q`` so that it passes through ``X + e`` with ``J_X e = −J_θ δθ`` (first order),
+    ``J_X`` the (2, 3) Jacobian of the pixel w.r.t. the world point. The displacement across the ray is
+    ``e = −J_X⁺ J_θ δθ`` (``J_X⁺ = J_Xᵀ (J_X J_Xᵀ)⁻¹``: its range is orthogonal to the ray).
+
+    Parameters
+    ----------
+    device : :class:`~sightline.models.PosedCamera` (its ``name`` prefixes the parameter names).
+    points : (M, 3) world points on the device's rays.
+    names : the parameter names of a calibration covariance, ``"<device>.<parameter>"`` (intrinsics,
+        the model's ``param_names``) and ``"<device>.pose.<rx|ry|rz|tx|ty|tz>"`` (``cam_from_world``).
+
+    Returns
+    -------
+    G : (M, 3, q) ray displacement per unit parameter change (world units per parameter unit).
+    columns : (q,) int, the positions in ``names`` of the device's parameters found there (q may be 0).
+    """
+    model, R, t, _ = _pose(device)
+    index = {n: i for i, n in enumerate(names)}
+    intr = [(j, index[f"{device.name}.{p}"]) for j, p in enumerate(model.param_names)
+            if f"{device.name}.{p}" in index]
+    pose = [(j, index[f"{device.name}.pose.{c}"]) for j, c in enumerate(POSE_COMPONENTS)
+            if f"{device.name}.pose.{c}" in index]
+    X = np.asarray(points, float).reshape(-1, 3)
+    cols = np.array([c for _, c in intr] + [c for _, c in pose], int)
+    if not len(cols):
+        return np.zeros((len(X), 3, 0)), cols
+    rvec = device.cam_from_world.rvec
+    _, J = model.project(X, rvec, t, jacobians=True)
+    JX = J.points                                                              # (M, 2, 3), w.r.t. the world point
+    Jt = np.concatenate([J.intrinsics[:, :, [j for j, _ in intr]], J.pose[:, :, [j for j, _ in pose]]], axis=2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        N = JX @ np.swapaxes(JX, 1, 2)                                         # (M, 2, 2)
+        det = N[:, 0, 0] * N[:, 1, 1] - N[:, 0, 1] * N[:, 1, 0]
+        Ni = np.stack([np.stack([N[:, 1, 1], -N[:, 0, 1]], -1), np.stack([-N[:, 1, 0], N[:, 0, 0]], -1)], 1)
+        Ni = Ni / det[:, None, None]
+        G = -(np.swapaxes(JX, 1, 2) @ (Ni @ Jt))
+    return G, cols
+
+
+def calibration_point_covariance(cloud: PointCloud, devices, names, covariance, *, weights=None,
+                                 chunk: int = 1 << 15):
+    """First-order covariance of each triangulated point from the calibration's parameter covariance.
+
+    Each device ``i`` of the bundle moves its ray at the point by ``e_i = G_i δθ``
+    (:func:`ray_displacement_jacobian`); the least-squares point of the rays moves by
+    ``δX = M⁻¹ Σ_i w_i A_i e_i = J δθ`` (``A_i = I − d_i d_iᵀ``, ``M = Σ_i w_i A_i``; exact to first
+    order for rays that meet, the residual-ray term is of the order of the pixel noise times
+    ``δθ``), so ``Cov X = J Σ_θ Jᵀ`` with the calibration's covariance ``Σ_θ`` of every device's
+    intrinsics and poses (jointly: the parameters are correlated). The calibration's errors are common
+    to every point of a scan: this is each point's marginal covariance, the points' errors are not
+    independent.
+
+    Parameters
+    ----------
+    cloud : a :class:`PointCloud` (its ``distances`` say which device's ray each point used).
+    devices : the :class:`~sightline.models.PosedCamera` of the bundle, in the cloud's ray order (the
+        cameras, then the projector when ``cloud.uses_projector``); poses in the covariance's world
+        frame.
+    names : (P,) parameter names of ``covariance`` (see :func:`ray_displacement_jacobian`); parameters
+        not named (held fixed) contribute nothing.
+    covariance : (P, P) their covariance.
+    weights : (M, K) the ray weights the intersection used (default 1).
+    chunk : points per batch (memory ``chunk × 3 × P`` floats).
+
+    Returns
+    -------
+    (M, 3, 3) covariances (NaN where the point's rays do not determine it).
+
+    Raises
+    ------
+    ShapeError : ``covariance`` is not (P, P) for the P names.
+    """
+    names = tuple(str(n) for n in names)
+    C = np.asarray(covariance, float)
+    if C.shape != (len(names), len(names)):
+        raise ShapeError(f"covariance must be ({len(names)}, {len(names)}) for {len(names)} names, got {C.shape}")
+    X = np.asarray(cloud.points, float).reshape(-1, 3)
+    K = len(devices)
+    used = np.isfinite(np.asarray(cloud.distances, float)[:, :K])
+    w = used.astype(float) if weights is None else np.where(used, np.asarray(weights, float), 0.0)
+    Cs = np.array([_pose(c)[3] for c in devices])
+    out = np.full((len(X), 3, 3), np.nan)
+    for s0 in range(0, len(X), chunk):
+        sl = slice(s0, min(len(X), s0 + chunk))
+        Xs = X[sl]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            D = Xs[:, None, :] - Cs[None]
+            D /= np.linalg.norm(D, axis=-1, keepdims=True)
+        ws = w[sl]
+        D0 = np.where(ws[..., None] > 0, D, 0.0)
+        Mm = np.einsum("mk,mkij->mij", ws, np.eye(3) - D0[..., :, None] * D0[..., None, :])
+        Jt = np.zeros((len(Xs), 3, len(names)))
+        for k, dev in enumerate(devices):
+            G, cols = ray_displacement_jacobian(dev, Xs, names)
+            if len(cols):
+                Jt[:, :, cols] += ws[:, k, None, None] * np.nan_to_num(G)
+        ok = (used[sl].sum(1) >= 2) & np.isfinite(Mm).all((1, 2)) & (np.abs(np.linalg.det(Mm)) > 1e-12)
+        if ok.any():
+            J = np.linalg.solve(Mm[ok], Jt[ok])
+            cov = J @ C @ np.swapaxes(J, 1, 2)
+            out[np.flatnonzero(ok) + s0] = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+    return out
 
 
 def _ray_geometry(cloud: PointCloud, devices, stds):
@@ -646,7 +769,8 @@ def estimate_pixel_std(cloud: PointCloud, cameras, *, projector=None, robust: bo
 
 
 __all__ = ["world_rays", "PointCloud", "triangulate", "scan_cloud", "procam_cloud", "column_surface_points",
-           "fit_plane", "point_covariance", "cloud_sigma", "estimate_pixel_std",
+           "fit_plane", "point_covariance", "cloud_sigma", "estimate_pixel_std", "ray_displacement_jacobian",
+           "calibration_point_covariance", "POSE_COMPONENTS",
            # re-exported from geometry.rays, models.raytable and measure.correspondences (older import paths)
            "closest_point_to_rays", "closest_points_to_rays", "RayTable", "ray_table", "camera_rays",
            "Correspondences", "correspondences"]
