@@ -287,6 +287,9 @@ class LightPlaneCalibration:
     rejected : tuple
         (name, reason) of views left out.
     warnings : tuple of str
+    plane_covariance : ndarray or None
+        (4, 4) first-order covariance of ``(nx, ny, nz, d)`` with the camera held as calibrated (rank 3:
+        the normal is a unit vector); :func:`sensor_covariance` adds the camera's share.
     """
 
     plane: LightPlane
@@ -297,6 +300,8 @@ class LightPlaneCalibration:
     rms_mm: float                      #: rms of the stripe points about the plane, mm
     rejected: tuple = field(default_factory=tuple)    #: (name, reason)
     warnings: tuple = field(default_factory=tuple)
+    #: (4, 4) covariance of (nx, ny, nz, d) given the camera (None: not computed)
+    plane_covariance: np.ndarray | None = None
 
     engine = None                      #: no engine result is kept (the plane's std is in :attr:`plane`)
     covariance = None
@@ -454,7 +459,7 @@ def calibrate_light_plane(camera, views, poses, target, *, method: str = "vanish
         plane = LightPlane(n, d, std3, cone, dstd, "fit")
         per_view = np.array([-(X @ n).mean() for X in pts_per_view])
         return LightPlaneCalibration(plane, tuple(v.name for v in usable), np.zeros((0, 3)), per_view, allX, rms,
-                                     tuple(rejected), tuple(warnings))
+                                     tuple(rejected), tuple(warnings), _fit_covariance(allX, n, d))
     if method != "vanishing":
         raise DegenerateGeometryError(f"unknown light-plane method {method!r}; known: vanishing, fit")
     Ki = np.linalg.inv(camera.K)
@@ -480,8 +485,40 @@ def calibrate_light_plane(camera, views, poses, target, *, method: str = "vanish
     dstd = float(per_view.std(ddof=1) / np.sqrt(len(per_view))) if len(per_view) > 1 else 0.0
     rms = float(np.sqrt(np.mean((allX @ n + d) ** 2)))
     plane = LightPlane(n, d, std3, cone, dstd, "vanishing")
+    Cn = _direction_covariance(dirs, n)
+    xbar = np.mean([X.mean(0) for X in pts_per_view], axis=0)          # d = mean_v (−X̄_v · n)
+    C = np.zeros((4, 4))
+    C[:3, :3] = Cn
+    C[:3, 3] = C[3, :3] = -Cn @ xbar
+    C[3, 3] = dstd ** 2 + xbar @ Cn @ xbar
     return LightPlaneCalibration(plane, tuple(names), np.array(vps), per_view, allX, rms, tuple(rejected),
-                                 tuple(warnings))
+                                 tuple(warnings), C)
+
+
+def _direction_covariance(directions, n):
+    """(3, 3) covariance of the normal fitted ⊥ to ``directions`` (residuals ``g · n``, σ̂ from them; rank 2)."""
+    G = np.asarray(directions, float).reshape(-1, 3)
+    G = G / np.linalg.norm(G, axis=1, keepdims=True)
+    if len(G) <= 2:
+        return np.zeros((3, 3))
+    B = np.stack(_tangent_basis(n), -1)                                    # (3, 2)
+    A = G @ B
+    r = G @ n
+    s2 = float(r @ r) / (len(G) - 2)
+    return B @ (s2 * np.linalg.inv(A.T @ A)) @ B.T
+
+
+def _fit_covariance(X, n, d):
+    """(4, 4) covariance of ``(n, d)`` of the orthogonal-distance plane fit to points ``X`` (σ̂ from the residuals)."""
+    X = np.asarray(X, float).reshape(-1, 3)
+    B = np.stack(_tangent_basis(n), -1)
+    A = np.c_[X @ B, np.ones(len(X))]
+    r = X @ n + d
+    s2 = float(r @ r) / max(len(X) - 3, 1)
+    T = np.zeros((4, 3))
+    T[:3, :2] = B
+    T[3, 2] = 1.0
+    return T @ (s2 * np.linalg.inv(A.T @ A)) @ T.T
 
 
 @dataclass(frozen=True)
@@ -506,6 +543,10 @@ class SensorCalibration:
     light : LightPlaneCalibration
     camera_result : VanishingCalibration or CameraCalibration
         The camera calibration's own result.
+    sensor_covariance : tuple or None
+        ``(names, matrix)``: the joint first-order covariance of the camera's free intrinsics
+        (``"camera.<parameter>"``) and the light plane (``"plane.nx"``, ``"plane.ny"``, ``"plane.nz"``,
+        ``"plane.d"``), :func:`sensor_covariance`; None without a camera covariance (linear solution).
     """
 
     camera: object                    #: CameraModel
@@ -517,6 +558,7 @@ class SensorCalibration:
     stripe_poses: tuple               #: Pose cam_from_target of each stripe view (refined with the camera fixed)
     light: LightPlaneCalibration
     camera_result: object = field(repr=False, default=None)
+    sensor_covariance: tuple | None = None
 
     @property
     def model(self):
@@ -590,7 +632,7 @@ def calibrate_sensor(target_views, stripe_views, target, image_size, *, camera: 
         The camera, the light plane and the per-view poses.
     """
     from sightline.calibrate.camera import calibrate_camera
-    from sightline.calibrate.vanishing import calibrate_vanishing, poses_from_vanishing_points, refine_poses
+    from sightline.calibrate.vanishing import calibrate_vanishing
     from sightline.observations import Observations
 
     target_views = list(target_views)
@@ -607,7 +649,83 @@ def calibrate_sensor(target_views, stripe_views, target, image_size, *, camera: 
     else:
         raise DegenerateGeometryError(f"unknown camera method {camera!r}; known: vanishing, vanishing-linear, zhang")
     svs = list(stripe_views)
+    sposes, light = _stripe_poses_and_plane(cam, svs, target, plane, options)
+    cov = sensor_covariance(cam, res, light, svs, target, method=plane, **options)
+    return SensorCalibration(cam, std, camera, rms, tuple(names), tuple(tposes), sposes, light, res, cov)
+
+
+def _stripe_poses_and_plane(cam, svs, target, plane, options):
+    from sightline.calibrate.vanishing import poses_from_vanishing_points, refine_poses
+
     sposes = poses_from_vanishing_points(cam, [s.target for s in svs], target)
     sposes, _ = refine_poses(cam, [s.target for s in svs], target, sposes)
-    light = calibrate_light_plane(cam, svs, sposes, target, method=plane, **options)
-    return SensorCalibration(cam, std, camera, rms, tuple(names), tuple(tposes), sposes, light, res)
+    return sposes, calibrate_light_plane(cam, svs, sposes, target, method=plane, **options)
+
+
+def sensor_covariance(camera, camera_result, light: LightPlaneCalibration, stripe_views, target, *,
+                      method: str = "vanishing", step: float = 0.05, **options):
+    """Joint first-order covariance of a line-laser sensor's camera intrinsics and light plane.
+
+    The plane is a function of the camera (the stripe views' poses, the vanishing directions
+    ``K⁻¹ v`` and the stripe points all go through it) and of the stripe views' own noise, which is
+    independent of the target views the camera was calibrated from. So with ``J = ∂(n, d)/∂θ`` (central
+    differences: the stripe poses and the plane re-solved with each free parameter moved by
+    ``± step`` of its std), ``Σ_θ`` the camera's covariance and ``Σ_p|θ`` the plane's covariance with
+    the camera held (:attr:`LightPlaneCalibration.plane_covariance`)::
+
+        Cov = [[Σ_θ, Σ_θ Jᵀ], [J Σ_θ, J Σ_θ Jᵀ + Σ_p|θ]].
+
+    Parameters
+    ----------
+    camera : CameraModel
+        The calibrated camera.
+    camera_result : VanishingCalibration or CameraCalibration
+        Its calibration (``covariance``, ``covariance_names``: the free intrinsics).
+    light : LightPlaneCalibration
+        The plane calibrated with ``camera``.
+    stripe_views : list of StripeView
+        The stripe views it was calibrated from.
+    target : the concentric target.
+    method : the plane method (``"vanishing"`` or ``"fit"``).
+    step : parameter step of the differences, in units of the parameter's std.
+    **options : passed to :func:`calibrate_light_plane`.
+
+    Returns
+    -------
+    tuple or None
+        ``(names, matrix)``, names ``"camera.<parameter>"`` then ``"plane.nx" … "plane.d"``; None when the
+        camera result has no finite covariance or the plane has none.
+    """
+    Sc = getattr(camera_result, "covariance", None)
+    cnames = tuple(str(n).split(".", 1)[-1] for n in getattr(camera_result, "covariance_names", ()))
+    if Sc is None or light.plane_covariance is None:
+        return None
+    Sc = np.asarray(Sc, float)
+    if not (Sc.size and Sc.shape == (len(cnames),) * 2 and np.all(np.isfinite(Sc))):
+        return None
+    n0, d0 = np.asarray(light.plane.normal, float), float(light.plane.offset)
+    J = np.zeros((4, len(cnames)))
+    vals = camera.as_dict()
+    for j, name in enumerate(cnames):
+        h = step * float(np.sqrt(max(Sc[j, j], 0.0)))
+        if not h > 0:
+            continue
+        out = []
+        for sgn in (1.0, -1.0):
+            cam = camera.replace(**{name: vals[name] + sgn * h})
+            lp = _stripe_poses_and_plane(cam, stripe_views, target, method, options)[1].plane
+            n, d = np.asarray(lp.normal, float), float(lp.offset)
+            if n @ n0 < 0:
+                n, d = -n, -d
+            out.append(np.r_[n, d])
+        J[:, j] = (out[0] - out[1]) / (2 * h)
+    P = len(cnames)
+    C = np.zeros((P + 4, P + 4))
+    C[:P, :P] = Sc
+    C[P:, :P] = J @ Sc
+    C[:P, P:] = C[P:, :P].T
+    C[P:, P:] = J @ Sc @ J.T + light.plane_covariance
+    C = 0.5 * (C + C.T)
+    if not np.all(np.isfinite(C)):
+        return None
+    return tuple(f"camera.{n}" for n in cnames) + ("plane.nx", "plane.ny", "plane.nz", "plane.d"), C

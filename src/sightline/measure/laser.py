@@ -20,7 +20,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from sightline.errors import DegenerateGeometryError, TargetNotFoundError
+from sightline.errors import DegenerateGeometryError, FileFormatError, TargetNotFoundError
 from sightline.models.laser import LaserSensor
 
 
@@ -194,20 +194,22 @@ def profile(sensor: LaserSensor, image, *, background=None, **options):
     return sd.points, triangulate(sensor, sd.points)
 
 
-def point_sigma(sensor: LaserSensor, points, pixel_std: float):
-    """Each stripe point's std from the stripe center's pixel noise, to first order (camera frame, mm).
+def point_sigma(sensor: LaserSensor, points, pixel_std: float, covariance=None):
+    """Each stripe point's std from the stripe center's pixel noise (and the calibration), first order (mm).
 
     A pixel error of std ``σ`` moves the camera ray at the point ``X`` (depth ``z``) laterally by
     ``e ⊥ d`` of std ``s = σ z / f``; the intersection with the light plane ``n · X + d = 0`` then moves
     by ``P e``, ``P = I − d nᵀ / (n · d)`` (along the ray onto the plane), so
-    ``Cov X = s² P (I − d dᵀ) Pᵀ``. The light plane's and the camera's calibration uncertainty are not
-    included (the sensor file holds no covariance).
+    ``Cov X = s² P (I − d dᵀ) Pᵀ``. With ``covariance`` the calibration's share is added
+    (:func:`calibration_point_covariance`: camera intrinsics and light plane, jointly).
 
     Parameters
     ----------
     sensor : the calibrated :class:`~sightline.models.laser.LaserSensor`.
     points : (n, 3) stripe points (camera frame, mm), e.g. from :func:`profile`.
     pixel_std : std of a stripe center, px.
+    covariance : optional ``(names, matrix)`` of the sensor calibration
+        (:func:`sightline.calibrate.light_plane.sensor_covariance`, :func:`read_sensor_covariance`).
 
     Returns
     -------
@@ -224,8 +226,135 @@ def point_sigma(sensor: LaserSensor, points, pixel_std: float):
         P = np.eye(3) - d[:, :, None] * n[None, None, :] / (d @ n)[:, None, None]
     A = np.eye(3) - d[:, :, None] * d[:, None, :]
     cov = (s ** 2)[:, None, None] * (P @ A @ np.swapaxes(P, 1, 2))
+    if covariance is not None:
+        cov = cov + calibration_point_covariance(sensor, X, *covariance)
     return np.sqrt(np.trace(cov, axis1=1, axis2=2)), cov
 
 
+def calibration_point_jacobian(sensor: LaserSensor, points, names):
+    """``∂X/∂θ`` of stripe points (fixed pixels) w.r.t. the sensor's calibration parameters (camera frame).
+
+    The point is ``X = l r`` on the unit ray ``r`` of its pixel, ``n · X + d = 0``. A change of the camera
+    intrinsics moves the ray through the fixed pixel, at ``X``, by ``e = −J_X⁺ J_θ δθ`` (``J_X`` the
+    pixel's Jacobian w.r.t. the point, ``J_θ`` w.r.t. the intrinsics); the point slides along the new ray
+    onto the plane: ``δX = P e``, ``P = I − r nᵀ / (n · r)``. A change of the plane moves it along the
+    ray: ``δX = −r (Xᵀ δn + δd) / (n · r)``.
+
+    Parameters
+    ----------
+    sensor : the :class:`~sightline.models.laser.LaserSensor`.
+    points : (M, 3) its stripe points (camera frame, mm).
+    names : parameter names, ``"camera.<parameter>"`` and ``"plane.nx|ny|nz|d"``; others get zero columns.
+
+    Returns
+    -------
+    (M, 3, P) Jacobian, mm per parameter unit (NaN rows for NaN points).
+    """
+    X = np.asarray(points, float).reshape(-1, 3)
+    names = [str(x) for x in names]
+    n = np.asarray(sensor.normal, float).reshape(3)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = X / np.linalg.norm(X, axis=1, keepdims=True)
+        nr = r @ n
+    J = np.zeros((len(X), 3, len(names)))
+    model = sensor.camera
+    intr = [(j, names.index(f"camera.{p}")) for j, p in enumerate(model.param_names) if f"camera.{p}" in names]
+    if intr:
+        _, Jp = model.project(X, jacobians=True)
+        JX = Jp.points
+        with np.errstate(invalid="ignore", divide="ignore"):
+            Ni = np.linalg.inv(np.where(np.isfinite(JX).all((1, 2))[:, None, None],
+                                        JX @ np.swapaxes(JX, 1, 2), np.eye(2)))
+            E = -(np.swapaxes(JX, 1, 2) @ (Ni @ Jp.intrinsics[:, :, [j for j, _ in intr]]))   # (M, 3, q)
+            P = np.eye(3) - r[:, :, None] * n[None, None, :] / nr[:, None, None]
+        J[:, :, [c for _, c in intr]] = P @ E
+    with np.errstate(invalid="ignore", divide="ignore"):
+        along = -r / nr[:, None]                                          # δX per unit (Xᵀ δn + δd)
+    for k, comp in enumerate(("nx", "ny", "nz")):
+        if f"plane.{comp}" in names:
+            J[:, :, names.index(f"plane.{comp}")] = along * X[:, k:k + 1]
+    if "plane.d" in names:
+        J[:, :, names.index("plane.d")] = along
+    return J
+
+
+def calibration_point_covariance(sensor: LaserSensor, points, names, covariance):
+    """(M, 3, 3) covariance of stripe points from the sensor calibration's covariance, ``J Σ Jᵀ``.
+
+    The calibration's errors are common to every point: this is each point's marginal covariance.
+
+    Parameters
+    ----------
+    sensor : the :class:`~sightline.models.laser.LaserSensor`.
+    points : (M, 3) stripe points (camera frame, mm).
+    names : (P,) parameter names of ``covariance`` (see :func:`calibration_point_jacobian`).
+    covariance : (P, P).
+
+    Returns
+    -------
+    (M, 3, 3) covariances, mm².
+
+    Raises
+    ------
+    FileFormatError : ``covariance`` is not (P, P).
+    """
+    C = np.asarray(covariance, float)
+    if C.shape != (len(names), len(names)):
+        raise FileFormatError(f"the sensor covariance is {C.shape} for {len(names)} names")
+    J = calibration_point_jacobian(sensor, points, names)
+    cov = J @ C @ np.swapaxes(J, 1, 2)
+    return 0.5 * (cov + np.swapaxes(cov, 1, 2))
+
+
+def read_sensor_covariance(path):
+    """The ``covariance`` entry of a sensor file (``calibrate-laser`` writes it), or None (older files).
+
+    Parameters
+    ----------
+    path : a ``sightline.laser-sensor/1`` file.
+
+    Returns
+    -------
+    ``(names, matrix)`` or None.
+
+    Raises
+    ------
+    FileFormatError : a malformed covariance entry.
+    """
+    from sightline.io._jsonfile import load_json
+
+    entry = load_json(path, "laser sensor").get("covariance")
+    if entry is None:
+        return None
+    names = entry.get("names") if isinstance(entry, dict) else None
+    if not (isinstance(names, list) and names and all(isinstance(x, str) for x in names)):
+        raise FileFormatError(f"{path}: covariance.names must be a non-empty list of strings")
+    try:
+        C = np.array(entry.get("matrix"), float)
+    except (TypeError, ValueError):
+        C = np.zeros(0)
+    if C.shape != (len(names), len(names)) or not np.all(np.isfinite(C)) or np.any(np.diag(C) < 0):
+        raise FileFormatError(f"{path}: covariance.matrix must be a {len(names)}x{len(names)} covariance")
+    return tuple(names), C
+
+
+def stripe_sigma_px(path):
+    """The stripe-center noise a sensor file records (``stripe_sigma_px``, from its calibration), or None.
+
+    Parameters
+    ----------
+    path : a ``sightline.laser-sensor/1`` file.
+
+    Returns
+    -------
+    float or None
+    """
+    from sightline.io._jsonfile import load_json
+
+    v = load_json(path, "laser sensor").get("stripe_sigma_px")
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) and v > 0 else None
+
+
 __all__ = ["LaserSensor", "triangulate", "mark_positions", "marks_from_edges", "mark_edges", "mark_distance",
-           "profile", "point_sigma"]
+           "profile", "point_sigma", "calibration_point_jacobian", "calibration_point_covariance",
+           "read_sensor_covariance", "stripe_sigma_px"]
