@@ -119,3 +119,38 @@ def test_laser_point_sigma_with_calibration_matches_recalibrations(scene):
     ratio = mc / sig
     assert abs(np.sqrt(np.mean(ratio ** 2)) - 1) < 0.15, ratio
     assert np.all(mc / sig_pix > 1.5)
+
+
+def test_measure_laser_writes_each_points_sigma(scene, tmp_path, capsys):
+    import json
+
+    import cv2
+
+    from sightline.cli import main
+    from sightline.io.laser_file import write_laser_sensor
+    from sightline.io.ply import read_ply_vertices
+    from sightline.synth.laser import gauge_bar, render_scene_stripe
+    from test_laser_fixtures import RENDER
+
+    cam, _, normal, offset = scene[:4]
+    sensor, sc = calibrate_once(scene, np.random.default_rng(5))
+    names, C = sc.sensor_covariance
+    path = tmp_path / "sensor.json"
+    write_laser_sensor(path, sensor, extra={"covariance": {"names": list(names), "matrix": C.tolist()},
+                                            "stripe_sigma_px": 0.12})
+    face, _ = gauge_bar(normal, offset, [0, 0, 420.0], 100.0)
+    img = tmp_path / "gauge.png"
+    cv2.imwrite(str(img), render_scene_stripe(cam, [face], normal, offset, sheet_sigma=0.25, seed=9, **RENDER))
+    assert main(["measure-laser", str(path), str(img), "-o", str(tmp_path / "p.ply"), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["sigma_includes"] == ["pixel", "calibration"] and out["pixel_sigma"] == 0.12
+    v = read_ply_vertices(tmp_path / "p.ply")
+    X, sig = np.c_[v["x"], v["y"], v["z"]], v["sigma"]
+    assert len(sig) == out["points"] > 100 and np.all(sig > 0)
+    assert np.allclose(sig, point_sigma(sensor, X, 0.12, (names, C))[0], rtol=1e-5)
+    assert out["median_sigma_mm"] == pytest.approx(float(np.median(sig)), rel=1e-5)
+    # an older sensor file (no covariance, no stripe noise): pixel noise only, 0.1 px
+    write_laser_sensor(path, sensor)
+    assert main(["measure-laser", str(path), str(img), "-o", str(tmp_path / "q.ply"), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["sigma_includes"] == ["pixel"] and out["pixel_sigma"] == 0.1

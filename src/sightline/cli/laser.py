@@ -45,6 +45,8 @@ def calibrate_laser(target_images, target_spec, stripe_images, method, no_refine
     """Calibrate a camera + line-laser sensor from images of the concentric-circle target."""
     from pathlib import Path
 
+    import numpy as np
+
     from sightline.calibrate.light_plane import calibrate_sensor
     from sightline.detect.concentric import detect_concentric
     from sightline.detect.images import read_gray
@@ -112,6 +114,12 @@ def calibrate_laser(target_images, target_spec, stripe_images, method, no_refine
              "rejected": [{"name": n, "reason": r} for n, r in list(failed) + list(sc.light.rejected)
                           + list(getattr(cres, "rejected", ()))],
              "warnings": list(sc.light.warnings)}
+    rms = [v.line_rms for v in sviews if np.isfinite(v.line_rms) and v.line_rms > 0]
+    if rms:
+        extra["stripe_sigma_px"] = float(np.median(rms))     # the stripe-center noise, for measure-laser's sigma
+    if sc.sensor_covariance is not None:
+        extra["covariance"] = {"names": list(sc.sensor_covariance[0]), "matrix": sc.sensor_covariance[1].tolist(),
+                               "note": "camera intrinsics and light plane (n, d), jointly; first order"}
     if camera == "vanishing":
         extra["camera_linear"] = cres.linear.as_dict()
         extra["camera_rms_linear_px"] = cres.rms_linear
@@ -139,10 +147,13 @@ def calibrate_laser(target_images, target_spec, stripe_images, method, no_refine
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="PLY point cloud to write.")
 @click.option("--marks", is_flag=True, help="Also measure the distance between the first and the last dark "
                                             "mark on the stripe of each image.")
+@click.option("--pixel-sigma", type=Number(min=0, max=1e3, min_open=True), default=None,
+              help="Std of a stripe center (px) for the per-point sigma (default: the sensor file's stripe_sigma_px, "
+                   "measured on its calibration stripes; 0.1 if it has none).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
 @click.option("--ascii", "ascii_ply", is_flag=True, help="Write an ASCII PLY (default: binary little-endian).")
-def measure_laser(sensor_file, images, output, marks, as_json, ascii_ply=False):
-    """3D stripe points (ray ∩ light plane) of laser images, as a PLY point cloud."""
+def measure_laser(sensor_file, images, output, marks, as_json, ascii_ply=False, pixel_sigma=None):
+    """3D stripe points (ray ∩ light plane) of laser images, as a PLY point cloud (with each point's sigma)."""
     from pathlib import Path
 
     import numpy as np
@@ -151,10 +162,13 @@ def measure_laser(sensor_file, images, output, marks, as_json, ascii_ply=False):
     from sightline.errors import SightlineError, TargetNotFoundError
     from sightline.io import write_ply
     from sightline.io.laser_file import read_laser_sensor
-    from sightline.measure.laser import mark_distance, profile
+    from sightline.measure.laser import mark_distance, point_sigma, profile, read_sensor_covariance, stripe_sigma_px
 
     sensor = read_laser_sensor(sensor_file)
-    allX, per = [], []
+    covariance = read_sensor_covariance(sensor_file)
+    if pixel_sigma is None:
+        pixel_sigma = stripe_sigma_px(sensor_file) or 0.1
+    allX, allS, per = [], [], []
     for path in images:
         name = Path(path).name
         img = _read_or_warn(read_gray, path, [])
@@ -169,7 +183,10 @@ def measure_laser(sensor_file, images, output, marks, as_json, ascii_ply=False):
             continue
         ok = np.isfinite(X).all(1)
         allX.append(X[ok])
-        entry = {"name": name, "points": int(ok.sum()), "columns_rejected": int(img.shape[1] - len(px))}
+        sig = point_sigma(sensor, X[ok], pixel_sigma, covariance)[0]
+        allS.append(sig)
+        entry = {"name": name, "points": int(ok.sum()), "columns_rejected": int(img.shape[1] - len(px)),
+                 "median_sigma_mm": float(np.median(sig)) if len(sig) else None}
         if marks:
             try:
                 entry["mark_distance_mm"] = mark_distance(sensor, img)
@@ -180,8 +197,14 @@ def measure_laser(sensor_file, images, output, marks, as_json, ascii_ply=False):
     if not allX:
         raise TargetNotFoundError("no laser stripe found in any image")
     X = np.concatenate(allX)
-    write_ply(output, X, comment=f"sightline measure-laser {Path(sensor_file).name}", binary=not ascii_ply)
-    result = {"output": str(output), "points": int(len(X)), "images": per}
+    S = np.concatenate(allS)
+    includes = ["pixel"] + (["calibration"] if covariance is not None else [])
+    write_ply(output, X, properties={"sigma": S},
+              comment=f"sightline measure-laser {Path(sensor_file).name}; sigma = std of the point (mm) from "
+                      + " and ".join(["stripe-center noise", "the sensor calibration's covariance"][:len(includes)]),
+              binary=not ascii_ply)
+    result = {"output": str(output), "points": int(len(X)), "pixel_sigma": float(pixel_sigma),
+              "sigma_includes": includes, "median_sigma_mm": float(np.median(S)) if len(S) else None, "images": per}
     if as_json:
         click.echo(json.dumps(result, indent=2))
     else:
