@@ -1,0 +1,151 @@
+"""Per-point 3D sigma (pixel noise + calibration covariance) vs Monte Carlo re-calibrations (issue 16 item 4).
+
+**procam** — the camera + projector unit of :mod:`sightline.synth.procam` (opencv5 800×600 camera,
+opencv5 512×384 projector 160 mm beside it, 9×7 × 20 mm board 420–560 mm away), 6 board poses; the
+corners are projected exactly, each trial adds fresh Gaussian noise (camera 0.1 px, projector 0.3 px,
+the stds the solve is weighted with), re-runs the joint solve
+(:func:`sightline.calibrate.stereo.calibrate_stereo`, k3 fixed) and triangulates the same camera
+pixel + projector pixel pairs (a 3×3 grid of points on a tilted plane, exact under the true unit) with
+a fresh camera pixel noise of ``--pixel`` px (two-ray mode). Predicted: the std of the first trial's
+calibration (as a user gets it from the file): pixel share (:func:`cloud_sigma`) + calibration share
+(:func:`calibration_point_covariance` of the solve's covariance).
+
+**laser** — the sensor of tests/test_laser_fixtures.py (pinhole 640×480, concentric 20/40/60 mm target,
+7 target views, 4 stripe views, vanishing camera + BA, vanishing light plane); the features, stripe
+crossings and stripe centers are exact projections plus 0.1 px noise, each trial re-calibrates
+(:func:`sightline.calibrate.light_plane.calibrate_sensor`) and triangulates 5 fixed pixels along a
+stripe with fresh 0.1 px noise; predicted from the first trial's joint covariance
+(:func:`sightline.calibrate.light_plane.sensor_covariance`) + the pixel share.
+
+Reported per point: Monte Carlo rms 3D spread (sqrt of the trace of the sample covariance) / the
+predicted sigma, for the calibration alone (no pixel noise) and for the total; and the ratio against
+the pixel-only sigma (what the PLY carried before). Sampling error of a std from N trials ≈ 1/sqrt(2N).
+
+Usage::
+
+    python benchmarks/bench_point_sigma.py                  # both, 300 trials
+    python benchmarks/bench_point_sigma.py --part laser --trials 100 --json out.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, "..", "tests"))     # the simulators the tests use (one copy)
+
+
+def _stats(r):
+    r = np.asarray(r, float)
+    return {"min": float(r.min()), "median": float(np.median(r)), "max": float(r.max())}
+
+
+def _spread(X):
+    return np.sqrt(((X - X.mean(0)) ** 2).sum(-1).mean(0))
+
+
+def procam(trials, pixel, seed=1):
+    from test_point_sigma_calibration import _calibrate, _corners, _corr, _devices
+
+    from sightline.geometry import Pose
+    from sightline.measure.triangulate import calibration_point_covariance, cloud_sigma, triangulate
+    from sightline.models import PosedCamera
+    from sightline.synth.procam import ProcamUnit
+
+    unit = ProcamUnit()
+    corners = _corners(unit, 6, seed)
+    truth = (PosedCamera(unit.camera, Pose.identity(), "camera"),
+             PosedCamera(unit.projector, unit.projector_from_camera, "projector"))
+    g = np.linspace(-1, 1, 3)
+    gx, gy = np.meshgrid(g, g)
+    X0 = np.c_[70 * gx.ravel(), 55 * gy.ravel(), 500 + 40 * gx.ravel() + 25 * gy.ravel()]
+    pc, pp = truth[0].project(X0), truth[1].project(X0)
+    first = _calibrate(unit, corners, np.random.default_rng(100))
+    cam, prj = _devices(first)
+    cloud = triangulate(_corr(pc, pp), [cam], projector=prj, table=False)
+    cal = (first.covariance_names, first.covariance)
+    s_cal = np.sqrt(np.trace(calibration_point_covariance(cloud, [cam, prj], *cal), axis1=1, axis2=2))
+    s_tot = cloud_sigma(cloud, [cam], pixel, projector=prj, calibration=cal)[0]
+    s_pix = cloud_sigma(cloud, [cam], pixel, projector=prj)[0]
+    rng = np.random.default_rng(7)
+    Xc, Xt = [], []
+    t0 = time.perf_counter()
+    for k in range(trials):
+        c, p = _devices(_calibrate(unit, corners, np.random.default_rng(1000 + k)))
+        Xc.append(triangulate(_corr(pc, pp), [c], projector=p, table=False).points)
+        Xt.append(triangulate(_corr(pc + pixel * rng.standard_normal(pc.shape), pp), [c], projector=p,
+                              table=False).points)
+    dt = (time.perf_counter() - t0) / trials
+    mc_c, mc_t = _spread(np.array(Xc)), _spread(np.array(Xt))
+    return {"points": len(X0), "trials": trials, "pixel_px": pixel, "sigma_hat": float(first.sigma),
+            "predicted_calibration_mm": _stats(s_cal), "predicted_pixel_mm": _stats(s_pix),
+            "predicted_total_mm": _stats(s_tot),
+            "ratio_calibration": _stats(mc_c / s_cal), "ratio_total": _stats(mc_t / s_tot),
+            "ratio_total_vs_pixel_only": _stats(mc_t / s_pix), "seconds_per_trial": dt,
+            "per_point_total": [float(x) for x in mc_t / s_tot]}
+
+
+def laser(trials, pixel):
+    from test_point_sigma_laser import calibrate_once, laser_scene
+
+    from sightline.measure.laser import calibration_point_covariance, point_sigma
+
+    scene = laser_scene()
+    sensor, sc = calibrate_once(scene, np.random.default_rng(100))
+    px = np.c_[np.linspace(60, 580, 5), np.full(5, 240.0)]
+    X = sensor.points(px)
+    ok = np.isfinite(X).all(1)
+    px, X = px[ok], X[ok]
+    cov = sc.sensor_covariance
+    s_cal = np.sqrt(np.trace(calibration_point_covariance(sensor, X, *cov), axis1=1, axis2=2))
+    s_tot = point_sigma(sensor, X, pixel, cov)[0]
+    s_pix = point_sigma(sensor, X, pixel)[0]
+    rng = np.random.default_rng(9)
+    Xc, Xt = [], []
+    t0 = time.perf_counter()
+    for k in range(trials):
+        s, _ = calibrate_once(scene, np.random.default_rng(1000 + k))
+        Xc.append(s.points(px))
+        Xt.append(s.points(px + pixel * rng.standard_normal(px.shape)))
+    dt = (time.perf_counter() - t0) / trials
+    mc_c, mc_t = _spread(np.array(Xc)), _spread(np.array(Xt))
+    return {"points": len(X), "trials": trials, "pixel_px": pixel, "names": list(cov[0]),
+            "predicted_calibration_mm": _stats(s_cal), "predicted_pixel_mm": _stats(s_pix),
+            "predicted_total_mm": _stats(s_tot),
+            "ratio_calibration": _stats(mc_c / s_cal), "ratio_total": _stats(mc_t / s_tot),
+            "ratio_total_vs_pixel_only": _stats(mc_t / s_pix), "seconds_per_trial": dt,
+            "per_point_total": [float(x) for x in mc_t / s_tot]}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--part", choices=["procam", "laser", "both"], default="both")
+    ap.add_argument("--trials", type=int, default=300)
+    ap.add_argument("--pixel", type=float, default=None, help="scan pixel noise, px (procam 0.2, laser 0.1)")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args(argv)
+    out = {}
+    if a.part in ("procam", "both"):
+        out["procam"] = procam(a.trials, a.pixel or 0.2)
+    if a.part in ("laser", "both"):
+        out["laser"] = laser(a.trials, a.pixel or 0.1)
+    for k, r in out.items():
+        print(f"{k}: {r['trials']} trials, {r['points']} points, {r['seconds_per_trial'] * 1000:.0f} ms/trial")
+        for key in ("predicted_calibration_mm", "predicted_pixel_mm", "predicted_total_mm", "ratio_calibration",
+                    "ratio_total", "ratio_total_vs_pixel_only"):
+            s = r[key]
+            print(f"  {key:28s} {s['min']:.4g} / {s['median']:.4g} / {s['max']:.4g}")
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(out, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
