@@ -110,7 +110,7 @@ def laser(trials, pixel):
     Xc, Xt = [], []
     t0 = time.perf_counter()
     for k in range(trials):
-        s, _ = calibrate_once(scene, np.random.default_rng(1000 + k))
+        s, _ = calibrate_once(scene, np.random.default_rng(1000 + k), covariance=False)
         Xc.append(s.points(px))
         Xt.append(s.points(px + pixel * rng.standard_normal(px.shape)))
     dt = (time.perf_counter() - t0) / trials

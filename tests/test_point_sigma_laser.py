@@ -9,7 +9,7 @@ import pytest
 from sightline.calibrate.light_plane import calibrate_sensor
 from sightline.detect.stripe import StripeView, fit_stripe_line
 from sightline.geometry import matrix_from_rotvec
-from sightline.measure.laser import calibration_point_covariance, calibration_point_jacobian, point_sigma
+from sightline.measure.laser import calibration_point_jacobian, point_sigma
 from sightline.models.laser import LaserSensor
 from sightline.observations import View
 
@@ -60,13 +60,13 @@ def _stripe_view(cam, target, normal, offset, rv, tv, rng, name, sigma):
                       float(rms), np.array(cross), float(off), float(min(ang)))
 
 
-def calibrate_once(scene, rng, sigma=FEATURE_PX):
+def calibrate_once(scene, rng, sigma=FEATURE_PX, covariance=True):
     cam, target, normal, offset, tposes, sposes = scene
     ids = np.arange(target.n_features)
     tviews = [View(f"t{i}", ids, cam.project(target.points(ids), rv, tv) + sigma * rng.standard_normal((len(ids), 2)))
               for i, (rv, tv) in enumerate(tposes)]
     sviews = [_stripe_view(cam, target, normal, offset, rv, tv, rng, f"s{i}", sigma) for i, (rv, tv) in enumerate(sposes)]
-    sc = calibrate_sensor(tviews, sviews, target, cam.image_size)
+    sc = calibrate_sensor(tviews, sviews, target, cam.image_size, covariance=covariance)
     return LaserSensor(sc.camera, sc.light.plane.normal, sc.light.plane.offset), sc
 
 
@@ -111,13 +111,14 @@ def test_laser_point_sigma_with_calibration_matches_recalibrations(scene):
     pixel = 0.1
     sig, _ = point_sigma(sensor, sensor.points(PIXELS), pixel, sc.sensor_covariance)
     sig_pix, _ = point_sigma(sensor, sensor.points(PIXELS), pixel)
-    T = 40
+    T = 60
     rng = np.random.default_rng(9)
-    X = np.array([calibrate_once(scene, np.random.default_rng(1000 + k))[0].points(
+    X = np.array([calibrate_once(scene, np.random.default_rng(1000 + k), covariance=False)[0].points(
         PIXELS + pixel * rng.standard_normal(PIXELS.shape)) for k in range(T)])
     mc = np.sqrt(((X - X.mean(0)) ** 2).sum(-1).mean(0))
     ratio = mc / sig
-    assert abs(np.sqrt(np.mean(ratio ** 2)) - 1) < 0.15, ratio
+    assert abs(np.sqrt(np.mean(ratio ** 2)) - 1) < 0.15, ratio      # 60 trials: ~9 % sampling error per point
+    assert np.all(np.abs(ratio - 1) < 0.25), ratio
     assert np.all(mc / sig_pix > 1.5)
 
 
@@ -154,3 +155,8 @@ def test_measure_laser_writes_each_points_sigma(scene, tmp_path, capsys):
     assert main(["measure-laser", str(path), str(img), "-o", str(tmp_path / "q.ply"), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["sigma_includes"] == ["pixel"] and out["pixel_sigma"] == 0.1
+    # a malformed covariance: one error line, exit 2
+    write_laser_sensor(path, sensor, extra={"covariance": {"names": ["camera.fx"], "matrix": [[1.0, 0.0]]}})
+    assert main(["measure-laser", str(path), str(img), "-o", str(tmp_path / "r.ply")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "covariance" in err and err.count("\n") == 1

@@ -35,7 +35,7 @@ import numpy as np
 
 from sightline.calibrate.engine import Block, Problem
 from sightline.calibrate.vanishing import line_vanishing_point
-from sightline.errors import DegenerateGeometryError, TooFewViewsError
+from sightline.errors import DegenerateGeometryError, SightlineError, TooFewViewsError
 from sightline.geometry import ray_plane_intersection
 from sightline.geometry import Pose
 
@@ -610,7 +610,8 @@ class SensorCalibration:
 
 
 def calibrate_sensor(target_views, stripe_views, target, image_size, *, camera: str = "vanishing",
-                     plane: str = "vanishing", model: str = "pinhole", **options) -> SensorCalibration:
+                     plane: str = "vanishing", model: str = "pinhole", covariance: bool = True,
+                     **options) -> SensorCalibration:
     """Calibrate camera and light plane from target views and laser-on stripe views.
 
     Parameters
@@ -624,6 +625,7 @@ def calibrate_sensor(target_views, stripe_views, target, image_size, *, camera: 
         linear solution alone) or ``"zhang"`` (:func:`sightline.calibrate.calibrate_camera`).
     plane : ``"vanishing"`` or ``"fit"`` (:func:`calibrate_light_plane`).
     model : camera model name (``pinhole``).
+    covariance : also compute :attr:`SensorCalibration.sensor_covariance` (:func:`sensor_covariance`).
     options : passed to :func:`calibrate_light_plane`.
 
     Returns
@@ -650,7 +652,7 @@ def calibrate_sensor(target_views, stripe_views, target, image_size, *, camera: 
         raise DegenerateGeometryError(f"unknown camera method {camera!r}; known: vanishing, vanishing-linear, zhang")
     svs = list(stripe_views)
     sposes, light = _stripe_poses_and_plane(cam, svs, target, plane, options)
-    cov = sensor_covariance(cam, res, light, svs, target, method=plane, **options)
+    cov = sensor_covariance(cam, res, light, svs, target, method=plane, **options) if covariance else None
     return SensorCalibration(cam, std, camera, rms, tuple(names), tuple(tposes), sposes, light, res, cov)
 
 
@@ -713,7 +715,13 @@ def sensor_covariance(camera, camera_result, light: LightPlaneCalibration, strip
         out = []
         for sgn in (1.0, -1.0):
             cam = camera.replace(**{name: vals[name] + sgn * h})
-            lp = _stripe_poses_and_plane(cam, stripe_views, target, method, options)[1].plane
+            try:
+                moved = _stripe_poses_and_plane(cam, stripe_views, target, method, options)[1]
+            except SightlineError:
+                return None
+            if moved.view_names != light.view_names:                 # a view dropped in or out: not a derivative
+                return None
+            lp = moved.plane
             n, d = np.asarray(lp.normal, float), float(lp.offset)
             if n @ n0 < 0:
                 n, d = -n, -d

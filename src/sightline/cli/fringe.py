@@ -136,11 +136,13 @@ def _sigma(cloud, cams, proj, pixel_sigma, calibration=None):
 
     if pixel_sigma is None:
         pixel_sigma = estimate_pixel_std(cloud, cams, projector=proj)
-    sigma = cloud_sigma(cloud, cams, pixel_sigma, projector=proj, calibration=calibration)[0]
+    sigma, cov = cloud_sigma(cloud, cams, pixel_sigma, projector=proj)
     cal = None
     if calibration is not None:
         devs = list(cams) + ([proj] if cloud.uses_projector and proj is not None else [])
-        cal = np.sqrt(np.trace(calibration_point_covariance(cloud, devs, *calibration), axis1=1, axis2=2))
+        ccal = calibration_point_covariance(cloud, devs, *calibration)
+        cal = np.sqrt(np.trace(ccal, axis1=1, axis2=2))
+        sigma = np.sqrt(np.trace(cov + ccal, axis1=1, axis2=2))       # as cloud_sigma(..., calibration=...)
     return float(pixel_sigma), sigma, cal
 
 
