@@ -705,7 +705,7 @@ def sensor_covariance(camera, camera_result, light: LightPlaneCalibration, strip
     Sc = np.asarray(Sc, float)
     if not (Sc.size and Sc.shape == (len(cnames),) * 2 and np.all(np.isfinite(Sc))):
         return None
-    n0, d0 = np.asarray(light.plane.normal, float), float(light.plane.offset)
+    n0 = np.asarray(light.plane.normal, float)
     J = np.zeros((4, len(cnames)))
     vals = camera.as_dict()
     for j, name in enumerate(cnames):
