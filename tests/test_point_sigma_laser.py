@@ -149,12 +149,15 @@ def test_measure_laser_writes_each_points_sigma(scene, tmp_path, capsys):
     X, sig = np.c_[v["x"], v["y"], v["z"]], v["sigma"]
     assert len(sig) == out["points"] > 100 and np.all(sig > 0)
     assert np.allclose(sig, point_sigma(sensor, X, 0.12, (names, C))[0], rtol=1e-5)
+    assert np.allclose(v["sigma_pixel"], point_sigma(sensor, X, 0.12)[0], rtol=1e-5)
+    assert np.all(v["sigma_pixel"] < sig)
     assert out["median_sigma_mm"] == pytest.approx(float(np.median(sig)), rel=1e-5)
     # an older sensor file (no covariance, no stripe noise): pixel noise only, 0.1 px
     write_laser_sensor(path, sensor)
     assert main(["measure-laser", str(path), str(img), "-o", str(tmp_path / "q.ply"), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["sigma_includes"] == ["pixel"] and out["pixel_sigma"] == 0.1
+    assert "sigma_pixel" not in read_ply_vertices(tmp_path / "q.ply")
     # a malformed covariance: one error line, exit 2
     write_laser_sensor(path, sensor, extra={"covariance": {"names": ["camera.fx"], "matrix": [[1.0, 0.0]]}})
     assert main(["measure-laser", str(path), str(img), "-o", str(tmp_path / "r.ply")]) == 2

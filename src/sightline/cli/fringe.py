@@ -109,8 +109,11 @@ def _one_camera_scan(rig, capture_dir, output, min_cameras, max_residual, layout
     props = {"residual": cloud.residual, "n_cameras": cloud.n_cameras, "n_rays": cloud.n_cameras + 1}
     sigma_cal = None
     if mode == "two-ray" and len(cloud):
-        pixel_sigma, props["sigma"], sigma_cal = _sigma(cloud, [cam], proj, pixel_sigma, calibration)
-    what = "pixel noise and the calibration's covariance" if sigma_cal is not None else "pixel noise"
+        pixel_sigma, props["sigma"], sigma_cal, sigma_pix = _sigma(cloud, [cam], proj, pixel_sigma, calibration)
+        if sigma_cal is not None:
+            props["sigma_pixel"] = sigma_pix
+    what = ("pixel noise and the calibration's covariance (sigma_pixel: the pixel share alone)"
+            if sigma_cal is not None else "pixel noise")
     write_ply(output, cloud.points, properties=props,
               comment=f"one camera + projector scan ({mode}): residual = mean point-to-ray distance "
                       f"(world units); n_rays = camera + projector rays; sigma = std of the point from {what}",
@@ -126,7 +129,7 @@ def _one_camera_scan(rig, capture_dir, output, min_cameras, max_residual, layout
 
 
 def _sigma(cloud, cams, proj, pixel_sigma, calibration=None):
-    """(pixel std used, per-point std, per-point std of the calibration's share or None) of a cloud.
+    """(pixel std used, per-point std, per-point std of the calibration's share or None, of the pixel share).
 
     The std is from pixel noise plus, when the rig file holds one (``calibrate-procam`` /
     ``calibrate-stereo`` files), the calibration's covariance; rig files hold none."""
@@ -137,13 +140,13 @@ def _sigma(cloud, cams, proj, pixel_sigma, calibration=None):
     if pixel_sigma is None:
         pixel_sigma = estimate_pixel_std(cloud, cams, projector=proj)
     sigma, cov = cloud_sigma(cloud, cams, pixel_sigma, projector=proj)
-    cal = None
+    pix, cal = sigma, None
     if calibration is not None:
         devs = list(cams) + ([proj] if cloud.uses_projector and proj is not None else [])
         ccal = calibration_point_covariance(cloud, devs, *calibration)
         cal = np.sqrt(np.trace(ccal, axis1=1, axis2=2))
         sigma = np.sqrt(np.trace(cov + ccal, axis1=1, axis2=2))       # as cloud_sigma(..., calibration=...)
-    return float(pixel_sigma), sigma, cal
+    return float(pixel_sigma), sigma, cal, pix
 
 
 def _sigma_summary(sigma, sigma_cal) -> dict:
@@ -243,7 +246,7 @@ def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
         raise SightlineError(f"{rig} has no projector; run 'sightline calibrate-projector' first")
     cloud, corr = scan_cloud(decs, cams, (ps.width, ps.height), cell=cell, min_cameras=min_cameras,
                              projector=proj if with_projector else None, max_residual=max_residual)
-    pixel_sigma, sigma, _ = _sigma(cloud, cams, proj if with_projector else None, pixel_sigma)
+    pixel_sigma, sigma, _, _ = _sigma(cloud, cams, proj if with_projector else None, pixel_sigma)
     write_ply(output, cloud.points, properties={"residual": cloud.residual, "n_cameras": cloud.n_cameras,
                                                 "sigma": sigma},
               comment="fringe scan: residual = mean point-to-ray distance (mm); n_cameras = camera rays; "

@@ -168,7 +168,7 @@ def measure_laser(sensor_file, images, output, marks, as_json, ascii_ply=False, 
     covariance = read_sensor_covariance(sensor_file)
     if pixel_sigma is None:
         pixel_sigma = stripe_sigma_px(sensor_file) or 0.1
-    allX, allS, per = [], [], []
+    allX, allS, allP, per = [], [], [], []
     for path in images:
         name = Path(path).name
         img = _read_or_warn(read_gray, path, [])
@@ -185,6 +185,7 @@ def measure_laser(sensor_file, images, output, marks, as_json, ascii_ply=False, 
         allX.append(X[ok])
         sig = point_sigma(sensor, X[ok], pixel_sigma, covariance)[0]
         allS.append(sig)
+        allP.append(point_sigma(sensor, X[ok], pixel_sigma)[0] if covariance is not None else sig)
         entry = {"name": name, "points": int(ok.sum()), "columns_rejected": int(img.shape[1] - len(px)),
                  "median_sigma_mm": float(np.median(sig)) if len(sig) else None}
         if marks:
@@ -199,9 +200,13 @@ def measure_laser(sensor_file, images, output, marks, as_json, ascii_ply=False, 
     X = np.concatenate(allX)
     S = np.concatenate(allS)
     includes = ["pixel"] + (["calibration"] if covariance is not None else [])
-    write_ply(output, X, properties={"sigma": S},
+    props = {"sigma": S}
+    if covariance is not None:
+        props["sigma_pixel"] = np.concatenate(allP)
+    write_ply(output, X, properties=props,
               comment=f"sightline measure-laser {Path(sensor_file).name}; sigma = std of the point (mm) from "
-                      + " and ".join(["stripe-center noise", "the sensor calibration's covariance"][:len(includes)]),
+                      + " and ".join(["stripe-center noise", "the sensor calibration's covariance"][:len(includes)])
+                      + ("; sigma_pixel = the stripe-center share alone" if covariance is not None else ""),
               binary=not ascii_ply)
     result = {"output": str(output), "points": int(len(X)), "pixel_sigma": float(pixel_sigma),
               "sigma_includes": includes, "median_sigma_mm": float(np.median(S)) if len(S) else None, "images": per}
