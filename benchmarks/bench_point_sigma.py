@@ -25,6 +25,8 @@ Usage::
 
     python benchmarks/bench_point_sigma.py                  # both, 300 trials
     python benchmarks/bench_point_sigma.py --part laser --trials 100 --json out.json
+    python benchmarks/bench_point_sigma.py --predict-seed 101    # the prediction from another noisy calibration
+    python benchmarks/bench_point_sigma.py --part laser --laser-method standard
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ def _spread(X):
     return np.sqrt(((X - X.mean(0)) ** 2).sum(-1).mean(0))
 
 
-def procam(trials, pixel, seed=1):
+def procam(trials, pixel, seed=1, predict_seed=100):
     from test_point_sigma_calibration import _calibrate, _corners, _corr, _devices
 
     from sightline.geometry import Pose
@@ -66,7 +68,7 @@ def procam(trials, pixel, seed=1):
     gx, gy = np.meshgrid(g, g)
     X0 = np.c_[70 * gx.ravel(), 55 * gy.ravel(), 500 + 40 * gx.ravel() + 25 * gy.ravel()]
     pc, pp = truth[0].project(X0), truth[1].project(X0)
-    first = _calibrate(unit, corners, np.random.default_rng(100))
+    first = _calibrate(unit, corners, np.random.default_rng(predict_seed))
     cam, prj = _devices(first)
     cloud = triangulate(_corr(pc, pp), [cam], projector=prj, table=False)
     cal = (first.covariance_names, first.covariance)
@@ -91,13 +93,13 @@ def procam(trials, pixel, seed=1):
             "per_point_total": [float(x) for x in mc_t / s_tot]}
 
 
-def laser(trials, pixel):
+def laser(trials, pixel, predict_seed=100, method=("vanishing", "vanishing")):
     from test_point_sigma_laser import calibrate_once, laser_scene
 
     from sightline.measure.laser import calibration_point_covariance, point_sigma
 
     scene = laser_scene()
-    sensor, sc = calibrate_once(scene, np.random.default_rng(100))
+    sensor, sc = calibrate_once(scene, np.random.default_rng(predict_seed), camera=method[0], plane=method[1])
     px = np.c_[np.linspace(60, 580, 5), np.full(5, 240.0)]
     X = sensor.points(px)
     ok = np.isfinite(X).all(1)
@@ -110,12 +112,13 @@ def laser(trials, pixel):
     Xc, Xt = [], []
     t0 = time.perf_counter()
     for k in range(trials):
-        s, _ = calibrate_once(scene, np.random.default_rng(1000 + k), covariance=False)
+        s, _ = calibrate_once(scene, np.random.default_rng(1000 + k), covariance=False, camera=method[0],
+                              plane=method[1])
         Xc.append(s.points(px))
         Xt.append(s.points(px + pixel * rng.standard_normal(px.shape)))
     dt = (time.perf_counter() - t0) / trials
     mc_c, mc_t = _spread(np.array(Xc)), _spread(np.array(Xt))
-    return {"points": len(X), "trials": trials, "pixel_px": pixel, "names": list(cov[0]),
+    return {"points": len(X), "trials": trials, "pixel_px": pixel, "names": list(cov[0]), "method": list(method),
             "predicted_calibration_mm": _stats(s_cal), "predicted_pixel_mm": _stats(s_pix),
             "predicted_total_mm": _stats(s_tot),
             "ratio_calibration": _stats(mc_c / s_cal), "ratio_total": _stats(mc_t / s_tot),
@@ -128,13 +131,19 @@ def main(argv=None):
     ap.add_argument("--part", choices=["procam", "laser", "both"], default="both")
     ap.add_argument("--trials", type=int, default=300)
     ap.add_argument("--pixel", type=float, default=None, help="scan pixel noise, px (procam 0.2, laser 0.1)")
+    ap.add_argument("--predict-seed", type=int, default=100,
+                    help="noise seed of the calibration the prediction comes from (the trials use 1000 + k)")
+    ap.add_argument("--laser-method", choices=["vanishing", "standard"], default="vanishing",
+                    help="vanishing: Liu's camera + BA and vanishing plane (calibrate-laser's default); standard: "
+                         "Zhang's camera and a fitted plane")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     out = {}
     if a.part in ("procam", "both"):
-        out["procam"] = procam(a.trials, a.pixel or 0.2)
+        out["procam"] = procam(a.trials, a.pixel or 0.2, predict_seed=a.predict_seed)
     if a.part in ("laser", "both"):
-        out["laser"] = laser(a.trials, a.pixel or 0.1)
+        method = ("vanishing", "vanishing") if a.laser_method == "vanishing" else ("zhang", "fit")
+        out["laser"] = laser(a.trials, a.pixel or 0.1, predict_seed=a.predict_seed, method=method)
     for k, r in out.items():
         print(f"{k}: {r['trials']} trials, {r['points']} points, {r['seconds_per_trial'] * 1000:.0f} ms/trial")
         for key in ("predicted_calibration_mm", "predicted_pixel_mm", "predicted_total_mm", "ratio_calibration",

@@ -60,13 +60,13 @@ def _stripe_view(cam, target, normal, offset, rv, tv, rng, name, sigma):
                       float(rms), np.array(cross), float(off), float(min(ang)))
 
 
-def calibrate_once(scene, rng, sigma=FEATURE_PX, covariance=True):
+def calibrate_once(scene, rng, sigma=FEATURE_PX, covariance=True, camera="vanishing", plane="vanishing"):
     cam, target, normal, offset, tposes, sposes = scene
     ids = np.arange(target.n_features)
     tviews = [View(f"t{i}", ids, cam.project(target.points(ids), rv, tv) + sigma * rng.standard_normal((len(ids), 2)))
               for i, (rv, tv) in enumerate(tposes)]
     sviews = [_stripe_view(cam, target, normal, offset, rv, tv, rng, f"s{i}", sigma) for i, (rv, tv) in enumerate(sposes)]
-    sc = calibrate_sensor(tviews, sviews, target, cam.image_size, covariance=covariance)
+    sc = calibrate_sensor(tviews, sviews, target, cam.image_size, covariance=covariance, camera=camera, plane=plane)
     return LaserSensor(sc.camera, sc.light.plane.normal, sc.light.plane.offset), sc
 
 
