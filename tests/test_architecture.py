@@ -44,11 +44,13 @@ LOWER_NEVER_IMPORTS: dict[str, set[str]] = {
     "report": {"cli"},
     "experiments": {"cli"},
     "cli": set(),
+    "_docs": {"geometry", "models", "targets", "synth", "detect", "calibrate", "measure", "stage", "io", "report",
+              "experiments", "cli", "observations", "errors"},
     "errors": {"geometry", "models", "targets", "synth", "detect", "calibrate", "measure", "stage", "io", "report",
                "experiments", "cli", "observations"},
 }
 #: importable from anywhere
-ALWAYS_ALLOWED = {"sightline", "sightline.errors"}
+ALWAYS_ALLOWED = {"sightline", "sightline.errors", "sightline._docs"}
 
 
 # ---------------------------------------------------------------------------------------- the graph

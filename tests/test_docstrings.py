@@ -1,7 +1,9 @@
 """Every public function and class of models, calibrate, measure, detect and io has a numpydoc docstring.
 
-The check reads the source with :mod:`ast` (nothing is imported). In each public module of a package (a module
-whose name does not start with ``_``, ``__init__`` included):
+The check reads the source with :mod:`ast` (nothing is imported but :mod:`sightline._docs`: a docstring of a
+definition decorated with its ``@fill`` is checked as ``fill`` makes it, its ``%(name)s`` fragment lines expanded;
+a test compares that text with the ``__doc__`` the imported module holds). In each public module of a package (a
+module whose name does not start with ``_``, ``__init__`` included):
 
 - a public module-level function (name not starting with ``_``) has a docstring; a ``Parameters`` section
   naming each of its parameters if it takes any; a ``Returns`` (or ``Yields``) section if its body returns a value
@@ -20,6 +22,9 @@ whose name does not start with ``_``, ``__init__`` included):
   dataclass field that such a base declares (annotated in its body) and names in its ``Attributes`` section
   (a protocol's ``names``) need not be listed again in the class's ``Parameters``.
 
+A docstring that names a fragment (``%(name)s``) without ``@fill`` is a fault: its ``__doc__`` would keep the
+placeholder.
+
 A parameter counts as named when an entry line of the section (a line at the section's indentation) lists it
 before its `` : `` (``x, y : float`` names both; ``*args`` may be written with or without the stars).
 """
@@ -33,6 +38,8 @@ import sys
 from pathlib import Path
 
 import pytest
+
+from sightline import _docs
 
 SRC = Path(__file__).resolve().parent.parent / "src" / "sightline"
 PACKAGES = ("models", "calibrate", "measure", "detect", "io", "geometry")
@@ -107,6 +114,46 @@ def _decorator_names(node) -> set[str]:
         elif isinstance(d, ast.Name):
             out.add(d.id)
     return out
+
+
+def _docstring(node) -> str | None:
+    """The docstring of a definition as its ``__doc__`` reads at run time (cleaned).
+
+    Parameters
+    ----------
+    node : ast.FunctionDef or ast.AsyncFunctionDef or ast.ClassDef
+        The definition.
+
+    Returns
+    -------
+    str or None
+        :func:`ast.get_docstring`, with the fragments expanded (:func:`sightline._docs.expand`) when the
+        definition is decorated with ``fill``.
+    """
+    doc = ast.get_docstring(node)
+    if doc and "fill" in _decorator_names(node):
+        doc = _docs.expand(doc)
+    return doc
+
+
+def _unfilled(node, where: str) -> list[str]:
+    """A fault if a docstring names a fragment but its definition lacks ``@fill``.
+
+    Parameters
+    ----------
+    node : ast.FunctionDef or ast.AsyncFunctionDef or ast.ClassDef
+        The definition.
+    where : str
+        ``file:line name`` prefix of the fault.
+
+    Returns
+    -------
+    list of str
+        One fault or none.
+    """
+    if "fill" not in _decorator_names(node) and _docs.has_placeholders(ast.get_docstring(node)):
+        return [f"{where}: names a docstring fragment (%(...)s) but is not decorated with @fill"]
+    return []
 
 
 def _arg_names(fn, method: bool) -> list[str]:
@@ -228,9 +275,11 @@ def _check_function(fn, where: str, method: bool) -> list[str]:
     list of str
         One line a fault; empty if the docstring is complete.
     """
-    doc = ast.get_docstring(fn)
+    doc = _docstring(fn)
     if not doc:
         return [f"{where}: no docstring"]
+    if _unfilled(fn, where):
+        return _unfilled(fn, where)
     if method and _decorator_names(fn) & _PROPERTY_DECORATORS:
         return []
     args = _arg_names(fn, method)
@@ -414,7 +463,7 @@ def _field_documented_in_base(name: str, cls, tree) -> bool:
     for base, _ in _base_classes(cls, tree):
         declared = any(isinstance(st, ast.AnnAssign) and isinstance(st.target, ast.Name) and st.target.id == name
                        for st in base.body)
-        doc = ast.get_docstring(base)
+        doc = _docstring(base)
         if declared and doc:
             attributes = _sections(inspect.cleandoc(doc)).get("Attributes", "")
             if name in _documented_names(attributes):
@@ -440,8 +489,8 @@ def _check_class(cls, rel: str, tree=None) -> list[str]:
         One line a fault.
     """
     where = f"{rel}:{cls.lineno} {cls.name}"
-    doc = ast.get_docstring(cls)
-    faults = []
+    doc = _docstring(cls)
+    faults = _unfilled(cls, where)
     if not doc:
         faults.append(f"{where}: no docstring")
     else:
@@ -461,7 +510,7 @@ def _check_class(cls, rel: str, tree=None) -> list[str]:
             if "overload" in _decorator_names(stmt) or "setter" in _decorator_names(stmt):
                 continue
             where_m = f"{rel}:{stmt.lineno} {cls.name}.{stmt.name}"
-            if ast.get_docstring(stmt) and _documented_in_base(stmt, cls, tree):
+            if _docstring(stmt) and not _unfilled(stmt, where_m) and _documented_in_base(stmt, cls, tree):
                 continue
             faults += _check_function(stmt, where_m, method=True)
     return faults
@@ -577,3 +626,68 @@ def test_checker_finds_faults(tmp_path, monkeypatch):
     assert "Stage:" not in text and "Proto" not in text
     assert "Stage2: no Parameters section (constructor takes size)" in text
     assert len(faults) == 8
+
+
+def _filled_definitions():
+    """Every ``@fill`` definition of ``src/sightline`` (module level, or a method of a module-level class).
+
+    Yields
+    ------
+    (str, list of str, ast.AST)
+        The dotted module name, the attribute path to the object (``["Class", "method"]``) and its node.
+    """
+    for path in sorted(SRC.rglob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+        parts = list(path.relative_to(SRC.parent).with_suffix("").parts)
+        module = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+        for node in tree.body:
+            if isinstance(node, (ast.FunctionDef, ast.ClassDef)) and "fill" in _decorator_names(node):
+                yield module, [node.name], node
+            if isinstance(node, ast.ClassDef):
+                for stmt in node.body:
+                    if isinstance(stmt, ast.FunctionDef) and "fill" in _decorator_names(stmt):
+                        yield module, [node.name, stmt.name], stmt
+
+
+def test_the_checker_sees_the_docstrings_fill_makes():
+    """The static expansion of every ``@fill`` docstring equals the ``__doc__`` the imported object holds."""
+    import importlib
+
+    found = list(_filled_definitions())
+    assert found, "no @fill docstring in src/sightline"
+    for module, names, node in found:
+        obj = importlib.import_module(module)
+        for name in names:
+            obj = inspect.getattr_static(obj, name)
+        obj = getattr(obj, "__func__", None) or getattr(obj, "fget", None) or obj
+        assert not _docs.has_placeholders(obj.__doc__), f"{module}.{'.'.join(names)}"
+        assert inspect.cleandoc(obj.__doc__) == _docstring(node), f"{module}.{'.'.join(names)}"
+
+
+def test_checker_expands_fragments(tmp_path, monkeypatch):
+    """A ``@fill`` docstring is checked expanded; a placeholder without ``@fill`` is a fault."""
+    monkeypatch.setitem(_docs.FRAGMENTS, "toy_x", "x : int\n    A number.")
+    pkg = tmp_path / "sightline" / "toy"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "mod.py").write_text(
+        '"""Toy."""\n'
+        "from sightline._docs import fill\n"
+        "@fill\n"
+        "def filled(x):\n"
+        '    """Filled.\n\n    Parameters\n    ----------\n    %(toy_x)s\n    """\n'
+        "def unfilled(x):\n"
+        '    """Unfilled.\n\n    Parameters\n    ----------\n    %(toy_x)s\n    """\n'
+        "class Box:\n"
+        '    """A box."""\n'
+        "    @fill\n"
+        "    def grow(self, x):\n"
+        '        """Grow.\n\n        Parameters\n        ----------\n        %(toy_x)s\n        """\n'
+    )
+    monkeypatch.setattr(sys.modules[__name__], "SRC", tmp_path / "sightline")
+    faults = offenders("toy")
+    assert len(faults) == 1 and "unfilled: names a docstring fragment" in faults[0], faults
+    assert _docs.expand("A.\n\n    Parameters\n    ----------\n    %(toy_x)s\n") == \
+        "A.\n\n    Parameters\n    ----------\n    x : int\n        A number.\n"
+    with pytest.raises(KeyError, match="no docstring fragment"):
+        _docs.expand("A.\n    %(no_such_fragment)s\n")

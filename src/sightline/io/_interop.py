@@ -1,4 +1,4 @@
-"""What the exporters share: their errors and number formatting (no dependence on any one format).
+"""What the exporters share: their errors, number formatting and checks of a decoded file (no dependence on any one format).
 
 :mod:`sightline.io.exports`, :mod:`sightline.io.mrcal_file` and :mod:`sightline.io.kalibr_file`
 import from here, so that none of them imports another at module level.
@@ -27,6 +27,63 @@ def _camera_model(model) -> CameraModel:
     if not isinstance(model, CameraModel):
         raise ExportError(f"expected a CameraModel, got {type(model).__name__}")
     return model
+
+
+def _require_keys(doc, keys, not_a_map: str, lacks: str) -> None:
+    """Refuse a decoded document that is not a dict holding every one of ``keys``.
+
+    Parameters
+    ----------
+    doc : object
+        The decoded file (or one entry of it).
+    keys : iterable of str
+        The keys it must have, checked in this order.
+    not_a_map : str
+        The message when ``doc`` is not a dict.
+    lacks : str
+        The start of the message for a missing key (``"{lacks} 'key'"``).
+
+    Raises
+    ------
+    FileFormatError
+    """
+    if not isinstance(doc, dict):
+        raise FileFormatError(not_a_map)
+    for key in keys:
+        if key not in doc:
+            raise FileFormatError(f"{lacks} '{key}'")
+
+
+def _numbers(v, key, where, n=None, sequence=(list, tuple)) -> list[float]:
+    """The numbers of a decoded list, as floats.
+
+    Parameters
+    ----------
+    v : object
+        The decoded value.
+    key : str
+        Its key, for messages.
+    where : str
+        The file (and entry), for messages.
+    n : int, optional
+        How many numbers it must hold.
+    sequence : type or tuple of type
+        What ``v`` may be (a YAML reader gives lists; a Python literal also tuples).
+
+    Returns
+    -------
+    list of float
+
+    Raises
+    ------
+    FileFormatError
+        Not a sequence of numbers (booleans are not numbers), or not ``n`` of them.
+    """
+    if not isinstance(v, sequence) or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+        raise FileFormatError(f"{where}: '{key}' must be a list of numbers, got {v!r:.80}")
+    if n is not None and len(v) != n:
+        raise FileFormatError(f"{where}: '{key}' must have {n} numbers, got {len(v)}")
+    return [float(x) for x in v]
 
 
 def _num(x: float) -> str:

@@ -25,9 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
+from sightline._docs import fill
 from sightline.errors import FileFormatError, SightlineError
 from sightline.io._interop import (ExportError, UnsupportedLensModelError, _camera_model, _num,  # noqa: F401
-                                   _provenance_line, _release_with_provenance)
+                                   _provenance_line, _release_with_provenance, _require_keys)
 from sightline.io._jsonfile import read_text
 from sightline.io.atomic import atomic_write_text
 from sightline.models import MODELS, CameraModel
@@ -98,6 +99,7 @@ def opencv_yaml_text(model: CameraModel) -> str:
     return _release_with_provenance(fs)
 
 
+@fill
 def import_opencv_yaml(path) -> CameraModel:
     """Read a camera model from an OpenCV FileStorage file (YAML, XML or JSON).
 
@@ -109,10 +111,7 @@ def import_opencv_yaml(path) -> CameraModel:
     ``skew``. A ``distortion_model`` node ``fisheye`` (or ``equidistant``), or ``model: fisheye``,
     makes 4 coefficients ``cv2.fisheye``'s ``k1 k2 k3 k4`` (sightline ``fisheye``).
 
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The file.
+    %(path_in)s
 
     Returns
     -------
@@ -307,33 +306,23 @@ ROS_DISTORTION_MODELS = {"plumb_bob": ("opencv5", OPENCV_DISTORTION_ORDER[:5]),
                          "equidistant": ("fisheye", ("k1", "k2", "k3", "k4"))}
 
 
+@fill
 def is_ros_document(doc) -> bool:
     """Whether a decoded YAML document looks like a ROS ``camera_info`` file.
 
-    Parameters
-    ----------
-    doc : object
-        The decoded YAML.
-
-    Returns
-    -------
-    bool
+    %(yaml_document_test)s
     """
     return isinstance(doc, dict) and "camera_matrix" in doc and "distortion_model" in doc
 
 
+@fill
 def ros_from_document(doc, path="<camera_info>") -> tuple[CameraModel, dict]:
     """The camera model of a decoded ROS ``camera_info`` YAML, and its other entries.
 
     ``plumb_bob`` (5 coefficients; ROS also writes 4 or 0) reads as ``opencv5``,
     ``rational_polynomial`` (8) as ``opencv8``, ``equidistant`` (4) as ``fisheye``.
 
-    Parameters
-    ----------
-    doc : dict
-        The decoded YAML.
-    path : str
-        The file name for messages.
+    %(yaml_document_path)s
 
     Returns
     -------
@@ -348,11 +337,8 @@ def ros_from_document(doc, path="<camera_info>") -> tuple[CameraModel, dict]:
     FileFormatError
         A key is missing or malformed.
     """
-    if not isinstance(doc, dict):
-        raise FileFormatError(f"{path} is not a ROS camera_info YAML")
-    for key in ("image_width", "image_height", "camera_matrix", "distortion_model", "distortion_coefficients"):
-        if key not in doc:
-            raise FileFormatError(f"{path}: ROS camera_info lacks '{key}'")
+    _require_keys(doc, ("image_width", "image_height", "camera_matrix", "distortion_model", "distortion_coefficients"),
+                  f"{path} is not a ROS camera_info YAML", f"{path}: ROS camera_info lacks")
 
     def matrix(key, rows, cols=None):
         m = doc.get(key)
@@ -398,13 +384,11 @@ def ros_from_document(doc, path="<camera_info>") -> tuple[CameraModel, dict]:
     return model, info
 
 
+@fill
 def import_ros_yaml(path) -> CameraModel:
     """Read the camera model of a ROS ``camera_info`` YAML file (see :func:`ros_from_document`).
 
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The file.
+    %(path_in)s
 
     Returns
     -------
@@ -493,6 +477,7 @@ def colmap_cameras_text(model: CameraModel, camera_id: int = 1) -> str:
 
 
 # ------------------------------------------------------------------------------------------ entry
+@fill
 def export_camera(model: CameraModel, fmt: str, path, *, camera_name: str = "camera", camera_id: int = 1,
                   alpha: float | None = None) -> Path:
     """Write ``model`` in another tool's format, atomically.
@@ -519,10 +504,7 @@ def export_camera(model: CameraModel, fmt: str, path, *, camera_name: str = "cam
         ROS: the projection matrix from ``cv2.getOptimalNewCameraMatrix`` with this free scaling
         (see :func:`ros_projection_matrix`); default ``[K | 0]``.
 
-    Returns
-    -------
-    Path
-        The path written.
+    %(returns_path_written)s
 
     Raises
     ------

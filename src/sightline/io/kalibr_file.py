@@ -39,12 +39,14 @@ from pathlib import Path
 
 import numpy as np
 
+from sightline._docs import fill
 from sightline.errors import FileFormatError
 from sightline.geometry import Pose
 from sightline.io._jsonfile import read_text
 from sightline.io._yaml_subset import loads
 from sightline.io.atomic import atomic_write_text
-from sightline.io._interop import ExportError, UnsupportedLensModelError, _camera_model, _num, _provenance_line
+from sightline.io._interop import (ExportError, UnsupportedLensModelError, _camera_model, _num, _numbers,
+                                   _provenance_line, _require_keys)
 from sightline.models import MODELS, CameraModel
 
 #: (camera_model, distortion_model) -> sightline model, the intrinsics names, the distortion names
@@ -184,27 +186,13 @@ def write_kalibr_camchain(path, cameras, **kwargs) -> Path:
     return atomic_write_text(path, kalibr_text(cameras, **kwargs))
 
 
+@fill
 def is_kalibr_document(doc) -> bool:
     """Whether a decoded YAML document looks like a camchain (a ``cam0`` map with ``camera_model``).
 
-    Parameters
-    ----------
-    doc : object
-        The decoded YAML.
-
-    Returns
-    -------
-    bool
+    %(yaml_document_test)s
     """
     return isinstance(doc, dict) and isinstance(doc.get("cam0"), dict) and "camera_model" in doc["cam0"]
-
-
-def _numbers(v, key, where, n=None):
-    if not isinstance(v, list) or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
-        raise FileFormatError(f"{where}: '{key}' must be a list of numbers, got {v!r:.80}")
-    if n is not None and len(v) != n:
-        raise FileFormatError(f"{where}: '{key}' must have {n} numbers, got {len(v)}")
-    return [float(x) for x in v]
 
 
 def kalibr_camera_from(entry, where: str) -> CameraModel:
@@ -228,19 +216,16 @@ def kalibr_camera_from(entry, where: str) -> CameraModel:
     FileFormatError
         A key is missing or malformed.
     """
-    if not isinstance(entry, dict):
-        raise FileFormatError(f"{where} must be a map of camera_model, intrinsics, ...")
-    for key in ("camera_model", "intrinsics", "distortion_model", "distortion_coeffs", "resolution"):
-        if key not in entry:
-            raise FileFormatError(f"{where} lacks '{key}'")
+    _require_keys(entry, ("camera_model", "intrinsics", "distortion_model", "distortion_coeffs", "resolution"),
+                  f"{where} must be a map of camera_model, intrinsics, ...", f"{where} lacks")
     pair = (entry["camera_model"], entry["distortion_model"])
     if pair not in KALIBR_MODELS:
         raise UnsupportedLensModelError(
             f"{where}: Kalibr model {pair[0]}-{pair[1]} has no sightline equivalent; sightline reads "
             f"{', '.join(f'{a}-{b}' for a, b in KALIBR_MODELS)}")
     name, inames, dnames = KALIBR_MODELS[pair]
-    intr = _numbers(entry["intrinsics"], "intrinsics", where, len(inames))
-    dist = _numbers(entry["distortion_coeffs"], "distortion_coeffs", where, len(dnames))
+    intr = _numbers(entry["intrinsics"], "intrinsics", where, len(inames), list)
+    dist = _numbers(entry["distortion_coeffs"], "distortion_coeffs", where, len(dnames), list)
     res = entry["resolution"]
     if (not isinstance(res, list) or len(res) != 2
             or not all(isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in res)):
@@ -255,15 +240,11 @@ def kalibr_camera_from(entry, where: str) -> CameraModel:
         raise FileFormatError(f"{where}: {exc}") from None
 
 
+@fill
 def kalibr_from_document(doc, path="<camchain>", unit_per_metre: float = UNIT_PER_METRE) -> list[KalibrCamera]:
     """The cameras of a decoded camchain, in chain order.
 
-    Parameters
-    ----------
-    doc : dict
-        The decoded YAML.
-    path : str
-        The file name for messages.
+    %(yaml_document_path)s
     unit_per_metre : float, default 1000
         Sightline length units per metre.
 
@@ -286,7 +267,7 @@ def kalibr_from_document(doc, path="<camchain>", unit_per_metre: float = UNIT_PE
             T = entry["T_cn_cnm1"]
             if not isinstance(T, list) or len(T) != 4:
                 raise FileFormatError(f"{where}: 'T_cn_cnm1' must be 4 rows of 4 numbers")
-            T = np.array([_numbers(row, "T_cn_cnm1", where, 4) for row in T])
+            T = np.array([_numbers(row, "T_cn_cnm1", where, 4, list) for row in T])
             if not np.allclose(T[3], [0, 0, 0, 1]) or not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-6):
                 raise FileFormatError(f"{where}: 'T_cn_cnm1' is not a rigid transform")
             try:

@@ -35,10 +35,12 @@ from pathlib import Path
 
 import numpy as np
 
+from sightline._docs import fill
 from sightline.errors import FileFormatError
 from sightline.io._jsonfile import read_text
 from sightline.io.atomic import atomic_write_text
-from sightline.io._interop import ExportError, UnsupportedLensModelError, _camera_model, _num, _provenance_line
+from sightline.io._interop import (ExportError, UnsupportedLensModelError, _camera_model, _num, _numbers,
+                                   _provenance_line, _require_keys)
 from sightline.models import CameraModel
 
 #: mrcal lens model -> (sightline model, the distortion coefficients in mrcal's intrinsics order)
@@ -116,6 +118,7 @@ def mrcal_text(model: CameraModel) -> str:
             "}\n")
 
 
+@fill
 def write_mrcal(path, model: CameraModel) -> Path:
     """Write ``model`` as an mrcal ``.cameramodel`` file, atomically.
 
@@ -126,20 +129,9 @@ def write_mrcal(path, model: CameraModel) -> Path:
     model : CameraModel
         A model :func:`mrcal_lensmodel` accepts.
 
-    Returns
-    -------
-    Path
-        The path written.
+    %(returns_path_written)s
     """
     return atomic_write_text(path, mrcal_text(model))
-
-
-def _numbers(v, key, path, n=None) -> list[float]:
-    if not isinstance(v, (list, tuple)) or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
-        raise FileFormatError(f"{path}: '{key}' must be a list of numbers, got {v!r:.80}")
-    if n is not None and len(v) != n:
-        raise FileFormatError(f"{path}: '{key}' must have {n} numbers, got {len(v)}")
-    return [float(x) for x in v]
 
 
 def mrcal_from_document(d, path="<cameramodel>") -> CameraModel:
@@ -163,11 +155,8 @@ def mrcal_from_document(d, path="<cameramodel>") -> CameraModel:
     FileFormatError
         A key is missing or malformed.
     """
-    if not isinstance(d, dict):
-        raise FileFormatError(f"{path} is not an mrcal .cameramodel (not a dict literal)")
-    for key in ("lensmodel", "intrinsics", "imagersize"):
-        if key not in d:
-            raise FileFormatError(f"{path}: mrcal .cameramodel lacks '{key}'")
+    _require_keys(d, ("lensmodel", "intrinsics", "imagersize"),
+                  f"{path} is not an mrcal .cameramodel (not a dict literal)", f"{path}: mrcal .cameramodel lacks")
     lens = d["lensmodel"]
     if not isinstance(lens, str):
         raise FileFormatError(f"{path}: 'lensmodel' must be a string such as 'LENSMODEL_OPENCV8', got {lens!r}")
@@ -194,13 +183,11 @@ def mrcal_from_document(d, path="<cameramodel>") -> CameraModel:
         raise FileFormatError(f"{path}: {exc}") from None
 
 
+@fill
 def read_mrcal_document(path) -> dict:
     """The dict literal of a ``.cameramodel`` file, parsed with :func:`ast.literal_eval`.
 
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The file.
+    %(path_in)s
 
     Returns
     -------
@@ -222,13 +209,11 @@ def read_mrcal_document(path) -> dict:
     return d
 
 
+@fill
 def read_mrcal(path) -> CameraModel:
     """Read an mrcal ``.cameramodel`` file.
 
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The file.
+    %(path_in)s
 
     Returns
     -------

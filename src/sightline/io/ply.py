@@ -14,10 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
+from sightline._docs import fill
 from sightline.errors import FileFormatError, ShapeError
 from sightline.io.atomic import atomic_write_bytes, atomic_write_text, provenance
 
 
+@fill
 def write_ply(path, points, colors=None, *, comment: str | None = None, skip_nonfinite: bool = False,
               properties: dict | None = None, binary: bool = True) -> Path:
     """Write points (and colors) as a PLY file, atomically.
@@ -41,10 +43,7 @@ def write_ply(path, points, colors=None, *, comment: str | None = None, skip_non
     binary : bool, default True
         ``binary_little_endian`` (else ASCII).
 
-    Returns
-    -------
-    Path
-        The path written.
+    %(returns_path_written)s
 
     Raises
     ------
@@ -125,13 +124,11 @@ _PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short":
               "float": "f4", "float32": "f4", "double": "f8", "float64": "f8"}
 
 
+@fill
 def read_ply_vertices(path) -> dict:
     """Every scalar vertex property of an ASCII or binary PLY file.
 
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The file.
+    %(path_in)s
 
     Returns
     -------
@@ -217,13 +214,11 @@ def read_ply_vertices(path) -> dict:
     return {p: rec[p].astype(float if rec[p].dtype.kind == "f" else np.int64) for p in names}
 
 
+@fill
 def read_ply(path):
     """Read the vertices (and RGB colors) of an ASCII or binary PLY file.
 
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The file.
+    %(path_in)s
 
     Returns
     -------

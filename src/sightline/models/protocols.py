@@ -17,6 +17,8 @@ from __future__ import annotations
 
 from typing import Protocol, runtime_checkable
 
+from sightline._docs import fill
+
 
 @runtime_checkable
 class Projection(Protocol):
@@ -30,15 +32,11 @@ class Projection(Protocol):
 
     names: tuple[str, ...]
 
+    @fill
     def forward(self, q, p):
         """Project camera points.
 
-        Parameters
-        ----------
-        q : (..., 3) array
-            Points in the camera frame.
-        p : (k,) array
-            The projection's parameters.
+        %(projection_q_p)s
 
         Returns
         -------
@@ -50,15 +48,11 @@ class Projection(Protocol):
             d x / d p.
         """
 
+    @fill
     def visible(self, q, p):
         """Where the projection is defined and one-to-one (the camera model sets NaN pixels elsewhere).
 
-        Parameters
-        ----------
-        q : (..., 3) array
-            Points in the camera frame.
-        p : (k,) array
-            The projection's parameters.
+        %(projection_q_p)s
 
         Returns
         -------
