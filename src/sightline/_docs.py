@@ -46,6 +46,28 @@ doc : dict
 path : str
     The file name for messages.
 """,
+    # ------------------------------------------------------------------ calibrate
+    "engine_block_column": """
+Parameters
+----------
+block, column : str
+    The block's name and one of its ``columns``.
+
+Returns
+-------
+float or ndarray
+""",
+    "echigo_center_aspect": """
+center : (u0, v0), px.
+aspect : float
+    fx / fy.
+""",
+    "tsai_points_world": """
+Parameters
+----------
+points_world : (N, 3) array
+    World points, mm.
+""",
     # ------------------------------------------------------------------ models
     "projection_q_p": """
 Parameters

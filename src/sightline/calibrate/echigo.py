@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sightline._docs import fill
 from sightline.calibrate.engine import Block, Problem
 from sightline.errors import DegenerateGeometryError, ShapeError
 from sightline.geometry import (Pose, camera_center, euler_from_matrix, matrix_from_rotvec, normalize_line,
@@ -322,15 +323,14 @@ def pinhole_model(f, aspect, center, image_size=(512, 480)) -> CameraModel:
 
 
 # ------------------------------------------------------------------------------------------ pieces
+@fill
 def centred_lines(lines, center, aspect) -> np.ndarray:
     """Pixel lines (n, 3) → normalised lines in centred coordinates x = (u−u0)/a, y = v−v0.
 
     Parameters
     ----------
     lines : (n, 3) pixel lines ``a u + b v + c = 0``.
-    center : (u0, v0), px.
-    aspect : float
-        fx / fy.
+    %(echigo_center_aspect)s
 
     Returns
     -------
@@ -343,15 +343,14 @@ def centred_lines(lines, center, aspect) -> np.ndarray:
     return normalize_line(out)
 
 
+@fill
 def centred_points(pixels, center, aspect) -> np.ndarray:
     """Pixels → centred coordinates ``x = (u − u0)/a``, ``y = v − v0``.
 
     Parameters
     ----------
     pixels : (n, 2) px.
-    center : (u0, v0), px.
-    aspect : float
-        fx / fy.
+    %(echigo_center_aspect)s
 
     Returns
     -------
@@ -362,14 +361,14 @@ def centred_points(pixels, center, aspect) -> np.ndarray:
     return np.stack([(p[:, 0] - center[0]) / aspect, p[:, 1] - center[1]], -1)
 
 
+@fill
 def virtual_line(family: LineFamily, center, aspect):
     """The family's vanishing point V (centred, unit) and its virtual-line angle β (rad).
 
     Parameters
     ----------
     family : LineFamily
-    center : (u0, v0), px.
-    aspect : float
+    %(echigo_center_aspect)s
 
     Returns
     -------
@@ -478,6 +477,7 @@ def _cube_rotations():
     return list(Rotation.create_group("O").as_matrix())
 
 
+@fill
 def rotation_candidates(families, center, aspect):
     """Rotation candidates from the families' virtual lines (translation and f play no part).
 
@@ -486,8 +486,7 @@ def rotation_candidates(families, center, aspect):
     Parameters
     ----------
     families : sequence of LineFamily
-    center : (u0, v0), px.
-    aspect : float
+    %(echigo_center_aspect)s
 
     Returns
     -------
@@ -539,6 +538,7 @@ def rotation_candidates(families, center, aspect):
     return cands, method, w, betas, V
 
 
+@fill
 def translation_and_f(R, points_world, pixels, center, aspect):
     """Eqs. 10–15: (t_cam_world, f) for a given rotation by the ratio and the radial linear forms.
 
@@ -547,8 +547,7 @@ def translation_and_f(R, points_world, pixels, center, aspect):
     R : (3, 3) ``R_cam_world``.
     points_world : (N, 3) mm.
     pixels : (N, 2) px.
-    center : (u0, v0), px.
-    aspect : float
+    %(echigo_center_aspect)s
 
     Returns
     -------
@@ -799,14 +798,14 @@ def families_from_dicts(dicts) -> list:
                        d.get("label", "")) for d in dicts]
 
 
+@fill
 def hypothesis_score(center, aspect):
     """A scorer for :func:`sightline.detect.lines.detect_linegrid`: Echigo without rejection,
     returning (rms of the known points, R_cam_world).
 
     Parameters
     ----------
-    center : (u0, v0), px.
-    aspect : float
+    %(echigo_center_aspect)s
 
     Returns
     -------

@@ -39,6 +39,7 @@ from typing import Callable
 import numpy as np
 from threadpoolctl import ThreadpoolController
 
+from sightline._docs import fill
 from sightline.errors import DegenerateGeometryError, SightlineError
 
 
@@ -134,31 +135,25 @@ class EngineResult:
     #: per-item block -> (K_free, d_free, d_free) covariance of e_k, σ̂² V_k⁻¹ (Schur path only)
     item_conditional: dict = field(default_factory=dict)
 
+    @fill
     def value_of(self, block: str, column: str):
         """The value of one named column of a block (an array for a per-item block).
 
-        Parameters
-        ----------
-        block, column : str
-
-        Returns
-        -------
-        float or ndarray
+        %(engine_block_column)s
         """
-        return self.values[block][..., self.columns[block].index(column)]
+        return self._column(self.values, block, column)
 
+    @fill
     def std_of(self, block: str, column: str):
         """The standard deviation of one named column of a block.
 
-        Parameters
-        ----------
-        block, column : str
-
-        Returns
-        -------
-        float or ndarray
+        %(engine_block_column)s
         """
-        return self.std[block][..., self.columns[block].index(column)]
+        return self._column(self.std, block, column)
+
+    def _column(self, table: dict, block: str, column: str):
+        # one column of a block of ``values`` or ``std`` (the last axis holds the columns)
+        return table[block][..., self.columns[block].index(column)]
 
 
 #: BLAS threads while the engine solves (None: leave the library's setting)

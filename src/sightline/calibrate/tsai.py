@@ -34,6 +34,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from sightline._docs import fill
 from sightline.calibrate.engine import Block, Problem
 from sightline.errors import DegenerateGeometryError, ShapeError, SightlineError
 from sightline.geometry import Pose, euler_from_matrix
@@ -178,12 +179,11 @@ class TsaiCamera:
         """
         return {k: float(getattr(self, k)) for k in ("f", "kappa1", "Tx", "Ty", "Tz", "Rx", "Ry", "Rz", "Cx", "Cy", "sx")}
 
+    @fill
     def undistorted_sensor(self, points_world) -> np.ndarray:
         """(Xu, Yu) (N, 2), mm, of world points.
 
-        Parameters
-        ----------
-        points_world : (N, 3) mm.
+        %(tsai_points_world)s
 
         Returns
         -------
@@ -192,12 +192,11 @@ class TsaiCamera:
         q = np.asarray(points_world, float).reshape(-1, 3) @ self.R.T + self.T
         return self.f * q[:, :2] / q[:, 2:3]
 
+    @fill
     def project(self, points_world) -> np.ndarray:
         """Pixels (Xf, Yf) (N, 2) of world points: the distortion inverted by Newton on the radius.
 
-        Parameters
-        ----------
-        points_world : (N, 3) mm.
+        %(tsai_points_world)s
 
         Returns
         -------

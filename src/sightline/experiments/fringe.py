@@ -76,18 +76,20 @@ class _UncertainTarget:
         return getattr(self._t, name)
 
 
-def _world_rig(rig, seed, target_error_mm=0.0):
+def _world_rig(rig, seed, target_error_mm=0.0, models=None, images=None):
     """§3.4: extrinsics from one simultaneous image of the 5×5 target (detected dots, true intrinsics).
 
     ``target_error_mm``: the target's dot coordinates are known only to ± this (the uncertainty §5 is
-    meant to compensate); 0: exact."""
+    meant to compensate); 0: exact. ``models``: calibrate the world frame with these intrinsics
+    instead of the true ones; ``images``: the world images of the true rig, if already rendered
+    (:mod:`sightline.experiments.fringe_realistic` passes both)."""
     from sightline.calibrate.rig import calibrate_rig
     from sightline.detect.dots import detect_dots, turn_ids
     from sightline.observations import View
     from sightline.synth import true_pixels
     from sightline.synth.fringe_rig import world_images
 
-    imgs = world_images(rig, noise=1.0, blur=0.8, supersample=3, seed=seed)
+    imgs = world_images(rig, noise=1.0, blur=0.8, supersample=3, seed=seed) if images is None else images
     views = []
     for cam, img in zip(rig.cameras, imgs):
         det = detect_dots(img, rig.target)
@@ -96,8 +98,8 @@ def _world_rig(rig, seed, target_error_mm=0.0):
         best = min(range(4), key=lambda k: np.abs(det.pixels[np.argsort(turn_ids(rig.target, det.ids, k))] - tp).max())
         views.append(View(cam.name, turn_ids(rig.target, det.ids, best), det.pixels))
     tgt = _UncertainTarget(rig.target, target_error_mm, seed + 1000) if target_error_mm else rig.target
-    res = calibrate_rig([c.model for c in rig.cameras], views, tgt, [c.name for c in rig.cameras])
-    return list(res.cameras)
+    models = [c.model for c in rig.cameras] if models is None else models
+    return list(calibrate_rig(models, views, tgt, [c.name for c in rig.cameras]).cameras)
 
 
 def _scan(unit, scene, patterns, cameras, seed):

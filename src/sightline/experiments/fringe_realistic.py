@@ -26,7 +26,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from sightline.experiments.fringe import PAPER, _residual_stats, _UncertainTarget
+from sightline.experiments.fringe import PAPER, _residual_stats, _world_rig
 
 TARGET_ERROR_UM = 20.0
 #: calibrated-intrinsics error of the "intrinsics" source: principal point off by this (px, random
@@ -47,27 +47,6 @@ def _perturbed_models(rig, seed, pp_px=INTRINSICS_PP_PX, f_rel=INTRINSICS_F_REL)
         out.append(m.replace(cx=m.get("cx") + pp_px * np.cos(a), cy=m.get("cy") + pp_px * np.sin(a),
                              fx=m.get("fx") * s, fy=m.get("fy") * s))
     return out
-
-
-def _world_rig(rig, seed, target_error_mm=0.0, models=None, images=None):
-    """§3.4 as in :mod:`sightline.experiments.fringe`, with the images of the true rig and the world
-    frame calibrated with ``models`` (default the true intrinsics)."""
-    from sightline.calibrate.rig import calibrate_rig
-    from sightline.detect.dots import detect_dots, turn_ids
-    from sightline.observations import View
-    from sightline.synth import true_pixels
-    from sightline.synth.fringe_rig import world_images
-
-    imgs = world_images(rig, noise=1.0, blur=0.8, supersample=3, seed=seed) if images is None else images
-    views = []
-    for cam, img in zip(rig.cameras, imgs):
-        det = detect_dots(img, rig.target)
-        _, tp = true_pixels(cam.model, cam.cam_from_world.rvec, cam.cam_from_world.t, rig.target)
-        best = min(range(4), key=lambda k: np.abs(det.pixels[np.argsort(turn_ids(rig.target, det.ids, k))] - tp).max())
-        views.append(View(cam.name, turn_ids(rig.target, det.ids, best), det.pixels))
-    tgt = _UncertainTarget(rig.target, target_error_mm, seed + 1000) if target_error_mm else rig.target
-    models = [c.model for c in rig.cameras] if models is None else models
-    return list(calibrate_rig(models, views, tgt, [c.name for c in rig.cameras]).cameras)
 
 
 @dataclass
