@@ -100,6 +100,14 @@ class PointCloud:
         """Mean of :attr:`residual` (mm; NaN for an empty cloud)."""
         return float(np.nanmean(self.residual)) if len(self) else float("nan")
 
+    def _within(self, max_residual):
+        # the points whose mean ray distance is at most max_residual (mm); all of them for None
+        if max_residual is None:
+            return self
+        keep = self.residual <= max_residual
+        return PointCloud(self.points[keep], self.residual[keep], self.n_cameras[keep], self.distances[keep],
+                          self.proj[keep], self.uses_projector)
+
 
 #: bundles per chunk of :func:`_bundle_cv` (16 k: ~10 % faster than 32 k here, 128 KiB float64 temporaries)
 CV_TRIANGULATE_CHUNK = 1 << 14
@@ -339,11 +347,7 @@ def scan_cloud(maps, cameras, projector_size, *, cell: float = 1.0, min_cameras:
         raise DegenerateGeometryError("no projector cell is seen by at least "
                                       f"{min_cameras} cameras: nothing to triangulate")
     cloud = triangulate(corr, cameras, projector=projector)
-    if max_residual is not None:
-        keep = cloud.residual <= max_residual
-        cloud = PointCloud(cloud.points[keep], cloud.residual[keep], cloud.n_cameras[keep], cloud.distances[keep],
-                           cloud.proj[keep], cloud.uses_projector)
-    return cloud, corr
+    return cloud._within(max_residual), corr
 
 
 # ====================================================================== one camera + projector
@@ -473,11 +477,7 @@ def procam_cloud(maps, camera, projector, *, columns_only: bool | None = None, m
         if len(cloud) != len(corr):                            # triangulate drops ill-conditioned bundles
             key = corr.proj[:, 1] * 1e7 + corr.proj[:, 0]
             corr = corr.subset(np.isin(key, cloud.proj[:, 1] * 1e7 + cloud.proj[:, 0]))
-    if max_residual is not None:
-        keep = cloud.residual <= max_residual
-        cloud = PointCloud(cloud.points[keep], cloud.residual[keep], cloud.n_cameras[keep], cloud.distances[keep],
-                           cloud.proj[keep], cloud.uses_projector)
-    return cloud, corr
+    return cloud._within(max_residual), corr
 
 
 def fit_plane(points):
