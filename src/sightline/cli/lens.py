@@ -17,21 +17,17 @@ from sightline.cli._helpers import Number, make_output_dir, warn
 def _read_image(path):
     """The image as stored (grey or colour, 8 or 16 bit); ImageReadError if missing or corrupt."""
     import cv2
-    import numpy as np
 
     from sightline.detect.each import REASON_FOLDER, REASON_MISSING, REASON_UNREADABLE, _quiet_opencv
     from sightline.errors import ImageReadError
+    from sightline.io.quiet import decode_image_file
 
     p = Path(path)
     if p.is_dir():
         raise ImageReadError(f"{p}: {REASON_FOLDER}")
     if not p.is_file():
         raise ImageReadError(f"{p}: {REASON_MISSING}")
-    data = np.fromfile(p, dtype=np.uint8)
-    img = None
-    if data.size:
-        with _quiet_opencv():
-            img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+    img = decode_image_file(p, cv2.IMREAD_UNCHANGED, _quiet_opencv)
     if img is None or img.size == 0:
         raise ImageReadError(f"{p}: {REASON_UNREADABLE}")
     return img

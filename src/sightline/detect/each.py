@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from sightline.errors import ImageReadError, SightlineError, TargetNotFoundError
-from sightline.io.quiet import stderr_silenced
+from sightline.io.quiet import decode_image_file, stderr_silenced
 from sightline.observations import Observations
 
 REASON_MISSING = "file not found"
@@ -69,13 +69,9 @@ def read_gray(path) -> np.ndarray:
     if not p.is_file():
         raise ImageReadError(f"{p}: {REASON_MISSING}")
     try:
-        data = np.fromfile(p, dtype=np.uint8)
+        img = decode_image_file(p, cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH, _quiet_opencv)
     except OSError as exc:
         raise ImageReadError(f"{p}: cannot read file ({exc.strerror or exc})") from None
-    img = None
-    if data.size:
-        with _quiet_opencv():
-            img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH)
     if img is None or img.ndim != 2 or img.size == 0:
         raise ImageReadError(f"{p}: {REASON_UNREADABLE}")
     return img

@@ -23,7 +23,6 @@ reports missing files and unreadable images (:class:`sightline.errors.ImageReadE
 
 from __future__ import annotations
 
-import contextlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,7 +31,7 @@ import numpy as np
 from sightline.errors import FileFormatError, ImageReadError
 from sightline.io._jsonfile import load_json
 from sightline.io.atomic import atomic_write_bytes, atomic_write_json, provenance
-from sightline.io.quiet import stderr_silenced
+from sightline.io.quiet import decode_image_file
 
 MANIFEST = "patterns.json"
 EXTENSIONS = (".png", ".tif", ".tiff", ".bmp", ".pgm")
@@ -83,24 +82,13 @@ def read_manifest(path) -> dict:
     return d
 
 
-@contextlib.contextmanager
-def _quiet_codecs():
-    """File descriptor 2 pointed at /dev/null for the block (the image codecs print to it directly)."""
-    with stderr_silenced():
-        yield
-
-
 def _read_image(path: Path) -> np.ndarray:
     import cv2
 
-    try:
-        data = np.fromfile(path, dtype=np.uint8)
+    try:                                            # no "libpng error:" lines of our own reads on stderr
+        img = decode_image_file(path, cv2.IMREAD_UNCHANGED)
     except OSError as exc:
         raise ImageReadError(f"cannot read image {path} ({exc.strerror or exc})") from None
-    img = None
-    if data.size:
-        with _quiet_codecs():                       # no "libpng error:" lines of our own reads on stderr
-            img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
     if img is None:
         raise ImageReadError(f"cannot read image {path} (corrupt or unsupported format)")
     if img.ndim == 3:

@@ -4,7 +4,7 @@ sightline's own one-line message reaches the user.
 The codecs write to the descriptor directly, past Python's ``sys.stderr``; :func:`stderr_silenced`
 points descriptor 2 at ``/dev/null`` for a block. It nests and is thread-safe: the first block in
 saves the real descriptor, the last one out restores it (one counter for the whole process, shared
-by every reader that uses it).
+by every reader that uses it). :func:`decode_image_file` reads and decodes an image file under it.
 """
 
 from __future__ import annotations
@@ -55,3 +55,35 @@ def stderr_silenced():
         yield
     finally:
         _on()
+
+
+def decode_image_file(path, flags: int, silencer=stderr_silenced):
+    """The image a file holds, decoded by ``cv2.imdecode`` with the codecs' stderr silenced.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file (read with ``np.fromfile``, so any path OpenCV's ``imread`` might mangle works).
+    flags : int
+        ``cv2.IMREAD_*`` flags.
+    silencer : callable, default :func:`stderr_silenced`
+        The context manager the decoding runs in.
+
+    Returns
+    -------
+    ndarray or None
+        None for an empty file or one that does not decode.
+
+    Raises
+    ------
+    OSError
+        The file cannot be read.
+    """
+    import cv2
+    import numpy as np
+
+    data = np.fromfile(path, dtype=np.uint8)
+    if not data.size:
+        return None
+    with silencer():
+        return cv2.imdecode(data, flags)
