@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import json
 import math
@@ -24,8 +25,32 @@ def read_text(path, what: str) -> str:
     str
     """
     path = Path(path)
-    try:
+    with reading(path, what):
         return path.read_text(encoding="utf-8")
+
+
+@contextlib.contextmanager
+def reading(path, what: str):
+    """Turn the errors of reading ``path`` in the block into :class:`FileFormatError` naming ``what`` and the file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file read in the block.
+    what : str
+        What the file is (for the message).
+
+    Yields
+    ------
+    None
+
+    Raises
+    ------
+    FileFormatError
+        The file is missing, a folder, not UTF-8 text (a ``UnicodeDecodeError``) or unreadable.
+    """
+    try:
+        yield
     except FileNotFoundError:
         raise FileFormatError(f"{what} {path} not found") from None
     except IsADirectoryError:

@@ -16,6 +16,7 @@ import numpy as np
 
 from sightline._docs import fill
 from sightline.errors import FileFormatError, ShapeError
+from sightline.io._jsonfile import reading
 from sightline.io.atomic import atomic_write_bytes, atomic_write_text, provenance
 
 
@@ -142,14 +143,8 @@ def read_ply_vertices(path) -> dict:
         element, an element before the vertices (binary), or fewer data than the header says.
     """
     path = Path(path)
-    try:
+    with reading(path, "PLY file"):
         raw = path.read_bytes()
-    except FileNotFoundError:
-        raise FileFormatError(f"PLY file {path} not found") from None
-    except IsADirectoryError:
-        raise FileFormatError(f"PLY file {path} is a folder, not a file") from None
-    except OSError as exc:
-        raise FileFormatError(f"cannot read PLY file {path}: {exc.strerror or exc}") from None
     if not raw.startswith(b"ply"):
         raise FileFormatError(f"{path} is not a PLY file (no 'ply' on the first line)")
     k = raw.find(b"end_header")
