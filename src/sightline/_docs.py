@@ -69,6 +69,12 @@ points_world : (N, 3) array
     World points, mm.
 """,
     # ------------------------------------------------------------------ models
+    "pixels_in": """
+Parameters
+----------
+pixels : (..., 2) array
+    Pixel coordinates (the center of the top-left pixel is (0, 0)).
+""",
     "projection_q_p": """
 Parameters
 ----------

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sightline._docs import fill
 from sightline.errors import SightlineError
 from sightline.geometry import Pose
 
@@ -217,12 +218,11 @@ class Undistortion:
                                  f"{self.model.image_size[0]}x{self.model.image_size[1]}")
         return _remap(img, (self.map_x, self.map_y))
 
+    @fill
     def points(self, pixels) -> np.ndarray:
         """Where source pixels land in the undistorted image.
 
-        Parameters
-        ----------
-        pixels : (..., 2) array
+        %(pixels_in)s
 
         Returns
         -------

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sightline._docs import fill
 from sightline.errors import ModelError, ShapeError
 from sightline.geometry.arrays import real_array
 from sightline.geometry.rotations import matrix_from_rotvec, rotate_with_jacobian
@@ -335,12 +336,11 @@ class CameraModel:
         J_intr = np.concatenate(blocks + [A @ Jd_p, Ji_x @ Js_p], axis=-1)
         return uv, dq, J_intr
 
+    @fill
     def unproject(self, pixels) -> np.ndarray:
         """Unit rays in the camera frame through pixels.
 
-        Parameters
-        ----------
-        pixels : (..., 2) array
+        %(pixels_in)s
 
         Returns
         -------
@@ -358,12 +358,11 @@ class CameraModel:
         x = spec.distortion.inverse(xd, pd)
         return spec.projection.inverse(x, pp)
 
+    @fill
     def undistort_points(self, pixels) -> np.ndarray:
         """Normalized undistorted pinhole coordinates (..., 2) of pixels (like ``cv2.undistortPoints``).
 
-        Parameters
-        ----------
-        pixels : (..., 2) array
+        %(pixels_in)s
 
         Returns
         -------
