@@ -47,6 +47,16 @@ path : str
     The file name for messages.
 """,
     # ------------------------------------------------------------------ calibrate
+    "poses_used_views": """
+poses : tuple of Pose
+    ``cam_from_target`` of each used view.
+""",
+    "calibrated_model_std": """
+model : CameraModel
+    The calibrated model.
+std : dict
+    Parameter name -> standard deviation (0 for fixed ones).
+""",
     "engine_block_column": """
 Parameters
 ----------

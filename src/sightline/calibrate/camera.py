@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sightline._docs import fill
 from sightline.calibrate import engine
 from sightline.calibrate.engine import Block, EngineResult, Problem
 from sightline.calibrate.result import poses_from_vectors
@@ -26,21 +27,18 @@ POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
 MIN_POINTS_PER_VIEW = 6
 
 
+@fill
 @dataclass(frozen=True)
 class CameraCalibration:
     """The result of :func:`calibrate_camera` (a :class:`sightline.calibrate.result.CalibrationResult`).
 
     Parameters
     ----------
-    model : CameraModel
-        The calibrated model.
-    std : dict
-        Parameter name -> standard deviation (0 for fixed ones).
+    %(calibrated_model_std)s
     covariance : ndarray
         Covariance of the free intrinsic parameters, named by ``covariance_names``.
     covariance_names : tuple of str
-    poses : tuple of Pose
-        ``cam_from_target`` of each used view.
+    %(poses_used_views)s
     pose_std : ndarray
         (V, 6) standard deviations of each pose's ``(rvec, t)``.
     view_names : tuple of str

@@ -23,10 +23,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sightline._docs import fill
 from sightline.calibrate.camera import (CameraCalibration, _camera_problem, calibrate_camera)
 from sightline.errors import DegenerateGeometryError, ModelError, SightlineError, TooFewViewsError
-from sightline.calibrate.result import poses_from_vectors
-from sightline.geometry import Pose, camera_center, euler_from_matrix, matrix_from_rotvec, rotvec_from_matrix
+from sightline.calibrate.result import EngineCovariance, poses_from_vectors
+from sightline.geometry import Pose, camera_center, euler_from_matrix, rotvec_from_matrix
 from sightline.models import CameraModel, get_spec
 
 HEIKKILA_MODELS = ("radial2", "radtan4")
@@ -112,16 +113,14 @@ def decompose_projection(P):
     return K / K[2, 2], R, t
 
 
+@fill
 @dataclass(frozen=True)
-class Calibration3D:
+class Calibration3D(EngineCovariance):
     """Result of :func:`calibrate_heikkila_3d` (non-coplanar points, one or more views).
 
     Parameters
     ----------
-    model : CameraModel
-        The calibrated model.
-    std : dict
-        Parameter name -> standard deviation (0 for fixed ones).
+    %(calibrated_model_std)s
     poses : tuple of Pose
         ``cam_from_target`` (target = the control points' frame) of each view.
     rms : float
@@ -148,11 +147,6 @@ class Calibration3D:
     converged: bool
     engine: object = field(repr=False, default=None)
     rejected: tuple = ()
-
-    @property
-    def covariance(self) -> np.ndarray:
-        """Covariance of the free intrinsic parameters (the engine's)."""
-        return self.engine.covariance
 
     def to_dict(self) -> dict:
         """A JSON-ready summary.

@@ -57,6 +57,15 @@ class CalibrationResult(Protocol):
         ...
 
 
+class EngineCovariance:
+    """Base of a result whose ``covariance`` is its engine's: that of the free parameters of the final solve."""
+
+    @property
+    def covariance(self):
+        """The engine's covariance of the free parameters (None without an engine solve)."""
+        return None if self.engine is None else self.engine.covariance
+
+
 def conforms(result) -> bool:
     """Whether ``result`` has the common result shape (and a ``model`` or ``models``).
 

@@ -57,8 +57,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sightline._docs import fill
 from sightline.calibrate.engine import Block, EngineResult, Problem
-from sightline.calibrate.result import poses_from_vectors
+from sightline.calibrate.result import EngineCovariance, poses_from_vectors
 from sightline.calibrate.zhang import homography, pose_from_homography
 from sightline.errors import DegenerateGeometryError, ModelError, SightlineError, TooFewViewsError
 from sightline.geometry.rotations import rotvec_from_matrix
@@ -121,8 +122,9 @@ class StepResult:
                 "correlations": self.correlations, "rms_px": self.rms, "iterations": self.iterations}
 
 
+@fill
 @dataclass(frozen=True)
-class ScheimpflugCalibration:
+class ScheimpflugCalibration(EngineCovariance):
     """The result of :func:`calibrate_scheimpflug` (a :class:`sightline.calibrate.result.CalibrationResult`).
 
     Parameters
@@ -137,8 +139,7 @@ class ScheimpflugCalibration:
     correlation : ndarray
         Correlation matrix of the camera columns, named by ``correlation_names``.
     correlation_names : tuple of str
-    poses : tuple of Pose
-        ``cam_from_target`` of each used view.
+    %(poses_used_views)s
     rms : float
         px.
     per_view_rms : ndarray
@@ -207,11 +208,6 @@ class ScheimpflugCalibration:
             std = list(map(float, np.sqrt(np.maximum(np.diag(G @ C @ G.T), 0.0))))
         keys = ("fx", "fy", "cx", "cy")
         return {"parameters": dict(zip(keys, map(float, vals))), "std": dict(zip(keys, std))}
-
-    @property
-    def covariance(self) -> np.ndarray:
-        """Covariance of the camera columns at the solution (the engine's)."""
-        return self.engine.covariance
 
     def to_dict(self) -> dict:
         """A JSON-ready summary.

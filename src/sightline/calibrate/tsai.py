@@ -36,6 +36,7 @@ import numpy as np
 
 from sightline._docs import fill
 from sightline.calibrate.engine import Block, Problem
+from sightline.calibrate.result import EngineCovariance
 from sightline.errors import DegenerateGeometryError, ShapeError, SightlineError
 from sightline.geometry import Pose, euler_from_matrix
 
@@ -221,7 +222,7 @@ class TsaiCamera:
 
 
 @dataclass(frozen=True)
-class TsaiResult:
+class TsaiResult(EngineCovariance):
     """The result of :func:`calibrate_tsai` (a :class:`sightline.calibrate.result.CalibrationResult`, one view).
 
     Parameters
@@ -267,11 +268,6 @@ class TsaiResult:
     def model(self) -> TsaiCamera:
         """The calibrated camera."""
         return self.camera
-
-    @property
-    def covariance(self):
-        """Covariance of the free parameters of the last engine step (None without one)."""
-        return None if self.engine is None else self.engine.covariance
 
     @property
     def per_view_rms(self) -> np.ndarray:
