@@ -16,11 +16,29 @@ import re
 #: fragment name -> numpydoc text (no indentation of its own; lines below an entry indented by 4)
 FRAGMENTS: dict[str, str] = {
     # ------------------------------------------------------------------ files
+    "camera_json_path": """
+Parameters
+----------
+path : str or os.PathLike
+    The camera JSON to write (atomically).
+""",
+    "camera_json_target_provenance": """
+target : target
+    The calibration target (its ``to_dict()`` is stored under ``target``).
+provenance : bool or dict, default True
+    As :func:`sightline.io.write_camera`.
+""",
     "path_in": """
 Parameters
 ----------
 path : str or os.PathLike
     The file.
+""",
+    "path_json_in": """
+Parameters
+----------
+path : str or os.PathLike
+    The JSON file.
 """,
     "returns_path_written": """
 Returns

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from sightline._docs import fill
 from sightline.errors import FileFormatError, SightlineError
 from sightline.io._jsonfile import load_json
 from sightline.io.atomic import atomic_write_json
@@ -42,15 +43,13 @@ def write_observations(path, obs: Observations, *, provenance=True) -> Path:
     return atomic_write_json(path, doc)
 
 
+@fill
 def read_observations(path) -> Observations:
     """Read a ``sightline.observations/1`` file.
 
     Unknown keys (``provenance`` among them) are ignored.
 
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The JSON file.
+    %(path_json_in)s
 
     Returns
     -------

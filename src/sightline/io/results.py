@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from sightline._docs import fill
 from sightline.io.camera_file import write_camera
 
 
@@ -33,27 +34,19 @@ def _rejected(result) -> list:
     return [{"name": n, "reason": r} for n, r in result.rejected]
 
 
+@fill
 def write_calibration(path, result, target, provenance=True, pose_covariance=None) -> Path:
     """Write the camera file of a single-camera calibration (:func:`sightline.calibrate.calibrate_camera`).
 
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The camera JSON to write (atomically).
+    %(camera_json_path)s
     result : CameraCalibration
         The calibration result.
-    target : target
-        The calibration target (its ``to_dict()`` is stored under ``target``).
-    provenance : bool or dict, default True
-        As :func:`sightline.io.write_camera`.
+    %(camera_json_target_provenance)s
     pose_covariance : dict, optional
         The block :func:`sightline.calibrate.uncertainty.pose_covariance_block` makes (what projection
         uncertainty needs of the view poses), written as the file's ``pose_covariance``.
 
-    Returns
-    -------
-    Path
-        The path written.
+    %(returns_path_written)s
     """
     return write_camera(path, result.model, std=result.std, rms=result.rms, per_view=view_entries(result),
                         covariance={"names": list(result.covariance_names), "matrix": result.covariance.tolist()},
@@ -77,24 +70,16 @@ def _board_warp(result) -> dict:
 SCHEIMPFLUG_KEYS = ("strategy", "correlations", "equivalent_pinhole", "steps", "initial")
 
 
+@fill
 def write_scheimpflug_calibration(path, result, target, provenance=True) -> Path:
     """Write the camera file of a Scheimpflug calibration (:func:`sightline.calibrate.scheimpflug.calibrate_scheimpflug`).
 
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The camera JSON to write (atomically).
+    %(camera_json_path)s
     result : ScheimpflugCalibration
         The calibration result.
-    target : target
-        The calibration target.
-    provenance : bool or dict, default True
-        As :func:`sightline.io.write_camera`.
+    %(camera_json_target_provenance)s
 
-    Returns
-    -------
-    Path
-        The path written.
+    %(returns_path_written)s
     """
     summary = result.to_dict()
     return write_camera(path, result.model, std=result.std, rms=result.rms, per_view=view_entries(result),

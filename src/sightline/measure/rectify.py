@@ -407,6 +407,7 @@ def stereo_rectify(left, right, right_from_left: Pose, alpha: float = 0.0, *, fo
 
 
 # -------------------------------------------------------------------------------------------- files
+@fill
 def read_stereo(path):
     """Read a stereo result: ``{"devices": [camera, camera], "poses": [{"name", "R", "t"}, ...]}``.
 
@@ -416,10 +417,7 @@ def read_stereo(path):
     without a pose is the reference (identity). The first two devices are the left and right
     cameras.
 
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The JSON file.
+    %(path_json_in)s
 
     Returns
     -------

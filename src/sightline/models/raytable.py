@@ -419,16 +419,9 @@ class _RayField(_CoarseField):
                 self.spline = None
 
     def grid(self, u: np.ndarray, v: np.ndarray):
-        """Ray components ``(x, y, z)``, each (len(v), len(u)), not normalised (NaN where unprojection fails).
+        """Ray components ``(x, y, z)`` at the tensor grid of pixel columns u and rows v (as :meth:`RayTable.grid`).
 
-        Parameters
-        ----------
-        u : (n,) sub-pixel columns.
-        v : (m,) sub-pixel rows.
-
-        Returns
-        -------
-        x, y, z : (m, n) arrays, a ray direction per sub-pixel position.
+        Each (len(v), len(u)), a ray direction per sub-pixel position, not normalised (NaN where unprojection fails).
         """
         U, V = np.meshgrid(u, v)
         if self.spline is None:
@@ -471,11 +464,7 @@ def camera_rays(model, pixels, *, table: bool = True) -> np.ndarray:
     """
     if not table:
         return model.unproject(pixels)
-    key = hash(model)
-    t = _TABLES.get(key)
-    if t is None or t.model != model:
-        t = ray_table(model)
-    return t.rays(pixels)
+    return ray_table(model).rays(pixels)
 
 
 def ray_table(model) -> RayTable:
