@@ -17,12 +17,12 @@ from sightline.calibrate.engine import Block, EngineResult, Problem
 from sightline.calibrate.result import poses_from_vectors
 from sightline.calibrate.zhang import homographies, poses_from_homographies, wide_angle_start, zhang_intrinsics
 from sightline.errors import DegenerateGeometryError, ModelError, TooFewViewsError
+from sightline.geometry.pose import POSE_COLUMNS
 from sightline.geometry.rotations import matrix_from_rotvec, rotvec_from_matrix, so3_left_jacobian
 from sightline.models import CameraModel, get_spec
 from sightline.models.raytable import is_pinhole
 from sightline.observations import Observations
 
-POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
 #: a view needs this many features to take part in a calibration
 MIN_POINTS_PER_VIEW = 6
 

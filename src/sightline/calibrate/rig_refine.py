@@ -29,11 +29,11 @@ import numpy as np
 from sightline.calibrate.engine import Block, EngineResult, Problem
 from sightline.errors import DegenerateGeometryError, SightlineError
 from sightline.geometry import Pose, rotate_with_jacobian, rotvec_from_matrix
+from sightline.geometry.pose import POSE_COLUMNS
 from sightline.geometry.rays import closest_points_to_rays
 from sightline.models import PosedCamera
 from sightline.models.raytable import camera_rays
 
-POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
 MIN_CORRESPONDENCES = 100
 
 

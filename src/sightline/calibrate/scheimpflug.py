@@ -62,11 +62,11 @@ from sightline.calibrate.engine import Block, EngineResult, Problem
 from sightline.calibrate.result import EngineCovariance, poses_from_vectors
 from sightline.calibrate.zhang import homography, pose_from_homography
 from sightline.errors import DegenerateGeometryError, ModelError, SightlineError, TooFewViewsError
+from sightline.geometry.pose import POSE_COLUMNS
 from sightline.geometry.rotations import rotvec_from_matrix
 from sightline.models import CameraModel, get_spec
 from sightline.observations import Observations
 
-POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
 TILT = ("alpha_s", "beta_s")
 DISTORTION = ("k1", "k2", "k3", "p1", "p2")
 STRATEGIES = ("stepwise", "paper", "joint")

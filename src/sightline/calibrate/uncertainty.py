@@ -36,10 +36,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from sightline.errors import ShapeError, SightlineError
+from sightline.geometry.pose import POSE_COLUMNS
 from sightline.geometry.rotations import matrix_from_rotvec
 from sightline.models import CameraModel
 
-POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
 #: the ``"pose_covariance"`` block of a camera file has this ``"form"``
 FILE_FORM = "gain-conditional/1"
 

@@ -19,6 +19,9 @@ import numpy as np
 
 from sightline.geometry.errors import ShapeError, SightlineError
 
+#: the names of the six components of :attr:`Pose.vector`, as the engine's pose blocks name their columns
+POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
+
 #: how far from orthonormal (max |RᵀR − I|, |det R − 1|) a rotation matrix read from outside may be
 ROTATION_TOLERANCE = 1e-6
 

@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from sightline.errors import FileFormatError, ModelError, ShapeError
+from sightline.geometry.pose import POSE_COLUMNS
 from sightline.io._jsonfile import finite_or_none, load_json, none_to_nan
 from sightline.io.atomic import atomic_write_json
 from sightline.io.atomic import provenance as _provenance
@@ -299,9 +300,6 @@ def write_camera(path, model: CameraModel, *, std=None, rms=None, per_view=None,
     return atomic_write_json(path, doc)
 
 
-_POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
-
-
 def _pose_covariance_document(pc, views, covariance) -> dict:
     """Check and normalise a ``pose_covariance`` block for writing."""
     try:
@@ -326,7 +324,7 @@ def _pose_covariance_document(pc, views, covariance) -> dict:
         out.append({"gain": [[finite_or_none(x) for x in row] for row in g],
                     "conditional": [[finite_or_none(x) for x in row] for row in c]})
     noise = pc.get("noise_px")
-    return {"form": str(pc.get("form", "gain-conditional/1")), "names": list(_POSE_COLUMNS), "intrinsics": inames,
+    return {"form": str(pc.get("form", "gain-conditional/1")), "names": list(POSE_COLUMNS), "intrinsics": inames,
             "sigma_px": finite_or_none(float(sigma)), "noise_px": None if noise is None else finite_or_none(float(noise)),
             "views": out}
 
@@ -440,7 +438,7 @@ def _pose_covariance_from(c, n_views, path) -> dict:
         raise FileFormatError(f"{path}: \"pose_covariance\": each view needs a 6x{n} gain and a 6x6 conditional")
     sigma = c.get("sigma_px")
     noise = c.get("noise_px")
-    return {"form": str(c.get("form", "")), "names": tuple(str(x) for x in c.get("names", _POSE_COLUMNS)),
+    return {"form": str(c.get("form", "")), "names": tuple(str(x) for x in c.get("names", POSE_COLUMNS)),
             "intrinsics": names, "sigma_px": none_to_nan(None if sigma is None else _number(sigma, "sigma_px", path)),
             "noise_px": None if noise is None else _number(noise, "noise_px", path), "gain": gain,
             "conditional": cond}
