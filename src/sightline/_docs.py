@@ -96,6 +96,13 @@ Parameters
 points_world : (N, 3) array
     World points, mm.
 """,
+    # ------------------------------------------------------------------ measure
+    "undistort_source_camera": """
+Parameters
+----------
+model : CameraModel
+    The source camera.
+""",
     # ------------------------------------------------------------------ models
     "pixels_in": """
 Parameters

@@ -142,13 +142,11 @@ def optimal_pinhole(model, alpha: float = 0.0, *, fov_deg: float | None = None, 
     return _blend(inner, outer, size, alpha)
 
 
+@fill
 def remap_tables(model, K_new, R=None, size=None):
     """The ``cv2.remap`` tables from an ideal pinhole image into ``model``'s image.
 
-    Parameters
-    ----------
-    model : CameraModel
-        The source camera.
+    %(undistort_source_camera)s
     K_new : (3, 3) array
         The ideal camera's matrix.
     R : (3, 3) array, optional
@@ -180,14 +178,12 @@ def _remap(image, maps):
     return cv2.remap(img, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
 
+@fill
 @dataclass(frozen=True, eq=False)
 class Undistortion:
     """An undistortion: the ideal pinhole camera and the remap tables into the source camera.
 
-    Parameters
-    ----------
-    model : CameraModel
-        The source camera.
+    %(undistort_source_camera)s
     K : (3, 3) ndarray
         The ideal pinhole's matrix.
     map_x, map_y : (H, W) float32 ndarrays
