@@ -11,36 +11,34 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sightline._docs import fill
 from sightline.calibrate import engine
 from sightline.calibrate.engine import Block, EngineResult, Problem
 from sightline.calibrate.result import poses_from_vectors
 from sightline.calibrate.zhang import homographies, poses_from_homographies, wide_angle_start, zhang_intrinsics
 from sightline.errors import DegenerateGeometryError, ModelError, TooFewViewsError
+from sightline.geometry.pose import POSE_COLUMNS
 from sightline.geometry.rotations import matrix_from_rotvec, rotvec_from_matrix, so3_left_jacobian
 from sightline.models import CameraModel, get_spec
 from sightline.models.raytable import is_pinhole
 from sightline.observations import Observations
 
-POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
 #: a view needs this many features to take part in a calibration
 MIN_POINTS_PER_VIEW = 6
 
 
+@fill
 @dataclass(frozen=True)
 class CameraCalibration:
     """The result of :func:`calibrate_camera` (a :class:`sightline.calibrate.result.CalibrationResult`).
 
     Parameters
     ----------
-    model : CameraModel
-        The calibrated model.
-    std : dict
-        Parameter name -> standard deviation (0 for fixed ones).
+    %(calibrated_model_std)s
     covariance : ndarray
         Covariance of the free intrinsic parameters, named by ``covariance_names``.
     covariance_names : tuple of str
-    poses : tuple of Pose
-        ``cam_from_target`` of each used view.
+    %(poses_used_views)s
     pose_std : ndarray
         (V, 6) standard deviations of each pose's ``(rvec, t)``.
     view_names : tuple of str

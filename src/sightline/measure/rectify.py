@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sightline._docs import fill
 from sightline.errors import SightlineError
 from sightline.geometry import Pose
 
@@ -141,13 +142,11 @@ def optimal_pinhole(model, alpha: float = 0.0, *, fov_deg: float | None = None, 
     return _blend(inner, outer, size, alpha)
 
 
+@fill
 def remap_tables(model, K_new, R=None, size=None):
     """The ``cv2.remap`` tables from an ideal pinhole image into ``model``'s image.
 
-    Parameters
-    ----------
-    model : CameraModel
-        The source camera.
+    %(undistort_source_camera)s
     K_new : (3, 3) array
         The ideal camera's matrix.
     R : (3, 3) array, optional
@@ -179,14 +178,12 @@ def _remap(image, maps):
     return cv2.remap(img, maps[0], maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
 
+@fill
 @dataclass(frozen=True, eq=False)
 class Undistortion:
     """An undistortion: the ideal pinhole camera and the remap tables into the source camera.
 
-    Parameters
-    ----------
-    model : CameraModel
-        The source camera.
+    %(undistort_source_camera)s
     K : (3, 3) ndarray
         The ideal pinhole's matrix.
     map_x, map_y : (H, W) float32 ndarrays
@@ -217,12 +214,11 @@ class Undistortion:
                                  f"{self.model.image_size[0]}x{self.model.image_size[1]}")
         return _remap(img, (self.map_x, self.map_y))
 
+    @fill
     def points(self, pixels) -> np.ndarray:
         """Where source pixels land in the undistorted image.
 
-        Parameters
-        ----------
-        pixels : (..., 2) array
+        %(pixels_in)s
 
         Returns
         -------
@@ -407,6 +403,7 @@ def stereo_rectify(left, right, right_from_left: Pose, alpha: float = 0.0, *, fo
 
 
 # -------------------------------------------------------------------------------------------- files
+@fill
 def read_stereo(path):
     """Read a stereo result: ``{"devices": [camera, camera], "poses": [{"name", "R", "t"}, ...]}``.
 
@@ -416,10 +413,7 @@ def read_stereo(path):
     without a pose is the reference (identity). The first two devices are the left and right
     cameras.
 
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The JSON file.
+    %(path_json_in)s
 
     Returns
     -------
