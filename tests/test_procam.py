@@ -35,7 +35,7 @@ def test_local_homography_recovers_the_corner_within_its_std():
         proj = np.round(_h_apply(H, cam) + 0.3 * rng.standard_normal(cam.shape))   # integer codes, noisy edges
         bad = rng.random(len(cam)) < 0.03
         proj[bad] += rng.uniform(-50, 50, (bad.sum(), 2))                           # misdecoded pixels
-        p, cov, rms, scale, n = local_homography(cam, proj, corner)
+        p, cov, rms, scale, n, _ = local_homography(cam, proj, corner)
         truth = _h_apply(H, corner[None])[0]
         assert n < len(cam) and n > 0.9 * len(cam)          # the outliers were dropped
         assert scale == pytest.approx(np.sqrt(abs(np.linalg.det(H[:2, :2]))), rel=0.05)

@@ -9,8 +9,16 @@ Per pose (one decoded capture, :class:`sightline.detect.graycode.GrayCodeMaps`):
    std combines the fit's prediction covariance at the corner with the camera corner's own
    uncertainty carried through the homography's local scale;
 3. then the joint solve of :func:`sightline.calibrate.stereo.calibrate_stereo` with the projector
-   as the second device (image size = projector size), each corner weighted by its std (camera
-   corners by the camera-only calibration's σ̂).
+   as the second device (image size = projector size). The projector point is the homography at the
+   *detected* camera corner, so it carries that corner's error: ``p = H(c)``, ``δp = A δc + e_fit``
+   with ``A = ∂H/∂c`` at the corner, and the four coordinates of a corner have the covariance
+
+       Σ = [[σ_c² I, σ_c² Aᵀ], [σ_c² A, C_fit + σ_c² A Aᵀ]]
+
+   (σ_c the camera corners' std, σ̂ of the camera-only calibration; ``C_fit`` the fit's prediction
+   covariance): the solve whitens each corner's camera and projector residuals together with it
+   (:meth:`ProcamObservations.joint_covariance`; ``correlated=False`` treats them as independent,
+   each with its marginal std).
 
 The reported rms (:attr:`ProcamCalibration.rms`) is the plain one over every camera and projector
 corner, px — ``cv2.stereoCalibrate``'s definition.
@@ -71,6 +79,10 @@ class ProcamObservations:
     skipped : (name, reason) of poses not used.
     fit_variance : view name -> (n,) variance of each projector corner from its homography fit alone, px².
     local_scale : view name -> (n,) projector px per camera px at each corner.
+    fit_covariance : dict
+        View name -> (n, 2, 2) covariance of each projector corner from its homography fit alone, px².
+    jacobian : dict
+        View name -> (n, 2, 2) ``∂ projector point / ∂ camera corner`` of each corner's homography.
     """
 
     camera: Observations
@@ -80,6 +92,8 @@ class ProcamObservations:
     skipped: tuple
     fit_variance: dict = field(default_factory=dict)
     local_scale: dict = field(default_factory=dict)
+    fit_covariance: dict = field(default_factory=dict)
+    jacobian: dict = field(default_factory=dict)
 
     def with_camera_sigma(self, camera_sigma: float) -> "ProcamObservations":
         """The same observations with the projector std recomputed for a camera corner std ``camera_sigma`` (px).
@@ -96,7 +110,26 @@ class ProcamObservations:
         poses = tuple(ProcamPose(p.name, p.board_decoded_fraction, p.n_corners, p.n_projector,
                                  float(np.median(std[p.name])), p.fit_rms_px) for p in self.poses)
         return ProcamObservations(self.camera, self.projector, std, poses, self.skipped, self.fit_variance,
-                                  self.local_scale)
+                                  self.local_scale, self.fit_covariance, self.jacobian)
+
+    def joint_covariance(self, camera_sigma: float) -> dict:
+        """Per projector corner, the covariance of its camera corner and itself, for a camera corner std
+        ``camera_sigma`` (px).
+
+        Parameters
+        ----------
+        camera_sigma : float
+            Std of a camera corner coordinate, px.
+
+        Returns
+        -------
+        dict
+            View name -> (n, 4, 4) covariances of ``(x_cam, y_cam, u_proj, v_proj)``, px² (the projector view's
+            corner order), as :func:`joint_covariance` builds them; the ``joint`` of
+            :func:`sightline.calibrate.stereo.calibrate_stereo` with the camera as device 0.
+        """
+        return {k: joint_covariance(np.full(len(self.fit_covariance[k]), float(camera_sigma)), self.jacobian[k],
+                                    self.fit_covariance[k]) for k in self.fit_covariance}
 
 
 @dataclass(frozen=True)
@@ -129,6 +162,42 @@ class ProcamCalibration:
         d["camera_sigma_px"] = self.camera_sigma_px
         d["settings"] = dict(self.settings)
         return d
+
+
+def joint_covariance(camera_std, jacobian, fit_covariance) -> np.ndarray:
+    """The 4 × 4 covariance of a camera corner and the projector point its local homography gives it.
+
+    With ``p = H(c)``: ``δp = A δc + e_fit``, so ``Σ = [[s² I, s² Aᵀ], [s² A, C_fit + s² A Aᵀ]]``.
+
+    Parameters
+    ----------
+    camera_std : (n,) std of each camera corner coordinate, px.
+    jacobian : (n, 2, 2) ``A = ∂p/∂c`` at each corner.
+    fit_covariance : (n, 2, 2) ``C_fit``, the homography fit's prediction covariance at the corner, px².
+
+    Returns
+    -------
+    ndarray
+        (n, 4, 4) covariances of ``(x_cam, y_cam, u_proj, v_proj)``, px².
+
+    Raises
+    ------
+    SightlineError
+        Shapes that do not agree.
+    """
+    s2 = np.asarray(camera_std, float).reshape(-1) ** 2
+    A = np.asarray(jacobian, float)
+    C = np.asarray(fit_covariance, float)
+    n = len(s2)
+    if A.shape != (n, 2, 2) or C.shape != (n, 2, 2):
+        raise SightlineError(f"joint_covariance: need (n, 2, 2) jacobians and covariances for {n} std, got "
+                             f"{A.shape} and {C.shape}")
+    out = np.zeros((n, 4, 4))
+    out[:, 0, 0] = out[:, 1, 1] = s2
+    out[:, 2:, :2] = s2[:, None, None] * A
+    out[:, :2, 2:] = np.swapaxes(out[:, 2:, :2], 1, 2)
+    out[:, 2:, 2:] = C + s2[:, None, None] * (A @ np.swapaxes(A, 1, 2))
+    return out
 
 
 # ------------------------------------------------------------------------------------------ homographies
@@ -186,7 +255,7 @@ def local_homography(cam_xy, proj_xy, corner, reject: int = 2):
     Returns
     -------
     (point (2,), cov (2, 2) of the fit's prediction at the corner, fit rms (px), local scale (projector px per
-    camera px), pixels kept) — or None when too few pixels remain.
+    camera px), pixels kept, jacobian (2, 2) ∂ point / ∂ corner) — or None when too few pixels remain.
     """
     keep = np.ones(len(cam_xy), bool)
     for it in range(reject + 1):
@@ -216,7 +285,7 @@ def local_homography(cam_xy, proj_xy, corner, reject: int = 2):
     cov = g @ C @ g.T
     A = H[:2, :2] - np.outer(H[:2, 2], H[2, :2])          # d H(p)/dp at p = 0 (H[2, 2] = 1)
     scale = float(np.sqrt(abs(np.linalg.det(A))))
-    return _apply(H, np.zeros((1, 2)))[0], cov, float(np.sqrt(s2)), scale, n
+    return _apply(H, np.zeros((1, 2)))[0], cov, float(np.sqrt(s2)), scale, n, A
 
 
 def _board_region(shape, corners):
@@ -258,7 +327,7 @@ def procam_observations(captures, target, projector_size, window: int = 41, refi
         raise SightlineError("no captures given")
     h = window // 2
     cam_views, proj_views, pstd, poses, skipped = [], [], {}, [], []
-    fvar, fscale = {}, {}
+    fvar, fscale, fcov, fjac = {}, {}, {}, {}
     size = None
     W, Hp = (int(s) for s in projector_size)
     for name, maps in captures:
@@ -275,7 +344,7 @@ def procam_observations(captures, target, projector_size, window: int = 41, refi
             continue
         frac = maps.fraction(_board_region(img.shape, det.pixels))
         ok = maps.mask
-        ids, pp, ss, fits, vv, sc = [], [], [], [], [], []
+        ids, pp, ss, fits, vv, sc, cc, aa = [], [], [], [], [], [], [], []
         for i, (x, y) in zip(det.ids, det.pixels):
             x0, y0 = int(round(x)), int(round(y))
             ys, xs = slice(max(y0 - h, 0), y0 + h + 1), slice(max(x0 - h, 0), x0 + h + 1)
@@ -288,7 +357,7 @@ def procam_observations(captures, target, projector_size, window: int = 41, refi
             fit = local_homography(cam_xy, proj_xy, np.array([x, y]))
             if fit is None:
                 continue
-            p, cov, rms, scale, _ = fit
+            p, cov, rms, scale, _, jac = fit
             if not (-1 < p[0] < W and -1 < p[1] < Hp):
                 continue
             ids.append(i)
@@ -296,6 +365,8 @@ def procam_observations(captures, target, projector_size, window: int = 41, refi
             ss.append(np.sqrt(0.5 * np.trace(cov) + (scale * camera_sigma) ** 2))
             vv.append(0.5 * np.trace(cov))
             sc.append(scale)
+            cc.append(cov)
+            aa.append(jac)
             fits.append(rms)
         if len(ids) < 6:
             skipped.append((name, f"only {len(ids)} corners got projector coordinates (the board did not decode; "
@@ -305,19 +376,20 @@ def procam_observations(captures, target, projector_size, window: int = 41, refi
         proj_views.append(View(name, np.array(ids), np.array(pp)))
         pstd[name] = np.array(ss)
         fvar[name], fscale[name] = np.array(vv), np.array(sc)
+        fcov[name], fjac[name] = np.array(cc), np.array(aa)
         poses.append(ProcamPose(name, frac, len(det), len(ids), float(np.median(ss)), float(np.median(fits))))
     if not cam_views:
         raise TargetNotFoundError("no pose gave board corners in both camera and projector: "
                                   + "; ".join(f"{n}: {r}" for n, r in skipped))
     cam = Observations(target, size, tuple(cam_views))
     proj = Observations(target, (W, Hp), tuple(proj_views))
-    return ProcamObservations(cam, proj, pstd, tuple(poses), tuple(skipped), fvar, fscale)
+    return ProcamObservations(cam, proj, pstd, tuple(poses), tuple(skipped), fvar, fscale, fcov, fjac)
 
 
 def calibrate_procam(captures, target, projector_size, model: str = "opencv5", projector_model: str | None = None,
                      fix=("k3",), projector_fix=None, window: int = 41, refine: str = "sightline",
                      intrinsics=None, initial=None, weighted: bool = True, warn=None,
-                     observations: ProcamObservations | None = None) -> ProcamCalibration:
+                     observations: ProcamObservations | None = None, correlated: bool = True) -> ProcamCalibration:
     """Calibrate a camera and a projector from decoded Gray-code captures of a board.
 
     Parameters
@@ -336,6 +408,10 @@ def calibrate_procam(captures, target, projector_size, model: str = "opencv5", p
     weighted : weight the corners by their std (else every corner weighs the same).
     warn : optional callable(str) told about every skipped pose.
     observations : optional :class:`ProcamObservations` already extracted (``captures`` is then ignored).
+    correlated : bool
+        With ``weighted``: whiten each corner's camera and projector residuals together by their 4 × 4
+        covariance (:meth:`ProcamObservations.joint_covariance`); False: as independent points, each with its
+        own (marginal) std.
 
     Returns
     -------
@@ -366,7 +442,9 @@ def calibrate_procam(captures, target, projector_size, model: str = "opencv5", p
     cstd = {v.name: np.full(len(v), cam_sigma) for v in obs.camera.views}
     res = calibrate_stereo([obs.camera, obs.projector], names=["camera", "projector"], model=[model, projector_model],
                            fix=[tuple(fix), tuple(projector_fix)], intrinsics=list(given),
-                           point_std=[cstd, obs.projector_std] if weighted else None, initial=initial)
+                           point_std=[cstd, obs.projector_std] if weighted else None, initial=initial,
+                           joint=[(0, 1, obs.joint_covariance(cam_sigma))] if weighted and correlated else None)
     return ProcamCalibration(res, obs, float(cam_sigma), res.rms,
                              {"window_px": window, "refine": refine, "weighted": weighted,
+                              "correlated": bool(weighted and correlated),
                               "projector_size": [int(s) for s in projector_size]})

@@ -14,7 +14,10 @@ A point ``p`` of view ``k`` seen by device ``d`` projects to ``π_d(R_d (R_k p +
 Views are matched across the devices by name (:func:`match_views`); a view seen by only some
 devices takes part for those. Points may carry a standard deviation (px; e.g. a projector corner's
 from its local homography fit): residuals are divided by it, so the solve is weighted, while the
-reported rms values are the plain pixel ones (OpenCV's definition).
+reported rms values are the plain pixel ones (OpenCV's definition). The same board point seen by two
+devices may also carry a joint 4 × 4 covariance (``joint``: a projector corner computed from the
+camera corner shares that corner's error): the four residuals of the pair are whitened together by
+the inverse Cholesky factor of that covariance.
 
 Start: each device alone (:func:`sightline.calibrate.calibrate_camera`, or PnP with given
 intrinsics), then the median of the per-view relative poses.
@@ -267,7 +270,7 @@ def _invert_vec(a):
 # ------------------------------------------------------------------------------------------ solve
 def calibrate_stereo(observations, names=None, model="opencv5", fix=(), free=(), intrinsics=None, point_std=None,
                      loss: str = "linear", loss_scale: float = 1.0, solver: str = "lm",
-                     initial=None) -> StereoCalibration:
+                     initial=None, joint=None) -> StereoCalibration:
     """Calibrate N ≥ 2 devices jointly from views of one planar board.
 
     Parameters
@@ -285,6 +288,12 @@ def calibrate_stereo(observations, names=None, model="opencv5", fix=(), free=(),
     solver : ``"lm"`` (the engine's) or ``"scipy"``.
     initial : optional sequence (one per device) of starting models or ``None`` (parameters in ``fix`` hold
         their values, e.g. a projector's focal length for a profile).
+    joint : optional sequence of ``(i, j, covariances)``: ``covariances`` a dict view name (device ``j``'s) ->
+        (n, 4, 4), for each of device ``j``'s n points of that view the covariance of
+        ``(x_i, y_i, x_j, y_j)``, the same board point (same id) in device ``i`` and in device ``j``, px². The
+        four residuals of such a pair are whitened together (inverse Cholesky factor, device ``i``'s first);
+        it takes the place of ``point_std`` for both points. A point of ``j`` that device ``i`` does not see in
+        that view is whitened by the lower-right 2 × 2 block alone. A point may be in one pair only.
 
     Returns
     -------
@@ -298,7 +307,7 @@ def calibrate_stereo(observations, names=None, model="opencv5", fix=(), free=(),
     """
     with engine.blas_threads():
         return _calibrate_stereo(observations, names, model, fix, free, intrinsics, point_std, loss, loss_scale,
-                                 solver, initial)
+                                 solver, initial, joint)
 
 
 def _per_device(x, n, what, is_scalar):
@@ -310,8 +319,88 @@ def _per_device(x, n, what, is_scalar):
     return x
 
 
+class _Whitener:
+    """Residual pairs whitened by 2 × 2 matrices per point, and device ``j`` rows mixed with their paired device
+    ``i`` rows (``joint`` of :func:`calibrate_stereo`); ``w`` (N,) scalar weights where no matrix is given."""
+
+    def __init__(self, w, own_rows, own, pair_a, pair_b, cross):
+        self.w = w
+        self.rows = np.asarray(own_rows, dtype=np.int64)          # rows with a 2 × 2 whitening matrix
+        self.own = np.asarray(own, float).reshape(-1, 2, 2)
+        self.a = np.asarray(pair_a, dtype=np.int64)               # device i rows of the pairs
+        self.b = np.asarray(pair_b, dtype=np.int64)               # device j rows of the pairs
+        self.cross = np.asarray(cross, float).reshape(-1, 2, 2)   # L⁻¹ lower-left block
+        pos = np.full(len(w), -1)
+        pos[self.rows] = np.arange(len(self.rows))
+        self.own_b = self.own[pos[self.b]]
+
+    def apply(self, e):
+        """Whitened copy of ``e`` (N, 2) or (N, 2, p)."""
+        out = e * self.w.reshape((-1,) + (1,) * (e.ndim - 1))
+        if self.rows.size:
+            out[self.rows] = np.einsum("kij,kj...->ki...", self.own, e[self.rows])
+        if self.a.size:
+            out[self.b] += np.einsum("kij,kj...->ki...", self.cross, e[self.a])
+        return out
+
+    def invert(self, r):
+        """The plain residuals (N, 2) from whitened ones ``r`` (N, 2)."""
+        e = r / self.w[:, None]
+        if self.rows.size:
+            e[self.rows] = np.linalg.solve(self.own, r[self.rows][..., None])[..., 0]
+        if self.a.size:
+            rb = r[self.b] - np.einsum("kij,kj->ki", self.cross, e[self.a])
+            e[self.b] = np.linalg.solve(self.own_b, rb[..., None])[..., 0]
+        return e
+
+
+def _joint_whitener(joint, D, names, keys, per, start, w):
+    """A :class:`_Whitener` for ``joint`` (see :func:`calibrate_stereo`); ``start[(i, key)]`` is the first row of
+    device i's points of that view."""
+    own_rows, own, pa, pb, cross = [], [], [], [], []
+    for entry in joint:
+        try:
+            i, j, covs = entry
+            i, j = int(i), int(j)
+        except (TypeError, ValueError):
+            raise SightlineError("joint: each entry must be (i, j, {view name: (n, 4, 4) covariances})") from None
+        if not (0 <= i < D and 0 <= j < D and i != j):
+            raise SightlineError(f"joint: device indices ({i}, {j}) must be two different devices of 0..{D - 1}")
+        for k in keys:
+            vj = per[j].get(k)
+            if vj is None or vj.name not in covs:
+                continue
+            C = np.asarray(covs[vj.name], float)
+            if C.shape != (len(vj), 4, 4) or not np.all(np.isfinite(C)):
+                raise SightlineError(f"joint: device {names[j]!r}, view {vj.name!r}: need ({len(vj)}, 4, 4) finite "
+                                     f"covariances, got shape {C.shape}")
+            C = 0.5 * (C + np.swapaxes(C, 1, 2))
+            vi = per[i].get(k)
+            row_i = {} if vi is None else {int(d): start[(i, k)] + n for n, d in enumerate(vi.ids)}
+            for n, d in enumerate(vj.ids):
+                rb = start[(j, k)] + n
+                ra = row_i.get(int(d))
+                try:
+                    if ra is None:
+                        own_rows.append(rb)
+                        own.append(np.linalg.inv(np.linalg.cholesky(C[n, 2:, 2:])))
+                        continue
+                    Linv = np.linalg.inv(np.linalg.cholesky(C[n]))
+                except np.linalg.LinAlgError:
+                    raise SightlineError(f"joint: device {names[j]!r}, view {vj.name!r}, point {int(d)}: the "
+                                         "covariance is not positive definite") from None
+                own_rows += [ra, rb]
+                own += [Linv[:2, :2], Linv[2:, 2:]]
+                pa.append(ra)
+                pb.append(rb)
+                cross.append(Linv[2:, :2])
+    if len(set(own_rows)) != len(own_rows):
+        raise SightlineError("joint: a point is in more than one pair")
+    return _Whitener(w, own_rows, own, pa, pb, cross)
+
+
 def _calibrate_stereo(observations, names, model, fix, free, intrinsics, point_std, loss, loss_scale, solver,
-                      initial=None):
+                      initial=None, joint=None):
     obs = list(observations)
     D = len(obs)
     if D < 2:
@@ -383,12 +472,15 @@ def _calibrate_stereo(observations, names, model, fix, free, intrinsics, point_s
 
     # ---- rows, grouped by view
     dev_l, view_l, pts_l, px_l, w_l = [], [], [], [], []
+    start, n_rows = {}, 0
     for k in keys:
         for i in range(D):
             v = per[i].get(k)
             if v is None:
                 continue
             n = len(v)
+            start[(i, k)] = n_rows
+            n_rows += n
             dev_l.append(np.full(n, i))
             view_l.append(np.full(n, kidx[k]))
             pts_l.append(usable[i].target.points(v.ids))
@@ -410,6 +502,7 @@ def _calibrate_stereo(observations, names, model, fix, free, intrinsics, point_s
     N = len(dev)
     rows_of = [np.flatnonzero(dev == i) for i in range(D)]
     npar = [len(c.param_names) for c in cams]
+    white = _joint_whitener(joint, D, names, keys, per, start, w) if joint else None
 
     def residuals(vals):
         bp = vals["board"]
@@ -435,12 +528,15 @@ def _calibrate_stereo(observations, names, model, fix, free, intrinsics, point_s
             Jb[rows, :, 3:] = dqx
             Ji = np.zeros((N, 2, npar[i]))
             Ji[rows] = Jp.intrinsics
-            J[f"d{i}"] = (Ji * w[:, None, None]).reshape(-1, npar[i])
+            J[f"d{i}"] = (Ji * w[:, None, None] if white is None else white.apply(Ji)).reshape(-1, npar[i])
             if i:
                 Jr = np.zeros((N, 2, 6))
                 Jr[rows, :, :3] = dq @ dq_drd
                 Jr[rows, :, 3:] = dq
-                J[f"r{i}"] = (Jr * w[:, None, None]).reshape(-1, 6)
+                J[f"r{i}"] = (Jr * w[:, None, None] if white is None else white.apply(Jr)).reshape(-1, 6)
+        if white is not None:
+            J["board"] = white.apply(Jb).reshape(-1, 6)
+            return white.apply(uv - px).reshape(-1), J
         J["board"] = (Jb * w[:, None, None]).reshape(-1, 6)
         return ((uv - px) * w[:, None]).reshape(-1), J
 
@@ -452,7 +548,7 @@ def _calibrate_stereo(observations, names, model, fix, free, intrinsics, point_s
     res = problem.solve(fix=fix_all, loss=loss, loss_scale=loss_scale, solver=solver, ftol=1e-12)
     if res.n_free and not (np.all(np.isfinite(res.covariance)) and res.sigma == res.sigma):
         raise DegenerateGeometryError("the stereo calibration is undetermined (too few points for the free parameters)")
-    r = res.residuals.reshape(-1, 2) / w[:, None]
+    r = res.residuals.reshape(-1, 2) / w[:, None] if white is None else white.invert(res.residuals.reshape(-1, 2))
     e2 = (r**2).sum(1)
     devices, poses = [], []
     for i in range(D):
