@@ -112,7 +112,8 @@ class ProcamObservations:
         return ProcamObservations(self.camera, self.projector, std, poses, self.skipped, self.fit_variance,
                                   self.local_scale, self.fit_covariance, self.jacobian)
 
-    def joint_covariance(self, camera_sigma: float) -> dict:
+    def joint_covariance(self, camera_sigma: float, shared_sigma: float | None = None,
+                         projector_extra: float = 0.0) -> dict:
         """Per projector corner, the covariance of its camera corner and itself, for a camera corner std
         ``camera_sigma`` (px).
 
@@ -120,6 +121,11 @@ class ProcamObservations:
         ----------
         camera_sigma : float
             Std of a camera corner coordinate, px.
+        shared_sigma : float, optional
+            Std of the part of the camera corner's error the projector point shares (the detection error;
+            default ``camera_sigma``), px.
+        projector_extra : float
+            Std of the projector points' own error beyond their fit's, px (:func:`joint_covariance`).
 
         Returns
         -------
@@ -128,8 +134,11 @@ class ProcamObservations:
             corner order), as :func:`joint_covariance` builds them; the ``joint`` of
             :func:`sightline.calibrate.stereo.calibrate_stereo` with the camera as device 0.
         """
+        shared = camera_sigma if shared_sigma is None else shared_sigma
         return {k: joint_covariance(np.full(len(self.fit_covariance[k]), float(camera_sigma)), self.jacobian[k],
-                                    self.fit_covariance[k]) for k in self.fit_covariance}
+                                    self.fit_covariance[k], np.full(len(self.fit_covariance[k]), float(shared)),
+                                    projector_extra)
+                for k in self.fit_covariance}
 
 
 @dataclass(frozen=True)
@@ -164,16 +173,23 @@ class ProcamCalibration:
         return d
 
 
-def joint_covariance(camera_std, jacobian, fit_covariance) -> np.ndarray:
+def joint_covariance(camera_std, jacobian, fit_covariance, shared_std=None, projector_extra=0.0) -> np.ndarray:
     """The 4 × 4 covariance of a camera corner and the projector point its local homography gives it.
 
-    With ``p = H(c)``: ``δp = A δc + e_fit``, so ``Σ = [[s² I, s² Aᵀ], [s² A, C_fit + s² A Aᵀ]]``.
+    With ``p = H(c)``: ``δp = A δc_s + e_fit``, ``δc_s`` the part of the camera corner's error that is in the
+    detected position (not a misfit of the camera's model, which the projector point does not share), so
+    ``Σ = [[s² I, s_s² Aᵀ], [s_s² A, C_fit + s_s² A Aᵀ]]``.
 
     Parameters
     ----------
     camera_std : (n,) std of each camera corner coordinate, px.
     jacobian : (n, 2, 2) ``A = ∂p/∂c`` at each corner.
     fit_covariance : (n, 2, 2) ``C_fit``, the homography fit's prediction covariance at the corner, px².
+    shared_std : (n,), optional
+        ``s_s`` ≤ ``s``, the std of the shared part (default ``camera_std``: all of it).
+    projector_extra : float
+        Std (px) of an error of the projector points of their own beyond ``C_fit`` (a misfit of the
+        projector's model), added to the projector block as ``projector_extra² I``.
 
     Returns
     -------
@@ -186,17 +202,18 @@ def joint_covariance(camera_std, jacobian, fit_covariance) -> np.ndarray:
         Shapes that do not agree.
     """
     s2 = np.asarray(camera_std, float).reshape(-1) ** 2
+    ss2 = s2 if shared_std is None else np.minimum(np.asarray(shared_std, float).reshape(-1) ** 2, s2)
     A = np.asarray(jacobian, float)
     C = np.asarray(fit_covariance, float)
     n = len(s2)
-    if A.shape != (n, 2, 2) or C.shape != (n, 2, 2):
+    if A.shape != (n, 2, 2) or C.shape != (n, 2, 2) or ss2.shape != (n,):
         raise SightlineError(f"joint_covariance: need (n, 2, 2) jacobians and covariances for {n} std, got "
                              f"{A.shape} and {C.shape}")
     out = np.zeros((n, 4, 4))
     out[:, 0, 0] = out[:, 1, 1] = s2
-    out[:, 2:, :2] = s2[:, None, None] * A
+    out[:, 2:, :2] = ss2[:, None, None] * A
     out[:, :2, 2:] = np.swapaxes(out[:, 2:, :2], 1, 2)
-    out[:, 2:, 2:] = C + s2[:, None, None] * (A @ np.swapaxes(A, 1, 2))
+    out[:, 2:, 2:] = C + ss2[:, None, None] * (A @ np.swapaxes(A, 1, 2)) + float(projector_extra) ** 2 * np.eye(2)
     return out
 
 
@@ -242,6 +259,28 @@ def _param_jacobian(H, p):
     return J
 
 
+#: sub-code offsets over which the quantisation error of integer codes is averaged (a rank-1 lattice)
+_OFFSETS = np.c_[np.arange(64) / 64, (np.arange(64) * 0.6180339887498949) % 1.0]
+
+
+def _quantisation_covariance(H, src, J, B, g, quantised):
+    """Covariance (2, 2) at the corner of the fit's response to code quantisation.
+
+    A decoded integer code is ``round(q + c)`` of the true coordinate ``q``; the window's pixels sample the
+    staircase at fixed places, so its error does not average out as independent noise would — when the
+    code's gradient is aligned with the pixel grid (a projector row running along a camera row) the
+    same few phases repeat and the fit is off by up to 1/6 code. The offset ``c`` of the codes relative
+    to the true coordinates is unknown: averaged here over a lattice of offsets in [0, 1)², the fit
+    linearised (``δp = g B Jᵀ e``).
+    """
+    q = _apply(H, src)                                           # the fitted (smooth) codes at the pixels
+    G = g @ B @ J.T                                              # (2, 2n)
+    c = _OFFSETS[:, None, :] * quantised                         # (K, 1, 2)
+    e = np.where(quantised, np.round(q + c) - (q + c), 0.0)      # (K, n, 2)
+    d = e.reshape(len(_OFFSETS), -1) @ G.T                       # (K, 2)
+    return d.T @ d / len(d)
+
+
 def local_homography(cam_xy, proj_xy, corner, reject: int = 2):
     """Fit a homography camera → projector to decoded pixels and map one corner through it.
 
@@ -278,11 +317,22 @@ def local_homography(cam_xy, proj_xy, corner, reject: int = 2):
     s2 = float(r @ r) / dof
     J = _param_jacobian(H, src).reshape(-1, 8)
     try:
-        C = s2 * np.linalg.inv(J.T @ J)
+        B = np.linalg.inv(J.T @ J)
     except np.linalg.LinAlgError:
         return None
     g = _param_jacobian(H, np.zeros((1, 2)))[0]
-    cov = g @ C @ g.T
+    quantised = np.all(proj_xy[keep] == np.round(proj_xy[keep]), axis=0)      # integer codes, per coordinate
+    if quantised.any():
+        cov = _quantisation_covariance(H, src, J, B, g, quantised)
+        # codes flipped at stripe edges (noise on the bit decisions): the decoded codes that differ from the
+        # fitted ones rounded, as independent errors; an unquantised coordinate's residual variance likewise
+        q = _apply(H, src)
+        d = proj_xy[keep] - np.where(quantised, np.round(q), q)
+        s2uv = (d**2).sum(0) / np.where(quantised, n, dof / 2)
+        Jw = J * np.tile(s2uv, n)[:, None]
+        cov = cov + g @ B @ (J.T @ Jw) @ B @ g.T
+    else:
+        cov = s2 * (g @ B @ g.T)
     A = H[:2, :2] - np.outer(H[:2, 2], H[2, :2])          # d H(p)/dp at p = 0 (H[2, 2] = 1)
     scale = float(np.sqrt(abs(np.linalg.det(A))))
     return _apply(H, np.zeros((1, 2)))[0], cov, float(np.sqrt(s2)), scale, n, A
@@ -440,11 +490,87 @@ def calibrate_procam(captures, target, projector_size, model: str = "opencv5", p
         cam_sigma = 0.1
     obs = obs0.with_camera_sigma(cam_sigma)
     cstd = {v.name: np.full(len(v), cam_sigma) for v in obs.camera.views}
-    res = calibrate_stereo([obs.camera, obs.projector], names=["camera", "projector"], model=[model, projector_model],
-                           fix=[tuple(fix), tuple(projector_fix)], intrinsics=list(given),
-                           point_std=[cstd, obs.projector_std] if weighted else None, initial=initial,
-                           joint=[(0, 1, obs.joint_covariance(cam_sigma))] if weighted and correlated else None)
+    args = dict(names=["camera", "projector"], model=[model, projector_model], fix=[tuple(fix), tuple(projector_fix)],
+                intrinsics=list(given), point_std=[cstd, obs.projector_std] if weighted else None, initial=initial)
+    res = calibrate_stereo([obs.camera, obs.projector], **args)
+    shared = extra = None
+    if weighted and correlated and obs.fit_covariance:
+        # how much of the camera corners' error the projector points share: the detection error does, a misfit
+        # of the camera's model does not; from the residuals of the solve with the two independent
+        shared, _ = residual_components(res, obs, cam_sigma)
+        res = calibrate_stereo([obs.camera, obs.projector], joint=[(0, 1, obs.joint_covariance(cam_sigma, shared))],
+                               **args)
+        # and how much the projector points err beyond their fit's std (a misfit of the projector's model)
+        _, extra = residual_components(res, obs, cam_sigma, shared)
+        if extra > 0:
+            res = calibrate_stereo([obs.camera, obs.projector],
+                                   joint=[(0, 1, obs.joint_covariance(cam_sigma, shared, extra))], **args)
     return ProcamCalibration(res, obs, float(cam_sigma), res.rms,
                              {"window_px": window, "refine": refine, "weighted": weighted,
-                              "correlated": bool(weighted and correlated),
+                              "correlated": shared is not None, "shared_camera_sigma_px": shared,
+                              "projector_extra_sigma_px": extra,
                               "projector_size": [int(s) for s in projector_size]})
+
+
+def residual_components(stereo: StereoCalibration, observations: ProcamObservations, camera_sigma: float,
+                        shared_sigma: float | None = None) -> tuple:
+    """Two variance components from a solve's residuals: the std of the camera corners' error that their
+    projector points share, and the std of the projector points' own error beyond their fit's.
+
+    With ``r_c``, ``r_p`` a corner's camera and projector residuals and ``A`` its homography's Jacobian,
+    ``E[r_pᵀ A r_c] = s_s² Σ ‖A‖²_F`` when the shared error has std ``s_s`` per coordinate (clipped to
+    ``[0, camera_sigma]``); the projector's residual given the camera's, ``d = r_p − (s_s² / s²) A r_c``, has
+    ``E ‖d‖² = tr C_fit + s_s² (1 − s_s² / s²) ‖A‖²_F + 2 e²``, whence the extra std ``e`` (clipped at 0; it
+    uses ``shared_sigma`` for ``s_s`` when given). Residuals are a little smaller than the errors (the solve
+    absorbs ``n_free`` of them); no correction is made for that.
+
+    Parameters
+    ----------
+    stereo : StereoCalibration
+        A solve of the camera (device 0) and the projector (device 1) on ``observations``.
+    observations : ProcamObservations
+    camera_sigma : float
+        The camera corners' std, px (the upper bound).
+
+    shared_sigma : float, optional
+        ``s_s`` for the second component (default: the one estimated here).
+
+    Returns
+    -------
+    (float, float)
+        ``s_s`` and ``e``, px.
+    """
+    cam, prj = (d.model for d in stereo.devices)
+    rel = stereo.poses[1].pose
+    board = dict(zip(stereo.view_names, stereo.board_poses))
+    cviews = {v.name: v for v in observations.camera.views}
+    num = den = 0.0
+    rows = []
+    for pv in observations.projector.views:
+        if pv.name not in board or pv.name not in cviews or pv.name not in observations.jacobian:
+            continue
+        cv = cviews[pv.name]
+        at = {int(i): k for k, i in enumerate(cv.ids)}
+        k = [at.get(int(i), -1) for i in pv.ids]
+        ok = np.array(k) >= 0
+        if not ok.any():
+            continue
+        P = observations.camera.target.points(pv.ids[ok])
+        X = board[pv.name].apply(P)
+        rc = cv.pixels[np.array(k)[ok]] - cam.project(X)
+        rp = pv.pixels[ok] - prj.project(rel.apply(X))
+        A = observations.jacobian[pv.name][ok]
+        num += float(np.einsum("ki,kij,kj->", rp, A, rc))
+        den += float(np.sum(A**2))
+        rows.append((rc, rp, A, np.einsum("kii->k", observations.fit_covariance[pv.name][ok])))
+    s2 = num / den if den > 0 else 0.0
+    shared = float(np.sqrt(min(max(s2, 0.0), camera_sigma**2)))
+    ss2 = (shared if shared_sigma is None else float(shared_sigma)) ** 2
+    f = ss2 / camera_sigma**2 if camera_sigma > 0 else 0.0
+    excess, count = 0.0, 0
+    for rc, rp, A, trC in rows:
+        d = rp - f * np.einsum("kij,kj->ki", A, rc)
+        excess += float(np.sum(d**2) - np.sum(trC) - ss2 * (1 - f) * np.sum(A**2))
+        count += len(d)
+    extra = float(np.sqrt(max(excess / (2 * count), 0.0))) if count else 0.0
+    return shared, extra
