@@ -7,7 +7,7 @@ corner its error against the true projection / its std (z), the correlation of n
 errors (along a board row and a column), and the correlation between a corner's camera error and
 its projector error (the projector point is the local homography at the *detected* camera corner).
 
-    PYTHONPATH=src python benchmarks/bench_procam_sim.py [N_SEEDS] [--json OUT]
+    PYTHONPATH=src python benchmarks/bench_procam_sim.py [N_SEEDS] [--correlated] [--json OUT]
 """
 
 from __future__ import annotations
@@ -52,13 +52,14 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("n", nargs="?", type=int, default=10)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--correlated", action="store_true", help="the joint 4x4 corner covariance (calibrate_procam)")
     a = ap.parse_args(argv)
     unit = ProcamUnit()
     rows, zs, zc, pairs_r, pairs_c, cp = [], [], [], [], [], []
     for s in range(a.n):
         caps, truth = simulate_procam(unit, seed=s)
         dec = [(n, decode_graycode(f, unit.projector_size, source=n)) for n, f in caps]
-        res = calibrate_procam(dec, unit.board, unit.projector_size)
+        res = calibrate_procam(dec, unit.board, unit.projector_size, correlated=a.correlated)
         z = z_scores(res, unit)
         zs.append(z)
         for ids, ec, ep, sp, cols in corner_errors(res, truth, unit):
@@ -77,7 +78,7 @@ def main(argv=None):
     zc = np.concatenate(zc)
     corr = lambda pairs, k: float(np.corrcoef(np.array([p[0][k] for p in pairs]), np.array([p[1][k] for p in pairs]))[0, 1])
     cpa = np.concatenate(cp)
-    summary = {"n_z": int(z.size), "z_std": float(z.std()), "within_3": float(np.mean(np.abs(z) <= 3)),
+    summary = {"n_z": int(z.size), "z_std": float(z.std()), "z_rms": float(np.sqrt(np.mean(z**2))), "within_3": float(np.mean(np.abs(z) <= 3)),
                "max_abs_z": float(np.abs(z).max()), "n_outside_3": int(np.sum(np.abs(z) > 3)),
                "corner_z_std_xy": zc.std(0).tolist(), "corner_z_within_3": float(np.mean(np.abs(zc) <= 3)),
                "neighbour_corr_row_xy": [corr(pairs_r, 0), corr(pairs_r, 1)],

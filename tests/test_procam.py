@@ -35,10 +35,11 @@ def test_local_homography_recovers_the_corner_within_its_std():
         proj = np.round(_h_apply(H, cam) + 0.3 * rng.standard_normal(cam.shape))   # integer codes, noisy edges
         bad = rng.random(len(cam)) < 0.03
         proj[bad] += rng.uniform(-50, 50, (bad.sum(), 2))                           # misdecoded pixels
-        p, cov, rms, scale, n, _ = local_homography(cam, proj, corner)
+        p, cov, rms, scale, n, A = local_homography(cam, proj, corner)
         truth = _h_apply(H, corner[None])[0]
         assert n < len(cam) and n > 0.9 * len(cam)          # the outliers were dropped
         assert scale == pytest.approx(np.sqrt(abs(np.linalg.det(H[:2, :2]))), rel=0.05)
+        assert scale == pytest.approx(np.sqrt(abs(np.linalg.det(A))))
         z.append((p - truth) / np.sqrt(np.diag(cov)))
     z = np.concatenate(z)
     assert np.abs(z).max() < 4.5 and 0.5 < np.std(z) < 1.6
@@ -83,6 +84,35 @@ def test_real_captures_calibrate(captures):
     held = calibrate_procam(captures, target, PROJ, observations=res.observations.with_camera_sigma(0.0),
                             initial=(None, start), projector_fix=("k3", "fx", "fy"))
     assert held.rms > 4 * res.rms
+
+
+def test_real_captures_rerun_from_the_observation_files(captures, tmp_path, capsys):
+    """The files calibrate-procam writes let calibrate-stereo rerun the same solve, the joint (--correlated) one
+    included: its cross-covariance travels in the projector file (fit_covariance, jacobian, joint_with)."""
+    from sightline.cli.stereo import _write_observations_with_std
+
+    target = Checkerboard(9, 7, 75.0)
+    obs = procam_observations(captures, target, PROJ, camera_sigma=0.0)
+    for correlated in (False, True):
+        res = calibrate_procam([], target, PROJ, observations=obs, correlated=correlated)
+        assert res.settings["correlated"] is correlated
+        o = res.observations
+        cam, proj = tmp_path / f"p{correlated}.camera.json", tmp_path / f"p{correlated}.projector.json"
+        _write_observations_with_std(cam, o.camera, {v.name: [res.camera_sigma_px] * len(v) for v in o.camera.views})
+        joint = None if not correlated else {
+            "with": cam.name, "shared_sigma_px": res.settings["shared_camera_sigma_px"],
+            "projector_extra_sigma_px": res.settings["projector_extra_sigma_px"],
+            "fit_covariance": o.fit_covariance, "jacobian": o.jacobian}
+        _write_observations_with_std(proj, o.projector, o.projector_std, joint)
+        rc, out, err = _run(["calibrate-stereo", cam, proj, "--fix", "k3", "-o", tmp_path / "s.json", "--json"], capsys)
+        assert rc == 0, err
+        d = json.loads(out)
+        assert d["rms_px"] == pytest.approx(res.rms, rel=1e-9)
+        assert d["devices"][1]["std"]["fx"] == pytest.approx(res.stereo.devices[1].std["fx"], rel=1e-6)
+    # without its partner file the correlated points are solved as independent ones, with a warning
+    rc, out, err = _run(["calibrate-stereo", tmp_path / "pFalse.camera.json", proj, "--fix", "k3", "-o",
+                         tmp_path / "s2.json"], capsys)
+    assert rc == 0 and "solved as independent points" in err
 
 
 # ------------------------------------------------------------------------------------------ command line
@@ -165,13 +195,14 @@ def test_cli_calibrate_procam_no_board_is_an_error(tmp_path, capsys):
 
 def test_simulated_unit_against_truth():
     """calibrate-procam on the simulated camera + projector unit (sightline.synth.procam): every parameter within
-    3 sigma of the truth and σ̂ ≈ 1 (the corner std are right). 3 seeds here; the 10-seed study is
-    ``python benchmarks/bench_procam_sim.py 10`` (docs/stereo.md)."""
+    3 sigma of the truth and σ̂ ≈ 1 (the corner std are right), with the corners independent (default) and
+    whitened jointly with their 4 × 4 covariance (``correlated``). 3 seeds here; the 10-seed study is
+    ``python benchmarks/bench_procam_sim.py 10 [--correlated]`` (docs/stereo.md)."""
     from sightline.detect.graycode import decode_graycode
     from sightline.synth.procam import ProcamUnit, simulate_procam
 
     unit = ProcamUnit()
-    zs = []
+    zs, zj = [], []
     for seed in range(3):
         caps, truth = simulate_procam(unit, seed=seed)
         assert len(caps) == len(truth) == 6 and len(caps[0][1]) == 2 * (9 + 9) + 2
@@ -182,6 +213,35 @@ def test_simulated_unit_against_truth():
             zs += [(d.model.get(k) - t.get(k)) / d.std[k] for k in t.param_names if d.std[k] > 0]
         p = res.stereo.poses[1]
         zs += list((p.pose.vector - unit.projector_from_camera.vector) / p.std)
-    z = np.array(zs)
-    assert z.size == 3 * (2 * 8 + 6)
-    assert np.abs(z).max() <= 3
+        joint = calibrate_procam([], unit.board, unit.projector_size, observations=res.observations, correlated=True)
+        # the cross-covariance is used: most of the camera corners' error is shared by their projector points
+        # (nothing else is wrong in the simulation), and the solve differs from the independent one
+        assert 0.8 * res.camera_sigma_px < joint.settings["shared_camera_sigma_px"] <= res.camera_sigma_px
+        assert joint.stereo.sigma == pytest.approx(1.0, abs=0.25)
+        assert joint.stereo.devices[1].std["fx"] != pytest.approx(res.stereo.devices[1].std["fx"], rel=0.02)
+        for d, t in zip(joint.stereo.devices, (unit.camera, unit.projector)):
+            zj += [(d.model.get(k) - t.get(k)) / d.std[k] for k in t.param_names if d.std[k] > 0]
+        p = joint.stereo.poses[1]
+        zj += list((p.pose.vector - unit.projector_from_camera.vector) / p.std)
+    z, zj = np.array(zs), np.array(zj)
+    assert z.size == zj.size == 3 * (2 * 8 + 6)
+    assert np.abs(z).max() <= 3 and np.abs(zj).max() <= 3       # measured 1.81 and 2.18
+
+
+def test_joint_covariance_is_the_projector_point_given_the_camera_corner():
+    """Σ of (camera corner, projector point = H(camera corner)): its conditional covariance of the projector point
+    given the camera corner is the fit's alone; the cross block is s_s² A (Monte Carlo check)."""
+    from sightline.calibrate.procam import joint_covariance
+
+    rng = np.random.default_rng(3)
+    A = np.array([[[0.6, 0.05], [-0.02, 0.7]]])
+    C = np.array([[[4e-4, 1e-4], [1e-4, 2e-4]]])
+    S = joint_covariance([0.02], A, C)[0]
+    cond = S[2:, 2:] - S[2:, :2] @ np.linalg.inv(S[:2, :2]) @ S[:2, 2:]
+    assert np.allclose(cond, C[0]) and np.allclose(S, S.T)
+    ec = 0.02 * rng.standard_normal((200000, 2))
+    ep = ec @ A[0].T + rng.multivariate_normal([0, 0], C[0], len(ec))
+    assert np.allclose(np.cov(np.c_[ec, ep].T), S, atol=2e-5)
+    half = joint_covariance([0.02], A, C, shared_std=[0.01], projector_extra=0.005)[0]
+    assert np.allclose(half[2:, :2], 1e-4 * A[0]) and np.allclose(half[:2, :2], 4e-4 * np.eye(2))
+    assert np.allclose(half[2:, 2:], C[0] + 1e-4 * A[0] @ A[0].T + 2.5e-5 * np.eye(2))

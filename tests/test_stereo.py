@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from sightline.calibrate.stereo import ViewMatchError, calibrate_stereo, match_views
+from sightline.errors import SightlineError
 from sightline.geometry import Pose, matrix_from_rotvec
 from sightline.models import CameraModel
 from sightline.observations import Observations, View
@@ -236,3 +237,71 @@ def test_stereo_file_roundtrip_and_exports(tmp_path):
     P2 = matrix(rt, "projection_matrix")
     assert P2.shape == (3, 4) and P2[0, 3] < 0
     assert np.allclose(matrix(lt, "rectification_matrix"), fs.getNode("R1").mat())
+
+
+def simulate_correlated(seed, noise=0.2, fit=0.1):
+    """Camera b's points made as a projector's are: b = π_b + A (a's error) + e_fit, with A a per-point 2×2
+    (the local map a → b) and e_fit of std ``fit``; returns the observations and the 4×4 covariances."""
+    from sightline.calibrate.procam import joint_covariance
+
+    obs, _ = simulate(seed, noise=0.0)
+    rng = np.random.default_rng(1000 + seed)
+    a_views, b_views, covs = [], [], {}
+    b_by_name = {v.name: v for v in obs[1].views}
+    for va in obs[0].views:
+        ea = noise * rng.standard_normal(va.pixels.shape)
+        a_views.append(View(va.name, va.ids, va.pixels + ea))
+        vb = b_by_name.get(va.name)
+        if vb is None:
+            continue
+        n = len(vb)
+        A = 1.2 * np.eye(2) + 0.2 * rng.standard_normal((n, 2, 2))
+        eb = np.einsum("kij,kj->ki", A, ea[: n]) + fit * rng.standard_normal((n, 2))
+        b_views.append(View(vb.name, vb.ids, vb.pixels + eb))
+        covs[vb.name] = joint_covariance(np.full(n, noise), A, np.tile(fit**2 * np.eye(2), (n, 1, 1)))
+    stds = ({v.name: np.full(len(v), noise) for v in a_views},
+            {k: np.sqrt(0.5 * np.einsum("kii->k", c[:, 2:, 2:])) for k, c in covs.items()})
+    return [Observations(BOARD, SIZE, tuple(a_views)), Observations(BOARD, SIZE, tuple(b_views))], stds, covs
+
+
+def test_joint_covariance_of_shared_errors():
+    """A point of b that carries a's error (as calibrate-procam's projector corners carry the camera corner's):
+    whitened jointly (``joint``), every parameter within 3σ and σ̂ ≈ 1, and the relative pose is found better
+    (and said to be) than with the points taken as independent (measured: its translation's error rms 0.18 vs
+    0.34 mm along z, std 0.26 vs 0.48)."""
+    zj, zi, sj, si = [], [], [], []
+    for seed in range(6):
+        obs, stds, covs = simulate_correlated(seed)
+        assert all(np.array_equal(va.ids, vb.ids) for va, vb in zip(obs[0].views, obs[1].views))
+        res = calibrate_stereo(obs, fix=("k3",), point_std=list(stds), joint=[(0, 1, covs)])
+        assert res.sigma == pytest.approx(1.0, rel=0.1)
+        zj.append(z_scores(res))
+        ind = calibrate_stereo(obs, fix=("k3",), point_std=list(stds))
+        zi.append(z_scores(ind))
+        sj.append(res.poses[1].std)
+        si.append(ind.poses[1].std)
+        # the plain residuals are reported (the whitening undone)
+        mb, pb = res.devices[1].model, res.poses[1].pose
+        r = np.concatenate([v.pixels - mb.project((pb @ res.board_poses[res.view_names.index(v.name)])
+                                                     .apply(BOARD.points(v.ids))) for v in obs[1].views])
+        assert np.sqrt((r**2).sum(1).mean()) == pytest.approx(res.devices[1].rms, rel=1e-6)
+    zj, zi = np.concatenate(zj), np.concatenate(zi)
+    assert np.abs(zj).max() <= 3 and 0.7 < np.sqrt(np.mean(zj**2)) < 1.3
+    assert np.abs(zi).max() <= 3                     # as independent points: honest too, only less precise
+    assert np.all(np.mean(sj, 0)[3:] < 0.8 * np.mean(si, 0)[3:])
+
+
+def test_joint_leaves_other_points_and_rejects_bad_covariances():
+    obs, stds, covs = simulate_correlated(1)
+    plain = calibrate_stereo(obs, fix=("k3",), point_std=list(stds))
+    empty = calibrate_stereo(obs, fix=("k3",), point_std=list(stds), joint=[(0, 1, {})])
+    assert empty.rms == plain.rms and empty.devices[1].std == plain.devices[1].std
+    name = next(iter(covs))
+    bad = {name: covs[name][:-1]}
+    with pytest.raises(SightlineError, match="4, 4"):
+        calibrate_stereo(obs, fix=("k3",), joint=[(0, 1, bad)])
+    neg = {name: -covs[name]}
+    with pytest.raises(SightlineError, match="positive definite"):
+        calibrate_stereo(obs, fix=("k3",), joint=[(0, 1, neg)])
+    with pytest.raises(SightlineError, match="different devices"):
+        calibrate_stereo(obs, fix=("k3",), joint=[(1, 1, covs)])

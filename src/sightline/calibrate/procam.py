@@ -16,9 +16,9 @@ Per pose (one decoded capture, :class:`sightline.detect.graycode.GrayCodeMaps`):
        Σ = [[σ_c² I, σ_c² Aᵀ], [σ_c² A, C_fit + σ_c² A Aᵀ]]
 
    (σ_c the camera corners' std, σ̂ of the camera-only calibration; ``C_fit`` the fit's prediction
-   covariance): the solve whitens each corner's camera and projector residuals together with it
-   (:meth:`ProcamObservations.joint_covariance`; ``correlated=False`` treats them as independent,
-   each with its marginal std).
+   covariance): with ``correlated=True`` the solve whitens each corner's camera and projector
+   residuals together with it (:meth:`ProcamObservations.joint_covariance`); by default they are
+   independent points, each with its marginal std.
 
 The reported rms (:attr:`ProcamCalibration.rms`) is the plain one over every camera and projector
 corner, px — ``cv2.stereoCalibrate``'s definition.
@@ -439,7 +439,7 @@ def procam_observations(captures, target, projector_size, window: int = 41, refi
 def calibrate_procam(captures, target, projector_size, model: str = "opencv5", projector_model: str | None = None,
                      fix=("k3",), projector_fix=None, window: int = 41, refine: str = "sightline",
                      intrinsics=None, initial=None, weighted: bool = True, warn=None,
-                     observations: ProcamObservations | None = None, correlated: bool = True) -> ProcamCalibration:
+                     observations: ProcamObservations | None = None, correlated: bool = False) -> ProcamCalibration:
     """Calibrate a camera and a projector from decoded Gray-code captures of a board.
 
     Parameters
@@ -460,8 +460,10 @@ def calibrate_procam(captures, target, projector_size, model: str = "opencv5", p
     observations : optional :class:`ProcamObservations` already extracted (``captures`` is then ignored).
     correlated : bool
         With ``weighted``: whiten each corner's camera and projector residuals together by their 4 × 4
-        covariance (:meth:`ProcamObservations.joint_covariance`); False: as independent points, each with its
-        own (marginal) std.
+        covariance (:meth:`ProcamObservations.joint_covariance`; the shared part of the camera error and the
+        projector's extra error estimated from the residuals of the independent solve, two more solves);
+        False (default): as independent points, each with its own (marginal) std. On the real procam-graycode
+        captures the joint solve moves the camera's distortion by ~3σ and raises the rms (docs/stereo.md).
 
     Returns
     -------

@@ -38,7 +38,10 @@ def _observations_with_std(path):
     return obs, (std or None)
 
 
-def _write_observations_with_std(path, obs, std=None):
+def _write_observations_with_std(path, obs, std=None, joint=None):
+    """Write observations with per-point std; ``joint`` (optional): ``{"with": file name, "shared_sigma_px",
+    "projector_extra_sigma_px", "fit_covariance": {view: (n, 2, 2)}, "jacobian": {view: (n, 2, 2)}}`` — what
+    ``calibrate-stereo`` needs to whiten each point jointly with the same corner in the file named."""
     from sightline.io import atomic_write_json, provenance
 
     d = obs.to_dict()
@@ -46,8 +49,63 @@ def _write_observations_with_std(path, obs, std=None):
         for v in d["views"]:
             if v["name"] in std:
                 v["std"] = [float(s) for s in std[v["name"]]]
+    if joint:
+        for v in d["views"]:
+            if v["name"] in joint["fit_covariance"]:
+                v["fit_covariance"] = [[float(c[0, 0]), float(c[0, 1]), float(c[1, 1])]
+                                       for c in joint["fit_covariance"][v["name"]]]
+                v["jacobian"] = [[float(x) for x in a.reshape(-1)] for a in joint["jacobian"][v["name"]]]
+        d["joint_with"] = {"file": joint["with"], "shared_sigma_px": float(joint["shared_sigma_px"]),
+                           "projector_extra_sigma_px": float(joint["projector_extra_sigma_px"])}
     d["provenance"] = provenance()
     atomic_write_json(path, d)
+
+
+def _joint_from_files(paths, stds):
+    """``joint`` for :func:`calibrate_stereo` from files ``calibrate-procam`` wrote (``joint_with``), or None.
+
+    A file whose partner (named by ``joint_with.file``) is not among ``paths`` is solved with its marginal
+    std, as independent points (a warning says so)."""
+    from pathlib import Path
+
+    import numpy as np
+
+    from sightline.calibrate.procam import joint_covariance
+    from sightline.errors import FileFormatError
+    from sightline.io._jsonfile import load_json
+
+    names = [Path(p).name for p in paths]
+    out = []
+    for j, p in enumerate(paths):
+        raw = load_json(p, "observations file")
+        jw = raw.get("joint_with")
+        if not isinstance(jw, dict):
+            continue
+        partner = jw.get("file")
+        if partner not in names or names.index(partner) == j:
+            warn(f"{p}: its points are correlated with those of {partner!r}, which is not among the inputs; "
+                 "solved as independent points with their marginal std")
+            continue
+        i = names.index(partner)
+        covs = {}
+        try:
+            for v in raw.get("views", []):
+                if "fit_covariance" not in v:
+                    continue
+                c = np.asarray(v["fit_covariance"], float).reshape(-1, 3)
+                C = np.stack([np.c_[c[:, 0], c[:, 1]], np.c_[c[:, 1], c[:, 2]]], axis=1)
+                A = np.asarray(v["jacobian"], float).reshape(-1, 2, 2)
+                partner_std = (stds[i] or {}).get(v["name"])
+                s = float(np.median(partner_std)) if partner_std else None
+                if s is None:
+                    raise FileFormatError(f"{paths[i]}: view {v['name']!r} has no std for the joint solve")
+                covs[v["name"]] = joint_covariance(np.full(len(C), s), A, C,
+                                                   np.full(len(C), float(jw["shared_sigma_px"])),
+                                                   float(jw["projector_extra_sigma_px"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise FileFormatError(f"{p}: malformed joint covariance ({type(exc).__name__}: {exc})") from None
+        out.append((i, j, covs))
+    return out or None
 
 
 def _print_stereo(res, output):
@@ -112,7 +170,8 @@ def calibrate_stereo_cmd(observations, output, model_name, fix, fix_intrinsics, 
             warn(f"{p}: {n}: {reason}; skipped")
     res = calibrate_stereo(list(obs), names=dev_names, model=models[0] if len(models) == 1 else models,
                            fix=parse_list(fix), intrinsics=given,
-                           point_std=list(stds) if any(s is not None for s in stds) else None)
+                           point_std=list(stds) if any(s is not None for s in stds) else None,
+                           joint=_joint_from_files(list(observations), stds))
     d = res.to_dict()
     d["inputs"] = list(observations)
     write_stereo(output, d)
@@ -183,9 +242,12 @@ def decode_cmd(capture_dir, layout, projector, black_threshold, white_threshold,
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True,
               help="Stereo JSON (camera + projector); OUTPUT stem + .camera.json / .projector.json observations "
                    "are written beside it (the projector's with each corner's std).")
+@click.option("--correlated", is_flag=True,
+              help="Whiten each corner's camera and projector residuals jointly (4x4 covariance: the projector point "
+                   "carries the camera corner's error); default: independent points with their marginal std.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
 def calibrate_procam_cmd(capture_dirs, target_spec, projector, layout, black_threshold, white_threshold, window,
-                         model_name, fix, refine, output, as_json):
+                         model_name, fix, refine, output, correlated, as_json):
     """Calibrate a camera and a projector from Gray-code captures of a board (one CAPTURE_DIR per pose)."""
     from pathlib import Path
 
@@ -217,13 +279,18 @@ def calibrate_procam_cmd(capture_dirs, target_spec, projector, layout, black_thr
     if len(set(names)) != len(names):
         caps = [(str(d), m) for d, (_, m) in zip(capture_dirs, caps)]
     res = calibrate_procam(caps, target, size, model=model_name, fix=parse_list(fix), window=window, refine=refine,
-                           warn=warn)
+                           warn=warn, correlated=correlated)
     out = Path(output)
     cam_obs = out.with_name(f"{out.stem}.camera.json")
     proj_obs = out.with_name(f"{out.stem}.projector.json")
     _write_observations_with_std(cam_obs, res.observations.camera,
                                  {v.name: [res.camera_sigma_px] * len(v) for v in res.observations.camera.views})
-    _write_observations_with_std(proj_obs, res.observations.projector, res.observations.projector_std)
+    joint = None
+    if res.settings.get("correlated"):
+        joint = {"with": cam_obs.name, "shared_sigma_px": res.settings["shared_camera_sigma_px"],
+                 "projector_extra_sigma_px": res.settings["projector_extra_sigma_px"],
+                 "fit_covariance": res.observations.fit_covariance, "jacobian": res.observations.jacobian}
+    _write_observations_with_std(proj_obs, res.observations.projector, res.observations.projector_std, joint)
     d = res.to_dict()
     d["inputs"] = list(capture_dirs)
     d["observations"] = [str(cam_obs), str(proj_obs)]
