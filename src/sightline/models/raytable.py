@@ -10,6 +10,9 @@ all take their rays from here.
 
 from __future__ import annotations
 
+import itertools
+from collections import OrderedDict
+
 import numpy as np
 
 
@@ -52,6 +55,7 @@ class RayTable:
         self.width, self.height = int(w), int(h)
         self._field = None
         self._grids = {}
+        self._serial = next(_SERIALS)
 
     def __getattr__(self, name):
         # the pixel tables (x, y, method, max_error_px) are built on first use
@@ -219,8 +223,24 @@ class RayTable:
         x, y : (m, n) normalised coordinates (NaN where the model cannot unproject).
         z : 1.0, or for a lens that sees past 90° (m, n) — then ``(x, y, z)`` are the unit rays
             themselves, which ``x/z`` cannot carry.
+
+        The arrays are read-only: they are kept (up to :data:`GRID_CACHE_BYTES` over all tables) and
+        handed out again for the same ``u`` and ``v``, since the rays do not depend on the pose — a
+        render of many views of one camera evaluates the spline once per sub-sample grid.
         """
-        return self.field.grid(u, v)
+        u = np.asarray(u, float)
+        v = np.asarray(v, float)
+        key = (self._serial, u.tobytes(), v.tobytes())
+        got = _GRID_CACHE.get(key)
+        if got is not None:
+            _GRID_CACHE.move_to_end(key)
+            return got[0]
+        out = tuple(self.field.grid(u, v))
+        for a in out:
+            if isinstance(a, np.ndarray):
+                a.setflags(write=False)
+        _keep_grid(key, out)
+        return out
 
     # ------------------------------------------------------------------ exact rays of every pixel
     def pixel_rays(self, supersample: int = 1) -> np.ndarray:
@@ -453,7 +473,29 @@ FIELD_COARSE_STEP = 4
 FIELD_TOLERANCE_PX = 1e-4
 
 
+#: bytes of :meth:`RayTable.grid` results kept for reuse, over all tables (least recently used tables go first)
+GRID_CACHE_BYTES = 256 * 2**20
+
 _TABLES: dict = {}
+_SERIALS = itertools.count()
+_GRID_CACHE: "OrderedDict[tuple, tuple]" = OrderedDict()      # key -> ((x, y, z), nbytes)
+_GRID_BYTES = [0]
+
+
+def _keep_grid(key, value) -> None:
+    """Keep one :meth:`RayTable.grid` result: make room by dropping other tables' oldest results; a table
+    whose own results fill the budget keeps what it has (later grids of it are not kept)."""
+    nbytes = sum(a.nbytes for a in value if isinstance(a, np.ndarray))
+    if nbytes > GRID_CACHE_BYTES:
+        return
+    if _GRID_BYTES[0] + nbytes > GRID_CACHE_BYTES:
+        for k in [k for k in _GRID_CACHE if k[0] != key[0]]:
+            _GRID_BYTES[0] -= _GRID_CACHE.pop(k)[1]
+            if _GRID_BYTES[0] + nbytes <= GRID_CACHE_BYTES:
+                break
+    if _GRID_BYTES[0] + nbytes <= GRID_CACHE_BYTES:
+        _GRID_CACHE[key] = (value, nbytes)
+        _GRID_BYTES[0] += nbytes
 
 
 def camera_rays(model, pixels, *, table: bool = True) -> np.ndarray:
@@ -501,14 +543,16 @@ def ray_table(model) -> RayTable:
 
 
 def clear_cache() -> None:
-    """Forget every cached :class:`RayTable` (tests; after changing a tolerance).
+    """Forget every cached :class:`RayTable` and kept :meth:`RayTable.grid` result (tests; after changing a tolerance).
 
     Returns
     -------
     None
     """
     _TABLES.clear()
+    _GRID_CACHE.clear()
+    _GRID_BYTES[0] = 0
 
 
 __all__ = ["RayTable", "ray_table", "camera_rays", "clear_cache", "is_pinhole", "TABLE_COARSE_STEP", "TABLE_TOLERANCE_PX",
-           "FIELD_COARSE_STEP", "FIELD_TOLERANCE_PX"]
+           "FIELD_COARSE_STEP", "FIELD_TOLERANCE_PX", "GRID_CACHE_BYTES"]

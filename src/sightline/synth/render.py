@@ -80,6 +80,14 @@ def sample_offsets(supersample: int, pattern: str = "rotated") -> np.ndarray:
     raise SightlineError(f"unknown sampling pattern {pattern!r}; known: {', '.join(SAMPLING_PATTERNS)}")
 
 
+def _row_dot(a, x, b, y, c, z, tmp):
+    """``a * x + b * y + c * z`` (scalars ``a, b, c``; ``z`` an array or a scalar) in a new array, ``tmp`` scratch."""
+    out = np.multiply(x, a)
+    out += np.multiply(y, b, out=tmp)
+    out += np.multiply(z, c, out=tmp) if np.ndim(z) else c * z
+    return out
+
+
 def render_coverage(model, rvec, tvec, target, *, supersample: int = 4, background: float = 1.0,
                     sampling: str = "rotated") -> np.ndarray:
     """Anti-aliased reflectance of the target seen through the model, before photometry.
@@ -115,17 +123,23 @@ def render_coverage(model, rvec, tvec, target, *, supersample: int = 4, backgrou
         r1 = min(h, r0 + rows_per_chunk)
         rows = np.arange(r0, r1, dtype=float)
         acc = out[r0:r1]
+        tmp = np.empty((r1 - r0, w))
         for dx, dy in offsets:                       # each sub-sample position is a tensor grid
             x, y, z = field.grid(cols + dx, rows + dy)
-            # ray direction in the target frame: D = R^T (x, y, z), z = 1 but past 90 degrees
-            Dx = R[0, 0] * x + R[1, 0] * y + R[2, 0] * z
-            Dy = R[0, 1] * x + R[1, 1] * y + R[2, 1] * z
-            Dz = R[0, 2] * x + R[1, 2] * y + R[2, 2] * z
+            # ray direction in the target frame: D = R^T (x, y, z), z = 1 but past 90 degrees; evaluated in
+            # place, term by term in the order of R[0, k] * x + R[1, k] * y + R[2, k] * z (the same floats)
+            Dx, Dy, Dz = (_row_dot(R[0, k], x, R[1, k], y, R[2, k], z, tmp) for k in range(3))
             with np.errstate(divide="ignore", invalid="ignore"):
-                lam = -C[2] / Dz
-                hit = np.isfinite(lam) & (lam > 0)
-                X = np.where(hit, C[0] + lam * Dx, 0.0)
-                Y = np.where(hit, C[1] + lam * Dy, 0.0)
+                lam = np.divide(-C[2], Dz, out=Dz)
+                hit = lam > 0
+                hit &= lam < np.inf                  # finite and in front
+                miss = ~hit
+                X = np.multiply(lam, Dx, out=Dx)
+                X += C[0]
+                np.copyto(X, 0.0, where=miss)
+                Y = np.multiply(lam, Dy, out=Dy)
+                Y += C[1]
+                np.copyto(Y, 0.0, where=miss)
             col = np.asarray(target.color(X, Y), float)
             acc += np.where(hit, col, background)
     out /= len(offsets)

@@ -80,11 +80,13 @@ class Checkerboard(_Grid):
         pattern has (cols+1) × (rows+1) squares around the inner-corner grid.
         """
         s = self.square
-        i = np.floor(x / s)
-        j = np.floor(y / s)
-        inside = (x >= -s) & (x < self.cols * s) & (y >= -s) & (y < self.rows * s)
-        black = ((i + j) % 2 == 0) & inside
-        return np.where(black, 0.0, 1.0)
+        inside = np.asarray((x >= -s) & (x < self.cols * s) & (y >= -s) & (y < self.rows * s), dtype=bool)
+        k = np.asarray(np.floor(x / s) + np.floor(y / s), dtype=float)   # i + j: small exact integers inside
+        np.copyto(k, 1.0, where=~inside)           # outside: odd, i.e. white (and no overflow below)
+        # black where i + j is even: the parity bit of the integer is the reflectance
+        parity = k.astype(np.int64)
+        parity &= 1
+        return parity.astype(float)
 
     def to_dict(self) -> dict:
         return {"kind": "checkerboard", "cols": self.cols, "rows": self.rows,
