@@ -74,14 +74,17 @@ class CircleGrid(_Grid):
         p = self.pitch
         best = np.full(np.broadcast(x, y).shape, np.inf)
         r0 = np.round(y / p)
+        xp = x / p
         for dr in ((-1, 0, 1) if self.asymmetric else (0,)):
             r = np.clip(r0 + dr, 0, self.rows - 1)
             if self.asymmetric:
-                c = np.clip(np.round((x / p - r % 2) / 2), 0, self.cols - 1)
-                cx = (2 * c + r % 2) * p
+                odd = r % 2
+                c = np.clip(np.round((xp - odd) / 2), 0, self.cols - 1)
+                cx = (2 * c + odd) * p
             else:
-                cx = np.clip(np.round(x / p), 0, self.cols - 1) * p
-            best = np.minimum(best, (x - cx) ** 2 + (y - r * p) ** 2)
+                cx = np.clip(np.round(xp), 0, self.cols - 1) * p
+            d2 = np.square(x - cx) + np.square(y - r * p)
+            best = np.minimum(best, d2, out=best if best.shape == d2.shape else None)
         return np.where(best <= (0.5 * self.dot_diameter) ** 2, 0.0, 1.0)
 
     def to_dict(self) -> dict:
