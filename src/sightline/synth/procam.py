@@ -145,10 +145,11 @@ def simulate_procam(unit: ProcamUnit | None = None, seed: int = 0, n_poses: int 
         inside = (col >= 0) & (col < PW) & (row >= 0) & (row < PH)
         gc, gr = col ^ (col >> 1), row ^ (row >> 1)
         refl = 0.08 + 0.84 * albedo
+        lit_grey = gain * refl                                # the same floats as gain * refl * 1 below
         frames = []
 
         def shot(lit, b=0.0):
-            img = ambient + gain * refl * (lit & inside)
+            img = ambient + np.where(lit & inside, lit_grey, 0.0)     # = ambient + gain * refl * (lit & inside)
             if b:
                 img = cv2.GaussianBlur(img, (0, 0), b)
             return np.clip(np.round(img + noise * rng.standard_normal(img.shape)), 0, 255).astype(np.uint8)

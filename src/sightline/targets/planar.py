@@ -125,9 +125,15 @@ class DotGrid(_Grid):
     def color(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Reflectance: black dots (0) on white (1)."""
         p = self.pitch
-        c = np.clip(np.round(x / p), 0, self.cols - 1)
-        r = np.clip(np.round(y / p), 0, self.rows - 1)
-        d2 = (x - c * p) ** 2 + (y - r * p) ** 2
+        # (x - c p)² + (y - r p)², c and r the nearest column and row, evaluated in place
+        dx = np.asarray(np.round(x / p), dtype=float)
+        np.clip(dx, 0, self.cols - 1, out=dx)
+        dx *= p
+        d2 = np.square(np.subtract(x, dx, out=dx if np.shape(x) == dx.shape else None))
+        dy = np.asarray(np.round(y / p), dtype=float)
+        np.clip(dy, 0, self.rows - 1, out=dy)
+        dy *= p
+        d2 = d2 + np.square(np.subtract(y, dy, out=dy if np.shape(y) == dy.shape else None))
         return np.where(d2 <= (0.5 * self.dot_diameter) ** 2, 0.0, 1.0)
 
     def to_dict(self) -> dict:
