@@ -6,6 +6,8 @@ corners of a 9×6, 30 mm checkerboard through a known ``opencv5`` camera in rand
 
 ``render_cache`` (session) memoises the expensive rendered-and-detected data sets on disk, see
 :class:`RenderCache`.
+
+With pytest-xdist installed the files run in parallel (:func:`pytest_cmdline_main`).
 """
 
 from __future__ import annotations
@@ -28,6 +30,26 @@ from sightline.targets import Checkerboard
 IMAGE_SIZE = (1280, 960)
 TRUE_CAMERA = CameraModel.create("opencv5", IMAGE_SIZE, fx=900.0, fy=905.0, cx=645.0, cy=478.0,
                                  k1=-0.25, k2=0.08, p1=1.0e-3, p2=-5.0e-4, k3=-0.01)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_cmdline_main(config):
+    """With pytest-xdist installed (the ``test`` extra), run the test files in parallel.
+
+    Unless ``-n``/``--dist`` are given: one worker per CPU (``-n auto``), each test file on one worker
+    (``--dist loadfile``, so a module's fixtures are computed once). ``-s`` (show what the tests print,
+    as docs/ quotes measurements) and ``--pdb`` keep the run in this process, as does ``-n0``. Without
+    pytest-xdist the tests run in this process as before.
+    """
+    if not config.pluginmanager.hasplugin("xdist") or hasattr(config, "workerinput"):
+        return
+    if config.option.numprocesses is not None or getattr(config.option, "tx", None):
+        return                                     # the user chose
+    if config.getoption("capture") == "no" or config.getoption("usepdb"):
+        return
+    config.option.numprocesses = "auto"
+    if config.option.dist == "no":
+        config.option.dist = "loadfile"
 
 
 @dataclass
