@@ -11,6 +11,7 @@ all take their rays from here.
 from __future__ import annotations
 
 import itertools
+import threading
 from collections import OrderedDict
 
 import numpy as np
@@ -231,10 +232,11 @@ class RayTable:
         u = np.asarray(u, float)
         v = np.asarray(v, float)
         key = (self._serial, u.tobytes(), v.tobytes())
-        got = _GRID_CACHE.get(key)
-        if got is not None:
-            _GRID_CACHE.move_to_end(key)
-            return got[0]
+        with _GRID_LOCK:
+            got = _GRID_CACHE.get(key)
+            if got is not None:
+                _GRID_CACHE.move_to_end(key)
+                return got[0]
         out = tuple(self.field.grid(u, v))
         for a in out:
             if isinstance(a, np.ndarray):
@@ -480,6 +482,7 @@ _TABLES: dict = {}
 _SERIALS = itertools.count()
 _GRID_CACHE: "OrderedDict[tuple, tuple]" = OrderedDict()      # key -> ((x, y, z), nbytes)
 _GRID_BYTES = [0]
+_GRID_LOCK = threading.Lock()
 
 
 def _keep_grid(key, value) -> None:
@@ -488,14 +491,17 @@ def _keep_grid(key, value) -> None:
     nbytes = sum(a.nbytes for a in value if isinstance(a, np.ndarray))
     if nbytes > GRID_CACHE_BYTES:
         return
-    if _GRID_BYTES[0] + nbytes > GRID_CACHE_BYTES:
-        for k in [k for k in _GRID_CACHE if k[0] != key[0]]:
-            _GRID_BYTES[0] -= _GRID_CACHE.pop(k)[1]
-            if _GRID_BYTES[0] + nbytes <= GRID_CACHE_BYTES:
-                break
-    if _GRID_BYTES[0] + nbytes <= GRID_CACHE_BYTES:
-        _GRID_CACHE[key] = (value, nbytes)
-        _GRID_BYTES[0] += nbytes
+    with _GRID_LOCK:
+        if key in _GRID_CACHE:
+            return
+        if _GRID_BYTES[0] + nbytes > GRID_CACHE_BYTES:
+            for k in [k for k in _GRID_CACHE if k[0] != key[0]]:
+                _GRID_BYTES[0] -= _GRID_CACHE.pop(k)[1]
+                if _GRID_BYTES[0] + nbytes <= GRID_CACHE_BYTES:
+                    break
+        if _GRID_BYTES[0] + nbytes <= GRID_CACHE_BYTES:
+            _GRID_CACHE[key] = (value, nbytes)
+            _GRID_BYTES[0] += nbytes
 
 
 def camera_rays(model, pixels, *, table: bool = True) -> np.ndarray:
@@ -550,8 +556,9 @@ def clear_cache() -> None:
     None
     """
     _TABLES.clear()
-    _GRID_CACHE.clear()
-    _GRID_BYTES[0] = 0
+    with _GRID_LOCK:
+        _GRID_CACHE.clear()
+        _GRID_BYTES[0] = 0
 
 
 __all__ = ["RayTable", "ray_table", "camera_rays", "clear_cache", "is_pinhole", "TABLE_COARSE_STEP", "TABLE_TOLERANCE_PX",
