@@ -253,7 +253,7 @@ def read_lines_file(path) -> LinesFile:
     size = d.get("image_size")
     if size is not None:
         ok = (isinstance(size, list) and len(size) == 2 and _is_numbers(size)
-              and all(float(v).is_integer() and 1 <= v <= 1e6 for v in size))
+              and all(not isinstance(v, (list, tuple)) and float(v).is_integer() and 1 <= v <= 1e6 for v in size))
         if not ok:
             raise FileFormatError(f"{path}: image_size must be [width, height], two integers >= 1, got {size!r:.60}")
         size = tuple(int(v) for v in size)
