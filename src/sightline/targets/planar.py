@@ -80,11 +80,13 @@ class Checkerboard(_Grid):
         pattern has (cols+1) × (rows+1) squares around the inner-corner grid.
         """
         s = self.square
-        i = np.floor(x / s)
-        j = np.floor(y / s)
-        inside = (x >= -s) & (x < self.cols * s) & (y >= -s) & (y < self.rows * s)
-        black = ((i + j) % 2 == 0) & inside
-        return np.where(black, 0.0, 1.0)
+        inside = np.asarray((x >= -s) & (x < self.cols * s) & (y >= -s) & (y < self.rows * s), dtype=bool)
+        k = np.asarray(np.floor(x / s) + np.floor(y / s), dtype=float)   # i + j: small exact integers inside
+        np.copyto(k, 1.0, where=~inside)           # outside: odd, i.e. white (and no overflow below)
+        # black where i + j is even: the parity bit of the integer is the reflectance
+        parity = k.astype(np.int64)
+        parity &= 1
+        return parity.astype(float)
 
     def to_dict(self) -> dict:
         return {"kind": "checkerboard", "cols": self.cols, "rows": self.rows,
@@ -123,9 +125,15 @@ class DotGrid(_Grid):
     def color(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Reflectance: black dots (0) on white (1)."""
         p = self.pitch
-        c = np.clip(np.round(x / p), 0, self.cols - 1)
-        r = np.clip(np.round(y / p), 0, self.rows - 1)
-        d2 = (x - c * p) ** 2 + (y - r * p) ** 2
+        # (x - c p)² + (y - r p)², c and r the nearest column and row, evaluated in place
+        dx = np.asarray(np.round(x / p), dtype=float)
+        np.clip(dx, 0, self.cols - 1, out=dx)
+        dx *= p
+        d2 = np.square(np.subtract(x, dx, out=dx if np.shape(x) == dx.shape else None))
+        dy = np.asarray(np.round(y / p), dtype=float)
+        np.clip(dy, 0, self.rows - 1, out=dy)
+        dy *= p
+        d2 = d2 + np.square(np.subtract(y, dy, out=dy if np.shape(y) == dy.shape else None))
         return np.where(d2 <= (0.5 * self.dot_diameter) ** 2, 0.0, 1.0)
 
     def to_dict(self) -> dict:
