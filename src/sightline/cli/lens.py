@@ -31,7 +31,10 @@ def _read_image(path):
     img = None
     if data.size:
         with _quiet_opencv():
-            img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+            try:
+                img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+            except cv2.error:                       # e.g. a header claiming more pixels than OpenCV allows
+                img = None
     if img is None or img.size == 0:
         raise ImageReadError(f"{p}: {REASON_UNREADABLE}")
     return img

@@ -64,8 +64,8 @@ def _noise_px(text, takes="a number of px") -> float:
         v = float(text)
     except ValueError:
         raise UncertaintyInputError(f"--noise takes {takes}, got {text!r}") from None
-    if not 0 < v < float("inf"):
-        raise UncertaintyInputError(f"--noise must be a finite number > 0 px, got {text}")
+    if not 0 < v <= 1e6:                            # a million px: beyond any image (its square overflows later)
+        raise UncertaintyInputError(f"--noise must be a number in (0, 1e6] px, got {text}")
     return v
 
 

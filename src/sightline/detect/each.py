@@ -75,7 +75,10 @@ def read_gray(path) -> np.ndarray:
     img = None
     if data.size:
         with _quiet_opencv():
-            img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH)
+            try:
+                img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH)
+            except cv2.error:                       # e.g. a header claiming more pixels than OpenCV allows
+                img = None
     if img is None or img.ndim != 2 or img.size == 0:
         raise ImageReadError(f"{p}: {REASON_UNREADABLE}")
     return img

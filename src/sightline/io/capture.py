@@ -100,7 +100,10 @@ def _read_image(path: Path) -> np.ndarray:
     img = None
     if data.size:
         with _quiet_codecs():                       # no "libpng error:" lines of our own reads on stderr
-            img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+            try:
+                img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
+            except cv2.error:                       # e.g. a header claiming more pixels than OpenCV allows
+                img = None
     if img is None:
         raise ImageReadError(f"cannot read image {path} (corrupt or unsupported format)")
     if img.ndim == 3:
