@@ -430,7 +430,8 @@ def file_cases(verb, argv, slots):
             bad = f"bad-{variant}{suffix}"
             setup = None if make is None else (lambda ws, m=make, b=bad: m(ws / b, ws))
             expect = "skip" if kind == "image" and verb in SKIP_BAD_IMAGES else "bad"
-            out.append(Case(verb, f"{kind}:{variant}", _replaced(argv, token, bad), expect, (bad,), setup))
+            names = () if variant in DEGENERATE_VARIANTS else (bad,)
+            out.append(Case(verb, f"{kind}:{variant}", _replaced(argv, token, bad), expect, names, setup))
     return out
 
 
@@ -475,7 +476,7 @@ def degenerate_cases():
                 dev.pop(k, None)
 
     def sensor_zero_normal(d):
-        d["plane"]["normal"] = [0.0, 0.0, 0.0] if "plane" in d else d.__setitem__("normal", [0.0, 0.0, 0.0])
+        d["light_plane"]["normal"] = [0.0, 0.0, 0.0]
 
     C = Case
     return [
@@ -519,8 +520,8 @@ def degenerate_cases():
                                                          "--world-images", "a.png", "-o", "o.json"], "bad",
           ("--cameras", "--world-images", "image", "camera")),
         C("synth checkerboard", "degenerate:line-target", ["synth", "checkerboard", "--out", "o", "--target",
-                                                           "linegrid:5x5:10", "--views", "1"], "bad", ("--target",
-                                                                                                         "target")),
+                                                           "linegrid:xy=10x5,yz=10x5", "--views", "1"], "bad",
+          ("--target", "target")),
     ]
 
 

@@ -44,6 +44,13 @@ class ModelError(SightlineError):
     """Unknown camera model, parameter name, or inconsistent parameter vector."""
 
 
+class ArgumentError(SightlineError, TypeError):
+    """A public function got an argument of the wrong kind (None, a string, complex numbers, another object).
+
+    Also a ``TypeError``, what Python raises for such calls.
+    """
+
+
 class OutputWriteError(SightlineError, OSError):
     """An output file or folder cannot be written (missing permission, read-only place, a file in the way).
 
@@ -65,6 +72,7 @@ __all__ = [
     "FileFormatError",
     "TooFewViewsError",
     "ModelError",
+    "ArgumentError",
     "OutputWriteError",
     "OutputIsInputError",
 ]

@@ -20,6 +20,7 @@ from sightline.geometry.rotations import matrix_from_rotvec, rotvec_from_matrix,
 from sightline.models import CameraModel, get_spec
 from sightline.models.raytable import is_pinhole
 from sightline.observations import Observations
+from sightline.geometry.arrays import checked
 
 POSE_COLUMNS = ("rx", "ry", "rz", "tx", "ty", "tz")
 #: a view needs this many features to take part in a calibration
@@ -128,6 +129,7 @@ def _usable_views(obs: Observations):
 WIDE_GUESS = {"fisheye": {}, "ds": {"xi": 0.0, "alpha": 0.5}}
 
 
+@checked(obs="observations", model="str")
 def initial_model(obs: Observations, model: str = "opencv5", views=None):
     """Closed-form starting values: Zhang's K (distortion 0) and per-view poses.
 

@@ -39,7 +39,8 @@ from typing import Callable
 import numpy as np
 from threadpoolctl import ThreadpoolController
 
-from sightline.errors import DegenerateGeometryError, SightlineError
+from sightline.errors import ArgumentError, DegenerateGeometryError, SightlineError
+from sightline.geometry.arrays import check_array, check_instance
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,9 @@ class Block:
     per_item: bool = False
 
     def __post_init__(self):
+        check_instance(self.name, "Block name", str)
+        check_instance(self.columns, "Block columns", (tuple, list))
+        check_array(self.value, f"block {self.name!r} value")
         v = np.array(self.value, dtype=float)
         if self.per_item:
             v = v.reshape(v.shape[0], -1) if v.size else v.reshape(0, len(self.columns))
@@ -213,6 +217,11 @@ class Problem:
 
     def __init__(self, blocks, residuals: Callable, row_items: dict | None = None, row_dim: int = 1,
                  groups=None):
+        check_instance(blocks, "blocks", (list, tuple), "list of Block")
+        for b in blocks:
+            check_instance(b, "blocks[i]", Block)
+        if not callable(residuals):
+            raise ArgumentError(f"residuals must be a callable, got {type(residuals).__name__}")
         self.blocks = {b.name: b for b in blocks}
         if len(self.blocks) != len(blocks):
             raise SightlineError("block names must be unique")

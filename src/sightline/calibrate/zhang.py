@@ -10,8 +10,10 @@ from __future__ import annotations
 import numpy as np
 
 from sightline.errors import DegenerateGeometryError, TooFewViewsError
+from sightline.geometry.arrays import checked
 
 
+@checked(src="points2", dst="points2")
 def homography(src, dst) -> np.ndarray:
     """The homography ``dst ≃ H src`` from n ≥ 4 point pairs (n, 2), by normalized DLT.
 
@@ -40,6 +42,7 @@ def _v(H, i, j):
                      h_i[2] * h_j[0] + h_i[0] * h_j[2], h_i[2] * h_j[1] + h_i[1] * h_j[2], h_i[2] * h_j[2]])
 
 
+@checked(homographies="array", image_size="vec2")
 def zhang_intrinsics(homographies, image_size, zero_skew: bool = True) -> np.ndarray:
     """Camera matrix K (3×3) from ≥ 3 homographies (≥ 2 with ``zero_skew``).
 
@@ -110,6 +113,7 @@ def zhang_intrinsics(homographies, image_size, zero_skew: bool = True) -> np.nda
     return K / K[2, 2]
 
 
+@checked(K="mat3", H="mat3")
 def pose_from_homography(K, H):
     """Target→camera pose (R (3×3), t (3,)) of a planar target from its homography and K.
 

@@ -351,7 +351,8 @@ def guard_command(command: click.Command) -> click.Command:
 
     Before the verb runs: an output parameter (:data:`OUTPUT_PARAMS`) that resolves to one of its
     input paths, or two output parameters naming the same file, are refused
-    (``--output: output X is also an input``). While it runs, every path argument that exists is
+    (``--output: output X is also an input``), and so is one that cannot be created (a file in the
+    way, no permission: :func:`sightline.io.outputs.check_writable`). While it runs, every path argument that exists is
     protected: any file write that would replace it (a file in an output folder, a report) is
     refused by :mod:`sightline.io.outputs`.
 
@@ -376,7 +377,7 @@ def guard_command(command: click.Command) -> click.Command:
     @functools.wraps(callback)
     def guarded(*args, **kwargs):
         from sightline.errors import OutputIsInputError
-        from sightline.io.outputs import check_output, protect_inputs
+        from sightline.io.outputs import check_output, check_writable, protect_inputs
 
         params = {p.name: p for p in command.params}
         outputs, inputs = [], []
@@ -399,6 +400,9 @@ def guard_command(command: click.Command) -> click.Command:
         with protect_inputs(inputs):
             for label, value in outputs:
                 check_output(value, label)
+            for name, value in kwargs.items():       # an output that cannot be created fails before any work
+                if name in OUTPUT_PARAMS and isinstance(value, str) and value not in ("", "-"):
+                    check_writable(value, folder=name in ("out_dir", "report_dir"))
             info(f"{command.name}: {len(inputs)} input path(s) protected; output(s): "
                  + (", ".join(f"{label} {value}" for label, value in outputs) or "none"))
             return callback(*args, **kwargs)

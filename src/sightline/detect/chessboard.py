@@ -53,6 +53,7 @@ from sightline.observations import View
 from sightline.targets import Checkerboard
 
 from sightline.detect.subpixel import refine_opencv, refine_saddle
+from sightline.geometry.arrays import check_array, check_instance, checked
 
 REFINE_METHODS = ("sightline", "opencv", "none")
 FINDERS = ("auto", "classic", "sb")
@@ -114,8 +115,11 @@ class ChessboardDetection:
     finder_rejections: tuple = ()
 
     def __post_init__(self):
+        check_instance(self.refine, "refine", str)
+        check_instance(self.finder, "finder", str)
         for name, dtype in (("ids", int), ("pixels", float), ("contrast", float), ("blur", float),
                             ("residual", float), ("dropped_ids", int)):
+            check_array(getattr(self, name), name)
             a = np.array(getattr(self, name), dtype=dtype)
             a.setflags(write=False)
             object.__setattr__(self, name, a)
@@ -295,6 +299,7 @@ def _bad_cells(gray: np.ndarray, grid: np.ndarray, contrast: float) -> int:
     return int(np.sum((spread > contrast) | mismatch))
 
 
+@checked(corners="points2", cols="count", rows="count", gray="image")
 def order_grid(corners: np.ndarray, cols: int, rows: int, gray: np.ndarray) -> np.ndarray:
     """Reorder a full board's corners to target ids (module docstring, step 2).
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from sightline.geometry.arrays import checked
 
 _TWO_OVER_SQRT_PI = 2.0 / np.sqrt(np.pi)
 #: largest edge curvature fitted (1/px): a radius of curvature of 20 px
@@ -279,6 +280,7 @@ def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free):
     return params, cost
 
 
+@checked(image="gray", corners="points2", dir_u="array", dir_v="array", half="array")
 def refine_saddle(image, corners, dir_u, dir_v, half=7, iterations=30, passes=4, sigma0=1.0,
                   tol=1e-4, recentre_tol=0.25, curvature=False, skew=False):
     """Refine chessboard corners by fitting the blurred X-junction model (module docstring).
@@ -386,6 +388,7 @@ def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0,
     return refined, ok, {"contrast": contrast, "sigma": sigma, "rms": rms, "radius": radius, "params": params}
 
 
+@checked(image="gray", corners="points2", half="array")
 def refine_opencv(image, corners, half=5, max_iter=30, eps=1e-3):
     """``cv2.cornerSubPix`` with window ``(2 half + 1)²`` and EPS+COUNT criteria.
 

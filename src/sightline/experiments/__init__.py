@@ -9,6 +9,7 @@ console. Add a paper by adding its module and one entry here (imports stay lazy 
 from __future__ import annotations
 
 from importlib import import_module
+from sightline.geometry.arrays import checked
 
 EXPERIMENTS = {
     "echigo": "sightline.experiments.echigo:reproduce",
@@ -19,6 +20,7 @@ EXPERIMENTS = {
 }
 
 
+@checked(name="str")
 def get_experiment(name: str):
     """(run function, module) of a registered experiment; SightlineError for an unknown name."""
     from sightline.errors import SightlineError

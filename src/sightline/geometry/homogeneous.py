@@ -9,8 +9,10 @@ from __future__ import annotations
 import numpy as np
 
 from sightline.geometry.errors import DegenerateGeometryError, ShapeError
+from sightline.geometry.arrays import checked
 
 
+@checked(x="rows")
 def to_homogeneous(x) -> np.ndarray:
     """(..., n) -> (..., n+1) by appending 1.
 
@@ -28,6 +30,7 @@ def to_homogeneous(x) -> np.ndarray:
     return np.concatenate([x, np.ones(x.shape[:-1] + (1,))], axis=-1)
 
 
+@checked(x="rows")
 def from_homogeneous(x) -> np.ndarray:
     """(..., n+1) -> (..., n) by dividing by the last coordinate (inf for points at infinity).
 
@@ -46,6 +49,7 @@ def from_homogeneous(x) -> np.ndarray:
         return x[..., :-1] / x[..., -1:]
 
 
+@checked(l="vec3")
 def normalize_line(l) -> np.ndarray:
     """Scale lines (..., 3) so that a² + b² = 1.
 
@@ -71,6 +75,7 @@ def normalize_line(l) -> np.ndarray:
     return l / n
 
 
+@checked(p="points2", q="points2")
 def line_through(p, q) -> np.ndarray:
     """Normalized line through image points p and q (..., 2).
 
@@ -92,6 +97,7 @@ def line_through(p, q) -> np.ndarray:
     return normalize_line(np.cross(to_homogeneous(p), to_homogeneous(q)))
 
 
+@checked(l1="vec3", l2="vec3")
 def intersect_lines(l1, l2) -> np.ndarray:
     """Homogeneous intersection (..., 3) of two lines (a point at infinity if they are parallel).
 
@@ -108,6 +114,7 @@ def intersect_lines(l1, l2) -> np.ndarray:
     return np.cross(np.asarray(l1, float), np.asarray(l2, float))
 
 
+@checked(points="points2", line="vec3")
 def point_line_distance(points, line) -> np.ndarray:
     """Signed distances (...,) of points (..., 2) to a line (3,) (normalized internally).
 
@@ -132,6 +139,7 @@ def point_line_distance(points, line) -> np.ndarray:
     return to_homogeneous(points) @ l
 
 
+@checked(points="array", weights="array?")
 def fit_line(points, weights=None) -> np.ndarray:
     """Total-least-squares line through points (n, 2), n ≥ 2; returns the normalized line (3,).
 
@@ -171,6 +179,7 @@ def fit_line(points, weights=None) -> np.ndarray:
     return np.array([n[0], n[1], -n @ c])
 
 
+@checked(lines="points3")
 def vanishing_point(lines) -> np.ndarray:
     """Common point (homogeneous unit 3-vector) of a family of lines (n, 3), n ≥ 2.
 
@@ -215,6 +224,7 @@ def _collinear_params(points):
     return np.einsum("...kj,...j->...k", p - o[..., None, :], d)
 
 
+@checked(a="points2", b="points2", c="points2", d="points2")
 def cross_ratio(a, b, c, d) -> np.ndarray:
     """Cross ratio ``(A, B; C, D) = (AC · BD) / (BC · AD)`` of four collinear image points (..., 2).
 
@@ -238,6 +248,7 @@ def cross_ratio(a, b, c, d) -> np.ndarray:
     return ((tc - ta) * (td - tb)) / ((tc - tb) * (td - ta))
 
 
+@checked(a="points2", b="points2", c="points2")
 def harmonic_conjugate(a, b, c) -> np.ndarray:
     """The point D on line AB with ``(A, B; C, D) = -1``, homogeneous (..., 3).
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sightline.geometry.arrays import real_array
 from sightline.geometry.errors import ShapeError, SightlineError
 
 #: how far from orthonormal (max |RᵀR − I|, |det R − 1|) a rotation matrix read from outside may be
@@ -24,7 +25,7 @@ ROTATION_TOLERANCE = 1e-6
 
 
 def _frozen(a, shape, what: str) -> np.ndarray:
-    arr = np.array(a, dtype=float)
+    arr = np.array(real_array(a, f"Pose: {what}"))             # None, strings, complex: a ShapeError
     if arr.shape != shape:
         try:
             arr = arr.reshape(shape)
@@ -38,7 +39,7 @@ def _frozen(a, shape, what: str) -> np.ndarray:
 
 def _three_vectors(a, what: str) -> np.ndarray:
     """``a`` as a float array (..., 3); ShapeError naming ``what`` if its last axis is not 3."""
-    arr = np.asarray(a, float)
+    arr = real_array(a, what)
     if arr.shape[-1:] != (3,):
         raise ShapeError(f"{what} must be (..., 3), got {arr.shape}")
     return arr
@@ -142,7 +143,7 @@ class Pose:
         SightlineError
             If its 3×3 block is not a rotation.
         """
-        T = np.asarray(T, float)
+        T = real_array(T, "Pose.from_matrix: T")
         if T.shape not in ((4, 4), (3, 4)):
             raise ShapeError(f"Pose.from_matrix: need a 4x4 or 3x4 matrix, got {T.shape}")
         return cls(T[:3, :3], T[:3, 3])
@@ -164,7 +165,7 @@ class Pose:
         -------
         Pose
         """
-        R = np.asarray(R, float)
+        R = _frozen(R, (3, 3), "R")
         return cls(R, -R @ _frozen(center, (3,), "center"))
 
     # ------------------------------------------------------------------ views

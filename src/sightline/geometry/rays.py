@@ -5,8 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from sightline.geometry.errors import DegenerateGeometryError, ShapeError
+from sightline.geometry.arrays import checked
 
 
+@checked(origins="points3", directions="points3", normal="vec3", offset="number")
 def ray_plane_intersection(origins, directions, normal, offset):
     """Intersect rays ``o + s d`` with the plane ``n · X + offset = 0``.
 
@@ -31,6 +33,7 @@ def ray_plane_intersection(origins, directions, normal, offset):
     return o + s[..., None] * d, s
 
 
+@checked(a="array", b="array", c="array", d="array", e="array", f="array", bx="array", by="array", bz="array", valid="array", cond_max="positive")
 def solve_symmetric_3x3(a, b, c, d, e, f, bx, by, bz, valid, cond_max, dtype=np.float64):
     """Element-wise solve of the symmetric systems ``[[a b c] [b d e] [c e f]] x = (bx, by, bz)`` by the
     adjugate (exact, and far faster than a batched LAPACK call).
@@ -64,6 +67,7 @@ def solve_symmetric_3x3(a, b, c, d, e, f, bx, by, bz, valid, cond_max, dtype=np.
             (c02 * bx + c12 * by + c22 * bz) * idet, ok)
 
 
+@checked(origins="points3", directions="points3", weights="array?")
 def closest_points_to_rays(origins, directions, weights=None, *, min_rays: int = 2, cond_max: float = 1e10):
     """The LSQ point of each of M bundles of up to K rays, vectorised.
 
@@ -123,6 +127,7 @@ def closest_points_to_rays(origins, directions, weights=None, *, min_rays: int =
     return X, dist, finite.sum(1) * ok
 
 
+@checked(origins="points3", directions="points3", weights="array?")
 def closest_point_to_rays(origins, directions, weights=None):
     """The point minimising the (weighted) sum of squared distances to rays ``C_i + l d_i``.
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from sightline.geometry.errors import SightlineError
+from sightline.geometry.arrays import checked
 
 EULER_CONVENTIONS = {"echigo": "ZYZ", "tomasi-zhang": "XYZ", "tsai": "xyz"}
 _ROTATION = None
@@ -54,6 +55,7 @@ def _seq(convention: str) -> str:
         raise SightlineError(f"unknown Euler convention {convention!r}; known: {sorted(EULER_CONVENTIONS)}") from None
 
 
+@checked(angles="vec3", convention="str")
 def matrix_from_euler(angles, convention: str, degrees: bool = False) -> np.ndarray:
     """Rotation matrix (..., 3, 3) from Euler angles (..., 3) in a named convention.
 
@@ -79,6 +81,7 @@ def matrix_from_euler(angles, convention: str, degrees: bool = False) -> np.ndar
     return _rotation().from_euler(_seq(convention), np.asarray(angles, float), degrees=degrees).as_matrix()
 
 
+@checked(R="mats3", convention="str")
 def euler_from_matrix(R, convention: str, degrees: bool = False) -> np.ndarray:
     """Euler angles (..., 3) of rotation matrices (..., 3, 3) in a named convention.
 
@@ -104,6 +107,7 @@ def euler_from_matrix(R, convention: str, degrees: bool = False) -> np.ndarray:
     return _rotation().from_matrix(np.asarray(R, float)).as_euler(_seq(convention), degrees=degrees)
 
 
+@checked(rvec="vec3")
 def matrix_from_rotvec(rvec) -> np.ndarray:
     """Rotation matrices (..., 3, 3) from rotation vectors (..., 3).
 
@@ -120,6 +124,7 @@ def matrix_from_rotvec(rvec) -> np.ndarray:
     return _rotation().from_rotvec(np.ascontiguousarray(rvec, dtype=float)).as_matrix()
 
 
+@checked(R="mats3")
 def rotvec_from_matrix(R) -> np.ndarray:
     """Rotation vectors (..., 3) from rotation matrices (..., 3, 3) (projected onto SO(3)).
 
@@ -136,6 +141,7 @@ def rotvec_from_matrix(R) -> np.ndarray:
     return _rotation().from_matrix(np.asarray(R, float)).as_rotvec()
 
 
+@checked(v="vec3")
 def skew(v) -> np.ndarray:
     """Cross-product matrices (..., 3, 3) with ``skew(v) @ w == cross(v, w)``.
 
@@ -158,6 +164,7 @@ def skew(v) -> np.ndarray:
     ], -2)
 
 
+@checked(rvec="vec3")
 def so3_left_jacobian(rvec) -> np.ndarray:
     """Left Jacobian of SO(3), (..., 3, 3).
 
@@ -187,6 +194,7 @@ def so3_left_jacobian(rvec) -> np.ndarray:
     return np.eye(3) + a * K + b * (K @ K)
 
 
+@checked(rvec="vec3", points="points3")
 def rotate_with_jacobian(rvec, points):
     """Rotate points and return the Jacobian w.r.t. the rotation vector.
 
@@ -209,6 +217,7 @@ def rotate_with_jacobian(rvec, points):
     return q, J, R
 
 
+@checked(R_cam_world="mats3", t_cam_world="vec3")
 def camera_center(R_cam_world, t_cam_world) -> np.ndarray:
     """Camera center in the world, ``C = -R^T t``, (..., 3).
 
@@ -229,6 +238,7 @@ def camera_center(R_cam_world, t_cam_world) -> np.ndarray:
     return -np.einsum("...ji,...j->...i", R, t)
 
 
+@checked(R_a_b="mats3", t_a_b="vec3", R_b_c="mats3", t_b_c="vec3")
 def compose(R_a_b, t_a_b, R_b_c, t_b_c):
     """Compose poses: ``a_from_c = a_from_b ∘ b_from_c``; returns (R_a_c, t_a_c).
 
@@ -254,6 +264,7 @@ def compose(R_a_b, t_a_b, R_b_c, t_b_c):
     return R_a_b @ np.asarray(R_b_c, float), np.einsum("...ij,...j->...i", R_a_b, t_b_c) + t_a_b
 
 
+@checked(R_a_b="mats3", t_a_b="vec3")
 def invert(R_a_b, t_a_b):
     """Inverse pose: returns (R_b_a, t_b_a).
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from sightline.io.outputs import write_bytes
+from sightline.geometry.arrays import checked
 
 
 def provenance() -> dict:
@@ -51,6 +52,7 @@ def provenance() -> dict:
     }
 
 
+@checked(path="path", data="bytes")
 def atomic_write_bytes(path, data: bytes) -> Path:
     """Write ``data`` to ``path`` through a temporary file in the same folder and a rename.
 
@@ -77,6 +79,7 @@ def atomic_write_bytes(path, data: bytes) -> Path:
     return write_bytes(path, data)
 
 
+@checked(path="path", text="str")
 def atomic_write_text(path, text: str) -> Path:
     """:func:`atomic_write_bytes` of ``text`` in UTF-8.
 
@@ -132,6 +135,7 @@ def json_text(obj) -> str:
     return json.dumps(_finite(obj), indent=2, default=_default, allow_nan=False) + "\n"
 
 
+@checked(path="path")
 def atomic_write_json(path, obj) -> Path:
     """Write ``obj`` as indented JSON (numpy arrays become lists, NaN/inf ``null``), atomically.
 

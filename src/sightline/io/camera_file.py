@@ -46,6 +46,7 @@ from sightline.io._jsonfile import finite_or_none, load_json, none_to_nan
 from sightline.io.atomic import atomic_write_json
 from sightline.io.atomic import provenance as _provenance
 from sightline.models import MODELS, CameraModel
+from sightline.geometry.arrays import checked, real_array
 
 SCHEMA = "sightline.camera/1"
 
@@ -80,7 +81,7 @@ class CameraView:
 
     def __post_init__(self):
         for key in ("R_cam_target", "t_cam_target"):
-            a = np.array(getattr(self, key), dtype=float).reshape(-1)
+            a = np.array(real_array(getattr(self, key), f"view {self.name!r}: {key}")).reshape(-1)
             if a.shape != (3,):
                 raise ShapeError(f"view {self.name!r}: {key} must have 3 values, got {a.size}")
             a.setflags(write=False)
@@ -446,6 +447,7 @@ def _pose_covariance_from(c, n_views, path) -> dict:
             "conditional": cond}
 
 
+@checked(d="dict")
 def camera_from_document(d: dict, path="<camera>") -> CameraFile:
     """Decode a camera document (the parsed JSON of a camera file); see :func:`read_camera`.
 
@@ -492,6 +494,7 @@ def camera_from_document(d: dict, path="<camera>") -> CameraFile:
                       raw=d, path=Path(path) if not str(path).startswith("<") else None, pose_covariance=pose_cov)
 
 
+@checked(path="path")
 def read_camera(path) -> CameraFile:
     """Read a camera file (``sightline.camera/1``, or a bare ``CameraModel.to_dict()``), or another tool's.
 

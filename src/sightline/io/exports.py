@@ -32,6 +32,7 @@ from sightline.io._jsonfile import read_text
 from sightline.io.atomic import atomic_write_text
 from sightline.models import MODELS, CameraModel
 from sightline.models.stages import OPENCV_DISTORTION_ORDER
+from sightline.geometry.arrays import checked
 
 #: the formats :func:`export_camera` writes
 EXPORT_FORMATS = ("opencv-yaml", "ros", "colmap", "mrcal", "kalibr")
@@ -98,6 +99,7 @@ def opencv_yaml_text(model: CameraModel) -> str:
     return _release_with_provenance(fs)
 
 
+@checked(path="path")
 def import_opencv_yaml(path) -> CameraModel:
     """Read a camera model from an OpenCV FileStorage file (YAML, XML or JSON).
 
@@ -398,6 +400,7 @@ def ros_from_document(doc, path="<camera_info>") -> tuple[CameraModel, dict]:
     return model, info
 
 
+@checked(path="path")
 def import_ros_yaml(path) -> CameraModel:
     """Read the camera model of a ROS ``camera_info`` YAML file (see :func:`ros_from_document`).
 

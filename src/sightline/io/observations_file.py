@@ -13,8 +13,10 @@ from sightline.io._jsonfile import load_json
 from sightline.io.atomic import atomic_write_json
 from sightline.io.atomic import provenance as _provenance
 from sightline.observations import SCHEMA, Observations
+from sightline.geometry.arrays import checked
 
 
+@checked(path="path", obs="observations")
 def write_observations(path, obs: Observations, *, provenance=True) -> Path:
     """Write observations as a ``sightline.observations/1`` file, atomically.
 
@@ -42,6 +44,7 @@ def write_observations(path, obs: Observations, *, provenance=True) -> Path:
     return atomic_write_json(path, doc)
 
 
+@checked(path="path")
 def read_observations(path) -> Observations:
     """Read a ``sightline.observations/1`` file.
 

@@ -122,6 +122,42 @@ def check_output(path, label: str | None = None):
                                  "choose another output path")
 
 
+def check_writable(path, folder: bool = False):
+    """Raise :class:`OutputWriteError` now when ``path`` cannot be created: the nearest existing
+    folder above it is a file, or a place this process may not write in (before any work is done).
+
+    Parameters
+    ----------
+    path : path-like
+        The output (a file or, with ``folder``, a folder to create).
+    folder : bool
+        Word the message for a folder.
+
+    Raises
+    ------
+    OutputWriteError
+        A file is in the way, or no permission to write in the nearest existing folder.
+    """
+    what = f"cannot create folder {os.fspath(path)}" if folder else f"cannot write {os.fspath(path)}"
+    p = Path(os.path.abspath(resolve_output(path)))
+    if p.exists():
+        return
+    q = p.parent
+    while not q.exists() and q != q.parent:
+        q = q.parent
+    if not q.is_dir():
+        raise OutputWriteError(f"{what}: a file is in the way of its folder ({q})")
+    if not os.access(q, os.W_OK | os.X_OK):
+        raise OutputWriteError(f"{what}: no permission to write in {q}")
+    if hasattr(os, "geteuid") and os.geteuid() == 0:  # access() says yes to root: try (/proc refuses even root)
+        try:
+            fd, probe = tempfile.mkstemp(dir=q, prefix=TMP_PREFIX + f"{os.getpid()}-probe.", suffix=".tmp")
+        except OSError as exc:
+            raise OutputWriteError(f"{what}: {exc.strerror or exc} ({q})") from None
+        os.close(fd)
+        os.unlink(probe)
+
+
 # ---------------------------------------------------------------------------------------- files
 def resolve_output(path) -> Path:
     """The file a write to ``path`` must replace: a symlink's final target, else ``path``.

@@ -16,8 +16,10 @@ import numpy as np
 
 from sightline.errors import FileFormatError, ShapeError
 from sightline.io.atomic import atomic_write_bytes, atomic_write_text, provenance
+from sightline.geometry.arrays import checked
 
 
+@checked(path="path", points="array")
 def write_ply(path, points, colors=None, *, comment: str | None = None, skip_nonfinite: bool = False,
               properties: dict | None = None, binary: bool = True) -> Path:
     """Write points (and colors) as a PLY file, atomically.
@@ -217,6 +219,7 @@ def read_ply_vertices(path) -> dict:
     return {p: rec[p].astype(float if rec[p].dtype.kind == "f" else np.int64) for p in names}
 
 
+@checked(path="path")
 def read_ply(path):
     """Read the vertices (and RGB colors) of an ASCII or binary PLY file.
 

@@ -437,6 +437,9 @@ def read_stereo(path):
     from sightline.models import CameraModel
 
     doc = load_json(path, "stereo file")
+    schema = doc.get("schema") if isinstance(doc, dict) else None
+    if schema is not None and schema != "sightline.stereo/1":       # schema-less documents are read as before
+        raise FileFormatError(f"{path}: unknown schema {schema!r}; expected sightline.stereo/1")
     devices = doc.get("devices") if isinstance(doc, dict) else None
     if not isinstance(devices, list) or len(devices) < 2:
         raise FileFormatError(f"{path}: a stereo file needs \"devices\": a list of (at least) two cameras")

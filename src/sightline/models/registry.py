@@ -36,6 +36,7 @@ from sightline.models.protocols import Distortion, Projection, Sensor
 from sightline.models.stages import (OPENCV_DISTORTION_ORDER, OPENCV_TILTED_ORDER, IdentitySensor, Intrinsics,
                                      NoDistortion, OpenCVTilt, PerpendicularPlaneDistortion, Pinhole, RadTanDistortion,
                                      ScheimpflugTilt)
+from sightline.geometry.arrays import checked
 
 #: OpenCV's 5-, 8- and 14-coefficient vectors of ``cv2.projectPoints`` and the 4-vector of ``cv2.fisheye``
 OPENCV5 = OPENCV_DISTORTION_ORDER[:5]
@@ -157,6 +158,10 @@ def register(spec: ModelSpec) -> ModelSpec:
     ModelError
         The name is taken, a stage lacks its protocol, or the names/layout are inconsistent.
     """
+    if not isinstance(spec, ModelSpec):
+        from sightline.errors import ArgumentError
+
+        raise ArgumentError(f"register takes a ModelSpec, got {type(spec).__name__} {spec!r:.40}")
     if spec.name in MODELS:
         raise ModelError(f"model {spec.name!r} is already registered")
     _check(spec)
@@ -164,6 +169,7 @@ def register(spec: ModelSpec) -> ModelSpec:
     return spec
 
 
+@checked(name="str")
 def unregister(name: str) -> ModelSpec:
     """Remove a model from :data:`MODELS` (for tests and plug-ins).
 
@@ -202,6 +208,7 @@ def registered(spec: ModelSpec):
         MODELS.pop(spec.name, None)
 
 
+@checked(name="str")
 def get_spec(name: str) -> ModelSpec:
     """The registered spec of ``name``.
 

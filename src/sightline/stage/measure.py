@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sightline.errors import DegenerateGeometryError, ShapeError, SightlineError, TargetNotFoundError
+from sightline.geometry.arrays import checked
 
 #: default row bands (fractions of the image height): far edge on top, near card at the bottom
 FAR_ROWS = (0.05, 0.40)
@@ -78,6 +79,7 @@ def _gray(image) -> np.ndarray:
     return img.astype(float)
 
 
+@checked(image="image")
 def trace_edge(image, rows, *, window: int = 5, min_contrast: float = 0.25) -> EdgeTrace:
     """Locate the strongest dark-to-light vertical transition in every row of ``rows``.
 
@@ -207,6 +209,7 @@ class MisalignmentMeter:
         return Misalignment(alpha=float(np.mean(a)), std=std, far_azimuth=far_az, near=near, far=far)
 
 
+@checked(far_x_px="nonempty", angles="nonempty", image_width="count")
 def focal_from_far_edge(far_x_px, angles, image_width: int) -> float:
     """Pinhole focal length (px) from the far edge's image position at known stage angles.
 

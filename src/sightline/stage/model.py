@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from sightline.errors import SightlineError
+from sightline.geometry.arrays import checked
 
 
 def _check_distances(d, D=None):
@@ -39,6 +40,7 @@ def _check_distances(d, D=None):
     return d, D
 
 
+@checked(r="array", phi="array", d="array")
 def paper_misalignment(r, phi, d, D=None, phi0=0.0):
     """Unsigned misalignment angle α (rad) of the paper's Eqs. 1–2 (its frame, see the module).
 
@@ -77,6 +79,7 @@ def paper_misalignment(r, phi, d, D=None, phi0=0.0):
     return np.abs(a_g - a_h)
 
 
+@checked(r="array", phi="array", d="array")
 def paper_misalignment_atan(r, phi, d, phi0=0.0):
     """The same D → ∞ angle as ``atan2(|Δx|, c)`` (METHODS.md §2's equivalent form), rad."""
     d, _ = _check_distances(d)
@@ -87,6 +90,7 @@ def paper_misalignment_atan(r, phi, d, phi0=0.0):
     return np.arctan2(np.abs(dx), c)
 
 
+@checked(p="points2", phi="array")
 def rotate_topview(p, phi):
     """``R_y(φ)`` applied to top-view points ``p`` (..., 2) = (X, Z): ``(X cos φ + Z sin φ, −X sin φ + Z cos φ)``."""
     p = np.asarray(p, float)
@@ -95,12 +99,14 @@ def rotate_topview(p, phi):
     return np.stack([c * p[..., 0] + s * p[..., 1], -s * p[..., 0] + c * p[..., 1]], -1)
 
 
+@checked(e="points2", phi="array")
 def center_at(e, phi):
     """Top-view center of projection ``C(φ) = R_y(φ) e`` (..., 2), mm, for eccentricity ``e`` = (e_x, e_z)."""
     e = np.asarray(e, float)
     return rotate_topview(np.broadcast_to(e, np.broadcast_shapes(e.shape, np.shape(phi) + (2,))), phi)
 
 
+@checked(e="vec2", phi="array", near="vec2", far="vec2")
 def misalignment(e, phi, near, far, jacobian: bool = False):
     """Signed misalignment α (rad) in our frame: ``az(G − C(φ)) − az(H − C(φ))``.
 
@@ -148,6 +154,7 @@ def misalignment(e, phi, near, far, jacobian: bool = False):
     return alpha, dade, dadgx
 
 
+@checked(e="vec2", d="number", far="vec2")
 def aligned_near_edge(e, d, far):
     """Top-view near-edge position G at depth Z = d aligned with ``far`` as seen from ``C(0) = e``.
 
@@ -161,6 +168,7 @@ def aligned_near_edge(e, d, far):
     return np.array([e[0] + lam * (H[0] - e[0]), d])
 
 
+@checked(d="positive")
 def sensitivity(d, D=None):
     """``k = 1/d − 1/D`` (1/mm): small-eccentricity gain, ``α ≈ α0 − k (e_x cos φ + e_z sin φ)``."""
     d, D = _check_distances(d, D)

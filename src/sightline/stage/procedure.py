@@ -28,6 +28,7 @@ import numpy as np
 
 from sightline.errors import DegenerateGeometryError, SightlineError
 from sightline.stage.model import misalignment, sensitivity
+from sightline.geometry.arrays import checked, has
 
 
 @runtime_checkable
@@ -73,6 +74,7 @@ class EccentricityFit:
                 "residual_rms_deg": float(np.degrees(self.residual_rms))}
 
 
+@checked(angles="nonempty", alphas="nonempty", near_distance="positive", weights="array?")
 def fit_eccentricity(angles, alphas, near_distance: float, far_distance: float | None, weights=None) -> EccentricityFit:
     """Fit the eccentricity (e_x, e_z) and the near edge's lateral position to measured misalignments.
 
@@ -193,6 +195,7 @@ def _shoot(rig: Rig, meter, angles, run: _RunLog):
     return out
 
 
+@checked(rig=has("rotate_to", "move", "capture", what="rig (rotate_to, move, capture)"), meter=has("measure", what="misalignment meter"), near_distance="positive")
 def center_binary(rig: Rig, meter, near_distance: float, far_distance: float | None, *,
                   angle: float = np.radians(35.0), initial_step: float = 4.0, tolerance: float = 0.03,
                   threshold: float = np.radians(2e-4), max_rounds: int = 12) -> CenteringRun:
@@ -240,6 +243,7 @@ def center_binary(rig: Rig, meter, near_distance: float, far_distance: float | N
     return run.freeze()
 
 
+@checked(rig=has("rotate_to", "move", "capture", what="rig (rotate_to, move, capture)"), meter=has("measure", what="misalignment meter"), near_distance="positive")
 def center_least_squares(rig: Rig, meter, near_distance: float, far_distance: float | None, *,
                          angles=np.radians([-35.0, -17.5, 0.0, 17.5, 35.0]), tolerance: float = 0.05,
                          max_moves: int = 4) -> CenteringRun:
@@ -307,6 +311,7 @@ class AxisFromPoses:
                 "std_mm": self.std, "residual_rms_mm": self.residual_rms}
 
 
+@checked(poses=(list, tuple))
 def axis_from_poses(poses) -> AxisFromPoses:
     """Fit the rotation axis to camera poses taken at several stage angles about a fixed axis.
 

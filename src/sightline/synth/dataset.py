@@ -31,6 +31,7 @@ from sightline.observations import Observations, View
 from sightline.synth.render import render_target, true_pixels
 from sightline.synth.views import random_views
 from sightline.targets import Checkerboard, target_from_dict
+from sightline.geometry.arrays import checked
 
 SCHEMA = "sightline.truth/1"
 TRUTH_NAME = "truth.json"
@@ -68,11 +69,13 @@ class TruthView:
         return View(self.name, self.ids, self.pixels)
 
 
+@checked(model="model", target="target")
 def truth_observations(model: CameraModel, target, views) -> Observations:
     """Noise-free :class:`Observations` from ground-truth views (for tests without detection)."""
     return Observations(target, model.image_size, tuple(v.to_view() for v in views))
 
 
+@checked(model="model", target="target")
 def synthetic_observations(model: CameraModel, target, poses, *, noise: float = 0.0, seed=None,
                            names=None) -> tuple[Observations, list[TruthView]]:
     """Observations straight from projection (no rendering, no detection), with optional pixel noise.
@@ -107,6 +110,7 @@ def _imwrite_atomic(path: Path, image: np.ndarray) -> None:
     atomic_write_bytes(path, buf.tobytes())
 
 
+@checked(out_dir="path", model="model", target="target", n_views="count")
 def render_dataset(out_dir, model: CameraModel, target, n_views: int, seed: int, *, noise: float, blur: float,
                    supersample: int = 4, gradient: float = 0.0, progress=None, black: float = 0.1,
                    white: float = 0.9, views=None) -> Path:
@@ -158,6 +162,7 @@ def render_dataset(out_dir, model: CameraModel, target, n_views: int, seed: int,
     return atomic_write_json(out / TRUTH_NAME, truth)
 
 
+@checked(path="path")
 def load_truth(path):
     """Read a ``truth.json`` (or the folder holding it).
 

@@ -35,6 +35,7 @@ import numpy as np
 from sightline.errors import ShapeError, SightlineError
 from sightline.geometry.rotations import matrix_from_rotvec
 from sightline.models.raytable import ray_table
+from sightline.geometry.arrays import checked
 
 #: rays processed at once (bounds memory: a few float64 arrays of this many elements)
 _CHUNK_SAMPLES = 1 << 18
@@ -57,6 +58,7 @@ def _rng(seed) -> np.random.Generator:
 SAMPLING_PATTERNS = ("rotated", "regular")
 
 
+@checked(supersample="count", pattern="str")
 def sample_offsets(supersample: int, pattern: str = "rotated") -> np.ndarray:
     """Sub-sample offsets (s², 2) as (dx, dy) px from the pixel center.
 
@@ -80,6 +82,7 @@ def sample_offsets(supersample: int, pattern: str = "rotated") -> np.ndarray:
     raise SightlineError(f"unknown sampling pattern {pattern!r}; known: {', '.join(SAMPLING_PATTERNS)}")
 
 
+@checked(model="model", rvec="array", tvec="array", target="scene")
 def render_coverage(model, rvec, tvec, target, *, supersample: int = 4, background: float = 1.0,
                     sampling: str = "rotated") -> np.ndarray:
     """Anti-aliased reflectance of the target seen through the model, before photometry.
@@ -132,6 +135,7 @@ def render_coverage(model, rvec, tvec, target, *, supersample: int = 4, backgrou
     return out
 
 
+@checked(model="model", rvec="array", tvec="array", target="scene")
 def render_target(model, rvec, tvec, target, *, supersample: int = 4, blur: float = 0.0, noise: float = 0.0,
                   gradient: float = 0.0, black: float = 0.1, white: float = 0.9, seed=None,
                   dtype=np.uint8, background: float = 1.0, sampling: str = "rotated", coma: float = 0.0) -> np.ndarray:
@@ -220,6 +224,7 @@ def sensor_response(img, *, blur: float, noise: float, rng, dtype=np.uint8) -> n
     raise SightlineError(f"dtype must be uint8, uint16 or a float type, got {dtype}")
 
 
+@checked(model="model", rvec="array", tvec="array", target="scene")
 def true_pixels(model, rvec, tvec, target, *, margin: float = 0.0):
     """Exact pixel positions of the target features visible in the image.
 

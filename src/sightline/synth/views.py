@@ -18,6 +18,7 @@ from scipy.spatial.transform import Rotation
 
 from sightline.errors import SightlineError
 from sightline.geometry.rotations import matrix_from_rotvec
+from sightline.geometry.arrays import checked
 
 _GOLDEN_ANGLE = np.pi * (3.0 - np.sqrt(5.0))
 
@@ -37,6 +38,7 @@ def board_outline(target, per_edge: int = 16) -> np.ndarray:
     return np.stack([xs, ys, np.zeros_like(xs)], -1)
 
 
+@checked(model="model", rvec="array", tvec="array", target="target")
 def board_in_view(model, rvec, tvec, target, margin: float = 0.0) -> bool:
     """Whether the whole printed board is seen from its front, inside the image with ``margin`` px.
 
@@ -82,6 +84,7 @@ def _pose_at(model, target, R, depth, pixel):
     return c - R @ board_center(target)
 
 
+@checked(model="model", target="target", n="count")
 def random_views(model, target, n: int, seed, *, distance=None, tilt_range_deg=(10.0, 45.0), fill=(0.3, 0.8),
                  margin: float = 16.0, roll_deg: float = 30.0, max_tries: int = 500):
     """Random, well-spread board poses with the whole board in view.
@@ -158,6 +161,7 @@ def random_views(model, target, n: int, seed, *, distance=None, tilt_range_deg=(
     return views
 
 
+@checked(model="model", target="target", n="count")
 def fronto_parallel_views(model, target, n: int, *, distance=None, fill: float = 0.5, spread: float = 0.6,
                           margin: float = 16.0):
     """Deterministic views with every board parallel to the sensor (rvec = 0), only translated.

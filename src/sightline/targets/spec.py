@@ -7,6 +7,7 @@ import re
 from sightline.errors import TargetSpecError
 from sightline.targets.planar import Checkerboard, DotGrid
 from sightline.targets.units import parse_length
+from sightline.geometry.arrays import checked
 
 __all__ = ["parse_length", "parse_target", "target_from_dict"]
 
@@ -73,6 +74,7 @@ def parse_target(spec: str):
                           "concentric, charuco, circles, acircles")
 
 
+@checked(d="dict")
 def target_from_dict(d: dict):
     """Rebuild a target from its ``to_dict()`` form (as stored in observation files)."""
     try:

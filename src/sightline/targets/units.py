@@ -5,11 +5,13 @@ from __future__ import annotations
 import re
 
 from sightline.errors import TargetSpecError
+from sightline.geometry.arrays import checked
 
 _UNITS = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "um": 1e-3, "µm": 1e-3}
 _LENGTH = re.compile(r"^\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*(mm|cm|m|um|µm)?\s*$")
 
 
+@checked(text="str", what="str")
 def parse_length(text: str, what: str) -> float:
     """Parse a length such as ``30``, ``30mm`` or ``0.03m`` into millimetres.
 
