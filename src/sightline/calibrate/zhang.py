@@ -13,7 +13,7 @@ from sightline.errors import DegenerateGeometryError, TooFewViewsError
 from sightline.geometry.arrays import checked
 
 
-@checked(src="points2", dst="points2")
+@checked(src="rows2", dst="rows2")
 def homography(src, dst) -> np.ndarray:
     """The homography ``dst ≃ H src`` from n ≥ 4 point pairs (n, 2), by normalized DLT.
 

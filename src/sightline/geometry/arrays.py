@@ -117,6 +117,8 @@ def check_number(x, name: str, lo: float | None = None, hi: float | None = None,
     """
     from sightline.errors import ArgumentError, SightlineError
 
+    if isinstance(x, np.ndarray) and x.ndim == 0 and x.dtype.kind in "iuf":
+        x = x[()]                                   # a 0-d array: its number
     if isinstance(x, bool) or not isinstance(x, (int, float, np.integer, np.floating)):
         raise ArgumentError(f"{name} must be a real number, got {type(x).__name__} {x!r:.40}")
     if integer and not isinstance(x, (int, np.integer)):
@@ -189,6 +191,9 @@ _SPECS = {
     "nonempty": lambda x, n: check_array(x, n, min_size=1),
     "points2": lambda x, n: check_array(x, n, last=2),
     "points3": lambda x, n: check_array(x, n, last=3),
+    "rows2": lambda x, n: check_array(x, n, shape=(-1, 2)),
+    "rows3": lambda x, n: check_array(x, n, shape=(-1, 3)),
+    "sequence": lambda x, n: _check_sequence(x, n),
     "vec2": lambda x, n: check_array(x, n, shape=(2,)),
     "vec3": lambda x, n: check_array(x, n, last=3),
     "mat3": lambda x, n: check_array(x, n, shape=(3, 3)),
@@ -234,6 +239,12 @@ def _check_has(x, name, attrs, what):
         raise ArgumentError(f"{name} must be a {what}, got {type(x).__name__} {x!r:.40}")
 
 
+def _check_sequence(x, name):
+    check_instance(x, name, (list, tuple, np.ndarray), "sequence (list or tuple)")
+    if isinstance(x, np.ndarray):
+        real_array(x, name)
+
+
 def _check_image(x, name, ndims=(2, 3)):
     a = x if type(x) is np.ndarray and x.dtype.kind in "uif" else real_array(x, name)
     if a.ndim not in ndims or a.size == 0:
@@ -257,7 +268,7 @@ def checked(**specs):
     """Decorator: check the named arguments when a public function is called, before its body runs.
 
     Each keyword names a parameter and its check: one of the strings ``"array"``, ``"nonempty"``,
-    ``"rows"`` (at least one axis), ``"image"``, ``"gray"``, ``"points2"``, ``"points3"``, ``"vec2"``, ``"vec3"``, ``"mat3"``, ``"mats3"``, ``"number"``,
+    ``"rows"`` (at least one axis), ``"rows2"`` / ``"rows3"`` (``(N, 2)`` / ``(N, 3)``), ``"sequence"``, ``"image"``, ``"gray"``, ``"points2"``, ``"points3"``, ``"vec2"``, ``"vec3"``, ``"mat3"``, ``"mats3"``, ``"number"``,
     ``"positive"``, ``"nonnegative"``, ``"count"``, ``"path"``, ``"str"``, ``"dict"``, ``"bytes"``,
     ``"model"``, ``"target"``, ``"scene"`` (any object but None, a string, a number or an array), ``"observations"`` (duck-typed: the attributes they need); a type or tuple of types
     (an ``isinstance`` check); or a callable ``check(value, name)`` that raises. A parameter left

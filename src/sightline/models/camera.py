@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sightline.errors import ModelError, ShapeError
-from sightline.geometry.arrays import real_array
+from sightline.geometry.arrays import check_number, real_array
 from sightline.geometry.rotations import matrix_from_rotvec, rotate_with_jacobian
 from sightline.models import fused
 from sightline.models.registry import ModelSpec, get_spec
@@ -109,6 +109,10 @@ class CameraModel:
             If ``name`` is not registered, ``fx`` or ``fy`` is missing, or a value names no parameter of the model.
         """
         spec = get_spec(name)
+        if not np.all(np.isfinite(real_array(image_size, "image_size", shape=(2,)))):   # None, strings: ShapeError
+            raise ModelError(f"image_size must be finite, got {tuple(image_size)}")
+        for k, v in values.items():
+            check_number(v, k)
         missing = [n for n in ("fx", "fy") if n not in values]
         if missing:
             raise ModelError(f"CameraModel.create({name!r}) needs {' and '.join(missing)}")
@@ -349,7 +353,7 @@ class CameraModel:
             pixel is the image of no ray.
         """
         uv = real_array(pixels, "pixels")
-        if uv.shape[-1] != 2:
+        if uv.shape[-1:] != (2,):
             raise ShapeError(f"pixels must be (..., 2), got {uv.shape}")
         pi, pp, pd, ps = self._stage_params()
         spec = self.spec

@@ -75,7 +75,7 @@ def truth_observations(model: CameraModel, target, views) -> Observations:
     return Observations(target, model.image_size, tuple(v.to_view() for v in views))
 
 
-@checked(model="model", target="target")
+@checked(model="model", target="target", poses="sequence", noise="nonnegative")
 def synthetic_observations(model: CameraModel, target, poses, *, noise: float = 0.0, seed=None,
                            names=None) -> tuple[Observations, list[TruthView]]:
     """Observations straight from projection (no rendering, no detection), with optional pixel noise.

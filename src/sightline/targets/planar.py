@@ -29,7 +29,8 @@ class _Grid:
             raise TargetSpecError(f"{self.kind} cols and rows must be integers, got {self.cols!r}x{self.rows!r}")
         if self.cols < 2 or self.rows < 2:
             raise TargetSpecError(f"a grid target needs at least 2x2 features, got {self.cols}x{self.rows}")
-        if not (np.isfinite(self.spacing) and self.spacing > 0):
+        if isinstance(self.spacing, bool) or not isinstance(self.spacing, (int, float, np.integer, np.floating)) \
+                or not (np.isfinite(self.spacing) and self.spacing > 0):
             raise TargetSpecError(f"{self.kind} spacing must be a positive length, got {self.spacing!r}")
 
     @property
