@@ -732,7 +732,8 @@ def _run(argv, ws):
 def _prepare(case, ws):
     if ws.exists():
         shutil.rmtree(ws)
-    shutil.copytree(FIXTURES_DIR, ws, symlinks=True)
+    # hard links: cheap, and an input a verb modified in place would show in the fixtures too (and fail its case)
+    shutil.copytree(FIXTURES_DIR, ws, symlinks=True, copy_function=os.link)
     argv = [str(ws / a[4:]) if a.startswith("ABS/") else a for a in case.argv]
     if case.setup is not None:
         case.setup(ws)
