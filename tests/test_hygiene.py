@@ -588,3 +588,15 @@ def test_quiet_verbose_and_progress_lines_off_a_terminal(tmp_path):
         from sightline.cli._helpers import set_verbosity
 
         set_verbosity(0)
+
+
+def test_reproduce_progress_names_the_running_step_with_the_true_total(tmp_path):
+    """Off a terminal: a line per step with the experiment's own total (no guess) and the step now running."""
+    rc, out, err = invoke(["reproduce", "echigo", "--trials", "2", "--json", tmp_path / "e.json"])
+    assert rc == 0, err
+    lines = [ln for ln in err.splitlines() if ln.startswith("reproduce echigo ")]
+    assert lines[0] == "reproduce echigo 0/6 running: ±1 px trial 0", lines
+    assert all("/6 running: " in ln for ln in lines), lines
+    from sightline.experiments import EXPERIMENTS, FINISHED_LABELS
+
+    assert FINISHED_LABELS <= set(EXPERIMENTS)

@@ -84,18 +84,22 @@ def warn(msg: str):
         click.echo(f"warning: {msg}", err=True)
 
 
-def progress(total: int, label: str):
+def progress(total: int | None, label: str, *, running: bool = False):
     """A progress callback ``cb(done, total[, name])``: a bar on a terminal, else a line per item.
 
     When stderr is not a terminal (a log file, a pipe) each step prints one line
-    ``LABEL DONE/TOTAL NAME`` at most every half second (and the last); ``--quiet`` prints nothing.
+    ``LABEL DONE/TOTAL done: NAME`` (``running: NAME`` with ``running``) at most every half second
+    (and the last); ``--quiet`` prints nothing. The library's own total (the callback's second
+    argument) replaces ``total``.
 
     Parameters
     ----------
-    total : int
-        Number of steps.
+    total : int or None
+        Number of steps; None: unknown until the library's first call says.
     label : str
         Text left of the bar.
+    running : bool
+        The callback's ``name`` is the step now running (else the one just finished).
 
     Returns
     -------
@@ -104,16 +108,17 @@ def progress(total: int, label: str):
     stop : callable
         Call it when the work ends (it removes the bar).
     """
-    if _Verbosity.level < 0 or total <= 1:
+    if _Verbosity.level < 0 or (total is not None and total <= 1):
         return None, (lambda: None)
+    word = "running" if running else "done"
     if not sys.stderr.isatty():
         last = [0.0]
 
         def line(done, n, name=""):
             now = time.monotonic()
-            if done >= (n or total) or now - last[0] >= 0.5:
+            if done >= (n or total or 0) or now - last[0] >= 0.5 or (running and done == 0):
                 last[0] = now
-                click.echo(f"{label} {done}/{n or total}" + (f" done: {name}" if name else ""), err=True)
+                click.echo(f"{label} {done}/{n or total or '?'}" + (f" {word}: {name}" if name else ""), err=True)
 
         return line, (lambda: None)
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -123,8 +128,8 @@ def progress(total: int, label: str):
     prog.start()
     task = prog.add_task("", total=total)
 
-    def cb(done, n, name=""):                       # the library's own total wins over the guess
-        prog.update(task, completed=done, total=n or total, description=f"done: {name}" if name else "")
+    def cb(done, n, name=""):                       # the library's own total wins
+        prog.update(task, completed=done, total=n or total, description=f"{word}: {name}" if name else "")
 
     return cb, prog.stop
 

@@ -34,7 +34,10 @@ def reproduce_cmd(experiment, trials, seed, json_out, realistic, quick):
         from sightline.experiments import fringe_realistic as mod
 
         run = functools.partial(mod.reproduce, quick=quick)
-    cb, stop = progress(trials * 3, f"reproduce {experiment}")   # a first guess: each experiment sends its total
+    from sightline.experiments import FINISHED_LABELS
+
+    # the total is unknown until the experiment's first call gives it (no guess)
+    cb, stop = progress(None, f"reproduce {experiment}", running=experiment not in FINISHED_LABELS)
     try:
         result = run(trials=trials, seed=seed, progress=cb)
     finally:

@@ -1,15 +1,16 @@
 """Reproductions of the papers' tables, each a function returning a result object.
 
 :data:`EXPERIMENTS` maps a name (``sightline reproduce NAME``) to ``"module:function"``; the function
-takes ``trials``, ``seed`` and ``progress`` (a callback ``(i, n, label)`` or None) and returns an
-object with ``to_dict()``; the module may also define ``format_table(result) -> str`` for the
+takes ``trials``, ``seed`` and ``progress`` (a callback ``(done, total, label)`` or None: ``done`` of
+the ``total`` steps are finished and ``label`` names the step now running; the first call, with
+``done = 0``, gives the true total; the experiments in :data:`FINISHED_LABELS` name the step just
+finished instead) and returns an object with ``to_dict()``; the module may also define ``format_table(result) -> str`` for the
 console. Add a paper by adding its module and one entry here (imports stay lazy so ``--help`` is fast).
 """
 
 from __future__ import annotations
 
 from importlib import import_module
-from sightline.geometry.arrays import checked
 
 EXPERIMENTS = {
     "echigo": "sightline.experiments.echigo:reproduce",
@@ -19,12 +20,16 @@ EXPERIMENTS = {
     "scheimpflug": "sightline.experiments.scheimpflug:reproduce",
 }
 
+#: experiments whose progress callback names the step just finished (the others: the step now running)
+FINISHED_LABELS = frozenset({"liu", "scheimpflug"})
 
-@checked(name="str")
+
 def get_experiment(name: str):
     """(run function, module) of a registered experiment; SightlineError for an unknown name."""
-    from sightline.errors import SightlineError
+    from sightline.errors import ArgumentError, SightlineError
 
+    if not isinstance(name, str):
+        raise ArgumentError(f"name must be an experiment name (str), got {type(name).__name__} {name!r:.40}")
     try:
         target = EXPERIMENTS[name]
     except KeyError:

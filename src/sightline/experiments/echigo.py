@@ -266,6 +266,8 @@ def reproduce(trials: int = 100, seed: int = 0, noises=(1, 2, 3), progress=None)
         rej = 0
         for tr in range(trials):
             rng = np.random.default_rng([seed, int(round(n * 1000)), tr])
+            if progress:                                # the trial now running, k of total done
+                progress(k, total, f"±{n} px trial {tr}")
             try:
                 e = simulate_trial(n, rng, target, pose)
             except SightlineError as exc:
@@ -274,8 +276,6 @@ def reproduce(trials: int = 100, seed: int = 0, noises=(1, 2, 3), progress=None)
                 continue
             finally:
                 k += 1
-                if progress:
-                    progress(k - 1, total, f"±{n} px trial {tr}")
             rej += len(e["_echigo_result"].rejected)
             for m, acc in accs.items():
                 acc.add(e[m])

@@ -197,11 +197,13 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, calibration: bool =
     from sightline.synth.fringe_rig import four_camera_rig
 
     steps = 7 if calibration else 6
+    plan = ["world frame", "step scan", "sphere scan", "refine-rig", "dot grid", "projector", "calibration study"]
 
-    def tick(i, label):
+    def tick(i, label):                             # ``label`` finished: announce the next step
         if progress:
-            progress(i, steps, label)
+            progress(i, steps, plan[i] if i < steps else "done")
 
+    tick(0, "")
     rig = four_camera_rig()
     unit = sf.unit_from_rig(rig)
     ps = PatternSet(unit.projector.model.image_size[0], unit.projector.model.image_size[1],

@@ -155,13 +155,19 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, *, quick: bool = Fa
     look = np.asarray(rig.look_at, float)
     scene = sf.step_scene(5.0, center_xy=look[:2])
     names = (list(SOURCE_FIELDS) if budget else [])
-    total = 2 + len(names) + (2 if budget else 0) + 2 + (3 if compensation else 0)
+    plan = (["world frame", "no source"] + (["target printing", "intrinsics"] if budget else []) + list(names)
+            + ["all sources but intrinsics", "all sources"]
+            + (["all + look-up table", "all + pre-distortion", "all but gamma"] if compensation else []))
+    total = len(plan)
     done = [0]
 
-    def tick(label):
+    def tick(label):                                # ``label`` finished: announce the next step
         done[0] += 1
         if progress:
-            progress(done[0], total, label)
+            progress(done[0], total, plan[done[0]] if done[0] < total else "done")
+
+    if progress:
+        progress(0, total, plan[0])
 
     from sightline.synth.fringe_rig import world_images
 
