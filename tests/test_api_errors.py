@@ -79,7 +79,8 @@ def test_the_sweep_covers_the_packages():
 
 
 @pytest.mark.parametrize("name,obj", EXPORTED, ids=[n for n, _ in EXPORTED])
-def test_every_export_with_bad_arguments(name, obj):
+def test_every_export_with_bad_arguments(name, obj, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)                 # a writer given the path "abc" writes it here
     req = _required(obj)
     if not req:
         pytest.skip("no required positional arguments")
