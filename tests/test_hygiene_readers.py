@@ -196,6 +196,8 @@ def test_scan_on_a_broken_capture_keeps_the_contract(fringe_capture, tmp_path, e
             continue
         _break_frames(cam, [edit], index + k)
     out = tmp_path / f"o{index}.ply"
+    if out.exists():                                           # tmp_path is shared by the examples
+        out.unlink()
     before = _digest(cap)
     err = io.StringIO()
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
