@@ -9,7 +9,7 @@ the contract of each:
   input by another spelling, through a symlinked folder or inside an input folder, an output
   under a file, degenerate data): exit 2, exactly one stderr line starting ``error:`` (the last
   one) that names the file or option, no traceback, no ``libpng`` / OpenCV lines, every file that
-  was there before with the same bytes and mtime, and no new file;
+  was there before with the same bytes and mtime, and no new file or folder;
 * values that may be legal (zero, negative, huge) and degenerate data: exit 0, or the bad-input
   contract above; never exit 1 and never a traceback; a JSON output never holds NaN / Infinity;
 * good runs (umask 022, ``SOURCE_DATE_EPOCH`` set): exit 0, every new file mode 0644 (folders
@@ -763,8 +763,7 @@ def _check_bad(case, rc, err, before, after, may_succeed):
     changed = [k for k, v in before.items() if after.get(k) != v]
     if changed:
         problems.append(f"input(s) changed or removed: {changed[:3]}")
-    new = [k for k in after if k not in before and not (after[k] == ("dir",) and
-                                                        not any(j.startswith(k + os.sep) for j in after))]
+    new = [k for k in after if k not in before]                  # an empty folder counts too
     if new:
         problems.append(f"output written for bad input: {new[:3]}")
     if problems and errors:

@@ -11,6 +11,7 @@ module level; the library is imported inside the functions.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import logging
 import math
@@ -444,6 +445,36 @@ def make_output_dir(path) -> Path:
     except OSError as exc:
         raise OutputWriteError(f"cannot create folder {p}: {exc.strerror or exc}") from None
     return p
+
+
+@contextlib.contextmanager
+def output_dir(path):
+    """An output folder written all or nothing: created now (so an unwritable place fails before any
+    work), its files replaced only when the block ends cleanly (:func:`sightline.io.outputs.deferred`),
+    and removed again on an error if this call created it and it is still empty.
+
+    Parameters
+    ----------
+    path : path-like
+        The folder.
+
+    Yields
+    ------
+    Path
+        The folder.
+    """
+    from sightline.io.outputs import deferred
+
+    created = not os.path.exists(path)
+    out = make_output_dir(path)
+    try:
+        with deferred():
+            yield out
+    except BaseException:
+        if created:
+            with contextlib.suppress(OSError):
+                out.rmdir()                         # only if empty
+        raise
 
 
 def parse_list(text: str | None) -> list[str]:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import click
 
-from sightline.cli._helpers import Number, make_output_dir, warn
+from sightline.cli._helpers import Number, output_dir, warn
 
 
 def _read_image(path):
@@ -103,18 +103,18 @@ def undistort(camera, images, out_dir, alpha, fov_deg, as_json):
     from sightline.measure.rectify import undistortion
 
     model = read_camera(camera).model
-    out = make_output_dir(out_dir)
-    u = undistortion(model, alpha, fov_deg=fov_deg)
-    written = []
-    for p in images:
-        img = _read_image(p)
-        _fit(img, model.image_size, p)
-        dst = out / Path(p).name
-        _write_image(dst, u.apply(img))
-        written.append(str(dst))
-    write_camera(out / "camera_undistorted.json", u.pinhole_model(),
-                 extra={"undistorted_from": {"camera": str(camera), "model": model.name, "alpha": alpha,
-                                             "fov_deg": fov_deg}})
+    with output_dir(out_dir) as out:                # all or nothing: a bad image leaves no output
+        u = undistortion(model, alpha, fov_deg=fov_deg)
+        written = []
+        for p in images:
+            img = _read_image(p)
+            _fit(img, model.image_size, p)
+            dst = out / Path(p).name
+            _write_image(dst, u.apply(img))
+            written.append(str(dst))
+        write_camera(out / "camera_undistorted.json", u.pinhole_model(),
+                     extra={"undistorted_from": {"camera": str(camera), "model": model.name, "alpha": alpha,
+                                                 "fov_deg": fov_deg}})
     K = u.K
     if as_json:
         click.echo(json.dumps({"images": written, "K": K.tolist(), "camera": str(out / "camera_undistorted.json")},
@@ -135,21 +135,21 @@ def rectify(stereo, left, right, out_dir, alpha, fov_deg, as_json):
     from sightline.measure.rectify import read_stereo, stereo_rectify
 
     lm, rm, right_from_left, names = read_stereo(stereo)
-    out = make_output_dir(out_dir)
-    li, ri = _read_image(left), _read_image(right)
-    _fit(li, lm.image_size, left)
-    _fit(ri, rm.image_size, right)
-    rect = stereo_rectify(lm, rm, right_from_left, alpha, fov_deg=fov_deg)
-    lo, ro = rect.apply(li, ri)
-    dl, dr = out / Path(left).name, out / Path(right).name
-    if dl == dr:
-        dl, dr = out / f"left_{Path(left).name}", out / f"right_{Path(right).name}"
-        warn(f"both images are named {Path(left).name}; writing {dl.name} and {dr.name}")
-    _write_image(dl, lo)
-    _write_image(dr, ro)
-    info = {"devices": list(names), "route": rect.route, "R1": rect.R1.tolist(), "R2": rect.R2.tolist(),
-            "P1": rect.P1.tolist(), "P2": rect.P2.tolist(), "Q": rect.Q.tolist(), "alpha": alpha}
-    atomic_write_json(out / "rectification.json", info)
+    with output_dir(out_dir) as out:                # all or nothing: a bad image leaves no output
+        li, ri = _read_image(left), _read_image(right)
+        _fit(li, lm.image_size, left)
+        _fit(ri, rm.image_size, right)
+        rect = stereo_rectify(lm, rm, right_from_left, alpha, fov_deg=fov_deg)
+        lo, ro = rect.apply(li, ri)
+        dl, dr = out / Path(left).name, out / Path(right).name
+        if dl == dr:
+            dl, dr = out / f"left_{Path(left).name}", out / f"right_{Path(right).name}"
+            warn(f"both images are named {Path(left).name}; writing {dl.name} and {dr.name}")
+        _write_image(dl, lo)
+        _write_image(dr, ro)
+        info = {"devices": list(names), "route": rect.route, "R1": rect.R1.tolist(), "R2": rect.R2.tolist(),
+                "P1": rect.P1.tolist(), "P2": rect.P2.tolist(), "Q": rect.Q.tolist(), "alpha": alpha}
+        atomic_write_json(out / "rectification.json", info)
     if as_json:
         click.echo(json.dumps({"left": str(dl), "right": str(dr), **info}, indent=2))
     else:
