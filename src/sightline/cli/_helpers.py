@@ -11,6 +11,7 @@ module level; the library is imported inside the functions.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import logging
 import math
@@ -84,18 +85,22 @@ def warn(msg: str):
         click.echo(f"warning: {msg}", err=True)
 
 
-def progress(total: int, label: str):
+def progress(total: int | None, label: str, *, running: bool = False):
     """A progress callback ``cb(done, total[, name])``: a bar on a terminal, else a line per item.
 
     When stderr is not a terminal (a log file, a pipe) each step prints one line
-    ``LABEL DONE/TOTAL NAME`` at most every half second (and the last); ``--quiet`` prints nothing.
+    ``LABEL DONE/TOTAL done: NAME`` (``running: NAME`` with ``running``) at most every half second
+    (and the last); ``--quiet`` prints nothing. The library's own total (the callback's second
+    argument) replaces ``total``.
 
     Parameters
     ----------
-    total : int
-        Number of steps.
+    total : int or None
+        Number of steps; None: unknown until the library's first call says.
     label : str
         Text left of the bar.
+    running : bool
+        The callback's ``name`` is the step now running (else the one just finished).
 
     Returns
     -------
@@ -104,16 +109,17 @@ def progress(total: int, label: str):
     stop : callable
         Call it when the work ends (it removes the bar).
     """
-    if _Verbosity.level < 0 or total <= 1:
+    if _Verbosity.level < 0 or (total is not None and total <= 1):
         return None, (lambda: None)
+    word = "running" if running else "done"
     if not sys.stderr.isatty():
         last = [0.0]
 
         def line(done, n, name=""):
             now = time.monotonic()
-            if done >= (n or total) or now - last[0] >= 0.5:
+            if done >= (n or total or 0) or now - last[0] >= 0.5 or (running and done == 0):
                 last[0] = now
-                click.echo(f"{label} {done}/{n or total}" + (f" done: {name}" if name else ""), err=True)
+                click.echo(f"{label} {done}/{n or total or '?'}" + (f" {word}: {name}" if name else ""), err=True)
 
         return line, (lambda: None)
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -123,8 +129,8 @@ def progress(total: int, label: str):
     prog.start()
     task = prog.add_task("", total=total)
 
-    def cb(done, n, name=""):                       # the library's own total wins over the guess
-        prog.update(task, completed=done, total=n or total, description=f"done: {name}" if name else "")
+    def cb(done, n, name=""):                       # the library's own total wins
+        prog.update(task, completed=done, total=n or total, description=f"{word}: {name}" if name else "")
 
     return cb, prog.stop
 
@@ -351,7 +357,8 @@ def guard_command(command: click.Command) -> click.Command:
 
     Before the verb runs: an output parameter (:data:`OUTPUT_PARAMS`) that resolves to one of its
     input paths, or two output parameters naming the same file, are refused
-    (``--output: output X is also an input``). While it runs, every path argument that exists is
+    (``--output: output X is also an input``), and so is one that cannot be created (a file in the
+    way, no permission: :func:`sightline.io.outputs.check_writable`). While it runs, every path argument that exists is
     protected: any file write that would replace it (a file in an output folder, a report) is
     refused by :mod:`sightline.io.outputs`.
 
@@ -376,7 +383,7 @@ def guard_command(command: click.Command) -> click.Command:
     @functools.wraps(callback)
     def guarded(*args, **kwargs):
         from sightline.errors import OutputIsInputError
-        from sightline.io.outputs import check_output, protect_inputs
+        from sightline.io.outputs import check_output, check_writable, protect_inputs
 
         params = {p.name: p for p in command.params}
         outputs, inputs = [], []
@@ -399,6 +406,9 @@ def guard_command(command: click.Command) -> click.Command:
         with protect_inputs(inputs):
             for label, value in outputs:
                 check_output(value, label)
+            for name, value in kwargs.items():       # an output that cannot be created fails before any work
+                if name in OUTPUT_PARAMS and isinstance(value, str) and value not in ("", "-"):
+                    check_writable(value, folder=name in ("out_dir", "report_dir"))
             info(f"{command.name}: {len(inputs)} input path(s) protected; output(s): "
                  + (", ".join(f"{label} {value}" for label, value in outputs) or "none"))
             return callback(*args, **kwargs)
@@ -435,6 +445,36 @@ def make_output_dir(path) -> Path:
     except OSError as exc:
         raise OutputWriteError(f"cannot create folder {p}: {exc.strerror or exc}") from None
     return p
+
+
+@contextlib.contextmanager
+def output_dir(path):
+    """An output folder written all or nothing: created now (so an unwritable place fails before any
+    work), its files replaced only when the block ends cleanly (:func:`sightline.io.outputs.deferred`),
+    and removed again on an error if this call created it and it is still empty.
+
+    Parameters
+    ----------
+    path : path-like
+        The folder.
+
+    Yields
+    ------
+    Path
+        The folder.
+    """
+    from sightline.io.outputs import deferred
+
+    created = not os.path.exists(path)
+    out = make_output_dir(path)
+    try:
+        with deferred():
+            yield out
+    except BaseException:
+        if created:
+            with contextlib.suppress(OSError):
+                out.rmdir()                         # only if empty
+        raise
 
 
 def parse_list(text: str | None) -> list[str]:

@@ -18,8 +18,10 @@ from sightline._docs import fill
 from sightline.errors import FileFormatError, ShapeError
 from sightline.io._jsonfile import reading
 from sightline.io.atomic import atomic_write_bytes, atomic_write_text, provenance
+from sightline.geometry.arrays import checked
 
 
+@checked(path="path", points="array")
 @fill
 def write_ply(path, points, colors=None, *, comment: str | None = None, skip_nonfinite: bool = False,
               properties: dict | None = None, binary: bool = True) -> Path:
@@ -209,6 +211,7 @@ def read_ply_vertices(path) -> dict:
     return {p: rec[p].astype(float if rec[p].dtype.kind == "f" else np.int64) for p in names}
 
 
+@checked(path="path")
 @fill
 def read_ply(path):
     """Read the vertices (and RGB colors) of an ASCII or binary PLY file.

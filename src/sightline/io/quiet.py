@@ -86,4 +86,7 @@ def decode_image_file(path, flags: int, silencer=stderr_silenced):
     if not data.size:
         return None
     with silencer():
-        return cv2.imdecode(data, flags)
+        try:
+            return cv2.imdecode(data, flags)
+        except cv2.error:                           # e.g. a header claiming more pixels than OpenCV allows
+            return None
