@@ -76,10 +76,10 @@ def observations(seed, warp, n, noise):
     cam = CameraModel.create("radtan4", (1280, 960), **TRUTH)
     rng = np.random.default_rng(1000 + seed)
     views = []
-    for i, (rv, tv) in enumerate(random_views(cam, TARGET, n, seed=seed)):
+    for i, pose in enumerate(random_views(cam, TARGET, n, seed=seed)):
         P = TARGET.points()
         P[:, 2] += board_warp_basis(TARGET, TARGET.ids) @ warp
-        uv = cam.project(P, rv, tv)
+        uv = cam.project(P, pose.rvec, pose.t)
         views.append(View(f"v{i:02d}", TARGET.ids, uv + rng.normal(0, noise, uv.shape)))
     return cam, Observations(TARGET, cam.image_size, tuple(views))
 

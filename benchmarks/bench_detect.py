@@ -73,10 +73,10 @@ def render_grid(n_views: int, seed: int, supersample: int):
     out = {}
     for b in BLURS:
         out[b] = []
-        for rvec, tvec in poses:
-            img = render_target(cam, rvec, tvec, target, supersample=supersample, blur=b, noise=0.0,
+        for pose in poses:
+            img = render_target(cam, pose, target, supersample=supersample, blur=b, noise=0.0,
                                 dtype=np.float64)
-            ids, px = true_pixels(cam, rvec, tvec, target)
+            ids, px = true_pixels(cam, pose, target)
             out[b].append((img, ids, px))
     return target, out
 

@@ -58,7 +58,7 @@ TRUTH = dict(fx=210.0, fy=211.0, cx=322.0, cy=238.0, k1=-0.02, k2=0.004, k3=-0.0
 def periphery_views(model, target, n, seed, angle_deg=(50.0, 95.0), distance=(200.0, 350.0), tilt_deg=30.0):
     """Views with the board's middle 50–95° off the optical axis (the lens's periphery), facing the
     camera within ``tilt_deg``, rolled at random; kept when every corner is in the image."""
-    from sightline.geometry import rotvec_from_matrix
+    from sightline.geometry import Pose, rotvec_from_matrix
     from sightline.geometry.rotations import matrix_from_rotvec
 
     rng = np.random.default_rng(seed)
@@ -74,9 +74,9 @@ def periphery_views(model, target, n, seed, angle_deg=(50.0, 95.0), distance=(20
         axis = rng.normal(size=3)
         axis -= axis @ z * z
         R = matrix_from_rotvec(np.deg2rad(rng.uniform(0, tilt_deg)) * axis / np.linalg.norm(axis)) @ R
-        rv, tv = rotvec_from_matrix(R), c - R @ mid
-        if len(true_pixels(model, rv, tv, target, margin=8.0)[0]) == target.n_features:
-            out.append((rv, tv))
+        pose = Pose.from_rvec(rotvec_from_matrix(R), c - R @ mid)
+        if len(true_pixels(model, pose, target, margin=8.0)[0]) == target.n_features:
+            out.append(pose)
     return out
 
 
@@ -157,16 +157,16 @@ def main(argv=None):
             views = periphery_views(truth, TARGET, a.views, seed)
         with tempfile.TemporaryDirectory() as d:
             paths = []
-            for i, (rv, tv) in enumerate(views):
+            for i, pose in enumerate(views):
                 p = os.path.join(d, f"v{i:02d}.png")
-                cv2.imwrite(p, render_target(truth, rv, tv, TARGET, supersample=3, blur=0.7, noise=1.0,
+                cv2.imwrite(p, render_target(truth, pose, TARGET, supersample=3, blur=0.7, noise=1.0,
                                              seed=1000 * seed + i))
                 paths.append(p)
             obs = detect_images(paths, TARGET)
         detected.append(len(obs.views))
         used = {v.name for v in obs.views}
-        theta = max(np.arccos(np.clip(truth.unproject(true_pixels(truth, rv, tv, TARGET)[1])[:, 2], -1, 1)).max()
-                    for (rv, tv), name in zip(views, [os.path.basename(p) for p in paths]) if name in used)
+        theta = max(np.arccos(np.clip(truth.unproject(true_pixels(truth, pose, TARGET)[1])[:, 2], -1, 1)).max()
+                    for pose, name in zip(views, [os.path.basename(p) for p in paths]) if name in used)
         for k, fn in methods.items():
             res, why, dt = fn(obs)
             row = {"seed": seed, "views": len(obs.views), "theta_max_deg": float(np.degrees(theta)), "time_s": dt,

@@ -154,9 +154,9 @@ def coma_study(coma: float = 0.6, n_views: int = 6) -> dict:
     target = Checkerboard(9, 6, 30.0)
     centre = np.array([319.5, 239.5])
     acc: dict = {}
-    for k, (rvec, tvec) in enumerate(random_views(cam, target, n_views, seed=5, fill=(0.5, 0.8), margin=10.0)):
-        img = render_target(cam, rvec, tvec, target, supersample=6, blur=0.8, noise=1.0, seed=k, coma=coma)
-        ids, px = true_pixels(cam, rvec, tvec, target)
+    for k, pose in enumerate(random_views(cam, target, n_views, seed=5, fill=(0.5, 0.8), margin=10.0)):
+        img = render_target(cam, pose, target, supersample=6, blur=0.8, noise=1.0, seed=k, coma=coma)
+        ids, px = true_pixels(cam, pose, target)
         grid = detect_chessboard(img, target, refine="none").pixels
         du, dv = _edge_directions(grid.reshape(target.rows, target.cols, 2))
         est = {"fit w3 (no widening)": refine_saddle(img, grid, du, dv, half=3)[0],

@@ -35,8 +35,7 @@ def run(seed: int = 0) -> dict:
         errs = {m: [] for m in METHODS}
         for (Rb, Tb), ang in poses:
             img = rig.render_board(tg, Rb, Tb, angle=ang, blur=blur)
-            rv, tv = rig.board_pose(Rb, Tb, ang)
-            ids, px = true_pixels(rig.camera, rv, tv, tg)
+            ids, px = true_pixels(rig.camera, rig.board_pose(Rb, Tb, ang), tg)
             truth = dict(zip(ids, px))
             for m in METHODS:
                 try:

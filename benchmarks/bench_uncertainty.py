@@ -177,13 +177,14 @@ def next_view_benchmark(n_new=3, sigma=0.2, n_random=10, seed=7, log=print):
     and measure the worst-cell projection std at infinity (16 × 12 cells, noise ``sigma``).
     """
     from sightline.calibrate.nextview import next_views
+    from sightline.geometry import Pose
     from sightline.synth import random_views, synthetic_observations
     from sightline.targets import Checkerboard
 
     cam, tgt = true_camera(), Checkerboard(9, 6, 30.0)
     pool = random_views(cam, tgt, 40, seed)
     centre = np.array([(cam.image_size[0] - 1) / 2, (cam.image_size[1] - 1) / 2])
-    dist = [np.linalg.norm(cam.project(tgt.points().mean(0), r, t) - centre) for r, t in pool]
+    dist = [np.linalg.norm(cam.project(tgt.points().mean(0), p.rvec, p.t) - centre) for p in pool]
     start = [pool[i] for i in np.argsort(dist)[:5]]
     rng = np.random.default_rng(seed + 1)
 
@@ -197,7 +198,7 @@ def next_view_benchmark(n_new=3, sigma=0.2, n_random=10, seed=7, log=print):
     t0 = time.perf_counter()
     cur, sug = next_views(cal0, tgt, n_new)
     t_suggest = time.perf_counter() - t0
-    ws, ms, _ = worst(start + [(s.candidate.rvec, s.candidate.tvec) for s in sug])
+    ws, ms, _ = worst(start + [Pose.from_rvec(s.candidate.rvec, s.candidate.tvec) for s in sug])
     rand = [worst(start + random_views(cam, tgt, n_new, 100 + k))[:2] for k in range(n_random)]
     rw = [r[0] for r in rand]
     out = {"start_views": 5, "new_views": n_new, "sigma_px": sigma, "start_max_px": w0, "start_median_px": m0,

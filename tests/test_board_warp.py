@@ -20,8 +20,8 @@ def warped_observations(cam, target, warp, n_views=12, noise=0.1, seed=3):
     P = target.points(ids).copy()
     P[:, 2] += board_warp_basis(target, ids) @ np.asarray(warp, float)
     views = []
-    for i, (r, t) in enumerate(random_views(cam, target, n_views, seed=seed)):
-        uv = cam.project(P, r, t)
+    for i, pose in enumerate(random_views(cam, target, n_views, seed=seed)):
+        uv = cam.project(P, pose.rvec, pose.t)
         views.append(View(f"v{i}", ids, uv + rng.normal(0, noise, uv.shape)))
     return Observations(target, cam.image_size, tuple(views))
 

@@ -52,9 +52,9 @@ def test_ids_and_points_follow_opencv_charuco_board():
 def _occluded_views(n=6, frac=0.3, seed=4):
     rng = np.random.default_rng(seed)
     out = []
-    for k, (rvec, tvec) in enumerate(random_views(CAMERA, BOARD, n, seed=seed, fill=(0.5, 0.7), margin=10.0)):
-        img = render_target(CAMERA, rvec, tvec, BOARD, supersample=6, blur=1.0, noise=2.0, seed=k).copy()
-        ids, px = true_pixels(CAMERA, rvec, tvec, BOARD)
+    for k, pose in enumerate(random_views(CAMERA, BOARD, n, seed=seed, fill=(0.5, 0.7), margin=10.0)):
+        img = render_target(CAMERA, pose, BOARD, supersample=6, blur=1.0, noise=2.0, seed=k).copy()
+        ids, px = true_pixels(CAMERA, pose, BOARD)
         lo, hi = px.min(axis=0), px.max(axis=0)
         w, h = np.sqrt(frac) * (hi - lo)             # a rectangle of 30 % of the board's extent
         x0 = rng.uniform(lo[0], hi[0] - w)
@@ -92,8 +92,8 @@ def test_too_few_corners_and_a_chessboard_image_are_rejected(tmp_path):
     with pytest.raises(TargetNotFoundError, match="ChArUco board 9x7"):
         detect_charuco(tile, BOARD)
     cb = Checkerboard(8, 6, 20.0)
-    (rvec, tvec), = random_views(CAMERA, cb, 1, seed=2, fill=(0.5, 0.7), margin=10.0)
-    chess = render_target(CAMERA, rvec, tvec, cb, supersample=4, blur=1.0, noise=1.0, seed=0)
+    pose, = random_views(CAMERA, cb, 1, seed=2, fill=(0.5, 0.7), margin=10.0)
+    chess = render_target(CAMERA, pose, cb, supersample=4, blur=1.0, noise=1.0, seed=0)
     with pytest.raises(TargetNotFoundError, match="no DICT_5X5_100 marker"):
         detect_charuco(chess, BOARD)
     cv2.imwrite(str(tmp_path / "chess.png"), chess)

@@ -32,9 +32,9 @@ def test_specs_points_and_bad_input():
 def test_ids_and_centres_against_truth_beat_opencv(spec, tmp_path):
     t = parse_target(spec)
     ours, cv = [], []
-    for k, (rvec, tvec) in enumerate(random_views(CAMERA, t, 3, seed=2, fill=(0.5, 0.7), margin=15.0)):
-        img = render_target(CAMERA, rvec, tvec, t, supersample=6, blur=1.0, noise=1.0, seed=k)
-        ids, px = true_pixels(CAMERA, rvec, tvec, t)
+    for k, pose in enumerate(random_views(CAMERA, t, 3, seed=2, fill=(0.5, 0.7), margin=15.0)):
+        img = render_target(CAMERA, pose, t, supersample=6, blur=1.0, noise=1.0, seed=k)
+        ids, px = true_pixels(CAMERA, pose, t)
         det = detect_circle_grid(img, t)
         np.testing.assert_array_equal(det.ids, ids)
         ours.append(det.pixels - px)

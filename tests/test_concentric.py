@@ -6,6 +6,7 @@ from scipy.spatial.transform import Rotation
 
 from sightline.detect.concentric import detect_concentric, fit_conic, line_conic_intersections, sampson_distance
 from sightline.errors import TargetNotFoundError, TargetSpecError
+from sightline.geometry import Pose
 from sightline.models import CameraModel
 from sightline.synth import render_target
 from sightline.targets import parse_target, target_from_dict
@@ -74,7 +75,7 @@ def _quarter_turn_error(t, det, rvec, tvec):
 def test_detection_on_rendered_images():
     t = parse_target(SPEC)
     for k, (rv, tv) in enumerate([([0.5, 0.2, 0.3], [-10, 5, 420]), ([-0.3, 0.6, -1.2], [15, -10, 450])]):
-        img = render_target(CAM, np.array(rv), np.array(tv, float), t, supersample=3, blur=0.7, noise=1.0, seed=k)
+        img = render_target(CAM, Pose.from_rvec(rv, tv), t, supersample=3, blur=0.7, noise=1.0, seed=k)
         det = detect_concentric(img, t, sigma=1.5)
         assert len(det.ids) == t.n_features
         assert _quarter_turn_error(t, det, np.array(rv), np.array(tv, float)) < 0.15

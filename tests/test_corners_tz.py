@@ -33,7 +33,7 @@ def _board(blur):
     Rb, Tb = board_facing_camera(tg, 290.0)
     img = rig.render_board(tg, Rb, Tb, angle=np.radians(5), blur=blur)
     cam_from_board = rig.board_pose(Rb, Tb, np.radians(5))
-    ids, px = true_pixels(rig.camera, cam_from_board.rvec, cam_from_board.t, tg)
+    ids, px = true_pixels(rig.camera, cam_from_board, tg)
     return img, tg, dict(zip(ids, px))
 
 

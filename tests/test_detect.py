@@ -46,9 +46,9 @@ def scene():
     """Two noise-free float renders (blur 1 px) of the 8×5 board, with their exact corners."""
     poses = random_views(CAMERA, BOARD, 2, seed=3, fill=(0.55, 0.7), margin=12.0)
     out = []
-    for rvec, tvec in poses:
-        img = render_target(CAMERA, rvec, tvec, BOARD, supersample=SUPERSAMPLE, blur=1.0, dtype=np.float64)
-        ids, px = true_pixels(CAMERA, rvec, tvec, BOARD)
+    for pose in poses:
+        img = render_target(CAMERA, pose, BOARD, supersample=SUPERSAMPLE, blur=1.0, dtype=np.float64)
+        ids, px = true_pixels(CAMERA, pose, BOARD)
         out.append((img, ids, px))
     return out
 

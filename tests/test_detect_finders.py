@@ -28,8 +28,8 @@ BOARD = Checkerboard(8, 5, 25.0)
 
 @pytest.fixture(scope="module")
 def image():
-    (rvec, tvec), = random_views(CAMERA, BOARD, 1, seed=3, fill=(0.55, 0.7), margin=12.0)
-    img = render_target(CAMERA, rvec, tvec, BOARD, supersample=4, blur=1.0, dtype=np.float64)
+    pose, = random_views(CAMERA, BOARD, 1, seed=3, fill=(0.55, 0.7), margin=12.0)
+    img = render_target(CAMERA, pose, BOARD, supersample=4, blur=1.0, dtype=np.float64)
     return np.clip(np.rint(img + np.random.default_rng(0).normal(0, 1.0, img.shape)), 0, 255).astype(np.uint8)
 
 

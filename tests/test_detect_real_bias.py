@@ -45,9 +45,9 @@ def _radial(err, px):
 def coma_views():
     """Four renders with 0.6 px of coma at the image corner (the magnitude that matches the real set)."""
     out = []
-    for k, (rvec, tvec) in enumerate(random_views(CAMERA, BOARD, 4, seed=5, fill=(0.6, 0.8), margin=10.0)):
-        img = render_target(CAMERA, rvec, tvec, BOARD, supersample=6, blur=0.8, noise=1.0, seed=k, coma=0.6)
-        out.append((img, *true_pixels(CAMERA, rvec, tvec, BOARD)))
+    for k, pose in enumerate(random_views(CAMERA, BOARD, 4, seed=5, fill=(0.6, 0.8), margin=10.0)):
+        img = render_target(CAMERA, pose, BOARD, supersample=6, blur=0.8, noise=1.0, seed=k, coma=0.6)
+        out.append((img, *true_pixels(CAMERA, pose, BOARD)))
     return out
 
 

@@ -7,6 +7,7 @@ import pytest
 
 from sightline.detect.dots import conic_center, correct_dot_centers, detect_dots, turn_ids
 from sightline.errors import SightlineError, TargetNotFoundError
+from sightline.geometry import Pose
 from sightline.models import CameraModel
 from sightline.targets import DotGrid
 
@@ -31,10 +32,10 @@ def test_detect_order_and_exact_bias():
 
     tg = DotGrid(5, 5, 5.0, 2.5)
     m = CameraModel.create("pinhole", (480, 360), fx=1500, fy=1500)
-    rv, tv = np.array([0.2, -0.1, 0.05]), np.array([-10, -10, 140.0])
-    ids, tp = true_pixels(m, rv, tv, tg)
+    pose = Pose.from_rvec([0.2, -0.1, 0.05], [-10, -10, 140.0])
+    ids, tp = true_pixels(m, pose, tg)
     for s, bound in ((3, 0.03), (6, 0.0125)):
-        det = detect_dots(render_target(m, rv, tv, tg, supersample=s, blur=0.7), tg)
+        det = detect_dots(render_target(m, pose, tg, supersample=s, blur=0.7), tg)
         np.testing.assert_array_equal(det.ids, ids)
         assert np.abs(det.pixels - tp).max() < bound, s
     # the conic of a circle under a homography has the closed-form center
@@ -53,8 +54,8 @@ def test_dense_small_dots_are_not_pulled_by_their_neighbours():
 
     cam = four_camera_rig().cameras[0]
     tg = DotGrid(21, 21, 1.0, 0.5)
-    det = detect_dots(render_target(cam.model, cam.cam_from_world.rvec, cam.cam_from_world.t, tg, supersample=3, blur=0.8), tg)
-    _, tp = true_pixels(cam.model, cam.cam_from_world.rvec, cam.cam_from_world.t, tg)
+    det = detect_dots(render_target(cam.model, cam.cam_from_world, tg, supersample=3, blur=0.8), tg)
+    _, tp = true_pixels(cam.model, cam.cam_from_world, tg)
     j = np.linalg.norm(tp[:, None] - det.pixels[None], axis=-1).argmin(1)
     err = np.linalg.norm(det.pixels[j] - tp, axis=1)
     assert len(set(j)) == tg.n_features
@@ -90,7 +91,7 @@ def test_cropped_render_equals_full_render():
     tg = DotGrid(5, 5, 5.0, 2.5)
     m = CameraModel.create("scheimpflug", (320, 240), fx=900, fy=900, cx=150, cy=130, alpha_s=0.04, beta_s=-0.02,
                            k1=0.1)
-    pose = (np.array([0.3, -0.2, 0.1]), np.array([-12.0, -10.0, 120.0]))
+    pose = Pose.from_rvec([0.3, -0.2, 0.1], [-12.0, -10.0, 120.0])
     full = render_views(m, [pose], tg, noise=0.0, crop=False)[0]
     crop = render_views(m, [pose], tg, noise=0.0, crop=True)[0]
     np.testing.assert_array_equal(full, crop)

@@ -34,8 +34,8 @@ def fisheye(size, f):
 def test_fisheye_calibration_from_renders_is_within_3_sigma():
     cam = fisheye((480, 360), 172.0)
     views = []
-    for i, (r, t) in enumerate(random_views(cam, BOARD, 9, seed=7)):
-        img = render_target(cam, r, t, BOARD, supersample=3, blur=0.7, noise=1.0, seed=i)
+    for i, pose in enumerate(random_views(cam, BOARD, 9, seed=7)):
+        img = render_target(cam, pose, BOARD, supersample=3, blur=0.7, noise=1.0, seed=i)
         try:
             views.append(detect_chessboard(img, BOARD).to_view(f"v{i}"))
         except Exception:                     # a view the finder misses is skipped, as detect does
@@ -113,9 +113,9 @@ def test_renders_past_90_degrees():
     pose = Pose(np.stack([x, np.cross(z, x), z], 1), c - np.stack([x, np.cross(z, x), z], 1) @ [75.0, 45.0, 0])
     q = pose.apply(board.points())
     assert np.degrees(np.arccos(q[:, 2] / np.linalg.norm(q, axis=1))).min() > 100
-    ids, px = true_pixels(cam, pose.rvec, pose.t, board)
+    ids, px = true_pixels(cam, pose, board)
     assert len(ids) == board.n_features
-    img = render_target(cam, pose.rvec, pose.t, board, supersample=3, dtype=np.float32)
+    img = render_target(cam, pose, board, supersample=3, dtype=np.float32)
     # square centers: dark where the pattern is black, bright where white
     s = board.square
     cx, cy = np.meshgrid(np.arange(-0.5, board.cols) * s, np.arange(-0.5, board.rows) * s)
@@ -165,12 +165,12 @@ def test_calibration_from_rendered_wide_images_recovers_truth(name, tmp_path):
     m = wide_truth(name)
     views = random_views(m, WIDE_BOARD, 14, seed=1, fill=(0.2, 0.5), tilt_range_deg=(10, 50))
     paths = []
-    for i, (rv, tv) in enumerate(views):
+    for i, pose in enumerate(views):
         p = tmp_path / f"v{i:02d}.png"
-        cv2.imwrite(str(p), render_target(m, rv, tv, WIDE_BOARD, supersample=3, blur=0.7, noise=1.0, seed=i))
+        cv2.imwrite(str(p), render_target(m, pose, WIDE_BOARD, supersample=3, blur=0.7, noise=1.0, seed=i))
         paths.append(p)
-    widest = max(np.degrees(np.arccos(m.unproject(true_pixels(m, rv, tv, WIDE_BOARD)[1])[:, 2])).max()
-                 for rv, tv in views)
+    widest = max(np.degrees(np.arccos(m.unproject(true_pixels(m, pose, WIDE_BOARD)[1])[:, 2])).max()
+                 for pose in views)
     assert widest > 60
     obs = detect_images(paths, WIDE_BOARD)
     assert len(obs.views) >= 7                   # the chessboard finder misses some strongly distorted views
@@ -183,7 +183,7 @@ def test_calibration_from_rendered_wide_images_recovers_truth(name, tmp_path):
 
 def test_boards_near_90_degrees_start_on_the_right_side():
     """Boards whose middle is 60–100° off the axis, some with their origin corner behind the camera, calibrate."""
-    from sightline.geometry import matrix_from_rotvec, rotvec_from_matrix
+    from sightline.geometry import Pose, matrix_from_rotvec, rotvec_from_matrix
 
     m = wide_truth("fisheye")
     rng = np.random.default_rng(7)
@@ -196,9 +196,9 @@ def test_boards_near_90_degrees_start_on_the_right_side():
         x = np.cross([0.0, 0.0, 1.0], z)
         x /= np.linalg.norm(x)
         R = np.stack([x, np.cross(z, x), z], 1) @ matrix_from_rotvec(np.array([0, 0, rng.uniform(-np.pi, np.pi)]))
-        rv, tv = rotvec_from_matrix(R), c - R @ mid
-        if (len(poses) % 3 or tv[2] < 0) and len(true_pixels(m, rv, tv, WIDE_BOARD, margin=8)[0]) == WIDE_BOARD.n_features:
-            poses.append((rv, tv))                           # every third view: the board origin beyond 90°
+        pose = Pose.from_rvec(rotvec_from_matrix(R), c - R @ mid)
+        if (len(poses) % 3 or pose.t[2] < 0) and len(true_pixels(m, pose, WIDE_BOARD, margin=8)[0]) == WIDE_BOARD.n_features:
+            poses.append(pose)                           # every third view: the board origin beyond 90°
     obs, _ = synthetic_observations(m, WIDE_BOARD, poses, noise=0.1, seed=8)
     cal = calibrate_camera(obs, "fisheye")
     assert cal.converged and cal.rms < 0.2

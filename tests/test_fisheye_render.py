@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sightline.geometry import rotvec_from_matrix
+from sightline.geometry import Pose, rotvec_from_matrix
 from sightline.models import CameraModel
 from sightline.models.raytable import _RayField, _SplineField, camera_rays, clear_cache, ray_table
 from sightline.synth.render import render_coverage, true_pixels
@@ -29,7 +29,7 @@ def board_beside(angle_deg, distance=120.0):
     zb = c / np.linalg.norm(c)
     xb = np.array([0.0, 1.0, 0.0])
     R = np.stack([xb, np.cross(zb, xb), zb], 1)
-    return t, rotvec_from_matrix(R), c - R @ np.array([60.0, 37.5, 0.0])
+    return t, Pose.from_rvec(rotvec_from_matrix(R), c - R @ np.array([60.0, 37.5, 0.0]))
 
 
 @pytest.mark.parametrize("name", ["fisheye", "ds"])
@@ -52,16 +52,16 @@ def test_pinhole_keeps_its_normalized_field():
 def test_render_behind_the_image_plane_matches_exact_rays(name):
     """A board 100° off the axis renders, the spline field equals exact unprojection, corners land on the render."""
     m = wide(name)
-    t, rv, tv = board_beside(100.0)
+    t, pose = board_beside(100.0)
     clear_cache()
-    c = render_coverage(m, rv, tv, t, supersample=2)
+    c = render_coverage(m, pose, t, supersample=2)
     assert (c < 0.5).mean() > 0.005                        # the board is in the picture
     f = ray_table(m).field
     f.spline, f.bad = None, None                           # force exact per-ray unprojection
-    exact = render_coverage(m, rv, tv, t, supersample=2)
+    exact = render_coverage(m, pose, t, supersample=2)
     clear_cache()
     assert np.abs(c - exact).max() <= 0.01
-    ids, uv = true_pixels(m, rv, tv, t, margin=3)
+    ids, uv = true_pixels(m, pose, t, margin=3)
     assert len(ids) >= 2
     rays = m.unproject(uv)
     assert (rays[:, 2] < 0).any()                          # some corners really are beyond 90°

@@ -29,8 +29,8 @@ def _true_stripe_line(rv, tv):
 
 def test_stripe_centers_subpixel_on_target():
     poses, imgs, views = stripe_data()
-    for (rv, tv), v in zip(poses, views):
-        lt = _true_stripe_line(rv, np.asarray(tv))
+    for pose, v in zip(poses, views):
+        lt = _true_stripe_line(pose.rvec, pose.t)
         e = v.stripe @ lt[:2] + lt[2]
         assert np.sqrt(np.mean(e**2)) < 0.05 and len(v.stripe) > 100
         assert v.center_offset < 0.5
@@ -90,7 +90,6 @@ def test_coincident_stripe_vanishing_points_are_an_error():
 
 def test_stripe_missing_center_and_plane_parallel_to_target_are_named():
     poses, _, views = stripe_data()
-    poses = [Pose.from_rvec(r, t) for r, t in poses]
     off = dataclasses.replace(views[0], center_offset=7.5)
     lp = calibrate_light_plane(CAM, [off] + list(views[1:]), poses, TARGET)
     assert any(w.startswith("stripe_0.png: the stripe misses the circle center by 7.50 px") for w in lp.warnings)

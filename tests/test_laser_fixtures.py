@@ -29,8 +29,8 @@ def target_data():
 
     poses = random_views(CAM, TARGET, 7, 11, tilt_range_deg=(30, 50), fill=(0.55, 0.7))
     imgs, views = [], []
-    for i, (rv, tv) in enumerate(poses):
-        img = render_target(CAM, rv, tv, TARGET, seed=i, **RENDER)
+    for i, pose in enumerate(poses):
+        img = render_target(CAM, pose, TARGET, seed=i, **RENDER)
         imgs.append(img)
         views.append(detect_concentric(img, TARGET, sigma=1.5).view(f"target_{i}.png"))
     return poses, imgs, views
@@ -44,8 +44,8 @@ def stripe_data():
 
     poses = poses_with_stripe_through_center(CAM, TARGET, NORMAL, OFFSET, 4, 5, depth=(330, 450), tilt_deg=(25, 45))
     imgs, views = [], []
-    for i, (rv, tv) in enumerate(poses):
-        img = render_target_stripe(CAM, rv, tv, TARGET, NORMAL, OFFSET, sheet_sigma=0.25, seed=50 + i, **RENDER)
+    for i, pose in enumerate(poses):
+        img = render_target_stripe(CAM, pose, TARGET, NORMAL, OFFSET, sheet_sigma=0.25, seed=50 + i, **RENDER)
         imgs.append(img)
         views.append(detect_stripe_view(img, TARGET, f"stripe_{i}.png", sigma=1.5))
     return poses, imgs, views

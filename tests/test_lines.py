@@ -14,7 +14,7 @@ from sightline.cli import main
 from sightline.detect.lines import detect_linegrid, fit_grid_lines, ridge_points
 from sightline.errors import DegenerateGeometryError, TargetSpecError
 from sightline.experiments.echigo import CENTER, IMAGE_SIZE, paper_pose
-from sightline.geometry import rotvec_from_matrix
+from sightline.geometry import Pose, rotvec_from_matrix
 from sightline.synth.linegrid import render_linegrid, true_lines
 from sightline.targets import parse_target
 from sightline.targets.linegrid import LineGrid
@@ -67,8 +67,9 @@ def rendered():
     R, t, f, a = paper_pose()
     cam = pinhole_model(f, a, CENTER, IMAGE_SIZE)
     g = parse_target(SPEC)
-    imgs = [render_linegrid(cam, rotvec_from_matrix(R), t, g, blur=0.8, noise=2.0, seed=1),
-            render_linegrid(cam, rotvec_from_matrix(R), t, g, blur=0.8, noise=2.0, seed=2)]
+    cam_from_world = Pose.from_rvec(rotvec_from_matrix(R), t)
+    imgs = [render_linegrid(cam, cam_from_world, g, blur=0.8, noise=2.0, seed=1),
+            render_linegrid(cam, cam_from_world, g, blur=0.8, noise=2.0, seed=2)]
     return R, t, f, a, cam, g, imgs
 
 
@@ -88,7 +89,7 @@ def test_image_pipeline_recovers_rotation_and_f(rendered):
         truth = cam.project(det.points_world @ R.T + t)
         assert np.max(np.hypot(*(det.pixels - truth).T)) < 0.15
         # lines against the exact image lines
-        tl = true_lines(cam, rotvec_from_matrix(R), t, g)
+        tl = true_lines(cam, Pose.from_rvec(rotvec_from_matrix(R), t), g)
         for l in det.lines:
             assert abs(tl[det.grid_line_of[l.id]] @ np.r_[l.midpoint, 1.0]) < 0.1
 
@@ -96,7 +97,7 @@ def test_image_pipeline_recovers_rotation_and_f(rendered):
 def test_symmetric_object_is_an_error(rendered):
     R, t, f, a, cam, _, _ = rendered
     g = parse_target("linegrid:xy=10x5,yz=10x5")
-    img = render_linegrid(cam, rotvec_from_matrix(R), t, g, supersample=2)
+    img = render_linegrid(cam, Pose.from_rvec(rotvec_from_matrix(R), t), g, supersample=2)
     with pytest.raises(DegenerateGeometryError, match="symmetric"):
         detect_linegrid(img, g, hypothesis_score(CENTER, a))
 

@@ -23,8 +23,8 @@ def obs():
     cam, tg = default_camera(), default_target()
     rng = np.random.default_rng(5)
     views = []
-    for i, (r, t) in enumerate(random_views(cam, tg, 6, 3)):
-        ids, px = true_pixels(cam, r, t, tg)
+    for i, pose in enumerate(random_views(cam, tg, 6, 3)):
+        ids, px = true_pixels(cam, pose, tg)
         views.append(View(f"v{i}", ids, px + rng.normal(0, 0.1, px.shape)))
     return Observations(tg, cam.image_size, tuple(views))
 

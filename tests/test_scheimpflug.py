@@ -25,8 +25,8 @@ def rig():
 def _obs(model, rig, n=40, sigma=0.01, seed=0):  # sigma: the dot detector's measured error on renders
     rng = np.random.default_rng(seed)
     vs = []
-    for k, (r, t) in enumerate(calibration_poses(rig, 0, n, seed=seed)):
-        ids, tp = true_pixels(model, r, t, rig.target)
+    for k, pose in enumerate(calibration_poses(rig, 0, n, seed=seed)):
+        ids, tp = true_pixels(model, pose, rig.target)
         vs.append(View(f"v{k}", ids, tp + rng.normal(0, sigma, tp.shape)))
     return Observations(rig.target, model.image_size, tuple(vs))
 
@@ -123,7 +123,7 @@ def _render_world_view(principal_point_offsets_px):
 
     rig = four_camera_rig(principal_point_offsets_px=principal_point_offsets_px)
     cam = rig.cameras[1]
-    wobs, wrej = rendered_observations(cam.model, [(cam.cam_from_world.rvec, cam.cam_from_world.t)], rig.target, "world", seed=99,
+    wobs, wrej = rendered_observations(cam.model, [cam.cam_from_world], rig.target, "world", seed=99,
                                        supersample=SUPERSAMPLE)
     assert not wrej
     return View(cam.name, wobs.views[0].ids, wobs.views[0].pixels)
@@ -147,7 +147,7 @@ def _case(rig, views, world_view):
     err = []
     for v in obs.views:
         k = int(v.name.split("_")[-1])
-        ids, tp = true_pixels(cam.model, *poses[k], rig.target)
+        ids, tp = true_pixels(cam.model, poses[k], rig.target)
         assert len(ids) == 25                                       # the whole target in view of this camera too
         err.append(np.linalg.norm(v.pixels[np.argsort(v.ids)] - tp, axis=1))
     return {"rig": rig, "cam": cam, "obs": obs, "rejected": views["rejected"], "world_view": world_view,
@@ -191,7 +191,7 @@ def test_principal_point_move_is_an_image_shift():
     cen = four_camera_rig().cameras[1].model
     shift = np.array([cen.get("cx") - off.get("cx"), cen.get("cy") - off.get("cy")])
     assert np.abs(shift).max() > 2
-    (ia, pa), (ib, pb) = true_pixels(off, *pose, tg), true_pixels(cen, *pose, tg)
+    (ia, pa), (ib, pb) = true_pixels(off, pose, tg), true_pixels(cen, pose, tg)
     np.testing.assert_array_equal(ia, ib)
     np.testing.assert_allclose(pb, pa + shift, atol=1e-9)
     a = rendered_observations(off, [pose], tg, "a", seed=3, supersample=2)[0].views[0]
@@ -308,7 +308,7 @@ def test_world_frame(rig):
     rng = np.random.default_rng(4)
     views = []
     for c in rig.cameras:
-        ids, tp = true_pixels(c.model, c.cam_from_world.rvec, c.cam_from_world.t, rig.target)
+        ids, tp = true_pixels(c.model, c.cam_from_world, rig.target)
         views.append(View(c.name, ids, tp + rng.normal(0, 0.02, tp.shape)))
     res = calibrate_rig([c.model for c in rig.cameras], views, rig.target, [c.name for c in rig.cameras])
     for c, t in zip(res.cameras, rig.cameras):
@@ -324,7 +324,7 @@ def test_rig_file_round_trip(rig, tmp_path):
     from sightline.errors import FileFormatError
     from sightline.io.rig_file import read_rig, write_rig
 
-    views = [View(c.name, *true_pixels(c.model, c.cam_from_world.rvec, c.cam_from_world.t, rig.target)) for c in rig.cameras]
+    views = [View(c.name, *true_pixels(c.model, c.cam_from_world, rig.target)) for c in rig.cameras]
     res = calibrate_rig([c.model for c in rig.cameras], views, rig.target, [c.name for c in rig.cameras])
     p = write_rig(tmp_path / "rig.json", res)
     back = read_rig(p)
@@ -370,7 +370,7 @@ def test_cli_calibrate_and_rig(rig, tmp_path):
         write_camera(tmp_path / f"{c.name}.json", c.model)
         cv2.imwrite(str(tmp_path / f"{c.name}.png"), img)
         det = detect_dots(img, rig.target)
-        _, tp = true_pixels(c.model, c.cam_from_world.rvec, c.cam_from_world.t, rig.target)
+        _, tp = true_pixels(c.model, c.cam_from_world, rig.target)
         turns.append(min(range(4), key=lambda k: np.abs(det.pixels[np.argsort(turn_ids(rig.target, det.ids, k))]
                                                         - tp).max()))
         cams.append(str(tmp_path / f"{c.name}.json"))

@@ -8,6 +8,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from sightline.errors import FileFormatError, ModelError, ShapeError, SightlineError
+from sightline.geometry import Pose
 from sightline.models import MODELS, CameraModel
 from sightline.synth import (board_in_view, default_camera, default_target, fronto_parallel_views, load_truth,
                              random_views, render_coverage, render_dataset, render_target, sample_offsets,
@@ -62,7 +63,7 @@ def test_coverage_matches_exact_pixel_area(sampling, mean_tol):
     board = Checkerboard(5, 4, 10.0)
     tvec = np.array([-21.37, -16.11, 400.0])
     exact = _exact_area_coverage(fx, fy, cx, cy, tvec, board, cam.image_size)
-    c = render_coverage(cam, np.zeros(3), tvec, board, supersample=4, sampling=sampling)
+    c = render_coverage(cam, Pose.from_rvec(np.zeros(3), tvec), board, supersample=4, sampling=sampling)
     d = c - exact
     assert abs(d.mean()) < 1e-4                  # no net shift of dark area
     assert np.abs(d).mean() < mean_tol
@@ -73,9 +74,9 @@ def test_dot_centroids_match_projection_exactly():
     """Pinhole, fronto-parallel: each dot's darkness centroid is its projected center (pixel-center origin)."""
     cam = CameraModel.create("pinhole", (200, 160), fx=400.0, fy=400.0, cx=97.3, cy=81.6)
     dots = DotGrid(4, 3, 10.0, 5.0)
-    rvec, tvec = np.zeros(3), np.array([-14.2, -9.7, 200.0])
-    c = render_coverage(cam, rvec, tvec, dots, supersample=8)
-    ids, px = true_pixels(cam, rvec, tvec, dots)
+    pose = Pose.from_rvec(np.zeros(3), [-14.2, -9.7, 200.0])
+    c = render_coverage(cam, pose, dots, supersample=8)
+    ids, px = true_pixels(cam, pose, dots)
     assert len(ids) == 12
     half = 0.5 * 10.0 * 400.0 / 200.0            # half the pitch in px
     vv, uu = np.mgrid[0:160, 0:200]
@@ -100,13 +101,13 @@ def test_checker_corners_agree_with_opencv(cam, board):
     and 0.09 px max remain at supersample 16), hence the tolerances.
     """
     errs = []
-    for rvec, tvec in random_views(cam, board, 3, seed=11, fill=(0.5, 0.7)):
-        img = render_target(cam, rvec, tvec, board, blur=1.0, seed=0)
+    for pose in random_views(cam, board, 3, seed=11, fill=(0.5, 0.7)):
+        img = render_target(cam, pose, board, blur=1.0, seed=0)
         ok, corners = cv2.findChessboardCornersSB(img, (board.cols, board.rows))
         assert ok
         corners = cv2.cornerSubPix(img, corners.astype(np.float32), (5, 5), (-1, -1),
                                    (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4)).reshape(-1, 2)
-        ids, px = true_pixels(cam, rvec, tvec, board)
+        ids, px = true_pixels(cam, pose, board)
         assert len(ids) == board.n_features
         _, d = _match(corners.astype(float), px)
         errs.append(d)
@@ -116,10 +117,10 @@ def test_checker_corners_agree_with_opencv(cam, board):
 
 
 def test_render_is_reproducible(cam, board):
-    rvec, tvec = random_views(cam, board, 1, seed=3)[0]
-    a = render_target(cam, rvec, tvec, board, noise=2.0, blur=0.8, gradient=0.1, seed=5, supersample=2)
-    b = render_target(cam, rvec, tvec, board, noise=2.0, blur=0.8, gradient=0.1, seed=5, supersample=2)
-    c = render_target(cam, rvec, tvec, board, noise=2.0, blur=0.8, gradient=0.1, seed=6, supersample=2)
+    pose = random_views(cam, board, 1, seed=3)[0]
+    a = render_target(cam, pose, board, noise=2.0, blur=0.8, gradient=0.1, seed=5, supersample=2)
+    b = render_target(cam, pose, board, noise=2.0, blur=0.8, gradient=0.1, seed=5, supersample=2)
+    c = render_target(cam, pose, board, noise=2.0, blur=0.8, gradient=0.1, seed=6, supersample=2)
     assert a.shape == (480, 640) and a.dtype == np.uint8
     np.testing.assert_array_equal(a, b)
     assert np.any(a != c)
@@ -129,17 +130,18 @@ def test_views_reproducible_in_view_and_spread(cam, board):
     views = random_views(cam, board, 12, seed=42)
     again = random_views(cam, board, 12, seed=42)
     other = random_views(cam, board, 12, seed=43)
-    for (r1, t1), (r2, t2) in zip(views, again):
-        np.testing.assert_array_equal(r1, r2)
-        np.testing.assert_array_equal(t1, t2)
-    assert not np.allclose(views[0][1], other[0][1])
+    assert all(isinstance(p, Pose) for p in views)
+    for p1, p2 in zip(views, again):
+        np.testing.assert_array_equal(p1.rvec, p2.rvec)
+        np.testing.assert_array_equal(p1.t, p2.t)
+    assert not np.allclose(views[0].t, other[0].t)
     normals = []
-    for rvec, tvec in views:
-        assert tvec[2] > 0
-        assert board_in_view(cam, rvec, tvec, board, margin=16)
-        ids, _ = true_pixels(cam, rvec, tvec, board, margin=16)
+    for pose in views:
+        assert pose.t[2] > 0
+        assert board_in_view(cam, pose, board, margin=16)
+        ids, _ = true_pixels(cam, pose, board, margin=16)
         assert len(ids) == board.n_features
-        normals.append(Rotation.from_rotvec(rvec).as_matrix()[:, 2])
+        normals.append(Rotation.from_rotvec(pose.rvec).as_matrix()[:, 2])
     normals = np.array(normals)
     tilt = np.degrees(np.arccos(np.clip(normals[:, 2], -1, 1)))
     assert np.all((tilt >= 10 - 1e-9) & (tilt <= 45 + 1e-9))
@@ -151,6 +153,19 @@ def test_views_reproducible_in_view_and_spread(cam, board):
     assert np.degrees(gaps.max()) < 90         # tilt directions go all round
 
 
+def test_pose_render_equals_rotation_matrix_path(cam, board):
+    """A view renders from its Pose exactly as from ``matrix_from_rotvec(rvec)`` (images and truth bit for bit)."""
+    from sightline.geometry import matrix_from_rotvec
+
+    for pose in random_views(cam, board, 2, seed=5):
+        np.testing.assert_array_equal(pose.R, matrix_from_rotvec(pose.rvec))
+        by_matrix = Pose(matrix_from_rotvec(pose.rvec), pose.t)
+        np.testing.assert_array_equal(render_target(cam, pose, board, supersample=2, noise=1.0, seed=1),
+                                      render_target(cam, by_matrix, board, supersample=2, noise=1.0, seed=1))
+        for a, b in zip(true_pixels(cam, pose, board), true_pixels(cam, by_matrix, board)):
+            np.testing.assert_array_equal(a, b)
+
+
 def test_views_impossible_raises(cam, board):
     with pytest.raises(SightlineError, match="could not place"):
         random_views(cam, board, 1, seed=0, distance=100.0, max_tries=20)
@@ -159,13 +174,13 @@ def test_views_impossible_raises(cam, board):
 def test_fronto_parallel_views(cam, board):
     views = fronto_parallel_views(cam, board, 6)
     assert len(views) == 6
-    ts = np.array([t for _, t in views])
-    for rvec, tvec in views:
-        np.testing.assert_array_equal(rvec, 0.0)
-        assert board_in_view(cam, rvec, tvec, board, margin=16)
+    ts = np.array([p.t for p in views])
+    for pose in views:
+        np.testing.assert_array_equal(pose.rvec, 0.0)
+        assert board_in_view(cam, pose, board, margin=16)
     assert len(np.unique(ts.round(6), axis=0)) == 6
     again = fronto_parallel_views(cam, board, 6)
-    np.testing.assert_array_equal(ts, np.array([t for _, t in again]))
+    np.testing.assert_array_equal(ts, np.array([p.t for p in again]))
 
 
 def _distorted(name, size=(160, 120)):
@@ -180,12 +195,11 @@ def test_every_model_renders_without_holes(name):
     """A board larger than the view: every sub-sample hits it (no background), truth pixels inside."""
     cam = _distorted(name)
     big = Checkerboard(40, 30, 10.0)
-    rvec = np.array([0.15, -0.1, 0.05])
-    tvec = np.array([-200.0, -150.0, 300.0])
-    c = render_coverage(cam, rvec, tvec, big, supersample=3, background=-1.0)
+    pose = Pose.from_rvec([0.15, -0.1, 0.05], [-200.0, -150.0, 300.0])
+    c = render_coverage(cam, pose, big, supersample=3, background=-1.0)
     assert c.min() >= 0.0 and c.max() <= 1.0
     assert 0.3 < c.mean() < 0.7                  # half black, half white
-    ids, px = true_pixels(cam, rvec, tvec, big)
+    ids, px = true_pixels(cam, pose, big)
     assert len(ids) > 50
     assert np.all((px >= -0.5) & (px <= np.array(cam.image_size) - 0.5))
 
@@ -193,15 +207,15 @@ def test_every_model_renders_without_holes(name):
 def test_spline_rays_match_exact_unprojection(monkeypatch):
     cam = _distorted("opencv8", (96, 72))
     board = Checkerboard(7, 5, 8.0)
-    rvec, tvec = np.array([0.3, 0.2, 0.1]), np.array([-25.0, -18.0, 90.0])
+    pose = Pose.from_rvec([0.3, 0.2, 0.1], [-25.0, -18.0, 90.0])
     from sightline.models import raytable
 
     raytable.clear_cache()
-    fast = render_coverage(cam, rvec, tvec, board, supersample=3)
+    fast = render_coverage(cam, pose, board, supersample=3)
     assert raytable.ray_table(cam).field.spline is not None
     raytable.clear_cache()
     monkeypatch.setattr(raytable, "FIELD_TOLERANCE_PX", -1.0)   # forces exact per-ray unproject
-    exact = render_coverage(cam, rvec, tvec, board, supersample=3)
+    exact = render_coverage(cam, pose, board, supersample=3)
     assert raytable.ray_table(cam).field.spline is None
     raytable.clear_cache()
     assert np.abs(fast - exact).max() <= 1 / 9 + 1e-12     # at most one sub-sample flips at an edge
@@ -209,27 +223,27 @@ def test_spline_rays_match_exact_unprojection(monkeypatch):
 
 
 def test_board_behind_or_back_side_is_background(cam, board):
-    c = render_coverage(cam, np.zeros(3), np.array([0.0, 0.0, -500.0]), board, supersample=1, background=0.25)
+    c = render_coverage(cam, Pose.from_rvec(np.zeros(3), [0.0, 0.0, -500.0]), board, supersample=1, background=0.25)
     assert np.all(c == 0.25)
-    flipped = Rotation.from_euler("y", 180, degrees=True).as_rotvec()   # camera sees the back
-    c = render_coverage(cam, flipped, np.array([0.0, 0.0, 500.0]), board, supersample=1, background=0.25)
+    flipped = Pose.from_rvec(Rotation.from_euler("y", 180, degrees=True).as_rotvec(), [0.0, 0.0, 500.0])  # sees the back
+    c = render_coverage(cam, flipped, board, supersample=1, background=0.25)
     assert np.all(c == 0.25)
-    ids, px = true_pixels(cam, flipped, np.array([0.0, 0.0, 500.0]), board)
+    ids, px = true_pixels(cam, flipped, board)
     assert len(ids) == 0 and px.shape == (0, 2)
 
 
 def test_true_pixels_partial_view(cam, board):
-    rvec, tvec = np.zeros(3), np.array([150.0, 0.0, 600.0])        # board runs off the right edge
-    ids, px = true_pixels(cam, rvec, tvec, board)
+    pose = Pose.from_rvec(np.zeros(3), [150.0, 0.0, 600.0])        # board runs off the right edge
+    ids, px = true_pixels(cam, pose, board)
     assert 0 < len(ids) < board.n_features
     assert np.all(px[:, 0] <= 639.5) and np.all(px >= -0.5)
-    full = cam.project(board.points(ids), rvec, tvec)
+    full = cam.project(board.points(ids), pose.rvec, pose.t)
     np.testing.assert_allclose(px, full)
 
 
 def _flat(cam, **kw):
     """A view of plain white (the board far out of the image)."""
-    return render_target(cam, np.zeros(3), np.array([5000.0, 0.0, 500.0]), default_target(), supersample=1, **kw)
+    return render_target(cam, Pose.from_rvec(np.zeros(3), [5000.0, 0.0, 500.0]), default_target(), supersample=1, **kw)
 
 
 def test_noise_level(cam):
@@ -245,20 +259,22 @@ def test_gradient_amplitude_and_blur(cam):
     img = _flat(cam, gradient=0.2, seed=4, dtype=np.float64)
     lo, hi = img.min() / (0.9 * 255), img.max() / (0.9 * 255)
     assert abs(lo - 0.9) < 1e-9 and abs(hi - 1.1) < 1e-9
-    rvec, tvec = np.zeros(3), np.array([-120.0, -75.0, 600.0])
-    sharp = render_target(cam, rvec, tvec, default_target(), supersample=2, dtype=np.float64)
-    soft = render_target(cam, rvec, tvec, default_target(), supersample=2, blur=1.5, dtype=np.float64)
+    pose = Pose.from_rvec(np.zeros(3), [-120.0, -75.0, 600.0])
+    sharp = render_target(cam, pose, default_target(), supersample=2, dtype=np.float64)
+    soft = render_target(cam, pose, default_target(), supersample=2, blur=1.5, dtype=np.float64)
     assert abs(sharp.mean() - soft.mean()) < 0.05
     assert np.abs(np.diff(soft, axis=1)).max() < 0.6 * np.abs(np.diff(sharp, axis=1)).max()
 
 
 def test_bad_render_arguments(cam, board):
     with pytest.raises(SightlineError, match="noise"):
-        render_target(cam, np.zeros(3), np.array([0, 0, 500.0]), board, noise=-1)
+        render_target(cam, Pose.from_rvec(np.zeros(3), [0, 0, 500.0]), board, noise=-1)
     with pytest.raises(SightlineError, match="supersample"):
-        render_target(cam, np.zeros(3), np.array([0, 0, 500.0]), board, supersample=0)
-    with pytest.raises(ShapeError, match="3 elements"):
-        render_target(cam, np.zeros(2), np.array([0, 0, 500.0]), board)
+        render_target(cam, Pose.from_rvec(np.zeros(3), [0, 0, 500.0]), board, supersample=0)
+    with pytest.raises(SightlineError, match="must be a Pose"):
+        render_target(cam, (np.zeros(3), np.array([0, 0, 500.0])), board)
+    with pytest.raises(ShapeError, match=r"shape \(3,\)"):
+        Pose.from_rvec(np.zeros(2), [0, 0, 500.0])
 
 
 def test_dataset_round_trip(tmp_path, cam, board):
@@ -273,12 +289,12 @@ def test_dataset_round_trip(tmp_path, cam, board):
     again = load_truth(tmp_path / "set")                    # the folder works too
     assert [v.name for v in again[2]] == ["view_000.png", "view_001.png"]
     poses = random_views(cam, board, 2, np.random.default_rng([9, 0]))
-    for v, (rvec, tvec) in zip(views, poses):
+    for v, pose in zip(views, poses):
         img = cv2.imread(str(tmp_path / "set" / v.name), cv2.IMREAD_UNCHANGED)
         assert img.shape == (480, 640) and img.dtype == np.uint8
-        np.testing.assert_allclose(v.rvec, rvec)
-        np.testing.assert_allclose(v.tvec, tvec)
-        ids, px = true_pixels(model, v.rvec, v.tvec, target)
+        np.testing.assert_array_equal(v.cam_from_target.rvec, pose.rvec)      # the file keeps the numbers
+        np.testing.assert_array_equal(v.cam_from_target.t, pose.t)
+        ids, px = true_pixels(model, v.cam_from_target, target)
         np.testing.assert_array_equal(v.ids, ids)
         np.testing.assert_allclose(v.pixels, px)
         assert v.to_view().name == v.name

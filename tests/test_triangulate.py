@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sightline.geometry import Pose, closest_point_to_rays
+from sightline.geometry import closest_point_to_rays
 from sightline.measure.triangulate import RayTable, closest_points_to_rays
 from sightline.models import CameraModel, PosedCamera
 
@@ -90,8 +90,7 @@ def test_rig_refine_jacobian_matches_central_differences():
         C = np.array([80.0 * np.cos(2 * k), 80.0 * np.sin(2 * k), -300.0])
         from sightline.synth.fringe import look_at
 
-        rv, tv = look_at(C, (0, 0, 0))
-        cams.append(PosedCamera(m, Pose.from_rvec(rv, tv)))
+        cams.append(PosedCamera(m, look_at(C, (0, 0, 0))))
     X = rng.normal(0, 10, (120, 3)) * [1, 1, 0.2]
     pix = np.stack([c.project(X) for c in cams], 1) + rng.normal(0, 0.1, (120, 3, 2))
     Problem.__init__ = spy

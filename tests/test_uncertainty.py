@@ -12,6 +12,7 @@ from sightline.calibrate import uncertainty as U
 from sightline.calibrate.camera import _camera_problem
 from sightline.calibrate.engine import _Layout
 from sightline.cli import main
+from sightline.geometry import Pose
 from sightline.io import read_camera, write_camera
 from sightline.models import CameraModel
 from sightline.observations import Observations, View
@@ -26,8 +27,8 @@ TARGET = Checkerboard(9, 6, 30.0)
 def _scene(n_views=10, seed=3):
     poses = random_views(CAM, TARGET, n_views, seed)
     obs, truth = synthetic_observations(CAM, TARGET, poses, noise=0.0, seed=0)
-    rv = np.array([t.rvec for t in truth])
-    tv = np.array([t.tvec for t in truth])
+    rv = np.array([t.cam_from_target.rvec for t in truth])
+    tv = np.array([t.cam_from_target.t for t in truth])
     clean = np.stack([t.pixels for t in truth])
     return obs, rv, tv, clean
 
@@ -202,7 +203,7 @@ def test_next_views_beat_random_views():
 
     pool = random_views(CAM, TARGET, 30, 7)
     centre = np.array([319.5, 239.5])
-    near = np.argsort([np.linalg.norm(CAM.project(TARGET.points().mean(0), r, t) - centre) for r, t in pool])[:5]
+    near = np.argsort([np.linalg.norm(CAM.project(TARGET.points().mean(0), p.rvec, p.t) - centre) for p in pool])[:5]
     start = [pool[i] for i in near]
     o, _ = synthetic_observations(CAM, TARGET, start, noise=0.2, seed=8)
     cal = calibrate_camera(o, "opencv5", fix=("k3",))
@@ -214,7 +215,7 @@ def test_next_views_beat_random_views():
         return U.projection_uncertainty(calibrate_camera(oo, "opencv5", fix=("k3",)), None, (8, 6), sigma=0.2)[1][
             "max_px"]
 
-    suggested = worst_after([(s.candidate.rvec, s.candidate.tvec) for s in sug], 9)
+    suggested = worst_after([Pose.from_rvec(s.candidate.rvec, s.candidate.tvec) for s in sug], 9)
     randoms = [worst_after(random_views(CAM, TARGET, 2, 50 + k), 9) for k in range(4)]
     assert suggested < min(randoms), (suggested, randoms)
 

@@ -95,7 +95,7 @@ def test_undistorted_lines_are_straight(name):
     m, z = CAMERAS[name]
     plate = LinePlate()
     rvec, tvec = np.array([0.2, -0.25, 0.1]), np.array([-100.0, -100.0, z])
-    img = render_target(m, rvec, tvec, plate, supersample=4, dtype=np.float32)
+    img = render_target(m, Pose.from_rvec(rvec, tvec), plate, supersample=4, dtype=np.float32)
     u = undistortion(m, alpha=0.0)
     K = u.K
     out = u.apply(img)
@@ -196,8 +196,8 @@ def test_rectified_images_share_rows(kind):
     board = Checkerboard(9, 6, 25.0)
     cam_from_board = Pose.from_rvec([0.15, 0.3, 0.05], [-40.0, -60.0, 450.0])        # left camera
     right_from_board = rl @ cam_from_board
-    li = render_target(left, cam_from_board.rvec, cam_from_board.t, board, supersample=3)
-    ri = render_target(right, right_from_board.rvec, right_from_board.t, board, supersample=3)
+    li = render_target(left, cam_from_board, board, supersample=3)
+    ri = render_target(right, right_from_board, board, supersample=3)
     rect = stereo_rectify(left, right, rl, alpha=0.0)
     lo, ro = rect.apply(li, ri)
     dl, dr = detect_chessboard(lo, board), detect_chessboard(ro, board)
@@ -235,7 +235,7 @@ def test_read_stereo(tmp_path):
 def test_cli_undistort_and_rectify(tmp_path, capsys):
     m, z = CAMERAS["opencv5"]
     write_camera(tmp_path / "cam.json", m)
-    img = render_target(m, [0.2, -0.25, 0.1], [-100.0, -100.0, z], LinePlate(), supersample=2)
+    img = render_target(m, Pose.from_rvec([0.2, -0.25, 0.1], [-100.0, -100.0, z]), LinePlate(), supersample=2)
     cv2.imwrite(str(tmp_path / "a.png"), img)
     rc = main(["undistort", str(tmp_path / "cam.json"), str(tmp_path / "a.png"), "--out", str(tmp_path / "u"),
                "--alpha", "0.5"])

@@ -7,7 +7,7 @@ from sightline.calibrate.vanishing import (calibrate_vanishing, harmonic_vanishi
                                            line_vanishing_point, orthonormalize, pose_from_vanishing_points,
                                            view_vanishing_points)
 from sightline.errors import DegenerateGeometryError, TooFewViewsError
-from sightline.geometry import matrix_from_rotvec
+from sightline.geometry import Pose, matrix_from_rotvec
 from sightline.synth import fronto_parallel_views, random_views, synthetic_observations
 from test_laser_fixtures import CAM, TARGET, target_data
 
@@ -26,8 +26,8 @@ def _rel(a, b):
 
 def test_harmonic_conjugate_vanishing_point_is_exact():
     poses = random_views(CAM, TARGET, 6, 3, tilt_range_deg=(10, 60))
-    for rv, tv in poses:
-        R = matrix_from_rotvec(rv)
+    for pose in poses:
+        R, tv = pose.R, pose.t
         for axis in (0, 1):
             for Rk in TARGET.radii:
                 e = np.eye(3)[axis] * Rk
@@ -49,11 +49,10 @@ def test_linear_intrinsics_and_poses_exact_without_noise(variant):
     P, Q = zip(*(view_vanishing_points(v, TARGET, CAM.image_size) for v in obs.views))
     K = intrinsics_from_vanishing_points(P, Q, CAM.image_size, variant)
     assert np.allclose(K, CAM.K, rtol=1e-9, atol=1e-7)
-    for v, (rv, tv), p, q in zip(obs.views, poses, P, Q):
+    for v, pose, p, q in zip(obs.views, poses, P, Q):
         R, t = pose_from_vanishing_points(K, p, q, v, TARGET)
         # equal up to the target's quarter-turn symmetry: same plane normal and center
-        Rt = matrix_from_rotvec(rv)
-        assert np.allclose(R[:, 2], Rt[:, 2], atol=1e-9) and np.allclose(t, tv, rtol=1e-9)
+        assert np.allclose(R[:, 2], pose.R[:, 2], atol=1e-9) and np.allclose(t, pose.t, rtol=1e-9)
 
 
 def test_orthonormalize_gives_a_rotation():
@@ -79,8 +78,7 @@ def test_fronto_parallel_views_are_rejected_by_name():
 
 def test_degenerate_system_is_named():
     # the same orientation 4 times: one equation repeated
-    rv = np.array([0.5, 0.1, 0.2])
-    obs, _ = synthetic_observations(CAM, TARGET, [(rv, np.array([0, 0, 400.0 + 10 * k])) for k in range(4)])
+    obs, _ = synthetic_observations(CAM, TARGET, [Pose.from_rvec([0.5, 0.1, 0.2], [0, 0, 400.0 + 10 * k]) for k in range(4)])
     P, Q = zip(*(view_vanishing_points(v, TARGET, CAM.image_size) for v in obs.views))
     with pytest.raises(DegenerateGeometryError, match="degenerate"):
         intrinsics_from_vanishing_points(P, Q, CAM.image_size)
@@ -91,8 +89,8 @@ def _rendered_views(n, seed, render):
     from sightline.synth import render_target
 
     poses = random_views(CAM, TARGET, n, seed, tilt_range_deg=(30, 50), fill=(0.55, 0.7))
-    return [detect_concentric(render_target(CAM, rv, tv, TARGET, seed=1000 * seed + i, **render), TARGET,
-                              sigma=1.5).view(f"target_{i}.png") for i, (rv, tv) in enumerate(poses)]
+    return [detect_concentric(render_target(CAM, pose, TARGET, seed=1000 * seed + i, **render), TARGET,
+                              sigma=1.5).view(f"target_{i}.png") for i, pose in enumerate(poses)]
 
 
 @pytest.mark.parametrize("seed", [5, 6])
@@ -123,7 +121,7 @@ def _bias_images(render):
     from sightline.synth import render_target
 
     poses = random_views(CAM, TARGET, 6, 11, tilt_range_deg=(30, 50), fill=(0.55, 0.7))
-    return [(rv, tv, render_target(CAM, rv, tv, TARGET, seed=i, **render)) for i, (rv, tv) in enumerate(poses)]
+    return [(pose, render_target(CAM, pose, TARGET, seed=i, **render)) for i, pose in enumerate(poses)]
 
 
 def test_detection_bias_is_removed(render_cache):
@@ -135,12 +133,11 @@ def test_detection_bias_is_removed(render_cache):
 
     rad = {k: [] for k in range(TARGET.n_circles)}
     raw = {k: [] for k in range(TARGET.n_circles)}
-    for rv, tv, img in render_cache("vanishing-bias-images", _bias_images, render=RENDER):
+    for pose, img in render_cache("vanishing-bias-images", _bias_images, render=RENDER):
         for store, kw in ((rad, {}), (raw, dict(curvature_bias=None, band_correction=False))):
             det = detect_concentric(img, TARGET, sigma=1.5, **kw)
-            R = matrix_from_rotvec(rv)
-            uvs = [CAM.project(TARGET.points(det.ids) @ Rotation.from_rotvec([0, 0, q * np.pi / 2]).as_matrix().T
-                               @ R.T + tv) for q in range(4)]
+            uvs = [CAM.project(pose.apply(TARGET.points(det.ids) @ Rotation.from_rotvec([0, 0, q * np.pi / 2]).as_matrix().T))
+                   for q in range(4)]
             uv = min(uvs, key=lambda u: np.abs(u - det.pixels).max())
             r = uv - uv[0]
             r[0] = 1

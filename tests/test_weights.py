@@ -99,7 +99,7 @@ def test_uniform_weights_change_nothing_and_weights_enter_the_covariance(data):
     # heteroscedastic noise: weights 1/σ² give the textbook covariance (weights relative, σ̂ absorbs scale)
     rng = np.random.default_rng(9)
     sig = [rng.choice([0.05, 0.5], len(v)) for v in obs.views]
-    exact = synthetic_observations(cam, obs.target, [(p.rvec, p.t) for p in ref.poses], noise=0.0)[0]
+    exact = synthetic_observations(cam, obs.target, list(ref.poses), noise=0.0)[0]
     noisy = Observations(obs.target, obs.image_size,
                          tuple(View(v.name, v.ids, v.pixels + rng.normal(0, 1, v.pixels.shape) * s[:, None],
                                     1.0 / s**2) for v, s in zip(exact.views, sig)))

@@ -91,7 +91,7 @@ def _world_rig(rig, seed, target_error_mm=0.0):
     views = []
     for cam, img in zip(rig.cameras, imgs):
         det = detect_dots(img, rig.target)
-        _, tp = true_pixels(cam.model, cam.cam_from_world.rvec, cam.cam_from_world.t, rig.target)
+        _, tp = true_pixels(cam.model, cam.cam_from_world, rig.target)
         # the quarter turn of the symmetric grid that matches the rig drawing (known layout)
         best = min(range(4), key=lambda k: np.abs(det.pixels[np.argsort(turn_ids(rig.target, det.ids, k))] - tp).max())
         views.append(View(cam.name, turn_ids(rig.target, det.ids, best), det.pixels))
@@ -150,7 +150,7 @@ def _dot_grid(unit, cameras, seed):
     K = len(cameras)
     pix = np.full((target.n_features, K, 2), np.nan)
     for k, (cam_true, cam) in enumerate(zip(unit.cameras, cameras)):
-        img = render_target(cam_true.model, cam_true.cam_from_world.rvec, cam_true.cam_from_world.t, target, supersample=SETTINGS["dot_supersample"],
+        img = render_target(cam_true.model, cam_true.cam_from_world, target, supersample=SETTINGS["dot_supersample"],
                             blur=SETTINGS["dot_image_blur_px"], noise=SETTINGS["dot_image_noise_grey"], seed=rng)
         det = detect_dots(img, target)
         # label: nearest projection of the nominal grid through the (calibrated) rig, grid on the table at z = 0

@@ -62,7 +62,7 @@ def _world_rig(rig, seed, target_error_mm=0.0, models=None, images=None):
     views = []
     for cam, img in zip(rig.cameras, imgs):
         det = detect_dots(img, rig.target)
-        _, tp = true_pixels(cam.model, cam.cam_from_world.rvec, cam.cam_from_world.t, rig.target)
+        _, tp = true_pixels(cam.model, cam.cam_from_world, rig.target)
         best = min(range(4), key=lambda k: np.abs(det.pixels[np.argsort(turn_ids(rig.target, det.ids, k))] - tp).max())
         views.append(View(cam.name, turn_ids(rig.target, det.ids, best), det.pixels))
     tgt = _UncertainTarget(rig.target, target_error_mm, seed + 1000) if target_error_mm else rig.target

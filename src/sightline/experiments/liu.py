@@ -263,14 +263,14 @@ def _trial(seed: int, progress, base: int, total: int, cam=None, methods=None, r
             progress(k, total, label)
 
     tviews = []
-    for i, (rv, tv) in enumerate(random_views(cam, target, N_TARGET, rng, tilt_range_deg=(25, 50), fill=(0.5, 0.7))):
-        img = render_target(cam, rv, tv, target, seed=rng, **rset)
+    for i, pose in enumerate(random_views(cam, target, N_TARGET, rng, tilt_range_deg=(25, 50), fill=(0.5, 0.7))):
+        img = render_target(cam, pose, target, seed=rng, **rset)
         tviews.append(detect_concentric(img, target).view(f"target_{i:02d}"))
         tick("target images")
     sviews = []
-    for i, (rv, tv) in enumerate(poses_with_stripe_through_center(cam, target, n, d, N_STRIPE, rng,
-                                                                   depth=(450, 650), tilt_deg=(20, 45))):
-        img = render_target_stripe(cam, rv, tv, target, n, d, sheet_sigma=SHEET_SIGMA_MM, seed=rng, **rset)
+    for i, pose in enumerate(poses_with_stripe_through_center(cam, target, n, d, N_STRIPE, rng,
+                                                               depth=(450, 650), tilt_deg=(20, 45))):
+        img = render_target_stripe(cam, pose, target, n, d, sheet_sigma=SHEET_SIGMA_MM, seed=rng, **rset)
         sviews.append(detect_stripe_view(img, target, f"stripe_{i:02d}"))
         tick("stripe images")
     segs = []

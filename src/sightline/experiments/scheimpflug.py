@@ -100,13 +100,14 @@ def _labelled(det, target, truth_pixels):
 
 
 def _fit_distance(model, target, R, c3, dist, margin=8.0):
-    """The smallest depth >= ``dist`` (steps of 5 %) at which the tilted target is wholly in view."""
+    """The pose ``cam_from_target`` at the smallest depth >= ``dist`` (steps of 5 %) with the tilted target wholly in view."""
+    from sightline.geometry import Pose
     from sightline.synth.views import board_in_view
 
     for _ in range(60):
-        t = np.array([0.0, 0.0, dist]) - R.apply(c3)
-        if board_in_view(model, R.as_rotvec(), t, target, margin):
-            return t
+        pose = Pose.from_rvec(R.as_rotvec(), np.array([0.0, 0.0, dist]) - R.apply(c3))
+        if board_in_view(model, pose, target, margin):
+            return pose
         dist *= 1.05
     raise SightlineError(f"cannot place the {target.kind} target in view of the {model.image_size} image")
 
@@ -132,15 +133,15 @@ def dot_bias_study(model, target, tilt_deg=40.0, n=6, noise=1.0, seed=0, distanc
     for k in range(n):
         a = 2 * np.pi * k / n + 0.3
         R = Rotation.from_rotvec(np.radians(tilt_deg) * np.array([np.cos(a), np.sin(a), 0.0]))
-        t = _fit_distance(model, target, R, c3, dist0)
-        depths.append(float(t[2] + R.apply(c3)[2]))
-        img = render_target(model, R.as_rotvec(), t, target, supersample=4, blur=0.8, noise=noise, seed=rng)
+        pose = _fit_distance(model, target, R, c3, dist0)
+        depths.append(float(pose.t[2] + R.apply(c3)[2]))
+        img = render_target(model, pose, target, supersample=4, blur=0.8, noise=noise, seed=rng)
         try:
             det = detect_dots(img, target)
         except TargetNotFoundError as exc:
             rejected.append({"view": k, "reason": str(exc)})
             continue
-        _, tp = true_pixels(model, R.as_rotvec(), t, target)
+        _, tp = true_pixels(model, pose, target)
         order = [int(np.argmin(np.linalg.norm(det.raw - p, axis=1))) for p in tp]
         raw.append(np.linalg.norm(det.raw[order] - tp, axis=1))
         cor.append(np.linalg.norm(det.pixels[order] - tp, axis=1))
@@ -182,7 +183,7 @@ def _render_detect(job):
         det = detect_dots(img, target)
     except TargetNotFoundError as exc:
         return k, None, str(exc)
-    _, tp = true_pixels(model, *pose, target)
+    _, tp = true_pixels(model, pose, target)
     ids = _labelled(det, target, tp)
     err = np.abs(det.pixels[np.argsort(ids)] - tp).max()
     if err > 0.5:
@@ -251,8 +252,8 @@ def _projected_obs(model, poses, target, sigma, seed):
 
     rng = np.random.default_rng(seed)
     vs = []
-    for k, (r, t) in enumerate(poses):
-        ids, tp = true_pixels(model, r, t, target)
+    for k, pose in enumerate(poses):
+        ids, tp = true_pixels(model, pose, target)
         vs.append(View(f"v{k}", ids, tp + rng.normal(0, sigma, tp.shape)))
     return Observations(target, model.image_size, tuple(vs))
 
@@ -298,7 +299,7 @@ def _camera_pass(rig, views, seed, noise, supersample, guess, workers, tick=None
             tick(tick0 + i + 1, n_steps, cam.name)
     wobs, wrej = [], []
     for i, cam in enumerate(rig.cameras):
-        o, rej = rendered_observations(cam.model, [(cam.cam_from_world.rvec, cam.cam_from_world.t)], rig.target,
+        o, rej = rendered_observations(cam.model, [cam.cam_from_world], rig.target,
                                        f"{cam.name}_world",
                                        noise=noise, supersample=supersample, seed=seed + 99 + i, workers=1)
         wobs.append(o)

@@ -10,7 +10,7 @@
      "views": [{"name": "view_000.png", "rvec": [3], "tvec": [3], "ids": [n], "pixels": [[u, v], ...]}],
      "provenance": {...}}
 
-``rvec``/``tvec`` are ``R_cam_target`` (rotation vector) and ``t_cam_target``; ``pixels`` are the
+``rvec``/``tvec`` are the view's ``cam_from_target`` pose (rotation vector, translation); ``pixels`` are the
 exact projections of the visible features (pixel-center origin).
 """
 
@@ -50,18 +50,24 @@ def default_target() -> Checkerboard:
 
 @dataclass(frozen=True)
 class TruthView:
-    """Ground truth of one rendered view: pose and the exact pixels of its visible features."""
+    """Ground truth of one rendered view: pose and the exact pixels of its visible features.
+
+    Parameters
+    ----------
+    name : str
+        Image file name.
+    cam_from_target : Pose
+        The view's true pose (``p_cam = R p_target + t``, target unit).
+    ids : (n,) int
+        Feature ids of the visible features.
+    pixels : (n, 2) float
+        Their exact (u, v) pixels.
+    """
 
     name: str
-    rvec: np.ndarray    #: (3,) rotation vector of R_cam_target, rad
-    tvec: np.ndarray    #: (3,) t_cam_target, target unit
-    ids: np.ndarray     #: (n,) int feature ids
-    pixels: np.ndarray  #: (n, 2) exact (u, v) pixels
-
-    @property
-    def cam_from_target(self) -> Pose:
-        """The view's true pose as a :class:`~sightline.geometry.Pose` (``p_cam = R p_target + t``)."""
-        return Pose.from_rvec(self.rvec, self.tvec)
+    cam_from_target: Pose
+    ids: np.ndarray
+    pixels: np.ndarray
 
     def to_view(self) -> View:
         """As an observation :class:`~sightline.observations.View` (noise-free detections)."""
@@ -80,7 +86,7 @@ def synthetic_observations(model: CameraModel, target, poses, *, noise: float = 
     Parameters
     ----------
     model, target : the true camera and target.
-    poses : list of (rvec, tvec).
+    poses : list of Pose (``cam_from_target``).
     noise : std (px) of isotropic Gaussian noise added to each detected pixel.
     seed : int, numpy Generator or None.
     names : optional view names (default ``view_000.png`` …).
@@ -92,10 +98,10 @@ def synthetic_observations(model: CameraModel, target, poses, *, noise: float = 
     """
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     obs, truth = [], []
-    for i, (rvec, tvec) in enumerate(poses):
+    for i, pose in enumerate(poses):
         name = names[i] if names is not None else f"view_{i:03d}.png"
-        ids, px = true_pixels(model, rvec, tvec, target)
-        truth.append(TruthView(name, np.asarray(rvec, float), np.asarray(tvec, float), ids, px))
+        ids, px = true_pixels(model, pose, target)
+        truth.append(TruthView(name, pose, ids, px))
         obs.append(View(name, ids, px + (rng.normal(0.0, noise, px.shape) if noise > 0 else 0.0)))
     return Observations(target, model.image_size, tuple(obs)), truth
 
@@ -123,7 +129,7 @@ def render_dataset(out_dir, model: CameraModel, target, n_views: int, seed: int,
     blur : Gaussian blur std, px.
     supersample, gradient, black, white : see :func:`render_target`.
     progress : optional callable ``progress(done, total)`` called after each image.
-    views : optional list of (rvec, tvec) to render instead of random ones (``n_views`` ignored).
+    views : optional list of Pose (``cam_from_target``) to render instead of random ones (``n_views`` ignored).
 
     Returns
     -------
@@ -135,14 +141,14 @@ def render_dataset(out_dir, model: CameraModel, target, n_views: int, seed: int,
     poses = random_views(model, target, n_views, np.random.default_rng([seed, 0])) if views is None else list(views)
     noise_seeds = np.random.SeedSequence([seed, 1]).spawn(len(poses))
     entries = []
-    for i, (rvec, tvec) in enumerate(poses):
+    for i, pose in enumerate(poses):
         name = f"view_{i:03d}.png"
-        img = render_target(model, rvec, tvec, target, supersample=supersample, blur=blur, noise=noise,
+        img = render_target(model, pose, target, supersample=supersample, blur=blur, noise=noise,
                             gradient=gradient, black=black, white=white,
                             seed=np.random.default_rng(noise_seeds[i]))
         _imwrite_atomic(out / name, img)
-        ids, px = true_pixels(model, rvec, tvec, target)
-        entries.append({"name": name, "rvec": np.asarray(rvec, float).tolist(), "tvec": np.asarray(tvec, float).tolist(),
+        ids, px = true_pixels(model, pose, target)
+        entries.append({"name": name, "rvec": pose.rvec.tolist(), "tvec": pose.t.tolist(),
                         "ids": ids.tolist(), "pixels": px.tolist()})
         if progress is not None:
             progress(i + 1, len(poses))
@@ -190,8 +196,11 @@ def load_truth(path):
             ids = np.asarray(v["ids"], int).reshape(-1)
             if len(ids) != len(px):
                 raise ValueError(f"view {v['name']!r}: {len(ids)} ids but {len(px)} pixels")
-            views.append(TruthView(str(v["name"]), np.asarray(v["rvec"], float).reshape(3),
-                                   np.asarray(v["tvec"], float).reshape(3), ids, px))
+            try:
+                pose = Pose.from_dict(v, rotation_keys=("rvec",), translation_keys=("tvec",))
+            except SightlineError as exc:
+                raise FileFormatError(f"malformed ground truth {p}: view {v['name']!r}: {exc}") from None
+            views.append(TruthView(str(v["name"]), pose, ids, px))
     except (KeyError, TypeError, ValueError) as exc:
         if isinstance(exc, SightlineError):
             raise

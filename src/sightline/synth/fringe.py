@@ -61,9 +61,9 @@ def unit_from_rig(rig, projector_size=(1280, 800), *, distance: float | None = N
     fp = pw * distance / projector_field_mm
     pd = dict(k1=0.03, k2=-0.01, p1=1e-4, p2=2e-4, k3=0.0) if distortion else {}
     pm = CameraModel.create("opencv5", (pw, ph), fx=fp, fy=fp, cx=(pw - 1) / 2 + 5.0, cy=(ph - 1) / 2 + 20.0, **pd)
-    prv, ptv = look_at(look + [0.0, 0.0, -distance], look, up=(0.0, -1.0, 0.0))
+    projector_from_world = look_at(look + [0.0, 0.0, -distance], look, up=(0.0, -1.0, 0.0))
     names = tuple(c.name for c in cams)
-    return FringeUnit(tuple(cams), PosedCamera(pm, Pose.from_rvec(prv, ptv), "projector"), names)
+    return FringeUnit(tuple(cams), PosedCamera(pm, projector_from_world, "projector"), names)
 
 
 def _posed(c, default_name: str) -> PosedCamera:
@@ -99,7 +99,19 @@ class FringeUnit:
 
 
 def look_at(center, target, up=(0.0, 0.0, -1.0)):
-    """Pose (rvec, tvec) of a camera at ``center`` looking at ``target`` (world mm)."""
+    """The pose ``cam_from_world`` of a camera at ``center`` looking at ``target`` (world mm).
+
+    Parameters
+    ----------
+    center : (3,) camera center, world mm.
+    target : (3,) the point looked at, world mm (on the optical axis, +z).
+    up : (3,) world direction the image's −y (up) leans toward.
+
+    Returns
+    -------
+    Pose
+        Built from its rotation vector (which it keeps).
+    """
     C = np.asarray(center, float)
     z = np.asarray(target, float) - C
     z /= np.linalg.norm(z)
@@ -109,7 +121,7 @@ def look_at(center, target, up=(0.0, 0.0, -1.0)):
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     R = np.stack([x, y, z])                       # rows: camera axes in the world
-    return rotvec_from_matrix(R), -R @ C
+    return Pose.from_rvec(rotvec_from_matrix(R), -R @ C)
 
 
 def demo_unit(camera_size=(1024, 1024), projector_size=(1280, 800), *, distance: float = 300.0,
@@ -127,17 +139,17 @@ def demo_unit(camera_size=(1024, 1024), projector_size=(1280, 800), *, distance:
     cams = []
     for i, az in enumerate(np.radians([0.0, 90.0, 180.0, 270.0])):
         C = distance * np.array([np.sin(a) * np.cos(az), np.sin(a) * np.sin(az), -np.cos(a)])
-        rv, tv = look_at(C, (0.0, 0.0, 0.0), up=(-np.cos(az), -np.sin(az), 0.0))
+        cam_from_world = look_at(C, (0.0, 0.0, 0.0), up=(-np.cos(az), -np.sin(az), 0.0))
         d = dict(k1=-0.08 + 0.01 * i, k2=0.05, p1=2e-4, p2=-1e-4, k3=0.0) if distortion else {}
         m = CameraModel.create("opencv5", (w, h), fx=f * (1 + 0.002 * i), fy=f * (1 + 0.002 * i),
                                cx=(w - 1) / 2 + 3.0 * i, cy=(h - 1) / 2 - 2.0 * i, **d)
-        cams.append(PosedCamera(m, Pose.from_rvec(rv, tv), f"cam{i}"))
+        cams.append(PosedCamera(m, cam_from_world, f"cam{i}"))
     pw, ph = projector_size
     fp = pw * distance / projector_field_mm
     pd = dict(k1=0.03, k2=-0.01, p1=1e-4, p2=2e-4, k3=0.0) if distortion else {}
     pm = CameraModel.create("opencv5", (pw, ph), fx=fp, fy=fp, cx=(pw - 1) / 2 + 5.0, cy=(ph - 1) / 2 + 20.0, **pd)
-    prv, ptv = look_at((0.0, 0.0, -distance), (0.0, 0.0, 0.0), up=(0.0, -1.0, 0.0))
-    return FringeUnit(tuple(cams), PosedCamera(pm, Pose.from_rvec(prv, ptv), "projector"))
+    projector_from_world = look_at((0.0, 0.0, -distance), (0.0, 0.0, 0.0), up=(0.0, -1.0, 0.0))
+    return FringeUnit(tuple(cams), PosedCamera(pm, projector_from_world, "projector"))
 
 
 # ====================================================================== scenes

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from sightline.geometry.pose import Pose
-from sightline.geometry.rotations import matrix_from_rotvec, rotvec_from_matrix
+from sightline.geometry.rotations import rotvec_from_matrix
 from sightline.models import CameraModel, PosedCamera
 from sightline.targets import DotGrid
 
@@ -192,7 +192,7 @@ def four_camera_rig(optics: Optics | None = None, *, n_cameras: int = 4, rolls_d
 
 def calibration_poses(rig: FringeRig, camera: int | str, n: int = 40, seed=0, *, tilt_range_deg=(5.0, 40.0),
                       depth_range=(0.9, 1.1), margin: float = 20.0, spread=(0.2, 0.4)):
-    """Poses ``R_cam_target``, ``t_cam_target`` of the hand-held target for one camera's calibration.
+    """Poses ``cam_from_target`` (a list of Pose) of the hand-held target for one camera's calibration.
 
     The target is placed around the working distance (``depth_range`` × it, along the optical axis)
     and tilted by ``tilt_range_deg`` against the optical axis, the whole target in view; ``spread``
@@ -208,7 +208,7 @@ def calibration_poses(rig: FringeRig, camera: int | str, n: int = 40, seed=0, *,
 
 def render_views(model: CameraModel, poses, target, *, noise: float = 1.0, blur: float = 0.8, supersample: int = 3,
                  seed=0, crop: bool = False):
-    """Render the target at each pose; returns a list of uint8 images (H, W).
+    """Render the target at each pose (a list of Pose ``cam_from_target``); returns a list of uint8 images (H, W).
 
     ``crop=True`` ray-traces only the target's bounding box (its projected outline plus a margin of
     ``8 + 4·blur`` px) and fills the rest with the background grey plus the same noise — the same
@@ -218,21 +218,21 @@ def render_views(model: CameraModel, poses, target, *, noise: float = 1.0, blur:
 
     rng = np.random.default_rng(seed)
     if not crop:
-        return [render_target(model, r, t, target, supersample=supersample, blur=blur, noise=noise, seed=rng)
-                for r, t in poses]
-    return [_render_cropped(model, r, t, target, supersample, blur, noise, rng) for r, t in poses]
+        return [render_target(model, p, target, supersample=supersample, blur=blur, noise=noise, seed=rng)
+                for p in poses]
+    return [_render_cropped(model, p, target, supersample, blur, noise, rng) for p in poses]
 
 
-def _render_cropped(model, rvec, tvec, target, supersample, blur, noise, rng, black=0.1, white=0.9):
+def _render_cropped(model, cam_from_target, target, supersample, blur, noise, rng, black=0.1, white=0.9):
     """One :func:`render_views` image ray-traced inside the target's bounding box only (see there)."""
     from sightline.synth.render import render_target
     from sightline.synth.views import board_outline
 
     w, h = model.image_size
-    q = board_outline(target, 32) @ matrix_from_rotvec(np.asarray(rvec, float)).T + np.asarray(tvec, float)
+    q = cam_from_target.apply(board_outline(target, 32))
     uv = model.project(q) if np.all(q[:, 2] > 0) else np.full((1, 2), np.nan)
     if not np.all(np.isfinite(uv)):
-        return render_target(model, rvec, tvec, target, supersample=supersample, blur=blur, noise=noise, seed=rng)
+        return render_target(model, cam_from_target, target, supersample=supersample, blur=blur, noise=noise, seed=rng)
     pad = 8 + int(np.ceil(4 * blur))
     x0, y0 = np.maximum(np.floor(uv.min(0)).astype(int) - pad, 0)
     x1, y1 = np.minimum(np.ceil(uv.max(0)).astype(int) + pad + 1, [w, h])
@@ -240,7 +240,7 @@ def _render_cropped(model, rvec, tvec, target, supersample, blur, noise, rng, bl
         x0, y0, x1, y1 = 0, 0, 1, 1
     # pixel (u, v) of the crop is (u + x0, v + y0) of the image: shift the principal point (the last stage)
     sub = model.replace(cx=model.get("cx") - x0, cy=model.get("cy") - y0, image_size=(int(x1 - x0), int(y1 - y0)))
-    patch = render_target(sub, rvec, tvec, target, supersample=supersample, blur=blur, noise=noise, seed=rng)
+    patch = render_target(sub, cam_from_target, target, supersample=supersample, blur=blur, noise=noise, seed=rng)
     bg = 255.0 * (black + (white - black) * 1.0)
     img = np.full((h, w), bg) + (rng.normal(0.0, noise, (h, w)) if noise > 0 else 0.0)
     img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
@@ -251,5 +251,5 @@ def _render_cropped(model, rvec, tvec, target, supersample, blur, noise, rng, bl
 def world_images(rig: FringeRig, *, noise: float = 1.0, blur: float = 0.8, supersample: int = 3, seed=0):
     """The simultaneous view (paper §3.4): the target on the table seen by every camera, one image each."""
     rng = np.random.default_rng(seed)
-    return [render_views(c.model, [(c.cam_from_world.rvec, c.cam_from_world.t)], rig.target, noise=noise, blur=blur, supersample=supersample,
+    return [render_views(c.model, [c.cam_from_world], rig.target, noise=noise, blur=blur, supersample=supersample,
                          seed=rng)[0] for c in rig.cameras]

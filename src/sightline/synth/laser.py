@@ -26,7 +26,7 @@ import numpy as np
 
 from sightline.errors import SightlineError
 from sightline.geometry.pose import Pose
-from sightline.geometry.rotations import matrix_from_rotvec, rotvec_from_matrix
+from sightline.geometry.rotations import rotvec_from_matrix
 from sightline.synth.render import render_coverage, sample_offsets, sensor_response
 
 
@@ -148,16 +148,16 @@ def _photometry(c_ambient, laser, *, ambient, power, black, white, blur, noise, 
     return sensor_response(img, blur=blur, noise=noise, rng=rng, dtype=dtype)
 
 
-def render_target_stripe(model, rvec, tvec, target, normal, offset, *, sheet_sigma: float = 0.3,
+def render_target_stripe(model, cam_from_target, target, normal, offset, *, sheet_sigma: float = 0.3,
                          ambient: float = 0.35, power: float = 0.6, supersample: int = 4, blur: float = 0.0,
                          noise: float = 0.0, black: float = 0.1, white: float = 0.9, seed=None,
                          dtype=np.uint8) -> np.ndarray:
-    """A calibration image: the target in pose ``(rvec, tvec)`` lit by ambient light and the laser.
+    """A calibration image: the target in pose ``cam_from_target`` lit by ambient light and the laser.
 
     Parameters
     ----------
     model : CameraModel
-    rvec, tvec : (3,) ``R_cam_target``, ``t_cam_target`` (mm).
+    cam_from_target : Pose, camera ← target (mm).
     target : planar target with ``color(x, y)`` (e.g. :class:`~sightline.targets.concentric.ConcentricTarget`).
     normal, offset : light plane ``n · X + d = 0``, camera frame.
     sheet_sigma : sheet half-thickness σ, mm.
@@ -171,8 +171,8 @@ def render_target_stripe(model, rvec, tvec, target, normal, offset, *, sheet_sig
     (H, W) image.
     """
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    c = render_coverage(model, rvec, tvec, target, supersample=supersample)
-    face = Face(Pose.from_rvec(rvec, tvec), None, target.color, "target")
+    c = render_coverage(model, cam_from_target, target, supersample=supersample)
+    face = Face(cam_from_target, None, target.color, "target")
     las = laser_term(model, [face], normal, offset, sheet_sigma=sheet_sigma, supersample=supersample,
                      black=black, white=white)
     return _photometry(c, las, ambient=ambient, power=power, black=black, white=white, blur=blur, noise=noise,
@@ -195,7 +195,7 @@ def render_scene_stripe(model, faces, normal, offset, *, sheet_sigma: float = 0.
 
 # ------------------------------------------------------------------------------------------ test objects
 def _frame(origin, x_axis, normal_hint):
-    """Rotation vector and translation of a face frame with x along ``x_axis`` and z ≈ ``normal_hint``."""
+    """The pose camera ← face of a face frame at ``origin`` with x along ``x_axis`` and z ≈ ``normal_hint``."""
     x = np.asarray(x_axis, float)
     x = x / np.linalg.norm(x)
     z = np.asarray(normal_hint, float)
@@ -203,7 +203,7 @@ def _frame(origin, x_axis, normal_hint):
     z = z / np.linalg.norm(z)
     y = np.cross(z, x)
     R = np.stack([x, y, z], axis=1)
-    return rotvec_from_matrix(R), np.asarray(origin, float)
+    return Pose.from_rvec(rotvec_from_matrix(R), origin)
 
 
 def stripe_line(normal, offset, point_hint, along_hint=(1.0, 0.0, 0.0)):
@@ -239,7 +239,7 @@ def gauge_bar(normal, offset, center, length: float, *, tilt_deg: float = 20.0, 
     side = np.cross(a, view)
     t = np.radians(tilt_deg)
     z_face = -(np.cos(t) * view + np.sin(t) * side)     # face z points away from the camera (into it)
-    rvec, tvec = _frame(p, a, z_face)
+    cam_from_face = _frame(p, a, z_face)
     hw = 0.5 * mark_width
 
     def color(x, y):
@@ -247,7 +247,7 @@ def gauge_bar(normal, offset, center, length: float, *, tilt_deg: float = 20.0, 
         return np.where(dark, 0.0, 1.0)
 
     m = 20.0 + mark_width
-    face = Face(Pose.from_rvec(rvec, tvec), (-m, length + m, -0.5 * bar_width, 0.5 * bar_width), color, name)
+    face = Face(cam_from_face, (-m, length + m, -0.5 * bar_width, 0.5 * bar_width), color, name)
     return face, np.stack([p, p + length * a])
 
 
@@ -268,18 +268,18 @@ def step_block(normal, offset, center, steps=(20.0, 30.0, 25.0), heights=(0.0, 1
     tt = np.radians(tilt_deg)
     z_face = -(np.cos(tt) * view + np.sin(tt) * side)
     x0 = p - 0.5 * float(np.sum(steps)) * a
-    rvec, tvec = _frame(x0, a, z_face)
-    R = matrix_from_rotvec(rvec)
+    base = _frame(x0, a, z_face)
+    R = base.R
     faces = []
     edges = np.concatenate([[0.0], np.cumsum(steps)])
     for k, (L, hk) in enumerate(zip(steps, heights)):
-        t_k = tvec - hk * R[:, 2]                    # raised toward the camera (−z of the face)
-        faces.append(Face(Pose.from_rvec(rvec, t_k), (edges[k], edges[k + 1], -0.5 * depth, 0.5 * depth), None,
+        t_k = base.t - hk * R[:, 2]                  # raised toward the camera (−z of the face)
+        faces.append(Face(Pose.from_rvec(base.rvec, t_k), (edges[k], edges[k + 1], -0.5 * depth, 0.5 * depth), None,
                           f"tread{k}"))
     for k in range(len(steps) - 1):                  # risers: planes x = edges[k+1] between the two heights
         lo, hi = sorted((heights[k], heights[k + 1]))
         Rr = R @ np.array([[0, 0, 1.0], [0, 1.0, 0], [-1.0, 0, 0]])   # riser frame: x = −face z, z = face x
-        origin = tvec + edges[k + 1] * R[:, 0]
+        origin = base.t + edges[k + 1] * R[:, 0]
         faces.append(Face(Pose.from_rvec(rotvec_from_matrix(Rr), origin), (lo, hi, -0.5 * depth, 0.5 * depth), None,
                           f"riser{k}"))
     return faces, edges
@@ -295,7 +295,8 @@ def poses_with_stripe_through_center(model, target, normal, offset, n: int, seed
 
     Returns
     -------
-    list of (rvec (3,), tvec (3,)).
+    list of Pose
+        ``cam_from_target`` per view.
     """
     from scipy.spatial.transform import Rotation
 
@@ -327,7 +328,7 @@ def poses_with_stripe_through_center(model, target, normal, offset, n: int, seed
             psi = rng.uniform(-np.pi, np.pi)
             rot = Rotation.from_rotvec(theta * np.array([np.cos(phi), np.sin(phi), 0.0])) * \
                 Rotation.from_rotvec([0.0, 0.0, psi])
-            rvec = rot.as_rotvec()
+            pose = Pose.from_rvec(rot.as_rotvec(), O)
             # keep the stripe at least 15° (in the target plane) away from both diameters
             Rm = rot.as_matrix()
             g = np.cross(nn, Rm[:, 2])
@@ -335,8 +336,8 @@ def poses_with_stripe_through_center(model, target, normal, offset, n: int, seed
             a = np.degrees(np.arctan2(abs(g[1]), abs(g[0])))
             if min(a, 90 - a) < 15:
                 continue
-            if board_in_view(model, rvec, O, target, margin):
-                out.append((rvec, O.copy()))
+            if board_in_view(model, pose, target, margin):
+                out.append(pose)
                 break
         else:
             raise SightlineError(f"could not place target pose {i} with the stripe through its center in "

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from sightline.errors import SightlineError
-from sightline.geometry import matrix_from_rotvec, ray_plane_intersection
+from sightline.geometry import ray_plane_intersection
 from sightline.synth.render import sensor_response
 
 _CHUNK_RAYS = 1 << 19
@@ -27,16 +27,28 @@ def _offsets(s: int) -> np.ndarray:
     return (np.arange(s) + 0.5) / s - 0.5
 
 
-def linegrid_coverage(model, rvec, tvec, grid, *, supersample: int = 3, background: float = 0.5) -> np.ndarray:
+def linegrid_coverage(model, cam_from_world, grid, *, supersample: int = 3, background: float = 0.5) -> np.ndarray:
     """Anti-aliased reflectance (H, W) in [0, 1] of the line grid seen through ``model``.
 
-    rvec, tvec : pose ``R_cam_world`` (rotation vector) and ``t_cam_world`` (mm).
+    Parameters
+    ----------
+    model : CameraModel
+    cam_from_world : Pose
+        Camera ← world (the grid's frame, mm).
+    grid : LineGrid
+    supersample : int
+        Sub-samples per pixel and axis (regular grid).
+    background : float
+        Reflectance where a ray hits no plate.
+
+    Returns
+    -------
+    (H, W) float64 in [0, 1].
     """
     s = int(supersample)
     if s < 1:
         raise SightlineError(f"supersample must be a positive integer, got {supersample!r}")
-    R = matrix_from_rotvec(np.asarray(rvec, float).reshape(3))
-    t = np.asarray(tvec, float).reshape(3)
+    R, t = cam_from_world.R, cam_from_world.t
     C = -R.T @ t
     w, h = model.image_size
     off = _offsets(s)
@@ -62,26 +74,51 @@ def linegrid_coverage(model, rvec, tvec, grid, *, supersample: int = 3, backgrou
     return out
 
 
-def render_linegrid(model, rvec, tvec, grid, *, supersample: int = 3, blur: float = 0.0, noise: float = 0.0,
+def render_linegrid(model, cam_from_world, grid, *, supersample: int = 3, blur: float = 0.0, noise: float = 0.0,
                     black: float = 0.1, white: float = 0.9, background: float = 0.5, seed=None) -> np.ndarray:
-    """Render the line grid as a uint8 camera image (see the module docstring for the photometry)."""
+    """Render the line grid as a uint8 camera image (see the module docstring for the photometry).
+
+    Parameters
+    ----------
+    model : CameraModel
+    cam_from_world : Pose
+        Camera ← world (mm).
+    grid : LineGrid
+    supersample, background : as in :func:`linegrid_coverage`.
+    blur, noise, black, white, seed : as in :func:`sightline.synth.render.render_target`.
+
+    Returns
+    -------
+    (H, W) uint8 image.
+    """
     for name, val in (("blur", blur), ("noise", noise)):
         if not (np.isfinite(val) and val >= 0):
             raise SightlineError(f"{name} must be a finite number ≥ 0, got {val!r}")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    c = linegrid_coverage(model, rvec, tvec, grid, supersample=supersample, background=background)
+    c = linegrid_coverage(model, cam_from_world, grid, supersample=supersample, background=background)
     img = 255.0 * (black + (white - black) * c)
     return sensor_response(img, blur=blur, noise=noise, rng=rng, dtype=np.uint8)
 
 
-def true_lines(model, rvec, tvec, grid):
-    """Exact image lines (pinhole models) of every grid line: dict id -> normalised (a, b, c)."""
+def true_lines(model, cam_from_world, grid):
+    """Exact image lines (pinhole models) of every grid line.
+
+    Parameters
+    ----------
+    model : CameraModel
+    cam_from_world : Pose
+        Camera ← world (mm).
+    grid : LineGrid
+
+    Returns
+    -------
+    dict
+        Grid line id -> normalised image line (a, b, c).
+    """
     from sightline.geometry import line_through
 
-    R = matrix_from_rotvec(np.asarray(rvec, float).reshape(3))
-    t = np.asarray(tvec, float).reshape(3)
     out = {}
     for ln in grid.lines():
-        uv = model.project(np.stack([ln.p0, ln.p1]) @ R.T + t)
+        uv = model.project(cam_from_world.apply(np.stack([ln.p0, ln.p1])))
         out[ln.id] = line_through(uv[0], uv[1])
     return out

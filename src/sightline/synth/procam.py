@@ -134,7 +134,7 @@ def simulate_procam(unit: ProcamUnit | None = None, seed: int = 0, n_poses: int 
         if not (np.all(np.isfinite(uv_c)) and np.all((uv_c > mc) & (uv_c < np.array((W, H)) - mc))
                 and np.all(np.isfinite(uv_p)) and np.all((uv_p > mp) & (uv_p < np.array((PW, PH)) - mp))):
             continue
-        albedo = render_coverage(cam, rv, t, unit.board, supersample=3, background=0.0)
+        albedo = render_coverage(cam, Pose.from_rvec(rv, t), unit.board, supersample=3, background=0.0)
         n = R[:, 2]                                           # the board plane in the camera: n·X = n·t
         lam = (n @ t) / (rays @ n)
         X = rays * lam[..., None]

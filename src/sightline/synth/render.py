@@ -32,22 +32,19 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from sightline.errors import ShapeError, SightlineError
-from sightline.geometry.rotations import matrix_from_rotvec
+from sightline.errors import SightlineError
+from sightline.geometry.pose import Pose
 from sightline.models.raytable import ray_table
 
 #: rays processed at once (bounds memory: a few float64 arrays of this many elements)
 _CHUNK_SAMPLES = 1 << 18
 
 
-def _pose(rvec, tvec):
-    rvec = np.asarray(rvec, float).reshape(-1)
-    tvec = np.asarray(tvec, float).reshape(-1)
-    if rvec.shape != (3,) or tvec.shape != (3,):
-        raise ShapeError(f"rvec and tvec must each have 3 elements, got {rvec.shape} and {tvec.shape}")
-    if not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(tvec))):
-        raise SightlineError(f"pose must be finite, got rvec={rvec}, tvec={tvec}")
-    return matrix_from_rotvec(rvec), tvec
+def _pose(cam_from_target):
+    """``(R, t)`` of a :class:`Pose` camera ← target; SightlineError if it is not one."""
+    if not isinstance(cam_from_target, Pose):
+        raise SightlineError(f"the view pose must be a Pose (cam_from_target), got {type(cam_from_target).__name__}")
+    return cam_from_target.R, cam_from_target.t
 
 
 def _rng(seed) -> np.random.Generator:
@@ -80,14 +77,15 @@ def sample_offsets(supersample: int, pattern: str = "rotated") -> np.ndarray:
     raise SightlineError(f"unknown sampling pattern {pattern!r}; known: {', '.join(SAMPLING_PATTERNS)}")
 
 
-def render_coverage(model, rvec, tvec, target, *, supersample: int = 4, background: float = 1.0,
+def render_coverage(model, cam_from_target, target, *, supersample: int = 4, background: float = 1.0,
                     sampling: str = "rotated") -> np.ndarray:
     """Anti-aliased reflectance of the target seen through the model, before photometry.
 
     Parameters
     ----------
     model : CameraModel
-    rvec, tvec : (3,) pose ``R_cam_target`` (rotation vector, rad) and ``t_cam_target`` (target unit).
+    cam_from_target : Pose
+        Camera ← target (``p_cam = R p_target + t``, target unit).
     target : a planar target with ``color(x, y)`` (0 black .. 1 white) on its plane z = 0.
     supersample : sub-samples per pixel along each axis (≥ 1); supersample² rays per pixel.
     background : reflectance where a ray misses the plane, fails to unproject, or sees the
@@ -102,7 +100,7 @@ def render_coverage(model, rvec, tvec, target, *, supersample: int = 4, backgrou
 
     target = renderable(target)                      # ChArUco boards: OpenCV's board image as texture
     offsets = sample_offsets(supersample, sampling)
-    R, t = _pose(rvec, tvec)
+    R, t = _pose(cam_from_target)
     w, h = model.image_size
     C = -R.T @ t                                     # camera center in the target frame
     if not C[2] < 0:                                 # camera behind (or on) the printed side
@@ -132,7 +130,7 @@ def render_coverage(model, rvec, tvec, target, *, supersample: int = 4, backgrou
     return out
 
 
-def render_target(model, rvec, tvec, target, *, supersample: int = 4, blur: float = 0.0, noise: float = 0.0,
+def render_target(model, cam_from_target, target, *, supersample: int = 4, blur: float = 0.0, noise: float = 0.0,
                   gradient: float = 0.0, black: float = 0.1, white: float = 0.9, seed=None,
                   dtype=np.uint8, background: float = 1.0, sampling: str = "rotated", coma: float = 0.0) -> np.ndarray:
     """Render a planar target as a camera image.
@@ -141,9 +139,9 @@ def render_target(model, rvec, tvec, target, *, supersample: int = 4, blur: floa
     ----------
     model : CameraModel
         Any registered model; only ``unproject`` is used.
-    rvec, tvec : (3,)
-        Pose ``R_cam_target`` (rotation vector, rad) and ``t_cam_target`` (target unit), so that
-        ``p_cam = R P + t``; the camera sees the printed side when ``t_z > 0`` (target z into it).
+    cam_from_target : Pose
+        Camera ← target (target unit), so that ``p_cam = R P + t``; the camera sees the printed
+        side when ``t_z > 0`` (target z into it).
     target : Checkerboard, DotGrid, or anything with ``color(x, y) -> reflectance``.
     supersample : int
         Sub-samples per pixel and axis (the pixel is averaged over ``supersample²`` rays).
@@ -179,7 +177,7 @@ def render_target(model, rvec, tvec, target, *, supersample: int = 4, blur: floa
         if not (np.isfinite(val) and val >= 0):
             raise SightlineError(f"{name} must be a finite number ≥ 0, got {val!r}")
     rng = _rng(seed)
-    c = render_coverage(model, rvec, tvec, target, supersample=supersample, background=background,
+    c = render_coverage(model, cam_from_target, target, supersample=supersample, background=background,
                         sampling=sampling)
     h, w = c.shape
     img = 255.0 * (black + (white - black) * c)
@@ -220,7 +218,7 @@ def sensor_response(img, *, blur: float, noise: float, rng, dtype=np.uint8) -> n
     raise SightlineError(f"dtype must be uint8, uint16 or a float type, got {dtype}")
 
 
-def true_pixels(model, rvec, tvec, target, *, margin: float = 0.0):
+def true_pixels(model, cam_from_target, target, *, margin: float = 0.0):
     """Exact pixel positions of the target features visible in the image.
 
     A feature is visible when it is in front of the camera (for wide projections: where the model
@@ -232,7 +230,8 @@ def true_pixels(model, rvec, tvec, target, *, margin: float = 0.0):
     Parameters
     ----------
     model : CameraModel
-    rvec, tvec : (3,) pose ``R_cam_target``, ``t_cam_target``.
+    cam_from_target : Pose
+        Camera ← target.
     target : planar target with ``ids`` and ``points(ids)``.
     margin : float, px.
 
@@ -241,7 +240,7 @@ def true_pixels(model, rvec, tvec, target, *, margin: float = 0.0):
     ids : (n,) int
     pixels : (n, 2) float, (u, v) with (0, 0) the center of the top-left pixel.
     """
-    R, t = _pose(rvec, tvec)
+    R, t = _pose(cam_from_target)
     ids = np.asarray(target.ids, int)
     P = target.points(ids)
     q = P @ R.T + t

@@ -149,7 +149,7 @@ class StageRig:
                            near_z=self.near_distance - self.far_distance, near_edge_x=self.near_edge_x,
                            card_x=(self.near_edge_x - self.card_width / 2, self.near_edge_x + self.card_width / 2),
                            card_y=self.card_y)
-        return render_target(self.camera, rotvec_from_matrix(R_cw), R_cw @ (wall_origin - C), scene,
+        return render_target(self.camera, Pose.from_rvec(rotvec_from_matrix(R_cw), R_cw @ (wall_origin - C)), scene,
                              supersample=self.supersample, blur=self.blur, noise=self.noise, seed=self.rng)
 
     # --- truth --------------------------------------------------------------------------------
@@ -193,7 +193,7 @@ class StageRig:
         cam_from_board = self.board_pose(R_world_board, T_world_board, angle)
         kw = dict(supersample=self.supersample, blur=self.blur, noise=self.noise, seed=self.rng)
         kw.update(photometry)
-        return render_target(self.camera, cam_from_board.rvec, cam_from_board.t, target, **kw)
+        return render_target(self.camera, cam_from_board, target, **kw)
 
 
 def board_facing_camera(target, distance: float, tilt=(0.0, 0.0, 0.0)):

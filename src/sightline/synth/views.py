@@ -8,7 +8,7 @@ only if the whole printed board (its outline, distortion included) lies inside t
 margin. :func:`fronto_parallel_views` gives the degenerate case: every board parallel to the
 sensor, only translated.
 
-Poses map target → camera: ``p_cam = R(rvec) @ P + tvec``.
+Poses are :class:`~sightline.geometry.Pose` values ``cam_from_target``: ``p_cam = R @ P + t``.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from sightline.errors import SightlineError
-from sightline.geometry.rotations import matrix_from_rotvec
+from sightline.geometry.pose import Pose
 
 _GOLDEN_ANGLE = np.pi * (3.0 - np.sqrt(5.0))
 
@@ -37,14 +37,26 @@ def board_outline(target, per_edge: int = 16) -> np.ndarray:
     return np.stack([xs, ys, np.zeros_like(xs)], -1)
 
 
-def board_in_view(model, rvec, tvec, target, margin: float = 0.0) -> bool:
+def board_in_view(model, cam_from_target: Pose, target, margin: float = 0.0) -> bool:
     """Whether the whole printed board is seen from its front, inside the image with ``margin`` px.
 
     The outline is projected and each projection is unprojected again to make sure the point is
     really seen there (distortion can fold far points back into the image).
+
+    Parameters
+    ----------
+    model : CameraModel
+    cam_from_target : Pose
+        Camera ← target.
+    target : planar target (uses ``extent``).
+    margin : float
+        Pixels kept free between the board's outline and the image border.
+
+    Returns
+    -------
+    bool
     """
-    R = matrix_from_rotvec(np.asarray(rvec, float))
-    t = np.asarray(tvec, float)
+    R, t = cam_from_target.R, cam_from_target.t
     if not (-R.T @ t)[2] < 0:
         return False
     q = board_outline(target) @ R.T + t
@@ -74,7 +86,7 @@ def _depth_for_fill(model, target, fill: float) -> float:
 
 
 def _pose_at(model, target, R, depth, pixel):
-    """tvec placing the board center at camera depth ``depth`` on the ray of ``pixel``."""
+    """The translation placing the board center at camera depth ``depth`` on the ray of ``pixel``."""
     ray = model.unproject(np.asarray(pixel, float))
     if not (np.isfinite(ray).all() and ray[2] > 0):
         return None
@@ -110,7 +122,8 @@ def random_views(model, target, n: int, seed, *, distance=None, tilt_range_deg=(
 
     Returns
     -------
-    list of (rvec (3,), tvec (3,)) float arrays.
+    list of Pose
+        ``cam_from_target`` per view (built from its rotation vector, which it keeps exactly).
 
     Raises
     ------
@@ -147,9 +160,9 @@ def random_views(model, target, n: int, seed, *, distance=None, tilt_range_deg=(
             t = _pose_at(model, target, R, depth, pix)
             if t is None:
                 continue
-            rvec = rot.as_rotvec()
-            if board_in_view(model, rvec, t, target, margin):
-                views.append((rvec, t))
+            pose = Pose.from_rvec(rot.as_rotvec(), t)
+            if board_in_view(model, pose, target, margin):
+                views.append(pose)
                 break
         else:
             raise SightlineError(
@@ -177,7 +190,8 @@ def fronto_parallel_views(model, target, n: int, *, distance=None, fill: float =
 
     Returns
     -------
-    list of (rvec (3,) zeros, tvec (3,)).
+    list of Pose
+        ``cam_from_target`` per view, every rotation vector zero.
     """
     w, h = model.image_size
     d0 = float(distance) if distance is not None else _depth_for_fill(model, target, fill)
@@ -196,11 +210,11 @@ def fronto_parallel_views(model, target, n: int, *, distance=None, fill: float =
         for _ in range(12):
             pix = [(w - 1) / 2 + k * room_u * np.cos(ang), (h - 1) / 2 + k * room_v * np.sin(ang)]
             t = _pose_at(model, target, R, depth, pix)
-            if t is not None and board_in_view(model, np.zeros(3), t, target, margin):
+            if t is not None and board_in_view(model, Pose.from_rvec(np.zeros(3), t), target, margin):
                 break
             k *= 0.5
         else:
             raise SightlineError(f"fronto-parallel view {i}: the board does not fit the {w}x{h} image; "
                                  f"use a smaller fill or larger distance")
-        views.append((np.zeros(3), t))
+        views.append(Pose.from_rvec(np.zeros(3), t))
     return views
