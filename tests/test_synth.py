@@ -319,6 +319,22 @@ def test_load_truth_rejects_bad_files(tmp_path):
         load_truth(p)
 
 
+def test_load_truth_names_a_bad_view_pose(tmp_path, cam, board):
+    import json
+
+    view = {"name": "view_000.png", "rvec": [0.0, 0.1], "tvec": [0.0, 0.0, 500.0], "ids": [], "pixels": []}
+    p = tmp_path / "truth.json"
+    p.write_text(json.dumps({"schema": "sightline.truth/1", "camera": cam.to_dict(), "target": board.to_dict(),
+                             "views": [view]}))
+    with pytest.raises(FileFormatError, match="view 'view_000.png'.*rotation vector"):
+        load_truth(p)
+    view["rvec"] = [0.0, 0.1, 0.2]
+    p.write_text(json.dumps({"schema": "sightline.truth/1", "camera": cam.to_dict(), "target": board.to_dict(),
+                             "views": [view]}))
+    (v,) = load_truth(p)[2]
+    np.testing.assert_array_equal(v.cam_from_target.rvec, [0.0, 0.1, 0.2])
+
+
 def test_synthetic_observations(cam, board):
     poses = random_views(cam, board, 3, seed=1)
     obs, truth = synthetic_observations(cam, board, poses, noise=0.2, seed=0)
