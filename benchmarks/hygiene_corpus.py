@@ -80,7 +80,7 @@ def build_fixtures(root) -> Path:
     views = random_views(cam, target, 6, seed=11)
     obs, _ = synthetic_observations(cam, target, views, noise=0.1, seed=11)
     write_observations(root / "obs.json", obs)
-    shifted = [(rv, np.asarray(tv, float) + [-40.0, 0.0, 0.0]) for rv, tv in views]
+    shifted = [Pose.from_rvec(v.rvec, np.asarray(v.t, float) + [-40.0, 0.0, 0.0]) for v in views]
     obs_r, _ = synthetic_observations(cam, target, shifted, noise=0.1, seed=12)
     write_observations(root / "obsR.json", obs_r)
     write_camera(root / "truth-cam.json", cam)

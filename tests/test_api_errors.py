@@ -102,15 +102,15 @@ def _good_calls():
     views = random_views(cam, target, 4, seed=1)
     obs, _ = synthetic_observations(cam, target, views, noise=0.1, seed=1)
     pts = target.points()
-    uv = cam.project(pts, *views[0])
-    pose = Pose.from_rvec(views[0][0], views[0][1])
+    pose = views[0]
+    uv = cam.project(pts, pose.rvec, pose.t)
     posed = PosedCamera(cam, pose, "c")
     return [
         ("CameraModel.create", lambda name, size, fx: CameraModel.create(name, size, fx=fx, fy=500.0),
          dict(name="opencv5", size=(640, 480), fx=500.0)),
-        ("CameraModel.project", cam.project, dict(points=pts, rvec=views[0][0], tvec=views[0][1])),
+        ("CameraModel.project", cam.project, dict(points=pts, rvec=pose.rvec, tvec=pose.t)),
         ("CameraModel.unproject", cam.unproject, dict(pixels=uv)),
-        ("Pose.from_rvec", Pose.from_rvec, dict(rvec=views[0][0], t=views[0][1])),
+        ("Pose.from_rvec", Pose.from_rvec, dict(rvec=pose.rvec, t=pose.t)),
         ("Pose.apply", pose.apply, dict(points=pts)),
         ("Pose.compose", pose.compose, dict(other=pose)),
         ("PosedCamera", PosedCamera, dict(model=cam, cam_from_world=pose, name="c")),
@@ -129,7 +129,7 @@ def _good_calls():
         ("fit_line", fit_line, dict(points=uv[:9])),
         ("line_through", line_through, dict(p=uv[0], q=uv[5])),
         ("intersect_lines", intersect_lines, dict(l1=[1.0, 0, -3], l2=[0, 1.0, -4])),
-        ("matrix_from_rotvec", matrix_from_rotvec, dict(rvec=views[0][0])),
+        ("matrix_from_rotvec", matrix_from_rotvec, dict(rvec=pose.rvec)),
         ("ray_plane_intersection", ray_plane_intersection,
          dict(origins=np.zeros((2, 3)), directions=[[0, 0, 1.0], [0.1, 0, 1]], normal=[0, 0, 1.0], offset=-5.0)),
         ("closest_point_to_rays", closest_point_to_rays,

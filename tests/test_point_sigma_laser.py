@@ -24,7 +24,7 @@ def laser_scene():
 
     tposes = random_views(CAM, TARGET, 7, 11, tilt_range_deg=(30, 50), fill=(0.55, 0.7))
     sposes = poses_with_stripe_through_center(CAM, TARGET, NORMAL, OFFSET, 4, 5, depth=(330, 450), tilt_deg=(25, 45))
-    return CAM, TARGET, NORMAL, OFFSET, tposes, sposes
+    return CAM, TARGET, NORMAL, OFFSET, [(p.rvec, p.t) for p in tposes], [(p.rvec, p.t) for p in sposes]
 
 
 def _stripe_view(cam, target, normal, offset, rv, tv, rng, name, sigma):
