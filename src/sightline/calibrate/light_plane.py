@@ -35,7 +35,7 @@ import numpy as np
 
 from sightline.calibrate.engine import Block, Problem
 from sightline.calibrate.vanishing import line_vanishing_point
-from sightline.errors import DegenerateGeometryError, TooFewViewsError
+from sightline.errors import DegenerateGeometryError, SightlineError, TooFewViewsError
 from sightline.geometry import ray_plane_intersection
 from sightline.geometry import Pose
 
@@ -47,6 +47,8 @@ MIN_PLANE_ANGLE_DEG = 10.0
 MIN_DIAMETER_ANGLE_DEG = 5.0
 #: stripe directions spread less than this (degrees) do not determine the plane
 MIN_DIRECTION_SPREAD_DEG = 2.0
+#: fewer stripe views than this: the fitted plane's std counts points as independent (no per-view covariance)
+MIN_CLUSTER_VIEWS = 4
 
 
 @dataclass(frozen=True)
@@ -65,6 +67,9 @@ class LightPlane:
         mm.
     method : str
         ``vanishing`` or ``fit``.
+    covariance : (4, 4) ndarray or None
+        Covariance of ``(nx, ny, nz, d)`` (rank 3: the normal stays unit), the source of the stds when
+        set (:func:`calibrate_sensor`: per-view errors plus the camera's uncertainty).
     """
 
     normal: np.ndarray                 #: (3,) unit normal
@@ -73,6 +78,7 @@ class LightPlane:
     normal_std_deg: float              #: angular standard deviation of the normal (cone radius), degrees
     offset_std: float                  #: mm
     method: str = "vanishing"
+    covariance: np.ndarray | None = field(default=None, compare=False)   #: (4, 4) of (nx, ny, nz, d), or None
 
     def signed_distance(self, X) -> np.ndarray:
         """n · X + d for points (..., 3), mm.
@@ -111,10 +117,13 @@ class LightPlane:
         -------
         dict
         """
-        return {"normal": [float(x) for x in self.normal], "offset": float(self.offset),
-                "normal_std": [float(x) for x in self.normal_std], "normal_std_deg": float(self.normal_std_deg),
-                "offset_std": float(self.offset_std), "method": self.method, "frame": "camera",
-                "equation": "normal . X + offset = 0, X in the camera frame (mm)"}
+        out = {"normal": [float(x) for x in self.normal], "offset": float(self.offset),
+               "normal_std": [float(x) for x in self.normal_std], "normal_std_deg": float(self.normal_std_deg),
+               "offset_std": float(self.offset_std), "method": self.method, "frame": "camera",
+               "equation": "normal . X + offset = 0, X in the camera frame (mm)"}
+        if self.covariance is not None:
+            out["covariance"] = [[float(x) for x in row] for row in np.asarray(self.covariance)]
+        return out
 
     @classmethod
     def from_dict(cls, d: dict) -> "LightPlane":
@@ -129,8 +138,27 @@ class LightPlane:
         LightPlane
         """
         n = np.asarray(d["normal"], float)
+        cov = d.get("covariance")
         return cls(n / np.linalg.norm(n), float(d["offset"]), np.asarray(d.get("normal_std", [0, 0, 0]), float),
-                   float(d.get("normal_std_deg", 0.0)), float(d.get("offset_std", 0.0)), d.get("method", "?"))
+                   float(d.get("normal_std_deg", 0.0)), float(d.get("offset_std", 0.0)), d.get("method", "?"),
+                   None if cov is None else np.asarray(cov, float).reshape(4, 4))
+
+    def with_covariance(self, cov) -> "LightPlane":
+        """The same plane with the (4, 4) covariance of ``(nx, ny, nz, d)`` and the stds that follow from it.
+
+        Parameters
+        ----------
+        cov : (4, 4) array_like
+
+        Returns
+        -------
+        LightPlane
+        """
+        C = np.asarray(cov, float).reshape(4, 4)
+        C = 0.5 * (C + C.T)
+        dg = np.maximum(np.diag(C), 0.0)
+        return LightPlane(self.normal, self.offset, np.sqrt(dg[:3]), float(np.degrees(np.sqrt(dg[:3].sum()))),
+                          float(np.sqrt(dg[3])), self.method, C)
 
 
 def canonical_plane(normal, offset):
@@ -264,6 +292,52 @@ def fit_plane(points, weights=None):
     d = float(r.values["plane"][2])
     n, d = canonical_plane(n, d)
     return n, d, std3, cone, float(r.std["plane"][2]), float(np.sqrt(np.mean(r.residuals**2)))
+
+
+def plane_cluster_covariance(points_per_view, normal, offset) -> np.ndarray:
+    """Covariance (4, 4) of a plane ``(nx, ny, nz, d)`` fitted to the points of several views, per-view errors.
+
+    Every stripe point of a view is found on that view's posed target plane, so the pose error of the
+    view moves all its points together: they are not independent. With the plane parametrised by two
+    tangent coordinates of the normal and ``d`` (residuals ``X · n + d``, Jacobian ``J_v``), the
+    first-order leave-one-view-out shifts ``Δ_v = (S − J_vᵀJ_v)⁻¹ J_vᵀ r_v`` (``S = Σ J_vᵀ J_v``) give
+    the jackknife covariance ``(G − 1)/G Σ (Δ_v − Δ̄)(Δ_v − Δ̄)ᵀ`` (G views).
+
+    Parameters
+    ----------
+    points_per_view : list of (m_v, 3) arrays, mm (at least 4 views).
+    normal : (3,) the fitted unit normal.
+    offset : float
+        The fitted d, mm.
+
+    Returns
+    -------
+    ndarray
+        (4, 4) covariance of ``(nx, ny, nz, d)``.
+
+    Raises
+    ------
+    TooFewViewsError : fewer than :data:`MIN_CLUSTER_VIEWS` views.
+    """
+    if len(points_per_view) < MIN_CLUSTER_VIEWS:
+        raise TooFewViewsError(f"a per-view plane covariance needs at least {MIN_CLUSTER_VIEWS} views, got "
+                               f"{len(points_per_view)}")
+    n = np.asarray(normal, float)
+    e1, e2 = _tangent_basis(n)
+    JJ, sc = [], []
+    for X in points_per_view:
+        X = np.asarray(X, float).reshape(-1, 3)
+        J = np.c_[X @ e1, X @ e2, np.ones(len(X))]
+        JJ.append(J.T @ J)
+        sc.append(J.T @ (X @ n + offset))
+    S = np.sum(JJ, 0)
+    D = np.array([np.linalg.solve(S - a, b) for a, b in zip(JJ, sc)])
+    D = D - D.mean(0)
+    G = len(D)
+    C3 = (G - 1) / G * D.T @ D
+    T = np.zeros((4, 3))
+    T[:3, 0], T[:3, 1], T[3, 2] = e1, e2, 1.0
+    return T @ C3 @ T.T
 
 
 @dataclass(frozen=True)
@@ -452,6 +526,11 @@ def calibrate_light_plane(camera, views, poses, target, *, method: str = "vanish
     if method == "fit":
         n, d, std3, cone, dstd, rms = fit_plane(allX)
         plane = LightPlane(n, d, std3, cone, dstd, "fit")
+        if len(pts_per_view) >= MIN_CLUSTER_VIEWS:        # the points of a view share its pose error
+            plane = plane.with_covariance(plane_cluster_covariance(pts_per_view, n, d))
+        else:
+            warnings.append(f"only {len(pts_per_view)} stripe views (< {MIN_CLUSTER_VIEWS}): the plane's std "
+                            "counts every stripe point as independent and is too small")
         per_view = np.array([-(X @ n).mean() for X in pts_per_view])
         return LightPlaneCalibration(plane, tuple(v.name for v in usable), np.zeros((0, 3)), per_view, allX, rms,
                                      tuple(rejected), tuple(warnings))
@@ -480,8 +559,94 @@ def calibrate_light_plane(camera, views, poses, target, *, method: str = "vanish
     dstd = float(per_view.std(ddof=1) / np.sqrt(len(per_view))) if len(per_view) > 1 else 0.0
     rms = float(np.sqrt(np.mean((allX @ n + d) ** 2)))
     plane = LightPlane(n, d, std3, cone, dstd, "vanishing")
+    if len(dirs) > 2:
+        # the views' directions are independent (one per view) and so are their offsets at a fixed normal;
+        # d = −n · X̄ (X̄ the mean of the views' mean points) also moves with the normal
+        e1, e2 = _tangent_basis(n)
+        B = np.stack([e1, e2], -1)
+        Gd = np.asarray(dirs, float)
+        Gd = Gd / np.linalg.norm(Gd, axis=1, keepdims=True)
+        A = Gd @ B
+        rdir = Gd @ n
+        cov2 = np.linalg.inv(A.T @ A) * float(rdir @ rdir) / max(len(Gd) - 2, 1)
+        Cn = B @ cov2 @ B.T
+        Xbar = np.mean([X.mean(0) for X in pts_per_view], 0)
+        C = np.zeros((4, 4))
+        C[:3, :3] = Cn
+        C[3, :3] = C[:3, 3] = -(Cn @ Xbar)
+        C[3, 3] = dstd ** 2 + Xbar @ Cn @ Xbar
+        plane = plane.with_covariance(C)
     return LightPlaneCalibration(plane, tuple(names), np.array(vps), per_view, allX, rms, tuple(rejected),
                                  tuple(warnings))
+
+
+def view_cluster_covariance(camera, views, poses, target, free, *, kind: str = "jackknife"):
+    """Covariance of a camera's free intrinsics that lets the error of each view be correlated (per-view clusters).
+
+    The engine's covariance ``σ̂² S⁻¹`` counts every feature as an independent error. Errors that every
+    feature of a view shares (a systematic, pose-dependent detection error) do not average out over the
+    view's features, so it is too small. Per view ``v`` with residuals ``r_v`` at the solution and the
+    Jacobians ``A_v`` (intrinsics) and ``B_v`` (its pose), the pose is profiled out:
+    ``Ã_v = (I − B_v B_v⁺) A_v``, ``S = Σ Ã_vᵀ Ã_v``, and the view's score is ``s_v = Ã_vᵀ r_v``.
+
+    * ``"jackknife"`` (default): the first-order leave-one-view-out shifts
+      ``Δ_v = (S − Ã_vᵀ Ã_v)⁻¹ s_v`` and ``(G − 1)/G Σ (Δ_v − Δ̄)(Δ_v − Δ̄)ᵀ`` (G views);
+    * ``"sandwich"``: ``G/(G − 1) S⁻¹ (Σ s_v s_vᵀ) S⁻¹``;
+    * ``"iid"``: ``σ̂² S⁻¹`` (the engine's, for comparison).
+
+    Parameters
+    ----------
+    camera : CameraModel
+        The calibrated camera.
+    views : sequence of View
+        The calibration views (``ids``, ``pixels``), in the order of ``poses``.
+    poses : sequence of Pose
+        ``cam_from_target`` of each view at the solution.
+    target : the target (``points(ids)``).
+    free : sequence of str
+        The free parameters of the calibration (names of ``camera.param_names``).
+    kind : ``"jackknife"``, ``"sandwich"`` or ``"iid"``.
+
+    Returns
+    -------
+    ndarray
+        (len(free), len(free)) covariance, in the order of ``free``.
+
+    Raises
+    ------
+    TooFewViewsError : fewer views than free parameters + 2.
+    """
+    free = list(free)
+    names = list(camera.param_names)
+    take = [names.index(k) for k in free]
+    views, poses = list(views), list(poses)
+    G = len(views)
+    if G < len(free) + 2 or len(poses) != G:
+        raise TooFewViewsError(f"a per-view covariance of {len(free)} parameters needs at least {len(free) + 2} "
+                               f"views with their poses, got {G} views and {len(poses)} poses")
+    At, sc, rss, m = [], [], 0.0, 0
+    for v, pose in zip(views, poses):
+        uv, J = camera.project(target.points(v.ids), pose.rvec, pose.t, jacobians=True)
+        r = (uv - np.asarray(v.pixels, float)).reshape(-1)
+        A = J.intrinsics[..., take].reshape(-1, len(take))
+        B = J.pose.reshape(-1, 6)
+        A = A - B @ np.linalg.lstsq(B, A, rcond=None)[0]
+        r = r - B @ np.linalg.lstsq(B, r, rcond=None)[0]       # zero at an exact solution
+        At.append(A.T @ A)
+        sc.append(A.T @ r)
+        rss += float(r @ r)
+        m += len(r)
+    S = np.sum(At, 0)
+    if kind == "iid":
+        return rss / max(m - 6 * G - len(take), 1) * np.linalg.inv(S)
+    if kind == "sandwich":
+        Si = np.linalg.inv(S)
+        return G / (G - 1) * Si @ (np.einsum("vi,vj->ij", sc, sc)) @ Si
+    if kind != "jackknife":
+        raise DegenerateGeometryError(f"unknown covariance kind {kind!r}; known: jackknife, sandwich, iid")
+    D = np.array([np.linalg.solve(S - a, s) for a, s in zip(At, sc)])
+    D = D - D.mean(0)
+    return (G - 1) / G * D.T @ D
 
 
 @dataclass(frozen=True)
@@ -506,6 +671,12 @@ class SensorCalibration:
     light : LightPlaneCalibration
     camera_result : VanishingCalibration or CameraCalibration
         The camera calibration's own result.
+    camera_std_iid : dict
+        The camera calibration's own std (every feature an independent error); :attr:`camera_std` is
+        the per-view one (:func:`view_cluster_covariance`) where the calibration has a covariance.
+    camera_covariance : ndarray or None
+        Per-view covariance of the free camera parameters (``camera_covariance_names``).
+    camera_covariance_names : tuple of str
     """
 
     camera: object                    #: CameraModel
@@ -517,6 +688,9 @@ class SensorCalibration:
     stripe_poses: tuple               #: Pose cam_from_target of each stripe view (refined with the camera fixed)
     light: LightPlaneCalibration
     camera_result: object = field(repr=False, default=None)
+    camera_std_iid: dict = field(default_factory=dict)                 #: the engine's std (independent features)
+    camera_covariance: np.ndarray | None = field(repr=False, default=None)   #: per-view covariance of the free ones
+    camera_covariance_names: tuple = ()
 
     @property
     def model(self):
@@ -606,8 +780,54 @@ def calibrate_sensor(target_views, stripe_views, target, image_size, *, camera: 
         res = cc
     else:
         raise DegenerateGeometryError(f"unknown camera method {camera!r}; known: vanishing, vanishing-linear, zhang")
+    std_iid = dict(std)
+    cov_cam, free = None, [k for k in cam.param_names if std.get(k, 0.0) > 0]
+    if free:
+        byname = {v.name: v for v in target_views}
+        used = [byname[n] for n in names]
+        if len(used) >= len(free) + 2:
+            # the features of a view share its systematic error: a per-view (jackknife) covariance
+            cov_cam = view_cluster_covariance(cam, used, tposes, target, free)
+            sd = np.sqrt(np.maximum(np.diag(cov_cam), 0.0))
+            std = {k: (float(sd[free.index(k)]) if k in free else float(v)) for k, v in std.items()}
     svs = list(stripe_views)
     sposes = poses_from_vanishing_points(cam, [s.target for s in svs], target)
     sposes, _ = refine_poses(cam, [s.target for s in svs], target, sposes)
     light = calibrate_light_plane(cam, svs, sposes, target, method=plane, **options)
-    return SensorCalibration(cam, std, camera, rms, tuple(names), tuple(tposes), sposes, light, res)
+    if cov_cam is not None:
+        light = _with_camera_uncertainty(light, cam, free, cov_cam, svs, sposes, target, plane, options)
+    return SensorCalibration(cam, std, camera, rms, tuple(names), tuple(tposes), sposes, light, res,
+                             camera_std_iid=std_iid, camera_covariance=cov_cam, camera_covariance_names=tuple(free))
+
+
+def _with_camera_uncertainty(light, cam, free, cov_cam, stripe_views, stripe_poses, target, plane, options):
+    """``light`` with the camera's covariance propagated into its plane (central differences at ±1 σ, the
+    stripe poses refined again for each camera); the stripe views' own errors are independent of it."""
+    from dataclasses import replace
+
+    from sightline.calibrate.vanishing import refine_poses
+
+    base = light.plane
+    tg = [s.target for s in stripe_views]
+    sd = np.sqrt(np.maximum(np.diag(cov_cam), 0.0))
+    J = np.zeros((4, len(free)))
+    vec = np.array([base.normal[0], base.normal[1], base.normal[2], base.offset])
+    for j, k in enumerate(free):
+        h = sd[j] if sd[j] > 0 else 1e-6
+        ends = []
+        for sgn in (1.0, -1.0):
+            c = cam.replace(**{k: cam.get(k) + sgn * h})
+            sp, _ = refine_poses(c, tg, target, stripe_poses)
+            try:
+                pl = calibrate_light_plane(c, stripe_views, sp, target, method=plane, **options).plane
+            except SightlineError:
+                return light
+            v = np.r_[pl.normal, pl.offset]
+            ends.append(v if v[:3] @ vec[:3] > 0 else -v)
+        J[:, j] = (ends[0] - ends[1]) / (2 * h)
+    C = J @ cov_cam @ J.T
+    if base.covariance is not None:
+        C = C + base.covariance
+    else:
+        C = C + np.diag(np.r_[np.asarray(base.normal_std, float) ** 2, base.offset_std ** 2])
+    return replace(light, plane=base.with_covariance(C))

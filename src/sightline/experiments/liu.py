@@ -236,31 +236,35 @@ def _laser():
     return n, float(-n @ np.asarray(LASER_ORIGIN))
 
 
-def _trial(seed: int, progress, base: int, total: int, cam=None, methods=None, render=None):
-    """One full simulation; ``cam`` (default :func:`_camera`) renders, ``methods`` (default :data:`METHODS`,
-    values ``(camera, plane)`` or ``(camera, plane, model)``) calibrate; ``render`` overrides :data:`RENDER`."""
+def simulate(seed: int, cam=None, render=None, tick=None):
+    """The renders of one trial, detected: target views, stripe views and the segments' mark edges.
+
+    Parameters
+    ----------
+    seed : the trial's seed (poses, segments and image noise all draw from it).
+    cam : the rendering camera (default the pinhole :data:`CAMERA`).
+    render : overrides of :data:`RENDER`.
+    tick : ``tick(label)`` after each image, or None.
+
+    Returns
+    -------
+    tuple
+        ``(target_views, stripe_views, segments)``, ``segments`` a list of ``(length_mm, edges)``.
+    """
     rset = RENDER if render is None else {**RENDER, **render}
-    from sightline.calibrate.light_plane import calibrate_sensor
     from sightline.detect.concentric import detect_concentric
     from sightline.detect.stripe import detect_stripe_view
-    from sightline.measure.laser import LaserSensor, mark_edges, marks_from_edges
+    from sightline.measure.laser import mark_edges
     from sightline.synth import random_views, render_target
     from sightline.synth.laser import gauge_bar, poses_with_stripe_through_center, render_scene_stripe, \
         render_target_stripe
     from sightline.targets import parse_target
 
     cam = _camera() if cam is None else cam
-    methods = METHODS if methods is None else methods
     target = parse_target(TARGET_SPEC)
     n, d = _laser()
     rng = np.random.default_rng(seed)
-    k = base
-
-    def tick(label):
-        nonlocal k
-        k += 1
-        if progress:
-            progress(k, total, label)
+    tick = tick or (lambda label: None)
 
     tviews = []
     for i, (rv, tv) in enumerate(random_views(cam, target, N_TARGET, rng, tilt_range_deg=(25, 50), fill=(0.5, 0.7))):
@@ -283,6 +287,33 @@ def _trial(seed: int, progress, base: int, total: int, cam=None, methods=None, r
             raise SightlineError(f"segment image shows {len(e)} marks instead of 2")
         segs.append((L, e))
         tick("segment images")
+    return tviews, sviews, segs
+
+
+def calibrate_routes(cam, data, methods=None, tick=None) -> dict:
+    """Every route of ``methods`` calibrated on one trial's detections, and the segments measured.
+
+    Parameters
+    ----------
+    cam : the true (rendering) camera, for the errors.
+    data : :func:`simulate`'s ``(target_views, stripe_views, segments)``.
+    methods : route -> ``(camera, plane)`` or ``(camera, plane, model)`` (default :data:`METHODS`).
+    tick : ``tick(label)`` after each route, or None.
+
+    Returns
+    -------
+    dict
+        route -> :class:`LiuMethodResult`.
+    """
+    from sightline.calibrate.light_plane import calibrate_sensor
+    from sightline.measure.laser import LaserSensor, marks_from_edges
+    from sightline.targets import parse_target
+
+    methods = METHODS if methods is None else methods
+    tick = tick or (lambda label: None)
+    target = parse_target(TARGET_SPEC)
+    n, d = _laser()
+    tviews, sviews, segs = data
     out = {}
     truth_params = cam.as_dict()
     for name, (cm, pm, *mm) in methods.items():
@@ -310,6 +341,21 @@ def _trial(seed: int, progress, base: int, total: int, cam=None, methods=None, r
         )
         tick(name)
     return out
+
+
+def _trial(seed: int, progress, base: int, total: int, cam=None, methods=None, render=None):
+    """One full simulation; ``cam`` (default :func:`_camera`) renders, ``methods`` (default :data:`METHODS`,
+    values ``(camera, plane)`` or ``(camera, plane, model)``) calibrate; ``render`` overrides :data:`RENDER`."""
+    cam = _camera() if cam is None else cam
+    k = base
+
+    def tick(label):
+        nonlocal k
+        k += 1
+        if progress:
+            progress(k, total, label)
+
+    return calibrate_routes(cam, simulate(seed, cam, render, tick), methods, tick)
 
 
 def reproduce(trials: int = 1, seed: int = 0, progress=None, lens: bool = True) -> LiuResult:

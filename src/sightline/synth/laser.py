@@ -61,10 +61,47 @@ def _check_plane(normal, offset):
     return n / nn, float(offset) / nn
 
 
-def _cast(model, faces, pixels_u, pixels_v):
-    """Nearest face hit for pixel positions (flattened): (X_cam (n, 3), reflectance (n,), hit (n,))."""
+#: exact full-frame rays of one model at sub-sample offsets: (model, {(dx, dy): (H·W, 3) rays}); one model at a time
+_RAYS: list = [None, {}]
+
+
+def _frame_rays(model, dx: float, dy: float) -> np.ndarray:
+    """Exact ``unproject`` of every pixel center shifted by ``(dx, dy)`` px, flattened row-major (H·W, 3), cached.
+
+    Every image of a simulation with one camera casts the same sub-sample rays; through a lens the
+    iterative undistortion dominated the laser renders (≈ 90 % of a Liu lens trial), so each offset
+    is unprojected once per model (≈ 31 MB per offset at 1280 × 1024) and read-only thereafter.
+
+    Parameters
+    ----------
+    model : CameraModel
+    dx, dy : sub-pixel offset from the pixel centers.
+
+    Returns
+    -------
+    ndarray
+        (H·W, 3) read-only rays.
+    """
+    if _RAYS[0] is None or _RAYS[0] != model:
+        _RAYS[0], _RAYS[1] = model, {}
+    key = (float(dx), float(dy))
+    r = _RAYS[1].get(key)
+    if r is None:
+        w, h = model.image_size
+        U, V = np.meshgrid(np.arange(w, dtype=float) + key[0], np.arange(h, dtype=float) + key[1])
+        r = model.unproject(np.stack([U.ravel(), V.ravel()], -1))
+        r.setflags(write=False)
+        if len(_RAYS[1]) >= 40:
+            _RAYS[1].clear()
+        _RAYS[1][key] = r
+    return r
+
+
+def _cast(model, faces, pixels_u, pixels_v, rays=None):
+    """Nearest face hit for pixel positions (flattened): (X_cam (n, 3), reflectance (n,), hit (n,));
+    ``rays`` (n, 3) are the pixels' rays when known (:func:`_frame_rays`)."""
     uv = np.stack([pixels_u, pixels_v], -1)
-    rays = model.unproject(uv)
+    rays = model.unproject(uv) if rays is None else rays
     n = len(uv)
     best = np.full(n, np.inf)
     X = np.full((n, 3), np.nan)
@@ -118,7 +155,7 @@ def laser_term(model, faces, normal, offset, *, sheet_sigma: float = 0.3, supers
     U, V = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
     U, V = U.ravel(), V.ravel()
     out = np.zeros(w * h)
-    Xc, _, hit = _cast(model, faces, U, V)
+    Xc, _, hit = _cast(model, faces, U, V, _frame_rays(model, 0.0, 0.0))
     s = Xc @ n + d
     # the sheet is σ thick; a pixel's footprint on a face is about depth / f (more on oblique faces):
     # cast sub-samples only where the center ray lands within a wide margin of the sheet
@@ -127,7 +164,7 @@ def laser_term(model, faces, normal, offset, *, sheet_sigma: float = 0.3, supers
     idx = np.nonzero(cand)[0]
     offsets = sample_offsets(supersample, sampling)
     for dx, dy in offsets:
-        X, refl, hit_s = _cast(model, faces, U[idx] + dx, V[idx] + dy)
+        X, refl, hit_s = _cast(model, faces, U[idx] + dx, V[idx] + dy, _frame_rays(model, dx, dy)[idx])
         s = np.where(hit_s, X @ n + d, np.inf)
         ink = black + (white - black) * refl
         out[idx] += np.where(hit_s, ink * np.exp(-0.5 * (s / sheet_sigma) ** 2), 0.0)
@@ -138,7 +175,7 @@ def laser_term(model, faces, normal, offset, *, sheet_sigma: float = 0.3, supers
     amb = np.zeros(w * h)
     offs = sample_offsets(min(int(supersample), 2), sampling)
     for dx, dy in offs:
-        _, refl, hit_s = _cast(model, faces, U + dx, V + dy)
+        _, refl, hit_s = _cast(model, faces, U + dx, V + dy, _frame_rays(model, dx, dy))
         amb += np.where(hit_s, refl, 1.0)
     return out, (amb / len(offs)).reshape(h, w)
 
