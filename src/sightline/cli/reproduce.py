@@ -15,7 +15,11 @@ from sightline.cli._helpers import SEED, progress
               help="Also write the result as JSON to this file ('-': print it on stdout instead of the table).")
 @click.option("--realistic", is_flag=True, help="fringe only: a real unit's error sources and the error budget.")
 @click.option("--quick", is_flag=True, help="with --realistic: 512x384 cameras (about 4x faster).")
-def reproduce_cmd(experiment, trials, seed, json_out, realistic, quick):
+@click.option("--lens-seeds", type=click.IntRange(1, 1000), default=None,
+              help="liu only: seeds of the real-lens study (default 10; 1: one trial).")
+@click.option("--std-seeds", type=click.IntRange(0, 1000), default=None,
+              help="liu only: seeds of the sensor's std check (default 6; 0 skips it).")
+def reproduce_cmd(experiment, trials, seed, json_out, realistic, quick, lens_seeds, std_seeds):
     """Re-run a paper's experiment and print its table beside the paper's figures.
 
     EXPERIMENT: echigo, tomasi-zhang, liu, scheimpflug or fringe. --trials is the number of Monte
@@ -34,6 +38,15 @@ def reproduce_cmd(experiment, trials, seed, json_out, realistic, quick):
         from sightline.experiments import fringe_realistic as mod
 
         run = functools.partial(mod.reproduce, quick=quick)
+    if lens_seeds is not None or std_seeds is not None:
+        if experiment != "liu":
+            from sightline.errors import SightlineError
+
+            raise SightlineError("--lens-seeds and --std-seeds apply to 'reproduce liu' only")
+        import functools
+
+        run = functools.partial(run, **{k: v for k, v in (("lens_seeds", lens_seeds), ("std_seeds", std_seeds))
+                                        if v is not None})
     cb, stop = progress(trials * 3, f"reproduce {experiment}")   # a first guess: each experiment sends its total
     try:
         result = run(trials=trials, seed=seed, progress=cb)

@@ -157,12 +157,16 @@ class LiuResult:
     trials : tuple of dict
         Per trial: method name -> :class:`LiuMethodResult`.
     lens : dict or None
-        One trial through a real lens (:mod:`sightline.experiments.liu_lens`): every route's error.
+        Through a real lens (:mod:`sightline.experiments.liu_lens`): every route's error in one trial
+        (``routes``) and over seeds (``study``).
+    std_check : dict or None
+        :func:`sightline.experiments.liu_std.std_check`: RMS z of the sensor's std.
     """
 
     setup: dict
     trials: tuple = ()
     lens: dict | None = None
+    std_check: dict | None = None
 
     def to_dict(self) -> dict:
         """The JSON form (``sightline reproduce liu --json``): trial 0 per method, means over trials.
@@ -180,6 +184,8 @@ class LiuResult:
         out["setup"] = self.setup
         if self.lens is not None:
             out["lens"] = self.lens
+        if self.std_check is not None:
+            out["std_check"] = self.std_check
         return out
 
 
@@ -358,27 +364,59 @@ def _trial(seed: int, progress, base: int, total: int, cam=None, methods=None, r
     return calibrate_routes(cam, simulate(seed, cam, render, tick), methods, tick)
 
 
-def reproduce(trials: int = 1, seed: int = 0, progress=None, lens: bool = True) -> LiuResult:
+#: seeds of the lens study and of the std check that ``sightline reproduce liu`` runs by default
+LENS_SEEDS, STD_SEEDS = 10, 6
+
+
+def reproduce(trials: int = 1, seed: int = 0, progress=None, lens: bool = True, lens_seeds: int = LENS_SEEDS,
+              std_seeds: int = STD_SEEDS) -> LiuResult:
     """Run the simulation (at most :data:`MAX_TRIALS` trials); see the module docstring.
 
-    ``lens``: also one trial (seed ``seed``) through the real lens of :mod:`sightline.experiments.liu_lens`,
-    every route, under the key ``lens`` (the study over seeds is ``liu_lens.lens_study``, docs/laser.md)."""
+    Parameters
+    ----------
+    trials : pinhole simulations (at most :data:`MAX_TRIALS`).
+    seed : base seed.
+    progress : ``cb(done, total, label)`` or None.
+    lens : also run the real lens of :mod:`sightline.experiments.liu_lens` (key ``lens``: ``routes``, the
+        trial of seed ``seed``, every route; ``study``, :func:`~sightline.experiments.liu_lens.summarize`
+        over ``lens_seeds`` seeds ``seed + 1000 k``: each route's mean ± standard error and the gaps).
+    lens_seeds : seeds of the lens study (≥ 1; 1 = the trial alone).
+    std_seeds : seeds of the std check (:func:`sightline.experiments.liu_std.std_check`, key ``std_check``;
+        0 skips it).
+
+    Returns
+    -------
+    LiuResult
+    """
     n_trials = max(1, min(int(trials), MAX_TRIALS))
     per = N_TARGET + N_STRIPE + 2 * N_SEGMENTS + len(METHODS)
+    n_lens = max(1, int(lens_seeds)) if lens else 0
+    per_lens = N_TARGET + N_STRIPE + 2 * N_SEGMENTS + len(LENS_METHODS)
+    n_std = max(0, int(std_seeds))
+    from sightline.experiments import liu_std
+
+    total = n_trials * per + n_lens * per_lens + n_std * (2 * liu_std.N_VIEWS + 1)
     n, d = _laser()
     setup = {"choices": CHOICES, "camera": dict(CAMERA, image_size=list(CAMERA["image_size"])),
              "target": TARGET_SPEC, "light_plane_truth": {"normal": n.tolist(), "offset": d},
              "trials_requested": int(trials), "seed": int(seed)}
-    trials = tuple(_trial(seed + 1000 * t, progress, t * per, n_trials * per) for t in range(n_trials))
+    trials = tuple(_trial(seed + 1000 * t, progress, t * per, total) for t in range(n_trials))
     lens_result = None
     if lens:
-        tr = _trial(seed, progress, n_trials * per, n_trials * per + per, cam=lens_camera(), methods=LENS_METHODS)
+        from sightline.experiments import liu_lens
+
+        study = liu_lens.lens_study(n_lens, seed, progress, base=n_trials * per, total=total)
+        tr = study.pop("trial0")
         lens_result = {"lens": dict(LENS), "corner_distortion_px": corner_distortion_px(),
                        "routes": {k: {"mean_relative_error_pct": v.mean_relative_error_pct, "model": v.model,
                                       "intrinsics_error": v.intrinsics_error,
                                       "normal_error_deg": v.normal_error_deg, "offset_error_mm": v.offset_error_mm}
-                                  for k, v in tr.items()}}
-    return LiuResult(setup, trials, lens_result)
+                                  for k, v in tr.items()},
+                       "study": {k: study[k] for k in ("routes", "gap_pct", "seeds")}}
+    std = None
+    if n_std:
+        std = liu_std.std_check(n_std, liu_std.N_VIEWS, seed, progress, n_trials * per + n_lens * per_lens, total)
+    return LiuResult(setup, trials, lens_result, std)
 
 
 def format_table(result: LiuResult) -> str:
@@ -403,6 +441,20 @@ def format_table(result: LiuResult) -> str:
         lines.append(f"through a real lens (opencv5, {d['lens']['corner_distortion_px']:.1f} px at the corners), "
                      "mean relative error: " + ", ".join(f"{k} {v['mean_relative_error_pct']:.3f} %"
                                                          for k, v in d["lens"]["routes"].items()))
+        st = d["lens"].get("study")
+        if st and st["seeds"] > 1:
+            lines.append(f"  over {st['seeds']} seeds (mean ± standard error, %): " + ", ".join(
+                f"{k} {v['mean']:.3f} ± {v['sem']:.3f}" for k, v in st["routes"].items()))
+            lines.append("  gap (per seed, then mean ± standard error, %): " + ", ".join(
+                f"{k} {v['mean']:+.3f} ± {v['sem']:.3f}" for k, v in st["gap_pct"].items()))
+    sc = d.get("std_check")
+    if sc:
+        lo, hi = sc["honest_range"]
+        lines.append(f"std check, RMS z over {sc['seeds']} seeds × {sc['n_views']} + {sc['n_views']} views "
+                     f"(honest: {lo}–{hi}): " + "; ".join(
+                         f"{r} camera {sc[r]['camera']['rms_z']:.2f} (engine's independent-feature std "
+                         f"{sc[r]['camera_iid']['rms_z']:.2f}), light plane {sc[r]['plane']['rms_z']:.2f}"
+                         for r in ("vanishing", "standard")) + f" -> {'honest' if sc['honest'] else 'NOT honest'}")
     lines.append("calibration vs truth (trial 0):")
     for k in METHODS:
         e, sd = d[k]["intrinsics_error"], d[k]["intrinsics_std"]

@@ -77,7 +77,7 @@ def summarize(trials: list) -> dict:
     return {"routes": routes, "gap_pct": gaps, "seeds": n}
 
 
-def lens_study(seeds: int = 10, seed: int = 0, progress=None, render=None) -> dict:
+def lens_study(seeds: int = 10, seed: int = 0, progress=None, render=None, base: int = 0, total: int = 0) -> dict:
     """:func:`lens_trial` over ``seeds`` seeds (``seed + 1000 k``), summarised.
 
     Parameters
@@ -86,13 +86,15 @@ def lens_study(seeds: int = 10, seed: int = 0, progress=None, render=None) -> di
     seed : base seed.
     progress : ``cb(done, total, label)`` or None.
     render : overrides of the rendering settings (:func:`lens_trial`).
+    base, total : progress offset and total (default: this study's own).
 
     Returns
     -------
     dict : :func:`summarize` plus ``lens``, ``corner_distortion_px`` and the trials' routes (trial 0 in full).
     """
     per = N_TARGET + N_STRIPE + 2 * N_SEGMENTS + len(LENS_METHODS)
-    trials = [lens_trial(seed + 1000 * k, progress, k * per, seeds * per, render) for k in range(int(seeds))]
+    total = total or base + int(seeds) * per
+    trials = [lens_trial(seed + 1000 * k, progress, base + k * per, total, render) for k in range(int(seeds))]
     out = summarize(trials)
     out.update(lens=dict(LENS), corner_distortion_px=corner_distortion_px(), trial0=trials[0],
                note="pinhole routes cannot model the lens; *_distortion routes fit opencv5")

@@ -28,6 +28,8 @@ LASER_ORIGIN = (0.0, -120.0, 0.0)
 RENDER = {"supersample": 3, "blur": 0.7, "noise": 1.0}
 SHEET_SIGMA_MM = 0.25
 ROUTES = {"vanishing": ("vanishing", "vanishing"), "standard": ("zhang", "fit")}
+#: target (and stripe) views per seed
+N_VIEWS = 20
 #: RMS z counted as honest
 HONEST = (0.9, 1.1)
 
@@ -183,4 +185,4 @@ def std_check(seeds: int = 6, n_views: int = 20, seed: int = 0, progress=None, b
     return out
 
 
-__all__ = ["CAMERA", "TARGET_SPEC", "ROUTES", "HONEST", "simulate", "z_scores", "summarize", "std_check"]
+__all__ = ["CAMERA", "TARGET_SPEC", "ROUTES", "HONEST", "N_VIEWS", "simulate", "z_scores", "summarize", "std_check"]
