@@ -364,6 +364,64 @@ def _trial(seed: int, progress, base: int, total: int, cam=None, methods=None, r
     return calibrate_routes(cam, simulate(seed, cam, render, tick), methods, tick)
 
 
+def _error_pct(route) -> float:
+    """A route's mean relative error (%): a :class:`~sightline.experiments.liu.LiuMethodResult` or its dict."""
+    return float(route["mean_relative_error_pct"] if isinstance(route, dict) else route.mean_relative_error_pct)
+
+
+def summarize_lens(trials: list) -> dict:
+    """Mean relative errors per route and the vanishing − standard gap over trials.
+
+    Parameters
+    ----------
+    trials : per seed, route -> :class:`LiuMethodResult` (or its dict), every route of :data:`LENS_METHODS`.
+
+    Returns
+    -------
+    dict : ``routes`` (route -> mean, std, standard error over seeds, per-seed values, in %),
+    ``gap_pct`` (``vanishing − standard`` and ``vanishing_refined − standard_distortion``: mean,
+    standard error, per seed), ``seeds``.
+    """
+    n = len(trials)
+    routes = {}
+    for k in LENS_METHODS:
+        v = np.array([_error_pct(t[k]) for t in trials])
+        routes[k] = {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if n > 1 else 0.0,
+                     "sem": float(v.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0, "per_seed": v.tolist()}
+    gaps = {}
+    for a, b in (("vanishing", "standard"), ("vanishing", "standard_distortion"),
+                 ("vanishing_refined", "standard"), ("vanishing_refined_distortion", "standard_distortion")):
+        d = np.array(routes[a]["per_seed"]) - np.array(routes[b]["per_seed"])
+        gaps[f"{a}-{b}"] = {"mean": float(d.mean()), "sem": float(d.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0,
+                            "per_seed": d.tolist()}
+    return {"routes": routes, "gap_pct": gaps, "seeds": n}
+
+
+def lens_study(seeds: int = 10, seed: int = 0, progress=None, render=None, base: int = 0, total: int = 0) -> dict:
+    """:func:`sightline.experiments.liu_lens.lens_trial` over ``seeds`` seeds (``seed + 1000 k``), summarised.
+
+    Parameters
+    ----------
+    seeds : number of simulations (≥ 1).
+    seed : base seed.
+    progress : ``cb(done, total, label)`` or None.
+    render : overrides of the rendering settings (:func:`lens_trial`).
+    base, total : progress offset and total (default: this study's own).
+
+    Returns
+    -------
+    dict : :func:`summarize_lens` plus ``lens``, ``corner_distortion_px`` and the trials' routes (trial 0 in full).
+    """
+    per = N_TARGET + N_STRIPE + 2 * N_SEGMENTS + len(LENS_METHODS)
+    total = total or base + int(seeds) * per
+    trials = [_trial(seed + 1000 * k, progress, base + k * per, total, cam=lens_camera(), methods=LENS_METHODS,
+                     render=render) for k in range(int(seeds))]
+    out = summarize_lens(trials)
+    out.update(lens=dict(LENS), corner_distortion_px=corner_distortion_px(), trial0=trials[0],
+               note="pinhole routes cannot model the lens; *_distortion routes fit opencv5")
+    return out
+
+
 #: seeds of the lens study and of the std check that ``sightline reproduce liu`` runs by default
 LENS_SEEDS, STD_SEEDS = 10, 6
 
@@ -403,9 +461,7 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, lens: bool = True, 
     trials = tuple(_trial(seed + 1000 * t, progress, t * per, total) for t in range(n_trials))
     lens_result = None
     if lens:
-        from sightline.experiments import liu_lens
-
-        study = liu_lens.lens_study(n_lens, seed, progress, base=n_trials * per, total=total)
+        study = lens_study(n_lens, seed, progress, base=n_trials * per, total=total)
         tr = study.pop("trial0")
         lens_result = {"lens": dict(LENS), "corner_distortion_px": corner_distortion_px(),
                        "routes": {k: {"mean_relative_error_pct": v.mean_relative_error_pct, "model": v.model,

@@ -21,10 +21,11 @@ each route, and the gap ``vanishing − standard`` (per seed, then mean ± stand
 
 from __future__ import annotations
 
-import numpy as np
-
 from sightline.experiments.liu import (LENS, LENS_METHODS, MAX_TRIALS, N_SEGMENTS, N_STRIPE, N_TARGET, _trial,
-                                       corner_distortion_px, lens_camera)
+                                       corner_distortion_px, lens_camera, lens_study, summarize_lens)
+
+#: :func:`summarize` and :func:`lens_study` live in :mod:`sightline.experiments.liu` (``reproduce`` runs them)
+summarize = summarize_lens
 
 
 def lens_trial(seed: int, progress=None, base: int = 0, total: int = 0, render=None) -> dict:
@@ -42,63 +43,6 @@ def lens_trial(seed: int, progress=None, base: int = 0, total: int = 0, render=N
     dict : route -> the per-route result of :func:`sightline.experiments.liu._trial`.
     """
     return _trial(seed, progress, base, total, cam=lens_camera(), methods=LENS_METHODS, render=render)
-
-
-def _error_pct(route) -> float:
-    """A route's mean relative error (%): a :class:`~sightline.experiments.liu.LiuMethodResult` or its dict."""
-    return float(route["mean_relative_error_pct"] if isinstance(route, dict) else route.mean_relative_error_pct)
-
-
-def summarize(trials: list) -> dict:
-    """Mean relative errors per route and the vanishing − standard gap over trials.
-
-    Parameters
-    ----------
-    trials : results of :func:`lens_trial`.
-
-    Returns
-    -------
-    dict : ``routes`` (route -> mean, std, standard error over seeds, per-seed values, in %),
-    ``gap_pct`` (``vanishing − standard`` and ``vanishing_refined − standard_distortion``: mean,
-    standard error, per seed), ``seeds``.
-    """
-    n = len(trials)
-    routes = {}
-    for k in LENS_METHODS:
-        v = np.array([_error_pct(t[k]) for t in trials])
-        routes[k] = {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if n > 1 else 0.0,
-                     "sem": float(v.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0, "per_seed": v.tolist()}
-    gaps = {}
-    for a, b in (("vanishing", "standard"), ("vanishing", "standard_distortion"),
-                 ("vanishing_refined", "standard"), ("vanishing_refined_distortion", "standard_distortion")):
-        d = np.array(routes[a]["per_seed"]) - np.array(routes[b]["per_seed"])
-        gaps[f"{a}-{b}"] = {"mean": float(d.mean()), "sem": float(d.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0,
-                            "per_seed": d.tolist()}
-    return {"routes": routes, "gap_pct": gaps, "seeds": n}
-
-
-def lens_study(seeds: int = 10, seed: int = 0, progress=None, render=None, base: int = 0, total: int = 0) -> dict:
-    """:func:`lens_trial` over ``seeds`` seeds (``seed + 1000 k``), summarised.
-
-    Parameters
-    ----------
-    seeds : number of simulations (≥ 1).
-    seed : base seed.
-    progress : ``cb(done, total, label)`` or None.
-    render : overrides of the rendering settings (:func:`lens_trial`).
-    base, total : progress offset and total (default: this study's own).
-
-    Returns
-    -------
-    dict : :func:`summarize` plus ``lens``, ``corner_distortion_px`` and the trials' routes (trial 0 in full).
-    """
-    per = N_TARGET + N_STRIPE + 2 * N_SEGMENTS + len(LENS_METHODS)
-    total = total or base + int(seeds) * per
-    trials = [lens_trial(seed + 1000 * k, progress, base + k * per, total, render) for k in range(int(seeds))]
-    out = summarize(trials)
-    out.update(lens=dict(LENS), corner_distortion_px=corner_distortion_px(), trial0=trials[0],
-               note="pinhole routes cannot model the lens; *_distortion routes fit opencv5")
-    return out
 
 
 __all__ = ["LENS", "LENS_METHODS", "lens_camera", "corner_distortion_px", "lens_trial", "summarize", "lens_study",
