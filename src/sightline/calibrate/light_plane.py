@@ -25,6 +25,11 @@ line; left out), a stripe that misses the center by more than ``max_center_px``
 the fit), a light plane within ``min_plane_angle_deg`` of the target plane (the stripe is then a
 broad smear and its line ill-defined; the view is left out), all stripe vanishing points (nearly)
 coincident (the light plane is undetermined: error).
+
+Uncertainty (issue 14): the features of a view, and the stripe points of a view, share that view's
+systematic error, so the std of :func:`calibrate_sensor` comes from per-view (jackknife) covariances
+(:func:`view_cluster_covariance`, :func:`plane_cluster_covariance`), and the camera's covariance is
+propagated into the plane; docs/laser.md has the z check.
 """
 
 from __future__ import annotations
@@ -761,7 +766,10 @@ def calibrate_sensor(target_views, stripe_views, target, image_size, *, camera: 
     Returns
     -------
     SensorCalibration
-        The camera, the light plane and the per-view poses.
+        The camera, the light plane and the per-view poses. ``camera_std`` is the per-view
+        (jackknife) std of :func:`view_cluster_covariance` where the camera calibration has a
+        covariance and enough views (the engine's is ``camera_std_iid``); the light plane's covariance
+        adds the camera's, propagated through the stripe poses and the plane.
     """
     from sightline.calibrate.camera import calibrate_camera
     from sightline.calibrate.vanishing import calibrate_vanishing, poses_from_vanishing_points, refine_poses
