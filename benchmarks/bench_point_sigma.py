@@ -15,7 +15,7 @@ calibration (as a user gets it from the file): pixel share (:func:`cloud_sigma`)
 crossings and stripe centers are exact projections plus 0.1 px noise, each trial re-calibrates
 (:func:`sightline.calibrate.light_plane.calibrate_sensor`) and triangulates 5 fixed pixels along a
 stripe with fresh 0.1 px noise; predicted from the first trial's joint covariance
-(:func:`sightline.calibrate.light_plane.sensor_covariance`) + the pixel share.
+(:attr:`sightline.calibrate.light_plane.SensorCalibration.sensor_covariance`) + the pixel share.
 
 Reported per point: Monte Carlo rms 3D spread (sqrt of the trace of the sample covariance) / the
 predicted sigma, for the calibration alone (no pixel noise) and for the total; and the ratio against

@@ -157,12 +157,16 @@ class LiuResult:
     trials : tuple of dict
         Per trial: method name -> :class:`LiuMethodResult`.
     lens : dict or None
-        One trial through a real lens (:mod:`sightline.experiments.liu_lens`): every route's error.
+        Through a real lens (:mod:`sightline.experiments.liu_lens`): every route's error in one trial
+        (``routes``) and over seeds (``study``).
+    std_check : dict or None
+        :func:`sightline.experiments.liu_std.std_check`: RMS z of the sensor's std.
     """
 
     setup: dict
     trials: tuple = ()
     lens: dict | None = None
+    std_check: dict | None = None
 
     def to_dict(self) -> dict:
         """The JSON form (``sightline reproduce liu --json``): trial 0 per method, means over trials.
@@ -180,6 +184,8 @@ class LiuResult:
         out["setup"] = self.setup
         if self.lens is not None:
             out["lens"] = self.lens
+        if self.std_check is not None:
+            out["std_check"] = self.std_check
         return out
 
 
@@ -236,31 +242,35 @@ def _laser():
     return n, float(-n @ np.asarray(LASER_ORIGIN))
 
 
-def _trial(seed: int, progress, base: int, total: int, cam=None, methods=None, render=None):
-    """One full simulation; ``cam`` (default :func:`_camera`) renders, ``methods`` (default :data:`METHODS`,
-    values ``(camera, plane)`` or ``(camera, plane, model)``) calibrate; ``render`` overrides :data:`RENDER`."""
+def simulate(seed: int, cam=None, render=None, tick=None):
+    """The renders of one trial, detected: target views, stripe views and the segments' mark edges.
+
+    Parameters
+    ----------
+    seed : the trial's seed (poses, segments and image noise all draw from it).
+    cam : the rendering camera (default the pinhole :data:`CAMERA`).
+    render : overrides of :data:`RENDER`.
+    tick : ``tick(label)`` after each image, or None.
+
+    Returns
+    -------
+    tuple
+        ``(target_views, stripe_views, segments)``, ``segments`` a list of ``(length_mm, edges)``.
+    """
     rset = RENDER if render is None else {**RENDER, **render}
-    from sightline.calibrate.light_plane import calibrate_sensor
     from sightline.detect.concentric import detect_concentric
     from sightline.detect.stripe import detect_stripe_view
-    from sightline.measure.laser import LaserSensor, mark_edges, marks_from_edges
+    from sightline.measure.laser import mark_edges
     from sightline.synth import random_views, render_target
     from sightline.synth.laser import gauge_bar, poses_with_stripe_through_center, render_scene_stripe, \
         render_target_stripe
     from sightline.targets import parse_target
 
     cam = _camera() if cam is None else cam
-    methods = METHODS if methods is None else methods
     target = parse_target(TARGET_SPEC)
     n, d = _laser()
     rng = np.random.default_rng(seed)
-    k = base
-
-    def tick(label):
-        nonlocal k
-        k += 1
-        if progress:
-            progress(k, total, label)
+    tick = tick or (lambda label: None)
 
     tviews = []
     for i, pose in enumerate(random_views(cam, target, N_TARGET, rng, tilt_range_deg=(25, 50), fill=(0.5, 0.7))):
@@ -283,6 +293,33 @@ def _trial(seed: int, progress, base: int, total: int, cam=None, methods=None, r
             raise SightlineError(f"segment image shows {len(e)} marks instead of 2")
         segs.append((L, e))
         tick("segment images")
+    return tviews, sviews, segs
+
+
+def calibrate_routes(cam, data, methods=None, tick=None) -> dict:
+    """Every route of ``methods`` calibrated on one trial's detections, and the segments measured.
+
+    Parameters
+    ----------
+    cam : the true (rendering) camera, for the errors.
+    data : :func:`simulate`'s ``(target_views, stripe_views, segments)``.
+    methods : route -> ``(camera, plane)`` or ``(camera, plane, model)`` (default :data:`METHODS`).
+    tick : ``tick(label)`` after each route, or None.
+
+    Returns
+    -------
+    dict
+        route -> :class:`LiuMethodResult`.
+    """
+    from sightline.calibrate.light_plane import calibrate_sensor
+    from sightline.measure.laser import LaserSensor, marks_from_edges
+    from sightline.targets import parse_target
+
+    methods = METHODS if methods is None else methods
+    tick = tick or (lambda label: None)
+    target = parse_target(TARGET_SPEC)
+    n, d = _laser()
+    tviews, sviews, segs = data
     out = {}
     truth_params = cam.as_dict()
     for name, (cm, pm, *mm) in methods.items():
@@ -312,27 +349,130 @@ def _trial(seed: int, progress, base: int, total: int, cam=None, methods=None, r
     return out
 
 
-def reproduce(trials: int = 1, seed: int = 0, progress=None, lens: bool = True) -> LiuResult:
+def _trial(seed: int, progress, base: int, total: int, cam=None, methods=None, render=None):
+    """One full simulation; ``cam`` (default :func:`_camera`) renders, ``methods`` (default :data:`METHODS`,
+    values ``(camera, plane)`` or ``(camera, plane, model)``) calibrate; ``render`` overrides :data:`RENDER`."""
+    cam = _camera() if cam is None else cam
+    k = base
+
+    def tick(label):
+        nonlocal k
+        k += 1
+        if progress:
+            progress(k, total, label)
+
+    return calibrate_routes(cam, simulate(seed, cam, render, tick), methods, tick)
+
+
+def _error_pct(route) -> float:
+    """A route's mean relative error (%): a :class:`~sightline.experiments.liu.LiuMethodResult` or its dict."""
+    return float(route["mean_relative_error_pct"] if isinstance(route, dict) else route.mean_relative_error_pct)
+
+
+def summarize_lens(trials: list) -> dict:
+    """Mean relative errors per route and the vanishing − standard gap over trials.
+
+    Parameters
+    ----------
+    trials : per seed, route -> :class:`LiuMethodResult` (or its dict), every route of :data:`LENS_METHODS`.
+
+    Returns
+    -------
+    dict : ``routes`` (route -> mean, std, standard error over seeds, per-seed values, in %),
+    ``gap_pct`` (``vanishing − standard`` and ``vanishing_refined − standard_distortion``: mean,
+    standard error, per seed), ``seeds``.
+    """
+    n = len(trials)
+    routes = {}
+    for k in LENS_METHODS:
+        v = np.array([_error_pct(t[k]) for t in trials])
+        routes[k] = {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if n > 1 else 0.0,
+                     "sem": float(v.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0, "per_seed": v.tolist()}
+    gaps = {}
+    for a, b in (("vanishing", "standard"), ("vanishing", "standard_distortion"),
+                 ("vanishing_refined", "standard"), ("vanishing_refined_distortion", "standard_distortion")):
+        d = np.array(routes[a]["per_seed"]) - np.array(routes[b]["per_seed"])
+        gaps[f"{a}-{b}"] = {"mean": float(d.mean()), "sem": float(d.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0,
+                            "per_seed": d.tolist()}
+    return {"routes": routes, "gap_pct": gaps, "seeds": n}
+
+
+def lens_study(seeds: int = 10, seed: int = 0, progress=None, render=None, base: int = 0, total: int = 0) -> dict:
+    """:func:`sightline.experiments.liu_lens.lens_trial` over ``seeds`` seeds (``seed + 1000 k``), summarised.
+
+    Parameters
+    ----------
+    seeds : number of simulations (≥ 1).
+    seed : base seed.
+    progress : ``cb(done, total, label)`` or None.
+    render : overrides of the rendering settings (:func:`lens_trial`).
+    base, total : progress offset and total (default: this study's own).
+
+    Returns
+    -------
+    dict : :func:`summarize_lens` plus ``lens``, ``corner_distortion_px`` and the trials' routes (trial 0 in full).
+    """
+    per = N_TARGET + N_STRIPE + 2 * N_SEGMENTS + len(LENS_METHODS)
+    total = total or base + int(seeds) * per
+    trials = [_trial(seed + 1000 * k, progress, base + k * per, total, cam=lens_camera(), methods=LENS_METHODS,
+                     render=render) for k in range(int(seeds))]
+    out = summarize_lens(trials)
+    out.update(lens=dict(LENS), corner_distortion_px=corner_distortion_px(), trial0=trials[0],
+               note="pinhole routes cannot model the lens; *_distortion routes fit opencv5")
+    return out
+
+
+#: seeds of the lens study and of the std check that ``sightline reproduce liu`` runs by default
+LENS_SEEDS, STD_SEEDS = 10, 6
+
+
+def reproduce(trials: int = 1, seed: int = 0, progress=None, lens: bool = True, lens_seeds: int = LENS_SEEDS,
+              std_seeds: int = STD_SEEDS) -> LiuResult:
     """Run the simulation (at most :data:`MAX_TRIALS` trials); see the module docstring.
 
-    ``lens``: also one trial (seed ``seed``) through the real lens of :mod:`sightline.experiments.liu_lens`,
-    every route, under the key ``lens`` (the study over seeds is ``liu_lens.lens_study``, docs/laser.md)."""
+    Parameters
+    ----------
+    trials : pinhole simulations (at most :data:`MAX_TRIALS`).
+    seed : base seed.
+    progress : ``cb(done, total, label)`` or None.
+    lens : also run the real lens of :mod:`sightline.experiments.liu_lens` (key ``lens``: ``routes``, the
+        trial of seed ``seed``, every route; ``study``, :func:`~sightline.experiments.liu_lens.summarize`
+        over ``lens_seeds`` seeds ``seed + 1000 k``: each route's mean ± standard error and the gaps).
+    lens_seeds : seeds of the lens study (≥ 1; 1 = the trial alone).
+    std_seeds : seeds of the std check (:func:`sightline.experiments.liu_std.std_check`, key ``std_check``;
+        0 skips it).
+
+    Returns
+    -------
+    LiuResult
+    """
     n_trials = max(1, min(int(trials), MAX_TRIALS))
     per = N_TARGET + N_STRIPE + 2 * N_SEGMENTS + len(METHODS)
+    n_lens = max(1, int(lens_seeds)) if lens else 0
+    per_lens = N_TARGET + N_STRIPE + 2 * N_SEGMENTS + len(LENS_METHODS)
+    n_std = max(0, int(std_seeds))
+    from sightline.experiments import liu_std
+
+    total = n_trials * per + n_lens * per_lens + n_std * (2 * liu_std.N_VIEWS + 1)
     n, d = _laser()
     setup = {"choices": CHOICES, "camera": dict(CAMERA, image_size=list(CAMERA["image_size"])),
              "target": TARGET_SPEC, "light_plane_truth": {"normal": n.tolist(), "offset": d},
              "trials_requested": int(trials), "seed": int(seed)}
-    trials = tuple(_trial(seed + 1000 * t, progress, t * per, n_trials * per) for t in range(n_trials))
+    trials = tuple(_trial(seed + 1000 * t, progress, t * per, total) for t in range(n_trials))
     lens_result = None
     if lens:
-        tr = _trial(seed, progress, n_trials * per, n_trials * per + per, cam=lens_camera(), methods=LENS_METHODS)
+        study = lens_study(n_lens, seed, progress, base=n_trials * per, total=total)
+        tr = study.pop("trial0")
         lens_result = {"lens": dict(LENS), "corner_distortion_px": corner_distortion_px(),
                        "routes": {k: {"mean_relative_error_pct": v.mean_relative_error_pct, "model": v.model,
                                       "intrinsics_error": v.intrinsics_error,
                                       "normal_error_deg": v.normal_error_deg, "offset_error_mm": v.offset_error_mm}
-                                  for k, v in tr.items()}}
-    return LiuResult(setup, trials, lens_result)
+                                  for k, v in tr.items()},
+                       "study": {k: study[k] for k in ("routes", "gap_pct", "seeds")}}
+    std = None
+    if n_std:
+        std = liu_std.std_check(n_std, liu_std.N_VIEWS, seed, progress, n_trials * per + n_lens * per_lens, total)
+    return LiuResult(setup, trials, lens_result, std)
 
 
 def format_table(result: LiuResult) -> str:
@@ -357,6 +497,20 @@ def format_table(result: LiuResult) -> str:
         lines.append(f"through a real lens (opencv5, {d['lens']['corner_distortion_px']:.1f} px at the corners), "
                      "mean relative error: " + ", ".join(f"{k} {v['mean_relative_error_pct']:.3f} %"
                                                          for k, v in d["lens"]["routes"].items()))
+        st = d["lens"].get("study")
+        if st and st["seeds"] > 1:
+            lines.append(f"  over {st['seeds']} seeds (mean ± standard error, %): " + ", ".join(
+                f"{k} {v['mean']:.3f} ± {v['sem']:.3f}" for k, v in st["routes"].items()))
+            lines.append("  gap (per seed, then mean ± standard error, %): " + ", ".join(
+                f"{k} {v['mean']:+.3f} ± {v['sem']:.3f}" for k, v in st["gap_pct"].items()))
+    sc = d.get("std_check")
+    if sc:
+        lo, hi = sc["honest_range"]
+        lines.append(f"std check, RMS z over {sc['seeds']} seeds × {sc['n_views']} + {sc['n_views']} views "
+                     f"(honest: {lo}–{hi}): " + "; ".join(
+                         f"{r} camera {sc[r]['camera']['rms_z']:.2f} (engine's independent-feature std "
+                         f"{sc[r]['camera_iid']['rms_z']:.2f}), light plane {sc[r]['plane']['rms_z']:.2f}"
+                         for r in ("vanishing", "standard")) + f" -> {'honest' if sc['honest'] else 'NOT honest'}")
     lines.append("calibration vs truth (trial 0):")
     for k in METHODS:
         e, sd = d[k]["intrinsics_error"], d[k]["intrinsics_std"]

@@ -209,7 +209,7 @@ def point_sigma(sensor: LaserSensor, points, pixel_std: float, covariance=None):
     points : (n, 3) stripe points (camera frame, mm), e.g. from :func:`profile`.
     pixel_std : std of a stripe center, px.
     covariance : optional ``(names, matrix)`` of the sensor calibration
-        (:func:`sightline.calibrate.light_plane.sensor_covariance`, :func:`read_sensor_covariance`).
+        (:attr:`sightline.calibrate.light_plane.SensorCalibration.sensor_covariance`, :func:`read_sensor_covariance`).
 
     Returns
     -------
