@@ -67,15 +67,15 @@ def simulate(seed: int, n_views: int = 20, tick=None):
     cam, target, n, d = _setup()
     tick = tick or (lambda label: None)
     tv = []
-    for i, (r, t) in enumerate(random_views(cam, target, n_views, seed, tilt_range_deg=(30, 50), fill=(0.55, 0.7))):
-        img = render_target(cam, r, t, target, seed=1000 * seed + i, **RENDER)
+    for i, pose in enumerate(random_views(cam, target, n_views, seed, tilt_range_deg=(30, 50), fill=(0.55, 0.7))):
+        img = render_target(cam, pose, target, seed=1000 * seed + i, **RENDER)
         tv.append(detect_concentric(img, target, sigma=1.5).view(f"target_{i:02d}"))
         tick("target images")
     sv = []
     poses = poses_with_stripe_through_center(cam, target, n, d, n_views, 7919 + seed, depth=(330, 450),
                                              tilt_deg=(25, 45))
-    for i, (r, t) in enumerate(poses):
-        img = render_target_stripe(cam, r, t, target, n, d, sheet_sigma=SHEET_SIGMA_MM, seed=500000 + 1000 * seed + i,
+    for i, pose in enumerate(poses):
+        img = render_target_stripe(cam, pose, target, n, d, sheet_sigma=SHEET_SIGMA_MM, seed=500000 + 1000 * seed + i,
                                    **RENDER)
         sv.append(detect_stripe_view(img, target, f"stripe_{i:02d}", sigma=1.5))
         tick("stripe images")
