@@ -7,6 +7,13 @@ camera center ``C = −R_cam_worldᵀ t_cam_world`` (mm, world frame).
 
 Start values: the pose from the homography of the undistorted, untilted normalized coordinates
 (``unproject`` of the pixels, so tilt and distortion are already removed), refined by the engine.
+
+Calibration covariance (:func:`world_pose_covariance`): the pose is fitted with the camera file's
+intrinsics ``θ`` held, so to first order ``δpose = G δθ + e`` with ``G = −(J_pᵀJ_p)⁻¹J_pᵀJ_θ`` and
+``Cov e = σ̂² (J_pᵀJ_p)⁻¹``; with the camera file's ``Σ_θ`` the joint covariance of one camera's
+``(θ, pose)`` is ``[[Σ_θ, Σ_θ Gᵀ], [G Σ_θ, G Σ_θ Gᵀ + Cov e]]``. Cameras are independent of each
+other (separate intrinsic calibrations, independent pixel noise on the world view); the dot grid's
+own printing error, common to all cameras, is not modelled.
 """
 
 from __future__ import annotations
@@ -35,6 +42,9 @@ class RigCalibration:
     center_std : per camera, the (3,) std of the camera center (mm).
     rms : per camera, the reprojection rms on the world view (px).
     n_points : per camera, the target points used.
+    covariance : ``(names, matrix)``, the joint covariance of every camera's free intrinsics
+        (``"<camera>.<parameter>"``) and pose (``"<camera>.pose.<rx|ry|rz|tx|ty|tz>"``, ``cam_from_world``
+        as :attr:`sightline.geometry.Pose.rvec` and ``t``), or None (no intrinsics covariance given).
     """
 
     cameras: tuple
@@ -43,6 +53,7 @@ class RigCalibration:
     center_std: tuple = ()
     rms: tuple = ()
     n_points: tuple = ()
+    covariance: tuple | None = None
 
     def index(self, name: str) -> int:
         """Position of the camera called ``name``.
@@ -153,7 +164,75 @@ def world_pose(model: CameraModel, target_points, pixels):
     return pose[:3].copy(), pose[3:].copy(), res.std["pose"].copy(), cstd, float(res.rms)
 
 
-def calibrate_rig(cameras, views, target, names=None) -> RigCalibration:
+def _intrinsics_covariance(model: CameraModel, cov):
+    """``(names, matrix)`` of a camera file's ``covariance`` (dict or pair), checked against ``model``."""
+    names, mat = (cov["names"], cov["matrix"]) if isinstance(cov, dict) else cov
+    names = tuple(str(n) for n in names)
+    mat = np.asarray(mat, float).reshape(len(names), len(names)) if len(names) else np.zeros((0, 0))
+    bad = [n for n in names if n not in model.param_names]
+    if bad:
+        raise SightlineError(f"intrinsics covariance names {', '.join(bad)} are not parameters of the "
+                             f"{model.name} model ({', '.join(model.param_names)})")
+    if not np.all(np.isfinite(mat)):
+        raise SightlineError("the intrinsics covariance has non-finite entries (an unobservable parameter)")
+    return names, mat
+
+
+def world_pose_covariance(model: CameraModel, target_points, pixels, cam_from_world: Pose, intrinsics_covariance):
+    """Joint first-order covariance of a camera's intrinsics and of its world pose solved with them held.
+
+    The pose minimises the reprojection error with the intrinsics ``θ`` fixed at their calibrated
+    values, so to first order ``δpose = G δθ + e``, ``G = −(J_pᵀJ_p)⁻¹J_pᵀJ_θ`` (``J_p``, ``J_θ`` the
+    Jacobians of the world view's pixels w.r.t. the pose ``(rvec, t)`` and the free intrinsics), ``e``
+    the pixel noise's share, ``Cov e = σ̂² (J_pᵀJ_p)⁻¹`` (σ̂ from the view's residuals; the world view's
+    noise is independent of the calibration views the intrinsics came from).
+
+    Parameters
+    ----------
+    model : the camera model (the calibrated intrinsics).
+    target_points : (N, 3) target points (world frame).
+    pixels : (N, 2) their detected pixels.
+    cam_from_world : the solved pose (linearisation point; ``rvec`` as :attr:`Pose.rvec`).
+    intrinsics_covariance : ``(names, matrix)`` or ``{"names", "matrix"}`` of the free intrinsics (a
+        camera file's ``covariance``).
+
+    Returns
+    -------
+    names : tuple of str, the intrinsics' names then ``pose.rx … pose.tz``.
+    covariance : (q + 6, q + 6) joint covariance ``[[Σ_θ, Σ_θ Gᵀ], [G Σ_θ, G Σ_θ Gᵀ + Cov e]]``.
+    G : (6, q) the pose's gain on the intrinsics.
+    conditional : (6, 6) ``Cov e``, the pose's covariance with the intrinsics exact.
+
+    Raises
+    ------
+    SightlineError : covariance names that are not the model's parameters, or non-finite entries.
+    DegenerateGeometryError : too few points, or a view that does not determine the pose.
+    """
+    names, S = _intrinsics_covariance(model, intrinsics_covariance)
+    P = np.asarray(target_points, float).reshape(-1, 3)
+    px = np.asarray(pixels, float).reshape(-1, 2)
+    if len(P) < 4 or len(px) != len(P):
+        raise DegenerateGeometryError(f"a world pose covariance needs at least 4 target points with pixels, got "
+                                      f"{len(P)} points and {len(px)} pixels")
+    uv, J = model.project(P, cam_from_world.rvec, cam_from_world.t, jacobians=True)
+    r = (uv - px).reshape(-1)
+    Jp = J.pose.reshape(-1, 6)
+    cols = [model.param_names.index(n) for n in names]
+    Jth = J.intrinsics[:, :, cols].reshape(len(r), len(cols))
+    N = Jp.T @ Jp
+    if not np.all(np.isfinite(N)) or np.linalg.cond(N) > 1e14:
+        raise DegenerateGeometryError("the world view does not determine the camera pose")
+    Ni = np.linalg.inv(N)
+    dof = len(r) - 6
+    s2 = float(r @ r) / dof if dof > 0 else float("nan")
+    cond = s2 * 0.5 * (Ni + Ni.T)
+    G = -Ni @ (Jp.T @ Jth)
+    SG = S @ G.T
+    C = np.block([[S, SG], [SG.T, G @ SG + cond]])
+    return names + tuple(f"pose.{c}" for c in ("rx", "ry", "rz", "tx", "ty", "tz")), 0.5 * (C + C.T), G, cond
+
+
+def calibrate_rig(cameras, views, target, names=None, covariances=None) -> RigCalibration:
     """Put calibrated cameras into one world frame from one simultaneous view of the target.
 
     Parameters
@@ -163,6 +242,10 @@ def calibrate_rig(cameras, views, target, names=None) -> RigCalibration:
         with the same id labelling in every camera.
     target : the planar target (its frame becomes the world frame).
     names : camera names (default ``cam1, cam2, …``).
+    covariances : optional, per camera the covariance of its free intrinsics (a camera file's
+        ``covariance``: ``{"names", "matrix"}`` or ``(names, matrix)``); with it the result holds the joint
+        covariance of every camera's intrinsics and pose (:func:`world_pose_covariance`; cameras
+        independent). An entry None (no covariance for that camera) leaves the result's covariance None.
 
     Returns
     -------
@@ -170,7 +253,8 @@ def calibrate_rig(cameras, views, target, names=None) -> RigCalibration:
 
     Raises
     ------
-    SightlineError : no cameras, different numbers of cameras and views (or names), repeated names.
+    SightlineError : no cameras, different numbers of cameras and views (or names, or covariances), repeated
+        names, a covariance that does not fit its camera's model or is not finite.
     DegenerateGeometryError : a view with too few points.
     """
     cameras, views = list(cameras), list(views)
@@ -183,12 +267,29 @@ def calibrate_rig(cameras, views, target, names=None) -> RigCalibration:
         raise SightlineError(f"{len(names)} names for {len(cameras)} cameras; give one name per camera")
     if len(set(names)) != len(names):
         raise SightlineError(f"camera names repeat ({', '.join(names)}); each camera needs its own name")
+    covs = [None] * len(cameras) if covariances is None else list(covariances)
+    if len(covs) != len(cameras):
+        raise SightlineError(f"{len(covs)} covariances for {len(cameras)} cameras; give one per camera (or none)")
     out, pstd, cstd, rmss, npts = [], [], [], [], []
-    for name, model, view in zip(names, cameras, views):
+    cnames, blocks = [], []
+    for name, model, view, cov in zip(names, cameras, views, covs):
         r, t, ps, cs, rms = world_pose(model, target.points(view.ids), view.pixels)
         out.append(PosedCamera(model, Pose.from_rvec(r, t), name))
         pstd.append(ps)
         cstd.append(cs)
         rmss.append(rms)
         npts.append(len(view))
-    return RigCalibration(tuple(out), target, tuple(pstd), tuple(cstd), tuple(rmss), tuple(npts))
+        if cov is not None:
+            n, C, _, _ = world_pose_covariance(model, target.points(view.ids), view.pixels, out[-1].cam_from_world,
+                                               cov)
+            cnames += [f"{name}.{x}" for x in n]
+            blocks.append(C)
+    joint = None
+    if covariances is not None and all(c is not None for c in covs):
+        M = np.zeros((len(cnames), len(cnames)))
+        k = 0
+        for C in blocks:                        # cameras independent: block diagonal
+            M[k:k + len(C), k:k + len(C)] = C
+            k += len(C)
+        joint = (tuple(cnames), M)
+    return RigCalibration(tuple(out), target, tuple(pstd), tuple(cstd), tuple(rmss), tuple(npts), joint)

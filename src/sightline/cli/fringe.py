@@ -132,7 +132,8 @@ def _sigma(cloud, cams, proj, pixel_sigma, calibration=None):
     """(pixel std used, per-point std, per-point std of the calibration's share or None, of the pixel share).
 
     The std is from pixel noise plus, when the rig file holds one (``calibrate-procam`` /
-    ``calibrate-stereo`` files), the calibration's covariance; rig files hold none."""
+    ``calibrate-stereo`` files, ``calibrate-rig`` files from camera files with a covariance), the
+    calibration's covariance."""
     import numpy as np
 
     from sightline.measure.triangulate import calibration_point_covariance, cloud_sigma, estimate_pixel_std
@@ -246,11 +247,22 @@ def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
         raise SightlineError(f"{rig} has no projector; run 'sightline calibrate-projector' first")
     cloud, corr = scan_cloud(decs, cams, (ps.width, ps.height), cell=cell, min_cameras=min_cameras,
                              projector=proj if with_projector else None, max_residual=max_residual)
-    pixel_sigma, sigma, _, _ = _sigma(cloud, cams, proj if with_projector else None, pixel_sigma)
-    write_ply(output, cloud.points, properties={"residual": cloud.residual, "n_cameras": cloud.n_cameras,
-                                                "sigma": sigma},
+    from sightline.io.rig_file import read_scan_covariance
+
+    calibration = read_scan_covariance(rig)
+    if calibration is not None and cloud.uses_projector and \
+            not any(n.startswith(f"{proj.name}.") for n in calibration[0]):
+        calibration = None                          # the projector ray's calibration error is not in the file
+    pixel_sigma, sigma, sigma_cal, sigma_pix = _sigma(cloud, cams, proj if with_projector else None, pixel_sigma,
+                                                      calibration)
+    props = {"residual": cloud.residual, "n_cameras": cloud.n_cameras, "sigma": sigma}
+    if sigma_cal is not None:
+        props["sigma_pixel"] = sigma_pix
+    what = ("pixel noise and the calibration's covariance (sigma_pixel: the pixel share alone)"
+            if sigma_cal is not None else "pixel noise")
+    write_ply(output, cloud.points, properties=props,
               comment="fringe scan: residual = mean point-to-ray distance (mm); n_cameras = camera rays; "
-                      "sigma = std of the point from pixel noise (mm)",
+                      f"sigma = std of the point from {what} (mm)",
               binary=not ascii_ply)
     return {"points": len(cloud), "mean_residual_um": 1000 * cloud.mean_residual,
             "std_residual_um": 1000 * float(np.std(cloud.residual)) if len(cloud) else None,
@@ -260,6 +272,7 @@ def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
             "pixel_sigma": pixel_sigma,
             "median_sigma_um": 1000 * float(np.nanmedian(sigma)) if len(cloud) else None,
             "sigma_includes": ["pixel"],
+            **_sigma_summary(sigma, sigma_cal),
             "output": output}
 
 @click.command("scan")

@@ -54,6 +54,8 @@ def calibrate_rig_cmd(cameras, world_images, target_spec, quarter_turns, names, 
     """Put calibrated cameras in one world frame from one simultaneous view of the target."""
     from pathlib import Path
 
+    import numpy as np
+
     from sightline.calibrate.rig import calibrate_rig
     from sightline.detect.dots import detect_dots, turn_ids
     from sightline.detect.images import read_gray
@@ -82,10 +84,17 @@ def calibrate_rig_cmd(cameras, world_images, target_spec, quarter_turns, names, 
     target = parse_target(target_spec)
     if target.kind != "dots":
         raise SightlineError(f"calibrate-rig needs a dot grid target, got {target_spec}")
-    models, views = [], []
+    models, views, covs = [], [], []
     for c, im, k, n in zip(cams, imgs, turns, nm):
         cf = read_camera(c)
         model = getattr(cf, "model", cf)
+        cov = getattr(cf, "covariance", None)
+        if cov is not None and not np.all(np.isfinite(cov["matrix"])):
+            warn(f"{c}: its covariance has non-finite entries; the rig file gets no calibration covariance")
+            cov = None
+        elif cov is None:
+            warn(f"{c} holds no covariance; the rig file gets no calibration covariance (scan sigma: pixel share)")
+        covs.append(cov)
         img = read_gray(im)
         if (img.shape[1], img.shape[0]) != tuple(model.image_size):
             raise SightlineError(f"{im} is {img.shape[1]}x{img.shape[0]} but camera {c} was calibrated at "
@@ -93,7 +102,7 @@ def calibrate_rig_cmd(cameras, world_images, target_spec, quarter_turns, names, 
         det = detect_dots(img, target)
         models.append(model)
         views.append(View(n, turn_ids(target, det.ids, k) if k else det.ids, det.pixels))
-    rig = calibrate_rig(models, views, target, nm)
+    rig = calibrate_rig(models, views, target, nm, covariances=covs if all(v is not None for v in covs) else None)
     write_rig(output, rig)
     s = rig.summary()
     if as_json:

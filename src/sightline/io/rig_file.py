@@ -6,13 +6,18 @@ Layout (JSON)::
      "cameras": [{"name": "cam1", "camera": {model, image_size, parameters},
                   "R_cam_world": [[...]], "t_cam_world": [...], "R_world_cam": [[...]], "center_world": [...],
                   "center_std": [...], "rms_px": ...}, ...],
-     "projector": {"camera": {...}, "R_proj_world": [[...]], "t_proj_world": [...], "center_world": [...]}}
+     "projector": {"camera": {...}, "R_proj_world": [[...]], "t_proj_world": [...], "center_world": [...]},
+     "covariance": {"names": ["cam1.fx", ..., "cam1.pose.rx", ...], "matrix": [[...]]}}
 
 ``R_cam_world``, ``t_cam_world`` map world points into the camera (docs/conventions.md);
 ``R_world_cam`` and ``center_world`` are the camera-to-world transform (redundant, for readers).
 The optional ``projector`` entry (added by ``calibrate-projector`` and ``synth fringe``) holds the
 projector ← world pose under ``R_proj_world``, ``t_proj_world``; files written before that key
 existed hold it under ``R_cam_world``, ``t_cam_world``, which is still read.
+The optional ``covariance`` entry (``calibrate-rig`` with camera files that hold one; older files and
+refined rigs have none) is the joint covariance of every camera's free intrinsics and pose
+``cam_from_world`` (rotation vector of ``R_cam_world`` and ``t_cam_world``), for the calibration share
+of a scan's per-point sigma (:func:`read_scan_covariance`, docs/uncertainty.md).
 """
 
 from __future__ import annotations
@@ -52,6 +57,7 @@ def write_rig(path, rig, extra: dict | None = None, *, projector: PosedCamera | 
     pathlib.Path : the written file.
     """
     cameras = list(getattr(rig, "cameras", rig))
+    covariance = getattr(rig, "covariance", None)
     center_std = tuple(getattr(rig, "center_std", ()) or ())
     rms = tuple(getattr(rig, "rms", ()) or ())
     cams = []
@@ -69,6 +75,13 @@ def write_rig(path, rig, extra: dict | None = None, *, projector: PosedCamera | 
     target = getattr(rig, "target", None)
     doc = {"schema": SCHEMA, "provenance": provenance(), "world": "target frame of the simultaneous view",
            "target": target.spec() if target is not None else None, "cameras": cams}
+    if covariance is not None:
+        cn, cm = covariance
+        cm = np.asarray(cm, float)
+        if not np.all(np.isfinite(cm)) or cm.shape != (len(cn), len(cn)):
+            raise SightlineError(f"write_rig: the covariance must be a finite {len(cn)}x{len(cn)} matrix for its "
+                                 f"names, got shape {cm.shape}")
+        doc["covariance"] = {"names": [str(n) for n in cn], "matrix": cm.tolist()}
     if extra:
         doc.update(extra)
     if projector is not None:
@@ -208,9 +221,10 @@ def read_scan_covariance(path):
     A ``sightline.stereo/1`` file (``calibrate-procam`` / ``calibrate-stereo``) written since the
     ``covariance`` entry exists holds the joint covariance of every device's intrinsics and pose
     (:mod:`sightline.io.stereo_file`); its names are ``"<device>.<parameter>"`` and
-    ``"<device>.pose.<component>"``, the devices named as :func:`read_scan_rig` names them. Rig files
-    (``sightline.rig/1``) hold none: each camera's pose there is solved with its intrinsics held fixed,
-    from separately calibrated camera files (docs/uncertainty.md).
+    ``"<device>.pose.<component>"``, the devices named as :func:`read_scan_rig` names them. A rig file
+    (``sightline.rig/1``) holds one when ``calibrate-rig`` had camera files with a covariance: every
+    camera's intrinsics and its pose solved with them held (names as above, docs/uncertainty.md);
+    older rig files and ``refine-rig`` / ``calibrate-projector`` output hold none.
 
     Parameters
     ----------
@@ -230,4 +244,18 @@ def read_scan_covariance(path):
 
         sf = stereo_from_document(doc, path)
         return None if sf.covariance is None else (sf.covariance_names, sf.covariance)
-    return None
+    c = doc.get("covariance") if isinstance(doc, dict) else None
+    if c is None:
+        return None
+    try:
+        names = tuple(c["names"])
+        mat = np.array(c["matrix"], dtype=float).reshape(len(names), len(names)) if names else np.zeros((0, 0))
+        if not all(isinstance(n, str) for n in names):
+            raise TypeError("names must be strings")
+    except (KeyError, TypeError, ValueError) as exc:
+        raise FileFormatError(f"{path}: \"covariance\" must be {{\"names\": [...], \"matrix\": [[...]]}}, an "
+                              f"n x n matrix of numbers for its n names ({exc})") from None
+    scale = max(1.0, float(np.abs(mat).max(initial=0.0)))
+    if not np.all(np.isfinite(mat)) or np.abs(mat - mat.T).max(initial=0.0) > 1e-9 * scale:
+        raise FileFormatError(f"{path}: the covariance matrix must be finite and symmetric")
+    return names, mat
