@@ -192,3 +192,32 @@ def test_rig_covariance_bad_input(scene):
     with pytest.raises(SightlineError):
         calibrate_rig(board_cams, views, scene["grid"], covariances=[None])
     assert calibrate_rig(board_cams, views, scene["grid"], covariances=[None] * len(views)).covariance is None
+
+
+def test_cli_scan_of_a_rig_file_with_covariance(tmp_path, capsys):
+    from sightline.cli import main
+    from sightline.io.ply import read_ply_vertices
+
+    out = tmp_path / "sf"
+    assert main(["synth", "fringe", "--out", str(out), "--camera-size", "120x100", "--projector", "256x160",
+                 "--scene", "step"]) == 0
+    doc = json.loads((out / "rig.json").read_text())
+    names = [f"{c['name']}.{p}" for c in doc["cameras"] for p in ("fx", "cx", "pose.rx", "pose.tz")]
+    C = np.diag(np.tile([0.5, 0.3, 1e-6, 0.01], len(doc["cameras"])))
+    doc["covariance"] = {"names": names, "matrix": C.tolist()}
+    (tmp_path / "rig.json").write_text(json.dumps(doc))
+    capsys.readouterr()
+    ply = tmp_path / "c.ply"
+    assert main(["scan", str(tmp_path / "rig.json"), str(out / "capture"), "-o", str(ply), "--pixel-sigma", "0.1",
+                 "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["sigma_includes"] == ["pixel", "calibration"] and s["median_sigma_calibration_um"] > 0
+    V = read_ply_vertices(ply)
+    sig, pix = V["sigma"], V["sigma_pixel"]
+    assert np.all(sig > pix) and 1000 * np.median(sig) == pytest.approx(s["median_sigma_um"])
+    # the old file (no covariance): the pixel share, as before
+    assert main(["scan", str(out / "rig.json"), str(out / "capture"), "-o", str(tmp_path / "o.ply"),
+                 "--pixel-sigma", "0.1", "--json"]) == 0
+    s0 = json.loads(capsys.readouterr().out)
+    assert s0["sigma_includes"] == ["pixel"] and "median_sigma_calibration_um" not in s0
+    np.testing.assert_allclose(read_ply_vertices(tmp_path / "o.ply")["sigma"], pix)
