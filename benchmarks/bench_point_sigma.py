@@ -17,13 +17,25 @@ crossings and stripe centers are exact projections plus 0.1 px noise, each trial
 stripe with fresh 0.1 px noise; predicted from the first trial's joint covariance
 (:func:`sightline.calibrate.light_plane.sensor_covariance`) + the pixel share.
 
+**rig** — the multi-camera rig of tests/test_point_sigma_rig.py (3 opencv5 640×480 cameras 620–680 mm
+in front of a 7×7 × 20 mm dot grid, 350 mm apart): each camera calibrated alone from 6 checkerboard views
+(:func:`sightline.calibrate.camera.calibrate_camera`, k3 fixed; corners exact + 0.2 px), then the rig's
+poses from one simultaneous view of the grid (:func:`sightline.calibrate.rig.calibrate_rig`, intrinsics
+held; dots exact + 0.2 px); each trial re-calibrates every camera and re-solves the rig with fresh noise
+and triangulates the same 3-camera pixel bundles of 9 points (exact under the true rig) with a fresh
+``--pixel`` px noise. Predicted from the first calibration's joint covariance (the rig file's
+``covariance``). Also reported: the predictions without the pose–intrinsics coupling (each block's
+marginal alone), and from the poses' covariance conditional on exact intrinsics alone (what the
+fixed-intrinsics solve reports by itself).
+
 Reported per point: Monte Carlo rms 3D spread (sqrt of the trace of the sample covariance) / the
 predicted sigma, for the calibration alone (no pixel noise) and for the total; and the ratio against
 the pixel-only sigma (what the PLY carried before). Sampling error of a std from N trials ≈ 1/sqrt(2N).
 
 Usage::
 
-    python benchmarks/bench_point_sigma.py                  # both, 300 trials
+    python benchmarks/bench_point_sigma.py                  # procam and laser, 300 trials
+    python benchmarks/bench_point_sigma.py --part rig
     python benchmarks/bench_point_sigma.py --part laser --trials 100 --json out.json
     python benchmarks/bench_point_sigma.py --predict-seed 101    # the prediction from another noisy calibration
     python benchmarks/bench_point_sigma.py --part laser --laser-method standard
@@ -126,11 +138,62 @@ def laser(trials, pixel, predict_seed=100, method=("vanishing", "vanishing")):
             "per_point_total": [float(x) for x in mc_t / s_tot]}
 
 
+def rig(trials, pixel, predict_seed=100):
+    from test_point_sigma_rig import calibrate_once, corr, rig_scene
+
+    from sightline.measure.triangulate import calibration_point_covariance, cloud_sigma, triangulate
+
+    scene = rig_scene(n_cameras=3, n_views=6)
+    first = calibrate_once(scene, np.random.default_rng(predict_seed))
+    names, C = first.covariance
+    cams = list(first.cameras)
+    cloud = triangulate(corr(scene["pixels"]), cams, table=False)
+
+    def share(M):
+        return np.sqrt(np.trace(calibration_point_covariance(cloud, cams, names, M), axis1=1, axis2=2))
+
+    s_cal = share(C)
+    s_pix = cloud_sigma(cloud, cams, pixel)[0]
+    s_tot = cloud_sigma(cloud, cams, pixel, calibration=(names, C))[0]
+    pose = np.array([".pose." in n for n in names])
+    same = np.array([n.split(".")[0] for n in names])
+    same = same[:, None] == same[None]
+    s_unc = share(np.where(pose[:, None] != pose[None], 0.0, C))
+    cond = np.zeros_like(C)                        # the pose block less G Σθ Gᵀ, G = Σ_pθ Σθ⁻¹, per camera
+    for cam in cams:
+        i = [k for k, n in enumerate(names) if n.startswith(f"{cam.name}.") and ".pose." not in n]
+        p = [k for k, n in enumerate(names) if n.startswith(f"{cam.name}.pose.")]
+        G = C[np.ix_(p, i)] @ np.linalg.inv(C[np.ix_(i, i)])
+        cond[np.ix_(p, p)] = C[np.ix_(p, p)] - G @ C[np.ix_(i, p)]
+    assert np.all(cond[~same] == 0)
+    s_cond = share(cond)
+    rng = np.random.default_rng(11)
+    Xc, Xt = [], []
+    t0 = time.perf_counter()
+    for k in range(trials):
+        r = list(calibrate_once(scene, np.random.default_rng(1000 + k), covariance=False).cameras)
+        Xc.append(triangulate(corr(scene["pixels"]), r, table=False).points)
+        noisy = scene["pixels"] + pixel * rng.standard_normal(scene["pixels"].shape)
+        Xt.append(triangulate(corr(noisy), r, table=False).points)
+    dt = (time.perf_counter() - t0) / trials
+    mc_c, mc_t = _spread(np.array(Xc)), _spread(np.array(Xt))
+    return {"points": len(s_cal), "cameras": len(cams), "trials": trials, "pixel_px": pixel,
+            "world_rms_px": [float(x) for x in first.rms],
+            "predicted_calibration_mm": _stats(s_cal), "predicted_pixel_mm": _stats(s_pix),
+            "predicted_total_mm": _stats(s_tot),
+            "ratio_calibration": _stats(mc_c / s_cal), "ratio_total": _stats(mc_t / s_tot),
+            "ratio_total_vs_pixel_only": _stats(mc_t / s_pix),
+            "ratio_calibration_vs_uncoupled": _stats(mc_c / s_unc),
+            "ratio_calibration_vs_pose_conditional": _stats(mc_c / s_cond), "seconds_per_trial": dt,
+            "per_point_total": [float(x) for x in mc_t / s_tot]}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--part", choices=["procam", "laser", "both"], default="both")
+    ap.add_argument("--part", choices=["procam", "laser", "rig", "both"], default="both",
+                    help="both: procam and laser")
     ap.add_argument("--trials", type=int, default=300)
-    ap.add_argument("--pixel", type=float, default=None, help="scan pixel noise, px (procam 0.2, laser 0.1)")
+    ap.add_argument("--pixel", type=float, default=None, help="scan pixel noise, px (procam 0.2, laser 0.1, rig 0.2)")
     ap.add_argument("--predict-seed", type=int, default=100,
                     help="noise seed of the calibration the prediction comes from (the trials use 1000 + k)")
     ap.add_argument("--laser-method", choices=["vanishing", "standard"], default="vanishing",
@@ -144,10 +207,15 @@ def main(argv=None):
     if a.part in ("laser", "both"):
         method = ("vanishing", "vanishing") if a.laser_method == "vanishing" else ("zhang", "fit")
         out["laser"] = laser(a.trials, a.pixel or 0.1, predict_seed=a.predict_seed, method=method)
+    if a.part == "rig":
+        out["rig"] = rig(a.trials, a.pixel or 0.2, predict_seed=a.predict_seed)
     for k, r in out.items():
         print(f"{k}: {r['trials']} trials, {r['points']} points, {r['seconds_per_trial'] * 1000:.0f} ms/trial")
         for key in ("predicted_calibration_mm", "predicted_pixel_mm", "predicted_total_mm", "ratio_calibration",
-                    "ratio_total", "ratio_total_vs_pixel_only"):
+                    "ratio_total", "ratio_total_vs_pixel_only", "ratio_calibration_vs_uncoupled",
+                    "ratio_calibration_vs_pose_conditional"):
+            if key not in r:
+                continue
             s = r[key]
             print(f"  {key:28s} {s['min']:.4g} / {s['median']:.4g} / {s['max']:.4g}")
     if a.json:

@@ -89,13 +89,15 @@ class RigCalibration:
         return self.cameras[self.index(name)]
 
     def summary(self) -> dict:
-        """A JSON-ready summary: per camera the model name, rms, points, center (and its std) and pose.
+        """A JSON-ready summary: per camera the model name, rms, points, center (and its std) and pose; whether
+        the result holds the joint calibration covariance (``calibration_covariance``).
 
         Returns
         -------
         dict
         """
         return {"world": "target frame of the simultaneous view", "target": self.target.spec(),
+                "calibration_covariance": self.covariance is not None,
                 "cameras": [{"name": c.name, "model": c.model.name, "rms_px": rms, "points": n,
                              "center_mm": list(map(float, c.center)), "center_std_mm": list(map(float, cs)),
                              "rvec": list(map(float, c.cam_from_world.rvec)),
