@@ -133,11 +133,14 @@ def _sigma(cloud, cams, proj, pixel_sigma, calibration=None):
 
     The std is from pixel noise plus, when the rig file holds one (``calibrate-procam`` /
     ``calibrate-stereo`` files, ``calibrate-rig`` files from camera files with a covariance), the
-    calibration's covariance."""
+    calibration's covariance (none when the projector's ray is in the bundles but not in the covariance)."""
     import numpy as np
 
     from sightline.measure.triangulate import calibration_point_covariance, cloud_sigma, estimate_pixel_std
 
+    if calibration is not None and cloud.uses_projector and proj is not None and \
+            not any(str(n).startswith(f"{proj.name}.") for n in calibration[0]):
+        calibration = None                  # the projector ray's calibration error is not in the file: no share
     if pixel_sigma is None:
         pixel_sigma = estimate_pixel_std(cloud, cams, projector=proj)
     sigma, cov = cloud_sigma(cloud, cams, pixel_sigma, projector=proj)
@@ -250,9 +253,6 @@ def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
     from sightline.io.rig_file import read_scan_covariance
 
     calibration = read_scan_covariance(rig)
-    if calibration is not None and cloud.uses_projector and \
-            not any(n.startswith(f"{proj.name}.") for n in calibration[0]):
-        calibration = None                          # the projector ray's calibration error is not in the file
     pixel_sigma, sigma, sigma_cal, sigma_pix = _sigma(cloud, cams, proj if with_projector else None, pixel_sigma,
                                                       calibration)
     props = {"residual": cloud.residual, "n_cameras": cloud.n_cameras, "sigma": sigma}
