@@ -215,6 +215,12 @@ def test_cli_scan_of_a_rig_file_with_covariance(tmp_path, capsys):
     V = read_ply_vertices(ply)
     sig, pix = V["sigma"], V["sigma_pixel"]
     assert np.all(sig > pix) and 1000 * np.median(sig) == pytest.approx(s["median_sigma_um"])
+    # a refined rig holds no covariance (refine-rig's gain through its gauge is not built): the pixel share
+    assert main(["refine-rig", str(tmp_path / "rig.json"), str(out / "capture"), "-o", str(tmp_path / "r.json"),
+                 "--max-points", "200"]) == 0
+    capsys.readouterr()
+    assert "covariance" not in json.loads((tmp_path / "r.json").read_text())
+    assert read_scan_covariance(tmp_path / "r.json") is None
     # the old file (no covariance): the pixel share, as before
     assert main(["scan", str(out / "rig.json"), str(out / "capture"), "-o", str(tmp_path / "o.ply"),
                  "--pixel-sigma", "0.1", "--json"]) == 0
