@@ -367,7 +367,8 @@ def test_cli_calibrate_and_rig(rig, tmp_path):
     imgs = world_images(rig, seed=1)
     cams, paths, turns = [], [], []
     for c, img in zip(rig.cameras, imgs):
-        write_camera(tmp_path / f"{c.name}.json", c.model)
+        write_camera(tmp_path / f"{c.name}.json", c.model,     # a covariance: the rig file gets the joint one
+                     covariance={"names": list(c.model.param_names[:2]), "matrix": [[0.25, 0.0], [0.0, 0.16]]})
         cv2.imwrite(str(tmp_path / f"{c.name}.png"), img)
         det = detect_dots(img, rig.target)
         _, tp = true_pixels(c.model, c.cam_from_world.rvec, c.cam_from_world.t, rig.target)
@@ -381,3 +382,6 @@ def test_cli_calibrate_and_rig(rig, tmp_path):
     assert r.exit_code == 0, r.output
     for c, t in zip(json.loads(r.stdout)["cameras"], rig.cameras):
         assert np.linalg.norm(np.array(c["center_mm"]) - t.center) < 0.05
+    assert json.loads(r.stdout)["calibration_covariance"]
+    cov = json.loads((tmp_path / "rig.json").read_text())["covariance"]
+    assert len(cov["names"]) == 8 * len(rig.cameras) and cov["names"][2] == f"{rig.cameras[0].name}.pose.rx"

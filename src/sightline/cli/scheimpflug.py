@@ -92,6 +92,10 @@ def calibrate_rig_cmd(cameras, world_images, target_spec, quarter_turns, names, 
         if cov is not None and not np.all(np.isfinite(cov["matrix"])):
             warn(f"{c}: its covariance has non-finite entries; the rig file gets no calibration covariance")
             cov = None
+        elif cov is not None and not set(cov["names"]) <= set(model.param_names):
+            warn(f"{c}: its covariance names parameters its {model.name} model lacks; the rig file gets no "
+                 f"calibration covariance")
+            cov = None
         elif cov is None:
             warn(f"{c} holds no covariance; the rig file gets no calibration covariance (scan sigma: pixel share)")
         covs.append(cov)
