@@ -248,10 +248,14 @@ def read_scan_covariance(path):
     if c is None:
         return None
     try:
+        if not isinstance(c["names"], list):
+            raise TypeError("names must be a list")
         names = tuple(c["names"])
-        mat = np.array(c["matrix"], dtype=float).reshape(len(names), len(names)) if names else np.zeros((0, 0))
+        mat = np.array(c["matrix"], dtype=float) if names else np.zeros((0, 0))
         if not all(isinstance(n, str) for n in names):
             raise TypeError("names must be strings")
+        if mat.shape != (len(names), len(names)):
+            raise ValueError(f"the matrix is {'x'.join(map(str, mat.shape))}")
     except (KeyError, TypeError, ValueError) as exc:
         raise FileFormatError(f"{path}: \"covariance\" must be {{\"names\": [...], \"matrix\": [[...]]}}, an "
                               f"n x n matrix of numbers for its n names ({exc})") from None
