@@ -88,6 +88,13 @@ def calibrate_once(scene, rng, covariance: bool = True):
                          covariances=covs if covariance else None)
 
 
+def refine_correspondences(scene, n: int, seed: int = 3):
+    """(n, K, 2) exact pixels of n random points around the grid, for ``refine_rig`` (feature level)."""
+    rng = np.random.default_rng(seed)
+    X = np.c_[rng.uniform(-70, 70, n), rng.uniform(-70, 70, n), rng.uniform(-80, 40, n)]
+    return np.stack([c.project(X) for c in scene["cameras"]], 1)
+
+
 def corr(pixels):
     """Correspondences of the (M, K, 2) camera pixels (every camera sees every point)."""
     M, K = pixels.shape[:2]
@@ -202,8 +209,9 @@ def test_cli_scan_of_a_rig_file_with_covariance(tmp_path, capsys):
     assert main(["synth", "fringe", "--out", str(out), "--camera-size", "120x100", "--projector", "256x160",
                  "--scene", "step"]) == 0
     doc = json.loads((out / "rig.json").read_text())
-    names = [f"{c['name']}.{p}" for c in doc["cameras"] for p in ("fx", "cx", "pose.rx", "pose.tz")]
-    C = np.diag(np.tile([0.5, 0.3, 1e-6, 0.01], len(doc["cameras"])))
+    comps = ("fx", "cx", "pose.rx", "pose.ry", "pose.rz", "pose.tx", "pose.ty", "pose.tz")
+    names = [f"{c['name']}.{p}" for c in doc["cameras"] for p in comps]
+    C = np.diag(np.tile([0.5, 0.3, 1e-6, 1e-6, 1e-6, 0.01, 0.01, 0.01], len(doc["cameras"])))
     doc["covariance"] = {"names": names, "matrix": C.tolist()}
     (tmp_path / "rig.json").write_text(json.dumps(doc))
     capsys.readouterr()
@@ -215,12 +223,21 @@ def test_cli_scan_of_a_rig_file_with_covariance(tmp_path, capsys):
     V = read_ply_vertices(ply)
     sig, pix = V["sigma"], V["sigma_pixel"]
     assert np.all(sig > pix) and 1000 * np.median(sig) == pytest.approx(s["median_sigma_um"])
-    # a refined rig holds no covariance (refine-rig's gain through its gauge is not built): the pixel share
+    # refine-rig carries the covariance through its re-solve; the refined rig's scan has the calibration share
     assert main(["refine-rig", str(tmp_path / "rig.json"), str(out / "capture"), "-o", str(tmp_path / "r.json"),
-                 "--max-points", "200"]) == 0
-    capsys.readouterr()
-    assert "covariance" not in json.loads((tmp_path / "r.json").read_text())
-    assert read_scan_covariance(tmp_path / "r.json") is None
+                 "--max-points", "200", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["calibration_covariance"]
+    rn, rC = read_scan_covariance(tmp_path / "r.json")
+    assert set(rn) == set(names) and np.all(np.linalg.eigvalsh(rC) > -1e-12)
+    # the gauge camera (the first) is held at the input's pose: its block is the input's
+    g = [n for n in names if n.startswith(doc["cameras"][0]["name"] + ".")]
+    ir, ii = [rn.index(n) for n in g], [names.index(n) for n in g]
+    np.testing.assert_allclose(rC[np.ix_(ir, ir)], C[np.ix_(ii, ii)], rtol=1e-6, atol=1e-15)
+    moved = [rn.index(n) for n in names if n.startswith(doc["cameras"][1]["name"] + ".pose.")]
+    assert np.all(np.diag(rC)[moved] != C.diagonal()[[names.index(rn[i]) for i in moved]])
+    assert main(["scan", str(tmp_path / "r.json"), str(out / "capture"), "-o", str(tmp_path / "r.ply"),
+                 "--pixel-sigma", "0.1", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["sigma_includes"] == ["pixel", "calibration"]
     # the old file (no covariance): the pixel share, as before
     assert main(["scan", str(out / "rig.json"), str(out / "capture"), "-o", str(tmp_path / "o.ply"),
                  "--pixel-sigma", "0.1", "--json"]) == 0

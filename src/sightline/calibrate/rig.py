@@ -295,3 +295,93 @@ def calibrate_rig(cameras, views, target, names=None, covariances=None) -> RigCa
             k += len(C)
         joint = (tuple(cnames), M)
     return RigCalibration(tuple(out), target, tuple(pstd), tuple(cstd), tuple(rmss), tuple(npts), joint)
+
+
+def refined_rig_covariance(cameras, covariance, pixels, refinement=None, **refine_options):
+    """Joint covariance of the intrinsics and the extrinsics :func:`sightline.calibrate.rig_refine.refine_rig`
+    re-solves, from the covariance of the rig it started from.
+
+    ``refine_rig`` holds the intrinsics and a similarity gauge (the gauge camera's six extrinsics and one
+    baseline component of the farthest camera) at the input rig's values, so to first order its extrinsics
+    move as ``δE = G δφ + e`` with ``φ`` every camera's intrinsics and the seven gauge values (the other
+    input extrinsics are only start values); ``G`` by central differences of the whole re-solve (step: each
+    parameter's std), ``Cov e`` the solve's own covariance of the free extrinsics (σ̂-scaled, the
+    correspondences' noise, independent of the calibration). Then ``Cov(θ, E) = [[Σ_θθ, Σ_θφ Gᵀ],
+    [G Σ_φθ, G Σ_φφ Gᵀ + Cov e]]``.
+
+    Parameters
+    ----------
+    cameras : the input rig's K :class:`~sightline.models.PosedCamera` (named as in ``covariance``).
+    covariance : ``(names, matrix)`` of the input rig (:attr:`RigCalibration.covariance`, a rig file's
+        ``covariance``).
+    pixels : (M, K, 2) the correspondences ``refine_rig`` is given.
+    refinement : the :class:`~sightline.calibrate.rig_refine.RigRefinement` of these inputs (default:
+        computed here).
+    **refine_options : the options ``refine_rig`` was run with (``max_points``, ``seed``, ``gauge_camera``,
+        ``fix_scale``, ``loss``, ``loss_scale``, ``max_residual``, ``min_points``).
+
+    Returns
+    -------
+    names : tuple of str (the input's intrinsics, then ``"<camera>.pose.<component>"`` of every camera);
+    matrix : the joint covariance, for the refined cameras (``refinement.cameras``).
+
+    Raises
+    ------
+    SightlineError : a covariance whose names do not cover the gauge's values or are not the cameras'.
+    """
+    from sightline.calibrate.rig_refine import refine_rig
+
+    cams = list(cameras)
+    names = tuple(str(n) for n in covariance[0])
+    S = np.asarray(covariance[1], float)
+    if S.shape != (len(names), len(names)) or not np.all(np.isfinite(S)):
+        raise SightlineError(f"the rig covariance must be a finite {len(names)}x{len(names)} matrix")
+    if refinement is None:
+        refinement = refine_rig(cams, pixels, **refine_options)
+    K = len(cams)
+    cnames = [c.name for c in cams]
+    g = int(refine_options.get("gauge_camera", 0))
+    fixed = [f"{cnames[g]}.pose.{c}" for c in ("rx", "ry", "rz", "tx", "ty", "tz")]
+    if refine_options.get("fix_scale", True):               # as refine_rig picks it
+        C = [c.center for c in cams]
+        far = int(np.argmax([np.linalg.norm(C[k] - C[g]) if k != g else -1 for k in range(K)]))
+        base = cams[far].cam_from_world.R @ (C[far] - C[g])
+        fixed.append(f"{cnames[far]}.pose.t{'xyz'[int(np.argmax(np.abs(base)))]}")
+    intr = [i for i, n in enumerate(names) if ".pose." not in n]
+    missing = [n for n in fixed if n not in names]
+    if missing or any(n.split(".", 1)[0] not in cnames for n in names):
+        raise SightlineError(f"the rig covariance must name the rig's cameras and hold the gauge's values "
+                             f"({', '.join(missing) or 'unknown camera names'})")
+    phi = intr + [names.index(n) for n in fixed]
+
+    def solve(j, h):
+        cam, rest = names[j].split(".", 1)
+        k = cnames.index(cam)
+        cs = list(cams)
+        if rest.startswith("pose."):
+            v = cs[k].cam_from_world.vector.copy()
+            v[("rx", "ry", "rz", "tx", "ty", "tz").index(rest[5:])] += h
+            cs[k] = cs[k].with_pose(Pose.from_vector(v))
+        else:
+            cs[k] = cs[k].with_model(cs[k].model.replace(**{rest: cs[k].model.get(rest) + h}))
+        return np.concatenate([c.cam_from_world.vector for c in refine_rig(cs, pixels, **refine_options).cameras])
+
+    G = np.zeros((6 * K, len(phi)))
+    for col, j in enumerate(phi):
+        h = float(np.sqrt(S[j, j]))
+        if h > 0:
+            G[:, col] = (solve(j, h) - solve(j, -h)) / (2 * h)
+    res = refinement.engine
+    cond = np.zeros((6 * K, 6 * K))
+    pos = {f"extrinsics.cam{k}_{c}": 6 * k + i for k in range(K)
+           for i, c in enumerate(("rx", "ry", "rz", "tx", "ty", "tz"))}
+    ix = [pos[n] for n in res.covariance_names if n in pos]
+    sel = [i for i, n in enumerate(res.covariance_names) if n in pos]
+    cond[np.ix_(ix, ix)] = np.asarray(res.covariance, float)[np.ix_(sel, sel)]
+    Spp, Spi = S[np.ix_(phi, phi)], S[np.ix_(phi, intr)]
+    See = G @ Spp @ G.T + cond
+    Sei = G @ Spi
+    out = np.block([[S[np.ix_(intr, intr)], Sei.T], [Sei, See]])
+    onames = tuple(names[i] for i in intr) + tuple(f"{n}.pose.{c}" for n in cnames
+                                                   for c in ("rx", "ry", "rz", "tx", "ty", "tz"))
+    return onames, 0.5 * (out + out.T)

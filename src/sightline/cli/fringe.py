@@ -368,6 +368,8 @@ def refine_rig_cmd(rig, capture_dirs, output, max_points, gauge, patterns_path, 
     """Jointly refine all cameras' extrinsics and the points over the scans' correspondences (§5)."""
     import json
 
+    import numpy as np
+
     from sightline.calibrate.rig_refine import refine_rig
     from sightline.errors import SightlineError
     from sightline.measure.correspondences import Correspondences, correspondences
@@ -381,7 +383,26 @@ def refine_rig_cmd(rig, capture_dirs, output, max_points, gauge, patterns_path, 
         g = names.index(gauge)
     rr = refine_rig(cams, corr.pixels, max_points=max_points, seed=seed, gauge_camera=g)
     d = rr.to_dict()
-    write_rig(output, names, rr.cameras, proj, extra={"refinement": d})
+    extra = {"refinement": d}
+    from sightline.io.rig_file import read_scan_covariance
+
+    cov = read_scan_covariance(rig)
+    d["calibration_covariance"] = False
+    if cov is not None:                      # carried through the re-solve (docs/uncertainty.md)
+        from sightline.calibrate.rig import refined_rig_covariance
+
+        try:
+            cn, cm = refined_rig_covariance(cams, cov, corr.pixels, rr, max_points=max_points, seed=seed,
+                                            gauge_camera=g)
+        except SightlineError as exc:
+            warn(f"{rig}: its covariance cannot be carried through the refinement ({exc}); {output} gets none")
+        else:
+            if np.all(np.isfinite(cm)):
+                extra["covariance"] = {"names": list(cn), "matrix": cm.tolist()}
+                d["calibration_covariance"] = True
+            else:
+                warn(f"{rig}: the refined covariance is not finite; {output} gets none")
+    write_rig(output, names, rr.cameras, proj, extra=extra)
     if as_json:
         click.echo(json.dumps(d))
     else:
