@@ -26,7 +26,11 @@ and triangulates the same 3-camera pixel bundles of 9 points (exact under the tr
 ``--pixel`` px noise. Predicted from the first calibration's joint covariance (the rig file's
 ``covariance``). Also reported: the predictions without the pose–intrinsics coupling (each block's
 marginal alone), and from the poses' covariance conditional on exact intrinsics alone (what the
-fixed-intrinsics solve reports by itself).
+fixed-intrinsics solve reports by itself). And ``refine-rig``: each trial's rig refined
+(:func:`sightline.calibrate.rig_refine.refine_rig`, gauge: the first camera + one baseline component)
+on 300 fresh correspondences (random points around the grid, exact + 0.1 px), the same bundles
+triangulated; predicted by :func:`sightline.calibrate.rig.refined_rig_covariance` from the first
+calibration and its refinement.
 
 Reported per point: Monte Carlo rms 3D spread (sqrt of the trace of the sample covariance) / the
 predicted sigma, for the calibration alone (no pixel noise) and for the total; and the ratio against
@@ -138,9 +142,11 @@ def laser(trials, pixel, predict_seed=100, method=("vanishing", "vanishing")):
             "per_point_total": [float(x) for x in mc_t / s_tot]}
 
 
-def rig(trials, pixel, predict_seed=100):
-    from test_point_sigma_rig import calibrate_once, corr, rig_scene
+def rig(trials, pixel, predict_seed=100, refine_points=300, refine_pixel=0.1):
+    from test_point_sigma_rig import calibrate_once, corr, refine_correspondences, rig_scene
 
+    from sightline.calibrate.rig import refined_rig_covariance
+    from sightline.calibrate.rig_refine import refine_rig
     from sightline.measure.triangulate import calibration_point_covariance, cloud_sigma, triangulate
 
     scene = rig_scene(n_cameras=3, n_views=6)
@@ -167,16 +173,30 @@ def rig(trials, pixel, predict_seed=100):
         cond[np.ix_(p, p)] = C[np.ix_(p, p)] - G @ C[np.ix_(i, p)]
     assert np.all(cond[~same] == 0)
     s_cond = share(cond)
+    # refine-rig on feature-level correspondences (exact + refine_pixel px), its covariance through the re-solve
+    cpx = refine_correspondences(scene, refine_points)
+    rnoisy = cpx + refine_pixel * np.random.default_rng(200).standard_normal(cpx.shape)
+    t1 = time.perf_counter()
+    ref = refine_rig(cams, rnoisy, max_points=refine_points)
+    rnames, rC = refined_rig_covariance(cams, (names, C), rnoisy, ref, max_points=refine_points)
+    dt_cov = time.perf_counter() - t1
+    rcams = list(ref.cameras)
+    rcloud = triangulate(corr(scene["pixels"]), rcams, table=False)
+    s_ref = np.sqrt(np.trace(calibration_point_covariance(rcloud, rcams, rnames, rC), axis1=1, axis2=2))
     rng = np.random.default_rng(11)
-    Xc, Xt = [], []
+    Xc, Xt, Xr = [], [], []
     t0 = time.perf_counter()
     for k in range(trials):
         r = list(calibrate_once(scene, np.random.default_rng(1000 + k), covariance=False).cameras)
         Xc.append(triangulate(corr(scene["pixels"]), r, table=False).points)
         noisy = scene["pixels"] + pixel * rng.standard_normal(scene["pixels"].shape)
         Xt.append(triangulate(corr(noisy), r, table=False).points)
+        if refine_points:
+            nz = cpx + refine_pixel * np.random.default_rng(5000 + k).standard_normal(cpx.shape)
+            rf = list(refine_rig(r, nz, max_points=refine_points).cameras)
+            Xr.append(triangulate(corr(scene["pixels"]), rf, table=False).points)
     dt = (time.perf_counter() - t0) / trials
-    mc_c, mc_t = _spread(np.array(Xc)), _spread(np.array(Xt))
+    mc_c, mc_t, mc_r = _spread(np.array(Xc)), _spread(np.array(Xt)), _spread(np.array(Xr))
     return {"points": len(s_cal), "cameras": len(cams), "trials": trials, "pixel_px": pixel,
             "world_rms_px": [float(x) for x in first.rms],
             "predicted_calibration_mm": _stats(s_cal), "predicted_pixel_mm": _stats(s_pix),
@@ -184,7 +204,10 @@ def rig(trials, pixel, predict_seed=100):
             "ratio_calibration": _stats(mc_c / s_cal), "ratio_total": _stats(mc_t / s_tot),
             "ratio_total_vs_pixel_only": _stats(mc_t / s_pix),
             "ratio_calibration_vs_uncoupled": _stats(mc_c / s_unc),
-            "ratio_calibration_vs_pose_conditional": _stats(mc_c / s_cond), "seconds_per_trial": dt,
+            "ratio_calibration_vs_pose_conditional": _stats(mc_c / s_cond),
+            "refine_points": refine_points, "refine_pixel_px": refine_pixel,
+            "refined_predicted_calibration_mm": _stats(s_ref), "refined_ratio_calibration": _stats(mc_r / s_ref),
+            "refined_covariance_seconds": dt_cov, "seconds_per_trial": dt,
             "per_point_total": [float(x) for x in mc_t / s_tot]}
 
 
@@ -213,7 +236,8 @@ def main(argv=None):
         print(f"{k}: {r['trials']} trials, {r['points']} points, {r['seconds_per_trial'] * 1000:.0f} ms/trial")
         for key in ("predicted_calibration_mm", "predicted_pixel_mm", "predicted_total_mm", "ratio_calibration",
                     "ratio_total", "ratio_total_vs_pixel_only", "ratio_calibration_vs_uncoupled",
-                    "ratio_calibration_vs_pose_conditional"):
+                    "ratio_calibration_vs_pose_conditional", "refined_predicted_calibration_mm",
+                    "refined_ratio_calibration"):
             if key not in r:
                 continue
             s = r[key]
