@@ -365,7 +365,9 @@ def scan_cmd(rig, capture_dirs, output, patterns_path, cell, min_cameras, max_re
 @click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True)
 def refine_rig_cmd(rig, capture_dirs, output, max_points, gauge, patterns_path, seed, as_json):
-    """Jointly refine all cameras' extrinsics and the points over the scans' correspondences (§5)."""
+    """Jointly refine all cameras' extrinsics and the points over the scans' correspondences (§5).
+
+    A rig file with a ``covariance`` (calibrate-rig) gets it carried through the re-solve."""
     import json
 
     import numpy as np

@@ -14,8 +14,8 @@ Layout (JSON)::
 The optional ``projector`` entry (added by ``calibrate-projector`` and ``synth fringe``) holds the
 projector ← world pose under ``R_proj_world``, ``t_proj_world``; files written before that key
 existed hold it under ``R_cam_world``, ``t_cam_world``, which is still read.
-The optional ``covariance`` entry (``calibrate-rig`` with camera files that hold one; older files and
-refined rigs have none) is the joint covariance of every camera's free intrinsics and pose
+The optional ``covariance`` entry (``calibrate-rig`` with camera files that hold one, ``refine-rig`` of
+such a file; older files and ``calibrate-projector`` output have none) is the joint covariance of every camera's free intrinsics and pose
 ``cam_from_world`` (rotation vector of ``R_cam_world`` and ``t_cam_world``), for the calibration share
 of a scan's per-point sigma (:func:`read_scan_covariance`, docs/uncertainty.md).
 """
@@ -224,7 +224,8 @@ def read_scan_covariance(path):
     ``"<device>.pose.<component>"``, the devices named as :func:`read_scan_rig` names them. A rig file
     (``sightline.rig/1``) holds one when ``calibrate-rig`` had camera files with a covariance: every
     camera's intrinsics and its pose solved with them held (names as above, docs/uncertainty.md);
-    older rig files and ``refine-rig`` / ``calibrate-projector`` output hold none.
+    ``refine-rig`` carries it through its re-solve; older rig files and ``calibrate-projector`` output hold
+    none.
 
     Parameters
     ----------
