@@ -13,7 +13,8 @@ intrinsics ``θ`` held, so to first order ``δpose = G δθ + e`` with ``G = −
 ``Cov e = σ̂² (J_pᵀJ_p)⁻¹``; with the camera file's ``Σ_θ`` the joint covariance of one camera's
 ``(θ, pose)`` is ``[[Σ_θ, Σ_θ Gᵀ], [G Σ_θ, G Σ_θ Gᵀ + Cov e]]``. Cameras are independent of each
 other (separate intrinsic calibrations, independent pixel noise on the world view); the dot grid's
-own printing error, common to all cameras, is not modelled.
+own printing error, common to all cameras, is not modelled. :func:`refined_rig_covariance` carries it
+through ``refine_rig`` (docs/uncertainty.md).
 """
 
 from __future__ import annotations
