@@ -132,11 +132,15 @@ def _sigma(cloud, cams, proj, pixel_sigma, calibration=None):
     """(pixel std used, per-point std, per-point std of the calibration's share or None, of the pixel share).
 
     The std is from pixel noise plus, when the rig file holds one (``calibrate-procam`` /
-    ``calibrate-stereo`` files), the calibration's covariance; rig files hold none."""
+    ``calibrate-stereo`` files, ``calibrate-rig`` files from camera files with a covariance), the
+    calibration's covariance (none when the projector's ray is in the bundles but not in the covariance)."""
     import numpy as np
 
     from sightline.measure.triangulate import calibration_point_covariance, cloud_sigma, estimate_pixel_std
 
+    if calibration is not None and cloud.uses_projector and proj is not None and \
+            not any(str(n).startswith(f"{proj.name}.") for n in calibration[0]):
+        calibration = None                  # the projector ray's calibration error is not in the file: no share
     if pixel_sigma is None:
         pixel_sigma = estimate_pixel_std(cloud, cams, projector=proj)
     sigma, cov = cloud_sigma(cloud, cams, pixel_sigma, projector=proj)
@@ -246,11 +250,19 @@ def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
         raise SightlineError(f"{rig} has no projector; run 'sightline calibrate-projector' first")
     cloud, corr = scan_cloud(decs, cams, (ps.width, ps.height), cell=cell, min_cameras=min_cameras,
                              projector=proj if with_projector else None, max_residual=max_residual)
-    pixel_sigma, sigma, _, _ = _sigma(cloud, cams, proj if with_projector else None, pixel_sigma)
-    write_ply(output, cloud.points, properties={"residual": cloud.residual, "n_cameras": cloud.n_cameras,
-                                                "sigma": sigma},
+    from sightline.io.rig_file import read_scan_covariance
+
+    calibration = read_scan_covariance(rig)
+    pixel_sigma, sigma, sigma_cal, sigma_pix = _sigma(cloud, cams, proj if with_projector else None, pixel_sigma,
+                                                      calibration)
+    props = {"residual": cloud.residual, "n_cameras": cloud.n_cameras, "sigma": sigma}
+    if sigma_cal is not None:
+        props["sigma_pixel"] = sigma_pix
+    what = ("pixel noise and the calibration's covariance (sigma_pixel: the pixel share alone)"
+            if sigma_cal is not None else "pixel noise")
+    write_ply(output, cloud.points, properties=props,
               comment="fringe scan: residual = mean point-to-ray distance (mm); n_cameras = camera rays; "
-                      "sigma = std of the point from pixel noise (mm)",
+                      f"sigma = std of the point from {what} (mm)",
               binary=not ascii_ply)
     return {"points": len(cloud), "mean_residual_um": 1000 * cloud.mean_residual,
             "std_residual_um": 1000 * float(np.std(cloud.residual)) if len(cloud) else None,
@@ -260,6 +272,7 @@ def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
             "pixel_sigma": pixel_sigma,
             "median_sigma_um": 1000 * float(np.nanmedian(sigma)) if len(cloud) else None,
             "sigma_includes": ["pixel"],
+            **_sigma_summary(sigma, sigma_cal),
             "output": output}
 
 @click.command("scan")
@@ -352,8 +365,12 @@ def scan_cmd(rig, capture_dirs, output, patterns_path, cell, min_cameras, max_re
 @click.option("--seed", type=SEED, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True)
 def refine_rig_cmd(rig, capture_dirs, output, max_points, gauge, patterns_path, seed, as_json):
-    """Jointly refine all cameras' extrinsics and the points over the scans' correspondences (§5)."""
+    """Jointly refine all cameras' extrinsics and the points over the scans' correspondences (§5).
+
+    A rig file with a ``covariance`` (calibrate-rig) gets it carried through the re-solve."""
     import json
+
+    import numpy as np
 
     from sightline.calibrate.rig_refine import refine_rig
     from sightline.errors import SightlineError
@@ -368,7 +385,26 @@ def refine_rig_cmd(rig, capture_dirs, output, max_points, gauge, patterns_path, 
         g = names.index(gauge)
     rr = refine_rig(cams, corr.pixels, max_points=max_points, seed=seed, gauge_camera=g)
     d = rr.to_dict()
-    write_rig(output, names, rr.cameras, proj, extra={"refinement": d})
+    extra = {"refinement": d}
+    from sightline.io.rig_file import read_scan_covariance
+
+    cov = read_scan_covariance(rig)
+    d["calibration_covariance"] = False
+    if cov is not None:                      # carried through the re-solve (docs/uncertainty.md)
+        from sightline.calibrate.rig import refined_rig_covariance
+
+        try:
+            cn, cm = refined_rig_covariance(cams, cov, corr.pixels, rr, max_points=max_points, seed=seed,
+                                            gauge_camera=g)
+        except SightlineError as exc:
+            warn(f"{rig}: its covariance cannot be carried through the refinement ({exc}); {output} gets none")
+        else:
+            if np.all(np.isfinite(cm)):
+                extra["covariance"] = {"names": list(cn), "matrix": cm.tolist()}
+                d["calibration_covariance"] = True
+            else:
+                warn(f"{rig}: the refined covariance is not finite; {output} gets none")
+    write_rig(output, names, rr.cameras, proj, extra=extra)
     if as_json:
         click.echo(json.dumps(d))
     else:
