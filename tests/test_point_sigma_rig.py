@@ -56,7 +56,7 @@ def rig_scene(n_cameras: int = 3, n_views: int = 6, seed: int = 1):
     board = parse_target("checkerboard:8x6:20")
     grid = parse_target("dots:7x7:20:8")
     P = board.points()
-    board_views = [[c.model.project(P, r, t) for r, t in random_views(c.model, board, n_views, seed + 10 * i)]
+    board_views = [[c.model.project(P, v.rvec, v.t) for v in random_views(c.model, board, n_views, seed + 10 * i)]
                    for i, c in enumerate(cams)]
     gp = [c.project(grid.points()) for c in cams]
     g = np.linspace(-1.0, 1.0, 3)
