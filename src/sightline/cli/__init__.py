@@ -142,6 +142,11 @@ def _label(param) -> str:
     return label(param)
 
 
+def _one_line(text: str) -> str:
+    """``text`` on one line: line breaks (from a file's names or values quoted in a message) written ``\\n``."""
+    return str(text).replace("\r\n", "\\n").replace("\n", "\\n").replace("\r", "\\n")
+
+
 def main(argv=None) -> int:
     """Entry point of the ``sightline`` console script.
 
@@ -157,8 +162,16 @@ def main(argv=None) -> int:
     """
     from sightline.errors import SightlineError
 
+    import warnings
+
     try:
-        cli.main(args=argv, prog_name="sightline", standalone_mode=False)
+        with warnings.catch_warnings():
+            if "--debug" not in (sys.argv[1:] if argv is None else [str(a) for a in argv]):
+                # numpy's overflow/invalid-value and scipy's singular-matrix warnings on extreme input are
+                # not the user's message (sightline's own warnings are 'warning: ...' lines, not the
+                # warnings module): the one-line error, or the result's own checks, say what went wrong
+                warnings.simplefilter("ignore")
+            cli.main(args=argv, prog_name="sightline", standalone_mode=False)
         return 0
     except click.exceptions.Exit as e:
         return e.exit_code
@@ -169,31 +182,36 @@ def main(argv=None) -> int:
         return EXIT_BAD_INPUT
     except click.BadParameter as e:             # an option's value: "--opt: expected ..., got ..."
         where = f"{_label(e.param)}: " if e.param is not None else ""
-        click.echo(f"error: {where}{e.message}", err=True)
+        click.echo("error: " + _one_line(f"{where}{e.message}"), err=True)
         return EXIT_BAD_INPUT
     except click.UsageError as e:
         hint = f" (see '{e.ctx.command_path} --help')" if e.ctx else ""
-        click.echo(f"error: {e.format_message()}{hint}", err=True)
+        click.echo("error: " + _one_line(f"{e.format_message()}{hint}"), err=True)
         return EXIT_BAD_INPUT
     except click.ClickException as e:
-        click.echo(f"error: {e.format_message()}", err=True)
+        click.echo("error: " + _one_line(f"{e.format_message()}"), err=True)
         return EXIT_BAD_INPUT
     except SightlineError as e:
         if _State.debug:
             raise
-        click.echo(f"error: {e}", err=True)
+        click.echo("error: " + _one_line(f"{e}"), err=True)
         return EXIT_BAD_INPUT
     except OSError as e:  # a file or folder that cannot be read or written (e.g. -o /proc/x.json): bad input
         if _State.debug:
             raise
         where = f"{e.filename}: " if e.filename else ""
-        click.echo(f"error: {where}{e.strerror or e}", err=True)
+        click.echo("error: " + _one_line(f"{where}{e.strerror or e}"), err=True)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         return _interrupted()
     except Exception as e:  # an internal error: still one line unless --debug
         if _State.debug:
             raise
-        click.echo(f"error: internal error: {type(e).__name__}: {e} (rerun with --debug for a traceback; "
-                   "please report it)", err=True)
+        if type(e).__name__ == "LinAlgError" and type(e).__module__.startswith("numpy"):
+            # a linear-algebra routine failed on the numbers given (e.g. 1e308 coordinates): the input's fault
+            click.echo("error: " + _one_line(f"the input's numbers make the solve fail ({e}); check them for "
+                                             "extreme or degenerate values"), err=True)
+            return EXIT_BAD_INPUT
+        click.echo("error: " + _one_line(f"internal error: {type(e).__name__}: {e} (rerun with --debug for a traceback; "
+                   "please report it)"), err=True)
         return EXIT_INTERNAL
