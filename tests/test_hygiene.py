@@ -600,3 +600,22 @@ def test_reproduce_progress_names_the_running_step_with_the_true_total(tmp_path)
     from sightline.experiments import EXPERIMENTS, FINISHED_LABELS
 
     assert FINISHED_LABELS <= set(EXPERIMENTS)
+
+
+def test_liu_and_scheimpflug_progress_name_the_step_before_it_runs(monkeypatch):
+    """Every experiment's progress names the step now running (``done`` = the steps finished before it)."""
+    from sightline.experiments import FINISHED_LABELS, liu
+
+    seen = []
+
+    def fake_simulate(seed, cam, render, tick):
+        tick("a")
+        seen.append("ran a")
+        tick("b")
+        seen.append("ran b")
+
+    monkeypatch.setattr(liu, "simulate", fake_simulate)
+    monkeypatch.setattr(liu, "calibrate_routes", lambda cam, data, methods, tick: {})
+    liu._trial(0, lambda done, total, label: seen.append((done, total, label)), 0, 2)
+    assert seen == [(0, 2, "a"), "ran a", (1, 2, "b"), "ran b"]
+    assert not FINISHED_LABELS

@@ -3,8 +3,7 @@
 :data:`EXPERIMENTS` maps a name (``sightline reproduce NAME``) to ``"module:function"``; the function
 takes ``trials``, ``seed`` and ``progress`` (a callback ``(done, total, label)`` or None: ``done`` of
 the ``total`` steps are finished and ``label`` names the step now running; the first call, with
-``done = 0``, gives the true total; the experiments in :data:`FINISHED_LABELS` name the step just
-finished instead) and returns an object with ``to_dict()``; the module may also define ``format_table(result) -> str`` for the
+``done = 0``, gives the true total) and returns an object with ``to_dict()``; the module may also define ``format_table(result) -> str`` for the
 console. Add a paper by adding its module and one entry here (imports stay lazy so ``--help`` is fast).
 """
 
@@ -20,8 +19,8 @@ EXPERIMENTS = {
     "scheimpflug": "sightline.experiments.scheimpflug:reproduce",
 }
 
-#: experiments whose progress callback names the step just finished (the others: the step now running)
-FINISHED_LABELS = frozenset({"liu", "scheimpflug"})
+#: experiments whose progress callback names the step just finished (none now: every one names the step running)
+FINISHED_LABELS = frozenset()
 
 
 def get_experiment(name: str):

@@ -250,7 +250,7 @@ def simulate(seed: int, cam=None, render=None, tick=None):
     seed : the trial's seed (poses, segments and image noise all draw from it).
     cam : the rendering camera (default the pinhole :data:`CAMERA`).
     render : overrides of :data:`RENDER`.
-    tick : ``tick(label)`` after each image, or None.
+    tick : ``tick(label)`` before each image (``label`` names it), or None.
 
     Returns
     -------
@@ -274,17 +274,18 @@ def simulate(seed: int, cam=None, render=None, tick=None):
 
     tviews = []
     for i, pose in enumerate(random_views(cam, target, N_TARGET, rng, tilt_range_deg=(25, 50), fill=(0.5, 0.7))):
+        tick(f"target image {i + 1}/{N_TARGET}")
         img = render_target(cam, pose, target, seed=rng, **rset)
         tviews.append(detect_concentric(img, target).view(f"target_{i:02d}"))
-        tick("target images")
     sviews = []
     for i, pose in enumerate(poses_with_stripe_through_center(cam, target, n, d, N_STRIPE, rng,
                                                                depth=(450, 650), tilt_deg=(20, 45))):
+        tick(f"stripe image {i + 1}/{N_STRIPE}")
         img = render_target_stripe(cam, pose, target, n, d, sheet_sigma=SHEET_SIGMA_MM, seed=rng, **rset)
         sviews.append(detect_stripe_view(img, target, f"stripe_{i:02d}"))
-        tick("stripe images")
     segs = []
-    for L in [100.0] * N_SEGMENTS + [200.0] * N_SEGMENTS:
+    for j, L in enumerate([100.0] * N_SEGMENTS + [200.0] * N_SEGMENTS):
+        tick(f"segment image {j + 1}/{2 * N_SEGMENTS}")
         c = np.array([rng.uniform(-40, 40), 0.0, rng.uniform(500, 600)])
         face, truth = gauge_bar(n, d, c, L, tilt_deg=rng.uniform(-30, 30))
         img = render_scene_stripe(cam, [face], n, d, sheet_sigma=SHEET_SIGMA_MM, seed=rng, **rset)
@@ -292,7 +293,6 @@ def simulate(seed: int, cam=None, render=None, tick=None):
         if len(e) != 2:
             raise SightlineError(f"segment image shows {len(e)} marks instead of 2")
         segs.append((L, e))
-        tick("segment images")
     return tviews, sviews, segs
 
 
@@ -304,7 +304,7 @@ def calibrate_routes(cam, data, methods=None, tick=None) -> dict:
     cam : the true (rendering) camera, for the errors.
     data : :func:`simulate`'s ``(target_views, stripe_views, segments)``.
     methods : route -> ``(camera, plane)`` or ``(camera, plane, model)`` (default :data:`METHODS`).
-    tick : ``tick(label)`` after each route, or None.
+    tick : ``tick(label)`` before each route (``label``: ``"calibrate ROUTE"``), or None.
 
     Returns
     -------
@@ -323,6 +323,7 @@ def calibrate_routes(cam, data, methods=None, tick=None) -> dict:
     out = {}
     truth_params = cam.as_dict()
     for name, (cm, pm, *mm) in methods.items():
+        tick(f"calibrate {name}")
         sc = calibrate_sensor(tviews, sviews, target, cam.image_size, camera=cm, plane=pm,
                               model=mm[0] if mm else "pinhole")
         sensor = LaserSensor(sc.camera, sc.light.plane.normal, sc.light.plane.offset)
@@ -345,7 +346,6 @@ def calibrate_routes(cam, data, methods=None, tick=None) -> dict:
             warnings=tuple(sc.light.warnings),
             model=mm[0] if mm else "pinhole",
         )
-        tick(name)
     return out
 
 
@@ -355,11 +355,11 @@ def _trial(seed: int, progress, base: int, total: int, cam=None, methods=None, r
     cam = _camera() if cam is None else cam
     k = base
 
-    def tick(label):
+    def tick(label):                    # before each step: ``k`` steps are done, ``label`` runs now
         nonlocal k
-        k += 1
         if progress:
             progress(k, total, label)
+        k += 1
 
     return calibrate_routes(cam, simulate(seed, cam, render, tick), methods, tick)
 

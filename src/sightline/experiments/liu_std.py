@@ -52,7 +52,7 @@ def simulate(seed: int, n_views: int = 20, tick=None):
     ----------
     seed : poses and noise.
     n_views : target views, and as many stripe views.
-    tick : ``tick(label)`` after each image, or None.
+    tick : ``tick(label)`` before each image (``label`` names it), or None.
 
     Returns
     -------
@@ -68,17 +68,17 @@ def simulate(seed: int, n_views: int = 20, tick=None):
     tick = tick or (lambda label: None)
     tv = []
     for i, pose in enumerate(random_views(cam, target, n_views, seed, tilt_range_deg=(30, 50), fill=(0.55, 0.7))):
+        tick(f"seed {seed}: target image {i + 1}/{n_views}")
         img = render_target(cam, pose, target, seed=1000 * seed + i, **RENDER)
         tv.append(detect_concentric(img, target, sigma=1.5).view(f"target_{i:02d}"))
-        tick("target images")
     sv = []
     poses = poses_with_stripe_through_center(cam, target, n, d, n_views, 7919 + seed, depth=(330, 450),
                                              tilt_deg=(25, 45))
     for i, pose in enumerate(poses):
+        tick(f"seed {seed}: stripe image {i + 1}/{n_views}")
         img = render_target_stripe(cam, pose, target, n, d, sheet_sigma=SHEET_SIGMA_MM, seed=500000 + 1000 * seed + i,
                                    **RENDER)
         sv.append(detect_stripe_view(img, target, f"stripe_{i:02d}", sigma=1.5))
-        tick("stripe images")
     return tv, sv
 
 
@@ -168,18 +168,18 @@ def std_check(seeds: int = 6, n_views: int = 20, seed: int = 0, progress=None, b
     cam, target, n, d = _setup()
     k = base
 
-    def tick(label):
+    def tick(label):                    # before each step: ``k`` steps are done, ``label`` runs now
         nonlocal k
-        k += 1
         if progress:
-            progress(k, total or k, label)
+            progress(k, total or k + 1, label)
+        k += 1
 
     per_seed = []
     for s in range(int(seed), int(seed) + int(seeds)):
         tv, sv = simulate(s, n_views, tick)
+        tick(f"seed {s}: std check calibrations")
         per_seed.append({route: z_scores(calibrate_sensor(tv, sv, target, cam.image_size, camera=cm, plane=pm),
                                          cam, n, d) for route, (cm, pm) in ROUTES.items()})
-        tick("std check")
     out = summarize(per_seed)
     out.update(n_views=int(n_views), first_seed=int(seed), per_seed=per_seed)
     return out

@@ -285,6 +285,8 @@ def _camera_pass(rig, views, seed, noise, supersample, guess, workers, tick=None
 
     out, models = [], {s: [] for s in STRATEGIES}
     for i, cam in enumerate(rig.cameras):
+        if tick:                                    # before the step: tick0 + i done, this camera running
+            tick(tick0 + i, n_steps, f"{cam.name}: render, detect, calibrate")
         poses = calibration_poses(rig, i, views, seed=seed + 10 * i)
         obs, rejected = rendered_observations(cam.model, poses, rig.target, cam.name, noise=noise,
                                               supersample=supersample, seed=seed + 10 * i + 1, workers=workers)
@@ -295,8 +297,8 @@ def _camera_pass(rig, views, seed, noise, supersample, guess, workers, tick=None
         out.append({"name": cam.name, "truth": cam.model.as_dict(),
                     "truth_principal_point_offset_px": [cam.model.get("cx") - pp0[0], cam.model.get("cy") - pp0[1]],
                     "views": len(obs.views), "rejected_views": rejected, **entry})
-        if tick:
-            tick(tick0 + i + 1, n_steps, cam.name)
+    if tick:
+        tick(tick0 + len(rig.cameras), n_steps, "world frame")
     wobs, wrej = [], []
     for i, cam in enumerate(rig.cameras):
         o, rej = rendered_observations(cam.model, [cam.cam_from_world], rig.target,
@@ -341,7 +343,7 @@ def calibration_study(n_cameras: int = 4, views: int = 40, seed: int = 0, noise:
                                               n_cameras, n_steps)
         centered = {"cameras": c_out, "world": c_world, "world_rejected_views": c_wrej,
                     "acceptance": _acceptance(c_out, c_world)}
-    tick(2 * n_cameras + 1, n_steps, "world")
+    tick(2 * n_cameras + 1, n_steps, "dot bias, model conversion")
     base = rig.cameras[0].model
     bias = dot_bias_study(base.replace(alpha_s=0.0, beta_s=0.0, k1=0.0, k2=0.0, p1=0.0, p2=0.0,
                                        cx=(base.image_size[0] - 1) / 2, cy=(base.image_size[1] - 1) / 2),
@@ -356,9 +358,9 @@ def calibration_study(n_cameras: int = 4, views: int = 40, seed: int = 0, noise:
     obs = _projected_obs(cam.model, calibration_poses(rig, 0, views, seed=seed), rig.target, sigma, seed + 5)
     offset = {"truth_offset_px": out[0]["truth_principal_point_offset_px"], "noise_px": float(sigma),
               "observations": "exact projections + Gaussian noise", **_calibrate_all(obs, cam.model, guess)[1]}
-    tick(2 * n_cameras + 2, n_steps, "bias, conversion")
+    tick(2 * n_cameras + 2, n_steps, "view designs")
     design = _design_study(rig, out, guess, views, noise, supersample, seed, workers) if design_study else None
-    tick(n_steps, n_steps, "view designs")
+    tick(n_steps, n_steps, "finished")
     settings = {"rig": rig.to_dict(), "views_per_camera": views, "noise_grey": noise, "supersample": supersample,
                 "tilt_guess_deg": list(tilt_guess_deg), "seed": seed, "strategies": list(STRATEGIES),
                 "principal_point_offsets_px": None if principal_point_offsets_px is None else
