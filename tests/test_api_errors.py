@@ -37,10 +37,19 @@ def _exported():
         if info.name in ("cli", "__main__"):
             continue
         mod = importlib.import_module(f"sightline.{info.name}")
-        for name in getattr(mod, "__all__", ()):
-            obj = getattr(mod, name)
-            if callable(obj) and not (inspect.isclass(obj) and issubclass(obj, BaseException)):
-                out.append((f"{mod.__name__}.{name}", obj))
+        mods = [mod]
+        if not hasattr(mod, "__all__") and hasattr(mod, "__path__"):
+            # a package that exports nothing itself (measure, report): its public modules' __all__
+            mods = [importlib.import_module(f"{mod.__name__}.{m.name}") for m in pkgutil.iter_modules(mod.__path__)
+                    if not m.name.startswith("_")]
+        seen = {id(o) for _, o in out}
+        for m in mods:
+            for name in getattr(m, "__all__", ()):
+                obj = getattr(m, name)
+                if callable(obj) and not (inspect.isclass(obj) and issubclass(obj, BaseException)) \
+                        and id(obj) not in seen:
+                    seen.add(id(obj))
+                    out.append((f"{m.__name__}.{name}", obj))
     return out
 
 
@@ -73,7 +82,7 @@ def _call(f, *a, **k):
 def test_the_sweep_covers_the_packages():
     names = {n for n, _ in EXPORTED}
     assert len(names) > 100
-    for pkg in ("calibrate", "detect", "geometry", "io", "models", "stage", "synth", "targets"):
+    for pkg in ("calibrate", "detect", "geometry", "io", "measure", "models", "report", "stage", "synth", "targets"):
         assert any(n.startswith(f"sightline.{pkg}.") for n in names), pkg
     assert issubclass(ArgumentError, TypeError) and issubclass(SightlineError, ValueError)
 
