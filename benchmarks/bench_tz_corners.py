@@ -33,9 +33,9 @@ def run(seed: int = 0) -> dict:
     out = {}
     for blur in BLURS:
         errs = {m: [] for m in METHODS}
-        for (Rb, Tb), ang in poses:
-            img = rig.render_board(tg, Rb, Tb, angle=ang, blur=blur)
-            ids, px = true_pixels(rig.camera, rig.board_pose(Rb, Tb, ang), tg)
+        for board, ang in poses:
+            img = rig.render_board(tg, board, angle=ang, blur=blur)
+            ids, px = true_pixels(rig.camera, rig.board_pose(board, ang), tg)
             truth = dict(zip(ids, px))
             for m in METHODS:
                 try:

@@ -30,9 +30,9 @@ def test_quadratic_peak_is_exact_on_a_quadratic(c):
 def _board(blur):
     tg = Checkerboard(10, 7, 30.0)
     rig = StageRig(supersample=3, seed=0)
-    Rb, Tb = board_facing_camera(tg, 290.0)
-    img = rig.render_board(tg, Rb, Tb, angle=np.radians(5), blur=blur)
-    cam_from_board = rig.board_pose(Rb, Tb, np.radians(5))
+    board = board_facing_camera(tg, 290.0)
+    img = rig.render_board(tg, board, angle=np.radians(5), blur=blur)
+    cam_from_board = rig.board_pose(board, np.radians(5))
     ids, px = true_pixels(rig.camera, cam_from_board, tg)
     return img, tg, dict(zip(ids, px))
 

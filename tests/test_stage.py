@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from sightline.errors import DegenerateGeometryError, SightlineError
+from sightline.geometry import Pose
 from sightline.stage import (Rig, aligned_near_edge, axis_from_poses, center_binary, center_least_squares,
                              fit_eccentricity, misalignment, paper_misalignment, paper_misalignment_atan,
                              MisalignmentMeter)
@@ -109,7 +110,7 @@ def test_axis_from_poses_exact():
     R_wb, T_wb = np.eye(3), np.array([-100.0, -80.0, 300.0])
     Rs = []
     for deg in (0, 5, 15, -5, -15):
-        Rs.append(rig.board_pose(R_wb, T_wb, np.radians(deg)))
+        Rs.append(rig.board_pose(Pose(R_wb, T_wb), np.radians(deg)))
     ax = axis_from_poses(Rs)
     assert ax.magnitude == pytest.approx(np.hypot(0.8, 4.0), abs=1e-6)
     np.testing.assert_allclose(ax.eccentricity_camera[[0, 2]], [0.8, 4.0], atol=1e-6)

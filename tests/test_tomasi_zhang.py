@@ -10,7 +10,7 @@ from sightline.calibrate.heikkila import (calibrate_heikkila, calibrate_heikkila
                                           paper_euler, rotation_validation)
 from sightline.cli import cli
 from sightline.errors import DegenerateGeometryError
-from sightline.geometry import euler_from_matrix, matrix_from_euler, matrix_from_rotvec
+from sightline.geometry import Pose, euler_from_matrix, matrix_from_euler, matrix_from_rotvec
 from sightline.experiments.tomasi_zhang import PANS_DEG, _validate, fig2_curves
 from sightline.stage import axis_from_poses
 from sightline.synth.stage_rig import StageRig, paper_camera
@@ -27,7 +27,7 @@ def test_paper_euler_is_the_tomasi_zhang_convention():
 
 def test_rotation_validation_on_exact_poses():
     rig = StageRig(mount_offset=(0.0, 0.0, 0.0))
-    poses = [rig.board_pose(np.eye(3), [-135.0, -90.0, 290.0], np.radians(p)) for p in PANS_DEG]
+    poses = [rig.board_pose(Pose(np.eye(3), [-135.0, -90.0, 290.0]), np.radians(p)) for p in PANS_DEG]
     v = rotation_validation(poses, PANS_DEG)
     assert v.center_spread < 1e-9 and v.pan_error < 1e-9
     np.testing.assert_allclose(v.euler_deg[:, [0, 2]], 0, atol=1e-9)

@@ -154,8 +154,8 @@ def _detect(img, target, name, refine):
 
 
 def _validate(rig, target, refine, extra_views=(), model="radial2"):
-    Rb, Tb = board_facing_camera(target, BOARD_DISTANCE_MM)
-    views = [_detect(rig.render_board(target, Rb, Tb, angle=np.radians(p)), target, f"pan{p:+g}", refine)
+    board = board_facing_camera(target, BOARD_DISTANCE_MM)
+    views = [_detect(rig.render_board(target, board, angle=np.radians(p)), target, f"pan{p:+g}", refine)
              for p in PANS_DEG]
     obs = Observations(target, rig.camera.image_size, tuple(views) + tuple(extra_views))
     cal = calibrate_heikkila(obs, model)
@@ -194,9 +194,9 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, refine: str = "sigh
                     seed=seed)
     cal_views = []
     for i, tl in enumerate(CAL_TILTS):
-        R2, T2 = board_facing_camera(target, 330.0, tilt=tl)
+        board2 = board_facing_camera(target, 330.0, tilt=tl)
         try:
-            cal_views.append(_detect(rig0.render_board(target, R2, T2, angle=0.0), target, f"tilt{i}", refine))
+            cal_views.append(_detect(rig0.render_board(target, board2, angle=0.0), target, f"tilt{i}", refine))
         except Exception:          # a board the finder misses is skipped, as in any calibration set
             continue
     cal = calibrate_heikkila(Observations(target, rig0.camera.image_size, tuple(cal_views)), "radial2")

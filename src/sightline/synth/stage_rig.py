@@ -143,7 +143,7 @@ class StageRig:
 
     def capture(self) -> np.ndarray:
         """The centering image at the current angle and position (uint8, H × W)."""
-        R_cw, C = self.pose_cam_world()
+        R_cw, C = self._rotation_and_center()
         wall_origin = np.array([0.0, 0.0, self.far_distance])
         scene = _EdgeScene(center=C - wall_origin, far_edge_x=self.far_edge_x,
                            near_z=self.near_distance - self.far_distance, near_edge_x=self.near_edge_x,
@@ -163,19 +163,35 @@ class StageRig:
         p = self.mount_offset + np.array([self.stage_position[0], 0.0, self.stage_position[1]])
         return _ry(phi) @ p
 
-    def pose_cam_world(self, angle: float | None = None):
+    def _rotation_and_center(self, angle: float | None = None):
         """``(R_cam_world, C_world)`` at ``angle`` (default: the current one)."""
         phi = self.angle if angle is None else float(angle)
         R_wc = _ry(phi) @ self.R_stage_cam
         return R_wc.T, self.center_world(phi)
 
-    def board_pose(self, R_world_board, T_world_board, angle: float | None = None) -> Pose:
+    def pose_cam_world(self, angle: float | None = None) -> Pose:
+        """The camera's pose ``cam_from_world`` at ``angle``.
+
+        Parameters
+        ----------
+        angle : float, optional
+            Stage angle, rad (default: the current one).
+
+        Returns
+        -------
+        Pose
+            ``cam_from_world`` (its :attr:`~sightline.geometry.Pose.center` is the center of projection).
+        """
+        R_cw, C = self._rotation_and_center(angle)
+        return Pose(R_cw, -R_cw @ C)
+
+    def board_pose(self, world_from_board: Pose, angle: float | None = None) -> Pose:
         """The pose ``cam_from_board`` of a board fixed in the world, seen from the camera at ``angle``.
 
         Parameters
         ----------
-        R_world_board : (3, 3) rotation; T_world_board : (3,) mm
-            The board's pose in the world (``world_from_board``).
+        world_from_board : Pose
+            The board's pose in the world (mm), e.g. :func:`board_facing_camera`.
         angle : float, optional
             Stage angle, rad (default: the current one).
 
@@ -184,26 +200,54 @@ class StageRig:
         Pose
             ``cam_from_board`` (built from its rotation vector, which it keeps exactly).
         """
-        R_cw, C = self.pose_cam_world(angle)
-        R_wb = np.asarray(R_world_board, float)
-        return Pose.from_rvec(rotvec_from_matrix(R_cw @ R_wb), R_cw @ (np.asarray(T_world_board, float) - C))
+        if not isinstance(world_from_board, Pose):
+            raise SightlineError(f"world_from_board must be a Pose, got {type(world_from_board).__name__}")
+        R_cw, C = self._rotation_and_center(angle)
+        return Pose.from_rvec(rotvec_from_matrix(R_cw @ world_from_board.R), R_cw @ (world_from_board.t - C))
 
-    def render_board(self, target, R_world_board, T_world_board, angle: float | None = None, **photometry):
-        """Image of a planar target fixed in the world, seen from the camera at ``angle``."""
-        cam_from_board = self.board_pose(R_world_board, T_world_board, angle)
+    def render_board(self, target, world_from_board: Pose, angle: float | None = None, **photometry):
+        """Image of a planar target fixed in the world, seen from the camera at ``angle``.
+
+        Parameters
+        ----------
+        target : the planar target.
+        world_from_board : Pose
+            The board's pose in the world (mm).
+        angle : float, optional
+            Stage angle, rad (default: the current one).
+        **photometry : overrides of the rig's supersample, blur, noise, seed and of :func:`render_target`'s options.
+
+        Returns
+        -------
+        ndarray
+            The image.
+        """
+        cam_from_board = self.board_pose(world_from_board, angle)
         kw = dict(supersample=self.supersample, blur=self.blur, noise=self.noise, seed=self.rng)
         kw.update(photometry)
         return render_target(self.camera, cam_from_board, target, **kw)
 
 
-def board_facing_camera(target, distance: float, tilt=(0.0, 0.0, 0.0)):
-    """World pose (R_world_board, T_world_board) of a board centered on the optical axis at ``distance``.
+def board_facing_camera(target, distance: float, tilt=(0.0, 0.0, 0.0)) -> Pose:
+    """World pose of a board centered on the optical axis at ``distance``.
 
     The board's plane faces the camera at stage angle 0 (its z along world +Z), its center on the
     Z axis; ``tilt`` is a rotation vector (rad) applied about the board's center.
+
+    Parameters
+    ----------
+    target : the checkerboard (``cols``, ``rows``, ``square``).
+    distance : float
+        Distance of the board's center along world +Z, mm.
+    tilt : (3,) rotation vector, rad.
+
+    Returns
+    -------
+    Pose
+        ``world_from_board``.
     """
     cols, rows = target.cols, target.rows
     center_b = np.array([(cols - 1) * target.square / 2, (rows - 1) * target.square / 2, 0.0])
     R = matrix_from_rotvec(np.asarray(tilt, float))
     T = np.array([0.0, 0.0, float(distance)]) - R @ center_b
-    return R, T
+    return Pose(R, T)
