@@ -19,6 +19,50 @@ from dataclasses import dataclass
 import numpy as np
 
 from sightline.errors import ShapeError, SightlineError
+from sightline.geometry.arrays import check_instance, check_number, checked, real_array
+
+
+def _check_map(x, name):
+    # a decoded map: real numbers (looked at, not converted: maps are large)
+    a = x if isinstance(x, np.ndarray) else real_array(x, name)
+    if a.dtype.kind not in "biuf":
+        real_array(a, name)
+
+
+def _check_limit(x, name):
+    # a positive bound; +inf: no bound
+    if not (isinstance(x, (float, np.floating)) and x == np.inf):
+        check_number(x, name, lo=0.0, lo_open=True)
+
+
+def _check_decodings(x, name):
+    """Check a sequence of decodings: each with ``u``, ``v`` maps or a ``(u, v)`` pair of real arrays.
+
+    Parameters
+    ----------
+    x : object
+        The argument.
+    name : str
+        Its name, for the message.
+
+    Raises
+    ------
+    ArgumentError
+        Not a list, tuple or array, or an item neither a decoding nor a pair.
+    ShapeError
+        A map not of real numbers.
+    """
+    check_instance(x, name, (list, tuple, np.ndarray), "sequence of decodings (u, v maps)")
+    for k, m in enumerate(x):
+        if hasattr(m, "u") and hasattr(m, "v"):
+            u, v = m.u, m.v
+        else:
+            check_instance(m, f"{name}[{k}]", (list, tuple, np.ndarray), "decoding or (u, v) pair")
+            if len(m) != 2:
+                raise ShapeError(f"{name}[{k}] must be a (u, v) pair of maps, got {len(m)} items")
+            u, v = m
+        _check_map(u, f"{name}[{k}].u")
+        _check_map(v, f"{name}[{k}].v")
 
 
 @dataclass
@@ -197,6 +241,8 @@ def _camera_cell_sums(u, v, cell, ncx, ncy, lim):
 #: pixels per row block of :func:`_camera_cell_sums`
 CELL_BLOCK_PIXELS = 1 << 15
 
+@checked(maps=_check_decodings, projector_size="vec2", cell="number", min_cameras="count", min_pixels="count",
+         max_gradient=_check_limit)
 def correspondences(maps, projector_size, *, cell: float = 1.0, min_cameras: int = 2,
                     min_pixels: int = 1, max_gradient: float = 8.0) -> Correspondences:
     """Group camera pixels by projector cell into sub-pixel related-pixel regions across cameras.
@@ -274,6 +320,7 @@ def correspondences(maps, projector_size, *, cell: float = 1.0, min_cameras: int
     return Correspondences(keep, proj, pixels, counts, float(cell))
 
 
+@checked(u="array", v="array", projector_size="vec2", min_pixels="count")
 def cell_centroids(u, v, projector_size, *, min_pixels: int = 1) -> Correspondences:
     """One camera's integer projector codes → the centroid of the camera pixels of each projector pixel.
 

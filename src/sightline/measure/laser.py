@@ -20,10 +20,54 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from sightline.errors import DegenerateGeometryError, FileFormatError, TargetNotFoundError
+from sightline.errors import DegenerateGeometryError, FileFormatError, ShapeError, TargetNotFoundError
+from sightline.geometry.arrays import check_array, check_instance, check_number, checked, has, real_array
 from sightline.models.laser import LaserSensor
 
+#: the argument checks of this module's entries (they only look: nothing is converted)
+_SENSOR = has("points", "normal", "camera", what="laser sensor (sightline.models.laser.LaserSensor)")
 
+
+def _check_image(x, name):
+    # a grey (H, W) or BGR(A) (H, W, 3|4) image, as the stripe detector and cv2.cvtColor take
+    a = x if type(x) is np.ndarray and x.dtype.kind in "uif" else real_array(x, name)
+    if a.size == 0 or not (a.ndim == 2 or (a.ndim == 3 and a.shape[2] in (3, 4))):
+        raise ShapeError(f"{name} must be a grey (H, W) or colour (H, W, 3|4) image, got shape {a.shape}")
+
+
+def _check_background(x, name):
+    if x is not None:
+        _check_image(x, name)
+
+
+def _check_edges(x, name):
+    a = real_array(x, name)
+    if a.size % 4:
+        raise ShapeError(f"{name} must be (k, 2, 2) edge pixels, got shape {a.shape}")
+
+
+def _check_names(x, name):
+    check_instance(x, name, (list, tuple, np.ndarray), "sequence of parameter names")
+    bad = [v for v in x if not isinstance(v, str)]
+    if bad:
+        check_instance(bad[0], f"{name}[{list(x).index(bad[0])}]", str, "parameter name (str)")
+
+
+def _check_covariance_pair(x, name):
+    if x is None:
+        return
+    check_instance(x, name, (list, tuple), "(names, matrix) pair")
+    if len(x) != 2:
+        raise ShapeError(f"{name} must be a (names, matrix) pair, got {len(x)} items")
+    _check_names(x[0], f"{name}[0]")
+    check_array(x[1], f"{name}[1]", shape=(-1, -1))
+
+
+def _check_index(x, name):
+    check_number(x, name, integer=True)
+
+
+@checked(sensor=_SENSOR, pixels="points2")
 def triangulate(sensor: LaserSensor, pixels) -> np.ndarray:
     """3D points of stripe pixels: ray ∩ light plane (:meth:`sightline.models.laser.LaserSensor.points`).
 
@@ -49,6 +93,7 @@ def _stripe_height(image, *, background=None, tophat: int = 31):
     return cv2.morphologyEx(img.astype(np.float32), cv2.MORPH_TOPHAT, np.ones((k, 1), np.uint8)).astype(np.float64)
 
 
+@checked(sensor=_SENSOR, image=_check_image)
 def mark_positions(sensor: LaserSensor, image, **options):
     """3D positions of the dark marks crossed by the stripe, in order of increasing u.
 
@@ -67,6 +112,7 @@ def mark_positions(sensor: LaserSensor, image, **options):
     return marks_from_edges(sensor, edges), edges
 
 
+@checked(sensor=_SENSOR, edges=_check_edges)
 def marks_from_edges(sensor: LaserSensor, edges) -> np.ndarray:
     """3D mark positions: the mean of the triangulated edge pixels of each mark.
 
@@ -83,6 +129,8 @@ def marks_from_edges(sensor: LaserSensor, edges) -> np.ndarray:
     return triangulate(sensor, e.reshape(-1, 2)).reshape(-1, 2, 3).mean(1)
 
 
+@checked(image=_check_image, line="vec3?", background=_check_background, tophat="count", band="count",
+         min_width_px="number")
 def mark_edges(image, *, line=None, background=None, tophat: int = 31, band: int = 3, min_width_px: float = 3.0):
     """Sub-pixel edge pixels (k, 2, 2) of the dark marks that interrupt the stripe, in order of u.
 
@@ -149,6 +197,7 @@ def mark_edges(image, *, line=None, background=None, tophat: int = 31, band: int
     return np.array(edges, float)
 
 
+@checked(sensor=_SENSOR, image=_check_image, first=_check_index, second=_check_index)
 def mark_distance(sensor: LaserSensor, image, first: int = 0, second: int = -1, **options) -> float:
     """Distance along the stripe between two marks.
 
@@ -165,14 +214,17 @@ def mark_distance(sensor: LaserSensor, image, first: int = 0, second: int = -1, 
 
     Raises
     ------
-    TargetNotFoundError : fewer than two marks.
+    TargetNotFoundError : fewer than two marks, or ``first`` / ``second`` beyond the marks found.
     """
     marks, _ = mark_positions(sensor, image, **options)
     if len(marks) < 2:
         raise TargetNotFoundError(f"found {len(marks)} mark(s) on the stripe; a distance needs two")
+    if not (-len(marks) <= first < len(marks) and -len(marks) <= second < len(marks)):
+        raise TargetNotFoundError(f"mark indices {first} and {second}: found {len(marks)} marks on the stripe")
     return float(np.linalg.norm(marks[second] - marks[first]))
 
 
+@checked(sensor=_SENSOR, image=_check_image, background=_check_background)
 def profile(sensor: LaserSensor, image, *, background=None, **options):
     """The stripe of one image as pixels and 3D points.
 
@@ -194,6 +246,7 @@ def profile(sensor: LaserSensor, image, *, background=None, **options):
     return sd.points, triangulate(sensor, sd.points)
 
 
+@checked(sensor=_SENSOR, points="points3", pixel_std="nonnegative", covariance=_check_covariance_pair)
 def point_sigma(sensor: LaserSensor, points, pixel_std: float, covariance=None):
     """Each stripe point's std from the stripe center's pixel noise (and the calibration), first order (mm).
 
@@ -231,6 +284,7 @@ def point_sigma(sensor: LaserSensor, points, pixel_std: float, covariance=None):
     return np.sqrt(np.trace(cov, axis1=1, axis2=2)), cov
 
 
+@checked(sensor=_SENSOR, points="points3", names=_check_names)
 def calibration_point_jacobian(sensor: LaserSensor, points, names):
     """``∂X/∂θ`` of stripe points (fixed pixels) w.r.t. the sensor's calibration parameters (camera frame).
 
@@ -278,6 +332,7 @@ def calibration_point_jacobian(sensor: LaserSensor, points, names):
     return J
 
 
+@checked(sensor=_SENSOR, points="points3", names=_check_names, covariance="array")
 def calibration_point_covariance(sensor: LaserSensor, points, names, covariance):
     """(M, 3, 3) covariance of stripe points from the sensor calibration's covariance, ``J Σ Jᵀ``.
 
@@ -306,6 +361,7 @@ def calibration_point_covariance(sensor: LaserSensor, points, names, covariance)
     return 0.5 * (cov + np.swapaxes(cov, 1, 2))
 
 
+@checked(path="path")
 def read_sensor_covariance(path):
     """The ``covariance`` entry of a sensor file (``calibrate-laser`` writes it), or None (older files).
 
@@ -338,6 +394,7 @@ def read_sensor_covariance(path):
     return tuple(names), C
 
 
+@checked(path="path")
 def stripe_sigma_px(path):
     """The stripe-center noise a sensor file records (``stripe_sigma_px``, from its calibration), or None.
 

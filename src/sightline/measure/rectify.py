@@ -27,6 +27,7 @@ import numpy as np
 from sightline._docs import fill
 from sightline.errors import SightlineError
 from sightline.geometry import Pose
+from sightline.geometry.arrays import checked
 
 #: the widest field (degrees, full angle) an undistorted pinhole image covers unless asked otherwise
 DEFAULT_FOV_DEG = 120.0
@@ -108,6 +109,7 @@ def _blend(inner, outer, size, alpha, square: bool = False):
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
 
+@checked(model="model", alpha="number", fov_deg="positive?", new_size="vec2?")
 def optimal_pinhole(model, alpha: float = 0.0, *, fov_deg: float | None = None, new_size=None) -> np.ndarray:
     """The camera matrix ``K'`` of the ideal pinhole image of ``model``.
 
@@ -142,6 +144,7 @@ def optimal_pinhole(model, alpha: float = 0.0, *, fov_deg: float | None = None, 
     return _blend(inner, outer, size, alpha)
 
 
+@checked(model="model", K_new="mat3", R="mat3?", size="vec2?")
 @fill
 def remap_tables(model, K_new, R=None, size=None):
     """The ``cv2.remap`` tables from an ideal pinhole image into ``model``'s image.
@@ -250,6 +253,7 @@ def _to_pinhole(model, pixels, K, R=None):
     return m @ np.asarray(K, float)[:2, :2].T + np.asarray(K, float)[:2, 2]
 
 
+@checked(model="model", alpha="number", fov_deg="positive?", new_size="vec2?")
 def undistortion(model, alpha: float = 0.0, *, fov_deg: float | None = None, new_size=None) -> Undistortion:
     """The undistortion of ``model`` onto its ideal pinhole image (see the module docs).
 
@@ -337,6 +341,7 @@ class StereoRectification:
         return tuple(out)
 
 
+@checked(left="model", right="model", alpha="number", fov_deg="positive?", new_size="vec2?")
 def stereo_rectify(left, right, right_from_left: Pose, alpha: float = 0.0, *, fov_deg: float | None = None,
                    new_size=None) -> StereoRectification:
     """Rectify a stereo pair so that corresponding points share an image row.
@@ -403,6 +408,7 @@ def stereo_rectify(left, right, right_from_left: Pose, alpha: float = 0.0, *, fo
 
 
 # -------------------------------------------------------------------------------------------- files
+@checked(path="path")
 @fill
 def read_stereo(path):
     """Read a stereo result: ``{"devices": [camera, camera], "poses": [{"name", "R", "t"}, ...]}``.

@@ -24,10 +24,49 @@ from dataclasses import dataclass
 import numpy as np
 
 from sightline.errors import DegenerateGeometryError, ShapeError, SightlineError
+from sightline.geometry.arrays import check_array, check_instance, check_number, checked, has, real_array
 from sightline.geometry.rays import closest_point_to_rays, closest_points_to_rays, solve_symmetric_3x3
-from sightline.measure.correspondences import Correspondences, correspondences
+from sightline.measure.correspondences import Correspondences, _check_decodings, correspondences
 from sightline.models import PosedCamera
 from sightline.models.raytable import RayTable, camera_rays, ray_table
+
+#: the argument checks of this module's entries (they only look: nothing is converted)
+_CORR = has("pixels", "proj", what="Correspondences (sightline.measure.correspondences)")
+_CLOUD = has("points", "distances", "uses_projector", what="PointCloud (sightline.measure.triangulate)")
+
+
+def _check_cameras(x, name):
+    # the devices' container; each device is checked where it is used (_pose)
+    check_instance(x, name, (list, tuple), "list or tuple of PosedCamera")
+
+
+def _check_names(x, name):
+    check_instance(x, name, (list, tuple, np.ndarray), "sequence of parameter names")
+
+
+def _check_calibration(x, name):
+    if x is not None:
+        check_instance(x, name, (list, tuple), "(names, covariance) pair")
+        if len(x) != 2:
+            raise ShapeError(f"{name} must be a (names, covariance) pair, got {len(x)} items")
+        _check_names(x[0], f"{name}[0]")
+        check_array(x[1], f"{name}[1]", shape=(-1, -1))
+
+
+def _check_decoding(x, name):
+    # one camera's decoding (.column/.row, .u/.v) or a (u, v) pair of real maps (v may be None)
+    if hasattr(x, "column") or hasattr(x, "u"):
+        return
+    check_instance(x, name, (list, tuple, np.ndarray), "decoding or (u, v) pair")
+    if len(x) != 2:
+        raise ShapeError(f"{name} must be a (u, v) pair of maps, got {len(x)} items")
+    for k, m in enumerate(x):
+        if m is not None and not (isinstance(m, np.ndarray) and m.dtype.kind in "biuf"):
+            real_array(m, f"{name}[{k}]")
+
+
+def _check_chunk(x, name):
+    check_number(x, name, lo=1, integer=True)
 
 
 # ====================================================================== rays of posed cameras
@@ -39,6 +78,7 @@ def _pose(cam):
     return cam.model, p.R, p.t, cam.center
 
 
+@checked(cameras=_check_cameras, pixels="array")
 def world_rays(cameras, pixels, *, table: bool = True):
     """World ray origins and directions for pixels per camera.
 
@@ -264,6 +304,7 @@ def _bundle_cv(pixels, cameras, chunk: int | None = None, cond_max: float = 1e10
     return X, dist, cnt, res
 
 
+@checked(corr=_CORR, cameras=_check_cameras, projector_weight="number")
 def triangulate(corr: Correspondences, cameras, *, projector=None, table: bool = True,
                 projector_weight: float = 1.0) -> PointCloud:
     """Triangulate every correspondence from its camera rays (and optionally the projector's ray).
@@ -316,6 +357,8 @@ def triangulate(corr: Correspondences, cameras, *, projector=None, table: bool =
     return PointCloud(X[ok], res[ok], ncam[ok], dist[ok], corr.proj[ok], projector is not None)
 
 
+@checked(maps=_check_decodings, cameras=_check_cameras, projector_size="vec2", cell="number", min_cameras="count",
+         max_residual="nonnegative?")
 def scan_cloud(maps, cameras, projector_size, *, cell: float = 1.0, min_cameras: int = 2, projector=None,
                max_residual: float | None = None) -> tuple[PointCloud, Correspondences]:
     """Decoded maps of K cameras → correspondences → point cloud (optionally residual-filtered).
@@ -411,6 +454,8 @@ def column_surface_points(camera, projector, pixels, columns, *, iterations: int
     return X
 
 
+@checked(maps=_check_decoding, camera=PosedCamera, projector=PosedCamera, max_residual="nonnegative?",
+         min_pixels="count")
 def procam_cloud(maps, camera, projector, *, columns_only: bool | None = None, max_residual: float | None = None,
                  min_pixels: int = 1) -> tuple[PointCloud, Correspondences]:
     """One camera + a calibrated projector: the decoded maps → a point cloud.
@@ -480,6 +525,7 @@ def procam_cloud(maps, camera, projector, *, columns_only: bool | None = None, m
     return cloud._within(max_residual), corr
 
 
+@checked(points="points3")
 def fit_plane(points):
     """Least-squares plane of a point set (total least squares, SVD).
 
@@ -513,6 +559,7 @@ def _focal(model) -> float:
     return float(np.sqrt(abs(K[0, 0] * K[1, 1])))
 
 
+@checked(points="points3", centers="points3", directions="points3", lateral_std="array", weights="array?")
 def point_covariance(points, centers, directions, lateral_std, weights=None):
     """First-order covariance of least-squares ray intersections from each ray's lateral std at the point.
 
@@ -557,6 +604,8 @@ def point_covariance(points, centers, directions, lateral_std, weights=None):
     return out
 
 
+@checked(cloud=_CLOUD, cameras=_check_cameras, pixel_std="array", projector_std="nonnegative",
+         calibration=_check_calibration)
 def cloud_sigma(cloud: PointCloud, cameras, pixel_std, *, projector=None, projector_std: float = 0.0,
                 calibration=None):
     """Each point's std (world units): ``sqrt(trace Cov X)`` from pixel noise (and the calibration's covariance).
@@ -639,6 +688,8 @@ def ray_displacement_jacobian(device, points, names):
     return G, cols
 
 
+@checked(cloud=_CLOUD, devices=_check_cameras, names=_check_names, covariance="array", weights="array?",
+         chunk=_check_chunk)
 def calibration_point_covariance(cloud: PointCloud, devices, names, covariance, *, weights=None,
                                  chunk: int = 1 << 15):
     """First-order covariance of each triangulated point from the calibration's parameter covariance.
@@ -716,6 +767,7 @@ def _ray_geometry(cloud: PointCloud, devices, stds):
     return X, Cs, D, np.where(used, g, 0.0)
 
 
+@checked(cloud=_CLOUD, cameras=_check_cameras)
 def estimate_pixel_std(cloud: PointCloud, cameras, *, projector=None, robust: bool = True) -> float:
     """Pixel std of the camera correspondences from the scan's own ray residuals (unweighted bundles).
 

@@ -16,6 +16,8 @@ from collections import OrderedDict
 
 import numpy as np
 
+from sightline.geometry.arrays import checked
+
 
 class RayTable:
     """Undistorted normalised coordinates ``(x/z, y/z)`` of every pixel of a model, for fast sub-pixel rays.
@@ -50,6 +52,7 @@ class RayTable:
     model : the :class:`~sightline.models.CameraModel`.
     """
 
+    @checked(model="model")
     def __init__(self, model):
         self.model = model
         w, h = model.image_size
@@ -497,6 +500,7 @@ def _keep_grid(key, value) -> None:
             _GRID_BYTES[0] += nbytes
 
 
+@checked(model="model", pixels="points2")
 def camera_rays(model, pixels, *, table: bool = True) -> np.ndarray:
     """Unit camera-frame rays through sub-pixel locations.
 
@@ -515,6 +519,7 @@ def camera_rays(model, pixels, *, table: bool = True) -> np.ndarray:
     return ray_table(model).rays(pixels)
 
 
+@checked(model="model")
 def ray_table(model) -> RayTable:
     """The cached :class:`RayTable` of ``model`` (one per model; up to 17 models are kept).
 

@@ -17,9 +17,21 @@ from pathlib import Path
 
 import numpy as np
 
+from sightline.geometry.arrays import checked, has
 from sightline.io.atomic import atomic_write_text
 from sightline.report.plots import per_view_rms_bars, residual_quiver
 from sightline.report.quality_plots import heatmap_png
+
+#: what the page reads of a :class:`sightline.calibrate.CameraCalibration` and a cross-validation (duck-typed)
+_CALIBRATION = has("model", "pixels", "residuals", "view_index", "view_names", "per_view_rms", "rms", "sigma",
+                   "fixed", "std", "rejected", what="camera calibration (sightline.calibrate.CameraCalibration)")
+_CROSS_VALIDATION = has("verdict", "reason", "warnings", "diff", "noise_px",
+                        what="cross-validation (sightline.calibrate.crossval.CrossValidation)")
+
+
+def _check_cross_validation(x, name):
+    if x is not None:
+        _CROSS_VALIDATION(x, name)
 
 
 def _plt():
@@ -118,6 +130,7 @@ def _distortion(cal) -> bytes:
     return _png(fig)
 
 
+@checked(cal=_CALIBRATION, cross_validation=_check_cross_validation, noise_px="nonnegative?")
 def report_html(cal, cross_validation=None, noise_px=None, distance=None) -> str:
     """The page as a string (see the module docstring).
 
@@ -196,6 +209,7 @@ def report_html(cal, cross_validation=None, noise_px=None, distance=None) -> str
             + "\n".join(parts) + "\n</body></html>\n")
 
 
+@checked(out_dir="path", cal=_CALIBRATION, cross_validation=_check_cross_validation, noise_px="nonnegative?")
 def write_html_report(out_dir, cal, cross_validation=None, noise_px=None, distance=None) -> Path:
     """Write ``out_dir/index.html`` atomically (see :func:`report_html`).
 
@@ -209,3 +223,6 @@ def write_html_report(out_dir, cal, cross_validation=None, noise_px=None, distan
     Path
     """
     return atomic_write_text(Path(out_dir) / "index.html", report_html(cal, cross_validation, noise_px, distance))
+
+
+__all__ = ["report_html", "write_html_report"]

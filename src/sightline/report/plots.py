@@ -6,6 +6,12 @@ from pathlib import Path
 
 import numpy as np
 
+from sightline.geometry.arrays import checked, has
+
+#: what the plots read of a :class:`sightline.calibrate.CameraCalibration` (duck-typed)
+_CALIBRATION = has("model", "pixels", "residuals", "view_index", "view_names", "per_view_rms", "rms",
+                  what="camera calibration (sightline.calibrate.CameraCalibration)")
+
 
 def _pyplot():
     import matplotlib
@@ -26,6 +32,7 @@ def _save(fig, path: Path):
     atomic_write_bytes(path, buf.getvalue())
 
 
+@checked(ax=has("bar", "axhline", what="matplotlib Axes"), cal=_CALIBRATION)
 def per_view_rms_bars(ax, cal) -> None:
     """Draw each view's rms as a bar, the overall rms as a line, with view names below and a legend.
 
@@ -45,6 +52,7 @@ def per_view_rms_bars(ax, cal) -> None:
     ax.legend()
 
 
+@checked(fig=has("colorbar", what="matplotlib Figure"), ax=has("quiver", what="matplotlib Axes"), cal=_CALIBRATION)
 def residual_quiver(fig, ax, cal) -> float:
     """Draw the residuals as arrows at their pixels over the image area, scaled so the 95th percentile is 5 % of
     the image width, coloured by ``|residual|`` with a colour bar.
@@ -76,10 +84,21 @@ def residual_quiver(fig, ax, cal) -> float:
     return scale
 
 
+@checked(cal=_CALIBRATION, out_dir="path")
 def write_calibration_report(cal, out_dir) -> list[Path]:
     """Write residual_scatter.png, per_view_rms.png and residual_vectors.png into ``out_dir``.
 
-    ``cal`` is a :class:`sightline.calibrate.CameraCalibration`. Returns the written paths.
+    Parameters
+    ----------
+    cal : sightline.calibrate.CameraCalibration
+        The calibration to plot.
+    out_dir : str or Path
+        An existing directory; the three files are written there atomically.
+
+    Returns
+    -------
+    list of Path
+        The written paths.
     """
     plt = _pyplot()
     out = Path(out_dir)
@@ -121,3 +140,6 @@ def write_calibration_report(cal, out_dir) -> list[Path]:
     _save(fig, paths[-1])
     plt.close(fig)
     return paths
+
+
+__all__ = ["per_view_rms_bars", "residual_quiver", "write_calibration_report"]

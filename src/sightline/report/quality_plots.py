@@ -7,9 +7,15 @@ from pathlib import Path
 
 import numpy as np
 
+from sightline.geometry.arrays import check_array, checked
 from sightline.io.atomic import atomic_write_bytes
 
 
+def _check_cells(x, name):
+    check_array(x, name, shape=(-1, -1), min_size=1)
+
+
+@checked(values=_check_cells, image_size="vec2", title="str", label="str")
 def heatmap_png(values, image_size, title: str, label: str = "px") -> bytes:
     """A PNG (bytes) of per-cell values over the image, with contours.
 
@@ -57,6 +63,7 @@ def heatmap_png(values, image_size, title: str, label: str = "px") -> bytes:
     return buf.getvalue()
 
 
+@checked(path="path", values=_check_cells, image_size="vec2", title="str", label="str")
 def write_heatmap(path, values, image_size, title: str, label: str = "px") -> Path:
     """Write :func:`heatmap_png` to ``path`` atomically.
 
@@ -70,3 +77,6 @@ def write_heatmap(path, values, image_size, title: str, label: str = "px") -> Pa
     Path
     """
     return atomic_write_bytes(path, heatmap_png(values, image_size, title, label))
+
+
+__all__ = ["heatmap_png", "write_heatmap"]
