@@ -114,7 +114,8 @@ def _good_calls():
     pose = views[0]
     uv = cam.project(pts, pose.rvec, pose.t)
     posed = PosedCamera(cam, pose, "c")
-    return [
+    measure = _measure_calls(cam)
+    return measure + [
         ("CameraModel.create", lambda name, size, fx: CameraModel.create(name, size, fx=fx, fy=500.0),
          dict(name="opencv5", size=(640, 480), fx=500.0)),
         ("CameraModel.project", cam.project, dict(points=pts, rvec=pose.rvec, tvec=pose.t)),
@@ -144,6 +145,39 @@ def _good_calls():
         ("closest_point_to_rays", closest_point_to_rays,
          dict(origins=[[0, 0, 0.0], [1, 0, 0]], directions=[[0, 0, 1.0], [-0.1, 0, 1]])),
         ("write_ply", lambda points: write_ply("/nonexistent-dir-sightline/x.ply", points), dict(points=pts)),
+    ]
+
+
+def _measure_calls(cam):
+    """Good calls to the measure entries (a laser sensor, two posed cameras, their cloud, decoded maps)."""
+    from sightline.geometry import Pose
+    from sightline.measure import correspondences as co, laser, rectify, triangulate as tri
+    from sightline.models import PosedCamera
+    from sightline.models.laser import LaserSensor
+
+    sensor = LaserSensor(cam, np.array([0, 0.6, 0.8]), -200.0)
+    px = np.array([[300.0, 200], [320, 240]])
+    X = sensor.points(px)
+    cams = [PosedCamera(cam, Pose(np.eye(3), np.zeros(3)), "a"), PosedCamera(cam, Pose.from_rvec([0, 0.1, 0],
+                                                                                                  [-50, 0, 0]), "b")]
+    W = np.array([[0, 0, 500.0], [10, 5, 520], [-20, 8, 480]])
+    pix = np.stack([c.project(W) for c in cams], 1)
+    corr = co.Correspondences(np.arange(3), np.zeros((3, 2)), pix, np.ones((3, 2), np.int32), 1.0)
+    cloud = tri.triangulate(corr, cams)
+    u = np.tile(np.arange(8.0), (8, 1))
+    return [
+        ("laser.triangulate", laser.triangulate, dict(sensor=sensor, pixels=px)),
+        ("laser.point_sigma", laser.point_sigma, dict(sensor=sensor, points=X, pixel_std=0.1)),
+        ("laser.calibration_point_covariance", laser.calibration_point_covariance,
+         dict(sensor=sensor, points=X, names=["plane.d"], covariance=[[1.0]])),
+        ("rectify.optimal_pinhole", rectify.optimal_pinhole, dict(model=cam, alpha=0.5)),
+        ("triangulate.triangulate", tri.triangulate, dict(corr=corr, cameras=cams)),
+        ("triangulate.cloud_sigma", tri.cloud_sigma, dict(cloud=cloud, cameras=cams, pixel_std=0.1)),
+        ("triangulate.calibration_point_covariance", tri.calibration_point_covariance,
+         dict(cloud=cloud, devices=cams, names=["a.fx"], covariance=[[1.0]])),
+        ("triangulate.fit_plane", tri.fit_plane, dict(points=W)),
+        ("correspondences", co.correspondences, dict(maps=[(u, u.T), (u, u.T)], projector_size=(8, 8))),
+        ("camera_rays", tri.camera_rays, dict(model=cam, pixels=px)),
     ]
 
 

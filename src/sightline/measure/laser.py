@@ -48,9 +48,8 @@ def _check_edges(x, name):
 
 def _check_names(x, name):
     check_instance(x, name, (list, tuple, np.ndarray), "sequence of parameter names")
-    bad = [v for v in x if not isinstance(v, str)]
-    if bad:
-        check_instance(bad[0], f"{name}[{list(x).index(bad[0])}]", str, "parameter name (str)")
+    for k, v in enumerate(x):
+        check_instance(v, f"{name}[{k}]", str, "parameter name (str)")
 
 
 def _check_covariance_pair(x, name):

@@ -628,7 +628,14 @@ def cloud_sigma(cloud: PointCloud, cameras, pixel_std, *, projector=None, projec
     Returns
     -------
     sigma : (M,) ``sqrt(trace Cov X)``; cov : (M, 3, 3).
+
+    Raises
+    ------
+    ShapeError : ``pixel_std`` neither a scalar nor (K,).
     """
+    if np.ndim(pixel_std) and np.shape(pixel_std) not in ((len(cameras),), (1,)):
+        raise ShapeError(f"pixel_std must be a scalar or ({len(cameras)},) for {len(cameras)} cameras, "
+                         f"got shape {np.shape(pixel_std)}")
     devs = list(cameras) + ([projector] if cloud.uses_projector and projector is not None else [])
     stds = list(np.broadcast_to(np.asarray(pixel_std, float), (len(cameras),)))
     if len(devs) > len(cameras):
