@@ -704,6 +704,81 @@ def calibration_point_covariance(cloud: PointCloud, devices, names, covariance, 
     return out
 
 
+def column_surface_covariance(camera, projector, pixels, points, column_std, names=None, covariance=None):
+    """First-order covariance of camera ray ∩ projector column surface points (:func:`column_surface_points`).
+
+    The point ``X = C + l d`` lies on the camera ray of the pixel ``q`` and satisfies ``u_p(X) = c``
+    (the projector's column coordinate of the decoded column ``c``). A change ``δθ_c`` of the camera's
+    parameters moves its ray at ``X`` by ``e = G δθ_c`` (:func:`ray_displacement_jacobian`, ``q``
+    held); the point then slides along the ray back onto the surface. With ``a = ∂u_p/∂X`` and
+    ``J_p = ∂u_p/∂θ_p`` (the column row of the projector's projection Jacobians)
+
+        δX = (I − d aᵀ / (a · d)) e + d (δc − J_p δθ_p) / (a · d),
+
+    exact to first order (the surface is implicit: no approximation of its shape). The camera pixel is
+    the decoded pixel's center (exact); the column's noise ``δc`` (std ``column_std``, projector px)
+    moves the point along the camera ray, ``Cov = column_std² d dᵀ / (a · d)²``.
+
+    Parameters
+    ----------
+    camera, projector : :class:`~sightline.models.PosedCamera` (one world frame).
+    pixels : (M, 2) camera pixels (unused by the formula beyond the ray direction at the point: the
+        direction is taken from the camera center to ``points``; kept for the caller's bookkeeping).
+    points : (M, 3) the intersections (NaN rows stay NaN).
+    column_std : std of the decoded column, projector px (scalar or (M,)).
+    names, covariance : optional calibration ``(P,)`` parameter names (``"<device>.<parameter>"``,
+        ``"<device>.pose.<component>"``, see :func:`ray_displacement_jacobian`) and their ``(P, P)``
+        covariance; parameters of other devices are ignored.
+
+    Returns
+    -------
+    pixel : (M, 3, 3) covariance from the column's noise.
+    calibration : (M, 3, 3) covariance from the calibration's parameters, or None without ``names``.
+
+    Raises
+    ------
+    ShapeError : ``covariance`` is not (P, P) for the P names, or pixels/points disagree in length.
+    """
+    X = np.asarray(points, float).reshape(-1, 3)
+    if len(np.asarray(pixels, float).reshape(-1, 2)) != len(X):
+        raise ShapeError(f"pixels and points differ in length ({len(np.asarray(pixels).reshape(-1, 2))} vs {len(X)})")
+    _, _, _, C = _pose(camera)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d = X - C
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+    pm, _, tp, _ = _pose(projector)
+    names_t = tuple(str(n) for n in names) if names is not None else ()
+    index = {n: i for i, n in enumerate(names_t)}
+    intr = [(j, index[f"{projector.name}.{p}"]) for j, p in enumerate(pm.param_names)
+            if f"{projector.name}.{p}" in index]
+    pose = [(j, index[f"{projector.name}.pose.{c}"]) for j, c in enumerate(POSE_COMPONENTS)
+            if f"{projector.name}.pose.{c}" in index]
+    _, Jp = pm.project(X, projector.cam_from_world.rvec, tp, jacobians=True)
+    a = Jp.points[:, 0, :]                                                     # (M, 3) ∂u_p/∂X
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ad = (a * d).sum(1)                                                    # (M,)
+        along = d / ad[:, None]                                                # δX per unit δc
+    s = np.broadcast_to(np.asarray(column_std, float), (len(X),))
+    pix = (s ** 2)[:, None, None] * along[:, :, None] * along[:, None, :]
+    if names is None:
+        return pix, None
+    Cv = np.asarray(covariance, float)
+    if Cv.shape != (len(names_t), len(names_t)):
+        raise ShapeError(f"covariance must be ({len(names_t)}, {len(names_t)}) for {len(names_t)} names, "
+                         f"got {Cv.shape}")
+    J = np.zeros((len(X), 3, len(names_t)))
+    G, cols = ray_displacement_jacobian(camera, X, names_t)
+    if len(cols):
+        P = np.eye(3) - along[:, :, None] * a[:, None, :]                      # slide back onto the surface
+        J[:, :, cols] += P @ G
+    pcols = np.array([c for _, c in intr] + [c for _, c in pose], int)
+    if len(pcols):
+        Jt = np.concatenate([Jp.intrinsics[:, 0, [j for j, _ in intr]], Jp.pose[:, 0, [j for j, _ in pose]]], axis=1)
+        J[:, :, pcols] -= along[:, :, None] * Jt[:, None, :]
+    cal = J @ Cv @ np.swapaxes(J, 1, 2)
+    return pix, 0.5 * (cal + np.swapaxes(cal, 1, 2))
+
+
 def _ray_geometry(cloud: PointCloud, devices, stds):
     X = np.asarray(cloud.points, float)
     used = np.isfinite(np.asarray(cloud.distances, float)[:, :len(devices)])
@@ -769,7 +844,7 @@ def estimate_pixel_std(cloud: PointCloud, cameras, *, projector=None, robust: bo
 
 
 __all__ = ["world_rays", "PointCloud", "triangulate", "scan_cloud", "procam_cloud", "column_surface_points",
-           "fit_plane", "point_covariance", "cloud_sigma", "estimate_pixel_std", "ray_displacement_jacobian",
+           "column_surface_covariance", "fit_plane", "point_covariance", "cloud_sigma", "estimate_pixel_std", "ray_displacement_jacobian",
            "calibration_point_covariance", "POSE_COMPONENTS",
            # re-exported from geometry.rays, models.raytable and measure.correspondences (older import paths)
            "closest_point_to_rays", "closest_points_to_rays", "RayTable", "ray_table", "camera_rays",
