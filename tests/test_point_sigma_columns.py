@@ -88,3 +88,36 @@ def test_column_sigma_matches_recalibrations(unit_and_corners):
     assert abs(np.sqrt(np.mean(ratio ** 2)) - 1) < 0.15, ratio        # 50 trials: ~10 % sampling error per point
     assert np.all(np.abs(ratio - 1) < 0.3), ratio
     assert np.all(mc / sig_pix > 1.5)                                  # the column's noise alone is far too small
+
+
+def test_column_std_estimate_and_the_scan_helper():
+    from sightline.cli.fringe import _column_sigma
+    from sightline.measure.triangulate import estimate_column_std, procam_cloud
+
+    from test_procam_scan import _plane_maps, _unit
+
+    cam, proj = _unit()
+    u, v, _ = _plane_maps(cam, proj)
+    noisy = u + 0.05 * np.random.default_rng(4).standard_normal(u.shape)
+    s, how = estimate_column_std(noisy)
+    assert how == "second differences" and abs(s / 0.05 - 1) < 0.05, s          # a plane: curvature ≈ 0
+    s, how = estimate_column_std(np.floor(u + 0.5))
+    assert how == "quantisation" and np.isclose(s, 12 ** -0.5)
+    assert np.isnan(estimate_column_std(np.full((4, 5), np.nan))[0])
+    cloud, corr = procam_cloud((noisy, None), cam, proj)
+    assert len(cloud) == len(corr) > 1000
+    col, sig, cal, pix = _column_sigma(cloud, corr, noisy, cam, proj, None)
+    assert cal is None and np.array_equal(sig, pix) and np.all(np.isfinite(sig)) and col["how"] == "second differences"
+    # depth per projector px here ≈ z² / (f_p b) ≈ 6.9 mm: 0.05 px of column noise is ≈ 0.35 mm along the ray
+    assert 0.2 < np.median(sig) < 0.6, np.median(sig)
+    # --pixel-sigma (camera px) → the column error of that camera shift across the stripe: σ |∇c|
+    gy, gx = np.gradient(u)
+    g = np.nanmedian(np.hypot(gx, gy))
+    col2, sig2, _, _ = _column_sigma(cloud, corr, u, cam, proj, 0.2)
+    assert np.isclose(col2["median"], 0.2 * g, rtol=0.05) and np.isclose(np.median(sig2) / np.median(sig),
+                                                                          0.2 * g / col["median"], rtol=0.1)
+    names = ("camera.fx", "camera.fy")                       # a covariance that does not name the projector
+    assert _column_sigma(cloud, corr, noisy, cam, proj, None, (names, np.eye(2)))[2] is None
+    names = ("camera.fx", "projector.fx")
+    _, sig3, cal3, pix3 = _column_sigma(cloud, corr, noisy, cam, proj, None, (names, np.diag([1.0, 4.0])))
+    assert np.all(cal3 > 0) and np.allclose(sig3 ** 2, cal3 ** 2 + pix3 ** 2)

@@ -104,16 +104,22 @@ def _one_camera_scan(rig, capture_dir, output, min_cameras, max_residual, layout
 
         raise CaptureError(f"camera {cam.name}: images are {maps.column.shape[1]}x{maps.column.shape[0]} but the "
                            f"rig's model is {cam.model.image_size[0]}x{cam.model.image_size[1]}")
-    cloud, _ = procam_cloud((maps.column, None if columns_only else maps.row), cam, proj, max_residual=max_residual)
+    cloud, corr = procam_cloud((maps.column, None if columns_only else maps.row), cam, proj, max_residual=max_residual)
     mode = "column-surface" if columns_only or not np.isfinite(maps.row).any() else "two-ray"
     props = {"residual": cloud.residual, "n_cameras": cloud.n_cameras, "n_rays": cloud.n_cameras + 1}
-    sigma_cal = None
+    sigma_cal, column_sigma = None, None
     if mode == "two-ray" and len(cloud):
         pixel_sigma, props["sigma"], sigma_cal, sigma_pix = _sigma(cloud, [cam], proj, pixel_sigma, calibration)
         if sigma_cal is not None:
             props["sigma_pixel"] = sigma_pix
-    what = ("pixel noise and the calibration's covariance (sigma_pixel: the pixel share alone)"
-            if sigma_cal is not None else "pixel noise")
+    elif len(cloud) and len(cloud) == len(corr):
+        column_sigma, props["sigma"], sigma_cal, sigma_pix = _column_sigma(cloud, corr, maps.column, cam, proj,
+                                                                            pixel_sigma, calibration)
+        if sigma_cal is not None:
+            props["sigma_pixel"] = sigma_pix
+    noise, share = ("pixel noise", "pixel") if mode == "two-ray" else ("the decoded column's noise", "column")
+    what = (f"{noise} and the calibration's covariance (sigma_pixel: the {share} share alone)"
+            if sigma_cal is not None else noise)
     write_ply(output, cloud.points, properties=props,
               comment=f"one camera + projector scan ({mode}): residual = mean point-to-ray distance "
                       f"(world units); n_rays = camera + projector rays; sigma = std of the point from {what}",
@@ -122,7 +128,8 @@ def _one_camera_scan(rig, capture_dir, output, min_cameras, max_residual, layout
                "mean_residual_um": 1000 * cloud.mean_residual,
                "std_residual_um": 1000 * float(np.std(cloud.residual)) if len(cloud) else None,
                "cameras_per_point": {"1": len(cloud)}, "valid_pixels": {cam.name: int(maps.mask.sum())},
-               "pixel_sigma": pixel_sigma if mode == "two-ray" else None,
+               "pixel_sigma": pixel_sigma if mode == "two-ray" or column_sigma is not None else None,
+               **({"column_sigma": column_sigma} if column_sigma is not None else {}),
                **_sigma_summary(props.get("sigma"), sigma_cal),
                "output": output}
     return summary
@@ -151,6 +158,40 @@ def _sigma(cloud, cams, proj, pixel_sigma, calibration=None):
         cal = np.sqrt(np.trace(ccal, axis1=1, axis2=2))
         sigma = np.sqrt(np.trace(cov + ccal, axis1=1, axis2=2))       # as cloud_sigma(..., calibration=...)
     return float(pixel_sigma), sigma, cal, pix
+
+
+def _column_sigma(cloud, corr, column_map, cam, proj, pixel_sigma, calibration=None):
+    """Column-surface points: (column std used: {median, how}, per-point std, calibration share or None, column
+    share).
+
+    The camera pixel is the decoded pixel's center; the decoded column carries the noise: with
+    ``--pixel-sigma`` (a camera correspondence's std, px, as in the two-ray mode) the column error that
+    moving the pixel by that much across the stripe makes (``σ |∇c|``, the column map's gradient at the
+    pixel), otherwise :func:`~sightline.measure.triangulate.estimate_column_std` of the map. The
+    calibration share is from the file's covariance when it names the projector."""
+    import numpy as np
+
+    from sightline.measure.triangulate import column_surface_covariance, estimate_column_std
+
+    pix = np.asarray(corr.pixels, float)[:, 0, :]
+    if pixel_sigma is None:
+        s, how = estimate_column_std(column_map)
+    else:
+        with np.errstate(invalid="ignore"):
+            gy, gx = np.gradient(np.asarray(column_map, float))
+            g = np.hypot(gx, gy)
+        xs, ys = pix[:, 0].astype(int), pix[:, 1].astype(int)
+        gp = g[ys, xs]
+        fallback = np.nanmedian(g) if np.isfinite(g).any() else np.nan
+        s, how = pixel_sigma * np.where(np.isfinite(gp), gp, fallback), "pixel sigma x column gradient"
+    if calibration is not None and not any(str(n).startswith(f"{proj.name}.") for n in calibration[0]):
+        calibration = None                  # the projector's calibration error is not in the file: no share
+    pc, cc = column_surface_covariance(cam, proj, pix, cloud.points, s, *(calibration or (None, None)))
+    pix_s = np.sqrt(np.trace(pc, axis1=1, axis2=2))
+    if cc is None:
+        return {"median": float(np.median(s)), "how": how}, pix_s, None, pix_s
+    return ({"median": float(np.median(s)), "how": how}, np.sqrt(np.trace(pc + cc, axis1=1, axis2=2)),
+            np.sqrt(np.trace(cc, axis1=1, axis2=2)), pix_s)
 
 
 def _sigma_summary(sigma, sigma_cal) -> dict:
@@ -299,7 +340,8 @@ def scan_one(rig, capture_dir, output, patterns_path, cell, min_cameras, max_res
 @click.option("--white-threshold", type=Number(0, 255), default=5.0, show_default=True,
               help="opencv-graycode: unreliable bit.")
 @click.option("--pixel-sigma", type=Number(min=0, max=1e3, min_open=True), default=None,
-              help="Std of a camera correspondence (px) for the PLY's per-point sigma (default: from the residuals).")
+              help="Std of a camera correspondence (px) for the PLY's per-point sigma (default: from the residuals; "
+                   "column-only scans: the decoded column's quantisation or roughness, docs/uncertainty.md).")
 @click.option("--response", "response_path", type=click.Path(dir_okay=False, exists=True), default=None,
               help="Projector response (calibrate-response -o): remove its phase error (look-up table). Not for "
                    "patterns already pre-distorted with patterns --response.")

@@ -779,6 +779,37 @@ def column_surface_covariance(camera, projector, pixels, points, column_std, nam
     return pix, 0.5 * (cal + np.swapaxes(cal, 1, 2))
 
 
+def estimate_column_std(columns) -> tuple[float, str]:
+    """Std of a decoded projector column map (projector px), for the sigma of column-surface points.
+
+    Integer codes (a Gray code, one code per projector column) carry their quantisation: the camera
+    pixel's center sees somewhere within the decoded column's unit interval, ``1/√12`` px. A sub-pixel
+    map (phase shifting) is judged from its own roughness: along each camera row the second difference
+    ``c(x+1) − 2 c(x) + c(x−1)`` of independent noise of std ``σ`` has std ``√6 σ`` and that of a smooth
+    surface is small, so ``σ̂ = 1.4826 median|Δ²c| / √6`` (robust: depth edges and glitches are few).
+
+    Parameters
+    ----------
+    columns : (H, W) projector column per camera pixel, NaN where not decoded.
+
+    Returns
+    -------
+    sigma : float, projector px (NaN when no three consecutive pixels of a row are decoded).
+    how : ``"quantisation"`` or ``"second differences"``.
+    """
+    u = np.asarray(columns, float)
+    fin = np.isfinite(u)
+    if fin.any() and np.all(u[fin] == np.rint(u[fin])):
+        return float(1 / np.sqrt(12.0)), "quantisation"
+    if u.ndim != 2 or u.shape[1] < 3:
+        return float("nan"), "second differences"
+    d2 = u[:, 2:] - 2 * u[:, 1:-1] + u[:, :-2]
+    d2 = d2[np.isfinite(d2)]
+    if not len(d2):
+        return float("nan"), "second differences"
+    return float(1.4826 * np.median(np.abs(d2)) / np.sqrt(6.0)), "second differences"
+
+
 def _ray_geometry(cloud: PointCloud, devices, stds):
     X = np.asarray(cloud.points, float)
     used = np.isfinite(np.asarray(cloud.distances, float)[:, :len(devices)])
@@ -844,7 +875,7 @@ def estimate_pixel_std(cloud: PointCloud, cameras, *, projector=None, robust: bo
 
 
 __all__ = ["world_rays", "PointCloud", "triangulate", "scan_cloud", "procam_cloud", "column_surface_points",
-           "column_surface_covariance", "fit_plane", "point_covariance", "cloud_sigma", "estimate_pixel_std", "ray_displacement_jacobian",
+           "column_surface_covariance", "estimate_column_std", "fit_plane", "point_covariance", "cloud_sigma", "estimate_pixel_std", "ray_displacement_jacobian",
            "calibration_point_covariance", "POSE_COMPONENTS",
            # re-exported from geometry.rays, models.raytable and measure.correspondences (older import paths)
            "closest_point_to_rays", "closest_points_to_rays", "RayTable", "ray_table", "camera_rays",
