@@ -10,6 +10,12 @@ a fresh camera pixel noise of ``--pixel`` px (two-ray mode). Predicted: the std 
 calibration (as a user gets it from the file): pixel share (:func:`cloud_sigma`) + calibration share
 (:func:`calibration_point_covariance` of the solve's covariance).
 
+**columns** — the same unit and re-calibrations as **procam**, the column-only scan: the same 9 camera
+pixels' rays intersected with the projector column surfaces of the true points' columns
+(:func:`sightline.measure.triangulate.column_surface_points`), each trial with a fresh uniform column
+error over ±``--pixel``/2 projector px (1: a Gray code's quantisation, std 1/√12) and the pixel exact;
+predicted by :func:`sightline.measure.triangulate.column_surface_covariance`.
+
 **laser** — the sensor of tests/test_laser_fixtures.py (pinhole 640×480, concentric 20/40/60 mm target,
 7 target views, 4 stripe views, vanishing camera + BA, vanishing light plane); the features, stripe
 crossings and stripe centers are exact projections plus 0.1 px noise, each trial re-calibrates
@@ -40,6 +46,7 @@ Usage::
 
     python benchmarks/bench_point_sigma.py                  # procam and laser, 300 trials
     python benchmarks/bench_point_sigma.py --part rig
+    python benchmarks/bench_point_sigma.py --part columns
     python benchmarks/bench_point_sigma.py --part laser --trials 100 --json out.json
     python benchmarks/bench_point_sigma.py --predict-seed 101    # the prediction from another noisy calibration
     python benchmarks/bench_point_sigma.py --part laser --laser-method standard
@@ -102,6 +109,48 @@ def procam(trials, pixel, seed=1, predict_seed=100):
     dt = (time.perf_counter() - t0) / trials
     mc_c, mc_t = _spread(np.array(Xc)), _spread(np.array(Xt))
     return {"points": len(X0), "trials": trials, "pixel_px": pixel, "sigma_hat": float(first.sigma),
+            "predicted_calibration_mm": _stats(s_cal), "predicted_pixel_mm": _stats(s_pix),
+            "predicted_total_mm": _stats(s_tot),
+            "ratio_calibration": _stats(mc_c / s_cal), "ratio_total": _stats(mc_t / s_tot),
+            "ratio_total_vs_pixel_only": _stats(mc_t / s_pix), "seconds_per_trial": dt,
+            "per_point_total": [float(x) for x in mc_t / s_tot]}
+
+
+def columns(trials, column, seed=1, predict_seed=100):
+    from test_point_sigma_calibration import _calibrate, _corners, _devices
+
+    from sightline.geometry import Pose
+    from sightline.measure.triangulate import column_surface_covariance, column_surface_points
+    from sightline.models import PosedCamera
+    from sightline.synth.procam import ProcamUnit
+
+    unit = ProcamUnit()
+    corners = _corners(unit, 6, seed)
+    truth = (PosedCamera(unit.camera, Pose.identity(), "camera"),
+             PosedCamera(unit.projector, unit.projector_from_camera, "projector"))
+    g = np.linspace(-1, 1, 3)
+    gx, gy = np.meshgrid(g, g)
+    X0 = np.c_[70 * gx.ravel(), 55 * gy.ravel(), 500 + 40 * gx.ravel() + 25 * gy.ravel()]
+    pc, col = truth[0].project(X0), truth[1].project(X0)[:, 0]
+    first = _calibrate(unit, corners, np.random.default_rng(predict_seed))
+    cam, prj = _devices(first)
+    X = column_surface_points(cam, prj, pc, col)
+    std = column / np.sqrt(12)                        # the column's noise: uniform over ±column/2 (a Gray code's unit)
+    pcov, ccov = column_surface_covariance(cam, prj, pc, X, std, first.covariance_names, first.covariance)
+    s_cal = np.sqrt(np.trace(ccov, axis1=1, axis2=2))
+    s_pix = np.sqrt(np.trace(pcov, axis1=1, axis2=2))
+    s_tot = np.sqrt(s_cal ** 2 + s_pix ** 2)
+    rng = np.random.default_rng(8)
+    Xc, Xt = [], []
+    t0 = time.perf_counter()
+    for k in range(trials):
+        c, p = _devices(_calibrate(unit, corners, np.random.default_rng(1000 + k)))
+        Xc.append(column_surface_points(c, p, pc, col))
+        Xt.append(column_surface_points(c, p, pc, col + column * rng.uniform(-0.5, 0.5, col.shape)))
+    dt = (time.perf_counter() - t0) / trials
+    mc_c, mc_t = _spread(np.array(Xc)), _spread(np.array(Xt))
+    return {"points": len(X0), "trials": trials, "column_px": column, "column_std_px": std,
+            "sigma_hat": float(first.sigma),
             "predicted_calibration_mm": _stats(s_cal), "predicted_pixel_mm": _stats(s_pix),
             "predicted_total_mm": _stats(s_tot),
             "ratio_calibration": _stats(mc_c / s_cal), "ratio_total": _stats(mc_t / s_tot),
@@ -213,10 +262,11 @@ def rig(trials, pixel, predict_seed=100, refine_points=300, refine_pixel=0.1):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--part", choices=["procam", "laser", "rig", "both"], default="both",
+    ap.add_argument("--part", choices=["procam", "columns", "laser", "rig", "both"], default="both",
                     help="both: procam and laser")
     ap.add_argument("--trials", type=int, default=300)
-    ap.add_argument("--pixel", type=float, default=None, help="scan pixel noise, px (procam 0.2, laser 0.1, rig 0.2)")
+    ap.add_argument("--pixel", type=float, default=None, help="scan pixel noise, px (procam 0.2, laser 0.1, rig 0.2; columns: the width of "
+                    "the decoded column's uniform error, projector px, 1)")
     ap.add_argument("--predict-seed", type=int, default=100,
                     help="noise seed of the calibration the prediction comes from (the trials use 1000 + k)")
     ap.add_argument("--laser-method", choices=["vanishing", "standard"], default="vanishing",
@@ -230,6 +280,8 @@ def main(argv=None):
     if a.part in ("laser", "both"):
         method = ("vanishing", "vanishing") if a.laser_method == "vanishing" else ("zhang", "fit")
         out["laser"] = laser(a.trials, a.pixel or 0.1, predict_seed=a.predict_seed, method=method)
+    if a.part == "columns":
+        out["columns"] = columns(a.trials, a.pixel or 1.0, predict_seed=a.predict_seed)
     if a.part == "rig":
         out["rig"] = rig(a.trials, a.pixel or 0.2, predict_seed=a.predict_seed)
     for k, r in out.items():
