@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sightline.errors import DegenerateGeometryError, ShapeError, SightlineError
+from sightline.geometry.arrays import checked
 from sightline.geometry.rays import closest_point_to_rays, closest_points_to_rays, solve_symmetric_3x3
 from sightline.measure.correspondences import Correspondences, correspondences
 from sightline.models import PosedCamera
@@ -704,6 +705,7 @@ def calibration_point_covariance(cloud: PointCloud, devices, names, covariance, 
     return out
 
 
+@checked(camera=PosedCamera, projector=PosedCamera, pixels="rows2", points="rows3", column_std="array")
 def column_surface_covariance(camera, projector, pixels, points, column_std, names=None, covariance=None):
     """First-order covariance of camera ray ∩ projector column surface points (:func:`column_surface_points`).
 
@@ -779,6 +781,7 @@ def column_surface_covariance(camera, projector, pixels, points, column_std, nam
     return pix, 0.5 * (cal + np.swapaxes(cal, 1, 2))
 
 
+@checked(columns="array")
 def estimate_column_std(columns) -> tuple[float, str]:
     """Std of a decoded projector column map (projector px), for the sigma of column-surface points.
 
