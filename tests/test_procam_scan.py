@@ -103,6 +103,19 @@ def test_real_pose_scans_as_a_plane(tmp_path, capsys):
     assert np.degrees(np.arccos(abs(nrm @ bp.R[:, 2]))) < 1.0
     rc, out, err = _run(["scan", path, DATA / "capture_0", "-o", tmp_path / "x.ply"], capsys)
     assert rc == 2 and "--min-cameras 1" in err
+    # column-only: the decoded column's quantisation and the file's covariance (docs/uncertainty.md)
+    rc, out, err = _run(["scan", path, DATA / "capture_0", "--min-cameras", "1", "--columns-only", "-o",
+                         tmp_path / "c.ply", "--json"], capsys)
+    assert rc == 0, err
+    c = json.loads(out)
+    assert c["mode"] == "column-surface" and c["sigma_includes"] == ["pixel", "calibration"]
+    assert c["column_sigma"]["how"] == "quantisation" and np.isclose(c["column_sigma"]["median"], 12 ** -0.5)
+    # measured 28.9 (calibration 18.5): the nearly vertical baseline triangulates columns poorly
+    assert 10 < c["median_sigma_calibration_um"] / 1000 < c["median_sigma_um"] / 1000 < 60
+    from sightline.io.ply import read_ply_vertices
+
+    v = read_ply_vertices(tmp_path / "c.ply")
+    assert len(v["sigma"]) == c["points"] and np.all(v["sigma_pixel"] <= v["sigma"])
 
 
 def test_scan_one_camera_bad_input(tmp_path, capsys):
