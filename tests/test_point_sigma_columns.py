@@ -111,7 +111,7 @@ def test_column_std_estimate_and_the_scan_helper():
     # depth per projector px here ≈ z² / (f_p b) ≈ 6.9 mm: 0.05 px of column noise is ≈ 0.35 mm along the ray
     assert 0.2 < np.median(sig) < 0.6, np.median(sig)
     # --pixel-sigma (camera px) → the column error of that camera shift across the stripe: σ |∇c|
-    gy, gx = np.gradient(u)
+    gx, gy = (u[3:-3, 6:] - u[3:-3, :-6]) / 6, (u[6:, 3:-3] - u[:-6, 3:-3]) / 6
     g = np.nanmedian(np.hypot(gx, gy))
     col2, sig2, _, _ = _column_sigma(cloud, corr, u, cam, proj, 0.2)
     assert np.isclose(col2["median"], 0.2 * g, rtol=0.05) and np.isclose(np.median(sig2) / np.median(sig),

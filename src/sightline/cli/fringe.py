@@ -167,7 +167,7 @@ def _column_sigma(cloud, corr, column_map, cam, proj, pixel_sigma, calibration=N
     The camera pixel is the decoded pixel's center; the decoded column carries the noise: with
     ``--pixel-sigma`` (a camera correspondence's std, px, as in the two-ray mode) the column error that
     moving the pixel by that much across the stripe makes (``σ |∇c|``, the column map's gradient at the
-    pixel), otherwise :func:`~sightline.measure.triangulate.estimate_column_std` of the map. The
+    pixel, central differences over ±3 px), otherwise :func:`~sightline.measure.triangulate.estimate_column_std` of the map. The
     calibration share is from the file's covariance when it names the projector."""
     import numpy as np
 
@@ -177,9 +177,13 @@ def _column_sigma(cloud, corr, column_map, cam, proj, pixel_sigma, calibration=N
     if pixel_sigma is None:
         s, how = estimate_column_std(column_map)
     else:
-        with np.errstate(invalid="ignore"):
-            gy, gx = np.gradient(np.asarray(column_map, float))
-            g = np.hypot(gx, gy)
+        u, k = np.asarray(column_map, float), 3                # differences over ±3 px: a Gray code's steps
+        gx, gy = np.full(u.shape, np.nan), np.full(u.shape, np.nan)
+        if u.shape[1] > 2 * k:
+            gx[:, k:-k] = (u[:, 2 * k:] - u[:, :-2 * k]) / (2 * k)
+        if u.shape[0] > 2 * k:
+            gy[k:-k] = (u[2 * k:] - u[:-2 * k]) / (2 * k)
+        g = np.hypot(gx, gy)
         xs, ys = pix[:, 0].astype(int), pix[:, 1].astype(int)
         gp = g[ys, xs]
         fallback = np.nanmedian(g) if np.isfinite(g).any() else np.nan
