@@ -24,7 +24,7 @@ import numpy as np
 import scipy.linalg
 
 from sightline.calibrate.engine import Block, EngineResult, Problem
-from sightline.errors import DegenerateGeometryError, ShapeError
+from sightline.errors import DegenerateGeometryError, ShapeError, SightlineError
 from sightline.geometry import Pose, rotvec_from_matrix
 from sightline.models import CameraModel, PosedCamera
 
@@ -174,7 +174,8 @@ def calibrate_projector(points, proj_coords, image_size, *, model: str = "opencv
     Parameters
     ----------
     points : (N, 3) world points (mm), e.g. a scan's :class:`sightline.measure.triangulate.PointCloud`.
-    proj_coords : (N, 2) their projector coordinates (px).
+    proj_coords : (N, 2) their projector coordinates (px). They may be a subset of the solve's points
+        (``G`` is then that subset's, ``Cov e`` still the full solve's: ``calibrate-projector`` takes 3000).
     image_size : projector (width, height).
     model : registered model to fit (``opencv5``: k1 k2 p1 p2 k3, the paper's distortion).
     fix_skew : hold the skew at 0 (the paper frees it).
@@ -226,4 +227,89 @@ def calibrate_projector(points, proj_coords, image_size, *, model: str = "opencv
                                 std=std, engine=resB, n_points=len(X), dlt_K=K)
 
 
-__all__ = ["dlt", "decompose_projection", "ProjectorCalibration", "calibrate_projector"]
+POSE = ("rx", "ry", "rz", "tx", "ty", "tz")
+
+
+def projector_covariance(cameras, covariance, points_of, proj_coords, calibration, image_size, **calibrate_options):
+    """Joint covariance of a rig's parameters and the projector :func:`calibrate_projector` solved from its scan.
+
+    The projector is fitted to points triangulated by the rig's cameras, so an error ``δθ`` of the rig's
+    intrinsics and poses moves the points and, through the whole solve (DLT, RQ, the two engine steps),
+    the projector's parameters: ``δφ = G δθ + e``. ``G`` by central differences of the whole projector
+    solve, the points re-triangulated from the same correspondences with each rig parameter moved by
+    ± its std (2 P solves, as :func:`sightline.calibrate.rig.refined_rig_covariance` does for
+    ``refine-rig``); ``Cov e`` the final solve's own σ̂-scaled covariance (the points' and projector
+    coordinates' noise, independent of the rig's calibration). Then
+    ``Cov(θ, φ) = [[Σ_θθ, Σ_θθ Gᵀ], [G Σ_θθ, G Σ_θθ Gᵀ + Cov e]]``.
+
+    Parameters
+    ----------
+    cameras : the rig's K :class:`~sightline.models.PosedCamera` (named as in ``covariance``).
+    covariance : ``(names, matrix)`` of the rig (a rig file's ``covariance``).
+    points_of : callable, ``points_of(cameras) -> (N, 3)``: the points the projector was calibrated from,
+        triangulated by the given cameras from the same correspondences (the same N rows for every
+        camera set, e.g. ``triangulate(corr, cameras, table=False).points``).
+    proj_coords : (N, 2) their projector coordinates (px).
+    calibration : the :class:`ProjectorCalibration` of those points.
+    image_size : projector (width, height).
+    **calibrate_options : the options ``calibrate_projector`` was run with (``fix_skew``, ``max_points``, …).
+
+    Returns
+    -------
+    names : the rig's names, then ``"<projector>.<parameter>"`` and ``"<projector>.pose.<component>"``;
+    matrix : the joint covariance.
+
+    Raises
+    ------
+    SightlineError : a covariance that is not a finite square matrix for its names, or ``points_of`` giving
+        another number of points.
+    """
+    cams = list(cameras)
+    names = tuple(str(n) for n in covariance[0])
+    S = np.asarray(covariance[1], float)
+    if S.shape != (len(names), len(names)) or not np.all(np.isfinite(S)):
+        raise SightlineError(f"the rig covariance must be a finite {len(names)}x{len(names)} matrix")
+    cnames = [c.name for c in cams]
+    if any(n.split(".", 1)[0] not in cnames for n in names):
+        raise SightlineError("the rig covariance names devices that are not the rig's cameras")
+    q = np.asarray(proj_coords, float)
+    pname = calibration.projector.name
+    eng = calibration.engine
+    enames = tuple(eng.covariance_names)
+    onames = tuple(f"{pname}.{n.split('.', 1)[1]}" if n.startswith("projector.") else f"{pname}.{n}"
+                   for n in enames)
+
+    def solve(cs):
+        X = np.asarray(points_of(cs), float)
+        if X.shape != (len(q), 3):
+            raise SightlineError(f"points_of gave {X.shape} points for {len(q)} projector coordinates")
+        pc = calibrate_projector(X, q, image_size, **calibrate_options)
+        vals = dict(zip(pc.model.param_names, pc.model.params))
+        vals.update({f"pose.{c}": v for c, v in zip(POSE, pc.projector.cam_from_world.vector)})
+        return np.array([vals[n.split(".", 1)[1] if n.startswith("projector.") else n] for n in enames])
+
+    def moved(j, h):
+        cam, rest = names[j].split(".", 1)
+        k = cnames.index(cam)
+        cs = list(cams)
+        if rest.startswith("pose."):
+            v = cs[k].cam_from_world.vector.copy()
+            v[POSE.index(rest[5:])] += h
+            cs[k] = cs[k].with_pose(Pose.from_vector(v))
+        else:
+            cs[k] = cs[k].with_model(cs[k].model.replace(**{rest: cs[k].model.get(rest) + h}))
+        return cs
+
+    G = np.zeros((len(enames), len(names)))
+    for j in range(len(names)):
+        h = float(np.sqrt(S[j, j]))
+        if h > 0:
+            G[:, j] = (solve(moved(j, h)) - solve(moved(j, -h))) / (2 * h)
+    cond = np.asarray(eng.covariance, float)
+    Sp = G @ S @ G.T + cond
+    Sx = G @ S
+    out = np.block([[S, Sx.T], [Sx, Sp]])
+    return names + onames, 0.5 * (out + out.T)
+
+
+__all__ = ["dlt", "decompose_projection", "ProjectorCalibration", "calibrate_projector", "projector_covariance"]

@@ -477,15 +477,50 @@ def calibrate_projector_cmd(rig, capture_dirs, output, fix_skew, max_residual, p
     from sightline.calibrate.projector import calibrate_projector
     from sightline.measure.triangulate import scan_cloud
 
+    from sightline.io.rig_file import read_scan_covariance
+    from sightline.measure.triangulate import triangulate
+
     names, cams, _, ps, all_decs = _load_and_decode(rig, capture_dirs, patterns_path)
-    pts, q = [], []
+    kept = []
     for decs in all_decs:
-        cloud, _ = scan_cloud(decs, cams, (ps.width, ps.height), max_residual=max_residual)
-        pts.append(cloud.points)
-        q.append(cloud.proj)
-    pc = calibrate_projector(np.concatenate(pts), np.concatenate(q), (ps.width, ps.height), fix_skew=fix_skew)
+        cloud, corr = scan_cloud(decs, cams, (ps.width, ps.height), max_residual=max_residual)
+        key = corr.proj[:, 1] * 1e7 + corr.proj[:, 0]          # the correspondences behind the kept points
+        kept.append(corr.subset(np.isin(key, cloud.proj[:, 1] * 1e7 + cloud.proj[:, 0])))
+    pts = np.concatenate([triangulate(c, cams).points for c in kept])
+    q = np.concatenate([c.proj for c in kept])
+    ok = np.isfinite(pts).all(1) & np.isfinite(q).all(1)
+    sel = np.flatnonzero(ok)
+    if len(sel) > 20000:                                         # calibrate_projector's own subset (max_points, seed 0)
+        sel = sel[np.sort(np.random.default_rng(0).choice(len(sel), 20000, replace=False))]
+    pc = calibrate_projector(pts[sel], q[sel], (ps.width, ps.height), fix_skew=fix_skew)
     d = pc.to_dict()
-    write_rig(output, names, cams, pc.projector, extra={"projector_calibration": d})
+    extra = {"projector_calibration": d}
+    calibration = read_scan_covariance(rig)
+    d["calibration_covariance"] = False
+    if calibration is not None:
+        from sightline.calibrate.projector import projector_covariance
+
+        sub = sel if len(sel) <= 3000 else sel[np.sort(np.random.default_rng(1).choice(len(sel), 3000, replace=False))]
+        used = np.zeros(len(q), bool)                            # G from a 3000-point subset's solves (speed)
+        used[sub] = True
+        offs = np.cumsum([0] + [len(c) for c in kept])
+        subsets = [c.subset(used[offs[k]:offs[k + 1]]) for k, c in enumerate(kept)]   # sub is sorted: same order
+
+        def points_of(cs):                                       # the solve's points, re-triangulated by cs
+            return np.concatenate([triangulate(c, cs, table=False).points for c in subsets])
+
+        try:
+            cn, cm = projector_covariance(cams, calibration, points_of, q[sub], pc, (ps.width, ps.height),
+                                          fix_skew=fix_skew)
+        except SightlineError as exc:
+            warn(f"{rig}: its covariance cannot be carried through the projector's solve ({exc}); {output} gets none")
+        else:
+            if np.all(np.isfinite(cm)):
+                extra["covariance"] = {"names": list(cn), "matrix": cm.tolist()}
+                d["calibration_covariance"] = True
+            else:
+                warn(f"{rig}: the projector's covariance is not finite; {output} gets none")
+    write_rig(output, names, cams, pc.projector, extra=extra)
     if as_json:
         click.echo(json.dumps(d))
     else:
