@@ -16,6 +16,14 @@ pixels' rays intersected with the projector column surfaces of the true points' 
 error over ±``--pixel``/2 projector px (1: a Gray code's quantisation, std 1/√12) and the pixel exact;
 predicted by :func:`sightline.measure.triangulate.column_surface_covariance`.
 
+**projector** — the rig of **rig** (3 cameras, the first calibration seed 100) and an opencv5 800×600
+projector beside it (tests/test_point_sigma_projector.py): ``calibrate_projector`` from 2000 points around
+the grid triangulated by the rig from exact + ``--pixel`` px correspondences, the projector coordinates
+exact; each trial re-calibrates the rig, draws fresh scan noise, re-calibrates the projector and
+triangulates the same 9 bundles (3 cameras + the projector's ray, exact pixels). Predicted by
+:func:`sightline.calibrate.projector.projector_covariance`; also without the coupling and with the
+projector exact.
+
 **laser** — the sensor of tests/test_laser_fixtures.py (pinhole 640×480, concentric 20/40/60 mm target,
 7 target views, 4 stripe views, vanishing camera + BA, vanishing light plane); the features, stripe
 crossings and stripe centers are exact projections plus 0.1 px noise, each trial re-calibrates
@@ -47,6 +55,7 @@ Usage::
     python benchmarks/bench_point_sigma.py                  # procam and laser, 300 trials
     python benchmarks/bench_point_sigma.py --part rig
     python benchmarks/bench_point_sigma.py --part columns
+    python benchmarks/bench_point_sigma.py --part projector
     python benchmarks/bench_point_sigma.py --part laser --trials 100 --json out.json
     python benchmarks/bench_point_sigma.py --predict-seed 101    # the prediction from another noisy calibration
     python benchmarks/bench_point_sigma.py --part laser --laser-method standard
@@ -158,6 +167,59 @@ def columns(trials, column, seed=1, predict_seed=100):
             "per_point_total": [float(x) for x in mc_t / s_tot]}
 
 
+def projector(trials, pixel, predict_seed=100, n_scan=2000):
+    from test_point_sigma_projector import PSIZE, _corr, projector_scene
+    from test_point_sigma_rig import calibrate_once, rig_scene
+
+    from sightline.calibrate.projector import calibrate_projector, projector_covariance
+    from sightline.measure.triangulate import calibration_point_covariance, triangulate
+
+    scene = rig_scene(n_cameras=3, n_views=6)
+    proj, px, q = projector_scene(scene, n_scan)
+    first = calibrate_once(scene, np.random.default_rng(predict_seed))
+    cams = list(first.cameras)
+    noisy = px + pixel * np.random.default_rng(200).standard_normal(px.shape)
+
+    def points_of(cs, nz=noisy):
+        return triangulate(_corr(nz, q), cs, table=False).points
+
+    pc = calibrate_projector(points_of(cams), q, PSIZE)
+    t1 = time.perf_counter()
+    names, C = projector_covariance(cams, first.covariance, points_of, q, pc, PSIZE)
+    dt_cov = time.perf_counter() - t1
+    qt = proj.project(scene["points"])
+    cl = triangulate(_corr(scene["pixels"], qt), cams, projector=pc.projector, table=False)
+    devs = cams + [pc.projector]
+
+    def share(M):
+        return np.sqrt(np.trace(calibration_point_covariance(cl, devs, names, M), axis1=1, axis2=2))
+
+    P = len(first.covariance[0])
+    s_cal = share(C)
+    unc = C.copy()
+    unc[:P, P:] = unc[P:, :P] = 0
+    s_unc = share(unc)
+    rig_only = C.copy()
+    rig_only[P:, :] = rig_only[:, P:] = 0
+    s_rig = share(rig_only)                                  # the projector's parameters exact
+    Xs = []
+    t0 = time.perf_counter()
+    for k in range(trials):
+        r = list(calibrate_once(scene, np.random.default_rng(1000 + k), covariance=False).cameras)
+        nz = px + pixel * np.random.default_rng(5000 + k).standard_normal(px.shape)
+        p = calibrate_projector(points_of(r, nz), q, PSIZE).projector
+        Xs.append(triangulate(_corr(scene["pixels"], qt), r, projector=p, table=False).points)
+    dt = (time.perf_counter() - t0) / trials
+    mc = _spread(np.array(Xs))
+    return {"points": len(s_cal), "cameras": len(cams), "trials": trials, "scan_pixel_px": pixel,
+            "scan_points": n_scan, "projector_rms_px": float(pc.rms),
+            "predicted_calibration_mm": _stats(s_cal), "ratio_calibration": _stats(mc / s_cal),
+            "ratio_calibration_vs_uncoupled": _stats(mc / s_unc),
+            "ratio_calibration_vs_projector_exact": _stats(mc / s_rig),
+            "covariance_seconds": dt_cov, "seconds_per_trial": dt,
+            "per_point_total": [float(x) for x in mc / s_cal]}
+
+
 def laser(trials, pixel, predict_seed=100, method=("vanishing", "vanishing")):
     from test_point_sigma_laser import calibrate_once, laser_scene
 
@@ -262,7 +324,7 @@ def rig(trials, pixel, predict_seed=100, refine_points=300, refine_pixel=0.1):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--part", choices=["procam", "columns", "laser", "rig", "both"], default="both",
+    ap.add_argument("--part", choices=["procam", "columns", "laser", "rig", "projector", "both"], default="both",
                     help="both: procam and laser")
     ap.add_argument("--trials", type=int, default=300)
     ap.add_argument("--pixel", type=float, default=None, help="scan pixel noise, px (procam 0.2, laser 0.1, rig 0.2; columns: the width of "
@@ -282,13 +344,16 @@ def main(argv=None):
         out["laser"] = laser(a.trials, a.pixel or 0.1, predict_seed=a.predict_seed, method=method)
     if a.part == "columns":
         out["columns"] = columns(a.trials, a.pixel or 1.0, predict_seed=a.predict_seed)
+    if a.part == "projector":
+        out["projector"] = projector(a.trials, a.pixel or 0.2, predict_seed=a.predict_seed)
     if a.part == "rig":
         out["rig"] = rig(a.trials, a.pixel or 0.2, predict_seed=a.predict_seed)
     for k, r in out.items():
         print(f"{k}: {r['trials']} trials, {r['points']} points, {r['seconds_per_trial'] * 1000:.0f} ms/trial")
         for key in ("predicted_calibration_mm", "predicted_pixel_mm", "predicted_total_mm", "ratio_calibration",
                     "ratio_total", "ratio_total_vs_pixel_only", "ratio_calibration_vs_uncoupled",
-                    "ratio_calibration_vs_pose_conditional", "refined_predicted_calibration_mm",
+                    "ratio_calibration_vs_pose_conditional", "ratio_calibration_vs_projector_exact",
+                    "refined_predicted_calibration_mm",
                     "refined_ratio_calibration"):
             if key not in r:
                 continue
