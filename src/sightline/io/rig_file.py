@@ -15,7 +15,8 @@ The optional ``projector`` entry (added by ``calibrate-projector`` and ``synth f
 projector ← world pose under ``R_proj_world``, ``t_proj_world``; files written before that key
 existed hold it under ``R_cam_world``, ``t_cam_world``, which is still read.
 The optional ``covariance`` entry (``calibrate-rig`` with camera files that hold one, ``refine-rig`` of
-such a file; older files and ``calibrate-projector`` output have none) is the joint covariance of every camera's free intrinsics and pose
+such a file; older files have none; ``calibrate-projector`` of a file with one adds the projector's
+parameters) is the joint covariance of every camera's free intrinsics and pose
 ``cam_from_world`` (rotation vector of ``R_cam_world`` and ``t_cam_world``), for the calibration share
 of a scan's per-point sigma (:func:`read_scan_covariance`, docs/uncertainty.md).
 """
@@ -224,8 +225,8 @@ def read_scan_covariance(path):
     ``"<device>.pose.<component>"``, the devices named as :func:`read_scan_rig` names them. A rig file
     (``sightline.rig/1``) holds one when ``calibrate-rig`` had camera files with a covariance: every
     camera's intrinsics and its pose solved with them held (names as above, docs/uncertainty.md);
-    ``refine-rig`` carries it through its re-solve; older rig files and ``calibrate-projector`` output hold
-    none.
+    ``refine-rig`` carries it through its re-solve; ``calibrate-projector`` adds the projector's
+    parameters (:func:`sightline.calibrate.projector.projector_covariance`); older rig files hold none.
 
     Parameters
     ----------
