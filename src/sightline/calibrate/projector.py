@@ -24,8 +24,9 @@ import numpy as np
 import scipy.linalg
 
 from sightline.calibrate.engine import Block, EngineResult, Problem
-from sightline.errors import DegenerateGeometryError, ShapeError, SightlineError
+from sightline.errors import ArgumentError, DegenerateGeometryError, ShapeError, SightlineError
 from sightline.geometry import Pose, rotvec_from_matrix
+from sightline.geometry.arrays import checked
 from sightline.models import CameraModel, PosedCamera
 
 
@@ -230,6 +231,20 @@ def calibrate_projector(points, proj_coords, image_size, *, model: str = "opencv
 POSE = ("rx", "ry", "rz", "tx", "ty", "tz")
 
 
+def _callable(x, name):
+    """Raise :class:`~sightline.errors.ArgumentError` unless ``x`` is callable.
+
+    Parameters
+    ----------
+    x : the argument.
+    name : its name, for the message.
+    """
+    if not callable(x):
+        raise ArgumentError(f"{name} must be callable, got {type(x).__name__}")
+
+
+@checked(cameras="sequence", covariance="sequence", points_of=_callable, proj_coords="rows2",
+         calibration=ProjectorCalibration, image_size="sequence")
 def projector_covariance(cameras, covariance, points_of, proj_coords, calibration, image_size, **calibrate_options):
     """Joint covariance of a rig's parameters and the projector :func:`calibrate_projector` solved from its scan.
 
