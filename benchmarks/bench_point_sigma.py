@@ -327,8 +327,9 @@ def main(argv=None):
     ap.add_argument("--part", choices=["procam", "columns", "laser", "rig", "projector", "both"], default="both",
                     help="both: procam and laser")
     ap.add_argument("--trials", type=int, default=300)
-    ap.add_argument("--pixel", type=float, default=None, help="scan pixel noise, px (procam 0.2, laser 0.1, rig 0.2; columns: the width of "
-                    "the decoded column's uniform error, projector px, 1)")
+    ap.add_argument("--pixel", type=float, default=None,
+                    help="scan pixel noise, px (procam 0.2, laser 0.1, rig 0.2, projector 0.2; columns: the width "
+                         "of the decoded column's uniform error, projector px, 1)")
     ap.add_argument("--predict-seed", type=int, default=100,
                     help="noise seed of the calibration the prediction comes from (the trials use 1000 + k)")
     ap.add_argument("--laser-method", choices=["vanishing", "standard"], default="vanishing",

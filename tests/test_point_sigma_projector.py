@@ -102,3 +102,10 @@ def test_calibrate_projector_writes_the_covariance_and_scan_uses_it(tmp_path, ca
                  str(tmp_path / "p0.json"), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["calibration_covariance"] is False
     assert read_scan_covariance(tmp_path / "p0.json") is None
+    rig["covariance"] = {"names": ["nocam.fx"], "matrix": [[1.0]]}       # names no camera of the rig: said, none
+    (tmp_path / "bad.json").write_text(json.dumps(rig))
+    assert main(["calibrate-projector", str(tmp_path / "bad.json"), str(out / "capture"), "-o",
+                 str(tmp_path / "p1.json"), "--json"]) == 0
+    o = capsys.readouterr()
+    assert json.loads(o.out)["calibration_covariance"] is False and "gets none" in o.err
+    assert read_scan_covariance(tmp_path / "p1.json") is None

@@ -167,8 +167,9 @@ def _column_sigma(cloud, corr, column_map, cam, proj, pixel_sigma, calibration=N
     The camera pixel is the decoded pixel's center; the decoded column carries the noise: with
     ``--pixel-sigma`` (a camera correspondence's std, px, as in the two-ray mode) the column error that
     moving the pixel by that much across the stripe makes (``σ |∇c|``, the column map's gradient at the
-    pixel, central differences over ±3 px), otherwise :func:`~sightline.measure.triangulate.estimate_column_std` of the map. The
-    calibration share is from the file's covariance when it names the projector."""
+    pixel, central differences over ±3 px), otherwise
+    :func:`~sightline.measure.triangulate.estimate_column_std` of the map. The calibration share is from the
+    file's covariance when it names the projector."""
     import numpy as np
 
     from sightline.measure.triangulate import column_surface_covariance, estimate_column_std
@@ -475,10 +476,9 @@ def calibrate_projector_cmd(rig, capture_dirs, output, fix_skew, max_residual, p
     import numpy as np
 
     from sightline.calibrate.projector import calibrate_projector
-    from sightline.measure.triangulate import scan_cloud
-
+    from sightline.errors import SightlineError
     from sightline.io.rig_file import read_scan_covariance
-    from sightline.measure.triangulate import triangulate
+    from sightline.measure.triangulate import scan_cloud, triangulate
 
     names, cams, _, ps, all_decs = _load_and_decode(rig, capture_dirs, patterns_path)
     kept = []

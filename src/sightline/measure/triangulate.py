@@ -878,7 +878,8 @@ def estimate_pixel_std(cloud: PointCloud, cameras, *, projector=None, robust: bo
 
 
 __all__ = ["world_rays", "PointCloud", "triangulate", "scan_cloud", "procam_cloud", "column_surface_points",
-           "column_surface_covariance", "estimate_column_std", "fit_plane", "point_covariance", "cloud_sigma", "estimate_pixel_std", "ray_displacement_jacobian",
+           "column_surface_covariance", "estimate_column_std",
+           "fit_plane", "point_covariance", "cloud_sigma", "estimate_pixel_std", "ray_displacement_jacobian",
            "calibration_point_covariance", "POSE_COMPONENTS",
            # re-exported from geometry.rays, models.raytable and measure.correspondences (older import paths)
            "closest_point_to_rays", "closest_points_to_rays", "RayTable", "ray_table", "camera_rays",
