@@ -10,6 +10,20 @@ a fresh camera pixel noise of ``--pixel`` px (two-ray mode). Predicted: the std 
 calibration (as a user gets it from the file): pixel share (:func:`cloud_sigma`) + calibration share
 (:func:`calibration_point_covariance` of the solve's covariance).
 
+**columns** — the same unit and re-calibrations as **procam**, the column-only scan: the same 9 camera
+pixels' rays intersected with the projector column surfaces of the true points' columns
+(:func:`sightline.measure.triangulate.column_surface_points`), each trial with a fresh uniform column
+error over ±``--pixel``/2 projector px (1: a Gray code's quantisation, std 1/√12) and the pixel exact;
+predicted by :func:`sightline.measure.triangulate.column_surface_covariance`.
+
+**projector** — the rig of **rig** (3 cameras, the first calibration seed 100) and an opencv5 800×600
+projector beside it (tests/test_point_sigma_projector.py): ``calibrate_projector`` from 2000 points around
+the grid triangulated by the rig from exact + ``--pixel`` px correspondences, the projector coordinates
+exact; each trial re-calibrates the rig, draws fresh scan noise, re-calibrates the projector and
+triangulates the same 9 bundles (3 cameras + the projector's ray, exact pixels). Predicted by
+:func:`sightline.calibrate.projector.projector_covariance`; also without the coupling and with the
+projector exact.
+
 **laser** — the sensor of tests/test_laser_fixtures.py (pinhole 640×480, concentric 20/40/60 mm target,
 7 target views, 4 stripe views, vanishing camera + BA, vanishing light plane); the features, stripe
 crossings and stripe centers are exact projections plus 0.1 px noise, each trial re-calibrates
@@ -40,6 +54,8 @@ Usage::
 
     python benchmarks/bench_point_sigma.py                  # procam and laser, 300 trials
     python benchmarks/bench_point_sigma.py --part rig
+    python benchmarks/bench_point_sigma.py --part columns
+    python benchmarks/bench_point_sigma.py --part projector
     python benchmarks/bench_point_sigma.py --part laser --trials 100 --json out.json
     python benchmarks/bench_point_sigma.py --predict-seed 101    # the prediction from another noisy calibration
     python benchmarks/bench_point_sigma.py --part laser --laser-method standard
@@ -107,6 +123,101 @@ def procam(trials, pixel, seed=1, predict_seed=100):
             "ratio_calibration": _stats(mc_c / s_cal), "ratio_total": _stats(mc_t / s_tot),
             "ratio_total_vs_pixel_only": _stats(mc_t / s_pix), "seconds_per_trial": dt,
             "per_point_total": [float(x) for x in mc_t / s_tot]}
+
+
+def columns(trials, column, seed=1, predict_seed=100):
+    from test_point_sigma_calibration import _calibrate, _corners, _devices
+
+    from sightline.geometry import Pose
+    from sightline.measure.triangulate import column_surface_covariance, column_surface_points
+    from sightline.models import PosedCamera
+    from sightline.synth.procam import ProcamUnit
+
+    unit = ProcamUnit()
+    corners = _corners(unit, 6, seed)
+    truth = (PosedCamera(unit.camera, Pose.identity(), "camera"),
+             PosedCamera(unit.projector, unit.projector_from_camera, "projector"))
+    g = np.linspace(-1, 1, 3)
+    gx, gy = np.meshgrid(g, g)
+    X0 = np.c_[70 * gx.ravel(), 55 * gy.ravel(), 500 + 40 * gx.ravel() + 25 * gy.ravel()]
+    pc, col = truth[0].project(X0), truth[1].project(X0)[:, 0]
+    first = _calibrate(unit, corners, np.random.default_rng(predict_seed))
+    cam, prj = _devices(first)
+    X = column_surface_points(cam, prj, pc, col)
+    std = column / np.sqrt(12)                        # the column's noise: uniform over ±column/2 (a Gray code's unit)
+    pcov, ccov = column_surface_covariance(cam, prj, pc, X, std, first.covariance_names, first.covariance)
+    s_cal = np.sqrt(np.trace(ccov, axis1=1, axis2=2))
+    s_pix = np.sqrt(np.trace(pcov, axis1=1, axis2=2))
+    s_tot = np.sqrt(s_cal ** 2 + s_pix ** 2)
+    rng = np.random.default_rng(8)
+    Xc, Xt = [], []
+    t0 = time.perf_counter()
+    for k in range(trials):
+        c, p = _devices(_calibrate(unit, corners, np.random.default_rng(1000 + k)))
+        Xc.append(column_surface_points(c, p, pc, col))
+        Xt.append(column_surface_points(c, p, pc, col + column * rng.uniform(-0.5, 0.5, col.shape)))
+    dt = (time.perf_counter() - t0) / trials
+    mc_c, mc_t = _spread(np.array(Xc)), _spread(np.array(Xt))
+    return {"points": len(X0), "trials": trials, "column_px": column, "column_std_px": std,
+            "sigma_hat": float(first.sigma),
+            "predicted_calibration_mm": _stats(s_cal), "predicted_pixel_mm": _stats(s_pix),
+            "predicted_total_mm": _stats(s_tot),
+            "ratio_calibration": _stats(mc_c / s_cal), "ratio_total": _stats(mc_t / s_tot),
+            "ratio_total_vs_pixel_only": _stats(mc_t / s_pix), "seconds_per_trial": dt,
+            "per_point_total": [float(x) for x in mc_t / s_tot]}
+
+
+def projector(trials, pixel, predict_seed=100, n_scan=2000):
+    from test_point_sigma_projector import PSIZE, _corr, projector_scene
+    from test_point_sigma_rig import calibrate_once, rig_scene
+
+    from sightline.calibrate.projector import calibrate_projector, projector_covariance
+    from sightline.measure.triangulate import calibration_point_covariance, triangulate
+
+    scene = rig_scene(n_cameras=3, n_views=6)
+    proj, px, q = projector_scene(scene, n_scan)
+    first = calibrate_once(scene, np.random.default_rng(predict_seed))
+    cams = list(first.cameras)
+    noisy = px + pixel * np.random.default_rng(200).standard_normal(px.shape)
+
+    def points_of(cs, nz=noisy):
+        return triangulate(_corr(nz, q), cs, table=False).points
+
+    pc = calibrate_projector(points_of(cams), q, PSIZE)
+    t1 = time.perf_counter()
+    names, C = projector_covariance(cams, first.covariance, points_of, q, pc, PSIZE)
+    dt_cov = time.perf_counter() - t1
+    qt = proj.project(scene["points"])
+    cl = triangulate(_corr(scene["pixels"], qt), cams, projector=pc.projector, table=False)
+    devs = cams + [pc.projector]
+
+    def share(M):
+        return np.sqrt(np.trace(calibration_point_covariance(cl, devs, names, M), axis1=1, axis2=2))
+
+    P = len(first.covariance[0])
+    s_cal = share(C)
+    unc = C.copy()
+    unc[:P, P:] = unc[P:, :P] = 0
+    s_unc = share(unc)
+    rig_only = C.copy()
+    rig_only[P:, :] = rig_only[:, P:] = 0
+    s_rig = share(rig_only)                                  # the projector's parameters exact
+    Xs = []
+    t0 = time.perf_counter()
+    for k in range(trials):
+        r = list(calibrate_once(scene, np.random.default_rng(1000 + k), covariance=False).cameras)
+        nz = px + pixel * np.random.default_rng(5000 + k).standard_normal(px.shape)
+        p = calibrate_projector(points_of(r, nz), q, PSIZE).projector
+        Xs.append(triangulate(_corr(scene["pixels"], qt), r, projector=p, table=False).points)
+    dt = (time.perf_counter() - t0) / trials
+    mc = _spread(np.array(Xs))
+    return {"points": len(s_cal), "cameras": len(cams), "trials": trials, "scan_pixel_px": pixel,
+            "scan_points": n_scan, "projector_rms_px": float(pc.rms),
+            "predicted_calibration_mm": _stats(s_cal), "ratio_calibration": _stats(mc / s_cal),
+            "ratio_calibration_vs_uncoupled": _stats(mc / s_unc),
+            "ratio_calibration_vs_projector_exact": _stats(mc / s_rig),
+            "covariance_seconds": dt_cov, "seconds_per_trial": dt,
+            "per_point_total": [float(x) for x in mc / s_cal]}
 
 
 def laser(trials, pixel, predict_seed=100, method=("vanishing", "vanishing")):
@@ -213,10 +324,12 @@ def rig(trials, pixel, predict_seed=100, refine_points=300, refine_pixel=0.1):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--part", choices=["procam", "laser", "rig", "both"], default="both",
+    ap.add_argument("--part", choices=["procam", "columns", "laser", "rig", "projector", "both"], default="both",
                     help="both: procam and laser")
     ap.add_argument("--trials", type=int, default=300)
-    ap.add_argument("--pixel", type=float, default=None, help="scan pixel noise, px (procam 0.2, laser 0.1, rig 0.2)")
+    ap.add_argument("--pixel", type=float, default=None,
+                    help="scan pixel noise, px (procam 0.2, laser 0.1, rig 0.2, projector 0.2; columns: the width "
+                         "of the decoded column's uniform error, projector px, 1)")
     ap.add_argument("--predict-seed", type=int, default=100,
                     help="noise seed of the calibration the prediction comes from (the trials use 1000 + k)")
     ap.add_argument("--laser-method", choices=["vanishing", "standard"], default="vanishing",
@@ -230,13 +343,18 @@ def main(argv=None):
     if a.part in ("laser", "both"):
         method = ("vanishing", "vanishing") if a.laser_method == "vanishing" else ("zhang", "fit")
         out["laser"] = laser(a.trials, a.pixel or 0.1, predict_seed=a.predict_seed, method=method)
+    if a.part == "columns":
+        out["columns"] = columns(a.trials, a.pixel or 1.0, predict_seed=a.predict_seed)
+    if a.part == "projector":
+        out["projector"] = projector(a.trials, a.pixel or 0.2, predict_seed=a.predict_seed)
     if a.part == "rig":
         out["rig"] = rig(a.trials, a.pixel or 0.2, predict_seed=a.predict_seed)
     for k, r in out.items():
         print(f"{k}: {r['trials']} trials, {r['points']} points, {r['seconds_per_trial'] * 1000:.0f} ms/trial")
         for key in ("predicted_calibration_mm", "predicted_pixel_mm", "predicted_total_mm", "ratio_calibration",
                     "ratio_total", "ratio_total_vs_pixel_only", "ratio_calibration_vs_uncoupled",
-                    "ratio_calibration_vs_pose_conditional", "refined_predicted_calibration_mm",
+                    "ratio_calibration_vs_pose_conditional", "ratio_calibration_vs_projector_exact",
+                    "refined_predicted_calibration_mm",
                     "refined_ratio_calibration"):
             if key not in r:
                 continue
