@@ -120,3 +120,12 @@ def test_std_check_summary():
     assert s["vanishing"]["camera_iid"]["rms_z"] == pytest.approx(1.5)
     z2 = dict(z, plane={"normal_1": 2.0, "normal_2": 2.0, "offset": 2.0})
     assert not liu_std.summarize([{r: z2 for r in liu_std.ROUTES}])["honest"]
+
+
+def test_std_check_simulation_renders_and_detects():
+    """The std check's own simulation end to end at its smallest (the path `reproduce liu` runs)."""
+    labels = []
+    tv, sv = liu_std.simulate(0, 2, labels.append)
+    assert [v.name for v in tv] == ["target_00", "target_01"] and len(sv) == 2
+    assert labels[0] == "seed 0: target image 1/2" and labels[-1] == "seed 0: stripe image 2/2"
+    assert all(len(v.ids) > 0 and np.isfinite(v.pixels).all() for v in tv)
