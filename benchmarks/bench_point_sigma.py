@@ -84,11 +84,11 @@ def _spread(X):
     return np.sqrt(((X - X.mean(0)) ** 2).sum(-1).mean(0))
 
 
-def procam(trials, pixel, seed=1, predict_seed=100):
-    from test_point_sigma_calibration import _calibrate, _corners, _corr, _devices
+def _procam_scene(seed):
+    """The camera + projector unit, its board corners (6 poses), the true devices and 9 points of a tilted plane."""
+    from test_point_sigma_calibration import _corners
 
     from sightline.geometry import Pose
-    from sightline.measure.triangulate import calibration_point_covariance, cloud_sigma, triangulate
     from sightline.models import PosedCamera
     from sightline.synth.procam import ProcamUnit
 
@@ -99,6 +99,15 @@ def procam(trials, pixel, seed=1, predict_seed=100):
     g = np.linspace(-1, 1, 3)
     gx, gy = np.meshgrid(g, g)
     X0 = np.c_[70 * gx.ravel(), 55 * gy.ravel(), 500 + 40 * gx.ravel() + 25 * gy.ravel()]
+    return unit, corners, truth, X0
+
+
+def procam(trials, pixel, seed=1, predict_seed=100):
+    from test_point_sigma_calibration import _calibrate, _corr, _devices
+
+    from sightline.measure.triangulate import calibration_point_covariance, cloud_sigma, triangulate
+
+    unit, corners, truth, X0 = _procam_scene(seed)
     pc, pp = truth[0].project(X0), truth[1].project(X0)
     first = _calibrate(unit, corners, np.random.default_rng(predict_seed))
     cam, prj = _devices(first)
@@ -126,20 +135,11 @@ def procam(trials, pixel, seed=1, predict_seed=100):
 
 
 def columns(trials, column, seed=1, predict_seed=100):
-    from test_point_sigma_calibration import _calibrate, _corners, _devices
+    from test_point_sigma_calibration import _calibrate, _devices
 
-    from sightline.geometry import Pose
     from sightline.measure.triangulate import column_surface_covariance, column_surface_points
-    from sightline.models import PosedCamera
-    from sightline.synth.procam import ProcamUnit
 
-    unit = ProcamUnit()
-    corners = _corners(unit, 6, seed)
-    truth = (PosedCamera(unit.camera, Pose.identity(), "camera"),
-             PosedCamera(unit.projector, unit.projector_from_camera, "projector"))
-    g = np.linspace(-1, 1, 3)
-    gx, gy = np.meshgrid(g, g)
-    X0 = np.c_[70 * gx.ravel(), 55 * gy.ravel(), 500 + 40 * gx.ravel() + 25 * gy.ravel()]
+    unit, corners, truth, X0 = _procam_scene(seed)
     pc, col = truth[0].project(X0), truth[1].project(X0)[:, 0]
     first = _calibrate(unit, corners, np.random.default_rng(predict_seed))
     cam, prj = _devices(first)

@@ -279,11 +279,10 @@ def projector_covariance(cameras, covariance, points_of, proj_coords, calibratio
     SightlineError : a covariance that is not a finite square matrix for its names, or ``points_of`` giving
         another number of points.
     """
+    from sightline.calibrate.rig import rig_covariance_matrix, rig_with_parameter_moved
+
     cams = list(cameras)
-    names = tuple(str(n) for n in covariance[0])
-    S = np.asarray(covariance[1], float)
-    if S.shape != (len(names), len(names)) or not np.all(np.isfinite(S)):
-        raise SightlineError(f"the rig covariance must be a finite {len(names)}x{len(names)} matrix")
+    names, S = rig_covariance_matrix(covariance)
     cnames = [c.name for c in cams]
     if any(n.split(".", 1)[0] not in cnames for n in names):
         raise SightlineError("the rig covariance names devices that are not the rig's cameras")
@@ -304,16 +303,7 @@ def projector_covariance(cameras, covariance, points_of, proj_coords, calibratio
         return np.array([vals[n.split(".", 1)[1] if n.startswith("projector.") else n] for n in enames])
 
     def moved(j, h):
-        cam, rest = names[j].split(".", 1)
-        k = cnames.index(cam)
-        cs = list(cams)
-        if rest.startswith("pose."):
-            v = cs[k].cam_from_world.vector.copy()
-            v[POSE.index(rest[5:])] += h
-            cs[k] = cs[k].with_pose(Pose.from_vector(v))
-        else:
-            cs[k] = cs[k].with_model(cs[k].model.replace(**{rest: cs[k].model.get(rest) + h}))
-        return cs
+        return rig_with_parameter_moved(cams, names[j], h)
 
     G = np.zeros((len(enames), len(names)))
     for j in range(len(names)):

@@ -298,6 +298,59 @@ def calibrate_rig(cameras, views, target, names=None, covariances=None) -> RigCa
     return RigCalibration(tuple(out), target, tuple(pstd), tuple(cstd), tuple(rmss), tuple(npts), joint)
 
 
+def rig_covariance_matrix(covariance):
+    """``(names, matrix)`` of a rig covariance pair, checked: a finite square matrix over its names.
+
+    Parameters
+    ----------
+    covariance : (names, matrix)
+        Names ``"<camera>.<parameter>"`` / ``"<camera>.pose.<component>"`` and their covariance.
+
+    Returns
+    -------
+    names : tuple of str; matrix : (n, n) ndarray.
+
+    Raises
+    ------
+    SightlineError : the matrix is not finite or not n x n for its n names.
+    """
+    names = tuple(str(n) for n in covariance[0])
+    S = np.asarray(covariance[1], float)
+    if S.shape != (len(names), len(names)) or not np.all(np.isfinite(S)):
+        raise SightlineError(f"the rig covariance must be a finite {len(names)}x{len(names)} matrix")
+    return names, S
+
+
+def rig_with_parameter_moved(cameras, name: str, h: float) -> list:
+    """The rig's cameras with one named parameter moved by ``h`` (for central differences through a solve).
+
+    Parameters
+    ----------
+    cameras : sequence of PosedCamera
+        The rig (its cameras' names are the names' prefixes).
+    name : str
+        ``"<camera>.<parameter>"`` (an intrinsic) or ``"<camera>.pose.<component>"`` (``rx ry rz tx ty tz``
+        of the pose vector of ``cam_from_world``).
+    h : float
+        The step.
+
+    Returns
+    -------
+    list of PosedCamera
+        The other cameras unchanged.
+    """
+    cam, rest = name.split(".", 1)
+    cs = list(cameras)
+    k = [c.name for c in cs].index(cam)
+    if rest.startswith("pose."):
+        v = cs[k].cam_from_world.vector.copy()
+        v[("rx", "ry", "rz", "tx", "ty", "tz").index(rest[5:])] += h
+        cs[k] = cs[k].with_pose(Pose.from_vector(v))
+    else:
+        cs[k] = cs[k].with_model(cs[k].model.replace(**{rest: cs[k].model.get(rest) + h}))
+    return cs
+
+
 def refined_rig_covariance(cameras, covariance, pixels, refinement=None, **refine_options):
     """Joint covariance of the intrinsics and the extrinsics :func:`sightline.calibrate.rig_refine.refine_rig`
     re-solves, from the covariance of the rig it started from.
@@ -333,10 +386,7 @@ def refined_rig_covariance(cameras, covariance, pixels, refinement=None, **refin
     from sightline.calibrate.rig_refine import refine_rig
 
     cams = list(cameras)
-    names = tuple(str(n) for n in covariance[0])
-    S = np.asarray(covariance[1], float)
-    if S.shape != (len(names), len(names)) or not np.all(np.isfinite(S)):
-        raise SightlineError(f"the rig covariance must be a finite {len(names)}x{len(names)} matrix")
+    names, S = rig_covariance_matrix(covariance)
     if refinement is None:
         refinement = refine_rig(cams, pixels, **refine_options)
     K = len(cams)
@@ -356,15 +406,7 @@ def refined_rig_covariance(cameras, covariance, pixels, refinement=None, **refin
     phi = intr + [names.index(n) for n in fixed]
 
     def solve(j, h):
-        cam, rest = names[j].split(".", 1)
-        k = cnames.index(cam)
-        cs = list(cams)
-        if rest.startswith("pose."):
-            v = cs[k].cam_from_world.vector.copy()
-            v[("rx", "ry", "rz", "tx", "ty", "tz").index(rest[5:])] += h
-            cs[k] = cs[k].with_pose(Pose.from_vector(v))
-        else:
-            cs[k] = cs[k].with_model(cs[k].model.replace(**{rest: cs[k].model.get(rest) + h}))
+        cs = rig_with_parameter_moved(cams, names[j], h)
         return np.concatenate([c.cam_from_world.vector for c in refine_rig(cs, pixels, **refine_options).cameras])
 
     G = np.zeros((6 * K, len(phi)))

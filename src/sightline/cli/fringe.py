@@ -402,6 +402,25 @@ def scan_cmd(rig, capture_dirs, output, patterns_path, cell, min_cameras, max_re
     report_failures(outcomes, "capture sets")
 
 
+def _carry_covariance(compute, extra, summary, what, through, output):
+    """Put the covariance ``compute()`` gives (``(names, matrix)``) into the output file's ``extra`` and say so
+    in ``summary``; a solve it cannot be carried through, or a non-finite result, is a warning (no covariance)."""
+    import numpy as np
+
+    from sightline.errors import SightlineError
+
+    try:
+        names, matrix = compute()
+    except SightlineError as exc:
+        warn(f"{what} cannot be carried through {through} ({exc}); {output} gets none")
+        return
+    if np.all(np.isfinite(matrix)):
+        extra["covariance"] = {"names": list(names), "matrix": matrix.tolist()}
+        summary["calibration_covariance"] = True
+    else:
+        warn(f"{what} carried through {through} is not finite; {output} gets none")
+
+
 @click.command("refine-rig")
 @click.argument("rig", type=click.Path(dir_okay=False))
 @click.argument("capture_dirs", nargs=-1, required=True, type=click.Path(file_okay=False))
@@ -416,8 +435,6 @@ def refine_rig_cmd(rig, capture_dirs, output, max_points, gauge, patterns_path, 
 
     A rig file with a ``covariance`` (calibrate-rig) gets it carried through the re-solve."""
     import json
-
-    import numpy as np
 
     from sightline.calibrate.rig_refine import refine_rig
     from sightline.errors import SightlineError
@@ -440,17 +457,9 @@ def refine_rig_cmd(rig, capture_dirs, output, max_points, gauge, patterns_path, 
     if cov is not None:                      # carried through the re-solve (docs/uncertainty.md)
         from sightline.calibrate.rig import refined_rig_covariance
 
-        try:
-            cn, cm = refined_rig_covariance(cams, cov, corr.pixels, rr, max_points=max_points, seed=seed,
-                                            gauge_camera=g)
-        except SightlineError as exc:
-            warn(f"{rig}: its covariance cannot be carried through the refinement ({exc}); {output} gets none")
-        else:
-            if np.all(np.isfinite(cm)):
-                extra["covariance"] = {"names": list(cn), "matrix": cm.tolist()}
-                d["calibration_covariance"] = True
-            else:
-                warn(f"{rig}: the refined covariance is not finite; {output} gets none")
+        _carry_covariance(lambda: refined_rig_covariance(cams, cov, corr.pixels, rr, max_points=max_points,
+                                                         seed=seed, gauge_camera=g),
+                          extra, d, f"{rig}: its covariance", "the refinement", output)
     write_rig(output, names, rr.cameras, proj, extra=extra)
     if as_json:
         click.echo(json.dumps(d))
@@ -476,7 +485,6 @@ def calibrate_projector_cmd(rig, capture_dirs, output, fix_skew, max_residual, p
     import numpy as np
 
     from sightline.calibrate.projector import calibrate_projector
-    from sightline.errors import SightlineError
     from sightline.io.rig_file import read_scan_covariance
     from sightline.measure.triangulate import scan_cloud, triangulate
 
@@ -509,17 +517,9 @@ def calibrate_projector_cmd(rig, capture_dirs, output, fix_skew, max_residual, p
         def points_of(cs):                                       # the solve's points, re-triangulated by cs
             return np.concatenate([triangulate(c, cs, table=False).points for c in subsets])
 
-        try:
-            cn, cm = projector_covariance(cams, calibration, points_of, q[sub], pc, (ps.width, ps.height),
-                                          fix_skew=fix_skew)
-        except SightlineError as exc:
-            warn(f"{rig}: its covariance cannot be carried through the projector's solve ({exc}); {output} gets none")
-        else:
-            if np.all(np.isfinite(cm)):
-                extra["covariance"] = {"names": list(cn), "matrix": cm.tolist()}
-                d["calibration_covariance"] = True
-            else:
-                warn(f"{rig}: the projector's covariance is not finite; {output} gets none")
+        _carry_covariance(lambda: projector_covariance(cams, calibration, points_of, q[sub], pc,
+                                                       (ps.width, ps.height), fix_skew=fix_skew),
+                          extra, d, f"{rig}: its covariance", "the projector's solve", output)
     write_rig(output, names, cams, pc.projector, extra=extra)
     if as_json:
         click.echo(json.dumps(d))

@@ -182,6 +182,56 @@ def check_instance(x, name: str, kinds, what: str | None = None) -> None:
         raise ArgumentError(f"{name} must be a {what}, got {type(x).__name__} {x!r:.40}")
 
 
+def check_names(x, name: str) -> None:
+    """Check a sequence of parameter names (each a ``str``).
+
+    Parameters
+    ----------
+    x : object
+        The argument.
+    name : str
+        Its name, for the message.
+
+    Raises
+    ------
+    ArgumentError
+        Not a list, tuple or array, or an item not a ``str``.
+    """
+    import numpy as np
+
+    check_instance(x, name, (list, tuple, np.ndarray), "sequence of parameter names")
+    for k, v in enumerate(x):
+        check_instance(v, f"{name}[{k}]", str, "parameter name (str)")
+
+
+def check_covariance_pair(x, name: str) -> None:
+    """Check an optional ``(names, matrix)`` covariance pair (None passes).
+
+    Parameters
+    ----------
+    x : object
+        The argument.
+    name : str
+        Its name, for the message.
+
+    Raises
+    ------
+    ArgumentError
+        Not a pair, or names that are not strings.
+    ShapeError
+        Not two items, or a matrix that is not 2-D.
+    """
+    from sightline.errors import ShapeError
+
+    if x is None:
+        return
+    check_instance(x, name, (list, tuple), "(names, matrix) pair")
+    if len(x) != 2:
+        raise ShapeError(f"{name} must be a (names, matrix) pair, got {len(x)} items")
+    check_names(x[0], f"{name}[0]")
+    check_array(x[1], f"{name}[1]", shape=(-1, -1))
+
+
 #: the named checks :func:`checked` takes as strings
 _SPECS = {
     "array": lambda x, n: check_array(x, n),

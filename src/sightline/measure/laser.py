@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from sightline.errors import DegenerateGeometryError, FileFormatError, ShapeError, TargetNotFoundError
-from sightline.geometry.arrays import check_array, check_instance, check_number, checked, has, real_array
+from sightline.geometry.arrays import check_covariance_pair, check_names, check_number, checked, has, real_array
 from sightline.models.laser import LaserSensor
 
 #: the argument checks of this module's entries (they only look: nothing is converted)
@@ -44,22 +44,6 @@ def _check_edges(x, name):
     a = real_array(x, name)
     if a.size % 4:
         raise ShapeError(f"{name} must be (k, 2, 2) edge pixels, got shape {a.shape}")
-
-
-def _check_names(x, name):
-    check_instance(x, name, (list, tuple, np.ndarray), "sequence of parameter names")
-    for k, v in enumerate(x):
-        check_instance(v, f"{name}[{k}]", str, "parameter name (str)")
-
-
-def _check_covariance_pair(x, name):
-    if x is None:
-        return
-    check_instance(x, name, (list, tuple), "(names, matrix) pair")
-    if len(x) != 2:
-        raise ShapeError(f"{name} must be a (names, matrix) pair, got {len(x)} items")
-    _check_names(x[0], f"{name}[0]")
-    check_array(x[1], f"{name}[1]", shape=(-1, -1))
 
 
 def _check_index(x, name):
@@ -245,7 +229,7 @@ def profile(sensor: LaserSensor, image, *, background=None, **options):
     return sd.points, triangulate(sensor, sd.points)
 
 
-@checked(sensor=_SENSOR, points="points3", pixel_std="nonnegative", covariance=_check_covariance_pair)
+@checked(sensor=_SENSOR, points="points3", pixel_std="nonnegative", covariance=check_covariance_pair)
 def point_sigma(sensor: LaserSensor, points, pixel_std: float, covariance=None):
     """Each stripe point's std from the stripe center's pixel noise (and the calibration), first order (mm).
 
@@ -283,7 +267,7 @@ def point_sigma(sensor: LaserSensor, points, pixel_std: float, covariance=None):
     return np.sqrt(np.trace(cov, axis1=1, axis2=2)), cov
 
 
-@checked(sensor=_SENSOR, points="points3", names=_check_names)
+@checked(sensor=_SENSOR, points="points3", names=check_names)
 def calibration_point_jacobian(sensor: LaserSensor, points, names):
     """``∂X/∂θ`` of stripe points (fixed pixels) w.r.t. the sensor's calibration parameters (camera frame).
 
@@ -331,7 +315,7 @@ def calibration_point_jacobian(sensor: LaserSensor, points, names):
     return J
 
 
-@checked(sensor=_SENSOR, points="points3", names=_check_names, covariance="array")
+@checked(sensor=_SENSOR, points="points3", names=check_names, covariance="array")
 def calibration_point_covariance(sensor: LaserSensor, points, names, covariance):
     """(M, 3, 3) covariance of stripe points from the sensor calibration's covariance, ``J Σ Jᵀ``.
 

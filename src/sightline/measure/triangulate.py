@@ -24,7 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from sightline.errors import DegenerateGeometryError, ShapeError, SightlineError
-from sightline.geometry.arrays import check_array, check_instance, check_number, checked, has, real_array
+from sightline.geometry.arrays import (check_covariance_pair, check_instance, check_names, check_number, checked, has,
+                                       real_array)
 from sightline.geometry.rays import closest_point_to_rays, closest_points_to_rays, solve_symmetric_3x3
 from sightline.measure.correspondences import Correspondences, _check_decodings, correspondences
 from sightline.models import PosedCamera
@@ -38,19 +39,6 @@ _CLOUD = has("points", "distances", "uses_projector", what="PointCloud (sightlin
 def _check_cameras(x, name):
     # the devices' container; each device is checked where it is used (_pose)
     check_instance(x, name, (list, tuple), "list or tuple of PosedCamera")
-
-
-def _check_names(x, name):
-    check_instance(x, name, (list, tuple, np.ndarray), "sequence of parameter names")
-
-
-def _check_calibration(x, name):
-    if x is not None:
-        check_instance(x, name, (list, tuple), "(names, covariance) pair")
-        if len(x) != 2:
-            raise ShapeError(f"{name} must be a (names, covariance) pair, got {len(x)} items")
-        _check_names(x[0], f"{name}[0]")
-        check_array(x[1], f"{name}[1]", shape=(-1, -1))
 
 
 def _check_decoding(x, name):
@@ -605,7 +593,7 @@ def point_covariance(points, centers, directions, lateral_std, weights=None):
 
 
 @checked(cloud=_CLOUD, cameras=_check_cameras, pixel_std="array", projector_std="nonnegative",
-         calibration=_check_calibration)
+         calibration=check_covariance_pair)
 def cloud_sigma(cloud: PointCloud, cameras, pixel_std, *, projector=None, projector_std: float = 0.0,
                 calibration=None):
     """Each point's std (world units): ``sqrt(trace Cov X)`` from pixel noise (and the calibration's covariance).
@@ -695,7 +683,7 @@ def ray_displacement_jacobian(device, points, names):
     return G, cols
 
 
-@checked(cloud=_CLOUD, devices=_check_cameras, names=_check_names, covariance="array", weights="array?",
+@checked(cloud=_CLOUD, devices=_check_cameras, names=check_names, covariance="array", weights="array?",
          chunk=_check_chunk)
 def calibration_point_covariance(cloud: PointCloud, devices, names, covariance, *, weights=None,
                                  chunk: int = 1 << 15):
