@@ -597,7 +597,9 @@ def view_cluster_covariance(camera, views, poses, target, free, *, kind: str = "
     * ``"jackknife"`` (default): the first-order leave-one-view-out shifts
       ``Δ_v = (S − Ã_vᵀ Ã_v)⁻¹ s_v`` and ``(G − 1)/G Σ (Δ_v − Δ̄)(Δ_v − Δ̄)ᵀ`` (G views);
     * ``"sandwich"``: ``G/(G − 1) S⁻¹ (Σ s_v s_vᵀ) S⁻¹``;
-    * ``"iid"``: ``σ̂² S⁻¹`` (the engine's, for comparison).
+    * ``"iid"``: ``σ̂² S⁻¹`` (the engine's, for comparison);
+    * ``"floored"``: the jackknife raised, direction by direction, to at least the iid one
+      (:func:`covariance_at_least`; from the same pass over the views).
 
     Parameters
     ----------
@@ -610,7 +612,7 @@ def view_cluster_covariance(camera, views, poses, target, free, *, kind: str = "
     target : the target (``points(ids)``).
     free : sequence of str
         The free parameters of the calibration (names of ``camera.param_names``).
-    kind : ``"jackknife"``, ``"sandwich"`` or ``"iid"``.
+    kind : ``"jackknife"``, ``"sandwich"``, ``"iid"`` or ``"floored"``.
 
     Returns
     -------
@@ -642,16 +644,18 @@ def view_cluster_covariance(camera, views, poses, target, free, *, kind: str = "
         rss += float(r @ r)
         m += len(r)
     S = np.sum(At, 0)
+    iid = rss / max(m - 6 * G - len(take), 1) * np.linalg.inv(S)
     if kind == "iid":
-        return rss / max(m - 6 * G - len(take), 1) * np.linalg.inv(S)
+        return iid
     if kind == "sandwich":
         Si = np.linalg.inv(S)
         return G / (G - 1) * Si @ (np.einsum("vi,vj->ij", sc, sc)) @ Si
-    if kind != "jackknife":
-        raise DegenerateGeometryError(f"unknown covariance kind {kind!r}; known: jackknife, sandwich, iid")
+    if kind not in ("jackknife", "floored"):
+        raise DegenerateGeometryError(f"unknown covariance kind {kind!r}; known: jackknife, sandwich, iid, floored")
     D = np.array([np.linalg.solve(S - a, s) for a, s in zip(At, sc)])
     D = D - D.mean(0)
-    return (G - 1) / G * D.T @ D
+    jack = (G - 1) / G * D.T @ D
+    return covariance_at_least(jack, iid) if kind == "floored" else jack
 
 
 def covariance_at_least(C, floor):
@@ -834,8 +838,7 @@ def calibrate_sensor(target_views, stripe_views, target, image_size, *, camera: 
         if len(used) >= len(free) + 2:
             # the features of a view share its systematic error: a per-view (jackknife) covariance
             # (never below the independent-feature one: with few views the jackknife scatters low too)
-            cov_cam = covariance_at_least(view_cluster_covariance(cam, used, tposes, target, free),
-                                          view_cluster_covariance(cam, used, tposes, target, free, kind="iid"))
+            cov_cam = view_cluster_covariance(cam, used, tposes, target, free, kind="floored")
             sd = np.sqrt(np.maximum(np.diag(cov_cam), 0.0))
             std = {k: (float(sd[free.index(k)]) if k in free else float(v)) for k, v in std.items()}
     svs = list(stripe_views)
