@@ -160,7 +160,8 @@ def remap_tables(model, K_new, R=None, size=None):
     Returns
     -------
     map_x, map_y : (H, W) float32 arrays
-        Source pixel of each output pixel; -1 where the model sees no such ray.
+        Source pixel of each output pixel; -1e4 (far outside any image, so
+        ``cv2.remap`` gives its constant border) where the model sees no such ray.
     """
     w, h = (int(s) for s in (size or model.image_size))
     U, V = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
