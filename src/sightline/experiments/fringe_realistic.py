@@ -36,6 +36,30 @@ INTRINSICS_PP_PX = 3.0
 INTRINSICS_F_REL = 3e-4
 
 
+def _world_rig_lens(rig, seed, target_error_mm=0.0, models=None, images=None, fields=None):
+    """:func:`sightline.experiments.fringe._world_rig` through real lenses: each camera's detected dot
+    centers moved by its unmodelled lens field (``p + δ(p)``, :class:`~sightline.synth.fringe_realism.LensResidualField`),
+    then the world frame calibrated with the models, which lack the field. ``fields``: one per camera or None."""
+    if fields is None or all(f is None for f in fields):
+        return _world_rig(rig, seed, target_error_mm, models, images)
+    from sightline.calibrate.rig import calibrate_rig
+    from sightline.detect.dots import detect_dots, turn_ids
+    from sightline.experiments.fringe import _UncertainTarget
+    from sightline.observations import View
+    from sightline.synth import true_pixels
+
+    views = []
+    for cam, img, fld in zip(rig.cameras, images, fields):
+        det = detect_dots(img, rig.target)
+        _, tp = true_pixels(cam.model, cam.cam_from_world, rig.target)
+        best = min(range(4), key=lambda k: np.abs(det.pixels[np.argsort(turn_ids(rig.target, det.ids, k))] - tp).max())
+        px = det.pixels if fld is None else fld.apply(det.pixels)
+        views.append(View(cam.name, turn_ids(rig.target, det.ids, best), px))
+    tgt = _UncertainTarget(rig.target, target_error_mm, seed + 1000) if target_error_mm else rig.target
+    models = [c.model for c in rig.cameras] if models is None else models
+    return list(calibrate_rig(models, views, tgt, [c.name for c in rig.cameras]).cameras)
+
+
 def _perturbed_models(rig, seed, pp_px=INTRINSICS_PP_PX, f_rel=INTRINSICS_F_REL):
     """The rig's camera models as a calibration would leave them: principal point and f slightly off."""
     rng = np.random.default_rng(seed)
@@ -102,7 +126,7 @@ def _scan_residuals(unit, scene, ps, sources, cams, seed, *, drive=None, respons
 
 def reproduce(trials: int = 1, seed: int = 0, progress=None, *, quick: bool = False, optics=None,
               budget: bool = True, compensation: bool = True,
-              target_error_um: float = TARGET_ERROR_UM) -> RealisticResult:
+              target_error_um: float = TARGET_ERROR_UM, sources=None, sensitivity: bool = True) -> RealisticResult:
     """Run the realistic fringe experiment.
 
     Parameters
@@ -115,6 +139,9 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, *, quick: bool = Fa
     budget : also run each source alone (the error budget); False: only "none" and "all".
     compensation : also run the response compensations (look-up table, pre-distortion, γ = 1).
     target_error_um : the world-view target's printing error (uniform ±, µm).
+    sources : the "all" error sources (default :data:`sightline.synth.fringe_realism.REALISTIC`).
+    sensitivity : also run the unmodelled lens field at its upper bound
+        (:data:`~sightline.synth.fringe_realism.LENS_RESIDUAL_UPPER_PX`), alone and with every source.
 
     Returns
     -------
@@ -122,7 +149,8 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, *, quick: bool = Fa
     """
     from sightline.models.response import ProjectorResponse
     from sightline.synth import fringe as sf
-    from sightline.synth.fringe_realism import IDEAL, REALISTIC, SOURCE_FIELDS, one_source
+    from sightline.synth.fringe_realism import (IDEAL, LENS_RESIDUAL_UPPER_PX, REALISTIC, SOURCE_FIELDS,
+                                                camera_lens_field, one_source)
     from sightline.synth.fringe_rig import Optics, four_camera_rig
     from sightline.targets.fringe_patterns import PatternSet
 
@@ -133,10 +161,13 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, *, quick: bool = Fa
     ps = PatternSet(unit.projector.model.image_size[0], unit.projector.model.image_size[1], 4, 16.0)
     look = np.asarray(rig.look_at, float)
     scene = sf.step_scene(5.0, center_xy=look[:2])
+    full = REALISTIC if sources is None else sources
     names = (list(SOURCE_FIELDS) if budget else [])
+    upper = replace(full, lens_residual_px=LENS_RESIDUAL_UPPER_PX)
+    sens = ["lens residual upper bound", "all, lens residual upper bound"] if sensitivity else []
     plan = (["world frame", "no source"] + (["target printing", "intrinsics"] if budget else []) + list(names)
             + ["all sources but intrinsics", "all sources"]
-            + (["all + look-up table", "all + pre-distortion", "all but gamma"] if compensation else []))
+            + (["all + look-up table", "all + pre-distortion", "all but gamma"] if compensation else []) + sens)
     total = len(plan)
     done = [0]
 
@@ -151,11 +182,18 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, *, quick: bool = Fa
     from sightline.synth.fringe_rig import world_images
 
     imgs = world_images(rig, noise=1.0, blur=0.8, supersample=3, seed=seed + 1)
+    err_mm = target_error_um / 1000
+
+    def fields(src):                                # each camera's unmodelled lens field (the images' truth)
+        return [camera_lens_field(src, c.model, i) for i, c in enumerate(rig.cameras)]
+
+    lens = fields(full)
     cams_exact = _world_rig(rig, seed + 1, 0.0, images=imgs)
-    cams_err = _world_rig(rig, seed + 1, target_error_um / 1000, images=imgs) if target_error_um > 0 else cams_exact
+    cams_err = _world_rig(rig, seed + 1, err_mm, images=imgs) if target_error_um > 0 else cams_exact
     models = _perturbed_models(rig, seed + 7)
     cams_intr = _world_rig(rig, seed + 1, 0.0, models, images=imgs) if budget else None
-    cams_all = _world_rig(rig, seed + 1, target_error_um / 1000, models, images=imgs)
+    cams_err_lens = _world_rig_lens(rig, seed + 1, err_mm, None, imgs, lens)
+    cams_all = _world_rig_lens(rig, seed + 1, err_mm, models, imgs, lens)
     tick("world frame")
     rows = {}
     rows["none"], _, _ = _scan_residuals(unit, scene, ps, IDEAL, cams_exact, seed + 2)
@@ -166,26 +204,40 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, *, quick: bool = Fa
         rows["intrinsics"], _, _ = _scan_residuals(unit, scene, ps, IDEAL, cams_intr, seed + 2)
         tick("intrinsics")
     for n in names:
-        rows[n], _, _ = _scan_residuals(unit, scene, ps, one_source(n), cams_exact, seed + 2)
+        one = one_source(n, full=full)
+        cams = cams_exact if n != "lens_residual" else _world_rig_lens(rig, seed + 1, 0.0, None, imgs, fields(one))
+        rows[n], _, _ = _scan_residuals(unit, scene, ps, one, cams, seed + 2)
         tick(n)
-    rows["all_but_intrinsics"], _, _ = _scan_residuals(unit, scene, ps, REALISTIC, cams_err, seed + 2)
+    rows["all_but_intrinsics"], _, _ = _scan_residuals(unit, scene, ps, full, cams_err_lens, seed + 2)
     tick("all sources but intrinsics")
-    rows["all"], r_all, _ = _scan_residuals(unit, scene, ps, REALISTIC, cams_all, seed + 2)
+    rows["all"], r_all, _ = _scan_residuals(unit, scene, ps, full, cams_all, seed + 2)
     tick("all sources")
     comp = {}
     fitted = None
     if compensation:
-        comp["lut"], _, fitted = _scan_residuals(unit, scene, ps, REALISTIC, cams_all, seed + 2, response="lut")
+        comp["lut"], _, fitted = _scan_residuals(unit, scene, ps, full, cams_all, seed + 2, response="lut")
         tick("all + look-up table")
 
         def drive(p, resp=fitted):
             return np.rint(255.0 * resp.inverse(p)) / 255.0
 
-        comp["predistorted"], _, _ = _scan_residuals(unit, scene, ps, REALISTIC, cams_all, seed + 2, drive=drive)
+        comp["predistorted"], _, _ = _scan_residuals(unit, scene, ps, full, cams_all, seed + 2, drive=drive)
         tick("all + pre-distortion")
-        no_gamma = replace(REALISTIC, projector_gamma=1.0)
+        no_gamma = replace(full, projector_gamma=1.0)
         comp["linear_projector"], _, _ = _scan_residuals(unit, scene, ps, no_gamma, cams_all, seed + 2)
         tick("all but gamma")
+    sens_um = {}
+    if sensitivity:
+        lens_up = fields(upper)
+        alone = replace(IDEAL, lens_residual_px=upper.lens_residual_px, lens_field_seed=upper.lens_field_seed)
+        v, _, _ = _scan_residuals(unit, scene, ps, alone, _world_rig_lens(rig, seed + 1, 0.0, None, imgs, lens_up),
+                                  seed + 2)
+        sens_um["lens_residual_upper"] = v
+        tick("lens residual upper bound")
+        v, _, _ = _scan_residuals(unit, scene, ps, upper, _world_rig_lens(rig, seed + 1, err_mm, models, imgs, lens_up),
+                                  seed + 2)
+        sens_um["all_lens_residual_upper"] = v
+        tick("all, lens residual upper bound")
     _CACHE.clear()
     r0 = rows["none"]
     budget_um = {}
@@ -202,9 +254,11 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, *, quick: bool = Fa
                         "n_points": a["n_points"]},
         "error_budget_um": budget_um,
         "compensation_um": {k: {"before": v["before"], "after": v["after"]} for k, v in comp.items()},
+        "sensitivity_um": {k: {"before": v["before"], "after": v["after"], "lens_residual_px": LENS_RESIDUAL_UPPER_PX}
+                           for k, v in sens_um.items()},
         "fitted_gamma": fitted.gamma if isinstance(fitted, ProjectorResponse) else None,
         "paper": {"residual_um": PAPER["residual_um"]},
-        "setup": {"sources": REALISTIC.to_dict(), "target_error_um": target_error_um, "seed": seed,
+        "setup": {"sources": full.to_dict(), "target_error_um": target_error_um, "seed": seed,
                   "intrinsics_error": {"principal_point_px": INTRINSICS_PP_PX, "f_rel": INTRINSICS_F_REL},
                   "quick": bool(quick), "optics": optics.to_dict(), "scene": "16 x 16 x 5 mm step block",
                   "choices": {"realistic": "error sources of sightline.synth.fringe_realism.REALISTIC (docstring: "
@@ -235,6 +289,9 @@ def format_table(result) -> str:
                      f"{v.get('excess_after', 0):>13.2f}")
     for k, v in d["compensation_um"].items():
         lines.append(f"{'all + ' + k:<22} {v['before']:>8.2f} {v['after']:>8.2f}")
+    for k, v in d.get("sensitivity_um", {}).items():
+        label = ("lens field " if k == "lens_residual_upper" else "all, lens field ") + f"{v['lens_residual_px']:g} px"
+        lines.append(f"{label:<22} {v['before']:>8.2f} {v['after']:>8.2f}")
     lines.append(f"{'paper':<22} {p['before']:>8.2f} {p['after']:>8.2f}")
     return "\n".join(lines)
 

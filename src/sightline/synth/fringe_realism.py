@@ -23,6 +23,21 @@ camera. :func:`render_realistic` adds, each switched by one field of :class:`Err
     subsurface scattering: the light entering the surface re-emerges spread by a Gaussian of this
     std (µm) on the surface (matte plastic, paper 30–100 µm; bare metal 0), rendered as projector
     blur of ``scatter / (projector pixel footprint)`` px.
+``lens_residual_px`` (and ``lens_field_seed``)
+    the camera lens's *unmodelled* distortion: a smooth per-camera pixel displacement field of this
+    rms (px, vector, over the image) that the calibrated model cannot represent
+    (:func:`lens_residual_field`: polynomials of degree 2–5 in the image coordinates with what the
+    model's intrinsics and a camera rotation absorb projected out). A world point the model
+    projects to ``p`` appears at ``p + δ(p)``. Magnitude: 0.04 px, the image-position-consistent
+    part of a real calibration's residuals (OpenCV's left chessboard set, opencv5 model: total rms
+    0.16 px, of which 0.04 px is a field that cross-validates between halves of the views; the
+    rest is per-view and per-corner noise, docs/fringe.md "A realistic unit").
+``full_well_e``
+    photon shot noise of a real sensor: the full well (electrons) mapped onto 255 grey levels, so a
+    pixel at ``I`` grey levels has shot-noise std ``sqrt(I · 255 / full_well)`` grey levels
+    (Gaussian approximation of the Poisson count; 0: no shot noise). 10 000 e⁻ is the order of a
+    5 µm-pixel machine-vision sensor's saturation capacity; ``noise_grey`` is then the read noise
+    (10 e⁻ = 0.26 grey levels at 39 e⁻ per grey level).
 ``noise_grey``, ``camera_blur_px``
     the ideal renderer's additive noise and in-focus camera blur.
 
@@ -60,6 +75,9 @@ class ErrorSources:
     vignetting : relative light fall-off at the image corners (camera and projector), 0..1.
     scatter_um : subsurface-scattering std on the surface (µm).
     noise_grey : additive Gaussian noise std (grey levels).
+    lens_residual_px : rms of each camera's unmodelled lens distortion field (px, vector rms).
+    lens_field_seed : seed of those fields (camera ``i`` draws from ``(lens_field_seed, i)``).
+    full_well_e : full-well capacity (electrons) at 255 grey levels for the shot noise (0: none).
     """
 
     projector_gamma: float = 1.0
@@ -70,6 +88,9 @@ class ErrorSources:
     vignetting: float = 0.0
     scatter_um: float = 0.0
     noise_grey: float = 1.0
+    lens_residual_px: float = 0.0
+    lens_field_seed: int = 0
+    full_well_e: float = 0.0
 
     def __post_init__(self):
         for k, v in asdict(self).items():
@@ -88,18 +109,27 @@ class ErrorSources:
         return asdict(self)
 
 
+#: unmodelled lens distortion (px rms): the cross-validated systematic part of the OpenCV left set's residuals
+LENS_RESIDUAL_PX = 0.04
+#: the same set's whole calibration rms (px): an upper bound, if all of it were an unmodelled field
+LENS_RESIDUAL_UPPER_PX = 0.16
+#: full well (e⁻) mapped to 255 grey levels, and the read noise (10 e⁻) in grey levels at that gain
+FULL_WELL_E = 10000.0
+READ_NOISE_GREY = 10.0 * 255.0 / FULL_WELL_E
 #: the ideal renderer's settings of ``reproduce fringe`` (noise 1, blur 0.8, nothing else)
 IDEAL = ErrorSources()
 #: magnitudes of a real unit (module docstring)
 REALISTIC = ErrorSources(projector_gamma=2.2, camera_blur_px=0.8, camera_defocus_px_per_mm=0.045,
                          projector_blur_px=0.5, projector_defocus_px_per_mm=0.1, vignetting=0.3, scatter_um=50.0,
-                         noise_grey=1.0)
+                         noise_grey=READ_NOISE_GREY, lens_residual_px=LENS_RESIDUAL_PX, full_well_e=FULL_WELL_E)
 #: one source at a time, for the error budget: name -> the ideal settings with that source at its REALISTIC value
 SOURCE_FIELDS = {"projector_gamma": ("projector_gamma",),
                  "camera_defocus": ("camera_defocus_px_per_mm",),
                  "projector_defocus": ("projector_blur_px", "projector_defocus_px_per_mm"),
                  "vignetting": ("vignetting",),
-                 "scatter": ("scatter_um",)}
+                 "scatter": ("scatter_um",),
+                 "sensor_noise": ("full_well_e", "noise_grey"),
+                 "lens_residual": ("lens_residual_px",)}
 
 
 def one_source(name: str, base: ErrorSources = IDEAL, full: ErrorSources = REALISTIC) -> ErrorSources:
@@ -117,6 +147,185 @@ def one_source(name: str, base: ErrorSources = IDEAL, full: ErrorSources = REALI
     if name not in SOURCE_FIELDS:
         raise SightlineError(f"unknown error source {name!r}; known: {', '.join(SOURCE_FIELDS)}")
     return replace(base, **{f: getattr(full, f) for f in SOURCE_FIELDS[name]})
+
+
+#: highest total degree of the lens residual field's polynomials (the lowest is 2)
+LENS_FIELD_DEGREE = 5
+
+
+def _monomials(pixels, size, degree):
+    """Monomials ``u^i v^j`` (i + j ≤ degree) of the image coordinates scaled to [−1, 1] across the width."""
+    w, h = size
+    half = (w - 1) / 2.0
+    p = np.asarray(pixels, float)
+    u = (p[..., 0] - half) / half
+    v = (p[..., 1] - (h - 1) / 2.0) / half
+    return np.stack([u ** i * v ** j for i in range(degree + 1) for j in range(degree + 1 - i)], -1)
+
+
+@dataclass(frozen=True, eq=False)
+class LensResidualField:
+    """A smooth pixel displacement field ``δ(p)`` (px): what a camera's lens does beyond its calibrated model.
+
+    Parameters
+    ----------
+    coef : (M, 2) coefficients of the monomials of :func:`_monomials` (x and y displacement).
+    image_size : (width, height) of the camera.
+    degree : the monomials' highest total degree.
+    """
+
+    coef: np.ndarray
+    image_size: tuple
+    degree: int = LENS_FIELD_DEGREE
+
+    def __call__(self, pixels) -> np.ndarray:
+        """The displacement at ``pixels``.
+
+        Parameters
+        ----------
+        pixels : (..., 2) pixel positions.
+
+        Returns
+        -------
+        (..., 2) displacement (px): a point the model projects to ``p`` appears at ``p + δ(p)``.
+        """
+        return _monomials(pixels, self.image_size, self.degree) @ self.coef
+
+    def apply(self, pixels) -> np.ndarray:
+        """Where model pixels appear through the real lens: ``p + δ(p)``.
+
+        Parameters
+        ----------
+        pixels : (..., 2) pixels as the calibrated model projects.
+
+        Returns
+        -------
+        (..., 2) pixels in the real image.
+        """
+        p = np.asarray(pixels, float)
+        return p + self(p)
+
+    def source(self, pixels) -> np.ndarray:
+        """The model pixel seen at real pixel ``x``: ``p`` with ``p + δ(p) = x`` (fixed point, 3 steps).
+
+        Parameters
+        ----------
+        pixels : (..., 2) pixels of the real image.
+
+        Returns
+        -------
+        (..., 2) the model's pixels (whose rays the real pixels see).
+        """
+        x = np.asarray(pixels, float)
+        p = x
+        for _ in range(3):
+            p = x - self(p)
+        return p
+
+    def rms(self, grid: int = 64) -> float:
+        """The vector rms of the field over a regular grid of the image.
+
+        Parameters
+        ----------
+        grid : grid columns (rows in proportion).
+
+        Returns
+        -------
+        float, px.
+        """
+        return float(np.sqrt(np.mean(np.sum(self(_image_grid(self.image_size, grid)) ** 2, -1))))
+
+
+def _image_grid(size, n):
+    w, h = size
+    xs = np.linspace(0, w - 1, n)
+    ys = np.linspace(0, h - 1, max(2, int(round(n * h / w))))
+    return np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2)
+
+
+def absorbable_basis(model, pixels) -> np.ndarray:
+    """What a calibration can absorb of a pixel displacement field: d pixel / d (intrinsics, rotation, translation).
+
+    Parameters
+    ----------
+    model : the calibrated camera model.
+    pixels : (N, 2) where the field is evaluated.
+
+    Returns
+    -------
+    (2N, K) columns (x and y of each pixel interleaved), unit norm: the projection's Jacobian with
+    respect to every model parameter and a camera pose at the identity, for the points on the
+    pixels' rays at unit depth.
+    """
+    r = ray_table(model).rays(pixels)
+    P = r / r[:, 2:3]
+    _, J = model.project(P, np.zeros(3), np.zeros(3), jacobians=True)
+    A = np.concatenate([J.intrinsics, J.pose], -1).reshape(2 * len(P), -1)
+    n = np.linalg.norm(A, axis=0)
+    return A[:, n > 0] / n[n > 0]
+
+
+def lens_residual_field(model, rms_px: float, seed=0, *, degree: int = LENS_FIELD_DEGREE,
+                        grid: int = 64) -> LensResidualField:
+    """A random smooth per-camera displacement field of a given rms that ``model`` cannot absorb.
+
+    Random Gaussian coefficients of the monomials of total degree 2..``degree`` (x and y); from the
+    field on a ``grid`` over the image the part a calibration absorbs (:func:`absorbable_basis`: every
+    intrinsic parameter and a camera rotation and translation) is removed by least squares; the rest is
+    fitted by all monomials of degree 0..``degree`` and scaled to ``rms_px`` (vector rms over the image).
+
+    Parameters
+    ----------
+    model : the calibrated camera model (:class:`sightline.models.CameraModel`).
+    rms_px : the field's vector rms over the image (px).
+    seed : int, tuple or Generator for the coefficients.
+    degree : highest total degree of the polynomials.
+    grid : grid columns used for the projection and the rms.
+
+    Returns
+    -------
+    LensResidualField
+
+    Raises
+    ------
+    SightlineError
+        A negative or non-finite rms, or a degree below 2.
+    """
+    if not (np.isfinite(rms_px) and rms_px >= 0) or int(degree) < 2:
+        raise SightlineError(f"lens residual field: rms_px must be ≥ 0 and degree ≥ 2, got {rms_px!r}, {degree!r}")
+    degree = int(degree)
+    size = tuple(int(s) for s in model.image_size)
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    G = _image_grid(size, grid)
+    B = _monomials(G, size, degree)
+    orders = np.array([i + j for i in range(degree + 1) for j in range(degree + 1 - i)])
+    c = np.where((orders >= 2)[:, None], rng.normal(size=(len(orders), 2)), 0.0)
+    F = (B @ c).reshape(-1)
+    A = absorbable_basis(model, G)
+    a, *_ = np.linalg.lstsq(A, F, rcond=1e-10)
+    Fp = (F - A @ a).reshape(-1, 2)
+    coef, *_ = np.linalg.lstsq(B, Fp, rcond=None)
+    rms = np.sqrt(np.mean(np.sum((B @ coef) ** 2, -1)))
+    coef = coef * (rms_px / rms) if rms > 0 else coef * 0.0
+    return LensResidualField(coef, size, degree)
+
+
+def camera_lens_field(sources: ErrorSources, model, index: int):
+    """Camera ``index``'s unmodelled lens field under ``sources`` (None when ``lens_residual_px`` is 0).
+
+    Parameters
+    ----------
+    sources : the error sources (``lens_residual_px``, ``lens_field_seed``).
+    model : the camera's model (the one the calibration has).
+    index : the camera's index in the unit (each camera draws its own field).
+
+    Returns
+    -------
+    LensResidualField or None
+    """
+    if sources.lens_residual_px <= 0:
+        return None
+    return lens_residual_field(model, sources.lens_residual_px, (int(sources.lens_field_seed), int(index)))
 
 
 def _fringe_harmonics(light, steps):
@@ -240,7 +449,15 @@ def render_realistic(unit, scene, patterns: PatternSet, sources: ErrorSources = 
     images, truths = [], []
     for ci in idx:
         cam = unit.cameras[ci]
-        rays = ray_table(cam.model).pixel_rays(1)[0]
+        field = camera_lens_field(sources, cam.model, ci)
+        if field is None:
+            rays = ray_table(cam.model).pixel_rays(1)[0]
+        else:                                       # the real lens: pixel x sees the model's ray at p, p + δ(p) = x
+            Hc, Wc = cam.model.image_size[1], cam.model.image_size[0]
+            pix0 = np.stack(np.meshgrid(np.arange(Wc, dtype=float), np.arange(Hc, dtype=float)), -1)
+            src = field.source(pix0)
+            src = np.stack([np.clip(src[..., 0], 0, Wc - 1), np.clip(src[..., 1], 0, Hc - 1)], -1)
+            rays = ray_table(cam.model).rays(src)
         X, hit, lit, uvp, cosi, alb = _surface(cam, scene, unit, rays)
         truths.append(PixelTruth(np.where(lit, uvp[..., 0], np.nan), np.where(lit, uvp[..., 1], np.nan), X, hit, lit))
         dz = np.abs(np.where(hit, X[..., 2], 0.0))                # mm from the table (the focus plane)
@@ -259,6 +476,8 @@ def render_realistic(unit, scene, patterns: PatternSet, sources: ErrorSources = 
             pat = np.where(lit, _pattern_light(patterns, fname, uu, vv, sig_p, light, harm), 0.0)
             img = np.where(hit, 255.0 * alb * vig_c * (ambient + gain * cosi * vig_p * pat), 0.0)
             img = _variable_blur(img.astype(np.float32), sig_c, sources.camera_blur_px)
+            if sources.full_well_e > 0:             # shot noise: std sqrt(I / (e⁻ per grey level)) grey levels
+                img = img + rng.normal(0.0, 1.0, img.shape) * np.sqrt(np.maximum(img, 0.0) * 255.0 / sources.full_well_e)
             out[fname] = sensor_response(img, blur=0.0, noise=sources.noise_grey, rng=rng, dtype=dtype)
         images.append(out)
     settings = {"sources": sources.to_dict(), "ambient": ambient, "gain": gain, "predistorted": drive is not None,
@@ -266,4 +485,6 @@ def render_realistic(unit, scene, patterns: PatternSet, sources: ErrorSources = 
     return FringeRender(images, truths, settings)
 
 
-__all__ = ["ErrorSources", "IDEAL", "REALISTIC", "SOURCE_FIELDS", "one_source", "render_realistic", "HARMONICS"]
+__all__ = ["ErrorSources", "IDEAL", "REALISTIC", "SOURCE_FIELDS", "one_source", "render_realistic", "HARMONICS",
+           "LensResidualField", "lens_residual_field", "camera_lens_field", "absorbable_basis", "LENS_RESIDUAL_PX",
+           "LENS_RESIDUAL_UPPER_PX", "FULL_WELL_E", "READ_NOISE_GREY", "LENS_FIELD_DEGREE"]
