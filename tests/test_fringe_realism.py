@@ -50,5 +50,61 @@ def test_tiny_error_budget_experiment(capsys):
     assert {"before", "after"} <= set(d["residual_um"]) and {"none", "all"} <= set(d["error_budget_um"])
     b = d["error_budget_um"]
     assert b["all"]["before"] > b["none"]["before"] > 0 and b["all"]["excess_before"] > 0
+    up = d["sensitivity_um"]
+    assert up["lens_residual_upper"]["before"] > b["none"]["before"]
+    assert d["setup"]["sources"]["lens_residual_px"] == fr.LENS_RESIDUAL_PX
     assert "realistic fringe unit" in F.format_table(r)
     assert main(["reproduce", "echigo", "--realistic"]) == 2
+
+
+def test_lens_residual_field_is_smooth_sized_and_beyond_the_model(small):
+    unit, _, _ = small
+    model = unit.cameras[0].model
+    f = fr.lens_residual_field(model, 0.04, (0, 0))
+    assert f.rms() == pytest.approx(0.04, rel=1e-9)
+    G = fr._image_grid(model.image_size, 40)
+    d = f(G)
+    # what a calibration could absorb (every model parameter, a rotation, a translation) is not in it
+    A = fr.absorbable_basis(model, G)
+    a, *_ = np.linalg.lstsq(A, d.reshape(-1), rcond=1e-10)
+    left = np.sqrt(np.mean(np.sum((d.reshape(-1) - A @ a).reshape(-1, 2) ** 2, -1)))
+    assert left > 0.9 * np.sqrt(np.mean(np.sum(d ** 2, -1)))
+    # p + δ(p) and its inverse; one field per camera, the same for the same seed
+    assert np.abs(f.source(f.apply(G)) - G).max() < 1e-8
+    g = fr.lens_residual_field(model, 0.04, (0, 1))
+    assert np.abs(f(G) - g(G)).max() > 0.01
+    assert np.array_equal(fr.lens_residual_field(model, 0.04, (0, 0)).coef, f.coef)
+    assert fr.camera_lens_field(fr.IDEAL, model, 0) is None
+    assert fr.lens_residual_field(model, 0.0).rms() == 0.0
+    with pytest.raises(SightlineError):
+        fr.lens_residual_field(model, -0.1)
+
+
+def test_render_through_the_lens_field_moves_what_each_pixel_sees(small):
+    unit, ps, scene = small
+    cam = unit.cameras[0]
+    src = fr.ErrorSources(noise_grey=0, lens_residual_px=1.5)
+    r = fr.render_realistic(unit, scene, ps, src, dtype=np.float32, cameras=[0], frames=["white"])
+    t = r.truth[0]
+    H, W = t.hit.shape
+    pix = np.stack(np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float)), -1)
+    field = fr.camera_lens_field(src, cam.model, 0)
+    q = field.source(pix)                           # inside the image (the renderer clips the rest)
+    ok = t.hit & (q[..., 0] >= 0) & (q[..., 1] >= 0) & (q[..., 0] <= W - 1) & (q[..., 1] <= H - 1)
+    assert ok.mean() > 0.5
+    p = cam.project(t.points[ok])                   # where the calibrated model puts the seen point
+    assert np.abs(p - q[ok]).max() < 1e-4           # the real pixel is p + δ(p)
+    assert np.abs(p - pix[ok]).max() > 0.5          # and not the model's own pixel
+
+
+def test_shot_noise_follows_the_full_well(small):
+    unit, ps, scene = small
+    src = fr.ErrorSources(noise_grey=0, full_well_e=10000.0)
+    clean = fr.render_realistic(unit, scene, ps, fr.ErrorSources(noise_grey=0), dtype=np.float32, cameras=[0],
+                                frames=["white"]).images[0]["white"]
+    a, b = (fr.render_realistic(unit, scene, ps, src, dtype=np.float32, cameras=[0], frames=["white"],
+                                seed=s).images[0]["white"] for s in (1, 2))
+    ok = (clean > 20) & (clean < 250)
+    ratio = np.mean((a - b)[ok] ** 2) / 2 / np.mean(clean[ok] * 255.0 / 10000.0)
+    assert ratio == pytest.approx(1.0, abs=0.05)
+    assert fr.one_source("sensor_noise").noise_grey == pytest.approx(fr.READ_NOISE_GREY)

@@ -206,7 +206,7 @@ class LensResidualField:
         return p + self(p)
 
     def source(self, pixels) -> np.ndarray:
-        """The model pixel seen at real pixel ``x``: ``p`` with ``p + δ(p) = x`` (fixed point, 3 steps).
+        """The model pixel seen at real pixel ``x``: ``p`` with ``p + δ(p) = x`` (fixed point, 6 steps).
 
         Parameters
         ----------
@@ -218,7 +218,7 @@ class LensResidualField:
         """
         x = np.asarray(pixels, float)
         p = x
-        for _ in range(3):
+        for _ in range(6):
             p = x - self(p)
         return p
 
