@@ -108,3 +108,36 @@ def test_shot_noise_follows_the_full_well(small):
     ratio = np.mean((a - b)[ok] ** 2) / 2 / np.mean(clean[ok] * 255.0 / 10000.0)
     assert ratio == pytest.approx(1.0, abs=0.05)
     assert fr.one_source("sensor_noise").noise_grey == pytest.approx(fr.READ_NOISE_GREY)
+
+
+def test_systematic_residual_rms_finds_a_field_under_noise():
+    from sightline.experiments.fringe_realistic import systematic_residual_rms
+
+    rng = np.random.default_rng(3)
+    model = sf.demo_unit((640, 480), (480, 320)).cameras[0].model
+    f = fr.lens_residual_field(model.replace(image_size=(640, 480)), 0.05, 1)
+    px = rng.uniform([0, 0], [639, 479], (1200, 2))
+    vi = np.repeat(np.arange(20), 60)
+    noisy = f(px) + rng.normal(0, 0.12, px.shape)      # per-corner noise 0.17 px vector rms, as a real set
+    truth = np.sqrt(np.mean(np.sum(f(px) ** 2, 1)))
+    assert systematic_residual_rms(noisy, px, vi, (640, 480)) == pytest.approx(truth, rel=0.25)
+    assert systematic_residual_rms(rng.normal(0, 0.12, px.shape), px, vi, (640, 480)) < 0.02
+    with pytest.raises(SightlineError):
+        systematic_residual_rms(noisy, px, np.zeros(len(px)), (640, 480))
+
+
+def test_the_lens_residual_magnitude_is_the_real_left_sets():
+    """LENS_RESIDUAL_PX is what OpenCV's left chessboard set leaves beyond opencv5 (0.04 of its 0.16 px)."""
+    import glob
+    import pathlib
+
+    from sightline.experiments.fringe_realistic import real_set_residual_field
+    from sightline.targets import Checkerboard
+
+    d = pathlib.Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "opencv-stereo-chessboard"
+    paths = sorted(glob.glob(str(d / "left*.jpg")))
+    if not paths:
+        pytest.skip("shared/data/opencv-stereo-chessboard is absent")
+    r = real_set_residual_field(paths, Checkerboard(9, 6, 30.0))
+    assert r["rms_px"] == pytest.approx(fr.LENS_RESIDUAL_UPPER_PX, abs=0.005)
+    assert r["systematic_px"] == pytest.approx(fr.LENS_RESIDUAL_PX, abs=0.005)

@@ -4,7 +4,9 @@ The unit and the pipeline are those of :mod:`sightline.experiments.fringe` (four
 the world frame from one detected image of the 5 × 5 dot target, a step-block scan, refine-rig), but
 the scan is rendered by :func:`sightline.synth.fringe_realism.render_realistic` with the error
 sources of :data:`sightline.synth.fringe_realism.REALISTIC` (projector γ, camera and projector
-defocus over depth, vignetting, subsurface scattering) and the world-view target's printing error
+defocus over depth, vignetting, subsurface scattering, sensor shot noise, each camera's unmodelled
+lens field — which also moves the dot centers of the world-frame image, :func:`_world_rig_lens`)
+and the world-view target's printing error
 (``target_error_um``, uniform ±, x and y), and the error of calibrated intrinsics (``intrinsics``:
 each camera's principal point :data:`INTRINSICS_PP_PX` px off in a random direction, f off by
 :data:`INTRINSICS_F_REL`; the world frame and the scan use these models, the images the true ones).
@@ -14,7 +16,10 @@ refine-rig with *no* source (noise 1 grey level and 0.8 px blur only, exact targ
 alone, and with all of them; ``excess`` is the quadrature excess over no source,
 ``sqrt(max(r² − r0², 0))``. Then what the response compensation recovers: the same "all" scan decoded
 with the phase-error look-up table of the response calibrated from the scan's own gamma frame, and
-re-rendered with patterns pre-distorted by that response.
+re-rendered with patterns pre-distorted by that response. Sensitivity: the lens field at its upper
+bound (:data:`~sightline.synth.fringe_realism.LENS_RESIDUAL_UPPER_PX`, a real set's whole calibration
+rms as if it were all field), alone and with every source. The lens fields' magnitude is measured on
+a real set by :func:`real_set_residual_field`.
 
 ``quick`` renders the same unit at a quarter of the pixels (512 × 384, 10 µm pixels, the same
 field): about 6 minutes on a loaded 2-core machine instead of ≈ 25; its figures are for a coarser sensor and are labelled so.
@@ -34,6 +39,78 @@ TARGET_ERROR_UM = 20.0
 #: 3.7–10.3 px off when the true one is off-center, the joint solve's has 6–9 px std
 INTRINSICS_PP_PX = 3.0
 INTRINSICS_F_REL = 3e-4
+
+
+def systematic_residual_rms(residuals, pixels, view_index, image_size, *, degree: int = 5, splits: int = 20,
+                            seed=0) -> float:
+    """The image-position-consistent part of a calibration's residuals: a lens field the model lacks.
+
+    The views are split in random halves; a polynomial field of total degree ``degree`` in the image
+    coordinates is fitted to one half's residual vectors and evaluated at the other half's corners;
+    the mean of ``field · residual`` there is the power of the field common to both halves (the
+    per-view and per-corner noise, independent between halves, averages out). Mean over ``splits``
+    splits, both ways.
+
+    Parameters
+    ----------
+    residuals : (N, 2) projected − observed (px).
+    pixels : (N, 2) the observations (px).
+    view_index : (N,) view of each row.
+    image_size : (width, height).
+    degree : the field's highest total degree.
+    splits : random halvings of the views.
+    seed : seed of the halvings.
+
+    Returns
+    -------
+    float, the systematic field's vector rms (px); 0 where the halves do not agree at all.
+
+    Raises
+    ------
+    SightlineError
+        Fewer than 4 views or mismatched shapes.
+    """
+    from sightline.errors import SightlineError
+    from sightline.synth.fringe_realism import _monomials
+
+    r = np.asarray(residuals, float)
+    px = np.asarray(pixels, float)
+    vi = np.asarray(view_index)
+    views = np.unique(vi)
+    if r.shape != px.shape or r.ndim != 2 or r.shape[1] != 2 or len(vi) != len(r) or len(views) < 4:
+        raise SightlineError("systematic_residual_rms needs (N, 2) residuals and pixels, (N,) views, ≥ 4 views")
+    B = _monomials(px, image_size, int(degree))
+    rng = np.random.default_rng(seed)
+    covs = []
+    for _ in range(int(splits)):
+        a = np.isin(vi, rng.permutation(views)[: len(views) // 2])
+        for tr, te in ((a, ~a), (~a, a)):
+            coef, *_ = np.linalg.lstsq(B[tr], r[tr], rcond=None)
+            covs.append(float(np.mean(np.sum((B[te] @ coef) * r[te], 1))))
+    return float(np.sqrt(max(np.mean(covs), 0.0)))
+
+
+def real_set_residual_field(paths, target, model: str = "opencv5", **options) -> dict:
+    """Calibrate a real image set and measure the lens field its model leaves (:func:`systematic_residual_rms`).
+
+    Parameters
+    ----------
+    paths : image files of one camera.
+    target : the board (e.g. ``Checkerboard(9, 6, 30.0)``).
+    model : the camera model to calibrate.
+    **options : passed to :func:`systematic_residual_rms` (``degree``, ``splits``, ``seed``).
+
+    Returns
+    -------
+    dict: ``rms_px`` (the calibration's), ``systematic_px`` (the field's), ``views``, ``corners``.
+    """
+    from sightline.calibrate.camera import calibrate_camera
+    from sightline.detect.images import detect_images
+
+    cal = calibrate_camera(detect_images(paths, target), model)
+    sys_px = systematic_residual_rms(cal.residuals, cal.pixels, cal.view_index, cal.model.image_size, **options)
+    return {"rms_px": float(cal.rms), "systematic_px": sys_px, "views": int(len(cal.view_names)),
+            "corners": int(len(cal.residuals)), "model": model}
 
 
 def _world_rig_lens(rig, seed, target_error_mm=0.0, models=None, images=None, fields=None):
@@ -296,4 +373,5 @@ def format_table(result) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["reproduce", "format_table", "RealisticResult", "TARGET_ERROR_UM"]
+__all__ = ["reproduce", "format_table", "RealisticResult", "TARGET_ERROR_UM", "systematic_residual_rms",
+           "real_set_residual_field"]
