@@ -53,11 +53,12 @@ def main(argv=None):
     ap.add_argument("n", nargs="?", type=int, default=10)
     ap.add_argument("--json", default=None)
     ap.add_argument("--correlated", action="store_true", help="the joint 4x4 corner covariance (calibrate_procam)")
+    ap.add_argument("--supersample", type=int, default=None, help="render sub-samples per pixel and axis (default: simulate_procam's, 8)")
     a = ap.parse_args(argv)
     unit = ProcamUnit()
     rows, zs, zc, pairs_r, pairs_c, cp = [], [], [], [], [], []
     for s in range(a.n):
-        caps, truth = simulate_procam(unit, seed=s)
+        caps, truth = simulate_procam(unit, seed=s, **({} if a.supersample is None else {"supersample": a.supersample}))
         dec = [(n, decode_graycode(f, unit.projector_size, source=n)) for n, f in caps]
         res = calibrate_procam(dec, unit.board, unit.projector_size, correlated=a.correlated)
         z = z_scores(res, unit)

@@ -80,7 +80,8 @@ class ProcamPoseTruth:
 
 
 def simulate_procam(unit: ProcamUnit | None = None, seed: int = 0, n_poses: int = 6, noise: float = 1.0,
-                    blur: float = 0.7, ambient: float = 8.0, gain: float = 220.0, margin: tuple = (30, 20)):
+                    blur: float = 0.7, ambient: float = 8.0, gain: float = 220.0, margin: tuple = (30, 20),
+                    supersample: int = 8):
     """Render the unit's Gray-code captures of the board in ``n_poses`` random poses.
 
     Parameters
@@ -93,6 +94,12 @@ def simulate_procam(unit: ProcamUnit | None = None, seed: int = 0, n_poses: int 
     blur : Gaussian blur std of every frame but the black one, camera px.
     ambient, gain : grey level with the projector off, and the gain on reflectance × lit.
     margin : (camera, projector) px every corner keeps from the image borders.
+    supersample : sub-samples per camera pixel and axis of the board's rendered reflectance
+        (:func:`sightline.synth.render_coverage`, rotated grid: an edge's position quantised to
+        1/supersample² px). 8 keeps the renderer's own corner error (~0.004 px) near the noise's
+        (0.0025 px at ``noise`` 1); at 3 the quantisation alone gave corner errors of 0.01–0.03 px rms
+        per pose, deterministic (the same without noise), unlike a camera, whose pixels integrate
+        their area exactly.
 
     Returns
     -------
@@ -134,7 +141,7 @@ def simulate_procam(unit: ProcamUnit | None = None, seed: int = 0, n_poses: int 
         if not (np.all(np.isfinite(uv_c)) and np.all((uv_c > mc) & (uv_c < np.array((W, H)) - mc))
                 and np.all(np.isfinite(uv_p)) and np.all((uv_p > mp) & (uv_p < np.array((PW, PH)) - mp))):
             continue
-        albedo = render_coverage(cam, Pose.from_rvec(rv, t), unit.board, supersample=3, background=0.0)
+        albedo = render_coverage(cam, Pose.from_rvec(rv, t), unit.board, supersample=supersample, background=0.0)
         n = R[:, 2]                                           # the board plane in the camera: n·X = n·t
         lam = (n @ t) / (rays @ n)
         X = rays * lam[..., None]
