@@ -218,10 +218,16 @@ def test_the_layers_below_calibrate_load_scipy_only_when_used():
             "from sightline.geometry import matrix_from_rotvec\n"
             "print(sorted(m for m in ('scipy', 'matplotlib') if m in sys.modules))\n"
             "matrix_from_rotvec([0.1, 0.2, 0.3])\n"
+            "from sightline.geometry import rotvec_from_matrix\n"
+            "rotvec_from_matrix([[0., -1, 0], [1, 0, 0], [0, 0, 1]])\n"
+            "print('scipy.spatial.transform' in sys.modules)\n"
+            "from sightline.geometry import matrix_from_euler\n"
+            "matrix_from_euler([0.1, 0.2, 0.3], 'tsai')\n"
             "print('scipy.spatial.transform' in sys.modules)\n")
     env = {"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
-    assert out.split("\n")[:2] == ["[]", "True"], out
+    # rotation vectors <-> matrices are numpy (the calibration path); scipy's Rotation comes with the Euler angles
+    assert out.split("\n")[:3] == ["[]", "False", "True"], out
 
 
 def test_python_m_sightline_cli_runs():

@@ -145,6 +145,28 @@ def test_so3_left_jacobian_and_skew():
         np.testing.assert_allclose(so3_left_jacobian(u * th), np.eye(3) + K / 2 + K @ K / 6, rtol=0, atol=1e-15)
 
 
+def test_rotvec_conversions_equal_scipys_rotation():
+    # the numpy conversions replace scipy's Rotation on the calibration path: equal to it to rounding,
+    # near 0 (the series switch at 1e-3), near and at pi, beyond 2 pi, and for matrices off SO(3)
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(3)
+    ang = np.concatenate([rng.uniform(0, np.pi, 500), rng.uniform(0, 20, 50),
+                          [0, 1e-300, 1e-20, 1e-12, 1e-8, 9.99e-4, 1e-3, 1.001e-3, 0.5],
+                          np.pi - np.array([0, 1e-15, 1e-12, 1e-9, 1e-6, 1e-3]), np.pi + np.array([1e-12, 1e-6, 0.3])])
+    ax = rng.normal(size=(len(ang), 3))
+    r = np.concatenate([ax / np.linalg.norm(ax, axis=1, keepdims=True) * ang[:, None], np.eye(3) * np.pi,
+                        -np.eye(3) * np.pi, np.diag([1e-9, -1e-9, 0.0])])
+    M = Rotation.from_rotvec(r).as_matrix()
+    np.testing.assert_allclose(matrix_from_rotvec(r), M, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(matrix_from_rotvec(r[7]), M[7], rtol=0, atol=1e-15)
+    for R in (M, M + rng.normal(size=M.shape) * 1e-13, M + rng.normal(size=M.shape) * 1e-3):
+        np.testing.assert_allclose(rotvec_from_matrix(R), Rotation.from_matrix(R).as_rotvec(), rtol=0, atol=2e-15)
+    assert rotvec_from_matrix(np.zeros((0, 3, 3))).shape == (0, 3)
+    with pytest.raises(SightlineError, match="determinant"):
+        rotvec_from_matrix(np.diag([1.0, 1.0, -1.0]))
+
+
 @FAST
 @given(seed=seeds)
 def test_rotvec_round_trip(seed):

@@ -1,4 +1,4 @@
-"""Rotations and poses over :class:`scipy.spatial.transform.Rotation`.
+"""Rotations and poses: rotation vectors and matrices in numpy, Euler conventions over scipy's ``Rotation``.
 
 Poses map target/world points into the camera frame: ``p_cam = R_cam_world @ P + t_cam_world``.
 In parameter vectors a rotation is a rotation vector (axis × angle, radians).
@@ -111,6 +111,10 @@ def euler_from_matrix(R, convention: str, degrees: bool = False) -> np.ndarray:
 def matrix_from_rotvec(rvec) -> np.ndarray:
     """Rotation matrices (..., 3, 3) from rotation vectors (..., 3).
 
+    Computed here in numpy through the unit quaternion (scipy's ``Rotation.from_rotvec(...).as_matrix()``
+    route and series, equal to it to rounding): importing scipy's ``Rotation`` costs ≈ 0.25 s of CPU
+    (docs/benchmarks.md, "Start-up"), more than a calibration's own pose conversions.
+
     Parameters
     ----------
     rvec : array_like, shape (..., 3)
@@ -121,12 +125,17 @@ def matrix_from_rotvec(rvec) -> np.ndarray:
     ndarray, shape (..., 3, 3)
         Rotation matrices.
     """
-    return _rotation().from_rotvec(np.ascontiguousarray(rvec, dtype=float)).as_matrix()
+    return _matrix_from_quat(_quat_from_rotvec(np.asarray(rvec, dtype=float)))
 
 
 @checked(R="mats3")
 def rotvec_from_matrix(R) -> np.ndarray:
     """Rotation vectors (..., 3) from rotation matrices (..., 3, 3) (projected onto SO(3)).
+
+    A matrix that is not orthogonal (its Gram matrix off the identity by more than 1e-12) is first
+    replaced by the nearest rotation ``U Vᵀ`` of its SVD (orthogonal Procrustes); then Markley's
+    quaternion and the rotation vector, as scipy's ``Rotation.from_matrix(...).as_rotvec()`` does
+    (equal to it to rounding; computed in numpy to leave scipy unimported).
 
     Parameters
     ----------
@@ -137,8 +146,85 @@ def rotvec_from_matrix(R) -> np.ndarray:
     -------
     ndarray, shape (..., 3)
         Rotation vectors (axis times angle in radians, angle in [0, π]).
+
+    Raises
+    ------
+    SightlineError
+        If a matrix has a determinant ≤ 0 (a reflection or a null frame).
     """
-    return _rotation().from_matrix(np.asarray(R, float)).as_rotvec()
+    return _rotvec_from_quat(_quat_from_matrix(np.asarray(R, dtype=float)))
+
+
+# quaternions below are (x, y, z, w), scalar last, as scipy's
+def _quat_from_rotvec(r):
+    angle = np.sqrt(np.sum(r * r, axis=-1))[..., None]
+    small = angle <= 1e-3
+    a2 = angle * angle
+    # sin(θ/2)/θ, by its series near 0
+    scale = np.where(small, 0.5 - a2 / 48 + a2 * a2 / 3840, np.sin(angle / 2) / np.where(small, 1.0, angle))
+    return np.concatenate([r * scale, np.cos(angle / 2)], axis=-1)
+
+
+def _matrix_from_quat(q):
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    x2, y2, z2, w2 = x * x, y * y, z * z, w * w
+    xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
+    m = np.empty(q.shape[:-1] + (3, 3))
+    m[..., 0, 0] = x2 - y2 - z2 + w2
+    m[..., 0, 1] = 2 * (xy - zw)
+    m[..., 0, 2] = 2 * (xz + yw)
+    m[..., 1, 0] = 2 * (xy + zw)
+    m[..., 1, 1] = -x2 + y2 - z2 + w2
+    m[..., 1, 2] = 2 * (yz - xw)
+    m[..., 2, 0] = 2 * (xz - yw)
+    m[..., 2, 1] = 2 * (yz + xw)
+    m[..., 2, 2] = -x2 - y2 + z2 + w2
+    return m
+
+
+def _quat_from_matrix(m):
+    det = np.atleast_1d(np.linalg.det(m))
+    if np.any(det <= 0):
+        i = int(np.flatnonzero(det <= 0)[0])
+        raise SightlineError(f"rotation matrix {i} has determinant {det[i]:.3g} (a reflection or a null "
+                             "frame), not a rotation")
+    gram = m @ np.swapaxes(m, -1, -2)
+    ortho = np.all(np.abs(gram - np.eye(3)) <= 1e-12, axis=(-2, -1))
+    if not np.all(ortho):                     # nearest rotation U Vᵀ (orthogonal Procrustes)
+        m = m.copy()
+        bad = ~ortho
+        U, _, Vt = np.linalg.svd(m[bad])
+        m[bad] = U @ Vt
+    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
+    tr = m00 + m11 + m22
+    choice = np.argmax(np.stack([m00, m11, m22, tr], axis=-1), axis=-1)
+    # Markley's four candidates; the one with the largest diagonal term is the best conditioned
+    cands = np.stack([
+        np.stack([1 - tr + 2 * m00, m[..., 1, 0] + m[..., 0, 1], m[..., 2, 0] + m[..., 0, 2],
+                  m[..., 2, 1] - m[..., 1, 2]], axis=-1),
+        np.stack([m[..., 1, 0] + m[..., 0, 1], 1 - tr + 2 * m11, m[..., 2, 1] + m[..., 1, 2],
+                  m[..., 0, 2] - m[..., 2, 0]], axis=-1),
+        np.stack([m[..., 2, 0] + m[..., 0, 2], m[..., 2, 1] + m[..., 1, 2], 1 - tr + 2 * m22,
+                  m[..., 1, 0] - m[..., 0, 1]], axis=-1),
+        np.stack([m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1],
+                  1 + tr], axis=-1),
+    ], axis=-2)                                                   # (..., 4 candidates, 4)
+    q = np.take_along_axis(cands, choice[..., None, None], axis=-2)[..., 0, :]
+    return q / np.sqrt(np.sum(q * q, axis=-1))[..., None]
+
+
+def _rotvec_from_quat(q):
+    # canonical sign: w ≥ 0 (ties broken by the first non-zero of x, y, z being positive)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    flip = (w < 0) | ((w == 0) & ((x < 0) | ((x == 0) & ((y < 0) | ((y == 0) & (z < 0))))))
+    q = np.where(flip[..., None], -q, q)
+    v = q[..., :3]
+    angle = 2 * np.arctan2(np.sqrt(np.sum(v * v, axis=-1)), q[..., 3])[..., None]
+    small = angle <= 1e-3
+    a2 = angle * angle
+    # θ / sin(θ/2), by its series near 0
+    scale = np.where(small, 2 + a2 / 12 + 7 * a2 * a2 / 2880, angle / np.where(small, 1.0, np.sin(angle / 2)))
+    return scale * v
 
 
 @checked(v="vec3")
