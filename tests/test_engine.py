@@ -319,3 +319,39 @@ def test_global_only_problem_linear_least_squares():
     np.testing.assert_allclose(r.covariance, s2 * np.linalg.inv(A.T @ A), rtol=1e-8)
     rs = Problem([Block("b", np.zeros(3), ("x", "y", "z"))], res).solve(solver="scipy")
     np.testing.assert_allclose(rs.values["b"], x_ls, rtol=1e-8)
+
+
+def test_gram_path_equals_the_jacobian_path(scene, lm_result):
+    # the camera problem's gram function (fused models, points grouped by view) gives each view's
+    # [J r]ᵀ[J r] of the residual function's own rows, and the solve through it the same answer
+    from sightline.calibrate import camera as camera_module
+
+    p = camera_problem(scene)
+    assert p.gram is not None and set(p.gram_columns) == {"camera", "pose"}
+    vals = {n: b.value for n, b in p.blocks.items()}
+    r, J = p.residuals(vals)
+    rg, G = p.gram(vals)
+    np.testing.assert_array_equal(rg, r)
+    A = np.concatenate([J["camera"], J["pose"], r[:, None]], axis=1).reshape(len(vals["pose"]), -1, G.shape[-1])
+    np.testing.assert_allclose(G, np.swapaxes(A, 1, 2) @ A, rtol=1e-13, atol=1e-9 * np.abs(G).max())
+    generic = Problem(list(p.blocks.values()), p.residuals, row_items=p.row_items, row_dim=2, groups=p.groups)
+    b = generic.solve(fix=SKEW)
+    a = lm_result
+    assert a.iterations == b.iterations
+    np.testing.assert_allclose(a.values["camera"], b.values["camera"], rtol=1e-12)
+    np.testing.assert_allclose(a.std["camera"], b.std["camera"], rtol=1e-9)
+    np.testing.assert_allclose(a.values["pose"], b.values["pose"], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(a.item_gain["pose"], b.item_gain["pose"], rtol=1e-8, atol=1e-14)
+    # chunks of a few views give the same Gram matrices as one chunk
+    old = camera_module.CHUNK_POINTS
+    try:
+        camera_module.CHUNK_POINTS = 100
+        np.testing.assert_array_equal(camera_problem(scene).gram(vals)[1], G)
+    finally:
+        camera_module.CHUNK_POINTS = old
+    # where the gram path does not apply (a robust loss, fixed items), the residual function is used
+    masks, items = p._resolve_fixed(SKEW, {"pose": [1]})
+    assert not p._gram_usable(_Layout(p, masks, items), "linear")
+    masks, items = p._resolve_fixed(SKEW, None)
+    assert p._gram_usable(_Layout(p, masks, items), "linear")
+    assert not p._gram_usable(_Layout(p, masks, items), "huber")

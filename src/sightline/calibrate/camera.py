@@ -19,7 +19,7 @@ from sightline.calibrate.zhang import homographies, poses_from_homographies, wid
 from sightline.errors import DegenerateGeometryError, ModelError, TooFewViewsError
 from sightline.geometry.pose import POSE_COLUMNS
 from sightline.geometry.rotations import matrix_from_rotvec, rotvec_from_matrix, so3_left_jacobian
-from sightline.models import CameraModel, get_spec
+from sightline.models import CameraModel, fused, get_spec
 from sightline.models.raytable import is_pinhole
 from sightline.observations import Observations
 from sightline.geometry.arrays import checked
@@ -209,6 +209,10 @@ def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, 
     c = int(counts[0]) if grouped else 0
 
     flat_points = target_points
+    gram = {}
+    if grouped and warp_basis is None and fused.supports(cam.spec):
+        gram = {"gram": _fused_gram(cam, target_points, pixels, V, c, sw),
+                "gram_columns": {"camera": slice(0, P), "pose": slice(P, P + 6)}}
 
     def residuals(vals):
         m = cam.replace(vals["camera"])
@@ -246,10 +250,77 @@ def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, 
             jac = {k: v * sw[:, None] for k, v in jac.items()}
         return r, jac
 
-    blocks = [Block("camera", cam.params, names), Block("pose", np.c_[rvecs, tvecs], POSE_COLUMNS, per_item=True)]
+    return Problem(_camera_blocks(cam, rvecs, tvecs, warp_basis), residuals, row_items={"pose": rows}, row_dim=2,
+                   groups=view_index, **gram)
+
+
+def _camera_blocks(cam, rvecs, tvecs, warp_basis):
+    blocks = [Block("camera", cam.params, cam.param_names),
+              Block("pose", np.c_[rvecs, tvecs], POSE_COLUMNS, per_item=True)]
     if warp_basis is not None:
         blocks.append(Block("warp", np.zeros(2), ("warp_x", "warp_y")))
-    return Problem(blocks, residuals, row_items={"pose": rows}, row_dim=2, groups=view_index)
+    return blocks
+
+
+#: points per pass of the fused Gram function: its temporaries (a few dozen (n,) arrays) and its rows
+#: of the Jacobian stay in the core's cache (2 MB here) instead of streaming through memory
+CHUNK_POINTS = 4096
+
+
+def _fused_gram(cam, target_points, pixels, V, c, sw):
+    """The engine's ``gram`` function of :func:`_camera_problem` (fused models, points grouped by view).
+
+    The same residuals, Jacobians and pose chain as the problem's residual function (bit for bit),
+    computed a few views at a time (:data:`CHUNK_POINTS`) into one small array of rows
+    ``[d uv/d camera | d uv/d pose | r]`` that is reused for every chunk; of each view's rows only
+    their Gram matrix is kept (:class:`sightline.calibrate.engine.ItemGram`), so no (2N, ·)
+    Jacobian goes through memory.
+
+    Returns
+    -------
+    callable
+        ``f(values) -> (r (2N,), (V, P + 7, P + 7) Gram matrices)``.
+    """
+    spec = cam.spec
+    P = len(cam.param_names)
+    N = V * c
+    T = P + 7                                   # [camera | pose (rvec, t) | residual]
+    tp = np.ascontiguousarray(target_points).reshape(V, c, 3)
+    sw2 = None if sw is None else sw.reshape(N, 2)
+    step = max(1, CHUNK_POINTS // c)
+    rows = np.empty((min(step, V) * c, 2, T))   # one chunk's rows, reused
+    dq = np.empty((min(step, V) * c, 2, 3))
+
+    def gram(vals):
+        params = cam.replace(vals["camera"]).params
+        pose = vals["pose"]
+        R = matrix_from_rotvec(pose[:, :3])
+        Rt = np.swapaxes(R, 1, 2)
+        Jl = so3_left_jacobian(pose[:, :3])
+        G = np.empty((V, T, T))
+        r = np.empty(2 * N)
+        for v0 in range(0, V, step):
+            v1 = min(V, v0 + step)
+            a, b = v0 * c, v1 * c
+            Bc, dqc = rows[:b - a], dq[:b - a]
+            Rp = (tp[v0:v1] @ Rt[v0:v1]).reshape(b - a, 3)
+            q = (Rp.reshape(v1 - v0, c, 3) + pose[v0:v1, None, 3:]).reshape(b - a, 3)
+            uv = fused.project_camera_points(spec, params, q, True, out=(None, dqc, Bc[:, :, :P]))[0]
+            np.subtract(uv, pixels[a:b], out=Bc[:, :, -1])
+            e = Rp[:, None, :]                  # (R p) x g, row by row: the rotation part of the pose chain
+            cr = np.stack([e[..., 1] * dqc[..., 2] - e[..., 2] * dqc[..., 1],
+                           e[..., 2] * dqc[..., 0] - e[..., 0] * dqc[..., 2],
+                           e[..., 0] * dqc[..., 1] - e[..., 1] * dqc[..., 0]], axis=-1)
+            Bc[:, :, P:P + 3] = (cr.reshape(v1 - v0, 2 * c, 3) @ Jl[v0:v1]).reshape(b - a, 2, 3)
+            Bc[:, :, P + 3:P + 6] = dqc
+            if sw2 is not None:                 # weighted least squares: rows times sqrt(w)
+                Bc *= sw2[a:b, :, None]
+            r[2 * a:2 * b] = Bc[:, :, -1].reshape(-1)
+            A = Bc.reshape(v1 - v0, 2 * c, T)
+            np.matmul(np.swapaxes(A, 1, 2), A, out=G[v0:v1])
+        return r, G
+
+    return gram
 
 
 def _warp_folded(res: EngineResult, keep) -> EngineResult:

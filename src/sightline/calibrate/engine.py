@@ -160,6 +160,23 @@ class EngineResult:
         return table[block][..., self.columns[block].index(column)]
 
 
+class ItemGram:
+    """The Jacobian as per-item Gram matrices, what a problem's ``gram`` function returns beside ``r``.
+
+    Parameters
+    ----------
+    gram : ndarray, shape (K, T, T)
+        ``A_kᵀ A_k`` for each item k (in order), ``A_k`` the item's rows of ``[J r]``: the Jacobian
+        columns of every block (at ``columns``) and the residuals in column ``T - 1``.
+    columns : dict
+        Block name -> ``slice`` of its columns in ``A``.
+    """
+
+    def __init__(self, gram, columns):
+        self.gram = gram
+        self.columns = columns
+
+
 #: BLAS threads while the engine solves (None: leave the library's setting)
 BLAS_THREADS = 1
 _CONTROLLER = None
@@ -208,10 +225,17 @@ class Problem:
     row_items : for each per-item block, (m,) item index of every residual row.
     row_dim : rows per observation (2 for image points); rms and robust weights are per observation.
     groups : optional (m // row_dim,) group id per observation for per-group rms (e.g. the view).
+    gram : optional callable ``f(values: dict) -> (r (m,), G (K, T, T))``: the residuals and, instead of
+        the Jacobian, each item's Gram matrix of its rows of ``[J r]`` (:class:`ItemGram`). The Schur
+        path uses it when the loss is linear, every item is free, and the rows come grouped by item,
+        each item with the same number: then no (m, n) Jacobian is formed (the function can make each
+        item's products while its rows are in the cache). Otherwise ``residuals`` is used.
+    gram_columns : dict
+        With ``gram``: block name -> ``slice`` of that block's columns in ``[J r]``.
     """
 
     def __init__(self, blocks, residuals: Callable, row_items: dict | None = None, row_dim: int = 1,
-                 groups=None):
+                 groups=None, gram: Callable | None = None, gram_columns: dict | None = None):
         check_instance(blocks, "blocks", (list, tuple), "list of Block")
         for b in blocks:
             check_instance(b, "blocks[i]", Block)
@@ -227,6 +251,10 @@ class Problem:
                 raise SightlineError(f"per-item block {b.name!r} needs row_items")
         self.row_dim = int(row_dim)
         self.groups = None if groups is None else np.asarray(groups, dtype=np.int64)
+        if gram is not None and (not callable(gram) or not isinstance(gram_columns, dict)):
+            raise ArgumentError("gram must be a callable and gram_columns a dict of block -> slice")
+        self.gram = gram
+        self.gram_columns = gram_columns or {}
 
     # ------------------------------------------------------------------ names
     def _resolve_fixed(self, fix, fixed_items):
@@ -324,8 +352,12 @@ class Problem:
         return self._finish(layout, vals, it, ok, msg, loss, loss_scale, rJ, uncertainty)
 
     # ------------------------------------------------------------------ helpers
-    def _eval(self, vals, with_jac=True):
-        r, J = self.residuals(vals) if with_jac else (self.residuals(vals)[0], None)
+    def _eval(self, vals, with_jac=True, gram=False):
+        if gram:
+            r, G = self.gram(vals)
+            J = ItemGram(G, self.gram_columns)
+        else:
+            r, J = self.residuals(vals) if with_jac else (self.residuals(vals)[0], None)
         r = np.asarray(r, float).reshape(-1)
         if not np.all(np.isfinite(r)):
             raise DegenerateGeometryError(
@@ -338,8 +370,26 @@ class Problem:
         s = (r.reshape(-1, self.row_dim) ** 2).sum(1)
         return np.repeat(_irls_weights(s, loss, scale), self.row_dim)
 
+    def _gram_usable(self, L, loss):
+        """Whether the LM solve can take the problem's ``gram`` function (see :class:`Problem`)."""
+        if self.gram is None or loss != "linear" or not L.schur:
+            return False
+        n, _, fi = L.item_blocks[0]
+        if not fi.all() or not all(bn in self.gram_columns for bn in [g for g, _ in L.global_blocks] + [n]):
+            return False
+        items = self.row_items[n]
+        if not len(items) or np.any(items[1:] < items[:-1]) or items[0] < 0 or items[-1] >= len(fi):
+            return False
+        counts = np.bincount(items, minlength=len(fi))
+        return bool(np.all(counts == counts[0]))
+
     def _solve_lm(self, L, vals, loss, scale, max_it, ftol, xtol, gtol):
-        r, J = self._eval(vals)
+        use_gram = self._gram_usable(L, loss)
+
+        def evaluate(v):
+            return self._eval(v, gram=use_gram)
+
+        r, J = evaluate(vals)
         w = self._weights(r, loss, scale)
         cost = _robust_cost(r, self.row_dim, loss, scale)
         lam = 1e-3
@@ -366,7 +416,7 @@ class Problem:
                     try:
                         # the residual function returns its Jacobian anyway; keep it for the next
                         # iteration if the step is accepted (one evaluation per iteration, not two)
-                        r_t, J_t = self._eval(trial)
+                        r_t, J_t = evaluate(trial)
                         cost_t = _robust_cost(r_t, self.row_dim, loss, scale)
                     except DegenerateGeometryError:
                         cost_t = np.inf
@@ -630,13 +680,9 @@ class _SchurNE:
         pos[fi] = np.arange(int(fi.sum()))
         items = pos[items_all]
         keep = items >= 0
-        G = layout._global_jac(J)
-        Lj = np.asarray(J[n], float)[:, cols]
         self.K = int(fi.sum())
         d = len(cols)
         self.d = d
-        self.U = G.T @ G
-        self.gG = G.T @ r
         # rows of the free items, grouped by item (the residual functions usually deliver them
         # so already: then nothing is copied)
         idx = None if keep.all() else np.flatnonzero(keep)
@@ -652,10 +698,39 @@ class _SchurNE:
         starts = np.searchsorted(ik, np.arange(self.K))
         counts = np.bincount(ik, minlength=self.K)
         nonempty = counts > 0
-        nG = G.shape[1]
+        nG = layout.n_global
         self.V = np.zeros((self.K, d, d))
         self.W = np.zeros((self.K, nG, d))
         self.gL = np.zeros((self.K, d))
+        if isinstance(J, ItemGram):            # (Problem._gram_usable: every item free, equal rows, grouped)
+            self._from_gram(layout, J)
+        else:
+            G = layout._global_jac(J)
+            Lj = np.asarray(J[n], float)[:, cols]
+            self.U = G.T @ G
+            self.gG = G.T @ r
+            self._from_blocks(G, Lj, r, idx, take, ik, starts, counts, nonempty)
+        # items without any residual: keep them fixed (identity system, zero gradient)
+        self.V[~nonempty] = np.eye(d)
+
+    def _from_gram(self, layout, J):
+        # U and gG sum the items' products; V, W and gL are each item's, at the free columns
+        n, cols, _ = layout.item_blocks[0]
+        M = J.gram
+        rc = M.shape[-1] - 1
+        gcols = np.array([i for bn, gc in layout.global_blocks
+                          for i in np.arange(J.columns[bn].start, J.columns[bn].stop)[gc]], dtype=np.int64)
+        lcols = np.arange(J.columns[n].start, J.columns[n].stop)[cols]
+        X = M.sum(axis=0)
+        self.U = X[np.ix_(gcols, gcols)]
+        self.gG = X[gcols, rc]
+        self.V[:] = M[:, lcols[:, None], lcols]
+        self.W[:] = M[:, gcols[:, None], lcols]
+        self.gL[:] = M[:, lcols, rc]
+
+    def _from_blocks(self, G, Lj, r, idx, take, ik, starts, counts, nonempty):
+        d = self.d
+        nG = G.shape[1]
         if len(ik) and self.K * counts.max() <= 2 * len(ik) + 64:
             # each item's rows of [G L r] in one (K, max rows, ·) array (zero-padded where an item
             # has fewer rows), so V, W and gL come from one batched matmul instead of (m, ·, ·)
@@ -680,8 +755,6 @@ class _SchurNE:
             if nG:
                 self.W[nonempty] = np.add.reduceat(Gk[:, :, None] * Lk[:, None, :], st, axis=0)
             self.gL[nonempty] = np.add.reduceat(Lk * rk[:, None], st, axis=0)
-        # items without any residual: keep them fixed (identity system, zero gradient)
-        self.V[~nonempty] = np.eye(d)
 
     def gradient(self):
         return np.concatenate([self.gG, self.gL.reshape(-1)])

@@ -31,7 +31,7 @@ def supports(spec) -> bool:
             and isinstance(spec.distortion, RadTanDistortion))
 
 
-def project_camera_points(spec, params, q, jacobians: bool):
+def project_camera_points(spec, params, q, jacobians: bool, out=None):
     """Pixels (N, 2) of camera-frame points q (N, 3), and optionally d uv/dq (N, 2, 3), d uv/dparams (N, 2, P).
 
     Points at or behind the camera (z ≤ 0) give NaN pixels (and meaningless Jacobians), silently.
@@ -46,6 +46,10 @@ def project_camera_points(spec, params, q, jacobians: bool):
         Camera-frame points.
     jacobians : bool
         Whether to compute the Jacobians.
+    out : tuple of ndarray, optional
+        ``(uv, J_q, J_p)`` arrays of the shapes below (views into a larger array are fine; an entry
+        may be None) to write the results into instead of new arrays: the calibration's residual
+        function writes its Jacobian straight into the array the normal equations read.
 
     Returns
     -------
@@ -57,10 +61,10 @@ def project_camera_points(spec, params, q, jacobians: bool):
         d uv / d params; None unless ``jacobians``.
     """
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        return _project(spec, params, q, jacobians)
+        return _project(spec, params, q, jacobians, out or (None, None, None))
 
 
-def _project(spec, params, q, jacobians):
+def _project(spec, params, q, jacobians, out=(None, None, None)):
     fx, fy, cx, cy, s = params[:5]
     dist = dict.fromkeys(OPENCV_DISTORTION_ORDER, 0.0)
     names = spec.distortion.names
@@ -85,7 +89,7 @@ def _project(spec, params, q, jacobians):
     xd = x * rad + 2 * p1 * xy + p2 * (r2 + 2 * xx)
     yd = y * rad + p1 * (r2 + 2 * yy) + 2 * p2 * xy
     N = len(q)
-    uv = np.empty((N, 2))
+    uv = np.empty((N, 2)) if out[0] is None else out[0]
     # with skew 0 (the usual case) its products are skipped: fx * xd + 0 * yd is fx * xd (up to the sign of a zero)
     uv[:, 0] = (fx * xd + s * yd + cx) if s else (fx * xd + cx)
     uv[:, 1] = fy * yd + cy
@@ -108,7 +112,7 @@ def _project(spec, params, q, jacobians):
     b01 = (fx * a01 + s * a11) if s else fx * a01
     b10 = fy * a10
     b11 = fy * a11
-    Jq = np.empty((N, 2, 3))
+    Jq = np.empty((N, 2, 3)) if out[1] is None else out[1]
     Jq[:, 0, 0] = b00 * iz
     Jq[:, 0, 1] = b01 * iz
     Jq[:, 0, 2] = -(b00 * x + b01 * y) * iz
@@ -116,7 +120,13 @@ def _project(spec, params, q, jacobians):
     Jq[:, 1, 1] = b11 * iz
     Jq[:, 1, 2] = -(b10 * x + b11 * y) * iz
     P = len(params)
-    Jp = np.zeros((N, 2, P))
+    if out[2] is None:
+        Jp = np.zeros((N, 2, P))
+    else:                                   # only the entries that stay 0 below
+        Jp = out[2]
+        for i, j in ((0, 1), (1, 0), (1, 2), (0, 3), (1, 4)):
+            Jp[:, i, j] = 0.0
+        Jp[:, :, 5 + len(names):] = 0.0
     Jp[:, 0, 0] = xd
     Jp[:, 1, 1] = yd
     Jp[:, 0, 2] = 1.0
