@@ -420,3 +420,26 @@ def test_closest_point_degenerate():
         closest_point_to_rays([[0, 0, 0], [10, 0, 0], [0, 5, 0]], [[0, 0, 1], [0, 0, 1], [0, 0, -2]])
     with pytest.raises(DegenerateGeometryError, match="at least 2 rays, got 1"):
         closest_point_to_rays([[0, 0, 0]], [[0, 0, 1]])
+
+
+def test_pose_from_vectors_equals_from_vector_row_by_row():
+    from sightline.geometry import Pose
+
+    rng = np.random.default_rng(4)
+    v = np.c_[rng.normal(size=(7, 3)), rng.normal(size=(7, 3)) * 100]
+    v[0, :3] = 0.0
+    batch = Pose.from_vectors(v)
+    assert len(batch) == 7 and Pose.from_vectors(np.zeros((0, 6))) == ()
+    for p, row in zip(batch, v):
+        q = Pose.from_vector(row)
+        np.testing.assert_array_equal(p.R, q.R)
+        np.testing.assert_array_equal(p.t, q.t)
+        np.testing.assert_array_equal(p.rvec, q.rvec)
+        np.testing.assert_array_equal(p.vector, row)
+        assert not p.R.flags.writeable and not p.t.flags.writeable
+    v[1, 0] = 5.0                                  # the poses do not follow their input
+    assert batch[1].rvec[0] != 5.0
+    with pytest.raises(ShapeError):
+        Pose.from_vectors(np.zeros((3, 5)))
+    with pytest.raises(SightlineError, match="finite"):
+        Pose.from_vectors(np.full((1, 6), np.nan))

@@ -99,7 +99,7 @@ def poses_from_vectors(vectors) -> tuple:
 
     from sightline.geometry import Pose
 
-    return tuple(Pose.from_vector(v) for v in np.asarray(vectors, float).reshape(-1, 6))
+    return Pose.from_vectors(np.asarray(vectors, float).reshape(-1, 6))
 
 
 def pose_vectors(poses):

@@ -36,10 +36,12 @@ def homography(src, dst) -> np.ndarray:
     return homographies([src], [dst])[0]
 
 
-def _v(H, i, j):
-    h_i, h_j = H[:, i], H[:, j]
-    return np.array([h_i[0] * h_j[0], h_i[0] * h_j[1] + h_i[1] * h_j[0], h_i[1] * h_j[1],
-                     h_i[2] * h_j[0] + h_i[0] * h_j[2], h_i[2] * h_j[1] + h_i[1] * h_j[2], h_i[2] * h_j[2]])
+def _vs(H, i, j):
+    """:func:`_v` of a stack of homographies (V, 3, 3): (V, 6)."""
+    h_i, h_j = H[:, :, i], H[:, :, j]
+    return np.stack([h_i[:, 0] * h_j[:, 0], h_i[:, 0] * h_j[:, 1] + h_i[:, 1] * h_j[:, 0], h_i[:, 1] * h_j[:, 1],
+                     h_i[:, 2] * h_j[:, 0] + h_i[:, 0] * h_j[:, 2], h_i[:, 2] * h_j[:, 1] + h_i[:, 1] * h_j[:, 2],
+                     h_i[:, 2] * h_j[:, 2]], axis=-1)
 
 
 @checked(homographies="array", image_size="vec2")
@@ -75,15 +77,14 @@ def zhang_intrinsics(homographies, image_size, zero_skew: bool = True) -> np.nda
     w, h = image_size
     s = 2.0 / (w + h)
     T = np.array([[s, 0, -s * (w - 1) / 2], [0, s, -s * (h - 1) / 2], [0, 0, 1.0]])
-    rows = []
-    for H in Hs:
-        Hn = T @ H
-        Hn = Hn / np.linalg.norm(Hn[:, :2])
-        rows += [_v(Hn, 0, 1), _v(Hn, 0, 0) - _v(Hn, 1, 1)]
+    Hn = T @ np.array(Hs).reshape(-1, 3, 3)              # all views at once (rows as _v builds them)
+    Hn = Hn / np.sqrt(np.sum(Hn[:, :, :2] ** 2, axis=(1, 2)))[:, None, None]
+    V = np.empty((2 * len(Hs) + bool(zero_skew), 6))
+    V[0:2 * len(Hs):2] = _vs(Hn, 0, 1)
+    V[1:2 * len(Hs):2] = _vs(Hn, 0, 0) - _vs(Hn, 1, 1)
     if zero_skew:
-        rows.append(np.array([0, 1.0, 0, 0, 0, 0]) * np.sqrt(len(Hs)))
-    V = np.array(rows)
-    _, sv, vt = np.linalg.svd(V)
+        V[-1] = np.array([0, 1.0, 0, 0, 0, 0]) * np.sqrt(len(Hs))
+    _, sv, vt = np.linalg.svd(V, full_matrices=len(V) < 6)       # (not the (2V, 2V) U of many views)
     # with fewer rows than the 6 unknowns (2 views, zero skew: 5 rows) svd returns only 5 singular values;
     # the 6th is 0 (the null vector vt[-1]), so pad it, or sv[-2] would test the wrong one
     sv = np.r_[sv, np.zeros(V.shape[1] - len(sv))]
@@ -181,12 +182,21 @@ def homographies(src, dst) -> np.ndarray:
         if np.any(sv[:, 1] < 1e-6 * sv[:, 0]):
             raise DegenerateGeometryError("the target points are collinear; a homography is undetermined")
         sh = np.concatenate([s, np.ones(s.shape[:2] + (1,))], axis=-1)
-        z = np.zeros_like(sh)
-        A = np.concatenate([
-            np.concatenate([sh, z, -d[..., :1] * sh], -1),
-            np.concatenate([z, sh, -d[..., 1:2] * sh], -1),
-        ], axis=1)                                              # (k, 2n, 9)
-        _, vecs = np.linalg.eigh(np.swapaxes(A, 1, 2) @ A)
+        # AᵀA of the DLT rows [sh, 0, −d_x sh] and [0, sh, −d_y sh] from four weighted moments of sh
+        # (Σ w sh shᵀ for w = 1, d_x, d_y, d_x² + d_y²) instead of the (k, 2n, 9) matrix A itself
+        dx, dy = d[..., :1], d[..., 1:2]
+        wsh = np.concatenate([sh, dx * sh, dy * sh, (dx * dx + dy * dy) * sh], axis=-1)   # (k, n, 12)
+        mom = np.swapaxes(sh, 1, 2) @ wsh                       # (k, 3, 12)
+        S0, Sx, Sy, Sr = (mom[:, :, 3 * i:3 * i + 3] for i in range(4))
+        N = np.zeros((len(idx), 9, 9))
+        N[:, 0:3, 0:3] = S0
+        N[:, 3:6, 3:6] = S0
+        N[:, 0:3, 6:9] = -Sx
+        N[:, 6:9, 0:3] = -np.swapaxes(Sx, 1, 2)
+        N[:, 3:6, 6:9] = -Sy
+        N[:, 6:9, 3:6] = -np.swapaxes(Sy, 1, 2)
+        N[:, 6:9, 6:9] = Sr
+        _, vecs = np.linalg.eigh(N)
         Hn = vecs[:, :, 0].reshape(-1, 3, 3)
         H = np.linalg.solve(Td, Hn @ Ts)
         out[idx] = H / H[:, 2:3, 2:3]
