@@ -627,6 +627,11 @@ def _outcome(f, d):
     lambda d: d["views"][1]["pixels"].pop(),                              # one pixel short
     lambda d: d["views"][0].update(ids=[[0, 1], [2, 5]]),                 # nested ids (the per-view path flattens)
     lambda d: d["views"][0].update(ids=[], pixels=[]),                    # an empty view
+    # equal counts (the whole board in every view): rising ids, falling ids, a repeat in falling ids
+    lambda d: d["views"][0].update(ids=list(range(12)), pixels=d["views"][1]["pixels"]),
+    lambda d: d["views"][0].update(ids=list(range(11, -1, -1)), pixels=d["views"][1]["pixels"]),
+    lambda d: d["views"][0].update(ids=[11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 10], pixels=d["views"][1]["pixels"]),
+    lambda d: d["views"][0].update(ids=[0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 10], pixels=d["views"][1]["pixels"]),
 ])
 def test_vectorised_views_match_the_per_view_path(edit):
     """Observations.from_dict gives the per-view path's views, or its error, on ordinary and odd documents."""
@@ -651,3 +656,29 @@ def test_read_observations_json_fallback(tmp_path):
     p.write_text(text)
     with pytest.raises(FileFormatError, match="whole numbers"):
         read_observations(p)
+
+
+def test_json_errors_from_bytes_are_json_s_own(tmp_path):
+    """load_json hands orjson the file's bytes; what it refuses gets json's message on the text, as before."""
+    from sightline.io._jsonfile import load_json, read_text
+
+    cases = {"crlf.json": b'{\r\n  "schema": "x",\r\n  "a": [1, 2,]\r\n}\r\n',
+             "cr.json": b'{\r  "schema": "x",\r  "a": [1, 2,]\r}',
+             "bom.json": b'\xef\xbb\xbf{"schema": "x"}'}
+    for name, data in cases.items():
+        p = tmp_path / name
+        p.write_bytes(data)
+        try:
+            json.loads(read_text(p, "test file"))
+        except json.JSONDecodeError as exc:
+            want = f"(line {exc.lineno}, column {exc.colno}: {exc.msg})"
+        with pytest.raises(FileFormatError) as err:
+            load_json(p, "test file")
+        assert str(err.value) == f"{p} is not valid JSON {want}", name
+    p = tmp_path / "latin1.json"
+    p.write_bytes('{"name": "caf\xe9"}'.encode("latin-1"))
+    with pytest.raises(FileFormatError, match="is not a UTF-8 text file"):
+        load_json(p, "test file")
+    p = tmp_path / "ok.json"
+    p.write_bytes('{"name": "caf\xe9", "v": [1.5, -2e-3]}'.encode("utf-8"))
+    assert load_json(p, "test file") == {"name": "caf\xe9", "v": [1.5, -2e-3]}

@@ -237,14 +237,28 @@ def _views_fast(vs) -> list | None:
     if not (np.all(np.isfinite(a) & (a == np.round(a))) and np.all(np.isfinite(px))):
         return None
     ids = a.astype(int)
-    view_of = np.repeat(np.arange(len(vs)), counts)
-    order = np.lexsort((ids, view_of))
-    if np.any((np.diff(ids[order]) == 0) & (np.diff(view_of[order]) == 0)):
+    if _repeats_within_views(ids, counts):
         return None                                     # an id repeats within a view
     ids.setflags(write=False)
     px.setflags(write=False)
     ends = np.cumsum(counts)
     return [View._checked(name, ids[e - c:e], px[e - c:e]) for name, c, e in zip(names, counts.tolist(), ends.tolist())]
+
+
+def _repeats_within_views(ids, counts) -> bool:
+    """Whether an id repeats within a view (``ids`` of all views in a row, ``counts`` per view)."""
+    if len(counts) and np.all(counts == counts[0]) and counts[0] > 1:
+        # equal counts (a whole board seen in every view): views whose ids increase (as detectors write
+        # them) cannot repeat one; only the others are sorted
+        ids2 = ids.reshape(len(counts), -1)
+        rising = np.all(ids2[:, 1:] > ids2[:, :-1], axis=1)
+        if rising.all():
+            return False
+        rest = np.sort(ids2[~rising], axis=1)
+        return bool(np.any(rest[:, 1:] == rest[:, :-1]))
+    view_of = np.repeat(np.arange(len(counts)), counts)
+    order = np.lexsort((ids, view_of))
+    return bool(np.any((np.diff(ids[order]) == 0) & (np.diff(view_of[order]) == 0)))
 
 
 def _whole_numbers(x, what: str) -> np.ndarray:

@@ -77,17 +77,22 @@ def load_json(path, what: str) -> dict:
         The decoded top-level JSON object.
     """
     path = Path(path)
-    text = read_text(path, what)
+    with reading(path, what):
+        data = path.read_bytes()
     # a decoded document holds no reference cycles: the cycle collector, which would otherwise run
     # over and over while 100 k small lists are made (0.1 s at 100 k points), is paused meanwhile
     collecting = gc.isenabled()
     gc.disable()
     try:
         try:
-            d = _fast_loads(text)
+            # orjson reads the bytes (checking their UTF-8 itself): no decoded copy of the text
+            d = _fast_loads(data)
         except ValueError:  # orjson refuses what json reads (NaN, 1e400), or the text is bad: json decides, as before
             d = None
         if d is None:
+            with reading(path, what):                       # not UTF-8: the error read_text gives
+                # newlines as read_text's text mode reads them (json's line and column numbers)
+                text = data.decode("utf-8").replace("\r\n", "\n").replace("\r", "\n")
             d = json.loads(text)
     except json.JSONDecodeError as exc:
         raise FileFormatError(f"{path} is not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
@@ -115,8 +120,8 @@ def _orjson_loads():
 _ORJSON = False
 
 
-def _fast_loads(text: str):
-    """Decode ``text`` with orjson where installed, else return None (the caller then uses json).
+def _fast_loads(text):
+    """Decode ``text`` (str or UTF-8 bytes) with orjson where installed, else return None (the caller then uses json).
 
     orjson gives the same objects as :func:`json.loads` for every document json and orjson both
     accept, except integers beyond 64 bits, which orjson reads as floats. What orjson refuses
