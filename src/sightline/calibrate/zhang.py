@@ -169,7 +169,7 @@ def homographies(src, dst) -> np.ndarray:
     dst = [np.asarray(a, float) for a in dst]
     out = np.empty((len(src), 3, 3))
     sizes = np.array([len(a) for a in src])
-    for n in np.unique(sizes):
+    for n in sorted(set(sizes.tolist())):      # (np.unique would import numpy.ma, 8 ms)
         idx = np.flatnonzero(sizes == n)
         if n < 4:
             raise DegenerateGeometryError(f"a homography needs at least 4 points, got {n}")

@@ -86,13 +86,21 @@ def _project(spec, params, q, jacobians, out=(None, None, None)):
         rad = num * iden
     else:
         rad = num
-    xd = x * rad + 2 * p1 * xy + p2 * (r2 + 2 * xx)
-    yd = y * rad + p1 * (r2 + 2 * yy) + 2 * p2 * xy
+    two_xx, two_yy = 2 * xx, 2 * yy            # shared below (each product and sum as written out before)
+    u2 = r2 + two_xx
+    w2 = r2 + two_yy
+    xd = x * rad + 2 * p1 * xy + p2 * u2
+    yd = y * rad + p1 * w2 + 2 * p2 * xy
     N = len(q)
     uv = np.empty((N, 2)) if out[0] is None else out[0]
     # with skew 0 (the usual case) its products are skipped: fx * xd + 0 * yd is fx * xd (up to the sign of a zero)
-    uv[:, 0] = (fx * xd + s * yd + cx) if s else (fx * xd + cx)
-    uv[:, 1] = fy * yd + cy
+    if s:
+        uv[:, 0] = fx * xd + s * yd + cx
+    else:
+        np.multiply(xd, fx, out=uv[:, 0])
+        uv[:, 0] += cx
+    np.multiply(yd, fy, out=uv[:, 1])
+    uv[:, 1] += cy
     behind = ~(Z > 0)
     if behind.any():
         uv[behind] = np.nan
@@ -104,21 +112,22 @@ def _project(spec, params, q, jacobians, out=(None, None, None)):
         drad = (dnum * den - num * dden) * iden * iden
     else:
         drad = dnum
-    a00 = rad + 2 * xx * drad + 2 * p1 * y + 6 * p2 * x
-    a01 = 2 * xy * drad + 2 * p1 * x + 2 * p2 * y
-    a10 = 2 * xy * drad + 2 * p1 * x + 2 * p2 * y
-    a11 = rad + 2 * yy * drad + 6 * p1 * y + 2 * p2 * x
-    b00 = (fx * a00 + s * a10) if s else fx * a00
+    two_xy = 2 * xy
+    a00 = rad + two_xx * drad + 2 * p1 * y + 6 * p2 * x
+    a01 = two_xy * drad + 2 * p1 * x + 2 * p2 * y          # = a10 (d xd/dy = d yd/dx)
+    a11 = rad + two_yy * drad + 6 * p1 * y + 2 * p2 * x
+    b00 = (fx * a00 + s * a01) if s else fx * a00
     b01 = (fx * a01 + s * a11) if s else fx * a01
-    b10 = fy * a10
+    b10 = fy * a01
     b11 = fy * a11
     Jq = np.empty((N, 2, 3)) if out[1] is None else out[1]
-    Jq[:, 0, 0] = b00 * iz
-    Jq[:, 0, 1] = b01 * iz
-    Jq[:, 0, 2] = -(b00 * x + b01 * y) * iz
-    Jq[:, 1, 0] = b10 * iz
-    Jq[:, 1, 1] = b11 * iz
-    Jq[:, 1, 2] = -(b10 * x + b11 * y) * iz
+    for i, (bx, by) in enumerate(((b00, b01), (b10, b11))):
+        np.multiply(bx, iz, out=Jq[:, i, 0])
+        np.multiply(by, iz, out=Jq[:, i, 1])
+        t = bx * x
+        t += by * y
+        np.negative(t, out=t)
+        np.multiply(t, iz, out=Jq[:, i, 2])
     P = len(params)
     if out[2] is None:
         Jp = np.zeros((N, 2, P))
@@ -132,19 +141,28 @@ def _project(spec, params, q, jacobians, out=(None, None, None)):
     Jp[:, 0, 2] = 1.0
     Jp[:, 1, 3] = 1.0
     Jp[:, 0, 4] = yd
-    if names:
-        scale = iden if rational else 1.0
-        cols = {
-            "k1": (x * r2, y * r2), "k2": (x * r4, y * r4), "k3": (x * r6, y * r6),
-            "p1": (2 * xy, r2 + 2 * yy), "p2": (r2 + 2 * xx, 2 * xy),
-        }
-        if rational:
-            cols.update({"k4": (-x * rad * r2, -y * rad * r2), "k5": (-x * rad * r4, -y * rad * r4),
-                         "k6": (-x * rad * r6, -y * rad * r6)})
-        for i, n in enumerate(names):
-            gx, gy = cols[n]
-            if n[0] == "k" and rational:        # (scale is 1 otherwise)
-                gx, gy = gx * scale, gy * scale
-            Jp[:, 0, 5 + i] = (fx * gx + s * gy) if s else fx * gx
-            Jp[:, 1, 5 + i] = fy * gy
+    powers = {"k1": r2, "k2": r4, "k3": r6, "k4": r2, "k5": r4, "k6": r6}
+    for i, n in enumerate(names):
+        if n in ("p1", "p2") or (rational and n[0] == "k") or s:
+            if n == "p1":
+                gx, gy = two_xy, w2
+            elif n == "p2":
+                gx, gy = u2, two_xy
+            elif n in ("k4", "k5", "k6"):
+                gx, gy = -x * rad * powers[n], -y * rad * powers[n]
+            else:
+                gx, gy = x * powers[n], y * powers[n]
+            if n[0] == "k" and rational:        # (the scale is 1 otherwise)
+                gx, gy = gx * iden, gy * iden
+            if s:
+                Jp[:, 0, 5 + i] = fx * gx + s * gy
+            else:
+                np.multiply(gx, fx, out=Jp[:, 0, 5 + i])
+            np.multiply(gy, fy, out=Jp[:, 1, 5 + i])
+        else:                                   # k1 k2 k3 without the rational scale: fx x r^2k, fy y r^2k in place
+            col = Jp[:, :, 5 + i]
+            np.multiply(x, powers[n], out=col[:, 0])
+            np.multiply(y, powers[n], out=col[:, 1])
+            col[:, 0] *= fx
+            col[:, 1] *= fy
     return uv, Jq, Jp
