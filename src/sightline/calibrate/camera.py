@@ -290,6 +290,7 @@ def _fused_gram(cam, target_points, pixels, V, c, sw):
     step = max(1, CHUNK_POINTS // c)
     rows = np.empty((min(step, V) * c, 2, T))   # one chunk's rows, reused
     dq = np.empty((min(step, V) * c, 2, 3))
+    crs = np.empty((min(step, V) * c, 2, 3))
 
     def gram(vals):
         params = cam.replace(vals["camera"]).params
@@ -308,10 +309,10 @@ def _fused_gram(cam, target_points, pixels, V, c, sw):
             uv = fused.project_camera_points(spec, params, q, True, out=(None, dqc, Bc[:, :, :P]))[0]
             np.subtract(uv, pixels[a:b], out=Bc[:, :, -1])
             e = Rp[:, None, :]                  # (R p) x g, row by row: the rotation part of the pose chain
-            cr = np.stack([e[..., 1] * dqc[..., 2] - e[..., 2] * dqc[..., 1],
-                           e[..., 2] * dqc[..., 0] - e[..., 0] * dqc[..., 2],
-                           e[..., 0] * dqc[..., 1] - e[..., 1] * dqc[..., 0]], axis=-1)
-            Bc[:, :, P:P + 3] = (cr.reshape(v1 - v0, 2 * c, 3) @ Jl[v0:v1]).reshape(b - a, 2, 3)
+            cr = crs[:b - a]
+            for k, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):
+                np.subtract(e[..., i] * dqc[..., j], e[..., j] * dqc[..., i], out=cr[..., k])
+            np.matmul(cr.reshape(v1 - v0, 2 * c, 3), Jl[v0:v1], out=Bc[:, :, P:P + 3].reshape(v1 - v0, 2 * c, 3))
             Bc[:, :, P + 3:P + 6] = dqc
             if sw2 is not None:                 # weighted least squares: rows times sqrt(w)
                 Bc *= sw2[a:b, :, None]
