@@ -247,15 +247,17 @@ def process_table(rows) -> str:
 
 
 def table(rows) -> str:
-    out = ["| board | views | ours s | ours ms/view | OpenCV s | OpenCV ms/view | ours/OpenCV | rms ours px | rms OpenCV px "
+    out = ["| board | views | ours s | ours ms/view | OpenCV s | OpenCV ms/view | ours/OpenCV | CPU ours s | CPU OpenCV s "
+           "| CPU ours/OpenCV | rms ours px | rms OpenCV px "
            "| fx err ours px | fx err OpenCV px | fx std (ours) px | max |Δ|/std ours−OpenCV | ours iterations | repeats (ours/OpenCV) "
            "| ours peak MB (tracemalloc) |",
-           "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+           "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         zmax = max(abs(v) for v in r["ours_vs_opencv_z"].values())
         cap = " (capped)" if r["opencv_capped"] else ""
         out.append(f"| {r['board']} | {r['views']} | {r['ours_s']:.3f} | {1e3 * r['ours_s_per_view']:.2f} | {r['opencv_s']:.3f} "
-                   f"| {1e3 * r['opencv_s_per_view']:.2f} | **{r['ratio']:.2f}** | {r['ours_rms']:.5f} "
+                   f"| {1e3 * r['opencv_s_per_view']:.2f} | **{r['ratio']:.2f}** | {r['ours_cpu_s']:.3f} "
+                   f"| {r['opencv_cpu_s']:.3f} | {r['ours_cpu_s'] / r['opencv_cpu_s']:.2f} | {r['ours_rms']:.5f} "
                    f"| {r['opencv_rms']:.5f} | {r['ours_err']['fx']:+.4f} | {r['opencv_err']['fx']:+.4f} "
                    f"| {r['ours_std']['fx']:.4f} | {zmax:.1e} | {r['ours_iterations']} | {r['repeats_ours']}/{r['repeats_opencv']}{cap} "
                    f"| {r['ours_peak_mb']:.0f} |")

@@ -9,8 +9,9 @@ after one warm-up, all in this one process:
   call runs) and paused (as :func:`sightline.io._jsonfile.load_json` now runs them);
 * validation: ``Observations.from_dict`` (vectorised: one numpy pass over all views) against the
   per-view path it replaced (one ``View`` per view, each checking its own ids and pixels);
-* the whole reader, :func:`read_observations` (text + parse + validation), against the old one
-  (``json.loads`` with the collector on + the per-view path).
+* the whole reader, :func:`read_observations` (the file's bytes + orjson + validation: it hands orjson
+  the bytes, without decoding them to text first), against the old one (text, ``json.loads`` with
+  the collector on + the per-view path).
 
 Peak memory: the peak resident set size (``VmHWM``) of a fresh process that imports
 everything and then reads the file once, old reader and new, with the process's size before the
@@ -56,6 +57,11 @@ def old_reader(path) -> Observations:
     return old_from_dict(json.loads(read_text(path, "observations file")))
 
 
+def _bytes(path) -> bytes:
+    with open(path, "rb") as f:
+        return f.read()
+
+
 def _paused(f):
     def g():
         gc.disable()
@@ -67,13 +73,15 @@ def _paused(f):
 
 
 def _time(f, repeats):
+    """(min wall, median wall, min CPU) s of ``repeats`` calls after a warm-up (CPU: this process, all threads)."""
     f()
-    ts = []
+    ts, cs = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         f()
         ts.append(time.perf_counter() - t0)
-    return min(ts), statistics.median(ts)
+        cs.append(time.process_time() - c0)
+    return min(ts), statistics.median(ts), min(cs)
 
 
 def _peak(which, path):
@@ -108,6 +116,7 @@ def run(views, board, repeats, seed=2024):
             "json.loads (collector paused)": _paused(lambda: json.loads(text)),
             "orjson.loads (collector on)": lambda: orjson.loads(text),
             "orjson.loads (collector paused)": _paused(lambda: orjson.loads(text)),
+            "read bytes + orjson.loads (collector paused)": _paused(lambda: orjson.loads(_bytes(path))),
             "validation, per view (old)": lambda: old_from_dict(doc),
             "validation, vectorised (new)": lambda: Observations.from_dict(doc),
             "read_observations, old": lambda: old_reader(path),
@@ -121,17 +130,18 @@ def run(views, board, repeats, seed=2024):
 
 def table(res) -> str:
     r = res["rows"]
-    out = ["| step | min s | median s | ratio to its peer (min) | peak RSS MB (before the read) |",
-           "|---|---:|---:|---:|---:|"]
+    out = ["| step | min s | median s | min CPU s | ratio to its peer (min) | peak RSS MB (before the read) |",
+           "|---|---:|---:|---:|---:|---:|"]
     peers = {"json.loads (collector paused)": "json.loads (collector on)",
              "orjson.loads (collector on)": "json.loads (collector on)",
              "orjson.loads (collector paused)": "json.loads (collector on)",
+             "read bytes + orjson.loads (collector paused)": "json.loads (collector on)",
              "validation, vectorised (new)": "validation, per view (old)",
              "read_observations, new": "read_observations, old"}
-    for k, (mn, md) in r.items():
+    for k, (mn, md, cpu) in r.items():
         ratio = f"{mn / r[peers[k]][0]:.2f}× {peers[k]}" if k in peers else ""
         peak = f"{res['peaks'][k][1] / 1e6:.0f} ({res['peaks'][k][0] / 1e6:.0f})" if k in res["peaks"] else ""
-        out.append(f"| {k} | {mn:.4f} | {md:.4f} | {ratio} | {peak} |")
+        out.append(f"| {k} | {mn:.4f} | {md:.4f} | {cpu:.4f} | {ratio} | {peak} |")
     return "\n".join(out)
 
 
