@@ -324,3 +324,23 @@ if __name__ == "__main__":                                  # pragma: no cover
     print(f"{len(V)} layering violations")
     for v in V:
         print("  ", v)
+
+
+def test_calibrate_loads_numpy_with_one_blas_thread():
+    # the calibrate verb starts OpenBLAS on one thread (its spinning threads cost ~10 % of a whole
+    # calibration's CPU), for numpy's import only (child processes keep their default), and leaves
+    # a thread count the user set alone
+    code = ("import os, sys\n"
+            "from sightline.cli import calibration\n"
+            "from sightline.cli._helpers import load_numpy_with_one_blas_thread\n"
+            "assert calibration.calibrate.callback.one_blas_thread\n"
+            "print(load_numpy_with_one_blas_thread(), 'OPENBLAS_NUM_THREADS' in os.environ)\n"
+            "from threadpoolctl import threadpool_info\n"
+            "print(sorted({i['num_threads'] for i in threadpool_info() if i['user_api'] == 'blas'}))\n"
+            "print(load_numpy_with_one_blas_thread())\n")
+    env = {"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
+    assert out.split("\n")[:3] == ["True False", "[1]", "False"], out
+    env["OMP_NUM_THREADS"] = "2"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
+    assert out.split("\n")[0] == "False False", out

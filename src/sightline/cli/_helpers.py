@@ -352,6 +352,42 @@ def _input_paths(value, limit=20000):
     return out
 
 
+#: the environment variables through which a user sets BLAS threads (then left to them)
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def load_numpy_with_one_blas_thread() -> bool:
+    """Import numpy with OpenBLAS started on one thread, if nothing has loaded it yet.
+
+    :func:`guard_command` calls it before a verb marked ``callback.one_blas_thread = True``
+    (``calibrate``) loads anything.
+
+    A calibration's linear algebra is many small products, which the engine already runs on one
+    BLAS thread (:func:`sightline.calibrate.engine.blas_threads`); the threads OpenBLAS otherwise
+    starts at import only spin: ~10 % of a whole ``sightline calibrate`` process's CPU at 640 views
+    (docs/benchmarks.md, §9). The variable is set for the import only, so that processes this one
+    starts (detection jobs, Dask workers) get their own default. Nothing is done when numpy is
+    already loaded or the user set a thread count.
+
+    Returns
+    -------
+    bool
+        Whether numpy was loaded here with one thread.
+    """
+    import importlib
+    import os
+    import sys
+
+    if "numpy" in sys.modules or any(v in os.environ for v in BLAS_THREAD_VARIABLES):
+        return False
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    try:
+        importlib.import_module("numpy")        # OpenBLAS reads the variable when numpy loads it
+    finally:
+        del os.environ["OPENBLAS_NUM_THREADS"]
+    return True
+
+
 def guard_command(command: click.Command) -> click.Command:
     """Wrap a verb in the output guard (applied to every verb by :mod:`sightline.cli`).
 
@@ -382,6 +418,8 @@ def guard_command(command: click.Command) -> click.Command:
 
     @functools.wraps(callback)
     def guarded(*args, **kwargs):
+        if getattr(callback, "one_blas_thread", False):       # before sightline.io loads numpy
+            load_numpy_with_one_blas_thread()
         from sightline.errors import OutputIsInputError
         from sightline.io.outputs import check_output, check_writable, protect_inputs
 

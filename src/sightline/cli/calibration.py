@@ -258,6 +258,10 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
     click.echo(f"wrote {output}" + (f" and {len(plots)} plots in {report_dir}" if plots else ""), err=True)
 
 
+#: numpy is loaded with one BLAS thread for this verb (cli._helpers.load_numpy_with_one_blas_thread)
+calibrate.callback.one_blas_thread = True
+
+
 def calibrate_file_task(obs_path, output, target_spec, model_name, fix, free, loss, loss_scale) -> dict:
     """Calibrate one observations file and write its camera file; the result's summary.
 
