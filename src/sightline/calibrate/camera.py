@@ -159,15 +159,22 @@ def initial_model(obs: Observations, model: str = "opencv5", views=None):
         def guess(f):
             return CameraModel.create(model, obs.image_size, fx=f, fy=f, cx=(w - 1) / 2, cy=(h - 1) / 2, **extra)
 
-        f, Rs, tvecs = wide_angle_start(guess, [obs.target.points(v.ids)[:, :2] for v in views],
+        f, Rs, tvecs = wide_angle_start(guess, _target_points(obs.target, views),
                                         [v.pixels for v in views])
         return guess(f), rotvec_from_matrix(Rs), tvecs
-    Hs = homographies([obs.target.points(v.ids)[:, :2] for v in views], [v.pixels for v in views])
+    Hs = homographies(_target_points(obs.target, views), [v.pixels for v in views])
     K = zhang_intrinsics(Hs, obs.image_size, zero_skew=True)
     Rs, tvecs = poses_from_homographies(K, Hs)
     cam = CameraModel.create(model, obs.image_size, fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2])
     rvecs = rotvec_from_matrix(Rs)
     return cam, rvecs, tvecs
+
+
+def _target_points(target, views):
+    """Each view's target (x, y), from one ``target.points`` call over all views' ids."""
+    counts = [len(v) for v in views]
+    xy = target.points(np.concatenate([v.ids for v in views]) if views else np.zeros(0, int))[:, :2]
+    return np.split(xy, np.cumsum(counts)[:-1]) if views else []
 
 
 def board_warp_basis(target, ids) -> np.ndarray:
@@ -435,9 +442,12 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver, 
     if initial is not None:
         cam0 = initial.convert(model) if initial.name != model else initial
     sub = Observations(obs.target, obs.image_size, tuple(views))
-    vidx, pts, px = sub.stacked()
+    ids = np.concatenate([v.ids for v in views])          # sub.stacked(), one target.points call for all views
+    vidx = np.repeat(np.arange(len(views)), [len(v) for v in views])
+    pts = obs.target.points(ids)
+    px = np.concatenate([v.pixels for v in views])
     weights = sub.stacked_weights()
-    basis = board_warp_basis(obs.target, np.concatenate([v.ids for v in views])) if board_warp else None
+    basis = board_warp_basis(obs.target, ids) if board_warp else None
     problem = _camera_problem(cam0, pts, px, vidx, rvecs, tvecs, weights, basis)
     # from Zhang's start the full model converges directly (as OpenCV's does); a distortion-free
     # warm-up solve was tried and only cost iterations. Everything free that is not fixed; ftol 1e-10
@@ -467,6 +477,6 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver, 
         residuals=resid, view_index=vidx, pixels=px, fixed=fixed,
         rejected=tuple(rejected), sigma=res.sigma, iterations=res.iterations,
         converged=res.converged, initial=cam0, engine=res,
-        feature_ids=np.concatenate([v.ids for v in views]),
+        feature_ids=ids,
         board_warp=res.values["warp"].copy() if board_warp else None,
         board_warp_std=res.std["warp"].copy() if board_warp else None)
