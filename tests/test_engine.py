@@ -355,3 +355,16 @@ def test_gram_path_equals_the_jacobian_path(scene, lm_result):
     masks, items = p._resolve_fixed(SKEW, None)
     assert p._gram_usable(_Layout(p, masks, items), "linear")
     assert not p._gram_usable(_Layout(p, masks, items), "huber")
+
+
+def test_gram_path_with_weights_equals_the_jacobian_path(scene):
+    # per-feature weights scale each chunk's rows by sqrt(w) before their Gram matrices are formed
+    start, rv, tv = start_values(scene, np.random.default_rng(1000))
+    w = np.random.default_rng(3).uniform(0.5, 2.0, len(scene.view_index))
+    p = _camera_problem(start, scene.points, scene.pixels, scene.view_index, rv, tv, weights=w)
+    generic = Problem(list(p.blocks.values()), p.residuals, row_items=p.row_items, row_dim=2, groups=p.groups)
+    a, b = p.solve(fix=SKEW), generic.solve(fix=SKEW)
+    assert a.iterations == b.iterations
+    np.testing.assert_allclose(a.values["camera"], b.values["camera"], rtol=1e-12)
+    np.testing.assert_allclose(a.std["camera"], b.std["camera"], rtol=1e-9)
+    np.testing.assert_allclose(a.std["pose"], b.std["pose"], rtol=1e-9)
