@@ -365,6 +365,8 @@ def test_gram_path_with_weights_equals_the_jacobian_path(scene):
     generic = Problem(list(p.blocks.values()), p.residuals, row_items=p.row_items, row_dim=2, groups=p.groups)
     a, b = p.solve(fix=SKEW), generic.solve(fix=SKEW)
     assert a.iterations == b.iterations
-    np.testing.assert_allclose(a.values["camera"], b.values["camera"], rtol=1e-12)
+    # the two paths sum the products in different orders; over the 11 damped steps from this start
+    # the rounding differences stay below 1e-8 of a standard deviation
+    assert np.all(np.abs(a.values["camera"] - b.values["camera"]) <= 1e-8 * b.std["camera"])
     np.testing.assert_allclose(a.std["camera"], b.std["camera"], rtol=1e-9)
     np.testing.assert_allclose(a.std["pose"], b.std["pose"], rtol=1e-9)
