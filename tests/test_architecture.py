@@ -218,10 +218,16 @@ def test_the_layers_below_calibrate_load_scipy_only_when_used():
             "from sightline.geometry import matrix_from_rotvec\n"
             "print(sorted(m for m in ('scipy', 'matplotlib') if m in sys.modules))\n"
             "matrix_from_rotvec([0.1, 0.2, 0.3])\n"
+            "from sightline.geometry import rotvec_from_matrix\n"
+            "rotvec_from_matrix([[0., -1, 0], [1, 0, 0], [0, 0, 1]])\n"
+            "print('scipy.spatial.transform' in sys.modules)\n"
+            "from sightline.geometry import matrix_from_euler\n"
+            "matrix_from_euler([0.1, 0.2, 0.3], 'tsai')\n"
             "print('scipy.spatial.transform' in sys.modules)\n")
     env = {"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
-    assert out.split("\n")[:2] == ["[]", "True"], out
+    # rotation vectors <-> matrices are numpy (the calibration path); scipy's Rotation comes with the Euler angles
+    assert out.split("\n")[:3] == ["[]", "False", "True"], out
 
 
 def test_python_m_sightline_cli_runs():
@@ -318,3 +324,23 @@ if __name__ == "__main__":                                  # pragma: no cover
     print(f"{len(V)} layering violations")
     for v in V:
         print("  ", v)
+
+
+def test_calibrate_loads_numpy_with_one_blas_thread():
+    # the calibrate verb starts OpenBLAS on one thread (its spinning threads cost ~10 % of a whole
+    # calibration's CPU), for numpy's import only (child processes keep their default), and leaves
+    # a thread count the user set alone
+    code = ("import os, sys\n"
+            "from sightline.cli import calibration\n"
+            "from sightline.cli._helpers import load_numpy_with_one_blas_thread\n"
+            "assert calibration.calibrate.callback.one_blas_thread\n"
+            "print(load_numpy_with_one_blas_thread(), 'OPENBLAS_NUM_THREADS' in os.environ)\n"
+            "from threadpoolctl import threadpool_info\n"
+            "print(sorted({i['num_threads'] for i in threadpool_info() if i['user_api'] == 'blas'}))\n"
+            "print(load_numpy_with_one_blas_thread())\n")
+    env = {"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
+    assert out.split("\n")[:3] == ["True False", "[1]", "False"], out
+    env["OMP_NUM_THREADS"] = "2"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
+    assert out.split("\n")[0] == "False False", out

@@ -145,6 +145,28 @@ def test_so3_left_jacobian_and_skew():
         np.testing.assert_allclose(so3_left_jacobian(u * th), np.eye(3) + K / 2 + K @ K / 6, rtol=0, atol=1e-15)
 
 
+def test_rotvec_conversions_equal_scipys_rotation():
+    # the numpy conversions replace scipy's Rotation on the calibration path: equal to it to rounding,
+    # near 0 (the series switch at 1e-3), near and at pi, beyond 2 pi, and for matrices off SO(3)
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(3)
+    ang = np.concatenate([rng.uniform(0, np.pi, 500), rng.uniform(0, 20, 50),
+                          [0, 1e-300, 1e-20, 1e-12, 1e-8, 9.99e-4, 1e-3, 1.001e-3, 0.5],
+                          np.pi - np.array([0, 1e-15, 1e-12, 1e-9, 1e-6, 1e-3]), np.pi + np.array([1e-12, 1e-6, 0.3])])
+    ax = rng.normal(size=(len(ang), 3))
+    r = np.concatenate([ax / np.linalg.norm(ax, axis=1, keepdims=True) * ang[:, None], np.eye(3) * np.pi,
+                        -np.eye(3) * np.pi, np.diag([1e-9, -1e-9, 0.0])])
+    M = Rotation.from_rotvec(r).as_matrix()
+    np.testing.assert_allclose(matrix_from_rotvec(r), M, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(matrix_from_rotvec(r[7]), M[7], rtol=0, atol=1e-15)
+    for R in (M, M + rng.normal(size=M.shape) * 1e-13, M + rng.normal(size=M.shape) * 1e-3):
+        np.testing.assert_allclose(rotvec_from_matrix(R), Rotation.from_matrix(R).as_rotvec(), rtol=0, atol=2e-15)
+    assert rotvec_from_matrix(np.zeros((0, 3, 3))).shape == (0, 3)
+    with pytest.raises(SightlineError, match="determinant"):
+        rotvec_from_matrix(np.diag([1.0, 1.0, -1.0]))
+
+
 @FAST
 @given(seed=seeds)
 def test_rotvec_round_trip(seed):
@@ -398,3 +420,26 @@ def test_closest_point_degenerate():
         closest_point_to_rays([[0, 0, 0], [10, 0, 0], [0, 5, 0]], [[0, 0, 1], [0, 0, 1], [0, 0, -2]])
     with pytest.raises(DegenerateGeometryError, match="at least 2 rays, got 1"):
         closest_point_to_rays([[0, 0, 0]], [[0, 0, 1]])
+
+
+def test_pose_from_vectors_equals_from_vector_row_by_row():
+    from sightline.geometry import Pose
+
+    rng = np.random.default_rng(4)
+    v = np.c_[rng.normal(size=(7, 3)), rng.normal(size=(7, 3)) * 100]
+    v[0, :3] = 0.0
+    batch = Pose.from_vectors(v)
+    assert len(batch) == 7 and Pose.from_vectors(np.zeros((0, 6))) == ()
+    for p, row in zip(batch, v):
+        q = Pose.from_vector(row)
+        np.testing.assert_array_equal(p.R, q.R)
+        np.testing.assert_array_equal(p.t, q.t)
+        np.testing.assert_array_equal(p.rvec, q.rvec)
+        np.testing.assert_array_equal(p.vector, row)
+        assert not p.R.flags.writeable and not p.t.flags.writeable
+    v[1, 0] = 5.0                                  # the poses do not follow their input
+    assert batch[1].rvec[0] != 5.0
+    with pytest.raises(ShapeError):
+        Pose.from_vectors(np.zeros((3, 5)))
+    with pytest.raises(SightlineError, match="finite"):
+        Pose.from_vectors(np.full((1, 6), np.nan))

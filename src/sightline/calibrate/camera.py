@@ -19,7 +19,7 @@ from sightline.calibrate.zhang import homographies, poses_from_homographies, wid
 from sightline.errors import DegenerateGeometryError, ModelError, TooFewViewsError
 from sightline.geometry.pose import POSE_COLUMNS
 from sightline.geometry.rotations import matrix_from_rotvec, rotvec_from_matrix, so3_left_jacobian
-from sightline.models import CameraModel, get_spec
+from sightline.models import CameraModel, fused, get_spec
 from sightline.models.raytable import is_pinhole
 from sightline.observations import Observations
 from sightline.geometry.arrays import checked
@@ -159,15 +159,22 @@ def initial_model(obs: Observations, model: str = "opencv5", views=None):
         def guess(f):
             return CameraModel.create(model, obs.image_size, fx=f, fy=f, cx=(w - 1) / 2, cy=(h - 1) / 2, **extra)
 
-        f, Rs, tvecs = wide_angle_start(guess, [obs.target.points(v.ids)[:, :2] for v in views],
+        f, Rs, tvecs = wide_angle_start(guess, _target_points(obs.target, views),
                                         [v.pixels for v in views])
         return guess(f), rotvec_from_matrix(Rs), tvecs
-    Hs = homographies([obs.target.points(v.ids)[:, :2] for v in views], [v.pixels for v in views])
+    Hs = homographies(_target_points(obs.target, views), [v.pixels for v in views])
     K = zhang_intrinsics(Hs, obs.image_size, zero_skew=True)
     Rs, tvecs = poses_from_homographies(K, Hs)
     cam = CameraModel.create(model, obs.image_size, fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2])
     rvecs = rotvec_from_matrix(Rs)
     return cam, rvecs, tvecs
+
+
+def _target_points(target, views):
+    """Each view's target (x, y), from one ``target.points`` call over all views' ids."""
+    counts = [len(v) for v in views]
+    xy = target.points(np.concatenate([v.ids for v in views]) if views else np.zeros(0, int))[:, :2]
+    return np.split(xy, np.cumsum(counts)[:-1]) if views else []
 
 
 def board_warp_basis(target, ids) -> np.ndarray:
@@ -209,6 +216,10 @@ def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, 
     c = int(counts[0]) if grouped else 0
 
     flat_points = target_points
+    gram = {}
+    if grouped and warp_basis is None and fused.supports(cam.spec):
+        gram = {"gram": _fused_gram(cam, target_points, pixels, V, c, sw),
+                "gram_columns": {"camera": slice(0, P), "pose": slice(P, P + 6)}}
 
     def residuals(vals):
         m = cam.replace(vals["camera"])
@@ -246,10 +257,78 @@ def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, 
             jac = {k: v * sw[:, None] for k, v in jac.items()}
         return r, jac
 
-    blocks = [Block("camera", cam.params, names), Block("pose", np.c_[rvecs, tvecs], POSE_COLUMNS, per_item=True)]
+    return Problem(_camera_blocks(cam, rvecs, tvecs, warp_basis), residuals, row_items={"pose": rows}, row_dim=2,
+                   groups=view_index, **gram)
+
+
+def _camera_blocks(cam, rvecs, tvecs, warp_basis):
+    blocks = [Block("camera", cam.params, cam.param_names),
+              Block("pose", np.c_[rvecs, tvecs], POSE_COLUMNS, per_item=True)]
     if warp_basis is not None:
         blocks.append(Block("warp", np.zeros(2), ("warp_x", "warp_y")))
-    return Problem(blocks, residuals, row_items={"pose": rows}, row_dim=2, groups=view_index)
+    return blocks
+
+
+#: points per pass of the fused Gram function: its temporaries (a few dozen (n,) arrays) and its rows
+#: of the Jacobian stay in the core's cache (2 MB here) instead of streaming through memory
+CHUNK_POINTS = 4096
+
+
+def _fused_gram(cam, target_points, pixels, V, c, sw):
+    """The engine's ``gram`` function of :func:`_camera_problem` (fused models, points grouped by view).
+
+    The same residuals, Jacobians and pose chain as the problem's residual function (bit for bit),
+    computed a few views at a time (:data:`CHUNK_POINTS`) into one small array of rows
+    ``[d uv/d camera | d uv/d pose | r]`` that is reused for every chunk; of each view's rows only
+    their Gram matrix is kept (:class:`sightline.calibrate.engine.ItemGram`), so no (2N, ·)
+    Jacobian goes through memory.
+
+    Returns
+    -------
+    callable
+        ``f(values) -> (r (2N,), (V, P + 7, P + 7) Gram matrices)``.
+    """
+    spec = cam.spec
+    P = len(cam.param_names)
+    N = V * c
+    T = P + 7                                   # [camera | pose (rvec, t) | residual]
+    tp = np.ascontiguousarray(target_points).reshape(V, c, 3)
+    sw2 = None if sw is None else sw.reshape(N, 2)
+    step = max(1, CHUNK_POINTS // c)
+    rows = np.empty((min(step, V) * c, 2, T))   # one chunk's rows, reused
+    dq = np.empty((min(step, V) * c, 2, 3))
+    crs = np.empty((min(step, V) * c, 2, 3))
+
+    def gram(vals):
+        params = cam.replace(vals["camera"]).params
+        pose = vals["pose"]
+        R = matrix_from_rotvec(pose[:, :3])
+        Rt = np.swapaxes(R, 1, 2)
+        Jl = so3_left_jacobian(pose[:, :3])
+        G = np.empty((V, T, T))
+        r = np.empty(2 * N)
+        for v0 in range(0, V, step):
+            v1 = min(V, v0 + step)
+            a, b = v0 * c, v1 * c
+            Bc, dqc = rows[:b - a], dq[:b - a]
+            Rp = (tp[v0:v1] @ Rt[v0:v1]).reshape(b - a, 3)
+            q = (Rp.reshape(v1 - v0, c, 3) + pose[v0:v1, None, 3:]).reshape(b - a, 3)
+            uv = fused.project_camera_points(spec, params, q, True, out=(None, dqc, Bc[:, :, :P]))[0]
+            np.subtract(uv, pixels[a:b], out=Bc[:, :, -1])
+            e = Rp[:, None, :]                  # (R p) x g, row by row: the rotation part of the pose chain
+            cr = crs[:b - a]
+            for k, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):
+                np.subtract(e[..., i] * dqc[..., j], e[..., j] * dqc[..., i], out=cr[..., k])
+            np.matmul(cr.reshape(v1 - v0, 2 * c, 3), Jl[v0:v1], out=Bc[:, :, P:P + 3].reshape(v1 - v0, 2 * c, 3))
+            Bc[:, :, P + 3:P + 6] = dqc
+            if sw2 is not None:                 # weighted least squares: rows times sqrt(w)
+                Bc *= sw2[a:b, :, None]
+            r[2 * a:2 * b] = Bc[:, :, -1].reshape(-1)
+            A = Bc.reshape(v1 - v0, 2 * c, T)
+            np.matmul(np.swapaxes(A, 1, 2), A, out=G[v0:v1])
+        return r, G
+
+    return gram
 
 
 def _warp_folded(res: EngineResult, keep) -> EngineResult:
@@ -363,9 +442,12 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver, 
     if initial is not None:
         cam0 = initial.convert(model) if initial.name != model else initial
     sub = Observations(obs.target, obs.image_size, tuple(views))
-    vidx, pts, px = sub.stacked()
+    ids = np.concatenate([v.ids for v in views])          # sub.stacked(), one target.points call for all views
+    vidx = np.repeat(np.arange(len(views)), [len(v) for v in views])
+    pts = obs.target.points(ids)
+    px = np.concatenate([v.pixels for v in views])
     weights = sub.stacked_weights()
-    basis = board_warp_basis(obs.target, np.concatenate([v.ids for v in views])) if board_warp else None
+    basis = board_warp_basis(obs.target, ids) if board_warp else None
     problem = _camera_problem(cam0, pts, px, vidx, rvecs, tvecs, weights, basis)
     # from Zhang's start the full model converges directly (as OpenCV's does); a distortion-free
     # warm-up solve was tried and only cost iterations. Everything free that is not fixed; ftol 1e-10
@@ -395,6 +477,6 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver, 
         residuals=resid, view_index=vidx, pixels=px, fixed=fixed,
         rejected=tuple(rejected), sigma=res.sigma, iterations=res.iterations,
         converged=res.converged, initial=cam0, engine=res,
-        feature_ids=np.concatenate([v.ids for v in views]),
+        feature_ids=ids,
         board_warp=res.values["warp"].copy() if board_warp else None,
         board_warp_std=res.std["warp"].copy() if board_warp else None)
