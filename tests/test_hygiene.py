@@ -619,3 +619,12 @@ def test_liu_and_scheimpflug_progress_name_the_step_before_it_runs(monkeypatch):
     liu._trial(0, lambda done, total, label: seen.append((done, total, label)), 0, 2)
     assert seen == [(0, 2, "a"), "ran a", (1, 2, "b"), "ran b"]
     assert not FINISHED_LABELS
+
+
+@pytest.mark.parametrize("brk", ["\n", "\r", "\r\n", "\x0b", "\x0c", "\x1c", "\x1d", "\x1e", "\x85", "\u2028", "\u2029"])
+def test_error_line_escapes_every_line_boundary(brk):
+    """A name quoted in a message with any character str.splitlines breaks at stays on one line."""
+    from sightline.cli import _one_line
+
+    out = _one_line(f"camera file: unknown parameter 'a{brk}b'")
+    assert len(out.splitlines()) == 1 and out.startswith("camera file: unknown parameter 'a\\")

@@ -143,8 +143,18 @@ def _label(param) -> str:
 
 
 def _one_line(text: str) -> str:
-    """``text`` on one line: line breaks (from a file's names or values quoted in a message) written ``\\n``."""
-    return str(text).replace("\r\n", "\\n").replace("\n", "\\n").replace("\r", "\\n")
+    """``text`` on one line: line breaks (from a file's names or values quoted in a message) written ``\\n``.
+
+    Every character :meth:`str.splitlines` breaks at counts (``\\v``, ``\\f``, ``\\x1c``–``\\x1e``,
+    ``\\x85``, ``\\u2028``, ``\\u2029`` besides ``\\r`` and ``\\n``): those others are written as
+    their ``\\x``/``\\u`` escapes.
+    """
+    s = str(text).replace("\r\n", "\\n").replace("\n", "\\n").replace("\r", "\\n")
+    return s.translate(_OTHER_BREAKS)
+
+
+#: the line boundaries of str.splitlines other than CR and LF -> their escapes
+_OTHER_BREAKS = {c: ascii(chr(c))[1:-1] for c in (0x0B, 0x0C, 0x1C, 0x1D, 0x1E, 0x85, 0x2028, 0x2029)}
 
 
 def main(argv=None) -> int:
