@@ -212,7 +212,9 @@ def test_camera_write_is_atomic(tmp_path, monkeypatch):
     assert p.read_bytes() == before
     _assert_no_temp_files(tmp_path)
     # failure while serialising
-    monkeypatch.setattr(json, "dumps", boom)
+    from sightline.io import atomic
+
+    monkeypatch.setattr(atomic, "_indented", boom)
     with pytest.raises(OSError, match="simulated"):
         write_camera(p, sample_model("pinhole"))
     monkeypatch.undo()
@@ -682,3 +684,28 @@ def test_json_errors_from_bytes_are_json_s_own(tmp_path):
     p = tmp_path / "ok.json"
     p.write_bytes('{"name": "caf\xe9", "v": [1.5, -2e-3]}'.encode("utf-8"))
     assert load_json(p, "test file") == {"name": "caf\xe9", "v": [1.5, -2e-3]}
+
+
+def test_json_text_is_json_dumps_indent_2_character_for_character():
+    """The fast indenting writer gives exactly json.dumps(indent=2) of the finite-cleaned value."""
+    import json
+    import math
+
+    from sightline.io import atomic
+
+    rng = np.random.default_rng(5)
+    docs = [
+        {}, [], {"a": []}, {"a": {}}, [[], {}], 1, 1.5, "x", None, True, False, [1, 2.5, -0.0, 1e-05, 1e300],
+        {"name": "é\u2028\"\\\n\t", "views": [{"R": [0.1, -2.0, 3e-9], "n": 3, "ok": True, "skip": None}] * 3},
+        {"cov": rng.normal(size=(4, 6)).tolist(), "nan": [float("nan"), 1.0, float("inf"), -math.inf],
+         "mixed": [1, 2.0, "s", [1.0, float("nan")], (3.0, 4.0), {"k": (1, 2)}]},
+        {"np": np.arange(6.0).reshape(2, 3), "f32": np.float32(0.1), "i": np.int64(7), "b": np.bool_(True),
+         "nanarr": np.array([np.nan, 1.0]), "empty": np.zeros((0, 3)), "bools": [True, False, 1.0]},
+        {"int_key": {1: "a", "b": 2}},                         # a non-str key: json.dumps itself writes it
+        [{"deep": [[[[0.5]]]]}],
+    ]
+    for d in docs:
+        want = json.dumps(atomic._finite(d), indent=2, default=atomic._default, allow_nan=False) + "\n"
+        assert atomic.json_text(d) == want, d
+    with pytest.raises(TypeError):
+        atomic.json_text({"x": object()})

@@ -507,26 +507,29 @@ def pixel_noise_of(target, view_index, ids, pixels) -> NoiseEstimate:
     view_index = np.asarray(view_index, int)
     ids = np.asarray(ids, int)
     pixels = np.asarray(pixels, float)
+    # every view's grid in one (V, rows, cols, 2) array (NaN where a feature is missing), views
+    # numbered 0.. in the order of their index values
+    if view_index.size:
+        order = np.zeros(int(view_index.max() - view_index.min()) + 1, bool)
+        order[view_index - view_index.min()] = True
+        slot = np.cumsum(order) - 1                                   # index value -> grid slot
+        g = np.full((int(order.sum()), rows, cols, 2), np.nan)
+        r, c = np.divmod(ids, cols)
+        g[slot[view_index - view_index.min()], r, c] = pixels
+    else:
+        g = np.full((0, rows, cols, 2), np.nan)
     for k, deg in ((5, 4), (4, 3), (3, 2)):
         if cols < k or rows < k:
             continue
         P, dof = _patch_projector(k, deg)
-        ss, npatch = 0.0, 0
-        for vi in np.unique(view_index):
-            sel = view_index == vi
-            g = np.full((rows, cols, 2), np.nan)
-            r, c = np.divmod(ids[sel], cols)
-            g[r, c] = pixels[sel]
-            # every k×k window of the grid, (rows-k+1, cols-k+1, k, k, 2), corner order a (col) major
-            win = np.lib.stride_tricks.sliding_window_view(g, (k, k), axis=(0, 1))   # (.., .., 2, k, k)
-            win = np.swapaxes(win, -1, -2).reshape(win.shape[0], win.shape[1], 2, k * k)
-            full = np.isfinite(win).all(axis=(2, 3))
-            if not full.any():
-                continue
-            res = win[full] @ P.T                                   # (n, 2, k²)
-            ss += float(np.sum(res * res))
-            npatch += int(full.sum())
+        # every k×k window of every grid, (V, rows-k+1, cols-k+1, 2, k², corner order a (col) major)
+        win = np.lib.stride_tricks.sliding_window_view(g, (k, k), axis=(1, 2))   # (V, .., .., 2, k, k)
+        win = np.swapaxes(win, -1, -2).reshape(*win.shape[:4], k * k)
+        full = np.isfinite(win).all(axis=(3, 4))
+        npatch = int(full.sum())
         if npatch:
+            res = win[full] @ P.T                                       # (n, 2, k²)
+            ss = float(np.einsum("ijk,ijk->", res, res))
             total = 2 * dof * npatch
             return NoiseEstimate(float(np.sqrt(ss / total)), npatch, total, k, deg)
     raise UncertaintyInputError("no complete patch of neighbouring corners in any view: cannot measure the noise "

@@ -132,7 +132,77 @@ def json_text(obj) -> str:
     str
         The text, ending with a newline.
     """
-    return json.dumps(_finite(obj), indent=2, default=_default, allow_nan=False) + "\n"
+    try:
+        return _indented(obj, "\n") + "\n"
+    except _NotPlain:
+        return json.dumps(_finite(obj), indent=2, default=_default, allow_nan=False) + "\n"
+
+
+class _NotPlain(Exception):
+    """A value :func:`_indented` leaves to :func:`json.dumps` (a dict key that is not a ``str``)."""
+
+
+_NONFINITE = frozenset(("nan", "inf", "-inf"))
+_quote = json.encoder.encode_basestring_ascii
+
+
+def _indented(o, nl: str) -> str:
+    """``json.dumps(_finite(o), indent=2, default=_default)`` of ``o``, character for character.
+
+    json's indenting encoder is pure Python (a generator per value); this one joins whole lists of
+    numbers at once, which is what a camera file's covariance and poses are (5-20x faster there).
+    ``nl`` is the newline plus the indentation of the value's own line.
+    """
+    if o is None:
+        return "null"
+    if o is True:
+        return "true"
+    if o is False:
+        return "false"
+    t = type(o)
+    if t is str:
+        return _quote(o)
+    if t is float:
+        r = float.__repr__(o)
+        return "null" if r in _NONFINITE else r
+    if t is int:
+        return int.__repr__(o)
+    if t is list or t is tuple:
+        if not o:
+            return "[]"
+        inner = nl + "  "
+        if all(type(v) is float for v in o):
+            items = list(map(float.__repr__, o))
+            if not _NONFINITE.isdisjoint(items):
+                items = ["null" if r in _NONFINITE else r for r in items]
+        else:
+            items = [_indented(v, inner) for v in o]
+        return "[" + inner + ("," + inner).join(items) + nl + "]"
+    if t is dict:
+        if not o:
+            return "{}"
+        inner = nl + "  "
+        for k in o:
+            if type(k) is not str:
+                raise _NotPlain
+        return "{" + inner + ("," + inner).join(_quote(k) + ": " + _indented(v, inner) for k, v in o.items()) + nl + "}"
+    if isinstance(o, np.ndarray):
+        return _indented(o.tolist(), nl)
+    if isinstance(o, str):
+        return _quote(o)
+    if isinstance(o, bool) or isinstance(o, np.bool_):
+        return "true" if o else "false"
+    if isinstance(o, float):
+        return _indented(float(o), nl)
+    if isinstance(o, int):
+        return int.__repr__(o)
+    if isinstance(o, (np.floating, np.integer)):
+        return _indented(o.item(), nl)
+    if isinstance(o, dict):
+        return _indented(dict(o), nl)
+    if isinstance(o, (list, tuple)):
+        return _indented(list(o), nl)
+    raise TypeError(f"cannot write {type(o).__name__} to JSON")
 
 
 @checked(path="path")
