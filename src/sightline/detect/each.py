@@ -9,7 +9,8 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from collections import Counter
 from pathlib import Path
 
@@ -135,6 +136,93 @@ def _worker_init():
     cv2.setNumThreads(1)
 
 
+def _detect_parallel(paths: list[Path], names: list[str], detect_one, n_jobs: int, progress=None) -> list:
+    """:func:`_detect_file` over ``paths`` in this process and ``n_jobs - 1`` spawned workers.
+
+    Starting a worker costs its imports (numpy, OpenCV, the detector: 0.2–2 s on a loaded machine),
+    so this process does not wait for them: the images are handed out one at a time from both
+    ends. The workers' futures are submitted last image first; this process takes images from the
+    front, each by cancelling its future (which succeeds only while no worker has taken it), and
+    stops at the first image a worker already holds. No core idles while the workers start, and a
+    few images never reach a worker at all. A pool that breaks (a worker killed) leaves its images
+    to this process.
+
+    Parameters
+    ----------
+    paths : list of Path
+        The image files, in view order.
+    names : list of str
+        Their view names (for ``progress``).
+    detect_one : callable
+        ``gray_image -> detection``, picklable.
+    n_jobs : int
+        Processes in all, this one included (≥ 2).
+    progress : callable, optional
+        ``progress(i, n, name)`` after each image, in the order they finish.
+
+    Returns
+    -------
+    outcomes : list
+        :func:`_detect_file`'s outcome per image, in the order of ``paths``.
+    n_workers : int
+        How many of them the workers detected.
+    """
+    n = len(paths)
+    outcomes: list = [None] * n
+    n_done = n_workers = 0
+
+    def finished(k, outcome):
+        nonlocal n_done
+        outcomes[k] = outcome
+        n_done += 1
+        if progress is not None:
+            progress(n_done, n, names[k])
+
+    def collect(futs):
+        """Record the workers' finished images; those of a broken pool go to ``orphans``."""
+        nonlocal n_workers
+        for f in [f for f in futs if f.done()]:
+            k = futs.pop(f)
+            try:
+                finished(k, f.result())
+                n_workers += 1
+            except BrokenProcessPool:
+                orphans.append(k)
+
+    # spawn, not fork: a forked child inherits OpenCV's thread pool mid-use and can deadlock
+    # in it (seen: cv2.setNumThreads hanging in pthread_cond_destroy). Spawned workers import
+    # the caller's main module (``python -m`` and console scripts are fine; a script needs
+    # the usual ``if __name__ == "__main__"`` guard)
+    ctx = multiprocessing.get_context("spawn")
+    threads = cv2.getNumThreads()
+    pool = ProcessPoolExecutor(max_workers=n_jobs - 1, mp_context=ctx, initializer=_worker_init)
+    orphans: list[int] = []
+    try:
+        futs = {pool.submit(_detect_file, paths[k], detect_one): k for k in range(n - 1, 0, -1)}
+        by_index = {k: f for f, k in futs.items()}
+        cv2.setNumThreads(1)  # one OpenCV thread here too while the workers run beside it
+        for k in range(n):
+            if k > 0:
+                f = by_index[k]
+                if not f.cancel():
+                    break  # a worker holds it, and every image after it
+                del futs[f]
+            finished(k, _detect_file(paths[k], detect_one))
+            collect(futs)
+        while futs:
+            wait(futs, return_when=FIRST_COMPLETED)
+            collect(futs)
+    finally:
+        if orphans:  # CPython 3.11 can leave live workers of a broken pool that holds cancelled futures
+            for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                proc.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        cv2.setNumThreads(threads)
+    for k in sorted(orphans):  # the pool broke under them: detect them here
+        finished(k, _detect_file(paths[k], detect_one))
+    return outcomes, n_workers
+
+
 def resolve_jobs(jobs, n_images: int) -> int:
     """Worker count for ``n_images``: ``jobs`` (``None`` = core count), at most one per image.
 
@@ -220,18 +308,7 @@ def detect_each(paths, target, detect_one, progress=None,
             if progress is not None:
                 progress(i, len(paths), name)
     else:
-        # spawn, not fork: a forked child inherits OpenCV's thread pool mid-use and can deadlock
-        # in it (seen: cv2.setNumThreads hanging in pthread_cond_destroy). Spawned workers import
-        # the caller's main module (``python -m`` and console scripts are fine; a script needs
-        # the usual ``if __name__ == "__main__"`` guard)
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx, initializer=_worker_init) as pool:
-            futures = {pool.submit(_detect_file, p, detect_one): k for k, p in enumerate(paths)}
-            for i, fut in enumerate(as_completed(futures), start=1):
-                k = futures[fut]
-                outcomes[k] = fut.result()
-                if progress is not None:
-                    progress(i, len(paths), names[k])
+        outcomes, _ = _detect_parallel(paths, names, detect_one, n_jobs, progress)
     results: list[tuple[str, object]] = []  # (name, detection or rejection reason)
     sizes: dict[str, tuple[int, int]] = {}
     n_read = 0
