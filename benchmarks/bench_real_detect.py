@@ -174,6 +174,206 @@ def coma_study(coma: float = 0.6, n_views: int = 6) -> dict:
                    "rms_px": float(np.sqrt(np.mean(np.concatenate([b for _, b in v]))))} for name, v in acc.items()}
 
 
+# ------------------------------------------------------------------ (f) real-image consistency
+STEREO = DATA / "opencv-stereo-chessboard"
+METHODS = ("ours default", "cornerSubPix w5", "cornerSubPix w7", "SB own")
+
+
+def _match(ref, px, tol=3.0):
+    """``px`` reordered to ``ref``'s corners (nearest neighbour); None when some corner has no partner."""
+    d = np.linalg.norm(ref[:, None] - px[None], axis=-1)
+    j = d.argmin(axis=1)
+    return px[j] if d[np.arange(len(ref)), j].max() < tol and len(set(j.tolist())) == len(ref) else None
+
+
+def corners(g, target, method, ref=None):
+    """One image's corners by ``method`` (:data:`METHODS`), in the order of ``ref`` (default: ours)."""
+    if ref is None:
+        ref = detect_chessboard(g, target).pixels
+    if method == "ours default":
+        return _match(ref, detect_chessboard(g, target).pixels)
+    if method.startswith("cornerSubPix"):
+        return _match(ref, detect_chessboard(g, target, "opencv", window=int(method[-1])).pixels)
+    if method == "SB own":
+        ok, c = cv2.findChessboardCornersSB(g, (target.cols, target.rows),
+                                            flags=cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_ACCURACY)
+        return _match(ref, c.reshape(-1, 2).astype(float)) if ok else None
+    raise ValueError(method)
+
+
+def transformed(g, target, method, how):
+    """Corners detected on the image flipped / rotated (``how``: "mirror" or "rot180"), mapped back."""
+    h, w = g.shape
+    ref = detect_chessboard(g, target).pixels
+    img = cv2.flip(g, 1) if how == "mirror" else cv2.rotate(g, cv2.ROTATE_180)
+    ref_t = ref.copy()
+    ref_t[:, 0] = w - 1 - ref[:, 0]
+    if how == "rot180":
+        ref_t[:, 1] = h - 1 - ref[:, 1]
+    px = corners(img, target, method, ref=ref_t)
+    if px is None:
+        return None
+    back = px.copy()
+    back[:, 0] = w - 1 - px[:, 0]
+    if how == "rot180":
+        back[:, 1] = h - 1 - px[:, 1]
+    return back
+
+
+def _triangulate(cam0, cam1, pose1, p0, p1):
+    """Midpoints of the closest approach of the two cameras' rays (first camera's frame)."""
+    from sightline.models import PosedCamera
+    from sightline.geometry import Pose
+
+    o0, d0 = PosedCamera(cam0, Pose.identity()).rays(p0)
+    o1, d1 = PosedCamera(cam1, pose1).rays(p1)
+    w = o0 - o1
+    a, b, c = (d0 * d0).sum(-1), (d0 * d1).sum(-1), (d1 * d1).sum(-1)
+    d, e = (d0 * w).sum(-1), (d1 * w).sum(-1)
+    den = a * c - b * b
+    s, t = (b * e - c * d) / den, (a * e - b * d) / den
+    return 0.5 * ((o0 + s[:, None] * d0) + (o1 + t[:, None] * d1))
+
+
+def _square_sides(A):
+    """The sides between neighbouring corners of a (rows, cols, d) grid: (lengths, midpoints)."""
+    sides = [(A[:, 1:] - A[:, :-1], 0.5 * (A[:, 1:] + A[:, :-1])), (A[1:] - A[:-1], 0.5 * (A[1:] + A[:-1]))]
+    return (np.concatenate([np.linalg.norm(d, axis=-1).ravel() for d, _ in sides]),
+            np.concatenate([m.reshape(-1, A.shape[-1]) for _, m in sides]))
+
+
+def _board_metrics(X, target):
+    """Square lengths minus the nominal size, rms off the best plane, rms after a rigid fit to the board,
+    and the bowl: the coefficient ``a`` (mm / m²) of ``a · ρ²`` fitted to the plane residuals (ρ from the centroid)."""
+    sq = _square_sides(X.reshape(target.rows, target.cols, 3))[0] - target.square
+    c = X - X.mean(0)
+    plane = np.linalg.svd(c, full_matrices=False)[2][2]
+    plane = plane if plane[2] < 0 else -plane  # + towards the camera
+    h = c @ plane
+    rho2 = (c ** 2).sum(1) - h ** 2
+    A = np.c_[rho2 - rho2.mean()]
+    bowl = float(np.linalg.lstsq(A, h - h.mean(), rcond=None)[0][0]) * 1e6
+    B = np.asarray(target.points(), float)
+    B = np.c_[B[:, :2], np.zeros(len(B))]
+    Bc = B - B.mean(0)
+    U, S, Vt = np.linalg.svd(Bc.T @ c)
+    R = (U @ np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))]) @ Vt).T
+    rigid = c - Bc @ R.T
+    return sq, float(np.sqrt(np.mean(h ** 2))), float(np.sqrt(np.mean((rigid ** 2).sum(-1)))), bowl
+
+
+def consistency_study(methods=METHODS) -> dict:
+    """Real-image checks without ground truth (REAL-DATA.md 1, 3, 4, 5) per corner method, stereo set.
+
+    * ``flip``: corners on the mirrored and the 180°-rotated images, mapped back, minus those on the
+      image itself (mean and rms over the 26 images, px; and the mean radial part beyond 200 px);
+    * ``stereo_loo``: the left/right rig (``calibrate_stereo``, ``opencv5``, k3 fixed) from 12 of the
+      13 pairs; the 13th pair's corners triangulated: square lengths − 30 mm (mean, rms), rms off the
+      best plane, rms after a rigid fit of the board, and the rig's epipolar rms (px) on that pair;
+    * ``crossval``: :func:`sightline.calibrate.crossval.cross_validate` per camera (ratio of the
+      halves' difference to what the noise predicts) and three further random half splits;
+    * ``residual_radial``: the full calibration's mean radial residual per radius bin (px).
+    """
+    from sightline.calibrate.crossval import cross_validate, diff
+    from sightline.calibrate.stereo import calibrate_stereo
+
+    target = Checkerboard(9, 6, 30.0)
+    files = {side: sorted(STEREO.glob(f"{side}*.jpg")) for side in ("left", "right")}
+    imgs = {side: [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in fs] for side, fs in files.items()}
+    size = imgs["left"][0].shape[::-1]
+    centre = np.array([(size[0] - 1) / 2, (size[1] - 1) / 2])
+    ids = np.arange(target.n_features)
+    out = {}
+    for m in methods:
+        res = {}
+        px = {side: [corners(g, target, m) for g in imgs[side]] for side in imgs}
+        # (1) flip / rotation invariance
+        for how in ("mirror", "rot180"):
+            dd, rad = [], []
+            for side in imgs:
+                for g, p in zip(imgs[side], px[side]):
+                    b = transformed(g, target, m, how)
+                    if b is None or p is None:
+                        continue
+                    e = b - p
+                    u = p - centre
+                    r = np.linalg.norm(u, axis=1)
+                    dd.append(e)
+                    rad.append((np.sum(e * u, axis=1) / r)[r > 200])
+            e = np.concatenate(dd)
+            res[how] = {"mean_px": e.mean(0).tolist(), "rms_px": float(np.sqrt((e ** 2).sum(1).mean())),
+                        "radial_far_px": float(np.concatenate(rad).mean()), "n_images": len(dd)}
+        # (5) stereo leave-one-out
+        obs = {side: Observations(target, size, tuple(View(f.name, ids, p) for f, p in zip(files[side], px[side])
+                                                        if p is not None)) for side in imgs}
+        sq, planar, rigid, epi, bowls, sq_r = [], [], [], [], [], []
+        n = len(files["left"])
+        for k in range(n):
+            keep = [Observations(target, size, tuple(v for v in obs[s].views if v.name != files[s][k].name))
+                    for s in ("left", "right")]
+            st = calibrate_stereo(keep, names=("left", "right"), model="opencv5", fix=("k3",))
+            p0, p1 = px["left"][k], px["right"][k]
+            if p0 is None or p1 is None:
+                continue
+            c0, c1 = st.device("left").model, st.device("right").model
+            pose1 = st.poses[1].pose
+            X = _triangulate(c0, c1, pose1, p0, p1)
+            a, b, c, bw = _board_metrics(X, target)
+            bowls.append(bw)
+            sq_r.append(np.linalg.norm(_square_sides(p0.reshape(target.rows, target.cols, 2))[1] - centre, axis=1))
+            sq.append(a)
+            planar.append(b)
+            rigid.append(c)
+            # epipolar distance: right pixel to the epipolar line of the left ray (through the essential matrix)
+            r0 = c0.unproject(p0)
+            r1 = c1.unproject(p1)
+            r0 = r0 / r0[:, 2:3]
+            r1 = r1 / r1[:, 2:3]
+            t = pose1.t
+            E = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) @ pose1.R
+            line = r0 @ E.T
+            dist = np.abs((line * r1).sum(1)) / np.linalg.norm(line[:, :2], axis=1)
+            epi.append(dist * float(c1.get("fx")))
+        sq, sq_r = np.concatenate(sq), np.concatenate(sq_r)
+        by_r = {f"{lo}-{hi}": [float(sq[(sq_r >= lo) & (sq_r < hi)].mean()),
+                               float(sq[(sq_r >= lo) & (sq_r < hi)].std() / np.sqrt(((sq_r >= lo) & (sq_r < hi)).sum()))]
+                for lo, hi in ((0, 100), (100, 200), (200, 450))}
+        res["stereo_loo"] = {"square_mean_by_radius_mm": by_r, "bowl_mm_per_m2": [float(np.mean(bowls)),
+                                                                                 float(np.std(bowls) / np.sqrt(len(bowls)))],"square_mean_mm": float(sq.mean()), "square_rms_mm": float(np.sqrt((sq ** 2).mean())),
+                             "square_sem_mm": float(sq.std() / np.sqrt(len(sq))),
+                             "planarity_rms_mm": float(np.sqrt(np.mean(np.square(planar)))),
+                             "rigid_rms_mm": float(np.sqrt(np.mean(np.square(rigid)))),
+                             "epipolar_rms_px": float(np.sqrt(np.mean(np.concatenate(epi) ** 2)))}
+        # (3) cross-validation, (4) residual structure
+        rng = np.random.default_rng(0)
+        for side in imgs:
+            cv = cross_validate(obs[side], "opencv5", fix=("k3",))
+            ratios, diffs = [cv.ratio], [cv.diff_rms_px]
+            views = obs[side].views
+            for _ in range(3):
+                perm = rng.permutation(len(views))
+                halves = [Observations(target, size, tuple(views[i] for i in sorted(perm[j::2]))) for j in (0, 1)]
+                ca, cb = (calibrate_camera(h, "opencv5", fix=("k3",)) for h in halves)
+                dr = diff(ca, cb, noise_px=cv.noise_px)
+                ratios.append(dr.ratio)
+                diffs.append(dr.diff_rms_px)
+            full = calibrate_camera(obs[side], "opencv5", fix=("k3",))
+            pts = np.asarray(full.pixels)
+            resid = np.asarray(full.residuals)
+            u = pts - centre
+            r = np.linalg.norm(u, axis=1)
+            radial = np.sum(resid * u, axis=1) / np.maximum(r, 1e-9)
+            bins = {f"{lo}-{hi}": float(radial[(r >= lo) & (r < hi)].mean()) for lo, hi in
+                    ((0, 100), (100, 200), (200, 250), (250, 450))}
+            res[f"crossval_{side}"] = {"ratios": [float(x) for x in ratios], "diff_rms_px": [float(x) for x in diffs],
+                                       "noise_px": float(cv.noise_px),
+                                       "sigma_px": float(cv.sigma_px), "fx": float(full.model.get("fx")),
+                                       "fx_std": float(full.std["fx"])}
+            res[f"residual_radial_{side}"] = bins
+        out[m] = res
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--json", default=None)
