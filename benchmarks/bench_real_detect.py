@@ -11,11 +11,13 @@ JPEG) and the procam-graycode white-lit views (``capture_*/graycode_40.png``, 9�
 (c) Time per image: ``detect_chessboard`` (default) vs ``findChessboardCornersSB`` +
     ``cornerSubPix`` (11×11) on the same images in the same run (medians of 3 repeats).
 (e) Line-spread functions of the real edges facing the image centre, per radius (:func:`lsf_study`).
+(f) Real-image consistency without ground truth, per corner method (:func:`consistency_study`,
+    ``--consistency``): mirror / 180° invariance, stereo leave-one-out triangulation, cross-validation.
 (d) Coma renders (``render_target(coma=0.6)``, the magnitude that reproduces (b)'s left-set
     difference): mean radial error at > 200 px from the centre for our fit (windows 3, 10,
     default) and cornerSubPix.
 
-Run ``python benchmarks/bench_real_detect.py [--json OUT] [--sets left,right,procam]``.
+Run ``python benchmarks/bench_real_detect.py [--json OUT] [--sets left,right,procam] [--consistency]``.
 """
 
 from __future__ import annotations
@@ -244,7 +246,8 @@ def _square_sides(A):
 
 def _board_metrics(X, target):
     """Square lengths minus the nominal size, rms off the best plane, rms after a rigid fit to the board,
-    and the bowl: the coefficient ``a`` (mm / m²) of ``a · ρ²`` fitted to the plane residuals (ρ from the centroid)."""
+    and the bowl: the coefficient ``a`` (mm / m²) of ``a · ρ²`` fitted to the plane residuals (ρ from the
+    centroid)."""
     sq = _square_sides(X.reshape(target.rows, target.cols, 3))[0] - target.square
     c = X - X.mean(0)
     plane = np.linalg.svd(c, full_matrices=False)[2][2]
@@ -335,11 +338,13 @@ def consistency_study(methods=METHODS) -> dict:
             dist = np.abs((line * r1).sum(1)) / np.linalg.norm(line[:, :2], axis=1)
             epi.append(dist * float(c1.get("fx")))
         sq, sq_r = np.concatenate(sq), np.concatenate(sq_r)
-        by_r = {f"{lo}-{hi}": [float(sq[(sq_r >= lo) & (sq_r < hi)].mean()),
-                               float(sq[(sq_r >= lo) & (sq_r < hi)].std() / np.sqrt(((sq_r >= lo) & (sq_r < hi)).sum()))]
-                for lo, hi in ((0, 100), (100, 200), (200, 450))}
-        res["stereo_loo"] = {"square_mean_by_radius_mm": by_r, "bowl_mm_per_m2": [float(np.mean(bowls)),
-                                                                                 float(np.std(bowls) / np.sqrt(len(bowls)))],"square_mean_mm": float(sq.mean()), "square_rms_mm": float(np.sqrt((sq ** 2).mean())),
+        by_r = {}
+        for lo, hi in ((0, 100), (100, 200), (200, 450)):
+            sel = sq[(sq_r >= lo) & (sq_r < hi)]
+            by_r[f"{lo}-{hi}"] = [float(sel.mean()), float(sel.std() / np.sqrt(len(sel)))]
+        res["stereo_loo"] = {"square_mean_by_radius_mm": by_r,
+                             "bowl_mm_per_m2": [float(np.mean(bowls)), float(np.std(bowls) / np.sqrt(len(bowls)))],
+                             "square_mean_mm": float(sq.mean()), "square_rms_mm": float(np.sqrt((sq ** 2).mean())),
                              "square_sem_mm": float(sq.std() / np.sqrt(len(sq))),
                              "planarity_rms_mm": float(np.sqrt(np.mean(np.square(planar)))),
                              "rigid_rms_mm": float(np.sqrt(np.mean(np.square(rigid)))),
@@ -378,8 +383,28 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--json", default=None)
     ap.add_argument("--sets", default="left,right,procam")
+    ap.add_argument("--consistency", action="store_true", help="only (f), the real-image consistency study")
     args = ap.parse_args(argv)
     out = {}
+    if args.consistency:
+        out["consistency"] = res = consistency_study()
+        for m, v in res.items():
+            s = v["stereo_loo"]
+            print(f"\n== {m}\n  mirror rms {v['mirror']['rms_px']:.4f} px, rot180 rms {v['rot180']['rms_px']:.4f} px"
+                  f"\n  stereo leave-one-out: squares {s['square_mean_mm']:+.4f} ± {s['square_sem_mm']:.4f} mm "
+                  f"(rms {s['square_rms_mm']:.3f}), plane rms {s['planarity_rms_mm']:.3f} mm, rigid rms "
+                  f"{s['rigid_rms_mm']:.3f} mm, epipolar rms {s['epipolar_rms_px']:.3f} px, by radius "
+                  + ", ".join(f"{k}: {a:+.3f}±{b:.3f}" for k, (a, b) in s["square_mean_by_radius_mm"].items()))
+            for side in ("left", "right"):
+                c = v[f"crossval_{side}"]
+                print(f"  {side}: fx {c['fx']:.2f} ± {c['fx_std']:.2f}, sigma {c['sigma_px']:.3f} px, noise "
+                      f"{c['noise_px']:.3f} px, cross-validation ratios "
+                      + " ".join(f"{x:.2f}" for x in c["ratios"]) + ", diff rms "
+                      + " ".join(f"{x:.3f}" for x in c["diff_rms_px"]) + " px; radial residual "
+                      + ", ".join(f"{k}: {x:+.3f}" for k, x in v[f"residual_radial_{side}"].items()))
+        if args.json:
+            Path(args.json).write_text(json.dumps(out, indent=1))
+        return
     for name in args.sets.split(","):
         res = study_set(name)
         out[name] = res
