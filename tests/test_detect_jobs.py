@@ -1,7 +1,7 @@
 """``detect_images(jobs=N)``: this process works beside N-1 spawned workers (issue 12).
 
-The images are handed out from both ends (this process from the front, the workers' futures last
-image first); the outcome must equal the serial one, in input order, with failed images reported.
+The images are claimed from both ends (this process from the front, the workers from the back); the
+outcome must equal the serial one, in input order, with failed images reported.
 """
 
 from __future__ import annotations
@@ -71,10 +71,19 @@ def test_public_jobs_2_equals_serial():
 
 
 @needs_real
-@pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
 def test_a_dead_worker_leaves_its_images_to_this_process():
+    """The worker dies on the first image it claims (the last one); this process detects it too."""
     paths = LEFT * 2
     one = functools.partial(crash_outside, parent=os.getpid(), target=BOARD)
     out, n_workers = _detect_parallel(paths, _names(paths), one, 2)
     assert n_workers == 0
     _same(out, [_detect_file(p, one) for p in paths])
+
+
+@needs_real
+def test_two_images_two_jobs():
+    paths = LEFT[:2]
+    one = functools.partial(detect_chessboard, target=BOARD)
+    out, n_workers = _detect_parallel(paths, _names(paths), one, 2)
+    _same(out, [_detect_file(p, one) for p in paths])
+    assert n_workers <= 1

@@ -9,8 +9,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
+import queue
 from collections import Counter
 from pathlib import Path
 
@@ -136,16 +135,28 @@ def _worker_init():
     cv2.setNumThreads(1)
 
 
-def _detect_parallel(paths: list[Path], names: list[str], detect_one, n_jobs: int, progress=None) -> list:
+def _worker_loop(paths, detect_one, lock, front, back, results):
+    """A worker process: claim images from the back (``back`` counts down, ``front`` is this side's
+    limit, both guarded by ``lock``) and send each outcome; return when the two ends meet."""
+    _worker_init()
+    while True:
+        with lock:
+            k = back.value - 1
+            if k < front.value:
+                return
+            back.value = k
+        results.put((k, _detect_file(paths[k], detect_one)))
+
+
+def _detect_parallel(paths: list[Path], names: list[str], detect_one, n_jobs: int, progress=None):
     """:func:`_detect_file` over ``paths`` in this process and ``n_jobs - 1`` spawned workers.
 
-    Starting a worker costs its imports (numpy, OpenCV, the detector: 0.2–2 s on a loaded machine),
-    so this process does not wait for them: the images are handed out one at a time from both
-    ends. The workers' futures are submitted last image first; this process takes images from the
-    front, each by cancelling its future (which succeeds only while no worker has taken it), and
-    stops at the first image a worker already holds. No core idles while the workers start, and a
-    few images never reach a worker at all. A pool that breaks (a worker killed) leaves its images
-    to this process.
+    Starting a worker costs its imports (numpy, OpenCV, the detector: ≈ 0.3 s of CPU, more on a
+    loaded machine), so this process does not wait for them: the images are claimed one at a time
+    from both ends under one shared lock, this process from the front, the workers from the back,
+    until the ends meet. No core idles while the workers start, a slow image on one side does not
+    stall the other, and with few images the workers may get none (they are then stopped, not
+    waited for). An image a worker claimed but never delivered (the worker died) is detected here.
 
     Parameters
     ----------
@@ -169,57 +180,67 @@ def _detect_parallel(paths: list[Path], names: list[str], detect_one, n_jobs: in
     """
     n = len(paths)
     outcomes: list = [None] * n
+    got = [False] * n
     n_done = n_workers = 0
 
-    def finished(k, outcome):
-        nonlocal n_done
-        outcomes[k] = outcome
+    def finished(k, outcome, by_worker=False):
+        nonlocal n_done, n_workers
+        outcomes[k], got[k] = outcome, True
         n_done += 1
+        n_workers += by_worker
         if progress is not None:
             progress(n_done, n, names[k])
 
-    def collect(futs):
-        """Record the workers' finished images; those of a broken pool go to ``orphans``."""
-        nonlocal n_workers
-        for f in [f for f in futs if f.done()]:
-            k = futs.pop(f)
-            try:
-                finished(k, f.result())
-                n_workers += 1
-            except BrokenProcessPool:
-                orphans.append(k)
+    def drain(timeout=None):
+        """Record the workers' outcomes that have arrived (waiting up to ``timeout`` s for one)."""
+        try:
+            while True:
+                k, outcome = results.get(timeout=timeout) if timeout else results.get_nowait()
+                timeout = None
+                finished(k, outcome, by_worker=True)
+        except queue.Empty:
+            pass
 
     # spawn, not fork: a forked child inherits OpenCV's thread pool mid-use and can deadlock
     # in it (seen: cv2.setNumThreads hanging in pthread_cond_destroy). Spawned workers import
     # the caller's main module (``python -m`` and console scripts are fine; a script needs
     # the usual ``if __name__ == "__main__"`` guard)
     ctx = multiprocessing.get_context("spawn")
+    lock = ctx.Lock()
+    front, back = ctx.RawValue("q", 0), ctx.RawValue("q", n)  # next image here; first image a worker took
+    results = ctx.Queue()
+    workers = [ctx.Process(target=_worker_loop, args=(paths, detect_one, lock, front, back, results), daemon=True)
+               for _ in range(n_jobs - 1)]
     threads = cv2.getNumThreads()
-    pool = ProcessPoolExecutor(max_workers=n_jobs - 1, mp_context=ctx, initializer=_worker_init)
-    orphans: list[int] = []
     try:
-        futs = {pool.submit(_detect_file, paths[k], detect_one): k for k in range(n - 1, 0, -1)}
-        by_index = {k: f for f, k in futs.items()}
+        for w in workers:
+            w.start()
         cv2.setNumThreads(1)  # one OpenCV thread here too while the workers run beside it
-        for k in range(n):
-            if k > 0:
-                f = by_index[k]
-                if not f.cancel():
-                    break  # a worker holds it, and every image after it
-                del futs[f]
+        while True:
+            with lock:
+                k = front.value
+                if k >= back.value:
+                    break
+                front.value = k + 1
             finished(k, _detect_file(paths[k], detect_one))
-            collect(futs)
-        while futs:
-            wait(futs, return_when=FIRST_COMPLETED)
-            collect(futs)
+            drain()
+        # the ends have met: the workers hold the images from ``back`` on (no more claims)
+        while not all(got[back.value:]):
+            drain(timeout=0.05)
+            if not any(w.is_alive() for w in workers):
+                drain()
+                break
     finally:
-        if orphans:  # CPython 3.11 can leave live workers of a broken pool that holds cancelled futures
-            for proc in list((getattr(pool, "_processes", None) or {}).values()):
-                proc.terminate()
-        pool.shutdown(wait=True, cancel_futures=True)
+        for w in workers:  # each has delivered what it claimed; one still starting has claimed nothing
+            if w.is_alive():
+                w.terminate()
+        for w in workers:
+            w.join()
+        results.close()
         cv2.setNumThreads(threads)
-    for k in sorted(orphans):  # the pool broke under them: detect them here
-        finished(k, _detect_file(paths[k], detect_one))
+    for k in range(n):  # claimed by a worker that died before delivering it: detect it here
+        if not got[k]:
+            finished(k, _detect_file(paths[k], detect_one))
     return outcomes, n_workers
 
 
