@@ -222,6 +222,29 @@ def transformed(g, target, method, how):
     return back
 
 
+def start_point_move(g, target, method, shift=0.7, seed=0):
+    """Corners refined from the finder's grid moved by uniform ±``shift`` px per coordinate, minus those
+    refined from the grid itself (our default pipeline: fit + widening; cornerSubPix: ``refine_opencv``)."""
+    from sightline.detect.chessboard import _auto_half, _widen_to_blur, as_gray
+
+    gray = as_gray(g)
+    start = detect_chessboard(g, target, refine="none").pixels
+    grid = start.reshape(target.rows, target.cols, 2)
+    moved = start + np.random.default_rng(seed).uniform(-shift, shift, start.shape)
+    if method == "ours default":
+        du, dv = _edge_directions(grid)
+        half = _auto_half(grid, 7)
+
+        def fit(s0):
+            f, ok, info = refine_saddle(gray, s0, du, dv, half=half)
+            f, ok, _ = _widen_to_blur(gray, s0, du, dv, half, _auto_half(grid, 50), f, ok, info)
+            return np.where(ok[:, None], f, np.nan)
+    else:
+        def fit(s0):
+            return refine_opencv(gray, s0, half=int(method[-1]))
+    return fit(moved) - fit(start)
+
+
 def _triangulate(cam0, cam1, pose1, p0, p1):
     """Midpoints of the closest approach of the two cameras' rays (first camera's frame)."""
     from sightline.models import PosedCamera
@@ -268,6 +291,8 @@ def _board_metrics(X, target):
 def consistency_study(methods=METHODS) -> dict:
     """Real-image checks without ground truth (REAL-DATA.md 1, 3, 4, 5) per corner method, stereo set.
 
+    * ``start_point``: the sub-pixel fit started from the finder's grid moved by ±0.7 px, minus the
+      fit from the grid itself (rms, max over the 26 images' corners);
     * ``flip``: corners on the mirrored and the 180°-rotated images, mapped back, minus those on the
       image itself (mean and rms over the 26 images, px; and the mean radial part beyond 200 px);
     * ``stereo_loo``: the left/right rig (``calibrate_stereo``, ``opencv5``, k3 fixed) from 12 of the
@@ -306,6 +331,12 @@ def consistency_study(methods=METHODS) -> dict:
             e = np.concatenate(dd)
             res[how] = {"mean_px": e.mean(0).tolist(), "rms_px": float(np.sqrt((e ** 2).sum(1).mean())),
                         "radial_far_px": float(np.concatenate(rad).mean()), "n_images": len(dd)}
+        if m != "SB own":  # the sub-pixel start point
+            e = np.concatenate([start_point_move(g, target, m, seed=i)
+                                for i, g in enumerate(imgs["left"] + imgs["right"])])
+            e = e[np.isfinite(e).all(1)]
+            res["start_point"] = {"rms_px": float(np.sqrt((e ** 2).sum(1).mean())),
+                                  "max_px": float(np.linalg.norm(e, axis=1).max()), "n": len(e)}
         # (5) stereo leave-one-out
         obs = {side: Observations(target, size, tuple(View(f.name, ids, p) for f, p in zip(files[side], px[side])
                                                         if p is not None)) for side in imgs}
@@ -390,8 +421,10 @@ def main(argv=None):
         out["consistency"] = res = consistency_study()
         for m, v in res.items():
             s = v["stereo_loo"]
+            sp = v.get("start_point")
             print(f"\n== {m}\n  mirror rms {v['mirror']['rms_px']:.4f} px, rot180 rms {v['rot180']['rms_px']:.4f} px"
-                  f"\n  stereo leave-one-out: squares {s['square_mean_mm']:+.4f} ± {s['square_sem_mm']:.4f} mm "
+                  + (f", start point ±0.7 px: rms {sp['rms_px']:.4f} px, max {sp['max_px']:.4f} px" if sp else "")
+                  + f"\n  stereo leave-one-out: squares {s['square_mean_mm']:+.4f} ± {s['square_sem_mm']:.4f} mm "
                   f"(rms {s['square_rms_mm']:.3f}), plane rms {s['planarity_rms_mm']:.3f} mm, rigid rms "
                   f"{s['rigid_rms_mm']:.3f} mm, epipolar rms {s['epipolar_rms_px']:.3f} px, by radius "
                   + ", ".join(f"{k}: {a:+.3f}±{b:.3f}" for k, (a, b) in s["square_mean_by_radius_mm"].items()))

@@ -5,7 +5,8 @@ judged by ``benchmarks/bench_real_detect.py``'s :func:`consistency_study` (docs/
 section 7, "Real-image consistency"):
 
 * mirror / 180° invariance: both are symmetric estimators (they move < 0.005 px; an asymmetry in the
-  code would show here — ``findChessboardCornersSB``'s own corners move 0.1 px);
+  code would show here — ``findChessboardCornersSB``'s own corners move 0.1 px), and neither depends
+  on its start point by more than 0.005 px rms;
 * the stereo rig from 12 pairs, the 13th pair triangulated (leave-one-out): the board comes back
   30 mm a square with both, and flatter, more rigid and with smaller epipolar errors from ours;
 * the calibration residual beyond the model-free corner noise (``sqrt(σ̂² − noise²)``) is the same
@@ -35,11 +36,15 @@ def study():
 
 
 @needs_real
-def test_both_are_mirror_and_rotation_invariant(study):
+def test_both_are_mirror_rotation_and_start_point_invariant(study):
     for m in ("ours default", "cornerSubPix w7"):
         for how in ("mirror", "rot180"):
             assert study[m][how]["n_images"] == 26
             assert study[m][how]["rms_px"] < 0.005, (m, how, study[m][how])
+        # start ±0.7 px away: measured rms 0.0021 px ours (its window is re-centred only after a
+        # 0.25 px move), 0.0001 px cornerSubPix; both far below the corner noise (≥ 0.047 px)
+        assert study[m]["start_point"]["n"] >= 26 * 50
+        assert study[m]["start_point"]["rms_px"] < 0.005, (m, study[m]["start_point"])
 
 
 @needs_real
