@@ -9,7 +9,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import queue
 from collections import Counter
 from pathlib import Path
 
@@ -135,6 +135,115 @@ def _worker_init():
     cv2.setNumThreads(1)
 
 
+def _worker_loop(paths, detect_one, lock, front, back, results):
+    """A worker process: claim images from the back (``back`` counts down, ``front`` is this side's
+    limit, both guarded by ``lock``) and send each outcome; return when the two ends meet."""
+    _worker_init()
+    while True:
+        with lock:
+            k = back.value - 1
+            if k < front.value:
+                return
+            back.value = k
+        results.put((k, _detect_file(paths[k], detect_one)))
+
+
+def _detect_parallel(paths: list[Path], names: list[str], detect_one, n_jobs: int, progress=None):
+    """:func:`_detect_file` over ``paths`` in this process and ``n_jobs - 1`` spawned workers.
+
+    Starting a worker costs its imports (numpy, OpenCV, the detector: ≈ 0.3 s of CPU, more on a
+    loaded machine), so this process does not wait for them: the images are claimed one at a time
+    from both ends under one shared lock, this process from the front, the workers from the back,
+    until the ends meet. No core idles while the workers start, a slow image on one side does not
+    stall the other, and with few images the workers may get none (they are then stopped, not
+    waited for). An image a worker claimed but never delivered (the worker died) is detected here.
+
+    Parameters
+    ----------
+    paths : list of Path
+        The image files, in view order.
+    names : list of str
+        Their view names (for ``progress``).
+    detect_one : callable
+        ``gray_image -> detection``, picklable.
+    n_jobs : int
+        Processes in all, this one included (≥ 2).
+    progress : callable, optional
+        ``progress(i, n, name)`` after each image, in the order they finish.
+
+    Returns
+    -------
+    outcomes : list
+        :func:`_detect_file`'s outcome per image, in the order of ``paths``.
+    n_workers : int
+        How many of them the workers detected.
+    """
+    n = len(paths)
+    outcomes: list = [None] * n
+    got = [False] * n
+    n_done = n_workers = 0
+
+    def finished(k, outcome, by_worker=False):
+        nonlocal n_done, n_workers
+        outcomes[k], got[k] = outcome, True
+        n_done += 1
+        n_workers += by_worker
+        if progress is not None:
+            progress(n_done, n, names[k])
+
+    def drain(timeout=None):
+        """Record the workers' outcomes that have arrived (waiting up to ``timeout`` s for one)."""
+        try:
+            while True:
+                k, outcome = results.get(timeout=timeout) if timeout else results.get_nowait()
+                timeout = None
+                finished(k, outcome, by_worker=True)
+        except queue.Empty:
+            pass
+
+    # spawn, not fork: a forked child inherits OpenCV's thread pool mid-use and can deadlock
+    # in it (seen: cv2.setNumThreads hanging in pthread_cond_destroy). Spawned workers import
+    # the caller's main module (``python -m`` and console scripts are fine; a script needs
+    # the usual ``if __name__ == "__main__"`` guard)
+    ctx = multiprocessing.get_context("spawn")
+    lock = ctx.Lock()
+    front, back = ctx.RawValue("q", 0), ctx.RawValue("q", n)  # next image here; first image a worker took
+    results = ctx.Queue()
+    workers = [ctx.Process(target=_worker_loop, args=(paths, detect_one, lock, front, back, results), daemon=True)
+               for _ in range(n_jobs - 1)]
+    threads = cv2.getNumThreads()
+    try:
+        for w in workers:
+            w.start()
+        cv2.setNumThreads(1)  # one OpenCV thread here too while the workers run beside it
+        while True:
+            with lock:
+                k = front.value
+                if k >= back.value:
+                    break
+                front.value = k + 1
+            finished(k, _detect_file(paths[k], detect_one))
+            drain()
+        # the ends have met: the workers hold the images from ``back`` on (no more claims)
+        while not all(got[back.value:]):
+            drain(timeout=0.05)
+            if not any(w.is_alive() for w in workers):
+                drain()
+                break
+    finally:
+        for w in workers:  # each has delivered what it claimed; one still starting has claimed nothing
+            if w.is_alive():
+                w.terminate()
+        for w in workers:
+            w.join()
+        results.close()
+        cv2.setNumThreads(threads)
+    for k in range(n):  # claimed by a worker that died before delivering it: detect it here
+        if not got[k]:
+            finished(k, _detect_file(paths[k], detect_one))
+    return outcomes, n_workers
+
+
 def resolve_jobs(jobs, n_images: int) -> int:
     """Worker count for ``n_images``: ``jobs`` (``None`` = core count), at most one per image.
 
@@ -220,18 +329,7 @@ def detect_each(paths, target, detect_one, progress=None,
             if progress is not None:
                 progress(i, len(paths), name)
     else:
-        # spawn, not fork: a forked child inherits OpenCV's thread pool mid-use and can deadlock
-        # in it (seen: cv2.setNumThreads hanging in pthread_cond_destroy). Spawned workers import
-        # the caller's main module (``python -m`` and console scripts are fine; a script needs
-        # the usual ``if __name__ == "__main__"`` guard)
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx, initializer=_worker_init) as pool:
-            futures = {pool.submit(_detect_file, p, detect_one): k for k, p in enumerate(paths)}
-            for i, fut in enumerate(as_completed(futures), start=1):
-                k = futures[fut]
-                outcomes[k] = fut.result()
-                if progress is not None:
-                    progress(i, len(paths), names[k])
+        outcomes, _ = _detect_parallel(paths, names, detect_one, n_jobs, progress)
     results: list[tuple[str, object]] = []  # (name, detection or rejection reason)
     sizes: dict[str, tuple[int, int]] = {}
     n_read = 0
