@@ -32,6 +32,15 @@ def crash_outside(img, parent, target):
     return detect_chessboard(img, target)
 
 
+def slow_detect(img, target):
+    """The detector, 0.1 s slower an image: the worker's start (imports, seconds on a loaded CI
+    machine) is then short beside this process's share, so both ends get images."""
+    import time
+
+    time.sleep(0.1)
+    return detect_chessboard(img, target)
+
+
 def _same(a, b):
     assert len(a) == len(b)
     for x, y in zip(a, b):
@@ -48,8 +57,8 @@ def test_both_ends_share_the_images_and_match_serial(tmp_path):
     bad = tmp_path / "corrupt.jpg"
     bad.write_bytes(b"not a jpeg")
     paths[7:7] = [tmp_path / "missing.jpg", bad]
-    one = functools.partial(detect_chessboard, target=BOARD)
-    serial = [_detect_file(p, one) for p in paths]
+    one = functools.partial(slow_detect, target=BOARD)
+    serial = [_detect_file(p, functools.partial(detect_chessboard, target=BOARD)) for p in paths]
     seen = []
     out, n_workers = _detect_parallel(paths, _names(paths), one, 2, lambda i, n, name: seen.append((i, n, name)))
     _same(out, serial)
