@@ -146,6 +146,25 @@ def finite_or_none(x):
     return x if math.isfinite(x) else None
 
 
+def finite_rows(a) -> list:
+    """A 2-D array as nested lists of Python floats, ``None`` where not finite (:func:`finite_or_none` of each).
+
+    Parameters
+    ----------
+    a : (R, C) array_like of real numbers
+
+    Returns
+    -------
+    list of list of (float or None)
+    """
+    import numpy as np
+
+    a = np.asarray(a, dtype=float)
+    if np.isfinite(a).all():
+        return a.tolist()
+    return [[finite_or_none(x) for x in row] for row in a]
+
+
 def none_to_nan(x) -> float:
     """Inverse of :func:`finite_or_none`: ``None`` reads back as NaN.
 

@@ -43,7 +43,7 @@ import numpy as np
 
 from sightline.errors import FileFormatError, ModelError, ShapeError
 from sightline.geometry.pose import POSE_COLUMNS
-from sightline.io._jsonfile import finite_or_none, load_json, none_to_nan
+from sightline.io._jsonfile import finite_or_none, finite_rows, load_json, none_to_nan
 from sightline.io.atomic import atomic_write_json
 from sightline.io.atomic import provenance as _provenance
 from sightline.models import MODELS, CameraModel
@@ -235,7 +235,7 @@ def camera_document(model: CameraModel, *, std=None, rms=None, per_view=None, co
             raise ShapeError(f"covariance matrix must be {len(cnames)}x{len(cnames)} for its {len(cnames)} names, "
                              f"got shape {mat.shape}")
         doc["covariance"] = {"names": cnames,
-                             "matrix": [[finite_or_none(x) for x in row] for row in mat]}
+                             "matrix": finite_rows(mat)}
     if pose_covariance is not None:
         doc["pose_covariance"] = _pose_covariance_document(pose_covariance, doc.get("views"), doc.get("covariance"))
     if extra:
@@ -322,8 +322,7 @@ def _pose_covariance_document(pc, views, covariance) -> dict:
         c = np.asarray(e["conditional"], float)
         if c.shape != (6, 6):
             raise ShapeError(f"pose_covariance view {i}: conditional must be 6x6, got {c.shape}")
-        out.append({"gain": [[finite_or_none(x) for x in row] for row in g],
-                    "conditional": [[finite_or_none(x) for x in row] for row in c]})
+        out.append({"gain": finite_rows(g), "conditional": finite_rows(c)})
     noise = pc.get("noise_px")
     return {"form": str(pc.get("form", "gain-conditional/1")), "names": list(POSE_COLUMNS), "intrinsics": inames,
             "sigma_px": finite_or_none(float(sigma)), "noise_px": None if noise is None else finite_or_none(float(noise)),
