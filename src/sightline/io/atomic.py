@@ -144,6 +144,27 @@ class _NotPlain(Exception):
 
 _NONFINITE = frozenset(("nan", "inf", "-inf"))
 _quote = json.encoder.encode_basestring_ascii
+_NUMBER = (float, int)
+#: the characters of the repr of a list (or list of lists) of finite floats and ints
+_NUMBER_CHARS = frozenset("0123456789.e-+[], ")
+
+
+def _numbers_text(o: list, nl: str, inner: str) -> str | None:
+    """The indented JSON of a list of numbers, or of a list of non-empty lists of numbers, from its
+    ``repr`` (C speed: a float's repr is the one json writes, as is an int's), or None for any other
+    list (a non-finite float, a bool, None, a string, a tuple, an empty row, deeper nesting: the
+    repr then holds other characters or other brackets)."""
+    r = repr(o)
+    if not _NUMBER_CHARS.issuperset(r):
+        return None
+    n_open = r.count("[")
+    if n_open == 1:                                        # [a, b, ...]
+        return "[" + inner + r[1:-1].replace(", ", "," + inner) + nl + "]"
+    if n_open == len(o) + 1 and r.startswith("[[") and "[]" not in r:   # [[a, b], [c, d], ...]
+        inner2 = inner + "  "
+        body = r[2:-2].replace("], [", inner + "]," + inner + "[" + inner2).replace(", ", "," + inner2)
+        return "[" + inner + "[" + inner2 + body + inner + "]" + nl + "]"
+    return None
 
 
 def _indented(o, nl: str) -> str:
@@ -171,12 +192,12 @@ def _indented(o, nl: str) -> str:
         if not o:
             return "[]"
         inner = nl + "  "
-        if all(type(v) is float for v in o):
-            items = list(map(float.__repr__, o))
-            if not _NONFINITE.isdisjoint(items):
-                items = ["null" if r in _NONFINITE else r for r in items]
-        else:
-            items = [_indented(v, inner) for v in o]
+        first = o[0]
+        if type(first) in _NUMBER or (type(first) is list and first and type(first[0]) in _NUMBER):
+            text = _numbers_text(o, nl, inner)
+            if text is not None:
+                return text
+        items = [_indented(v, inner) for v in o]
         return "[" + inner + ("," + inner).join(items) + nl + "]"
     if t is dict:
         if not o:
