@@ -522,13 +522,17 @@ def pixel_noise_of(target, view_index, ids, pixels) -> NoiseEstimate:
         if cols < k or rows < k:
             continue
         P, dof = _patch_projector(k, deg)
-        # every k×k window of every grid, (V, rows-k+1, cols-k+1, 2, k², corner order a (col) major)
-        win = np.lib.stride_tricks.sliding_window_view(g, (k, k), axis=(1, 2))   # (V, .., .., 2, k, k)
-        win = np.swapaxes(win, -1, -2).reshape(*win.shape[:4], k * k)
-        full = np.isfinite(win).all(axis=(3, 4))
-        npatch = int(full.sum())
+        # the complete k×k windows of every grid (from the integral image of the found features),
+        # then their pixels in one gather, (n, k², 2), corner order a (col) major
+        S = np.zeros((g.shape[0], rows + 1, cols + 1))
+        S[:, 1:, 1:] = np.isfinite(g).all(-1).cumsum(1).cumsum(2)
+        full = (S[:, k:, k:] - S[:, :-k, k:] - S[:, k:, :-k] + S[:, :-k, :-k]) == k * k
+        vv, rr, cc = np.nonzero(full)
+        npatch = int(vv.size)
         if npatch:
-            res = win[full] @ P.T                                       # (n, 2, k²)
+            j = np.arange(k * k)
+            idx = ((vv * rows + rr) * cols + cc)[:, None] + ((j % k) * cols + j // k)[None, :]
+            res = P @ g.reshape(-1, 2)[idx]                              # (n, k², 2), no BLAS threads
             ss = float(np.einsum("ijk,ijk->", res, res))
             total = 2 * dof * npatch
             return NoiseEstimate(float(np.sqrt(ss / total)), npatch, total, k, deg)
