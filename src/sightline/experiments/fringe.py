@@ -102,15 +102,23 @@ def _world_rig(rig, seed, target_error_mm=0.0, models=None, images=None):
     return list(calibrate_rig(models, views, tgt, [c.name for c in rig.cameras]).cameras)
 
 
-def _scan(unit, scene, patterns, cameras, seed):
+def _scan(unit, scene, patterns, seed):
+    """Render, decode and relate one fringe scan: its :class:`~sightline.measure.correspondences.Correspondences`.
+
+    Camera by camera — one camera's frames and truth exist at a time and are dropped once decoded — on
+    one noise stream, so the frames are those of a single render of all cameras."""
     from sightline.detect.fringe import decode
     from sightline.measure.correspondences import correspondences
     from sightline.synth.fringe import render_fringe
 
-    r = render_fringe(unit, scene, patterns, noise=SETTINGS["fringe_noise_grey"], blur=SETTINGS["fringe_blur_px"],
-                      ambient=SETTINGS["ambient"], gain=SETTINGS["gain"], seed=seed)
-    decs = [decode(img, patterns) for img in r.images]
-    return correspondences(decs, (patterns.width, patterns.height)), r
+    rng = np.random.default_rng(seed)
+    decs = []
+    for ci in range(len(unit.cameras)):
+        r = render_fringe(unit, scene, patterns, noise=SETTINGS["fringe_noise_grey"], blur=SETTINGS["fringe_blur_px"],
+                          ambient=SETTINGS["ambient"], gain=SETTINGS["gain"], seed=rng, cameras=[ci])
+        decs.append(decode(r.images[0], patterns))
+        del r
+    return correspondences(decs, (patterns.width, patterns.height))
 
 
 def _residual_stats(cameras, corr, limit=0.1):
@@ -139,22 +147,39 @@ def _fit_sphere(P):
     return c, r, d[keep]
 
 
-def _dot_grid(unit, cameras, seed):
-    """§7: 1 mm dot grid seen by all cameras; neighbour spacing and flatness of the triangulated centers."""
+_DOT_GRID = (21, 21, 1.0, 0.5)      # cols, rows, pitch, diameter (mm)
+
+
+def _dot_detections(unit, seed):
+    """§7's images of the 1 mm dot grid, one per camera of the unit, and their detected dots."""
     from sightline.detect.dots import detect_dots
-    from sightline.geometry.rays import closest_points_to_rays
-    from sightline.measure.triangulate import world_rays
     from sightline.synth.render import render_target
     from sightline.targets import DotGrid
 
-    target = DotGrid(21, 21, 1.0, 0.5)
+    target = DotGrid(*_DOT_GRID)
     rng = np.random.default_rng(seed)
-    K = len(cameras)
-    pix = np.full((target.n_features, K, 2), np.nan)
-    for k, (cam_true, cam) in enumerate(zip(unit.cameras, cameras)):
+    dets = []
+    for cam_true in unit.cameras:
         img = render_target(cam_true.model, cam_true.cam_from_world, target, supersample=SETTINGS["dot_supersample"],
                             blur=SETTINGS["dot_image_blur_px"], noise=SETTINGS["dot_image_noise_grey"], seed=rng)
-        det = detect_dots(img, target)
+        dets.append(detect_dots(img, target))
+    return dets
+
+
+def _dot_grid(unit, cameras, seed, detections=None):
+    """§7: 1 mm dot grid seen by all cameras; neighbour spacing and flatness of the triangulated centers.
+
+    ``detections``: the dots of :func:`_dot_detections` for ``seed``, if already found (the images
+    depend on the true unit only, not on ``cameras``)."""
+    from sightline.geometry.rays import closest_points_to_rays
+    from sightline.measure.triangulate import world_rays
+    from sightline.targets import DotGrid
+
+    target = DotGrid(*_DOT_GRID)
+    dets = _dot_detections(unit, seed) if detections is None else detections
+    K = len(cameras)
+    pix = np.full((target.n_features, K, 2), np.nan)
+    for k, (det, cam) in enumerate(zip(dets, cameras)):
         # label: nearest projection of the nominal grid through the (calibrated) rig, grid on the table at z = 0
         pred = cam.project(target.points())
         d = np.linalg.norm(pred[:, None, :] - det.pixels[None], axis=-1)
@@ -195,8 +220,9 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, calibration: bool =
     from sightline.calibrate.rig_refine import refine_rig
     from sightline.targets.fringe_patterns import PatternSet
     from sightline.measure.triangulate import triangulate
+    from sightline.models.raytable import clear_grids
     from sightline.synth import fringe as sf
-    from sightline.synth.fringe_rig import four_camera_rig
+    from sightline.synth.fringe_rig import four_camera_rig, world_images
 
     steps = 7 if calibration else 6
     plan = ["world frame", "step scan", "sphere scan", "refine-rig", "dot grid", "projector", "calibration study"]
@@ -211,25 +237,30 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, calibration: bool =
     ps = PatternSet(unit.projector.model.image_size[0], unit.projector.model.image_size[1],
                     SETTINGS["phase_steps"], SETTINGS["period_px"])
     look = np.asarray(rig.look_at, float)
-    cams0 = _world_rig(rig, seed + 1, SETTINGS["target_error_um"] / 1000)
-    cams_exact = _world_rig(rig, seed + 1, 0.0)
+    # one render of the simultaneous view serves both world frames (the same seed: the same images)
+    world = world_images(rig, noise=1.0, blur=0.8, supersample=3, seed=seed + 1)
+    cams0 = _world_rig(rig, seed + 1, SETTINGS["target_error_um"] / 1000, images=world)
+    cams_exact = _world_rig(rig, seed + 1, 0.0, images=world)
+    del world
+    clear_grids()                                   # memory: the renders' ray grids are not needed again
     tick(1, "world frame")
     step_scene = sf.step_scene(5.0, center_xy=look[:2])
     sphere = sf.sphere_scene(8.0, center_xy=look[:2])
-    corr_step, _ = _scan(unit, step_scene, ps, cams0, seed + 2)
+    corr_step = _scan(unit, step_scene, ps, seed + 2)
     tick(2, "step scan")
-    corr_sph, _ = _scan(unit, sphere, ps, cams0, seed + 3)
+    corr_sph = _scan(unit, sphere, ps, seed + 3)
+    clear_grids()                                   # the fringe renders' pixel rays
     tick(3, "sphere scan")
-    before_step, _ = _residual_stats(cams0, corr_step)
-    before_sph, _ = _residual_stats(cams0, corr_sph)
+    before_step = _residual_stats(cams0, corr_step)[0]
+    before_sph = _residual_stats(cams0, corr_sph)[0]
     rr = refine_rig(cams0, corr_step.pixels, max_points=5000, seed=seed, max_residual=0.1)
     cams1 = rr.cameras
-    after_step, _ = _residual_stats(cams1, corr_step)
+    after_step, cs = _residual_stats(cams1, corr_step)      # cs: the refined rig's step cloud (projector below)
     after_sph, cloud_sph = _residual_stats(cams1, corr_sph)
-    true_step, _ = _residual_stats(unit.cameras, corr_step)
-    exact_before, _ = _residual_stats(cams_exact, corr_step)
+    true_step = _residual_stats(unit.cameras, corr_step)[0]
+    exact_before = _residual_stats(cams_exact, corr_step)[0]
     rr_exact = refine_rig(cams_exact, corr_step.pixels, max_points=5000, seed=seed, max_residual=0.1)
-    exact_after, _ = _residual_stats(rr_exact.cameras, corr_step)
+    exact_after = _residual_stats(rr_exact.cameras, corr_step)[0]
     tick(4, "refine-rig")
     # extrinsic errors before / after
     ext = []
@@ -238,8 +269,11 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, calibration: bool =
         ext.append({"camera": unit.names[k],
                     "center_error_um_before": 1000 * float(np.linalg.norm(a.center - Ct)),
                     "center_error_um_after": 1000 * float(np.linalg.norm(b.center - Ct))})
-    dots = _dot_grid(unit, cams1, seed + 4)
-    dots_before = _dot_grid(unit, cams0, seed + 4)
+    dot_dets = _dot_detections(unit, seed + 4)     # the same images label and triangulate with both rigs
+    dots = _dot_grid(unit, cams1, seed + 4, dot_dets)
+    dots_before = _dot_grid(unit, cams0, seed + 4, dot_dets)
+    del dot_dets
+    clear_grids()
     tick(5, "dot grid")
     # sphere fit: points at least 1 mm above the table
     P = cloud_sph.points[(cloud_sph.points[:, 2] < -1.0) & (cloud_sph.residual < 0.1)]
@@ -250,7 +284,6 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, calibration: bool =
            "center_error_xyz_um": list(map(float, 1000 * (c - truth_c))),
            "fit_rms_um": 1000 * float(np.sqrt(np.mean(d ** 2))), "points": int(len(d))}
     # projector from the refined rig's step + sphere points
-    cs = triangulate(corr_step, cams1)
     keep_s = cs.residual < 0.05
     keep_p = cloud_sph.residual < 0.05
     pc = calibrate_projector(np.r_[cs.points[keep_s], cloud_sph.points[keep_p]],

@@ -327,22 +327,43 @@ def triangulate(corr: Correspondences, cameras, *, projector=None, table: bool =
         if ok.all():
             return PointCloud(X, res, cnt, dist, np.array(corr.proj, float), False)   # a copy, as X[ok] would be
         return PointCloud(X[ok], res[ok], cnt[ok], dist[ok], corr.proj[ok], False)
-    Cs, D = world_rays(cameras, corr.pixels, table=table)
+    pixels = np.asarray(corr.pixels, float)
+    proj = np.asarray(corr.proj, float)
+    K = len(cameras)
+    if pixels.ndim != 3 or pixels.shape[1:] != (K, 2):
+        raise ShapeError(f"pixels must be (M, {K}, 2) for {K} cameras, got {pixels.shape}")
+    M = len(pixels)
+    X = np.empty((M, 3))
+    dist = np.empty((M, K + (projector is not None)))
+    ncam = np.empty(M, np.int64)
+    for s0 in range(0, max(M, 1), TRIANGULATE_CHUNK):     # row blocks: bounded temporaries, the same numbers
+        sl = slice(s0, min(M, s0 + TRIANGULATE_CHUNK))
+        X[sl], dist[sl], ncam[sl] = _bundle_rays(pixels[sl], proj[sl], cameras, projector, table, projector_weight)
+    ok = np.isfinite(X).all(1)
+    cnt = np.isfinite(dist).sum(1)
+    res = np.where(cnt > 0, np.nansum(dist, axis=1) / np.maximum(cnt, 1), np.nan)
+    return PointCloud(X[ok], res[ok], ncam[ok], dist[ok], corr.proj[ok], projector is not None)
+
+
+#: correspondences per block of :func:`triangulate`'s general path (world rays + :func:`closest_points_to_rays`)
+TRIANGULATE_CHUNK = 1 << 16
+
+
+def _bundle_rays(pixels, proj, cameras, projector, table, projector_weight):
+    """One row block of :func:`triangulate`'s general path: ``X (n, 3)``, ``dist (n, K[+1])`` and the camera
+    rays used ``(n,)``, from world rays (and the projector's ray through each cell center)."""
+    Cs, D = world_rays(cameras, pixels, table=table)
     origins = np.broadcast_to(Cs, D.shape)
     w = None
     if projector is not None:
         model, R, _, Cp = _pose(projector)
-        dp = model.unproject(corr.proj) @ R
+        dp = model.unproject(proj) @ R
         D = np.concatenate([D, dp[:, None, :]], axis=1)
         origins = np.concatenate([origins, np.broadcast_to(Cp, (len(D), 1, 3))], axis=1)
         w = np.ones(D.shape[:2])
         w[:, -1] = projector_weight
-    X, dist, n = closest_points_to_rays(origins, D, w)
-    ok = np.isfinite(X).all(1)
-    ncam = np.isfinite(D[:, :len(cameras), 0]).sum(1)
-    cnt = np.isfinite(dist).sum(1)
-    res = np.where(cnt > 0, np.nansum(dist, axis=1) / np.maximum(cnt, 1), np.nan)
-    return PointCloud(X[ok], res[ok], ncam[ok], dist[ok], corr.proj[ok], projector is not None)
+    X, dist, _ = closest_points_to_rays(origins, D, w)
+    return X, dist, np.isfinite(D[:, :len(cameras), 0]).sum(1)
 
 
 @checked(maps=_check_decodings, cameras=_check_cameras, projector_size="vec2", cell="number", min_cameras="count",

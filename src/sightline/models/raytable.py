@@ -228,9 +228,10 @@ class RayTable:
         z : 1.0, or for a lens that sees past 90° (m, n) — then ``(x, y, z)`` are the unit rays
             themselves, which ``x/z`` cannot carry.
 
-        The arrays are read-only: they are kept (up to :data:`GRID_CACHE_BYTES` over all tables) and
-        handed out again for the same ``u`` and ``v``, since the rays do not depend on the pose — a
-        render of many views of one camera evaluates the spline once per sub-sample grid.
+        The arrays are read-only: they are kept (up to :data:`GRID_CACHE_BYTES`, of one table at a
+        time — the last one rendered; :func:`clear_grids` drops them) and handed out again for the
+        same ``u`` and ``v``, since the rays do not depend on the pose — a render of many views of
+        one camera evaluates the spline once per sub-sample grid.
         """
         u = np.asarray(u, float)
         v = np.asarray(v, float)
@@ -471,7 +472,7 @@ FIELD_COARSE_STEP = 4
 FIELD_TOLERANCE_PX = 1e-4
 
 
-#: bytes of :meth:`RayTable.grid` results kept for reuse, over all tables (least recently used tables go first)
+#: bytes of :meth:`RayTable.grid` results kept for reuse, of one table at a time (another table's result drops them)
 GRID_CACHE_BYTES = 256 * 2**20
 
 _TABLES: dict = {}
@@ -482,19 +483,19 @@ _GRID_LOCK = threading.Lock()
 
 
 def _keep_grid(key, value) -> None:
-    """Keep one :meth:`RayTable.grid` result: make room by dropping other tables' oldest results; a table
-    whose own results fill the budget keeps what it has (later grids of it are not kept)."""
+    """Keep one :meth:`RayTable.grid` result. Only one table's results are kept at a time (the table
+    rendering now): a result of another table drops them all first — a cropped render is a new model
+    per view, and nothing else reuses a grid across cameras. A table whose own results fill the budget
+    keeps what it has (later grids of it are not kept)."""
     nbytes = sum(a.nbytes for a in value if isinstance(a, np.ndarray))
     if nbytes > GRID_CACHE_BYTES:
         return
     with _GRID_LOCK:
         if key in _GRID_CACHE:
             return
-        if _GRID_BYTES[0] + nbytes > GRID_CACHE_BYTES:
-            for k in [k for k in _GRID_CACHE if k[0] != key[0]]:
-                _GRID_BYTES[0] -= _GRID_CACHE.pop(k)[1]
-                if _GRID_BYTES[0] + nbytes <= GRID_CACHE_BYTES:
-                    break
+        if _GRID_CACHE and next(iter(_GRID_CACHE))[0] != key[0]:
+            _GRID_CACHE.clear()
+            _GRID_BYTES[0] = 0
         if _GRID_BYTES[0] + nbytes <= GRID_CACHE_BYTES:
             _GRID_CACHE[key] = (value, nbytes)
             _GRID_BYTES[0] += nbytes
@@ -542,6 +543,24 @@ def ray_table(model) -> RayTable:
 
 
 
+def clear_grids() -> None:
+    """Drop the renderers' kept arrays — every kept :meth:`RayTable.grid` result and every table's
+    :meth:`RayTable.pixel_rays` — and keep the tables themselves (their ray and bilinear tables).
+
+    For a long run that is done rendering (``reproduce fringe``): the arrays are rebuilt, identically,
+    on the next use.
+
+    Returns
+    -------
+    None
+    """
+    with _GRID_LOCK:
+        _GRID_CACHE.clear()
+        _GRID_BYTES[0] = 0
+    for t in list(_TABLES.values()):
+        t._grids.clear()
+
+
 def clear_cache() -> None:
     """Forget every cached :class:`RayTable` and kept :meth:`RayTable.grid` result (tests; after changing a tolerance).
 
@@ -555,5 +574,5 @@ def clear_cache() -> None:
         _GRID_BYTES[0] = 0
 
 
-__all__ = ["RayTable", "ray_table", "camera_rays", "clear_cache", "is_pinhole", "TABLE_COARSE_STEP", "TABLE_TOLERANCE_PX",
+__all__ = ["RayTable", "ray_table", "camera_rays", "clear_cache", "clear_grids", "is_pinhole", "TABLE_COARSE_STEP", "TABLE_TOLERANCE_PX",
            "FIELD_COARSE_STEP", "FIELD_TOLERANCE_PX", "GRID_CACHE_BYTES"]

@@ -387,20 +387,23 @@ def render_fringe(unit: FringeUnit, scene: Scene, patterns: PatternSet, *, frame
         tu = np.where(lit, uvp[..., 0], np.nan)
         tv = np.where(lit, uvp[..., 1], np.nan)
         truths.append(PixelTruth(tu, tv, X, hit, lit))
+        # per sub-sample, what every frame uses: the lit projector coordinates (0 elsewhere) and gain · cos i
+        lit_uv = [(np.where(ls, uvs[..., 0], 0), np.where(ls, uvs[..., 1], 0)) for _, _, ls, uvs, _, _ in subs]
+        gain_cos = [gain * cs for _, _, _, _, cs, _ in subs]
         out = {}
         for fname in names:
             acc = 0.0
-            for Xs, hs, ls, uvs, cs, alb in subs:
-                pat = np.where(ls, patterns.value(fname, np.where(ls, uvs[..., 0], 0), np.where(ls, uvs[..., 1], 0)),
-                               0.0)
+            for (Xs, hs, ls, uvs, cs, alb), (lu, lv), gc in zip(subs, lit_uv, gain_cos):
+                pat = np.where(ls, patterns.value(fname, lu, lv), 0.0)
                 if drive is not None:
                     pat = drive(pat)
                 if response is not None:
                     pat = response(pat)
                 elif gamma != 1.0:
                     pat = pat ** gamma
-                acc = acc + np.where(hs, alb * (ambient + gain * cs * pat), 0.0)
+                acc = acc + np.where(hs, alb * (ambient + gc * pat), 0.0)
             out[fname] = sensor_response(255.0 * acc / len(subs), blur=blur, noise=noise, rng=rng, dtype=dtype)
+        del subs, lit_uv, gain_cos
         images.append(out)
     settings = {"ambient": ambient, "gain": gain, "gamma": gamma if response is None else None,
                 "response": getattr(response, "source", None) if response is not None else None,

@@ -228,7 +228,8 @@ def sensor_response(img, *, blur: float, noise: float, rng, dtype=np.uint8) -> n
         img = img + rng.normal(0.0, noise, img.shape)
     dtype = np.dtype(dtype)
     if dtype == np.uint8:
-        return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        q = np.rint(img)                             # the rounding and clipping in place (the same numbers)
+        return np.clip(q, 0, 255, out=q).astype(np.uint8)
     if dtype == np.uint16:
         return np.clip(np.rint(img * 257.0), 0, 65535).astype(np.uint16)
     if dtype.kind == "f":
