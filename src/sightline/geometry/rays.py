@@ -95,6 +95,25 @@ def closest_points_to_rays(origins, directions, weights=None, *, min_rays: int =
     C = np.broadcast_to(C, D.shape) if C.ndim == 2 else C
     if C.shape != D.shape:
         raise ShapeError(f"origins {C.shape} do not match directions {D.shape}")
+    M = len(D)
+    if M > RAYS_CHUNK:                 # row blocks: each bundle's arithmetic is its own, so the same numbers
+        W = None if weights is None else np.broadcast_to(np.asarray(weights, float), D.shape[:2])
+        X = np.empty((M, 3))
+        dist = np.empty(D.shape[:2])
+        n = np.empty(M, np.int64)
+        for s0 in range(0, M, RAYS_CHUNK):
+            sl = slice(s0, s0 + RAYS_CHUNK)
+            X[sl], dist[sl], n[sl] = _closest_points(C[sl], D[sl], None if W is None else W[sl], min_rays, cond_max)
+        return X, dist, n
+    return _closest_points(C, D, weights, min_rays, cond_max)
+
+
+#: bundles per block of :func:`closest_points_to_rays` (bounds its temporaries: ~15 arrays of (block, K) × 3)
+RAYS_CHUNK = 1 << 16
+
+
+def _closest_points(C, D, weights, min_rays, cond_max):
+    """:func:`closest_points_to_rays` on one block of bundles (``C``, ``D`` (M, K, 3) float64)."""
     with np.errstate(invalid="ignore", divide="ignore"):
         D = D / np.linalg.norm(D, axis=-1, keepdims=True)
     finite = np.isfinite(D).all(-1) & np.isfinite(C).all(-1)
