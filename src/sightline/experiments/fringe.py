@@ -121,6 +121,20 @@ def _scan(unit, scene, patterns, seed):
     return correspondences(decs, (patterns.width, patterns.height))
 
 
+def _trim() -> None:
+    """Give freed memory back to the system between the steps: the allocator keeps the pages of freed
+    arrays (anything below its mmap threshold, which grows to 32 MiB as large arrays are freed) resident
+    otherwise — a few hundred MB after a scan. glibc's ``malloc_trim``; a no-op where it is missing."""
+    import ctypes
+    import gc
+
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
 def _residual_stats(cameras, corr, limit=0.1):
     from sightline.measure.triangulate import triangulate
 
@@ -220,7 +234,7 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, calibration: bool =
     from sightline.calibrate.rig_refine import refine_rig
     from sightline.targets.fringe_patterns import PatternSet
     from sightline.measure.triangulate import triangulate
-    from sightline.models.raytable import clear_grids
+    from sightline.models.raytable import clear_cache, clear_grids
     from sightline.synth import fringe as sf
     from sightline.synth.fringe_rig import four_camera_rig, world_images
 
@@ -243,13 +257,16 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, calibration: bool =
     cams_exact = _world_rig(rig, seed + 1, 0.0, images=world)
     del world
     clear_grids()                                   # memory: the renders' ray grids are not needed again
+    _trim()
     tick(1, "world frame")
     step_scene = sf.step_scene(5.0, center_xy=look[:2])
     sphere = sf.sphere_scene(8.0, center_xy=look[:2])
     corr_step = _scan(unit, step_scene, ps, seed + 2)
+    _trim()
     tick(2, "step scan")
     corr_sph = _scan(unit, sphere, ps, seed + 3)
     clear_grids()                                   # the fringe renders' pixel rays
+    _trim()
     tick(3, "sphere scan")
     before_step = _residual_stats(cams0, corr_step)[0]
     before_sph = _residual_stats(cams0, corr_sph)[0]
@@ -261,6 +278,7 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, calibration: bool =
     exact_before = _residual_stats(cams_exact, corr_step)[0]
     rr_exact = refine_rig(cams_exact, corr_step.pixels, max_points=5000, seed=seed, max_residual=0.1)
     exact_after = _residual_stats(rr_exact.cameras, corr_step)[0]
+    _trim()
     tick(4, "refine-rig")
     # extrinsic errors before / after
     ext = []
@@ -310,6 +328,10 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, calibration: bool =
                   "correspondences_sphere": len(corr_sph)},
     }
     if calibration:
+        # memory: the study forks render workers, which would inherit (and count) everything held here
+        del corr_step, corr_sph, cs, cloud_sph, with_proj, pc, keep_s, keep_p, P, d
+        clear_cache()
+        _trim()
         try:
             from sightline.experiments.scheimpflug import calibration_study
         except ImportError:

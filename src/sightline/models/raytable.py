@@ -52,6 +52,9 @@ class RayTable:
     model : the :class:`~sightline.models.CameraModel`.
     """
 
+    #: whether :meth:`grid` results are kept for reuse (False for a one-off model, e.g. a cropped render's)
+    keep_grids = True
+
     @checked(model="model")
     def __init__(self, model):
         self.model = model
@@ -245,7 +248,8 @@ class RayTable:
         for a in out:
             if isinstance(a, np.ndarray):
                 a.setflags(write=False)
-        _keep_grid(key, out)
+        if self.keep_grids:
+            _keep_grid(key, out)
         return out
 
     # ------------------------------------------------------------------ exact rays of every pixel
@@ -543,6 +547,28 @@ def ray_table(model) -> RayTable:
 
 
 
+@checked(model="model")
+def forget(model) -> None:
+    """Drop the cached :class:`RayTable` of ``model`` and its kept grids, if any (a one-off model whose
+    table would otherwise push the others out of the cache).
+
+    Parameters
+    ----------
+    model : a :class:`~sightline.models.CameraModel`.
+
+    Returns
+    -------
+    None
+    """
+    t = _TABLES.get(hash(model))
+    if t is None or t.model != model:
+        return
+    del _TABLES[hash(model)]
+    with _GRID_LOCK:
+        for k in [k for k in _GRID_CACHE if k[0] == t._serial]:
+            _GRID_BYTES[0] -= _GRID_CACHE.pop(k)[1]
+
+
 def clear_grids() -> None:
     """Drop the renderers' kept arrays — every kept :meth:`RayTable.grid` result and every table's
     :meth:`RayTable.pixel_rays` — and keep the tables themselves (their ray and bilinear tables).
@@ -574,5 +600,5 @@ def clear_cache() -> None:
         _GRID_BYTES[0] = 0
 
 
-__all__ = ["RayTable", "ray_table", "camera_rays", "clear_cache", "clear_grids", "is_pinhole", "TABLE_COARSE_STEP", "TABLE_TOLERANCE_PX",
+__all__ = ["RayTable", "ray_table", "camera_rays", "clear_cache", "clear_grids", "forget", "is_pinhole", "TABLE_COARSE_STEP", "TABLE_TOLERANCE_PX",
            "FIELD_COARSE_STEP", "FIELD_TOLERANCE_PX", "GRID_CACHE_BYTES"]

@@ -225,6 +225,7 @@ def render_views(model: CameraModel, poses, target, *, noise: float = 1.0, blur:
 
 def _render_cropped(model, cam_from_target, target, supersample, blur, noise, rng, black=0.1, white=0.9):
     """One :func:`render_views` image ray-traced inside the target's bounding box only (see there)."""
+    from sightline.models.raytable import forget, ray_table
     from sightline.synth.render import render_target
     from sightline.synth.views import board_outline
 
@@ -240,7 +241,11 @@ def _render_cropped(model, cam_from_target, target, supersample, blur, noise, rn
         x0, y0, x1, y1 = 0, 0, 1, 1
     # pixel (u, v) of the crop is (u + x0, v + y0) of the image: shift the principal point (the last stage)
     sub = model.replace(cx=model.get("cx") - x0, cy=model.get("cy") - y0, image_size=(int(x1 - x0), int(y1 - y0)))
-    patch = render_target(sub, cam_from_target, target, supersample=supersample, blur=blur, noise=noise, seed=rng)
+    ray_table(sub).keep_grids = False               # a model of this view alone: nothing would reuse its grids
+    try:
+        patch = render_target(sub, cam_from_target, target, supersample=supersample, blur=blur, noise=noise, seed=rng)
+    finally:
+        forget(sub)
     bg = 255.0 * (black + (white - black) * 1.0)
     img = np.full((h, w), bg) + (rng.normal(0.0, noise, (h, w)) if noise > 0 else 0.0)
     img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
