@@ -23,3 +23,20 @@ def peak_rss_mb() -> float:
 
     r = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return r / 1e6 if sys.platform == "darwin" else r * 1024 / 1e6
+
+
+def reset_peak() -> bool:
+    """Reset this process's peak resident size to the current one, so that :func:`peak_rss_mb` measures
+    from here (Linux: ``/proc/self/clear_refs``).
+
+    Returns
+    -------
+    bool
+        False where the peak cannot be reset (then :func:`peak_rss_mb` keeps the whole run's peak).
+    """
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False

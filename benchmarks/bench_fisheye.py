@@ -42,6 +42,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from _common import machine  # noqa: E402
+from _peak import peak_rss_mb, reset_peak  # noqa: E402
 from sightline.calibrate import calibrate_camera  # noqa: E402
 from sightline.detect.images import detect_images  # noqa: E402
 from sightline.errors import SightlineError  # noqa: E402
@@ -168,9 +169,10 @@ def main(argv=None):
         theta = max(np.arccos(np.clip(truth.unproject(true_pixels(truth, pose, TARGET)[1])[:, 2], -1, 1)).max()
                     for pose, name in zip(views, [os.path.basename(p) for p in paths]) if name in used)
         for k, fn in methods.items():
+            reset_peak()
             res, why, dt = fn(obs)
             row = {"seed": seed, "views": len(obs.views), "theta_max_deg": float(np.degrees(theta)), "time_s": dt,
-                   "converged": res is not None, "failure": why}
+                   "peak_rss_mb": peak_rss_mb(), "converged": res is not None, "failure": why}
             if res is not None:
                 est, rms = res
                 row.update(rms_px=rms, model_error_px=model_error(est, truth, theta),
@@ -184,14 +186,14 @@ def main(argv=None):
     print(f"detection: {sum(detected)}/{a.views * a.seeds} views "
           f"({100 * sum(detected) / (a.views * a.seeds):.0f} %) found by detect_images")
     print("| method | converged | model error px (median / max) | abs fx error px (median) "
-          "| principal point error px (median) | rms px (median) | time s (median) |")
-    print("|---|---|---|---|---|---|---|")
+          "| principal point error px (median) | rms px (median) | time s (median) | peak RSS MB (max) |")
+    print("|---|---|---|---|---|---|---|---|")
     for k, r in rows.items():
         ok = [x for x in r if x["converged"]]
         med = (lambda key: f"{np.median([abs(x[key]) for x in ok]):.3f}") if ok else (lambda key: "–")
         err = f"{np.median([x['model_error_px'] for x in ok]):.3f} / {max(x['model_error_px'] for x in ok):.3f}" if ok else "–"
         print(f"| {k} | {len(ok)}/{len(r)} | {err} | {med('fx_error')} | {med('c_error')} | {med('rms_px')} "
-              f"| {np.median([x['time_s'] for x in r]):.3f} |")
+              f"| {np.median([x['time_s'] for x in r]):.3f} | {max(x['peak_rss_mb'] for x in r):.0f} |")
     for k, r in rows.items():
         fails = collections.Counter(x["failure"] for x in r if not x["converged"])
         for why, n in fails.most_common():

@@ -73,6 +73,9 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "tests"))     # the simulators the tests use (one copy)
+sys.path.insert(0, HERE)
+
+from _peak import peak_rss_mb, reset_peak  # noqa: E402 (benchmarks/_peak.py, beside this script)
 
 
 def _stats(r):
@@ -338,19 +341,27 @@ def main(argv=None):
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
     out = {}
+
+    def part(fn, *args, **kw):
+        reset_peak()                       # each part's peak resident size (the process's, from here)
+        r = fn(*args, **kw)
+        r["peak_rss_mb"] = peak_rss_mb()
+        return r
+
     if a.part in ("procam", "both"):
-        out["procam"] = procam(a.trials, a.pixel or 0.2, predict_seed=a.predict_seed)
+        out["procam"] = part(procam, a.trials, a.pixel or 0.2, predict_seed=a.predict_seed)
     if a.part in ("laser", "both"):
         method = ("vanishing", "vanishing") if a.laser_method == "vanishing" else ("zhang", "fit")
-        out["laser"] = laser(a.trials, a.pixel or 0.1, predict_seed=a.predict_seed, method=method)
+        out["laser"] = part(laser, a.trials, a.pixel or 0.1, predict_seed=a.predict_seed, method=method)
     if a.part == "columns":
-        out["columns"] = columns(a.trials, a.pixel or 1.0, predict_seed=a.predict_seed)
+        out["columns"] = part(columns, a.trials, a.pixel or 1.0, predict_seed=a.predict_seed)
     if a.part == "projector":
-        out["projector"] = projector(a.trials, a.pixel or 0.2, predict_seed=a.predict_seed)
+        out["projector"] = part(projector, a.trials, a.pixel or 0.2, predict_seed=a.predict_seed)
     if a.part == "rig":
-        out["rig"] = rig(a.trials, a.pixel or 0.2, predict_seed=a.predict_seed)
+        out["rig"] = part(rig, a.trials, a.pixel or 0.2, predict_seed=a.predict_seed)
     for k, r in out.items():
-        print(f"{k}: {r['trials']} trials, {r['points']} points, {r['seconds_per_trial'] * 1000:.0f} ms/trial")
+        print(f"{k}: {r['trials']} trials, {r['points']} points, {r['seconds_per_trial'] * 1000:.0f} ms/trial, "
+              f"peak RSS {r['peak_rss_mb']:.0f} MB")
         for key in ("predicted_calibration_mm", "predicted_pixel_mm", "predicted_total_mm", "ratio_calibration",
                     "ratio_total", "ratio_total_vs_pixel_only", "ratio_calibration_vs_uncoupled",
                     "ratio_calibration_vs_pose_conditional", "ratio_calibration_vs_projector_exact",

@@ -18,9 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from sightline.calibrate.procam import calibrate_procam, procam_observations
-from sightline.detect.graycode import decode_capture
-from sightline.targets import Checkerboard
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _peak import peak_rss_mb  # noqa: E402 (benchmarks/_peak.py, beside this script)
+from sightline.calibrate.procam import calibrate_procam, procam_observations  # noqa: E402
+from sightline.detect.graycode import decode_capture  # noqa: E402
+from sightline.targets import Checkerboard  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "procam-graycode"
 PROJECTOR = (1024, 768)
@@ -52,7 +55,8 @@ def main(argv=None):
     for p in res.observations.poses:
         print(f"  {p.name}: board decoded {p.board_decoded_fraction:.3f}, corners {p.n_projector}/{p.n_corners}, "
               f"projector corner std median {p.median_std_px:.3f} px, homography fit rms {p.fit_rms_px:.3f} px")
-    print(f"corners + calibration {t_cal:.2f} s; whole {t_total:.2f} s")
+    out["peak_rss_mb"] = peak_rss_mb()
+    print(f"corners + calibration {t_cal:.2f} s; whole {t_total:.2f} s; peak RSS {out['peak_rss_mb']:.0f} MB")
     print(f"joint rms {res.rms:.4f} px (camera {s.devices[0].rms:.4f}, projector {s.devices[1].rms:.4f}); "
           f"sigma {s.sigma:.3f}; camera corner std {res.camera_sigma_px:.3f} px")
     for d in s.devices:

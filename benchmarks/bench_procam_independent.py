@@ -29,6 +29,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _peak import peak_rss_mb  # noqa: E402 (benchmarks/_peak.py, beside this script)
+
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "procam-graycode"
 PW, PH = 1024, 768
 COLS, ROWS, SQUARE = 9, 7, 75.0
@@ -118,9 +121,10 @@ def main(argv=None):
            "camera": params(Kc2, Dc2), "projector": params(Kp2, Dp2),
            "camera_single": params(Kc, Dc), "projector_single": params(Kp, Dp),
            "camera_single_std": stds(sdc), "projector_single_std": stds(sdp),
-           "R": R.tolist(), "T": np.ravel(T).tolist(), "rvec": np.ravel(cv2.Rodrigues(R)[0]).tolist()}
+           "R": R.tolist(), "T": np.ravel(T).tolist(), "rvec": np.ravel(cv2.Rodrigues(R)[0]).tolist(),
+           "peak_rss_mb": peak_rss_mb()}
     print(f"opencv-contrib: stereo rms {fixed[0]:.4f} px (intrinsics fixed), {rms_j:.4f} px joint; "
-          f"decode + homographies {t_dec:.1f} s")
+          f"decode + homographies {t_dec:.1f} s; peak RSS {out['peak_rss_mb']:.0f} MB")
     if a.sightline:
         s = json.loads(Path(a.sightline).read_text())
         devs = {d["name"]: d for d in s["devices"]}

@@ -28,15 +28,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import sys
 import time
 
 import numpy as np
 
-from sightline.detect.fringe import decode
-from sightline.detect.fringe_response import (compensate_decoding, linearity_check, response_from_flat_frames,
-                                              response_from_gamma_frame)
-from sightline.synth import fringe as sf
-from sightline.targets.fringe_patterns import PatternSet
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from _peak import peak_rss_mb  # noqa: E402 (benchmarks/_peak.py, beside this script)
+from sightline.detect.fringe import decode  # noqa: E402
+from sightline.detect.fringe_response import (compensate_decoding, linearity_check,  # noqa: E402
+                                              response_from_flat_frames, response_from_gamma_frame)
+from sightline.synth import fringe as sf  # noqa: E402
+from sightline.targets.fringe_patterns import PatternSet  # noqa: E402
 
 GAMMA = 2.2
 #: pixels left out along the image border and the edges of the valid region
@@ -115,6 +120,8 @@ def main(argv=None):
             g = c["gain_systematic"].get(k)
             print(f"  {k:<11} rms {v['rms']:.5f} px  systematic {v['systematic']:.5f} px"
                   + (f"  ({g:.1f}x less)" if g else ""))
+    res["peak_rss_mb"] = peak_rss_mb()
+    print(f"\npeak RSS of this run: {res['peak_rss_mb']:.0f} MB")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(res, f, indent=1)

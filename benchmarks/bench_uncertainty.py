@@ -42,6 +42,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from _common import board, machine, random_poses, true_camera  # noqa: E402
+from _peak import peak_rss_mb  # noqa: E402
 from sightline.calibrate import calibrate_camera  # noqa: E402
 from sightline.calibrate import uncertainty as U  # noqa: E402
 from sightline.observations import Observations, View  # noqa: E402
@@ -241,6 +242,8 @@ def main(argv=None):
             r = monte_carlo(a.views, a.sigma, a.trials, dist, noise_seed=a.noise_seed)
             out["monte_carlo"].append(r)
             print(ratio_table(r["rms"]["ratio"]))
+    out["peak_rss_mb"] = peak_rss_mb()
+    print(f"\npeak RSS of this run: {out['peak_rss_mb']:.0f} MB")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(out, f, indent=1)
