@@ -324,9 +324,9 @@ def triangulate(corr: Correspondences, cameras, *, projector=None, table: bool =
             raise ShapeError(f"pixels must be (M, {K}, 2) for {K} cameras, got {pix.shape}")
         X, dist, cnt, res = _bundle_cv(pix, cameras)
         ok = np.isfinite(res)                                  # NaN exactly where the bundle failed
-        if ok.all():
-            return PointCloud(X, res, cnt, dist, np.array(corr.proj, float), False)   # a copy, as X[ok] would be
-        return PointCloud(X[ok], res[ok], cnt[ok], dist[ok], corr.proj[ok], False)
+        # the kernel's own outputs (and a copy of proj) lose their failed rows in place
+        X, res, cnt, dist, proj = _drop_rows(~ok, X, res, cnt, dist, np.array(corr.proj, float))
+        return PointCloud(X, res, cnt, dist, proj, False)
     pixels = np.asarray(corr.pixels, float)
     proj = np.asarray(corr.proj, float)
     K = len(cameras)
@@ -343,6 +343,28 @@ def triangulate(corr: Correspondences, cameras, *, projector=None, table: bool =
     cnt = np.isfinite(dist).sum(1)
     res = np.where(cnt > 0, np.nansum(dist, axis=1) / np.maximum(cnt, 1), np.nan)
     return PointCloud(X[ok], res[ok], ncam[ok], dist[ok], corr.proj[ok], projector is not None)
+
+
+def _drop_rows(bad, *arrays):
+    """``a[~bad]`` of each array (rows), by moving the segments between the bad rows forward in place.
+
+    The result is a leading slice of each (modified) array. For a few bad rows among many this is a
+    few memory moves instead of a boolean gather into new arrays, whose first touch (page faults)
+    alone cost more; for many bad rows, the gather."""
+    idx = np.flatnonzero(bad)
+    if len(idx) > 4096:
+        return [a[~bad] for a in arrays]
+    out = []
+    for a in arrays:
+        w = prev = 0
+        for b in idx.tolist():
+            if b > prev:
+                a[w:w + b - prev] = a[prev:b]
+                w += b - prev
+            prev = b + 1
+        a[w:w + len(a) - prev] = a[prev:]
+        out.append(a[:len(a) - len(idx)])
+    return out
 
 
 #: correspondences per block of :func:`triangulate`'s general path (world rays + :func:`closest_points_to_rays`)
