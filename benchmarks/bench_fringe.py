@@ -10,7 +10,8 @@ uint8 images; 4 steps + 8 / 7 Gray frames in x / y (no white/black/gamma frames:
 camera). Rendering is not timed. Timed, best of 3: decoding of all cameras, correspondences (related
 pixel regions), triangulation. The per-model ray tables (built once per rig, with their bilinear
 coefficient tables) are timed separately. Peak memory: ``tracemalloc`` peak of numpy allocations over
-one decode + triangulate pass.
+one decode + triangulate pass, and the process's peak resident size (``VmHWM``) over that pass (reset
+before it: images, tables and the interpreter included) and over the whole run (rendering included).
 
 ``--before COMMIT`` also times that commit's decoding, correspondences and triangulation on the same
 renders, the two alternating round by round, so both columns see the same machine load. The
@@ -38,6 +39,8 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _peak import peak_rss_mb, reset_peak  # noqa: E402 (benchmarks/_peak.py, beside this script)
 from sightline.detect.fringe import PatternSet, decode  # noqa: E402
 from sightline.measure.correspondences import correspondences  # noqa: E402
 from sightline.measure.triangulate import triangulate  # noqa: E402
@@ -110,6 +113,10 @@ def main():
         dt, cloud, decs, corr = run()
         best = dt if best is None else np.minimum(best, dt)
     exact_err = max(t.max_error_px for t in _TABLES.values())
+    run_peak = peak_rss_mb()
+    reset_peak()
+    run()
+    pass_rss = peak_rss_mb()
     tracemalloc.start()
     run()
     _, peak = tracemalloc.get_traced_memory()
@@ -119,13 +126,15 @@ def main():
             ("input images (MiB)", f"{input_mb:.0f}"),
             ("decode, 4 cameras (s)", f"{best[0]:.3f}"), ("correspondences (s)", f"{best[1]:.3f}"),
             ("triangulation (s)", f"{best[2]:.3f}"), ("decode + triangulate total (s)", f"{best.sum():.3f}"),
-            ("target (s)", "≤ 1.0"),
+            ("target (s)", "≤ 0.5"),
             ("ray tables, once per rig (s)", f"{t_table:.3f}"),
             ("ray table vs exact unproject, max (px)", f"{exact_err:.1e}"),
             ("rendering, not timed (s)", f"{t_render:.1f}"), ("points", f"{len(cloud):,}"),
             ("valid pixels", f"{sum(int(d.mask.sum()) for d in decs):,}"),
             ("mean residual (µm)", f"{1000 * cloud.mean_residual:.3f}"),
-            ("peak memory, tracemalloc (MiB)", f"{peak / 2**20:.0f}")]
+            ("peak memory, tracemalloc (MiB)", f"{peak / 2**20:.0f}"),
+            ("peak RSS over one decode + triangulate pass (MB)", f"{pass_rss:.0f}"),
+            ("peak RSS of the run, rendering included (MB)", f"{max(run_peak, pass_rss):.0f}")]
     if before is not None:
         # the before code's float64 triangulation of *these* correspondences is the reference
         ref = before[1].triangulate(corr, cams_before)

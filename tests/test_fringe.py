@@ -317,3 +317,21 @@ def test_opencv_correspondences_match_numpy_path(unit, patterns, step_noisy):
     assert np.abs(a.points - b.points).max() < 1e-5                      # 10 nm
     assert np.nanmax(np.abs(a.distances - b.distances)) < 1e-5                # 10 nm
     np.testing.assert_allclose(a.residual, b.residual, atol=1e-5)
+
+
+def test_camera_by_camera_render_on_one_noise_stream_is_the_whole_render():
+    """reproduce fringe renders and decodes a scan one camera at a time on one Generator (memory): the
+    frames are exactly those of one render of all cameras."""
+    from sightline.synth import fringe as sf
+    from sightline.targets.fringe_patterns import PatternSet as PS
+
+    unit = sf.demo_unit((48, 40), (64, 48))
+    ps = PS(64, 48, 4, 8.0)
+    scene = sf.step_scene(5.0)
+    whole = sf.render_fringe(unit, scene, ps, noise=1.0, blur=0.8, seed=7)
+    rng = np.random.default_rng(7)
+    for ci in range(len(unit.cameras)):
+        one = sf.render_fringe(unit, scene, ps, noise=1.0, blur=0.8, seed=rng, cameras=[ci])
+        assert one.images[0].keys() == whole.images[ci].keys()
+        for name, img in one.images[0].items():
+            np.testing.assert_array_equal(img, whole.images[ci][name])

@@ -341,3 +341,36 @@ def test_synthetic_observations(cam, board):
     assert obs.n_views == 3 and obs.image_size == (640, 480)
     d = np.concatenate([o.pixels - t.pixels for o, t in zip(obs.views, truth)])
     assert 0.15 < d.std() < 0.25
+
+
+def test_grid_cache_keeps_one_table_and_cropped_renders_keep_none():
+    """RayTable.grid results are kept for the last table rendered only; clear_grids drops them (and the pixel
+    rays) but keeps the tables; a cropped render leaves neither its one-off table nor grids behind."""
+    from sightline.models import raytable
+    from sightline.synth.fringe_rig import four_camera_rig, render_views
+
+    raytable.clear_cache()
+    a = _distorted("opencv5", (64, 48))
+    b = a.replace(fx=a.get("fx") * 1.01)
+    board = Checkerboard(7, 5, 8.0)
+    pose = Pose.from_rvec([0.3, 0.2, 0.1], [-25.0, -18.0, 90.0])
+    img_a = render_coverage(a, pose, board, supersample=2)
+    kept = set(k[0] for k in raytable._GRID_CACHE)
+    assert kept == {raytable.ray_table(a)._serial}
+    render_coverage(b, pose, board, supersample=2)
+    assert set(k[0] for k in raytable._GRID_CACHE) == {raytable.ray_table(b)._serial}
+    assert raytable._GRID_BYTES[0] == sum(v[1] for v in raytable._GRID_CACHE.values())
+    np.testing.assert_array_equal(render_coverage(a, pose, board, supersample=2), img_a)   # rebuilt: the same
+    raytable.ray_table(a).pixel_rays(1)
+    raytable.clear_grids()
+    assert not raytable._GRID_CACHE and raytable._GRID_BYTES[0] == 0 and not raytable.ray_table(a)._grids
+    assert len(raytable._TABLES) == 2
+    rig = four_camera_rig()
+    cam = rig.cameras[0]
+    n = len(raytable._TABLES)
+    img = render_views(cam.model, [cam.cam_from_world], rig.target, supersample=2, seed=1, crop=True)[0]
+    assert img.shape == (cam.model.image_size[1], cam.model.image_size[0])
+    assert len(raytable._TABLES) == n and not raytable._GRID_CACHE
+    raytable.forget(a)
+    assert len(raytable._TABLES) == n - 1
+    raytable.clear_cache()

@@ -194,3 +194,53 @@ def test_correspondences_refuse_maps_too_small_for_gradients():
     u = np.zeros((2, 10), np.float32)
     with pytest.raises(ShapeError, match="at least 3 x 3"):
         correspondences([(u, u), (u, u)], (16, 16))
+
+
+def test_row_blocks_give_the_same_numbers(monkeypatch):
+    """closest_points_to_rays and triangulate's general path in row blocks: bit for bit the one-block result;
+    the fast path's in-place row drop equals the boolean gather."""
+    from sightline.geometry import rays
+    from sightline.measure import triangulate as T
+    from sightline.measure.correspondences import Correspondences
+    from sightline.synth.fringe import demo_unit
+
+    rng = np.random.default_rng(3)
+    M, K = 3000, 4
+    C = rng.normal(0, 100, (M, K, 3))
+    D = rng.normal(0, 1, (M, K, 3))
+    D[rng.random((M, K)) < 0.3] = np.nan
+    W = rng.uniform(0, 2, (M, K))
+    monkeypatch.setattr(rays, "RAYS_CHUNK", 1 << 20)
+    whole = [rays.closest_points_to_rays(C, D, W), rays.closest_points_to_rays(C[0], D)]
+    monkeypatch.setattr(rays, "RAYS_CHUNK", 700)
+    blocks = [rays.closest_points_to_rays(C, D, W), rays.closest_points_to_rays(C[0], D)]
+    for a, b in zip(whole, blocks):
+        for x, y in zip(a, b):
+            assert x.dtype == y.dtype and np.array_equal(x, y, equal_nan=True)
+
+    unit = demo_unit((64, 48), (80, 60))
+    cams = list(unit.cameras)
+    X = np.c_[rng.uniform(-8, 8, (M, 2)), rng.uniform(-2, 0, M)]
+    pix = np.stack([c.project(X) for c in cams], 1) + rng.normal(0, 0.05, (M, K, 2))
+    pix[rng.random((M, K)) < 0.4] = np.nan                 # some bundles keep < 2 rays: they fail
+    corr = Correspondences(np.arange(M), unit.projector.project(X), pix, np.isfinite(pix[..., 0]).astype(np.int32), 1.0)
+    clouds = []
+    for chunk in (1 << 20, 500):
+        monkeypatch.setattr(T, "TRIANGULATE_CHUNK", chunk)
+        clouds.append([T.triangulate(corr, cams, projector=unit.projector), T.triangulate(corr, cams, table=False)])
+    fast = T.triangulate(corr, cams)
+    Xf, dist, cnt, res = T._bundle_cv(pix, cams)
+    ok = np.isfinite(res)
+    assert 0 < (~ok).sum() < M and len(fast) == ok.sum()
+    for got, want in zip((fast.points, fast.residual, fast.n_cameras, fast.distances, fast.proj),
+                         (Xf[ok], res[ok], cnt[ok], dist[ok], corr.proj[ok])):
+        assert np.array_equal(got, want, equal_nan=True)
+    for a, b in zip(*clouds):
+        for f in ("points", "residual", "n_cameras", "distances", "proj"):
+            x, y = getattr(a, f), getattr(b, f)
+            assert x.dtype == y.dtype and np.array_equal(x, y, equal_nan=True), f
+    many = np.arange(10000.0).reshape(-1, 2)
+    bad = np.zeros(len(many), bool)
+    bad[::1] = True
+    bad[:3] = False
+    assert np.array_equal(T._drop_rows(bad, many.copy())[0], many[~bad])   # many bad rows: the gather
