@@ -7,7 +7,7 @@ Run with one BLAS/OpenMP thread::
 Set-up: :func:`sightline.synth.fringe.demo_unit` with four 1024 × 1024 opencv5 cameras and a
 1280 × 800 projector, a step block (16 × 16 × 5 mm) on a plane, noise 1 grey level, blur 0.8 px,
 uint8 images; 4 steps + 8 / 7 Gray frames in x / y (no white/black/gamma frames: 23 frames per
-camera). Rendering is not timed. Timed, best of 3: decoding of all cameras, correspondences (related
+camera). Rendering is not timed. Timed, best of 5: decoding of all cameras, correspondences (related
 pixel regions), triangulation. The per-model ray tables (built once per rig, with their bilinear
 coefficient tables) are timed separately. Peak memory: ``tracemalloc`` peak of numpy allocations over
 one decode + triangulate pass, and the process's peak resident size (``VmHWM``) over that pass (reset
@@ -16,8 +16,8 @@ before it: images, tables and the interpreter included) and over the whole run (
 ``--before COMMIT`` also times that commit's decoding, correspondences and triangulation on the same
 renders, the two alternating round by round, so both columns see the same machine load. The
 commit's whole ``src/sightline`` is written by ``git archive`` into a temporary directory and
-imported under the package name ``before_sightline``; cameras are handed to it as the
-``(model, rvec, tvec)`` tuples that code before the ``PosedCamera`` type read::
+imported under the package name ``before_sightline``; cameras are handed to it as its own
+``PosedCamera`` objects, or for code before that type as the ``(model, rvec, tvec)`` tuples it read::
 
     python benchmarks/bench_fringe.py --before 8a37615
 """
@@ -44,7 +44,7 @@ from _peak import peak_rss_mb, reset_peak  # noqa: E402 (benchmarks/_peak.py, be
 from sightline.detect.fringe import PatternSet, decode  # noqa: E402
 from sightline.measure.correspondences import correspondences  # noqa: E402
 from sightline.measure.triangulate import triangulate  # noqa: E402
-from sightline.models.raytable import _TABLES, RayTable  # noqa: E402
+from sightline.models.raytable import _TABLES, RayTable, clear_grids  # noqa: E402
 from sightline.synth import fringe as sf  # noqa: E402
 
 
@@ -68,9 +68,29 @@ def _load_commit(commit):
             importlib.import_module("before_sightline.measure.triangulate")]
 
 
+def _trim():
+    """Hand the allocator's free pages back (glibc ``malloc_trim``), so the peak RSS rows start from what is held."""
+    import ctypes
+
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
 def _as_tuples(cameras):
-    """``(model, rvec, tvec)`` per camera: what triangulation code before ``PosedCamera`` read."""
+    """The cameras as the ``before_sightline`` package takes them: its own ``PosedCamera`` objects where it has
+    that type, else ``(model, rvec, tvec)`` per camera (what triangulation code before ``PosedCamera`` read)."""
+    models = importlib.import_module("before_sightline.models")
+    if hasattr(models, "PosedCamera"):
+        geometry = importlib.import_module("before_sightline.geometry")
+        return [models.PosedCamera(models.CameraModel.from_dict(c.model.to_dict()),
+                                   geometry.Pose.from_vector(c.cam_from_world.vector), c.name) for c in cameras]
     return [(c.model, c.cam_from_world.rvec, c.cam_from_world.t) for c in cameras]
+
+
+#: timed rounds (the best of them is reported; the shared machine's load moves single rounds by ±30 %)
+ROUNDS = 5
 
 
 def main():
@@ -83,15 +103,18 @@ def main():
     t0 = time.perf_counter()
     r = sf.render_fringe(unit, sf.step_scene(5.0), ps, frames=frames, noise=1.0, blur=0.8, seed=0)
     t_render = time.perf_counter() - t0
+    r.truth.clear()                     # the frames alone are the input: the renders' truth and rays are dropped
+    clear_grids()
+    _trim()
     t0 = time.perf_counter()
     for c in unit.cameras:
         _TABLES[hash(c.model)] = RayTable(c.model)
         _TABLES[hash(c.model)].bilinear
     t_table = time.perf_counter() - t0
+    cams_before = _as_tuples(unit.cameras) if before is not None else None
     if before is not None:
-        for c in unit.cameras:
-            before[1].ray_table(c.model)
-    cams_before = _as_tuples(unit.cameras)
+        for c in cams_before:
+            before[1].ray_table(c.model if hasattr(c, "model") else c[0])
 
     def run(mods=None):
         dec, corr_fn, tri, cams = (decode, correspondences, triangulate, unit.cameras) if mods is None else \
@@ -106,7 +129,7 @@ def main():
         return np.diff(t), cloud, decs, corr
 
     best = best_b = None
-    for _ in range(3):
+    for _ in range(ROUNDS):
         if before is not None:
             dt_b, cloud_b, decs_b, _ = run(mods=before)
             best_b = dt_b if best_b is None else np.minimum(best_b, dt_b)
