@@ -137,6 +137,7 @@ def main():
         best = dt if best is None else np.minimum(best, dt)
     exact_err = max(t.max_error_px for t in _TABLES.values())
     run_peak = peak_rss_mb()
+    _trim()                             # from what is held, not from the pages earlier rounds left to the allocator
     reset_peak()
     run()
     pass_rss = peak_rss_mb()
@@ -156,7 +157,7 @@ def main():
             ("valid pixels", f"{sum(int(d.mask.sum()) for d in decs):,}"),
             ("mean residual (µm)", f"{1000 * cloud.mean_residual:.3f}"),
             ("peak memory, tracemalloc (MiB)", f"{peak / 2**20:.0f}"),
-            ("peak RSS over one decode + triangulate pass (MB)", f"{pass_rss:.0f}"),
+            ("peak RSS over one pass, frames + tables + last round held (MB)", f"{pass_rss:.0f}"),
             ("peak RSS of the run, rendering included (MB)", f"{max(run_peak, pass_rss):.0f}")]
     if before is not None:
         # the before code's float64 triangulation of *these* correspondences is the reference
