@@ -600,5 +600,5 @@ def clear_cache() -> None:
         _GRID_BYTES[0] = 0
 
 
-__all__ = ["RayTable", "ray_table", "camera_rays", "clear_cache", "clear_grids", "forget", "is_pinhole", "TABLE_COARSE_STEP", "TABLE_TOLERANCE_PX",
-           "FIELD_COARSE_STEP", "FIELD_TOLERANCE_PX", "GRID_CACHE_BYTES"]
+__all__ = ["RayTable", "ray_table", "camera_rays", "clear_cache", "is_pinhole", "TABLE_COARSE_STEP", "TABLE_TOLERANCE_PX",
+           "FIELD_COARSE_STEP", "FIELD_TOLERANCE_PX", "GRID_CACHE_BYTES", "clear_grids", "forget"]

@@ -220,6 +220,22 @@ def sensor_response(img, *, blur: float, noise: float, rng, dtype=np.uint8) -> n
     Gaussian blur of std ``blur`` px (kernel 2·⌈4σ⌉+1, reflected borders), additive Gaussian noise of
     std ``noise`` grey levels drawn from ``rng``, then clipping and quantisation to ``dtype`` (uint8;
     uint16 scaled by 257; float types clipped only). Every renderer in synth ends with this.
+
+    Parameters
+    ----------
+    img : (H, W) float image on the 0..255 scale.
+    blur : Gaussian blur std (px); 0: none.
+    noise : additive Gaussian noise std (grey levels); 0: none.
+    rng : numpy Generator the noise is drawn from.
+    dtype : ``uint8``, ``uint16`` or a float type.
+
+    Returns
+    -------
+    (H, W) array of ``dtype``.
+
+    Raises
+    ------
+    SightlineError : another dtype.
     """
     if blur > 0:
         k = 2 * int(np.ceil(4 * blur)) + 1
