@@ -220,6 +220,22 @@ def sensor_response(img, *, blur: float, noise: float, rng, dtype=np.uint8) -> n
     Gaussian blur of std ``blur`` px (kernel 2·⌈4σ⌉+1, reflected borders), additive Gaussian noise of
     std ``noise`` grey levels drawn from ``rng``, then clipping and quantisation to ``dtype`` (uint8;
     uint16 scaled by 257; float types clipped only). Every renderer in synth ends with this.
+
+    Parameters
+    ----------
+    img : (H, W) float image on the 0..255 scale.
+    blur : Gaussian blur std (px); 0: none.
+    noise : additive Gaussian noise std (grey levels); 0: none.
+    rng : numpy Generator the noise is drawn from.
+    dtype : ``uint8``, ``uint16`` or a float type.
+
+    Returns
+    -------
+    (H, W) array of ``dtype``.
+
+    Raises
+    ------
+    SightlineError : another dtype.
     """
     if blur > 0:
         k = 2 * int(np.ceil(4 * blur)) + 1
@@ -228,7 +244,8 @@ def sensor_response(img, *, blur: float, noise: float, rng, dtype=np.uint8) -> n
         img = img + rng.normal(0.0, noise, img.shape)
     dtype = np.dtype(dtype)
     if dtype == np.uint8:
-        return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        q = np.rint(img)                             # the rounding and clipping in place (the same numbers)
+        return np.clip(q, 0, 255, out=q).astype(np.uint8)
     if dtype == np.uint16:
         return np.clip(np.rint(img * 257.0), 0, 65535).astype(np.uint16)
     if dtype.kind == "f":
