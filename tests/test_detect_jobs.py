@@ -96,3 +96,23 @@ def test_two_images_two_jobs():
     out, n_workers = _detect_parallel(paths, _names(paths), one, 2)
     _same(out, [_detect_file(p, one) for p in paths])
     assert n_workers <= 1
+
+
+def test_a_lock_left_held_by_a_dead_worker_does_not_hang_this_process():
+    """The lock stays taken (a worker killed inside it): with no worker alive, claims go on without it."""
+    import multiprocessing
+
+    from sightline.detect import each
+
+    ctx = multiprocessing.get_context("spawn")
+    lock = ctx.Lock()
+    front, back = ctx.RawValue("q", 0), ctx.RawValue("q", 3)
+    lock.acquire()                                           # as if a dead worker held it
+
+    class Dead:
+        def is_alive(self):
+            return False
+
+    state = {}
+    assert [each._claim_front(lock, front, back, [Dead()], state) for _ in range(4)] == [0, 1, 2, None]
+    assert front.value == 3 and state == {"lock_lost": True}

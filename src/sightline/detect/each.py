@@ -148,6 +148,34 @@ def _worker_loop(paths, detect_one, lock, front, back, results):
         results.put((k, _detect_file(paths[k], detect_one)))
 
 
+#: seconds this process waits for the shared lock before it checks that a worker is still alive
+LOCK_WAIT_S = 0.5
+
+
+def _claim_front(lock, front, back, workers, state):
+    """The next image index from the front (``front`` advanced), or None when the ends have met.
+
+    A worker killed while it held the lock would hold it for ever: when the lock stays taken for
+    :data:`LOCK_WAIT_S` and no worker is alive, nobody can be changing the counters, so this process
+    claims without it from then on (``state["lock_lost"]``; an image such a worker had claimed is
+    detected here at the end).
+    """
+    locked = False
+    while not locked and not state.get("lock_lost"):
+        locked = lock.acquire(timeout=LOCK_WAIT_S)
+        if not locked and not any(w.is_alive() for w in workers):
+            state["lock_lost"] = True
+    try:
+        k = front.value
+        if k >= back.value:
+            return None
+        front.value = k + 1
+        return k
+    finally:
+        if locked:
+            lock.release()
+
+
 def _detect_parallel(paths: list[Path], names: list[str], detect_one, n_jobs: int, progress=None):
     """:func:`_detect_file` over ``paths`` in this process and ``n_jobs - 1`` spawned workers.
 
@@ -216,12 +244,11 @@ def _detect_parallel(paths: list[Path], names: list[str], detect_one, n_jobs: in
         for w in workers:
             w.start()
         cv2.setNumThreads(1)  # one OpenCV thread here too while the workers run beside it
+        claim_state: dict = {}
         while True:
-            with lock:
-                k = front.value
-                if k >= back.value:
-                    break
-                front.value = k + 1
+            k = _claim_front(lock, front, back, workers, claim_state)
+            if k is None:
+                break
             finished(k, _detect_file(paths[k], detect_one))
             drain()
         # the ends have met: the workers hold the images from ``back`` on (no more claims)
