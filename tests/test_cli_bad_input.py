@@ -6,7 +6,6 @@ Fast: observations come straight from projection (no rendering), images are tiny
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import cv2
 import numpy as np

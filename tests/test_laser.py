@@ -6,12 +6,12 @@ import json
 import numpy as np
 import pytest
 
-from sightline.calibrate.light_plane import (_normal_of, _tangent_basis, calibrate_light_plane, calibrate_sensor,
-                                             fit_plane, normal_from_directions)
+from sightline.calibrate.light_plane import (_normal_of, _tangent_basis, calibrate_light_plane, fit_plane,
+                                             normal_from_directions)
 from sightline.calibrate.vanishing import calibrate_vanishing, poses_from_vanishing_points, refine_poses
 from sightline.calibrate.result import conforms
 from sightline.cli import main
-from sightline.detect.stripe import fit_stripe_line, stripe_centers
+from sightline.detect.stripe import stripe_centers
 from sightline.errors import DegenerateGeometryError, FileFormatError, TargetNotFoundError, TooFewViewsError
 from sightline.geometry import Pose, line_through, matrix_from_rotvec
 from sightline.io.laser_file import read_laser_sensor, write_laser_sensor

@@ -51,7 +51,7 @@ def test_projector_covariance_matches_recalibrations():
     P = len(first.covariance[0])
     assert names[:P] == tuple(first.covariance[0]) and all(n.startswith("projector.") for n in names[P:])
     assert np.allclose(C[:P, :P], first.covariance[1]) and np.all(np.linalg.eigvalsh(C) > -1e-9 * C.max())
-    Xt, qt = scene["points"], proj.project(scene["points"])
+    qt = proj.project(scene["points"])
     cl = triangulate(_corr(scene["pixels"], qt), cams, projector=pc.projector, table=False)
     sig = np.sqrt(np.trace(calibration_point_covariance(cl, cams + [pc.projector], names, C), axis1=1, axis2=2))
     T = 40

@@ -84,7 +84,7 @@ def test_simulation_z_scores_over_seeds():
 
 
 def test_weighted_points_follow_their_std():
-    zs, zs_unw = [], []
+    zs = []
     for seed in range(10, 20):
         obs, stds = simulate(seed, weights=True)
         res = calibrate_stereo(obs, fix=("k3",), point_std=list(stds))

@@ -6,13 +6,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from sightline.calibrate.heikkila import (calibrate_heikkila, calibrate_heikkila_3d, decompose_projection, dlt,
-                                          paper_euler, rotation_validation)
+from sightline.calibrate.heikkila import (calibrate_heikkila_3d, decompose_projection, dlt, paper_euler,
+                                          rotation_validation)
 from sightline.cli import cli
 from sightline.errors import DegenerateGeometryError
-from sightline.geometry import Pose, euler_from_matrix, matrix_from_euler, matrix_from_rotvec
+from sightline.geometry import Pose, euler_from_matrix, matrix_from_euler
 from sightline.experiments.tomasi_zhang import PANS_DEG, _validate, fig2_curves
-from sightline.stage import axis_from_poses
 from sightline.synth.stage_rig import StageRig, paper_camera
 from sightline.targets import Checkerboard
 
