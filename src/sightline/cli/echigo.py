@@ -40,8 +40,6 @@ def _i3_pair(text, what: str):
 def calibrate_lines(source, target_spec, center_text, aspect, threshold_deg, rounds, no_refine, sigma, output,
                     as_json):
     """Echigo 1990: pose and f from one IMAGE of a line grid, or from a lines file (.json)."""
-    import numpy as np
-
     from sightline.calibrate.echigo import LineFamily, calibrate_echigo
     from sightline.errors import SightlineError
 
