@@ -119,6 +119,8 @@ def opencv(obs, check_cond: bool):
         return None, _cv_message(exc), time.perf_counter() - t0
     dt = time.perf_counter() - t0
     d = D.ravel()
+    if not (K[0, 0] > 0 and K[1, 1] > 0):                 # a diverged solve: no camera at all
+        return None, f"diverged (fx {K[0, 0]:.3g}, fy {K[1, 1]:.3g} px; rms {rms:.3g} px)", dt
     est = CameraModel.create("fisheye", SIZE, fx=K[0, 0], fy=K[1, 1], cx=K[0, 2], cy=K[1, 2], skew=K[0, 1],
                              k1=d[0], k2=d[1], k3=d[2], k4=d[3])
     if not (np.isfinite(rms) and rms < 1.0 and np.all(np.isfinite(est.params))):
