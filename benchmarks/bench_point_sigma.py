@@ -87,6 +87,15 @@ def _spread(X):
     return np.sqrt(((X - X.mean(0)) ** 2).sum(-1).mean(0))
 
 
+def _ratios(s_cal, s_pix, s_tot, mc_c, mc_t):
+    """The predicted sigmas (calibration, pixel, total) and the Monte Carlo / predicted ratios of a part."""
+    return {"predicted_calibration_mm": _stats(s_cal), "predicted_pixel_mm": _stats(s_pix),
+            "predicted_total_mm": _stats(s_tot),
+            "ratio_calibration": _stats(mc_c / s_cal), "ratio_total": _stats(mc_t / s_tot),
+            "ratio_total_vs_pixel_only": _stats(mc_t / s_pix),
+            "per_point_total": [float(x) for x in mc_t / s_tot]}
+
+
 def _procam_scene(seed):
     """The camera + projector unit, its board corners (6 poses), the true devices and 9 points of a tilted plane."""
     from test_point_sigma_calibration import _corners
@@ -130,11 +139,7 @@ def procam(trials, pixel, seed=1, predict_seed=100):
     dt = (time.perf_counter() - t0) / trials
     mc_c, mc_t = _spread(np.array(Xc)), _spread(np.array(Xt))
     return {"points": len(X0), "trials": trials, "pixel_px": pixel, "sigma_hat": float(first.sigma),
-            "predicted_calibration_mm": _stats(s_cal), "predicted_pixel_mm": _stats(s_pix),
-            "predicted_total_mm": _stats(s_tot),
-            "ratio_calibration": _stats(mc_c / s_cal), "ratio_total": _stats(mc_t / s_tot),
-            "ratio_total_vs_pixel_only": _stats(mc_t / s_pix), "seconds_per_trial": dt,
-            "per_point_total": [float(x) for x in mc_t / s_tot]}
+            **_ratios(s_cal, s_pix, s_tot, mc_c, mc_t), "seconds_per_trial": dt}
 
 
 def columns(trials, column, seed=1, predict_seed=100):
@@ -162,12 +167,7 @@ def columns(trials, column, seed=1, predict_seed=100):
     dt = (time.perf_counter() - t0) / trials
     mc_c, mc_t = _spread(np.array(Xc)), _spread(np.array(Xt))
     return {"points": len(X0), "trials": trials, "column_px": column, "column_std_px": std,
-            "sigma_hat": float(first.sigma),
-            "predicted_calibration_mm": _stats(s_cal), "predicted_pixel_mm": _stats(s_pix),
-            "predicted_total_mm": _stats(s_tot),
-            "ratio_calibration": _stats(mc_c / s_cal), "ratio_total": _stats(mc_t / s_tot),
-            "ratio_total_vs_pixel_only": _stats(mc_t / s_pix), "seconds_per_trial": dt,
-            "per_point_total": [float(x) for x in mc_t / s_tot]}
+            "sigma_hat": float(first.sigma), **_ratios(s_cal, s_pix, s_tot, mc_c, mc_t), "seconds_per_trial": dt}
 
 
 def projector(trials, pixel, predict_seed=100, n_scan=2000):
@@ -249,11 +249,7 @@ def laser(trials, pixel, predict_seed=100, method=("vanishing", "vanishing")):
     dt = (time.perf_counter() - t0) / trials
     mc_c, mc_t = _spread(np.array(Xc)), _spread(np.array(Xt))
     return {"points": len(X), "trials": trials, "pixel_px": pixel, "names": list(cov[0]), "method": list(method),
-            "predicted_calibration_mm": _stats(s_cal), "predicted_pixel_mm": _stats(s_pix),
-            "predicted_total_mm": _stats(s_tot),
-            "ratio_calibration": _stats(mc_c / s_cal), "ratio_total": _stats(mc_t / s_tot),
-            "ratio_total_vs_pixel_only": _stats(mc_t / s_pix), "seconds_per_trial": dt,
-            "per_point_total": [float(x) for x in mc_t / s_tot]}
+            **_ratios(s_cal, s_pix, s_tot, mc_c, mc_t), "seconds_per_trial": dt}
 
 
 def rig(trials, pixel, predict_seed=100, refine_points=300, refine_pixel=0.1):
@@ -312,17 +308,12 @@ def rig(trials, pixel, predict_seed=100, refine_points=300, refine_pixel=0.1):
     dt = (time.perf_counter() - t0) / trials
     mc_c, mc_t, mc_r = _spread(np.array(Xc)), _spread(np.array(Xt)), _spread(np.array(Xr))
     return {"points": len(s_cal), "cameras": len(cams), "trials": trials, "pixel_px": pixel,
-            "world_rms_px": [float(x) for x in first.rms],
-            "predicted_calibration_mm": _stats(s_cal), "predicted_pixel_mm": _stats(s_pix),
-            "predicted_total_mm": _stats(s_tot),
-            "ratio_calibration": _stats(mc_c / s_cal), "ratio_total": _stats(mc_t / s_tot),
-            "ratio_total_vs_pixel_only": _stats(mc_t / s_pix),
+            "world_rms_px": [float(x) for x in first.rms], **_ratios(s_cal, s_pix, s_tot, mc_c, mc_t),
             "ratio_calibration_vs_uncoupled": _stats(mc_c / s_unc),
             "ratio_calibration_vs_pose_conditional": _stats(mc_c / s_cond),
             "refine_points": refine_points, "refine_pixel_px": refine_pixel,
             "refined_predicted_calibration_mm": _stats(s_ref), "refined_ratio_calibration": _stats(mc_r / s_ref),
-            "refined_covariance_seconds": dt_cov, "seconds_per_trial": dt,
-            "per_point_total": [float(x) for x in mc_t / s_tot]}
+            "refined_covariance_seconds": dt_cov, "seconds_per_trial": dt}
 
 
 def main(argv=None):
