@@ -64,6 +64,15 @@ doc : dict
 path : str
     The file name for messages.
 """,
+    # ------------------------------------------------------------------ argument checks
+    "check_x_name": """
+Parameters
+----------
+x : object
+    The argument.
+name : str
+    Its name, for the message.
+""",
     # ------------------------------------------------------------------ calibrate
     "poses_used_views": """
 poses : tuple of Pose

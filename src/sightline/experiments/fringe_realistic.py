@@ -71,7 +71,7 @@ def systematic_residual_rms(residuals, pixels, view_index, image_size, *, degree
         Fewer than 4 views or mismatched shapes.
     """
     from sightline.errors import SightlineError
-    from sightline.synth.fringe_realism import _monomials
+    from sightline.synth.fringe_realism import image_monomials
 
     r = np.asarray(residuals, float)
     px = np.asarray(pixels, float)
@@ -79,7 +79,7 @@ def systematic_residual_rms(residuals, pixels, view_index, image_size, *, degree
     views = np.unique(vi)
     if r.shape != px.shape or r.ndim != 2 or r.shape[1] != 2 or len(vi) != len(r) or len(views) < 4:
         raise SightlineError("systematic_residual_rms needs (N, 2) residuals and pixels, (N,) views, ≥ 4 views")
-    B = _monomials(px, image_size, int(degree))
+    B = image_monomials(px, image_size, int(degree))
     rng = np.random.default_rng(seed)
     covs = []
     for _ in range(int(splits)):

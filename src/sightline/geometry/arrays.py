@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sightline._docs import fill
 from sightline.errors import ShapeError
 
 
@@ -155,15 +156,11 @@ def check_path(x, name: str) -> None:
         raise ArgumentError(f"{name} must be a path (str or os.PathLike), got {type(x).__name__} {x!r:.40}")
 
 
+@fill
 def check_instance(x, name: str, kinds, what: str | None = None) -> None:
     """Check that an argument is an instance of ``kinds``.
 
-    Parameters
-    ----------
-    x : object
-        The argument.
-    name : str
-        Its name, for the message.
+    %(check_x_name)s
     kinds : type or tuple of types
         What it must be.
     what : str, optional
@@ -182,37 +179,27 @@ def check_instance(x, name: str, kinds, what: str | None = None) -> None:
         raise ArgumentError(f"{name} must be a {what}, got {type(x).__name__} {x!r:.40}")
 
 
+@fill
 def check_names(x, name: str) -> None:
     """Check a sequence of parameter names (each a ``str``).
 
-    Parameters
-    ----------
-    x : object
-        The argument.
-    name : str
-        Its name, for the message.
+    %(check_x_name)s
 
     Raises
     ------
     ArgumentError
         Not a list, tuple or array, or an item not a ``str``.
     """
-    import numpy as np
-
     check_instance(x, name, (list, tuple, np.ndarray), "sequence of parameter names")
     for k, v in enumerate(x):
         check_instance(v, f"{name}[{k}]", str, "parameter name (str)")
 
 
+@fill
 def check_covariance_pair(x, name: str) -> None:
     """Check an optional ``(names, matrix)`` covariance pair (None passes).
 
-    Parameters
-    ----------
-    x : object
-        The argument.
-    name : str
-        Its name, for the message.
+    %(check_x_name)s
 
     Raises
     ------

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sightline._docs import fill
 from sightline.errors import ShapeError, SightlineError
 from sightline.geometry.arrays import check_instance, check_number, checked, real_array
 
@@ -35,15 +36,11 @@ def _check_limit(x, name):
         check_number(x, name, lo=0.0, lo_open=True)
 
 
+@fill
 def _check_decodings(x, name):
     """Check a sequence of decodings: each with ``u``, ``v`` maps or a ``(u, v)`` pair of real arrays.
 
-    Parameters
-    ----------
-    x : object
-        The argument.
-    name : str
-        Its name, for the message.
+    %(check_x_name)s
 
     Raises
     ------

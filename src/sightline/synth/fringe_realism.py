@@ -153,8 +153,23 @@ def one_source(name: str, base: ErrorSources = IDEAL, full: ErrorSources = REALI
 LENS_FIELD_DEGREE = 5
 
 
-def _monomials(pixels, size, degree):
-    """Monomials ``u^i v^j`` (i + j ≤ degree) of the image coordinates scaled to [−1, 1] across the width."""
+def image_monomials(pixels, size, degree):
+    """Monomials ``u^i v^j`` (i + j ≤ degree) of the image coordinates scaled to [−1, 1] across the width.
+
+    Parameters
+    ----------
+    pixels : array_like, shape (..., 2)
+        Pixel coordinates (pixel-centre origin).
+    size : (int, int)
+        Image ``(width, height)``.
+    degree : int
+        Highest total degree.
+
+    Returns
+    -------
+    ndarray, shape (..., M)
+        The monomials, ``M = (degree + 1)(degree + 2) / 2``, ordered by ``i`` then ``j``.
+    """
     w, h = size
     half = (w - 1) / 2.0
     p = np.asarray(pixels, float)
@@ -169,7 +184,7 @@ class LensResidualField:
 
     Parameters
     ----------
-    coef : (M, 2) coefficients of the monomials of :func:`_monomials` (x and y displacement).
+    coef : (M, 2) coefficients of the monomials of :func:`image_monomials` (x and y displacement).
     image_size : (width, height) of the camera.
     degree : the monomials' highest total degree.
     """
@@ -189,7 +204,7 @@ class LensResidualField:
         -------
         (..., 2) displacement (px): a point the model projects to ``p`` appears at ``p + δ(p)``.
         """
-        return _monomials(pixels, self.image_size, self.degree) @ self.coef
+        return image_monomials(pixels, self.image_size, self.degree) @ self.coef
 
     def apply(self, pixels) -> np.ndarray:
         """Where model pixels appear through the real lens: ``p + δ(p)``.
@@ -297,7 +312,7 @@ def lens_residual_field(model, rms_px: float, seed=0, *, degree: int = LENS_FIEL
     size = tuple(int(s) for s in model.image_size)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     G = _image_grid(size, grid)
-    B = _monomials(G, size, degree)
+    B = image_monomials(G, size, degree)
     orders = np.array([i + j for i in range(degree + 1) for j in range(degree + 1 - i)])
     c = np.where((orders >= 2)[:, None], rng.normal(size=(len(orders), 2)), 0.0)
     F = (B @ c).reshape(-1)
@@ -485,6 +500,6 @@ def render_realistic(unit, scene, patterns: PatternSet, sources: ErrorSources = 
     return FringeRender(images, truths, settings)
 
 
-__all__ = ["ErrorSources", "IDEAL", "REALISTIC", "SOURCE_FIELDS", "one_source", "render_realistic", "HARMONICS",
+__all__ = ["image_monomials", "ErrorSources", "IDEAL", "REALISTIC", "SOURCE_FIELDS", "one_source", "render_realistic", "HARMONICS",
            "LensResidualField", "lens_residual_field", "camera_lens_field", "absorbable_basis", "LENS_RESIDUAL_PX",
            "LENS_RESIDUAL_UPPER_PX", "FULL_WELL_E", "READ_NOISE_GREY", "LENS_FIELD_DEGREE"]
