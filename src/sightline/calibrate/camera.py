@@ -241,9 +241,7 @@ def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, 
             q = Rp + pose[view_index, 3:]
         uv, J = m.project(q, jacobians=True)
         dq = J.points                                            # (N, 2, 3)
-        a = Rp[:, None, :]
-        cr = np.stack([a[..., 1] * dq[..., 2] - a[..., 2] * dq[..., 1], a[..., 2] * dq[..., 0] - a[..., 0] * dq[..., 2],
-                       a[..., 0] * dq[..., 1] - a[..., 1] * dq[..., 0]], axis=-1)  # (R p) x g, row by row
+        cr = _cross_rows(Rp, dq, np.empty((N, 2, 3)))
         J_pose = np.empty((N, 2, 6))
         J_pose[:, :, :3] = (cr.reshape(V, 2 * c, 3) @ Jl).reshape(N, 2, 3) if grouped else cr @ Jl[view_index]
         J_pose[:, :, 3:] = dq
@@ -259,6 +257,26 @@ def _camera_problem(cam: CameraModel, target_points, pixels, view_index, rvecs, 
 
     return Problem(_camera_blocks(cam, rvecs, tvecs, warp_basis), residuals, row_items={"pose": rows}, row_dim=2,
                    groups=view_index, **gram)
+
+
+def _cross_rows(Rp, dq, out):
+    """``(R p) × g`` for every row ``g`` of ``d uv/d q`` (the rotation part of the pose chain), into ``out``.
+
+    Parameters
+    ----------
+    Rp : (N, 3) rotated target points
+    dq : (N, 2, 3) Jacobians of the pixels by the camera-frame point
+    out : (N, 2, 3) array written
+
+    Returns
+    -------
+    (N, 2, 3) ndarray
+        ``out``.
+    """
+    e = Rp[:, None, :]
+    for k, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):
+        np.subtract(e[..., i] * dq[..., j], e[..., j] * dq[..., i], out=out[..., k])
+    return out
 
 
 def _camera_blocks(cam, rvecs, tvecs, warp_basis):
@@ -315,10 +333,7 @@ def _fused_gram(cam, target_points, pixels, V, c, sw):
             q = (Rp.reshape(v1 - v0, c, 3) + pose[v0:v1, None, 3:]).reshape(b - a, 3)
             uv = fused.project_camera_points(spec, params, q, True, out=(None, dqc, Bc[:, :, :P]))[0]
             np.subtract(uv, pixels[a:b], out=Bc[:, :, -1])
-            e = Rp[:, None, :]                  # (R p) x g, row by row: the rotation part of the pose chain
-            cr = crs[:b - a]
-            for k, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):
-                np.subtract(e[..., i] * dqc[..., j], e[..., j] * dqc[..., i], out=cr[..., k])
+            cr = _cross_rows(Rp, dqc, crs[:b - a])
             np.matmul(cr.reshape(v1 - v0, 2 * c, 3), Jl[v0:v1], out=Bc[:, :, P:P + 3].reshape(v1 - v0, 2 * c, 3))
             Bc[:, :, P + 3:P + 6] = dqc
             if sw2 is not None:                 # weighted least squares: rows times sqrt(w)
