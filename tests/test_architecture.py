@@ -46,11 +46,13 @@ LOWER_NEVER_IMPORTS: dict[str, set[str]] = {
     "cli": set(),
     "_docs": {"geometry", "models", "targets", "synth", "detect", "calibrate", "measure", "stage", "io", "report",
               "experiments", "cli", "observations", "errors"},
+    "_lazy": {"geometry", "models", "targets", "synth", "detect", "calibrate", "measure", "stage", "io", "report",
+              "experiments", "cli", "observations", "errors", "_docs"},
     "errors": {"geometry", "models", "targets", "synth", "detect", "calibrate", "measure", "stage", "io", "report",
                "experiments", "cli", "observations"},
 }
 #: importable from anywhere
-ALWAYS_ALLOWED = {"sightline", "sightline.errors", "sightline._docs"}
+ALWAYS_ALLOWED = {"sightline", "sightline.errors", "sightline._docs", "sightline._lazy"}
 
 
 # ---------------------------------------------------------------------------------------- the graph
