@@ -177,7 +177,10 @@ def test_scan_on_a_broken_capture_keeps_the_contract(fringe_capture, tmp_path, e
             if edit == "manifest-junk":
                 m.write_bytes(b"{\"schema\": ")
             else:
-                doc = json.loads(m.read_text())
+                try:
+                    doc = json.loads(m.read_text())
+                except ValueError:                             # an earlier edit (manifest-junk) broke it already
+                    continue
                 if edit == "manifest-frames":
                     doc["frames"] = doc.get("frames", [])[:2]
                 else:
