@@ -36,8 +36,9 @@ TRUE_CAMERA = CameraModel.create("opencv5", IMAGE_SIZE, fx=900.0, fy=905.0, cx=6
 def pytest_cmdline_main(config):
     """With pytest-xdist installed (the ``test`` extra), run the test files in parallel.
 
-    Unless ``-n``/``--dist`` are given: one worker per CPU (``-n auto``), each test file on one worker
-    (``--dist loadfile``, so a module's fixtures are computed once). ``-s`` (show what the tests print,
+    Unless ``-n``/``--dist`` are given: one worker per CPU (``-n auto``), the tests that share a fixture broader
+    than a function on one worker (``--dist loadgroup``, groups and order from
+    :func:`pytest_collection_modifyitems`, so such a fixture is computed once). ``-s`` (show what the tests print,
     as docs/ quotes measurements) and ``--pdb`` keep the run in this process, as does ``-n0``. Without
     pytest-xdist the tests run in this process as before.
     """
@@ -49,7 +50,108 @@ def pytest_cmdline_main(config):
         return
     config.option.numprocesses = "auto"
     if config.option.dist == "no":
-        config.option.dist = "loadfile"
+        config.option.dist = "loadgroup"           # groups: pytest_collection_modifyitems
+        config.option._sightline_dist = True
+        config.option.loadscopereorder = False     # keep the longest-first order given there
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node):
+    """Tell each xdist worker that :func:`pytest_cmdline_main` chose ``--dist loadgroup`` (workers parse the
+    command line alone, so they would not know)."""
+    if node.config.option.dist == "loadgroup" and getattr(node.config.option, "_sightline_dist", False):
+        node.workerinput["sightline_loadgroup"] = True
+
+
+#: Seconds the heaviest tests took (one core, idle: ``pytest -p no:xdist --durations``), setup of their module's
+#: shared fixtures included. Only the order in which the workers get the tests depends on it (longest first, so
+#: that both end together); a test missing here counts as short.
+HEAVY_TESTS_S = {
+    "test_scheimpflug.py::test_stepwise_and_joint_calibration_rendered": 35,
+    "test_procam.py::test_simulated_unit_against_truth": 31,
+    "test_procam_scan.py::test_real_pose_scans_as_a_plane": 27,
+    "test_point_sigma_projector.py::test_calibrate_projector_writes_the_covariance_and_scan_uses_it": 14,
+    "test_calibration_acceptance.py::test_standard_deviations_are_honest": 13,
+    "test_hygiene_corpus.py::test_ci_corpus_is_clean": 10,
+    "test_real_consistency.py::test_both_are_mirror_rotation_and_start_point_invariant": 10,
+    "test_fringe_realism.py::test_tiny_error_budget_experiment": 10,
+    "test_fisheye_calibration.py::test_calibration_from_rendered_wide_images_recovers_truth[fisheye]": 8,
+    "test_fisheye_calibration.py::test_fisheye_beside_cv2_fisheye_calibrate[benign]": 7,
+    "test_point_sigma_projector.py::test_projector_covariance_matches_recalibrations": 7,
+    "test_crossval.py::test_wrong_model_is_found_over_seeds": 6,
+    "test_procam.py::test_pose_without_board_is_skipped_and_named": 6,
+    "test_point_sigma_laser.py::test_laser_point_sigma_with_calibration_matches_recalibrations": 5,
+    "test_fisheye_calibration.py::test_calibration_from_rendered_wide_images_recovers_truth[ds]": 5,
+    "test_fisheye_calibration.py::test_fisheye_beside_cv2_fisheye_calibrate[hard]": 5,
+    "test_circlegrid.py::test_ids_and_centres_against_truth_beat_opencv[acircles:4x11:10:8]": 4,
+    "test_detect_finders.py::test_a_bigger_spec_than_the_board_is_rejected_not_invented": 4,
+    "test_fringe.py::test_cli_scan_refine_calibrate": 3,
+    "test_charuco.py::test_occluded_views_give_right_ids_and_beat_cornersubpix": 3,
+    "test_point_sigma_calibration.py::test_point_sigma_with_calibration_matches_recalibrations": 3,
+    "test_point_sigma_columns.py::test_column_sigma_matches_recalibrations": 2,
+    "test_point_sigma_rig.py::test_cli_scan_of_a_rig_file_with_covariance": 2,
+    "test_vanishing.py::test_intrinsics_from_rendered_images[5]": 2,
+    "test_vanishing.py::test_intrinsics_from_rendered_images[6]": 2,
+    "test_stage.py::test_both_centering_procedures_end_below_0p1_mm": 2,
+    "test_cli.py::test_calibrate_images_report_and_exports": 2,
+    "test_scheimpflug.py::test_cli_calibrate_and_rig": 2,
+}
+
+#: Shared (broader than function scope) fixtures too cheap to keep their users on one worker.
+_CHEAP_SHARED = {"render_cache"}
+
+
+def _shared_fixtures(item) -> list:
+    """The broader-than-function-scope fixtures of this test suite (tests/) that ``item`` uses, as identities."""
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return []
+    here = str(Path(__file__).resolve().parent)
+    out = []
+    for name in info.names_closure:
+        defs = info.name2fixturedefs.get(name) or ()
+        if not defs or name in _CHEAP_SHARED:
+            continue
+        fd = defs[-1]
+        code = getattr(getattr(fd, "func", None), "__code__", None)
+        if fd.scope != "function" and code is not None and str(Path(code.co_filename).resolve()).startswith(here):
+            out.append((fd.baseid, name))
+    return out
+
+
+def pytest_collection_modifyitems(config, items):
+    """On the xdist workers of the default run (``--dist loadgroup``): tests sharing a module- or session-scoped
+    fixture of this suite stay together (one ``xdist_group``, so the fixture is computed once); every other test
+    goes to whichever worker is free. The groups are sent longest first (:data:`HEAVY_TESTS_S`), so that the two
+    workers finish together. Serial runs (and other ``--dist`` modes) keep pytest's order."""
+    if not getattr(config, "workerinput", {}).get("sightline_loadgroup"):
+        return
+    config.option.loadgroup = True                    # a worker parses the command line only: send the groups
+    parent = list(range(len(items)))                  # union-find over the items, linked by shared fixtures
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    owner = {}
+    for i, item in enumerate(items):
+        for key in _shared_fixtures(item):
+            j = owner.setdefault(key, i)
+            parent[root(i)] = root(j)
+    groups = {}
+    for i in range(len(items)):
+        groups.setdefault(root(i), []).append(i)
+    cost = {}
+    for r, members in groups.items():
+        cost[r] = sum(HEAVY_TESTS_S.get(items[i].nodeid.split("/", 1)[-1], 0.0) for i in members)
+        if len(members) > 1:
+            name = f"shared-{items[members[0]].nodeid.split('::')[0]}"
+            for i in members:
+                items[i].add_marker(pytest.mark.xdist_group(name))
+    order = sorted(groups, key=lambda r: (-cost[r], groups[r][0]))
+    items[:] = [items[i] for r in order for i in groups[r]]
 
 
 @dataclass
