@@ -306,3 +306,29 @@ def render_cache(request, tmp_path_factory):
     if cache is not None and os.environ.get("SIGHTLINE_TEST_CACHE", "1") != "0":
         return RenderCache(Path(cache.mkdir("sightline-renders")))
     return RenderCache(tmp_path_factory.mktemp("sightline-renders"))
+
+
+PROCAM_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "procam-graycode"
+PROCAM_PROJECTOR = (1024, 768)
+
+
+@pytest.fixture(scope="session")
+def procam_captures():
+    """The real procam-graycode set's five captures decoded, ``[(name, GrayCodeMaps)]`` (test_procam.py and
+    test_procam_scan.py share them; skipped where the data folder is absent)."""
+    from sightline.detect.graycode import decode_capture
+
+    if not PROCAM_DATA.exists():
+        pytest.skip("procam-graycode data not present")
+    return [(f"capture_{i}", decode_capture(PROCAM_DATA / f"capture_{i}", "opencv-graycode", PROCAM_PROJECTOR))
+            for i in range(5)]
+
+
+@pytest.fixture(scope="session")
+def procam_calibration(procam_captures):
+    """``(calibrate_procam(procam_captures, 9×7 × 75 mm board, 1024×768), warnings it gave)``."""
+    from sightline.calibrate.procam import calibrate_procam
+
+    warned = []
+    res = calibrate_procam(procam_captures, Checkerboard(9, 7, 75.0), PROCAM_PROJECTOR, warn=warned.append)
+    return res, warned

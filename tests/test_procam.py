@@ -3,17 +3,15 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from sightline.calibrate.procam import calibrate_procam, local_homography, procam_observations
-from sightline.detect.graycode import GrayCodeMaps, decode_capture
+from sightline.detect.graycode import GrayCodeMaps
 from sightline.errors import TargetNotFoundError
 from sightline.targets import Checkerboard
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "procam-graycode"
 PROJ = (1024, 768)
 
 
@@ -51,10 +49,8 @@ def _blank_pose(maps):
 
 
 @pytest.fixture(scope="module")
-def captures():
-    if not DATA.exists():
-        pytest.skip("procam-graycode data not present")
-    return [(f"capture_{i}", decode_capture(DATA / f"capture_{i}", "opencv-graycode", PROJ)) for i in range(5)]
+def captures(procam_captures):
+    return procam_captures                         # decoded once per session (conftest.py)
 
 
 def test_pose_without_board_is_skipped_and_named(captures):
@@ -67,10 +63,9 @@ def test_pose_without_board_is_skipped_and_named(captures):
         procam_observations(caps[2:], target, PROJ)
 
 
-def test_real_captures_calibrate(captures):
+def test_real_captures_calibrate(captures, procam_calibration):
     target = Checkerboard(9, 7, 75.0)
-    warned = []
-    res = calibrate_procam(captures, target, PROJ, warn=warned.append)
+    res, warned = procam_calibration               # calibrate_procam(captures, target, PROJ, warn=warned.append)
     assert not warned and len(res.observations.poses) == 5
     for p in res.observations.poses:
         assert p.n_projector == p.n_corners == 63 and p.board_decoded_fraction > 0.25

@@ -71,15 +71,13 @@ def test_column_surface_and_two_ray_points_lie_on_the_plane():
 
 
 @pytest.mark.skipif(not DATA.exists(), reason="procam-graycode data not present")
-def test_real_pose_scans_as_a_plane(tmp_path, capsys):
-    from sightline.calibrate.procam import _board_region, calibrate_procam
-    from sightline.detect.graycode import decode_capture
+def test_real_pose_scans_as_a_plane(tmp_path, capsys, procam_captures, procam_calibration):
+    from sightline.calibrate.procam import _board_region
     from sightline.io.ply import read_ply
     from sightline.io.stereo_file import write_stereo
-    from sightline.targets import Checkerboard
 
-    caps = [(f"capture_{i}", decode_capture(DATA / f"capture_{i}", "opencv-graycode", PROJ)) for i in range(5)]
-    res = calibrate_procam(caps, Checkerboard(9, 7, 75.0), PROJ)
+    caps = procam_captures                                # the five captures decoded, as decode_capture gives them
+    res = procam_calibration[0]                           # calibrate_procam(caps, Checkerboard(9, 7, 75.0), PROJ)
     path = write_stereo(tmp_path / "procam.json", res.to_dict())
     rc, out, err = _run(["scan", path, DATA / "capture_0", "--min-cameras", "1", "-o", tmp_path / "s.ply", "--json"],
                         capsys)
