@@ -104,27 +104,36 @@ def test_opencv_tilted_export_and_conversion(rig, tmp_path):
         rig.cameras[1].model.convert("opencv5")
 
 
+#: sub-samples per pixel and axis of the rendered views here. The study renders at 6 (experiments.scheimpflug's
+#: SUPERSAMPLE); 4 takes half the time and every assertion below keeps its margin (measured at 6 -> 4: detector
+#: error 0.0049 -> 0.0070 px, stepwise rms 0.84 -> 0.90 of it, f error 4e-5 -> 1e-5 (joint 1e-4 -> 3e-4, bound
+#: 1e-3), step / joint rms 1.0002 -> 1.0013 (bound 1.01), paper / step rms 1.67 -> 1.32 (bound 1.03), equivalent
+#: pinhole 0.30 -> 0.14 px (bound 1.5), centered tilt 0.0046 -> 0.0021 deg (bound 0.05), world centers 0.017 ->
+#: 0.007 mm (bound 0.05), the paper's 0.056 -> 0.051 mm (bound 0.1); the xfail still fails, on the 5.8 px offset)
+RENDER_SUPERSAMPLE = 4
+
+
 def _render_views(principal_point_offsets_px):
     """Camera 2 of the unit (both tilts non-zero, principal point offset ``principal_point_offsets_px``): 40
-    rendered views (the study's standard design and supersampling), dots detected; the poses rendered."""
-    from sightline.experiments.scheimpflug import SUPERSAMPLE, rendered_observations
+    rendered views (the study's standard design, RENDER_SUPERSAMPLE), dots detected; the poses rendered."""
+    from sightline.experiments.scheimpflug import rendered_observations
 
     rig = four_camera_rig(principal_point_offsets_px=principal_point_offsets_px)
     cam = rig.cameras[1]
     poses = calibration_poses(rig, 1, 40, seed=10)
     obs, rejected = rendered_observations(cam.model, poses, rig.target, cam.name, seed=11, workers=2,
-                                          supersample=SUPERSAMPLE)
+                                          supersample=RENDER_SUPERSAMPLE)
     return {"poses": poses, "obs": obs, "rejected": rejected}
 
 
 def _render_world_view(principal_point_offsets_px):
     """The rendered simultaneous (world) view of camera 2, dots detected."""
-    from sightline.experiments.scheimpflug import SUPERSAMPLE, rendered_observations
+    from sightline.experiments.scheimpflug import rendered_observations
 
     rig = four_camera_rig(principal_point_offsets_px=principal_point_offsets_px)
     cam = rig.cameras[1]
     wobs, wrej = rendered_observations(cam.model, [cam.cam_from_world], rig.target, "world", seed=99,
-                                       supersample=SUPERSAMPLE)
+                                       supersample=RENDER_SUPERSAMPLE)
     assert not wrej
     return View(cam.name, wobs.views[0].ids, wobs.views[0].pixels)
 
@@ -243,7 +252,7 @@ def test_stepwise_and_joint_calibration_rendered(rendered):
     assert np.hypot(d["cx"] - 511.5, d["cy"] - 383.5) < 0.5
     dpp = _err(step.model, truth)[3]
     assert 4.0 < dpp < 8.0 and max(_err(step.model, truth)[1:3]) < 0.2
-    assert joint.std["cy"] > 5.0 and joint.std["cx"] > 5.0      # the joint principal point: 6-7 px std
+    assert joint.std["cy"] > 5.0 and joint.std["cx"] > 5.0      # the joint principal point: 7-8 px std
     # what the data do determine: the equivalent pinhole, within 1.5 px / 0.02 % (the paper's steps: biased)
     for cal in (step, joint):
         df, dc = _equivalent_err(cal, truth)
@@ -257,7 +266,7 @@ def test_stepwise_acceptance_principal_point_at_center(rendered_centered):
     """The issue's acceptance where the paper's assumption holds (true principal point at the sensor center):
     stepwise tilt within 0.05 deg, principal point within 1 px, f within 0.1 %, rms at the detector's error; the
     camera center in the world frame within 0.05 mm. The paper's steps alone miss the tilt (~0.17 deg). Measured:
-    tilt 0.005 / 0.002 deg, f 8e-5, rms 0.84 x the detector's error, world center 0.017 mm."""
+    tilt 0.002 / 0.0006 deg, f 2e-5, rms 0.90 x the detector's error, world center 0.007 mm."""
     case = rendered_centered
     truth, step = case["cam"].model, case["stepwise"]
     assert len(case["obs"].views) == 40 and not case["rejected"]
@@ -271,7 +280,7 @@ def test_stepwise_acceptance_principal_point_at_center(rendered_centered):
 @pytest.mark.xfail(strict=True, reason="issue 6 acceptance not reachable when the true principal point is off the "
                    "sensor center: without distortion tilt + principal point is exactly a rotated pinhole "
                    "(test_tilt_without_distortion_is_exactly_a_rotated_pinhole), so only the weak distortion center "
-                   "separates them; the stepwise error is the offset (5.8 px), the joint std 6-7 px")
+                   "separates them; the stepwise error is the offset (5.8 px), the joint std 7-8 px")
 def test_stepwise_acceptance_tilt_and_principal_point(rendered):
     """The issue's acceptance: tilt within 0.05°, principal point within 1 px (stepwise, 40 rendered views)."""
     df, da, db, dpp = _err(rendered["stepwise"].model, rendered["cam"].model)
@@ -281,8 +290,8 @@ def test_stepwise_acceptance_tilt_and_principal_point(rendered):
 def test_world_frame_with_calibrated_intrinsics(rendered):
     """World frame from a rendered simultaneous view with the *calibrated* intrinsics, true principal point off
     center: the camera center within 0.05 mm of the truth with the stepwise and the joint intrinsics (the
-    invariance is a rotation about the center of projection, which the world pose absorbs). Measured: 0.017 mm
-    for both, 0.004 mm with the true intrinsics, 0.056 mm with the paper's steps alone (bound 0.1)."""
+    invariance is a rotation about the center of projection, which the world pose absorbs). Measured: 0.007 mm
+    for both, 0.003 mm with the true intrinsics, 0.051 mm with the paper's steps alone (bound 0.1)."""
     assert _center_error(rendered, rendered["stepwise"].model) < 0.05
     assert _center_error(rendered, rendered["joint"].model) < 0.05
     assert _center_error(rendered, rendered["cam"].model) < 0.03
