@@ -67,9 +67,9 @@ def pytest_configure_node(node):
 #: shared fixtures included. Only the order in which the workers get the tests depends on it (longest first, so
 #: that both end together); a test missing here counts as short.
 HEAVY_TESTS_S = {
-    "test_scheimpflug.py::test_stepwise_and_joint_calibration_rendered": 35,
     "test_procam.py::test_simulated_unit_against_truth": 31,
     "test_procam_scan.py::test_real_pose_scans_as_a_plane": 27,
+    "test_scheimpflug.py::test_stepwise_and_joint_calibration_rendered": 20,
     "test_point_sigma_projector.py::test_calibrate_projector_writes_the_covariance_and_scan_uses_it": 14,
     "test_calibration_acceptance.py::test_standard_deviations_are_honest": 13,
     "test_hygiene_corpus.py::test_ci_corpus_is_clean": 10,
@@ -120,10 +120,12 @@ def _shared_fixtures(item) -> list:
 
 
 def pytest_collection_modifyitems(config, items):
-    """On the xdist workers of the default run (``--dist loadgroup``): tests sharing a module- or session-scoped
-    fixture of this suite stay together (one ``xdist_group``, so the fixture is computed once); every other test
-    goes to whichever worker is free. The groups are sent longest first (:data:`HEAVY_TESTS_S`), so that the two
-    workers finish together. Serial runs (and other ``--dist`` modes) keep pytest's order."""
+    """On the xdist workers of the default run (``--dist loadgroup``): one ``xdist_group`` per test file (a
+    module's imports, fixtures and per-process caches such as ray tables are paid on one worker), joined with every
+    file sharing a session fixture of this suite with it; a test of :data:`HEAVY_TESTS_S` that uses no shared
+    fixture is a group of its own, so that it can run beside the rest of its file. The groups are sent longest
+    first (their :data:`HEAVY_TESTS_S` seconds, other tests 0.05 s), so that the workers finish together. Serial
+    runs (and other ``--dist`` modes) keep pytest's order."""
     if not getattr(config, "workerinput", {}).get("sightline_loadgroup"):
         return
     config.option.loadgroup = True                    # a worker parses the command line only: send the groups
@@ -135,9 +137,15 @@ def pytest_collection_modifyitems(config, items):
             i = parent[i]
         return i
 
+    def seconds(item):
+        return HEAVY_TESTS_S.get(item.nodeid.split("/", 1)[-1], 0.05)
+
     owner = {}
     for i, item in enumerate(items):
-        for key in _shared_fixtures(item):
+        keys = _shared_fixtures(item)
+        if keys or item.nodeid.split("/", 1)[-1] not in HEAVY_TESTS_S:
+            keys.append(("file", item.nodeid.split("::")[0]))
+        for key in keys:
             j = owner.setdefault(key, i)
             parent[root(i)] = root(j)
     groups = {}
@@ -145,11 +153,10 @@ def pytest_collection_modifyitems(config, items):
         groups.setdefault(root(i), []).append(i)
     cost = {}
     for r, members in groups.items():
-        cost[r] = sum(HEAVY_TESTS_S.get(items[i].nodeid.split("/", 1)[-1], 0.0) for i in members)
-        if len(members) > 1:
-            name = f"shared-{items[members[0]].nodeid.split('::')[0]}"
-            for i in members:
-                items[i].add_marker(pytest.mark.xdist_group(name))
+        cost[r] = sum(seconds(items[i]) for i in members)
+        name = f"g{groups[r][0]}-{items[members[0]].nodeid.split('::')[0].rsplit('/', 1)[-1]}"
+        for i in members:
+            items[i].add_marker(pytest.mark.xdist_group(name))
     order = sorted(groups, key=lambda r: (-cost[r], groups[r][0]))
     items[:] = [items[i] for r in order for i in groups[r]]
 
