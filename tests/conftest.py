@@ -5,9 +5,11 @@ corners of a 9×6, 30 mm checkerboard through a known ``opencv5`` camera in rand
 (the whole board inside the image) and returns a :class:`Scene`.
 
 ``render_cache`` (session) memoises the expensive rendered-and-detected data sets on disk, see
-:class:`RenderCache`.
+:class:`RenderCache`; ``procam_captures`` / ``procam_calibration`` (session) decode and calibrate the real
+procam-graycode set once for the files that use it.
 
-With pytest-xdist installed the files run in parallel (:func:`pytest_cmdline_main`).
+With pytest-xdist installed the tests run in parallel, a file (or a group of files sharing a session fixture)
+per worker at a time, heaviest first (:func:`pytest_cmdline_main`, :func:`pytest_collection_modifyitems`).
 """
 
 from __future__ import annotations
