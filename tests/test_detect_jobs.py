@@ -1,4 +1,4 @@
-"""``detect_images(jobs=N)``: this process works beside N-1 spawned workers (issue 12).
+"""``detect_images(jobs=N)``: this process works beside N-1 workers, forked or spawned (issue 12).
 
 The images are claimed from both ends (this process from the front, the workers from the back); the
 outcome must equal the serial one, in input order, with failed images reported.
@@ -7,8 +7,11 @@ outcome must equal the serial one, in input order, with failed images reported.
 from __future__ import annotations
 
 import functools
+import json
 import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -116,3 +119,109 @@ def test_a_lock_left_held_by_a_dead_worker_does_not_hang_this_process():
     state = {}
     assert [each._claim_front(lock, front, back, [Dead()], state) for _ in range(4)] == [0, 1, 2, None]
     assert front.value == 3 and state == {"lock_lost": True}
+
+
+# ------------------------------------------------------------------ forked workers (a process with one thread)
+linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="threads counted in /proc/self/task")
+
+FORK_SCRIPT = r"""
+import functools, json, os, shutil, sys, threading
+from pathlib import Path
+import cv2
+from sightline.detect.chessboard import detect_chessboard
+from sightline.detect.each import _detect_file, _detect_parallel, _names, _thread_count, start_method
+from sightline.targets import Checkerboard
+
+def crash_outside(img, parent, target):
+    if os.getpid() != parent:
+        os._exit(3)
+    return detect_chessboard(img, target)
+
+def key(outcomes):
+    return [o[0] if isinstance(o[0], str) else [o[0].pixels.tolist(), o[1], o[2]] for o in outcomes]
+
+if __name__ == "__main__":
+    left, tmp = [Path(p) for p in json.loads(sys.argv[1])], Path(sys.argv[2])
+    board = Checkerboard(9, 6, 30.0)
+    one = functools.partial(detect_chessboard, target=board)
+    paths = [Path(shutil.copyfile(p, tmp / f"{i:02d}_{p.name}")) for i, p in enumerate(left * 3)]
+    (tmp / "corrupt.jpg").write_bytes(b"not a jpeg")
+    paths[7:7] = [tmp / "missing.jpg", tmp / "corrupt.jpg"]
+    serial = [_detect_file(p, one) for p in paths]         # OpenCV's pool has run here (default threads)
+    out = {"threads_after_serial": _thread_count()}
+    cv2.setNumThreads(1)
+    out["method"] = start_method()
+    cv2.setNumThreads(2)
+    par, out["n_workers"] = _detect_parallel(paths, _names(paths), one, 2)
+    out["equal"] = key(par) == key(serial)
+    crash = functools.partial(crash_outside, parent=os.getpid(), target=board)
+    par, out["n_workers_dead"] = _detect_parallel(paths[:8], _names(paths[:8]), crash, 2)
+    out["equal_dead"] = key(par) == key(serial[:8])
+    t = threading.Thread(target=threading.Event().wait, args=(5,), daemon=True)
+    t.start()
+    out["method_with_a_thread"] = start_method()
+    print(json.dumps(out))
+"""
+
+
+@needs_real
+@linux_only
+def test_a_one_thread_process_forks_its_workers_and_matches_serial(tmp_path):
+    """With OpenBLAS on one thread and OpenCV's pool shrunk, the process has one thread: the workers
+    are forked; results equal serial, a dying forked worker's images are detected here; a Python
+    thread running makes it spawn."""
+    script = tmp_path / "fork_check.py"
+    script.write_text(FORK_SCRIPT)
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=os.pathsep.join(sys.path))
+    run = subprocess.run([sys.executable, str(script), json.dumps([str(p) for p in LEFT]), str(tmp_path)],
+                         env=env, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    out = json.loads(run.stdout.splitlines()[-1])
+    assert out["threads_after_serial"] >= 1
+    assert out["method"] == "fork"
+    assert out["equal"] and out["equal_dead"]
+    assert 1 <= out["n_workers"] and out["n_workers_dead"] == 0
+    assert out["method_with_a_thread"] == "spawn"
+
+
+def test_this_process_with_other_threads_spawns(monkeypatch):
+    """A thread besides the main one (here a Python thread) means spawned workers."""
+    import threading
+
+    from sightline.detect import each
+
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait, daemon=True)
+    t.start()
+    try:
+        assert each.start_method() == "spawn"
+    finally:
+        stop.set()
+        t.join()
+    monkeypatch.setattr(each, "START_METHOD", "spawn")
+    assert each.start_method() == "spawn"
+
+
+@needs_real
+@linux_only
+def test_cli_detect_jobs_2_forks_and_equals_jobs_1(tmp_path):
+    """``sightline detect --jobs 2`` keeps its process at one thread up to the detection (numpy and
+    OpenCV loaded with one BLAS thread, the progress display started after the first image): the
+    worker is forked, and the observations equal those of ``--jobs 1``."""
+    imgs = [str(shutil.copyfile(p, tmp_path / f"{i:02d}_{p.name}")) for i, p in enumerate(LEFT * 2)]
+    env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                                            "MKL_NUM_THREADS")}
+    env["PYTHONPATH"] = os.pathsep.join(sys.path)
+    outs = {}
+    for jobs in (1, 2):
+        out = tmp_path / f"obs{jobs}.json"
+        run = subprocess.run([sys.executable, "-m", "sightline", "-v", "detect", *imgs, "--target", "checkerboard:9x6:30",
+                              "-o", str(out), "--jobs", str(jobs)], env=env, capture_output=True, text=True,
+                             timeout=300)
+        assert run.returncode == 0, run.stderr
+        outs[jobs] = (json.loads(out.read_text()), run.stderr)
+    assert "1 worker process(es) started by fork" in outs[2][1]
+    assert "started by" not in outs[1][1]
+    a, b = outs[1][0], outs[2][0]
+    assert a["views"] == b["views"] and a.get("rejected") == b.get("rejected")
+    assert len(a["views"]) == 26

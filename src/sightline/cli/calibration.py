@@ -80,7 +80,70 @@ def _detect_batch(images, target, refine, finder, workers, scheduler):
 PARALLEL_FROM_IMAGES = 8
 
 
+def _load_opencv_with_one_blas_thread():
+    """Import cv2 with its bundled OpenBLAS started on one thread, if nothing has loaded it yet.
+
+    OpenCV's wheel brings its own OpenBLAS, which starts a thread at load as numpy's does; a
+    process with that thread gets spawned detection workers instead of forked ones
+    (:func:`sightline.detect.each.start_method`, ≈ 0.25 s of CPU each). The detection does not
+    use it (a whole serial run's CPU is its main thread's). As for numpy
+    (:func:`sightline.cli._helpers.load_numpy_with_one_blas_thread`), nothing is done when the user
+    set a thread count, and the variable is set for the import only.
+
+    Returns
+    -------
+    None
+    """
+    import importlib
+    import os
+    import sys
+
+    from sightline.cli._helpers import BLAS_THREAD_VARIABLES
+
+    if "cv2" in sys.modules or any(v in os.environ for v in BLAS_THREAD_VARIABLES):
+        return
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    try:
+        importlib.import_module("cv2")
+    finally:
+        del os.environ["OPENBLAS_NUM_THREADS"]
+
+
+def _lazy_progress(total, label):
+    """:func:`sightline.cli._helpers.progress`, its bar started at the first image done.
+
+    A bar on a terminal runs a refresh thread; started before the detection, it would make this
+    process multi-threaded when the detection starts its workers, and they would be spawned
+    instead of forked (:func:`sightline.detect.each.start_method`). The first image takes
+    milliseconds, so the bar shows as before.
+
+    Parameters
+    ----------
+    total : int
+        Number of images.
+    label : str
+        Text left of the bar.
+
+    Returns
+    -------
+    cb : callable
+        The callback for the library.
+    stop : callable
+        Removes the bar (if it was started).
+    """
+    state: dict = {}
+
+    def cb(done, n, name=""):
+        if "cb" not in state:
+            state["cb"], state["stop"] = progress(total, label)
+        if state["cb"] is not None:
+            state["cb"](done, n, name)
+
+    return cb, (lambda: state.get("stop", lambda: None)())
+
+
 def _detect(images, target, refine, finder="auto", jobs=None, workers=None, scheduler=None):
+    _load_opencv_with_one_blas_thread()                 # before sightline.detect loads OpenCV
     from sightline.detect import detect_images
 
     chess = getattr(target, "kind", None) == "checkerboard"
@@ -91,7 +154,7 @@ def _detect(images, target, refine, finder="auto", jobs=None, workers=None, sche
             warn("--workers/--scheduler: only chessboard detection runs as Dask tasks; this target runs here")
         if jobs is None and len(images) < PARALLEL_FROM_IMAGES:
             jobs = 1
-        cb, stop = progress(len(images), "detect")
+        cb, stop = _lazy_progress(len(images), "detect")
         try:
             opts = {"finder": finder} if chess else {}
             obs = detect_images([Path(p) for p in images], target, refine=refine, progress=cb, jobs=jobs, **opts)
@@ -260,6 +323,8 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
 
 #: numpy is loaded with one BLAS thread for this verb (cli._helpers.load_numpy_with_one_blas_thread)
 calibrate.callback.one_blas_thread = True
+#: and for this one, so that it can fork its --jobs workers (sightline.detect.each.start_method)
+detect.callback.one_blas_thread = True
 
 
 def calibrate_file_task(obs_path, output, target_spec, model_name, fix, free, loss, loss_scale) -> dict:

@@ -7,6 +7,8 @@ the rest goes on; only when no image is usable is it an error.
 from __future__ import annotations
 
 import contextlib
+import gc
+import logging
 import multiprocessing
 import os
 import queue
@@ -148,6 +150,50 @@ def _worker_loop(paths, detect_one, lock, front, back, results):
         results.put((k, _detect_file(paths[k], detect_one)))
 
 
+#: how worker processes start: None = :func:`start_method` decides; ``"fork"`` or ``"spawn"`` to
+#: force one (benchmarks/bench_jobs.py compares them; a forced fork skips the single-thread check)
+START_METHOD: str | None = None
+
+
+def _thread_count() -> int | None:
+    """Threads of this process as the kernel counts them (C libraries' threads too); None where unknown."""
+    try:
+        return len(os.listdir("/proc/self/task"))
+    except OSError:
+        return None
+
+
+def start_method() -> str:
+    """How :func:`detect_each` starts its worker processes here and now: ``"fork"`` or ``"spawn"``.
+
+    A forked worker starts in a few milliseconds with everything this process has imported; a
+    spawned one is a new interpreter that imports numpy, OpenCV and the detector first (≈ 0.25 s of
+    CPU, docs/benchmarks.md §7). Fork is chosen only where it is safe: the platform has it and this
+    process has **one thread** (counted by the kernel, ``/proc/self/task``, so that the threads of
+    C libraries count too, and by :mod:`threading`). A fork copies only the calling thread; a lock
+    or a thread pool that another thread was using would be left unusable in the child (forked
+    children of a process whose OpenCV pool was running deadlocked in it, and CPython 3.12 warns
+    about a fork in a multi-threaded process for the same reason). With one thread no lock can be
+    held by a thread the child lacks and no library has a worker thread the child would wait for.
+    :func:`detect_each` shrinks OpenCV's pool to no threads (``cv2.setNumThreads(1)``) before it
+    asks; the OpenBLAS copies of numpy and OpenCV start a thread each at load unless
+    ``OPENBLAS_NUM_THREADS=1`` is set then (the ``detect`` and ``calibrate`` verbs load them so);
+    anything else (other threads, no ``/proc``) gets spawned workers.
+
+    Returns
+    -------
+    str
+        ``"fork"`` or ``"spawn"`` (:data:`START_METHOD` where set).
+    """
+    import threading
+
+    if START_METHOD is not None:
+        return START_METHOD
+    if "fork" not in multiprocessing.get_all_start_methods():
+        return "spawn"
+    return "fork" if _thread_count() == 1 and threading.active_count() == 1 else "spawn"
+
+
 #: seconds this process waits for the shared lock before it checks that a worker is still alive
 LOCK_WAIT_S = 0.5
 
@@ -176,11 +222,26 @@ def _claim_front(lock, front, back, workers, state):
             lock.release()
 
 
-def _detect_parallel(paths: list[Path], names: list[str], detect_one, n_jobs: int, progress=None):
-    """:func:`_detect_file` over ``paths`` in this process and ``n_jobs - 1`` spawned workers.
+def _start(workers, method: str):
+    """Start the worker processes; before a fork the collector's objects are frozen for the moment
+    (``gc.freeze``), so that neither process's collector walks, and copies, the pages they share."""
+    if method == "fork":
+        gc.freeze()
+    try:
+        for w in workers:
+            w.start()
+    finally:
+        if method == "fork":
+            gc.unfreeze()
 
-    Starting a worker costs its imports (numpy, OpenCV, the detector: ≈ 0.3 s of CPU, more on a
-    loaded machine), so this process does not wait for them: the images are claimed one at a time
+
+def _detect_parallel(paths: list[Path], names: list[str], detect_one, n_jobs: int, progress=None):
+    """:func:`_detect_file` over ``paths`` in this process and ``n_jobs - 1`` worker processes.
+
+    The workers are forked where that is safe (:func:`start_method`: this process has one thread),
+    then they start in milliseconds with what this process has imported; else they are spawned,
+    and a spawned worker's imports (numpy, OpenCV, the detector) cost ≈ 0.25 s of CPU, more on a
+    loaded machine. Either way this process does not wait for them: the images are claimed one at a time
     from both ends under one shared lock, this process from the front, the workers from the back,
     until the ends meet. No core idles while the workers start, a slow image on one side does not
     stall the other, and with few images the workers may get none (they are then stopped, not
@@ -193,7 +254,7 @@ def _detect_parallel(paths: list[Path], names: list[str], detect_one, n_jobs: in
     names : list of str
         Their view names (for ``progress``).
     detect_one : callable
-        ``gray_image -> detection``, picklable.
+        ``gray_image -> detection``, picklable (spawned workers get it pickled).
     n_jobs : int
         Processes in all, this one included (≥ 2).
     progress : callable, optional
@@ -229,21 +290,22 @@ def _detect_parallel(paths: list[Path], names: list[str], detect_one, n_jobs: in
         except queue.Empty:
             pass
 
-    # spawn, not fork: a forked child inherits OpenCV's thread pool mid-use and can deadlock
-    # in it (seen: cv2.setNumThreads hanging in pthread_cond_destroy). Spawned workers import
-    # the caller's main module (``python -m`` and console scripts are fine; a script needs
-    # the usual ``if __name__ == "__main__"`` guard)
-    ctx = multiprocessing.get_context("spawn")
-    lock = ctx.Lock()
-    front, back = ctx.RawValue("q", 0), ctx.RawValue("q", n)  # next image here; first image a worker took
-    results = ctx.Queue()
-    workers = [ctx.Process(target=_worker_loop, args=(paths, detect_one, lock, front, back, results), daemon=True)
-               for _ in range(n_jobs - 1)]
     threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)  # one OpenCV thread here while the workers run beside it (and its pool's threads ended)
+    workers: list = []
+    results = None
     try:
-        for w in workers:
-            w.start()
-        cv2.setNumThreads(1)  # one OpenCV thread here too while the workers run beside it
+        method = start_method()
+        # a spawned worker imports the caller's main module (``python -m`` and console scripts are
+        # fine; a script needs the usual ``if __name__ == "__main__"`` guard)
+        ctx = multiprocessing.get_context(method)
+        lock = ctx.Lock()
+        front, back = ctx.RawValue("q", 0), ctx.RawValue("q", n)  # next image here; first image a worker took
+        results = ctx.Queue()
+        workers = [ctx.Process(target=_worker_loop, args=(paths, detect_one, lock, front, back, results),
+                               daemon=True) for _ in range(n_jobs - 1)]
+        _start(workers, method)
+        logging.getLogger("sightline").info(f"detect: {n_jobs - 1} worker process(es) started by {method}")
         claim_state: dict = {}
         while True:
             k = _claim_front(lock, front, back, workers, claim_state)
@@ -262,8 +324,10 @@ def _detect_parallel(paths: list[Path], names: list[str], detect_one, n_jobs: in
             if w.is_alive():
                 w.terminate()
         for w in workers:
-            w.join()
-        results.close()
+            if w.pid is not None:
+                w.join()
+        if results is not None:
+            results.close()
         cv2.setNumThreads(threads)
     for k in range(n):  # claimed by a worker that died before delivering it: detect it here
         if not got[k]:
