@@ -7,25 +7,36 @@ Image sets (copied into a temporary folder so that every view has its own file a
 - ``large``: 40 of 1280×1024 PNG, the five white-lit procam-graycode views
   (``capture_*/graycode_40.png``, 9×7) eight times each.
 
-Two ways of timing, each run ``--repeats`` times with jobs 1 and 2 alternating (so that a change of
+Ways of timing, each run ``--repeats`` times with jobs 1 and 2 alternating (so that a change of
 the machine's load hits both), medians reported:
 
-- ``api``: :func:`sightline.detect.detect_images` in this process (a fresh worker pool per call, its
-  start-up included); the views of jobs 2 are checked equal to those of jobs 1;
-- ``cli``: whole ``python -m sightline detect ... --jobs N`` processes.
+- ``api``: :func:`sightline.detect.detect_images` in this process (a fresh worker per call, its
+  start included); the views of jobs 2 are checked equal to those of jobs 1. This process loads
+  numpy and OpenCV with one OpenBLAS thread, as the ``detect`` verb does, so it has one thread when
+  the workers start and they are forked (:func:`sightline.detect.each.start_method`);
+- ``api-spawn``: the same with the workers spawned (``each.START_METHOD = "spawn"``: what a process
+  with other threads gets);
+- ``cli``: whole ``sightline detect ... --jobs N`` processes (``python -c`` running the
+  ``sightline`` module as ``python -m sightline`` does, which also writes down the CPU time of the
+  process's finished children, i.e. the worker).
 
-Besides the wall time each run records the CPU time (this process's own and its finished children's,
-``resource.getrusage``) and the 1-minute load average when it started. On a machine whose cores are
-busy with other work, jobs 2 cannot get two cores; the CPU times show what it would take on an idle
-one: for ``api`` the busier of the two processes (this one and the worker) is reported, and
-``cpu bound`` = jobs-1 CPU / that busier process's CPU is the speed-up two free cores would give.
+Besides the wall time each run records the CPU time (user + system: this process's own and its
+finished children's, ``resource.getrusage``) and the 1-minute load average when it started. On a
+machine whose cores are busy with other work, jobs 2 cannot get two cores (with the kernel's
+autogroup scheduling a session's processes share one session's part of the machine however many
+they are, so the wall ratio tends to the CPU ratio); the CPU times show what it would take on an
+idle one. ``serial part``: the CPU of the jobs-2 process outside its detection (``cli``: start-up,
+imports, writing the file, exit; ``api``: none); ``cpu bound`` = jobs-1 CPU / (serial part + half
+of the rest of jobs 2's CPU, this process's and the worker's, + half an image), the wall ratio two
+free cores would give with the work split evenly (the two ends meet within an image).
 
-Run ``python benchmarks/bench_jobs.py [--sets small,large] [--modes api,cli] [--repeats 3] [--json OUT]``.
+Run ``python benchmarks/bench_jobs.py [--sets small,large] [--modes api,cli[,api-spawn]] [--repeats 3] [--json OUT]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import resource
@@ -61,27 +72,69 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def _run_api(paths, spec, jobs):
-    from sightline.detect import detect_images
+def _run_api(paths, spec, jobs, start=None):
+    from sightline.detect import detect_images, each
     from sightline.targets import parse_target
 
     target = parse_target(spec)
     load = os.getloadavg()[0]
-    c0, k0, t0 = time.process_time(), _children_cpu(), time.perf_counter()
-    obs = detect_images(paths, target, jobs=jobs)
-    wall = time.perf_counter() - t0
+    each.START_METHOD = start
+    try:
+        c0, k0, t0 = time.process_time(), _children_cpu(), time.perf_counter()
+        obs = detect_images(paths, target, jobs=jobs)
+        wall = time.perf_counter() - t0
+    finally:
+        each.START_METHOD = None
     return {"wall_s": wall, "cpu_self_s": time.process_time() - c0, "cpu_workers_s": _children_cpu() - k0,
-            "load": load}, obs
+            "cpu_serial_s": 0.0, "load": load}, obs
+
+
+#: runs the ``sightline`` module as ``python -m sightline`` does, and writes to the file named first
+#: the CPU time of its finished children (the detection worker) and this process's CPU time when the
+#: detection (``detect_each``) starts and ends; ``detect_each`` is wrapped once the CLI has loaded
+#: OpenCV (by hooking the CLI's loader, so that nothing is imported earlier than in a plain run)
+_CLI = """import json, resource, runpy, sys, time
+out = sys.argv.pop(1)
+sys.argv[0] = "sightline"
+marks = {}
+import sightline.cli.calibration as cal
+load = cal._load_opencv_with_one_blas_thread
+def load_and_mark():
+    load()
+    import sightline.detect.images as images
+    inner = images.detect_each
+    def detect_each(*args, **kwargs):
+        marks["detect_start"] = time.process_time()
+        try:
+            return inner(*args, **kwargs)
+        finally:
+            marks["detect_end"] = time.process_time()
+    images.detect_each = detect_each
+cal._load_opencv_with_one_blas_thread = load_and_mark
+try:
+    runpy.run_module("sightline", run_name="__main__", alter_sys=True)
+finally:
+    c = resource.getrusage(resource.RUSAGE_CHILDREN)
+    marks["workers"] = c.ru_utime + c.ru_stime
+    with open(out, "w") as f:
+        json.dump(marks, f)
+"""
 
 
 def _run_cli(paths, spec, jobs, out: Path):
     env = dict(os.environ, PYTHONPATH=str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    cmd = [sys.executable, "-m", "sightline", "detect", *map(str, paths), "--target", spec, "-o", str(out),
+    cpu_file = out.with_suffix(".cpu")
+    cmd = [sys.executable, "-c", _CLI, str(cpu_file), "detect", *map(str, paths), "--target", spec, "-o", str(out),
            "--jobs", str(jobs)]
     load = os.getloadavg()[0]
     k0, t0 = _children_cpu(), time.perf_counter()
     subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    return {"wall_s": time.perf_counter() - t0, "cpu_s": _children_cpu() - k0, "load": load}
+    wall, cpu = time.perf_counter() - t0, _children_cpu() - k0
+    marks = json.loads(cpu_file.read_text())
+    own = cpu - marks["workers"]
+    detect = marks["detect_end"] - marks["detect_start"]
+    return {"wall_s": wall, "cpu_self_s": own, "cpu_workers_s": marks["workers"], "cpu_serial_s": own - detect,
+            "load": load}
 
 
 def _median(xs):
@@ -97,27 +150,28 @@ def bench(set_name: str, mode: str, repeats: int) -> dict:
     ----------
     set_name : {"small", "large"}
         The image set (see the module docstring).
-    mode : {"api", "cli"}
-        ``detect_images`` in this process, or whole ``sightline detect`` processes.
+    mode : {"api", "api-spawn", "cli"}
+        ``detect_images`` in this process (workers as :func:`sightline.detect.each.start_method`
+        decides, or spawned), or whole ``sightline detect`` processes.
     repeats : int
         Runs per job count.
 
     Returns
     -------
     dict
-        The runs, the median wall and CPU times per job count, the wall ratio and (``api``) the
-        CPU-bound ratio.
+        The runs, the median wall and CPU times per job count, the wall ratio and the CPU-bound
+        ratio.
     """
     files, spec, what = _sets()[set_name]
     runs = {1: [], 2: []}
     with tempfile.TemporaryDirectory() as tmp:
         paths = _copy(files, Path(tmp))
-        if mode == "api":
+        if mode != "cli":
             _run_api(paths[:2], spec, 1)  # imports and first-call costs out of the timing
         for _ in range(repeats):
             for jobs in (1, 2):
-                if mode == "api":
-                    r, obs = _run_api(paths, spec, jobs)
+                if mode != "cli":
+                    r, obs = _run_api(paths, spec, jobs, "spawn" if mode == "api-spawn" else None)
                     if jobs == 1:
                         ref = obs
                     else:  # the same views as serial
@@ -131,10 +185,26 @@ def bench(set_name: str, mode: str, repeats: int) -> dict:
     med = {j: {k: _median([r[k] for r in runs[j]]) for k in runs[j][0]} for j in runs}
     res["median"] = med
     res["wall_ratio"] = med[1]["wall_s"] / med[2]["wall_s"]
-    if mode == "api":
-        busier = max(med[2]["cpu_self_s"], med[2]["cpu_workers_s"])
-        res["cpu_bound_ratio"] = (med[1]["cpu_self_s"] + med[1]["cpu_workers_s"]) / busier
+    cpu1 = med[1]["cpu_self_s"] + med[1]["cpu_workers_s"]
+    detect2 = med[2]["cpu_self_s"] + med[2]["cpu_workers_s"] - med[2]["cpu_serial_s"]
+    image = (cpu1 - med[1]["cpu_serial_s"]) / len(files)      # one image's CPU, serial
+    res["idle_wall_2_s"] = med[2]["cpu_serial_s"] + (detect2 + image) / 2
+    res["cpu_bound_ratio"] = cpu1 / res["idle_wall_2_s"]
     return res
+
+
+def _load_libraries():
+    """numpy and OpenCV loaded here with one OpenBLAS thread each, as ``sightline detect`` loads them
+    (the variable is set for the imports only: the ``cli`` runs get the environment as it was)."""
+    set_here = not any(v in os.environ for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"))
+    if set_here:
+        os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    try:
+        for name in ("numpy", "cv2"):
+            importlib.import_module(name)
+    finally:
+        if set_here:
+            del os.environ["OPENBLAS_NUM_THREADS"]
 
 
 def main(argv=None):
@@ -144,6 +214,7 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
+    _load_libraries()
     out = []
     for s in args.sets.split(","):
         for m in args.modes.split(","):
@@ -153,12 +224,9 @@ def main(argv=None):
             line = (f"{s:5s} {m}: jobs1 {med[1]['wall_s']:.2f} s, jobs2 {med[2]['wall_s']:.2f} s, "
                     f"ratio {r['wall_ratio']:.2f}; load {min(x['load'] for j in (1, 2) for x in r['runs'][j]):.1f}"
                     f"-{max(x['load'] for j in (1, 2) for x in r['runs'][j]):.1f}")
-            if m == "api":
-                line += (f"; CPU jobs1 {med[1]['cpu_self_s'] + med[1]['cpu_workers_s']:.2f} s, jobs2 this "
-                         f"{med[2]['cpu_self_s']:.2f} + worker {med[2]['cpu_workers_s']:.2f} s, "
-                         f"cpu bound {r['cpu_bound_ratio']:.2f}")
-            else:
-                line += f"; CPU jobs1 {med[1]['cpu_s']:.2f} s, jobs2 {med[2]['cpu_s']:.2f} s"
+            line += (f"; CPU jobs1 {med[1]['cpu_self_s'] + med[1]['cpu_workers_s']:.2f} s, jobs2 "
+                     f"{med[2]['cpu_self_s']:.2f} + worker {med[2]['cpu_workers_s']:.2f} s (serial part "
+                     f"{med[2]['cpu_serial_s']:.2f} s), cpu bound {r['cpu_bound_ratio']:.2f}")
             print(line, flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
