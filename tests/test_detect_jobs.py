@@ -225,3 +225,26 @@ def test_cli_detect_jobs_2_forks_and_equals_jobs_1(tmp_path):
     a, b = outs[1][0], outs[2][0]
     assert a["views"] == b["views"] and a.get("rejected") == b.get("rejected")
     assert len(a["views"]) == 26
+
+
+def test_the_cli_progress_display_starts_at_the_first_image(monkeypatch):
+    """The bar (a thread on a terminal) is made at the first image done, after the workers started."""
+    from sightline.cli import calibration
+
+    made, seen, stopped = [], [], []
+
+    def fake_progress(total, label):
+        made.append((total, label))
+        return (lambda *a: seen.append(a)), (lambda: stopped.append(True))
+
+    monkeypatch.setattr(calibration, "progress", fake_progress)
+    cb, stop = calibration._lazy_progress(40, "detect")
+    assert made == []
+    cb(1, 40, "a.png")
+    cb(2, 40, "b.png")
+    assert made == [(40, "detect")] and seen == [(1, 40, "a.png"), (2, 40, "b.png")]
+    stop()
+    assert stopped == [True]
+    cb2, stop2 = calibration._lazy_progress(40, "detect")
+    stop2()                                      # no image done: nothing was made, nothing to stop
+    assert len(made) == 1 and stopped == [True]
