@@ -30,7 +30,7 @@ imports, writing the file, exit; ``api``: none); ``cpu bound`` = jobs-1 CPU / (s
 of the rest of jobs 2's CPU, this process's and the worker's, + half an image), the wall ratio two
 free cores would give with the work split evenly (the two ends meet within an image).
 
-Run ``python benchmarks/bench_jobs.py [--sets small,large] [--modes api,cli[,api-spawn]] [--repeats 3] [--json OUT]``.
+Run ``python benchmarks/bench_jobs.py [--sets small,large] [--modes api,api-spawn,cli] [--repeats 3] [--json OUT]``.
 """
 
 from __future__ import annotations
@@ -210,7 +210,7 @@ def _load_libraries():
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sets", default="small,large")
-    ap.add_argument("--modes", default="api,cli")
+    ap.add_argument("--modes", default="api,api-spawn,cli")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
