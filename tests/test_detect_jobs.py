@@ -177,7 +177,7 @@ def test_a_one_thread_process_forks_its_workers_and_matches_serial(tmp_path):
                          env=env, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
     out = json.loads(run.stdout.splitlines()[-1])
-    assert out["threads_after_serial"] >= 1
+    assert out["threads_after_serial"] >= (2 if (os.cpu_count() or 1) > 1 else 1)   # OpenCV's pool had run
     assert out["method"] == "fork"
     assert out["equal"] and out["equal_dead"]
     assert 1 <= out["n_workers"] and out["n_workers_dead"] == 0
