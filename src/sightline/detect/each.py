@@ -7,7 +7,6 @@ the rest goes on; only when no image is usable is it an error.
 from __future__ import annotations
 
 import contextlib
-import gc
 import logging
 import multiprocessing
 import os
@@ -222,19 +221,6 @@ def _claim_front(lock, front, back, workers, state):
             lock.release()
 
 
-def _start(workers, method: str):
-    """Start the worker processes; before a fork the collector's objects are frozen for the moment
-    (``gc.freeze``), so that neither process's collector walks, and copies, the pages they share."""
-    if method == "fork":
-        gc.freeze()
-    try:
-        for w in workers:
-            w.start()
-    finally:
-        if method == "fork":
-            gc.unfreeze()
-
-
 def _detect_parallel(paths: list[Path], names: list[str], detect_one, n_jobs: int, progress=None):
     """:func:`_detect_file` over ``paths`` in this process and ``n_jobs - 1`` worker processes.
 
@@ -304,7 +290,8 @@ def _detect_parallel(paths: list[Path], names: list[str], detect_one, n_jobs: in
         results = ctx.Queue()
         workers = [ctx.Process(target=_worker_loop, args=(paths, detect_one, lock, front, back, results),
                                daemon=True) for _ in range(n_jobs - 1)]
-        _start(workers, method)
+        for w in workers:
+            w.start()
         logging.getLogger("sightline").info(f"detect: {n_jobs - 1} worker process(es) started by {method}")
         claim_state: dict = {}
         while True:
