@@ -126,72 +126,101 @@ class Correspondences:
                                parts[0].cell)
 
 
-def _map_gradient_cv(m):
-    """∂m/∂x, ∂m/∂y of a (H, W) float32 map with NaN holes: central differences, one-sided at holes.
+def _map_gradient_rows(m, r0, r1, gx, gy):
+    """∂m/∂x, ∂m/∂y of rows ``r0:r1`` of a (H, W) float32 map with NaN holes, into ``gx``, ``gy`` (r1 − r0, W).
 
-    OpenCV passes: central differences everywhere (one ``addWeighted``), then the few NaN results (a
-    hole on one side) replaced by the finite one-sided difference (``fmin`` of the two, NaN where both
-    neighbours are holes), on their flat indices only; one-sided at the borders. The numpy reference
-    of the tests (tests/fringe_reference.py) agrees up to float32 rounding.
+    Central differences (one ``addWeighted`` per axis, on the block's rows: they stay in cache),
+    one-sided at the borders; where the central difference is NaN (a hole on one side) the finite
+    one-sided difference (``fmin`` of the two, NaN where both neighbours are holes) — patched on the
+    flat indices of those pixels only, and only where the pixel itself is not a hole (a hole's
+    gradient is NaN whichever side is taken). Rows ``r0 − 1`` and ``r1`` are read for ``gy``. The
+    numpy reference of the tests (tests/fringe_reference.py) agrees up to float32 rounding.
+
+    Parameters
+    ----------
+    m : (H, W) float32 C-contiguous map, H, W ≥ 3.
+    r0, r1 : the block's rows.
+    gx, gy : (r1 − r0, W) float32 C-contiguous outputs.
     """
     import cv2
 
     H, W = m.shape
     flat = m.ravel()
-    out = []
-    for axis in (1, 0):
-        g = np.empty((H, W), np.float32)
-        gf = g.ravel()
-        if axis == 1:
-            cv2.addWeighted(m[:, 2:], 0.5, m[:, :-2], -0.5, 0.0, dst=g[:, 1:-1])
-            step = 1
-        else:
-            cv2.addWeighted(m[2:], 0.5, m[:-2], -0.5, 0.0, dst=g[1:-1])
-            step = W
-        # borders: one-sided (written over whatever the interior pass left there)
-        if axis == 1:
-            b0 = np.arange(0, H * W, W)
-            b1 = b0 + (W - 1)
-            gf[b0] = flat[b0 + 1] - flat[b0]
-            gf[b1] = flat[b1] - flat[b1 - 1]
-            idx = np.flatnonzero(np.isnan(g))
-            col = idx % W
-            idx = idx[(col > 0) & (col < W - 1)]
-        else:
-            g[0] = m[1] - m[0]
-            g[-1] = m[-1] - m[-2]
-            idx = np.flatnonzero(np.isnan(g[1:-1])) + W
-        if len(idx):
-            lo = flat[idx] - flat[idx - step]
-            hi = flat[idx + step] - flat[idx]
-            gf[idx] = np.fmin(lo, hi)
-        out.append(g)
-    return out[0], out[1]
+    mb = m[r0:r1]
+    center = cv2.compare(mb, mb, cv2.CMP_EQ)                  # 255 where the pixel is not a hole
+    # ∂/∂x: one pass over the block's flat rows; the two border columns (which it gets wrong) are one-sided
+    cv2.addWeighted(mb.ravel()[2:], 0.5, mb.ravel()[:-2], -0.5, 0.0, dst=gx.ravel()[1:-1])
+    gx[:, 0] = mb[:, 1] - mb[:, 0]
+    gx[:, -1] = mb[:, -1] - mb[:, -2]
+    bad = cv2.compare(gx, gx, cv2.CMP_NE)                     # NaN
+    bad[:, 0] = 0
+    bad[:, -1] = 0
+    _patch_holes(bad, center, gx, flat, r0 * W, 1)
+    # ∂/∂y: interior rows from rows r0 − 1 … r1; rows 0 and H − 1 one-sided
+    a, b = max(r0, 1), min(r1, H - 1)
+    if b > a:
+        cv2.addWeighted(m[a + 1:b + 1], 0.5, m[a - 1:b - 1], -0.5, 0.0, dst=gy[a - r0:b - r0])
+    bad = cv2.compare(gy, gy, cv2.CMP_NE)
+    if r0 == 0:
+        gy[0] = m[1] - m[0]
+        bad[0] = 0
+    if r1 == H:
+        gy[-1] = m[-1] - m[-2]
+        bad[-1] = 0
+    _patch_holes(bad, center, gy, flat, r0 * W, W)
 
 
-def _camera_cell_sums(u, v, cell, ncx, ncy, lim):
-    """Per-pixel cell index and sub-pixel cell-center estimate of one camera, OpenCV passes, no compress.
+def _patch_holes(bad, center, g, flat, off, step):
+    # g at the flagged non-hole pixels ← the finite one-sided difference along ``step`` (fmin: NaN if none)
+    cv2 = __import__("cv2")
+    cv2.bitwise_and(bad, center, dst=bad)
+    idx = np.flatnonzero(bad)
+    if len(idx):
+        j = idx + off
+        lo = flat[j] - flat[j - step]
+        hi = flat[j + step] - flat[j]
+        g.ravel()[idx] = np.fmin(lo, hi)
 
-    Returns ``key`` (H·W,) int64 — the cell, or ``ncx·ncy`` (a dump bin) for a rejected pixel — and
-    ``px``, ``py`` (H·W,) float64 estimates ``x + J⁻¹(q − u)`` (any value in the dump bin).
+
+def _camera_cell_sums(u, v, cell, ncx, ncy, lim, n, sx, sy):
+    """Add one camera's pixels to the per-cell count and sums of its cell-center estimates, OpenCV passes.
+
+    Row blocks of :data:`CELL_BLOCK_PIXELS` pixels, everything in cache: the map gradients
+    (:func:`_map_gradient_rows`), the checks, the per-pixel cell index and estimate ``x + J⁻¹(q − u)``,
+    then ``np.add.at`` into ``n``, ``sx``, ``sy`` (in pixel order: the same sums as one ``np.bincount``
+    over the whole image). A rejected pixel goes to the dump bin ``ncx·ncy`` (no compress).
+
+    Parameters
+    ----------
+    u, v : (H, W) float32 C-contiguous decoded maps (NaN: not decoded).
+    cell : cell size (projector px).
+    ncx, ncy : cells per projector row and column.
+    lim : the gradient bound (``max_gradient`` of :func:`correspondences`).
+    n : (ncx·ncy + 1,) int64 counts, added to.
+    sx, sy : (ncx·ncy + 1,) float64 sums of the estimates' x and y, added to.
     """
     import cv2
 
     H, W = u.shape
-    ux, uy = _map_gradient_cv(u)
-    vx, vy = _map_gradient_cv(v)
     b = float(np.nextafter(np.float32(lim), np.float32(0)))   # |g| < lim, strict (inRange is inclusive)
     b4 = float(np.nextafter(np.float32(4), np.float32(0)))
     f32 = np.float32
-    key = np.empty((H, W), np.int64)
-    px = np.empty((H, W))
-    py = np.empty((H, W))
+    rows = max(1, CELL_BLOCK_PIXELS // W)
+    ux, uy, vx, vy = (np.empty((rows, W), np.float32) for _ in range(4))
+    key = np.empty(rows * W, np.int64)
+    px = np.empty((rows, W))
+    py = np.empty((rows, W))
     xs = np.arange(W, dtype=np.float64)[None, :]
     ys = np.arange(H, dtype=np.float64)[:, None]
-    rows = max(1, CELL_BLOCK_PIXELS // W)
+    dump = np.full((rows, W), ncx * ncy, np.float32)
     for r0 in range(0, H, rows):                               # row blocks: temporaries stay in cache
-        r = slice(r0, min(H, r0 + rows))
-        ub, vb, uxb, uyb, vxb, vyb = u[r], v[r], ux[r], uy[r], vx[r], vy[r]
+        r1 = min(H, r0 + rows)
+        h = r1 - r0
+        uxb, uyb, vxb, vyb, pxb, pyb = ux[:h], uy[:h], vx[:h], vy[:h], px[:h], py[:h]
+        kb = key[:h * W]
+        _map_gradient_rows(u, r0, r1, uxb, uyb)
+        _map_gradient_rows(v, r0, r1, vxb, vyb)
+        ub, vb = u[r0:r1], v[r0:r1]
         good = cv2.inRange(uxb, -b, b)
         for g in (uyb, vxb, vyb):
             cv2.bitwise_and(good, cv2.inRange(g, -b, b), dst=good)
@@ -228,11 +257,13 @@ def _camera_cell_sums(u, v, cell, ncx, ncy, lim):
         cv2.bitwise_and(good, cv2.inRange(cyf, 0, ncy - 1), dst=good)
         kf = cv2.scaleAdd(cyf, float(ncx), cxf)                # exact in float32 below 2**24 cells
         cv2.bitwise_not(good, dst=good)
-        np.copyto(kf, f32(ncx * ncy), where=good.astype(bool))  # rejected pixels → the dump bin
-        np.copyto(key[r], kf, casting="unsafe")
-        np.add(xs, ox, out=px[r])
-        np.add(ys[r], oy, out=py[r])
-    return key.ravel(), px.ravel(), py.ravel()
+        cv2.copyTo(dump[:h], good, dst=kf)                     # rejected pixels → the dump bin
+        np.copyto(kb.reshape(h, W), kf, casting="unsafe")
+        np.add(xs, ox, out=pxb)
+        np.add(ys[r0:r1], oy, out=pyb)
+        np.add.at(n, kb, 1)
+        np.add.at(sx, kb, pxb.ravel())
+        np.add.at(sy, kb, pyb.ravel())
 
 
 #: pixels per row block of :func:`_camera_cell_sums`
@@ -288,10 +319,10 @@ def correspondences(maps, projector_size, *, cell: float = 1.0, min_cameras: int
             raise ShapeError(f"u and v maps must be equal (H, W) arrays, got {u.shape} and {v.shape}")
         if min(u.shape) < 3:
             raise ShapeError(f"decoded maps must be at least 3 x 3 px (central differences), got {u.shape}")
-        key, px, py = _camera_cell_sums(u, v, cell, ncx, ncy, max_gradient)
-        n = np.bincount(key, minlength=ncell + 1)[:ncell]
-        sums.append((n, np.bincount(key, weights=px, minlength=ncell + 1)[:ncell],
-                     np.bincount(key, weights=py, minlength=ncell + 1)[:ncell]))
+        n, sx, sy = np.zeros(ncell + 1, np.int64), np.zeros(ncell + 1), np.zeros(ncell + 1)
+        _camera_cell_sums(u, v, cell, ncx, ncy, max_gradient, n, sx, sy)
+        n, sx, sy = n[:ncell], sx[:ncell], sy[:ncell]
+        sums.append((n, sx, sy))
         seen += n >= min_pixels
     keep = np.flatnonzero(seen >= min_cameras)
     M = len(keep)
