@@ -182,13 +182,15 @@ def _patch_holes(bad, center, g, flat, off, step):
         g.ravel()[idx] = np.fmin(lo, hi)
 
 
-def _camera_cell_sums(u, v, cell, ncx, ncy, lim, n, sx, sy):
+def _camera_cell_sums(u, v, cell, ncx, ncy, lim, n, sxy):
     """Add one camera's pixels to the per-cell count and sums of its cell-center estimates, OpenCV passes.
 
     Row blocks of :data:`CELL_BLOCK_PIXELS` pixels, everything in cache: the map gradients
     (:func:`_map_gradient_rows`), the checks, the per-pixel cell index and estimate ``x + J⁻¹(q − u)``,
-    then ``np.add.at`` into ``n``, ``sx``, ``sy`` (in pixel order: the same sums as one ``np.bincount``
-    over the whole image). A rejected pixel goes to the dump bin ``ncx·ncy`` (no compress).
+    then ``np.add.at`` into ``n`` and ``sxy`` (in pixel order: the same sums as one ``np.bincount``
+    over the whole image; x and y as the real and imaginary parts of one complex sum, which adds
+    them independently: one indexed pass for both). A rejected pixel goes to the dump bin
+    ``ncx·ncy`` (no compress).
 
     Parameters
     ----------
@@ -197,7 +199,7 @@ def _camera_cell_sums(u, v, cell, ncx, ncy, lim, n, sx, sy):
     ncx, ncy : cells per projector row and column.
     lim : the gradient bound (``max_gradient`` of :func:`correspondences`).
     n : (ncx·ncy + 1,) int64 counts, added to.
-    sx, sy : (ncx·ncy + 1,) float64 sums of the estimates' x and y, added to.
+    sxy : (ncx·ncy + 1,) complex128 sums of the estimates, ``x + i y``, added to.
     """
     import cv2
 
@@ -208,15 +210,14 @@ def _camera_cell_sums(u, v, cell, ncx, ncy, lim, n, sx, sy):
     rows = max(1, CELL_BLOCK_PIXELS // W)
     ux, uy, vx, vy = (np.empty((rows, W), np.float32) for _ in range(4))
     key = np.empty(rows * W, np.int64)
-    px = np.empty((rows, W))
-    py = np.empty((rows, W))
+    pxy = np.empty((rows, W), np.complex128)
     xs = np.arange(W, dtype=np.float64)[None, :]
     ys = np.arange(H, dtype=np.float64)[:, None]
     dump = np.full((rows, W), ncx * ncy, np.float32)
     for r0 in range(0, H, rows):                               # row blocks: temporaries stay in cache
         r1 = min(H, r0 + rows)
         h = r1 - r0
-        uxb, uyb, vxb, vyb, pxb, pyb = ux[:h], uy[:h], vx[:h], vy[:h], px[:h], py[:h]
+        uxb, uyb, vxb, vyb, pb = ux[:h], uy[:h], vx[:h], vy[:h], pxy[:h]
         kb = key[:h * W]
         _map_gradient_rows(u, r0, r1, uxb, uyb)
         _map_gradient_rows(v, r0, r1, vxb, vyb)
@@ -259,11 +260,10 @@ def _camera_cell_sums(u, v, cell, ncx, ncy, lim, n, sx, sy):
         cv2.bitwise_not(good, dst=good)
         cv2.copyTo(dump[:h], good, dst=kf)                     # rejected pixels → the dump bin
         np.copyto(kb.reshape(h, W), kf, casting="unsafe")
-        np.add(xs, ox, out=pxb)
-        np.add(ys[r0:r1], oy, out=pyb)
+        np.add(xs, ox, out=pb.real)
+        np.add(ys[r0:r1], oy, out=pb.imag)
         np.add.at(n, kb, 1)
-        np.add.at(sx, kb, pxb.ravel())
-        np.add.at(sy, kb, pyb.ravel())
+        np.add.at(sxy, kb, pb.ravel())
 
 
 #: pixels per row block of :func:`_camera_cell_sums`
@@ -319,10 +319,10 @@ def correspondences(maps, projector_size, *, cell: float = 1.0, min_cameras: int
             raise ShapeError(f"u and v maps must be equal (H, W) arrays, got {u.shape} and {v.shape}")
         if min(u.shape) < 3:
             raise ShapeError(f"decoded maps must be at least 3 x 3 px (central differences), got {u.shape}")
-        n, sx, sy = np.zeros(ncell + 1, np.int64), np.zeros(ncell + 1), np.zeros(ncell + 1)
-        _camera_cell_sums(u, v, cell, ncx, ncy, max_gradient, n, sx, sy)
-        n, sx, sy = n[:ncell], sx[:ncell], sy[:ncell]
-        sums.append((n, sx, sy))
+        n, sxy = np.zeros(ncell + 1, np.int64), np.zeros(ncell + 1, np.complex128)
+        _camera_cell_sums(u, v, cell, ncx, ncy, max_gradient, n, sxy)
+        n = n[:ncell]
+        sums.append((n, sxy))
         seen += n >= min_pixels
     keep = np.flatnonzero(seen >= min_cameras)
     M = len(keep)
@@ -338,12 +338,13 @@ def correspondences(maps, projector_size, *, cell: float = 1.0, min_cameras: int
         ob = slice(b0, b0 + len(kb))
         proj[ob, 0] = qx[ob]
         proj[ob, 1] = qy[ob]
-        for k, (n, sx, sy) in enumerate(sums):
+        for k, (n, sxy) in enumerate(sums):
             nk = n.take(kb)
             has = nk >= min_pixels
             inv = np.divide(1.0, nk, out=np.full(len(kb), nan), where=has)   # NaN: the camera misses the cell
-            np.multiply(sx.take(kb), inv, out=pixels[ob, k, 0])
-            np.multiply(sy.take(kb), inv, out=pixels[ob, k, 1])
+            s = sxy.take(kb)
+            np.multiply(s.real, inv, out=pixels[ob, k, 0])
+            np.multiply(s.imag, inv, out=pixels[ob, k, 1])
             np.multiply(nk, has, out=counts[ob, k], casting="unsafe")
     return Correspondences(keep, proj, pixels, counts, float(cell))
 
