@@ -252,16 +252,7 @@ def _bundle_cv(pixels, cameras, chunk: int | None = None, cond_max: float = 1e10
         sw = Wk.sum(0).reshape(n, 1)
         WC = (Cr.T @ Wk).reshape(3, n, 1)                      # Σ w C'
 
-        a = sw - S[0]
-        bb = -S[1]
-        c = -S[2]
-        d = sw - S[3]
-        e_ = -S[4]
-        f = sw - S[5]
-        bx = WC[0] - Bp[0]
-        by = WC[1] - Bp[1]
-        bz = WC[2] - Bp[2]
-        x, y, zz, ok = solve_symmetric_3x3(a, bb, c, d, e_, f, bx, by, bz, sw >= 2, cond_max, np.float64)   # X − X0
+        x, y, zz, ok = _solve_normal(S, sw, WC, Bp, cond_max)  # X − X0
         rsum = np.zeros((n, 1))
         for k, (dx, dy, dz, sk, out) in enumerate(keep):
             rx = x - Cr[k, 0]
@@ -290,6 +281,67 @@ def _bundle_cv(pixels, cameras, chunk: int | None = None, cond_max: float = 1e10
         X[sl, 2] = zz[:, 0]
     X += X0
     return X, dist, cnt, res
+
+
+def _solve_normal(S, sw, WC, Bp, cond_max):
+    """The bundles' points ``X − X0`` from :func:`_bundle_cv`'s sums: ``A = sw I − S``, ``b = Σ w C' − Bp``.
+
+    The arithmetic of :func:`~sightline.geometry.rays.solve_symmetric_3x3` operation for operation
+    (the same numbers bit for bit), written into a few reused buffers: the off-diagonal entries
+    ``−S`` are never formed (``(−p) q = −(p q)`` and ``x − (−y) = x + y`` exactly in IEEE
+    arithmetic), and no temporary is allocated per operation.
+
+    Parameters
+    ----------
+    S : the six (n, 1) sums ``Σ s d dᵀ`` (xx xy xz yy yz zz).
+    sw : (n, 1) rays used per bundle.
+    WC : (3, n, 1) ``Σ w C'``.
+    Bp : the three (n, 1) sums ``Σ s d (d·C')``.
+    cond_max : the conditioning bound of ``solve_symmetric_3x3``.
+
+    Returns
+    -------
+    x, y, z : (n, 1) solution components (NaN where not solved); ok : (n, 1) bool, solved.
+    """
+    S0, S1, S2, S3, S4, S5 = S
+    mul, add, sub = np.multiply, np.add, np.subtract
+    a, d, f = sw - S0, sw - S3, sw - S5
+    t = np.empty_like(sw)
+    c00 = mul(d, f)
+    sub(c00, mul(S4, S4, out=t), out=c00)                      # d f − e e
+    c01 = mul(S2, S4)
+    add(c01, mul(S1, f, out=t), out=c01)                       # c e − b f
+    c02 = mul(S1, S4)
+    add(c02, mul(S2, d, out=t), out=c02)                       # b e − c d
+    c11 = mul(a, f)
+    sub(c11, mul(S2, S2, out=t), out=c11)                      # a f − c c
+    c12 = mul(S1, S2)
+    add(c12, mul(a, S4, out=t), out=c12)                       # b c − a e
+    c22 = mul(a, d)
+    sub(c22, mul(S1, S1, out=t), out=c22)                      # a d − b b
+    det = mul(a, c00)
+    sub(det, mul(S1, c01, out=t), out=det)                     # a c00 + b c01 + c c02
+    sub(det, mul(S2, c02, out=t), out=det)
+    tr = add(a, d, out=a)                                      # a, d, f are not needed any more
+    add(tr, f, out=tr)
+    thr = mul(tr, tr, out=d)
+    mul(thr, tr, out=thr)
+    np.divide(thr, np.float64(27 * cond_max), out=thr)
+    ok = det > thr
+    ok &= sw >= 2
+    idet = np.divide(1.0, det, out=det, where=ok)
+    np.copyto(idet, np.nan, where=~ok)
+    bx = sub(WC[0], Bp[0], out=f)
+    by = sub(WC[1], Bp[1], out=tr)
+    bz = sub(WC[2], Bp[2], out=thr)
+    out = []
+    for r0, r1, r2 in ((c00, c01, c02), (c01, c11, c12), (c02, c12, c22)):
+        o = mul(r0, bx)
+        add(o, mul(r1, by, out=t), out=o)
+        add(o, mul(r2, bz, out=t), out=o)
+        o *= idet
+        out.append(o)
+    return out[0], out[1], out[2], ok
 
 
 @checked(corr=_CORR, cameras=_check_cameras, projector_weight="number")
