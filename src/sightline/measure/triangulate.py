@@ -26,7 +26,7 @@ import numpy as np
 from sightline.errors import DegenerateGeometryError, ShapeError, SightlineError
 from sightline.geometry.arrays import (check_covariance_pair, check_instance, check_names, check_number, checked, has,
                                        real_array)
-from sightline.geometry.rays import closest_point_to_rays, closest_points_to_rays, solve_symmetric_3x3
+from sightline.geometry.rays import closest_point_to_rays, closest_points_to_rays
 from sightline.measure.correspondences import Correspondences, _check_decodings, correspondences
 from sightline.models import PosedCamera
 from sightline.models.raytable import RayTable, camera_rays, ray_table
@@ -276,10 +276,8 @@ def _bundle_cv(pixels, cameras, chunk: int | None = None, cond_max: float = 1e10
             dist[sl, k] = n2[:, 0]
         cnt[sl] = sw[:, 0]
         res[sl] = np.where(ok[:, 0], rsum[:, 0] / np.maximum(sw[:, 0], 1), np.nan)
-        X[sl, 0] = x[:, 0]
-        X[sl, 1] = y[:, 0]
-        X[sl, 2] = zz[:, 0]
-    X += X0
+        for j, v in enumerate((x, y, zz)):
+            np.add(v[:, 0], X0[j], out=X[sl, j])              # the world point: one pass less than X += X0
     return X, dist, cnt, res
 
 
