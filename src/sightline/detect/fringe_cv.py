@@ -81,11 +81,13 @@ def handles(frames, patterns: PatternSet, need) -> bool:
             and all(patterns.gray_bits(d) <= 8 for d in patterns.directions))
 
 
-def _decode_direction_cv(frames, patterns: PatternSet, d: str, min_mod: float, min_contrast: float):
+def _decode_direction_cv(frames, patterns: PatternSet, d: str, min_mod: float, min_contrast: float,
+                         c_out=None, A_out=None, B_out=None):
     """One direction of a row block of uint8 frames with OpenCV kernels.
 
     Returns ``c`` (float32 projector coordinate), ``A`` (offset), ``B`` (modulation), the uint8 0/255
-    masks ``low``, ``weak``, ``sat``, ``outside``.
+    masks ``low``, ``weak``, ``sat``, ``outside``; ``c``, ``A``, ``B`` are written into ``c_out``,
+    ``A_out``, ``B_out`` where given (float32 blocks of the frames' shape: no copy afterwards).
 
     Unwrapping: the Gray stripe ``j`` (complementary code, n + 1 bits) gives the coordinate to within
     its stripe, center ``g = (j + ½)/2`` periods; the wrapped phase gives ``f = φ/2π`` modulo 1; the
@@ -137,9 +139,9 @@ def _decode_direction_cv(frames, patterns: PatternSet, d: str, min_mod: float, m
     cv2.scaleAdd(phi, -inv2pi, g, dst=g)                     # g − f
     np.rint(g, out=g)                                        # period count n
     P = patterns.period
-    c = cv2.addWeighted(g, P, phi, P * inv2pi, -0.5)         # (n + f) P − ½
-    A = cv2.multiply(tot, 1.0 / N)
-    B = cv2.multiply(M, 2.0 / N)
+    c = cv2.addWeighted(g, P, phi, P * inv2pi, -0.5, dst=c_out)   # (n + f) P − ½
+    A = cv2.multiply(tot, 1.0 / N, dst=A_out)
+    B = cv2.multiply(M, 2.0 / N, dst=B_out)
     low = cv2.compare(B, float(np.float32(min_mod)), cv2.CMP_LT)
     cv2.multiply(A, float(np.float32(min_contrast)), dst=tot)
     weak = cv2.compare(B, tot, cv2.CMP_LT)
@@ -175,6 +177,8 @@ def decode_cv(frames, patterns: PatternSet, need, H, W, min_modulation, min_cont
     mask = np.empty((H, W), np.uint8)
     A0 = np.empty((H, W), np.float32)
     Bmin = np.empty((H, W), np.float32)
+    sig = np.empty((H, W), np.float32)
+    sig_num = np.float32(patterns.period / (2 * np.pi) * np.sqrt(2.0 / patterns.steps) * noise_sigma)
     reasons = {}
     cnt = cv2.countNonZero
     rows = max(1, CV_BLOCK_PIXELS // max(W, 1))
@@ -185,7 +189,10 @@ def decode_cv(frames, patterns: PatternSet, need, H, W, min_modulation, min_cont
         blk = {n: frames[n][sl] for n in need}
         m_blk = None
         for i, d in enumerate(patterns.directions):
-            c, A, B, low, weak, sat, outside = _decode_direction_cv(blk, patterns, d, min_mod, min_contrast)
+            first = i == 0                                   # the offset and modulation go straight to the outputs
+            c, A, B, low, weak, sat, outside = _decode_direction_cv(
+                blk, patterns, d, min_mod, min_contrast, out[d][sl], A0[sl] if first else None,
+                Bmin[sl] if first else None)
             weak_only = cv2.bitwise_and(weak, cv2.bitwise_not(low))
             lw = cv2.bitwise_or(low, weak)
             bad = cv2.bitwise_or(lw, sat)
@@ -194,23 +201,20 @@ def decode_cv(frames, patterns: PatternSet, need, H, W, min_modulation, min_cont
             for key, val in ((f"low_modulation_{d}", low), (f"low_contrast_{d}", weak_only),
                              (f"saturated_{d}", sat), (f"unwrap_{d}", unwrap)):
                 reasons[key] = reasons.get(key, 0) + cnt(val)
-            if i == 0:
+            if first:
                 m_blk = bad
-                A0[sl] = A
-                Bmin[sl] = B
             else:
                 cv2.bitwise_or(m_blk, bad, dst=m_blk)
                 cv2.min(Bmin[sl], B, dst=Bmin[sl])
-            out[d][sl] = c
         if nanblk is None or nanblk.shape != m_blk.shape:
             nanblk = np.full(m_blk.shape, nan, np.float32)
         for d in patterns.directions:
             cv2.copyTo(nanblk, m_blk, dst=out[d][sl])
         cv2.bitwise_not(m_blk, dst=m_blk)
         cv2.bitwise_and(m_blk, 1, dst=mask[sl])
+        sb = np.maximum(Bmin[sl], np.float32(1e-6), out=sig[sl])   # the coordinate std, block by block
+        np.divide(sig_num, sb, out=sb)
     mask = mask.view(bool)
-    sig = np.maximum(Bmin, np.float32(1e-6))
-    np.divide(np.float32(patterns.period / (2 * np.pi) * np.sqrt(2.0 / patterns.steps) * noise_sigma), sig, out=sig)
     reasons["valid"] = int(np.count_nonzero(mask))
     for d in DIRECTIONS:
         if d not in out:
