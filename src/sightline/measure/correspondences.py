@@ -324,28 +324,33 @@ def correspondences(maps, projector_size, *, cell: float = 1.0, min_cameras: int
         n = n[:ncell]
         sums.append((n, sxy))
         seen += n >= min_pixels
-    keep = np.flatnonzero(seen >= min_cameras)
+    cy, cx = np.nonzero(seen.reshape(ncy, ncx) >= min_cameras)   # the kept cells' row and column
+    keep = cy * ncx + cx
     M = len(keep)
-    qx = (keep % ncx) * cell
-    qy = (keep // ncx) * cell
     pixels = np.empty((M, K, 2))
     counts = np.empty((M, K), np.int32)
     proj = np.empty((M, 2))
+    np.multiply(cx, cell, out=proj[:, 0])
+    np.multiply(cy, cell, out=proj[:, 1])
     nan = np.float64(np.nan)
+    plain = min_pixels <= 1                      # a camera sees a cell when it has a pixel there
     B = 1 << 14                                  # blocks of cells: the interleaved outputs stay in cache
-    for b0 in range(0, M, B):
-        kb = keep[b0:b0 + B]
-        ob = slice(b0, b0 + len(kb))
-        proj[ob, 0] = qx[ob]
-        proj[ob, 1] = qy[ob]
-        for k, (n, sxy) in enumerate(sums):
-            nk = n.take(kb)
-            has = nk >= min_pixels
-            inv = np.divide(1.0, nk, out=np.full(len(kb), nan), where=has)   # NaN: the camera misses the cell
-            s = sxy.take(kb)
-            np.multiply(s.real, inv, out=pixels[ob, k, 0])
-            np.multiply(s.imag, inv, out=pixels[ob, k, 1])
-            np.multiply(nk, has, out=counts[ob, k], casting="unsafe")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for b0 in range(0, M, B):
+            kb = keep[b0:b0 + B]
+            ob = slice(b0, b0 + len(kb))
+            for k, (n, sxy) in enumerate(sums):
+                nk = n.take(kb)
+                if plain:                        # 1/0 = inf where the camera misses the cell: 0·inf = NaN below
+                    inv = np.divide(1.0, nk)
+                    np.copyto(counts[ob, k], nk, casting="unsafe")
+                else:
+                    has = nk >= min_pixels
+                    inv = np.divide(1.0, nk, out=np.full(len(kb), nan), where=has)   # NaN: the camera misses the cell
+                    np.multiply(nk, has, out=counts[ob, k], casting="unsafe")
+                s = sxy.take(kb)
+                np.multiply(s.real, inv, out=pixels[ob, k, 0])
+                np.multiply(s.imag, inv, out=pixels[ob, k, 1])
     return Correspondences(keep, proj, pixels, counts, float(cell))
 
 
