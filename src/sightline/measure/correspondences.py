@@ -147,7 +147,8 @@ def _map_gradient_rows(m, r0, r1, gx, gy):
     H, W = m.shape
     flat = m.ravel()
     mb = m[r0:r1]
-    center = cv2.compare(mb, mb, cv2.CMP_EQ)                  # 255 where the pixel is not a hole
+    center = cv2.compare(mb, mb, cv2.CMP_EQ)                  # 255 where the pixel is not a hole …
+    cv2.bitwise_and(center, 1, dst=center)                    # … 1 (so that the patch masks read as bool)
     # ∂/∂x: one pass over the block's flat rows; the two border columns (which it gets wrong) are one-sided
     cv2.addWeighted(mb.ravel()[2:], 0.5, mb.ravel()[:-2], -0.5, 0.0, dst=gx.ravel()[1:-1])
     gx[:, 0] = mb[:, 1] - mb[:, 0]
@@ -173,8 +174,8 @@ def _map_gradient_rows(m, r0, r1, gx, gy):
 def _patch_holes(bad, center, g, flat, off, step):
     # g at the flagged non-hole pixels ← the finite one-sided difference along ``step`` (fmin: NaN if none)
     cv2 = __import__("cv2")
-    cv2.bitwise_and(bad, center, dst=bad)
-    idx = np.flatnonzero(bad)
+    cv2.bitwise_and(bad, center, dst=bad)                      # 0/1: numpy's nonzero on bool is ~8× its uint8 one
+    idx = np.flatnonzero(bad.view(bool))
     if len(idx):
         j = idx + off
         lo = flat[j] - flat[j - step]
