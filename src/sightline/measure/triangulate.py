@@ -200,10 +200,8 @@ def _bundle_cv(pixels, cameras, chunk: int | None = None, cond_max: float = 1e10
             cv2.bitwise_and(ins, cv2.inRange(ys, 0, h_ - 1), dst=ins)
             cv2.bitwise_and(ins, 1, dst=ins)
             out = ~ins.view(bool)
-            np.fmax(xs, 0.0, out=xs)                           # NaN → 0; clamped (outside rays get weight 0)
-            np.fmin(xs, w_ - 1, out=xs)
-            np.fmax(ys, 0.0, out=ys)
-            np.fmin(ys, h_ - 1, out=ys)
+            np.copyto(xs, 0.0, where=out)                      # NaN or outside → pixel (0, 0), with weight 0: its
+            np.copyto(ys, 0.0, where=out)                      # ray adds exact zeros (s·0) to every sum
             np.floor(xs, out=fx)
             np.floor(ys, out=fy)
             np.minimum(fx, w_ - 2, out=fx)
@@ -269,8 +267,7 @@ def _bundle_cv(pixels, cameras, chunk: int | None = None, cond_max: float = 1e10
             cv2.subtract(rx, cv2.multiply(ry, dx, dst=tmp), dst=rx)
             cv2.accumulateSquare(rx, n2)
             n2 *= sk
-            np.sqrt(n2, out=n2)
-            np.copyto(n2, 0.0, where=out)
+            np.sqrt(n2, out=n2)                                # 0 for a missing ray (s = 0) of a solved bundle
             rsum += n2                                         # NaN where the bundle failed
             np.copyto(n2, np.nan, where=out)
             dist[sl, k] = n2[:, 0]
