@@ -287,7 +287,8 @@ def is_pinhole(model) -> bool:
 
     Parameters
     ----------
-    model : a :class:`~sightline.models.CameraModel`.
+    model : CameraModel
+        The :class:`~sightline.models.CameraModel` whose projection stage is looked at.
 
     Returns
     -------
@@ -313,7 +314,46 @@ def _coarse_nodes(model):
 
 class _CoarseField:
     """What the two renderer fields share: the coarse nodes, the nodes where unprojection fails
-    (``bad``, dilated), and the random sub-pixel positions their spline is checked at."""
+    (``bad``, dilated), a bicubic spline of each interpolated component, and its check at random
+    sub-pixel positions against the exact values (``spline`` None: exact everywhere).
+
+    A field says what it interpolates (:meth:`_node_values`), what is exact (:meth:`_exact`) and how
+    far off a spline value is (:meth:`_error`, in the units of normalised coordinates).
+
+    Parameters
+    ----------
+    model : CameraModel
+        The :class:`~sightline.models.CameraModel` of the field.
+    nodes : tuple, optional
+        ``(cu, cv, r)`` of :func:`_coarse_nodes` (computed here if not given).
+    """
+
+    def __init__(self, model, nodes=None):
+        from scipy.interpolate import RectBivariateSpline
+
+        self.model = model
+        cu, cv, r = _coarse_nodes(model) if nodes is None else nodes
+        comps, bad = self._node_values(r)
+        self.cu, self.cv = cu, cv
+        self.spline = None
+        self.bad = None
+        if bad.all():
+            return
+        if bad.any():
+            # fill for the spline fit; sub-samples near a bad node are unprojected exactly
+            iy, ix = self._fill_bad(bad)
+            comps = [c[iy, ix] for c in comps]
+        self.spline = tuple(RectBivariateSpline(cv, cu, c, kx=3, ky=3, s=0) for c in comps)
+        # verify on random sub-sample positions against exact unprojection
+        pts = self._check_positions()
+        if len(pts):
+            ex = self._exact(pts)
+            ap = np.stack([sp.ev(pts[:, 1], pts[:, 0]) for sp in self.spline], -1)
+            ok = np.isfinite(ex).all(-1)
+            scale = max(abs(model.get("fx")), abs(model.get("fy")))
+            err = self._error(ap[ok], ex[ok]).max(initial=0.0) * scale
+            if not ok.all() or err > FIELD_TOLERANCE_PX:
+                self.spline = None
 
     def _fill_bad(self, bad):
         """Indices of the nearest good node for every node (to fill the spline fit), and ``self.bad``."""
@@ -347,37 +387,20 @@ class _SplineField(_CoarseField):
 
     unit_rays = False
 
-    def __init__(self, model, nodes=None):
-        from scipy.interpolate import RectBivariateSpline
-
-        self.model = model
-        cu, cv, r = _coarse_nodes(model) if nodes is None else nodes
+    @staticmethod
+    def _node_values(r):
+        # x/z and y/z at the nodes; bad where a node is the image of no ray in front
         with np.errstate(divide="ignore", invalid="ignore"):
             x = r[..., 0] / r[..., 2]
             y = r[..., 1] / r[..., 2]
-        bad = ~(np.isfinite(x) & np.isfinite(y) & (r[..., 2] > 0))
-        self.cu, self.cv = cu, cv
-        self.spline = None
-        self.bad = None
-        if bad.all():
-            return
-        if bad.any():
-            # fill for the spline fit; sub-samples near a bad node are unprojected exactly
-            iy, ix = self._fill_bad(bad)
-            x, y = x[iy, ix], y[iy, ix]
-        sx = RectBivariateSpline(cv, cu, x, kx=3, ky=3, s=0)
-        sy = RectBivariateSpline(cv, cu, y, kx=3, ky=3, s=0)
-        self.spline = (sx, sy)
-        # verify on random sub-sample positions against exact unprojection
-        pts = self._check_positions()
-        if len(pts):
-            ex = model.undistort_points(pts)
-            ap = np.stack([sx.ev(pts[:, 1], pts[:, 0]), sy.ev(pts[:, 1], pts[:, 0])], -1)
-            ok = np.isfinite(ex).all(-1)
-            scale = max(abs(model.get("fx")), abs(model.get("fy")))
-            err = np.abs(ap[ok] - ex[ok]).max(initial=0.0) * scale
-            if not ok.all() or err > FIELD_TOLERANCE_PX:
-                self.spline = None
+        return [x, y], ~(np.isfinite(x) & np.isfinite(y) & (r[..., 2] > 0))
+
+    def _exact(self, pts):
+        return self.model.undistort_points(pts)
+
+    @staticmethod
+    def _error(ap, ex):
+        return np.abs(ap - ex)
 
     def grid(self, u: np.ndarray, v: np.ndarray):
         """Ray directions ``(x, y, 1.0)`` at the tensor grid of pixel columns u and rows v.
@@ -422,31 +445,18 @@ class _RayField(_CoarseField):
 
     unit_rays = True
 
-    def __init__(self, model, nodes=None):
-        from scipy.interpolate import RectBivariateSpline
+    @staticmethod
+    def _node_values(r):
+        # the unit rays' components; bad where unprojection fails
+        return [r[..., k] for k in range(3)], ~np.isfinite(r).all(-1)
 
-        self.model = model
-        cu, cv, r = _coarse_nodes(model) if nodes is None else nodes
-        bad = ~np.isfinite(r).all(-1)
-        self.cu, self.cv = cu, cv
-        self.spline = None
-        self.bad = None
-        if bad.all():
-            return
-        if bad.any():
-            iy, ix = self._fill_bad(bad)
-            r = r[iy, ix]
-        self.spline = tuple(RectBivariateSpline(cv, cu, r[..., k], kx=3, ky=3, s=0) for k in range(3))
-        pts = self._check_positions()
-        if len(pts):
-            ex = model.unproject(pts)
-            ap = np.stack([s.ev(pts[:, 1], pts[:, 0]) for s in self.spline], -1)
-            ap /= np.linalg.norm(ap, axis=-1, keepdims=True)
-            ok = np.isfinite(ex).all(-1)
-            scale = max(abs(model.get("fx")), abs(model.get("fy")))
-            err = np.linalg.norm(ap[ok] - ex[ok], axis=-1).max(initial=0.0) * scale
-            if not ok.all() or err > FIELD_TOLERANCE_PX:
-                self.spline = None
+    def _exact(self, pts):
+        return self.model.unproject(pts)
+
+    @staticmethod
+    def _error(ap, ex):
+        # the angle between the normalised spline ray and the exact one (small: the chord)
+        return np.linalg.norm(ap / np.linalg.norm(ap, axis=-1, keepdims=True) - ex, axis=-1)
 
     def grid(self, u: np.ndarray, v: np.ndarray):
         """Ray components ``(x, y, z)`` at the tensor grid of pixel columns u and rows v (as :meth:`RayTable.grid`).
@@ -486,6 +496,12 @@ _GRID_BYTES = [0]
 _GRID_LOCK = threading.Lock()
 
 
+def _drop_kept_grids() -> None:
+    """Empty the kept :meth:`RayTable.grid` results and their byte count (the caller holds ``_GRID_LOCK``)."""
+    _GRID_CACHE.clear()
+    _GRID_BYTES[0] = 0
+
+
 def _keep_grid(key, value) -> None:
     """Keep one :meth:`RayTable.grid` result. Only one table's results are kept at a time (the table
     rendering now): a result of another table drops them all first — a cropped render is a new model
@@ -498,8 +514,7 @@ def _keep_grid(key, value) -> None:
         if key in _GRID_CACHE:
             return
         if _GRID_CACHE and next(iter(_GRID_CACHE))[0] != key[0]:
-            _GRID_CACHE.clear()
-            _GRID_BYTES[0] = 0
+            _drop_kept_grids()
         if _GRID_BYTES[0] + nbytes <= GRID_CACHE_BYTES:
             _GRID_CACHE[key] = (value, nbytes)
             _GRID_BYTES[0] += nbytes
@@ -530,7 +545,9 @@ def ray_table(model) -> RayTable:
 
     Parameters
     ----------
-    model : a :class:`~sightline.models.CameraModel`.
+    model : CameraModel
+        The :class:`~sightline.models.CameraModel`; its hash (and equality) is the cache key, a new
+        model's table is built here.
 
     Returns
     -------
@@ -581,8 +598,7 @@ def clear_grids() -> None:
     None
     """
     with _GRID_LOCK:
-        _GRID_CACHE.clear()
-        _GRID_BYTES[0] = 0
+        _drop_kept_grids()
     for t in list(_TABLES.values()):
         t._grids.clear()
 
@@ -596,8 +612,7 @@ def clear_cache() -> None:
     """
     _TABLES.clear()
     with _GRID_LOCK:
-        _GRID_CACHE.clear()
-        _GRID_BYTES[0] = 0
+        _drop_kept_grids()
 
 
 __all__ = ["RayTable", "ray_table", "camera_rays", "clear_cache", "is_pinhole", "TABLE_COARSE_STEP", "TABLE_TOLERANCE_PX",
