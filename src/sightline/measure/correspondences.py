@@ -199,7 +199,7 @@ def _camera_cell_sums(u, v, cell, ncx, ncy, lim, n, sxy):
     cell : cell size (projector px).
     ncx, ncy : cells per projector row and column.
     lim : the gradient bound (``max_gradient`` of :func:`correspondences`).
-    n : (ncx·ncy + 1,) int64 counts, added to.
+    n : (ncx·ncy + 1,) int32 counts, added to.
     sxy : (ncx·ncy + 1,) complex128 sums of the estimates, ``x + i y``, added to.
     """
     import cv2
@@ -211,6 +211,7 @@ def _camera_cell_sums(u, v, cell, ncx, ncy, lim, n, sxy):
     rows = max(1, CELL_BLOCK_PIXELS // W)
     ux, uy, vx, vy = (np.empty((rows, W), np.float32) for _ in range(4))
     key = np.empty(rows * W, np.int64)
+    ones = np.ones(rows * W, np.int32)                          # (an int32 array: a Python 1 takes add.at's slow path)
     pxy = np.empty((rows, W), np.complex128)
     xs = np.arange(W, dtype=np.float64)[None, :]
     ys = np.arange(H, dtype=np.float64)[:, None]
@@ -263,7 +264,7 @@ def _camera_cell_sums(u, v, cell, ncx, ncy, lim, n, sxy):
         np.copyto(kb.reshape(h, W), kf, casting="unsafe")
         np.add(xs, ox, out=pb.real)
         np.add(ys[r0:r1], oy, out=pb.imag)
-        np.add.at(n, kb, 1)
+        np.add.at(n, kb, ones[:h * W])
         np.add.at(sxy, kb, pb.ravel())
 
 
@@ -320,7 +321,7 @@ def correspondences(maps, projector_size, *, cell: float = 1.0, min_cameras: int
             raise ShapeError(f"u and v maps must be equal (H, W) arrays, got {u.shape} and {v.shape}")
         if min(u.shape) < 3:
             raise ShapeError(f"decoded maps must be at least 3 x 3 px (central differences), got {u.shape}")
-        n, sxy = np.zeros(ncell + 1, np.int64), np.zeros(ncell + 1, np.complex128)
+        n, sxy = np.zeros(ncell + 1, np.int32), np.zeros(ncell + 1, np.complex128)
         _camera_cell_sums(u, v, cell, ncx, ncy, max_gradient, n, sxy)
         n = n[:ncell]
         sums.append((n, sxy))
