@@ -326,8 +326,9 @@ def correspondences(maps, projector_size, *, cell: float = 1.0, min_cameras: int
         n = n[:ncell]
         sums.append((n, sxy))
         seen += n >= min_pixels
-    cy, cx = np.nonzero(seen.reshape(ncy, ncx) >= min_cameras)   # the kept cells' row and column
-    keep = cy * ncx + cx
+    keep = np.flatnonzero(seen >= min_cameras)
+    cy = keep // ncx                             # the kept cells' row and column (numpy divides by a scalar
+    cx = keep - cy * ncx                         # fast; its % and 2-D nonzero are ~5x slower)
     M = len(keep)
     pixels = np.empty((M, K, 2))
     counts = np.empty((M, K), np.int32)
