@@ -184,7 +184,9 @@ def _bundle_cv(pixels, cameras, chunk: int | None = None, cond_max: float = 1e10
         Bp = [np.zeros((n, 1)) for _ in range(3)]              # Σ s d (d·C')
         Wk = np.empty((K, n))                                  # ray used (1) or not (0)
         keep = []
-        xs, ys = np.empty((n, 1)), np.empty((n, 1))
+        # the chunk's pixels as 2K contiguous rows (x, y of each camera): one transpose of its (n, 2K) rows
+        # instead of 2K strided copies (OpenCV is slow on strided rows)
+        Pt = cv2.transpose(np.ascontiguousarray(pixels[sl]).reshape(n, 2 * K))
         fx, fy = np.empty((n, 1)), np.empty((n, 1))
         fx32, fy32 = np.empty((n, 1), f32), np.empty((n, 1), f32)
         t1, t2 = np.empty((n, 1), f32), np.empty((n, 1), f32)
@@ -192,10 +194,8 @@ def _bundle_cv(pixels, cameras, chunk: int | None = None, cond_max: float = 1e10
         for k in range(K):
             T = tables[k]
             w_, h_ = T.width, T.height
-            pxv = pixels[sl, k, 0:1]                           # (n, 1) strided views, no copy
-            pyv = pixels[sl, k, 1:2]
-            np.copyto(xs, pxv)                                 # contiguous (OpenCV is slow on strided rows)
-            np.copyto(ys, pyv)
+            xs = Pt[2 * k].reshape(n, 1)
+            ys = Pt[2 * k + 1].reshape(n, 1)
             ins = cv2.inRange(xs, 0, w_ - 1)                   # NaN: outside
             cv2.bitwise_and(ins, cv2.inRange(ys, 0, h_ - 1), dst=ins)
             cv2.bitwise_and(ins, 1, dst=ins)
