@@ -207,8 +207,8 @@ def _bundle_cv(pixels, cameras, chunk: int | None = None, cond_max: float = 1e10
             np.minimum(fx, w_ - 2, out=fx)
             np.minimum(fy, h_ - 2, out=fy)
             idx = cv2.addWeighted(fy, float(w_), fx, 1.0, 0.0).astype(np.intp).ravel()
-            np.subtract(xs, fx, out=fx32, casting="same_kind")   # fractions in [0, 1]: float32 is plenty
-            np.subtract(ys, fy, out=fy32, casting="same_kind")
+            cv2.subtract(xs, fx, dst=fx32, dtype=cv2.CV_32F)     # fractions in [0, 1]: float32 is plenty
+            cv2.subtract(ys, fy, dst=fy32, dtype=cv2.CV_32F)     # (the difference in float64, then rounded)
             G = cv2.transpose(coefs[k].take(idx, axis=0)).reshape(8, n, 1)  # one 32-byte gather per ray
             nxy = []
             for j in (0, 4):
