@@ -268,8 +268,8 @@ def _camera_cell_sums(u, v, cell, ncx, ncy, lim, n, sxy):
         np.add.at(sxy, kb, pb.ravel())
 
 
-#: pixels per row block of :func:`_camera_cell_sums`
-CELL_BLOCK_PIXELS = 1 << 15
+#: pixels per row block of :func:`_camera_cell_sums` (64 k: ~6 % faster than 32 k and 128 k here)
+CELL_BLOCK_PIXELS = 1 << 16
 
 @checked(maps=_check_decodings, projector_size="vec2", cell="number", min_cameras="count", min_pixels="count",
          max_gradient=_check_limit)
