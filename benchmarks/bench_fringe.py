@@ -7,11 +7,16 @@ Run with one BLAS/OpenMP thread::
 Set-up: :func:`sightline.synth.fringe.demo_unit` with four 1024 × 1024 opencv5 cameras and a
 1280 × 800 projector, a step block (16 × 16 × 5 mm) on a plane, noise 1 grey level, blur 0.8 px,
 uint8 images; 4 steps + 8 / 7 Gray frames in x / y (no white/black/gamma frames: 23 frames per
-camera). Rendering is not timed. Timed, best of 5: decoding of all cameras, correspondences (related
+camera). Rendering is not timed. Timed, best of the rounds: decoding of all cameras, correspondences (related
 pixel regions), triangulation. The per-model ray tables (built once per rig, with their bilinear
 coefficient tables) are timed separately. Peak memory: ``tracemalloc`` peak of numpy allocations over
 one decode + triangulate pass, and the process's peak resident size (``VmHWM``) over that pass (reset
 before it: images, tables and the interpreter included) and over the whole run (rendering included).
+
+Each stage is timed twice: wall clock (``perf_counter``) and the process's CPU time (``process_time``,
+which a busy shared machine inflates far less than the wall clock: it leaves out the time the
+process waits for a core); both are best of the rounds, and the load average is printed at the start
+and the end. ``--rounds N`` sets the number of rounds (default 5).
 
 ``--before COMMIT`` also times that commit's decoding, correspondences and triangulation on the same
 renders, the two alternating round by round, so both columns see the same machine load. The
@@ -19,7 +24,7 @@ commit's whole ``src/sightline`` is written by ``git archive`` into a temporary 
 imported under the package name ``before_sightline``; cameras are handed to it as its own
 ``PosedCamera`` objects, or for code before that type as the ``(model, rvec, tvec)`` tuples it read::
 
-    python benchmarks/bench_fringe.py --before 8a37615
+    python benchmarks/bench_fringe.py --before 8a37615 --rounds 9
 """
 
 from __future__ import annotations
@@ -95,6 +100,8 @@ ROUNDS = 5
 
 def main():
     before = None
+    load0 = os.getloadavg()
+    rounds = int(sys.argv[sys.argv.index("--rounds") + 1]) if "--rounds" in sys.argv else ROUNDS
     if "--before" in sys.argv:
         before = _load_commit(sys.argv[sys.argv.index("--before") + 1])
     unit = sf.demo_unit((1024, 1024), (1280, 800))
@@ -119,22 +126,29 @@ def main():
     def run(mods=None):
         dec, corr_fn, tri, cams = (decode, correspondences, triangulate, unit.cameras) if mods is None else \
             (mods[0].decode, mods[1].correspondences, mods[1].triangulate, cams_before)
-        t = [time.perf_counter()]
+        t = [(time.perf_counter(), time.process_time())]
         decs = [dec(img, ps) for img in r.images]
-        t.append(time.perf_counter())
+        t.append((time.perf_counter(), time.process_time()))
         corr = corr_fn(decs, (ps.width, ps.height))
-        t.append(time.perf_counter())
+        t.append((time.perf_counter(), time.process_time()))
         cloud = tri(corr, cams)
-        t.append(time.perf_counter())
-        return np.diff(t), cloud, decs, corr
+        t.append((time.perf_counter(), time.process_time()))
+        return np.diff(np.array(t), axis=0).T, cloud, decs, corr      # (wall, cpu) × 3 stages
 
     best = best_b = None
-    for _ in range(ROUNDS):
+    tot = [[], []]                                   # whole passes (wall, cpu) of now and before, per round
+    tot_b = [[], []]
+    for _ in range(rounds):
         if before is not None:
             dt_b, cloud_b, decs_b, _ = run(mods=before)
             best_b = dt_b if best_b is None else np.minimum(best_b, dt_b)
+            tot_b[0].append(dt_b[0].sum())
+            tot_b[1].append(dt_b[1].sum())
         dt, cloud, decs, corr = run()
         best = dt if best is None else np.minimum(best, dt)
+        tot[0].append(dt[0].sum())
+        tot[1].append(dt[1].sum())
+    load1 = os.getloadavg()
     exact_err = max(t.max_error_px for t in _TABLES.values())
     run_peak = peak_rss_mb()
     _trim()                             # from what is held, not from the pages earlier rounds left to the allocator
@@ -148,8 +162,13 @@ def main():
     input_mb = sum(a.nbytes for img in r.images for a in img.values()) / 2**20
     rows = [("cameras × pixels", f"4 × {1024 * 1024:,}"), ("frames per camera", str(len(frames))),
             ("input images (MiB)", f"{input_mb:.0f}"),
-            ("decode, 4 cameras (s)", f"{best[0]:.3f}"), ("correspondences (s)", f"{best[1]:.3f}"),
-            ("triangulation (s)", f"{best[2]:.3f}"), ("decode + triangulate total (s)", f"{best.sum():.3f}"),
+            ("rounds (best of), load average at start / end", f"{rounds}, {load0[0]:.1f} / {load1[0]:.1f}"),
+            ("decode, 4 cameras (s)", f"{best[0, 0]:.3f}"), ("correspondences (s)", f"{best[0, 1]:.3f}"),
+            ("triangulation (s)", f"{best[0, 2]:.3f}"), ("decode + triangulate total (s)", f"{best[0].sum():.3f}"),
+            ("fastest whole pass, wall (s)", f"{min(tot[0]):.3f}"),
+            ("CPU time: decode / correspondences / triangulation (s)",
+             f"{best[1, 0]:.3f} / {best[1, 1]:.3f} / {best[1, 2]:.3f}"),
+            ("CPU time: total (s); fastest whole pass (s)", f"{best[1].sum():.3f}; {min(tot[1]):.3f}"),
             ("target (s)", "≤ 0.5"),
             ("ray tables, once per rig (s)", f"{t_table:.3f}"),
             ("ray table vs exact unproject, max (px)", f"{exact_err:.1e}"),
@@ -164,8 +183,15 @@ def main():
         ref = before[1].triangulate(corr, cams_before)
         dref = np.linalg.norm(ref.points - cloud.points, axis=1) * 1000 if len(ref) == len(cloud) else None
         rows += [("before: decode / correspondences / triangulation (s)",
-                  f"{best_b[0]:.3f} / {best_b[1]:.3f} / {best_b[2]:.3f}"),
-                 ("before: decode + triangulate total (s)", f"{best_b.sum():.3f}"),
+                  f"{best_b[0, 0]:.3f} / {best_b[0, 1]:.3f} / {best_b[0, 2]:.3f}"),
+                 ("before: decode + triangulate total (s)", f"{best_b[0].sum():.3f}"),
+                 ("before: fastest whole pass, wall (s)", f"{min(tot_b[0]):.3f}"),
+                 ("before: CPU time: decode / correspondences / triangulation (s)",
+                  f"{best_b[1, 0]:.3f} / {best_b[1, 1]:.3f} / {best_b[1, 2]:.3f}"),
+                 ("before: CPU time: total (s); fastest whole pass (s)",
+                  f"{best_b[1].sum():.3f}; {min(tot_b[1]):.3f}"),
+                 ("now / before, median of the rounds' whole passes: wall; CPU",
+                  f"{np.median(tot[0]) / np.median(tot_b[0]):.3f}; {np.median(tot[1]) / np.median(tot_b[1]):.3f}"),
                  ("before: points, mean residual (µm)", f"{len(cloud_b):,}, {1000 * cloud_b.mean_residual:.3f}"),
                  ("points vs before's float64 on the same correspondences, max (µm)",
                   "n/a" if dref is None else f"{dref.max():.4f}"),
