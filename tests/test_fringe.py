@@ -319,6 +319,50 @@ def test_opencv_correspondences_match_numpy_path(unit, patterns, step_noisy):
     np.testing.assert_allclose(a.residual, b.residual, atol=1e-5)
 
 
+def _warped_maps(rng, H=61, W=83, holes_v=True):
+    """A smooth, slightly non-affine (u, v) projector map of an H × W camera with NaN holes (not the same
+    holes in u and v when ``holes_v``), a few steep spots and one inf."""
+    y, x = np.mgrid[0:H, 0:W].astype(float)
+    u = 3.0 + 0.61 * x + 0.11 * y + 0.001 * x * y + rng.normal(0, 0.02, (H, W))   # ~3 pixels a projector px
+    v = 2.0 - 0.08 * x + 0.57 * y + 0.0015 * x * x + rng.normal(0, 0.02, (H, W))
+    holes = rng.random((H, W)) < 0.08
+    holes[20:26, 30:41] = True                                             # a shadow
+    u[holes] = np.nan
+    v[holes | (holes_v & (rng.random((H, W)) < 0.02))] = np.nan
+    u[5, 7] += 40.0                                                        # a glitch: steep gradient
+    v[33, 60] = np.inf
+    return u.astype(np.float32), v.astype(np.float32)
+
+
+@pytest.mark.parametrize("kw", [{}, {"cell": 2.0}, {"min_pixels": 2}, {"cell": 0.75, "max_gradient": 2.0},
+                                {"min_cameras": 3}])
+def test_correspondences_kernel_matches_numpy_and_ignores_block_size(kw, monkeypatch):
+    """The row-block kernel (gradients per block, np.add.at sums) against the numpy reference, on maps with
+    holes (different in u and v), a glitch and an inf; and bit for bit the same whatever the block size
+    (blocks of 1, 7 and all rows: the y gradient reads across block edges, the sums run in pixel order)."""
+    import sightline.measure.correspondences as C
+    from fringe_reference import correspondences_reference
+
+    rng = np.random.default_rng(11)
+    maps = [_warped_maps(rng, holes_v=k != 1) for k in range(3)]
+    proj = (70, 60)
+    with np.errstate(invalid="ignore"):                                   # the inf: inf − inf in the reference
+        ref = correspondences_reference(maps, proj, **kw)
+    outs = []
+    for block in (C.CELL_BLOCK_PIXELS, 83, 7 * 83 + 5, 1 << 20):
+        monkeypatch.setattr(C, "CELL_BLOCK_PIXELS", block)
+        outs.append(correspondences(maps, proj, **kw))
+    got = outs[0]
+    assert len(got) > 300 and got.counts.max() >= 2
+    assert np.array_equal(got.cells, ref.cells) and np.array_equal(got.counts, ref.counts)
+    assert np.array_equal(got.proj, ref.proj)
+    assert np.array_equal(np.isnan(got.pixels), np.isnan(ref.pixels))
+    assert np.nanmax(np.abs(got.pixels - ref.pixels)) < 1e-4
+    for o in outs[1:]:
+        for f in ("cells", "proj", "pixels", "counts"):
+            assert np.array_equal(getattr(o, f), getattr(got, f), equal_nan=True), f
+
+
 def test_camera_by_camera_render_on_one_noise_stream_is_the_whole_render():
     """reproduce fringe renders and decodes a scan one camera at a time on one Generator (memory): the
     frames are exactly those of one render of all cameras."""

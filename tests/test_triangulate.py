@@ -244,3 +244,29 @@ def test_row_blocks_give_the_same_numbers(monkeypatch):
     bad[::1] = True
     bad[:3] = False
     assert np.array_equal(T._drop_rows(bad, many.copy())[0], many[~bad])   # many bad rows: the gather
+
+
+def test_bundle_solve_is_solve_symmetric_3x3_bit_for_bit():
+    """The camera kernel's in-buffer solve (off-diagonals never negated, reused buffers) gives exactly
+    solve_symmetric_3x3's numbers, ill-conditioned and too-few-ray bundles (NaN) included."""
+    from sightline.geometry.rays import solve_symmetric_3x3
+    from sightline.measure import triangulate as T
+
+    rng = np.random.default_rng(4)
+    n = 5000
+    D = rng.normal(size=(n, 4, 3))
+    D[:100, 1] = D[:100, 0] * (1 + 1e-9)                  # nearly parallel pairs
+    w = (rng.random((n, 4)) < 0.8).astype(float)
+    s = w / (D * D).sum(-1)
+    C = rng.normal(0, 50, (4, 3))
+    S = [(s * D[..., i] * D[..., j]).sum(1)[:, None] for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))]
+    dc = (D * C).sum(-1)
+    Bp = [(s * D[..., i] * dc).sum(1)[:, None] for i in range(3)]
+    sw = w.sum(1)[:, None]
+    WC = (C.T @ w.T).reshape(3, n, 1)
+    got = T._solve_normal(S, sw, WC, Bp, 1e10)
+    want = solve_symmetric_3x3(sw - S[0], -S[1], -S[2], sw - S[3], -S[4], sw - S[5], WC[0] - Bp[0], WC[1] - Bp[1],
+                               WC[2] - Bp[2], sw >= 2, 1e10, np.float64)
+    assert 0 < (~want[3]).sum() < n
+    for a, b in zip(got, want):
+        assert a.dtype == b.dtype and np.array_equal(a, b, equal_nan=True)
