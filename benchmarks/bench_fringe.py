@@ -198,7 +198,10 @@ def main():
                  ("decoded u, v vs before, max (px)",
                   f"{max(float(np.nanmax(np.abs(a.u - b.u))) for a, b in zip(decs, decs_b)):.1e}, "
                   f"{max(float(np.nanmax(np.abs(a.v - b.v))) for a, b in zip(decs, decs_b)):.1e}"),
-                 ("masks identical to before", str(all(np.array_equal(a.mask, b.mask) for a, b in zip(decs, decs_b))))]
+                 ("masks identical to before", str(all(np.array_equal(a.mask, b.mask) for a, b in zip(decs, decs_b)))),
+                 ("clouds identical to before's, end to end (points, residuals, distances, ray counts, proj)",
+                  str(all(np.array_equal(getattr(cloud, f), getattr(cloud_b, f), equal_nan=True)
+                          for f in ("points", "residual", "distances", "n_cameras", "proj"))))]
     w = max(len(a) for a, _ in rows)
     print("| quantity | value |\n|---|---|")
     for a, b in rows:
