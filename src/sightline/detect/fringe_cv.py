@@ -60,6 +60,26 @@ def _gray_center_table(nb: int) -> np.ndarray:
     return t
 
 
+@lru_cache(maxsize=32)
+def _phase_weights(N: int):
+    """How ``S = Σ sin δ_k I_k`` and ``C = Σ cos δ_k I_k`` are formed for N steps (``δ_k = 2π k / N``).
+
+    Per sum ``(True, (p, n))`` when the weights are +1 at ``p``, −1 at ``n`` and 0 elsewhere (one
+    subtraction of two frames), else ``(False, ((k, w_k), …))`` over the non-zero weights (rounded to
+    12 decimals, so 4 steps give exact ±1 and 0). Computed once per N instead of once per block.
+    """
+    deltas = 2 * np.pi * np.arange(N) / N
+    out = []
+    for w in (np.round(np.sin(deltas), 12), np.round(np.cos(deltas), 12)):
+        pos = [k for k in range(N) if w[k] == 1]
+        neg = [k for k in range(N) if w[k] == -1]
+        if len(pos) == 1 and len(neg) == 1 and all(w[k] == 0 for k in range(N) if k not in pos + neg):
+            out.append((True, (pos[0], neg[0])))
+        else:
+            out.append((False, tuple((k, float(w[k])) for k in range(N) if w[k] != 0)))
+    return tuple(out)
+
+
 def handles(frames, patterns: PatternSet, need) -> bool:
     """Whether :func:`decode_cv` takes these frames: uint8, ≤ 8 Gray bits per direction (any number of steps).
 
@@ -98,25 +118,19 @@ def _decode_direction_cv(frames, patterns: PatternSet, d: str, min_mod: float, m
     import cv2
 
     N = patterns.steps
-    deltas = patterns.deltas()
     imgs = [np.asarray(frames[f"phase_{d}_{k:02d}"]) for k in range(N)]
-    ws = np.round(np.sin(deltas), 12), np.round(np.cos(deltas), 12)
     acc = []
-    for w in ws:
-        pos = [k for k in range(N) if w[k] == 1]
-        neg = [k for k in range(N) if w[k] == -1]
-        if len(pos) == 1 and len(neg) == 1 and all(w[k] == 0 for k in range(N) if k not in pos + neg):
-            acc.append(cv2.subtract(imgs[pos[0]], imgs[neg[0]], dtype=cv2.CV_32F))
+    for pair, terms in _phase_weights(N):
+        if pair:
+            acc.append(cv2.subtract(imgs[terms[0]], imgs[terms[1]], dtype=cv2.CV_32F))
             continue
         a = None
-        for k in range(N):
-            if w[k] == 0:
-                continue
+        for k, wk in terms:
             f = imgs[k].astype(np.float32)
             if a is None:
-                a = cv2.multiply(f, float(w[k]))
+                a = cv2.multiply(f, wk)
             else:
-                cv2.scaleAdd(f, float(w[k]), a, dst=a)
+                cv2.scaleAdd(f, wk, a, dst=a)
         acc.append(a)
     S, C = acc
     tot = cv2.add(imgs[0], imgs[1], dtype=cv2.CV_32F)        # Σ I_k, exact in float32
