@@ -7,7 +7,8 @@ of its decoded projector coordinate. Per camera and cell the sub-pixel location 
 the projector map (``J = ∂(u, v)/∂(x, y)`` from finite differences of the decoded maps, averaged
 over the region) from the region's mean projector coordinate ``ū`` to ``q``. It is exact for a
 locally affine map, so every camera's ray aims at the same projector ray, to first order. All
-sums are ``np.bincount`` over the cell index: no Python loop over pixels or cells.
+sums are indexed adds over the cell index (``np.add.at`` per row block of pixels): no Python loop
+over pixels or cells.
 
 The rays of these locations are triangulated by :mod:`sightline.measure.triangulate`.
 """
@@ -173,7 +174,8 @@ def _map_gradient_rows(m, r0, r1, gx, gy):
 
 def _patch_holes(bad, center, g, flat, off, step):
     # g at the flagged non-hole pixels ← the finite one-sided difference along ``step`` (fmin: NaN if none)
-    cv2 = __import__("cv2")
+    import cv2
+
     cv2.bitwise_and(bad, center, dst=bad)                      # 0/1: numpy's nonzero on bool is ~8× its uint8 one
     idx = np.flatnonzero(bad.view(bool))
     if len(idx):
@@ -280,7 +282,7 @@ def correspondences(maps, projector_size, *, cell: float = 1.0, min_cameras: int
     Every valid pixel ``x`` with decoded projector coordinate ``u`` and local Jacobian
     ``J = ∂(u, v)/∂(x, y)`` (central differences of the decoded maps) estimates the camera location
     of its cell center ``q`` as ``x + J⁻¹ (q − u)`` (exact for a locally affine map); a camera's
-    location of the cell is the mean of its pixels' estimates. Three ``np.bincount`` per camera; the
+    location of the cell is the mean of its pixels' estimates. Two ``np.add.at`` per row block; the
     per-pixel work is the OpenCV kernel :func:`_camera_cell_sums`.
 
     Parameters
