@@ -318,7 +318,8 @@ class _CoarseField:
     sub-pixel positions against the exact values (``spline`` None: exact everywhere).
 
     A field says what it interpolates (:meth:`_node_values`), what is exact (:meth:`_exact`) and how
-    far off a spline value is (:meth:`_error`, in the units of normalised coordinates).
+    far off a spline value is (:meth:`_error`: times the focal length, px, against
+    :data:`FIELD_TOLERANCE_PX`).
 
     Parameters
     ----------
