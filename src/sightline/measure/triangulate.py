@@ -302,18 +302,19 @@ def _solve_normal(S, sw, WC, Bp, cond_max):
     mul, add, sub = np.multiply, np.add, np.subtract
     a, d, f = sw - S0, sw - S3, sw - S5
     t = np.empty_like(sw)
-    c00 = mul(d, f)
-    sub(c00, mul(S4, S4, out=t), out=c00)                      # d f − e e
-    c01 = mul(S2, S4)
-    add(c01, mul(S1, f, out=t), out=c01)                       # c e − b f
-    c02 = mul(S1, S4)
-    add(c02, mul(S2, d, out=t), out=c02)                       # b e − c d
-    c11 = mul(a, f)
-    sub(c11, mul(S2, S2, out=t), out=c11)                      # a f − c c
-    c12 = mul(S1, S2)
-    add(c12, mul(a, S4, out=t), out=c12)                       # b c − a e
-    c22 = mul(a, d)
-    sub(c22, mul(S1, S1, out=t), out=c22)                      # a d − b b
+
+    def cof(p, q, op, r, s):
+        # p q ± r s in a new array, the second product through t
+        o = mul(p, q)
+        op(o, mul(r, s, out=t), out=o)
+        return o
+
+    c00 = cof(d, f, sub, S4, S4)                               # d f − e e
+    c01 = cof(S2, S4, add, S1, f)                              # c e − b f
+    c02 = cof(S1, S4, add, S2, d)                              # b e − c d
+    c11 = cof(a, f, sub, S2, S2)                               # a f − c c
+    c12 = cof(S1, S2, add, a, S4)                              # b c − a e
+    c22 = cof(a, d, sub, S1, S1)                               # a d − b b
     det = mul(a, c00)
     sub(det, mul(S1, c01, out=t), out=det)                     # a c00 + b c01 + c c02
     sub(det, mul(S2, c02, out=t), out=det)
