@@ -7,7 +7,8 @@ of its decoded projector coordinate. Per camera and cell the sub-pixel location 
 the projector map (``J = ∂(u, v)/∂(x, y)`` from finite differences of the decoded maps, averaged
 over the region) from the region's mean projector coordinate ``ū`` to ``q``. It is exact for a
 locally affine map, so every camera's ray aims at the same projector ray, to first order. All
-sums are ``np.bincount`` over the cell index: no Python loop over pixels or cells.
+sums are indexed adds over the cell index (``np.add.at`` per row block of pixels): no Python loop
+over pixels or cells.
 
 The rays of these locations are triangulated by :mod:`sightline.measure.triangulate`.
 """
@@ -126,72 +127,105 @@ class Correspondences:
                                parts[0].cell)
 
 
-def _map_gradient_cv(m):
-    """∂m/∂x, ∂m/∂y of a (H, W) float32 map with NaN holes: central differences, one-sided at holes.
+def _map_gradient_rows(m, r0, r1, gx, gy):
+    """∂m/∂x, ∂m/∂y of rows ``r0:r1`` of a (H, W) float32 map with NaN holes, into ``gx``, ``gy`` (r1 − r0, W).
 
-    OpenCV passes: central differences everywhere (one ``addWeighted``), then the few NaN results (a
-    hole on one side) replaced by the finite one-sided difference (``fmin`` of the two, NaN where both
-    neighbours are holes), on their flat indices only; one-sided at the borders. The numpy reference
-    of the tests (tests/fringe_reference.py) agrees up to float32 rounding.
+    Central differences (one ``addWeighted`` per axis, on the block's rows: they stay in cache),
+    one-sided at the borders; where the central difference is NaN (a hole on one side) the finite
+    one-sided difference (``fmin`` of the two, NaN where both neighbours are holes) — patched on the
+    flat indices of those pixels only, and only where the pixel itself is not a hole (a hole's
+    gradient is NaN whichever side is taken). Rows ``r0 − 1`` and ``r1`` are read for ``gy``. The
+    numpy reference of the tests (tests/fringe_reference.py) agrees up to float32 rounding.
+
+    Parameters
+    ----------
+    m : (H, W) float32 C-contiguous map, H, W ≥ 3.
+    r0, r1 : the block's rows.
+    gx, gy : (r1 − r0, W) float32 C-contiguous outputs.
     """
     import cv2
 
     H, W = m.shape
     flat = m.ravel()
-    out = []
-    for axis in (1, 0):
-        g = np.empty((H, W), np.float32)
-        gf = g.ravel()
-        if axis == 1:
-            cv2.addWeighted(m[:, 2:], 0.5, m[:, :-2], -0.5, 0.0, dst=g[:, 1:-1])
-            step = 1
-        else:
-            cv2.addWeighted(m[2:], 0.5, m[:-2], -0.5, 0.0, dst=g[1:-1])
-            step = W
-        # borders: one-sided (written over whatever the interior pass left there)
-        if axis == 1:
-            b0 = np.arange(0, H * W, W)
-            b1 = b0 + (W - 1)
-            gf[b0] = flat[b0 + 1] - flat[b0]
-            gf[b1] = flat[b1] - flat[b1 - 1]
-            idx = np.flatnonzero(np.isnan(g))
-            col = idx % W
-            idx = idx[(col > 0) & (col < W - 1)]
-        else:
-            g[0] = m[1] - m[0]
-            g[-1] = m[-1] - m[-2]
-            idx = np.flatnonzero(np.isnan(g[1:-1])) + W
-        if len(idx):
-            lo = flat[idx] - flat[idx - step]
-            hi = flat[idx + step] - flat[idx]
-            gf[idx] = np.fmin(lo, hi)
-        out.append(g)
-    return out[0], out[1]
+    mb = m[r0:r1]
+    center = cv2.compare(mb, mb, cv2.CMP_EQ)                  # 255 where the pixel is not a hole …
+    cv2.bitwise_and(center, 1, dst=center)                    # … 1 (so that the patch masks read as bool)
+    # ∂/∂x: one pass over the block's flat rows; the two border columns (which it gets wrong) are one-sided
+    cv2.addWeighted(mb.ravel()[2:], 0.5, mb.ravel()[:-2], -0.5, 0.0, dst=gx.ravel()[1:-1])
+    gx[:, 0] = mb[:, 1] - mb[:, 0]
+    gx[:, -1] = mb[:, -1] - mb[:, -2]
+    bad = cv2.compare(gx, gx, cv2.CMP_NE)                     # NaN
+    bad[:, 0] = 0
+    bad[:, -1] = 0
+    _patch_holes(bad, center, gx, flat, r0 * W, 1)
+    # ∂/∂y: interior rows from rows r0 − 1 … r1; rows 0 and H − 1 one-sided
+    a, b = max(r0, 1), min(r1, H - 1)
+    if b > a:
+        cv2.addWeighted(m[a + 1:b + 1], 0.5, m[a - 1:b - 1], -0.5, 0.0, dst=gy[a - r0:b - r0])
+    bad = cv2.compare(gy, gy, cv2.CMP_NE)
+    if r0 == 0:
+        gy[0] = m[1] - m[0]
+        bad[0] = 0
+    if r1 == H:
+        gy[-1] = m[-1] - m[-2]
+        bad[-1] = 0
+    _patch_holes(bad, center, gy, flat, r0 * W, W)
 
 
-def _camera_cell_sums(u, v, cell, ncx, ncy, lim):
-    """Per-pixel cell index and sub-pixel cell-center estimate of one camera, OpenCV passes, no compress.
+def _patch_holes(bad, center, g, flat, off, step):
+    # g at the flagged non-hole pixels ← the finite one-sided difference along ``step`` (fmin: NaN if none)
+    import cv2
 
-    Returns ``key`` (H·W,) int64 — the cell, or ``ncx·ncy`` (a dump bin) for a rejected pixel — and
-    ``px``, ``py`` (H·W,) float64 estimates ``x + J⁻¹(q − u)`` (any value in the dump bin).
+    cv2.bitwise_and(bad, center, dst=bad)                      # 0/1: numpy's nonzero on bool is ~8× its uint8 one
+    idx = np.flatnonzero(bad.view(bool))
+    if len(idx):
+        j = idx + off
+        lo = flat[j] - flat[j - step]
+        hi = flat[j + step] - flat[j]
+        g.ravel()[idx] = np.fmin(lo, hi)
+
+
+def _camera_cell_sums(u, v, cell, ncx, ncy, lim, n, sxy):
+    """Add one camera's pixels to the per-cell count and sums of its cell-center estimates, OpenCV passes.
+
+    Row blocks of :data:`CELL_BLOCK_PIXELS` pixels, everything in cache: the map gradients
+    (:func:`_map_gradient_rows`), the checks, the per-pixel cell index and estimate ``x + J⁻¹(q − u)``,
+    then ``np.add.at`` into ``n`` and ``sxy`` (in pixel order: the same sums as one ``np.bincount``
+    over the whole image; x and y as the real and imaginary parts of one complex sum, which adds
+    them independently: one indexed pass for both). A rejected pixel goes to the dump bin
+    ``ncx·ncy`` (no compress).
+
+    Parameters
+    ----------
+    u, v : (H, W) float32 C-contiguous decoded maps (NaN: not decoded).
+    cell : cell size (projector px).
+    ncx, ncy : cells per projector row and column.
+    lim : the gradient bound (``max_gradient`` of :func:`correspondences`).
+    n : (ncx·ncy + 1,) int32 counts, added to.
+    sxy : (ncx·ncy + 1,) complex128 sums of the estimates, ``x + i y``, added to.
     """
     import cv2
 
     H, W = u.shape
-    ux, uy = _map_gradient_cv(u)
-    vx, vy = _map_gradient_cv(v)
     b = float(np.nextafter(np.float32(lim), np.float32(0)))   # |g| < lim, strict (inRange is inclusive)
     b4 = float(np.nextafter(np.float32(4), np.float32(0)))
     f32 = np.float32
-    key = np.empty((H, W), np.int64)
-    px = np.empty((H, W))
-    py = np.empty((H, W))
+    rows = max(1, CELL_BLOCK_PIXELS // W)
+    ux, uy, vx, vy = (np.empty((rows, W), np.float32) for _ in range(4))
+    key = np.empty(rows * W, np.int64)
+    ones = np.ones(rows * W, np.int32)                          # (an int32 array: a Python 1 takes add.at's slow path)
+    pxy = np.empty((rows, W), np.complex128)
     xs = np.arange(W, dtype=np.float64)[None, :]
     ys = np.arange(H, dtype=np.float64)[:, None]
-    rows = max(1, CELL_BLOCK_PIXELS // W)
+    dump = np.full((rows, W), ncx * ncy, np.float32)
     for r0 in range(0, H, rows):                               # row blocks: temporaries stay in cache
-        r = slice(r0, min(H, r0 + rows))
-        ub, vb, uxb, uyb, vxb, vyb = u[r], v[r], ux[r], uy[r], vx[r], vy[r]
+        r1 = min(H, r0 + rows)
+        h = r1 - r0
+        uxb, uyb, vxb, vyb, pb = ux[:h], uy[:h], vx[:h], vy[:h], pxy[:h]
+        kb = key[:h * W]
+        _map_gradient_rows(u, r0, r1, uxb, uyb)
+        _map_gradient_rows(v, r0, r1, vxb, vyb)
+        ub, vb = u[r0:r1], v[r0:r1]
         good = cv2.inRange(uxb, -b, b)
         for g in (uyb, vxb, vyb):
             cv2.bitwise_and(good, cv2.inRange(g, -b, b), dst=good)
@@ -228,15 +262,16 @@ def _camera_cell_sums(u, v, cell, ncx, ncy, lim):
         cv2.bitwise_and(good, cv2.inRange(cyf, 0, ncy - 1), dst=good)
         kf = cv2.scaleAdd(cyf, float(ncx), cxf)                # exact in float32 below 2**24 cells
         cv2.bitwise_not(good, dst=good)
-        np.copyto(kf, f32(ncx * ncy), where=good.astype(bool))  # rejected pixels → the dump bin
-        np.copyto(key[r], kf, casting="unsafe")
-        np.add(xs, ox, out=px[r])
-        np.add(ys[r], oy, out=py[r])
-    return key.ravel(), px.ravel(), py.ravel()
+        cv2.copyTo(dump[:h], good, dst=kf)                     # rejected pixels → the dump bin
+        np.copyto(kb.reshape(h, W), kf, casting="unsafe")
+        np.add(xs, ox, out=pb.real)
+        np.add(ys[r0:r1], oy, out=pb.imag)
+        np.add.at(n, kb, ones[:h * W])
+        np.add.at(sxy, kb, pb.ravel())
 
 
-#: pixels per row block of :func:`_camera_cell_sums`
-CELL_BLOCK_PIXELS = 1 << 15
+#: pixels per row block of :func:`_camera_cell_sums` (64 k: ~6 % faster than 32 k and 128 k here)
+CELL_BLOCK_PIXELS = 1 << 16
 
 @checked(maps=_check_decodings, projector_size="vec2", cell="number", min_cameras="count", min_pixels="count",
          max_gradient=_check_limit)
@@ -247,7 +282,7 @@ def correspondences(maps, projector_size, *, cell: float = 1.0, min_cameras: int
     Every valid pixel ``x`` with decoded projector coordinate ``u`` and local Jacobian
     ``J = ∂(u, v)/∂(x, y)`` (central differences of the decoded maps) estimates the camera location
     of its cell center ``q`` as ``x + J⁻¹ (q − u)`` (exact for a locally affine map); a camera's
-    location of the cell is the mean of its pixels' estimates. Three ``np.bincount`` per camera; the
+    location of the cell is the mean of its pixels' estimates. Two ``np.add.at`` per row block; the
     per-pixel work is the OpenCV kernel :func:`_camera_cell_sums`.
 
     Parameters
@@ -288,32 +323,39 @@ def correspondences(maps, projector_size, *, cell: float = 1.0, min_cameras: int
             raise ShapeError(f"u and v maps must be equal (H, W) arrays, got {u.shape} and {v.shape}")
         if min(u.shape) < 3:
             raise ShapeError(f"decoded maps must be at least 3 x 3 px (central differences), got {u.shape}")
-        key, px, py = _camera_cell_sums(u, v, cell, ncx, ncy, max_gradient)
-        n = np.bincount(key, minlength=ncell + 1)[:ncell]
-        sums.append((n, np.bincount(key, weights=px, minlength=ncell + 1)[:ncell],
-                     np.bincount(key, weights=py, minlength=ncell + 1)[:ncell]))
+        n, sxy = np.zeros(ncell + 1, np.int32), np.zeros(ncell + 1, np.complex128)
+        _camera_cell_sums(u, v, cell, ncx, ncy, max_gradient, n, sxy)
+        n = n[:ncell]
+        sums.append((n, sxy))
         seen += n >= min_pixels
     keep = np.flatnonzero(seen >= min_cameras)
+    cy = keep // ncx                             # the kept cells' row and column (numpy divides by a scalar
+    cx = keep - cy * ncx                         # fast; its % and 2-D nonzero are ~5x slower)
     M = len(keep)
-    qx = (keep % ncx) * cell
-    qy = (keep // ncx) * cell
     pixels = np.empty((M, K, 2))
     counts = np.empty((M, K), np.int32)
     proj = np.empty((M, 2))
+    np.multiply(cx, cell, out=proj[:, 0])
+    np.multiply(cy, cell, out=proj[:, 1])
     nan = np.float64(np.nan)
+    plain = min_pixels <= 1                      # a camera sees a cell when it has a pixel there
     B = 1 << 14                                  # blocks of cells: the interleaved outputs stay in cache
-    for b0 in range(0, M, B):
-        kb = keep[b0:b0 + B]
-        ob = slice(b0, b0 + len(kb))
-        proj[ob, 0] = qx[ob]
-        proj[ob, 1] = qy[ob]
-        for k, (n, sx, sy) in enumerate(sums):
-            nk = n.take(kb)
-            has = nk >= min_pixels
-            inv = np.divide(1.0, nk, out=np.full(len(kb), nan), where=has)   # NaN: the camera misses the cell
-            np.multiply(sx.take(kb), inv, out=pixels[ob, k, 0])
-            np.multiply(sy.take(kb), inv, out=pixels[ob, k, 1])
-            np.multiply(nk, has, out=counts[ob, k], casting="unsafe")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for b0 in range(0, M, B):
+            kb = keep[b0:b0 + B]
+            ob = slice(b0, b0 + len(kb))
+            for k, (n, sxy) in enumerate(sums):
+                nk = n.take(kb)
+                if plain:                        # 1/0 = inf where the camera misses the cell: 0·inf = NaN below
+                    inv = np.divide(1.0, nk)
+                    np.copyto(counts[ob, k], nk, casting="unsafe")
+                else:
+                    has = nk >= min_pixels
+                    inv = np.divide(1.0, nk, out=np.full(len(kb), nan), where=has)   # NaN: the camera misses the cell
+                    np.multiply(nk, has, out=counts[ob, k], casting="unsafe")
+                s = sxy.take(kb)
+                np.multiply(s.real, inv, out=pixels[ob, k, 0])
+                np.multiply(s.imag, inv, out=pixels[ob, k, 1])
     return Correspondences(keep, proj, pixels, counts, float(cell))
 
 

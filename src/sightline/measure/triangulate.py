@@ -26,7 +26,7 @@ import numpy as np
 from sightline.errors import DegenerateGeometryError, ShapeError, SightlineError
 from sightline.geometry.arrays import (check_covariance_pair, check_instance, check_names, check_number, checked, has,
                                        real_array)
-from sightline.geometry.rays import closest_point_to_rays, closest_points_to_rays, solve_symmetric_3x3
+from sightline.geometry.rays import closest_point_to_rays, closest_points_to_rays
 from sightline.measure.correspondences import Correspondences, _check_decodings, correspondences
 from sightline.models import PosedCamera
 from sightline.models.raytable import RayTable, camera_rays, ray_table
@@ -184,7 +184,9 @@ def _bundle_cv(pixels, cameras, chunk: int | None = None, cond_max: float = 1e10
         Bp = [np.zeros((n, 1)) for _ in range(3)]              # Σ s d (d·C')
         Wk = np.empty((K, n))                                  # ray used (1) or not (0)
         keep = []
-        xs, ys = np.empty((n, 1)), np.empty((n, 1))
+        # the chunk's pixels as 2K contiguous rows (x, y of each camera): one transpose of its (n, 2K) rows
+        # instead of 2K strided copies (OpenCV is slow on strided rows)
+        Pt = cv2.transpose(np.ascontiguousarray(pixels[sl]).reshape(n, 2 * K))
         fx, fy = np.empty((n, 1)), np.empty((n, 1))
         fx32, fy32 = np.empty((n, 1), f32), np.empty((n, 1), f32)
         t1, t2 = np.empty((n, 1), f32), np.empty((n, 1), f32)
@@ -192,25 +194,21 @@ def _bundle_cv(pixels, cameras, chunk: int | None = None, cond_max: float = 1e10
         for k in range(K):
             T = tables[k]
             w_, h_ = T.width, T.height
-            pxv = pixels[sl, k, 0:1]                           # (n, 1) strided views, no copy
-            pyv = pixels[sl, k, 1:2]
-            np.copyto(xs, pxv)                                 # contiguous (OpenCV is slow on strided rows)
-            np.copyto(ys, pyv)
+            xs = Pt[2 * k].reshape(n, 1)
+            ys = Pt[2 * k + 1].reshape(n, 1)
             ins = cv2.inRange(xs, 0, w_ - 1)                   # NaN: outside
             cv2.bitwise_and(ins, cv2.inRange(ys, 0, h_ - 1), dst=ins)
             cv2.bitwise_and(ins, 1, dst=ins)
             out = ~ins.view(bool)
-            np.fmax(xs, 0.0, out=xs)                           # NaN → 0; clamped (outside rays get weight 0)
-            np.fmin(xs, w_ - 1, out=xs)
-            np.fmax(ys, 0.0, out=ys)
-            np.fmin(ys, h_ - 1, out=ys)
+            np.copyto(xs, 0.0, where=out)                      # NaN or outside → pixel (0, 0), with weight 0: its
+            np.copyto(ys, 0.0, where=out)                      # ray adds exact zeros (s·0) to every sum
             np.floor(xs, out=fx)
             np.floor(ys, out=fy)
             np.minimum(fx, w_ - 2, out=fx)
             np.minimum(fy, h_ - 2, out=fy)
             idx = cv2.addWeighted(fy, float(w_), fx, 1.0, 0.0).astype(np.intp).ravel()
-            np.subtract(xs, fx, out=fx32, casting="same_kind")   # fractions in [0, 1]: float32 is plenty
-            np.subtract(ys, fy, out=fy32, casting="same_kind")
+            cv2.subtract(xs, fx, dst=fx32, dtype=cv2.CV_32F)     # fractions in [0, 1]: float32 is plenty
+            cv2.subtract(ys, fy, dst=fy32, dtype=cv2.CV_32F)     # (the difference in float64, then rounded)
             G = cv2.transpose(coefs[k].take(idx, axis=0)).reshape(8, n, 1)  # one 32-byte gather per ray
             nxy = []
             for j in (0, 4):
@@ -252,16 +250,7 @@ def _bundle_cv(pixels, cameras, chunk: int | None = None, cond_max: float = 1e10
         sw = Wk.sum(0).reshape(n, 1)
         WC = (Cr.T @ Wk).reshape(3, n, 1)                      # Σ w C'
 
-        a = sw - S[0]
-        bb = -S[1]
-        c = -S[2]
-        d = sw - S[3]
-        e_ = -S[4]
-        f = sw - S[5]
-        bx = WC[0] - Bp[0]
-        by = WC[1] - Bp[1]
-        bz = WC[2] - Bp[2]
-        x, y, zz, ok = solve_symmetric_3x3(a, bb, c, d, e_, f, bx, by, bz, sw >= 2, cond_max, np.float64)   # X − X0
+        x, y, zz, ok = _solve_normal(S, sw, WC, Bp, cond_max)  # X − X0
         rsum = np.zeros((n, 1))
         for k, (dx, dy, dz, sk, out) in enumerate(keep):
             rx = x - Cr[k, 0]
@@ -278,18 +267,77 @@ def _bundle_cv(pixels, cameras, chunk: int | None = None, cond_max: float = 1e10
             cv2.subtract(rx, cv2.multiply(ry, dx, dst=tmp), dst=rx)
             cv2.accumulateSquare(rx, n2)
             n2 *= sk
-            np.sqrt(n2, out=n2)
-            np.copyto(n2, 0.0, where=out)
+            np.sqrt(n2, out=n2)                                # 0 for a missing ray (s = 0) of a solved bundle
             rsum += n2                                         # NaN where the bundle failed
             np.copyto(n2, np.nan, where=out)
             dist[sl, k] = n2[:, 0]
         cnt[sl] = sw[:, 0]
         res[sl] = np.where(ok[:, 0], rsum[:, 0] / np.maximum(sw[:, 0], 1), np.nan)
-        X[sl, 0] = x[:, 0]
-        X[sl, 1] = y[:, 0]
-        X[sl, 2] = zz[:, 0]
-    X += X0
+        for j, v in enumerate((x, y, zz)):
+            np.add(v[:, 0], X0[j], out=X[sl, j])              # the world point: one pass less than X += X0
     return X, dist, cnt, res
+
+
+def _solve_normal(S, sw, WC, Bp, cond_max):
+    """The bundles' points ``X − X0`` from :func:`_bundle_cv`'s sums: ``A = sw I − S``, ``b = Σ w C' − Bp``.
+
+    The arithmetic of :func:`~sightline.geometry.rays.solve_symmetric_3x3` operation for operation
+    (the same numbers bit for bit), written into a few reused buffers: the off-diagonal entries
+    ``−S`` are never formed (``(−p) q = −(p q)`` and ``x − (−y) = x + y`` exactly in IEEE
+    arithmetic), and no temporary is allocated per operation.
+
+    Parameters
+    ----------
+    S : the six (n, 1) sums ``Σ s d dᵀ`` (xx xy xz yy yz zz).
+    sw : (n, 1) rays used per bundle.
+    WC : (3, n, 1) ``Σ w C'``.
+    Bp : the three (n, 1) sums ``Σ s d (d·C')``.
+    cond_max : the conditioning bound of ``solve_symmetric_3x3``.
+
+    Returns
+    -------
+    x, y, z : (n, 1) solution components (NaN where not solved); ok : (n, 1) bool, solved.
+    """
+    S0, S1, S2, S3, S4, S5 = S
+    mul, add, sub = np.multiply, np.add, np.subtract
+    a, d, f = sw - S0, sw - S3, sw - S5
+    t = np.empty_like(sw)
+
+    def cof(p, q, op, r, s):
+        # p q ± r s in a new array, the second product through t
+        o = mul(p, q)
+        op(o, mul(r, s, out=t), out=o)
+        return o
+
+    c00 = cof(d, f, sub, S4, S4)                               # d f − e e
+    c01 = cof(S2, S4, add, S1, f)                              # c e − b f
+    c02 = cof(S1, S4, add, S2, d)                              # b e − c d
+    c11 = cof(a, f, sub, S2, S2)                               # a f − c c
+    c12 = cof(S1, S2, add, a, S4)                              # b c − a e
+    c22 = cof(a, d, sub, S1, S1)                               # a d − b b
+    det = mul(a, c00)
+    sub(det, mul(S1, c01, out=t), out=det)                     # a c00 + b c01 + c c02
+    sub(det, mul(S2, c02, out=t), out=det)
+    tr = add(a, d, out=a)                                      # a, d, f are not needed any more
+    add(tr, f, out=tr)
+    thr = mul(tr, tr, out=d)
+    mul(thr, tr, out=thr)
+    np.divide(thr, np.float64(27 * cond_max), out=thr)
+    ok = det > thr
+    ok &= sw >= 2
+    idet = np.divide(1.0, det, out=det, where=ok)
+    np.copyto(idet, np.nan, where=~ok)
+    bx = sub(WC[0], Bp[0], out=f)
+    by = sub(WC[1], Bp[1], out=tr)
+    bz = sub(WC[2], Bp[2], out=thr)
+    out = []
+    for r0, r1, r2 in ((c00, c01, c02), (c01, c11, c12), (c02, c12, c22)):
+        o = mul(r0, bx)
+        add(o, mul(r1, by, out=t), out=o)
+        add(o, mul(r2, bz, out=t), out=o)
+        o *= idet
+        out.append(o)
+    return out[0], out[1], out[2], ok
 
 
 @checked(corr=_CORR, cameras=_check_cameras, projector_weight="number")
