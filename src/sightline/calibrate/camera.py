@@ -287,6 +287,13 @@ def _camera_blocks(cam, rvecs, tvecs, warp_basis):
     return blocks
 
 
+#: the engine's Levenberg–Marquardt settings for the calibration (:meth:`sightline.calibrate.engine.Problem.solve`).
+#: From Zhang's start every step of the solve is accepted, so it starts almost undamped (λ 1e-6 of the
+#: normal matrix's diagonal, not the engine's 1e-3: 11 → 8 evaluations at 640 views), and it stops when the
+#: step it is about to take predicts a decrease below 1e-14 of the cost (the point is converged: no trial
+#: evaluation to confirm it); the cost-change test is then only a backstop.
+LM_SETTINGS = {"damping": 1e-6, "decrement_tol": 1e-14, "ftol": 1e-14}
+
 #: points per pass of the fused Gram function: its temporaries (a few dozen (n,) arrays) and its rows
 #: of the Jacobian stay in the core's cache (2 MB here) instead of streaming through memory
 CHUNK_POINTS = 4096
@@ -465,10 +472,9 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver, 
     basis = board_warp_basis(obs.target, ids) if board_warp else None
     problem = _camera_problem(cam0, pts, px, vidx, rvecs, tvecs, weights, basis)
     # from Zhang's start the full model converges directly (as OpenCV's does); a distortion-free
-    # warm-up solve was tried and only cost iterations. Everything free that is not fixed; ftol 1e-10
-    # converges the parameters to ~1e-5 of their std.
+    # warm-up solve was tried and only cost iterations. Everything free that is not fixed.
     res = problem.solve(fix=[f"camera.{p}" for p in fixed], loss=loss,
-                        loss_scale=loss_scale, solver=solver, ftol=1e-10)
+                        loss_scale=loss_scale, solver=solver, **LM_SETTINGS)
     cam = cam0.replace(res.values["camera"])
     if not np.all(np.isfinite(res.covariance)) or (res.n_free and res.sigma != res.sigma):
         raise DegenerateGeometryError("the calibration is undetermined (too few points for the free parameters)")

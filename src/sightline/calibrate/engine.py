@@ -295,7 +295,8 @@ class Problem:
     # ------------------------------------------------------------------ solve
     def solve(self, fix=(), values: dict | None = None, fixed_items: dict | None = None, loss: str = "linear",
               loss_scale: float = 1.0, solver: str = "lm", max_iterations: int = 100, ftol: float = 1e-12,
-              xtol: float = 1e-12, gtol: float = 1e-12, uncertainty: bool = True) -> EngineResult:
+              xtol: float = 1e-12, gtol: float = 1e-12, uncertainty: bool = True, damping: float = 1e-3,
+              damping_shrink: float = 1.0 / 3.0, decrement_tol: float = 0.0) -> EngineResult:
         """Minimise ½ Σ r² over the free parameters; returns an :class:`EngineResult`.
 
         ``uncertainty=False`` skips the covariance (std 0, empty covariance), for intermediate steps.
@@ -328,10 +329,10 @@ class Problem:
         """
         with blas_threads():
             return self._solve(fix, values, fixed_items, loss, loss_scale, solver, max_iterations, ftol, xtol, gtol,
-                               uncertainty)
+                               uncertainty, damping, damping_shrink, decrement_tol)
 
     def _solve(self, fix, values, fixed_items, loss, loss_scale, solver, max_iterations, ftol, xtol, gtol,
-               uncertainty):
+               uncertainty, damping=1e-3, damping_shrink=1.0 / 3.0, decrement_tol=0.0):
         if loss not in _LOSSES:
             raise SightlineError(f"unknown loss {loss!r}; known: {', '.join(_LOSSES)}")
         vals = {n: np.array(b.value, float) for n, b in self.blocks.items()}
@@ -346,7 +347,8 @@ class Problem:
         if solver == "scipy":
             vals, it, ok, msg = self._solve_scipy(layout, vals, loss, loss_scale, max_iterations, ftol, xtol, gtol)
         elif solver == "lm":
-            vals, it, ok, msg, rJ = self._solve_lm(layout, vals, loss, loss_scale, max_iterations, ftol, xtol, gtol)
+            vals, it, ok, msg, rJ = self._solve_lm(layout, vals, loss, loss_scale, max_iterations, ftol, xtol, gtol,
+                                                          damping, damping_shrink, decrement_tol)
         else:
             raise SightlineError(f"unknown solver {solver!r}; known: lm, scipy")
         return self._finish(layout, vals, it, ok, msg, loss, loss_scale, rJ, uncertainty)
@@ -383,7 +385,8 @@ class Problem:
         counts = np.bincount(items, minlength=len(fi))
         return bool(np.all(counts == counts[0]))
 
-    def _solve_lm(self, L, vals, loss, scale, max_it, ftol, xtol, gtol):
+    def _solve_lm(self, L, vals, loss, scale, max_it, ftol, xtol, gtol, damping=1e-3, damping_shrink=1.0 / 3.0,
+                  decrement_tol=0.0):
         use_gram = self._gram_usable(L, loss)
 
         def evaluate(v):
@@ -392,7 +395,7 @@ class Problem:
         r, J = evaluate(vals)
         w = self._weights(r, loss, scale)
         cost = _robust_cost(r, self.row_dim, loss, scale)
-        lam = 1e-3
+        lam = damping
         nu = 2.0
         it = 0
         msg = "maximum number of iterations reached"
@@ -406,12 +409,18 @@ class Problem:
             if np.max(np.abs(NE.gradient())) <= gtol * max(1.0, cost):
                 converged, msg = True, "gradient below tolerance"
                 break
+            first, settled = True, False
             while True:
                 try:
                     step = NE.solve(lam)
                 except np.linalg.LinAlgError:
                     step = None
                 if step is not None and np.all(np.isfinite(step)):
+                    if first and decrement_tol > 0 and \
+                            NE.predicted_decrease(step, lam) <= decrement_tol * max(cost, 1e-300):
+                        settled = True
+                        break
+                    first = False
                     trial = L.apply(vals, step)
                     try:
                         # the residual function returns its Jacobian anyway; keep it for the next
@@ -425,13 +434,17 @@ class Problem:
                 else:
                     rho = -1.0
                 if rho > 0:
-                    lam *= max(1.0 / 3.0, 1 - (2 * rho - 1) ** 3)
+                    lam *= max(damping_shrink, 1 - (2 * rho - 1) ** 3)
                     nu = 2.0
                     break
                 lam *= nu
                 nu *= 2
                 if lam > 1e16:
                     return vals, it, True, "no further decrease possible", (r, J)
+            if settled:                          # this point is converged: no step taken, no evaluation
+                converged, msg = True, "predicted decrease below tolerance"
+                it -= 1
+                break
             x_norm = L.norm(vals)
             vals = trial
             dcost = cost - cost_t
