@@ -703,9 +703,17 @@ def test_json_text_is_json_dumps_indent_2_character_for_character():
          "nanarr": np.array([np.nan, 1.0]), "empty": np.zeros((0, 3)), "bools": [True, False, 1.0]},
         {"int_key": {1: "a", "b": 2}},                         # a non-str key: json.dumps itself writes it
         [{"deep": [[[[0.5]]]]}],
+        # every decade, where orjson's and Python's float texts differ (1e-5 .. 1e-9) and where they agree
+        {"decades": [m * 10.0 ** e for e in range(-320, 309) for m in (1.0, -1.2345, 9.999999999999998)],
+         "random": (rng.normal(size=(300, 7)) * 10.0 ** rng.uniform(-12, 18, size=(300, 1))).tolist(),
+         "ints": [0, -1, 2**53 + 1, 2**63 - 1, -2**63], "big": [2**64, 1.0], "sub": [np.float64(1.5e-7), 2.0],
+         "rows": [(1.0, 2e-6), (3, 4)], "words": ["e-5", "0.00001"], "tail": [1e-05, 10.00001, -0.000012]},
     ]
     for d in docs:
         want = json.dumps(atomic._finite(d), indent=2, default=atomic._default, allow_nan=False) + "\n"
         assert atomic.json_text(d) == want, d
+        with pytest.MonkeyPatch.context() as mp:           # without orjson: each list's repr
+            mp.setattr(atomic, "_ORJSON_DUMPS", None)
+            assert atomic.json_text(d) == want, d
     with pytest.raises(TypeError):
         atomic.json_text({"x": object()})

@@ -12,6 +12,7 @@ import datetime as _dt
 import json
 import math
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -147,22 +148,82 @@ _quote = json.encoder.encode_basestring_ascii
 _NUMBER = (float, int)
 #: the characters of the repr of a list (or list of lists) of finite floats and ints
 _NUMBER_CHARS = frozenset("0123456789.e-+[], ")
+#: orjson writes the exponents -6 .. -9 with one digit (``1.5e-7``, Python: ``1.5e-07``) and the
+#: decade of 1e-5 positionally (``0.000015``, Python: ``1.5e-05``); the digits are the same (both are
+#: the shortest that reads back to the same float)
+_ONE_DIGIT_EXPONENT = re.compile(r"e-(?=[0-9](?![0-9]))")          # e-7 -> e-07
+_POSITIONAL_E5 = re.compile(r"([,\[-])0\.0000([1-9])([0-9]*)")                 # [0.000015 -> [1.5e-05
+
+
+def _e5(m):
+    before, lead, rest = m.groups()
+    return before + lead + "." + rest + "e-05" if rest else before + lead + "e-05"
+
+
+def _as_python_floats(text: str) -> str:
+    """orjson's compact JSON of numbers with each float written as Python's ``repr`` (json's) writes it."""
+    if "e-" in text:
+        text = _ONE_DIGIT_EXPONENT.sub("e-0", text)
+    if "0.0000" in text:
+        text = _POSITIONAL_E5.sub(_e5, text)
+    return text
+
+
+#: floats orjson and Python write differently (before :func:`_as_python_floats`), and the usual ones
+_PROBES = [1.5e-05, -1e-05, 9.999999999999999e-05, 1.2345e-06, 1e-07, 3.3e-08, 1e-09, 2.5e-10, 1e-300, 5e-324, 0.0001,
+           0.1, 1.0, -0.0, 100.0, 1e15, 1e16, 1.2345678901234568e+17, 1.7976931348623157e+308, 123456789, -7]
+
+
+def _orjson_numbers():
+    """``orjson.dumps`` where orjson is installed and, with :func:`_as_python_floats`, writes
+    :data:`_PROBES` as ``repr`` does (else None: the writer then takes the ``repr`` of each list)."""
+    global _ORJSON_DUMPS
+    if _ORJSON_DUMPS is False:
+        _ORJSON_DUMPS = None
+        try:
+            import orjson
+        except ImportError:
+            return None
+        try:
+            if _as_python_floats(orjson.dumps(_PROBES).decode()) == repr(_PROBES).replace(", ", ","):
+                _ORJSON_DUMPS = orjson.dumps
+        except (TypeError, ValueError):
+            pass
+    return _ORJSON_DUMPS
+
+
+_ORJSON_DUMPS = False
 
 
 def _numbers_text(o: list, nl: str, inner: str) -> str | None:
-    """The indented JSON of a list of numbers, or of a list of non-empty lists of numbers, from its
-    ``repr`` (C speed: a float's repr is the one json writes, as is an int's), or None for any other
-    list (a non-finite float, a bool, None, a string, a tuple, an empty row, deeper nesting: the
-    repr then holds other characters or other brackets)."""
-    r = repr(o)
-    if not _NUMBER_CHARS.issuperset(r):
-        return None
+    """The indented JSON of a list of numbers, or of a list of non-empty lists of numbers, or None
+    for any other list (a non-finite float, a bool, None, a string, an empty row, deeper nesting).
+
+    The compact text comes from orjson (its floats rewritten as Python's ``repr``, which is what
+    json writes: :func:`_as_python_floats`), else from the list's ``repr`` (both at C speed; the
+    repr of a float or an int is the one json writes)."""
+    dumps = _orjson_numbers()
+    if dumps is not None:
+        try:
+            r = dumps(o).decode()
+        except (TypeError, ValueError):             # a type orjson does not write, an int beyond 64 bits
+            return None
+        # numbers only: no string ("), object ({), true (u), false (l), null (u, l: a non-finite float)
+        if '"' in r or "{" in r or "u" in r or "l" in r:
+            return None
+        r = _as_python_floats(r)
+        sep = ","
+    else:
+        r = repr(o)
+        if not _NUMBER_CHARS.issuperset(r):
+            return None
+        sep = ", "
     n_open = r.count("[")
     if n_open == 1:                                        # [a, b, ...]
-        return "[" + inner + r[1:-1].replace(", ", "," + inner) + nl + "]"
+        return "[" + inner + r[1:-1].replace(sep, "," + inner) + nl + "]"
     if n_open == len(o) + 1 and r.startswith("[[") and "[]" not in r:   # [[a, b], [c, d], ...]
         inner2 = inner + "  "
-        body = r[2:-2].replace("], [", inner + "]," + inner + "[" + inner2).replace(", ", "," + inner2)
+        body = r[2:-2].replace(sep, "," + inner2).replace("]," + inner2 + "[", inner + "]," + inner + "[" + inner2)
         return "[" + inner + "[" + inner2 + body + inner + "]" + nl + "]"
     return None
 
