@@ -140,6 +140,48 @@ def test_pixel_noise_is_model_free():
         assert abs(U.pixel_noise(o).sigma_px / s - 1) < 0.08
 
 
+def _noise_by_windows(cols, rows, view_index, ids, px):
+    """The model-free noise by its definition: a least-squares polynomial fit to each complete window."""
+    for k, deg in ((5, 4), (4, 3), (3, 2)):
+        if cols < k or rows < k:
+            continue
+        a, b = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")         # row, column offsets
+        A = np.stack([a.ravel()**i * b.ravel()**j for i in range(deg + 1) for j in range(deg + 1 - i)], 1)
+        ss, n = 0.0, 0
+        for v in np.unique(view_index):
+            g = np.full((rows, cols, 2), np.nan)
+            r, c = np.divmod(ids[view_index == v], cols)
+            g[r, c] = px[view_index == v]
+            for r0 in range(rows - k + 1):
+                for c0 in range(cols - k + 1):
+                    w = g[r0:r0 + k, c0:c0 + k].reshape(-1, 2)
+                    if np.isfinite(w).all():
+                        ss += float(np.sum((w - A @ np.linalg.lstsq(A, w, rcond=None)[0]) ** 2))
+                        n += 1
+        if n:
+            return np.sqrt(ss / (2 * n * (k * k - A.shape[1]))), n, k
+
+
+@pytest.mark.parametrize("cols, rows", [(9, 6), (4, 7), (3, 3)])
+def test_pixel_noise_of_is_the_window_fits(cols, rows):
+    """Incomplete views, gaps in the view numbers, smaller boards: each complete window's own fit."""
+    rng = np.random.default_rng(cols * rows)
+    target = Checkerboard(cols, rows, 30.0)
+    views, ids, px = [], [], []
+    for v in (3, 4, 7, 11):
+        keep = np.sort(rng.choice(cols * rows, cols * rows - (0 if v == 4 else 2), replace=False))
+        r, c = np.divmod(keep, cols)
+        pix = np.c_[40.0 * c + 3.0 * r * r, 35.0 * r - 0.5 * c * r] + rng.normal(scale=0.3, size=(len(keep), 2))
+        views.append(np.full(len(keep), v))
+        ids.append(keep)
+        px.append(pix)
+    vidx, ids, px = np.concatenate(views), np.concatenate(ids), np.concatenate(px)
+    want, n, k = _noise_by_windows(cols, rows, vidx, ids, px)
+    got = U.pixel_noise_of(target, vidx, ids, px)
+    assert (got.patches, got.patch) == (n, k)
+    assert got.sigma_px == pytest.approx(want, rel=1e-9)
+
+
 # ------------------------------------------------------------------------------------------ CLI
 def _calibrated_file(tmp_path):
     o, _ = synthetic_observations(CAM, TARGET, random_views(CAM, TARGET, 10, 5), noise=0.2, seed=6)

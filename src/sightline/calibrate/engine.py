@@ -688,6 +688,10 @@ class _SchurNE:
 
     def __init__(self, layout: _Layout, J, r):
         n, cols, fi = layout.item_blocks[0]
+        if isinstance(J, ItemGram):            # (Problem._gram_usable: every item free, equal rows, grouped)
+            self.K, self.d = len(fi), len(cols)
+            self._from_gram(layout, J)
+            return
         items_all = layout.p.row_items[n]
         pos = np.full(len(fi), -1)
         pos[fi] = np.arange(int(fi.sum()))
@@ -715,19 +719,17 @@ class _SchurNE:
         self.V = np.zeros((self.K, d, d))
         self.W = np.zeros((self.K, nG, d))
         self.gL = np.zeros((self.K, d))
-        if isinstance(J, ItemGram):            # (Problem._gram_usable: every item free, equal rows, grouped)
-            self._from_gram(layout, J)
-        else:
-            G = layout._global_jac(J)
-            Lj = np.asarray(J[n], float)[:, cols]
-            self.U = G.T @ G
-            self.gG = G.T @ r
-            self._from_blocks(G, Lj, r, idx, take, ik, starts, counts, nonempty)
+        G = layout._global_jac(J)
+        Lj = np.asarray(J[n], float)[:, cols]
+        self.U = G.T @ G
+        self.gG = G.T @ r
+        self._from_blocks(G, Lj, r, idx, take, ik, starts, counts, nonempty)
         # items without any residual: keep them fixed (identity system, zero gradient)
         self.V[~nonempty] = np.eye(d)
 
     def _from_gram(self, layout, J):
-        # U and gG sum the items' products; V, W and gL are each item's, at the free columns
+        # U and gG sum the items' products; V, W and gL are each item's, at the free columns (every
+        # item has rows, so none is held fixed)
         n, cols, _ = layout.item_blocks[0]
         M = J.gram
         rc = M.shape[-1] - 1
@@ -737,9 +739,9 @@ class _SchurNE:
         X = M.sum(axis=0)
         self.U = X[np.ix_(gcols, gcols)]
         self.gG = X[gcols, rc]
-        self.V[:] = M[:, lcols[:, None], lcols]
-        self.W[:] = M[:, gcols[:, None], lcols]
-        self.gL[:] = M[:, lcols, rc]
+        self.V = M[:, lcols[:, None], lcols]
+        self.W = M[:, gcols[:, None], lcols]
+        self.gL = M[:, lcols, rc]
 
     def _from_blocks(self, G, Lj, r, idx, take, ik, starts, counts, nonempty):
         d = self.d

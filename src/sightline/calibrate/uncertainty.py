@@ -527,13 +527,20 @@ def pixel_noise_of(target, view_index, ids, pixels) -> NoiseEstimate:
         S = np.zeros((g.shape[0], rows + 1, cols + 1))
         S[:, 1:, 1:] = np.isfinite(g).all(-1).cumsum(1).cumsum(2)
         full = (S[:, k:, k:] - S[:, :-k, k:] - S[:, k:, :-k] + S[:, :-k, :-k]) == k * k
-        vv, rr, cc = np.nonzero(full)
-        npatch = int(vv.size)
+        npatch = int(np.count_nonzero(full))
         if npatch:
-            j = np.arange(k * k)
-            idx = ((vv * rows + rr) * cols + cc)[:, None] + ((j % k) * cols + j // k)[None, :]
-            res = P @ g.reshape(-1, 2)[idx]                              # (n, k², 2), no BLAS threads
-            ss = float(np.einsum("ijk,ijk->", res, res))
+            # every window's pixels as the columns of one (k², 2n) matrix (corner j at row offset
+            # j % k, column offset j // k; windows in (view, row, col) order, then x, y), from k²
+            # shifted slices of the grids; then one product, not n small ones
+            rn, cn = rows - k + 1, cols - k + 1
+            X = np.empty((k * k, g.shape[0], rn, cn, 2))
+            for j in range(k * k):
+                X[j] = g[:, j % k:j % k + rn, j // k:j // k + cn]
+            X = X.reshape(k * k, -1, 2)
+            if npatch < X.shape[1]:
+                X = X[:, full.reshape(-1)]
+            res = P @ X.reshape(k * k, 2 * npatch)
+            ss = float(np.einsum("ij,ij->", res, res))
             total = 2 * dof * npatch
             return NoiseEstimate(float(np.sqrt(ss / total)), npatch, total, k, deg)
     raise UncertaintyInputError("no complete patch of neighbouring corners in any view: cannot measure the noise "
