@@ -161,7 +161,7 @@ runpy.run_module(target, run_name="__main__", alter_sys=True) if kind == "-m" el
 """
 
 
-def _hwm_run(cmd, hwm_file):
+def _hwm_run(cmd, hwm_file, env=None):
     """(wall s, CPU s, peak resident MB) of ``cmd`` (``[python, wrapper, -m|script, ...]``) as a subprocess.
 
     CPU: user + system time of the child, all its threads (what a loaded machine disturbs least).
@@ -171,7 +171,8 @@ def _hwm_run(cmd, hwm_file):
 
     ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    r = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ, "HWM_FILE": hwm_file})
+    r = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                       env={**(os.environ if env is None else env), "HWM_FILE": hwm_file})
     wall = time.perf_counter() - t0
     ru1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (ru1.ru_utime - ru0.ru_utime) + (ru1.ru_stime - ru0.ru_stime)
@@ -181,8 +182,24 @@ def _hwm_run(cmd, hwm_file):
         return wall, cpu, int(f.read()) / 1024
 
 
-def run_process(boards, n_views, repeats, seed, sigma, k3, log=print):
-    """Whole-process rows: ``sightline calibrate obs.json -o cam.json`` vs the OpenCV script, same file."""
+def _process_env(bytecode, tmp):
+    """The environment of both processes: ``bytecode="cache"`` gives them a bytecode cache in ``tmp``
+    (``PYTHONPYCACHEPREFIX``, written by an untimed first run of each), as an installed package has
+    one (pip compiles on install); ``"none"`` leaves the environment's own setting (a source tree
+    with ``PYTHONDONTWRITEBYTECODE=1`` compiles every module it imports, each run)."""
+    if bytecode == "none":
+        return dict(os.environ)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["PYTHONPYCACHEPREFIX"] = os.path.join(tmp, "pycache")
+    return env
+
+
+def run_process(boards, n_views, repeats, seed, sigma, k3, log=print, bytecode="cache"):
+    """Whole-process rows: ``sightline calibrate obs.json -o cam.json`` vs the OpenCV script, same file.
+
+    ``bytecode``: ``cache`` (both processes read compiled modules, as installed packages do) or ``none``
+    (see :func:`_process_env`). Either way each command runs once untimed first.
+    """
     import tempfile
 
     from sightline.io import read_camera, write_observations
@@ -190,6 +207,7 @@ def run_process(boards, n_views, repeats, seed, sigma, k3, log=print):
     fix = "k3" if k3 == "fixed" else ""
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
+        env = _process_env(bytecode, tmp)
         script = os.path.join(tmp, "cv_calibrate.py")
         with open(script, "w") as f:
             f.write(OPENCV_SCRIPT)
@@ -205,12 +223,15 @@ def run_process(boards, n_views, repeats, seed, sigma, k3, log=print):
                     "--model", "opencv5"] + (["--fix", fix] if fix else [])
             theirs = [sys.executable, wrapper, "script", script, path, os.path.join(tmp, "cv.json"), k3]
             t_ours, t_cv, m_ours, m_cv, c_ours, c_cv = [], [], [], [], [], []
+            load0 = os.getloadavg()[0]
+            _hwm_run(ours, hwm, env)         # untimed: the bytecode cache (if any) and the file in the OS cache
+            _hwm_run(theirs, hwm, env)
             for _ in range(repeats):        # alternated, so that a load change hits both
-                t, c, m = _hwm_run(ours, hwm)
+                t, c, m = _hwm_run(ours, hwm, env)
                 t_ours.append(t)
                 c_ours.append(c)
                 m_ours.append(m)
-                t, c, m = _hwm_run(theirs, hwm)
+                t, c, m = _hwm_run(theirs, hwm, env)
                 t_cv.append(t)
                 c_cv.append(c)
                 m_cv.append(m)
@@ -219,7 +240,8 @@ def run_process(boards, n_views, repeats, seed, sigma, k3, log=print):
                 cv = json.load(f)
             p_cv = opencv_params(np.array(cv["K"]), np.array(cv["dist"]))
             row = {"board": board, "views": n_views, "points": int(sum(len(v) for v in obs.views)),
-                   "file_mb": os.path.getsize(path) / 1e6, "repeats": repeats,
+                   "file_mb": os.path.getsize(path) / 1e6, "repeats": repeats, "bytecode": bytecode,
+                   "load_before": load0, "load_after": os.getloadavg()[0],
                    "ours_s": statistics.median(t_ours), "opencv_s": statistics.median(t_cv),
                    "ours_all_s": t_ours, "opencv_all_s": t_cv,
                    "ours_cpu_s": statistics.median(c_ours), "opencv_cpu_s": statistics.median(c_cv),
@@ -228,18 +250,20 @@ def run_process(boards, n_views, repeats, seed, sigma, k3, log=print):
             row["ratio"] = row["ours_s"] / row["opencv_s"]
             row["cpu_ratio"] = row["ours_cpu_s"] / row["opencv_cpu_s"]
             rows.append(row)
-            log(f"  {board} x {n_views} views, whole process: ours {row['ours_s']:.3f} s, OpenCV script "
-                f"{row['opencv_s']:.3f} s (ratio {row['ratio']:.2f})")
+            log(f"  {board} x {n_views} views, whole process (bytecode {bytecode}): ours {row['ours_s']:.3f} s, "
+                f"OpenCV script {row['opencv_s']:.3f} s (ratio {row['ratio']:.2f}; CPU {row['cpu_ratio']:.2f}), "
+                f"load {load0:.1f} -> {row['load_after']:.1f}")
     return rows
 
 
 def process_table(rows) -> str:
-    out = ["| board | views | points | file MB | sightline calibrate s | OpenCV script s | ours/OpenCV "
+    out = ["| bytecode | load | board | views | points | file MB | sightline calibrate s | OpenCV script s | ours/OpenCV "
            "| CPU ours s | CPU OpenCV s | CPU ours/OpenCV | peak RSS ours MB | peak RSS OpenCV MB "
            "| fx ours − OpenCV px | runs |",
-           "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+           "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
-        out.append(f"| {r['board']} | {r['views']} | {r['points']} | {r['file_mb']:.1f} | {r['ours_s']:.3f} "
+        out.append(f"| {r['bytecode']} | {r['load_before']:.1f} → {r['load_after']:.1f} "
+                   f"| {r['board']} | {r['views']} | {r['points']} | {r['file_mb']:.1f} | {r['ours_s']:.3f} "
                    f"| {r['opencv_s']:.3f} | **{r['ratio']:.2f}** | {r['ours_cpu_s']:.3f} | {r['opencv_cpu_s']:.3f} "
                    f"| {r['cpu_ratio']:.2f} | {r['ours_peak_mb']:.0f} | {r['opencv_peak_mb']:.0f} "
                    f"| {r['fx_ours_minus_opencv']:+.2e} | {r['repeats']} |")
@@ -294,6 +318,10 @@ def main(argv=None):
     ap.add_argument("--process-only", action="store_true", help="the whole-process table only")
     ap.add_argument("--process-views", type=int, default=640)
     ap.add_argument("--process-repeats", type=int, default=3)
+    ap.add_argument("--process-bytecode", default="cache",
+                    help="comma-separated: cache (both processes read compiled modules, as installed packages do; "
+                         "the default) and/or none (the environment's own setting, e.g. a source tree under "
+                         "PYTHONDONTWRITEBYTECODE=1 compiles each module every run)")
     ap.add_argument("--threads", type=int, default=None,
                     help="BLAS threads for numpy and cv2.setNumThreads for OpenCV (default: both libraries' defaults)")
     a = ap.parse_args(argv)
@@ -311,7 +339,11 @@ def main(argv=None):
         for b in a.boards.split(","):
             rows += run(sizes, repeats, a.seed, a.sigma, a.k3, a.opencv_cap, a.big_repeats, board=b.strip())
     if a.process or a.process_only:
-        prows = run_process(("9x6", "13x12"), a.process_views, a.process_repeats, a.seed, a.sigma, a.k3)
+        for bc in a.process_bytecode.split(","):
+            if bc.strip() not in ("cache", "none"):
+                ap.error(f"--process-bytecode: cache or none, got {bc!r}")
+            prows += run_process(("9x6", "13x12"), a.process_views, a.process_repeats, a.seed, a.sigma, a.k3,
+                                 bytecode=bc.strip())
     total = time.perf_counter() - t0
     if prows:
         print()

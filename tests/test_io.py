@@ -193,6 +193,31 @@ def test_camera_writer_validates(tmp_path):
     assert not (tmp_path / "c.json").exists()
 
 
+def test_pose_covariance_block_written_in_one_conversion_or_view_by_view():
+    """The stacked conversion of the pose-covariance views gives what the view-by-view loop gives;
+    flat gains, non-finite values and bad shapes take the loop (and its message)."""
+    from sightline.io import camera_file
+
+    rng = np.random.default_rng(2)
+    names = ["fx", "fy"]
+    views = [{"name": f"v{i}", "rvec": [0.1, 0.0, 0.0], "tvec": [0.0, 0.0, 900.0]} for i in range(3)]
+    cov = {"names": names, "matrix": [[1.0, 0.0], [0.0, 1.0]]}
+    g, c = rng.normal(size=(3, 6, 2)), rng.normal(size=(3, 6, 6))
+
+    def block(gains, conds):
+        return {"intrinsics": names, "sigma_px": 0.3, "views": [{"gain": a, "conditional": b} for a, b in zip(gains, conds)]}
+
+    want = [{"gain": a.tolist(), "conditional": b.tolist()} for a, b in zip(g, c)]
+    assert camera_file._pose_covariance_views(block(g.tolist(), c.tolist())["views"], 2) == want
+    for gains in (g.tolist(), g, [a.reshape(-1).tolist() for a in g]):       # lists, arrays, flat gains
+        assert camera_file._pose_covariance_document(block(gains, c), views, cov)["views"] == want
+    g[1, 2, 1] = np.nan
+    doc = camera_file._pose_covariance_document(block(g, c), views, cov)
+    assert doc["views"][1]["gain"][2] == [g[1, 2, 0], None] and doc["views"][0] == want[0]
+    with pytest.raises(ShapeError, match="view 2: conditional must be 6x6"):
+        camera_file._pose_covariance_document(block(g, [c[0], c[1], c[2, :5, :5]]), views, cov)
+
+
 def _assert_no_temp_files(folder: Path):
     assert [p.name for p in folder.iterdir() if p.name.endswith(".tmp")] == []
 

@@ -301,6 +301,23 @@ def write_camera(path, model: CameraModel, *, std=None, rms=None, per_view=None,
     return atomic_write_json(path, doc)
 
 
+def _pose_covariance_views(entries, n):
+    """The ``views`` of a pose-covariance block in one conversion each way (what the loop of
+    :func:`_pose_covariance_document` makes of them), or None where that loop must look view by view:
+    entries of other shapes (a flat gain among them), a non-finite value, nothing to convert."""
+    if not n or not entries:
+        return None
+    try:
+        G = np.asarray([e["gain"] for e in entries], float)
+        C = np.asarray([e["conditional"] for e in entries], float)
+    except (KeyError, TypeError, ValueError):
+        return None
+    if G.shape != (len(entries), 6, n) or C.shape != (len(entries), 6, 6) \
+            or not (np.isfinite(G).all() and np.isfinite(C).all()):
+        return None
+    return [{"gain": g, "conditional": c} for g, c in zip(G.tolist(), C.tolist())]
+
+
 def _pose_covariance_document(pc, views, covariance) -> dict:
     """Check and normalise a ``pose_covariance`` block for writing."""
     try:
@@ -316,13 +333,15 @@ def _pose_covariance_document(pc, views, covariance) -> dict:
         raise ShapeError(f"pose_covariance has {len(entries)} views; the file must have as many poses "
                          f"(got {0 if views is None else len(views)})")
     n = len(inames)
-    out = []
-    for i, e in enumerate(entries):
-        g = np.asarray(e["gain"], float).reshape(6, n) if n else np.zeros((6, 0))
-        c = np.asarray(e["conditional"], float)
-        if c.shape != (6, 6):
-            raise ShapeError(f"pose_covariance view {i}: conditional must be 6x6, got {c.shape}")
-        out.append({"gain": finite_rows(g), "conditional": finite_rows(c)})
+    out = _pose_covariance_views(entries, n)
+    if out is None:                                 # view by view, with the message naming a bad one
+        out = []
+        for i, e in enumerate(entries):
+            g = np.asarray(e["gain"], float).reshape(6, n) if n else np.zeros((6, 0))
+            c = np.asarray(e["conditional"], float)
+            if c.shape != (6, 6):
+                raise ShapeError(f"pose_covariance view {i}: conditional must be 6x6, got {c.shape}")
+            out.append({"gain": finite_rows(g), "conditional": finite_rows(c)})
     noise = pc.get("noise_px")
     return {"form": str(pc.get("form", "gain-conditional/1")), "names": list(POSE_COLUMNS), "intrinsics": inames,
             "sigma_px": finite_or_none(float(sigma)), "noise_px": None if noise is None else finite_or_none(float(noise)),
