@@ -154,6 +154,41 @@ def test_bad_fix_names_and_options(scene):
         Block("c", [1.0, 2.0, 3.0], ("x", "y"))
 
 
+def test_damping_options_and_the_predicted_decrease_stop(scene, lm_result):
+    """A start almost undamped and the stop on the predicted decrease reach the same minimum in fewer
+    evaluations; the stopping point is the last one evaluated (no trial of the step it did not take)."""
+    p = camera_problem(scene)
+    calls = []
+    inner = p.gram or p.residuals
+
+    def counted(v):
+        calls.append(1)
+        return inner(v)
+
+    if p.gram is not None:
+        p.gram = counted
+    else:
+        p.residuals = counted
+    r = p.solve(fix=SKEW, damping=1e-6, decrement_tol=1e-14, ftol=1e-15)
+    assert r.converged and r.message == "predicted decrease below tolerance"
+    assert len(calls) == r.iterations + 1                  # the start and one per step taken
+    assert r.iterations < lm_result.iterations
+    ref = lm_result
+    for b in ("camera", "pose"):
+        np.testing.assert_allclose(r.values[b], ref.values[b], rtol=1e-7, atol=1e-6 * np.abs(ref.std[b]).max())
+        np.testing.assert_allclose(r.std[b], ref.std[b], rtol=1e-6)
+    assert r.cost <= ref.cost * (1 + 1e-12)
+    again = camera_problem(scene).solve(fix=SKEW, damping=1e-3, damping_shrink=1 / 3, decrement_tol=0.0)
+    np.testing.assert_array_equal(again.values["camera"], ref.values["camera"])   # the defaults
+    assert again.iterations == ref.iterations
+    for kw, msg in ((dict(damping=0.0), "damping must be a finite number > 0"),
+                    (dict(damping=float("nan")), "damping must be"),
+                    (dict(damping_shrink=1.5), r"damping_shrink must be a finite number in \(0, 1\]"),
+                    (dict(decrement_tol=-1.0), "decrement_tol must be a finite number >= 0")):
+        with pytest.raises(SightlineError, match=msg):
+            p.solve(**kw)
+
+
 def split_pose_problem(scene, seed=0):
     """The same calibration with the pose split into two per-item blocks (rotation, translation): the
     engine cannot use its one-block Schur complement and takes the general sparse path."""

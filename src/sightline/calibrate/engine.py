@@ -322,11 +322,28 @@ class Problem:
             Convergence tolerances.
         uncertainty : bool
             Compute the covariance and standard deviations.
+        damping : float, default 1e-3
+            ``lm``: the initial λ, relative to the diagonal of the normal matrix (Marquardt's scaling).
+        damping_shrink : float, default 1/3
+            ``lm``: the smallest factor λ shrinks by after an accepted step (Nielsen's rule
+            ``max(damping_shrink, 1 − (2ρ − 1)³)``, ρ the ratio of actual to predicted decrease).
+        decrement_tol : float, default 0 (off)
+            ``lm``: stop, converged, at a point whose next step predicts a decrease of the cost
+            below ``decrement_tol × cost`` (no trial evaluation of that step; the result is that point,
+            its ``iterations`` the steps taken). For linear losses the predicted decrease of an undamped
+            step is ``½ gᵀ(JᵀJ)⁻¹g``: half the squared distance to the model's minimum in the metric of
+            the normal matrix.
 
         Returns
         -------
         EngineResult
         """
+        for name, v, ok in (("damping", damping, damping > 0), ("damping_shrink", damping_shrink, 0 < damping_shrink <= 1),
+                            ("decrement_tol", decrement_tol, decrement_tol >= 0)):
+            if not (ok and np.isfinite(v)):
+                raise ArgumentError(f"{name} must be a finite number{' > 0' if name == 'damping' else ''}"
+                                    f"{' in (0, 1]' if name == 'damping_shrink' else ''}"
+                                    f"{' >= 0' if name == 'decrement_tol' else ''}, got {v!r}")
         with blas_threads():
             return self._solve(fix, values, fixed_items, loss, loss_scale, solver, max_iterations, ftol, xtol, gtol,
                                uncertainty, damping, damping_shrink, decrement_tol)
