@@ -298,23 +298,6 @@ LM_SETTINGS = {"damping": 1e-6, "decrement_tol": 1e-14, "ftol": 1e-14}
 #: of the Jacobian stay in the core's cache (2 MB here) instead of streaming through memory
 CHUNK_POINTS = 4096
 
-#: threads of the fused Gram function (each takes a contiguous run of the views, with its own chunk
-#: arrays; the results are the same bits, each thread writing its own views' rows); 1: this thread
-#: only. numpy's element-wise loops and products release the GIL, and they are most of the work.
-#: Used only where this process may run on two CPUs and there are views for two chunks or more.
-GRAM_THREADS = 2
-
-
-def _usable_cpus() -> int:
-    try:
-        import os
-
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):           # not Linux
-        import os
-
-        return os.cpu_count() or 1
-
 
 def _fused_gram(cam, target_points, pixels, V, c, sw):
     """The engine's ``gram`` function of :func:`_camera_problem` (fused models, points grouped by view).
@@ -323,7 +306,7 @@ def _fused_gram(cam, target_points, pixels, V, c, sw):
     computed a few views at a time (:data:`CHUNK_POINTS`) into one small array of rows
     ``[d uv/d camera | d uv/d pose | r]`` that is reused for every chunk; of each view's rows only
     their Gram matrix is kept (:class:`sightline.calibrate.engine.ItemGram`), so no (2N, ·)
-    Jacobian goes through memory. With :data:`GRAM_THREADS` > 1 the views are split between threads.
+    Jacobian goes through memory.
 
     Returns
     -------
@@ -337,17 +320,20 @@ def _fused_gram(cam, target_points, pixels, V, c, sw):
     tp = np.ascontiguousarray(target_points).reshape(V, c, 3)
     sw2 = None if sw is None else sw.reshape(N, 2)
     step = max(1, CHUNK_POINTS // c)
-    n_threads = max(1, min(GRAM_THREADS, _usable_cpus(), -(-V // step)))
-    # the views of each thread: whole chunks, as even as they go
-    chunks = -(-V // step)
-    bounds = [min(V, step * (chunks * k // n_threads)) for k in range(n_threads)] + [V]
-    scratch = [(np.empty((min(step, V) * c, 2, T)), np.empty((min(step, V) * c, 2, 3)),
-                np.empty((min(step, V) * c, 2, 3))) for _ in range(n_threads)]   # one chunk's rows, reused
+    rows = np.empty((min(step, V) * c, 2, T))   # one chunk's rows, reused
+    dq = np.empty((min(step, V) * c, 2, 3))
+    crs = np.empty((min(step, V) * c, 2, 3))
 
-    def views(k, params, pose, Rt, Jl, G, r):
-        rows, dq, crs = scratch[k]
-        for v0 in range(bounds[k], bounds[k + 1], step):
-            v1 = min(bounds[k + 1], v0 + step)
+    def gram(vals):
+        params = cam.replace(vals["camera"]).params
+        pose = vals["pose"]
+        R = matrix_from_rotvec(pose[:, :3])
+        Rt = np.swapaxes(R, 1, 2)
+        Jl = so3_left_jacobian(pose[:, :3])
+        G = np.empty((V, T, T))
+        r = np.empty(2 * N)
+        for v0 in range(0, V, step):
+            v1 = min(V, v0 + step)
             a, b = v0 * c, v1 * c
             Bc, dqc = rows[:b - a], dq[:b - a]
             Rp = (tp[v0:v1] @ Rt[v0:v1]).reshape(b - a, 3)
@@ -362,37 +348,6 @@ def _fused_gram(cam, target_points, pixels, V, c, sw):
             r[2 * a:2 * b] = Bc[:, :, -1].reshape(-1)
             A = Bc.reshape(v1 - v0, 2 * c, T)
             np.matmul(np.swapaxes(A, 1, 2), A, out=G[v0:v1])
-
-    def gram(vals):
-        params = cam.replace(vals["camera"]).params
-        pose = vals["pose"]
-        R = matrix_from_rotvec(pose[:, :3])
-        Rt = np.swapaxes(R, 1, 2)
-        Jl = so3_left_jacobian(pose[:, :3])
-        G = np.empty((V, T, T))
-        r = np.empty(2 * N)
-        args = (params, pose, Rt, Jl, G, r)
-        if n_threads == 1:
-            views(0, *args)
-            return r, G
-        import threading
-
-        errors = []
-
-        def run(k):
-            try:
-                views(k, *args)
-            except BaseException as exc:            # re-raised in the calling thread
-                errors.append(exc)
-
-        others = [threading.Thread(target=run, args=(k,), daemon=True) for k in range(1, n_threads)]
-        for t in others:
-            t.start()
-        run(0)
-        for t in others:
-            t.join()
-        if errors:
-            raise errors[0]
         return r, G
 
     return gram
