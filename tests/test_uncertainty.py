@@ -163,8 +163,11 @@ def _noise_by_windows(cols, rows, view_index, ids, px):
 
 
 @pytest.mark.parametrize("cols, rows", [(9, 6), (4, 7), (3, 3)])
-def test_pixel_noise_of_is_the_window_fits(cols, rows):
-    """Incomplete views, gaps in the view numbers, smaller boards: each complete window's own fit."""
+@pytest.mark.parametrize("block", [8192, 1])
+def test_pixel_noise_of_is_the_window_fits(cols, rows, block, monkeypatch):
+    """Incomplete views, gaps in the view numbers, smaller boards, one view per block: each complete
+    window's own fit."""
+    monkeypatch.setattr(U, "NOISE_BLOCK_WINDOWS", block)
     rng = np.random.default_rng(cols * rows)
     target = Checkerboard(cols, rows, 30.0)
     views, ids, px = [], [], []

@@ -486,6 +486,10 @@ def _patch_projector(k: int, deg: int):
     return np.eye(k * k) - A @ np.linalg.pinv(A), k * k - A.shape[1]
 
 
+#: windows per block of :func:`pixel_noise_of` (its two (k², 2 × windows) arrays stay a few MB)
+NOISE_BLOCK_WINDOWS = 8192
+
+
 def pixel_noise_of(target, view_index, ids, pixels) -> NoiseEstimate:
     """:func:`pixel_noise` on stacked arrays (view index, feature ids, pixels), for a grid target.
 
@@ -529,18 +533,25 @@ def pixel_noise_of(target, view_index, ids, pixels) -> NoiseEstimate:
         full = (S[:, k:, k:] - S[:, :-k, k:] - S[:, k:, :-k] + S[:, :-k, :-k]) == k * k
         npatch = int(np.count_nonzero(full))
         if npatch:
-            # every window's pixels as the columns of one (k², 2n) matrix (corner j at row offset
-            # j % k, column offset j // k; windows in (view, row, col) order, then x, y), from k²
-            # shifted slices of the grids; then one product, not n small ones
+            # a block of views at a time, every window's pixels as the columns of one (k², 2n) matrix
+            # (corner j at row offset j % k, column offset j // k; windows in (view, row, col) order,
+            # then x, y), from k² shifted slices of the grids; then one product, not n small ones
             rn, cn = rows - k + 1, cols - k + 1
-            X = np.empty((k * k, g.shape[0], rn, cn, 2))
-            for j in range(k * k):
-                X[j] = g[:, j % k:j % k + rn, j // k:j // k + cn]
-            X = X.reshape(k * k, -1, 2)
-            if npatch < X.shape[1]:
-                X = X[:, full.reshape(-1)]
-            res = P @ X.reshape(k * k, 2 * npatch)
-            ss = float(np.einsum("ij,ij->", res, res))
+            step = max(1, NOISE_BLOCK_WINDOWS // (rn * cn))
+            X = np.empty((k * k, min(step, g.shape[0]), rn, cn, 2))
+            ss = 0.0
+            for v0 in range(0, g.shape[0], step):
+                v1 = min(g.shape[0], v0 + step)
+                Xb = X[:, :v1 - v0]
+                for j in range(k * k):
+                    Xb[j] = g[v0:v1, j % k:j % k + rn, j // k:j // k + cn]
+                Xb = Xb.reshape(k * k, -1, 2)
+                fb = full[v0:v1].reshape(-1)
+                nb = int(np.count_nonzero(fb))
+                if nb < Xb.shape[1]:
+                    Xb = Xb[:, fb]
+                res = P @ Xb.reshape(k * k, 2 * nb)
+                ss += float(np.einsum("ij,ij->", res, res))
             total = 2 * dof * npatch
             return NoiseEstimate(float(np.sqrt(ss / total)), npatch, total, k, deg)
     raise UncertaintyInputError("no complete patch of neighbouring corners in any view: cannot measure the noise "
