@@ -18,6 +18,12 @@ Usage::
     python benchmarks/bench_calibration.py                      # 10, 40, 160, 640 views
     python benchmarks/bench_calibration.py --quick              # < 1 minute
     python benchmarks/bench_calibration.py --sizes 10,40 --repeats 7 --json out.json
+    python benchmarks/bench_calibration.py --process-only --process-repeats 5   # whole processes (docs §9)
+
+The whole-process table (``--process``, ``--process-only``) times ``sightline calibrate obs.json``
+against a script calling ``cv2.calibrateCamera`` on the same file, alternated, each command run once
+untimed first; by default both read compiled modules from a bytecode cache, as installed packages
+do (``--process-bytecode none``: the environment's own setting).
 """
 
 from __future__ import annotations
@@ -352,6 +358,10 @@ def main(argv=None):
         print(process_table(prows))
     if not rows:
         print(f"load avg after: {os.getloadavg()[0]:.2f}; total {total:.1f} s")
+        if a.json:
+            with open(a.json, "w") as f:
+                json.dump({"benchmark": "calibration", "args": vars(a), "machine": info, "total_s": total,
+                           "rows": rows, "process_rows": prows}, f, indent=1, default=float)
         return prows
     print()
     print(table(rows))
