@@ -6,6 +6,7 @@ pixels follow the pixel-center convention ((0, 0) is the center of the top-left 
 
 from __future__ import annotations
 
+import gc
 from pathlib import Path
 
 from sightline._docs import fill
@@ -63,7 +64,19 @@ def read_observations(path) -> Observations:
     FileFormatError
         The file is missing, not JSON, of another schema or malformed; the message names the file.
     """
-    d = load_json(path, "observations file")
+    # the decoded document (100 k small lists at 100 k points) holds no reference cycles and is freed
+    # on return: the cycle collector, which would scan it at every collection while the views are
+    # built from it, is paused until then
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        return _observations(path, load_json(path, "observations file"))
+    finally:
+        if collecting:
+            gc.enable()
+
+
+def _observations(path, d) -> Observations:
     schema = d.get("schema")
     if schema != SCHEMA:
         if isinstance(schema, str) and schema.startswith("sightline.camera"):
