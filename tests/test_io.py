@@ -193,6 +193,28 @@ def test_camera_writer_validates(tmp_path):
     assert not (tmp_path / "c.json").exists()
 
 
+def test_view_entries_written_in_one_conversion_or_view_by_view():
+    """The stacked conversion of the per-view poses gives what CameraView gives, view by view."""
+    from sightline.io import camera_file
+
+    def loop(views):
+        return [camera_file._as_view(v).to_dict() for v in views]
+
+    views = [{"name": f"v{i}", "rvec": [0.1 * i, -0.2, 3e-6], "tvec": [1, 2, 900.5], "rms": 0.25 + i}
+             for i in range(4)]
+    views[2]["rms"] = None
+    views[3]["rms"] = float("nan")
+    assert camera_file._view_documents(views) == loop(views)
+    assert camera_file._view_documents([dict(v, name=7, rvec=np.array([True, False, True])) for v in views]) \
+        == loop([dict(v, name=7, rvec=np.array([True, False, True])) for v in views])
+    for other in ([dict(v, rvec=[["0.1"], ["0"], ["0"]]) for v in views],                # another shape
+                  [{"name": "a", "R_cam_target": [0, 0, 0], "t_cam_target": [0, 0, 1]}],   # the file's spelling
+                  [camera_file.CameraView("a", [0, 0, 0], [0, 0, 1])], [dict(views[0], tvec=None)], []):
+        assert camera_file._view_documents(other) is None
+    with pytest.raises(ShapeError, match="R_cam_target must have 3 values"):
+        camera_file.camera_document(sample_model("pinhole"), per_view=[dict(views[0], rvec=[0.0, 1.0])])
+
+
 def test_pose_covariance_block_written_in_one_conversion_or_view_by_view():
     """The stacked conversion of the pose-covariance views gives what the view-by-view loop gives;
     flat gains, non-finite values and bad shapes take the loop (and its message)."""

@@ -180,6 +180,35 @@ def _as_view(v) -> CameraView:
                       pick("rms", "rms_px", required=False))
 
 
+_VIEW_KEYS = frozenset(("name", "rvec", "tvec", "rms"))
+
+
+def _view_documents(per_view):
+    """The file form of ``per_view`` given as :func:`sightline.io.results.view_entries` makes it (dicts of
+    ``name``, ``rvec``, ``tvec``, ``rms``), each pose converted once for all views; or None for any other
+    form (other spellings, CameraView objects, a missing or None value, a pose of another shape), which
+    :class:`CameraView` then checks view by view."""
+    views = list(per_view)
+    if not views or not all(type(v) is dict and v.keys() == _VIEW_KEYS for v in views):
+        return None
+    if any(v["name"] is None or v["rvec"] is None or v["tvec"] is None for v in views):
+        return None
+    try:
+        R = np.asarray([v["rvec"] for v in views])
+        t = np.asarray([v["tvec"] for v in views])
+    except (TypeError, ValueError):
+        return None
+    if R.shape != (len(views), 3) or t.shape != R.shape or R.dtype.kind not in "biuf" or t.dtype.kind not in "biuf":
+        return None
+    out = []
+    for v, r, tv in zip(views, R.astype(float).tolist(), t.astype(float).tolist()):
+        d = {"name": str(v["name"]), "R_cam_target": r, "t_cam_target": tv}
+        if v["rms"] is not None:
+            d["rms_px"] = finite_or_none(float(v["rms"]))
+        out.append(d)
+    return out
+
+
 def camera_document(model: CameraModel, *, std=None, rms=None, per_view=None, covariance=None, extra=None,
                     provenance=True, pose_covariance=None) -> dict:
     """The canonical JSON document :func:`write_camera` writes (see the module docs for the layout).
@@ -222,7 +251,9 @@ def camera_document(model: CameraModel, *, std=None, rms=None, per_view=None, co
     if rms is not None:
         doc["rms_px"] = finite_or_none(rms)
     if per_view is not None:
-        doc["views"] = [_as_view(v).to_dict() for v in per_view]
+        doc["views"] = _view_documents(per_view)
+        if doc["views"] is None:                    # view by view, with the message naming a bad one
+            doc["views"] = [_as_view(v).to_dict() for v in per_view]
     if covariance is not None:
         try:
             cnames = [str(n) for n in covariance["names"]]
