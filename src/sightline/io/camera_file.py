@@ -36,6 +36,7 @@ that is wrong raises :class:`sightline.errors.FileFormatError` with the file nam
 
 from __future__ import annotations
 
+import gc
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -327,9 +328,17 @@ def write_camera(path, model: CameraModel, *, std=None, rms=None, per_view=None,
     >>> read_camera(p).model == cam
     True
     """
-    doc = camera_document(model, std=std, rms=rms, per_view=per_view, covariance=covariance, extra=extra,
-                          provenance=provenance, pose_covariance=pose_covariance)
-    return atomic_write_json(path, doc)
+    # the document and its text (tens of thousands of small lists at hundreds of views) hold no
+    # reference cycles: the cycle collector, which would scan them again and again, is paused meanwhile
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        doc = camera_document(model, std=std, rms=rms, per_view=per_view, covariance=covariance, extra=extra,
+                              provenance=provenance, pose_covariance=pose_covariance)
+        return atomic_write_json(path, doc)
+    finally:
+        if collecting:
+            gc.enable()
 
 
 def _pose_covariance_views(entries, n):
