@@ -585,8 +585,8 @@ class _Layout:
         names = list(self.global_names)
         for n, cols, fi in self.item_blocks:
             b = self.p.blocks[n]
-            for k in np.flatnonzero(fi):
-                names += [f"{n}[{k}].{b.columns[c]}" for c in cols]
+            columns = [b.columns[c] for c in cols]
+            names += [f"{n}[{k}].{c}" for k in np.flatnonzero(fi).tolist() for c in columns]
         return names
 
     def pack(self, vals):
