@@ -463,7 +463,8 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver, 
     cam0, rvecs, tvecs = initial_model(obs, model, views)
     if initial is not None:
         cam0 = initial.convert(model) if initial.name != model else initial
-    sub = Observations(obs.target, obs.image_size, tuple(views))
+    # the used views (all of obs's, usually: then obs itself, not a copy that checks them again)
+    sub = obs if len(views) == len(obs.views) else Observations(obs.target, obs.image_size, tuple(views))
     ids = np.concatenate([v.ids for v in views])          # sub.stacked(), one target.points call for all views
     vidx = np.repeat(np.arange(len(views)), [len(v) for v in views])
     pts = obs.target.points(ids)
