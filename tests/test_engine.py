@@ -184,7 +184,8 @@ def test_damping_options_and_the_predicted_decrease_stop(scene, lm_result):
     for kw, msg in ((dict(damping=0.0), "damping must be a finite number > 0"),
                     (dict(damping=float("nan")), "damping must be"),
                     (dict(damping_shrink=1.5), r"damping_shrink must be a finite number in \(0, 1\]"),
-                    (dict(decrement_tol=-1.0), "decrement_tol must be a finite number >= 0")):
+                    (dict(decrement_tol=-1.0), "decrement_tol must be a finite number >= 0"),
+                    (dict(damping="1e-3"), "damping must be a finite number > 0, got '1e-3'")):
         with pytest.raises(SightlineError, match=msg):
             p.solve(**kw)
 

@@ -338,12 +338,12 @@ class Problem:
         -------
         EngineResult
         """
-        for name, v, ok in (("damping", damping, damping > 0), ("damping_shrink", damping_shrink, 0 < damping_shrink <= 1),
-                            ("decrement_tol", decrement_tol, decrement_tol >= 0)):
-            if not (ok and np.isfinite(v)):
-                raise ArgumentError(f"{name} must be a finite number{' > 0' if name == 'damping' else ''}"
-                                    f"{' in (0, 1]' if name == 'damping_shrink' else ''}"
-                                    f"{' >= 0' if name == 'decrement_tol' else ''}, got {v!r}")
+        for name, v, rule, ok in (("damping", damping, "> 0", lambda x: x > 0),
+                                  ("damping_shrink", damping_shrink, "in (0, 1]", lambda x: 0 < x <= 1),
+                                  ("decrement_tol", decrement_tol, ">= 0", lambda x: x >= 0)):
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                    or not (np.isfinite(v) and ok(v)):
+                raise ArgumentError(f"{name} must be a finite number {rule}, got {v!r}")
         with blas_threads():
             return self._solve(fix, values, fixed_items, loss, loss_scale, solver, max_iterations, ftol, xtol, gtol,
                                uncertainty, damping, damping_shrink, decrement_tol)
