@@ -700,6 +700,12 @@ class _SparseNE:
         return C[:nG, :nG], diags, fulls
 
 
+def _sum_of_products(A, B):
+    """``Σ_k A_k B_kᵀ`` of (K, n, d) stacks, as one (n, K d) × (K d, n) product."""
+    n = A.shape[1]
+    return np.swapaxes(A, 0, 1).reshape(n, -1) @ np.swapaxes(B, 0, 1).reshape(n, -1).T
+
+
 class _SchurNE:
     """Normal equations with one per-item block eliminated item by item (Schur complement)."""
 
@@ -805,7 +811,7 @@ class _SchurNE:
         self.damping_global = np.zeros(0)
         if nG:
             self.damping_global = lam * np.maximum(np.diag(self.U), 1e-300)
-            S = self.U + np.diag(self.damping_global) - np.einsum("kij,klj->il", WVi, self.W)
+            S = self.U + np.diag(self.damping_global) - _sum_of_products(WVi, self.W)
             rhs = -self.gG + np.einsum("kij,kj->i", WVi, self.gL)
             dG = np.linalg.solve(S, rhs)
         else:
@@ -827,13 +833,13 @@ class _SchurNE:
         WVi = self.W @ Vinv
         self.Vinv, self.gain = Vinv, WVi              # kept for EngineResult.item_gain / item_conditional
         if nG:
-            S = self.U - np.einsum("kij,klj->il", WVi, self.W)
+            S = self.U - _sum_of_products(WVi, self.W)
             try:
                 Sinv = np.linalg.inv(S)
             except np.linalg.LinAlgError:
                 Sinv = np.linalg.pinv(S)
-            # per-item: V⁻¹ + V⁻¹ Wᵀ S⁻¹ W V⁻¹
-            item = Vinv + np.einsum("kji,jl,klm->kim", WVi, Sinv, WVi)
+            # per-item: V⁻¹ + V⁻¹ Wᵀ S⁻¹ W V⁻¹ (batched products: a three-operand einsum is 20× slower)
+            item = Vinv + np.swapaxes(WVi, 1, 2) @ (Sinv @ WVi)
         else:
             Sinv = np.zeros((0, 0))
             item = Vinv
