@@ -321,7 +321,6 @@ def _fused_gram(cam, target_points, pixels, V, c, sw):
     sw2 = None if sw is None else sw.reshape(N, 2)
     step = max(1, CHUNK_POINTS // c)
     rows = np.empty((min(step, V) * c, 2, T))   # one chunk's rows, reused
-    dq = np.empty((min(step, V) * c, 2, 3))
     crs = np.empty((min(step, V) * c, 2, 3))
 
     def gram(vals):
@@ -335,14 +334,14 @@ def _fused_gram(cam, target_points, pixels, V, c, sw):
         for v0 in range(0, V, step):
             v1 = min(V, v0 + step)
             a, b = v0 * c, v1 * c
-            Bc, dqc = rows[:b - a], dq[:b - a]
+            Bc = rows[:b - a]
             Rp = (tp[v0:v1] @ Rt[v0:v1]).reshape(b - a, 3)
             q = (Rp.reshape(v1 - v0, c, 3) + pose[v0:v1, None, 3:]).reshape(b - a, 3)
+            dqc = Bc[:, :, P + 3:P + 6]             # d uv/dq is the translation part of the pose rows
             uv = fused.project_camera_points(spec, params, q, True, out=(None, dqc, Bc[:, :, :P]))[0]
             np.subtract(uv, pixels[a:b], out=Bc[:, :, -1])
             cr = _cross_rows(Rp, dqc, crs[:b - a])
             np.matmul(cr.reshape(v1 - v0, 2 * c, 3), Jl[v0:v1], out=Bc[:, :, P:P + 3].reshape(v1 - v0, 2 * c, 3))
-            Bc[:, :, P + 3:P + 6] = dqc
             if sw2 is not None:                 # weighted least squares: rows times sqrt(w)
                 Bc *= sw2[a:b, :, None]
             r[2 * a:2 * b] = Bc[:, :, -1].reshape(-1)
