@@ -388,6 +388,30 @@ def load_numpy_with_one_blas_thread() -> bool:
     return True
 
 
+_FROZEN_AT_EXIT = False
+
+
+def freeze_objects_at_exit() -> None:
+    """Have this interpreter's exit skip the cycle collector's passes over the objects alive then.
+
+    At exit CPython clears the modules and runs the cycle collector over every object it still
+    tracks (after numpy, sightline and click: hundreds of thousands of functions, classes and dicts);
+    ``gc.freeze()`` in an exit handler first moves them to the permanent generation, which those
+    passes skip: 30–45 ms CPU of a 0.35 s ``sightline calibrate`` of 640 views (docs/benchmarks.md,
+    §9). Objects are still freed by their reference counts, exit handlers still run; what is left
+    is objects in reference cycles at exit, which the system reclaims with the process (CPython
+    does not promise their finalizers at exit either). Registered once per process; the verbs
+    that load the library call it (``calibrate``).
+    """
+    global _FROZEN_AT_EXIT
+    if not _FROZEN_AT_EXIT:
+        import atexit
+        import gc
+
+        atexit.register(gc.freeze)
+        _FROZEN_AT_EXIT = True
+
+
 def guard_command(command: click.Command) -> click.Command:
     """Wrap a verb in the output guard (applied to every verb by :mod:`sightline.cli`).
 

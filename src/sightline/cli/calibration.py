@@ -11,8 +11,8 @@ from pathlib import Path
 import click
 
 from sightline.cli._batch import report_failures, run_items, scheduler_option, workers_option
-from sightline.cli._helpers import (Number, RegistryHelpOption, make_output_dir, parse_list, progress, warn,
-                                    write_calibration)
+from sightline.cli._helpers import (Number, RegistryHelpOption, freeze_objects_at_exit, make_output_dir, parse_list,
+                                    progress, warn, write_calibration)
 
 
 def detect_image_task(path, target, refine, finder="auto"):
@@ -166,6 +166,7 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
               strategy=None, tilt_guess_deg=(0.0, 0.0), cross_validate=False, finder="auto", jobs=None,
               board_warp=False, workers=None, scheduler=None):
     """Calibrate a camera from IMAGES... or OBSERVATIONS.json (several: one camera each, -o a folder)."""
+    freeze_objects_at_exit()
     from sightline.calibrate import calibrate_camera
     from sightline.errors import SightlineError
     from sightline.models import get_spec
