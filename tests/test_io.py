@@ -193,6 +193,53 @@ def test_camera_writer_validates(tmp_path):
     assert not (tmp_path / "c.json").exists()
 
 
+def test_view_entries_written_in_one_conversion_or_view_by_view():
+    """The stacked conversion of the per-view poses gives what CameraView gives, view by view."""
+    from sightline.io import camera_file
+
+    def loop(views):
+        return [camera_file._as_view(v).to_dict() for v in views]
+
+    views = [{"name": f"v{i}", "rvec": [0.1 * i, -0.2, 3e-6], "tvec": [1, 2, 900.5], "rms": 0.25 + i}
+             for i in range(4)]
+    views[2]["rms"] = None
+    views[3]["rms"] = float("nan")
+    assert camera_file._view_documents(views) == loop(views)
+    assert camera_file._view_documents([dict(v, name=7, rvec=np.array([True, False, True])) for v in views]) \
+        == loop([dict(v, name=7, rvec=np.array([True, False, True])) for v in views])
+    for other in ([dict(v, rvec=[["0.1"], ["0"], ["0"]]) for v in views],                # another shape
+                  [{"name": "a", "R_cam_target": [0, 0, 0], "t_cam_target": [0, 0, 1]}],   # the file's spelling
+                  [camera_file.CameraView("a", [0, 0, 0], [0, 0, 1])], [dict(views[0], tvec=None)], []):
+        assert camera_file._view_documents(other) is None
+    with pytest.raises(ShapeError, match="R_cam_target must have 3 values"):
+        camera_file.camera_document(sample_model("pinhole"), per_view=[dict(views[0], rvec=[0.0, 1.0])])
+
+
+def test_pose_covariance_block_written_in_one_conversion_or_view_by_view():
+    """The stacked conversion of the pose-covariance views gives what the view-by-view loop gives;
+    flat gains, non-finite values and bad shapes take the loop (and its message)."""
+    from sightline.io import camera_file
+
+    rng = np.random.default_rng(2)
+    names = ["fx", "fy"]
+    views = [{"name": f"v{i}", "rvec": [0.1, 0.0, 0.0], "tvec": [0.0, 0.0, 900.0]} for i in range(3)]
+    cov = {"names": names, "matrix": [[1.0, 0.0], [0.0, 1.0]]}
+    g, c = rng.normal(size=(3, 6, 2)), rng.normal(size=(3, 6, 6))
+
+    def block(gains, conds):
+        return {"intrinsics": names, "sigma_px": 0.3, "views": [{"gain": a, "conditional": b} for a, b in zip(gains, conds)]}
+
+    want = [{"gain": a.tolist(), "conditional": b.tolist()} for a, b in zip(g, c)]
+    assert camera_file._pose_covariance_views(block(g.tolist(), c.tolist())["views"], 2) == want
+    for gains in (g.tolist(), g, [a.reshape(-1).tolist() for a in g]):       # lists, arrays, flat gains
+        assert camera_file._pose_covariance_document(block(gains, c), views, cov)["views"] == want
+    g[1, 2, 1] = np.nan
+    doc = camera_file._pose_covariance_document(block(g, c), views, cov)
+    assert doc["views"][1]["gain"][2] == [g[1, 2, 0], None] and doc["views"][0] == want[0]
+    with pytest.raises(ShapeError, match="view 2: conditional must be 6x6"):
+        camera_file._pose_covariance_document(block(g, [c[0], c[1], c[2, :5, :5]]), views, cov)
+
+
 def _assert_no_temp_files(folder: Path):
     assert [p.name for p in folder.iterdir() if p.name.endswith(".tmp")] == []
 
@@ -703,9 +750,17 @@ def test_json_text_is_json_dumps_indent_2_character_for_character():
          "nanarr": np.array([np.nan, 1.0]), "empty": np.zeros((0, 3)), "bools": [True, False, 1.0]},
         {"int_key": {1: "a", "b": 2}},                         # a non-str key: json.dumps itself writes it
         [{"deep": [[[[0.5]]]]}],
+        # every decade, where orjson's and Python's float texts differ (1e-5 .. 1e-9) and where they agree
+        {"decades": [m * 10.0 ** e for e in range(-320, 309) for m in (1.0, -1.2345, 9.999999999999998)],
+         "random": (rng.normal(size=(300, 7)) * 10.0 ** rng.uniform(-12, 18, size=(300, 1))).tolist(),
+         "ints": [0, -1, 2**53 + 1, 2**63 - 1, -2**63], "big": [2**64, 1.0], "sub": [np.float64(1.5e-7), 2.0],
+         "rows": [(1.0, 2e-6), (3, 4)], "words": ["e-5", "0.00001"], "tail": [1e-05, 10.00001, -0.000012]},
     ]
     for d in docs:
         want = json.dumps(atomic._finite(d), indent=2, default=atomic._default, allow_nan=False) + "\n"
         assert atomic.json_text(d) == want, d
+        with pytest.MonkeyPatch.context() as mp:           # without orjson: each list's repr
+            mp.setattr(atomic, "_ORJSON_DUMPS", None)
+            assert atomic.json_text(d) == want, d
     with pytest.raises(TypeError):
         atomic.json_text({"x": object()})

@@ -287,6 +287,13 @@ def _camera_blocks(cam, rvecs, tvecs, warp_basis):
     return blocks
 
 
+#: the engine's Levenberg–Marquardt settings for the calibration (:meth:`sightline.calibrate.engine.Problem.solve`).
+#: From Zhang's start every step of the solve is accepted, so it starts almost undamped (λ 1e-6 of the
+#: normal matrix's diagonal, not the engine's 1e-3: 11 → 8 evaluations at 640 views), and it stops when the
+#: step it is about to take predicts a decrease below 1e-14 of the cost (the point is converged: no trial
+#: evaluation to confirm it); the cost-change test is then only a backstop.
+LM_SETTINGS = {"damping": 1e-6, "decrement_tol": 1e-14, "ftol": 1e-14}
+
 #: points per pass of the fused Gram function: its temporaries (a few dozen (n,) arrays) and its rows
 #: of the Jacobian stay in the core's cache (2 MB here) instead of streaming through memory
 CHUNK_POINTS = 4096
@@ -314,7 +321,6 @@ def _fused_gram(cam, target_points, pixels, V, c, sw):
     sw2 = None if sw is None else sw.reshape(N, 2)
     step = max(1, CHUNK_POINTS // c)
     rows = np.empty((min(step, V) * c, 2, T))   # one chunk's rows, reused
-    dq = np.empty((min(step, V) * c, 2, 3))
     crs = np.empty((min(step, V) * c, 2, 3))
 
     def gram(vals):
@@ -328,14 +334,14 @@ def _fused_gram(cam, target_points, pixels, V, c, sw):
         for v0 in range(0, V, step):
             v1 = min(V, v0 + step)
             a, b = v0 * c, v1 * c
-            Bc, dqc = rows[:b - a], dq[:b - a]
+            Bc = rows[:b - a]
             Rp = (tp[v0:v1] @ Rt[v0:v1]).reshape(b - a, 3)
             q = (Rp.reshape(v1 - v0, c, 3) + pose[v0:v1, None, 3:]).reshape(b - a, 3)
+            dqc = Bc[:, :, P + 3:P + 6]             # d uv/dq is the translation part of the pose rows
             uv = fused.project_camera_points(spec, params, q, True, out=(None, dqc, Bc[:, :, :P]))[0]
             np.subtract(uv, pixels[a:b], out=Bc[:, :, -1])
             cr = _cross_rows(Rp, dqc, crs[:b - a])
             np.matmul(cr.reshape(v1 - v0, 2 * c, 3), Jl[v0:v1], out=Bc[:, :, P:P + 3].reshape(v1 - v0, 2 * c, 3))
-            Bc[:, :, P + 3:P + 6] = dqc
             if sw2 is not None:                 # weighted least squares: rows times sqrt(w)
                 Bc *= sw2[a:b, :, None]
             r[2 * a:2 * b] = Bc[:, :, -1].reshape(-1)
@@ -456,7 +462,8 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver, 
     cam0, rvecs, tvecs = initial_model(obs, model, views)
     if initial is not None:
         cam0 = initial.convert(model) if initial.name != model else initial
-    sub = Observations(obs.target, obs.image_size, tuple(views))
+    # the used views (all of obs's, usually: then obs itself, not a copy that checks them again)
+    sub = obs if len(views) == len(obs.views) else Observations(obs.target, obs.image_size, tuple(views))
     ids = np.concatenate([v.ids for v in views])          # sub.stacked(), one target.points call for all views
     vidx = np.repeat(np.arange(len(views)), [len(v) for v in views])
     pts = obs.target.points(ids)
@@ -465,10 +472,9 @@ def _calibrate_camera(obs, model, fix, free, loss, loss_scale, initial, solver, 
     basis = board_warp_basis(obs.target, ids) if board_warp else None
     problem = _camera_problem(cam0, pts, px, vidx, rvecs, tvecs, weights, basis)
     # from Zhang's start the full model converges directly (as OpenCV's does); a distortion-free
-    # warm-up solve was tried and only cost iterations. Everything free that is not fixed; ftol 1e-10
-    # converges the parameters to ~1e-5 of their std.
+    # warm-up solve was tried and only cost iterations. Everything free that is not fixed.
     res = problem.solve(fix=[f"camera.{p}" for p in fixed], loss=loss,
-                        loss_scale=loss_scale, solver=solver, ftol=1e-10)
+                        loss_scale=loss_scale, solver=solver, **LM_SETTINGS)
     cam = cam0.replace(res.values["camera"])
     if not np.all(np.isfinite(res.covariance)) or (res.n_free and res.sigma != res.sigma):
         raise DegenerateGeometryError("the calibration is undetermined (too few points for the free parameters)")

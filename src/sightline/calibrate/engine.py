@@ -295,7 +295,8 @@ class Problem:
     # ------------------------------------------------------------------ solve
     def solve(self, fix=(), values: dict | None = None, fixed_items: dict | None = None, loss: str = "linear",
               loss_scale: float = 1.0, solver: str = "lm", max_iterations: int = 100, ftol: float = 1e-12,
-              xtol: float = 1e-12, gtol: float = 1e-12, uncertainty: bool = True) -> EngineResult:
+              xtol: float = 1e-12, gtol: float = 1e-12, uncertainty: bool = True, damping: float = 1e-3,
+              damping_shrink: float = 1.0 / 3.0, decrement_tol: float = 0.0) -> EngineResult:
         """Minimise ½ Σ r² over the free parameters; returns an :class:`EngineResult`.
 
         ``uncertainty=False`` skips the covariance (std 0, empty covariance), for intermediate steps.
@@ -321,17 +322,34 @@ class Problem:
             Convergence tolerances.
         uncertainty : bool
             Compute the covariance and standard deviations.
+        damping : float, default 1e-3
+            ``lm``: the initial λ, relative to the diagonal of the normal matrix (Marquardt's scaling).
+        damping_shrink : float, default 1/3
+            ``lm``: the smallest factor λ shrinks by after an accepted step (Nielsen's rule
+            ``max(damping_shrink, 1 − (2ρ − 1)³)``, ρ the ratio of actual to predicted decrease).
+        decrement_tol : float, default 0 (off)
+            ``lm``: stop, converged, at a point whose next step predicts a decrease of the cost
+            below ``decrement_tol × cost`` (no trial evaluation of that step; the result is that point,
+            its ``iterations`` the steps taken). For linear losses the predicted decrease of an undamped
+            step is ``½ gᵀ(JᵀJ)⁻¹g``: half the squared distance to the model's minimum in the metric of
+            the normal matrix.
 
         Returns
         -------
         EngineResult
         """
+        for name, v, rule, ok in (("damping", damping, "> 0", lambda x: x > 0),
+                                  ("damping_shrink", damping_shrink, "in (0, 1]", lambda x: 0 < x <= 1),
+                                  ("decrement_tol", decrement_tol, ">= 0", lambda x: x >= 0)):
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                    or not (np.isfinite(v) and ok(v)):
+                raise ArgumentError(f"{name} must be a finite number {rule}, got {v!r}")
         with blas_threads():
             return self._solve(fix, values, fixed_items, loss, loss_scale, solver, max_iterations, ftol, xtol, gtol,
-                               uncertainty)
+                               uncertainty, damping, damping_shrink, decrement_tol)
 
     def _solve(self, fix, values, fixed_items, loss, loss_scale, solver, max_iterations, ftol, xtol, gtol,
-               uncertainty):
+               uncertainty, damping=1e-3, damping_shrink=1.0 / 3.0, decrement_tol=0.0):
         if loss not in _LOSSES:
             raise SightlineError(f"unknown loss {loss!r}; known: {', '.join(_LOSSES)}")
         vals = {n: np.array(b.value, float) for n, b in self.blocks.items()}
@@ -346,7 +364,8 @@ class Problem:
         if solver == "scipy":
             vals, it, ok, msg = self._solve_scipy(layout, vals, loss, loss_scale, max_iterations, ftol, xtol, gtol)
         elif solver == "lm":
-            vals, it, ok, msg, rJ = self._solve_lm(layout, vals, loss, loss_scale, max_iterations, ftol, xtol, gtol)
+            vals, it, ok, msg, rJ = self._solve_lm(layout, vals, loss, loss_scale, max_iterations, ftol, xtol, gtol,
+                                                          damping, damping_shrink, decrement_tol)
         else:
             raise SightlineError(f"unknown solver {solver!r}; known: lm, scipy")
         return self._finish(layout, vals, it, ok, msg, loss, loss_scale, rJ, uncertainty)
@@ -383,7 +402,8 @@ class Problem:
         counts = np.bincount(items, minlength=len(fi))
         return bool(np.all(counts == counts[0]))
 
-    def _solve_lm(self, L, vals, loss, scale, max_it, ftol, xtol, gtol):
+    def _solve_lm(self, L, vals, loss, scale, max_it, ftol, xtol, gtol, damping=1e-3, damping_shrink=1.0 / 3.0,
+                  decrement_tol=0.0):
         use_gram = self._gram_usable(L, loss)
 
         def evaluate(v):
@@ -392,7 +412,7 @@ class Problem:
         r, J = evaluate(vals)
         w = self._weights(r, loss, scale)
         cost = _robust_cost(r, self.row_dim, loss, scale)
-        lam = 1e-3
+        lam = damping
         nu = 2.0
         it = 0
         msg = "maximum number of iterations reached"
@@ -406,12 +426,18 @@ class Problem:
             if np.max(np.abs(NE.gradient())) <= gtol * max(1.0, cost):
                 converged, msg = True, "gradient below tolerance"
                 break
+            first, settled = True, False
             while True:
                 try:
                     step = NE.solve(lam)
                 except np.linalg.LinAlgError:
                     step = None
                 if step is not None and np.all(np.isfinite(step)):
+                    if first and decrement_tol > 0 and \
+                            NE.predicted_decrease(step, lam) <= decrement_tol * max(cost, 1e-300):
+                        settled = True
+                        break
+                    first = False
                     trial = L.apply(vals, step)
                     try:
                         # the residual function returns its Jacobian anyway; keep it for the next
@@ -425,13 +451,17 @@ class Problem:
                 else:
                     rho = -1.0
                 if rho > 0:
-                    lam *= max(1.0 / 3.0, 1 - (2 * rho - 1) ** 3)
+                    lam *= max(damping_shrink, 1 - (2 * rho - 1) ** 3)
                     nu = 2.0
                     break
                 lam *= nu
                 nu *= 2
                 if lam > 1e16:
                     return vals, it, True, "no further decrease possible", (r, J)
+            if settled:                          # this point is converged: no step taken, no evaluation
+                converged, msg = True, "predicted decrease below tolerance"
+                it -= 1
+                break
             x_norm = L.norm(vals)
             vals = trial
             dcost = cost - cost_t
@@ -555,8 +585,8 @@ class _Layout:
         names = list(self.global_names)
         for n, cols, fi in self.item_blocks:
             b = self.p.blocks[n]
-            for k in np.flatnonzero(fi):
-                names += [f"{n}[{k}].{b.columns[c]}" for c in cols]
+            columns = [b.columns[c] for c in cols]
+            names += [f"{n}[{k}].{c}" for k in np.flatnonzero(fi).tolist() for c in columns]
         return names
 
     def pack(self, vals):
@@ -670,11 +700,21 @@ class _SparseNE:
         return C[:nG, :nG], diags, fulls
 
 
+def _sum_of_products(A, B):
+    """``Σ_k A_k B_kᵀ`` of (K, n, d) stacks, as one (n, K d) × (K d, n) product."""
+    n = A.shape[1]
+    return np.swapaxes(A, 0, 1).reshape(n, -1) @ np.swapaxes(B, 0, 1).reshape(n, -1).T
+
+
 class _SchurNE:
     """Normal equations with one per-item block eliminated item by item (Schur complement)."""
 
     def __init__(self, layout: _Layout, J, r):
         n, cols, fi = layout.item_blocks[0]
+        if isinstance(J, ItemGram):            # (Problem._gram_usable: every item free, equal rows, grouped)
+            self.K, self.d = len(fi), len(cols)
+            self._from_gram(layout, J)
+            return
         items_all = layout.p.row_items[n]
         pos = np.full(len(fi), -1)
         pos[fi] = np.arange(int(fi.sum()))
@@ -702,19 +742,17 @@ class _SchurNE:
         self.V = np.zeros((self.K, d, d))
         self.W = np.zeros((self.K, nG, d))
         self.gL = np.zeros((self.K, d))
-        if isinstance(J, ItemGram):            # (Problem._gram_usable: every item free, equal rows, grouped)
-            self._from_gram(layout, J)
-        else:
-            G = layout._global_jac(J)
-            Lj = np.asarray(J[n], float)[:, cols]
-            self.U = G.T @ G
-            self.gG = G.T @ r
-            self._from_blocks(G, Lj, r, idx, take, ik, starts, counts, nonempty)
+        G = layout._global_jac(J)
+        Lj = np.asarray(J[n], float)[:, cols]
+        self.U = G.T @ G
+        self.gG = G.T @ r
+        self._from_blocks(G, Lj, r, idx, take, ik, starts, counts, nonempty)
         # items without any residual: keep them fixed (identity system, zero gradient)
         self.V[~nonempty] = np.eye(d)
 
     def _from_gram(self, layout, J):
-        # U and gG sum the items' products; V, W and gL are each item's, at the free columns
+        # U and gG sum the items' products; V, W and gL are each item's, at the free columns (every
+        # item has rows, so none is held fixed)
         n, cols, _ = layout.item_blocks[0]
         M = J.gram
         rc = M.shape[-1] - 1
@@ -724,9 +762,9 @@ class _SchurNE:
         X = M.sum(axis=0)
         self.U = X[np.ix_(gcols, gcols)]
         self.gG = X[gcols, rc]
-        self.V[:] = M[:, lcols[:, None], lcols]
-        self.W[:] = M[:, gcols[:, None], lcols]
-        self.gL[:] = M[:, lcols, rc]
+        self.V = M[:, lcols[:, None], lcols]
+        self.W = M[:, gcols[:, None], lcols]
+        self.gL = M[:, lcols, rc]
 
     def _from_blocks(self, G, Lj, r, idx, take, ik, starts, counts, nonempty):
         d = self.d
@@ -773,7 +811,7 @@ class _SchurNE:
         self.damping_global = np.zeros(0)
         if nG:
             self.damping_global = lam * np.maximum(np.diag(self.U), 1e-300)
-            S = self.U + np.diag(self.damping_global) - np.einsum("kij,klj->il", WVi, self.W)
+            S = self.U + np.diag(self.damping_global) - _sum_of_products(WVi, self.W)
             rhs = -self.gG + np.einsum("kij,kj->i", WVi, self.gL)
             dG = np.linalg.solve(S, rhs)
         else:
@@ -795,13 +833,13 @@ class _SchurNE:
         WVi = self.W @ Vinv
         self.Vinv, self.gain = Vinv, WVi              # kept for EngineResult.item_gain / item_conditional
         if nG:
-            S = self.U - np.einsum("kij,klj->il", WVi, self.W)
+            S = self.U - _sum_of_products(WVi, self.W)
             try:
                 Sinv = np.linalg.inv(S)
             except np.linalg.LinAlgError:
                 Sinv = np.linalg.pinv(S)
-            # per-item: V⁻¹ + V⁻¹ Wᵀ S⁻¹ W V⁻¹
-            item = Vinv + np.einsum("kji,jl,klm->kim", WVi, Sinv, WVi)
+            # per-item: V⁻¹ + V⁻¹ Wᵀ S⁻¹ W V⁻¹ (batched products: a three-operand einsum is 20× slower)
+            item = Vinv + np.swapaxes(WVi, 1, 2) @ (Sinv @ WVi)
         else:
             Sinv = np.zeros((0, 0))
             item = Vinv

@@ -36,6 +36,7 @@ that is wrong raises :class:`sightline.errors.FileFormatError` with the file nam
 
 from __future__ import annotations
 
+import gc
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -180,6 +181,35 @@ def _as_view(v) -> CameraView:
                       pick("rms", "rms_px", required=False))
 
 
+_VIEW_KEYS = frozenset(("name", "rvec", "tvec", "rms"))
+
+
+def _view_documents(per_view):
+    """The file form of ``per_view`` given as :func:`sightline.io.results.view_entries` makes it (dicts of
+    ``name``, ``rvec``, ``tvec``, ``rms``), each pose converted once for all views; or None for any other
+    form (other spellings, CameraView objects, a missing or None value, a pose of another shape), which
+    :class:`CameraView` then checks view by view."""
+    views = list(per_view)
+    if not views or not all(type(v) is dict and v.keys() == _VIEW_KEYS for v in views):
+        return None
+    if any(v["name"] is None or v["rvec"] is None or v["tvec"] is None for v in views):
+        return None
+    try:
+        R = np.asarray([v["rvec"] for v in views])
+        t = np.asarray([v["tvec"] for v in views])
+    except (TypeError, ValueError):
+        return None
+    if R.shape != (len(views), 3) or t.shape != R.shape or R.dtype.kind not in "biuf" or t.dtype.kind not in "biuf":
+        return None
+    out = []
+    for v, r, tv in zip(views, R.astype(float).tolist(), t.astype(float).tolist()):
+        d = {"name": str(v["name"]), "R_cam_target": r, "t_cam_target": tv}
+        if v["rms"] is not None:
+            d["rms_px"] = finite_or_none(float(v["rms"]))
+        out.append(d)
+    return out
+
+
 def camera_document(model: CameraModel, *, std=None, rms=None, per_view=None, covariance=None, extra=None,
                     provenance=True, pose_covariance=None) -> dict:
     """The canonical JSON document :func:`write_camera` writes (see the module docs for the layout).
@@ -222,7 +252,9 @@ def camera_document(model: CameraModel, *, std=None, rms=None, per_view=None, co
     if rms is not None:
         doc["rms_px"] = finite_or_none(rms)
     if per_view is not None:
-        doc["views"] = [_as_view(v).to_dict() for v in per_view]
+        doc["views"] = _view_documents(per_view)
+        if doc["views"] is None:                    # view by view, with the message naming a bad one
+            doc["views"] = [_as_view(v).to_dict() for v in per_view]
     if covariance is not None:
         try:
             cnames = [str(n) for n in covariance["names"]]
@@ -296,9 +328,34 @@ def write_camera(path, model: CameraModel, *, std=None, rms=None, per_view=None,
     >>> read_camera(p).model == cam
     True
     """
-    doc = camera_document(model, std=std, rms=rms, per_view=per_view, covariance=covariance, extra=extra,
-                          provenance=provenance, pose_covariance=pose_covariance)
-    return atomic_write_json(path, doc)
+    # the document and its text (tens of thousands of small lists at hundreds of views) hold no
+    # reference cycles: the cycle collector, which would scan them again and again, is paused meanwhile
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        doc = camera_document(model, std=std, rms=rms, per_view=per_view, covariance=covariance, extra=extra,
+                              provenance=provenance, pose_covariance=pose_covariance)
+        return atomic_write_json(path, doc)
+    finally:
+        if collecting:
+            gc.enable()
+
+
+def _pose_covariance_views(entries, n):
+    """The ``views`` of a pose-covariance block in one conversion each way (what the loop of
+    :func:`_pose_covariance_document` makes of them), or None where that loop must look view by view:
+    entries of other shapes (a flat gain among them), a non-finite value, nothing to convert."""
+    if not n or not entries:
+        return None
+    try:
+        G = np.asarray([e["gain"] for e in entries], float)
+        C = np.asarray([e["conditional"] for e in entries], float)
+    except (KeyError, TypeError, ValueError):
+        return None
+    if G.shape != (len(entries), 6, n) or C.shape != (len(entries), 6, 6) \
+            or not (np.isfinite(G).all() and np.isfinite(C).all()):
+        return None
+    return [{"gain": g, "conditional": c} for g, c in zip(G.tolist(), C.tolist())]
 
 
 def _pose_covariance_document(pc, views, covariance) -> dict:
@@ -316,13 +373,15 @@ def _pose_covariance_document(pc, views, covariance) -> dict:
         raise ShapeError(f"pose_covariance has {len(entries)} views; the file must have as many poses "
                          f"(got {0 if views is None else len(views)})")
     n = len(inames)
-    out = []
-    for i, e in enumerate(entries):
-        g = np.asarray(e["gain"], float).reshape(6, n) if n else np.zeros((6, 0))
-        c = np.asarray(e["conditional"], float)
-        if c.shape != (6, 6):
-            raise ShapeError(f"pose_covariance view {i}: conditional must be 6x6, got {c.shape}")
-        out.append({"gain": finite_rows(g), "conditional": finite_rows(c)})
+    out = _pose_covariance_views(entries, n)
+    if out is None:                                 # view by view, with the message naming a bad one
+        out = []
+        for i, e in enumerate(entries):
+            g = np.asarray(e["gain"], float).reshape(6, n) if n else np.zeros((6, 0))
+            c = np.asarray(e["conditional"], float)
+            if c.shape != (6, 6):
+                raise ShapeError(f"pose_covariance view {i}: conditional must be 6x6, got {c.shape}")
+            out.append({"gain": finite_rows(g), "conditional": finite_rows(c)})
     noise = pc.get("noise_px")
     return {"form": str(pc.get("form", "gain-conditional/1")), "names": list(POSE_COLUMNS), "intrinsics": inames,
             "sigma_px": finite_or_none(float(sigma)), "noise_px": None if noise is None else finite_or_none(float(noise)),
