@@ -155,8 +155,10 @@ if __name__ == "__main__":
     par, out["n_workers"] = _detect_parallel(paths, _names(paths), one, 2)
     out["equal"] = key(par) == key(serial)
     crash = functools.partial(crash_outside, parent=os.getpid(), target=board)
-    par, out["n_workers_dead"] = _detect_parallel(paths[:8], _names(paths[:8]), crash, 2)
-    out["equal_dead"] = key(par) == key(serial[:8])
+    # readable images only: a worker's first claim must reach the crash (a missing or unreadable file
+    # fails before the detector is called, and the worker would report it before dying)
+    par, out["n_workers_dead"] = _detect_parallel(paths[:7], _names(paths[:7]), crash, 2)
+    out["equal_dead"] = key(par) == key(serial[:7])
     t = threading.Thread(target=threading.Event().wait, args=(5,), daemon=True)
     t.start()
     out["method_with_a_thread"] = start_method()
