@@ -15,7 +15,9 @@ Gaussian noise. Both solvers get these pixels:
 
 Reported per seed: both warps, sightline's std, their difference in sightline's σ, and the
 intrinsics of both. Also the flat-board sightline solve (no warp) and its largest intrinsic
-z-score against the truth, to show the bias a warped board causes.
+z-score against the truth, to show the bias a warped board causes. Peak memory per seed: this
+process's peak resident size over the seed's two sightline solves (reset before each seed) and the
+mrcal process's own (its ``VmHWM``, which it reports).
 
 Usage::
 
@@ -37,6 +39,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from _common import machine  # noqa: E402
+from _peak import peak_rss_mb, reset_peak  # noqa: E402 (benchmarks/_peak.py, beside this script)
 from sightline.calibrate import calibrate_camera  # noqa: E402
 from sightline.calibrate.camera import board_warp_basis  # noqa: E402
 from sightline.models import CameraModel  # noqa: E402
@@ -67,8 +70,11 @@ stats = mrcal.optimize(intr, np.zeros((0, 6)), frames, None, obs, idx, None, Non
                        do_optimize_frames=True, do_optimize_calobject_warp=True,
                        calibration_object_spacing=float(d["spacing"]), do_apply_outlier_rejection=False,
                        do_apply_regularization=False, verbose=False)
+with open("/proc/self/status") as f:
+    hwm_kb = next(int(l.split()[1]) for l in f if l.startswith("VmHWM"))
 print(json.dumps({"warp": warp.tolist(), "intrinsics": intr[0].tolist(),
-                  "rms_px": float(stats["rms_reproj_error__pixels"]), "mrcal": getattr(mrcal, "__version__", "?")}))
+                  "rms_px": float(stats["rms_reproj_error__pixels"]), "mrcal": getattr(mrcal, "__version__", "?"),
+                  "peak_rss_mb": hwm_kb * 1024 / 1e6}))
 """
 
 
@@ -110,12 +116,14 @@ def main(argv=None):
     warp = np.array(a.warp)
     rows = []
     print("| seed | sightline w_x ± σ (mm) | mrcal w_x | Δ/σ | sightline w_y ± σ (mm) | mrcal w_y | Δ/σ "
-          "| max abs Δ intrinsics / σ | flat-board max abs z | warp z vs truth |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "| max abs Δ intrinsics / σ | flat-board max abs z | warp z vs truth | peak RSS sightline / mrcal MB |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for seed in range(a.seeds):
         cam, obs = observations(seed, warp, a.views, a.noise)
+        reset_peak()
         flat = calibrate_camera(obs, "radtan4")
         ours = calibrate_camera(obs, "radtan4", board_warp=True)
+        peak = peak_rss_mb()
         mr = run_mrcal(flat, obs)
         w, s, wm = ours.board_warp, ours.board_warp_std, np.array(mr["warp"])
         dw = (wm - w) / s
@@ -125,9 +133,10 @@ def main(argv=None):
         rows.append({"seed": seed, "sightline_warp": w.tolist(), "sightline_std": s.tolist(), "mrcal_warp": wm.tolist(),
                      "delta_sigma": dw.tolist(), "intrinsics_delta_sigma_max": di, "flat_max_z": zflat,
                      "warp_z_vs_truth": ztruth.tolist(), "sightline_rms": ours.rms, "mrcal_rms": mr["rms_px"],
-                     "mrcal_intrinsics": mr["intrinsics"], "sightline_intrinsics": [ours.model.get(k) for k in NAMES]})
+                     "mrcal_intrinsics": mr["intrinsics"], "sightline_intrinsics": [ours.model.get(k) for k in NAMES],
+                     "sightline_peak_rss_mb": peak, "mrcal_peak_rss_mb": mr["peak_rss_mb"]})
         print(f"| {seed} | {w[0]:.4f} ± {s[0]:.4f} | {wm[0]:.4f} | {dw[0]:+.2g} | {w[1]:.4f} ± {s[1]:.4f} | "
-              f"{wm[1]:.4f} | {dw[1]:+.2g} | {di:.2g} | {zflat:.1f} | {ztruth[0]:+.2f}, {ztruth[1]:+.2f} |", flush=True)
+              f"{wm[1]:.4f} | {dw[1]:+.2g} | {di:.2g} | {zflat:.1f} | {ztruth[0]:+.2f}, {ztruth[1]:+.2f} | {peak:.0f} / {mr['peak_rss_mb']:.0f} |", flush=True)
     worst = max(max(abs(x) for x in r["delta_sigma"]) for r in rows)
     print(f"\nlargest |mrcal − sightline| warp difference: {worst:.3g} σ (agreement within 1 σ: {worst <= 1})")
     if a.json:

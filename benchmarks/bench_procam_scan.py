@@ -7,6 +7,8 @@ row: the projector pixel's ray) and the column surface (columns only) — and, o
 camera pixel lies inside the board's inner-corner outline, prints the least-squares plane's rms, the
 rms after dropping points beyond 5 × the robust σ (MAD), and the mean / rms distance to the board
 plane of the calibration's own board pose. Units: the board's (75 per square, as the authors passed).
+Peak memory: per pose the peak resident size of this process while it scans that pose (both modes;
+the peak reset before each pose), and the whole run's peak at the end.
 
     PYTHONPATH=src python benchmarks/bench_procam_scan.py [--json OUT]
 """
@@ -20,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _peak import peak_rss_mb, reset_peak  # noqa: E402 (benchmarks/_peak.py, beside this script)
 from sightline.calibrate.procam import _board_region, calibrate_procam
 from sightline.detect.graycode import decode_capture
 from sightline.geometry import Pose
@@ -58,7 +62,10 @@ def main(argv=None):
     proj = PosedCamera(proj_dev.model, st.poses[1].pose, "projector")
     views = {v.name: v for v in res.observations.camera.views}
     out = []
+    run_peak = peak_rss_mb()
     for (name, maps), bp in zip(caps, st.board_poses):
+        run_peak = max(run_peak, peak_rss_mb())
+        reset_peak()
         region = _board_region(maps.column.shape, views[name].pixels)
         row = {"pose": name}
         for mode, rows in (("two_ray", maps.row), ("columns", None)):
@@ -68,14 +75,17 @@ def main(argv=None):
             row[mode] = plane_stats(cloud.points[inside], bp)
             if mode == "two_ray":
                 row[mode]["mean_residual"] = float(cloud.residual[inside].mean())
+        row["peak_rss_mb"] = peak_rss_mb()
         out.append(row)
         print(f"{name}: two-ray {row['two_ray']['n']} pts plane rms {row['two_ray']['plane_rms']:.4f} "
               f"(inliers {100 * row['two_ray']['inliers']:.1f} %: {row['two_ray']['plane_rms_inliers']:.4f}), "
               f"to board {row['two_ray']['to_board_mean']:+.4f}; columns {row['columns']['n']} pts plane rms "
               f"{row['columns']['plane_rms']:.4f} (inliers {row['columns']['plane_rms_inliers']:.4f}), "
-              f"to board {row['columns']['to_board_mean']:+.4f}, tilt {row['columns']['angle_to_board_deg']:.3f}°")
+              f"to board {row['columns']['to_board_mean']:+.4f}, tilt {row['columns']['angle_to_board_deg']:.3f}°; peak RSS {row['peak_rss_mb']:.0f} MB")
+    run_peak = max(run_peak, peak_rss_mb())
+    print(f"peak RSS of this run: {run_peak:.0f} MB")
     if a.json:
-        Path(a.json).write_text(json.dumps({"poses": out, "rms_px": res.rms}, indent=1))
+        Path(a.json).write_text(json.dumps({"poses": out, "rms_px": res.rms, "peak_rss_mb": run_peak}, indent=1))
     return 0
 
 
