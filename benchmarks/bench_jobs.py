@@ -30,6 +30,12 @@ imports, writing the file, exit; ``api``: none); ``cpu bound`` = jobs-1 CPU / (s
 of the rest of jobs 2's CPU, this process's and the worker's, + half an image), the wall ratio two
 free cores would give with the work split evenly (the two ends meet within an image).
 
+Peak memory (the largest over the repeats): ``api``: this process's peak resident size over the
+call (the peak reset before it) and the worker's (its ``VmHWM``, which the worker writes after each
+image it sends: ``_peak.worker_loop_with_peak`` in place of ``each._worker_loop``); ``cli``: the
+``sightline`` process's own ``VmHWM`` at exit and its worker's, the same way. A forked worker's
+resident size counts the pages it still shares with the process it was forked from.
+
 Run ``python benchmarks/bench_jobs.py [--sets small,large] [--modes api,api-spawn,cli] [--repeats 3] [--json OUT]``.
 """
 
@@ -49,6 +55,9 @@ from pathlib import Path
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
 SRC = Path(__file__).resolve().parents[1] / "src"
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from _peak import WORKER_PEAK_DIR_ENV, install_worker_peak, peak_rss_mb, reset_peak, worker_peaks_mb  # noqa: E402
 
 
 def _sets():
@@ -72,35 +81,48 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def _run_api(paths, spec, jobs, start=None):
+def _run_api(paths, spec, jobs, start=None, peak_dir=None):
     from sightline.detect import detect_images, each
     from sightline.targets import parse_target
 
     target = parse_target(spec)
     load = os.getloadavg()[0]
     each.START_METHOD = start
+    if peak_dir is not None:
+        install_worker_peak(peak_dir)
+    reset_peak()
     try:
         c0, k0, t0 = time.process_time(), _children_cpu(), time.perf_counter()
         obs = detect_images(paths, target, jobs=jobs)
         wall = time.perf_counter() - t0
     finally:
         each.START_METHOD = None
+    peak = peak_rss_mb()
+    workers = worker_peaks_mb(peak_dir) if peak_dir is not None else []
     return {"wall_s": wall, "cpu_self_s": time.process_time() - c0, "cpu_workers_s": _children_cpu() - k0,
-            "cpu_serial_s": 0.0, "load": load}, obs
+            "cpu_serial_s": 0.0, "load": load, "peak_self_mb": peak,
+            "peak_workers_mb": max(workers, default=0.0)}, obs
 
 
 #: runs the ``sightline`` module as ``python -m sightline`` does, and writes to the file named first
 #: the CPU time of its finished children (the detection worker) and this process's CPU time when the
 #: detection (``detect_each``) starts and ends; ``detect_each`` is wrapped once the CLI has loaded
-#: OpenCV (by hooking the CLI's loader, so that nothing is imported earlier than in a plain run)
+#: OpenCV (by hooking the CLI's loader, so that nothing is imported earlier than in a plain run);
+#: also the process's peak resident size (VmHWM) at the end, and, through ``_peak`` (the folder
+#: named second), the worker's
 _CLI = """import json, resource, runpy, sys, time
 out = sys.argv.pop(1)
+bench_dir = sys.argv.pop(1)
 sys.argv[0] = "sightline"
 marks = {}
 import sightline.cli.calibration as cal
 load = cal._load_opencv_with_one_blas_thread
 def load_and_mark():
     load()
+    import os
+    sys.path.append(bench_dir)
+    import _peak
+    _peak.install_worker_peak(os.environ[_peak.WORKER_PEAK_DIR_ENV])
     import sightline.detect.images as images
     inner = images.detect_each
     def detect_each(*args, **kwargs):
@@ -116,15 +138,18 @@ try:
 finally:
     c = resource.getrusage(resource.RUSAGE_CHILDREN)
     marks["workers"] = c.ru_utime + c.ru_stime
+    with open("/proc/self/status") as f:
+        marks["peak_mb"] = next(int(l.split()[1]) for l in f if l.startswith("VmHWM")) * 1024 / 1e6
     with open(out, "w") as f:
         json.dump(marks, f)
 """
 
 
-def _run_cli(paths, spec, jobs, out: Path):
+def _run_cli(paths, spec, jobs, out: Path, peak_dir: Path):
     env = dict(os.environ, PYTHONPATH=str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env[WORKER_PEAK_DIR_ENV] = str(peak_dir)
     cpu_file = out.with_suffix(".cpu")
-    cmd = [sys.executable, "-c", _CLI, str(cpu_file), "detect", *map(str, paths), "--target", spec, "-o", str(out),
+    cmd = [sys.executable, "-c", _CLI, str(cpu_file), str(HERE), "detect", *map(str, paths), "--target", spec, "-o", str(out),
            "--jobs", str(jobs)]
     load = os.getloadavg()[0]
     k0, t0 = _children_cpu(), time.perf_counter()
@@ -133,8 +158,9 @@ def _run_cli(paths, spec, jobs, out: Path):
     marks = json.loads(cpu_file.read_text())
     own = cpu - marks["workers"]
     detect = marks["detect_end"] - marks["detect_start"]
+    workers = worker_peaks_mb(peak_dir)
     return {"wall_s": wall, "cpu_self_s": own, "cpu_workers_s": marks["workers"], "cpu_serial_s": own - detect,
-            "load": load}
+            "load": load, "peak_self_mb": marks["peak_mb"], "peak_workers_mb": max(workers, default=0.0)}
 
 
 def _median(xs):
@@ -166,12 +192,14 @@ def bench(set_name: str, mode: str, repeats: int) -> dict:
     runs = {1: [], 2: []}
     with tempfile.TemporaryDirectory() as tmp:
         paths = _copy(files, Path(tmp))
+        peak_dir = Path(tmp) / "peaks"
+        peak_dir.mkdir()
         if mode != "cli":
             _run_api(paths[:2], spec, 1)  # imports and first-call costs out of the timing
         for _ in range(repeats):
             for jobs in (1, 2):
                 if mode != "cli":
-                    r, obs = _run_api(paths, spec, jobs, "spawn" if mode == "api-spawn" else None)
+                    r, obs = _run_api(paths, spec, jobs, "spawn" if mode == "api-spawn" else None, peak_dir)
                     if jobs == 1:
                         ref = obs
                     else:  # the same views as serial
@@ -179,11 +207,12 @@ def bench(set_name: str, mode: str, repeats: int) -> dict:
                         assert all((a.pixels == b.pixels).all() for a, b in zip(obs.views, ref.views))
                         assert obs.rejected == ref.rejected
                 else:
-                    r = _run_cli(paths, spec, jobs, Path(tmp) / "obs.json")
+                    r = _run_cli(paths, spec, jobs, Path(tmp) / "obs.json", peak_dir)
                 runs[jobs].append(r)
     res = {"set": set_name, "images": what, "mode": mode, "runs": runs}
     med = {j: {k: _median([r[k] for r in runs[j]]) for k in runs[j][0]} for j in runs}
     res["median"] = med
+    res["peak_mb"] = {j: {k: max(r[k] for r in runs[j]) for k in ("peak_self_mb", "peak_workers_mb")} for j in runs}
     res["wall_ratio"] = med[1]["wall_s"] / med[2]["wall_s"]
     cpu1 = med[1]["cpu_self_s"] + med[1]["cpu_workers_s"]
     detect2 = med[2]["cpu_self_s"] + med[2]["cpu_workers_s"] - med[2]["cpu_serial_s"]
@@ -227,6 +256,9 @@ def main(argv=None):
             line += (f"; CPU jobs1 {med[1]['cpu_self_s'] + med[1]['cpu_workers_s']:.2f} s, jobs2 "
                      f"{med[2]['cpu_self_s']:.2f} + worker {med[2]['cpu_workers_s']:.2f} s (serial part "
                      f"{med[2]['cpu_serial_s']:.2f} s), cpu bound {r['cpu_bound_ratio']:.2f}")
+            pk = r["peak_mb"]
+            line += (f"; peak RSS jobs1 {pk[1]['peak_self_mb']:.0f} MB, jobs2 {pk[2]['peak_self_mb']:.0f} + worker "
+                     f"{pk[2]['peak_workers_mb']:.0f} MB")
             print(line, flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))

@@ -6,6 +6,8 @@ z-score (error / reported std) of every free intrinsic of both devices and of th
 corner its error against the true projection / its std (z), the correlation of neighbouring corners'
 errors (along a board row and a column), and the correlation between a corner's camera error and
 its projector error (the projector point is the local homography at the *detected* camera corner).
+Peak memory: each seed's row gives this process's peak resident size over that seed (render, decode,
+calibrate; the peak reset before each seed), the summary the whole run's (``peak_rss_mb``).
 
     PYTHONPATH=src python benchmarks/bench_procam_sim.py [N_SEEDS] [--correlated] [--json OUT]
 """
@@ -19,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _peak import peak_rss_mb, reset_peak  # noqa: E402 (benchmarks/_peak.py, beside this script)
 from sightline.calibrate.procam import calibrate_procam
 from sightline.detect.graycode import decode_graycode
 from sightline.synth.procam import ProcamUnit, simulate_procam
@@ -57,7 +61,10 @@ def main(argv=None):
     a = ap.parse_args(argv)
     unit = ProcamUnit()
     rows, zs, zc, pairs_r, pairs_c, cp = [], [], [], [], [], []
+    run_peak = peak_rss_mb()
     for s in range(a.n):
+        run_peak = max(run_peak, peak_rss_mb())
+        reset_peak()
         caps, truth = simulate_procam(unit, seed=s, **({} if a.supersample is None else {"supersample": a.supersample}))
         dec = [(n, decode_graycode(f, unit.projector_size, source=n)) for n, f in caps]
         res = calibrate_procam(dec, unit.board, unit.projector_size, correlated=a.correlated)
@@ -73,7 +80,7 @@ def main(argv=None):
                     pairs_c.append((e[i], e[i + cols]))
             cp.append(np.c_[ec, ep])
         rows.append({"seed": s, "rms_px": res.rms, "sigma": res.stereo.sigma, "camera_sigma_px": res.camera_sigma_px,
-                     "max_abs_z": float(np.abs(z).max())})
+                     "max_abs_z": float(np.abs(z).max()), "peak_rss_mb": round(peak_rss_mb(), 1)})
         print(rows[-1], flush=True)
     z = np.concatenate(zs)
     zc = np.concatenate(zc)
@@ -87,7 +94,8 @@ def main(argv=None):
                "camera_vs_projector_error_corr_xy": [float(np.corrcoef(cpa[:, 0], cpa[:, 2])[0, 1]),
                                                      float(np.corrcoef(cpa[:, 1], cpa[:, 3])[0, 1])],
                "camera_corner_error_rms_px": float(np.sqrt(np.mean(cpa[:, :2] ** 2))),
-               "projector_corner_error_rms_px": float(np.sqrt(np.mean(cpa[:, 2:] ** 2)))}
+               "projector_corner_error_rms_px": float(np.sqrt(np.mean(cpa[:, 2:] ** 2))),
+               "peak_rss_mb": round(max(run_peak, peak_rss_mb()), 1)}
     print(json.dumps(summary, indent=1))
     if a.json:
         Path(a.json).write_text(json.dumps({"seeds": rows, "summary": summary, "z": z.tolist()}, indent=1))

@@ -17,6 +17,9 @@ JPEG) and the procam-graycode white-lit views (``capture_*/graycode_40.png``, 9Ã
     difference): mean radial error at > 200 px from the centre for our fit (windows 3, 10,
     default) and cornerSubPix.
 
+Peak memory: the time/image line of each set ends with this process's peak resident size over
+that set's study (a)â€“(c) (the peak reset before each set); the run ends with the whole run's peak.
+
 Run ``python benchmarks/bench_real_detect.py [--json OUT] [--sets left,right,procam] [--consistency]``.
 """
 
@@ -24,13 +27,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from sightline.calibrate import calibrate_camera
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _peak import peak_rss_mb, reset_peak  # noqa: E402 (benchmarks/_peak.py, beside this script)
+from sightline.calibrate import calibrate_camera  # noqa: E402
 from sightline.detect import detect_chessboard
 from sightline.detect.chessboard import _edge_directions
 from sightline.detect.subpixel import refine_opencv, refine_saddle
@@ -435,11 +441,17 @@ def main(argv=None):
                       + " ".join(f"{x:.2f}" for x in c["ratios"]) + ", diff rms "
                       + " ".join(f"{x:.3f}" for x in c["diff_rms_px"]) + " px; radial residual "
                       + ", ".join(f"{k}: {x:+.3f}" for k, x in v[f"residual_radial_{side}"].items()))
+        out["peak_rss_mb"] = peak_rss_mb()
+        print(f"\npeak RSS of this run: {out['peak_rss_mb']:.0f} MB")
         if args.json:
             Path(args.json).write_text(json.dumps(out, indent=1))
         return
+    run_peak = peak_rss_mb()
     for name in args.sets.split(","):
+        run_peak = max(run_peak, peak_rss_mb())
+        reset_peak()
         res = study_set(name)
+        res["peak_rss_mb"] = peak_rss_mb()
         out[name] = res
         print(f"\n== {name}")
         for im in res["images"]:
@@ -455,7 +467,7 @@ def main(argv=None):
               + ", ".join(f"{k} {v:.2f}" for k, v in res["vs_cornersubpix_sigma"].items()))
         t = res["timing"]
         print(f"  time/image: sightline {t['sightline_ms']:.1f} ms, SB+cornerSubPix {t['sb_cornersubpix_ms']:.1f} ms, "
-              f"ratio {t['ratio']:.2f}")
+              f"ratio {t['ratio']:.2f}; peak RSS {res['peak_rss_mb']:.0f} MB")
     for name in ("left", "procam"):
         out[f"lsf_{name}"] = lsf_study(name)
         print(f"\n== line-spread function of radial edges, {name}")
@@ -466,6 +478,8 @@ def main(argv=None):
     out["coma"] = coma_study()
     for name, v in out["coma"].items():
         print(f"  {name:22s} {v['radial_far_px']:+.3f} px   rms {v['rms_px']:.3f} px")
+    out["peak_rss_mb"] = max(run_peak, peak_rss_mb())
+    print(f"\npeak RSS of this run: {out['peak_rss_mb']:.0f} MB")
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
 

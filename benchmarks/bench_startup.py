@@ -11,6 +11,11 @@ the same commands also run on that commit's ``src/`` (exported with ``git archiv
 temporary folder) in the same rounds. Import costs: wall and CPU time around one import in a
 fresh process, numpy already loaded where the row says so. No timed unit tests: this is a script.
 
+Peak memory: each whole-process row is run once more, untimed, under ``/usr/bin/time -f %M``
+(``_peak.child_peak_mb``: the child's own peak resident size; ``ru_maxrss`` of a child of this
+process would carry this process's peak); each import row gives the fresh process's ``VmHWM``
+after the import (median of the runs).
+
     python benchmarks/bench_startup.py
     python benchmarks/bench_startup.py --before 4077699 --runs 7
 """
@@ -28,6 +33,9 @@ import tempfile
 import time
 from io import BytesIO
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _peak import child_peak_mb  # noqa: E402 (benchmarks/_peak.py, beside this script)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -66,14 +74,17 @@ def _run(argv: list[str], src: Path) -> tuple[float, float]:
     return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
-def _import_cost(setup: str, stmt: str, src: Path) -> tuple[float, float]:
-    """(wall, CPU) seconds of one import statement in a fresh process, after ``setup``."""
+def _import_cost(setup: str, stmt: str, src: Path) -> tuple[float, float, float]:
+    """(wall, CPU) seconds of one import statement in a fresh process, after ``setup``, and the
+    process's peak resident size (MB, ``VmHWM``) after it (read after the timing)."""
     code = (f"{setup}\nimport time\nt0, c0 = time.perf_counter(), time.process_time()\n{stmt}\n"
-            "print(time.perf_counter() - t0, time.process_time() - c0)")
+            "w, c = time.perf_counter() - t0, time.process_time() - c0\n"
+            "hwm = next(int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM'))\n"
+            "print(w, c, hwm * 1024 / 1e6)")
     env = dict(os.environ, PYTHONPATH=str(src))
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
-    wall, cpu = out.strip().splitlines()[-1].split()
-    return float(wall), float(cpu)
+    wall, cpu, peak = out.strip().splitlines()[-1].split()
+    return float(wall), float(cpu), float(peak)
 
 
 def _heavy(src: Path, argv: list[str]) -> str:
@@ -124,18 +135,22 @@ def _main(temps: list[Path]) -> None:
         for k, (argv, src) in rows.items():
             times[k].append(_run(argv, src))
     print(f"whole process, median of {runs} (min-max), s; load average {os.getloadavg()[0]:.2f}")
-    print(f"{'command':<22} {'tree':<20} {'wall':>7} {'range':>13} {'CPU':>7} {'range':>13}  heavy modules loaded")
+    print(f"{'command':<22} {'tree':<20} {'wall':>7} {'range':>13} {'CPU':>7} {'range':>13} {'peak MB':>8}"
+          "  heavy modules loaded")
     for (cmd, label), xs in times.items():
-        argv = rows[(cmd, label)][0][2:]
-        heavy = _heavy(rows[(cmd, label)][1], argv) if cmd.startswith("sightline") else ""
+        argv, src = rows[(cmd, label)]
+        heavy = _heavy(src, argv[2:]) if cmd.startswith("sightline") else ""
+        peak = child_peak_mb([sys.executable, *argv], env=dict(os.environ, PYTHONPATH=str(src)))
         w, c = [x[0] for x in xs], [x[1] for x in xs]
         print(f"{cmd:<22} {label:<20} {statistics.median(w):7.3f} {min(w):6.3f}-{max(w):.3f} "
-              f"{statistics.median(c):7.3f} {min(c):6.3f}-{max(c):.3f}  {heavy}")
-    print(f"\nimport cost in a fresh process, median of {runs}, s")
-    print(f"{'import':<50} {'wall':>7} {'CPU':>7}")
+              f"{statistics.median(c):7.3f} {min(c):6.3f}-{max(c):.3f} "
+              f"{'-' if peak is None else f'{peak:.1f}':>8}  {heavy}")
+    print(f"\nimport cost in a fresh process, median of {runs}, s; peak: the process's VmHWM after the import, MB")
+    print(f"{'import':<50} {'wall':>7} {'CPU':>7} {'peak MB':>8}")
     for label, setup, stmt in IMPORTS:
         xs = [_import_cost(setup, stmt, ROOT / "src") for _ in range(runs)]
-        print(f"{label:<50} {statistics.median(x[0] for x in xs):7.3f} {statistics.median(x[1] for x in xs):7.3f}")
+        print(f"{label:<50} {statistics.median(x[0] for x in xs):7.3f} {statistics.median(x[1] for x in xs):7.3f} "
+              f"{statistics.median(x[2] for x in xs):8.1f}")
 
 
 if __name__ == "__main__":
