@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 
 def peak_rss_mb() -> float:
     """Peak resident set size of this process so far, MB (``VmHWM``; ``ru_maxrss`` where /proc is absent).
@@ -86,7 +88,6 @@ def child_peak_mb(cmd, env=None) -> float | None:
     float or None
         Megabytes (10^6 bytes); None where ``/usr/bin/time`` is absent or the command failed.
     """
-    import os
     import subprocess
     import tempfile
 
@@ -120,9 +121,11 @@ class _PeakQueue:
     def put(self, item):
         self._queue.put(item)
         peak = hwm_mb()
-        if peak is not None:
-            with open(self._path, "w") as f:
+        if peak is not None:                  # written whole, then renamed: the parent reads the
+            tmp = self._path + ".tmp"           # last figure even if it stops this worker mid-write
+            with open(tmp, "w") as f:
                 f.write(str(peak))
+            os.replace(tmp, self._path)
 
 
 def worker_loop_with_peak(paths, detect_one, lock, front, back, results):
@@ -142,7 +145,6 @@ def worker_loop_with_peak(paths, detect_one, lock, front, back, results):
     -------
     None
     """
-    import os
 
     from sightline.detect import each
 
@@ -164,7 +166,6 @@ def install_worker_peak(folder) -> None:
     -------
     None
     """
-    import os
 
     from sightline.detect import each
 
@@ -187,11 +188,10 @@ def worker_peaks_mb(folder) -> list[float]:
     list of float
         One per worker that sent at least one image.
     """
-    import os
 
     out = []
     for name in sorted(os.listdir(folder)):
-        if name.startswith("worker-"):
+        if name.startswith("worker-") and not name.endswith(".tmp"):
             p = os.path.join(folder, name)
             with open(p) as f:
                 out.append(float(f.read()))

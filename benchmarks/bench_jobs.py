@@ -116,9 +116,11 @@ bench_dir = sys.argv.pop(1)
 sys.argv[0] = "sightline"
 marks = {}
 import sightline.cli.calibration as cal
-load = cal._load_opencv_with_one_blas_thread
-def load_and_mark():
-    load()
+load = cal.load_with_one_blas_thread
+def load_and_mark(module="numpy"):
+    loaded = load(module)
+    if module != "cv2":
+        return loaded
     import os
     sys.path.append(bench_dir)
     import _peak
@@ -132,7 +134,8 @@ def load_and_mark():
         finally:
             marks["detect_end"] = time.process_time()
     images.detect_each = detect_each
-cal._load_opencv_with_one_blas_thread = load_and_mark
+    return loaded
+cal.load_with_one_blas_thread = load_and_mark
 try:
     runpy.run_module("sightline", run_name="__main__", alter_sys=True)
 finally:

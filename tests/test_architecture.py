@@ -199,6 +199,12 @@ def layering_violations(graph: dict[str, dict[str, int]]) -> list[str]:
 
 
 # ---------------------------------------------------------------------------------------- tests
+def _python(*args, check=True, **env):
+    """``python ARGS`` in a fresh interpreter that sees this tree's ``src`` (plus ``env``); its result."""
+    env = {"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin", **env}
+    return subprocess.run([sys.executable, *args], capture_output=True, text=True, env=env, check=check)
+
+
 @pytest.mark.parametrize("flag", ["--help", "--version"])
 def test_help_and_version_import_neither_numpy_nor_scipy(flag):
     code = ("import sys\n"
@@ -206,8 +212,7 @@ def test_help_and_version_import_neither_numpy_nor_scipy(flag):
             f"rc = main([{flag!r}])\n"
             "heavy = sorted(m for m in ('numpy', 'scipy', 'cv2', 'matplotlib') if m in sys.modules)\n"
             "print('RC', rc, 'HEAVY', ','.join(heavy) or '-')\n")
-    env = {"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"}
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    proc = _python("-c", code)
     last = proc.stdout.strip().splitlines()[-1]
     assert last == "RC 0 HEAVY -", proc.stdout + proc.stderr
     assert ("Usage: sightline" in proc.stdout) if flag == "--help" else ("sightline, version" in proc.stdout)
@@ -226,16 +231,14 @@ def test_the_layers_below_calibrate_load_scipy_only_when_used():
             "from sightline.geometry import matrix_from_euler\n"
             "matrix_from_euler([0.1, 0.2, 0.3], 'tsai')\n"
             "print('scipy.spatial.transform' in sys.modules)\n")
-    env = {"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"}
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
+    out = _python("-c", code).stdout
     # rotation vectors <-> matrices are numpy (the calibration path); scipy's Rotation comes with the Euler angles
     assert out.split("\n")[:3] == ["[]", "False", "True"], out
 
 
 def test_python_m_sightline_cli_runs():
-    env = {"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"}
     for argv in (["-m", "sightline.cli", "--version"], ["-m", "sightline", "--version"]):
-        proc = subprocess.run([sys.executable, *argv], capture_output=True, text=True, env=env)
+        proc = _python(*argv, check=False)
         assert proc.returncode == 0 and proc.stdout.startswith("sightline, version"), proc.stderr
 
 
@@ -248,8 +251,7 @@ def test_ctrl_c_while_the_cli_loads_is_one_line_and_exit_130():
             "    return real(name, *a, **k)\n"
             "builtins.__import__ = fake\n"
             "from sightline.cli import main\n")
-    env = {"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"}
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    proc = _python("-c", code, check=False)
     assert (proc.returncode, proc.stderr, proc.stdout) == (130, "error: interrupted\n", "")
 
 
@@ -340,9 +342,7 @@ def test_calibrate_loads_numpy_with_one_blas_thread():
             "from threadpoolctl import threadpool_info\n"
             "print(sorted({i['num_threads'] for i in threadpool_info() if i['user_api'] == 'blas'}))\n"
             "print(load_numpy_with_one_blas_thread())\n")
-    env = {"PYTHONPATH": str(SRC), "PATH": "/usr/bin:/bin"}
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
+    out = _python("-c", code).stdout
     assert out.split("\n")[:3] == ["True False", "[1]", "False"], out
-    env["OMP_NUM_THREADS"] = "2"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
+    out = _python("-c", code, OMP_NUM_THREADS="2").stdout
     assert out.split("\n")[0] == "False False", out

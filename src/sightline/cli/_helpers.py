@@ -356,36 +356,55 @@ def _input_paths(value, limit=20000):
 BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-def load_numpy_with_one_blas_thread() -> bool:
-    """Import numpy with OpenBLAS started on one thread, if nothing has loaded it yet.
+def load_with_one_blas_thread(module: str = "numpy") -> bool:
+    """Import ``module`` (numpy, or cv2, whose wheel bundles its own OpenBLAS) with OpenBLAS started on
+    one thread, if nothing has loaded it yet.
 
-    :func:`guard_command` calls it before a verb marked ``callback.one_blas_thread = True``
-    (``calibrate``) loads anything.
+    :func:`guard_command` calls it for numpy before a verb marked ``callback.one_blas_thread = True``
+    (``calibrate``, ``detect``) loads anything; ``detect`` loads cv2 so too.
 
     A calibration's linear algebra is many small products, which the engine already runs on one
     BLAS thread (:func:`sightline.calibrate.engine.blas_threads`); the threads OpenBLAS otherwise
     starts at import only spin: ~10 % of a whole ``sightline calibrate`` process's CPU at 640 views
-    (docs/benchmarks.md, §9). The variable is set for the import only, so that processes this one
-    starts (detection jobs, Dask workers) get their own default. Nothing is done when numpy is
-    already loaded or the user set a thread count.
+    (docs/benchmarks.md, §9). The detection does not use them either, and a process with them gets
+    spawned ``--jobs`` workers instead of forked ones (:func:`sightline.detect.each.start_method`).
+    The variable is set for the import only, so that processes this one starts (detection jobs,
+    Dask workers) get their own default. Nothing is done when the module is already loaded or the
+    user set a thread count.
+
+    Parameters
+    ----------
+    module : str, default "numpy"
+        The module to import.
+
+    Returns
+    -------
+    bool
+        Whether the module was loaded here with one thread.
+    """
+    import importlib
+    import os
+    import sys
+
+    if module in sys.modules or any(v in os.environ for v in BLAS_THREAD_VARIABLES):
+        return False
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    try:
+        importlib.import_module(module)         # OpenBLAS reads the variable when the module loads it
+    finally:
+        del os.environ["OPENBLAS_NUM_THREADS"]
+    return True
+
+
+def load_numpy_with_one_blas_thread() -> bool:
+    """:func:`load_with_one_blas_thread` for numpy.
 
     Returns
     -------
     bool
         Whether numpy was loaded here with one thread.
     """
-    import importlib
-    import os
-    import sys
-
-    if "numpy" in sys.modules or any(v in os.environ for v in BLAS_THREAD_VARIABLES):
-        return False
-    os.environ["OPENBLAS_NUM_THREADS"] = "1"
-    try:
-        importlib.import_module("numpy")        # OpenBLAS reads the variable when numpy loads it
-    finally:
-        del os.environ["OPENBLAS_NUM_THREADS"]
-    return True
+    return load_with_one_blas_thread("numpy")
 
 
 _FROZEN_AT_EXIT = False

@@ -11,8 +11,8 @@ from pathlib import Path
 import click
 
 from sightline.cli._batch import report_failures, run_items, scheduler_option, workers_option
-from sightline.cli._helpers import (Number, RegistryHelpOption, freeze_objects_at_exit, make_output_dir, parse_list,
-                                    progress, warn, write_calibration)
+from sightline.cli._helpers import (Number, RegistryHelpOption, freeze_objects_at_exit, load_with_one_blas_thread,
+                                    make_output_dir, parse_list, progress, warn, write_calibration)
 
 
 def detect_image_task(path, target, refine, finder="auto"):
@@ -80,35 +80,6 @@ def _detect_batch(images, target, refine, finder, workers, scheduler):
 PARALLEL_FROM_IMAGES = 8
 
 
-def _load_opencv_with_one_blas_thread():
-    """Import cv2 with its bundled OpenBLAS started on one thread, if nothing has loaded it yet.
-
-    OpenCV's wheel brings its own OpenBLAS, which starts a thread at load as numpy's does; a
-    process with that thread gets spawned detection workers instead of forked ones
-    (:func:`sightline.detect.each.start_method`, ≈ 0.25 s of CPU each). The detection does not
-    use it (a whole serial run's CPU is its main thread's). As for numpy
-    (:func:`sightline.cli._helpers.load_numpy_with_one_blas_thread`), nothing is done when the user
-    set a thread count, and the variable is set for the import only.
-
-    Returns
-    -------
-    None
-    """
-    import importlib
-    import os
-    import sys
-
-    from sightline.cli._helpers import BLAS_THREAD_VARIABLES
-
-    if "cv2" in sys.modules or any(v in os.environ for v in BLAS_THREAD_VARIABLES):
-        return
-    os.environ["OPENBLAS_NUM_THREADS"] = "1"
-    try:
-        importlib.import_module("cv2")
-    finally:
-        del os.environ["OPENBLAS_NUM_THREADS"]
-
-
 def _lazy_progress(total, label):
     """:func:`sightline.cli._helpers.progress`, its bar started at the first image done.
 
@@ -143,7 +114,7 @@ def _lazy_progress(total, label):
 
 
 def _detect(images, target, refine, finder="auto", jobs=None, workers=None, scheduler=None):
-    _load_opencv_with_one_blas_thread()                 # before sightline.detect loads OpenCV
+    load_with_one_blas_thread("cv2")                   # before sightline.detect loads OpenCV
     from sightline.detect import detect_images
 
     chess = getattr(target, "kind", None) == "checkerboard"

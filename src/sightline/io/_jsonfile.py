@@ -61,6 +61,27 @@ def reading(path, what: str):
         raise FileFormatError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
 
 
+@contextlib.contextmanager
+def collector_paused():
+    """Pause the cycle collector for the block (as it was before, after it).
+
+    For building or decoding documents of many small lists and dicts that hold no reference cycles:
+    the collector would otherwise scan them again and again while they are made (0.1 s at 100 k
+    points), and reference counting frees them anyway.
+
+    Yields
+    ------
+    None
+    """
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if collecting:
+            gc.enable()
+
+
 def load_json(path, what: str) -> dict:
     """Read a JSON object from ``path``; :class:`FileFormatError` with a clear message otherwise.
 
@@ -79,26 +100,20 @@ def load_json(path, what: str) -> dict:
     path = Path(path)
     with reading(path, what):
         data = path.read_bytes()
-    # a decoded document holds no reference cycles: the cycle collector, which would otherwise run
-    # over and over while 100 k small lists are made (0.1 s at 100 k points), is paused meanwhile
-    collecting = gc.isenabled()
-    gc.disable()
     try:
-        try:
-            # orjson reads the bytes (checking their UTF-8 itself): no decoded copy of the text
-            d = _fast_loads(data)
-        except ValueError:  # orjson refuses what json reads (NaN, 1e400), or the text is bad: json decides, as before
-            d = None
-        if d is None:
-            with reading(path, what):                       # not UTF-8: the error read_text gives
-                # newlines as read_text's text mode reads them (json's line and column numbers)
-                text = data.decode("utf-8").replace("\r\n", "\n").replace("\r", "\n")
-            d = json.loads(text)
+        with collector_paused():            # a decoded document holds no reference cycles
+            try:
+                # orjson reads the bytes (checking their UTF-8 itself): no decoded copy of the text
+                d = _fast_loads(data)
+            except ValueError:  # orjson refuses what json reads (NaN, 1e400), or the text is bad: json decides, as before
+                d = None
+            if d is None:
+                with reading(path, what):                       # not UTF-8: the error read_text gives
+                    # newlines as read_text's text mode reads them (json's line and column numbers)
+                    text = data.decode("utf-8").replace("\r\n", "\n").replace("\r", "\n")
+                d = json.loads(text)
     except json.JSONDecodeError as exc:
         raise FileFormatError(f"{path} is not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
-    finally:
-        if collecting:
-            gc.enable()
     if not isinstance(d, dict):
         raise FileFormatError(f"{path}: expected a JSON object at the top level, got a {type(d).__name__}")
     return d

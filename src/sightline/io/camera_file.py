@@ -36,7 +36,6 @@ that is wrong raises :class:`sightline.errors.FileFormatError` with the file nam
 
 from __future__ import annotations
 
-import gc
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -44,7 +43,7 @@ import numpy as np
 
 from sightline.errors import FileFormatError, ModelError, ShapeError
 from sightline.geometry.pose import POSE_COLUMNS
-from sightline.io._jsonfile import finite_or_none, finite_rows, load_json, none_to_nan
+from sightline.io._jsonfile import collector_paused, finite_or_none, finite_rows, load_json, none_to_nan
 from sightline.io.atomic import atomic_write_json
 from sightline.io.atomic import provenance as _provenance
 from sightline.models import MODELS, CameraModel
@@ -330,15 +329,10 @@ def write_camera(path, model: CameraModel, *, std=None, rms=None, per_view=None,
     """
     # the document and its text (tens of thousands of small lists at hundreds of views) hold no
     # reference cycles: the cycle collector, which would scan them again and again, is paused meanwhile
-    collecting = gc.isenabled()
-    gc.disable()
-    try:
+    with collector_paused():
         doc = camera_document(model, std=std, rms=rms, per_view=per_view, covariance=covariance, extra=extra,
                               provenance=provenance, pose_covariance=pose_covariance)
         return atomic_write_json(path, doc)
-    finally:
-        if collecting:
-            gc.enable()
 
 
 def _pose_covariance_views(entries, n):

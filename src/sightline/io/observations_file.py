@@ -6,12 +6,11 @@ pixels follow the pixel-center convention ((0, 0) is the center of the top-left 
 
 from __future__ import annotations
 
-import gc
 from pathlib import Path
 
 from sightline._docs import fill
 from sightline.errors import FileFormatError, SightlineError
-from sightline.io._jsonfile import load_json
+from sightline.io._jsonfile import collector_paused, load_json
 from sightline.io.atomic import atomic_write_json
 from sightline.io.atomic import provenance as _provenance
 from sightline.observations import SCHEMA, Observations
@@ -67,13 +66,8 @@ def read_observations(path) -> Observations:
     # the decoded document (100 k small lists at 100 k points) holds no reference cycles and is freed
     # on return: the cycle collector, which would scan it at every collection while the views are
     # built from it, is paused until then
-    collecting = gc.isenabled()
-    gc.disable()
-    try:
+    with collector_paused():
         return _observations(path, load_json(path, "observations file"))
-    finally:
-        if collecting:
-            gc.enable()
 
 
 def _observations(path, d) -> Observations:
