@@ -63,6 +63,8 @@ MIN_VIRTUAL_ANGLE_DEG = 2.0
 class LineFamily:
     """A family of image lines parallel in the world.
 
+    The lines meet at the family's vanishing point, the image of the world direction ``direction``.
+
     Parameters
     ----------
     direction : (3,) world direction G_k of the family (normalised internally).
@@ -122,6 +124,8 @@ class LineFamily:
 class Rejection:
     """A line rejected as in gross error.
 
+    One entry of :attr:`EchigoResult.rejected` per rejection round, in the order the lines were dropped.
+
     Parameters
     ----------
     family : str
@@ -145,7 +149,9 @@ class Rejection:
 
 @dataclass(frozen=True)
 class EchigoRefinement:
-    """The joint refinement through the engine.
+    """The joint refinement through the engine (:func:`refine_echigo`).
+
+    It starts from the closed-form pose and ``f`` and minimises the point and line-endpoint residuals together.
 
     Parameters
     ----------
@@ -789,10 +795,12 @@ def families_from_dicts(dicts) -> list:
     Parameters
     ----------
     dicts : sequence of dict
+        One per family, e.g. :meth:`sightline.detect.lines.LineGridDetection.family_data`.
 
     Returns
     -------
     list of LineFamily
+        In the order of ``dicts``.
     """
     return [LineFamily(d["direction"], d["lines"], tuple(d.get("names") or ()), d.get("midpoints"), d.get("world"),
                        d.get("label", "")) for d in dicts]

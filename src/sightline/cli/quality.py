@@ -13,6 +13,18 @@ import json
 import click
 
 
+#: options that several verbs of this group share
+_json_option = click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
+_grid_option = click.option("--grid", "grid_text", default="16x12", show_default=True,
+                            help="Cells over the image, WxH.")
+
+
+def _plot_option(what: str):
+    """The ``--plot PATH`` option of a verb that draws ``what`` as a heat map over the image."""
+    return click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
+                        help=f"Write a PNG heat map of {what} here.")
+
+
 def _grid(text: str):
     from sightline.errors import SightlineError
 
@@ -110,15 +122,14 @@ def format_cross_validation(d: dict) -> str:
 @click.argument("camera", type=click.Path(dir_okay=False))
 @click.option("--distance", default=None,
               help="Range of the projected points along their rays, target units (mm); default: infinity.")
-@click.option("--grid", "grid_text", default="16x12", show_default=True, help="Cells over the image, WxH.")
+@_grid_option
 @click.option("--how", type=click.Choice(["worst", "rms"]), default="worst", show_default=True,
               help="worst: std in the worst direction; rms: sqrt of half the 2x2 covariance's trace.")
 @click.option("--noise", "noise_text", default="fit", show_default=True,
               help="Pixel noise to scale the covariance with: fit (the fit's sigma), measured (model-free, "
                    "kept in the camera file) or a number of px.")
-@click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
-              help="Write a PNG heat map here.")
-@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
+@_plot_option("the projection std")
+@_json_option
 def uncertainty(camera, distance, grid_text, how, noise_text, plot_path, as_json):
     """Projection uncertainty of CAMERA.json over the image: the std (px) of where a point fixed
     relative to the calibration boards projects, from the covariance of intrinsics and poses."""
@@ -155,13 +166,12 @@ def uncertainty(camera, distance, grid_text, how, noise_text, plot_path, as_json
 @click.argument("camera_b", type=click.Path(dir_okay=False))
 @click.option("--distance", default=None,
               help="Range of the compared points, target units (mm); default: infinity (rotation-only fit).")
-@click.option("--grid", "grid_text", default="16x12", show_default=True, help="Cells over the image, WxH.")
+@_grid_option
 @click.option("--noise", "noise_text", default=None,
               help="Pixel noise for the expected difference, px (default: each file's measured noise, else "
                    "its fit's sigma).")
-@click.option("--plot", "plot_path", type=click.Path(dir_okay=False), default=None,
-              help="Write a PNG heat map of |difference| here.")
-@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
+@_plot_option("|difference|")
+@_json_option
 def diff_cmd(camera_a, camera_b, distance, grid_text, noise_text, plot_path, as_json):
     """Difference of two calibrations of one camera over the image (drift of a deployed camera),
     after the rotation (and translation at a finite distance) that best aligns them, against what
@@ -203,7 +213,7 @@ def diff_cmd(camera_a, camera_b, distance, grid_text, noise_text, plot_path, as_
               help="How many board placements to suggest.")
 @click.option("--distance", default=None,
               help="Range of the points of the uncertainty, target units (mm); default: infinity.")
-@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
+@_json_option
 def next_view(camera, observations, n_views, distance, as_json):
     """Board placements (where in the image, which tilt, which distance) that most lower the worst
     projection uncertainty of CAMERA.json, simulated through its solve; OBSERVATIONS.json is what it

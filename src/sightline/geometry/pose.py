@@ -91,6 +91,7 @@ class Pose:
         Returns
         -------
         Pose
+            With :attr:`R` the rotation matrix of ``rvec``.
 
         Raises
         ------
@@ -182,6 +183,7 @@ class Pose:
         Returns
         -------
         Pose
+            ``R = T[:3, :3]``, ``t = T[:3, 3]``.
 
         Raises
         ------

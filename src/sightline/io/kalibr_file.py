@@ -94,7 +94,8 @@ def kalibr_entry(model: CameraModel) -> dict:
     Parameters
     ----------
     model : CameraModel
-        ``pinhole``, ``radial1``, ``radial2``, ``radtan4``, ``fisheye`` or ``ds``, with skew 0.
+        ``pinhole``, ``radial1``, ``radial2``, ``radtan4``, ``opencv5`` with ``k3 = 0``, ``fisheye`` or ``ds``;
+        with skew 0.
 
     Returns
     -------
@@ -208,6 +209,7 @@ def kalibr_camera_from(entry, where: str) -> CameraModel:
     Returns
     -------
     CameraModel
+        The camera, its image size the entry's ``resolution``.
 
     Raises
     ------

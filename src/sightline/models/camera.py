@@ -103,6 +103,7 @@ class CameraModel:
         Returns
         -------
         CameraModel
+            The new model.
 
         Raises
         ------
@@ -178,6 +179,7 @@ class CameraModel:
         Returns
         -------
         CameraModel
+            The changed copy (this model stays as it is).
 
         Raises
         ------
@@ -344,6 +346,8 @@ class CameraModel:
     def unproject(self, pixels) -> np.ndarray:
         """Unit rays in the camera frame through pixels.
 
+        The inverse of :meth:`project` for points in the camera frame, up to their distance.
+
         %(pixels_in)s
 
         Returns
@@ -365,6 +369,8 @@ class CameraModel:
     @fill
     def undistort_points(self, pixels) -> np.ndarray:
         """Normalized undistorted pinhole coordinates (..., 2) of pixels (like ``cv2.undistortPoints``).
+
+        The camera-frame point ``(x, y, 1)`` of such coordinates projects back to the pixel.
 
         %(pixels_in)s
 
@@ -392,11 +398,12 @@ class CameraModel:
         Parameters
         ----------
         d : dict
-            The form :meth:`to_dict` writes.
+            A decoded camera model entry, as :meth:`to_dict` writes it.
 
         Returns
         -------
         CameraModel
+            The model ``d`` describes, every parameter checked to be a finite number.
 
         Raises
         ------
