@@ -112,6 +112,15 @@ Parameters
 model : CameraModel
     The source camera.
 """,
+    # ------------------------------------------------------------------ synth
+    "linegrid_scene": """
+model : CameraModel
+    The camera (any registered model).
+cam_from_world : Pose
+    Camera ← world (the grid's frame, mm).
+grid : LineGrid
+    The multi-plane line-grid object.
+""",
     # ------------------------------------------------------------------ models
     "pixels_in": """
 Parameters

@@ -156,7 +156,7 @@ class Observations:
         Parameters
         ----------
         d : dict
-            The decoded document.
+            The decoded JSON document (``schema``, ``target``, ``image_size``, ``views``, optionally ``rejected``).
 
         Returns
         -------

@@ -57,6 +57,7 @@ def read_observations(path) -> Observations:
     Returns
     -------
     Observations
+        The target, the image size, the views and the rejected images the file records.
 
     Raises
     ------

@@ -383,11 +383,13 @@ def stripe_sigma_px(path):
 
     Parameters
     ----------
-    path : a ``sightline.laser-sensor/1`` file.
+    path : str or os.PathLike
+        A ``sightline.laser-sensor/1`` file.
 
     Returns
     -------
     float or None
+        The noise in pixels; None where the file has no positive finite value.
     """
     from sightline.io._jsonfile import load_json
 

@@ -65,7 +65,7 @@ class Projection(Protocol):
         Parameters
         ----------
         x : (..., 2) array
-            Normalized coordinates.
+            Normalized image coordinates, as :meth:`forward` makes them.
         p : (k,) array
             The projection's parameters.
 
@@ -95,7 +95,7 @@ class PlaneStage(Protocol):
         Parameters
         ----------
         x : (..., 2) array
-            Input coordinates.
+            Normalized coordinates entering the stage (ideal ones for a distortion, distorted ones for a sensor).
         p : (k,) array
             The stage's parameters.
 
@@ -115,7 +115,7 @@ class PlaneStage(Protocol):
         Parameters
         ----------
         y : (..., 2) array
-            Output coordinates.
+            Coordinates leaving the stage, as :meth:`forward` returns them.
         p : (k,) array
             The stage's parameters.
 

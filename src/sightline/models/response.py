@@ -97,11 +97,13 @@ class ProjectorResponse:
 
         Parameters
         ----------
-        x : array_like of levels 0..1.
+        x : array_like
+            Drive levels, 0..1 (values outside are clipped).
 
         Returns
         -------
-        ndarray of normalised responses.
+        ndarray
+            The normalised responses ``g(x)``, shaped like ``x``.
         """
         return self._interp(self.levels, self.response, np.asarray(x, float))
 
@@ -110,11 +112,13 @@ class ProjectorResponse:
 
         Parameters
         ----------
-        y : array_like of responses 0..1.
+        y : array_like
+            Normalised responses, 0..1.
 
         Returns
         -------
-        ndarray of levels 0..1.
+        ndarray
+            Drive levels in 0..1, shaped like ``y``.
         """
         yy, idx = np.unique(self.response, return_index=True)
         return self._interp(yy, self.levels[idx], np.asarray(y, float))
@@ -213,7 +217,8 @@ class ProjectorResponse:
 
         Parameters
         ----------
-        d : the dict.
+        d : dict
+            The ``sightline.response/1`` document: ``schema``, ``levels``, ``response``, optionally ``source``.
 
         Returns
         -------

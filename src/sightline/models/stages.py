@@ -374,7 +374,8 @@ class ScheimpflugTilt(Sensor):
     Parameters
     ----------
     names : tuple of str, optional
-        The parameter names, ``alpha_s beta_s`` (radians).
+        The parameter names ``alpha_s beta_s``: the tilt αS about the sensor's x axis and βS about its y axis
+        (radians).
     """
 
     names: tuple[str, ...] = ("alpha_s", "beta_s")
@@ -383,10 +384,12 @@ class ScheimpflugTilt(Sensor):
     def matrices(p):
         """M (3, 3) and dM/dαS, dM/dβS (2, 3, 3).
 
+        ``M`` maps the tilted sensor to the perpendicular plane; :meth:`forward` applies its inverse.
+
         Parameters
         ----------
         p : array_like, shape (2,)
-            ``(αS, βS)`` in radians.
+            The tilt angles ``(αS, βS)``, radians.
 
         Returns
         -------

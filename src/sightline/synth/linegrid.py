@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sightline._docs import fill
 from sightline.errors import SightlineError
 from sightline.geometry import ray_plane_intersection
 from sightline.synth.render import sensor_response
@@ -27,15 +28,13 @@ def _offsets(s: int) -> np.ndarray:
     return (np.arange(s) + 0.5) / s - 0.5
 
 
+@fill
 def linegrid_coverage(model, cam_from_world, grid, *, supersample: int = 3, background: float = 0.5) -> np.ndarray:
     """Anti-aliased reflectance (H, W) in [0, 1] of the line grid seen through ``model``.
 
     Parameters
     ----------
-    model : CameraModel
-    cam_from_world : Pose
-        Camera ← world (the grid's frame, mm).
-    grid : LineGrid
+    %(linegrid_scene)s
     supersample : int
         Sub-samples per pixel and axis (regular grid).
     background : float
@@ -74,16 +73,14 @@ def linegrid_coverage(model, cam_from_world, grid, *, supersample: int = 3, back
     return out
 
 
+@fill
 def render_linegrid(model, cam_from_world, grid, *, supersample: int = 3, blur: float = 0.0, noise: float = 0.0,
                     black: float = 0.1, white: float = 0.9, background: float = 0.5, seed=None) -> np.ndarray:
     """Render the line grid as a uint8 camera image (see the module docstring for the photometry).
 
     Parameters
     ----------
-    model : CameraModel
-    cam_from_world : Pose
-        Camera ← world (mm).
-    grid : LineGrid
+    %(linegrid_scene)s
     supersample, background : as in :func:`linegrid_coverage`.
     blur, noise, black, white, seed : as in :func:`sightline.synth.render.render_target`.
 
@@ -100,15 +97,13 @@ def render_linegrid(model, cam_from_world, grid, *, supersample: int = 3, blur: 
     return sensor_response(img, blur=blur, noise=noise, rng=rng, dtype=np.uint8)
 
 
+@fill
 def true_lines(model, cam_from_world, grid):
     """Exact image lines (pinhole models) of every grid line.
 
     Parameters
     ----------
-    model : CameraModel
-    cam_from_world : Pose
-        Camera ← world (mm).
-    grid : LineGrid
+    %(linegrid_scene)s
 
     Returns
     -------

@@ -114,12 +114,6 @@ class Charuco(_Grid):
         """Distance between neighbouring corners (the square side)."""
         return float(self.square)
 
-    @property
-    def extent(self) -> tuple[float, float, float, float]:
-        """(xmin, xmax, ymin, ymax) of the board's squares in the target frame."""
-        s = self.square
-        return (-s, self.cols * s, -s, self.rows * s)
-
     def opencv_board(self):
         """The equivalent ``cv2.aruco.CharucoBoard`` (lengths in this target's unit)."""
         import cv2

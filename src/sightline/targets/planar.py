@@ -51,6 +51,13 @@ class _Grid:
         """Target-frame x of the features at rows ``r``, columns ``c`` (``c * spacing`` on a square grid)."""
         return c * self.spacing
 
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """(xmin, xmax, ymin, ymax) of the printed area: one ``spacing`` beyond the outer features (a
+        checkerboard's outer squares)."""
+        s = self.spacing
+        return (-s, self.cols * s, -s, self.rows * s)
+
 
 @dataclass(frozen=True)
 class Checkerboard(_Grid):
@@ -67,12 +74,6 @@ class Checkerboard(_Grid):
     def spacing(self) -> float:
         """Distance between neighbouring features (the square side)."""
         return self.square
-
-    @property
-    def extent(self) -> tuple[float, float, float, float]:
-        """(xmin, xmax, ymin, ymax) of the printed area including the outer squares."""
-        s = self.square
-        return (-s, self.cols * s, -s, self.rows * s)
 
     def color(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Reflectance (0 black, 1 white) at target-frame (x, y); white outside the pattern.
@@ -117,11 +118,6 @@ class DotGrid(_Grid):
     def spacing(self) -> float:
         """Distance between neighbouring features (the pitch)."""
         return self.pitch
-
-    @property
-    def extent(self) -> tuple[float, float, float, float]:
-        p = self.pitch
-        return (-p, self.cols * p, -p, self.rows * p)
 
     def color(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Reflectance: black dots (0) on white (1)."""
