@@ -352,7 +352,7 @@ class LightPlaneCalibration:
     Parameters
     ----------
     plane : LightPlane
-        The light plane (also :attr:`model`).
+        The fitted plane in the camera frame, with its uncertainty (also :attr:`model`).
     view_names : tuple of str
         Views used for the normal (vanishing) / the points (fit).
     vanishing_points : ndarray

@@ -180,6 +180,7 @@ class Suggestion:
     Parameters
     ----------
     candidate : Candidate
+        The board placement to capture.
     max_px, median_px : float
         Worst-cell and median projection std over the image after adding it.
     """

@@ -61,15 +61,18 @@ class RigCalibration:
 
         Parameters
         ----------
-        name : a camera name.
+        name : str
+            The ``name`` of one of :attr:`cameras`.
 
         Returns
         -------
         int
+            ``i`` with ``cameras[i].name == name`` (also the position in the per-camera tuples).
 
         Raises
         ------
-        SightlineError : no such camera.
+        SightlineError
+            No camera has that name (the message lists the rig's names).
         """
         for i, c in enumerate(self.cameras):
             if c.name == name:
@@ -81,11 +84,13 @@ class RigCalibration:
 
         Parameters
         ----------
-        name : a camera name.
+        name : str
+            Which camera (see :meth:`index`).
 
         Returns
         -------
         :class:`sightline.models.PosedCamera`
+            Its calibrated model and ``cam_from_world`` in the target's frame.
         """
         return self.cameras[self.index(name)]
 

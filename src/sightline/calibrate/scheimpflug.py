@@ -458,7 +458,7 @@ class ModelFit:
     Parameters
     ----------
     model : CameraModel
-        The fitted model.
+        The fitted model, of the kind ``name`` given to :func:`fit_model`.
     source : CameraModel
         The model it reproduces.
     rms_px, max_px : float

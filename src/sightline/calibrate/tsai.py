@@ -106,6 +106,7 @@ class TsaiCamera:
     Parameters
     ----------
     sensor : TsaiSensor
+        The camera constants (sensor elements and pitch), known before calibration.
     Cx, Cy : float
         Image center, px.
     sx : float

@@ -57,6 +57,9 @@ class UncertaintyInputError(SightlineError):
 class SolveCovariance:
     """What the projection uncertainty needs of a solve (from a calibration or a camera file).
 
+    Made by :func:`solve_covariance`; the per-view blocks let a point fixed to the boards carry the pose
+    uncertainty into the image, not only that of the intrinsics.
+
     Parameters
     ----------
     model : CameraModel

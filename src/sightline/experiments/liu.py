@@ -75,7 +75,7 @@ class SegmentMeasurement:
     Parameters
     ----------
     standard_mm : float
-        The true length.
+        The segment's true length, mm.
     measured_mm : float
         The distance between the triangulated mark centers.
     relative_error_pct : float

@@ -106,6 +106,7 @@ class TomasiZhangResult:
         Returns
         -------
         dict
+            One key per field, the values as they are (plain dicts already).
         """
         return {"fig2": self.fig2, "calibration": self.calibration, "centering": self.centering,
                 "validation": self.validation, "eccentric": self.eccentric, "corners": self.corners,

@@ -133,20 +133,18 @@ def check_number(x, name: str, lo: float | None = None, hi: float | None = None,
         raise SightlineError(f"{name} must be <= {hi:g}, got {x}")
 
 
+@fill
 def check_path(x, name: str) -> None:
-    """Check a path argument: a ``str`` or an ``os.PathLike`` (not None, a number or bytes).
+    """Check a path argument: a non-empty ``str`` or an ``os.PathLike`` (not None, a number or bytes).
 
-    Parameters
-    ----------
-    x : path-like
-        The argument.
-    name : str
-        Its name, for the message.
+    ``open`` would also take a number (a file descriptor) or bytes; as a path argument here those are mistakes.
+
+    %(check_x_name)s
 
     Raises
     ------
     ArgumentError
-        Not a path.
+        Not a ``str`` or ``os.PathLike``, or the empty string.
     """
     import os
 

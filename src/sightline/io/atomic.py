@@ -87,7 +87,7 @@ def atomic_write_text(path, text: str) -> Path:
     Parameters
     ----------
     path : path-like
-        The output.
+        The output, as for :func:`atomic_write_bytes`.
     text : str
         The content.
 

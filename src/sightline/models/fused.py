@@ -21,11 +21,12 @@ def supports(spec) -> bool:
     Parameters
     ----------
     spec : ModelSpec
-        A registered model.
+        The registry entry of the model (:attr:`CameraModel.spec`).
 
     Returns
     -------
     bool
+        False for a model that must be computed stage by stage (fisheye, ``ds``, a tilted sensor).
     """
     return (isinstance(spec.projection, Pinhole) and isinstance(spec.sensor, IdentitySensor)
             and isinstance(spec.distortion, RadTanDistortion))

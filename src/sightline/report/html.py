@@ -216,11 +216,13 @@ def write_html_report(out_dir, cal, cross_validation=None, noise_px=None, distan
     Parameters
     ----------
     out_dir : str or Path
+        The folder to write the page into (it must exist); the page embeds its figures.
     cal, cross_validation, noise_px, distance : as for :func:`report_html`
 
     Returns
     -------
     Path
+        ``out_dir/index.html``.
     """
     return atomic_write_text(Path(out_dir) / "index.html", report_html(cal, cross_validation, noise_px, distance))
 

@@ -21,7 +21,21 @@ from sightline.targets.planar import _Grid
 
 @dataclass(frozen=True)
 class CircleGrid(_Grid):
-    """A symmetric or asymmetric grid of ``cols × rows`` circles (module docstring)."""
+    """A symmetric or asymmetric grid of ``cols × rows`` circles (module docstring).
+
+    Parameters
+    ----------
+    cols, rows : int
+        Circles per row and number of rows (at least 2 each).
+    pitch : float
+        The row spacing; circles of a row are ``pitch`` (symmetric) or ``2 pitch`` (asymmetric) apart.
+    diameter : float, optional
+        Circle diameter, below :attr:`nearest` (default: half of it).
+    asymmetric : bool, default False
+        OpenCV's asymmetric layout: every other row shifted by one pitch.
+    unit : str, default "mm"
+        The length unit of ``pitch`` and ``diameter``.
+    """
 
     cols: int
     rows: int
