@@ -420,7 +420,7 @@ def freeze_objects_at_exit() -> None:
     §9). Objects are still freed by their reference counts, exit handlers still run; what is left
     is objects in reference cycles at exit, which the system reclaims with the process (CPython
     does not promise their finalizers at exit either). Registered once per process; the verbs
-    that load the library call it (``calibrate``).
+    that load the library call it (``calibrate``, ``detect``).
     """
     global _FROZEN_AT_EXIT
     if not _FROZEN_AT_EXIT:
@@ -429,6 +429,49 @@ def freeze_objects_at_exit() -> None:
 
         atexit.register(gc.freeze)
         _FROZEN_AT_EXIT = True
+
+
+#: glibc ``mallopt`` parameters and the values :func:`keep_freed_image_memory` sets
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+MMAP_THRESHOLD_BYTES = 32 << 20
+TRIM_THRESHOLD_BYTES = 64 << 20
+_MALLOC_VARIABLES = ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_", "MALLOC_TOP_PAD_", "MALLOC_MMAP_MAX_",
+                     "GLIBC_TUNABLES")
+
+
+def keep_freed_image_memory() -> bool:
+    """Have glibc's allocator keep the memory of freed arrays up to 32 MiB for the next image.
+
+    By default glibc maps every block above its mmap threshold (128 KiB, raised as such blocks are
+    freed) on its own and unmaps it when freed, and gives the top of its heap back above a trim
+    threshold of twice that: the arrays of one image's detection (the decoded image, its float
+    copies, the corner fits' windows) are then mapped, zero-filled page by page and unmapped again
+    for every image. In a ``sightline detect`` of the 40 small images that was ≈ 70 000 page faults
+    and ≈ 0.1 s of system CPU against ≈ 0.9 s of detection (docs/benchmarks.md, §7); with the
+    thresholds set here (blocks up to 32 MiB from the heap, its top kept up to 64 MiB) the later
+    images reuse the pages of the first and the faults are a few thousand. The cost is that up to
+    64 MiB of freed memory stays with the process until it exits. Forked workers inherit the
+    setting. Nothing is done where the C library is not glibc or where the user set its
+    ``MALLOC_*`` variables or ``GLIBC_TUNABLES``; the verbs that read many images call it
+    (``detect``, ``calibrate`` from images).
+
+    Returns
+    -------
+    bool
+        Whether the thresholds were set.
+    """
+    if any(v in os.environ for v in _MALLOC_VARIABLES):
+        return False
+    try:
+        if not os.confstr("CS_GNU_LIBC_VERSION"):   # ValueError / OSError where the C library is not glibc
+            return False
+        import ctypes
+
+        libc = ctypes.CDLL(None)
+        return bool(libc.mallopt(_M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)) and \
+            bool(libc.mallopt(_M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES))
+    except (ValueError, OSError, AttributeError):
+        return False
 
 
 def guard_command(command: click.Command) -> click.Command:

@@ -11,8 +11,9 @@ from pathlib import Path
 import click
 
 from sightline.cli._batch import report_failures, run_items, scheduler_option, workers_option
-from sightline.cli._helpers import (Number, RegistryHelpOption, freeze_objects_at_exit, load_with_one_blas_thread,
-                                    make_output_dir, parse_list, progress, warn, write_calibration)
+from sightline.cli._helpers import (Number, RegistryHelpOption, freeze_objects_at_exit, keep_freed_image_memory,
+                                    load_with_one_blas_thread, make_output_dir, parse_list, progress, warn,
+                                    write_calibration)
 
 
 def detect_image_task(path, target, refine, finder="auto"):
@@ -114,6 +115,7 @@ def _lazy_progress(total, label):
 
 
 def _detect(images, target, refine, finder="auto", jobs=None, workers=None, scheduler=None):
+    keep_freed_image_memory()                          # before the first image (and the workers inherit it)
     load_with_one_blas_thread("cv2")                   # before sightline.detect loads OpenCV
     from sightline.detect import detect_images
 
@@ -151,6 +153,7 @@ def _detect(images, target, refine, finder="auto", jobs=None, workers=None, sche
 @click.option("--json", "as_json", is_flag=True)
 def detect(images, target_spec, output, refine, workers, scheduler, as_json, finder="auto", jobs=None):
     """Find the target in IMAGES and write the observations."""
+    freeze_objects_at_exit()
     from sightline.io import write_observations
     from sightline.targets import parse_target
 
