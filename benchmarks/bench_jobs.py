@@ -36,7 +36,16 @@ image it sends: ``_peak.worker_loop_with_peak`` in place of ``each._worker_loop`
 ``sightline`` process's own ``VmHWM`` at exit and its worker's, the same way. A forked worker's
 resident size counts the pages it still shares with the process it was forked from.
 
-Run ``python benchmarks/bench_jobs.py [--sets small,large] [--modes api,api-spawn,cli] [--repeats 3] [--json OUT]``.
+``cli`` also times, in each repeat, a ``sightline detect --jobs 1`` of the set's first image alone
+(``1 image``: wall and CPU of the whole process): the serial part measured from outside, with one
+image's detection in it.
+
+``--before REV``: the ``cli`` runs also for the ``src`` tree of git revision ``REV`` (extracted with
+``git archive`` into the temporary folder), alternating with this tree's in every repeat, reported on
+a line of its own (``cli@REV``): before and after under the same load.
+
+Run ``python benchmarks/bench_jobs.py [--sets small,large] [--modes api,api-spawn,cli] [--repeats 3]
+[--before REV] [--json OUT]``.
 """
 
 from __future__ import annotations
@@ -148,8 +157,8 @@ finally:
 """
 
 
-def _run_cli(paths, spec, jobs, out: Path, peak_dir: Path):
-    env = dict(os.environ, PYTHONPATH=str(SRC) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+def _run_cli(paths, spec, jobs, out: Path, peak_dir: Path, src: Path = SRC):
+    env = dict(os.environ, PYTHONPATH=str(src) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     env[WORKER_PEAK_DIR_ENV] = str(peak_dir)
     cpu_file = out.with_suffix(".cpu")
     cmd = [sys.executable, "-c", _CLI, str(cpu_file), str(HERE), "detect", *map(str, paths), "--target", spec, "-o", str(out),
@@ -172,7 +181,38 @@ def _median(xs):
     return xs[n // 2] if n % 2 else 0.5 * (xs[n // 2 - 1] + xs[n // 2])
 
 
-def bench(set_name: str, mode: str, repeats: int) -> dict:
+def _extract_src(rev: str, folder: Path) -> Path:
+    """The ``src`` tree of git revision ``rev`` of this repository, extracted under ``folder``."""
+    repo = HERE.parent
+    folder.mkdir(parents=True, exist_ok=True)
+    tar = subprocess.run(["git", "-C", str(repo), "archive", rev, "src"], check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(folder)], input=tar, check=True)
+    return folder / "src"
+
+
+def _one_image(runs):
+    """Median wall and CPU of the 1-image processes of ``runs`` (None where there are none)."""
+    walls = [r["one_image_wall_s"] for r in runs if "one_image_wall_s" in r]
+    cpus = [r["one_image_cpu_s"] for r in runs if "one_image_cpu_s" in r]
+    return (_median(walls), _median(cpus)) if walls else None
+
+
+def _summary(res: dict, n_images: int) -> dict:
+    runs = res["runs"]
+    med = {j: {k: _median([r[k] for r in runs[j]]) for k in runs[j][0]} for j in runs}
+    res["median"] = med
+    res["peak_mb"] = {j: {k: max(r[k] for r in runs[j]) for k in ("peak_self_mb", "peak_workers_mb")} for j in runs}
+    res["wall_ratio"] = med[1]["wall_s"] / med[2]["wall_s"]
+    cpu1 = med[1]["cpu_self_s"] + med[1]["cpu_workers_s"]
+    detect2 = med[2]["cpu_self_s"] + med[2]["cpu_workers_s"] - med[2]["cpu_serial_s"]
+    image = (cpu1 - med[1]["cpu_serial_s"]) / n_images      # one image's CPU, serial
+    res["idle_wall_2_s"] = med[2]["cpu_serial_s"] + (detect2 + image) / 2
+    res["cpu_bound_ratio"] = cpu1 / res["idle_wall_2_s"]
+    res["one_image"] = _one_image(runs[1])
+    return res
+
+
+def bench(set_name: str, mode: str, repeats: int, before: str | None = None) -> list[dict]:
     """Time jobs 1 and 2 (alternating, ``repeats`` each) on one image set in one mode.
 
     Parameters
@@ -184,45 +224,63 @@ def bench(set_name: str, mode: str, repeats: int) -> dict:
         decides, or spawned), or whole ``sightline detect`` processes.
     repeats : int
         Runs per job count.
+    before : str, optional
+        With ``mode`` ``"cli"``: a git revision whose ``src`` tree is timed too, alternating.
 
     Returns
     -------
-    dict
-        The runs, the median wall and CPU times per job count, the wall ratio and the CPU-bound
-        ratio.
+    list of dict
+        Per tree (this one, then ``before``'s): the runs, the median wall and CPU times per job
+        count, the wall ratio, the CPU-bound ratio and the 1-image process (``cli``).
     """
     files, spec, what = _sets()[set_name]
-    runs = {1: [], 2: []}
+    trees = {"": SRC}
+    runs = {"": {1: [], 2: []}}
     with tempfile.TemporaryDirectory() as tmp:
         paths = _copy(files, Path(tmp))
         peak_dir = Path(tmp) / "peaks"
         peak_dir.mkdir()
+        if mode == "cli" and before:
+            trees[before] = _extract_src(before, Path(tmp) / "before")
+            runs[before] = {1: [], 2: []}
         if mode != "cli":
             _run_api(paths[:2], spec, 1)  # imports and first-call costs out of the timing
         for _ in range(repeats):
+            if mode == "cli":
+                for tree, src in trees.items():
+                    _bench_cli_once(paths, spec, Path(tmp), peak_dir, src, runs[tree])
+                continue
             for jobs in (1, 2):
-                if mode != "cli":
-                    r, obs = _run_api(paths, spec, jobs, "spawn" if mode == "api-spawn" else None, peak_dir)
-                    if jobs == 1:
-                        ref = obs
-                    else:  # the same views as serial
-                        assert [v.name for v in obs.views] == [v.name for v in ref.views]
-                        assert all((a.pixels == b.pixels).all() for a, b in zip(obs.views, ref.views))
-                        assert obs.rejected == ref.rejected
-                else:
-                    r = _run_cli(paths, spec, jobs, Path(tmp) / "obs.json", peak_dir)
-                runs[jobs].append(r)
-    res = {"set": set_name, "images": what, "mode": mode, "runs": runs}
-    med = {j: {k: _median([r[k] for r in runs[j]]) for k in runs[j][0]} for j in runs}
-    res["median"] = med
-    res["peak_mb"] = {j: {k: max(r[k] for r in runs[j]) for k in ("peak_self_mb", "peak_workers_mb")} for j in runs}
-    res["wall_ratio"] = med[1]["wall_s"] / med[2]["wall_s"]
-    cpu1 = med[1]["cpu_self_s"] + med[1]["cpu_workers_s"]
-    detect2 = med[2]["cpu_self_s"] + med[2]["cpu_workers_s"] - med[2]["cpu_serial_s"]
-    image = (cpu1 - med[1]["cpu_serial_s"]) / len(files)      # one image's CPU, serial
-    res["idle_wall_2_s"] = med[2]["cpu_serial_s"] + (detect2 + image) / 2
-    res["cpu_bound_ratio"] = cpu1 / res["idle_wall_2_s"]
-    return res
+                r, obs = _run_api(paths, spec, jobs, "spawn" if mode == "api-spawn" else None, peak_dir)
+                if jobs == 1:
+                    ref = obs
+                else:  # the same views as serial
+                    assert [v.name for v in obs.views] == [v.name for v in ref.views]
+                    assert all((a.pixels == b.pixels).all() for a, b in zip(obs.views, ref.views))
+                    assert obs.rejected == ref.rejected
+                runs[""][jobs].append(r)
+    return [_summary({"set": set_name, "images": what, "mode": mode if not tree else f"{mode}@{tree}",
+                      "runs": runs[tree]}, len(files)) for tree in trees]
+
+
+def _bench_cli_once(paths, spec, tmp: Path, peak_dir: Path, src: Path, runs: dict) -> None:
+    """One repeat of the ``cli`` mode for the tree ``src``: jobs 1, jobs 2 (their observations files
+    checked equal but for the provenance), then the 1-image process (its figures added to jobs 1's run)."""
+    outs = {}
+    for jobs in (1, 2):
+        outs[jobs] = tmp / f"obs{jobs}.json"
+        runs[jobs].append(_run_cli(paths, spec, jobs, outs[jobs], peak_dir, src))
+    a, b = (json.loads(outs[j].read_text()) for j in (1, 2))
+    a.pop("provenance", None)
+    b.pop("provenance", None)
+    assert a == b, "--jobs 2 wrote other observations than --jobs 1"
+    k0, t0 = _children_cpu(), time.perf_counter()
+    env = dict(os.environ, PYTHONPATH=str(src) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    subprocess.run([sys.executable, "-m", "sightline", "detect", str(paths[0]), "--target", spec, "-o",
+                    str(tmp / "one.json"), "--jobs", "1"], env=env, check=True, stdout=subprocess.DEVNULL,
+                   stderr=subprocess.DEVNULL)
+    runs[1][-1]["one_image_wall_s"] = time.perf_counter() - t0
+    runs[1][-1]["one_image_cpu_s"] = _children_cpu() - k0
 
 
 def _load_libraries():
@@ -239,30 +297,37 @@ def _load_libraries():
             del os.environ["OPENBLAS_NUM_THREADS"]
 
 
+def _line(set_name: str, r: dict) -> str:
+    """One result as the line the script prints."""
+    med, pk = r["median"], r["peak_mb"]
+    loads = [x["load"] for j in (1, 2) for x in r["runs"][j]]
+    line = (f"{set_name:5s} {r['mode']}: jobs1 {med[1]['wall_s']:.2f} s, jobs2 {med[2]['wall_s']:.2f} s, "
+            f"ratio {r['wall_ratio']:.2f}; load {min(loads):.1f}-{max(loads):.1f}")
+    line += (f"; CPU jobs1 {med[1]['cpu_self_s'] + med[1]['cpu_workers_s']:.2f} s, jobs2 "
+             f"{med[2]['cpu_self_s']:.2f} + worker {med[2]['cpu_workers_s']:.2f} s (serial part "
+             f"{med[2]['cpu_serial_s']:.2f} s), cpu bound {r['cpu_bound_ratio']:.2f}")
+    line += (f"; peak RSS jobs1 {pk[1]['peak_self_mb']:.0f} MB, jobs2 {pk[2]['peak_self_mb']:.0f} + worker "
+             f"{pk[2]['peak_workers_mb']:.0f} MB")
+    if r["one_image"] is not None:
+        line += f"; 1 image: {r['one_image'][0]:.3f} s wall, {r['one_image'][1]:.3f} s CPU"
+    return line
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sets", default="small,large")
     ap.add_argument("--modes", default="api,api-spawn,cli")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--before", default=None, help="git revision whose src tree the cli mode also times")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     _load_libraries()
     out = []
     for s in args.sets.split(","):
-        for m in args.modes.split(","):
-            r = bench(s, m, args.repeats)
-            out.append(r)
-            med = r["median"]
-            line = (f"{s:5s} {m}: jobs1 {med[1]['wall_s']:.2f} s, jobs2 {med[2]['wall_s']:.2f} s, "
-                    f"ratio {r['wall_ratio']:.2f}; load {min(x['load'] for j in (1, 2) for x in r['runs'][j]):.1f}"
-                    f"-{max(x['load'] for j in (1, 2) for x in r['runs'][j]):.1f}")
-            line += (f"; CPU jobs1 {med[1]['cpu_self_s'] + med[1]['cpu_workers_s']:.2f} s, jobs2 "
-                     f"{med[2]['cpu_self_s']:.2f} + worker {med[2]['cpu_workers_s']:.2f} s (serial part "
-                     f"{med[2]['cpu_serial_s']:.2f} s), cpu bound {r['cpu_bound_ratio']:.2f}")
-            pk = r["peak_mb"]
-            line += (f"; peak RSS jobs1 {pk[1]['peak_self_mb']:.0f} MB, jobs2 {pk[2]['peak_self_mb']:.0f} + worker "
-                     f"{pk[2]['peak_workers_mb']:.0f} MB")
-            print(line, flush=True)
+        for mode in args.modes.split(","):
+            for r in bench(s, mode, args.repeats, args.before):
+                out.append(r)
+                print(_line(s, r), flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
 
