@@ -227,6 +227,68 @@ def test_cli_detect_jobs_2_forks_and_equals_jobs_1(tmp_path):
     a, b = outs[1][0], outs[2][0]
     assert a["views"] == b["views"] and a.get("rejected") == b.get("rejected")
     assert len(a["views"]) == 26
+    # the files' bytes are equal but for the provenance (the command line and the time)
+    texts = {j: (tmp_path / f"obs{j}.json").read_text() for j in (1, 2)}
+    for j in (1, 2):
+        for key in ("command", "time"):
+            texts[j] = texts[j].replace(json.dumps(outs[j][0]["provenance"][key]), '"-"')
+    assert texts[1] == texts[2]
+
+
+FAULTS_SCRIPT = r"""
+import json, resource, sys
+import numpy as np
+from sightline.cli._helpers import keep_freed_image_memory
+
+def faults():
+    r0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(40):                      # one image's worth of arrays (4.9 MB), freed, again
+        a = np.ones((1280, 960), np.float32)
+        b = a * 2.0
+        del a, b
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - r0
+
+set_here = keep_freed_image_memory() if sys.argv[1] == "keep" else None
+faults()                                     # the first image may fault its pages in
+print(json.dumps({"set": set_here, "faults": faults()}))
+"""
+
+
+@linux_only
+def test_the_image_verbs_keep_freed_array_memory(tmp_path):
+    """glibc maps and unmaps every array above 128 KiB by default, faulting its pages in again for every
+    image; with :func:`keep_freed_image_memory` the later images reuse them (a few faults, not
+    thousands), and a user's own ``MALLOC_*`` setting is left alone."""
+    import platform
+
+    if platform.libc_ver()[0] != "glibc":
+        pytest.skip("glibc's allocator only")
+    script = tmp_path / "faults.py"
+    script.write_text(FAULTS_SCRIPT)
+    base = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_") and k != "GLIBC_TUNABLES"}
+    base["PYTHONPATH"] = os.pathsep.join(sys.path)
+    out = {}
+    for how, extra in (("default", {}), ("keep", {}), ("user", {"MALLOC_TOP_PAD_": "0"})):
+        run = subprocess.run([sys.executable, str(script), "default" if how == "default" else "keep"],
+                             env=dict(base, **extra), capture_output=True, text=True, timeout=120)
+        assert run.returncode == 0, run.stderr
+        out[how] = json.loads(run.stdout)
+    assert out["keep"]["set"] is True and out["user"]["set"] is False
+    # by default most of the 40 rounds fault pages in (30 000 to 55 000 faults seen), here next to none
+    assert out["keep"]["faults"] < 200 and 20 * out["keep"]["faults"] < out["default"]["faults"]
+
+
+def test_the_detect_verb_skips_the_exit_collection(monkeypatch, tmp_path):
+    """``detect`` registers the exit's ``gc.freeze`` (as ``calibrate`` does), before its work."""
+    from click.testing import CliRunner
+
+    from sightline.cli import calibration, cli
+
+    calls = []
+    monkeypatch.setattr(calibration, "freeze_objects_at_exit", lambda: calls.append("freeze"))
+    res = CliRunner().invoke(cli, ["detect", str(tmp_path / "missing.png"), "--target", "checkerboard:9x6:30",
+                                   "-o", str(tmp_path / "obs.json")])
+    assert res.exit_code != 0 and calls == ["freeze"]
 
 
 def test_the_cli_progress_display_starts_at_the_first_image(monkeypatch):
