@@ -193,6 +193,20 @@ def start_method() -> str:
     return "fork" if _thread_count() == 1 and threading.active_count() == 1 else "spawn"
 
 
+#: modules the detectors load on their first image: loaded before a fork, once, instead of in this
+#: process and again in every worker (``numpy.ma``: ``np.median``'s first call imports it for its
+#: NaN check, ≈ 10 ms of CPU, most of the first image's extra cost; docs/benchmarks.md §7)
+LOAD_BEFORE_FORK = ("numpy.ma",)
+
+
+def _load_before_fork() -> None:
+    """Import :data:`LOAD_BEFORE_FORK` (a forked worker then has them, as this process)."""
+    import importlib
+
+    for name in LOAD_BEFORE_FORK:
+        importlib.import_module(name)
+
+
 #: seconds this process waits for the shared lock before it checks that a worker is still alive
 LOCK_WAIT_S = 0.5
 
@@ -282,6 +296,8 @@ def _detect_parallel(paths: list[Path], names: list[str], detect_one, n_jobs: in
     results = None
     try:
         method = start_method()
+        if method == "fork":
+            _load_before_fork()
         # a spawned worker imports the caller's main module (``python -m`` and console scripts are
         # fine; a script needs the usual ``if __name__ == "__main__"`` guard)
         ctx = multiprocessing.get_context(method)
