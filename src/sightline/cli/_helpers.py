@@ -435,8 +435,6 @@ def freeze_objects_at_exit() -> None:
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
 MMAP_THRESHOLD_BYTES = 32 << 20
 TRIM_THRESHOLD_BYTES = 64 << 20
-_MALLOC_VARIABLES = ("MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_", "MALLOC_TOP_PAD_", "MALLOC_MMAP_MAX_",
-                     "GLIBC_TUNABLES")
 
 
 def keep_freed_image_memory() -> bool:
@@ -446,11 +444,11 @@ def keep_freed_image_memory() -> bool:
     freed) on its own and unmaps it when freed, and gives the top of its heap back above a trim
     threshold of twice that: the arrays of one image's detection (the decoded image, its float
     copies, the corner fits' windows) are then mapped, zero-filled page by page and unmapped again
-    for every image. In a ``sightline detect`` of the 40 small images that was ≈ 70 000 page faults
-    and ≈ 0.1 s of system CPU against ≈ 0.9 s of detection (docs/benchmarks.md, §7); with the
-    thresholds set here (blocks up to 32 MiB from the heap, its top kept up to 64 MiB) the later
-    images reuse the pages of the first and the faults are a few thousand. The cost is that up to
-    64 MiB of freed memory stays with the process until it exits. Forked workers inherit the
+    for every image. In a ``sightline detect`` of the 40 small images that was 19 500–79 000 page
+    faults and a median 0.12 s of system CPU beside ≈ 1 s of user CPU (docs/benchmarks.md, §7);
+    with the thresholds set here (blocks up to 32 MiB from the heap, its top kept up to 64 MiB) the
+    later images reuse the pages of the first: 9 500 faults for the whole process, 0.05 s of system
+    CPU. The cost is that up to 64 MiB of freed memory stays with the process until it exits. Forked workers inherit the
     setting. Nothing is done where the C library is not glibc or where the user set its
     ``MALLOC_*`` variables or ``GLIBC_TUNABLES``; the verbs that read many images call it
     (``detect``, ``calibrate`` from images).
@@ -460,7 +458,7 @@ def keep_freed_image_memory() -> bool:
     bool
         Whether the thresholds were set.
     """
-    if any(v in os.environ for v in _MALLOC_VARIABLES):
+    if any(v.startswith("MALLOC_") or v == "GLIBC_TUNABLES" for v in os.environ):
         return False
     try:
         if not os.confstr("CS_GNU_LIBC_VERSION"):   # ValueError / OSError where the C library is not glibc
