@@ -42,7 +42,8 @@ image's detection in it.
 
 ``--before REV``: the ``cli`` runs also for the ``src`` tree of git revision ``REV`` (extracted with
 ``git archive`` into the temporary folder), alternating with this tree's in every repeat, reported on
-a line of its own (``cli@REV``): before and after under the same load.
+a line of its own (``cli@REV``): before and after under the same load. ``REV`` needs the hook the
+``cli`` runs use (``sightline.cli.calibration.load_with_one_blas_thread``, 2026-12-17 on).
 
 Run ``python benchmarks/bench_jobs.py [--sets small,large] [--modes api,api-spawn,cli] [--repeats 3]
 [--before REV] [--json OUT]``.
