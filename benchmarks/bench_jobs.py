@@ -42,7 +42,9 @@ image's detection in it.
 
 ``--before REV``: the ``cli`` runs also for the ``src`` tree of git revision ``REV`` (extracted with
 ``git archive`` into the temporary folder), alternating with this tree's in every repeat, reported on
-a line of its own (``cli@REV``): before and after under the same load. ``REV`` needs the hook the
+a line of its own (``cli@REV``): before and after under the same load. The ``cli`` mode compiles
+each tree's bytecode first (``compileall``), so that no run pays compiling a module whose cached
+bytecode is missing or stale (with ``PYTHONDONTWRITEBYTECODE`` set nothing would write it). ``REV`` needs the hook the
 ``cli`` runs use (``sightline.cli.calibration.load_with_one_blas_thread``, 2026-12-17 on).
 
 Run ``python benchmarks/bench_jobs.py [--sets small,large] [--modes api,api-spawn,cli] [--repeats 3]
@@ -244,6 +246,10 @@ def bench(set_name: str, mode: str, repeats: int, before: str | None = None) -> 
         if mode == "cli" and before:
             trees[before] = _extract_src(before, Path(tmp) / "before")
             runs[before] = {1: [], 2: []}
+        if mode == "cli":   # bytecode for every tree: with PYTHONDONTWRITEBYTECODE set, a module without
+            for src in trees.values():   # it would be compiled again in every process
+                subprocess.run([sys.executable, "-m", "compileall", "-q", str(src)], check=True,
+                               stdout=subprocess.DEVNULL)
         if mode != "cli":
             _run_api(paths[:2], spec, 1)  # imports and first-call costs out of the timing
         for _ in range(repeats):
