@@ -195,7 +195,7 @@ def start_method() -> str:
 
 #: modules the detectors load on their first image: loaded before a fork, once, instead of in this
 #: process and again in every worker (``numpy.ma``: ``np.median``'s first call imports it for its
-#: NaN check, ≈ 10 ms of CPU, most of the first image's extra cost; docs/benchmarks.md §7)
+#: NaN check, ≈ 12 ms of CPU, most of the first image's extra cost; docs/benchmarks.md §7)
 LOAD_BEFORE_FORK = ("numpy.ma",)
 
 
