@@ -487,8 +487,9 @@ FIELD_COARSE_STEP = 4
 FIELD_TOLERANCE_PX = 1e-4
 
 
-#: bytes of :meth:`RayTable.grid` results kept for reuse, of one table at a time (another table's result drops them)
-GRID_CACHE_BYTES = 256 * 2**20
+#: bytes of :meth:`RayTable.grid` results kept for reuse, of one table at a time (another table's result drops them);
+#: 512 MiB holds every grid of an 800 x 600 camera at supersample 8 (469 MiB: :func:`sightline.synth.simulate_procam`)
+GRID_CACHE_BYTES = 512 * 2**20
 
 _TABLES: dict = {}
 _SERIALS = itertools.count()

@@ -153,13 +153,18 @@ def simulate_procam(unit: ProcamUnit | None = None, seed: int = 0, n_poses: int 
         gc, gr = col ^ (col >> 1), row ^ (row >> 1)
         refl = 0.08 + 0.84 * albedo
         lit_grey = gain * refl                                # the same floats as gain * refl * 1 below
+        lit_grey[~inside] = 0.0                               # lit & inside below: lit alone
         frames = []
+        img, blurred, z = np.empty((3, H, W))                 # scratch of every shot of this pose
 
         def shot(lit, b=0.0):
-            img = ambient + np.where(lit & inside, lit_grey, 0.0)     # = ambient + gain * refl * (lit & inside)
-            if b:
-                img = cv2.GaussianBlur(img, (0, 0), b)
-            return np.clip(np.round(img + noise * rng.standard_normal(img.shape)), 0, 255).astype(np.uint8)
+            # ambient + gain * refl * (lit & inside), in place: ambient + (lit_grey * 1 or lit_grey * 0)
+            np.multiply(lit, lit_grey, out=img)
+            np.add(img, ambient, out=img)
+            out = cv2.GaussianBlur(img, (0, 0), b, dst=blurred) if b else img
+            out += np.multiply(rng.standard_normal(out=z), noise, out=z)
+            np.rint(out, out=out)
+            return np.clip(out, 0, 255, out=out).astype(np.uint8)
 
         for code, nb in ((gc, nc), (gr, nr)):
             for j in range(nb):

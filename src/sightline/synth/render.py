@@ -37,8 +37,10 @@ from sightline.geometry.pose import Pose
 from sightline.models.raytable import ray_table
 from sightline.geometry.arrays import checked
 
-#: rays processed at once (bounds memory: a few float64 arrays of this many elements)
+#: rays per spline evaluation (:meth:`RayTable.grid` call, the unit its results are kept in)
 _CHUNK_SAMPLES = 1 << 18
+#: rays per step of the arithmetic on a grid (a few float64 arrays of this many elements stay in the CPU cache)
+_BLOCK_SAMPLES = 1 << 14
 
 
 def _pose(cam_from_target):
@@ -79,9 +81,9 @@ def sample_offsets(supersample: int, pattern: str = "rotated") -> np.ndarray:
     raise SightlineError(f"unknown sampling pattern {pattern!r}; known: {', '.join(SAMPLING_PATTERNS)}")
 
 
-def _row_dot(a, x, b, y, c, z, tmp):
-    """``a * x + b * y + c * z`` (scalars ``a, b, c``; ``z`` an array or a scalar) in a new array, ``tmp`` scratch."""
-    out = np.multiply(x, a)
+def _row_dot(a, x, b, y, c, z, out, tmp):
+    """``a * x + b * y + c * z`` (scalars ``a, b, c``; ``z`` an array or a scalar) into ``out``, ``tmp`` scratch."""
+    np.multiply(x, a, out=out)
     out += np.multiply(y, b, out=tmp)
     out += np.multiply(z, c, out=tmp) if np.ndim(z) else c * z
     return out
@@ -120,31 +122,52 @@ def render_coverage(model, cam_from_target, target, *, supersample: int = 4, bac
     out = np.zeros((h, w))
     cols = np.arange(w, dtype=float)
     rows_per_chunk = max(1, _CHUNK_SAMPLES // w)
+    rows_per_block = max(1, _BLOCK_SAMPLES // w)
+    bufs = [np.empty(min(rows_per_block, h) * w) for _ in range(4)]
+    masks = [np.empty(min(rows_per_block, h) * w, bool) for _ in range(2)]
     for r0 in range(0, h, rows_per_chunk):
         r1 = min(h, r0 + rows_per_chunk)
         rows = np.arange(r0, r1, dtype=float)
-        acc = out[r0:r1]
-        tmp = np.empty((r1 - r0, w))
         for dx, dy in offsets:                       # each sub-sample position is a tensor grid
-            x, y, z = field.grid(cols + dx, rows + dy)
-            # ray direction in the target frame: D = R^T (x, y, z), z = 1 but past 90 degrees; evaluated in
-            # place, term by term in the order of R[0, k] * x + R[1, k] * y + R[2, k] * z (the same floats)
-            Dx, Dy, Dz = (_row_dot(R[0, k], x, R[1, k], y, R[2, k], z, tmp) for k in range(3))
-            with np.errstate(divide="ignore", invalid="ignore"):
-                lam = np.divide(-C[2], Dz, out=Dz)
-                hit = lam > 0
-                hit &= lam < np.inf                  # finite and in front
-                miss = ~hit
-                X = np.multiply(lam, Dx, out=Dx)
-                X += C[0]
-                np.copyto(X, 0.0, where=miss)
-                Y = np.multiply(lam, Dy, out=Dy)
-                Y += C[1]
-                np.copyto(Y, 0.0, where=miss)
-            col = np.asarray(target.color(X, Y), float)
-            acc += np.where(hit, col, background)
+            grid = field.grid(cols + dx, rows + dy)
+            for b0 in range(0, r1 - r0, rows_per_block):     # the arithmetic block by block, in the cache
+                b1 = min(r1 - r0, b0 + rows_per_block)
+                _accumulate(out[r0 + b0:r0 + b1],
+                            [g[b0:b1] if np.ndim(g) else g for g in grid], R, C, target, background, bufs, masks)
     out /= len(offsets)
     return out
+
+
+def _accumulate(acc, grid, R, C, target, background, bufs, masks):
+    """Add the reflectance seen along the rays ``grid`` (``x, y, z`` of :meth:`RayTable.grid`, rows of ``acc``) to ``acc``.
+
+    ``bufs`` (four float64) and ``masks`` (two bool) are scratch arrays of at least ``acc.size`` elements.
+    """
+    shape = acc.shape
+    n = acc.size
+    Dx, Dy, Dz, tmp = (b[:n].reshape(shape) for b in bufs)
+    hit, miss = (m[:n].reshape(shape) for m in masks)
+    x, y, z = grid
+    # ray direction in the target frame: D = R^T (x, y, z), z = 1 but past 90 degrees; evaluated in
+    # place, term by term in the order of R[0, k] * x + R[1, k] * y + R[2, k] * z (the same floats)
+    for k, D in enumerate((Dx, Dy, Dz)):
+        _row_dot(R[0, k], x, R[1, k], y, R[2, k], z, D, tmp)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lam = np.divide(-C[2], Dz, out=Dz)
+        np.greater(lam, 0, out=hit)
+        hit &= np.less(lam, np.inf, out=miss)        # finite and in front
+        np.logical_not(hit, out=miss)
+        X = np.multiply(lam, Dx, out=Dx)
+        X += C[0]
+        Y = np.multiply(lam, Dy, out=Dy)
+        Y += C[1]
+        if miss.any():
+            np.copyto(X, 0.0, where=miss)
+            np.copyto(Y, 0.0, where=miss)
+    col = np.asarray(target.color(X, Y), float)
+    if miss.any():
+        col = np.where(hit, col, background)
+    acc += col
 
 
 @checked(model="model", target="scene")
@@ -198,7 +221,9 @@ def render_target(model, cam_from_target, target, *, supersample: int = 4, blur:
     c = render_coverage(model, cam_from_target, target, supersample=supersample, background=background,
                         sampling=sampling)
     h, w = c.shape
-    img = 255.0 * (black + (white - black) * c)
+    img = np.multiply(c, white - black, out=c)      # 255 · (black + (white − black) · c), in place
+    img += black
+    img *= 255.0
     theta = rng.uniform(0.0, 2 * np.pi)
     if gradient > 0:
         du, dv = np.cos(theta), np.sin(theta)
@@ -237,14 +262,21 @@ def sensor_response(img, *, blur: float, noise: float, rng, dtype=np.uint8) -> n
     ------
     SightlineError : another dtype.
     """
+    own = False                                      # whether img is an array of this function's (then in place)
     if blur > 0:
         k = 2 * int(np.ceil(4 * blur)) + 1
         img = cv2.GaussianBlur(img, (k, k), sigmaX=blur, sigmaY=blur, borderType=cv2.BORDER_REFLECT)
+        own = True
     if noise > 0:
-        img = img + rng.normal(0.0, noise, img.shape)
+        n = rng.normal(0.0, noise, img.shape)
+        if own and img.dtype == n.dtype:
+            img += n
+        else:
+            img = np.add(img, n, out=n)
+            own = True
     dtype = np.dtype(dtype)
     if dtype == np.uint8:
-        q = np.rint(img)                             # the rounding and clipping in place (the same numbers)
+        q = np.rint(img, out=img if own else None)   # the rounding and clipping in place (the same numbers)
         return np.clip(q, 0, 255, out=q).astype(np.uint8)
     if dtype == np.uint16:
         return np.clip(np.rint(img * 257.0), 0, 65535).astype(np.uint16)

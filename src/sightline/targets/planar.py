@@ -81,13 +81,21 @@ class Checkerboard(_Grid):
         pattern has (cols+1) × (rows+1) squares around the inner-corner grid.
         """
         s = self.square
-        inside = np.asarray((x >= -s) & (x < self.cols * s) & (y >= -s) & (y < self.rows * s), dtype=bool)
-        k = np.asarray(np.floor(x / s) + np.floor(y / s), dtype=float)   # i + j: small exact integers inside
-        np.copyto(k, 1.0, where=~inside)           # outside: odd, i.e. white (and no overflow below)
-        # black where i + j is even: the parity bit of the integer is the reflectance
-        parity = k.astype(np.int64)
-        parity &= 1
-        return parity.astype(float)
+        x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+        k = np.divide(x, s, out=np.empty(x.shape))
+        j = np.divide(y, s, out=np.empty(x.shape))
+        with np.errstate(invalid="ignore"):           # inf - inf far off the board (white there)
+            k = np.floor(k, out=k)
+            k += np.floor(j, out=j)                 # i + j: small exact integers inside
+            # white where i + j is odd: its parity (i + j) - 2 floor((i + j) / 2) is the reflectance
+            j = np.floor(np.multiply(k, 0.5, out=j), out=j)
+            k -= np.add(j, j, out=j)
+        inside = x >= -s
+        inside &= x < self.cols * s
+        inside &= y >= -s
+        inside &= y < self.rows * s
+        np.copyto(k, 1.0, where=~inside)            # outside: white
+        return k
 
     def to_dict(self) -> dict:
         return {"kind": "checkerboard", "cols": self.cols, "rows": self.rows,
