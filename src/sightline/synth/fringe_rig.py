@@ -247,8 +247,13 @@ def _render_cropped(model, cam_from_target, target, supersample, blur, noise, rn
     finally:
         forget(sub)
     bg = 255.0 * (black + (white - black) * 1.0)
-    img = np.full((h, w), bg) + (rng.normal(0.0, noise, (h, w)) if noise > 0 else 0.0)
-    img = np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    if noise > 0:                                   # bg + noise, in place
+        img = rng.normal(0.0, noise, (h, w))
+        img += bg
+    else:
+        img = np.full((h, w), bg + 0.0)
+    np.rint(img, out=img)                           # the rounding and clipping in place (the same numbers)
+    img = np.clip(img, 0, 255, out=img).astype(np.uint8)
     img[y0:y1, x0:x1] = patch
     return img
 

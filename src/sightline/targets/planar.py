@@ -135,15 +135,17 @@ class DotGrid(_Grid):
         """Reflectance: black dots (0) on white (1)."""
         p = self.pitch
         # (x - c p)² + (y - r p)², c and r the nearest column and row, evaluated in place
-        dx = np.asarray(np.round(x / p), dtype=float)
-        np.clip(dx, 0, self.cols - 1, out=dx)
-        dx *= p
-        d2 = np.square(np.subtract(x, dx, out=dx if np.shape(x) == dx.shape else None))
-        dy = np.asarray(np.round(y / p), dtype=float)
-        np.clip(dy, 0, self.rows - 1, out=dy)
-        dy *= p
-        d2 = d2 + np.square(np.subtract(y, dy, out=dy if np.shape(y) == dy.shape else None))
-        return np.where(d2 <= (0.5 * self.dot_diameter) ** 2, 0.0, 1.0)
+        x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+        d2 = None
+        for v, n in ((x, self.cols), (y, self.rows)):
+            d = np.divide(v, p, out=np.empty(v.shape))
+            np.rint(d, out=d)
+            np.clip(d, 0, n - 1, out=d)
+            d *= p
+            d = np.square(np.subtract(v, d, out=d), out=d)
+            d2 = d if d2 is None else np.add(d2, d, out=d2)
+        # white where not within the dot (NaN: white)
+        return np.logical_not(d2 <= (0.5 * self.dot_diameter) ** 2).astype(float)
 
     def to_dict(self) -> dict:
         return {"kind": "dots", "cols": self.cols, "rows": self.rows, "pitch": float(self.pitch),
