@@ -175,7 +175,9 @@ def image_monomials(pixels, size, degree):
     p = np.asarray(pixels, float)
     u = (p[..., 0] - half) / half
     v = (p[..., 1] - (h - 1) / 2.0) / half
-    return np.stack([u ** i * v ** j for i in range(degree + 1) for j in range(degree + 1 - i)], -1)
+    up = [u ** i for i in range(degree + 1)]       # each power once (the same floats as u ** i in every product)
+    vp = [v ** j for j in range(degree + 1)]
+    return np.stack([up[i] * vp[j] for i in range(degree + 1) for j in range(degree + 1 - i)], -1)
 
 
 @dataclass(frozen=True, eq=False)
