@@ -18,6 +18,7 @@ import numpy as np
 from sightline.errors import SightlineError
 from sightline.geometry import Pose, matrix_from_rotvec
 from sightline.models import CameraModel
+from sightline.models.raytable import ray_table
 from sightline.synth.render import render_coverage
 from sightline.targets import Checkerboard
 
@@ -119,8 +120,7 @@ def simulate_procam(unit: ProcamUnit | None = None, seed: int = 0, n_poses: int 
     W, H = cam.image_size
     PW, PH = unit.projector_size
     rng = np.random.default_rng(seed)
-    yy, xx = np.mgrid[0:H, 0:W]
-    rays = cam.unproject(np.stack([xx, yy], -1).astype(float))
+    rays = ray_table(cam).pixel_rays(1)[0]                # exact unproject of every pixel center (kept per camera)
     P = unit.board.points()
     centre = P.mean(0)
     nc, nr = _bits(PW), _bits(PH)
