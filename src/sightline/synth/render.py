@@ -81,14 +81,6 @@ def sample_offsets(supersample: int, pattern: str = "rotated") -> np.ndarray:
     raise SightlineError(f"unknown sampling pattern {pattern!r}; known: {', '.join(SAMPLING_PATTERNS)}")
 
 
-def _row_dot(a, x, b, y, c, z, out, tmp):
-    """``a * x + b * y + c * z`` (scalars ``a, b, c``; ``z`` an array or a scalar) into ``out``, ``tmp`` scratch."""
-    np.multiply(x, a, out=out)
-    out += np.multiply(y, b, out=tmp)
-    out += np.multiply(z, c, out=tmp) if np.ndim(z) else c * z
-    return out
-
-
 @checked(model="model", target="scene")
 def render_coverage(model, cam_from_target, target, *, supersample: int = 4, background: float = 1.0,
                     sampling: str = "rotated") -> np.ndarray:
@@ -151,23 +143,24 @@ def _accumulate(acc, grid, R, C, target, background, bufs, masks):
     # ray direction in the target frame: D = R^T (x, y, z), z = 1 but past 90 degrees; evaluated in
     # place, term by term in the order of R[0, k] * x + R[1, k] * y + R[2, k] * z (the same floats)
     for k, D in enumerate((Dx, Dy, Dz)):
-        _row_dot(R[0, k], x, R[1, k], y, R[2, k], z, D, tmp)
+        np.multiply(x, R[0, k], out=D)
+        D += np.multiply(y, R[1, k], out=tmp)
+        D += np.multiply(z, R[2, k], out=tmp) if np.ndim(z) else R[2, k] * z
     with np.errstate(divide="ignore", invalid="ignore"):
         lam = np.divide(-C[2], Dz, out=Dz)
         np.greater(lam, 0, out=hit)
         hit &= np.less(lam, np.inf, out=miss)        # finite and in front
         np.logical_not(hit, out=miss)
+        any_miss = miss.any()
         X = np.multiply(lam, Dx, out=Dx)
         X += C[0]
         Y = np.multiply(lam, Dy, out=Dy)
         Y += C[1]
-        if miss.any():
+        if any_miss:
             np.copyto(X, 0.0, where=miss)
             np.copyto(Y, 0.0, where=miss)
     col = np.asarray(target.color(X, Y), float)
-    if miss.any():
-        col = np.where(hit, col, background)
-    acc += col
+    acc += np.where(hit, col, background) if any_miss else col
 
 
 @checked(model="model", target="scene")
