@@ -379,6 +379,15 @@ class _CoarseField:
         iv = np.clip(np.rint((v - self.cv[0]) / g).astype(int), 0, len(self.cv) - 1)
         return self.bad[iv, iu]
 
+    def _near_bad_grid(self, u, v):
+        """The sub-pixel positions of the tensor grid ``u × v`` near a bad node: ``None``, or their
+        (k, 2) positions and (row, column) indices, row-major (as ``_near_bad`` on the meshgrid)."""
+        near = self._near_bad(u[None, :], v[:, None])     # the node of each column and row, once
+        if not near.any():
+            return None
+        r, c = np.nonzero(near)
+        return np.stack([u[c], v[r]], -1), (r, c)
+
 
 class _SplineField(_CoarseField):
     """Normalised undistorted coordinates of sub-pixel positions for one model: a bicubic spline on a
@@ -420,12 +429,11 @@ class _SplineField(_CoarseField):
         sx, sy = self.spline
         x = sx(v, u)
         y = sy(v, u)
-        if self.bad is not None:
-            U, V = np.meshgrid(u, v)
-            near = self._near_bad(U, V)
-            if near.any():
-                exact = self.model.undistort_points(np.stack([U[near], V[near]], -1))
-                x[near], y[near] = exact[:, 0], exact[:, 1]
+        near = None if self.bad is None else self._near_bad_grid(u, v)
+        if near is not None:
+            pts, at = near
+            exact = self.model.undistort_points(pts)
+            x[at], y[at] = exact[:, 0], exact[:, 1]
         return x, y, 1.0
 
 
@@ -464,16 +472,16 @@ class _RayField(_CoarseField):
 
         Each (len(v), len(u)), a ray direction per sub-pixel position, not normalised (NaN where unprojection fails).
         """
-        U, V = np.meshgrid(u, v)
         if self.spline is None:
+            U, V = np.meshgrid(u, v)
             r = self.model.unproject(np.stack([U, V], -1))
             return r[..., 0], r[..., 1], r[..., 2]
         x, y, z = (s(v, u) for s in self.spline)
-        if self.bad is not None:
-            near = self._near_bad(U, V)
-            if near.any():
-                exact = self.model.unproject(np.stack([U[near], V[near]], -1))
-                x[near], y[near], z[near] = exact[:, 0], exact[:, 1], exact[:, 2]
+        near = None if self.bad is None else self._near_bad_grid(u, v)
+        if near is not None:
+            pts, at = near
+            exact = self.model.unproject(pts)
+            x[at], y[at], z[at] = exact[:, 0], exact[:, 1], exact[:, 2]
         return x, y, z
 
 
