@@ -68,16 +68,38 @@ class TexturedBoard:
         return getattr(self.target, name)
 
     def color(self, x, y) -> np.ndarray:
-        """Reflectance at target-frame (x, y)."""
-        x = np.asarray(x, float)
-        y = np.asarray(y, float)
-        i = np.floor((y - self._origin[1]) * self._scale[1]).astype(np.int64)
-        j = np.floor((x - self._origin[0]) * self._scale[0]).astype(np.int64)
+        """Reflectance at target-frame (x, y).
+
+        Parameters
+        ----------
+        x, y : array_like
+            Target-frame coordinates (broadcast together).
+
+        Returns
+        -------
+        ndarray
+            The texel's reflectance at each point, 1 (white) outside the texture (and for NaN).
+        """
+        x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
         h, w = self.texture.shape
-        inside = (i >= 0) & (i < h) & (j >= 0) & (j < w)
-        out = np.ones(np.broadcast(x, y).shape)
-        out[inside] = self.texture[i[inside], j[inside]]
-        return out
+        padded = getattr(self, "_padded", None)
+        if padded is None:                          # the texture in a white frame one texel wide, flat
+            padded = self._padded = np.pad(self.texture, 1, constant_values=1.0).ravel()
+        # texel row and column, clamped to the frame (-1 or h, w) outside; NaN: the frame (fmax)
+        idx = []
+        for v, o, sc, n in ((y, self._origin[1], self._scale[1], h), (x, self._origin[0], self._scale[0], w)):
+            k = np.subtract(v, o, out=np.empty(v.shape))
+            k *= sc
+            np.floor(k, out=k)
+            np.fmax(k, -1.0, out=k)
+            np.fmin(k, float(n), out=k)
+            idx.append(k.astype(np.intp))
+        i, j = idx
+        i += 1
+        i *= w + 2
+        i += j
+        i += 1
+        return padded.take(i.ravel()).reshape(i.shape)
 
 
 def renderable(target):

@@ -302,6 +302,8 @@ def lens_residual_field(model, rms_px: float, seed=0, *, degree: int = LENS_FIEL
     Returns
     -------
     LensResidualField
+        Kept for a seed given as integers (an int or a tuple of ints, which fix the field): the same
+        object, with read-only ``coef``, for the same arguments again.
 
     Raises
     ------
@@ -311,6 +313,33 @@ def lens_residual_field(model, rms_px: float, seed=0, *, degree: int = LENS_FIEL
     if not (np.isfinite(rms_px) and rms_px >= 0) or int(degree) < 2:
         raise SightlineError(f"lens residual field: rms_px must be ≥ 0 and degree ≥ 2, got {rms_px!r}, {degree!r}")
     degree = int(degree)
+    key = _field_key(model, rms_px, seed, degree, grid)
+    got = _FIELDS.get(key) if key is not None else None
+    if got is not None:
+        return got
+    field = _lens_residual_field(model, rms_px, seed, degree, grid)
+    if key is not None:
+        if len(_FIELDS) >= 32:
+            _FIELDS.clear()
+        field.coef.setflags(write=False)
+        _FIELDS[key] = field
+    return field
+
+
+#: :func:`lens_residual_field` results of seeds given as integers (a pure function of its arguments then)
+_FIELDS: dict = {}
+
+
+def _field_key(model, rms_px, seed, degree, grid):
+    """The cache key of a :func:`lens_residual_field` call, or None (a Generator seed: nothing kept)."""
+    ints = (int, np.integer)
+    if isinstance(seed, ints) or (isinstance(seed, tuple) and all(isinstance(k, ints) for k in seed)):
+        return (model, float(rms_px), (seed,) if isinstance(seed, ints) else seed, degree, int(grid))
+    return None
+
+
+def _lens_residual_field(model, rms_px, seed, degree, grid):
+    """:func:`lens_residual_field` itself (arguments checked)."""
     size = tuple(int(s) for s in model.image_size)
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     G = _image_grid(size, grid)
@@ -381,10 +410,15 @@ def _pattern_light(patterns: PatternSet, name, u, v, sigma, light, harm):
     j = np.floor((c + 0.5) / half)
     s = np.maximum(sigma, 1e-6)
     out = np.zeros(c.shape)
+    phi_lo = None
     for dj in (-2, -1, 0, 1, 2):
         jj = j + dj
         lo, hi = jj * half - 0.5, (jj + 1) * half - 0.5
-        w = _phi((hi - c) / s) - _phi((lo - c) / s)
+        # a stripe's lower edge is the previous one's upper edge (the same floats: small integers j): its Φ once
+        phi_lo = _phi((lo - c) / s) if phi_lo is None else phi_lo
+        phi_hi = _phi((hi - c) / s)
+        w = phi_hi - phi_lo
+        phi_lo = phi_hi
         cc = np.clip((jj + 0.5) * half - 0.5, -0.5, None)
         bit = patterns.value(name, cc if d == "x" else u, cc if d == "y" else v)
         out += w * bit
