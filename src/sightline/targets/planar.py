@@ -79,6 +79,16 @@ class Checkerboard(_Grid):
 
         The square whose corner nearest the origin is (-square, -square) is black, so the
         pattern has (cols+1) × (rows+1) squares around the inner-corner grid.
+
+        Parameters
+        ----------
+        x, y : array_like
+            Target-frame coordinates (broadcast together).
+
+        Returns
+        -------
+        ndarray
+            0.0 or 1.0 at each point (white also for NaN and infinite coordinates).
         """
         s = self.square
         x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
@@ -132,7 +142,18 @@ class DotGrid(_Grid):
         return (-p, self.cols * p, -p, self.rows * p)
 
     def color(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Reflectance: black dots (0) on white (1)."""
+        """Reflectance: black dots (0) on white (1).
+
+        Parameters
+        ----------
+        x, y : array_like
+            Target-frame coordinates (broadcast together).
+
+        Returns
+        -------
+        ndarray
+            0.0 inside a dot, 1.0 elsewhere (and for NaN coordinates).
+        """
         p = self.pitch
         # (x - c p)² + (y - r p)², c and r the nearest column and row, evaluated in place
         x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
