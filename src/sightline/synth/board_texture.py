@@ -73,7 +73,8 @@ class TexturedBoard:
         Parameters
         ----------
         x, y : array_like
-            Target-frame coordinates (broadcast together).
+            Points of the board plane in the target frame, broadcast together; the texture is
+            sampled at the texel that holds each (nearest texel).
 
         Returns
         -------

@@ -146,8 +146,10 @@ class DotGrid(_Grid):
 
         Parameters
         ----------
-        x, y : array_like
-            Target-frame coordinates (broadcast together).
+        x : array_like
+            Target-frame x of the points.
+        y : array_like
+            Their y (broadcast with ``x``).
 
         Returns
         -------
