@@ -124,8 +124,8 @@ def render_coverage(model, cam_from_target, target, *, supersample: int = 4, bac
             grid = field.grid(cols + dx, rows + dy)
             for b0 in range(0, r1 - r0, rows_per_block):     # the arithmetic block by block, in the cache
                 b1 = min(r1 - r0, b0 + rows_per_block)
-                _accumulate(out[r0 + b0:r0 + b1],
-                            [g[b0:b1] if np.ndim(g) else g for g in grid], R, C, target, background, bufs, masks)
+                rays = [g[b0:b1] if getattr(g, "ndim", 0) else g for g in grid]
+                _accumulate(out[r0 + b0:r0 + b1], rays, R, C, target, background, bufs, masks)
     out /= len(offsets)
     return out
 
@@ -140,12 +140,13 @@ def _accumulate(acc, grid, R, C, target, background, bufs, masks):
     Dx, Dy, Dz, tmp = (b[:n].reshape(shape) for b in bufs)
     hit, miss = (m[:n].reshape(shape) for m in masks)
     x, y, z = grid
+    wide = getattr(z, "ndim", 0) > 0                 # unit rays past 90 degrees: z an array, else 1.0
     # ray direction in the target frame: D = R^T (x, y, z), z = 1 but past 90 degrees; evaluated in
     # place, term by term in the order of R[0, k] * x + R[1, k] * y + R[2, k] * z (the same floats)
     for k, D in enumerate((Dx, Dy, Dz)):
         np.multiply(x, R[0, k], out=D)
         D += np.multiply(y, R[1, k], out=tmp)
-        D += np.multiply(z, R[2, k], out=tmp) if np.ndim(z) else R[2, k] * z
+        D += np.multiply(z, R[2, k], out=tmp) if wide else R[2, k] * z
     with np.errstate(divide="ignore", invalid="ignore"):
         lam = np.divide(-C[2], Dz, out=Dz)
         np.greater(lam, 0, out=hit)
