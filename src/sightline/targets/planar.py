@@ -80,15 +80,33 @@ class Checkerboard(_Grid):
 
         The square whose corner nearest the origin is (-square, -square) is black, so the
         pattern has (cols+1) × (rows+1) squares around the inner-corner grid.
+
+        Parameters
+        ----------
+        x, y : array_like
+            Target-frame coordinates (broadcast together).
+
+        Returns
+        -------
+        ndarray
+            0.0 or 1.0 at each point (white also for NaN and infinite coordinates).
         """
         s = self.square
-        inside = np.asarray((x >= -s) & (x < self.cols * s) & (y >= -s) & (y < self.rows * s), dtype=bool)
-        k = np.asarray(np.floor(x / s) + np.floor(y / s), dtype=float)   # i + j: small exact integers inside
-        np.copyto(k, 1.0, where=~inside)           # outside: odd, i.e. white (and no overflow below)
-        # black where i + j is even: the parity bit of the integer is the reflectance
-        parity = k.astype(np.int64)
-        parity &= 1
-        return parity.astype(float)
+        x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+        k = np.divide(x, s, out=np.empty(x.shape))
+        j = np.divide(y, s, out=np.empty(x.shape))
+        with np.errstate(invalid="ignore"):           # inf - inf far off the board (white there)
+            k = np.floor(k, out=k)
+            k += np.floor(j, out=j)                 # i + j: small exact integers inside
+            # white where i + j is odd: its parity (i + j) - 2 floor((i + j) / 2) is the reflectance
+            j = np.floor(np.multiply(k, 0.5, out=j), out=j)
+            k -= np.add(j, j, out=j)
+        inside = x >= -s
+        inside &= x < self.cols * s
+        inside &= y >= -s
+        inside &= y < self.rows * s
+        np.copyto(k, 1.0, where=~inside)            # outside: white
+        return k
 
     def to_dict(self) -> dict:
         return {"kind": "checkerboard", "cols": self.cols, "rows": self.rows,
@@ -120,18 +138,33 @@ class DotGrid(_Grid):
         return self.pitch
 
     def color(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Reflectance: black dots (0) on white (1)."""
+        """Reflectance: black dots (0) on white (1).
+
+        Parameters
+        ----------
+        x : array_like
+            Target-frame x of the points.
+        y : array_like
+            Their y (broadcast with ``x``).
+
+        Returns
+        -------
+        ndarray
+            0.0 inside a dot, 1.0 elsewhere (and for NaN coordinates).
+        """
         p = self.pitch
         # (x - c p)² + (y - r p)², c and r the nearest column and row, evaluated in place
-        dx = np.asarray(np.round(x / p), dtype=float)
-        np.clip(dx, 0, self.cols - 1, out=dx)
-        dx *= p
-        d2 = np.square(np.subtract(x, dx, out=dx if np.shape(x) == dx.shape else None))
-        dy = np.asarray(np.round(y / p), dtype=float)
-        np.clip(dy, 0, self.rows - 1, out=dy)
-        dy *= p
-        d2 = d2 + np.square(np.subtract(y, dy, out=dy if np.shape(y) == dy.shape else None))
-        return np.where(d2 <= (0.5 * self.dot_diameter) ** 2, 0.0, 1.0)
+        x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+        d2 = None
+        for v, n in ((x, self.cols), (y, self.rows)):
+            d = np.divide(v, p, out=np.empty(v.shape))
+            np.rint(d, out=d)
+            np.clip(d, 0, n - 1, out=d)
+            d *= p
+            d = np.square(np.subtract(v, d, out=d), out=d)
+            d2 = d if d2 is None else np.add(d2, d, out=d2)
+        # white where not within the dot (NaN: white)
+        return np.logical_not(d2 <= (0.5 * self.dot_diameter) ** 2).astype(float)
 
     def to_dict(self) -> dict:
         return {"kind": "dots", "cols": self.cols, "rows": self.rows, "pitch": float(self.pitch),
