@@ -510,9 +510,10 @@ def column_surface_points(camera, projector, pixels, columns, *, iterations: int
     d = model.unproject(pixels) @ R
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     h = float(pm.image_size[1])
-    top = pm.unproject(np.stack([columns, np.zeros_like(columns)], 1)) @ Rp
-    bot = pm.unproject(np.stack([columns, np.full_like(columns, h - 1)], 1)) @ Rp
-    n = np.cross(top, bot)
+    uc, back = np.unique(columns, return_inverse=True)           # a few distinct columns (integer codes): each once
+    top = pm.unproject(np.stack([uc, np.zeros_like(uc)], 1)) @ Rp
+    bot = pm.unproject(np.stack([uc, np.full_like(uc, h - 1)], 1)) @ Rp
+    n = np.cross(top, bot)[back.reshape(-1)]
     with np.errstate(invalid="ignore", divide="ignore"):
         l0 = (n @ (Cp - C)) / (n * d).sum(1)
 
@@ -841,8 +842,10 @@ def calibration_point_covariance(cloud: PointCloud, devices, names, covariance, 
     return out
 
 
-@checked(camera=PosedCamera, projector=PosedCamera, pixels="rows2", points="rows3", column_std="array")
-def column_surface_covariance(camera, projector, pixels, points, column_std, names=None, covariance=None):
+@checked(camera=PosedCamera, projector=PosedCamera, pixels="rows2", points="rows3", column_std="array",
+         chunk=_check_chunk)
+def column_surface_covariance(camera, projector, pixels, points, column_std, names=None, covariance=None, *,
+                              chunk: int = 1 << 15):
     """First-order covariance of camera ray ∩ projector column surface points (:func:`column_surface_points`).
 
     The point ``X = C + l d`` lies on the camera ray of the pixel ``q`` and satisfies ``u_p(X) = c``
@@ -867,6 +870,7 @@ def column_surface_covariance(camera, projector, pixels, points, column_std, nam
     names, covariance : optional calibration ``(P,)`` parameter names (``"<device>.<parameter>"``,
         ``"<device>.pose.<component>"``, see :func:`ray_displacement_jacobian`) and their ``(P, P)``
         covariance; parameters of other devices are ignored.
+    chunk : points per batch (memory ``chunk × 3 × P`` floats; the figures do not depend on it).
 
     Returns
     -------
@@ -880,12 +884,32 @@ def column_surface_covariance(camera, projector, pixels, points, column_std, nam
     X = np.asarray(points, float).reshape(-1, 3)
     if len(np.asarray(pixels, float).reshape(-1, 2)) != len(X):
         raise ShapeError(f"pixels and points differ in length ({len(np.asarray(pixels).reshape(-1, 2))} vs {len(X)})")
+    names_t = tuple(str(n) for n in names) if names is not None else ()
+    Cv = None
+    if names is not None:
+        Cv = np.asarray(covariance, float)
+        if Cv.shape != (len(names_t), len(names_t)):
+            raise ShapeError(f"covariance must be ({len(names_t)}, {len(names_t)}) for {len(names_t)} names, "
+                             f"got {Cv.shape}")
+    s = np.broadcast_to(np.asarray(column_std, float), (len(X),))
+    pix = np.empty((len(X), 3, 3))
+    cal = None if Cv is None else np.empty((len(X), 3, 3))
+    for s0 in range(0, len(X), chunk):                          # per point: batches of chunk points, same figures
+        sl = slice(s0, min(len(X), s0 + chunk))
+        p, c = _column_surface_covariance(camera, projector, X[sl], s[sl], names_t, Cv)
+        pix[sl] = p
+        if c is not None:
+            cal[sl] = c
+    return pix, cal
+
+
+def _column_surface_covariance(camera, projector, X, s, names_t, Cv):
+    """:func:`column_surface_covariance` of a batch of points ``X`` (M, 3) with column std ``s`` (M,)."""
     _, _, _, C = _pose(camera)
     with np.errstate(invalid="ignore", divide="ignore"):
         d = X - C
         d /= np.linalg.norm(d, axis=1, keepdims=True)
     pm, _, tp, _ = _pose(projector)
-    names_t = tuple(str(n) for n in names) if names is not None else ()
     index = {n: i for i, n in enumerate(names_t)}
     intr = [(j, index[f"{projector.name}.{p}"]) for j, p in enumerate(pm.param_names)
             if f"{projector.name}.{p}" in index]
@@ -896,14 +920,9 @@ def column_surface_covariance(camera, projector, pixels, points, column_std, nam
     with np.errstate(invalid="ignore", divide="ignore"):
         ad = (a * d).sum(1)                                                    # (M,)
         along = d / ad[:, None]                                                # δX per unit δc
-    s = np.broadcast_to(np.asarray(column_std, float), (len(X),))
     pix = (s ** 2)[:, None, None] * along[:, :, None] * along[:, None, :]
-    if names is None:
+    if Cv is None:
         return pix, None
-    Cv = np.asarray(covariance, float)
-    if Cv.shape != (len(names_t), len(names_t)):
-        raise ShapeError(f"covariance must be ({len(names_t)}, {len(names_t)}) for {len(names_t)} names, "
-                         f"got {Cv.shape}")
     J = np.zeros((len(X), 3, len(names_t)))
     G, cols = ray_displacement_jacobian(camera, X, names_t)
     if len(cols):

@@ -213,21 +213,23 @@ class RadTanDistortion(Distortion):
         xd = np.asarray(xd, float)
         if not self.names or not np.any(np.asarray(p) != 0):
             return xd.copy()
-        x = xd.copy()
-        done = np.zeros(xd.shape[:-1], bool)
+        x = xd.reshape(-1, 2).copy()
+        todo = np.arange(len(x))                       # the points not converged yet: only they take more steps
         for _ in range(iterations):
-            f, J, _ = self.forward(x, p)
-            r = f - xd
+            xa, ta = x[todo], xd.reshape(-1, 2)[todo]
+            f, J, _ = self.forward(xa, p)
+            r = f - ta
             det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
             with np.errstate(divide="ignore", invalid="ignore"):
                 dx0 = (J[..., 1, 1] * r[..., 0] - J[..., 0, 1] * r[..., 1]) / det
                 dx1 = (-J[..., 1, 0] * r[..., 0] + J[..., 0, 0] * r[..., 1]) / det
             step = np.stack([dx0, dx1], -1)
-            step = np.where(done[..., None], 0.0, step)
-            x = x - step
-            done |= np.abs(step).max(-1) <= tol * (1 + np.abs(x).max(-1))
-            if done.all():
+            xa = xa - step
+            x[todo] = xa
+            todo = todo[~(np.abs(step).max(-1) <= tol * (1 + np.abs(xa).max(-1)))]
+            if not len(todo):
                 break
+        x = x.reshape(xd.shape)
         f, J, _ = self.forward(x, p)
         det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
         # A root past the fold of the radial map r·rad(r²) is not a preimage of the ray: where rad < 0 the point
