@@ -155,6 +155,10 @@ class RadTanDistortion(Distortion):
 
     def forward(self, x, p):
         """Distort normalized coordinates, with Jacobians; see :meth:`.PlaneStage.forward`."""
+        return self._distort(x, p, True)
+
+    def _distort(self, x, p, params):
+        """:meth:`forward`; ``params`` False: ``(xd, Jx, None)``, without the parameter Jacobian."""
         c = self._full(p)
         k1, k2, p1, p2, k3, k4, k5, k6 = (c[n] for n in OPENCV_DISTORTION_ORDER)
         X, Y = x[..., 0], x[..., 1]
@@ -175,6 +179,8 @@ class RadTanDistortion(Distortion):
         Jx[..., 0, 1] = X * drad * 2 * Y + 2 * p1 * X + p2 * 2 * Y
         Jx[..., 1, 0] = Y * drad * 2 * X + p1 * 2 * X + 2 * p2 * Y
         Jx[..., 1, 1] = rad + Y * drad * 2 * Y + p1 * 6 * Y + 2 * p2 * X
+        if not params:
+            return np.stack([xd, yd], -1), Jx, None
         cols = {
             "k1": (X * r2 / den, Y * r2 / den),
             "k2": (X * r4 / den, Y * r4 / den),
@@ -217,7 +223,7 @@ class RadTanDistortion(Distortion):
         todo = np.arange(len(x))                       # the points not converged yet: only they take more steps
         for _ in range(iterations):
             xa, ta = x[todo], xd.reshape(-1, 2)[todo]
-            f, J, _ = self.forward(xa, p)
+            f, J, _ = self._distort(xa, p, False)
             r = f - ta
             det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -230,7 +236,7 @@ class RadTanDistortion(Distortion):
             if not len(todo):
                 break
         x = x.reshape(xd.shape)
-        f, J, _ = self.forward(x, p)
+        f, J, _ = self._distort(x, p, False)
         det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
         # A root past the fold of the radial map r·rad(r²) is not a preimage of the ray: where rad < 0 the point
         # is mirrored through the center, and there det J can still be > 0 (two negative factors). Keep only
