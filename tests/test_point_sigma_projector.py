@@ -82,8 +82,10 @@ def test_calibrate_projector_writes_the_covariance_and_scan_uses_it(tmp_path, ca
                  "--scene", "step"]) == 0
     rig = json.loads((out / "rig.json").read_text())
     cams = [c["name"] for c in rig["cameras"]]
-    names = [f"{c}.{p}" for c in cams for p in ("fx", "pose.rx")]
-    std = np.tile([0.5, 2e-4], len(cams))                             # a made-up diagonal rig covariance
+    # a made-up diagonal rig covariance of two cameras, an intrinsic and a pose parameter (each name costs the
+    # projector covariance two projector solves; test_projector_covariance_matches_recalibrations checks its figures)
+    names = [f"{cams[0]}.fx", f"{cams[1]}.pose.rx"]
+    std = np.array([0.5, 2e-4])
     rig["covariance"] = {"names": names, "matrix": np.diag(std ** 2).tolist()}
     (tmp_path / "rig.json").write_text(json.dumps(rig))
     capsys.readouterr()
