@@ -43,8 +43,10 @@ def test_local_homography_recovers_the_corner_within_its_std():
     assert np.abs(z).max() < 4.5 and 0.5 < np.std(z) < 1.6
 
 
-def _blank_pose(maps):
-    return GrayCodeMaps(maps.column, maps.row, maps.reason, np.full_like(maps.white, 128), maps.black,
+def _blank_pose(maps, rows=None, cols=None):
+    """``maps`` with a uniform white frame (no board), cropped to its first ``rows`` × ``cols`` pixels."""
+    c = (slice(rows), slice(cols))
+    return GrayCodeMaps(maps.column[c], maps.row[c], maps.reason[c], np.full_like(maps.white[c], 128), maps.black[c],
                         maps.projector_size)
 
 
@@ -59,8 +61,8 @@ def test_pose_without_board_is_skipped_and_named(captures):
     obs = procam_observations(caps, target, PROJ)
     assert [n for n, _ in obs.skipped] == ["blank"] and "no board" in obs.skipped[0][1]
     assert obs.camera.n_views == 2 and obs.projector.image_size == PROJ
-    with pytest.raises(TargetNotFoundError):
-        procam_observations(caps[2:], target, PROJ)
+    with pytest.raises(TargetNotFoundError):        # a small blank: the board search of a full frame takes 2 s
+        procam_observations([("blank", _blank_pose(captures[0][1], 96, 128))], target, PROJ)
 
 
 def test_real_captures_calibrate(captures, procam_calibration):
