@@ -83,13 +83,14 @@ def test_real_captures_calibrate(captures, procam_calibration):
     assert held.rms > 4 * res.rms
 
 
-def test_real_captures_rerun_from_the_observation_files(captures, tmp_path, capsys):
+def test_real_captures_rerun_from_the_observation_files(procam_calibration, tmp_path, capsys):
     """The files calibrate-procam writes let calibrate-stereo rerun the same solve, the joint (--correlated) one
     included: its cross-covariance travels in the projector file (fit_covariance, jacobian, joint_with)."""
     from sightline.cli.stereo import _write_observations_with_std
 
     target = Checkerboard(9, 7, 75.0)
-    obs = procam_observations(captures, target, PROJ, camera_sigma=0.0)
+    # procam_observations(captures, target, PROJ, camera_sigma=0.0), as the session's calibration extracted them
+    obs = procam_calibration[0].observations.with_camera_sigma(0.0)
     for correlated in (False, True):
         res = calibrate_procam([], target, PROJ, observations=obs, correlated=correlated)
         assert res.settings["correlated"] is correlated
