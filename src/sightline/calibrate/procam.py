@@ -275,8 +275,11 @@ def _quantisation_covariance(H, src, J, B, g, quantised):
     """
     q = _apply(H, src)                                           # the fitted (smooth) codes at the pixels
     G = g @ B @ J.T                                              # (2, 2n)
-    c = _OFFSETS[:, None, :] * quantised                         # (K, 1, 2)
-    e = np.where(quantised, np.round(q + c) - (q + c), 0.0)      # (K, n, 2)
+    qc = q + _OFFSETS[:, None, :] * quantised                    # (K, n, 2) offset codes
+    e = np.rint(qc)
+    e -= qc                                                      # round(q + c) − (q + c), in place
+    if not quantised.all():
+        e[..., ~quantised] = 0.0
     d = e.reshape(len(_OFFSETS), -1) @ G.T                       # (K, 2)
     return d.T @ d / len(d)
 
