@@ -6,7 +6,8 @@ corners of a 9×6, 30 mm checkerboard through a known ``opencv5`` camera in rand
 
 ``render_cache`` (session) memoises the expensive rendered-and-detected data sets on disk, see
 :class:`RenderCache`; ``procam_captures`` / ``procam_calibration`` (session) decode and calibrate the real
-procam-graycode set once for the files that use it.
+procam-graycode set once for the files that use it; ``rig_recalibrations`` (session) the point-sigma rig and its
+Monte Carlo re-calibrations.
 
 With pytest-xdist installed the tests run in parallel, a file (or a group of files sharing a session fixture)
 per worker at a time, heaviest first (:func:`pytest_cmdline_main`, :func:`pytest_collection_modifyitems`).
@@ -341,3 +342,18 @@ def procam_calibration(procam_captures):
     warned = []
     res = calibrate_procam(procam_captures, Checkerboard(9, 7, 75.0), PROCAM_PROJECTOR, warn=warned.append)
     return res, warned
+
+
+@pytest.fixture(scope="session")
+def rig_recalibrations():
+    """test_point_sigma_rig's two-camera rig (``rig_scene(n_cameras=2, n_views=5)``), its calibration with the
+    joint covariance from seed 100 and its 40 re-calibrations with fresh noise (seeds 1000 + k, no covariance):
+    ``(scene, first, [cameras of each re-calibration])``, for the Monte Carlo checks of test_point_sigma_rig.py and
+    test_point_sigma_projector.py."""
+    from test_point_sigma_rig import calibrate_once, rig_scene
+
+    scene = rig_scene(n_cameras=2, n_views=5)
+    first = calibrate_once(scene, np.random.default_rng(100))
+    again = [list(calibrate_once(scene, np.random.default_rng(1000 + k), covariance=False).cameras)
+             for k in range(40)]
+    return scene, first, again

@@ -15,7 +15,7 @@ from sightline.measure.correspondences import Correspondences
 from sightline.measure.triangulate import calibration_point_covariance, triangulate
 from sightline.models import CameraModel, PosedCamera
 
-from test_point_sigma_rig import _look_at, calibrate_once, rig_scene
+from test_point_sigma_rig import _look_at
 
 PSIZE = (800, 600)
 SCAN = 0.2                       # std of a camera correspondence of the projector's calibration scan, px
@@ -36,10 +36,11 @@ def _corr(pixels, proj):
     return Correspondences(np.arange(M), proj, pixels, np.ones((M, K), np.int32), 1.0)
 
 
-def test_projector_covariance_matches_recalibrations():
-    scene = rig_scene(n_cameras=2, n_views=5)
+def test_projector_covariance_matches_recalibrations(rig_recalibrations):
+    # rig_scene(n_cameras=2, n_views=5), calibrate_once(scene, rng(100)) and 40 calibrate_once(scene,
+    # rng(1000 + k), covariance=False) (conftest.py; test_point_sigma_rig.py's Monte Carlo shares them)
+    scene, first, again = rig_recalibrations
     proj, px, q = projector_scene(scene)
-    first = calibrate_once(scene, np.random.default_rng(100))
     cams = list(first.cameras)
     noisy = px + SCAN * np.random.default_rng(200).standard_normal(px.shape)
 
@@ -57,7 +58,7 @@ def test_projector_covariance_matches_recalibrations():
     T = 40
     Xs = []
     for k in range(T):
-        r = list(calibrate_once(scene, np.random.default_rng(1000 + k), covariance=False).cameras)
+        r = again[k]
         nz = px + SCAN * np.random.default_rng(5000 + k).standard_normal(px.shape)
         p = calibrate_projector(points_of(r, nz), q, PSIZE).projector
         Xs.append(triangulate(_corr(scene["pixels"], qt), r, projector=p, table=False).points)

@@ -144,16 +144,13 @@ def test_pose_gain_matches_finite_differences(scene):
     np.testing.assert_allclose(C[len(names):, :len(names)], G2 @ S)
 
 
-def test_rig_sigma_matches_monte_carlo(scene):
-    rig = calibrate_once(scene, np.random.default_rng(100))
+def test_rig_sigma_matches_monte_carlo(rig_recalibrations):
+    # calibrate_once(scene, rng(100)) and 40 calibrate_once(scene, rng(1000 + k), covariance=False) (conftest.py)
+    scene, rig, again = rig_recalibrations
     names, C = rig.covariance
     assert len(names) == len(C) and np.allclose(C, C.T)
     pred, cloud = point_sigma_calibration(rig, scene["pixels"])
-    X = []
-    for k in range(40):
-        r = calibrate_once(scene, np.random.default_rng(1000 + k), covariance=False)
-        X.append(triangulate(corr(scene["pixels"]), list(r.cameras), table=False).points)
-    X = np.array(X)
+    X = np.array([triangulate(corr(scene["pixels"]), cams, table=False).points for cams in again])
     mc = np.sqrt(((X - X.mean(0)) ** 2).sum(-1).mean(0))
     ratio = mc / pred
     assert 0.85 < np.sqrt(np.mean(mc ** 2) / np.mean(pred ** 2)) < 1.15, ratio

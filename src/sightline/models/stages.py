@@ -219,10 +219,11 @@ class RadTanDistortion(Distortion):
         xd = np.asarray(xd, float)
         if not self.names or not np.any(np.asarray(p) != 0):
             return xd.copy()
-        x = xd.reshape(-1, 2).copy()
+        flat = xd.reshape(-1, 2)
+        x = flat.copy()
         todo = np.arange(len(x))                       # the points not converged yet: only they take more steps
         for _ in range(iterations):
-            xa, ta = x[todo], xd.reshape(-1, 2)[todo]
+            xa, ta = x[todo], flat[todo]
             f, J, _ = self._distort(xa, p, False)
             r = f - ta
             det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
