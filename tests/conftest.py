@@ -6,7 +6,8 @@ corners of a 9×6, 30 mm checkerboard through a known ``opencv5`` camera in rand
 
 ``render_cache`` (session) memoises the expensive rendered-and-detected data sets on disk, see
 :class:`RenderCache`; ``procam_captures`` / ``procam_calibration`` (session) decode and calibrate the real
-procam-graycode set once for the files that use it.
+procam-graycode set once for the files that use it; ``rig_recalibrations`` (session) the point-sigma rig and its
+Monte Carlo re-calibrations.
 
 With pytest-xdist installed the tests run in parallel, a file (or a group of files sharing a session fixture)
 per worker at a time, heaviest first (:func:`pytest_cmdline_main`, :func:`pytest_collection_modifyitems`).
@@ -70,23 +71,23 @@ def pytest_configure_node(node):
 #: that both end together); a test missing here counts as short.
 HEAVY_TESTS_S = {
     "test_procam.py::test_simulated_unit_against_truth": 31,
-    "test_procam_scan.py::test_real_pose_scans_as_a_plane": 27,
     "test_scheimpflug.py::test_stepwise_and_joint_calibration_rendered": 20,
-    "test_point_sigma_projector.py::test_calibrate_projector_writes_the_covariance_and_scan_uses_it": 14,
+    "test_procam_scan.py::test_real_pose_scans_as_a_plane": 16,
     "test_calibration_acceptance.py::test_standard_deviations_are_honest": 13,
     "test_hygiene_corpus.py::test_ci_corpus_is_clean": 10,
     "test_real_consistency.py::test_both_are_mirror_rotation_and_start_point_invariant": 10,
     "test_fringe_realism.py::test_tiny_error_budget_experiment": 10,
     "test_fisheye_calibration.py::test_calibration_from_rendered_wide_images_recovers_truth[fisheye]": 8,
     "test_fisheye_calibration.py::test_fisheye_beside_cv2_fisheye_calibrate[benign]": 7,
-    "test_point_sigma_projector.py::test_projector_covariance_matches_recalibrations": 7,
+    "test_point_sigma_projector.py::test_projector_covariance_matches_recalibrations": 6,
     "test_crossval.py::test_wrong_model_is_found_over_seeds": 6,
-    "test_procam.py::test_pose_without_board_is_skipped_and_named": 6,
     "test_point_sigma_laser.py::test_laser_point_sigma_with_calibration_matches_recalibrations": 5,
     "test_fisheye_calibration.py::test_calibration_from_rendered_wide_images_recovers_truth[ds]": 5,
     "test_fisheye_calibration.py::test_fisheye_beside_cv2_fisheye_calibrate[hard]": 5,
+    "test_point_sigma_projector.py::test_calibrate_projector_writes_the_covariance_and_scan_uses_it": 5,
     "test_circlegrid.py::test_ids_and_centres_against_truth_beat_opencv[acircles:4x11:10:8]": 4,
     "test_detect_finders.py::test_a_bigger_spec_than_the_board_is_rejected_not_invented": 4,
+    "test_procam.py::test_pose_without_board_is_skipped_and_named": 4,
     "test_fringe.py::test_cli_scan_refine_calibrate": 3,
     "test_charuco.py::test_occluded_views_give_right_ids_and_beat_cornersubpix": 3,
     "test_point_sigma_calibration.py::test_point_sigma_with_calibration_matches_recalibrations": 3,
@@ -341,3 +342,18 @@ def procam_calibration(procam_captures):
     warned = []
     res = calibrate_procam(procam_captures, Checkerboard(9, 7, 75.0), PROCAM_PROJECTOR, warn=warned.append)
     return res, warned
+
+
+@pytest.fixture(scope="session")
+def rig_recalibrations():
+    """test_point_sigma_rig's two-camera rig (``rig_scene(n_cameras=2, n_views=5)``), its calibration with the
+    joint covariance from seed 100 and its 40 re-calibrations with fresh noise (seeds 1000 + k, no covariance):
+    ``(scene, first, [cameras of each re-calibration])``, for the Monte Carlo checks of test_point_sigma_rig.py and
+    test_point_sigma_projector.py."""
+    from test_point_sigma_rig import calibrate_once, rig_scene
+
+    scene = rig_scene(n_cameras=2, n_views=5)
+    first = calibrate_once(scene, np.random.default_rng(100))
+    again = [list(calibrate_once(scene, np.random.default_rng(1000 + k), covariance=False).cameras)
+             for k in range(40)]
+    return scene, first, again
