@@ -277,14 +277,21 @@ def wide_angle_start(guess, board_points, pixels, focals=None):
     if focals is None:
         focals = 0.5 * np.hypot(w, h) * np.geomspace(0.1, 3.0, 40)
     cos_max = np.cos(np.deg2rad(WIDE_START_MAX_ANGLE_DEG))
+    # every view's pixels (and board points on z = 0) in one array: one unproject / project call per focal length
+    # (the stages are element-wise, so the numbers are those of one call per view)
+    ends = np.cumsum([len(uv) for uv in pixels])
+    starts = ends - np.array([len(uv) for uv in pixels], dtype=ends.dtype)
+    all_pixels = np.concatenate(pixels) if pixels else np.zeros((0, 2))
+    board_xyz = [np.c_[P, np.zeros(len(P))] for P in board_points]
 
     def fit(f):
         m = guess(f)
         src, dst, keep = [], [], []
-        for P, uv in zip(board_points, pixels):
-            r = m.unproject(uv)
-            with np.errstate(invalid="ignore"):
-                ok = np.isfinite(r).all(-1) & (r[:, 2] > cos_max)
+        rays = m.unproject(all_pixels)
+        with np.errstate(invalid="ignore"):
+            in_range = np.isfinite(rays).all(-1) & (rays[:, 2] > cos_max)
+        for P, a, b in zip(board_points, starts, ends):
+            r, ok = rays[a:b], in_range[a:b]
             if ok.sum() < 4:
                 return np.inf, None, None
             src.append(P[ok])
@@ -301,12 +308,10 @@ def wide_angle_start(guess, board_points, pixels, focals=None):
             if np.median(P @ Rs[k][2, :2] + ts[k][2]) < 0:
                 Rs[k][:, :2] *= -1.0
                 ts[k] *= -1.0
-        rms = []
-        for P, uv, R, t in zip(board_points, pixels, Rs, ts):
-            q = np.c_[P, np.zeros(len(P))] @ R.T + t
-            with np.errstate(invalid="ignore", divide="ignore"):
-                e = np.nan_to_num(np.sum((m.project(q) - uv) ** 2, -1), nan=1e12)
-            rms.append(np.sqrt(np.mean(e)))
+        q = [P @ R.T + t for P, R, t in zip(board_xyz, Rs, ts)]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            e = np.nan_to_num(np.sum((m.project(np.concatenate(q) if q else np.zeros((0, 3))) - all_pixels) ** 2, -1), nan=1e12)
+        rms = [np.sqrt(np.mean(e[a:b])) for a, b in zip(starts, ends)]
         return float(np.median(rms)), Rs, ts
 
     costs = np.array([fit(f)[0] for f in focals])
