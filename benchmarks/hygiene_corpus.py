@@ -668,18 +668,24 @@ def all_cases(size="full", verbs=None):
 
 
 def _snapshot(ws):
+    """Every entry under ``ws`` (relative path -> ``("file", sha256, mtime_ns, mode)``, ``("link", target)`` or
+    ``("dir", mode)``), in ``os.walk`` order."""
     snap = {}
-    for root, dirs, files in os.walk(ws):
+    top = os.fspath(ws)
+    cut = len(os.path.join(top, ""))
+    for root, dirs, files in os.walk(top):
         for name in dirs + files:
-            p = Path(root, name)
-            st = p.lstat()
-            rel = str(p.relative_to(ws))
+            full = os.path.join(root, name)
+            st = os.lstat(full)
+            rel = full[cut:]
             if stat.S_ISREG(st.st_mode):
-                snap[rel] = ("file", hashlib.sha256(p.read_bytes()).hexdigest(), st.st_mtime_ns, stat.S_IMODE(st.st_mode))
+                with open(full, "rb") as f:
+                    digest = hashlib.sha256(f.read()).hexdigest()
+                snap[rel] = ("file", digest, st.st_mtime_ns, stat.S_IMODE(st.st_mode))
             elif stat.S_ISLNK(st.st_mode):
-                snap[rel] = ("link", os.readlink(p))
+                snap[rel] = ("link", os.readlink(full))
             else:
-                snap[rel] = ("dir",)
+                snap[rel] = ("dir", stat.S_IMODE(st.st_mode))
     return snap
 
 
@@ -729,7 +735,85 @@ def _run(argv, ws):
     return rc, box["out"], box["err"]
 
 
+#: (fixtures, scratch folder) -> the scratch folder's snapshot after the last case ran in it (see :func:`_prepared`)
+_LEFT: dict = {}
+
+
+def _prepared(case, ws):
+    """``(argv, snapshot before the run)`` of ``case`` in ``ws``, a copy of the fixtures made as :func:`_prepare` does.
+
+    What the previous case left in ``ws`` is put back to the fixtures' state in place where it can be (what it
+    added removed, what it changed or removed linked again, folder modes set back) instead of a new copy, and
+    the result is checked: its snapshot must be that of a new copy (:func:`_snapshot` of the fixtures folder,
+    which a copy of hard links and copied folder modes reproduces), else the folder is copied anew. A case that
+    left everything as it was needs nothing at all. (Removing and making the folders is most of a new copy's
+    cost: a ``rmdir`` takes milliseconds on a journalled disk.)
+    """
+    key = (str(FIXTURES_DIR), str(ws))
+    left = _LEFT.pop(key, None)
+    pristine = _fixture_snapshot()
+    if left is not None and ws.is_dir():
+        try:
+            if left != pristine:
+                _restore(ws, pristine, left)
+                left = _snapshot(ws)
+        except OSError:
+            left = None
+        if left == pristine:
+            argv = [str(ws / a[4:]) if a.startswith("ABS/") else a for a in case.argv]
+            if case.setup is None:
+                return argv, pristine
+            case.setup(ws)
+            return argv, _snapshot(ws)
+    argv = _prepare(case, ws)
+    return argv, _snapshot(ws)
+
+
+_FIXTURE_SNAPSHOT: dict = {}
+
+
+def _fixture_snapshot():
+    """:func:`_snapshot` of the fixtures folder (that of every new copy of it), once per fixtures folder."""
+    key = str(FIXTURES_DIR)
+    if key not in _FIXTURE_SNAPSHOT:
+        _FIXTURE_SNAPSHOT.clear()
+        _FIXTURE_SNAPSHOT[key] = _snapshot(FIXTURES_DIR)
+    return _FIXTURE_SNAPSHOT[key]
+
+
+def _restore(ws, pristine, left):
+    """Put ``ws`` (whose snapshot is ``left``) back to the fixtures' state ``pristine`` in place."""
+    for rel, v in pristine.items():                     # folder modes first: removing needs them writable
+        if v[0] == "dir" and left.get(rel, v)[0] == "dir" and left.get(rel, v) != v:
+            os.chmod(ws / rel, v[1])
+    gone = []
+    for rel, v in left.items():                         # os.walk order: a folder before its entries
+        if pristine.get(rel) == v or any(rel.startswith(g) for g in gone):
+            continue
+        path = ws / rel
+        if v[0] == "dir" and not os.path.islink(path):
+            if pristine.get(rel, ("",))[0] == "dir":
+                continue
+            shutil.rmtree(path)
+            gone.append(rel + os.sep)
+        else:
+            os.unlink(path)
+    for rel, v in pristine.items():                     # parents before children again
+        path = ws / rel
+        if os.path.lexists(path) and left.get(rel) == v and not any(rel.startswith(g) for g in gone):
+            continue
+        if v[0] == "dir":
+            if not os.path.isdir(path):
+                os.mkdir(path)
+            os.chmod(path, v[1])
+        elif v[0] == "file":
+            os.link(Path(FIXTURES_DIR, rel), path)
+        else:
+            os.symlink(v[1], path)
+
+
 def _prepare(case, ws):
+    _LEFT.pop((str(FIXTURES_DIR), str(ws)), None)
     if ws.exists():
         shutil.rmtree(ws)
     # hard links: cheap, and an input a verb modified in place would show in the fixtures too (and fail its case)
@@ -771,9 +855,9 @@ def _check_bad(case, rc, err, before, after, may_succeed):
     return problems
 
 
-def _new_files(ws, before):
+def _new_files(ws, before, snapshot=None):
     out = {}
-    for rel, v in _snapshot(ws).items():
+    for rel, v in (_snapshot(ws) if snapshot is None else snapshot).items():
         if rel not in before:
             p = ws / rel
             out[rel] = (v[0], p.read_bytes() if v[0] == "file" else None, stat.S_IMODE(p.lstat().st_mode))
@@ -794,12 +878,12 @@ def run_case(case, work):
     list of str
     """
     ws = Path(work) / "ws"
-    argv = _prepare(case, ws)
-    before = _snapshot(ws)
+    argv, before = _prepared(case, ws)
     rc, out, err = _run(argv, ws)
     if isinstance(rc, str):
         return [rc]
     after = _snapshot(ws)
+    _LEFT[(str(FIXTURES_DIR), str(ws))] = after
     if case.expect != "good":
         problems = _check_bad(case, rc, err, before, after, case.expect in ("any", "skip"))
         if rc == 0 and case.expect == "skip" and not any(n in err for n in case.names):
@@ -813,16 +897,17 @@ def run_case(case, work):
         return problems
     if rc != 0:
         return [f"good run: exit {rc}: {err.strip().splitlines()[-1:] if err.strip() else ''}"]
-    first = _new_files(ws, before)
+    first = _new_files(ws, before, after)
     problems = [f"{rel}: mode {oct(m)}" for rel, (k, _, m) in first.items()
                 if (k == "file" and m != 0o644) or (k == "dir" and m != 0o755)]
     changed = [k for k, v in before.items() if after.get(k) != v]
     if changed:
         problems.append(f"input(s) changed: {changed[:3]}")
-    argv = _prepare(case, ws)
-    before = _snapshot(ws)
+    argv, before = _prepared(case, ws)
     rc2, out2, err2 = _run(argv, ws)
-    second = _new_files(ws, before)
+    left = _snapshot(ws)
+    _LEFT[(str(FIXTURES_DIR), str(ws))] = left
+    second = _new_files(ws, before, left)
     if rc2 != 0:
         problems.append(f"second run: exit {rc2}")
     elif set(first) != set(second):
@@ -863,6 +948,7 @@ def run_corpus(size="full", verbs=None, work=None, verbose=False, log=print):
     work = Path(work)
     try:
         FIXTURES_DIR = build_fixtures(work / "fixtures")
+        _LEFT.clear()
         cases = all_cases(size, verbs)
         failures = []
         for c in cases:
