@@ -48,6 +48,7 @@ is an option of the experiment (:mod:`sightline.experiments.fringe_realistic`), 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -237,6 +238,22 @@ class LensResidualField:
             p = x - self(p)
         return p
 
+    @cached_property
+    def source_image(self) -> np.ndarray:
+        """:meth:`source` of every pixel of the image, clipped to the image: (H, W, 2), computed once per field.
+
+        Returns
+        -------
+        ndarray
+            The model pixel whose ray pixel ``(x, y)`` of the real image sees, at ``[y, x]``.
+        """
+        w, h = self.image_size
+        pix0 = np.stack(np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float)), -1)
+        src = self.source(pix0)
+        src = np.stack([np.clip(src[..., 0], 0, w - 1), np.clip(src[..., 1], 0, h - 1)], -1)
+        src.setflags(write=False)
+        return src
+
     def rms(self, grid: int = 64) -> float:
         """The vector rms of the field over a regular grid of the image.
 
@@ -340,7 +357,19 @@ def camera_lens_field(sources: ErrorSources, model, index: int):
     """
     if sources.lens_residual_px <= 0:
         return None
-    return lens_residual_field(model, sources.lens_residual_px, (int(sources.lens_field_seed), int(index)))
+    key = (model.name, tuple(model.image_size), model.params.tobytes(), float(sources.lens_residual_px),
+           int(sources.lens_field_seed), int(index))
+    field = _LENS_FIELDS.get(key)
+    if field is None:                               # the same field for the same camera: computed once
+        if len(_LENS_FIELDS) >= 32:
+            _LENS_FIELDS.clear()
+        field = _LENS_FIELDS[key] = lens_residual_field(model, sources.lens_residual_px,
+                                                        (int(sources.lens_field_seed), int(index)))
+    return field
+
+
+#: camera_lens_field's fields by (model name, image size, parameters, rms, seed, camera index)
+_LENS_FIELDS: dict = {}
 
 
 def _fringe_harmonics(light, steps):
@@ -468,11 +497,7 @@ def render_realistic(unit, scene, patterns: PatternSet, sources: ErrorSources = 
         if field is None:
             rays = ray_table(cam.model).pixel_rays(1)[0]
         else:                                       # the real lens: pixel x sees the model's ray at p, p + δ(p) = x
-            Hc, Wc = cam.model.image_size[1], cam.model.image_size[0]
-            pix0 = np.stack(np.meshgrid(np.arange(Wc, dtype=float), np.arange(Hc, dtype=float)), -1)
-            src = field.source(pix0)
-            src = np.stack([np.clip(src[..., 0], 0, Wc - 1), np.clip(src[..., 1], 0, Hc - 1)], -1)
-            rays = ray_table(cam.model).rays(src)
+            rays = ray_table(cam.model).rays(field.source_image)
         X, hit, lit, uvp, cosi, alb = _surface(cam, scene, unit, rays)
         truths.append(PixelTruth(np.where(lit, uvp[..., 0], np.nan), np.where(lit, uvp[..., 1], np.nan), X, hit, lit))
         dz = np.abs(np.where(hit, X[..., 2], 0.0))                # mm from the table (the focus plane)
