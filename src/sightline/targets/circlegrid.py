@@ -68,24 +68,50 @@ class CircleGrid(_Grid):
         return (-p, xmax + p, -p, (self.rows - 1) * p + p)
 
     def color(self, x, y) -> np.ndarray:
-        """Reflectance: black circles (0) on white (1)."""
+        """Reflectance: black circles (0) on white (1).
+
+        Parameters
+        ----------
+        x, y : array_like
+            Target coordinates (broadcast together).
+
+        Returns
+        -------
+        ndarray
+            0.0 within a circle of the nearest grid circles (the row of ``y`` and, asymmetric, its neighbours),
+            1.0 elsewhere (and at NaN).
+        """
         x = np.asarray(x, float)
         y = np.asarray(y, float)
         p = self.pitch
-        best = np.full(np.broadcast(x, y).shape, np.inf)
+        inside = None
         r0 = np.round(y / p)
         xp = x / p
-        for dr in ((-1, 0, 1) if self.asymmetric else (0,)):
-            r = np.clip(r0 + dr, 0, self.rows - 1)
+        lim = (0.5 * self.dot_diameter) ** 2
+        for dr in ((-1, 0, 1) if self.asymmetric else (0,)):   # in place: the renderer calls it on big arrays
+            r = np.asarray(r0 + dr)
+            np.clip(r, 0, self.rows - 1, out=r)
             if self.asymmetric:
                 odd = r % 2
-                c = np.clip(np.round((xp - odd) / 2), 0, self.cols - 1)
-                cx = (2 * c + odd) * p
+                cx = np.asarray(xp - odd)
+                cx /= 2
+                np.round(cx, out=cx)
+                np.clip(cx, 0, self.cols - 1, out=cx)
+                cx *= 2
+                cx += odd
             else:
-                cx = np.clip(np.round(xp), 0, self.cols - 1) * p
-            d2 = np.square(x - cx) + np.square(y - r * p)
-            best = np.minimum(best, d2, out=best if best.shape == d2.shape else None)
-        return np.where(best <= (0.5 * self.dot_diameter) ** 2, 0.0, 1.0)
+                cx = np.asarray(np.round(xp))
+                np.clip(cx, 0, self.cols - 1, out=cx)
+            cx *= p
+            np.subtract(x, cx, out=cx)
+            np.square(cx, out=cx)
+            r *= p
+            np.subtract(y, r, out=r)
+            np.square(r, out=r)
+            d2 = cx + r if cx.shape != r.shape else np.add(cx, r, out=cx)
+            near = d2 <= lim                       # the nearest circle is within the radius: any candidate is
+            inside = near if inside is None else inside | near
+        return np.where(np.broadcast_to(inside, np.broadcast(x, y).shape), 0.0, 1.0)
 
     def to_dict(self) -> dict:
         return {"kind": "circlegrid", "cols": self.cols, "rows": self.rows, "pitch": float(self.pitch),
