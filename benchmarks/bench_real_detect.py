@@ -194,12 +194,28 @@ def _match(ref, px, tol=3.0):
     return px[j] if d[np.arange(len(ref)), j].max() < tol and len(set(j.tolist())) == len(ref) else None
 
 
+#: id(image) -> (image, target, {refine: detect_chessboard(image, target, refine)}): the detections of the
+#: images :func:`consistency_study` holds, which its steps ask for many times (the detector is deterministic)
+_DEFAULT_DETECTIONS: dict = {}
+
+
+def _default_detection(g, target, refine="sightline"):
+    """``detect_chessboard(g, target, refine)``, kept in :data:`_DEFAULT_DETECTIONS` when ``g`` is one of its
+    images."""
+    hit = _DEFAULT_DETECTIONS.get(id(g))
+    if hit is None or hit[0] is not g or hit[1] != target:
+        return detect_chessboard(g, target, refine)
+    if refine not in hit[2]:
+        hit[2][refine] = detect_chessboard(g, target, refine)
+    return hit[2][refine]
+
+
 def corners(g, target, method, ref=None):
     """One image's corners by ``method`` (:data:`METHODS`), in the order of ``ref`` (default: ours)."""
     if ref is None:
-        ref = detect_chessboard(g, target).pixels
+        ref = _default_detection(g, target).pixels
     if method == "ours default":
-        return _match(ref, detect_chessboard(g, target).pixels)
+        return _match(ref, _default_detection(g, target).pixels)
     if method.startswith("cornerSubPix"):
         return _match(ref, detect_chessboard(g, target, "opencv", window=int(method[-1])).pixels)
     if method == "SB own":
@@ -212,7 +228,7 @@ def corners(g, target, method, ref=None):
 def transformed(g, target, method, how):
     """Corners detected on the image flipped / rotated (``how``: "mirror" or "rot180"), mapped back."""
     h, w = g.shape
-    ref = detect_chessboard(g, target).pixels
+    ref = _default_detection(g, target).pixels
     img = cv2.flip(g, 1) if how == "mirror" else cv2.rotate(g, cv2.ROTATE_180)
     ref_t = ref.copy()
     ref_t[:, 0] = w - 1 - ref[:, 0]
@@ -234,7 +250,7 @@ def start_point_move(g, target, method, shift=0.7, seed=0):
     from sightline.detect.chessboard import _auto_half, _widen_to_blur, as_gray
 
     gray = as_gray(g)
-    start = detect_chessboard(g, target, refine="none").pixels
+    start = _default_detection(g, target, refine="none").pixels
     grid = start.reshape(target.rows, target.cols, 2)
     moved = start + np.random.default_rng(seed).uniform(-shift, shift, start.shape)
     if method == "ours default":
@@ -308,15 +324,26 @@ def consistency_study(methods=METHODS) -> dict:
       halves' difference to what the noise predicts) and three further random half splits;
     * ``residual_radial``: the full calibration's mean radial residual per radius bin (px).
     """
-    from sightline.calibrate.crossval import cross_validate, diff
-    from sightline.calibrate.stereo import calibrate_stereo
-
     target = Checkerboard(9, 6, 30.0)
     files = {side: sorted(STEREO.glob(f"{side}*.jpg")) for side in ("left", "right")}
     imgs = {side: [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in fs] for side, fs in files.items()}
     size = imgs["left"][0].shape[::-1]
     centre = np.array([(size[0] - 1) / 2, (size[1] - 1) / 2])
     ids = np.arange(target.n_features)
+    _DEFAULT_DETECTIONS.clear()
+    for g in imgs["left"] + imgs["right"]:
+        _DEFAULT_DETECTIONS[id(g)] = (g, target, {})
+    try:
+        return _consistency_study(methods, target, files, imgs, size, centre, ids)
+    finally:
+        _DEFAULT_DETECTIONS.clear()
+
+
+def _consistency_study(methods, target, files, imgs, size, centre, ids):
+    """:func:`consistency_study` once its images are read and detected."""
+    from sightline.calibrate.crossval import cross_validate, diff
+    from sightline.calibrate.stereo import calibrate_stereo
+
     out = {}
     for m in methods:
         res = {}
