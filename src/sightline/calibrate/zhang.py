@@ -305,13 +305,14 @@ def wide_angle_start(guess, board_points, pixels, focals=None):
         # the homography's sign puts the board origin in front (t_z > 0); a board seen near 90° may
         # have its origin beyond 90° (t_z < 0) while the features used are in front: flip those
         for k, (P, ok) in enumerate(zip(src, keep)):
-            if np.median(P @ Rs[k][2, :2] + ts[k][2]) < 0:
+            z = P @ Rs[k][2, :2] + ts[k][2]
+            if not (z > 0).all() and np.median(z) < 0:     # (all in front: the median is too)
                 Rs[k][:, :2] *= -1.0
                 ts[k] *= -1.0
         q = [P @ R.T + t for P, R, t in zip(board_xyz, Rs, ts)]
         with np.errstate(invalid="ignore", divide="ignore"):
             e = np.nan_to_num(np.sum((m.project(np.concatenate(q) if q else np.zeros((0, 3))) - all_pixels) ** 2, -1), nan=1e12)
-        rms = [np.sqrt(np.mean(e[a:b])) for a, b in zip(starts, ends)]
+        rms = [np.sqrt(np.add.reduce(e[a:b]) / (b - a)) for a, b in zip(starts, ends)]     # np.mean's sum / n
         return float(np.median(rms)), Rs, ts
 
     costs = np.array([fit(f)[0] for f in focals])
