@@ -365,6 +365,7 @@ def camera_lens_field(sources: ErrorSources, model, index: int):
             _LENS_FIELDS.clear()
         field = _LENS_FIELDS[key] = lens_residual_field(model, sources.lens_residual_px,
                                                         (int(sources.lens_field_seed), int(index)))
+        field.coef.setflags(write=False)            # shared by every caller from now on
     return field
 
 
