@@ -731,6 +731,34 @@ def cloud_sigma(cloud: PointCloud, cameras, pixel_std, *, projector=None, projec
 POSE_COMPONENTS = ("rx", "ry", "rz", "tx", "ty", "tz")
 
 
+def _named_parameters(device_name: str, model, names):
+    """Where a device's parameters stand in a calibration's parameter list.
+
+    Parameters
+    ----------
+    device_name : str
+        The device's name, the prefix of its entries (``"<device>.<parameter>"``, ``"<device>.pose.<component>"``).
+    model : CameraModel
+        The device's model (its ``param_names``).
+    names : sequence of str
+        The calibration's parameter names.
+
+    Returns
+    -------
+    intr, pose : list of (int, int)
+        (position among the model's parameters or :data:`POSE_COMPONENTS`, position in ``names``) of each
+        named intrinsic and pose component.
+    columns : ndarray of int
+        Their positions in ``names``, intrinsics first.
+    """
+    index = {n: i for i, n in enumerate(names)}
+    intr = [(j, index[f"{device_name}.{p}"]) for j, p in enumerate(model.param_names)
+            if f"{device_name}.{p}" in index]
+    pose = [(j, index[f"{device_name}.pose.{c}"]) for j, c in enumerate(POSE_COMPONENTS)
+            if f"{device_name}.pose.{c}" in index]
+    return intr, pose, np.array([c for _, c in intr] + [c for _, c in pose], int)
+
+
 def ray_displacement_jacobian(device, points, names):
     """How a device's parameters move its ray through a fixed pixel, at a point: ``e = G δθ`` (world frame).
 
@@ -753,13 +781,8 @@ def ray_displacement_jacobian(device, points, names):
     columns : (q,) int, the positions in ``names`` of the device's parameters found there (q may be 0).
     """
     model, R, t, _ = _pose(device)
-    index = {n: i for i, n in enumerate(names)}
-    intr = [(j, index[f"{device.name}.{p}"]) for j, p in enumerate(model.param_names)
-            if f"{device.name}.{p}" in index]
-    pose = [(j, index[f"{device.name}.pose.{c}"]) for j, c in enumerate(POSE_COMPONENTS)
-            if f"{device.name}.pose.{c}" in index]
+    intr, pose, cols = _named_parameters(device.name, model, names)
     X = np.asarray(points, float).reshape(-1, 3)
-    cols = np.array([c for _, c in intr] + [c for _, c in pose], int)
     if not len(cols):
         return np.zeros((len(X), 3, 0)), cols
     rvec = device.cam_from_world.rvec
@@ -910,11 +933,7 @@ def _column_surface_covariance(camera, projector, X, s, names_t, Cv):
         d = X - C
         d /= np.linalg.norm(d, axis=1, keepdims=True)
     pm, _, tp, _ = _pose(projector)
-    index = {n: i for i, n in enumerate(names_t)}
-    intr = [(j, index[f"{projector.name}.{p}"]) for j, p in enumerate(pm.param_names)
-            if f"{projector.name}.{p}" in index]
-    pose = [(j, index[f"{projector.name}.pose.{c}"]) for j, c in enumerate(POSE_COMPONENTS)
-            if f"{projector.name}.pose.{c}" in index]
+    intr, pose, pcols = _named_parameters(projector.name, pm, names_t)
     _, Jp = pm.project(X, projector.cam_from_world.rvec, tp, jacobians=True)
     a = Jp.points[:, 0, :]                                                     # (M, 3) ∂u_p/∂X
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -928,7 +947,6 @@ def _column_surface_covariance(camera, projector, X, s, names_t, Cv):
     if len(cols):
         P = np.eye(3) - along[:, :, None] * a[:, None, :]                      # slide back onto the surface
         J[:, :, cols] += P @ G
-    pcols = np.array([c for _, c in intr] + [c for _, c in pose], int)
     if len(pcols):
         Jt = np.concatenate([Jp.intrinsics[:, 0, [j for j, _ in intr]], Jp.pose[:, 0, [j for j, _ in pose]]], axis=1)
         J[:, :, pcols] -= along[:, :, None] * Jt[:, None, :]
