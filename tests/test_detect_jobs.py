@@ -192,6 +192,9 @@ def test_this_process_with_other_threads_spawns(monkeypatch):
 
     from sightline.detect import each
 
+    # the test process has other threads already (OpenBLAS's, xdist's), which alone would give "spawn":
+    # count the kernel's threads as one, so that the Python thread is what decides
+    monkeypatch.setattr(each, "_thread_count", lambda: 1)
     stop = threading.Event()
     t = threading.Thread(target=stop.wait, daemon=True)
     t.start()
