@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import importlib
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -52,7 +53,8 @@ def test_a_submodule_import_loads_no_sibling():
     # fit, ChArUco or the whole io package with it
     code = ("import sys, sightline.detect.each, sightline.io.quiet; "
             "print(sorted(m for m in sys.modules if m.startswith(('sightline.detect.', 'sightline.io.'))))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    env = dict(os.environ, PYTHONPATH=str(SRC.parent))             # this tree's sightline, not an installed one
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env).stdout
     assert eval(out) == ["sightline.detect.each", "sightline.io.quiet"]
 
 
