@@ -13,13 +13,9 @@ def peak_rss_mb() -> float:
     float
         Megabytes (10^6 bytes).
     """
-    try:
-        with open("/proc/self/status") as f:
-            for line in f:
-                if line.startswith("VmHWM"):
-                    return int(line.split()[1]) * 1024 / 1e6
-    except OSError:
-        pass
+    peak = hwm_mb()
+    if peak is not None:
+        return peak
     import resource
     import sys
 
