@@ -125,6 +125,7 @@ def _run_api(paths, spec, jobs, start=None, peak_dir=None):
 _CLI = """import json, resource, runpy, sys, time
 out = sys.argv.pop(1)
 bench_dir = sys.argv.pop(1)
+sys.path.append(bench_dir)
 sys.argv[0] = "sightline"
 marks = {}
 import sightline.cli.calibration as cal
@@ -134,7 +135,6 @@ def load_and_mark(module="numpy"):
     if module != "cv2":
         return loaded
     import os
-    sys.path.append(bench_dir)
     import _peak
     _peak.install_worker_peak(os.environ[_peak.WORKER_PEAK_DIR_ENV])
     import sightline.detect.images as images
@@ -153,8 +153,8 @@ try:
 finally:
     c = resource.getrusage(resource.RUSAGE_CHILDREN)
     marks["workers"] = c.ru_utime + c.ru_stime
-    with open("/proc/self/status") as f:
-        marks["peak_mb"] = next(int(l.split()[1]) for l in f if l.startswith("VmHWM")) * 1024 / 1e6
+    import _peak
+    marks["peak_mb"] = _peak.hwm_mb()
     with open(out, "w") as f:
         json.dump(marks, f)
 """
