@@ -358,10 +358,7 @@ def main(argv=None):
         print(process_table(prows))
     if not rows:
         print(f"load avg after: {os.getloadavg()[0]:.2f}; total {total:.1f} s")
-        if a.json:
-            with open(a.json, "w") as f:
-                json.dump({"benchmark": "calibration", "args": vars(a), "machine": info, "total_s": total,
-                           "rows": rows, "process_rows": prows}, f, indent=1, default=float)
+        _write_json(a, info, total, rows, prows)
         return prows
     print()
     print(table(rows))
@@ -377,11 +374,16 @@ def main(argv=None):
             print(f"\nours ({b}): time grows {a1['ours_s'] / a0['ours_s']:.1f}x for {a1['views'] / a0['views']:.0f}x "
                   f"views (per-view cost ratio {growth:.2f}; 1 = linear)")
     print(f"load avg after: {os.getloadavg()[0]:.2f}; total {total:.1f} s")
+    _write_json(a, info, total, rows, prows)
+    return rows
+
+
+def _write_json(a, info, total, rows, prows):
+    """Write the run's figures to ``a.json`` (where given): arguments, machine, total time and both tables' rows."""
     if a.json:
         with open(a.json, "w") as f:
             json.dump({"benchmark": "calibration", "args": vars(a), "machine": info, "total_s": total,
                        "rows": rows, "process_rows": prows}, f, indent=1, default=float)
-    return rows
 
 
 if __name__ == "__main__":
