@@ -760,11 +760,8 @@ def _prepared(case, ws):
         except OSError:
             left = None
         if left == pristine:
-            argv = [str(ws / a[4:]) if a.startswith("ABS/") else a for a in case.argv]
-            if case.setup is None:
-                return argv, pristine
-            case.setup(ws)
-            return argv, _snapshot(ws)
+            argv = _argv_and_setup(case, ws)
+            return argv, (pristine if case.setup is None else _snapshot(ws))
     argv = _prepare(case, ws)
     return argv, _snapshot(ws)
 
@@ -818,6 +815,11 @@ def _prepare(case, ws):
         shutil.rmtree(ws)
     # hard links: cheap, and an input a verb modified in place would show in the fixtures too (and fail its case)
     shutil.copytree(FIXTURES_DIR, ws, symlinks=True, copy_function=os.link)
+    return _argv_and_setup(case, ws)
+
+
+def _argv_and_setup(case, ws):
+    """``case``'s command line in the fixtures' copy ``ws`` (``ABS/`` arguments made absolute), after its setup ran."""
     argv = [str(ws / a[4:]) if a.startswith("ABS/") else a for a in case.argv]
     if case.setup is not None:
         case.setup(ws)
