@@ -388,20 +388,8 @@ def camera_lens_field(sources: ErrorSources, model, index: int):
     """
     if sources.lens_residual_px <= 0:
         return None
-    key = (model.name, tuple(model.image_size), model.params.tobytes(), float(sources.lens_residual_px),
-           int(sources.lens_field_seed), int(index))
-    field = _LENS_FIELDS.get(key)
-    if field is None:                               # the same field for the same camera: computed once
-        if len(_LENS_FIELDS) >= 32:
-            _LENS_FIELDS.clear()
-        field = _LENS_FIELDS[key] = lens_residual_field(model, sources.lens_residual_px,
-                                                        (int(sources.lens_field_seed), int(index)))
-        field.coef.setflags(write=False)            # shared by every caller from now on
-    return field
-
-
-#: camera_lens_field's fields by (model name, image size, parameters, rms, seed, camera index)
-_LENS_FIELDS: dict = {}
+    # an integer seed: lens_residual_field keeps the field (the same camera gets the same object)
+    return lens_residual_field(model, sources.lens_residual_px, (int(sources.lens_field_seed), int(index)))
 
 
 def _fringe_harmonics(light, steps):
