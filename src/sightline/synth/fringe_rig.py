@@ -226,7 +226,7 @@ def render_views(model: CameraModel, poses, target, *, noise: float = 1.0, blur:
 def _render_cropped(model, cam_from_target, target, supersample, blur, noise, rng, black=0.1, white=0.9):
     """One :func:`render_views` image ray-traced inside the target's bounding box only (see there)."""
     from sightline.models.raytable import forget, ray_table
-    from sightline.synth.render import render_target
+    from sightline.synth.render import render_target, sensor_response
     from sightline.synth.views import board_outline
 
     w, h = model.image_size
@@ -247,13 +247,7 @@ def _render_cropped(model, cam_from_target, target, supersample, blur, noise, rn
     finally:
         forget(sub)
     bg = 255.0 * (black + (white - black) * 1.0)
-    if noise > 0:                                   # bg + noise, in place
-        img = rng.normal(0.0, noise, (h, w))
-        img += bg
-    else:
-        img = np.full((h, w), bg + 0.0)
-    np.rint(img, out=img)                           # the rounding and clipping in place (the same numbers)
-    img = np.clip(img, 0, 255, out=img).astype(np.uint8)
+    img = sensor_response(np.full((h, w), bg), blur=0.0, noise=noise, rng=rng)   # the white frame, its noise
     img[y0:y1, x0:x1] = patch
     return img
 
