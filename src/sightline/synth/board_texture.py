@@ -67,6 +67,11 @@ class TexturedBoard:
     def __getattr__(self, name):
         return getattr(self.target, name)
 
+    @functools.cached_property
+    def _padded(self) -> np.ndarray:
+        # the texture in a white frame one texel wide, flat (what :meth:`color` gathers from)
+        return np.pad(self.texture, 1, constant_values=1.0).ravel()
+
     def color(self, x, y) -> np.ndarray:
         """Reflectance at target-frame (x, y).
 
@@ -83,9 +88,6 @@ class TexturedBoard:
         """
         x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
         h, w = self.texture.shape
-        padded = getattr(self, "_padded", None)
-        if padded is None:                          # the texture in a white frame one texel wide, flat
-            padded = self._padded = np.pad(self.texture, 1, constant_values=1.0).ravel()
         # texel row and column, clamped to the frame (-1 or h, w) outside; NaN: the frame (fmax)
         idx = []
         for v, o, sc, n in ((y, self._origin[1], self._scale[1], h), (x, self._origin[0], self._scale[0], w)):
@@ -100,7 +102,7 @@ class TexturedBoard:
         i *= w + 2
         i += j
         i += 1
-        return padded.take(i.ravel()).reshape(i.shape)
+        return self._padded.take(i.ravel()).reshape(i.shape)
 
 
 def renderable(target):
