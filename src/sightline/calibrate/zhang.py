@@ -279,14 +279,15 @@ def wide_angle_start(guess, board_points, pixels, focals=None):
     cos_max = np.cos(np.deg2rad(WIDE_START_MAX_ANGLE_DEG))
     # every view's pixels (and board points on z = 0) in one array: one unproject / project call per focal length
     # (the stages are element-wise, so the numbers are those of one call per view)
-    ends = np.cumsum([len(uv) for uv in pixels])
-    starts = ends - np.array([len(uv) for uv in pixels], dtype=ends.dtype)
+    counts = [len(uv) for uv in pixels]
+    ends = np.cumsum(counts)
+    starts = ends - np.array(counts, dtype=ends.dtype)
     all_pixels = np.concatenate(pixels) if pixels else np.zeros((0, 2))
     board_xyz = [np.c_[P, np.zeros(len(P))] for P in board_points]
 
     def fit(f):
         m = guess(f)
-        src, dst, keep = [], [], []
+        src, dst = [], []
         rays = m.unproject(all_pixels)
         with np.errstate(invalid="ignore"):
             in_range = np.isfinite(rays).all(-1) & (rays[:, 2] > cos_max)
@@ -296,7 +297,6 @@ def wide_angle_start(guess, board_points, pixels, focals=None):
                 return np.inf, None, None
             src.append(P[ok])
             dst.append(r[ok, :2] / r[ok, 2:])
-            keep.append(ok)
         try:
             Hs = homographies(src, dst)
         except DegenerateGeometryError:
@@ -304,7 +304,7 @@ def wide_angle_start(guess, board_points, pixels, focals=None):
         Rs, ts = poses_from_homographies(np.eye(3), Hs)
         # the homography's sign puts the board origin in front (t_z > 0); a board seen near 90° may
         # have its origin beyond 90° (t_z < 0) while the features used are in front: flip those
-        for k, (P, ok) in enumerate(zip(src, keep)):
+        for k, P in enumerate(src):
             z = P @ Rs[k][2, :2] + ts[k][2]
             if not (z > 0).all() and np.median(z) < 0:     # (all in front: the median is too)
                 Rs[k][:, :2] *= -1.0
