@@ -388,6 +388,18 @@ class _CoarseField:
         r, c = np.nonzero(near)
         return np.stack([u[c], v[r]], -1), (r, c)
 
+    def _spline_grid(self, u, v):
+        """The spline's components at the tensor grid ``u × v`` (each (len(v), len(u))), exact
+        (:meth:`_exact`) at the sub-pixel positions near a bad node."""
+        comps = [s(v, u) for s in self.spline]
+        near = None if self.bad is None else self._near_bad_grid(u, v)
+        if near is not None:
+            pts, at = near
+            exact = self._exact(pts)
+            for k, c in enumerate(comps):
+                c[at] = exact[:, k]
+        return comps
+
 
 class _SplineField(_CoarseField):
     """Normalised undistorted coordinates of sub-pixel positions for one model: a bicubic spline on a
@@ -426,14 +438,7 @@ class _SplineField(_CoarseField):
             x[miss] = np.nan
             y[miss] = np.nan
             return x, y, 1.0
-        sx, sy = self.spline
-        x = sx(v, u)
-        y = sy(v, u)
-        near = None if self.bad is None else self._near_bad_grid(u, v)
-        if near is not None:
-            pts, at = near
-            exact = self.model.undistort_points(pts)
-            x[at], y[at] = exact[:, 0], exact[:, 1]
+        x, y = self._spline_grid(u, v)
         return x, y, 1.0
 
 
@@ -476,12 +481,7 @@ class _RayField(_CoarseField):
             U, V = np.meshgrid(u, v)
             r = self.model.unproject(np.stack([U, V], -1))
             return r[..., 0], r[..., 1], r[..., 2]
-        x, y, z = (s(v, u) for s in self.spline)
-        near = None if self.bad is None else self._near_bad_grid(u, v)
-        if near is not None:
-            pts, at = near
-            exact = self.model.unproject(pts)
-            x[at], y[at], z[at] = exact[:, 0], exact[:, 1], exact[:, 2]
+        x, y, z = self._spline_grid(u, v)
         return x, y, z
 
 
