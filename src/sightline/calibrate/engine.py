@@ -349,7 +349,7 @@ class Problem:
                                uncertainty, damping, damping_shrink, decrement_tol)
 
     def _solve(self, fix, values, fixed_items, loss, loss_scale, solver, max_iterations, ftol, xtol, gtol,
-               uncertainty, damping=1e-3, damping_shrink=1.0 / 3.0, decrement_tol=0.0):
+               uncertainty, damping, damping_shrink, decrement_tol):
         if loss not in _LOSSES:
             raise SightlineError(f"unknown loss {loss!r}; known: {', '.join(_LOSSES)}")
         vals = {n: np.array(b.value, float) for n, b in self.blocks.items()}
@@ -402,8 +402,7 @@ class Problem:
         counts = np.bincount(items, minlength=len(fi))
         return bool(np.all(counts == counts[0]))
 
-    def _solve_lm(self, L, vals, loss, scale, max_it, ftol, xtol, gtol, damping=1e-3, damping_shrink=1.0 / 3.0,
-                  decrement_tol=0.0):
+    def _solve_lm(self, L, vals, loss, scale, max_it, ftol, xtol, gtol, damping, damping_shrink, decrement_tol):
         use_gram = self._gram_usable(L, loss)
 
         def evaluate(v):
@@ -426,17 +425,17 @@ class Problem:
             if np.max(np.abs(NE.gradient())) <= gtol * max(1.0, cost):
                 converged, msg = True, "gradient below tolerance"
                 break
-            first, settled = True, False
+            first = True
             while True:
                 try:
                     step = NE.solve(lam)
                 except np.linalg.LinAlgError:
                     step = None
                 if step is not None and np.all(np.isfinite(step)):
-                    if first and decrement_tol > 0 and \
-                            NE.predicted_decrease(step, lam) <= decrement_tol * max(cost, 1e-300):
-                        settled = True
-                        break
+                    pred = NE.predicted_decrease(step, lam)
+                    if first and decrement_tol > 0 and pred <= decrement_tol * max(cost, 1e-300):
+                        # this point is converged: no step taken, no evaluation
+                        return vals, it - 1, True, "predicted decrease below tolerance", (r, J)
                     first = False
                     trial = L.apply(vals, step)
                     try:
@@ -446,7 +445,6 @@ class Problem:
                         cost_t = _robust_cost(r_t, self.row_dim, loss, scale)
                     except DegenerateGeometryError:
                         cost_t = np.inf
-                    pred = NE.predicted_decrease(step, lam)
                     rho = (cost - cost_t) / pred if pred > 0 else -1.0
                 else:
                     rho = -1.0
@@ -458,10 +456,6 @@ class Problem:
                 nu *= 2
                 if lam > 1e16:
                     return vals, it, True, "no further decrease possible", (r, J)
-            if settled:                          # this point is converged: no step taken, no evaluation
-                converged, msg = True, "predicted decrease below tolerance"
-                it -= 1
-                break
             x_norm = L.norm(vals)
             vals = trial
             dcost = cost - cost_t
