@@ -183,12 +183,11 @@ def _as_view(v) -> CameraView:
 _VIEW_KEYS = frozenset(("name", "rvec", "tvec", "rms"))
 
 
-def _view_documents(per_view):
-    """The file form of ``per_view`` given as :func:`sightline.io.results.view_entries` makes it (dicts of
+def _view_documents(views: list):
+    """The file form of ``per_view`` entries (a list) as :func:`sightline.io.results.view_entries` makes them (dicts of
     ``name``, ``rvec``, ``tvec``, ``rms``), each pose converted once for all views; or None for any other
     form (other spellings, CameraView objects, a missing or None value, a pose of another shape), which
     :class:`CameraView` then checks view by view."""
-    views = list(per_view)
     if not views or not all(type(v) is dict and v.keys() == _VIEW_KEYS for v in views):
         return None
     if any(v["name"] is None or v["rvec"] is None or v["tvec"] is None for v in views):
@@ -251,6 +250,7 @@ def camera_document(model: CameraModel, *, std=None, rms=None, per_view=None, co
     if rms is not None:
         doc["rms_px"] = finite_or_none(rms)
     if per_view is not None:
+        per_view = list(per_view)                   # read once (an iterator too), by either way below
         doc["views"] = _view_documents(per_view)
         if doc["views"] is None:                    # view by view, with the message naming a bad one
             doc["views"] = [_as_view(v).to_dict() for v in per_view]
