@@ -213,6 +213,11 @@ def test_view_entries_written_in_one_conversion_or_view_by_view():
         assert camera_file._view_documents(other) is None
     with pytest.raises(ShapeError, match="R_cam_target must have 3 values"):
         camera_file.camera_document(sample_model("pinhole"), per_view=[dict(views[0], rvec=[0.0, 1.0])])
+    views_of = camera_file.camera_document(sample_model("pinhole"), per_view=iter(views[:1]), provenance=False)
+    assert views_of["views"] == loop(views[:1])                          # an iterator: read once, both ways
+    spelled = [{"name": "a", "R_cam_target": [0, 0, 0], "t_cam_target": [0, 0, 1]}]
+    assert camera_file.camera_document(sample_model("pinhole"), per_view=iter(spelled),
+                                       provenance=False)["views"] == loop(spelled)
 
 
 def test_pose_covariance_block_written_in_one_conversion_or_view_by_view():
