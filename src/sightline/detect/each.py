@@ -169,7 +169,7 @@ def start_method() -> str:
     spawned one is a new interpreter that imports numpy, OpenCV and the detector first (≈ 0.25 s of
     CPU, docs/benchmarks.md §7). Fork is chosen only where it is safe: the platform has it and this
     process has **one thread** (counted by the kernel, ``/proc/self/task``, so that the threads of
-    C libraries count too, and by :mod:`threading`). A fork copies only the calling thread; a lock
+    C libraries count as Python's do). A fork copies only the calling thread; a lock
     or a thread pool that another thread was using would be left unusable in the child (forked
     children of a process whose OpenCV pool was running deadlocked in it, and CPython 3.12 warns
     about a fork in a multi-threaded process for the same reason). With one thread no lock can be
@@ -184,13 +184,11 @@ def start_method() -> str:
     str
         ``"fork"`` or ``"spawn"`` (:data:`START_METHOD` where set).
     """
-    import threading
-
     if START_METHOD is not None:
         return START_METHOD
     if "fork" not in multiprocessing.get_all_start_methods():
         return "spawn"
-    return "fork" if _thread_count() == 1 and threading.active_count() == 1 else "spawn"
+    return "fork" if _thread_count() == 1 else "spawn"      # (a Python thread is one of the kernel's)
 
 
 #: modules the detectors load on their first image: loaded before a fork, once, instead of in this
