@@ -193,8 +193,11 @@ def test_this_process_with_other_threads_spawns(monkeypatch):
     from sightline.detect import each
 
     # the test process has other threads already (OpenBLAS's, xdist's), which alone would give "spawn":
-    # count the kernel's threads as one, so that the Python thread is what decides
-    monkeypatch.setattr(each, "_thread_count", lambda: 1)
+    # count the kernel's threads from those that are there now, as one, so that the Python thread decides
+    real, before = each._thread_count, each._thread_count()
+    if before is None:
+        pytest.skip("no /proc/self/task: the thread count is unknown, always spawn")
+    monkeypatch.setattr(each, "_thread_count", lambda: real() - before + 1)
     stop = threading.Event()
     t = threading.Thread(target=stop.wait, daemon=True)
     t.start()
