@@ -84,24 +84,37 @@ def study_set(name: str) -> dict:
             for k in KEYS}
     vs_cv = {k: abs(table["sightline default"][k][0] - table["cornerSubPix w7"][k][0])
              / table["sightline default"][k][1] for k in KEYS}
-    # timing, same images, same run
+    # timing, same images, same run; each method's three timed calls follow an untimed call of
+    # its own, as in a loop over images: a call right after findChessboardCornersSB runs about
+    # 15 % slower (its thread pool and the caches it leaves behind), one after ours does not
+    # (docs/benchmarks.md, section 7)
     crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.001)
-    t_ours, t_ref = [], []
+
+    def ours(g):
+        detect_chessboard(g, target)
+
+    def reference(g):
+        ok, c = cv2.findChessboardCornersSB(g, (target.cols, target.rows))
+        if ok:
+            cv2.cornerSubPix(g, c, (5, 5), (-1, -1), crit)
+
+    t_ours, t_ref, c_ours, c_ref = [], [], [], []
     for g in imgs:
-        a, b = [], []
-        for _ in range(3):
-            t0 = time.perf_counter()
-            detect_chessboard(g, target)
-            a.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            ok, c = cv2.findChessboardCornersSB(g, (target.cols, target.rows))
-            if ok:
-                cv2.cornerSubPix(g, c, (5, 5), (-1, -1), crit)
-            b.append(time.perf_counter() - t0)
-        t_ours.append(min(a))
-        t_ref.append(min(b))
+        for method, times, cpus in ((ours, t_ours, c_ours), (reference, t_ref, c_ref)):
+            method(g)
+            runs, cpu = [], []
+            for _ in range(3):
+                t0, c0 = time.perf_counter(), time.process_time()
+                method(g)
+                runs.append(time.perf_counter() - t0)
+                cpu.append(time.process_time() - c0)   # all threads: OpenCV's SB uses several
+            times.append(min(runs))
+            cpus.append(min(cpu))
     timing = {"sightline_ms": 1e3 * float(np.median(t_ours)), "sb_cornersubpix_ms": 1e3 * float(np.median(t_ref))}
     timing["ratio"] = timing["sightline_ms"] / timing["sb_cornersubpix_ms"]
+    timing["sightline_cpu_ms"] = 1e3 * float(np.median(c_ours))
+    timing["sb_cornersubpix_cpu_ms"] = 1e3 * float(np.median(c_ref))
+    timing["cpu_ratio"] = timing["sightline_cpu_ms"] / timing["sb_cornersubpix_cpu_ms"]
     return {"images": per_image, "calibration": table, "window_move_sigma": move, "vs_cornersubpix_sigma": vs_cv,
             "timing": timing}
 
@@ -494,7 +507,8 @@ def main(argv=None):
               + ", ".join(f"{k} {v:.2f}" for k, v in res["vs_cornersubpix_sigma"].items()))
         t = res["timing"]
         print(f"  time/image: sightline {t['sightline_ms']:.1f} ms, SB+cornerSubPix {t['sb_cornersubpix_ms']:.1f} ms, "
-              f"ratio {t['ratio']:.2f}; peak RSS {res['peak_rss_mb']:.0f} MB")
+              f"ratio {t['ratio']:.2f} (CPU {t['sightline_cpu_ms']:.1f} vs {t['sb_cornersubpix_cpu_ms']:.1f} ms, "
+              f"{t['cpu_ratio']:.2f}); peak RSS {res['peak_rss_mb']:.0f} MB")
     for name in ("left", "procam"):
         out[f"lsf_{name}"] = lsf_study(name)
         print(f"\n== line-spread function of radial edges, {name}")

@@ -342,6 +342,50 @@ def test_refine_saddle_model_jacobian_matches_central_differences():
         assert np.abs(num - J[:, k]).max() <= 1e-4 * np.abs(J[:, k]).max() + 1e-9, name
 
 
+def test_refine_saddle_straight_model_matches_general_model_and_differences():
+    """The default fit's fast model (stacked edges, folded factors) is the general one at zero curvature."""
+    from sightline.detect.subpixel import STRAIGHT, _model, _model_straight
+
+    rng = np.random.default_rng(2)
+    n, p = 5, 70
+    params = np.column_stack([rng.uniform(-0.5, 0.5, (n, 2)), rng.uniform(0, 3, (n, 2)), np.zeros((n, 2)),
+                              rng.uniform(-0.3, 0.3, n), np.full(n, 120.0), np.full(n, 60.0), np.zeros((n, 2))])
+    X, Y = rng.uniform(-6, 6, (n, p)), rng.uniform(-6, 6, (n, p))
+    m, J = _model_straight(params, X, Y, True)
+    m_gen, J_gen = _model(params, X, Y, jac=True, curvature=True)   # kappa = 0: the same model
+    assert np.allclose(m, m_gen, rtol=0, atol=1e-9)
+    # the general model's rows are parameters 0-8 (curvature included): pick the straight ones
+    assert np.allclose(J, J_gen[:, STRAIGHT], rtol=0, atol=1e-9 * np.abs(J).max())
+    for j, k in enumerate(STRAIGHT):
+        dp = np.zeros(params.shape[1])
+        dp[k] = 1e-6
+        num = (_model_straight(params + dp, X, Y, False)[0] - _model_straight(params - dp, X, Y, False)[0]) / 2e-6
+        assert np.abs(num - J[:, j]).max() <= 1e-4 * np.abs(J[:, j]).max() + 1e-9, k
+    out = np.full_like(J, np.nan)
+    assert _model_straight(params, X, Y, True, out)[1] is out and np.array_equal(out, J)
+
+
+def test_refine_saddle_window_keeps_every_weighted_pixel():
+    """The fit's window drops only pixels of weight 0: the weights' sum is the tapered disc's area."""
+    from sightline.detect.subpixel import _gather
+
+    rng = np.random.default_rng(3)
+    img = rng.uniform(0, 255, (60, 80))
+    centres = np.column_stack([rng.uniform(10, 70, 40), rng.uniform(10, 50, 40)])
+    halves = rng.integers(2, 8, 40)
+    X, Y, vals, wts, radius = _gather(img, centres, halves)
+    assert X.shape[1] < (2 * halves.max() + 3) ** 2
+    assert np.array_equal(vals, img[Y.astype(int), X.astype(int)])
+    full = np.arange(-12, 13)
+    gx, gy = np.meshgrid(full, full)
+    for i in range(40):
+        px, py = np.rint(centres[i]).astype(int)
+        d = np.hypot(px + gx - centres[i, 0], py + gy - centres[i, 1])
+        want = np.clip(radius[i] + 0.5 - d, 0, 1)
+        assert abs(wts[i].sum() - want.sum()) < 1e-9
+        assert np.count_nonzero(wts[i]) == np.count_nonzero(want)
+
+
 def test_refine_saddle_with_curvature_on_a_bent_corner():
     c = np.array([20.2, 19.7])
     h = w = 40

@@ -197,6 +197,21 @@ def as_gray(image) -> np.ndarray:
     return g
 
 
+def _detection_gray(image) -> np.ndarray:
+    """:func:`as_gray`, but a grey integer image is returned as it is, not as a float64 copy.
+
+    Everything the detection reads from the image is a few samples per corner and cell, each
+    converted where it is read, so the whole image need not be converted (for 640×480 that
+    copy, and the page faults it costs, was a tenth of the detection's time).
+    """
+    a = np.asarray(image)
+    if a.ndim == 3 and a.shape[2] == 1:
+        a = a[..., 0]
+    if a.ndim == 2 and a.dtype.kind in "ui" and min(a.shape) >= 8:
+        return a
+    return as_gray(image)
+
+
 def _to_uint8(image, gray: np.ndarray) -> np.ndarray:
     """8-bit version for OpenCV's finders: uint8 grey as is, anything else stretched min→max."""
     a = np.asarray(image)
@@ -403,6 +418,14 @@ def _outer_x_junctions(gray: np.ndarray, grid: np.ndarray, half: np.ndarray, boa
         return _sample(gray, pts + 0.5 * (su * out_dir + sv * along) + block).mean(axis=0)
     diag = square(1, 1) + square(-1, -1) - square(1, -1) - square(-1, 1)
     cand = inside & (np.abs(diag) > 2.5 * board_contrast)
+    # a side is flagged when at least half of its points are X-junctions: on a side with fewer
+    # candidates than that, no fit can flag it, so its candidates are not fitted
+    k = 0
+    for p, _, _ in sides.values():
+        n = len(p)
+        if cand[k:k + n].sum() * 2 < n:
+            cand[k:k + n] = False
+        k += n
     is_x = np.zeros(len(pts), bool)
     if cand.any():
         # a few iterations tell an X-junction from a border: no need to converge non-corners
@@ -530,7 +553,7 @@ def detect_chessboard(image, target: Checkerboard, refine: str = "sightline", *,
     """
     check_options(target, refine, window, finder)
     cols, rows = int(target.cols), int(target.rows)
-    gray = as_gray(image)
+    gray = _detection_gray(image)
     rejections: list[tuple[str, str]] = []
     for name, corners, partial in _find_attempts(_to_uint8(image, gray), cols, rows, finder):
         if corners is None:

@@ -25,6 +25,8 @@ in noise). Noise averages over every pixel of the window, not only the high-grad
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 from sightline.geometry.arrays import checked
@@ -44,21 +46,32 @@ def _erf_gauss(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     About three times faster than ``scipy.special.erf`` plus ``np.exp``; the error is far
     below any image noise (it is relative to the corner contrast).
     """
-    gauss = np.exp(-d * d)
-    t = 1.0 / (1.0 + _AS_P * np.abs(d))
-    poly = _AS_A[0]
+    gauss = np.multiply(d, d)
+    np.negative(gauss, out=gauss)
+    np.exp(gauss, out=gauss)
+    t = np.abs(d)
+    t *= _AS_P
+    t += 1.0
+    np.divide(1.0, t, out=t)
+    e = t * _AS_A[0]
     for a in _AS_A[1:]:
-        poly = poly * t + a
-    e = 1.0 - (t * poly) * gauss
-    return np.copysign(e, d), gauss
+        e += a
+        e *= t
+    e *= gauss
+    np.subtract(1.0, e, out=e)
+    return np.copysign(e, d, out=e), gauss
 
 
+@functools.lru_cache(maxsize=64)
 def _window_offsets(half: int) -> tuple[np.ndarray, np.ndarray]:
-    """Integer offsets (dx, dy), each (p,), of the pixels within ``half + 0.5`` of the centre."""
+    """Integer offsets (dx, dy), each (p,), of the pixels within ``half + 0.5`` of the centre (read-only)."""
     r = np.arange(-half, half + 1)
     dy, dx = np.meshgrid(r, r, indexing="ij")
     disc = dx * dx + dy * dy <= (half + 0.5) ** 2
-    return dx[disc], dy[disc]
+    dx, dy = dx[disc], dy[disc]
+    dx.flags.writeable = False
+    dy.flags.writeable = False
+    return dx, dy
 
 
 #: parameter vector of one corner: centre, edge-normal angles, edge curvatures, log blur, offset,
@@ -109,7 +122,7 @@ def _edge_profile(D: np.ndarray, g, skew: bool):
 
 
 def _model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, jac: bool, curvature: bool = True,
-           skew: bool = False):
+           skew: bool = False, out: np.ndarray | None = None):
     """Model intensities (n, p) and optionally the Jacobian (n, k, p).
 
     ``params`` (n, 11) in the order of :data:`PARAMS`; ``X``, ``Y`` (n, p) pixel coordinates.
@@ -118,8 +131,11 @@ def _model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, jac: bool, curvatur
     a straight line bent by lens distortion, to second order. Its profile across is
     :func:`_edge_profile` with skew ``g_k``. With ``curvature=False`` the kappas are taken as 0,
     with ``skew=False`` the skews; the Jacobian has the rows of :func:`free_parameters` only.
-    It is parameter-major (a contiguous row of p pixels per parameter).
+    It is parameter-major (a contiguous row of p pixels per parameter), written into ``out``
+    (n, k, p) where given.
     """
+    if not (curvature or skew):
+        return _model_straight(params, X, Y, jac, out)
     cx, cy, p1, p2, k1, k2, ls, a, b, g1, g2 = (params[:, k:k + 1] for k in range(_NP))
     inv_s = np.exp(-ls)
     c1, s1, c2, s2 = np.cos(p1), np.sin(p1), np.cos(p2), np.sin(p2)
@@ -145,7 +161,7 @@ def _model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, jac: bool, curvatur
     h1 = (k * de1) * e2  # dm / d(signed distance to edge 1)
     h2 = (k * de2) * e1
     free = free_parameters(curvature, skew)
-    J = np.empty((X.shape[0], len(free), X.shape[1]))
+    J = np.empty((X.shape[0], len(free), X.shape[1])) if out is None else out
     if curvature:
         kv1 = k1 * v1
         kv2 = k2 * v2
@@ -171,6 +187,67 @@ def _model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, jac: bool, curvatur
     return m, J
 
 
+def _model_straight(params: np.ndarray, X: np.ndarray, Y: np.ndarray, jac: bool, out: np.ndarray | None = None):
+    """:func:`_model` for straight edges without skew (the default fit), with fewer passes.
+
+    The two edges are computed as one stacked (2, n, p) array, and the per-corner factors
+    (``cos phi / s``, the contrast over ``s``, …) are folded into (2, n, 1) coefficients, so that
+    each row of the Jacobian takes one or two passes over the window; the parameters' order is
+    that of :data:`STRAIGHT`.
+    """
+    return _straight_model(_straight_edges(params, X, Y), params[:, 7:8], params[:, 8:9], jac, out)
+
+
+def _straight_edges(params: np.ndarray, X: np.ndarray, Y: np.ndarray) -> tuple:
+    """The part of :func:`_model_straight` that does not depend on the offset and contrast.
+
+    Returns ``(dx, dy, D, E, G, inv_s, c, s)``: the pixels' offsets from the centre (n, p), the two
+    edges' scaled signed distances ``D`` (2, n, p), their profiles ``E = erf(D)`` and
+    ``G = exp(-D²)``, ``1 / s`` (n, 1), and the normals' cosines and sines (2, n, 1).
+    """
+    cx, cy, p1, p2, ls = (params[:, k:k + 1] for k in STRAIGHT[:5])
+    inv_s = np.exp(-ls)
+    phi = np.stack([p1, p2])
+    c, s = np.cos(phi), np.sin(phi)
+    dx = X - cx
+    dy = Y - cy
+    D = (c * inv_s) * dx
+    D += (s * inv_s) * dy
+    E, G = _erf_gauss(D)
+    return dx, dy, D, E, G, inv_s, c, s
+
+
+def _straight_model(edges: tuple, a: np.ndarray, b: np.ndarray, jac: bool, out: np.ndarray | None = None):
+    """:func:`_model_straight` from :func:`_straight_edges` and the offset, contrast (n, 1) each.
+
+    With ``jac`` the edges' arrays are used as scratch (they cannot be used again).
+    """
+    dx, dy, D, E, G, inv_s, c, s = edges
+    e12 = E[0] * E[1]
+    m = b * e12
+    m += a
+    if not jac:
+        return m, None
+    # dm / d(signed distance to edge k) = kb * gauss_k * e_other, kb = b / s * 2 / sqrt(pi)
+    kb = (_TWO_OVER_SQRT_PI * b) * inv_s
+    H = np.multiply(G, E[::-1], out=G)
+    J = np.empty((dx.shape[0], len(STRAIGHT), dx.shape[1])) if out is None else out
+    T = np.multiply(H, -kb * c, out=E)
+    np.add(T[0], T[1], out=J[:, 0])
+    np.multiply(H, -kb * s, out=T)
+    np.add(T[0], T[1], out=J[:, 1])
+    V = np.multiply(dy, kb * c, out=T)
+    V -= (kb * s) * dx
+    np.multiply(H, V, out=J[:, 2:4].transpose(1, 0, 2))
+    # d / d log s: -(h1 D1 + h2 D2) s, with h_k = kb H_k and D_k s the distance
+    np.multiply(H, D, out=D)
+    np.add(D[0], D[1], out=J[:, 4])
+    J[:, 4] *= -(_TWO_OVER_SQRT_PI * b)
+    J[:, 5] = 1.0
+    J[:, 6] = e12
+    return m, J
+
+
 def _gather(img: np.ndarray, centers: np.ndarray, halves: np.ndarray):
     """Window samples around ``centers`` (n, 2), with weights symmetric about each centre.
 
@@ -192,15 +269,43 @@ def _gather(img: np.ndarray, centers: np.ndarray, halves: np.ndarray):
     radius = np.clip(np.minimum(halves, np.floor(border)), 0, None)
     X = ic[:, :1] + dx[None, :]
     Y = ic[:, 1:] + dy[None, :]
-    dist = np.hypot(X - centers[:, :1], Y - centers[:, 1:])
-    wts = np.clip(radius[:, None] + 0.5 - dist, 0.0, 1.0)
-    wts[(X < 0) | (X >= w) | (Y < 0) | (Y >= h)] = 0.0
-    vals = img[np.clip(Y, 0, h - 1), np.clip(X, 0, w - 1)]
+    ox = X - centers[:, :1]
+    oy = Y - centers[:, 1:]
+    ox *= ox
+    oy *= oy
+    ox += oy
+    dist = np.sqrt(ox, out=ox)
+    wts = np.clip(np.subtract((radius + 0.5)[:, None], dist, out=dist), 0.0, 1.0, out=dist)
+    reach = half + 1
+    inside_image = (ic >= reach).all() and (ic[:, 0] < w - reach).all() and (ic[:, 1] < h - reach).all()
+    if not inside_image:
+        wts[(X < 0) | (X >= w) | (Y < 0) | (Y >= h)] = 0.0
+    # only the pixels of weight > 0 enter the fit: each row's come first, in window order, and
+    # the columns beyond the largest count (the square's corners, the ring outside the taper) go
+    inside = wts > 0.0
+    width = max(int(inside.sum(axis=1).max()), 1) if len(wts) else 1
+    order = np.argsort(~inside, axis=1, kind="stable")[:, :width]
+    order += (np.arange(len(order)) * X.shape[1])[:, None]   # into the flattened (n, P) arrays
+    X, Y, wts = (np.take(a, order) for a in (X, Y, wts))
+    flat = Y * w + X if inside_image else np.clip(Y, 0, h - 1) * w + np.clip(X, 0, w - 1)
+    vals = np.ascontiguousarray(img).ravel()[flat].astype(np.float64, copy=False)
     return X.astype(float), Y.astype(float), vals, wts, radius
 
 
+def _pad_columns(width: int, X, Y, vals, wts):
+    """Window arrays (n, p) padded to ``width`` columns of weight 0 (coordinates and values repeated)."""
+    pad = width - X.shape[1]
+    if pad <= 0:
+        return X, Y, vals, wts
+    X, Y, vals = (np.pad(a, ((0, 0), (0, pad)), mode="edge") for a in (X, Y, vals))
+    return X, Y, vals, np.pad(wts, ((0, 0), (0, pad)))
+
+
 def _initial_params(centers, dir_u, dir_v, X, Y, vals, wts, sigma0):
-    """Start values (n, 9): straight edges along the grid directions, a and b from a linear fit."""
+    """Start values (n, 11): straight edges along the grid directions, a and b from a linear fit.
+
+    Also returns the edges at those values (:func:`_straight_edges`), for the fit's first model.
+    """
     n = len(centers)
     params = np.zeros((n, _NP))
     params[:, :2] = centers
@@ -209,18 +314,21 @@ def _initial_params(centers, dir_u, dir_v, X, Y, vals, wts, sigma0):
     params[:, 3] = np.arctan2(dir_v[:, 0], -dir_v[:, 1])
     params[:, 6] = np.log(np.sqrt(2.0) * sigma0)
     params[:, 8] = 1.0
-    # a, b enter linearly: weighted least squares with the basis (1, e1 e2); with a = 0, b = 1
-    # the model is e1 e2
-    e12, _ = _model(params, X, Y, jac=False, curvature=False)
+    # a, b enter linearly: weighted least squares with the basis (1, e1 e2)
+    edges = _straight_edges(params, X, Y)
+    e12 = edges[3][0] * edges[3][1]
     BtB, Btv = _normal_equations(np.stack([np.ones_like(e12), e12], axis=1), vals, wts)
     BtB += 1e-9 * np.eye(2)
     params[:, 7:9] = _solve(BtB, Btv)
-    return params
+    return params, edges
 
 
-def _normal_equations(J, r, wts):
-    """Weighted normal equations: A = J W J^T (n, k, k) and g = J W r (n, k), for J (n, k, p)."""
-    Jw = J * wts[:, None, :]
+def _normal_equations(J, r, wts, scratch=None):
+    """Weighted normal equations: A = J W J^T (n, k, k) and g = J W r (n, k), for J (n, k, p).
+
+    ``scratch``: an array of J's shape (or more rows) for J W.
+    """
+    Jw = np.multiply(J, wts[:, None, :], out=None if scratch is None else scratch[:len(J)])
     A = np.matmul(Jw, J.transpose(0, 2, 1))
     g = np.matmul(Jw, r[..., None])[..., 0]
     return A, g
@@ -234,49 +342,72 @@ def _solve(A: np.ndarray, g: np.ndarray) -> np.ndarray:
         return np.einsum("nij,nj->ni", np.linalg.pinv(A), g)
 
 
-def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free):
-    """Batched Levenberg–Marquardt on the corner model, within box bounds ``lo``, ``hi`` (n, 9).
+def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free, first=None):
+    """Batched Levenberg–Marquardt on the corner model, within box bounds ``lo``, ``hi`` (n, 11).
 
     Only the parameters indexed by ``free`` (:func:`free_parameters`) move. Every corner has its own damping and stops on
     its own (centre step below ``tol`` px); only the corners still active are evaluated. Steps
     are clipped to the bounds (which keep the centre near its start and blur and curvature in a
-    sane range, so that a neighbourhood that is no corner cannot run off to overflow). Returns
-    params (n, 9) and the weighted cost (n,).
+    sane range, so that a neighbourhood that is no corner cannot run off to overflow). ``first``,
+    if given, returns the model and Jacobian at ``params`` written into its argument (n, k, p).
+    Returns params (n, 11) and the weighted cost (n,).
     """
     params = params.copy()
     curv = 4 in free
     skew = 9 in free
-    m, J = _model(params, X, Y, jac=True, curvature=curv, skew=skew)
+    # three Jacobian-sized buffers for the whole fit, so that no iteration maps and faults in
+    # arrays afresh: the accepted Jacobians (in buffers[cur]), the trial's (in the other) and J W
+    buffers = np.empty((3, len(params), len(free), X.shape[1]))
+    cur = 0
+    if first is None:
+        m, J = _model(params, X, Y, jac=True, curvature=curv, skew=skew, out=buffers[cur])
+    else:
+        m, J = first(buffers[cur])
     r = vals - m
     cost = np.einsum("np,np->n", wts, r * r)
     lam = np.full(len(params), 1e-3)
     act = np.arange(len(params))
     eye = np.eye(len(free))
-    Ja, ra = J, r.copy()
+    # the active corners' rows, kept compact (taken again only when corners stop): their
+    # pixels, weights, bounds, damping, cost and the latest accepted residuals/Jacobians
+    Xa, Ya, va, wa, loa, hia = X, Y, vals, wts, lo, hi
+    pa, lama, costa, Ja, ra = params.copy(), lam, cost.copy(), J, r
     for _ in range(iterations):
         if act.size == 0:
             break
-        A, g = _normal_equations(Ja, ra, wts[act])
+        A, g = _normal_equations(Ja, ra, wa, buffers[2])
         diag = np.maximum(np.einsum("nii->ni", A), 1e-12)
-        A += (lam[act, None] * diag)[:, :, None] * eye
-        trial = params[act].copy()
+        A += (lama[:, None] * diag)[:, :, None] * eye
+        trial = pa.copy()
         trial[:, free] += _solve(A, g)
-        trial = np.clip(trial, lo[act], hi[act])
-        step = trial - params[act]
-        m_t, J_t = _model(trial, X[act], Y[act], jac=True, curvature=curv, skew=skew)
-        r_t = vals[act] - m_t
-        cost_t = np.einsum("np,np->n", wts[act], r_t * r_t)
-        better = cost_t <= cost[act]
-        good = act[better]
-        params[good] = trial[better]
-        cost[good] = cost_t[better]
-        lam[act] = np.where(better, lam[act] * 0.3, lam[act] * 10.0)
-        # keep the accepted residuals/Jacobians; rejected corners keep their old ones
-        Ja[better] = J_t[better]
-        ra[better] = r_t[better]
-        done = (better & (np.abs(step[:, :2]).max(axis=1) < tol)) | (lam[act] > 1e8)
-        keep = ~done
-        act, Ja, ra = act[keep], Ja[keep], ra[keep]
+        np.minimum(np.maximum(trial, loa, out=trial), hia, out=trial)
+        step = trial - pa
+        m_t, J_t = _model(trial, Xa, Ya, jac=True, curvature=curv, skew=skew, out=buffers[1 - cur][:len(act)])
+        r_t = va - m_t
+        cost_t = np.einsum("np,np->n", wa, r_t * r_t)
+        better = cost_t <= costa
+        lama = np.where(better, lama * 0.3, lama * 10.0)
+        if better.all():
+            pa, costa, Ja, ra = trial, cost_t, J_t, r_t
+            cur = 1 - cur
+        else:
+            pa[better] = trial[better]
+            costa[better] = cost_t[better]
+            # rejected corners keep their old residuals/Jacobians
+            Ja[better] = J_t[better]
+            ra[better] = r_t[better]
+        done = (better & (np.abs(step[:, :2]).max(axis=1) < tol)) | (lama > 1e8)
+        if done.any():
+            params[act[done]] = pa[done]
+            cost[act[done]] = costa[done]
+            keep = np.flatnonzero(~done)
+            act = act[keep]
+            Xa, Ya, va, wa, loa, hia = Xa[keep], Ya[keep], va[keep], wa[keep], loa[keep], hia[keep]
+            pa, lama, costa, ra = pa[keep], lama[keep], costa[keep], ra[keep]
+            Ja = np.take(Ja, keep, axis=0, out=buffers[1 - cur][:len(keep)])
+            cur = 1 - cur
+    params[act] = pa
+    cost[act] = costa
     return params, cost
 
 
@@ -331,7 +462,7 @@ def refine_saddle(image, corners, dir_u, dir_v, half=7, iterations=30, passes=4,
         used, px); ``params`` (n, 9): the fitted model parameters in the order of :data:`PARAMS`.
     """
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        return _refine_saddle(np.asarray(image, dtype=np.float64), corners, dir_u, dir_v, half, iterations,
+        return _refine_saddle(np.asarray(image), corners, dir_u, dir_v, half, iterations,
                               passes, sigma0, tol, recentre_tol, curvature, skew)
 
 
@@ -344,7 +475,7 @@ def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0,
     dv = np.asarray(dir_v, dtype=np.float64).reshape(-1, 2)
     halves = np.broadcast_to(np.asarray(half, dtype=int), (n,))
     X, Y, vals, wts, radius = _gather(img, c0, halves)
-    params = _initial_params(c0, du, dv, X, Y, vals, wts, sigma0)
+    params, edges = _initial_params(c0, du, dv, X, Y, vals, wts, sigma0)
     lo = np.full((n, _NP), -np.inf)
     hi = np.full((n, _NP), np.inf)
     lo[:, :2] = c0 - halves[:, None]
@@ -353,9 +484,14 @@ def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0,
     lo[:, 9:11], hi[:, 9:11] = -MAX_SKEW, MAX_SKEW
     lo[:, 6] = np.log(np.sqrt(2.0) * 0.1)
     hi[:, 6] = np.log(np.sqrt(2.0) * np.maximum(halves, 1))
+    start_blur = params[:, 6].copy()
     params[:, 6] = np.clip(params[:, 6], lo[:, 6], hi[:, 6])
     free = free_parameters(curvature, skew)
-    params, cost = _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free)
+    first = None
+    if not (curvature or skew) and np.array_equal(params[:, 6], start_blur):
+        # the start's edges are those of the linear fit above (offset and contrast aside)
+        first = functools.partial(_straight_model, edges, params[:, 7:8].copy(), params[:, 8:9].copy(), True)
+    params, cost = _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free, first)
     window_centre = c0.copy()
     # re-centre: corners that moved get a window centred on their new estimate and another fit
     for _ in range(passes - 1):
@@ -365,10 +501,10 @@ def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0,
             break
         window_centre[moved] = params[moved, :2]
         Xm, Ym, vm, wm, radius[moved] = _gather(img, params[moved, :2], halves[moved])
-        pad = X.shape[1] - Xm.shape[1]  # _gather sizes the window by the largest half among `moved`
-        if pad:
-            Xm, Ym, vm = (np.pad(a, ((0, 0), (0, pad)), mode="edge") for a in (Xm, Ym, vm))
-            wm = np.pad(wm, ((0, 0), (0, pad)))
+        # the re-centred windows may hold a few pixels more or fewer than the first ones
+        width = max(X.shape[1], Xm.shape[1])
+        X, Y, vals, wts = _pad_columns(width, X, Y, vals, wts)
+        Xm, Ym, vm, wm = _pad_columns(width, Xm, Ym, vm, wm)
         X[moved], Y[moved], vals[moved], wts[moved] = Xm, Ym, vm, wm
         params[moved], cost[moved] = _lm(params[moved], Xm, Ym, vm, wm, iterations, tol, lo[moved], hi[moved],
                                          free)
