@@ -1,4 +1,4 @@
-"""Shared helpers for the calibration benchmarks: a seeded synthetic planar-calibration set.
+"""Shared helpers for the benchmarks: a seeded synthetic planar-calibration set; timing per image.
 
 The observations are exact projections of a checkerboard's inner corners through a known camera
 plus i.i.d. Gaussian pixel noise. Poses are drawn here (not from :mod:`sightline.synth`) so the
@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import platform
+import time
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -155,3 +156,32 @@ def machine() -> dict:
         "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS"),
         "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS"),
     }
+
+
+def time_per_image(images, methods: dict, repeats: int) -> dict:
+    """Wall and CPU seconds of each method on each image, each timed after a call of its own.
+
+    Per image, each method of ``methods`` (name → callable of the image) runs once untimed and
+    then ``repeats`` times timed, before the next method's turn: as in a loop over images, a
+    method is timed in the state its own previous call left. Alternating the methods call by
+    call would charge each with what the other leaves behind: a call right after
+    ``findChessboardCornersSB`` (its thread pool, the caches it filled) runs about 15 % slower,
+    one after our detector does not (docs/benchmarks.md, section 7).
+
+    Returns
+    -------
+    dict
+        ``{name: {"wall": (n_images, repeats), "cpu": (n_images, repeats)}}`` in seconds; CPU is
+        ``process_time`` (every thread of the process).
+    """
+    out = {name: {"wall": np.zeros((len(images), repeats)), "cpu": np.zeros((len(images), repeats))}
+           for name in methods}
+    for i, g in enumerate(images):
+        for name, method in methods.items():
+            method(g)
+            for k in range(repeats):
+                t0, c0 = time.perf_counter(), time.process_time()
+                method(g)
+                out[name]["wall"][i, k] = time.perf_counter() - t0
+                out[name]["cpu"][i, k] = time.process_time() - c0
+    return out

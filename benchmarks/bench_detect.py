@@ -40,6 +40,7 @@ from sightline.errors import TargetNotFoundError
 from sightline.synth import default_camera, default_target, random_views, render_target, true_pixels
 from sightline.targets import Checkerboard
 
+from _common import time_per_image  # noqa: E402 (benchmarks/_common.py, beside this script)
 from _peak import peak_rss_mb  # noqa: E402 (benchmarks/_peak.py, beside this script)
 
 REAL_DEFAULT = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "opencv-stereo-chessboard"
@@ -129,24 +130,26 @@ def accuracy(target, renders, seed: int):
     return table
 
 
+def _ours(target):
+    def run(g):
+        try:
+            detect_chessboard(g, target)
+            return True
+        except TargetNotFoundError:
+            return False
+    return run
+
+
 def timing(target, renders, repeats: int, seed: int):
-    """Median seconds per image of ours and of the reference, over every grid image × repeats."""
+    """Median seconds per image of ours and of the reference, over every grid image × repeats.
+
+    Each method is timed after an untimed call of its own (``_common.time_per_image``).
+    """
     rng = np.random.default_rng(seed + 1)
     images = [_noisy(img, s, rng) for b in BLURS for img, _, _ in renders[b] for s in NOISES]
-    t_ours, t_ref = [], []
-    for _ in range(repeats):
-        for g in images:  # interleaved, so that machine load hits both alike
-            t0 = time.perf_counter()
-            try:
-                detect_chessboard(g, target)
-            except TargetNotFoundError:
-                pass
-            t1 = time.perf_counter()
-            _reference_pipeline(g, target)
-            t2 = time.perf_counter()
-            t_ours.append(t1 - t0)
-            t_ref.append(t2 - t1)
-    t_ours, t_ref = np.array(t_ours), np.array(t_ref)
+    times = time_per_image(images, {"ours": _ours(target), "reference": lambda g: _reference_pipeline(g, target)},
+                           repeats)
+    t_ours, t_ref = times["ours"]["wall"].ravel(), times["reference"]["wall"].ravel()
     return {"n_images": len(images), "repeats": repeats, "ours_median_s": float(np.median(t_ours)),
             "reference_median_s": float(np.median(t_ref)), "ratio_of_medians": float(np.median(t_ours) / np.median(t_ref)),
             "median_of_ratios": float(np.median(t_ours / t_ref))}
@@ -158,21 +161,11 @@ def timing_real(directory: Path, target, repeats: int):
     images = [g for g in (cv2.imread(str(f), cv2.IMREAD_GRAYSCALE) for f in files) if g is not None]
     if not images:
         return None
-    t_ours, t_ref, found = [], [], 0
-    for _ in range(repeats):
-        for g in images:
-            t0 = time.perf_counter()
-            try:
-                detect_chessboard(g, target)
-                found += 1
-            except TargetNotFoundError:
-                pass
-            t1 = time.perf_counter()
-            _reference_pipeline(g, target)
-            t_ref.append(time.perf_counter() - t1)
-            t_ours.append(t1 - t0)
-    t_ours, t_ref = np.array(t_ours), np.array(t_ref)
-    return {"directory": str(directory), "n_images": len(images), "found": found // repeats,
+    found = sum(_ours(target)(g) for g in images)
+    times = time_per_image(images, {"ours": _ours(target), "reference": lambda g: _reference_pipeline(g, target)},
+                           repeats)
+    t_ours, t_ref = times["ours"]["wall"].ravel(), times["reference"]["wall"].ravel()
+    return {"directory": str(directory), "n_images": len(images), "found": int(found),
             "ours_median_s": float(np.median(t_ours)), "reference_median_s": float(np.median(t_ref)),
             "ratio_of_medians": float(np.median(t_ours) / np.median(t_ref))}
 

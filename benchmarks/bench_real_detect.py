@@ -28,13 +28,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import time_per_image  # noqa: E402 (benchmarks/_common.py, beside this script)
 from _peak import peak_rss_mb, reset_peak  # noqa: E402 (benchmarks/_peak.py, beside this script)
 from sightline.calibrate import calibrate_camera  # noqa: E402
 from sightline.detect import detect_chessboard
@@ -84,32 +84,18 @@ def study_set(name: str) -> dict:
             for k in KEYS}
     vs_cv = {k: abs(table["sightline default"][k][0] - table["cornerSubPix w7"][k][0])
              / table["sightline default"][k][1] for k in KEYS}
-    # timing, same images, same run; each method's three timed calls follow an untimed call of
-    # its own, as in a loop over images: a call right after findChessboardCornersSB runs about
-    # 15 % slower (its thread pool and the caches it leaves behind), one after ours does not
-    # (docs/benchmarks.md, section 7)
+    # timing, same images, same run; each method timed after an untimed call of its own
+    # (_common.time_per_image: a call right after findChessboardCornersSB runs ~15 % slower)
     crit = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.001)
-
-    def ours(g):
-        detect_chessboard(g, target)
 
     def reference(g):
         ok, c = cv2.findChessboardCornersSB(g, (target.cols, target.rows))
         if ok:
             cv2.cornerSubPix(g, c, (5, 5), (-1, -1), crit)
 
-    t_ours, t_ref, c_ours, c_ref = [], [], [], []
-    for g in imgs:
-        for method, times, cpus in ((ours, t_ours, c_ours), (reference, t_ref, c_ref)):
-            method(g)
-            runs, cpu = [], []
-            for _ in range(3):
-                t0, c0 = time.perf_counter(), time.process_time()
-                method(g)
-                runs.append(time.perf_counter() - t0)
-                cpu.append(time.process_time() - c0)   # all threads: OpenCV's SB uses several
-            times.append(min(runs))
-            cpus.append(min(cpu))
+    times = time_per_image(imgs, {"ours": lambda g: detect_chessboard(g, target), "reference": reference}, 3)
+    t_ours, t_ref = times["ours"]["wall"].min(axis=1), times["reference"]["wall"].min(axis=1)
+    c_ours, c_ref = times["ours"]["cpu"].min(axis=1), times["reference"]["cpu"].min(axis=1)
     timing = {"sightline_ms": 1e3 * float(np.median(t_ours)), "sb_cornersubpix_ms": 1e3 * float(np.median(t_ref))}
     timing["ratio"] = timing["sightline_ms"] / timing["sb_cornersubpix_ms"]
     timing["sightline_cpu_ms"] = 1e3 * float(np.median(c_ours))
