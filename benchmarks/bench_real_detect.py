@@ -9,18 +9,21 @@ JPEG) and the procam-graycode white-lit views (``capture_*/graycode_40.png``, 9�
     the movement of k1, cx, cy across our windows in units of their std, and the distance of
     ours (default) from cornerSubPix (half 7) in std.
 (c) Time per image: ``detect_chessboard`` (default) vs ``findChessboardCornersSB`` +
-    ``cornerSubPix`` (11×11) on the same images in the same run (medians of 3 repeats).
+    ``cornerSubPix`` (11×11) on the same images in the same run (per image the minimum of 3
+    calls, each method after an untimed call of its own; medians over the images; wall and CPU).
 (e) Line-spread functions of the real edges facing the image centre, per radius (:func:`lsf_study`).
 (f) Real-image consistency without ground truth, per corner method (:func:`consistency_study`,
     ``--consistency``): mirror / 180° invariance, stereo leave-one-out triangulation, cross-validation.
 (d) Coma renders (``render_target(coma=0.6)``, the magnitude that reproduces (b)'s left-set
     difference): mean radial error at > 200 px from the centre for our fit (windows 3, 10,
     default) and cornerSubPix.
+(g) 2 × 2 binning (``--binning``): fx from each corner method on the left set and on coma
+    renders of its camera, at full resolution and on binned copies (:func:`binning_study`).
 
 Peak memory: the time/image line of each set ends with this process's peak resident size over
 that set's study (a)–(c) (the peak reset before each set); the run ends with the whole run's peak.
 
-Run ``python benchmarks/bench_real_detect.py [--json OUT] [--sets left,right,procam] [--consistency]``.
+Run ``python benchmarks/bench_real_detect.py [--json OUT] [--sets left,right,procam] [--consistency | --binning]``.
 """
 
 from __future__ import annotations
@@ -179,6 +182,49 @@ def coma_study(coma: float = 0.6, n_views: int = 6) -> dict:
             acc.setdefault(name, []).append((np.sum(e * u / r[:, None], axis=1)[r > 200], np.sum(e * e, axis=1)))
     return {name: {"radial_far_px": float(np.mean(np.concatenate([a for a, _ in v]))),
                    "rms_px": float(np.sqrt(np.mean(np.concatenate([b for _, b in v]))))} for name, v in acc.items()}
+
+
+# ------------------------------------------------------------------ (g) 2x2 binning
+def _bin2(img) -> np.ndarray:
+    """The image 2 × 2-binned (means of pixel blocks: the blur's centroid stays where it was)."""
+    g = np.asarray(img, dtype=np.float64)
+    h, w = g.shape[0] // 2 * 2, g.shape[1] // 2 * 2
+    return g[:h, :w].reshape(h // 2, 2, w // 2, 2).mean(axis=(1, 3))
+
+
+def binning_study(images, target, size, truth=None) -> dict:
+    """fx from each corner method on the images and on their 2 × 2-binned copies (mapped back).
+
+    A binned pixel averages four, so the blur's centroid does not move, while its shape, in the
+    binned pixels, is half as wide and more symmetric: a method biased by an asymmetric blur
+    should move with the binning, an unbiased one not. Binned corners map back as ``2 x + 0.5``
+    (pixel-centre origin); cornerSubPix's windows at half size are tried at 2–4 px.
+    """
+    views: dict = {}
+    for n, img in enumerate(images):
+        for scale, im in ((1, img), (2, _bin2(img))):
+            seed = detect_chessboard(im, target, refine="none")
+            sets = {"ours": (lambda d: (d.ids, d.pixels))(detect_chessboard(im, target))}
+            for h in ((5, 7) if scale == 1 else (2, 3, 4)):
+                sets[f"cornerSubPix w{h}"] = (seed.ids, refine_opencv(np.asarray(im, float), seed.pixels, half=h))
+            for name, (ids, px) in sets.items():
+                px = px if scale == 1 else 2.0 * px + 0.5
+                views.setdefault(f"{name} @{'full' if scale == 1 else 'binned'}", []).append(View(f"v{n}", ids, px))
+    out = {}
+    for name, vs in views.items():
+        out[name] = _calibrate(vs, target, size)
+        if truth is not None:
+            out[name]["fx_error"] = out[name]["fx"][0] - truth
+    return out
+
+
+def binning_renders(coma: float = 0.6, n_views: int = 13) -> dict:
+    """:func:`binning_study` on renders of the left set's camera with an off-axis blur (true fx 533)."""
+    cam = CameraModel.create("opencv5", (640, 480), fx=533.0, fy=533.0, cx=320.0, cy=240.0, k1=-0.29, k2=0.1)
+    target = Checkerboard(9, 6, 30.0)
+    imgs = [render_target(cam, pose, target, supersample=6, blur=0.8, noise=1.0, seed=k, coma=coma)
+            for k, pose in enumerate(random_views(cam, target, n_views, seed=5, fill=(0.5, 0.8), margin=10.0))]
+    return binning_study(imgs, target, (640, 480), truth=533.0)
 
 
 # ------------------------------------------------------------------ (f) real-image consistency
@@ -447,8 +493,23 @@ def main(argv=None):
     ap.add_argument("--json", default=None)
     ap.add_argument("--sets", default="left,right,procam")
     ap.add_argument("--consistency", action="store_true", help="only (f), the real-image consistency study")
+    ap.add_argument("--binning", action="store_true", help="only (g), fx on 2x2-binned images (renders, left set)")
     args = ap.parse_args(argv)
     out = {}
+    if args.binning:
+        left_files, target = SETS["left"][0](), SETS["left"][1]
+        studies = {"renders, no coma": binning_renders(0.0), "renders, coma 0.6 px": binning_renders(0.6),
+                   "real left": binning_study([cv2.imread(str(f), cv2.IMREAD_GRAYSCALE) for f in left_files],
+                                              target, (640, 480))}
+        for label, res in studies.items():
+            print(f"\n== {label}")
+            for name, row in res.items():
+                err = f", error {row['fx_error']:+.3f}" if "fx_error" in row else ""
+                print(f"  {name:26s} fx {row['fx'][0]:9.3f} ± {row['fx'][1]:.3f}{err}; k1 {row['k1'][0]:+.4f}")
+        out["binning"] = studies
+        if args.json:
+            Path(args.json).write_text(json.dumps(out, indent=1))
+        return
     if args.consistency:
         out["consistency"] = res = consistency_study()
         for m, v in res.items():
