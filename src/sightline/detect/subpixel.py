@@ -9,7 +9,10 @@ offset ``a`` and contrast ``b``::
 
 The fit is a batched Levenberg–Marquardt over all corners (vectorised numpy: one (n, k, p)
 Jacobian per iteration for n corners, k free parameters and p window pixels; no Python loop over
-pixels or corners). Why this model: a homography maps the two edges of a checkerboard corner to
+pixels or corners). Its cost is numpy's passes over those arrays, so the window holds only the
+pixels of weight > 0, only the corners still iterating are evaluated, the Jacobians are written
+into buffers kept for the whole fit, and the default model (:func:`_model_straight`) computes the
+two edges as one array (docs/benchmarks.md §7 has the timings). Why this model: a homography maps the two edges of a checkerboard corner to
 two straight lines, and the blurred XOR of two half-planes is point-symmetric about their
 crossing whatever the angle between them; the product-of-erf model is point-symmetric too, so
 its misfit (exact only for orthogonal edges and a Gaussian blur; pixel integration is a box)
@@ -459,7 +462,7 @@ def refine_saddle(image, corners, dir_u, dir_v, half=7, iterations=30, passes=4,
     info : dict of ndarray (n,)
         ``contrast`` (|b|, image units: half the black-white difference), ``sigma`` (fitted
         Gaussian edge width, px), ``rms`` (residual RMS, image units), ``radius`` (window radius
-        used, px); ``params`` (n, 9): the fitted model parameters in the order of :data:`PARAMS`.
+        used, px); ``params`` (n, 11): the fitted model parameters in the order of :data:`PARAMS`.
     """
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         return _refine_saddle(np.asarray(image), corners, dir_u, dir_v, half, iterations,
