@@ -204,7 +204,8 @@ def binning_study(images, target, size, truth=None) -> dict:
     for n, img in enumerate(images):
         for scale, im in ((1, img), (2, _bin2(img))):
             seed = detect_chessboard(im, target, refine="none")
-            sets = {"ours": (lambda d: (d.ids, d.pixels))(detect_chessboard(im, target))}
+            ours = detect_chessboard(im, target)
+            sets = {"ours": (ours.ids, ours.pixels)}
             for h in ((5, 7) if scale == 1 else (2, 3, 4)):
                 sets[f"cornerSubPix w{h}"] = (seed.ids, refine_opencv(np.asarray(im, float), seed.pixels, half=h))
             for name, (ids, px) in sets.items():
