@@ -19,11 +19,14 @@ JPEG) and the procam-graycode white-lit views (``capture_*/graycode_40.png``, 9�
     default) and cornerSubPix.
 (g) 2 × 2 binning (``--binning``): fx from each corner method on the left set and on coma
     renders of its camera, at full resolution and on binned copies (:func:`binning_study`).
+(h) Edge polarity (left set, and the ``bouguet`` set of ``--bouguet DIR``): line-spread centroids
+    by edge direction and polarity, raw and with a tone curve undone (:func:`polarity_study`).
 
 Peak memory: the time/image line of each set ends with this process's peak resident size over
 that set's study (a)–(c) (the peak reset before each set); the run ends with the whole run's peak.
 
-Run ``python benchmarks/bench_real_detect.py [--json OUT] [--sets left,right,procam] [--consistency | --binning]``.
+Run ``python benchmarks/bench_real_detect.py [--json OUT] [--sets left,right,procam] [--bouguet DIR]
+[--consistency | --binning]``.
 """
 
 from __future__ import annotations
@@ -55,6 +58,22 @@ SETS = {
     "procam": (lambda: sorted((DATA / "procam-graycode").glob("capture_*/graycode_40.png")), Checkerboard(9, 7, 75.0)),
 }
 KEYS = ("fx", "cx", "cy", "k1")
+
+#: the issue-12 set: Bouguet's Camera Calibration Toolbox example (20 images, 640×480, 13×12 inner
+#: corners, 30 mm squares). Not in shared/data and not committed (no licence found for the
+#: images); ``--bouguet DIR`` reads ``DIR/Image1.tif`` … ``Image20.tif`` (a public copy: the GitHub
+#: repository bigyi2013/theroad2, commit a3be822, ``opencvtest/iamges/``). Bouguet's published
+#: calibration of these 20 images (``Calib_Results.m`` of the toolbox example, ± 1σ):
+BOUGUET_PUBLISHED = {"fx": (657.46, 0.32), "cx": (303.14, 0.65), "cy": (242.57, 0.59), "k1": (-0.2540, 0.0025)}
+
+
+def add_bouguet_set(directory) -> None:
+    """Register the ``bouguet`` set of :data:`BOUGUET_PUBLISHED`'s note from ``directory``."""
+    files = [Path(directory) / f"Image{i}.tif" for i in range(1, 21)]
+    missing = [f.name for f in files if not f.is_file()]
+    if missing:
+        raise SystemExit(f"error: --bouguet {directory}: missing {', '.join(missing)}")
+    SETS["bouguet"] = (lambda: files, Checkerboard(13, 12, 30.0))
 
 
 def _calibrate(views, target, size):
@@ -182,6 +201,44 @@ def coma_study(coma: float = 0.6, n_views: int = 6) -> dict:
             acc.setdefault(name, []).append((np.sum(e * u / r[:, None], axis=1)[r > 200], np.sum(e * e, axis=1)))
     return {name: {"radial_far_px": float(np.mean(np.concatenate([a for a, _ in v]))),
                    "rms_px": float(np.sqrt(np.mean(np.concatenate([b for _, b in v]))))} for name, v in acc.items()}
+
+
+# ------------------------------------------------------------------ (h) edge polarity
+def polarity_study(name: str, gammas=(1.0, 1.8, 2.2)) -> dict:
+    """Line-spread centroid of the board's edges by direction and polarity, raw and linearized.
+
+    Every square side between two neighbouring cornerSubPix (half 5) corners is sampled across at
+    its middle (±5 px, 0.5 px steps, 7 lines along it, bilinear) in the image raised to ``gamma``
+    (``255 (I / 255)^gamma``: a camera tone curve undone), and the LSF's centroid relative to the
+    side is averaged per edge normal (x or y, pointing along +x / +y) and polarity (``up``: darker
+    on the − side). A linear blur gives the same LSF for both polarities; a tone curve, or a
+    bright-into-dark bleed, does not. Returns ``{gamma: {"x up": centroid px, ...}}``.
+    """
+    files_fn, target = SETS[name]
+    u = np.arange(-5, 5.01, 0.5)
+    out = {}
+    for gamma in gammas:
+        acc: dict = {}
+        for p in files_fn():
+            g8 = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+            g = (255.0 * (g8 / 255.0) ** gamma).astype(np.float32)
+            seed = detect_chessboard(g8, target, refine="none")
+            cs = refine_opencv(g8, seed.pixels, half=5).reshape(target.rows, target.cols, 2)
+            for a, b in ((cs[:, :-1], cs[:, 1:]), (cs[:-1], cs[1:])):
+                t = (b - a) / np.linalg.norm(b - a, axis=-1, keepdims=True)
+                for m, tt in zip((0.5 * (a + b)).reshape(-1, 2), t.reshape(-1, 2)):
+                    nn = np.array([-tt[1], tt[0]])
+                    axis = int(abs(nn[1]) > abs(nn[0]))
+                    nn = nn * np.sign(nn[axis])
+                    pts = m + np.arange(-3, 4)[:, None, None] * tt + u[None, :, None] * nn
+                    prof = cv2.remap(g, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32),
+                                     cv2.INTER_LINEAR).mean(axis=0)
+                    sign = np.sign(prof[-3:].mean() - prof[:3].mean())
+                    lsf = np.clip(np.gradient(prof * sign, u), 0, None)
+                    key = f"{'xy'[axis]} {'up' if sign > 0 else 'down'}"
+                    acc.setdefault(key, []).append(float((lsf * u).sum() / lsf.sum()))
+        out[gamma] = {k: float(np.mean(v)) for k, v in sorted(acc.items())}
+    return out
 
 
 # ------------------------------------------------------------------ (g) 2x2 binning
@@ -495,8 +552,13 @@ def main(argv=None):
     ap.add_argument("--sets", default="left,right,procam")
     ap.add_argument("--consistency", action="store_true", help="only (f), the real-image consistency study")
     ap.add_argument("--binning", action="store_true", help="only (g), fx on 2x2-binned images (renders, left set)")
+    ap.add_argument("--bouguet", metavar="DIR", help="also the issue-12 set, Bouguet's example (Image1-20.tif in DIR)")
     args = ap.parse_args(argv)
     out = {}
+    if args.bouguet:
+        add_bouguet_set(args.bouguet)
+        if "bouguet" not in args.sets.split(","):
+            args.sets += ",bouguet"
     if args.binning:
         left_files, target = SETS["left"][0](), SETS["left"][1]
         studies = {"renders, no coma": binning_renders(0.0), "renders, coma 0.6 px": binning_renders(0.6),
@@ -553,6 +615,18 @@ def main(argv=None):
               + ", ".join(f"{k} {v:.2f}" for k, v in res["window_move_sigma"].items()))
         print("  default vs cornerSubPix w7 (sigma):    "
               + ", ".join(f"{k} {v:.2f}" for k, v in res["vs_cornersubpix_sigma"].items()))
+        if name in ("bouguet", "left"):
+            res["edge_polarity"] = polarity_study(name)
+            for gamma, row in res["edge_polarity"].items():
+                print(f"  edge LSF centroid vs cornerSubPix's sides, image^{gamma}: "
+                      + ", ".join(f"{k} {v:+.3f}" for k, v in row.items()) + " px")
+        if name == "bouguet":
+            res["vs_published_sigma"] = {
+                label: {k: (row[k][0] - v) / s for k, (v, s) in BOUGUET_PUBLISHED.items()}
+                for label, row in res["calibration"].items()}
+            for label in ("sightline default", "cornerSubPix w5", "cornerSubPix w7"):
+                print(f"  {label} - Bouguet's published (its sigma): "
+                      + ", ".join(f"{k} {v:+.2f}" for k, v in res["vs_published_sigma"][label].items()))
         t = res["timing"]
         print(f"  time/image: sightline {t['sightline_ms']:.1f} ms, SB+cornerSubPix {t['sb_cornersubpix_ms']:.1f} ms, "
               f"ratio {t['ratio']:.2f} (CPU {t['sightline_cpu_ms']:.1f} vs {t['sb_cornersubpix_cpu_ms']:.1f} ms, "
