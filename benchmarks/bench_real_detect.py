@@ -21,12 +21,14 @@ JPEG) and the procam-graycode white-lit views (``capture_*/graycode_40.png``, 9�
     renders of its camera, at full resolution and on binned copies (:func:`binning_study`).
 (h) Edge polarity (left set, and the ``bouguet`` set of ``--bouguet DIR``): line-spread centroids
     by edge direction and polarity, raw and with a tone curve undone (:func:`polarity_study`).
+(i) ``--issue-renders``: renders with coma, a tone curve and an upward tail, the effects that
+    reproduce the ``bouguet`` set's difference between the methods (:func:`issue_set_renders`).
 
 Peak memory: the time/image line of each set ends with this process's peak resident size over
 that set's study (a)–(c) (the peak reset before each set); the run ends with the whole run's peak.
 
 Run ``python benchmarks/bench_real_detect.py [--json OUT] [--sets left,right,procam] [--bouguet DIR]
-[--consistency | --binning]``.
+[--consistency | --binning | --issue-renders]``.
 """
 
 from __future__ import annotations
@@ -283,6 +285,41 @@ def binning_renders(coma: float = 0.6, n_views: int = 13) -> dict:
     imgs = [render_target(cam, pose, target, supersample=6, blur=0.8, noise=1.0, seed=k, coma=coma)
             for k, pose in enumerate(random_views(cam, target, n_views, seed=5, fill=(0.5, 0.8), margin=10.0))]
     return binning_study(imgs, target, (640, 480), truth=533.0)
+
+
+# ------------------------------------------------------------------ (i) the issue set's renders
+def issue_set_renders(coma: float = 1.2, tone_gamma: float = 1.8, vertical_tail: float = 0.3, n_views: int = 12) -> dict:
+    """Renders of a Bouguet-like camera with coma, a tone curve and an upward tail (docs §7).
+
+    Per radius bin: ours − cornerSubPix (half 5) radially and in y, and each one's error against
+    the renderer's truth (the coma's centroid; for the tail, the untailed light's position).
+    """
+    cam = CameraModel.create("opencv5", (640, 480), fx=657.0, fy=657.0, cx=303.0, cy=242.6, k1=-0.254, k2=0.12)
+    target = Checkerboard(13, 12, 30.0)
+    centre = np.array([303.0, 242.6])
+    rows = []
+    for k, pose in enumerate(random_views(cam, target, n_views, seed=3, fill=(0.6, 0.9), margin=8.0)):
+        img = render_target(cam, pose, target, supersample=6, blur=0.8, noise=1.0, seed=k, coma=coma,
+                            vertical_tail=vertical_tail, tone_gamma=tone_gamma)
+        ids, px = true_pixels(cam, pose, target)
+        seed = detect_chessboard(img, target, refine="none")
+        ours = detect_chessboard(img, target)
+        csp = refine_opencv(img, seed.pixels, half=5)[np.searchsorted(seed.ids, ours.ids)]
+        rows.append(np.column_stack([px[ours.ids], ours.pixels, csp]))
+    a = np.concatenate(rows)
+    truth, ours, csp = a[:, :2], a[:, 2:4], a[:, 4:6]
+    u = truth - centre
+    r = np.linalg.norm(u, axis=1)
+    ur = u / r[:, None]
+    out = {}
+    for lo, hi in ((0, 100), (100, 200), (200, 300), (300, 500)):
+        m = (r >= lo) & (r < hi)
+        out[f"{lo}-{hi}"] = {"n": int(m.sum())} | {
+            f"{name}_radial_px": float(np.mean(np.sum(d[m] * ur[m], axis=1))) for name, d in
+            (("ours_minus_csp", ours - csp), ("ours_error", ours - truth), ("csp_error", csp - truth))} | {
+            f"{name}_y_px": float(np.mean(d[m, 1])) for name, d in
+            (("ours_minus_csp", ours - csp), ("ours_error", ours - truth), ("csp_error", csp - truth))}
+    return out
 
 
 # ------------------------------------------------------------------ (f) real-image consistency
@@ -553,8 +590,20 @@ def main(argv=None):
     ap.add_argument("--consistency", action="store_true", help="only (f), the real-image consistency study")
     ap.add_argument("--binning", action="store_true", help="only (g), fx on 2x2-binned images (renders, left set)")
     ap.add_argument("--bouguet", metavar="DIR", help="also the issue-12 set, Bouguet's example (Image1-20.tif in DIR)")
+    ap.add_argument("--issue-renders", action="store_true",
+                    help="only (i), renders with coma, a tone curve and an upward tail (the issue set's difference)")
     args = ap.parse_args(argv)
     out = {}
+    if args.issue_renders:
+        out["issue_renders"] = res = issue_set_renders()
+        print("radius (px)  n  | ours - cSP: radial, y | ours error: radial, y | cSP error: radial, y")
+        for b, v in res.items():
+            print(f"{b:>9s} {v['n']:4d} | {v['ours_minus_csp_radial_px']:+.3f} {v['ours_minus_csp_y_px']:+.3f} | "
+                  f"{v['ours_error_radial_px']:+.3f} {v['ours_error_y_px']:+.3f} | {v['csp_error_radial_px']:+.3f} "
+                  f"{v['csp_error_y_px']:+.3f}")
+        if args.json:
+            Path(args.json).write_text(json.dumps(out, indent=1))
+        return
     if args.bouguet:
         add_bouguet_set(args.bouguet)
         if "bouguet" not in args.sets.split(","):

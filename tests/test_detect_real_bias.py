@@ -1,5 +1,7 @@
 """The real-image corner bias (issue 12): an off-axis asymmetric lens spread, reproduced by the
-renderer (``render_target(coma=...)``) and measured on the shared real images.
+renderer (``render_target(coma=...)``) and measured on the shared real images; and the issue's
+own set's difference (Bouguet's example, not in shared/data), reproduced by adding a camera tone
+curve and an upward spread (``tone_gamma=``, ``vertical_tail=``).
 
 On the real OpenCV stereo images, and on renders with the same coma, both sub-pixel methods sit
 inwards of the blur's centroid, cornerSubPix about twice as far as ours, and a window too narrow
@@ -104,3 +106,64 @@ def test_real_left_images_default_fit_is_window_invariant_and_near_cornersubpix(
         sigma = cals[-1].std[k]
         assert max(vals) - min(vals) < 0.5 * sigma, (k, vals, sigma)
         assert abs(cals[-1].model.get(k) - ref.model.get(k)) < 1.0 * sigma, k
+
+
+def test_apply_vertical_tail_moves_light_up_and_keeps_its_total():
+    from sightline.synth.psf import VERTICAL_TAIL_PX, apply_vertical_tail
+
+    img = np.zeros((60, 20))
+    img[40, 10] = 1.0
+    out = apply_vertical_tail(img, 0.3)
+    d = np.arange(1, int(np.ceil(5 * VERTICAL_TAIL_PX)) + 1)
+    mean_d = np.sum(d * np.exp(-d / VERTICAL_TAIL_PX)) / np.sum(np.exp(-d / VERTICAL_TAIL_PX))
+    assert out.sum() == pytest.approx(1.0)
+    assert out[40, 10] == pytest.approx(0.7) and out[41:].sum() == pytest.approx(0.0, abs=1e-12)
+    rows = np.arange(60)
+    assert np.sum(out.sum(axis=1) * rows) == pytest.approx(40 - 0.3 * mean_d)   # the centroid moved up
+    assert np.array_equal(apply_vertical_tail(img, 0.0), img)
+    for bad in (-0.1, 1.0, np.nan):
+        with pytest.raises(SightlineError):
+            apply_vertical_tail(img, bad)
+
+
+def test_tone_curve_is_identity_at_one_and_keeps_a_symmetric_corner():
+    cam = CameraModel.create("opencv5", (320, 240), fx=300.0, fy=300.0, cx=160.0, cy=120.0)
+    board = Checkerboard(5, 4, 30.0)
+    pose = random_views(cam, board, 1, seed=2, fill=(0.6, 0.8))[0]
+    a = render_target(cam, pose, board, blur=0.8, noise=1.0, seed=3)
+    assert np.array_equal(a, render_target(cam, pose, board, blur=0.8, noise=1.0, seed=3, tone_gamma=1.0))
+    b = render_target(cam, pose, board, blur=0.8, seed=3, tone_gamma=1.8, dtype=np.float64)
+    lin = render_target(cam, pose, board, blur=0.8, seed=3, dtype=np.float64)
+    assert np.allclose(b, 255 * (lin / 255) ** (1 / 1.8))
+    with pytest.raises(SightlineError):
+        render_target(cam, pose, board, tone_gamma=0.0)
+    # a tone curve alone leaves an X-junction point-symmetric: the corners stay where they were
+    _, truth = true_pixels(cam, pose, board)
+    det = detect_chessboard(render_target(cam, pose, board, blur=0.8, noise=0.5, seed=3, tone_gamma=1.8), board)
+    assert np.abs(det.pixels - truth[det.ids]).max() < 0.03
+
+
+def test_renderer_reproduces_the_issue_sets_difference():
+    """Coma 1.2 px + tone curve 1.8 + a 30 % upward tail: ours − cornerSubPix as on Bouguet's set.
+
+    The real set (docs/benchmarks.md §7, not in shared/data): radial +0.06 px at r < 100 px growing to
+    +0.47 at 200–300, and −0.21 px in y everywhere.
+    """
+    cam = CameraModel.create("opencv5", (640, 480), fx=657.0, fy=657.0, cx=303.0, cy=242.6, k1=-0.254, k2=0.12)
+    board = Checkerboard(13, 12, 30.0)
+    centre = np.array([303.0, 242.6])
+    rows = []
+    for k, pose in enumerate(random_views(cam, board, 4, seed=3, fill=(0.6, 0.9), margin=8.0)):
+        img = render_target(cam, pose, board, supersample=4, blur=0.8, noise=1.0, seed=k, coma=1.2,
+                            vertical_tail=0.3, tone_gamma=1.8)
+        seed = detect_chessboard(img, board, refine="none")
+        ours = detect_chessboard(img, board)
+        csp = refine_opencv(img, seed.pixels, half=5)[np.searchsorted(seed.ids, ours.ids)]
+        rows.append(np.column_stack([csp, ours.pixels - csp]))
+    a = np.concatenate(rows)
+    u = a[:, :2] - centre
+    r = np.linalg.norm(u, axis=1)
+    radial = np.sum(a[:, 2:] * u, axis=1) / r
+    assert -0.3 < a[:, 3].mean() < -0.15                      # real: −0.21
+    assert 0.02 < radial[r < 100].mean() < 0.12               # real: +0.06
+    assert 0.28 < radial[(r >= 200) & (r < 300)].mean() < 0.6  # real: +0.47

@@ -1,4 +1,4 @@
-"""Lens blur that is not a centred Gaussian: an off-axis, radially asymmetric spread (coma-like).
+"""Spreads of the light that are not a centred Gaussian: off-axis coma; an upward tail.
 
 Measured on the shared real sets (docs/benchmarks.md, "Real images"): on the OpenCV stereo
 images the line-spread function of edges facing the image centre is symmetric near the centre
@@ -11,6 +11,12 @@ spread left on the geometric image point (so the renderer's truth stays the cent
 ``û`` is the outward radial unit vector from the image centre and ``d_core`` grows linearly
 with the distance from it, reaching ``coma`` px at the image corner. The Gaussian core blur of
 :func:`sightline.synth.render.sensor_response` is applied on top.
+
+:func:`apply_vertical_tail` moves a fraction of every pixel's light upwards (towards −y) into an
+exponential tail, the same everywhere in the image: the spread measured on the issue-12 set
+(Bouguet's toolbox example, docs/benchmarks.md §7), where bright regions grow 0.6 px upwards and
+0.1 px downwards. The true point stays where the untailed light is (the tail moves the
+centroid).
 """
 
 from __future__ import annotations
@@ -23,6 +29,8 @@ from sightline.errors import SightlineError
 #: fraction of the light in the tail and the tail's own Gaussian spread (px)
 TAIL_WEIGHT = 0.3
 TAIL_SIGMA = 1.2
+#: decay length (px) of :func:`apply_vertical_tail`'s exponential
+VERTICAL_TAIL_PX = 1.5
 
 
 def apply_coma(img: np.ndarray, coma: float, tail_weight: float = TAIL_WEIGHT,
@@ -68,3 +76,37 @@ def apply_coma(img: np.ndarray, coma: float, tail_weight: float = TAIL_WEIGHT,
     wide = cv2.GaussianBlur(img, (k, k), tail_sigma, borderType=cv2.BORDER_REFLECT).astype(np.float32)
     tail = radial(wide, d_tail * scale)
     return (1 - tail_weight) * core.astype(np.float64) + tail_weight * tail.astype(np.float64)
+
+
+def apply_vertical_tail(img: np.ndarray, fraction: float, length: float = VERTICAL_TAIL_PX) -> np.ndarray:
+    """Move ``fraction`` of each pixel's light upwards into an exponential tail (module docstring).
+
+    Parameters
+    ----------
+    img : ndarray (H, W) float
+        Image in linear light (before the tone curve, blur and noise).
+    fraction : float
+        Fraction of the light in the tail (0 ≤ f < 1); 0 returns ``img``.
+    length : float
+        Decay length (px) of the tail: the light at ``d`` px above a source is ∝ exp(−d / length),
+        d = 1 … ⌈5 length⌉.
+
+    Returns
+    -------
+    ndarray (H, W) float64
+        The same total light (borders reflected); its centroid is ``fraction`` × the tail's mean
+        distance above the source.
+    """
+    if not (np.isfinite(fraction) and 0 <= fraction < 1):
+        raise SightlineError(f"vertical_tail must be a fraction in [0, 1), got {fraction!r}")
+    if not (np.isfinite(length) and length > 0):
+        raise SightlineError(f"the vertical tail's length must be > 0 px, got {length!r}")
+    img = np.asarray(img, np.float64)
+    if fraction == 0:
+        return img
+    d = np.arange(1, int(np.ceil(5 * length)) + 1)
+    tail = np.exp(-d / length)
+    n = len(d)
+    # correlation: out(y) = Σ_j k[j] in(y + j - n); the source at y + d lands d px above it
+    kernel = np.r_[np.zeros(n), 1.0 - fraction, fraction * tail / tail.sum()]
+    return cv2.filter2D(img, -1, kernel.reshape(-1, 1), borderType=cv2.BORDER_REFLECT)

@@ -167,7 +167,8 @@ def _accumulate(acc, grid, R, C, target, background, bufs, masks):
 @checked(model="model", target="scene")
 def render_target(model, cam_from_target, target, *, supersample: int = 4, blur: float = 0.0, noise: float = 0.0,
                   gradient: float = 0.0, black: float = 0.1, white: float = 0.9, seed=None,
-                  dtype=np.uint8, background: float = 1.0, sampling: str = "rotated", coma: float = 0.0) -> np.ndarray:
+                  dtype=np.uint8, background: float = 1.0, sampling: str = "rotated", coma: float = 0.0,
+                  vertical_tail: float = 0.0, tone_gamma: float = 1.0) -> np.ndarray:
     """Render a planar target as a camera image.
 
     Parameters
@@ -203,6 +204,12 @@ def render_target(model, cam_from_target, target, *, supersample: int = 4, blur:
     coma : float
         Off-axis asymmetric lens spread (:func:`sightline.synth.psf.apply_coma`): inward shift
         (px) of the PSF core at the image corner, centroid kept on the true point; 0: none.
+    vertical_tail : float
+        Fraction of the light spread upwards into a 1.5 px exponential tail
+        (:func:`sightline.synth.psf.apply_vertical_tail`), the true point staying with the rest; 0: none.
+    tone_gamma : float
+        The camera's tone curve: the recorded grey is ``255 (I / 255)^(1 / tone_gamma)`` of the
+        blurred linear image ``I`` (:func:`sensor_response`); 1: linear.
 
     Returns
     -------
@@ -230,15 +237,21 @@ def render_target(model, cam_from_target, target, *, supersample: int = 4, blur:
         from sightline.synth.psf import apply_coma
 
         img = apply_coma(img, coma)
-    return sensor_response(img, blur=blur, noise=noise, rng=rng, dtype=dtype)
+    if vertical_tail:
+        from sightline.synth.psf import apply_vertical_tail
+
+        img = apply_vertical_tail(img, vertical_tail)
+    return sensor_response(img, blur=blur, noise=noise, rng=rng, dtype=dtype, tone_gamma=tone_gamma)
 
 
-def sensor_response(img, *, blur: float, noise: float, rng, dtype=np.uint8) -> np.ndarray:
+def sensor_response(img, *, blur: float, noise: float, rng, dtype=np.uint8, tone_gamma: float = 1.0) -> np.ndarray:
     """The camera's optics and sensor applied to an ideal image on the 0..255 scale.
 
-    Gaussian blur of std ``blur`` px (kernel 2·⌈4σ⌉+1, reflected borders), additive Gaussian noise of
-    std ``noise`` grey levels drawn from ``rng``, then clipping and quantisation to ``dtype`` (uint8;
-    uint16 scaled by 257; float types clipped only). Every renderer in synth ends with this.
+    Gaussian blur of std ``blur`` px (kernel 2·⌈4σ⌉+1, reflected borders), the tone curve
+    ``255 (I / 255)^(1 / tone_gamma)`` where ``tone_gamma`` ≠ 1, additive Gaussian noise of std
+    ``noise`` grey levels drawn from ``rng`` (in the recorded greys), then clipping and quantisation
+    to ``dtype`` (uint8; uint16 scaled by 257; float types clipped only). Every renderer in synth
+    ends with this.
 
     Parameters
     ----------
@@ -247,6 +260,7 @@ def sensor_response(img, *, blur: float, noise: float, rng, dtype=np.uint8) -> n
     noise : additive Gaussian noise std (grey levels); 0: none.
     rng : numpy Generator the noise is drawn from.
     dtype : ``uint8``, ``uint16`` or a float type.
+    tone_gamma : the camera's tone-curve exponent (> 0); 1: linear.
 
     Returns
     -------
@@ -260,6 +274,11 @@ def sensor_response(img, *, blur: float, noise: float, rng, dtype=np.uint8) -> n
     if blur > 0:
         k = 2 * int(np.ceil(4 * blur)) + 1
         img = cv2.GaussianBlur(img, (k, k), sigmaX=blur, sigmaY=blur, borderType=cv2.BORDER_REFLECT)
+        own = True
+    if tone_gamma != 1.0:
+        if not (np.isfinite(tone_gamma) and tone_gamma > 0):
+            raise SightlineError(f"tone_gamma must be a finite number > 0, got {tone_gamma!r}")
+        img = 255.0 * np.clip(np.asarray(img, np.float64) / 255.0, 0.0, 1.0) ** (1.0 / tone_gamma)
         own = True
     if noise > 0:
         n = rng.normal(0.0, noise, img.shape)
