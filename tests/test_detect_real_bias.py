@@ -6,7 +6,8 @@ curve and an upward spread (``tone_gamma=``, ``vertical_tail=``).
 On the real OpenCV stereo images, and on renders with the same coma, both sub-pixel methods sit
 inwards of the blur's centroid, cornerSubPix about twice as far as ours, and a window too narrow
 for the blur's tail moves the corner. The default fit widens its window to the blur's support
-(``chessboard.SUPPORT_SIGMAS``), which makes it window-invariant.
+(``chessboard.SUPPORT_SIGMAS``), which makes it window-invariant on the shared sets — not on the
+issue's set, where the tone curve and the upward spread remain (docs/benchmarks.md §7).
 """
 
 from __future__ import annotations
