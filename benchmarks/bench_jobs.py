@@ -160,8 +160,13 @@ finally:
 """
 
 
+def _src_env(src: Path) -> dict:
+    """This environment with ``src`` first on PYTHONPATH (the tree a ``sightline`` process runs)."""
+    return dict(os.environ, PYTHONPATH=str(src) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+
+
 def _run_cli(paths, spec, jobs, out: Path, peak_dir: Path, src: Path = SRC):
-    env = dict(os.environ, PYTHONPATH=str(src) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env = _src_env(src)
     env[WORKER_PEAK_DIR_ENV] = str(peak_dir)
     cpu_file = out.with_suffix(".cpu")
     cmd = [sys.executable, "-c", _CLI, str(cpu_file), str(HERE), "detect", *map(str, paths), "--target", spec, "-o", str(out),
@@ -193,13 +198,6 @@ def _extract_src(rev: str, folder: Path) -> Path:
     return folder / "src"
 
 
-def _one_image(runs):
-    """Median wall and CPU of the 1-image processes of ``runs`` (None where there are none)."""
-    walls = [r["one_image_wall_s"] for r in runs if "one_image_wall_s" in r]
-    cpus = [r["one_image_cpu_s"] for r in runs if "one_image_cpu_s" in r]
-    return (_median(walls), _median(cpus)) if walls else None
-
-
 def _summary(res: dict, n_images: int) -> dict:
     runs = res["runs"]
     med = {j: {k: _median([r[k] for r in runs[j]]) for k in runs[j][0]} for j in runs}
@@ -211,7 +209,8 @@ def _summary(res: dict, n_images: int) -> dict:
     image = (cpu1 - med[1]["cpu_serial_s"]) / n_images      # one image's CPU, serial
     res["idle_wall_2_s"] = med[2]["cpu_serial_s"] + (detect2 + image) / 2
     res["cpu_bound_ratio"] = cpu1 / res["idle_wall_2_s"]
-    res["one_image"] = _one_image(runs[1])
+    # the cli mode's jobs-1 runs also time a 1-image process
+    res["one_image"] = (med[1]["one_image_wall_s"], med[1]["one_image_cpu_s"]) if "one_image_wall_s" in med[1] else None
     return res
 
 
@@ -282,7 +281,7 @@ def _bench_cli_once(paths, spec, tmp: Path, peak_dir: Path, src: Path, runs: dic
     b.pop("provenance", None)
     assert a == b, "--jobs 2 wrote other observations than --jobs 1"
     k0, t0 = _children_cpu(), time.perf_counter()
-    env = dict(os.environ, PYTHONPATH=str(src) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env = _src_env(src)
     subprocess.run([sys.executable, "-m", "sightline", "detect", str(paths[0]), "--target", spec, "-o",
                     str(tmp / "one.json"), "--jobs", "1"], env=env, check=True, stdout=subprocess.DEVNULL,
                    stderr=subprocess.DEVNULL)

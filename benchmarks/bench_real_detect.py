@@ -180,8 +180,13 @@ def lsf_study(name: str = "left") -> list[dict]:
     return out
 
 
+def _left_camera() -> CameraModel:
+    """The renders' stand-in for the left set's camera (its calibration, rounded; centred principal point)."""
+    return CameraModel.create("opencv5", (640, 480), fx=533.0, fy=533.0, cx=320.0, cy=240.0, k1=-0.29, k2=0.1)
+
+
 def coma_study(coma: float = 0.6, n_views: int = 6) -> dict:
-    cam = CameraModel.create("opencv5", (640, 480), fx=533.0, fy=533.0, cx=320.0, cy=240.0, k1=-0.29, k2=0.1)
+    cam = _left_camera()
     target = Checkerboard(9, 6, 30.0)
     centre = np.array([319.5, 239.5])
     acc: dict = {}
@@ -280,7 +285,7 @@ def binning_study(images, target, size, truth=None) -> dict:
 
 def binning_renders(coma: float = 0.6, n_views: int = 13) -> dict:
     """:func:`binning_study` on renders of the left set's camera with an off-axis blur (true fx 533)."""
-    cam = CameraModel.create("opencv5", (640, 480), fx=533.0, fy=533.0, cx=320.0, cy=240.0, k1=-0.29, k2=0.1)
+    cam = _left_camera()
     target = Checkerboard(9, 6, 30.0)
     imgs = [render_target(cam, pose, target, supersample=6, blur=0.8, noise=1.0, seed=k, coma=coma)
             for k, pose in enumerate(random_views(cam, target, n_views, seed=5, fill=(0.5, 0.8), margin=10.0))]

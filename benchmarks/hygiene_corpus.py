@@ -766,16 +766,15 @@ def _prepared(case, ws):
     return argv, _snapshot(ws)
 
 
+#: :func:`_snapshot` of the fixtures folder, taken once per :func:`build_fixtures` (run_corpus empties it)
 _FIXTURE_SNAPSHOT: dict = {}
 
 
 def _fixture_snapshot():
-    """:func:`_snapshot` of the fixtures folder (that of every new copy of it), once per fixtures folder."""
-    key = str(FIXTURES_DIR)
-    if key not in _FIXTURE_SNAPSHOT:
-        _FIXTURE_SNAPSHOT.clear()
-        _FIXTURE_SNAPSHOT[key] = _snapshot(FIXTURES_DIR)
-    return _FIXTURE_SNAPSHOT[key]
+    """:func:`_snapshot` of the fixtures folder (that of every new copy of it)."""
+    if "fixtures" not in _FIXTURE_SNAPSHOT:
+        _FIXTURE_SNAPSHOT["fixtures"] = _snapshot(FIXTURES_DIR)
+    return _FIXTURE_SNAPSHOT["fixtures"]
 
 
 def _restore(ws, pristine, left):
@@ -810,7 +809,6 @@ def _restore(ws, pristine, left):
 
 
 def _prepare(case, ws):
-    _LEFT.pop((str(FIXTURES_DIR), str(ws)), None)
     if ws.exists():
         shutil.rmtree(ws)
     # hard links: cheap, and an input a verb modified in place would show in the fixtures too (and fail its case)
@@ -857,9 +855,10 @@ def _check_bad(case, rc, err, before, after, may_succeed):
     return problems
 
 
-def _new_files(ws, before, snapshot=None):
+def _new_files(ws, before, snapshot):
+    """The entries of ``snapshot`` (that of ``ws``) not in ``before``: kind, bytes of a file, mode."""
     out = {}
-    for rel, v in (_snapshot(ws) if snapshot is None else snapshot).items():
+    for rel, v in snapshot.items():
         if rel not in before:
             p = ws / rel
             out[rel] = (v[0], p.read_bytes() if v[0] == "file" else None, stat.S_IMODE(p.lstat().st_mode))
@@ -950,7 +949,8 @@ def run_corpus(size="full", verbs=None, work=None, verbose=False, log=print):
     work = Path(work)
     try:
         FIXTURES_DIR = build_fixtures(work / "fixtures")
-        _LEFT.clear()
+        _LEFT.clear()                                # the copies left and the fixtures' snapshot are of
+        _FIXTURE_SNAPSHOT.clear()                    # the fixtures just rebuilt (the same path with --work)
         cases = all_cases(size, verbs)
         failures = []
         for c in cases:

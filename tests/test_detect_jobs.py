@@ -198,6 +198,7 @@ def test_this_process_with_other_threads_spawns(monkeypatch):
     if before is None:
         pytest.skip("no /proc/self/task: the thread count is unknown, always spawn")
     monkeypatch.setattr(each, "_thread_count", lambda: real() - before + 1)
+    assert each.start_method() == "fork"             # so that "spawn" below is the thread's doing
     stop = threading.Event()
     t = threading.Thread(target=stop.wait, daemon=True)
     t.start()
@@ -282,6 +283,22 @@ def test_the_image_verbs_keep_freed_array_memory(tmp_path):
     assert out["keep"]["set"] is True and out["user"]["set"] is False
     # by default most of the 40 rounds fault pages in (30 000 to 55 000 faults seen), here next to none
     assert out["keep"]["faults"] < 200 and 20 * out["keep"]["faults"] < out["default"]["faults"]
+
+
+def test_the_detect_verb_keeps_freed_memory_before_its_first_image(monkeypatch, tmp_path):
+    """``detect`` calls :func:`keep_freed_image_memory` (tested above) before it reads an image."""
+    import cv2
+    from click.testing import CliRunner
+
+    from sightline.cli import calibration, cli
+
+    calls = []
+    monkeypatch.setattr(calibration, "keep_freed_image_memory", lambda: calls.append("keep"))
+    monkeypatch.setattr(calibration, "load_with_one_blas_thread", lambda name: calls.append(name))
+    cv2.imwrite(str(tmp_path / "blank.png"), np.full((64, 64), 128, np.uint8))
+    CliRunner().invoke(cli, ["detect", str(tmp_path / "blank.png"), "--target", "checkerboard:9x6:30",
+                             "-o", str(tmp_path / "obs.json"), "--jobs", "1"])
+    assert calls[:2] == ["keep", "cv2"]
 
 
 def test_the_detect_verb_skips_the_exit_collection(monkeypatch, tmp_path):

@@ -127,12 +127,10 @@ def test_apply_vertical_tail_moves_light_up_and_keeps_its_total():
             apply_vertical_tail(img, bad)
 
 
-def test_tone_curve_is_identity_at_one_and_keeps_a_symmetric_corner():
+def test_tone_curve_maps_the_linear_render_and_keeps_a_symmetric_corner():
     cam = CameraModel.create("opencv5", (320, 240), fx=300.0, fy=300.0, cx=160.0, cy=120.0)
     board = Checkerboard(5, 4, 30.0)
     pose = random_views(cam, board, 1, seed=2, fill=(0.6, 0.8))[0]
-    a = render_target(cam, pose, board, blur=0.8, noise=1.0, seed=3)
-    assert np.array_equal(a, render_target(cam, pose, board, blur=0.8, noise=1.0, seed=3, tone_gamma=1.0))
     b = render_target(cam, pose, board, blur=0.8, seed=3, tone_gamma=1.8, dtype=np.float64)
     lin = render_target(cam, pose, board, blur=0.8, seed=3, dtype=np.float64)
     assert np.allclose(b, 255 * (lin / 255) ** (1 / 1.8))

@@ -73,6 +73,7 @@ def test_lens_residual_field_is_smooth_sized_and_beyond_the_model(small):
     assert np.abs(f.source(f.apply(G)) - G).max() < 1e-8
     g = fr.lens_residual_field(model, 0.04, (0, 1))
     assert np.abs(f(G) - g(G)).max() > 0.01
+    fr._kept_field.cache_clear()                     # drawn again, not the kept object
     assert np.array_equal(fr.lens_residual_field(model, 0.04, (0, 0)).coef, f.coef)
     assert fr.camera_lens_field(fr.IDEAL, model, 0) is None
     assert fr.lens_residual_field(model, 0.0).rms() == 0.0

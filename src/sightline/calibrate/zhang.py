@@ -279,9 +279,7 @@ def wide_angle_start(guess, board_points, pixels, focals=None):
     cos_max = np.cos(np.deg2rad(WIDE_START_MAX_ANGLE_DEG))
     # every view's pixels (and board points on z = 0) in one array: one unproject / project call per focal length
     # (the stages are element-wise, so the numbers are those of one call per view)
-    counts = [len(uv) for uv in pixels]
-    ends = np.cumsum(counts)
-    starts = ends - np.array(counts, dtype=ends.dtype)
+    bounds = np.cumsum([len(uv) for uv in pixels])[:-1]    # np.split's view boundaries
     all_pixels = np.concatenate(pixels) if pixels else np.zeros((0, 2))
     board_xyz = [np.c_[P, np.zeros(len(P))] for P in board_points]
 
@@ -291,8 +289,7 @@ def wide_angle_start(guess, board_points, pixels, focals=None):
         rays = m.unproject(all_pixels)
         with np.errstate(invalid="ignore"):
             in_range = np.isfinite(rays).all(-1) & (rays[:, 2] > cos_max)
-        for P, a, b in zip(board_points, starts, ends):
-            r, ok = rays[a:b], in_range[a:b]
+        for P, r, ok in zip(board_points, np.split(rays, bounds), np.split(in_range, bounds)):
             if ok.sum() < 4:
                 return np.inf, None, None
             src.append(P[ok])
@@ -306,13 +303,13 @@ def wide_angle_start(guess, board_points, pixels, focals=None):
         # have its origin beyond 90° (t_z < 0) while the features used are in front: flip those
         for k, P in enumerate(src):
             z = P @ Rs[k][2, :2] + ts[k][2]
-            if not (z > 0).all() and np.median(z) < 0:     # (all in front: the median is too)
+            if np.median(z) < 0:
                 Rs[k][:, :2] *= -1.0
                 ts[k] *= -1.0
         q = [P @ R.T + t for P, R, t in zip(board_xyz, Rs, ts)]
         with np.errstate(invalid="ignore", divide="ignore"):
             e = np.nan_to_num(np.sum((m.project(np.concatenate(q) if q else np.zeros((0, 3))) - all_pixels) ** 2, -1), nan=1e12)
-        rms = [np.sqrt(np.add.reduce(e[a:b]) / (b - a)) for a, b in zip(starts, ends)]     # np.mean's sum / n
+        rms = [np.sqrt(np.mean(ev)) for ev in np.split(e, bounds)]
         return float(np.median(rms)), Rs, ts
 
     costs = np.array([fit(f)[0] for f in focals])

@@ -383,8 +383,6 @@ def load_with_one_blas_thread(module: str = "numpy") -> bool:
         Whether the module was loaded here with one thread.
     """
     import importlib
-    import os
-    import sys
 
     if module in sys.modules or any(v in os.environ for v in BLAS_THREAD_VARIABLES):
         return False

@@ -7,6 +7,7 @@ the rest goes on; only when no image is usable is it an error.
 from __future__ import annotations
 
 import contextlib
+import importlib
 import logging
 import multiprocessing
 import os
@@ -191,20 +192,6 @@ def start_method() -> str:
     return "fork" if _thread_count() == 1 else "spawn"      # (a Python thread is one of the kernel's)
 
 
-#: modules the detectors load on their first image: loaded before a fork, once, instead of in this
-#: process and again in every worker (``numpy.ma``: ``np.median``'s first call imports it for its
-#: NaN check, ≈ 12 ms of CPU, most of the first image's extra cost; docs/benchmarks.md §7)
-LOAD_BEFORE_FORK = ("numpy.ma",)
-
-
-def _load_before_fork() -> None:
-    """Import :data:`LOAD_BEFORE_FORK` (a forked worker then has them, as this process)."""
-    import importlib
-
-    for name in LOAD_BEFORE_FORK:
-        importlib.import_module(name)
-
-
 #: seconds this process waits for the shared lock before it checks that a worker is still alive
 LOCK_WAIT_S = 0.5
 
@@ -295,7 +282,10 @@ def _detect_parallel(paths: list[Path], names: list[str], detect_one, n_jobs: in
     try:
         method = start_method()
         if method == "fork":
-            _load_before_fork()
+            # what the detectors load on their first image, loaded once here instead of in this
+            # process and again in every worker: np.median's first call imports numpy.ma for its
+            # NaN check (≈ 12 ms of CPU, most of the first image's extra cost; docs/benchmarks.md §7)
+            importlib.import_module("numpy.ma")
         # a spawned worker imports the caller's main module (``python -m`` and console scripts are
         # fine; a script needs the usual ``if __name__ == "__main__"`` guard)
         ctx = multiprocessing.get_context(method)

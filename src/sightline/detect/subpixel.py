@@ -368,13 +368,12 @@ def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free, first=None):
         m, J = first(buffers[cur])
     r = vals - m
     cost = np.einsum("np,np->n", wts, r * r)
-    lam = np.full(len(params), 1e-3)
     act = np.arange(len(params))
     eye = np.eye(len(free))
     # the active corners' rows, kept compact (taken again only when corners stop): their
     # pixels, weights, bounds, damping, cost and the latest accepted residuals/Jacobians
     Xa, Ya, va, wa, loa, hia = X, Y, vals, wts, lo, hi
-    pa, lama, costa, Ja, ra = params.copy(), lam, cost.copy(), J, r
+    pa, lama, costa, Ja, ra = params.copy(), np.full(len(params), 1e-3), cost.copy(), J, r
     for _ in range(iterations):
         if act.size == 0:
             break

@@ -227,7 +227,7 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, *, quick: bool = Fa
     from sightline.models.response import ProjectorResponse
     from sightline.synth import fringe as sf
     from sightline.synth.fringe_realism import (IDEAL, LENS_RESIDUAL_UPPER_PX, REALISTIC, SOURCE_FIELDS,
-                                                camera_lens_field, one_source)
+                                                _kept_field, camera_lens_field, one_source)
     from sightline.synth.fringe_rig import Optics, four_camera_rig
     from sightline.targets.fringe_patterns import PatternSet
 
@@ -316,6 +316,7 @@ def reproduce(trials: int = 1, seed: int = 0, progress=None, *, quick: bool = Fa
         sens_um["all_lens_residual_upper"] = v
         tick("all, lens residual upper bound")
     _CACHE.clear()
+    _kept_field.cache_clear()                        # the lens fields (≈ 13 MB each at 1024 × 768)
     r0 = rows["none"]
     budget_um = {}
     for k, v in rows.items():

@@ -295,7 +295,9 @@ class Pose:
             If the last axis of ``points`` is not 3.
         """
         out = _three_vectors(points, "Pose.apply: points") @ self.R.T
-        for k in range(3):                # per column: numpy's broadcast over rows of 3 is 2x slower, same sums
+        # per column, the same sums: faster than broadcasting over rows of 3 on large arrays
+        # (70 → 46 ms at 480 k points), slower by microseconds on a few points
+        for k in range(3):
             out[..., k] += self.t[k]
         return out
 

@@ -745,18 +745,19 @@ def _named_parameters(device_name: str, model, names):
 
     Returns
     -------
-    intr, pose : list of (int, int)
-        (position among the model's parameters or :data:`POSE_COMPONENTS`, position in ``names``) of each
-        named intrinsic and pose component.
+    intr, pose : list of int
+        Positions among the model's parameters and among :data:`POSE_COMPONENTS` of the intrinsics
+        and pose components that ``names`` names.
     columns : ndarray of int
         Their positions in ``names``, intrinsics first.
     """
     index = {n: i for i, n in enumerate(names)}
-    intr = [(j, index[f"{device_name}.{p}"]) for j, p in enumerate(model.param_names)
-            if f"{device_name}.{p}" in index]
-    pose = [(j, index[f"{device_name}.pose.{c}"]) for j, c in enumerate(POSE_COMPONENTS)
-            if f"{device_name}.pose.{c}" in index]
-    return intr, pose, np.array([c for _, c in intr] + [c for _, c in pose], int)
+    keys = [f"{device_name}.{p}" for p in model.param_names] + [f"{device_name}.pose.{c}" for c in POSE_COMPONENTS]
+    named = [k in index for k in keys]
+    n = len(model.param_names)
+    intr = [j for j in range(n) if named[j]]
+    pose = [j for j in range(len(POSE_COMPONENTS)) if named[n + j]]
+    return intr, pose, np.array([index[k] for k, ok in zip(keys, named) if ok], int)
 
 
 def ray_displacement_jacobian(device, points, names):
@@ -788,7 +789,7 @@ def ray_displacement_jacobian(device, points, names):
     rvec = device.cam_from_world.rvec
     _, J = model.project(X, rvec, t, jacobians=True)
     JX = J.points                                                              # (M, 2, 3), w.r.t. the world point
-    Jt = np.concatenate([J.intrinsics[:, :, [j for j, _ in intr]], J.pose[:, :, [j for j, _ in pose]]], axis=2)
+    Jt = np.concatenate([J.intrinsics[:, :, intr], J.pose[:, :, pose]], axis=2)
     with np.errstate(invalid="ignore", divide="ignore"):
         N = JX @ np.swapaxes(JX, 1, 2)                                         # (M, 2, 2)
         det = N[:, 0, 0] * N[:, 1, 1] - N[:, 0, 1] * N[:, 1, 0]
@@ -948,7 +949,7 @@ def _column_surface_covariance(camera, projector, X, s, names_t, Cv):
         P = np.eye(3) - along[:, :, None] * a[:, None, :]                      # slide back onto the surface
         J[:, :, cols] += P @ G
     if len(pcols):
-        Jt = np.concatenate([Jp.intrinsics[:, 0, [j for j, _ in intr]], Jp.pose[:, 0, [j for j, _ in pose]]], axis=1)
+        Jt = np.concatenate([Jp.intrinsics[:, 0, intr], Jp.pose[:, 0, pose]], axis=1)
         J[:, :, pcols] -= along[:, :, None] * Jt[:, None, :]
     cal = J @ Cv @ np.swapaxes(J, 1, 2)
     return pix, 0.5 * (cal + np.swapaxes(cal, 1, 2))

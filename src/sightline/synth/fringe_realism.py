@@ -48,7 +48,7 @@ is an option of the experiment (:mod:`sightline.experiments.fringe_realistic`), 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -330,29 +330,19 @@ def lens_residual_field(model, rms_px: float, seed=0, *, degree: int = LENS_FIEL
     if not (np.isfinite(rms_px) and rms_px >= 0) or int(degree) < 2:
         raise SightlineError(f"lens residual field: rms_px must be ≥ 0 and degree ≥ 2, got {rms_px!r}, {degree!r}")
     degree = int(degree)
-    key = _field_key(model, rms_px, seed, degree, grid)
-    got = _FIELDS.get(key) if key is not None else None
-    if got is not None:
-        return got
-    field = _lens_residual_field(model, rms_px, seed, degree, grid)
-    if key is not None:
-        if len(_FIELDS) >= 32:
-            _FIELDS.clear()
-        field.coef.setflags(write=False)
-        _FIELDS[key] = field
-    return field
-
-
-#: :func:`lens_residual_field` results of seeds given as integers (a pure function of its arguments then)
-_FIELDS: dict = {}
-
-
-def _field_key(model, rms_px, seed, degree, grid):
-    """The cache key of a :func:`lens_residual_field` call, or None (a Generator seed: nothing kept)."""
     ints = (int, np.integer)
     if isinstance(seed, ints) or (isinstance(seed, tuple) and all(isinstance(k, ints) for k in seed)):
-        return (model, float(rms_px), (seed,) if isinstance(seed, ints) else seed, degree, int(grid))
-    return None
+        return _kept_field(model, float(rms_px), (seed,) if isinstance(seed, ints) else seed, degree, int(grid))
+    return _lens_residual_field(model, rms_px, seed, degree, grid)
+
+
+@lru_cache(maxsize=32)
+def _kept_field(model, rms_px, seed, degree, grid):
+    """:func:`lens_residual_field` of a seed given as integers (a pure function of its arguments
+    then), kept with a read-only ``coef`` (``default_rng((k,))`` draws as ``default_rng(k)``)."""
+    field = _lens_residual_field(model, rms_px, seed, degree, grid)
+    field.coef.setflags(write=False)
+    return field
 
 
 def _lens_residual_field(model, rms_px, seed, degree, grid):

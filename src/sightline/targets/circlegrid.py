@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sightline.errors import TargetSpecError
-from sightline.targets.planar import _Grid
+from sightline.targets.planar import DotGrid, _Grid
 
 
 @dataclass(frozen=True)
@@ -95,6 +95,8 @@ class CircleGrid(_Grid):
             0.0 within a circle of the nearest grid circles (the row of ``y`` and, asymmetric, its neighbours),
             1.0 elsewhere (and at NaN).
         """
+        if not self.asymmetric:                  # the symmetric grid is a dot grid
+            return np.asarray(DotGrid.color(self, x, y))
         x = np.asarray(x, float)
         y = np.asarray(y, float)
         p = self.pitch
@@ -102,20 +104,16 @@ class CircleGrid(_Grid):
         r0 = np.round(y / p)
         xp = x / p
         lim = (0.5 * self.dot_diameter) ** 2
-        for dr in ((-1, 0, 1) if self.asymmetric else (0,)):   # in place: the renderer calls it on big arrays
+        for dr in (-1, 0, 1):                    # in place: the renderer calls it on big arrays
             r = np.asarray(r0 + dr)
             np.clip(r, 0, self.rows - 1, out=r)
-            if self.asymmetric:
-                odd = r % 2
-                cx = np.asarray(xp - odd)
-                cx /= 2
-                np.round(cx, out=cx)
-                np.clip(cx, 0, self.cols - 1, out=cx)
-                cx *= 2
-                cx += odd
-            else:
-                cx = np.asarray(np.round(xp))
-                np.clip(cx, 0, self.cols - 1, out=cx)
+            odd = r % 2
+            cx = np.asarray(xp - odd)
+            cx /= 2
+            np.round(cx, out=cx)
+            np.clip(cx, 0, self.cols - 1, out=cx)
+            cx *= 2
+            cx += odd
             cx *= p
             np.subtract(x, cx, out=cx)
             np.square(cx, out=cx)
