@@ -61,6 +61,9 @@ def test_column_jacobian_matches_central_differences(unit_and_corners):
           - column_surface_points(cam, prj, pix, col - h, iterations=12)) / (2 * h)
     assert np.allclose(pcov, s_col ** 2 * Jc[:, :, None] * Jc[:, None, :], rtol=1e-6, atol=1e-12)
     assert column_surface_covariance(cam, prj, pix, X, s_col)[1] is None
+    # batches of 3 points give the same figures as one batch (the docstring's claim)
+    small = column_surface_covariance(cam, prj, pix, X, s_col, names, C, chunk=3)
+    assert len(X) > 3 and np.allclose(small[0], pcov, rtol=1e-12, atol=0) and np.allclose(small[1], ccov, rtol=1e-12, atol=0)
 
 
 def test_column_sigma_matches_recalibrations(unit_and_corners):
