@@ -23,12 +23,18 @@ JPEG) and the procam-graycode white-lit views (``capture_*/graycode_40.png``, 9�
     by edge direction and polarity, raw and with a tone curve undone (:func:`polarity_study`).
 (i) ``--issue-renders``: renders with coma, a tone curve and an upward tail, the effects that
     reproduce the ``bouguet`` set's difference between the methods (:func:`issue_set_renders`).
+(j) ``--centroid``: the PSF-linear judge (:func:`sightline.detect.moment.refine_edge_moment`,
+    corners at the local PSF's centroid when the window holds the PSF): calibrations from it at
+    half-widths 3/5/7/10 (raw, and with the ``bouguet`` set's tone curve undone), beside ours and
+    cornerSubPix's, and its corners against theirs radially per radius bin, on every set
+    (:func:`centroid_study`); and its radial error on coma / issue-set renders beside ours and
+    cornerSubPix's (:func:`centroid_renders`).
 
 Peak memory: the time/image line of each set ends with this process's peak resident size over
 that set's study (a)–(c) (the peak reset before each set); the run ends with the whole run's peak.
 
 Run ``python benchmarks/bench_real_detect.py [--json OUT] [--sets left,right,procam] [--bouguet DIR]
-[--consistency | --binning | --issue-renders]``.
+[--consistency | --binning | --issue-renders | --centroid]``.
 """
 
 from __future__ import annotations
@@ -46,7 +52,8 @@ from _common import time_per_image  # noqa: E402 (benchmarks/_common.py, beside 
 from _peak import peak_rss_mb, reset_peak  # noqa: E402 (benchmarks/_peak.py, beside this script)
 from sightline.calibrate import calibrate_camera  # noqa: E402
 from sightline.detect import detect_chessboard
-from sightline.detect.chessboard import _edge_directions
+from sightline.detect.chessboard import _auto_half, _edge_directions
+from sightline.detect.moment import refine_edge_moment
 from sightline.detect.subpixel import refine_opencv, refine_saddle
 from sightline.models import CameraModel
 from sightline.observations import Observations, View
@@ -327,6 +334,117 @@ def issue_set_renders(coma: float = 1.2, tone_gamma: float = 1.8, vertical_tail:
     return out
 
 
+# ------------------------------------------------------------------ (j) the PSF-linear judge
+CENTROID_WINDOWS = (3, 5, 7, 10)
+
+
+def _moment_view(g, det, target, label, window, gamma=None):
+    """One image's corners by :func:`refine_edge_moment` from our default corners, as a View."""
+    v = det.to_view(label)
+    full = np.full((target.n_features, 2), np.nan)
+    full[np.asarray(v.ids)] = v.pixels
+    grid = full.reshape(target.rows, target.cols, 2)
+    du, dv = _edge_directions(grid)
+    keep = np.isfinite(du).all(1) & np.isfinite(dv).all(1) & np.isfinite(full).all(1)
+    px, ok = refine_edge_moment(g, full[keep], du[keep], dv[keep], _auto_half(grid, window)[keep], gamma=gamma)
+    return View(label, np.flatnonzero(keep)[ok], px[ok]), int(keep.sum() - ok.sum())
+
+
+RADIUS_BINS = ((0, 100), (100, 200), (200, 300), (300, 900))
+
+
+def centroid_study(name: str, gammas=(None,)) -> dict:
+    """Calibrations from the PSF-linear corners at each window (and tone curve), ours, cornerSubPix w7;
+    and the corners compared one by one.
+
+    ``distance_sigma``: per window, |judge − ours| and |judge − cornerSubPix w7| in units of the
+    judge's own std. ``radial_px``: per window (raw images) and radius bin (px from the image
+    centre), the mean ± standard error of (judge − method) · the outward radial direction over every
+    corner that both found: a radial difference that grows with the radius is what moves fx and k1.
+    """
+    files_fn, target = SETS[name]
+    files = files_fn()
+    imgs = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in files]
+    size = imgs[0].shape[::-1]
+    centre = (np.array(size, float) - 1) / 2
+    dets = [detect_chessboard(g, target) for g in imgs]
+    csp = [detect_chessboard(g, target, "opencv", window=7) for g in imgs]
+    table = {"ours default": _calibrate([d.to_view(p.name) for d, p in zip(dets, files)], target, size),
+             "cornerSubPix w7": _calibrate([d.to_view(p.name) for d, p in zip(csp, files)], target, size)}
+    dropped, radial = {}, {}
+    for gamma in gammas:
+        for w in CENTROID_WINDOWS:
+            label = f"moment w{w}" + ("" if gamma is None else f" linearised {gamma}")
+            made = [_moment_view(g, d, target, p.name, w, gamma) for g, d, p in zip(imgs, dets, files)]
+            table[label] = _calibrate([v for v, _ in made], target, size)
+            dropped[label] = sum(k for _, k in made)
+            if gamma is not None:
+                continue
+            diffs = {"ours default": [], "cornerSubPix w7": []}
+            r_all = []
+            for (jv, _), d, c, p in zip(made, dets, csp, files):
+                refs = {lab: dict(zip(np.asarray(v.ids).tolist(), v.pixels))
+                        for lab, v in (("ours default", d.to_view(p.name)), ("cornerSubPix w7", c.to_view(p.name)))}
+                for i, q in zip(np.asarray(jv.ids).tolist(), jv.pixels):
+                    if all(i in r for r in refs.values()):
+                        u = q - centre
+                        ur = u / np.linalg.norm(u)
+                        r_all.append(np.linalg.norm(u))
+                        for lab, r in refs.items():
+                            diffs[lab].append(float(np.dot(q - r[i], ur)))
+            r_all = np.array(r_all)
+            radial[label] = {}
+            for lab, x in diffs.items():
+                x = np.array(x)
+                radial[label][lab] = {f"{lo}-{hi}": [float(x[m].mean()), float(x[m].std() / np.sqrt(m.sum())), int(m.sum())]
+                                      for lo, hi in RADIUS_BINS if (m := (r_all >= lo) & (r_all < hi)).sum() > 5}
+    distance = {label: {ref: {k: abs(row[k][0] - table[ref][k][0]) / row[k][1] for k in KEYS}
+                        for ref in ("ours default", "cornerSubPix w7")}
+                for label, row in table.items() if label.startswith("moment")}
+    return {"calibration": table, "dropped_corners": dropped, "distance_sigma": distance, "radial_px": radial}
+
+
+def centroid_renders(n_views: int = 6) -> dict:
+    """Mean radial error per radius bin on renders of a Bouguet-like camera: the judge per window, ours,
+    cornerSubPix (half 5); for coma 1.2 px alone and with the issue set's tone curve and tail."""
+    cam = CameraModel.create("opencv5", (640, 480), fx=657.0, fy=657.0, cx=303.0, cy=242.6, k1=-0.254, k2=0.12)
+    target = Checkerboard(13, 12, 30.0)
+    centre = np.array([303.0, 242.6])
+    bins = ((0, 100), (100, 200), (200, 300), (300, 500))
+    out = {}
+    for label, opts in (("no effect", {}), ("coma 1.2", {"coma": 1.2}),
+                        ("coma 1.2, tone 1.8, tail 0.3", {"coma": 1.2, "tone_gamma": 1.8, "vertical_tail": 0.3})):
+        err = {f"moment w{w}": [] for w in CENTROID_WINDOWS} | {"ours default": [], "cornerSubPix w5": []}
+        truth = []
+        for k, pose in enumerate(random_views(cam, target, n_views, seed=3, fill=(0.6, 0.9), margin=8.0)):
+            img = render_target(cam, pose, target, supersample=6, blur=0.8, noise=1.0, seed=k, **opts)
+            ids, px = true_pixels(cam, pose, target)
+            det = detect_chessboard(img, target)
+            if len(det) != target.n_features:
+                continue
+            t = px[det.ids]
+            truth.append(t)
+            grid = det.pixels.reshape(target.rows, target.cols, 2)
+            du, dv = _edge_directions(grid)
+            for w in CENTROID_WINDOWS:
+                c, ok = refine_edge_moment(img, det.pixels, du, dv, _auto_half(grid, w))
+                err[f"moment w{w}"].append(np.where(ok[:, None], c - t, np.nan))
+            err["ours default"].append(det.pixels - t)
+            err["cornerSubPix w5"].append(refine_opencv(img, detect_chessboard(img, target, refine="none").pixels, half=5) - t)
+        t = np.concatenate(truth)
+        u = t - centre
+        r = np.linalg.norm(u, axis=1)
+        ur = u / r[:, None]
+        out[label] = {}
+        for name, e in err.items():
+            e = np.concatenate(e)
+            radial = np.sum(e * ur, axis=1)
+            out[label][name] = {"radial_px": [float(np.nanmean(radial[(r >= lo) & (r < hi)])) for lo, hi in bins],
+                                "mean_y_px": float(np.nanmean(e[:, 1])), "rms_px": float(np.sqrt(np.nanmean(e ** 2)))}
+    out["bins_px"] = [list(b) for b in bins]
+    return out
+
+
 # ------------------------------------------------------------------ (f) real-image consistency
 STEREO = DATA / "opencv-stereo-chessboard"
 METHODS = ("ours default", "cornerSubPix w5", "cornerSubPix w7", "SB own")
@@ -597,8 +715,43 @@ def main(argv=None):
     ap.add_argument("--bouguet", metavar="DIR", help="also the issue-12 set, Bouguet's example (Image1-20.tif in DIR)")
     ap.add_argument("--issue-renders", action="store_true",
                     help="only (i), renders with coma, a tone curve and an upward tail (the issue set's difference)")
+    ap.add_argument("--centroid", action="store_true",
+                    help="only (j), the PSF-linear judge on the sets and on coma / issue-set renders")
     args = ap.parse_args(argv)
     out = {}
+    if args.centroid:
+        if args.bouguet:
+            add_bouguet_set(args.bouguet)
+            if "bouguet" not in args.sets.split(","):
+                args.sets += ",bouguet"
+        for name in args.sets.split(","):
+            out[name] = res = centroid_study(name, (None, 1.8) if name == "bouguet" else (None,))
+            print(f"\n== {name}: calibration (opencv5, k3 fixed)")
+            print("  method                     " + "  ".join(f"{k:>17s}" for k in KEYS) + "    rms  dropped")
+            for label, row in res["calibration"].items():
+                print(f"  {label:26s} " + "  ".join(f"{row[k][0]:9.4f}±{row[k][1]:7.4f}" for k in KEYS)
+                      + f"  {row['rms']:.3f}  {res['dropped_corners'].get(label, '')}")
+            for label, d in res["distance_sigma"].items():
+                print(f"  {label:26s} from ours: " + ", ".join(f"{k} {v:.1f}" for k, v in d["ours default"].items())
+                      + "; from cornerSubPix w7: " + ", ".join(f"{k} {v:.1f}" for k, v in d["cornerSubPix w7"].items())
+                      + "  (judge's sigma)")
+            for label, per in res["radial_px"].items():
+                for ref, bins in per.items():
+                    print(f"  {label} - {ref}, radial (px) by radius: "
+                          + ", ".join(f"{b} {m:+.3f}±{e:.3f} (n {n})" for b, (m, e, n) in bins.items()))
+        out["renders"] = res = centroid_renders()
+        print("\n== renders (Bouguet-like camera): mean radial error per radius bin "
+              + ", ".join(f"{a}-{b}" for a, b in res["bins_px"]) + " px; mean y; rms")
+        for label, rows in res.items():
+            if label == "bins_px":
+                continue
+            print(f"  {label}")
+            for name, v in rows.items():
+                print(f"    {name:16s} " + " ".join(f"{x:+.3f}" for x in v["radial_px"])
+                      + f" | y {v['mean_y_px']:+.3f} | rms {v['rms_px']:.3f}")
+        if args.json:
+            Path(args.json).write_text(json.dumps(out, indent=1))
+        return
     if args.issue_renders:
         out["issue_renders"] = res = issue_set_renders()
         print("radius (px)  n  | ours - cSP: radial, y | ours error: radial, y | cSP error: radial, y")
