@@ -3,11 +3,15 @@
 On renders it is unbiased without effects. Under an asymmetric blur it lands on the blur's
 centroid (the renderer's truth for coma; the tailed centroid for the upward tail), and with
 coma it approaches that centroid as its window grows. It is linear in the image (offset and
-gain do not move it) and mirror-symmetric.
+gain do not move it) and mirror-symmetric. On the real left images cornerSubPix's corners sit
+radially inwards of it, ours do not.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import cv2
 import numpy as np
 import pytest
 
@@ -109,3 +113,37 @@ def test_bad_shapes_and_empty():
         refine_edge_moment(np.zeros((10, 10)), np.zeros((2, 2)), np.ones((1, 2)), np.ones((2, 2)), 3)
     c, ok = refine_edge_moment(np.zeros((10, 10)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), 3)
     assert c.shape == (0, 2) and ok.shape == (0,)
+
+
+DATA = Path(__file__).parents[1] / ".." / "shared" / "data" / "opencv-stereo-chessboard"
+LEFT = sorted(DATA.glob("left*.jpg"))
+
+
+@pytest.mark.skipif(len(LEFT) != 13, reason=f"real stereo chessboard images not found in {DATA}")
+def test_real_left_set_cornersubpix_sits_inwards_of_the_psf_centroid():
+    """docs/benchmarks.md §7: the judge's corners against ours and cornerSubPix's, radially, 100–300 px
+    from the centre, pooled over the 13 real left views."""
+    board = Checkerboard(9, 6, 30.0)
+    centre = np.array([319.5, 239.5])
+    to_ours, to_csp = [], []
+    for f in LEFT:
+        img = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
+        det = detect_chessboard(img, board)
+        csp = detect_chessboard(img, board, "opencv", window=7)
+        if len(det) != board.n_features or len(csp) != board.n_features:
+            continue
+        grid = det.pixels.reshape(board.rows, board.cols, 2)
+        du, dv = _edge_directions(grid)
+        c, ok = refine_edge_moment(img, det.pixels, du, dv, _auto_half(grid, 7))
+        u = c - centre
+        r = np.linalg.norm(u, axis=1)
+        keep = ok & (r > 100) & (r < 300)
+        ur = u[keep] / r[keep, None]
+        to_ours.append(np.sum((c - det.pixels)[keep] * ur, axis=1))
+        to_csp.append(np.sum((c - csp.pixels)[keep] * ur, axis=1))
+    a, b = np.concatenate(to_ours), np.concatenate(to_csp)
+    se = np.std(b - a) / np.sqrt(len(a))
+    assert len(a) > 300
+    assert abs(a.mean()) < 0.03                      # ours: at the PSF centroid
+    assert b.mean() > 0.04                           # cornerSubPix: inwards of it
+    assert b.mean() - a.mean() > 5 * se
