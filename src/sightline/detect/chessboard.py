@@ -510,7 +510,7 @@ def check_options(target, refine: str = "sightline", window: int | None = None, 
 
 
 def detect_chessboard(image, target: Checkerboard, refine: str = "sightline", *, window: int | None = None,
-                      finder: str = "auto") -> ChessboardDetection:
+                      finder: str = "auto", spread=None) -> ChessboardDetection:
     """Find a chessboard in an image and locate its inner corners to sub-pixel accuracy.
 
     Parameters
@@ -532,6 +532,10 @@ def detect_chessboard(image, target: Checkerboard, refine: str = "sightline", *,
     finder : {"auto", "classic", "sb"}
         OpenCV finder(s) to try: ``"auto"`` tries ``findChessboardCorners`` then
         ``findChessboardCornersSB``.
+    spread : sightline.detect.spread.SpreadField, optional
+        For ``"sightline"``: refit the accepted corners with this field of asymmetric light spreads
+        (the lens's, e.g. from :func:`sightline.detect.spread.estimate_spread_field`), in the same
+        windows; the corners are then the spread's centroids. The checks use the plain fit.
 
     Returns
     -------
@@ -561,7 +565,7 @@ def detect_chessboard(image, target: Checkerboard, refine: str = "sightline", *,
                                      "ambiguous)" if partial else "no board found"))
             continue
         try:
-            det = _checked_detection(gray, corners, cols, rows, refine, window, name)
+            det = _checked_detection(gray, corners, cols, rows, refine, window, name, spread)
         except _GridRejected as exc:
             rejections.append((name, str(exc)))
             continue
@@ -610,7 +614,7 @@ def _side_not_x(grid_ok: np.ndarray) -> list[str]:
     return [k for k, v in sides.items() if (~v).sum() * 3 > len(v)]
 
 
-def _checked_detection(gray, corners, cols, rows, refine, window, found_by) -> ChessboardDetection:
+def _checked_detection(gray, corners, cols, rows, refine, window, found_by, spread=None) -> ChessboardDetection:
     """Order, check and refine one finder's grid (module docstring, steps 2–4); raises _GridRejected."""
     ordered = order_grid(corners, cols, rows, gray)
     grid = ordered.reshape(rows, cols, 2)
@@ -653,5 +657,15 @@ def _checked_detection(gray, corners, cols, rows, refine, window, found_by) -> C
         px = refine_opencv(gray, ordered, half=5 if window is None else int(window))
         return ChessboardDetection(ids, px, refine, found_by, nan, nan, nan, none)
     keep = corner_like
+    if spread is not None:
+        # the same windows (the widened ones, shrunk at the border as the plain fit's were)
+        windows = np.maximum(info["radius"].astype(int), 2)
+        f2, ok2, info2 = refine_saddle(gray, ordered[keep], du[keep], dv[keep], half=windows[keep], spread=spread)
+        fitted, info = fitted.copy(), {k: v.copy() for k, v in info.items()}
+        fitted[keep] = f2
+        for k in ("contrast", "sigma", "rms"):
+            info[k][keep] = info2[k]
+        keep = keep.copy()
+        keep[np.flatnonzero(keep)[~ok2]] = False
     return ChessboardDetection(ids[keep], fitted[keep], refine, found_by, info["contrast"][keep],
                                info["sigma"][keep], info["rms"][keep], ids[~keep])

@@ -43,7 +43,7 @@ def detect_images(paths: Iterable[str | os.PathLike], target: Checkerboard, refi
         Worker processes; ``None`` = the machine's core count. The result is the same as with
         one (each image is detected on its own; views keep the order of ``paths``).
     **options
-        Passed to :func:`detect_chessboard` (``window``, ``finder``).
+        Passed to :func:`detect_chessboard` (``window``, ``finder``, ``spread``).
 
     Returns
     -------
@@ -72,7 +72,7 @@ def detect_images(paths: Iterable[str | os.PathLike], target: Checkerboard, refi
 
         return detect_charuco_images(paths, target, refine=refine, progress=progress, jobs=jobs, **options)
     check_options(target, refine, options.get("window"), options.get("finder", "auto"))
-    unknown = set(options) - {"window", "finder"}
+    unknown = set(options) - {"window", "finder", "spread"}
     if unknown:
         raise SightlineError(f"unknown detection option(s): {', '.join(sorted(unknown))}")
     return detect_each(paths, target, functools.partial(detect_chessboard, target=target, refine=refine, **options),

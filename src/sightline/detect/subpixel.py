@@ -32,6 +32,7 @@ import functools
 
 import cv2
 import numpy as np
+from sightline.errors import SightlineError
 from sightline.geometry.arrays import checked
 
 _TWO_OVER_SQRT_PI = 2.0 / np.sqrt(np.pi)
@@ -345,7 +346,7 @@ def _solve(A: np.ndarray, g: np.ndarray) -> np.ndarray:
         return np.einsum("nij,nj->ni", np.linalg.pinv(A), g)
 
 
-def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free, first=None):
+def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free, first=None, model=None):
     """Batched Levenberg–Marquardt on the corner model, within box bounds ``lo``, ``hi`` (n, 11).
 
     Only the parameters indexed by ``free`` (:func:`free_parameters`) move. Every corner has its own damping and stops on
@@ -362,7 +363,9 @@ def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free, first=None):
     # arrays afresh: the accepted Jacobians (in buffers[cur]), the trial's (in the other) and J W
     buffers = np.empty((3, len(params), len(free), X.shape[1]))
     cur = 0
-    if first is None:
+    if model is not None:
+        m, J = model(params, X, Y, buffers[cur], np.arange(len(params)))
+    elif first is None:
         m, J = _model(params, X, Y, jac=True, curvature=curv, skew=skew, out=buffers[cur])
     else:
         m, J = first(buffers[cur])
@@ -384,7 +387,10 @@ def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free, first=None):
         trial[:, free] += _solve(A, g)
         np.minimum(np.maximum(trial, loa, out=trial), hia, out=trial)
         step = trial - pa
-        m_t, J_t = _model(trial, Xa, Ya, jac=True, curvature=curv, skew=skew, out=buffers[1 - cur][:len(act)])
+        if model is None:
+            m_t, J_t = _model(trial, Xa, Ya, jac=True, curvature=curv, skew=skew, out=buffers[1 - cur][:len(act)])
+        else:
+            m_t, J_t = model(trial, Xa, Ya, buffers[1 - cur][:len(act)], act)
         r_t = va - m_t
         cost_t = np.einsum("np,np->n", wa, r_t * r_t)
         better = cost_t <= costa
@@ -415,7 +421,7 @@ def _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free, first=None):
 
 @checked(image="gray", corners="points2", dir_u="array", dir_v="array", half="array")
 def refine_saddle(image, corners, dir_u, dir_v, half=7, iterations=30, passes=4, sigma0=1.0,
-                  tol=1e-4, recentre_tol=0.25, curvature=False, skew=False):
+                  tol=1e-4, recentre_tol=0.25, curvature=False, skew=False, spread=None):
     """Refine chessboard corners by fitting the blurred X-junction model (module docstring).
 
     Parameters
@@ -450,6 +456,10 @@ def refine_saddle(image, corners, dir_u, dir_v, half=7, iterations=30, passes=4,
     skew : bool
         Also fit a skew of each edge's profile (:func:`_edge_profile`): a blur whose line-spread
         function is asymmetric, as off-axis lens aberrations (coma) make it.
+    spread : sightline.detect.spread.SpreadField, optional
+        Blur the model by this field of asymmetric spreads (core plus offset components) on top of
+        the fitted Gaussian; the corner returned is then the spread's centroid. Straight edges only
+        (not with ``curvature`` or ``skew``). About twice the time per component.
 
     Returns
     -------
@@ -461,16 +471,19 @@ def refine_saddle(image, corners, dir_u, dir_v, half=7, iterations=30, passes=4,
     info : dict of ndarray (n,)
         ``contrast`` (|b|, image units: half the black-white difference), ``sigma`` (fitted
         Gaussian edge width, px), ``rms`` (residual RMS, image units), ``radius`` (window radius
-        used, px); ``params`` (n, 11): the fitted model parameters in the order of :data:`PARAMS`.
+        used, px); ``params`` (n, 11): the fitted model parameters in the order of :data:`PARAMS`;
+        ``cost``: the weighted sum of squared residuals.
     """
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         return _refine_saddle(np.asarray(image), corners, dir_u, dir_v, half, iterations,
-                              passes, sigma0, tol, recentre_tol, curvature, skew)
+                              passes, sigma0, tol, recentre_tol, curvature, skew, spread)
 
 
 def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0, tol, recentre_tol, curvature,
-                   skew):
+                   skew, spread=None):
     """:func:`refine_saddle` without the floating-point error state."""
+    if spread is not None and (curvature or skew):
+        raise SightlineError("a spread field is fitted with straight edges only (curvature=False, skew=False)")
     c0 = np.asarray(corners, dtype=np.float64).reshape(-1, 2)
     n = len(c0)
     du = np.asarray(dir_u, dtype=np.float64).reshape(-1, 2)
@@ -489,11 +502,21 @@ def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0,
     start_blur = params[:, 6].copy()
     params[:, 6] = np.clip(params[:, 6], lo[:, 6], hi[:, 6])
     free = free_parameters(curvature, skew)
+
+    def spread_model_at(points):
+        """The model callable of :func:`_lm` for the spread's parts at ``points`` (None: the default)."""
+        if spread is None:
+            return None
+        from sightline.detect.spread import spread_model
+
+        parts = spread.parts(points)
+        return lambda p, Xr, Yr, out, rows: spread_model(p, Xr, Yr, [(w, sg, o[rows]) for w, sg, o in parts],
+                                                         True, out)
     first = None
-    if not (curvature or skew) and np.array_equal(params[:, 6], start_blur):
+    if spread is None and not (curvature or skew) and np.array_equal(params[:, 6], start_blur):
         # the start's edges are those of the linear fit above (offset and contrast aside)
         first = functools.partial(_straight_model, edges, params[:, 7:8].copy(), params[:, 8:9].copy(), True)
-    params, cost = _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free, first)
+    params, cost = _lm(params, X, Y, vals, wts, iterations, tol, lo, hi, free, first, spread_model_at(c0))
     window_centre = c0.copy()
     # re-centre: corners that moved get a window centred on their new estimate and another fit
     for _ in range(passes - 1):
@@ -509,7 +532,7 @@ def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0,
         Xm, Ym, vm, wm = _pad_columns(width, Xm, Ym, vm, wm)
         X[moved], Y[moved], vals[moved], wts[moved] = Xm, Ym, vm, wm
         params[moved], cost[moved] = _lm(params[moved], Xm, Ym, vm, wm, iterations, tol, lo[moved], hi[moved],
-                                         free)
+                                         free, None, spread_model_at(params[moved, :2]))
     refined = params[:, :2].copy()
     sigma = np.exp(params[:, 6]) / np.sqrt(2.0)
     npix = np.maximum(wts.sum(axis=1), 1.0)
@@ -523,7 +546,8 @@ def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0,
         & (contrast > 1e-6 * (np.abs(params[:, 7]) + 1e-12))
     )
     refined[~ok] = c0[~ok]
-    return refined, ok, {"contrast": contrast, "sigma": sigma, "rms": rms, "radius": radius, "params": params}
+    return refined, ok, {"contrast": contrast, "sigma": sigma, "rms": rms, "radius": radius, "params": params,
+                         "cost": cost}
 
 
 @checked(image="gray", corners="points2", half="array")

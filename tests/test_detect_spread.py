@@ -1,0 +1,109 @@
+"""The corner fit with a field of asymmetric light spreads (``sightline.detect.spread``, docs/benchmarks.md §7).
+
+On coma renders the renderer's own spread, given to the fit, removes the coma bias at every
+window. :func:`estimate_spread_field` recovers that spread from the renders' corners, and the
+field's parts keep the centroid in place.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sightline.detect import detect_chessboard
+from sightline.detect.chessboard import _auto_half, _edge_directions
+from sightline.detect.spread import SpreadComponent, SpreadField, coma_field, estimate_spread_field
+from sightline.detect.subpixel import refine_saddle
+from sightline.errors import SightlineError
+from sightline.models import CameraModel
+from sightline.synth import random_views, render_target, true_pixels
+from sightline.targets import Checkerboard
+
+CAMERA = CameraModel.create("opencv5", (640, 480), fx=657.0, fy=657.0, cx=303.0, cy=242.6, k1=-0.254, k2=0.12)
+BOARD = Checkerboard(13, 12, 30.0)
+CENTRE = np.array([319.5, 239.5])
+COMA = 1.2
+
+
+@pytest.fixture(scope="module")
+def coma_views():
+    out = []
+    for k, pose in enumerate(random_views(CAMERA, BOARD, 3, seed=3, fill=(0.6, 0.9), margin=8.0)):
+        img = render_target(CAMERA, pose, BOARD, supersample=6, blur=0.8, noise=1.0, seed=k, coma=COMA)
+        ids, px = true_pixels(CAMERA, pose, BOARD)
+        det = detect_chessboard(img, BOARD)
+        assert len(det) == BOARD.n_features
+        grid = det.pixels.reshape(BOARD.rows, BOARD.cols, 2)
+        du, dv = _edge_directions(grid)
+        out.append((img, px[det.ids], det, du, dv, grid))
+    return out
+
+
+def _radial_far(views, errors):
+    truth = np.concatenate([v[1] for v in views])
+    u = truth - CENTRE
+    r = np.linalg.norm(u, axis=1)
+    radial = np.sum(np.concatenate(errors) * u / r[:, None], axis=1)
+    return float(np.nanmean(radial[r > 250]))
+
+
+def test_the_renderers_field_removes_the_coma_bias_at_every_window(coma_views):
+    field = coma_field(COMA, (640, 480))
+    for w in (3, 5, 10):
+        with_field, plain = [], []
+        for img, truth, det, du, dv, grid in coma_views:
+            half = _auto_half(grid, w)
+            c, ok, _ = refine_saddle(img, det.pixels, du, dv, half=half, spread=field)
+            assert ok.all()
+            with_field.append(c - truth)
+            c, ok, _ = refine_saddle(img, det.pixels, du, dv, half=half)
+            plain.append(c - truth)
+        assert abs(_radial_far(coma_views, with_field)) < 0.03
+        assert _radial_far(coma_views, plain) < -0.15
+        assert np.sqrt(np.mean(np.concatenate(with_field) ** 2)) < 0.025
+
+
+def test_detect_chessboard_with_a_field(coma_views):
+    field = coma_field(COMA, (640, 480))
+    img, truth, det, *_ = coma_views[0]
+    spread = detect_chessboard(img, BOARD, spread=field)
+    assert np.array_equal(spread.ids, det.ids)
+    err = np.linalg.norm(spread.pixels - truth, axis=1)
+    assert np.sqrt(np.mean(err ** 2)) < 0.5 * np.sqrt(np.mean(np.linalg.norm(det.pixels - truth, axis=1) ** 2))
+
+
+def test_estimate_recovers_the_renderers_field(coma_views):
+    sets = [(img, det.pixels, du, dv, _auto_half(grid, 10)) for img, _, det, du, dv, grid in coma_views[:2]]
+    field, info = estimate_spread_field(sets, (640, 480), max_evaluations=90)
+    truth = coma_field(COMA, (640, 480)).components[0]
+    got = field.components[0]
+    assert info["cost"] < 0.5 * info["cost_without"]
+    assert abs(got.weight - truth.weight) < 0.06
+    # the centroid's offset from the core, weight × radial rate, is what moves the corners
+    assert abs(got.weight * got.radial - truth.weight * truth.radial) < 0.15 * truth.weight * truth.radial
+
+
+def test_parts_keep_the_centroid_and_the_file_form_round_trips():
+    field = SpreadField((SpreadComponent(0.2, 1.0, (0.0, 0.0), 0.01), SpreadComponent(0.1, 0.5, (0.0, -2.0))),
+                        (319.5, 239.5))
+    parts = field.parts(np.array([[10.0, 20.0], [600.0, 400.0]]))
+    assert abs(sum(w for w, _, _ in parts) - 1.0) < 1e-12
+    assert np.allclose(sum(w * o for w, _, o in parts), 0.0)
+    assert SpreadField.from_dict(field.to_dict()) == field
+
+
+def test_bad_fields_and_options():
+    with pytest.raises(SightlineError):
+        SpreadField((SpreadComponent(0.6, 1.0), SpreadComponent(0.5, 1.0)), (0.0, 0.0))
+    with pytest.raises(SightlineError):
+        SpreadField((SpreadComponent(0.1, -1.0),), (0.0, 0.0))
+    with pytest.raises(SightlineError):
+        SpreadField((SpreadComponent(0.1, float("nan")),), (0.0, 0.0))
+    with pytest.raises(SightlineError):
+        refine_saddle(np.zeros((20, 20)), [[10.0, 10.0]], [[1.0, 0.0]], [[0.0, 1.0]], half=3, curvature=True,
+                      spread=coma_field(1.0, (20, 20)))
+    with pytest.raises(SightlineError):
+        estimate_spread_field([], (640, 480))
+    with pytest.raises(SightlineError):
+        estimate_spread_field([(np.zeros((5, 5)), np.zeros((1, 2)), np.ones((1, 2)), np.ones((1, 2)), np.ones(1))],
+                              (5, 5), family="ring")
