@@ -29,12 +29,17 @@ JPEG) and the procam-graycode white-lit views (``capture_*/graycode_40.png``, 9�
     cornerSubPix's, and its corners against theirs radially per radius bin, on every set
     (:func:`centroid_study`); and its radial error on coma / issue-set renders beside ours and
     cornerSubPix's (:func:`centroid_renders`).
+(k) ``--spread``: the lens's asymmetric spread estimated from five views of each set
+    (:func:`sightline.detect.spread.estimate_spread_field_from_images`), then the window study
+    with ``detect_chessboard(window=w, spread=field)`` beside the plain fit's and cornerSubPix's
+    (:func:`spread_study`); on coma renders, the field estimated from two views against the
+    renderer's and the corners' error with each (:func:`spread_renders`).
 
 Peak memory: the time/image line of each set ends with this process's peak resident size over
 that set's study (a)–(c) (the peak reset before each set); the run ends with the whole run's peak.
 
 Run ``python benchmarks/bench_real_detect.py [--json OUT] [--sets left,right,procam] [--bouguet DIR]
-[--consistency | --binning | --issue-renders | --centroid]``.
+[--consistency | --binning | --issue-renders | --centroid | --spread]``.
 """
 
 from __future__ import annotations
@@ -54,6 +59,7 @@ from sightline.calibrate import calibrate_camera  # noqa: E402
 from sightline.detect import detect_chessboard
 from sightline.detect.chessboard import _auto_half, _edge_directions
 from sightline.detect.moment import refine_edge_moment
+from sightline.detect.spread import coma_field, estimate_spread_field, estimate_spread_field_from_images
 from sightline.detect.subpixel import refine_opencv, refine_saddle
 from sightline.models import CameraModel
 from sightline.observations import Observations, View
@@ -445,6 +451,76 @@ def centroid_renders(n_views: int = 6) -> dict:
     return out
 
 
+# ------------------------------------------------------------------ (k) the spread field
+SPREAD_WINDOWS = (None, 3, 5, 7, 10)
+
+
+def spread_study(name: str) -> dict:
+    """The window study (default window and 3/5/7/10) with and without the set's estimated spread field.
+
+    ``move_sigma``: each parameter's range over windows 3–10 in units of the plain default's std;
+    ``vs_cornersubpix_sigma``: |default − cornerSubPix w7| in the same units.
+    """
+    import time
+
+    files_fn, target = SETS[name]
+    files = files_fn()
+    imgs = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in files]
+    size = imgs[0].shape[::-1]
+    plain = [detect_chessboard(g, target).to_view(p.name) for g, p in zip(imgs, files)]
+    obs = Observations(target, size, tuple(plain))
+    t0 = time.perf_counter()
+    field, info = estimate_spread_field_from_images(files, target, obs)
+    seconds = time.perf_counter() - t0
+    table = {"cornerSubPix w7": _calibrate([detect_chessboard(g, target, "opencv", window=7).to_view(p.name)
+                                            for g, p in zip(imgs, files)], target, size)}
+    for label, f in (("plain", None), ("spread", field)):
+        for w in SPREAD_WINDOWS:
+            views = [detect_chessboard(g, target, window=w, spread=f).to_view(p.name) for g, p in zip(imgs, files)]
+            table[f"{label} {'default' if w is None else f'w{w}'}"] = _calibrate(views, target, size)
+    sigma = {k: table["plain default"][k][1] for k in KEYS}
+    move = {label: {k: (max(table[f"{label} w{w}"][k][0] for w in SPREAD_WINDOWS[1:])
+                        - min(table[f"{label} w{w}"][k][0] for w in SPREAD_WINDOWS[1:])) / sigma[k] for k in KEYS}
+            for label in ("plain", "spread")}
+    vs_cv = {label: {k: abs(table[f"{label} default"][k][0] - table["cornerSubPix w7"][k][0]) / sigma[k] for k in KEYS}
+             for label in ("plain", "spread")}
+    return {"field": field.to_dict(), "estimate": info, "estimate_seconds": seconds, "calibration": table,
+            "move_sigma": move, "vs_cornersubpix_sigma": vs_cv}
+
+
+def spread_renders(coma: float = 1.2, n_views: int = 6) -> dict:
+    """Coma renders of a Bouguet-like camera: the field estimated from two views vs the renderer's, and the
+    corners' mean radial error per radius bin (and rms) plain, with the true field and with the estimate."""
+    cam = CameraModel.create("opencv5", (640, 480), fx=657.0, fy=657.0, cx=303.0, cy=242.6, k1=-0.254, k2=0.12)
+    target = Checkerboard(13, 12, 30.0)
+    centre = np.array([319.5, 239.5])
+    views = []
+    for k, pose in enumerate(random_views(cam, target, n_views, seed=3, fill=(0.6, 0.9), margin=8.0)):
+        img = render_target(cam, pose, target, supersample=6, blur=0.8, noise=1.0, seed=k, coma=coma)
+        det = detect_chessboard(img, target)
+        if len(det) != target.n_features:
+            continue
+        grid = det.pixels.reshape(target.rows, target.cols, 2)
+        du, dv = _edge_directions(grid)
+        views.append((img, true_pixels(cam, pose, target)[1][det.ids], det, du, dv, grid))
+    truth_field = coma_field(coma, (640, 480))
+    est, info = estimate_spread_field([(v[0], v[2].pixels, v[3], v[4], _auto_half(v[5], 10)) for v in views[:2]],
+                                      (640, 480))
+    truth = np.concatenate([v[1] for v in views])
+    u = truth - centre
+    r = np.linalg.norm(u, axis=1)
+    out = {"true_field": truth_field.to_dict(), "estimated_field": est.to_dict(), "estimate": info, "corners": {}}
+    for label, f in (("plain", None), ("true field", truth_field), ("estimated field", est)):
+        for w in (3, 10):
+            err = np.concatenate([refine_saddle(img, det.pixels, du, dv, half=_auto_half(grid, w), spread=f)[0] - t
+                                  for img, t, det, du, dv, grid in views])
+            radial = np.sum(err * u / r[:, None], axis=1)
+            out["corners"][f"{label} w{w}"] = {
+                "radial_px": [float(radial[(r >= lo) & (r < hi)].mean()) for lo, hi in RADIUS_BINS[:3] + ((300, 500),)],
+                "rms_px": float(np.sqrt(np.mean(err ** 2)))}
+    return out
+
+
 # ------------------------------------------------------------------ (f) real-image consistency
 STEREO = DATA / "opencv-stereo-chessboard"
 METHODS = ("ours default", "cornerSubPix w5", "cornerSubPix w7", "SB own")
@@ -717,8 +793,40 @@ def main(argv=None):
                     help="only (i), renders with coma, a tone curve and an upward tail (the issue set's difference)")
     ap.add_argument("--centroid", action="store_true",
                     help="only (j), the PSF-linear judge on the sets and on coma / issue-set renders")
+    ap.add_argument("--spread", action="store_true",
+                    help="only (k), the window study with each set's estimated spread field, and coma renders")
     args = ap.parse_args(argv)
     out = {}
+    if args.spread:
+        if args.bouguet:
+            add_bouguet_set(args.bouguet)
+            if "bouguet" not in args.sets.split(","):
+                args.sets += ",bouguet"
+        for name in args.sets.split(","):
+            out[name] = res = spread_study(name)
+            comps = ", ".join(f"{100 * c['weight']:.1f} % {c['sigma']:.2f} px wider, offset {c['offset']}, "
+                              f"{c['radial']:.4f} x radius" for c in res["field"]["components"])
+            e = res["estimate"]
+            print(f"\n== {name}: field {comps}; cost {e['cost'] / e['cost_without']:.3f} of the plain fit's, "
+                  f"{e['evaluations']} evaluations, {res['estimate_seconds']:.0f} s")
+            print("  corners                " + "  ".join(f"{k:>17s}" for k in KEYS) + "    rms")
+            for label, row in res["calibration"].items():
+                print(f"  {label:22s} " + "  ".join(f"{row[k][0]:9.4f}±{row[k][1]:7.4f}" for k in KEYS)
+                      + f"  {row['rms']:.3f}")
+            for label in ("plain", "spread"):
+                print(f"  {label}: movement across windows 3..10 (plain default's sigma): "
+                      + ", ".join(f"{k} {v:.2f}" for k, v in res["move_sigma"][label].items())
+                      + "; default vs cornerSubPix w7: "
+                      + ", ".join(f"{k} {v:.2f}" for k, v in res["vs_cornersubpix_sigma"][label].items()))
+        out["renders"] = res = spread_renders()
+        print("\n== coma renders (1.2 px): true field", res["true_field"]["components"],
+              "\n   estimated from 2 views", res["estimated_field"]["components"])
+        for label, v in res["corners"].items():
+            print(f"  {label:20s} radial by radius " + " ".join(f"{x:+.3f}" for x in v["radial_px"])
+                  + f" | rms {v['rms_px']:.4f}")
+        if args.json:
+            Path(args.json).write_text(json.dumps(out, indent=1))
+        return
     if args.centroid:
         if args.bouguet:
             add_bouguet_set(args.bouguet)

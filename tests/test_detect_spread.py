@@ -2,17 +2,23 @@
 
 On coma renders the renderer's own spread, given to the fit, removes the coma bias at every
 window. :func:`estimate_spread_field` recovers that spread from the renders' corners, and the
-field's parts keep the centroid in place.
+field's parts keep the centroid in place. ``sightline detect --spread auto|FILE`` on real images.
 """
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from sightline.detect import detect_chessboard
+from sightline.cli import main
+from sightline.detect import detect_chessboard, detect_images
 from sightline.detect.chessboard import _auto_half, _edge_directions
-from sightline.detect.spread import SpreadComponent, SpreadField, coma_field, estimate_spread_field
+from sightline.detect.spread import (SpreadComponent, SpreadField, coma_field, estimate_spread_field,
+                                     read_spread_field)
+from sightline.io import read_observations
 from sightline.detect.subpixel import refine_saddle
 from sightline.errors import SightlineError
 from sightline.models import CameraModel
@@ -104,6 +110,55 @@ def test_bad_fields_and_options():
                       spread=coma_field(1.0, (20, 20)))
     with pytest.raises(SightlineError):
         estimate_spread_field([], (640, 480))
+    two = SpreadField((SpreadComponent(0.1, 1.0), SpreadComponent(0.1, 1.0)), (0.0, 0.0))
     with pytest.raises(SightlineError):
         estimate_spread_field([(np.zeros((5, 5)), np.zeros((1, 2)), np.ones((1, 2)), np.ones((1, 2)), np.ones(1))],
-                              (5, 5), family="ring")
+                              (5, 5), start=two)
+
+
+# ------------------------------------------------------------------ the command line
+DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "opencv-stereo-chessboard"
+LEFT = sorted(DATA.glob("left*.jpg"))[:4]
+
+
+def _run(argv, capsys):
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err
+    return rc, out, err
+
+
+@pytest.mark.skipif(len(LEFT) != 4, reason=f"real stereo chessboard images not found in {DATA}")
+def test_cli_spread_auto_then_from_its_file(tmp_path, capsys):
+    field_file, a, b = tmp_path / "field.json", tmp_path / "auto.json", tmp_path / "file.json"
+    rc, out, err = _run(["detect", *LEFT, "--target", "checkerboard:9x6:30", "--spread", "auto", "--spread-out",
+                         field_file, "-o", a, "--json"], capsys)
+    assert rc == 0, err
+    summary = json.loads(out)
+    assert "spread:" in err and summary["views"] == 4
+    field = read_spread_field(field_file)
+    assert SpreadField.from_dict(summary["spread"]) == field
+    assert json.loads(field_file.read_text())["estimate"]["views"]
+    rc, _, err = _run(["detect", *LEFT, "--target", "checkerboard:9x6:30", "--spread", field_file, "-o", b], capsys)
+    assert rc == 0, err
+    va, vb = read_observations(a).views, read_observations(b).views
+    assert all(np.array_equal(x.pixels, y.pixels) for x, y in zip(va, vb))
+    plain = detect_images(LEFT, Checkerboard(9, 6, 30.0)).views
+    assert any(not np.array_equal(x.pixels, y.pixels) for x, y in zip(va, plain))
+
+
+@pytest.mark.skipif(len(LEFT) != 4, reason=f"real stereo chessboard images not found in {DATA}")
+def test_cli_spread_bad_input(tmp_path, capsys):
+    obs = tmp_path / "obs.json"
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"schema": "sightline.observations/1"}')
+    cases = [
+        ["detect", *LEFT, "--target", "checkerboard:9x6:30", "--spread-out", tmp_path / "f.json", "-o", obs],
+        ["detect", *LEFT, "--target", "checkerboard:9x6:30", "--spread", tmp_path / "missing.json", "-o", obs],
+        ["detect", *LEFT, "--target", "checkerboard:9x6:30", "--spread", bad, "-o", obs],
+        ["detect", *LEFT, "--target", "checkerboard:9x6:30", "--spread", "auto", "--refine", "opencv", "-o", obs],
+    ]
+    for argv in cases:
+        rc, _, err = _run(argv, capsys)
+        assert rc == 2 and err.strip().startswith("error:") and len(err.strip().splitlines()) == 1, (argv, err)
+        assert not obs.exists()

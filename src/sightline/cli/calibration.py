@@ -12,7 +12,7 @@ import click
 
 from sightline.cli._batch import report_failures, run_items, scheduler_option, workers_option
 from sightline.cli._helpers import (Number, RegistryHelpOption, freeze_objects_at_exit, keep_freed_image_memory,
-                                    load_with_one_blas_thread, make_output_dir, parse_list, progress, warn,
+                                    info, load_with_one_blas_thread, make_output_dir, parse_list, progress, warn,
                                     write_calibration)
 
 
@@ -114,7 +114,50 @@ def _lazy_progress(total, label):
     return cb, (lambda: state.get("stop", lambda: None)())
 
 
-def _detect(images, target, refine, finder="auto", jobs=None, workers=None, scheduler=None):
+def _detect(images, target, refine, finder="auto", jobs=None, workers=None, scheduler=None, spread=None,
+            spread_out=None, summary=None):
+    """Detect the target in ``images`` (the verbs' shared path); ``spread``: None, "auto" or a field file.
+
+    With ``spread`` the chessboard corners are refitted with a field of asymmetric light spreads
+    (``sightline.detect.spread``): read from the file, or for "auto" estimated from up to five of the
+    plain detection's views and the images detected again with it (written to ``spread_out`` if
+    given; its dict goes into ``summary["spread"]``).
+    """
+    if spread is None:
+        if spread_out is not None:
+            from sightline.errors import SightlineError
+
+            raise SightlineError("--spread-out needs --spread auto")
+        return _detect_plain(images, target, refine, finder, jobs, workers, scheduler)
+    from sightline.errors import SightlineError
+
+    if getattr(target, "kind", None) != "checkerboard" or refine != "sightline":
+        raise SightlineError("--spread works with chessboard targets and --refine sightline")
+    if workers is not None or scheduler is not None:
+        raise SightlineError("--spread runs here, not as Dask tasks: drop --workers/--scheduler")
+    if spread != "auto" and spread_out is not None:
+        raise SightlineError("--spread-out needs --spread auto (a field file is already a file)")
+    from sightline.detect.spread import estimate_spread_field_from_images, read_spread_field, write_spread_field
+
+    field = read_spread_field(spread) if spread != "auto" else None
+    obs = _detect_plain(images, target, refine, finder, jobs, None, None, field)
+    if field is None:
+        info(f"spread: estimating the lens's field from up to 5 of {len(obs.views)} views")
+        field, estimate = estimate_spread_field_from_images(images, target, obs)
+        comp = field.components[0]
+        click.echo(f"spread: {100 * comp.weight:.1f} % of the light {comp.sigma:.2f} px wider, {comp.radial:.4f} x "
+                   f"the radius out (residual cost {estimate['cost'] / estimate['cost_without']:.3f} of the plain "
+                   f"fit's, from {', '.join(estimate['views'])}); detecting again with it", err=True)
+        if spread_out is not None:
+            write_spread_field(spread_out, field, estimate)
+        obs = _detect_plain(images, target, refine, finder, jobs, None, None, field, warn_rejected=False)
+    if summary is not None:
+        summary["spread"] = field.to_dict()
+    return obs
+
+
+def _detect_plain(images, target, refine, finder="auto", jobs=None, workers=None, scheduler=None, field=None,
+                  warn_rejected=True):
     keep_freed_image_memory()                          # before the first image (and the workers inherit it)
     load_with_one_blas_thread("cv2")                   # before sightline.detect loads OpenCV
     from sightline.detect import detect_images
@@ -130,11 +173,14 @@ def _detect(images, target, refine, finder="auto", jobs=None, workers=None, sche
         cb, stop = _lazy_progress(len(images), "detect")
         try:
             opts = {"finder": finder} if chess else {}
+            if field is not None:
+                opts["spread"] = field
             obs = detect_images([Path(p) for p in images], target, refine=refine, progress=cb, jobs=jobs, **opts)
         finally:
             stop()
-    for name, reason in obs.rejected:
-        warn(f"{name}: {reason}; skipped")
+    if warn_rejected:
+        for name, reason in obs.rejected:
+            warn(f"{name}: {reason}; skipped")
     return obs
 
 
@@ -148,20 +194,27 @@ def _detect(images, target, refine, finder="auto", jobs=None, workers=None, sche
               help="Chessboard finder: classic findChessboardCorners, then the SB variants (auto), or one.")
 @click.option("--jobs", type=click.IntRange(min=1), default=None,
               help="Detection processes (default: the core count, from 8 images on).")
+@click.option("--spread", "spread", default=None, metavar="auto|FILE",
+              help="Refit the corners with the lens's asymmetric light spread: estimated from the images (auto) "
+                   "or read from a file of --spread-out; the corners are then the spread's centroids.")
+@click.option("--spread-out", "spread_out", type=click.Path(dir_okay=False), default=None,
+              help="With --spread auto: write the estimated spread field here (JSON).")
 @workers_option
 @scheduler_option
 @click.option("--json", "as_json", is_flag=True)
-def detect(images, target_spec, output, refine, workers, scheduler, as_json, finder="auto", jobs=None):
+def detect(images, target_spec, output, refine, workers, scheduler, as_json, finder="auto", jobs=None, spread=None,
+           spread_out=None):
     """Find the target in IMAGES and write the observations."""
     freeze_objects_at_exit()
     from sightline.io import write_observations
     from sightline.targets import parse_target
 
     target = parse_target(target_spec)
-    obs = _detect(images, target, refine, finder, jobs, workers, scheduler)
+    extra: dict = {}
+    obs = _detect(images, target, refine, finder, jobs, workers, scheduler, spread, spread_out, extra)
     write_observations(output, obs)
     summary = {"observations": output, "views": len(obs.views), "features": sum(len(v) for v in obs.views),
-               "rejected": [{"name": n, "reason": r} for n, r in obs.rejected]}
+               "rejected": [{"name": n, "reason": r} for n, r in obs.rejected]} | extra
     if as_json:
         click.echo(json.dumps(summary, indent=2))
     else:
@@ -183,6 +236,9 @@ def detect(images, target_spec, output, refine, workers, scheduler, as_json, fin
               help="Chessboard finder: classic findChessboardCorners, then the SB variants (auto), or one.")
 @click.option("--jobs", type=click.IntRange(min=1), default=None,
               help="Detection processes (default: the core count, from 8 images on).")
+@click.option("--spread", "spread", default=None, metavar="auto|FILE",
+              help="From images: refit the corners with the lens's asymmetric light spread (auto: estimated from "
+                   "the images; FILE: from detect --spread-out).")
 @click.option("-o", "--output", type=click.Path(dir_okay=False), required=True, help="Camera JSON to write.")
 @click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None, help="Write PNG plots here.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON on stdout.")
@@ -201,7 +257,7 @@ def detect(images, target_spec, output, refine, workers, scheduler, as_json, fin
 @scheduler_option
 def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refine, output, report_dir, as_json,
               strategy=None, tilt_guess_deg=(0.0, 0.0), cross_validate=False, finder="auto", jobs=None,
-              board_warp=False, workers=None, scheduler=None):
+              board_warp=False, workers=None, scheduler=None, spread=None):
     """Calibrate a camera from IMAGES... or OBSERVATIONS.json (several: one camera each, -o a folder)."""
     freeze_objects_at_exit()
     from sightline.calibrate import calibrate_camera
@@ -211,6 +267,8 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
 
     get_spec(model_name)
     if len(inputs) > 1 and all(p.lower().endswith(".json") for p in inputs):
+        if spread is not None:
+            raise SightlineError("--spread refits corners in images; observations files have none")
         return _calibrate_batch(inputs, target_spec, model_name, fix, free, loss, loss_scale, output, report_dir,
                                 as_json, strategy, workers, scheduler)
     if report_dir:                                  # fail before the work, not after the camera file is written
@@ -229,10 +287,13 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
                                      f"{obs.target.spec()}; drop --target or use matching observations")
         for name, reason in obs.rejected:
             warn(f"{name}: {reason}; skipped")
+        if spread is not None:
+            raise SightlineError("--spread refits corners in images; an observations file has none (use "
+                                 "'sightline detect --spread' to make it)")
     else:
         if not target_spec:
             raise SightlineError("--target is required when calibrating from images (e.g. --target checkerboard:9x6:30)")
-        obs = _detect(inputs, parse_target(target_spec), refine, finder, jobs, workers, scheduler)
+        obs = _detect(inputs, parse_target(target_spec), refine, finder, jobs, workers, scheduler, spread)
     if model_name == "scheimpflug":                 # paper 003's strategies (sightline.cli.scheimpflug)
         from sightline.cli.scheimpflug import calibrate_scheimpflug_verb
 

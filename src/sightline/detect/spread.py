@@ -26,6 +26,7 @@ is :func:`coma_field` exactly, up to the renderer's Gaussian core blur, which th
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -36,7 +37,7 @@ from sightline.errors import SightlineError
 class SpreadComponent:
     """One non-core part of a :class:`SpreadField`.
 
-    Attributes
+    Parameters
     ----------
     weight : float
         Fraction of the light (0 < weight; the components' weights sum to less than 1).
@@ -58,7 +59,7 @@ class SpreadComponent:
 class SpreadField:
     """An asymmetric light spread over the image (module docstring).
 
-    Attributes
+    Parameters
     ----------
     components : tuple of SpreadComponent
         The parts beside the core.
@@ -98,14 +99,29 @@ class SpreadField:
         return [(w0, 0.0, o0)] + out
 
     def to_dict(self) -> dict:
-        """JSON-ready form (``from_dict`` reads it back)."""
+        """JSON-ready form (``from_dict`` reads it back).
+
+        Returns
+        -------
+        dict
+        """
         return {"centre": list(map(float, self.centre)),
                 "components": [{"weight": c.weight, "sigma": c.sigma, "offset": list(map(float, c.offset)),
                                 "radial": c.radial} for c in self.components]}
 
     @classmethod
     def from_dict(cls, d: dict) -> "SpreadField":
-        """The field of :meth:`to_dict`'s form."""
+        """The field of :meth:`to_dict`'s form.
+
+        Parameters
+        ----------
+        d : dict
+            ``centre`` and ``components`` (each ``weight``, ``sigma``, ``offset``, ``radial``).
+
+        Returns
+        -------
+        SpreadField
+        """
         return cls(tuple(SpreadComponent(float(c["weight"]), float(c["sigma"]), tuple(map(float, c["offset"])),
                                          float(c["radial"])) for c in d["components"]),
                    tuple(map(float, d["centre"])))
@@ -136,82 +152,27 @@ def coma_field(coma: float, image_size, tail_weight: float = 0.3, tail_sigma: fl
                        (cx, cy))
 
 
-def spread_model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, parts, jac: bool = True, out=None):
-    """The straight-edge corner model blurred by a spread's parts, and its Jacobian.
-
-    Parameters
-    ----------
-    params : ndarray (n, 11)
-        Corner parameters in the order of :data:`sightline.detect.subpixel.PARAMS` (the centre is the
-        centroid; only the straight-edge ones are used).
-    X, Y : ndarray (n, p)
-        Pixel coordinates.
-    parts : list of (weight, sigma, offsets (n, 2))
-        :meth:`SpreadField.parts` at the corners.
-    jac : bool
-        Also return the Jacobian.
-    out : ndarray (n, 7, p), optional
-        Where to write the Jacobian.
-
-    Returns
-    -------
-    m : ndarray (n, p)
-        Model intensities.
-    J : ndarray (n, 7, p) or None
-        Rows in the order of :data:`sightline.detect.subpixel.STRAIGHT`.
-    """
-    from sightline.detect.subpixel import STRAIGHT, _straight_edges, _straight_model
-
-    a, b = params[:, 7:8], params[:, 8:9]
-    s2 = np.exp(2.0 * params[:, 6:7])
-    zero = np.zeros_like(a)
-    m = np.zeros(X.shape)
-    J = None
-    if jac:
-        J = np.zeros((X.shape[0], len(STRAIGHT), X.shape[1])) if out is None else out
-        J[:] = 0.0
-    for w, sigma, o in parts:
-        q = params.copy()
-        q[:, :2] += o
-        sk2 = s2 + 2.0 * sigma * sigma
-        q[:, 6:7] = 0.5 * np.log(sk2)
-        mk, Jk = _straight_model(_straight_edges(q, X, Y), zero, b, jac)
-        m += w * mk
-        if jac:
-            J[:, :4] += w * Jk[:, :4]
-            J[:, 4] += (w * s2 / sk2) * Jk[:, 4]
-            J[:, 6] += w * Jk[:, 6]
-    m += a
-    if jac:
-        J[:, 5] = 1.0
-    return m, J
+def _field_from(theta: np.ndarray, centre) -> SpreadField:
+    """The flare field of the unconstrained parameters ``theta`` = (logit of 2 × weight, log sigma, radial)."""
+    weight = 0.5 / (1.0 + np.exp(-theta[0]))
+    return SpreadField((SpreadComponent(float(weight), float(np.exp(theta[1])), (0.0, 0.0), float(theta[2])),),
+                       tuple(centre))
 
 
-#: the families :func:`estimate_spread_field` fits: "flare" = one component whose offset grows with
-#: the radius (coma); "flare+offset" adds one with a constant offset (a tail the same everywhere)
-FAMILIES = ("flare", "flare+offset")
-
-
-def _field_from(theta: np.ndarray, family: str, centre) -> SpreadField:
-    """The field of the unconstrained parameter vector ``theta`` (see :func:`estimate_spread_field`)."""
-    def weight(x):
-        return 0.5 / (1.0 + np.exp(-x))
-    comps = [SpreadComponent(float(weight(theta[0])), float(np.exp(theta[1])), (0.0, 0.0), float(theta[2]))]
-    if family == "flare+offset":
-        comps.append(SpreadComponent(float(weight(theta[3])), float(np.exp(theta[4])),
-                                     (float(theta[5]), float(theta[6])), 0.0))
-    return SpreadField(tuple(comps), tuple(centre))
-
-
-def estimate_spread_field(corner_sets, image_size, family: str = "flare", max_evaluations: int = 300,
+def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 300,
                           start: SpreadField | None = None) -> tuple[SpreadField, dict]:
-    """Fit a :class:`SpreadField` to a set's corners by profile likelihood.
+    """Fit a flare :class:`SpreadField` to a set's corners by profile likelihood.
 
-    Every corner is refined with the field (:func:`sightline.detect.subpixel.refine_saddle`,
-    ``spread=``) and the field's parameters are chosen to minimise the sum of the fits' weighted
-    squared residuals (Nelder–Mead over the family's parameters; each evaluation refits every
-    corner). The field is the lens's, shared by all views: pass corners from several views, with
-    windows wide enough to hold the spread (the default widened windows).
+    The field has one component beside the core, an off-axis flare: a fraction ``weight`` of the
+    light (at most half), ``sigma`` px wider, offset from the centroid by ``radial × (p − centre)``
+    (coma: the renderer's is of this form). Every corner is refined with the field
+    (:func:`sightline.detect.subpixel.refine_saddle`, ``spread=``) and the three parameters are
+    chosen to minimise the sum of the fits' weighted squared residuals (Nelder–Mead; each
+    evaluation refits every corner). The field is the lens's, shared by all views: pass corners
+    from several views, with windows wide enough to hold the spread (10 px or 0.4 × the spacing).
+    A second component with a constant offset (an upward tail) was tried on the issue-12 set and
+    left out: its estimate had two optima (a sharp copy of a quarter of the light 1.1 px up, or
+    1.3 px down), and neither made the calibration more window-invariant (docs/benchmarks.md §7).
 
     Parameters
     ----------
@@ -219,12 +180,12 @@ def estimate_spread_field(corner_sets, image_size, family: str = "flare", max_ev
         Views' corners, each with its image, edge directions and window half-widths.
     image_size : (int, int)
         Width, height (px); the radial offsets grow from its centre.
-    family : str
-        One of :data:`FAMILIES`.
     max_evaluations : int
         Nelder–Mead's evaluation budget.
     start : SpreadField, optional
-        Starting field of the same family (default: 15 % of the light 1 px wider, 0.01 × the radius out).
+        Starting field, one component (default: 15 % of the light 1 px wider, 0.01 × the radius
+        out). The first simplex steps 0.7 in the weight's logit, 0.4 in the log width and 0.006 in
+        the radial rate.
 
     Returns
     -------
@@ -235,14 +196,15 @@ def estimate_spread_field(corner_sets, image_size, family: str = "flare", max_ev
     Raises
     ------
     SightlineError
-        Unknown family, or no corners.
+        No corners, or a start that is not one component.
     """
     from scipy.optimize import minimize
 
     from sightline.detect.subpixel import refine_saddle
 
-    if family not in FAMILIES:
-        raise SightlineError(f"unknown spread family {family!r}; one of {', '.join(FAMILIES)}")
+    if start is not None and len(start.components) != 1:
+        raise SightlineError("the flare field has one component; start has "
+                             f"{len(start.components)}")
     sets = [s for s in corner_sets if len(s[1])]
     if not sets:
         raise SightlineError("no corners to estimate a spread field from")
@@ -257,18 +219,130 @@ def estimate_spread_field(corner_sets, image_size, family: str = "flare", max_ev
         return total
 
     if start is None:
-        theta0 = [np.log(0.15 / 0.35), 0.0, 0.01] + ([np.log(0.1 / 0.4), 0.0, 0.0, 0.0]
-                                                      if family == "flare+offset" else [])
+        theta0 = np.array([np.log(0.15 / 0.35), 0.0, 0.01])
     else:
-        comps = start.components
-        theta0 = []
-        for c in comps:
-            theta0 += [np.log(c.weight / (0.5 - c.weight)), np.log(max(c.sigma, 1e-3))]
-            theta0 += [c.radial] if c is comps[0] else list(c.offset)
-    theta0 = np.asarray(theta0, float)
+        c = start.components[0]
+        theta0 = np.array([np.log(c.weight / max(0.5 - c.weight, 1e-9)), np.log(max(c.sigma, 1e-3)), c.radial])
     without = cost(None)
-    res = minimize(lambda th: cost(_field_from(th, family, centre)), theta0, method="Nelder-Mead",
-                   options={"maxfev": int(max_evaluations), "xatol": 1e-3, "fatol": 1e-6 * without})
-    field = _field_from(res.x, family, centre)
+    # the first simplex: steps of the parameters' natural sizes (Nelder–Mead's default, 5 % of each
+    # value, hardly moves parameters that start at 0, such as an offset)
+    steps = np.array([0.7, 0.4, 0.006])
+    simplex = np.vstack([theta0] + [theta0 + np.eye(len(theta0))[i] * steps[i] for i in range(len(theta0))])
+    res = minimize(lambda th: cost(_field_from(th, centre)), theta0, method="Nelder-Mead",
+                   options={"maxfev": int(max_evaluations), "xatol": 1e-3, "fatol": 1e-6 * without,
+                            "initial_simplex": simplex})
+    field = _field_from(res.x, centre)
     return field, {"cost": float(res.fun), "cost_without": without, "evaluations": int(res.nfev),
                    "corners": int(sum(len(s[1]) for s in sets))}
+
+
+#: the schema of a spread-field file (``sightline detect --spread-out``)
+SCHEMA = "sightline.spread/1"
+
+
+def estimate_spread_field_from_images(paths, target, observations, *, views: int = 5,
+                                      max_evaluations: int = 300) -> tuple[SpreadField, dict]:
+    """:func:`estimate_spread_field` on up to ``views`` of a detected set's images.
+
+    Parameters
+    ----------
+    paths : list of path-like
+        The image files the observations came from (views are matched by name, as
+        :func:`sightline.detect.detect_images` names them).
+    target : Checkerboard
+        The board.
+    observations : Observations
+        The plain detection of those images (the views to draw from; ``image_size``).
+    views : int
+        How many views to use, spread evenly over the detected ones.
+    max_evaluations : int
+        Nelder–Mead's budget.
+
+    Returns
+    -------
+    field : SpreadField
+    info : dict
+        :func:`estimate_spread_field`'s, and ``views`` (the names used).
+
+    Raises
+    ------
+    SightlineError
+        No detected view could be used.
+    """
+    from sightline.detect.chessboard import _auto_half, _edge_directions, detect_chessboard
+    from sightline.detect.each import _names, read_gray
+
+    paths = [Path(p) for p in paths]
+    by_name = dict(zip(_names(paths), paths))
+    names = [v.name for v in observations.views if v.name in by_name]
+    pick = [names[i] for i in np.unique(np.linspace(0, len(names) - 1, min(views, len(names))).round().astype(int))] \
+        if names else []
+    sets, used = [], []
+    for name in pick:
+        img = read_gray(by_name[name])
+        det = detect_chessboard(img, target)
+        full = np.full((target.n_features, 2), np.nan)
+        full[det.ids] = det.pixels
+        grid = full.reshape(target.rows, target.cols, 2)
+        du, dv = _edge_directions(grid)
+        keep = np.isfinite(du).all(1) & np.isfinite(dv).all(1) & np.isfinite(full).all(1)
+        if keep.sum() >= 4:
+            sets.append((img, full[keep], du[keep], dv[keep], _auto_half(grid, 10)[keep]))
+            used.append(name)
+    if not sets:
+        raise SightlineError("no detected view to estimate a spread field from")
+    field, info = estimate_spread_field(sets, observations.image_size, max_evaluations)
+    return field, info | {"views": used}
+
+
+def write_spread_field(path, field: SpreadField, info: dict | None = None) -> Path:
+    """Write ``field`` as JSON (schema :data:`SCHEMA`, atomically).
+
+    Parameters
+    ----------
+    path : path-like
+        Output file.
+    field : SpreadField
+        The field.
+    info : dict, optional
+        The estimate's figures, stored under ``"estimate"``.
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
+    from sightline.io.atomic import atomic_write_json
+
+    return atomic_write_json(path, {"schema": SCHEMA, **field.to_dict(), **({"estimate": info} if info else {})})
+
+
+def read_spread_field(path) -> SpreadField:
+    """Read a file of :func:`write_spread_field`.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+
+    Returns
+    -------
+    SpreadField
+
+    Raises
+    ------
+    SightlineError
+        Missing, unreadable, not JSON, another schema, or a field that is not valid.
+    """
+    import json
+
+    try:
+        d = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise SightlineError(f"{path}: cannot read a spread field ({exc.__class__.__name__}: {exc})") from None
+    if not isinstance(d, dict) or d.get("schema") != SCHEMA:
+        raise SightlineError(f"{path}: not a spread-field file (schema {SCHEMA!r} expected)")
+    try:
+        return SpreadField.from_dict(d)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise SightlineError(f"{path}: bad spread field ({exc.__class__.__name__}: {exc})") from None

@@ -252,6 +252,55 @@ def _straight_model(edges: tuple, a: np.ndarray, b: np.ndarray, jac: bool, out: 
     return m, J
 
 
+def _spread_model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, parts, jac: bool = True, out=None):
+    """The straight-edge corner model blurred by a spread's parts, and its Jacobian.
+
+    Parameters
+    ----------
+    params : ndarray (n, 11)
+        Corner parameters in the order of :data:`PARAMS` (the centre is the centroid; only the
+        straight-edge ones are used).
+    X, Y : ndarray (n, p)
+        Pixel coordinates.
+    parts : list of (weight, sigma, offsets (n, 2))
+        :meth:`sightline.detect.spread.SpreadField.parts` at the corners.
+    jac : bool
+        Also return the Jacobian.
+    out : ndarray (n, 7, p), optional
+        Where to write the Jacobian.
+
+    Returns
+    -------
+    m : ndarray (n, p)
+        Model intensities.
+    J : ndarray (n, 7, p) or None
+        Rows in the order of :data:`STRAIGHT`.
+    """
+    a, b = params[:, 7:8], params[:, 8:9]
+    s2 = np.exp(2.0 * params[:, 6:7])
+    zero = np.zeros_like(a)
+    m = np.zeros(X.shape)
+    J = None
+    if jac:
+        J = np.zeros((X.shape[0], len(STRAIGHT), X.shape[1])) if out is None else out
+        J[:] = 0.0
+    for w, sigma, o in parts:
+        q = params.copy()
+        q[:, :2] += o
+        sk2 = s2 + 2.0 * sigma * sigma
+        q[:, 6:7] = 0.5 * np.log(sk2)
+        mk, Jk = _straight_model(_straight_edges(q, X, Y), zero, b, jac)
+        m += w * mk
+        if jac:
+            J[:, :4] += w * Jk[:, :4]
+            J[:, 4] += (w * s2 / sk2) * Jk[:, 4]
+            J[:, 6] += w * Jk[:, 6]
+    m += a
+    if jac:
+        J[:, 5] = 1.0
+    return m, J
+
+
 def _gather(img: np.ndarray, centers: np.ndarray, halves: np.ndarray):
     """Window samples around ``centers`` (n, 2), with weights symmetric about each centre.
 
@@ -507,11 +556,9 @@ def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0,
         """The model callable of :func:`_lm` for the spread's parts at ``points`` (None: the default)."""
         if spread is None:
             return None
-        from sightline.detect.spread import spread_model
-
         parts = spread.parts(points)
-        return lambda p, Xr, Yr, out, rows: spread_model(p, Xr, Yr, [(w, sg, o[rows]) for w, sg, o in parts],
-                                                         True, out)
+        return lambda p, Xr, Yr, out, rows: _spread_model(p, Xr, Yr, [(w, sg, o[rows]) for w, sg, o in parts],
+                                                          True, out)
     first = None
     if spread is None and not (curvature or skew) and np.array_equal(params[:, 6], start_blur):
         # the start's edges are those of the linear fit above (offset and contrast aside)
