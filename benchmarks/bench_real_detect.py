@@ -58,6 +58,7 @@ from _peak import peak_rss_mb, reset_peak  # noqa: E402 (benchmarks/_peak.py, be
 from sightline.calibrate import calibrate_camera  # noqa: E402
 from sightline.detect import detect_chessboard
 from sightline.detect.chessboard import _auto_half, _edge_directions
+from sightline.detect.each import _names
 from sightline.detect.moment import refine_edge_moment
 from sightline.detect.spread import coma_field, estimate_spread_field, estimate_spread_field_from_images
 from sightline.detect.subpixel import refine_opencv, refine_saddle
@@ -467,16 +468,17 @@ def spread_study(name: str) -> dict:
     files = files_fn()
     imgs = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in files]
     size = imgs[0].shape[::-1]
-    plain = [detect_chessboard(g, target).to_view(p.name) for g, p in zip(imgs, files)]
+    names = _names([Path(p) for p in files])         # as detect_images names views (procam's repeat)
+    plain = [detect_chessboard(g, target).to_view(n) for g, n in zip(imgs, names)]
     obs = Observations(target, size, tuple(plain))
     t0 = time.perf_counter()
     field, info = estimate_spread_field_from_images(files, target, obs)
     seconds = time.perf_counter() - t0
-    table = {"cornerSubPix w7": _calibrate([detect_chessboard(g, target, "opencv", window=7).to_view(p.name)
-                                            for g, p in zip(imgs, files)], target, size)}
+    table = {"cornerSubPix w7": _calibrate([detect_chessboard(g, target, "opencv", window=7).to_view(n)
+                                            for g, n in zip(imgs, names)], target, size)}
     for label, f in (("plain", None), ("spread", field)):
         for w in SPREAD_WINDOWS:
-            views = [detect_chessboard(g, target, window=w, spread=f).to_view(p.name) for g, p in zip(imgs, files)]
+            views = [detect_chessboard(g, target, window=w, spread=f).to_view(n) for g, n in zip(imgs, names)]
             table[f"{label} {'default' if w is None else f'w{w}'}"] = _calibrate(views, target, size)
     sigma = {k: table["plain default"][k][1] for k in KEYS}
     move = {label: {k: (max(table[f"{label} w{w}"][k][0] for w in SPREAD_WINDOWS[1:])

@@ -162,3 +162,7 @@ def test_cli_spread_bad_input(tmp_path, capsys):
         rc, _, err = _run(argv, capsys)
         assert rc == 2 and err.strip().startswith("error:") and len(err.strip().splitlines()) == 1, (argv, err)
         assert not obs.exists()
+    made = tmp_path / "made.json"
+    assert _run(["detect", *LEFT, "--target", "checkerboard:9x6:30", "-o", made], capsys)[0] == 0
+    rc, _, err = _run(["calibrate", made, "--spread", "auto", "-o", tmp_path / "cam.json"], capsys)
+    assert rc == 2 and err.strip().startswith("error:") and not (tmp_path / "cam.json").exists()
