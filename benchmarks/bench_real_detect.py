@@ -29,6 +29,9 @@ JPEG) and the procam-graycode white-lit views (``capture_*/graycode_40.png``, 9�
     cornerSubPix's, and its corners against theirs radially per radius bin, on every set
     (:func:`centroid_study`); and its radial error on coma / issue-set renders beside ours and
     cornerSubPix's (:func:`centroid_renders`).
+(l) ``--fields``: the offset between an image's two interlaced fields (even and odd rows): corners
+    fitted on each field alone (the other rows interpolated) and compared, on every set and on
+    interleaved renders with a known offset (:func:`field_offset_study`).
 (k) ``--spread``: the lens's asymmetric spread estimated from five views of each set
     (:func:`sightline.detect.spread.estimate_spread_field_from_images`), then the window study
     with ``detect_chessboard(window=w, spread=field)`` beside the plain fit's and cornerSubPix's
@@ -39,7 +42,7 @@ Peak memory: the time/image line of each set ends with this process's peak resid
 that set's study (a)–(c) (the peak reset before each set); the run ends with the whole run's peak.
 
 Run ``python benchmarks/bench_real_detect.py [--json OUT] [--sets left,right,procam] [--bouguet DIR]
-[--consistency | --binning | --issue-renders | --centroid | --spread]``.
+[--consistency | --binning | --issue-renders | --centroid | --spread | --fields]``.
 """
 
 from __future__ import annotations
@@ -452,6 +455,61 @@ def centroid_renders(n_views: int = 6) -> dict:
     return out
 
 
+# ------------------------------------------------------------------ (l) interlaced fields
+def _one_field(g, parity: int) -> np.ndarray:
+    """The image with only the rows of ``parity`` kept and the others linearly interpolated from them."""
+    f = g.astype(np.float64)
+    out = f.copy()
+    other = np.arange(1 - parity, f.shape[0], 2)
+    up = np.clip(other - 1, parity, None)
+    down = np.where(other + 1 < f.shape[0], other + 1, other - 1)
+    out[other] = 0.5 * (f[up] + f[down])
+    return out
+
+
+def _field_difference(imgs, target) -> dict:
+    """Mean (even-row field − odd-row field) corner position over every corner, with its standard error."""
+    diffs = []
+    for g in imgs:
+        try:
+            det = detect_chessboard(g, target)
+        except Exception:   # a view the finder misses is simply not used here
+            continue
+        full = np.full((target.n_features, 2), np.nan)
+        full[det.ids] = det.pixels
+        grid = full.reshape(target.rows, target.cols, 2)
+        du, dv = _edge_directions(grid)
+        keep = np.isfinite(du).all(1) & np.isfinite(dv).all(1) & np.isfinite(full).all(1)
+        half = _auto_half(grid, 7)[keep]
+        even, ok_e, _ = refine_saddle(_one_field(g, 0), full[keep], du[keep], dv[keep], half=half)
+        odd, ok_o, _ = refine_saddle(_one_field(g, 1), full[keep], du[keep], dv[keep], half=half)
+        diffs.append((even - odd)[ok_e & ok_o])
+    d = np.concatenate(diffs)
+    return {"mean_px": d.mean(axis=0).tolist(), "sem_px": (d.std(axis=0) / np.sqrt(len(d))).tolist(), "n": len(d)}
+
+
+def field_offset_study(names) -> dict:
+    """:func:`_field_difference` on each set, and on interleaved renders (the odd rows from a render whose
+    principal point is ``offset`` px lower) as the check that it measures the offset."""
+    out = {}
+    for name in names:
+        files_fn, target = SETS[name]
+        out[name] = _field_difference([cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in files_fn()], target)
+    target = Checkerboard(13, 12, 30.0)
+    for offset in (0.0, 0.4):
+        imgs = []
+        base = dict(fx=657.0, fy=657.0, cx=303.0, k1=-0.254, k2=0.12)
+        for k, pose in enumerate(random_views(CameraModel.create("opencv5", (640, 480), cy=242.6, **base), target, 3,
+                                              seed=3, fill=(0.6, 0.9), margin=8.0)):
+            even, odd = (render_target(CameraModel.create("opencv5", (640, 480), cy=242.6 + s * offset / 2, **base),
+                                       pose, target, supersample=4, blur=0.8, noise=1.0, seed=2 * k + j)
+                         for j, s in enumerate((-1, 1)))
+            even[1::2] = odd[1::2]
+            imgs.append(even)
+        out[f"renders, odd rows {offset} px lower"] = _field_difference(imgs, target)
+    return out
+
+
 # ------------------------------------------------------------------ (k) the spread field
 SPREAD_WINDOWS = (None, 3, 5, 7, 10)
 
@@ -797,8 +855,22 @@ def main(argv=None):
                     help="only (j), the PSF-linear judge on the sets and on coma / issue-set renders")
     ap.add_argument("--spread", action="store_true",
                     help="only (k), the window study with each set's estimated spread field, and coma renders")
+    ap.add_argument("--fields", action="store_true", help="only (l), the offset between the interlaced fields")
     args = ap.parse_args(argv)
     out = {}
+    if args.fields:
+        if args.bouguet:
+            add_bouguet_set(args.bouguet)
+            if "bouguet" not in args.sets.split(","):
+                args.sets += ",bouguet"
+        out["fields"] = res = field_offset_study(args.sets.split(","))
+        print("even-row field minus odd-row field, corners (x, y) px, mean ± s.e.:")
+        for name, v in res.items():
+            print(f"  {name:32s} {v['mean_px'][0]:+.4f} ± {v['sem_px'][0]:.4f}, {v['mean_px'][1]:+.4f} ± "
+                  f"{v['sem_px'][1]:.4f}  (n {v['n']})")
+        if args.json:
+            Path(args.json).write_text(json.dumps(out, indent=1))
+        return
     if args.spread:
         if args.bouguet:
             add_bouguet_set(args.bouguet)
