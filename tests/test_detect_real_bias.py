@@ -166,3 +166,22 @@ def test_renderer_reproduces_the_issue_sets_difference():
     assert -0.3 < a[:, 3].mean() < -0.15                      # real: −0.21
     assert 0.02 < radial[r < 100].mean() < 0.12               # real: +0.06
     assert 0.28 < radial[(r >= 200) & (r < 300)].mean() < 0.6  # real: +0.47
+
+
+def test_interlaced_field_offset_render():
+    """``render_target(field_offset=d)``: the odd rows are those of a camera whose rows sit d px lower
+    (its principal point d px higher), the even rows those of the plain camera (docs/benchmarks.md §7)."""
+    from sightline.synth import render_coverage
+
+    cam = CameraModel.create("opencv5", (160, 120), fx=150.0, fy=150.0, cx=80.0, cy=60.0, k1=-0.2)
+    pose = random_views(cam, BOARD, 1, seed=4, fill=(0.6, 0.8), margin=4.0)[0]
+    d = -0.2
+    interlaced = render_coverage(cam, pose, BOARD, supersample=3, field_offset=d)
+    plain = render_coverage(cam, pose, BOARD, supersample=3)
+    moved = render_coverage(CameraModel.create("opencv5", (160, 120), fx=150.0, fy=150.0, cx=80.0, cy=60.0 - d, k1=-0.2),
+                            pose, BOARD, supersample=3)
+    assert np.array_equal(interlaced[0::2], plain[0::2])
+    assert np.abs(interlaced[1::2] - moved[1::2]).max() < 2e-3      # the ray tables' interpolation apart
+    assert np.abs(interlaced[1::2] - plain[1::2]).max() > 0.05
+    with pytest.raises(SightlineError):
+        render_coverage(cam, pose, BOARD, field_offset=1.5)

@@ -83,7 +83,7 @@ def sample_offsets(supersample: int, pattern: str = "rotated") -> np.ndarray:
 
 @checked(model="model", target="scene")
 def render_coverage(model, cam_from_target, target, *, supersample: int = 4, background: float = 1.0,
-                    sampling: str = "rotated") -> np.ndarray:
+                    sampling: str = "rotated", field_offset: float = 0.0) -> np.ndarray:
     """Anti-aliased reflectance of the target seen through the model, before photometry.
 
     Parameters
@@ -96,11 +96,16 @@ def render_coverage(model, cam_from_target, target, *, supersample: int = 4, bac
     background : reflectance where a ray misses the plane, fails to unproject, or sees the
         target's back side.
     sampling : ``"rotated"`` or ``"regular"`` sub-sample pattern (:func:`sample_offsets`).
+    field_offset : an interlaced camera's field offset (px, |offset| < 1): the odd rows sample the
+        scene ``field_offset`` px further down than their row (so the odd field's image of a point
+        sits that much higher); the even rows are exact.
 
     Returns
     -------
     (H, W) float64 in [0, 1] (or ``background``).
     """
+    if not (np.isfinite(field_offset) and abs(field_offset) < 1):
+        raise SightlineError(f"field_offset must be a number of px between -1 and 1, got {field_offset!r}")
     from sightline.synth.board_texture import renderable
 
     target = renderable(target)                      # ChArUco boards: OpenCV's board image as texture
@@ -120,6 +125,8 @@ def render_coverage(model, cam_from_target, target, *, supersample: int = 4, bac
     for r0 in range(0, h, rows_per_chunk):
         r1 = min(h, r0 + rows_per_chunk)
         rows = np.arange(r0, r1, dtype=float)
+        if field_offset:
+            rows[(np.arange(r0, r1) % 2) == 1] += field_offset
         for dx, dy in offsets:                       # each sub-sample position is a tensor grid
             grid = field.grid(cols + dx, rows + dy)
             for b0 in range(0, r1 - r0, rows_per_block):     # the arithmetic block by block, in the cache
@@ -168,7 +175,7 @@ def _accumulate(acc, grid, R, C, target, background, bufs, masks):
 def render_target(model, cam_from_target, target, *, supersample: int = 4, blur: float = 0.0, noise: float = 0.0,
                   gradient: float = 0.0, black: float = 0.1, white: float = 0.9, seed=None,
                   dtype=np.uint8, background: float = 1.0, sampling: str = "rotated", coma: float = 0.0,
-                  vertical_tail: float = 0.0, tone_gamma: float = 1.0) -> np.ndarray:
+                  vertical_tail: float = 0.0, tone_gamma: float = 1.0, field_offset: float = 0.0) -> np.ndarray:
     """Render a planar target as a camera image.
 
     Parameters
@@ -210,6 +217,10 @@ def render_target(model, cam_from_target, target, *, supersample: int = 4, blur:
     tone_gamma : float
         The camera's tone curve: the recorded grey is ``255 (I / 255)^(1 / tone_gamma)`` of the
         blurred linear image ``I`` (:func:`sensor_response`); 1: linear.
+    field_offset : float
+        An interlaced camera's offset between its two fields (:func:`render_coverage`): the odd
+        rows see the scene ``field_offset`` px further down; the truth is the even rows'. The
+        issue-12 set measures −0.20 px (docs/benchmarks.md §7, "Interlaced fields").
 
     Returns
     -------
@@ -220,7 +231,7 @@ def render_target(model, cam_from_target, target, *, supersample: int = 4, blur:
             raise SightlineError(f"{name} must be a finite number ≥ 0, got {val!r}")
     rng = _rng(seed)
     c = render_coverage(model, cam_from_target, target, supersample=supersample, background=background,
-                        sampling=sampling)
+                        sampling=sampling, field_offset=field_offset)
     h, w = c.shape
     img = np.multiply(c, white - black, out=c)      # 255 · (black + (white − black) · c), in place
     img += black
