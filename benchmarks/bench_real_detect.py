@@ -858,11 +858,11 @@ def main(argv=None):
     ap.add_argument("--fields", action="store_true", help="only (l), the offset between the interlaced fields")
     args = ap.parse_args(argv)
     out = {}
+    if args.bouguet:
+        add_bouguet_set(args.bouguet)
+        if "bouguet" not in args.sets.split(","):
+            args.sets += ",bouguet"
     if args.fields:
-        if args.bouguet:
-            add_bouguet_set(args.bouguet)
-            if "bouguet" not in args.sets.split(","):
-                args.sets += ",bouguet"
         out["fields"] = res = field_offset_study(args.sets.split(","))
         print("even-row field minus odd-row field, corners (x, y) px, mean ± s.e.:")
         for name, v in res.items():
@@ -872,10 +872,6 @@ def main(argv=None):
             Path(args.json).write_text(json.dumps(out, indent=1))
         return
     if args.spread:
-        if args.bouguet:
-            add_bouguet_set(args.bouguet)
-            if "bouguet" not in args.sets.split(","):
-                args.sets += ",bouguet"
         for name in args.sets.split(","):
             out[name] = res = spread_study(name)
             comps = ", ".join(f"{100 * c['weight']:.1f} % {c['sigma']:.2f} px wider, offset {c['offset']}, "
@@ -902,10 +898,6 @@ def main(argv=None):
             Path(args.json).write_text(json.dumps(out, indent=1))
         return
     if args.centroid:
-        if args.bouguet:
-            add_bouguet_set(args.bouguet)
-            if "bouguet" not in args.sets.split(","):
-                args.sets += ",bouguet"
         for name in args.sets.split(","):
             out[name] = res = centroid_study(name, (None, 1.8) if name == "bouguet" else (None,))
             print(f"\n== {name}: calibration (opencv5, k3 fixed)")
@@ -944,10 +936,6 @@ def main(argv=None):
         if args.json:
             Path(args.json).write_text(json.dumps(out, indent=1))
         return
-    if args.bouguet:
-        add_bouguet_set(args.bouguet)
-        if "bouguet" not in args.sets.split(","):
-            args.sets += ",bouguet"
     if args.binning:
         left_files, target = SETS["left"][0](), SETS["left"][1]
         studies = {"renders, no coma": binning_renders(0.0), "renders, coma 0.6 px": binning_renders(0.6),
