@@ -143,7 +143,7 @@ def _detect(images, target, refine, finder="auto", jobs=None, workers=None, sche
     obs = _detect_plain(images, target, refine, finder, jobs, None, None, field)
     if field is None:
         info(f"spread: estimating the lens's field from up to 5 of {len(obs.views)} views")
-        field, estimate = estimate_spread_field_from_images(images, target, obs)
+        field, estimate = estimate_spread_field_from_images(images, target, obs, finder=finder)
         comp = field.components[0]
         click.echo(f"spread: {100 * comp.weight:.1f} % of the light {comp.sigma:.2f} px wider, {comp.radial:.4f} x "
                    f"the radius out (residual cost {estimate['cost'] / estimate['cost_without']:.3f} of the plain "

@@ -241,7 +241,7 @@ SCHEMA = "sightline.spread/1"
 
 
 def estimate_spread_field_from_images(paths, target, observations, *, views: int = 5,
-                                      max_evaluations: int = 300) -> tuple[SpreadField, dict]:
+                                      max_evaluations: int = 300, finder: str = "auto") -> tuple[SpreadField, dict]:
     """:func:`estimate_spread_field` on up to ``views`` of a detected set's images.
 
     Parameters
@@ -257,6 +257,8 @@ def estimate_spread_field_from_images(paths, target, observations, *, views: int
         How many views to use, spread evenly over the detected ones.
     max_evaluations : int
         Nelder–Mead's budget.
+    finder : str
+        The chessboard finder(s) for the views' corners (:func:`sightline.detect.detect_chessboard`).
 
     Returns
     -------
@@ -280,7 +282,7 @@ def estimate_spread_field_from_images(paths, target, observations, *, views: int
     sets, used = [], []
     for name in pick:
         img = read_gray(by_name[name])
-        det = detect_chessboard(img, target)
+        det = detect_chessboard(img, target, finder=finder)
         full = np.full((target.n_features, 2), np.nan)
         full[det.ids] = det.pixels
         grid = full.reshape(target.rows, target.cols, 2)
