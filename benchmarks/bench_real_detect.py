@@ -406,8 +406,9 @@ def centroid_study(name: str, gammas=(None,)) -> dict:
             radial[label] = {}
             for lab, x in diffs.items():
                 x = np.array(x)
-                radial[label][lab] = {f"{lo}-{hi}": [float(x[m].mean()), float(x[m].std() / np.sqrt(m.sum())), int(m.sum())]
-                                      for lo, hi in RADIUS_BINS if (m := (r_all >= lo) & (r_all < hi)).sum() > 5}
+                radial[label][lab] = {
+                    f"{lo}-{hi}": [float(x[m].mean()), float(x[m].std() / np.sqrt(m.sum())), int(m.sum())]
+                    for lo, hi in RADIUS_BINS if (m := (r_all >= lo) & (r_all < hi)).sum() > 5}
     distance = {label: {ref: {k: abs(row[k][0] - table[ref][k][0]) / row[k][1] for k in KEYS}
                         for ref in ("ours default", "cornerSubPix w7")}
                 for label, row in table.items() if label.startswith("moment")}
@@ -440,7 +441,8 @@ def centroid_renders(n_views: int = 6) -> dict:
                 c, ok = refine_edge_moment(img, det.pixels, du, dv, _auto_half(grid, w))
                 err[f"moment w{w}"].append(np.where(ok[:, None], c - t, np.nan))
             err["ours default"].append(det.pixels - t)
-            err["cornerSubPix w5"].append(refine_opencv(img, detect_chessboard(img, target, refine="none").pixels, half=5) - t)
+            seed = detect_chessboard(img, target, refine="none").pixels
+            err["cornerSubPix w5"].append(refine_opencv(img, seed, half=5) - t)
         t = np.concatenate(truth)
         u = t - centre
         r = np.linalg.norm(u, axis=1)

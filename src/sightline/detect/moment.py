@@ -18,8 +18,9 @@ How: for each edge (the one along ``dir_u`` and the one along ``dir_v``), sample
 to the *other* edge at ``2 × samples`` positions ``t`` along this edge, ``inner … half`` px from the
 corner on both sides. Profiles parallel to the other edge never cross it, whatever the angle
 between the edges. Each profile is sampled at ``steps`` points over ``±half`` px by bilinear
-interpolation (exact, unlike ``cv2.remap``'s 1/32 px tables), and its moment is ``m = (L (I(L) + I(−L)) − ∫ I ds) / (I(L) − I(−L))``, the moment of
-``I'`` integrated by parts, with ``L = half``. Fit ``m(t)`` with a polynomial of degree
+interpolation (exact, unlike ``cv2.remap``'s 1/32 px tables), and its moment is
+``m = (L (I(L) + I(−L)) − ∫ I ds) / (I(L) − I(−L))``, the moment of ``I'`` integrated by parts,
+with ``L = half``. Fit ``m(t)`` with a polynomial of degree
 ``degree`` (the edge bent by distortion), weighting every profile by its contrast. Take the
 line through ``m(0)`` with slope ``m'(0)``, intersect the two lines, and repeat from the new
 corner (``iterations``).

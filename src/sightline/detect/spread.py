@@ -148,8 +148,8 @@ def coma_field(coma: float, image_size, tail_weight: float = 0.3, tail_sigma: fl
     w, h = image_size
     cx, cy = (w - 1) / 2, (h - 1) / 2
     scale = coma / np.hypot(cx, cy)
-    return SpreadField((SpreadComponent(tail_weight, tail_sigma, (0.0, 0.0), float(scale * (1 - tail_weight) / tail_weight)),),
-                       (cx, cy))
+    radial = float(scale * (1 - tail_weight) / tail_weight)
+    return SpreadField((SpreadComponent(tail_weight, tail_sigma, (0.0, 0.0), radial),), (cx, cy))
 
 
 def _field_from(theta: np.ndarray, centre) -> SpreadField:
@@ -171,8 +171,9 @@ def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 300,
     evaluation refits every corner). The field is the lens's, shared by all views: pass corners
     from several views, with windows wide enough to hold the spread (10 px or 0.4 × the spacing).
     A second component with a constant offset (an upward tail) was tried on the issue-12 set and
-    left out: its estimate had two optima (a sharp copy of a quarter of the light 1.1 px up, or
-    1.3 px down), and neither made the calibration more window-invariant (docs/benchmarks.md §7).
+    left out: its estimate had two optima (a sharp copy of a quarter to a half of the light 0.6–1.1 px
+    up, or 1.3 px down), and neither made the calibration more window-invariant; nor did an
+    exponential upward tail (docs/benchmarks.md §7).
 
     Parameters
     ----------
