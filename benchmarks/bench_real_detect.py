@@ -32,6 +32,9 @@ JPEG) and the procam-graycode white-lit views (``capture_*/graycode_40.png``, 9�
 (l) ``--fields``: the offset between an image's two interlaced fields (even and odd rows): corners
     fitted on each field alone (the other rows interpolated) and compared, on every set and on
     interleaved renders with a known offset (:func:`field_offset_study`).
+(m) ``--variants`` (needs ``--bouguet DIR``): the issue set's window study after its interlaced
+    fields are moved together, and with a flare plus an exponential upward tail
+    (:func:`variants_study`).
 (k) ``--spread``: the lens's asymmetric spread estimated from five views of each set
     (:func:`sightline.detect.spread.estimate_spread_field_from_images`), then the window study
     with ``detect_chessboard(window=w, spread=field)`` beside the plain fit's and cornerSubPix's
@@ -42,7 +45,7 @@ Peak memory: the time/image line of each set ends with this process's peak resid
 that set's study (a)–(c) (the peak reset before each set); the run ends with the whole run's peak.
 
 Run ``python benchmarks/bench_real_detect.py [--json OUT] [--sets left,right,procam] [--bouguet DIR]
-[--consistency | --binning | --issue-renders | --centroid | --spread | --fields]``.
+[--consistency | --binning | --issue-renders | --centroid | --spread | --fields | --variants]``.
 """
 
 from __future__ import annotations
@@ -63,7 +66,8 @@ from sightline.detect import detect_chessboard
 from sightline.detect.chessboard import _auto_half, _edge_directions
 from sightline.detect.each import _names
 from sightline.detect.moment import refine_edge_moment
-from sightline.detect.spread import coma_field, estimate_spread_field, estimate_spread_field_from_images
+from sightline.detect.spread import (SpreadComponent, SpreadField, coma_field, estimate_spread_field,
+                                     estimate_spread_field_from_images)
 from sightline.detect.subpixel import refine_opencv, refine_saddle
 from sightline.models import CameraModel
 from sightline.observations import Observations, View
@@ -516,6 +520,27 @@ def field_offset_study(names) -> dict:
 SPREAD_WINDOWS = (None, 3, 5, 7, 10)
 
 
+def _window_table(imgs, names, target, size, fields: dict) -> dict:
+    """Calibrations from ``detect_chessboard(window=w, spread=field)`` for every window of
+    :data:`SPREAD_WINDOWS` and every ``label: field`` of ``fields`` (None: the plain fit), beside
+    cornerSubPix w7's; ``move_sigma`` (range over windows 3–10) and ``vs_cornersubpix_sigma``
+    (|default − cornerSubPix w7|) per label, in units of the first label's default std."""
+    table = {"cornerSubPix w7": _calibrate([detect_chessboard(g, target, "opencv", window=7).to_view(n)
+                                            for g, n in zip(imgs, names)], target, size)}
+    for label, f in fields.items():
+        for w in SPREAD_WINDOWS:
+            views = [detect_chessboard(g, target, window=w, spread=f).to_view(n) for g, n in zip(imgs, names)]
+            table[f"{label} {'default' if w is None else f'w{w}'}"] = _calibrate(views, target, size)
+    first = next(iter(fields))
+    sigma = {k: table[f"{first} default"][k][1] for k in KEYS}
+    move = {label: {k: (max(table[f"{label} w{w}"][k][0] for w in SPREAD_WINDOWS[1:])
+                        - min(table[f"{label} w{w}"][k][0] for w in SPREAD_WINDOWS[1:])) / sigma[k] for k in KEYS}
+            for label in fields}
+    vs_cv = {label: {k: abs(table[f"{label} default"][k][0] - table["cornerSubPix w7"][k][0]) / sigma[k] for k in KEYS}
+             for label in fields}
+    return {"calibration": table, "move_sigma": move, "vs_cornersubpix_sigma": vs_cv}
+
+
 def spread_study(name: str) -> dict:
     """The window study (default window and 3/5/7/10) with and without the set's estimated spread field.
 
@@ -534,20 +559,79 @@ def spread_study(name: str) -> dict:
     t0 = time.perf_counter()
     field, info = estimate_spread_field_from_images(files, target, obs)
     seconds = time.perf_counter() - t0
-    table = {"cornerSubPix w7": _calibrate([detect_chessboard(g, target, "opencv", window=7).to_view(n)
-                                            for g, n in zip(imgs, names)], target, size)}
-    for label, f in (("plain", None), ("spread", field)):
-        for w in SPREAD_WINDOWS:
-            views = [detect_chessboard(g, target, window=w, spread=f).to_view(n) for g, n in zip(imgs, names)]
-            table[f"{label} {'default' if w is None else f'w{w}'}"] = _calibrate(views, target, size)
-    sigma = {k: table["plain default"][k][1] for k in KEYS}
-    move = {label: {k: (max(table[f"{label} w{w}"][k][0] for w in SPREAD_WINDOWS[1:])
-                        - min(table[f"{label} w{w}"][k][0] for w in SPREAD_WINDOWS[1:])) / sigma[k] for k in KEYS}
-            for label in ("plain", "spread")}
-    vs_cv = {label: {k: abs(table[f"{label} default"][k][0] - table["cornerSubPix w7"][k][0]) / sigma[k] for k in KEYS}
-             for label in ("plain", "spread")}
-    return {"field": field.to_dict(), "estimate": info, "estimate_seconds": seconds, "calibration": table,
-            "move_sigma": move, "vs_cornersubpix_sigma": vs_cv}
+    return {"field": field.to_dict(), "estimate": info, "estimate_seconds": seconds} | \
+        _window_table(imgs, names, target, size, {"plain": None, "spread": field})
+
+
+#: 3-point Gauss–Laguerre nodes and weights: an exponential tail of mean length L as three points
+_LAGUERRE = (np.array([0.4158, 2.2943, 6.2899]), np.array([0.7111, 0.2785, 0.0104]))
+
+
+def _tail_field(theta, centre) -> SpreadField:
+    """A flare (weight, width, radial) plus an exponential upward tail (fraction, length) attached to the
+    core, from the unconstrained ``theta`` (5,); the tail's offsets ignore the flare's pull on the core."""
+    x, wl = _LAGUERRE
+    flare = SpreadComponent(float(0.5 / (1 + np.exp(-theta[0]))), float(np.exp(theta[1])), (0.0, 0.0), float(theta[2]))
+    fraction, length = 0.6 / (1 + np.exp(-theta[3])), float(np.exp(theta[4]))
+    weights = fraction * wl
+    core_y = float(np.sum(weights * length * x))          # the core sits below the centroid by the tail's pull
+    tail = [SpreadComponent(float(w), 0.3 * length, (0.0, core_y - length * xi)) for w, xi in zip(weights, x)]
+    return SpreadField((flare, *tail), tuple(centre))
+
+
+def variants_study(evaluations: int = 250) -> dict:
+    """One-off models of the issue set's asymmetry, kept reproducible: (1) the window study after the
+    interlaced fields are moved back together (each field ±0.1015 px by linear interpolation within
+    it); (2) a flare plus an exponential upward tail, estimated as :func:`estimate_spread_field` does
+    (Nelder–Mead on five views' corners at 10 px windows), then the window study with it."""
+    from scipy.optimize import minimize
+
+    files_fn, target = SETS["bouguet"]
+    files = files_fn()
+    imgs = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in files]
+    size = imgs[0].shape[::-1]
+    names = [p.name for p in files]
+    out = {}
+    # (1) the fields moved back together
+    fixed = []
+    for g in imgs:
+        f = g.astype(np.float64)
+        img = f.copy()
+        for parity, sign in ((0, -1.0), (1, 1.0)):
+            rows = f[parity::2]
+            t = sign * 0.1015 / 2.0                          # in rows of the field (two image rows each)
+            nb = np.vstack([rows[1:], rows[-1:]]) if t > 0 else np.vstack([rows[:1], rows[:-1]])
+            img[parity::2] = (1 - abs(t)) * rows + abs(t) * nb
+        fixed.append(np.clip(np.rint(img), 0, 255).astype(np.uint8))
+    out["fields moved together"] = {"field_difference": _field_difference(fixed, target)} | \
+        _window_table(fixed, names, target, size, {"plain": None})
+    # (2) flare + exponential upward tail
+    dets = [detect_chessboard(g, target) for g in imgs]
+    sets = []
+    for i in (0, 5, 10, 14, 19):
+        grid = dets[i].pixels.reshape(target.rows, target.cols, 2) if len(dets[i]) == target.n_features else None
+        if grid is None:
+            continue
+        du, dv = _edge_directions(grid)
+        sets.append((imgs[i], dets[i].pixels, du, dv, _auto_half(grid, 10)))
+    centre = ((size[0] - 1) / 2, (size[1] - 1) / 2)
+
+    def cost(field):
+        return sum(float(np.sum(np.where(ok, info["cost"], 0.0))) for ok, info in
+                   (refine_saddle(g, c, du, dv, half=h, spread=field)[1:] for g, c, du, dv, h in sets))
+
+    theta0 = np.array([np.log(0.075 / 0.425), 0.0, 0.019, np.log(0.2 / 0.4), np.log(1.5)])
+    steps = np.array([0.7, 0.4, 0.006, 0.7, 0.5])
+    simplex = np.vstack([theta0] + [theta0 + np.eye(5)[i] * steps[i] for i in range(5)])
+    without = cost(None)
+    res = minimize(lambda th: cost(_tail_field(th, centre)), theta0, method="Nelder-Mead",
+                   options={"maxfev": evaluations, "initial_simplex": simplex, "xatol": 1e-3, "fatol": 1e-6 * without})
+    field = _tail_field(res.x, centre)
+    out["flare + upward tail"] = {"field": field.to_dict(), "cost_ratio": float(res.fun / without),
+                                  "tail_fraction": float(0.6 / (1 + np.exp(-res.x[3]))),
+                                  "tail_length_px": float(np.exp(res.x[4]))} | \
+        _window_table(imgs, names, target, size, {"plain": None, "tail": field})
+    return out
 
 
 def spread_renders(coma: float = 1.2, n_views: int = 6) -> dict:
@@ -858,12 +942,36 @@ def main(argv=None):
     ap.add_argument("--spread", action="store_true",
                     help="only (k), the window study with each set's estimated spread field, and coma renders")
     ap.add_argument("--fields", action="store_true", help="only (l), the offset between the interlaced fields")
+    ap.add_argument("--variants", action="store_true",
+                    help="only (m), the issue set (--bouguet DIR) with its fields moved together / an upward tail")
     args = ap.parse_args(argv)
     out = {}
     if args.bouguet:
         add_bouguet_set(args.bouguet)
         if "bouguet" not in args.sets.split(","):
             args.sets += ",bouguet"
+    if args.variants:
+        if "bouguet" not in SETS:
+            raise SystemExit("error: --variants needs --bouguet DIR")
+        out["variants"] = res = variants_study()
+        for label, v in res.items():
+            extra = ""
+            if "field_difference" in v:
+                extra = f" (fields now {v['field_difference']['mean_px'][1]:+.4f} px apart)"
+            if "tail_fraction" in v:
+                extra = (f" (tail {100 * v['tail_fraction']:.0f} % of the light, {v['tail_length_px']:.2f} px; cost "
+                         f"{v['cost_ratio']:.3f} of the plain fit's)")
+            print(f"\n== {label}{extra}")
+            for name, row in v["calibration"].items():
+                print(f"  {name:22s} " + "  ".join(f"{row[k][0]:9.4f}±{row[k][1]:7.4f}" for k in KEYS)
+                      + f"  {row['rms']:.3f}")
+            for name in v["move_sigma"]:
+                print(f"  {name}: movement across windows 3..10: "
+                      + ", ".join(f"{k} {x:.2f}" for k, x in v["move_sigma"][name].items()) + "; vs cornerSubPix w7: "
+                      + ", ".join(f"{k} {x:.2f}" for k, x in v["vs_cornersubpix_sigma"][name].items()))
+        if args.json:
+            Path(args.json).write_text(json.dumps(out, indent=1))
+        return
     if args.fields:
         out["fields"] = res = field_offset_study(args.sets.split(","))
         print("even-row field minus odd-row field, corners (x, y) px, mean ± s.e.:")
