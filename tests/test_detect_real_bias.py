@@ -183,5 +183,11 @@ def test_interlaced_field_offset_render():
     assert np.array_equal(interlaced[0::2], plain[0::2])
     assert np.abs(interlaced[1::2] - moved[1::2]).max() < 2e-3      # the ray tables' interpolation apart
     assert np.abs(interlaced[1::2] - plain[1::2]).max() > 0.05
+    # with blur: each field is blurred as a whole image before the rows are interleaved
+    opts = dict(supersample=3, blur=0.8, dtype=np.float64)
+    blurred = render_target(cam, pose, BOARD, field_offset=d, **opts)
+    moved_cam = CameraModel.create("opencv5", (160, 120), fx=150.0, fy=150.0, cx=80.0, cy=60.0 - d, k1=-0.2)
+    assert np.array_equal(blurred[0::2], render_target(cam, pose, BOARD, **opts)[0::2])
+    assert np.abs(blurred[1::2] - render_target(moved_cam, pose, BOARD, **opts)[1::2]).max() < 0.5   # grey levels
     with pytest.raises(SightlineError):
         render_coverage(cam, pose, BOARD, field_offset=1.5)

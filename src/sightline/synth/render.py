@@ -104,8 +104,19 @@ def render_coverage(model, cam_from_target, target, *, supersample: int = 4, bac
     -------
     (H, W) float64 in [0, 1] (or ``background``).
     """
+    _check_field_offset(field_offset)
+    return _coverage(model, cam_from_target, target, supersample, background, sampling, (0.0, float(field_offset)))
+
+
+def _check_field_offset(field_offset) -> None:
+    """SightlineError unless ``field_offset`` is a finite number of px with |offset| < 1."""
     if not (np.isfinite(field_offset) and abs(field_offset) < 1):
         raise SightlineError(f"field_offset must be a number of px between -1 and 1, got {field_offset!r}")
+
+
+def _coverage(model, cam_from_target, target, supersample, background, sampling, shifts):
+    """:func:`render_coverage` with the even rows sampling the scene ``shifts[0]`` px and the odd rows
+    ``shifts[1]`` px further down than their row."""
     from sightline.synth.board_texture import renderable
 
     target = renderable(target)                      # ChArUco boards: OpenCV's board image as texture
@@ -125,8 +136,8 @@ def render_coverage(model, cam_from_target, target, *, supersample: int = 4, bac
     for r0 in range(0, h, rows_per_chunk):
         r1 = min(h, r0 + rows_per_chunk)
         rows = np.arange(r0, r1, dtype=float)
-        if field_offset:
-            rows[(np.arange(r0, r1) % 2) == 1] += field_offset
+        if any(shifts):
+            rows += np.where(np.arange(r0, r1) % 2 == 1, shifts[1], shifts[0])
         for dx, dy in offsets:                       # each sub-sample position is a tensor grid
             grid = field.grid(cols + dx, rows + dy)
             for b0 in range(0, r1 - r0, rows_per_block):     # the arithmetic block by block, in the cache
@@ -219,8 +230,10 @@ def render_target(model, cam_from_target, target, *, supersample: int = 4, blur:
         blurred linear image ``I`` (:func:`sensor_response`); 1: linear.
     field_offset : float
         An interlaced camera's offset between its two fields (:func:`render_coverage`): the odd
-        rows see the scene ``field_offset`` px further down; the truth is the even rows'. The
-        issue-12 set measures −0.20 px (docs/benchmarks.md §7, "Interlaced fields").
+        rows see the scene ``field_offset`` px further down; the truth is the even rows'. Each
+        field is rendered as a whole image (blur, spreads and noise its own) before their rows
+        are interleaved, as the optics blur the scene before the sensor samples it; twice the
+        time. The issue-12 set measures −0.20 px (docs/benchmarks.md §7, "Interlaced fields").
 
     Returns
     -------
@@ -229,30 +242,38 @@ def render_target(model, cam_from_target, target, *, supersample: int = 4, blur:
     for name, val in (("blur", blur), ("noise", noise), ("gradient", gradient)):
         if not (np.isfinite(val) and val >= 0):
             raise SightlineError(f"{name} must be a finite number ≥ 0, got {val!r}")
+    _check_field_offset(field_offset)
     rng = _rng(seed)
-    c = render_coverage(model, cam_from_target, target, supersample=supersample, background=background,
-                        sampling=sampling, field_offset=field_offset)
-    h, w = c.shape
-    img = np.multiply(c, white - black, out=c)      # 255 · (black + (white − black) · c), in place
-    img += black
-    img *= 255.0
+    # an interlaced camera's fields are two images of the blurred scene, sampled field_offset apart:
+    # each is rendered whole (the optics blur it before the sensor samples it) and their rows interleaved
+    fields = [(0.0, 0.0)] + ([(float(field_offset),) * 2] if field_offset else [])
+    coverages = [_coverage(model, cam_from_target, target, supersample, background, sampling, f) for f in fields]
+    h, w = coverages[0].shape
     theta = rng.uniform(0.0, 2 * np.pi)
-    if gradient > 0:
-        du, dv = np.cos(theta), np.sin(theta)
-        uu = np.arange(w) - (w - 1) / 2
-        vv = np.arange(h) - (h - 1) / 2
-        proj = vv[:, None] * dv + uu[None, :] * du
-        span = abs(du) * (w - 1) + abs(dv) * (h - 1)
-        img *= 1.0 + gradient * proj / max(span, 1e-12)
-    if coma:
-        from sightline.synth.psf import apply_coma
+    images = []
+    for c in coverages:
+        img = np.multiply(c, white - black, out=c)      # 255 · (black + (white − black) · c), in place
+        img += black
+        img *= 255.0
+        if gradient > 0:
+            du, dv = np.cos(theta), np.sin(theta)
+            uu = np.arange(w) - (w - 1) / 2
+            vv = np.arange(h) - (h - 1) / 2
+            proj = vv[:, None] * dv + uu[None, :] * du
+            span = abs(du) * (w - 1) + abs(dv) * (h - 1)
+            img *= 1.0 + gradient * proj / max(span, 1e-12)
+        if coma:
+            from sightline.synth.psf import apply_coma
 
-        img = apply_coma(img, coma)
-    if vertical_tail:
-        from sightline.synth.psf import apply_vertical_tail
+            img = apply_coma(img, coma)
+        if vertical_tail:
+            from sightline.synth.psf import apply_vertical_tail
 
-        img = apply_vertical_tail(img, vertical_tail)
-    return sensor_response(img, blur=blur, noise=noise, rng=rng, dtype=dtype, tone_gamma=tone_gamma)
+            img = apply_vertical_tail(img, vertical_tail)
+        images.append(sensor_response(img, blur=blur, noise=noise, rng=rng, dtype=dtype, tone_gamma=tone_gamma))
+    if len(images) > 1:
+        images[0][1::2] = images[1][1::2]
+    return images[0]
 
 
 def sensor_response(img, *, blur: float, noise: float, rng, dtype=np.uint8, tone_gamma: float = 1.0) -> np.ndarray:
