@@ -63,7 +63,7 @@ from _common import time_per_image  # noqa: E402 (benchmarks/_common.py, beside 
 from _peak import peak_rss_mb, reset_peak  # noqa: E402 (benchmarks/_peak.py, beside this script)
 from sightline.calibrate import calibrate_camera  # noqa: E402
 from sightline.detect import detect_chessboard
-from sightline.detect.chessboard import _auto_half, _edge_directions
+from sightline.detect.chessboard import _auto_half, _edge_directions, _view_grid
 from sightline.detect.each import _names
 from sightline.detect.moment import refine_edge_moment
 from sightline.detect.spread import (SpreadComponent, SpreadField, coma_field, estimate_spread_field,
@@ -354,13 +354,9 @@ CENTROID_WINDOWS = (3, 5, 7, 10)
 
 def _moment_view(g, det, target, label, window, gamma=None):
     """One image's corners by :func:`refine_edge_moment` from our default corners, as a View."""
-    v = det.to_view(label)
-    full = np.full((target.n_features, 2), np.nan)
-    full[np.asarray(v.ids)] = v.pixels
-    grid = full.reshape(target.rows, target.cols, 2)
-    du, dv = _edge_directions(grid)
-    keep = np.isfinite(du).all(1) & np.isfinite(dv).all(1) & np.isfinite(full).all(1)
-    px, ok = refine_edge_moment(g, full[keep], du[keep], dv[keep], _auto_half(grid, window)[keep], gamma=gamma)
+    grid, du, dv, keep = _view_grid(target, det.ids, det.pixels)
+    start = grid.reshape(-1, 2)[keep]
+    px, ok = refine_edge_moment(g, start, du[keep], dv[keep], _auto_half(grid, window)[keep], gamma=gamma)
     return View(label, np.flatnonzero(keep)[ok], px[ok]), int(keep.sum() - ok.sum())
 
 
@@ -481,37 +477,28 @@ def _field_difference(imgs, target) -> dict:
             det = detect_chessboard(g, target)
         except Exception:   # a view the finder misses is simply not used here
             continue
-        full = np.full((target.n_features, 2), np.nan)
-        full[det.ids] = det.pixels
-        grid = full.reshape(target.rows, target.cols, 2)
-        du, dv = _edge_directions(grid)
-        keep = np.isfinite(du).all(1) & np.isfinite(dv).all(1) & np.isfinite(full).all(1)
-        half = _auto_half(grid, 7)[keep]
-        even, ok_e, _ = refine_saddle(_one_field(g, 0), full[keep], du[keep], dv[keep], half=half)
-        odd, ok_o, _ = refine_saddle(_one_field(g, 1), full[keep], du[keep], dv[keep], half=half)
+        grid, du, dv, keep = _view_grid(target, det.ids, det.pixels)
+        start, half = grid.reshape(-1, 2)[keep], _auto_half(grid, 7)[keep]
+        even, ok_e, _ = refine_saddle(_one_field(g, 0), start, du[keep], dv[keep], half=half)
+        odd, ok_o, _ = refine_saddle(_one_field(g, 1), start, du[keep], dv[keep], half=half)
         diffs.append((even - odd)[ok_e & ok_o])
     d = np.concatenate(diffs)
     return {"mean_px": d.mean(axis=0).tolist(), "sem_px": (d.std(axis=0) / np.sqrt(len(d))).tolist(), "n": len(d)}
 
 
 def field_offset_study(names) -> dict:
-    """:func:`_field_difference` on each set, and on interleaved renders (the odd rows from a render whose
-    principal point is ``offset`` px lower) as the check that it measures the offset."""
+    """:func:`_field_difference` on each set, and on renders whose odd rows image the board ``offset`` px
+    lower (``render_target(field_offset=-offset)``) as the check that it measures the offset."""
     out = {}
     for name in names:
         files_fn, target = SETS[name]
         out[name] = _field_difference([cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in files_fn()], target)
     target = Checkerboard(13, 12, 30.0)
+    cam = CameraModel.create("opencv5", (640, 480), fx=657.0, fy=657.0, cx=303.0, cy=242.6, k1=-0.254, k2=0.12)
+    poses = random_views(cam, target, 3, seed=3, fill=(0.6, 0.9), margin=8.0)
     for offset in (0.0, 0.4):
-        imgs = []
-        base = dict(fx=657.0, fy=657.0, cx=303.0, k1=-0.254, k2=0.12)
-        for k, pose in enumerate(random_views(CameraModel.create("opencv5", (640, 480), cy=242.6, **base), target, 3,
-                                              seed=3, fill=(0.6, 0.9), margin=8.0)):
-            even, odd = (render_target(CameraModel.create("opencv5", (640, 480), cy=242.6 + s * offset / 2, **base),
-                                       pose, target, supersample=4, blur=0.8, noise=1.0, seed=2 * k + j)
-                         for j, s in enumerate((-1, 1)))
-            even[1::2] = odd[1::2]
-            imgs.append(even)
+        imgs = [render_target(cam, pose, target, supersample=4, blur=0.8, noise=1.0, seed=k, field_offset=-offset)
+                for k, pose in enumerate(poses)]
         out[f"renders, odd rows {offset} px lower"] = _field_difference(imgs, target)
     return out
 
@@ -581,8 +568,8 @@ def _tail_field(theta, centre) -> SpreadField:
 
 def variants_study(evaluations: int = 250) -> dict:
     """One-off models of the issue set's asymmetry, kept reproducible: (1) the window study after the
-    interlaced fields are moved back together (each field ±0.1015 px by linear interpolation within
-    it); (2) a flare plus an exponential upward tail, estimated as :func:`estimate_spread_field` does
+    interlaced fields are moved back together (each field by half their measured offset,
+    :func:`_field_difference`, with linear interpolation within it); (2) a flare plus an exponential upward tail, estimated as :func:`estimate_spread_field` does
     (Nelder–Mead on five views' corners at 10 px windows), then the window study with it."""
     from scipy.optimize import minimize
 
@@ -592,28 +579,28 @@ def variants_study(evaluations: int = 250) -> dict:
     size = imgs[0].shape[::-1]
     names = [p.name for p in files]
     out = {}
-    # (1) the fields moved back together
+    # (1) the fields moved back together: the even field down and the odd one up by half the offset
+    half_offset = -0.5 * _field_difference(imgs, target)["mean_px"][1]
     fixed = []
     for g in imgs:
         f = g.astype(np.float64)
         img = f.copy()
         for parity, sign in ((0, -1.0), (1, 1.0)):
             rows = f[parity::2]
-            t = sign * 0.1015 / 2.0                          # in rows of the field (two image rows each)
+            t = sign * half_offset / 2.0                     # in rows of the field (two image rows each)
             nb = np.vstack([rows[1:], rows[-1:]]) if t > 0 else np.vstack([rows[:1], rows[:-1]])
             img[parity::2] = (1 - abs(t)) * rows + abs(t) * nb
         fixed.append(np.clip(np.rint(img), 0, 255).astype(np.uint8))
     out["fields moved together"] = {"field_difference": _field_difference(fixed, target)} | \
         _window_table(fixed, names, target, size, {"plain": None})
     # (2) flare + exponential upward tail
-    dets = [detect_chessboard(g, target) for g in imgs]
     sets = []
     for i in (0, 5, 10, 14, 19):
-        grid = dets[i].pixels.reshape(target.rows, target.cols, 2) if len(dets[i]) == target.n_features else None
-        if grid is None:
+        det = detect_chessboard(imgs[i], target)
+        if len(det) != target.n_features:              # whole views only
             continue
-        du, dv = _edge_directions(grid)
-        sets.append((imgs[i], dets[i].pixels, du, dv, _auto_half(grid, 10)))
+        grid, du, dv, keep = _view_grid(target, det.ids, det.pixels)
+        sets.append((imgs[i], grid.reshape(-1, 2)[keep], du[keep], dv[keep], _auto_half(grid, 10)[keep]))
     centre = ((size[0] - 1) / 2, (size[1] - 1) / 2)
 
     def cost(field):
@@ -928,6 +915,19 @@ def _consistency_study(methods, target, files, imgs, size, centre, ids):
     return out
 
 
+def _print_calibrations(table: dict, width: int, extra=lambda label: "") -> None:
+    """One line per calibration of ``table``: each of :data:`KEYS` ± its std, the rms, then ``extra(label)``."""
+    for label, row in table.items():
+        print(f"  {label:{width}s} " + "  ".join(f"{row[k][0]:9.4f}±{row[k][1]:7.4f}" for k in KEYS)
+              + f"  {row['rms']:.3f}" + extra(label))
+
+
+def _write_json(path, out) -> None:
+    """``out`` as JSON at ``path`` (the run's ``--json``), if one was given."""
+    if path:
+        Path(path).write_text(json.dumps(out, indent=1))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--json", default=None)
@@ -962,25 +962,19 @@ def main(argv=None):
                 extra = (f" (tail {100 * v['tail_fraction']:.0f} % of the light, {v['tail_length_px']:.2f} px; cost "
                          f"{v['cost_ratio']:.3f} of the plain fit's)")
             print(f"\n== {label}{extra}")
-            for name, row in v["calibration"].items():
-                print(f"  {name:22s} " + "  ".join(f"{row[k][0]:9.4f}±{row[k][1]:7.4f}" for k in KEYS)
-                      + f"  {row['rms']:.3f}")
+            _print_calibrations(v["calibration"], 22)
             for name in v["move_sigma"]:
                 print(f"  {name}: movement across windows 3..10: "
                       + ", ".join(f"{k} {x:.2f}" for k, x in v["move_sigma"][name].items()) + "; vs cornerSubPix w7: "
                       + ", ".join(f"{k} {x:.2f}" for k, x in v["vs_cornersubpix_sigma"][name].items()))
-        if args.json:
-            Path(args.json).write_text(json.dumps(out, indent=1))
-        return
+        return _write_json(args.json, out)
     if args.fields:
         out["fields"] = res = field_offset_study(args.sets.split(","))
         print("even-row field minus odd-row field, corners (x, y) px, mean ± s.e.:")
         for name, v in res.items():
             print(f"  {name:32s} {v['mean_px'][0]:+.4f} ± {v['sem_px'][0]:.4f}, {v['mean_px'][1]:+.4f} ± "
                   f"{v['sem_px'][1]:.4f}  (n {v['n']})")
-        if args.json:
-            Path(args.json).write_text(json.dumps(out, indent=1))
-        return
+        return _write_json(args.json, out)
     if args.spread:
         for name in args.sets.split(","):
             out[name] = res = spread_study(name)
@@ -990,9 +984,7 @@ def main(argv=None):
             print(f"\n== {name}: field {comps}; cost {e['cost'] / e['cost_without']:.3f} of the plain fit's, "
                   f"{e['evaluations']} evaluations, {res['estimate_seconds']:.0f} s")
             print("  corners                " + "  ".join(f"{k:>17s}" for k in KEYS) + "    rms")
-            for label, row in res["calibration"].items():
-                print(f"  {label:22s} " + "  ".join(f"{row[k][0]:9.4f}±{row[k][1]:7.4f}" for k in KEYS)
-                      + f"  {row['rms']:.3f}")
+            _print_calibrations(res["calibration"], 22)
             for label in ("plain", "spread"):
                 print(f"  {label}: movement across windows 3..10 (plain default's sigma): "
                       + ", ".join(f"{k} {v:.2f}" for k, v in res["move_sigma"][label].items())
@@ -1004,17 +996,13 @@ def main(argv=None):
         for label, v in res["corners"].items():
             print(f"  {label:20s} radial by radius " + " ".join(f"{x:+.3f}" for x in v["radial_px"])
                   + f" | rms {v['rms_px']:.4f}")
-        if args.json:
-            Path(args.json).write_text(json.dumps(out, indent=1))
-        return
+        return _write_json(args.json, out)
     if args.centroid:
         for name in args.sets.split(","):
             out[name] = res = centroid_study(name, (None, 1.8) if name == "bouguet" else (None,))
             print(f"\n== {name}: calibration (opencv5, k3 fixed)")
             print("  method                     " + "  ".join(f"{k:>17s}" for k in KEYS) + "    rms  dropped")
-            for label, row in res["calibration"].items():
-                print(f"  {label:26s} " + "  ".join(f"{row[k][0]:9.4f}±{row[k][1]:7.4f}" for k in KEYS)
-                      + f"  {row['rms']:.3f}  {res['dropped_corners'].get(label, '')}")
+            _print_calibrations(res["calibration"], 26, lambda label: f"  {res['dropped_corners'].get(label, '')}")
             for label, d in res["distance_sigma"].items():
                 print(f"  {label:26s} from ours: " + ", ".join(f"{k} {v:.1f}" for k, v in d["ours default"].items())
                       + "; from cornerSubPix w7: " + ", ".join(f"{k} {v:.1f}" for k, v in d["cornerSubPix w7"].items())
@@ -1033,9 +1021,7 @@ def main(argv=None):
             for name, v in rows.items():
                 print(f"    {name:16s} " + " ".join(f"{x:+.3f}" for x in v["radial_px"])
                       + f" | y {v['mean_y_px']:+.3f} | rms {v['rms_px']:.3f}")
-        if args.json:
-            Path(args.json).write_text(json.dumps(out, indent=1))
-        return
+        return _write_json(args.json, out)
     if args.issue_renders:
         out["issue_renders"] = res = issue_set_renders()
         print("radius (px)  n  | ours - cSP: radial, y | ours error: radial, y | cSP error: radial, y")
@@ -1043,9 +1029,7 @@ def main(argv=None):
             print(f"{b:>9s} {v['n']:4d} | {v['ours_minus_csp_radial_px']:+.3f} {v['ours_minus_csp_y_px']:+.3f} | "
                   f"{v['ours_error_radial_px']:+.3f} {v['ours_error_y_px']:+.3f} | {v['csp_error_radial_px']:+.3f} "
                   f"{v['csp_error_y_px']:+.3f}")
-        if args.json:
-            Path(args.json).write_text(json.dumps(out, indent=1))
-        return
+        return _write_json(args.json, out)
     if args.binning:
         left_files, target = SETS["left"][0](), SETS["left"][1]
         studies = {"renders, no coma": binning_renders(0.0), "renders, coma 0.6 px": binning_renders(0.6),
@@ -1057,9 +1041,7 @@ def main(argv=None):
                 err = f", error {row['fx_error']:+.3f}" if "fx_error" in row else ""
                 print(f"  {name:26s} fx {row['fx'][0]:9.3f} ± {row['fx'][1]:.3f}{err}; k1 {row['k1'][0]:+.4f}")
         out["binning"] = studies
-        if args.json:
-            Path(args.json).write_text(json.dumps(out, indent=1))
-        return
+        return _write_json(args.json, out)
     if args.consistency:
         out["consistency"] = res = consistency_study()
         for m, v in res.items():
@@ -1080,9 +1062,7 @@ def main(argv=None):
                       + ", ".join(f"{k}: {x:+.3f}" for k, x in v[f"residual_radial_{side}"].items()))
         out["peak_rss_mb"] = peak_rss_mb()
         print(f"\npeak RSS of this run: {out['peak_rss_mb']:.0f} MB")
-        if args.json:
-            Path(args.json).write_text(json.dumps(out, indent=1))
-        return
+        return _write_json(args.json, out)
     run_peak = peak_rss_mb()
     for name in args.sets.split(","):
         run_peak = max(run_peak, peak_rss_mb())
@@ -1095,9 +1075,7 @@ def main(argv=None):
             rej = ("; rejected before: " + " | ".join(im["rejected"])) if im["rejected"] else ""
             print(f"  {im['image']}: {im['finder']}, {im['corners']} corners{rej}")
         print("  method               " + "  ".join(f"{k:>17s}" for k in KEYS) + "    rms")
-        for label, row in res["calibration"].items():
-            print(f"  {label:20s} " + "  ".join(f"{row[k][0]:9.4f}±{row[k][1]:7.4f}" for k in KEYS)
-                  + f"  {row['rms']:.3f}")
+        _print_calibrations(res["calibration"], 20)
         print("  movement across windows 3..10 (sigma): "
               + ", ".join(f"{k} {v:.2f}" for k, v in res["window_move_sigma"].items()))
         print("  default vs cornerSubPix w7 (sigma):    "
@@ -1130,8 +1108,7 @@ def main(argv=None):
         print(f"  {name:22s} {v['radial_far_px']:+.3f} px   rms {v['rms_px']:.3f} px")
     out["peak_rss_mb"] = max(run_peak, peak_rss_mb())
     print(f"\npeak RSS of this run: {out['peak_rss_mb']:.0f} MB")
-    if args.json:
-        Path(args.json).write_text(json.dumps(out, indent=1))
+    _write_json(args.json, out)
 
 
 if __name__ == "__main__":

@@ -15,33 +15,20 @@ import cv2
 import numpy as np
 import pytest
 
+from board_views import rendered_views
 from sightline.detect import detect_chessboard
 from sightline.detect.chessboard import _auto_half, _edge_directions
 from sightline.detect.moment import refine_edge_moment
 from sightline.detect.subpixel import refine_opencv
 from sightline.errors import ShapeError
-from sightline.models import CameraModel
-from sightline.synth import random_views, render_target, true_pixels
 from sightline.synth.psf import VERTICAL_TAIL_PX
 from sightline.targets import Checkerboard
 
-CAMERA = CameraModel.create("opencv5", (640, 480), fx=657.0, fy=657.0, cx=303.0, cy=242.6, k1=-0.254, k2=0.12)
-BOARD = Checkerboard(13, 12, 30.0)
 CENTRE = np.array([303.0, 242.6])
 
 
 def _views(n=2, **effects):
-    """(image, truth, our detection, du, dv, grid) for ``n`` renders with ``effects``."""
-    out = []
-    for k, pose in enumerate(random_views(CAMERA, BOARD, n, seed=3, fill=(0.6, 0.9), margin=8.0)):
-        img = render_target(CAMERA, pose, BOARD, supersample=6, blur=0.8, noise=1.0, seed=k, **effects)
-        ids, px = true_pixels(CAMERA, pose, BOARD)
-        det = detect_chessboard(img, BOARD)
-        assert len(det) == BOARD.n_features
-        grid = det.pixels.reshape(BOARD.rows, BOARD.cols, 2)
-        du, dv = _edge_directions(grid)
-        out.append((img, px[det.ids], det, du, dv, grid))
-    return out
+    return rendered_views(n, **effects)
 
 
 def _judge(views, window, **kw):

@@ -13,36 +13,24 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from board_views import BOARD, rendered_views
 from sightline.cli import main
 from sightline.detect import detect_chessboard, detect_images
-from sightline.detect.chessboard import _auto_half, _edge_directions
+from sightline.detect.chessboard import _auto_half
 from sightline.detect.spread import (SpreadComponent, SpreadField, coma_field, estimate_spread_field,
                                      read_spread_field)
-from sightline.io import read_observations
 from sightline.detect.subpixel import refine_saddle
 from sightline.errors import SightlineError
-from sightline.models import CameraModel
-from sightline.synth import random_views, render_target, true_pixels
+from sightline.io import read_observations
 from sightline.targets import Checkerboard
 
-CAMERA = CameraModel.create("opencv5", (640, 480), fx=657.0, fy=657.0, cx=303.0, cy=242.6, k1=-0.254, k2=0.12)
-BOARD = Checkerboard(13, 12, 30.0)
 CENTRE = np.array([319.5, 239.5])
 COMA = 1.2
 
 
 @pytest.fixture(scope="module")
 def coma_views():
-    out = []
-    for k, pose in enumerate(random_views(CAMERA, BOARD, 3, seed=3, fill=(0.6, 0.9), margin=8.0)):
-        img = render_target(CAMERA, pose, BOARD, supersample=6, blur=0.8, noise=1.0, seed=k, coma=COMA)
-        ids, px = true_pixels(CAMERA, pose, BOARD)
-        det = detect_chessboard(img, BOARD)
-        assert len(det) == BOARD.n_features
-        grid = det.pixels.reshape(BOARD.rows, BOARD.cols, 2)
-        du, dv = _edge_directions(grid)
-        out.append((img, px[det.ids], det, du, dv, grid))
-    return out
+    return rendered_views(3, coma=COMA)
 
 
 def _radial_far(views, errors):

@@ -123,14 +123,12 @@ def _detect(images, target, refine, finder="auto", jobs=None, workers=None, sche
     plain detection's views and the images detected again with it (written to ``spread_out`` if
     given; its dict goes into ``summary["spread"]``).
     """
-    if spread is None:
-        if spread_out is not None:
-            from sightline.errors import SightlineError
-
-            raise SightlineError("--spread-out needs --spread auto")
-        return _detect_plain(images, target, refine, finder, jobs, workers, scheduler)
     from sightline.errors import SightlineError
 
+    if spread is None:
+        if spread_out is not None:
+            raise SightlineError("--spread-out needs --spread auto")
+        return _detect_plain(images, target, refine, finder, jobs, workers, scheduler)
     if getattr(target, "kind", None) != "checkerboard" or refine != "sightline":
         raise SightlineError("--spread works with chessboard targets and --refine sightline")
     if workers is not None or scheduler is not None:
@@ -143,7 +141,7 @@ def _detect(images, target, refine, finder="auto", jobs=None, workers=None, sche
     obs = _detect_plain(images, target, refine, finder, jobs, None, None, field)
     if field is None:
         info(f"spread: estimating the lens's field from up to 5 of {len(obs.views)} views")
-        field, estimate = estimate_spread_field_from_images(images, target, obs, finder=finder)
+        field, estimate = estimate_spread_field_from_images(images, target, obs)
         comp = field.components[0]
         click.echo(f"spread: {100 * comp.weight:.1f} % of the light {comp.sigma:.2f} px wider, {comp.radial:.4f} x "
                    f"the radius out (residual cost {estimate['cost'] / estimate['cost_without']:.3f} of the plain "

@@ -370,6 +370,21 @@ def _edge_directions(grid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return du.reshape(-1, 2), dv.reshape(-1, 2)
 
 
+def _view_grid(target: Checkerboard, ids, pixels) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A view's corners on the board's grid, to refine them again with other options.
+
+    Returns ``grid`` (rows, cols, 2), NaN where the view lacks a corner; the edge directions
+    ``dir_u``, ``dir_v`` (rows * cols, 2) of :func:`_edge_directions`; and ``keep`` (rows * cols,):
+    the corners present whose both directions are defined.
+    """
+    full = np.full((target.n_features, 2), np.nan)
+    full[np.asarray(ids, int)] = pixels
+    grid = full.reshape(target.rows, target.cols, 2)
+    du, dv = _edge_directions(grid)
+    keep = np.isfinite(du).all(1) & np.isfinite(dv).all(1) & np.isfinite(full).all(1)
+    return grid, du, dv, keep
+
+
 def _outer_x_junctions(gray: np.ndarray, grid: np.ndarray, half: np.ndarray, board_contrast: float) -> list[str]:
     """Sides of the grid beyond which the image shows another row/column of X-junctions.
 

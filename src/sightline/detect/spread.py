@@ -242,7 +242,7 @@ SCHEMA = "sightline.spread/1"
 
 
 def estimate_spread_field_from_images(paths, target, observations, *, views: int = 5,
-                                      max_evaluations: int = 300, finder: str = "auto") -> tuple[SpreadField, dict]:
+                                      max_evaluations: int = 300) -> tuple[SpreadField, dict]:
     """:func:`estimate_spread_field` on up to ``views`` of a detected set's images.
 
     Parameters
@@ -253,13 +253,12 @@ def estimate_spread_field_from_images(paths, target, observations, *, views: int
     target : Checkerboard
         The board.
     observations : Observations
-        The plain detection of those images (the views to draw from; ``image_size``).
+        The plain detection of those images (the views to draw from, their corners as the fit's
+        start; ``image_size``).
     views : int
         How many views to use, spread evenly over the detected ones.
     max_evaluations : int
         Nelder–Mead's budget.
-    finder : str
-        The chessboard finder(s) for the views' corners (:func:`sightline.detect.detect_chessboard`).
 
     Returns
     -------
@@ -272,26 +271,21 @@ def estimate_spread_field_from_images(paths, target, observations, *, views: int
     SightlineError
         No detected view could be used.
     """
-    from sightline.detect.chessboard import _auto_half, _edge_directions, detect_chessboard
+    from sightline.detect.chessboard import _auto_half, _view_grid
     from sightline.detect.each import _names, read_gray
 
     paths = [Path(p) for p in paths]
     by_name = dict(zip(_names(paths), paths))
-    names = [v.name for v in observations.views if v.name in by_name]
-    pick = [names[i] for i in np.unique(np.linspace(0, len(names) - 1, min(views, len(names))).round().astype(int))] \
-        if names else []
+    found = [v for v in observations.views if v.name in by_name]
+    pick = [found[i] for i in np.unique(np.linspace(0, len(found) - 1, min(views, len(found))).round().astype(int))] \
+        if found else []
     sets, used = [], []
-    for name in pick:
-        img = read_gray(by_name[name])
-        det = detect_chessboard(img, target, finder=finder)
-        full = np.full((target.n_features, 2), np.nan)
-        full[det.ids] = det.pixels
-        grid = full.reshape(target.rows, target.cols, 2)
-        du, dv = _edge_directions(grid)
-        keep = np.isfinite(du).all(1) & np.isfinite(dv).all(1) & np.isfinite(full).all(1)
+    for view in pick:
+        grid, du, dv, keep = _view_grid(target, view.ids, view.pixels)
         if keep.sum() >= 4:
-            sets.append((img, full[keep], du[keep], dv[keep], _auto_half(grid, 10)[keep]))
-            used.append(name)
+            sets.append((read_gray(by_name[view.name]), grid.reshape(-1, 2)[keep], du[keep], dv[keep],
+                         _auto_half(grid, 10)[keep]))
+            used.append(view.name)
     if not sets:
         raise SightlineError("no detected view to estimate a spread field from")
     field, info = estimate_spread_field(sets, observations.image_size, max_evaluations)
