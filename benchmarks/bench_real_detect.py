@@ -621,29 +621,39 @@ def variants_study(evaluations: int = 250) -> dict:
     return out
 
 
-def spread_renders(coma: float = 1.2, n_views: int = 6) -> dict:
-    """Coma renders of a Bouguet-like camera: the field estimated from two views vs the renderer's, and the
-    corners' mean radial error per radius bin (and rms) plain, with the true field and with the estimate."""
+#: the coma the issue set's estimate describes (``--spread``, 2026-12-17: 13.4 % of the light, 0 + 0.0069 px
+#: wider per px of radius, 0.0133 × the radius out of the centroid), as ``render_target(coma=, coma_tail=)``:
+#: the core's inward shift at the image corner, and the tail (weight, sigma, growth)
+ISSUE_SET_COMA = (0.0133 * 0.134 / (1 - 0.134) * float(np.hypot(319.5, 239.5)), (0.134, 0.0, 0.0069))
+
+
+def spread_renders(coma: float = 1.2, n_views: int = 6, tail=None, families=("coma",)) -> dict:
+    """Coma renders of a Bouguet-like camera: the field estimated from two views (each of ``families``) vs
+    the renderer's, and the corners' mean radial error per radius bin (and rms) plain, with the true field
+    and with the estimates. ``tail``: the coma's tail (weight, sigma, growth), default the renderer's
+    constant-width one."""
     cam = CameraModel.create("opencv5", (640, 480), fx=657.0, fy=657.0, cx=303.0, cy=242.6, k1=-0.254, k2=0.12)
     target = Checkerboard(13, 12, 30.0)
     centre = np.array([319.5, 239.5])
     views = []
     for k, pose in enumerate(random_views(cam, target, n_views, seed=3, fill=(0.6, 0.9), margin=8.0)):
-        img = render_target(cam, pose, target, supersample=6, blur=0.8, noise=1.0, seed=k, coma=coma)
+        img = render_target(cam, pose, target, supersample=6, blur=0.8, noise=1.0, seed=k, coma=coma, coma_tail=tail)
         det = detect_chessboard(img, target)
         if len(det) != target.n_features:
             continue
         grid = det.pixels.reshape(target.rows, target.cols, 2)
         du, dv = _edge_directions(grid)
         views.append((img, true_pixels(cam, pose, target)[1][det.ids], det, du, dv, grid))
-    truth_field = coma_field(coma, (640, 480))
-    est, info = estimate_spread_field([(v[0], v[2].pixels, v[3], v[4], _auto_half(v[5], 10)) for v in views[:2]],
-                                      (640, 480))
+    truth_field = coma_field(coma, (640, 480)) if tail is None else coma_field(coma, (640, 480), *tail)
+    sets = [(v[0], v[2].pixels, v[3], v[4], _auto_half(v[5], 10)) for v in views[:2]]
+    estimates = {fam: estimate_spread_field(sets, (640, 480), family=fam) for fam in families}
     truth = np.concatenate([v[1] for v in views])
     u = truth - centre
     r = np.linalg.norm(u, axis=1)
-    out = {"true_field": truth_field.to_dict(), "estimated_field": est.to_dict(), "estimate": info, "corners": {}}
-    for label, f in (("plain", None), ("true field", truth_field), ("estimated field", est)):
+    out = {"true_field": truth_field.to_dict(), "corners": {},
+           "estimated_fields": {fam: {"field": f.to_dict(), "estimate": info} for fam, (f, info) in estimates.items()}}
+    for label, f in [("plain", None), ("true field", truth_field)] + \
+            [(f"estimated {fam}", est) for fam, (est, _) in estimates.items()]:
         for w in (3, 10):
             err = np.concatenate([refine_saddle(img, det.pixels, du, dv, half=_auto_half(grid, w), spread=f)[0] - t
                                   for img, t, det, du, dv, grid in views])
@@ -990,12 +1000,18 @@ def main(argv=None):
                       + ", ".join(f"{k} {v:.2f}" for k, v in res["move_sigma"][label].items())
                       + "; default vs cornerSubPix w7: "
                       + ", ".join(f"{k} {v:.2f}" for k, v in res["vs_cornersubpix_sigma"][label].items()))
-        out["renders"] = res = spread_renders()
-        print("\n== coma renders (1.2 px): true field", res["true_field"]["components"],
-              "\n   estimated from 2 views", res["estimated_field"]["components"])
-        for label, v in res["corners"].items():
-            print(f"  {label:20s} radial by radius " + " ".join(f"{x:+.3f}" for x in v["radial_px"])
-                  + f" | rms {v['rms_px']:.4f}")
+        for key, title, kw in (("renders", "coma renders (1.2 px)", {}),
+                               ("renders_growing", "coma renders of the issue set's estimate (a tail that widens "
+                                f"with the radius, core {ISSUE_SET_COMA[0]:.2f} px in at the corner)",
+                               {"coma": ISSUE_SET_COMA[0], "tail": ISSUE_SET_COMA[1], "families": ("coma", "flare")})):
+            out[key] = res = spread_renders(**kw)
+            print(f"\n== {title}: true field", res["true_field"]["components"])
+            for fam, e in res["estimated_fields"].items():
+                print(f"   estimated from 2 views ({fam})", e["field"]["components"],
+                      f"cost {e['estimate']['cost'] / e['estimate']['cost_without']:.3f} of the plain fit's")
+            for label, v in res["corners"].items():
+                print(f"  {label:20s} radial by radius " + " ".join(f"{x:+.3f}" for x in v["radial_px"])
+                      + f" | rms {v['rms_px']:.4f}")
         return _write_json(args.json, out)
     if args.centroid:
         for name in args.sets.split(","):

@@ -191,3 +191,20 @@ def test_interlaced_field_offset_render():
     assert np.abs(blurred[1::2] - render_target(moved_cam, pose, BOARD, **opts)[1::2]).max() < 0.5   # grey levels
     with pytest.raises(SightlineError):
         render_coverage(cam, pose, BOARD, field_offset=1.5)
+
+
+def test_apply_coma_tail_growth_widens_the_tail_off_axis_and_keeps_the_centroid():
+    yy, xx = np.mgrid[0:201, 0:281]
+    spreads = []
+    for x, y in ((160, 110), (260, 185)):                # 20 px and 146 px from the centre (140, 100)
+        img = np.zeros((201, 281))
+        img[y, x] = 1.0
+        out = apply_coma(img, 0.8, 0.3, 0.0, tail_growth=0.01)
+        c = np.array([(out * xx).sum(), (out * yy).sum()]) / out.sum()
+        np.testing.assert_allclose(c, [x, y], atol=0.03)
+        spreads.append(np.sqrt((out * ((xx - c[0]) ** 2 + (yy - c[1]) ** 2)).sum() / out.sum()))
+        flat = apply_coma(img, 0.8, 0.3, 0.0)
+        assert np.abs(out - flat).max() > 1e-3
+    assert spreads[1] > 3 * spreads[0]
+    with pytest.raises(SightlineError):
+        apply_coma(np.zeros((5, 5)), 0.5, tail_growth=-0.1)

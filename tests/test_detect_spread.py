@@ -18,7 +18,7 @@ from sightline.cli import main
 from sightline.detect import detect_chessboard, detect_images
 from sightline.detect.chessboard import _auto_half
 from sightline.detect.spread import (SpreadComponent, SpreadField, coma_field, estimate_spread_field,
-                                     read_spread_field)
+                                     read_spread_field, write_spread_field)
 from sightline.detect.subpixel import refine_saddle
 from sightline.errors import SightlineError
 from sightline.io import read_observations
@@ -68,13 +68,36 @@ def test_detect_chessboard_with_a_field(coma_views):
 
 def test_estimate_recovers_the_renderers_field(coma_views):
     sets = [(img, det.pixels, du, dv, _auto_half(grid, 10)) for img, _, det, du, dv, grid in coma_views[:2]]
-    field, info = estimate_spread_field(sets, (640, 480), max_evaluations=90)
+    field, info = estimate_spread_field(sets, (640, 480), max_evaluations=90, family="flare")
     truth = coma_field(COMA, (640, 480)).components[0]
     got = field.components[0]
     assert info["cost"] < 0.5 * info["cost_without"]
     assert abs(got.weight - truth.weight) < 0.06
     # the centroid's offset from the core, weight × radial rate, is what moves the corners
     assert abs(got.weight * got.radial - truth.weight * truth.radial) < 0.15 * truth.weight * truth.radial
+
+
+#: the issue set's estimated coma as a render (core in at the image corner, tail weight, sigma, growth)
+GROWING = (0.83, (0.134, 0.0, 0.0069))
+
+
+def test_the_coma_family_recovers_a_tail_that_widens_and_removes_its_bias():
+    views = rendered_views(3, coma=GROWING[0], coma_tail=GROWING[1])
+    sets = [(img, det.pixels, du, dv, _auto_half(grid, 10)) for img, _, det, du, dv, grid in views[:1]]
+    field, info = estimate_spread_field(sets, (640, 480), max_evaluations=160)
+    truth = coma_field(GROWING[0], (640, 480), *GROWING[1]).components[0]
+    got = field.components[0]
+    assert info["cost"] < 0.6 * info["cost_without"]
+    assert abs(got.weight * got.radial - truth.weight * truth.radial) < 0.15 * truth.weight * truth.radial
+    assert 0.4 * truth.sigma_radial < got.sigma_radial < 1.6 * truth.sigma_radial
+    for w in (3, 10):
+        fitted, plain = [], []
+        for img, t, det, du, dv, grid in views:
+            half = _auto_half(grid, w)
+            fitted.append(refine_saddle(img, det.pixels, du, dv, half=half, spread=field)[0] - t)
+            plain.append(refine_saddle(img, det.pixels, du, dv, half=half)[0] - t)
+        assert abs(_radial_far(views, fitted)) < 0.05
+        assert _radial_far(views, plain) < -0.2
 
 
 def test_parts_keep_the_centroid_and_the_file_form_round_trips():
@@ -86,7 +109,25 @@ def test_parts_keep_the_centroid_and_the_file_form_round_trips():
     assert SpreadField.from_dict(field.to_dict()) == field
 
 
+def test_a_growing_component_widens_with_the_radius_and_old_files_read(tmp_path):
+    field = SpreadField((SpreadComponent(0.15, 0.2, (0.0, 0.0), 0.01, 0.005),), (319.5, 239.5))
+    parts = field.parts(np.array([[319.5, 239.5], [619.5, 639.5]]))
+    np.testing.assert_allclose(parts[1][1], [[0.2], [0.2 + 0.005 * 500.0]])
+    assert np.allclose(sum(w * o for w, _, o in parts), 0.0)
+    assert SpreadField.from_dict(field.to_dict()) == field
+    assert read_spread_field(write_spread_field(tmp_path / "f.json", field)) == field
+    old = tmp_path / "old.json"                          # a sightline.spread/1 file: no sigma_radial
+    old.write_text(json.dumps({"schema": "sightline.spread/1", "centre": [319.5, 239.5], "components": [
+        {"weight": 0.15, "sigma": 0.2, "offset": [0.0, 0.0], "radial": 0.01}]}))
+    assert read_spread_field(old) == SpreadField((SpreadComponent(0.15, 0.2, (0.0, 0.0), 0.01),), (319.5, 239.5))
+
+
 def test_bad_fields_and_options():
+    with pytest.raises(SightlineError):
+        SpreadField((SpreadComponent(0.1, 1.0, (0.0, 0.0), 0.01, -0.001),), (0.0, 0.0))
+    with pytest.raises(SightlineError):
+        estimate_spread_field([(np.zeros((5, 5)), np.zeros((1, 2)), np.ones((1, 2)), np.ones((1, 2)), np.ones(1))],
+                              (5, 5), family="gaussian")
     with pytest.raises(SightlineError):
         SpreadField((SpreadComponent(0.6, 1.0), SpreadComponent(0.5, 1.0)), (0.0, 0.0))
     with pytest.raises(SightlineError):

@@ -143,7 +143,9 @@ def _detect(images, target, refine, finder="auto", jobs=None, workers=None, sche
         info(f"spread: estimating the lens's field from up to 5 of {len(obs.views)} views")
         field, estimate = estimate_spread_field_from_images(images, target, obs)
         comp = field.components[0]
-        click.echo(f"spread: {100 * comp.weight:.1f} % of the light {comp.sigma:.2f} px wider, {comp.radial:.4f} x "
+        width = f"{comp.sigma:.2f} + {comp.sigma_radial:.4f} x the radius px" if comp.sigma_radial else \
+            f"{comp.sigma:.2f} px"
+        click.echo(f"spread: {100 * comp.weight:.1f} % of the light {width} wider, {comp.radial:.4f} x "
                    f"the radius out (residual cost {estimate['cost'] / estimate['cost_without']:.3f} of the plain "
                    f"fit's, from {', '.join(estimate['views'])}); detecting again with it", err=True)
         if spread_out is not None:

@@ -8,8 +8,9 @@ describes the spread as a mixture: a core plus components, each carrying a fract
 with its own extra Gaussian width and an offset from the *centroid* that may grow with the distance
 from the image centre::
 
-    PSF(x) = w_0 G(x − o_0; s) + Σ_k w_k G(x − o_k(p); sqrt(s² + 2 σ_k²)),
-    o_k(p) = offset_k + radial_k (p − centre),   w_0 = 1 − Σ w_k,   o_0 = −Σ w_k o_k / w_0
+    PSF(x) = w_0 G(x − o_0; s) + Σ_k w_k G(x − o_k(p); sqrt(s² + 2 σ_k(p)²)),
+    o_k(p) = offset_k + radial_k (p − centre),   σ_k(p) = sigma_k + sigma_radial_k |p − centre|,
+    w_0 = 1 − Σ w_k,   o_0 = −Σ w_k o_k / w_0
 
 (``s`` = √2 × the corner's own fitted blur, ``p`` the corner's position). Because the offsets are
 measured from the centroid, the corner that :func:`sightline.detect.subpixel.refine_saddle` reports
@@ -47,12 +48,16 @@ class SpreadComponent:
         Offset (px, x y) from the centroid, the same everywhere.
     radial : float
         Offset growing with the position: ``radial × (p − centre)`` more (px per px).
+    sigma_radial : float
+        Width growing with the distance from the centre: ``sigma_radial × |p − centre|`` more (px
+        per px, ≥ 0). A lens's coma flare grows in length and in width with the field angle.
     """
 
     weight: float
     sigma: float
     offset: tuple[float, float] = (0.0, 0.0)
     radial: float = 0.0
+    sigma_radial: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -72,14 +77,18 @@ class SpreadField:
 
     def __post_init__(self):
         total = sum(c.weight for c in self.components)
-        if not all(np.isfinite([c.weight, c.sigma, c.radial, *c.offset]).all() for c in self.components):
+        if not all(np.isfinite([c.weight, c.sigma, c.radial, c.sigma_radial, *c.offset]).all()
+                   for c in self.components):
             raise SightlineError("a spread component has a non-finite weight, width or offset")
-        if any(c.weight <= 0 or c.sigma < 0 for c in self.components) or total >= 1.0:
+        if any(c.weight <= 0 or c.sigma < 0 or c.sigma_radial < 0 for c in self.components) or total >= 1.0:
             raise SightlineError(f"spread components need weights > 0 summing below 1 and widths >= 0, got "
                                  f"{[(c.weight, c.sigma) for c in self.components]}")
 
-    def parts(self, points: np.ndarray) -> list[tuple[float, float, np.ndarray]]:
+    def parts(self, points: np.ndarray) -> list[tuple[float, float | np.ndarray, np.ndarray]]:
         """``(weight, extra sigma, offsets (n, 2))`` of the core and every component at ``points`` (n, 2).
+
+        The extra sigma is a float, or an (n, 1) array for a component whose width grows with the
+        distance from the centre (``sigma_radial`` > 0).
 
         Parameters
         ----------
@@ -93,7 +102,9 @@ class SpreadField:
         """
         p = np.asarray(points, float).reshape(-1, 2)
         u = p - np.asarray(self.centre, float)
-        out = [(c.weight, c.sigma, np.asarray(c.offset, float) + c.radial * u) for c in self.components]
+        r = np.linalg.norm(u, axis=1)[:, None]
+        out = [(c.weight, c.sigma + c.sigma_radial * r if c.sigma_radial else c.sigma,
+                np.asarray(c.offset, float) + c.radial * u) for c in self.components]
         w0 = 1.0 - sum(w for w, _, _ in out)
         o0 = -sum(w * o for w, _, o in out) / w0 if out else np.zeros_like(p)
         return [(w0, 0.0, o0)] + out
@@ -107,7 +118,7 @@ class SpreadField:
         """
         return {"centre": list(map(float, self.centre)),
                 "components": [{"weight": c.weight, "sigma": c.sigma, "offset": list(map(float, c.offset)),
-                                "radial": c.radial} for c in self.components]}
+                                "radial": c.radial, "sigma_radial": c.sigma_radial} for c in self.components]}
 
     @classmethod
     def from_dict(cls, d: dict) -> "SpreadField":
@@ -116,18 +127,21 @@ class SpreadField:
         Parameters
         ----------
         d : dict
-            ``centre`` and ``components`` (each ``weight``, ``sigma``, ``offset``, ``radial``).
+            ``centre`` and ``components`` (each ``weight``, ``sigma``, ``offset``, ``radial``, and
+            optionally ``sigma_radial``, 0 where absent).
 
         Returns
         -------
         SpreadField
         """
         return cls(tuple(SpreadComponent(float(c["weight"]), float(c["sigma"]), tuple(map(float, c["offset"])),
-                                         float(c["radial"])) for c in d["components"]),
+                                         float(c["radial"]), float(c.get("sigma_radial", 0.0)))
+                         for c in d["components"]),
                    tuple(map(float, d["centre"])))
 
 
-def coma_field(coma: float, image_size, tail_weight: float = 0.3, tail_sigma: float = 1.2) -> SpreadField:
+def coma_field(coma: float, image_size, tail_weight: float = 0.3, tail_sigma: float = 1.2,
+               tail_growth: float = 0.0) -> SpreadField:
     """The renderer's coma (:func:`sightline.synth.psf.apply_coma`) as a :class:`SpreadField`.
 
     Parameters
@@ -138,6 +152,8 @@ def coma_field(coma: float, image_size, tail_weight: float = 0.3, tail_sigma: fl
         Width, height (px).
     tail_weight, tail_sigma : float
         The renderer's tail fraction and width.
+    tail_growth : float
+        The tail width's growth per px of radius (``apply_coma(tail_growth=)``).
 
     Returns
     -------
@@ -149,23 +165,45 @@ def coma_field(coma: float, image_size, tail_weight: float = 0.3, tail_sigma: fl
     cx, cy = (w - 1) / 2, (h - 1) / 2
     scale = coma / np.hypot(cx, cy)
     radial = float(scale * (1 - tail_weight) / tail_weight)
-    return SpreadField((SpreadComponent(tail_weight, tail_sigma, (0.0, 0.0), radial),), (cx, cy))
+    return SpreadField((SpreadComponent(tail_weight, tail_sigma, (0.0, 0.0), radial, tail_growth),), (cx, cy))
 
 
-def _field_from(theta: np.ndarray, centre) -> SpreadField:
-    """The flare field of the unconstrained parameters ``theta`` = (logit of 2 × weight, log sigma, radial)."""
-    weight = 0.5 / (1.0 + np.exp(-theta[0]))
-    return SpreadField((SpreadComponent(float(weight), float(np.exp(theta[1])), (0.0, 0.0), float(theta[2])),),
+#: the one-component families :func:`estimate_spread_field` fits: ``"coma"`` a flare whose offset and
+#: width grow with the distance from the centre (weight, sigma, sigma_radial, radial), ``"flare"`` one of
+#: constant width (weight, sigma, radial)
+FAMILIES = ("coma", "flare")
+
+
+def _field_from(theta: np.ndarray, centre, family: str = "coma") -> SpreadField:
+    """The field of the unconstrained parameters ``theta``: (logit of 2 × weight, log sigma, radial) for
+    ``"flare"``; (logit of 2 × weight, log sigma, sigma_radial (its absolute value), radial) for ``"coma"``."""
+    weight = float(0.5 / (1.0 + np.exp(-theta[0])))
+    sigma = float(np.exp(theta[1]))
+    if family == "flare":
+        return SpreadField((SpreadComponent(weight, sigma, (0.0, 0.0), float(theta[2])),), tuple(centre))
+    return SpreadField((SpreadComponent(weight, sigma, (0.0, 0.0), float(theta[3]), abs(float(theta[2]))),),
                        tuple(centre))
 
 
-def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 300,
-                          start: SpreadField | None = None) -> tuple[SpreadField, dict]:
+def _theta_from(component: SpreadComponent, family: str) -> np.ndarray:
+    """:func:`_field_from`'s ``theta`` of a one-component field's component."""
+    head = [np.log(component.weight / max(0.5 - component.weight, 1e-9)), np.log(max(component.sigma, 1e-3))]
+    if family == "flare":
+        return np.array(head + [component.radial])
+    return np.array(head + [component.sigma_radial, component.radial])
+
+
+def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 400,
+                          start: SpreadField | None = None, family: str = "coma") -> tuple[SpreadField, dict]:
     """Fit a flare :class:`SpreadField` to a set's corners by profile likelihood.
 
     The field has one component beside the core, an off-axis flare: a fraction ``weight`` of the
-    light (at most half), ``sigma`` px wider, offset from the centroid by ``radial × (p − centre)``
-    (coma: the renderer's is of this form). Every corner is refined with the field
+    light (at most half), offset from the centroid by ``radial × (p − centre)``, and wider than the
+    core by ``sigma + sigma_radial × |p − centre|`` (family ``"coma"``: a lens's comatic flare
+    grows in length and in width with the field; the renderer's ``apply_coma(tail_growth=)`` is of
+    this form) or by a constant ``sigma`` (family ``"flare"``; ``apply_coma`` without growth). On the
+    issue-12 set the coma family's cost is 0.926 of the symmetric fit's against the flare's 0.954,
+    and it moves the calibration less with the window (docs/benchmarks.md §7). Every corner is refined with the field
     (:func:`sightline.detect.subpixel.refine_saddle`, ``spread=``) and the three parameters are
     chosen to minimise the sum of the fits' weighted squared residuals (Nelder–Mead; each
     evaluation refits every corner). The field is the lens's, shared by all views: pass corners
@@ -185,8 +223,11 @@ def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 300,
         Nelder–Mead's evaluation budget.
     start : SpreadField, optional
         Starting field, one component (default: 15 % of the light 1 px wider, 0.01 × the radius
-        out). The first simplex steps 0.7 in the weight's logit, 0.4 in the log width and 0.006 in
-        the radial rate.
+        out, for ``"coma"`` 0.002 px wider per px of radius). The first simplex steps 0.7 in the
+        weight's logit, 0.4 in the log width, 0.002 in the width's growth and 0.006 in the radial
+        rate.
+    family : {"coma", "flare"}
+        The component's form (:data:`FAMILIES`).
 
     Returns
     -------
@@ -197,12 +238,14 @@ def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 300,
     Raises
     ------
     SightlineError
-        No corners, or a start that is not one component.
+        No corners, a start that is not one component, or an unknown family.
     """
     from scipy.optimize import minimize
 
     from sightline.detect.subpixel import refine_saddle
 
+    if family not in FAMILIES:
+        raise SightlineError(f"spread family must be one of {', '.join(FAMILIES)}, got {family!r}")
     if start is not None and len(start.components) != 1:
         raise SightlineError("the flare field has one component; start has "
                              f"{len(start.components)}")
@@ -219,30 +262,30 @@ def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 300,
             total += float(np.sum(np.where(ok, info["cost"], 0.0)))
         return total
 
-    if start is None:
-        theta0 = np.array([np.log(0.15 / 0.35), 0.0, 0.01])
-    else:
-        c = start.components[0]
-        theta0 = np.array([np.log(c.weight / max(0.5 - c.weight, 1e-9)), np.log(max(c.sigma, 1e-3)), c.radial])
+    theta0 = _theta_from(start.components[0] if start is not None else
+                         SpreadComponent(0.15, 1.0, (0.0, 0.0), 0.01, 0.002 if family == "coma" else 0.0), family)
     without = cost(None)
     # the first simplex: steps of the parameters' natural sizes (Nelder–Mead's default, 5 % of each
     # value, hardly moves parameters that start at 0, such as an offset)
-    steps = np.array([0.7, 0.4, 0.006])
+    steps = np.array([0.7, 0.4, 0.006] if family == "flare" else [0.7, 0.4, 0.002, 0.006])
     simplex = np.vstack([theta0] + [theta0 + np.eye(len(theta0))[i] * steps[i] for i in range(len(theta0))])
-    res = minimize(lambda th: cost(_field_from(th, centre)), theta0, method="Nelder-Mead",
+    res = minimize(lambda th: cost(_field_from(th, centre, family)), theta0, method="Nelder-Mead",
                    options={"maxfev": int(max_evaluations), "xatol": 1e-3, "fatol": 1e-6 * without,
                             "initial_simplex": simplex})
-    field = _field_from(res.x, centre)
+    field = _field_from(res.x, centre, family)
     return field, {"cost": float(res.fun), "cost_without": without, "evaluations": int(res.nfev),
                    "corners": int(sum(len(s[1]) for s in sets))}
 
 
-#: the schema of a spread-field file (``sightline detect --spread-out``)
-SCHEMA = "sightline.spread/1"
+#: the schema of a spread-field file (``sightline detect --spread-out``); ``/2`` added the components'
+#: ``sigma_radial``
+SCHEMA = "sightline.spread/2"
+#: schemas :func:`read_spread_field` reads (a ``/1`` file's components have no ``sigma_radial``: 0)
+READ_SCHEMAS = ("sightline.spread/1", SCHEMA)
 
 
 def estimate_spread_field_from_images(paths, target, observations, *, views: int = 5,
-                                      max_evaluations: int = 300) -> tuple[SpreadField, dict]:
+                                      max_evaluations: int = 400, family: str = "coma") -> tuple[SpreadField, dict]:
     """:func:`estimate_spread_field` on up to ``views`` of a detected set's images.
 
     Parameters
@@ -259,6 +302,8 @@ def estimate_spread_field_from_images(paths, target, observations, *, views: int
         How many views to use, spread evenly over the detected ones.
     max_evaluations : int
         Nelder–Mead's budget.
+    family : {"coma", "flare"}
+        The field's form (:data:`FAMILIES`).
 
     Returns
     -------
@@ -288,7 +333,7 @@ def estimate_spread_field_from_images(paths, target, observations, *, views: int
             used.append(view.name)
     if not sets:
         raise SightlineError("no detected view to estimate a spread field from")
-    field, info = estimate_spread_field(sets, observations.image_size, max_evaluations)
+    field, info = estimate_spread_field(sets, observations.image_size, max_evaluations, family=family)
     return field, info | {"views": used}
 
 
@@ -337,7 +382,7 @@ def read_spread_field(path) -> SpreadField:
         d = json.loads(Path(path).read_text())
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         raise SightlineError(f"{path}: cannot read a spread field ({exc.__class__.__name__}: {exc})") from None
-    if not isinstance(d, dict) or d.get("schema") != SCHEMA:
+    if not isinstance(d, dict) or d.get("schema") not in READ_SCHEMAS:
         raise SightlineError(f"{path}: not a spread-field file (schema {SCHEMA!r} expected)")
     try:
         return SpreadField.from_dict(d)

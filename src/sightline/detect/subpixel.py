@@ -557,8 +557,8 @@ def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0,
         if spread is None:
             return None
         parts = spread.parts(points)
-        return lambda p, Xr, Yr, out, rows: _spread_model(p, Xr, Yr, [(w, sg, o[rows]) for w, sg, o in parts],
-                                                          True, out)
+        return lambda p, Xr, Yr, out, rows: _spread_model(
+            p, Xr, Yr, [(w, sg[rows] if np.ndim(sg) else sg, o[rows]) for w, sg, o in parts], True, out)
     first = None
     if spread is None and not (curvature or skew) and np.array_equal(params[:, 6], start_blur):
         # the start's edges are those of the linear fit above (offset and contrast aside)

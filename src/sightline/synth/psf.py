@@ -33,8 +33,34 @@ TAIL_SIGMA = 1.2
 VERTICAL_TAIL_PX = 1.5
 
 
+def _growing_blur(img: np.ndarray, sigma0: float, growth: float, r: np.ndarray, levels: int = 9) -> np.ndarray:
+    """Gaussian blur of std ``sigma0 + growth · r`` per pixel (``r`` (H, W): px from the centre).
+
+    The image blurred at ``levels`` stds evenly spaced over the range, interpolated linearly per
+    pixel between the two nearest (for std 0 the image itself).
+    """
+    lo, hi = sigma0, sigma0 + growth * float(r.max())
+    if hi - lo < 1e-6:
+        hi = lo + 1e-6
+    stds = np.linspace(lo, hi, levels)
+    t = (sigma0 + growth * r - lo) / (hi - lo) * (levels - 1)
+    i0 = np.clip(t.astype(int), 0, levels - 2)
+    f = (t - i0).astype(np.float32)
+    out = np.zeros(img.shape, np.float32)
+    prev = None
+    for i, s in enumerate(stds):
+        k = 2 * int(np.ceil(4 * s)) + 1
+        cur = cv2.GaussianBlur(img, (k, k), s, borderType=cv2.BORDER_REFLECT) if s > 0 else img
+        cur = cur.astype(np.float32)
+        if prev is not None:
+            m = i0 == i - 1
+            out[m] = (1 - f[m]) * prev[m] + f[m] * cur[m]
+        prev = cur
+    return out
+
+
 def apply_coma(img: np.ndarray, coma: float, tail_weight: float = TAIL_WEIGHT,
-               tail_sigma: float = TAIL_SIGMA) -> np.ndarray:
+               tail_sigma: float = TAIL_SIGMA, tail_growth: float = 0.0) -> np.ndarray:
     """Spread an ideal (float) image by the field-dependent asymmetric PSF of the module docstring.
 
     Parameters
@@ -46,7 +72,11 @@ def apply_coma(img: np.ndarray, coma: float, tail_weight: float = TAIL_WEIGHT,
     tail_weight : float
         Fraction of the light in the outward tail (0 < w < 1).
     tail_sigma : float
-        Gaussian spread (px) of the tail.
+        Gaussian spread (px) of the tail at the image centre.
+    tail_growth : float
+        Growth of the tail's spread with the distance ``r`` from the centre: its std is
+        ``tail_sigma + tail_growth · r`` (px per px, ≥ 0). A real lens's comatic flare widens
+        as it lengthens (the issue-12 set's, fitted: 0 + 0.0069 r, docs/benchmarks.md §7).
 
     Returns
     -------
@@ -56,6 +86,9 @@ def apply_coma(img: np.ndarray, coma: float, tail_weight: float = TAIL_WEIGHT,
         raise SightlineError(f"coma must be a finite number ≥ 0 (px), got {coma!r}")
     if not 0 < tail_weight < 1:
         raise SightlineError(f"tail_weight must be between 0 and 1, got {tail_weight!r}")
+    if not (np.isfinite(tail_sigma) and tail_sigma >= 0 and np.isfinite(tail_growth) and tail_growth >= 0):
+        raise SightlineError(f"the tail's spread and its growth must be finite and ≥ 0, got {tail_sigma!r}, "
+                             f"{tail_growth!r}")
     img = np.asarray(img, np.float64)
     if coma == 0:
         return img
@@ -72,8 +105,11 @@ def apply_coma(img: np.ndarray, coma: float, tail_weight: float = TAIL_WEIGHT,
                          cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
 
     core = radial(img.astype(np.float32), -scale)
-    k = 2 * int(np.ceil(4 * tail_sigma)) + 1
-    wide = cv2.GaussianBlur(img, (k, k), tail_sigma, borderType=cv2.BORDER_REFLECT).astype(np.float32)
+    if tail_growth > 0:
+        wide = _growing_blur(img.astype(np.float32), tail_sigma, tail_growth, np.hypot(rx, ry))
+    else:
+        k = 2 * int(np.ceil(4 * tail_sigma)) + 1
+        wide = cv2.GaussianBlur(img, (k, k), tail_sigma, borderType=cv2.BORDER_REFLECT).astype(np.float32)
     tail = radial(wide, d_tail * scale)
     return (1 - tail_weight) * core.astype(np.float64) + tail_weight * tail.astype(np.float64)
 
