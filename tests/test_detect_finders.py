@@ -103,3 +103,30 @@ def test_parallel_detection_equals_serial():
     assert par.rejected == serial.rejected
     with pytest.raises(SightlineError, match="jobs must be"):
         detect_images(paths, target, jobs=0)
+
+
+def test_the_cli_says_when_the_classic_finder_failed_on_most_views(image, tmp_path, monkeypatch, capsys):
+    from sightline.cli import main
+
+    real = cv2.findChessboardCorners
+
+    def shuffled(img, size, flags=0):      # every classic grid irregular, as on the issue-12 set
+        ok, c = real(img, size, flags=flags)
+        c = c.copy()
+        c[[3, 4]] = c[[4, 3]]
+        return ok, c
+
+    monkeypatch.setattr(chessboard.cv2, "findChessboardCorners", shuffled)
+    files = []
+    for k in range(3):
+        files.append(tmp_path / f"v{k}.png")
+        cv2.imwrite(str(files[-1]), image)
+    spec = "checkerboard:8x5:25"
+    assert main(["detect", *map(str, files), "--target", spec, "-o", str(tmp_path / "a.json")]) == 0
+    err = capsys.readouterr().err
+    assert "note: OpenCV's classic finder failed on 3 of 3 views" in err and "--finder sb" in err
+    assert main(["detect", *map(str, files), "--target", spec, "--finder", "sb", "-o", str(tmp_path / "b.json")]) == 0
+    assert "note:" not in capsys.readouterr().err
+    monkeypatch.setattr(chessboard.cv2, "findChessboardCorners", real)
+    assert main(["detect", *map(str, files), "--target", spec, "-o", str(tmp_path / "c.json")]) == 0
+    assert "note:" not in capsys.readouterr().err

@@ -85,6 +85,18 @@ def warn(msg: str):
         click.echo(f"warning: {msg}", err=True)
 
 
+def note(msg: str):
+    """Print ``note: MSG`` on stderr: advice that changes nothing in the run (hidden by ``-q``).
+
+    Parameters
+    ----------
+    msg : str
+        The advice.
+    """
+    if _Verbosity.level >= 0:
+        click.echo(f"note: {msg}", err=True)
+
+
 def progress(total: int | None, label: str, *, running: bool = False):
     """A progress callback ``cb(done, total[, name])``: a bar on a terminal, else a line per item.
 

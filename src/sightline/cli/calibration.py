@@ -12,7 +12,7 @@ import click
 
 from sightline.cli._batch import report_failures, run_items, scheduler_option, workers_option
 from sightline.cli._helpers import (Number, RegistryHelpOption, freeze_objects_at_exit, keep_freed_image_memory,
-                                    info, load_with_one_blas_thread, make_output_dir, parse_list, progress, warn,
+                                    info, load_with_one_blas_thread, make_output_dir, note, parse_list, progress, warn,
                                     write_calibration)
 
 
@@ -181,7 +181,23 @@ def _detect_plain(images, target, refine, finder="auto", jobs=None, workers=None
     if warn_rejected:
         for name, reason in obs.rejected:
             warn(f"{name}: {reason}; skipped")
+        if chess and finder == "auto":
+            _note_classic_failures(obs)
     return obs
+
+
+def _note_classic_failures(obs) -> None:
+    """Say so when OpenCV's classic finder failed on most views before SB found them.
+
+    ``auto`` tries ``findChessboardCorners`` first; on a set where it fails (small squares, strong
+    distortion: the issue-12 set, where it fails on 19 of 20 images) every image pays its failed
+    attempt (~70 ms at 640×480, more than SB itself) before SB runs. ``--finder sb`` skips it.
+    """
+    views = obs.views
+    fell = sum(1 for v in views if (v.detection or {}).get("finder", "classic") != "classic")
+    if fell >= 3 and 2 * fell >= len(views):
+        note(f"OpenCV's classic finder failed on {fell} of {len(views)} views before findChessboardCornersSB "
+             "found them; --finder sb skips the classic attempt (faster on such sets)")
 
 
 @click.command()
