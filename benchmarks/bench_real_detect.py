@@ -138,7 +138,8 @@ def study_set(name: str) -> dict:
         if ok:
             cv2.cornerSubPix(g, c, (5, 5), (-1, -1), crit)
 
-    times = time_per_image(imgs, {"ours": lambda g: detect_chessboard(g, target), "reference": reference}, 3)
+    times = time_per_image(imgs, {"ours": lambda g: detect_chessboard(g, target), "reference": reference,
+                                  "ours sb": lambda g: detect_chessboard(g, target, finder="sb")}, 3)
     t_ours, t_ref = times["ours"]["wall"].min(axis=1), times["reference"]["wall"].min(axis=1)
     c_ours, c_ref = times["ours"]["cpu"].min(axis=1), times["reference"]["cpu"].min(axis=1)
     timing = {"sightline_ms": 1e3 * float(np.median(t_ours)), "sb_cornersubpix_ms": 1e3 * float(np.median(t_ref))}
@@ -146,6 +147,9 @@ def study_set(name: str) -> dict:
     timing["sightline_cpu_ms"] = 1e3 * float(np.median(c_ours))
     timing["sb_cornersubpix_cpu_ms"] = 1e3 * float(np.median(c_ref))
     timing["cpu_ratio"] = timing["sightline_cpu_ms"] / timing["sb_cornersubpix_cpu_ms"]
+    # finder="sb": what --finder sb costs (the classic attempt skipped), against the same reference
+    timing["sightline_sb_ms"] = 1e3 * float(np.median(times["ours sb"]["wall"].min(axis=1)))
+    timing["sb_ratio"] = timing["sightline_sb_ms"] / timing["sb_cornersubpix_ms"]
     return {"images": per_image, "calibration": table, "window_move_sigma": move, "vs_cornersubpix_sigma": vs_cv,
             "timing": timing}
 
@@ -988,8 +992,9 @@ def main(argv=None):
     if args.spread:
         for name in args.sets.split(","):
             out[name] = res = spread_study(name)
-            comps = ", ".join(f"{100 * c['weight']:.1f} % {c['sigma']:.2f} px wider, offset {c['offset']}, "
-                              f"{c['radial']:.4f} x radius" for c in res["field"]["components"])
+            comps = ", ".join(f"{100 * c['weight']:.1f} % {c['sigma']:.2f} + {c.get('sigma_radial', 0.0):.5f} x radius "
+                              f"px wider, offset {c['offset']}, {c['radial']:.4f} x radius"
+                              for c in res["field"]["components"])
             e = res["estimate"]
             print(f"\n== {name}: field {comps}; cost {e['cost'] / e['cost_without']:.3f} of the plain fit's, "
                   f"{e['evaluations']} evaluations, {res['estimate_seconds']:.0f} s")
@@ -1111,7 +1116,8 @@ def main(argv=None):
         t = res["timing"]
         print(f"  time/image: sightline {t['sightline_ms']:.1f} ms, SB+cornerSubPix {t['sb_cornersubpix_ms']:.1f} ms, "
               f"ratio {t['ratio']:.2f} (CPU {t['sightline_cpu_ms']:.1f} vs {t['sb_cornersubpix_cpu_ms']:.1f} ms, "
-              f"{t['cpu_ratio']:.2f}); peak RSS {res['peak_rss_mb']:.0f} MB")
+              f"{t['cpu_ratio']:.2f}); --finder sb {t['sightline_sb_ms']:.1f} ms, ratio {t['sb_ratio']:.2f}; "
+              f"peak RSS {res['peak_rss_mb']:.0f} MB")
     for name in ("left", "procam"):
         out[f"lsf_{name}"] = lsf_study(name)
         print(f"\n== line-spread function of radial edges, {name}")

@@ -21,7 +21,9 @@ fits it to a set's corners by profile likelihood.
 
 The renderer's coma (:func:`sightline.synth.psf.apply_coma`: a core ``(1 − w)`` moved inwards by
 ``coma · r / r_corner`` and a tail ``w`` of width ``σ_t`` moved outwards so that the centroid stays put)
-is :func:`coma_field` exactly, up to the renderer's Gaussian core blur, which the fit's own blur takes.
+is :func:`coma_field` exactly, up to the renderer's Gaussian core blur, which the fit's own blur takes;
+with ``tail_growth`` (a tail that widens with the radius, as a real lens's comatic flare does) it is
+``coma_field(..., tail_growth=)``, the form :func:`estimate_spread_field` fits by default.
 """
 
 from __future__ import annotations
