@@ -204,9 +204,10 @@ def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 400,
     core by ``sigma + sigma_radial × |p − centre|`` (family ``"coma"``: a lens's comatic flare
     grows in length and in width with the field; the renderer's ``apply_coma(tail_growth=)`` is of
     this form) or by a constant ``sigma`` (family ``"flare"``; ``apply_coma`` without growth). On the
-    issue-12 set the coma family's cost is 0.926 of the symmetric fit's against the flare's 0.954,
-    and it moves the calibration less with the window (docs/benchmarks.md §7). Every corner is refined with the field
-    (:func:`sightline.detect.subpixel.refine_saddle`, ``spread=``) and the three parameters are
+    issue-12 set the coma family moves k1 across windows 3–10 by 0.99σ against the flare's 1.63σ
+    (docs/benchmarks.md §7); on sets without a growing flare it finds a growth of 0 and the flare's
+    field. Every corner is refined with the field
+    (:func:`sightline.detect.subpixel.refine_saddle`, ``spread=``) and the parameters are
     chosen to minimise the sum of the fits' weighted squared residuals (Nelder–Mead; each
     evaluation refits every corner). The field is the lens's, shared by all views: pass corners
     from several views, with windows wide enough to hold the spread (10 px or 0.4 × the spacing).

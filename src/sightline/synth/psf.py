@@ -76,7 +76,7 @@ def apply_coma(img: np.ndarray, coma: float, tail_weight: float = TAIL_WEIGHT,
     tail_growth : float
         Growth of the tail's spread with the distance ``r`` from the centre: its std is
         ``tail_sigma + tail_growth · r`` (px per px, ≥ 0). A real lens's comatic flare widens
-        as it lengthens (the issue-12 set's, fitted: 0 + 0.0069 r, docs/benchmarks.md §7).
+        as it lengthens (the issue-12 set's, fitted: 0 + 0.007–0.008 r, docs/benchmarks.md §7).
 
     Returns
     -------
