@@ -178,21 +178,23 @@ FAMILIES = ("coma", "flare")
 
 def _field_from(theta: np.ndarray, centre, family: str = "coma") -> SpreadField:
     """The field of the unconstrained parameters ``theta``: (logit of 2 × weight, log sigma, radial) for
-    ``"flare"``; (logit of 2 × weight, log sigma, sigma_radial (its absolute value), radial) for ``"coma"``."""
+    ``"flare"``; (logit of 2 × weight, sigma, sigma_radial, radial) for ``"coma"``, the widths taken by
+    their absolute values (a width of 0, where the issue-12 set's estimate goes, is then a point
+    Nelder–Mead reaches: in log sigma it walked towards −∞ for 250 evaluations of its 400)."""
     weight = float(0.5 / (1.0 + np.exp(-theta[0])))
-    sigma = float(np.exp(theta[1]))
     if family == "flare":
-        return SpreadField((SpreadComponent(weight, sigma, (0.0, 0.0), float(theta[2])),), tuple(centre))
-    return SpreadField((SpreadComponent(weight, sigma, (0.0, 0.0), float(theta[3]), abs(float(theta[2]))),),
-                       tuple(centre))
+        return SpreadField((SpreadComponent(weight, float(np.exp(theta[1])), (0.0, 0.0), float(theta[2])),),
+                           tuple(centre))
+    return SpreadField((SpreadComponent(weight, abs(float(theta[1])), (0.0, 0.0), float(theta[3]),
+                                        abs(float(theta[2]))),), tuple(centre))
 
 
 def _theta_from(component: SpreadComponent, family: str) -> np.ndarray:
     """:func:`_field_from`'s ``theta`` of a one-component field's component."""
-    head = [np.log(component.weight / max(0.5 - component.weight, 1e-9)), np.log(max(component.sigma, 1e-3))]
+    logit = np.log(component.weight / max(0.5 - component.weight, 1e-9))
     if family == "flare":
-        return np.array(head + [component.radial])
-    return np.array(head + [component.sigma_radial, component.radial])
+        return np.array([logit, np.log(max(component.sigma, 1e-3)), component.radial])
+    return np.array([logit, component.sigma, component.sigma_radial, component.radial])
 
 
 def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 400,
@@ -228,7 +230,7 @@ def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 400,
         Starting field, one component (default: 15 % of the light 1 px wider, 0.01 × the radius
         out, for ``"coma"`` 0.002 px wider per px of radius). The first simplex steps 0.7 in the
         weight's logit, 0.4 in the log width, 0.002 in the width's growth and 0.006 in the radial
-        rate.
+        rate (for ``"coma"``, 0.4 px in the width itself).
     family : {"coma", "flare"}
         The component's form (:data:`FAMILIES`).
 
