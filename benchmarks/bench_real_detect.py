@@ -39,7 +39,9 @@ JPEG) and the procam-graycode white-lit views (``capture_*/graycode_40.png``, 9�
     (:func:`sightline.detect.spread.estimate_spread_field_from_images`), then the window study
     with ``detect_chessboard(window=w, spread=field)`` beside the plain fit's and cornerSubPix's
     (:func:`spread_study`); on coma renders, the field estimated from two views against the
-    renderer's and the corners' error with each (:func:`spread_renders`).
+    renderer's and the corners' error with each (:func:`spread_renders`); with ``--bouguet``, what
+    the issue set's field predicts of independent methods (our plain fit's and the judge's
+    difference from cornerSubPix) on renders, beside the real set's (:func:`predictive_check`).
 
 Peak memory: the time/image line of each set ends with this process's peak resident size over
 that set's study (a)–(c) (the peak reset before each set); the run ends with the whole run's peak.
@@ -668,6 +670,56 @@ def spread_renders(coma: float = 1.2, n_views: int = 6, tail=None, families=("co
     return out
 
 
+def predictive_check(field: SpreadField, n_views: int = 12) -> dict:
+    """What an estimated field predicts of independent corner methods: the radial difference from
+    cornerSubPix (half 7) of our plain default and of the PSF-linear judge at each window, per radius
+    bin (0–100 / 100–200 / 200–300 px from the calibrated centre), on the issue set and on renders of a
+    Bouguet-like camera with ``field`` as the coma (``coma_tail``), alone and with the set's tone curve
+    and upward tail (``render_target(tone_gamma=1.8, vertical_tail=0.3)``). A field that is the lens's
+    spread predicts the real differences; the likelihood that estimated it never saw cornerSubPix or
+    the judge."""
+    target = Checkerboard(13, 12, 30.0)
+    bins = RADIUS_BINS[:3]
+
+    def differences(imgs, centre):
+        rows = []
+        for g in imgs:
+            det = detect_chessboard(g, target)
+            if len(det) != target.n_features:
+                continue
+            grid = det.pixels.reshape(target.rows, target.cols, 2)
+            du, dv = _edge_directions(grid)
+            csp = refine_opencv(g, detect_chessboard(g, target, refine="none").pixels, half=7)
+            cols = [det.pixels, csp] + [np.where(ok[:, None], c, np.nan) for c, ok in
+                                        (refine_edge_moment(g, det.pixels, du, dv, _auto_half(grid, w))
+                                         for w in CENTROID_WINDOWS)]
+            rows.append(np.stack(cols, 1))
+        a = np.concatenate(rows)
+        u = a[:, 1] - centre
+        r = np.linalg.norm(u, axis=1)
+        ur = u / r[:, None]
+        labels = ["ours default"] + [f"judge w{w}" for w in CENTROID_WINDOWS]
+        return {lab: [float(np.nanmean(np.sum((a[m, 0 if k == 0 else k + 1] - a[m, 1]) * ur[m], axis=1)))
+                      for lo, hi in bins for m in [(r >= lo) & (r < hi)]] for k, lab in enumerate(labels)}
+
+    comp = field.components[0]
+    coma = comp.radial * comp.weight / (1 - comp.weight) * float(np.hypot(*field.centre))
+    tail = (comp.weight, comp.sigma, comp.sigma_radial)
+    out = {"render_coma": [coma, list(tail)], "bins_px": [list(b) for b in bins]}
+    if "bouguet" in SETS:
+        imgs = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in SETS["bouguet"][0]()]
+        centre = np.array([BOUGUET_PUBLISHED["cx"][0], BOUGUET_PUBLISHED["cy"][0]])
+        out["issue set (real)"] = differences(imgs, centre)
+    cam = CameraModel.create("opencv5", (640, 480), fx=657.0, fy=657.0, cx=303.0, cy=242.6, k1=-0.254, k2=0.12)
+    poses = random_views(cam, target, n_views, seed=3, fill=(0.6, 0.9), margin=8.0)
+    for label, kw in (("renders: the field", {}),
+                      ("renders: the field + tone 1.8 + upward tail 0.3", {"tone_gamma": 1.8, "vertical_tail": 0.3})):
+        imgs = [render_target(cam, pose, target, supersample=6, blur=0.8, noise=1.0, seed=k, coma=coma, coma_tail=tail,
+                              **kw) for k, pose in enumerate(poses)]
+        out[label] = differences(imgs, np.array([303.0, 242.6]))
+    return out
+
+
 # ------------------------------------------------------------------ (f) real-image consistency
 STEREO = DATA / "opencv-stereo-chessboard"
 METHODS = ("ours default", "cornerSubPix w5", "cornerSubPix w7", "SB own")
@@ -1005,6 +1057,15 @@ def main(argv=None):
                       + ", ".join(f"{k} {v:.2f}" for k, v in res["move_sigma"][label].items())
                       + "; default vs cornerSubPix w7: "
                       + ", ".join(f"{k} {v:.2f}" for k, v in res["vs_cornersubpix_sigma"][label].items()))
+        if "bouguet" in out:
+            out["predictive_check"] = res = predictive_check(SpreadField.from_dict(out["bouguet"]["field"]))
+            print("\n== what the issue set's field predicts: radial (method - cornerSubPix w7) per radius bin "
+                  "0-100 / 100-200 / 200-300 px")
+            for label, d in res.items():
+                if isinstance(d, dict):
+                    print(f"  {label}")
+                    for k, v in d.items():
+                        print(f"    {k:14s} " + " ".join(f"{x:+.3f}" for x in v))
         for key, title, kw in (("renders", "coma renders (1.2 px)", {}),
                                ("renders_growing", "coma renders of the issue set's estimate (a tail that widens "
                                 f"with the radius, core {ISSUE_SET_COMA[0]:.2f} px in at the corner)",
