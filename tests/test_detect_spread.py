@@ -195,3 +195,32 @@ def test_cli_spread_bad_input(tmp_path, capsys):
     assert _run(["detect", *LEFT, "--target", "checkerboard:9x6:30", "-o", made], capsys)[0] == 0
     rc, _, err = _run(["calibrate", made, "--spread", "auto", "-o", tmp_path / "cam.json"], capsys)
     assert rc == 2 and err.strip().startswith("error:") and not (tmp_path / "cam.json").exists()
+
+
+def test_the_spread_models_jacobian_matches_central_differences():
+    from sightline.detect.subpixel import STRAIGHT, _spread_model
+
+    rng = np.random.default_rng(4)
+    n = 3
+    params = np.zeros((n, 11))
+    params[:, :2] = rng.uniform(-0.5, 0.5, (n, 2))
+    params[:, 2] = rng.uniform(-0.3, 0.3, n)
+    params[:, 3] = np.pi / 2 + rng.uniform(-0.3, 0.3, n)
+    params[:, 6] = np.log(np.sqrt(2.0) * rng.uniform(0.7, 1.3, n))
+    params[:, 7], params[:, 8] = 120.0, 80.0
+    yy, xx = np.mgrid[-5:6, -5:6].astype(float)
+    X, Y = np.tile(xx.ravel(), (n, 1)), np.tile(yy.ravel(), (n, 1))
+    field = SpreadField((SpreadComponent(0.2, 0.3, (0.1, -0.4), 0.004, 0.003), SpreadComponent(0.1, 0.8)),
+                        (319.5, 239.5))
+    parts = field.parts(rng.uniform(0, 640, (n, 2)))
+    # a per-corner weight too (a weight that grows with the radius)
+    w_grow = rng.uniform(0.05, 0.25, (n, 1))
+    parts = [(parts[0][0] - w_grow, parts[0][1], parts[0][2])] + parts[1:] + [(w_grow, 0.5, np.zeros((n, 2)))]
+    _, J = _spread_model(params, X, Y, parts)
+    h = 1e-6
+    for row, k in enumerate(STRAIGHT):
+        up, down = params.copy(), params.copy()
+        up[:, k] += h
+        down[:, k] -= h
+        numeric = (_spread_model(up, X, Y, parts, jac=False)[0] - _spread_model(down, X, Y, parts, jac=False)[0]) / (2 * h)
+        np.testing.assert_allclose(J[:, row], numeric, rtol=1e-5, atol=1e-5 * 80.0)

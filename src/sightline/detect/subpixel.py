@@ -263,7 +263,8 @@ def _spread_model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, parts, jac: 
     X, Y : ndarray (n, p)
         Pixel coordinates.
     parts : list of (weight, sigma, offsets (n, 2))
-        :meth:`sightline.detect.spread.SpreadField.parts` at the corners.
+        :meth:`sightline.detect.spread.SpreadField.parts` at the corners (weight and sigma floats, or
+        (n, 1) arrays: one per corner).
     jac : bool
         Also return the Jacobian.
     out : ndarray (n, 7, p), optional
@@ -285,6 +286,7 @@ def _spread_model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, parts, jac: 
         J = np.zeros((X.shape[0], len(STRAIGHT), X.shape[1])) if out is None else out
         J[:] = 0.0
     for w, sigma, o in parts:
+        wj = w[:, :, None] if np.ndim(w) else w          # a per-corner weight (n, 1) on the (n, 4, p) rows
         q = params.copy()
         q[:, :2] += o
         sk2 = s2 + 2.0 * sigma * sigma
@@ -292,7 +294,7 @@ def _spread_model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, parts, jac: 
         mk, Jk = _straight_model(_straight_edges(q, X, Y), zero, b, jac)
         m += w * mk
         if jac:
-            J[:, :4] += w * Jk[:, :4]
+            J[:, :4] += wj * Jk[:, :4]
             J[:, 4] += (w * s2 / sk2) * Jk[:, 4]
             J[:, 6] += w * Jk[:, 6]
     m += a
@@ -558,7 +560,8 @@ def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0,
             return None
         parts = spread.parts(points)
         return lambda p, Xr, Yr, out, rows: _spread_model(
-            p, Xr, Yr, [(w, sg[rows] if np.ndim(sg) else sg, o[rows]) for w, sg, o in parts], True, out)
+            p, Xr, Yr, [(w[rows] if np.ndim(w) else w, sg[rows] if np.ndim(sg) else sg, o[rows]) for w, sg, o in parts],
+            True, out)
     first = None
     if spread is None and not (curvature or skew) and np.array_equal(params[:, 6], start_blur):
         # the start's edges are those of the linear fit above (offset and contrast aside)
