@@ -627,17 +627,26 @@ def variants_study(evaluations: int = 250) -> dict:
     return out
 
 
-#: the coma the issue set's estimate describes (``--spread``, 2026-12-17: 13.4 % of the light, 0 + 0.0069 px
-#: wider per px of radius, 0.0133 × the radius out of the centroid), as ``render_target(coma=, coma_tail=)``:
-#: the core's inward shift at the image corner, and the tail (weight, sigma, growth)
-ISSUE_SET_COMA = (0.0133 * 0.134 / (1 - 0.134) * float(np.hypot(319.5, 239.5)), (0.134, 0.0, 0.0069))
+#: a coma of the issue set's kind (a one-off estimate of 2026-12-17 with the flare's weight growing from 0
+#: at the centre: 21.8 % of the light at the image corner, 0 + 0.0087 px wider per px of radius, 0.0167 ×
+#: the radius out of the centroid), as ``render_target(coma=, coma_tail=)``: the core's inward shift at
+#: the image corner, and the tail (weight at the corner, sigma, growth, weight at the centre)
+ISSUE_SET_COMA = (0.0167 * 0.218 / (1 - 0.218) * float(np.hypot(319.5, 239.5)), (0.218, 0.0, 0.0087, 0.0))
+
+
+def _render_coma(field: SpreadField) -> tuple[float, tuple]:
+    """A one-component field as ``render_target``'s ``coma`` and ``coma_tail`` (image centre = field centre)."""
+    c = field.components[0]
+    corner = c.weight + c.weight_radial * field.reach
+    coma = c.radial * corner / (1 - corner) * field.reach
+    return coma, (corner, c.sigma, c.sigma_radial) + ((c.weight,) if c.weight_radial else ())
 
 
 def spread_renders(coma: float = 1.2, n_views: int = 6, tail=None, families=("coma",)) -> dict:
     """Coma renders of a Bouguet-like camera: the field estimated from two views (each of ``families``) vs
     the renderer's, and the corners' mean radial error per radius bin (and rms) plain, with the true field
-    and with the estimates. ``tail``: the coma's tail (weight, sigma, growth), default the renderer's
-    constant-width one."""
+    and with the estimates. ``tail``: the coma's tail (weight, sigma, growth[, weight at the centre]),
+    default the renderer's constant one."""
     cam = CameraModel.create("opencv5", (640, 480), fx=657.0, fy=657.0, cx=303.0, cy=242.6, k1=-0.254, k2=0.12)
     target = Checkerboard(13, 12, 30.0)
     centre = np.array([319.5, 239.5])
@@ -702,9 +711,7 @@ def predictive_check(field: SpreadField, n_views: int = 12) -> dict:
         return {lab: [float(np.nanmean(np.sum((a[m, 0 if k == 0 else k + 1] - a[m, 1]) * ur[m], axis=1)))
                       for lo, hi in bins for m in [(r >= lo) & (r < hi)]] for k, lab in enumerate(labels)}
 
-    comp = field.components[0]
-    coma = comp.radial * comp.weight / (1 - comp.weight) * float(np.hypot(*field.centre))
-    tail = (comp.weight, comp.sigma, comp.sigma_radial)
+    coma, tail = _render_coma(field)
     out = {"render_coma": [coma, list(tail)], "bins_px": [list(b) for b in bins]}
     if "bouguet" in SETS:
         imgs = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in SETS["bouguet"][0]()]
@@ -1044,7 +1051,8 @@ def main(argv=None):
     if args.spread:
         for name in args.sets.split(","):
             out[name] = res = spread_study(name)
-            comps = ", ".join(f"{100 * c['weight']:.1f} % {c['sigma']:.2f} + {c.get('sigma_radial', 0.0):.5f} x radius "
+            comps = ", ".join(f"{100 * c['weight']:.1f} % + {c.get('weight_radial', 0.0):.6f} x radius, "
+                              f"{c['sigma']:.2f} + {c.get('sigma_radial', 0.0):.5f} x radius "
                               f"px wider, offset {c['offset']}, {c['radial']:.4f} x radius"
                               for c in res["field"]["components"])
             e = res["estimate"]
@@ -1067,8 +1075,8 @@ def main(argv=None):
                     for k, v in d.items():
                         print(f"    {k:14s} " + " ".join(f"{x:+.3f}" for x in v))
         for key, title, kw in (("renders", "coma renders (1.2 px)", {}),
-                               ("renders_growing", "coma renders of the issue set's estimate (a tail that widens "
-                                f"with the radius, core {ISSUE_SET_COMA[0]:.2f} px in at the corner)",
+                               ("renders_growing", "coma renders of the issue set's kind (a tail that widens and "
+                                f"gathers light with the radius, core {ISSUE_SET_COMA[0]:.2f} px in at the corner)",
                                {"coma": ISSUE_SET_COMA[0], "tail": ISSUE_SET_COMA[1], "families": ("coma", "flare")})):
             out[key] = res = spread_renders(**kw)
             print(f"\n== {title}: true field", res["true_field"]["components"])

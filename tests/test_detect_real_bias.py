@@ -208,3 +208,19 @@ def test_apply_coma_tail_growth_widens_the_tail_off_axis_and_keeps_the_centroid(
     assert spreads[1] > 3 * spreads[0]
     with pytest.raises(SightlineError):
         apply_coma(np.zeros((5, 5)), 0.5, tail_growth=-0.1)
+
+
+def test_apply_coma_centre_weight_grows_the_tails_light_and_keeps_the_centroid():
+    yy, xx = np.mgrid[0:201, 0:281]
+    near_far = []
+    for x, y in ((150, 105), (260, 185)):
+        img = np.zeros((201, 281))
+        img[y, x] = 1.0
+        out = apply_coma(img, 1.0, 0.3, 0.5, centre_weight=0.0)
+        c = np.array([(out * xx).sum(), (out * yy).sum()]) / out.sum()
+        np.testing.assert_allclose(c, [x, y], atol=0.03)
+        np.testing.assert_allclose(out.sum(), 1.0, atol=0.01)      # a remap that magnifies resamples a point
+        near_far.append(out.max())                       # the core's share of the light, roughly
+    assert near_far[0] > near_far[1] + 0.1               # more of it in the tail far off axis
+    with pytest.raises(SightlineError):
+        apply_coma(np.zeros((5, 5)), 0.5, centre_weight=1.5)

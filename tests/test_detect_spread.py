@@ -116,6 +116,15 @@ def test_a_growing_component_widens_with_the_radius_and_old_files_read(tmp_path)
     assert np.allclose(sum(w * o for w, _, o in parts), 0.0)
     assert SpreadField.from_dict(field.to_dict()) == field
     assert read_spread_field(write_spread_field(tmp_path / "f.json", field)) == field
+    more = SpreadField((SpreadComponent(0.0, 0.2, (0.0, 0.0), 0.01, 0.0, 0.5 / 400.0),), (319.5, 239.5))
+    parts = more.parts(np.array([[319.5, 239.5], [619.5, 639.5]]))
+    np.testing.assert_allclose(parts[1][0], [[0.0], [0.5 * 500.0 / 400.0]])
+    np.testing.assert_allclose(parts[0][0] + parts[1][0], 1.0)
+    assert np.allclose(sum(w * o for w, _, o in parts), 0.0)
+    assert read_spread_field(write_spread_field(tmp_path / "g.json", more)) == more
+    with pytest.raises(SightlineError):                  # 0.1 + 1.0 of the light at the image corner
+        SpreadField((SpreadComponent(0.1, 0.2), SpreadComponent(0.0, 0.2, (0.0, 0.0), 0.0, 0.0, 0.0025)),
+                    (319.5, 239.5))
     old = tmp_path / "old.json"                          # a sightline.spread/1 file: no sigma_radial
     old.write_text(json.dumps({"schema": "sightline.spread/1", "centre": [319.5, 239.5], "components": [
         {"weight": 0.15, "sigma": 0.2, "offset": [0.0, 0.0], "radial": 0.01}]}))

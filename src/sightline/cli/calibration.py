@@ -145,7 +145,10 @@ def _detect(images, target, refine, finder="auto", jobs=None, workers=None, sche
         comp = field.components[0]
         width = f"{comp.sigma:.2f} + {comp.sigma_radial:.4f} x the radius px" if comp.sigma_radial else \
             f"{comp.sigma:.2f} px"
-        click.echo(f"spread: {100 * comp.weight:.1f} % of the light {width} wider, {comp.radial:.4f} x "
+        share = f"{100 * comp.weight:.1f} % of the light" + (
+            f" ({100 * (comp.weight + comp.weight_radial * field.reach):.1f} % at the image corner)"
+            if comp.weight_radial else "")
+        click.echo(f"spread: {share} {width} wider, {comp.radial:.4f} x "
                    f"the radius out (residual cost {estimate['cost'] / estimate['cost_without']:.3f} of the plain "
                    f"fit's, from {', '.join(estimate['views'])}); detecting again with it", err=True)
         if spread_out is not None:

@@ -8,9 +8,9 @@ describes the spread as a mixture: a core plus components, each carrying a fract
 with its own extra Gaussian width and an offset from the *centroid* that may grow with the distance
 from the image centre::
 
-    PSF(x) = w_0 G(x − o_0; s) + Σ_k w_k G(x − o_k(p); sqrt(s² + 2 σ_k(p)²)),
+    PSF(x) = w_0 G(x − o_0; s) + Σ_k w_k(p) G(x − o_k(p); sqrt(s² + 2 σ_k(p)²)),
     o_k(p) = offset_k + radial_k (p − centre),   σ_k(p) = sigma_k + sigma_radial_k |p − centre|,
-    w_0 = 1 − Σ w_k,   o_0 = −Σ w_k o_k / w_0
+    w_k(p) = weight_k + weight_radial_k |p − centre|,   w_0 = 1 − Σ w_k,   o_0 = −Σ w_k o_k / w_0
 
 (``s`` = √2 × the corner's own fitted blur, ``p`` the corner's position). Because the offsets are
 measured from the centroid, the corner that :func:`sightline.detect.subpixel.refine_saddle` reports
@@ -53,6 +53,10 @@ class SpreadComponent:
     sigma_radial : float
         Width growing with the distance from the centre: ``sigma_radial × |p − centre|`` more (px
         per px, ≥ 0). A lens's coma flare grows in length and in width with the field angle.
+    weight_radial : float
+        Fraction of the light growing with the distance from the centre: ``weight_radial × |p −
+        centre|`` more (per px, ≥ 0; ``weight`` may then be 0). A lens's comatic flare also gathers
+        more of the light further off axis.
     """
 
     weight: float
@@ -60,6 +64,7 @@ class SpreadComponent:
     offset: tuple[float, float] = (0.0, 0.0)
     radial: float = 0.0
     sigma_radial: float = 0.0
+    weight_radial: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -78,19 +83,28 @@ class SpreadField:
     centre: tuple[float, float]
 
     def __post_init__(self):
-        total = sum(c.weight for c in self.components)
-        if not all(np.isfinite([c.weight, c.sigma, c.radial, c.sigma_radial, *c.offset]).all()
+        if not all(np.isfinite([c.weight, c.sigma, c.radial, c.sigma_radial, c.weight_radial, *c.offset]).all()
                    for c in self.components):
             raise SightlineError("a spread component has a non-finite weight, width or offset")
-        if any(c.weight <= 0 or c.sigma < 0 or c.sigma_radial < 0 for c in self.components) or total >= 1.0:
-            raise SightlineError(f"spread components need weights > 0 summing below 1 and widths >= 0, got "
-                                 f"{[(c.weight, c.sigma) for c in self.components]}")
+        # the weights at the image's corner (the centre's distance from the pixel origin, for an image
+        # centred on it): a weight that grows with the radius is largest there
+        reach = self.reach
+        total = sum(c.weight + c.weight_radial * reach for c in self.components)
+        if any(c.weight < 0 or c.weight_radial < 0 or c.weight + c.weight_radial * reach <= 0 or c.sigma < 0
+               or c.sigma_radial < 0 for c in self.components) or total >= 1.0:
+            raise SightlineError(f"spread components need weights > 0 summing below 1 (at the image corner too) and "
+                                 f"widths >= 0, got {[(c.weight, c.weight_radial, c.sigma) for c in self.components]}")
+
+    @property
+    def reach(self) -> float:
+        """The distance (px) from the centre to the pixel origin: the image corner's, for a centred field."""
+        return float(np.hypot(*self.centre))
 
     def parts(self, points: np.ndarray) -> list[tuple[float, float | np.ndarray, np.ndarray]]:
         """``(weight, extra sigma, offsets (n, 2))`` of the core and every component at ``points`` (n, 2).
 
-        The extra sigma is a float, or an (n, 1) array for a component whose width grows with the
-        distance from the centre (``sigma_radial`` > 0).
+        The weight and the extra sigma are floats, or (n, 1) arrays for a component whose weight or
+        width grows with the distance from the centre (``weight_radial``, ``sigma_radial`` > 0).
 
         Parameters
         ----------
@@ -105,7 +119,8 @@ class SpreadField:
         p = np.asarray(points, float).reshape(-1, 2)
         u = p - np.asarray(self.centre, float)
         r = np.linalg.norm(u, axis=1)[:, None]
-        out = [(c.weight, c.sigma + c.sigma_radial * r if c.sigma_radial else c.sigma,
+        out = [(c.weight + c.weight_radial * r if c.weight_radial else c.weight,
+                c.sigma + c.sigma_radial * r if c.sigma_radial else c.sigma,
                 np.asarray(c.offset, float) + c.radial * u) for c in self.components]
         w0 = 1.0 - sum(w for w, _, _ in out)
         o0 = -sum(w * o for w, _, o in out) / w0 if out else np.zeros_like(p)
@@ -120,7 +135,8 @@ class SpreadField:
         """
         return {"centre": list(map(float, self.centre)),
                 "components": [{"weight": c.weight, "sigma": c.sigma, "offset": list(map(float, c.offset)),
-                                "radial": c.radial, "sigma_radial": c.sigma_radial} for c in self.components]}
+                                "radial": c.radial, "sigma_radial": c.sigma_radial, "weight_radial": c.weight_radial}
+                               for c in self.components]}
 
     @classmethod
     def from_dict(cls, d: dict) -> "SpreadField":
@@ -130,20 +146,21 @@ class SpreadField:
         ----------
         d : dict
             ``centre`` and ``components`` (each ``weight``, ``sigma``, ``offset``, ``radial``, and
-            optionally ``sigma_radial``, 0 where absent).
+            optionally ``sigma_radial`` and ``weight_radial``, 0 where absent).
 
         Returns
         -------
         SpreadField
         """
         return cls(tuple(SpreadComponent(float(c["weight"]), float(c["sigma"]), tuple(map(float, c["offset"])),
-                                         float(c["radial"]), float(c.get("sigma_radial", 0.0)))
+                                         float(c["radial"]), float(c.get("sigma_radial", 0.0)),
+                                         float(c.get("weight_radial", 0.0)))
                          for c in d["components"]),
                    tuple(map(float, d["centre"])))
 
 
 def coma_field(coma: float, image_size, tail_weight: float = 0.3, tail_sigma: float = 1.2,
-               tail_growth: float = 0.0) -> SpreadField:
+               tail_growth: float = 0.0, centre_weight: float | None = None) -> SpreadField:
     """The renderer's coma (:func:`sightline.synth.psf.apply_coma`) as a :class:`SpreadField`.
 
     Parameters
@@ -156,6 +173,9 @@ def coma_field(coma: float, image_size, tail_weight: float = 0.3, tail_sigma: fl
         The renderer's tail fraction and width.
     tail_growth : float
         The tail width's growth per px of radius (``apply_coma(tail_growth=)``).
+    centre_weight : float, optional
+        The tail's fraction at the centre, growing to ``tail_weight`` at the image corner
+        (``apply_coma(centre_weight=)``).
 
     Returns
     -------
@@ -167,48 +187,57 @@ def coma_field(coma: float, image_size, tail_weight: float = 0.3, tail_sigma: fl
     cx, cy = (w - 1) / 2, (h - 1) / 2
     scale = coma / np.hypot(cx, cy)
     radial = float(scale * (1 - tail_weight) / tail_weight)
+    if centre_weight is not None:
+        return SpreadField((SpreadComponent(centre_weight, tail_sigma, (0.0, 0.0), radial, tail_growth,
+                                            (tail_weight - centre_weight) / float(np.hypot(cx, cy))),), (cx, cy))
     return SpreadField((SpreadComponent(tail_weight, tail_sigma, (0.0, 0.0), radial, tail_growth),), (cx, cy))
 
 
-#: the one-component families :func:`estimate_spread_field` fits: ``"coma"`` a flare whose offset and
-#: width grow with the distance from the centre (weight, sigma, sigma_radial, radial), ``"flare"`` one of
-#: constant width (weight, sigma, radial)
+#: the one-component families :func:`estimate_spread_field` fits: ``"coma"`` a flare whose offset, width
+#: and weight grow with the distance from the centre (weight, sigma, sigma_radial, radial, weight_radial),
+#: ``"flare"`` one of constant width and weight (weight, sigma, radial)
 FAMILIES = ("coma", "flare")
 
 
 def _field_from(theta: np.ndarray, centre, family: str = "coma") -> SpreadField:
     """The field of the unconstrained parameters ``theta``: (logit of 2 × weight, log sigma, radial) for
-    ``"flare"``; (logit of 2 × weight, sigma, sigma_radial, radial) for ``"coma"``, the widths taken by
-    their absolute values (a width of 0, where the issue-12 set's estimate goes, is then a point
-    Nelder–Mead reaches: in log sigma it walked towards −∞ for 250 evaluations of its 400)."""
+    ``"flare"``; for ``"coma"`` (logit of 2 × the weight at the centre, sigma, sigma_radial, radial, the
+    weight's growth from the centre to the image corner), the widths and the growth taken by their
+    absolute values (a value of 0, where the issue-12 set's widths go, is then a point Nelder–Mead
+    reaches: in log sigma it walked towards −∞ for 250 evaluations of its 400). Raises
+    SightlineError where the weights reach 1 at the image corner."""
     weight = float(0.5 / (1.0 + np.exp(-theta[0])))
     if family == "flare":
         return SpreadField((SpreadComponent(weight, float(np.exp(theta[1])), (0.0, 0.0), float(theta[2])),),
                            tuple(centre))
+    reach = float(np.hypot(*centre))
     return SpreadField((SpreadComponent(weight, abs(float(theta[1])), (0.0, 0.0), float(theta[3]),
-                                        abs(float(theta[2]))),), tuple(centre))
+                                        abs(float(theta[2])), abs(float(theta[4])) / max(reach, 1e-12)),),
+                       tuple(centre))
 
 
-def _theta_from(component: SpreadComponent, family: str) -> np.ndarray:
+def _theta_from(component: SpreadComponent, family: str, centre) -> np.ndarray:
     """:func:`_field_from`'s ``theta`` of a one-component field's component."""
-    logit = np.log(component.weight / max(0.5 - component.weight, 1e-9))
+    logit = np.log(max(component.weight, 1e-9) / max(0.5 - component.weight, 1e-9))
     if family == "flare":
         return np.array([logit, np.log(max(component.sigma, 1e-3)), component.radial])
-    return np.array([logit, component.sigma, component.sigma_radial, component.radial])
+    return np.array([logit, component.sigma, component.sigma_radial, component.radial,
+                     component.weight_radial * float(np.hypot(*centre))])
 
 
-def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 400,
+def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 500,
                           start: SpreadField | None = None, family: str = "coma") -> tuple[SpreadField, dict]:
     """Fit a flare :class:`SpreadField` to a set's corners by profile likelihood.
 
-    The field has one component beside the core, an off-axis flare: a fraction ``weight`` of the
-    light (at most half), offset from the centroid by ``radial × (p − centre)``, and wider than the
-    core by ``sigma + sigma_radial × |p − centre|`` (family ``"coma"``: a lens's comatic flare
-    grows in length and in width with the field; the renderer's ``apply_coma(tail_growth=)`` is of
-    this form) or by a constant ``sigma`` (family ``"flare"``; ``apply_coma`` without growth). On the
-    issue-12 set the coma family moves k1 across windows 3–10 by 0.99σ against the flare's 1.63σ
-    (docs/benchmarks.md §7); on sets without a growing flare it finds a growth of 0 and the flare's
-    field. Every corner is refined with the field
+    The field has one component beside the core, an off-axis flare: a fraction of the light,
+    offset from the centroid by ``radial × (p − centre)`` and wider than the core. Family
+    ``"coma"``: the fraction is ``weight + weight_radial × |p − centre|`` (at most half at the
+    centre) and the extra width ``sigma + sigma_radial × |p − centre|``, a lens's comatic flare,
+    which grows in length, in width and in the light it holds with the field (the renderer's
+    ``apply_coma(tail_growth=, centre_weight=)`` is of this form). Family ``"flare"``: a
+    constant fraction ``weight`` and width ``sigma`` (``apply_coma`` without growth). On the
+    issue-12 set the coma family moves k1 across windows 3–10 by less than 0.5σ, against the flare's
+    1.63σ (docs/benchmarks.md §7); on the shared sets it finds no growth and the flare's field. Every corner is refined with the field
     (:func:`sightline.detect.subpixel.refine_saddle`, ``spread=``) and the parameters are
     chosen to minimise the sum of the fits' weighted squared residuals (Nelder–Mead; each
     evaluation refits every corner). The field is the lens's, shared by all views: pass corners
@@ -228,9 +257,10 @@ def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 400,
         Nelder–Mead's evaluation budget.
     start : SpreadField, optional
         Starting field, one component (default: 15 % of the light 1 px wider, 0.01 × the radius
-        out, for ``"coma"`` 0.002 px wider per px of radius). The first simplex steps 0.7 in the
-        weight's logit, 0.4 in the log width, 0.002 in the width's growth and 0.006 in the radial
-        rate (for ``"coma"``, 0.4 px in the width itself).
+        out; for ``"coma"`` also 0.002 px wider per px of radius and 5 % more of the light at the
+        image corner). The first simplex steps 0.7 in the weight's logit, 0.4 in the log width,
+        0.002 in the width's growth, 0.006 in the radial rate and 0.1 in the weight's growth to the
+        corner (for ``"coma"``, 0.4 px in the width itself).
     family : {"coma", "flare"}
         The component's form (:data:`FAMILIES`).
 
@@ -268,13 +298,23 @@ def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 400,
         return total
 
     theta0 = _theta_from(start.components[0] if start is not None else
-                         SpreadComponent(0.15, 1.0, (0.0, 0.0), 0.01, 0.002 if family == "coma" else 0.0), family)
+                         SpreadComponent(0.15, 1.0, (0.0, 0.0), 0.01, 0.002 if family == "coma" else 0.0,
+                                         0.05 / float(np.hypot(*centre)) if family == "coma" else 0.0),
+                         family, centre)
     without = cost(None)
     # the first simplex: steps of the parameters' natural sizes (Nelder–Mead's default, 5 % of each
     # value, hardly moves parameters that start at 0, such as an offset)
-    steps = np.array([0.7, 0.4, 0.006] if family == "flare" else [0.7, 0.4, 0.002, 0.006])
+    steps = np.array([0.7, 0.4, 0.006] if family == "flare" else [0.7, 0.4, 0.002, 0.006, 0.1])
     simplex = np.vstack([theta0] + [theta0 + np.eye(len(theta0))[i] * steps[i] for i in range(len(theta0))])
-    res = minimize(lambda th: cost(_field_from(th, centre, family)), theta0, method="Nelder-Mead",
+
+    def objective(th):
+        try:
+            field = _field_from(th, centre, family)
+        except SightlineError:                       # weights reaching 1 at the image corner
+            return np.inf
+        return cost(field)
+
+    res = minimize(objective, theta0, method="Nelder-Mead",
                    options={"maxfev": int(max_evaluations), "xatol": 1e-3, "fatol": 1e-6 * without,
                             "initial_simplex": simplex})
     field = _field_from(res.x, centre, family)
@@ -283,14 +323,15 @@ def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 400,
 
 
 #: the schema of a spread-field file (``sightline detect --spread-out``); ``/2`` added the components'
-#: ``sigma_radial``
+#: ``sigma_radial`` and ``weight_radial``
 SCHEMA = "sightline.spread/2"
-#: schemas :func:`read_spread_field` reads (a ``/1`` file's components have no ``sigma_radial``: 0)
+#: schemas :func:`read_spread_field` reads (a ``/1`` file's components have no ``sigma_radial`` or
+#: ``weight_radial``: 0)
 READ_SCHEMAS = ("sightline.spread/1", SCHEMA)
 
 
 def estimate_spread_field_from_images(paths, target, observations, *, views: int = 5,
-                                      max_evaluations: int = 400, family: str = "coma") -> tuple[SpreadField, dict]:
+                                      max_evaluations: int = 500, family: str = "coma") -> tuple[SpreadField, dict]:
     """:func:`estimate_spread_field` on up to ``views`` of a detected set's images.
 
     Parameters

@@ -60,7 +60,7 @@ def _growing_blur(img: np.ndarray, sigma0: float, growth: float, r: np.ndarray, 
 
 
 def apply_coma(img: np.ndarray, coma: float, tail_weight: float = TAIL_WEIGHT,
-               tail_sigma: float = TAIL_SIGMA, tail_growth: float = 0.0) -> np.ndarray:
+               tail_sigma: float = TAIL_SIGMA, tail_growth: float = 0.0, centre_weight: float | None = None) -> np.ndarray:
     """Spread an ideal (float) image by the field-dependent asymmetric PSF of the module docstring.
 
     Parameters
@@ -77,6 +77,12 @@ def apply_coma(img: np.ndarray, coma: float, tail_weight: float = TAIL_WEIGHT,
         Growth of the tail's spread with the distance ``r`` from the centre: its std is
         ``tail_sigma + tail_growth · r`` (px per px, ≥ 0). A real lens's comatic flare widens
         as it lengthens (the issue-12 set's, fitted: 0 + 0.007–0.008 r, docs/benchmarks.md §7).
+    centre_weight : float, optional
+        The tail's fraction at the centre: it then grows linearly with the distance from the centre,
+        from ``centre_weight`` there to ``tail_weight`` at the image corner (a flare that gathers
+        more of the light further off axis). The tail's offset from the centroid keeps the rate it
+        has at the corner, and the core moves in by whatever keeps each source's centroid in place
+        (``coma`` px at the corner).
 
     Returns
     -------
@@ -86,6 +92,8 @@ def apply_coma(img: np.ndarray, coma: float, tail_weight: float = TAIL_WEIGHT,
         raise SightlineError(f"coma must be a finite number ≥ 0 (px), got {coma!r}")
     if not 0 < tail_weight < 1:
         raise SightlineError(f"tail_weight must be between 0 and 1, got {tail_weight!r}")
+    if centre_weight is not None and not 0 <= centre_weight < 1:
+        raise SightlineError(f"centre_weight must be in [0, 1), got {centre_weight!r}")
     if not (np.isfinite(tail_sigma) and tail_sigma >= 0 and np.isfinite(tail_growth) and tail_growth >= 0):
         raise SightlineError(f"the tail's spread and its growth must be finite and ≥ 0, got {tail_sigma!r}, "
                              f"{tail_growth!r}")
@@ -104,14 +112,21 @@ def apply_coma(img: np.ndarray, coma: float, tail_weight: float = TAIL_WEIGHT,
         return cv2.remap(src, (cx + rx / (1 + a)).astype(np.float32), (cy + ry / (1 + a)).astype(np.float32),
                          cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
 
-    core = radial(img.astype(np.float32), -scale)
+    rate = d_tail * scale                         # the tail's outward offset from the centroid / r
+    if centre_weight is not None:
+        # each source's light split by its own weight; its core moved in to keep its centroid
+        wmap = centre_weight + (tail_weight - centre_weight) * np.hypot(rx, ry) / np.hypot(cx, cy)
+        core = radial((img * (1 - wmap)).astype(np.float32), -rate * wmap / (1 - wmap))
+        src = (img * wmap).astype(np.float32)
+    else:
+        core = (1 - tail_weight) * radial(img.astype(np.float32), -scale)
+        src = (tail_weight * img).astype(np.float32)
     if tail_growth > 0:
-        wide = _growing_blur(img.astype(np.float32), tail_sigma, tail_growth, np.hypot(rx, ry))
+        wide = _growing_blur(src, tail_sigma, tail_growth, np.hypot(rx, ry))
     else:
         k = 2 * int(np.ceil(4 * tail_sigma)) + 1
-        wide = cv2.GaussianBlur(img, (k, k), tail_sigma, borderType=cv2.BORDER_REFLECT).astype(np.float32)
-    tail = radial(wide, d_tail * scale)
-    return (1 - tail_weight) * core.astype(np.float64) + tail_weight * tail.astype(np.float64)
+        wide = cv2.GaussianBlur(src, (k, k), tail_sigma, borderType=cv2.BORDER_REFLECT).astype(np.float32)
+    return core.astype(np.float64) + radial(wide, rate).astype(np.float64)
 
 
 def apply_vertical_tail(img: np.ndarray, fraction: float, length: float = VERTICAL_TAIL_PX) -> np.ndarray:

@@ -187,7 +187,7 @@ def render_target(model, cam_from_target, target, *, supersample: int = 4, blur:
                   gradient: float = 0.0, black: float = 0.1, white: float = 0.9, seed=None,
                   dtype=np.uint8, background: float = 1.0, sampling: str = "rotated", coma: float = 0.0,
                   vertical_tail: float = 0.0, tone_gamma: float = 1.0, field_offset: float = 0.0,
-                  coma_tail: tuple[float, float, float] | None = None) -> np.ndarray:
+                  coma_tail: tuple | None = None) -> np.ndarray:
     """Render a planar target as a camera image.
 
     Parameters
@@ -223,10 +223,11 @@ def render_target(model, cam_from_target, target, *, supersample: int = 4, blur:
     coma : float
         Off-axis asymmetric lens spread (:func:`sightline.synth.psf.apply_coma`): inward shift
         (px) of the PSF core at the image corner, centroid kept on the true point; 0: none.
-    coma_tail : (weight, sigma, growth), optional
-        The coma's tail: its fraction of the light, its spread (px) at the centre and the spread's
-        growth per px of radius (``apply_coma``'s ``tail_weight``, ``tail_sigma``, ``tail_growth``;
-        default ``(0.3, 1.2, 0)``).
+    coma_tail : (weight, sigma, growth[, centre weight]), optional
+        The coma's tail: its fraction of the light, its spread (px) at the centre, the spread's
+        growth per px of radius and, optionally, its fraction at the centre (growing linearly to
+        ``weight`` at the image corner) (``apply_coma``'s ``tail_weight``, ``tail_sigma``,
+        ``tail_growth``, ``centre_weight``; default ``(0.3, 1.2, 0)``).
     vertical_tail : float
         Fraction of the light spread upwards into a 1.5 px exponential tail
         (:func:`sightline.synth.psf.apply_vertical_tail`), the true point staying with the rest; 0: none.
