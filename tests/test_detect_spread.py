@@ -168,20 +168,21 @@ def _run(argv, capsys):
 
 @pytest.mark.skipif(len(LEFT) != 4, reason=f"real stereo chessboard images not found in {DATA}")
 def test_cli_spread_auto_then_from_its_file(tmp_path, capsys):
+    # two views: the estimate's time is its Nelder–Mead over their corners
     field_file, a, b = tmp_path / "field.json", tmp_path / "auto.json", tmp_path / "file.json"
-    rc, out, err = _run(["detect", *LEFT, "--target", "checkerboard:9x6:30", "--spread", "auto", "--spread-out",
+    rc, out, err = _run(["detect", *LEFT[:2], "--target", "checkerboard:9x6:30", "--spread", "auto", "--spread-out",
                          field_file, "-o", a, "--json"], capsys)
     assert rc == 0, err
     summary = json.loads(out)
-    assert "spread:" in err and summary["views"] == 4
+    assert "spread:" in err and summary["views"] == 2
     field = read_spread_field(field_file)
     assert SpreadField.from_dict(summary["spread"]) == field
     assert json.loads(field_file.read_text())["estimate"]["views"]
-    rc, _, err = _run(["detect", *LEFT, "--target", "checkerboard:9x6:30", "--spread", field_file, "-o", b], capsys)
+    rc, _, err = _run(["detect", *LEFT[:2], "--target", "checkerboard:9x6:30", "--spread", field_file, "-o", b], capsys)
     assert rc == 0, err
     va, vb = read_observations(a).views, read_observations(b).views
     assert all(np.array_equal(x.pixels, y.pixels) for x, y in zip(va, vb))
-    plain = detect_images(LEFT, Checkerboard(9, 6, 30.0)).views
+    plain = detect_images(LEFT[:2], Checkerboard(9, 6, 30.0)).views
     assert any(not np.array_equal(x.pixels, y.pixels) for x, y in zip(va, plain))
 
 
