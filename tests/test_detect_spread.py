@@ -117,9 +117,11 @@ def test_a_growing_component_widens_with_the_radius_and_old_files_read(tmp_path)
     assert SpreadField.from_dict(field.to_dict()) == field
     assert read_spread_field(write_spread_field(tmp_path / "f.json", field)) == field
     more = SpreadField((SpreadComponent(0.0, 0.2, (0.0, 0.0), 0.01, 0.0, 0.5 / 400.0),), (319.5, 239.5))
-    parts = more.parts(np.array([[319.5, 239.5], [619.5, 639.5]]))
-    np.testing.assert_allclose(parts[1][0], [[0.0], [0.5 * 500.0 / 400.0]])
+    parts = more.parts(np.array([[319.5, 239.5], [619.5, 239.5]]))
+    np.testing.assert_allclose(parts[1][0], [[0.0], [0.5 * 300.0 / 400.0]])
     np.testing.assert_allclose(parts[0][0] + parts[1][0], 1.0)
+    beyond = more.parts(np.array([[319.5 + 2000.0, 239.5]]))          # constant beyond the image corner
+    np.testing.assert_allclose(beyond[1][0], [[0.5 * more.reach / 400.0]])
     assert np.allclose(sum(w * o for w, _, o in parts), 0.0)
     assert read_spread_field(write_spread_field(tmp_path / "g.json", more)) == more
     with pytest.raises(SightlineError):                  # 0.1 + 1.0 of the light at the image corner

@@ -55,8 +55,9 @@ class SpreadComponent:
         per px, ≥ 0). A lens's coma flare grows in length and in width with the field angle.
     weight_radial : float
         Fraction of the light growing with the distance from the centre: ``weight_radial × |p −
-        centre|`` more (per px, ≥ 0; ``weight`` may then be 0). A lens's comatic flare also gathers
-        more of the light further off axis.
+        centre|`` more (per px, ≥ 0; ``weight`` may then be 0), up to the image corner (the field's
+        ``reach``) and constant beyond. A lens's comatic flare also gathers more of the light further
+        off axis.
     """
 
     weight: float
@@ -119,7 +120,8 @@ class SpreadField:
         p = np.asarray(points, float).reshape(-1, 2)
         u = p - np.asarray(self.centre, float)
         r = np.linalg.norm(u, axis=1)[:, None]
-        out = [(c.weight + c.weight_radial * r if c.weight_radial else c.weight,
+        # a weight that grows stops at the image corner (``reach``), where the field checked it
+        out = [(c.weight + c.weight_radial * np.minimum(r, self.reach) if c.weight_radial else c.weight,
                 c.sigma + c.sigma_radial * r if c.sigma_radial else c.sigma,
                 np.asarray(c.offset, float) + c.radial * u) for c in self.components]
         w0 = 1.0 - sum(w for w, _, _ in out)
