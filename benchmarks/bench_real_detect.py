@@ -627,19 +627,20 @@ def variants_study(evaluations: int = 250) -> dict:
     return out
 
 
-#: a coma of the issue set's kind (a one-off estimate of 2026-12-17 with the flare's weight growing from 0
-#: at the centre: 21.8 % of the light at the image corner, 0 + 0.0087 px wider per px of radius, 0.0167 ×
-#: the radius out of the centroid), as ``render_target(coma=, coma_tail=)``: the core's inward shift at
-#: the image corner, and the tail (weight at the corner, sigma, growth, weight at the centre)
-ISSUE_SET_COMA = (0.0167 * 0.218 / (1 - 0.218) * float(np.hypot(319.5, 239.5)), (0.218, 0.0, 0.0087, 0.0))
-
-
 def _render_coma(field: SpreadField) -> tuple[float, tuple]:
     """A one-component field as ``render_target``'s ``coma`` and ``coma_tail`` (image centre = field centre)."""
     c = field.components[0]
     corner = c.weight + c.weight_radial * field.reach
     coma = c.radial * corner / (1 - corner) * field.reach
     return coma, (corner, c.sigma, c.sigma_radial) + ((c.weight,) if c.weight_radial else ())
+
+
+#: a coma of the issue set's kind (a one-off estimate of 2026-12-17 with the flare's weight growing from 0
+#: at the centre: 21.8 % of the light at the image corner, 0 + 0.0087 px wider per px of radius, 0.0167 ×
+#: the radius out of the centroid), as ``render_target(coma=, coma_tail=)``: the core's inward shift at
+#: the image corner, and the tail (weight at the corner, sigma, growth, weight at the centre)
+ISSUE_SET_COMA = _render_coma(SpreadField((SpreadComponent(0.0, 0.0, (0.0, 0.0), 0.0167, 0.0087,
+                                                           0.218 / float(np.hypot(319.5, 239.5))),), (319.5, 239.5)))
 
 
 def spread_renders(coma: float = 1.2, n_views: int = 6, tail=None, families=("coma",)) -> dict:

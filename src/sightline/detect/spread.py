@@ -36,6 +36,11 @@ import numpy as np
 from sightline.errors import SightlineError
 
 
+def _reach(centre) -> float:
+    """The distance (px) from a field's centre to the pixel origin: the image corner's from an image's centre."""
+    return float(np.hypot(*centre))
+
+
 @dataclass(frozen=True)
 class SpreadComponent:
     """One non-core part of a :class:`SpreadField`.
@@ -99,7 +104,7 @@ class SpreadField:
     @property
     def reach(self) -> float:
         """The distance (px) from the centre to the pixel origin: the image corner's, for a centred field."""
-        return float(np.hypot(*self.centre))
+        return _reach(self.centre)
 
     def parts(self, points: np.ndarray) -> list[tuple[float, float | np.ndarray, np.ndarray]]:
         """``(weight, extra sigma, offsets (n, 2))`` of the core and every component at ``points`` (n, 2).
@@ -187,11 +192,11 @@ def coma_field(coma: float, image_size, tail_weight: float = 0.3, tail_sigma: fl
     """
     w, h = image_size
     cx, cy = (w - 1) / 2, (h - 1) / 2
-    scale = coma / np.hypot(cx, cy)
+    scale = coma / _reach((cx, cy))
     radial = float(scale * (1 - tail_weight) / tail_weight)
     if centre_weight is not None:
         return SpreadField((SpreadComponent(centre_weight, tail_sigma, (0.0, 0.0), radial, tail_growth,
-                                            (tail_weight - centre_weight) / float(np.hypot(cx, cy))),), (cx, cy))
+                                            (tail_weight - centre_weight) / _reach((cx, cy))),), (cx, cy))
     return SpreadField((SpreadComponent(tail_weight, tail_sigma, (0.0, 0.0), radial, tail_growth),), (cx, cy))
 
 
@@ -212,7 +217,7 @@ def _field_from(theta: np.ndarray, centre, family: str = "coma") -> SpreadField:
     if family == "flare":
         return SpreadField((SpreadComponent(weight, float(np.exp(theta[1])), (0.0, 0.0), float(theta[2])),),
                            tuple(centre))
-    reach = float(np.hypot(*centre))
+    reach = _reach(centre)
     return SpreadField((SpreadComponent(weight, abs(float(theta[1])), (0.0, 0.0), float(theta[3]),
                                         abs(float(theta[2])), abs(float(theta[4])) / max(reach, 1e-12)),),
                        tuple(centre))
@@ -224,7 +229,7 @@ def _theta_from(component: SpreadComponent, family: str, centre) -> np.ndarray:
     if family == "flare":
         return np.array([logit, np.log(max(component.sigma, 1e-3)), component.radial])
     return np.array([logit, component.sigma, component.sigma_radial, component.radial,
-                     component.weight_radial * float(np.hypot(*centre))])
+                     component.weight_radial * _reach(centre)])
 
 
 def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 500,
@@ -301,7 +306,7 @@ def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 500,
 
     theta0 = _theta_from(start.components[0] if start is not None else
                          SpreadComponent(0.15, 1.0, (0.0, 0.0), 0.01, 0.002 if family == "coma" else 0.0,
-                                         0.05 / float(np.hypot(*centre)) if family == "coma" else 0.0),
+                                         0.05 / _reach(centre) if family == "coma" else 0.0),
                          family, centre)
     without = cost(None)
     # the first simplex: steps of the parameters' natural sizes (Nelder–Mead's default, 5 % of each

@@ -442,30 +442,6 @@ def _vignette(pix, size, v):
     return 1.0 - v * (x * x + y * y) / 2.0
 
 
-def _variable_blur(img, sigma_map, base):
-    """Gaussian blur with a per-pixel std: the image blurred at a few stds, interpolated per pixel."""
-    import cv2
-
-    smax = float(np.nanmax(sigma_map)) if np.isfinite(sigma_map).any() else base
-    if smax - base < 1e-3:
-        k = 2 * int(np.ceil(4 * base)) + 1
-        return cv2.GaussianBlur(img, (k, k), base, borderType=cv2.BORDER_REFLECT) if base > 0 else img
-    levels = np.linspace(base, smax, 5)
-    stack = []
-    for s in levels:
-        k = 2 * int(np.ceil(4 * s)) + 1
-        stack.append(cv2.GaussianBlur(img, (k, k), s, borderType=cv2.BORDER_REFLECT) if s > 0 else img)
-    sm = np.clip(np.nan_to_num(sigma_map, nan=base), base, smax)
-    t = (sm - base) / (smax - base) * (len(levels) - 1)
-    i0 = np.minimum(t.astype(int), len(levels) - 2)
-    f = t - i0
-    out = np.zeros_like(img)
-    for i in range(len(levels) - 1):
-        m = i0 == i
-        out[m] = (1 - f[m]) * stack[i][m] + f[m] * stack[i + 1][m]
-    return out
-
-
 def render_realistic(unit, scene, patterns: PatternSet, sources: ErrorSources = REALISTIC, *, seed=None,
                      drive=None, ambient: float = 0.08, gain: float = 0.8, dtype=np.uint8, cameras=None,
                      frames=None) -> FringeRender:
@@ -489,6 +465,8 @@ def render_realistic(unit, scene, patterns: PatternSet, sources: ErrorSources = 
     -------
     FringeRender (images, exact truth per camera pixel, settings).
     """
+    from sightline.synth.psf import variable_blur      # OpenCV, loaded when a render needs it
+
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     g = float(sources.projector_gamma)
 
@@ -530,7 +508,7 @@ def render_realistic(unit, scene, patterns: PatternSet, sources: ErrorSources = 
         for fname in names:
             pat = np.where(lit, _pattern_light(patterns, fname, uu, vv, sig_p, light, harm), 0.0)
             img = np.where(hit, 255.0 * alb * vig_c * (ambient + gain * cosi * vig_p * pat), 0.0)
-            img = _variable_blur(img.astype(np.float32), sig_c, sources.camera_blur_px)
+            img = variable_blur(img.astype(np.float32), sig_c, sources.camera_blur_px)
             if sources.full_well_e > 0:             # shot noise: std sqrt(I / (e⁻ per grey level)) grey levels
                 img = img + rng.normal(0.0, 1.0, img.shape) * np.sqrt(np.maximum(img, 0.0) * 255.0 / sources.full_well_e)
             out[fname] = sensor_response(img, blur=0.0, noise=sources.noise_grey, rng=rng, dtype=dtype)

@@ -33,29 +33,30 @@ TAIL_SIGMA = 1.2
 VERTICAL_TAIL_PX = 1.5
 
 
-def _growing_blur(img: np.ndarray, sigma0: float, growth: float, r: np.ndarray, levels: int = 9) -> np.ndarray:
-    """Gaussian blur of std ``sigma0 + growth · r`` per pixel (``r`` (H, W): px from the centre).
+def variable_blur(img: np.ndarray, sigma_map: np.ndarray, base: float, levels: int = 5) -> np.ndarray:
+    """Gaussian blur with a per-pixel std (``sigma_map``, (H, W), at least ``base``; NaN: ``base``).
 
-    The image blurred at ``levels`` stds evenly spaced over the range, interpolated linearly per
-    pixel between the two nearest (for std 0 the image itself).
+    The image blurred at ``levels`` stds evenly spaced from ``base`` to the map's largest,
+    interpolated linearly per pixel between the two nearest (std 0: the image itself); one blur at
+    ``base`` where the map hardly varies.
     """
-    lo, hi = sigma0, sigma0 + growth * float(r.max())
-    if hi - lo < 1e-6:
-        hi = lo + 1e-6
-    stds = np.linspace(lo, hi, levels)
-    t = (sigma0 + growth * r - lo) / (hi - lo) * (levels - 1)
-    i0 = np.clip(t.astype(int), 0, levels - 2)
-    f = (t - i0).astype(np.float32)
-    out = np.zeros(img.shape, np.float32)
-    prev = None
-    for i, s in enumerate(stds):
+    smax = float(np.nanmax(sigma_map)) if np.isfinite(sigma_map).any() else base
+    if smax - base < 1e-3:
+        k = 2 * int(np.ceil(4 * base)) + 1
+        return cv2.GaussianBlur(img, (k, k), base, borderType=cv2.BORDER_REFLECT) if base > 0 else img
+    stds = np.linspace(base, smax, levels)
+    stack = []
+    for s in stds:
         k = 2 * int(np.ceil(4 * s)) + 1
-        cur = cv2.GaussianBlur(img, (k, k), s, borderType=cv2.BORDER_REFLECT) if s > 0 else img
-        cur = cur.astype(np.float32)
-        if prev is not None:
-            m = i0 == i - 1
-            out[m] = (1 - f[m]) * prev[m] + f[m] * cur[m]
-        prev = cur
+        stack.append(cv2.GaussianBlur(img, (k, k), s, borderType=cv2.BORDER_REFLECT) if s > 0 else img)
+    sm = np.clip(np.nan_to_num(sigma_map, nan=base), base, smax)
+    t = (sm - base) / (smax - base) * (levels - 1)
+    i0 = np.minimum(t.astype(int), levels - 2)
+    f = t - i0
+    out = np.zeros_like(img)
+    for i in range(levels - 1):
+        m = i0 == i
+        out[m] = (1 - f[m]) * stack[i][m] + f[m] * stack[i + 1][m]
     return out
 
 
@@ -122,7 +123,7 @@ def apply_coma(img: np.ndarray, coma: float, tail_weight: float = TAIL_WEIGHT,
         core = (1 - tail_weight) * radial(img.astype(np.float32), -scale)
         src = (tail_weight * img).astype(np.float32)
     if tail_growth > 0:
-        wide = _growing_blur(src, tail_sigma, tail_growth, np.hypot(rx, ry))
+        wide = variable_blur(src, tail_sigma + tail_growth * np.hypot(rx, ry), tail_sigma, levels=9)
     else:
         k = 2 * int(np.ceil(4 * tail_sigma)) + 1
         wide = cv2.GaussianBlur(src, (k, k), tail_sigma, borderType=cv2.BORDER_REFLECT).astype(np.float32)
