@@ -17,8 +17,8 @@ from board_views import BOARD, rendered_views
 from sightline.cli import main
 from sightline.detect import detect_chessboard, detect_images
 from sightline.detect.chessboard import _auto_half
-from sightline.detect.spread import (SpreadComponent, SpreadField, coma_field, estimate_spread_field,
-                                     read_spread_field, write_spread_field)
+from sightline.detect.spread import (_VP_STEPS, SpreadComponent, SpreadField, _Profile, _vp_theta, coma_field,
+                                     estimate_spread_field, read_spread_field, write_spread_field)
 from sightline.detect.subpixel import refine_saddle
 from sightline.errors import SightlineError
 from sightline.io import read_observations
@@ -154,6 +154,43 @@ def test_bad_fields_and_options():
     with pytest.raises(SightlineError):
         estimate_spread_field([(np.zeros((5, 5)), np.zeros((1, 2)), np.ones((1, 2)), np.ones((1, 2)), np.ones(1))],
                               (5, 5), start=two)
+    with pytest.raises(SightlineError, match="method"):
+        estimate_spread_field([(np.zeros((5, 5)), np.zeros((1, 2)), np.ones((1, 2)), np.ones((1, 2)), np.ones(1))],
+                              (5, 5), method="simplex")
+    with pytest.raises(SightlineError, match="no corner"):     # nothing on a blank image is a corner
+        estimate_spread_field([(np.zeros((40, 40)), np.array([[20.0, 20.0]]), np.ones((1, 2)),
+                                np.array([[1.0, -1.0]]), np.full(1, 5))], (40, 40))
+
+
+# ------------------------------------------------------------------ the Gauss–Newton estimate
+@pytest.mark.parametrize("family, theta", [("coma", [0.1, 0.3, 0.004, 0.012, 0.05]), ("flare", [0.12, 0.5, 0.012])])
+def test_the_profile_gradient_matches_central_differences(coma_views, family, theta):
+    """Variable projection's J^T r is the profile cost's gradient (each side of the difference a refit)."""
+    img, _, det, du, dv, grid = coma_views[0]
+    problem = _Profile([(img, det.pixels, du, dv, _auto_half(grid, 10))], (319.5, 239.5), family)
+    theta = np.array(theta)
+    gradient = 2.0 * problem.jacobian(theta).T @ problem.residuals(theta)
+    for k in range(len(theta)):
+        h = np.zeros(len(theta))
+        h[k] = 30 * _VP_STEPS[family][k]
+        fd = (np.sum(problem.residuals(theta + h) ** 2) - np.sum(problem.residuals(theta - h) ** 2)) / (2 * h[k])
+        assert abs(gradient[k] - fd) < 0.01 * abs(fd), (k, gradient[k], fd)
+
+
+def test_gauss_newton_reaches_nelder_meads_cost_in_fewer_evaluations(coma_views):
+    sets = [(img, det.pixels, du, dv, _auto_half(grid, 10)) for img, _, det, du, dv, grid in coma_views[:1]]
+    gn, gn_info = estimate_spread_field(sets, (640, 480), max_evaluations=60, family="flare")
+    nm, nm_info = estimate_spread_field(sets, (640, 480), max_evaluations=90, family="flare", method="nelder-mead")
+    assert gn_info["evaluations"] + 2 * gn_info["jacobians"] < 0.7 * nm_info["evaluations"]
+    # each method's own cost (Nelder–Mead's windows follow the corners, Gauss–Newton's stay put): the
+    # fields, refitted the same way, give Gauss–Newton's the lower cost or within 0.1 %
+    problem = _Profile(sets, (319.5, 239.5), "flare")
+    costs = [np.sum(problem.residuals(_vp_theta(f.components[0], "flare", problem.reach)) ** 2) for f in (gn, nm)]
+    assert costs[0] <= 1.001 * costs[1]
+    truth = coma_field(COMA, (640, 480)).components[0]
+    for f in (gn, nm):
+        got = f.components[0]
+        assert abs(got.weight * got.radial - truth.weight * truth.radial) < 0.15 * truth.weight * truth.radial
 
 
 # ------------------------------------------------------------------ the command line

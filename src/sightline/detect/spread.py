@@ -204,6 +204,9 @@ def coma_field(coma: float, image_size, tail_weight: float = 0.3, tail_sigma: fl
 #: and weight grow with the distance from the centre (weight, sigma, sigma_radial, radial, weight_radial),
 #: ``"flare"`` one of constant width and weight (weight, sigma, radial)
 FAMILIES = ("coma", "flare")
+#: how :func:`estimate_spread_field` steps the field: ``"gauss-newton"`` (variable projection on fixed
+#: windows, the default) or ``"nelder-mead"`` (the simplex on the refits' summed cost, windows re-centred)
+METHODS = ("gauss-newton", "nelder-mead")
 
 
 def _field_from(theta: np.ndarray, centre, family: str = "coma") -> SpreadField:
@@ -233,7 +236,8 @@ def _theta_from(component: SpreadComponent, family: str, centre) -> np.ndarray:
 
 
 def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 500,
-                          start: SpreadField | None = None, family: str = "coma") -> tuple[SpreadField, dict]:
+                          start: SpreadField | None = None, family: str = "coma",
+                          method: str = "gauss-newton") -> tuple[SpreadField, dict]:
     """Fit a flare :class:`SpreadField` to a set's corners by profile likelihood.
 
     The field has one component beside the core, an off-axis flare: a fraction of the light,
@@ -246,8 +250,12 @@ def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 500,
     issue-12 set the coma family moves k1 across windows 3–10 by less than 0.5σ, against the flare's
     1.63σ (docs/benchmarks.md §7); on the shared sets it finds no growth and the flare's field. Every corner is refined with the field
     (:func:`sightline.detect.subpixel.refine_saddle`, ``spread=``) and the parameters are
-    chosen to minimise the sum of the fits' weighted squared residuals (Nelder–Mead; each
-    evaluation refits every corner). The field is the lens's, shared by all views: pass corners
+    chosen to minimise the sum of the fits' weighted squared residuals. ``method="gauss-newton"``
+    (the default) places every window once, on the plain fit's corners, and steps the field by
+    variable projection (:class:`_Profile`: each evaluation refits the corners from the best ones
+    so far, the Jacobian needs no refit); on the issue-12 set it reaches the cost of Nelder–Mead's
+    402 evaluations in 30 (14 s against 164 s, docs/benchmarks.md §7). ``"nelder-mead"`` is the
+    simplex on the refits' cost with the windows re-centred, each evaluation a refit from the start. The field is the lens's, shared by all views: pass corners
     from several views, with windows wide enough to hold the spread (10 px or 0.4 × the spacing).
     A second component with a constant offset (an upward tail) was tried on the issue-12 set and
     left out: its estimate had two optima (a sharp copy of a quarter to a half of the light 0.6–1.1 px
@@ -261,7 +269,8 @@ def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 500,
     image_size : (int, int)
         Width, height (px); the radial offsets grow from its centre.
     max_evaluations : int
-        Nelder–Mead's evaluation budget.
+        The budget of cost evaluations (each a refit of every corner; Gauss–Newton's Jacobians
+        come on top, each about two cost evaluations' time).
     start : SpreadField, optional
         Starting field, one component (default: 15 % of the light 1 px wider, 0.01 × the radius
         out; for ``"coma"`` also 0.002 px wider per px of radius and 5 % more of the light at the
@@ -270,17 +279,20 @@ def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 500,
         corner (for ``"coma"``, 0.4 px in the width itself).
     family : {"coma", "flare"}
         The component's form (:data:`FAMILIES`).
+    method : {"gauss-newton", "nelder-mead"}
+        How the field is stepped (:data:`METHODS`).
 
     Returns
     -------
     field : SpreadField
     info : dict
-        ``cost`` (the field's), ``cost_without`` (no spread), ``evaluations``, ``corners``.
+        ``cost`` (the field's), ``cost_without`` (no spread), ``evaluations``, ``corners``;
+        Gauss–Newton's also ``jacobians``.
 
     Raises
     ------
     SightlineError
-        No corners, a start that is not one component, or an unknown family.
+        No corners, a start that is not one component, an unknown family or method.
     """
     from scipy.optimize import minimize
 
@@ -288,6 +300,8 @@ def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 500,
 
     if family not in FAMILIES:
         raise SightlineError(f"spread family must be one of {', '.join(FAMILIES)}, got {family!r}")
+    if method not in METHODS:
+        raise SightlineError(f"spread estimate method must be one of {', '.join(METHODS)}, got {method!r}")
     if start is not None and len(start.components) != 1:
         raise SightlineError("the flare field has one component; start has "
                              f"{len(start.components)}")
@@ -304,10 +318,12 @@ def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 500,
             total += float(np.sum(np.where(ok, info["cost"], 0.0)))
         return total
 
-    theta0 = _theta_from(start.components[0] if start is not None else
-                         SpreadComponent(0.15, 1.0, (0.0, 0.0), 0.01, 0.002 if family == "coma" else 0.0,
-                                         0.05 / _reach(centre) if family == "coma" else 0.0),
-                         family, centre)
+    first = start.components[0] if start is not None else \
+        SpreadComponent(0.15, 1.0, (0.0, 0.0), 0.01, 0.002 if family == "coma" else 0.0,
+                        0.05 / _reach(centre) if family == "coma" else 0.0)
+    if method == "gauss-newton":
+        return _estimate_gauss_newton(sets, centre, family, first, max_evaluations)
+    theta0 = _theta_from(first, family, centre)
     without = cost(None)
     # the first simplex: steps of the parameters' natural sizes (Nelder–Mead's default, 5 % of each
     # value, hardly moves parameters that start at 0, such as an offset)
@@ -329,6 +345,164 @@ def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 500,
                    "corners": int(sum(len(s[1]) for s in sets))}
 
 
+#: bounds of the Gauss–Newton estimate's parameters, per family, in the order of :func:`_vp_parts`'s
+#: ``theta``: coma (weight at the centre, sigma, sigma_radial, radial, growth of the weight to the image
+#: corner), flare (weight, sigma, radial). The weights stay below 0.49 each, so below 1 at the corner.
+_VP_BOUNDS = {"coma": (np.array([1e-4, 0.0, 0.0, -0.2, 0.0]), np.array([0.49, 6.0, 0.05, 0.2, 0.49])),
+              "flare": (np.array([1e-4, 0.01, -0.2]), np.array([0.49, 6.0, 0.2]))}
+#: central-difference steps of the model's derivatives in ``theta`` (weights, widths, rates)
+_VP_STEPS = {"coma": np.array([1e-4, 1e-3, 1e-5, 1e-5, 1e-4]), "flare": np.array([1e-4, 1e-3, 1e-5])}
+
+
+def _vp_component(theta, family: str, reach: float) -> SpreadComponent:
+    """The component of the Gauss–Newton estimate's ``theta`` (:data:`_VP_BOUNDS`' order)."""
+    if family == "flare":
+        return SpreadComponent(float(theta[0]), float(theta[1]), (0.0, 0.0), float(theta[2]))
+    return SpreadComponent(float(theta[0]), float(theta[1]), (0.0, 0.0), float(theta[3]), float(theta[2]),
+                           float(theta[4]) / max(reach, 1e-12))
+
+
+def _vp_theta(component: SpreadComponent, family: str, reach: float) -> np.ndarray:
+    """:func:`_vp_component`'s inverse, clipped into the bounds."""
+    lo, hi = _VP_BOUNDS[family]
+    th = np.array([component.weight, component.sigma, component.radial] if family == "flare" else
+                  [component.weight, component.sigma, component.sigma_radial, component.radial,
+                   component.weight_radial * reach])
+    return np.clip(th, lo, hi)
+
+
+def _vp_parts(theta, family: str, u: np.ndarray, r: np.ndarray, reach: float) -> list:
+    """:meth:`SpreadField.parts` of ``theta`` at corners ``u`` = p − centre (n, 2), ``r`` = |u| (n, 1),
+    without the field's checks (the derivatives step a little outside the bounds)."""
+    if family == "flare":
+        w, sg, o = theta[0], theta[1], theta[2] * u
+    else:
+        w = theta[0] + theta[4] / max(reach, 1e-12) * np.minimum(r, reach)
+        sg = theta[1] + theta[2] * r
+        o = theta[3] * u
+    w0 = 1.0 - w
+    return [(w0, 0.0, -(w * o) / w0), (w, sg, o)]
+
+
+class _Profile:
+    """The profile least-squares problem of a field's parameters ``theta`` (:data:`_VP_BOUNDS`' order).
+
+    Each view's windows are placed once, on the plain fit's corners, so that the summed cost is a smooth
+    function of the field. At each ``theta`` every corner's own parameters are refitted (Levenberg–Marquardt
+    from those of the best field so far: a few steps), giving the residuals. Their Jacobian in ``theta`` is
+    variable projection's (Kaufman's form): the model's derivative at fixed corner parameters (central
+    differences, no refit) with its part along the corner's own Jacobian removed, corner by corner. With
+    the corners at their optimum, its gradient ``J^T r`` is the profile cost's exact gradient.
+
+    Parameters
+    ----------
+    sets : list of (image, corners, dir_u, dir_v, half)
+        As :func:`estimate_spread_field`'s ``corner_sets``.
+    centre : (float, float)
+        The field's centre.
+    family : str
+        One of :data:`FAMILIES`.
+    """
+
+    def __init__(self, sets, centre, family: str):
+        from sightline.detect import subpixel as sp
+
+        self.sp, self.family, self.reach = sp, family, _reach(centre)
+        self.views = []
+        for img, c, du, dv, half in sets:
+            img = np.asarray(img)
+            fitted, ok, info = sp.refine_saddle(img, c, du, dv, half=half)
+            if not ok.any():
+                continue
+            halves = np.broadcast_to(np.asarray(half, dtype=int), (len(c),))[ok]
+            at = fitted[ok]
+            X, Y, vals, wts, _ = sp._gather(img, at, halves)
+            lo = np.full((len(at), sp._NP), -np.inf)
+            hi = np.full((len(at), sp._NP), np.inf)
+            lo[:, :2], hi[:, :2] = at - halves[:, None], at + halves[:, None]
+            lo[:, 6] = np.log(np.sqrt(2.0) * 0.1)
+            hi[:, 6] = np.log(np.sqrt(2.0) * np.maximum(halves, 1))
+            u = at - np.asarray(centre, float)
+            self.views.append({"X": X, "Y": Y, "vals": vals, "wts": wts, "sw": np.sqrt(wts), "lo": lo, "hi": hi,
+                               "u": u, "r": np.linalg.norm(u, axis=1)[:, None], "params": info["params"][ok].copy()})
+        if not self.views:
+            raise SightlineError("no corner of the views could be fitted to estimate a spread field from")
+        self.corners = int(sum(len(v["params"]) for v in self.views))
+        self._at = None                       # theta of the latest fits, and those fits
+        self._fits = None
+        self.best_cost, self.best_theta, self._best_params = np.inf, None, None
+        # the plain fit's cost on the same windows (one part: the whole light, no offset)
+        self.cost_without = float(sum(np.sum(self._residual(v, v["params"], [(1.0, 0.0, 0.0 * v["u"])])[0] ** 2)
+                                      for v in self.views))
+
+    def _parts(self, theta, v):
+        return _vp_parts(theta, self.family, v["u"], v["r"], self.reach)
+
+    def _residual(self, v, params, parts, jac=False):
+        m, J = self.sp._spread_model(params, v["X"], v["Y"], parts, jac)
+        return (v["vals"] - m) * v["sw"], J
+
+    def fits(self, theta):
+        """Per view: (corner parameters, weighted residuals (n, p), model Jacobian (n, 7, p)) at ``theta``."""
+        theta = np.asarray(theta, float)
+        if self._at is not None and np.array_equal(theta, self._at):
+            return self._fits
+        fits = []
+        for k, v in enumerate(self.views):
+            parts = self._parts(theta, v)
+
+            def model(p, Xr, Yr, out, rows, parts=parts):
+                return self.sp._spread_model(p, Xr, Yr, [(w[rows] if np.ndim(w) else w, sg[rows] if np.ndim(sg) else sg,
+                                                          o[rows]) for w, sg, o in parts], True, out)
+            start = v["params"] if self._best_params is None else self._best_params[k]
+            params, _ = self.sp._lm(start, v["X"], v["Y"], v["vals"], v["wts"], 30, 1e-5, v["lo"], v["hi"],
+                                    self.sp.STRAIGHT, None, model)
+            fits.append((params, *self._residual(v, params, parts, jac=True)))
+        cost = float(sum(np.sum(f[1] ** 2) for f in fits))
+        self._at, self._fits = theta.copy(), fits
+        if cost < self.best_cost:
+            self.best_cost, self.best_theta, self._best_params = cost, theta.copy(), [f[0] for f in fits]
+        return fits
+
+    def residuals(self, theta) -> np.ndarray:
+        """The weighted residuals of every corner's refit at ``theta``, flattened."""
+        return np.concatenate([f[1].ravel() for f in self.fits(theta)])
+
+    def jacobian(self, theta) -> np.ndarray:
+        """d residuals / d theta (variable projection, Kaufman's form), (residuals, len(theta))."""
+        theta = np.asarray(theta, float)
+        steps = _VP_STEPS[self.family]
+        cols = []
+        for v, (params, _, J) in zip(self.views, self.fits(theta)):
+            A = J * v["sw"][:, None, :]                                          # (n, 7, p), weighted
+            D = np.empty((len(params), len(theta), A.shape[2]))
+            for k in range(len(theta)):
+                h = np.zeros(len(theta))
+                h[k] = steps[k]
+                up = self._residual(v, params, self._parts(theta + h, v))[0]
+                down = self._residual(v, params, self._parts(theta - h, v))[0]
+                D[:, k] = (up - down) / (2.0 * steps[k])
+            G = np.matmul(A, A.transpose(0, 2, 1)) + 1e-12 * np.eye(A.shape[1])
+            coef = np.linalg.solve(G, np.matmul(A, D.transpose(0, 2, 1)))          # (n, 7, K)
+            D -= np.matmul(coef.transpose(0, 2, 1), A)
+            cols.append(D.transpose(0, 2, 1).reshape(-1, len(theta)))
+        return np.concatenate(cols)
+
+
+def _estimate_gauss_newton(sets, centre, family: str, start: SpreadComponent, max_evaluations: int):
+    """:func:`estimate_spread_field`'s ``method="gauss-newton"``: :class:`_Profile` stepped by
+    ``scipy.optimize.least_squares`` (trust region within :data:`_VP_BOUNDS`)."""
+    from scipy.optimize import least_squares
+
+    problem = _Profile(sets, centre, family)
+    res = least_squares(problem.residuals, _vp_theta(start, family, problem.reach), jac=problem.jacobian,
+                        bounds=_VP_BOUNDS[family], method="trf", x_scale="jac", max_nfev=int(max_evaluations),
+                        xtol=1e-6, ftol=1e-9)
+    problem.fits(res.x)
+    field = SpreadField((_vp_component(problem.best_theta, family, problem.reach),), tuple(centre))
+    return field, {"cost": problem.best_cost, "cost_without": problem.cost_without, "evaluations": int(res.nfev),
+                   "jacobians": int(res.njev), "corners": problem.corners}
+
 #: the schema of a spread-field file (``sightline detect --spread-out``); ``/2`` added the components'
 #: ``sigma_radial`` and ``weight_radial``
 SCHEMA = "sightline.spread/2"
@@ -338,7 +512,8 @@ READ_SCHEMAS = ("sightline.spread/1", SCHEMA)
 
 
 def estimate_spread_field_from_images(paths, target, observations, *, views: int = 5,
-                                      max_evaluations: int = 500, family: str = "coma") -> tuple[SpreadField, dict]:
+                                      max_evaluations: int = 500, family: str = "coma",
+                                      method: str = "gauss-newton") -> tuple[SpreadField, dict]:
     """:func:`estimate_spread_field` on up to ``views`` of a detected set's images.
 
     Parameters
@@ -354,9 +529,11 @@ def estimate_spread_field_from_images(paths, target, observations, *, views: int
     views : int
         How many views to use, spread evenly over the detected ones.
     max_evaluations : int
-        Nelder–Mead's budget.
+        The estimate's budget of cost evaluations.
     family : {"coma", "flare"}
         The field's form (:data:`FAMILIES`).
+    method : {"gauss-newton", "nelder-mead"}
+        How the field is stepped (:data:`METHODS`).
 
     Returns
     -------
@@ -386,7 +563,7 @@ def estimate_spread_field_from_images(paths, target, observations, *, views: int
             used.append(view.name)
     if not sets:
         raise SightlineError("no detected view to estimate a spread field from")
-    field, info = estimate_spread_field(sets, observations.image_size, max_evaluations, family=family)
+    field, info = estimate_spread_field(sets, observations.image_size, max_evaluations, family=family, method=method)
     return field, info | {"views": used}
 
 
