@@ -42,12 +42,19 @@ JPEG) and the procam-graycode white-lit views (``capture_*/graycode_40.png``, 9�
     renderer's and the corners' error with each (:func:`spread_renders`); with ``--bouguet``, what
     the issue set's field predicts of independent methods (our plain fit's and the judge's
     difference from cornerSubPix) on renders, beside the real set's (:func:`predictive_check`).
+    With ``--compare-methods`` each set's field is also estimated by Nelder–Mead from the same views
+    (the estimator's only method until 2026-12-17), timed in the same run, and
+    both fields' cost is taken on the default method's fixed windows. With ``--jackknife`` each
+    movement across windows comes with its standard error over the views (leave one view out).
+(n) ``--lsf-axes``: line-spread functions within 160 px of the centre by edge direction, polarity and
+    video field, raw and with the tone curve undone (:func:`lsf_axes_study`).
 
 Peak memory: the time/image line of each set ends with this process's peak resident size over
 that set's study (a)–(c) (the peak reset before each set); the run ends with the whole run's peak.
 
 Run ``python benchmarks/bench_real_detect.py [--json OUT] [--sets left,right,procam] [--bouguet DIR]
-[--consistency | --binning | --issue-renders | --centroid | --spread | --fields | --variants]``.
+[--consistency | --binning | --issue-renders | --centroid | --spread [--compare-methods] [--jackknife] |
+--fields | --variants | --lsf-axes]``.
 """
 
 from __future__ import annotations
@@ -68,8 +75,8 @@ from sightline.detect import detect_chessboard
 from sightline.detect.chessboard import _auto_half, _edge_directions, _view_grid
 from sightline.detect.each import _names
 from sightline.detect.moment import refine_edge_moment
-from sightline.detect.spread import (SpreadComponent, SpreadField, coma_field, estimate_spread_field,
-                                     estimate_spread_field_from_images)
+from sightline.detect.spread import (SpreadComponent, SpreadField, _Profile, _vp_theta, coma_field,
+                                     estimate_spread_field, estimate_spread_field_from_images, spread_corner_sets)
 from sightline.detect.subpixel import refine_opencv, refine_saddle
 from sightline.models import CameraModel
 from sightline.observations import Observations, View
@@ -206,6 +213,74 @@ def lsf_study(name: str = "left") -> list[dict]:
                         "skew_err": float(a[m, 3].std() / np.sqrt(m.sum()))})
     return out
 
+
+
+def lsf_axes_study(name: str = "bouguet", r_max: float = 160.0, gamma: float = 1.0) -> dict:
+    """Line-spread functions near the image centre (where coma is small) by edge direction, polarity
+    and video field: is the blur anisotropic, or the fields apart?
+
+    Every side of a square between two cornerSubPix (w7) corners whose midpoint is within ``r_max`` px
+    of the image centre is sampled over its middle 40 %: each pixel's signed distance from the side,
+    its value normalised to the two sides' plateaus (0 … 1 along +y for a side whose normal is nearer
+    y, "horizontal", along +x otherwise), binned by 0.125 px per (direction, polarity, field = row
+    parity) and differentiated. ``gamma``: values are ``255 (I/255)^gamma`` first (1.8 undoes the
+    issue set's tone curve). Per group: the LSF's centroid (px from cornerSubPix's side), its 50 %
+    crossing, its std and skewness (of its positive part) and its deepest lobe below 0 (× its peak).
+    """
+    files_fn, target = SETS[name]
+    bins = np.arange(-4.0, 4.01, 0.125)
+    sums, counts = {}, {}
+    for p in files_fn():
+        g = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+        det = detect_chessboard(g, target, "opencv", window=7)
+        if len(det) != target.n_features:
+            continue
+        lin = 255.0 * (g.astype(float) / 255.0) ** gamma
+        grid = det.pixels.reshape(target.rows, target.cols, 2)
+        centre = np.array([(g.shape[1] - 1) / 2, (g.shape[0] - 1) / 2])
+        sides = [(grid[r, c], grid[r, c + 1]) for r in range(target.rows) for c in range(target.cols - 1)] + \
+            [(grid[r, c], grid[r + 1, c]) for r in range(target.rows - 1) for c in range(target.cols)]
+        for a, b in sides:
+            if np.linalg.norm((a + b) / 2 - centre) > r_max:
+                continue
+            t = (b - a) / np.linalg.norm(b - a)
+            n = np.array([-t[1], t[0]])
+            horizontal = abs(n[1]) > abs(n[0])
+            n = n * np.sign(n[1] if horizontal else n[0])
+            x0, y0 = np.floor(np.minimum(a, b) - 5).astype(int)
+            x1, y1 = np.ceil(np.maximum(a, b) + 6).astype(int)
+            yy, xx = np.mgrid[max(y0, 0):min(y1, g.shape[0]), max(x0, 0):min(x1, g.shape[1])]
+            rel = np.stack([xx.ravel() - a[0], yy.ravel() - a[1]], axis=1)
+            along, across = rel @ t / np.linalg.norm(b - a), rel @ n
+            m = (along > 0.3) & (along < 0.7) & (np.abs(across) < 4)
+            d, v, rows = across[m], lin[yy.ravel()[m], xx.ravel()[m]], yy.ravel()[m]
+            low, high = v[d < -2.5].mean(), v[d > 2.5].mean()
+            e = (v - low) / (high - low)
+            key0 = ("horizontal" if horizontal else "vertical", "bright +" if high > low else "bright -")
+            for field in (0, 1):
+                f = rows % 2 == field
+                idx = np.digitize(d[f], bins) - 1
+                ok = (idx >= 0) & (idx < len(bins) - 1)
+                key = key0 + (field,)
+                sums.setdefault(key, np.zeros(len(bins) - 1))
+                counts.setdefault(key, np.zeros(len(bins) - 1))
+                np.add.at(sums[key], idx[ok], e[f][ok])
+                np.add.at(counts[key], idx[ok], 1)
+    x = (bins[:-1] + bins[1:]) / 2
+    out = {}
+    for key in sorted(sums):
+        esf = sums[key] / np.maximum(counts[key], 1)
+        raw = np.where(np.abs(x) < 3.5, np.gradient(esf, x), 0.0)
+        lsf = np.clip(raw, 0.0, None)           # the moments of the positive part (a lobe below 0 is reported apart)
+        lsf = lsf / lsf.sum()
+        mu = float((x * lsf).sum())
+        sd = float(np.sqrt(((x - mu) ** 2 * lsf).sum()))
+        mid = (x > -2) & (x < 2)
+        out[f"{key[0]} edges, {key[1]}, {'even' if key[2] == 0 else 'odd'} rows"] = {
+            "centroid_px": mu, "half_crossing_px": float(np.interp(0.5, esf[mid], x[mid])), "std_px": sd,
+            "skew": float(((x - mu) ** 3 * lsf).sum() / sd ** 3), "lobe": float(raw.min() / raw.max()),
+            "samples": int(counts[key].sum())}
+    return out
 
 def _left_camera() -> CameraModel:
     """The renders' stand-in for the left set's camera (its calibration, rounded; centred principal point)."""
@@ -513,32 +588,55 @@ def field_offset_study(names) -> dict:
 SPREAD_WINDOWS = (None, 3, 5, 7, 10)
 
 
-def _window_table(imgs, names, target, size, fields: dict) -> dict:
+def _window_table(imgs, names, target, size, fields: dict, jackknife: bool = False) -> dict:
     """Calibrations from ``detect_chessboard(window=w, spread=field)`` for every window of
     :data:`SPREAD_WINDOWS` and every ``label: field`` of ``fields`` (None: the plain fit), beside
     cornerSubPix w7's; ``move_sigma`` (range over windows 3–10) and ``vs_cornersubpix_sigma``
-    (|default − cornerSubPix w7|) per label, in units of the first label's default std."""
+    (|default − cornerSubPix w7|) per label, in units of the first label's default std. With
+    ``jackknife``, ``move_se_sigma``: the standard error of each movement over the views (leave one
+    view out, every window recalibrated), in the same units: how far the movement itself depends on
+    which views the set has."""
     table = {"cornerSubPix w7": _calibrate([detect_chessboard(g, target, "opencv", window=7).to_view(n)
                                             for g, n in zip(imgs, names)], target, size)}
+    views_at = {}
     for label, f in fields.items():
         for w in SPREAD_WINDOWS:
             views = [detect_chessboard(g, target, window=w, spread=f).to_view(n) for g, n in zip(imgs, names)]
             table[f"{label} {'default' if w is None else f'w{w}'}"] = _calibrate(views, target, size)
+            views_at[label, w] = views
     first = next(iter(fields))
     sigma = {k: table[f"{first} default"][k][1] for k in KEYS}
-    move = {label: {k: (max(table[f"{label} w{w}"][k][0] for w in SPREAD_WINDOWS[1:])
-                        - min(table[f"{label} w{w}"][k][0] for w in SPREAD_WINDOWS[1:])) / sigma[k] for k in KEYS}
+
+    def spread_of(values):
+        return max(values) - min(values)
+
+    move = {label: {k: spread_of([table[f"{label} w{w}"][k][0] for w in SPREAD_WINDOWS[1:]]) / sigma[k] for k in KEYS}
             for label in fields}
     vs_cv = {label: {k: abs(table[f"{label} default"][k][0] - table["cornerSubPix w7"][k][0]) / sigma[k] for k in KEYS}
              for label in fields}
-    return {"calibration": table, "move_sigma": move, "vs_cornersubpix_sigma": vs_cv}
+    out = {"calibration": table, "move_sigma": move, "vs_cornersubpix_sigma": vs_cv}
+    if jackknife:
+        se = {}
+        for label in fields:
+            n = len(names)
+            moves = np.array([[spread_of([_calibrate(views_at[label, w][:j] + views_at[label, w][j + 1:], target,
+                                                     size)[k][0] for w in SPREAD_WINDOWS[1:]]) for k in KEYS]
+                              for j in range(n)])
+            dev = moves - moves.mean(axis=0)
+            se[label] = {k: float(np.sqrt((n - 1) / n * np.sum(dev[:, i] ** 2))) / sigma[k] for i, k in enumerate(KEYS)}
+        out["move_se_sigma"] = se
+    return out
 
 
-def spread_study(name: str) -> dict:
+def spread_study(name: str, compare: bool = False, jackknife: bool = False) -> dict:
     """The window study (default window and 3/5/7/10) with and without the set's estimated spread field.
 
     ``move_sigma``: each parameter's range over windows 3–10 in units of the plain default's std;
-    ``vs_cornersubpix_sigma``: |default − cornerSubPix w7| in the same units.
+    ``vs_cornersubpix_sigma``: |default − cornerSubPix w7| in the same units. The field is estimated by
+    the default method (Gauss–Newton); with ``compare`` also by Nelder–Mead from the same views, in the
+    same run (``nelder_mead``: its field, estimate, seconds, and its field's cost on Gauss–Newton's fixed
+    windows, the objective the default minimises). ``jackknife``: also the movements' standard errors
+    over the views (:func:`_window_table`).
     """
     import time
 
@@ -552,8 +650,20 @@ def spread_study(name: str) -> dict:
     t0 = time.perf_counter()
     field, info = estimate_spread_field_from_images(files, target, obs)
     seconds = time.perf_counter() - t0
-    return {"field": field.to_dict(), "estimate": info, "estimate_seconds": seconds} | \
-        _window_table(imgs, names, target, size, {"plain": None, "spread": field})
+    extra = {}
+    if compare:
+        t0 = time.perf_counter()
+        nm_field, nm_info = estimate_spread_field_from_images(files, target, obs, method="nelder-mead")
+        nm_seconds = time.perf_counter() - t0
+        # both fields' cost on the fixed windows of the default method, from the same views
+        sets, _ = spread_corner_sets(files, target, obs)
+        problem = _Profile(sets, ((size[0] - 1) / 2, (size[1] - 1) / 2), "coma")
+        cost = {label: float(np.sum(problem.residuals(_vp_theta(f.components[0], "coma", problem.reach)) ** 2))
+                for label, f in (("gauss-newton", field), ("nelder-mead", nm_field))}
+        extra = {"nelder_mead": {"field": nm_field.to_dict(), "estimate": nm_info, "estimate_seconds": nm_seconds},
+                 "fixed_window_cost": cost}
+    return {"field": field.to_dict(), "estimate": info, "estimate_seconds": seconds} | extra | \
+        _window_table(imgs, names, target, size, {"plain": None, "spread": field}, jackknife=jackknife)
 
 
 #: 3-point Gauss–Laguerre nodes and weights: an exponential tail of mean length L as three points
@@ -1015,6 +1125,12 @@ def main(argv=None):
                     help="only (j), the PSF-linear judge on the sets and on coma / issue-set renders")
     ap.add_argument("--spread", action="store_true",
                     help="only (k), the window study with each set's estimated spread field, and coma renders")
+    ap.add_argument("--compare-methods", action="store_true",
+                    help="with --spread: also estimate each field by Nelder-Mead (minutes), in the same run")
+    ap.add_argument("--jackknife", action="store_true",
+                    help="with --spread: the window movements' standard errors over the views (leave one out)")
+    ap.add_argument("--lsf-axes", action="store_true",
+                    help="only the line-spread functions near the centre by edge direction, polarity and field")
     ap.add_argument("--fields", action="store_true", help="only (l), the offset between the interlaced fields")
     ap.add_argument("--variants", action="store_true",
                     help="only (m), the issue set (--bouguet DIR) with its fields moved together / an upward tail")
@@ -1042,6 +1158,16 @@ def main(argv=None):
                       + ", ".join(f"{k} {x:.2f}" for k, x in v["move_sigma"][name].items()) + "; vs cornerSubPix w7: "
                       + ", ".join(f"{k} {x:.2f}" for k, x in v["vs_cornersubpix_sigma"][name].items()))
         return _write_json(args.json, out)
+    if args.lsf_axes:
+        for name in args.sets.split(","):
+            for gamma in (1.0, 1.8):
+                out[f"{name} gamma {gamma}"] = res = lsf_axes_study(name, gamma=gamma)
+                print(f"\n== {name}, values^{gamma}: line-spread functions within 160 px of the centre "
+                      "(px from cornerSubPix's side; + is down or right)")
+                for k, v in res.items():
+                    print(f"  {k:38s} centroid {v['centroid_px']:+.3f}  50 % {v['half_crossing_px']:+.3f}  "
+                          f"std {v['std_px']:.3f}  skew {v['skew']:+.2f}  lobe {v['lobe']:+.2f}")
+        return _write_json(args.json, out)
     if args.fields:
         out["fields"] = res = field_offset_study(args.sets.split(","))
         print("even-row field minus odd-row field, corners (x, y) px, mean ± s.e.:")
@@ -1051,19 +1177,26 @@ def main(argv=None):
         return _write_json(args.json, out)
     if args.spread:
         for name in args.sets.split(","):
-            out[name] = res = spread_study(name)
+            out[name] = res = spread_study(name, compare=args.compare_methods, jackknife=args.jackknife)
             comps = ", ".join(f"{100 * c['weight']:.1f} % + {c.get('weight_radial', 0.0):.6f} x radius, "
                               f"{c['sigma']:.2f} + {c.get('sigma_radial', 0.0):.5f} x radius "
                               f"px wider, offset {c['offset']}, {c['radial']:.4f} x radius"
                               for c in res["field"]["components"])
             e = res["estimate"]
             print(f"\n== {name}: field {comps}; cost {e['cost'] / e['cost_without']:.3f} of the plain fit's, "
-                  f"{e['evaluations']} evaluations, {res['estimate_seconds']:.0f} s")
+                  f"{e['evaluations']} evaluations + {e.get('jacobians', 0)} Jacobians, {res['estimate_seconds']:.1f} s")
+            if "nelder_mead" in res:
+                nm = res["nelder_mead"]
+                print(f"   Nelder-Mead from the same views: {nm['estimate']['evaluations']} evaluations, "
+                      f"{nm['estimate_seconds']:.1f} s, field {nm['field']['components']}; cost on fixed windows "
+                      + ", ".join(f"{k} {v:.6g}" for k, v in res["fixed_window_cost"].items()))
             print("  corners                " + "  ".join(f"{k:>17s}" for k in KEYS) + "    rms")
             _print_calibrations(res["calibration"], 22)
             for label in ("plain", "spread"):
+                se = res.get("move_se_sigma", {}).get(label)
                 print(f"  {label}: movement across windows 3..10 (plain default's sigma): "
-                      + ", ".join(f"{k} {v:.2f}" for k, v in res["move_sigma"][label].items())
+                      + ", ".join(f"{k} {v:.2f}" + (f" +- {se[k]:.2f}" if se else "")
+                                  for k, v in res["move_sigma"][label].items())
                       + "; default vs cornerSubPix w7: "
                       + ", ".join(f"{k} {v:.2f}" for k, v in res["vs_cornersubpix_sigma"][label].items()))
         if "bouguet" in out:

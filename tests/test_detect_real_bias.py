@@ -224,3 +224,53 @@ def test_apply_coma_centre_weight_grows_the_tails_light_and_keeps_the_centroid()
     assert near_far[0] > near_far[1] + 0.1               # more of it in the tail far off axis
     with pytest.raises(SightlineError):
         apply_coma(np.zeros((5, 5)), 0.5, centre_weight=1.5)
+
+
+# ------------------------------------------------------------------ an anisotropic blur (the issue set's)
+def _lsf_std(img, axis):
+    """Std (px) of the line spread of a straight edge image along ``axis`` (0: across rows)."""
+    profile = img.astype(float).mean(axis=1 - axis)
+    lsf = np.clip(np.diff(profile), 0, None)        # a step's forward difference is its kernel
+    x = np.arange(len(lsf))
+    mu = (x * lsf).sum() / lsf.sum()
+    return float(np.sqrt(((x - mu) ** 2 * lsf).sum() / lsf.sum()))
+
+
+def test_an_anisotropic_blur_renders_each_axis_its_own_width():
+    """``blur=(σx, σy)`` blurs the columns and the rows apart; a pair of equal widths is the scalar blur."""
+    from sightline.synth.render import sensor_response
+
+    step = np.zeros((64, 64))
+    step[:, 32:] = 200.0                         # a vertical edge: its spread is horizontal
+    rng = np.random.default_rng(0)
+    img = sensor_response(step, blur=(0.7, 1.0), noise=0.0, rng=rng, dtype=np.float64)
+    assert abs(_lsf_std(img, 1) - 0.7) < 0.03
+    img = sensor_response(step.T.copy(), blur=(0.7, 1.0), noise=0.0, rng=rng, dtype=np.float64)
+    assert abs(_lsf_std(img, 0) - 1.0) < 0.03
+    same = sensor_response(step, blur=(0.8, 0.8), noise=0.0, rng=rng, dtype=np.float64)
+    assert np.array_equal(same, sensor_response(step, blur=0.8, noise=0.0, rng=rng, dtype=np.float64))
+    for bad in ((0.5, -1.0), (1.0, 2.0, 3.0), float("nan"), "1"):
+        with pytest.raises(SightlineError, match="blur"):
+            sensor_response(step, blur=bad, noise=0.0, rng=rng)
+
+
+def test_an_anisotropic_blur_keeps_the_corners_at_every_window():
+    """The issue set's blur is 1.4 × wider vertically (docs/benchmarks.md §7, ``--lsf-axes``). A blur that
+    is anisotropic but symmetric keeps an X-junction point-symmetric, so the plain fit stays on the true
+    corner at every window: it is not what moves the issue set's corners with the window."""
+    camera = CameraModel.create("opencv5", (640, 480), fx=657.0, fy=657.0, cx=303.0, cy=242.6, k1=-0.254, k2=0.12)
+    board = Checkerboard(13, 12, 30.0)
+    errors = {3: [], 10: []}
+    for k, pose in enumerate(random_views(camera, board, 3, seed=3, fill=(0.6, 0.9), margin=8.0)):
+        img = render_target(camera, pose, board, supersample=6, blur=(0.7, 1.0), noise=1.0, seed=k)
+        truth = true_pixels(camera, pose, board)[1]
+        det = detect_chessboard(img, board)
+        grid = det.pixels.reshape(board.rows, board.cols, 2)
+        du, dv = _edge_directions(grid)
+        for w in errors:
+            fitted, ok, _ = refine_saddle(img, det.pixels, du, dv, half=w)
+            errors[w].append((fitted - truth[det.ids])[ok])
+    mean = {w: np.concatenate(e).mean(axis=0) for w, e in errors.items()}
+    for w in errors:
+        assert np.abs(mean[w]).max() < 0.01, (w, mean[w])
+    assert np.abs(mean[10] - mean[3]).max() < 0.01

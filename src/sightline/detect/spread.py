@@ -17,7 +17,7 @@ measured from the centroid, the corner that :func:`sightline.detect.subpixel.ref
 with ``spread=`` is the PSF's centroid: the point a dot centroid gives, the same for every edge
 orientation (the definition the PSF-linear judge of :mod:`sightline.detect.moment` measures). The
 field is a property of the lens and camera, the same for every view; :func:`estimate_spread_field`
-fits it to a set's corners by profile likelihood.
+fits it to a set's corners by profile likelihood (variable projection and Gauss–Newton by default).
 
 The renderer's coma (:func:`sightline.synth.psf.apply_coma`: a core ``(1 − w)`` moved inwards by
 ``coma · r / r_corner`` and a tail ``w`` of width ``σ_t`` moved outwards so that the centroid stays put)
@@ -248,19 +248,20 @@ def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 500,
     ``apply_coma(tail_growth=, centre_weight=)`` is of this form). Family ``"flare"``: a
     constant fraction ``weight`` and width ``sigma`` (``apply_coma`` without growth). On the
     issue-12 set the coma family moves k1 across windows 3–10 by less than 0.5σ, against the flare's
-    1.63σ (docs/benchmarks.md §7); on the shared sets it finds no growth and the flare's field. Every corner is refined with the field
-    (:func:`sightline.detect.subpixel.refine_saddle`, ``spread=``) and the parameters are
-    chosen to minimise the sum of the fits' weighted squared residuals. ``method="gauss-newton"``
-    (the default) places every window once, on the plain fit's corners, and steps the field by
-    variable projection (:class:`_Profile`: each evaluation refits the corners from the best ones
-    so far, the Jacobian needs no refit); on the issue-12 set it reaches the cost of Nelder–Mead's
-    402 evaluations in 30 (14 s against 164 s, docs/benchmarks.md §7). ``"nelder-mead"`` is the
-    simplex on the refits' cost with the windows re-centred, each evaluation a refit from the start. The field is the lens's, shared by all views: pass corners
-    from several views, with windows wide enough to hold the spread (10 px or 0.4 × the spacing).
-    A second component with a constant offset (an upward tail) was tried on the issue-12 set and
-    left out: its estimate had two optima (a sharp copy of a quarter to a half of the light 0.6–1.1 px
-    up, or 1.3 px down), and neither made the calibration more window-invariant; nor did an
-    exponential upward tail (docs/benchmarks.md §7).
+    1.63σ (docs/benchmarks.md §7); on the shared sets it finds no growth and the flare's field.
+    Every corner is refined with the field (:func:`sightline.detect.subpixel.refine_saddle`,
+    ``spread=``) and the parameters are chosen to minimise the sum of the fits' weighted squared
+    residuals. ``method="gauss-newton"`` (the default) places every window once, on the plain fit's
+    corners, and steps the field by variable projection (:class:`_Profile`: each evaluation refits
+    the corners from the best ones so far, the Jacobian needs no refit); ``"nelder-mead"`` is the
+    simplex on the refits' cost with the windows re-centred, each evaluation a refit from the start
+    (on the issue-12 set 14 s against 164 s for the same field, docs/benchmarks.md §7). The field is
+    the lens's, shared by all views: pass corners from several views, with windows wide enough to
+    hold the spread (10 px or 0.4 × the spacing). A second component with a constant offset (an
+    upward tail) was tried on the issue-12 set and left out: its estimate had two optima (a sharp
+    copy of a quarter to a half of the light 0.6–1.1 px up, or 1.3 px down), and neither made the
+    calibration more window-invariant; nor did an exponential upward tail, nor (with the
+    Gauss–Newton estimate) a vertical widening of the blur (docs/benchmarks.md §7).
 
     Parameters
     ----------
@@ -546,6 +547,33 @@ def estimate_spread_field_from_images(paths, target, observations, *, views: int
     SightlineError
         No detected view could be used.
     """
+    sets, used = spread_corner_sets(paths, target, observations, views)
+    field, info = estimate_spread_field(sets, observations.image_size, max_evaluations, family=family, method=method)
+    return field, info | {"views": used}
+
+
+def spread_corner_sets(paths, target, observations, views: int = 5) -> tuple[list, list[str]]:
+    """The corner sets :func:`estimate_spread_field_from_images` estimates from: up to ``views`` views
+    spread evenly over the detected ones, each with its image, grid corners, edge directions and
+    windows (0.4 × the corner spacing, at most 10 px).
+
+    Parameters
+    ----------
+    paths, target, observations, views
+        As :func:`estimate_spread_field_from_images`.
+
+    Returns
+    -------
+    sets : list of tuple
+        :func:`estimate_spread_field`'s ``corner_sets``.
+    names : list of str
+        The views used.
+
+    Raises
+    ------
+    SightlineError
+        No detected view could be used.
+    """
     from sightline.detect.chessboard import _auto_half, _view_grid
     from sightline.detect.each import _names, read_gray
 
@@ -563,8 +591,7 @@ def estimate_spread_field_from_images(paths, target, observations, *, views: int
             used.append(view.name)
     if not sets:
         raise SightlineError("no detected view to estimate a spread field from")
-    field, info = estimate_spread_field(sets, observations.image_size, max_evaluations, family=family, method=method)
-    return field, info | {"views": used}
+    return sets, used
 
 
 def write_spread_field(path, field: SpreadField, info: dict | None = None) -> Path:

@@ -200,8 +200,10 @@ def render_target(model, cam_from_target, target, *, supersample: int = 4, blur:
     target : Checkerboard, DotGrid, or anything with ``color(x, y) -> reflectance``.
     supersample : int
         Sub-samples per pixel and axis (the pixel is averaged over ``supersample²`` rays).
-    blur : float
+    blur : float or (float, float)
         Standard deviation (px) of a Gaussian blur (kernel ``2·ceil(4σ)+1``, reflected borders); 0: none.
+        A pair ``(σx, σy)`` blurs the rows and the columns apart: an anisotropic spread, as the
+        issue-12 camera's (its vertical line spread is 1.4 × its horizontal one, docs/benchmarks.md §7).
     noise : float
         Standard deviation of additive Gaussian noise, in gray levels of 255.
     gradient : float
@@ -245,7 +247,8 @@ def render_target(model, cam_from_target, target, *, supersample: int = 4, blur:
     -------
     image : (H, W) array of ``dtype``.
     """
-    for name, val in (("blur", blur), ("noise", noise), ("gradient", gradient)):
+    blur = _check_blur(blur)
+    for name, val in (("noise", noise), ("gradient", gradient)):
         if not (np.isfinite(val) and val >= 0):
             raise SightlineError(f"{name} must be a finite number ≥ 0, got {val!r}")
     _check_field_offset(field_offset)
@@ -282,7 +285,22 @@ def render_target(model, cam_from_target, target, *, supersample: int = 4, blur:
     return images[0]
 
 
-def sensor_response(img, *, blur: float, noise: float, rng, dtype=np.uint8, tone_gamma: float = 1.0) -> np.ndarray:
+def _check_blur(blur):
+    """``blur`` as a float, or as a pair ``(σx, σy)`` where the two differ; SightlineError unless ≥ 0 and finite."""
+    pair = np.atleast_1d(np.asarray(blur, dtype=float)) if not isinstance(blur, str) else np.array([np.nan])
+    if pair.shape not in ((1,), (2,)) or not (np.isfinite(pair).all() and (pair >= 0).all()):
+        raise SightlineError(f"blur must be a finite number ≥ 0 or a pair (σx, σy) of them, got {blur!r}")
+    return float(pair[0]) if len(pair) == 1 or pair[0] == pair[1] else (float(pair[0]), float(pair[1]))
+
+
+def _gaussian_kernel(sigma: float) -> np.ndarray:
+    """The 1-D Gaussian kernel of std ``sigma`` px, ``2·⌈4σ⌉+1`` taps, OpenCV's (``[1]`` for 0)."""
+    if sigma <= 0:
+        return np.ones((1, 1))
+    return cv2.getGaussianKernel(2 * int(np.ceil(4 * sigma)) + 1, sigma, cv2.CV_64F)
+
+
+def sensor_response(img, *, blur, noise: float, rng, dtype=np.uint8, tone_gamma: float = 1.0) -> np.ndarray:
     """The camera's optics and sensor applied to an ideal image on the 0..255 scale.
 
     Gaussian blur of std ``blur`` px (kernel 2·⌈4σ⌉+1, reflected borders), the tone curve
@@ -294,7 +312,7 @@ def sensor_response(img, *, blur: float, noise: float, rng, dtype=np.uint8, tone
     Parameters
     ----------
     img : (H, W) float image on the 0..255 scale.
-    blur : Gaussian blur std (px); 0: none.
+    blur : Gaussian blur std (px), or a pair (σx, σy) for the rows and the columns; 0: none.
     noise : additive Gaussian noise std (grey levels); 0: none.
     rng : numpy Generator the noise is drawn from.
     dtype : ``uint8``, ``uint16`` or a float type.
@@ -309,7 +327,12 @@ def sensor_response(img, *, blur: float, noise: float, rng, dtype=np.uint8, tone
     SightlineError : another dtype.
     """
     own = False                                      # whether img is an array of this function's (then in place)
-    if blur > 0:
+    blur = _check_blur(blur)
+    if isinstance(blur, tuple):                      # anisotropic: the rows and the columns apart
+        img = cv2.sepFilter2D(np.asarray(img, np.float64), cv2.CV_64F, _gaussian_kernel(blur[0]),
+                              _gaussian_kernel(blur[1]), borderType=cv2.BORDER_REFLECT)
+        own = True
+    elif blur > 0:
         k = 2 * int(np.ceil(4 * blur)) + 1
         img = cv2.GaussianBlur(img, (k, k), sigmaX=blur, sigmaY=blur, borderType=cv2.BORDER_REFLECT)
         own = True
