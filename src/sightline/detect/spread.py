@@ -499,10 +499,10 @@ def _estimate_gauss_newton(sets, centre, family: str, start: SpreadComponent, ma
     res = least_squares(problem.residuals, _vp_theta(start, family, problem.reach), jac=problem.jacobian,
                         bounds=_VP_BOUNDS[family], method="trf", x_scale="jac", max_nfev=int(max_evaluations),
                         xtol=1e-6, ftol=1e-9)
-    problem.fits(res.x)
     field = SpreadField((_vp_component(problem.best_theta, family, problem.reach),), tuple(centre))
     return field, {"cost": problem.best_cost, "cost_without": problem.cost_without, "evaluations": int(res.nfev),
                    "jacobians": int(res.njev), "corners": problem.corners}
+
 
 #: the schema of a spread-field file (``sightline detect --spread-out``); ``/2`` added the components'
 #: ``sigma_radial`` and ``weight_radial``
