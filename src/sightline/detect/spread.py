@@ -255,9 +255,9 @@ def estimate_spread_field(corner_sets, image_size, max_evaluations: int = 500,
     corners, and steps the field by variable projection (:class:`_Profile`: each evaluation refits
     the corners from the best ones so far, the Jacobian needs no refit); ``"nelder-mead"`` is the
     simplex on the refits' cost with the windows re-centred, each evaluation a refit from the start
-    (on the issue-12 set 14 s against 164 s for the same field, docs/benchmarks.md §7). The field is
-    the lens's, shared by all views: pass corners from several views, with windows wide enough to
-    hold the spread (10 px or 0.4 × the spacing). A second component with a constant offset (an
+    (on the issue-12 set 13 s against 154 s for the same field in one run, docs/benchmarks.md §7).
+    The field is the lens's, shared by all views: pass corners from several views, with windows
+    wide enough to hold the spread (10 px or 0.4 × the spacing). A second component with a constant offset (an
     upward tail) was tried on the issue-12 set and left out: its estimate had two optima (a sharp
     copy of a quarter to a half of the light 0.6–1.1 px up, or 1.3 px down), and neither made the
     calibration more window-invariant; nor did an exponential upward tail, nor (with the
