@@ -48,13 +48,16 @@ JPEG) and the procam-graycode white-lit views (``capture_*/graycode_40.png``, 9Ã
     movement across windows comes with its standard error over the views (leave one view out).
 (n) ``--lsf-axes``: line-spread functions within 160 px of the centre by edge direction, polarity and
     video field, raw and with the tone curve undone (:func:`lsf_axes_study`).
+(o) ``--pose-renders`` (needs ``--bouguet DIR``): the issue set's own views rendered with its measured
+    effects and tails of several directions, the window study of cx and cy on them beside the real
+    set's (:func:`pose_renders`).
 
 Peak memory: the time/image line of each set ends with this process's peak resident size over
 that set's study (a)â€“(c) (the peak reset before each set); the run ends with the whole run's peak.
 
 Run ``python benchmarks/bench_real_detect.py [--json OUT] [--sets left,right,procam] [--bouguet DIR]
 [--consistency | --binning | --issue-renders | --centroid | --spread [--compare-methods] [--jackknife] |
---fields | --variants | --lsf-axes]``.
+--fields | --variants | --lsf-axes | --pose-renders]``.
 """
 
 from __future__ import annotations
@@ -281,6 +284,50 @@ def lsf_axes_study(name: str = "bouguet", r_max: float = 160.0, gamma: float = 1
             "skew": float(((x - mu) ** 3 * lsf).sum() / sd ** 3), "lobe": float(raw.min() / raw.max()),
             "samples": int(counts[key].sum())}
     return out
+
+
+#: the tails :func:`pose_renders` tries: (fraction, decay length px, angle degrees clockwise from up)
+POSE_RENDER_TAILS = (None, (0.3, 3.0, 0.0), (0.3, 3.0, 40.0), (0.3, 3.0, 90.0), (0.3, 3.0, 140.0), (0.3, 3.0, 180.0),
+                     (0.3, 3.0, -90.0), (0.3, 3.0, -40.0))
+
+
+def pose_renders(tails=POSE_RENDER_TAILS) -> dict:
+    """The issue set's own views rendered: its cornerSubPix (w7) calibration's camera and 20 poses, with
+    every effect measured on it (``blur=(0.7, 1.0)``, the estimated coma :data:`ISSUE_SET_COMA`, tone
+    1.8) and each tail of ``tails`` (``render_target(tail=)``); calibrations from the plain fit and from
+    the renderer's own coma field at windows 3 / 5 / 7 / 10, beside the real set's with the estimated
+    field. Which spread moves cx and cy with the window as the real images do?"""
+    files_fn, target = SETS["bouguet"]
+    files = files_fn()
+    real = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in files]
+    names = _names([Path(p) for p in files])
+    size = real[0].shape[::-1]
+    views = [detect_chessboard(g, target, "opencv", window=7).to_view(n) for g, n in zip(real, names)]
+    cal = calibrate_camera(Observations(target, size, tuple(views)), "opencv5", fix=("k3",))
+    poses = dict(zip(cal.view_names, cal.poses))
+    names = [n for n in names if n in poses]
+    field = coma_field(ISSUE_SET_COMA[0], size, *ISSUE_SET_COMA[1])
+
+    def per_window(imgs, label_field):
+        out = {}
+        for w in (3, 5, 7, 10):
+            vs = [detect_chessboard(g, target, window=w, spread=label_field).to_view(n) for g, n in zip(imgs, names)]
+            c = _calibrate(vs, target, size)
+            out[f"w{w}"] = {k: c[k][0] for k in KEYS}
+        return out
+
+    obs = Observations(target, size, tuple(detect_chessboard(g, target).to_view(n) for g, n in
+                                           zip(real, names)))
+    real_field, _ = estimate_spread_field_from_images(files, target, obs)
+    result = {"real": {"spread": per_window([real[i] for i, n in enumerate(_names([Path(p) for p in files]))
+                                             if n in poses], real_field)}}
+    for k, tail in enumerate(tails):
+        imgs = [render_target(cal.model, poses[n], target, supersample=6, blur=(0.7, 1.0), noise=1.0, seed=j,
+                              coma=ISSUE_SET_COMA[0], coma_tail=ISSUE_SET_COMA[1], tone_gamma=1.8, tail=tail)
+                for j, n in enumerate(names)]
+        label = "no tail" if tail is None else f"tail {tail[0]:.0%} {tail[1]:g} px at {tail[2]:g} deg"
+        result[label] = {"plain": per_window(imgs, None), "true field": per_window(imgs, field)}
+    return result
 
 def _left_camera() -> CameraModel:
     """The renders' stand-in for the left set's camera (its calibration, rounded; centred principal point)."""
@@ -1129,6 +1176,8 @@ def main(argv=None):
                     help="with --spread: also estimate each field by Nelder-Mead (minutes), in the same run")
     ap.add_argument("--jackknife", action="store_true",
                     help="with --spread: the window movements' standard errors over the views (leave one out)")
+    ap.add_argument("--pose-renders", action="store_true",
+                    help="only the issue set's own views rendered with its measured effects and tails (needs --bouguet)")
     ap.add_argument("--lsf-axes", action="store_true",
                     help="only the line-spread functions near the centre by edge direction, polarity and field")
     ap.add_argument("--fields", action="store_true", help="only (l), the offset between the interlaced fields")
@@ -1157,6 +1206,16 @@ def main(argv=None):
                 print(f"  {name}: movement across windows 3..10: "
                       + ", ".join(f"{k} {x:.2f}" for k, x in v["move_sigma"][name].items()) + "; vs cornerSubPix w7: "
                       + ", ".join(f"{k} {x:.2f}" for k, x in v["vs_cornersubpix_sigma"][name].items()))
+        return _write_json(args.json, out)
+    if args.pose_renders:
+        if "bouguet" not in SETS:
+            raise SystemExit("error: --pose-renders needs --bouguet DIR")
+        out["pose_renders"] = res = pose_renders()
+        print("\n== the issue set's views rendered (its camera and poses): cx / cy at windows 3 / 5 / 7 / 10")
+        for label, d in res.items():
+            for fit, v in d.items():
+                print(f"  {label:28s} {fit:10s} cx " + " ".join(f"{v[w]['cx']:.3f}" for w in v)
+                      + "   cy " + " ".join(f"{v[w]['cy']:.3f}" for w in v))
         return _write_json(args.json, out)
     if args.lsf_axes:
         for name in args.sets.split(","):

@@ -274,3 +274,48 @@ def test_an_anisotropic_blur_keeps_the_corners_at_every_window():
     for w in errors:
         assert np.abs(mean[w]).max() < 0.01, (w, mean[w])
     assert np.abs(mean[10] - mean[3]).max() < 0.01
+
+
+# ------------------------------------------------------------------ a tail in any direction
+@pytest.mark.parametrize("angle", [0.0, 40.0, 90.0, 215.0])
+def test_apply_tail_moves_the_centroid_along_its_direction_and_keeps_the_light(angle):
+    from sightline.synth.psf import apply_tail, tail_mean_distance
+
+    img = np.zeros((61, 61))
+    img[30, 30] = 1.0
+    out = apply_tail(img, 0.3, 2.0, angle)
+    assert out.sum() == pytest.approx(1.0)
+    assert out.min() > -1e-12 and 0.7 - 1e-12 < out[30, 30] < 0.7 + 0.3 * 0.5   # the source keeps the rest
+    yy, xx = np.mgrid[0:61, 0:61]
+    centroid = np.array([np.sum(out * xx), np.sum(out * yy)]) - 30.0
+    a = np.radians(angle)
+    assert np.allclose(centroid, 0.3 * tail_mean_distance(2.0) * np.array([np.sin(a), -np.cos(a)]), atol=1e-9)
+    # the light lies on the source's side of the line through it perpendicular to the tail
+    assert np.sum(out * ((xx - 30) * np.sin(a) - (yy - 30) * np.cos(a) < -0.75)) < 1e-12
+
+
+def test_a_tail_in_the_render_moves_the_plain_fit_with_the_window_towards_it():
+    """The issue set's per-view window shift follows the board's rotation (docs/benchmarks.md §7); a
+    tail of fixed direction makes that class of effect in the renderer: wider windows see more of it."""
+    from sightline.synth.psf import apply_tail
+
+    camera = CameraModel.create("opencv5", (640, 480), fx=657.0, fy=657.0, cx=319.5, cy=239.5)
+    board = Checkerboard(13, 12, 30.0)
+    pose = random_views(camera, board, 1, seed=3, fill=(0.6, 0.9), margin=8.0)[0]
+    shifts = {}
+    for angle in (None, 0.0, 90.0):
+        img = render_target(camera, pose, board, supersample=4, blur=0.8, noise=0.5, seed=0,
+                            tail=None if angle is None else (0.3, 3.0, angle))
+        det = detect_chessboard(img, board)
+        grid = det.pixels.reshape(board.rows, board.cols, 2)
+        du, dv = _edge_directions(grid)
+        shifts[angle] = (refine_saddle(img, det.pixels, du, dv, half=10)[0]
+                         - refine_saddle(img, det.pixels, du, dv, half=3)[0]).mean(axis=0)
+    assert np.abs(shifts[None]).max() < 0.01                        # no tail: the window does not matter
+    assert shifts[0.0][1] < -0.02 and abs(shifts[0.0][1]) > abs(shifts[0.0][0])      # up: towards −y
+    assert shifts[90.0][0] > 0.03 and shifts[90.0][0] > abs(shifts[90.0][1])         # right: towards +x
+    with pytest.raises(SightlineError, match="tail"):
+        render_target(camera, pose, board, tail=(0.3, 3.0))
+    for bad in ((1.0, 2.0, 0.0), (0.3, 0.0, 0.0), (0.3, 2.0, np.inf)):
+        with pytest.raises(SightlineError, match="tail"):
+            apply_tail(np.zeros((5, 5)), *bad)

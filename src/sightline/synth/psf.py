@@ -16,7 +16,8 @@ with the distance from it, reaching ``coma`` px at the image corner. The Gaussia
 exponential tail, the same everywhere in the image: the spread measured on the issue-12 set
 (Bouguet's toolbox example, docs/benchmarks.md §7), where bright regions grow 0.6 px upwards and
 0.1 px downwards. The true point stays where the untailed light is (the tail moves the
-centroid).
+centroid). :func:`apply_tail` is the same tail in any direction, the light spread in steps of a
+quarter pixel and split between the four nearest pixels.
 """
 
 from __future__ import annotations
@@ -162,3 +163,80 @@ def apply_vertical_tail(img: np.ndarray, fraction: float, length: float = VERTIC
     # correlation: out(y) = Σ_j k[j] in(y + j - n); the source at y + d lands d px above it
     kernel = np.r_[np.zeros(n), 1.0 - fraction, fraction * tail / tail.sum()]
     return cv2.filter2D(img, -1, kernel.reshape(-1, 1), borderType=cv2.BORDER_REFLECT)
+
+
+def apply_tail(img: np.ndarray, fraction: float, length: float, angle: float) -> np.ndarray:
+    """Move ``fraction`` of each pixel's light into an exponential tail pointing ``angle`` degrees
+    clockwise from up (0: towards −y, as :func:`apply_vertical_tail`; 90: towards +x).
+
+    The light at ``d`` px from its source along the tail is ∝ exp(−d / length), d = 0.25, 0.5, …
+    up to 5 × length, each step split bilinearly between its four nearest pixels (so that any
+    direction renders; :func:`apply_vertical_tail`'s whole-pixel steps are kept as they were).
+
+    Parameters
+    ----------
+    img : ndarray (H, W) float
+        Image in linear light (before the tone curve, blur and noise).
+    fraction : float
+        Fraction of the light in the tail (0 ≤ f < 1); 0 returns ``img``.
+    length : float
+        Decay length (px), > 0.
+    angle : float
+        Direction of the tail, degrees clockwise from −y (image up).
+
+    Returns
+    -------
+    ndarray (H, W) float64
+        The same total light (borders reflected); its centroid moves by ``fraction`` × the tail's
+        mean distance (:func:`tail_mean_distance`) along the direction.
+
+    Raises
+    ------
+    SightlineError
+        A fraction outside [0, 1), a length ≤ 0 or a non-finite angle.
+    """
+    if not (np.isfinite(fraction) and 0 <= fraction < 1):
+        raise SightlineError(f"the tail's fraction must be in [0, 1), got {fraction!r}")
+    if not (np.isfinite(length) and length > 0):
+        raise SightlineError(f"the tail's length must be > 0 px, got {length!r}")
+    if not np.isfinite(angle):
+        raise SightlineError(f"the tail's angle must be a finite number of degrees, got {angle!r}")
+    img = np.asarray(img, np.float64)
+    if fraction == 0:
+        return img
+    d, w = _tail_steps(length)
+    a = np.radians(angle)
+    direction = np.array([np.sin(a), -np.cos(a)])
+    reach = int(np.ceil(d[-1])) + 1
+    kernel = np.zeros((2 * reach + 1, 2 * reach + 1))
+    kernel[reach, reach] = 1.0 - fraction
+    # correlation: out(p) = Σ k(q) in(p + q), so the light of a source s that lands at s + d·t sits at q = −d·t
+    qx, qy = reach - d * direction[0], reach - d * direction[1]
+    x0, y0 = np.floor(qx).astype(int), np.floor(qy).astype(int)
+    fx, fy = qx - x0, qy - y0
+    for dx, dy, share in ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)), (0, 1, (1 - fx) * fy), (1, 1, fx * fy)):
+        np.add.at(kernel, (y0 + dy, x0 + dx), fraction * w * share)
+    return cv2.filter2D(img, -1, kernel, borderType=cv2.BORDER_REFLECT)
+
+
+def _tail_steps(length: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`apply_tail`'s distances (px) and their shares of the tail's light (summing to 1)."""
+    d = np.arange(0.25, 5.0 * length + 1e-9, 0.25)
+    w = np.exp(-d / length)
+    return d, w / w.sum()
+
+
+def tail_mean_distance(length: float) -> float:
+    """The mean distance (px) of :func:`apply_tail`'s light from its source, for a decay ``length``.
+
+    Parameters
+    ----------
+    length : float
+        Decay length (px), > 0.
+
+    Returns
+    -------
+    float
+    """
+    d, w = _tail_steps(length)
+    return float((d * w).sum())

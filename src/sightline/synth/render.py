@@ -187,7 +187,7 @@ def render_target(model, cam_from_target, target, *, supersample: int = 4, blur:
                   gradient: float = 0.0, black: float = 0.1, white: float = 0.9, seed=None,
                   dtype=np.uint8, background: float = 1.0, sampling: str = "rotated", coma: float = 0.0,
                   vertical_tail: float = 0.0, tone_gamma: float = 1.0, field_offset: float = 0.0,
-                  coma_tail: tuple | None = None) -> np.ndarray:
+                  coma_tail: tuple | None = None, tail: tuple | None = None) -> np.ndarray:
     """Render a planar target as a camera image.
 
     Parameters
@@ -233,6 +233,10 @@ def render_target(model, cam_from_target, target, *, supersample: int = 4, blur:
     vertical_tail : float
         Fraction of the light spread upwards into a 1.5 px exponential tail
         (:func:`sightline.synth.psf.apply_vertical_tail`), the true point staying with the rest; 0: none.
+    tail : (fraction, length, angle), optional
+        An exponential tail of that fraction of the light and decay length (px), pointing ``angle``
+        degrees clockwise from up (:func:`sightline.synth.psf.apply_tail`), after ``vertical_tail``;
+        the true point stays with the rest of the light.
     tone_gamma : float
         The camera's tone curve: the recorded grey is ``255 (I / 255)^(1 / tone_gamma)`` of the
         blurred linear image ``I`` (:func:`sensor_response`); 1: linear.
@@ -248,6 +252,13 @@ def render_target(model, cam_from_target, target, *, supersample: int = 4, blur:
     image : (H, W) array of ``dtype``.
     """
     blur = _check_blur(blur)
+    if tail is not None:
+        try:
+            tail = tuple(float(v) for v in tail)
+        except (TypeError, ValueError):
+            tail = ()
+        if len(tail) != 3:
+            raise SightlineError("tail must be (fraction, length px, angle in degrees)")
     for name, val in (("noise", noise), ("gradient", gradient)):
         if not (np.isfinite(val) and val >= 0):
             raise SightlineError(f"{name} must be a finite number ≥ 0, got {val!r}")
@@ -279,6 +290,10 @@ def render_target(model, cam_from_target, target, *, supersample: int = 4, blur:
             from sightline.synth.psf import apply_vertical_tail
 
             img = apply_vertical_tail(img, vertical_tail)
+        if tail is not None:
+            from sightline.synth.psf import apply_tail
+
+            img = apply_tail(img, *tail)
         images.append(sensor_response(img, blur=blur, noise=noise, rng=rng, dtype=dtype, tone_gamma=tone_gamma))
     if len(images) > 1:
         images[0][1::2] = images[1][1::2]
