@@ -299,13 +299,13 @@ def pose_renders(tails=POSE_RENDER_TAILS) -> dict:
     field. Which spread moves cx and cy with the window as the real images do?"""
     files_fn, target = SETS["bouguet"]
     files = files_fn()
-    real = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in files]
-    names = _names([Path(p) for p in files])
-    size = real[0].shape[::-1]
-    views = [detect_chessboard(g, target, "opencv", window=7).to_view(n) for g, n in zip(real, names)]
+    all_names = _names([Path(p) for p in files])
+    real_by_name = {n: cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for n, p in zip(all_names, files)}
+    size = next(iter(real_by_name.values())).shape[::-1]
+    views = [detect_chessboard(g, target, "opencv", window=7).to_view(n) for n, g in real_by_name.items()]
     cal = calibrate_camera(Observations(target, size, tuple(views)), "opencv5", fix=("k3",))
     poses = dict(zip(cal.view_names, cal.poses))
-    names = [n for n in names if n in poses]
+    names = [n for n in all_names if n in poses]          # the views the calibration used
     field = coma_field(ISSUE_SET_COMA[0], size, *ISSUE_SET_COMA[1])
 
     def per_window(imgs, label_field):
@@ -316,18 +316,17 @@ def pose_renders(tails=POSE_RENDER_TAILS) -> dict:
             out[f"w{w}"] = {k: c[k][0] for k in KEYS}
         return out
 
-    obs = Observations(target, size, tuple(detect_chessboard(g, target).to_view(n) for g, n in
-                                           zip(real, names)))
+    obs = Observations(target, size, tuple(detect_chessboard(g, target).to_view(n) for n, g in real_by_name.items()))
     real_field, _ = estimate_spread_field_from_images(files, target, obs)
-    result = {"real": {"spread": per_window([real[i] for i, n in enumerate(_names([Path(p) for p in files]))
-                                             if n in poses], real_field)}}
-    for k, tail in enumerate(tails):
+    result = {"real": {"spread": per_window([real_by_name[n] for n in names], real_field)}}
+    for tail in tails:
         imgs = [render_target(cal.model, poses[n], target, supersample=6, blur=(0.7, 1.0), noise=1.0, seed=j,
                               coma=ISSUE_SET_COMA[0], coma_tail=ISSUE_SET_COMA[1], tone_gamma=1.8, tail=tail)
                 for j, n in enumerate(names)]
         label = "no tail" if tail is None else f"tail {tail[0]:.0%} {tail[1]:g} px at {tail[2]:g} deg"
         result[label] = {"plain": per_window(imgs, None), "true field": per_window(imgs, field)}
     return result
+
 
 def _left_camera() -> CameraModel:
     """The renders' stand-in for the left set's camera (its calibration, rounded; centred principal point)."""
