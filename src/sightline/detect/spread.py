@@ -122,16 +122,8 @@ class SpreadField:
         list of tuple
             The core first; offsets from the centroid, so that the weighted offsets sum to zero.
         """
-        p = np.asarray(points, float).reshape(-1, 2)
-        u = p - np.asarray(self.centre, float)
-        r = np.linalg.norm(u, axis=1)[:, None]
-        # a weight that grows stops at the image corner (``reach``), where the field checked it
-        out = [(c.weight + c.weight_radial * np.minimum(r, self.reach) if c.weight_radial else c.weight,
-                c.sigma + c.sigma_radial * r if c.sigma_radial else c.sigma,
-                np.asarray(c.offset, float) + c.radial * u) for c in self.components]
-        w0 = 1.0 - sum(w for w, _, _ in out)
-        o0 = -sum(w * o for w, _, o in out) / w0 if out else np.zeros_like(p)
-        return [(w0, 0.0, o0)] + out
+        u = np.asarray(points, float).reshape(-1, 2) - np.asarray(self.centre, float)
+        return _component_parts(self.components, u, np.linalg.norm(u, axis=1)[:, None], self.reach)
 
     def to_dict(self) -> dict:
         """JSON-ready form (``from_dict`` reads it back).
@@ -164,6 +156,18 @@ class SpreadField:
                                          float(c.get("weight_radial", 0.0)))
                          for c in d["components"]),
                    tuple(map(float, d["centre"])))
+
+
+def _component_parts(components, u: np.ndarray, r: np.ndarray, reach: float) -> list:
+    """:meth:`SpreadField.parts` of ``components`` at corners ``u`` = p − centre (n, 2), ``r`` = |u| (n, 1),
+    without the field's checks (the Gauss–Newton estimate's derivatives step a little outside them)."""
+    # a weight that grows stops at the image corner (``reach``), where the field checked it
+    out = [(c.weight + c.weight_radial * np.minimum(r, reach) if c.weight_radial else c.weight,
+            c.sigma + c.sigma_radial * r if c.sigma_radial else c.sigma,
+            np.asarray(c.offset, float) + c.radial * u) for c in components]
+    w0 = 1.0 - sum(w for w, _, _ in out)
+    o0 = -sum(w * o for w, _, o in out) / w0 if out else np.zeros_like(u)
+    return [(w0, 0.0, o0)] + out
 
 
 def coma_field(coma: float, image_size, tail_weight: float = 0.3, tail_sigma: float = 1.2,
@@ -373,16 +377,8 @@ def _vp_theta(component: SpreadComponent, family: str, reach: float) -> np.ndarr
 
 
 def _vp_parts(theta, family: str, u: np.ndarray, r: np.ndarray, reach: float) -> list:
-    """:meth:`SpreadField.parts` of ``theta`` at corners ``u`` = p − centre (n, 2), ``r`` = |u| (n, 1),
-    without the field's checks (the derivatives step a little outside the bounds)."""
-    if family == "flare":
-        w, sg, o = theta[0], theta[1], theta[2] * u
-    else:
-        w = theta[0] + theta[4] / max(reach, 1e-12) * np.minimum(r, reach)
-        sg = theta[1] + theta[2] * r
-        o = theta[3] * u
-    w0 = 1.0 - w
-    return [(w0, 0.0, -(w * o) / w0), (w, sg, o)]
+    """:meth:`SpreadField.parts` of ``theta`` at corners ``u`` = p − centre (n, 2), ``r`` = |u| (n, 1)."""
+    return _component_parts((_vp_component(theta, family, reach),), u, r, reach)
 
 
 class _Profile:
@@ -418,11 +414,7 @@ class _Profile:
             halves = np.broadcast_to(np.asarray(half, dtype=int), (len(c),))[ok]
             at = fitted[ok]
             X, Y, vals, wts, _ = sp._gather(img, at, halves)
-            lo = np.full((len(at), sp._NP), -np.inf)
-            hi = np.full((len(at), sp._NP), np.inf)
-            lo[:, :2], hi[:, :2] = at - halves[:, None], at + halves[:, None]
-            lo[:, 6] = np.log(np.sqrt(2.0) * 0.1)
-            hi[:, 6] = np.log(np.sqrt(2.0) * np.maximum(halves, 1))
+            lo, hi = sp._bounds(at, halves)
             u = at - np.asarray(centre, float)
             self.views.append({"X": X, "Y": Y, "vals": vals, "wts": wts, "sw": np.sqrt(wts), "lo": lo, "hi": hi,
                                "u": u, "r": np.linalg.norm(u, axis=1)[:, None], "params": info["params"][ok].copy()})
@@ -451,13 +443,9 @@ class _Profile:
         fits = []
         for k, v in enumerate(self.views):
             parts = self._parts(theta, v)
-
-            def model(p, Xr, Yr, out, rows, parts=parts):
-                return self.sp._spread_model(p, Xr, Yr, [(w[rows] if np.ndim(w) else w, sg[rows] if np.ndim(sg) else sg,
-                                                          o[rows]) for w, sg, o in parts], True, out)
             start = v["params"] if self._best_params is None else self._best_params[k]
             params, _ = self.sp._lm(start, v["X"], v["Y"], v["vals"], v["wts"], 30, 1e-5, v["lo"], v["hi"],
-                                    self.sp.STRAIGHT, None, model)
+                                    self.sp.STRAIGHT, None, self.sp._spread_model_of(parts))
             fits.append((params, *self._residual(v, params, parts, jac=True)))
         cost = float(sum(np.sum(f[1] ** 2) for f in fits))
         self._at, self._fits = theta.copy(), fits

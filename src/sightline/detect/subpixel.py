@@ -303,6 +303,29 @@ def _spread_model(params: np.ndarray, X: np.ndarray, Y: np.ndarray, parts, jac: 
     return m, J
 
 
+def _spread_model_of(parts):
+    """:func:`_lm`'s ``model`` callable for :func:`_spread_model` with ``parts`` (one entry per corner of
+    the fit, per-corner weights and sigmas taken at the rows ``_lm`` evaluates)."""
+    return lambda p, Xr, Yr, out, rows: _spread_model(
+        p, Xr, Yr, [(w[rows] if np.ndim(w) else w, sg[rows] if np.ndim(sg) else sg, o[rows]) for w, sg, o in parts],
+        True, out)
+
+
+def _bounds(centres: np.ndarray, halves: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The fit's box bounds (n, 11) each: the centre within ``halves`` of ``centres``, the curvatures and
+    skews within their limits, the blur between 0.1 px and the window's half-width."""
+    n = len(centres)
+    lo = np.full((n, _NP), -np.inf)
+    hi = np.full((n, _NP), np.inf)
+    lo[:, :2] = centres - halves[:, None]
+    hi[:, :2] = centres + halves[:, None]
+    lo[:, 4:6], hi[:, 4:6] = -MAX_CURVATURE, MAX_CURVATURE
+    lo[:, 9:11], hi[:, 9:11] = -MAX_SKEW, MAX_SKEW
+    lo[:, 6] = np.log(np.sqrt(2.0) * 0.1)
+    hi[:, 6] = np.log(np.sqrt(2.0) * np.maximum(halves, 1))
+    return lo, hi
+
+
 def _gather(img: np.ndarray, centers: np.ndarray, halves: np.ndarray):
     """Window samples around ``centers`` (n, 2), with weights symmetric about each centre.
 
@@ -542,26 +565,14 @@ def _refine_saddle(img, corners, dir_u, dir_v, half, iterations, passes, sigma0,
     halves = np.broadcast_to(np.asarray(half, dtype=int), (n,))
     X, Y, vals, wts, radius = _gather(img, c0, halves)
     params, edges = _initial_params(c0, du, dv, X, Y, vals, wts, sigma0)
-    lo = np.full((n, _NP), -np.inf)
-    hi = np.full((n, _NP), np.inf)
-    lo[:, :2] = c0 - halves[:, None]
-    hi[:, :2] = c0 + halves[:, None]
-    lo[:, 4:6], hi[:, 4:6] = -MAX_CURVATURE, MAX_CURVATURE
-    lo[:, 9:11], hi[:, 9:11] = -MAX_SKEW, MAX_SKEW
-    lo[:, 6] = np.log(np.sqrt(2.0) * 0.1)
-    hi[:, 6] = np.log(np.sqrt(2.0) * np.maximum(halves, 1))
+    lo, hi = _bounds(c0, halves)
     start_blur = params[:, 6].copy()
     params[:, 6] = np.clip(params[:, 6], lo[:, 6], hi[:, 6])
     free = free_parameters(curvature, skew)
 
     def spread_model_at(points):
         """The model callable of :func:`_lm` for the spread's parts at ``points`` (None: the default)."""
-        if spread is None:
-            return None
-        parts = spread.parts(points)
-        return lambda p, Xr, Yr, out, rows: _spread_model(
-            p, Xr, Yr, [(w[rows] if np.ndim(w) else w, sg[rows] if np.ndim(sg) else sg, o[rows]) for w, sg, o in parts],
-            True, out)
+        return None if spread is None else _spread_model_of(spread.parts(points))
     first = None
     if spread is None and not (curvature or skew) and np.array_equal(params[:, 6], start_blur):
         # the start's edges are those of the linear fit above (offset and contrast aside)

@@ -150,10 +150,7 @@ def apply_vertical_tail(img: np.ndarray, fraction: float, length: float = VERTIC
         The same total light (borders reflected); its centroid is ``fraction`` × the tail's mean
         distance above the source.
     """
-    if not (np.isfinite(fraction) and 0 <= fraction < 1):
-        raise SightlineError(f"vertical_tail must be a fraction in [0, 1), got {fraction!r}")
-    if not (np.isfinite(length) and length > 0):
-        raise SightlineError(f"the vertical tail's length must be > 0 px, got {length!r}")
+    _check_tail(fraction, length, "vertical_tail", "the vertical tail's length")
     img = np.asarray(img, np.float64)
     if fraction == 0:
         return img
@@ -163,6 +160,14 @@ def apply_vertical_tail(img: np.ndarray, fraction: float, length: float = VERTIC
     # correlation: out(y) = Σ_j k[j] in(y + j - n); the source at y + d lands d px above it
     kernel = np.r_[np.zeros(n), 1.0 - fraction, fraction * tail / tail.sum()]
     return cv2.filter2D(img, -1, kernel.reshape(-1, 1), borderType=cv2.BORDER_REFLECT)
+
+
+def _check_tail(fraction: float, length: float, fraction_name: str, length_name: str) -> None:
+    """SightlineError unless 0 ≤ ``fraction`` < 1 and ``length`` > 0 (both finite), naming them as given."""
+    if not (np.isfinite(fraction) and 0 <= fraction < 1):
+        raise SightlineError(f"{fraction_name} must be a fraction in [0, 1), got {fraction!r}")
+    if not (np.isfinite(length) and length > 0):
+        raise SightlineError(f"{length_name} must be > 0 px, got {length!r}")
 
 
 def apply_tail(img: np.ndarray, fraction: float, length: float, angle: float) -> np.ndarray:
@@ -195,10 +200,7 @@ def apply_tail(img: np.ndarray, fraction: float, length: float, angle: float) ->
     SightlineError
         A fraction outside [0, 1), a length ≤ 0 or a non-finite angle.
     """
-    if not (np.isfinite(fraction) and 0 <= fraction < 1):
-        raise SightlineError(f"the tail's fraction must be in [0, 1), got {fraction!r}")
-    if not (np.isfinite(length) and length > 0):
-        raise SightlineError(f"the tail's length must be > 0 px, got {length!r}")
+    _check_tail(fraction, length, "the tail", "the tail's length")
     if not np.isfinite(angle):
         raise SightlineError(f"the tail's angle must be a finite number of degrees, got {angle!r}")
     img = np.asarray(img, np.float64)
