@@ -51,13 +51,16 @@ JPEG) and the procam-graycode white-lit views (``capture_*/graycode_40.png``, 9�
 (o) ``--pose-renders`` (needs ``--bouguet DIR``): the issue set's own views rendered with its measured
     effects and tails of several directions, the window study of cx and cy on them beside the real
     set's (:func:`pose_renders`).
+(p) ``--csp-windows``: the window study of ``cv2.cornerSubPix`` beside our plain fit's over the
+    half-widths both can use (3, 4, 5, 7), each in its own std, with ``--jackknife`` the standard errors
+    (:func:`csp_window_study`): is the reference itself window-invariant?
 
 Peak memory: the time/image line of each set ends with this process's peak resident size over
 that set's study (a)–(c) (the peak reset before each set); the run ends with the whole run's peak.
 
 Run ``python benchmarks/bench_real_detect.py [--json OUT] [--sets left,right,procam] [--bouguet DIR]
 [--consistency | --binning | --issue-renders | --centroid | --spread [--compare-methods] [--jackknife] |
---fields | --variants | --lsf-axes | --pose-renders]``.
+--fields | --variants | --lsf-axes | --pose-renders | --csp-windows [--jackknife]]``.
 """
 
 from __future__ import annotations
@@ -634,6 +637,25 @@ def field_offset_study(names) -> dict:
 SPREAD_WINDOWS = (None, 3, 5, 7, 10)
 
 
+def _range(values) -> float:
+    return max(values) - min(values)
+
+
+def _movement(views_at: dict, target, size, sigma: dict, jackknife: bool = False) -> tuple[dict, dict | None]:
+    """Each parameter's range over the calibrations of ``views_at`` (window: views), in units of
+    ``sigma``; with ``jackknife`` also its standard error over the views (leave one view out, every
+    window recalibrated; None without)."""
+    cals = [_calibrate(views, target, size) for views in views_at.values()]
+    move = {k: _range([c[k][0] for c in cals]) / sigma[k] for k in KEYS}
+    if not jackknife:
+        return move, None
+    n = len(next(iter(views_at.values())))
+    moves = np.array([[_range([_calibrate(v[:j] + v[j + 1:], target, size)[k][0] for v in views_at.values()])
+                       for k in KEYS] for j in range(n)])
+    dev = moves - moves.mean(axis=0)
+    return move, {k: float(np.sqrt((n - 1) / n * np.sum(dev[:, i] ** 2))) / sigma[k] for i, k in enumerate(KEYS)}
+
+
 def _window_table(imgs, names, target, size, fields: dict, jackknife: bool = False) -> dict:
     """Calibrations from ``detect_chessboard(window=w, spread=field)`` for every window of
     :data:`SPREAD_WINDOWS` and every ``label: field`` of ``fields`` (None: the plain fit), beside
@@ -652,25 +674,54 @@ def _window_table(imgs, names, target, size, fields: dict, jackknife: bool = Fal
             views_at[label, w] = views
     first = next(iter(fields))
     sigma = {k: table[f"{first} default"][k][1] for k in KEYS}
-
-    def spread_of(values):
-        return max(values) - min(values)
-
-    move = {label: {k: spread_of([table[f"{label} w{w}"][k][0] for w in SPREAD_WINDOWS[1:]]) / sigma[k] for k in KEYS}
-            for label in fields}
+    moved = {label: _movement({w: views_at[label, w] for w in SPREAD_WINDOWS[1:]}, target, size, sigma, jackknife)
+             for label in fields}
     vs_cv = {label: {k: abs(table[f"{label} default"][k][0] - table["cornerSubPix w7"][k][0]) / sigma[k] for k in KEYS}
              for label in fields}
-    out = {"calibration": table, "move_sigma": move, "vs_cornersubpix_sigma": vs_cv}
+    out = {"calibration": table, "move_sigma": {label: m for label, (m, _) in moved.items()},
+           "vs_cornersubpix_sigma": vs_cv}
     if jackknife:
-        se = {}
-        for label in fields:
-            n = len(names)
-            moves = np.array([[spread_of([_calibrate(views_at[label, w][:j] + views_at[label, w][j + 1:], target,
-                                                     size)[k][0] for w in SPREAD_WINDOWS[1:]]) for k in KEYS]
-                              for j in range(n)])
-            dev = moves - moves.mean(axis=0)
-            se[label] = {k: float(np.sqrt((n - 1) / n * np.sum(dev[:, i] ** 2))) / sigma[k] for i, k in enumerate(KEYS)}
-        out["move_se_sigma"] = se
+        out["move_se_sigma"] = {label: se for label, (_, se) in moved.items()}
+    return out
+
+
+#: the half-widths of the like-for-like window study (:func:`csp_window_study`): cornerSubPix's window
+#: is not capped by the grid, and at 10 (21 × 21 px) it reaches the neighbouring corners of the issue
+#: set's 20 px squares
+CSP_WINDOWS = (3, 4, 5, 7)
+
+
+def csp_window_study(name: str, jackknife: bool = False) -> dict:
+    """Is cornerSubPix itself window-invariant? Calibrations from ``cv2.cornerSubPix`` and from our
+    plain fit at each half-width of :data:`CSP_WINDOWS` (the same finder grids), and from our fit at
+    10; each method's movement over 3–7 (and ours over 3–10) in units of **its own** std at half-width
+    5 (``move_sigma``) and in px / for k1 in units (``move``), with ``jackknife`` their standard
+    errors over the views (leave one view out, in the same units)."""
+    files_fn, target = SETS[name]
+    files = files_fn()
+    imgs = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in files]
+    size = imgs[0].shape[::-1]
+    names = _names([Path(p) for p in files])
+    methods = {"cornerSubPix": ("opencv", CSP_WINDOWS), "ours 3-7": ("sightline", CSP_WINDOWS),
+               "ours 3-10": ("sightline", (3, 5, 7, 10))}
+    views_at, table = {}, {}
+    for label, (refine, windows) in methods.items():
+        for w in windows:
+            key = (refine, w)
+            if key not in views_at:
+                views_at[key] = [detect_chessboard(g, target, refine, window=w).to_view(n) for g, n in zip(imgs, names)]
+                table[f"{'cornerSubPix' if refine == 'opencv' else 'ours'} w{w}"] = _calibrate(views_at[key], target,
+                                                                                               size)
+    out = {"calibration": table, "move_sigma": {}, "move": {}}
+    if jackknife:
+        out["move_se_sigma"] = {}
+    for label, (refine, windows) in methods.items():
+        sigma = {k: table[f"{'cornerSubPix' if refine == 'opencv' else 'ours'} w5"][k][1] for k in KEYS}
+        move, se = _movement({w: views_at[refine, w] for w in windows}, target, size, sigma, jackknife)
+        out["move_sigma"][label] = move
+        out["move"][label] = {k: move[k] * sigma[k] for k in KEYS}
+        if jackknife:
+            out["move_se_sigma"][label] = se
     return out
 
 
@@ -1177,6 +1228,8 @@ def main(argv=None):
                     help="with --spread: the window movements' standard errors over the views (leave one out)")
     ap.add_argument("--pose-renders", action="store_true",
                     help="only the issue set's own views rendered with its measured effects and tails (needs --bouguet)")
+    ap.add_argument("--csp-windows", action="store_true",
+                    help="only (p), the window study of cornerSubPix beside ours (with --jackknife: its errors)")
     ap.add_argument("--lsf-axes", action="store_true",
                     help="only the line-spread functions near the centre by edge direction, polarity and field")
     ap.add_argument("--fields", action="store_true", help="only (l), the offset between the interlaced fields")
@@ -1225,6 +1278,18 @@ def main(argv=None):
                 for k, v in res.items():
                     print(f"  {k:38s} centroid {v['centroid_px']:+.3f}  50 % {v['half_crossing_px']:+.3f}  "
                           f"std {v['std_px']:.3f}  skew {v['skew']:+.2f}  lobe {v['lobe']:+.2f}")
+        return _write_json(args.json, out)
+    if args.csp_windows:
+        for name in args.sets.split(","):
+            out[name] = res = csp_window_study(name, jackknife=args.jackknife)
+            print(f"\n== {name}: calibration (opencv5, k3 fixed) per corner method and half-width")
+            print("  corners          " + "  ".join(f"{k:>17s}" for k in KEYS) + "    rms")
+            _print_calibrations(res["calibration"], 16)
+            for label, move in res["move_sigma"].items():
+                se = res.get("move_se_sigma", {}).get(label)
+                print(f"  {label:13s} movement (its own sigma at w5): "
+                      + ", ".join(f"{k} {v:.2f}" + (f" +- {se[k]:.2f}" if se else "") for k, v in move.items())
+                      + "; in px (k1 in units): " + ", ".join(f"{k} {v:.4f}" for k, v in res["move"][label].items()))
         return _write_json(args.json, out)
     if args.fields:
         out["fields"] = res = field_offset_study(args.sets.split(","))

@@ -109,6 +109,29 @@ def test_real_left_images_default_fit_is_window_invariant_and_near_cornersubpix(
         assert abs(cals[-1].model.get(k) - ref.model.get(k)) < 1.0 * sigma, k
 
 
+
+@needs_real
+def test_real_right_images_cornersubpix_moves_with_its_window_and_ours_does_not():
+    """The criterion's reference is not window-invariant itself: over the half-widths both methods
+    can use (3, 4, 5, 7; cornerSubPix's window is not capped, and at 10 it reaches the next corners
+    of the issue set's squares), on the right images cornerSubPix moves cy by 1.5σ (of its own
+    calibration at half-width 5), ours by 0.12σ (docs/benchmarks.md §7, ``--csp-windows``)."""
+    right = sorted(DATA.glob("right*.jpg"))
+    imgs = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in right]
+
+    def moves(refine):
+        cals = {w: calibrate_camera(Observations(BOARD, (640, 480), tuple(
+            detect_chessboard(g, BOARD, refine, window=w).to_view(p.name) for g, p in zip(imgs, right))),
+            "opencv5", fix=("k3",)) for w in (3, 4, 5, 7)}
+        return {k: np.ptp([c.model.get(k) for c in cals.values()]) for k in ("k1", "cx", "cy")}, cals[5].std
+
+    ours, ours_std = moves("sightline")
+    csp, csp_std = moves("opencv")
+    for k in ("k1", "cx", "cy"):       # measured 0.13 / 0.09 / 0.12 sigma
+        assert ours[k] < 0.5 * ours_std[k], (k, ours[k], ours_std[k])
+        assert ours[k] < csp[k], (k, ours[k], csp[k])
+    assert csp["cy"] > 1.0 * csp_std["cy"], (csp["cy"], csp_std["cy"])     # measured 1.52 sigma (0.80 px)
+
 def test_apply_vertical_tail_moves_light_up_and_keeps_its_total():
     from sightline.synth.psf import VERTICAL_TAIL_PX, apply_vertical_tail
 
