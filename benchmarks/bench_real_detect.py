@@ -54,13 +54,16 @@ JPEG) and the procam-graycode white-lit views (``capture_*/graycode_40.png``, 9�
 (p) ``--csp-windows``: the window study of ``cv2.cornerSubPix`` beside our plain fit's over the
     half-widths both can use (3, 4, 5, 7), each in its own std, with ``--jackknife`` the standard errors
     (:func:`csp_window_study`): is the reference itself window-invariant?
+(q) ``--symmetry``: where each junction's middle (2 px) is point-symmetric against its arms (5 px),
+    model-free (:func:`sightline.detect.symmetry.junction_symmetry`), on every set, and with
+    ``--bouguet`` on renders at the issue set's poses with tails (:func:`symmetry_study`).
 
 Peak memory: the time/image line of each set ends with this process's peak resident size over
 that set's study (a)–(c) (the peak reset before each set); the run ends with the whole run's peak.
 
 Run ``python benchmarks/bench_real_detect.py [--json OUT] [--sets left,right,procam] [--bouguet DIR]
 [--consistency | --binning | --issue-renders | --centroid | --spread [--compare-methods] [--jackknife] |
---fields | --variants | --lsf-axes | --pose-renders | --csp-windows [--jackknife]]``.
+--fields | --variants | --lsf-axes | --pose-renders | --csp-windows [--jackknife] | --symmetry]``.
 """
 
 from __future__ import annotations
@@ -84,6 +87,7 @@ from sightline.detect.moment import refine_edge_moment
 from sightline.detect.spread import (SpreadComponent, SpreadField, _Profile, _vp_theta, coma_field,
                                      estimate_spread_field, estimate_spread_field_from_images, spread_corner_sets)
 from sightline.detect.subpixel import refine_opencv, refine_saddle
+from sightline.detect.symmetry import junction_symmetry
 from sightline.models import CameraModel
 from sightline.observations import Observations, View
 from sightline.synth import random_views, render_target, true_pixels
@@ -294,12 +298,9 @@ POSE_RENDER_TAILS = (None, (0.3, 3.0, 0.0), (0.3, 3.0, 40.0), (0.3, 3.0, 90.0), 
                      (0.3, 3.0, -90.0), (0.3, 3.0, -40.0))
 
 
-def pose_renders(tails=POSE_RENDER_TAILS) -> dict:
-    """The issue set's own views rendered: its cornerSubPix (w7) calibration's camera and 20 poses, with
-    every effect measured on it (``blur=(0.7, 1.0)``, the estimated coma :data:`ISSUE_SET_COMA`, tone
-    1.8) and each tail of ``tails`` (``render_target(tail=)``); calibrations from the plain fit and from
-    the renderer's own coma field at windows 3 / 5 / 7 / 10, beside the real set's with the estimated
-    field. Which spread moves cx and cy with the window as the real images do?"""
+def _issue_set_poses():
+    """The issue set (``--bouguet``) and its cornerSubPix (w7) calibration: files, target, images by view
+    name, image size, the calibration, its poses by view name and the names of the views it used."""
     files_fn, target = SETS["bouguet"]
     files = files_fn()
     all_names = _names([Path(p) for p in files])
@@ -308,7 +309,24 @@ def pose_renders(tails=POSE_RENDER_TAILS) -> dict:
     views = [detect_chessboard(g, target, "opencv", window=7).to_view(n) for n, g in real_by_name.items()]
     cal = calibrate_camera(Observations(target, size, tuple(views)), "opencv5", fix=("k3",))
     poses = dict(zip(cal.view_names, cal.poses))
-    names = [n for n in all_names if n in poses]          # the views the calibration used
+    return files, target, real_by_name, size, cal, poses, [n for n in all_names if n in poses]
+
+
+def _issue_set_renders(cal, poses, names, target, tail=None) -> list:
+    """The issue set's views rendered with every effect measured on it (``blur=(0.7, 1.0)``, the
+    estimated coma :data:`ISSUE_SET_COMA`, tone 1.8, noise 1) and ``tail`` (``render_target(tail=)``)."""
+    return [render_target(cal.model, poses[n], target, supersample=6, blur=(0.7, 1.0), noise=1.0, seed=j,
+                          coma=ISSUE_SET_COMA[0], coma_tail=ISSUE_SET_COMA[1], tone_gamma=1.8, tail=tail)
+            for j, n in enumerate(names)]
+
+
+def pose_renders(tails=POSE_RENDER_TAILS) -> dict:
+    """The issue set's own views rendered: its cornerSubPix (w7) calibration's camera and 20 poses, with
+    every effect measured on it (``blur=(0.7, 1.0)``, the estimated coma :data:`ISSUE_SET_COMA`, tone
+    1.8) and each tail of ``tails`` (``render_target(tail=)``); calibrations from the plain fit and from
+    the renderer's own coma field at windows 3 / 5 / 7 / 10, beside the real set's with the estimated
+    field. Which spread moves cx and cy with the window as the real images do?"""
+    files, target, real_by_name, size, cal, poses, names = _issue_set_poses()
     field = coma_field(ISSUE_SET_COMA[0], size, *ISSUE_SET_COMA[1])
 
     def per_window(imgs, label_field):
@@ -323,12 +341,62 @@ def pose_renders(tails=POSE_RENDER_TAILS) -> dict:
     real_field, _ = estimate_spread_field_from_images(files, target, obs)
     result = {"real": {"spread": per_window([real_by_name[n] for n in names], real_field)}}
     for tail in tails:
-        imgs = [render_target(cal.model, poses[n], target, supersample=6, blur=(0.7, 1.0), noise=1.0, seed=j,
-                              coma=ISSUE_SET_COMA[0], coma_tail=ISSUE_SET_COMA[1], tone_gamma=1.8, tail=tail)
-                for j, n in enumerate(names)]
+        imgs = _issue_set_renders(cal, poses, names, target, tail)
         label = "no tail" if tail is None else f"tail {tail[0]:.0%} {tail[1]:g} px at {tail[2]:g} deg"
         result[label] = {"plain": per_window(imgs, None), "true field": per_window(imgs, field)}
     return result
+
+
+#: the symmetry study's radii (px): the junction's middle and its arms
+SYMMETRY_RADII = (2.0, 5.0)
+#: the tails :func:`symmetry_study` renders at the issue set's poses
+SYMMETRY_TAILS = (None, (0.3, 3.0, 0.0), (0.3, 3.0, 40.0), (0.3, 3.0, 180.0))
+
+
+def _symmetry_of(imgs, target) -> dict:
+    """Core − arms offsets (:func:`sightline.detect.symmetry.junction_symmetry`, radii 2 and 5 px, at
+    our default corners) over ``imgs``: within 200 px of the centre their mean ± s.e. (x, y) and sd;
+    over the whole image the fit ``constant + radial × (p − centre)`` (``constant_px``, ``radial_per_100px``:
+    px of offset per 100 px from the centre, negative = the middle inwards of its arms); and per
+    view its board's rotation (deg, the rows' direction) and mean."""
+    per_view, all_d, all_u = [], [], []
+    for g in imgs:
+        det = detect_chessboard(g, target)
+        grid = detect_chessboard(g, target, refine="none").pixels.reshape(target.rows, target.cols, 2)
+        du, _ = _edge_directions(grid)
+        d = junction_symmetry(g, det.pixels, radii=SYMMETRY_RADII)
+        ok = np.isfinite(d).all(axis=(1, 2))
+        all_d.append(d[ok, 0] - d[ok, -1])
+        all_u.append(det.pixels[ok] - [(g.shape[1] - 1) / 2, (g.shape[0] - 1) / 2])
+        rot = float(np.degrees(np.mean(np.arctan2(du[det.ids, 1], du[det.ids, 0]))))
+        per_view.append({"rotation_deg": rot, "core_minus_arms_px": all_d[-1].mean(axis=0).tolist()})
+    d, u = np.concatenate(all_d), np.concatenate(all_u)
+    near = np.linalg.norm(u, axis=1) < 200
+    # constant (2) + one radial rate: d = a + k u
+    A = np.zeros((2 * len(d), 3))
+    A[0::2, 0], A[1::2, 1] = 1.0, 1.0
+    A[0::2, 2], A[1::2, 2] = u[:, 0], u[:, 1]
+    coef = np.linalg.lstsq(A, d.ravel(), rcond=None)[0]
+    dn = d[near]
+    return {"core_minus_arms_px": dn.mean(axis=0).tolist(), "sem_px": (dn.std(axis=0) / np.sqrt(len(dn))).tolist(),
+            "sd_px": dn.std(axis=0).tolist(), "n": int(len(dn)), "constant_px": coef[:2].tolist(),
+            "radial_per_100px": float(100 * coef[2]), "views": per_view}
+
+
+def symmetry_study(names) -> dict:
+    """Is the junction's middle point-symmetric about the same point as its arms? On every set of
+    ``names`` (raw images), and with ``bouguet`` also on renders at the issue set's own poses with its
+    measured effects and each tail of :data:`SYMMETRY_TAILS`."""
+    out = {}
+    for name in names:
+        files_fn, target = SETS[name]
+        out[name] = _symmetry_of([cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in files_fn()], target)
+    if "bouguet" in names:
+        _, target, _, _, cal, poses, views = _issue_set_poses()
+        for tail in SYMMETRY_TAILS:
+            label = "renders, no tail" if tail is None else f"renders, tail {tail[0]:.0%} {tail[1]:g} px at {tail[2]:g} deg"
+            out[label] = _symmetry_of(_issue_set_renders(cal, poses, views, target, tail), target)
+    return out
 
 
 def _left_camera() -> CameraModel:
@@ -1228,6 +1296,8 @@ def main(argv=None):
                     help="with --spread: the window movements' standard errors over the views (leave one out)")
     ap.add_argument("--pose-renders", action="store_true",
                     help="only the issue set's own views rendered with its measured effects and tails (needs --bouguet)")
+    ap.add_argument("--symmetry", action="store_true",
+                    help="only (q), where the junctions' middles are point-symmetric against their arms")
     ap.add_argument("--csp-windows", action="store_true",
                     help="only (p), the window study of cornerSubPix beside ours (with --jackknife: its errors)")
     ap.add_argument("--lsf-axes", action="store_true",
@@ -1278,6 +1348,16 @@ def main(argv=None):
                 for k, v in res.items():
                     print(f"  {k:38s} centroid {v['centroid_px']:+.3f}  50 % {v['half_crossing_px']:+.3f}  "
                           f"std {v['std_px']:.3f}  skew {v['skew']:+.2f}  lobe {v['lobe']:+.2f}")
+        return _write_json(args.json, out)
+    if args.symmetry:
+        out["symmetry"] = res = symmetry_study(args.sets.split(","))
+        print("\n== junction middle (2 px) minus arms (5 px): centres of point symmetry, x / y px; within 200 px "
+              "of the centre mean ± s.e.; over the image constant + radial (px per 100 px)")
+        for label, v in res.items():
+            (mx, my), (ex, ey) = v["core_minus_arms_px"], v["sem_px"]
+            print(f"  {label:36s} {mx:+.3f} ± {ex:.3f} / {my:+.3f} ± {ey:.3f}  (sd {v['sd_px'][0]:.3f} / "
+                  f"{v['sd_px'][1]:.3f}, n {v['n']});  constant {v['constant_px'][0]:+.3f} / "
+                  f"{v['constant_px'][1]:+.3f}, radial {v['radial_per_100px']:+.3f}")
         return _write_json(args.json, out)
     if args.csp_windows:
         for name in args.sets.split(","):
