@@ -9,6 +9,7 @@ the fit window).
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import cv2
@@ -93,3 +94,53 @@ def test_real_left_images_junctions_are_symmetric():
     core_minus_arms = np.concatenate(offsets)
     assert len(core_minus_arms) > 500
     assert np.abs(np.nanmean(core_minus_arms, axis=0)).max() < 0.02
+
+
+def _write_set(directory, tail):
+    """Four renders of a 9×6 board (the issue set's anisotropic blur and tone curve) written as PNG."""
+    cam = CameraModel.create("opencv5", (640, 480), fx=600.0, fy=600.0, cx=319.5, cy=239.5, k1=-0.1)
+    board = Checkerboard(9, 6, 30.0)
+    paths = []
+    for k, pose in enumerate(random_views(cam, board, 4, seed=7, fill=(0.5, 0.8), margin=10.0)):
+        img = render_target(cam, pose, board, supersample=4, blur=(0.7, 1.0), noise=0.5, seed=k, tone_gamma=1.8,
+                            tail=tail)
+        paths.append(directory / f"view_{k}.png")
+        cv2.imwrite(str(paths[-1]), img)
+    return paths, board
+
+
+@pytest.fixture(scope="module")
+def sets(tmp_path_factory):
+    out = {}
+    for label, tail in (("symmetric", None), ("tail", (0.3, 3.0, 0.0))):
+        d = tmp_path_factory.mktemp(label)
+        out[label] = _write_set(d, tail)
+    return out
+
+
+def test_a_sets_junction_symmetry_says_which_set_is_asymmetric(sets):
+    from sightline.detect import detect_images
+    from sightline.detect.symmetry import ASYMMETRY_NOTE_PX, junction_symmetry_of_views
+
+    res = {}
+    for label, (paths, board) in sets.items():
+        res[label] = junction_symmetry_of_views(paths, detect_images(paths, board), views=3, corners=20)
+        assert res[label]["corners"] == 60 and len(res[label]["views"]) == 3
+    assert not res["symmetric"]["asymmetric"] and res["symmetric"]["size_px"] < 0.02
+    # measured +0.12 px (the middle below its arms: light spread upwards)
+    assert res["tail"]["asymmetric"] and res["tail"]["middle_minus_arms_px"][1] > 2 * ASYMMETRY_NOTE_PX
+    with pytest.raises(SightlineError, match="at least 1"):
+        junction_symmetry_of_views(*sets["tail"][:1], detect_images(*sets["tail"]), views=0)
+
+
+def test_calibrate_notes_asymmetric_junctions(sets, capsys):
+    from sightline.cli import main
+
+    for label, (paths, _) in sets.items():
+        out = paths[0].parent / "camera.json"
+        rc = main(["calibrate", *map(str, paths), "--target", "checkerboard:9x6:30", "-o", str(out), "--json"])
+        captured = capsys.readouterr()
+        assert rc in (0, None) and "Traceback" not in captured.err
+        info = json.loads(captured.out)["junction_symmetry"]
+        noted = "not point-symmetric" in captured.err
+        assert noted == (label == "tail") == info["asymmetric"], (label, info, captured.err)

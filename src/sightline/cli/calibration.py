@@ -203,6 +203,24 @@ def _note_classic_failures(obs) -> None:
              "found them; --finder sb skips the classic attempt (faster on such sets)")
 
 
+def _junction_check(images, obs) -> dict | None:
+    """A chessboard set's junction symmetry (:func:`sightline.detect.symmetry.junction_symmetry_of_views`:
+    five views, the 40 corners nearest the centre in each, ~0.1 s), with a note when the junctions'
+    middles sit off their arms' centre; None for other targets or when no view was detected."""
+    if getattr(obs.target, "kind", None) != "checkerboard" or not obs.views:
+        return None
+    from sightline.detect.symmetry import junction_symmetry_of_views
+
+    r = junction_symmetry_of_views(images, obs)
+    if r["asymmetric"]:
+        x, y = r["middle_minus_arms_px"]
+        note(f"the board's corners are not point-symmetric in these images: the junctions' middles sit "
+             f"{r['size_px']:.2f} px from their arms' centre (x {x:+.2f}, y {y:+.2f} px; {r['corners']} corners of "
+             f"{len(r['views'])} views): the light is spread asymmetrically, so a symmetric corner fit moves "
+             "with its window, and the calibrated cx, cy with it (--spread auto models part of it)")
+    return r
+
+
 @click.command()
 @click.argument("images", nargs=-1, required=True)
 @click.option("--target", "target_spec", required=True, help="Target spec, e.g. checkerboard:9x6:30.")
@@ -285,6 +303,7 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
     from sightline.targets import parse_target
 
     get_spec(model_name)
+    junctions = None
     if len(inputs) > 1 and all(p.lower().endswith(".json") for p in inputs):
         if spread is not None:
             raise SightlineError("--spread refits corners in images; observations files have none")
@@ -313,6 +332,7 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
         if not target_spec:
             raise SightlineError("--target is required when calibrating from images (e.g. --target checkerboard:9x6:30)")
         obs = _detect(inputs, parse_target(target_spec), refine, finder, jobs, workers, scheduler, spread)
+        junctions = _junction_check(inputs, obs)
     if model_name == "scheimpflug":                 # paper 003's strategies (sightline.cli.scheimpflug)
         from sightline.cli.scheimpflug import calibrate_scheimpflug_verb
 
@@ -357,6 +377,8 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
         d["report"] = plots
         if cross_validate:
             d["cross_validation"] = xval.to_dict()
+        if junctions is not None:
+            d["junction_symmetry"] = junctions
         click.echo(json.dumps(d, indent=2))
         return
     click.echo(f"{cal.model.name}: rms {cal.rms:.4f} px over {len(cal.view_names)} views"

@@ -108,6 +108,32 @@ def _names(paths: list[Path]) -> list[str]:
     return [b if counts[b] == 1 else str(p) for b, p in zip(base, paths)]
 
 
+def pick_views(paths, observations, views: int) -> list:
+    """Up to ``views`` of ``observations``' views spread evenly over those with an image in ``paths``
+    (matched by name, as :func:`detect_each` names them), each with its path.
+
+    Parameters
+    ----------
+    paths : list of path-like
+        The image files the observations came from.
+    observations : Observations
+        The detected views.
+    views : int
+        How many to pick (≥ 1).
+
+    Returns
+    -------
+    list of (View, Path)
+    """
+    paths = [Path(p) for p in paths]
+    by_name = dict(zip(_names(paths), paths))
+    found = [v for v in observations.views if v.name in by_name]
+    if not found:
+        return []
+    idx = np.unique(np.linspace(0, len(found) - 1, min(int(views), len(found))).round().astype(int))
+    return [(found[i], by_name[found[i].name]) for i in idx]
+
+
 def _detect_file(path: Path, detect_one):
     """One image: ``(detection or rejection reason, (w, h) or None, whether it was read)``."""
     try:

@@ -563,19 +563,13 @@ def spread_corner_sets(paths, target, observations, views: int = 5) -> tuple[lis
         No detected view could be used.
     """
     from sightline.detect.chessboard import _auto_half, _view_grid
-    from sightline.detect.each import _names, read_gray
+    from sightline.detect.each import pick_views, read_gray
 
-    paths = [Path(p) for p in paths]
-    by_name = dict(zip(_names(paths), paths))
-    found = [v for v in observations.views if v.name in by_name]
-    pick = [found[i] for i in np.unique(np.linspace(0, len(found) - 1, min(views, len(found))).round().astype(int))] \
-        if found else []
     sets, used = [], []
-    for view in pick:
+    for view, path in pick_views(paths, observations, views):
         grid, du, dv, keep = _view_grid(target, view.ids, view.pixels)
         if keep.sum() >= 4:
-            sets.append((read_gray(by_name[view.name]), grid.reshape(-1, 2)[keep], du[keep], dv[keep],
-                         _auto_half(grid, 10)[keep]))
+            sets.append((read_gray(path), grid.reshape(-1, 2)[keep], du[keep], dv[keep], _auto_half(grid, 10)[keep]))
             used.append(view.name)
     if not sets:
         raise SightlineError("no detected view to estimate a spread field from")

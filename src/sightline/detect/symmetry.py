@@ -67,11 +67,19 @@ def junction_symmetry(image, corners, radii=(2.0, 5.0), iterations: int = 3) -> 
         raise SightlineError(f"radii must be finite numbers > 0 px, got {radii.tolist()!r}")
     if int(iterations) < 1:
         raise SightlineError(f"iterations must be at least 1, got {iterations!r}")
-    img = np.asarray(image, dtype=np.float64)
-    coeffs = spline_filter(img, order=3, mode="nearest")     # once: every sample below is cubic-spline
+    img = np.asarray(image)
     c = np.asarray(corners, dtype=np.float64).reshape(-1, 2)
     h, w = img.shape
     out = np.full((len(c), len(radii), 2), np.nan)
+    # the spline coefficients once, over the part of the image the regions can reach
+    pad = int(np.ceil(radii.max())) + 8
+    fin = c[np.isfinite(c).all(axis=1)]
+    if len(fin) == 0:
+        return out
+    x0, y0 = np.clip(np.floor(fin.min(axis=0)).astype(int) - pad, 0, None)
+    x1, y1 = np.minimum(np.ceil(fin.max(axis=0)).astype(int) + pad + 1, [w, h])
+    coeffs = spline_filter(np.asarray(img[y0:y1, x0:x1], dtype=np.float64), order=3, mode="nearest")
+    origin = np.array([x0, y0], dtype=float)
     for j, R in enumerate(radii):
         s = np.arange(-R, R + 1e-9, STEP)
         py, px = (a.ravel() for a in np.meshgrid(s, s, indexing="ij"))
@@ -84,8 +92,9 @@ def junction_symmetry(image, corners, radii=(2.0, 5.0), iterations: int = 3) -> 
         for _ in range(int(iterations)):
             x_plus, y_plus = centre[:, :1] + px, centre[:, 1:] + py
             x_minus, y_minus = centre[:, :1] - px, centre[:, 1:] - py
-            a, b = (map_coordinates(coeffs, [yy.ravel(), xx.ravel()], order=3, mode="nearest", prefilter=False)
-                    .reshape(x_plus.shape) for xx, yy in ((x_plus, y_plus), (x_minus, y_minus)))
+            a, b = (map_coordinates(coeffs, [(yy - origin[1]).ravel(), (xx - origin[0]).ravel()], order=3,
+                                    mode="nearest", prefilter=False).reshape(x_plus.shape)
+                    for xx, yy in ((x_plus, y_plus), (x_minus, y_minus)))
             odd, even = (a - b) / 2, (a + b) / 2
             n_side = len(s)
             gy, gx = np.gradient(even.reshape(-1, n_side, n_side), STEP, axis=(1, 2))
@@ -102,3 +111,60 @@ def junction_symmetry(image, corners, radii=(2.0, 5.0), iterations: int = 3) -> 
             centre = centre + np.clip(step, -1.0, 1.0)
         out[inside, j] = centre - c[inside]
     return out
+
+
+#: a set's junctions count as asymmetric when their middles sit this far (px) from their arms' centre:
+#: the shared real sets measure ≤ 0.013 px, the issue-12 set 0.16 px (docs/benchmarks.md §7)
+ASYMMETRY_NOTE_PX = 0.05
+
+
+def junction_symmetry_of_views(paths, observations, views: int = 5, corners: int = 40,
+                               radii=(2.0, 5.0)) -> dict:
+    """The middle-against-arms offset of a detected set's junctions (:func:`junction_symmetry`).
+
+    Up to ``views`` views spread evenly over the set, in each the ``corners`` nearest the image centre
+    (where a lens's coma is least): the mean offset of the point of symmetry within ``radii[0]`` from
+    that within ``radii[-1]``.
+
+    Parameters
+    ----------
+    paths : list of path-like
+        The image files the observations came from (views matched by name, as
+        :func:`sightline.detect.detect_images` names them).
+    observations : Observations
+        The detection (its corners are the reference points; any sub-pixel method's will do).
+    views, corners : int
+        How many views, and corners per view (≥ 1 each).
+    radii : (float, float)
+        The middle's and the arms' half-widths (px).
+
+    Returns
+    -------
+    dict
+        ``middle_minus_arms_px`` (x, y), ``size_px`` (its length), ``sem_px`` (x, y standard errors),
+        ``corners`` (how many entered), ``views`` (their names), ``asymmetric`` (``size_px`` above
+        :data:`ASYMMETRY_NOTE_PX` by more than 3 standard errors). With no usable corner the offsets are NaN.
+    """
+    from sightline.detect.each import pick_views, read_gray
+
+    if int(views) < 1 or int(corners) < 1:
+        raise SightlineError(f"views and corners must be at least 1, got {views!r} and {corners!r}")
+    w, h = observations.image_size
+    centre = np.array([(w - 1) / 2, (h - 1) / 2])
+    diffs, used = [], []
+    for view, path in pick_views(paths, observations, views):
+        px = np.asarray(view.pixels, dtype=float)
+        near = px[np.argsort(np.linalg.norm(px - centre, axis=1))[:int(corners)]]
+        d = junction_symmetry(read_gray(path), near, radii=radii)
+        d = d[:, 0] - d[:, -1]
+        d = d[np.isfinite(d).all(axis=1)]
+        if len(d):
+            diffs.append(d)
+            used.append(view.name)
+    d = np.concatenate(diffs) if diffs else np.full((0, 2), np.nan)
+    mean = d.mean(axis=0) if len(d) else np.full(2, np.nan)
+    sem = d.std(axis=0) / np.sqrt(len(d)) if len(d) > 1 else np.full(2, np.nan)
+    size = float(np.hypot(*mean))
+    return {"middle_minus_arms_px": mean.tolist(), "size_px": size, "sem_px": sem.tolist(), "corners": int(len(d)),
+            "views": used,
+            "asymmetric": bool(len(d) > 1 and size - 3 * float(np.hypot(*sem)) > ASYMMETRY_NOTE_PX)}
