@@ -131,6 +131,16 @@ def test_a_sets_junction_symmetry_says_which_set_is_asymmetric(sets):
     assert res["tail"]["asymmetric"] and res["tail"]["middle_minus_arms_px"][1] > 2 * ASYMMETRY_NOTE_PX
     with pytest.raises(SightlineError, match="at least 1"):
         junction_symmetry_of_views(*sets["tail"][:1], detect_images(*sets["tail"]), views=0)
+    # no image of the views at hand (or none readable): nothing measured, nothing claimed
+    paths, board = sets["tail"]
+    obs = detect_images(paths, board)
+    paths[0].rename(paths[0].with_suffix(".moved"))
+    try:
+        one = junction_symmetry_of_views(paths[:1], obs)
+        assert one == {"middle_minus_arms_px": None, "size_px": None, "sem_px": None, "corners": 0, "views": [],
+                       "asymmetric": False}
+    finally:
+        paths[0].with_suffix(".moved").rename(paths[0])
 
 
 def test_calibrate_notes_asymmetric_junctions(sets, capsys):

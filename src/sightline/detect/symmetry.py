@@ -13,7 +13,7 @@ even part ``E``, solved by least squares and iterated at the moved centre. The o
 small radius (the junction's middle) and a large one (its four arms) is then the check:
 
 * zero, to the noise, on renders with a point-symmetric blur and on the shared real sets;
-* 0.16 px (mostly vertical) on the issue-12 set, whose corners move with the fit window
+* 0.15–0.18 px (mostly vertical) on the issue-12 set, whose corners move with the fit window
   (docs/benchmarks.md §7, ``python benchmarks/bench_real_detect.py --symmetry``).
 
 Pixel convention: (0, 0) is the centre of the top-left pixel, x right, y down.
@@ -114,7 +114,7 @@ def junction_symmetry(image, corners, radii=(2.0, 5.0), iterations: int = 3) -> 
 
 
 #: a set's junctions count as asymmetric when their middles sit this far (px) from their arms' centre:
-#: the shared real sets measure ≤ 0.013 px, the issue-12 set 0.16 px (docs/benchmarks.md §7)
+#: the shared real sets measure ≤ 0.02 px, the issue-12 set 0.18 px (docs/benchmarks.md §7)
 ASYMMETRY_NOTE_PX = 0.05
 
 
@@ -143,9 +143,11 @@ def junction_symmetry_of_views(paths, observations, views: int = 5, corners: int
     dict
         ``middle_minus_arms_px`` (x, y), ``size_px`` (its length), ``sem_px`` (x, y standard errors),
         ``corners`` (how many entered), ``views`` (their names), ``asymmetric`` (``size_px`` above
-        :data:`ASYMMETRY_NOTE_PX` by more than 3 standard errors). With no usable corner the offsets are NaN.
+        :data:`ASYMMETRY_NOTE_PX` by more than 3 standard errors). Without a usable corner the offsets
+        are None; a view whose image cannot be read again is left out.
     """
     from sightline.detect.each import pick_views, read_gray
+    from sightline.errors import ImageReadError
 
     if int(views) < 1 or int(corners) < 1:
         raise SightlineError(f"views and corners must be at least 1, got {views!r} and {corners!r}")
@@ -155,16 +157,21 @@ def junction_symmetry_of_views(paths, observations, views: int = 5, corners: int
     for view, path in pick_views(paths, observations, views):
         px = np.asarray(view.pixels, dtype=float)
         near = px[np.argsort(np.linalg.norm(px - centre, axis=1))[:int(corners)]]
-        d = junction_symmetry(read_gray(path), near, radii=radii)
+        try:
+            img = read_gray(path)
+        except ImageReadError:
+            continue
+        d = junction_symmetry(img, near, radii=radii)
         d = d[:, 0] - d[:, -1]
         d = d[np.isfinite(d).all(axis=1)]
         if len(d):
             diffs.append(d)
             used.append(view.name)
-    d = np.concatenate(diffs) if diffs else np.full((0, 2), np.nan)
-    mean = d.mean(axis=0) if len(d) else np.full(2, np.nan)
-    sem = d.std(axis=0) / np.sqrt(len(d)) if len(d) > 1 else np.full(2, np.nan)
+    d = np.concatenate(diffs) if diffs else np.zeros((0, 2))
+    if len(d) < 2:
+        return {"middle_minus_arms_px": None, "size_px": None, "sem_px": None, "corners": int(len(d)), "views": used,
+                "asymmetric": False}
+    mean, sem = d.mean(axis=0), d.std(axis=0) / np.sqrt(len(d))
     size = float(np.hypot(*mean))
     return {"middle_minus_arms_px": mean.tolist(), "size_px": size, "sem_px": sem.tolist(), "corners": int(len(d)),
-            "views": used,
-            "asymmetric": bool(len(d) > 1 and size - 3 * float(np.hypot(*sem)) > ASYMMETRY_NOTE_PX)}
+            "views": used, "asymmetric": bool(size - 3 * float(np.hypot(*sem)) > ASYMMETRY_NOTE_PX)}
