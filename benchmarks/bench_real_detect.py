@@ -709,11 +709,12 @@ def _range(values) -> float:
     return max(values) - min(values)
 
 
-def _movement(views_at: dict, target, size, sigma: dict, jackknife: bool = False) -> tuple[dict, dict | None]:
-    """Each parameter's range over the calibrations of ``views_at`` (window: views), in units of
-    ``sigma``; with ``jackknife`` also its standard error over the views (leave one view out, every
-    window recalibrated; None without)."""
-    cals = [_calibrate(views, target, size) for views in views_at.values()]
+def _movement(views_at: dict, target, size, sigma: dict, jackknife: bool = False,
+              cals: list | None = None) -> tuple[dict, dict | None]:
+    """Each parameter's range over the calibrations of ``views_at`` (window: views; ``cals``: those
+    calibrations where already made), in units of ``sigma``; with ``jackknife`` also its standard error
+    over the views (leave one view out, every window recalibrated; None without)."""
+    cals = cals or [_calibrate(views, target, size) for views in views_at.values()]
     move = {k: _range([c[k][0] for c in cals]) / sigma[k] for k in KEYS}
     if not jackknife:
         return move, None
@@ -742,8 +743,8 @@ def _window_table(imgs, names, target, size, fields: dict, jackknife: bool = Fal
             views_at[label, w] = views
     first = next(iter(fields))
     sigma = {k: table[f"{first} default"][k][1] for k in KEYS}
-    moved = {label: _movement({w: views_at[label, w] for w in SPREAD_WINDOWS[1:]}, target, size, sigma, jackknife)
-             for label in fields}
+    moved = {label: _movement({w: views_at[label, w] for w in SPREAD_WINDOWS[1:]}, target, size, sigma, jackknife,
+                              [table[f"{label} w{w}"] for w in SPREAD_WINDOWS[1:]]) for label in fields}
     vs_cv = {label: {k: abs(table[f"{label} default"][k][0] - table["cornerSubPix w7"][k][0]) / sigma[k] for k in KEYS}
              for label in fields}
     out = {"calibration": table, "move_sigma": {label: m for label, (m, _) in moved.items()},
@@ -785,7 +786,8 @@ def csp_window_study(name: str, jackknife: bool = False) -> dict:
         out["move_se_sigma"] = {}
     for label, (refine, windows) in methods.items():
         sigma = {k: table[f"{'cornerSubPix' if refine == 'opencv' else 'ours'} w5"][k][1] for k in KEYS}
-        move, se = _movement({w: views_at[refine, w] for w in windows}, target, size, sigma, jackknife)
+        move, se = _movement({w: views_at[refine, w] for w in windows}, target, size, sigma, jackknife,
+                             [table[f"{'cornerSubPix' if refine == 'opencv' else 'ours'} w{w}"] for w in windows])
         out["move_sigma"][label] = move
         out["move"][label] = {k: move[k] * sigma[k] for k in KEYS}
         if jackknife:
