@@ -147,10 +147,13 @@ def test_calibrate_notes_asymmetric_junctions(sets, capsys):
     from sightline.cli import main
 
     for label, (paths, _) in sets.items():
-        out = paths[0].parent / "camera.json"
-        rc = main(["calibrate", *map(str, paths), "--target", "checkerboard:9x6:30", "-o", str(out), "--json"])
+        out, report = paths[0].parent / "camera.json", paths[0].parent / "report"
+        rc = main(["calibrate", *map(str, paths), "--target", "checkerboard:9x6:30", "-o", str(out), "--json",
+                   "--report", str(report)])
         captured = capsys.readouterr()
         assert rc in (0, None) and "Traceback" not in captured.err
         info = json.loads(captured.out)["junction_symmetry"]
         noted = "not point-symmetric" in captured.err
         assert noted == (label == "tail") == info["asymmetric"], (label, info, captured.err)
+        page = (report / "index.html").read_text()
+        assert ("not point-symmetric" in page) == noted and "point-symmetric in these images" in page

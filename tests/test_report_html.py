@@ -90,6 +90,21 @@ def test_page_content(calibrated):
     assert "Rejected images" in page
 
 
+
+def test_page_says_whether_the_corners_are_point_symmetric(calibrated):
+    cal, cv = calibrated
+    base = {"corners": 200, "views": ["a", "b", "c", "d", "e"], "sem_px": [0.003, 0.003]}
+    asym = report_html(cal, cv, junctions=base | {"middle_minus_arms_px": [-0.02, 0.18], "size_px": 0.18,
+                                                  "asymmetric": True})
+    head = asym[:asym.index("parameter")]                               # in the verdict section
+    assert 'class="warning">warning: the board\'s corners are not point-symmetric' in head and "0.18 px" in head
+    sym = report_html(cal, cv, junctions=base | {"middle_minus_arms_px": [0.0, 0.001], "size_px": 0.001,
+                                                 "asymmetric": False})
+    assert "corners are point-symmetric in these images" in sym and "not point-symmetric" not in sym
+    unmeasured = base | {"middle_minus_arms_px": None, "size_px": None, "corners": 0, "asymmetric": False}
+    assert "point-symmetric" not in report_html(cal, cv, junctions=unmeasured)
+    assert "point-symmetric" not in report_html(cal, cv)
+
 def test_page_in_a_real_browser(tmp_path, calibrated):
     browser = _browser()
     if browser is None:

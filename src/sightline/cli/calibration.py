@@ -370,7 +370,7 @@ def calibrate(inputs, target_spec, model_name, fix, free, loss, loss_scale, refi
             from sightline.report.plots import write_calibration_report
 
             plots = [str(p) for p in write_calibration_report(cal, report_dir)]
-            plots.append(str(write_html_report(report_dir, cal, xval)))
+            plots.append(str(write_html_report(report_dir, cal, xval, junctions=junctions)))
     if as_json:
         d = cal.to_dict()
         d["output"] = output

@@ -130,8 +130,22 @@ def _distortion(cal) -> bytes:
     return _png(fig)
 
 
+def _junction_lines(junctions) -> list[str]:
+    """The verdict section's line on the corners' point symmetry (none without a measurement)."""
+    if not junctions or junctions.get("size_px") is None:
+        return []
+    x, y = junctions["middle_minus_arms_px"]
+    what = (f"the junctions' middles sit {junctions['size_px']:.2f} px from their arms' centre (x {x:+.2f}, y "
+            f"{y:+.2f} px; {junctions['corners']} corners of {len(junctions['views'])} views)")
+    if junctions.get("asymmetric"):
+        return [f'<p class="warning">warning: the board\'s corners are not point-symmetric in these images: '
+                f"{html.escape(what)}. The light is spread asymmetrically, so a symmetric corner fit moves with its "
+                "window, and the calibrated cx, cy with it.</p>"]
+    return [f"<p>The board's corners are point-symmetric in these images: {html.escape(what)}.</p>"]
+
+
 @checked(cal=_CALIBRATION, cross_validation=_check_cross_validation, noise_px="nonnegative?")
-def report_html(cal, cross_validation=None, noise_px=None, distance=None) -> str:
+def report_html(cal, cross_validation=None, noise_px=None, distance=None, junctions=None) -> str:
     """The page as a string (see the module docstring).
 
     Parameters
@@ -143,6 +157,9 @@ def report_html(cal, cross_validation=None, noise_px=None, distance=None) -> str
         The measured corner noise (for the residual distribution and the uncertainty map).
     distance : float or None
         Range for the uncertainty map (None: infinity).
+    junctions : dict, optional
+        :func:`sightline.detect.symmetry.junction_symmetry_of_views`' result: the verdict section says
+        whether the board's corners are point-symmetric in the images (a warning where not).
 
     Returns
     -------
@@ -164,6 +181,7 @@ def report_html(cal, cross_validation=None, noise_px=None, distance=None) -> str
             parts.append(f'<p class="warning">warning: {esc(wtext)}</p>')
     else:
         parts.append("<p>Run <code>sightline calibrate … --cross-validate</code> for the verdict.</p>")
+    parts += _junction_lines(junctions)
     parts.append("</section>")
     m = cal.model
     parts.append(f"<h2>{esc(m.name)} camera, {m.image_size[0]}×{m.image_size[1]}</h2>")
@@ -210,21 +228,22 @@ def report_html(cal, cross_validation=None, noise_px=None, distance=None) -> str
 
 
 @checked(out_dir="path", cal=_CALIBRATION, cross_validation=_check_cross_validation, noise_px="nonnegative?")
-def write_html_report(out_dir, cal, cross_validation=None, noise_px=None, distance=None) -> Path:
+def write_html_report(out_dir, cal, cross_validation=None, noise_px=None, distance=None, junctions=None) -> Path:
     """Write ``out_dir/index.html`` atomically (see :func:`report_html`).
 
     Parameters
     ----------
     out_dir : str or Path
         The folder to write the page into (it must exist); the page embeds its figures.
-    cal, cross_validation, noise_px, distance : as for :func:`report_html`
+    cal, cross_validation, noise_px, distance, junctions : as for :func:`report_html`
 
     Returns
     -------
     Path
         ``out_dir/index.html``.
     """
-    return atomic_write_text(Path(out_dir) / "index.html", report_html(cal, cross_validation, noise_px, distance))
+    return atomic_write_text(Path(out_dir) / "index.html", report_html(cal, cross_validation, noise_px, distance,
+                                                                       junctions))
 
 
 __all__ = ["report_html", "write_html_report"]
