@@ -68,6 +68,17 @@ def test_a_tail_puts_the_middle_of_the_junction_off_its_arms(pose):
     assert core_minus_arms[1] > 0.03 and abs(core_minus_arms[0]) < 0.02, core_minus_arms
 
 
+
+def test_a_mirrored_image_gives_the_mirrored_offsets(pose):
+    """REAL-DATA.md's mirror check on the estimator itself: flip the image (and the corners) left to
+    right, and the offsets come back with x negated, to the interpolation's precision."""
+    img = render_target(CAMERA, pose, BOARD, supersample=4, blur=(0.7, 1.0), noise=0.5, seed=5, tail=(0.3, 3.0, 40.0))
+    truth = _truth(pose)
+    d = junction_symmetry(img, truth)
+    flipped = junction_symmetry(np.ascontiguousarray(img[:, ::-1]), np.c_[img.shape[1] - 1 - truth[:, 0], truth[:, 1]])
+    np.testing.assert_allclose(flipped * [-1, 1], d, atol=1e-6)
+    assert np.abs(d[:, 0] - d[:, 1]).mean() > 0.05                       # there is something to mirror
+
 def test_corners_near_the_border_and_bad_arguments(pose):
     img = np.zeros((60, 80))
     d = junction_symmetry(img, [[3.0, 30.0], [40.0, 30.0]], radii=(2.0, 5.0))
