@@ -362,13 +362,12 @@ def _symmetry_of(imgs, target) -> dict:
     per_view, all_d, all_u = [], [], []
     for g in imgs:
         det = detect_chessboard(g, target)
-        grid = detect_chessboard(g, target, refine="none").pixels.reshape(target.rows, target.cols, 2)
-        du, _ = _edge_directions(grid)
+        _, du, _, keep = _view_grid(target, det.ids, det.pixels)
         d = junction_symmetry(g, det.pixels, radii=SYMMETRY_RADII)
         ok = np.isfinite(d).all(axis=(1, 2))
         all_d.append(d[ok, 0] - d[ok, -1])
         all_u.append(det.pixels[ok] - [(g.shape[1] - 1) / 2, (g.shape[0] - 1) / 2])
-        rot = float(np.degrees(np.mean(np.arctan2(du[det.ids, 1], du[det.ids, 0]))))
+        rot = float(np.degrees(np.mean(np.arctan2(du[keep, 1], du[keep, 0]))))
         per_view.append({"rotation_deg": rot, "core_minus_arms_px": all_d[-1].mean(axis=0).tolist()})
     d, u = np.concatenate(all_d), np.concatenate(all_u)
     near = np.linalg.norm(u, axis=1) < 200
@@ -773,21 +772,21 @@ def csp_window_study(name: str, jackknife: bool = False) -> dict:
     names = _names([Path(p) for p in files])
     methods = {"cornerSubPix": ("opencv", CSP_WINDOWS), "ours 3-7": ("sightline", CSP_WINDOWS),
                "ours 3-10": ("sightline", (3, 5, 7, 10))}
+    prefix = {"opencv": "cornerSubPix", "sightline": "ours"}           # the table's row names
     views_at, table = {}, {}
     for label, (refine, windows) in methods.items():
         for w in windows:
-            key = (refine, w)
-            if key not in views_at:
-                views_at[key] = [detect_chessboard(g, target, refine, window=w).to_view(n) for g, n in zip(imgs, names)]
-                table[f"{'cornerSubPix' if refine == 'opencv' else 'ours'} w{w}"] = _calibrate(views_at[key], target,
-                                                                                               size)
+            if (refine, w) not in views_at:
+                views_at[refine, w] = [detect_chessboard(g, target, refine, window=w).to_view(n)
+                                       for g, n in zip(imgs, names)]
+                table[f"{prefix[refine]} w{w}"] = _calibrate(views_at[refine, w], target, size)
     out = {"calibration": table, "move_sigma": {}, "move": {}}
     if jackknife:
         out["move_se_sigma"] = {}
     for label, (refine, windows) in methods.items():
-        sigma = {k: table[f"{'cornerSubPix' if refine == 'opencv' else 'ours'} w5"][k][1] for k in KEYS}
+        sigma = {k: table[f"{prefix[refine]} w5"][k][1] for k in KEYS}
         move, se = _movement({w: views_at[refine, w] for w in windows}, target, size, sigma, jackknife,
-                             [table[f"{'cornerSubPix' if refine == 'opencv' else 'ours'} w{w}"] for w in windows])
+                             [table[f"{prefix[refine]} w{w}"] for w in windows])
         out["move_sigma"][label] = move
         out["move"][label] = {k: move[k] * sigma[k] for k in KEYS}
         if jackknife:

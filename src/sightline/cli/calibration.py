@@ -209,15 +209,13 @@ def _junction_check(images, obs) -> dict | None:
     middles sit off their arms' centre; None for other targets or when no view was detected."""
     if getattr(obs.target, "kind", None) != "checkerboard" or not obs.views:
         return None
-    from sightline.detect.symmetry import junction_symmetry_of_views
+    from sightline.detect.symmetry import describe_junction_symmetry, junction_symmetry_of_views
 
     r = junction_symmetry_of_views(images, obs)
     if r["asymmetric"]:
-        x, y = r["middle_minus_arms_px"]
-        note(f"the board's corners are not point-symmetric in these images: the junctions' middles sit "
-             f"{r['size_px']:.2f} px from their arms' centre (x {x:+.2f}, y {y:+.2f} px; {r['corners']} corners of "
-             f"{len(r['views'])} views): the light is spread asymmetrically, so a symmetric corner fit moves "
-             "with its window, and the calibrated cx, cy with it (--spread auto models part of it)")
+        note(f"the board's corners are not point-symmetric in these images: {describe_junction_symmetry(r)}: the "
+             "light is spread asymmetrically, so a symmetric corner fit moves with its window, and the calibrated "
+             "cx, cy with it (--spread auto models part of it)")
     return r
 
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sightline.errors import SightlineError
+from sightline.errors import ImageReadError, SightlineError
 from sightline.geometry.arrays import checked
 
 #: sampling step (px) of the symmetry grid
@@ -82,6 +82,7 @@ def junction_symmetry(image, corners, radii=(2.0, 5.0), iterations: int = 3) -> 
     origin = np.array([x0, y0], dtype=float)
     for j, R in enumerate(radii):
         s = np.arange(-R, R + 1e-9, STEP)
+        n_side = len(s)
         py, px = (a.ravel() for a in np.meshgrid(s, s, indexing="ij"))
         margin = R + 2.0
         inside = ((c[:, 0] >= margin) & (c[:, 0] <= w - 1 - margin) & (c[:, 1] >= margin)
@@ -96,7 +97,6 @@ def junction_symmetry(image, corners, radii=(2.0, 5.0), iterations: int = 3) -> 
                                     mode="nearest", prefilter=False).reshape(x_plus.shape)
                     for xx, yy in ((x_plus, y_plus), (x_minus, y_minus)))
             odd, even = (a - b) / 2, (a + b) / 2
-            n_side = len(s)
             gy, gx = np.gradient(even.reshape(-1, n_side, n_side), STEP, axis=(1, 2))
             gx, gy = gx.reshape(len(centre), -1), gy.reshape(len(centre), -1)
             # normal equations of odd ≈ −δ · ∇even, corner by corner (2 × 2 each)
@@ -147,7 +147,6 @@ def junction_symmetry_of_views(paths, observations, views: int = 5, corners: int
         are None; a view whose image cannot be read again is left out.
     """
     from sightline.detect.each import pick_views, read_gray
-    from sightline.errors import ImageReadError
 
     if int(views) < 1 or int(corners) < 1:
         raise SightlineError(f"views and corners must be at least 1, got {views!r} and {corners!r}")
@@ -175,3 +174,11 @@ def junction_symmetry_of_views(paths, observations, views: int = 5, corners: int
     size = float(np.hypot(*mean))
     return {"middle_minus_arms_px": mean.tolist(), "size_px": size, "sem_px": sem.tolist(), "corners": int(len(d)),
             "views": used, "asymmetric": bool(size - 3 * float(np.hypot(*sem)) > ASYMMETRY_NOTE_PX)}
+
+
+def describe_junction_symmetry(result: dict) -> str:
+    """The measured part of :func:`junction_symmetry_of_views`' ``result`` in words (the CLI's note and
+    the report's verdict line share it): "the junctions' middles sit … px from their arms' centre (…)"."""
+    x, y = result["middle_minus_arms_px"]
+    return (f"the junctions' middles sit {result['size_px']:.2f} px from their arms' centre (x {x:+.2f}, y {y:+.2f} "
+            f"px; {result['corners']} corners of {len(result['views'])} views)")

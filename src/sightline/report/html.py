@@ -134,9 +134,9 @@ def _junction_lines(junctions) -> list[str]:
     """The verdict section's line on the corners' point symmetry (none without a measurement)."""
     if not junctions or junctions.get("size_px") is None:
         return []
-    x, y = junctions["middle_minus_arms_px"]
-    what = (f"the junctions' middles sit {junctions['size_px']:.2f} px from their arms' centre (x {x:+.2f}, y "
-            f"{y:+.2f} px; {junctions['corners']} corners of {len(junctions['views'])} views)")
+    from sightline.detect.symmetry import describe_junction_symmetry
+
+    what = describe_junction_symmetry(junctions)
     if junctions.get("asymmetric"):
         return [f'<p class="warning">warning: the board\'s corners are not point-symmetric in these images: '
                 f"{html.escape(what)}. The light is spread asymmetrically, so a symmetric corner fit moves with its "
