@@ -178,7 +178,18 @@ def junction_symmetry_of_views(paths, observations, views: int = 5, corners: int
 
 def describe_junction_symmetry(result: dict) -> str:
     """The measured part of :func:`junction_symmetry_of_views`' ``result`` in words (the CLI's note and
-    the report's verdict line share it): "the junctions' middles sit … px from their arms' centre (…)"."""
+    the report's verdict line share it).
+
+    Parameters
+    ----------
+    result : dict
+        :func:`junction_symmetry_of_views`' result, with figures (``size_px`` not None).
+
+    Returns
+    -------
+    str
+        "the junctions' middles sit … px from their arms' centre (x …, y … px; n corners of m views)".
+    """
     x, y = result["middle_minus_arms_px"]
     return (f"the junctions' middles sit {result['size_px']:.2f} px from their arms' centre (x {x:+.2f}, y {y:+.2f} "
             f"px; {result['corners']} corners of {len(result['views'])} views)")
